@@ -1,0 +1,36 @@
+# Two entry points (README): `make demo` and `make test`. Both create .venv on first use.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+OUT ?= out/demo
+
+.PHONY: demo test test-fast bench setup clean
+
+$(BIN)/mrta: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
+	touch $(BIN)/mrta
+
+setup: $(BIN)/mrta
+
+# The main job: both paper experiments, robust and baseline, with plots and Rerun recordings.
+demo: setup
+	OPENBLAS_NUM_THREADS=1 $(BIN)/mrta run exp1 --mode both --out $(OUT)/exp1
+	OPENBLAS_NUM_THREADS=1 $(BIN)/mrta run exp2 --mode both --out $(OUT)/exp2
+	@echo "plots and recordings in $(OUT)/exp1 and $(OUT)/exp2"
+
+# Every test, the slow system tests included (what CI runs).
+test: setup
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+# The fast part alone, for development.
+test-fast: setup
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -m "not system"
+
+bench: setup
+	OPENBLAS_NUM_THREADS=1 $(BIN)/mrta bench solver
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

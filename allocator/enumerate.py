@@ -1,0 +1,76 @@
+"""Reference solver by enumeration: every alpha, each fixed-alpha QP solved on its own.
+
+Deliberately independent of the fast search: the fixed-alpha QP is the whole
+team's QP written straight from DESIGN.md sec. 1 (all N robots in one PIQP
+problem, every big-M prioritisation row included, nothing eliminated). Used by
+the tests and the benchmark as ground truth; exponential in N.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import piqp
+
+from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
+
+
+def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
+    """(objective, u (N,2), delta (N,M)) of the team QP for this alpha, or None if infeasible."""
+    N, M = problem.n_robots, problem.n_tasks
+    p = problem.params
+    nv = N * (2 + M)
+    P = np.zeros((nv, nv), order="F")
+    G_rows, h = [], []
+
+    def u_idx(i):
+        return i * (2 + M)
+
+    def d_idx(i, m):
+        return i * (2 + M) + 2 + m
+
+    for i in range(N):
+        P[u_idx(i), u_idx(i)] = P[u_idx(i) + 1, u_idx(i) + 1] = 2.0
+        for m in range(M):
+            P[d_idx(i, m), d_idx(i, m)] = 2.0 * p.l * problem.s[i, m]
+            row = np.zeros(nv)  # -(Lg . u) - delta <= -r
+            row[u_idx(i):u_idx(i) + 2] = -problem.Lg[i, m]
+            row[d_idx(i, m)] = -1.0
+            G_rows.append(row)
+            h.append(-problem.r[i, m])
+            for n in range(M):
+                if n == m:
+                    continue
+                row = np.zeros(nv)  # delta_im - delta_in/kappa <= delta_max (1 - alpha_im)
+                row[d_idx(i, m)] = 1.0
+                row[d_idx(i, n)] = -1.0 / p.kappa
+                G_rows.append(row)
+                h.append(p.delta_max * (0.0 if top[i] == m else 1.0))
+    G = np.asfortranarray(np.array(G_rows)) if G_rows else None
+    x_l = np.concatenate([np.concatenate([-problem.u_max[i], np.zeros(M)]) for i in range(N)])
+    x_u = np.concatenate([np.concatenate([problem.u_max[i], np.full(M, p.delta_max)]) for i in range(N)])
+    solver = piqp.DenseSolver()
+    solver.settings.verbose = False
+    solver.settings.eps_abs = 1e-9
+    solver.settings.eps_rel = 1e-10
+    solver.setup(P=P, c=np.zeros(nv), G=G, h_u=np.array(h) if G_rows else None, x_l=x_l, x_u=x_u)
+    if solver.solve() != piqp.PIQP_SOLVED:
+        return None
+    z = np.array(solver.result.x, copy=True).reshape(N, 2 + M)
+    u = np.clip(z[:, :2], -problem.u_max, problem.u_max)
+    delta = np.clip(z[:, 2:], 0.0, p.delta_max)
+    value = float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2))
+    return value + distribution_cost(eligible_counts(np.array(top), problem), problem), u, delta
+
+
+def solve_by_enumeration(problem: Problem) -> Solution:
+    """Global optimum by trying all M^N allocations (first optimum in lexicographic order)."""
+    N, M = problem.n_robots, problem.n_tasks
+    best = None
+    for top in itertools.product(range(M), repeat=N):
+        res = fixed_alpha_qp(problem, top)
+        if res is not None and (best is None or res[0] < best[0]):
+            best = (res[0], np.array(top), res[1], res[2])
+    if best is None:
+        return Solution("infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)))
+    return Solution("optimal", best[0], best[1], best[2], best[3], best[0], {"qp_solves": M**N})

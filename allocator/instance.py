@@ -1,0 +1,123 @@
+"""The MIQP instance JSON of DESIGN.md sec. 3: parsing with field-naming errors, and the solution JSON."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from allocator.miqp import solve
+from allocator.problem import Params, Problem, Solution
+
+
+class InstanceError(ValueError):
+    """A malformed instance; the message names the field."""
+
+
+def _number(value, where: str, *, positive=False, above=None, nonneg=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InstanceError(f"{where}: expected a number, got {type(value).__name__}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise InstanceError(f"{where}: must be finite, got {value}")
+    if positive and x <= 0:
+        raise InstanceError(f"{where}: must be > 0, got {value}")
+    if above is not None and x <= above:
+        raise InstanceError(f"{where}: must be > {above:g}, got {value}")
+    if nonneg and x < 0:
+        raise InstanceError(f"{where}: must be >= 0, got {value}")
+    return x
+
+
+def _vector(value, where: str, length: int, **checks) -> list[float]:
+    if not isinstance(value, list):
+        raise InstanceError(f"{where}: expected a list of {length} numbers")
+    if len(value) != length:
+        raise InstanceError(f"{where}: expected {length} numbers, got {len(value)}")
+    return [_number(v, f"{where}[{k}]", **checks) for k, v in enumerate(value)]
+
+
+def _field(obj: dict, key: str, where: str):
+    if key not in obj:
+        raise InstanceError(f"{where}{key}: missing")
+    return obj[key]
+
+
+def parse_instance(data) -> tuple[Problem, list | None]:
+    """dict -> (Problem, seed alpha or None). Raises InstanceError naming the bad field."""
+    if not isinstance(data, dict):
+        raise InstanceError("instance: expected a JSON object")
+    known = {"C", "l", "kappa", "delta_max", "pi_star", "T", "robots", "alpha_seed"}
+    extra = sorted(set(data) - known)
+    if extra:
+        raise InstanceError(f"{extra[0]}: unknown field (known: {', '.join(sorted(known))})")
+    params = Params(
+        C=_number(_field(data, "C", ""), "C", nonneg=True),
+        l=_number(_field(data, "l", ""), "l", nonneg=True),
+        kappa=_number(_field(data, "kappa", ""), "kappa", above=1.0),
+        delta_max=_number(_field(data, "delta_max", ""), "delta_max", positive=True),
+    )
+    pi_star = _field(data, "pi_star", "")
+    if not isinstance(pi_star, list) or not pi_star:
+        raise InstanceError("pi_star: expected a non-empty list of numbers (one per task)")
+    M = len(pi_star)
+    pi_star = _vector(pi_star, "pi_star", M)
+    T = _vector(data["T"], "T", M, nonneg=True) if "T" in data else [1.0] * M
+    robots = _field(data, "robots", "")
+    if not isinstance(robots, list) or not robots:
+        raise InstanceError("robots: expected a non-empty list of robot objects")
+    Lg, r, s, u_max = [], [], [], []
+    for i, rob in enumerate(robots):
+        where = f"robots[{i}]"
+        if not isinstance(rob, dict):
+            raise InstanceError(f"{where}: expected an object")
+        extra = sorted(set(rob) - {"s", "u_max", "Lg", "r"})
+        if extra:
+            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: Lg, r, s, u_max)")
+        si = _vector(_field(rob, "s", where + "."), where + ".s", M, nonneg=True)
+        bad = [k for k, v in enumerate(si) if v > 1.0]
+        if bad:
+            raise InstanceError(f"{where}.s[{bad[0]}]: must be in [0, 1], got {si[bad[0]]}")
+        rows = _field(rob, "Lg", where + ".")
+        if not isinstance(rows, list) or len(rows) != M:
+            raise InstanceError(f"{where}.Lg: expected {M} rows of 2 numbers")
+        Lg.append([_vector(row, f"{where}.Lg[{m}]", 2) for m, row in enumerate(rows)])
+        r.append(_vector(_field(rob, "r", where + "."), where + ".r", M))
+        s.append(si)
+        u_max.append(_vector(_field(rob, "u_max", where + "."), where + ".u_max", 2, positive=True))
+    seed = data.get("alpha_seed")
+    if seed is not None:
+        if not isinstance(seed, list) or len(seed) != len(robots):
+            raise InstanceError(f"alpha_seed: expected {len(robots)} rows of {M} 0/1 values")
+        seed = [_seed_row(row, f"alpha_seed[{i}]", M) for i, row in enumerate(seed)]
+    return Problem.build(Lg, r, s, u_max, pi_star, T, params), seed
+
+
+def _seed_row(row, where: str, M: int) -> int:
+    if not isinstance(row, list) or len(row) != M or any(v not in (0, 1) for v in row) or sum(row) != 1:
+        raise InstanceError(f"{where}: expected {M} values of 0/1 with exactly one 1")
+    return row.index(1)
+
+
+def solution_json(sol: Solution, n_tasks: int) -> dict:
+    """The solution contract of DESIGN.md sec. 3, plus bound, gap and search statistics."""
+    out = {
+        "status": sol.status,
+        "objective": None if not math.isfinite(sol.objective) else sol.objective,
+        "alpha": sol.alpha(n_tasks).tolist(),
+        "u": np.asarray(sol.u).tolist(),
+        "delta": np.asarray(sol.delta).tolist(),
+        "bound": None if not math.isfinite(sol.bound) else sol.bound,
+        "stats": {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in sol.stats.items()},
+    }
+    if sol.infeasible_robots:
+        out["infeasible_robots"] = sol.infeasible_robots
+        out["fallback"] = ("robots listed in infeasible_robots cannot meet their rows for any top task "
+                           "even at delta_max: they get u = 0 and no task; the others are the optimum "
+                           "of the remaining problem")
+    return out
+
+
+def solve_instance(data: dict) -> dict:
+    """Python twin of `mrta solve`: instance dict in, solution dict out (InstanceError on bad input)."""
+    problem, seed = parse_instance(data)
+    return solution_json(solve(problem, seed_top=seed), problem.n_tasks)

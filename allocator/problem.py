@@ -1,0 +1,95 @@
+"""The task-allocation MIQP's data: one home for its inputs and outputs.
+
+Notation follows DESIGN.md sec. 1: N robots, M tasks; for robot i and task m
+the CBF row is  Lg[i, m] . u_i + delta[i, m] >= r[i, m].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Params:
+    """Team-level MIQP constants (reference-code ranges in DESIGN.md sec. 1)."""
+
+    C: float = 1e3  # weight of the task-distribution term
+    l: float = 1e-3  # weight of the specialization-weighted slack term
+    kappa: float = 1e3  # prioritisation ratio, > 1
+    delta_max: float = 1e3  # slack cap and big-M constant, > 0
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One MIQP instance.
+
+    Lg: (N, M, 2); r: (N, M); s: (N, M) in [0, 1]; u_max: (N, 2) > 0;
+    pi_star: (M,); T: (M,) >= 0.
+    """
+
+    Lg: np.ndarray
+    r: np.ndarray
+    s: np.ndarray
+    u_max: np.ndarray
+    pi_star: np.ndarray
+    T: np.ndarray
+    params: Params = field(default_factory=Params)
+
+    @property
+    def n_robots(self) -> int:
+        return self.r.shape[0]
+
+    @property
+    def n_tasks(self) -> int:
+        return self.r.shape[1]
+
+    @staticmethod
+    def build(Lg, r, s, u_max, pi_star, T=None, params: Params | None = None) -> "Problem":
+        r = np.asarray(r, dtype=float)
+        n, m = r.shape
+        return Problem(
+            Lg=np.asarray(Lg, dtype=float).reshape(n, m, 2),
+            r=r,
+            s=np.asarray(s, dtype=float).reshape(n, m),
+            u_max=np.asarray(u_max, dtype=float).reshape(n, 2),
+            pi_star=np.asarray(pi_star, dtype=float).reshape(m),
+            T=np.ones(m) if T is None else np.asarray(T, dtype=float).reshape(m),
+            params=params or Params(),
+        )
+
+
+@dataclass
+class Solution:
+    """The MIQP's answer. alpha is given as each robot's top task index."""
+
+    status: str  # "optimal" | "infeasible"
+    objective: float
+    top: np.ndarray  # (N,) int: the task m with alpha[i, m] = 1 (-1 where infeasible)
+    u: np.ndarray  # (N, 2)
+    delta: np.ndarray  # (N, M)
+    bound: float = float("nan")  # certified lower bound on the optimum
+    stats: dict = field(default_factory=dict)
+    infeasible_robots: list = field(default_factory=list)
+
+    def alpha(self, n_tasks: int) -> np.ndarray:
+        a = np.zeros((len(self.top), n_tasks), dtype=int)
+        for i, m in enumerate(self.top):
+            if m >= 0:
+                a[i, m] = 1
+        return a
+
+
+def distribution_cost(counts: np.ndarray, problem: Problem) -> float:
+    """C * sum_m T_m (pi*_m - n_m / N)^2 for eligible head-counts n_m."""
+    pi = np.asarray(counts, dtype=float) / problem.n_robots
+    return float(problem.params.C * np.sum(problem.T * (problem.pi_star - pi) ** 2))
+
+
+def eligible_counts(top: np.ndarray, problem: Problem) -> np.ndarray:
+    """n_m = #robots with alpha_im = 1 and s_im > 0 (the reference code's projector)."""
+    counts = np.zeros(problem.n_tasks)
+    for i, m in enumerate(top):
+        if m >= 0 and problem.s[i, m] > 0:
+            counts[m] += 1
+    return counts

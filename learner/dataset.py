@@ -1,0 +1,154 @@
+"""A bounded, coverage-keeping sample buffer for one robot's disturbance data.
+
+Why not a FIFO window: a robot spends most of its time parked at its goal, where it
+emits one near-identical sample per control step (30 per second). A window of the
+last N samples would, within N/30 seconds of arriving, hold nothing but the goal and
+forget the disturbance region the robot crossed on the way, exactly the part the GP
+needs for the next crossing. The GP needs samples spread over the states the robot
+has visited, not the most recent ones.
+
+Why not "when full, drop the stored sample nearest to the new one": along a path
+sampled at even spacing every pair ties, so each new sample replaces the previous
+one and a single point is dragged along the path, leaving the path uncovered (we
+tried it). A slowly creeping robot drags points the same way.
+
+Policy: an r-net in feature space. The buffer keeps a spacing r:
+- a new sample closer than r to a stored one is dropped (it adds nothing the GP
+  does not already have nearby): a parked robot adds one sample, however long it
+  stays, and a stored point never moves;
+- otherwise it is stored; if that overflows the capacity, r grows (by `growth`, or
+  more if needed) and the buffer is re-thinned greedily, oldest samples first, to
+  spacing r: only points that have a kept neighbour within r go.
+Guarantee: every state ever offered lies within r * growth / (growth - 1) of a stored
+sample (each drop is within the then-current r of a kept point, and the r's grow
+geometrically), while the stored samples stay pairwise >= r apart. So a region
+visited early stays represented for good, at a resolution set by the capacity.
+Trade-off: labels are never refreshed at an already-covered state, fine for the
+paper's static disturbances; a drifting one would need an age rule on top.
+Deterministic: a pure function of the insertion sequence. Cost: O(capacity) per
+sample, O(capacity^2) for a re-thin, which happens at most once per
+(capacity - size after thinning) new samples.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from learner.gp import STATE_DIMS, features
+
+
+def residual_label(model, x, u, xdot) -> np.ndarray:
+    """The GP label y = xdot_measured - f(x) - g(x) u (paper sec. IV-A).
+
+    (The paper's printed formula reads "- f + g u", a typo: the label is what the
+    nominal model does not explain.) For a unicycle, the heading rate in xdot must
+    come from a wrapped angle difference, or a +-pi crossing becomes a huge fake
+    disturbance.
+    """
+    x, u, xdot = (np.asarray(a, dtype=float) for a in (x, u, xdot))
+    return xdot - model.f(x) - model.g(x) @ u
+
+
+def _sqdist(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = A - b
+    return (d * d).sum(axis=-1)
+
+
+class SampleBuffer:
+    """At most `capacity` (state, label) pairs, kept as an r-net in feature space."""
+
+    def __init__(self, n_state: int, capacity: int = 200,
+                 featurize: Callable[[np.ndarray], np.ndarray] | None = None,
+                 min_spacing: float = 0.01, growth: float = 1.25):
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        if not (min_spacing > 0 and growth > 1):
+            raise ValueError(f"need min_spacing > 0 and growth > 1, got {min_spacing}, {growth}")
+        self.n_state, self.capacity, self.growth = n_state, capacity, growth
+        self.spacing = float(min_spacing)   # r, in feature units (m, and unitless cos/sin)
+        self._featurize = featurize if featurize is not None else (lambda x: np.array(x, float))
+        n_feat = np.shape(self._featurize(np.zeros(n_state)))[-1]
+        self._X = np.zeros((capacity + 1, n_state))   # one spare row for the overflow
+        self._Y = np.zeros((capacity + 1, n_state))
+        self._Z = np.zeros((capacity + 1, n_feat))
+        self._age = np.zeros(capacity + 1, dtype=np.int64)
+        self._n = 0
+        self._offered = 0
+
+    @classmethod
+    def for_kind(cls, kind: str, capacity: int = 200, **kw) -> "SampleBuffer":
+        """A buffer on the GP's own features (heading as cos/sin: theta = +-pi coincide)."""
+        return cls(STATE_DIMS[kind], capacity, lambda x: features(kind, x), **kw)
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def X(self) -> np.ndarray:
+        """Stored states (n, n_state), oldest first."""
+        return self._X[:self._n].copy()
+
+    @property
+    def Y(self) -> np.ndarray:
+        return self._Y[:self._n].copy()
+
+    @property
+    def ages(self) -> np.ndarray:
+        """Insertion index (0, 1, ... over all offered samples) of each stored sample."""
+        return self._age[:self._n].copy()
+
+    @property
+    def n_offered(self) -> int:
+        return self._offered
+
+    @property
+    def cover_radius_bound(self) -> float:
+        """Every offered state lies within this feature distance of a stored sample."""
+        return self.spacing * self.growth / (self.growth - 1)
+
+    def add(self, x, y) -> bool:
+        """Offer one sample; True if it was stored."""
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        if x.shape != (self.n_state,) or y.shape != (self.n_state,):
+            raise ValueError(f"need x, y of shape ({self.n_state},), got {x.shape}, {y.shape}")
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            raise ValueError("x and y must be finite")
+        z = self._featurize(x)
+        age = self._offered
+        self._offered += 1
+        n = self._n
+        if n and _sqdist(self._Z[:n], z).min() < self.spacing ** 2:
+            return False
+        self._X[n], self._Y[n], self._Z[n], self._age[n] = x, y, z, age
+        self._n = n + 1
+        if self._n > self.capacity:
+            self._thin()
+        return bool(self._n and self._age[self._n - 1] == age)
+
+    def extend(self, X, Y) -> int:
+        """Offer samples in order; returns how many were stored."""
+        return sum(self.add(x, y) for x, y in zip(np.asarray(X, float), np.asarray(Y, float)))
+
+    def _thin(self) -> None:
+        n = self._n
+        Z = self._Z[:n]
+        D = _sqdist(Z[:, None, :], Z[None, :, :])
+        np.fill_diagonal(D, np.inf)
+        while self._n > self.capacity:
+            # Grow r at least to the closest pair, so each round removes something.
+            self.spacing = max(self.spacing * self.growth, np.sqrt(D.min()) * (1 + 1e-9))
+            r2 = self.spacing ** 2
+            keep = np.zeros(n, dtype=bool)
+            gone = np.zeros(n, dtype=bool)
+            for i in range(n):               # storage order is oldest first
+                if not gone[i]:
+                    keep[i] = True
+                    gone |= D[i] < r2
+            idx = np.flatnonzero(keep)
+            m = idx.size
+            for a in (self._X, self._Y, self._Z, self._age):
+                a[:m] = a[idx]
+            self._n = n = m
+            Z = self._Z[:n]
+            D = D[np.ix_(idx, idx)]

@@ -1,0 +1,593 @@
+"""The wire protocol of distributed mrta: its one home.
+
+Every message that crosses Zenoh is a frozen dataclass below, encoded as one
+msgpack map ``{"v": 1, "type": <tag>, <fields>...}`` and validated on receipt.
+Validation lives in each class's ``__post_init__``, so a message that can be
+constructed can be sent, and a payload that decodes is as trustworthy as one
+built locally.  Everything a receiver can reject raises the single exception
+`WireError`, whose ``reason`` is one of a small fixed set (see `REASONS`) so that
+`DropCounter` can count drops per topic and reason without unbounded labels.
+
+The key expressions (`Keys`, `parse_key`) and the QoS table (`QOS`) are here as
+well, so that no other module spells a topic by hand.  This module does not
+import zenoh: it is plain data in, bytes out (``mrta.zenoh_config`` maps the QoS
+names to zenoh enums).  docs/protocol.md is the language-neutral description.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import numbers
+import re
+import threading
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, ClassVar, Collection, NamedTuple
+
+import msgpack
+
+VERSION = 1
+ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
+
+# Limits.  The payload limit is checked before unpacking; the msgpack limits
+# stop a tiny payload that *declares* a huge array/map/str from allocating.
+MAX_PAYLOAD_BYTES = 1 << 20
+MAX_ITEMS = 1024  # robots, tasks, any array
+MAX_ID_LEN = 64
+MAX_STATUS_LEN = 64
+_UNPACK_LIMITS = dict(
+    max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ITEMS, max_map_len=16
+)
+MAX_INT = 2**53  # exactly representable in every client language's double
+
+KINDS = {"unicycle": 3, "single_integrator": 2}  # kind -> state dimension n
+ROLES = ("allocator", "learner", "agent", "launcher")
+
+_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,%d}" % MAX_ID_LEN, re.ASCII)
+_STATUS_RE = re.compile(r"[A-Za-z0-9_.:=+ -]{1,%d}" % MAX_STATUS_LEN, re.ASCII)
+
+# The reasons a message is rejected (WireError.reason).
+TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP = "too_large", "empty", "undecodable", "not_a_map"
+BAD_VERSION, BAD_TYPE, MISSING_FIELD, EXTRA_FIELD = "bad_version", "bad_type", "missing_field", "extra_field"
+BAD_FIELD, NON_FINITE, BAD_SHAPE, OUT_OF_RANGE = "bad_field", "non_finite", "bad_shape", "out_of_range"
+BAD_ID, BAD_KEY, SPOOFED, UNKNOWN_ROBOT = "bad_id", "bad_key", "spoofed", "unknown_robot"
+REASONS = frozenset({
+    TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP, BAD_VERSION, BAD_TYPE, MISSING_FIELD,
+    EXTRA_FIELD, BAD_FIELD, NON_FINITE, BAD_SHAPE, OUT_OF_RANGE, BAD_ID, BAD_KEY,
+    SPOOFED, UNKNOWN_ROBOT,
+})
+
+
+class WireError(ValueError):
+    """A message that must not be used. ``reason`` is one of `REASONS`."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        assert reason in REASONS, reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+
+
+# --- field validators: normalise to immutable Python values or raise ---------
+
+def _int(v: Any, name: str, lo: int = 0, hi: int = MAX_INT) -> int:
+    # bool is an int in Python but never a valid count/step on the wire.
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        raise WireError(BAD_FIELD, f"{name} must be an integer, got {type(v).__name__}")
+    v = int(v)
+    if not lo <= v <= hi:
+        raise WireError(OUT_OF_RANGE, f"{name}={v} outside [{lo}, {hi}]")
+    return v
+
+
+def _float(v: Any, name: str) -> float:
+    # ints are accepted: some msgpack encoders (JavaScript) write 1.0 as 1.
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        raise WireError(BAD_FIELD, f"{name} must be a number, got {type(v).__name__}")
+    try:
+        v = float(v)
+    except OverflowError:  # a Python int beyond float range
+        raise WireError(NON_FINITE, f"{name} overflows a float") from None
+    if not math.isfinite(v):
+        raise WireError(NON_FINITE, f"{name} is {v}")
+    return v
+
+
+def _seq(v: Any, name: str) -> list:
+    if hasattr(v, "tolist") and not isinstance(v, (str, bytes)):
+        v = v.tolist()  # numpy arrays, for the sending side's convenience
+    if not isinstance(v, (list, tuple)):
+        raise WireError(BAD_FIELD, f"{name} must be an array, got {type(v).__name__}")
+    if len(v) > MAX_ITEMS:
+        raise WireError(BAD_SHAPE, f"{name} has {len(v)} > {MAX_ITEMS} items")
+    return list(v)
+
+
+def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
+    items = _seq(v, name)
+    if length is not None and len(items) != length:
+        raise WireError(BAD_SHAPE, f"{name} has length {len(items)}, expected {length}")
+    return tuple(_float(x, f"{name}[{i}]") for i, x in enumerate(items))
+
+
+def _mat(v: Any, name: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
+    items = _seq(v, name)
+    if len(items) != rows:
+        raise WireError(BAD_SHAPE, f"{name} has {len(items)} rows, expected {rows}")
+    return tuple(_vec(r, f"{name}[{i}]", cols) for i, r in enumerate(items))
+
+
+def _id(v: Any, name: str) -> str:
+    if not isinstance(v, str):
+        raise WireError(BAD_FIELD, f"{name} must be a string, got {type(v).__name__}")
+    if not _ID_RE.fullmatch(v):
+        raise WireError(BAD_ID, f"{name}={v[:80]!r} is not [A-Za-z0-9_-]{{1,{MAX_ID_LEN}}}")
+    return v
+
+
+def _ids(v: Any, name: str) -> tuple[str, ...]:
+    out = tuple(_id(x, f"{name}[{i}]") for i, x in enumerate(_seq(v, name)))
+    if len(set(out)) != len(out):
+        raise WireError(BAD_ID, f"{name} has duplicate ids")
+    return out
+
+
+def _choice(v: Any, name: str, choices: Collection[str]) -> str:
+    if not isinstance(v, str):
+        raise WireError(BAD_FIELD, f"{name} must be a string, got {type(v).__name__}")
+    if v not in choices:
+        raise WireError(OUT_OF_RANGE, f"{name}={v[:80]!r} not one of {sorted(choices)}")
+    return v
+
+
+def _set(obj: Any, **values: Any) -> None:
+    for k, v in values.items():  # frozen dataclasses: normalise in __post_init__
+        object.__setattr__(obj, k, v)
+
+
+# --- the messages -------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RobotState:
+    """Robot -> all. Measured state after a step (lock-step) or periodically."""
+
+    TAG: ClassVar[str] = "robot_state"
+    robot: str
+    step: int  # lock-step counter; -1 in real time
+    t: float  # seconds (sim time in lock-step, sender's clock in real time)
+    kind: str  # "unicycle" (x = [x, y, theta]) | "single_integrator" (x = [x, y])
+    x: tuple[float, ...]
+    xdot: tuple[float, ...]  # measured derivative, same length as x
+    u: tuple[float, ...]  # input actually applied (after saturation/safety), len 2
+
+    def __post_init__(self) -> None:
+        kind = _choice(self.kind, "kind", KINDS)
+        n = KINDS[kind]
+        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
+             t=_float(self.t, "t"), kind=kind, x=_vec(self.x, "x", n),
+             xdot=_vec(self.xdot, "xdot", n), u=_vec(self.u, "u", 2))
+
+
+@dataclass(frozen=True)
+class Command:
+    """Allocator -> one robot: the input to apply."""
+
+    TAG: ClassVar[str] = "command"
+    robot: str
+    step: int  # the step this command is for; -1 in real time
+    u: tuple[float, ...]  # len 2: [v, omega] (unicycle) or [vx, vy] (single integrator)
+    seq: int  # strictly increasing per allocator run; lets a robot discard stale commands
+    issued_at: float  # seconds on the allocator's clock; not comparable across hosts
+
+    def __post_init__(self) -> None:
+        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
+             u=_vec(self.u, "u", 2), seq=_int(self.seq, "seq"),
+             issued_at=_float(self.issued_at, "issued_at"))
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """Allocator -> all: the MIQP outcome of one step."""
+
+    TAG: ClassVar[str] = "allocation"
+    step: int
+    t: float
+    robots: tuple[str, ...]
+    tasks: tuple[str, ...]
+    top: tuple[str, ...]  # per robot: its alpha_i = 1 task id, or "" for none
+    status: str  # solver status, e.g. "optimal", "infeasible_fallback"
+    objective: float | None  # None (nil) when there is no solution
+
+    def __post_init__(self) -> None:
+        robots, tasks = _ids(self.robots, "robots"), _ids(self.tasks, "tasks")
+        top = tuple(_seq(self.top, "top"))
+        if len(top) != len(robots):
+            raise WireError(BAD_SHAPE, f"top has {len(top)} entries for {len(robots)} robots")
+        for i, m in enumerate(top):
+            if m != "":
+                _id(m, f"top[{i}]")
+                if m not in tasks:
+                    raise WireError(OUT_OF_RANGE, f"top[{i}]={m!r} is not a listed task")
+        if not isinstance(self.status, str):
+            raise WireError(BAD_FIELD, "status must be a string")
+        if not _STATUS_RE.fullmatch(self.status):
+            raise WireError(OUT_OF_RANGE, f"status {self.status[:80]!r} is not a short status")
+        obj = None if self.objective is None else _float(self.objective, "objective")
+        _set(self, step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=robots,
+             tasks=tasks, top=top, objective=obj)
+
+
+@dataclass(frozen=True)
+class Psi:
+    """Learner -> all: the vertices of robot's disturbance box D(x) at state x."""
+
+    TAG: ClassVar[str] = "psi"
+    robot: str
+    step: int  # the step whose state x was used; -1 in real time
+    x: tuple[float, ...]  # len n, n = 2 or 3
+    vertices: tuple[tuple[float, ...], ...]  # 2**n rows of n numbers; order not significant
+    model_version: int  # increases each time the robot's GPs are refit
+    n_samples: int  # training samples behind this model (0: prior only)
+
+    def __post_init__(self) -> None:
+        x = _vec(self.x, "x")
+        if len(x) not in (2, 3):
+            raise WireError(BAD_SHAPE, f"x has length {len(x)}, expected 2 or 3")
+        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1), x=x,
+             vertices=_mat(self.vertices, "vertices", 2 ** len(x), len(x)),
+             model_version=_int(self.model_version, "model_version"),
+             n_samples=_int(self.n_samples, "n_samples"))
+
+
+@dataclass(frozen=True)
+class Specializations:
+    """Allocator -> all: the specialization matrix s (robots x tasks) after a step."""
+
+    TAG: ClassVar[str] = "specializations"
+    step: int
+    t: float
+    robots: tuple[str, ...]
+    tasks: tuple[str, ...]
+    s: tuple[tuple[float, ...], ...]  # len(robots) rows of len(tasks) numbers in [0, 1]
+
+    def __post_init__(self) -> None:
+        robots, tasks = _ids(self.robots, "robots"), _ids(self.tasks, "tasks")
+        s = _mat(self.s, "s", len(robots), len(tasks))
+        if any(not 0.0 <= v <= 1.0 for row in s for v in row):
+            raise WireError(OUT_OF_RANGE, "s outside [0, 1]")
+        _set(self, step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=robots,
+             tasks=tasks, s=s)
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """Any process -> all, periodically: "I am alive and at seq"."""
+
+    TAG: ClassVar[str] = "heartbeat"
+    name: str
+    role: str
+    seq: int
+    t: float  # seconds on the sender's clock
+
+    def __post_init__(self) -> None:
+        _set(self, name=_id(self.name, "name"), role=_choice(self.role, "role", ROLES),
+             seq=_int(self.seq, "seq"), t=_float(self.t, "t"))
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Allocator -> robots, lock-step only: advance from `step` to step+1 by dt."""
+
+    TAG: ClassVar[str] = "tick"
+    step: int
+    t: float  # sim time at `step`
+    dt: float  # seconds, > 0
+
+    def __post_init__(self) -> None:
+        dt = _float(self.dt, "dt")
+        if dt <= 0:
+            raise WireError(OUT_OF_RANGE, f"dt={dt} must be > 0")
+        _set(self, step=_int(self.step, "step"), t=_float(self.t, "t"), dt=dt)
+
+
+Message = RobotState | Command | Allocation | Psi | Specializations | Heartbeat | Tick
+MESSAGE_TYPES: dict[str, type] = {c.TAG: c for c in Message.__args__}
+_FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
+
+
+# --- encode / decode ----------------------------------------------------------
+
+def _plain(v: Any) -> Any:
+    return [_plain(x) for x in v] if isinstance(v, tuple) else v
+
+
+def encode(msg: Message) -> bytes:
+    """Message -> msgpack bytes: "v" and "type" first, then fields in class order."""
+    if type(msg) not in _FIELDS:
+        raise TypeError(f"not a wire message: {type(msg).__name__}")
+    body = {"v": VERSION, "type": msg.TAG}
+    body.update((n, _plain(getattr(msg, n))) for n in _FIELDS[type(msg)])
+    out = msgpack.packb(body, use_bin_type=True)
+    if len(out) > MAX_PAYLOAD_BYTES:  # fail at the sender, not silently at every receiver
+        raise WireError(TOO_LARGE, f"{len(out)} bytes > {MAX_PAYLOAD_BYTES}")
+    return out
+
+
+def _no_duplicate_keys(pairs: list) -> dict:
+    d = dict(pairs)
+    if len(d) != len(pairs):
+        raise ValueError("duplicate map key")  # would silently shadow a field
+    return d
+
+
+def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
+           known_robots: Collection[str] | None = None,
+           max_bytes: int = MAX_PAYLOAD_BYTES) -> Message:
+    """bytes -> validated message of `expected_type` (None: any type), or WireError.
+
+    With `key` (the sample's key expression), the key must be the topic of that
+    message type and its robot/sender id must equal the payload's (anti-spoofing).
+    With `known_robots`, every robot id in the message must be in it.
+    """
+    if hasattr(payload, "to_bytes"):  # zenoh.ZBytes
+        payload = payload.to_bytes()
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise WireError(UNDECODABLE, f"payload is {type(payload).__name__}, not bytes")
+    if len(payload) == 0:
+        raise WireError(EMPTY, "empty payload (a zenoh DELETE sample?)")
+    if len(payload) > max_bytes:
+        raise WireError(TOO_LARGE, f"{len(payload)} bytes > {max_bytes}")
+    try:
+        body = msgpack.unpackb(payload, raw=False, strict_map_key=True,
+                               object_pairs_hook=_no_duplicate_keys, **_UNPACK_LIMITS)
+    except Exception as e:  # msgpack raises ValueError, FormatError, StackError, TypeError, ...
+        raise WireError(UNDECODABLE, f"{type(e).__name__}: {e}"[:200]) from None
+    if not isinstance(body, dict):
+        raise WireError(NOT_A_MAP, f"top level is {type(body).__name__}")
+    v = body.pop("v", None)
+    if isinstance(v, bool) or v != VERSION:
+        raise WireError(BAD_VERSION, f"v={v!r}, this code speaks v={VERSION}")
+    tag = body.pop("type", None)
+    cls = MESSAGE_TYPES.get(tag) if isinstance(tag, str) else None
+    if cls is None or (expected_type is not None and cls is not expected_type):
+        want = expected_type.TAG if expected_type is not None else "a known type"
+        raise WireError(BAD_TYPE, f"type={tag!r}, expected {want}")
+    names = _FIELDS[cls]
+    if missing := [n for n in names if n not in body]:
+        raise WireError(MISSING_FIELD, ", ".join(missing))
+    if extra := [n for n in body if n not in names]:
+        raise WireError(EXTRA_FIELD, ", ".join(map(str, extra))[:200])
+    try:
+        msg = cls(**body)
+    except WireError:
+        raise
+    except Exception as e:  # belt and braces: nothing but WireError escapes
+        raise WireError(BAD_FIELD, f"{type(e).__name__}: {e}"[:200]) from None
+    if key is not None:
+        check_key(msg, key)
+    if known_robots is not None:
+        unknown = [r for r in _robot_ids(msg) if r not in known_robots]
+        if unknown:
+            raise WireError(UNKNOWN_ROBOT, ", ".join(unknown)[:200])
+    return msg
+
+
+def decode_sample(sample: Any, expected_type: type | None, **kw: Any) -> Message:
+    """decode() a zenoh Sample (duck-typed: .kind, .payload, .key_expr)."""
+    if str(getattr(sample, "kind", "")).endswith("DELETE"):
+        raise WireError(EMPTY, "DELETE sample")
+    return decode(sample.payload, expected_type, str(sample.key_expr), **kw)
+
+
+def _robot_ids(msg: Message) -> tuple[str, ...]:
+    if isinstance(msg, (RobotState, Command, Psi)):
+        return (msg.robot,)
+    return getattr(msg, "robots", ())
+
+
+# --- key expressions ----------------------------------------------------------
+# mrta/<team>/robot/<id>/state   RobotState     mrta/<team>/allocation       Allocation
+# mrta/<team>/robot/<id>/cmd     Command        mrta/<team>/specialization   Specializations
+# mrta/<team>/psi/<id>           Psi            mrta/<team>/tick             Tick
+# mrta/<team>/heartbeat/<name>   Heartbeat      mrta/<team>/alive/<role>/<id>  liveliness token
+
+TOPIC_OF: dict[type, str] = {
+    RobotState: "state", Command: "cmd", Allocation: "allocation", Psi: "psi",
+    Specializations: "specialization", Heartbeat: "heartbeat", Tick: "tick",
+}
+
+
+class KeyInfo(NamedTuple):
+    team: str
+    topic: str  # one of TOPIC_OF's values or "alive"
+    id: str | None  # robot id (state, cmd, psi), sender name (heartbeat, alive), else None
+    role: str | None = None  # alive tokens only
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one team. Publish on `for_message(msg)`; subscribe on the wildcards."""
+
+    team: str = "default"
+
+    def __post_init__(self) -> None:
+        _id(self.team, "team")
+
+    @property
+    def root(self) -> str:
+        return f"mrta/{self.team}"
+
+    def state(self, robot: str) -> str:
+        return f"{self.root}/robot/{_id(robot, 'robot')}/state"
+
+    def cmd(self, robot: str) -> str:
+        return f"{self.root}/robot/{_id(robot, 'robot')}/cmd"
+
+    def psi(self, robot: str) -> str:
+        return f"{self.root}/psi/{_id(robot, 'robot')}"
+
+    def heartbeat(self, name: str) -> str:
+        return f"{self.root}/heartbeat/{_id(name, 'name')}"
+
+    def alive(self, role: str, name: str) -> str:
+        return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}"
+
+    @property
+    def allocation(self) -> str:
+        return f"{self.root}/allocation"
+
+    @property
+    def specialization(self) -> str:
+        return f"{self.root}/specialization"
+
+    @property
+    def tick(self) -> str:
+        return f"{self.root}/tick"
+
+    # wildcards for subscribers
+    @property
+    def all_states(self) -> str:
+        return f"{self.root}/robot/*/state"
+
+    @property
+    def all_cmds(self) -> str:
+        return f"{self.root}/robot/*/cmd"
+
+    @property
+    def all_psi(self) -> str:
+        return f"{self.root}/psi/*"
+
+    @property
+    def all_heartbeats(self) -> str:
+        return f"{self.root}/heartbeat/*"
+
+    def all_alive(self, role: str | None = None) -> str:
+        return f"{self.root}/alive/" + ("**" if role is None else f"{_choice(role, 'role', ROLES)}/*")
+
+    @property
+    def everything(self) -> str:
+        return f"{self.root}/**"
+
+    def for_message(self, msg: Message) -> str:
+        topic = TOPIC_OF[type(msg)]
+        if topic in ("state", "cmd", "psi"):
+            return getattr(self, topic)(msg.robot)
+        if topic == "heartbeat":
+            return self.heartbeat(msg.name)
+        return getattr(self, topic)
+
+
+def parse_key(key: Any) -> KeyInfo:
+    """Split a concrete key expression (str or zenoh.KeyExpr) into KeyInfo, or WireError."""
+    parts = str(key).split("/")
+    try:
+        if len(parts) < 3 or parts[0] != "mrta":
+            raise WireError(BAD_KEY, "not under mrta/<team>/")
+        team, rest = _id(parts[1], "team"), parts[2:]
+        if len(rest) == 3 and rest[0] == "robot" and rest[2] in ("state", "cmd"):
+            return KeyInfo(team, rest[2], _id(rest[1], "robot"))
+        if len(rest) == 2 and rest[0] in ("psi", "heartbeat"):
+            return KeyInfo(team, rest[0], _id(rest[1], "id"))
+        if len(rest) == 1 and rest[0] in ("allocation", "specialization", "tick"):
+            return KeyInfo(team, rest[0], None)
+        if len(rest) == 3 and rest[0] == "alive":
+            return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES))
+    except WireError as e:
+        raise WireError(BAD_KEY, f"{str(key)[:120]!r}: {e}") from None
+    raise WireError(BAD_KEY, f"{str(key)[:120]!r} is not an mrta key")
+
+
+def robot_id_from_key(key: Any) -> str:
+    """The robot id in a state/cmd/psi key, or WireError."""
+    info = parse_key(key)
+    if info.topic not in ("state", "cmd", "psi"):
+        raise WireError(BAD_KEY, f"{str(key)[:120]!r} names no robot")
+    return info.id
+
+
+def check_key(msg: Message, key: Any) -> None:
+    """The key must be msg's topic and carry msg's own robot/sender id."""
+    info = parse_key(key)
+    if info.topic != TOPIC_OF[type(msg)]:
+        raise WireError(BAD_KEY, f"a {msg.TAG} on a {info.topic} key")
+    own = msg.name if isinstance(msg, Heartbeat) else getattr(msg, "robot", None)
+    if own is not None and own != info.id:
+        raise WireError(SPOOFED, f"payload says {own!r}, key says {info.id!r}")
+
+
+# --- QoS: how each topic is put (names, mapped to zenoh enums in zenoh_config) --
+
+class QoS(NamedTuple):
+    congestion: str  # "drop" | "block"
+    priority: str  # zenoh Priority name, lower case
+    express: bool  # send at once instead of batching
+
+
+# Lock-step: a lost message stalls or desyncs the whole team, so block; one
+# priority for everything keeps per-link FIFO order (zenoh queues per priority).
+# Real time: freshness beats completeness, so drop; commands first.
+QOS: dict[str, dict[str, QoS]] = {
+    "lockstep": {t: QoS("block", "data", True) for t in TOPIC_OF.values()} | {
+        "heartbeat": QoS("drop", "data", True)},
+    "realtime": {
+        "state": QoS("drop", "interactive_low", True),
+        "cmd": QoS("drop", "interactive_high", True),
+        "allocation": QoS("drop", "data", False),
+        "specialization": QoS("drop", "data", False),
+        "psi": QoS("drop", "data", False),
+        "heartbeat": QoS("drop", "data_high", True),
+        "tick": QoS("block", "data", True),  # unused in real time
+    },
+}
+
+
+# --- receivers: count and drop ------------------------------------------------
+
+log = logging.getLogger("mrta.wire")
+
+
+class DropCounter:
+    """Thread-safe count of dropped messages per (topic, reason).
+
+    Zenoh callbacks run on zenoh's threads, hence the lock.  The first drop of
+    each (topic, reason) is logged as a warning, the rest at debug level.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: Counter[tuple[str, str]] = Counter()
+
+    def drop(self, topic: str, reason: str, detail: str = "") -> None:
+        with self._lock:
+            self._counts[(topic, reason)] += 1
+            first = self._counts[(topic, reason)] == 1
+        log.log(logging.WARNING if first else logging.DEBUG,
+                "dropped %s message: %s %s", topic, reason, detail)
+
+    def count(self, topic: str | None = None, reason: str | None = None) -> int:
+        with self._lock:
+            return sum(n for (t, r), n in self._counts.items()
+                       if topic in (None, t) and reason in (None, r))
+
+    def snapshot(self) -> dict[tuple[str, str], int]:
+        with self._lock:
+            return dict(self._counts)
+
+    def decode(self, payload: Any, expected_type: type | None, key: str | None = None, *,
+               topic: str | None = None, **kw: Any) -> Message | None:
+        """decode(), or None after counting the drop under `topic` (default: type tag)."""
+        try:
+            return decode(payload, expected_type, key, **kw)
+        except WireError as e:
+            self.drop(topic or (expected_type.TAG if expected_type else "any"), e.reason, e.detail)
+            return None
+
+    def decode_sample(self, sample: Any, expected_type: type | None, *,
+                      topic: str | None = None, **kw: Any) -> Message | None:
+        try:
+            return decode_sample(sample, expected_type, **kw)
+        except WireError as e:
+            self.drop(topic or (expected_type.TAG if expected_type else "any"), e.reason, e.detail)
+            return None

@@ -1,0 +1,207 @@
+"""The simulated world: arena, disturbance regions, true dynamics, safety counts.
+
+Pure numpy, no I/O. The robots' *nominal* models live in sim/robots.py; the
+world adds what the controllers do not know: the paper's input disturbance
+u_d = u + a cos(theta) [1, 0]^T inside rectangular regions (sec. V), acting
+only on the robot kinds it names. Everything is deterministic.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from sim.robots import RobotModel
+
+# Robotarium constants (DESIGN.md sec. 1).
+DT = 0.033
+ROBOT_DIAMETER = 0.11
+LIMIT_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Arena:
+    """Axis-aligned workspace; Robotarium bounds by default."""
+
+    x_min: float = -1.6
+    x_max: float = 1.6
+    y_min: float = -1.0
+    y_max: float = 1.0
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> bool:
+        """Is the point p inside the arena shrunk by `margin` on every side (closed set)?"""
+        x, y = float(p[0]), float(p[1])
+        return (self.x_min + margin <= x <= self.x_max - margin
+                and self.y_min + margin <= y <= self.y_max - margin)
+
+
+@dataclass(frozen=True)
+class DisturbanceRegion:
+    """Rectangle where robots of the kinds in `affects` get u_d = u + a cos(theta) [1, 0]^T."""
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    a: float
+    affects: tuple[str, ...] = ("unicycle",)
+
+    def contains(self, p: np.ndarray) -> bool:
+        return self.x_min <= p[0] <= self.x_max and self.y_min <= p[1] <= self.y_max
+
+    def acts_on(self, model: RobotModel, x: np.ndarray) -> bool:
+        # Membership is decided on the output point p, the point the CBFs steer.
+        return model.kind in self.affects and self.contains(model.output(x))
+
+
+def heading(model: RobotModel, x: np.ndarray) -> float:
+    """theta of a unicycle; 0 for robots without a heading (the single integrator)."""
+    return float(x[2]) if model.n_state >= 3 else 0.0
+
+
+def disturbed_input(model: RobotModel, x: np.ndarray, u: np.ndarray,
+                    regions: Sequence[DisturbanceRegion]) -> np.ndarray:
+    """The input the physics sees. Overlapping regions add up (superposed slopes)."""
+    u_d = np.array(u, dtype=float)
+    for region in regions:
+        if region.acts_on(model, x):
+            u_d[0] += region.a * np.cos(heading(model, x))
+    return u_d
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to (-pi, pi]."""
+    return float(np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+
+
+def saturate(model: RobotModel, u: np.ndarray) -> np.ndarray:
+    return np.clip(np.asarray(u, dtype=float), -model.u_max, model.u_max)
+
+
+def true_step(model: RobotModel, x: np.ndarray, u_cmd: np.ndarray, dt: float,
+              regions: Sequence[DisturbanceRegion]) -> tuple[np.ndarray, np.ndarray]:
+    """One Euler step of the true dynamics -> (x_next, u_d).
+
+    The command is saturated first: the disturbance is physics (a slope), not
+    part of the command, so u_d may exceed u_max.
+    """
+    u_d = disturbed_input(model, x, saturate(model, u_cmd), regions)
+    x_next = x + (model.f(x) + model.g(x) @ u_d) * dt
+    if model.n_state >= 3:
+        x_next[2] = wrap_angle(x_next[2])
+    return x_next, u_d
+
+
+@dataclass
+class StepResult:
+    states: list[np.ndarray]   # x[k+1] per robot
+    u_applied: np.ndarray      # (N, 2) saturated command: the learner's u
+    u_disturbed: np.ndarray    # (N, 2) what the physics saw (ground truth, for tests/plots)
+    xdot: list[np.ndarray]     # measured (x[k+1] - x[k]) / dt, angle difference wrapped
+
+
+class World:
+    """Robot ids, models and states (a list: state lengths differ by kind), stepped in place."""
+
+    def __init__(self, ids: Sequence[str], models: Sequence[RobotModel],
+                 states: Sequence[np.ndarray], regions: Sequence[DisturbanceRegion] = ()):
+        if not len(ids) == len(models) == len(states):
+            raise ValueError(f"{len(ids)} ids, {len(models)} models, {len(states)} states")
+        self.ids = list(ids)
+        self.models = list(models)
+        self.states = [np.array(x, dtype=float) for x in states]
+        for rid, m, x in zip(self.ids, self.models, self.states):
+            if x.shape != (m.n_state,):
+                raise ValueError(f"robot {rid}: state shape {x.shape}, {m.kind} needs ({m.n_state},)")
+        self.regions = tuple(regions)
+        self.t = 0.0
+        self.k = 0
+
+    @property
+    def n(self) -> int:
+        return len(self.models)
+
+    def outputs(self) -> np.ndarray:
+        """(N, 2) output points p."""
+        return np.array([m.output(x) for m, x in zip(self.models, self.states)]).reshape(-1, 2)
+
+    def step(self, u_cmd: np.ndarray, dt: float = DT) -> StepResult:
+        u_cmd = np.asarray(u_cmd, dtype=float)
+        if u_cmd.shape != (self.n, 2):
+            raise ValueError(f"u_cmd shape {u_cmd.shape}, expected ({self.n}, 2)")
+        if not np.all(np.isfinite(u_cmd)):
+            # Refuse loudly rather than poison every later state with NaN.
+            raise ValueError(f"non-finite command at step {self.k}: {u_cmd}")
+        new, u_app, u_dist, xdot = [], np.zeros((self.n, 2)), np.zeros((self.n, 2)), []
+        for i, (m, x) in enumerate(zip(self.models, self.states)):
+            x_next, u_dist[i] = true_step(m, x, u_cmd[i], dt, self.regions)
+            u_app[i] = saturate(m, u_cmd[i])
+            d = x_next - x
+            if m.n_state >= 3:
+                d[2] = wrap_angle(d[2])  # heading crossed +-pi: measure the true turn
+            new.append(x_next)
+            xdot.append(d / dt)
+        self.states = new
+        self.t += dt
+        self.k += 1
+        return StepResult([x.copy() for x in new], u_app, u_dist, xdot)
+
+
+def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
+                     u_cmd: np.ndarray | None = None, arena: Arena = Arena(),
+                     robot_diameter: float = ROBOT_DIAMETER, tol: float = LIMIT_TOL) -> dict:
+    """Safety violations in one configuration (and the command sent in it).
+
+    collisions: pairs whose output points are closer than the robot diameter;
+    out_of_arena: robots whose output point is outside the arena;
+    limit_violations: robots whose command exceeds |u| <= u_max by more than tol;
+    nonfinite: robots with a NaN/inf state or command.
+    """
+    p = np.array([m.output(x) for m, x in zip(models, states)]).reshape(-1, 2)
+    finite = np.all(np.isfinite(p), axis=1)
+    n = len(models)
+    min_dist = float("inf")
+    collisions = 0
+    if n >= 2:
+        dist = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+        iu = np.triu_indices(n, 1)
+        pair_d = dist[iu]
+        collisions = int(np.sum(~(pair_d >= robot_diameter)))  # NaN counts as a collision
+        min_dist = float(np.nanmin(pair_d)) if np.any(np.isfinite(pair_d)) else float("nan")
+    out = sum(1 for q in p if not arena.contains(q)) if n else 0  # NaN is "not inside"
+    limits = 0
+    if u_cmd is not None:
+        u_cmd = np.asarray(u_cmd, dtype=float).reshape(n, 2)
+        u_max = np.array([m.u_max for m in models]).reshape(n, 2)
+        bad = ~np.all(np.abs(u_cmd) <= u_max + tol, axis=1)
+        limits = int(np.sum(bad))
+        finite &= np.all(np.isfinite(u_cmd), axis=1)
+    return {"collisions": collisions, "out_of_arena": int(out), "limit_violations": limits,
+            "nonfinite": int(np.sum(~finite)), "min_distance": min_dist}
+
+
+class SafetyMonitor:
+    """Call `update` every step; `totals` sums the counts (robot-steps / pair-steps)."""
+
+    KEYS = ("collisions", "out_of_arena", "limit_violations", "nonfinite")
+
+    def __init__(self, arena: Arena = Arena(), robot_diameter: float = ROBOT_DIAMETER,
+                 tol: float = LIMIT_TOL):
+        self.arena, self.robot_diameter, self.tol = arena, robot_diameter, tol
+        self._totals = {k: 0 for k in self.KEYS}
+        self.steps = 0
+        self.min_distance = float("inf")
+
+    def update(self, models: Sequence[RobotModel], states: Sequence[np.ndarray],
+               u_cmd: np.ndarray | None = None) -> dict:
+        step = count_violations(models, states, u_cmd, self.arena, self.robot_diameter, self.tol)
+        for k in self.KEYS:
+            self._totals[k] += step[k]
+        self.steps += 1
+        self.min_distance = float(np.fmin(self.min_distance, step["min_distance"]))
+        return step
+
+    @property
+    def totals(self) -> dict:
+        return {**self._totals, "steps": self.steps, "min_distance": self.min_distance}

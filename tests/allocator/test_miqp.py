@@ -1,0 +1,225 @@
+"""The exact MIQP solver against brute-force enumeration, its constraints, and its edge cases."""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from allocator.enumerate import solve_by_enumeration
+from allocator.instances import random_problem
+from allocator.miqp import pair_lower_bounds, solve
+from allocator.problem import Params, Problem, distribution_cost, eligible_counts
+from allocator.robot_qp import solve_robot_qp
+
+REL = 1e-6  # the issue's exactness and feasibility tolerance
+
+
+def objective_of(problem, top, u, delta):
+    p = problem.params
+    return float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2)
+                 + distribution_cost(eligible_counts(top, problem), problem))
+
+
+def assert_feasible(problem, sol, tol=REL):
+    """Every constraint of DESIGN.md sec. 1, checked on the returned (alpha, u, delta)."""
+    p = problem.params
+    N, M = problem.n_robots, problem.n_tasks
+    alpha = sol.alpha(M)
+    assert np.all(alpha.sum(axis=1) == 1)
+    u, d = sol.u, sol.delta
+    scale = 1.0 + np.abs(problem.r)
+    assert np.all(np.einsum("imk,ik->im", problem.Lg, u) + d >= problem.r - tol * scale)
+    assert np.all(np.abs(u) <= problem.u_max * (1 + tol))
+    assert np.all(d >= -tol) and np.all(d <= p.delta_max * (1 + tol))
+    for i in range(N):
+        for m in range(M):
+            for n in range(M):
+                if n != m:
+                    assert d[i, m] - d[i, n] / p.kappa <= p.delta_max * (1 - alpha[i, m]) + tol * (1 + p.delta_max)
+    assert sol.objective == pytest.approx(objective_of(problem, sol.top, u, d), rel=1e-9, abs=1e-12)
+
+
+def random_instance(rng, N, M):
+    """Adversarial random instances: arbitrary row directions, signs and scales, zeros in s."""
+    Lg = rng.normal(size=(N, M, 2)) * rng.choice([0.1, 1.0, 5.0])
+    r = rng.normal(size=(N, M)) * rng.choice([0.01, 0.1, 1.0])
+    s = rng.uniform(size=(N, M))
+    s[rng.uniform(size=(N, M)) < 0.25] = 0.0
+    u_max = rng.uniform(0.05, 0.3, size=(N, 2))
+    pi_star = rng.dirichlet(np.ones(M))
+    T = rng.uniform(0.0, 2.0, size=M)
+    params = Params(C=float(rng.choice([1.0, 1e3])), l=float(rng.choice([1e-3, 1.0])),
+                    kappa=float(rng.choice([10.0, 1e3])), delta_max=float(rng.choice([1.0, 10.0, 1e3])))
+    return Problem.build(Lg, r, s, u_max, pi_star, T, params)
+
+
+def enumerable_sizes(rng, count):
+    sizes = []
+    while len(sizes) < count:
+        N, M = int(rng.integers(1, 7)), int(rng.integers(1, 5))
+        if M**N <= 1024 or (M**N <= 3000 and rng.uniform() < 0.05):
+            sizes.append((N, M))
+    return sizes
+
+
+@pytest.mark.parametrize("kind", ["paper", "adversarial"])
+def test_objective_equals_enumeration_on_hundreds_of_instances(kind):
+    rng = np.random.default_rng(20210530 if kind == "paper" else 7)
+    mismatches, infeasible_agree = [], 0
+    for k, (N, M) in enumerate(enumerable_sizes(rng, 150)):
+        problem = random_problem(rng, N, M) if kind == "paper" else random_instance(rng, N, M)
+        ours, truth = solve(problem), solve_by_enumeration(problem)
+        if truth.status == "infeasible":
+            assert ours.status == "infeasible", f"instance {k}: enumeration infeasible, ours {ours.status}"
+            infeasible_agree += 1
+            continue
+        assert ours.status == "optimal", f"instance {k} ({N}x{M}): ours {ours.status}, enumeration optimal"
+        if abs(ours.objective - truth.objective) > REL * max(1.0, abs(truth.objective)):
+            mismatches.append((k, N, M, ours.objective, truth.objective))
+        assert_feasible(problem, ours)
+        assert ours.bound <= ours.objective + 1e-12
+    assert not mismatches, mismatches
+
+
+def test_lower_bounds_never_exceed_the_exact_pair_costs():
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        problem = random_instance(rng, int(rng.integers(1, 6)), int(rng.integers(1, 5)))
+        bounds = pair_lower_bounds(problem)
+        for i in range(problem.n_robots):
+            for m in range(problem.n_tasks):
+                res = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, problem.params)
+                if res.feasible:
+                    assert bounds[i, m] <= res.cost + 1e-9 * (1 + res.cost)
+
+
+def test_bounds_are_tight_on_paper_like_instances():
+    """The search's speed rests on this: most pairs' bounds are their exact costs (>= 85% within 0.1%).
+
+    The rest are pairs whose top row needs slack, where delta_n = max(row, kappa t)
+    has a kink the Newton steps do not settle; their bounds stay valid, only looser.
+    """
+    rng = np.random.default_rng(11)
+    problem = random_problem(rng, 10, 5)
+    bounds = pair_lower_bounds(problem)
+    exact = np.array([[solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m,
+                                      problem.params).cost for m in range(5)] for i in range(10)])
+    ok = np.isfinite(exact)
+    rel = np.abs(exact[ok] - bounds[ok]) / np.maximum(exact[ok], 1e-9)
+    assert np.mean(rel < 1e-3) >= 0.85
+
+
+def test_seed_does_not_change_the_optimum_and_is_kept_on_ties():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        problem = random_problem(rng, 5, 3)
+        cold = solve(problem)
+        seeded = solve(problem, seed_top=rng.integers(0, 3, size=5))
+        assert seeded.objective == pytest.approx(cold.objective, rel=REL)
+        again = solve(problem, seed_top=cold.top)
+        assert np.array_equal(again.top, cold.top)
+    # two identical robots and two identical tasks: both allocations tie, the seed wins
+    Lg = np.ones((2, 2, 2))
+    problem = Problem.build(Lg, np.full((2, 2), 0.1), np.ones((2, 2)), np.full((2, 2), 0.2), [0.5, 0.5])
+    for seed in ([0, 1], [1, 0]):
+        assert solve(problem, seed_top=seed).top.tolist() == seed
+
+
+def test_deterministic():
+    problem = random_problem(np.random.default_rng(9), 20, 5)
+    a, b = solve(problem), solve(problem)
+    assert np.array_equal(a.top, b.top) and np.array_equal(a.u, b.u) and a.objective == b.objective
+
+
+def test_single_robot_single_task():
+    problem = Problem.build([[[1.0, 0.0]]], [[0.1]], [[1.0]], [[0.2, 0.2]], [1.0])
+    sol = solve(problem)
+    assert sol.status == "optimal" and sol.top.tolist() == [0]
+    # with one task there is no priority row: min u^2 + l delta^2 s.t. u + delta >= r
+    l, r = 1e-3, 0.1
+    assert sol.u[0] == pytest.approx([r * l / (1 + l), 0.0], abs=1e-8)
+    assert sol.delta[0, 0] == pytest.approx(r / (1 + l), rel=1e-6)
+    assert sol.objective == pytest.approx(l * r**2 / (1 + l), rel=1e-6)
+
+
+def test_task_no_robot_may_do_gets_no_eligible_robot():
+    rng = np.random.default_rng(1)
+    problem = random_problem(rng, 4, 3)
+    s = problem.s.copy()
+    s[:, 2] = 0.0
+    problem = Problem.build(problem.Lg, problem.r, s, problem.u_max, [0.2, 0.2, 0.6])
+    sol = solve(problem)
+    truth = solve_by_enumeration(problem)
+    assert sol.objective == pytest.approx(truth.objective, rel=REL)
+    assert eligible_counts(sol.top, problem)[2] == 0
+
+
+def test_robot_with_zero_specialization_for_every_task_counts_for_none():
+    rng = np.random.default_rng(2)
+    problem = random_problem(rng, 3, 3)
+    s = problem.s.copy()
+    s[1] = 0.0
+    problem = Problem.build(problem.Lg, problem.r, s, problem.u_max, problem.pi_star)
+    sol = solve(problem)
+    assert sol.objective == pytest.approx(solve_by_enumeration(problem).objective, rel=REL)
+    assert_feasible(problem, sol)
+
+
+def test_rows_needing_slack_up_to_delta_max_are_feasible():
+    # Lg . u <= 0.2 on the box: r = 0.2 + delta_max - 1e-4 needs delta almost exactly delta_max
+    dmax = 5.0
+    params = Params(kappa=10.0, delta_max=dmax)
+    problem = Problem.build([[[1.0, 0.0], [1.0, 0.0]]], [[0.1, 0.2 + dmax - 1e-4]], [[1.0, 1.0]],
+                            [[0.2, 0.2]], [1.0, 0.0], params=params)
+    sol = solve(problem)
+    truth = solve_by_enumeration(problem)
+    assert sol.status == truth.status == "optimal"
+    assert sol.top.tolist() == [0]  # the hard task can only be a low-priority one
+    assert sol.delta[0, 1] == pytest.approx(dmax, abs=2e-4)
+    assert_feasible(problem, sol)
+
+
+def test_rows_unmeetable_even_at_delta_max_are_infeasible_with_fallback():
+    params = Params(kappa=10.0, delta_max=1.0)
+    Lg = [[[1.0, 0.0], [1.0, 0.0]], [[0.0, 1.0], [1.0, 0.0]]]
+    r = [[0.1, 0.1], [0.2 + 1.0 + 0.5, 0.1]]  # robot 1's first row needs delta > delta_max
+    problem = Problem.build(Lg, r, np.ones((2, 2)), np.full((2, 2), 0.2), [0.5, 0.5], params=params)
+    sol = solve(problem)
+    assert solve_by_enumeration(problem).status == "infeasible"
+    assert sol.status == "infeasible" and sol.infeasible_robots == [1]
+    assert sol.top[1] == -1 and np.all(sol.u[1] == 0.0)  # the fallback: stop that robot
+    assert sol.top[0] in (0, 1) and np.all(np.isfinite(sol.u))
+
+
+@pytest.mark.parametrize("C,l,kappa,delta_max", [(1e-9, 1e-9, 1.0001, 1e-6), (1e9, 1e6, 1e9, 1e9),
+                                                 (0.0, 0.0, 2.0, 1.0), (1e3, 1e-3, 1e6, 10.0)])
+def test_extreme_parameter_values(C, l, kappa, delta_max):
+    rng = np.random.default_rng(4)
+    base = random_problem(rng, 3, 3)
+    problem = Problem.build(base.Lg, base.r, base.s, base.u_max, base.pi_star,
+                            params=Params(C=C, l=l, kappa=kappa, delta_max=delta_max))
+    sol, truth = solve(problem), solve_by_enumeration(problem)
+    assert sol.status == truth.status
+    if truth.status == "optimal":
+        assert sol.objective == pytest.approx(truth.objective, rel=1e-5, abs=1e-9)
+        assert np.all(np.isfinite(sol.u))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(N=st.integers(1, 4), M=st.integers(1, 3), seed=st.integers(0, 2**31 - 1),
+       zero_task=st.booleans(), zero_robot=st.booleans())
+def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zero_robot):
+    rng = np.random.default_rng(seed)
+    problem = random_instance(rng, N, M)
+    s = problem.s.copy()
+    if zero_task:
+        s[:, 0] = 0.0
+    if zero_robot:
+        s[0] = 0.0
+    problem = Problem.build(problem.Lg, problem.r, s, problem.u_max, problem.pi_star, problem.T, problem.params)
+    ours, truth = solve(problem), solve_by_enumeration(problem)
+    assert ours.status == truth.status or (truth.status == "infeasible" and ours.status == "infeasible")
+    if truth.status == "optimal":
+        # the gap is relative to max(1, |objective|), as the solver certifies it
+        assert abs(ours.objective - truth.objective) <= REL * max(1.0, abs(truth.objective))
+        assert_feasible(problem, ours)
+    assert np.all(np.isfinite(ours.u)) and np.all(np.isfinite(ours.delta))

@@ -1,0 +1,74 @@
+"""Row builders: go-to-goal CBF rows for both robot types, gamma, and the robust term."""
+import numpy as np
+import pytest
+
+from allocator.rows import Gamma, robot_rows, task_values, worst_disturbance_term
+from sim.robots import SingleIntegrator, Unicycle
+
+GOALS = np.array([[1.0, 0.5], [-0.5, -0.2]])
+
+
+def numeric_grad(fun, x, eps=1e-6):
+    return np.array([(fun(x + eps * e) - fun(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]).T
+
+
+@pytest.mark.parametrize("model,x", [(Unicycle(), np.array([0.2, -0.3, 0.7])),
+                                     (SingleIntegrator(), np.array([0.2, -0.3]))])
+def test_task_gradient_matches_finite_differences(model, x):
+    h, grad_p, grad_x = task_values(model, x, GOALS)
+    assert np.allclose(grad_x, numeric_grad(lambda z: task_values(model, z, GOALS)[0], x), atol=1e-6)
+    assert np.allclose(h, -np.sum((model.output(x) - GOALS) ** 2, axis=1))
+
+
+def test_unicycle_rows_predict_the_output_point_motion():
+    """Lg . w is dh/dt when the body applies the input that makes its output point move at w."""
+    model, x, w, dt = Unicycle(), np.array([0.2, -0.3, 0.7]), np.array([0.05, -0.08]), 1e-6
+    Lg, _ = robot_rows(model, x, GOALS, Gamma())
+    u = model.input_from_output_velocity(x, w)
+    x_next = x + model.g(x) @ u * dt
+    dh = (task_values(model, x_next, GOALS)[0] - task_values(model, x, GOALS)[0]) / dt
+    assert np.allclose(Lg @ w, dh, atol=1e-5)
+
+
+def test_output_velocity_box_respects_unicycle_limits():
+    model = Unicycle()
+    b = model.output_speed_limit
+    for theta in np.linspace(-np.pi, np.pi, 37):
+        for w in ([b, b], [-b, b], [b, -b], [-b, -b]):
+            v, om = model.input_from_output_velocity(np.array([0, 0, theta]), np.array(w))
+            assert abs(v) <= model.v_max + 1e-12 and abs(om) <= model.omega_max + 1e-12
+
+
+@pytest.mark.parametrize("kind,expect", [("linear", lambda h: 0.7 * h), ("cuberoot", lambda h: 0.7 * np.cbrt(h))])
+def test_gamma(kind, expect):
+    h = np.array([-2.0, -0.001, 0.0, 0.5])
+    assert np.allclose(Gamma(kind, 0.7)(h), expect(h))
+
+
+def test_gamma_rejects_bad_config():
+    with pytest.raises(ValueError):
+        Gamma("quadratic", 1.0)
+    with pytest.raises(ValueError):
+        Gamma("linear", -1.0)
+
+
+def test_baseline_row_is_minus_gamma_for_driftless_robots():
+    model, x = SingleIntegrator(), np.array([0.0, 0.0])
+    Lg, r = robot_rows(model, x, GOALS, Gamma("linear", 2.0))
+    assert np.allclose(r, 2.0 * np.sum(GOALS**2, axis=1))
+    assert np.allclose(Lg, 2.0 * GOALS)  # grad_p h = -2 (p - goal)
+
+
+def test_robust_term_is_min_over_hull_vertices():
+    model, x = Unicycle(), np.array([0.0, 0.0, 0.0])
+    psi = np.array([[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0], [0.0, 0.05, 0.0], [0.0, -0.05, 0.0]])
+    _, r0 = robot_rows(model, x, GOALS, Gamma())
+    _, r1 = robot_rows(model, x, GOALS, Gamma(), psi)
+    _, _, grad_x = task_values(model, x, GOALS)
+    worst = np.min(grad_x @ psi.T, axis=1)
+    assert np.allclose(r1, r0 - worst)
+    assert np.all(r1 >= r0)  # a disturbance can only make a task harder
+    # the min over the hull equals the min over its vertices: check against dense convex combinations
+    w = np.random.default_rng(0).dirichlet(np.ones(4), size=2000)
+    assert np.all((grad_x @ (w @ psi).T).min(axis=1) >= worst - 1e-12)
+    assert np.allclose(worst_disturbance_term(grad_x, None), 0.0)

@@ -1,0 +1,389 @@
+"""mrta.wire: round trips for every message, and every rejection reason."""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mrta import wire
+from mrta.wire import (
+    Allocation, Command, DropCounter, Heartbeat, Keys, Psi, RobotState, Specializations,
+    Tick, WireError, decode, decode_sample, encode, parse_key, robot_id_from_key,
+)
+
+# --- strategies for random valid messages ------------------------------------
+
+ids = st.from_regex(r"\A[A-Za-z0-9_-]{1,64}\Z")
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+steps = st.integers(-1, 2**53)
+counts = st.integers(0, 2**53)
+
+
+def vec(n):
+    return st.lists(finite, min_size=n, max_size=n)
+
+
+@st.composite
+def robot_states(draw):
+    kind = draw(st.sampled_from(sorted(wire.KINDS)))
+    n = wire.KINDS[kind]
+    return RobotState(draw(ids), draw(steps), draw(finite), kind, draw(vec(n)), draw(vec(n)),
+                      draw(vec(2)))
+
+
+commands = st.builds(Command, ids, steps, vec(2), counts, finite)
+heartbeats = st.builds(Heartbeat, ids, st.sampled_from(wire.ROLES), counts, finite)
+ticks = st.builds(Tick, st.integers(0, 2**53), finite,
+                  st.floats(min_value=1e-9, max_value=1e3, allow_nan=False))
+
+
+@st.composite
+def psis(draw):
+    n = draw(st.sampled_from([2, 3]))
+    verts = draw(st.lists(vec(n), min_size=2**n, max_size=2**n))
+    return Psi(draw(ids), draw(steps), draw(vec(n)), verts, draw(counts), draw(counts))
+
+
+@st.composite
+def allocations(draw):
+    robots = draw(st.lists(ids, max_size=8, unique=True))
+    tasks = draw(st.lists(ids, max_size=8, unique=True))
+    top = [draw(st.sampled_from(tasks + [""])) for _ in robots]
+    status = draw(st.sampled_from(["optimal", "infeasible_fallback", "time_limit"]))
+    return Allocation(draw(steps), draw(finite), robots, tasks, top, status,
+                      draw(st.none() | finite))
+
+
+@st.composite
+def specializations(draw):
+    robots = draw(st.lists(ids, max_size=8, unique=True))
+    tasks = draw(st.lists(ids, max_size=8, unique=True))
+    s = [draw(st.lists(st.floats(0, 1), min_size=len(tasks), max_size=len(tasks)))
+         for _ in robots]
+    return Specializations(draw(steps), draw(finite), robots, tasks, s)
+
+
+any_message = st.one_of(robot_states(), commands, allocations(), psis(), specializations(),
+                        heartbeats, ticks)
+
+
+@settings(max_examples=200, deadline=None)
+@given(any_message)
+def test_round_trip_every_type(msg):
+    data = encode(msg)
+    assert decode(data, type(msg)) == msg
+    assert decode(data, None) == msg
+    # with the key it belongs on, the key check passes too
+    assert decode(data, type(msg), Keys("team-1").for_message(msg)) == msg
+    assert encode(decode(data, type(msg))) == data  # canonical: re-encoding is identical
+
+
+def test_numpy_and_int_inputs_are_normalised():
+    m = RobotState("r1", 3, 1, "unicycle", np.array([0.1, 0.2, 0.3]), np.zeros(3), [0, 1])
+    assert m.x == (0.1, 0.2, 0.3) and m.u == (0.0, 1.0) and isinstance(m.t, float)
+    assert all(isinstance(v, float) for v in m.xdot)
+    s = Specializations(0, 0.0, ["a", "b"], ["t1"], np.array([[1.0], [0.5]]))
+    assert s.s == ((1.0,), (0.5,))
+
+
+def test_ints_accepted_for_floats_on_the_wire():
+    # e.g. a JavaScript encoder writes 1.0 as the integer 1
+    raw = msgpack.packb({"v": 1, "type": "tick", "step": 4, "t": 1, "dt": 1})
+    assert decode(raw, Tick) == Tick(4, 1.0, 1.0)
+
+
+EXAMPLE_HEX = (  # docs/protocol.md quotes this payload: the encoding must not drift silently
+    "89a17601a474797065ab726f626f745f7374617465a5726f626f74a27231a4737465700ca174cb3fd8000000000000"
+    "a46b696e64a8756e696379636c65a17893cb3fe0000000000000cbbfd0000000000000cb3ff8000000000000"
+    "a478646f7493cb3fc0000000000000cb0000000000000000cb0000000000000000"
+    "a17592cb3fc0000000000000cb0000000000000000"
+)
+
+
+def test_example_robot_state_is_stable():
+    m = RobotState("r1", 12, 0.375, "unicycle", [0.5, -0.25, 1.5], [0.125, 0.0, 0.0], [0.125, 0.0])
+    assert encode(m).hex() == EXAMPLE_HEX
+    assert decode(bytes.fromhex(EXAMPLE_HEX), RobotState, "mrta/default/robot/r1/state") == m
+
+
+# --- rejections ---------------------------------------------------------------
+
+GOOD = RobotState("r1", 7, 0.231, "unicycle", [0.1, -0.2, 1.5], [0.0, 0.01, 0.0], [0.1, 0.5])
+
+
+def body(**changes):
+    b = {"v": 1, "type": "robot_state", "robot": "r1", "step": 7, "t": 0.231, "kind": "unicycle",
+         "x": [0.1, -0.2, 1.5], "xdot": [0.0, 0.01, 0.0], "u": [0.1, 0.5]}
+    for k, v in changes.items():
+        if v is ...:
+            del b[k]
+        else:
+            b[k] = v
+    return msgpack.packb(b, use_bin_type=True)
+
+
+def reason(payload, typ=RobotState, key=None, **kw):
+    with pytest.raises(WireError) as e:
+        decode(payload, typ, key, **kw)
+    assert e.value.reason in wire.REASONS
+    return e.value.reason
+
+
+def test_body_helper_makes_a_valid_message():
+    assert decode(body(), RobotState) == GOOD
+
+
+@pytest.mark.parametrize("payload", [
+    b"\xc1", b"\xff\xfe garbage", b"\x93\x01", bytes(range(256)), b"\x81\x01\x02",
+    msgpack.packb({"v": 1}) + b"trailing", b"\x91" * 5000,  # nesting bomb
+    b"\x82\xa1v\x01\xa1v\x01",  # duplicate key
+    msgpack.packb(msgpack.ExtType(5, b"xx")), msgpack.packb({"v": 1, "x": b"bin"}),
+])
+def test_undecodable(payload):
+    assert reason(payload) == "undecodable"
+
+
+def test_not_bytes_and_empty():
+    assert reason("a string") == "undecodable"
+    assert reason(b"") == "empty"
+
+
+@pytest.mark.parametrize("header", [
+    b"\xdd\xff\xff\xff\xff",  # array32 claiming 4 G items
+    b"\xdc\xff\xff",  # array16 claiming 65535 items
+    b"\xdf\xff\xff\xff\xff",  # map32
+    b"\xdb\xff\xff\xff\xff",  # str32
+    b"\xc6\xff\xff\xff\xff",  # bin32
+    b"\x89\xa1v\x01\xa1x\xdd\x7f\xff\xff\xff",  # huge array inside a valid-looking map
+])
+def test_huge_declared_length_is_rejected_without_allocating(header):
+    assert reason(header + b"\x00" * 16) == "undecodable"
+
+
+def test_oversize_payload_checked_before_unpacking():
+    assert reason(b"\x00" * (wire.MAX_PAYLOAD_BYTES + 1)) == "too_large"
+    assert reason(body(), max_bytes=10) == "too_large"
+
+
+def test_encode_refuses_oversize():
+    n = 400  # 400 x 400 float64 = 1.4 MB > MAX_PAYLOAD_BYTES
+    ids_ = [f"id{i}" for i in range(n)]
+    with pytest.raises(WireError, match="too_large"):
+        encode(Specializations(0, 0.0, ids_, ids_, np.full((n, n), 0.5)))
+
+
+@pytest.mark.parametrize("payload", [msgpack.packb([1, 2]), msgpack.packb(3), msgpack.packb("v")])
+def test_not_a_map(payload):
+    assert reason(payload) == "not_a_map"
+
+
+@pytest.mark.parametrize("v", [..., 0, 2, "1", 1.5, True, None])
+def test_bad_version(v):
+    assert reason(body(v=v)) == "bad_version"
+
+
+@pytest.mark.parametrize("tag", [..., "command", "nope", 3, None])
+def test_bad_type(tag):
+    assert reason(body(type=tag)) == "bad_type"
+
+
+def test_missing_and_extra_fields():
+    assert reason(body(u=...)) == "missing_field"
+    assert reason(body(extra=1)) == "extra_field"
+
+
+@pytest.mark.parametrize("changes", [
+    dict(step=1.0), dict(step=True), dict(step="7"), dict(t="now"), dict(t=None),
+    dict(x="abc"), dict(x=[0.1, "a", 0.3]), dict(u={"a": 1}), dict(robot=5), dict(kind=3),
+    dict(x=[True, 0.0, 0.0]),
+])
+def test_ill_typed(changes):
+    assert reason(body(**changes)) == "bad_field"
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("field", ["t", "x", "xdot", "u"])
+def test_non_finite(field, bad):
+    value = bad if field == "t" else {"x": [0, bad, 0], "xdot": [bad, 0, 0], "u": [0, bad]}[field]
+    assert reason(body(**{field: value})) == "non_finite"
+
+
+def test_non_finite_float32_and_other_types():
+    # a float32 NaN (0xca) written by a C client
+    raw = body(t=0.0).replace(b"\xa1t\xcb" + struct.pack(">d", 0.0), b"\xa1t\xca" + b"\x7f\xc0\x00\x00")
+    assert reason(raw) == "non_finite"
+    alloc = Allocation(0, 0.0, ["r1"], ["a"], ["a"], "optimal", 1.0)
+    raw = encode(alloc).replace(struct.pack(">d", 1.0), struct.pack(">d", math.nan))
+    assert reason(raw, Allocation) == "non_finite"
+
+
+@pytest.mark.parametrize("changes", [
+    dict(x=[0.0, 0.0]), dict(xdot=[0.0, 0.0]), dict(u=[0.0, 0.0, 0.0]), dict(u=[]),
+    dict(kind="single_integrator"),  # x has 3 entries, a single integrator 2
+])
+def test_wrong_shapes(changes):
+    assert reason(body(**changes)) == "bad_shape"
+
+
+def test_wrong_shapes_in_other_types():
+    good = encode(Psi("r1", 0, [0.0, 0.0], [[0.0, 0.0]] * 4, 1, 10))
+    d = msgpack.unpackb(good)
+    for bad in ([[0.0, 0.0]] * 8, [[0.0, 0.0, 0.0]] * 4, [[0.0]] * 4):
+        assert reason(msgpack.packb({**d, "vertices": bad}), Psi) == "bad_shape"
+    assert reason(msgpack.packb({**d, "x": [0.0] * 4}), Psi) == "bad_shape"
+    s = msgpack.unpackb(encode(Specializations(0, 0.0, ["a", "b"], ["t"], [[1.0], [0.0]])))
+    assert reason(msgpack.packb({**s, "s": [[1.0]]}), Specializations) == "bad_shape"
+    assert reason(msgpack.packb({**s, "s": [[1.0, 0.0], [0.0, 0.0]]}), Specializations) == "bad_shape"
+    a = msgpack.unpackb(encode(Allocation(0, 0.0, ["a", "b"], ["t"], ["t", ""], "optimal", None)))
+    assert reason(msgpack.packb({**a, "top": ["t"]}), Allocation) == "bad_shape"
+
+
+@pytest.mark.parametrize("changes", [dict(step=-2), dict(kind="boat"), dict(step=2**53 + 1)])
+def test_out_of_range(changes):
+    assert reason(body(**changes)) == "out_of_range"
+
+
+def test_out_of_range_other_types():
+    s = msgpack.unpackb(encode(Specializations(0, 0.0, ["a"], ["t", "u"], [[1.0, 0.0]])))
+    for bad in ([[1.0000001, 0.0]], [[0.5, -1e-12]]):
+        assert reason(msgpack.packb({**s, "s": bad}), Specializations) == "out_of_range"
+    with pytest.raises(WireError, match="out_of_range"):
+        Tick(0, 0.0, 0.0)
+    with pytest.raises(WireError, match="out_of_range"):
+        Heartbeat("x", "god", 0, 0.0)
+    with pytest.raises(WireError, match="out_of_range"):  # top task must be listed
+        Allocation(0, 0.0, ["r1"], ["a"], ["b"], "optimal", 0.0)
+    with pytest.raises(WireError, match="out_of_range"):  # status must be short and plain
+        Allocation(0, 0.0, ["r1"], ["a"], ["a"], "x" * 65, 0.0)
+    with pytest.raises(WireError, match="out_of_range"):
+        Command("r1", 0, [0, 0], -1, 0.0)
+
+
+@pytest.mark.parametrize("bad_id", ["", "a" * 65, "r 1", "r/1", "r*", "ü", "r1\n", "../x", "$r"])
+def test_bad_ids(bad_id):
+    assert reason(body(robot=bad_id)) == "bad_id"
+    with pytest.raises(WireError, match="bad_id"):
+        Allocation(0, 0.0, ["ok", bad_id], [], ["", ""], "optimal", None)
+
+
+def test_duplicate_ids_rejected():
+    with pytest.raises(WireError, match="bad_id"):
+        Specializations(0, 0.0, ["a", "a"], ["t"], [[0.0], [0.0]])
+
+
+def test_spoofed_robot_id():
+    k = Keys("team")
+    assert decode(body(), RobotState, k.state("r1")) == GOOD
+    assert reason(body(), RobotState, k.state("r2")) == "spoofed"
+    cmd = encode(Command("r1", 0, [0.0, 0.0], 1, 0.0))
+    assert reason(cmd, Command, k.cmd("r9")) == "spoofed"
+    psi = encode(Psi("r1", 0, [0.0, 0.0], [[0.0, 0.0]] * 4, 1, 10))
+    assert reason(psi, Psi, k.psi("r9")) == "spoofed"
+    hb = encode(Heartbeat("alloc", "allocator", 0, 0.0))
+    assert reason(hb, Heartbeat, k.heartbeat("learner")) == "spoofed"
+
+
+def test_wrong_key_for_the_type():
+    k = Keys("team")
+    assert reason(body(), RobotState, k.cmd("r1")) == "bad_key"  # a state on a cmd key
+    assert reason(body(), RobotState, "mrta/team/robot/r1") == "bad_key"
+    assert reason(body(), RobotState, "other/team/robot/r1/state") == "bad_key"
+    assert reason(encode(Tick(0, 0.0, 0.1)), Tick, k.allocation) == "bad_key"
+
+
+def test_known_robots():
+    assert reason(body(), known_robots={"r2"}) == "unknown_robot"
+    assert decode(body(), RobotState, known_robots={"r1", "r2"}) == GOOD
+    a = encode(Allocation(0, 0.0, ["r1", "r3"], ["a"], ["a", ""], "optimal", 2.0))
+    assert reason(a, Allocation, known_robots={"r1"}) == "unknown_robot"
+
+
+def test_construction_validates_too():
+    with pytest.raises(WireError, match="non_finite"):
+        RobotState("r1", 0, 0.0, "unicycle", [0.0, math.nan, 0.0], [0.0] * 3, [0.0] * 2)
+    with pytest.raises(WireError, match="non_finite"):
+        Command("r1", 0, [10**400, 0], 0, 0.0)
+    with pytest.raises(WireError, match="bad_shape"):
+        Psi("r1", 0, [0.0, 0.0, 0.0], [[0.0] * 3] * 4, 0, 0)
+    with pytest.raises(TypeError):
+        encode({"v": 1})
+
+
+# --- samples, keys, drop counter ------------------------------------------------
+
+class FakeSample:
+    def __init__(self, key, payload, kind="SampleKind.PUT"):
+        self.key_expr, self.payload, self.kind = key, payload, kind
+
+
+def test_decode_sample_and_delete():
+    k = Keys("t")
+    assert decode_sample(FakeSample(k.state("r1"), body()), RobotState) == GOOD
+    with pytest.raises(WireError, match="empty"):
+        decode_sample(FakeSample(k.state("r1"), b"", "SampleKind.DELETE"), RobotState)
+    with pytest.raises(WireError, match="spoofed"):
+        decode_sample(FakeSample(k.state("r2"), body()), RobotState)
+
+
+def test_keys_and_parsing():
+    k = Keys("lab-1")
+    assert k.state("r1") == "mrta/lab-1/robot/r1/state"
+    assert k.cmd("r1") == "mrta/lab-1/robot/r1/cmd"
+    assert k.psi("r1") == "mrta/lab-1/psi/r1"
+    assert k.allocation == "mrta/lab-1/allocation"
+    assert k.specialization == "mrta/lab-1/specialization"
+    assert k.tick == "mrta/lab-1/tick"
+    assert k.heartbeat("alloc") == "mrta/lab-1/heartbeat/alloc"
+    assert k.alive("agent", "r1") == "mrta/lab-1/alive/agent/r1"
+    assert k.all_states == "mrta/lab-1/robot/*/state" and k.all_alive() == "mrta/lab-1/alive/**"
+    assert k.all_alive("agent") == "mrta/lab-1/alive/agent/*"
+    assert parse_key(k.state("r1")) == ("lab-1", "state", "r1", None)
+    assert parse_key(k.alive("learner", "gp")) == ("lab-1", "alive", "gp", "learner")
+    assert parse_key(k.tick) == ("lab-1", "tick", None, None)
+    assert robot_id_from_key(k.cmd("r7")) == "r7" and robot_id_from_key(k.psi("q2")) == "q2"
+    for bad in ["", "mrta", "mrta/lab-1", "mrta/lab-1/robot/r1", "mrta/lab 1/tick",
+                "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x", "x/lab-1/tick"]:
+        with pytest.raises(WireError, match="bad_key"):
+            parse_key(bad)
+    with pytest.raises(WireError, match="bad_key"):
+        robot_id_from_key(k.allocation)
+    with pytest.raises(WireError):
+        Keys("bad/team")
+    with pytest.raises(WireError):
+        k.state("r/1")
+
+
+def test_drop_counter_counts_and_is_thread_safe():
+    c = DropCounter()
+    assert c.decode(body(), RobotState) == GOOD and c.count() == 0
+    assert c.decode(b"junk", RobotState) is None
+    assert c.decode(body(), RobotState, Keys("t").state("r2"), topic="state") is None
+    assert c.decode_sample(FakeSample("mrta/t/robot/r1/state", b"", "SampleKind.DELETE"),
+                           RobotState) is None
+    assert c.snapshot() == {("robot_state", "undecodable"): 1, ("state", "spoofed"): 1,
+                            ("robot_state", "empty"): 1}
+
+    def hammer():
+        for _ in range(1000):
+            c.drop("cmd", "non_finite")
+
+    threads = [threading.Thread(target=hammer) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert c.count("cmd") == 8000 and c.count(reason="non_finite") == 8000 and c.count() == 8003
+
+
+def test_qos_table_covers_every_topic():
+    for mode in ("lockstep", "realtime"):
+        assert set(wire.QOS[mode]) == set(wire.TOPIC_OF.values())
+        for q in wire.QOS[mode].values():
+            assert q.congestion in ("drop", "block")

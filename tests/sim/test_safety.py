@@ -1,0 +1,236 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.optimize import minimize
+
+from sim.robots import SingleIntegrator, Unicycle
+from sim.safety import create_safety_filter
+from sim.world import DT, ROBOT_DIAMETER, Arena, SafetyMonitor, World
+
+UNI, SI = Unicycle(), SingleIntegrator()
+ARENA = Arena()
+FILTER = create_safety_filter()
+
+
+def go_to(models, states, goals, k=1.0):
+    """Nominal go-to-goal on p: p' = k (goal - p), mapped through J^-1 and saturated."""
+    u = np.zeros((len(models), 2))
+    for i, (m, x) in enumerate(zip(models, states)):
+        J = m.output_jacobian(x) @ m.g(x)
+        u[i] = np.clip(np.linalg.solve(J, k * (goals[i] - m.output(x))), -m.u_max, m.u_max)
+    return u
+
+
+def run(world, command, steps=300, filt=FILTER):
+    """Close the loop through the filter; return the monitor and the filter's infos."""
+    mon, infos = SafetyMonitor(), []
+    for _ in range(steps):
+        u, info = filt(world.models, world.states, command(world))
+        infos.append(info)
+        mon.update(world.models, world.states, u)
+        world.step(u, DT)
+    mon.update(world.models, world.states)
+    return mon.totals, infos
+
+
+def assert_safe(totals):
+    assert totals["collisions"] == 0 and totals["out_of_arena"] == 0
+    assert totals["limit_violations"] == 0 and totals["nonfinite"] == 0
+    assert totals["min_distance"] >= ROBOT_DIAMETER
+
+
+def test_safe_command_is_returned_unchanged():
+    models = [UNI, SI, UNI]
+    states = [np.array([-1.0, 0.0, 0.3]), np.array([0.0, 0.5]), np.array([1.0, -0.5, -2.0])]
+    u = np.array([[0.1, 1.0], [-0.1, 0.05], [0.2, -3.6]])
+    out, info = FILTER(models, states, u)
+    assert info["status"] == "ok" and not info["qp"]
+    np.testing.assert_array_equal(out, u)
+    # The QP itself agrees to solver tolerance.
+    out_qp, info = create_safety_filter(skip_if_safe=False)(models, states, u)
+    assert info["status"] == "ok" and info["qp"]
+    np.testing.assert_allclose(out_qp, u, atol=1e-6)
+
+
+def test_over_limit_command_is_clipped_to_the_box():
+    models, states = [UNI, SI], [np.array([-1.0, 0.0, 0.0]), np.array([1.0, 0.0])]
+    u = np.array([[0.5, -9.0], [0.05, -0.7]])
+    out, info = FILTER(models, states, u)
+    assert info["status"] == "ok"
+    np.testing.assert_allclose(out, [[0.2, -3.6], [0.05, -0.2]], atol=1e-6)
+
+
+def test_filter_is_pure():
+    models, states = [UNI, UNI], [np.array([-0.15, 0.0, 0.0]), np.array([0.15, 0.0, np.pi])]
+    u = np.array([[0.2, 0.0], [0.2, 0.0]])
+    copies = [x.copy() for x in states], u.copy()
+    a, _ = FILTER(models, states, u)
+    b, _ = FILTER(models, states, u)
+    np.testing.assert_array_equal(a, b)
+    for x, x0 in zip(states, copies[0]):
+        np.testing.assert_array_equal(x, x0)
+    np.testing.assert_array_equal(u, copies[1])
+    assert abs(a[0, 0]) < 0.2  # and the filter did act
+
+
+def test_active_filter_minimises_the_output_velocity_cost():
+    # Two unicycles nearly touching the safety radius: compare with a generic NLP solve.
+    models = [UNI, UNI]
+    states = [np.array([-0.1, 0.0, 0.4]), np.array([0.1, 0.02, 2.9])]
+    u_nom = np.array([[0.2, 1.0], [0.15, -2.0]])
+    out, info = create_safety_filter(skip_if_safe=False)(models, states, u_nom)
+    assert info["status"] == "ok"
+    p = [m.output(x) for m, x in zip(models, states)]
+    J = [m.output_jacobian(x) @ m.g(x) for m, x in zip(models, states)]
+    e = p[0] - p[1]
+    h = e @ e - 0.17**2
+    cost = lambda v: sum(np.sum((J[i] @ (v[2 * i:2 * i + 2] - u_nom[i]))**2) for i in range(2))
+    row = lambda v: 100.0 * h**3 + 2 * e @ (J[0] @ v[:2] - J[1] @ v[2:])  # >= 0
+    bounds = [(-0.2, 0.2), (-3.6, 3.6)] * 2
+    ref = minimize(cost, np.zeros(4), bounds=bounds, constraints=[{"type": "ineq", "fun": row}],
+                   method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
+    assert ref.success
+    assert cost(out.ravel()) == pytest.approx(ref.fun, rel=1e-4, abs=1e-9)
+    assert row(out.ravel()) >= -1e-7
+
+
+@pytest.mark.parametrize("kinds,offset", [((UNI, UNI), 0.0), ((UNI, UNI), 0.03), ((SI, SI), 0.0),
+                                          ((UNI, SI), 0.03)])
+def test_head_on_at_full_speed_never_collides(kinds, offset):
+    a, b = kinds
+    sa = a.state_from_output(np.array([-0.6, 0.0]), 0.0)
+    sb = b.state_from_output(np.array([0.6, offset]), np.pi)
+    world = World(["a", "b"], [a, b], [sa, sb])
+
+    def full_speed(w):  # unicycles: v = v_max forward; quadcopter: full speed towards -/+ x
+        u = np.zeros((2, 2))
+        for i, (m, sign) in enumerate(zip(w.models, (1.0, -1.0))):
+            u[i] = [m.u_max[0], 0.0] if m.kind == "unicycle" else [sign * m.u_max[0], 0.0]
+        return u
+    totals, infos = run(world, full_speed, steps=300)
+    assert_safe(totals)
+    assert totals["min_distance"] > 0.15  # held near the 0.17 m safety radius
+    assert all(i["status"] == "ok" for i in infos)
+
+
+@pytest.mark.parametrize("model,theta,goal", [
+    (UNI, 0.0, [5.0, 0.0]), (UNI, -2.5, [-5.0, -4.0]), (SI, 0.0, [5.0, -5.0]),
+])
+def test_robot_driven_at_a_wall_stays_in_the_arena(model, theta, goal):
+    world = World(["r"], [model], [model.state_from_output(np.array([0.8, 0.3]), theta)])
+    totals, infos = run(world, lambda w: go_to(w.models, w.states, [np.array(goal)], k=10.0), 300)
+    assert_safe(totals)
+    p = world.outputs()[0]
+    assert ARENA.contains(p, margin=ROBOT_DIAMETER / 2 - 1e-6)
+    assert all(i["status"] == "ok" for i in infos)
+
+
+def test_nan_inputs_fall_back_to_zero():
+    models, states = [UNI, SI], [np.array([0.0, 0.0, 0.0]), np.array([0.5, 0.0])]
+    out, info = FILTER(models, states, np.array([[np.nan, 0.0], [0.1, 0.0]]))
+    assert info["status"] == "fallback"
+    np.testing.assert_array_equal(out, np.zeros((2, 2)))
+    out, info = FILTER(models, [np.array([0.0, np.inf, 0.0]), states[1]], np.full((2, 2), 0.1))
+    assert info["status"] == "fallback" and np.all(out == 0.0)
+    # Overflowing geometry (cube of a huge distance) is caught before PIQP.
+    out, info = FILTER([SI], [np.array([1e120, 0.0])], np.zeros((1, 2)))
+    assert info["status"] == "fallback" and np.all(np.isfinite(out)) and np.all(out == 0.0)
+
+
+def test_infeasible_qp_falls_back_to_zero():
+    # Far outside the arena with the plain Robotarium rows: the wall row demands
+    # an inward speed of 40 * 0.5^3 = 5 m/s against a 0.2 m/s limit.
+    filt = create_safety_filter(recovery_speed=np.inf)
+    out, info = filt([SI, UNI], [np.array([2.2, 0.0]), np.array([0.0, 0.0, 0.0])],
+                     np.array([[0.1, 0.0], [0.1, 0.0]]))
+    assert info["status"] == "fallback" and info["qp"]
+    assert info["solver_status"] != "PIQP_SOLVED"
+    np.testing.assert_array_equal(out, np.zeros((2, 2)))
+    # With the default bounded recovery demand the same state is recoverable.
+    out, info = FILTER([SI], [np.array([2.2, 0.0])], np.array([[0.1, 0.0]]))
+    assert info["status"] == "ok" and out[0, 0] <= -0.05 + 1e-6
+
+
+def test_wrong_shapes_raise_before_piqp():
+    with pytest.raises(ValueError):
+        FILTER([UNI, SI], [np.zeros(3), np.zeros(2)], np.zeros((2, 3)))
+    with pytest.raises(ValueError):
+        FILTER([UNI, SI], [np.zeros(2), np.zeros(2)], np.zeros((2, 2)))
+    with pytest.raises(ValueError):
+        FILTER([UNI], [np.zeros(3), np.zeros(2)], np.zeros((1, 2)))
+
+
+def random_team(rng, n):
+    """n robots of both kinds at random positions that start outside each other's safety radius."""
+    pts = []
+    while len(pts) < n:
+        q = rng.uniform([-1.4, -0.8], [1.4, 0.8])
+        if all(np.linalg.norm(q - r) > 0.2 for r in pts):
+            pts.append(q)
+    models = [UNI if i % 2 == 0 else SI for i in range(n)]
+    states = [m.state_from_output(q, rng.uniform(-np.pi, np.pi)) for m, q in zip(models, pts)]
+    goals = [rng.uniform([-1.5, -0.9], [1.5, 0.9]) for _ in range(n)]
+    return models, states, goals
+
+
+@settings(max_examples=4, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(6, 10))
+def test_random_teams_toward_random_goals_stay_safe(seed, n):
+    rng = np.random.default_rng(seed)
+    models, states, goals = random_team(rng, n)
+    # Half the team swaps goals so that paths cross.
+    goals[: n // 2] = [models[j].output(states[j]) for j in range(n - 1, n - 1 - n // 2, -1)]
+    world = World([f"r{i}" for i in range(n)], models, states)
+    totals, infos = run(world, lambda w: go_to(w.models, w.states, goals, k=2.0), steps=150)
+    assert_safe(totals)
+    assert sum(i["status"] == "fallback" for i in infos) == 0
+
+
+def test_random_teams_make_progress():
+    # The filter must not buy safety by freezing the team.
+    rng = np.random.default_rng(7)
+    models, states, goals = random_team(rng, 8)
+    world = World([f"r{i}" for i in range(8)], models, states)
+    start = np.linalg.norm(world.outputs() - goals, axis=1)
+    totals, _ = run(world, lambda w: go_to(w.models, w.states, goals, k=2.0), steps=150)
+    assert_safe(totals)
+    end = np.linalg.norm(world.outputs() - goals, axis=1)
+    assert end.sum() < 0.5 * start.sum()
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_crowded_qp_matches_a_generic_solver(seed):
+    rng = np.random.default_rng(seed)
+    models = [UNI, SI, UNI]
+    pts = [np.array([0.0, 0.0]), rng.uniform(0.18, 0.3) * np.array([1.0, 0.0]),
+           rng.uniform(0.18, 0.3) * np.array([0.0, 1.0])]
+    states = [m.state_from_output(q, rng.uniform(-np.pi, np.pi)) for m, q in zip(models, pts)]
+    u_max = np.concatenate([m.u_max for m in models])
+    u_nom = rng.uniform(-1, 1, size=(3, 2)) * u_max.reshape(3, 2)
+    out, info = create_safety_filter(skip_if_safe=False)(models, states, u_nom)
+    assert info["status"] == "ok"
+    p = [m.output(x) for m, x in zip(models, states)]
+    J = [m.output_jacobian(x) @ m.g(x) for m, x in zip(models, states)]
+    cost = lambda v: sum(np.sum((J[i] @ (v[2 * i:2 * i + 2] - u_nom[i]))**2) for i in range(3))
+    cons = []
+    for a in range(3):
+        for b in range(a + 1, 3):
+            e = p[a] - p[b]
+            h = e @ e - 0.17**2
+            cons.append({"type": "ineq", "fun": lambda v, a=a, b=b, e=e, h=h:
+                         100.0 * h**3 + 2 * e @ (J[a] @ v[2 * a:2 * a + 2] - J[b] @ v[2 * b:2 * b + 2])})
+    ref = minimize(cost, np.zeros(6), bounds=list(zip(-u_max, u_max)), constraints=cons,
+                   method="SLSQP", options={"ftol": 1e-15, "maxiter": 1000})
+    assert cost(out.ravel()) <= ref.fun + 1e-7
+    assert all(c["fun"](out.ravel()) >= -1e-7 for c in cons)
+    assert np.all(np.abs(out.ravel()) <= u_max)
+
+
+def test_magnitude_limits_and_linear_gain():
+    filt = create_safety_filter(magnitude_limits={"unicycle": [0.1, 1.0]}, cubic=False, barrier_gain=10.0)
+    out, _ = filt([UNI, SI], [np.zeros(3), np.array([1.0, 0.5])], np.array([[0.2, 3.0], [0.2, 0.2]]))
+    np.testing.assert_allclose(out, [[0.1, 1.0], [0.2, 0.2]], atol=1e-6)
+    world = World(["a", "b"], [UNI, UNI], [np.array([-0.6, 0.0, 0.0]), np.array([0.6, 0.0, np.pi])])
+    totals, _ = run(world, lambda w: np.array([[0.2, 0.0], [0.2, 0.0]]), steps=200, filt=filt)
+    assert_safe(totals)
