@@ -158,7 +158,7 @@ def solve(problem: Problem, seed_top=None, rel_gap: float = 1e-6) -> Solution:
     def evaluate(i: int, m: int) -> None:
         if not np.isnan(exact[i, m]):
             return
-        res = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, pr)
+        res = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, pr, screened=True)
         stats["qp_solves"] += 1
         stats["qp_iterations"] += res.iterations
         exact[i, m] = res.cost

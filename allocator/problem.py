@@ -16,8 +16,8 @@ class Params:
 
     C: float = 1e3  # weight of the task-distribution term
     l: float = 1e-3  # weight of the specialization-weighted slack term
-    kappa: float = 1e3  # prioritisation ratio, > 1
-    delta_max: float = 1e3  # slack cap and big-M constant, > 0
+    kappa: float = 1e4  # prioritisation ratio, > 1
+    delta_max: float = 10.0  # slack cap and big-M constant, > 0 (top-task slack <= delta_max/kappa)
 
 
 @dataclass(frozen=True)

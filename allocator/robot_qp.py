@@ -15,6 +15,7 @@ c_i(m); the allocation search combines these costs exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import piqp
@@ -60,35 +61,48 @@ def screen_infeasible(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, params: 
     return top_bad | any_bad
 
 
+@lru_cache(maxsize=256)
+def _priority_rows(M: int, top: int, kappa: float) -> np.ndarray:
+    """The constant part of G: rows delta_top - delta_n / kappa <= 0 for n != top (read-only)."""
+    rows = np.zeros((M - 1, 2 + M))
+    for row, k in enumerate(k for k in range(M) if k != top):
+        rows[row, 2 + top] = 1.0
+        rows[row, 2 + k] = -1.0 / kappa
+    rows.flags.writeable = False
+    return rows
+
+
 def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray,
-                   top: int, params: Params) -> RobotQPResult:
-    """c_i(top) and its minimiser. Shapes are checked here because PIQP crashes on bad ones."""
+                   top: int, params: Params, screened: bool = False) -> RobotQPResult:
+    """c_i(top) and its minimiser. Shapes are checked here because PIQP crashes on bad ones.
+
+    screened=True: the caller already ran screen_infeasible on this pair.
+    """
     M = r.shape[0]
     if Lg.shape != (M, 2) or s.shape != (M,) or u_max.shape != (2,) or not 0 <= top < M:
         raise ValueError(f"robot QP shapes: Lg {Lg.shape}, r {r.shape}, s {s.shape}, u_max {u_max.shape}, top {top}")
-    if screen_infeasible(Lg, r, u_max, params)[top]:
+    if not screened and screen_infeasible(Lg, r, u_max, params)[top]:
         return _infeasible(M)
 
     n = 2 + M
     P = np.zeros((n, n), order="F")
-    P[0, 0] = P[1, 1] = 2.0
-    P[2:, 2:][np.diag_indices(M)] = 2.0 * params.l * s
-    others = [k for k in range(M) if k != top]
-    G = np.zeros((M + len(others), n), order="F")
-    h = np.zeros(M + len(others))
+    P.flat[:: n + 1] = np.concatenate(([2.0, 2.0], 2.0 * params.l * s))
+    G = np.zeros((2 * M - 1, n), order="F")
     G[:M, :2] = -Lg
     G[:M, 2:] = -np.eye(M)
+    G[M:] = _priority_rows(M, top, params.kappa)
+    h = np.zeros(2 * M - 1)
     h[:M] = -r
-    for row, k in enumerate(others, start=M):
-        G[row, 2 + top] = 1.0
-        G[row, 2 + k] = -1.0 / params.kappa
-    x_l = np.concatenate([-u_max, np.zeros(M)])
-    x_u = np.concatenate([u_max, np.full(M, params.delta_max)])
+    x_l = np.zeros(n)
+    x_l[:2] = -u_max
+    x_u = np.full(n, params.delta_max)
+    x_u[:2] = u_max
 
     solver = piqp.DenseSolver()
-    solver.settings.verbose = False
-    solver.settings.eps_abs = 1e-9
-    solver.settings.eps_rel = 1e-10
+    settings = solver.settings
+    settings.verbose = False
+    settings.eps_abs = 1e-9
+    settings.eps_rel = 1e-10
     solver.setup(P=P, c=np.zeros(n), G=G, h_u=h, x_l=x_l, x_u=x_u)
     status = solver.solve()
     z = np.array(solver.result.x, copy=True)  # PIQP reuses result.x on the next solve
@@ -98,9 +112,9 @@ def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarr
         # "no certified solution for this top task".
         return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
 
-    u = np.clip(z[:2], -u_max, u_max)
-    delta = np.clip(z[2:], 0.0, params.delta_max)
-    if np.max(G @ np.concatenate([u, delta]) - h) > FEAS_TOL * (1.0 + np.max(np.abs(h))):
+    np.clip(z, x_l, x_u, out=z)
+    if np.max(G @ z - h) > FEAS_TOL * (1.0 + np.max(np.abs(h))):
         return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
-    cost = float(u @ u + params.l * np.sum(s * delta**2))
+    u, delta = z[:2], z[2:]
+    cost = float(u @ u + params.l * (s @ (delta * delta)))
     return RobotQPResult(True, cost, u, delta, iters)

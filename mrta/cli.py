@@ -9,9 +9,7 @@ import argparse
 import json
 import sys
 
-
-class UserError(Exception):
-    """An error in the user's input; printed as one line, exit status 2."""
+from mrta.errors import UserError
 
 
 def _cmd_solve(args) -> int:

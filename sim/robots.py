@@ -2,9 +2,10 @@
 
 Every robot type here has a 2-D input and a 2-D output point on which the task
 CBFs are written. The allocator commands every robot the same way, as a
-velocity w of its output point (|w_k| <= output_speed_limit per axis, a box
-inside the body's own limits); each body maps w to its native input, as the
-Robotarium's si_to_uni mapping does. That keeps the MIQP's cost ||w||^2 and
+velocity w of its output point (|w_k| <= output_speed_limit per axis, the
+reference code's u_max); each body maps w to its native input, as the
+Robotarium's si_to_uni mapping does, and the safety filter enforces the
+body's own limits. That keeps the MIQP's cost ||w||^2 and
 its limits in metres per second for every robot type. These are pure functions of arrays: the allocator uses them
 to build CBF rows, the world uses them to integrate, the learner to form its
 labels y = xdot - f(x) - g(x) u. Constants are the Robotarium's (DESIGN.md sec. 1).
@@ -56,8 +57,10 @@ class Unicycle:
 
     @property
     def output_speed_limit(self) -> float:
-        # |w| <= sqrt(2) * limit must keep v <= v_max and |omega| = |w_perp| / l_p <= omega_max
-        return min(self.v_max, self.l_p * self.omega_max) / np.sqrt(2.0)
+        # The reference code's u_max on the output point's velocity. A diagonal or
+        # sideways w can ask for more than v_max or omega_max; the safety filter,
+        # applied last, projects every command onto the body's own limits.
+        return self.v_max
 
     def input_from_output_velocity(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         """u = diag(1, 1/l_p) R(theta)^T w, the inverse of p' = R(theta) diag(1, l_p) u."""

@@ -30,13 +30,14 @@ def test_unicycle_rows_predict_the_output_point_motion():
     assert np.allclose(Lg @ w, dh, atol=1e-5)
 
 
-def test_output_velocity_box_respects_unicycle_limits():
+def test_output_velocity_maps_back_to_the_commanded_output_motion():
+    """input_from_output_velocity inverts p' = R(theta) diag(1, l_p) u for every heading."""
     model = Unicycle()
-    b = model.output_speed_limit
     for theta in np.linspace(-np.pi, np.pi, 37):
-        for w in ([b, b], [-b, b], [b, -b], [-b, -b]):
-            v, om = model.input_from_output_velocity(np.array([0, 0, theta]), np.array(w))
-            assert abs(v) <= model.v_max + 1e-12 and abs(om) <= model.omega_max + 1e-12
+        x = np.array([0.1, -0.2, theta])
+        w = np.array([0.13, -0.07])
+        J = model.output_jacobian(x) @ model.g(x)
+        assert np.allclose(J @ model.input_from_output_velocity(x, w), w)
 
 
 @pytest.mark.parametrize("kind,expect", [("linear", lambda h: 0.7 * h), ("cuberoot", lambda h: 0.7 * np.cbrt(h))])

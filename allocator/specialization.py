@@ -1,0 +1,36 @@
+"""The adaptive specialization law (paper eqs. (5)-(6) and (13)-(15)), pure functions.
+
+    s_ij[k+1] = clip(s_ij[k] + beta_1 * alpha*_ij[k] * dh_ij[k], 0, 1)
+
+dh compares the progress the robot actually made on each task with the
+progress its model predicted for the input it was given:
+- baseline: the nominal model, dh = h(x_act[k]) - h(x_act[k-1] + (f + g u) dt);
+- robust: the worst trajectory of the learned differential inclusion,
+  dh = h(x_act[k]) - [h + dt (L_f h + L_g h u) + dt min_k grad h^T psi_k],
+  everything on the right at x_act[k-1], u[k-1], Psi(x_act[k-1]).
+So a disturbance the model already accounts for does not lower s; one beyond
+it (the learned hull is capped at d_max) still does.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from allocator.rows import task_values, worst_disturbance_term
+from sim.robots import RobotModel, nominal_step
+
+
+def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_now: np.ndarray,
+                 goals: np.ndarray, dt: float, psi_prev: np.ndarray | None = None) -> np.ndarray:
+    """dh_j for every task j: baseline without psi_prev, robust (eq. (14)-(15)) with it."""
+    h_now = task_values(model, x_now, goals)[0]
+    if psi_prev is None:
+        return h_now - task_values(model, nominal_step(model, x_prev, u_prev, dt), goals)[0]
+    h, _, grad_x = task_values(model, x_prev, goals)
+    xdot = model.f(x_prev) + model.g(x_prev) @ u_prev
+    h_worst = h + dt * (grad_x @ xdot) + dt * worst_disturbance_term(grad_x, psi_prev)
+    return h_now - h_worst
+
+
+def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta: float) -> np.ndarray:
+    """One step of eq. (5)/(13): only the task the robot was assigned changes."""
+    return np.clip(s + beta * alpha * dh, 0.0, 1.0)

@@ -1,0 +1,107 @@
+"""A-priori disturbance models, as in the paper: a data-collection drive, then one GP set per robot.
+
+Each robot drives alone through the arena (random waypoints, seeded) in the
+scenario's world, so it crosses the disturbance regions with many headings;
+its samples y = xdot - f(x) - g(x) u go into a bounded SampleBuffer and
+train its DisturbanceGP. The team's models are stored in one .npz ("bundle")
+keyed by robot id; `team_models` caches bundles by a hash of what defines them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from learner.dataset import SampleBuffer, residual_label
+from learner.gp import DisturbanceGP, GPConfig, model_from_bytes, model_to_bytes
+from sim.world import Arena, World
+
+BUNDLE_VERSION = 1
+WAYPOINT_GAIN = 1.0  # 1/s, proportional go-to-waypoint law of the collection drive
+
+
+def collect_samples(model, regions, steps: int, seed: int, dt: float, capacity: int,
+                    arena: Arena = Arena()) -> SampleBuffer:
+    """Drive one robot through random waypoints for `steps` steps and keep its labelled samples."""
+    rng = np.random.default_rng(seed)
+    low, high = np.array([arena.x_min, arena.y_min]) + 0.2, np.array([arena.x_max, arena.y_max]) - 0.2
+    start = rng.uniform(low, high)
+    x0 = model.state_from_output(start, rng.uniform(-np.pi, np.pi))
+    world = World(["collector"], [model], [x0], regions)
+    buffer = SampleBuffer.for_kind(model.kind, capacity)
+    goal = rng.uniform(low, high)
+    limit = model.output_speed_limit
+    for _ in range(steps):
+        x = world.states[0]
+        p = model.output(x)
+        if np.linalg.norm(goal - p) < 0.05:
+            goal = rng.uniform(low, high)
+        w = np.clip(WAYPOINT_GAIN * (goal - p), -limit, limit)
+        if not arena.contains(p, margin=0.1):  # pushed towards a wall: head back to the middle
+            w = np.clip(-p, -limit, limit)
+        res = world.step(model.input_from_output_velocity(x, w)[None, :], dt)
+        buffer.add(x, residual_label(model, x, res.u_applied[0], res.xdot[0]))
+    return buffer
+
+
+def train_team(ids, models, regions, *, steps: int, seed: int, dt: float, capacity: int,
+               k_c: float, d_max: float) -> dict:
+    """{robot id: fitted DisturbanceGP}, one collection drive per robot (seed + index)."""
+    out = {}
+    for k, (rid, model) in enumerate(zip(ids, models)):
+        buf = collect_samples(model, regions, steps, seed + 1000 * k, dt, capacity)
+        cfg = GPConfig(kind=model.kind, k_c=k_c, d_max=d_max, random_state=seed)
+        out[rid] = DisturbanceGP(cfg).fit(buf.X, buf.Y)
+    return out
+
+
+def save_bundle(models: dict, path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f"robot:{rid}": np.frombuffer(model_to_bytes(m), dtype=np.uint8) for rid, m in models.items()}
+    arrays["meta"] = np.frombuffer(json.dumps({"version": BUNDLE_VERSION, "robots": list(models)}).encode(), np.uint8)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+    os.replace(tmp, path)  # atomic: a crashed run never leaves half a cache entry
+
+
+def load_bundle(path) -> dict:
+    """{robot id: DisturbanceGP}; ValueError naming the problem for a bad file."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(bytes(data["meta"]).decode())
+            if meta.get("version") != BUNDLE_VERSION:
+                raise ValueError(f"{path}: bundle version {meta.get('version')}, expected {BUNDLE_VERSION}")
+            return {rid: model_from_bytes(bytes(data[f"robot:{rid}"]), source=f"{path}:{rid}")
+                    for rid in meta["robots"]}
+    except (KeyError, json.JSONDecodeError, OSError, EOFError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise ValueError(f"{path}: not a disturbance-model bundle ({exc})") from exc
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("MRTA_CACHE", Path.home() / ".cache" / "mrta"))
+
+
+def team_models(ids, models, regions, *, steps: int, seed: int, dt: float, capacity: int,
+                k_c: float, d_max: float, cache: bool = True) -> dict:
+    """train_team, cached on disk by everything that determines the result."""
+    key = json.dumps({"v": BUNDLE_VERSION, "ids": list(ids), "kinds": [m.kind for m in models],
+                      "regions": [repr(r) for r in regions], "steps": steps, "seed": seed, "dt": dt,
+                      "capacity": capacity, "k_c": k_c, "d_max": d_max}, sort_keys=True)
+    path = cache_dir() / "models" / (hashlib.sha256(key.encode()).hexdigest()[:16] + ".npz")
+    if cache and path.exists():
+        try:
+            return load_bundle(path)
+        except ValueError:
+            pass  # a damaged cache entry is rebuilt
+    trained = train_team(ids, models, regions, steps=steps, seed=seed, dt=dt, capacity=capacity,
+                         k_c=k_c, d_max=d_max)
+    if cache:
+        save_bundle(trained, path)
+    return trained

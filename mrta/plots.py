@@ -1,0 +1,344 @@
+"""Static figures of a run (PNG): the arena with trajectories, the energy sum, a robot's specialization.
+
+The paper's Figs. 2 and 3 in three panels: the setup with the robots' paths (left),
+the sum of squared task energies over time (middle), the focus robot's
+specialization for the task it holds (right); `plot_comparison` puts the robust
+and baseline runs side by side. Input is the dict `mrta.trace.load_trace` returns.
+
+Matplotlib is used through `Figure` objects only (no pyplot, no global backend
+switch), and imported lazily: `task_colors` is shared with `mrta.viz`, which
+must stay light to import.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mrta.trace import energy_sum_series, own_task_specialization, robot_series
+
+DPI = 120
+
+# Task colours: tab10 without brown (the disturbance regions) and grey (no task).
+TASK_PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
+                "#e377c2", "#17becf", "#bcbd22", "#393b79", "#637939"]
+# A task named after a colour is drawn in it (exp2's "orange" and "blue").
+NAMED_COLORS = {"blue": "#1f77b4", "orange": "#ff7f0e", "green": "#2ca02c", "red": "#d62728",
+                "purple": "#9467bd", "pink": "#e377c2", "cyan": "#17becf", "olive": "#bcbd22"}
+NO_TASK_COLOR = "#7f7f7f"
+REGION_COLOR = "#8c564b"
+# Run styles: fixed for the two modes, so every figure draws "robust" the same way.
+RUN_STYLES = {"robust": dict(color="#111111", linestyle="-"),
+              "baseline": dict(color="#c51b7d", linestyle="-")}
+RUN_PALETTE = ["#111111", "#c51b7d", "#4d9221", "#2166ac", "#e08214"]
+KIND_LINESTYLE = {"unicycle": "-", "single_integrator": (0, (4, 2))}
+KIND_LABEL = {"unicycle": "ground robot", "single_integrator": "quadcopter"}
+
+
+def task_colors(task_ids) -> dict:
+    """{task id: '#rrggbb'}; the same for every figure and for the Rerun viewer."""
+    out, used = {}, set()
+    for tid in task_ids:
+        named = NAMED_COLORS.get(str(tid).lower())
+        if named and named not in used:
+            out[tid] = named
+            used.add(named)
+    free = [c for c in TASK_PALETTE if c not in used]
+    k = 0
+    for tid in task_ids:
+        if tid not in out:
+            out[tid] = free[k % len(free)] if free else TASK_PALETTE[k % len(TASK_PALETTE)]
+            k += 1
+    return out
+
+
+def hex_to_rgb(color: str) -> tuple:
+    c = color.lstrip("#")
+    return tuple(int(c[i:i + 2], 16) for i in (0, 2, 4))
+
+
+def run_style(label: str, index: int) -> dict:
+    return dict(RUN_STYLES.get(label, dict(color=RUN_PALETTE[index % len(RUN_PALETTE)], linestyle="-")))
+
+
+def held_intervals(tasks: np.ndarray) -> list:
+    """[(start, stop, task)] index ranges of constant held task (stop exclusive)."""
+    out = []
+    n = len(tasks)
+    if n == 0:
+        return out
+    change = np.flatnonzero(tasks[1:] != tasks[:-1]) + 1
+    bounds = np.concatenate([[0], change, [n]])
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        out.append((int(a), int(b), tasks[a]))
+    return out
+
+
+# ---- figure helpers ------------------------------------------------------------------------
+
+def _new_figure(w: float, h: float):
+    from matplotlib.figure import Figure
+    return Figure(figsize=(w, h), dpi=DPI, layout="constrained")
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _robot_kinds(scenario, data) -> dict:
+    kinds = {r.id: r.kind for r in scenario.robots} if scenario is not None else {}
+    for rid, kind in zip(data["robot"], data["kind"] if "kind" in data else []):
+        kinds.setdefault(rid, kind)
+    return kinds
+
+
+def _robot_ids(scenario, data) -> list:
+    ids = list(scenario.robot_ids) if scenario is not None else []
+    for rid in dict.fromkeys(data["robot"].tolist()):
+        if rid not in ids:
+            ids.append(rid)
+    return [r for r in ids if np.any(data["robot"] == r)]
+
+
+def _task_ids(scenario, data) -> list:
+    ids = list(scenario.task_ids) if scenario is not None else []
+    for tid in data.get("_tasks", []):
+        if tid not in ids:
+            ids.append(tid)
+    return ids
+
+
+# ---- arena -----------------------------------------------------------------------------------
+
+def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
+    """Arena, regions, goals and every robot's output-point path onto one Axes."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Patch, Rectangle
+
+    from sim.world import Arena
+
+    arena = Arena()
+    tids = _task_ids(scenario, data)
+    colors = task_colors(tids)
+    kinds = _robot_kinds(scenario, data)
+
+    ax.add_patch(Rectangle((arena.x_min, arena.y_min), arena.x_max - arena.x_min, arena.y_max - arena.y_min,
+                           fill=False, edgecolor="black", linewidth=1.5, zorder=1))
+    for g in scenario.regions:
+        x0, x1 = max(g.x_min, arena.x_min), min(g.x_max, arena.x_max)
+        y0, y1 = max(g.y_min, arena.y_min), min(g.y_max, arena.y_max)
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=REGION_COLOR, alpha=0.28,
+                               edgecolor=REGION_COLOR, linewidth=1.0, zorder=0))
+        ax.text((x0 + x1) / 2, y1 - 0.03, f"{g.id}\na = {g.a:g} m/s", ha="center", va="top",
+                fontsize=8, color="#4a2b22", zorder=2)
+
+    goal_r = 0.07
+    for t in scenario.tasks:
+        c = colors[t.id]
+        ax.add_patch(Circle(t.goal, goal_r, facecolor=c, alpha=0.35, edgecolor=c, linewidth=2.0, zorder=3))
+        ax.text(t.goal[0], t.goal[1] - goal_r - 0.02, t.id, ha="center", va="top", fontsize=8,
+                color=c, fontweight="bold", zorder=6)
+
+    for rid in _robot_ids(scenario, data):
+        rs = robot_series(data, rid)
+        px, py, held = rs["px"], rs["py"], rs["task"]
+        ls = KIND_LINESTYLE.get(kinds.get(rid, "unicycle"), "-")
+        for a, b, tid in held_intervals(held):
+            stop = min(b + 1, len(px))  # join to the next interval's first point
+            ax.plot(px[a:stop], py[a:stop], color=colors.get(tid, NO_TASK_COLOR), linestyle=ls,
+                    linewidth=1.6, zorder=4, solid_capstyle="round")
+            if a > 0:  # a reallocation: the robot got a new task here
+                ax.plot(px[a], py[a], marker="D", markersize=5, markerfacecolor="white",
+                        markeredgecolor=colors.get(tid, NO_TASK_COLOR), markeredgewidth=1.5, zorder=7)
+        ax.plot(px[0], py[0], marker="s", markersize=8, color="black", markerfacecolor="white",
+                markeredgewidth=1.5, zorder=7)
+        ax.plot(px[-1], py[-1], marker="^", markersize=8, color=colors.get(held[-1], NO_TASK_COLOR),
+                markeredgecolor="black", zorder=8)
+        ax.annotate(rid, (px[0], py[0]), xytext=(6, 6), textcoords="offset points", fontsize=9,
+                    fontweight="bold", zorder=9)
+
+    ax.set_xlim(arena.x_min - 0.05, arena.x_max + 0.05)
+    ax.set_ylim(arena.y_min - 0.05, arena.y_max + 0.05)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.2)
+    if title:
+        ax.set_title(title)
+    if legend:
+        handles = [Line2D([], [], marker="o", linestyle="none", markersize=9, markerfacecolor=colors[t],
+                          markeredgecolor=colors[t], alpha=0.7, label=f"task {t}") for t in tids]
+        present = sorted(set(kinds.get(r) for r in _robot_ids(scenario, data)), key=str)
+        handles += [Line2D([], [], color="black", linestyle=KIND_LINESTYLE.get(k, "-"),
+                           label=KIND_LABEL.get(k, k)) for k in present]
+        handles += [Line2D([], [], marker="s", linestyle="none", color="black", markerfacecolor="white",
+                           label="start"),
+                    Line2D([], [], marker="^", linestyle="none", color="black", label="end"),
+                    Line2D([], [], marker="D", linestyle="none", markerfacecolor="white", color="black",
+                           label="new task")]
+        if scenario.regions:
+            handles.append(Patch(facecolor=REGION_COLOR, alpha=0.28, edgecolor=REGION_COLOR,
+                                 label="disturbance"))
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
+                  frameon=False, borderaxespad=0.0)
+
+
+def plot_arena(scenario, data, path, title=None) -> Path:
+    fig = _new_figure(8.4, 4.6)
+    ax = fig.add_subplot()
+    draw_arena(ax, scenario, data, title or f"{scenario.name}: paths of the output points (colour = task held)")
+    return _save(fig, path)
+
+
+# ---- energy ----------------------------------------------------------------------------------
+
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _pow10(value, _pos=None) -> str:
+    if value <= 0:
+        return ""
+    e = math.log10(value)
+    if abs(e - round(e)) > 1e-6:
+        return ""
+    return "1" if round(e) == 0 else ("10" if round(e) == 1 else "10" + str(int(round(e))).translate(_SUPERSCRIPT))
+
+
+def _energy_floor(series: list) -> float:
+    peak = max((float(np.nanmax(v)) for _, v in series if len(v)), default=1.0)
+    return 10.0 ** math.floor(math.log10(max(peak, 1e-12) * 1e-8))  # a round power of ten
+
+
+def draw_energy(ax, runs: dict, threshold=None, log=True) -> None:
+    series = [energy_sum_series(d) for d in runs.values()]
+    floor = _energy_floor(series) if log else None
+    for k, (label, (t, e)) in enumerate(zip(runs, series)):
+        style = run_style(label, k)
+        y = np.maximum(e, floor) if log else e
+        final = float(e[-1]) if len(e) else float("nan")
+        ax.plot(t, y, linewidth=1.8, label=f"{label} (final {final:.2g})", **style)
+    if threshold is not None:
+        ax.axhline(threshold, color="#555555", linestyle="--", linewidth=1.0, label=f"threshold {threshold:g}")
+    if log:
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
+
+        ax.set_yscale("log")
+        # plain-text tick labels (10⁻⁶): matplotlib's default mathtext ones cost ~0.5 s a figure
+        ax.yaxis.set_major_locator(LogLocator(base=10, numticks=12))
+        ax.yaxis.set_major_formatter(FuncFormatter(_pow10))
+        ax.yaxis.set_minor_locator(NullLocator())
+        ax.set_ylim(bottom=floor * 0.3)
+        ax.axhline(floor, color="#999999", linestyle=":", linewidth=1.0)
+        ax.annotate(f"floor {floor:.1g}: smaller values drawn here", (0.99, floor), xycoords=("axes fraction", "data"),
+                    xytext=(0, 3), textcoords="offset points", ha="right", va="bottom", fontsize=7, color="#777777")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Σᵢ Vᵢ²  [m⁴],  Vᵢ = ‖pᵢ − goalᵢ‖²")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=9)
+
+
+def plot_energy(runs: dict, path, title=None, threshold=None, log=True) -> Path:
+    """Sum over robots of energy^2 vs time, one line per run label; log y with a floor ~1e-8 x the peak."""
+    fig = _new_figure(7.0, 4.0)
+    ax = fig.add_subplot()
+    draw_energy(ax, runs, threshold=threshold, log=log)
+    ax.set_title(title or "sum of squared task energies")
+    return _save(fig, path)
+
+
+# ---- specialization --------------------------------------------------------------------------
+
+def draw_specialization(ax, strip_axes, runs: dict, robot: str, task_ids=None) -> None:
+    """The robot's s for its held task per run on `ax`; one task strip per run on `strip_axes`."""
+    all_tids = list(task_ids or [])
+    for d in runs.values():
+        all_tids += [t for t in d.get("_tasks", []) if t not in all_tids]
+    colors = task_colors(all_tids)
+    t_max = 0.0
+    for k, (label, d) in enumerate(runs.items()):
+        style = run_style(label, k)
+        t, s = own_task_specialization(d, robot)
+        held = robot_series(d, robot)["task"]
+        if len(t):
+            t_max = max(t_max, float(t[-1]))
+        ax.plot(t, s, linewidth=1.8, label=label, **style)
+        iv = held_intervals(held)
+        changes = [a for a, _, _ in iv[1:]]
+        for c in changes:  # a reallocation: a dotted vertical line in the run's colour
+            ax.axvline(t[c], color=style["color"], linestyle=":", linewidth=1.2, alpha=0.6, zorder=1)
+        sax = strip_axes[k]
+        span = (t[-1] - t[0]) if len(t) > 1 else 1.0
+        for a, b, tid in iv:
+            t0 = t[a]
+            t1 = t[b] if b < len(t) else t[-1] + (t[-1] - t[-2] if len(t) > 1 else 1.0)
+            sax.axvspan(t0, t1, color=colors.get(tid, NO_TASK_COLOR), alpha=0.8, linewidth=0)
+            if (t1 - t0) > 0.025 * span:
+                sax.text((t0 + t1) / 2, 0.5, tid if tid else "none", ha="center", va="center",
+                         fontsize=8, color="white", fontweight="bold")
+        sax.set_yticks([0.5])
+        sax.set_yticklabels([label], fontsize=8)
+        sax.set_ylim(0, 1)
+        sax.tick_params(axis="y", length=0)
+        for spine in ("top", "right", "left"):
+            sax.spines[spine].set_visible(False)
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_xlim(0, t_max if t_max > 0 else 1)
+    ax.set_ylabel(f"s of {robot} for its task")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=9, loc="lower left")
+    for sax in strip_axes[:-1]:
+        sax.tick_params(labelbottom=False)
+    strip_axes[-1].set_xlabel("t [s]   (strips: task held; dotted lines: reallocations)")
+
+
+def plot_specialization(runs: dict, robot: str, path, title=None, task_ids=None) -> Path:
+    """The robot's specialization for the task it holds vs time, one line per run, task strips below."""
+    n = len(runs)
+    fig = _new_figure(7.0, 3.6 + 0.35 * n)
+    gs = fig.add_gridspec(1 + n, 1, height_ratios=[6] + [0.7] * n, hspace=0.05)
+    ax = fig.add_subplot(gs[0])
+    strips = [fig.add_subplot(gs[1 + k], sharex=ax) for k in range(n)]
+    ax.tick_params(labelbottom=False)
+    draw_specialization(ax, strips, runs, robot, task_ids)
+    ax.set_title(title or f"specialization of {robot} for the task it holds")
+    return _save(fig, path)
+
+
+# ---- bundles -----------------------------------------------------------------------------------
+
+def _focus(scenario, data) -> str:
+    if scenario.focus_robot:
+        return scenario.focus_robot
+    return _robot_ids(scenario, data)[0]
+
+
+def plot_run(scenario, data, out_dir, label) -> list:
+    """arena.png, energy.png, specialization.png of one run in out_dir."""
+    out = Path(out_dir)
+    focus = _focus(scenario, data)
+    return [plot_arena(scenario, data, out / "arena.png", f"{scenario.name} ({label}): paths, colour = task held"),
+            plot_energy({label: data}, out / "energy.png", f"{scenario.name} ({label}): sum of squared task energies"),
+            plot_specialization({label: data}, focus, out / "specialization.png",
+                                f"{scenario.name} ({label}): specialization of {focus}", scenario.task_ids)]
+
+
+def plot_comparison(scenario, runs: dict, out_dir) -> list:
+    """energy_comparison.png, specialization_comparison.png, arena_comparison.png for several runs."""
+    out = Path(out_dir)
+    first = next(iter(runs.values()))
+    focus = _focus(scenario, first)
+    paths = [plot_energy(runs, out / "energy_comparison.png", f"{scenario.name}: sum of squared task energies"),
+             plot_specialization(runs, focus, out / "specialization_comparison.png",
+                                 f"{scenario.name}: specialization of {focus} for its task", scenario.task_ids)]
+    n = len(runs)
+    fig = _new_figure(6.4 * n + 1.6, 4.4)
+    axes = [fig.add_subplot(1, n, k + 1) for k in range(n)]
+    for k, (ax, (label, d)) in enumerate(zip(axes, runs.items())):
+        draw_arena(ax, scenario, d, title=label, legend=(k == n - 1))
+    fig.suptitle(f"{scenario.name}: paths of the output points (colour = task held)")
+    paths.append(_save(fig, out / "arena_comparison.png"))
+    return paths

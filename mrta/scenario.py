@@ -1,0 +1,309 @@
+"""Scenario files (TOML): the team, the tasks, the disturbances and every parameter, validated.
+
+A bad file is rejected with the key and the reason (`ScenarioError`). Every
+parameter has a default with its unit; see deploy/scenarios/exp1.toml for a
+commented example. Bare names (`exp1`) are looked up in deploy/scenarios/.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from allocator.problem import Params
+from allocator.rows import Gamma
+from sim.robots import ROBOT_KINDS
+from sim.world import ROBOT_DIAMETER, Arena, DisturbanceRegion
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "deploy" / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the key."""
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    id: str
+    kind: str  # "unicycle" | "single_integrator"
+    x: float  # m, the body's position (for a unicycle its centre, not the look-ahead point)
+    y: float  # m
+    theta: float = 0.0  # rad (ignored for single integrators)
+    s: tuple = ()  # initial specialization per task, in [0, 1]; default 1 for every task
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    id: str
+    goal: tuple  # (x, y) m
+    pi_star: float  # desired fraction of the team
+    T: float = 1.0  # weight of this task in the distribution term
+
+
+@dataclass(frozen=True)
+class RegionSpec:
+    id: str
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    a: float  # m/s: u_d = u + a cos(theta) [1, 0]
+    affects: tuple = ("unicycle",)
+
+
+@dataclass(frozen=True)
+class LearnerSpec:
+    k_c: float = 2.0  # box half-width in standard deviations
+    d_max: float = 0.10  # m/s (state-space units per second), cap on every psi
+    capacity: int = 200  # samples kept per robot
+    model: str = ""  # a-priori model file; empty: collect and train before the run (cached)
+    collect_steps: int = 2400  # length of the a-priori data-collection drive, steps per robot
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    robots: tuple
+    tasks: tuple
+    regions: tuple = ()
+    duration: float = 60.0  # s of simulated time
+    dt: float = 0.033  # s, the Robotarium's step
+    params: Params = field(default_factory=Params)
+    gamma: Gamma = field(default_factory=lambda: Gamma("linear", 0.08))
+    beta: float = 1.0  # specialization update rate beta_1 (1 / unit of h)
+    safety_radius: float = 0.17  # m, collision barrier
+    barrier_gain: float = 100.0
+    learner: LearnerSpec = field(default_factory=LearnerSpec)
+    focus_robot: str = ""  # the robot whose specialization the plots follow
+    description: str = ""
+    source: str = ""
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def robot_ids(self) -> list:
+        return [r.id for r in self.robots]
+
+    @property
+    def task_ids(self) -> list:
+        return [t.id for t in self.tasks]
+
+    def models(self) -> list:
+        return [ROBOT_KINDS[r.kind]() for r in self.robots]
+
+    def initial_states(self) -> list:
+        return [np.array([r.x, r.y, r.theta]) if r.kind == "unicycle" else np.array([r.x, r.y])
+                for r in self.robots]
+
+    def initial_specializations(self) -> np.ndarray:
+        return np.array([r.s if r.s else (1.0,) * len(self.tasks) for r in self.robots], dtype=float)
+
+    def goals(self) -> np.ndarray:
+        return np.array([t.goal for t in self.tasks], dtype=float)
+
+    def world_regions(self) -> list:
+        return [DisturbanceRegion(g.x_min, g.x_max, g.y_min, g.y_max, g.a, tuple(g.affects)) for g in self.regions]
+
+
+# ---- parsing -----------------------------------------------------------------------------
+
+def _check_keys(table: dict, allowed: set, where: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{where}{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def _num(table: dict, key: str, where: str, default=None, *, positive=False, nonneg=False, integer=False):
+    if key not in table:
+        if default is None:
+            raise ScenarioError(f"{where}{key}: missing")
+        return default
+    v = table[key]
+    ok = isinstance(v, int) if integer else isinstance(v, (int, float))
+    if isinstance(v, bool) or not ok:
+        raise ScenarioError(f"{where}{key}: expected {'an integer' if integer else 'a number'}, got {type(v).__name__}")
+    if not math.isfinite(v):
+        raise ScenarioError(f"{where}{key}: must be finite")
+    if positive and v <= 0:
+        raise ScenarioError(f"{where}{key}: must be > 0, got {v}")
+    if nonneg and v < 0:
+        raise ScenarioError(f"{where}{key}: must be >= 0, got {v}")
+    return int(v) if integer else float(v)
+
+
+def _str(table: dict, key: str, where: str, default=None) -> str:
+    if key not in table:
+        if default is None:
+            raise ScenarioError(f"{where}{key}: missing")
+        return default
+    v = table[key]
+    if not isinstance(v, str):
+        raise ScenarioError(f"{where}{key}: expected a string, got {type(v).__name__}")
+    return v
+
+
+def _id(table: dict, where: str) -> str:
+    v = _str(table, "id", where)
+    if not v or len(v) > 64 or not all(c.isalnum() or c in "_-" for c in v):
+        raise ScenarioError(f"{where}id: {v!r} is not a short name of letters, digits, '_' or '-'")
+    return v
+
+
+def _tables(data: dict, key: str, where: str = "") -> list:
+    v = data.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
+        raise ScenarioError(f"{where}{key}: expected an array of tables ([[{key}]])")
+    return v
+
+
+def _table(data: dict, key: str) -> dict:
+    v = data.get(key, {})
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{key}: expected a table ([{key}])")
+    return v
+
+
+def parse_scenario(data: dict, source: str = "") -> Scenario:
+    """A dict (parsed TOML) -> validated Scenario."""
+    top = {"name", "description", "duration", "dt", "beta", "focus_robot", "robots", "tasks",
+           "disturbances", "miqp", "gamma", "safety", "learner"}
+    _check_keys(data, top, "")
+    arena = Arena()
+
+    tasks = []
+    for k, t in enumerate(_tables(data, "tasks")):
+        where = f"tasks[{k}]."
+        _check_keys(t, {"id", "goal", "pi_star", "T"}, where)
+        goal = t.get("goal")
+        if not (isinstance(goal, list) and len(goal) == 2 and all(isinstance(g, (int, float)) and not isinstance(g, bool) for g in goal)):
+            raise ScenarioError(f"{where}goal: expected [x, y] in metres")
+        if not arena.contains(np.array(goal, dtype=float)):
+            raise ScenarioError(f"{where}goal: {goal} is outside the arena [-1.6, 1.6] x [-1, 1]")
+        tasks.append(TaskSpec(_id(t, where), tuple(float(g) for g in goal),
+                              _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, 1.0, nonneg=True)))
+    if not tasks:
+        raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
+    M = len(tasks)
+
+    robots = []
+    for k, r in enumerate(_tables(data, "robots")):
+        where = f"robots[{k}]."
+        _check_keys(r, {"id", "kind", "x", "y", "theta", "s"}, where)
+        kind = _str(r, "kind", where)
+        if kind not in ROBOT_KINDS:
+            raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
+        s = r.get("s", [1.0] * M)
+        if not (isinstance(s, list) and len(s) == M and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in s)):
+            raise ScenarioError(f"{where}s: expected {M} numbers (one per task)")
+        if any(not 0.0 <= v <= 1.0 for v in s):
+            raise ScenarioError(f"{where}s: every specialization must be in [0, 1]")
+        spec = RobotSpec(_id(r, where), kind, _num(r, "x", where), _num(r, "y", where),
+                         _num(r, "theta", where, 0.0), tuple(float(v) for v in s))
+        if not arena.contains(np.array([spec.x, spec.y]), margin=ROBOT_DIAMETER / 2):
+            raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
+        robots.append(spec)
+    if not robots:
+        raise ScenarioError("robots: at least one [[robots]] entry is needed")
+    for a in range(len(robots)):
+        for b in range(a):
+            if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
+                raise ScenarioError(f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
+                                    f"(closer than {ROBOT_DIAMETER} m)")
+    for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ScenarioError(f"{name}: id {dup[0]!r} is used twice")
+    for m, t in enumerate(tasks):
+        if all(r.s[m] == 0.0 for r in robots):
+            raise ScenarioError(f"tasks[{m}]: no robot can ever do task {t.id!r} (every robot's s for it is 0)")
+
+    regions = []
+    for k, g in enumerate(_tables(data, "disturbances")):
+        where = f"disturbances[{k}]."
+        _check_keys(g, {"id", "x_min", "x_max", "y_min", "y_max", "a", "affects"}, where)
+        affects = g.get("affects", ["unicycle"])
+        if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
+            raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
+        spec = RegionSpec(_id(g, where), *(_num(g, key, where) for key in ("x_min", "x_max", "y_min", "y_max")),
+                          _num(g, "a", where), tuple(affects))
+        if spec.x_min >= spec.x_max or spec.y_min >= spec.y_max:
+            raise ScenarioError(f"{where}x_min: the region is empty (need x_min < x_max and y_min < y_max)")
+        regions.append(spec)
+
+    miqp = _table(data, "miqp")
+    _check_keys(miqp, {"C", "l", "kappa", "delta_max"}, "miqp.")
+    d = Params()
+    params = Params(C=_num(miqp, "C", "miqp.", d.C, nonneg=True), l=_num(miqp, "l", "miqp.", d.l, nonneg=True),
+                    kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True),
+                    delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True))
+    if params.kappa <= 1:
+        raise ScenarioError(f"miqp.kappa: must be > 1, got {params.kappa}")
+
+    gam = _table(data, "gamma")
+    _check_keys(gam, {"kind", "gain"}, "gamma.")
+    try:
+        gamma = Gamma(_str(gam, "kind", "gamma.", "linear"), _num(gam, "gain", "gamma.", 0.08, positive=True))
+    except ValueError as exc:
+        raise ScenarioError(f"gamma.kind: {exc}") from exc
+
+    safety = _table(data, "safety")
+    _check_keys(safety, {"radius", "gain"}, "safety.")
+    lrn = _table(data, "learner")
+    _check_keys(lrn, {f.name for f in fields(LearnerSpec)}, "learner.")
+    dl = LearnerSpec()
+    learner = LearnerSpec(k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True),
+                          d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True),
+                          capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True),
+                          model=_str(lrn, "model", "learner.", ""),
+                          collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True))
+
+    focus = _str(data, "focus_robot", "", robots[0].id)
+    if focus not in [r.id for r in robots]:
+        raise ScenarioError(f"focus_robot: {focus!r} is not a robot of this scenario")
+    return Scenario(
+        name=_str(data, "name", "", Path(source).stem if source else "scenario"),
+        robots=tuple(robots), tasks=tuple(tasks), regions=tuple(regions),
+        duration=_num(data, "duration", "", 60.0, positive=True), dt=_num(data, "dt", "", 0.033, positive=True),
+        params=params, gamma=gamma, beta=_num(data, "beta", "", 1.0, nonneg=True),
+        safety_radius=_num(safety, "radius", "safety.", 0.17, positive=True),
+        barrier_gain=_num(safety, "gain", "safety.", 100.0, positive=True),
+        learner=learner, focus_robot=focus, description=_str(data, "description", "", ""), source=source)
+
+
+def resolve_path(name: str) -> Path:
+    """A path, or a bare scenario name found in deploy/scenarios/."""
+    path = Path(name)
+    if path.exists():
+        return path
+    candidate = SCENARIO_DIR / (name if name.endswith(".toml") else name + ".toml")
+    if candidate.exists():
+        return candidate
+    known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+    raise ScenarioError(f"{name}: no such file, and no scenario of that name (known: {known})")
+
+
+def load_scenario(name: str) -> Scenario:
+    path = resolve_path(name)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
+    try:
+        scenario = parse_scenario(data, str(path))
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: {exc}") from exc
+    if scenario.learner.model and not Path(scenario.learner.model).is_absolute():
+        scenario = replace(scenario, learner=replace(scenario.learner, model=str(path.parent / scenario.learner.model)))
+    return scenario

@@ -1,0 +1,111 @@
+"""trace.csv (DESIGN.md sec. 3): one row per control step and robot; writing and reading it back.
+
+Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy, solver, s_<task id>...
+- x, y, theta: the body's state (theta = 0 for a single integrator); px, py: its output point;
+- task: the id of the robot's alpha_i = 1 task ("" when it has none: infeasible fallback);
+- energy: ||p - goal_task||^2 for that task (0 when it has none);
+- u1, u2: the input applied after the safety filter, in the body's own units ([v, omega] for a
+  unicycle, [vx, vy] for a single integrator); wx, wy: the MIQP's output-point velocity;
+- solver: the MIQP status that step; s_<task>: the robot's specialization for each task
+  at that step, before this step's update.
+"""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+BASE_COLUMNS = ["step", "t", "robot", "kind", "x", "y", "theta", "px", "py", "task", "energy",
+                "u1", "u2", "wx", "wy", "solver"]
+TEXT_COLUMNS = {"robot", "kind", "task", "solver"}
+INT_COLUMNS = {"step"}
+
+
+def columns(task_ids) -> list:
+    return BASE_COLUMNS + [f"s_{t}" for t in task_ids]
+
+
+@dataclass
+class Trace:
+    """An in-memory trace: a list of row dicts, written once at the end (cheap per step)."""
+
+    task_ids: list
+    rows: list = field(default_factory=list)
+
+    def add(self, row: dict) -> None:
+        self.rows.append(row)
+
+    def write(self, path: Path) -> None:
+        cols = columns(self.task_ids)
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(cols)
+            for row in self.rows:
+                writer.writerow([_fmt(row[c]) for c in cols])
+
+    def arrays(self) -> dict:
+        """The same dict load_trace returns."""
+        data = _to_arrays(self.rows, columns(self.task_ids))
+        data["_tasks"] = list(self.task_ids)
+        return data
+
+
+def _fmt(v):
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))  # round-trips exactly: the lock-step equivalence test compares to 1e-9
+    return v
+
+
+def _to_arrays(rows, cols) -> dict:
+    out = {}
+    for c in cols:
+        vals = [r[c] for r in rows]
+        if c in TEXT_COLUMNS:
+            out[c] = np.array(vals, dtype=object)
+        elif c in INT_COLUMNS:
+            out[c] = np.array(vals, dtype=int)
+        else:
+            out[c] = np.array(vals, dtype=float)
+    return out
+
+
+def load_trace(path) -> dict:
+    """trace.csv -> {column: numpy array}; task ids under the key '_tasks'."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+        cols = reader.fieldnames or []
+    data = _to_arrays([{c: (r[c] if c in TEXT_COLUMNS else (int(r[c]) if c in INT_COLUMNS else float(r[c])))
+                        for c in cols} for r in rows], cols)
+    data["_tasks"] = [c[2:] for c in cols if c.startswith("s_")]
+    return data
+
+
+def energy_sum_series(data: dict):
+    """(t, sum over robots of energy^2) per step: the paper's 'sum of squared task energies'."""
+    steps = data["step"]
+    uniq, inverse = np.unique(steps, return_inverse=True)
+    total = np.zeros(len(uniq))
+    np.add.at(total, inverse, data["energy"] ** 2)
+    t = np.zeros(len(uniq))
+    t[inverse] = data["t"]
+    return t, total
+
+
+def robot_series(data: dict, robot: str) -> dict:
+    """The rows of one robot, in step order."""
+    mask = data["robot"] == robot
+    order = np.argsort(data["step"][mask], kind="stable")
+    return {k: v[mask][order] for k, v in data.items() if not k.startswith("_")}
+
+
+def own_task_specialization(data: dict, robot: str):
+    """(t, s of the robot for the task it holds at each step); NaN where it holds none."""
+    rs = robot_series(data, robot)
+    s = np.full(len(rs["t"]), np.nan)
+    for tid in data["_tasks"] if "_tasks" in data else []:
+        mask = rs["task"] == tid
+        s[mask] = rs[f"s_{tid}"][mask]
+    return rs["t"], s

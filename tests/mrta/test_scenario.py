@@ -1,0 +1,76 @@
+"""Scenario files: the shipped ones load by bare name; bad ones are rejected naming the key."""
+import subprocess
+import sys
+
+import pytest
+
+from mrta.scenario import ScenarioError, load_scenario, parse_scenario
+
+BASE = {
+    "name": "t",
+    "robots": [{"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0},
+               {"id": "b", "kind": "single_integrator", "x": 0.5, "y": 0.0}],
+    "tasks": [{"id": "g1", "goal": [1.0, 0.5], "pi_star": 0.5}, {"id": "g2", "goal": [-1.0, 0.5], "pi_star": 0.5}],
+}
+
+
+def variant(**changes):
+    import copy
+
+    data = copy.deepcopy(BASE)
+    for path, value in changes.items():
+        keys = path.split("__")
+        target = data
+        for k in keys[:-1]:
+            target = target[int(k)] if k.isdigit() else target[k]
+        target[keys[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize("name", ["exp1", "exp2"])
+def test_shipped_scenarios_load_by_bare_name(name):
+    sc = load_scenario(name)
+    assert sc.name == name and sc.steps > 0 and sc.focus_robot in sc.robot_ids
+
+
+@pytest.mark.parametrize("changes,key", [
+    ({"bogus": 1}, "bogus: unknown key"),
+    ({"duration": "long"}, "duration: expected a number"),
+    ({"robots__0__x": 5.0}, "robots[0].x: robot a at (5.0, 0.0) is outside the arena"),
+    ({"robots__1__x": 0.02}, "robots[1].x: robots a and b are on one spot"),
+    ({"robots__0__kind": "tank"}, "robots[0].kind"),
+    ({"robots__0__s": [0.0, 1.0], "robots__1__s": [0.0, 0.5]}, "tasks[0]: no robot can ever do task 'g1'"),
+    ({"robots__0__s": [2.0, 1.0]}, "robots[0].s"),
+    ({"tasks__0__goal": [3.0, 0.0]}, "tasks[0].goal"),
+    ({"tasks__1__id": "g1"}, "tasks: id 'g1' is used twice"),
+    ({"miqp": {"kappa": 1.0}}, "miqp.kappa: must be > 1"),
+    ({"miqp": {"delta_max": -1.0}}, "miqp.delta_max: must be > 0"),
+    ({"miqp": {"lambda": 1.0}}, "miqp.lambda: unknown key"),
+    ({"gamma": {"kind": "quadratic"}}, "gamma.kind"),
+    ({"focus_robot": "zz"}, "focus_robot"),
+    ({"disturbances": [{"id": "d", "x_min": 1, "x_max": 0, "y_min": 0, "y_max": 1, "a": 0.1}]}, "disturbances[0].x_min"),
+])
+def test_bad_scenarios_name_the_key(changes, key):
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(variant(**changes))
+    assert key in str(err.value)
+
+
+def test_toml_syntax_error_names_the_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nduration = = 3\n')
+    with pytest.raises(ScenarioError, match="line 2"):
+        load_scenario(str(bad))
+
+
+def test_cli_rejects_a_bad_scenario_without_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nwhat = 1\n')
+    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "run", str(bad), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "what: unknown key" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_unknown_scenario_name_lists_known_ones():
+    with pytest.raises(ScenarioError, match="exp1"):
+        load_scenario("no_such_scenario")

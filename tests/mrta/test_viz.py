@@ -1,0 +1,201 @@
+"""mrta.viz: the .rrd of a run reads back with the entity paths and one sample per step."""
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import time
+import urllib.request
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+from mrta import viz
+from mrta.scenario import parse_scenario
+from mrta.trace import Trace, robot_series
+
+rerun = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+STEPS = 200
+DT = 0.033
+
+
+@pytest.fixture(scope="module", autouse=True)
+def no_rerun_analytics():
+    """Opt out of Rerun's usage analytics once (the setting lives in the user's rerun config)."""
+    cli = viz._rerun_cli()
+    if cli:
+        try:
+            subprocess.run([cli, "analytics", "disable"], capture_output=True, timeout=30, check=False)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
+    yield
+
+
+def small_scenario():
+    return parse_scenario({
+        "name": "tiny", "focus_robot": "a",
+        "robots": [{"id": "a", "kind": "unicycle", "x": 1.0, "y": 0.4, "theta": 3.14159},
+                   {"id": "q", "kind": "single_integrator", "x": 1.0, "y": -0.4}],
+        "tasks": [{"id": "t1", "goal": [-1.0, 0.4], "pi_star": 0.5},
+                  {"id": "t2", "goal": [-1.0, -0.4], "pi_star": 0.5}],
+        "disturbances": [{"id": "slope", "x_min": -0.5, "x_max": 0.2, "y_min": -1.0, "y_max": 1.0, "a": 0.02}],
+    })
+
+
+def synthetic_trace(sc, steps=STEPS) -> Trace:
+    """2 robots, 2 tasks; they swap tasks half way; the solver is infeasible for one step."""
+    goals = {t.id: np.array(t.goal) for t in sc.tasks}
+    tr = Trace(sc.task_ids)
+    pos = {r.id: np.array([r.x, r.y]) for r in sc.robots}
+    for k in range(steps):
+        late = k >= steps // 2
+        held = {"a": "t2" if late else "t1", "q": "t1" if late else "t2"}
+        for r in sc.robots:
+            g = goals[held[r.id]]
+            v = np.clip(0.8 * (g - pos[r.id]), -0.3, 0.3)
+            pos[r.id] = pos[r.id] + v * DT
+            tr.add({"step": k, "t": k * DT, "robot": r.id, "kind": r.kind,
+                    "x": float(pos[r.id][0]), "y": float(pos[r.id][1]),
+                    "theta": float(np.arctan2(v[1], v[0])) if r.kind == "unicycle" else 0.0,
+                    "px": float(pos[r.id][0]), "py": float(pos[r.id][1]), "task": held[r.id],
+                    "energy": float(np.sum((pos[r.id] - g) ** 2)), "u1": float(v[0]), "u2": float(v[1]),
+                    "wx": float(v[0]), "wy": float(v[1]), "solver": "infeasible" if k == 50 else "optimal",
+                    "s_t1": max(0.0, 1.0 - k / steps), "s_t2": 1.0})
+    return tr
+
+
+def read_rrd(path):
+    """{entity path: {'static': rows, 'temporal': rows, 'cols': set}}, the recording and blueprint entries."""
+    reader = RrdReader(path)
+    out = defaultdict(lambda: {"static": 0, "temporal": 0, "cols": set(), "steps": []})
+    for chunk in reader.stream().to_chunks():
+        e = out[chunk.entity_path.lstrip("/")]
+        batch = chunk.to_record_batch()
+        e["cols"].update(batch.schema.names)
+        if chunk.is_static:
+            e["static"] += chunk.num_rows
+        else:
+            e["temporal"] += chunk.num_rows
+            if "step" in batch.schema.names:
+                e["steps"] += batch.column("step").to_pylist()
+    return dict(out), reader.recordings(), reader.blueprints()
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return small_scenario()
+
+
+@pytest.fixture(scope="module")
+def data(scenario):
+    return synthetic_trace(scenario).arrays()
+
+
+def test_entity_paths():
+    assert (viz.ARENA, viz.REGIONS, viz.TASKS, viz.ROBOTS, viz.ASSIGNMENT) == (
+        "world/arena", "world/regions", "world/tasks", "world/robots", "world/assignment")
+    assert viz.trail_path("r1") == "world/trails/r1"
+    assert viz.energy_path("r1") == "energy/r1" and viz.ENERGY_SUM == "energy/sum"
+    assert viz.specialization_path("r1", "t2") == "specialization/r1/t2"
+    assert viz.STATUS_SOLVER == "status/solver"
+    assert viz.APP_ID == "mrta"
+
+
+def test_blueprint_builds(scenario):
+    assert viz.blueprint(scenario) is not None
+    assert viz.blueprint(None) is not None
+
+
+def test_open_recording_is_not_the_global_one(tmp_path):
+    rec = viz.open_recording(recording_id="solo", save_path=tmp_path / "x.rrd")
+    try:
+        assert rec.get_application_id() == "mrta"
+        assert rec.get_recording_id() == "solo"
+        assert rerun.get_global_data_recording() is not rec
+    finally:
+        viz.close_recording(rec)
+
+
+def test_trace_recording_round_trips(tmp_path, scenario, data):
+    path = viz.write_trace_recording(scenario, data, tmp_path / "recording.rrd", recording_id="rt-1")
+    assert path.exists() and path.stat().st_size > 10_000
+    ents, recordings, blueprints = read_rrd(path)
+    assert [(r.application_id, r.recording_id) for r in recordings] == [("mrta", "rt-1")]
+    assert blueprints and all(b.application_id == "mrta" for b in blueprints)
+
+    for static in (viz.ARENA, viz.REGIONS, viz.TASKS):
+        assert ents[static]["static"] >= 1 and ents[static]["temporal"] == 0, static
+    assert "LineStrips2D:strips" in ents[viz.ARENA]["cols"]
+    assert "Boxes2D:labels" in ents[viz.REGIONS]["cols"]
+    assert {"Points2D:positions", "Points2D:labels", "Points2D:colors"} <= ents[viz.TASKS]["cols"]
+
+    series = [viz.ENERGY_SUM] + [viz.energy_path(r) for r in scenario.robot_ids] + [
+        viz.specialization_path(r, t) for r in scenario.robot_ids for t in scenario.task_ids]
+    for ent in series:
+        assert "Scalars:scalars" in ents[ent]["cols"], ent
+        assert ents[ent]["temporal"] == STEPS, ent
+        assert sorted(ents[ent]["steps"]) == list(range(STEPS)), ent
+    for ent in (viz.ROBOTS, viz.ASSIGNMENT):
+        assert ents[ent]["temporal"] == STEPS, ent
+    assert ents[viz.HEADINGS]["temporal"] == STEPS  # robot a is a unicycle
+    for r in scenario.robot_ids:
+        assert ents[viz.trail_path(r)]["temporal"] > 10
+    assert ents[viz.STATUS_SOLVER]["temporal"] == 3  # optimal, infeasible, optimal again
+    assert ents[viz.STATUS_ALLOCATION]["temporal"] == 2  # both robots swap once
+
+
+def test_columnar_write_is_fast(tmp_path, scenario, data):
+    t0 = time.perf_counter()
+    viz.write_trace_recording(scenario, data, tmp_path / "fast.rrd")
+    elapsed = time.perf_counter() - t0
+    budget = STEPS * DT / 20  # the embedded run must stay >= 20x real time with the recording on
+    assert elapsed < 5 * budget, f"{elapsed:.3f} s for {STEPS} steps"  # 5x margin for a loaded machine
+
+
+def test_live_logging_round_trips(tmp_path, scenario, data):
+    n = 40
+    path = tmp_path / "live.rrd"
+    rec = viz.open_recording(recording_id="live-1", save_path=path, scenario=scenario)
+    viz.log_static(rec, scenario)
+    rs = {r: robot_series(data, r) for r in scenario.robot_ids}
+    kinds = [r.kind for r in scenario.robots]
+    for k in range(n):
+        col = lambda key: [rs[r][key][k] for r in scenario.robot_ids]  # noqa: E731
+        s = np.array([[rs[r][f"s_{t}"][k] for t in scenario.task_ids] for r in scenario.robot_ids])
+        viz.log_step(rec, k, k * DT, scenario.robot_ids, kinds, col("px"), col("py"), col("theta"),
+                     col("task"), col("energy"), s, scenario.task_ids, scenario.goals(), solver=col("solver")[0])
+    viz.close_recording(rec)
+    ents, recordings, _ = read_rrd(path)
+    assert recordings[0].recording_id == "live-1"
+    for ent in [viz.ENERGY_SUM, viz.ROBOTS, viz.ASSIGNMENT, viz.HEADINGS,
+                viz.specialization_path("a", "t1"), viz.energy_path("q")]:
+        assert ents[ent]["temporal"] == n, ent
+    assert ents[viz.trail_path("a")]["temporal"] >= n // viz.LIVE_TRAIL_EVERY - 1
+    assert ents[viz.STATUS_SOLVER]["temporal"] == 1
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.skipif(viz._rerun_cli() is None, reason="no rerun executable")
+def test_serve_web_on_loopback(scenario):
+    grpc_port, web_port = _free_port(), _free_port()
+    rec = viz.open_recording(recording_id="web-1", serve_web=True, grpc_port=grpc_port, web_port=web_port,
+                             scenario=scenario)
+    try:
+        viz.log_static(rec, scenario)
+        with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as resp:
+            assert resp.status == 200
+        if shutil.which("ss"):
+            listening = subprocess.run(["ss", "-ltn"], capture_output=True, text=True).stdout
+            for port in (grpc_port, web_port):
+                assert f"127.0.0.1:{port} " in listening and f"0.0.0.0:{port} " not in listening
+    finally:
+        viz.close_recording(rec)
+        viz.stop_web_viewers()

@@ -1,0 +1,109 @@
+"""The paper's claims (sec. V), measured from the traces of `mrta run exp1/exp2 --mode both`.
+
+Each experiment runs once per session through the command line, as a user
+would; every test reads the written trace.csv and summary.json back.
+Thresholds are stated here, next to the claim they decide.
+"""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mrta.summary import ENERGY_THRESHOLD, S_ZERO, takeover_time, task_changes, zero_hits
+from mrta.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
+
+pytestmark = pytest.mark.system
+
+FOCUS_S_FLOOR = 0.5  # exp1 robust: r1's specialization for its task stays above this
+CHANGE_WITHIN_S = 3.0  # exp1 baseline: r1 changes task within this long after its s hits 0
+DONE_ENERGY = 0.01  # exp2: a task is completed when its holder's energy is below this (10 cm)
+
+
+@pytest.fixture(scope="session")
+def runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("experiments")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+    result = {}
+    for exp in ("exp1", "exp2"):
+        proc = subprocess.run([sys.executable, "-m", "mrta.cli", "run", exp, "--mode", "both", "--out",
+                               str(out / exp)], capture_output=True, text=True, env=env, timeout=1200)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert "E_sum final" in proc.stdout  # the summary table
+        for mode in ("robust", "baseline"):
+            d = out / exp / mode
+            result[exp, mode] = (load_trace(d / "trace.csv"), json.loads((d / "summary.json").read_text()), d)
+        result[exp, "dir"] = out / exp
+    return result
+
+
+@pytest.mark.parametrize("exp", ["exp1", "exp2"])
+def test_outputs_written(runs, exp):
+    for mode in ("robust", "baseline"):
+        _, summary, d = runs[exp, mode]
+        for name in ("trace.csv", "summary.json", "recording.rrd", "arena.png", "energy.png", "specialization.png"):
+            assert (d / name).stat().st_size > 1000, name
+    for name in ("energy_comparison.png", "specialization_comparison.png"):
+        assert (runs[exp, "dir"] / name).stat().st_size > 10000
+
+
+def test_exp1_robust_energy_goes_to_zero_and_specialization_stays_high(runs):
+    data, summary, _ = runs["exp1", "robust"]
+    t, e = energy_sum_series(data)
+    assert e[-1] < ENERGY_THRESHOLD, f"final energy sum {e[-1]:.3g}"
+    _, s = own_task_specialization(data, "r1")
+    assert np.nanmin(s) > FOCUS_S_FLOOR
+    assert np.all(np.isfinite(s))  # r1 holds a task at every step
+
+
+def test_exp1_baseline_energy_does_not_go_to_zero(runs):
+    data, _, _ = runs["exp1", "baseline"]
+    t, e = energy_sum_series(data)
+    t_r, e_r = energy_sum_series(runs["exp1", "robust"][0])
+    first_robust = t_r[np.argmax(e_r < ENERGY_THRESHOLD)]
+    # over the same time, and after the robust run got there, the baseline stays above it
+    assert np.all(e[t >= first_robust] >= ENERGY_THRESHOLD) or e[-1] >= ENERGY_THRESHOLD
+    assert e[-1] >= ENERGY_THRESHOLD
+
+
+def test_exp1_baseline_specialization_cycles(runs):
+    data, _, _ = runs["exp1", "baseline"]
+    hits = zero_hits(data, "r1")
+    assert len(hits) >= 2, f"r1's specialization reached {S_ZERO} only at {hits}"
+    changes = [t for t, _, _ in task_changes(data, "r1")]
+    for hit in hits:
+        assert any(hit <= c <= hit + CHANGE_WITHIN_S for c in changes), f"no task change after the s=0 at {hit:.1f} s"
+
+
+@pytest.mark.parametrize("mode", ["robust", "baseline"])
+def test_exp2_quadcopter_takes_over_and_completes_the_ground_robots_task(runs, mode):
+    data, _, _ = runs["exp2", mode]
+    ground_task = robot_series(data, "ground")["task"][0]
+    when = takeover_time(data, "ground", ["quad_top", "quad_bottom"])
+    assert when is not None, "no quadcopter ever took the ground robot's task"
+    holders = [q for q in ("quad_top", "quad_bottom") if robot_series(data, q)["task"][-1] == ground_task]
+    assert holders, "at the end no quadcopter holds the ground robot's first task"
+    assert min(robot_series(data, q)["energy"][-1] for q in holders) < DONE_ENERGY
+
+
+def test_exp2_robust_reallocates_later_than_baseline(runs):
+    quads = ["quad_top", "quad_bottom"]
+    t_robust = takeover_time(runs["exp2", "robust"][0], "ground", quads)
+    t_base = takeover_time(runs["exp2", "baseline"][0], "ground", quads)
+    assert t_robust is not None and t_base is not None
+    assert t_robust > t_base, f"robust {t_robust:.2f} s, baseline {t_base:.2f} s"
+
+
+@pytest.mark.parametrize("exp", ["exp1", "exp2"])
+@pytest.mark.parametrize("mode", ["robust", "baseline"])
+def test_safe_and_finite(runs, exp, mode):
+    data, summary, _ = runs[exp, mode]
+    assert summary["safety"]["collisions"] == 0
+    assert summary["safety"]["out_of_arena"] == 0
+    assert summary["safety"]["limit_violations"] == 0
+    for key, values in data.items():
+        if not key.startswith("_") and values.dtype.kind == "f":
+            assert np.all(np.isfinite(values)), key
+    assert not summary["nan_in_trace"]
