@@ -15,8 +15,8 @@ from sim.robots import Unicycle
 
 ARENA_LOW = np.array([-1.6, -1.0])
 ARENA_HIGH = np.array([1.6, 1.0])
-BENCH_GAMMA = Gamma("linear", 0.2)
-BENCH_PARAMS = Params(C=1e3, l=1e-3, kappa=1e2, delta_max=1e3)
+BENCH_GAMMA = Gamma("linear", 0.08)
+BENCH_PARAMS = Params(C=1e3, l=1e-3, kappa=1e4, delta_max=10.0)  # the scenarios' values
 
 
 def random_team(rng: np.random.Generator, n_robots: int, n_tasks: int):

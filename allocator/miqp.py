@@ -101,7 +101,7 @@ def _linearised_bound(problem: Problem, u0: np.ndarray, R: np.ndarray, g: np.nda
     return R - np.sum(g * u0, axis=2) + np.sum(u**2 + g * u, axis=2)
 
 
-def pair_lower_bounds(problem: Problem, newton_steps: int = 5) -> np.ndarray:
+def pair_lower_bounds(problem: Problem, newton_steps: int = 2) -> np.ndarray:
     """b_i(m) <= c_i(m) for every pair, tight when the pair's slack caps do not bind.
 
     A few projected Newton steps on every pair's reduced cost find points
@@ -110,8 +110,12 @@ def pair_lower_bounds(problem: Problem, newton_steps: int = 5) -> np.ndarray:
     """
     N, M = problem.n_robots, problem.n_tasks
     bound = _top_row_bounds(problem)
-    u = np.zeros((N, M, 2))
     umax = problem.u_max[:, None, :]
+    # start where the top row alone is met at least cost: u = r_m Lg_m / |Lg_m|^2
+    a = np.sum(problem.Lg**2, axis=2, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(a > 0, np.maximum(problem.r, 0.0)[..., None] * problem.Lg / a, 0.0)
+    u = np.clip(u, -umax, umax)
     for k in range(newton_steps + 1):
         R, g, (h00, h01, h11) = _penalty(problem, u)
         bound = np.maximum(bound, _linearised_bound(problem, u, R, g))

@@ -92,20 +92,12 @@ def test_lower_bounds_never_exceed_the_exact_pair_costs():
                     assert bounds[i, m] <= res.cost + 1e-9 * (1 + res.cost)
 
 
-def test_bounds_are_tight_on_paper_like_instances():
-    """The search's speed rests on this: most pairs' bounds are their exact costs (>= 85% within 0.1%).
-
-    The rest are pairs whose top row needs slack, where delta_n = max(row, kappa t)
-    has a kink the Newton steps do not settle; their bounds stay valid, only looser.
-    """
+def test_search_prunes_most_pairs_on_paper_like_instances():
+    """The speed rests on the bounds: the search solves few more QPs than one per robot (median <= 1.5 N)."""
     rng = np.random.default_rng(11)
-    problem = random_problem(rng, 10, 5)
-    bounds = pair_lower_bounds(problem)
-    exact = np.array([[solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m,
-                                      problem.params).cost for m in range(5)] for i in range(10)])
-    ok = np.isfinite(exact)
-    rel = np.abs(exact[ok] - bounds[ok]) / np.maximum(exact[ok], 1e-9)
-    assert np.mean(rel < 1e-3) >= 0.85
+    solves = [solve(random_problem(rng, 10, 5)).stats["qp_solves"] for _ in range(20)]
+    assert np.median(solves) <= 15, solves
+    assert max(solves) < 50  # never close to the 50 pairs of full enumeration
 
 
 def test_seed_does_not_change_the_optimum_and_is_kept_on_ties():
@@ -136,9 +128,9 @@ def test_single_robot_single_task():
     assert sol.status == "optimal" and sol.top.tolist() == [0]
     # with one task there is no priority row: min u^2 + l delta^2 s.t. u + delta >= r
     l, r = 1e-3, 0.1
-    assert sol.u[0] == pytest.approx([r * l / (1 + l), 0.0], abs=1e-8)
-    assert sol.delta[0, 0] == pytest.approx(r / (1 + l), rel=1e-6)
-    assert sol.objective == pytest.approx(l * r**2 / (1 + l), rel=1e-6)
+    assert sol.u[0] == pytest.approx([r * l / (1 + l), 0.0], abs=1e-7)  # PIQP solves to ~1e-8
+    assert sol.delta[0, 0] == pytest.approx(r / (1 + l), rel=1e-4)  # cost is flat in delta (weight l)
+    assert sol.objective == pytest.approx(l * r**2 / (1 + l), abs=1e-8)  # gap is relative to max(1, obj)
 
 
 def test_task_no_robot_may_do_gets_no_eligible_robot():

@@ -1,0 +1,254 @@
+"""Commercial / academic MIQP solvers on the same model, for the solver benchmark.
+
+Each anchor builds the MIQP of DESIGN.md sec. 1 literally (no decomposition,
+nothing eliminated):
+
+    variables   u_i in R^2 (box -u_max_i..u_max_i), delta_im in [0, delta_max],
+                alpha_im in {0, 1}
+    minimise    C sum_m T_m (pi*_m - (1/N) sum_i [s_im > 0] alpha_im)^2
+                + sum_i ||u_i||^2 + l sum_im s_im delta_im^2
+    subject to  Lg_im . u_i + delta_im >= r_im                     (task rows)
+                sum_m alpha_im = 1                                 (one top task)
+                delta_im - delta_in / kappa <= delta_max (1 - alpha_im), n != m
+                                                                   (big-M rows)
+
+Gurobi (gurobipy) takes the quadratic objective as it is. SCIP (pyscipopt)
+only accepts a linear objective, so the objective is an epigraph: one
+variable per robot, z_i >= ||u_i||^2 + l sum_m s_im delta_im^2, and one per
+task, w_m >= C T_m (pi*_m - pi_m(alpha))^2, minimising sum z + sum w (convex
+quadratic constraints, which SCIP handles by outer approximation; one
+epigraph per term rather than a single one keeps its cuts tight).
+
+Fair-comparison settings: output silenced, one thread, the solvers' DEFAULT
+tolerances (Gurobi MIPGap 1e-4, IntFeasTol 1e-5, FeasibilityTol 1e-6; SCIP
+limits/gap 0, feastol 1e-6). solve_time_s is wall time around optimize()
+only; building the model is timed separately as build_time_s.
+
+The anchors are not ground truth: with a large delta_max the big-M rows are
+badly scaled and an alpha within the integrality tolerance of 1 (1 - 1e-5)
+buys delta_max * 1e-5 of slack the exact problem does not have (Gurobi
+returns such alphas; SCIP's integrality tolerance, feastol 1e-6, allows the
+same on a 10x smaller scale). SCIP's epigraph rows are also met only to
+feastol, so its reported objective sits up to ~N * 1e-6 below the true value
+of its own point. Callers should round alpha (`top`) and re-evaluate it exactly.
+
+gurobipy and pyscipopt are imported lazily; `gurobi_available()` and
+`scip_available()` say whether each can run. Gurobi's bundled pip licence is
+size-limited; its refusal ("Model too large for size-limited license") is
+reported as status "size_limit", never raised.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from allocator.problem import Problem
+
+
+@dataclass
+class AnchorResult:
+    solver: str  # "gurobi" | "scip"
+    status: str  # "optimal" | "time_limit" | "size_limit" | "infeasible" | "error: ..."
+    objective: float = float("nan")  # the solver's own objective value (nan without a solution)
+    top: np.ndarray | None = None  # (N,) each robot's rounded top task (argmax of alpha_i)
+    solve_time_s: float = float("nan")  # wall time around optimize() only
+    build_time_s: float = float("nan")  # wall time to build the model
+    alpha_frac: float = float("nan")  # max |alpha - round(alpha)|: how far from integral
+    info: dict = field(default_factory=dict)
+
+    @property
+    def has_solution(self) -> bool:
+        return self.top is not None
+
+
+# ---------------------------------------------------------------- availability
+
+_GUROBI_ENV = None
+
+
+def gurobi_available() -> bool:
+    try:
+        _gurobi_env()
+    except Exception:  # noqa: BLE001 - not installed, or no usable licence
+        return False
+    return True
+
+
+def scip_available() -> bool:
+    try:
+        import pyscipopt  # noqa: F401
+    except Exception:  # noqa: BLE001
+        return False
+    return True
+
+
+def available() -> dict:
+    """{"gurobi": bool, "scip": bool}."""
+    return {"gurobi": gurobi_available(), "scip": scip_available()}
+
+
+def _gurobi_env():
+    """One silenced environment, reused (starting one reads the licence: not part of a solve)."""
+    global _GUROBI_ENV
+    if _GUROBI_ENV is None:
+        import gurobipy as gp
+
+        env = gp.Env(empty=True)
+        env.setParam("OutputFlag", 0)
+        env.setParam("LogToConsole", 0)
+        env.start()
+        _GUROBI_ENV = env
+    return _GUROBI_ENV
+
+
+def _round_top(alpha: np.ndarray) -> tuple[np.ndarray, float]:
+    top = np.argmax(alpha, axis=1).astype(int)
+    frac = float(np.max(np.abs(alpha - np.round(alpha)))) if alpha.size else 0.0
+    return top, frac
+
+
+# ---------------------------------------------------------------- Gurobi
+
+def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
+    """The MIQP by Gurobi, one thread, default tolerances."""
+    try:
+        import gurobipy as gp
+        from gurobipy import GRB
+    except Exception as exc:  # noqa: BLE001
+        return AnchorResult("gurobi", f"error: gurobipy not importable ({exc})")
+    try:
+        env = _gurobi_env()
+    except Exception as exc:  # noqa: BLE001
+        return AnchorResult("gurobi", f"error: no Gurobi environment ({exc})")
+
+    N, M = problem.n_robots, problem.n_tasks
+    p = problem.params
+    t0 = time.perf_counter()
+    model = gp.Model("mrta_miqp", env=env)
+    try:
+        model.Params.Threads = 1
+        model.Params.TimeLimit = float(time_limit)
+        lb_u = -problem.u_max
+        u = model.addMVar((N, 2), lb=lb_u, ub=problem.u_max, name="u").tolist()
+        delta = model.addMVar((N, M), lb=0.0, ub=p.delta_max, name="delta").tolist()
+        alpha_mv = model.addMVar((N, M), vtype=GRB.BINARY, name="alpha")
+        alpha = alpha_mv.tolist()
+        for i in range(N):
+            for m in range(M):
+                Lg = problem.Lg[i, m]
+                model.addConstr(Lg[0] * u[i][0] + Lg[1] * u[i][1] + delta[i][m] >= problem.r[i, m])
+            model.addConstr(gp.quicksum(alpha[i]) == 1.0)
+            for m in range(M):
+                for n in range(M):
+                    if n != m:
+                        model.addConstr(delta[i][m] - delta[i][n] / p.kappa
+                                        <= p.delta_max - p.delta_max * alpha[i][m])
+        elig = (problem.s > 0).astype(float)
+        obj = gp.QuadExpr()
+        for m in range(M):
+            pi_m = gp.LinExpr()
+            pi_m.addTerms((elig[:, m] / N).tolist(), [alpha[i][m] for i in range(N)])
+            dev = problem.pi_star[m] - pi_m
+            obj += p.C * problem.T[m] * dev * dev
+        for i in range(N):
+            obj += u[i][0] * u[i][0] + u[i][1] * u[i][1]
+            for m in range(M):
+                if problem.s[i, m] > 0:
+                    obj += p.l * problem.s[i, m] * delta[i][m] * delta[i][m]
+        model.setObjective(obj, GRB.MINIMIZE)
+        model.update()
+        build = time.perf_counter() - t0
+
+        t1 = time.perf_counter()
+        try:
+            model.optimize()
+        except gp.GurobiError as exc:
+            elapsed = time.perf_counter() - t1
+            if exc.errno == GRB.Error.SIZE_LIMIT_EXCEEDED or "size-limited" in str(exc):
+                return AnchorResult("gurobi", "size_limit", solve_time_s=elapsed, build_time_s=build,
+                                    info={"message": str(exc), "vars": model.NumVars,
+                                          "constrs": model.NumConstrs})
+            return AnchorResult("gurobi", f"error: {exc}", solve_time_s=elapsed, build_time_s=build)
+        elapsed = time.perf_counter() - t1
+
+        st = model.Status
+        status = {GRB.OPTIMAL: "optimal", GRB.TIME_LIMIT: "time_limit",
+                  GRB.INFEASIBLE: "infeasible", GRB.INF_OR_UNBD: "infeasible"}.get(st, f"error: status {st}")
+        info = {"vars": model.NumVars, "constrs": model.NumConstrs, "nodes": float(model.NodeCount)}
+        if model.SolCount == 0:
+            return AnchorResult("gurobi", status, solve_time_s=elapsed, build_time_s=build, info=info)
+        top, frac = _round_top(np.asarray(alpha_mv.X))
+        info["mip_gap"] = float(model.MIPGap)
+        return AnchorResult("gurobi", status, float(model.ObjVal), top, elapsed, build, frac, info)
+    except gp.GurobiError as exc:
+        return AnchorResult("gurobi", f"error: {exc}", build_time_s=time.perf_counter() - t0)
+    finally:
+        model.dispose()
+
+
+# ---------------------------------------------------------------- SCIP
+
+def solve_scip(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
+    """The MIQP by SCIP (epigraph objective), sequential, default tolerances."""
+    try:
+        from pyscipopt import Model, quicksum
+    except Exception as exc:  # noqa: BLE001
+        return AnchorResult("scip", f"error: pyscipopt not importable ({exc})")
+
+    N, M = problem.n_robots, problem.n_tasks
+    p = problem.params
+    t0 = time.perf_counter()
+    try:
+        model = Model("mrta_miqp")
+        model.hideOutput()
+        model.setParam("limits/time", float(time_limit))
+        model.setParam("parallel/maxnthreads", 1)
+        model.setParam("lp/threads", 1)
+        u = [[model.addVar(lb=-problem.u_max[i, k], ub=problem.u_max[i, k], name=f"u_{i}_{k}")
+              for k in range(2)] for i in range(N)]
+        delta = [[model.addVar(lb=0.0, ub=p.delta_max, name=f"d_{i}_{m}") for m in range(M)]
+                 for i in range(N)]
+        alpha = [[model.addVar(vtype="B", name=f"a_{i}_{m}") for m in range(M)] for i in range(N)]
+        z = [model.addVar(lb=0.0, ub=None, name=f"z_{i}") for i in range(N)]
+        w = [model.addVar(lb=0.0, ub=None, name=f"w_{m}") for m in range(M)]
+        for i in range(N):
+            for m in range(M):
+                Lg = problem.Lg[i, m]
+                model.addCons(float(Lg[0]) * u[i][0] + float(Lg[1]) * u[i][1] + delta[i][m]
+                              >= float(problem.r[i, m]))
+            model.addCons(quicksum(alpha[i]) == 1)
+            for m in range(M):
+                for n in range(M):
+                    if n != m:
+                        model.addCons(delta[i][m] - delta[i][n] / p.kappa
+                                      <= p.delta_max - p.delta_max * alpha[i][m])
+            model.addCons(z[i] >= u[i][0] * u[i][0] + u[i][1] * u[i][1]
+                          + quicksum(float(p.l * problem.s[i, m]) * delta[i][m] * delta[i][m]
+                                     for m in range(M) if problem.s[i, m] > 0))
+        for m in range(M):
+            pi_m = quicksum((1.0 / N) * alpha[i][m] for i in range(N) if problem.s[i, m] > 0)
+            dev = float(problem.pi_star[m]) - pi_m
+            model.addCons(w[m] >= float(p.C * problem.T[m]) * dev * dev)
+        model.setObjective(quicksum(z) + quicksum(w), "minimize")
+        build = time.perf_counter() - t0
+
+        t1 = time.perf_counter()
+        model.optimize()
+        elapsed = time.perf_counter() - t1
+
+        st = model.getStatus()
+        status = {"optimal": "optimal", "timelimit": "time_limit", "infeasible": "infeasible"}.get(
+            st, f"error: status {st}")
+        info = {"vars": model.getNVars(), "constrs": model.getNConss(), "nodes": float(model.getNNodes())}
+        if model.getNSols() == 0:
+            return AnchorResult("scip", status, solve_time_s=elapsed, build_time_s=build, info=info)
+        sol = model.getBestSol()
+        a = np.array([[model.getSolVal(sol, alpha[i][m]) for m in range(M)] for i in range(N)])
+        top, frac = _round_top(a)
+        info["gap"] = float(model.getGap())
+        return AnchorResult("scip", status, float(model.getObjVal()), top, elapsed, build, frac, info)
+    except Exception as exc:  # noqa: BLE001 - an anchor's failure is a reported result, never a crash
+        return AnchorResult("scip", f"error: {type(exc).__name__}: {exc}",
+                            build_time_s=time.perf_counter() - t0)

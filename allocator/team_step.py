@@ -1,0 +1,108 @@
+"""One control step of the team, transport-free: the loop body shared by the embedded run and the allocator process.
+
+    rows + MIQP (AdaptiveAllocator.step) -> safety filter, always last -> commit -> trace rows
+
+The caller supplies the states (from its World, or from the robots' messages)
+and the Psi hulls (from its GP models, or from the learner's messages), and
+afterwards moves the robots with `StepOutput.u_safe` (World.step, or one
+Command per robot). Nothing here knows about clocks or transports, so the
+embedded run and the distributed allocator compute bit-identical steps from
+identical inputs: that is what makes the lock-step trace equal the embedded one.
+
+`RunStats` accumulates what `mrta.embedded.RunResult` reports (timings, solve
+times, solver statuses, safety-filter fallbacks) over the steps of a run.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from allocator.controller import AdaptiveAllocator, Decision
+from allocator.rows import energies
+
+# The parts of a step whose time a run reports (seconds summed over the run).
+TIMING_KEYS = ("learner_setup", "gp_predict", "miqp", "rows_and_update", "safety_filter", "world", "trace")
+
+
+@dataclass
+class StepOutput:
+    decision: Decision
+    u_safe: np.ndarray  # (N, 2) the inputs to apply, after the safety filter
+    filter_info: dict
+    rows: list  # trace rows (dicts, mrta.trace columns), one per robot, in `ids` order
+    timing: dict  # this step's share of TIMING_KEYS (miqp, rows_and_update, safety_filter, trace)
+
+    @property
+    def filter_fallback(self) -> bool:
+        return self.filter_info.get("status") != "ok"
+
+
+def trace_rows(k: int, t: float, ids: Sequence[str], kinds: Sequence[str], models, states,
+               decision: Decision, u_safe: np.ndarray, task_ids: Sequence[str], goals: np.ndarray) -> list:
+    """The trace rows of one step (DESIGN.md sec. 3, mrta/trace.py)."""
+    rows = []
+    for i, (rid, kind, model, x) in enumerate(zip(ids, kinds, models, states)):
+        p = model.output(x)
+        m = int(decision.top[i])
+        row = {"step": k, "t": t, "robot": rid, "kind": kind, "x": float(x[0]), "y": float(x[1]),
+               "theta": float(x[2]) if kind == "unicycle" else 0.0, "px": float(p[0]), "py": float(p[1]),
+               "task": task_ids[m] if m >= 0 else "",
+               "energy": float(energies(model, x, goals[m:m + 1])[0]) if m >= 0 else 0.0,
+               "u1": float(u_safe[i, 0]), "u2": float(u_safe[i, 1]),
+               "wx": float(decision.w[i, 0]), "wy": float(decision.w[i, 1]), "solver": decision.status}
+        row.update({f"s_{tid}": float(decision.s[i, j]) for j, tid in enumerate(task_ids)})
+        rows.append(row)
+    return rows
+
+
+def team_step(allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Sequence[str],
+              kinds: Sequence[str], models, states, psis, task_ids: Sequence[str],
+              goals: np.ndarray) -> StepOutput:
+    """Step k (time t) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None.
+
+    `safety` is a filter from sim.safety.create_safety_filter. The allocator's
+    memory is committed with the filtered inputs, as the robots will apply them.
+    """
+    ids = list(ids)
+    t0 = time.perf_counter()
+    decision = allocator.step(ids, models, states, psis)
+    t1 = time.perf_counter()
+    u_safe, info = safety(models, states, decision.u)
+    t2 = time.perf_counter()
+    allocator.commit(ids, u_safe)
+    rows = trace_rows(k, t, ids, kinds, models, states, decision, u_safe, task_ids, goals)
+    t3 = time.perf_counter()
+    timing = {"miqp": decision.solve_time, "rows_and_update": (t1 - t0) - decision.solve_time,
+              "safety_filter": t2 - t1, "trace": t3 - t2}
+    return StepOutput(decision, np.asarray(u_safe), info, rows, timing)
+
+
+@dataclass
+class RunStats:
+    """Per-run sums of what team_step reports (plus the caller's own parts, via `add_time`)."""
+
+    timing: dict = field(default_factory=lambda: {k: 0.0 for k in TIMING_KEYS})
+    solve_times: list = field(default_factory=list)
+    statuses: dict = field(default_factory=dict)
+    filter_fallbacks: int = 0
+
+    def add(self, out: StepOutput) -> None:
+        for key, v in out.timing.items():
+            self.add_time(key, v)
+        self.solve_times.append(out.decision.solve_time)
+        self.statuses[out.decision.status] = self.statuses.get(out.decision.status, 0) + 1
+        if out.filter_fallback:
+            self.filter_fallbacks += 1
+
+    def add_time(self, key: str, seconds: float) -> None:
+        self.timing[key] = self.timing.get(key, 0.0) + seconds
+
+    def result(self, scenario, mode: str, seed: int, trace, violations: dict, events: dict):
+        """An mrta.embedded.RunResult (what summarize/write_run take)."""
+        from mrta.embedded import RunResult
+
+        return RunResult(scenario, mode, seed, trace, violations, events, dict(self.timing),
+                         list(self.solve_times), dict(self.statuses), self.filter_fallbacks)

@@ -1,0 +1,143 @@
+"""The benchmark anchors (Gurobi, SCIP) against enumeration, and the benchmark end to end."""
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from allocator import anchors, bench
+from allocator.enumerate import solve_by_enumeration
+from allocator.instances import random_problem, random_team, team_problem
+from allocator.problem import Params
+
+TINY = [(2, 2, 0), (2, 3, 1), (3, 2, 2), (3, 3, 3), (3, 3, 4)]  # (N, M, seed)
+# A well-scaled big-M (delta_max 30, top-task slack cap 3 > every r here): at
+# the benchmark's delta_max = 1e3 an alpha within the anchors' integrality
+# tolerance of 1 buys slack the exact problem lacks (see allocator.anchors).
+WELL_SCALED = Params(C=1e3, l=1e-3, kappa=10.0, delta_max=30.0)
+# SCIP meets its epigraph rows to feastol 1e-6 absolute: its objective may be
+# up to (N + M) * 1e-6 low, which is > 1e-4 relative on the tiniest optima.
+SCIP_ABS = 1e-6
+
+
+def _tiny(N, M, seed, params=None):
+    states, goals, s = random_team(np.random.default_rng(1000 + seed), N, M)
+    return team_problem(states, goals, s) if params is None else team_problem(states, goals, s, params=params)
+
+
+def _check_anchor(solve, abs_per_row=0.0):
+    for N, M, seed in TINY:
+        problem = _tiny(N, M, seed, WELL_SCALED)
+        truth = solve_by_enumeration(problem)
+        res = solve(problem, time_limit=30)
+        assert res.status == "optimal", (N, M, seed, res.status)
+        assert res.top is not None and res.top.shape == (N,)
+        assert np.isfinite(res.solve_time_s) and np.isfinite(res.build_time_s)
+        assert res.objective == pytest.approx(truth.objective, rel=1e-4, abs=abs_per_row * (N + M)), (N, M, seed)
+    for N, M, seed in TINY:
+        # benchmark parameters: the ROUNDED allocation, evaluated exactly, is the optimum
+        problem = _tiny(N, M, seed)
+        truth = solve_by_enumeration(problem)
+        res = solve(problem, time_limit=30)
+        assert res.status == "optimal", (N, M, seed, res.status)
+        assert bench.ExactEvaluator(problem)(res.top) == pytest.approx(truth.objective, rel=1e-6), (N, M, seed)
+
+
+def test_gurobi_matches_enumeration():
+    pytest.importorskip("gurobipy")
+    if not anchors.gurobi_available():
+        pytest.skip("gurobipy installed but no usable licence")
+    _check_anchor(anchors.solve_gurobi)
+
+
+def test_scip_matches_enumeration():
+    pytest.importorskip("pyscipopt")
+    _check_anchor(anchors.solve_scip, abs_per_row=SCIP_ABS)
+
+
+def test_gurobi_size_limit_is_a_status_not_a_crash():
+    pytest.importorskip("gurobipy")
+    if not anchors.gurobi_available():
+        pytest.skip("gurobipy installed but no usable licence")
+    res = anchors.solve_gurobi(random_problem(np.random.default_rng(0), 20, 5), time_limit=5)
+    # the bundled pip licence refuses > 200 variables with quadratic terms; a full licence solves it
+    assert res.status in ("size_limit", "optimal", "time_limit")
+    if res.status == "size_limit":
+        assert res.top is None and np.isnan(res.objective)
+
+
+def test_available_reports_both():
+    av = anchors.available()
+    assert set(av) == {"gurobi", "scip"} and all(isinstance(v, bool) for v in av.values())
+
+
+def test_run_benchmark_tiny_end_to_end(tmp_path, capsys):
+    t0 = time.perf_counter()
+    result = bench.run_benchmark(sizes=[(2, 2), (3, 3)], n_instances=2, seed=1, sequence_steps=6,
+                                 sequence_teams=[(3, 2)], time_limit=10.0, scip_cap=1, scip_budget_s=10.0,
+                                 anchor_every=3, scip_every=5, log=lambda s: None)
+    assert time.perf_counter() - t0 < 30
+    assert result["our_bugs"] == []
+    labels = [sm["size"] for sm in result["summaries"]]
+    assert labels == ["2x2", "3x3", "seq 3x2"]
+    for sm in result["summaries"]:
+        assert sm["ours"]["n"] == sm["instances"]
+        assert sm["enum_errors"] == 0
+        for name in ("gurobi", "scip"):
+            if result["use"][name]:
+                assert sm[name]["tried"] >= 1
+    text = bench.report(result)
+    assert "targets" in text and "size" in text
+
+
+def test_missing_anchors_are_skipped_with_a_note(monkeypatch):
+    monkeypatch.setattr(anchors, "available", lambda: {"gurobi": False, "scip": False})
+    lines = []
+    result = bench.run_benchmark(sizes=[(2, 2)], n_instances=2, seed=0, sequence_steps=3,
+                                 sequence_teams=[(2, 2)], log=lines.append)
+    assert result["our_bugs"] == [] and result["use"] == {"gurobi": False, "scip": False}
+    assert any("gurobi not installed" in x for x in lines) and any("scip not installed" in x for x in lines)
+    assert "not inst." in bench.report(result)
+
+
+def test_main_quick_config_returns_zero(tmp_path, monkeypatch, capsys):
+    # main() on a tiny configuration: the CLI path (printing, JSON) end to end
+    real = bench.run_benchmark
+
+    def tiny(**kw):
+        kw.update(sizes=[(2, 2)], sequence_steps=4, sequence_teams=[(2, 2)], time_limit=10.0,
+                  scip_cap=1, scip_budget_s=10.0, anchor_every=2, scip_every=4)
+        return real(**kw)
+
+    monkeypatch.setattr(bench, "run_benchmark", tiny)
+    out = tmp_path / "bench.json"
+    rc = bench.main(SimpleNamespace(quick=True, instances=2, seed=0, json=str(out)))
+    assert rc == 0
+    import json
+
+    data = json.loads(out.read_text())
+    assert data["our_bugs"] == [] and data["summaries"][0]["size"] == "2x2"
+    assert "targets (printed, not enforced)" in capsys.readouterr().out
+
+
+def test_a_wrong_answer_of_ours_is_reported_loudly(monkeypatch, tmp_path, capsys):
+    real_solve = bench.miqp.solve
+
+    def off(problem, seed_top=None, rel_gap=1e-6):
+        sol = real_solve(problem, seed_top=seed_top, rel_gap=rel_gap)
+        sol.objective += 1e-3  # claims a worse optimum than it has
+        return sol
+
+    monkeypatch.setattr(bench.miqp, "solve", off)
+    real = bench.run_benchmark
+
+    def tiny(**kw):
+        kw.update(sizes=[(2, 2)], sequence_steps=0, use_anchors=())
+        return real(**kw)
+
+    monkeypatch.setattr(bench, "run_benchmark", tiny)
+    rc = bench.main(SimpleNamespace(quick=True, instances=1, seed=0, json=None))
+    assert rc == 1
+    assert "OUR BUG" in capsys.readouterr().out
