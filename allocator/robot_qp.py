@@ -62,14 +62,16 @@ def screen_infeasible(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, params: 
 
 
 @lru_cache(maxsize=256)
-def _priority_rows(M: int, top: int, kappa: float) -> np.ndarray:
-    """The constant part of G: rows delta_top - delta_n / kappa <= 0 for n != top (read-only)."""
-    rows = np.zeros((M - 1, 2 + M))
-    for row, k in enumerate(k for k in range(M) if k != top):
-        rows[row, 2 + top] = 1.0
-        rows[row, 2 + k] = -1.0 / kappa
-    rows.flags.writeable = False
-    return rows
+def _constraint_template(M: int, top: int, kappa: float) -> np.ndarray:
+    """G without the Lg block: -I on the slacks of the task rows, then the priority rows
+    delta_top - delta_n / kappa <= 0 for n != top. Read-only; callers copy it."""
+    G = np.zeros((2 * M - 1, 2 + M), order="F")
+    G[:M, 2:] = -np.eye(M)
+    for row, k in enumerate((k for k in range(M) if k != top), start=M):
+        G[row, 2 + top] = 1.0
+        G[row, 2 + k] = -1.0 / kappa
+    G.flags.writeable = False
+    return G
 
 
 def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray,
@@ -85,18 +87,12 @@ def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarr
         return _infeasible(M)
 
     n = 2 + M
-    P = np.zeros((n, n), order="F")
-    P.flat[:: n + 1] = np.concatenate(([2.0, 2.0], 2.0 * params.l * s))
-    G = np.zeros((2 * M - 1, n), order="F")
+    P = np.diag(np.concatenate(([2.0, 2.0], 2.0 * params.l * s))).T  # symmetric: .T is Fortran-ordered
+    G = _constraint_template(M, top, params.kappa).copy(order="F")
     G[:M, :2] = -Lg
-    G[:M, 2:] = -np.eye(M)
-    G[M:] = _priority_rows(M, top, params.kappa)
-    h = np.zeros(2 * M - 1)
-    h[:M] = -r
-    x_l = np.zeros(n)
-    x_l[:2] = -u_max
-    x_u = np.full(n, params.delta_max)
-    x_u[:2] = u_max
+    h = np.concatenate((-r, np.zeros(M - 1)))
+    x_l = np.concatenate((-u_max, np.zeros(M)))
+    x_u = np.concatenate((u_max, np.full(M, params.delta_max)))
 
     solver = piqp.DenseSolver()
     settings = solver.settings

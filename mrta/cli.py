@@ -58,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instances", type=int, default=None, help="instances per size")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    p.add_argument("--scenario", default=None, help="bench run: the scenario (default exp1)")
     p.set_defaults(func=_cmd_bench)
 
     from mrta.commands import add_commands
