@@ -6,16 +6,38 @@ all robots' inputs (the Robotarium's `rps/utilities/barrier_certificates.py`
 style, but with the box limits inside the QP and mixed robot kinds):
 
     minimise   sum_i ||J_i (u_i - u_nom_i)||^2     p_i' = J_i u_i + c_i, J_i = dp_i/dx g_i, c_i = dp_i/dx f_i
-    subject to -2 (p_i - p_j)^T (p_i' - p_j') <= gamma(h_ij),  h_ij = ||p_i - p_j||^2 - r^2
-               p_i' pointing at a wall        <= gamma_b(distance to the shrunk wall)
+    subject to -e_ij^T (p_i' - p_j') <= allowed(gamma(h_ij) / (2 ||e_ij||))   e_ij = (p_i - p_j) / ||.||,
+                                                       h_ij = ||p_i - p_j||^2 - r^2
+               n_w^T p_i' (towards wall w)    <= allowed(gamma_b(distance to the shrunk wall))
                |u_i| <= u_max_i
+
+Every row is an approach speed in m/s. Outside a barrier `allowed` is the
+Robotarium bound less a robustness margin; inside it is a demanded escape speed:
+
+- margin: d_i (`disturbance_margin`, m/s) is the largest unmodelled velocity of
+  robot i's output point the filter tolerates (a slope, model error, the
+  unicycle's Euler drift). A pair row subtracts d_i + d_j, a wall row d_i, so a
+  push up to d_i cannot lower any h: the rows hold for the true motion, not just
+  the nominal model. The margin fades out over `margin_band` metres outside the
+  barrier, which keeps the filter out of the way of robots that are not close.
+- recovery: inside a barrier the escape speed grows as recovery_gain *
+  penetration up to recovery_speed (plus the margin), never more than the
+  robots can produce along the row. A push beyond the margin is thus held at a
+  penetration of about (push - margin) / recovery_gain.
+
+Without both, the cubic barrier is blind to a push: at rest next to its boundary
+it allows ~zero approach speed, and inside it asks only gamma(h) / (2 d) ~ 1e-3
+m/s of separation at the collision distance, so a steady push of a few mm/s
+walks robots into each other (exp. 1) or a wall (exp. 2). The filter is never
+told the disturbance.
 
 It is solved in w_i = J_i u_i (see below) by PIQP. On a failed or non-finite
 solve every robot gets zero velocity (Robotarium convention): with f = 0 a
-stopped team stays where it is, which is safe.
+stopped team stays where it is, which is safe without a disturbance.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -26,6 +48,18 @@ from sim.world import ROBOT_DIAMETER, Arena
 
 SAFETY_RADIUS = 0.17
 BARRIER_GAIN = 100.0
+# m/s per robot: covers exp. 1's slope (a = 0.02) plus the unicycle's Euler drift
+# (l_p |e^{i omega dt} - 1 - i omega dt| / dt <= 0.011 m/s) with headroom, and
+# stays small next to the >= 0.18 m/s a robot can produce in any direction.
+# exp. 2's slope (0.2 = v_max) is beyond any margin that leaves robots mobile;
+# the recovery rule below handles it.
+DISTURBANCE_MARGIN = 0.05
+MARGIN_BAND = 0.08  # m outside a barrier over which its margin fades out
+# Inside a barrier: escape speed recovery_gain * penetration, capped at
+# recovery_speed; with the margin that is 0.2 m/s, the robots' top speed (a
+# robot on exp. 2's slope needs all of it to hold its ground at a wall).
+RECOVERY_SPEED = 0.15
+RECOVERY_GAIN = 5.0
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
 
@@ -58,8 +92,60 @@ def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
 # identity even though it weighs a unicycle's omega by only l_p^2 = 0.0025, and
 # every constraint is a row G w <= h.
 
-def _pair_rows(p, c, safety_radius, gain, cubic, pair_radius, recovery_speed):
-    """Collision rows -e_ij^T (p_i' - p_j') <= gamma(h_ij) / (2 ||e_ij||): a speed along e."""
+# A demand of exactly the top speed leaves the QP a zero-width feasible set
+# (PIQP then stops at its iteration limit); keep a sliver of slack.
+_SUPPORT_SLACK = 1e-4
+
+
+@dataclass(frozen=True)
+class _RowSpec:
+    """How a barrier row turns its clearance into an allowed approach speed (m/s)."""
+
+    recovery_speed: float
+    recovery_gain: float
+    band: float
+
+
+def _margin_weight(clearance, band):
+    """1 on and inside a barrier, falling linearly to 0 at `band` metres outside it."""
+    return np.clip(1.0 - clearance / band, 0.0, 1.0)
+
+
+def _allowed_speed(barrier, clearance, margin, drift, support, spec: _RowSpec):
+    """The right-hand side of a row "input's approach speed <= allowed".
+
+    barrier: gamma(h) / |dh/dp|, the plain Robotarium bound; clearance: metres
+    outside the barrier (< 0 inside); margin: the worst push along the row;
+    drift: the modelled drift's share (f, zero for both robot kinds here);
+    support: the fastest the row's robots can move away along it.
+    """
+    # Inside the barrier the cube is almost flat (~1e-3 m/s at the collision
+    # distance): escalate linearly with the penetration instead, up to
+    # recovery_speed, so a push larger than the margin meets a growing
+    # resistance and is held at a penetration of (push - margin) / recovery_gain.
+    allowed = np.where(clearance < 0.0, np.minimum(barrier, spec.recovery_gain * clearance), barrier)
+    allowed = np.maximum(allowed, -spec.recovery_speed)
+    # The margin comes on top (inside the radius too); it fades out within
+    # `band` of the barrier so that it does not brake robots far apart.
+    allowed = allowed - margin * _margin_weight(clearance, spec.band) + drift
+    if np.isfinite(spec.recovery_speed):
+        # Never ask for more than the robots can produce along the row: one row
+        # alone then always has a solution.
+        allowed = np.maximum(allowed, -(1.0 - _SUPPORT_SLACK) * support)
+    return allowed
+
+
+def _support(J, u_lim, n_hat):
+    """max over the box |u| <= u_lim of n_hat^T J u: a robot's top output speed along n_hat."""
+    return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
+
+
+def _pair_rows(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec):
+    """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
+
+    allowed_ij is gamma(h_ij) / (2 ||e_ij||) outside the safety radius, less the
+    margin (d_i + d_j) * weight: the worst relative push along e.
+    """
     n = len(p)
     i, j = np.triu_indices(n, 1)
     e = p[i] - p[j]
@@ -69,26 +155,28 @@ def _pair_rows(p, c, safety_radius, gain, cubic, pair_radius, recovery_speed):
     safe_d = np.maximum(dist, 1e-9)
     # Coincident points have no direction: push apart along x (any fixed choice works).
     e_hat = np.where(dist[:, None] > 1e-9, e / safe_d[:, None], [1.0, 0.0])
-    rhs = _gamma(dist**2 - safety_radius**2, gain, cubic) / (2.0 * safe_d)
-    # Already inside the safety radius: ask for a separation speed the robots can
-    # actually produce (the plain rows may demand more than u_max allows).
-    rhs = np.maximum(rhs, -recovery_speed)
+    barrier = _gamma(dist**2 - safety_radius**2, gain, cubic) / (2.0 * safe_d)
+    support = _support(J[i], u_lim[i], e_hat) + _support(J[j], u_lim[j], e_hat)
+    drift = np.einsum("rd,rd->r", e_hat, c[i] - c[j])
+    rhs = _allowed_speed(barrier, dist - safety_radius, margin[i] + margin[j], drift, support, spec)
     G = np.zeros((len(i), n, 2))
     rows = np.arange(len(i))
     G[rows, i], G[rows, j] = -e_hat, e_hat
-    return G.reshape(len(i), 2 * n), rhs + np.einsum("rd,rd->r", e_hat, c[i] - c[j])
+    return G.reshape(len(i), 2 * n), rhs
 
 
-def _boundary_rows(p, c, arena, margin, gain, cubic, recovery_speed):
-    """Four rows per robot: p' towards each wall <= gamma_b(distance to the shrunk wall)."""
+def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: _RowSpec):
+    """Four rows per robot: p' towards each wall <= allowed(gamma_b(distance to the shrunk wall)), margin d_i."""
     n = len(p)
-    dists = np.stack([arena.x_max - margin - p[:, 0], p[:, 0] - arena.x_min - margin,
-                      arena.y_max - margin - p[:, 1], p[:, 1] - arena.y_min - margin], axis=1)
+    dists = np.stack([arena.x_max - boundary_margin - p[:, 0], p[:, 0] - arena.x_min - boundary_margin,
+                      arena.y_max - boundary_margin - p[:, 1], p[:, 1] - arena.y_min - boundary_margin], axis=1)
     normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
     G = np.zeros((n, 4, n, 2))
     idx = np.arange(n)
     G[idx, :, idx, :] = normals
-    h = np.maximum(_gamma(dists, gain, cubic), -recovery_speed) - c @ normals.T
+    # Top speed along +-x and +-y (the box is symmetric): sum_k |J_dk| u_lim_k.
+    support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
+    h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ normals.T, support, spec)
     return G.reshape(4 * n, 2 * n), h.ravel()
 
 
@@ -148,18 +236,38 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
                          boundary_margin: float = ROBOT_DIAMETER / 2,
                          magnitude_limits: Mapping[str, Sequence[float]] | None = None,
                          cubic: bool = True, pair_radius: float = 1.0,
-                         recovery_speed: float = 0.05, skip_if_safe: bool = True,
-                         eps: float = 1e-9) -> FilterFn:
+                         recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
+                         disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+                         margin_band: float = MARGIN_BAND,
+                         skip_if_safe: bool = True, eps: float = 1e-9) -> FilterFn:
     """Build the filter. boundary_gain defaults to 0.4 * barrier_gain (Robotarium).
 
     magnitude_limits: per robot kind, |u| bounds replacing the model's u_max.
-    recovery_speed: the largest separation speed (m/s) demanded from a robot
-    that is already inside a barrier; np.inf gives the plain Robotarium rows.
+    disturbance_margin: d_i, the largest output-point velocity disturbance (m/s)
+    each robot's rows tolerate without entering a barrier: one value, or one
+    per robot kind (kinds not named get 0). A pair row subtracts
+    (d_i + d_j) * weight, a wall row d_i * weight, weight = 1 on and inside the
+    barrier, fading to 0 at margin_band (m) outside it.
+    recovery_speed: the largest escape speed (m/s, margin not included)
+    demanded from robots already inside a barrier, reached at a penetration of
+    recovery_speed / recovery_gain (1/s); together with the margin it never
+    exceeds what the robots can produce along the row. np.inf: no cap at all
+    (with recovery_gain = 0 and disturbance_margin = 0, the plain Robotarium rows).
     skip_if_safe: return u_nominal untouched, without solving, when it already
     satisfies every row (it is then the QP's unique optimum anyway).
     """
     b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
     limits = {k: np.asarray(v, dtype=float) for k, v in (magnitude_limits or {}).items()}
+    per_kind = isinstance(disturbance_margin, Mapping)
+    margins = {k: float(v) for k, v in disturbance_margin.items()} if per_kind else {}
+    d_all = 0.0 if per_kind else float(disturbance_margin)
+    if not all(np.isfinite(v) and v >= 0.0 for v in [d_all, *margins.values()]):
+        raise ValueError(f"disturbance_margin must be finite and >= 0, got {disturbance_margin}")
+    if not margin_band > 0.0:
+        raise ValueError(f"margin_band must be > 0 (np.inf: a constant margin), got {margin_band}")
+    if not (recovery_speed >= 0.0 and recovery_gain >= 0.0):
+        raise ValueError(f"recovery_speed {recovery_speed} and recovery_gain {recovery_gain} must be >= 0")
+    spec = _RowSpec(float(recovery_speed), float(recovery_gain), float(margin_band))
 
     def filter_fn(models: Sequence[RobotModel], states: Sequence[np.ndarray],
                   u_nominal: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -182,10 +290,11 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         if not (np.all(np.isfinite(u_nom)) and all(np.all(np.isfinite(x)) for x in xs)):
             return fallback("non-finite state or command")
         u_lim = np.array([limits.get(m.kind, m.u_max) for m in models], dtype=float).reshape(n, 2)
+        d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)
         with np.errstate(all="ignore"):  # overflow shows up as non-finite rows below
             p, J, c = _output_maps(models, xs)
-            Gp, hp = _pair_rows(p, c, safety_radius, barrier_gain, cubic, pair_radius, recovery_speed)
-            Gb, hb = _boundary_rows(p, c, arena, boundary_margin, b_gain, cubic, recovery_speed)
+            Gp, hp = _pair_rows(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec)
+            Gb, hb = _boundary_rows(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d, spec)
         info["n_pairs"] = len(hp)
         G_cbf, h_cbf = np.vstack([Gp, Gb]), np.concatenate([hp, hb])
         if not (np.all(np.isfinite(G_cbf)) and np.all(np.isfinite(h_cbf)) and np.all(u_lim >= 0)):

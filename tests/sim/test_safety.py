@@ -5,11 +5,17 @@ from scipy.optimize import minimize
 
 from sim.robots import SingleIntegrator, Unicycle
 from sim.safety import create_safety_filter
-from sim.world import DT, ROBOT_DIAMETER, Arena, SafetyMonitor, World
+from sim.world import DT, ROBOT_DIAMETER, Arena, DisturbanceRegion, SafetyMonitor, World
 
 UNI, SI = Unicycle(), SingleIntegrator()
 ARENA = Arena()
 FILTER = create_safety_filter()
+MARGIN, BAND, R = 0.05, 0.08, 0.17  # the defaults: disturbance margin per robot, its fade band, safety radius
+
+
+def pair_margin(dist, n_robots=2):
+    """The default rows' margin in the units of h': 2 ||e|| (d_i + d_j) * weight(||e|| - r)."""
+    return 2.0 * dist * n_robots * MARGIN * np.clip(1.0 - (dist - R) / BAND, 0.0, 1.0)
 
 
 def go_to(models, states, goals, k=1.0):
@@ -73,19 +79,25 @@ def test_filter_is_pure():
     assert abs(a[0, 0]) < 0.2  # and the filter did act
 
 
-def test_active_filter_minimises_the_output_velocity_cost():
-    # Two unicycles nearly touching the safety radius: compare with a generic NLP solve.
+@pytest.mark.parametrize("gap", [0.02, -0.03])
+def test_active_filter_minimises_the_output_velocity_cost(gap):
+    # Two unicycles just outside / inside the safety radius: compare with a generic NLP solve.
     models = [UNI, UNI]
-    states = [np.array([-0.1, 0.0, 0.4]), np.array([0.1, 0.02, 2.9])]
+    p0, p1 = np.array([-0.1, 0.0]), np.array([0.1, 0.0]) * (R + gap - 0.1) / 0.1
+    states = [UNI.state_from_output(p0, 0.4), UNI.state_from_output(p1, 2.9)]
     u_nom = np.array([[0.2, 1.0], [0.15, -2.0]])
     out, info = create_safety_filter(skip_if_safe=False)(models, states, u_nom)
     assert info["status"] == "ok"
     p = [m.output(x) for m, x in zip(models, states)]
     J = [m.output_jacobian(x) @ m.g(x) for m, x in zip(models, states)]
     e = p[0] - p[1]
-    h = e @ e - 0.17**2
+    d = np.linalg.norm(e)
+    assert d == pytest.approx(R + gap)
+    # Outside: the cube; inside: an escape speed of 5 /s * penetration; both less the margin.
+    allowed = 100.0 * (d**2 - R**2)**3 / (2 * d) if gap > 0 else 5.0 * gap
+    allowed -= pair_margin(d) / (2 * d)
     cost = lambda v: sum(np.sum((J[i] @ (v[2 * i:2 * i + 2] - u_nom[i]))**2) for i in range(2))
-    row = lambda v: 100.0 * h**3 + 2 * e @ (J[0] @ v[:2] - J[1] @ v[2:])  # >= 0
+    row = lambda v: 2 * d * allowed + 2 * e @ (J[0] @ v[:2] - J[1] @ v[2:])  # >= 0
     bounds = [(-0.2, 0.2), (-3.6, 3.6)] * 2
     ref = minimize(cost, np.zeros(4), bounds=bounds, constraints=[{"type": "ineq", "fun": row}],
                    method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
@@ -217,9 +229,10 @@ def test_crowded_qp_matches_a_generic_solver(seed):
     for a in range(3):
         for b in range(a + 1, 3):
             e = p[a] - p[b]
-            h = e @ e - 0.17**2
+            h = e @ e - R**2
             cons.append({"type": "ineq", "fun": lambda v, a=a, b=b, e=e, h=h:
-                         100.0 * h**3 + 2 * e @ (J[a] @ v[2 * a:2 * a + 2] - J[b] @ v[2 * b:2 * b + 2])})
+                         100.0 * h**3 - pair_margin(np.linalg.norm(e))
+                         + 2 * e @ (J[a] @ v[2 * a:2 * a + 2] - J[b] @ v[2 * b:2 * b + 2])})
     ref = minimize(cost, np.zeros(6), bounds=list(zip(-u_max, u_max)), constraints=cons,
                    method="SLSQP", options={"ftol": 1e-15, "maxiter": 1000})
     assert cost(out.ravel()) <= ref.fun + 1e-7
@@ -234,3 +247,119 @@ def test_magnitude_limits_and_linear_gain():
     world = World(["a", "b"], [UNI, UNI], [np.array([-0.6, 0.0, 0.0]), np.array([0.6, 0.0, np.pi])])
     totals, _ = run(world, lambda w: np.array([[0.2, 0.0], [0.2, 0.0]]), steps=200, filt=filt)
     assert_safe(totals)
+
+
+# ---- disturbances the filter is not told about ------------------------------------------------
+# The world applies the paper's slope u_d = u + a cos(theta) [1, 0] to unicycles; the filter
+# only knows its default margin (0.05 m/s per robot) and escalating recovery inside a barrier.
+
+SLOPE = DisturbanceRegion(-1.6, -0.3, -1.0, 1.0, a=0.02)      # exp. 1: can be overcome
+STEEP = DisturbanceRegion(-0.5, 1.6, 0.15, 1.0, a=0.2)        # exp. 2: cancels v_max, reaches two walls
+OLD_ROWS = dict(disturbance_margin=0.0, recovery_gain=0.0, recovery_speed=0.05)  # the filter before
+
+
+def test_margin_fades_out_and_is_set_per_kind():
+    still = np.zeros((2, 2))
+    # Beyond the band (clearance > 0.08 m) a parked pair is left alone, without a QP.
+    out, info = FILTER([SI, SI], [np.array([0.0, 0.0]), np.array([R + BAND + 0.01, 0.0])], still)
+    assert not info["qp"] and np.all(out == 0.0)
+    # Inside it the pair is pushed apart at the faded margin, shared equally.
+    gap = 0.04
+    out, info = FILTER([SI, SI], [np.array([0.0, 0.0]), np.array([R + gap, 0.0])], still)
+    d = R + gap
+    need = 2 * MARGIN * (1 - gap / BAND) - 100.0 * (d**2 - R**2)**3 / (2 * d)
+    np.testing.assert_allclose(out, [[-need / 2, 0.0], [need / 2, 0.0]], atol=1e-7)
+    # Per kind: only the unicycle's margin counts, and a kind not named gets none.
+    filt = create_safety_filter(disturbance_margin={"unicycle": MARGIN})
+    out, _ = filt([SI, SI], [np.array([0.0, 0.0]), np.array([R + gap, 0.0])], still)
+    assert np.all(out == 0.0)
+    with pytest.raises(ValueError):
+        create_safety_filter(disturbance_margin=-0.01)
+    with pytest.raises(ValueError):
+        create_safety_filter(margin_band=0.0)
+
+
+def test_parked_robots_on_a_slope_are_not_pushed_into_each_other():
+    # exp. 1's deadlock: two unicycles the allocator holds still (v = 0), facing each other
+    # across 0.2 m on the slope; the slope moves each along its heading at a cos(theta).
+    th = 1.437
+    states = [UNI.state_from_output(np.array([-0.534, 0.1]), -th),
+              UNI.state_from_output(np.array([-0.534, -0.1]), th)]
+    parked = lambda w: np.array([[0.0, -0.0005], [0.0, 0.0005]])
+    world = World(["a", "b"], [UNI, UNI], states, [SLOPE])
+    totals, infos = run(world, parked, steps=1500)
+    assert_safe(totals)
+    assert totals["min_distance"] >= R - 1e-3  # the margin keeps them out of the safety radius
+    assert all(i["status"] == "ok" for i in infos)
+    # The plain rows allow ~zero approach at the radius and ask ~1e-3 m/s back inside it:
+    # the 2 * 0.02 * cos(1.437) * sin(1.437) = 5 mm/s relative push walks them together.
+    world = World(["a", "b"], [UNI, UNI], states, [SLOPE])
+    totals, _ = run(world, parked, steps=1500, filt=create_safety_filter(**OLD_ROWS))
+    assert totals["collisions"] > 0
+
+
+def test_unicycles_driven_at_each_other_on_a_slope_never_collide():
+    # Converging at +-45 deg, where the slope's relative push is largest (a = 0.02 m/s).
+    top = UNI.state_from_output(np.array([-1.0, 0.35]), -np.pi / 4)
+    bottom = UNI.state_from_output(np.array([-1.0, -0.35]), np.pi / 4)
+    world = World(["a", "b"], [UNI, UNI], [top, bottom], [SLOPE])
+    at_each_other = lambda w: go_to(w.models, w.states, [w.outputs()[1], w.outputs()[0]], k=10.0)
+    totals, infos = run(world, at_each_other, steps=600)
+    assert_safe(totals)
+    assert totals["min_distance"] >= R - 1e-3
+    assert all(i["status"] == "ok" for i in infos)
+
+
+def test_parked_block_of_four_and_a_robot_at_the_wall_on_a_slope():
+    # Four unicycles parked 0.19 m apart on a square, each heading so the slope pushes it
+    # inwards, and one parked by the top wall heading up-right (pushed 0.01 m/s at the wall).
+    c, s = np.array([-1.0, 0.0]), 0.095
+    pts = [c + [-s, s], c + [s, s], c + [s, -s], c + [-s, -s], np.array([-1.0, 0.88])]
+    ths = [-np.pi / 4, -3 * np.pi / 4, 3 * np.pi / 4, np.pi / 4, np.pi / 4]
+    states = [UNI.state_from_output(q, th) for q, th in zip(pts, ths)]
+    parked = lambda w: np.zeros((5, 2))
+    world = World(list("abcde"), [UNI] * 5, states, [SLOPE])
+    totals, infos = run(world, parked, steps=1500)
+    assert_safe(totals)
+    assert all(i["status"] == "ok" for i in infos)
+    world = World(list("abcde"), [UNI] * 5, states, [SLOPE])
+    totals, _ = run(world, parked, steps=1500, filt=create_safety_filter(**OLD_ROWS))
+    assert totals["collisions"] > 0 and totals["out_of_arena"] > 0
+
+
+def test_unicycle_on_a_steep_slope_is_held_at_the_wall():
+    # exp. 2: facing its task uphill (-x) at half speed, the slope (a = 0.2 = v_max) carries the
+    # ground robot back to the right wall, where only v = v_max holds it. The margin alone
+    # (0.05) would not: the filter must escalate to the robot's top speed inside the barrier.
+    world = World(["g"], [UNI], [np.array([1.2, 0.5, np.pi])], [STEEP])
+    totals, infos = run(world, lambda w: np.array([[0.1, 0.0]]), steps=900)
+    assert_safe(totals)
+    assert all(i["status"] == "ok" for i in infos)
+    assert world.outputs()[0, 0] < ARENA.x_max - 0.02
+    world = World(["g"], [UNI], [np.array([1.2, 0.5, np.pi])], [STEEP])
+    totals, _ = run(world, lambda w: np.array([[0.1, 0.0]]), steps=900, filt=create_safety_filter(**OLD_ROWS))
+    assert totals["out_of_arena"] > 0
+
+
+@pytest.mark.parametrize("theta,goal", [(np.pi / 4, [5.0, 5.0]), (np.pi / 4, [0.8, 5.0]), (0.0, [5.0, 0.6])])
+def test_unicycle_driven_at_a_wall_on_a_steep_slope_stays_in(theta, goal):
+    # Driven at the top/right wall (and the corner) while the slope adds up to 0.2 m/s on top.
+    world = World(["g"], [UNI], [UNI.state_from_output(np.array([0.8, 0.5]), theta)], [STEEP])
+    totals, infos = run(world, lambda w: go_to(w.models, w.states, [np.array(goal)], k=10.0), 600)
+    assert_safe(totals)
+    assert all(i["status"] == "ok" for i in infos)
+
+
+def test_quadcopter_driven_at_a_unicycle_sliding_down_a_steep_slope():
+    # The ground robot (v = 0) slides downhill at 0.2 m/s towards a quadcopter (unaffected)
+    # that is commanded straight at it: a relative push of 0.2 against a margin of 0.1.
+    g = UNI.state_from_output(np.array([0.2, 0.5]), np.pi)
+    q = np.array([0.9, 0.5])
+    world = World(["g", "q"], [UNI, SI], [g, q], [STEEP])
+    at_it = lambda w: np.vstack([[0.0, 0.0], go_to([SI], [w.states[1]], [w.outputs()[0]], k=10.0)])
+    totals, infos = run(world, at_it, steps=600)
+    assert_safe(totals)
+    assert all(i["status"] == "ok" for i in infos)
+    world = World(["g", "q"], [UNI, SI], [g, q], [STEEP])
+    totals, _ = run(world, at_it, steps=600, filt=create_safety_filter(**OLD_ROWS))
+    assert totals["collisions"] > 0

@@ -143,3 +143,20 @@ def test_monitor_accumulates():
     t = mon.totals
     assert t["steps"] == 2 and t["collisions"] == 1 and t["out_of_arena"] == 0
     assert t["min_distance"] == pytest.approx(0.05)
+
+
+@given(st.floats(-np.pi, np.pi), st.floats(-0.2, 0.2), st.floats(-3.6, 3.6))
+def test_output_point_moves_within_the_filter_margin_of_its_nominal_velocity(theta, v, omega):
+    # What the safety filter's disturbance margin (0.05 m/s) must cover on exp. 1's slope:
+    # the slope moves p along the heading by a cos(theta) (|.| <= a = 0.02), and the Euler
+    # step of the heading bends p off J u by l_p |e^{i omega dt} - 1 - i omega dt| / dt <= 0.011.
+    x = UNI.state_from_output(np.array([0.5, 0.0]), theta)
+    w = World(["r"], [UNI], [x], regions=[REGION])
+    res = w.step(np.array([[v, omega]]), DT)
+    p_dot = (UNI.output(res.states[0]) - UNI.output(x)) / DT
+    nominal = UNI.output_jacobian(x) @ UNI.g(x) @ res.u_applied[0]
+    push = 0.02 * np.cos(theta) * np.array([np.cos(theta), np.sin(theta)])
+    phi = omega * DT
+    euler = UNI.l_p * abs(np.exp(1j * phi) - 1 - 1j * phi) / DT
+    np.testing.assert_allclose(np.linalg.norm(p_dot - nominal - push), euler, atol=1e-12)
+    assert euler <= 0.011 and np.linalg.norm(push) <= 0.02 + 1e-12
