@@ -1,6 +1,19 @@
-"""The task-allocation MIQP: exact solver, row builders, specialization law, allocator process."""
-from allocator.instance import InstanceError, parse_instance, solve_instance
-from allocator.miqp import solve
-from allocator.problem import Params, Problem, Solution
+"""The task-allocation MIQP: exact solver, row builders, specialization law, allocator process.
 
-__all__ = ["InstanceError", "Params", "Problem", "Solution", "parse_instance", "solve", "solve_instance"]
+Names are imported lazily: every robot process imports this package (through
+the scenario module), and the solver's scipy import would cost it a second at start.
+"""
+from importlib import import_module
+
+_EXPORTS = {
+    "InstanceError": "allocator.instance", "parse_instance": "allocator.instance",
+    "solve_instance": "allocator.instance", "solve": "allocator.miqp",
+    "Params": "allocator.problem", "Problem": "allocator.problem", "Solution": "allocator.problem",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'allocator' has no attribute {name!r}")

@@ -40,6 +40,10 @@ def _cmd_bench(args) -> int:
         from mrta.bench_run import main as bench_run
 
         return bench_run(args)
+    if args.what == "loop":
+        from mrta.bench_loop import main as bench_loop
+
+        return bench_loop(args)
     raise UserError(f"bench: unknown benchmark {args.what!r}")
 
 
@@ -53,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("bench", help="benchmarks that print their figures")
-    p.add_argument("what", choices=["solver", "run"], help="solver: MIQP vs anchors; run: embedded loop")
+    p.add_argument("what", choices=["solver", "run", "loop"],
+                   help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency")
     p.add_argument("--quick", action="store_true", help="fewer instances (a smoke run)")
     p.add_argument("--instances", type=int, default=None, help="instances per size")
     p.add_argument("--seed", type=int, default=0)

@@ -1,9 +1,10 @@
 """The embedded run: the whole method in one process, deterministic, faster than real time.
 
 Per control step (the paper's Algorithm 1, with the Robotarium's safety filter last):
-states -> Psi (robust mode) -> rows + MIQP (AdaptiveAllocator) -> safety filter
--> world step (true, disturbed dynamics) -> trace row. Timings of each part are
-kept so the benchmark can say where the time goes.
+states -> Psi (robust mode) -> allocator.team_step (rows + MIQP, safety filter,
+trace rows; the same function the distributed allocator runs) -> world step
+(true, disturbed dynamics). Timings of each part are kept so the benchmark can
+say where the time goes.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from allocator.controller import AdaptiveAllocator, TeamConfig
-from allocator.rows import energies
+from allocator.team_step import RunStats, team_step
 from learner.apriori import load_bundle, team_models
 from mrta.scenario import Scenario
 from mrta.trace import Trace
@@ -61,52 +62,27 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
     monitor = SafetyMonitor()
     s0 = scenario.initial_specializations()
     allocator = AdaptiveAllocator(team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(ids)})
-    timing = {"learner_setup": 0.0, "gp_predict": 0.0, "miqp": 0.0, "rows_and_update": 0.0,
-              "safety_filter": 0.0, "world": 0.0, "trace": 0.0}
+    stats = RunStats()
     t0 = time.perf_counter()
     gps = (models if models is not None else disturbance_models(scenario, seed)) if mode == "robust" else {}
-    timing["learner_setup"] = time.perf_counter() - t0
+    stats.add_time("learner_setup", time.perf_counter() - t0)
 
     goals, task_ids = scenario.goals(), scenario.task_ids
     trace = Trace(task_ids)
-    solve_times, statuses, fallbacks = [], {}, 0
     n_steps = scenario.steps
     for k in range(n_steps):
         states = [x.copy() for x in world.states]
         t1 = time.perf_counter()
         psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
-        t2 = time.perf_counter()
-        decision = allocator.step(ids, bodies, states, psis)
-        t3 = time.perf_counter()
-        u_safe, info = safety(bodies, states, decision.u)
-        if info["status"] != "ok":
-            fallbacks += 1
-        t4 = time.perf_counter()
-        allocator.commit(ids, u_safe)
-        for i, (rid, kind, model, x) in enumerate(zip(ids, kinds, bodies, states)):
-            p = model.output(x)
-            m = int(decision.top[i])
-            row = {"step": k, "t": k * scenario.dt, "robot": rid, "kind": kind, "x": float(x[0]), "y": float(x[1]),
-                   "theta": float(x[2]) if kind == "unicycle" else 0.0, "px": float(p[0]), "py": float(p[1]),
-                   "task": task_ids[m] if m >= 0 else "",
-                   "energy": float(energies(model, x, goals[m:m + 1])[0]) if m >= 0 else 0.0,
-                   "u1": float(u_safe[i, 0]), "u2": float(u_safe[i, 1]),
-                   "wx": float(decision.w[i, 0]), "wy": float(decision.w[i, 1]), "solver": decision.status}
-            row.update({f"s_{tid}": float(decision.s[i, j]) for j, tid in enumerate(task_ids)})
+        stats.add_time("gp_predict", time.perf_counter() - t1)
+        out = team_step(allocator, safety, k, k * scenario.dt, ids, kinds, bodies, states, psis, task_ids, goals)
+        stats.add(out)
+        for row in out.rows:
             trace.add(row)
-        t5 = time.perf_counter()
-        world.step(u_safe, scenario.dt)
-        monitor.update(bodies, world.states, u_safe)
-        t6 = time.perf_counter()
-        timing["gp_predict"] += t2 - t1
-        timing["miqp"] += decision.solve_time
-        timing["rows_and_update"] += (t3 - t2) - decision.solve_time
-        timing["safety_filter"] += t4 - t3
-        timing["trace"] += t5 - t4
-        timing["world"] += t6 - t5
-        solve_times.append(decision.solve_time)
-        statuses[decision.status] = statuses.get(decision.status, 0) + 1
+        t2 = time.perf_counter()
+        world.step(out.u_safe, scenario.dt)
+        monitor.update(bodies, world.states, out.u_safe)
+        stats.add_time("world", time.perf_counter() - t2)
         if progress is not None:
             progress(k + 1, n_steps)
-    return RunResult(scenario, mode, seed, trace, monitor.totals, dict(allocator.events), timing,
-                     solve_times, statuses, fallbacks)
+    return stats.result(scenario, mode, seed, trace, monitor.totals, dict(allocator.events))

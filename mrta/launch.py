@@ -1,5 +1,393 @@
-"""Placeholder: the distributed commands (agent, allocator, router, launch) are registered here."""
+"""The distributed system's commands: `mrta agent`, `mrta allocator`, `mrta router` and `mrta launch`.
+
+    mrta router   --listen tcp/0.0.0.0:7447 [--connect tcp/OTHER:7447]
+    mrta agent    --id r1 --scenario exp1 [--realtime] [--watchdog S] --connect tcp/HOST:7447
+    mrta allocator --scenario exp1 [--mode robust|baseline] [--realtime] [--steps N] [--out DIR] -e ...
+    mrta launch   exp1 [--mode robust|baseline] [--realtime] [--online] [--viewer web|native|none]
+                  [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP]
+
+`launch` is the process graph in one place: a router (a zenoh session in router
+mode inside the launcher, on a free loopback port, plus any --listen endpoint so
+agents on other machines can join), then the learner (robust mode) and one agent
+per robot together, then the allocator, each `python -m mrta.cli <command>
+--connect tcp/127.0.0.1:PORT` and awaited by its "ready" line.
+The allocator streams the run into one live Rerun recording (the viewer's gRPC
+URL and the recording id are also in every child's environment as
+MRTA_RERUN_URL / MRTA_RECORDING_ID) and writes trace.csv and summary.json
+(plus plots and recording.rrd when not interrupted) into --out. When the
+allocator exits, or on Ctrl-C, every child gets SIGINT; a child still running
+after --grace seconds (2) is killed, and that is reported. Children run in
+their own process groups (a terminal's Ctrl-C reaches the launcher only); agents
+and the allocator stop by themselves if the launcher dies (MRTA_LAUNCHER_PID,
+agents/process.py).
+
+Imports stay inside the command functions so `mrta --help` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+GRACE = 2.0  # s a child has to exit after SIGINT
+READY_TIMEOUT = 180.0  # s for a child's "ready" line (a learner may train its a-priori GPs first)
+
+
+def _zenoh_args(p, session_mode_flag: str = "--mode"):
+    """mrta.zenoh_config.add_zenoh_args, plus --team and -v.
+
+    Where --mode means robust|baseline (the allocator), the session mode is `session_mode_flag`
+    (--zenoh-mode, dest zenoh_mode) instead; the helper's own flags are reused, not copied.
+    """
+    from mrta.zenoh_config import add_zenoh_args
+
+    if session_mode_flag == "--mode":
+        add_zenoh_args(p)
+    else:
+        tmp = add_zenoh_args(argparse.ArgumentParser(add_help=False))
+        group = p.add_argument_group("zenoh")
+        for action in tmp._actions:
+            if action.dest == "mode":
+                action.option_strings, action.dest = [session_mode_flag], session_mode_flag.lstrip("-").replace("-", "_")
+            group._add_action(action)
+    p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
+    p.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")
+
+
+# --- agent, allocator, router ---------------------------------------------------------------
+
+def _cmd_agent(args) -> int:
+    from agents.agent import cmd_agent
+
+    return cmd_agent(args)
+
+
+def _cmd_allocator(args) -> int:
+    from allocator.node import cmd_allocator
+
+    return cmd_allocator(args)
+
+
+def _cmd_router(args) -> int:
+    import zenoh
+
+    from agents.process import say_ready, stop_event
+    from mrta.errors import UserError
+    from mrta.zenoh_config import zenoh_config
+
+    if args.mode != "router":
+        raise UserError("mrta router: --mode must be router (use --connect to link to other routers)")
+    from agents.process import DEFAULT_ROUTER
+
+    listen = args.listen or [DEFAULT_ROUTER]
+    stop = stop_event()
+    try:
+        conf = zenoh_config("router", args.connect, listen, args.zenoh_config,
+                            multicast=args.multicast_scouting, gossip=args.gossip_scouting)
+        with zenoh.open(conf):
+            say_ready(f"router ready on {', '.join(listen)}")
+            stop.wait()
+    except (zenoh.ZError, ValueError) as exc:
+        raise UserError(f"zenoh: {exc}") from exc
+    return 0
+
+
+# --- launch ---------------------------------------------------------------------------------
+
+class Child:
+    """One child process: stdout forwarded line by line (and watched for "ready"), stderr inherited."""
+
+    def __init__(self, name: str, argv: list, env: dict):
+        import subprocess
+        import threading
+
+        self.name = name
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=None,
+                                     env=env, text=True, bufsize=1, start_new_session=True)
+        self.ready = threading.Event()
+        self.reader = threading.Thread(target=self._read, name=f"stdout-{name}", daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            if not self.ready.is_set() and "ready" in line:
+                self.ready.set()
+            sys.stdout.write(line)
+            sys.stdout.flush()
+
+    @property
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+
+def _wait_ready(children, timeout: float, stop) -> str | None:
+    """None when every child printed its ready line; else why not."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not all(c.ready.is_set() for c in children):
+        for c in children:
+            if not c.ready.is_set() and not c.running:
+                return f"{c.name} exited with status {c.proc.returncode} before it was ready"
+        if stop.is_set():
+            return "interrupted"
+        if time.monotonic() >= deadline:
+            late = ", ".join(c.name for c in children if not c.ready.is_set())
+            return f"{late}: not ready within {timeout:g} s"
+        stop.wait(0.05)
+    return None
+
+
+def shutdown(children, grace: float = GRACE) -> list:
+    """SIGINT to every running child (in the order given), wait up to `grace` s, SIGKILL the rest.
+
+    Returns [(name, returncode or "killed")] for the children that did not exit 0 by themselves.
+    """
+    import signal
+    import time
+
+    for c in children:
+        if c.running:
+            try:
+                c.proc.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    for c in children:
+        try:
+            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
+            pass
+    bad = []
+    for c in children:
+        if c.running:
+            c.proc.kill()
+            c.proc.wait()
+            bad.append((c.name, "killed"))
+        elif c.proc.returncode != 0:
+            bad.append((c.name, c.proc.returncode))
+        c.reader.join(timeout=1.0)
+    return bad
+
+
+def _has_screen() -> bool:
+    import os
+
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def _cmd_launch(args) -> int:
+    import os
+    import time
+    import uuid
+    from pathlib import Path
+
+    from agents.process import PARENT_ENV, setup_logging, stop_event
+    from mrta.errors import UserError
+    from mrta.scenario import ScenarioError, load_scenario, resolve_path
+    from mrta.zenoh_config import free_tcp_port, zenoh_config
+
+    log = setup_logging("launch", args.verbose)
+    try:
+        scenario = load_scenario(args.scenario)
+        scenario_file = str(resolve_path(args.scenario).resolve())
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from exc
+    if args.steps is not None and args.steps <= 0:
+        raise UserError("--steps must be > 0")
+    unknown = [r for r in args.skip_agent if r not in scenario.robot_ids]
+    if unknown:
+        raise UserError(f"--skip-agent {unknown[0]}: not a robot of {scenario.name}")
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    stop = stop_event()
+
+    router = None
+    if args.connect:
+        endpoints = list(args.connect)
+        if args.listen or args.zenoh_config:
+            log.warning("--connect given: no router started, --listen/--config ignored")
+    else:
+        import zenoh
+
+        local = f"tcp/127.0.0.1:{free_tcp_port()}"
+        endpoints = [local]
+        try:
+            router = zenoh.open(zenoh_config("router", (), [local] + list(args.listen), args.zenoh_config,
+                                             gossip=args.gossip_scouting))
+        except Exception as exc:  # noqa: BLE001 - zenoh.ZError: a taken port, a bad endpoint or file
+            raise UserError(f"cannot start the router on {[local] + list(args.listen)}: "
+                            f"{str(exc).split(' at /')[0]}") from exc
+        log.info("router on %s", ", ".join([local] + list(args.listen)))
+
+    viewer, url = args.viewer, None
+    recording_id = f"{scenario.name}-{args.mode}-{uuid.uuid4().hex[:8]}"
+    children: list = []
+    status = 0
+    try:
+        if viewer == "native" and not _has_screen():
+            log.warning("no screen (DISPLAY/WAYLAND_DISPLAY unset): serving the web viewer instead")
+            viewer = "web"
+        if viewer == "web":
+            from mrta.viz import start_web_viewer
+
+            url = start_web_viewer(args.grpc_port, args.web_port)
+        elif viewer == "native":
+            import rerun as rr
+
+            rr.spawn(port=args.grpc_port, connect=False)
+            url = f"rerun+http://127.0.0.1:{args.grpc_port}/proxy"
+
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
+                   **{PARENT_ENV: str(os.getpid()), "MRTA_RECORDING_ID": recording_id})
+        if url:
+            env["MRTA_RERUN_URL"] = url
+        base = [sys.executable, "-m", "mrta.cli"]
+        zargs = [a for ep in endpoints for a in ("--connect", ep)] + ["--team", args.team]
+        if args.verbose:
+            zargs.append("-v")
+        clock = ["--realtime"] if args.realtime else []
+
+        # two stages: the learner and the agents together (they need nothing from each other), then the
+        # allocator, which starts its steps once it sees the whole team (and the learner) alive
+        first = []
+        if args.mode == "robust":
+            first.append(("learner", base + ["learner", "--scenario", scenario_file, "--seed", str(args.seed)]
+                          + (["--online"] if args.online else []) + zargs))
+        elif args.online:
+            log.info("baseline mode uses no disturbance model: no learner started")
+        first += [(f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs)
+                  for rid in scenario.robot_ids if rid not in args.skip_agent]
+        stages = [first]
+        alloc = base + ["allocator", "--scenario", scenario_file, "--mode", args.mode, "--seed", str(args.seed),
+                        "--out", str(out), "--recording-id", recording_id] + clock + zargs
+        if args.steps is not None:
+            alloc += ["--steps", str(args.steps)]
+        if url:
+            alloc += ["--rerun-url", url]
+        if args.record:
+            alloc += ["--record", args.record]
+        stages.append([("allocator", alloc)])
+
+        for stage in stages:
+            started = [Child(name, argv, env) for name, argv in stage]
+            children += started
+            why = _wait_ready(started, args.ready_timeout, stop)
+            if why == "interrupted":
+                break
+            if why is not None:
+                log.error("%s: stopping", why)
+                status = 1
+                break
+        allocator = next((c for c in children if c.name == "allocator"), None)
+        if status == 0 and allocator is not None and allocator.ready.is_set():
+            log.info("running%s: Ctrl-C to stop", f" (viewer: {url})" if url else "")
+            while allocator.running and not stop.is_set():
+                stop.wait(0.1)
+                for c in children:
+                    if c is not allocator and not c.running and not getattr(c, "_reported", False):
+                        c._reported = True
+                        log.warning("%s exited with status %s", c.name, c.proc.returncode)
+            if not allocator.running and allocator.proc.returncode != 0:
+                log.error("the allocator exited with status %s", allocator.proc.returncode)
+                status = 1
+    finally:
+        t0 = time.monotonic()
+        # the allocator first: it writes the outputs while the rest stops
+        order = sorted(children, key=lambda c: c.name != "allocator")
+        bad = shutdown(order, args.grace)
+        for name, why in bad:
+            if why == "killed":
+                log.warning("%s did not exit within %.3g s of SIGINT: killed", name, args.grace)
+            else:
+                log.warning("%s exited with status %s", name, why)
+        if children:
+            log.info("all %d processes stopped in %.2f s", len(children), time.monotonic() - t0)
+        if router is not None:
+            router.close()
+    if viewer == "web" and url and status == 0 and not stop.is_set() and sys.stdin.isatty():
+        log.info("the run is over; the web viewer keeps serving: Ctrl-C to quit")
+        stop.wait()
+    if viewer == "web":
+        from mrta.viz import stop_web_viewers
+
+        stop_web_viewers()
+    if (out / "summary.json").exists():
+        print(f"outputs in {out}/", flush=True)
+    return status
 
 
 def add_commands(sub) -> None:
-    pass
+    p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
+    p.add_argument("--id", required=True, help="the robot's id in the scenario")
+    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
+    p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
+    p.add_argument("--watchdog", type=float, default=None, metavar="S",
+                   help="zero velocity when the newest command is older than this (default: 3 dt)")
+    p.add_argument("--republish", type=float, default=0.2, metavar="S",
+                   help="lock-step: re-publish the state this often while waiting for its command")
+    _zenoh_args(p)
+    p.set_defaults(func=_cmd_agent)
+
+    p = sub.add_parser("allocator", help="the central allocator: states and Psi in, commands and allocation out")
+    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
+    p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
+    p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
+    p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
+    p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
+    p.add_argument("--name", default="allocator", help="process name: liveliness token and heartbeat key")
+    p.add_argument("--rerun-url", default=None, help="stream the live recording to this Rerun gRPC URL")
+    p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
+    p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
+    p.add_argument("--state-timeout", type=float, default=5.0, metavar="S",
+                   help="lock-step: leave a robot out of a step after waiting this long for its state")
+    p.add_argument("--psi-timeout", type=float, default=2.0, metavar="S",
+                   help="lock-step: wait this long for the learner's Psi of a step")
+    p.add_argument("--psi-max-age", type=float, default=1.0, metavar="S",
+                   help="use a robot's last Psi up to this age, then the nominal model")
+    p.add_argument("--state-max-age", type=float, default=None, metavar="S",
+                   help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))")
+    p.add_argument("--start-timeout", type=float, default=60.0, metavar="S",
+                   help="wait this long for the whole team before step 0")
+    _zenoh_args(p, "--zenoh-mode")
+    p.set_defaults(func=_cmd_allocator)
+
+    p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
+    from mrta.zenoh_config import add_zenoh_args
+
+    add_zenoh_args(p)
+    p.set_defaults(func=_cmd_router, mode="router")
+
+    p = sub.add_parser("launch", help="the whole distributed system from one scenario file")
+    p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
+    p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
+    p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
+    p.add_argument("--online", action="store_true", help="the learner learns the disturbances while the team works")
+    p.add_argument("--viewer", choices=("web", "native", "none"), default="web",
+                   help="web: the Rerun web viewer on loopback (default; at a terminal it keeps serving "
+                        "after the run until Ctrl-C); native: the desktop viewer")
+    p.add_argument("--record", default=None, metavar="FILE", help="save the live recording to FILE (.rrd)")
+    p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
+    p.add_argument("--skip-agent", action="append", default=[], metavar="ID",
+                   help="do not start this robot here (it runs on another machine); repeatable")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (loopback)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="Rerun gRPC port (loopback)")
+    p.add_argument("--grace", type=float, default=GRACE, metavar="S",
+                   help="after SIGINT, kill a child still running after this long")
+    p.add_argument("--ready-timeout", type=float, default=READY_TIMEOUT, metavar="S",
+                   help="give up when a child is not ready within this long")
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+                   help="use this router instead of starting one (repeatable)")
+    g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+                   help="the started router also listens here, e.g. tcp/0.0.0.0:7447 for remote agents")
+    g.add_argument("--config", "-c", dest="zenoh_config", metavar="FILE",
+                   help="zenoh JSON5 config file for the started router (scouting stays off)")
+    g.add_argument("--gossip-scouting", action=argparse.BooleanOptionalAction, default=False,
+                   help="gossip in the started router (for peers that meet through it)")
+    p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/")
+    p.add_argument("--verbose", "-v", action="store_true")
+    p.set_defaults(func=_cmd_launch)

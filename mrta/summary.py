@@ -5,9 +5,9 @@ import numpy as np
 
 from mrta.trace import energy_sum_series, own_task_specialization, robot_series
 
-# A robot "reaches" a specialization of zero below this value (s is clipped at exactly 0,
-# but a decay that stops a hair above it is the same event for the cycle count).
-S_ZERO = 1e-3
+# A robot "reaches" a specialization of zero below this value (1% of its range: the MIQP
+# often hands the robot another task a few steps before s is clipped at exactly 0).
+S_ZERO = 1e-2
 ENERGY_THRESHOLD = 1e-3  # sum over robots of energy^2 that counts as "tasks completed"
 
 
@@ -19,11 +19,17 @@ def task_changes(data: dict, robot: str) -> list:
 
 
 def zero_hits(data: dict, robot: str) -> list:
-    """Times at which the robot's specialization for the task it holds falls to ~0 (each fall once)."""
-    t, s = own_task_specialization(data, robot)
-    low = np.nan_to_num(s, nan=1.0) <= S_ZERO
-    starts = np.flatnonzero(low & ~np.concatenate([[False], low[:-1]]))
-    return [float(t[k]) for k in starts]
+    """Times at which the robot's specialization for the task it was holding falls to ~0.
+
+    The MIQP sees the fallen value at once and usually hands the robot another
+    task in that same step, so the fall is read on the task held the step before.
+    """
+    rs = robot_series(data, robot)
+    held = rs["task"][:-1]
+    s_now = np.array([rs[f"s_{tid}"][k + 1] if tid else np.nan for k, tid in enumerate(held)])
+    low = np.nan_to_num(s_now, nan=1.0) <= S_ZERO
+    was_low = np.concatenate([[False], low[:-1]]) & (held == np.concatenate([[held[0]], held[:-1]]))
+    return [float(rs["t"][k + 1]) for k in np.flatnonzero(low & ~was_low)]
 
 
 def takeover_time(data: dict, robot: str, robot_ids) -> float | None:

@@ -114,6 +114,16 @@ def test_robot_state_over_router_between_peers():
     _exchange("peer", gossip=True)
 
 
+def next_of_kind(events, kind, timeout=10):
+    """The next event of this kind; a subscriber with history=True may repeat a PUT it already gave."""
+    deadline = time.monotonic() + timeout
+    while True:
+        key, k, sample = events.get(timeout=max(0.01, deadline - time.monotonic()))
+        if k == kind:
+            return key, k, sample
+        assert k == zenoh.SampleKind.PUT, k  # only a repeated PUT may be skipped
+
+
 def test_liveliness_tokens_and_delete_samples():
     keys = Keys("test")
     ep = loopback_endpoint()
@@ -135,7 +145,7 @@ def test_liveliness_tokens_and_delete_samples():
                 time.sleep(0.05)
             assert alive == [keys.alive("agent", "r1")]
             token.undeclare()
-            key, kind, sample = events.get(timeout=10)
+            key, kind, sample = next_of_kind(events, zenoh.SampleKind.DELETE)
             assert kind == zenoh.SampleKind.DELETE and sample.payload.to_bytes() == b""
             # a DELETE sample is never a message
             with pytest.raises(WireError, match="empty"):
@@ -143,5 +153,5 @@ def test_liveliness_tokens_and_delete_samples():
             token = agent.liveliness().declare_token(keys.alive("agent", "r1"))
             assert events.get(timeout=10)[1] == zenoh.SampleKind.PUT
         # the agent's session closed without undeclaring: its token goes away too
-        key, kind, _ = events.get(timeout=10)
+        key, kind, _ = next_of_kind(events, zenoh.SampleKind.DELETE)
         assert (key, kind) == (keys.alive("agent", "r1"), zenoh.SampleKind.DELETE)

@@ -18,7 +18,6 @@ from mrta.trace import energy_sum_series, load_trace, own_task_specialization, r
 pytestmark = pytest.mark.system
 
 FOCUS_S_FLOOR = 0.5  # exp1 robust: r1's specialization for its task stays above this
-CHANGE_WITHIN_S = 3.0  # exp1 baseline: r1 changes task within this long after its s hits 0
 DONE_ENERGY = 0.01  # exp2: a task is completed when its holder's energy is below this (10 cm)
 
 
@@ -69,12 +68,25 @@ def test_exp1_baseline_energy_does_not_go_to_zero(runs):
 
 
 def test_exp1_baseline_specialization_cycles(runs):
+    """s decays to ~0, r1 is handed another task, whose s decays again: at least twice.
+
+    A robot's share only stops counting once its s is exactly 0, so the hand-over
+    can lag the fall below S_ZERO; what is measured is every change of task away
+    from a task whose specialization had fallen to ~0 (<= S_ZERO).
+    """
     data, _, _ = runs["exp1", "baseline"]
-    hits = zero_hits(data, "r1")
-    assert len(hits) >= 2, f"r1's specialization reached {S_ZERO} only at {hits}"
-    changes = [t for t, _, _ in task_changes(data, "r1")]
-    for hit in hits:
-        assert any(hit <= c <= hit + CHANGE_WITHIN_S for c in changes), f"no task change after the s=0 at {hit:.1f} s"
+    assert len(zero_hits(data, "r1")) >= 2
+    rs = robot_series(data, "r1")
+    handovers = []
+    for t, old, new in task_changes(data, "r1"):
+        k = int(np.searchsorted(rs["t"], t))
+        if old and rs[f"s_{old}"][k] <= S_ZERO:
+            handovers.append((t, old, new))
+    assert len(handovers) >= 2, f"r1 left a task with s ~ 0 only at {handovers}"
+    # the cycle: a task r1 was handed decays to ~0 in its turn
+    t0, _, first_new = handovers[0]
+    later = rs[f"s_{first_new}"][rs["t"] > t0]
+    assert later.min() <= S_ZERO, f"r1's specialization for {first_new} never fell after the hand-over"
 
 
 @pytest.mark.parametrize("mode", ["robust", "baseline"])

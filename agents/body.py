@@ -1,0 +1,91 @@
+"""A robot's body: the interface between the agent process and whatever moves (simulator or hardware).
+
+The agent (agents/agent.py) only ever talks to a `Body`; it knows nothing of
+the physics. `SimBody` is the simulated robot: the scenario's nominal model
+plus the world's disturbance regions, stepped by sim.world.true_step exactly as
+sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit
+like the embedded run's World). A hardware driver implements the same four
+members:
+
+    kind                   "unicycle" | "single_integrator" (wire.KINDS): the state layout
+    state() -> x           the current measured state, shape (n,)
+    apply(u, dt) -> BodyStep
+                           hold the input u (native units: [v, omega] or [vx, vy]) for dt
+                           seconds and return the measurement at the end. The simulator
+                           integrates at once (the agent's loop paces real time); a driver
+                           sends u, waits until dt has passed since its previous apply and
+                           reads its sensors (the agent's loop then finds no time left to
+                           sleep). The body saturates u to its own limits and reports what
+                           it really applied.
+    stop()                 zero velocity now (watchdog, shutdown); idempotent
+
+`BodyStep.xdot` is the *measured* derivative (x_next - x) / dt with the heading
+difference wrapped, as World computes it: what the learner fits disturbances to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from sim.robots import ROBOT_KINDS, RobotModel
+from sim.world import DisturbanceRegion, saturate, true_step, wrap_angle
+
+
+@dataclass(frozen=True)
+class BodyStep:
+    x: np.ndarray  # state at the end of the interval, (n,)
+    xdot: np.ndarray  # measured derivative over the interval, (n,)
+    u: np.ndarray  # input actually applied (saturated), (2,)
+
+
+@runtime_checkable
+class Body(Protocol):
+    kind: str
+
+    def state(self) -> np.ndarray: ...
+
+    def apply(self, u: np.ndarray, dt: float) -> BodyStep: ...
+
+    def stop(self) -> None: ...
+
+
+class SimBody:
+    """A simulated robot: nominal model + the true (disturbed) dynamics of sim.world."""
+
+    def __init__(self, model: RobotModel, x0, regions: Sequence[DisturbanceRegion] = ()):
+        self.model = model
+        self.kind = model.kind
+        self.regions = tuple(regions)
+        self._x = np.array(x0, dtype=float)
+        if self._x.shape != (model.n_state,):
+            raise ValueError(f"state shape {self._x.shape}, {model.kind} needs ({model.n_state},)")
+
+    @classmethod
+    def from_scenario(cls, scenario, robot_id: str) -> "SimBody":
+        """The body of robot `robot_id` of a mrta.scenario.Scenario, at its initial state."""
+        ids = scenario.robot_ids
+        if robot_id not in ids:
+            raise KeyError(robot_id)
+        k = ids.index(robot_id)
+        spec = scenario.robots[k]
+        return cls(ROBOT_KINDS[spec.kind](), scenario.initial_states()[k], scenario.world_regions())
+
+    def state(self) -> np.ndarray:
+        return self._x.copy()
+
+    def apply(self, u, dt: float) -> BodyStep:
+        u = np.asarray(u, dtype=float)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"input must be 2 finite numbers, got {u!r}")
+        x = self._x
+        x_next, _ = true_step(self.model, x, u, dt, self.regions)
+        d = x_next - x
+        if self.model.n_state >= 3:
+            d[2] = wrap_angle(d[2])  # heading crossed +-pi: the true turn
+        self._x = x_next
+        return BodyStep(x_next.copy(), d / dt, saturate(self.model, u))
+
+    def stop(self) -> None:
+        pass  # a simulated body has no velocity between apply() calls

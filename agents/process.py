@@ -1,0 +1,90 @@
+"""Plumbing shared by the distributed node programs (agent, allocator): stop signals, heartbeats, ready line.
+
+Each node is a `main(conf, ...)` function with a `with zenoh.open(conf)` block
+(zenoh-examples style). SIGINT and SIGTERM set a `threading.Event` instead of
+raising in the middle of a step, so a node finishes the step it is in, closes
+its session and exits 0 well within the 2 s the launcher allows.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+
+import zenoh
+
+from mrta.wire import Heartbeat, Keys, encode
+from mrta.zenoh_config import put_options
+
+HEARTBEAT_PERIOD = 0.5  # s
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"  # where `mrta router` listens by default
+# Set by `mrta launch` in its children's environment: a child whose parent is no longer
+# this pid (the launcher was killed and the child re-parented) stops by itself: no orphans.
+PARENT_ENV = "MRTA_LAUNCHER_PID"
+
+
+def parent_gone() -> bool:
+    pid = os.environ.get(PARENT_ENV, "")
+    return pid.isdigit() and os.getppid() != int(pid)
+
+
+def stop_event(signals=(signal.SIGINT, signal.SIGTERM)) -> threading.Event:
+    """An Event set by SIGINT/SIGTERM (handlers only from the main thread) or by the launcher's death."""
+    ev = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in signals:
+            signal.signal(sig, lambda *_: ev.set())
+    if os.environ.get(PARENT_ENV, "").isdigit():
+        def watch() -> None:
+            while not ev.wait(0.2):
+                if parent_gone():
+                    logging.getLogger("mrta").warning("the launcher is gone: stopping")
+                    ev.set()
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    return ev
+
+
+def default_router(args):
+    """A client given no endpoint and no config file connects to the local `mrta router` (DEFAULT_ROUTER)."""
+    if args.mode == "client" and not args.connect and not args.zenoh_config:
+        args.connect = [DEFAULT_ROUTER]
+    return args
+
+
+def say_ready(text: str) -> None:
+    """The one stdout line launchers and tests wait for, e.g. "agent r1 ready"."""
+    sys.stdout.write(text + "\n")
+    sys.stdout.flush()
+
+
+def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
+    """stderr logging, `<name>: message`, once per process."""
+    root = logging.getLogger()
+    if not root.handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter(f"{name}: %(levelname)s %(message)s"))
+        root.addHandler(h)
+    root.setLevel(logging.DEBUG if verbose else logging.INFO)
+    return logging.getLogger(name)
+
+
+class Heartbeater:
+    """Publishes a Heartbeat on mrta/<team>/heartbeat/<name> whenever `beat()` finds one due."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, name: str, role: str,
+                 period: float = HEARTBEAT_PERIOD, lockstep: bool = True):
+        self.name, self.role, self.period = name, role, period
+        self.pub = session.declare_publisher(keys.heartbeat(name), **put_options("heartbeat", lockstep))
+        self.seq = 0
+        self.next = 0.0
+
+    def beat(self, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        if now >= self.next:
+            self.pub.put(encode(Heartbeat(self.name, self.role, self.seq, time.time())))
+            self.seq += 1
+            self.next = now + self.period

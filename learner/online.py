@@ -1,0 +1,241 @@
+"""Online disturbance learning: one bounded buffer and one GP set per robot, refit as data arrives.
+
+The paper learns the GPs a priori and names learning them while the team works as
+future work; this is that. Pure logic, no I/O, no threads, no clocks: the learner
+process (learner/node.py) owns the transport, the timer and the training thread.
+
+Per robot:
+- samples (x, u, xdot) become labels y = xdot - f(x) - g(x) u with the robot's
+  nominal model (learner.dataset.residual_label) and go into a SampleBuffer (an r-net,
+  bounded by `capacity`, so a fit never sees more than `capacity` samples);
+- a model slot (DisturbanceGP, version) that `psi` reads and `swap` replaces. A slot
+  is an immutable tuple replaced by one dict assignment, so a reader on another thread
+  sees the old model or the new one, never a mix. Version 0 is the untrained model:
+  zero disturbance, Psi = {0}, i.e. the robust rows reduce to the baseline ones until
+  something has been learned;
+- the refit schedule: a robot needs a refit once `refit_samples` new samples have been
+  stored since its last fit (a timer in the caller may refit earlier, see `needs_refit`).
+  Samples the buffer drops (a robot parked at its goal) are not new data and never
+  trigger a refit. Hyperparameters are re-optimised only now and then (`_optimize`);
+  the other refits keep the last theta and only rebuild the posterior (one Cholesky per
+  dimension, ~15 ms at 200 samples against ~0.05 s warm / ~0.4 s cold optimisation).
+
+Refitting is split so that the expensive part can run anywhere: `plan` snapshots the
+data (cheap, must run where `add` runs), `FitJob.run` fits (pure, picklable inputs),
+`swap` installs. `refit` is the three in one call minus the swap.
+Everything is deterministic given the sequence of add/refit/swap calls.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Iterable, Mapping, NamedTuple
+
+import numpy as np
+
+from learner.dataset import SampleBuffer, residual_label
+from learner.gp import STATE_DIMS, DisturbanceGP, GPConfig
+from sim.robots import ROBOT_KINDS
+from sim.world import wrap_angle
+
+
+def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
+    """The state at which the input was applied, from the state x at the end of the interval.
+
+    A RobotState carries the state *after* the step, with the xdot measured and the u
+    applied over it; the label belongs to the state where u acted (as in the a-priori
+    collection drive, learner.apriori.collect_samples), one step earlier. Pairing it
+    with the later state instead errs by g(x) u rotated by the step's turn: at
+    v = 0.2 m/s and omega*dt = 0.1 rad that is 0.02 m/s, the size of the slope itself.
+    x_start = x - dt * xdot, heading wrapped (xdot carries the wrapped turn rate).
+    """
+    x = np.asarray(x, dtype=float)
+    out = x - dt * np.asarray(xdot, dtype=float)
+    if kind == "unicycle":
+        out[2] = wrap_angle(out[2])
+    return out
+
+
+class PsiEstimate(NamedTuple):
+    vertices: np.ndarray  # (2^n, n) corners of the clipped box
+    model_version: int  # 0: untrained (zero disturbance)
+    n_samples: int  # training samples behind the model
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """One robot's refit: everything the fit needs, snapshotted. Picklable."""
+
+    robot: str
+    base: DisturbanceGP  # the model whose theta is kept or warm-starts the optimiser
+    X: np.ndarray
+    Y: np.ndarray
+    optimize: bool
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.X.shape[0])
+
+    def run(self) -> DisturbanceGP:
+        return self.base.fit(self.X, self.Y, optimize=self.optimize)
+
+
+@dataclass
+class _Robot:
+    kind: str
+    nominal: object
+    buffer: SampleBuffer
+    slot: tuple  # (model, version): replaced whole, never mutated
+    pending: int = 0  # stored samples since the last planned fit
+    refits: int = 0
+    optimized_at: int | None = None  # n_samples of the last optimising fit
+    refits_since_opt: int = 0
+    rejected: int = 0  # samples refused (non-finite or implausible labels/states)
+    last_fit: dict | None = None
+
+
+class OnlineLearner:
+    """Bounded online GP learning for a team: {robot id: kind} in, Psi out.
+
+    k_c, d_max: the box (GPConfig); capacity: samples kept per robot (fit cost O(capacity^3),
+    prediction O(capacity^2)); refit_samples: new stored samples that make a refit due;
+    optimize_every: re-optimise the hyperparameters at least every this many refits (and
+    whenever the data has doubled since the last optimisation, so early guesses do not
+    stick); min_optimize_samples: below this, fits keep the config's initial theta (an
+    optimiser on a handful of points returns nonsense); max_label, max_state: samples whose
+    |label|_inf (state units per s) or |x|_inf exceed these are rejected as implausible
+    (one corrupt sample must not poison a model); seed: the optimiser's restarts.
+    """
+
+    def __init__(self, kinds: Mapping[str, str], k_c: float = 2.0, d_max: float = 0.10,
+                 capacity: int = 200, *, refit_samples: int = 25, optimize_every: int = 5,
+                 min_optimize_samples: int = 20, max_label: float = 5.0, max_state: float = 1e3,
+                 seed: int = 0):
+        if refit_samples < 1 or optimize_every < 1 or min_optimize_samples < 1:
+            raise ValueError("refit_samples, optimize_every and min_optimize_samples must be >= 1")
+        if not (max_label > 0 and max_state > 0):
+            raise ValueError("max_label and max_state must be > 0")
+        self.capacity = int(capacity)
+        self.refit_samples = int(refit_samples)
+        self.optimize_every = int(optimize_every)
+        self.min_optimize_samples = int(min_optimize_samples)
+        self.max_label, self.max_state = float(max_label), float(max_state)
+        self._robots: dict[str, _Robot] = {}
+        for rid, kind in kinds.items():
+            if kind not in STATE_DIMS:
+                raise ValueError(f"robot {rid!r}: unknown kind {kind!r}; expected one of {sorted(STATE_DIMS)}")
+            cfg = GPConfig(kind=kind, k_c=k_c, d_max=d_max, random_state=seed)
+            self._robots[rid] = _Robot(kind, ROBOT_KINDS[kind](), SampleBuffer.for_kind(kind, self.capacity),
+                                       (DisturbanceGP(cfg), 0))
+
+    # -- data ------------------------------------------------------------------------
+    @property
+    def robots(self) -> list[str]:
+        return list(self._robots)
+
+    def _get(self, robot: str) -> _Robot:
+        try:
+            return self._robots[robot]
+        except KeyError:
+            raise KeyError(f"unknown robot {robot!r}") from None
+
+    def add(self, robot: str, x, u, xdot) -> bool:
+        """One sample: x the state where input u acted, xdot the measured derivative there.
+
+        Returns True if the buffer stored it (False: redundant, or rejected as implausible).
+        Raises KeyError for an unknown robot, ValueError for wrong shapes.
+        """
+        r = self._get(robot)
+        n = r.nominal.n_state
+        x, u, xdot = (np.asarray(a, dtype=float) for a in (x, u, xdot))
+        if x.shape != (n,) or xdot.shape != (n,) or u.shape != (2,):
+            raise ValueError(f"robot {robot!r} ({r.kind}): need x, xdot of shape ({n},) and u of shape (2,), "
+                             f"got {x.shape}, {xdot.shape}, {u.shape}")
+        with np.errstate(all="ignore"):
+            y = residual_label(r.nominal, x, u, xdot)
+        if not (np.isfinite(y).all() and np.isfinite(x).all()
+                and np.abs(y).max() <= self.max_label and np.abs(x).max() <= self.max_state):
+            r.rejected += 1
+            return False
+        stored = r.buffer.add(x, y)
+        r.pending += stored
+        return stored
+
+    # -- prediction ------------------------------------------------------------------
+    def model(self, robot: str) -> tuple[DisturbanceGP, int]:
+        """(current model, its version): one atomic read, safe from any thread."""
+        return self._get(robot).slot
+
+    def psi(self, robot: str, x) -> PsiEstimate:
+        """Psi(x) from the robot's current model (zero until its first fit)."""
+        model, version = self._get(robot).slot
+        return PsiEstimate(model.psi(x), version, model.n_samples)
+
+    # -- refits ----------------------------------------------------------------------
+    def needs_refit(self, min_new: int | None = None) -> list[str]:
+        """Robots with at least `min_new` (default refit_samples) new stored samples since their last fit."""
+        k = self.refit_samples if min_new is None else max(1, int(min_new))
+        return [rid for rid, r in self._robots.items() if r.pending >= k]
+
+    def _optimize(self, r: _Robot, n: int) -> bool:
+        if n < self.min_optimize_samples:
+            return False
+        if r.optimized_at is None:
+            return True
+        return r.refits_since_opt + 1 >= self.optimize_every or n >= 2 * r.optimized_at
+
+    def plan(self, robots: str | Iterable[str] | None = None) -> list[FitJob]:
+        """Snapshot the data of `robots` (default: all with new samples) into fit jobs.
+
+        Books the refit (pending samples cleared, the optimisation schedule advanced):
+        call `swap` with the jobs' results. Robots without data get no job.
+        """
+        if robots is None:
+            robots = self.needs_refit(1)
+        elif isinstance(robots, str):
+            robots = [robots]
+        jobs = []
+        for rid in robots:
+            r = self._get(rid)
+            n = len(r.buffer)
+            if n == 0:
+                continue
+            opt = self._optimize(r, n)
+            jobs.append(FitJob(rid, r.slot[0], r.buffer.X, r.buffer.Y, opt))
+            r.pending = 0
+            r.refits += 1
+            if opt:
+                r.optimized_at, r.refits_since_opt = n, 0
+            else:
+                r.refits_since_opt += 1
+        return jobs
+
+    def refit(self, robots: str | Iterable[str] | None = None) -> dict[str, DisturbanceGP]:
+        """Fit `robots` (default: all with new samples) now; returns {robot: new model}, not installed."""
+        out = {}
+        for job in self.plan(robots):
+            t0 = time.perf_counter()
+            out[job.robot] = job.run()
+            self.record_fit(job, time.perf_counter() - t0)
+        return out
+
+    def record_fit(self, job: FitJob, seconds: float) -> None:
+        """Note a job's fit time for stats() (callers that run jobs themselves)."""
+        self._get(job.robot).last_fit = {"n_samples": job.n_samples, "optimize": job.optimize,
+                                          "seconds": float(seconds)}
+
+    def swap(self, models: Mapping[str, DisturbanceGP]) -> None:
+        """Install new models atomically, one robot at a time; each gets version + 1."""
+        for rid, model in models.items():
+            r = self._get(rid)
+            if not isinstance(model, DisturbanceGP) or model.config.kind != r.kind:
+                raise ValueError(f"robot {rid!r}: not a {r.kind} DisturbanceGP")
+            r.slot = (model, r.slot[1] + 1)
+
+    def stats(self) -> dict:
+        """Per robot: buffer size, samples offered/stored/rejected, pending, version, refits, last fit."""
+        return {rid: {"kind": r.kind, "buffer": len(r.buffer), "capacity": r.buffer.capacity,
+                      "offered": r.buffer.n_offered, "rejected": r.rejected, "pending": r.pending,
+                      "spacing": r.buffer.spacing, "model_version": r.slot[1],
+                      "model_samples": r.slot[0].n_samples, "refits": r.refits, "last_fit": r.last_fit}
+                for rid, r in self._robots.items()}

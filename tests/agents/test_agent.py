@@ -1,0 +1,243 @@
+"""agents/: the Body interface and SimBody, the agent's command inbox and loops, and one agent over zenoh.
+
+The loops are driven directly (a fake publish, commands offered by hand), so
+the lock-step rules and the watchdog are checked without timing luck; one test
+runs `agents.agent.main` in a thread against a loopback router and feeds it
+malformed payloads.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from agents.agent import CommandInbox, Agent, main as agent_main
+from agents.body import Body, SimBody
+from mrta.scenario import load_scenario
+from mrta.wire import Command, DropCounter, Keys, RobotState, encode
+from mrta.zenoh_config import loopback_endpoint, open_router, zenoh_config
+from sim.robots import SingleIntegrator, Unicycle
+from sim.world import DisturbanceRegion, World
+
+pytestmark = pytest.mark.timeout(60)
+
+DT = 0.033
+
+
+def _cmd(step, u=(0.1, 0.5), seq=0, robot="r1"):
+    return Command(robot, step, list(u), seq, 0.0)
+
+
+class _Sample:
+    """Duck-typed zenoh Sample for the callbacks."""
+
+    def __init__(self, payload: bytes, key: str, kind: str = "SampleKind.PUT"):
+        self.payload, self.key_expr, self.kind = payload, key, kind
+
+
+# --- SimBody -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("model,x0", [(Unicycle(), [0.1, 0.2, 3.0]), (SingleIntegrator(), [-0.5, 0.3])])
+def test_simbody_moves_exactly_like_the_world(model, x0):
+    """Bit for bit: state, measured xdot and applied (saturated) input, with a disturbance region."""
+    regions = [DisturbanceRegion(-1.6, 0.5, -1.0, 1.0, 0.05, ("unicycle", "single_integrator"))]
+    body = SimBody(model, x0, regions)
+    world = World(["r"], [model], [np.array(x0, dtype=float)], regions)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        u = rng.uniform(-1.5, 1.5, size=2) * model.u_max  # often beyond the limits: saturated
+        got = body.apply(u, DT)
+        ref = world.step(u[None, :], DT)
+        assert np.array_equal(got.x, ref.states[0])
+        assert np.array_equal(got.xdot, ref.xdot[0])
+        assert np.array_equal(got.u, ref.u_applied[0])
+        assert np.array_equal(body.state(), world.states[0])
+
+
+def test_simbody_is_a_body_and_refuses_bad_input():
+    sc = load_scenario("exp2")
+    for rid in sc.robot_ids:
+        body = SimBody.from_scenario(sc, rid)
+        assert isinstance(body, Body)
+        assert body.kind == sc.robots[sc.robot_ids.index(rid)].kind
+        assert np.array_equal(body.state(), sc.initial_states()[sc.robot_ids.index(rid)])
+    with pytest.raises(ValueError):
+        body.apply([np.nan, 0.0], DT)
+    with pytest.raises(ValueError):
+        body.apply([0.0], DT)
+    with pytest.raises(KeyError):
+        SimBody.from_scenario(sc, "nobody")
+    x = body.state()
+    x[0] = 99.0  # state() is a copy
+    assert body.state()[0] != 99.0
+
+
+# --- the command inbox -----------------------------------------------------------------------
+
+def test_inbox_keeps_only_newer_seq_for_this_robot_and_forgets_on_allocator_loss():
+    drops = DropCounter()
+    box = CommandInbox("r1", drops)
+    key = Keys().cmd("r1")
+    box.on_command(_Sample(encode(_cmd(0, seq=5)), key))
+    assert box.take(0.0).seq == 5
+    assert box.take(0.0) is None  # taken
+    box.on_command(_Sample(encode(_cmd(1, seq=5)), key))  # seq not above the last: stale
+    box.on_command(_Sample(encode(_cmd(1, seq=3)), key))
+    assert box.take(0.0) is None and box.stale == 2 and drops.count() == 0  # valid, only old
+    box.on_command(_Sample(encode(_cmd(1, robot="r2", seq=9)), key))  # r2's command on r1's key
+    assert drops.count("cmd", "spoofed") == 1
+    box.on_command(_Sample(encode(_cmd(1, robot="r2", seq=9)), Keys().cmd("r2")))  # not for us
+    assert drops.count("cmd", "spoofed") == 2
+    # malformed payloads of every sort: counted, dropped, never a command
+    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1, "type": "command"}),
+                 msgpack.packb({"v": 1, "type": "command", "robot": "r1", "step": 1, "u": [float("nan"), 0.0],
+                                "seq": 10, "issued_at": 0.0}),
+                 encode(RobotState("r1", 0, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])),
+                 b"x" * (2 << 20)):
+        box.on_command(_Sample(junk, key))
+    box.on_command(_Sample(b"", key, kind="SampleKind.DELETE"))
+    assert box.take(0.0) is None and box.received == 1
+    assert drops.count("cmd") == 2 + 8
+    # the allocator's token goes: a restarted allocator counts from 0 again
+    box.on_allocator_alive(_Sample(b"", Keys().alive("allocator", "allocator"), kind="SampleKind.DELETE"))
+    assert box.resets == 1
+    box.on_command(_Sample(encode(_cmd(0, seq=0)), key))
+    assert box.take(0.0).seq == 0
+
+
+# --- the agent's loops -----------------------------------------------------------------------
+
+def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0)):
+    model = model or Unicycle()
+    sent: list = []
+    box = CommandInbox("r1", DropCounter())
+    ag = Agent("r1", SimBody(model, x0), DT, box, sent.append, watchdog=watchdog, republish=republish)
+    return ag, box, sent
+
+
+def test_lockstep_one_command_one_step_and_never_twice():
+    ag, box, sent = _agent()
+    ref = SimBody(Unicycle(), (0.0, 0.0, 0.0))
+    ag.lockstep_start()
+    assert [(m.step, m.x) for m in sent] == [(0, (0.0, 0.0, 0.0))]
+    assert sent[0].u == (0.0, 0.0) and sent[0].xdot == (0.0, 0.0, 0.0)
+    assert ag.lockstep_poll(0.0) is False  # no command: no motion
+    box.offer(_cmd(0, (0.1, 0.5), seq=0))
+    assert ag.lockstep_poll(0.0) is True
+    step = ref.apply(np.array([0.1, 0.5]), DT)
+    assert sent[-1].step == 1 and sent[-1].x == tuple(step.x) and sent[-1].xdot == tuple(step.xdot)
+    assert sent[-1].u == (0.1, 0.5)
+    # the allocator re-sends step 0's command (fresh seq): already applied, dropped
+    box.offer(_cmd(0, (0.1, 0.5), seq=1))
+    assert ag.lockstep_poll(0.0) is False and ag.step == 1
+    assert box.stale == 1 and box.drops.count() == 0
+    # a command for a later step (the allocator took our newest state for it): applied
+    box.offer(_cmd(7, (0.4, 0.0), seq=2))
+    assert ag.lockstep_poll(0.0) is True and ag.step == 8 and sent[-1].step == 8
+    assert sent[-1].u == (0.2, 0.0)  # saturated to v_max
+    box.offer(_cmd(3, seq=3))
+    assert ag.lockstep_poll(0.0) is False and ag.step == 8
+    # after the allocator's token went away, a new allocator's step 0 is accepted
+    box.allocator_gone()
+    box.offer(_cmd(0, (0.0, 0.0), seq=0))
+    assert ag.lockstep_poll(0.0) is True and ag.step == 1
+    assert ag.applied == 3
+
+
+def test_lockstep_republishes_and_reports_rest_after_the_watchdog():
+    ag, box, sent = _agent(watchdog=0.05, republish=0.01)
+    ag.lockstep_start()
+    box.offer(_cmd(0, (0.1, 0.0), seq=0))
+    ag.lockstep_poll(0.0)
+    moved = sent[-1]
+    time.sleep(0.02)
+    ag.lockstep_poll(0.0)  # re-published as it is: the allocator may have missed it
+    assert sent[-1] == moved
+    time.sleep(0.06)
+    ag.lockstep_poll(0.0)
+    assert sent[-1].step == moved.step and sent[-1].x == moved.x  # same state, but now at rest
+    assert sent[-1].u == (0.0, 0.0) and sent[-1].xdot == (0.0, 0.0, 0.0) and ag.watchdog_trips == 1
+
+
+def test_lockstep_reports_rest_when_the_watchdog_expires_not_at_the_next_republish():
+    ag, box, sent = _agent(watchdog=0.05, republish=10.0)
+    ag.lockstep_start()
+    box.offer(_cmd(0, (0.1, 0.0), seq=0))
+    ag.lockstep_poll(0.0)
+    t0 = time.monotonic()
+    while ag.watchdog_trips == 0 and time.monotonic() - t0 < 1.0:
+        ag.lockstep_poll(0.5)  # wakes at the watchdog deadline, not after 0.5 s or 10 s
+    assert ag.watchdog_trips == 1 and 0.04 <= time.monotonic() - t0 < 0.2
+    assert sent[-1].u == (0.0, 0.0) and sent[-1].step == 1 and len(sent) == 3
+
+
+def test_realtime_watchdog_zero_velocity_without_a_fresh_command():
+    ag, box, sent = _agent(watchdog=0.1)
+    now = time.monotonic()
+    box.offer(_cmd(-1, (0.2, 0.0), seq=0), rx=now)
+    ag.realtime_tick(now + 0.05)  # fresh: applied
+    assert sent[-1].u == (0.2, 0.0) and sent[-1].step == 1 and ag.watchdog_trips == 0
+    x_moving = sent[-1].x
+    ag.realtime_tick(now + 0.2)  # the newest command is 0.2 s old > 0.1 s: zero velocity
+    assert sent[-1].u == (0.0, 0.0) and sent[-1].xdot == (0.0, 0.0, 0.0) and sent[-1].x == x_moving
+    ag.realtime_tick(now + 0.25)
+    assert ag.watchdog_trips == 1 and sent[-1].step == 3
+    box.offer(_cmd(-1, (0.1, 0.0), seq=1), rx=now + 0.3)
+    ag.realtime_tick(now + 0.31)
+    assert sent[-1].u == (0.1, 0.0)
+
+
+# --- one agent over zenoh ---------------------------------------------------------------------
+
+def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
+    ep = loopback_endpoint()
+    keys = Keys("t-agent")
+    states: queue.Queue = queue.Queue()
+    ready = threading.Event()
+    stop = threading.Event()
+    body = SimBody(Unicycle(), (0.5, 0.0, 0.0))
+    drops = DropCounter()
+    with open_router(ep), zenoh.open(zenoh_config("client", [ep])) as s:
+        s.declare_subscriber(keys.state("r1"), lambda smp: states.put(smp.payload.to_bytes()))
+        th = threading.Thread(target=agent_main, kwargs=dict(
+            conf=zenoh_config("client", [ep]), robot_id="r1", body=body, dt=DT, team="t-agent",
+            republish=0.05, stop=stop, ready=lambda _: ready.set(), drops=drops))
+        th.start()
+        try:
+            assert ready.wait(20)
+            from mrta.wire import decode
+
+            def next_state(timeout=5.0):
+                return decode(states.get(timeout=timeout), RobotState)
+
+            first = next_state()
+            assert first.step == 0 and first.x == (0.5, 0.0, 0.0)
+            pub = s.declare_publisher(keys.cmd("r1"))
+            junk = [b"", b"\x00garbage", msgpack.packb({"v": 2}), encode(_cmd(0, seq=0, robot="r2")),
+                    msgpack.packb({"v": 1, "type": "command", "robot": "r1", "step": 0, "u": [1e309, 0.0],
+                                   "seq": 1, "issued_at": 0.0})]
+            for j in junk:
+                pub.put(j)
+            s.put(keys.cmd("r2"), encode(_cmd(0, seq=2, robot="r2")))  # someone else's command
+            time.sleep(0.3)
+            while not states.empty():  # re-published, never moved
+                st = next_state()
+                assert st.step == 0 and st.x == (0.5, 0.0, 0.0)
+            pub.put(encode(_cmd(0, (0.2, 0.0), seq=3)))
+            deadline = time.monotonic() + 5
+            moved = None
+            while moved is None and time.monotonic() < deadline:
+                st = next_state()
+                moved = st if st.step == 1 else None
+            assert moved is not None and moved.x[0] == pytest.approx(0.5 + 0.2 * DT)
+            assert drops.count("cmd") == len(junk)  # the r2 key is not ours: never even seen
+        finally:
+            t0 = time.monotonic()
+            stop.set()
+            th.join(5)
+            assert not th.is_alive() and time.monotonic() - t0 < 2.0

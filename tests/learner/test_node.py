@@ -1,0 +1,373 @@
+"""`mrta learner` as a real process behind a real zenoh router on loopback.
+
+The router is a router-mode session in this process (zenoh_config.open_router) on a free
+port; the test talks to the learner through a client session; multicast and gossip
+scouting are off everywhere. The learner is `python -m mrta.cli learner ...`.
+A-priori mode: Psi equals disturbance_models(exp1, 0)[robot].psi(x) exactly, for the step
+it answers; garbage, spoofed, unknown-robot and NaN states get no Psi, and the process
+keeps serving. Online mode: zero Psi at first, a non-zero box after a few hundred samples
+from inside the slope. SIGINT -> exit 0 within 2 s.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from mrta.scenario import load_scenario
+from mrta.wire import Heartbeat, Keys, Psi, RobotState, decode_sample, encode
+from mrta.zenoh_config import loopback_endpoint, open_router, put_options, zenoh_config
+from sim.robots import Unicycle
+from sim.world import World
+
+pytestmark = pytest.mark.timeout(300)
+KEYS = Keys("default")
+
+
+class Learner:
+    """The learner subprocess; stdout lines in a queue, stderr in a file."""
+
+    def __init__(self, endpoint, tmp_path, *extra):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+        self.err_path = tmp_path / f"learner{len(list(tmp_path.iterdir()))}.err"
+        self.err = open(self.err_path, "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "mrta.cli", "learner", "--scenario", "exp1", "--connect", endpoint, *extra],
+            stdout=subprocess.PIPE, stderr=self.err, text=True, env=env)
+        self.lines: queue.Queue = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def wait_ready(self, timeout=120.0):  # first a-priori call trains the models (~10 s, then cached)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.5)
+            except queue.Empty:
+                assert self.proc.poll() is None, f"learner exited: {self.stderr()}"
+                continue
+            if line == "learner ready":
+                return
+        raise AssertionError(f"learner not ready: {self.stderr()}")
+
+    def stderr(self) -> str:
+        self.err.flush()
+        return self.err_path.read_text()
+
+    def interrupt(self) -> tuple[int, float]:
+        t0 = time.monotonic()
+        self.proc.send_signal(signal.SIGINT)
+        rc = self.proc.wait(timeout=10)
+        return rc, time.monotonic() - t0
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.err.close()
+
+
+class Client:
+    """A test client: publishes states, collects Psi (by (robot, step)) and heartbeats."""
+
+    def __init__(self, session):
+        self.session = session
+        self.psi: queue.Queue = queue.Queue()
+        self.heartbeats: queue.Queue = queue.Queue()
+        session.declare_subscriber(KEYS.all_psi, self._on_psi)
+        session.declare_subscriber(KEYS.all_heartbeats, self._on_hb)
+        self.pubs = {}
+
+    def _on_psi(self, sample):
+        self.psi.put((time.perf_counter(), decode_sample(sample, Psi)))
+
+    def _on_hb(self, sample):
+        self.heartbeats.put(decode_sample(sample, Heartbeat))
+
+    def put_raw(self, robot_key: str, payload: bytes):
+        if robot_key not in self.pubs:
+            self.pubs[robot_key] = self.session.declare_publisher(
+                KEYS.state(robot_key), **put_options("state", lockstep=True))
+        self.pubs[robot_key].put(payload)
+
+    def put(self, state: RobotState, key_robot: str | None = None):
+        self.put_raw(key_robot or state.robot, encode(state))
+
+    def wait_psi(self, robot: str, step: int, timeout=5.0, seen=None) -> tuple[float, Psi]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                t, msg = self.psi.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if seen is not None:
+                seen.append(msg)
+            if (msg.robot, msg.step) == (robot, step):
+                return t, msg
+        raise AssertionError(f"no Psi for {robot} step {step}")
+
+    def request(self, state: RobotState, timeout=5.0, seen=None) -> tuple[float, Psi]:
+        t0 = time.perf_counter()
+        self.put(state)
+        t, msg = self.wait_psi(state.robot, state.step, timeout, seen)
+        return t - t0, msg
+
+
+def stats_of(stderr: str) -> dict:
+    """The learner's exit line `learner: INFO stats {...}`."""
+    (line,) = [ln for ln in stderr.splitlines() if " stats {" in ln]
+    return json.loads(line.split(" stats ", 1)[1])
+
+
+def state(step, x, robot="r1", xdot=(0.0, 0.0, 0.0), u=(0.0, 0.0)):
+    return RobotState(robot, step, step * 0.033, "unicycle", tuple(x), tuple(xdot), tuple(u))
+
+
+def connect(client: Client, first_step: int, x=(0.3, 0.2, 1.0), xdot=(0.0, 0.0, 0.0)) -> int:
+    """Resend until the learner's subscription has propagated; returns the next free step."""
+    step = first_step
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            client.request(state(step, x, xdot=xdot), timeout=0.3)
+            return step + 1
+        except AssertionError:
+            step += 1
+    raise AssertionError("the learner never answered")
+
+
+@pytest.fixture
+def network(tmp_path):
+    ep = loopback_endpoint()
+    with open_router(ep), zenoh.open(zenoh_config("client", [ep])) as session:
+        yield ep, Client(session)
+
+
+@pytest.fixture(scope="module")
+def apriori():
+    from mrta.embedded import disturbance_models
+
+    return disturbance_models(load_scenario("exp1"), 0)
+
+
+def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, tmp_path, apriori):
+    ep, client = network
+    learner = Learner(ep, tmp_path)
+    try:
+        learner.wait_ready()
+        # liveliness token of the learner
+        deadline, alive = time.monotonic() + 10, []
+        while not alive and time.monotonic() < deadline:
+            alive = [str(r.ok.key_expr) for r in client.session.liveliness().get(KEYS.all_alive("learner"), timeout=2)
+                     if r.ok is not None]
+        assert alive == [KEYS.alive("learner", "learner")]
+
+        step = connect(client, 0)
+        rng = np.random.default_rng(0)
+        latencies = []
+        for k in range(60):
+            x = (rng.uniform(-1.5, 1.5), rng.uniform(-0.9, 0.9), rng.uniform(-np.pi, np.pi))
+            lat, msg = client.request(state(step + k, x))
+            latencies.append(lat)
+            want = apriori["r1"].psi(np.array(x))
+            assert msg.robot == "r1" and msg.step == step + k and msg.x == x
+            assert np.array_equal(np.array(msg.vertices), want)      # bit-identical
+            assert msg.model_version == 0 and msg.n_samples == apriori["r1"].n_samples
+        step += 60
+        # inside the slope the a-priori box is not zero
+        assert np.abs(np.array(client.request(state(step, (-1.0, 0.0, 0.0)))[1].vertices)).max() > 0.01
+        step += 1
+        # another robot, another key
+        _, msg = client.request(state(step, (0.9, -0.3, 2.0), robot="r3"))
+        assert msg.robot == "r3"
+        assert np.array_equal(np.array(msg.vertices), apriori["r3"].psi(np.array([0.9, -0.3, 2.0])))
+        step += 1
+
+        bad_steps = list(range(step, step + 5))
+        client.put_raw("r1", b"\x00garbage\xff")                                   # undecodable
+        # spoofed: r1's payload on r2's key
+        client.put(state(bad_steps[0], (0.1, 0.1, 0.1), robot="r1"), key_robot="r2")
+        client.put(state(bad_steps[1], (0.1, 0.1, 0.1), robot="r9"))               # not a robot of the scenario
+        nan = {"v": 1, "type": "robot_state", "robot": "r1", "step": bad_steps[2], "t": 0.0, "kind": "unicycle",
+               "x": [float("nan"), 0.0, 0.0], "xdot": [0.0, 0.0, 0.0], "u": [0.0, 0.0]}
+        client.put_raw("r1", msgpack.packb(nan))                                   # non-finite
+        wrong_kind = {"v": 1, "type": "robot_state", "robot": "r1", "step": bad_steps[3], "t": 0.0,
+                      "kind": "single_integrator", "x": [0.0, 0.0], "xdot": [0.0, 0.0], "u": [0.0, 0.0]}
+        client.put_raw("r1", msgpack.packb(wrong_kind))                            # r1 is a unicycle
+        client.put_raw("r1", b"")                                                  # empty
+        seen: list = []
+        time.sleep(0.3)
+        _, msg = client.request(state(bad_steps[4], (0.2, 0.1, -1.0)), seen=seen)  # still serving
+        assert np.array_equal(np.array(msg.vertices), apriori["r1"].psi(np.array([0.2, 0.1, -1.0])))
+        time.sleep(0.3)
+        while not client.psi.empty():
+            seen.append(client.psi.get()[1])
+        assert not [m for m in seen if m.step in bad_steps[:4]]
+        assert learner.proc.poll() is None
+        hb = client.heartbeats.get(timeout=3)
+        assert (hb.name, hb.role) == ("learner", "learner")
+
+        rc, took = learner.interrupt()
+        assert rc == 0 and took < 2.0, learner.stderr()
+        stats = stats_of(learner.stderr())
+        for reason in ("state:undecodable", "state:spoofed", "state:unknown_robot", "state:non_finite",
+                       "state:out_of_range", "state:empty"):
+            assert stats["drops"].get(reason, 0) >= 1, (reason, stats["drops"])
+        assert stats["errors"] == 0
+        print("apriori round trip ms: median %.2f p99 %.2f; in-node %s" % (
+            np.median(latencies) * 1e3, np.percentile(latencies, 99) * 1e3, stats["latency"]["idle"]))
+    finally:
+        learner.kill()
+
+
+def slope_drive(steps, seed=0):
+    """r1 on random waypoints inside exp1's slope (x in [-1.6, -0.3]): RobotStates as an agent sends them."""
+    sc = load_scenario("exp1")
+    m = Unicycle()
+    rng = np.random.default_rng(seed)
+    low, high = np.array([-1.4, -0.8]), np.array([-0.5, 0.8])
+    world = World(["r1"], [m], [m.state_from_output(rng.uniform(low, high), 0.0)], sc.world_regions())
+    goal = rng.uniform(low, high)
+    for k in range(steps):
+        x = world.states[0]
+        p = m.output(x)
+        if np.linalg.norm(goal - p) < 0.05:
+            goal = rng.uniform(low, high)
+        res = world.step(m.input_from_output_velocity(x, np.clip(goal - p, -0.2, 0.2))[None], sc.dt)
+        yield k + 1, res.states[0], res.xdot[0], res.u_applied[0]
+
+
+def test_online_starts_at_zero_and_learns_the_slope(network, tmp_path):
+    ep, client = network
+    learner = Learner(ep, tmp_path, "--online", "--refit-every", "0.5", "--verbose")
+    try:
+        learner.wait_ready(timeout=30)
+        # Inside the slope, heading +x: D = (0.02, 0, 0). The learner learns from every state,
+        # so even the probes must be physics: standing still there, the slope pushes at 0.02 m/s.
+        probe, push = (-1.0, 0.0, 0.0), (0.02, 0.0, 0.0)
+        step = connect(client, 0, probe, push)
+        _, msg = client.request(state(step, probe, xdot=push))
+        assert msg.model_version == 0 and msg.n_samples == 0
+        assert np.array_equal(np.array(msg.vertices), np.zeros((8, 3)))
+        step += 1
+        versions, latencies = [], []
+        for k, x, xdot, u in slope_drive(400):
+            lat, msg = client.request(RobotState("r1", step + k, (step + k) * 0.033, "unicycle",
+                                                 tuple(x), tuple(xdot), tuple(u)))
+            versions.append(msg.model_version)
+            latencies.append(lat)
+        step += 401
+        assert versions == sorted(versions)  # model_version never goes back
+        deadline = time.monotonic() + 20
+        while True:
+            _, msg = client.request(state(step, probe, xdot=push))
+            step += 1
+            V = np.array(msg.vertices)
+            if msg.model_version > versions[-1] or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert msg.model_version >= 1 and msg.n_samples > 20
+        assert np.abs(V).max() <= 0.10
+        assert V[:, 0].max() > 0.01                          # the push along +x is learned ...
+        assert V[:, 0].min() <= 0.02 <= V[:, 0].max() + 0.005  # ... about its true size
+        assert learner.proc.poll() is None
+        rc, took = learner.interrupt()
+        assert rc == 0 and took < 2.0, learner.stderr()
+        err = learner.stderr()
+        assert "refit r1 on" in err
+        stats = stats_of(err)
+        assert stats["robots"]["r1"]["buffer"] <= load_scenario("exp1").learner.capacity
+        print("online round trip ms: median %.2f p99 %.2f; in-node %s; fits %s" % (
+            np.median(latencies) * 1e3, np.percentile(latencies, 99) * 1e3, stats["latency"],
+            {k: v for k, v in stats.items() if k.startswith("fit_")}))
+    finally:
+        learner.kill()
+
+
+def test_bad_arguments_are_one_line_errors(tmp_path):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 3\n")
+    for args in (["--scenario", str(bad)], ["--scenario", "exp1", "--refit-every", "0"],
+                 ["--scenario", "exp1", "--team", "no/slash"]):
+        r = subprocess.run([sys.executable, "-m", "mrta.cli", "learner", *args], capture_output=True, text=True,
+                           env=env, timeout=60)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert r.stderr.startswith("mrta learner: error:"), r.stderr
+    # no router to connect to: a client fails at open, also as one line
+    ep = loopback_endpoint()
+    r = subprocess.run([sys.executable, "-m", "mrta.cli", "learner", "--scenario", "exp1", "--online", "--connect", ep],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+
+
+class _Sample:
+    """Duck-typed zenoh.Sample for the in-process tests."""
+
+    def __init__(self, key, payload, kind="SampleKind.PUT"):
+        self.key_expr, self.payload, self.kind = key, payload, kind
+
+
+class _Pub:
+    def __init__(self):
+        self.sent = []
+
+    def put(self, payload):
+        self.sent.append(payload)
+
+
+def test_node_logic_in_process_without_zenoh():
+    """LearnerNode with fake samples and publishers: answers, drops, trainer thread, swap, stop."""
+    from learner.node import LearnerNode
+    from learner.online import OnlineLearner
+    from mrta.wire import DropCounter, decode
+
+    sc = load_scenario("exp1")
+    kinds = {r.id: r.kind for r in sc.robots}
+    learner = OnlineLearner(kinds, refit_samples=10)
+    node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1)
+    pubs = {(rid, ls): _Pub() for rid in kinds for ls in (True, False)}
+    node.publishers.update(pubs)
+    trainer = threading.Thread(target=node.train_loop, daemon=True)
+    trainer.start()
+    try:
+        node.on_state(_Sample(KEYS.state("r1"), b"\xc1"))
+        node.on_state(_Sample(KEYS.state("r1"), encode(state(1, (0.0, 0.0, 0.0), robot="r2"))))
+        node.on_state(_Sample(KEYS.state("r1"), b"", kind="SampleKind.DELETE"))
+        assert all(not p.sent for p in pubs.values())
+        for k, x, xdot, u in slope_drive(200):
+            node.on_state(_Sample(KEYS.state("r1"), encode(
+                RobotState("r1", k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
+        rt = RobotState("r1", -1, 0.0, "unicycle", (-1.0, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.0))
+        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))                 # real time: the other publisher
+        first = decode(pubs[("r1", True)].sent[0], Psi)
+        assert first.step == 1 and first.model_version == 0
+        assert len(pubs[("r1", True)].sent) == 200 and len(pubs[("r1", False)].sent) == 1
+        deadline = time.monotonic() + 30
+        while learner.model("r1")[1] == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert learner.model("r1")[1] >= 1
+        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))
+        last = decode(pubs[("r1", False)].sent[-1], Psi)
+        assert last.model_version >= 1 and last.n_samples > 0
+    finally:
+        node.stop.set()
+        trainer.join(timeout=5)
+    assert not trainer.is_alive()
+    st = node.stats()
+    assert st["drops"] == {"state:undecodable": 1, "state:spoofed": 1, "state:empty": 1}
+    assert st["errors"] == 0 and st["published"] == 202
+    assert st["robots"]["r1"]["offered"] >= 199 and st["latency"]["idle"]["n"] + st["latency"]["during_fit"]["n"] == 202

@@ -1,0 +1,379 @@
+"""The distributed system: real processes over a loopback zenoh router, multicast and gossip off.
+
+- lock-step equivalence: `mrta launch --steps N` (router, learner, one agent per
+  robot, allocator) writes the embedded run's trace.csv, every numeric column to
+  1e-9 and every text column equal, for exp1 and exp2 in both modes (the robust
+  mode with the real learner serving the a-priori models);
+- real time: exp1 across processes completes its tasks; on the 20 s horizon used
+  here (CI time) that is stated as: the energy sum falls by at least 90 %
+  (the embedded run needs ~12 s for that), with no collision;
+- team changes and faults during a lock-step run: a robot killed with -9 leaves
+  the next step and rejoins when restarted; the learner killed and restarted:
+  the allocator keeps commanding (last Psi, then nominal, then Psi again);
+  malformed payloads on the state and psi topics are counted and dropped;
+- clean shutdown: Ctrl-C (SIGINT) to the launcher stops every process with
+  exit status 0 within 2 s, no orphans; a lone agent and router stop on
+  SIGTERM/SIGINT the same way.
+The first tests (not marked system) check the transport-free parts fast.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from allocator.controller import AdaptiveAllocator
+from allocator.node import PsiPolicy, TeamInbox
+from allocator.team_step import RunStats, team_step
+from mrta.embedded import disturbance_models, run_embedded, team_config
+from mrta.scenario import load_scenario
+from mrta.trace import Trace, energy_sum_series, load_trace
+from mrta.wire import DropCounter, Keys, RobotState, encode
+from sim.safety import create_safety_filter
+from sim.world import SafetyMonitor, World
+
+ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+CLI = [sys.executable, "-m", "mrta.cli"]
+TOL = 1e-9
+LOCKSTEP_STEPS = 300
+
+
+def _short(name: str, steps: int):
+    sc = load_scenario(name)
+    return replace(sc, duration=steps * sc.dt)
+
+
+def assert_same_trace(got: dict, ref: dict, tol: float = TOL) -> float:
+    """Every column of two traces: text equal, numbers within tol. Returns the largest difference."""
+    assert len(got["step"]) == len(ref["step"]), (len(got["step"]), len(ref["step"]))
+    worst = 0.0
+    for col, v in ref.items():
+        if col.startswith("_"):
+            continue
+        assert col in got, col
+        if v.dtype == object:
+            assert np.array_equal(v, got[col]), col
+        else:
+            d = float(np.max(np.abs(v.astype(float) - got[col].astype(float)))) if len(v) else 0.0
+            assert d <= tol, f"{col}: max abs diff {d:.3g}"
+            worst = max(worst, d)
+    return worst
+
+
+# --- transport-free parts (fast) ---------------------------------------------------------------
+
+def embedded_loop_via_team_step(scenario, mode: str, seed: int = 0):
+    """run_embedded's loop written with allocator.team_step: the body both it and the allocator node share."""
+    ids, kinds = scenario.robot_ids, [r.kind for r in scenario.robots]
+    bodies = scenario.models()
+    world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
+    safety = create_safety_filter(safety_radius=scenario.safety_radius, barrier_gain=scenario.barrier_gain)
+    monitor = SafetyMonitor()
+    s0 = scenario.initial_specializations()
+    allocator = AdaptiveAllocator(team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(ids)})
+    stats = RunStats()
+    gps = disturbance_models(scenario, seed) if mode == "robust" else {}
+    trace = Trace(scenario.task_ids)
+    for k in range(scenario.steps):
+        states = [x.copy() for x in world.states]
+        psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
+        out = team_step(allocator, safety, k, k * scenario.dt, ids, kinds, bodies, states, psis,
+                        scenario.task_ids, scenario.goals())
+        stats.add(out)
+        for row in out.rows:
+            trace.add(row)
+        world.step(out.u_safe, scenario.dt)
+        monitor.update(bodies, world.states, out.u_safe)
+    return stats.result(scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
+
+
+@pytest.mark.parametrize("name,mode", [("exp2", "robust"), ("exp2", "baseline"), ("exp1", "robust")])
+def test_team_step_is_the_embedded_loop_body(name, mode):
+    sc = _short(name, 60)
+    ref, got = run_embedded(sc, mode, 0), embedded_loop_via_team_step(sc, mode, 0)
+    assert assert_same_trace(got.trace.arrays(), ref.trace.arrays(), tol=0.0) == 0.0
+    assert got.violations == ref.violations and got.statuses == ref.statuses
+    assert got.filter_fallbacks == ref.filter_fallbacks and got.events == ref.events
+    assert set(ref.timing) <= set(got.timing)
+
+
+def test_psi_policy_falls_back_to_the_last_psi_then_nominal_and_counts():
+    p = PsiPolicy(robust=True, max_age=0.1, dt=0.033, lockstep=True)
+    a, b = np.full((8, 3), 0.01), np.full((8, 3), 0.02)
+    assert p.choose(0, 0.0, ["r1", "r2"], {"r1": a}) == [a, None]  # r2: no Psi yet: nominal
+    out = p.choose(1, 0.0, ["r1", "r2"], {"r2": b})
+    assert out[0] is a and out[1] is b  # r1: last Psi, 1 step old
+    assert p.choose(3, 0.0, ["r1"], {})[0] is a  # 3 steps = 0.099 s <= 0.1 s
+    assert p.choose(4, 0.0, ["r1"], {}) == [None]  # 0.132 s: nominal
+    assert p.counts == {"psi_last_used": 2, "psi_nominal": 2}
+    assert p.choose(5, 0.0, ["r1"], {"r1": b})[0] is b and p.mode["r1"] == "fresh"
+    assert PsiPolicy(robust=False, max_age=1.0, dt=0.033, lockstep=True).choose(0, 0.0, ["r1"], {"r1": a}) is None
+    rt = PsiPolicy(robust=True, max_age=0.5, dt=0.033, lockstep=False)
+    rt.choose(0, 10.0, ["r1"], {"r1": a})
+    assert rt.choose(9, 10.4, ["r1"], {})[0] is a and rt.choose(10, 10.6, ["r1"], {}) == [None]
+
+
+class _Sample:
+    def __init__(self, key, payload=b"", kind="SampleKind.PUT"):
+        self.key_expr, self.payload, self.kind = key, payload, kind
+
+
+def test_team_inbox_membership_from_liveliness():
+    sc = load_scenario("exp2")
+    keys, drops = Keys(), DropCounter()
+    ib = TeamInbox(sc, drops)
+    g1, q1 = sc.robot_ids[0], sc.robot_ids[1]
+    st = RobotState(q1, 0, 0.0, "single_integrator", [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+    ib.on_state(_Sample(keys.state(q1), encode(st)))  # before its token: kept, not usable yet
+    ib.on_agent_alive(_Sample(keys.alive("agent", q1)))
+    ib.on_agent_alive(_Sample(keys.alive("agent", g1)))
+    ib.on_agent_alive(_Sample(keys.alive("agent", "stranger")))
+    assert ib.member_ids() == [g1, q1]  # scenario order, not join order; strangers ignored
+    with ib.cond:
+        assert ib.state_since_join(q1) is None
+    ib.on_state(_Sample(keys.state(q1), encode(st)))
+    with ib.cond:
+        assert ib.state_since_join(q1)[0] == st
+    ib.on_state(_Sample(keys.state(q1), encode(replace(st, kind="unicycle", x=(0, 0, 0), xdot=(0, 0, 0)))))
+    ib.on_state(_Sample(keys.state(g1), encode(st)))  # q1's state on g1's key
+    ib.on_state(_Sample(keys.state(q1), b"\x93\x01"))
+    assert drops.count("state", "out_of_range") == 1 and drops.count("state", "spoofed") == 1
+    assert drops.count("state") == 3
+    ib.on_agent_alive(_Sample(keys.alive("agent", q1), kind="SampleKind.DELETE"))
+    assert ib.member_ids() == [g1] and q1 not in ib.states and (ib.joined, ib.left) == (2, 1)
+
+
+# --- real processes ------------------------------------------------------------------------------
+
+def _launch(args, timeout=240):
+    proc = subprocess.run(CLI + ["launch"] + args, capture_output=True, text=True, env=ENV, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return proc
+
+
+@pytest.mark.system
+@pytest.mark.parametrize("name,mode", [("exp1", "robust"), ("exp1", "baseline"), ("exp2", "robust"),
+                                       ("exp2", "baseline")])
+def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode):
+    proc = _launch([name, "--mode", mode, "--viewer", "none", "--steps", str(LOCKSTEP_STEPS),
+                    "--out", str(tmp_path)])
+    assert "killed" not in proc.stderr and "exited with status" not in proc.stderr, proc.stderr[-3000:]
+    ref = run_embedded(_short(name, LOCKSTEP_STEPS), mode, 0)
+    got = load_trace(tmp_path / "trace.csv")
+    assert assert_same_trace(got, ref.trace.arrays()) <= TOL
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["steps"] == LOCKSTEP_STEPS and summary["mode"] == mode and summary["interrupted"] is False
+    safety = {k: v for k, v in summary["safety"].items() if k != "filter_fallbacks"}
+    assert safety == ref.violations and summary["safety"]["filter_fallbacks"] == ref.filter_fallbacks
+    ev = summary["allocator_events"]
+    assert ev["state_timeouts"] == 0 and ev["psi_timeouts"] == 0 and ev["dropped"] == {}
+    assert ev["psi_last_used"] == 0 and ev["psi_nominal"] == 0  # robust: the learner's Psi every step
+    for f in ("trace.csv", "summary.json", "recording.rrd", "energy.png"):
+        assert (tmp_path / f).stat().st_size > 1000, f
+
+
+@pytest.mark.system
+def test_realtime_exp1_completes_its_tasks(tmp_path):
+    steps = 606  # 20 s of the scenario's 120 s
+    _launch(["exp1", "--realtime", "--viewer", "none", "--steps", str(steps), "--out", str(tmp_path)])
+    data = load_trace(tmp_path / "trace.csv")
+    t, e = energy_sum_series(data)
+    assert len(t) >= 0.95 * steps and t[-1] >= 0.9 * steps * 0.033  # real time: t is the wall clock
+    assert e[-1] <= 0.1 * e[0], f"energy sum {e[0]:.3g} -> {e[-1]:.3g}"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["safety"]["collisions"] == 0 and not summary["nan_in_trace"]
+    assert sorted(set(data["robot"])) == ["r1", "r2", "r3", "r4"]
+
+
+class _Proc:
+    """A `mrta <command>` child whose stdout is watched for its ready line."""
+
+    def __init__(self, args, name):
+        self.name = name
+        self.p = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=ENV, stdin=subprocess.DEVNULL)
+        self.ready = threading.Event()
+        self.out: list = []
+        self.err: list = []
+        threading.Thread(target=self._read, args=(self.p.stdout, self.out, True), daemon=True).start()
+        threading.Thread(target=self._read, args=(self.p.stderr, self.err, False), daemon=True).start()
+
+    def _read(self, stream, lines, watch):
+        for line in stream:
+            lines.append(line)
+            if watch and "ready" in line:
+                self.ready.set()
+
+    def wait_ready(self, timeout=120):
+        deadline = time.monotonic() + timeout
+        while not self.ready.wait(0.1):
+            assert self.p.poll() is None, f"{self.name} exited {self.p.returncode}: {''.join(self.err)[-2000:]}"
+            assert time.monotonic() < deadline, f"{self.name} not ready"
+        return self
+
+    def stop(self, sig=signal.SIGINT, timeout=2.0) -> float:
+        t0 = time.monotonic()
+        if self.p.poll() is None:
+            self.p.send_signal(sig)
+        try:
+            self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            self.p.wait()
+            pytest.fail(f"{self.name} still running {timeout} s after {sig!r}")
+        return time.monotonic() - t0
+
+
+@pytest.fixture
+def router():
+    from mrta.zenoh_config import loopback_endpoint, open_router
+
+    ep = loopback_endpoint()
+    with open_router(ep) as r:
+        yield ep, r
+
+
+def _client(ep):
+    import zenoh
+
+    from mrta.zenoh_config import zenoh_config
+
+    return zenoh.open(zenoh_config("client", [ep]))
+
+
+@pytest.mark.system
+def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router):
+    """kill -9 of a robot: out within a step or two; restarted: back in; learner killed and restarted."""
+    from mrta.wire import Allocation, decode
+
+    ep, _ = router
+    steps = 1500
+    zen = ["--connect", ep]
+    allocs: queue.Queue = queue.Queue()
+    keys = Keys()
+    procs = []
+    with _client(ep) as s:
+        s.declare_subscriber(keys.allocation, lambda smp: allocs.put(decode(smp.payload.to_bytes(), Allocation)))
+        try:
+            learner = _Proc(["learner", "--scenario", "exp1"] + zen, "learner")
+            agents = {r: _Proc(["agent", "--id", r, "--scenario", "exp1"] + zen, r) for r in ("r1", "r2", "r3", "r4")}
+            procs += [learner, *agents.values()]
+            for p in procs:
+                p.wait_ready()
+            alloc = _Proc(["allocator", "--scenario", "exp1", "--steps", str(steps), "--out", str(tmp_path),
+                           "--psi-max-age", "0.3"] + zen, "allocator")
+            procs.append(alloc)
+            alloc.wait_ready()
+
+            def until(pred, timeout=60):
+                deadline = time.monotonic() + timeout
+                while time.monotonic() < deadline:
+                    a = allocs.get(timeout=timeout)
+                    if pred(a):
+                        return a
+                pytest.fail("condition not reached")
+
+            until(lambda a: a.step >= 50)
+            agents["r4"].p.kill()  # kill -9
+            k_kill = until(lambda a: True).step
+            gone = until(lambda a: "r4" not in a.robots)
+            assert gone.step <= k_kill + 2, (k_kill, gone.step)
+            until(lambda a: a.step >= gone.step + 20)
+            learner.p.kill()
+            junk = [(keys.state("r1"), b"\xff"), (keys.state("r9"), b"{}"), (keys.psi("r2"), b""),
+                    (keys.psi("r3"), encode(RobotState("r3", 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
+                    (keys.state("r2"), encode(RobotState("r1", 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])))]
+            for key, payload in junk:
+                s.put(key, payload)
+            until(lambda a: a.step >= gone.step + 60)  # > 0.3 s of simulated time without Psi: nominal
+            agents["r4"] = _Proc(["agent", "--id", "r4", "--scenario", "exp1"] + zen, "r4 again")
+            learner = _Proc(["learner", "--scenario", "exp1"] + zen, "learner again")
+            procs += [agents["r4"], learner]
+            back = until(lambda a: "r4" in a.robots)
+            assert back.robots == ("r1", "r2", "r3", "r4")
+            assert alloc.p.wait(120) == 0, "".join(alloc.err)[-3000:]
+        finally:
+            for p in procs:
+                if p.p.poll() is None:
+                    p.stop()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    ev = summary["allocator_events"]
+    assert summary["steps"] == steps
+    assert ev["robots_left"] == 1 and ev["robots_joined"] == 5
+    assert ev["psi_last_used"] > 0 and ev["psi_nominal"] > 0
+    assert sum(ev["dropped"].values()) >= len(junk), ev["dropped"]
+    err = "".join(alloc.err)
+    assert "robot r4 left" in err and "Psi from the learner again" in err
+    data = load_trace(tmp_path / "trace.csv")
+    r4_steps = data["step"][data["robot"] == "r4"]
+    assert 0 < len(r4_steps) < steps and r4_steps.max() == steps - 1  # out, and back in at the end
+    assert np.sum(data["step"] == steps - 1) == 4
+
+
+def _children(pid: int) -> list:
+    """Pids whose parent is pid (from /proc, no psutil)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.system
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_ctrl_c_stops_every_process_with_status_0_within_2_s(tmp_path):
+    launcher = _Proc(["launch", "exp1", "--viewer", "none", "--out", str(tmp_path)], "launch")
+    deadline = time.monotonic() + 120
+    while not any("allocator ready" in line for line in launcher.out):
+        assert launcher.p.poll() is None, "".join(launcher.err)[-3000:]
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    time.sleep(2.0)  # let it run some steps
+    kids = _children(launcher.p.pid)
+    assert len(kids) == 6  # learner, 4 agents, allocator
+    took = launcher.stop(signal.SIGINT, timeout=4.0)
+    err = "".join(launcher.err)
+    assert launcher.p.returncode == 0, err[-3000:]
+    assert took < 2.5, f"launcher took {took:.2f} s"
+    assert "killed" not in err and "exited with status" not in err, err[-3000:]
+    assert [k for k in kids if _alive(k)] == []
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["interrupted"] is True and 0 < summary["steps"] < load_scenario("exp1").steps
+    assert len(load_trace(tmp_path / "trace.csv")["step"]) == 4 * summary["steps"]
+
+
+@pytest.mark.system
+def test_lone_agent_and_router_exit_0_on_sigterm_and_sigint(router):
+    from mrta.zenoh_config import loopback_endpoint
+
+    ep, _ = router
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        agent = _Proc(["agent", "--id", "r1", "--scenario", "exp1", "--realtime", "--connect", ep], "agent")
+        agent.wait_ready()
+        time.sleep(0.3)  # in its loop, the watchdog holding it at zero velocity
+        assert agent.stop(sig) < 2.0 and agent.p.returncode == 0, "".join(agent.err)[-2000:]
+    r = _Proc(["router", "--listen", loopback_endpoint()], "router").wait_ready()
+    assert r.stop(signal.SIGINT) < 2.0 and r.p.returncode == 0

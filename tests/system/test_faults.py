@@ -1,0 +1,663 @@
+"""Fault tolerance of the distributed system: real processes over a loopback zenoh router, real time.
+
+One small fixture scenario per fault (dora-rs style), written into tmp_path:
+
+- `kill -9` of a robot: the allocator drops it within one control period of
+  its liveliness DELETE (plus a stated scheduling margin), and another robot
+  takes over its task;
+- `kill -9` of the allocator: every robot is at zero velocity within its
+  watchdog time (plus margin) and stays there; a *hung* allocator (SIGSTOP: its
+  liveliness token stays, its commands stop) is caught by the watchdog alone;
+- the learner killed and restarted (robust mode): the commands never stop
+  (no gap longer than a few periods), the allocator says it falls back, and
+  uses the learner's Psi again after the restart;
+- malformed payloads on every topic and on the liveliness keys: counted and
+  dropped by every receiver, nobody crashes, nobody moves on them.
+
+Every process is `python -m mrta.cli <command> --connect tcp/127.0.0.1:PORT`
+to a router that is a session of this test process (multicast and gossip off);
+the test's own client session records what crosses the network, stamped with
+its monotonic clock at receipt. The `cluster` fixture kills whatever is left.
+"""
+from __future__ import annotations
+
+import ast
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+
+from mrta.wire import (
+    Allocation, Command, Heartbeat, Keys, Psi, RobotState, Specializations, Tick, decode, encode,
+)
+
+ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+CLI = [sys.executable, "-m", "mrta.cli"]
+DT = 0.033  # s, the fixture scenarios' control period
+ROBOTS = ("r1", "r2", "r3")
+
+
+# --- fixture scenarios -------------------------------------------------------------------------
+
+_HEAD = """\
+name = "{name}"
+duration = {duration}
+dt = {dt}
+beta = 1.0
+
+[miqp]
+C = 1000.0
+l = 0.001
+kappa = 10000.0
+delta_max = 10.0
+
+[gamma]
+kind = "linear"
+gain = 0.08
+
+[learner]
+collect_steps = 300   # a short a-priori drive: the learner is ready in about a second
+"""
+
+
+def write_scenario(tmp_path: Path, name: str, tasks: list, duration: float = 60.0,
+                   disturbance: bool = False) -> Path:
+    """Three unicycles on the right facing -x, the goals ~2.2 m away on the left (~10 s of driving)."""
+    text = _HEAD.format(name=name, duration=duration, dt=DT)
+    for rid, y in zip(ROBOTS, (0.5, 0.0, -0.5)):
+        text += f'\n[[robots]]\nid = "{rid}"\nkind = "unicycle"\nx = 1.2\ny = {y}\ntheta = 3.14159\n'
+    for tid, (gx, gy), pi_star in tasks:
+        text += f'\n[[tasks]]\nid = "{tid}"\ngoal = [{gx}, {gy}]\npi_star = {pi_star}\n'
+    if disturbance:
+        text += ('\n[[disturbances]]\nid = "slope"\nx_min = -1.6\nx_max = 0.6\ny_min = -1.0\ny_max = 1.0\n'
+                 'a = 0.02\naffects = ["unicycle"]\n')
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# Two tasks for three robots: t1 wants two thirds of the team, t2 one third, so exactly one
+# robot holds t2; with two robots left the pi term (C = 1000) makes them split 1 + 1.
+TWO_TASKS = [("t1", (-1.0, 0.4), 0.6667), ("t2", (-1.0, -0.4), 0.3333)]
+THREE_TASKS = [("t1", (-1.0, 0.6), 0.3333), ("t2", (-1.1, 0.0), 0.3333), ("t3", (-1.0, -0.6), 0.3333)]
+
+
+# --- processes -----------------------------------------------------------------------------------
+
+class Proc:
+    """A `mrta <command>` child; stdout watched for its "ready" line, stderr kept."""
+
+    def __init__(self, args: list, name: str, env: dict):
+        self.name = name
+        self.p = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=env, stdin=subprocess.DEVNULL)
+        self.ready = threading.Event()
+        self.out: list = []
+        self.err: list = []
+        self._readers = [threading.Thread(target=self._read, args=(self.p.stdout, self.out, True), daemon=True),
+                         threading.Thread(target=self._read, args=(self.p.stderr, self.err, False), daemon=True)]
+        for t in self._readers:
+            t.start()
+
+    def _read(self, stream, lines, watch):
+        for line in stream:
+            lines.append(line)
+            if watch and "ready" in line:
+                self.ready.set()
+
+    @property
+    def alive(self) -> bool:
+        return self.p.poll() is None
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+    def wait_ready(self, timeout: float = 60.0) -> "Proc":
+        deadline = time.monotonic() + timeout
+        while not self.ready.wait(0.05):
+            assert self.alive, f"{self.name} exited {self.p.returncode}: {self.stderr[-2000:]}"
+            assert time.monotonic() < deadline, f"{self.name} not ready within {timeout} s"
+        return self
+
+    def kill9(self) -> None:
+        self.p.kill()
+        self.p.wait()
+
+    def stop(self, timeout: float = 3.0) -> int:
+        """SIGINT, then wait; SIGKILL (and fail) if it does not exit in time. Returns the exit status."""
+        if self.alive:
+            self.p.send_signal(signal.SIGINT)
+        try:
+            rc = self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+            self.p.wait()
+            pytest.fail(f"{self.name} still running {timeout} s after SIGINT")
+        for t in self._readers:
+            t.join(1.0)
+        return rc
+
+
+class Recorder:
+    """Everything the test's session hears: (monotonic receipt time, key, decoded message or kind)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.rows: dict[str, list] = {}
+        self.bad: list = []  # messages of the system itself that did not decode: a bug
+
+    def sub(self, session, key: str, cls, name: str) -> None:
+        self.rows.setdefault(name, [])
+
+        def cb(sample, cls=cls, name=name):
+            t = time.monotonic()
+            try:
+                msg = decode(sample.payload.to_bytes(), cls)
+            except Exception as exc:  # noqa: BLE001 - junk this test injected itself is expected here
+                with self.lock:
+                    self.bad.append((name, str(sample.key_expr), repr(exc)))
+                return
+            with self.lock:
+                self.rows[name].append((t, str(sample.key_expr), msg))
+
+        session.declare_subscriber(key, cb)
+
+    def sub_alive(self, session, key: str, name: str = "alive") -> None:
+        self.rows.setdefault(name, [])
+
+        def cb(sample, name=name):
+            t = time.monotonic()
+            with self.lock:
+                self.rows[name].append((t, str(sample.key_expr), str(sample.kind).rsplit(".", 1)[-1]))
+
+        session.liveliness().declare_subscriber(key, cb, history=True)
+
+    def get(self, name: str, since: float = -math.inf, until: float = math.inf) -> list:
+        with self.lock:
+            return [r for r in self.rows[name] if since <= r[0] <= until]
+
+    def wait_for(self, name: str, pred, since: float = -math.inf, timeout: float = 10.0):
+        """The first row (t, key, msg) received at or after `since` satisfying pred, waiting up to timeout."""
+        deadline = time.monotonic() + timeout
+        seen = 0
+        while True:
+            with self.lock:
+                rows = self.rows[name][seen:]
+                seen += len(rows)
+            for r in rows:
+                if r[0] >= since and pred(r):
+                    return r
+            if time.monotonic() > deadline:
+                pytest.fail(f"no {name} message as expected within {timeout} s")
+            time.sleep(0.01)
+
+
+class Cluster:
+    """A router (a session of this process), the test's client session, and the children started."""
+
+    def __init__(self, tmp_path: Path):
+        import zenoh
+
+        from mrta.zenoh_config import loopback_endpoint, open_router, zenoh_config
+
+        self.tmp = tmp_path
+        self.ep = loopback_endpoint()
+        self.router = open_router(self.ep)
+        self.session = zenoh.open(zenoh_config("client", [self.ep]))
+        self.keys = Keys()
+        self.rec = Recorder()
+        self.procs: list[Proc] = []
+        self.env = dict(ENV, MRTA_CACHE=str(tmp_path / "cache"))
+
+    def spawn(self, args: list, name: str) -> Proc:
+        p = Proc(args + ["--connect", self.ep], name, self.env)
+        self.procs.append(p)
+        return p
+
+    def agents(self, scenario: Path, *extra: str) -> dict:
+        agents = {r: self.spawn(["agent", "--id", r, "--scenario", str(scenario), "--realtime", *extra], r)
+                  for r in ROBOTS}
+        for a in agents.values():
+            a.wait_ready()
+        return agents
+
+    def allocator(self, scenario: Path, *extra: str, steps: int = 3000) -> Proc:
+        return self.spawn(["allocator", "--scenario", str(scenario), "--realtime", "--steps", str(steps),
+                           "--out", str(self.tmp / "out"), *extra], "allocator").wait_ready()
+
+    def learner(self, scenario: Path, name: str = "learner") -> Proc:
+        return self.spawn(["learner", "--scenario", str(scenario)], name).wait_ready()
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.alive:
+                p.p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 3.0
+        for p in self.procs:
+            try:
+                p.p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for p in self.procs:
+            if p.alive:
+                p.p.kill()  # also ends a SIGSTOPped process
+                p.p.wait()
+        try:
+            self.session.close()
+        finally:
+            self.router.close()
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    c = Cluster(tmp_path)
+    try:
+        yield c
+    finally:
+        c.close()
+    assert all(not p.alive for p in c.procs)
+
+
+def _summary(tmp_path: Path) -> dict:
+    return json.loads((tmp_path / "out" / "summary.json").read_text())
+
+
+def _gaps(times) -> np.ndarray:
+    return np.diff(np.sort(np.asarray(times)))
+
+
+# --- 1. a robot killed -------------------------------------------------------------------------------
+
+@pytest.mark.system
+def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, tmp_path):
+    """Measured: the test's own liveliness subscriber sees the DELETE of the killed robot's token at
+    t_del; the first allocation (received after t_del) without that robot arrives at t_drop.
+    The allocator drops a member in its liveliness callback and solves once per period DT, so
+    t_drop - t_del is at most one period plus the solve, the puts and the delivery. The bound
+    asserted is DT + 50 ms: one period, plus 50 ms for scheduling on a loaded 2-core machine
+    (three agents, the allocator and this test share the cores; a solve of 2-3 robots takes
+    a few ms). The two liveliness subscribers (the allocator's and the test's) hear the DELETE
+    from the same router, so their clocks of it differ by well under a millisecond."""
+    sc = write_scenario(tmp_path, "kill_robot", TWO_TASKS)
+    rec, keys = cluster.rec, cluster.keys
+    rec.sub(cluster.session, keys.allocation, Allocation, "alloc")
+    rec.sub(cluster.session, keys.specialization, Specializations, "spec")
+    rec.sub_alive(cluster.session, keys.all_alive("agent"))
+    agents = cluster.agents(sc)
+    alloc = cluster.allocator(sc, "--mode", "baseline")
+
+    first = rec.wait_for("alloc", lambda r: len(r[2].robots) == 3, timeout=20)
+    _, _, a = rec.wait_for("alloc", lambda r: True, since=first[0] + 1.0)  # 1 s of driving
+    holders = {m: [r for r, top in zip(a.robots, a.top) if top == m] for m in a.tasks}
+    assert sorted(len(v) for v in holders.values()) == [1, 2], a  # pi* = (2/3, 1/3)
+    victim = holders["t2"][0]
+    task = "t2"
+
+    t_kill = time.monotonic()
+    agents[victim].kill9()
+    t_del = rec.wait_for("alive", lambda r: r[1].endswith(f"/{victim}") and r[2] == "DELETE",
+                         since=t_kill, timeout=5)[0]
+    t_drop, _, dropped = rec.wait_for("alloc", lambda r: victim not in r[2].robots, since=t_kill, timeout=5)
+    # every allocation received after t_drop is without the victim
+    latency = t_drop - t_del
+    print(f"\nkill -9 {victim}: liveliness DELETE seen {1e3 * (t_del - t_kill):.1f} ms after the kill; "
+          f"first allocation without it {1e3 * latency:.1f} ms after the DELETE (bound {1e3 * (DT + 0.05):.0f} ms)")
+    assert latency <= DT + 0.05, f"dropped {1e3 * latency:.1f} ms after its liveliness went"
+    with_victim = [r for r in rec.get("alloc", since=t_drop) if victim in r[2].robots]
+    assert with_victim == []
+
+    # the remaining robots take over its task: a later allocation gives t2 to another robot, with s > 0
+    t_take, _, took = rec.wait_for("alloc", lambda r: task in r[2].top, since=t_drop, timeout=10)
+    heir = took.robots[took.top.index(task)]
+    assert heir != victim and len(took.robots) == 2
+    spec = rec.wait_for("spec", lambda r: r[2].t == took.t, since=t_take - 0.5, timeout=5)[2]
+    s = spec.s[spec.robots.index(heir)][spec.tasks.index(task)]
+    print(f"{task} taken over by {heir} (s = {s:.3f}) {1e3 * (t_take - t_drop):.0f} ms after the drop")
+    assert s > 0
+
+    assert alloc.stop() == 0 and all(agents[r].stop() == 0 for r in ROBOTS if r != victim)
+    ev = _summary(tmp_path)["allocator_events"]
+    assert ev["robots_left"] == 1 and ev["robots_joined"] == 3 and ev["dropped"] == {}
+    assert f"robot {victim} left" in alloc.stderr
+
+
+# --- 2. the allocator killed, or hung ------------------------------------------------------------------
+
+WATCHDOG = 0.15  # s, the agents' --watchdog in these tests (the default is 3 DT = 0.099 s)
+# Margin: one agent period (the watchdog is checked once per period, so zero velocity shows
+# in the state published at the first tick after it expired) plus 50 ms of scheduling and
+# delivery on a loaded 2-core machine.
+STOP_MARGIN = DT + 0.05
+
+
+def _moving_then_stopped(cluster, agents, fault, hold: float = 1.0):
+    """Run the team until every robot moves; apply fault(); per robot the time from the fault to the
+    first state with u == 0; check every later state has u == 0 and an unchanged position."""
+    rec, keys = cluster.rec, cluster.keys
+    t0 = time.monotonic()
+    for r in ROBOTS:  # every robot moving: its state says a non-zero input is applied
+        rec.wait_for("state", lambda row, r=r: row[2].robot == r and any(row[2].u), since=t0, timeout=20)
+    time.sleep(0.5)
+    t_fault = time.monotonic()
+    fault()
+    time.sleep(WATCHDOG + STOP_MARGIN + hold)
+    took = {}
+    for r in ROBOTS:
+        rows = [row for row in rec.get("state", since=t_fault) if row[2].robot == r]
+        before = [row for row in rec.get("state", since=t_fault - 0.3, until=t_fault) if row[2].robot == r]
+        assert before and all(any(row[2].u) for row in before), f"{r} was not moving before the fault"
+        zero = [i for i, row in enumerate(rows) if not any(row[2].u)]
+        assert zero, f"{r} never stopped"
+        i = zero[0]
+        took[r] = rows[i][0] - t_fault
+        after = rows[i:]
+        assert all(not any(row[2].u) for row in after), f"{r} moved again after stopping"
+        assert len(after) >= hold / DT * 0.7, f"{r}: only {len(after)} states after stopping"  # still publishing
+        xs = np.array([row[2].x for row in after])
+        assert np.all(xs == xs[0]), f"{r} drifted after stopping"
+    return took
+
+
+@pytest.mark.system
+def test_kill9_allocator_every_robot_at_zero_velocity_within_its_watchdog(cluster, tmp_path):
+    """Measured per robot: t_zero - t_kill, t_zero the receipt of its first state with u == 0 after
+    the allocator's kill -9. Asserted <= WATCHDOG + STOP_MARGIN. A killed allocator's liveliness
+    token goes at once, and a robot forgets its commands on that DELETE, so in practice it stops
+    within about one period, well inside the watchdog; the hung-allocator test below has no
+    DELETE and checks the watchdog alone."""
+    sc = write_scenario(tmp_path, "kill_allocator", THREE_TASKS)
+    cluster.rec.sub(cluster.session, cluster.keys.all_states, RobotState, "state")
+    agents = cluster.agents(sc, "--watchdog", str(WATCHDOG))
+    alloc = cluster.allocator(sc, "--mode", "baseline")
+    took = _moving_then_stopped(cluster, agents, alloc.kill9)
+    print("\nallocator kill -9: zero velocity after " + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
+          + f" (watchdog {1e3 * WATCHDOG:.0f} ms, bound {1e3 * (WATCHDOG + STOP_MARGIN):.0f} ms)")
+    assert max(took.values()) <= WATCHDOG + STOP_MARGIN, took
+    for r, a in agents.items():
+        assert a.alive, f"{r} died"
+        assert a.stop() == 0
+        assert "forgetting its command seq" in a.stderr
+
+
+@pytest.mark.system
+def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
+    """SIGSTOP: the allocator's session is frozen, its liveliness token stays (until the zenoh lease,
+    10 s), its commands stop. Only the robots' watchdog can stop them: each stops no earlier than
+    WATCHDOG - one period (its last command may be up to a period old at the freeze) and no
+    later than WATCHDOG + STOP_MARGIN."""
+    sc = write_scenario(tmp_path, "hung_allocator", THREE_TASKS)
+    cluster.rec.sub(cluster.session, cluster.keys.all_states, RobotState, "state")
+    agents = cluster.agents(sc, "--watchdog", str(WATCHDOG))
+    alloc = cluster.allocator(sc, "--mode", "baseline")
+    took = _moving_then_stopped(cluster, agents, lambda: alloc.p.send_signal(signal.SIGSTOP))
+    print("\nallocator SIGSTOP: zero velocity after " + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
+          + f" (watchdog {1e3 * WATCHDOG:.0f} ms)")
+    assert min(took.values()) >= WATCHDOG - DT - 0.01, took
+    assert max(took.values()) <= WATCHDOG + STOP_MARGIN, took
+    alloc.kill9()
+    for r, a in agents.items():
+        assert a.alive and a.stop() == 0
+        assert "watchdog: no fresh command" in a.stderr
+
+
+# --- 3. the learner killed and restarted ---------------------------------------------------------------
+
+PSI_MAX_AGE = 0.3  # s, the allocator's --psi-max-age: then the nominal model
+MAX_CMD_GAP = 4 * DT  # s: "no gap longer than a few periods"
+
+
+@pytest.mark.system
+def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
+    """Robust mode, real time. Measured: per robot, the gaps between consecutive commands received
+    on its cmd key from 0.5 s before the learner's kill -9 until 0.5 s after the allocator uses the
+    new learner's Psi again; asserted <= MAX_CMD_GAP (4 periods). The learner stays away for 1.5 s
+    (> --psi-max-age), so the allocator goes through "last Psi" and then "nominal" and says so."""
+    sc = write_scenario(tmp_path, "learner_restart", THREE_TASKS, disturbance=True)
+    rec, keys = cluster.rec, cluster.keys
+    rec.sub(cluster.session, keys.all_cmds, Command, "cmd")
+    rec.sub(cluster.session, keys.all_psi, Psi, "psi")
+    rec.sub(cluster.session, keys.allocation, Allocation, "alloc")
+    learner = cluster.learner(sc)
+    agents = cluster.agents(sc)
+    alloc = cluster.allocator(sc, "--mode", "robust", "--psi-max-age", str(PSI_MAX_AGE))
+    t_first = rec.wait_for("alloc", lambda r: len(r[2].robots) == 3, timeout=30)[0]
+    time.sleep(max(0.0, t_first + 1.0 - time.monotonic()))
+
+    t_kill = time.monotonic()
+    learner.kill9()
+    n_err = len(alloc.err)  # the allocator's log from the kill on
+    time.sleep(1.5)
+    t_restart = time.monotonic()
+    learner = cluster.learner(sc, "learner again")
+    t_ready = time.monotonic()
+    deadline = time.monotonic() + 10
+    while "".join(alloc.err[n_err:]).count("Psi from the learner again") < len(ROBOTS):
+        assert time.monotonic() < deadline, alloc.stderr[-3000:]
+        assert alloc.alive, alloc.stderr[-3000:]
+        time.sleep(0.05)
+    t_again = time.monotonic()
+    time.sleep(0.5)
+    t_end = time.monotonic()
+
+    worst = {}
+    for r in ROBOTS:
+        times = [t for t, key, m in rec.get("cmd", since=t_kill - 0.5, until=t_end) if m.robot == r]
+        gaps = _gaps(times)
+        worst[r] = float(gaps.max())
+        rate = (len(times) - 1) / (times[-1] - times[0])
+        print(f"{r}: {len(times)} commands over {t_end - t_kill + 0.5:.2f} s ({rate:.1f} Hz), "
+              f"largest gap {1e3 * worst[r]:.0f} ms, median {1e3 * float(np.median(gaps)):.1f} ms")
+        assert rate >= 0.7 / DT
+    print(f"learner down {t_restart - t_kill:.2f} s, ready {t_ready - t_restart:.2f} s after its restart, "
+          f"Psi used again {t_again - t_ready:.2f} s after it was ready; largest command gap "
+          f"{1e3 * max(worst.values()):.0f} ms (bound {1e3 * MAX_CMD_GAP:.0f} ms)")
+    assert max(worst.values()) <= MAX_CMD_GAP, worst
+    assert rec.get("psi", since=t_ready), "the new learner publishes no Psi"
+    assert not rec.get("psi", since=t_kill + 0.1, until=t_restart)  # really gone
+
+    assert alloc.stop() == 0
+    err = "".join(alloc.err[n_err:])
+    assert "learner learner gone" in err
+    assert "using its last Psi" in err and "nominal model (no disturbance term)" in err
+    ev = _summary(tmp_path)["allocator_events"]
+    print(f"psi_last_used {ev['psi_last_used']}, psi_nominal {ev['psi_nominal']} robot-steps")
+    assert ev["psi_last_used"] > 0 and ev["psi_nominal"] > 0 and ev["dropped"] == {}
+    assert learner.stop() == 0 and all(a.stop() == 0 for a in agents.values())
+
+
+# --- 4. malformed payloads on every topic ---------------------------------------------------------------
+
+def _raw(body: dict) -> bytes:
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def _junk_for(msg) -> dict:
+    """Malformed variants of a valid message: {name: payload}, the reason expected is the name up to "__"."""
+    good = msgpack.unpackb(encode(msg), raw=False)
+    arrays = [k for k in ("u", "x", "s", "robots") if k in good]  # a vector field, if the type has one
+    scalar = next((k for k in ("t", "issued_at") if k in good), None)
+    if scalar is not None:
+        nan = {**good, scalar: float("nan")}
+    else:  # psi: no float scalar
+        nan = {**good, "x": [float("nan")] + list(good["x"][1:])}
+    out = {
+        "empty": b"",
+        "undecodable": b"\xc1garbage\xff",
+        "undecodable__huge": b"\xdd\x80\x00\x00\x00",  # a raw header declaring a 2^31-element array
+        "undecodable__huge_inner": b"\x82\xa1v\x01\xa4type\xdd\x80\x00\x00\x00",  # ... as a field value
+        "not_a_map": _raw([1, 2, 3]),
+        "bad_version": _raw({**good, "v": 2}),
+        "bad_type": _raw({**good, "type": "tick" if good["type"] != "tick" else "psi"}),
+        "missing_field": _raw({k: v for k, v in good.items() if k != (arrays[0] if arrays else "t")}),
+        "extra_field": _raw({**good, "extra": 1}),
+        "non_finite": _raw(nan),
+    }
+    if arrays:
+        out["bad_shape"] = _raw({**good, arrays[0]: [0.1, 0.2, 0.3, 0.4] if arrays[0] in ("u", "x") else []})
+    return out
+
+
+def _reason(name: str) -> str:
+    return name.split("__")[0]
+
+
+@pytest.mark.system
+def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_path):
+    """Phase 1, no allocator: junk on every topic (state, cmd, psi, allocation, specialization,
+    heartbeat, tick, a DELETE, bogus liveliness tokens): no robot moves (u == 0, position unchanged)
+    and every process keeps publishing. Phase 2, the allocator running: junk on its inputs (state,
+    psi, liveliness) again; it keeps allocating. At the end every receiver's drop counter shows
+    exactly the junk it was sent: the agents' and the learner's exit logs and the allocator's
+    summary.json (allocator_events.dropped)."""
+    sc = write_scenario(tmp_path, "malformed", THREE_TASKS)
+    import zenoh
+
+    from mrta.zenoh_config import put_options
+
+    s, rec, keys = cluster.session, cluster.rec, cluster.keys
+    rec.sub(s, keys.all_states, RobotState, "state")
+    rec.sub(s, keys.all_psi, Psi, "psi")
+    rec.sub(s, keys.allocation, Allocation, "alloc")
+    rec.sub(s, keys.all_heartbeats, Heartbeat, "heartbeat")
+    learner = cluster.learner(sc)
+    agents = cluster.agents(sc)
+    opts = dict(congestion_control=zenoh.CongestionControl.BLOCK)  # the junk must arrive to be counted
+
+    st = {r: RobotState(r, 5, 1.0, "unicycle", [1.2, 0.0, 3.14], [0.0, 0.0, 0.0], [0.1, 0.0]) for r in ROBOTS}
+    cmd = {r: Command(r, -1, [0.2, 1.0], 10**9, time.time()) for r in ROBOTS}
+    psi = Psi("r1", 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)
+    other = {"allocation": Allocation(-1, 1.0, ["r1"], ["t1"], ["t1"], "optimal", 1.0),
+             "specialization": Specializations(-1, 1.0, ["r1"], ["t1"], [[1.0]]),
+             "heartbeat": Heartbeat("allocator", "allocator", 1, 1.0),
+             "tick": Tick(1, 1.0, DT)}
+
+    def inject_state_and_psi(r: str) -> dict:
+        """Junk for the allocator's and the learner's inputs; returns the expected (topic, reason) counts."""
+        sent = {}
+        for name, payload in _junk_for(st[r]).items():
+            s.put(keys.state(r), payload, **opts)
+            sent[("state", _reason(name))] = sent.get(("state", _reason(name)), 0) + 1
+        for name, payload in _junk_for(psi).items():
+            s.put(keys.psi("r1"), payload, **opts)
+            sent[("psi", _reason(name))] = sent.get(("psi", _reason(name)), 0) + 1
+        spoof = {"r1": "r2", "r2": "r3", "r3": "r1"}[r]
+        s.put(keys.state(spoof), encode(st[r]), **opts)  # a valid state of r on another robot's key
+        s.put(keys.psi(spoof), encode(Psi(r, 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)), **opts)
+        s.put(keys.state("r9"), encode(RobotState("r9", 5, 1.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])), **opts)
+        s.put(keys.psi("r9"), encode(Psi("r9", 5, [0.0, 0.0, 0.0], [[0.0] * 3] * 8, 1, 10)), **opts)
+        s.put(keys.state(r), encode(cmd[r]), **opts)  # a command on a state key
+        s.delete(keys.state(r))  # a DELETE sample: empty payload
+        for k in (("state", "spoofed"), ("psi", "spoofed"), ("state", "unknown_robot"), ("psi", "unknown_robot")):
+            sent[k] = sent.get(k, 0) + 1
+        sent[("state", "bad_type")] += 1
+        sent[("state", "empty")] += 1
+        return sent
+
+    def inject_cmd(r: str) -> dict:
+        sent = {}
+        for name, payload in _junk_for(cmd[r]).items():
+            s.put(keys.cmd(r), payload, **put_options("cmd", lockstep=False) | opts)
+            sent[("cmd", _reason(name))] = sent.get(("cmd", _reason(name)), 0) + 1
+        spoof = {"r1": "r2", "r2": "r3", "r3": "r1"}[r]
+        s.put(keys.cmd(spoof), encode(cmd[r]), **opts)  # a valid command for r, on another robot's key
+        s.put(keys.cmd(r), encode(st[r]), **opts)  # a state on a cmd key
+        s.delete(keys.cmd(r))
+        s.put(keys.cmd("r9"), encode(Command("r9", -1, [0.2, 1.0], 10**9, 0.0)), **opts)  # nobody's
+        sent[("cmd", "spoofed")] = 1
+        sent[("cmd", "bad_type")] += 1
+        sent[("cmd", "empty")] += 1
+        return sent
+
+    # --- phase 1: no allocator, junk everywhere; nobody moves -------------------------------------
+    t0 = time.monotonic()
+    rec.wait_for("psi", lambda r: True, since=t0, timeout=10)
+    x0 = {r: rec.wait_for("state", lambda row, r=r: row[2].robot == r, since=t0)[2].x for r in ROBOTS}
+    expect_agent = {r: {} for r in ROBOTS}  # r -> {(topic, reason): n}
+    expect_learner: dict = {}
+    bogus_tokens = []
+    t_inject = time.monotonic()
+    for rep in range(3):
+        for r in ROBOTS:
+            for k, n in inject_cmd(r).items():
+                expect_agent[r][k] = expect_agent[r].get(k, 0) + n
+            for k, n in inject_state_and_psi(r).items():
+                if k[0] == "state":
+                    expect_learner[k] = expect_learner.get(k, 0) + n
+        for topic, msg in other.items():
+            key = getattr(keys, topic) if topic != "heartbeat" else keys.heartbeat("allocator")
+            for payload in _junk_for(msg).values():
+                s.put(key, payload, **opts)
+            s.put(key, encode(st["r1"]), **opts)  # a state on the wrong topic
+        # liveliness: an agent token with an invalid id, an unknown robot's, a fake allocator's
+        for key in (f"{keys.root}/alive/agent/bad.id{rep}", keys.alive("agent", f"r9x{rep}"),
+                    keys.alive("allocator", f"fake{rep}"), f"{keys.root}/alive/nobody/x{rep}"):
+            bogus_tokens.append(s.liveliness().declare_token(key))
+        time.sleep(0.2)
+    for tok in bogus_tokens[::2]:
+        tok.undeclare()  # a DELETE for some of them
+    time.sleep(1.0)
+    t_check = time.monotonic()
+
+    for r in ROBOTS:
+        rows = [row for row in rec.get("state", since=t0) if row[2].robot == r]
+        assert all(row[2].u == (0.0, 0.0) and row[2].x == x0[r] for row in rows), f"{r} moved on junk"
+        late = [row for row in rows if row[0] >= t_check - 0.5]
+        assert len(late) >= 0.5 / DT * 0.7, f"{r} stopped publishing"
+        assert agents[r].alive
+        assert any(row[1].endswith(f"/{r}") for row in rec.get("heartbeat", since=t_check - 1.5))
+    assert learner.alive and {row[2].robot for row in rec.get("psi", since=t_check - 0.5)} == set(ROBOTS)
+    print(f"\nphase 1: {len(rec.get('state', since=t_inject))} states, no robot moved "
+          f"(u = 0, x unchanged over {t_check - t0:.1f} s)")
+
+    # --- phase 2: the allocator running; junk on its inputs; it keeps allocating -------------------
+    alloc = cluster.allocator(sc, "--mode", "robust")
+    t1 = rec.wait_for("alloc", lambda r: len(r[2].robots) == 3, timeout=20)[0]
+    expect_alloc: dict = {}
+    for r in ROBOTS:
+        for k, n in inject_state_and_psi(r).items():
+            expect_alloc[k] = expect_alloc.get(k, 0) + n
+            if k[0] == "state":
+                expect_learner[k] = expect_learner.get(k, 0) + n
+    for tok in bogus_tokens[1::2]:
+        tok.undeclare()
+    with s.liveliness().declare_token(f"{keys.root}/alive/agent/bad.id-late"):
+        time.sleep(0.3)
+    expect_alloc[("alive", "bad_key")] = 2  # the token with a bad id: its PUT and its DELETE
+    expect_alloc[("alive", "unknown_robot")] = 6  # r9x0..2: their PUTs (history) and DELETEs
+    time.sleep(0.5)
+    t2 = time.monotonic()
+    late = rec.get("alloc", since=t2 - 0.5, until=t2)
+    assert alloc.alive and len(late) >= 0.5 / DT * 0.7 and all(len(r[2].robots) == 3 for r in late)
+    print(f"phase 2: {len(rec.get('alloc', since=t1))} allocations over {t2 - t1:.1f} s, "
+          f"{len(late)} in the last 0.5 s")
+    assert alloc.stop() == 0, alloc.stderr[-3000:]
+
+    # --- the drop counters --------------------------------------------------------------------------
+    ev = _summary(tmp_path)["allocator_events"]
+    got_alloc = {tuple(k.split("/")): n for k, n in ev["dropped"].items()}
+    print("allocator dropped", ev["dropped"])
+    assert got_alloc == expect_alloc
+    assert ev["robots_joined"] == 3  # unknown and bogus tokens are no members
+
+    assert learner.stop() == 0
+    line = next(ln for ln in learner.err if " stats {" in ln)
+    stats = json.loads(line.split(" stats ", 1)[1])
+    got_learner = {tuple(k.split(":")): n for k, n in stats["drops"].items()}
+    print("learner dropped", stats["drops"])
+    assert got_learner == expect_learner and stats["errors"] == 0
+    for r, a in agents.items():
+        assert a.stop() == 0
+        line = next(ln for ln in a.err if "dropped {" in ln)
+        got_agent = {tuple(k.split("/")): n for k, n in ast.literal_eval(line.split("dropped ", 1)[1]).items()}
+        print(f"agent {r} dropped", dict(sorted(got_agent.items())))
+        assert got_agent == expect_agent[r]
