@@ -221,6 +221,12 @@ def draw_energy(ax, runs: dict, threshold=None, log=True) -> None:
         y = np.maximum(e, floor) if log else e
         final = float(e[-1]) if len(e) else float("nan")
         ax.plot(t, y, linewidth=1.8, label=f"{label} (final {final:.2g})", **style)
+        tc, ec = energy_sum_series(runs[label], counted_only=True)
+        if np.any(np.abs(ec - e) > 1e-3 * np.maximum(e, floor or 0.0)):
+            # robots whose s fell to 0 everywhere still hold a task; without them the
+            # curve shows how the tasks the team counts on are being completed
+            ax.plot(tc, np.maximum(ec, floor) if log else ec, linewidth=1.4, linestyle="--",
+                    color=style["color"], label=f"{label}, robots with s > 0 (final {float(ec[-1]):.2g})")
     if threshold is not None:
         ax.axhline(threshold, color="#555555", linestyle="--", linewidth=1.0, label=f"threshold {threshold:g}")
     if log:

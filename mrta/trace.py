@@ -83,12 +83,27 @@ def load_trace(path) -> dict:
     return data
 
 
-def energy_sum_series(data: dict):
-    """(t, sum over robots of energy^2) per step: the paper's 'sum of squared task energies'."""
+def held_specialization(data: dict) -> np.ndarray:
+    """Per row, the robot's specialization for the task it holds (NaN where it holds none)."""
+    s = np.full(len(data["step"]), np.nan)
+    for tid in data.get("_tasks", []):
+        mask = data["task"] == tid
+        s[mask] = data[f"s_{tid}"][mask]
+    return s
+
+
+def energy_sum_series(data: dict, counted_only: bool = False):
+    """(t, sum over robots of energy^2) per step: the paper's 'sum of squared task energies'.
+
+    counted_only: only robots whose specialization for their task is > 0, i.e.
+    those that count towards the task distribution (a robot at s = 0 everywhere
+    still holds some task, but the team no longer relies on it).
+    """
     steps = data["step"]
     uniq, inverse = np.unique(steps, return_inverse=True)
     total = np.zeros(len(uniq))
-    np.add.at(total, inverse, data["energy"] ** 2)
+    weight = (np.nan_to_num(held_specialization(data)) > 0) if counted_only else 1.0
+    np.add.at(total, inverse, weight * data["energy"] ** 2)
     t = np.zeros(len(uniq))
     t[inverse] = data["t"]
     return t, total
@@ -104,8 +119,4 @@ def robot_series(data: dict, robot: str) -> dict:
 def own_task_specialization(data: dict, robot: str):
     """(t, s of the robot for the task it holds at each step); NaN where it holds none."""
     rs = robot_series(data, robot)
-    s = np.full(len(rs["t"]), np.nan)
-    for tid in data["_tasks"] if "_tasks" in data else []:
-        mask = rs["task"] == tid
-        s[mask] = rs[f"s_{tid}"][mask]
-    return rs["t"], s
+    return rs["t"], held_specialization(dict(rs, _tasks=data.get("_tasks", [])))
