@@ -17,7 +17,8 @@ reported separately.
 Exactness: every solver's answer is rounded to an allocation (each robot's
 argmax alpha) and re-evaluated exactly: the sum of the robots' fixed-alpha
 QPs (`robot_qp`, PIQP at 1e-9) plus the distribution term. An anchor answer
-whose exact value exceeds our optimum by more than 1e-6 relative is an
+whose exact value exceeds our optimum by more than 1e-6 relative (or 1e-8
+absolute, the QPs' own resolution, whichever is larger) is an
 anchor error (the anchors are not ground truth: at default tolerances they
 exploit the big-M rows' slack, see `allocator.anchors`). Our bug, printed
 loudly and exit status 1: our objective above any re-evaluated answer or
@@ -47,7 +48,10 @@ SEQUENCE_STEPS = 300
 QUICK_SEQUENCE_STEPS = 30
 SEQUENCE_TEAMS = [(10, 5), (4, 4)]
 ENUM_LIMIT = 300  # enumerate where M^N <= this
-REL_TOL = 1e-6  # "exact": within 1e-6 relative of our optimum
+REL_TOL = 1e-6  # "exact": within 1e-6 relative of our optimum...
+# ...but never finer than what the QPs themselves resolve: PIQP runs at eps_abs 1e-9,
+# which on objectives of ~1e-3 (a distribution met exactly) leaves ~1e-9 of noise.
+ABS_FLOOR = 1e-8
 TEAM_QP_MAX_N = 20  # independent whole-team QP check of our allocation up to this N
 ANCHOR_TIME_LIMIT = 60.0
 # SCIP takes seconds per instance (and hits the time limit from 20x5 on), so
@@ -75,7 +79,7 @@ def _worse(a: float, b: float) -> bool:
     """a exceeds b by more than REL_TOL relative (inf counts as worse)."""
     if not np.isfinite(a):
         return np.isfinite(b)
-    return a > b + REL_TOL * max(abs(b), 1e-12)
+    return a > b + max(REL_TOL * abs(b), ABS_FLOOR)
 
 
 class ExactEvaluator:
@@ -150,12 +154,12 @@ def _check_ours(problem, sol, ev: ExactEvaluator, ledger: Ledger, where: str, te
     if sol.status != "optimal":
         return float("inf")
     mine = ev(sol.top)
-    if abs(mine - sol.objective) > REL_TOL * max(abs(mine), 1e-12):
+    if abs(mine - sol.objective) > max(REL_TOL * abs(mine), ABS_FLOOR):
         ledger.bug(where, f"our objective {sol.objective!r} != per-robot re-evaluation {mine!r}")
     if team_check and problem.n_robots <= TEAM_QP_MAX_N:
         res = fixed_alpha_qp(problem, tuple(int(m) for m in sol.top))
         team = float("inf") if res is None else res[0]
-        if abs(team - sol.objective) > REL_TOL * max(abs(team), 1e-12):
+        if abs(team - sol.objective) > max(REL_TOL * abs(team), ABS_FLOOR):
             ledger.bug(where, f"our objective {sol.objective!r} != whole-team QP of our allocation {team!r}")
     return float(sol.objective)
 

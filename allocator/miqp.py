@@ -56,7 +56,7 @@ def _top_row_bounds(problem: Problem) -> np.ndarray:
 
 
 def _penalty(problem: Problem, u: np.ndarray):
-    """R(u) and its gradient for every pair (i, top m); u is (N, M, 2): one input per pair.
+    """R(u), its gradient and its Hessian for every pair (i, top m); u is (N, M, 2): one input per pair.
 
     With slacks at their smallest for a given u (t = delta_m = (r_m - Lg_m.u)_+,
     delta_n = max(0, r_n - Lg_n.u, kappa t)), the pair's cost is
@@ -64,7 +64,7 @@ def _penalty(problem: Problem, u: np.ndarray):
     on the whole box (the hard caps on the slacks are left out).
     """
     p = problem.params
-    N, M = problem.n_robots, problem.n_tasks
+    M = problem.n_tasks
     Lg, s = problem.Lg, problem.s  # (N, M, 2), (N, M)
     resid = problem.r[:, None, :] - np.einsum("ink,imk->imn", Lg, u)  # [i, top, row]
     idx = np.arange(M)
@@ -108,7 +108,6 @@ def pair_lower_bounds(problem: Problem, newton_steps: int = 2) -> np.ndarray:
     near the minimisers; the tangent-plane bound at each iterate is valid
     whatever the iterate, so the steps only affect tightness, never validity.
     """
-    N, M = problem.n_robots, problem.n_tasks
     bound = _top_row_bounds(problem)
     umax = problem.u_max[:, None, :]
     # start where the top row alone is met at least cost: u = r_m Lg_m / |Lg_m|^2

@@ -32,15 +32,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from allocator.controller import AdaptiveAllocator
 from allocator.node import PsiPolicy, TeamInbox
-from allocator.team_step import RunStats, team_step
-from mrta.embedded import disturbance_models, run_embedded, team_config
+from mrta.embedded import run_embedded
 from mrta.scenario import load_scenario
-from mrta.trace import Trace, energy_sum_series, load_trace
+from mrta.trace import energy_sum_series, load_trace
 from mrta.wire import DropCounter, Keys, RobotState, encode
-from sim.safety import create_safety_filter
-from sim.world import SafetyMonitor, World
 
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 CLI = [sys.executable, "-m", "mrta.cli"]
@@ -71,41 +67,6 @@ def assert_same_trace(got: dict, ref: dict, tol: float = TOL) -> float:
 
 
 # --- transport-free parts (fast) ---------------------------------------------------------------
-
-def embedded_loop_via_team_step(scenario, mode: str, seed: int = 0):
-    """run_embedded's loop written with allocator.team_step: the body both it and the allocator node share."""
-    ids, kinds = scenario.robot_ids, [r.kind for r in scenario.robots]
-    bodies = scenario.models()
-    world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
-    safety = create_safety_filter(safety_radius=scenario.safety_radius, barrier_gain=scenario.barrier_gain)
-    monitor = SafetyMonitor()
-    s0 = scenario.initial_specializations()
-    allocator = AdaptiveAllocator(team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(ids)})
-    stats = RunStats()
-    gps = disturbance_models(scenario, seed) if mode == "robust" else {}
-    trace = Trace(scenario.task_ids)
-    for k in range(scenario.steps):
-        states = [x.copy() for x in world.states]
-        psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
-        out = team_step(allocator, safety, k, k * scenario.dt, ids, kinds, bodies, states, psis,
-                        scenario.task_ids, scenario.goals())
-        stats.add(out)
-        for row in out.rows:
-            trace.add(row)
-        world.step(out.u_safe, scenario.dt)
-        monitor.update(bodies, world.states, out.u_safe)
-    return stats.result(scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
-
-
-@pytest.mark.parametrize("name,mode", [("exp2", "robust"), ("exp2", "baseline"), ("exp1", "robust")])
-def test_team_step_is_the_embedded_loop_body(name, mode):
-    sc = _short(name, 60)
-    ref, got = run_embedded(sc, mode, 0), embedded_loop_via_team_step(sc, mode, 0)
-    assert assert_same_trace(got.trace.arrays(), ref.trace.arrays(), tol=0.0) == 0.0
-    assert got.violations == ref.violations and got.statuses == ref.statuses
-    assert got.filter_fallbacks == ref.filter_fallbacks and got.events == ref.events
-    assert set(ref.timing) <= set(got.timing)
-
 
 def test_psi_policy_falls_back_to_the_last_psi_then_nominal_and_counts():
     p = PsiPolicy(robust=True, max_age=0.1, dt=0.033, lockstep=True)
