@@ -191,6 +191,45 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
 # ---------------------------------------------------------------- SCIP
 
 def solve_scip(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
+    """The MIQP by SCIP, in a forked child process.
+
+    pyscipopt 6.3 corrupted the heap and aborted the whole benchmark on a
+    50x5 instance ("malloc assertion failure" inside optimize); isolated, such
+    a crash becomes this instance's status, "error: crashed (signal N)".
+    The timings are measured inside the child, around optimize() only.
+    """
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_scip_child, args=(send, problem, time_limit), daemon=True)
+    child.start()
+    send.close()
+    result = None
+    if recv.poll(time_limit + 120.0):
+        try:
+            result = recv.recv()
+        except EOFError:
+            result = None
+    child.join(5.0)
+    if child.is_alive():
+        child.kill()
+        child.join()
+        return result or AnchorResult("scip", "error: hung past its time limit")
+    if result is None:
+        return AnchorResult("scip", f"error: crashed (signal {-child.exitcode})" if child.exitcode and
+                            child.exitcode < 0 else f"error: exited with status {child.exitcode}")
+    return result
+
+
+def _scip_child(conn, problem: Problem, time_limit: float) -> None:
+    try:
+        conn.send(_solve_scip_here(problem, time_limit))
+    finally:
+        conn.close()
+
+
+def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
     """The MIQP by SCIP (epigraph objective), sequential, default tolerances."""
     try:
         from pyscipopt import Model, quicksum
