@@ -32,5 +32,10 @@ def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_no
 
 
 def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta: float) -> np.ndarray:
-    """One step of eq. (5)/(13): only the task the robot was assigned changes."""
+    """One step of eq. (5)/(13): only the task the robot was assigned changes.
+
+    A non-finite dh (an absurd state, e.g. x = 1e300, gives inf - inf) teaches
+    nothing: that step leaves s as it was instead of poisoning it with NaN forever.
+    """
+    dh = np.where(np.isfinite(dh), dh, 0.0)
     return np.clip(s + beta * alpha * dh, 0.0, 1.0)

@@ -53,6 +53,10 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return parser
 
 
+TX_QUEUE_SIZE = {"control": 2, "real_time": 16, "interactive_high": 16, "interactive_low": 16,
+                 "data_high": 16, "data": 16, "data_low": 16, "background": 16}
+
+
 def zenoh_config(mode: str | None = DEFAULT_MODE, connect: Iterable[str] = (),
                  listen: Iterable[str] = (), config_file: str | None = None,
                  multicast: bool = False, gossip: bool = False) -> zenoh.Config:
@@ -73,6 +77,12 @@ def zenoh_config(mode: str | None = DEFAULT_MODE, connect: Iterable[str] = (),
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     conf.insert_json5("scouting/gossip/enabled", json.dumps(bool(gossip)))
+    if not config_file:
+        # zenoh's default send queue holds 2 batches per priority: an allocator
+        # putting one command per robot back to back lost the 3rd and later ones
+        # under CPU load (congestion control "drop"), and a robot whose watchdog
+        # then fires stops. 16 batches held every command in the fault tests.
+        conf.insert_json5("transport/link/tx/queue/size", json.dumps(TX_QUEUE_SIZE))
     return conf
 
 

@@ -73,3 +73,15 @@ def test_robust_term_is_min_over_hull_vertices():
     w = np.random.default_rng(0).dirichlet(np.ones(4), size=2000)
     assert np.all((grad_x @ (w @ psi).T).min(axis=1) >= worst - 1e-12)
     assert np.allclose(worst_disturbance_term(grad_x, None), 0.0)
+
+
+def test_specialization_update_ignores_non_finite_progress():
+    from allocator.specialization import progress_gap, update_specialization
+
+    model = Unicycle()
+    with np.errstate(over="ignore", invalid="ignore"):  # the absurd state overflows, as it would live
+        dh = progress_gap(model, np.array([1e300, 0.0, 0.0]), np.zeros(2), np.array([0.0, 0.0, 0.0]), GOALS, 0.033)
+    s = update_specialization(np.array([0.7, 0.4]), np.array([1.0, 0.0]), dh, 1.0)
+    assert np.array_equal(s, [0.7, 0.4])
+    s = update_specialization(np.array([0.7, 0.4]), np.array([1.0, 0.0]), np.array([-0.1, 0.0]), 2.0)
+    assert np.allclose(s, [0.5, 0.4])
