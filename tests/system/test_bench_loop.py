@@ -1,0 +1,113 @@
+"""`mrta bench loop`: the pairing arithmetic on synthetic records (fast), and a tiny real run end to end.
+
+The real run (team4, 3 s measured) checks that every figure of the table is
+finite, that the table and the target line are printed and the JSON written,
+that each command was paired with the state its step used, and that no child
+process outlives the bench. It asserts no timing figure: the machine is shared.
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from mrta.bench_loop import analyse, format_table, held, run_bench, targets
+
+TABLE_KEYS = ("rate_hz_per_robot_mean", "period_ms_p99", "latency_ms_p50", "latency_ms_p99", "miqp_ms_median")
+
+
+def _synthetic(dt=0.033, n_steps=40, phase=(0.010, 0.020), react=0.004, trip=0.0002):
+    """Two robots put a state every dt at fixed phases; the allocator steps at k*dt; commands arrive `react` later."""
+    t0 = 100.0
+    agents = {rid: {"pub": [(j, t0 + ph + (j - 1) * dt) for j in range(n_steps + 2)], "rx": []}
+              for rid, ph in zip(("r1", "r2"), phase)}
+    steps, seq = [], 0
+    for k in range(n_steps):
+        start = t0 + k * dt
+        used = []
+        for rid, ph in zip(("r1", "r2"), phase):
+            j = int(math.floor((start - (t0 + ph)) / dt + 1e-9)) + 1  # the newest state put before the start
+            t_pub = t0 + ph + (j - 1) * dt
+            used.append((j, t_pub - 50.0, t_pub + trip))  # (period counter, the agent's own t, allocator receipt)
+        for rid in ("r1", "r2"):
+            agents[rid]["rx"].append((seq, start + react))
+            seq += 1
+        steps.append({"k": k, "t": k * dt, "t_in": start, "t_out": start + react / 2, "seq0": seq - 2, "seq1": seq,
+                      "ids": ["r1", "r2"], "used": used, "miqp": 0.002})
+    return {"t0": t0, "t_end": t0 + n_steps * dt, "dt": dt, "steps": steps, "events": {"overruns": 0}}, agents
+
+
+def test_analyse_pairs_each_command_with_the_state_its_step_used():
+    dt, react = 0.033, 0.004
+    hook, agents = _synthetic(dt=dt, react=react)
+    f = analyse(hook, agents, warmup=0.2)
+    assert f["robots_measured"] == 2 and f["commands_lost"] == 0 and f["commands_unmatched"] == 0
+    assert f["pairs"] == f["commands"] == 2 * f["steps"]
+    # robots put their states 10 and 20 ms after the allocator's tick: ages dt - 10 = 23 ms and dt - 20 = 13 ms
+    assert f["age_ms_p50"] == pytest.approx(18.0, abs=5.1)
+    assert f["age_ms_p99"] == pytest.approx(23.0, abs=0.1)
+    assert f["reaction_ms_p50"] == pytest.approx(react * 1e3, abs=1e-6)
+    assert f["latency_ms_p99"] == pytest.approx(23.0 + react * 1e3, abs=0.1)
+    assert f["state_to_allocator_ms_p50"] == pytest.approx(0.2, abs=1e-6)
+    assert f["period_ms_p50"] == pytest.approx(dt * 1e3) and f["rate_hz_per_robot_mean"] == pytest.approx(1 / dt)
+    assert held(f)
+    # a command that never arrived is counted as lost, not paired
+    agents["r2"]["rx"] = agents["r2"]["rx"][:-3]
+    f2 = analyse(hook, agents, warmup=0.2)
+    assert f2["commands_lost"] == 3 and f2["pairs"] == f["pairs"] - 3
+    assert f2["rate_hz_per_robot_min"] < f["rate_hz_per_robot_min"]
+
+
+def test_targets_say_not_measured_without_a_16_robot_team():
+    hook, agents = _synthetic()
+    f = analyse(hook, agents, warmup=0.2)
+    assert "not measured" in targets([f])[0]
+    f16 = dict(f, robots=16)
+    lines = targets([f16])
+    assert len(lines) == 2 and lines[0].endswith("MISS") and lines[1].endswith("PASS")  # ~27 ms vs 4 ms
+    assert "latency p50 ms" in format_table([f])
+
+
+def _children(pid: int) -> list:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+@pytest.mark.system
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_bench_loop_tiny_run_end_to_end(tmp_path):
+    import os
+
+    before = set(_children(os.getpid()))
+    out = io.StringIO()
+    figures = run_bench(["team4"], duration=3.0, warmup=0.5, json_path=str(tmp_path / "loop.json"), out=out)
+    text = out.getvalue()
+    assert set(_children(os.getpid())) <= before, "a child process outlived the bench"
+    f = figures["teams"][0]
+    assert f["robots"] == f["robots_measured"] == 4 and "teardown_problems" not in f, f.get("teardown_problems")
+    for key in TABLE_KEYS + ("age_ms_p50", "reaction_ms_p99", "step_compute_ms_p99"):
+        assert math.isfinite(f[key]), (key, f[key])
+    assert 0.0 < f["latency_ms_p50"] <= f["latency_ms_p99"] < 1e3
+    assert f["age_ms_p50"] > -1.0 and f["reaction_ms_p50"] > 0.0
+    assert f["pairs"] >= 0.9 * f["commands"] > 0  # nearly every command paired with its state
+    assert f["steps"] >= 0.5 * 3.0 / f["dt"]  # real time on a shared machine: loose
+    cpu = f["cpu"]
+    assert 0.0 < cpu["machine_busy_frac"] <= 1.0 and cpu["allocator_cores"] > 0.0
+    header = text.splitlines()
+    assert any(line.startswith("robots | rate Hz (target 30)") for line in header), text
+    row = next(line for line in header if line.strip().startswith("4 |"))
+    assert f"{f['latency_ms_p99']:.1f}" in row and "cores" in row
+    assert "target: 30 Hz held with p99 latency <= 5 ms at 16 robots: not measured" in text
+    saved = json.loads((tmp_path / "loop.json").read_text())
+    assert saved["teams"][0]["latency_ms_p99"] == pytest.approx(f["latency_ms_p99"])
