@@ -8,27 +8,14 @@ import numpy as np
 import pytest
 
 from mrta import plots
-from mrta.scenario import parse_scenario
 from mrta.trace import Trace, load_trace
 
 STEPS = 200
 DT = 0.033
 
 
-def small_scenario():
-    return parse_scenario({
-        "name": "tiny", "focus_robot": "a",
-        "robots": [{"id": "a", "kind": "unicycle", "x": 1.0, "y": 0.4, "theta": 3.14159},
-                   {"id": "q", "kind": "single_integrator", "x": 1.0, "y": -0.4}],
-        "tasks": [{"id": "t1", "goal": [-1.0, 0.4], "pi_star": 0.5},
-                  {"id": "t2", "goal": [-1.0, -0.4], "pi_star": 0.5}],
-        "disturbances": [{"id": "slope", "x_min": -0.5, "x_max": 0.2, "y_min": -1.0, "y_max": 1.0, "a": 0.02}],
-    })
-
-
-def synthetic_trace(swap: bool = True) -> Trace:
+def synthetic_trace(sc, swap: bool = True) -> Trace:
     """2 robots go left; with swap, they trade tasks half way (a's s for t1 has decayed to 0 by then)."""
-    sc = small_scenario()
     goals = {t.id: np.array(t.goal) for t in sc.tasks}
     tr = Trace(sc.task_ids)
     pos = {r.id: np.array([r.x, r.y]) for r in sc.robots}
@@ -63,13 +50,9 @@ def assert_png(path, min_w=600, min_h=300, min_bytes=10_000):
 
 
 @pytest.fixture(scope="module")
-def scenario():
-    return small_scenario()
-
-
-@pytest.fixture(scope="module")
-def runs():
-    return {"robust": synthetic_trace(swap=False).arrays(), "baseline": synthetic_trace(swap=True).arrays()}
+def runs(scenario):
+    return {"robust": synthetic_trace(scenario, swap=False).arrays(),
+            "baseline": synthetic_trace(scenario, swap=True).arrays()}
 
 
 def _pyplot_figs():
@@ -104,7 +87,7 @@ def test_energy_with_threshold_and_linear_axis(tmp_path, runs):
 
 
 def test_plots_from_a_trace_file(tmp_path, scenario):
-    synthetic_trace().write(tmp_path / "trace.csv")
+    synthetic_trace(scenario).write(tmp_path / "trace.csv")
     data = load_trace(tmp_path / "trace.csv")
     for p in plots.plot_run(scenario, data, tmp_path / "csv", "baseline"):
         assert_png(p)

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from mrta import viz
-from mrta.scenario import parse_scenario
 from mrta.trace import Trace, robot_series
 
 rerun = pytest.importorskip("rerun")
@@ -32,17 +31,6 @@ def no_rerun_analytics():
         except (OSError, subprocess.TimeoutExpired):
             pass
     yield
-
-
-def small_scenario():
-    return parse_scenario({
-        "name": "tiny", "focus_robot": "a",
-        "robots": [{"id": "a", "kind": "unicycle", "x": 1.0, "y": 0.4, "theta": 3.14159},
-                   {"id": "q", "kind": "single_integrator", "x": 1.0, "y": -0.4}],
-        "tasks": [{"id": "t1", "goal": [-1.0, 0.4], "pi_star": 0.5},
-                  {"id": "t2", "goal": [-1.0, -0.4], "pi_star": 0.5}],
-        "disturbances": [{"id": "slope", "x_min": -0.5, "x_max": 0.2, "y_min": -1.0, "y_max": 1.0, "a": 0.02}],
-    })
 
 
 def synthetic_trace(sc, steps=STEPS) -> Trace:
@@ -82,11 +70,6 @@ def read_rrd(path):
             if "step" in batch.schema.names:
                 e["steps"] += batch.column("step").to_pylist()
     return dict(out), reader.recordings(), reader.blueprints()
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return small_scenario()
 
 
 @pytest.fixture(scope="module")
