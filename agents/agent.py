@@ -36,9 +36,9 @@ import numpy as np
 import zenoh
 
 from agents.body import Body, BodyStep
-from agents.process import Heartbeater, default_router, say_ready, setup_logging, stop_event
+from mrta.wire.process import Heartbeater, default_router, say_ready, setup_logging, stop_event
 from mrta.wire import SPOOFED, Command, DropCounter, Keys, RobotState, encode
-from mrta.zenoh_config import put_options
+from mrta.wire.session import put_options
 
 log = logging.getLogger("mrta.agent")
 
@@ -260,8 +260,8 @@ def cmd_agent(args) -> int:
     """`mrta agent` (registered in mrta/launch.py)."""
     from agents.body import SimBody
     from mrta.errors import UserError
-    from mrta.scenario import ScenarioError, load_scenario
-    from mrta.zenoh_config import config_from_args
+    from mrta.config import ScenarioError, load_scenario
+    from mrta.wire.session import config_from_args
 
     setup_logging(f"agent {args.id}", args.verbose)
     try:
@@ -279,6 +279,7 @@ def cmd_agent(args) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     try:
-        return main(conf, args.id, body, scenario.dt, args.team, args.realtime, args.watchdog, args.republish)
+        return main(conf, args.id, body, scenario.dt, args.team, args.realtime, args.watchdog,
+                    REPUBLISH if args.republish is None else args.republish)
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc

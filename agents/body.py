@@ -64,7 +64,7 @@ class SimBody:
 
     @classmethod
     def from_scenario(cls, scenario, robot_id: str) -> "SimBody":
-        """The body of robot `robot_id` of a mrta.scenario.Scenario, at its initial state."""
+        """The body of robot `robot_id` of a mrta.config.Scenario, at its initial state."""
         ids = scenario.robot_ids
         if robot_id not in ids:
             raise KeyError(robot_id)

@@ -9,7 +9,7 @@ Command per robot). Nothing here knows about clocks or transports, so the
 embedded run and the distributed allocator compute bit-identical steps from
 identical inputs: that is what makes the lock-step trace equal the embedded one.
 
-`RunStats` accumulates what `mrta.embedded.RunResult` reports (timings, solve
+`RunStats` accumulates what `mrta.run.embedded.RunResult` reports (timings, solve
 times, solver statuses, safety-filter fallbacks) over the steps of a run.
 """
 from __future__ import annotations
@@ -32,7 +32,7 @@ class StepOutput:
     decision: Decision
     u_safe: np.ndarray  # (N, 2) the inputs to apply, after the safety filter
     filter_info: dict
-    rows: list  # trace rows (dicts, mrta.trace columns), one per robot, in `ids` order
+    rows: list  # trace rows (dicts, mrta.run.trace columns), one per robot, in `ids` order
     timing: dict  # this step's share of TIMING_KEYS (miqp, rows_and_update, safety_filter, trace)
 
     @property
@@ -99,10 +99,3 @@ class RunStats:
 
     def add_time(self, key: str, seconds: float) -> None:
         self.timing[key] = self.timing.get(key, 0.0) + seconds
-
-    def result(self, scenario, mode: str, seed: int, trace, violations: dict, events: dict):
-        """An mrta.embedded.RunResult (what summarize/write_run take)."""
-        from mrta.embedded import RunResult
-
-        return RunResult(scenario, mode, seed, trace, violations, events, dict(self.timing),
-                         list(self.solve_times), dict(self.statuses), self.filter_fallbacks)

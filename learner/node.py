@@ -10,7 +10,7 @@ callback thread from the current model, so the answer never waits for training.
 Malformed, spoofed, unknown-robot or wrong-kind states are counted (DropCounter) and
 dropped; the process keeps serving.
 
-A-priori mode (default): the models are `mrta.embedded.disturbance_models(scenario, seed)`,
+A-priori mode (default): the models are `mrta.run.embedded.disturbance_models(scenario, seed)`,
 the embedded run's own, and the payload's x is the float64 state the agent sent, so Psi is
 bit-identical to the embedded run's at the same state (the lock-step equivalence of the
 distributed system relies on it). model_version stays 0.
@@ -27,7 +27,7 @@ Online mode: starts from no data (zero disturbance). Threads:
   the heavy parts; the switch interval is lowered to 1 ms so the callback waits at most
   that long for the GIL while a fit runs in Python code;
 - main thread: heartbeat every second until SIGINT/SIGTERM or the launcher's death
-  (agents.process.stop_event), then stops the trainer, closes the session (try/finally)
+  (mrta.wire.process.stop_event), then stops the trainer, closes the session (try/finally)
   and logs one `stats {json}` line on stderr: Psi published, drops by reason,
   receive-to-publish latency with and without a fit running, fit times.
 """
@@ -222,11 +222,11 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
     """Run the learner until SIGINT/SIGTERM, the launcher's death, or `stop` is set. Returns 0."""
     import zenoh
 
-    from agents.process import Heartbeater, say_ready, setup_logging, stop_event
+    from mrta.wire.process import Heartbeater, say_ready, setup_logging, stop_event
     from learner.gp import DisturbanceGP, GPConfig
     from mrta.errors import UserError
     from mrta.wire import DropCounter, Keys
-    from mrta.zenoh_config import put_options
+    from mrta.wire.session import put_options
 
     log = setup_logging(NAME, verbose)
     keys = Keys(team)
@@ -241,7 +241,7 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
         source = learner
     else:
         if models is None:
-            from mrta.embedded import disturbance_models
+            from mrta.run.embedded import disturbance_models
 
             t0 = time.perf_counter()
             try:
@@ -298,8 +298,8 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
 
 def _cmd_learner(args) -> int:
     from mrta.errors import UserError
-    from mrta.scenario import ScenarioError, load_scenario
-    from mrta.zenoh_config import config_from_args
+    from mrta.config import ScenarioError, load_scenario
+    from mrta.wire.session import config_from_args
 
     if not args.refit_every > 0:
         raise UserError(f"--refit-every must be > 0, got {args.refit_every}")
@@ -325,7 +325,7 @@ def _cmd_learner(args) -> int:
 
 
 def add_command(sub) -> None:
-    from mrta.zenoh_config import add_zenoh_args
+    from mrta.wire.session import add_zenoh_args
 
     p = sub.add_parser("learner", help="the learner process: robot states in, Psi hull vertices out",
                        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
+from pathlib import Path
 
 from mrta.errors import UserError
 
@@ -31,17 +33,72 @@ def _cmd_solve(args) -> int:
     return 0 if out["status"] == "optimal" else 1
 
 
+MODES = ("robust", "baseline", "both")
+
+
+class Progress:
+    """A one-line progress bar on stderr (redrawn at most ~10 times a second)."""
+
+    def __init__(self, label: str, stream=sys.stderr):
+        self.label, self.stream, self.last, self.t0 = label, stream, 0.0, time.perf_counter()
+
+    def __call__(self, k: int, n: int) -> None:
+        now = time.perf_counter()
+        if k < n and now - self.last < 0.1:
+            return
+        self.last = now
+        width = 30
+        done = int(width * k / n)
+        rate = k / max(now - self.t0, 1e-9)
+        self.stream.write(f"\r{self.label:<16} [{'#' * done}{'.' * (width - done)}] {k}/{n} steps, "
+                          f"{rate:,.0f} steps/s")
+        if k >= n:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _cmd_run(args) -> int:
+    from mrta.run.embedded import run_embedded
+    from mrta.run.outputs import summary_table, write_run
+    from mrta.run.plots import plot_comparison
+    from mrta.config import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from exc
+    out = Path(args.out or Path("out") / scenario.name)
+    modes = ["robust", "baseline"] if args.mode == "both" else [args.mode]
+    summaries, runs = [], {}
+    for mode in modes:
+        t0 = time.perf_counter()
+        try:
+            result = run_embedded(scenario, mode, args.seed, progress=Progress(f"{scenario.name} {mode}"))
+        except ValueError as exc:  # e.g. a damaged model file named by the scenario
+            raise UserError(str(exc)) from exc
+        wall = time.perf_counter() - t0
+        run_dir = out / mode if args.mode == "both" else out
+        summaries.append(write_run(result, run_dir, wall))
+        runs[mode] = result.trace.arrays()
+    if args.mode == "both":
+        plot_comparison(scenario, runs, out)
+    print(f"{scenario.name}: {scenario.description}")
+    print(summary_table(summaries))
+    print(f"outputs in {out}/")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     if args.what == "solver":
-        from allocator.bench import main as bench_solver
+        from mrta.bench.solver import main as bench_solver
 
         return bench_solver(args)
     if args.what == "run":
-        from mrta.bench_run import main as bench_run
+        from mrta.bench.run import main as bench_run
 
         return bench_run(args)
     if args.what == "loop":
-        from mrta.bench_loop import main as bench_loop
+        from mrta.bench.loop import main as bench_loop
 
         return bench_loop(args)
     raise UserError(f"bench: unknown benchmark {args.what!r}")
@@ -66,9 +123,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="bench run: the scenario (default exp1)")
     p.set_defaults(func=_cmd_bench)
 
-    from mrta.commands import add_commands
+    p = sub.add_parser("run", help="embedded run of a scenario: trace.csv, summary.json, plots, recording.rrd")
+    p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
+    p.add_argument("--mode", choices=MODES, default="robust")
+    p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the a-priori data-collection drive")
+    p.set_defaults(func=_cmd_run)
 
-    add_commands(sub)
+
+    # The distributed system's processes: each node package owns its arguments.
+    from agents.command import add_command as add_agent
+    from allocator.node.command import add_command as add_allocator
+    from learner.node import add_command as add_learner
+    from mrta.launch.launcher import add_commands as add_launch
+
+    add_agent(sub)
+    add_allocator(sub)
+    add_learner(sub)
+    add_launch(sub)  # router, launch
     return parser
 
 

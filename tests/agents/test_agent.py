@@ -18,9 +18,9 @@ import zenoh
 
 from agents.agent import CommandInbox, Agent, main as agent_main
 from agents.body import Body, SimBody
-from mrta.scenario import load_scenario
+from mrta.config import load_scenario
 from mrta.wire import Command, DropCounter, Keys, RobotState, encode
-from mrta.zenoh_config import loopback_endpoint, open_router, zenoh_config
+from mrta.wire.session import loopback_endpoint, open_router, zenoh_config
 from sim.robots import SingleIntegrator, Unicycle
 from sim.world import DisturbanceRegion, World
 

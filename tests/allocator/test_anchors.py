@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from allocator import anchors, bench
+from mrta.bench import anchors, solver as bench
 from allocator.enumerate import solve_by_enumeration
 from allocator.instances import random_problem, random_team, team_problem
 from allocator.problem import Params
@@ -15,7 +15,7 @@ from allocator.problem import Params
 TINY = [(2, 2, 0), (2, 3, 1), (3, 2, 2), (3, 3, 3), (3, 3, 4)]  # (N, M, seed)
 # A well-scaled big-M (delta_max 30, top-task slack cap 3 > every r here): at
 # the benchmark's delta_max = 1e3 an alpha within the anchors' integrality
-# tolerance of 1 buys slack the exact problem lacks (see allocator.anchors).
+# tolerance of 1 buys slack the exact problem lacks (see mrta.bench.anchors).
 WELL_SCALED = Params(C=1e3, l=1e-3, kappa=10.0, delta_max=30.0)
 # SCIP meets its epigraph rows to feastol 1e-6 absolute: its objective may be
 # up to (N + M) * 1e-6 low, which is > 1e-4 relative on the tiniest optima.

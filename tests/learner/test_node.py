@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 import zenoh
 
-from mrta.scenario import load_scenario
+from mrta.config import load_scenario
 from mrta.wire import Heartbeat, Keys, Psi, RobotState, decode_sample, encode
-from mrta.zenoh_config import loopback_endpoint, open_router, put_options, zenoh_config
+from mrta.wire.session import loopback_endpoint, open_router, put_options, zenoh_config
 from sim.robots import Unicycle
 from sim.world import World
 
@@ -158,7 +158,7 @@ def network(tmp_path):
 
 @pytest.fixture(scope="module")
 def apriori():
-    from mrta.embedded import disturbance_models
+    from mrta.run.embedded import disturbance_models
 
     return disturbance_models(load_scenario("exp1"), 0)
 

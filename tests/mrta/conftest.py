@@ -1,7 +1,7 @@
 """Shared fixtures of the mrta package tests."""
 import pytest
 
-from mrta.scenario import parse_scenario
+from mrta.config import parse_scenario
 
 
 @pytest.fixture(scope="module")

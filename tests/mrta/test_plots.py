@@ -1,4 +1,4 @@
-"""mrta.plots: every figure is written, non-trivial, and matplotlib's global state is left alone."""
+"""mrta.run.plots: every figure is written, non-trivial, and matplotlib's global state is left alone."""
 from __future__ import annotations
 
 import struct
@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from mrta import plots
-from mrta.trace import Trace, load_trace
+from mrta.run import plots
+from mrta.run.trace import Trace, load_trace
 
 STEPS = 200
 DT = 0.033

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from mrta.scenario import ScenarioError, load_scenario, parse_scenario
+from mrta.config import ScenarioError, load_scenario, parse_scenario
 
 BASE = {
     "name": "t",

@@ -1,4 +1,4 @@
-"""mrta.viz: the .rrd of a run reads back with the entity paths and one sample per step."""
+"""mrta.run.viz: the .rrd of a run reads back with the entity paths and one sample per step."""
 from __future__ import annotations
 
 import shutil
@@ -11,8 +11,8 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
-from mrta import viz
-from mrta.trace import Trace, robot_series
+from mrta.run import viz
+from mrta.run.trace import Trace, robot_series
 
 rerun = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402

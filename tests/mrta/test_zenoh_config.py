@@ -1,4 +1,4 @@
-"""mrta.zenoh_config, and the wire protocol over a real zenoh router on loopback.
+"""mrta.wire.session, and the wire protocol over a real zenoh router on loopback.
 
 Every session here has multicast and gossip scouting written off (except where a
 test asks for gossip, which is unicast), uses explicit tcp/127.0.0.1 endpoints
@@ -18,7 +18,7 @@ import zenoh
 from mrta.wire import (
     Command, DropCounter, Keys, RobotState, WireError, decode_sample, encode,
 )
-from mrta.zenoh_config import (
+from mrta.wire.session import (
     add_zenoh_args, config_from_args, free_tcp_port, loopback_endpoint, open_router,
     put_options, zenoh_config,
 )
@@ -33,7 +33,7 @@ def get(conf: zenoh.Config, key: str):
 def test_args_defaults_and_flags():
     p = add_zenoh_args(argparse.ArgumentParser())
     a = p.parse_args([])
-    assert (a.mode, a.connect, a.listen, a.zenoh_config) == ("client", [], [], None)
+    assert (a.zenoh_mode, a.connect, a.listen, a.zenoh_config) == ("client", [], [], None)
     assert a.multicast_scouting is False and a.gossip_scouting is False
     a = p.parse_args(["--mode", "peer", "-e", "tcp/127.0.0.1:1", "--connect", "tcp/127.0.0.1:2",
                       "--listen", "tcp/127.0.0.1:3", "--no-multicast-scouting", "--gossip-scouting"])

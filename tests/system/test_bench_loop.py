@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from mrta.bench_loop import analyse, format_table, held, run_bench, targets
+from mrta.bench.loop import analyse, format_table, held, run_bench, targets
 
 TABLE_KEYS = ("rate_hz_per_robot_mean", "period_ms_p99", "latency_ms_p50", "latency_ms_p99", "miqp_ms_median")
 

@@ -33,9 +33,9 @@ import numpy as np
 import pytest
 
 from allocator.node import PsiPolicy, TeamInbox
-from mrta.embedded import run_embedded
-from mrta.scenario import load_scenario
-from mrta.trace import energy_sum_series, load_trace
+from mrta.run.embedded import run_embedded
+from mrta.config import load_scenario
+from mrta.run.trace import energy_sum_series, load_trace
 from mrta.wire import DropCounter, Keys, RobotState, encode
 
 ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
@@ -197,7 +197,7 @@ class _Proc:
 
 @pytest.fixture
 def router():
-    from mrta.zenoh_config import loopback_endpoint, open_router
+    from mrta.wire.session import loopback_endpoint, open_router
 
     ep = loopback_endpoint()
     with open_router(ep) as r:
@@ -207,7 +207,7 @@ def router():
 def _client(ep):
     import zenoh
 
-    from mrta.zenoh_config import zenoh_config
+    from mrta.wire.session import zenoh_config
 
     return zenoh.open(zenoh_config("client", [ep]))
 
@@ -328,7 +328,7 @@ def test_ctrl_c_stops_every_process_with_status_0_within_2_s(tmp_path):
 
 @pytest.mark.system
 def test_lone_agent_and_router_exit_0_on_sigterm_and_sigint(router):
-    from mrta.zenoh_config import loopback_endpoint
+    from mrta.wire.session import loopback_endpoint
 
     ep, _ = router
     for sig in (signal.SIGTERM, signal.SIGINT):

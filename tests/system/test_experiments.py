@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-from mrta.summary import ENERGY_THRESHOLD, S_ZERO, takeover_time, task_changes, zero_hits
-from mrta.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
+from mrta.run.summary import ENERGY_THRESHOLD, S_ZERO, takeover_time, task_changes, zero_hits
+from mrta.run.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
 
 pytestmark = pytest.mark.system
 

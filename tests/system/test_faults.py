@@ -208,7 +208,7 @@ class Cluster:
     def __init__(self, tmp_path: Path):
         import zenoh
 
-        from mrta.zenoh_config import loopback_endpoint, open_router, zenoh_config
+        from mrta.wire.session import loopback_endpoint, open_router, zenoh_config
 
         self.tmp = tmp_path
         self.ep = loopback_endpoint()

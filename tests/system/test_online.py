@@ -52,8 +52,8 @@ import time
 import numpy as np
 import pytest
 
-from mrta.summary import zero_hits
-from mrta.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
+from mrta.run.summary import zero_hits
+from mrta.run.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
 
 pytestmark = pytest.mark.system
 
@@ -86,8 +86,8 @@ def online(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def baseline():
-    from mrta.embedded import run_embedded
-    from mrta.scenario import load_scenario
+    from mrta.run.embedded import run_embedded
+    from mrta.config import load_scenario
 
     return run_embedded(load_scenario("exp1"), "baseline", 0).trace.arrays()
 

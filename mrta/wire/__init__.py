@@ -10,7 +10,7 @@ built locally.  Everything a receiver can reject raises the single exception
 
 The key expressions (`Keys`, `parse_key`) and the QoS table (`QOS`) are here as
 well, so that no other module spells a topic by hand.  This module does not
-import zenoh: it is plain data in, bytes out (``mrta.zenoh_config`` maps the QoS
+import zenoh: it is plain data in, bytes out (``mrta.wire.session`` maps the QoS
 names to zenoh enums).  docs/protocol.md is the language-neutral description.
 """
 

@@ -44,7 +44,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from mrta.plots import NO_TASK_COLOR, REGION_COLOR, hex_to_rgb, held_intervals, task_colors
+from mrta.run.plots import NO_TASK_COLOR, REGION_COLOR, hex_to_rgb, held_intervals, task_colors
 
 APP_ID = "mrta"
 

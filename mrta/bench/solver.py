@@ -20,7 +20,7 @@ QPs (`robot_qp`, PIQP at 1e-9) plus the distribution term. An anchor answer
 whose exact value exceeds our optimum by more than 1e-6 relative (or 1e-8
 absolute, the QPs' own resolution, whichever is larger) is an
 anchor error (the anchors are not ground truth: at default tolerances they
-exploit the big-M rows' slack, see `allocator.anchors`). Our bug, printed
+exploit the big-M rows' slack, see `mrta.bench.anchors`). Our bug, printed
 loudly and exit status 1: our objective above any re-evaluated answer or
 above enumeration, or (N <= 20) our objective disagreeing with the
 whole-team QP of our allocation (`enumerate.fixed_alpha_qp`).
@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from allocator import anchors
+from mrta.bench import anchors
 from allocator import miqp
 from allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
 from allocator.instances import ARENA_HIGH, ARENA_LOW, random_problem, random_team, team_problem

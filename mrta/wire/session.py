@@ -34,11 +34,16 @@ MODES = ("peer", "client", "router")
 DEFAULT_MODE = "client"
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add --mode/--connect/--listen/--config and the scouting switches."""
+def add_zenoh_args(parser: argparse.ArgumentParser, mode_flag: str = "--mode",
+                   default_mode: str = DEFAULT_MODE) -> argparse.ArgumentParser:
+    """Add the session mode (`mode_flag`, dest zenoh_mode), --connect/--listen/--config and the scouting switches.
+
+    A command whose --mode means something else (the allocator's robust|baseline) names the flag otherwise.
+    """
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--mode", "-m", choices=MODES, default=DEFAULT_MODE,
-                   help=f"zenoh session mode (default {DEFAULT_MODE})")
+    short = ("-m",) if mode_flag == "--mode" else ()
+    g.add_argument(mode_flag, *short, dest="zenoh_mode", choices=MODES, default=default_mode,
+                   help=f"zenoh session mode (default {default_mode})")
     g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
                    help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
@@ -87,7 +92,7 @@ def zenoh_config(mode: str | None = DEFAULT_MODE, connect: Iterable[str] = (),
 
 
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    return zenoh_config(args.mode, args.connect, args.listen, args.zenoh_config,
+    return zenoh_config(args.zenoh_mode, args.connect, args.listen, args.zenoh_config,
                         multicast=args.multicast_scouting, gossip=args.gossip_scouting)
 
 

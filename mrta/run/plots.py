@@ -3,10 +3,10 @@
 The paper's Figs. 2 and 3 in three panels: the setup with the robots' paths (left),
 the sum of squared task energies over time (middle), the focus robot's
 specialization for the task it holds (right); `plot_comparison` puts the robust
-and baseline runs side by side. Input is the dict `mrta.trace.load_trace` returns.
+and baseline runs side by side. Input is the dict `mrta.run.trace.load_trace` returns.
 
 Matplotlib is used through `Figure` objects only (no pyplot, no global backend
-switch), and imported lazily: `task_colors` is shared with `mrta.viz`, which
+switch), and imported lazily: `task_colors` is shared with `mrta.run.viz`, which
 must stay light to import.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mrta.trace import energy_sum_series, own_task_specialization, robot_series
+from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
 
 DPI = 120
 

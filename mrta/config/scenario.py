@@ -23,7 +23,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "deploy" / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"  # package data (deploy/scenarios links here)
 
 
 class ScenarioError(ValueError):
@@ -307,3 +307,13 @@ def load_scenario(name: str) -> Scenario:
     if scenario.learner.model and not Path(scenario.learner.model).is_absolute():
         scenario = replace(scenario, learner=replace(scenario.learner, model=str(path.parent / scenario.learner.model)))
     return scenario
+
+
+def team_config(scenario: Scenario, mode: str):
+    """The allocator's TeamConfig for this scenario in `mode` (robust | baseline)."""
+    from allocator.controller import TeamConfig  # here: a robot process reads scenarios but needs no solver
+
+    return TeamConfig(task_ids=tuple(scenario.task_ids), goals=scenario.goals(),
+                      pi_star=np.array([t.pi_star for t in scenario.tasks]),
+                      T=np.array([t.T for t in scenario.tasks]), params=scenario.params,
+                      gamma=scenario.gamma, beta=scenario.beta, dt=scenario.dt, mode=mode)

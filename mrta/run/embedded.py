@@ -9,24 +9,16 @@ say where the time goes.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from allocator.controller import AdaptiveAllocator, TeamConfig
+from allocator.controller import AdaptiveAllocator
 from allocator.team_step import RunStats, team_step
 from learner.apriori import load_bundle, team_models
-from mrta.scenario import Scenario
-from mrta.trace import Trace
+from mrta.config import Scenario, team_config
+from mrta.run.outputs import RunResult
+from mrta.run.trace import Trace
 from sim.safety import create_safety_filter
 from sim.world import SafetyMonitor, World
-
-
-def team_config(scenario: Scenario, mode: str) -> TeamConfig:
-    return TeamConfig(task_ids=tuple(scenario.task_ids), goals=scenario.goals(),
-                      pi_star=np.array([t.pi_star for t in scenario.tasks]),
-                      T=np.array([t.T for t in scenario.tasks]), params=scenario.params,
-                      gamma=scenario.gamma, beta=scenario.beta, dt=scenario.dt, mode=mode)
 
 
 def disturbance_models(scenario: Scenario, seed: int) -> dict:
@@ -36,20 +28,6 @@ def disturbance_models(scenario: Scenario, seed: int) -> dict:
     lc = scenario.learner
     return team_models(scenario.robot_ids, scenario.models(), scenario.world_regions(), steps=lc.collect_steps,
                        seed=seed, dt=scenario.dt, capacity=lc.capacity, k_c=lc.k_c, d_max=lc.d_max)
-
-
-@dataclass
-class RunResult:
-    scenario: Scenario
-    mode: str
-    seed: int
-    trace: Trace
-    violations: dict
-    events: dict
-    timing: dict  # seconds per part, summed over the run
-    solve_times: list = field(default_factory=list)
-    statuses: dict = field(default_factory=dict)
-    filter_fallbacks: int = 0
 
 
 def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models=None,
@@ -85,4 +63,4 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
         stats.add_time("world", time.perf_counter() - t2)
         if progress is not None:
             progress(k + 1, n_steps)
-    return stats.result(scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
+    return RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, dict(allocator.events))

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mrta.trace import energy_sum_series, own_task_specialization, robot_series
+from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
 
 # A robot "reaches" a specialization of zero below this value (1% of its range: the MIQP
 # often hands the robot another task a few steps before s is clipped at exactly 0).

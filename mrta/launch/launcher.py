@@ -1,8 +1,7 @@
-"""The distributed system's commands: `mrta agent`, `mrta allocator`, `mrta router` and `mrta launch`.
+"""`mrta router` and `mrta launch`: the distributed system from one file (the nodes' own commands: agents/command.py,
+allocator/node/command.py, learner/node.py).
 
     mrta router   --listen tcp/0.0.0.0:7447 [--connect tcp/OTHER:7447]
-    mrta agent    --id r1 --scenario exp1 [--realtime] [--watchdog S] --connect tcp/HOST:7447
-    mrta allocator --scenario exp1 [--mode robust|baseline] [--realtime] [--steps N] [--out DIR] -e ...
     mrta launch   exp1 [--mode robust|baseline] [--realtime] [--online] [--viewer web|native|none]
                   [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP]
 
@@ -19,7 +18,7 @@ allocator exits, or on Ctrl-C, every child gets SIGINT; a child still running
 after --grace seconds (2) is killed, and that is reported. Children run in
 their own process groups (a terminal's Ctrl-C reaches the launcher only); agents
 and the allocator stop by themselves if the launcher dies (MRTA_LAUNCHER_PID,
-agents/process.py).
+mrta/wire/process.py); the children are started and stopped by mrta/launch/supervisor.py.
 
 Imports stay inside the command functions so `mrta --help` stays fast.
 """
@@ -28,55 +27,22 @@ from __future__ import annotations
 import argparse
 import sys
 
-GRACE = 2.0  # s a child has to exit after SIGINT
+from mrta.launch.supervisor import GRACE
+
 READY_TIMEOUT = 180.0  # s for a child's "ready" line (a learner may train its a-priori GPs first)
 
 
-def _zenoh_args(p, session_mode_flag: str = "--mode"):
-    """mrta.zenoh_config.add_zenoh_args, plus --team and -v.
-
-    Where --mode means robust|baseline (the allocator), the session mode is `session_mode_flag`
-    (--zenoh-mode, dest zenoh_mode) instead; the helper's own flags are reused, not copied.
-    """
-    from mrta.zenoh_config import add_zenoh_args
-
-    if session_mode_flag == "--mode":
-        add_zenoh_args(p)
-    else:
-        tmp = add_zenoh_args(argparse.ArgumentParser(add_help=False))
-        group = p.add_argument_group("zenoh")
-        for action in tmp._actions:
-            if action.dest == "mode":
-                action.option_strings, action.dest = [session_mode_flag], session_mode_flag.lstrip("-").replace("-", "_")
-            group._add_action(action)
-    p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
-    p.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")
-
-
-# --- agent, allocator, router ---------------------------------------------------------------
-
-def _cmd_agent(args) -> int:
-    from agents.agent import cmd_agent
-
-    return cmd_agent(args)
-
-
-def _cmd_allocator(args) -> int:
-    from allocator.node import cmd_allocator
-
-    return cmd_allocator(args)
-
+# --- router -------------------------------------------------------------------------------
 
 def _cmd_router(args) -> int:
     import zenoh
 
-    from agents.process import say_ready, stop_event
     from mrta.errors import UserError
-    from mrta.zenoh_config import zenoh_config
+    from mrta.wire.process import DEFAULT_ROUTER, say_ready, stop_event
+    from mrta.wire.session import zenoh_config
 
-    if args.mode != "router":
+    if args.zenoh_mode != "router":
         raise UserError("mrta router: --mode must be router (use --connect to link to other routers)")
-    from agents.process import DEFAULT_ROUTER
 
     listen = args.listen or [DEFAULT_ROUTER]
     stop = stop_event()
@@ -93,82 +59,6 @@ def _cmd_router(args) -> int:
 
 # --- launch ---------------------------------------------------------------------------------
 
-class Child:
-    """One child process: stdout forwarded line by line (and watched for "ready"), stderr inherited."""
-
-    def __init__(self, name: str, argv: list, env: dict):
-        import subprocess
-        import threading
-
-        self.name = name
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=None,
-                                     env=env, text=True, bufsize=1, start_new_session=True)
-        self.ready = threading.Event()
-        self.reader = threading.Thread(target=self._read, name=f"stdout-{name}", daemon=True)
-        self.reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            if not self.ready.is_set() and "ready" in line:
-                self.ready.set()
-            sys.stdout.write(line)
-            sys.stdout.flush()
-
-    @property
-    def running(self) -> bool:
-        return self.proc.poll() is None
-
-
-def _wait_ready(children, timeout: float, stop) -> str | None:
-    """None when every child printed its ready line; else why not."""
-    import time
-
-    deadline = time.monotonic() + timeout
-    while not all(c.ready.is_set() for c in children):
-        for c in children:
-            if not c.ready.is_set() and not c.running:
-                return f"{c.name} exited with status {c.proc.returncode} before it was ready"
-        if stop.is_set():
-            return "interrupted"
-        if time.monotonic() >= deadline:
-            late = ", ".join(c.name for c in children if not c.ready.is_set())
-            return f"{late}: not ready within {timeout:g} s"
-        stop.wait(0.05)
-    return None
-
-
-def shutdown(children, grace: float = GRACE) -> list:
-    """SIGINT to every running child (in the order given), wait up to `grace` s, SIGKILL the rest.
-
-    Returns [(name, returncode or "killed")] for the children that did not exit 0 by themselves.
-    """
-    import signal
-    import time
-
-    for c in children:
-        if c.running:
-            try:
-                c.proc.send_signal(signal.SIGINT)
-            except ProcessLookupError:
-                pass
-    deadline = time.monotonic() + grace
-    for c in children:
-        try:
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
-            pass
-    bad = []
-    for c in children:
-        if c.running:
-            c.proc.kill()
-            c.proc.wait()
-            bad.append((c.name, "killed"))
-        elif c.proc.returncode != 0:
-            bad.append((c.name, c.proc.returncode))
-        c.reader.join(timeout=1.0)
-    return bad
-
-
 def _has_screen() -> bool:
     import os
 
@@ -183,10 +73,11 @@ def _cmd_launch(args) -> int:
     import uuid
     from pathlib import Path
 
-    from agents.process import PARENT_ENV, setup_logging, stop_event
+    from mrta.config import ScenarioError, load_scenario, resolve_path
     from mrta.errors import UserError
-    from mrta.scenario import ScenarioError, load_scenario, resolve_path
-    from mrta.zenoh_config import free_tcp_port, zenoh_config
+    from mrta.launch.supervisor import Child, shutdown, wait_ready
+    from mrta.wire.process import PARENT_ENV, setup_logging, stop_event
+    from mrta.wire.session import free_tcp_port, zenoh_config
 
     log = setup_logging("launch", args.verbose)
     try:
@@ -229,7 +120,7 @@ def _cmd_launch(args) -> int:
             log.warning("no screen (DISPLAY/WAYLAND_DISPLAY unset): serving the web viewer instead")
             viewer = "web"
         if viewer == "web":
-            from mrta.viz import start_web_viewer
+            from mrta.run.viz import start_web_viewer
 
             url = start_web_viewer(args.grpc_port, args.web_port)
         elif viewer == "native":
@@ -272,7 +163,7 @@ def _cmd_launch(args) -> int:
         for stage in stages:
             started = [Child(name, argv, env) for name, argv in stage]
             children += started
-            why = _wait_ready(started, args.ready_timeout, stop)
+            why = wait_ready(started, args.ready_timeout, stop)
             if why == "interrupted":
                 break
             if why is not None:
@@ -309,7 +200,7 @@ def _cmd_launch(args) -> int:
         log.info("the run is over; the web viewer keeps serving: Ctrl-C to quit")
         stop.wait()
     if viewer == "web":
-        from mrta.viz import stop_web_viewers
+        from mrta.run.viz import stop_web_viewers
 
         stop_web_viewers()
     if (out / "summary.json").exists():
@@ -318,46 +209,12 @@ def _cmd_launch(args) -> int:
 
 
 def add_commands(sub) -> None:
-    p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
-    p.add_argument("--id", required=True, help="the robot's id in the scenario")
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
-    p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
-    p.add_argument("--watchdog", type=float, default=None, metavar="S",
-                   help="zero velocity when the newest command is older than this (default: 3 dt)")
-    p.add_argument("--republish", type=float, default=0.2, metavar="S",
-                   help="lock-step: re-publish the state this often while waiting for its command")
-    _zenoh_args(p)
-    p.set_defaults(func=_cmd_agent)
-
-    p = sub.add_parser("allocator", help="the central allocator: states and Psi in, commands and allocation out")
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
-    p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
-    p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
-    p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
-    p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--name", default="allocator", help="process name: liveliness token and heartbeat key")
-    p.add_argument("--rerun-url", default=None, help="stream the live recording to this Rerun gRPC URL")
-    p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
-    p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
-    p.add_argument("--state-timeout", type=float, default=5.0, metavar="S",
-                   help="lock-step: leave a robot out of a step after waiting this long for its state")
-    p.add_argument("--psi-timeout", type=float, default=2.0, metavar="S",
-                   help="lock-step: wait this long for the learner's Psi of a step")
-    p.add_argument("--psi-max-age", type=float, default=1.0, metavar="S",
-                   help="use a robot's last Psi up to this age, then the nominal model")
-    p.add_argument("--state-max-age", type=float, default=None, metavar="S",
-                   help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))")
-    p.add_argument("--start-timeout", type=float, default=60.0, metavar="S",
-                   help="wait this long for the whole team before step 0")
-    _zenoh_args(p, "--zenoh-mode")
-    p.set_defaults(func=_cmd_allocator)
+    """`mrta router` and `mrta launch`."""
+    from mrta.wire.session import add_zenoh_args
 
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
-    from mrta.zenoh_config import add_zenoh_args
-
-    add_zenoh_args(p)
-    p.set_defaults(func=_cmd_router, mode="router")
+    add_zenoh_args(p, default_mode="router")
+    p.set_defaults(func=_cmd_router)
 
     p = sub.add_parser("launch", help="the whole distributed system from one scenario file")
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")

@@ -17,9 +17,9 @@ import numpy as np
 
 
 def main(args) -> int:
-    from mrta.commands import write_run
-    from mrta.embedded import disturbance_models, run_embedded
-    from mrta.scenario import load_scenario
+    from mrta.run.outputs import write_run
+    from mrta.run.embedded import disturbance_models, run_embedded
+    from mrta.config import load_scenario
 
     scenario = load_scenario(getattr(args, "scenario", None) or "exp1")
     if args.quick:

@@ -17,7 +17,7 @@ import time
 import zenoh
 
 from mrta.wire import Heartbeat, Keys, encode
-from mrta.zenoh_config import put_options
+from mrta.wire.session import put_options
 
 HEARTBEAT_PERIOD = 0.5  # s
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"  # where `mrta router` listens by default
@@ -50,9 +50,18 @@ def stop_event(signals=(signal.SIGINT, signal.SIGTERM)) -> threading.Event:
 
 def default_router(args):
     """A client given no endpoint and no config file connects to the local `mrta router` (DEFAULT_ROUTER)."""
-    if args.mode == "client" and not args.connect and not args.zenoh_config:
+    if args.zenoh_mode == "client" and not args.connect and not args.zenoh_config:
         args.connect = [DEFAULT_ROUTER]
     return args
+
+
+def add_node_args(parser, mode_flag: str = "--mode") -> None:
+    """A node's common flags: the zenoh ones (mrta.wire.session.add_zenoh_args), --team and --verbose."""
+    from mrta.wire.session import add_zenoh_args
+
+    add_zenoh_args(parser, mode_flag)
+    parser.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
+    parser.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")
 
 
 def say_ready(text: str) -> None:

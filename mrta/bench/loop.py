@@ -9,13 +9,13 @@ all on 127.0.0.1:
 
 - a router (`mrta router`, its own process);
 - one agent process per robot, all at once: `mrta agent --realtime`, run as
-  `python -m mrta.bench_loop agent ...`;
+  `python -m mrta.bench.loop agent ...`;
 - the allocator, `mrta allocator --realtime --mode baseline` (baseline: no
-  learner), run as `python -m mrta.bench_loop allocator ...`;
+  learner), run as `python -m mrta.bench.loop allocator ...`;
 
 lets the allocator run WARMUP s plus the measured duration (15 s; --quick 5 s)
 and tears everything down (SIGINT, then SIGKILL of the process groups) in every
-case, errors included. The `python -m mrta.bench_loop` wrappers are the same
+case, errors included. The `python -m mrta.bench.loop` wrappers are the same
 commands with a few methods wrapped to note times (`install_hooks`,
 `install_agent_hooks`): the allocator notes, per step, which RobotState of each
 robot the step used (its period counter) and the seq of each Command it sent;
@@ -76,60 +76,35 @@ CLI = [sys.executable, "-m", "mrta.cli"]
 
 # --- the instrumented allocator (a child process) ----------------------------------------------
 
-def install_hooks(path: str) -> None:
-    """Wrap three AllocatorNode/TeamInbox methods to record, per real-time step, the states used and seqs sent.
+def allocator_observers(path: str):
+    """Observers (allocator.node.Observers) that record, per real-time step, the states used and the seqs sent.
 
-    - TeamInbox.state_since_join: the run_realtime loop asks it for every member's
-      newest state under the inbox lock, right before the step: note (state.step,
-      state.t, receipt time) per robot;
-    - AllocatorNode._solve_and_publish: seq before and after (one Command per robot
-      in `ids` order, seq + 1 each), the step's times and its MIQP solve time;
-    - AllocatorNode.run_realtime: its start time (step start = start + the step's t),
-      and at the end the records, written atomically to `path` as JSON.
+    Each StepRecord gives the step's times, the (step, t, receipt time) of every state it used and the
+    seq of every command it sent; at the end the records go atomically to `path` as JSON.
     """
-    from allocator import node as an
+    from allocator.node.node import Observers
 
     rec: dict = {"steps": [], "t0": None}
-    orig_since, orig_solve, orig_run = (an.TeamInbox.state_since_join, an.AllocatorNode._solve_and_publish,
-                                        an.AllocatorNode.run_realtime)
 
-    def state_since_join(self, rid):
-        got = orig_since(self, rid)
-        if got is not None:
-            self.__dict__.setdefault("_bench_used", {})[rid] = (int(got[0].step), float(got[0].t), float(got[1]))
-        return got
-
-    def solve_and_publish(self, k, t, ids, states, fresh):
-        t_in = time.monotonic()
-        seq0, n0 = self.seq, len(self.stats.solve_times)
-        used = [self.inbox.__dict__.get("_bench_used", {}).get(r) for r in ids]
-        orig_solve(self, k, t, ids, states, fresh)
-        t_out = time.monotonic()
-        miqp = self.stats.solve_times[-1] if len(self.stats.solve_times) > n0 else float("nan")
-        rec["steps"].append({"k": int(k), "t": float(t), "t_in": t_in, "t_out": t_out, "seq0": int(seq0),
-                             "seq1": int(self.seq), "ids": list(ids), "used": used, "miqp": float(miqp)})
-
-    def run_realtime(self, beats=None):
+    def start(node) -> None:
         rec["t0"] = time.monotonic()  # run_realtime's own t0 is taken microseconds later
-        try:
-            return orig_run(self, beats)
-        finally:
-            rec["t_end"] = time.monotonic()
-            rec["events"] = dict(self.events)
-            rec["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}
-            rec["dt"] = self.dt
-            tmp = f"{path}.tmp"
-            with open(tmp, "w", encoding="utf-8") as fh:
-                json.dump(rec, fh)
-            os.replace(tmp, path)
 
-    an.TeamInbox.state_since_join = state_since_join
-    an.AllocatorNode._solve_and_publish = solve_and_publish
-    an.AllocatorNode.run_realtime = run_realtime
-    # the bench needs trace.csv and summary.json only: no plots, no .rrd (seconds of CPU after the run)
-    orig_write = an.write_outputs
-    an.write_outputs = lambda result, out_dir, wall, full, record=None: orig_write(result, out_dir, wall, False,
-                                                                                  record)
+    def step(r) -> None:
+        rec["steps"].append({"k": int(r.k), "t": float(r.t), "t_in": r.t_in, "t_out": r.t_out,
+                             "seq0": int(r.seqs[0]) if r.seqs else -1, "seq1": int(r.seqs[-1]) + 1 if r.seqs else -1,
+                             "ids": list(r.ids), "used": [list(u) for u in r.used], "miqp": float(r.miqp)})
+
+    def end(node) -> None:
+        rec["t_end"] = time.monotonic()
+        rec["events"] = dict(node.events)
+        rec["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(node.drops.snapshot().items())}
+        rec["dt"] = node.dt
+        tmp = f"{path}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(rec, fh)
+        os.replace(tmp, path)
+
+    return Observers(start=[start], step=[step], end=[end])
 
 
 def install_agent_hooks(records: dict, on_allocator_gone=None) -> None:
@@ -191,16 +166,18 @@ def _dump_stacks_on_sigusr1() -> None:
 
 
 def _allocator_child(argv: list) -> int:
-    """`python -m mrta.bench_loop allocator <mrta allocator arguments>`."""
-    from mrta.cli import main as cli_main
+    """`python -m mrta.bench.loop allocator <mrta allocator arguments>`."""
+    from allocator.node.process import cmd_allocator
+    from mrta.cli import build_parser
 
     _dump_stacks_on_sigusr1()
-    install_hooks(str(Path(os.environ[HOOK_ENV]) / "allocator.json"))
-    return cli_main(["allocator", *argv])
+    args = build_parser().parse_args(["allocator", *argv])
+    return cmd_allocator(args, observers=allocator_observers(str(Path(os.environ[HOOK_ENV]) / "allocator.json")),
+                         plots=False)
 
 
 def _agent_child(argv: list) -> int:
-    """`python -m mrta.bench_loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
+    """`python -m mrta.bench.loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
     from mrta.cli import main as cli_main
 
     _dump_stacks_on_sigusr1()
@@ -315,7 +292,7 @@ class _Observer:
         import zenoh
 
         from mrta.wire import Keys
-        from mrta.zenoh_config import zenoh_config
+        from mrta.wire.session import zenoh_config
 
         keys = Keys(team)
         self.cmds: list = []
@@ -509,8 +486,8 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     and report how many of the commands sent it saw. allocator_args: extra `mrta allocator`
     arguments (e.g. ["--config", FILE] to try other zenoh queue settings).
     """
-    from mrta.scenario import load_scenario
-    from mrta.zenoh_config import free_tcp_port
+    from mrta.config import load_scenario
+    from mrta.wire.session import free_tcp_port
 
     sc = load_scenario(scenario_file)
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
@@ -525,7 +502,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
                      "tasks": len(sc.tasks), "mode": "baseline", "duration_s": duration, "warmup_s": warmup,
                      "workdir": str(work), "mem_available_mb_start": _mem_available_mb()}
-    node = [sys.executable, "-m", "mrta.bench_loop"]
+    node = [sys.executable, "-m", "mrta.bench.loop"]
     try:
         router = _Child("router", CLI + ["router", "--listen", ep], env, work)
         children.append(router)
@@ -675,7 +652,7 @@ def targets(results: list) -> list:
 def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
               out=None, observe: bool = False, allocator_args=()) -> dict:
     """Measure each team in turn, print the tables and targets; returns (and optionally writes) the figures."""
-    from mrta.scenario import resolve_path
+    from mrta.config import resolve_path
 
     out = out if out is not None else sys.stdout
 
@@ -722,7 +699,7 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
 def main(args) -> int:
     """`mrta bench loop` (mrta/cli.py): args.quick, args.seed, args.json, args.scenario."""
     from mrta.errors import UserError
-    from mrta.scenario import ScenarioError
+    from mrta.config import ScenarioError
 
     scenario = getattr(args, "scenario", None)
     teams = [scenario] if scenario else list(QUICK_TEAMS if args.quick else TEAMS)
@@ -737,4 +714,4 @@ def main(args) -> int:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] in ("allocator", "agent"):
         sys.exit((_allocator_child if sys.argv[1] == "allocator" else _agent_child)(sys.argv[2:]))
-    sys.exit("usage: mrta bench loop  (python -m mrta.bench_loop allocator|agent ... are its instrumented nodes)")
+    sys.exit("usage: mrta bench loop  (python -m mrta.bench.loop allocator|agent ... are its instrumented nodes)")

@@ -1,0 +1,24 @@
+"""`mrta agent`'s arguments (argparse only; the agent itself is imported when it runs)."""
+from __future__ import annotations
+
+from mrta.wire.process import add_node_args
+
+
+def _run(args) -> int:
+    from agents.agent import cmd_agent
+
+    return cmd_agent(args)
+
+
+def add_command(sub) -> None:
+    """`mrta agent`."""
+    p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
+    p.add_argument("--id", required=True, help="the robot's id in the scenario")
+    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
+    p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
+    p.add_argument("--watchdog", type=float, default=None, metavar="S",
+                   help="zero velocity when the newest command is older than this (default: 3 dt)")
+    p.add_argument("--republish", type=float, default=None, metavar="S",
+                   help="lock-step: re-publish the state this often while waiting for its command (default 0.2)")
+    add_node_args(p)
+    p.set_defaults(func=_run)

@@ -1,0 +1,38 @@
+"""`mrta allocator`'s arguments. Only argparse here: `mrta --help` and the other processes never import the solver."""
+from __future__ import annotations
+
+from allocator.node.defaults import PSI_MAX_AGE, PSI_TIMEOUT, START_TIMEOUT, STATE_TIMEOUT
+from mrta.wire.process import add_node_args
+
+
+def _run(args) -> int:
+    from allocator.node.process import cmd_allocator
+
+    return cmd_allocator(args)
+
+
+def add_command(sub) -> None:
+    """`mrta allocator`."""
+    p = sub.add_parser("allocator", help="the central allocator: states and Psi in, commands and allocation out")
+    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
+    p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
+    p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
+    p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
+    p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
+    p.add_argument("--name", default="allocator", help="process name: liveliness token and heartbeat key")
+    p.add_argument("--rerun-url", default=None, help="stream the live recording to this Rerun gRPC URL")
+    p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
+    p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
+    p.add_argument("--state-timeout", type=float, default=STATE_TIMEOUT, metavar="S",
+                   help="lock-step: leave a robot out of a step after waiting this long for its state")
+    p.add_argument("--psi-timeout", type=float, default=PSI_TIMEOUT, metavar="S",
+                   help="lock-step: wait this long for the learner's Psi of a step")
+    p.add_argument("--psi-max-age", type=float, default=PSI_MAX_AGE, metavar="S",
+                   help="use a robot's last Psi up to this age, then the nominal model")
+    p.add_argument("--state-max-age", type=float, default=None, metavar="S",
+                   help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))")
+    p.add_argument("--start-timeout", type=float, default=START_TIMEOUT, metavar="S",
+                   help="wait this long for the whole team before step 0")
+    add_node_args(p, "--zenoh-mode")
+    p.set_defaults(func=_run)

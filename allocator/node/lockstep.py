@@ -1,0 +1,148 @@
+"""The lock-step gate: step k waits for every member's state of step k (and the learner's Psi), resending late commands.
+
+A mixin of AllocatorNode (allocator/node/node.py): it reads the node's inbox,
+expectations and timeouts, and calls its `_solve_and_publish` for each step.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from allocator.node.defaults import PSI_DEGRADED_WAIT, RESEND
+from mrta.wire.process import Heartbeater
+
+log = logging.getLogger("mrta.allocator")
+
+
+class LockstepLoop:
+    # --- lock-step -----------------------------------------------------------------------------
+    def _acceptable(self, rid: str):
+        """The member's state usable now: the one of the step we expect, or (new, left out) its newest."""
+        got = self.inbox.state_since_join(rid)
+        if got is None:
+            return None
+        want = self.expect.get(rid)
+        if want is None or want[0] != self.inbox.members.get(rid):  # a new member, or a new life of it
+            return got[0]
+        return got[0] if want[1] is None or got[0].step == want[1] else None
+
+    def gather_lockstep(self, k: int, beats: Heartbeater | None = None):
+        """Block until step k can be solved: (ids, states {rid: RobotState}, psis {rid: array}) or None (stop)."""
+        ib = self.inbox
+        t_begin = time.monotonic()
+        psi_from = None
+        next_resend = t_begin + RESEND
+        said_empty = False
+        left_out: set = set()
+        while not self.stop.is_set():
+            resend = []
+            with ib.cond:
+                now = time.monotonic()
+                ids = ib.member_ids()
+                for gone in [r for r in self.expect if r not in ib.members]:
+                    del self.expect[gone]
+                    self.psi_policy.forget(gone)
+                if not ids:
+                    if not said_empty:
+                        said_empty = True
+                        log.warning("step %d: no robots: waiting", k)
+                    ib.cond.wait(0.1)
+                    t_begin = time.monotonic()
+                    continue
+                have = {r: st for r in ids if (st := self._acceptable(r)) is not None}
+                missing = [r for r in ids if r not in have and r not in left_out]
+                if missing and now - t_begin < self.state_timeout:
+                    if now >= next_resend:
+                        resend = [r for r in missing if r in self.last_cmd and self.expect.get(r, (0, -1))[1] == k]
+                        next_resend = now + RESEND
+                    else:
+                        ib.cond.wait(min(0.1, next_resend - now))
+                else:
+                    for r in missing:
+                        log.warning("step %d: no state from %s within %.3g s: left out of this step", k, r,
+                                    self.state_timeout)
+                        self.events["state_timeouts"] += 1
+                        self.expect[r] = (ib.members[r], None)  # from now on: its newest state, any step
+                        left_out.add(r)
+                    if missing:
+                        continue  # a left-out robot's newest state may be usable at once
+                    if not have:
+                        t_begin, left_out = now, set()
+                        ib.cond.wait(0.1)
+                        continue
+                    psis = {}
+                    if self.mode == "robust":
+                        for r, st in have.items():
+                            p = ib.psis.get(r)
+                            if p is not None and p[0].step == st.step and p[0].x == st.x:
+                                psis[r] = np.array(p[0].vertices, dtype=float)
+                        if ib.learners and len(psis) < len(have):
+                            psi_from = now if psi_from is None else psi_from
+                            limit = PSI_DEGRADED_WAIT if self.psi_degraded else self.psi_timeout
+                            if now - psi_from < limit:
+                                ib.cond.wait(min(0.1, limit - (now - psi_from)))
+                                continue
+                            if not self.psi_degraded:
+                                log.warning("step %d: no Psi from the learner within %.3g s for %s", k,
+                                            self.psi_timeout, ", ".join(r for r in have if r not in psis))
+                                self.psi_degraded = True
+                            self.events["psi_timeouts"] += 1
+                        elif self.psi_degraded and psis:
+                            self.psi_degraded = False
+                            log.info("step %d: the learner answers again", k)
+                    return [r for r in ids if r in have], have, psis
+            for r in resend:  # outside the lock: a blocking put must not stall the callbacks
+                step, u = self.last_cmd[r]
+                self._send(r, step, u)
+                self.events["command_resends"] += 1
+            if beats:
+                beats.beat()
+        return None
+
+    def run_lockstep(self, beats: Heartbeater | None = None) -> None:
+        while self.k < self.n_steps and not self.stop.is_set():
+            t0 = time.perf_counter()
+            got = self.gather_lockstep(self.k, beats)
+            if got is None:
+                break
+            ids, states, fresh = got
+            self.stats.add_time("wait", time.perf_counter() - t0)
+            self._monitor_previous(ids, states)
+            used = [(states[r].step, states[r].t, self.inbox.states.get(r, (None, float("nan")))[1]) for r in ids]
+            self._solve_and_publish(self.k, self.k * self.dt, ids, [np.array(states[r].x) for r in ids], fresh, used)
+            with self.inbox.cond:
+                for r in ids:
+                    self.expect[r] = (self.inbox.members.get(r), self.k + 1)
+            self.k += 1
+            if beats:
+                beats.beat()
+        if self.k >= self.n_steps and self._prev is not None:
+            # the embedded run's monitor also sees the states after the last step
+            got = self._final_states()
+            if got:
+                self._monitor_previous(list(got), got)
+
+    def _final_states(self) -> dict:
+        deadline = time.monotonic() + min(self.state_timeout, 2.0)
+        ids = self._prev[0]
+        with self.inbox.cond:
+            while not self.stop.is_set():
+                have = {r: st for r in ids if (st := self._acceptable(r)) is not None
+                        and self.expect.get(r, (0, -1))[1] == self.k}
+                if len(have) == len(ids) or time.monotonic() >= deadline:
+                    return have
+                self.inbox.cond.wait(0.05)
+        return {}
+
+    def _monitor_previous(self, ids, states: dict) -> None:
+        if self._prev is None:
+            return
+        prev_ids, u_prev = self._prev
+        both = [i for i, r in enumerate(prev_ids) if r in states]
+        if both:
+            self.monitor.update([self.model[prev_ids[i]] for i in both],
+                                [np.array(states[prev_ids[i]].x) for i in both], u_prev[both])
+
+    # --- the step --------------------------------------------------------------------------------

@@ -1,0 +1,228 @@
+"""AllocatorNode: the allocator process's state, its publishers, and the step it runs (allocator.team_step).
+
+The lock-step gate and the real-time loop are mixins (lockstep.py,
+realtime.py); the inbox, the Psi policy and the live view are their own
+modules. Observers (`StepRecord` per step, `on_publish` per command) let
+benchmarks and tests watch a run without touching private methods.
+"""
+from __future__ import annotations
+
+import logging
+import re
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+import zenoh
+
+from allocator.controller import AdaptiveAllocator
+from allocator.node.defaults import LEARNER_START_WAIT, PSI_MAX_AGE, PSI_TIMEOUT, START_TIMEOUT, STATE_TIMEOUT
+from allocator.node.inbox import TeamInbox
+from allocator.node.live_view import LiveView
+from allocator.node.lockstep import LockstepLoop
+from allocator.node.psi_policy import PsiPolicy
+from allocator.node.realtime import RealtimeLoop
+from allocator.team_step import RunStats, team_step
+from mrta.config import team_config
+from mrta.run.outputs import RunResult
+from mrta.run.trace import Trace
+from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode
+from mrta.wire.process import Heartbeater
+from mrta.wire.session import put_options
+from sim.safety import create_safety_filter
+from sim.world import SafetyMonitor
+
+log = logging.getLogger("mrta.allocator")
+
+_STATUS_BAD = re.compile(r"[^A-Za-z0-9_.:=+ -]")
+
+
+def _wire_status(status: str) -> str:
+    return (_STATUS_BAD.sub("_", str(status)) or "unknown")[:64]
+
+
+@dataclass
+class StepRecord:
+    """What one step used and sent, for observers (benchmarks, tests): given after the step's commands are out."""
+
+    k: int
+    t: float  # the step's time (simulated in lock-step, since the loop's start in real time)
+    t_in: float  # monotonic time the step started (states chosen)
+    t_out: float  # monotonic time its commands and allocation were put
+    ids: list
+    used: list  # per robot: (state step, state t, monotonic receipt time) of the state stepped from
+    seqs: list  # per robot: the seq of the command sent
+    miqp: float  # s, the MIQP's solve time
+
+
+@dataclass
+class Observers:
+    """Callbacks a node calls, never raising into it: `start(node)` when step 0 begins, `step(StepRecord)`,
+    `publish(Command)` per command put, `end(node)` when its loop is over (before the outputs are written)."""
+
+    start: list = field(default_factory=list)
+    step: list = field(default_factory=list)
+    publish: list = field(default_factory=list)
+    end: list = field(default_factory=list)
+
+    def call(self, which: str, *args) -> None:
+        for fn in getattr(self, which):
+            try:
+                fn(*args)
+            except Exception as exc:  # noqa: BLE001 - an observer must never stop the team
+                log.warning("observer %r failed: %s", fn, exc)
+
+
+class AllocatorNode(LockstepLoop, RealtimeLoop):
+    """The allocator's state and step; zenoh only through `session` (publishers) and `inbox` (callbacks)."""
+
+    def __init__(self, session: zenoh.Session, scenario, mode: str, seed: int, team: str, realtime: bool,
+                 steps: int | None, stop: threading.Event, state_timeout: float = STATE_TIMEOUT,
+                 psi_timeout: float = PSI_TIMEOUT, psi_max_age: float = PSI_MAX_AGE,
+                 state_max_age: float | None = None, start_timeout: float = START_TIMEOUT,
+                 view: LiveView | None = None, observers: Observers | None = None):
+        self.session, self.mode, self.seed, self.realtime, self.stop = session, mode, seed, realtime, stop
+        self.n_steps = int(steps) if steps is not None else scenario.steps
+        self.scenario = scenario
+        self.keys = Keys(team)
+        self.drops = DropCounter()
+        self.inbox = TeamInbox(scenario, self.drops)
+        self.dt = scenario.dt
+        self.kind = {r.id: r.kind for r in scenario.robots}
+        self.model = dict(zip(scenario.robot_ids, scenario.models()))
+        s0 = scenario.initial_specializations()
+        self.allocator = AdaptiveAllocator(team_config(scenario, mode),
+                                           {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)})
+        self.safety = create_safety_filter(safety_radius=scenario.safety_radius, barrier_gain=scenario.barrier_gain)
+        self.monitor = SafetyMonitor()
+        self.stats = RunStats()
+        self.trace = Trace(list(scenario.task_ids))
+        self.goals, self.task_ids = scenario.goals(), list(scenario.task_ids)
+        self.psi_policy = PsiPolicy(mode == "robust", psi_max_age, self.dt, lockstep=not realtime)
+        self.state_timeout, self.psi_timeout, self.start_timeout = state_timeout, psi_timeout, start_timeout
+        self.state_max_age = max(0.5, 5 * self.dt) if state_max_age is None else state_max_age
+        self.view = view
+        self.observers = observers if observers is not None else Observers()
+        # lock-step: rid -> (join time of the member, step of the state we wait for, None: its newest)
+        self.expect: dict[str, tuple] = {}
+        self.last_cmd: dict[str, tuple[int, tuple]] = {}  # rid -> (step, u) of the last command sent
+        self.seq = 0
+        self.k = 0
+        self.events = {"state_timeouts": 0, "command_resends": 0, "psi_timeouts": 0, "overruns": 0}
+        self.psi_degraded = False
+        self._prev = None  # (ids, u_safe) of the previous step, for the safety monitor
+        self._cmd_pubs: dict[str, zenoh.Publisher] = {}
+        lockstep = not realtime
+        self._alloc_pub = session.declare_publisher(self.keys.allocation, **put_options("allocation", lockstep))
+        self._spec_pub = session.declare_publisher(self.keys.specialization,
+                                                   **put_options("specialization", lockstep))
+        self._lockstep = lockstep
+
+    # --- wiring ------------------------------------------------------------------------------
+    def subscribe(self) -> None:
+        s, k, ib = self.session, self.keys, self.inbox
+        s.declare_subscriber(k.all_states, ib.on_state)
+        if self.mode == "robust":
+            s.declare_subscriber(k.all_psi, ib.on_psi)
+            s.liveliness().declare_subscriber(k.all_alive("learner"), ib.on_learner_alive, history=True)
+        s.liveliness().declare_subscriber(k.all_alive("agent"), ib.on_agent_alive, history=True)
+
+    def _cmd_pub(self, rid: str):
+        if rid not in self._cmd_pubs:
+            self._cmd_pubs[rid] = self.session.declare_publisher(self.keys.cmd(rid),
+                                                                 **put_options("cmd", self._lockstep))
+        return self._cmd_pubs[rid]
+
+    def _send(self, rid: str, step: int, u) -> None:
+        cmd = Command(rid, step, [float(u[0]), float(u[1])], self.seq, time.time())
+        self._cmd_pub(rid).put(encode(cmd))
+        self.seq += 1
+        if self.observers.publish:
+            self.observers.call("publish", cmd)
+
+    # --- start ---------------------------------------------------------------------------------
+    def wait_for_team(self, beats: Heartbeater | None = None) -> bool:
+        """Before step 0: the whole team with a state (and the learner in robust mode), or the start timeout."""
+        t0 = time.monotonic()
+        said, team_at = False, None
+        while not self.stop.is_set():
+            with self.inbox.cond:
+                ids = self.inbox.member_ids()
+                with_state = [r for r in ids if self.inbox.state_since_join(r) is not None]
+                learner = bool(self.inbox.learners) or self.mode != "robust"
+                waited = time.monotonic() - t0
+                if len(with_state) == len(self.inbox.order):
+                    if learner:
+                        return True
+                    team_at = team_at if team_at is not None else waited
+                    if waited - team_at >= min(self.start_timeout, LEARNER_START_WAIT):
+                        log.warning("no learner after %.3g s: starting with the nominal model", waited - team_at)
+                        return True
+                else:
+                    team_at = None
+                if waited >= self.start_timeout and with_state:
+                    log.warning("start timeout: starting with %s%s", ", ".join(with_state),
+                                "" if learner else " and no learner (nominal model)")
+                    return True
+                if not said and waited > 2.0:
+                    said = True
+                    log.info("waiting for the team: %d/%d robots%s", len(with_state), len(self.inbox.order),
+                             "" if learner else ", no learner yet")
+                self.inbox.cond.wait(0.1)
+            if beats:
+                beats.beat()
+        return False
+
+    def _monitor_previous(self, ids, states: dict) -> None:
+        if self._prev is None:
+            return
+        prev_ids, u_prev = self._prev
+        both = [i for i, r in enumerate(prev_ids) if r in states]
+        if both:
+            self.monitor.update([self.model[prev_ids[i]] for i in both],
+                                [np.array(states[prev_ids[i]].x) for i in both], u_prev[both])
+
+    # --- the step --------------------------------------------------------------------------------
+    def _solve_and_publish(self, k: int, t: float, ids: list, states: list, fresh: dict, used: list) -> None:
+        """Step k from `states` (arrays, `ids` order); `used`: (state step, state t, receipt time) per robot."""
+        t_in = time.monotonic()
+        seq0 = self.seq
+        psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
+        out = team_step(self.allocator, self.safety, k, t, ids, [self.kind[r] for r in ids],
+                        [self.model[r] for r in ids], states, psis, self.task_ids, self.goals)
+        self.stats.add(out)
+        t1 = time.perf_counter()
+        step = k if self._lockstep else -1
+        for r, u in zip(ids, out.u_safe):
+            self._send(r, step, u)
+            self.last_cmd[r] = (step, (float(u[0]), float(u[1])))
+        d = out.decision
+        top = [self.task_ids[m] if m >= 0 else "" for m in d.top]
+        obj = float(d.objective) if d.objective is not None and np.isfinite(d.objective) else None
+        try:
+            self._alloc_pub.put(encode(Allocation(step, t, ids, self.task_ids, top, _wire_status(d.status), obj)))
+            self._spec_pub.put(encode(Specializations(step, t, ids, self.task_ids, np.clip(d.s, 0.0, 1.0))))
+        except Exception as exc:  # noqa: BLE001 - never stop the team over a status message
+            log.warning("step %d: allocation/specializations not published: %s", k, exc)
+        self.stats.add_time("publish", time.perf_counter() - t1)
+        for row in out.rows:
+            self.trace.add(row)
+        if self.view is not None:
+            self.view.log(k, t, out.rows, d.status)
+        self._prev = (ids, np.asarray(out.u_safe))
+        if self.observers.step:
+            self.observers.call("step", StepRecord(k, t, t_in, time.monotonic(), list(ids), list(used),
+                                                   list(range(seq0, seq0 + len(ids))), out.decision.solve_time))
+
+    def result(self):
+        sc = replace(self.scenario, duration=self.k * self.dt)
+        events = dict(self.allocator.events)
+        events.update(self.events)
+        events.update(self.psi_policy.counts)
+        events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
+        events["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}
+        if self.view is not None:
+            events["viewer_steps_dropped"] = self.view.dropped
+        return RunResult.from_stats(self.stats, sc, self.mode, self.seed, self.trace, self.monitor.totals, events)

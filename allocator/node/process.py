@@ -1,0 +1,101 @@
+"""`mrta allocator`: the process shell around AllocatorNode (session, tokens, heartbeats, outputs, arguments)."""
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from allocator.node.live_view import LiveView
+from allocator.node.node import AllocatorNode, Observers
+from mrta.run.outputs import summary_table, write_outputs
+from mrta.wire.process import Heartbeater, default_router, say_ready, setup_logging, stop_event
+
+log = logging.getLogger("mrta.allocator")
+
+
+def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team: str = "default",
+         realtime: bool = False, steps: int | None = None, out: Path | None = None, name: str = "allocator",
+         rerun_url: str | None = None, recording_id: str | None = None, record: str | None = None,
+         stop: threading.Event | None = None, ready=say_ready, observers: Observers | None = None,
+         plots: bool = True, **options) -> int:
+    """Run the allocator until the scenario's steps are done or SIGINT/SIGTERM; write the outputs.
+
+    `observers` watch the run (allocator.node.node.Observers); `plots=False` writes trace.csv and
+    summary.json only (benchmarks: the plots and the .rrd cost seconds of CPU after the run).
+    """
+    stop = stop if stop is not None else stop_event()
+    out = Path(out) if out is not None else Path("out") / scenario.name
+    view = LiveView(scenario, recording_id, rerun_url, record, block=not realtime) if (rerun_url or record) else None
+    wall0 = time.perf_counter()
+    node = None
+    try:
+        with zenoh.open(conf) as session:
+            node = AllocatorNode(session, scenario, mode, seed, team, realtime, steps, stop, view=view,
+                                 observers=observers, **options)
+            node.subscribe()
+            beats = Heartbeater(session, node.keys, name, "allocator", lockstep=not realtime)
+            with session.liveliness().declare_token(node.keys.alive("allocator", name)):
+                log.info("%s, %s mode, %s, %d steps of %.4g s", scenario.name, mode,
+                         "real time" if realtime else "lock-step", node.n_steps, scenario.dt)
+                ready("allocator ready")
+                if node.wait_for_team(beats):
+                    wall0 = time.perf_counter()
+                    node.observers.call("start", node)
+                    try:
+                        if realtime:
+                            node.run_realtime(beats)
+                        else:
+                            node.run_lockstep(beats)
+                    finally:
+                        node.observers.call("end", node)
+    finally:
+        if view is not None:
+            view.close()
+    wall = time.perf_counter() - wall0
+    if node is None or node.k == 0:
+        log.warning("no step was run: nothing written")
+        return 0
+    result = node.result()
+    interrupted = node.k < node.n_steps
+    summary = write_outputs(result, out, wall, full=plots and not interrupted, record=record)
+    dropped = result.events["dropped"]
+    log.info("%s after %d steps (%.1f s); dropped messages: %s; outputs in %s/",
+             "interrupted" if interrupted else "done", node.k, wall, dropped or "none", out)
+    if not interrupted:
+        print(f"{scenario.name} ({'real time' if realtime else 'lock-step'}, distributed)", flush=True)
+        print(summary_table([summary]), flush=True)
+    return 0
+
+
+def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) -> int:
+    """`mrta allocator` (registered in mrta/launch.py)."""
+    from mrta.errors import UserError
+    from mrta.config import ScenarioError, load_scenario
+    from mrta.wire.session import config_from_args
+
+    setup_logging("allocator", args.verbose)
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise UserError(str(exc)) from exc
+    if args.steps is not None and args.steps <= 0:
+        raise UserError("--steps must be > 0")
+    for flag in ("state_timeout", "psi_timeout", "psi_max_age", "start_timeout", "state_max_age"):
+        if getattr(args, flag) is not None and getattr(args, flag) < 0:
+            raise UserError(f"--{flag.replace('_', '-')} must be >= 0")
+    try:  # --mode is robust|baseline here; the session mode is --zenoh-mode
+        conf = config_from_args(default_router(args))
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    try:
+        return main(conf, scenario, args.mode, args.seed, args.team, args.realtime, args.steps,
+                    Path(args.out) if args.out else None, args.name, args.rerun_url, args.recording_id,
+                    args.record, state_timeout=args.state_timeout, psi_timeout=args.psi_timeout,
+                    psi_max_age=args.psi_max_age, start_timeout=args.start_timeout,
+                    state_max_age=args.state_max_age, observers=observers, plots=plots)
+    except zenoh.ZError as exc:
+        raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc

@@ -1,0 +1,9 @@
+"""Shared runtime, configuration: scenario files (TOML) parsed and validated, and what they imply.
+
+`load_scenario("exp1")` finds a bare name among the scenarios shipped with the
+package (mrta/config/scenarios/, also reachable as deploy/scenarios/).
+"""
+from mrta.config.scenario import (  # noqa: F401
+    SCENARIO_DIR, LearnerSpec, RegionSpec, RobotSpec, Scenario, ScenarioError, TaskSpec, load_scenario,
+    parse_scenario, resolve_path, team_config,
+)
