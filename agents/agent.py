@@ -260,14 +260,11 @@ def cmd_agent(args) -> int:
     """`mrta agent` (registered in mrta/launch.py)."""
     from agents.body import SimBody
     from mrta.errors import UserError
-    from mrta.config import ScenarioError, load_scenario
+    from mrta.config import load_scenario
     from mrta.wire.session import config_from_args
 
     setup_logging(f"agent {args.id}", args.verbose)
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from exc
+    scenario = load_scenario(args.scenario)
     if args.id not in scenario.robot_ids:
         raise UserError(f"robot {args.id!r} is not in scenario {scenario.name} "
                         f"(robots: {', '.join(scenario.robot_ids)})")

@@ -7,43 +7,35 @@ import numpy as np
 
 from allocator.miqp import solve
 from allocator.problem import Params, Problem, Solution
+from mrta import validate
+from mrta.errors import UserError
 
 
-class InstanceError(ValueError):
+class InstanceError(UserError, ValueError):
     """A malformed instance; the message names the field."""
 
 
-def _number(value, where: str, *, positive=False, above=None, nonneg=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InstanceError(f"{where}: expected a number, got {type(value).__name__}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise InstanceError(f"{where}: must be finite, got {value}")
-    if positive and x <= 0:
-        raise InstanceError(f"{where}: must be > 0, got {value}")
-    if above is not None and x <= above:
-        raise InstanceError(f"{where}: must be > {above:g}, got {value}")
-    if nonneg and x < 0:
-        raise InstanceError(f"{where}: must be >= 0, got {value}")
-    return x
+def _number(value, where: str, **bounds) -> float:
+    return validate.number(value, where, **bounds)
 
 
-def _vector(value, where: str, length: int, **checks) -> list[float]:
-    if not isinstance(value, list):
-        raise InstanceError(f"{where}: expected a list of {length} numbers")
-    if len(value) != length:
-        raise InstanceError(f"{where}: expected {length} numbers, got {len(value)}")
-    return [_number(v, f"{where}[{k}]", **checks) for k, v in enumerate(value)]
+def _vector(value, where: str, length: int, **bounds) -> list[float]:
+    return list(validate.vector(value, where, length, **bounds))
 
 
 def _field(obj: dict, key: str, where: str):
-    if key not in obj:
-        raise InstanceError(f"{where}{key}: missing")
-    return obj[key]
+    return validate.required(obj, key, where)
 
 
 def parse_instance(data) -> tuple[Problem, list | None]:
     """dict -> (Problem, seed alpha or None). Raises InstanceError naming the bad field."""
+    try:
+        return _parse_instance(data)
+    except validate.Invalid as exc:
+        raise InstanceError(str(exc)) from None
+
+
+def _parse_instance(data) -> tuple[Problem, list | None]:
     if not isinstance(data, dict):
         raise InstanceError("instance: expected a JSON object")
     known = {"C", "l", "kappa", "delta_max", "pi_star", "T", "robots", "alpha_seed"}

@@ -298,17 +298,14 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
 
 def _cmd_learner(args) -> int:
     from mrta.errors import UserError
-    from mrta.config import ScenarioError, load_scenario
+    from mrta.config import load_scenario
     from mrta.wire.session import config_from_args
 
     if not args.refit_every > 0:
         raise UserError(f"--refit-every must be > 0, got {args.refit_every}")
     if args.refit_samples < 1 or args.optimize_every < 1:
         raise UserError("--refit-samples and --optimize-every must be >= 1")
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from exc
+    scenario = load_scenario(args.scenario)
     try:
         from mrta.wire import Keys, WireError
 

@@ -61,12 +61,9 @@ def _cmd_run(args) -> int:
     from mrta.run.embedded import run_embedded
     from mrta.run.outputs import summary_table, write_run
     from mrta.run.plots import plot_comparison
-    from mrta.config import ScenarioError, load_scenario
+    from mrta.config import load_scenario
 
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from exc
+    scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("out") / scenario.name)
     modes = ["robust", "baseline"] if args.mode == "both" else [args.mode]
     summaries, runs = [], {}

@@ -74,14 +74,11 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
 def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) -> int:
     """`mrta allocator` (registered in mrta/launch.py)."""
     from mrta.errors import UserError
-    from mrta.config import ScenarioError, load_scenario
+    from mrta.config import load_scenario
     from mrta.wire.session import config_from_args
 
     setup_logging("allocator", args.verbose)
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from exc
+    scenario = load_scenario(args.scenario)
     if args.steps is not None and args.steps <= 0:
         raise UserError("--steps must be > 0")
     for flag in ("state_timeout", "psi_timeout", "psi_max_age", "start_timeout", "state_max_age"):

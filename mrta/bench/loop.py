@@ -698,16 +698,10 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
 
 def main(args) -> int:
     """`mrta bench loop` (mrta/cli.py): args.quick, args.seed, args.json, args.scenario."""
-    from mrta.errors import UserError
-    from mrta.config import ScenarioError
-
     scenario = getattr(args, "scenario", None)
     teams = [scenario] if scenario else list(QUICK_TEAMS if args.quick else TEAMS)
     duration = QUICK_DURATION if args.quick else DURATION
-    try:
-        figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None))
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from exc
+    figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None))
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is
 
 

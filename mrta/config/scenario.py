@@ -15,6 +15,8 @@ import numpy as np
 
 from allocator.problem import Params
 from allocator.rows import Gamma
+from mrta import validate
+from mrta.errors import UserError
 from sim.robots import ROBOT_KINDS
 from sim.world import ROBOT_DIAMETER, Arena, DisturbanceRegion
 
@@ -26,7 +28,7 @@ else:  # pragma: no cover
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"  # package data (deploy/scenarios links here)
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError, ValueError):
     """A scenario file that cannot be used; the message names the key."""
 
 
@@ -118,45 +120,24 @@ class Scenario:
 # ---- parsing -----------------------------------------------------------------------------
 
 def _check_keys(table: dict, allowed: set, where: str) -> None:
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"{where}{key}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    validate.known_keys(table, allowed, where)
 
 
-def _num(table: dict, key: str, where: str, default=None, *, positive=False, nonneg=False, integer=False):
-    if key not in table:
-        if default is None:
-            raise ScenarioError(f"{where}{key}: missing")
+def _num(table: dict, key: str, where: str, default=None, **bounds):
+    """table[key] checked by validate.number(**bounds); `default` when absent (None: required)."""
+    if key not in table and default is not None:
         return default
-    v = table[key]
-    ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if isinstance(v, bool) or not ok:
-        raise ScenarioError(f"{where}{key}: expected {'an integer' if integer else 'a number'}, got {type(v).__name__}")
-    if not math.isfinite(v):
-        raise ScenarioError(f"{where}{key}: must be finite")
-    if positive and v <= 0:
-        raise ScenarioError(f"{where}{key}: must be > 0, got {v}")
-    if nonneg and v < 0:
-        raise ScenarioError(f"{where}{key}: must be >= 0, got {v}")
-    return int(v) if integer else float(v)
+    return validate.number(validate.required(table, key, where), where + key, **bounds)
 
 
 def _str(table: dict, key: str, where: str, default=None) -> str:
-    if key not in table:
-        if default is None:
-            raise ScenarioError(f"{where}{key}: missing")
+    if key not in table and default is not None:
         return default
-    v = table[key]
-    if not isinstance(v, str):
-        raise ScenarioError(f"{where}{key}: expected a string, got {type(v).__name__}")
-    return v
+    return validate.text(validate.required(table, key, where), where + key)
 
 
 def _id(table: dict, where: str) -> str:
-    v = _str(table, "id", where)
-    if not v or len(v) > 64 or not all(c.isalnum() or c in "_-" for c in v):
-        raise ScenarioError(f"{where}id: {v!r} is not a short name of letters, digits, '_' or '-'")
-    return v
+    return validate.identifier(validate.required(table, "id", where), where + "id")
 
 
 def _tables(data: dict, key: str, where: str = "") -> list:
@@ -174,7 +155,14 @@ def _table(data: dict, key: str) -> dict:
 
 
 def parse_scenario(data: dict, source: str = "") -> Scenario:
-    """A dict (parsed TOML) -> validated Scenario."""
+    """A dict (parsed TOML) -> validated Scenario, or ScenarioError naming the key."""
+    try:
+        return _parse_scenario(data, source)
+    except validate.Invalid as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def _parse_scenario(data: dict, source: str) -> Scenario:
     top = {"name", "description", "duration", "dt", "beta", "focus_robot", "robots", "tasks",
            "disturbances", "miqp", "gamma", "safety", "learner"}
     _check_keys(data, top, "")
@@ -202,13 +190,9 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
         kind = _str(r, "kind", where)
         if kind not in ROBOT_KINDS:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
-        s = r.get("s", [1.0] * M)
-        if not (isinstance(s, list) and len(s) == M and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in s)):
-            raise ScenarioError(f"{where}s: expected {M} numbers (one per task)")
-        if any(not 0.0 <= v <= 1.0 for v in s):
-            raise ScenarioError(f"{where}s: every specialization must be in [0, 1]")
+        s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
         spec = RobotSpec(_id(r, where), kind, _num(r, "x", where), _num(r, "y", where),
-                         _num(r, "theta", where, 0.0), tuple(float(v) for v in s))
+                         _num(r, "theta", where, 0.0), s)
         if not arena.contains(np.array([spec.x, spec.y]), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
         robots.append(spec)

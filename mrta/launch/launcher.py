@@ -73,18 +73,15 @@ def _cmd_launch(args) -> int:
     import uuid
     from pathlib import Path
 
-    from mrta.config import ScenarioError, load_scenario, resolve_path
+    from mrta.config import load_scenario, resolve_path
     from mrta.errors import UserError
     from mrta.launch.supervisor import Child, shutdown, wait_ready
     from mrta.wire.process import PARENT_ENV, setup_logging, stop_event
     from mrta.wire.session import free_tcp_port, zenoh_config
 
     log = setup_logging("launch", args.verbose)
-    try:
-        scenario = load_scenario(args.scenario)
-        scenario_file = str(resolve_path(args.scenario).resolve())
-    except ScenarioError as exc:
-        raise UserError(str(exc)) from exc
+    scenario = load_scenario(args.scenario)  # a ScenarioError is a UserError: one line, status 2
+    scenario_file = str(resolve_path(args.scenario).resolve())
     if args.steps is not None and args.steps <= 0:
         raise UserError("--steps must be > 0")
     unknown = [r for r in args.skip_agent if r not in scenario.robot_ids]

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
-import numbers
 import re
 import threading
 from collections import Counter
@@ -28,6 +26,11 @@ from typing import Any, ClassVar, Collection, NamedTuple
 
 import msgpack
 
+from mrta import validate
+from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops by these)
+    BAD_FIELD, BAD_ID, BAD_SHAPE, EXTRA_FIELD, MISSING_FIELD, NON_FINITE, OUT_OF_RANGE,
+)
+
 VERSION = 1
 ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
 
@@ -35,7 +38,7 @@ ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
 # stop a tiny payload that *declares* a huge array/map/str from allocating.
 MAX_PAYLOAD_BYTES = 1 << 20
 MAX_ITEMS = 1024  # robots, tasks, any array
-MAX_ID_LEN = 64
+MAX_ID_LEN = validate.MAX_ID_LEN
 MAX_STATUS_LEN = 64
 _UNPACK_LIMITS = dict(
     max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ITEMS, max_map_len=16
@@ -45,86 +48,51 @@ MAX_INT = 2**53  # exactly representable in every client language's double
 KINDS = {"unicycle": 3, "single_integrator": 2}  # kind -> state dimension n
 ROLES = ("allocator", "learner", "agent", "launcher")
 
-_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,%d}" % MAX_ID_LEN, re.ASCII)
 _STATUS_RE = re.compile(r"[A-Za-z0-9_.:=+ -]{1,%d}" % MAX_STATUS_LEN, re.ASCII)
 
-# The reasons a message is rejected (WireError.reason).
+# The reasons a message is rejected (WireError.reason): the value checks' (mrta.validate) and the wire's own.
 TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP = "too_large", "empty", "undecodable", "not_a_map"
-BAD_VERSION, BAD_TYPE, MISSING_FIELD, EXTRA_FIELD = "bad_version", "bad_type", "missing_field", "extra_field"
-BAD_FIELD, NON_FINITE, BAD_SHAPE, OUT_OF_RANGE = "bad_field", "non_finite", "bad_shape", "out_of_range"
-BAD_ID, BAD_KEY, SPOOFED, UNKNOWN_ROBOT = "bad_id", "bad_key", "spoofed", "unknown_robot"
-REASONS = frozenset({
-    TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP, BAD_VERSION, BAD_TYPE, MISSING_FIELD,
-    EXTRA_FIELD, BAD_FIELD, NON_FINITE, BAD_SHAPE, OUT_OF_RANGE, BAD_ID, BAD_KEY,
-    SPOOFED, UNKNOWN_ROBOT,
-})
+BAD_VERSION, BAD_TYPE, BAD_KEY, SPOOFED, UNKNOWN_ROBOT = "bad_version", "bad_type", "bad_key", "spoofed", "unknown_robot"
+REASONS = validate.REASONS | {TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP, BAD_VERSION, BAD_TYPE, BAD_KEY, SPOOFED,
+                              UNKNOWN_ROBOT}
 
 
-class WireError(ValueError):
-    """A message that must not be used. ``reason`` is one of `REASONS`."""
+class WireError(validate.Invalid):
+    """A message that must not be used. ``reason`` is one of `REASONS`; ``str()`` starts with it."""
 
     def __init__(self, reason: str, detail: str = ""):
         assert reason in REASONS, reason
-        super().__init__(f"{reason}: {detail}" if detail else reason)
-        self.reason = reason
-        self.detail = detail
+        super().__init__(reason, detail)
+
+    def __str__(self) -> str:
+        return f"{self.reason}: {self.detail}" if self.detail else self.reason
 
 
-# --- field validators: normalise to immutable Python values or raise ---------
+# --- field validators: the shared checks (mrta.validate), raising WireError ---
 
 def _int(v: Any, name: str, lo: int = 0, hi: int = MAX_INT) -> int:
-    # bool is an int in Python but never a valid count/step on the wire.
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        raise WireError(BAD_FIELD, f"{name} must be an integer, got {type(v).__name__}")
-    v = int(v)
-    if not lo <= v <= hi:
-        raise WireError(OUT_OF_RANGE, f"{name}={v} outside [{lo}, {hi}]")
-    return v
+    return validate.number(v, name, error=WireError, integer=True, lo=lo, hi=hi)
 
 
 def _float(v: Any, name: str) -> float:
-    # ints are accepted: some msgpack encoders (JavaScript) write 1.0 as 1.
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise WireError(BAD_FIELD, f"{name} must be a number, got {type(v).__name__}")
-    try:
-        v = float(v)
-    except OverflowError:  # a Python int beyond float range
-        raise WireError(NON_FINITE, f"{name} overflows a float") from None
-    if not math.isfinite(v):
-        raise WireError(NON_FINITE, f"{name} is {v}")
-    return v
+    return validate.number(v, name, error=WireError)
 
 
 def _seq(v: Any, name: str) -> list:
-    if hasattr(v, "tolist") and not isinstance(v, (str, bytes)):
-        v = v.tolist()  # numpy arrays, for the sending side's convenience
-    if not isinstance(v, (list, tuple)):
-        raise WireError(BAD_FIELD, f"{name} must be an array, got {type(v).__name__}")
-    if len(v) > MAX_ITEMS:
-        raise WireError(BAD_SHAPE, f"{name} has {len(v)} > {MAX_ITEMS} items")
-    return list(v)
+    return validate.array(v, name, error=WireError, max_items=MAX_ITEMS)
 
 
 def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
-    items = _seq(v, name)
-    if length is not None and len(items) != length:
-        raise WireError(BAD_SHAPE, f"{name} has length {len(items)}, expected {length}")
-    return tuple(_float(x, f"{name}[{i}]") for i, x in enumerate(items))
+    return validate.vector(v, name, length, error=WireError, max_items=MAX_ITEMS)
 
 
 def _mat(v: Any, name: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
-    items = _seq(v, name)
-    if len(items) != rows:
-        raise WireError(BAD_SHAPE, f"{name} has {len(items)} rows, expected {rows}")
+    items = validate.array(v, name, error=WireError, length=rows, max_items=MAX_ITEMS)
     return tuple(_vec(r, f"{name}[{i}]", cols) for i, r in enumerate(items))
 
 
 def _id(v: Any, name: str) -> str:
-    if not isinstance(v, str):
-        raise WireError(BAD_FIELD, f"{name} must be a string, got {type(v).__name__}")
-    if not _ID_RE.fullmatch(v):
-        raise WireError(BAD_ID, f"{name}={v[:80]!r} is not [A-Za-z0-9_-]{{1,{MAX_ID_LEN}}}")
-    return v
+    return validate.identifier(v, name, error=WireError)
 
 
 def _ids(v: Any, name: str) -> tuple[str, ...]:
@@ -135,11 +103,7 @@ def _ids(v: Any, name: str) -> tuple[str, ...]:
 
 
 def _choice(v: Any, name: str, choices: Collection[str]) -> str:
-    if not isinstance(v, str):
-        raise WireError(BAD_FIELD, f"{name} must be a string, got {type(v).__name__}")
-    if v not in choices:
-        raise WireError(OUT_OF_RANGE, f"{name}={v[:80]!r} not one of {sorted(choices)}")
-    return v
+    return validate.choice(v, name, choices, error=WireError)
 
 
 def _set(obj: Any, **values: Any) -> None:

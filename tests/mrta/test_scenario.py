@@ -43,6 +43,7 @@ def test_shipped_scenarios_load_by_bare_name(name):
     ({"robots__0__s": [2.0, 1.0]}, "robots[0].s"),
     ({"tasks__0__goal": [3.0, 0.0]}, "tasks[0].goal"),
     ({"tasks__1__id": "g1"}, "tasks: id 'g1' is used twice"),
+    ({"robots__1__id": "rö"}, "robots[1].id: not an id"),  # ASCII only, as on the wire
     ({"miqp": {"kappa": 1.0}}, "miqp.kappa: must be > 1"),
     ({"miqp": {"delta_max": -1.0}}, "miqp.delta_max: must be > 0"),
     ({"miqp": {"lambda": 1.0}}, "miqp.lambda: unknown key"),
