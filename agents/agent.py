@@ -272,7 +272,7 @@ def cmd_agent(args) -> int:
         raise UserError("--watchdog must be > 0 seconds")
     body = SimBody.from_scenario(scenario, args.id)
     try:
-        conf = config_from_args(default_router(args))
+        conf = config_from_args(default_router(args), name=args.name or args.id)
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     try:

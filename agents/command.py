@@ -20,5 +20,5 @@ def add_command(sub) -> None:
                    help="zero velocity when the newest command is older than this (default: 3 dt)")
     p.add_argument("--republish", type=float, default=None, metavar="S",
                    help="lock-step: re-publish the state this often while waiting for its command (default 0.2)")
-    add_node_args(p)
+    add_node_args(p, name_help="identity for --secure DIR (default: the --id)")
     p.set_defaults(func=_run)

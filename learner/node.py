@@ -218,7 +218,8 @@ class LearnerNode:
 
 def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool = False,
          refit_every: float = 2.0, refit_samples: int = 25, optimize_every: int = 5,
-         verbose: bool = False, models: dict | None = None, stop: threading.Event | None = None) -> int:
+         verbose: bool = False, models: dict | None = None, stop: threading.Event | None = None,
+         name: str = NAME) -> int:
     """Run the learner until SIGINT/SIGTERM, the launcher's death, or `stop` is set. Returns 0."""
     import zenoh
 
@@ -275,8 +276,8 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
                     node.publishers[(rid, lockstep)] = session.declare_publisher(
                         keys.psi(rid), **put_options("psi", lockstep=lockstep))
             # held until the session closes: a dropped token is undeclared
-            token = session.liveliness().declare_token(keys.alive("learner", NAME))  # noqa: F841
-            heart = Heartbeater(session, keys, NAME, "learner", period=HEARTBEAT_PERIOD)
+            token = session.liveliness().declare_token(keys.alive("learner", name))  # noqa: F841
+            heart = Heartbeater(session, keys, name, "learner", period=HEARTBEAT_PERIOD)
             if learner is not None:
                 trainer = threading.Thread(target=node.train_loop, name="learner-trainer", daemon=True)
                 trainer.start()
@@ -299,6 +300,7 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
 def _cmd_learner(args) -> int:
     from mrta.errors import UserError
     from mrta.config import load_scenario
+    from mrta.wire.process import default_router
     from mrta.wire.session import config_from_args
 
     if not args.refit_every > 0:
@@ -313,21 +315,20 @@ def _cmd_learner(args) -> int:
     except WireError as exc:
         raise UserError(f"--team: {exc}") from exc
     try:
-        conf = config_from_args(args)
-    except Exception as exc:  # a bad --config file or endpoint
+        conf = config_from_args(default_router(args))
+    except ValueError as exc:  # a bad --config file or endpoint, a missing --secure identity
         raise UserError(f"zenoh configuration: {exc}") from exc
     return main(conf, scenario, team=args.team, seed=args.seed, online=args.online,
                 refit_every=args.refit_every, refit_samples=args.refit_samples,
-                optimize_every=args.optimize_every, verbose=args.verbose)
+                optimize_every=args.optimize_every, verbose=args.verbose, name=args.name)
 
 
 def add_command(sub) -> None:
-    from mrta.wire.session import add_zenoh_args
+    from mrta.wire.process import add_node_args
 
     p = sub.add_parser("learner", help="the learner process: robot states in, Psi hull vertices out",
                        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
-    p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the a-priori collection drive (as `mrta run --seed`); online: the optimiser's")
     p.add_argument("--online", action="store_true",
@@ -339,6 +340,5 @@ def add_command(sub) -> None:
     p.add_argument("--optimize-every", type=int, default=5, metavar="K",
                    help="online: re-optimise the hyperparameters every K refits (default 5; "
                         "also when the data doubled); the others keep them")
-    p.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr (online: a line per refit)")
-    add_zenoh_args(p)
+    add_node_args(p, name_default=NAME)
     p.set_defaults(func=_cmd_learner)

@@ -20,7 +20,6 @@ def add_command(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--name", default="allocator", help="process name: liveliness token and heartbeat key")
     p.add_argument("--rerun-url", default=None, help="stream the live recording to this Rerun gRPC URL")
     p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
     p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
@@ -34,5 +33,5 @@ def add_command(sub) -> None:
                    help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))")
     p.add_argument("--start-timeout", type=float, default=START_TIMEOUT, metavar="S",
                    help="wait this long for the whole team before step 0")
-    add_node_args(p, "--zenoh-mode")
+    add_node_args(p, mode_alias=False, name_default="allocator")  # --mode is robust|baseline here
     p.set_defaults(func=_run)

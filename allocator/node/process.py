@@ -84,7 +84,7 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
     for flag in ("state_timeout", "psi_timeout", "psi_max_age", "start_timeout", "state_max_age"):
         if getattr(args, flag) is not None and getattr(args, flag) < 0:
             raise UserError(f"--{flag.replace('_', '-')} must be >= 0")
-    try:  # --mode is robust|baseline here; the session mode is --zenoh-mode
+    try:
         conf = config_from_args(default_router(args))
     except ValueError as exc:
         raise UserError(str(exc)) from exc

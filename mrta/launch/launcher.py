@@ -1,15 +1,20 @@
 """`mrta router` and `mrta launch`: the distributed system from one file (the nodes' own commands: agents/command.py,
 allocator/node/command.py, learner/node.py).
 
-    mrta router   --listen tcp/0.0.0.0:7447 [--connect tcp/OTHER:7447]
+    mrta router   [--secure DIR | --config FILE] [--listen tls/0.0.0.0:7447] [--connect tls/OTHER:7447]
     mrta launch   exp1 [--mode robust|baseline] [--realtime] [--online] [--viewer web|native|none]
                   [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP]
+                  [--secure DIR] [--insecure]
 
 `launch` is the process graph in one place: a router (a zenoh session in router
 mode inside the launcher, on a free loopback port, plus any --listen endpoint so
 agents on other machines can join), then the learner (robust mode) and one agent
 per robot together, then the allocator, each `python -m mrta.cli <command>
---connect tcp/127.0.0.1:PORT` and awaited by its "ready" line.
+--connect tcp/127.0.0.1:PORT` and awaited by its "ready" line. With `--secure DIR`
+(`mrta secure init`) the router listens on TLS only (tls/127.0.0.1:PORT, no
+plaintext listener) with DIR/router.json5's mutual TLS and access control, and
+each child runs with `--secure DIR --name <its identity>`. A plaintext --listen
+endpoint other hosts can reach is refused unless --insecure.
 The allocator streams the run into one live Rerun recording (the viewer's gRPC
 URL and the recording id are also in every child's environment as
 MRTA_RERUN_URL / MRTA_RECORDING_ID) and writes trace.csv and summary.json
@@ -25,6 +30,7 @@ Imports stay inside the command functions so `mrta --help` stays fast.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from mrta.launch.supervisor import GRACE
@@ -39,21 +45,24 @@ def _cmd_router(args) -> int:
 
     from mrta.errors import UserError
     from mrta.wire.process import DEFAULT_ROUTER, say_ready, stop_event
-    from mrta.wire.session import zenoh_config
+    from mrta.wire.session import config_from_args, listen_endpoints
 
-    if args.zenoh_mode != "router":
-        raise UserError("mrta router: --mode must be router (use --connect to link to other routers)")
-
-    listen = args.listen or [DEFAULT_ROUTER]
+    try:  # the file's endpoints are kept; with neither --listen nor a file's: DEFAULT_ROUTER (loopback)
+        conf = config_from_args(args, default_listen=[DEFAULT_ROUTER])
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    mode = json.loads(conf.get_json("mode"))
+    if mode != "router":
+        raise UserError(f"mrta router: the session mode is {mode!r}; it must be router "
+                        "(use --connect to link to other routers)")
+    listen = listen_endpoints(conf)
     stop = stop_event()
     try:
-        conf = zenoh_config("router", args.connect, listen, args.zenoh_config,
-                            multicast=args.multicast_scouting, gossip=args.gossip_scouting)
         with zenoh.open(conf):
             say_ready(f"router ready on {', '.join(listen)}")
             stop.wait()
-    except (zenoh.ZError, ValueError) as exc:
-        raise UserError(f"zenoh: {exc}") from exc
+    except zenoh.ZError as exc:
+        raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
     return 0
 
 
@@ -77,7 +86,7 @@ def _cmd_launch(args) -> int:
     from mrta.errors import UserError
     from mrta.launch.supervisor import Child, shutdown, wait_ready
     from mrta.wire.process import PARENT_ENV, setup_logging, stop_event
-    from mrta.wire.session import free_tcp_port, zenoh_config
+    from mrta.wire.session import ConfigError, check_exposure, free_tcp_port, identity_file, zenoh_config
 
     log = setup_logging("launch", args.verbose)
     scenario = load_scenario(args.scenario)  # a ScenarioError is a UserError: one line, status 2
@@ -91,6 +100,20 @@ def _cmd_launch(args) -> int:
     stop = stop_event()
 
     router = None
+    try:
+        if args.secure and args.zenoh_config:
+            raise ConfigError("give --secure DIR or --config FILE, not both")
+        router_file = str(identity_file(args.secure, "router")) if args.secure else args.zenoh_config
+        if args.secure:  # fail before any process starts, naming the missing identity
+            for name in ["allocator", "learner"] + [r for r in scenario.robot_ids if r not in args.skip_agent]:
+                identity_file(args.secure, name)
+            plain = [ep for ep in args.listen if not ep.startswith("tls/")]
+            if plain:
+                raise ConfigError(f"--listen {plain[0]}: with --secure the router listens on TLS only "
+                                  "(tls/HOST:PORT)")
+        check_exposure(args.listen, args.insecure)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from exc
     if args.connect:
         endpoints = list(args.connect)
         if args.listen or args.zenoh_config:
@@ -98,15 +121,17 @@ def _cmd_launch(args) -> int:
     else:
         import zenoh
 
-        local = f"tcp/127.0.0.1:{free_tcp_port()}"
+        # the children's endpoint: loopback, on a free port; TLS only when secured (no plaintext listener)
+        local = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
         endpoints = [local]
+        listen = [local] + list(args.listen)
         try:
-            router = zenoh.open(zenoh_config("router", (), [local] + list(args.listen), args.zenoh_config,
-                                             gossip=args.gossip_scouting))
+            router = zenoh.open(zenoh_config("router", (), listen, router_file, gossip=args.gossip_scouting))
+        except ConfigError as exc:
+            raise UserError(str(exc)) from exc
         except Exception as exc:  # noqa: BLE001 - zenoh.ZError: a taken port, a bad endpoint or file
-            raise UserError(f"cannot start the router on {[local] + list(args.listen)}: "
-                            f"{str(exc).split(' at /')[0]}") from exc
-        log.info("router on %s", ", ".join([local] + list(args.listen)))
+            raise UserError(f"cannot start the router on {listen}: {str(exc).split(' at /')[0]}") from exc
+        log.info("router on %s%s", ", ".join(listen), " (mutual TLS, access control)" if args.secure else "")
 
     viewer, url = args.viewer, None
     recording_id = f"{scenario.name}-{args.mode}-{uuid.uuid4().hex[:8]}"
@@ -134,6 +159,9 @@ def _cmd_launch(args) -> int:
         zargs = [a for ep in endpoints for a in ("--connect", ep)] + ["--team", args.team]
         if args.verbose:
             zargs.append("-v")
+
+        def identity(name: str) -> list:  # each child with its own certificate and ACL subject
+            return ["--secure", args.secure, "--name", name] if args.secure else []
         clock = ["--realtime"] if args.realtime else []
 
         # two stages: the learner and the agents together (they need nothing from each other), then the
@@ -141,14 +169,14 @@ def _cmd_launch(args) -> int:
         first = []
         if args.mode == "robust":
             first.append(("learner", base + ["learner", "--scenario", scenario_file, "--seed", str(args.seed)]
-                          + (["--online"] if args.online else []) + zargs))
+                          + (["--online"] if args.online else []) + zargs + identity("learner")))
         elif args.online:
             log.info("baseline mode uses no disturbance model: no learner started")
-        first += [(f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs)
-                  for rid in scenario.robot_ids if rid not in args.skip_agent]
+        first += [(f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs
+                   + identity(rid)) for rid in scenario.robot_ids if rid not in args.skip_agent]
         stages = [first]
         alloc = base + ["allocator", "--scenario", scenario_file, "--mode", args.mode, "--seed", str(args.seed),
-                        "--out", str(out), "--recording-id", recording_id] + clock + zargs
+                        "--out", str(out), "--recording-id", recording_id] + clock + zargs + identity("allocator")
         if args.steps is not None:
             alloc += ["--steps", str(args.steps)]
         if url:
@@ -211,6 +239,7 @@ def add_commands(sub) -> None:
 
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
     add_zenoh_args(p, default_mode="router")
+    p.add_argument("--name", default="router", help="the identity --secure DIR picks (default: router)")
     p.set_defaults(func=_cmd_router)
 
     p = sub.add_parser("launch", help="the whole distributed system from one scenario file")
@@ -237,9 +266,16 @@ def add_commands(sub) -> None:
     g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
                    help="use this router instead of starting one (repeatable)")
     g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help="the started router also listens here, e.g. tcp/0.0.0.0:7447 for remote agents")
+                   help="the started router also listens here for other hosts: tls/0.0.0.0:7447 with --secure "
+                        "(plaintext tcp/0.0.0.0:7447 needs --insecure)")
     g.add_argument("--config", "-c", dest="zenoh_config", metavar="FILE",
-                   help="zenoh JSON5 config file for the started router (scouting stays off)")
+                   help="zenoh JSON5 config file, the base of the started router's (mrta's required settings "
+                        "merged in, a contradiction is an error)")
+    g.add_argument("--secure", metavar="DIR", default=None,
+                   help="run secured with the identities of `mrta secure init DIR`: the router on TLS only "
+                        "(mutual TLS, the ACL of DIR/router.json5), each child with its own certificate")
+    g.add_argument("--insecure", action="store_true",
+                   help="allow a plaintext --listen endpoint reachable from other hosts")
     g.add_argument("--gossip-scouting", action=argparse.BooleanOptionalAction, default=False,
                    help="gossip in the started router (for peers that meet through it)")
     p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/")

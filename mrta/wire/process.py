@@ -50,16 +50,22 @@ def stop_event(signals=(signal.SIGINT, signal.SIGTERM)) -> threading.Event:
 
 def default_router(args):
     """A client given no endpoint and no config file connects to the local `mrta router` (DEFAULT_ROUTER)."""
-    if args.zenoh_mode == "client" and not args.connect and not args.zenoh_config:
+    mode = args.zenoh_mode or getattr(args, "default_zenoh_mode", "client")
+    if mode == "client" and not args.connect and not args.zenoh_config and not getattr(args, "secure", None):
         args.connect = [DEFAULT_ROUTER]
     return args
 
 
-def add_node_args(parser, mode_flag: str = "--mode") -> None:
-    """A node's common flags: the zenoh ones (mrta.wire.session.add_zenoh_args), --team and --verbose."""
+def add_node_args(parser, mode_alias: bool = True, name_default: str | None = None,
+                  name_help: str = "process name: liveliness token, heartbeat key and --secure identity") -> None:
+    """A node's common flags: the zenoh ones (mrta.wire.session.add_zenoh_args), --name, --team and --verbose.
+
+    `--name` is also the identity `--secure DIR` picks (DIR/<name>.json5); None: the command decides.
+    """
     from mrta.wire.session import add_zenoh_args
 
-    add_zenoh_args(parser, mode_flag)
+    add_zenoh_args(parser, mode_alias)
+    parser.add_argument("--name", default=name_default, help=name_help)
     parser.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
     parser.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")
 

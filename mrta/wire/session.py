@@ -8,6 +8,13 @@ Scouting is OFF unless asked for: multicast scouting would make test runs on
 one machine (and CI neighbours) find each other, and gossip makes peers dial
 each other directly.  So endpoints are always explicit (`--connect/--listen`).
 
+`--config FILE` is the base: the settings the project relies on (`REQUIRED`:
+scouting as the flags say, deep send queues, QoS on) are merged into it, the
+file's mode and endpoints are kept unless a flag gives them, and a file value
+that contradicts a required one is an error naming the key, never silently
+replaced.  `--secure DIR` is `--config DIR/<name>.json5`, the identity file
+`mrta secure init` wrote for this process (mrta/secure/).
+
 Topology with zenoh >= 1.9 (checked on 1.10.2): a router forwards between its
 *clients* (and between a client and a peer), but two *peers* that reach each
 other only through a router hear NOTHING from each other unless gossip
@@ -22,9 +29,11 @@ alone.  (A peer opens even when nothing answers and retries in the background.)
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import socket
-from typing import Iterable
+from pathlib import Path
+from typing import Any, Callable, Iterable
 
 import zenoh
 
@@ -32,24 +41,38 @@ from mrta.wire import ENCODING, QOS
 
 MODES = ("peer", "client", "router")
 DEFAULT_MODE = "client"
+PLAINTEXT = ("tcp", "udp", "ws")  # link protocols without encryption or authentication
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser, mode_flag: str = "--mode",
+class ConfigError(ValueError):
+    """A zenoh configuration that cannot be used as asked (a conflict, a bad endpoint, a missing identity)."""
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser, mode_alias: bool = True,
                    default_mode: str = DEFAULT_MODE) -> argparse.ArgumentParser:
-    """Add the session mode (`mode_flag`, dest zenoh_mode), --connect/--listen/--config and the scouting switches.
+    """Add --zenoh-mode, --connect/--listen/--config, --secure/--insecure and the scouting switches.
 
-    A command whose --mode means something else (the allocator's robust|baseline) names the flag otherwise.
+    The session mode is `--zenoh-mode` in every command (`--mode` means robust|baseline in `run`,
+    `launch` and `allocator`); `mode_alias` also accepts `--mode`/`-m` where that is unambiguous.
+    Its default is None: the file's mode, else `default_mode` (resolved in `config_from_args`).
     """
     g = parser.add_argument_group("zenoh")
-    short = ("-m",) if mode_flag == "--mode" else ()
-    g.add_argument(mode_flag, *short, dest="zenoh_mode", choices=MODES, default=default_mode,
-                   help=f"zenoh session mode (default {default_mode})")
+    names = ("--zenoh-mode", "--mode", "-m") if mode_alias else ("--zenoh-mode",)
+    g.add_argument(*names, dest="zenoh_mode", choices=MODES, default=None, metavar="{peer,client,router}",
+                   help=f"zenoh session mode (default: the --config file's, else {default_mode})")
+    parser.set_defaults(default_zenoh_mode=default_mode)
     g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the file's)")
     g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+                   help="endpoint to listen on, e.g. tls/0.0.0.0:7447 (repeatable; replaces the file's); "
+                        "plaintext beyond loopback needs --insecure")
     g.add_argument("--config", "-c", dest="zenoh_config", metavar="FILE",
-                   help="zenoh JSON5 config file; the flags above override it")
+                   help="zenoh JSON5 config file, the base: mrta's required settings are merged in "
+                        "(a contradiction is an error); its mode and endpoints hold unless a flag gives them")
+    g.add_argument("--secure", metavar="DIR", default=None,
+                   help="the identity DIR/<name>.json5 written by `mrta secure init` (mutual TLS, ACL)")
+    g.add_argument("--insecure", action="store_true",
+                   help="allow a plaintext --listen endpoint reachable from other hosts")
     g.add_argument("--multicast-scouting", action=argparse.BooleanOptionalAction,
                    default=False, help="UDP multicast discovery (default: off)")
     g.add_argument("--gossip-scouting", action=argparse.BooleanOptionalAction, default=False,
@@ -62,38 +85,148 @@ TX_QUEUE_SIZE = {"control": 2, "real_time": 16, "interactive_high": 16, "interac
                  "data_high": 16, "data": 16, "data_low": 16, "background": 16}
 
 
+def _at_least(required: dict) -> Callable[[Any], bool]:
+    return lambda v: isinstance(v, dict) and all(
+        isinstance(v.get(k), int) and v[k] >= n for k, n in required.items())
+
+
+def required_settings(multicast: bool = False, gossip: bool = False) -> dict[str, tuple[Any, Callable[[Any], bool]]]:
+    """key -> (the value mrta writes, whether a file's own value satisfies it and is kept).
+
+    The send queues: zenoh's default holds 2 batches per priority: an allocator putting one
+    command per robot back to back lost the 3rd and later ones under CPU load (congestion
+    control "drop"), and a robot whose watchdog then fires stops. 16 batches held every
+    command in the fault tests; a file may ask for more, never fewer. QoS (priorities,
+    express) is what wire.QOS relies on.
+    """
+    return {
+        "scouting/multicast/enabled": (bool(multicast), lambda v: v is bool(multicast)),
+        "scouting/gossip/enabled": (bool(gossip), lambda v: v is bool(gossip)),
+        "transport/link/tx/queue/size": (TX_QUEUE_SIZE, _at_least(TX_QUEUE_SIZE)),
+        "transport/unicast/qos/enabled": (True, lambda v: v is True),
+    }
+
+
+def _get(conf: zenoh.Config, key: str) -> Any:
+    return json.loads(conf.get_json(key))
+
+
+_DEFAULTS = None
+
+
+def _default(key: str) -> Any:
+    global _DEFAULTS
+    if _DEFAULTS is None:
+        _DEFAULTS = zenoh.Config()
+    return _get(_DEFAULTS, key)
+
+
+def _file_sets(conf: zenoh.Config, key: str) -> bool:
+    """Whether the file gave `key` a value other than zenoh's default (the API cannot tell more)."""
+    return _get(conf, key) != _default(key)
+
+
 def zenoh_config(mode: str | None = DEFAULT_MODE, connect: Iterable[str] = (),
                  listen: Iterable[str] = (), config_file: str | None = None,
-                 multicast: bool = False, gossip: bool = False) -> zenoh.Config:
-    """A zenoh.Config: the file (if any), then mode/endpoints, then scouting.
+                 multicast: bool = False, gossip: bool = False, *, default_mode: str = DEFAULT_MODE,
+                 default_listen: Iterable[str] = ()) -> zenoh.Config:
+    """A zenoh.Config: the file (if any) as the base, mode and endpoints from the arguments, REQUIRED merged in.
 
-    Scouting is always written, so a config file cannot turn multicast or
-    gossip on behind the caller's back; empty endpoint lists leave the file's
-    (or zenoh's default) endpoints alone.
+    `mode` None keeps the file's mode (else `default_mode`); empty endpoint lists keep the file's
+    (`default_listen` stands in when neither gives listen endpoints: zenoh's own default for a
+    router, tcp/[::]:7447, would listen on every interface). Raises ConfigError for an unknown
+    mode, an unreadable file, or a file value that contradicts a required setting.
     """
-    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    if mode is not None:
-        if mode not in MODES:
-            raise ValueError(f"mode {mode!r} not in {MODES}")
-        conf.insert_json5("mode", json.dumps(mode))
+    try:
+        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    except zenoh.ZError as exc:  # zenoh's message may end with the whole config: keep its first part
+        raise ConfigError(f"{config_file}: {str(exc).split(' at /')[0].split(': {')[0][:300]}") from exc
+    where = f"{config_file}: " if config_file else ""
+    if mode is None:
+        mode = _get(conf, "mode") or default_mode
+    if mode not in MODES:
+        raise ConfigError(f"{where}mode {mode!r} not in {MODES}")
+    conf.insert_json5("mode", json.dumps(mode))
     if connect := list(connect):
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     if listen := list(listen):
         conf.insert_json5("listen/endpoints", json.dumps(listen))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
-    conf.insert_json5("scouting/gossip/enabled", json.dumps(bool(gossip)))
-    if not config_file:
-        # zenoh's default send queue holds 2 batches per priority: an allocator
-        # putting one command per robot back to back lost the 3rd and later ones
-        # under CPU load (congestion control "drop"), and a robot whose watchdog
-        # then fires stops. 16 batches held every command in the fault tests.
-        conf.insert_json5("transport/link/tx/queue/size", json.dumps(TX_QUEUE_SIZE))
+    elif (default_listen := list(default_listen)) and not _file_sets(conf, "listen/endpoints"):
+        conf.insert_json5("listen/endpoints", json.dumps(default_listen))
+    for key, (value, satisfies) in required_settings(multicast, gossip).items():
+        if config_file and _file_sets(conf, key) and not satisfies(_get(conf, key)):
+            raise ConfigError(f"{where}{key} = {json.dumps(_get(conf, key))} contradicts what mrta requires "
+                              f"({json.dumps(value)}); remove it from the file"
+                              + (" or use the matching --multicast-scouting/--gossip-scouting flag"
+                                 if key.startswith("scouting/") else ""))
+        if not (config_file and _file_sets(conf, key)):
+            conf.insert_json5(key, json.dumps(value))
     return conf
 
 
-def config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    return zenoh_config(args.zenoh_mode, args.connect, args.listen, args.zenoh_config,
-                        multicast=args.multicast_scouting, gossip=args.gossip_scouting)
+def identity_file(secure_dir: str | Path, name: str) -> Path:
+    """DIR/<name>.json5: the zenoh config `mrta secure init` wrote for identity `name`."""
+    path = Path(secure_dir) / f"{name}.json5"
+    if not path.is_file():
+        raise ConfigError(f"--secure {secure_dir}: no identity {name!r} ({path} does not exist; "
+                          f"`mrta secure init {secure_dir} --scenario ... --extra {name}` makes one)")
+    return path
+
+
+def config_file_of(args: argparse.Namespace, name: str | None = None) -> str | None:
+    """The base config file: --config, or --secure DIR's file for `name` (default args.name); not both."""
+    secure = getattr(args, "secure", None)
+    if secure and args.zenoh_config:
+        raise ConfigError("give --secure DIR or --config FILE, not both (--secure DIR is --config DIR/<name>.json5)")
+    if secure:
+        return str(identity_file(secure, name or getattr(args, "name", None) or ""))
+    return args.zenoh_config
+
+
+def config_from_args(args: argparse.Namespace, name: str | None = None, *,
+                     default_listen: Iterable[str] = ()) -> zenoh.Config:
+    """The session config a command's flags ask for (add_zenoh_args), plaintext exposure checked."""
+    conf = zenoh_config(args.zenoh_mode, args.connect, args.listen, config_file_of(args, name),
+                        multicast=args.multicast_scouting, gossip=args.gossip_scouting,
+                        default_mode=getattr(args, "default_zenoh_mode", DEFAULT_MODE),
+                        default_listen=default_listen)
+    check_exposure(listen_endpoints(conf), getattr(args, "insecure", False))
+    return conf
+
+
+def listen_endpoints(conf: zenoh.Config) -> list[str]:
+    """The endpoints a session with `conf` listens on (zenoh's mode-dependent default resolved)."""
+    eps = _get(conf, "listen/endpoints")
+    if isinstance(eps, dict):
+        eps = eps.get(_get(conf, "mode") or DEFAULT_MODE) or []
+    return list(eps or [])
+
+
+def _host(endpoint: str) -> tuple[str, str]:
+    """(protocol, host) of an endpoint such as tcp/127.0.0.1:7447 or tls/[::1]:7447#iface=lo."""
+    proto, _, rest = endpoint.partition("/")
+    rest = rest.split("#")[0].split("?")[0]
+    if rest.startswith("["):
+        return proto, rest[1:].partition("]")[0]
+    return proto, rest.rpartition(":")[0] if ":" in rest else rest
+
+
+def is_loopback(endpoint: str) -> bool:
+    host = _host(endpoint)[1]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to anything
+
+
+def check_exposure(listen: Iterable[str], insecure: bool = False) -> None:
+    """Refuse a plaintext listener other hosts can reach unless --insecure says so (ConfigError)."""
+    for ep in listen:
+        if _host(ep)[0] in PLAINTEXT and not is_loopback(ep) and not insecure:
+            raise ConfigError(f"--listen {ep}: plaintext reachable from other hosts; use --secure DIR "
+                              f"(mutual TLS, `mrta secure init`) or say --insecure to allow it")
 
 
 def free_tcp_port() -> int:
@@ -108,13 +241,13 @@ def loopback_endpoint(port: int | None = None) -> str:
 
 
 def open_router(listen: str | Iterable[str], connect: Iterable[str] = (),
-                gossip: bool = False) -> zenoh.Session:
+                gossip: bool = False, config_file: str | None = None) -> zenoh.Session:
     """A zenoh session in router mode: with no zenohd binary, this IS the router.
 
     Close it (or use it in a `with` block) like any session.
     """
     listen = [listen] if isinstance(listen, str) else list(listen)
-    return zenoh.open(zenoh_config("router", connect, listen, gossip=gossip))
+    return zenoh.open(zenoh_config("router", connect, listen, config_file, gossip=gossip))
 
 
 _CONGESTION = {"drop": zenoh.CongestionControl.DROP, "block": zenoh.CongestionControl.BLOCK}

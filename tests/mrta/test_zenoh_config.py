@@ -19,8 +19,8 @@ from mrta.wire import (
     Command, DropCounter, Keys, RobotState, WireError, decode_sample, encode,
 )
 from mrta.wire.session import (
-    add_zenoh_args, config_from_args, free_tcp_port, loopback_endpoint, open_router,
-    put_options, zenoh_config,
+    TX_QUEUE_SIZE, ConfigError, add_zenoh_args, check_exposure, config_from_args, free_tcp_port,
+    loopback_endpoint, open_router, put_options, zenoh_config,
 )
 
 pytestmark = pytest.mark.timeout(60)
@@ -33,7 +33,8 @@ def get(conf: zenoh.Config, key: str):
 def test_args_defaults_and_flags():
     p = add_zenoh_args(argparse.ArgumentParser())
     a = p.parse_args([])
-    assert (a.zenoh_mode, a.connect, a.listen, a.zenoh_config) == ("client", [], [], None)
+    assert (a.zenoh_mode, a.connect, a.listen, a.zenoh_config) == (None, [], [], None)  # None: file's, else client
+    assert get(config_from_args(a), "mode") == "client"
     assert a.multicast_scouting is False and a.gossip_scouting is False
     a = p.parse_args(["--mode", "peer", "-e", "tcp/127.0.0.1:1", "--connect", "tcp/127.0.0.1:2",
                       "--listen", "tcp/127.0.0.1:3", "--no-multicast-scouting", "--gossip-scouting"])
@@ -48,17 +49,88 @@ def test_args_defaults_and_flags():
 
 
 def test_scouting_is_off_even_if_the_file_turns_it_on(tmp_path):
+    # a file that turns scouting on contradicts mrta's required settings: an error naming the key
+    # (never a silent override); with the matching flag it is what was asked for
     f = tmp_path / "z.json5"
     f.write_text('{ mode: "peer", scouting: { multicast: { enabled: true }, gossip: { enabled: true } },'
                  ' listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
-    conf = zenoh_config(None, config_file=str(f))
+    with pytest.raises(ConfigError, match="scouting/multicast/enabled = true"):
+        zenoh_config(None, config_file=str(f))
+    conf = zenoh_config(None, config_file=str(f), multicast=True, gossip=True)
     assert get(conf, "mode") == "peer"
     assert get(conf, "listen/endpoints") == ["tcp/127.0.0.1:0"]  # kept: no --listen given
+    assert get(conf, "scouting/multicast/enabled") is True
+    f.write_text('{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
+    conf = zenoh_config(None, config_file=str(f))
     assert get(conf, "scouting/multicast/enabled") is False
     assert get(conf, "scouting/gossip/enabled") is False
     assert get(zenoh_config("router", multicast=True), "scouting/multicast/enabled") is True
     with pytest.raises(ValueError):
         zenoh_config("zenohd")
+
+
+def test_a_config_file_is_the_base_and_required_settings_are_merged_in(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:7001"] },'
+                 ' connect: { endpoints: ["tcp/127.0.0.1:7002"] },'
+                 ' transport: { link: { tx: { lease: 5000 } } } }')
+    conf = zenoh_config(None, config_file=str(f))
+    assert get(conf, "mode") == "router"  # the file's mode and endpoints are kept
+    assert get(conf, "listen/endpoints") == ["tcp/127.0.0.1:7001"]
+    assert get(conf, "connect/endpoints") == ["tcp/127.0.0.1:7002"]
+    assert get(conf, "transport/link/tx/lease") == 5000  # the file's own settings too
+    assert get(conf, "transport/link/tx/queue/size") == TX_QUEUE_SIZE  # was dropped with a file before
+    assert get(conf, "transport/unicast/qos/enabled") is True
+    # a flag overrides the file's endpoints and mode
+    conf = zenoh_config("client", ["tcp/127.0.0.1:7003"], (), str(f))
+    assert get(conf, "mode") == "client" and get(conf, "connect/endpoints") == ["tcp/127.0.0.1:7003"]
+    # default_listen (mrta router's loopback default) only where neither flag nor file gives one
+    assert get(zenoh_config("router", config_file=str(f), default_listen=["tcp/127.0.0.1:9"]),
+               "listen/endpoints") == ["tcp/127.0.0.1:7001"]
+    assert get(zenoh_config("router", default_listen=["tcp/127.0.0.1:9"]), "listen/endpoints") == ["tcp/127.0.0.1:9"]
+    # deeper queues than required are kept; shallower ones, or QoS off, are contradictions
+    f.write_text('{ transport: { link: { tx: { queue: { size: { control: 4, real_time: 16, interactive_high: 16,'
+                 ' interactive_low: 16, data_high: 16, data: 16, data_low: 16, background: 16 } } } } } }')
+    assert get(zenoh_config(None, config_file=str(f)), "transport/link/tx/queue/size")["control"] == 4
+    f.write_text('{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }')
+    with pytest.raises(ConfigError, match="transport/link/tx/queue/size"):
+        zenoh_config(None, config_file=str(f))
+    f.write_text('{ transport: { unicast: { qos: { enabled: false } } } }')
+    with pytest.raises(ConfigError, match="transport/unicast/qos/enabled"):
+        zenoh_config(None, config_file=str(f))
+    f.write_text('{ mode: "router", ')
+    with pytest.raises(ConfigError, match=str(f)):
+        zenoh_config(None, config_file=str(f))
+
+
+def test_plaintext_beyond_loopback_is_refused_without_insecure(tmp_path):
+    for ep in ("tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "tls/0.0.0.0:7447",
+               "tls/192.168.1.2:7447"):
+        check_exposure([ep])
+    for ep in ("tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/192.168.1.2:7447", "udp/10.0.0.1:7447",
+               "tcp/robot-host:7447"):
+        with pytest.raises(ConfigError, match="--insecure"):
+            check_exposure([ep])
+        check_exposure([ep], insecure=True)
+    # the same check holds for endpoints that come from a --config file
+    p = add_zenoh_args(argparse.ArgumentParser())
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "router", listen: { endpoints: ["tcp/0.0.0.0:7447"] } }')
+    with pytest.raises(ConfigError, match="--insecure"):
+        config_from_args(p.parse_args(["--config", str(f)]))
+    assert get(config_from_args(p.parse_args(["--config", str(f), "--insecure"])), "mode") == "router"
+
+
+def test_the_command_line_refuses_plaintext_listen_beyond_loopback():
+    import subprocess
+    import sys
+
+    for argv in (["router", "--listen", "tcp/0.0.0.0:7447"],
+                 ["launch", "exp1", "--listen", "tcp/0.0.0.0:7447", "--viewer", "none"]):
+        r = subprocess.run([sys.executable, "-m", "mrta.cli", *argv], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--insecure" in lines[0] and "Traceback" not in r.stderr, r.stderr
 
 
 def test_free_port_and_put_options():
