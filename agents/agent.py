@@ -31,18 +31,34 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
 
 from agents.body import Body, BodyStep
-from mrta.wire.process import Heartbeater, default_router, say_ready, setup_logging, stop_event
+from mrta.wire.process import Heartbeater, NodeObservers, default_router, say_ready, setup_logging, stop_event
 from mrta.wire import SPOOFED, Command, DropCounter, Keys, RobotState, encode
 from mrta.wire.session import put_options
 
 log = logging.getLogger("mrta.agent")
 
 REPUBLISH = 0.2  # s, lock-step: re-publish the current state this often while waiting for its command
+
+
+@dataclass
+class AgentObservers(NodeObservers):
+    """Callbacks the agent calls, never raising into it (benchmarks, tests):
+
+    - `state(RobotState, t)`: per state published, t the monotonic time just before the put;
+    - `command(Command, arrival)`: per valid command for this robot, stale or not, arrival the
+      monotonic time its sample reached the callback (before decoding);
+    - `allocator_gone()`: the allocator's liveliness token went away (its run is over).
+    """
+
+    state: list = field(default_factory=list)
+    command: list = field(default_factory=list)
+    allocator_gone: list = field(default_factory=list)
 
 
 class CommandInbox:
@@ -53,9 +69,10 @@ class CommandInbox:
     resets that (liveliness DELETE of an allocator).
     """
 
-    def __init__(self, robot_id: str, drops: DropCounter | None = None):
+    def __init__(self, robot_id: str, drops: DropCounter | None = None, observers: AgentObservers | None = None):
         self.robot_id = robot_id
         self.drops = drops or DropCounter()
+        self.observers = observers if observers is not None else AgentObservers()
         self._cond = threading.Condition()
         self._newest: Command | None = None
         self._rx = 0.0  # monotonic receipt time of _newest
@@ -66,21 +83,26 @@ class CommandInbox:
         self.stale = 0  # valid commands ignored: seq not new, or (lock-step) for an older step
 
     def on_command(self, sample) -> None:
+        rx = time.monotonic()
         msg = self.drops.decode_sample(sample, Command, topic="cmd")
         if msg is not None:
-            self.offer(msg)
+            self.offer(msg, rx)
 
     def offer(self, msg: Command, rx: float | None = None) -> bool:
+        """Keep `msg` (received at monotonic time `rx`, default now) if it is for us and its seq is new."""
         if msg.robot != self.robot_id:  # the subscription is on our key, so only via a wrong wildcard
             self.drops.drop("cmd", SPOOFED, f"a command for {msg.robot}")
             return False
+        rx = time.monotonic() if rx is None else rx
+        if self.observers.command:
+            self.observers.call("command", msg, rx)
         with self._cond:
             if msg.seq <= self._last_seq:  # valid but old: not a drop of a malformed message
                 self.stale += 1
                 log.debug("stale command: seq %d <= %d", msg.seq, self._last_seq)
                 return False
             self._last_seq = msg.seq
-            self._newest, self._rx, self._fresh = msg, time.monotonic() if rx is None else rx, True
+            self._newest, self._rx, self._fresh = msg, rx, True
             self.received += 1
             self._cond.notify_all()
         return True
@@ -100,6 +122,7 @@ class CommandInbox:
             self.resets += 1
             self._cond.notify_all()
         log.info("the allocator's liveliness token went away: forgetting its command seq")
+        self.observers.call("allocator_gone")
 
     def take(self, timeout: float) -> Command | None:
         """Lock-step: the newest command not yet taken, waiting up to timeout seconds."""
@@ -126,7 +149,8 @@ class Agent:
 
     def __init__(self, robot_id: str, body: Body, dt: float, inbox: CommandInbox, publish,
                  watchdog: float | None = None, republish: float = REPUBLISH):
-        self.id, self.body, self.dt, self.inbox, self.publish = robot_id, body, dt, inbox, publish
+        self.id, self.body, self.dt, self.inbox, self._put = robot_id, body, dt, inbox, publish
+        self.observers = inbox.observers
         self.watchdog = 3 * dt if watchdog is None else watchdog
         self.republish = republish
         n = len(body.state())
@@ -145,9 +169,16 @@ class Agent:
         xdot, u = (np.zeros_like(s.xdot), np.zeros(2)) if stopped else (s.xdot, s.u)
         return RobotState(self.id, self.step, t, self.body.kind, s.x, xdot, u)
 
+    def publish(self, t: float, stopped: bool = False) -> None:
+        """Put the current state (at time t; `stopped`: saying u = 0, xdot = 0), telling the observers first."""
+        msg = self._state_msg(t, stopped)
+        if self.observers.state:
+            self.observers.call("state", msg, time.monotonic())
+        self._put(msg)
+
     # --- lock-step --------------------------------------------------------------------
     def lockstep_start(self) -> None:
-        self.publish(self._state_msg(self.step * self.dt))
+        self.publish(self.step * self.dt)
         self._next_pub = time.monotonic() + self.republish
 
     def lockstep_poll(self, timeout: float) -> bool:
@@ -165,7 +196,7 @@ class Agent:
                 self.applied += 1
                 self.stopped = False
                 self._last_cmd = now
-                self.publish(self._state_msg(self.step * self.dt))
+                self.publish(self.step * self.dt)
                 self._next_pub = now + self.republish
                 return True
             self.inbox.count_stale()
@@ -178,7 +209,7 @@ class Agent:
             self.watchdog_trips += 1
             self.body.stop()
         if tripped or now >= self._next_pub:
-            self.publish(self._state_msg(self.step * self.dt, stopped=self.stopped))
+            self.publish(self.step * self.dt, stopped=self.stopped)
             self._next_pub = now + self.republish
         return False
 
@@ -201,17 +232,21 @@ class Agent:
         self.last = self.body.apply(u, self.dt)
         self.step += 1
         self.applied += 0 if self.stopped else 1
-        self.publish(self._state_msg(now - self._t0))
+        self.publish(now - self._t0)
 
 
 def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "default",
          realtime: bool = False, watchdog: float | None = None, republish: float = REPUBLISH,
-         stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None) -> int:
-    """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status (0)."""
+         stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None,
+         observers: AgentObservers | None = None) -> int:
+    """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status (0).
+
+    `observers` watch it (AgentObservers: per state put, per command received, allocator gone).
+    """
     stop = stop if stop is not None else stop_event()
     keys = Keys(team)
     drops = drops if drops is not None else DropCounter()
-    inbox = CommandInbox(robot_id, drops)
+    inbox = CommandInbox(robot_id, drops, observers)
     lockstep = not realtime
     with zenoh.open(conf) as session:
         pub = session.declare_publisher(keys.state(robot_id), **put_options("state", lockstep))
@@ -232,7 +267,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                         agent.lockstep_poll(0.05)
                         beats.beat()
                 else:
-                    agent.publish(agent._state_msg(0.0))
+                    agent.publish(0.0)
                     ready(f"agent {robot_id} ready")
                     nxt = time.monotonic()
                     while not stop.is_set():
@@ -256,8 +291,8 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
     return 0
 
 
-def cmd_agent(args) -> int:
-    """`mrta agent` (registered in mrta/launch.py)."""
+def cmd_agent(args, observers: AgentObservers | None = None) -> int:
+    """`mrta agent` (registered in mrta/launch.py); `observers` for benchmarks (mrta.bench.loop)."""
     from agents.body import SimBody
     from mrta.errors import UserError
     from mrta.config import load_scenario
@@ -277,6 +312,6 @@ def cmd_agent(args) -> int:
         raise UserError(str(exc)) from exc
     try:
         return main(conf, args.id, body, scenario.dt, args.team, args.realtime, args.watchdog,
-                    REPUBLISH if args.republish is None else args.republish)
+                    REPUBLISH if args.republish is None else args.republish, observers=observers)
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc

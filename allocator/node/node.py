@@ -29,7 +29,7 @@ from mrta.config import team_config
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
 from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode
-from mrta.wire.process import Heartbeater
+from mrta.wire.process import Heartbeater, NodeObservers
 from mrta.wire.session import put_options
 from sim.safety import create_safety_filter
 from sim.world import SafetyMonitor
@@ -58,21 +58,14 @@ class StepRecord:
 
 
 @dataclass
-class Observers:
-    """Callbacks a node calls, never raising into it: `start(node)` when step 0 begins, `step(StepRecord)`,
+class Observers(NodeObservers):
+    """Callbacks the allocator calls, never raising into it: `start(node)` when step 0 begins, `step(StepRecord)`,
     `publish(Command)` per command put, `end(node)` when its loop is over (before the outputs are written)."""
 
     start: list = field(default_factory=list)
     step: list = field(default_factory=list)
     publish: list = field(default_factory=list)
     end: list = field(default_factory=list)
-
-    def call(self, which: str, *args) -> None:
-        for fn in getattr(self, which):
-            try:
-                fn(*args)
-            except Exception as exc:  # noqa: BLE001 - an observer must never stop the team
-                log.warning("observer %r failed: %s", fn, exc)
 
 
 class AllocatorNode(LockstepLoop, RealtimeLoop):

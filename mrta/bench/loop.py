@@ -16,8 +16,8 @@ all on 127.0.0.1:
 lets the allocator run WARMUP s plus the measured duration (15 s; --quick 5 s)
 and tears everything down (SIGINT, then SIGKILL of the process groups) in every
 case, errors included. The `python -m mrta.bench.loop` wrappers are the same
-commands with a few methods wrapped to note times (`install_hooks`,
-`install_agent_hooks`): the allocator notes, per step, which RobotState of each
+commands with observers that note times (`allocator_observers`,
+`agent_observers`): the allocator notes, per step, which RobotState of each
 robot the step used (its period counter) and the seq of each Command it sent;
 an agent notes when each of its states was put and when each command arrived.
 The wire format, the QoS and the algorithm are untouched, and no extra
@@ -107,55 +107,20 @@ def allocator_observers(path: str):
     return Observers(start=[start], step=[step], end=[end])
 
 
-def install_agent_hooks(records: dict, on_allocator_gone=None) -> None:
-    """Wrap the agent's publish and command callback to note when each state left and each command arrived.
+def agent_observers(records: dict, on_allocator_gone=None):
+    """Observers (agents.agent.AgentObservers) that note when each state left and each command arrived.
 
-    - Agent.__init__: its `publish` callable is wrapped; each RobotState's (step,
-      monotonic time just before the put) is appended to records["pub"];
-    - CommandInbox.on_command: the zenoh callback's entry time (before decoding)
-      and, through CommandInbox.offer, the command's seq go to records["rx"] as
-      (seq, arrival time), stale or not;
-    - CommandInbox.allocator_gone (the allocator's liveliness token went away: its
-      run is over): calls `on_allocator_gone()`, so the records are saved before
-      the agent is asked to stop.
+    Each RobotState's (step, monotonic time just before the put) goes to records["pub"]; each
+    valid command's (seq, arrival time in the zenoh callback, before decoding), stale or not, to
+    records["rx"]; when the allocator's liveliness token goes away (its run is over)
+    `on_allocator_gone()` is called, so the records are saved before the agent is asked to stop.
     """
-    from agents import agent as ag
+    from agents.agent import AgentObservers
 
-    records.setdefault("pub", [])
-    records.setdefault("rx", [])
-    orig_init, orig_on, orig_offer = ag.Agent.__init__, ag.CommandInbox.on_command, ag.CommandInbox.offer
-    orig_gone = ag.CommandInbox.allocator_gone
-
-    def init(self, *a, **kw):
-        orig_init(self, *a, **kw)
-        publish = self.publish
-
-        def timed_publish(msg):
-            records["pub"].append((int(msg.step), time.monotonic()))
-            publish(msg)
-
-        self.publish = timed_publish
-
-    def on_command(self, sample):
-        self._bench_arrival = time.monotonic()
-        try:
-            return orig_on(self, sample)
-        finally:
-            self.__dict__.pop("_bench_arrival", None)  # a malformed sample never reaches offer()
-
-    def offer(self, msg, rx=None):
-        records["rx"].append((int(msg.seq), self.__dict__.pop("_bench_arrival", time.monotonic())))
-        return orig_offer(self, msg, rx)
-
-    def allocator_gone(self):
-        orig_gone(self)
-        if on_allocator_gone is not None:
-            on_allocator_gone()
-
-    ag.Agent.__init__ = init
-    ag.CommandInbox.on_command = on_command
-    ag.CommandInbox.offer = offer
-    ag.CommandInbox.allocator_gone = allocator_gone
+    pub, rx = records.setdefault("pub", []), records.setdefault("rx", [])
+    return AgentObservers(state=[lambda msg, t: pub.append((int(msg.step), t))],
+                          command=[lambda msg, t: rx.append((int(msg.seq), t))],
+                          allocator_gone=[on_allocator_gone] if on_allocator_gone is not None else [])
 
 
 def _dump_stacks_on_sigusr1() -> None:
@@ -178,12 +143,13 @@ def _allocator_child(argv: list) -> int:
 
 def _agent_child(argv: list) -> int:
     """`python -m mrta.bench.loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
-    from mrta.cli import main as cli_main
+    from agents.agent import cmd_agent
+    from mrta.cli import build_parser
 
     _dump_stacks_on_sigusr1()
-    rid = argv[argv.index("--id") + 1]
-    path = Path(os.environ[HOOK_ENV]) / f"agent-{rid}.json"
-    records: dict = {"robot": rid}
+    args = build_parser().parse_args(["agent", *argv])
+    path = Path(os.environ[HOOK_ENV]) / f"agent-{args.id}.json"
+    records: dict = {"robot": args.id}
     lock = threading.Lock()
 
     def save() -> None:  # from the zenoh callback thread, then from the main thread at exit
@@ -192,9 +158,8 @@ def _agent_child(argv: list) -> int:
             tmp.write_text(json.dumps(records))
             os.replace(tmp, path)
 
-    install_agent_hooks(records, on_allocator_gone=save)  # saved when the run ends, whatever happens next
-    try:
-        return cli_main(["agent", *argv])
+    try:  # saved when the run ends, whatever happens next
+        return cmd_agent(args, observers=agent_observers(records, on_allocator_gone=save))
     finally:
         save()
 

@@ -87,6 +87,20 @@ def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
     return logging.getLogger(name)
 
 
+class NodeObservers:
+    """Lists of callbacks a node calls at given moments (subclasses: dataclasses, one list field per moment).
+
+    `call` never raises into the node: an observer (a benchmark, a test) must never stop the team.
+    """
+
+    def call(self, which: str, *args) -> None:
+        for fn in getattr(self, which):
+            try:
+                fn(*args)
+            except Exception as exc:  # noqa: BLE001 - whatever the observer does wrong
+                logging.getLogger("mrta.observers").warning("observer %r failed: %s", fn, exc)
+
+
 class Heartbeater:
     """Publishes a Heartbeat on mrta/<team>/heartbeat/<name> whenever `beat()` finds one due."""
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.agent import CommandInbox, Agent, main as agent_main
+from agents.agent import AgentObservers, CommandInbox, Agent, main as agent_main
 from agents.body import Body, SimBody
 from mrta.config import load_scenario
 from mrta.wire import Command, DropCounter, Keys, RobotState, encode
@@ -108,6 +108,27 @@ def test_inbox_keeps_only_newer_seq_for_this_robot_and_forgets_on_allocator_loss
     assert box.resets == 1
     box.on_command(_Sample(encode(_cmd(0, seq=0)), key))
     assert box.take(0.0).seq == 0
+
+
+def test_observers_see_each_state_put_each_command_received_and_the_allocator_going():
+    states, cmds, gone = [], [], []
+    obs = AgentObservers(state=[lambda m, t: states.append((m.step, t))], command=[lambda m, t: cmds.append((m.seq, t))],
+                         allocator_gone=[lambda: gone.append(1), lambda: 1 / 0])  # a failing observer is harmless
+    box = CommandInbox("r1", DropCounter(), obs)
+    sent: list = []
+    ag = Agent("r1", SimBody(Unicycle(), (0.0, 0.0, 0.0)), DT, box, sent.append, republish=10.0)
+    t0 = time.monotonic()
+    ag.lockstep_start()
+    box.on_command(_Sample(encode(_cmd(0, seq=4)), Keys().cmd("r1")))
+    box.on_command(_Sample(encode(_cmd(0, seq=4)), Keys().cmd("r1")))  # stale: still seen
+    box.on_command(_Sample(b"junk", Keys().cmd("r1")))  # malformed: a drop, not a command
+    assert ag.lockstep_poll(0.0) is True
+    box.allocator_gone()
+    assert [m.step for m in sent] == [s for s, _ in states] == [0, 1]
+    assert [seq for seq, _ in cmds] == [4, 4] and gone == [1]
+    times = [t for _, t in states + cmds]
+    assert all(t0 <= t <= time.monotonic() for t in times)
+    assert cmds[0][1] <= states[1][1]  # the command arrived before the state it produced was put
 
 
 # --- the agent's loops -----------------------------------------------------------------------
