@@ -130,13 +130,22 @@ def _dump_stacks_on_sigusr1() -> None:
     faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
+def _node_args(add_command, name: str, argv: list):
+    """`mrta <name> <argv>` parsed by the node's own arguments (agents.command, allocator.node.command)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="mrta")
+    add_command(parser.add_subparsers(dest="command", required=True))
+    return parser.parse_args([name, *argv])
+
+
 def _allocator_child(argv: list) -> int:
     """`python -m mrta.bench.loop allocator <mrta allocator arguments>`."""
+    from allocator.node.command import add_command
     from allocator.node.process import cmd_allocator
-    from mrta.cli import build_parser
 
     _dump_stacks_on_sigusr1()
-    args = build_parser().parse_args(["allocator", *argv])
+    args = _node_args(add_command, "allocator", argv)
     return cmd_allocator(args, observers=allocator_observers(str(Path(os.environ[HOOK_ENV]) / "allocator.json")),
                          plots=False)
 
@@ -144,10 +153,10 @@ def _allocator_child(argv: list) -> int:
 def _agent_child(argv: list) -> int:
     """`python -m mrta.bench.loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
     from agents.agent import cmd_agent
-    from mrta.cli import build_parser
+    from agents.command import add_command
 
     _dump_stacks_on_sigusr1()
-    args = build_parser().parse_args(["agent", *argv])
+    args = _node_args(add_command, "agent", argv)
     path = Path(os.environ[HOOK_ENV]) / f"agent-{args.id}.json"
     records: dict = {"robot": args.id}
     lock = threading.Lock()
