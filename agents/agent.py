@@ -159,6 +159,7 @@ class Agent:
         self.floor = 0  # lock-step: the oldest command step still accepted
         self.applied = 0
         self.watchdog_trips = 0
+        self.unmeasured = 0  # real-time periods the body had no fresh measurement (a silent sensor)
         self.stopped = True  # no command yet: at rest
         self._resets = inbox.resets
         self._last_cmd = time.monotonic()
@@ -229,8 +230,12 @@ class Agent:
                 log.warning("watchdog: no fresh command for %.3f s: zero velocity", self.watchdog)
                 self.body.stop()
             self.stopped = True
-        self.last = self.body.apply(u, self.dt)
+        step = self.body.apply(u, self.dt)
         self.step += 1
+        if not step.measured:  # the body lost its sensor and stopped the robot: no state to report
+            self.unmeasured += 1
+            return
+        self.last = step
         self.applied += 0 if self.stopped else 1
         self.publish(now - self._t0)
 
@@ -239,8 +244,10 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
          realtime: bool = False, watchdog: float | None = None, republish: float = REPUBLISH,
          stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None,
          observers: AgentObservers | None = None) -> int:
-    """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status (0).
+    """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status.
 
+    0 after a stop; 1 when the body failed (any exception from it: the body is stopped, the
+    failure logged in one line, the session closed, so the team drops the robot and re-assigns).
     `observers` watch it (AgentObservers: per state put, per command received, allocator gone).
     """
     stop = stop if stop is not None else stop_event()
@@ -248,6 +255,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
     drops = drops if drops is not None else DropCounter()
     inbox = CommandInbox(robot_id, drops, observers)
     lockstep = not realtime
+    status = 0
     with zenoh.open(conf) as session:
         pub = session.declare_publisher(keys.state(robot_id), **put_options("state", lockstep))
         agent = Agent(robot_id, body, dt, inbox, lambda m: pub.put(encode(m)), watchdog, republish)
@@ -281,19 +289,26 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                             break
                         agent.realtime_tick(time.monotonic())
                         beats.beat()
+            except Exception as exc:  # noqa: BLE001 - a failing driver: stop the robot, leave the team
+                log.error("the body failed: %s: %s: robot stopped", type(exc).__name__, exc)
+                status = 1
             finally:
-                body.stop()
-                inbox.wake()
+                try:
+                    body.stop()
+                finally:
+                    inbox.wake()
+                    if hasattr(body, "close"):
+                        body.close()
     dropped = drops.snapshot()
-    log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; dropped %s",
-             agent.applied, agent.step, agent.watchdog_trips, inbox.stale,
-             {f"{t}/{r}": n for (t, r), n in sorted(dropped.items())} or "none")
-    return 0
+    log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; "
+             "unmeasured periods %d; dropped %s", agent.applied, agent.step, agent.watchdog_trips, inbox.stale,
+             agent.unmeasured, {f"{t}/{r}": n for (t, r), n in sorted(dropped.items())} or "none")
+    return status
 
 
 def cmd_agent(args, observers: AgentObservers | None = None) -> int:
-    """`mrta agent` (registered in mrta/launch.py); `observers` for benchmarks (mrta.bench.loop)."""
-    from agents.body import SimBody
+    """`mrta agent`; `observers` for benchmarks (mrta.bench.loop)."""
+    from agents.bodies import make_body, parse_options
     from mrta.errors import UserError
     from mrta.config import load_scenario
     from mrta.wire.session import config_from_args
@@ -305,11 +320,15 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
                         f"(robots: {', '.join(scenario.robot_ids)})")
     if args.watchdog is not None and args.watchdog <= 0:
         raise UserError("--watchdog must be > 0 seconds")
-    body = SimBody.from_scenario(scenario, args.id)
     try:
         conf = config_from_args(default_router(args), name=args.name or args.id)
     except ValueError as exc:
         raise UserError(str(exc)) from exc
+    body = make_body(args.body, scenario, args.id, parse_options(args.body_option))
+    if getattr(body, "realtime_only", False) and not args.realtime:
+        if hasattr(body, "close"):
+            body.close()
+        raise UserError(f"--body {args.body} drives a real robot: it needs --realtime (and so does the allocator)")
     try:
         return main(conf, args.id, body, scenario.dt, args.team, args.realtime, args.watchdog,
                     REPUBLISH if args.republish is None else args.republish, observers=observers)

@@ -1,5 +1,7 @@
 """A robot's body: the interface between the agent process and whatever moves (simulator or hardware).
 
+A driver author's guide is docs/driver.md; bodies are chosen by name (agents/bodies.py).
+
 The agent (agents/agent.py) only ever talks to a `Body`; it knows nothing of
 the physics. `SimBody` is the simulated robot: the scenario's nominal model
 plus the world's disturbance regions, stepped by sim.world.true_step exactly as
@@ -8,6 +10,9 @@ like the embedded run's World). A hardware driver implements the same four
 members:
 
     kind                   "unicycle" | "single_integrator" (wire.KINDS): the state layout
+    model                  the robot's nominal model with its own limits (sim.robots), e.g.
+                           Unicycle(v_max=0.22, omega_max=2.84) for a TurtleBot3: the agent
+                           announces it, the allocator plans with it
     state() -> x           the current measured state, shape (n,)
     apply(u, dt) -> BodyStep
                            hold the input u (native units: [v, omega] or [vx, vy]) for dt
@@ -18,9 +23,14 @@ members:
                            sleep). The body saturates u to its own limits and reports what
                            it really applied.
     stop()                 zero velocity now (watchdog, shutdown); idempotent
+    close()                (optional) release the hardware; called once at exit, after stop()
+    realtime_only          (optional, default False) True for a body whose physics does not pause:
+                           the agent then refuses lock-step
 
 `BodyStep.xdot` is the *measured* derivative (x_next - x) / dt with the heading
 difference wrapped, as World computes it: what the learner fits disturbances to.
+`BodyStep.measured` is False when the body has no fresh measurement (a sensor went
+silent): the body has stopped the robot, and the agent publishes no state for it.
 """
 from __future__ import annotations
 
@@ -38,11 +48,13 @@ class BodyStep:
     x: np.ndarray  # state at the end of the interval, (n,)
     xdot: np.ndarray  # measured derivative over the interval, (n,)
     u: np.ndarray  # input actually applied (saturated), (2,)
+    measured: bool = True  # False: no fresh measurement (the robot was stopped; x is the last known state)
 
 
 @runtime_checkable
 class Body(Protocol):
     kind: str
+    model: RobotModel
 
     def state(self) -> np.ndarray: ...
 
@@ -89,3 +101,11 @@ class SimBody:
 
     def stop(self) -> None:
         pass  # a simulated body has no velocity between apply() calls
+
+
+def sim_body(scenario, robot_id: str) -> SimBody:
+    """The `sim` body factory (agents/bodies.py): the scenario's simulated robot; it takes no options."""
+    try:
+        return SimBody.from_scenario(scenario, robot_id)
+    except KeyError:
+        raise ValueError(f"robot {robot_id!r} is not in the scenario") from None

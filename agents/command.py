@@ -10,8 +10,14 @@ def _run(args) -> int:
     return cmd_agent(args)
 
 
+def _check(args) -> int:
+    from agents.check import cmd_check_body
+
+    return cmd_check_body(args)
+
+
 def add_command(sub) -> None:
-    """`mrta agent`."""
+    """`mrta agent` and `mrta check-body`."""
     p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
@@ -20,5 +26,18 @@ def add_command(sub) -> None:
                    help="zero velocity when the newest command is older than this (default: 3 dt)")
     p.add_argument("--republish", type=float, default=None, metavar="S",
                    help="lock-step: re-publish the state this often while waiting for its command (default 0.2)")
+    p.add_argument("--body", default="sim", metavar="NAME",
+                   help="what moves: sim (default), ros2, module:factory, or an installed `mrta.bodies` "
+                        "entry point (docs/driver.md)")
+    p.add_argument("--body-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="an option for the body's factory (repeatable), e.g. pose_topic=/tb3/odom")
     add_node_args(p, name_help="identity for --secure DIR (default: the --id)")
     p.set_defaults(func=_run)
+
+    p = sub.add_parser("check-body", help="check a robot body (driver) against the Body contract (docs/driver.md)")
+    p.add_argument("body", help="body name: sim, ros2, module:factory, or an `mrta.bodies` entry point")
+    p.add_argument("--scenario", required=True, help="scenario TOML file, or a shipped scenario's name")
+    p.add_argument("--id", required=True, help="the robot's id in the scenario")
+    p.add_argument("--body-option", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--no-move", action="store_true", help="skip the motion check (it drives the robot a few cm)")
+    p.set_defaults(func=_check)
