@@ -1,0 +1,117 @@
+"""A ROS 2 robot as a team member: the TurtleBot-like rclpy robot of conftest.py is exp1's r4.
+
+`mrta launch exp1 --realtime --skip-agent r4 --listen tcp/127.0.0.1:PORT` runs the router, the
+learner, the allocator and r1-r3; `mrta agent --id r4 --body ros2 --realtime --connect ...` bridges
+the ROS 2 robot in. Measured: r4 holds a task throughout and reaches it (as the simulated r4 of the
+embedded run does: 0.05 m from its goal at 80 s), every Twist the robot got equals a command the
+allocator sent it (latency through the bridge reported), and when its odometry goes silent the
+robot gets zero Twists only, the agent stops reporting it, and the allocator leaves it out.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from mrta.run.trace import load_trace
+from mrta.wire import Command, Keys, decode
+from mrta.wire.session import free_tcp_port, zenoh_config
+
+CLI = [sys.executable, "-m", "mrta.cli"]
+DT = 0.033
+STEPS = 2600  # 85.8 s: the embedded run's r4 is 0.03 m from its goal by then
+MUTE_AT = 81.0  # s after the allocator's start: the robot's odometry goes silent
+REACHED = 0.10  # m from its task's goal, just before the pose is lost (embedded r4 at 80 s: 0.05 m)
+
+
+@pytest.mark.system
+def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_its_pose_is_lost(
+        fake_turtle, tmp_path):
+    turtle = fake_turtle("r4")
+    port = free_tcp_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    out = tmp_path / "out"
+    launch = subprocess.Popen(CLI + ["launch", "exp1", "--realtime", "--skip-agent", "r4", "--listen", ep,
+                                     "--viewer", "none", "--out", str(out), "--steps", str(STEPS)],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              start_new_session=True)
+    log: list = []
+    started = threading.Event()
+
+    def read():
+        for line in launch.stdout:
+            log.append(line)
+            if "running" in line:
+                started.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    agent = None
+    sent: list = []  # (u, issued_at wall clock) of every command for r4
+    try:
+        deadline = time.monotonic() + 120
+        while not any("allocator ready" in line for line in log):
+            assert launch.poll() is None and time.monotonic() < deadline, "".join(log[-30:])
+            time.sleep(0.1)
+        with zenoh.open(zenoh_config("client", [ep])) as session:
+            def on_cmd(sample):
+                c = decode(sample.payload.to_bytes(), Command)
+                sent.append((c.u, c.issued_at, time.time()))
+
+            session.declare_subscriber(Keys("default").cmd("r4"), on_cmd)
+            agent = subprocess.Popen(CLI + ["agent", "--id", "r4", "--scenario", "exp1", "--realtime", "--body",
+                                            "ros2", "--connect", ep], env=env, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
+            assert started.wait(120), "".join(log[-30:])
+            t_start = time.monotonic()
+            time.sleep(max(0.0, t_start + MUTE_AT - time.monotonic()))
+            turtle.muted = True
+            t_mute, wall_mute = time.monotonic(), time.time()
+            launch.wait(timeout=STEPS * DT + 60)
+        assert launch.returncode == 0, "".join(log[-30:])
+    finally:
+        for p in (agent, launch):
+            if p is not None and p.poll() is None:
+                p.send_signal(2)
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    tr = load_trace(out / "trace.csv")
+    r4 = tr["robot"] == "r4"
+    t, task, energy = tr["t"][r4], tr["task"][r4], tr["energy"][r4]
+    assert np.all(task[t > 1.0] != ""), "r4 held no task for a while"
+    before = t < MUTE_AT - 0.5
+    dist = float(np.sqrt(energy[before][-1]))
+    print(f"r4 (ROS 2): task {task[before][-1]}, {dist:.3f} m from its goal at t = {t[before][-1]:.1f} s")
+    assert dist < REACHED
+    # the pose went silent: zero Twists only (from stale_after = 3 dt on), no more states, left out
+    late = turtle.last_command_since(t_mute + 3 * DT + 0.1)
+    assert late and all(v == 0.0 and w == 0.0 for _, v, w in late)
+    # left out: no r4 row later than the mute plus state_max_age (0.5 s) and a second of slack (the
+    # allocator's clock starts after the test's, so its t of the mute is earlier), the others go on
+    assert float(t.max()) < MUTE_AT + 0.5 + 1.0
+    assert float(tr["t"].max()) > float(t.max()) + 3.0
+    # every Twist the robot obeyed was a command the allocator sent for r4
+    twists = {(round(v, 12), round(w, 12)) for _, v, w in turtle.commands if (v, w) != (0.0, 0.0)}
+    commanded = {(round(u[0], 12), round(u[1], 12)) for u, _, _ in sent}
+    assert twists and twists <= commanded
+    # latency through the bridge: the allocator's put (issued_at) -> the Twist at the robot (same host clock)
+    offset = time.time() - time.monotonic()
+    issued = {}
+    for u, at, _ in sent:
+        issued.setdefault((round(u[0], 12), round(u[1], 12)), at)
+    seen, lat = set(), []
+    for mono, v, w in turtle.commands:
+        key = (round(v, 12), round(w, 12))
+        if key in issued and key not in seen and key != (0.0, 0.0):
+            seen.add(key)
+            lat.append(mono + offset - issued[key])
+    print(f"command latency allocator -> Twist at the ROS 2 robot: p50 {np.median(lat) * 1e3:.1f} ms, "
+          f"p99 {np.percentile(lat, 99) * 1e3:.1f} ms over {len(lat)} commands")
