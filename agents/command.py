@@ -16,8 +16,14 @@ def _check(args) -> int:
     return cmd_check_body(args)
 
 
+def _ros2_team(args) -> int:
+    from agents.ros2_team import cmd_ros2_team
+
+    return cmd_ros2_team(args)
+
+
 def add_command(sub) -> None:
-    """`mrta agent` and `mrta check-body`."""
+    """`mrta agent`, `mrta check-body` and `mrta ros2-team`."""
     p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
@@ -41,3 +47,10 @@ def add_command(sub) -> None:
     p.add_argument("--body-option", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--no-move", action="store_true", help="skip the motion check (it drives the robot a few cm)")
     p.set_defaults(func=_check)
+
+    p = sub.add_parser("ros2-team", help="the team's allocation and goals as ROS 2 topics (RViz markers)")
+    p.add_argument("--scenario", required=True, help="scenario TOML file, or a shipped scenario's name")
+    p.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="publishing rate (default 5 Hz)")
+    p.add_argument("--frame", default="map", help="frame id of the markers (the arena frame; default map)")
+    add_node_args(p)
+    p.set_defaults(func=_ros2_team)
