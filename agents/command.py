@@ -52,5 +52,5 @@ def add_command(sub) -> None:
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a shipped scenario's name")
     p.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="publishing rate (default 5 Hz)")
     p.add_argument("--frame", default="map", help="frame id of the markers (the arena frame; default map)")
-    add_node_args(p)
+    add_node_args(p, name_help="identity for --secure DIR (default: viewer, the read-only one)")
     p.set_defaults(func=_ros2_team)

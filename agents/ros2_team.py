@@ -151,4 +151,5 @@ def cmd_ros2_team(args) -> int:
         import visualization_msgs.msg  # noqa: F401
     except ImportError as exc:
         raise UserError(f"ros2-team needs the ros2 extra (pip install 'mrta[ros2]'): {exc}") from exc
-    return main(config_from_args(default_router(args)), scenario, args.team, args.rate, args.frame)
+    conf = config_from_args(default_router(args), name=args.name or "viewer")  # read only: the viewer identity
+    return main(conf, scenario, args.team, args.rate, args.frame)
