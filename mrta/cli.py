@@ -85,6 +85,20 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_scenarios(args) -> int:
+    from mrta.config import SCENARIO_DIR, ScenarioError, load_scenario, shipped_scenarios
+
+    for name in shipped_scenarios():
+        try:
+            sc = load_scenario(name)
+        except ScenarioError as exc:  # listed anyway: the listing is how one finds the broken file
+            print(f"{name:<12} error: {exc}")
+            continue
+        print(f"{name:<12} {len(sc.robots)} robots, {len(sc.tasks)} tasks, {sc.duration:g} s: {sc.description}")
+    print(f"(shipped in {SCENARIO_DIR}; `mrta run NAME` runs one, a path runs your own)")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     if args.what == "solver":
         from mrta.bench.solver import main as bench_solver
@@ -126,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the a-priori data-collection drive")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("scenarios", help="list the scenarios shipped with the package (names `run` and `launch` accept)")
+    p.set_defaults(func=_cmd_scenarios)
 
 
     # The distributed system's processes: each node package owns its arguments.

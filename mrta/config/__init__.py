@@ -5,5 +5,5 @@ package (mrta/config/scenarios/, also reachable as deploy/scenarios/).
 """
 from mrta.config.scenario import (  # noqa: F401
     SCENARIO_DIR, LearnerSpec, RegionSpec, RobotSpec, Scenario, ScenarioError, TaskSpec, load_scenario,
-    parse_scenario, resolve_path, team_config,
+    parse_scenario, resolve_path, shipped_scenarios, team_config,
 )

@@ -257,11 +257,17 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     return Scenario(
         name=_str(data, "name", "", Path(source).stem if source else "scenario"),
         robots=tuple(robots), tasks=tuple(tasks), regions=tuple(regions),
-        duration=_num(data, "duration", "", 60.0, positive=True), dt=_num(data, "dt", "", 0.033, positive=True),
-        params=params, gamma=gamma, beta=_num(data, "beta", "", 1.0, nonneg=True),
-        safety_radius=_num(safety, "radius", "safety.", 0.17, positive=True),
-        barrier_gain=_num(safety, "gain", "safety.", 100.0, positive=True),
+        duration=_num(data, "duration", "", Scenario.duration, positive=True),
+        dt=_num(data, "dt", "", Scenario.dt, positive=True),
+        params=params, gamma=gamma, beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
+        safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True),
+        barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True),
         learner=learner, focus_robot=focus, description=_str(data, "description", "", ""), source=source)
+
+
+def shipped_scenarios() -> list:
+    """The names of the scenarios shipped with the package (mrta/config/scenarios/*.toml), sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
 def resolve_path(name: str) -> Path:
@@ -272,7 +278,7 @@ def resolve_path(name: str) -> Path:
     candidate = SCENARIO_DIR / (name if name.endswith(".toml") else name + ".toml")
     if candidate.exists():
         return candidate
-    known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+    known = ", ".join(shipped_scenarios())
     raise ScenarioError(f"{name}: no such file, and no scenario of that name (known: {known})")
 
 
