@@ -29,6 +29,7 @@ control period or so, session closed in every case.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ import zenoh
 from agents.body import Body, BodyStep
 from mrta.wire.process import Heartbeater, NodeObservers, default_router, say_ready, setup_logging, stop_event
 from mrta.wire import SPOOFED, Command, DropCounter, Keys, RobotState, encode
+from mrta.run.live import URL_ENV
 from mrta.wire.session import put_options
 
 log = logging.getLogger("mrta.agent")
@@ -53,12 +55,15 @@ class AgentObservers(NodeObservers):
     - `state(RobotState, t)`: per state published, t the monotonic time just before the put;
     - `command(Command, arrival)`: per valid command for this robot, stale or not, arrival the
       monotonic time its sample reached the callback (before decoding);
-    - `allocator_gone()`: the allocator's liveliness token went away (its run is over).
+    - `allocator_gone()`: the allocator's liveliness token went away (its run is over);
+    - `event(text)`: something a person watching should know: watchdog trips, commanded again,
+      the body's sensor lost or back.
     """
 
     state: list = field(default_factory=list)
     command: list = field(default_factory=list)
     allocator_gone: list = field(default_factory=list)
+    event: list = field(default_factory=list)
 
 
 class CommandInbox:
@@ -208,6 +213,7 @@ class Agent:
         if tripped:
             self.stopped = True
             self.watchdog_trips += 1
+            self.observers.call("event", f"watchdog: no command for {self.watchdog:.3f} s: stopped")
             self.body.stop()
         if tripped or now >= self._next_pub:
             self.publish(self.step * self.dt, stopped=self.stopped)
@@ -222,18 +228,23 @@ class Agent:
             u = np.array(cmd.u, dtype=float)
             if self.stopped:
                 log.info("commanded again")
+                self.observers.call("event", "commanded again")
             self.stopped = False
         else:
             u = np.zeros(2)
             if not self.stopped:
                 self.watchdog_trips += 1
                 log.warning("watchdog: no fresh command for %.3f s: zero velocity", self.watchdog)
+                self.observers.call("event", f"watchdog: no fresh command for {self.watchdog:.3f} s: zero velocity")
                 self.body.stop()
             self.stopped = True
         step = self.body.apply(u, self.dt)
         self.step += 1
+        if step.measured != self.last.measured:
+            self.observers.call("event", "sensor back" if step.measured else "sensor lost: robot stopped")
         if not step.measured:  # the body lost its sensor and stopped the robot: no state to report
             self.unmeasured += 1
+            self.last = BodyStep(self.last.x, self.last.xdot, self.last.u, measured=False)
             return
         self.last = step
         self.applied += 0 if self.stopped else 1
@@ -325,6 +336,12 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     body = make_body(args.body, scenario, args.id, parse_options(args.body_option))
+    view = None
+    if os.environ.get(URL_ENV):  # the launcher's live recording (or a viewer named by hand)
+        from agents.live_view import agent_view
+
+        view, view_observers = agent_view(args.id, body.kind)
+        observers = view_observers if observers is None else observers.merged(view_observers)
     if getattr(body, "realtime_only", False) and not args.realtime:
         if hasattr(body, "close"):
             body.close()
@@ -334,3 +351,6 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
                     REPUBLISH if args.republish is None else args.republish, observers=observers)
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
+    finally:
+        if view is not None:
+            view.close()

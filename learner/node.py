@@ -78,6 +78,57 @@ class _StaticModels:
         m = self.models[robot]
         return self._estimate(m.psi(x), 0, m.n_samples)
 
+    def model(self, robot):
+        return self.models[robot], 0
+
+
+class _LearnerView:
+    """The learner in the team's live view: each robot's Psi box (PSI_EVERY-th answer) and, every
+    FIELD_PERIOD seconds, its GP's mean disturbance over an arena grid at the robot's newest heading."""
+
+    PSI_EVERY = 3
+    FIELD_PERIOD = 5.0  # s
+    GRID = (13, 9)  # points along x, y
+
+    def __init__(self, plog, scenario, source):
+        import numpy as np
+
+        from mrta.run import viz_processes as vp
+
+        self.plog, self.source, self.vp = plog, source, vp
+        self.kinds = {r.id: r.kind for r in scenario.robots}
+        from sim.world import Arena
+
+        a = Arena()
+        gx, gy = np.meshgrid(np.linspace(a.x_min + 0.1, a.x_max - 0.1, self.GRID[0]),
+                             np.linspace(a.y_min + 0.1, a.y_max - 0.1, self.GRID[1]))
+        self.points = np.column_stack([gx.ravel(), gy.ravel()])
+        self.count: dict = {}
+        self.newest: dict = {}  # robot -> (x, t)
+        self.next_field = 0.0
+
+    def on_psi(self, st, vertices) -> None:
+        self.newest[st.robot] = (st.x, st.t)
+        n = self.count[st.robot] = self.count.get(st.robot, 0) + 1
+        if n % self.PSI_EVERY == 1:
+            self.plog.submit(self.vp.log_psi, st.robot, st.step, st.t, st.x, vertices)
+
+    def tick(self, now: float) -> None:
+        """From the main loop: the mean fields, when due (a GP prediction per robot, off the callbacks)."""
+        import numpy as np
+
+        if now < self.next_field or not self.newest:
+            return
+        self.next_field = now + self.FIELD_PERIOD
+        for rid, (x, t) in list(self.newest.items()):
+            try:
+                gp = self.source.model(rid)[0]
+            except (KeyError, AttributeError):
+                continue
+            tail = [np.full(len(self.points), x[2])] if self.kinds[rid] == "unicycle" else []
+            mean, _ = gp.box(np.column_stack([self.points, *tail]))
+            self.plog.submit(self.vp.log_field, rid, t, self.points, mean)
+
 
 class LearnerNode:
     """Callbacks and the trainer loop; transport objects are handed in (testable without zenoh)."""
@@ -99,6 +150,7 @@ class LearnerNode:
         self._count_lock = threading.Lock()
         self._queue = None
         self.stop = stop if stop is not None else threading.Event()
+        self.view: _LearnerView | None = None  # the live view, when the launcher records or a viewer runs
         if online_learner is not None:
             import queue
 
@@ -133,6 +185,8 @@ class LearnerNode:
             self.drops.drop("psi", exc.reason, exc.detail)
             return
         self.publishers[(st.robot, st.step >= 0)].put(encode(msg))
+        if self.view is not None:
+            self.view.on_psi(st, est.vertices)
         with self._count_lock:
             self.published += 1
         (self.latency.fitting if self._fitting else self.latency.idle).append(time.perf_counter() - t0)
@@ -262,6 +316,11 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
     stop = stop if stop is not None else stop_event()
     node = LearnerNode(scenario, source, keys, DropCounter(), online_learner=learner,
                        refit_every=refit_every, log=log, stop=stop)
+    from mrta.run.live import ProcessLog
+
+    plog = ProcessLog.from_env()
+    if plog is not None:
+        node.view = _LearnerView(plog, scenario, source)
     old_switch = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # the callback waits at most ~1 ms for the GIL while a fit runs
     trainer = None
@@ -285,12 +344,16 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
             say_ready("learner ready")
             while not stop.is_set():
                 heart.beat()
+                if node.view is not None:
+                    node.view.tick(time.monotonic())
                 stop.wait(min(HEARTBEAT_PERIOD, 0.2))
         finally:
             stop.set()
             if trainer is not None:
                 trainer.join(timeout=0.5)  # a fit in progress finishes or is abandoned (daemon thread)
             session.close()
+            if plog is not None:
+                plog.close()
     finally:
         sys.setswitchinterval(old_switch)
     log.info("stats %s", json.dumps(node.stats()))

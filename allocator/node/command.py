@@ -20,7 +20,8 @@ def add_command(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--rerun-url", default=None, help="stream the live recording to this Rerun gRPC URL")
+    p.add_argument("--rerun-url", action="append", default=[],
+                   help="stream the live recording to this Rerun gRPC URL (repeatable)")
     p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
     p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
     p.add_argument("--state-timeout", type=float, default=STATE_TIMEOUT, metavar="S",

@@ -19,7 +19,7 @@ log = logging.getLogger("mrta.allocator")
 
 def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team: str = "default",
          realtime: bool = False, steps: int | None = None, out: Path | None = None, name: str = "allocator",
-         rerun_url: str | None = None, recording_id: str | None = None, record: str | None = None,
+         rerun_url=None, recording_id: str | None = None, record: str | None = None,
          stop: threading.Event | None = None, ready=say_ready, observers: Observers | None = None,
          plots: bool = True, **options) -> int:
     """Run the allocator until the scenario's steps are done or SIGINT/SIGTERM; write the outputs.

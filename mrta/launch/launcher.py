@@ -133,7 +133,10 @@ def _cmd_launch(args) -> int:
             raise UserError(f"cannot start the router on {listen}: {str(exc).split(' at /')[0]}") from exc
         log.info("router on %s%s", ", ".join(listen), " (mutual TLS, access control)" if args.secure else "")
 
-    viewer, url = args.viewer, None
+    recorder = None  # the `rerun --save` process, with --record
+    viewer, url = args.viewer, args.rerun_url
+    if url:
+        viewer = "url"  # a viewer the user runs: stream to it, start none
     recording_id = f"{scenario.name}-{args.mode}-{uuid.uuid4().hex[:8]}"
     children: list = []
     status = 0
@@ -153,8 +156,15 @@ def _cmd_launch(args) -> int:
 
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
                    **{PARENT_ENV: str(os.getpid()), "MRTA_RECORDING_ID": recording_id})
-        if url:
-            env["MRTA_RERUN_URL"] = url
+        if args.record:  # every process streams to a recorder, which writes one merged .rrd
+            from mrta.run.viz import start_recorder
+
+            recorder, rec_url = start_recorder(args.record, free_tcp_port())
+            urls = [u for u in (url, rec_url) if u]
+        else:
+            urls = [url] if url else []
+        if urls:
+            env["MRTA_RERUN_URL"] = " ".join(urls)
         base = [sys.executable, "-m", "mrta.cli"]
         zargs = [a for ep in endpoints for a in ("--connect", ep)] + ["--team", args.team]
         if args.verbose:
@@ -179,10 +189,8 @@ def _cmd_launch(args) -> int:
                         "--out", str(out), "--recording-id", recording_id] + clock + zargs + identity("allocator")
         if args.steps is not None:
             alloc += ["--steps", str(args.steps)]
-        if url:
-            alloc += ["--rerun-url", url]
-        if args.record:
-            alloc += ["--record", args.record]
+        for u in urls:
+            alloc += ["--rerun-url", u]
         stages.append([("allocator", alloc)])
 
         for stage in stages:
@@ -219,6 +227,11 @@ def _cmd_launch(args) -> int:
                 log.warning("%s exited with status %s", name, why)
         if children:
             log.info("all %d processes stopped in %.2f s", len(children), time.monotonic() - t0)
+        if recorder is not None:  # after the children: their last logs are in
+            from mrta.run.viz import stop_recorder
+
+            stop_recorder(recorder)
+            _note_recording(out / "summary.json", args.record)
         if router is not None:
             router.close()
     if viewer == "web" and url and status == 0 and not stop.is_set() and sys.stdin.isatty():
@@ -231,6 +244,18 @@ def _cmd_launch(args) -> int:
     if (out / "summary.json").exists():
         print(f"outputs in {out}/", flush=True)
     return status
+
+
+def _note_recording(summary_path, record: str) -> None:
+    """summary.json names the launch's merged recording (the recorder wrote it, not the allocator)."""
+    import json
+
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    summary["recording"] = str(record)
+    summary_path.write_text(json.dumps(summary, indent=2), encoding="utf-8")
 
 
 def add_commands(sub) -> None:
@@ -247,10 +272,18 @@ def add_commands(sub) -> None:
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
     p.add_argument("--online", action="store_true", help="the learner learns the disturbances while the team works")
-    p.add_argument("--viewer", choices=("web", "native", "none"), default="web",
+    g = p.add_argument_group("rerun (its script_add_args flags; --connect is the zenoh router's here, so "
+                             "--rerun-url names a running viewer)")
+    g.add_argument("--viewer", choices=("web", "native", "none"), default="web",
                    help="web: the Rerun web viewer on loopback (default; at a terminal it keeps serving "
                         "after the run until Ctrl-C); native: the desktop viewer")
-    p.add_argument("--record", default=None, metavar="FILE", help="save the live recording to FILE (.rrd)")
+    g.add_argument("--serve", "--serve-web", dest="viewer", action="store_const", const="web",
+                   help="the web viewer (the default)")
+    g.add_argument("--headless", dest="viewer", action="store_const", const="none", help="no viewer")
+    g.add_argument("--rerun-url", "--url", dest="rerun_url", default=None, metavar="URL",
+                   help="stream to this running viewer (e.g. rerun+http://127.0.0.1:9876/proxy) and start none")
+    g.add_argument("--record", "--save", dest="record", default=None, metavar="FILE",
+                   help="save the live recording of every process (allocator, robots, learner) to FILE (.rrd)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")

@@ -18,6 +18,15 @@ Entity tree (x right, y up, metres; timelines "step" (sequence) and "sim_time" (
     specialization/<robot>/<task>  Scalars                  s_ij
     status/solver                  TextLog                  MIQP status (logged when it changes)
     status/allocation              TextLog                  reallocations ("r1: t1 -> t2")
+    world/agents/<robot>           Points2D, Arrows2D       the pose the robot process measured (its body)
+    world/learner/psi/<robot>      Boxes2D                  the learner's Psi box (x, y velocity), drawn
+                                                            at the robot, PSI_SCALE m per m/s
+    world/learner/field/<robot>    Arrows2D                 the GP's mean disturbance over the arena (low rate)
+    processes/agent/<robot>/input  Scalars                  the input the agent applied ([v, omega] | [vx, vy])
+    processes/agent/<robot>/events TextLog                  watchdog trips, commands again, sensor lost
+    processes/learner/events       TextLog                  model versions (refits)
+
+Each process of a launch logs its own entities (mrta.run.viz_processes, through mrta.run.live).
 
 The viewer's 2-D view draws y downwards (image convention); a static
 Transform3D scaling y by -1 on each child of world/ (`FLIPPED`) shows the
@@ -57,7 +66,11 @@ HEADINGS = "world/headings"
 ASSIGNMENT = "world/assignment"
 TRAILS = "world/trails"
 # The children of world/ that carry the y-flip (see the module docstring).
-FLIPPED = (ARENA, REGIONS, TASKS, ROBOTS, HEADINGS, ASSIGNMENT, TRAILS)
+AGENTS = "world/agents"
+LEARNER_WORLD = "world/learner"
+PROCESSES = "processes"
+
+FLIPPED = (ARENA, REGIONS, TASKS, ROBOTS, HEADINGS, ASSIGNMENT, TRAILS, AGENTS, LEARNER_WORLD)
 ENERGY = "energy"
 ENERGY_SUM = "energy/sum"
 SPECIALIZATION = "specialization"
@@ -216,6 +229,35 @@ def start_web_viewer(grpc_port: int = 9876, web_port: int = 9090, timeout: float
     return url
 
 
+def start_recorder(path, port: int, timeout: float = 20.0) -> tuple[subprocess.Popen, str]:
+    """A `rerun --save PATH` process on loopback: every process of a launch streams to it, and it writes
+    their merged recording to PATH. Returns (process, gRPC URL); end it with `stop_recorder`."""
+    cli = _rerun_cli()
+    if cli is None:
+        raise RuntimeError("the rerun executable is not installed (pip install rerun-sdk)")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.Popen([cli, "--save", str(path), "--bind", "127.0.0.1", "--port", str(port)],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=dict(os.environ, RERUN_APP_ONLY="true"))
+    if not _wait_port(port, timeout) or proc.poll() is not None:
+        proc.kill()
+        raise RuntimeError(f"the rerun recorder did not start on 127.0.0.1:{port}")
+    return proc, _grpc_url(f"127.0.0.1:{port}")
+
+
+def stop_recorder(proc: subprocess.Popen, timeout: float = 5.0) -> None:
+    """SIGINT, so the recorder writes out what it received, then wait (kill after `timeout`)."""
+    import signal
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def open_recording(recording_id=None, save_path=None, serve_web=False, web_port=None, spawn=False,
                    connect_url=None, scenario=None, grpc_port=None) -> rr.RecordingStream:
     """A RecordingStream (not the global one) with application id "mrta", its sinks and the blueprint.
@@ -224,7 +266,7 @@ def open_recording(recording_id=None, save_path=None, serve_web=False, web_port=
     (gRPC on grpc_port, default 9876, or 9877 when spawning too; web on web_port, default 9090;
     the URL to open is printed to stderr); spawn: start the native viewer and stream to it;
     connect_url: stream to a running viewer or server ("host:port" or
-    "rerun+http://host:port/proxy"). All sinks are attached before anything is logged (data
+    "rerun+http://host:port/proxy"), or to each of a list of them. All sinks are attached before anything is logged (data
     logged earlier would not reach a file sink). Without any sink the data stays buffered in memory.
     """
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
@@ -238,8 +280,8 @@ def open_recording(recording_id=None, save_path=None, serve_web=False, web_port=
         sinks.append(rr.GrpcSink(_grpc_url("127.0.0.1:9876")))
     if serve_web:
         sinks.append(rr.GrpcSink(start_web_viewer(grpc_port or (9877 if spawn else 9876), web_port or 9090)))
-    if connect_url:
-        sinks.append(rr.GrpcSink(_grpc_url(connect_url)))
+    for url in ([connect_url] if isinstance(connect_url, str) else list(connect_url or ())):
+        sinks.append(rr.GrpcSink(_grpc_url(url)))
     if sinks:
         rec.set_sinks(*sinks)
     if serve_web:

@@ -93,6 +93,13 @@ class NodeObservers:
     `call` never raises into the node: an observer (a benchmark, a test) must never stop the team.
     """
 
+    def merged(self, other: "NodeObservers") -> "NodeObservers":
+        """Both sets of callbacks (self's first), as one of self's type."""
+        import dataclasses
+
+        return type(self)(**{f.name: getattr(self, f.name) + getattr(other, f.name)
+                             for f in dataclasses.fields(self)})
+
     def call(self, which: str, *args) -> None:
         for fn in getattr(self, which):
             try:

@@ -1,0 +1,36 @@
+"""A robot process in the team's live view: its measured pose, the input it applied, its watchdog events.
+
+Built from the agent's observers (agents.agent.AgentObservers) and logged through
+mrta.run.live.ProcessLog, off the robot's loop: a slow viewer drops frames, never a control period.
+"""
+from __future__ import annotations
+
+from agents.agent import AgentObservers
+from mrta.run.live import ProcessLog
+
+POSE_EVERY = 3  # log every 3rd state: 10 Hz at the Robotarium's 30 Hz
+
+
+def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
+    """(ProcessLog or None, AgentObservers) for robot `robot_id`; close the log at exit."""
+    from mrta.run import viz_processes as vp
+
+    plog = ProcessLog.from_env()
+    if plog is None:
+        return None, AgentObservers()
+    count = [0]
+    last = {"step": -1, "t": 0.0}
+
+    def on_state(msg, _t) -> None:
+        last["step"], last["t"] = msg.step, msg.t
+        count[0] += 1
+        if count[0] % every == 1 or every == 1:
+            plog.submit(vp.log_agent_state, robot_id, msg.step, msg.t, kind, msg.x, msg.u)
+
+    def on_event(text: str) -> None:
+        plog.submit(vp.log_agent_event, robot_id, last["step"], last["t"], text)
+
+    def on_allocator_gone() -> None:
+        on_event("the allocator is gone")
+
+    return plog, AgentObservers(state=[on_state], event=[on_event], allocator_gone=[on_allocator_gone])

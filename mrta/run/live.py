@@ -1,0 +1,88 @@
+"""Live Rerun logging from any process of a team, into the launcher's one recording.
+
+Every process of a launch logs into the same recording: application id "mrta" (viz.APP_ID) and the
+recording id in MRTA_RECORDING_ID, streamed to each gRPC URL in MRTA_RERUN_URL (space separated: the
+live viewer, and the launcher's recorder when it saves an .rrd). Each process logs under its own
+entity paths (mrta.run.viz_processes). The logging runs on its own thread behind a bounded queue and
+drops (and counts) what does not fit: a viewer never slows a robot, the allocator or the learner.
+
+rerun is imported only when a process is asked to log (a robot process stays lean otherwise).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import threading
+
+log = logging.getLogger("mrta.live")
+
+URL_ENV = "MRTA_RERUN_URL"  # one or more gRPC URLs, space separated
+RECORDING_ENV = "MRTA_RECORDING_ID"
+QUEUE_SIZE = 512
+
+
+def urls_from_env() -> list[str]:
+    return os.environ.get(URL_ENV, "").split()
+
+
+class ProcessLog:
+    """A recording stream owned by one thread; `submit(fn, *args)` runs fn(rec, *args) there, or drops it."""
+
+    def __init__(self, urls, recording_id: str | None, save_path: str | None = None, maxsize: int = QUEUE_SIZE):
+        import rerun as rr
+
+        from mrta.run.viz import APP_ID, _grpc_url
+
+        self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+        sinks = [rr.GrpcSink(_grpc_url(u)) for u in urls]
+        if save_path:
+            sinks.append(rr.FileSink(str(save_path)))
+        if sinks:
+            self.rec.set_sinks(*sinks)
+        self.dropped = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._thread = threading.Thread(target=self._run, name="rerun-log", daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def from_env(cls, save_path: str | None = None) -> "ProcessLog | None":
+        """The launcher's recording (MRTA_RERUN_URL, MRTA_RECORDING_ID), or None when nothing asks for logging."""
+        urls = urls_from_env()
+        if not urls and not save_path:
+            return None
+        try:
+            return cls(urls, os.environ.get(RECORDING_ENV) or None, save_path)
+        except Exception as exc:  # noqa: BLE001 - no viewer is never a reason to stop a robot
+            log.warning("no live view: %s", exc)
+            return None
+
+    def submit(self, fn, *args) -> None:
+        try:
+            self._queue.put_nowait((fn, args))
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            fn, args = item
+            try:
+                fn(self.rec, *args)
+            except Exception as exc:  # noqa: BLE001 - logging must never stop the process
+                log.warning("rerun logging failed: %s", exc)
+
+    def close(self, timeout: float = 1.0) -> None:
+        """Log what is queued (up to `timeout`), then flush and detach the sinks."""
+        try:
+            self._queue.put(None, timeout=timeout)
+        except queue.Full:
+            pass
+        self._thread.join(timeout)
+        try:
+            self.rec.flush()
+            self.rec.disconnect()
+        except Exception as exc:  # noqa: BLE001
+            log.warning("closing the recording failed: %s", exc)
