@@ -36,29 +36,26 @@ def _cmd_solve(args) -> int:
 MODES = ("robust", "baseline", "both")
 
 
-class Progress:
-    """A one-line progress bar on stderr (redrawn at most ~10 times a second)."""
+def _live_view(args, scenario, mode: str):
+    """Rerun's script flags on `mrta run`: stream the steps live (--connect/--url, --serve) and/or --save."""
+    if not (args.connect or args.serve or args.save):
+        return None
+    from mrta.run.live import LiveView
+    from mrta.run.viz import start_web_viewer
 
-    def __init__(self, label: str, stream=sys.stderr):
-        self.label, self.stream, self.last, self.t0 = label, stream, 0.0, time.perf_counter()
-
-    def __call__(self, k: int, n: int) -> None:
-        now = time.perf_counter()
-        if k < n and now - self.last < 0.1:
-            return
-        self.last = now
-        width = 30
-        done = int(width * k / n)
-        rate = k / max(now - self.t0, 1e-9)
-        self.stream.write(f"\r{self.label:<16} [{'#' * done}{'.' * (width - done)}] {k}/{n} steps, "
-                          f"{rate:,.0f} steps/s")
-        if k >= n:
-            self.stream.write("\n")
-        self.stream.flush()
+    urls = [args.url] if args.connect else []
+    if args.serve:
+        urls.append(start_web_viewer())
+    save = None
+    if args.save:
+        save = Path(args.save)
+        save = save.with_name(f"{save.stem}-{mode}{save.suffix}") if args.mode == "both" else save
+    return LiveView(scenario, f"{scenario.name}-{mode}", urls, str(save) if save else None, block=True)
 
 
 def _cmd_run(args) -> int:
     from mrta.run.embedded import run_embedded
+    from mrta.run.progress import RunProgress
     from mrta.run.outputs import summary_table, write_run
     from mrta.run.plots import plot_comparison
     from mrta.config import load_scenario
@@ -69,10 +66,18 @@ def _cmd_run(args) -> int:
     summaries, runs = [], {}
     for mode in modes:
         t0 = time.perf_counter()
+        progress = RunProgress(f"{scenario.name} {mode}", scenario.steps)
+        view = _live_view(args, scenario, mode)
         try:
-            result = run_embedded(scenario, mode, args.seed, progress=Progress(f"{scenario.name} {mode}"))
+            result = run_embedded(scenario, mode, args.seed, progress=progress,
+                                  on_step=None if view is None else (lambda k, t, o: view.log(k, t, o.rows,
+                                                                                             o.decision.status)))
         except ValueError as exc:  # e.g. a damaged model file named by the scenario
             raise UserError(str(exc)) from exc
+        finally:
+            progress.close()
+            if view is not None:
+                view.close(timeout=30.0)
         wall = time.perf_counter() - t0
         run_dir = out / mode if args.mode == "both" else out
         summaries.append(write_run(result, run_dir, wall))
@@ -139,6 +144,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=MODES, default="robust")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the a-priori data-collection drive")
+    g = p.add_argument_group("rerun (rr.script_add_args' flags; recording.rrd in --out is written in any case)")
+    g.add_argument("--headless", action="store_true", help="no live view (the default)")
+    g.add_argument("--connect", action="store_true", help="stream the run live to a running viewer at --url")
+    g.add_argument("--url", default="rerun+http://127.0.0.1:9876/proxy", help="the viewer's gRPC URL for --connect")
+    g.add_argument("--serve", "--serve-web", dest="serve", action="store_true",
+                   help="serve the web viewer on loopback and stream the run to it live")
+    g.add_argument("--save", default=None, metavar="FILE",
+                   help="also save the live stream to FILE (.rrd; with --mode both, FILE-robust.rrd and FILE-baseline.rrd)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("scenarios", help="list the scenarios shipped with the package (names `run` and `launch` accept)")

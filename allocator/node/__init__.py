@@ -40,7 +40,7 @@ from importlib import import_module
 # Lazy, as in allocator/__init__.py: `allocator.node.command` (argparse only) must not pull in the solver.
 _EXPORTS = {"AllocatorNode": "allocator.node.node", "Observers": "allocator.node.node",
             "StepRecord": "allocator.node.node", "TeamInbox": "allocator.node.inbox",
-            "PsiPolicy": "allocator.node.psi_policy", "LiveView": "allocator.node.live_view",
+            "PsiPolicy": "allocator.node.psi_policy", "LiveView": "mrta.run.live",
             "main": "allocator.node.process", "cmd_allocator": "allocator.node.process"}
 __all__ = sorted(_EXPORTS)
 

@@ -20,7 +20,7 @@ import zenoh
 from allocator.controller import AdaptiveAllocator
 from allocator.node.defaults import LEARNER_START_WAIT, PSI_MAX_AGE, PSI_TIMEOUT, START_TIMEOUT, STATE_TIMEOUT
 from allocator.node.inbox import TeamInbox
-from allocator.node.live_view import LiveView
+from mrta.run.live import LiveView
 from allocator.node.lockstep import LockstepLoop
 from allocator.node.psi_policy import PsiPolicy
 from allocator.node.realtime import RealtimeLoop

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import zenoh
 
-from allocator.node.live_view import LiveView
+from mrta.run.live import LiveView
 from allocator.node.node import AllocatorNode, Observers
 from mrta.run.outputs import summary_table, write_outputs
 from mrta.wire.process import Heartbeater, default_router, say_ready, setup_logging, stop_event

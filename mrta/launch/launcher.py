@@ -206,12 +206,17 @@ def _cmd_launch(args) -> int:
         allocator = next((c for c in children if c.name == "allocator"), None)
         if status == 0 and allocator is not None and allocator.ready.is_set():
             log.info("running%s: Ctrl-C to stop", f" (viewer: {url})" if url else "")
+            progress = _watch_progress(router, args.team, f"{scenario.name} {args.mode}",
+                                       args.steps or scenario.steps)
             while allocator.running and not stop.is_set():
                 stop.wait(0.1)
                 for c in children:
                     if c is not allocator and not c.running and not getattr(c, "_reported", False):
                         c._reported = True
                         log.warning("%s exited with status %s", c.name, c.proc.returncode)
+            if progress is not None:
+                progress[1].undeclare()
+                progress[0].close()
             if not allocator.running and allocator.proc.returncode != 0:
                 log.error("the allocator exited with status %s", allocator.proc.returncode)
                 status = 1
@@ -244,6 +249,24 @@ def _cmd_launch(args) -> int:
     if (out / "summary.json").exists():
         print(f"outputs in {out}/", flush=True)
     return status
+
+
+def _watch_progress(router, team: str, label: str, steps: int):
+    """(RunProgress, subscriber) counting the allocator's Allocation messages (one per step) on the
+    launcher's own router session; None when the launcher runs no router (--connect)."""
+    if router is None:
+        return None
+    from mrta.run.progress import RunProgress
+    from mrta.wire import Keys
+
+    progress = RunProgress(label, steps)
+    count = [0]
+
+    def on_allocation(_sample) -> None:  # not decoded: a count is all a progress bar needs
+        count[0] += 1
+        progress(min(count[0], steps))
+
+    return progress, router.declare_subscriber(Keys(team).allocation, on_allocation)
 
 
 def _note_recording(summary_path, record: str) -> None:

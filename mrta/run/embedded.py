@@ -31,8 +31,9 @@ def disturbance_models(scenario: Scenario, seed: int) -> dict:
 
 
 def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models=None,
-                 progress=None) -> RunResult:
-    """Run the scenario; `models` overrides the disturbance models (robust mode); progress(k, n) is called per step."""
+                 progress=None, on_step=None) -> RunResult:
+    """Run the scenario; `models` overrides the disturbance models (robust mode); progress(k, n) is called
+    per step, and on_step(k, t, out) with the step's allocator.team_step.StepOutput (a live view)."""
     ids, kinds = scenario.robot_ids, [r.kind for r in scenario.robots]
     bodies = scenario.models()
     world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
@@ -61,6 +62,8 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
         world.step(out.u_safe, scenario.dt)
         monitor.update(bodies, world.states, out.u_safe)
         stats.add_time("world", time.perf_counter() - t2)
+        if on_step is not None:
+            on_step(k, k * scenario.dt, out)
         if progress is not None:
             progress(k + 1, n_steps)
     return RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
