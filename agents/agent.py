@@ -340,8 +340,9 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     if os.environ.get(URL_ENV):  # the launcher's live recording (or a viewer named by hand)
         from agents.live_view import agent_view
 
-        view, view_observers = agent_view(args.id, body.kind)
-        observers = view_observers if observers is None else observers.merged(view_observers)
+        view, callbacks = agent_view(args.id, body.kind)
+        seen = AgentObservers(**callbacks)
+        observers = seen if observers is None else observers.merged(seen)
     if getattr(body, "realtime_only", False) and not args.realtime:
         if hasattr(body, "close"):
             body.close()

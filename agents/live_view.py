@@ -1,23 +1,23 @@
 """A robot process in the team's live view: its measured pose, the input it applied, its watchdog events.
 
-Built from the agent's observers (agents.agent.AgentObservers) and logged through
+Callbacks for the agent's observers (agents.agent.AgentObservers), logged through
 mrta.run.live.ProcessLog, off the robot's loop: a slow viewer drops frames, never a control period.
 """
 from __future__ import annotations
 
-from agents.agent import AgentObservers
 from mrta.run.live import ProcessLog
 
 POSE_EVERY = 3  # log every 3rd state: 10 Hz at the Robotarium's 30 Hz
 
 
 def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
-    """(ProcessLog or None, AgentObservers) for robot `robot_id`; close the log at exit."""
+    """(ProcessLog or None, {observer moment: [callbacks]}) for robot `robot_id` (agents.agent.AgentObservers'
+    moments); close the log at exit."""
     from mrta.run import viz_processes as vp
 
     plog = ProcessLog.from_env()
     if plog is None:
-        return None, AgentObservers()
+        return None, {}
     count = [0]
     last = {"step": -1, "t": 0.0}
 
@@ -33,4 +33,4 @@ def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
     def on_allocator_gone() -> None:
         on_event("the allocator is gone")
 
-    return plog, AgentObservers(state=[on_state], event=[on_event], allocator_gone=[on_allocator_gone])
+    return plog, {"state": [on_state], "event": [on_event], "allocator_gone": [on_allocator_gone]}

@@ -33,8 +33,9 @@ def pytest_collection_modifyitems(config, items):
 class FakeTurtle:
     """A TurtleBot-like robot: Twist on /<id>/cmd_vel in, Odometry on /<id>/odom out at `rate` Hz.
 
-    It integrates v, omega exactly like a unicycle (its own frame: starts at the origin facing +x,
-    as real odometry does), records every command (time, v, omega), and can go silent (`mute`).
+    It integrates v, omega like a unicycle over the real time between its timer ticks (a loaded
+    machine delays ticks, not physics), in its own frame (it starts at the origin facing +x, as
+    real odometry does), records every command (time, v, omega), and can go silent (`muted`).
     """
 
     def __init__(self, robot_id: str, domain_id: int, rate: float = 50.0):
@@ -56,6 +57,7 @@ class FakeTurtle:
         self._pub = self.node.create_publisher(Odometry, f"/{robot_id}/odom", qos_profile_sensor_data)
         self._Odometry = Odometry
         self._period = 1.0 / rate
+        self._last_tick = time.monotonic()
         self.node.create_timer(self._period, self._tick)
         self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(self.node)
@@ -71,7 +73,8 @@ class FakeTurtle:
         with self._lock:
             v, w = self.cmd
             x, y, th = self.pose
-            dt = self._period
+            now = time.monotonic()
+            dt, self._last_tick = now - self._last_tick, now
             self.pose = [x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th + w * dt]
             x, y, th = self.pose
         if self.muted:

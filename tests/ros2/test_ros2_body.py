@@ -43,13 +43,15 @@ def test_first_pose_is_the_scenario_start_and_a_command_moves_the_robot(turtle_a
     x0 = body.state()
     assert np.allclose(x0, SC.initial_states()[3], atol=1e-9)  # r4 at (1.2, -0.75), facing -x
     t0 = time.monotonic()
-    for _ in range(30):  # 1 s at 0.1 m/s
+    xdots = []
+    for _ in range(30):  # 1 s at 0.1 m/s (at least: apply holds each input for dt or longer)
         step = body.apply(np.array([0.1, 0.0]), SC.dt)
         assert step.measured
+        xdots.append(step.xdot[0])
     assert any(abs(v - 0.1) < 1e-12 and w == 0.0 for _, v, w in turtle.last_command_since(t0))
     x = body.state()
     assert x[0] < x0[0] - 0.07 and abs(x[1] - x0[1]) < 0.01  # moved ~0.1 m towards -x, as its heading says
-    assert step.xdot[0] == pytest.approx(-0.1, abs=0.03)
+    assert np.mean(xdots[-15:]) == pytest.approx(-0.1, abs=0.03)  # measured, from the poses
     body.stop()
     assert _wait_for(lambda: turtle.cmd == (0.0, 0.0))
 
