@@ -173,91 +173,7 @@ def _agent_child(argv: list) -> int:
         save()
 
 
-# --- children, observer, CPU sampler --------------------------------------------------------
-
-class _Child:
-    """A child in its own process group: stdout watched for its ready line, stderr to a log file."""
-
-    def __init__(self, name: str, argv: list, env: dict, logdir: Path):
-        self.name = name
-        self.log_path = logdir / f"{name}.log"
-        self._err = open(self.log_path, "w", encoding="utf-8")
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._err,
-                                     env=env, text=True, bufsize=1, start_new_session=True)
-        self.ready = threading.Event()
-        self.out: list = []
-        self._reader = threading.Thread(target=self._read, name=f"out-{name}", daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.out.append(line)
-            if "ready" in line:
-                self.ready.set()
-
-    @property
-    def running(self) -> bool:
-        return self.proc.poll() is None
-
-    def tail(self, n: int = 2000) -> str:
-        try:
-            return self.log_path.read_text(encoding="utf-8", errors="replace")[-n:]
-        except OSError:
-            return ""
-
-    def close(self) -> None:
-        self._reader.join(timeout=1.0)
-        self._err.close()
-
-
-def _wait_ready(children, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    for c in children:
-        while not c.ready.wait(0.05):
-            if not c.running:
-                raise RuntimeError(f"{c.name} exited with status {c.proc.returncode} before it was ready:\n{c.tail()}")
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{c.name} not ready within {timeout:g} s:\n{c.tail()}")
-
-
-def _teardown(children, grace: float = GRACE) -> list:
-    """Stop the children in stages: SIGINT to each stage, wait up to `grace` s, SIGKILL its process groups.
-
-    `children` is a list of stages (lists of _Child): the allocator and the agents close
-    their sessions while the router still runs, the router goes last (as in `mrta launch`).
-    Returns [(name, "killed" or exit status)] for the children that did not exit cleanly.
-    """
-    bad = []
-    for stage in children:
-        for c in stage:
-            if c.running:
-                try:
-                    c.proc.send_signal(signal.SIGINT)
-                except ProcessLookupError:
-                    pass
-        deadline = time.monotonic() + grace
-        for c in stage:
-            try:
-                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-            if c.running:
-                bad.append((c.name, "killed"))
-                try:  # the instrumented nodes dump their threads' stacks into their logs
-                    c.proc.send_signal(signal.SIGUSR1)
-                    c.proc.wait(timeout=0.5)
-                except (ProcessLookupError, subprocess.TimeoutExpired):
-                    pass
-            elif c.proc.returncode not in (0, -signal.SIGINT):
-                bad.append((c.name, c.proc.returncode))
-            try:  # the whole group: a child's own children too
-                os.killpg(c.proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            c.proc.wait()
-            c.close()
-    return bad
-
+# --- observer, CPU sampler --------------------------------------------------------
 
 class _Observer:
     """An extra zenoh client that keeps every command sample (a check on what a third subscriber sees)."""
@@ -449,6 +365,13 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
 
 # --- one team --------------------------------------------------------------------------------
 
+def _child(name: str, argv: list, env: dict, logdir: Path):
+    """A child of the bench: stdout kept (not echoed), stderr to <logdir>/<name>.log."""
+    from mrta.launch.supervisor import Child
+
+    return Child(name, argv, env, echo=False, stderr=logdir / f"{name}.log")
+
+
 def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
              observe: bool = False, allocator_args=(), keep: bool = False) -> dict:
     """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
@@ -461,6 +384,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     arguments (e.g. ["--config", FILE] to try other zenoh queue settings).
     """
     from mrta.config import load_scenario
+    from mrta.launch.supervisor import require_ready, shutdown
     from mrta.wire.session import free_tcp_port
 
     sc = load_scenario(scenario_file)
@@ -478,34 +402,34 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
                      "workdir": str(work), "mem_available_mb_start": _mem_available_mb()}
     node = [sys.executable, "-m", "mrta.bench.loop"]
     try:
-        router = _Child("router", CLI + ["router", "--listen", ep], env, work)
+        router = _child("router", CLI + ["router", "--listen", ep], env, work)
         children.append(router)
-        _wait_ready([router], 30.0)
+        router.wait_ready(30.0)
         if observe:
             observer = _Observer(ep)
         zen = ["--connect", ep]
         t_start = time.monotonic()
-        agents = [_Child(f"agent-{rid}", node + ["agent", "--id", rid, "--scenario", str(scenario_file),
+        agents = [_child(f"agent-{rid}", node + ["agent", "--id", rid, "--scenario", str(scenario_file),
                                                  "--realtime"] + zen, env, work) for rid in sc.robot_ids]
         children += agents
-        _wait_ready(agents, READY_TIMEOUT)
+        require_ready(agents, READY_TIMEOUT)
         figures["agents_ready_s"] = time.monotonic() - t_start
-        alloc = _Child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
+        alloc = _child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
                                             "--realtime", "--seed", str(seed), "--steps", str(steps),
                                             "--out", str(work / "out")] + zen + list(allocator_args), env, work)
         children.append(alloc)
         sampler = _Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
                             "router": [router.proc.pid], "bench": [os.getpid()]})
-        _wait_ready([alloc], READY_TIMEOUT)
+        alloc.wait_ready(READY_TIMEOUT)
         log(f"  {sc.name}: {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
             f"running {warmup + duration:g} s ({steps} steps)")
         deadline = time.monotonic() + warmup + duration + 60.0 + 2.0 * len(agents)
         while not hook_path.exists():
             if not alloc.running:
                 raise RuntimeError(f"the allocator exited with status {alloc.proc.returncode} before the end "
-                                   f"of its run:\n{alloc.tail()}")
+                                   f"of its run:\n{alloc.stderr[-2000:]}")
             if time.monotonic() > deadline:
-                raise RuntimeError(f"the allocator did not finish its {steps} steps in time:\n{alloc.tail()}")
+                raise RuntimeError(f"the allocator did not finish its {steps} steps in time:\n{alloc.stderr[-2000:]}")
             time.sleep(0.1)
         sampler.stop()
         hook = json.loads(hook_path.read_text())
@@ -520,7 +444,9 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         if sampler is not None:
             sampler.stop()
         # the allocator and the agents (which write their records as they exit), then the router
-        bad = _teardown([[c for c in children if c.name != "router"], [c for c in children if c.name == "router"]])
+        bad = []
+        for stage in ([c for c in children if c.name != "router"], [c for c in children if c.name == "router"]):
+            bad += shutdown(stage, GRACE, dump_stacks=True, kill_group=True)
         if observer is not None:
             observer.close()
         if bad:

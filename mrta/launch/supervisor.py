@@ -2,45 +2,104 @@
 
 One home for it: the launcher, the benchmarks and the tests (tests/conftest.py)
 all start mrta processes this way. A child prints one line containing "ready"
-on stdout once it is serving (mrta.wire.process.say_ready); its stdout is
-forwarded line by line (or kept, `echo=False`), its stderr inherited.
+on stdout once it is serving (mrta.wire.process.say_ready). Each child runs in
+its own session (process group), so a stop can reach its own children too.
+Its stdout is kept line by line (and forwarded, `echo=True`); its stderr is
+inherited, kept in memory (`stderr="keep"`) or written to a log file (a Path).
 """
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 GRACE = 2.0  # s a child has to exit after SIGINT
+KEEP = "keep"  # Child(stderr=KEEP): stderr lines kept in Child.err
+
+
+class NotReady(RuntimeError):
+    """A child that exited, or took too long, before its ready line; the message ends with its stderr."""
 
 
 class Child:
-    """One child process: stdout forwarded line by line (and watched for "ready"), stderr inherited."""
+    """One child process: stdout kept (and forwarded unless echo=False) and watched for "ready"."""
 
-    def __init__(self, name: str, argv: list, env: dict):
+    def __init__(self, name: str, argv: list, env: dict, *, echo: bool = True, stderr: str | Path | None = None,
+                 grace: float = GRACE):
         self.name = name
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=None,
+        self.grace = grace  # s it has to exit after a signal, in stop()
+        self.out: list[str] = []  # stdout lines
+        self.err: list[str] = []  # stderr lines (stderr=KEEP)
+        self.log_path = Path(stderr) if stderr not in (None, KEEP) else None
+        self._log = open(self.log_path, "w", encoding="utf-8") if self.log_path else None
+        err = subprocess.PIPE if stderr == KEEP else self._log
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
                                      env=env, text=True, bufsize=1, start_new_session=True)
         self.ready = threading.Event()
-        self.reader = threading.Thread(target=self._read, name=f"stdout-{name}", daemon=True)
-        self.reader.start()
+        self.killed = False  # by stop()/shutdown(), after its grace
+        self._readers = [threading.Thread(target=self._read, args=(self.proc.stdout, self.out, echo, True),
+                                          name=f"stdout-{name}", daemon=True)]
+        if stderr == KEEP:
+            self._readers.append(threading.Thread(target=self._read, args=(self.proc.stderr, self.err, False, False),
+                                                  name=f"stderr-{name}", daemon=True))
+        for t in self._readers:
+            t.start()
 
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            if not self.ready.is_set() and "ready" in line:
+    def _read(self, stream, lines: list, echo: bool, watch: bool) -> None:
+        for line in stream:
+            lines.append(line)
+            if watch and not self.ready.is_set() and "ready" in line:
                 self.ready.set()
-            sys.stdout.write(line)
-            sys.stdout.flush()
+            if echo:
+                sys.stdout.write(line)
+                sys.stdout.flush()
 
     @property
     def running(self) -> bool:
         return self.proc.poll() is None
 
+    @property
+    def stderr(self) -> str:
+        """What the child wrote to stderr so far ("" when inherited)."""
+        if self.log_path is not None:
+            if self._log is not None and not self._log.closed:
+                self._log.flush()
+            try:
+                return self.log_path.read_text(encoding="utf-8", errors="replace")
+            except OSError:
+                return ""
+        return "".join(self.err)
 
-def wait_ready(children, timeout: float, stop) -> str | None:
-    """None when every child printed its ready line; else why not."""
+    def wait_ready(self, timeout: float, stop: threading.Event | None = None) -> Child:
+        """Wait for the ready line; NotReady (with the stderr's tail) if the child exits or is late."""
+        require_ready([self], timeout, stop)
+        return self
+
+    def stop(self, sig: int = signal.SIGINT, grace: float | None = None) -> int:
+        """`sig`, up to `grace` s (default self.grace) to exit, then SIGKILL (`killed` set). Returns the exit status."""
+        shutdown([self], self.grace if grace is None else grace, sig=sig)
+        return self.proc.returncode
+
+    def kill(self) -> None:
+        """SIGKILL (kill -9) now, and reap it."""
+        self.proc.kill()
+        self.proc.wait()
+
+    def close(self) -> None:
+        """After the child has exited: join the readers, close the log file."""
+        for t in self._readers:
+            t.join(timeout=1.0)
+        if self._log is not None:
+            self._log.close()
+
+
+def wait_ready(children, timeout: float, stop: threading.Event | None = None) -> str | None:
+    """None when every child printed its ready line; else why not (exited, "interrupted" by `stop`, late)."""
+    stop = stop if stop is not None else threading.Event()
     deadline = time.monotonic() + timeout
     while not all(c.ready.is_set() for c in children):
         for c in children:
@@ -55,30 +114,58 @@ def wait_ready(children, timeout: float, stop) -> str | None:
     return None
 
 
-def shutdown(children, grace: float = GRACE) -> list:
-    """SIGINT to every running child (in the order given), wait up to `grace` s, SIGKILL the rest.
+def require_ready(children, timeout: float, stop: threading.Event | None = None) -> None:
+    """`wait_ready`, raising NotReady (the reason, then the first unready child's stderr tail) if not."""
+    why = wait_ready(children, timeout, stop)
+    if why is not None:
+        late = next((c for c in children if not c.ready.is_set()), None)
+        raise NotReady(f"{why}:\n{late.stderr[-2000:] if late is not None else ''}")
 
+
+def _signal(c: Child, sig: int, group: bool = False) -> None:
+    try:
+        if group:
+            os.killpg(c.proc.pid, sig)
+        else:
+            c.proc.send_signal(sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def shutdown(children, grace: float = GRACE, *, sig: int = signal.SIGINT, dump_stacks: bool = False,
+             kill_group: bool = False) -> list:
+    """`sig` (SIGINT) to every running child (in the order given), wait up to `grace` s, SIGKILL the rest.
+
+    dump_stacks: a child still running after `grace` first gets SIGUSR1 (a child that registered
+    faulthandler for it writes its threads' stacks to its stderr) and half a second.
+    kill_group: SIGKILL goes to each child's process group, and to every child's group even after
+    it exited, so a child's own children never outlive it.
     Returns [(name, returncode or "killed")] for the children that did not exit 0 by themselves.
     """
     for c in children:
         if c.running:
-            try:
-                c.proc.send_signal(signal.SIGINT)
-            except ProcessLookupError:
-                pass
+            _signal(c, sig)
     deadline = time.monotonic() + grace
     for c in children:
         try:
             c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
+        except subprocess.TimeoutExpired:
             pass
     bad = []
     for c in children:
         if c.running:
-            c.proc.kill()
-            c.proc.wait()
+            if dump_stacks:
+                _signal(c, signal.SIGUSR1)
+                try:
+                    c.proc.wait(timeout=0.5)
+                except subprocess.TimeoutExpired:
+                    pass
+            c.killed = True
             bad.append((c.name, "killed"))
         elif c.proc.returncode != 0:
             bad.append((c.name, c.proc.returncode))
-        c.reader.join(timeout=1.0)
+        if c.running or kill_group:
+            _signal(c, signal.SIGKILL, group=kill_group)
+        c.proc.wait()
+        c.close()
     return bad

@@ -26,7 +26,7 @@ import zenoh
 
 from mrta.config import load_scenario
 from mrta.wire import Heartbeat, Keys, Psi, RobotState, decode_sample, encode
-from mrta.wire.session import loopback_endpoint, open_router, put_options, zenoh_config
+from mrta.wire.session import loopback_endpoint, put_options, zenoh_config
 from sim.robots import Unicycle
 from sim.world import World
 
@@ -34,50 +34,16 @@ pytestmark = pytest.mark.timeout(300)
 KEYS = Keys("default")
 
 
-class Learner:
-    """The learner subprocess; stdout lines in a queue, stderr in a file."""
+def start_learner(mrta_child, endpoint, *extra):
+    """The learner subprocess (`mrta learner --scenario exp1`), stdout and stderr kept."""
+    return mrta_child(["learner", "--scenario", "exp1", "--connect", endpoint, *extra], "learner")
 
-    def __init__(self, endpoint, tmp_path, *extra):
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-        self.err_path = tmp_path / f"learner{len(list(tmp_path.iterdir()))}.err"
-        self.err = open(self.err_path, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "mrta.cli", "learner", "--scenario", "exp1", "--connect", endpoint, *extra],
-            stdout=subprocess.PIPE, stderr=self.err, text=True, env=env)
-        self.lines: queue.Queue = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
 
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-
-    def wait_ready(self, timeout=120.0):  # first a-priori call trains the models (~10 s, then cached)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                line = self.lines.get(timeout=0.5)
-            except queue.Empty:
-                assert self.proc.poll() is None, f"learner exited: {self.stderr()}"
-                continue
-            if line == "learner ready":
-                return
-        raise AssertionError(f"learner not ready: {self.stderr()}")
-
-    def stderr(self) -> str:
-        self.err.flush()
-        return self.err_path.read_text()
-
-    def interrupt(self) -> tuple[int, float]:
-        t0 = time.monotonic()
-        self.proc.send_signal(signal.SIGINT)
-        rc = self.proc.wait(timeout=10)
-        return rc, time.monotonic() - t0
-
-    def kill(self):
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        self.err.close()
+def interrupt(learner) -> tuple[int, float]:
+    """SIGINT; (exit status, seconds it took)."""
+    t0 = time.monotonic()
+    rc = learner.stop(signal.SIGINT, grace=10.0)
+    return rc, time.monotonic() - t0
 
 
 class Client:
@@ -150,9 +116,9 @@ def connect(client: Client, first_step: int, x=(0.3, 0.2, 1.0), xdot=(0.0, 0.0, 
 
 
 @pytest.fixture
-def network(tmp_path):
-    ep = loopback_endpoint()
-    with open_router(ep), zenoh.open(zenoh_config("client", [ep])) as session:
+def network(router):
+    ep, _ = router
+    with zenoh.open(zenoh_config("client", [ep])) as session:
         yield ep, Client(session)
 
 
@@ -163,11 +129,11 @@ def apriori():
     return disturbance_models(load_scenario("exp1"), 0)
 
 
-def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, tmp_path, apriori):
+def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, mrta_child, apriori):
     ep, client = network
-    learner = Learner(ep, tmp_path)
+    learner = start_learner(mrta_child, ep)  # the first a-priori call trains the models (~10 s, then cached)
     try:
-        learner.wait_ready()
+        learner.wait_ready(120.0)
         # liveliness token of the learner
         deadline, alive = time.monotonic() + 10, []
         while not alive and time.monotonic() < deadline:
@@ -220,9 +186,9 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
         hb = client.heartbeats.get(timeout=3)
         assert (hb.name, hb.role) == ("learner", "learner")
 
-        rc, took = learner.interrupt()
-        assert rc == 0 and took < 2.0, learner.stderr()
-        stats = stats_of(learner.stderr())
+        rc, took = interrupt(learner)
+        assert rc == 0 and took < 2.0, learner.stderr
+        stats = stats_of(learner.stderr)
         for reason in ("state:undecodable", "state:spoofed", "state:unknown_robot", "state:non_finite",
                        "state:out_of_range", "state:empty"):
             assert stats["drops"].get(reason, 0) >= 1, (reason, stats["drops"])
@@ -250,11 +216,11 @@ def slope_drive(steps, seed=0):
         yield k + 1, res.states[0], res.xdot[0], res.u_applied[0]
 
 
-def test_online_starts_at_zero_and_learns_the_slope(network, tmp_path):
+def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
     ep, client = network
-    learner = Learner(ep, tmp_path, "--online", "--refit-every", "0.5", "--verbose")
+    learner = start_learner(mrta_child, ep, "--online", "--refit-every", "0.5", "--verbose")
     try:
-        learner.wait_ready(timeout=30)
+        learner.wait_ready(30.0)
         # Inside the slope, heading +x: D = (0.02, 0, 0). The learner learns from every state,
         # so even the probes must be physics: standing still there, the slope pushes at 0.02 m/s.
         probe, push = (-1.0, 0.0, 0.0), (0.02, 0.0, 0.0)
@@ -284,9 +250,9 @@ def test_online_starts_at_zero_and_learns_the_slope(network, tmp_path):
         assert V[:, 0].max() > 0.01                          # the push along +x is learned ...
         assert V[:, 0].min() <= 0.02 <= V[:, 0].max() + 0.005  # ... about its true size
         assert learner.proc.poll() is None
-        rc, took = learner.interrupt()
-        assert rc == 0 and took < 2.0, learner.stderr()
-        err = learner.stderr()
+        rc, took = interrupt(learner)
+        assert rc == 0 and took < 2.0, learner.stderr
+        err = learner.stderr
         assert "refit r1 on" in err
         stats = stats_of(err)
         assert stats["robots"]["r1"]["buffer"] <= load_scenario("exp1").learner.capacity

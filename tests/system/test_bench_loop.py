@@ -10,7 +10,6 @@ from __future__ import annotations
 import io
 import json
 import math
-from pathlib import Path
 
 import pytest
 
@@ -71,29 +70,15 @@ def test_targets_say_not_measured_without_a_16_robot_team():
     assert "latency p50 ms" in format_table([f])
 
 
-def _children(pid: int) -> list:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(d.name))
-    return out
-
-
 @pytest.mark.system
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
-def test_bench_loop_tiny_run_end_to_end(tmp_path):
+def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     import os
 
-    before = set(_children(os.getpid()))
+    before = set(child_pids(os.getpid()))
     out = io.StringIO()
     figures = run_bench(["team4"], duration=3.0, warmup=0.5, json_path=str(tmp_path / "loop.json"), out=out)
     text = out.getvalue()
-    assert set(_children(os.getpid())) <= before, "a child process outlived the bench"
+    assert set(child_pids(os.getpid())) <= before, "a child process outlived the bench"
     f = figures["teams"][0]
     assert f["robots"] == f["robots_measured"] == 4 and "teardown_problems" not in f, f.get("teardown_problems")
     for key in TABLE_KEYS + ("age_ms_p50", "reaction_ms_p99", "step_compute_ms_p99"):

@@ -24,10 +24,8 @@ import queue
 import signal
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,10 +33,10 @@ import pytest
 from allocator.node import PsiPolicy, TeamInbox
 from mrta.run.embedded import run_embedded
 from mrta.config import load_scenario
+from mrta.launch.supervisor import shutdown
 from mrta.run.trace import energy_sum_series, load_trace
 from mrta.wire import DropCounter, Keys, RobotState, encode
 
-ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 CLI = [sys.executable, "-m", "mrta.cli"]
 TOL = 1e-9
 LOCKSTEP_STEPS = 300
@@ -116,8 +114,8 @@ def test_team_inbox_membership_from_liveliness():
 
 # --- real processes ------------------------------------------------------------------------------
 
-def _launch(args, timeout=240):
-    proc = subprocess.run(CLI + ["launch"] + args, capture_output=True, text=True, env=ENV, timeout=timeout)
+def _launch(args, env, timeout=240):
+    proc = subprocess.run(CLI + ["launch"] + args, capture_output=True, text=True, env=env, timeout=timeout)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return proc
 
@@ -125,9 +123,9 @@ def _launch(args, timeout=240):
 @pytest.mark.system
 @pytest.mark.parametrize("name,mode", [("exp1", "robust"), ("exp1", "baseline"), ("exp2", "robust"),
                                        ("exp2", "baseline")])
-def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode):
+def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode, child_env):
     proc = _launch([name, "--mode", mode, "--viewer", "none", "--steps", str(LOCKSTEP_STEPS),
-                    "--out", str(tmp_path)])
+                    "--out", str(tmp_path)], child_env)
     assert "killed" not in proc.stderr and "exited with status" not in proc.stderr, proc.stderr[-3000:]
     ref = run_embedded(_short(name, LOCKSTEP_STEPS), mode, 0)
     got = load_trace(tmp_path / "trace.csv")
@@ -144,9 +142,9 @@ def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode):
 
 
 @pytest.mark.system
-def test_realtime_exp1_completes_its_tasks(tmp_path):
+def test_realtime_exp1_completes_its_tasks(tmp_path, child_env):
     steps = 606  # 20 s of the scenario's 120 s
-    _launch(["exp1", "--realtime", "--viewer", "none", "--steps", str(steps), "--out", str(tmp_path)])
+    _launch(["exp1", "--realtime", "--viewer", "none", "--steps", str(steps), "--out", str(tmp_path)], child_env)
     data = load_trace(tmp_path / "trace.csv")
     t, e = energy_sum_series(data)
     assert len(t) >= 0.95 * steps and t[-1] >= 0.9 * steps * 0.033  # real time: t is the wall clock
@@ -154,54 +152,6 @@ def test_realtime_exp1_completes_its_tasks(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["safety"]["collisions"] == 0 and not summary["nan_in_trace"]
     assert sorted(set(data["robot"])) == ["r1", "r2", "r3", "r4"]
-
-
-class _Proc:
-    """A `mrta <command>` child whose stdout is watched for its ready line."""
-
-    def __init__(self, args, name):
-        self.name = name
-        self.p = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env=ENV, stdin=subprocess.DEVNULL)
-        self.ready = threading.Event()
-        self.out: list = []
-        self.err: list = []
-        threading.Thread(target=self._read, args=(self.p.stdout, self.out, True), daemon=True).start()
-        threading.Thread(target=self._read, args=(self.p.stderr, self.err, False), daemon=True).start()
-
-    def _read(self, stream, lines, watch):
-        for line in stream:
-            lines.append(line)
-            if watch and "ready" in line:
-                self.ready.set()
-
-    def wait_ready(self, timeout=120):
-        deadline = time.monotonic() + timeout
-        while not self.ready.wait(0.1):
-            assert self.p.poll() is None, f"{self.name} exited {self.p.returncode}: {''.join(self.err)[-2000:]}"
-            assert time.monotonic() < deadline, f"{self.name} not ready"
-        return self
-
-    def stop(self, sig=signal.SIGINT, timeout=2.0) -> float:
-        t0 = time.monotonic()
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-        try:
-            self.p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait()
-            pytest.fail(f"{self.name} still running {timeout} s after {sig!r}")
-        return time.monotonic() - t0
-
-
-@pytest.fixture
-def router():
-    from mrta.wire.session import loopback_endpoint, open_router
-
-    ep = loopback_endpoint()
-    with open_router(ep) as r:
-        yield ep, r
 
 
 def _client(ep):
@@ -213,7 +163,7 @@ def _client(ep):
 
 
 @pytest.mark.system
-def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router):
+def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router, mrta_child):
     """kill -9 of a robot: out within a step or two; restarted: back in; learner killed and restarted."""
     from mrta.wire import Allocation, decode
 
@@ -226,15 +176,15 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
     with _client(ep) as s:
         s.declare_subscriber(keys.allocation, lambda smp: allocs.put(decode(smp.payload.to_bytes(), Allocation)))
         try:
-            learner = _Proc(["learner", "--scenario", "exp1"] + zen, "learner")
-            agents = {r: _Proc(["agent", "--id", r, "--scenario", "exp1"] + zen, r) for r in ("r1", "r2", "r3", "r4")}
+            learner = mrta_child(["learner", "--scenario", "exp1"] + zen, "learner")
+            agents = {r: mrta_child(["agent", "--id", r, "--scenario", "exp1"] + zen, r) for r in ("r1", "r2", "r3", "r4")}
             procs += [learner, *agents.values()]
             for p in procs:
-                p.wait_ready()
-            alloc = _Proc(["allocator", "--scenario", "exp1", "--steps", str(steps), "--out", str(tmp_path),
-                           "--psi-max-age", "0.3"] + zen, "allocator")
+                p.wait_ready(120)
+            alloc = mrta_child(["allocator", "--scenario", "exp1", "--steps", str(steps), "--out", str(tmp_path),
+                                "--psi-max-age", "0.3"] + zen, "allocator")
             procs.append(alloc)
-            alloc.wait_ready()
+            alloc.wait_ready(120)
 
             def until(pred, timeout=60):
                 deadline = time.monotonic() + timeout
@@ -245,35 +195,33 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
                 pytest.fail("condition not reached")
 
             until(lambda a: a.step >= 50)
-            agents["r4"].p.kill()  # kill -9
+            agents["r4"].kill()  # kill -9
             k_kill = until(lambda a: True).step
             gone = until(lambda a: "r4" not in a.robots)
             assert gone.step <= k_kill + 2, (k_kill, gone.step)
             until(lambda a: a.step >= gone.step + 20)
-            learner.p.kill()
+            learner.kill()
             junk = [(keys.state("r1"), b"\xff"), (keys.state("r9"), b"{}"), (keys.psi("r2"), b""),
                     (keys.psi("r3"), encode(RobotState("r3", 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
                     (keys.state("r2"), encode(RobotState("r1", 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])))]
             for key, payload in junk:
                 s.put(key, payload)
             until(lambda a: a.step >= gone.step + 60)  # > 0.3 s of simulated time without Psi: nominal
-            agents["r4"] = _Proc(["agent", "--id", "r4", "--scenario", "exp1"] + zen, "r4 again")
-            learner = _Proc(["learner", "--scenario", "exp1"] + zen, "learner again")
+            agents["r4"] = mrta_child(["agent", "--id", "r4", "--scenario", "exp1"] + zen, "r4 again")
+            learner = mrta_child(["learner", "--scenario", "exp1"] + zen, "learner again")
             procs += [agents["r4"], learner]
             back = until(lambda a: "r4" in a.robots)
             assert back.robots == ("r1", "r2", "r3", "r4")
-            assert alloc.p.wait(120) == 0, "".join(alloc.err)[-3000:]
+            assert alloc.proc.wait(120) == 0, alloc.stderr[-3000:]
         finally:
-            for p in procs:
-                if p.p.poll() is None:
-                    p.stop()
+            shutdown(procs)
     summary = json.loads((tmp_path / "summary.json").read_text())
     ev = summary["allocator_events"]
     assert summary["steps"] == steps
     assert ev["robots_left"] == 1 and ev["robots_joined"] == 5
     assert ev["psi_last_used"] > 0 and ev["psi_nominal"] > 0
     assert sum(ev["dropped"].values()) >= len(junk), ev["dropped"]
-    err = "".join(alloc.err)
+    err = alloc.stderr
     assert "robot r4 left" in err and "Psi from the learner again" in err
     data = load_trace(tmp_path / "trace.csv")
     r4_steps = data["step"][data["robot"] == "r4"]
@@ -281,18 +229,11 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
     assert np.sum(data["step"] == steps - 1) == 4
 
 
-def _children(pid: int) -> list:
-    """Pids whose parent is pid (from /proc, no psutil)."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(d.name))
-    return out
+def _stop_seconds(child, sig) -> float:
+    """How long `child` took to exit after `sig` (SIGKILL after 2 s)."""
+    t0 = time.monotonic()
+    child.stop(sig)
+    return time.monotonic() - t0
 
 
 def _alive(pid: int) -> bool:
@@ -304,20 +245,21 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.system
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
-def test_ctrl_c_stops_every_process_with_status_0_within_2_s(tmp_path):
-    launcher = _Proc(["launch", "exp1", "--viewer", "none", "--out", str(tmp_path)], "launch")
+def test_ctrl_c_stops_every_process_with_status_0_within_2_s(tmp_path, mrta_child, child_pids):
+    launcher = mrta_child(["launch", "exp1", "--viewer", "none", "--out", str(tmp_path)], "launch")
     deadline = time.monotonic() + 120
     while not any("allocator ready" in line for line in launcher.out):
-        assert launcher.p.poll() is None, "".join(launcher.err)[-3000:]
+        assert launcher.running, launcher.stderr[-3000:]
         assert time.monotonic() < deadline
         time.sleep(0.1)
     time.sleep(2.0)  # let it run some steps
-    kids = _children(launcher.p.pid)
+    kids = child_pids(launcher.proc.pid)
     assert len(kids) == 6  # learner, 4 agents, allocator
-    took = launcher.stop(signal.SIGINT, timeout=4.0)
-    err = "".join(launcher.err)
-    assert launcher.p.returncode == 0, err[-3000:]
+    t0 = time.monotonic()
+    launcher.stop(signal.SIGINT, grace=4.0)
+    took = time.monotonic() - t0
+    err = launcher.stderr
+    assert launcher.proc.returncode == 0, err[-3000:]
     assert took < 2.5, f"launcher took {took:.2f} s"
     assert "killed" not in err and "exited with status" not in err, err[-3000:]
     assert [k for k in kids if _alive(k)] == []
@@ -327,14 +269,14 @@ def test_ctrl_c_stops_every_process_with_status_0_within_2_s(tmp_path):
 
 
 @pytest.mark.system
-def test_lone_agent_and_router_exit_0_on_sigterm_and_sigint(router):
+def test_lone_agent_and_router_exit_0_on_sigterm_and_sigint(router, mrta_child):
     from mrta.wire.session import loopback_endpoint
 
     ep, _ = router
     for sig in (signal.SIGTERM, signal.SIGINT):
-        agent = _Proc(["agent", "--id", "r1", "--scenario", "exp1", "--realtime", "--connect", ep], "agent")
-        agent.wait_ready()
+        agent = mrta_child(["agent", "--id", "r1", "--scenario", "exp1", "--realtime", "--connect", ep], "agent")
+        agent.wait_ready(120)
         time.sleep(0.3)  # in its loop, the watchdog holding it at zero velocity
-        assert agent.stop(sig) < 2.0 and agent.p.returncode == 0, "".join(agent.err)[-2000:]
-    r = _Proc(["router", "--listen", loopback_endpoint()], "router").wait_ready()
-    assert r.stop(signal.SIGINT) < 2.0 and r.p.returncode == 0
+        assert _stop_seconds(agent, sig) < 2.0 and agent.proc.returncode == 0, agent.stderr[-2000:]
+    r = mrta_child(["router", "--listen", loopback_endpoint()], "router").wait_ready(120)
+    assert _stop_seconds(r, signal.SIGINT) < 2.0 and r.proc.returncode == 0

@@ -24,10 +24,7 @@ from __future__ import annotations
 import ast
 import json
 import math
-import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -36,12 +33,11 @@ import msgpack
 import numpy as np
 import pytest
 
+from mrta.launch.supervisor import Child, shutdown
 from mrta.wire import (
     MAX_PAYLOAD_BYTES, Allocation, Command, Heartbeat, Keys, Psi, RobotState, Specializations, Tick, decode, encode,
 )
 
-ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
-CLI = [sys.executable, "-m", "mrta.cli"]
 DT = 0.033  # s, the fixture scenarios' control period
 ROBOTS = ("r1", "r2", "r3")
 
@@ -92,61 +88,6 @@ THREE_TASKS = [("t1", (-1.0, 0.6), 0.3333), ("t2", (-1.1, 0.0), 0.3333), ("t3", 
 
 
 # --- processes -----------------------------------------------------------------------------------
-
-class Proc:
-    """A `mrta <command>` child; stdout watched for its "ready" line, stderr kept."""
-
-    def __init__(self, args: list, name: str, env: dict):
-        self.name = name
-        self.p = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env=env, stdin=subprocess.DEVNULL)
-        self.ready = threading.Event()
-        self.out: list = []
-        self.err: list = []
-        self._readers = [threading.Thread(target=self._read, args=(self.p.stdout, self.out, True), daemon=True),
-                         threading.Thread(target=self._read, args=(self.p.stderr, self.err, False), daemon=True)]
-        for t in self._readers:
-            t.start()
-
-    def _read(self, stream, lines, watch):
-        for line in stream:
-            lines.append(line)
-            if watch and "ready" in line:
-                self.ready.set()
-
-    @property
-    def alive(self) -> bool:
-        return self.p.poll() is None
-
-    @property
-    def stderr(self) -> str:
-        return "".join(self.err)
-
-    def wait_ready(self, timeout: float = 60.0) -> "Proc":
-        deadline = time.monotonic() + timeout
-        while not self.ready.wait(0.05):
-            assert self.alive, f"{self.name} exited {self.p.returncode}: {self.stderr[-2000:]}"
-            assert time.monotonic() < deadline, f"{self.name} not ready within {timeout} s"
-        return self
-
-    def kill9(self) -> None:
-        self.p.kill()
-        self.p.wait()
-
-    def stop(self, timeout: float = 3.0) -> int:
-        """SIGINT, then wait; SIGKILL (and fail) if it does not exit in time. Returns the exit status."""
-        if self.alive:
-            self.p.send_signal(signal.SIGINT)
-        try:
-            rc = self.p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.p.kill()
-            self.p.wait()
-            pytest.fail(f"{self.name} still running {timeout} s after SIGINT")
-        for t in self._readers:
-            t.join(1.0)
-        return rc
-
 
 class Recorder:
     """Everything the test's session hears: (monotonic receipt time, key, decoded message or kind)."""
@@ -205,7 +146,7 @@ class Recorder:
 class Cluster:
     """A router (a session of this process), the test's client session, and the children started."""
 
-    def __init__(self, tmp_path: Path):
+    def __init__(self, tmp_path: Path, start, env: dict):
         import zenoh
 
         from mrta.wire.session import loopback_endpoint, open_router, zenoh_config
@@ -216,11 +157,12 @@ class Cluster:
         self.session = zenoh.open(zenoh_config("client", [self.ep]))
         self.keys = Keys()
         self.rec = Recorder()
-        self.procs: list[Proc] = []
-        self.env = dict(ENV, MRTA_CACHE=str(tmp_path / "cache"))
+        self.procs: list[Child] = []
+        self.env = dict(env, MRTA_CACHE=str(tmp_path / "cache"))
+        self._start = start
 
-    def spawn(self, args: list, name: str) -> Proc:
-        p = Proc(args + ["--connect", self.ep], name, self.env)
+    def spawn(self, args: list, name: str) -> Child:
+        p = self._start(args + ["--connect", self.ep], name, self.env)
         self.procs.append(p)
         return p
 
@@ -228,30 +170,18 @@ class Cluster:
         agents = {r: self.spawn(["agent", "--id", r, "--scenario", str(scenario), "--realtime", *extra], r)
                   for r in ROBOTS}
         for a in agents.values():
-            a.wait_ready()
+            a.wait_ready(60.0)
         return agents
 
-    def allocator(self, scenario: Path, *extra: str, steps: int = 3000) -> Proc:
+    def allocator(self, scenario: Path, *extra: str, steps: int = 3000) -> Child:
         return self.spawn(["allocator", "--scenario", str(scenario), "--realtime", "--steps", str(steps),
-                           "--out", str(self.tmp / "out"), *extra], "allocator").wait_ready()
+                           "--out", str(self.tmp / "out"), *extra], "allocator").wait_ready(60.0)
 
-    def learner(self, scenario: Path, name: str = "learner") -> Proc:
-        return self.spawn(["learner", "--scenario", str(scenario)], name).wait_ready()
+    def learner(self, scenario: Path, name: str = "learner") -> Child:
+        return self.spawn(["learner", "--scenario", str(scenario)], name).wait_ready(60.0)
 
     def close(self) -> None:
-        for p in self.procs:
-            if p.alive:
-                p.p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 3.0
-        for p in self.procs:
-            try:
-                p.p.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                pass
-        for p in self.procs:
-            if p.alive:
-                p.p.kill()  # also ends a SIGSTOPped process
-                p.p.wait()
+        shutdown(self.procs, 3.0)  # SIGKILL also ends a SIGSTOPped process
         try:
             self.session.close()
         finally:
@@ -259,13 +189,13 @@ class Cluster:
 
 
 @pytest.fixture
-def cluster(tmp_path):
-    c = Cluster(tmp_path)
+def cluster(tmp_path, mrta_child, child_env):
+    c = Cluster(tmp_path, mrta_child, child_env)
     try:
         yield c
     finally:
         c.close()
-    assert all(not p.alive for p in c.procs)
+    assert all(not p.running for p in c.procs)
 
 
 def _summary(tmp_path: Path) -> dict:
@@ -304,7 +234,7 @@ def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, t
     task = "t2"
 
     t_kill = time.monotonic()
-    agents[victim].kill9()
+    agents[victim].kill()
     t_del = rec.wait_for("alive", lambda r: r[1].endswith(f"/{victim}") and r[2] == "DELETE",
                          since=t_kill, timeout=5)[0]
     t_drop, _, _ = rec.wait_for("alloc", lambda r: victim not in r[2].robots, since=t_kill, timeout=5)
@@ -380,13 +310,13 @@ def test_kill9_allocator_every_robot_at_zero_velocity_within_its_watchdog(cluste
     cluster.rec.sub(cluster.session, cluster.keys.all_states, RobotState, "state")
     agents = cluster.agents(sc, "--watchdog", str(WATCHDOG))
     alloc = cluster.allocator(sc, "--mode", "baseline")
-    took = _moving_then_stopped(cluster, agents, alloc.kill9)
+    took = _moving_then_stopped(cluster, agents, alloc.kill)
     print("\nallocator kill -9: zero velocity after " + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
           + f" (watchdog {1e3 * WATCHDOG:.0f} ms, bound {1e3 * (WATCHDOG + STOP_MARGIN):.0f} ms)")
     assert max(took.values()) <= WATCHDOG + STOP_MARGIN, took
     assert cluster.rec.bad == []
     for r, a in agents.items():
-        assert a.alive, f"{r} died"
+        assert a.running, f"{r} died"
         assert a.stop() == 0
         assert "forgetting its command seq" in a.stderr
 
@@ -406,7 +336,7 @@ def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
     alloc = cluster.allocator(sc, "--mode", "baseline")
     t_stop = []
     took = _moving_then_stopped(cluster, agents, lambda: (t_stop.append(time.monotonic()),
-                                                          alloc.p.send_signal(signal.SIGSTOP)))
+                                                          alloc.proc.send_signal(signal.SIGSTOP)))
     # per robot: from its last command (as this test received it) to its first zero-velocity state
     since_cmd = {}
     for r in ROBOTS:
@@ -420,9 +350,9 @@ def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
     assert max(took.values()) <= WATCHDOG + STOP_MARGIN, took
     assert rec.get("cmd", since=t_stop[0] + 0.05) == []  # frozen: no command after the stop
     assert rec.bad == []
-    alloc.kill9()
+    alloc.kill()
     for r, a in agents.items():
-        assert a.alive and a.stop() == 0
+        assert a.running and a.stop() == 0
         assert "watchdog: no fresh command" in a.stderr
 
 
@@ -473,7 +403,7 @@ def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
 
     n_err = len(alloc.err)  # the allocator's log from the kill on
     t_kill = time.monotonic()
-    learner.kill9()
+    learner.kill()
     time.sleep(1.5)
     t_restart = time.monotonic()
     learner = cluster.learner(sc, "learner again")
@@ -481,7 +411,7 @@ def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
     deadline = time.monotonic() + 10
     while "".join(alloc.err[n_err:]).count("Psi from the learner again") < len(ROBOTS):
         assert time.monotonic() < deadline, alloc.stderr[-3000:]
-        assert alloc.alive, alloc.stderr[-3000:]
+        assert alloc.running, alloc.stderr[-3000:]
         time.sleep(0.05)
     t_again = time.monotonic()
     time.sleep(0.5)
@@ -662,9 +592,9 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
         assert all(row[2].u == (0.0, 0.0) and row[2].x == x0[r] for row in rows), f"{r} moved on junk"
         late = [row for row in rows if row[0] >= t_check - 0.5]
         assert len(late) >= 0.5 / DT * 0.7, f"{r} stopped publishing"
-        assert agents[r].alive
+        assert agents[r].running
         assert any(row[1].endswith(f"/{r}") for row in rec.get("heartbeat", since=t_check - 1.5))
-    assert learner.alive and {row[2].robot for row in rec.get("psi", since=t_check - 0.5)} == set(ROBOTS)
+    assert learner.running and {row[2].robot for row in rec.get("psi", since=t_check - 0.5)} == set(ROBOTS)
     print(f"\nphase 1: {len(rec.get('state', since=t_inject))} states, no robot moved "
           f"(u = 0, x unchanged over {t_check - t0:.1f} s)")
 
@@ -686,7 +616,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     time.sleep(1.0)
     t2 = time.monotonic()
     late = rec.get("alloc", since=t2 - 1.0, until=t2)
-    assert alloc.alive and len(late) >= 1.0 / DT * 0.7 and all(len(r[2].robots) == 3 for r in late)
+    assert alloc.running and len(late) >= 1.0 / DT * 0.7 and all(len(r[2].robots) == 3 for r in late)
     print(f"phase 2: {len(rec.get('alloc', since=t1))} allocations over {t2 - t1:.1f} s, "
           f"{len(late)} in the last 1 s after the junk")
     assert alloc.stop() == 0, alloc.stderr[-3000:]

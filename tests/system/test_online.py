@@ -43,7 +43,6 @@ an equality with a reference trace.
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -57,7 +56,6 @@ from mrta.run.trace import energy_sum_series, load_trace, own_task_specializatio
 
 pytestmark = pytest.mark.system
 
-ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 ONLINE_DONE = 1e-3  # final energy sum (sum over robots of squared task energies): the tasks are completed
 BASELINE_FACTOR = 100.0  # ... and at least this many times below the baseline's final sum (0.59)
 FOCUS_TAIL_S = 30.0  # over the last 30 s of the run ...
@@ -70,11 +68,11 @@ CYCLE_SHARE = 0.5  # ... some robot changes task at more than half of the steps 
 
 
 @pytest.fixture(scope="module")
-def online(tmp_path_factory):
+def online(tmp_path_factory, child_env):
     out = tmp_path_factory.mktemp("online")
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", "exp1", "--mode", "robust", "--online",
-                           "--viewer", "none", "--out", str(out)], capture_output=True, text=True, env=ENV,
+                           "--viewer", "none", "--out", str(out)], capture_output=True, text=True, env=child_env,
                           timeout=600)
     wall = time.monotonic() - t0
     assert proc.returncode == 0, proc.stderr[-4000:]

@@ -1,0 +1,74 @@
+"""Fixtures shared by every test: the environment of child processes, a loopback router, `mrta` children.
+
+Children are started with the process supervisor the launcher uses (mrta.launch.supervisor):
+stdout and stderr kept, awaited by their ready line, stopped (SIGINT, then SIGKILL) at the end.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from mrta.launch.supervisor import KEEP, Child, shutdown
+
+CHILD_ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+CLI = [sys.executable, "-m", "mrta.cli"]
+GRACE = 3.0  # s a test's child has to exit after SIGINT
+
+
+@pytest.fixture(scope="session")
+def child_env() -> dict:
+    """The environment of an mrta child process: one BLAS thread, no display, unbuffered output (copy to change)."""
+    return CHILD_ENV
+
+
+@pytest.fixture
+def router():
+    """A zenoh router (a router-mode session of this process) on a free loopback port: (endpoint, session)."""
+    from mrta.wire.session import loopback_endpoint, open_router
+
+    ep = loopback_endpoint()
+    with open_router(ep) as r:
+        yield ep, r
+
+
+@pytest.fixture
+def mrta_child(child_env):
+    """Start `mrta <args>` children: mrta_child(args, name, env=None) -> Child (stdout and stderr kept).
+
+    A child has GRACE s to exit after a signal (Child.stop; a loaded machine: more than the launcher's 2 s);
+    every child still running when the test ends gets SIGINT, then SIGKILL after GRACE.
+    """
+    started: list[Child] = []
+
+    def start(args: list, name: str | None = None, env: dict | None = None) -> Child:
+        c = Child(name or args[0], CLI + list(args), env if env is not None else child_env, echo=False, stderr=KEEP,
+                  grace=GRACE)
+        started.append(c)
+        return c
+
+    yield start
+    shutdown(started, GRACE)
+
+
+def _child_pids(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+@pytest.fixture
+def child_pids():
+    """child_pids(pid) -> the pids whose parent is pid (read from /proc: no psutil)."""
+    if not Path("/proc/self/stat").exists():
+        pytest.skip("needs /proc")
+    return _child_pids
