@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from mrta.run.tables import render
+
 if TYPE_CHECKING:
     from mrta.config import Scenario
     from mrta.run.trace import Trace
@@ -56,8 +58,10 @@ def write_run(result, out_dir: Path, wall_time: float) -> dict:
 
 
 def summary_table(summaries: list) -> str:
-    rows = [("mode", "E_sum final", "E<thr from", "focus s min", "s->0 hits", "task changes",
-             "collisions", "left arena", "MIQP med ms", "x real time")]
+    """One row per run summary (mode, final energy sum, focus robot, safety, solver time, speed): text to print."""
+    head = ("mode", "E_sum final", "E<thr from", "focus s min", "s->0 hits", "task changes",
+            "collisions", "left arena", "MIQP med ms", "x real time")
+    rows = []
     for s in summaries:
         below = s["energy_sum"]["stays_below_threshold_from_s"]
         rows.append((s["mode"], f"{s['energy_sum']['final']:.2e}", "never" if below is None else f"{below:.1f} s",
@@ -65,10 +69,7 @@ def summary_table(summaries: list) -> str:
                      str(len(s["focus_robot"]["task_changes"])), str(s["safety"]["collisions"]),
                      str(s["safety"]["out_of_arena"]), f"{s['solver']['median_ms']:.2f}",
                      f"{s['realtime_factor']:.1f}"))
-    widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
-    lines = ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return render(head, rows, left=1)
 
 
 def write_outputs(result, out_dir: Path, wall: float, full: bool, record: str | None = None) -> dict:

@@ -1,0 +1,125 @@
+"""`mrta bench loop`: the distributed system in real time on loopback: latency and achieved rate.
+
+    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N]
+
+For each team (deploy/scenarios/team4.toml, team16.toml, team32.toml: N robot
+processes, unicycles and quadcopters, M = 4 or 8 go-to-goal tasks, no
+disturbance; --quick: team4 and team16; --scenario: that file alone) it starts,
+all on 127.0.0.1:
+
+- a router (`mrta router`, its own process);
+- one agent process per robot, all at once: `mrta agent --realtime`, run as
+  `python -m mrta.bench.loop agent ...`;
+- the allocator, `mrta allocator --realtime --mode baseline` (baseline: no
+  learner), run as `python -m mrta.bench.loop allocator ...`;
+
+lets the allocator run WARMUP s plus the measured duration (15 s; --quick 5 s)
+and tears everything down (SIGINT, then SIGKILL of the process groups) in every
+case, errors included. The `python -m mrta.bench.loop` wrappers are the same
+commands with observers that note times (`allocator_observers`,
+`agent_observers`): the allocator notes, per step, which RobotState of each
+robot the step used (its period counter) and the seq of each Command it sent;
+an agent notes when each of its states was put and when each command arrived.
+The wire format, the QoS and the algorithm are untouched, and no extra
+subscriber loads the router.
+
+Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
+- latency (state -> command): per Command, from the agent putting the
+  RobotState that the allocator's step used (exact pairing through the period
+  counter and the seq, no guessing) to that Command arriving in the agent's
+  callback. It includes the state's wait for the allocator's next tick: agents
+  and allocator run free on their own 30 Hz clocks, so that wait is a fixed
+  phase per robot anywhere in [0, dt) (`age`);
+- age: the allocator's step start minus the used state's put time;
+- reaction: Command arrival minus the step start: gather, rows, MIQP, safety
+  filter, publish and transport, the part the allocator controls;
+- rate: Commands that arrived per second per robot over the measured window
+  (mean; `held` uses the slowest robot); period: the allocator's step-start
+  intervals, p50 and p99; lost: commands sent that never arrived;
+- MIQP median: the allocator's per-step solve time over the window;
+- CPU load: busy share of all cores over the window (/proc/stat: every process
+  on the machine, not only ours), and the CPU-seconds per second of the
+  allocator, the agents (sum), the router and this process.
+
+Targets (printed as PASS/MISS, never a failure): "30 Hz held with p99 latency
+<= 5 ms at 16 robots"; held = every robot's command rate >= 0.98 / dt and period
+p99 <= 1.5 dt. Printed for the latency as defined and for the reaction latency,
+which leaves out the sampling wait that free-running clocks make up to a period.
+
+The parts: runner.py (one team's processes, start to teardown), nodes.py (the
+instrumented nodes and their observers), analysis.py (pairing, figures,
+targets, tables), sampler.py (CPU and memory from /proc).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+from mrta.bench.loop.analysis import (  # noqa: F401  (the benchmark's API)
+    TARGET_HZ, TARGET_P99_MS, TARGET_ROBOTS, analyse, format_detail, format_table, held, targets,
+)
+from mrta.bench.loop.runner import WARMUP, run_team
+from mrta.bench.loop.sampler import mem_available_mb
+
+TEAMS = ("team4", "team16", "team32")
+QUICK_TEAMS = ("team4", "team16")
+DURATION = 15.0  # s measured per team
+QUICK_DURATION = 5.0
+
+
+def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
+              out=None, observe: bool = False, allocator_args=()) -> dict:
+    """Measure each team in turn, print the tables and targets; returns (and optionally writes) the figures."""
+    from mrta.config import resolve_path
+
+    out = out if out is not None else sys.stdout
+
+    def say(text: str) -> None:
+        out.write(text + "\n")
+        out.flush()
+
+    files = [str(resolve_path(t).resolve()) for t in teams]
+    figures = {"duration_s": duration, "warmup_s": warmup, "target_hz": TARGET_HZ, "cores": os.cpu_count(),
+               "loadavg_start": os.getloadavg(), "mem_available_mb_start": mem_available_mb(), "teams": []}
+    say(f"mrta bench loop: real time on loopback, baseline mode (no learner), {duration:g} s measured per team "
+        f"after {warmup:g} s warm-up; load average at start {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    figures["errors"] = []
+    for f in files:
+        try:
+            figures["teams"].append(run_team(f, duration, warmup, seed, log=say, observe=observe,
+                                                allocator_args=allocator_args))
+        except RuntimeError as exc:  # a team that could not be measured; the others still are
+            say(f"  {Path(f).stem}: not measured: {exc}")
+            figures["errors"].append({"file": f, "error": str(exc)})
+    results = figures["teams"]
+    if not results:
+        say("nothing measured")
+        if json_path:
+            Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
+        return figures
+    say("")
+    say(format_table(results))
+    say("")
+    say("latency = state put -> its command at the agent = age + reaction; age = state put -> the allocator's "
+        "step start (the sampling wait, in [0, dt) with free-running clocks); reaction = step start -> command "
+        "at the agent; lost = commands sent that never arrived")
+    say(format_detail(results))
+    figures["targets"] = targets(results)
+    for line in figures["targets"]:
+        say(line)
+    figures["loadavg_end"] = os.getloadavg()
+    if json_path:
+        Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
+        say(f"figures in {json_path}")
+    return figures
+
+
+def main(args) -> int:
+    """`mrta bench loop` (mrta/cli.py): args.quick, args.seed, args.json, args.scenario."""
+    scenario = getattr(args, "scenario", None)
+    teams = [scenario] if scenario else list(QUICK_TEAMS if args.quick else TEAMS)
+    duration = QUICK_DURATION if args.quick else DURATION
+    figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None))
+    return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is

@@ -1,0 +1,144 @@
+"""The loop benchmark's analysis: pairing each command with the state its step used, the figures, the targets."""
+from __future__ import annotations
+
+import numpy as np
+
+from mrta.run.tables import render
+
+TARGET_HZ = 30.0
+TARGET_P99_MS = 5.0
+TARGET_ROBOTS = 16
+
+
+def _pct(a, q) -> float:
+    a = np.asarray(a, dtype=float)
+    return float(np.percentile(a, q)) if a.size else float("nan")
+
+
+def analyse(hook: dict, agents: dict, warmup: float) -> dict:
+    """The figures of one run from the allocator's step records and each agent's publish/arrival records.
+
+    agents: {robot: {"pub": [(state step, publish time)], "rx": [(command seq, arrival time)]}}.
+    """
+    dt = float(hook["dt"])
+    t0 = float(hook["t0"])
+    pub = {(rid, int(k)): float(t) for rid, rec in agents.items() for k, t in rec.get("pub", ())}
+    arrival = {}  # seq -> (robot, arrival time); the first arrival counts
+    for rid, rec in agents.items():
+        for seq, t in rec.get("rx", ()):
+            arrival.setdefault(int(seq), (rid, float(t)))
+
+    steps = [s for s in hook["steps"] if s["t"] >= warmup]
+    if len(steps) < 2:
+        raise RuntimeError(f"only {len(steps)} allocator steps in the measured window")
+    span = steps[-1]["t"] - steps[0]["t"] + dt  # each step covers one period
+    latency, age, reaction, compute, oneway, miqp = [], [], [], [], [], []
+    unmatched = lost = 0
+    per_robot: dict = {}
+    for s in steps:
+        start = t0 + s["t"]
+        compute.append(s["t_out"] - start)
+        miqp.append(s["miqp"])
+        if s["seq1"] - s["seq0"] != len(s["ids"]):
+            raise RuntimeError(f"step {s['k']}: {s['seq1'] - s['seq0']} commands for {len(s['ids'])} robots")
+        for i, (rid, used) in enumerate(zip(s["ids"], s["used"])):
+            if rid not in agents:  # no records from this agent (killed before it wrote them): not counted
+                unmatched += 1
+                continue
+            per_robot.setdefault(rid, 0)
+            cmd = arrival.get(s["seq0"] + i)
+            if cmd is None:
+                lost += 1
+                continue
+            if cmd[0] != rid:
+                raise RuntimeError(f"command seq {s['seq0'] + i} was for {rid}, arrived at {cmd[0]}")
+            per_robot[rid] += 1
+            reaction.append(cmd[1] - start)
+            t_pub = pub.get((rid, used[0])) if used is not None else None
+            if t_pub is None:
+                unmatched += 1
+                continue
+            latency.append(cmd[1] - t_pub)
+            age.append(start - t_pub)
+            oneway.append(used[2] - t_pub)
+    if not per_robot:
+        raise RuntimeError("no records from any agent: nothing to pair")
+    period = np.diff(np.array([s["t"] for s in steps]))
+    rates = np.array([per_robot[r] / span for r in per_robot])
+    ms = 1e3
+    return {
+        "robots": len(per_robot), "robots_measured": len(per_robot), "dt": dt, "window_s": span,
+        "steps": len(steps), "allocator_rate_hz": len(steps) / span,
+        "rate_hz_per_robot_mean": float(rates.mean()), "rate_hz_per_robot_min": float(rates.min()),
+        "period_ms_p50": _pct(period, 50) * ms, "period_ms_p99": _pct(period, 99) * ms,
+        "period_ms_max": float(period.max()) * ms,
+        "latency_ms_p50": _pct(latency, 50) * ms, "latency_ms_p99": _pct(latency, 99) * ms,
+        "latency_ms_max": float(np.max(latency)) * ms if latency else float("nan"),
+        "age_ms_p50": _pct(age, 50) * ms, "age_ms_p99": _pct(age, 99) * ms,
+        "reaction_ms_p50": _pct(reaction, 50) * ms, "reaction_ms_p99": _pct(reaction, 99) * ms,
+        "step_compute_ms_p50": _pct(compute, 50) * ms, "step_compute_ms_p99": _pct(compute, 99) * ms,
+        "state_to_allocator_ms_p50": _pct(oneway, 50) * ms, "state_to_allocator_ms_p99": _pct(oneway, 99) * ms,
+        "miqp_ms_median": float(np.nanmedian(miqp)) * ms, "miqp_ms_p99": _pct(miqp, 99) * ms,
+        "commands": int(sum(per_robot.values())), "commands_lost": lost, "commands_unmatched": unmatched,
+        "pairs": len(latency), "allocator_events": hook.get("events", {}), "dropped": hook.get("dropped", {}),
+    }
+
+
+def _cpu_text(f: dict) -> str:
+    c = f.get("cpu", {})
+    busy = c.get("machine_busy_frac")
+    if busy is None:
+        return "n/a"
+    return (f"{100 * busy:.0f}% of {c.get('cores')} cores (alloc {c.get('allocator_cores', float('nan')):.2f}, "
+            f"other jobs {c.get('others_cores', float('nan')):.2f})")
+
+
+def format_table(results: list) -> str:
+    head = ("robots", "rate Hz (target 30)", "period p99 ms", "latency p50 ms", "latency p99 ms",
+            "MIQP median ms", "CPU load")
+    rows = []
+    for f in results:
+        rows.append((str(f["robots"]), f"{f['rate_hz_per_robot_mean']:.1f}", f"{f['period_ms_p99']:.1f}",
+                     f"{f['latency_ms_p50']:.1f}", f"{f['latency_ms_p99']:.1f}", f"{f['miqp_ms_median']:.2f}",
+                     _cpu_text(f)))
+    return render(head, rows)
+
+
+def format_detail(results: list) -> str:
+    head = ("robots", "age p50/p99 ms", "reaction p50/p99 ms", "step compute p50/p99 ms", "period p50 ms",
+            "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB", "mem avail MB")
+    rows = []
+    for f in results:
+        c = f.get("cpu", {})
+        rows.append((str(f["robots"]), f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
+                     f"{f['reaction_ms_p50']:.1f} / {f['reaction_ms_p99']:.1f}",
+                     f"{f['step_compute_ms_p50']:.1f} / {f['step_compute_ms_p99']:.1f}",
+                     f"{f['period_ms_p50']:.1f}",
+                     f"{c.get('agents_cores', float('nan')):.2f} / {c.get('router_cores', float('nan')):.2f} / "
+                     f"{c.get('bench_cores', float('nan')):.2f}",
+                     f"{100 * c.get('steal_frac', float('nan')):.1f}",
+                     f"{f['commands_lost']}/{f['commands'] + f['commands_lost']}",
+                     str(f["allocator_events"].get("overruns", "?")), f"{c.get('rss_mb_max', 0):.0f}",
+                     f"{c.get('mem_available_mb_min') or 0:.0f}"))
+    return render(head, rows)
+
+
+def held(f: dict) -> bool:
+    """30 Hz held: every robot commanded at >= 98 % of 1/dt and the step period's p99 within 1.5 dt."""
+    return f["rate_hz_per_robot_min"] >= 0.98 / f["dt"] and f["period_ms_p99"] <= 1.5e3 * f["dt"]
+
+
+def targets(results: list) -> list:
+    """The target lines (PASS/MISS), for the team of TARGET_ROBOTS robots if it was measured."""
+    f = next((r for r in results if r["robots"] == TARGET_ROBOTS), None)
+    if f is None:
+        return [f"target: 30 Hz held with p99 latency <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
+                f"not measured (no {TARGET_ROBOTS}-robot team in this run)"]
+    ok = held(f)
+    rate = f"rate {f['rate_hz_per_robot_min']:.1f} Hz min / period p99 {f['period_ms_p99']:.1f} ms"
+    out = []
+    for name, key in (("latency", "latency_ms_p99"), ("reaction latency (no sampling wait)", "reaction_ms_p99")):
+        verdict = "PASS" if ok and f[key] <= TARGET_P99_MS else "MISS"
+        out.append(f"target: 30 Hz held with p99 {name} <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
+                   f"{rate} ({'held' if ok else 'not held'}), p99 {f[key]:.1f} ms -> {verdict}")
+    return out

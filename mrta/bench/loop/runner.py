@@ -1,0 +1,153 @@
+"""The loop benchmark's runner: one team's router, agents and allocator as processes; measured; torn down."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mrta.bench.loop.analysis import analyse
+from mrta.bench.loop.nodes import HOOK_ENV
+from mrta.bench.loop.sampler import Sampler, mem_available_mb, proc_rss_mb
+
+WARMUP = 1.0  # s of allocator steps before the measured window (routes, first solves)
+READY_TIMEOUT = 120.0  # s for every child's ready line (32 imports on 2 cores take a while)
+GRACE = 5.0  # s after SIGINT before SIGKILL (a loaded machine)
+CLI = [sys.executable, "-m", "mrta.cli"]
+
+
+class CommandObserver:
+    """An extra zenoh client that keeps every command sample (a check on what a third subscriber sees)."""
+
+    def __init__(self, endpoint: str, team: str = "default"):
+        import zenoh
+
+        from mrta.wire import Keys
+        from mrta.wire.session import zenoh_config
+
+        keys = Keys(team)
+        self.cmds: list = []
+        self.session = zenoh.open(zenoh_config("client", [endpoint]))
+        clock = time.monotonic
+        self.session.declare_subscriber(keys.all_cmds, lambda s: self.cmds.append((clock(), s.payload.to_bytes())))
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def _child(name: str, argv: list, env: dict, logdir: Path):
+    """A child of the bench: stdout kept (not echoed), stderr to <logdir>/<name>.log."""
+    from mrta.launch.supervisor import Child
+
+    return Child(name, argv, env, echo=False, stderr=logdir / f"{name}.log")
+
+
+def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
+             observe: bool = False, allocator_args=(), keep: bool = False) -> dict:
+    """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
+
+    The children's logs and records go to a temporary directory, removed after a clean run
+    (kept, and named in the figures, when `keep` is set or something went wrong).
+
+    observe: also run the observer client (it adds a subscriber to every state and command)
+    and report how many of the commands sent it saw. allocator_args: extra `mrta allocator`
+    arguments (e.g. ["--config", FILE] to try other zenoh queue settings).
+    """
+    from mrta.config import load_scenario
+    from mrta.launch.supervisor import require_ready, shutdown
+    from mrta.wire.session import free_tcp_port
+
+    sc = load_scenario(scenario_file)
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    work = Path(tempfile.mkdtemp(prefix=f"mrta-bench-loop-{sc.name}-"))
+    hook_path = work / "allocator.json"
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
+               MRTA_LAUNCHER_PID=str(os.getpid()), **{HOOK_ENV: str(work)})
+    env.pop("MRTA_RERUN_URL", None)
+    steps = int(round((warmup + duration) / sc.dt))
+    children: list = []
+    observer = sampler = hook = None
+    figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
+                     "tasks": len(sc.tasks), "mode": "baseline", "duration_s": duration, "warmup_s": warmup,
+                     "workdir": str(work), "mem_available_mb_start": mem_available_mb()}
+    node = [sys.executable, "-m", "mrta.bench.loop"]
+    try:
+        router = _child("router", CLI + ["router", "--listen", ep], env, work)
+        children.append(router)
+        router.wait_ready(30.0)
+        if observe:
+            observer = CommandObserver(ep)
+        zen = ["--connect", ep]
+        t_start = time.monotonic()
+        agents = [_child(f"agent-{rid}", node + ["agent", "--id", rid, "--scenario", str(scenario_file),
+                                                 "--realtime"] + zen, env, work) for rid in sc.robot_ids]
+        children += agents
+        require_ready(agents, READY_TIMEOUT)
+        figures["agents_ready_s"] = time.monotonic() - t_start
+        alloc = _child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
+                                            "--realtime", "--seed", str(seed), "--steps", str(steps),
+                                            "--out", str(work / "out")] + zen + list(allocator_args), env, work)
+        children.append(alloc)
+        sampler = Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
+                            "router": [router.proc.pid], "bench": [os.getpid()]})
+        alloc.wait_ready(READY_TIMEOUT)
+        log(f"  {sc.name}: {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
+            f"running {warmup + duration:g} s ({steps} steps)")
+        deadline = time.monotonic() + warmup + duration + 60.0 + 2.0 * len(agents)
+        while not hook_path.exists():
+            if not alloc.running:
+                raise RuntimeError(f"the allocator exited with status {alloc.proc.returncode} before the end "
+                                   f"of its run:\n{alloc.stderr[-2000:]}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the allocator did not finish its {steps} steps in time:\n{alloc.stderr[-2000:]}")
+            time.sleep(0.1)
+        sampler.stop()
+        hook = json.loads(hook_path.read_text())
+        figures["cpu"] = sampler.window(float(hook["t0"]) + warmup, float(hook["t_end"]))
+        figures["agent_rss_mb_median"] = float(np.median([proc_rss_mb(a.proc.pid) for a in agents]))
+        try:
+            alloc.proc.wait(timeout=30.0)  # it writes trace.csv and summary.json (no plots)
+            figures["safety"] = json.loads((work / "out" / "summary.json").read_text()).get("safety")
+        except (subprocess.TimeoutExpired, OSError, ValueError):
+            pass
+    finally:
+        if sampler is not None:
+            sampler.stop()
+        # the allocator and the agents (which write their records as they exit), then the router
+        bad = []
+        for stage in ([c for c in children if c.name != "router"], [c for c in children if c.name == "router"]):
+            bad += shutdown(stage, GRACE, dump_stacks=True, kill_group=True)
+        if observer is not None:
+            observer.close()
+        if bad:
+            figures["teardown_problems"] = bad
+            log(f"  {sc.name}: teardown: {bad} (logs in {work})")
+    records = {}
+    for rid in sc.robot_ids:
+        try:
+            records[rid] = json.loads((work / f"agent-{rid}.json").read_text())
+        except (OSError, ValueError):
+            log(f"  {sc.name}: no records from agent {rid}")
+    figures.update({k: v for k, v in analyse(hook, records, warmup).items() if k != "robots"})
+    if observer is not None:
+        from mrta.wire import Command, WireError, decode
+
+        seen = set()
+        for _, payload in observer.cmds:
+            try:
+                seen.add(decode(payload, Command).seq)
+            except WireError:
+                pass
+        sent = {s["seq0"] + i for s in hook["steps"] if s["t"] >= warmup for i in range(len(s["ids"]))}
+        figures["observer_commands_lost"] = len(sent - seen)
+    if not keep and "teardown_problems" not in figures and len(records) == len(sc.robot_ids):
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
+        figures["workdir"] = None
+    return figures
