@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +119,13 @@ class Scenario:
 
 # ---- parsing -----------------------------------------------------------------------------
 
+def default(cls, name: str):
+    """The default of dataclass `cls`'s field `name`, a factory's too: the dataclasses above are the one home
+    of every default (a plain one is also the class attribute, e.g. Scenario.dt)."""
+    f = next(f for f in fields(cls) if f.name == name)
+    return f.default_factory() if f.default is MISSING else f.default
+
+
 def _check_keys(table: dict, allowed: set, where: str) -> None:
     validate.known_keys(table, allowed, where)
 
@@ -178,7 +185,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         if not arena.contains(np.array(goal, dtype=float)):
             raise ScenarioError(f"{where}goal: {goal} is outside the arena [-1.6, 1.6] x [-1, 1]")
         tasks.append(TaskSpec(_id(t, where), tuple(float(g) for g in goal),
-                              _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, 1.0, nonneg=True)))
+                              _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, TaskSpec.T, nonneg=True)))
     if not tasks:
         raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
     M = len(tasks)
@@ -192,7 +199,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
         s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
         spec = RobotSpec(_id(r, where), kind, _num(r, "x", where), _num(r, "y", where),
-                         _num(r, "theta", where, 0.0), s)
+                         _num(r, "theta", where, RobotSpec.theta), s)
         if not arena.contains(np.array([spec.x, spec.y]), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
         robots.append(spec)
@@ -215,7 +222,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     for k, g in enumerate(_tables(data, "disturbances")):
         where = f"disturbances[{k}]."
         _check_keys(g, {"id", "x_min", "x_max", "y_min", "y_max", "a", "affects"}, where)
-        affects = g.get("affects", ["unicycle"])
+        affects = g.get("affects", list(RegionSpec.affects))
         if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
             raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
         spec = RegionSpec(_id(g, where), *(_num(g, key, where) for key in ("x_min", "x_max", "y_min", "y_max")),
@@ -236,7 +243,8 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     gam = _table(data, "gamma")
     _check_keys(gam, {"kind", "gain"}, "gamma.")
     try:
-        gamma = Gamma(_str(gam, "kind", "gamma.", "linear"), _num(gam, "gain", "gamma.", 0.08, positive=True))
+        dg = default(Scenario, "gamma")
+        gamma = Gamma(_str(gam, "kind", "gamma.", dg.kind), _num(gam, "gain", "gamma.", dg.gain, positive=True))
     except ValueError as exc:
         raise ScenarioError(f"gamma.kind: {exc}") from exc
 
@@ -248,7 +256,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     learner = LearnerSpec(k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True),
                           d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True),
                           capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True),
-                          model=_str(lrn, "model", "learner.", ""),
+                          model=_str(lrn, "model", "learner.", dl.model),
                           collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True))
 
     focus = _str(data, "focus_robot", "", robots[0].id)
@@ -262,7 +270,8 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         params=params, gamma=gamma, beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
         safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True),
         barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True),
-        learner=learner, focus_robot=focus, description=_str(data, "description", "", ""), source=source)
+        learner=learner, focus_robot=focus, description=_str(data, "description", "", Scenario.description),
+        source=source)
 
 
 def shipped_scenarios() -> list:

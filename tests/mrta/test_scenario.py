@@ -5,6 +5,7 @@ import sys
 import pytest
 
 from mrta.config import ScenarioError, load_scenario, parse_scenario
+from mrta.config.scenario import RobotSpec, Scenario, TaskSpec, default
 
 BASE = {
     "name": "t",
@@ -75,3 +76,14 @@ def test_cli_rejects_a_bad_scenario_without_traceback(tmp_path):
 def test_unknown_scenario_name_lists_known_ones():
     with pytest.raises(ScenarioError, match="exp1"):
         load_scenario("no_such_scenario")
+
+
+def test_an_absent_key_takes_the_dataclass_default():
+    """One home per default: what a file leaves out is what the dataclasses say."""
+    sc = parse_scenario(BASE)
+    for name in ("duration", "dt", "beta", "safety_radius", "barrier_gain", "gamma", "params", "learner",
+                 "description"):
+        assert getattr(sc, name) == default(Scenario, name), name
+    assert sc.tasks[0].T == default(TaskSpec, "T") and sc.robots[0].theta == default(RobotSpec, "theta")
+    with_region = variant(disturbances=[{"id": "d", "x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "a": 0.1}])
+    assert parse_scenario(with_region).regions[0].affects == ("unicycle",)
