@@ -240,23 +240,7 @@ class Heartbeat:
              seq=_int(self.seq, "seq"), t=_float(self.t, "t"))
 
 
-@dataclass(frozen=True)
-class Tick:
-    """Allocator -> robots, lock-step only: advance from `step` to step+1 by dt."""
-
-    TAG: ClassVar[str] = "tick"
-    step: int
-    t: float  # sim time at `step`
-    dt: float  # seconds, > 0
-
-    def __post_init__(self) -> None:
-        dt = _float(self.dt, "dt")
-        if dt <= 0:
-            raise WireError(OUT_OF_RANGE, f"dt={dt} must be > 0")
-        _set(self, step=_int(self.step, "step"), t=_float(self.t, "t"), dt=dt)
-
-
-Message = RobotState | Command | Allocation | Psi | Specializations | Heartbeat | Tick
+Message = RobotState | Command | Allocation | Psi | Specializations | Heartbeat
 MESSAGE_TYPES: dict[str, type] = {c.TAG: c for c in Message.__args__}
 _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
 
@@ -354,12 +338,12 @@ def _robot_ids(msg: Message) -> tuple[str, ...]:
 # --- key expressions ----------------------------------------------------------
 # mrta/<team>/robot/<id>/state   RobotState     mrta/<team>/allocation       Allocation
 # mrta/<team>/robot/<id>/cmd     Command        mrta/<team>/specialization   Specializations
-# mrta/<team>/psi/<id>           Psi            mrta/<team>/tick             Tick
+# mrta/<team>/psi/<id>           Psi
 # mrta/<team>/heartbeat/<name>   Heartbeat      mrta/<team>/alive/<role>/<id>  liveliness token
 
 TOPIC_OF: dict[type, str] = {
     RobotState: "state", Command: "cmd", Allocation: "allocation", Psi: "psi",
-    Specializations: "specialization", Heartbeat: "heartbeat", Tick: "tick",
+    Specializations: "specialization", Heartbeat: "heartbeat",
 }
 
 
@@ -406,10 +390,6 @@ class Keys:
     def specialization(self) -> str:
         return f"{self.root}/specialization"
 
-    @property
-    def tick(self) -> str:
-        return f"{self.root}/tick"
-
     # wildcards for subscribers
     @property
     def all_states(self) -> str:
@@ -454,7 +434,7 @@ def parse_key(key: Any) -> KeyInfo:
             return KeyInfo(team, rest[2], _id(rest[1], "robot"))
         if len(rest) == 2 and rest[0] in ("psi", "heartbeat"):
             return KeyInfo(team, rest[0], _id(rest[1], "id"))
-        if len(rest) == 1 and rest[0] in ("allocation", "specialization", "tick"):
+        if len(rest) == 1 and rest[0] in ("allocation", "specialization"):
             return KeyInfo(team, rest[0], None)
         if len(rest) == 3 and rest[0] == "alive":
             return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES))
@@ -502,7 +482,6 @@ QOS: dict[str, dict[str, QoS]] = {
         "specialization": QoS("drop", "data", False),
         "psi": QoS("drop", "data", False),
         "heartbeat": QoS("drop", "data_high", True),
-        "tick": QoS("block", "data", True),  # unused in real time
     },
 }
 
@@ -538,15 +517,6 @@ class DropCounter:
     def snapshot(self) -> dict[tuple[str, str], int]:
         with self._lock:
             return dict(self._counts)
-
-    def decode(self, payload: Any, expected_type: type | None, key: str | None = None, *,
-               topic: str | None = None, **kw: Any) -> Message | None:
-        """decode(), or None after counting the drop under `topic` (default: type tag)."""
-        try:
-            return decode(payload, expected_type, key, **kw)
-        except WireError as e:
-            self.drop(topic or (expected_type.TAG if expected_type else "any"), e.reason, e.detail)
-            return None
 
     def decode_sample(self, sample: Any, expected_type: type | None, *,
                       topic: str | None = None, **kw: Any) -> Message | None:

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from mrta import wire
 from mrta.wire import (
     Allocation, Command, DropCounter, Heartbeat, Keys, Psi, RobotState, Specializations,
-    Tick, WireError, decode, decode_sample, encode, parse_key, robot_id_from_key,
+    WireError, decode, decode_sample, encode, parse_key, robot_id_from_key,
 )
 
 # --- strategies for random valid messages ------------------------------------
@@ -40,8 +40,6 @@ def robot_states(draw):
 
 commands = st.builds(Command, ids, steps, vec(2), counts, finite)
 heartbeats = st.builds(Heartbeat, ids, st.sampled_from(wire.ROLES), counts, finite)
-ticks = st.builds(Tick, st.integers(0, 2**53), finite,
-                  st.floats(min_value=1e-9, max_value=1e3, allow_nan=False))
 
 
 @st.composite
@@ -71,7 +69,7 @@ def specializations(draw):
 
 
 any_message = st.one_of(robot_states(), commands, allocations(), psis(), specializations(),
-                        heartbeats, ticks)
+                        heartbeats)
 
 
 @settings(max_examples=200, deadline=None)
@@ -95,8 +93,8 @@ def test_numpy_and_int_inputs_are_normalised():
 
 def test_ints_accepted_for_floats_on_the_wire():
     # e.g. a JavaScript encoder writes 1.0 as the integer 1
-    raw = msgpack.packb({"v": 1, "type": "tick", "step": 4, "t": 1, "dt": 1})
-    assert decode(raw, Tick) == Tick(4, 1.0, 1.0)
+    raw = msgpack.packb({"v": 1, "type": "heartbeat", "name": "a", "role": "agent", "seq": 4, "t": 1})
+    assert decode(raw, Heartbeat) == Heartbeat("a", "agent", 4, 1.0) and isinstance(decode(raw, Heartbeat).t, float)
 
 
 EXAMPLE_HEX = (  # docs/protocol.md quotes this payload: the encoding must not drift silently
@@ -255,8 +253,6 @@ def test_out_of_range_other_types():
     for bad in ([[1.0000001, 0.0]], [[0.5, -1e-12]]):
         assert reason(msgpack.packb({**s, "s": bad}), Specializations) == "out_of_range"
     with pytest.raises(WireError, match="out_of_range"):
-        Tick(0, 0.0, 0.0)
-    with pytest.raises(WireError, match="out_of_range"):
         Heartbeat("x", "god", 0, 0.0)
     with pytest.raises(WireError, match="out_of_range"):  # top task must be listed
         Allocation(0, 0.0, ["r1"], ["a"], ["b"], "optimal", 0.0)
@@ -295,7 +291,7 @@ def test_wrong_key_for_the_type():
     assert reason(body(), RobotState, k.cmd("r1")) == "bad_key"  # a state on a cmd key
     assert reason(body(), RobotState, "mrta/team/robot/r1") == "bad_key"
     assert reason(body(), RobotState, "other/team/robot/r1/state") == "bad_key"
-    assert reason(encode(Tick(0, 0.0, 0.1)), Tick, k.allocation) == "bad_key"
+    assert reason(encode(Specializations(0, 0.0, [], [], [])), Specializations, k.allocation) == "bad_key"
 
 
 def test_known_robots():
@@ -339,17 +335,17 @@ def test_keys_and_parsing():
     assert k.psi("r1") == "mrta/lab-1/psi/r1"
     assert k.allocation == "mrta/lab-1/allocation"
     assert k.specialization == "mrta/lab-1/specialization"
-    assert k.tick == "mrta/lab-1/tick"
     assert k.heartbeat("alloc") == "mrta/lab-1/heartbeat/alloc"
     assert k.alive("agent", "r1") == "mrta/lab-1/alive/agent/r1"
     assert k.all_states == "mrta/lab-1/robot/*/state" and k.all_alive() == "mrta/lab-1/alive/**"
     assert k.all_alive("agent") == "mrta/lab-1/alive/agent/*"
     assert parse_key(k.state("r1")) == ("lab-1", "state", "r1", None)
     assert parse_key(k.alive("learner", "gp")) == ("lab-1", "alive", "gp", "learner")
-    assert parse_key(k.tick) == ("lab-1", "tick", None, None)
+    assert parse_key(k.allocation) == ("lab-1", "allocation", None, None)
     assert robot_id_from_key(k.cmd("r7")) == "r7" and robot_id_from_key(k.psi("q2")) == "q2"
     for bad in ["", "mrta", "mrta/lab-1", "mrta/lab-1/robot/r1", "mrta/lab 1/tick",
-                "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x", "x/lab-1/tick"]:
+                "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x", "x/lab-1/tick",
+                "mrta/lab-1/tick"]:  # no tick topic (unused, removed)
         with pytest.raises(WireError, match="bad_key"):
             parse_key(bad)
     with pytest.raises(WireError, match="bad_key"):
@@ -362,9 +358,10 @@ def test_keys_and_parsing():
 
 def test_drop_counter_counts_and_is_thread_safe():
     c = DropCounter()
-    assert c.decode(body(), RobotState) == GOOD and c.count() == 0
-    assert c.decode(b"junk", RobotState) is None
-    assert c.decode(body(), RobotState, Keys("t").state("r2"), topic="state") is None
+    key = "mrta/t/robot/r1/state"
+    assert c.decode_sample(FakeSample(key, body()), RobotState) == GOOD and c.count() == 0
+    assert c.decode_sample(FakeSample(key, b"junk"), RobotState) is None
+    assert c.decode_sample(FakeSample(Keys("t").state("r2"), body()), RobotState, topic="state") is None
     assert c.decode_sample(FakeSample("mrta/t/robot/r1/state", b"", "SampleKind.DELETE"),
                            RobotState) is None
     assert c.snapshot() == {("robot_state", "undecodable"): 1, ("state", "spoofed"): 1,

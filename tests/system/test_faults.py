@@ -35,7 +35,7 @@ import pytest
 
 from mrta.launch.supervisor import Child, shutdown
 from mrta.wire import (
-    MAX_PAYLOAD_BYTES, Allocation, Command, Heartbeat, Keys, Psi, RobotState, Specializations, Tick, decode, encode,
+    MAX_PAYLOAD_BYTES, Allocation, Command, Heartbeat, Keys, Psi, RobotState, Specializations, decode, encode,
 )
 
 DT = 0.033  # s, the fixture scenarios' control period
@@ -469,7 +469,7 @@ def _junk_for(msg) -> dict:
         "undecodable__huge_inner": b"\x82\xa1v\x01\xa4type\xdd\x80\x00\x00\x00",  # ... as a field value
         "not_a_map": _raw([1, 2, 3]),
         "bad_version": _raw({**good, "v": 2}),
-        "bad_type": _raw({**good, "type": "tick" if good["type"] != "tick" else "psi"}),
+        "bad_type": _raw({**good, "type": "heartbeat" if good["type"] != "heartbeat" else "psi"}),
         "missing_field": _raw({k: v for k, v in good.items() if k != (arrays[0] if arrays else "t")}),
         "extra_field": _raw({**good, "extra": 1}),
         "non_finite": _raw(nan),
@@ -486,7 +486,7 @@ def _reason(name: str) -> str:
 @pytest.mark.system
 def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_path):
     """Phase 1, no allocator: junk on every topic (state, cmd, psi, allocation, specialization,
-    heartbeat, tick, a DELETE, bogus liveliness tokens): no robot moves (u == 0, position unchanged)
+    heartbeat, a DELETE, bogus liveliness tokens): no robot moves (u == 0, position unchanged)
     and every process keeps publishing. Phase 2, the allocator running: junk on its inputs (state,
     psi, liveliness) again; it keeps allocating. At the end every receiver's drop counter shows
     exactly the junk it was sent: the agents' and the learner's exit logs and the allocator's
@@ -497,8 +497,8 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     not_a_map, bad_version (v = 2), bad_type (another type, also a valid message of another topic),
     missing_field, extra_field, non_finite (NaN), bad_shape, spoofed (a valid message for robot A on
     robot B's key), unknown_robot (r9, and an agent token alive/agent/r9x*); bad_key (an agent token
-    whose id is not an id). No mrta process subscribes to allocation, specialization, heartbeat or
-    tick, so junk there can only be checked to harm nobody; an allocator token that comes and goes
+    whose id is not an id). No mrta process subscribes to allocation, specialization or
+    heartbeat, so junk there can only be checked to harm nobody; an allocator token that comes and goes
     only makes the robots forget the last command seq (protocol sec. 3.3)."""
     sc = write_scenario(tmp_path, "malformed", THREE_TASKS)
     import zenoh
@@ -517,8 +517,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     psi = Psi("r1", 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)
     other = {"allocation": Allocation(-1, 1.0, ["r1"], ["t1"], ["t1"], "optimal", 1.0),
              "specialization": Specializations(-1, 1.0, ["r1"], ["t1"], [[1.0]]),
-             "heartbeat": Heartbeat("allocator", "allocator", 1, 1.0),
-             "tick": Tick(1, 1.0, DT)}
+             "heartbeat": Heartbeat("allocator", "allocator", 1, 1.0)}
 
     def inject_state_and_psi(r: str) -> dict:
         """Junk for the allocator's and the learner's inputs; returns the expected (topic, reason) counts."""
