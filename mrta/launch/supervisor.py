@@ -41,6 +41,7 @@ class Child:
                                      env=env, text=True, bufsize=1, start_new_session=True)
         self.ready = threading.Event()
         self.killed = False  # by stop()/shutdown(), after its grace
+        self.stop_seconds: float | None = None  # from the stop signal until it was seen to exit (shutdown)
         self._readers = [threading.Thread(target=self._read, args=(self.proc.stdout, self.out, echo, True),
                                           name=f"stdout-{name}", daemon=True)]
         if stderr == KEEP:
@@ -140,15 +141,19 @@ def shutdown(children, grace: float = GRACE, *, sig: int = signal.SIGINT, dump_s
     faulthandler for it writes its threads' stacks to its stderr) and half a second.
     kill_group: SIGKILL goes to each child's process group, and to every child's group even after
     it exited, so a child's own children never outlive it.
-    Returns [(name, returncode or "killed")] for the children that did not exit 0 by themselves.
+    Sets each child's `stop_seconds` (for those that exited within `grace`; in the order given, so
+    exact for a single child). Returns [(name, returncode or "killed")] for the children that did not
+    exit 0 by themselves.
     """
+    t_sig = time.monotonic()
     for c in children:
         if c.running:
             _signal(c, sig)
-    deadline = time.monotonic() + grace
+    deadline = t_sig + grace
     for c in children:
         try:
             c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            c.stop_seconds = time.monotonic() - t_sig
         except subprocess.TimeoutExpired:
             pass
     bad = []

@@ -11,6 +11,7 @@ from inside the slope. SIGINT -> exit 0 within 2 s.
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import signal
@@ -41,9 +42,8 @@ def start_learner(mrta_child, endpoint, *extra):
 
 def interrupt(learner) -> tuple[int, float]:
     """SIGINT; (exit status, seconds it took)."""
-    t0 = time.monotonic()
     rc = learner.stop(signal.SIGINT, grace=10.0)
-    return rc, time.monotonic() - t0
+    return rc, learner.stop_seconds if learner.stop_seconds is not None else math.inf
 
 
 class Client:

@@ -19,6 +19,7 @@ The first tests (not marked system) check the transport-free parts fast.
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import signal
@@ -229,11 +230,10 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
     assert np.sum(data["step"] == steps - 1) == 4
 
 
-def _stop_seconds(child, sig) -> float:
-    """How long `child` took to exit after `sig` (SIGKILL after 2 s)."""
-    t0 = time.monotonic()
-    child.stop(sig)
-    return time.monotonic() - t0
+def _stop_seconds(child, sig, grace=None) -> float:
+    """How long `child` took to exit after `sig` (inf: SIGKILL after its grace)."""
+    child.stop(sig, grace)
+    return child.stop_seconds if child.stop_seconds is not None else math.inf
 
 
 def _alive(pid: int) -> bool:
@@ -255,9 +255,7 @@ def test_ctrl_c_stops_every_process_with_status_0_within_2_s(tmp_path, mrta_chil
     time.sleep(2.0)  # let it run some steps
     kids = child_pids(launcher.proc.pid)
     assert len(kids) == 6  # learner, 4 agents, allocator
-    t0 = time.monotonic()
-    launcher.stop(signal.SIGINT, grace=4.0)
-    took = time.monotonic() - t0
+    took = _stop_seconds(launcher, signal.SIGINT, grace=4.0)
     err = launcher.stderr
     assert launcher.proc.returncode == 0, err[-3000:]
     assert took < 2.5, f"launcher took {took:.2f} s"
