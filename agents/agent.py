@@ -38,7 +38,8 @@ import numpy as np
 import zenoh
 
 from agents.body import Body, BodyStep
-from mrta.wire.process import Heartbeater, NodeObservers, default_router, say_ready, setup_logging, stop_event
+from mrta.wire.process import (Heartbeater, NodeObservers, default_router, say_ready, say_stats, setup_logging,
+                               stop_event)
 from mrta.wire import SPOOFED, Command, DropCounter, Keys, RobotState, encode
 from mrta.run.live import URL_ENV
 from mrta.wire.session import put_options
@@ -149,6 +150,14 @@ class CommandInbox:
             self._cond.notify_all()
 
 
+STATS_TIMES = 1000  # at most this many times kept per list in the exit stats
+
+
+def _note(times: list, t: float) -> None:
+    if len(times) < STATS_TIMES:
+        times.append(t)
+
+
 class Agent:
     """The robot's loop, transport-agnostic: `publish(RobotState)` is the only way out."""
 
@@ -166,9 +175,23 @@ class Agent:
         self.watchdog_trips = 0
         self.unmeasured = 0  # real-time periods the body had no fresh measurement (a silent sensor)
         self.stopped = True  # no command yet: at rest
+        # real time, for the fault report (exit stats, mrta/launch/faults.py): monotonic times the robot
+        # went to zero velocity and was commanded again, and commands first applied when older than
+        # the watchdog by the allocator's issued_at (one host's clock: the launcher's own check)
+        self.stops: list = []
+        self.resumes: list = []
+        self.stale_applied: list = []
+        self._used_seq = None
         self._resets = inbox.resets
         self._last_cmd = time.monotonic()
         self._t0 = time.monotonic()
+
+    def stats(self) -> dict:
+        """The exit stats (one `stats {json}` line on stdout): counts, and monotonic times (real time)."""
+        return {"robot": self.id, "applied": self.applied, "watchdog_trips": self.watchdog_trips,
+                "stale": self.inbox.stale, "unmeasured": self.unmeasured, "stale_applied": len(self.stale_applied),
+                "stale_applied_at": self.stale_applied, "stops_at": self.stops, "resumes_at": self.resumes,
+                "dropped": {f"{t}/{r}": n for (t, r), n in sorted(self.inbox.drops.snapshot().items())}}
 
     def _state_msg(self, t: float, stopped: bool = False) -> RobotState:
         s = self.last
@@ -226,9 +249,14 @@ class Agent:
         cmd, rx = self.inbox.newest()
         if cmd is not None and now - rx <= self.watchdog:
             u = np.array(cmd.u, dtype=float)
+            if cmd.seq != self._used_seq:  # its first period
+                self._used_seq = cmd.seq
+                if time.time() - cmd.issued_at > self.watchdog:
+                    _note(self.stale_applied, now)
             if self.stopped:
                 log.info("commanded again")
                 self.observers.call("event", "commanded again")
+                _note(self.resumes, now)
             self.stopped = False
         else:
             u = np.zeros(2)
@@ -237,6 +265,7 @@ class Agent:
                 log.warning("watchdog: no fresh command for %.3f s: zero velocity", self.watchdog)
                 self.observers.call("event", f"watchdog: no fresh command for {self.watchdog:.3f} s: zero velocity")
                 self.body.stop()
+                _note(self.stops, now)
             self.stopped = True
         step = self.body.apply(u, self.dt)
         self.step += 1
@@ -314,6 +343,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
     log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; "
              "unmeasured periods %d; dropped %s", agent.applied, agent.step, agent.watchdog_trips, inbox.stale,
              agent.unmeasured, {f"{t}/{r}": n for (t, r), n in sorted(dropped.items())} or "none")
+    say_stats(agent.stats())
     return status
 
 

@@ -17,6 +17,7 @@ from allocator.problem import Params
 from allocator.rows import Gamma
 from mrta import validate
 from mrta.errors import UserError
+from mrta.config.faults import FAULT_DIR, parse_faults
 from sim.robots import ROBOT_KINDS
 from sim.world import ROBOT_DIAMETER, Arena, DisturbanceRegion
 
@@ -87,6 +88,7 @@ class Scenario:
     focus_robot: str = ""  # the robot whose specialization the plots follow
     description: str = ""
     source: str = ""
+    faults: tuple = ()  # FaultSpec (mrta/config/faults.py): what `mrta launch` does to which process, when
 
     @property
     def steps(self) -> int:
@@ -171,7 +173,7 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 def _parse_scenario(data: dict, source: str) -> Scenario:
     top = {"name", "description", "duration", "dt", "beta", "focus_robot", "robots", "tasks",
-           "disturbances", "miqp", "gamma", "safety", "learner"}
+           "disturbances", "miqp", "gamma", "safety", "learner", "faults"}
     _check_keys(data, top, "")
     arena = Arena()
 
@@ -262,16 +264,18 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     focus = _str(data, "focus_robot", "", robots[0].id)
     if focus not in [r.id for r in robots]:
         raise ScenarioError(f"focus_robot: {focus!r} is not a robot of this scenario")
+    duration = _num(data, "duration", "", Scenario.duration, positive=True)
+    faults = parse_faults(data.get("faults", []), [r.id for r in robots], duration)
     return Scenario(
         name=_str(data, "name", "", Path(source).stem if source else "scenario"),
         robots=tuple(robots), tasks=tuple(tasks), regions=tuple(regions),
-        duration=_num(data, "duration", "", Scenario.duration, positive=True),
+        duration=duration,
         dt=_num(data, "dt", "", Scenario.dt, positive=True),
         params=params, gamma=gamma, beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
         safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True),
         barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True),
         learner=learner, focus_robot=focus, description=_str(data, "description", "", Scenario.description),
-        source=source)
+        source=source, faults=faults)
 
 
 def shipped_scenarios() -> list:
@@ -291,14 +295,19 @@ def resolve_path(name: str) -> Path:
     raise ScenarioError(f"{name}: no such file, and no scenario of that name (known: {known})")
 
 
-def load_scenario(name: str) -> Scenario:
-    path = resolve_path(name)
+def read_toml(path: Path) -> dict:
+    """A TOML file's tables, or ScenarioError naming the file (and the line of a syntax error)."""
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: {exc}") from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read: {exc}") from exc
+
+
+def load_scenario(name: str) -> Scenario:
+    path = resolve_path(name)
+    data = read_toml(path)
     try:
         scenario = parse_scenario(data, str(path))
     except ScenarioError as exc:
@@ -306,6 +315,20 @@ def load_scenario(name: str) -> Scenario:
     if scenario.learner.model and not Path(scenario.learner.model).is_absolute():
         scenario = replace(scenario, learner=replace(scenario.learner, model=str(path.parent / scenario.learner.model)))
     return scenario
+
+
+def load_faults(path: str, robot_ids, run_time: float | None = None) -> tuple:
+    """A TOML file holding only `[[faults]]` tables (a path, or a bare name in mrta/config/fault_plans/) ->
+    FaultSpecs (mrta/config/faults.py); ScenarioError naming the file and the key."""
+    p = Path(path)
+    if not p.exists() and (FAULT_DIR / f"{path.removesuffix('.toml')}.toml").exists():
+        p = FAULT_DIR / f"{path.removesuffix('.toml')}.toml"
+    data = read_toml(p)
+    try:
+        validate.known_keys(data, {"faults"}, "")
+        return parse_faults(validate.required(data, "faults", ""), robot_ids, run_time)
+    except validate.Invalid as exc:
+        raise ScenarioError(f"{p}: {exc}") from None
 
 
 def team_config(scenario: Scenario, mode: str):

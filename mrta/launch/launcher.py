@@ -5,6 +5,7 @@ allocator/node/command.py, learner/node.py).
     mrta launch   exp1 [--mode robust|baseline] [--realtime] [--online] [--viewer web|native|none]
                   [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP]
                   [--secure DIR] [--insecure]
+                  [--faults FILE]
 
 `launch` is the process graph in one place: a router (a zenoh session in router
 mode inside the launcher, on a free loopback port, plus any --listen endpoint so
@@ -24,6 +25,8 @@ after --grace seconds (2) is killed, and that is reported. Children run in
 their own process groups (a terminal's Ctrl-C reaches the launcher only); agents
 and the allocator stop by themselves if the launcher dies (MRTA_LAUNCHER_PID,
 mrta/wire/process.py); the children are started and stopped by mrta/launch/supervisor.py.
+Scripted faults ([[faults]], --faults FILE) are performed and measured by
+mrta/launch/faults.py and mrta/launch/fault_report.py (docs/faults.md).
 
 Imports stay inside the command functions so `mrta --help` stays fast.
 """
@@ -34,6 +37,24 @@ import json
 import sys
 
 from mrta.launch.supervisor import GRACE
+
+FAULTS_HELP = """\
+scripted faults ([[faults]] in the scenario, or --faults FILE; docs/faults.md):
+  [[faults]]
+  t = 4.0                # s of run time from the allocator's first step (lock-step: step round(t/dt))
+  process = "allocator"  # a robot id, "allocator", "learner" or "router"
+  action = "stop"        # kill (kill -9) | stop (SIGSTOP, SIGCONT after duration) | restart (kill, start again)
+  duration = 2.0         # s, stop only
+The launcher performs them and measures them from outside: its own zenoh session
+(states, allocations, psi, stamped at receipt) and the agents' exit stats (the
+times each robot went to zero velocity, was commanded again, applied a command
+older than its watchdog). It prints the fault table and writes it into
+OUT/summary.json under "faults": per fault stop, drop, re-assign, recover (from
+the fault's end), stale commands applied, stall (longest gap between
+allocations). A fault naming the router runs the router as a child process
+(`mrta router`) so it can be stopped and restarted on its port. A kill of the
+allocator or the router ends the run 3 s later (unless a restart follows).
+"""
 
 READY_TIMEOUT = 180.0  # s for a child's "ready" line (a learner may train its a-priori GPs first)
 
@@ -76,14 +97,70 @@ def _has_screen() -> bool:
     return True
 
 
+def _fault_plan(args, scenario, log) -> tuple:
+    """The faults to perform: --faults FILE (instead of the scenario's own [[faults]]), checked against this launch."""
+    from mrta.config import ScenarioError, load_faults
+    from mrta.errors import UserError
+
+    run_time = (args.steps if args.steps is not None else scenario.steps) * scenario.dt
+    faults = scenario.faults
+    if args.faults:
+        try:
+            faults = load_faults(args.faults, scenario.robot_ids, run_time)
+        except ScenarioError as exc:
+            raise UserError(str(exc)) from exc
+        if scenario.faults:
+            log.info("--faults %s replaces the scenario's %d [[faults]]", args.faults, len(scenario.faults))
+    where = args.faults or scenario.source
+    for k, f in enumerate(faults):
+        at = f"{where}: faults[{k}]."
+        if f.t >= run_time:
+            raise UserError(f"{at}t: {f.t:g} s is not inside this run ({run_time:g} s)")
+        if f.process == "router" and args.connect:
+            raise UserError(f"{at}process: no router is started here (--connect): it cannot be faulted")
+        if f.process == "learner" and args.mode != "robust":
+            raise UserError(f"{at}process: no learner runs in {args.mode} mode")
+        if f.process in args.skip_agent:
+            raise UserError(f"{at}process: robot {f.process} runs elsewhere (--skip-agent)")
+    return faults
+
+
+def _report_faults(runner, children, robot_ids, realtime: bool, out, scenario, log) -> None:
+    """The fault table on stdout, and the figures in out/summary.json under "faults" (created if the allocator
+    wrote none: it was killed)."""
+    import json
+
+    from mrta.launch.fault_report import fault_table
+
+    stats = [c.stats for c in list(children.values()) + runner.lives if c.name.startswith("agent ")]
+    rows = runner.report(robot_ids, stats, realtime)
+    reported = sorted({st["robot"] for st in stats if st})
+    path = out / "summary.json"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        summary = {"scenario": scenario.name, "allocator_outputs": False}
+    summary["faults"] = rows
+    summary["faults_agents_reporting"] = reported
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    print("faults (s from the fault; recover: from its end; docs/faults.md)", flush=True)
+    print(fault_table(rows), flush=True)
+    bad = sum(r["stale_applied"] or 0 for r in rows)
+    if bad:
+        log.warning("%d stale commands applied during the faults", bad)
+
+
 def _cmd_launch(args) -> int:
     import os
+    import threading
     import time
     import uuid
     from pathlib import Path
 
     from mrta.config import load_scenario, resolve_path
     from mrta.errors import UserError
+    from mrta.launch.faults import SETTLE, FaultRunner, Watch
     from mrta.launch.supervisor import Child, shutdown, wait_ready
     from mrta.wire.process import PARENT_ENV, setup_logging, stop_event
     from mrta.wire.session import ConfigError, check_exposure, free_tcp_port, identity_file, zenoh_config
@@ -96,10 +173,15 @@ def _cmd_launch(args) -> int:
     unknown = [r for r in args.skip_agent if r not in scenario.robot_ids]
     if unknown:
         raise UserError(f"--skip-agent {unknown[0]}: not a robot of {scenario.name}")
+    faults = _fault_plan(args, scenario, log)
     out = Path(args.out) if args.out else Path("out") / scenario.name
     stop = stop_event()
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
+               **{PARENT_ENV: str(os.getpid())})
+    base = [sys.executable, "-m", "mrta.cli"]
 
-    router = None
+    # the router: a session of this process; a child `mrta router` (restartable on its port) when faulted
+    router, children, lock = None, {}, threading.Lock()
     try:
         if args.secure and args.zenoh_config:
             raise ConfigError("give --secure DIR or --config FILE, not both")
@@ -119,26 +201,39 @@ def _cmd_launch(args) -> int:
         if args.listen or args.zenoh_config:
             log.warning("--connect given: no router started, --listen/--config ignored")
     else:
-        import zenoh
-
         # the children's endpoint: loopback, on a free port; TLS only when secured (no plaintext listener)
         local = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
         endpoints = [local]
         listen = [local] + list(args.listen)
-        try:
-            router = zenoh.open(zenoh_config("router", (), listen, router_file, gossip=args.gossip_scouting))
-        except ConfigError as exc:
-            raise UserError(str(exc)) from exc
-        except Exception as exc:  # noqa: BLE001 - zenoh.ZError: a taken port, a bad endpoint or file
-            raise UserError(f"cannot start the router on {listen}: {str(exc).split(' at /')[0]}") from exc
-        log.info("router on %s%s", ", ".join(listen), " (mutual TLS, access control)" if args.secure else "")
+        if any(f.process == "router" for f in faults):
+            argv = base + ["router"] + [a for ep in listen for a in ("--listen", ep)]
+            argv += (["--secure", args.secure] if args.secure else
+                     ["--config", args.zenoh_config] if args.zenoh_config else [])
+            argv += (["--gossip-scouting"] if args.gossip_scouting else [])
+            children["router"] = Child("router", argv, env)
+            why = wait_ready([children["router"]], args.ready_timeout, stop)
+            if why is not None:
+                shutdown(list(children.values()), args.grace)
+                raise UserError(f"cannot start the router on {listen}: {why}")
+        else:
+            import zenoh
+
+            try:
+                router = zenoh.open(zenoh_config("router", (), listen, router_file, gossip=args.gossip_scouting))
+            except ConfigError as exc:
+                raise UserError(str(exc)) from exc
+            except Exception as exc:  # noqa: BLE001 - zenoh.ZError: a taken port, a bad endpoint or file
+                raise UserError(f"cannot start the router on {listen}: {str(exc).split(' at /')[0]}") from exc
+        log.info("router on %s%s%s", ", ".join(listen), " (mutual TLS, access control)" if args.secure else "",
+                 " (a child process: it has faults)" if "router" in children else "")
 
     recorder = None  # the `rerun --save` process, with --record
     viewer, url = args.viewer, args.rerun_url
     if url:
         viewer = "url"  # a viewer the user runs: stream to it, start none
     recording_id = f"{scenario.name}-{args.mode}-{uuid.uuid4().hex[:8]}"
-    children: list = []
+    env["MRTA_RECORDING_ID"] = recording_id
+    watch = runner = None
     status = 0
     try:
         if viewer == "native" and not _has_screen():
@@ -154,8 +249,6 @@ def _cmd_launch(args) -> int:
             rr.spawn(port=args.grpc_port, connect=False)
             url = f"rerun+http://127.0.0.1:{args.grpc_port}/proxy"
 
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
-                   **{PARENT_ENV: str(os.getpid()), "MRTA_RECORDING_ID": recording_id})
         if args.record:  # every process streams to a recorder, which writes one merged .rrd
             from mrta.run.viz import start_recorder
 
@@ -165,7 +258,6 @@ def _cmd_launch(args) -> int:
             urls = [url] if url else []
         if urls:
             env["MRTA_RERUN_URL"] = " ".join(urls)
-        base = [sys.executable, "-m", "mrta.cli"]
         zargs = [a for ep in endpoints for a in ("--connect", ep)] + ["--team", args.team]
         if args.verbose:
             zargs.append("-v")
@@ -192,10 +284,18 @@ def _cmd_launch(args) -> int:
         for u in urls:
             alloc += ["--rerun-url", u]
         stages.append([("allocator", alloc)])
+        if faults:
+            try:
+                watch = Watch(endpoints, args.team, scenario.robot_ids, args.realtime,
+                              str(identity_file(args.secure, "viewer")) if args.secure else None)
+            except Exception as exc:  # noqa: BLE001 - zenoh.ZError
+                raise UserError(f"the launcher's fault watch cannot connect to {endpoints}: {exc}") from exc
+            runner = FaultRunner(faults, children, lock, watch, scenario.dt, stop)
 
         for stage in stages:
             started = [Child(name, argv, env) for name, argv in stage]
-            children += started
+            with lock:
+                children.update((c.name, c) for c in started)
             why = wait_ready(started, args.ready_timeout, stop)
             if why == "interrupted":
                 break
@@ -203,29 +303,51 @@ def _cmd_launch(args) -> int:
                 log.error("%s: stopping", why)
                 status = 1
                 break
-        allocator = next((c for c in children if c.name == "allocator"), None)
-        if status == 0 and allocator is not None and allocator.ready.is_set():
-            log.info("running%s: Ctrl-C to stop", f" (viewer: {url})" if url else "")
+        if status == 0 and "allocator" in children and children["allocator"].ready.is_set():
+            log.info("running%s%s: Ctrl-C to stop", f" (viewer: {url})" if url else "",
+                     f", {len(faults)} scripted faults" if faults else "")
+            if runner is not None:
+                runner.start()
             progress = _watch_progress(router, args.team, f"{scenario.name} {args.mode}",
                                        args.steps or scenario.steps)
-            while allocator.running and not stop.is_set():
+            reported = set()
+            while not stop.is_set():
                 stop.wait(0.1)
-                for c in children:
-                    if c is not allocator and not c.running and not getattr(c, "_reported", False):
-                        c._reported = True
-                        log.warning("%s exited with status %s", c.name, c.proc.returncode)
+                with lock:  # a fault's kill or restart happens under this lock: this view is consistent
+                    if runner is not None and runner.ended_run_at is not None:
+                        settled = time.monotonic() >= runner.ended_run_at + SETTLE
+                        if settled and (runner.done.is_set() or not args.realtime):
+                            log.info("a fault ended the run: stopping")
+                            break
+                        continue
+                    allocator = children["allocator"]
+                    if not allocator.running:
+                        if allocator.proc.returncode != 0:
+                            log.error("the allocator exited with status %s", allocator.proc.returncode)
+                            status = 1
+                        break
+                    for c in children.values():
+                        if c is not allocator and not c.running and c.proc not in reported:
+                            reported.add(c.proc)
+                            if runner is None or not runner.killed(c.name):
+                                log.warning("%s exited with status %s", c.name, c.proc.returncode)
             if progress is not None:
                 progress[1].undeclare()
                 progress[0].close()
-            if not allocator.running and allocator.proc.returncode != 0:
-                log.error("the allocator exited with status %s", allocator.proc.returncode)
-                status = 1
     finally:
         t0 = time.monotonic()
-        # the allocator first: it writes the outputs while the rest stops
-        order = sorted(children, key=lambda c: c.name != "allocator")
+        if runner is not None:
+            runner.halt.set()
+            if runner.is_alive():
+                runner.join(2.0)  # it continues what it stopped
+        with lock:
+            # the allocator first: it writes the outputs while the rest stops; a router child last
+            order = sorted(children.values(), key=lambda c: (c.name != "allocator", c.name == "router"))
+        killed = {c.name for c in order if runner is not None and runner.killed(c.name)}
         bad = shutdown(order, args.grace)
         for name, why in bad:
+            if name in killed:
+                continue
             if why == "killed":
                 log.warning("%s did not exit within %.3g s of SIGINT: killed", name, args.grace)
             else:
@@ -237,6 +359,10 @@ def _cmd_launch(args) -> int:
 
             stop_recorder(recorder)
             _note_recording(out / "summary.json", args.record)
+        if watch is not None:
+            if runner is not None and any(a is not None for a in runner.at):
+                _report_faults(runner, children, scenario.robot_ids, args.realtime, out, scenario, log)
+            watch.close()
         if router is not None:
             router.close()
     if viewer == "web" and url and status == 0 and not stop.is_set() and sys.stdin.isatty():
@@ -290,7 +416,9 @@ def add_commands(sub) -> None:
     p.add_argument("--name", default="router", help="the identity --secure DIR picks (default: router)")
     p.set_defaults(func=_cmd_router)
 
-    p = sub.add_parser("launch", help="the whole distributed system from one scenario file")
+    p = sub.add_parser("launch", help="the whole distributed system from one scenario file",
+                       description="The whole distributed system from one scenario file.",
+                       epilog=FAULTS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
@@ -310,6 +438,8 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
+    p.add_argument("--faults", default=None, metavar="FILE",
+                   help="perform the [[faults]] of this TOML file (instead of the scenario's own); see below")
     p.add_argument("--skip-agent", action="append", default=[], metavar="ID",
                    help="do not start this robot here (it runs on another machine); repeatable")
     p.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (loopback)")

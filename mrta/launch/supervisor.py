@@ -6,9 +6,14 @@ on stdout once it is serving (mrta.wire.process.say_ready). Each child runs in
 its own session (process group), so a stop can reach its own children too.
 Its stdout is kept line by line (and forwarded, `echo=True`); its stderr is
 inherited, kept in memory (`stderr="keep"`) or written to a log file (a Path).
+A `stats {json}` line on stdout (a node's exit figures, mrta.wire.process.say_stats)
+is kept, not forwarded: `Child.stats`. Scripted faults (mrta/launch/faults.py)
+signal children (`Child.signal`: SIGKILL, SIGSTOP, SIGCONT) and start them
+again (`Child.respawn`).
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -19,6 +24,7 @@ from pathlib import Path
 
 GRACE = 2.0  # s a child has to exit after SIGINT
 KEEP = "keep"  # Child(stderr=KEEP): stderr lines kept in Child.err
+STATS = "stats {"  # the start of a node's exit-stats line (mrta.wire.process.say_stats)
 
 
 class NotReady(RuntimeError):
@@ -31,6 +37,7 @@ class Child:
     def __init__(self, name: str, argv: list, env: dict, *, echo: bool = True, stderr: str | Path | None = None,
                  grace: float = GRACE):
         self.name = name
+        self._spawn = (list(argv), env, dict(echo=echo, stderr=stderr, grace=grace))  # for respawn()
         self.grace = grace  # s it has to exit after a signal, in stop()
         self.out: list[str] = []  # stdout lines
         self.err: list[str] = []  # stderr lines (stderr=KEEP)
@@ -55,9 +62,34 @@ class Child:
             lines.append(line)
             if watch and not self.ready.is_set() and "ready" in line:
                 self.ready.set()
-            if echo:
+            if echo and not line.startswith(STATS):
                 sys.stdout.write(line)
                 sys.stdout.flush()
+
+    @property
+    def stats(self) -> dict | None:
+        """The child's last `stats {json}` line on stdout (its exit figures), or None."""
+        for line in reversed(self.out):
+            if line.startswith(STATS):
+                try:
+                    return json.loads(line[len(STATS) - 1:])
+                except ValueError:
+                    return None
+        return None
+
+    def signal(self, sig: int) -> None:
+        """Send `sig` (SIGKILL, SIGSTOP, SIGCONT, ...) to the child's process group, if it still runs."""
+        if self.running:
+            _signal(self, sig, group=True)
+
+    def respawn(self) -> Child:
+        """The same command started again (a restart); this one is killed first if it still runs."""
+        if self.running:
+            self.signal(signal.SIGKILL)
+        self.proc.wait()
+        self.close()
+        argv, env, kw = self._spawn
+        return Child(self.name, argv, env, **kw)
 
     @property
     def running(self) -> bool:
@@ -148,6 +180,7 @@ def shutdown(children, grace: float = GRACE, *, sig: int = signal.SIGINT, dump_s
     t_sig = time.monotonic()
     for c in children:
         if c.running:
+            _signal(c, signal.SIGCONT, group=True)  # a child a fault stopped would not act on `sig`
             _signal(c, sig)
     deadline = t_sig + grace
     for c in children:

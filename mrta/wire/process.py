@@ -7,6 +7,7 @@ its session and exits 0 well within the 2 s the launcher allows.
 """
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -73,6 +74,12 @@ def add_node_args(parser, mode_alias: bool = True, name_default: str | None = No
 def say_ready(text: str) -> None:
     """The one stdout line launchers and tests wait for, e.g. "agent r1 ready"."""
     sys.stdout.write(text + "\n")
+    sys.stdout.flush()
+
+
+def say_stats(stats: dict) -> None:
+    """A process's exit figures as one stdout line `stats {json}` (the launcher keeps it: mrta/launch/supervisor.py)."""
+    sys.stdout.write("stats " + json.dumps(stats, separators=(",", ":")) + "\n")
     sys.stdout.flush()
 
 

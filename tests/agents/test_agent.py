@@ -213,6 +213,24 @@ def test_realtime_watchdog_zero_velocity_without_a_fresh_command():
     assert sent[-1].u == (0.1, 0.0)
 
 
+def test_realtime_exit_stats_time_the_stops_resumes_and_stale_commands_applied():
+    """The fault report's inputs (mrta/launch/fault_report.py): the tick times of the zero-velocity onset and
+    of the first fresh command after it; a command whose issued_at is older than the watchdog when it is
+    first applied counts once as stale applied, however many periods it is applied for."""
+    ag, box, sent = _agent(watchdog=0.1)
+    now = time.monotonic()
+    box.offer(Command("r1", -1, [0.2, 0.0], 0, time.time()), rx=now)
+    ag.realtime_tick(now + 0.01)
+    ag.realtime_tick(now + 0.2)  # stopped
+    box.offer(Command("r1", -1, [0.2, 0.0], 1, time.time() - 5.0), rx=now + 0.25)  # queued 5 s somewhere
+    ag.realtime_tick(now + 0.26)
+    ag.realtime_tick(now + 0.29)
+    st = ag.stats()
+    assert st["stops_at"] == [now + 0.2] and st["resumes_at"] == [now + 0.01, now + 0.26]
+    assert st["stale_applied"] == 1 and st["stale_applied_at"] == [now + 0.26]
+    assert st["robot"] == "r1" and st["watchdog_trips"] == 1 and st["dropped"] == {}
+
+
 # --- one agent over zenoh ---------------------------------------------------------------------
 
 def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():

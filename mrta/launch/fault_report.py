@@ -1,0 +1,177 @@
+"""The figures of scripted faults, from what the launcher observed: pure functions (docs/faults.md).
+
+Inputs, every time on the launcher host's monotonic clock (CLOCK_MONOTONIC is
+one clock for every process of a host, network namespaces included):
+
+- `Observed`: what the launcher's own zenoh session received: per robot its
+  states (receipt time, the robot's own t, moving or not), the allocations
+  (receipt time, robots, top tasks) and the receipt times of `psi`;
+- the agents' exit stats (`stats {json}` lines, agents/agent.py): the times each
+  robot went to zero velocity and was commanded again, and the times it first
+  applied a command older than its watchdog;
+- per fault, when the launcher performed it (`at`) and when it was over (`end`:
+  the SIGCONT of a stop, the kill itself otherwise).
+
+Per fault (seconds; None where it does not apply or did not happen):
+- stop: from `at` until every robot still in the team is at zero velocity
+  (allocator and router faults, real time);
+- drop: from `at` to the first allocation without the robot (robot faults);
+- reassign: from `at` to the first allocation in which a robot that did not hold
+  the victim's task before the fault holds it (robot faults);
+- recover: from `end` until the team is whole again: the robot back in an
+  allocation (robot stop/restart); every expected robot in an allocation and
+  commanded again (allocator and router stop/restart); the first psi (learner);
+- stale_applied: commands the agents applied older than their watchdog, from
+  `at` to the next fault (None when no agent reported);
+- stall: the longest gap between allocations received from `at` to the window's
+  end (the next fault, or `end` + STALL_WINDOW).
+"""
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+
+STALL_WINDOW = 10.0  # s after a fault's end over which its stall is measured (or up to the next fault)
+FIGURES = ("stop", "drop", "reassign", "recover", "stale_applied", "stall")
+
+
+@dataclass
+class Observed:
+    """What the launcher's session received, stamped with its monotonic clock at receipt."""
+
+    states: dict = field(default_factory=dict)  # robot -> [(rx, t, moving)]
+    allocs: list = field(default_factory=list)  # [(rx, robots tuple, top tuple)]
+    psi: list = field(default_factory=list)  # [rx]
+
+
+def _first(times, since: float, until: float = float("inf")):
+    """The first of sorted `times` in [since, until), or None."""
+    k = bisect.bisect_left(times, since)
+    return times[k] if k < len(times) and times[k] < until else None
+
+
+def _stops_from_states(rows: list, since: float, until: float) -> list:
+    """Zero-velocity onsets seen in a robot's states, mapped to the launcher's clock by the offset of its own
+    clock (the smallest receipt-minus-t of the states received in the 2 s before `since`)."""
+    before = [rx - t for rx, t, _ in rows if since - 2.0 <= rx < since]
+    if not before:
+        return []
+    offset = min(before)
+    out, moving = [], True
+    for rx, t, mv in rows:
+        sent = t + offset
+        if sent >= since - 1.0 and sent < until and moving and not mv:
+            out.append(sent)
+        moving = mv
+    return out
+
+
+def _robot_stop(robot: str, stats: dict | None, obs: Observed, at: float, until: float):
+    """When the robot was at zero velocity after `at` (0 if it already was), or None."""
+    if stats is not None:
+        stops, resumes = stats.get("stops_at", []), stats.get("resumes_at", [])
+        last_stop, last_resume = max([s for s in stops if s < at], default=None), max(
+            [r for r in resumes if r < at], default=None)
+        if last_stop is not None and (last_resume is None or last_resume < last_stop):
+            return 0.0  # stopped before the fault and not commanded since
+        first = _first(sorted(stops), at, until)
+    else:
+        onsets = [s for s in _stops_from_states(obs.states.get(robot, []), at, until) if s >= at]
+        first = onsets[0] if onsets else None
+    return None if first is None else first - at
+
+
+def _stall(allocs: list, since: float, until: float):
+    """The longest gap between consecutive allocation receipts over [since, until] (the gaps straddling
+    either end count up to that end); None when no allocation came after `since`."""
+    times = [rx for rx, _, _ in allocs]
+    k = bisect.bisect_left(times, since)
+    inside = [t for t in times[k:] if t <= until]
+    if not inside:
+        return None
+    edges = ([times[k - 1]] if k > 0 else [since]) + inside
+    return max(b - a for a, b in zip(edges, edges[1:])) if len(edges) > 1 else 0.0
+
+
+def fault_figures(fault, at: float | None, end: float | None, next_at: float, obs: Observed,
+                  agent_stats: dict, expected: list, realtime: bool) -> dict:
+    """One fault's figures (see the module docstring). `agent_stats`: robot -> its stats (all its lives
+    merged); `expected`: the robots that should be in the team after this fault; `next_at`: the next
+    fault's `at` (or the end of the observation)."""
+    row = {"fault": fault.label(), "t": fault.t, "process": fault.process, "action": fault.action,
+           "performed": at is not None, **{k: None for k in FIGURES}}
+    if at is None:
+        return row
+    end = at if end is None else end
+    allocs = [a for a in obs.allocs if a[0] >= at]
+    victim = fault.process if fault.process not in ("allocator", "learner", "router") else None
+    if victim is not None:
+        drop = next((rx for rx, robots, _ in allocs if victim not in robots), None)
+        row["drop"] = None if drop is None else drop - at
+        before = [a for a in obs.allocs if a[0] < at and victim in a[1]]
+        if before:
+            _, robots, top = before[-1]
+            task = top[robots.index(victim)]
+            holders = {r for r, m in zip(robots, top) if m == task} | {victim}
+            if task:
+                hit = next((rx for rx, rs, tp in allocs if any(m == task and r not in holders
+                                                                  for r, m in zip(rs, tp))), None)
+                row["reassign"] = None if hit is None else hit - at
+        if fault.action != "kill":
+            back = next((rx for rx, robots, _ in obs.allocs if rx >= end and victim in robots), None)
+            row["recover"] = None if back is None else back - end
+    elif fault.process == "learner":
+        if fault.action != "kill":
+            back = _first(sorted(obs.psi), end)
+            row["recover"] = None if back is None else back - end
+    else:  # the allocator or the router: every robot has to stop, then the team has to resume
+        if realtime:
+            stops = [_robot_stop(r, agent_stats.get(r), obs, at, next_at) for r in expected]
+            row["stop"] = None if not stops or any(s is None for s in stops) else max(stops)
+            row["stop_by_robot"] = dict(zip(expected, stops))
+        if fault.action != "kill":
+            whole = next((rx for rx, robots, _ in obs.allocs if rx >= end and set(expected) <= set(robots)), None)
+            if whole is not None:
+                moving = [whole]
+                for r in expected:
+                    st = agent_stats.get(r)
+                    stopped = st is not None and any(at <= s < next_at for s in st.get("stops_at", []))
+                    if stopped:
+                        moving.append(_first(sorted(st.get("resumes_at", [])), end, next_at))
+                row["recover"] = None if any(m is None for m in moving) else max(moving) - end
+    reported = [st for st in agent_stats.values() if st is not None]
+    if reported:
+        row["stale_applied"] = sum(1 for st in reported for s in st.get("stale_applied_at", []) if at <= s < next_at)
+    row["stall"] = _stall(obs.allocs, at, min(next_at, end + STALL_WINDOW))
+    return row
+
+
+def merge_stats(stats_list: list) -> dict:
+    """robot -> its agents' stats merged over its lives (a restarted robot has several)."""
+    out: dict = {}
+    for st in stats_list:
+        if not st or "robot" not in st:
+            continue
+        m = out.setdefault(st["robot"], {"stops_at": [], "resumes_at": [], "stale_applied_at": [],
+                                         "stale_applied": 0, "stale": 0})
+        for k in ("stops_at", "resumes_at", "stale_applied_at"):
+            m[k] = sorted(m[k] + list(st.get(k, [])))
+        m["stale_applied"] += int(st.get("stale_applied", 0))
+        m["stale"] += int(st.get("stale", 0))
+    return out
+
+
+def fault_table(rows: list) -> str:
+    """The fault table (stop, drop, re-assign, recover, stale applied, stall), one line per fault."""
+    head = ("fault", "stop s", "drop s", "re-assign s", "recover s", "stale applied", "stall s")
+
+    def fmt(v):
+        return "-" if v is None else (str(v) if isinstance(v, int) else f"{v:.3f}")
+
+    lines = [head] + [(r["fault"] + ("" if r["performed"] else " (not performed)"),
+                       *(fmt(r[k]) for k in FIGURES)) for r in rows]
+    widths = [max(len(str(ln[c])) for ln in lines) for c in range(len(head))]
+    text = ["  ".join(str(v).ljust(w) if c == 0 else str(v).rjust(w) for c, (v, w) in enumerate(zip(ln, widths)))
+            for ln in lines]
+    text.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(text)

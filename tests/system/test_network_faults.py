@@ -1,0 +1,269 @@
+"""Network faults, real processes, real time: the router stopped or killed and restarted (loopback), and
+three hosts in network namespaces on a bridge (a partition by taking a link down, loss with iptables).
+
+The router tests are scripted faults (`mrta launch --faults FILE`, docs/faults.md) and check the
+launcher's own figures in summary.json. The namespace tests build the hosts themselves (root only:
+skipped with the reason printed otherwise), run the launcher on host 1 and one agent each on hosts 2
+and 3, and measure from the root namespace (the bridge's side) with the launcher's watch
+(mrta.launch.faults.Watch) and the agents' exit stats: the same figures (mrta.launch.fault_report).
+
+Bounds come from the design, never from one measurement: the agents' watchdog (3 dt), the
+allocator's state age limit (state_max_age = max(0.5 s, 5 dt)), the zenoh lease (10 s); margins are
+generous for a loaded 2-core machine. The precise figures are printed (and in the fault table of
+`mrta launch exp1 --realtime --faults demo`).
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mrta.config import FaultSpec
+from mrta.launch.fault_report import fault_figures, merge_stats
+from mrta.launch.faults import Watch
+from mrta.wire import VERSION
+
+ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+CLI = [sys.executable, "-m", "mrta.cli"]
+DT = 0.033  # exp1's period
+WATCHDOG = 3 * DT  # the agents' default
+STATE_MAX_AGE = 0.5  # s, the allocator drops a robot from its steps when its newest state is older
+LEASE = 10.0  # s, zenoh's default lease: a link silent for longer is closed
+MARGIN = 0.25  # s of scheduling and delivery on a loaded 2-core machine
+
+pytestmark = pytest.mark.system
+
+
+def _launch(tmp_path: Path, faults: str, steps: int, *extra: str, timeout: float = 240.0) -> tuple[dict, str]:
+    """`mrta launch exp1 --mode baseline --realtime` with these [[faults]]; (summary.json, stdout)."""
+    plan = tmp_path / "faults.toml"
+    plan.write_text(faults, encoding="utf-8")
+    out = tmp_path / "out"
+    r = subprocess.run(CLI + ["launch", "exp1", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
+                              str(steps), "--out", str(out), "--faults", str(plan), *extra],
+                       capture_output=True, text=True, timeout=timeout, env=ENV, stdin=subprocess.DEVNULL)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    print(r.stdout[r.stdout.find("faults ("):])
+    return json.loads((out / "summary.json").read_text()), r.stdout
+
+
+def _assert_no_stale_applied(row: dict) -> None:
+    """0 stale commands applied: the freshness rule of protocol v2 (issue 8); protocol v1 agents age a
+    command by its receipt, so a queued burst is applied as fresh: expected to fail until v2 lands."""
+    assert row["stale_applied"] is not None, "no agent reported its stats"
+    if VERSION < 2 and row["stale_applied"] > 0:
+        pytest.xfail(f"{row['stale_applied']} stale commands applied: protocol v1 has no freshness rule")
+    assert row["stale_applied"] == 0
+
+
+def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(tmp_path):
+    """The router frozen for 5 s at t = 3 s (robots driving): every robot at zero velocity within its
+    watchdog (+ margin); after the SIGCONT the team is whole again within a lease (its sessions
+    survived: 5 s < 10 s), and what the router queued meanwhile moves no robot (0 stale applied)."""
+    summary, _ = _launch(tmp_path, '[[faults]]\nt = 3.0\nprocess = "router"\naction = "stop"\nduration = 5.0\n',
+                         steps=420)
+    (row,) = summary["faults"]
+    assert row["performed"] and set(summary["faults_agents_reporting"]) == {"r1", "r2", "r3", "r4"}
+    assert row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row["stop_by_robot"]
+    assert row["recover"] is not None and row["recover"] <= LEASE, row
+    assert row["stall"] >= 5.0  # the router really held everything for its 5 s
+    _assert_no_stale_applied(row)
+
+
+def test_router_kill9_and_restart_on_its_port_the_team_resumes(tmp_path):
+    """kill -9 of the router at t = 3 s, started again at once on the same port: every robot stops
+    (its allocator's token goes: it forgets its commands; else its watchdog), every robot is back in an
+    allocation and commanded again within a lease (the clients reconnect by themselves), and the run
+    ends normally: the allocator's own summary is there."""
+    summary, _ = _launch(tmp_path, '[[faults]]\nt = 3.0\nprocess = "router"\naction = "restart"\n', steps=300)
+    (row,) = summary["faults"]
+    print(f"router kill -9 and restart: the team resumed {row['recover']:.3f} s after the kill (issue 8: 4.1 s)")
+    assert row["performed"] and row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row
+    assert row["recover"] is not None and row["recover"] <= LEASE, row
+    assert summary["allocator_events"]["robots_joined"] >= 8  # everyone joined twice
+    _assert_no_stale_applied(row)
+
+
+# --- three hosts in network namespaces -----------------------------------------------------------------
+
+def _run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
+    r = subprocess.run(list(cmd), capture_output=True, text=True, timeout=20)
+    if check and r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)}: {r.stderr.strip()}")
+    return r
+
+
+class Hosts:
+    """Three namespaces h1..h3 with one veth each on a bridge in the root namespace (which gets .254, so
+    this test can watch). Names and the /24 derive from the pid: parallel runs do not collide."""
+
+    def __init__(self):
+        tag = os.getpid() % 100000
+        self.ns = [f"mrtaf{tag}h{i}" for i in (1, 2, 3)]
+        self.veth = [f"mf{tag}v{i}" for i in (1, 2, 3)]
+        self.bridge = f"mf{tag}br"
+        self.net = f"10.{200 + tag % 50}.{tag % 250}"
+        self.ip = [f"{self.net}.{i}" for i in (1, 2, 3)]
+        self.made: list = []
+
+    def up(self) -> None:
+        _run("ip", "link", "add", self.bridge, "type", "bridge")
+        self.made.append(("link", self.bridge))
+        _run("ip", "addr", "add", f"{self.net}.254/24", "dev", self.bridge)
+        _run("ip", "link", "set", self.bridge, "up")
+        for ns, veth, ip in zip(self.ns, self.veth, self.ip):
+            _run("ip", "netns", "add", ns)
+            self.made.append(("netns", ns))
+            _run("ip", "link", "add", veth, "type", "veth", "peer", "name", "eth0", "netns", ns)
+            _run("ip", "link", "set", veth, "master", self.bridge, "up")
+            _run("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", "eth0")
+            _run("ip", "-n", ns, "link", "set", "eth0", "up")
+            _run("ip", "-n", ns, "link", "set", "lo", "up")
+
+    def down(self) -> None:
+        for kind, name in reversed(self.made):  # deleting a namespace deletes its veth pair
+            _run("ip", kind, "del", name, check=False)
+        self.made.clear()
+
+    def link(self, host: int, state: str) -> None:
+        _run("ip", "link", "set", self.veth[host], state)
+
+    def popen(self, host: int, args: list) -> subprocess.Popen:
+        return subprocess.Popen(["ip", "netns", "exec", self.ns[host]] + CLI + args, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, env=ENV, stdin=subprocess.DEVNULL)
+
+
+@pytest.fixture
+def hosts():
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2 (`ip`)")
+    h = Hosts()
+    probe = _run("ip", "netns", "add", h.ns[0], check=False)
+    if probe.returncode != 0:
+        print(f"\nskipped: `ip netns add` failed: {probe.stderr.strip()}")
+        pytest.skip(f"`ip netns add` failed: {probe.stderr.strip()}")
+    _run("ip", "netns", "del", h.ns[0], check=False)
+    try:
+        h.up()
+        yield h
+    finally:
+        h.down()
+    assert not any(ns in _run("ip", "netns", "list").stdout for ns in h.ns)
+
+
+def _team(h: Hosts, tmp_path: Path, steps: int):
+    """exp1 across the hosts: the launcher (router, allocator, r1, r2) on h1, r3 on h2, r4 on h3; the
+    watch in the root namespace. Returns (launcher, {robot: agent}, watch)."""
+    ep = f"tcp/{h.ip[0]}:7447"
+    insecure = ["--insecure"] if "--insecure" in _run(*CLI, "launch", "--help").stdout else []
+    launcher = h.popen(0, ["launch", "exp1", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
+                           str(steps), "--out", str(tmp_path / "out"), "--listen", ep, "--skip-agent", "r3",
+                           "--skip-agent", "r4", *insecure])
+    deadline = time.monotonic() + 60
+    while True:  # the router listens once the launcher logs it
+        try:
+            watch = Watch([ep], "default", ["r1", "r2", "r3", "r4"], realtime=True)
+            break
+        except Exception:  # noqa: BLE001 - zenoh.ZError: not listening yet
+            assert launcher.poll() is None and time.monotonic() < deadline, launcher.stderr.read()[-3000:]
+            time.sleep(0.5)
+    agents = {r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep])
+              for r, host in (("r3", 1), ("r4", 2))}
+    while watch.t0 is None:  # the allocator's first step: the whole team is there
+        assert launcher.poll() is None and time.monotonic() < deadline + 60, launcher.stderr.read()[-3000:]
+        time.sleep(0.1)
+    return launcher, agents, watch
+
+
+def _finish(launcher, agents, watch) -> dict:
+    """Wait for the run's end; the agents' exit stats (robot -> stats)."""
+    try:
+        launcher.wait(timeout=120)
+        stats = []
+        for r, p in agents.items():
+            p.send_signal(2)
+            out, _ = p.communicate(timeout=10)
+            stats += [json.loads(ln[6:]) for ln in out.splitlines() if ln.startswith("stats {")]
+        assert launcher.returncode == 0
+        return merge_stats(stats)
+    finally:
+        for p in [launcher, *agents.values()]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        watch.close()
+
+
+def _cmd_gap(watch: Watch, robots, since: float, until: float) -> float:
+    """The longest gap between allocations naming all of `robots`, received in [since, until]."""
+    times = [rx for rx, rs, _ in watch.snapshot().allocs if since <= rx <= until and set(robots) <= set(rs)]
+    return max(b - a for a, b in zip(times, times[1:]))
+
+
+def test_partition_of_one_host_stops_its_robot_drops_it_and_it_rejoins(hosts, tmp_path):
+    """h3's link down for 3 s at run time ~3 s (robots driving), then up. Measured (as the fault report
+    measures a stop of r4): r4 at zero velocity within its watchdog (+ margin, its own exit stats); the
+    allocator steps without it within its state age limit (+ margin); r4 back in an allocation within a
+    lease after the link is up; the robots on the other hosts keep being allocated (no gap over 1 s:
+    nothing on the partitioned host blocks them)."""
+    launcher, agents, watch = _team(hosts, tmp_path, steps=360)
+    time.sleep(max(0.0, watch.t0 + 3.0 - time.monotonic()))
+    at = time.monotonic()
+    hosts.link(2, "down")
+    time.sleep(3.0)
+    end = time.monotonic()
+    hosts.link(2, "up")
+    stats = _finish(launcher, agents, watch)
+    row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
+                        watch.snapshot(), stats, ["r1", "r2", "r3"], True)
+    r4_stop = next((s - at for s in stats["r4"]["stops_at"] if s >= at), None)
+    rest = _cmd_gap(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0)
+    print(f"\npartition of h3 for {end - at:.1f} s: r4 stopped after {r4_stop:.3f} s; dropped after "
+          f"{row['drop']:.3f} s; rejoined {row['recover']:.3f} s after the link was up; re-assigned "
+          f"{row['reassign']}; largest allocation gap of the others {rest:.3f} s; stale applied "
+          f"{row['stale_applied']}")
+    assert r4_stop is not None and r4_stop <= WATCHDOG + MARGIN
+    assert row["drop"] is not None and row["drop"] <= STATE_MAX_AGE + MARGIN
+    assert row["recover"] is not None and row["recover"] <= LEASE
+    assert rest <= 1.0
+    _assert_no_stale_applied(row)
+
+
+def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
+    """30 % random loss both ways on h3 for 4 s (iptables statistic match, inside h3): TCP retransmits,
+    so r4 gets commands late and its watchdog may stop it meanwhile; the robots on the other hosts keep
+    being allocated (no gap over 1 s), r4 is in the allocations again within a lease after the loss, and
+    no late command is applied as fresh."""
+    probe = _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-L", check=False)
+    if shutil.which("iptables") is None or probe.returncode != 0:
+        print(f"\nskipped: iptables unusable here: {probe.stderr.strip()}")
+        pytest.skip("iptables unusable (apt-get install -y iptables)")
+    launcher, agents, watch = _team(hosts, tmp_path, steps=360)
+    time.sleep(max(0.0, watch.t0 + 3.0 - time.monotonic()))
+    rules = [[chain, "-m", "statistic", "--mode", "random", "--probability", "0.3", "-j", "DROP"]
+             for chain in ("INPUT", "OUTPUT")]
+    at = time.monotonic()
+    for rule in rules:
+        _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-A", *rule)
+    time.sleep(4.0)
+    for rule in rules:
+        _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-D", *rule)
+    end = time.monotonic()
+    stats = _finish(launcher, agents, watch)
+    row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
+                        watch.snapshot(), stats, ["r1", "r2", "r3"], True)
+    rest = _cmd_gap(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0)
+    stops = [s - at for s in stats["r4"]["stops_at"] if at <= s <= end]
+    print(f"\n30 % loss on h3 for {end - at:.1f} s: r4 stopped {len(stops)} times by its watchdog; dropped after "
+          f"{row['drop']}; back {row['recover']} s after the loss; largest allocation gap of the others "
+          f"{rest:.3f} s; stale applied {row['stale_applied']}")
+    assert rest <= 1.0
+    assert row["recover"] is not None and row["recover"] <= LEASE
+    _assert_no_stale_applied(row)
