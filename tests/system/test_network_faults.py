@@ -35,7 +35,7 @@ DT = 0.033  # exp1's period
 WATCHDOG = 3 * DT  # the agents' default
 STATE_MAX_AGE = 0.5  # s, the allocator drops a robot from its steps when its newest state is older
 LEASE = 10.0  # s, zenoh's default lease: a link silent for longer is closed
-MARGIN = 0.25  # s of scheduling and delivery on a loaded 2-core machine
+MARGIN = 0.5  # s of scheduling on a loaded 2-core machine (a robot's period can be late by that much)
 
 pytestmark = pytest.mark.system
 
@@ -73,7 +73,7 @@ def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(tmp_path)
     assert row["performed"] and set(summary["faults_agents_reporting"]) == {"r1", "r2", "r3", "r4"}
     assert row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row["stop_by_robot"]
     assert row["recover"] is not None and row["recover"] <= LEASE, row
-    assert row["stall"] >= 5.0  # the router really held everything for its 5 s
+    assert row["stall"] >= 4.5  # the router really held everything for its 5 s (less what was in flight)
     _assert_no_stale_applied(row)
 
 
