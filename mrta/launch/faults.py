@@ -133,7 +133,7 @@ class FaultRunner(threading.Thread):
         with self.lock:
             child = self.children.get(child_name(process))
         if child is not None:
-            child.signal(sig)
+            child.send(sig)
 
     def _perform(self, i: int, pending: list) -> None:
         f = self.faults[i]
@@ -145,12 +145,12 @@ class FaultRunner(threading.Thread):
                 return
             self.at[i] = time.monotonic()
             if f.action == "kill":
-                child.signal(signal.SIGKILL)
+                child.send(signal.SIGKILL)
                 self.end[i] = self.at[i]
                 if f.process in ("allocator", "router"):
                     self.ended_run_at = self.at[i]
             elif f.action == "stop":
-                child.signal(signal.SIGSTOP)
+                child.send(signal.SIGSTOP)
                 pending.append((self.at[i] + f.duration, i))
             else:
                 self.children[name] = child.respawn()

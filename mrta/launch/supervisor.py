@@ -8,7 +8,7 @@ Its stdout is kept line by line (and forwarded, `echo=True`); its stderr is
 inherited, kept in memory (`stderr="keep"`) or written to a log file (a Path).
 A `stats {json}` line on stdout (a node's exit figures, mrta.wire.process.say_stats)
 is kept, not forwarded: `Child.stats`. Scripted faults (mrta/launch/faults.py)
-signal children (`Child.signal`: SIGKILL, SIGSTOP, SIGCONT) and start them
+signal children (`Child.send`: SIGKILL, SIGSTOP, SIGCONT) and start them
 again (`Child.respawn`).
 """
 from __future__ import annotations
@@ -77,7 +77,7 @@ class Child:
                     return None
         return None
 
-    def signal(self, sig: int) -> None:
+    def send(self, sig: int) -> None:
         """Send `sig` (SIGKILL, SIGSTOP, SIGCONT, ...) to the child's process group, if it still runs."""
         if self.running:
             _signal(self, sig, group=True)
@@ -85,7 +85,7 @@ class Child:
     def respawn(self) -> Child:
         """The same command started again (a restart); this one is killed first if it still runs."""
         if self.running:
-            self.signal(signal.SIGKILL)
+            self.send(signal.SIGKILL)
         self.proc.wait()
         self.close()
         argv, env, kw = self._spawn

@@ -646,22 +646,15 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
 # --- 5. the same faults, scripted (`mrta launch --faults`, docs/faults.md) -------------------------------
 
 @pytest.mark.system
-def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(tmp_path):
+def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(launch_faults):
     """The launcher performs the faults and reports them (summary.json "faults"): exp1 in real time,
     baseline; r4 killed at 3 s, the allocator SIGSTOPped for 1 s at 6 s. Bounds as above, from the fault
     instant: r4 out of the allocations within one period after its liveliness DELETE, the DELETE itself
     a few ms after the kill on loopback (+ 50 ms); every robot at zero velocity within the default
     watchdog (3 DT) + STOP_MARGIN; the team whole and commanded again within 1 s of the SIGCONT; the
     allocations stalled for the stop and not much longer (0.5 s); no stale command applied."""
-    plan = tmp_path / "faults.toml"
-    plan.write_text('[[faults]]\nt = 3.0\nprocess = "r4"\naction = "kill"\n\n'
-                    '[[faults]]\nt = 6.0\nprocess = "allocator"\naction = "stop"\nduration = 1.0\n', encoding="utf-8")
-    r = subprocess.run(CLI + ["launch", "exp1", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
-                              "300", "--out", str(tmp_path / "out"), "--faults", str(plan)],
-                       capture_output=True, text=True, timeout=240, env=ENV, stdin=subprocess.DEVNULL)
-    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
-    print("\n" + r.stdout[r.stdout.find("faults ("):])
-    summary = _summary(tmp_path)
+    summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "r4"\naction = "kill"\n\n'
+                            '[[faults]]\nt = 6.0\nprocess = "allocator"\naction = "stop"\nduration = 1.0\n', 300)
     kill, hang = summary["faults"]
     assert kill["performed"] and kill["drop"] is not None and kill["drop"] <= DT + 0.05 + 0.05, kill
     assert summary["allocator_events"]["robots_left"] == 1

@@ -1,8 +1,9 @@
 """Network faults, real processes, real time: the router stopped or killed and restarted (loopback), and
 three hosts in network namespaces on a bridge (a partition by taking a link down, loss with iptables).
 
-The router tests are scripted faults (`mrta launch --faults FILE`, docs/faults.md) and check the
-launcher's own figures in summary.json. The namespace tests build the hosts themselves (root only:
+The router tests are scripted faults (`mrta launch --faults FILE`, docs/faults.md; the
+`launch_faults` fixture of tests/system/conftest.py) and check the launcher's own figures in
+summary.json. The namespace tests build the hosts themselves (root only:
 skipped with the reason printed otherwise), run the launcher on host 1 and one agent each on hosts 2
 and 3, and measure from the root namespace (the bridge's side) with the launcher's watch
 (mrta.launch.faults.Watch) and the agents' exit stats: the same figures (mrta.launch.fault_report).
@@ -29,7 +30,7 @@ from mrta.launch.fault_report import fault_figures, merge_stats
 from mrta.launch.faults import Watch
 from mrta.wire import VERSION
 
-ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")  # the netns children
 CLI = [sys.executable, "-m", "mrta.cli"]
 DT = 0.033  # exp1's period
 WATCHDOG = 3 * DT  # the agents' default
@@ -38,20 +39,6 @@ LEASE = 10.0  # s, zenoh's default lease: a link silent for longer is closed
 MARGIN = 0.5  # s of scheduling on a loaded 2-core machine (a robot's period can be late by that much)
 
 pytestmark = pytest.mark.system
-
-
-def _launch(tmp_path: Path, faults: str, steps: int, *extra: str, timeout: float = 240.0) -> tuple[dict, str]:
-    """`mrta launch exp1 --mode baseline --realtime` with these [[faults]]; (summary.json, stdout)."""
-    plan = tmp_path / "faults.toml"
-    plan.write_text(faults, encoding="utf-8")
-    out = tmp_path / "out"
-    r = subprocess.run(CLI + ["launch", "exp1", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
-                              str(steps), "--out", str(out), "--faults", str(plan), *extra],
-                       capture_output=True, text=True, timeout=timeout, env=ENV, stdin=subprocess.DEVNULL)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "Traceback" not in r.stderr, r.stderr[-3000:]
-    print(r.stdout[r.stdout.find("faults ("):])
-    return json.loads((out / "summary.json").read_text()), r.stdout
 
 
 def _assert_no_stale_applied(row: dict) -> None:
@@ -63,12 +50,11 @@ def _assert_no_stale_applied(row: dict) -> None:
     assert row["stale_applied"] == 0
 
 
-def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(tmp_path):
+def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(launch_faults):
     """The router frozen for 5 s at t = 3 s (robots driving): every robot at zero velocity within its
     watchdog (+ margin); after the SIGCONT the team is whole again within a lease (its sessions
     survived: 5 s < 10 s), and what the router queued meanwhile moves no robot (0 stale applied)."""
-    summary, _ = _launch(tmp_path, '[[faults]]\nt = 3.0\nprocess = "router"\naction = "stop"\nduration = 5.0\n',
-                         steps=420)
+    summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "stop"\nduration = 5.0\n', 420)
     (row,) = summary["faults"]
     assert row["performed"] and set(summary["faults_agents_reporting"]) == {"r1", "r2", "r3", "r4"}
     assert row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row["stop_by_robot"]
@@ -77,12 +63,12 @@ def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(tmp_path)
     _assert_no_stale_applied(row)
 
 
-def test_router_kill9_and_restart_on_its_port_the_team_resumes(tmp_path):
+def test_router_kill9_and_restart_on_its_port_the_team_resumes(launch_faults):
     """kill -9 of the router at t = 3 s, started again at once on the same port: every robot stops
     (its allocator's token goes: it forgets its commands; else its watchdog), every robot is back in an
     allocation and commanded again within a lease (the clients reconnect by themselves), and the run
     ends normally: the allocator's own summary is there."""
-    summary, _ = _launch(tmp_path, '[[faults]]\nt = 3.0\nprocess = "router"\naction = "restart"\n', steps=300)
+    summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "restart"\n', 300)
     (row,) = summary["faults"]
     print(f"router kill -9 and restart: the team resumed {row['recover']:.3f} s after the kill (issue 8: 4.1 s)")
     assert row["performed"] and row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row
@@ -135,9 +121,12 @@ class Hosts:
     def link(self, host: int, state: str) -> None:
         _run("ip", "link", "set", self.veth[host], state)
 
-    def popen(self, host: int, args: list) -> subprocess.Popen:
-        return subprocess.Popen(["ip", "netns", "exec", self.ns[host]] + CLI + args, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, env=ENV, stdin=subprocess.DEVNULL)
+    def popen(self, host: int, args: list, log: Path) -> subprocess.Popen:
+        """`mrta <args>` on host `host`; its stdout in log + ".out", its stderr in log + ".err" (files: a full
+        pipe would block it)."""
+        with open(f"{log}.out", "w") as out, open(f"{log}.err", "w") as err:
+            return subprocess.Popen(["ip", "netns", "exec", self.ns[host]] + CLI + args, stdout=out, stderr=err,
+                                    text=True, env=ENV, stdin=subprocess.DEVNULL)
 
 
 @pytest.fixture
@@ -165,33 +154,38 @@ def _team(h: Hosts, tmp_path: Path, steps: int):
     insecure = ["--insecure"] if "--insecure" in _run(*CLI, "launch", "--help").stdout else []
     launcher = h.popen(0, ["launch", "exp1", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
                            str(steps), "--out", str(tmp_path / "out"), "--listen", ep, "--skip-agent", "r3",
-                           "--skip-agent", "r4", *insecure])
+                           "--skip-agent", "r4", *insecure], tmp_path / "launch")
     deadline = time.monotonic() + 60
     while True:  # the router listens once the launcher logs it
         try:
             watch = Watch([ep], "default", ["r1", "r2", "r3", "r4"], realtime=True)
             break
         except Exception:  # noqa: BLE001 - zenoh.ZError: not listening yet
-            assert launcher.poll() is None and time.monotonic() < deadline, launcher.stderr.read()[-3000:]
+            assert launcher.poll() is None and time.monotonic() < deadline, _tail(tmp_path / "launch")
             time.sleep(0.5)
-    agents = {r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep])
-              for r, host in (("r3", 1), ("r4", 2))}
+    agents = {r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep],
+                         tmp_path / r) for r, host in (("r3", 1), ("r4", 2))}
     while watch.t0 is None:  # the allocator's first step: the whole team is there
-        assert launcher.poll() is None and time.monotonic() < deadline + 60, launcher.stderr.read()[-3000:]
+        assert launcher.poll() is None and time.monotonic() < deadline + 60, _tail(tmp_path / "launch")
         time.sleep(0.1)
     return launcher, agents, watch
 
 
-def _finish(launcher, agents, watch) -> dict:
+def _tail(log: Path) -> str:
+    return Path(f"{log}.err").read_text(errors="replace")[-3000:]
+
+
+def _finish(launcher, agents, watch, tmp_path: Path) -> dict:
     """Wait for the run's end; the agents' exit stats (robot -> stats)."""
     try:
         launcher.wait(timeout=120)
         stats = []
         for r, p in agents.items():
             p.send_signal(2)
-            out, _ = p.communicate(timeout=10)
+            p.wait(timeout=10)
+            out = Path(f"{tmp_path / r}.out").read_text()
             stats += [json.loads(ln[6:]) for ln in out.splitlines() if ln.startswith("stats {")]
-        assert launcher.returncode == 0
+        assert launcher.returncode == 0, _tail(tmp_path / "launch")
         return merge_stats(stats)
     finally:
         for p in [launcher, *agents.values()]:
@@ -220,7 +214,7 @@ def test_partition_of_one_host_stops_its_robot_drops_it_and_it_rejoins(hosts, tm
     time.sleep(3.0)
     end = time.monotonic()
     hosts.link(2, "up")
-    stats = _finish(launcher, agents, watch)
+    stats = _finish(launcher, agents, watch, tmp_path)
     row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
                         watch.snapshot(), stats, ["r1", "r2", "r3"], True)
     r4_stop = next((s - at for s in stats["r4"]["stops_at"] if s >= at), None)
@@ -256,7 +250,7 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
     for rule in rules:
         _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-D", *rule)
     end = time.monotonic()
-    stats = _finish(launcher, agents, watch)
+    stats = _finish(launcher, agents, watch, tmp_path)
     row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
                         watch.snapshot(), stats, ["r1", "r2", "r3"], True)
     rest = _cmd_gap(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0)
