@@ -104,10 +104,12 @@ class AdaptiveAllocator:
             psis = [None] * len(ids)
         rows = [robot_rows(m, x, cfg.goals, cfg.gamma, p) for m, x, p in zip(models, states, psis)]
         s = self.specializations(ids)
+        # The remembered tops are both the search's seed and, for params.switch_cost,
+        # the previous allocation (-1 for a robot that just joined or had no task).
+        seed = [self._memory(i).top for i in ids]
         problem = Problem.build(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), s,
                                 np.array([[m.output_speed_limit] * 2 for m in models]), cfg.pi_star, cfg.T,
-                                cfg.params)
-        seed = [self._memory(i).top for i in ids]
+                                cfg.params, prev_top=seed)
         t0 = time.perf_counter()
         try:
             sol = solve(problem, seed_top=seed if min(seed) >= 0 else None)

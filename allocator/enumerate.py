@@ -2,7 +2,8 @@
 
 Deliberately independent of the fast search: the fixed-alpha QP is the whole
 team's QP written straight from DESIGN.md sec. 1 (all N robots in one PIQP
-problem, every big-M prioritisation row included, nothing eliminated). Used by
+problem, every big-M prioritisation row included, nothing eliminated), plus the
+switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. Used by
 the tests and the benchmark as ground truth; exponential in N.
 """
 from __future__ import annotations
@@ -12,11 +13,12 @@ import itertools
 import numpy as np
 import piqp
 
-from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
+from allocator.problem import Problem, Solution, distribution_cost, eligible_counts, switch_cost_of
 
 
 def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
-    """(objective, u (N,2), delta (N,M)) of the team QP for this alpha, or None if infeasible."""
+    """(objective incl. distribution and switch terms, u (N,2), delta (N,M)) of the team QP
+    for this alpha, or None if infeasible."""
     N, M = problem.n_robots, problem.n_tasks
     p = problem.params
     nv = N * (2 + M)
@@ -60,7 +62,8 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
     u = np.clip(z[:, :2], -problem.u_max, problem.u_max)
     delta = np.clip(z[:, 2:], 0.0, p.delta_max)
     value = float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2))
-    return value + distribution_cost(eligible_counts(np.array(top), problem), problem), u, delta
+    top = np.array(top)
+    return value + distribution_cost(eligible_counts(top, problem), problem) + switch_cost_of(top, problem), u, delta
 
 
 def solve_by_enumeration(problem: Problem) -> Solution:

@@ -38,7 +38,7 @@ def parse_instance(data) -> tuple[Problem, list | None]:
 def _parse_instance(data) -> tuple[Problem, list | None]:
     if not isinstance(data, dict):
         raise InstanceError("instance: expected a JSON object")
-    known = {"C", "l", "kappa", "delta_max", "pi_star", "T", "robots", "alpha_seed"}
+    known = {"C", "l", "kappa", "delta_max", "switch_cost", "pi_star", "T", "robots", "alpha_seed"}
     extra = sorted(set(data) - known)
     if extra:
         raise InstanceError(f"{extra[0]}: unknown field (known: {', '.join(sorted(known))})")
@@ -47,6 +47,7 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         l=_number(_field(data, "l", ""), "l", nonneg=True),
         kappa=_number(_field(data, "kappa", ""), "kappa", above=1.0),
         delta_max=_number(_field(data, "delta_max", ""), "delta_max", positive=True),
+        switch_cost=_number(data["switch_cost"], "switch_cost", nonneg=True) if "switch_cost" in data else 0.0,
     )
     pi_star = _field(data, "pi_star", "")
     if not isinstance(pi_star, list) or not pi_star:
@@ -57,14 +58,14 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
     robots = _field(data, "robots", "")
     if not isinstance(robots, list) or not robots:
         raise InstanceError("robots: expected a non-empty list of robot objects")
-    Lg, r, s, u_max = [], [], [], []
+    Lg, r, s, u_max, previous = [], [], [], [], []
     for i, rob in enumerate(robots):
         where = f"robots[{i}]"
         if not isinstance(rob, dict):
             raise InstanceError(f"{where}: expected an object")
-        extra = sorted(set(rob) - {"s", "u_max", "Lg", "r"})
+        extra = sorted(set(rob) - {"s", "u_max", "Lg", "r", "previous"})
         if extra:
-            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: Lg, r, s, u_max)")
+            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: Lg, previous, r, s, u_max)")
         si = _vector(_field(rob, "s", where + "."), where + ".s", M, nonneg=True)
         bad = [k for k, v in enumerate(si) if v > 1.0]
         if bad:
@@ -76,12 +77,20 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         r.append(_vector(_field(rob, "r", where + "."), where + ".r", M))
         s.append(si)
         u_max.append(_vector(_field(rob, "u_max", where + "."), where + ".u_max", 2, positive=True))
+        previous.append(_task_index(rob.get("previous", -1), where + ".previous", M))
     seed = data.get("alpha_seed")
     if seed is not None:
         if not isinstance(seed, list) or len(seed) != len(robots):
             raise InstanceError(f"alpha_seed: expected {len(robots)} rows of {M} 0/1 values")
         seed = [_seed_row(row, f"alpha_seed[{i}]", M) for i, row in enumerate(seed)]
-    return Problem.build(Lg, r, s, u_max, pi_star, T, params), seed
+    return Problem.build(Lg, r, s, u_max, pi_star, T, params, prev_top=previous), seed
+
+
+def _task_index(value, where: str, M: int) -> int:
+    """A robot's previous top task: an integer in [0, M), or -1 for none."""
+    if isinstance(value, bool) or not isinstance(value, int) or not -1 <= value < M:
+        raise InstanceError(f"{where}: expected a task index in 0..{M - 1} or -1 (none), got {value!r}")
+    return value
 
 
 def _seed_row(row, where: str, M: int) -> int:

@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from allocator.assignment import assign, slot_caps, slot_increments
-from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
+from allocator.problem import Problem, Solution, distribution_cost, eligible_counts, switch_costs
 from allocator.robot_qp import screen_infeasible, solve_robot_qp, top_slack_cap
 
 
@@ -151,9 +151,10 @@ def solve(problem: Problem, seed_top=None, rel_gap: float = 1e-6) -> Solution:
     increments = slot_increments(problem.pi_star, problem.T, pr.C, N)
     constant = pr.C * float(np.sum(problem.T * problem.pi_star**2))
 
-    exact = np.full((N, M), np.nan)  # c_i(m) once solved (+inf: infeasible)
+    switch = switch_costs(problem)  # a pair constant: added to exact costs and bounds alike
+    exact = np.full((N, M), np.nan)  # c_i(m) + switch[i, m] once solved (+inf: infeasible)
     exact[screen_infeasible(problem.Lg, problem.r, problem.u_max, pr)] = np.inf
-    bounds = pair_lower_bounds(problem)
+    bounds = pair_lower_bounds(problem) + switch
     solved = {}
     stats = {"qp_solves": 0, "qp_iterations": 0, "rounds": 0, "pairs": N * M,
              "screened_infeasible": int(np.isinf(exact).sum())}
@@ -164,7 +165,7 @@ def solve(problem: Problem, seed_top=None, rel_gap: float = 1e-6) -> Solution:
         res = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, pr, screened=True)
         stats["qp_solves"] += 1
         stats["qp_iterations"] += res.iterations
-        exact[i, m] = res.cost
+        exact[i, m] = res.cost + switch[i, m]
         solved[(i, m)] = res
 
     def exact_value(top) -> float:

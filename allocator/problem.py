@@ -18,6 +18,10 @@ class Params:
     l: float = 1e-3  # weight of the specialization-weighted slack term
     kappa: float = 1e4  # prioritisation ratio, > 1
     delta_max: float = 10.0  # slack cap and big-M constant, > 0 (top-task slack <= delta_max/kappa)
+    # Objective units charged for every robot whose top task differs from its
+    # previous one (issue 11): damps flips between nearly tied allocations.
+    # 0 leaves the MIQP of DESIGN.md sec. 1 exactly as it was.
+    switch_cost: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -25,7 +29,8 @@ class Problem:
     """One MIQP instance.
 
     Lg: (N, M, 2); r: (N, M); s: (N, M) in [0, 1]; u_max: (N, 2) > 0;
-    pi_star: (M,); T: (M,) >= 0.
+    pi_star: (M,); T: (M,) >= 0; prev_top: (N,) int, each robot's previous
+    top task or -1 for none (only params.switch_cost reads it).
     """
 
     Lg: np.ndarray
@@ -35,6 +40,7 @@ class Problem:
     pi_star: np.ndarray
     T: np.ndarray
     params: Params = field(default_factory=Params)
+    prev_top: np.ndarray | None = None  # None: no robot has a previous task
 
     @property
     def n_robots(self) -> int:
@@ -45,9 +51,13 @@ class Problem:
         return self.r.shape[1]
 
     @staticmethod
-    def build(Lg, r, s, u_max, pi_star, T=None, params: Params | None = None) -> "Problem":
+    def build(Lg, r, s, u_max, pi_star, T=None, params: Params | None = None, prev_top=None) -> "Problem":
+        """Problem from array-likes; T defaults to ones, prev_top to "no previous task" (-1)."""
         r = np.asarray(r, dtype=float)
         n, m = r.shape
+        prev = np.full(n, -1, dtype=int) if prev_top is None else np.asarray(prev_top, dtype=int).reshape(n)
+        if np.any((prev < -1) | (prev >= m)):
+            raise ValueError(f"prev_top: task indices in [-1, {m}) expected, got {prev.tolist()}")
         return Problem(
             Lg=np.asarray(Lg, dtype=float).reshape(n, m, 2),
             r=r,
@@ -56,6 +66,7 @@ class Problem:
             pi_star=np.asarray(pi_star, dtype=float).reshape(m),
             T=np.ones(m) if T is None else np.asarray(T, dtype=float).reshape(m),
             params=params or Params(),
+            prev_top=prev,
         )
 
 
@@ -84,6 +95,32 @@ def distribution_cost(counts: np.ndarray, problem: Problem) -> float:
     """C * sum_m T_m (pi*_m - n_m / N)^2 for eligible head-counts n_m."""
     pi = np.asarray(counts, dtype=float) / problem.n_robots
     return float(problem.params.C * np.sum(problem.T * (problem.pi_star - pi) ** 2))
+
+
+def switch_costs(problem: Problem) -> np.ndarray:
+    """(N, M) cost of each top task from the switch term alone: switch_cost where a robot
+    with a previous top task (prev_top >= 0) would take another one, else 0.
+
+    A per-(robot, task) constant, so it adds to the pair costs c_i(m) and to
+    their lower bounds alike, and the exact search stays exact.
+    """
+    N, M = problem.r.shape
+    cost = np.zeros((N, M))
+    sc = problem.params.switch_cost
+    if sc == 0.0 or problem.prev_top is None:
+        return cost
+    prev = np.asarray(problem.prev_top)
+    has = prev >= 0
+    cost[has] = sc
+    cost[np.flatnonzero(has), prev[has]] = 0.0
+    return cost
+
+
+def switch_cost_of(top: np.ndarray, problem: Problem) -> float:
+    """switch_cost * #{i : prev_i >= 0 and top_i != prev_i} (robots without a task pay nothing)."""
+    top = np.asarray(top, dtype=int)
+    rows = np.flatnonzero(top >= 0)
+    return float(np.sum(switch_costs(problem)[rows, top[rows]]))
 
 
 def eligible_counts(top: np.ndarray, problem: Problem) -> np.ndarray:

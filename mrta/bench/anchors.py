@@ -7,6 +7,7 @@ nothing eliminated):
                 alpha_im in {0, 1}
     minimise    C sum_m T_m (pi*_m - (1/N) sum_i [s_im > 0] alpha_im)^2
                 + sum_i ||u_i||^2 + l sum_im s_im delta_im^2
+                + switch_cost sum_{i: prev_i >= 0} (1 - alpha_i,prev_i)
     subject to  Lg_im . u_i + delta_im >= r_im                     (task rows)
                 sum_m alpha_im = 1                                 (one top task)
                 delta_im - delta_in / kappa <= delta_max (1 - alpha_im), n != m
@@ -109,6 +110,13 @@ def _round_top(alpha: np.ndarray) -> tuple[np.ndarray, float]:
     return top, frac
 
 
+def _switching(problem: Problem) -> list[tuple[int, int]]:
+    """(robot, previous task) pairs that pay params.switch_cost unless they keep that task."""
+    if problem.params.switch_cost == 0.0 or problem.prev_top is None:
+        return []
+    return [(i, int(j)) for i, j in enumerate(problem.prev_top) if j >= 0]
+
+
 # ---------------------------------------------------------------- Gurobi
 
 def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
@@ -157,6 +165,8 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
             for m in range(M):
                 if problem.s[i, m] > 0:
                     obj += p.l * problem.s[i, m] * delta[i][m] * delta[i][m]
+        for i, j in _switching(problem):  # switch term: switch_cost * (1 - alpha_i,prev_i)
+            obj += p.switch_cost * (1.0 - alpha[i][j])
         model.setObjective(obj, GRB.MINIMIZE)
         model.update()
         build = time.perf_counter() - t0
@@ -270,7 +280,8 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
             pi_m = quicksum((1.0 / N) * alpha[i][m] for i in range(N) if problem.s[i, m] > 0)
             dev = float(problem.pi_star[m]) - pi_m
             model.addCons(w[m] >= float(p.C * problem.T[m]) * dev * dev)
-        model.setObjective(quicksum(z) + quicksum(w), "minimize")
+        switch = quicksum(p.switch_cost * (1.0 - alpha[i][j]) for i, j in _switching(problem))
+        model.setObjective(quicksum(z) + quicksum(w) + switch, "minimize")
         build = time.perf_counter() - t0
 
         t1 = time.perf_counter()

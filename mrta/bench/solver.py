@@ -38,7 +38,7 @@ from mrta.bench import anchors
 from allocator import miqp
 from allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
 from allocator.instances import ARENA_HIGH, ARENA_LOW, random_problem, random_team, team_problem
-from allocator.problem import Problem, distribution_cost, eligible_counts
+from allocator.problem import Problem, distribution_cost, eligible_counts, switch_cost_of
 from allocator.robot_qp import solve_robot_qp
 
 SIZES = [(4, 4), (10, 5), (20, 5), (50, 5), (100, 10)]
@@ -102,7 +102,8 @@ class ExactEvaluator:
             total += self.cost[key]
         if not np.isfinite(total):
             return float("inf")
-        return total + distribution_cost(eligible_counts(np.asarray(top), pr), pr)
+        top = np.asarray(top)
+        return total + distribution_cost(eligible_counts(top, pr), pr) + switch_cost_of(top, pr)
 
 
 def _ms(x):

@@ -234,11 +234,12 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         regions.append(spec)
 
     miqp = _table(data, "miqp")
-    _check_keys(miqp, {"C", "l", "kappa", "delta_max"}, "miqp.")
+    _check_keys(miqp, {"C", "l", "kappa", "delta_max", "switch_cost"}, "miqp.")
     d = Params()
     params = Params(C=_num(miqp, "C", "miqp.", d.C, nonneg=True), l=_num(miqp, "l", "miqp.", d.l, nonneg=True),
                     kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True),
-                    delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True))
+                    delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True),
+                    switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, nonneg=True))
     if params.kappa <= 1:
         raise ScenarioError(f"miqp.kappa: must be > 1, got {params.kappa}")
 

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from allocator.enumerate import solve_by_enumeration
 from allocator.instances import random_problem
 from allocator.miqp import pair_lower_bounds, solve
-from allocator.problem import Params, Problem, distribution_cost, eligible_counts
+from allocator.problem import Params, Problem, distribution_cost, eligible_counts, switch_cost_of
 from allocator.robot_qp import solve_robot_qp
 
 REL = 1e-6  # the issue's exactness and feasibility tolerance
@@ -16,7 +16,7 @@ REL = 1e-6  # the issue's exactness and feasibility tolerance
 def objective_of(problem, top, u, delta):
     p = problem.params
     return float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2)
-                 + distribution_cost(eligible_counts(top, problem), problem))
+                 + distribution_cost(eligible_counts(top, problem), problem) + switch_cost_of(top, problem))
 
 
 def assert_feasible(problem, sol, tol=REL):
@@ -52,6 +52,16 @@ def random_instance(rng, N, M):
     return Problem.build(Lg, r, s, u_max, pi_star, T, params)
 
 
+def with_switching(rng, problem, switch_cost=None):
+    """The same instance with a switch cost (drawn from a range that matters) and random previous tasks."""
+    sc = float(rng.choice([1e-4, 0.01, 0.3, 5.0])) if switch_cost is None else switch_cost
+    p = problem.params
+    params = Params(C=p.C, l=p.l, kappa=p.kappa, delta_max=p.delta_max, switch_cost=sc)
+    prev = rng.integers(-1, problem.n_tasks, size=problem.n_robots)
+    return Problem.build(problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params,
+                         prev_top=prev)
+
+
 def enumerable_sizes(rng, count):
     sizes = []
     while len(sizes) < count:
@@ -61,12 +71,14 @@ def enumerable_sizes(rng, count):
     return sizes
 
 
-@pytest.mark.parametrize("kind", ["paper", "adversarial"])
+@pytest.mark.parametrize("kind", ["paper", "adversarial", "paper+switch", "adversarial+switch"])
 def test_objective_equals_enumeration_on_hundreds_of_instances(kind):
-    rng = np.random.default_rng(20210530 if kind == "paper" else 7)
+    rng = np.random.default_rng({"paper": 20210530, "adversarial": 7, "paper+switch": 11, "adversarial+switch": 12}[kind])
     mismatches, infeasible_agree = [], 0
-    for k, (N, M) in enumerate(enumerable_sizes(rng, 150)):
-        problem = random_problem(rng, N, M) if kind == "paper" else random_instance(rng, N, M)
+    for k, (N, M) in enumerate(enumerable_sizes(rng, 150 if "switch" not in kind else 80)):
+        problem = random_problem(rng, N, M) if kind.startswith("paper") else random_instance(rng, N, M)
+        if "switch" in kind:
+            problem = with_switching(rng, problem)
         ours, truth = solve(problem), solve_by_enumeration(problem)
         if truth.status == "infeasible":
             assert ours.status == "infeasible", f"instance {k}: enumeration infeasible, ours {ours.status}"
@@ -198,16 +210,17 @@ def test_extreme_parameter_values(C, l, kappa, delta_max):
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(N=st.integers(1, 4), M=st.integers(1, 3), seed=st.integers(0, 2**31 - 1),
-       zero_task=st.booleans(), zero_robot=st.booleans())
-def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zero_robot):
+       zero_task=st.booleans(), zero_robot=st.booleans(), switch_cost=st.sampled_from([0.0, 1e-3, 0.1, 10.0]))
+def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zero_robot, switch_cost):
     rng = np.random.default_rng(seed)
-    problem = random_instance(rng, N, M)
+    problem = with_switching(rng, random_instance(rng, N, M), switch_cost)
     s = problem.s.copy()
     if zero_task:
         s[:, 0] = 0.0
     if zero_robot:
         s[0] = 0.0
-    problem = Problem.build(problem.Lg, problem.r, s, problem.u_max, problem.pi_star, problem.T, problem.params)
+    problem = Problem.build(problem.Lg, problem.r, s, problem.u_max, problem.pi_star, problem.T, problem.params,
+                            prev_top=problem.prev_top)
     ours, truth = solve(problem), solve_by_enumeration(problem)
     assert ours.status == truth.status or (truth.status == "infeasible" and ours.status == "infeasible")
     if truth.status == "optimal":
