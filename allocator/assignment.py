@@ -73,3 +73,26 @@ def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, caps
     if value >= _FORBIDDEN / 2:
         return None, float("inf")
     return top, value
+
+
+def greedy(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
+    """A quick allocation (an incumbent, not an optimum): robots in turn take the task
+    with the least cost plus marginal distribution cost given the robots before them.
+
+    Its value bounds the optimum from above, which is all `slot_caps` needs. Returns
+    top (N,) or None when some robot has no finite cost.
+    """
+    N, M = costs.shape
+    if not np.all(np.any(np.isfinite(costs), axis=1)):
+        return None
+    order = np.argsort(np.min(costs, axis=1), kind="stable")[::-1]  # the most constrained last
+    counts = np.zeros(M, dtype=int)
+    top = np.empty(N, dtype=int)
+    cols = np.arange(M)
+    K = increments.shape[1]
+    for i in order:
+        extra = np.where(eligible[i], increments[cols, np.minimum(counts, K - 1)], 0.0)
+        m = int(np.argmin(costs[i] + extra))
+        top[i] = m
+        counts[m] += int(eligible[i, m])
+    return top

@@ -3,7 +3,9 @@
 Robots are unicycles placed uniformly in the Robotarium arena (3.2 m x 2 m)
 with random headings, tasks are go-to-goal CBFs with uniform goals, inputs
 are limited to 0.2 (the reference code's u_max), specializations are random
-with some zeros, and the desired distribution is uniform.
+with some zeros, and the desired distribution is uniform. The adversarial
+instances (arbitrary rows, scales and parameters) and the switching variant
+serve the exactness tests.
 """
 from __future__ import annotations
 
@@ -40,3 +42,27 @@ def team_problem(states: np.ndarray, goals: np.ndarray, s: np.ndarray,
 
 def random_problem(rng: np.random.Generator, n_robots: int, n_tasks: int, **kw) -> Problem:
     return team_problem(*random_team(rng, n_robots, n_tasks), **kw)
+
+
+def adversarial_problem(rng: np.random.Generator, N: int, M: int) -> Problem:
+    """Adversarial random instances: arbitrary row directions, signs and scales, zeros in s."""
+    Lg = rng.normal(size=(N, M, 2)) * rng.choice([0.1, 1.0, 5.0])
+    r = rng.normal(size=(N, M)) * rng.choice([0.01, 0.1, 1.0])
+    s = rng.uniform(size=(N, M))
+    s[rng.uniform(size=(N, M)) < 0.25] = 0.0
+    u_max = rng.uniform(0.05, 0.3, size=(N, 2))
+    pi_star = rng.dirichlet(np.ones(M))
+    T = rng.uniform(0.0, 2.0, size=M)
+    params = Params(C=float(rng.choice([1.0, 1e3])), l=float(rng.choice([1e-3, 1.0])),
+                    kappa=float(rng.choice([10.0, 1e3])), delta_max=float(rng.choice([1.0, 10.0, 1e3])))
+    return Problem.build(Lg, r, s, u_max, pi_star, T, params)
+
+
+def with_switching(rng: np.random.Generator, problem: Problem, switch_cost: float | None = None) -> Problem:
+    """The same instance with a switch cost (drawn from a range that matters) and random previous tasks."""
+    sc = float(rng.choice([1e-4, 0.01, 0.3, 5.0])) if switch_cost is None else switch_cost
+    p = problem.params
+    params = Params(C=p.C, l=p.l, kappa=p.kappa, delta_max=p.delta_max, switch_cost=sc)
+    prev = rng.integers(-1, problem.n_tasks, size=problem.n_robots)
+    return Problem.build(problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params,
+                         prev_top=prev)

@@ -23,8 +23,13 @@ import piqp
 from allocator.problem import Params
 
 # Feasibility and residual tolerance for accepting PIQP's answer; the solver
-# itself runs at eps_abs 1e-9 so the objective is accurate far below 1e-6.
+# itself runs at PIQP_EPS_ABS so the objective is accurate far below 1e-6.
 FEAS_TOL = 1e-6
+# PIQP's own tolerances, residuals and duality gap alike. With eps 1e-9 and its
+# default duality-gap tolerance its costs were up to ~5e-9 above the certified
+# native optimum per pair (a few robots add up past 1e-8).
+PIQP_EPS_ABS = 1e-11
+PIQP_EPS_REL = 1e-12
 
 
 @dataclass
@@ -97,8 +102,10 @@ def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarr
     solver = piqp.DenseSolver()
     settings = solver.settings
     settings.verbose = False
-    settings.eps_abs = 1e-9
-    settings.eps_rel = 1e-10
+    settings.eps_abs = PIQP_EPS_ABS
+    settings.eps_rel = PIQP_EPS_REL
+    settings.eps_duality_gap_abs = PIQP_EPS_ABS
+    settings.eps_duality_gap_rel = PIQP_EPS_REL
     solver.setup(P=P, c=np.zeros(n), G=G, h_u=h, x_l=x_l, x_u=x_u)
     status = solver.solve()
     z = np.array(solver.result.x, copy=True)  # PIQP reuses result.x on the next solve
@@ -111,6 +118,22 @@ def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarr
     np.clip(z, x_l, x_u, out=z)
     if np.max(G @ z - h) > FEAS_TOL * (1.0 + np.max(np.abs(h))):
         return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
-    u, delta = z[:2], z[2:]
+    u, delta = z[:2], _least_slacks(Lg, r, z[:2], top, params.kappa)
+    if delta[top] > top_slack_cap(params, M) or np.any(delta > params.delta_max):
+        delta = z[2:]  # within FEAS_TOL of the caps: keep PIQP's own slacks
     cost = float(u @ u + params.l * (s @ (delta * delta)))
     return RobotQPResult(True, cost, u, delta, iters)
+
+
+def _least_slacks(Lg: np.ndarray, r: np.ndarray, u: np.ndarray, top: int, kappa: float) -> np.ndarray:
+    """The smallest slacks that meet every row at u: t = (r_m - Lg_m.u)_+, delta_n = max(r_n - Lg_n.u, kappa t, 0).
+
+    Polishing PIQP's answer this way removes its interior-point slack error (the
+    rows then hold exactly, and the cost drops to that of the best slacks for its u),
+    which otherwise adds up to ~1e-9 per pair.
+    """
+    a = r - Lg @ u
+    t = max(float(a[top]), 0.0)
+    delta = np.maximum(np.maximum(a, kappa * t), 0.0)
+    delta[top] = t
+    return delta

@@ -5,7 +5,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from allocator.enumerate import solve_by_enumeration
-from allocator.instances import random_problem
+from allocator.instances import adversarial_problem as random_instance
+from allocator.instances import random_problem, with_switching
 from allocator.miqp import pair_lower_bounds, solve
 from allocator.problem import Params, Problem, distribution_cost, eligible_counts, switch_cost_of
 from allocator.robot_qp import solve_robot_qp
@@ -36,30 +37,6 @@ def assert_feasible(problem, sol, tol=REL):
                 if n != m:
                     assert d[i, m] - d[i, n] / p.kappa <= p.delta_max * (1 - alpha[i, m]) + tol * (1 + p.delta_max)
     assert sol.objective == pytest.approx(objective_of(problem, sol.top, u, d), rel=1e-9, abs=1e-12)
-
-
-def random_instance(rng, N, M):
-    """Adversarial random instances: arbitrary row directions, signs and scales, zeros in s."""
-    Lg = rng.normal(size=(N, M, 2)) * rng.choice([0.1, 1.0, 5.0])
-    r = rng.normal(size=(N, M)) * rng.choice([0.01, 0.1, 1.0])
-    s = rng.uniform(size=(N, M))
-    s[rng.uniform(size=(N, M)) < 0.25] = 0.0
-    u_max = rng.uniform(0.05, 0.3, size=(N, 2))
-    pi_star = rng.dirichlet(np.ones(M))
-    T = rng.uniform(0.0, 2.0, size=M)
-    params = Params(C=float(rng.choice([1.0, 1e3])), l=float(rng.choice([1e-3, 1.0])),
-                    kappa=float(rng.choice([10.0, 1e3])), delta_max=float(rng.choice([1.0, 10.0, 1e3])))
-    return Problem.build(Lg, r, s, u_max, pi_star, T, params)
-
-
-def with_switching(rng, problem, switch_cost=None):
-    """The same instance with a switch cost (drawn from a range that matters) and random previous tasks."""
-    sc = float(rng.choice([1e-4, 0.01, 0.3, 5.0])) if switch_cost is None else switch_cost
-    p = problem.params
-    params = Params(C=p.C, l=p.l, kappa=p.kappa, delta_max=p.delta_max, switch_cost=sc)
-    prev = rng.integers(-1, problem.n_tasks, size=problem.n_robots)
-    return Problem.build(problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params,
-                         prev_top=prev)
 
 
 def enumerable_sizes(rng, count):

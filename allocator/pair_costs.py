@@ -1,0 +1,97 @@
+"""The search's table of pair costs c_i(m), by one of two QP engines.
+
+For every pair (robot i, top task m) the table holds either the exact cost
+c_i(m) + switch_i(m) (once solved; +inf when infeasible) or a lower bound on it.
+The engines differ in how they fill it:
+
+* "piqp": the bounds of `bounds.pair_lower_bounds` for every pair, then one PIQP
+  solve per pair the search asks for (the design's branch-and-bound with PIQP).
+* "native": `pair_qp.solve_pairs` on every pair at once for a few active-set
+  steps: most pairs come out exact (certified by their duality gap), the rest
+  with a dual lower bound. A pair the search asks for that is still open gets
+  more native steps, then PIQP if even those do not certify it.
+
+Both give the same exact costs (to the QPs' accuracy); which one the search
+uses changes its speed, never its answer.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from allocator.bounds import pair_lower_bounds, top_row_bounds
+from allocator.pair_qp import solve_pairs
+from allocator.problem import Problem, switch_costs
+from allocator.robot_qp import screen_infeasible, solve_robot_qp
+
+ENGINES = ("native", "piqp")
+DEFAULT_ENGINE = "native"
+# Native active-set steps on all pairs at once. The batch stops as soon as every pair is
+# certified (paper-like 10x5: 3 steps; 100x10: ~95% after 3, all but a few after 10).
+FIRST_STEPS = 10
+MORE_STEPS = 10  # for open pairs the search asks for, when there are many ...
+PIQP_BELOW = 4  # ... while fewer than this go straight to PIQP (a native step costs ~2 PIQP solves)
+
+
+class PairCosts:
+    """exact (N, M): c_i(m) + switch, nan while unknown; bounds (N, M): lower bounds where unknown."""
+
+    def __init__(self, problem: Problem, engine: str = DEFAULT_ENGINE):
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, not {engine!r}")
+        self.problem, self.engine = problem, engine
+        N, M = problem.n_robots, problem.n_tasks
+        pr = problem.params
+        self.switch = switch_costs(problem)  # a pair constant: added to exact costs and bounds alike
+        self.exact = np.full((N, M), np.nan)
+        screened = screen_infeasible(problem.Lg, problem.r, problem.u_max, pr)
+        self.exact[screened] = np.inf
+        self.u = np.zeros((N, M, 2))
+        self.delta = np.zeros((N, M, M))
+        self.stats = {"engine": engine, "qp_solves": 0, "qp_iterations": 0, "native_pairs": 0,
+                      "native_certified": 0, "pairs": N * M, "screened_infeasible": int(screened.sum())}
+        if engine == "piqp":
+            self.bounds = pair_lower_bounds(problem) + self.switch
+            return
+        self.bounds = np.full((N, M), -np.inf)
+        self._native(np.nonzero(~screened), FIRST_STEPS)
+        if np.isnan(self.exact).any():  # the cheap closed-form bound as a floor under the dual ones
+            self.bounds = np.maximum(self.bounds, top_row_bounds(problem) + self.switch)
+
+    def estimate(self) -> np.ndarray:
+        """The exact cost where known, else the lower bound."""
+        return np.where(np.isnan(self.exact), self.bounds, self.exact)
+
+    def evaluate(self, pairs) -> None:
+        """Make the cost of every (i, m) in pairs exact."""
+        open_ = [(i, m) for i, m in pairs if np.isnan(self.exact[i, m])]
+        if not open_:
+            return
+        if self.engine == "native" and len(open_) >= PIQP_BELOW:
+            rows, cols = (np.array(x, dtype=int) for x in zip(*open_))
+            self._native((rows, cols), MORE_STEPS)
+            open_ = [(i, m) for i, m in open_ if np.isnan(self.exact[i, m])]
+        for i, m in open_:
+            self._piqp(i, m)
+
+    def _native(self, pairs, steps: int) -> None:
+        rows, cols = pairs
+        if rows.size == 0:
+            return
+        p = self.problem
+        batch = solve_pairs(p.Lg[rows], p.r[rows], p.s[rows], p.u_max[rows], cols, p.params, max_iter=steps)
+        ok = batch.certified
+        self.stats["native_pairs"] += int(rows.size)
+        self.stats["native_certified"] += int(ok.sum())
+        r_ok, c_ok = rows[ok], cols[ok]
+        self.exact[r_ok, c_ok] = batch.cost[ok] + self.switch[r_ok, c_ok]
+        self.u[r_ok, c_ok], self.delta[r_ok, c_ok] = batch.u[ok], batch.delta[ok]
+        r_no, c_no = rows[~ok], cols[~ok]
+        self.bounds[r_no, c_no] = np.maximum(self.bounds[r_no, c_no], batch.lower[~ok] + self.switch[r_no, c_no])
+
+    def _piqp(self, i: int, m: int) -> None:
+        p = self.problem
+        res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True)
+        self.stats["qp_solves"] += 1
+        self.stats["qp_iterations"] += res.iterations
+        self.exact[i, m] = res.cost + self.switch[i, m]
+        self.u[i, m], self.delta[i, m] = res.u, res.delta

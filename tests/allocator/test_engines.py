@@ -1,0 +1,123 @@
+"""The two QP engines of the exact search (native active-set vs PIQP): the same answers, pair by pair
+and instance by instance, including infeasible rows and zero specializations."""
+import numpy as np
+import pytest
+
+from allocator.instances import adversarial_problem as random_instance
+from allocator.instances import random_problem, with_switching
+from allocator.miqp import solve
+from allocator.pair_costs import ENGINES, PairCosts
+from allocator.pair_qp import solve_pairs
+from allocator.problem import Params, Problem
+from allocator.robot_qp import solve_robot_qp
+
+SAME = 1e-8  # relative to max(1, |objective|), as the search's gap is measured
+
+
+def all_pairs(problem, max_iter=10):
+    N, M = problem.n_robots, problem.n_tasks
+    rows, cols = np.repeat(np.arange(N), M), np.tile(np.arange(M), N)
+    batch = solve_pairs(problem.Lg[rows], problem.r[rows], problem.s[rows], problem.u_max[rows], cols,
+                        problem.params, max_iter=max_iter)
+    return rows, cols, batch
+
+
+def edge_cases(rng, problem):
+    """Zero-specialization rows and robots, and a robot with a row unmeetable even at delta_max."""
+    s = problem.s.copy()
+    r = problem.r.copy()
+    kind = rng.integers(4)
+    if kind == 0:
+        s[:, 0] = 0.0
+    elif kind == 1:
+        s[0] = 0.0
+    elif kind == 2:
+        r[-1, -1] = 1e3 * (1.0 + problem.params.delta_max)  # infeasible for every top task
+    return Problem.build(problem.Lg, r, s, problem.u_max, problem.pi_star, problem.T, problem.params,
+                         prev_top=problem.prev_top)
+
+
+@pytest.mark.parametrize("kind", ["paper", "adversarial"])
+def test_certified_pair_costs_equal_piqp_and_their_points_are_feasible(kind):
+    rng = np.random.default_rng(31 if kind == "paper" else 32)
+    certified = total = 0
+    for _ in range(40):
+        N, M = int(rng.integers(1, 8)), int(rng.integers(1, 6))
+        problem = random_problem(rng, N, M) if kind == "paper" else random_instance(rng, N, M)
+        p = problem.params
+        rows, cols, batch = all_pairs(problem)
+        for k, (i, m) in enumerate(zip(rows, cols)):
+            ref = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, p)
+            total += 1
+            if not batch.certified[k]:
+                continue
+            certified += 1
+            assert ref.feasible, (i, m)
+            assert abs(batch.cost[k] - ref.cost) <= SAME * max(1.0, ref.cost), (batch.cost[k], ref.cost)
+            u, d = batch.u[k], batch.delta[k]
+            # every row of the pair's QP, and the cost is that of the point returned
+            assert np.all(problem.Lg[i] @ u + d >= problem.r[i] - 1e-12 * (1 + np.abs(problem.r[i])))
+            assert np.all(np.abs(u) <= problem.u_max[i]) and np.all((d >= 0) & (d <= p.delta_max))
+            assert np.all(np.delete(d, m) >= p.kappa * d[m] * (1 - 1e-12))
+            assert batch.cost[k] == pytest.approx(u @ u + p.l * problem.s[i] @ (d * d), rel=1e-12, abs=1e-15)
+    assert certified >= (0.97 if kind == "paper" else 0.6) * total, (certified, total)
+
+
+def test_dual_lower_bounds_are_valid_even_after_one_step():
+    rng = np.random.default_rng(33)
+    for _ in range(40):
+        problem = random_instance(rng, int(rng.integers(1, 6)), int(rng.integers(1, 5)))
+        rows, cols, batch = all_pairs(problem, max_iter=1)
+        for k, (i, m) in enumerate(zip(rows, cols)):
+            ref = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, problem.params)
+            if ref.feasible:
+                assert batch.lower[k] <= ref.cost + 1e-9 * (1.0 + ref.cost)
+
+
+def test_jointly_infeasible_pair_is_never_certified_and_piqp_settles_it():
+    # each row alone is meetable, but u_0 >= 0.15 and u_0 <= -0.15 together are not (delta_max 0.01)
+    params = Params(kappa=10.0, delta_max=0.01)
+    problem = Problem.build([[[1.0, 0.0], [-1.0, 0.0]]], [[0.15, 0.15]], [[1.0, 1.0]], [[0.2, 0.2]], [0.5, 0.5],
+                            params=params)
+    _, _, batch = all_pairs(problem)
+    assert not batch.certified.any()
+    costs = PairCosts(problem, "native")
+    costs.evaluate([(0, 0), (0, 1)])
+    assert np.all(np.isinf(costs.exact))
+    assert solve(problem).status == solve(problem, engine="piqp").status == "infeasible"
+
+
+@pytest.mark.parametrize("kind", ["paper", "adversarial", "switch"])
+def test_engines_agree_on_the_optimum(kind):
+    rng = np.random.default_rng({"paper": 41, "adversarial": 42, "switch": 43}[kind])
+    for k in range(60):
+        N, M = int(rng.integers(1, 9)), int(rng.integers(1, 6))
+        problem = random_instance(rng, N, M) if kind == "adversarial" else random_problem(rng, N, M)
+        if kind == "switch":
+            problem = with_switching(rng, problem)
+        problem = edge_cases(rng, problem)
+        native, piqp = solve(problem, engine="native"), solve(problem, engine="piqp")
+        assert native.status == piqp.status, k
+        assert native.infeasible_robots == piqp.infeasible_robots
+        if np.isfinite(piqp.objective):
+            assert abs(native.objective - piqp.objective) <= SAME * max(1.0, abs(piqp.objective)), \
+                (k, native.objective, piqp.objective)
+
+
+def test_engines_agree_at_the_benchmark_sizes():
+    rng = np.random.default_rng(44)
+    for N, M in [(10, 5), (20, 5), (50, 5), (100, 10)]:
+        problem = random_problem(rng, N, M)
+        native, piqp = solve(problem, engine="native"), solve(problem, engine="piqp")
+        assert native.status == piqp.status == "optimal"
+        assert abs(native.objective - piqp.objective) <= SAME * max(1.0, abs(piqp.objective))
+
+
+def test_each_engine_is_the_one_used():
+    problem = random_problem(np.random.default_rng(45), 6, 3)
+    native, piqp = solve(problem, engine="native"), solve(problem, engine="piqp")
+    assert native.stats["engine"] == "native" and native.stats["native_certified"] > 0
+    assert piqp.stats["engine"] == "piqp" and piqp.stats["native_pairs"] == 0 and piqp.stats["qp_solves"] > 0
+    assert set(ENGINES) == {"native", "piqp"}
+    with pytest.raises(ValueError, match="engine"):
+        solve(problem, engine="gurobi")
