@@ -54,8 +54,8 @@ def solve(problem: Problem, seed_top=None, rel_gap: float = 1e-6, engine: str | 
     stats["rounds"] = 0
 
     def exact_value(top) -> float:
-        return float(sum(exact[i, m] for i, m in enumerate(top) if m >= 0)) + distribution_cost(
-            eligible_counts(top, problem), problem)
+        rows = np.flatnonzero(top >= 0)
+        return float(exact[rows, top[rows]].sum()) + distribution_cost(eligible_counts(top, problem), problem)
 
     seed = None
     if seed_top is not None and len(seed_top) == N and all(0 <= int(m) < M for m in seed_top):
@@ -103,7 +103,9 @@ def solve(problem: Problem, seed_top=None, rel_gap: float = 1e-6, engine: str | 
         if best_top is not None and best_value - bound <= rel_gap * max(1.0, abs(best_value)):
             break
 
-    infeasible = [int(i) for i in np.flatnonzero(~np.isin(np.arange(N), active))]
+    is_active = np.zeros(N, dtype=bool)
+    is_active[active] = True
+    infeasible = [int(i) for i in np.flatnonzero(~is_active)]
     stats["time_s"] = time.perf_counter() - t0
     if best_top is None:
         return Solution("infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)),

@@ -226,7 +226,8 @@ def _iterate(full, max_iter, kappa, dmax, tau, U0, U1, T, REG, ISR, ISK, A, cost
         blocker = np.argmin(ratio, axis=1)
         alpha_row = np.maximum(ratio[li, blocker], 0.0)
         alpha = np.where(ok_s, np.minimum(1.0, np.minimum(alpha_row, top_ratio)), 0.0)
-        s0, s1, ts = np.where(ok_s, s0, u0), np.where(ok_s, s1, u1), np.where(ok_s, ts, t)
+        if not ok_s.all():
+            s0, s1, ts = np.where(ok_s, s0, u0), np.where(ok_s, s1, u1), np.where(ok_s, ts, t)
         n0 = np.clip(u0 + alpha * (s0 - u0), -d.um0, d.um0)  # the pattern ignores the box: clip
         n1 = np.clip(u1 + alpha * (s1 - u1), -d.um1, d.um1)
         t_new = t + alpha * (ts - t)
@@ -242,13 +243,15 @@ def _iterate(full, max_iter, kappa, dmax, tau, U0, U1, T, REG, ISR, ISK, A, cost
         np.maximum(delta, 0.0, out=delta)
         delta[top_mask] = t_c
         two_wd = 2.0 * d.w * delta * d.wt
-        lam_k = np.full((L, M), np.nan)  # the kink rows' lambda_j from the solve
-        lam_k[li[has1], k1[has1]] = y[1][has1]
-        lam_k[li[has2], k2[has2]] = y[2][has2]
-        kink = ~np.isnan(lam_k)
         # other rows: lambda_n + mu_n = 2 w_n delta_n, split by where the point has them
-        lam = np.where(kink, np.clip(np.where(kink, lam_k, 0.0), 0.0, two_wd),
-                       np.where(top_on[:, None] & (a_n < kt_c[:, None]), 0.0, two_wd))
+        lam = np.where(top_on[:, None] & (a_n < kt_c[:, None]), 0.0, two_wd)
+        kinks = has1.any()
+        if kinks:  # the kink rows' lambda_j from the solve
+            lam_k = np.full((L, M), np.nan)
+            lam_k[li[has1], k1[has1]] = y[1][has1]
+            lam_k[li[has2], k2[has2]] = y[2][has2]
+            kink = ~np.isnan(lam_k)
+            lam = np.where(kink, np.clip(np.where(kink, lam_k, 0.0), 0.0, two_wd), lam)
         mu = two_wd - lam
         # lambda_m: the solve's multiplier; when the top slack costs nothing (s_m = 0) the dual
         # has a kink at lambda_m = kappa sum mu (beyond it: -dmax per unit): rounding must not cross it
@@ -270,21 +273,26 @@ def _iterate(full, max_iter, kappa, dmax, tau, U0, U1, T, REG, ISR, ISK, A, cost
         # next patterns. A row blocked: a kink row joins the equalities (T; a third one at
         # one point is degenerate: left to PIQP), a smooth boundary switches piece (S).
         nR, nK, nreg = isR.copy(), isK.copy(), regime.copy()
-        br = by_row & regime
-        give_up = br & (isK.sum(1) >= 2)
-        nK[li[br], blocker[br]] = True
-        nR[li[br], blocker[br]] = False
-        bs = by_row & ~regime
-        nR[li[bs], blocker[bs]] = ~isR[li[bs], blocker[bs]]
+        give_up = np.zeros(L, dtype=bool)
+        if by_row.any():
+            br = by_row & regime
+            give_up = br & (isK.sum(1) >= 2)
+            rows, cols = li[br], blocker[br]
+            nK[rows, cols], nR[rows, cols] = True, False
+            bs = by_row & ~regime
+            rows, cols = li[bs], blocker[bs]
+            nR[rows, cols] = ~isR[rows, cols]
         # at the minimiser but not certified: release the kink row whose multiplier is worst
-        wrong_low = kink & (lam_k < 0)  # the row itself does not bind: the priority row sets delta_n
-        wrong_high = kink & (lam_k > two_wd)  # the priority row does not bind
-        viol = np.where(wrong_low, -lam_k, np.where(wrong_high, lam_k - two_wd, 0.0))
-        worst = np.argmax(viol, axis=1)
-        has_viol = viol[li, worst] > 0
-        rel = at_min & ~ok & has_viol
-        nK[li[rel], worst[rel]] = False
-        nR[li[rel], worst[rel]] = wrong_high[li[rel], worst[rel]]
+        has_viol = np.zeros(L, dtype=bool)
+        if kinks:
+            wrong_low = kink & (lam_k < 0)  # the row itself does not bind: the priority row sets delta_n
+            wrong_high = kink & (lam_k > two_wd)  # the priority row does not bind
+            viol = np.where(wrong_low, -lam_k, np.where(wrong_high, lam_k - two_wd, 0.0))
+            worst = np.argmax(viol, axis=1)
+            has_viol = viol[li, worst] > 0
+            rel = at_min & ~ok & has_viol
+            rows, cols = li[rel], worst[rel]
+            nK[rows, cols], nR[rows, cols] = False, wrong_high[rows, cols]
         # the top row blocked (T -> S at t = 0, S -> T at a_m = 0) or wants to be slack: rows re-read
         top_neg = at_min & ~ok & ~has_viol & top_on & (y[0] < 0)
         flip = by_top | top_neg

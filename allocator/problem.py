@@ -125,8 +125,7 @@ def switch_cost_of(top: np.ndarray, problem: Problem) -> float:
 
 def eligible_counts(top: np.ndarray, problem: Problem) -> np.ndarray:
     """n_m = #robots with alpha_im = 1 and s_im > 0 (the reference code's projector)."""
-    counts = np.zeros(problem.n_tasks)
-    for i, m in enumerate(top):
-        if m >= 0 and problem.s[i, m] > 0:
-            counts[m] += 1
-    return counts
+    top = np.asarray(top, dtype=int)
+    rows = np.flatnonzero(top >= 0)
+    rows = rows[problem.s[rows, top[rows]] > 0]
+    return np.bincount(top[rows], minlength=problem.n_tasks).astype(float)

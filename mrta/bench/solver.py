@@ -66,11 +66,16 @@ SCIP_EVERY = 50  # sequence: SCIP on every 50th step
 TARGETS = {
     "exact": "exact on every instance, every size (no solver finds a better allocation; "
              "enumeration and the whole-team QP agree)",
-    "median_10x5_ms": 2.0,
-    "median_100x10_ms": 33.0,
-    "gurobi_ratio_min": 10.0,
+    "median_10x5_ms": 1.0,  # issue 12
+    "median_100x10_ms": 20.0,  # issue 12
+    "gurobi_ratio_min": 30.0,  # issue 12: at 10x5 (Gurobi's pip licence refuses larger models)
     "scip_ratio_min": 100.0,
 }
+# Quick runs: the target sizes, few instances; SCIP (seconds per instance, 20 s limit from
+# 20x5 on) on a couple of the small ones only.
+QUICK_SIZES = [(4, 4), (10, 5), (20, 5), (100, 10)]
+QUICK_SCIP_CAP = {(4, 4): 2, (10, 5): 2, (20, 5): 1, (100, 10): 0}
+ENGINE_TOL = 1e-8  # the two QP engines agree to this, relative to max(1, |objective|)
 
 
 # ---------------------------------------------------------------- helpers
@@ -141,9 +146,10 @@ class Ledger:
 
 # ---------------------------------------------------------------- one instance
 
-def _run_ours(problem, seed_top=None):
+def _run_ours(problem, seed_top=None, engine=None):
     c0, t0 = time.process_time(), time.perf_counter()
-    sol = miqp.solve(problem, seed_top=seed_top)
+    sol = miqp.solve(problem, seed_top=seed_top) if engine is None else \
+        miqp.solve(problem, seed_top=seed_top, engine=engine)
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     return sol, {"time_s": dt, "cpu_s": cpu, "status": sol.status, "objective": float(sol.objective),
                  "top": [int(m) for m in sol.top], "qp_solves": int(sol.stats.get("qp_solves", 0)),
@@ -163,6 +169,14 @@ def _check_ours(problem, sol, ev: ExactEvaluator, ledger: Ledger, where: str, te
         if abs(team - sol.objective) > max(REL_TOL * abs(team), ABS_FLOOR):
             ledger.bug(where, f"our objective {sol.objective!r} != whole-team QP of our allocation {team!r}")
     return float(sol.objective)
+
+
+def _check_engines(sol, alt, ledger: Ledger, where: str) -> None:
+    """The native and the PIQP engine must give the same status and objective (ENGINE_TOL)."""
+    if sol.status != alt.status:
+        ledger.bug(where, f"engines disagree: native {sol.status}, piqp {alt.status}")
+    elif sol.status == "optimal" and abs(sol.objective - alt.objective) > ENGINE_TOL * max(1.0, abs(alt.objective)):
+        ledger.bug(where, f"engines disagree: native {sol.objective!r}, piqp {alt.objective!r}")
 
 
 def _judge_anchor(res: anchors.AnchorResult, ours_obj: float, ev: ExactEvaluator,
@@ -239,7 +253,9 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
         ev = ExactEvaluator(problem)
         sol, ours = _run_ours(problem)
         ours_obj = _check_ours(problem, sol, ev, ledger, where)
-        rec = {"ours": ours, "enum": None, "gurobi": None, "scip": None}
+        alt, alt_rec = _run_ours(problem, engine="piqp")  # the design's PIQP engine, same instance
+        _check_engines(sol, alt, ledger, where)
+        rec = {"ours": ours, "piqp_engine": alt_rec, "enum": None, "gurobi": None, "scip": None}
         if do_enum:
             t0 = time.perf_counter()
             en = solve_by_enumeration(problem)
@@ -273,6 +289,8 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
         "size": label, "N": N, "M": M, "instances": n_instances,
         "ours": _stats(ours_times),
         "ours_cpu": _stats([r["ours"]["cpu_s"] for r in recs]),
+        "piqp_engine": _stats([r["piqp_engine"]["time_s"] for r in recs]),
+        "piqp_engine_cpu": _stats([r["piqp_engine"]["cpu_s"] for r in recs]),
         "loadavg_end": [round(x, 2) for x in os.getloadavg()],
         "ours_status": sorted({r["ours"]["status"] for r in recs}),
         "qp_solves_median": float(np.median([r["ours"]["qp_solves"] for r in recs])),
@@ -285,7 +303,7 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
     for name in ("gurobi", "scip"):
         if use[name]:
             summary[name] = _anchor_summary([r[name] for r in recs], ours_times)
-    log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms"
+    log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms (PIQP engine {_fmt_ms(summary['piqp_engine'])} ms)"
         + "".join(f", {n} {_fmt_ms(summary[n]['times'])} ms ({summary[n]['tried']} tried)"
                   for n in ("gurobi", "scip") if use[n]))
     return summary, recs
@@ -468,8 +486,11 @@ def _targets(summaries, bugs, use):
                 "verdict": "PASS" if not bugs else "MISS"})
     for label, key in (("10x5", "median_10x5_ms"), ("100x10", "median_100x10_ms")):
         v = med_ms(label)
+        sm = by.get(label)
+        cpu = "" if v is None or not sm.get("ours_cpu", {}).get("n") else \
+            f" (CPU {1e3 * sm['ours_cpu']['median_s']:.3g} ms, load {sm['loadavg_end'][0]:.2f})"
         res.append({"target": f"median <= {TARGETS[key]:g} ms at {label}",
-                    "value": "not measured" if v is None else f"{v:.3g} ms",
+                    "value": "not measured" if v is None else f"{v:.3g} ms{cpu}",
                     "verdict": "n/a" if v is None else ("PASS" if v <= TARGETS[key] else "MISS")})
     for name, key in (("gurobi", "gurobi_ratio_min"), ("scip", "scip_ratio_min")):
         need = TARGETS[key]
@@ -491,7 +512,16 @@ def _targets(summaries, bugs, use):
         verdict = "n/a" if not verdicts else ("PASS" if all(verdicts) else "MISS")
         res.append({"target": f">= {need:g}x faster than {name} at 10x5 and above", "value": ", ".join(parts),
                     "verdict": verdict})
+    parts = []
+    for label, sm in by.items():
+        nat, alt = sm["ours"], sm.get("piqp_engine")
+        if alt and alt["n"] and nat["n"]:
+            parts.append(f"{label} {1e3 * alt['median_s']:.3g} vs {1e3 * nat['median_s']:.3g} ms "
+                         f"({alt['median_s'] / nat['median_s']:.3g}x)")
+    res.append({"target": "engines: PIQP-engine vs native-engine median, same instances, same answers",
+                "value": ", ".join(parts) or "not measured", "verdict": "info"})
     return res
+
 
 
 # ---------------------------------------------------------------- entry points
@@ -523,7 +553,10 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
 
     summaries, details = [], {}
     for (N, M), sd in zip(sizes, size_seeds):
-        cap = scip_cap if scip_cap is not None else SCIP_CAP.get((N, M), SCIP_CAP_DEFAULT)
+        if isinstance(scip_cap, dict):
+            cap = scip_cap.get((N, M), SCIP_CAP_DEFAULT)
+        else:
+            cap = scip_cap if scip_cap is not None else SCIP_CAP.get((N, M), SCIP_CAP_DEFAULT)
         sm, recs = _bench_size(N, M, n_instances, np.random.default_rng(sd), use, time_limit,
                                cap, scip_budget_s, ledger, log)
         summaries.append(sm)
@@ -537,8 +570,10 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
     return {
         "config": {"sizes": [f"{N}x{M}" for N, M in sizes], "instances": n_instances, "seed": seed,
                    "sequence_steps": sequence_steps, "sequence_teams": [f"{N}x{M}" for N, M in sequence_teams],
-                   "anchor_time_limit_s": time_limit, "scip_cap": scip_cap or {f"{N}x{M}": c for (N, M), c in
-                                                                               SCIP_CAP.items()},
+                   "anchor_time_limit_s": time_limit,
+                   "scip_cap": {f"{N}x{M}": c for (N, M), c in (scip_cap if isinstance(scip_cap, dict)
+                                                                 else SCIP_CAP).items()}
+                   if not isinstance(scip_cap, int) else scip_cap,
                    "scip_cap_default": SCIP_CAP_DEFAULT, "scip_budget_s": scip_budget_s,
                    "gurobi_budget_s": GUROBI_BUDGET_S, "anchor_every": anchor_every, "scip_every": scip_every,
                    "rel_tol": REL_TOL, "enum_limit": ENUM_LIMIT, "timing": "single runs after a warm-up, "
@@ -625,8 +660,8 @@ def main(args) -> int:
     load0 = os.getloadavg()
     kw = {}
     if quick:
-        kw = {"sizes": SIZES[:3], "sequence_steps": QUICK_SEQUENCE_STEPS, "time_limit": 20.0,
-              "scip_cap": 2, "scip_budget_s": 20.0}
+        kw = {"sizes": QUICK_SIZES, "sequence_steps": QUICK_SEQUENCE_STEPS, "time_limit": 20.0,
+              "scip_cap": QUICK_SCIP_CAP, "scip_budget_s": 20.0}
     print(f"mrta bench solver: {'quick, ' if quick else ''}{n} instances per size, seed {seed}, "
           f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} on {os.cpu_count()} CPUs", flush=True)
     result = run_benchmark(n_instances=n, seed=seed, log=lambda s: print(s, flush=True), **kw)

@@ -125,8 +125,8 @@ def test_main_quick_config_returns_zero(tmp_path, monkeypatch, capsys):
 def test_a_wrong_answer_of_ours_is_reported_loudly(monkeypatch, tmp_path, capsys):
     real_solve = bench.miqp.solve
 
-    def off(problem, seed_top=None, rel_gap=1e-6):
-        sol = real_solve(problem, seed_top=seed_top, rel_gap=rel_gap)
+    def off(problem, seed_top=None, **kw):
+        sol = real_solve(problem, seed_top=seed_top, **kw)
         sol.objective += 1e-3  # claims a worse optimum than it has
         return sol
 
@@ -141,3 +141,29 @@ def test_a_wrong_answer_of_ours_is_reported_loudly(monkeypatch, tmp_path, capsys
     rc = bench.main(SimpleNamespace(quick=True, instances=1, seed=0, json=None))
     assert rc == 1
     assert "OUR BUG" in capsys.readouterr().out
+
+
+def test_engines_disagreeing_is_reported_loudly(monkeypatch, capsys):
+    real_solve = bench.miqp.solve
+
+    def skewed(problem, seed_top=None, **kw):
+        sol = real_solve(problem, seed_top=seed_top, **kw)
+        if kw.get("engine") == "piqp":
+            sol.objective += 1e-6  # the PIQP engine alone claims another optimum
+        return sol
+
+    monkeypatch.setattr(bench.miqp, "solve", skewed)
+    result = bench.run_benchmark(sizes=[(2, 2)], n_instances=1, seed=0, sequence_steps=0, use_anchors=(),
+                                 log=lambda s: None)
+    assert any("engines disagree" in b["message"] for b in result["our_bugs"])
+
+
+def test_report_prints_the_issue_targets_and_the_engine_line():
+    result = bench.run_benchmark(sizes=[(10, 5)], n_instances=2, seed=0, sequence_steps=0, use_anchors=(),
+                                 log=lambda s: None)
+    text = bench.report(result)
+    assert "median <= 1 ms at 10x5" in text and "median <= 20 ms at 100x10: not measured" in text
+    assert ">= 30x faster than gurobi" in text
+    line = next(x for x in text.splitlines() if "engines: PIQP-engine vs native-engine" in x)
+    assert "10x5" in line and " vs " in line
+    assert result["summaries"][0]["piqp_engine"]["n"] == 2
