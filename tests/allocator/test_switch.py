@@ -12,7 +12,7 @@ from allocator.instance import parse_instance
 from allocator.instances import random_problem
 from allocator.miqp import solve
 from allocator.problem import Params, Problem, switch_cost_of, switch_costs
-from mrta.scenario import ScenarioError, parse_scenario
+from mrta.config.scenario import ScenarioError, parse_scenario
 
 
 def rebuild(problem, switch_cost, prev_top):
@@ -72,8 +72,7 @@ def test_prev_top_is_validated():
 
 
 def test_controller_passes_its_remembered_tops_as_the_previous_allocation(monkeypatch):
-    from mrta.embedded import team_config
-    from mrta.scenario import load_scenario
+    from mrta.config.scenario import load_scenario, team_config
 
     sc = load_scenario("exp1")
     cfg = team_config(sc, "baseline")
@@ -150,7 +149,7 @@ def test_scenario_miqp_switch_cost_is_parsed_and_validated():
 
 @pytest.mark.parametrize("name", ["gurobi", "scip"])
 def test_anchors_include_the_switch_term(name):
-    from allocator import anchors, bench
+    from mrta.bench import anchors, solver as bench
 
     if not anchors.available()[name]:
         pytest.skip(f"{name} not installed")
