@@ -25,9 +25,13 @@ from allocator.robot_qp import screen_infeasible, solve_robot_qp
 
 ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
-# Native active-set steps on all pairs at once. The batch stops as soon as every pair is
-# certified (paper-like 10x5: 3 steps; 100x10: ~95% after 3, all but a few after 10).
+# Native active-set steps on all pairs at once (the batch stops early once every pair is
+# certified). Paper-like 10x5: 90% certified after 2 steps, all after ~3; 100x10: 95%
+# after 3, all but a few after 10. A pair left open costs the search another round
+# (an assignment: cheap at 10x5, ~2 ms at 100x10), so large teams take more steps first.
 FIRST_STEPS = 10
+FIRST_STEPS_SMALL = 3  # up to SMALL_PAIRS pairs
+SMALL_PAIRS = 100
 MORE_STEPS = 10  # for open pairs the search asks for, when there are many ...
 PIQP_BELOW = 4  # ... while fewer than this go straight to PIQP (a native step costs ~2 PIQP solves)
 
@@ -53,7 +57,7 @@ class PairCosts:
             self.bounds = pair_lower_bounds(problem) + self.switch
             return
         self.bounds = np.full((N, M), -np.inf)
-        self._native(np.nonzero(~screened), FIRST_STEPS)
+        self._native(np.nonzero(~screened), FIRST_STEPS_SMALL if N * M <= SMALL_PAIRS else FIRST_STEPS)
         if np.isnan(self.exact).any():  # the cheap closed-form bound as a floor under the dual ones
             self.bounds = np.maximum(self.bounds, top_row_bounds(problem) + self.switch)
 

@@ -197,18 +197,17 @@ def solve_pairs(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray,
 
 
 def _iterate(full, max_iter, kappa, dmax, tau, U0, U1, T, REG, ISR, ISK, A, cost, lower_all, best_u, best_d, done):
-    """The active-set steps; updates the state and result arrays in place, returns the steps taken."""
+    """The active-set steps from the start (U0, U1, T, REG, ISR, ISK, A); fills the result arrays
+    (cost, lower_all, best_u, best_d, done) in place and returns the steps taken."""
     P, M = full.r.shape
-    live = np.arange(P)
+    live = np.arange(P)  # the pairs still open; d and the state below hold just those
     d = full
+    u0, u1, t, regime, isR, isK, a0 = U0, U1, T, REG, ISR, ISK, A
     it = 0
     for it in range(1, max_iter + 1):
-        if live.size < d.r.shape[0]:
-            d = full.take(live)
         L = live.size
         li = np.arange(L)
         top_mask = ~d.oth
-        u0, u1, t, regime, isR, isK, a0 = U0[live], U1[live], T[live], REG[live], ISR[live], ISK[live], A[live]
         s0, s1, ts, top_on, y, k1, k2, has1, has2 = _pattern_solve(d, regime, isR, isK, kappa)
         a_s = d.residual(s0, s1)
         as_m = a_s[top_mask]
@@ -302,8 +301,13 @@ def _iterate(full, max_iter, kappa, dmax, tau, U0, U1, T, REG, ISR, ISK, A, cost
             nK[flip] = False
             t_new[flip] = 0.0
         stuck = (at_min & ~ok & ~has_viol & ~top_neg) | ~ok_s | give_up
-        U0[live], U1[live], T[live], REG[live], ISR[live], ISK[live], A[live] = n0, n1, t_new, nreg, nR, nK, a_n
-        live = live[~ok & ~stuck]
-        if live.size == 0:
+        keep = ~ok & ~stuck
+        if keep.all():
+            u0, u1, t, regime, isR, isK, a0 = n0, n1, t_new, nreg, nR, nK, a_n
+            continue
+        if not keep.any():
             break
+        live = live[keep]
+        d = full.take(live)
+        u0, u1, t, regime, isR, isK, a0 = n0[keep], n1[keep], t_new[keep], nreg[keep], nR[keep], nK[keep], a_n[keep]
     return it
