@@ -1,4 +1,9 @@
-"""The MIQP instance JSON of DESIGN.md sec. 3: parsing with field-naming errors, and the solution JSON."""
+"""The MIQP instance JSON of DESIGN.md sec. 3: parsing with field-naming errors, and the solution JSON.
+
+Extensions of the contract (both optional, absent = the MIQP as it was):
+"switch_cost": number >= 0, charged per robot whose top task differs from its
+previous one; per robot "previous": that task's index, or -1 for none.
+"""
 from __future__ import annotations
 
 import math
