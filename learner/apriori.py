@@ -23,6 +23,24 @@ BUNDLE_VERSION = 1
 WAYPOINT_GAIN = 1.0  # 1/s, proportional go-to-waypoint law of the collection drive
 
 
+def waypoint_drive(model, world: World, low, high, rng: np.random.Generator, dt: float, steps: int,
+                   keep_in: Arena | None = None):
+    """Robot 0 of `world` drives to random waypoints drawn in the box [low, high] (the next one once within
+    5 cm), its output point at most at the model's speed limit; with `keep_in`, it heads back to the middle
+    whenever it is pushed within 0.1 m of that arena's walls. Yields (its state before the step, World's step)."""
+    goal = rng.uniform(low, high)
+    limit = model.output_speed_limit
+    for _ in range(steps):
+        x = world.states[0]
+        p = model.output(x)
+        if np.linalg.norm(goal - p) < 0.05:
+            goal = rng.uniform(low, high)
+        w = np.clip(WAYPOINT_GAIN * (goal - p), -limit, limit)
+        if keep_in is not None and not keep_in.contains(p, margin=0.1):  # pushed towards a wall
+            w = np.clip(-p, -limit, limit)
+        yield x, world.step(model.input_from_output_velocity(x, w)[None, :], dt)
+
+
 def collect_samples(model, regions, steps: int, seed: int, dt: float, capacity: int,
                     arena: Arena = Arena()) -> SampleBuffer:
     """Drive one robot through random waypoints for `steps` steps and keep its labelled samples."""
@@ -32,17 +50,7 @@ def collect_samples(model, regions, steps: int, seed: int, dt: float, capacity: 
     x0 = model.state_from_output(start, rng.uniform(-np.pi, np.pi))
     world = World(["collector"], [model], [x0], regions)
     buffer = SampleBuffer.for_kind(model.kind, capacity)
-    goal = rng.uniform(low, high)
-    limit = model.output_speed_limit
-    for _ in range(steps):
-        x = world.states[0]
-        p = model.output(x)
-        if np.linalg.norm(goal - p) < 0.05:
-            goal = rng.uniform(low, high)
-        w = np.clip(WAYPOINT_GAIN * (goal - p), -limit, limit)
-        if not arena.contains(p, margin=0.1):  # pushed towards a wall: head back to the middle
-            w = np.clip(-p, -limit, limit)
-        res = world.step(model.input_from_output_velocity(x, w)[None, :], dt)
+    for x, res in waypoint_drive(model, world, low, high, rng, dt, steps, keep_in=arena):
         buffer.add(x, residual_label(model, x, res.u_applied[0], res.xdot[0]))
     return buffer
 

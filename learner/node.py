@@ -169,13 +169,10 @@ class LearnerNode:
     def _answer(self, sample, t0: float) -> None:
         import numpy as np
 
-        from mrta.wire import OUT_OF_RANGE, Psi, RobotState, WireError, encode
+        from mrta.wire import Psi, RobotState, WireError, encode
 
-        st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds)
+        st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds)  # and its kind
         if st is None:
-            return
-        if st.kind != self.kinds[st.robot]:
-            self.drops.drop("state", OUT_OF_RANGE, f"{st.robot} is a {self.kinds[st.robot]}, state says {st.kind}")
             return
         x = np.array(st.x, dtype=float)
         est = self.source.psi(st.robot, x)

@@ -5,7 +5,7 @@ import logging
 import threading
 import time
 
-from mrta.wire import BAD_KEY, BAD_SHAPE, KINDS, OUT_OF_RANGE, UNKNOWN_ROBOT, DropCounter, Psi, RobotState, parse_key
+from mrta.wire import BAD_KEY, BAD_SHAPE, KINDS, UNKNOWN_ROBOT, DropCounter, Psi, RobotState, parse_key
 
 log = logging.getLogger("mrta.allocator")
 
@@ -67,11 +67,8 @@ class TeamInbox:
             self.cond.notify_all()
 
     def on_state(self, sample) -> None:
-        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kind)
+        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kind)  # and its kind
         if msg is None:
-            return
-        if msg.kind != self.kind[msg.robot]:
-            self.drops.drop("state", OUT_OF_RANGE, f"{msg.robot} is a {self.kind[msg.robot]}, state says {msg.kind}")
             return
         with self.cond:
             self.states[msg.robot] = (msg, time.monotonic())

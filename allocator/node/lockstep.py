@@ -136,13 +136,4 @@ class LockstepLoop:
                 self.inbox.cond.wait(0.05)
         return {}
 
-    def _monitor_previous(self, ids, states: dict) -> None:
-        if self._prev is None:
-            return
-        prev_ids, u_prev = self._prev
-        both = [i for i, r in enumerate(prev_ids) if r in states]
-        if both:
-            self.monitor.update([self.model[prev_ids[i]] for i in both],
-                                [np.array(states[prev_ids[i]].x) for i in both], u_prev[both])
-
     # --- the step --------------------------------------------------------------------------------

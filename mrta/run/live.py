@@ -26,6 +26,45 @@ def urls_from_env() -> list[str]:
     return os.environ.get(URL_ENV, "").split()
 
 
+class _LogThread:
+    """A bounded queue drained by one thread: `submit(fn, *args)` runs fn(*args) there, or counts a drop.
+
+    block: wait up to 1 s for room rather than drop (lock-step and embedded runs, where every step counts).
+    """
+
+    def __init__(self, name: str, maxsize: int, block: bool = False):
+        self.block = block
+        self.dropped = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, fn, *args) -> None:
+        try:
+            self._queue.put((fn, args), block=self.block, timeout=1.0 if self.block else None)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            fn, args = item
+            try:
+                fn(*args)
+            except Exception as exc:  # noqa: BLE001 - logging must never stop the process (nor the team)
+                log.warning("rerun logging failed: %s", exc)
+
+    def close(self, timeout: float) -> None:
+        """Run what is queued (up to `timeout`), then end the thread."""
+        try:
+            self._queue.put(None, timeout=timeout)
+        except queue.Full:
+            pass
+        self._thread.join(timeout)
+
+
 class ProcessLog:
     """A recording stream owned by one thread; `submit(fn, *args)` runs fn(rec, *args) there, or drops it."""
 
@@ -40,10 +79,7 @@ class ProcessLog:
             sinks.append(rr.FileSink(str(save_path)))
         if sinks:
             self.rec.set_sinks(*sinks)
-        self.dropped = 0
-        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
-        self._thread = threading.Thread(target=self._run, name="rerun-log", daemon=True)
-        self._thread.start()
+        self._log = _LogThread("rerun-log", maxsize)
 
     @classmethod
     def from_env(cls, save_path: str | None = None) -> "ProcessLog | None":
@@ -57,30 +93,17 @@ class ProcessLog:
             log.warning("no live view: %s", exc)
             return None
 
-    def submit(self, fn, *args) -> None:
-        try:
-            self._queue.put_nowait((fn, args))
-        except queue.Full:
-            self.dropped += 1
+    @property
+    def dropped(self) -> int:
+        return self._log.dropped
 
-    def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            fn, args = item
-            try:
-                fn(self.rec, *args)
-            except Exception as exc:  # noqa: BLE001 - logging must never stop the process
-                log.warning("rerun logging failed: %s", exc)
+    def submit(self, fn, *args) -> None:
+        """fn(rec, *args) on the logging thread, or dropped (counted) when its queue is full."""
+        self._log.submit(fn, self.rec, *args)
 
     def close(self, timeout: float = 1.0) -> None:
         """Log what is queued (up to `timeout`), then flush and detach the sinks."""
-        try:
-            self._queue.put(None, timeout=timeout)
-        except queue.Full:
-            pass
-        self._thread.join(timeout)
+        self._log.close(timeout)
         try:
             self.rec.flush()
             self.rec.disconnect()
@@ -101,40 +124,27 @@ class LiveView:
         self.rec = viz.open_recording(recording_id=recording_id, save_path=record, connect_url=connect_url,
                                       scenario=scenario)
         viz.log_static(self.rec, scenario)
-        self.queue: queue.Queue = queue.Queue(maxsize=256)
-        self.block = block  # lock-step: wait (up to 1 s) for the viewer thread rather than drop a step
-        self.dropped = 0
-        self.thread = threading.Thread(target=self._run, name="rerun", daemon=True)
-        self.thread.start()
+        self.task_ids, self.goals = list(scenario.task_ids), scenario.goals()
+        self._log = _LogThread("rerun", 256, block=block)
+
+    @property
+    def dropped(self) -> int:
+        return self._log.dropped
 
     def log(self, k: int, t: float, rows: list, solver: str) -> None:
-        try:
-            self.queue.put((k, t, rows, solver), block=self.block, timeout=1.0 if self.block else None)
-        except queue.Full:
-            self.dropped += 1
+        """Step k (time t, the trace rows of its robots, the solver's status) to the viewer thread."""
+        self._log.submit(self._log_step, k, t, rows, solver)
 
-    def _run(self) -> None:
-        sc = self.scenario
-        task_ids, goals = list(sc.task_ids), sc.goals()
-        while True:
-            item = self.queue.get()
-            if item is None:
-                return
-            k, t, rows, solver = item
-            try:
-                self.viz.log_step(self.rec, k, t, [r["robot"] for r in rows], [r["kind"] for r in rows],
-                                  [r["px"] for r in rows], [r["py"] for r in rows], [r["theta"] for r in rows],
-                                  [r["task"] for r in rows], [r["energy"] for r in rows],
-                                  [[r[f"s_{tid}"] for tid in task_ids] for r in rows], task_ids, goals, solver)
-            except Exception as exc:  # noqa: BLE001 - the viewer must never stop the team
-                log.warning("rerun logging failed: %s", exc)
+    def _log_step(self, k: int, t: float, rows: list, solver: str) -> None:
+        task_ids = self.task_ids
+        self.viz.log_step(self.rec, k, t, [r["robot"] for r in rows], [r["kind"] for r in rows],
+                          [r["px"] for r in rows], [r["py"] for r in rows], [r["theta"] for r in rows],
+                          [r["task"] for r in rows], [r["energy"] for r in rows],
+                          [[r[f"s_{tid}"] for tid in task_ids] for r in rows], task_ids, self.goals, solver)
 
     def close(self, timeout: float = 1.0) -> None:
-        try:
-            self.queue.put(None, timeout=timeout)
-        except queue.Full:
-            pass
-        self.thread.join(timeout)
+        """Log what is queued (up to `timeout`), then close the recording."""
+        self._log.close(timeout)
         try:
             self.viz.close_recording(self.rec)
         except Exception as exc:  # noqa: BLE001

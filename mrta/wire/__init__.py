@@ -22,7 +22,7 @@ import re
 import threading
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, ClassVar, Collection, NamedTuple
+from typing import Any, ClassVar, Collection, Mapping, NamedTuple
 
 import msgpack
 
@@ -271,13 +271,14 @@ def _no_duplicate_keys(pairs: list) -> dict:
 
 
 def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
-           known_robots: Collection[str] | None = None,
+           known_robots: Collection[str] | Mapping[str, str] | None = None,
            max_bytes: int = MAX_PAYLOAD_BYTES) -> Message:
     """bytes -> validated message of `expected_type` (None: any type), or WireError.
 
     With `key` (the sample's key expression), the key must be the topic of that
     message type and its robot/sender id must equal the payload's (anti-spoofing).
-    With `known_robots`, every robot id in the message must be in it.
+    With `known_robots`, every robot id in the message must be in it; when it maps
+    robot id -> kind (a team), a RobotState must also be of its robot's kind.
     """
     if hasattr(payload, "to_bytes"):  # zenoh.ZBytes
         payload = payload.to_bytes()
@@ -319,6 +320,8 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         unknown = [r for r in _robot_ids(msg) if r not in known_robots]
         if unknown:
             raise WireError(UNKNOWN_ROBOT, ", ".join(unknown)[:200])
+        if isinstance(known_robots, Mapping) and isinstance(msg, RobotState) and known_robots[msg.robot] != msg.kind:
+            raise WireError(OUT_OF_RANGE, f"{msg.robot} is a {known_robots[msg.robot]}, state says {msg.kind}")
     return msg
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from learner.apriori import waypoint_drive
 from mrta.config import load_scenario
 from mrta.wire import Heartbeat, Keys, Psi, RobotState, decode_sample, encode
 from mrta.wire.session import loopback_endpoint, put_options, zenoh_config
@@ -206,13 +207,7 @@ def slope_drive(steps, seed=0):
     rng = np.random.default_rng(seed)
     low, high = np.array([-1.4, -0.8]), np.array([-0.5, 0.8])
     world = World(["r1"], [m], [m.state_from_output(rng.uniform(low, high), 0.0)], sc.world_regions())
-    goal = rng.uniform(low, high)
-    for k in range(steps):
-        x = world.states[0]
-        p = m.output(x)
-        if np.linalg.norm(goal - p) < 0.05:
-            goal = rng.uniform(low, high)
-        res = world.step(m.input_from_output_velocity(x, np.clip(goal - p, -0.2, 0.2))[None], sc.dt)
+    for k, (_, res) in enumerate(waypoint_drive(m, world, low, high, rng, sc.dt, steps)):  # at 0.2 m/s
         yield k + 1, res.states[0], res.xdot[0], res.u_applied[0]
 
 

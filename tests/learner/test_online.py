@@ -17,6 +17,7 @@ Run with OPENBLAS_NUM_THREADS=1.
 import numpy as np
 import pytest
 
+from learner.apriori import waypoint_drive
 from learner.gp import DisturbanceGP
 from learner.online import OnlineLearner, interval_start
 from sim.robots import SingleIntegrator, Unicycle
@@ -34,14 +35,7 @@ def stream(steps, seed=0, a=0.02, noise=0.002):
     low = np.array([arena.x_min, arena.y_min]) + 0.2
     high = np.array([arena.x_max, arena.y_max]) - 0.2
     world = World(["r1"], [m], [m.state_from_output(rng.uniform(low, high), rng.uniform(-np.pi, np.pi))], [region])
-    goal = rng.uniform(low, high)
-    for _ in range(steps):
-        x = world.states[0]
-        p = m.output(x)
-        if np.linalg.norm(goal - p) < 0.05:
-            goal = rng.uniform(low, high)
-        w = np.clip(goal - p, -m.output_speed_limit, m.output_speed_limit)
-        res = world.step(m.input_from_output_velocity(x, w)[None], DT)
+    for x, res in waypoint_drive(m, world, low, high, rng, DT, steps):
         push = res.u_disturbed[0, 0] - res.u_applied[0, 0]          # a cos(theta) inside, else 0
         D = push * np.array([np.cos(x[2]), np.sin(x[2]), 0.0])       # through g(x)
         yield x, res.u_applied[0], res.xdot[0] + rng.normal(0.0, noise, 3), D
