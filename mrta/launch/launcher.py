@@ -32,7 +32,6 @@ Imports stay inside the command functions so `mrta --help` stays fast.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
@@ -409,7 +408,7 @@ def _note_recording(summary_path, record: str) -> None:
 
 def add_commands(sub) -> None:
     """`mrta router` and `mrta launch`."""
-    from mrta.wire.session import add_zenoh_args
+    from mrta.wire.session import add_zenoh_args, add_zenoh_flags
 
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
     add_zenoh_args(p, default_mode="router")
@@ -448,22 +447,17 @@ def add_commands(sub) -> None:
                    help="after SIGINT, kill a child still running after this long")
     p.add_argument("--ready-timeout", type=float, default=READY_TIMEOUT, metavar="S",
                    help="give up when a child is not ready within this long")
-    g = p.add_argument_group("zenoh")
-    g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="use this router instead of starting one (repeatable)")
-    g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help="the started router also listens here for other hosts: tls/0.0.0.0:7447 with --secure "
-                        "(plaintext tcp/0.0.0.0:7447 needs --insecure)")
-    g.add_argument("--config", "-c", dest="zenoh_config", metavar="FILE",
-                   help="zenoh JSON5 config file, the base of the started router's (mrta's required settings "
-                        "merged in, a contradiction is an error)")
-    g.add_argument("--secure", metavar="DIR", default=None,
-                   help="run secured with the identities of `mrta secure init DIR`: the router on TLS only "
-                        "(mutual TLS, the ACL of DIR/router.json5), each child with its own certificate")
-    g.add_argument("--insecure", action="store_true",
-                   help="allow a plaintext --listen endpoint reachable from other hosts")
-    g.add_argument("--gossip-scouting", action=argparse.BooleanOptionalAction, default=False,
-                   help="gossip in the started router (for peers that meet through it)")
+    add_zenoh_flags(p.add_argument_group("zenoh"), {
+        "connect": "use this router instead of starting one (repeatable)",
+        "listen": "the started router also listens here for other hosts: tls/0.0.0.0:7447 with --secure "
+                  "(plaintext tcp/0.0.0.0:7447 needs --insecure)",
+        "config": "zenoh JSON5 config file, the base of the started router's (mrta's required settings "
+                  "merged in, a contradiction is an error)",
+        "secure": "run secured with the identities of `mrta secure init DIR`: the router on TLS only "
+                  "(mutual TLS, the ACL of DIR/router.json5), each child with its own certificate",
+        "insecure": "allow a plaintext --listen endpoint reachable from other hosts",
+        "gossip_scouting": "gossip in the started router (for peers that meet through it)",
+    })
     p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/")
     p.add_argument("--verbose", "-v", action="store_true")
     p.set_defaults(func=_cmd_launch)

@@ -357,6 +357,16 @@ class KeyInfo(NamedTuple):
     role: str | None = None  # alive tokens only
 
 
+class _TeamKey:
+    """A fixed key expression under the team's root: `Keys("lab").allocation == "mrta/lab/allocation"`."""
+
+    def __init__(self, tail: str):
+        self.tail = tail
+
+    def __get__(self, keys: Keys | None, owner: type | None = None) -> Any:
+        return self if keys is None else f"{keys.root}/{self.tail}"
+
+
 @dataclass(frozen=True)
 class Keys:
     """Key expressions of one team. Publish on `for_message(msg)`; subscribe on the wildcards."""
@@ -385,37 +395,17 @@ class Keys:
     def alive(self, role: str, name: str) -> str:
         return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}"
 
-    @property
-    def allocation(self) -> str:
-        return f"{self.root}/allocation"
-
-    @property
-    def specialization(self) -> str:
-        return f"{self.root}/specialization"
-
+    allocation = _TeamKey("allocation")
+    specialization = _TeamKey("specialization")
     # wildcards for subscribers
-    @property
-    def all_states(self) -> str:
-        return f"{self.root}/robot/*/state"
-
-    @property
-    def all_cmds(self) -> str:
-        return f"{self.root}/robot/*/cmd"
-
-    @property
-    def all_psi(self) -> str:
-        return f"{self.root}/psi/*"
-
-    @property
-    def all_heartbeats(self) -> str:
-        return f"{self.root}/heartbeat/*"
+    all_states = _TeamKey("robot/*/state")
+    all_cmds = _TeamKey("robot/*/cmd")
+    all_psi = _TeamKey("psi/*")
+    all_heartbeats = _TeamKey("heartbeat/*")
+    everything = _TeamKey("**")
 
     def all_alive(self, role: str | None = None) -> str:
         return f"{self.root}/alive/" + ("**" if role is None else f"{_choice(role, 'role', ROLES)}/*")
-
-    @property
-    def everything(self) -> str:
-        return f"{self.root}/**"
 
     def for_message(self, msg: Message) -> str:
         topic = TOPIC_OF[type(msg)]

@@ -48,6 +48,25 @@ class ConfigError(ValueError):
     """A zenoh configuration that cannot be used as asked (a conflict, a bad endpoint, a missing identity)."""
 
 
+# Each zenoh flag's spelling and type, in one place; its help is the command's own (mrta launch's differ).
+ZENOH_FLAGS = {
+    "connect": (("--connect", "-e"), dict(action="append", default=[], metavar="ENDPOINT")),
+    "listen": (("--listen", "-l"), dict(action="append", default=[], metavar="ENDPOINT")),
+    "config": (("--config", "-c"), dict(dest="zenoh_config", metavar="FILE")),
+    "secure": (("--secure",), dict(metavar="DIR", default=None)),
+    "insecure": (("--insecure",), dict(action="store_true")),
+    "multicast_scouting": (("--multicast-scouting",), dict(action=argparse.BooleanOptionalAction, default=False)),
+    "gossip_scouting": (("--gossip-scouting",), dict(action=argparse.BooleanOptionalAction, default=False)),
+}
+
+
+def add_zenoh_flags(group, helps: dict[str, str]) -> None:
+    """Add the ZENOH_FLAGS named by `helps` (flag name -> its help), in that order."""
+    for name, text in helps.items():
+        flags, kw = ZENOH_FLAGS[name]
+        group.add_argument(*flags, help=text, **kw)
+
+
 def add_zenoh_args(parser: argparse.ArgumentParser, mode_alias: bool = True,
                    default_mode: str = DEFAULT_MODE) -> argparse.ArgumentParser:
     """Add --zenoh-mode, --connect/--listen/--config, --secure/--insecure and the scouting switches.
@@ -61,23 +80,17 @@ def add_zenoh_args(parser: argparse.ArgumentParser, mode_alias: bool = True,
     g.add_argument(*names, dest="zenoh_mode", choices=MODES, default=None, metavar="{peer,client,router}",
                    help=f"zenoh session mode (default: the --config file's, else {default_mode})")
     parser.set_defaults(default_zenoh_mode=default_mode)
-    g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the file's)")
-    g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on, e.g. tls/0.0.0.0:7447 (repeatable; replaces the file's); "
-                        "plaintext beyond loopback needs --insecure")
-    g.add_argument("--config", "-c", dest="zenoh_config", metavar="FILE",
-                   help="zenoh JSON5 config file, the base: mrta's required settings are merged in "
-                        "(a contradiction is an error); its mode and endpoints hold unless a flag gives them")
-    g.add_argument("--secure", metavar="DIR", default=None,
-                   help="the identity DIR/<name>.json5 written by `mrta secure init` (mutual TLS, ACL)")
-    g.add_argument("--insecure", action="store_true",
-                   help="allow a plaintext --listen endpoint reachable from other hosts")
-    g.add_argument("--multicast-scouting", action=argparse.BooleanOptionalAction,
-                   default=False, help="UDP multicast discovery (default: off)")
-    g.add_argument("--gossip-scouting", action=argparse.BooleanOptionalAction, default=False,
-                   help="gossip discovery; needed for peers that meet only via a router "
-                        "(default: off)")
+    add_zenoh_flags(g, {
+        "connect": "endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the file's)",
+        "listen": "endpoint to listen on, e.g. tls/0.0.0.0:7447 (repeatable; replaces the file's); "
+                  "plaintext beyond loopback needs --insecure",
+        "config": "zenoh JSON5 config file, the base: mrta's required settings are merged in "
+                  "(a contradiction is an error); its mode and endpoints hold unless a flag gives them",
+        "secure": "the identity DIR/<name>.json5 written by `mrta secure init` (mutual TLS, ACL)",
+        "insecure": "allow a plaintext --listen endpoint reachable from other hosts",
+        "multicast_scouting": "UDP multicast discovery (default: off)",
+        "gossip_scouting": "gossip discovery; needed for peers that meet only via a router (default: off)",
+    })
     return parser
 
 
