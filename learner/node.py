@@ -171,7 +171,7 @@ class LearnerNode:
 
         from mrta.wire import Psi, RobotState, WireError, encode
 
-        st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds)  # and its kind
+        st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
         if st is None:
             return
         x = np.array(st.x, dtype=float)

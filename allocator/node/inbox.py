@@ -67,7 +67,7 @@ class TeamInbox:
             self.cond.notify_all()
 
     def on_state(self, sample) -> None:
-        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kind)  # and its kind
+        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kind, kinds=self.kind)
         if msg is None:
             return
         with self.cond:

@@ -52,7 +52,8 @@ _STATUS_RE = re.compile(r"[A-Za-z0-9_.:=+ -]{1,%d}" % MAX_STATUS_LEN, re.ASCII)
 
 # The reasons a message is rejected (WireError.reason): the value checks' (mrta.validate) and the wire's own.
 TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP = "too_large", "empty", "undecodable", "not_a_map"
-BAD_VERSION, BAD_TYPE, BAD_KEY, SPOOFED, UNKNOWN_ROBOT = "bad_version", "bad_type", "bad_key", "spoofed", "unknown_robot"
+BAD_VERSION, BAD_TYPE, BAD_KEY = "bad_version", "bad_type", "bad_key"
+SPOOFED, UNKNOWN_ROBOT = "spoofed", "unknown_robot"
 REASONS = validate.REASONS | {TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP, BAD_VERSION, BAD_TYPE, BAD_KEY, SPOOFED,
                               UNKNOWN_ROBOT}
 
@@ -271,14 +272,14 @@ def _no_duplicate_keys(pairs: list) -> dict:
 
 
 def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
-           known_robots: Collection[str] | Mapping[str, str] | None = None,
+           known_robots: Collection[str] | None = None, kinds: Mapping[str, str] | None = None,
            max_bytes: int = MAX_PAYLOAD_BYTES) -> Message:
     """bytes -> validated message of `expected_type` (None: any type), or WireError.
 
     With `key` (the sample's key expression), the key must be the topic of that
     message type and its robot/sender id must equal the payload's (anti-spoofing).
-    With `known_robots`, every robot id in the message must be in it; when it maps
-    robot id -> kind (a team), a RobotState must also be of its robot's kind.
+    With `known_robots`, every robot id in the message must be in it. With `kinds`
+    (robot id -> kind, a team's), a RobotState must be of its robot's kind.
     """
     if hasattr(payload, "to_bytes"):  # zenoh.ZBytes
         payload = payload.to_bytes()
@@ -320,8 +321,8 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         unknown = [r for r in _robot_ids(msg) if r not in known_robots]
         if unknown:
             raise WireError(UNKNOWN_ROBOT, ", ".join(unknown)[:200])
-        if isinstance(known_robots, Mapping) and isinstance(msg, RobotState) and known_robots[msg.robot] != msg.kind:
-            raise WireError(OUT_OF_RANGE, f"{msg.robot} is a {known_robots[msg.robot]}, state says {msg.kind}")
+    if kinds is not None and isinstance(msg, RobotState) and kinds.get(msg.robot, msg.kind) != msg.kind:
+        raise WireError(OUT_OF_RANGE, f"{msg.robot} is a {kinds[msg.robot]}, state says {msg.kind}")
     return msg
 
 

@@ -299,10 +299,10 @@ def test_known_robots():
     assert decode(body(), RobotState, known_robots={"r1", "r2"}) == GOOD
     a = encode(Allocation(0, 0.0, ["r1", "r3"], ["a"], ["a", ""], "optimal", 2.0))
     assert reason(a, Allocation, known_robots={"r1"}) == "unknown_robot"
-    # a team (robot id -> kind): a state must also be of its robot's kind
-    assert decode(body(), RobotState, known_robots={"r1": "unicycle"}) == GOOD
-    assert reason(body(), known_robots={"r1": "single_integrator"}) == "out_of_range"
-    assert reason(body(), known_robots={"r2": "unicycle"}) == "unknown_robot"
+    # a team's kinds (robot id -> kind): a state must be of its robot's kind
+    assert decode(body(), RobotState, known_robots={"r1"}, kinds={"r1": "unicycle"}) == GOOD
+    assert reason(body(), kinds={"r1": "single_integrator"}) == "out_of_range"
+    assert reason(body(), known_robots={"r2": "unicycle"}, kinds={"r2": "unicycle"}) == "unknown_robot"
 
 
 def test_construction_validates_too():
