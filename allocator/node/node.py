@@ -12,7 +12,6 @@ import re
 import threading
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 import numpy as np
 import zenoh

@@ -1,7 +1,6 @@
 """`mrta allocator`: the process shell around AllocatorNode (session, tokens, heartbeats, outputs, arguments)."""
 from __future__ import annotations
 
-import argparse
 import logging
 import threading
 import time

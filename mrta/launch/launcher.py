@@ -32,6 +32,7 @@ Imports stay inside the command functions so `mrta --help` stays fast.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
