@@ -188,7 +188,8 @@ class Agent:
 
     def stats(self) -> dict:
         """The exit stats (one `stats {json}` line on stdout): counts, and monotonic times (real time)."""
-        return {"robot": self.id, "applied": self.applied, "watchdog_trips": self.watchdog_trips,
+        return {"robot": self.id, "started_at": self._t0, "ended_at": time.monotonic(),
+                "applied": self.applied, "watchdog_trips": self.watchdog_trips,
                 "stale": self.inbox.stale, "unmeasured": self.unmeasured, "stale_applied": len(self.stale_applied),
                 "stale_applied_at": self.stale_applied, "stops_at": self.stops, "resumes_at": self.resumes,
                 "dropped": {f"{t}/{r}": n for (t, r), n in sorted(self.inbox.drops.snapshot().items())}}

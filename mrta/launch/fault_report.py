@@ -6,8 +6,9 @@ one clock for every process of a host, network namespaces included):
 - `Observed`: what the launcher's own zenoh session received: per robot its
   states (receipt time, the robot's own t, moving or not), the allocations
   (receipt time, robots, top tasks) and the receipt times of `psi`;
-- the agents' exit stats (`stats {json}` lines, agents/agent.py): the times each
-  robot went to zero velocity and was commanded again, and the times it first
+- the agents' exit stats (`stats {json}` lines, agents/agent.py), one per life
+  of a robot (a killed life reports nothing): when it started and ended, the
+  times it went to zero velocity and was commanded again, and the times it first
   applied a command older than its watchdog;
 - per fault, when the launcher performed it (`at`) and when it was over (`end`:
   the SIGCONT of a stop, the kill itself otherwise).
@@ -20,7 +21,9 @@ Per fault (seconds; None where it does not apply or did not happen):
   the victim's task before the fault holds it (robot faults);
 - recover: from `end` until the team is whole again: the robot back in an
   allocation (robot stop/restart); every expected robot in an allocation and
-  commanded again (allocator and router stop/restart); the first psi (learner);
+  commanded again (allocator and router stop/restart); the first psi (learner).
+  After a restart only what arrives once the new process is ready counts (what
+  the old one sent just before its kill may still be in flight);
 - stale_applied: commands the agents applied older than their watchdog, from
   `at` to the next fault (None when no agent reported);
 - stall: the longest gap between allocations received from `at` to the window's
@@ -67,13 +70,15 @@ def _stops_from_states(rows: list, since: float, until: float) -> list:
 
 
 def _robot_stop(robot: str, stats: dict | None, obs: Observed, at: float, until: float):
-    """When the robot was at zero velocity after `at` (0 if it already was), or None."""
-    if stats is not None:
+    """When the robot was at zero velocity after `at` (0 if it already was), or None. From its agent's stats
+    when the life it was in at `at` reported them, else from its states."""
+    life = next(((a, b) for a, b in (stats or {}).get("lives", []) if a <= at <= b), None)
+    if life is not None:
         stops, resumes = stats.get("stops_at", []), stats.get("resumes_at", [])
-        last_stop, last_resume = max([s for s in stops if s < at], default=None), max(
-            [r for r in resumes if r < at], default=None)
-        if last_stop is not None and (last_resume is None or last_resume < last_stop):
-            return 0.0  # stopped before the fault and not commanded since
+        last_stop = max([s for s in stops if life[0] <= s < at], default=None)
+        last_resume = max([r for r in resumes if life[0] <= r < at], default=None)
+        if last_resume is None or (last_stop is not None and last_stop > last_resume):
+            return 0.0  # at rest at the fault: not commanded yet in this life, or stopped since
         first = _first(sorted(stops), at, until)
     else:
         onsets = [s for s in _stops_from_states(obs.states.get(robot, []), at, until) if s >= at]
@@ -94,15 +99,17 @@ def _stall(allocs: list, since: float, until: float):
 
 
 def fault_figures(fault, at: float | None, end: float | None, next_at: float, obs: Observed,
-                  agent_stats: dict, expected: list, realtime: bool) -> dict:
+                  agent_stats: dict, expected: list, realtime: bool, fresh_from: float | None = None) -> dict:
     """One fault's figures (see the module docstring). `agent_stats`: robot -> its stats (all its lives
     merged); `expected`: the robots that should be in the team after this fault; `next_at`: the next
-    fault's `at` (or the end of the observation)."""
+    fault's `at` (or the end of the observation); `fresh_from`: when a restarted process was ready
+    (evidence of recovery counts from then; recover is still measured from `end`)."""
     row = {"fault": fault.label(), "t": fault.t, "process": fault.process, "action": fault.action,
            "performed": at is not None, **{k: None for k in FIGURES}}
     if at is None:
         return row
     end = at if end is None else end
+    since = end if fresh_from is None else max(end, fresh_from)  # evidence of recovery from here on
     allocs = [a for a in obs.allocs if a[0] >= at]
     victim = fault.process if fault.process not in ("allocator", "learner", "router") else None
     if victim is not None:
@@ -118,11 +125,11 @@ def fault_figures(fault, at: float | None, end: float | None, next_at: float, ob
                                                                   for r, m in zip(rs, tp))), None)
                 row["reassign"] = None if hit is None else hit - at
         if fault.action != "kill":
-            back = next((rx for rx, robots, _ in obs.allocs if rx >= end and victim in robots), None)
+            back = next((rx for rx, robots, _ in obs.allocs if rx >= since and victim in robots), None)
             row["recover"] = None if back is None else back - end
     elif fault.process == "learner":
         if fault.action != "kill":
-            back = _first(sorted(obs.psi), end)
+            back = _first(sorted(obs.psi), since)
             row["recover"] = None if back is None else back - end
     else:  # the allocator or the router: every robot has to stop, then the team has to resume
         if realtime:
@@ -130,14 +137,14 @@ def fault_figures(fault, at: float | None, end: float | None, next_at: float, ob
             row["stop"] = None if not stops or any(s is None for s in stops) else max(stops)
             row["stop_by_robot"] = dict(zip(expected, stops))
         if fault.action != "kill":
-            whole = next((rx for rx, robots, _ in obs.allocs if rx >= end and set(expected) <= set(robots)), None)
+            whole = next((rx for rx, robots, _ in obs.allocs if rx >= since and set(expected) <= set(robots)), None)
             if whole is not None:
                 moving = [whole]
                 for r in expected:
                     st = agent_stats.get(r)
                     stopped = st is not None and any(at <= s < next_at for s in st.get("stops_at", []))
                     if stopped:
-                        moving.append(_first(sorted(st.get("resumes_at", [])), end, next_at))
+                        moving.append(_first(sorted(st.get("resumes_at", [])), since, next_at))
                 row["recover"] = None if any(m is None for m in moving) else max(moving) - end
     reported = [st for st in agent_stats.values() if st is not None]
     if reported:
@@ -153,7 +160,9 @@ def merge_stats(stats_list: list) -> dict:
         if not st or "robot" not in st:
             continue
         m = out.setdefault(st["robot"], {"stops_at": [], "resumes_at": [], "stale_applied_at": [],
-                                         "stale_applied": 0, "stale": 0})
+                                         "stale_applied": 0, "stale": 0, "lives": []})
+        if "started_at" in st and "ended_at" in st:
+            m["lives"] = sorted(m["lives"] + [(st["started_at"], st["ended_at"])])
         for k in ("stops_at", "resumes_at", "stale_applied_at"):
             m[k] = sorted(m[k] + list(st.get(k, [])))
         m["stale_applied"] += int(st.get("stale_applied", 0))
@@ -161,17 +170,15 @@ def merge_stats(stats_list: list) -> dict:
     return out
 
 
-def fault_table(rows: list) -> str:
-    """The fault table (stop, drop, re-assign, recover, stale applied, stall), one line per fault."""
-    head = ("fault", "stop s", "drop s", "re-assign s", "recover s", "stale applied", "stall s")
+def fault_table(rows: list, stream=None) -> str:
+    """The fault table (stop, drop, re-assign, recover, stale applied, stall), one line per fault
+    (mrta.run.tables.render: styled on a terminal, plain ASCII otherwise)."""
+    from mrta.run.tables import render
 
     def fmt(v):
         return "-" if v is None else (str(v) if isinstance(v, int) else f"{v:.3f}")
 
-    lines = [head] + [(r["fault"] + ("" if r["performed"] else " (not performed)"),
-                       *(fmt(r[k]) for k in FIGURES)) for r in rows]
-    widths = [max(len(str(ln[c])) for ln in lines) for c in range(len(head))]
-    text = ["  ".join(str(v).ljust(w) if c == 0 else str(v).rjust(w) for c, (v, w) in enumerate(zip(ln, widths)))
-            for ln in lines]
-    text.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(text)
+    head = ("fault", "stop s", "drop s", "re-assign s", "recover s", "stale applied", "stall s")
+    cells = [(r["fault"] + ("" if r["performed"] else " (not performed)"), *(fmt(r[k]) for k in FIGURES))
+             for r in rows]
+    return render(head, cells, left=1, stream=stream)

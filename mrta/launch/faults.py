@@ -98,6 +98,7 @@ class FaultRunner(threading.Thread):
         self.at: list = [None] * len(faults)  # monotonic time each fault was performed
         self.end: list = [None] * len(faults)  # ... and was over (SIGCONT of a stop)
         self.lives: list = []  # every Child a fault replaced (their exit stats count too)
+        self.new_life: dict = {}  # fault index -> the Child a restart started
         self.ended_run_at: float | None = None  # a kill of the allocator or the router: the run ends SETTLE s later
         self.done = threading.Event()
 
@@ -153,7 +154,7 @@ class FaultRunner(threading.Thread):
                 child.send(signal.SIGSTOP)
                 pending.append((self.at[i] + f.duration, i))
             else:
-                self.children[name] = child.respawn()
+                self.children[name] = self.new_life[i] = child.respawn()
                 self.lives.append(child)
                 self.end[i] = self.at[i]
                 if f.process in ("allocator", "router"):
@@ -177,8 +178,9 @@ class FaultRunner(threading.Thread):
         for i, f in enumerate(self.faults):
             later = [a for a in self.at[i + 1:] if a is not None]
             expected = [r for r in robot_ids if r not in gone and r != f.process]
+            new = self.new_life.get(i)
             row = fault_figures(f, self.at[i], self.end[i], later[0] if later else horizon, obs, merged,
-                                expected, realtime)
+                                expected, realtime, fresh_from=None if new is None else new.ready_at)
             t0 = self.watch.t0
             row["at"] = None if self.at[i] is None or t0 is None else self.at[i] - t0  # run time performed
             rows.append(row)

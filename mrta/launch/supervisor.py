@@ -47,6 +47,7 @@ class Child:
         self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
                                      env=env, text=True, bufsize=1, start_new_session=True)
         self.ready = threading.Event()
+        self.ready_at: float | None = None  # monotonic time its ready line was read
         self.killed = False  # by stop()/shutdown(), after its grace
         self.stop_seconds: float | None = None  # from the stop signal until it was seen to exit (shutdown)
         self._readers = [threading.Thread(target=self._read, args=(self.proc.stdout, self.out, echo, True),
@@ -61,6 +62,7 @@ class Child:
         for line in stream:
             lines.append(line)
             if watch and not self.ready.is_set() and "ready" in line:
+                self.ready_at = time.monotonic()
                 self.ready.set()
             if echo and not line.startswith(STATS):
                 sys.stdout.write(line)

@@ -229,6 +229,7 @@ def test_realtime_exit_stats_time_the_stops_resumes_and_stale_commands_applied()
     assert st["stops_at"] == [now + 0.2] and st["resumes_at"] == [now + 0.01, now + 0.26]
     assert st["stale_applied"] == 1 and st["stale_applied_at"] == [now + 0.26]
     assert st["robot"] == "r1" and st["watchdog_trips"] == 1 and st["dropped"] == {}
+    assert st["started_at"] <= now and st["ended_at"] >= now
 
 
 # --- one agent over zenoh ---------------------------------------------------------------------

@@ -34,8 +34,10 @@ def test_robot_stop_recovers_when_it_is_back_in_an_allocation():
 def test_allocator_stop_stop_recover_and_stale_from_the_agents_stats():
     obs = Observed(allocs=allocs(0.0, 3.0, ["r1", "r2"], ["t1", "t2"]) + allocs(4.02, 6.0, ["r1", "r2"], ["t1", "t2"]))
     stats = merge_stats([
-        {"robot": "r1", "stops_at": [3.09], "resumes_at": [4.05], "stale_applied_at": [4.03, 99.0]},
-        {"robot": "r2", "stops_at": [1.0, 3.1], "resumes_at": [2.0, 4.1], "stale_applied_at": []},
+        {"robot": "r1", "started_at": 0.0, "ended_at": 100.0, "stops_at": [3.09], "resumes_at": [0.5, 4.05],
+         "stale_applied_at": [4.03, 99.0]},
+        {"robot": "r2", "started_at": 0.0, "ended_at": 100.0, "stops_at": [1.0, 3.1], "resumes_at": [0.5, 2.0, 4.1],
+         "stale_applied_at": []},
     ])
     row = fault_figures(FaultSpec(3.0, "allocator", "stop", 1.0), 3.0, 4.0, 10.0, obs, stats, ["r1", "r2"], True)
     assert row["stop"] == pytest.approx(0.1) and row["stop_by_robot"]["r1"] == pytest.approx(0.09)
@@ -46,20 +48,24 @@ def test_allocator_stop_stop_recover_and_stale_from_the_agents_stats():
 
 def test_a_robot_already_stopped_counts_zero_and_one_that_never_stops_makes_stop_none():
     obs = Observed(allocs=allocs(0.0, 3.0, ["r1", "r2"], ["t1", "t2"]))
-    stats = merge_stats([{"robot": "r1", "stops_at": [2.5], "resumes_at": []},
-                         {"robot": "r2", "stops_at": [], "resumes_at": []}])
-    row = fault_figures(FaultSpec(3.0, "router", "kill"), 3.0, 3.0, 10.0, obs, stats, ["r1", "r2"], True)
-    assert row["stop_by_robot"] == {"r1": 0.0, "r2": None} and row["stop"] is None
+    stats = merge_stats([{"robot": "r1", "started_at": 0.0, "ended_at": 20.0, "stops_at": [2.5], "resumes_at": [1.0]},
+                         {"robot": "r2", "started_at": 0.0, "ended_at": 20.0, "stops_at": [], "resumes_at": [1.0]},
+                         {"robot": "r3", "started_at": 2.0, "ended_at": 20.0, "stops_at": [], "resumes_at": []}])
+    row = fault_figures(FaultSpec(3.0, "router", "kill"), 3.0, 3.0, 10.0, obs, stats, ["r1", "r2", "r3"], True)
+    # r1 stopped before the fault, r3 never commanded in its life yet: both at rest; r2 never stopped
+    assert row["stop_by_robot"] == {"r1": 0.0, "r2": None, "r3": 0.0} and row["stop"] is None
     assert row["recover"] is None and row["stall"] is None  # no allocation after a router kill
 
 
-def test_stop_from_the_robots_own_states_when_no_agent_reports():
-    """A remote robot: its state t (own clock, offset 100 s) maps to the launcher's clock by the smallest
-    receipt-minus-t before the fault; the first state with u == 0 after the fault is its stop."""
+@pytest.mark.parametrize("stats", [{}, {"r1": {"lives": [(150.0, 160.0)], "stops_at": [155.0]}}])
+def test_stop_from_the_robots_own_states_when_no_agent_reports(stats):
+    """A remote robot, or one whose life at the fault was killed (its stats are a later life's): its state t
+    (own clock, offset 100 s) maps to the launcher's clock by the smallest receipt-minus-t before the fault;
+    the first state with u == 0 after the fault is its stop."""
     rows = [(100.0 + k * DT + 0.004, k * DT, True) for k in range(100)]  # moving, 4 ms latency
     rows += [(100.0 + k * DT + 0.004, k * DT, False) for k in range(100, 120)]  # stopped from t = 3.3
     obs = Observed(states={"r1": rows}, allocs=allocs(100.0, 103.0, ["r1"], ["t1"]))
-    row = fault_figures(FaultSpec(3.0, "allocator", "kill"), 103.2, 103.2, 110.0, obs, {}, ["r1"], True)
+    row = fault_figures(FaultSpec(3.0, "allocator", "kill"), 103.2, 103.2, 110.0, obs, stats, ["r1"], True)
     assert row["stop"] == pytest.approx(100 * DT - 3.2 + 0.004)
 
 
@@ -69,6 +75,18 @@ def test_learner_restart_recovers_at_the_first_psi_and_lockstep_has_no_stop():
     assert row["recover"] == pytest.approx(4.5) and row["stall"] == pytest.approx(DT)
     row = fault_figures(FaultSpec(5.0, "allocator", "stop", 1.0), 5.0, 6.0, 20.0, obs, {}, ["r1"], False)
     assert row["stop"] is None and "stop_by_robot" not in row
+
+
+def test_after_a_restart_only_what_comes_once_the_new_process_is_ready_counts():
+    """A psi of the killed learner still in flight (5.01) is no recovery; the new one's first (9.5) is,
+    measured from the kill."""
+    obs = Observed(psi=[4.9, 5.01, 9.5], allocs=allocs(0.0, 12.0, ["r1"], ["t1"]))
+    row = fault_figures(FaultSpec(5.0, "learner", "restart"), 5.0, 5.0, 20.0, obs, {}, ["r1"], True, fresh_from=8.0)
+    assert row["recover"] == pytest.approx(4.5)
+    robot = Observed(allocs=allocs(0.0, 5.1, ["r1", "r2"], ["t1", "t2"]) + allocs(5.1, 7.0, ["r1"], ["t1"])
+                     + allocs(7.0, 9.0, ["r1", "r2"], ["t1", "t2"]))
+    row = fault_figures(FaultSpec(5.0, "r2", "restart"), 5.0, 5.0, 20.0, robot, {}, ["r1"], True, fresh_from=6.5)
+    assert row["recover"] == pytest.approx(2.0) and row["drop"] == pytest.approx(0.1, abs=0.04)
 
 
 def test_a_fault_not_performed_has_no_figures_and_the_table_says_so():
