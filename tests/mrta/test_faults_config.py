@@ -67,7 +67,7 @@ def test_faults_file_and_shipped_demo(tmp_path):
     with pytest.raises(ScenarioError, match=r"f.toml: extra: unknown key"):
         load_faults(str(path), ["a", "b"])
     demo = load_faults("demo", ["r1", "r2", "r3", "r4"], 1300 * 0.033)  # a bare name: the shipped plans
-    assert {f.process for f in demo} == {"allocator", "r4", "learner", "router"}
+    assert {f.process for f in demo} == {"allocator", "r2", "r4", "learner", "router"}
     assert {f.action for f in demo} == {"kill", "stop", "restart"}
 
 
