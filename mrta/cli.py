@@ -163,11 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
     from allocator.node.command import add_command as add_allocator
     from learner.node import add_command as add_learner
     from mrta.launch.launcher import add_commands as add_launch
+    from mrta.secure.command import add_command as add_secure
 
     add_agent(sub)
     add_allocator(sub)
     add_learner(sub)
     add_launch(sub)  # router, launch
+    add_secure(sub)
     return parser
 
 
