@@ -243,3 +243,35 @@ def test_each_identity_reads_only_what_its_role_reads(team):
         finally:
             for s in sessions.values():
                 s.close()
+
+
+def test_identities_reconnect_by_themselves_after_a_router_restart(team):
+    """The router restarted on the same endpoint (what `revoke` asks for): clients come back on their own."""
+    from mrta.wire.session import open_router
+
+    ep = tls_endpoint()
+    got = queue.Queue()
+    router = open_router(ep, config_file=str(team / "router.json5"))
+    try:
+        r1, alloc = (identity_session(team / f"{n}.json5", ep) for n in ("r1", "allocator"))
+        alloc.declare_subscriber(KEYS.state("r1"), lambda s: got.put(time.monotonic()))
+        time.sleep(0.5)
+        r1.put(KEYS.state("r1"), _state("r1"))
+        got.get(timeout=10)
+        router.close()
+        down = time.monotonic()
+        time.sleep(1.0)
+        router = open_router(ep, config_file=str(team / "router.json5"))
+        back = None
+        while back is None and time.monotonic() - down < 30:
+            r1.put(KEYS.state("r1"), _state("r1"))
+            try:
+                back = got.get(timeout=0.25) - down
+            except queue.Empty:
+                pass
+        assert back is not None, "no state delivered within 30 s of the router restart"
+        print(f"router down for 1.0 s: states flow again {back:.2f} s after it went down")
+        r1.close()
+        alloc.close()
+    finally:
+        router.close()
