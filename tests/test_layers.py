@@ -6,7 +6,7 @@ and the lazy `_EXPORTS` tables of the package inits), mapped to their layers:
 
     0  sim, mrta.errors, mrta.validate              (models, world, safety filter; the bottom)
     1  allocator, learner                           (the algorithm cores)
-    2  mrta.wire, mrta.config, mrta.run             (the shared runtime)
+    2  mrta.wire, mrta.config, mrta.run, mrta.secure (the shared runtime)
     3  agents, allocator.node, learner.node         (the process nodes)
     4  mrta.cli, mrta.launch, mrta.bench            (the entry points)
 
@@ -25,7 +25,7 @@ PACKAGES = ("sim", "allocator", "learner", "agents", "mrta")
 LAYERS = {
     "sim": 0, "mrta": 0, "mrta.errors": 0, "mrta.validate": 0,
     "allocator": 1, "learner": 1,
-    "mrta.wire": 2, "mrta.config": 2, "mrta.run": 2,
+    "mrta.wire": 2, "mrta.config": 2, "mrta.run": 2, "mrta.secure": 2,
     "agents": 3, "allocator.node": 3, "learner.node": 3,
     "mrta.cli": 4, "mrta.launch": 4, "mrta.bench": 4,
 }
