@@ -209,7 +209,7 @@ def _cmd_launch(args) -> int:
             argv = base + ["router"] + [a for ep in listen for a in ("--listen", ep)]
             argv += (["--secure", args.secure] if args.secure else
                      ["--config", args.zenoh_config] if args.zenoh_config else [])
-            argv += (["--gossip-scouting"] if args.gossip_scouting else [])
+            argv += (["--gossip-scouting"] if args.gossip_scouting else []) + (["--insecure"] if args.insecure else [])
             children["router"] = Child("router", argv, env)
             why = wait_ready([children["router"]], args.ready_timeout, stop)
             if why is not None:
