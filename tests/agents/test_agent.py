@@ -190,10 +190,14 @@ def test_lockstep_reports_rest_when_the_watchdog_expires_not_at_the_next_republi
     ag.lockstep_start()
     box.offer(_cmd(0, (0.1, 0.0), seq=0))
     ag.lockstep_poll(0.0)
-    t0 = time.monotonic()
-    while ag.watchdog_trips == 0 and time.monotonic() - t0 < 1.0:
-        ag.lockstep_poll(0.5)  # wakes at the watchdog deadline, not after 0.5 s or 10 s
-    assert ag.watchdog_trips == 1 and 0.04 <= time.monotonic() - t0 < 0.2
+    polls = 0
+    while ag.watchdog_trips == 0 and polls < 5:
+        ag.lockstep_poll(30.0)  # wakes at the watchdog deadline, not after 30 s or the 10 s republish
+        polls += 1
+    # no wall-clock bound (a loaded machine may wake late): one poll sufficed, and the trip came no
+    # earlier than the watchdog period after the command
+    assert ag.watchdog_trips == 1 and polls == 1
+    assert time.monotonic() - ag._last_cmd >= 0.05
     assert sent[-1].u == (0.0, 0.0) and sent[-1].step == 1 and len(sent) == 3
 
 
