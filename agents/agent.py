@@ -177,7 +177,8 @@ class Agent:
         self.stopped = True  # no command yet: at rest
         # real time, for the fault report (exit stats, mrta/launch/faults.py): monotonic times the robot
         # went to zero velocity and was commanded again, and commands first applied when older than
-        # the watchdog by the allocator's issued_at (one host's clock: the launcher's own check)
+        # the watchdog plus a period by the allocator's issued_at (one host's clock: the launcher's own check,
+        # independent of the protocol's freshness rule)
         self.stops: list = []
         self.resumes: list = []
         self.stale_applied: list = []
@@ -252,7 +253,7 @@ class Agent:
             u = np.array(cmd.u, dtype=float)
             if cmd.seq != self._used_seq:  # its first period
                 self._used_seq = cmd.seq
-                if time.time() - cmd.issued_at > self.watchdog:
+                if time.time() - cmd.issued_at > self.watchdog + self.dt:  # older than it could be fresh
                     _note(self.stale_applied, now)
             if self.stopped:
                 log.info("commanded again")

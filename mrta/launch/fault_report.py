@@ -9,7 +9,7 @@ one clock for every process of a host, network namespaces included):
 - the agents' exit stats (`stats {json}` lines, agents/agent.py), one per life
   of a robot (a killed life reports nothing): when it started and ended, the
   times it went to zero velocity and was commanded again, and the times it first
-  applied a command older than its watchdog;
+  applied a command older than its watchdog plus one period;
 - per fault, when the launcher performed it (`at`) and when it was over (`end`:
   the SIGCONT of a stop, the kill itself otherwise).
 
