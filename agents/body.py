@@ -9,7 +9,7 @@ sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit
 like the embedded run's World). A hardware driver implements the same four
 members:
 
-    kind                   "unicycle" | "single_integrator" (wire.KINDS): the state layout
+    kind                   a name in sim.kinds.ROBOT_KINDS ("unicycle", "single_integrator"): the state layout
     model                  the robot's nominal model with its own limits (sim.robots), e.g.
                            Unicycle(v_max=0.22, omega_max=2.84) for a TurtleBot3: the agent
                            announces it, the allocator plans with it
@@ -39,8 +39,8 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from sim.robots import ROBOT_KINDS, RobotModel
-from sim.world import DisturbanceRegion, saturate, true_step, wrap_angle
+from sim.kinds import ROBOT_KINDS, RobotModel, wrap_heading
+from sim.world import DisturbanceRegion, saturate, true_step
 
 
 @dataclass(frozen=True)
@@ -93,9 +93,7 @@ class SimBody:
             raise ValueError(f"input must be 2 finite numbers, got {u!r}")
         x = self._x
         x_next, _ = true_step(self.model, x, u, dt, self.regions)
-        d = x_next - x
-        if self.model.n_state >= 3:
-            d[2] = wrap_angle(d[2])  # heading crossed +-pi: the true turn
+        d = wrap_heading(self.model, x_next - x)  # heading crossed +-pi: the true turn
         self._x = x_next
         return BodyStep(x_next.copy(), d / dt, saturate(self.model, u))
 

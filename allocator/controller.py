@@ -6,7 +6,7 @@ between steps (a robot that vanishes is forgotten; one that joins starts from
 its initial specialization).
 
 The caller's cycle per control step:
-    decision = allocator.step(ids, models, states, psis)   # psis None in baseline mode
+    decision = allocator.step(ids, models, states, psis, t)  # psis None in baseline mode; t the step's time
     u_safe = <safety filter>(decision.u)                   # always last, as on the Robotarium
     allocator.commit(ids, u_safe)                          # what the robots were really given
 The specialization update for step k happens at the start of step k+1, when
@@ -23,14 +23,20 @@ from allocator.miqp import solve
 from allocator.problem import Params, Problem
 from allocator.rows import Gamma, robot_rows
 from allocator.specialization import progress_gap, update_specialization
+from allocator.tasks import TaskSet, as_task_set
 
 MODES = ("robust", "baseline")
 
 
 @dataclass(frozen=True)
 class TeamConfig:
-    task_ids: tuple
-    goals: np.ndarray  # (M, 2)
+    """The team's tasks and the method's parameters.
+
+    tasks: a TaskSet, or anything `allocator.tasks.as_task_set` takes (a sequence
+    of tasks of any kinds, or go-to-goal goals (M, 2), named t1 ... tM).
+    """
+
+    tasks: TaskSet
     pi_star: np.ndarray  # (M,)
     T: np.ndarray  # (M,)
     params: Params
@@ -42,6 +48,11 @@ class TeamConfig:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        object.__setattr__(self, "tasks", as_task_set(self.tasks))
+
+    @property
+    def task_ids(self) -> tuple:
+        return self.tasks.ids
 
 
 @dataclass
@@ -82,27 +93,32 @@ class AdaptiveAllocator:
             self.memory[rid] = _Memory(s=self.initial_s.get(rid, np.ones(M)).copy())
         return self.memory[rid]
 
-    def _update_specializations(self, ids, models, states) -> None:
+    def _update_specializations(self, ids, models, states, t) -> None:
         cfg = self.config
         for rid, model, x in zip(ids, models, states):
             mem = self._memory(rid)
             if mem.x is None or mem.u is None or mem.top < 0:
                 continue
             psi = mem.psi if cfg.mode == "robust" else None
-            dh = progress_gap(model, mem.x, mem.u, x, cfg.goals, cfg.dt, psi)
+            dh = progress_gap(model, mem.x, mem.u, x, cfg.tasks, cfg.dt, psi, t)
             alpha = np.zeros(len(cfg.task_ids))
             alpha[mem.top] = 1.0
             mem.s = update_specialization(mem.s, alpha, dh, cfg.beta)
 
-    def step(self, ids, models, states, psis=None) -> Decision:
+    def step(self, ids, models, states, psis=None, t: float | None = None) -> Decision:
+        """One step at time t (s): the specialization update for the previous step, rows, MIQP, inputs.
+
+        psis: per robot the (p, n) Psi vertices or None (ignored in baseline mode);
+        t: the time of `states`, needed when a task moves (its goal is evaluated at t).
+        """
         cfg = self.config
         ids = list(ids)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
-        self._update_specializations(ids, models, states)
+        self._update_specializations(ids, models, states, t)
         if cfg.mode == "baseline" or psis is None:
             psis = [None] * len(ids)
-        rows = [robot_rows(m, x, cfg.goals, cfg.gamma, p) for m, x, p in zip(models, states, psis)]
+        rows = [robot_rows(m, x, cfg.tasks, cfg.gamma, p, t) for m, x, p in zip(models, states, psis)]
         s = self.specializations(ids)
         # The remembered tops are both the search's seed and, for params.switch_cost,
         # the previous allocation (-1 for a robot that just joined or had no task).

@@ -2,7 +2,7 @@
 
 Robots are unicycles placed uniformly in the Robotarium arena (3.2 m x 2 m)
 with random headings, tasks are go-to-goal CBFs with uniform goals, inputs
-are limited to 0.2 (the reference code's u_max), specializations are random
+are limited to the reference code's u_max (0.2 m/s), specializations are random
 with some zeros, and the desired distribution is uniform. The adversarial
 instances (arbitrary rows, scales and parameters) and the switching variant
 serve the exactness tests.
@@ -13,10 +13,11 @@ import numpy as np
 
 from allocator.problem import Params, Problem
 from allocator.rows import Gamma, team_rows
-from sim.robots import Unicycle
+from sim.kinds import Unicycle
+from sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, OUTPUT_SPEED_MAX
 
-ARENA_LOW = np.array([-1.6, -1.0])
-ARENA_HIGH = np.array([1.6, 1.0])
+ARENA_LOW = np.array([ARENA_X_MIN, ARENA_Y_MIN])
+ARENA_HIGH = np.array([ARENA_X_MAX, ARENA_Y_MAX])
 BENCH_GAMMA = Gamma("linear", 0.08)
 BENCH_PARAMS = Params(C=1e3, l=1e-3, kappa=1e4, delta_max=10.0)  # the scenarios' values
 
@@ -31,12 +32,13 @@ def random_team(rng: np.random.Generator, n_robots: int, n_tasks: int):
     return np.hstack([pos, theta]), goals, s
 
 
-def team_problem(states: np.ndarray, goals: np.ndarray, s: np.ndarray,
+def team_problem(states: np.ndarray, tasks, s: np.ndarray,
                  gamma: Gamma = BENCH_GAMMA, params: Params = BENCH_PARAMS,
-                 u_max: float = 0.2) -> Problem:
+                 u_max: float = OUTPUT_SPEED_MAX, t: float | None = None) -> Problem:
+    """The MIQP of unicycles at `states` (N, 3) for `tasks` (any kinds, or go-to-goal goals (M, 2)) at time t."""
     model = Unicycle()
-    N, M = len(states), len(goals)
-    Lg, r = team_rows([model] * N, list(states), goals, gamma)
+    N, M = len(states), len(tasks)
+    Lg, r = team_rows([model] * N, list(states), tasks, gamma, t=t)
     return Problem.build(Lg, r, s, np.full((N, 2), u_max), np.full(M, 1.0 / M), params=params)
 
 

@@ -1,13 +1,16 @@
-"""Task CBF rows: from robot states, go-to-goal tasks and an optional Psi to (Lg, r).
+"""Task CBF rows: from robot states, the team's tasks, the step's time and an optional Psi to (Lg, r).
 
-A go-to-goal task j is h_j(x) = -||p(x) - goal_j||^2 on the robot's output
-point p. The MIQP's input is the output point's velocity w (sim/robots.py),
-so p' = J_p f(x) + w and its row is  Lg_j . w + delta_j >= r_j  with
+Task j is a CBF h_j(p, t) = -V_j(p, t) on the robot's output point p (the task
+kinds, allocator/tasks/). The MIQP's input is the output point's velocity w
+(sim/kinds/), so p' = J_p f(x) + w, and the CBF condition
+dh/dt + gamma(h) >= 0 with dh/dt = grad_p h . p' + d_t h becomes the row
+Lg_j . w + delta_j >= r_j with
     Lg_j = grad_p h_j,
-    r_j  = -grad_p h_j . J_p f(x) - gamma(h_j(x)) [- min_k grad_x h_j(x)^T psi_k   (robust, eq. (12))],
-psi_k being the learned disturbance's hull vertices in state space.
-The minimum over the convex hull co{psi_k} is attained at a vertex, so it is a
-min over the given points.
+    r_j  = -grad_p h_j . J_p f(x) - d_t h_j - gamma(h_j) [- min_k grad_x h_j(x)^T psi_k   (robust, eq. (12))],
+d_t h_j the task's own time derivative at fixed p (zero for a static goal; a
+moving goal's feed-forward), psi_k the learned disturbance's hull vertices in
+state space. The minimum over the convex hull co{psi_k} is attained at a
+vertex, so it is a min over the given points.
 """
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.robots import RobotModel
+from allocator.tasks import TaskSet, as_task_set
+from sim.kinds import RobotModel
 
 
 @dataclass(frozen=True)
@@ -38,19 +42,24 @@ class Gamma:
         return self.gain * np.cbrt(h)
 
 
-def task_values(model: RobotModel, x: np.ndarray, goals: np.ndarray):
-    """h (M,), grad_p h (M, 2) and grad_x h (M, n) of every go-to-goal task at state x."""
+def _values(model: RobotModel, x: np.ndarray, tasks: TaskSet, t: float | None):
     p = model.output(x)
-    diff = p[None, :] - goals  # (M, 2)
-    h = -np.sum(diff**2, axis=1)
-    grad_p = -2.0 * diff
+    h, grad_p, dh_dt = tasks.values(p, t)
     grad_x = grad_p @ model.output_jacobian(x)  # chain rule through p(x)
-    return h, grad_p, grad_x
+    return h, grad_p, grad_x, dh_dt
 
 
-def energies(model: RobotModel, x: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    """V_j = ||p - goal_j||^2 = -h_j for every task."""
-    return -task_values(model, x, goals)[0]
+def task_values(model: RobotModel, x: np.ndarray, tasks, t: float | None = None):
+    """h (M,), grad_p h (M, 2) and grad_x h (M, n) of every task at state x and time t.
+
+    tasks: a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) (allocator.tasks.as_task_set).
+    """
+    return _values(model, x, as_task_set(tasks), t)[:3]
+
+
+def energies(model: RobotModel, x: np.ndarray, tasks, t: float | None = None) -> np.ndarray:
+    """V_j = -h_j for every task (||p - goal_j||^2 for go-to-goal)."""
+    return as_task_set(tasks).energies(model.output(x), t)
 
 
 def worst_disturbance_term(grad_x: np.ndarray, psi: np.ndarray | None) -> np.ndarray:
@@ -60,17 +69,18 @@ def worst_disturbance_term(grad_x: np.ndarray, psi: np.ndarray | None) -> np.nda
     return np.min(grad_x @ np.asarray(psi, dtype=float).T, axis=1)
 
 
-def robot_rows(model: RobotModel, x: np.ndarray, goals: np.ndarray, gamma: Gamma,
-               psi: np.ndarray | None = None):
-    """(Lg (M, 2), r (M,)) for one robot in output-velocity space; psi (p, n) gives the robust rows (eq. (12))."""
-    h, grad_p, grad_x = task_values(model, x, goals)
+def robot_rows(model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.ndarray | None = None,
+               t: float | None = None):
+    """(Lg (M, 2), r (M,)) for one robot in output-velocity space at time t; psi (p, n) gives the robust rows (eq. (12))."""
+    h, grad_p, grad_x, dh_dt = _values(model, x, as_task_set(tasks), t)
     Lf = grad_x @ model.f(x)
-    r = -Lf - gamma(h) - worst_disturbance_term(grad_x, psi)
+    r = -Lf - dh_dt - gamma(h) - worst_disturbance_term(grad_x, psi)
     return grad_p, r
 
 
-def team_rows(models, states, goals: np.ndarray, gamma: Gamma, psis=None):
-    """Stacked rows for the team: Lg (N, M, 2), r (N, M)."""
+def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None):
+    """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M)."""
+    tasks = as_task_set(tasks)
     psis = psis if psis is not None else [None] * len(models)
-    rows = [robot_rows(m, x, goals, gamma, p) for m, x, p in zip(models, states, psis)]
+    rows = [robot_rows(m, x, tasks, gamma, p, t) for m, x, p in zip(models, states, psis)]
     return np.array([Lg for Lg, _ in rows]), np.array([r for _, r in rows])

@@ -10,22 +10,39 @@ progress its model predicted for the input it was given:
   everything on the right at x_act[k-1], u[k-1], Psi(x_act[k-1]).
 So a disturbance the model already accounts for does not lower s; one beyond
 it (the learned hull is capped at d_max) still does.
+
+Time-varying tasks (a moving goal, h(x, t)): every h and gradient here is
+evaluated at the time t of x_act[k], the state being judged, also those taken
+at x_act[k-1]. The question the law asks is "did the robot move as its model
+said?"; comparing the actual and the predicted state against the same h(., t)
+removes the goal's own motion over the step exactly. The alternative, a
+first-order expansion in time from t[k-1] (h + dt (grad h . xdot + d_t h)),
+leaves an O(dt^2 d_tt h) error whose sign is the same at every step on a
+circle (the goal's centripetal turn), which beta integrates into a steady drift
+of s; evaluating at t[k] has no such term, and for static tasks both are the
+paper's formula.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from allocator.rows import task_values, worst_disturbance_term
-from sim.robots import RobotModel, nominal_step
+from allocator.tasks import as_task_set
+from sim.kinds import RobotModel, nominal_step
 
 
 def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_now: np.ndarray,
-                 goals: np.ndarray, dt: float, psi_prev: np.ndarray | None = None) -> np.ndarray:
-    """dh_j for every task j: baseline without psi_prev, robust (eq. (14)-(15)) with it."""
-    h_now = task_values(model, x_now, goals)[0]
+                 tasks, dt: float, psi_prev: np.ndarray | None = None, t: float | None = None) -> np.ndarray:
+    """dh_j for every task j: baseline without psi_prev, robust (eq. (14)-(15)) with it.
+
+    t: the time of x_now (s), at which every h is evaluated (see the module docstring);
+    needed only when a task moves. tasks: as for allocator.rows.task_values.
+    """
+    tasks = as_task_set(tasks)
+    h_now = task_values(model, x_now, tasks, t)[0]
     if psi_prev is None:
-        return h_now - task_values(model, nominal_step(model, x_prev, u_prev, dt), goals)[0]
-    h, _, grad_x = task_values(model, x_prev, goals)
+        return h_now - task_values(model, nominal_step(model, x_prev, u_prev, dt), tasks, t)[0]
+    h, _, grad_x = task_values(model, x_prev, tasks, t)
     xdot = model.f(x_prev) + model.g(x_prev) @ u_prev
     h_worst = h + dt * (grad_x @ xdot) + dt * worst_disturbance_term(grad_x, psi_prev)
     return h_now - h_worst

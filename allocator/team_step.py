@@ -21,7 +21,8 @@ from typing import Sequence
 import numpy as np
 
 from allocator.controller import AdaptiveAllocator, Decision
-from allocator.rows import energies
+from allocator.tasks import TaskSet
+from sim.kinds import heading
 
 # The parts of a step whose time a run reports (seconds summed over the run).
 TIMING_KEYS = ("learner_setup", "gp_predict", "miqp", "rows_and_update", "safety_filter", "world", "trace")
@@ -40,40 +41,39 @@ class StepOutput:
         return self.filter_info.get("status") != "ok"
 
 
-def trace_rows(k: int, t: float, ids: Sequence[str], kinds: Sequence[str], models, states,
-               decision: Decision, u_safe: np.ndarray, task_ids: Sequence[str], goals: np.ndarray) -> list:
-    """The trace rows of one step (DESIGN.md sec. 3, mrta/trace.py)."""
+def trace_rows(k: int, t: float, ids: Sequence[str], models, states, decision: Decision, u_safe: np.ndarray,
+               tasks: TaskSet) -> list:
+    """The trace rows of one step (DESIGN.md sec. 3, mrta/run/trace.py); energy is V of the held task at t."""
     rows = []
-    for i, (rid, kind, model, x) in enumerate(zip(ids, kinds, models, states)):
+    for i, (rid, model, x) in enumerate(zip(ids, models, states)):
         p = model.output(x)
         m = int(decision.top[i])
-        row = {"step": k, "t": t, "robot": rid, "kind": kind, "x": float(x[0]), "y": float(x[1]),
-               "theta": float(x[2]) if kind == "unicycle" else 0.0, "px": float(p[0]), "py": float(p[1]),
-               "task": task_ids[m] if m >= 0 else "",
-               "energy": float(energies(model, x, goals[m:m + 1])[0]) if m >= 0 else 0.0,
+        row = {"step": k, "t": t, "robot": rid, "kind": model.kind, "x": float(x[0]), "y": float(x[1]),
+               "theta": heading(model, x), "px": float(p[0]), "py": float(p[1]),
+               "task": tasks.ids[m] if m >= 0 else "",
+               "energy": float(tasks.energies(p, t)[m]) if m >= 0 else 0.0,
                "u1": float(u_safe[i, 0]), "u2": float(u_safe[i, 1]),
                "wx": float(decision.w[i, 0]), "wy": float(decision.w[i, 1]), "solver": decision.status}
-        row.update({f"s_{tid}": float(decision.s[i, j]) for j, tid in enumerate(task_ids)})
+        row.update({f"s_{tid}": float(decision.s[i, j]) for j, tid in enumerate(tasks.ids)})
         rows.append(row)
     return rows
 
 
-def team_step(allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Sequence[str],
-              kinds: Sequence[str], models, states, psis, task_ids: Sequence[str],
-              goals: np.ndarray) -> StepOutput:
-    """Step k (time t) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None.
+def team_step(allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Sequence[str], models, states,
+              psis) -> StepOutput:
+    """Step k (time t, s) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None.
 
     `safety` is a filter from sim.safety.create_safety_filter. The allocator's
     memory is committed with the filtered inputs, as the robots will apply them.
     """
     ids = list(ids)
     t0 = time.perf_counter()
-    decision = allocator.step(ids, models, states, psis)
+    decision = allocator.step(ids, models, states, psis, t)
     t1 = time.perf_counter()
     u_safe, info = safety(models, states, decision.u)
     t2 = time.perf_counter()
     allocator.commit(ids, u_safe)
-    rows = trace_rows(k, t, ids, kinds, models, states, decision, u_safe, task_ids, goals)
+    rows = trace_rows(k, t, ids, models, states, decision, u_safe, allocator.config.tasks)
     t3 = time.perf_counter()
     timing = {"miqp": decision.solve_time, "rows_and_update": (t1 - t0) - decision.solve_time,
               "safety_filter": t2 - t1, "trace": t3 - t2}

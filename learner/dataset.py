@@ -35,7 +35,8 @@ from typing import Callable
 
 import numpy as np
 
-from learner.gp import STATE_DIMS, features
+from learner.gp import features
+from sim.kinds import robot_kind
 
 
 def residual_label(model, x, u, xdot) -> np.ndarray:
@@ -79,7 +80,7 @@ class SampleBuffer:
     @classmethod
     def for_kind(cls, kind: str, capacity: int = 200, **kw) -> "SampleBuffer":
         """A buffer on the GP's own features (heading as cos/sin: theta = +-pi coincide)."""
-        return cls(STATE_DIMS[kind], capacity, lambda x: features(kind, x), **kw)
+        return cls(robot_kind(kind).n_state, capacity, lambda x: features(kind, x), **kw)
 
     def __len__(self) -> int:
         return self._n

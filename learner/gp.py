@@ -38,32 +38,16 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-STATE_DIMS = {"unicycle": 3, "single_integrator": 2}
-FEATURE_DIMS = {"unicycle": 4, "single_integrator": 2}
+from sim.kinds import ROBOT_KINDS, robot_kind
+
 FORMAT = "mrta.learner.DisturbanceGP"
 VERSION = 1
 _JITTER = 1e-10  # sklearn's default `alpha`, added to diag(K) during fit
 
 
 def features(kind: str, X: np.ndarray) -> np.ndarray:
-    """GP inputs for states X (..., n_state).
-
-    Unicycle: [x, y, cos(theta), sin(theta)]. The paper's disturbances depend on
-    position and heading (an input push a cos(theta) [1, 0] is a cos(theta)
-    [cos(theta), sin(theta), 0] in state space), and cos/sin make heading continuous
-    across +-pi, which a raw theta input would not be.
-    Single integrator: [x, y].
-    """
-    X = np.asarray(X, dtype=float)
-    if kind == "unicycle":
-        out = np.empty(X.shape[:-1] + (4,))
-        out[..., :2] = X[..., :2]
-        out[..., 2] = np.cos(X[..., 2])
-        out[..., 3] = np.sin(X[..., 2])
-        return out
-    if kind == "single_integrator":
-        return np.array(X[..., :2])
-    raise ValueError(f"unknown robot kind {kind!r}; expected one of {sorted(STATE_DIMS)}")
+    """GP inputs for states X (..., n_state): the robot kind's own feature map (sim/kinds/)."""
+    return robot_kind(kind).features(X)
 
 
 @dataclass(frozen=True)
@@ -100,8 +84,7 @@ class GPConfig:
     sigma_includes_noise: bool = True
 
     def __post_init__(self):
-        if self.kind not in STATE_DIMS:
-            raise ValueError(f"unknown robot kind {self.kind!r}; expected one of {sorted(STATE_DIMS)}")
+        robot_kind(self.kind)  # ValueError for an unknown kind
         if not (self.k_c >= 0 and np.isfinite(self.k_c)):
             raise ValueError(f"k_c must be finite and >= 0, got {self.k_c}")
         if not (self.d_max > 0 and np.isfinite(self.d_max)):
@@ -114,16 +97,16 @@ class GPConfig:
 
     @property
     def n_state(self) -> int:
-        return STATE_DIMS[self.kind]
+        return ROBOT_KINDS[self.kind].n_state
 
     @property
     def n_theta(self) -> int:
-        return FEATURE_DIMS[self.kind] + 2  # log amplitude, log length scales, log noise
+        return ROBOT_KINDS[self.kind].n_features + 2  # log amplitude, log length scales, log noise
 
 
 def make_kernel(cfg: GPConfig):
     """ConstantKernel * RBF(anisotropic) + WhiteKernel. theta = log [amp, l_1..l_F, noise]."""
-    ls = np.full(FEATURE_DIMS[cfg.kind], cfg.length_scale)
+    ls = np.full(ROBOT_KINDS[cfg.kind].n_features, cfg.length_scale)
     return (ConstantKernel(cfg.amplitude, cfg.amplitude_bounds)
             * RBF(ls, cfg.length_scale_bounds)
             + WhiteKernel(cfg.noise, cfg.noise_bounds))

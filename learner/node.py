@@ -125,8 +125,9 @@ class _LearnerView:
                 gp = self.source.model(rid)[0]
             except (KeyError, AttributeError):
                 continue
-            tail = [np.full(len(self.points), x[2])] if self.kinds[rid] == "unicycle" else []
-            mean, _ = gp.box(np.column_stack([self.points, *tail]))
+            states = np.tile(np.asarray(x, dtype=float), (len(self.points), 1))
+            states[:, :2] = self.points  # the grid's positions, the robot's own heading (and the rest)
+            mean, _ = gp.box(states)
             self.plog.submit(self.vp.log_field, rid, t, self.points, mean)
 
 

@@ -34,9 +34,8 @@ from typing import Iterable, Mapping, NamedTuple
 import numpy as np
 
 from learner.dataset import SampleBuffer, residual_label
-from learner.gp import STATE_DIMS, DisturbanceGP, GPConfig
-from sim.robots import ROBOT_KINDS
-from sim.world import wrap_angle
+from learner.gp import DisturbanceGP, GPConfig
+from sim.kinds import ROBOT_KINDS, robot_kind, wrap_heading
 
 
 def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
@@ -50,10 +49,7 @@ def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
     x_start = x - dt * xdot, heading wrapped (xdot carries the wrapped turn rate).
     """
     x = np.asarray(x, dtype=float)
-    out = x - dt * np.asarray(xdot, dtype=float)
-    if kind == "unicycle":
-        out[2] = wrap_angle(out[2])
-    return out
+    return wrap_heading(robot_kind(kind), x - dt * np.asarray(xdot, dtype=float))
 
 
 class PsiEstimate(NamedTuple):
@@ -122,8 +118,8 @@ class OnlineLearner:
         self.max_label, self.max_state = float(max_label), float(max_state)
         self._robots: dict[str, _Robot] = {}
         for rid, kind in kinds.items():
-            if kind not in STATE_DIMS:
-                raise ValueError(f"robot {rid!r}: unknown kind {kind!r}; expected one of {sorted(STATE_DIMS)}")
+            if kind not in ROBOT_KINDS:
+                raise ValueError(f"robot {rid!r}: unknown kind {kind!r}; expected one of {sorted(ROBOT_KINDS)}")
             cfg = GPConfig(kind=kind, k_c=k_c, d_max=d_max, random_state=seed)
             self._robots[rid] = _Robot(kind, ROBOT_KINDS[kind](), SampleBuffer.for_kind(kind, self.capacity),
                                        (DisturbanceGP(cfg), 0))

@@ -43,11 +43,9 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import piqp
 
-from sim.robots import RobotModel
-from sim.world import ROBOT_DIAMETER, Arena
-
-SAFETY_RADIUS = 0.17
-BARRIER_GAIN = 100.0
+from sim.kinds import RobotModel
+from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
+from sim.world import Arena
 # m/s per robot: covers exp. 1's slope (a = 0.02) plus the unicycle's Euler drift
 # (l_p |e^{i omega dt} - 1 - i omega dt| / dt <= 0.011 m/s) with headroom, and
 # stays small next to the >= 0.18 m/s a robot can produce in any direction.

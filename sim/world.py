@@ -1,33 +1,38 @@
 """The simulated world: arena, disturbance regions, true dynamics, safety counts.
 
-Pure numpy, no I/O. The robots' *nominal* models live in sim/robots.py; the
+Pure numpy, no I/O. The robots' *nominal* models live in sim/kinds/; the
 world adds what the controllers do not know: the paper's input disturbance
 u_d = u + a cos(theta) [1, 0]^T inside rectangular regions (sec. V), acting
 only on the robot kinds it names. Everything is deterministic.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-from sim.robots import RobotModel
+from sim.kinds import RobotModel, ground_kinds, heading, wrap_angle, wrap_heading
+from sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, DT, ROBOT_DIAMETER
 
-# Robotarium constants (DESIGN.md sec. 1).
-DT = 0.033
-ROBOT_DIAMETER = 0.11
 LIMIT_TOL = 1e-9
+
+__all__ = ["DT", "ROBOT_DIAMETER", "Arena", "DisturbanceRegion", "SafetyMonitor", "StepResult", "World",
+           "count_violations", "disturbed_input", "heading", "saturate", "true_step", "wrap_angle"]
 
 
 @dataclass(frozen=True)
 class Arena:
     """Axis-aligned workspace; Robotarium bounds by default."""
 
-    x_min: float = -1.6
-    x_max: float = 1.6
-    y_min: float = -1.0
-    y_max: float = 1.0
+    x_min: float = ARENA_X_MIN
+    x_max: float = ARENA_X_MAX
+    y_min: float = ARENA_Y_MIN
+    y_max: float = ARENA_Y_MAX
+
+    def describe(self) -> str:
+        """'[-1.6, 1.6] x [-1, 1]' (m), for messages."""
+        return f"[{self.x_min:g}, {self.x_max:g}] x [{self.y_min:g}, {self.y_max:g}]"
 
     def contains(self, p: np.ndarray, margin: float = 0.0) -> bool:
         """Is the point p inside the arena shrunk by `margin` on every side (closed set)?"""
@@ -38,14 +43,14 @@ class Arena:
 
 @dataclass(frozen=True)
 class DisturbanceRegion:
-    """Rectangle where robots of the kinds in `affects` get u_d = u + a cos(theta) [1, 0]^T."""
+    """Rectangle where robots of the kinds in `affects` (default: those on the ground) get u_d = u + a cos(theta) [1, 0]^T."""
 
     x_min: float
     x_max: float
     y_min: float
     y_max: float
     a: float
-    affects: tuple[str, ...] = ("unicycle",)
+    affects: tuple[str, ...] = field(default_factory=ground_kinds)
 
     def contains(self, p: np.ndarray) -> bool:
         return self.x_min <= p[0] <= self.x_max and self.y_min <= p[1] <= self.y_max
@@ -53,11 +58,6 @@ class DisturbanceRegion:
     def acts_on(self, model: RobotModel, x: np.ndarray) -> bool:
         # Membership is decided on the output point p, the point the CBFs steer.
         return model.kind in self.affects and self.contains(model.output(x))
-
-
-def heading(model: RobotModel, x: np.ndarray) -> float:
-    """theta of a unicycle; 0 for robots without a heading (the single integrator)."""
-    return float(x[2]) if model.n_state >= 3 else 0.0
 
 
 def disturbed_input(model: RobotModel, x: np.ndarray, u: np.ndarray,
@@ -68,11 +68,6 @@ def disturbed_input(model: RobotModel, x: np.ndarray, u: np.ndarray,
         if region.acts_on(model, x):
             u_d[0] += region.a * np.cos(heading(model, x))
     return u_d
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    return float(np.pi - np.mod(np.pi - a, 2.0 * np.pi))
 
 
 def saturate(model: RobotModel, u: np.ndarray) -> np.ndarray:
@@ -88,9 +83,7 @@ def true_step(model: RobotModel, x: np.ndarray, u_cmd: np.ndarray, dt: float,
     """
     u_d = disturbed_input(model, x, saturate(model, u_cmd), regions)
     x_next = x + (model.f(x) + model.g(x) @ u_d) * dt
-    if model.n_state >= 3:
-        x_next[2] = wrap_angle(x_next[2])
-    return x_next, u_d
+    return wrap_heading(model, x_next), u_d
 
 
 @dataclass
@@ -137,9 +130,7 @@ class World:
         for i, (m, x) in enumerate(zip(self.models, self.states)):
             x_next, u_dist[i] = true_step(m, x, u_cmd[i], dt, self.regions)
             u_app[i] = saturate(m, u_cmd[i])
-            d = x_next - x
-            if m.n_state >= 3:
-                d[2] = wrap_angle(d[2])  # heading crossed +-pi: measure the true turn
+            d = wrap_heading(m, x_next - x)  # heading crossed +-pi: measure the true turn
             new.append(x_next)
             xdot.append(d / dt)
         self.states = new

@@ -82,7 +82,6 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.drops = DropCounter()
         self.inbox = TeamInbox(scenario, self.drops)
         self.dt = scenario.dt
-        self.kind = {r.id: r.kind for r in scenario.robots}
         self.model = dict(zip(scenario.robot_ids, scenario.models()))
         s0 = scenario.initial_specializations()
         self.allocator = AdaptiveAllocator(team_config(scenario, mode),
@@ -91,7 +90,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
         self.trace = Trace(list(scenario.task_ids))
-        self.goals, self.task_ids = scenario.goals(), list(scenario.task_ids)
+        self.task_ids = list(scenario.task_ids)
         self.psi_policy = PsiPolicy(mode == "robust", psi_max_age, self.dt, lockstep=not realtime)
         self.state_timeout, self.psi_timeout, self.start_timeout = state_timeout, psi_timeout, start_timeout
         self.state_max_age = max(0.5, 5 * self.dt) if state_max_age is None else state_max_age
@@ -182,8 +181,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         t_in = time.monotonic()
         seq0 = self.seq
         psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
-        out = team_step(self.allocator, self.safety, k, t, ids, [self.kind[r] for r in ids],
-                        [self.model[r] for r in ids], states, psis, self.task_ids, self.goals)
+        out = team_step(self.allocator, self.safety, k, t, ids, [self.model[r] for r in ids], states, psis)
         self.stats.add(out)
         t1 = time.perf_counter()
         step = k if self._lockstep else -1

@@ -15,11 +15,13 @@ import numpy as np
 
 from allocator.problem import Params
 from allocator.rows import Gamma
+from allocator.tasks import TASK_KINDS, Task, TaskSet
 from mrta import validate
 from mrta.errors import UserError
 from mrta.config.faults import FAULT_DIR, parse_faults
-from sim.robots import ROBOT_KINDS
-from sim.world import ROBOT_DIAMETER, Arena, DisturbanceRegion
+from sim.kinds import ROBOT_KINDS, ground_kinds
+from sim.robotarium import BARRIER_GAIN, DT, ROBOT_DIAMETER, SAFETY_RADIUS
+from sim.world import Arena, DisturbanceRegion
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -36,7 +38,7 @@ class ScenarioError(UserError, ValueError):
 @dataclass(frozen=True)
 class RobotSpec:
     id: str
-    kind: str  # "unicycle" | "single_integrator"
+    kind: str  # a robot kind (sim.kinds.ROBOT_KINDS): "unicycle" | "single_integrator"
     x: float  # m, the body's position (for a unicycle its centre, not the look-ahead point)
     y: float  # m
     theta: float = 0.0  # rad (ignored for single integrators)
@@ -45,10 +47,17 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class TaskSpec:
-    id: str
-    goal: tuple  # (x, y) m
+    task: Task  # the task itself, of a kind in allocator.tasks.TASK_KINDS (its energy, rows, drawing)
     pi_star: float  # desired fraction of the team
     T: float = 1.0  # weight of this task in the distribution term
+
+    @property
+    def id(self) -> str:
+        return self.task.id
+
+    @property
+    def kind(self) -> str:
+        return self.task.kind
 
 
 @dataclass(frozen=True)
@@ -59,7 +68,7 @@ class RegionSpec:
     y_min: float
     y_max: float
     a: float  # m/s: u_d = u + a cos(theta) [1, 0]
-    affects: tuple = ("unicycle",)
+    affects: tuple = field(default_factory=ground_kinds)  # robot kinds; default: those on the ground
 
 
 @dataclass(frozen=True)
@@ -78,12 +87,12 @@ class Scenario:
     tasks: tuple
     regions: tuple = ()
     duration: float = 60.0  # s of simulated time
-    dt: float = 0.033  # s, the Robotarium's step
+    dt: float = DT  # s, the Robotarium's step
     params: Params = field(default_factory=Params)
     gamma: Gamma = field(default_factory=lambda: Gamma("linear", 0.08))
     beta: float = 1.0  # specialization update rate beta_1 (1 / unit of h)
-    safety_radius: float = 0.17  # m, collision barrier
-    barrier_gain: float = 100.0
+    safety_radius: float = SAFETY_RADIUS  # m, collision barrier
+    barrier_gain: float = BARRIER_GAIN
     learner: LearnerSpec = field(default_factory=LearnerSpec)
     focus_robot: str = ""  # the robot whose specialization the plots follow
     description: str = ""
@@ -106,14 +115,14 @@ class Scenario:
         return [ROBOT_KINDS[r.kind]() for r in self.robots]
 
     def initial_states(self) -> list:
-        return [np.array([r.x, r.y, r.theta]) if r.kind == "unicycle" else np.array([r.x, r.y])
-                for r in self.robots]
+        return [ROBOT_KINDS[r.kind].initial_state(r.x, r.y, r.theta) for r in self.robots]
 
     def initial_specializations(self) -> np.ndarray:
         return np.array([r.s if r.s else (1.0,) * len(self.tasks) for r in self.robots], dtype=float)
 
-    def goals(self) -> np.ndarray:
-        return np.array([t.goal for t in self.tasks], dtype=float)
+    def task_set(self) -> TaskSet:
+        """The tasks, in order, as the allocator evaluates them."""
+        return TaskSet(t.task for t in self.tasks)
 
     def world_regions(self) -> list:
         return [DisturbanceRegion(g.x_min, g.x_max, g.y_min, g.y_max, g.a, tuple(g.affects)) for g in self.regions]
@@ -180,14 +189,14 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     tasks = []
     for k, t in enumerate(_tables(data, "tasks")):
         where = f"tasks[{k}]."
-        _check_keys(t, {"id", "goal", "pi_star", "T"}, where)
-        goal = t.get("goal")
-        if not (isinstance(goal, list) and len(goal) == 2 and all(isinstance(g, (int, float)) and not isinstance(g, bool) for g in goal)):
-            raise ScenarioError(f"{where}goal: expected [x, y] in metres")
-        if not arena.contains(np.array(goal, dtype=float)):
-            raise ScenarioError(f"{where}goal: {goal} is outside the arena [-1.6, 1.6] x [-1, 1]")
-        tasks.append(TaskSpec(_id(t, where), tuple(float(g) for g in goal),
-                              _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, TaskSpec.T, nonneg=True)))
+        kind = _str(t, "kind", where, "go_to_goal")
+        if kind not in TASK_KINDS:
+            raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(TASK_KINDS)}")
+        cls = TASK_KINDS[kind]
+        _check_keys(t, {"id", "kind", "pi_star", "T"} | cls.TABLE_KEYS, where)
+        tid = _id(t, where)
+        task = cls.from_table(tid, t, where)  # the kind reads its own keys (validate.Invalid naming the key)
+        tasks.append(TaskSpec(task, _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, TaskSpec.T, nonneg=True)))
     if not tasks:
         raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
     M = len(tasks)
@@ -224,7 +233,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     for k, g in enumerate(_tables(data, "disturbances")):
         where = f"disturbances[{k}]."
         _check_keys(g, {"id", "x_min", "x_max", "y_min", "y_max", "a", "affects"}, where)
-        affects = g.get("affects", list(RegionSpec.affects))
+        affects = g.get("affects", list(default(RegionSpec, "affects")))
         if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
             raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
         spec = RegionSpec(_id(g, where), *(_num(g, key, where) for key in ("x_min", "x_max", "y_min", "y_max")),
@@ -336,7 +345,7 @@ def team_config(scenario: Scenario, mode: str):
     """The allocator's TeamConfig for this scenario in `mode` (robust | baseline)."""
     from allocator.controller import TeamConfig  # here: a robot process reads scenarios but needs no solver
 
-    return TeamConfig(task_ids=tuple(scenario.task_ids), goals=scenario.goals(),
+    return TeamConfig(tasks=scenario.task_set(),
                       pi_star=np.array([t.pi_star for t in scenario.tasks]),
                       T=np.array([t.T for t in scenario.tasks]), params=scenario.params,
                       gamma=scenario.gamma, beta=scenario.beta, dt=scenario.dt, mode=mode)

@@ -34,7 +34,7 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
                  progress=None, on_step=None) -> RunResult:
     """Run the scenario; `models` overrides the disturbance models (robust mode); progress(k, n) is called
     per step, and on_step(k, t, out) with the step's allocator.team_step.StepOutput (a live view)."""
-    ids, kinds = scenario.robot_ids, [r.kind for r in scenario.robots]
+    ids = scenario.robot_ids
     bodies = scenario.models()
     world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
     safety = create_safety_filter(safety_radius=scenario.safety_radius, barrier_gain=scenario.barrier_gain)
@@ -46,15 +46,14 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
     gps = (models if models is not None else disturbance_models(scenario, seed)) if mode == "robust" else {}
     stats.add_time("learner_setup", time.perf_counter() - t0)
 
-    goals, task_ids = scenario.goals(), scenario.task_ids
-    trace = Trace(task_ids)
+    trace = Trace(scenario.task_ids)
     n_steps = scenario.steps
     for k in range(n_steps):
         states = [x.copy() for x in world.states]
         t1 = time.perf_counter()
         psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
         stats.add_time("gp_predict", time.perf_counter() - t1)
-        out = team_step(allocator, safety, k, k * scenario.dt, ids, kinds, bodies, states, psis, task_ids, goals)
+        out = team_step(allocator, safety, k, k * scenario.dt, ids, bodies, states, psis)
         stats.add(out)
         for row in out.rows:
             trace.add(row)

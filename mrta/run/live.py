@@ -124,7 +124,7 @@ class LiveView:
         self.rec = viz.open_recording(recording_id=recording_id, save_path=record, connect_url=connect_url,
                                       scenario=scenario)
         viz.log_static(self.rec, scenario)
-        self.task_ids, self.goals = list(scenario.task_ids), scenario.goals()
+        self.task_ids, self.tasks = list(scenario.task_ids), scenario.task_set()
         self._log = _LogThread("rerun", 256, block=block)
 
     @property
@@ -140,7 +140,7 @@ class LiveView:
         self.viz.log_step(self.rec, k, t, [r["robot"] for r in rows], [r["kind"] for r in rows],
                           [r["px"] for r in rows], [r["py"] for r in rows], [r["theta"] for r in rows],
                           [r["task"] for r in rows], [r["energy"] for r in rows],
-                          [[r[f"s_{tid}"] for tid in task_ids] for r in rows], task_ids, self.goals, solver)
+                          [[r[f"s_{tid}"] for tid in task_ids] for r in rows], self.tasks, solver)
 
     def close(self, timeout: float = 1.0) -> None:
         """Log what is queued (up to `timeout`), then close the recording."""

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
+from sim.kinds import ROBOT_KINDS
 
 DPI = 120
 
@@ -32,8 +33,18 @@ REGION_COLOR = "#8c564b"
 RUN_STYLES = {"robust": dict(color="#111111", linestyle="-"),
               "baseline": dict(color="#c51b7d", linestyle="-")}
 RUN_PALETTE = ["#111111", "#c51b7d", "#4d9221", "#2166ac", "#e08214"]
-KIND_LINESTYLE = {"unicycle": "-", "single_integrator": (0, (4, 2))}
-KIND_LABEL = {"unicycle": "ground robot", "single_integrator": "quadcopter"}
+GOAL_RADIUS = 0.07  # m, the disc drawn at a task's goal (plots and the Rerun view)
+
+
+def kind_linestyle(kind: str):
+    """The path line style of a robot kind (sim.kinds: its style), solid for an unknown one."""
+    cls = ROBOT_KINDS.get(kind)
+    return cls.style.linestyle if cls is not None else "-"
+
+
+def kind_label(kind: str) -> str:
+    cls = ROBOT_KINDS.get(kind)
+    return cls.style.label if cls is not None else str(kind)
 
 
 def task_colors(task_ids) -> dict:
@@ -115,7 +126,8 @@ def _task_ids(scenario, data) -> list:
 # ---- arena -----------------------------------------------------------------------------------
 
 def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
-    """Arena, regions, goals and every robot's output-point path onto one Axes."""
+    """Arena, regions, tasks (goals; a moving goal's path and where it is at the run's end) and every
+    robot's output-point path onto one Axes."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle, Patch, Rectangle
 
@@ -136,17 +148,25 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
         ax.text((x0 + x1) / 2, y1 - 0.03, f"{g.id}\na = {g.a:g} m/s", ha="center", va="top",
                 fontsize=8, color="#4a2b22", zorder=2)
 
-    goal_r = 0.07
-    for t in scenario.tasks:
-        c = colors[t.id]
-        ax.add_patch(Circle(t.goal, goal_r, facecolor=c, alpha=0.35, edgecolor=c, linewidth=2.0, zorder=3))
-        ax.text(t.goal[0], t.goal[1] - goal_r - 0.02, t.id, ha="center", va="top", fontsize=8,
+    t_end = float(np.max(data["t"])) if len(data["t"]) else 0.0
+    goal_r = GOAL_RADIUS
+    for spec in scenario.tasks:
+        task, c = spec.task, colors[spec.id]
+        path = task.path()
+        if path is not None:
+            ax.plot(path[:, 0], path[:, 1], color=c, linestyle=":", linewidth=1.4, alpha=0.9, zorder=2)
+        goal = task.marker(t_end)
+        if goal is None:
+            continue
+        ax.add_patch(Circle(goal, goal_r, facecolor=c, alpha=0.35, edgecolor=c, linewidth=2.0, zorder=3))
+        label = f"{spec.id} (t = {t_end:.0f} s)" if task.moving else spec.id
+        ax.text(goal[0], goal[1] - goal_r - 0.02, label, ha="center", va="top", fontsize=8,
                 color=c, fontweight="bold", zorder=6)
 
     for rid in _robot_ids(scenario, data):
         rs = robot_series(data, rid)
         px, py, held = rs["px"], rs["py"], rs["task"]
-        ls = KIND_LINESTYLE.get(kinds.get(rid, "unicycle"), "-")
+        ls = kind_linestyle(kinds.get(rid, ""))
         for a, b, tid in held_intervals(held):
             stop = min(b + 1, len(px))  # join to the next interval's first point
             ax.plot(px[a:stop], py[a:stop], color=colors.get(tid, NO_TASK_COLOR), linestyle=ls,
@@ -173,8 +193,9 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
         handles = [Line2D([], [], marker="o", linestyle="none", markersize=9, markerfacecolor=colors[t],
                           markeredgecolor=colors[t], alpha=0.7, label=f"task {t}") for t in tids]
         present = sorted(set(kinds.get(r) for r in _robot_ids(scenario, data)), key=str)
-        handles += [Line2D([], [], color="black", linestyle=KIND_LINESTYLE.get(k, "-"),
-                           label=KIND_LABEL.get(k, k)) for k in present]
+        handles += [Line2D([], [], color="black", linestyle=kind_linestyle(k), label=kind_label(k)) for k in present]
+        if any(spec.task.path() is not None for spec in scenario.tasks):
+            handles.append(Line2D([], [], color="black", linestyle=":", label="moving goal's path"))
         handles += [Line2D([], [], marker="s", linestyle="none", color="black", markerfacecolor="white",
                            label="start"),
                     Line2D([], [], marker="^", linestyle="none", color="black", label="end"),

@@ -8,10 +8,12 @@ Entity tree (x right, y up, metres; timelines "step" (sequence) and "sim_time" (
 
     world/arena                    LineStrips2D, static     the arena outline
     world/regions                  Boxes2D, static          disturbance regions, labelled with a
-    world/tasks                    Points2D, static         task goals, labelled, one colour per task
-    world/robots                   Points2D                 output points, coloured by the held task
-    world/headings                 Arrows2D                 headings of the unicycles
-    world/assignment               LineStrips2D             robot -> goal of its task
+    world/tasks                    Points2D, static         goals of the static tasks, labelled, one colour per task
+    world/task_paths               LineStrips2D, static     the paths of the moving goals (track tasks)
+    world/moving_tasks             Points2D                 where each moving goal is, per step
+    world/robots                   Points2D                 output points, coloured by the held task, sized by kind
+    world/headings                 Arrows2D                 headings of the kinds that draw one (unicycles)
+    world/assignment               LineStrips2D             robot -> goal of its task (where it is at that step)
     world/trails/<robot>           LineStrips2D             path so far, coloured by the task held
     energy/<robot>                 Scalars                  ||p_i - goal_task||^2 of its task
     energy/sum                     Scalars                  sum_i energy_i^2 (the paper's plot)
@@ -53,7 +55,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from mrta.run.plots import NO_TASK_COLOR, REGION_COLOR, hex_to_rgb, held_intervals, task_colors
+from mrta.run.plots import GOAL_RADIUS, NO_TASK_COLOR, REGION_COLOR, hex_to_rgb, held_intervals, task_colors
+from sim.kinds import ROBOT_KINDS
+from sim.robotarium import ROBOT_RADIUS
 
 APP_ID = "mrta"
 
@@ -61,6 +65,8 @@ WORLD = "world"
 ARENA = "world/arena"
 REGIONS = "world/regions"
 TASKS = "world/tasks"
+TASK_PATHS = "world/task_paths"
+MOVING_TASKS = "world/moving_tasks"
 ROBOTS = "world/robots"
 HEADINGS = "world/headings"
 ASSIGNMENT = "world/assignment"
@@ -70,7 +76,7 @@ AGENTS = "world/agents"
 LEARNER_WORLD = "world/learner"
 PROCESSES = "processes"
 
-FLIPPED = (ARENA, REGIONS, TASKS, ROBOTS, HEADINGS, ASSIGNMENT, TRAILS, AGENTS, LEARNER_WORLD)
+FLIPPED = (ARENA, REGIONS, TASKS, TASK_PATHS, MOVING_TASKS, ROBOTS, HEADINGS, ASSIGNMENT, TRAILS, AGENTS, LEARNER_WORLD)
 ENERGY = "energy"
 ENERGY_SUM = "energy/sum"
 SPECIALIZATION = "specialization"
@@ -81,8 +87,6 @@ STATUS_ALLOCATION = "status/allocation"
 TIMELINE_STEP = "step"
 TIMELINE_TIME = "sim_time"
 
-ROBOT_RADIUS = 0.055  # m, half the Robotarium robot's diameter
-GOAL_RADIUS = 0.07
 HEADING_LENGTH = 0.12
 TRAIL_ROWS = 200  # a finished run's trails are re-logged this many times (growing)
 TRAIL_POINTS = 600  # at most this many points per trail row (decimated)
@@ -118,6 +122,33 @@ def _color_table(task_ids) -> dict:
 
 def _robot_color(k: int) -> tuple:
     return _rgb(ROBOT_PALETTE[k % len(ROBOT_PALETTE)])
+
+
+def _kind_radius(kind: str) -> float:
+    cls = ROBOT_KINDS.get(kind)
+    return cls.style.radius if cls is not None else ROBOT_RADIUS
+
+
+def _kind_arrow(kind: str) -> bool:
+    cls = ROBOT_KINDS.get(kind)
+    return bool(cls is not None and cls.style.heading_arrow)
+
+
+def _goal_table(tasks, times) -> np.ndarray:
+    """(T, 1 + M, 2): row 1 + m is where task m's goal is drawn at each time (NaN: nowhere); row 0 = no task."""
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    table = np.full((len(times), 1 + len(tasks), 2), np.nan)
+    for m, task in enumerate(tasks):
+        if task.moving:
+            for k, t in enumerate(times):
+                mark = task.marker(float(t))
+                if mark is not None:
+                    table[k, 1 + m] = mark
+        else:
+            mark = task.marker(0.0)
+            if mark is not None:
+                table[:, 1 + m] = mark
+    return table
 
 
 # ---- blueprint ------------------------------------------------------------------------------
@@ -299,7 +330,7 @@ def close_recording(rec: rr.RecordingStream) -> None:
 # ---- static content -------------------------------------------------------------------------
 
 def log_static(rec: rr.RecordingStream, scenario) -> None:
-    """Arena, regions, goals, and the styling of every time series, all static."""
+    """Arena, regions, static goals, moving goals' paths, and the styling of every time series, all static."""
     from sim.world import Arena
 
     a = Arena()
@@ -315,10 +346,24 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
                                     colors=[_rgb(REGION_COLOR, 255)] * len(scenario.regions),
                                     radii=[0.01], labels=[f"{g.id} a={g.a:g} m/s" for g in scenario.regions],
                                     show_labels=True, draw_order=0.0), static=True)
-    rec.log(TASKS, rr.Points2D([t.goal for t in scenario.tasks], radii=[GOAL_RADIUS],
-                               colors=[colors[t.id][:3] + (150,) for t in scenario.tasks],
-                               labels=[t.id for t in scenario.tasks], show_labels=True, draw_order=8.0), static=True)
-    rec.log(ROBOTS, rr.Points2D.from_fields(radii=[ROBOT_RADIUS], labels=list(scenario.robot_ids), show_labels=True,
+    fixed = [(t.id, t.task.marker(0.0)) for t in scenario.tasks if not t.task.moving]
+    fixed = [(tid, g) for tid, g in fixed if g is not None]
+    if fixed:
+        rec.log(TASKS, rr.Points2D([g for _, g in fixed], radii=[GOAL_RADIUS],
+                                   colors=[colors[tid][:3] + (150,) for tid, _ in fixed],
+                                   labels=[tid for tid, _ in fixed], show_labels=True, draw_order=8.0), static=True)
+    paths = [(t.id, t.task.path()) for t in scenario.tasks]
+    paths = [(tid, path) for tid, path in paths if path is not None]
+    if paths:
+        rec.log(TASK_PATHS, rr.LineStrips2D([path for _, path in paths], radii=[0.005],
+                                            colors=[colors[tid][:3] + (180,) for tid, _ in paths],
+                                            draw_order=2.0), static=True)
+    moving = [t.id for t in scenario.tasks if t.task.moving]
+    if moving:
+        rec.log(MOVING_TASKS, rr.Points2D.from_fields(radii=[GOAL_RADIUS],
+                                                      colors=[colors[tid][:3] + (150,) for tid in moving],
+                                                      labels=moving, show_labels=True, draw_order=8.0), static=True)
+    rec.log(ROBOTS, rr.Points2D.from_fields(labels=list(scenario.robot_ids), show_labels=True,
                                             draw_order=10.0), static=True)
     rec.log(HEADINGS, rr.Arrows2D.from_fields(radii=[0.008], draw_order=11.0), static=True)
     rec.log(ASSIGNMENT, rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0), static=True)
@@ -352,20 +397,29 @@ def _trail_strips(px, py, held, colors) -> tuple:
 
 
 def log_step(rec: rr.RecordingStream, step: int, t: float, robot_ids, kinds, px, py, theta, task_ids_held,
-             energies, s, task_ids, goals, solver=None) -> None:
-    """One control step: robots, headings, assignment lines, trails, energies, specializations."""
+             energies, s, tasks, solver=None) -> None:
+    """One control step at time t: robots, headings, moving goals, assignment lines, trails, energies, specializations.
+
+    tasks: the scenario's TaskSet (allocator.tasks), whose goals are drawn where they are at t.
+    """
     rec.set_time(TIMELINE_STEP, sequence=int(step))
     rec.set_time(TIMELINE_TIME, duration=float(t))
+    task_ids = list(tasks.ids)
     colors = _color_table(task_ids)
     px, py, theta = (np.asarray(v, dtype=float) for v in (px, py, theta))
     held = ["" if h is None else str(h) for h in task_ids_held]
     energies = np.asarray(energies, dtype=float)
     s = np.asarray(s, dtype=float).reshape(len(robot_ids), len(task_ids))
-    goal_of = {tid: tuple(map(float, g)) for tid, g in zip(task_ids, np.asarray(goals, dtype=float))}
+    marks = _goal_table(tasks, [t])[0, 1:]
+    goal_of = {tid: tuple(map(float, g)) for tid, g in zip(task_ids, marks) if np.all(np.isfinite(g))}
+    moving = [m for m, task in enumerate(tasks) if task.moving and np.all(np.isfinite(marks[m]))]
+    if moving:
+        rec.log(MOVING_TASKS, rr.Points2D(marks[moving]))
     pos = np.column_stack([px, py])
-    rec.log(ROBOTS, rr.Points2D(pos, radii=[ROBOT_RADIUS], colors=[colors.get(h, colors[""]) for h in held],
+    rec.log(ROBOTS, rr.Points2D(pos, radii=[_kind_radius(k) for k in kinds],
+                                colors=[colors.get(h, colors[""]) for h in held],
                                 labels=list(robot_ids), show_labels=True, draw_order=10.0))
-    uni = [i for i, k in enumerate(kinds) if k == "unicycle"]
+    uni = [i for i, k in enumerate(kinds) if _kind_arrow(k)]
     if uni:
         vec = HEADING_LENGTH * np.column_stack([np.cos(theta[uni]), np.sin(theta[uni])])
         rec.log(HEADINGS, rr.Arrows2D(origins=pos[uni], vectors=vec,
@@ -456,7 +510,7 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
     robot_ids = [r for r in scenario.robot_ids if np.any(data["robot"] == r)]
     task_ids = list(scenario.task_ids)
     colors = _color_table(task_ids)
-    goals = {t.id: t.goal for t in scenario.tasks}
+    tasks = scenario.task_set()
     steps, t, cols = _per_robot(data, robot_ids)
     T, N = cols["px"].shape
     if T == 0:
@@ -475,20 +529,28 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
 
     # robots: one point per robot per step, coloured by the held task
     pos = np.stack([px, py], axis=-1)  # (T, N, 2)
+    radii = np.tile(np.array([_kind_radius(k) for k in kinds], dtype=np.float32), T)
     rec.send_columns(ROBOTS, indexes=times,
-                     columns=rr.Points2D.columns(positions=pos.reshape(-1, 2), colors=rgba_u32.reshape(-1))
-                     .partition(np.full(T, N)))
-    uni = np.flatnonzero(kinds == "unicycle")
+                     columns=rr.Points2D.columns(positions=pos.reshape(-1, 2), colors=rgba_u32.reshape(-1),
+                                                 radii=radii).partition(np.full(T, N)))
+    uni = np.flatnonzero([_kind_arrow(k) for k in kinds])
     if len(uni):
         vec = HEADING_LENGTH * np.stack([np.cos(theta[:, uni]), np.sin(theta[:, uni])], axis=-1)
         rec.send_columns(HEADINGS, indexes=times,
                          columns=rr.Arrows2D.columns(origins=pos[:, uni].reshape(-1, 2), vectors=vec.reshape(-1, 2),
                                                      colors=rgba_u32[:, uni].reshape(-1))
                          .partition(np.full(T, len(uni))))
-    # assignment lines robot -> goal of its task
-    has = codes > 0
-    goal_table = np.array([(0.0, 0.0)] + [goals[tid] for tid in task_ids], dtype=float)
-    segs = np.stack([pos, goal_table[codes]], axis=2)[has]  # (K, 2, 2), step-major
+    # moving goals: where each is at every step
+    goal_table = _goal_table(tasks, t)  # (T, 1 + M, 2)
+    moving = [1 + m for m, task in enumerate(tasks) if task.moving]
+    if moving:
+        rec.send_columns(MOVING_TASKS, indexes=times,
+                         columns=rr.Points2D.columns(positions=goal_table[:, moving].reshape(-1, 2))
+                         .partition(np.full(T, len(moving))))
+    # assignment lines robot -> goal of its task, where it is at that step
+    goal_at = np.take_along_axis(goal_table, codes[:, :, None], axis=1)  # (T, N, 2)
+    has = (codes > 0) & np.all(np.isfinite(goal_at), axis=-1)
+    segs = np.stack([pos, goal_at], axis=2)[has]  # (K, 2, 2), step-major
     rec.send_columns(ASSIGNMENT, indexes=times,
                      columns=rr.LineStrips2D.columns(strips=_strips_array(segs), colors=rgba_u32[has])
                      .partition(has.sum(axis=1)))

@@ -10,6 +10,7 @@ import numpy as np
 import rerun as rr
 
 from mrta.run.viz import AGENTS, HEADING_LENGTH, LEARNER_WORLD, PROCESSES, TIMELINE_STEP, TIMELINE_TIME
+from sim.kinds import ROBOT_KINDS
 
 PSI_SCALE = 3.0  # m drawn per m/s of disturbance (0.1 m/s, d_max, is 0.3 m)
 FIELD_SCALE = 3.0
@@ -52,11 +53,13 @@ def log_agent_state(rec: rr.RecordingStream, robot: str, step: int, t: float, ki
     _at(rec, step, t)
     x = np.asarray(x, dtype=float)
     rec.log(f"{agent_path(robot)}/pose", rr.Points2D([x[:2]], radii=[0.02], colors=[AGENT_COLOR]))
-    if kind == "unicycle":
+    cls = ROBOT_KINDS.get(kind)
+    if cls is not None and cls.style.heading_arrow:
+        th = x[cls.heading_index]
         rec.log(f"{agent_path(robot)}/heading",
-                rr.Arrows2D(origins=[x[:2]], vectors=[HEADING_LENGTH * np.array([np.cos(x[2]), np.sin(x[2])])],
+                rr.Arrows2D(origins=[x[:2]], vectors=[HEADING_LENGTH * np.array([np.cos(th), np.sin(th)])],
                             colors=[AGENT_COLOR]))
-    names = ("v", "omega") if kind == "unicycle" else ("vx", "vy")
+    names = cls.input_names if cls is not None else ("u1", "u2")
     for name, value in zip(names, u):
         rec.log(f"{agent_input_path(robot)}/{name}", rr.Scalars(float(value)))
 

@@ -21,6 +21,7 @@ import logging
 import re
 import threading
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Collection, Mapping, NamedTuple
 
@@ -30,6 +31,7 @@ from mrta import validate
 from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops by these)
     BAD_FIELD, BAD_ID, BAD_SHAPE, EXTRA_FIELD, MISSING_FIELD, NON_FINITE, OUT_OF_RANGE,
 )
+from sim.kinds import ROBOT_KINDS
 
 VERSION = 1
 ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
@@ -45,7 +47,21 @@ _UNPACK_LIMITS = dict(
 )
 MAX_INT = 2**53  # exactly representable in every client language's double
 
-KINDS = {"unicycle": 3, "single_integrator": 2}  # kind -> state dimension n
+
+class _StateSizes(Mapping):
+    """kind -> state dimension n, read from the robot-kind registry (sim.kinds.ROBOT_KINDS) at every use."""
+
+    def __getitem__(self, kind: str) -> int:
+        return ROBOT_KINDS[kind].n_state
+
+    def __iter__(self):
+        return iter(ROBOT_KINDS)
+
+    def __len__(self) -> int:
+        return len(ROBOT_KINDS)
+
+
+KINDS = _StateSizes()
 ROLES = ("allocator", "learner", "agent", "launcher")
 
 _STATUS_RE = re.compile(r"[A-Za-z0-9_.:=+ -]{1,%d}" % MAX_STATUS_LEN, re.ASCII)
@@ -122,7 +138,7 @@ class RobotState:
     robot: str
     step: int  # lock-step counter; -1 in real time
     t: float  # seconds (sim time in lock-step, sender's clock in real time)
-    kind: str  # "unicycle" (x = [x, y, theta]) | "single_integrator" (x = [x, y])
+    kind: str  # a robot kind (KINDS): "unicycle" (x = [x, y, theta]) | "single_integrator" (x = [x, y])
     x: tuple[float, ...]
     xdot: tuple[float, ...]  # measured derivative, same length as x
     u: tuple[float, ...]  # input actually applied (after saturation/safety), len 2

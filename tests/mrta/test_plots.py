@@ -16,7 +16,7 @@ DT = 0.033
 
 def synthetic_trace(sc, swap: bool = True) -> Trace:
     """2 robots go left; with swap, they trade tasks half way (a's s for t1 has decayed to 0 by then)."""
-    goals = {t.id: np.array(t.goal) for t in sc.tasks}
+    goals = {t.id: np.array(t.task.goal) for t in sc.tasks}
     tr = Trace(sc.task_ids)
     pos = {r.id: np.array([r.x, r.y]) for r in sc.robots}
     for k in range(STEPS):

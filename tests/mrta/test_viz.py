@@ -35,7 +35,7 @@ def no_rerun_analytics():
 
 def synthetic_trace(sc, steps=STEPS) -> Trace:
     """2 robots, 2 tasks; they swap tasks half way; the solver is infeasible for one step."""
-    goals = {t.id: np.array(t.goal) for t in sc.tasks}
+    goals = {t.id: np.array(t.task.goal) for t in sc.tasks}
     tr = Trace(sc.task_ids)
     pos = {r.id: np.array([r.x, r.y]) for r in sc.robots}
     for k in range(steps):
@@ -149,7 +149,7 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
         col = lambda key: [rs[r][key][k] for r in scenario.robot_ids]  # noqa: E731
         s = np.array([[rs[r][f"s_{t}"][k] for t in scenario.task_ids] for r in scenario.robot_ids])
         viz.log_step(rec, k, k * DT, scenario.robot_ids, kinds, col("px"), col("py"), col("theta"),
-                     col("task"), col("energy"), s, scenario.task_ids, scenario.goals(), solver=col("solver")[0])
+                     col("task"), col("energy"), s, scenario.task_set(), solver=col("solver")[0])
     viz.close_recording(rec)
     ents, recordings, _ = read_rrd(path)
     assert recordings[0].recording_id == "live-1"

@@ -1,0 +1,90 @@
+"""What every robot kind provides (the `RobotModel` protocol), how it is drawn (`KindStyle`), and the
+helpers that read a kind's declarations (heading, angle wrapping, the nominal Euler step).
+
+A robot kind is one module in sim/kinds/ with one frozen dataclass implementing
+`RobotModel`, registered in `sim.kinds.ROBOT_KINDS`. Everything else (the world,
+the learner's features and labels, the wire's state sizes, scenario parsing,
+plots and the Rerun view) reads the kind's declarations instead of testing its name.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class KindStyle:
+    """How a kind is drawn: the plots' legend label and path line style, the viewer's marker."""
+
+    label: str  # legend text ("ground robot")
+    linestyle: object  # matplotlib line style of its path ("-" or a dash tuple)
+    radius: float  # m, the marker drawn at its output point (plots and Rerun)
+    heading_arrow: bool  # draw its heading (the state entry `heading_index`) as an arrow
+
+
+@runtime_checkable
+class RobotModel(Protocol):
+    """Nominal control-affine model x' = f(x) + g(x) u (u in R^2) with a 2-D output point p(x).
+
+    The allocator commands every robot through its output point's velocity w
+    (|w_k| <= output_speed_limit per axis); `input_from_output_velocity` maps w to
+    the native input, whose box limit is `u_max`. Class-level declarations:
+    kind (registry name), n_state, heading_index (the state entry that is an angle,
+    wrapped to (-pi, pi], or None), on_ground (ground disturbances act on it by
+    default), n_features (size of `features`), style.
+    """
+
+    kind: ClassVar[str]
+    n_state: ClassVar[int]
+    heading_index: ClassVar[int | None]
+    on_ground: ClassVar[bool]
+    n_features: ClassVar[int]
+    style: ClassVar[KindStyle]
+
+    @property
+    def u_max(self) -> np.ndarray: ...
+
+    @property
+    def output_speed_limit(self) -> float: ...
+
+    def f(self, x: np.ndarray) -> np.ndarray: ...
+
+    def g(self, x: np.ndarray) -> np.ndarray: ...
+
+    def output(self, x: np.ndarray) -> np.ndarray: ...
+
+    def output_jacobian(self, x: np.ndarray) -> np.ndarray: ...
+
+    def input_from_output_velocity(self, x: np.ndarray, w: np.ndarray) -> np.ndarray: ...
+
+    def state_from_output(self, p: np.ndarray, theta: float = 0.0) -> np.ndarray: ...
+
+    @staticmethod
+    def features(X: np.ndarray) -> np.ndarray: ...
+
+    @classmethod
+    def initial_state(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray: ...
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to (-pi, pi]."""
+    return float(np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+
+
+def heading(model: RobotModel, x: np.ndarray) -> float:
+    """The robot's heading (its `heading_index` entry); 0 for kinds without one."""
+    return float(x[model.heading_index]) if model.heading_index is not None else 0.0
+
+
+def wrap_heading(model: RobotModel, v: np.ndarray) -> np.ndarray:
+    """Wrap the heading entry of a state, or of a state difference (a turn across +-pi), in place; returns v."""
+    if model.heading_index is not None:
+        v[model.heading_index] = wrap_angle(v[model.heading_index])
+    return v
+
+
+def nominal_step(model: RobotModel, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """One explicit Euler step of the nominal model (the paper's eq. for x_sim)."""
+    return x + (model.f(x) + model.g(x) @ u) * dt

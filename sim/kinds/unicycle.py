@@ -1,0 +1,86 @@
+"""The ground robot: a differential-drive unicycle steered through its look-ahead point.
+
+State [x, y, theta], input [v, omega]. Output point p = [x + l_p cos(theta), y + l_p sin(theta)],
+so p' = R(theta) diag(1, l_p) u: the map from u to p' is invertible, which is what
+lets a CBF on p act like one on a single integrator (the Robotarium's si_to_uni).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from sim.kinds.base import KindStyle
+from sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
+
+
+@dataclass(frozen=True)
+class Unicycle:
+    """Differential-drive ground robot, state [x, y, theta], input [v, omega] (Robotarium limits)."""
+
+    l_p: float = LOOK_AHEAD
+    v_max: float = V_MAX
+    omega_max: float = OMEGA_MAX
+
+    kind: ClassVar[str] = "unicycle"
+    n_state: ClassVar[int] = 3
+    heading_index: ClassVar[int | None] = 2
+    on_ground: ClassVar[bool] = True
+    n_features: ClassVar[int] = 4
+    style: ClassVar[KindStyle] = KindStyle("ground robot", "-", ROBOT_RADIUS, heading_arrow=True)
+
+    @property
+    def u_max(self) -> np.ndarray:
+        return np.array([self.v_max, self.omega_max])
+
+    def f(self, x: np.ndarray) -> np.ndarray:
+        return np.zeros(3)
+
+    def g(self, x: np.ndarray) -> np.ndarray:
+        c, s = np.cos(x[2]), np.sin(x[2])
+        return np.array([[c, 0.0], [s, 0.0], [0.0, 1.0]])
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        return np.array([x[0] + self.l_p * np.cos(x[2]), x[1] + self.l_p * np.sin(x[2])])
+
+    def output_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """d p / d x, shape (2, 3)."""
+        c, s = np.cos(x[2]), np.sin(x[2])
+        return np.array([[1.0, 0.0, -self.l_p * s], [0.0, 1.0, self.l_p * c]])
+
+    def state_from_output(self, p: np.ndarray, theta: float = 0.0) -> np.ndarray:
+        return np.array([p[0] - self.l_p * np.cos(theta), p[1] - self.l_p * np.sin(theta), theta])
+
+    @property
+    def output_speed_limit(self) -> float:
+        # The reference code's u_max on the output point's velocity. A diagonal or
+        # sideways w can ask for more than v_max or omega_max; the safety filter,
+        # applied last, projects every command onto the body's own limits.
+        return self.v_max
+
+    def input_from_output_velocity(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """u = diag(1, 1/l_p) R(theta)^T w, the inverse of p' = R(theta) diag(1, l_p) u."""
+        c, s = np.cos(x[2]), np.sin(x[2])
+        return np.array([c * w[0] + s * w[1], (-s * w[0] + c * w[1]) / self.l_p])
+
+    @staticmethod
+    def features(X: np.ndarray) -> np.ndarray:
+        """GP inputs [x, y, cos(theta), sin(theta)] for states X (..., 3).
+
+        The paper's disturbances depend on position and heading (an input push
+        a cos(theta) [1, 0] is a cos(theta) [cos(theta), sin(theta), 0] in state
+        space), and cos/sin make heading continuous across +-pi, which a raw
+        theta input would not be.
+        """
+        X = np.asarray(X, dtype=float)
+        out = np.empty(X.shape[:-1] + (4,))
+        out[..., :2] = X[..., :2]
+        out[..., 2] = np.cos(X[..., 2])
+        out[..., 3] = np.sin(X[..., 2])
+        return out
+
+    @classmethod
+    def initial_state(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
+        """The state of a robot whose body (not its look-ahead point) is at (x, y), heading theta."""
+        return np.array([x, y, theta])
