@@ -32,8 +32,7 @@ import time
 import numpy as np
 
 from agents.body import BodyStep
-from sim.robots import ROBOT_KINDS
-from sim.world import wrap_angle
+from sim.kinds import ROBOT_KINDS, heading, wrap_angle, wrap_heading
 
 log = logging.getLogger("mrta.agent")
 
@@ -120,21 +119,20 @@ class Ros2Body:
                 if self._origin == "world":
                     self._to_arena = (np.eye(2), np.zeros(2), 0.0)
                 else:  # the first pose is the scenario's initial pose
-                    th0 = float(self._x0[2]) if self.model.n_state >= 3 else 0.0
+                    th0 = heading(self.model, self._x0)
                     d = th0 - th
                     R = np.array([[math.cos(d), -math.sin(d)], [math.sin(d), math.cos(d)]])
                     self._to_arena = (R, self._x0[:2] - R @ p, d)
             R, off, d = self._to_arena
             q = R @ p + off
-            x = np.array([q[0], q[1], wrap_angle(th + d)]) if self.model.n_state >= 3 else q
+            x = self.model.state_from_pose(q[0], q[1], wrap_angle(th + d))
             self._pose = (x, time.monotonic())
 
     def _twist(self, u) -> None:
         t = self._Twist()
-        if self.kind == "unicycle":
-            t.linear.x, t.angular.z = float(u[0]), float(u[1])
-        else:
-            t.linear.x, t.linear.y = float(u[0]), float(u[1])
+        for name, value in zip(self.model.twist_fields, u):  # the kind says which fields its inputs are
+            part, axis = name.split(".")
+            setattr(getattr(t, part), axis, float(value))
         self._pub.publish(t)
 
     # --- the Body protocol -------------------------------------------------------------------------
@@ -177,9 +175,7 @@ class Ros2Body:
         x = self.state()
         if not fresh or self.pose_age() > self.stale_after:
             return BodyStep(x, np.zeros_like(x), np.zeros(2), measured=False)
-        d = x - x_before
-        if self.model.n_state >= 3:
-            d[2] = wrap_angle(d[2])
+        d = wrap_heading(self.model, x - x_before)
         return BodyStep(x, d / max(held, 1e-6), u)
 
     def stop(self) -> None:

@@ -6,13 +6,17 @@ Subscribes to the allocation and every robot's state (read only) and publishes, 
 - `/mrta/<team>/markers`, visualization_msgs/MarkerArray in frame `--frame` (default "map", the arena
   frame): a sphere per task goal with its id, a label per robot with its task, and a line from each
   robot to its task's goal, coloured by task (the plots' and the Rerun view's colours);
-- `/mrta/<team>/goals`, geometry_msgs/PoseArray: the task goals in scenario order.
+- `/mrta/<team>/goals`, geometry_msgs/PoseArray: the task goals in scenario order (a moving goal where it
+  is, on this process's clock since it started).
 Malformed messages are counted and dropped (mrta.wire.DropCounter), as in every mrta process.
 """
 from __future__ import annotations
 
 import logging
 import threading
+import time
+
+import numpy as np
 
 log = logging.getLogger("mrta.ros2_team")
 
@@ -117,13 +121,14 @@ def main(conf, scenario, team: str = "default", rate: float = RATE, frame: str =
     try:
         markers_pub = node.create_publisher(MarkerArray, f"/mrta/{team}/markers", 1)
         goals_pub = node.create_publisher(PoseArray, f"/mrta/{team}/goals", 1)
-        goals = scenario.goals()
+        tasks, t0 = scenario.task_set(), time.monotonic()
         with zenoh.open(conf) as session:
             session.declare_subscriber(keys.allocation, on_allocation)
             session.declare_subscriber(keys.all_states, on_state)
             ready(f"ros2-team ready: /mrta/{team}/markers, /mrta/{team}/goals")
             while not stop.wait(1.0 / rate):
                 stamp = node.get_clock().now().to_msg()
+                goals = np.nan_to_num(tasks.marker_points(time.monotonic() - t0))
                 with lock:
                     msg = team_markers(scenario, goals, dict(top), dict(positions), stamp, frame)
                 markers_pub.publish(msg)

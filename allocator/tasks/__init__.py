@@ -14,8 +14,9 @@ import numpy as np
 
 from allocator.tasks.base import Task, distance_values
 from allocator.tasks.go_to_goal import GoToGoal, go_to_goal_tasks
+from allocator.tasks.track import Track
 
-TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal,)}
+TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal, Track)}
 
 
 def task_kind(name: str) -> type:
@@ -68,9 +69,14 @@ class TaskSet:
         """V_m = -h_m of every task at output point p and time t."""
         return -self.values(p, t)[0]
 
-    def markers(self, t: float) -> list:
-        """Per task the point to draw at time t, or None."""
-        return [task.marker(t) for task in self.tasks]
+    def marker_points(self, t: float) -> np.ndarray:
+        """(M, 2): where each task is drawn at time t (its goal there), NaN for a task without a point."""
+        out = np.full((len(self.tasks), 2), np.nan)
+        for m, task in enumerate(self.tasks):
+            mark = task.marker(t)
+            if mark is not None:
+                out[m] = mark
+        return out
 
 
 def as_task_set(tasks) -> TaskSet:
@@ -82,5 +88,5 @@ def as_task_set(tasks) -> TaskSet:
     return TaskSet(tasks)
 
 
-__all__ = ["TASK_KINDS", "GoToGoal", "Task", "TaskSet", "as_task_set", "distance_values", "go_to_goal_tasks",
+__all__ = ["TASK_KINDS", "GoToGoal", "Task", "TaskSet", "Track", "as_task_set", "distance_values", "go_to_goal_tasks",
            "task_kind"]

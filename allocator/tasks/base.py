@@ -13,6 +13,8 @@ from typing import Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from mrta import validate
+
 # (p (2,), t) -> (h (K,), grad_p h (K, 2), dh/dt (K,)) for the K tasks of one kind, in their order.
 Evaluator = Callable[[np.ndarray, float], tuple]
 
@@ -62,3 +64,10 @@ def distance_values(p: np.ndarray, targets: np.ndarray, target_velocities: np.nd
     if target_velocities is None:
         return h, grad_p, np.zeros(len(targets))
     return h, grad_p, 2.0 * np.sum(diff * target_velocities, axis=1)
+
+
+def table_number(table: dict, key: str, where: str, default: float | None = None, **bounds) -> float:
+    """table[key] checked by mrta.validate.number(**bounds), `default` when absent (None: required)."""
+    if key not in table and default is not None:
+        return default
+    return validate.number(validate.required(table, key, where), where + key, **bounds)

@@ -115,7 +115,7 @@ class Scenario:
         return [ROBOT_KINDS[r.kind]() for r in self.robots]
 
     def initial_states(self) -> list:
-        return [ROBOT_KINDS[r.kind].initial_state(r.x, r.y, r.theta) for r in self.robots]
+        return [ROBOT_KINDS[r.kind].state_from_pose(r.x, r.y, r.theta) for r in self.robots]
 
     def initial_specializations(self) -> np.ndarray:
         return np.array([r.s if r.s else (1.0,) * len(self.tasks) for r in self.robots], dtype=float)

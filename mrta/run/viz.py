@@ -138,16 +138,10 @@ def _goal_table(tasks, times) -> np.ndarray:
     """(T, 1 + M, 2): row 1 + m is where task m's goal is drawn at each time (NaN: nowhere); row 0 = no task."""
     times = np.atleast_1d(np.asarray(times, dtype=float))
     table = np.full((len(times), 1 + len(tasks), 2), np.nan)
-    for m, task in enumerate(tasks):
-        if task.moving:
-            for k, t in enumerate(times):
-                mark = task.marker(float(t))
-                if mark is not None:
-                    table[k, 1 + m] = mark
-        else:
-            mark = task.marker(0.0)
-            if mark is not None:
-                table[:, 1 + m] = mark
+    table[:, 1:] = tasks.marker_points(0.0)
+    if tasks.moving:
+        for k, t in enumerate(times):
+            table[k, 1:] = tasks.marker_points(float(t))
     return table
 
 

@@ -33,7 +33,8 @@ class RobotModel(Protocol):
     the native input, whose box limit is `u_max`. Class-level declarations:
     kind (registry name), n_state, heading_index (the state entry that is an angle,
     wrapped to (-pi, pi], or None), on_ground (ground disturbances act on it by
-    default), n_features (size of `features`), style.
+    default), n_features (size of `features`), twist_fields (the ROS Twist
+    fields its inputs u[0], u[1] are sent in), style.
     """
 
     kind: ClassVar[str]
@@ -41,6 +42,7 @@ class RobotModel(Protocol):
     heading_index: ClassVar[int | None]
     on_ground: ClassVar[bool]
     n_features: ClassVar[int]
+    twist_fields: ClassVar[tuple]
     style: ClassVar[KindStyle]
 
     @property
@@ -65,7 +67,9 @@ class RobotModel(Protocol):
     def features(X: np.ndarray) -> np.ndarray: ...
 
     @classmethod
-    def initial_state(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray: ...
+    def state_from_pose(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
+        """The state of a robot whose body is at (x, y) with heading theta (a scenario's start, a ROS pose)."""
+        ...
 
 
 def wrap_angle(a: float) -> float:

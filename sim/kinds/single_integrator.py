@@ -21,6 +21,7 @@ class SingleIntegrator:
     heading_index: ClassVar[int | None] = None
     on_ground: ClassVar[bool] = False
     n_features: ClassVar[int] = 2
+    twist_fields: ClassVar[tuple] = ("linear.x", "linear.y")  # [vx, vy]
     style: ClassVar[KindStyle] = KindStyle("quadcopter", (0, (4, 2)), ROBOT_RADIUS, heading_arrow=False)
 
     @property
@@ -55,6 +56,6 @@ class SingleIntegrator:
         return np.array(np.asarray(X, dtype=float)[..., :2])
 
     @classmethod
-    def initial_state(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
+    def state_from_pose(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
         """The state at (x, y); theta is ignored (no heading)."""
         return np.array([x, y])

@@ -28,6 +28,7 @@ class Unicycle:
     heading_index: ClassVar[int | None] = 2
     on_ground: ClassVar[bool] = True
     n_features: ClassVar[int] = 4
+    twist_fields: ClassVar[tuple] = ("linear.x", "angular.z")  # [v, omega]
     style: ClassVar[KindStyle] = KindStyle("ground robot", "-", ROBOT_RADIUS, heading_arrow=True)
 
     @property
@@ -81,6 +82,6 @@ class Unicycle:
         return out
 
     @classmethod
-    def initial_state(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
-        """The state of a robot whose body (not its look-ahead point) is at (x, y), heading theta."""
+    def state_from_pose(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
+        """The state of a robot whose body (not its look-ahead point) is at (x, y) with heading theta."""
         return np.array([x, y, theta])

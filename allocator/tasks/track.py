@@ -1,0 +1,185 @@
+"""Follow a moving goal g(t): V = ||p - g(t)||^2, h = -V, with the feed-forward dh/dt = 2 (p - g)^T g'(t).
+
+The paper's tasks are energy functions; nothing in the method needs them to be
+static. With a moving goal the CBF condition dh/dt + gamma(h) >= 0 has the
+partial derivative d_t h = -2 (p - g)^T (-g') = 2 (p - g)^T g' besides
+grad_p h . p', and the row (allocator/rows.py) becomes
+
+    -2 (p - g)^T w + delta >= r = -d_t h - gamma(h) [- robust term]
+                              = -2 (p - g)^T g' + k ||p - g||^2   (linear gamma, gain k)
+
+so the robot is asked to move with the goal (w = g' meets the d_t h part
+exactly) and, on top, to close the gap at the static rate. With the top
+task's slack delta <= delta_max / kappa it gives d/dt ||p - g||^2 <= -k ||p - g||^2 + delta_max / kappa:
+the tracking error settles to at most sqrt(delta_max / (kappa k)), as long as
+the robot can produce |g'| + k |p - g| / 2 (0.05 + 0.04 m/s for a 1 m gap at the
+scenarios' k = 0.08, well inside 0.2 m/s).
+
+Two goal paths (scenario table, besides id, kind, pi_star, T):
+
+    # a circle
+    centre = [x, y]       # m
+    radius = 0.4          # m
+    period = 60.0         # s per lap
+    phase = 0.0           # rad, the goal's angle at t = 0 (default 0: on the +x side)
+    direction = "ccw"     # "ccw" (default) or "cw"
+
+    # or a closed loop through waypoints (back from the last to the first)
+    waypoints = [[x, y], ...]   # m, at least 2
+    speed = 0.05                # m/s along the loop
+    offset = 0.0                # m along the loop at t = 0 (default 0: at the first waypoint)
+
+The goal's speed is at most TRACK_SPEED_MAX (half the robots' output speed
+limit), so a robot can both keep up and close a gap; the path stays in the arena.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar, Sequence
+
+import numpy as np
+
+from allocator.tasks.base import Evaluator, distance_values, table_number
+from mrta import validate
+from sim.robotarium import OUTPUT_SPEED_MAX
+from sim.world import Arena
+
+TRACK_SPEED_MAX = 0.5 * OUTPUT_SPEED_MAX  # m/s: the rest of the robot's speed closes the gap
+CIRCLE_KEYS = frozenset({"centre", "radius", "period", "phase", "direction"})
+LOOP_KEYS = frozenset({"waypoints", "speed", "offset"})
+PATH_SAMPLES = 180  # points of a drawn circle
+
+
+@dataclass(frozen=True)
+class Circle:
+    """g(t) = centre + radius [cos phi, sin phi], phi = phase +- 2 pi t / period (+ for ccw)."""
+
+    centre: tuple
+    radius: float
+    period: float
+    phase: float = 0.0
+    direction: str = "ccw"
+
+    @property
+    def speed(self) -> float:
+        return 2.0 * math.pi * self.radius / self.period
+
+    def at(self, t: float) -> tuple:
+        """(g (2,), g' (2,)) at time t."""
+        rate = (2.0 * math.pi / self.period) * (1.0 if self.direction == "ccw" else -1.0)
+        phi = self.phase + rate * t
+        c, s = math.cos(phi), math.sin(phi)
+        return (np.array([self.centre[0] + self.radius * c, self.centre[1] + self.radius * s]),
+                np.array([-self.radius * rate * s, self.radius * rate * c]))
+
+    def points(self) -> np.ndarray:
+        phi = np.linspace(0.0, 2.0 * math.pi, PATH_SAMPLES + 1)
+        return np.column_stack([self.centre[0] + self.radius * np.cos(phi), self.centre[1] + self.radius * np.sin(phi)])
+
+
+@dataclass(frozen=True)
+class Loop:
+    """g(t) moves at `speed` along the closed polyline through `waypoints`, starting `offset` m along it."""
+
+    waypoints: tuple  # ((x, y), ...)
+    speed: float
+    offset: float = 0.0
+
+    def __post_init__(self):
+        w = np.asarray(self.waypoints, dtype=float)
+        seg = np.roll(w, -1, axis=0) - w
+        length = np.linalg.norm(seg, axis=1)
+        object.__setattr__(self, "_start", w)
+        object.__setattr__(self, "_unit", seg / length[:, None])
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(length)]))
+
+    @property
+    def length(self) -> float:
+        return float(self._cum[-1])
+
+    def at(self, t: float) -> tuple:
+        """(g (2,), g' (2,)) at time t; g' jumps at the corners (h stays continuous)."""
+        sigma = (self.offset + self.speed * t) % self.length
+        k = min(int(np.searchsorted(self._cum, sigma, side="right")) - 1, len(self._start) - 1)
+        return self._start[k] + (sigma - self._cum[k]) * self._unit[k], self.speed * self._unit[k]
+
+    def points(self) -> np.ndarray:
+        return np.vstack([self._start, self._start[:1]])
+
+
+@dataclass(frozen=True)
+class Track:
+    """Keep the output point on a goal that moves along `route` (a Circle or a Loop)."""
+
+    id: str
+    route: Circle | Loop
+
+    kind: ClassVar[str] = "track"
+    moving: ClassVar[bool] = True
+    TABLE_KEYS: ClassVar[frozenset] = CIRCLE_KEYS | LOOP_KEYS
+
+    def goal(self, t: float) -> tuple:
+        """(g (2,), g' (2,)) at time t (s)."""
+        return self.route.at(t)
+
+    @classmethod
+    def evaluator(cls, tasks: Sequence["Track"]) -> Evaluator:
+        routes = [task.route for task in tasks]
+        last: dict = {}  # the goals at the last time asked for: every robot of a step asks for the same t
+
+        def values(p: np.ndarray, t: float) -> tuple:
+            if last.get("t") != t:
+                at = [route.at(t) for route in routes]
+                last.update(t=t, g=np.array([g for g, _ in at]), v=np.array([v for _, v in at]))
+            return distance_values(p, last["g"], last["v"])
+
+        return values
+
+    @classmethod
+    def from_table(cls, task_id: str, table: dict, where: str) -> "Track":
+        circle, loop = CIRCLE_KEYS & set(table), LOOP_KEYS & set(table)
+        if circle and loop:
+            raise validate.Invalid(validate.EXTRA_FIELD, f"{where}{sorted(loop)[0]}: a track is a circle "
+                                   f"({', '.join(sorted(CIRCLE_KEYS))}) or a loop ({', '.join(sorted(LOOP_KEYS))}), "
+                                   "not both")
+        if not circle and not loop:
+            raise validate.Invalid(validate.MISSING_FIELD, f"{where}centre: missing (a circle: centre, radius, "
+                                   "period; or a loop: waypoints, speed)")
+        route = _circle(table, where) if circle else _loop(table, where)
+        speed = route.speed
+        if speed > TRACK_SPEED_MAX:
+            key = "period" if circle else "speed"
+            raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}{key}: the goal moves at {speed:.3g} m/s, at most "
+                                   f"{TRACK_SPEED_MAX:g} m/s lets a robot ({OUTPUT_SPEED_MAX:g} m/s) keep up")
+        arena = Arena()
+        if not all(arena.contains(q) for q in route.points()):
+            key = "radius" if circle else "waypoints"
+            raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}{key}: the path leaves the arena {arena.describe()}")
+        return cls(task_id, route)
+
+    def marker(self, t: float) -> np.ndarray:
+        return self.route.at(t)[0]
+
+    def path(self) -> np.ndarray:
+        return self.route.points()
+
+
+def _circle(table: dict, where: str) -> Circle:
+    centre = validate.vector(validate.required(table, "centre", where), where + "centre", 2)
+    return Circle(centre, table_number(table, "radius", where, positive=True),
+                  table_number(table, "period", where, positive=True), table_number(table, "phase", where, 0.0),
+                  validate.choice(table.get("direction", "ccw"), where + "direction", ("ccw", "cw")))
+
+
+def _loop(table: dict, where: str) -> Loop:
+    points = validate.array(validate.required(table, "waypoints", where), where + "waypoints", max_items=1024)
+    if len(points) < 2:
+        raise validate.Invalid(validate.BAD_SHAPE, f"{where}waypoints: a loop needs at least 2 points, got {len(points)}")
+    w = tuple(validate.vector(q, f"{where}waypoints[{k}]", 2) for k, q in enumerate(points))
+    for k in range(len(w)):
+        if w[k] == w[(k + 1) % len(w)]:
+            raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}waypoints[{(k + 1) % len(w)}]: the same point as "
+                                   f"waypoints[{k}] (every leg of the loop needs a length)")
+    return Loop(w, table_number(table, "speed", where, positive=True),
+                table_number(table, "offset", where, 0.0, nonneg=True))

@@ -1,0 +1,111 @@
+"""The robot-kind registry: the shipped kinds declare what the rest reads, and a third kind is one module
+plus its registration (here: a class in this file and one dict entry) for the world, the learner,
+the wire, the scenario parser, the embedded run, plots and the Rerun view."""
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+from sim.kinds import ROBOT_KINDS, KindStyle, RobotModel, SingleIntegrator, Unicycle, ground_kinds, wrap_heading
+
+
+@dataclass(frozen=True)
+class Omni:
+    """A third kind: an omnidirectional ground robot (state [x, y], input [vx, vy] in the world frame, 0.3 m/s)
+    that, unlike the quadcopter, feels the ground's slopes."""
+
+    speed_max: float = 0.3
+
+    kind: ClassVar[str] = "omni"
+    n_state: ClassVar[int] = 2
+    heading_index: ClassVar[int | None] = None
+    on_ground: ClassVar[bool] = True
+    n_features: ClassVar[int] = 2
+    twist_fields: ClassVar[tuple] = ("linear.x", "linear.y")
+    style: ClassVar[KindStyle] = KindStyle("omni robot", "-.", 0.08, heading_arrow=False)
+
+    @property
+    def u_max(self):
+        return np.array([self.speed_max, self.speed_max])
+
+    @property
+    def output_speed_limit(self):
+        return 0.2
+
+    def f(self, x):
+        return np.zeros(2)
+
+    def g(self, x):
+        return np.eye(2)
+
+    def output(self, x):
+        return np.array(x[:2], dtype=float)
+
+    def output_jacobian(self, x):
+        return np.eye(2)
+
+    def input_from_output_velocity(self, x, w):
+        return np.array(w, dtype=float)
+
+    def state_from_output(self, p, theta=0.0):
+        return np.array(p[:2], dtype=float)
+
+    @staticmethod
+    def features(X):
+        return np.array(np.asarray(X, dtype=float)[..., :2])
+
+    @classmethod
+    def state_from_pose(cls, x, y, theta=0.0):
+        return np.array([x, y])
+
+
+@pytest.fixture
+def omni(monkeypatch):
+    monkeypatch.setitem(ROBOT_KINDS, "omni", Omni)
+    return Omni
+
+
+@pytest.mark.parametrize("cls", [Unicycle, SingleIntegrator])
+def test_shipped_kinds_implement_the_protocol(cls):
+    model = cls()
+    assert isinstance(model, RobotModel) and ROBOT_KINDS[cls.kind] is cls
+    x = cls.state_from_pose(0.3, -0.2, 1.0)
+    assert x.shape == (cls.n_state,) and cls.features(x).shape == (cls.n_features,)
+    assert model.output_jacobian(x).shape == (2, cls.n_state)
+    w = np.array([0.05, -0.1])  # the output point moves with the commanded velocity
+    assert np.allclose(model.output_jacobian(x) @ model.g(x) @ model.input_from_output_velocity(x, w), w)
+
+
+def test_heading_wrapping_follows_the_declaration():
+    assert wrap_heading(Unicycle(), np.array([0.0, 0.0, 3 * np.pi / 2]))[2] == pytest.approx(-np.pi / 2)
+    assert np.array_equal(wrap_heading(SingleIntegrator(), np.array([7.0, 8.0])), [7.0, 8.0])
+    assert ground_kinds() == ("unicycle",)
+
+
+def test_a_third_kind_runs_everywhere_once_registered(omni, tmp_path):
+    from learner.gp import GPConfig, features
+    from mrta import wire
+    from mrta.config import parse_scenario
+    from mrta.run.embedded import run_embedded
+    from mrta.run.outputs import write_run
+    from mrta.run.plots import kind_label, kind_linestyle
+
+    assert ground_kinds() == ("unicycle", "omni")  # a slope acts on it by default
+    assert wire.KINDS["omni"] == 2 and "omni" in wire.KINDS
+    wire.RobotState("o1", 0, 0.0, "omni", (0.1, 0.2), (0.0, 0.0), (0.0, 0.0))
+    assert GPConfig(kind="omni").n_state == 2 and features("omni", np.zeros(2)).shape == (2,)
+    assert kind_label("omni") == "omni robot" and kind_linestyle("omni") == "-."
+    sc = parse_scenario({
+        "name": "omni", "duration": 3.0,
+        "robots": [{"id": "u", "kind": "unicycle", "x": 1.0, "y": 0.4, "theta": 3.14159},
+                   {"id": "o", "kind": "omni", "x": 1.0, "y": -0.4}],
+        "tasks": [{"id": "t1", "goal": [-1.0, 0.4], "pi_star": 0.5}, {"id": "t2", "goal": [-1.0, -0.4], "pi_star": 0.5}],
+        "disturbances": [{"id": "slope", "x_min": 0.5, "x_max": 1.6, "y_min": -1.0, "y_max": 1.0, "a": 0.05}],
+    })
+    assert sc.regions[0].affects == ("unicycle", "omni")
+    res = run_embedded(sc, mode="baseline")
+    rows = [r for r in res.trace.rows if r["robot"] == "o"]
+    assert rows[-1]["kind"] == "omni" and rows[-1]["px"] < rows[0]["px"]  # it drove towards its goal
+    write_run(res, tmp_path, wall_time=1.0)
+    assert (tmp_path / "arena.png").stat().st_size > 0 and (tmp_path / "recording.rrd").stat().st_size > 0
