@@ -62,7 +62,7 @@ def test_markers_show_goals_robots_and_their_assignment(ros_domain):
     node.destroy_node()
     ctx.try_shutdown()
     markers = {(k.ns, k.id): k for k in got["markers"].markers}
-    goals = SC.goals()
+    goals = SC.task_set().marker_points(0.0)
     for j, tid in enumerate(SC.task_ids):  # every goal, where the scenario puts it, labelled
         g = markers[("goals", j)]
         assert (g.pose.position.x, g.pose.position.y) == tuple(goals[j])
