@@ -33,8 +33,8 @@ class RobotModel(Protocol):
     the native input, whose box limit is `u_max`. Class-level declarations:
     kind (registry name), n_state, heading_index (the state entry that is an angle,
     wrapped to (-pi, pi], or None), on_ground (ground disturbances act on it by
-    default), n_features (size of `features`), twist_fields (the ROS Twist
-    fields its inputs u[0], u[1] are sent in), style.
+    default), n_features (size of `features`), input_names (of u[0], u[1], for
+    the viewer), twist_fields (the ROS Twist fields they are sent in), style.
     """
 
     kind: ClassVar[str]
@@ -42,6 +42,7 @@ class RobotModel(Protocol):
     heading_index: ClassVar[int | None]
     on_ground: ClassVar[bool]
     n_features: ClassVar[int]
+    input_names: ClassVar[tuple]
     twist_fields: ClassVar[tuple]
     style: ClassVar[KindStyle]
 

@@ -21,6 +21,7 @@ class SingleIntegrator:
     heading_index: ClassVar[int | None] = None
     on_ground: ClassVar[bool] = False
     n_features: ClassVar[int] = 2
+    input_names: ClassVar[tuple] = ("vx", "vy")
     twist_fields: ClassVar[tuple] = ("linear.x", "linear.y")  # [vx, vy]
     style: ClassVar[KindStyle] = KindStyle("quadcopter", (0, (4, 2)), ROBOT_RADIUS, heading_arrow=False)
 

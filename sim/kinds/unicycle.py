@@ -28,6 +28,7 @@ class Unicycle:
     heading_index: ClassVar[int | None] = 2
     on_ground: ClassVar[bool] = True
     n_features: ClassVar[int] = 4
+    input_names: ClassVar[tuple] = ("v", "omega")
     twist_fields: ClassVar[tuple] = ("linear.x", "angular.z")  # [v, omega]
     style: ClassVar[KindStyle] = KindStyle("ground robot", "-", ROBOT_RADIUS, heading_arrow=True)
 

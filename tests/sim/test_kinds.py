@@ -22,6 +22,7 @@ class Omni:
     heading_index: ClassVar[int | None] = None
     on_ground: ClassVar[bool] = True
     n_features: ClassVar[int] = 2
+    input_names: ClassVar[tuple] = ("vx", "vy")
     twist_fields: ClassVar[tuple] = ("linear.x", "linear.y")
     style: ClassVar[KindStyle] = KindStyle("omni robot", "-.", 0.08, heading_arrow=False)
 
