@@ -87,3 +87,37 @@ def test_an_absent_key_takes_the_dataclass_default():
     assert sc.tasks[0].T == default(TaskSpec, "T") and sc.robots[0].theta == default(RobotSpec, "theta")
     with_region = variant(disturbances=[{"id": "d", "x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "a": 0.1}])
     assert parse_scenario(with_region).regions[0].affects == ("unicycle",)
+
+
+TRACK = {"id": "c", "kind": "track", "centre": [0.0, 0.0], "radius": 0.4, "period": 50.0, "pi_star": 0.5}
+
+
+@pytest.mark.parametrize("task,key", [
+    ({"kind": "patrol"}, "tasks[0].kind"),
+    ({"goal": [0.0, 0.0], "centre": [0.0, 0.0]}, "tasks[0].centre: unknown key"),  # a go-to-goal has no centre
+    ({**TRACK, "waypoints": [[0, 0], [1, 0]]}, "tasks[0].waypoints: a track is a circle"),
+    ({"id": "c", "kind": "track", "pi_star": 0.5}, "tasks[0].centre: missing"),
+    ({**TRACK, "radius": -1.0}, "tasks[0].radius: must be > 0"),
+    ({**TRACK, "period": 5.0}, "tasks[0].period: the goal moves at 0.503 m/s, at most 0.1"),
+    ({**TRACK, "radius": 1.2, "period": 120.0}, "tasks[0].radius: the path leaves the arena"),
+    ({**TRACK, "direction": "up"}, "tasks[0].direction"),
+    ({"id": "l", "kind": "track", "waypoints": [[0, 0]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints: a loop needs"),
+    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [0, 0]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints[1]"),
+    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [2.0, 0]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints: the path"),
+    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [1, 0]], "pi_star": 0.5}, "tasks[0].speed: missing"),
+    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [1, "x"]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints[1][1]"),
+])
+def test_bad_task_tables_name_the_key(task, key):
+    data = variant()
+    data["tasks"][0] = task
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(data)
+    assert key in str(err.value)
+
+
+def test_track_scenario_ships_and_moves():
+    sc = load_scenario("track")
+    kinds = {t.kind for t in sc.tasks}
+    assert kinds == {"track", "go_to_goal"} and {r.kind for r in sc.robots} == {"unicycle", "single_integrator"}
+    patrol = sc.tasks[0].task
+    assert patrol.moving and not (patrol.marker(0.0) == patrol.marker(10.0)).all()
