@@ -17,8 +17,8 @@ from allocator.problem import Params
 from allocator.rows import Gamma
 from allocator.tasks import TASK_KINDS, Task, TaskSet
 from mrta import validate
-from mrta.errors import UserError
 from mrta.config.faults import FAULT_DIR, parse_faults
+from mrta.errors import UserError
 from sim.kinds import ROBOT_KINDS, ground_kinds
 from sim.robotarium import BARRIER_GAIN, DT, ROBOT_DIAMETER, SAFETY_RADIUS
 from sim.world import Arena, DisturbanceRegion
