@@ -9,10 +9,6 @@ robot gets zero Twists only, the agent stops reporting it, and the allocator lea
 """
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-import threading
 import time
 
 import numpy as np
@@ -23,7 +19,6 @@ from mrta.run.trace import load_trace
 from mrta.wire import Command, Keys, decode
 from mrta.wire.session import free_tcp_port, zenoh_config
 
-CLI = [sys.executable, "-m", "mrta.cli"]
 DT = 0.033
 STEPS = 3200  # 105.6 s
 MUTE_AT = 100.0  # s after the allocator's start: the robot's odometry goes silent
@@ -32,59 +27,41 @@ REACHED = 0.10  # m from the goal of the task it holds, at some step before the 
 
 @pytest.mark.system
 def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_its_pose_is_lost(
-        fake_turtle, tmp_path):
+        fake_turtle, ros_domain, mrta_child, child_env, tmp_path):
     turtle = fake_turtle("r4")
-    port = free_tcp_port()
-    ep = f"tcp/127.0.0.1:{port}"
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     out = tmp_path / "out"
-    launch = subprocess.Popen(CLI + ["launch", "exp1", "--realtime", "--skip-agent", "r4", "--listen", ep,
-                                     "--viewer", "none", "--out", str(out), "--steps", str(STEPS)],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              start_new_session=True)
-    log: list = []
-    started = threading.Event()
+    launch = mrta_child(["launch", "exp1", "--realtime", "--skip-agent", "r4", "--listen", ep, "--viewer", "none",
+                         "--out", str(out), "--steps", str(STEPS)], "launch")
+    sent: list = []  # (u, issued_at wall clock, receipt) of every command for r4
 
-    def read():
-        for line in launch.stdout:
-            log.append(line)
-            if "running" in line:
-                started.set()
+    def seen(text: str) -> bool:
+        return any(text in line for line in launch.out + launch.err)
 
-    threading.Thread(target=read, daemon=True).start()
-    agent = None
-    sent: list = []  # (u, issued_at wall clock) of every command for r4
-    try:
-        deadline = time.monotonic() + 120
-        while not any("allocator ready" in line for line in log):
-            assert launch.poll() is None and time.monotonic() < deadline, "".join(log[-30:])
+    deadline = time.monotonic() + 120
+    while not seen("allocator ready"):
+        assert launch.running and time.monotonic() < deadline, launch.stderr[-3000:]
+        time.sleep(0.1)
+    with zenoh.open(zenoh_config("client", [ep])) as session:
+        def on_cmd(sample):
+            c = decode(sample.payload.to_bytes(), Command)
+            sent.append((c.u, c.issued_at, time.time()))
+
+        session.declare_subscriber(Keys("default").cmd("r4"), on_cmd)
+        ros_env = dict(child_env, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        agent = mrta_child(["agent", "--id", "r4", "--scenario", "exp1", "--realtime", "--body", "ros2",
+                            "--connect", ep], "agent r4", env=ros_env)
+        while not seen("running"):
+            assert launch.running and time.monotonic() < deadline, launch.stderr[-3000:]
             time.sleep(0.1)
-        with zenoh.open(zenoh_config("client", [ep])) as session:
-            def on_cmd(sample):
-                c = decode(sample.payload.to_bytes(), Command)
-                sent.append((c.u, c.issued_at, time.time()))
-
-            session.declare_subscriber(Keys("default").cmd("r4"), on_cmd)
-            agent = subprocess.Popen(CLI + ["agent", "--id", "r4", "--scenario", "exp1", "--realtime", "--body",
-                                            "ros2", "--connect", ep], env=env, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
-            assert started.wait(120), "".join(log[-30:])
-            t_start = time.monotonic()
-            time.sleep(max(0.0, t_start + MUTE_AT - time.monotonic()))
-            turtle.muted = True
-            t_mute, wall_mute = time.monotonic(), time.time()
-            launch.wait(timeout=STEPS * DT + 60)
-        assert launch.returncode == 0, "".join(log[-30:])
-    finally:
-        for p in (agent, launch):
-            if p is not None and p.poll() is None:
-                p.send_signal(2)
-                try:
-                    p.wait(5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+        t_start = time.monotonic()
+        time.sleep(max(0.0, t_start + MUTE_AT - time.monotonic()))
+        turtle.muted = True
+        t_mute = time.monotonic()
+        assert launch.proc.wait(timeout=STEPS * DT + 60) == 0, launch.stderr[-3000:]
     tr = load_trace(out / "trace.csv")
     r4 = tr["robot"] == "r4"
+    assert np.any(r4), "r4 never joined: " + agent.stderr[-3000:]
     t, task, energy = tr["t"][r4], tr["task"][r4], tr["energy"][r4]
     assert np.all(task[t > 1.0] != ""), "r4 held no task for a while"
     before = t < MUTE_AT - 0.5
