@@ -4,34 +4,56 @@
 
 Publishes RobotState on mrta/<team>/robot/<id>/state, subscribes to Command on
 mrta/<team>/robot/<id>/cmd, holds the liveliness token
-mrta/<team>/alive/agent/<id> and publishes heartbeats. Prints "agent <id> ready"
+mrta/<team>/alive/agent/<id>/<instance> and publishes heartbeats. Prints "agent <id> ready"
 once subscribed and publishing.
 
+Freshness and binding (protocol v2, docs/protocol.md sec. 3.3): every state it
+publishes carries its own counter `seq` (from a random start), and it applies a
+command only if the command *answers* one of its own states sent within the
+freshness window, on its own clock, and comes from the allocator instance it
+follows. So a queued, delayed or replayed command is never applied, whatever the
+network did; such commands are counted as `stale`, commands of another instance
+as `unbound`. It follows one instance at a time (one with a liveliness token
+alive/allocator/<name>/<instance>): the first whose command it applies; it lets
+go of it when that token goes away (it then stops at once) or when the instance
+has sent nothing applicable for a watchdog period (the watchdog has stopped the
+robot anyway), and then follows the next instance whose command it can apply.
+A DELETE of any other token changes nothing; the command seq is never used for
+ordering (a forged seq far ahead locks nobody out).
+
 Lock-step (default): the robot moves only when told. It publishes its state
-for step k (step 0, its initial state, at start) and re-publishes it every
-`republish` seconds until a Command for a step >= k arrives; it then applies
-that command for exactly one dt and publishes the result as step
-command.step + 1. A command for an older step, or one whose seq is not above
-the last accepted, is stale and dropped, so a re-sent or duplicated command
-never moves the robot twice.
+for step k (step 0, its initial state, at start) and re-publishes it (a new
+seq each time) every `republish` seconds until a command answering one of its
+states of this step arrives; it then applies that command for exactly one dt and
+publishes the result as step command.step + 1. A command answering a state from
+before its last move is stale, so a re-sent or duplicated command never moves the
+robot twice. Freshness window: max(watchdog, LOCKSTEP_WINDOW).
 
 Real time (--realtime): a fixed-rate loop at 1/dt on the robot's own clock:
-apply the newest command if it arrived within `watchdog` seconds (default
-3 dt), otherwise zero velocity (the watchdog), integrate, publish (step = the
-robot's own counter).
+apply the held command while the state it answers is at most `watchdog`
+seconds old (default 3 dt), otherwise zero velocity (the watchdog), integrate,
+publish.
 
 Both modes: malformed commands, commands on a wrong key or for another robot
-are counted and dropped (mrta.wire.DropCounter) and never move the robot; when
-the allocator's liveliness token goes away the robot forgets the last seq (a
-restarted allocator counts from 0 again). SIGINT/SIGTERM: exit 0 within a
-control period or so, session closed in every case.
+are counted and dropped (mrta.wire.DropCounter) and never move the robot.
+Robot-side safety (agents/guard.py): every command's input passes the robot's own
+barrier filter (the arena boundary and the robots it hears on robot/*/state, the
+allocator's radius and gain) before the body gets it, so a command that would
+collide or leave the arena is corrected at the robot, whoever sent it; what the
+allocator's own filter sent comes through unchanged, bit for bit.
+
+SIGINT/SIGTERM: exit 0 within a control period or so, session closed in every
+case; the last stdout line is `stats {json}` (commands applied, stale, unbound,
+watchdog trips, corrected by the safety filter, drops by reason).
 """
 from __future__ import annotations
 
 import logging
 import os
+import random
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,13 +62,18 @@ import zenoh
 from agents.body import Body, BodyStep
 from mrta.wire.process import (Heartbeater, NodeObservers, default_router, say_ready, say_stats, setup_logging,
                                stop_event)
-from mrta.wire import SPOOFED, Command, DropCounter, Keys, RobotState, encode
+from mrta.wire import (
+    BAD_KEY, SPOOFED, Command, DropCounter, Keys, RobotState, WireError, encode, is_delete, new_instance, parse_key,
+)
 from mrta.run.live import URL_ENV
 from mrta.wire.session import put_options
 
 log = logging.getLogger("mrta.agent")
 
 REPUBLISH = 0.2  # s, lock-step: re-publish the current state this often while waiting for its command
+LOCKSTEP_WINDOW = 1.0  # s, lock-step: the freshness window's floor (a step may take a solve and a republish)
+SENT_KEPT = 1024  # own states remembered for freshness (>= window / period)
+SEQ_START = 2**32  # the counter starts at a random value below this at every start
 
 
 @dataclass
@@ -56,7 +83,7 @@ class AgentObservers(NodeObservers):
     - `state(RobotState, t)`: per state published, t the monotonic time just before the put;
     - `command(Command, arrival)`: per valid command for this robot, stale or not, arrival the
       monotonic time its sample reached the callback (before decoding);
-    - `allocator_gone()`: the allocator's liveliness token went away (its run is over);
+    - `allocator_gone()`: the token of the allocator instance it follows went away (its run is over);
     - `event(text)`: something a person watching should know: watchdog trips, commanded again,
       the body's sensor lost or back.
     """
@@ -68,70 +95,123 @@ class AgentObservers(NodeObservers):
 
 
 class CommandInbox:
-    """The newest valid command for one robot, fed by zenoh callbacks (thread-safe).
+    """The command to apply for one robot, fed by zenoh callbacks (thread-safe).
 
-    `on_command` decodes, checks key and robot id, and keeps a command only if
-    its seq is above every seq seen since the last reset; `allocator_gone`
-    resets that (liveliness DELETE of an allocator).
+    The agent tells it every state it publishes (`sent`) and, in lock-step, the
+    first seq after a move (`floor`). `on_command` decodes and checks key and
+    robot id; `offer` keeps a command only if it answers one of those states sent
+    within `window` seconds and not before the floor, answers a newer state than
+    the command held, and comes from the bound allocator instance (binding it if
+    none is bound).
     """
 
-    def __init__(self, robot_id: str, drops: DropCounter | None = None, observers: AgentObservers | None = None):
+    def __init__(self, robot_id: str, drops: DropCounter | None = None, observers: AgentObservers | None = None,
+                 window: float = 0.1, clock=time.monotonic):
         self.robot_id = robot_id
         self.drops = drops or DropCounter()
         self.observers = observers if observers is not None else AgentObservers()
+        self.window = window
+        self.clock = clock
         self._cond = threading.Condition()
+        self._sent: OrderedDict[int, float] = OrderedDict()  # own seq -> monotonic time it was put
+        self._floor = 0
         self._newest: Command | None = None
-        self._rx = 0.0  # monotonic receipt time of _newest
         self._fresh = False  # _newest not yet taken
-        self._last_seq = -1
-        self.resets = 0  # incremented by allocator_gone
-        self.received = 0
-        self.stale = 0  # valid commands ignored: seq not new, or (lock-step) for an older step
+        self.alive: dict[str, str] = {}  # allocator instance -> name, from liveliness
+        self.bound: str | None = None
+        self._bound_used = 0.0  # monotonic time the bound instance last sent an applicable command
+        self.resets = 0  # times the bound instance's token went away
+        self.received = 0  # commands accepted
+        self.stale = 0  # valid commands that answer no fresh own state (or an older one than held)
+        self.unbound = 0  # valid, fresh commands from an instance this robot does not follow
 
+    # --- own states -----------------------------------------------------------------------
+    def sent(self, seq: int, t: float) -> None:
+        with self._cond:
+            self._sent[seq] = t
+            while len(self._sent) > SENT_KEPT:
+                self._sent.popitem(last=False)
+
+    def floor(self, seq: int) -> None:
+        """Lock-step, after a move: only states from `seq` on are the robot's current step."""
+        with self._cond:
+            self._floor = seq
+            if self._newest is not None and self._newest.answers < seq:
+                self._newest, self._fresh = None, False
+
+    def sent_at(self, seq: int) -> float | None:
+        with self._cond:
+            return self._sent.get(seq)
+
+    # --- commands --------------------------------------------------------------------------
     def on_command(self, sample) -> None:
-        rx = time.monotonic()
+        rx = self.clock()
         msg = self.drops.decode_sample(sample, Command, topic="cmd")
         if msg is not None:
             self.offer(msg, rx)
 
-    def offer(self, msg: Command, rx: float | None = None) -> bool:
-        """Keep `msg` (received at monotonic time `rx`, default now) if it is for us and its seq is new."""
+    def offer(self, msg: Command, now: float | None = None) -> bool:
+        """Keep `msg` (received at monotonic time `now`, default now) if it is for us, fresh and bound."""
         if msg.robot != self.robot_id:  # the subscription is on our key, so only via a wrong wildcard
-            self.drops.drop("cmd", SPOOFED, f"a command for {msg.robot}")
+            self.drops.drop("cmd", SPOOFED, "a command for another robot")
             return False
-        rx = time.monotonic() if rx is None else rx
+        now = self.clock() if now is None else now
         if self.observers.command:
-            self.observers.call("command", msg, rx)
+            self.observers.call("command", msg, now)
         with self._cond:
-            if msg.seq <= self._last_seq:  # valid but old: not a drop of a malformed message
-                self.stale += 1
-                log.debug("stale command: seq %d <= %d", msg.seq, self._last_seq)
+            t_sent = self._sent.get(msg.answers)
+            held = self._newest
+            if (t_sent is None or now - t_sent > self.window or msg.answers < self._floor
+                    or (held is not None and held.instance == msg.instance and msg.answers <= held.answers)):
+                self.stale += 1  # queued, delayed, replayed, or not newer than the one held
                 return False
-            self._last_seq = msg.seq
-            self._newest, self._rx, self._fresh = msg, rx, True
+            if msg.instance not in self.alive:
+                self.unbound += 1  # no token: not an allocator
+                return False
+            if self.bound != msg.instance:
+                if self.bound is not None and now - self._bound_used <= self.window:
+                    self.unbound += 1  # we follow another instance, which is commanding
+                    return False
+                log.info("following allocator %s (instance %s)", self.alive[msg.instance], msg.instance)
+                self.bound = msg.instance
+            self._bound_used = now
+            self._newest, self._fresh = msg, True
             self.received += 1
             self._cond.notify_all()
         return True
 
-    def count_stale(self) -> None:
-        with self._cond:
-            self.stale += 1
-
+    # --- allocator liveliness ------------------------------------------------------------------
     def on_allocator_alive(self, sample) -> None:
-        if str(sample.kind).endswith("DELETE"):
+        try:
+            info = parse_key(sample.key_expr)
+        except WireError:
+            self.drops.drop("alive", BAD_KEY, "not an allocator token key")
+            return
+        if info.role != "allocator":
+            self.drops.drop("alive", BAD_KEY, "not an allocator token key")
+            return
+        if not is_delete(sample):
+            with self._cond:
+                self.alive[info.instance] = info.id
+            return
+        with self._cond:
+            self.alive.pop(info.instance, None)
+            mine = info.instance == self.bound
+        if mine:
             self.allocator_gone()
 
     def allocator_gone(self) -> None:
+        """The bound instance's token went away: let go of it and of its command (zero velocity now)."""
         with self._cond:
-            self._last_seq = -1
+            self.bound = None
             self._newest, self._fresh = None, False
             self.resets += 1
             self._cond.notify_all()
-        log.info("the allocator's liveliness token went away: forgetting its command seq")
+        log.info("the allocator's liveliness token went away: forgetting its command seq and binding")
         self.observers.call("allocator_gone")
 
     def take(self, timeout: float) -> Command | None:
-        """Lock-step: the newest command not yet taken, waiting up to timeout seconds."""
+        """Lock-step: the newest applicable command not yet taken, waiting up to timeout seconds."""
         with self._cond:
             if not self._fresh:
                 self._cond.wait(timeout)
@@ -141,9 +221,10 @@ class CommandInbox:
             return self._newest
 
     def newest(self) -> tuple[Command | None, float]:
-        """Real time: (newest command, monotonic receipt time)."""
+        """Real time: (the command held, monotonic time the state it answers was sent)."""
         with self._cond:
-            return self._newest, self._rx
+            cmd = self._newest
+            return cmd, (self._sent.get(cmd.answers, -np.inf) if cmd is not None else -np.inf)
 
     def wake(self) -> None:
         with self._cond:
@@ -159,18 +240,26 @@ def _note(times: list, t: float) -> None:
 
 
 class Agent:
-    """The robot's loop, transport-agnostic: `publish(RobotState)` is the only way out."""
+    """The robot's loop, transport-agnostic: `publish(RobotState)` (the callable given) is the only way out.
+
+    `guard(u, x) -> u` (agents/guard.py: RobotGuard, the robot's own safety filter) sees
+    every command's input before the body does; None applies commands as they come.
+    """
 
     def __init__(self, robot_id: str, body: Body, dt: float, inbox: CommandInbox, publish,
-                 watchdog: float | None = None, republish: float = REPUBLISH):
+                 watchdog: float | None = None, republish: float = REPUBLISH, realtime: bool = False,
+                 guard=None, seq0: int | None = None, clock=time.monotonic):
         self.id, self.body, self.dt, self.inbox, self._put = robot_id, body, dt, inbox, publish
         self.observers = inbox.observers
         self.watchdog = 3 * dt if watchdog is None else watchdog
         self.republish = republish
+        self.guard = guard
+        self.clock = clock
+        inbox.window = self.watchdog if realtime else max(self.watchdog, LOCKSTEP_WINDOW)
         n = len(body.state())
         self.last = BodyStep(body.state(), np.zeros(n), np.zeros(2))
-        self.step = 0  # step of self.last
-        self.floor = 0  # lock-step: the oldest command step still accepted
+        self.step = -1 if realtime else 0  # step of self.last (-1 in real time)
+        self.seq = random.randrange(SEQ_START) if seq0 is None else seq0  # the next state's counter
         self.applied = 0
         self.watchdog_trips = 0
         self.unmeasured = 0  # real-time periods the body had no fresh measurement (a silent sensor)
@@ -178,60 +267,55 @@ class Agent:
         # real time, for the fault report (exit stats, mrta/launch/faults.py): monotonic times the robot
         # went to zero velocity and was commanded again, and commands first applied when older than
         # the watchdog plus a period by the allocator's issued_at (one host's clock: the launcher's own check,
-        # independent of the protocol's freshness rule)
+        # independent of the protocol's freshness rule, which makes it 0)
         self.stops: list = []
         self.resumes: list = []
         self.stale_applied: list = []
-        self._used_seq = None
-        self._resets = inbox.resets
-        self._last_cmd = time.monotonic()
-        self._t0 = time.monotonic()
-
-    def stats(self) -> dict:
-        """The exit stats (one `stats {json}` line on stdout): counts, and monotonic times (real time)."""
-        return {"robot": self.id, "started_at": self._t0, "ended_at": time.monotonic(),
-                "applied": self.applied, "watchdog_trips": self.watchdog_trips,
-                "stale": self.inbox.stale, "unmeasured": self.unmeasured, "stale_applied": len(self.stale_applied),
-                "stale_applied_at": self.stale_applied, "stops_at": self.stops, "resumes_at": self.resumes,
-                "dropped": {f"{t}/{r}": n for (t, r), n in sorted(self.inbox.drops.snapshot().items())}}
+        self._used = None  # (instance, seq) of the command applied last period
+        self._last_cmd = clock()
+        self._t0 = clock()
 
     def _state_msg(self, t: float, stopped: bool = False) -> RobotState:
         s = self.last
         xdot, u = (np.zeros_like(s.xdot), np.zeros(2)) if stopped else (s.xdot, s.u)
-        return RobotState(self.id, self.step, t, self.body.kind, s.x, xdot, u)
+        return RobotState(self.id, self.step, self.seq, t, self.body.kind, s.x, xdot, u)
 
-    def publish(self, t: float, stopped: bool = False) -> None:
-        """Put the current state (at time t; `stopped`: saying u = 0, xdot = 0), telling the observers first."""
+    def publish(self, t: float, stopped: bool = False, now: float | None = None) -> RobotState:
+        """Put the current state (at time t; `stopped`: saying u = 0, xdot = 0) with the next seq, remembering
+        when (commands answer it), telling the observers first."""
         msg = self._state_msg(t, stopped)
+        now = self.clock() if now is None else now
+        self.inbox.sent(self.seq, now)
+        self.seq += 1
         if self.observers.state:
-            self.observers.call("state", msg, time.monotonic())
+            self.observers.call("state", msg, now)
         self._put(msg)
+        return msg
+
+    def _input(self, cmd: Command) -> np.ndarray:
+        u = np.array(cmd.u, dtype=float)
+        return u if self.guard is None else self.guard(u, self.body.state())
 
     # --- lock-step --------------------------------------------------------------------
     def lockstep_start(self) -> None:
         self.publish(self.step * self.dt)
-        self._next_pub = time.monotonic() + self.republish
+        self._next_pub = self.clock() + self.republish
 
     def lockstep_poll(self, timeout: float) -> bool:
         """Wait up to `timeout` for a command; apply it or re-publish when due. True if it moved."""
-        if self.inbox.resets != self._resets:  # the allocator went away: accept any step again
-            self._resets = self.inbox.resets
-            self.floor = 0
         wake = self._next_pub if self.stopped else min(self._next_pub, self._last_cmd + self.watchdog)
-        cmd = self.inbox.take(min(timeout, max(0.0, wake - time.monotonic())))
-        now = time.monotonic()
+        cmd = self.inbox.take(min(timeout, max(0.0, wake - self.clock())))
+        now = self.clock()
         if cmd is not None:
-            if cmd.step >= self.floor:
-                self.last = self.body.apply(np.array(cmd.u, dtype=float), self.dt)
-                self.step = self.floor = cmd.step + 1
-                self.applied += 1
-                self.stopped = False
-                self._last_cmd = now
-                self.publish(self.step * self.dt)
-                self._next_pub = now + self.republish
-                return True
-            self.inbox.count_stale()
-            log.debug("stale command: step %d < %d", cmd.step, self.floor)
+            self.last = self.body.apply(self._input(cmd), self.dt)
+            self.step = cmd.step + 1
+            self.inbox.floor(self.seq)  # commands answering the states before this move are stale now
+            self.applied += 1
+            self.stopped = False
+            self._last_cmd = now
+            self.publish(self.step * self.dt)
+            self._next_pub = now + self.republish
+            return True
         # Between steps a lock-step robot is at rest; once the watchdog time has passed without a
         # command, its state is re-published at once saying so (u = 0, xdot = 0), then periodically.
         tripped = not self.stopped and now - self._last_cmd >= self.watchdog
@@ -247,12 +331,12 @@ class Agent:
 
     # --- real time --------------------------------------------------------------------
     def realtime_tick(self, now: float) -> None:
-        """One period: newest fresh command (or zero: the watchdog), integrate dt, publish."""
-        cmd, rx = self.inbox.newest()
-        if cmd is not None and now - rx <= self.watchdog:
-            u = np.array(cmd.u, dtype=float)
-            if cmd.seq != self._used_seq:  # its first period
-                self._used_seq = cmd.seq
+        """One period: the held command while the state it answers is fresh (else zero: the watchdog), publish."""
+        cmd, t_answered = self.inbox.newest()
+        if cmd is not None and now - t_answered <= self.watchdog:
+            u = self._input(cmd)
+            if (cmd.instance, cmd.seq) != self._used:  # its first period
+                self._used = (cmd.instance, cmd.seq)
                 if time.time() - cmd.issued_at > self.watchdog + self.dt:  # older than it could be fresh
                     _note(self.stale_applied, now)
             if self.stopped:
@@ -270,7 +354,6 @@ class Agent:
                 _note(self.stops, now)
             self.stopped = True
         step = self.body.apply(u, self.dt)
-        self.step += 1
         if step.measured != self.last.measured:
             self.observers.call("event", "sensor back" if step.measured else "sensor lost: robot stopped")
         if not step.measured:  # the body lost its sensor and stopped the robot: no state to report
@@ -279,36 +362,59 @@ class Agent:
             return
         self.last = step
         self.applied += 0 if self.stopped else 1
-        self.publish(now - self._t0)
+        self.publish(now - self._t0, now=now)
+
+    def stats(self) -> dict:
+        """The exit stats (one `stats {json}` line on stdout): counts, and monotonic times (real time).
+
+        stale: valid commands not applied because they answer no fresh own state; unbound: fresh ones
+        from an allocator instance it does not follow; allocator_losses: times the token of the
+        instance it followed went away; with the safety filter, corrected/stopped/state_dropped."""
+        ib = self.inbox
+        out = {"robot": self.id, "started_at": self._t0, "ended_at": self.clock(),
+               "applied": self.applied, "watchdog_trips": self.watchdog_trips,
+               "stale": ib.stale, "unbound": ib.unbound, "allocator_losses": ib.resets, "unmeasured": self.unmeasured,
+               "stale_applied": len(self.stale_applied), "stale_applied_at": self.stale_applied,
+               "stops_at": self.stops, "resumes_at": self.resumes, "seq": self.seq,
+               "dropped": {f"{t}/{r}": n for (t, r), n in sorted(ib.drops.snapshot().items())}}
+        if self.guard is not None:
+            out.update(self.guard.stats())
+        return out
 
 
 def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "default",
          realtime: bool = False, watchdog: float | None = None, republish: float = REPUBLISH,
          stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None,
-         observers: AgentObservers | None = None) -> int:
+         observers: AgentObservers | None = None, guard=None) -> int:
     """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status.
 
     0 after a stop; 1 when the body failed (any exception from it: the body is stopped, the
     failure logged in one line, the session closed, so the team drops the robot and re-assigns).
     `observers` watch it (AgentObservers: per state put, per command received, allocator gone).
+    `guard`: the robot's own safety filter (agents/guard.py: RobotGuard), fed with the states it hears.
     """
     stop = stop if stop is not None else stop_event()
     keys = Keys(team)
     drops = drops if drops is not None else DropCounter()
     inbox = CommandInbox(robot_id, drops, observers)
     lockstep = not realtime
+    instance = new_instance()
     status = 0
     with zenoh.open(conf) as session:
         pub = session.declare_publisher(keys.state(robot_id), **put_options("state", lockstep))
-        agent = Agent(robot_id, body, dt, inbox, lambda m: pub.put(encode(m)), watchdog, republish)
+        agent = Agent(robot_id, body, dt, inbox, lambda m: pub.put(encode(m)), watchdog, republish,
+                      realtime=realtime, guard=guard)
+        if guard is not None:
+            guard.subscribe(session, keys)
 
         session.declare_subscriber(keys.cmd(robot_id), inbox.on_command)
         session.liveliness().declare_subscriber(keys.all_alive("allocator"), inbox.on_allocator_alive,
                                                 history=True)
         beats = Heartbeater(session, keys, robot_id, "agent", lockstep=lockstep)
-        with session.liveliness().declare_token(keys.alive("agent", robot_id)):
-            log.info("%s %s, dt %.4g s, %s, watchdog %.3g s", robot_id, body.kind, dt,
-                     "real time" if realtime else "lock-step", agent.watchdog)
+        with session.liveliness().declare_token(keys.alive("agent", robot_id, instance)):
+            log.info("%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s", robot_id,
+                     body.kind, instance, dt, "real time" if realtime else "lock-step", agent.watchdog,
+                     inbox.window, ", safety filter on" if guard is not None else "")
             try:
                 if lockstep:
                     agent.lockstep_start()
@@ -341,17 +447,18 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                     inbox.wake()
                     if hasattr(body, "close"):
                         body.close()
-    dropped = drops.snapshot()
-    log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; "
-             "unmeasured periods %d; dropped %s", agent.applied, agent.step, agent.watchdog_trips, inbox.stale,
-             agent.unmeasured, {f"{t}/{r}": n for (t, r), n in sorted(dropped.items())} or "none")
-    say_stats(agent.stats())
+    stats = agent.stats()
+    log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; unbound "
+             "commands %d; unmeasured periods %d; dropped %s", agent.applied, agent.step, agent.watchdog_trips,
+             inbox.stale, inbox.unbound, agent.unmeasured, stats["dropped"] or "none")
+    say_stats(stats)
     return status
 
 
 def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     """`mrta agent`; `observers` for benchmarks (mrta.bench.loop)."""
     from agents.bodies import make_body, parse_options
+    from agents.guard import RobotGuard
     from mrta.errors import UserError
     from mrta.config import load_scenario
     from mrta.wire.session import config_from_args
@@ -368,6 +475,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     body = make_body(args.body, scenario, args.id, parse_options(args.body_option))
+    guard = None if args.no_safety_filter else RobotGuard(args.id, scenario, args.realtime)
     view = None
     if os.environ.get(URL_ENV):  # the launcher's live recording (or a viewer named by hand)
         from agents.live_view import agent_view
@@ -381,7 +489,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
         raise UserError(f"--body {args.body} drives a real robot: it needs --realtime (and so does the allocator)")
     try:
         return main(conf, args.id, body, scenario.dt, args.team, args.realtime, args.watchdog,
-                    REPUBLISH if args.republish is None else args.republish, observers=observers)
+                    REPUBLISH if args.republish is None else args.republish, observers=observers, guard=guard)
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
     finally:

@@ -37,6 +37,8 @@ def add_command(sub) -> None:
                         "entry point (docs/driver.md)")
     p.add_argument("--body-option", action="append", default=[], metavar="KEY=VALUE",
                    help="an option for the body's factory (repeatable), e.g. pose_topic=/tb3/odom")
+    p.add_argument("--no-safety-filter", action="store_true",
+                   help="apply commands without the robot's own barrier filter (default: filter every command)")
     add_node_args(p, name_help="identity for --secure DIR (default: the --id)")
     p.set_defaults(func=_run)
 

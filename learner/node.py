@@ -3,12 +3,16 @@
     mrta learner --scenario exp1 --connect tcp/127.0.0.1:7447            # a-priori GPs
     mrta learner --scenario exp1 --online --refit-every 2 -e tcp/...     # learned while the team works
 
-Subscribes to every robot's state (`mrta/<team>/robot/*/state`) and answers each valid
-RobotState of a scenario robot with a Psi on `mrta/<team>/psi/<robot>`: the vertices of
-the robot's disturbance box at that state, with the state's step, computed on the zenoh
-callback thread from the current model, so the answer never waits for training.
-Malformed, spoofed, unknown-robot or wrong-kind states are counted (DropCounter) and
-dropped; the process keeps serving.
+Subscribes to every robot's state (`mrta/<team>/robot/*/state`) and answers valid, plausible
+RobotStates of scenario robots with a Psi on `mrta/<team>/psi/<robot>`: the vertices of
+the robot's disturbance box at that state, with the state's step and seq, computed on the
+zenoh callback thread from the current model, so the answer never waits for training.
+At most one Psi per robot per period (0.75 dt apart); in lock-step (default) also at once
+for each new step. Real time (`--realtime`, which the launcher passes for a real-time team)
+publishes with congestion control drop.
+Malformed, spoofed, unknown-robot or wrong-kind states, and states the robot cannot have
+reached (mrta.wire.bounds: outside the arena, old or far-ahead seq, a jump) are counted
+(DropCounter) and dropped; the process keeps serving.
 
 A-priori mode (default): the models are `mrta.run.embedded.disturbance_models(scenario, seed)`,
 the embedded run's own, and the payload's x is the float64 state the agent sent, so Psi is
@@ -135,14 +139,21 @@ class LearnerNode:
     """Callbacks and the trainer loop; transport objects are handed in (testable without zenoh)."""
 
     def __init__(self, scenario, source, keys, drops, *, online_learner=None, refit_every: float = 2.0,
-                 log=None, stop: threading.Event | None = None):
+                 log=None, stop: threading.Event | None = None, realtime: bool = False):
+        from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
+
         self.scenario, self.source, self.keys, self.drops = scenario, source, keys, drops
         self.kinds = {r.id: r.kind for r in scenario.robots}
+        self.realtime = realtime
+        self.tracks = StateTracks(Bounds.from_scenario(scenario), realtime)
+        self.replays = ReplayFilter()
+        self._answered: dict = {}  # rid -> (step, x, monotonic time) of the last state answered
+        self.skipped = 0  # plausible states not answered: one Psi per robot per period
         self.learner = online_learner
         self.refit_every = float(refit_every)
         self.log = log if log is not None else logging.getLogger(NAME)
         self.latency = _Latency()
-        self.publishers: dict = {}  # (robot, lockstep) -> zenoh publisher (or any .put(bytes))
+        self.publishers: dict = {}  # robot -> zenoh publisher (or any .put(bytes)), QoS of the team's mode
         self.published = 0
         self.errors = 0
         self.backlog_drops = 0
@@ -168,31 +179,63 @@ class LearnerNode:
                          "error handling a state: %s: %s", type(exc).__name__, exc)
 
     def _answer(self, sample, t0: float) -> None:
-        import numpy as np
+        from mrta.wire import OLD, RobotState
 
-        from mrta.wire import Psi, RobotState, WireError, encode
-
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes() if hasattr(sample.payload, "to_bytes") else sample.payload
+        if isinstance(payload, bytes) and payload and self.replays.seen(key, payload):
+            self.drops.drop("state", OLD, "a copy of a recent payload")  # a replay or a flood: not decoded
+            return
         st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
         if st is None:
             return
-        x = np.array(st.x, dtype=float)
-        est = self.source.psi(st.robot, x)
-        try:
-            msg = Psi(st.robot, st.step, st.x, est.vertices, est.model_version, est.n_samples)
-        except WireError as exc:  # e.g. non-finite vertices from an extreme state: never published
-            self.drops.drop("psi", exc.reason, exc.detail)
-            return
-        self.publishers[(st.robot, st.step >= 0)].put(encode(msg))
-        if self.view is not None:
-            self.view.on_psi(st, est.vertices)
+        now = time.monotonic()
         with self._count_lock:
-            self.published += 1
-        (self.latency.fitting if self._fitting else self.latency.idle).append(time.perf_counter() - t0)
+            reason = self.tracks.check(st, now)
+            if reason is None and isinstance(payload, bytes):
+                self.replays.accepted(key, payload)
+            due = reason is None and self._due(st, now)
+            if due:
+                self._answered[st.robot] = (st.step, st.x, now)
+            elif reason is None:
+                self.skipped += 1
+        if reason is not None:
+            self.drops.drop("state", reason, st.robot)
+            return
+        if due:
+            self._publish(st, t0)
         if self._queue is not None and st.step != 0:  # step 0 is the initial state: no interval behind it
             try:
                 self._queue.put_nowait(st)
             except Exception:  # queue.Full: the trainer is far behind; newest samples are dropped
                 self.backlog_drops += 1
+
+    def _due(self, st, now: float) -> bool:
+        """At most one Psi per robot per period (0.75 dt apart: a quarter spared for the robots' jitter);
+        in lock-step also at once for a new step or state (lock-step runs as fast as the team can)."""
+        last = self._answered.get(st.robot)
+        if last is None or now - last[2] >= 0.75 * self.scenario.dt:
+            return True
+        return not self.realtime and (st.step, st.x) != last[:2]
+
+    def _publish(self, st, t0: float) -> None:
+        import numpy as np
+
+        from mrta.wire import Psi, WireError, encode
+
+        x = np.array(st.x, dtype=float)
+        est = self.source.psi(st.robot, x)
+        try:
+            msg = Psi(st.robot, st.step, st.seq, st.x, est.vertices, est.model_version, est.n_samples)
+        except WireError as exc:  # e.g. non-finite vertices from an extreme state: never published
+            self.drops.drop("psi", exc.reason, exc.detail)
+            return
+        self.publishers[st.robot].put(encode(msg))
+        if self.view is not None:
+            self.view.on_psi(st, est.vertices)
+        with self._count_lock:
+            self.published += 1
+        (self.latency.fitting if self._fitting else self.latency.idle).append(time.perf_counter() - t0)
 
     # -- trainer thread ----------------------------------------------------------------
     def _drain(self, timeout: float = 0.0) -> int:
@@ -251,7 +294,8 @@ class LearnerNode:
     def stats(self) -> dict:
         import numpy as np
 
-        out = {"published": self.published, "errors": self.errors, "backlog_drops": self.backlog_drops,
+        out = {"published": self.published, "skipped": self.skipped, "errors": self.errors,
+               "backlog_drops": self.backlog_drops,
                "drops": {f"{t}:{r}": n for (t, r), n in sorted(self.drops.snapshot().items())},
                "latency": self.latency.summary()}
         if self.fit_log:
@@ -268,7 +312,7 @@ class LearnerNode:
         return out
 
 
-def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool = False,
+def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool = False, realtime: bool = False,
          refit_every: float = 2.0, refit_samples: int = 25, optimize_every: int = 5,
          verbose: bool = False, models: dict | None = None, stop: threading.Event | None = None,
          name: str = NAME) -> int:
@@ -278,7 +322,7 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
     from mrta.wire.process import Heartbeater, say_ready, setup_logging, stop_event
     from learner.gp import DisturbanceGP, GPConfig
     from mrta.errors import UserError
-    from mrta.wire import DropCounter, Keys
+    from mrta.wire import DropCounter, Keys, new_instance
     from mrta.wire.session import put_options
 
     log = setup_logging(NAME, verbose)
@@ -313,7 +357,7 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
 
     stop = stop if stop is not None else stop_event()
     node = LearnerNode(scenario, source, keys, DropCounter(), online_learner=learner,
-                       refit_every=refit_every, log=log, stop=stop)
+                       refit_every=refit_every, log=log, stop=stop, realtime=realtime)
     from mrta.run.live import ProcessLog
 
     plog = ProcessLog.from_env()
@@ -328,13 +372,12 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
         except Exception as exc:  # e.g. a client with no reachable router
             raise UserError(f"cannot open the zenoh session: {exc}") from exc
         try:
-            for rid in kinds:
-                for lockstep in (True, False):
-                    node.publishers[(rid, lockstep)] = session.declare_publisher(
-                        keys.psi(rid), **put_options("psi", lockstep=lockstep))
+            for rid in kinds:  # real time: congestion control drop, never block (docs/protocol.md sec. 6)
+                node.publishers[rid] = session.declare_publisher(keys.psi(rid),
+                                                                 **put_options("psi", lockstep=not realtime))
             # held until the session closes: a dropped token is undeclared
-            token = session.liveliness().declare_token(keys.alive("learner", name))  # noqa: F841
-            heart = Heartbeater(session, keys, name, "learner", period=HEARTBEAT_PERIOD)
+            token = session.liveliness().declare_token(keys.alive("learner", name, new_instance()))  # noqa: F841
+            heart = Heartbeater(session, keys, name, "learner", period=HEARTBEAT_PERIOD, lockstep=not realtime)
             if learner is not None:
                 trainer = threading.Thread(target=node.train_loop, name="learner-trainer", daemon=True)
                 trainer.start()
@@ -379,7 +422,7 @@ def _cmd_learner(args) -> int:
         conf = config_from_args(default_router(args))
     except ValueError as exc:  # a bad --config file or endpoint, a missing --secure identity
         raise UserError(f"zenoh configuration: {exc}") from exc
-    return main(conf, scenario, team=args.team, seed=args.seed, online=args.online,
+    return main(conf, scenario, team=args.team, seed=args.seed, online=args.online, realtime=args.realtime,
                 refit_every=args.refit_every, refit_samples=args.refit_samples,
                 optimize_every=args.optimize_every, verbose=args.verbose, name=args.name)
 
@@ -392,6 +435,9 @@ def add_command(sub) -> None:
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the a-priori collection drive (as `mrta run --seed`); online: the optimiser's")
+    p.add_argument("--realtime", action="store_true",
+                   help="the team runs in real time: Psi at most once per robot per period, never blocking "
+                        "(default: lock-step, once per robot per step)")
     p.add_argument("--online", action="store_true",
                    help="learn the GPs from the robots' streams, starting from no data (default: a-priori models)")
     p.add_argument("--refit-every", type=float, default=2.0, metavar="S",

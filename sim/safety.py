@@ -60,6 +60,17 @@ RECOVERY_SPEED = 0.15
 RECOVERY_GAIN = 5.0
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
+# One robot's own filter (create_robot_filter): (model, x, u_nominal, others) -> (u_safe, info).
+RobotFilterFn = Callable[..., tuple[np.ndarray, dict]]
+# The robot's filter checks the team filter's rows with these tolerances (m/s) before it
+# corrects anything: rounding on a wall row; on a pair row also what the robot cannot know,
+# the other robot's velocity over the coming interval (it takes the last measured one). Over
+# the full exp. 1 and exp. 2 runs, both modes, the team filter's commands exceed the robot's
+# pair rows by at most 0.029 m/s (exp. 1 baseline; 0.005 exp. 2 robust; never in the others):
+# 0.1 leaves a factor 3, and a pair commanded into each other then stops 0.1 / RECOVERY_GAIN
+# = 2 cm inside the safety radius, 4 cm clear of a collision.
+WALL_TOLERANCE = 1e-6
+PAIR_TOLERANCE = 0.1
 
 
 def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
@@ -164,7 +175,11 @@ def _pair_rows(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, 
 
 
 def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: _RowSpec):
-    """Four rows per robot: p' towards each wall <= allowed(gamma_b(distance to the shrunk wall)), margin d_i."""
+    """Four rows per robot: p' towards each wall <= allowed(gamma_b(distance to the shrunk wall)), margin d_i.
+
+    margin here is the wall margin: at least the disturbance bound of the robot's kind, so a push
+    of known size cannot carry a robot through the wall (exp. 2's slope is the robot's top speed).
+    """
     n = len(p)
     dists = np.stack([arena.x_max - boundary_margin - p[:, 0], p[:, 0] - arena.x_min - boundary_margin,
                       arena.y_max - boundary_margin - p[:, 1], p[:, 1] - arena.y_min - boundary_margin], axis=1)
@@ -229,6 +244,15 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, G: np.ndarray, h: np.ndarray,
     return w
 
 
+def _per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], float]:
+    """A per-kind lookup of a non-negative m/s figure given as one value or {kind: value} (kinds not named: 0)."""
+    table = {k: float(v) for k, v in value.items()} if isinstance(value, Mapping) else None
+    const = 0.0 if table is not None else float(value)
+    if not all(np.isfinite(v) and v >= 0.0 for v in [const, *(table or {}).values()]):
+        raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
+
+
 def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
                          barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
                          boundary_margin: float = ROBOT_DIAMETER / 2,
@@ -237,6 +261,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
                          recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
                          disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
                          margin_band: float = MARGIN_BAND,
+                         boundary_disturbance: float | Mapping[str, float] = 0.0,
                          skip_if_safe: bool = True, eps: float = 1e-9) -> FilterFn:
     """Build the filter. boundary_gain defaults to 0.4 * barrier_gain (Robotarium).
 
@@ -251,6 +276,10 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
     recovery_speed / recovery_gain (1/s); together with the margin it never
     exceeds what the robots can produce along the row. np.inf: no cap at all
     (with recovery_gain = 0 and disturbance_margin = 0, the plain Robotarium rows).
+    boundary_disturbance: the known bound (m/s) of the disturbance per robot kind
+    (one value, or one per kind; sim.world.disturbance_bound of the scenario's
+    regions): a wall row's margin is max(d_i, this), so the boundary holds against
+    a push of that size, not only against the margin the pair rows tolerate.
     skip_if_safe: return u_nominal untouched, without solving, when it already
     satisfies every row (it is then the QP's unique optimum anyway).
     """
@@ -266,6 +295,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
     if not (recovery_speed >= 0.0 and recovery_gain >= 0.0):
         raise ValueError(f"recovery_speed {recovery_speed} and recovery_gain {recovery_gain} must be >= 0")
     spec = _RowSpec(float(recovery_speed), float(recovery_gain), float(margin_band))
+    wall = _per_kind(boundary_disturbance, "boundary_disturbance")
 
     def filter_fn(models: Sequence[RobotModel], states: Sequence[np.ndarray],
                   u_nominal: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -289,10 +319,11 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             return fallback("non-finite state or command")
         u_lim = np.array([limits.get(m.kind, m.u_max) for m in models], dtype=float).reshape(n, 2)
         d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)
+        d_wall = np.maximum(d, [wall(m.kind) for m in models])
         with np.errstate(all="ignore"):  # overflow shows up as non-finite rows below
             p, J, c = _output_maps(models, xs)
             Gp, hp = _pair_rows(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec)
-            Gb, hb = _boundary_rows(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d, spec)
+            Gb, hb = _boundary_rows(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d_wall, spec)
         info["n_pairs"] = len(hp)
         G_cbf, h_cbf = np.vstack([Gp, Gb]), np.concatenate([hp, hb])
         if not (np.all(np.isfinite(G_cbf)) and np.all(np.isfinite(h_cbf)) and np.all(u_lim >= 0)):
@@ -318,3 +349,85 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         return np.clip(u, -u_lim, u_lim), info
 
     return filter_fn
+
+
+def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
+                        barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
+                        boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
+                        recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
+                        disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+                        margin_band: float = MARGIN_BAND, boundary_disturbance: float | Mapping[str, float] = 0.0,
+                        pair_tolerance: float = PAIR_TOLERANCE, wall_tolerance: float = WALL_TOLERANCE,
+                        eps: float = 1e-9) -> RobotFilterFn:
+    """One robot's own barrier filter (the agent's, after whatever sent the command): its input only.
+
+    Returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`; `others` holds
+    (model_j, x_j, pdot_j) for the robots it hears, pdot_j their measured output-point
+    velocity, taken as their velocity over the coming interval. The rows are the team
+    filter's (create_safety_filter, same parameters) that involve this robot:
+
+        pair:  -e_ij^T w_i <= a_ij - (-e_ij^T pdot_j) + pair_tolerance    (team row: -e^T (w_i - w_j) <= a_ij)
+        wall:  the team filter's own four rows + wall_tolerance
+
+    A command within |u| <= u_max that satisfies every row comes back unchanged, bit for
+    bit: the team filter's output, computed from the same states, passes (the tolerances
+    cover rounding and the other robots' unknown next velocity), so a lock-step team with
+    both filters moves exactly as with the team filter alone. Any other command is
+    replaced by the QP's answer, min ||w - w_nom||^2 over these rows and the box; when
+    that is infeasible or fails, zero velocity. With the tolerance a pair of robots commanded
+    into each other stops about pair_tolerance / recovery_gain inside the safety radius.
+    """
+    b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
+    spec = _RowSpec(float(recovery_speed), float(recovery_gain), float(margin_band))
+    d_of, wall = _per_kind(disturbance_margin, "disturbance_margin"), _per_kind(boundary_disturbance,
+                                                                                 "boundary_disturbance")
+    if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
+        raise ValueError("tolerances must be >= 0")
+
+    def robot_fn(model: RobotModel, x, u_nominal, others: Sequence = ()) -> tuple[np.ndarray, dict]:
+        info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0}
+        u = np.asarray(u_nominal, dtype=float)
+        x = np.asarray(x, dtype=float)
+
+        def stop(reason: str):
+            info.update(status="fallback", reason=reason, corrected=True)
+            return np.zeros(2), info
+
+        if u.shape != (2,) or x.shape != (model.n_state,):
+            raise ValueError(f"u {u.shape}, x {x.shape} for a {model.kind}")
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(x))):
+            return stop("non-finite state or command")
+        models = [model] + [o[0] for o in others]
+        xs = [x] + [np.asarray(o[1], dtype=float) for o in others]
+        pdot = np.array([np.asarray(o[2], dtype=float) for o in others], dtype=float).reshape(len(others), 2)
+        n = len(models)
+        u_lim = np.array([m.u_max for m in models], dtype=float).reshape(n, 2)
+        d = np.array([d_of(m.kind) for m in models])
+        with np.errstate(all="ignore"):
+            p, J, c = _output_maps(models, xs)
+            Gp, hp = _pair_rows(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec)
+            mine = np.any(Gp[:, :2] != 0.0, axis=1)
+            Gp, hp = Gp[mine], hp[mine]
+            h_pair = hp - Gp[:, 2:] @ pdot.ravel() + pair_tolerance
+            Gb, hb = _boundary_rows(p[:1], c[:1], J[:1], u_lim[:1], arena, boundary_margin, b_gain, cubic,
+                                    np.maximum(d[:1], wall(model.kind)), spec)
+        info["n_pairs"] = len(hp)
+        G, h = np.vstack([Gp[:, :2], Gb]), np.concatenate([h_pair, hb + wall_tolerance])
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(h))):
+            return stop("non-finite constraint data")
+        w_nom = J[0] @ u
+        if np.all(np.abs(u) <= u_lim[0]) and np.all(G @ w_nom <= h):
+            return u, info
+        if abs(np.linalg.det(J[0])) < 1e-12:
+            return stop("singular output map")
+        J_inv = np.linalg.inv(J[:1])
+        Gu, hu = _box_rows(J_inv, u_lim[:1])
+        G, h = np.vstack([G, Gu]), np.concatenate([h, hu])
+        status, w = _solve(w_nom, G, h, eps)
+        if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
+            return stop(f"QP {status.name}")
+        w = _polish(w, w_nom, G, h)
+        info["corrected"] = True
+        return np.clip(J_inv[0] @ w, -u_lim[0], u_lim[0]), info
+
+    return robot_fn

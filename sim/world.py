@@ -60,6 +60,14 @@ class DisturbanceRegion:
         return model.kind in self.affects and self.contains(model.output(x))
 
 
+def disturbance_bound(regions: Sequence[DisturbanceRegion], kind: str) -> float:
+    """The largest speed (m/s) the regions can add to a robot of `kind`: sum of |a| of those affecting it.
+
+    |a cos(theta) [1, 0]^T| <= |a| on the input, so on the state's position and the output point too.
+    """
+    return float(sum(abs(r.a) for r in regions if kind in r.affects))
+
+
 def disturbed_input(model: RobotModel, x: np.ndarray, u: np.ndarray,
                     regions: Sequence[DisturbanceRegion]) -> np.ndarray:
     """The input the physics sees. Overlapping regions add up (superposed slopes)."""

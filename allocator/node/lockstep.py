@@ -75,9 +75,9 @@ class LockstepLoop:
                     psis = {}
                     if self.mode == "robust":
                         for r, st in have.items():
-                            p = ib.psis.get(r)
-                            if p is not None and p[0].step == st.step and p[0].x == st.x:
-                                psis[r] = np.array(p[0].vertices, dtype=float)
+                            p = ib.psi_for(r, st)
+                            if p is not None:
+                                psis[r] = np.array(p.vertices, dtype=float)
                         if ib.learners and len(psis) < len(have):
                             psi_from = now if psi_from is None else psi_from
                             limit = PSI_DEGRADED_WAIT if self.psi_degraded else self.psi_timeout
@@ -95,7 +95,10 @@ class LockstepLoop:
                     return [r for r in ids if r in have], have, psis
             for r in resend:  # outside the lock: a blocking put must not stall the callbacks
                 step, u = self.last_cmd[r]
-                self._send(r, step, u)
+                got = self.inbox.states.get(r)
+                if got is None or got[0].step != step:
+                    continue
+                self._send(r, step, u, got[0].seq)  # answers its newest state of that step: fresh
                 self.events["command_resends"] += 1
             if beats:
                 beats.beat()
@@ -110,7 +113,7 @@ class LockstepLoop:
             ids, states, fresh = got
             self.stats.add_time("wait", time.perf_counter() - t0)
             self._monitor_previous(ids, states)
-            used = [(states[r].step, states[r].t, self.inbox.states.get(r, (None, float("nan")))[1]) for r in ids]
+            used = [(states[r].seq, states[r].t, self.inbox.states.get(r, (None, float("nan")))[1]) for r in ids]
             self._solve_and_publish(self.k, self.k * self.dt, ids, [np.array(states[r].x) for r in ids], fresh, used)
             with self.inbox.cond:
                 for r in ids:

@@ -27,7 +27,7 @@ from allocator.team_step import RunStats, team_step
 from mrta.config import team_config
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
-from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode
+from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode, new_instance
 from mrta.wire.process import Heartbeater, NodeObservers
 from mrta.wire.session import put_options
 from sim.safety import create_safety_filter
@@ -51,7 +51,7 @@ class StepRecord:
     t_in: float  # monotonic time the step started (states chosen)
     t_out: float  # monotonic time its commands and allocation were put
     ids: list
-    used: list  # per robot: (state step, state t, monotonic receipt time) of the state stepped from
+    used: list  # per robot: (state seq, state t, monotonic receipt time) of the state stepped from
     seqs: list  # per robot: the seq of the command sent
     miqp: float  # s, the MIQP's solve time
 
@@ -76,17 +76,18 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                  state_max_age: float | None = None, start_timeout: float = START_TIMEOUT,
                  view: LiveView | None = None, observers: Observers | None = None):
         self.session, self.mode, self.seed, self.realtime, self.stop = session, mode, seed, realtime, stop
+        self.instance = new_instance()  # this run of the allocator: its token's last segment, in every command
         self.n_steps = int(steps) if steps is not None else scenario.steps
         self.scenario = scenario
         self.keys = Keys(team)
         self.drops = DropCounter()
-        self.inbox = TeamInbox(scenario, self.drops)
+        self.inbox = TeamInbox(scenario, self.drops, realtime)
         self.dt = scenario.dt
         self.model = dict(zip(scenario.robot_ids, scenario.models()))
         s0 = scenario.initial_specializations()
         self.allocator = AdaptiveAllocator(team_config(scenario, mode),
                                            {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)})
-        self.safety = create_safety_filter(safety_radius=scenario.safety_radius, barrier_gain=scenario.barrier_gain)
+        self.safety = create_safety_filter(**scenario.safety_options())
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
         self.trace = Trace(list(scenario.task_ids))
@@ -126,8 +127,8 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                                                                  **put_options("cmd", self._lockstep))
         return self._cmd_pubs[rid]
 
-    def _send(self, rid: str, step: int, u) -> None:
-        cmd = Command(rid, step, [float(u[0]), float(u[1])], self.seq, time.time())
+    def _send(self, rid: str, step: int, u, answers: int) -> None:
+        cmd = Command(rid, step, [float(u[0]), float(u[1])], self.instance, self.seq, answers, time.time())
         self._cmd_pub(rid).put(encode(cmd))
         self.seq += 1
         if self.observers.publish:
@@ -177,7 +178,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
 
     # --- the step --------------------------------------------------------------------------------
     def _solve_and_publish(self, k: int, t: float, ids: list, states: list, fresh: dict, used: list) -> None:
-        """Step k from `states` (arrays, `ids` order); `used`: (state step, state t, receipt time) per robot."""
+        """Step k from `states` (arrays, `ids` order); `used`: (state seq, state t, receipt time) per robot."""
         t_in = time.monotonic()
         seq0 = self.seq
         psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
@@ -185,8 +186,8 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.stats.add(out)
         t1 = time.perf_counter()
         step = k if self._lockstep else -1
-        for r, u in zip(ids, out.u_safe):
-            self._send(r, step, u)
+        for r, u, (answers, _, _) in zip(ids, out.u_safe, used):
+            self._send(r, step, u, answers)
             self.last_cmd[r] = (step, (float(u[0]), float(u[1])))
         d = out.decision
         top = [self.task_ids[m] if m >= 0 else "" for m in d.top]
@@ -212,6 +213,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         events.update(self.events)
         events.update(self.psi_policy.counts)
         events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
+        events["instance"] = self.instance
         events["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}
         if self.view is not None:
             events["viewer_steps_dropped"] = self.view.dropped

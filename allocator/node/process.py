@@ -37,9 +37,9 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
                                  observers=observers, **options)
             node.subscribe()
             beats = Heartbeater(session, node.keys, name, "allocator", lockstep=not realtime)
-            with session.liveliness().declare_token(node.keys.alive("allocator", name)):
-                log.info("%s, %s mode, %s, %d steps of %.4g s", scenario.name, mode,
-                         "real time" if realtime else "lock-step", node.n_steps, scenario.dt)
+            with session.liveliness().declare_token(node.keys.alive("allocator", name, node.instance)):
+                log.info("%s, %s mode, %s, %d steps of %.4g s, instance %s", scenario.name, mode,
+                         "real time" if realtime else "lock-step", node.n_steps, scenario.dt, node.instance)
                 ready("allocator ready")
                 if node.wait_for_team(beats):
                     wall0 = time.perf_counter()

@@ -37,8 +37,8 @@ class RealtimeLoop:
                         continue
                     ids.append(r)
                     states.append(np.array(got[0].x))
-                    used.append((got[0].step, got[0].t, got[1]))
-                    p = ib.psis.get(r)
+                    used.append((got[0].seq, got[0].t, got[1]))
+                    p = ib.newest_psi(r)
                     if p is not None and now - p[1] <= fresh_window:
                         fresh[r] = np.array(p[0].vertices, dtype=float)
             for gone in [r for r in list(self.psi_policy.mode) if r not in ib.members]:
@@ -52,7 +52,9 @@ class RealtimeLoop:
             self.monitor.update([self.model[r] for r in ids], states, self._prev[1])
             self.k += 1
         if self._prev is not None:  # the run is over: stop the robots now, not after their watchdogs
-            for r in self._prev[0]:
-                self._send(r, -1, (0.0, 0.0))
+            with ib.cond:
+                last = {r: ib.states[r][0].seq for r in self._prev[0] if r in ib.states}
+            for r, seq in last.items():
+                self._send(r, -1, (0.0, 0.0), seq)
 
     # --- the end ---------------------------------------------------------------------------------

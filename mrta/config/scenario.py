@@ -124,6 +124,16 @@ class Scenario:
         """The tasks, in order, as the allocator evaluates them."""
         return TaskSet(t.task for t in self.tasks)
 
+    def safety_options(self) -> dict:
+        """Keyword arguments of sim.safety's filters (the team's and each robot's): radius, gain, and each kind's
+        disturbance bound from the regions (sim.world.disturbance_bound), which the walls must hold against."""
+        from sim.robots import ROBOT_KINDS
+        from sim.world import disturbance_bound
+
+        regions = self.world_regions()
+        return dict(safety_radius=self.safety_radius, barrier_gain=self.barrier_gain,
+                    boundary_disturbance={k: disturbance_bound(regions, k) for k in ROBOT_KINDS})
+
     def world_regions(self) -> list:
         return [DisturbanceRegion(g.x_min, g.x_max, g.y_min, g.y_max, g.a, tuple(g.affects)) for g in self.regions]
 

@@ -271,7 +271,7 @@ def _cmd_launch(args) -> int:
         first = []
         if args.mode == "robust":
             first.append(("learner", base + ["learner", "--scenario", scenario_file, "--seed", str(args.seed)]
-                          + (["--online"] if args.online else []) + zargs + identity("learner")))
+                          + (["--online"] if args.online else []) + clock + zargs + identity("learner")))
         elif args.online:
             log.info("baseline mode uses no disturbance model: no learner started")
         first += [(f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs

@@ -1,7 +1,7 @@
 """The wire protocol of distributed mrta: its one home.
 
 Every message that crosses Zenoh is a frozen dataclass below, encoded as one
-msgpack map ``{"v": 1, "type": <tag>, <fields>...}`` and validated on receipt.
+msgpack map ``{"v": 2, "type": <tag>, <fields>...}`` and validated on receipt.
 Validation lives in each class's ``__post_init__``, so a message that can be
 constructed can be sent, and a payload that decodes is as trustworthy as one
 built locally.  Everything a receiver can reject raises the single exception
@@ -12,6 +12,15 @@ The key expressions (`Keys`, `parse_key`) and the QoS table (`QOS`) are here as
 well, so that no other module spells a topic by hand.  This module does not
 import zenoh: it is plain data in, bytes out (``mrta.wire.session`` maps the QoS
 names to zenoh enums).  docs/protocol.md is the language-neutral description.
+
+Version 2 makes commands *fresh* and *bound*: every robot_state carries the
+robot's own counter (`seq`), and a command names the state it answers
+(`answers`) and the allocator instance that computed it (`instance`, also the
+last segment of that allocator's liveliness token). A robot applies a command
+only if it answers one of its own recent states, from the instance it follows.
+Decoding never formats untrusted values into its messages (only type names,
+lengths and field names), so no payload can make an error message expensive,
+and a value nested deeper than any message is its own reason (`too_deep`).
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
+import secrets
 import threading
 from collections import Counter
 from collections.abc import Mapping
@@ -33,7 +43,7 @@ from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops b
 )
 from sim.kinds import ROBOT_KINDS
 
-VERSION = 1
+VERSION = 2
 ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
 
 # Limits.  The payload limit is checked before unpacking; the msgpack limits
@@ -45,6 +55,7 @@ MAX_STATUS_LEN = 64
 _UNPACK_LIMITS = dict(
     max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ITEMS, max_map_len=16
 )
+MAX_DEPTH = 3  # the deepest any message nests: map -> matrix -> row
 MAX_INT = 2**53  # exactly representable in every client language's double
 
 
@@ -70,8 +81,11 @@ _STATUS_RE = re.compile(r"[A-Za-z0-9_.:=+ -]{1,%d}" % MAX_STATUS_LEN, re.ASCII)
 TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP = "too_large", "empty", "undecodable", "not_a_map"
 BAD_VERSION, BAD_TYPE, BAD_KEY = "bad_version", "bad_type", "bad_key"
 SPOOFED, UNKNOWN_ROBOT = "spoofed", "unknown_robot"
+TOO_DEEP = "too_deep"
+# Plausibility (mrta.wire.bounds): well-formed messages that cannot be true.
+OUTSIDE_ARENA, IMPLAUSIBLE, OLD, BEYOND_D_MAX = "outside_arena", "implausible", "old", "beyond_d_max"
 REASONS = validate.REASONS | {TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP, BAD_VERSION, BAD_TYPE, BAD_KEY, SPOOFED,
-                              UNKNOWN_ROBOT}
+                              UNKNOWN_ROBOT, TOO_DEEP, OUTSIDE_ARENA, IMPLAUSIBLE, OLD, BEYOND_D_MAX}
 
 
 class WireError(validate.Invalid):
@@ -86,30 +100,74 @@ class WireError(validate.Invalid):
 
 
 # --- field validators: the shared checks (mrta.validate), raising WireError ---
+# Their details name fields, types and lengths, never an untrusted value's repr. A value the
+# checks reject for its type or shape that nests deeper than any message does is `too_deep`
+# (counted on its own; measured iteratively, so a 1 KB payload nested 1000 deep costs nothing).
+# The common case (a finite float, an int in range, a list of floats) takes a fast path: a
+# flood of messages is decoded here.
+
+def _depth(v: Any, limit: int = MAX_DEPTH + 1) -> int:
+    """Nesting depth of lists/dicts in v, counted iteratively and only up to `limit`."""
+    deepest, stack = 0, [(v, 0)]
+    while stack:
+        item, d = stack.pop()
+        if isinstance(item, (list, tuple, dict)):
+            d += 1
+            deepest = max(deepest, d)
+            if deepest >= limit:
+                return deepest
+            stack.extend((x, d) for x in (item.values() if isinstance(item, dict) else item))
+    return deepest
+
+
+def _too_deep(v: Any) -> None:
+    if isinstance(v, (list, tuple, dict)) and _depth(v) > MAX_DEPTH:
+        raise WireError(TOO_DEEP, f"a {type(v).__name__} nested deeper than {MAX_DEPTH}")
+
+
+def _shallow(check, v: Any, *args: Any, **kw: Any) -> Any:
+    """check(v, ...), with a rejection of a too-deep value turned into TOO_DEEP."""
+    try:
+        return check(v, *args, error=WireError, **kw)
+    except WireError as e:
+        if e.reason in (BAD_FIELD, BAD_SHAPE):
+            _too_deep(v)
+        raise
+
 
 def _int(v: Any, name: str, lo: int = 0, hi: int = MAX_INT) -> int:
-    return validate.number(v, name, error=WireError, integer=True, lo=lo, hi=hi)
+    if type(v) is int and lo <= v <= hi:
+        return v
+    return _shallow(validate.number, v, name, integer=True, lo=lo, hi=hi)
 
 
 def _float(v: Any, name: str) -> float:
-    return validate.number(v, name, error=WireError)
+    if type(v) is float and v - v == 0.0:  # finite: inf - inf and nan - nan are nan
+        return v
+    return _shallow(validate.number, v, name)
 
 
 def _seq(v: Any, name: str) -> list:
-    return validate.array(v, name, error=WireError, max_items=MAX_ITEMS)
+    return _shallow(validate.array, v, name, max_items=MAX_ITEMS)
 
 
 def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
-    return validate.vector(v, name, length, error=WireError, max_items=MAX_ITEMS)
+    if type(v) is list and (length is None or len(v) == length) and len(v) <= MAX_ITEMS \
+            and all(type(x) is float for x in v):
+        total = sum(v)
+        if total - total == 0.0:  # all finite (a sum overflowing to inf takes the slow path)
+            return tuple(v)
+    items = _shallow(validate.array, v, name, length=length, max_items=MAX_ITEMS)
+    return tuple(_float(x, f"{name}[{i}]") for i, x in enumerate(items))
 
 
 def _mat(v: Any, name: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
-    items = validate.array(v, name, error=WireError, length=rows, max_items=MAX_ITEMS)
+    items = _shallow(validate.array, v, name, length=rows, max_items=MAX_ITEMS)
     return tuple(_vec(r, f"{name}[{i}]", cols) for i, r in enumerate(items))
 
 
 def _id(v: Any, name: str) -> str:
-    return validate.identifier(v, name, error=WireError)
+    return _shallow(validate.identifier, v, name)
 
 
 def _ids(v: Any, name: str) -> tuple[str, ...]:
@@ -120,7 +178,7 @@ def _ids(v: Any, name: str) -> tuple[str, ...]:
 
 
 def _choice(v: Any, name: str, choices: Collection[str]) -> str:
-    return validate.choice(v, name, choices, error=WireError)
+    return _shallow(validate.choice, v, name, choices)
 
 
 def _set(obj: Any, **values: Any) -> None:
@@ -136,7 +194,8 @@ class RobotState:
 
     TAG: ClassVar[str] = "robot_state"
     robot: str
-    step: int  # lock-step counter; -1 in real time
+    step: int  # lock-step: the step this state is the result of; -1 in real time
+    seq: int  # the robot's own counter: +1 per robot_state it publishes (commands answer it)
     t: float  # seconds (sim time in lock-step, sender's clock in real time)
     kind: str  # a robot kind (KINDS): "unicycle" (x = [x, y, theta]) | "single_integrator" (x = [x, y])
     x: tuple[float, ...]
@@ -147,25 +206,27 @@ class RobotState:
         kind = _choice(self.kind, "kind", KINDS)
         n = KINDS[kind]
         _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
-             t=_float(self.t, "t"), kind=kind, x=_vec(self.x, "x", n),
+             seq=_int(self.seq, "seq"), t=_float(self.t, "t"), kind=kind, x=_vec(self.x, "x", n),
              xdot=_vec(self.xdot, "xdot", n), u=_vec(self.u, "u", 2))
 
 
 @dataclass(frozen=True)
 class Command:
-    """Allocator -> one robot: the input to apply."""
+    """Allocator -> one robot: the input to apply, computed from the robot's state `answers`."""
 
     TAG: ClassVar[str] = "command"
     robot: str
-    step: int  # the step this command is for; -1 in real time
+    step: int  # lock-step: the step this command is for; -1 in real time
     u: tuple[float, ...]  # len 2: [v, omega] (unicycle) or [vx, vy] (single integrator)
-    seq: int  # strictly increasing per allocator run; lets a robot discard stale commands
+    instance: str  # the allocator instance that computed it (changes at every start)
+    seq: int  # increasing per instance, for logs and loss counts; receivers do not order by it
+    answers: int  # the seq of the robot_state it was computed from: its freshness
     issued_at: float  # seconds on the allocator's clock; not comparable across hosts
 
     def __post_init__(self) -> None:
         _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
-             u=_vec(self.u, "u", 2), seq=_int(self.seq, "seq"),
-             issued_at=_float(self.issued_at, "issued_at"))
+             u=_vec(self.u, "u", 2), instance=_id(self.instance, "instance"), seq=_int(self.seq, "seq"),
+             answers=_int(self.answers, "answers"), issued_at=_float(self.issued_at, "issued_at"))
 
 
 @dataclass(frozen=True)
@@ -206,7 +267,8 @@ class Psi:
 
     TAG: ClassVar[str] = "psi"
     robot: str
-    step: int  # the step whose state x was used; -1 in real time
+    step: int  # the step of the state whose x was used; -1 in real time
+    answers: int  # the seq of that robot_state
     x: tuple[float, ...]  # len n, n = 2 or 3
     vertices: tuple[tuple[float, ...], ...]  # 2**n rows of n numbers; order not significant
     model_version: int  # increases each time the robot's GPs are refit
@@ -216,7 +278,8 @@ class Psi:
         x = _vec(self.x, "x")
         if len(x) not in (2, 3):
             raise WireError(BAD_SHAPE, f"x has length {len(x)}, expected 2 or 3")
-        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1), x=x,
+        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
+             answers=_int(self.answers, "answers"), x=x,
              vertices=_mat(self.vertices, "vertices", 2 ** len(x), len(x)),
              model_version=_int(self.model_version, "model_version"),
              n_samples=_int(self.n_samples, "n_samples"))
@@ -308,18 +371,24 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
     try:
         body = msgpack.unpackb(payload, raw=False, strict_map_key=True,
                                object_pairs_hook=_no_duplicate_keys, **_UNPACK_LIMITS)
-    except Exception as e:  # msgpack raises ValueError, FormatError, StackError, TypeError, ...
-        raise WireError(UNDECODABLE, f"{type(e).__name__}: {e}"[:200]) from None
+    except msgpack.StackError:
+        raise WireError(TOO_DEEP, "nesting deeper than the unpacker's stack") from None
+    except Exception as e:  # msgpack raises ValueError, FormatError, TypeError, ...
+        raise WireError(UNDECODABLE, type(e).__name__) from None
     if not isinstance(body, dict):
         raise WireError(NOT_A_MAP, f"top level is {type(body).__name__}")
     v = body.pop("v", None)
-    if isinstance(v, bool) or v != VERSION:
-        raise WireError(BAD_VERSION, f"v={v!r}, this code speaks v={VERSION}")
+    if type(v) is not int or v != VERSION:
+        _too_deep(v)
+        got = f"v={v}" if type(v) is int else f"v is {type(v).__name__}"
+        raise WireError(BAD_VERSION, f"{got}, this code speaks v={VERSION}")
     tag = body.pop("type", None)
     cls = MESSAGE_TYPES.get(tag) if isinstance(tag, str) else None
     if cls is None or (expected_type is not None and cls is not expected_type):
+        _too_deep(tag)
         want = expected_type.TAG if expected_type is not None else "a known type"
-        raise WireError(BAD_TYPE, f"type={tag!r}, expected {want}")
+        got = f"type ({len(tag)} characters)" if isinstance(tag, str) else f"type is {type(tag).__name__}"
+        raise WireError(BAD_TYPE, f"{got}, expected {want}")
     names = _FIELDS[cls]
     if missing := [n for n in names if n not in body]:
         raise WireError(MISSING_FIELD, ", ".join(missing))
@@ -329,8 +398,8 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         msg = cls(**body)
     except WireError:
         raise
-    except Exception as e:  # belt and braces: nothing but WireError escapes
-        raise WireError(BAD_FIELD, f"{type(e).__name__}: {e}"[:200]) from None
+    except Exception as e:  # belt and braces: nothing but WireError escapes (no repr of the value)
+        raise WireError(BAD_FIELD, type(e).__name__) from None
     if key is not None:
         check_key(msg, key)
     if known_robots is not None:
@@ -344,9 +413,14 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
 
 def decode_sample(sample: Any, expected_type: type | None, **kw: Any) -> Message:
     """decode() a zenoh Sample (duck-typed: .kind, .payload, .key_expr)."""
-    if str(getattr(sample, "kind", "")).endswith("DELETE"):
+    if is_delete(sample):
         raise WireError(EMPTY, "DELETE sample")
     return decode(sample.payload, expected_type, str(sample.key_expr), **kw)
+
+
+def is_delete(sample: Any) -> bool:
+    """A zenoh DELETE sample (a liveliness token gone, or a deleted key)."""
+    return str(getattr(sample, "kind", "")).endswith("DELETE")
 
 
 def _robot_ids(msg: Message) -> tuple[str, ...]:
@@ -359,7 +433,8 @@ def _robot_ids(msg: Message) -> tuple[str, ...]:
 # mrta/<team>/robot/<id>/state   RobotState     mrta/<team>/allocation       Allocation
 # mrta/<team>/robot/<id>/cmd     Command        mrta/<team>/specialization   Specializations
 # mrta/<team>/psi/<id>           Psi
-# mrta/<team>/heartbeat/<name>   Heartbeat      mrta/<team>/alive/<role>/<id>  liveliness token
+# mrta/<team>/heartbeat/<name>   Heartbeat
+# mrta/<team>/alive/<role>/<name>/<instance>   liveliness token (instance: changes at every start)
 
 TOPIC_OF: dict[type, str] = {
     RobotState: "state", Command: "cmd", Allocation: "allocation", Psi: "psi",
@@ -372,6 +447,12 @@ class KeyInfo(NamedTuple):
     topic: str  # one of TOPIC_OF's values or "alive"
     id: str | None  # robot id (state, cmd, psi), sender name (heartbeat, alive), else None
     role: str | None = None  # alive tokens only
+    instance: str | None = None  # alive tokens only
+
+
+def new_instance() -> str:
+    """A fresh process-instance id (16 hex digits): the last segment of the liveliness token, new at every start."""
+    return secrets.token_hex(8)
 
 
 class _TeamKey:
@@ -409,8 +490,9 @@ class Keys:
     def heartbeat(self, name: str) -> str:
         return f"{self.root}/heartbeat/{_id(name, 'name')}"
 
-    def alive(self, role: str, name: str) -> str:
-        return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}"
+    def alive(self, role: str, name: str, instance: str) -> str:
+        """The liveliness token of process `name` (of `role`) in this run of it (`instance`)."""
+        return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}/{_id(instance, 'instance')}"
 
     allocation = _TeamKey("allocation")
     specialization = _TeamKey("specialization")
@@ -422,7 +504,7 @@ class Keys:
     everything = _TeamKey("**")
 
     def all_alive(self, role: str | None = None) -> str:
-        return f"{self.root}/alive/" + ("**" if role is None else f"{_choice(role, 'role', ROLES)}/*")
+        return f"{self.root}/alive/" + ("**" if role is None else f"{_choice(role, 'role', ROLES)}/*/*")
 
     def for_message(self, msg: Message) -> str:
         topic = TOPIC_OF[type(msg)]
@@ -446,8 +528,9 @@ def parse_key(key: Any) -> KeyInfo:
             return KeyInfo(team, rest[0], _id(rest[1], "id"))
         if len(rest) == 1 and rest[0] in ("allocation", "specialization"):
             return KeyInfo(team, rest[0], None)
-        if len(rest) == 3 and rest[0] == "alive":
-            return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES))
+        if len(rest) == 4 and rest[0] == "alive":
+            return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES),
+                           _id(rest[3], "instance"))
     except WireError as e:
         raise WireError(BAD_KEY, f"{str(key)[:120]!r}: {e}") from None
     raise WireError(BAD_KEY, f"{str(key)[:120]!r} is not an mrta key")

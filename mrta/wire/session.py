@@ -97,6 +97,26 @@ def add_zenoh_args(parser: argparse.ArgumentParser, mode_alias: bool = True,
 TX_QUEUE_SIZE = {"control": 2, "real_time": 16, "interactive_high": 16, "interactive_low": 16,
                  "data_high": 16, "data": 16, "data_low": 16, "background": 16}
 
+# Transport settings every mrta session gets (required_settings; a config file's own value wins;
+# keys checked against zenoh 1.10.2's DEFAULT_CONFIG). A peer that stops reading (SIGSTOPped, partitioned)
+# must not stall the others: its link's queue fills and
+# - congestion control DROP (everything in real time) waits at most `wait_before_drop` per
+#   message for room, then drops it for that peer only: 1 ms by default, paid per message by
+#   whoever forwards to the stalled peer (the router), which for a recorder of mrta/<team>/**
+#   is every message of the team; 100 us keeps a 32-robot step's ~70 messages well inside one
+#   period. Healthy links never wait: 16 batches per priority (TX_QUEUE_SIZE) hold a step's commands;
+# - congestion control BLOCK (lock-step) waits up to `wait_before_close`, then closes that link:
+#   2 s instead of 5 s, the longest a lock-step team pauses for a peer that stopped reading;
+# - the lease: a peer silent for 3 s (partitioned, frozen) is dropped, its liveliness tokens
+#   deleted, instead of after 10 s; keep-alives go every lease / 4 = 0.75 s from zenoh's own
+#   threads, so a busy Python process keeps its session.
+TRANSPORT = {
+    "transport/link/tx/queue/congestion_control/drop/wait_before_drop": 100,  # us
+    "transport/link/tx/queue/congestion_control/block/wait_before_close": 2_000_000,  # us
+    "transport/link/tx/lease": 3000,  # ms
+    "transport/link/tx/keep_alive": 4,
+}
+
 
 def _at_least(required: dict) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, dict) and all(
@@ -117,6 +137,8 @@ def required_settings(multicast: bool = False, gossip: bool = False) -> dict[str
         "scouting/gossip/enabled": (bool(gossip), lambda v: v is bool(gossip)),
         "transport/link/tx/queue/size": (TX_QUEUE_SIZE, _at_least(TX_QUEUE_SIZE)),
         "transport/unicast/qos/enabled": (True, lambda v: v is True),
+        # no head-of-line stall from a peer that stops reading (TRANSPORT above); a file's own value is kept
+        **{key: (value, lambda v: True) for key, value in TRANSPORT.items()},
     }
 
 

@@ -29,8 +29,11 @@ pytestmark = pytest.mark.timeout(60)
 DT = 0.033
 
 
-def _cmd(step, u=(0.1, 0.5), seq=0, robot="r1"):
-    return Command(robot, step, list(u), seq, 0.0)
+INST = "a11ce"  # the allocator instance of these tests
+
+
+def _cmd(step, u=(0.1, 0.5), seq=0, robot="r1", answers=0, instance=INST):
+    return Command(robot, step, list(u), instance, seq, answers, 0.0)
 
 
 class _Sample:
@@ -79,35 +82,82 @@ def test_simbody_is_a_body_and_refuses_bad_input():
 
 # --- the command inbox -----------------------------------------------------------------------
 
-def test_inbox_keeps_only_newer_seq_for_this_robot_and_forgets_on_allocator_loss():
-    drops = DropCounter()
-    box = CommandInbox("r1", drops)
+def _alive(box, instance=INST, name="allocator", gone=False):
+    box.on_allocator_alive(_Sample(b"", Keys().alive("allocator", name, instance),
+                                   kind="SampleKind.DELETE" if gone else "SampleKind.PUT"))
+
+
+def _box(window=0.1):
+    clock = [100.0]
+    box = CommandInbox("r1", DropCounter(), window=window, clock=lambda: clock[0])
+    _alive(box)
+    return box, clock
+
+
+def test_inbox_applies_only_commands_answering_its_own_fresh_states():
+    """Freshness: a command answering a state the robot never sent, or one sent longer ago than the window
+    (queued, delayed, replayed), is stale, whatever its seq; a far-ahead seq locks nobody out."""
+    box, clock = _box(window=0.1)
     key = Keys().cmd("r1")
-    box.on_command(_Sample(encode(_cmd(0, seq=5)), key))
+    box.sent(7, 100.0)
+    box.on_command(_Sample(encode(_cmd(0, seq=2**53, answers=99)), key))  # never sent: stale
+    box.on_command(_Sample(encode(_cmd(0, seq=2**53, answers=2**53)), key))
+    assert box.take(0.0) is None and box.stale == 2 and box.drops.count() == 0
+    box.on_command(_Sample(encode(_cmd(0, seq=5, answers=7)), key))  # answers state 7, 0 s old
     assert box.take(0.0).seq == 5
-    assert box.take(0.0) is None  # taken
-    box.on_command(_Sample(encode(_cmd(1, seq=5)), key))  # seq not above the last: stale
-    box.on_command(_Sample(encode(_cmd(1, seq=3)), key))
-    assert box.take(0.0) is None and box.stale == 2 and drops.count() == 0  # valid, only old
-    box.on_command(_Sample(encode(_cmd(1, robot="r2", seq=9)), key))  # r2's command on r1's key
-    assert drops.count("cmd", "spoofed") == 1
-    box.on_command(_Sample(encode(_cmd(1, robot="r2", seq=9)), Keys().cmd("r2")))  # not for us
-    assert drops.count("cmd", "spoofed") == 2
+    clock[0] = 100.2  # the same command again, delivered 0.2 s later (a frozen router's queue)
+    box.on_command(_Sample(encode(_cmd(0, seq=6, answers=7)), key))
+    box.sent(8, 100.2)
+    box.on_command(_Sample(encode(_cmd(0, seq=1, answers=8)), key))  # a low seq after a high one: fine
+    assert box.take(0.0).answers == 8 and box.stale == 3
+    box.on_command(_Sample(encode(_cmd(0, seq=9, answers=8)), key))  # the same state answered twice: the first wins
+    assert box.take(0.0) is None and box.stale == 4
     # malformed payloads of every sort: counted, dropped, never a command
-    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1, "type": "command"}),
-                 msgpack.packb({"v": 1, "type": "command", "robot": "r1", "step": 1, "u": [float("nan"), 0.0],
-                                "seq": 10, "issued_at": 0.0}),
-                 encode(RobotState("r1", 0, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])),
-                 b"x" * (2 << 20)):
+    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 2, "type": "command"}),
+                 msgpack.packb({"v": 2, "type": "command", "robot": "r1", "step": 1, "u": [float("nan"), 0.0],
+                                "instance": INST, "seq": 10, "answers": 8, "issued_at": 0.0}),
+                 encode(RobotState("r1", 0, 0, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])),
+                 b"x" * (2 << 20), encode(_cmd(0, robot="r2", answers=8))):
         box.on_command(_Sample(junk, key))
     box.on_command(_Sample(b"", key, kind="SampleKind.DELETE"))
-    assert box.take(0.0) is None and box.received == 1
-    assert drops.count("cmd") == 2 + 8
-    # the allocator's token goes: a restarted allocator counts from 0 again
-    box.on_allocator_alive(_Sample(b"", Keys().alive("allocator", "allocator"), kind="SampleKind.DELETE"))
-    assert box.resets == 1
-    box.on_command(_Sample(encode(_cmd(0, seq=0)), key))
-    assert box.take(0.0).seq == 0
+    assert box.take(0.0) is None and box.received == 2
+    assert box.drops.count("cmd") == 9 and box.drops.count("cmd", "spoofed") == 1
+
+
+def test_inbox_follows_one_allocator_instance_and_only_its_delete_matters():
+    box, clock = _box(window=0.1)
+    box.sent(1, 100.0)
+    assert not box.offer(_cmd(0, answers=1, instance="nobody"))  # no token: not an allocator
+    assert box.unbound == 1
+    _alive(box, "f4ke", name="fake")
+    assert box.offer(_cmd(0, answers=1)) and box.bound == INST  # bound to the first that commands
+    box.sent(2, 100.01)
+    assert not box.offer(_cmd(0, answers=2, instance="f4ke")) and box.unbound == 2  # another instance
+    for name, inst in (("fake", "f4ke"), ("allocator", "0ther"), ("x", "y")):  # DELETEs of other names
+        _alive(box, inst, name=name, gone=True)
+    assert box.bound == INST and box.resets == 0
+    assert box.offer(_cmd(0, answers=2, seq=1))
+    _alive(box, gone=True)  # the bound instance's token goes: let go at once, command forgotten
+    assert box.bound is None and box.resets == 1 and box.newest()[0] is None
+    _alive(box, "n3w")
+    box.sent(3, 100.02)
+    assert not box.offer(_cmd(0, answers=3, instance=INST))  # the old instance is gone
+    assert box.offer(_cmd(0, answers=3, instance="n3w")) and box.bound == "n3w"
+
+
+def test_inbox_lets_go_of_a_silent_instance_after_the_window():
+    """A token that stays (a frozen allocator, or someone holding its key) binds nobody for longer than
+    the window: after that much silence the robot follows the instance that commands."""
+    box, clock = _box(window=0.1)
+    _alive(box, "n3w")
+    box.sent(1, 100.0)
+    assert box.offer(_cmd(0, answers=1)) and box.bound == INST
+    clock[0] = 100.05
+    box.sent(2, 100.05)
+    assert not box.offer(_cmd(0, answers=2, instance="n3w"))  # INST commanded 0.05 s ago
+    clock[0] = 100.2
+    box.sent(3, 100.2)
+    assert box.offer(_cmd(0, answers=3, instance="n3w")) and box.bound == "n3w"
 
 
 def test_observers_see_each_state_put_each_command_received_and_the_allocator_going():
@@ -115,15 +165,16 @@ def test_observers_see_each_state_put_each_command_received_and_the_allocator_go
     obs = AgentObservers(state=[lambda m, t: states.append((m.step, t))], command=[lambda m, t: cmds.append((m.seq, t))],
                          allocator_gone=[lambda: gone.append(1), lambda: 1 / 0])  # a failing observer is harmless
     box = CommandInbox("r1", DropCounter(), obs)
+    _alive(box)
     sent: list = []
-    ag = Agent("r1", SimBody(Unicycle(), (0.0, 0.0, 0.0)), DT, box, sent.append, republish=10.0)
+    ag = Agent("r1", SimBody(Unicycle(), (0.0, 0.0, 0.0)), DT, box, sent.append, republish=10.0, seq0=100)
     t0 = time.monotonic()
     ag.lockstep_start()
-    box.on_command(_Sample(encode(_cmd(0, seq=4)), Keys().cmd("r1")))
-    box.on_command(_Sample(encode(_cmd(0, seq=4)), Keys().cmd("r1")))  # stale: still seen
+    box.on_command(_Sample(encode(_cmd(0, seq=4, answers=100)), Keys().cmd("r1")))
+    box.on_command(_Sample(encode(_cmd(0, seq=4, answers=100)), Keys().cmd("r1")))  # stale: still seen
     box.on_command(_Sample(b"junk", Keys().cmd("r1")))  # malformed: a drop, not a command
     assert ag.lockstep_poll(0.0) is True
-    box.allocator_gone()
+    _alive(box, gone=True)  # the token of the instance it follows
     assert [m.step for m in sent] == [s for s, _ in states] == [0, 1]
     assert [seq for seq, _ in cmds] == [4, 4] and gone == [1]
     times = [t for _, t in states + cmds]
@@ -133,11 +184,13 @@ def test_observers_see_each_state_put_each_command_received_and_the_allocator_go
 
 # --- the agent's loops -----------------------------------------------------------------------
 
-def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0)):
+def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0), realtime=False):
     model = model or Unicycle()
     sent: list = []
     box = CommandInbox("r1", DropCounter())
-    ag = Agent("r1", SimBody(model, x0), DT, box, sent.append, watchdog=watchdog, republish=republish)
+    _alive(box)
+    ag = Agent("r1", SimBody(model, x0), DT, box, sent.append, watchdog=watchdog, republish=republish,
+               realtime=realtime, seq0=100)
     return ag, box, sent
 
 
@@ -145,27 +198,28 @@ def test_lockstep_one_command_one_step_and_never_twice():
     ag, box, sent = _agent()
     ref = SimBody(Unicycle(), (0.0, 0.0, 0.0))
     ag.lockstep_start()
-    assert [(m.step, m.x) for m in sent] == [(0, (0.0, 0.0, 0.0))]
+    assert [(m.step, m.seq, m.x) for m in sent] == [(0, 100, (0.0, 0.0, 0.0))]
     assert sent[0].u == (0.0, 0.0) and sent[0].xdot == (0.0, 0.0, 0.0)
     assert ag.lockstep_poll(0.0) is False  # no command: no motion
-    box.offer(_cmd(0, (0.1, 0.5), seq=0))
+    box.offer(_cmd(0, (0.1, 0.5), seq=0, answers=100))
     assert ag.lockstep_poll(0.0) is True
     step = ref.apply(np.array([0.1, 0.5]), DT)
-    assert sent[-1].step == 1 and sent[-1].x == tuple(step.x) and sent[-1].xdot == tuple(step.xdot)
-    assert sent[-1].u == (0.1, 0.5)
-    # the allocator re-sends step 0's command (fresh seq): already applied, dropped
-    box.offer(_cmd(0, (0.1, 0.5), seq=1))
+    assert sent[-1].step == 1 and sent[-1].seq == 101 and sent[-1].x == tuple(step.x)
+    assert sent[-1].xdot == tuple(step.xdot) and sent[-1].u == (0.1, 0.5)
+    # the allocator re-sends step 0's command (fresh seq, same answered state): already applied, stale
+    box.offer(_cmd(0, (0.1, 0.5), seq=1, answers=100))
     assert ag.lockstep_poll(0.0) is False and ag.step == 1
     assert box.stale == 1 and box.drops.count() == 0
-    # a command for a later step (the allocator took our newest state for it): applied
-    box.offer(_cmd(7, (0.4, 0.0), seq=2))
+    # a command for a later step answering the current state (the allocator renumbers): applied
+    box.offer(_cmd(7, (0.4, 0.0), seq=2, answers=101))
     assert ag.lockstep_poll(0.0) is True and ag.step == 8 and sent[-1].step == 8
     assert sent[-1].u == (0.2, 0.0)  # saturated to v_max
-    box.offer(_cmd(3, seq=3))
+    box.offer(_cmd(3, seq=3, answers=101))
     assert ag.lockstep_poll(0.0) is False and ag.step == 8
-    # after the allocator's token went away, a new allocator's step 0 is accepted
-    box.allocator_gone()
-    box.offer(_cmd(0, (0.0, 0.0), seq=0))
+    # a new allocator instance, after the old one's token went away: its step 0 is accepted
+    _alive(box, gone=True)
+    _alive(box, "n3w")
+    box.offer(_cmd(0, (0.0, 0.0), seq=0, answers=102, instance="n3w"))
     assert ag.lockstep_poll(0.0) is True and ag.step == 1
     assert ag.applied == 3
 
@@ -173,22 +227,25 @@ def test_lockstep_one_command_one_step_and_never_twice():
 def test_lockstep_republishes_and_reports_rest_after_the_watchdog():
     ag, box, sent = _agent(watchdog=0.05, republish=0.01)
     ag.lockstep_start()
-    box.offer(_cmd(0, (0.1, 0.0), seq=0))
+    box.offer(_cmd(0, (0.1, 0.0), seq=0, answers=100))
     ag.lockstep_poll(0.0)
     moved = sent[-1]
     time.sleep(0.02)
-    ag.lockstep_poll(0.0)  # re-published as it is: the allocator may have missed it
-    assert sent[-1] == moved
+    ag.lockstep_poll(0.0)  # re-published as it is (a new seq): the allocator may have missed it
+    assert sent[-1].x == moved.x and sent[-1].u == moved.u and sent[-1].seq == moved.seq + 1
     time.sleep(0.06)
     ag.lockstep_poll(0.0)
     assert sent[-1].step == moved.step and sent[-1].x == moved.x  # same state, but now at rest
     assert sent[-1].u == (0.0, 0.0) and sent[-1].xdot == (0.0, 0.0, 0.0) and ag.watchdog_trips == 1
+    # a command answering any state of this step (the republished ones included) is applied
+    box.offer(_cmd(1, (0.1, 0.0), seq=1, answers=moved.seq + 1))
+    assert ag.lockstep_poll(0.0) is True and ag.step == 2
 
 
 def test_lockstep_reports_rest_when_the_watchdog_expires_not_at_the_next_republish():
     ag, box, sent = _agent(watchdog=0.05, republish=10.0)
     ag.lockstep_start()
-    box.offer(_cmd(0, (0.1, 0.0), seq=0))
+    box.offer(_cmd(0, (0.1, 0.0), seq=0, answers=100))
     ag.lockstep_poll(0.0)
     polls = 0
     while ag.watchdog_trips == 0 and polls < 5:
@@ -201,19 +258,24 @@ def test_lockstep_reports_rest_when_the_watchdog_expires_not_at_the_next_republi
     assert sent[-1].u == (0.0, 0.0) and sent[-1].step == 1 and len(sent) == 3
 
 
-def test_realtime_watchdog_zero_velocity_without_a_fresh_command():
-    ag, box, sent = _agent(watchdog=0.1)
-    now = time.monotonic()
-    box.offer(_cmd(-1, (0.2, 0.0), seq=0), rx=now)
-    ag.realtime_tick(now + 0.05)  # fresh: applied
-    assert sent[-1].u == (0.2, 0.0) and sent[-1].step == 1 and ag.watchdog_trips == 0
+def test_realtime_watchdog_ages_a_command_by_the_state_it_answers():
+    clock = [50.0]
+    ag, box, sent = _agent(watchdog=0.1, realtime=True)
+    ag.clock = box.clock = lambda: clock[0]
+    ag.publish(0.0)  # seq 100 at t = 50.0
+    assert sent[-1].step == -1
+    box.offer(_cmd(-1, (0.2, 0.0), seq=0, answers=100))
+    ag.realtime_tick(50.05)  # answers a state 0.05 s old: applied
+    assert sent[-1].u == (0.2, 0.0) and ag.watchdog_trips == 0
     x_moving = sent[-1].x
-    ag.realtime_tick(now + 0.2)  # the newest command is 0.2 s old > 0.1 s: zero velocity
+    ag.realtime_tick(50.11)  # its state is 0.11 s old > 0.1 s, however recently it arrived: zero velocity
     assert sent[-1].u == (0.0, 0.0) and sent[-1].xdot == (0.0, 0.0, 0.0) and sent[-1].x == x_moving
-    ag.realtime_tick(now + 0.25)
-    assert ag.watchdog_trips == 1 and sent[-1].step == 3
-    box.offer(_cmd(-1, (0.1, 0.0), seq=1), rx=now + 0.3)
-    ag.realtime_tick(now + 0.31)
+    ag.realtime_tick(50.15)
+    assert ag.watchdog_trips == 1 and ag.applied == 1
+    clock[0] = 50.2  # a command delivered now, answering the state of t = 50.0: never applied
+    assert not box.offer(_cmd(-1, (0.1, 0.0), seq=1, answers=100)) and box.stale == 1
+    assert box.offer(_cmd(-1, (0.1, 0.0), seq=2, answers=sent[-1].seq))  # the newest state (t = 50.15)
+    ag.realtime_tick(50.21)
     assert sent[-1].u == (0.1, 0.0)
 
 
@@ -262,17 +324,21 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
             first = next_state()
             assert first.step == 0 and first.x == (0.5, 0.0, 0.0)
             pub = s.declare_publisher(keys.cmd("r1"))
+            token = s.liveliness().declare_token(keys.alive("allocator", "allocator", INST))
             junk = [b"", b"\x00garbage", msgpack.packb({"v": 2}), encode(_cmd(0, seq=0, robot="r2")),
-                    msgpack.packb({"v": 1, "type": "command", "robot": "r1", "step": 0, "u": [1e309, 0.0],
-                                   "seq": 1, "issued_at": 0.0})]
+                    msgpack.packb({"v": 2, "type": "command", "robot": "r1", "step": 0, "u": [1e309, 0.0],
+                                   "instance": INST, "seq": 1, "answers": first.seq, "issued_at": 0.0}),
+                    encode(_cmd(0, seq=0, answers=first.seq))[:-3].replace(b"\xa1v\x02", b"\xa1v\x01")]
             for j in junk:
                 pub.put(j)
             s.put(keys.cmd("r2"), encode(_cmd(0, seq=2, robot="r2")))  # someone else's command
             time.sleep(0.3)
+            st = first
             while not states.empty():  # re-published, never moved
                 st = next_state()
                 assert st.step == 0 and st.x == (0.5, 0.0, 0.0)
-            pub.put(encode(_cmd(0, (0.2, 0.0), seq=3)))
+            pub.put(encode(_cmd(0, (0.2, 0.0), seq=3, answers=first.seq - 1)))  # a state it never sent: stale
+            pub.put(encode(_cmd(0, (0.2, 0.0), seq=4, answers=st.seq)))
             deadline = time.monotonic() + 5
             moved = None
             while moved is None and time.monotonic() < deadline:
@@ -280,6 +346,7 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
                 moved = st if st.step == 1 else None
             assert moved is not None and moved.x[0] == pytest.approx(0.5 + 0.2 * DT)
             assert drops.count("cmd") == len(junk)  # the r2 key is not ours: never even seen
+            token.undeclare()
         finally:
             t0 = time.monotonic()
             stop.set()

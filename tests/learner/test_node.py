@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 
 import msgpack
 import numpy as np
@@ -100,7 +101,17 @@ def stats_of(stderr: str) -> dict:
 
 
 def state(step, x, robot="r1", xdot=(0.0, 0.0, 0.0), u=(0.0, 0.0)):
-    return RobotState(robot, step, step * 0.033, "unicycle", tuple(x), tuple(xdot), tuple(u))
+    return RobotState(robot, step, step, step * 0.033, "unicycle", tuple(x), tuple(xdot), tuple(u))
+
+
+def jump() -> None:
+    """Let the learner's track of a robot lapse (mrta.wire.bounds.TRACK_TIMEOUT): the next state may be anywhere.
+
+    A robot cannot jump across the arena from one state to the next; a test that probes far-apart
+    states of one robot waits this long in between, as a robot restarted elsewhere would."""
+    from mrta.wire.bounds import TRACK_TIMEOUT
+
+    time.sleep(TRACK_TIMEOUT + 0.05)
 
 
 def connect(client: Client, first_step: int, x=(0.3, 0.2, 1.0), xdot=(0.0, 0.0, 0.0)) -> int:
@@ -140,13 +151,14 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
         while not alive and time.monotonic() < deadline:
             alive = [str(r.ok.key_expr) for r in client.session.liveliness().get(KEYS.all_alive("learner"), timeout=2)
                      if r.ok is not None]
-        assert alive == [KEYS.alive("learner", "learner")]
+        assert len(alive) == 1 and alive[0].startswith(KEYS.alive("learner", "learner", "x")[:-1])
 
         step = connect(client, 0)
         rng = np.random.default_rng(0)
         latencies = []
-        for k in range(60):
-            x = (rng.uniform(-1.5, 1.5), rng.uniform(-0.9, 0.9), rng.uniform(-np.pi, np.pi))
+        x = (0.3, 0.2, 1.0)
+        for k in range(60):  # a random walk (a robot moves at most ~7 mm per state), any heading
+            x = (x[0] + rng.uniform(-0.015, 0.015), x[1] + rng.uniform(-0.015, 0.015), rng.uniform(-np.pi, np.pi))
             lat, msg = client.request(state(step + k, x))
             latencies.append(lat)
             want = apriori["r1"].psi(np.array(x))
@@ -155,6 +167,7 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
             assert msg.model_version == 0 and msg.n_samples == apriori["r1"].n_samples
         step += 60
         # inside the slope the a-priori box is not zero
+        jump()
         assert np.abs(np.array(client.request(state(step, (-1.0, 0.0, 0.0)))[1].vertices)).max() > 0.01
         step += 1
         # another robot, another key
@@ -168,17 +181,18 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
         # spoofed: r1's payload on r2's key
         client.put(state(bad_steps[0], (0.1, 0.1, 0.1), robot="r1"), key_robot="r2")
         client.put(state(bad_steps[1], (0.1, 0.1, 0.1), robot="r9"))               # not a robot of the scenario
-        nan = {"v": 1, "type": "robot_state", "robot": "r1", "step": bad_steps[2], "t": 0.0, "kind": "unicycle",
+        nan = {"v": 2, "type": "robot_state", "robot": "r1", "step": bad_steps[2], "seq": bad_steps[2], "t": 0.0,
+               "kind": "unicycle",
                "x": [float("nan"), 0.0, 0.0], "xdot": [0.0, 0.0, 0.0], "u": [0.0, 0.0]}
         client.put_raw("r1", msgpack.packb(nan))                                   # non-finite
-        wrong_kind = {"v": 1, "type": "robot_state", "robot": "r1", "step": bad_steps[3], "t": 0.0,
+        wrong_kind = {"v": 2, "type": "robot_state", "robot": "r1", "step": bad_steps[3], "seq": bad_steps[3], "t": 0.0,
                       "kind": "single_integrator", "x": [0.0, 0.0], "xdot": [0.0, 0.0], "u": [0.0, 0.0]}
         client.put_raw("r1", msgpack.packb(wrong_kind))                            # r1 is a unicycle
         client.put_raw("r1", b"")                                                  # empty
         seen: list = []
         time.sleep(0.3)
-        _, msg = client.request(state(bad_steps[4], (0.2, 0.1, -1.0)), seen=seen)  # still serving
-        assert np.array_equal(np.array(msg.vertices), apriori["r1"].psi(np.array([0.2, 0.1, -1.0])))
+        _, msg = client.request(state(bad_steps[4], (-1.0, 0.01, -1.0)), seen=seen)  # still serving
+        assert np.array_equal(np.array(msg.vertices), apriori["r1"].psi(np.array([-1.0, 0.01, -1.0])))
         time.sleep(0.3)
         while not client.psi.empty():
             seen.append(client.psi.get()[1])
@@ -225,13 +239,15 @@ def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
         assert np.array_equal(np.array(msg.vertices), np.zeros((8, 3)))
         step += 1
         versions, latencies = [], []
+        jump()
         for k, x, xdot, u in slope_drive(400):
-            lat, msg = client.request(RobotState("r1", step + k, (step + k) * 0.033, "unicycle",
+            lat, msg = client.request(RobotState("r1", step + k, step + k, (step + k) * 0.033, "unicycle",
                                                  tuple(x), tuple(xdot), tuple(u)))
             versions.append(msg.model_version)
             latencies.append(lat)
         step += 401
         assert versions == sorted(versions)  # model_version never goes back
+        jump()
         deadline = time.monotonic() + 20
         while True:
             _, msg = client.request(state(step, probe, xdot=push))
@@ -300,7 +316,7 @@ def test_node_logic_in_process_without_zenoh():
     kinds = {r.id: r.kind for r in sc.robots}
     learner = OnlineLearner(kinds, refit_samples=10)
     node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1)
-    pubs = {(rid, ls): _Pub() for rid in kinds for ls in (True, False)}
+    pubs = {rid: _Pub() for rid in kinds}
     node.publishers.update(pubs)
     trainer = threading.Thread(target=node.train_loop, daemon=True)
     trainer.start()
@@ -311,18 +327,19 @@ def test_node_logic_in_process_without_zenoh():
         assert all(not p.sent for p in pubs.values())
         for k, x, xdot, u in slope_drive(200):
             node.on_state(_Sample(KEYS.state("r1"), encode(
-                RobotState("r1", k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
-        rt = RobotState("r1", -1, 0.0, "unicycle", (-1.0, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.0))
-        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))                 # real time: the other publisher
-        first = decode(pubs[("r1", True)].sent[0], Psi)
-        assert first.step == 1 and first.model_version == 0
-        assert len(pubs[("r1", True)].sent) == 200 and len(pubs[("r1", False)].sent) == 1
+                RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
+        rt = RobotState("r1", -1, 201, 0.0, "unicycle", tuple(x), (0.02, 0.0, 0.0), (0.0, 0.0))
+        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))                 # a new step (-1): answered
+        node.on_state(_Sample(KEYS.state("r1"), encode(replace(rt, seq=202))))  # re-published at once: not again
+        first = decode(pubs["r1"].sent[0], Psi)
+        assert first.step == 1 and first.answers == 1 and first.model_version == 0
+        assert len(pubs["r1"].sent) == 201 and node.skipped == 1
         deadline = time.monotonic() + 30
         while learner.model("r1")[1] == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert learner.model("r1")[1] >= 1
-        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))
-        last = decode(pubs[("r1", False)].sent[-1], Psi)
+        node.on_state(_Sample(KEYS.state("r1"), encode(replace(rt, seq=203, x=(x[0], x[1], x[2] + 0.1)))))
+        last = decode(pubs["r1"].sent[-1], Psi)
         assert last.model_version >= 1 and last.n_samples > 0
     finally:
         node.stop.set()

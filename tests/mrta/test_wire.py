@@ -34,11 +34,11 @@ def vec(n):
 def robot_states(draw):
     kind = draw(st.sampled_from(sorted(wire.KINDS)))
     n = wire.KINDS[kind]
-    return RobotState(draw(ids), draw(steps), draw(finite), kind, draw(vec(n)), draw(vec(n)),
+    return RobotState(draw(ids), draw(steps), draw(counts), draw(finite), kind, draw(vec(n)), draw(vec(n)),
                       draw(vec(2)))
 
 
-commands = st.builds(Command, ids, steps, vec(2), counts, finite)
+commands = st.builds(Command, ids, steps, vec(2), ids, counts, counts, finite)
 heartbeats = st.builds(Heartbeat, ids, st.sampled_from(wire.ROLES), counts, finite)
 
 
@@ -46,7 +46,7 @@ heartbeats = st.builds(Heartbeat, ids, st.sampled_from(wire.ROLES), counts, fini
 def psis(draw):
     n = draw(st.sampled_from([2, 3]))
     verts = draw(st.lists(vec(n), min_size=2**n, max_size=2**n))
-    return Psi(draw(ids), draw(steps), draw(vec(n)), verts, draw(counts), draw(counts))
+    return Psi(draw(ids), draw(steps), draw(counts), draw(vec(n)), verts, draw(counts), draw(counts))
 
 
 @st.composite
@@ -84,7 +84,7 @@ def test_round_trip_every_type(msg):
 
 
 def test_numpy_and_int_inputs_are_normalised():
-    m = RobotState("r1", 3, 1, "unicycle", np.array([0.1, 0.2, 0.3]), np.zeros(3), [0, 1])
+    m = RobotState("r1", 3, 9, 1, "unicycle", np.array([0.1, 0.2, 0.3]), np.zeros(3), [0, 1])
     assert m.x == (0.1, 0.2, 0.3) and m.u == (0.0, 1.0) and isinstance(m.t, float)
     assert all(isinstance(v, float) for v in m.xdot)
     s = Specializations(0, 0.0, ["a", "b"], ["t1"], np.array([[1.0], [0.5]]))
@@ -93,12 +93,12 @@ def test_numpy_and_int_inputs_are_normalised():
 
 def test_ints_accepted_for_floats_on_the_wire():
     # e.g. a JavaScript encoder writes 1.0 as the integer 1
-    raw = msgpack.packb({"v": 1, "type": "heartbeat", "name": "a", "role": "agent", "seq": 4, "t": 1})
+    raw = msgpack.packb({"v": 2, "type": "heartbeat", "name": "a", "role": "agent", "seq": 4, "t": 1})
     assert decode(raw, Heartbeat) == Heartbeat("a", "agent", 4, 1.0) and isinstance(decode(raw, Heartbeat).t, float)
 
 
 EXAMPLE_HEX = (  # docs/protocol.md quotes this payload: the encoding must not drift silently
-    "89a17601a474797065ab726f626f745f7374617465a5726f626f74a27231a4737465700ca174cb3fd8000000000000"
+    "8aa17602a474797065ab726f626f745f7374617465a5726f626f74a27231a4737465700ca373657105a174cb3fd8000000000000"
     "a46b696e64a8756e696379636c65a17893cb3fe0000000000000cbbfd0000000000000cb3ff8000000000000"
     "a478646f7493cb3fc0000000000000cb0000000000000000cb0000000000000000"
     "a17592cb3fc0000000000000cb0000000000000000"
@@ -106,18 +106,47 @@ EXAMPLE_HEX = (  # docs/protocol.md quotes this payload: the encoding must not d
 
 
 def test_example_robot_state_is_stable():
-    m = RobotState("r1", 12, 0.375, "unicycle", [0.5, -0.25, 1.5], [0.125, 0.0, 0.0], [0.125, 0.0])
+    m = RobotState("r1", 12, 5, 0.375, "unicycle", [0.5, -0.25, 1.5], [0.125, 0.0, 0.0], [0.125, 0.0])
     assert encode(m).hex() == EXAMPLE_HEX
     assert decode(bytes.fromhex(EXAMPLE_HEX), RobotState, "mrta/default/robot/r1/state") == m
 
 
+def test_the_protocol_page_quotes_what_the_encoder_writes():
+    """docs/protocol.md sec. 8: its hex dumps and JSON lines are the reference encoder's bytes."""
+    import json
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text(encoding="utf-8")
+    dumps = [bytes.fromhex(b.replace("\n", " ")) for b in re.findall(r"```\n((?:[0-9a-f]{2}[ \n])+)```", page)]
+    state = RobotState("r1", 12, 5, 0.375, "unicycle", [0.5, -0.25, 1.5], [0.125, 0.0, 0.0], [0.125, 0.0])
+    cmd = Command("r1", 12, [0.125, -0.5], "5f0c2a9e41d7b388", 13, 4242, 1234.5)
+    assert dumps == [encode(state), encode(cmd)]
+    assert f"({len(dumps[0])} bytes)" in page and f"({len(dumps[1])} bytes)" in page
+    others = [Allocation(12, 0.396, ["r1", "q1"], ["goal-a", "goal-b"], ["goal-a", ""], "optimal", 1.25),
+              Specializations(12, 0.396, ["r1", "q1"], ["goal-a", "goal-b"], [[1.0, 0.0], [0.5, 1.0]]),
+              Psi("r1", 12, 4242, [0.5, -0.25], [[-0.1, -0.1], [0.1, -0.1], [-0.1, 0.1], [0.1, 0.1]], 3, 250),
+              Heartbeat("allocator", "allocator", 7, 1234.5)]
+    block = page[page.index("The other types, as the reference encoder writes them"):]
+    lines = re.sub(r"\n ", "", block.split("```")[1]).strip().splitlines()
+    assert [json.loads(line) for line in lines] == [msgpack.unpackb(encode(m)) for m in others]
+
+
+def test_v1_messages_are_dropped_as_bad_version():
+    v1 = bytes.fromhex(  # protocol v1's example robot_state (no seq)
+        "89a17601a474797065ab726f626f745f7374617465a5726f626f74a27231a4737465700ca174cb3fd8000000000000"
+        "a46b696e64a8756e696379636c65a17893cb3fe0000000000000cbbfd0000000000000cb3ff8000000000000"
+        "a478646f7493cb3fc0000000000000cb0000000000000000cb0000000000000000a17592cb3fc0000000000000cb0000000000000000")
+    assert reason(v1) == "bad_version"
+
+
 # --- rejections ---------------------------------------------------------------
 
-GOOD = RobotState("r1", 7, 0.231, "unicycle", [0.1, -0.2, 1.5], [0.0, 0.01, 0.0], [0.1, 0.5])
+GOOD = RobotState("r1", 7, 40, 0.231, "unicycle", [0.1, -0.2, 1.5], [0.0, 0.01, 0.0], [0.1, 0.5])
 
 
 def body(**changes):
-    b = {"v": 1, "type": "robot_state", "robot": "r1", "step": 7, "t": 0.231, "kind": "unicycle",
+    b = {"v": 2, "type": "robot_state", "robot": "r1", "step": 7, "seq": 40, "t": 0.231, "kind": "unicycle",
          "x": [0.1, -0.2, 1.5], "xdot": [0.0, 0.01, 0.0], "u": [0.1, 0.5]}
     for k, v in changes.items():
         if v is ...:
@@ -140,12 +169,40 @@ def test_body_helper_makes_a_valid_message():
 
 @pytest.mark.parametrize("payload", [
     b"\xc1", b"\xff\xfe garbage", b"\x93\x01", bytes(range(256)), b"\x81\x01\x02",
-    msgpack.packb({"v": 1}) + b"trailing", b"\x91" * 5000,  # nesting bomb
+    msgpack.packb({"v": 2}) + b"trailing",
     b"\x82\xa1v\x01\xa1v\x01",  # duplicate key
     msgpack.packb(msgpack.ExtType(5, b"xx")), msgpack.packb({"v": 1, "x": b"bin"}),
 ])
 def test_undecodable(payload):
     assert reason(payload) == "undecodable"
+
+
+def _nested(depth: int, leaf=1):
+    v = leaf
+    for _ in range(depth):
+        v = [v]
+    return v
+
+
+@pytest.mark.parametrize("field", ["v", "type", "robot", "step", "t", "kind", "x", "u"])
+def test_deep_nesting_is_its_own_reason_and_never_recursion(field):
+    """A 1 KB payload nested 1000 deep in any field: `too_deep`, never a RecursionError or a repr."""
+    payload = body(**{field: _nested(1000)})
+    assert len(payload) < 1200
+    with pytest.raises(WireError) as e:
+        decode(payload, RobotState)
+    assert e.value.reason == "too_deep" and len(str(e.value)) < 200
+    assert reason(b"\x91" * 5000) == "too_deep"  # deeper than the unpacker's own stack
+    assert reason(body(x=[_nested(4, 0.0), 0.0, 0.0])) == "too_deep"  # a value nesting deeper than a message
+    assert reason(body(x=[[0.0], 0.0, 0.0])) == "bad_field"  # shallow: an ordinary wrong type
+
+
+def test_error_details_never_echo_the_payload():
+    secret = "A" * 200
+    for payload in (body(v=secret), body(type=secret), body(robot=secret), body(kind=secret)):
+        with pytest.raises(WireError) as e:
+            decode(payload, RobotState)
+        assert "AAAA" not in str(e.value)
 
 
 def test_not_bytes_and_empty():
@@ -182,7 +239,7 @@ def test_not_a_map(payload):
     assert reason(payload) == "not_a_map"
 
 
-@pytest.mark.parametrize("v", [..., 0, 2, "1", 1.5, True, None])
+@pytest.mark.parametrize("v", [..., 0, 1, 3, "2", 2.0, True, None, [2]])
 def test_bad_version(v):
     assert reason(body(v=v)) == "bad_version"
 
@@ -231,7 +288,7 @@ def test_wrong_shapes(changes):
 
 
 def test_wrong_shapes_in_other_types():
-    good = encode(Psi("r1", 0, [0.0, 0.0], [[0.0, 0.0]] * 4, 1, 10))
+    good = encode(Psi("r1", 0, 3, [0.0, 0.0], [[0.0, 0.0]] * 4, 1, 10))
     d = msgpack.unpackb(good)
     for bad in ([[0.0, 0.0]] * 8, [[0.0, 0.0, 0.0]] * 4, [[0.0]] * 4):
         assert reason(msgpack.packb({**d, "vertices": bad}), Psi) == "bad_shape"
@@ -259,7 +316,11 @@ def test_out_of_range_other_types():
     with pytest.raises(WireError, match="out_of_range"):  # status must be short and plain
         Allocation(0, 0.0, ["r1"], ["a"], ["a"], "x" * 65, 0.0)
     with pytest.raises(WireError, match="out_of_range"):
-        Command("r1", 0, [0, 0], -1, 0.0)
+        Command("r1", 0, [0, 0], "a1", -1, 0, 0.0)
+    with pytest.raises(WireError, match="out_of_range"):
+        Command("r1", 0, [0, 0], "a1", 0, -1, 0.0)
+    with pytest.raises(WireError, match="bad_id"):
+        Command("r1", 0, [0, 0], "a/1", 0, 0, 0.0)
 
 
 @pytest.mark.parametrize("bad_id", ["", "a" * 65, "r 1", "r/1", "r*", "ü", "r1\n", "../x", "$r"])
@@ -278,9 +339,9 @@ def test_spoofed_robot_id():
     k = Keys("team")
     assert decode(body(), RobotState, k.state("r1")) == GOOD
     assert reason(body(), RobotState, k.state("r2")) == "spoofed"
-    cmd = encode(Command("r1", 0, [0.0, 0.0], 1, 0.0))
+    cmd = encode(Command("r1", 0, [0.0, 0.0], "a1", 1, 0, 0.0))
     assert reason(cmd, Command, k.cmd("r9")) == "spoofed"
-    psi = encode(Psi("r1", 0, [0.0, 0.0], [[0.0, 0.0]] * 4, 1, 10))
+    psi = encode(Psi("r1", 0, 0, [0.0, 0.0], [[0.0, 0.0]] * 4, 1, 10))
     assert reason(psi, Psi, k.psi("r9")) == "spoofed"
     hb = encode(Heartbeat("alloc", "allocator", 0, 0.0))
     assert reason(hb, Heartbeat, k.heartbeat("learner")) == "spoofed"
@@ -307,11 +368,11 @@ def test_known_robots():
 
 def test_construction_validates_too():
     with pytest.raises(WireError, match="non_finite"):
-        RobotState("r1", 0, 0.0, "unicycle", [0.0, math.nan, 0.0], [0.0] * 3, [0.0] * 2)
+        RobotState("r1", 0, 0, 0.0, "unicycle", [0.0, math.nan, 0.0], [0.0] * 3, [0.0] * 2)
     with pytest.raises(WireError, match="non_finite"):
-        Command("r1", 0, [10**400, 0], 0, 0.0)
+        Command("r1", 0, [10**400, 0], "a1", 0, 0, 0.0)
     with pytest.raises(WireError, match="bad_shape"):
-        Psi("r1", 0, [0.0, 0.0, 0.0], [[0.0] * 3] * 4, 0, 0)
+        Psi("r1", 0, 0, [0.0, 0.0, 0.0], [[0.0] * 3] * 4, 0, 0)
     with pytest.raises(TypeError):
         encode({"v": 1})
 
@@ -340,16 +401,17 @@ def test_keys_and_parsing():
     assert k.allocation == "mrta/lab-1/allocation"
     assert k.specialization == "mrta/lab-1/specialization"
     assert k.heartbeat("alloc") == "mrta/lab-1/heartbeat/alloc"
-    assert k.alive("agent", "r1") == "mrta/lab-1/alive/agent/r1"
+    assert k.alive("agent", "r1", "0f3a") == "mrta/lab-1/alive/agent/r1/0f3a"
     assert k.all_states == "mrta/lab-1/robot/*/state" and k.all_alive() == "mrta/lab-1/alive/**"
-    assert k.all_alive("agent") == "mrta/lab-1/alive/agent/*"
-    assert parse_key(k.state("r1")) == ("lab-1", "state", "r1", None)
-    assert parse_key(k.alive("learner", "gp")) == ("lab-1", "alive", "gp", "learner")
-    assert parse_key(k.allocation) == ("lab-1", "allocation", None, None)
+    assert k.all_alive("agent") == "mrta/lab-1/alive/agent/*/*"
+    assert parse_key(k.state("r1")) == ("lab-1", "state", "r1", None, None)
+    assert parse_key(k.alive("learner", "gp", "x1")) == ("lab-1", "alive", "gp", "learner", "x1")
+    assert parse_key(k.allocation) == ("lab-1", "allocation", None, None, None)
     assert robot_id_from_key(k.cmd("r7")) == "r7" and robot_id_from_key(k.psi("q2")) == "q2"
     for bad in ["", "mrta", "mrta/lab-1", "mrta/lab-1/robot/r1", "mrta/lab 1/tick",
-                "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x", "x/lab-1/tick",
-                "mrta/lab-1/tick"]:  # no tick topic (unused, removed)
+                "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x/1", "x/lab-1/tick",
+                "mrta/lab-1/tick",  # no tick topic (unused, removed)
+                "mrta/lab-1/alive/agent/r1", "mrta/lab-1/alive/agent/r1/a.b"]:  # v1 tokens had no instance
         with pytest.raises(WireError, match="bad_key"):
             parse_key(bad)
     with pytest.raises(WireError, match="bad_key"):

@@ -145,7 +145,7 @@ def _exchange(mode: str, gossip: bool) -> None:
     """Router on a free port; a subscriber and a publisher in `mode` connected to it."""
     keys = Keys("test")
     ep = loopback_endpoint()
-    msg = RobotState("r1", 3, 0.099, "unicycle", [0.1, 0.2, 0.3], [0.0, 0.01, 0.0], [0.1, 0.0])
+    msg = RobotState("r1", 3, 3, 0.099, "unicycle", [0.1, 0.2, 0.3], [0.0, 0.01, 0.0], [0.1, 0.0])
     got: queue.Queue = queue.Queue()
     drops = DropCounter()
     # peers must listen somewhere for gossip to connect them to each other: loopback only
@@ -205,9 +205,9 @@ def test_liveliness_tokens_and_delete_samples():
             keys.all_alive("agent"), lambda s: events.put((str(s.key_expr), s.kind, s)),
             history=True)
         with zenoh.open(zenoh_config("client", [ep])) as agent:
-            token = agent.liveliness().declare_token(keys.alive("agent", "r1"))
+            token = agent.liveliness().declare_token(keys.alive("agent", "r1", "i1"))
             key, kind, _ = events.get(timeout=10)
-            assert (key, kind) == (keys.alive("agent", "r1"), zenoh.SampleKind.PUT)
+            assert (key, kind) == (keys.alive("agent", "r1", "i1"), zenoh.SampleKind.PUT)
             # a get right after the subscriber saw the token can still come back empty
             # (seen on 1.10.2): membership should come from the subscriber; retry here
             deadline, alive = time.monotonic() + 10, []
@@ -215,15 +215,15 @@ def test_liveliness_tokens_and_delete_samples():
                 replies = watcher.liveliness().get(keys.all_alive(), timeout=2)
                 alive = [str(r.ok.key_expr) for r in replies if r.ok is not None]
                 time.sleep(0.05)
-            assert alive == [keys.alive("agent", "r1")]
+            assert alive == [keys.alive("agent", "r1", "i1")]
             token.undeclare()
             key, kind, sample = next_of_kind(events, zenoh.SampleKind.DELETE)
             assert kind == zenoh.SampleKind.DELETE and sample.payload.to_bytes() == b""
             # a DELETE sample is never a message
             with pytest.raises(WireError, match="empty"):
                 decode_sample(sample, Command)
-            token = agent.liveliness().declare_token(keys.alive("agent", "r1"))
+            token = agent.liveliness().declare_token(keys.alive("agent", "r1", "i1"))
             assert events.get(timeout=10)[1] == zenoh.SampleKind.PUT
         # the agent's session closed without undeclaring: its token goes away too
         key, kind, _ = next_of_kind(events, zenoh.SampleKind.DELETE)
-        assert (key, kind) == (keys.alive("agent", "r1"), zenoh.SampleKind.DELETE)
+        assert (key, kind) == (keys.alive("agent", "r1", "i1"), zenoh.SampleKind.DELETE)

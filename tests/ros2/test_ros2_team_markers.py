@@ -49,7 +49,7 @@ def test_markers_show_goals_robots_and_their_assignment(ros_domain):
             while time.monotonic() < deadline:
                 s.put(keys.allocation, encode(Allocation(-1, 1.0, SC.robot_ids, SC.task_ids,
                                                          ["t2", "t1", "", "t4"], "optimal", 1.0)))
-                s.put(keys.state("r1"), encode(RobotState("r1", -1, 1.0, "unicycle", [0.5, 0.5, 0.0],
+                s.put(keys.state("r1"), encode(RobotState("r1", -1, 1, 1.0, "unicycle", [0.5, 0.5, 0.0],
                                                           [0.0] * 3, [0.0, 0.0])))
                 s.put(keys.state("r1"), b"\x00garbage")  # counted and dropped, never drawn
                 m = got.get("markers")

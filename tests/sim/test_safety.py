@@ -363,3 +363,92 @@ def test_quadcopter_driven_at_a_unicycle_sliding_down_a_steep_slope():
     world = World(["g", "q"], [UNI, SI], [g, q], [STEEP])
     totals, _ = run(world, at_it, steps=600, filt=create_safety_filter(**OLD_ROWS))
     assert totals["collisions"] > 0
+
+
+# --- one robot's own filter (the agent's) ------------------------------------------------------
+
+from sim.safety import create_robot_filter  # noqa: E402
+
+ROBOT_FILTER = create_robot_filter()
+
+
+def _others(models, states, w, i):
+    return [(models[j], states[j], w[j]) for j in range(len(models)) if j != i]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 6))
+def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(seed, n):
+    """Whatever the team filter sent, computed from the same states, comes back unchanged at every robot."""
+    rng = np.random.default_rng(seed)
+    models = [UNI if k % 2 else SI for k in range(n)]
+    states = [m.state_from_output(rng.uniform([-1.4, -0.8], [1.4, 0.8]), rng.uniform(-np.pi, np.pi))
+              if m is UNI else rng.uniform([-1.4, -0.8], [1.4, 0.8]) for m in models]
+    goals = [rng.uniform([-1.5, -0.9], [1.5, 0.9]) for _ in models]
+    u, _ = FILTER(models, states, go_to(models, states, goals, k=5.0))
+    w = [m.output_jacobian(x) @ m.g(x) @ ui for m, x, ui in zip(models, states, u)]
+    for i, (m, x) in enumerate(zip(models, states)):
+        got, info = ROBOT_FILTER(m, x, u[i], _others(models, states, w, i))
+        assert np.array_equal(got, u[i]) and not info["corrected"], (i, got, u[i])
+
+
+@pytest.mark.parametrize("kinds", [(UNI, UNI), (SI, SI), (UNI, SI)])
+def test_robot_filters_alone_stop_a_commanded_collision(kinds):
+    """No team filter: both robots commanded straight at each other at full speed (a hostile allocator);
+    each robot's own filter, knowing the other only by its measured velocity, keeps them apart."""
+    a, b = kinds
+    xa = a.state_from_output(np.array([-0.5, 0.0]), 0.0) if a is UNI else np.array([-0.5, 0.0])
+    xb = b.state_from_output(np.array([0.5, 0.01]), np.pi) if b is UNI else np.array([0.5, 0.01])
+    world = World(["a", "b"], [a, b], [xa, xb])
+    mon = SafetyMonitor()
+    pdot = [np.zeros(2), np.zeros(2)]
+    corrected = 0
+    for _ in range(300):
+        p = world.outputs()
+        nominal = go_to(world.models, world.states, [p[1], p[0]], k=10.0)  # each at the other
+        u = np.zeros((2, 2))
+        for i in range(2):
+            j = 1 - i
+            u[i], info = ROBOT_FILTER(world.models[i], world.states[i], nominal[i],
+                                      [(world.models[j], world.states[j], pdot[j])])
+            corrected += info["corrected"]
+        mon.update(world.models, world.states, u)
+        before = world.outputs()
+        world.step(u, DT)
+        pdot = list((world.outputs() - before) / DT)  # what each hears: the other's measured velocity
+    mon.update(world.models, world.states)
+    assert_safe(mon.totals)
+    assert corrected > 0
+
+
+def test_robot_filter_keeps_a_robot_commanded_out_of_the_arena_inside_on_a_steep_slope():
+    world = World(["g"], [UNI], [UNI.state_from_output(np.array([1.2, 0.5]), 0.0)], [STEEP])
+    filt = create_robot_filter(boundary_disturbance={"unicycle": 0.2})
+    mon = SafetyMonitor()
+    for _ in range(600):
+        u, _ = filt(UNI, world.states[0], np.array([0.2, 0.0]))  # full speed at the right wall
+        mon.update(world.models, world.states, u[None])
+        world.step(u[None], DT)
+        assert world.states[0][0] <= ARENA.x_max  # the centre, not only the look-ahead point
+    assert_safe(mon.totals)
+
+
+def test_robot_filter_zero_velocity_when_it_cannot_help():
+    u, info = ROBOT_FILTER(UNI, np.array([0.0, 0.0, np.nan]), np.array([0.1, 0.0]))
+    assert np.array_equal(u, np.zeros(2)) and info["status"] == "fallback"
+    u, info = ROBOT_FILTER(SI, np.array([0.0, 0.0]), np.array([np.inf, 0.0]))
+    assert np.array_equal(u, np.zeros(2)) and info["status"] == "fallback"
+    u, info = ROBOT_FILTER(SI, np.array([0.0, 0.0]), np.array([5.0, 0.0]))  # beyond its limits: the box
+    assert np.allclose(u, [SI.u_max[0], 0.0]) and info["corrected"]
+
+
+@pytest.mark.parametrize("goal", [[5.0, 0.5], [5.0, 5.0], [0.5, 5.0]])
+def test_the_wall_rows_hold_against_the_scenarios_disturbance_bound(goal):
+    """exp. 2's slope (a = 0.2, the ground robot's top speed) pushes it at the right wall while it is commanded
+    there too: with the walls' margin at the known bound its centre (not only its look-ahead point) stays inside."""
+    world = World(["g"], [UNI], [UNI.state_from_output(np.array([1.3, 0.5]), 0.0)], [STEEP])
+    filt = create_safety_filter(boundary_disturbance={"unicycle": 0.2})
+    for _ in range(900):
+        u, _ = filt([UNI], world.states, go_to([UNI], world.states, [np.array(goal)], k=10.0))
+        world.step(u, DT)
+        assert ARENA.contains(world.states[0][:2])

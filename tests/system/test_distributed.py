@@ -93,14 +93,15 @@ def test_team_inbox_membership_from_liveliness():
     keys, drops = Keys(), DropCounter()
     ib = TeamInbox(sc, drops)
     g1, q1 = sc.robot_ids[0], sc.robot_ids[1]
-    st = RobotState(q1, 0, 0.0, "single_integrator", [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+    st = RobotState(q1, 0, 0, 0.0, "single_integrator", [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
     ib.on_state(_Sample(keys.state(q1), encode(st)))  # before its token: kept, not usable yet
-    ib.on_agent_alive(_Sample(keys.alive("agent", q1)))
-    ib.on_agent_alive(_Sample(keys.alive("agent", g1)))
-    ib.on_agent_alive(_Sample(keys.alive("agent", "stranger")))
+    ib.on_agent_alive(_Sample(keys.alive("agent", q1, "i1")))
+    ib.on_agent_alive(_Sample(keys.alive("agent", g1, "i1")))
+    ib.on_agent_alive(_Sample(keys.alive("agent", "stranger", "i1")))
     assert ib.member_ids() == [g1, q1]  # scenario order, not join order; strangers ignored
     with ib.cond:
         assert ib.state_since_join(q1) is None
+    st = replace(st, seq=1)  # its next state
     ib.on_state(_Sample(keys.state(q1), encode(st)))
     with ib.cond:
         assert ib.state_since_join(q1)[0] == st
@@ -109,7 +110,7 @@ def test_team_inbox_membership_from_liveliness():
     ib.on_state(_Sample(keys.state(q1), b"\x93\x01"))
     assert drops.count("state", "out_of_range") == 1 and drops.count("state", "spoofed") == 1
     assert drops.count("state") == 3
-    ib.on_agent_alive(_Sample(keys.alive("agent", q1), kind="SampleKind.DELETE"))
+    ib.on_agent_alive(_Sample(keys.alive("agent", q1, "i1"), kind="SampleKind.DELETE"))
     assert ib.member_ids() == [g1] and q1 not in ib.states and (ib.joined, ib.left) == (2, 1)
 
 
@@ -203,8 +204,8 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
             until(lambda a: a.step >= gone.step + 20)
             learner.kill()
             junk = [(keys.state("r1"), b"\xff"), (keys.state("r9"), b"{}"), (keys.psi("r2"), b""),
-                    (keys.psi("r3"), encode(RobotState("r3", 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
-                    (keys.state("r2"), encode(RobotState("r1", 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])))]
+                    (keys.psi("r3"), encode(RobotState("r3", 1, 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
+                    (keys.state("r2"), encode(RobotState("r1", 1, 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])))]
             for key, payload in junk:
                 s.put(key, payload)
             until(lambda a: a.step >= gone.step + 60)  # > 0.3 s of simulated time without Psi: nominal

@@ -119,3 +119,6 @@ def test_safe_and_finite(runs, exp, mode):
         if not key.startswith("_") and values.dtype.kind == "f":
             assert np.all(np.isfinite(values)), key
     assert not summary["nan_in_trace"]
+    # every robot's centre, not only its look-ahead point, stays in the arena (exp2 baseline's slope,
+    # a = 0.2 = v_max, carried the ground robot to x = 1.627 before the walls held against it)
+    assert np.all(np.abs(data["x"]) <= 1.6) and np.all(np.abs(data["y"]) <= 1.0), (np.abs(data["x"]).max(),)

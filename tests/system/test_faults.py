@@ -180,7 +180,7 @@ class Cluster:
                            "--out", str(self.tmp / "out"), *extra], "allocator").wait_ready(60.0)
 
     def learner(self, scenario: Path, name: str = "learner") -> Child:
-        return self.spawn(["learner", "--scenario", str(scenario)], name).wait_ready(60.0)
+        return self.spawn(["learner", "--scenario", str(scenario), "--realtime"], name).wait_ready(60.0)  # the team's mode
 
     def close(self) -> None:
         shutdown(self.procs, 3.0)  # SIGKILL also ends a SIGSTOPped process
@@ -237,7 +237,7 @@ def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, t
 
     t_kill = time.monotonic()
     agents[victim].kill()
-    t_del = rec.wait_for("alive", lambda r: r[1].endswith(f"/{victim}") and r[2] == "DELETE",
+    t_del = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "DELETE",
                          since=t_kill, timeout=5)[0]
     t_drop, _, _ = rec.wait_for("alloc", lambda r: victim not in r[2].robots, since=t_kill, timeout=5)
     # every allocation received after t_drop is without the victim
@@ -325,11 +325,13 @@ def test_kill9_allocator_every_robot_at_zero_velocity_within_its_watchdog(cluste
 
 @pytest.mark.system
 def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
-    """SIGSTOP: the allocator's session is frozen, its liveliness token stays (until the zenoh lease,
-    10 s), its commands stop. Only the robots' watchdog can stop them. Measured per robot: from the
-    SIGSTOP, and from its last command (as received here), to its first state with u == 0.
-    Asserted: <= WATCHDOG + STOP_MARGIN after the SIGSTOP, and >= WATCHDOG - DT - 10 ms after its
-    last command (a stop on anything but the watchdog would come within a period of the freeze)."""
+    """SIGSTOP: the allocator's session is frozen, its liveliness token stays (until the zenoh lease),
+    its commands stop. Only the robots' watchdog can stop them. Protocol v2: the watchdog ages a command
+    by the state it answers (sent on the robot's clock), not by its arrival. Measured per robot: from
+    the SIGSTOP, and from the state its last command (as received here) answers (as received here),
+    to its first state with u == 0. Asserted: <= WATCHDOG + STOP_MARGIN after the SIGSTOP, and
+    >= WATCHDOG - DT - 10 ms after that state (a stop on anything but the watchdog would come within
+    a period of the freeze)."""
     sc = write_scenario(tmp_path, "hung_allocator", THREE_TASKS)
     rec = cluster.rec
     rec.sub(cluster.session, cluster.keys.all_states, RobotState, "state")
@@ -339,16 +341,20 @@ def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
     t_stop = []
     took = _moving_then_stopped(cluster, agents, lambda: (t_stop.append(time.monotonic()),
                                                           alloc.proc.send_signal(signal.SIGSTOP)))
-    # per robot: from its last command (as this test received it) to its first zero-velocity state
-    since_cmd = {}
+    # per robot: from the state its last command answers (as this test received both) to its first
+    # zero-velocity state
+    since_state, since_cmd = {}, {}
     for r in ROBOTS:
-        t_cmd = max(t for t, _, m in rec.get("cmd") if m.robot == r)
+        t_cmd, _, last = max(((t, k, m) for t, k, m in rec.get("cmd") if m.robot == r), key=lambda row: row[0])
+        t_state = next(t for t, _, m in rec.get("state") if m.robot == r and m.seq == last.answers)
+        since_state[r] = t_stop[0] + took[r] - t_state
         since_cmd[r] = t_stop[0] + took[r] - t_cmd
     print("\nallocator SIGSTOP: zero velocity after " + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
-          + " (after its last command: " + ", ".join(f"{1e3 * t:.0f}" for t in since_cmd.values())
+          + " (after the state its last command answers: " + ", ".join(f"{1e3 * t:.0f}" for t in since_state.values())
+          + " ms; after that command: " + ", ".join(f"{1e3 * t:.0f}" for t in since_cmd.values())
           + f" ms; watchdog {1e3 * WATCHDOG:.0f} ms, bound {1e3 * (WATCHDOG + STOP_MARGIN):.0f} ms)")
     # the watchdog, not anything earlier (the robot may have missed the last command the test saw: - DT)
-    assert min(since_cmd.values()) >= WATCHDOG - DT - 0.01, since_cmd
+    assert min(since_state.values()) >= WATCHDOG - DT - 0.01, since_state
     assert max(took.values()) <= WATCHDOG + STOP_MARGIN, took
     assert rec.get("cmd", since=t_stop[0] + 0.05) == []  # frozen: no command after the stop
     assert rec.bad == []
@@ -470,7 +476,7 @@ def _junk_for(msg) -> dict:
         "undecodable__huge": b"\xdd\x80\x00\x00\x00",  # a raw header declaring a 2^31-element array
         "undecodable__huge_inner": b"\x82\xa1v\x01\xa4type\xdd\x80\x00\x00\x00",  # ... as a field value
         "not_a_map": _raw([1, 2, 3]),
-        "bad_version": _raw({**good, "v": 2}),
+        "bad_version": _raw({**good, "v": 1}),  # protocol v1
         "bad_type": _raw({**good, "type": "heartbeat" if good["type"] != "heartbeat" else "psi"}),
         "missing_field": _raw({k: v for k, v in good.items() if k != (arrays[0] if arrays else "t")}),
         "extra_field": _raw({**good, "extra": 1}),
@@ -496,7 +502,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
 
     Per receiver, by reason (wire.REASONS): empty (empty payload, DELETE), too_large (> 1 MiB),
     undecodable (garbage; a raw header declaring a 2^31-element array, alone and as a field),
-    not_a_map, bad_version (v = 2), bad_type (another type, also a valid message of another topic),
+    not_a_map, bad_version (v = 1), bad_type (another type, also a valid message of another topic),
     missing_field, extra_field, non_finite (NaN), bad_shape, spoofed (a valid message for robot A on
     robot B's key), unknown_robot (r9, and an agent token alive/agent/r9x*); bad_key (an agent token
     whose id is not an id). No mrta process subscribes to allocation, specialization or
@@ -514,9 +520,9 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     agents = cluster.agents(sc)
     opts = dict(congestion_control=zenoh.CongestionControl.BLOCK)  # the junk must arrive to be counted
 
-    st = {r: RobotState(r, 5, 1.0, "unicycle", [1.2, 0.0, 3.14], [0.0, 0.0, 0.0], [0.1, 0.0]) for r in ROBOTS}
-    cmd = {r: Command(r, -1, [0.2, 1.0], 10**9, time.time()) for r in ROBOTS}
-    psi = Psi("r1", 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)
+    st = {r: RobotState(r, 5, 5, 1.0, "unicycle", [1.2, 0.0, 3.14], [0.0, 0.0, 0.0], [0.1, 0.0]) for r in ROBOTS}
+    cmd = {r: Command(r, -1, [0.2, 1.0], "f4ke", 10**9, 10**9, time.time()) for r in ROBOTS}
+    psi = Psi("r1", 5, 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)
     other = {"allocation": Allocation(-1, 1.0, ["r1"], ["t1"], ["t1"], "optimal", 1.0),
              "specialization": Specializations(-1, 1.0, ["r1"], ["t1"], [[1.0]]),
              "heartbeat": Heartbeat("allocator", "allocator", 1, 1.0)}
@@ -532,9 +538,9 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
             sent[("psi", _reason(name))] = sent.get(("psi", _reason(name)), 0) + 1
         spoof = {"r1": "r2", "r2": "r3", "r3": "r1"}[r]
         s.put(keys.state(spoof), encode(st[r]), **opts)  # a valid state of r on another robot's key
-        s.put(keys.psi(spoof), encode(Psi(r, 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)), **opts)
-        s.put(keys.state("r9"), encode(RobotState("r9", 5, 1.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])), **opts)
-        s.put(keys.psi("r9"), encode(Psi("r9", 5, [0.0, 0.0, 0.0], [[0.0] * 3] * 8, 1, 10)), **opts)
+        s.put(keys.psi(spoof), encode(Psi(r, 5, 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)), **opts)
+        s.put(keys.state("r9"), encode(RobotState("r9", 5, 5, 1.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])), **opts)
+        s.put(keys.psi("r9"), encode(Psi("r9", 5, 5, [0.0, 0.0, 0.0], [[0.0] * 3] * 8, 1, 10)), **opts)
         s.put(keys.state(r), encode(cmd[r]), **opts)  # a command on a state key
         s.delete(keys.state(r))  # a DELETE sample: empty payload
         for k in (("state", "spoofed"), ("psi", "spoofed"), ("state", "unknown_robot"), ("psi", "unknown_robot")):
@@ -552,7 +558,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
         s.put(keys.cmd(spoof), encode(cmd[r]), **opts)  # a valid command for r, on another robot's key
         s.put(keys.cmd(r), encode(st[r]), **opts)  # a state on a cmd key
         s.delete(keys.cmd(r))
-        s.put(keys.cmd("r9"), encode(Command("r9", -1, [0.2, 1.0], 10**9, 0.0)), **opts)  # nobody's
+        s.put(keys.cmd("r9"), encode(Command("r9", -1, [0.2, 1.0], "f4ke", 10**9, 10**9, 0.0)), **opts)  # nobody's
         sent[("cmd", "spoofed")] = 1
         sent[("cmd", "bad_type")] += 1
         sent[("cmd", "empty")] += 1
@@ -579,8 +585,8 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
                 s.put(key, payload, **opts)
             s.put(key, encode(st["r1"]), **opts)  # a state on the wrong topic
         # liveliness: an agent token with an invalid id, an unknown robot's, a fake allocator's
-        for key in (f"{keys.root}/alive/agent/bad.id{rep}", keys.alive("agent", f"r9x{rep}"),
-                    keys.alive("allocator", f"fake{rep}"), f"{keys.root}/alive/nobody/x{rep}"):
+        for key in (f"{keys.root}/alive/agent/bad.id{rep}/i1", keys.alive("agent", f"r9x{rep}", "i1"),
+                    keys.alive("allocator", f"fake{rep}", "f4ke"), f"{keys.root}/alive/nobody/x{rep}/i1"):
             bogus_tokens.append(s.liveliness().declare_token(key))
         time.sleep(0.2)
     for tok in bogus_tokens[::2]:
@@ -610,7 +616,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
                 expect_learner[k] = expect_learner.get(k, 0) + n
     for tok in bogus_tokens[1::2]:
         tok.undeclare()
-    with s.liveliness().declare_token(f"{keys.root}/alive/agent/bad.id-late"):
+    with s.liveliness().declare_token(f"{keys.root}/alive/agent/bad.id-late/i1"):
         time.sleep(0.3)
     expect_alloc[("alive", "bad_key")] = 2  # the token with a bad id: its PUT and its DELETE
     expect_alloc[("alive", "unknown_robot")] = 6  # r9x0..2: their PUTs (history) and DELETEs

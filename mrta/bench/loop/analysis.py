@@ -18,7 +18,7 @@ def _pct(a, q) -> float:
 def analyse(hook: dict, agents: dict, warmup: float) -> dict:
     """The figures of one run from the allocator's step records and each agent's publish/arrival records.
 
-    agents: {robot: {"pub": [(state step, publish time)], "rx": [(command seq, arrival time)]}}.
+    agents: {robot: {"pub": [(state seq, publish time)], "rx": [(command seq, arrival time)]}}.
     """
     dt = float(hook["dt"])
     t0 = float(hook["t0"])

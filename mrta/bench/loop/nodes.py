@@ -51,7 +51,7 @@ def allocator_observers(path: str):
 def agent_observers(records: dict, on_allocator_gone=None):
     """Observers (agents.agent.AgentObservers) that note when each state left and each command arrived.
 
-    Each RobotState's (step, monotonic time just before the put) goes to records["pub"]; each
+    Each RobotState's (seq, monotonic time just before the put) goes to records["pub"]; each
     valid command's (seq, arrival time in the zenoh callback, before decoding), stale or not, to
     records["rx"]; when the allocator's liveliness token goes away (its run is over)
     `on_allocator_gone()` is called, so the records are saved before the agent is asked to stop.
@@ -59,7 +59,7 @@ def agent_observers(records: dict, on_allocator_gone=None):
     from agents.agent import AgentObservers
 
     pub, rx = records.setdefault("pub", []), records.setdefault("rx", [])
-    return AgentObservers(state=[lambda msg, t: pub.append((int(msg.step), t))],
+    return AgentObservers(state=[lambda msg, t: pub.append((int(msg.seq), t))],
                           command=[lambda msg, t: rx.append((int(msg.seq), t))],
                           allocator_gone=[on_allocator_gone] if on_allocator_gone is not None else [])
 
