@@ -283,12 +283,14 @@ def test_realtime_exit_stats_time_the_stops_resumes_and_stale_commands_applied()
     """The fault report's inputs (mrta/launch/fault_report.py): the tick times of the zero-velocity onset and
     of the first fresh command after it; a command whose issued_at is older than the watchdog when it is
     first applied counts once as stale applied, however many periods it is applied for."""
-    ag, box, sent = _agent(watchdog=0.1)
+    ag, box, sent = _agent(watchdog=0.1, realtime=True)
     now = time.monotonic()
-    box.offer(Command("r1", -1, [0.2, 0.0], 0, time.time()), rx=now)
+    ag.publish(0.0, now=now)
+    box.offer(Command("r1", -1, [0.2, 0.0], INST, 0, sent[-1].seq, time.time()), now)
     ag.realtime_tick(now + 0.01)
     ag.realtime_tick(now + 0.2)  # stopped
-    box.offer(Command("r1", -1, [0.2, 0.0], 1, time.time() - 5.0), rx=now + 0.25)  # queued 5 s somewhere
+    # answering a fresh state, but issued 5 s ago by the allocator's clock (the launcher's one-host check)
+    box.offer(Command("r1", -1, [0.2, 0.0], INST, 1, sent[-1].seq, time.time() - 5.0), now + 0.25)
     ag.realtime_tick(now + 0.26)
     ag.realtime_tick(now + 0.29)
     st = ag.stats()
