@@ -494,6 +494,10 @@ class Keys:
         """The liveliness token of process `name` (of `role`) in this run of it (`instance`)."""
         return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}/{_id(instance, 'instance')}"
 
+    def alive_any(self, role: str, name: str) -> str:
+        """The liveliness tokens of process `name` in any run of it (access control grants this)."""
+        return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}/*"
+
     allocation = _TeamKey("allocation")
     specialization = _TeamKey("specialization")
     # wildcards for subscribers

@@ -108,28 +108,28 @@ class Attacker:
         import zenoh
 
         self.sessions = {n: zenoh.open(zenoh_config(None, [ep], (), str(team / f"{n}.json5"))) for n in ("viewer", "r2")}
-        self.tokens = [self.sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1")),
-                       self.sessions["viewer"].liveliness().declare_token(KEYS.alive("learner", "learner")),
-                       self.sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1"))]
+        self.tokens = [self.sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1", "f4ke")),
+                       self.sessions["viewer"].liveliness().declare_token(KEYS.alive("learner", "learner", "f4ke")),
+                       self.sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "f4ke"))]
         self.stop = threading.Event()
         self.puts = 0
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
-        state = RobotState("r1", 0, 0.0, "unicycle", (0.9, 0.9, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0))
-        psi = Psi("r1", 0, (0.9, 0.9, 0.0), ((0.1, 0.1, 0.1),) * 8, 99, 1000)
+        state = RobotState("r1", 0, 0, 0.0, "unicycle", (0.9, 0.9, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0))
+        psi = Psi("r1", 0, 0, (0.9, 0.9, 0.0), ((0.1, 0.1, 0.1),) * 8, 99, 1000)
         k = 0
         while not self.stop.wait(0.005):
             k += 1
-            cmd = encode(Command("r1", k % 400, (0.2, 1.0), 10**9 + k, 0.0))
+            cmd = encode(Command("r1", k % 400, (0.2, 1.0), "f4ke", 10**9 + k, 10**9 + k, 0.0))
             for who in ("viewer", "r2"):
                 s = self.sessions[who]
                 s.put(KEYS.cmd("r1"), cmd)
-                s.put(KEYS.cmd("r3"), encode(Command("r3", k % 400, (0.2, -1.0), 10**9 + k, 0.0)))
-                s.put(KEYS.state("r1"), encode(replace(state, step=k % 400)))
+                s.put(KEYS.cmd("r3"), encode(Command("r3", k % 400, (0.2, -1.0), "f4ke", 10**9 + k, 10**9 + k, 0.0)))
+                s.put(KEYS.state("r1"), encode(replace(state, step=k % 400, seq=k)))
                 s.put(KEYS.heartbeat("r1"), b"\x80")
-                s.put(KEYS.psi("r1"), encode(replace(psi, step=k % 400)))
+                s.put(KEYS.psi("r1"), encode(replace(psi, step=k % 400, answers=k)))
                 self.puts += 5
 
     def close(self) -> None:
