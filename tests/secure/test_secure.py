@@ -103,8 +103,9 @@ def test_the_acl_is_deny_by_default_and_each_role_puts_only_its_keys():
     assert ("tick" in str(puts("allocator"))) == hasattr(Keys, "tick")
     assert "viewer" in subjects and puts("viewer") == set()  # it reads, it never writes
     assert subjects["r2"] == {"id": "r2", "cert_common_names": ["r2"]}
-    assert grants(KEYS, "robot", "r2").read == (KEYS.cmd("r2"),)  # not another robot's commands
-    assert grants(KEYS, "robot", "r1").token == (KEYS.alive("agent", "r1"),)
+    # not another robot's commands; every state (its own safety filter's neighbours, protocol v2)
+    assert grants(KEYS, "robot", "r2").read == (KEYS.cmd("r2"), KEYS.all_states)
+    assert grants(KEYS, "robot", "r1").token == (KEYS.alive_any("agent", "r1"),)
 
 
 # --- refusals -----------------------------------------------------------------------------------
@@ -179,7 +180,7 @@ class Monitor:
 
 
 def _state(robot: str, x: float = 0.0) -> bytes:
-    return encode(RobotState(robot, 0, 0.0, "unicycle", (x, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0)))
+    return encode(RobotState(robot, 0, 0, 0.0, "unicycle", (x, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0)))
 
 
 def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
@@ -188,7 +189,7 @@ def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
                    KEYS.heartbeat("viewer"), KEYS.heartbeat("allocator")],
         "r2": [KEYS.state("r1"), KEYS.heartbeat("r1"), KEYS.cmd("r1"), KEYS.psi("r1"), KEYS.allocation],
     }
-    attack = encode(Command("r1", 0, (0.2, 0.2), 10**9, 0.0))
+    attack = encode(Command("r1", 0, (0.2, 0.2), "f4ke", 10**9, 10**9, 0.0))
     with tls_router(team) as ep:
         sessions = {n: identity_session(team / f"{n}.json5", ep) for n in ("monitor", "viewer", "r1", "r2")}
         try:
@@ -199,21 +200,21 @@ def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
             for who, keys in forbidden.items():
                 for key in keys:
                     sessions[who].put(key, attack)
-            tokens = [sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1")),
-                      sessions["viewer"].liveliness().declare_token(KEYS.alive("allocator", "allocator")),
-                      sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1"))]
+            tokens = [sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1")),
+                      sessions["viewer"].liveliness().declare_token(KEYS.alive("allocator", "allocator", "i1")),
+                      sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1"))]
             # the permitted controls, on the attackers' own links where they have one
             sessions["r2"].put(KEYS.state("r2"), _state("r2", 0.5))
-            tokens.append(sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r2")))
+            tokens.append(sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r2", "i1")))
             sessions["r1"].put(KEYS.state("r1"), _state("r1", 0.25))
             mon.wait_for(KEYS.state("r2"), _state("r2", 0.5))
-            mon.wait_for(KEYS.alive("agent", "r2"), b"token")
+            mon.wait_for(KEYS.alive("agent", "r2", "i1"), b"token")
             mon.wait_for(KEYS.state("r1"), _state("r1", 0.25))
             seen = mon.settle()
             leaked = [(k, p) for k, p in seen if p == attack]
             assert leaked == [], leaked
             got_tokens = {k for k, p in seen if p == b"token"}
-            assert got_tokens == {KEYS.alive("agent", "r2")}  # r2's own; none of the forged ones
+            assert got_tokens == {KEYS.alive("agent", "r2", "i1")}  # r2's own; none of the forged ones
             assert r1_cmds.empty()  # r1 got no command from the viewer or from r2
             del tokens
         finally:
@@ -232,8 +233,8 @@ def test_each_identity_reads_only_what_its_role_reads(team):
             for (n, what), key in subs.items():
                 sessions[n].declare_subscriber(key, lambda smp, w=(n, what): got[w].put(str(smp.key_expr)))
             time.sleep(0.5)
-            sessions["allocator"].put(KEYS.cmd("r1"), encode(Command("r1", 0, (0.0, 0.0), 1, 0.0)))
-            sessions["allocator"].put(KEYS.cmd("r2"), encode(Command("r2", 0, (0.0, 0.0), 2, 0.0)))
+            sessions["allocator"].put(KEYS.cmd("r1"), encode(Command("r1", 0, (0.0, 0.0), "a11ce", 1, 0, 0.0)))
+            sessions["allocator"].put(KEYS.cmd("r2"), encode(Command("r2", 0, (0.0, 0.0), "a11ce", 2, 0, 0.0)))
             assert got[("r2", "own")].get(timeout=10) == KEYS.cmd("r2")  # the control: its own command
             assert got[("r1", "own")].get(timeout=10) == KEYS.cmd("r1")
             assert {got[("viewer", "all")].get(timeout=10) for _ in range(2)} == {KEYS.cmd("r1"), KEYS.cmd("r2")}
