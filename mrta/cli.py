@@ -137,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.add_argument("--scenario", default=None, help="bench run: the scenario (default exp1)")
+    p.add_argument("--secure", action="store_true",
+                   help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("run", help="embedded run of a scenario: trace.csv, summary.json, plots, recording.rrd")

@@ -13,7 +13,7 @@ import math
 
 import pytest
 
-from mrta.bench.loop import analyse, format_table, held, run_bench, targets
+from mrta.bench.loop import analyse, format_secure, format_table, held, run_bench, secure_targets, targets
 
 TABLE_KEYS = ("rate_hz_per_robot_mean", "period_ms_p99", "latency_ms_p50", "latency_ms_p99", "miqp_ms_median")
 
@@ -68,6 +68,34 @@ def test_targets_say_not_measured_without_a_16_robot_team():
     lines = targets([f16])
     assert len(lines) == 2 and lines[0].endswith("MISS") and lines[1].endswith("PASS")  # ~27 ms vs 4 ms
     assert "latency p50 ms" in format_table([f])
+
+
+def test_the_secured_comparison_gives_ratios_and_a_verdict_per_team():
+    hook, agents = _synthetic()
+    plain = analyse(hook, agents, warmup=0.2)
+    slower = dict(plain, latency_ms_p50=2 * plain["latency_ms_p50"], latency_ms_p99=1.1 * plain["latency_ms_p99"])
+    table = format_secure([(plain, slower)])
+    cells = [c.strip() for c in table.splitlines()[-1].split("|")]
+    assert cells[2] == "1.000" and cells[4] == "2.00" and cells[6] == "1.10", table
+    assert secure_targets([(plain, slower)])[0].endswith("PASS")  # the rate held, p99 1.1x <= 1.25x
+    assert secure_targets([(plain, dict(slower, latency_ms_p99=2 * plain["latency_ms_p99"]))])[0].endswith("MISS")
+    lossy = dict(plain, rate_hz_per_robot_mean=0.9 * plain["rate_hz_per_robot_mean"])
+    assert secure_targets([(plain, lossy)])[0].endswith("MISS")
+
+
+@pytest.mark.system
+def test_bench_loop_secure_runs_the_team_plain_and_secured(tmp_path, child_pids):
+    import os
+
+    before = set(child_pids(os.getpid()))
+    out = io.StringIO()
+    figures = run_bench(["team4"], duration=2.0, warmup=0.5, out=out, secure=True)
+    text = out.getvalue()
+    assert set(child_pids(os.getpid())) <= before, "a child process outlived the bench"
+    (plain,), (tls,) = figures["teams"], figures["secure"]
+    assert plain["secure"] is False and tls["secure"] is True and "teardown_problems" not in tls
+    assert tls["robots_measured"] == 4 and tls["pairs"] >= 0.9 * tls["commands"] > 0  # the ACL let it all through
+    assert "plain against secured" in text and "target: secured 4 robots" in text, text
 
 
 @pytest.mark.system

@@ -1,6 +1,6 @@
 """`mrta bench loop`: the distributed system in real time on loopback: latency and achieved rate.
 
-    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N]
+    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N] [--secure]
 
 For each team (deploy/scenarios/team4.toml, team16.toml, team32.toml: N robot
 processes, unicycles and quadcopters, M = 4 or 8 go-to-goal tasks, no
@@ -46,6 +46,11 @@ Targets (printed as PASS/MISS, never a failure): "30 Hz held with p99 latency
 p99 <= 1.5 dt. Printed for the latency as defined and for the reaction latency,
 which leaves out the sampling wait that free-running clocks make up to a period.
 
+--secure: each team is also run secured right after its plain run (`mrta
+secure init` into the work directory; the router on TLS only with the ACL,
+every process with its own certificate) and the two compared: rate and latency
+p50/p99 as secured/plain ratios, with a PASS/MISS line per team.
+
 The parts: runner.py (one team's processes, start to teardown), nodes.py (the
 instrumented nodes and their observers), analysis.py (pairing, figures,
 targets, tables), sampler.py (CPU and memory from /proc).
@@ -58,7 +63,8 @@ import sys
 from pathlib import Path
 
 from mrta.bench.loop.analysis import (  # noqa: F401  (the benchmark's API)
-    TARGET_HZ, TARGET_P99_MS, TARGET_ROBOTS, analyse, format_detail, format_table, held, targets,
+    TARGET_HZ, TARGET_P99_MS, TARGET_ROBOTS, analyse, format_detail, format_secure, format_table, held,
+    secure_targets, targets,
 )
 from mrta.bench.loop.runner import WARMUP, run_team
 from mrta.bench.loop.sampler import mem_available_mb
@@ -70,8 +76,12 @@ QUICK_DURATION = 5.0
 
 
 def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
-              out=None, observe: bool = False, allocator_args=()) -> dict:
-    """Measure each team in turn, print the tables and targets; returns (and optionally writes) the figures."""
+              out=None, observe: bool = False, allocator_args=(), secure: bool = False) -> dict:
+    """Measure each team in turn, print the tables and targets; returns (and optionally writes) the figures.
+
+    secure: each team also secured (mutual TLS, one certificate per process, the ACL), right after
+    its plain run, and the two compared (figures["secure"], the ratios and their targets).
+    """
     from mrta.config import resolve_path
 
     out = out if out is not None else sys.stdout
@@ -86,13 +96,20 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     say(f"mrta bench loop: real time on loopback, baseline mode (no learner), {duration:g} s measured per team "
         f"after {warmup:g} s warm-up; load average at start {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     figures["errors"] = []
+    pairs = []
     for f in files:
         try:
-            figures["teams"].append(run_team(f, duration, warmup, seed, log=say, observe=observe,
-                                                allocator_args=allocator_args))
+            plain = run_team(f, duration, warmup, seed, log=say, observe=observe, allocator_args=allocator_args)
+            figures["teams"].append(plain)
+            if secure:
+                say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
+                pairs.append((plain, run_team(f, duration, warmup, seed, log=say, observe=observe,
+                                              allocator_args=allocator_args, secure=True)))
         except RuntimeError as exc:  # a team that could not be measured; the others still are
             say(f"  {Path(f).stem}: not measured: {exc}")
             figures["errors"].append({"file": f, "error": str(exc)})
+    if pairs:
+        figures["secure"] = [tls for _, tls in pairs]
     results = figures["teams"]
     if not results:
         say("nothing measured")
@@ -107,6 +124,11 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
         "at the agent; lost = commands sent that never arrived")
     say(format_detail(results))
     figures["targets"] = targets(results)
+    if pairs:
+        say("")
+        say("plain against secured, the same team in the same run (ratio = secured / plain):")
+        say(format_secure(pairs))
+        figures["targets"] += secure_targets(pairs)
     for line in figures["targets"]:
         say(line)
     figures["loadavg_end"] = os.getloadavg()
@@ -121,5 +143,6 @@ def main(args) -> int:
     scenario = getattr(args, "scenario", None)
     teams = [scenario] if scenario else list(QUICK_TEAMS if args.quick else TEAMS)
     duration = QUICK_DURATION if args.quick else DURATION
-    figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None))
+    figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None),
+                        secure=getattr(args, "secure", False))
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is

@@ -142,3 +142,38 @@ def targets(results: list) -> list:
         out.append(f"target: 30 Hz held with p99 {name} <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
                    f"{rate} ({'held' if ok else 'not held'}), p99 {f[key]:.1f} ms -> {verdict}")
     return out
+
+
+SECURE_RATE_RATIO = 0.98  # target: the secured team holds the plain team's command rate...
+SECURE_P99_RATIO = 1.25  # ...with a p99 latency at most this many times the plain one
+
+
+def format_secure(pairs: list) -> str:
+    """Plain against secured (mutual TLS + ACL), the same team in the same run: figures and ratios."""
+    head = ("robots", "rate Hz plain / TLS", "ratio", "latency p50 ms plain / TLS", "ratio",
+            "latency p99 ms plain / TLS", "ratio", "router cores plain / TLS")
+    rows = []
+    for plain, tls in pairs:
+        rows.append((str(plain["robots"]),
+                     f"{plain['rate_hz_per_robot_mean']:.1f} / {tls['rate_hz_per_robot_mean']:.1f}",
+                     f"{tls['rate_hz_per_robot_mean'] / plain['rate_hz_per_robot_mean']:.3f}",
+                     f"{plain['latency_ms_p50']:.2f} / {tls['latency_ms_p50']:.2f}",
+                     f"{tls['latency_ms_p50'] / plain['latency_ms_p50']:.2f}",
+                     f"{plain['latency_ms_p99']:.2f} / {tls['latency_ms_p99']:.2f}",
+                     f"{tls['latency_ms_p99'] / plain['latency_ms_p99']:.2f}",
+                     f"{plain.get('cpu', {}).get('router_cores', float('nan')):.2f} / "
+                     f"{tls.get('cpu', {}).get('router_cores', float('nan')):.2f}"))
+    return render(head, rows)
+
+
+def secure_targets(pairs: list) -> list:
+    """PASS/MISS per team: the secured run holds the plain rate with a bounded p99 latency ratio."""
+    out = []
+    for plain, tls in pairs:
+        rate = tls["rate_hz_per_robot_mean"] / plain["rate_hz_per_robot_mean"]
+        p99 = tls["latency_ms_p99"] / plain["latency_ms_p99"]
+        ok = rate >= SECURE_RATE_RATIO and p99 <= SECURE_P99_RATIO
+        out.append(f"target: secured {plain['robots']} robots hold >= {SECURE_RATE_RATIO:g}x the plain rate with "
+                   f"p99 latency <= {SECURE_P99_RATIO:g}x plain: rate {rate:.3f}x, p99 {p99:.2f}x -> "
+                   f"{'PASS' if ok else 'MISS'}")
+    return out

@@ -24,7 +24,7 @@ CLI = [sys.executable, "-m", "mrta.cli"]
 class CommandObserver:
     """An extra zenoh client that keeps every command sample (a check on what a third subscriber sees)."""
 
-    def __init__(self, endpoint: str, team: str = "default"):
+    def __init__(self, endpoint: str, team: str = "default", config_file: str | None = None):
         import zenoh
 
         from mrta.wire import Keys
@@ -32,7 +32,7 @@ class CommandObserver:
 
         keys = Keys(team)
         self.cmds: list = []
-        self.session = zenoh.open(zenoh_config("client", [endpoint]))
+        self.session = zenoh.open(zenoh_config("client", [endpoint], (), config_file))
         clock = time.monotonic
         self.session.declare_subscriber(keys.all_cmds, lambda s: self.cmds.append((clock(), s.payload.to_bytes())))
 
@@ -48,7 +48,7 @@ def _child(name: str, argv: list, env: dict, logdir: Path):
 
 
 def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
-             observe: bool = False, allocator_args=(), keep: bool = False) -> dict:
+             observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False) -> dict:
     """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
 
     The children's logs and records go to a temporary directory, removed after a clean run
@@ -56,15 +56,27 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
 
     observe: also run the observer client (it adds a subscriber to every state and command)
     and report how many of the commands sent it saw. allocator_args: extra `mrta allocator`
-    arguments (e.g. ["--config", FILE] to try other zenoh queue settings).
+    arguments (e.g. ["--config", FILE] to try other zenoh queue settings). secure: the same
+    team secured (`mrta secure init` into the work directory): the router on TLS only with the
+    team's ACL, every process with its own certificate (`--secure DIR`).
     """
     from mrta.config import load_scenario
     from mrta.launch.supervisor import require_ready, shutdown
     from mrta.wire.session import free_tcp_port
 
     sc = load_scenario(scenario_file)
-    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    ep = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
     work = Path(tempfile.mkdtemp(prefix=f"mrta-bench-loop-{sc.name}-"))
+    ids: dict = {}  # process name -> its identity flags
+
+    def identity(name: str) -> list:
+        return ids.get(name, [])
+
+    if secure:
+        from mrta.secure.layout import init
+
+        init(work / "team", sc)
+        ids = {n: ["--secure", str(work / "team"), "--name", n] for n in ["router", "allocator", *sc.robot_ids]}
     hook_path = work / "allocator.json"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
                MRTA_LAUNCHER_PID=str(os.getpid()), **{HOOK_ENV: str(work)})
@@ -73,25 +85,28 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     children: list = []
     observer = sampler = hook = None
     figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
-                     "tasks": len(sc.tasks), "mode": "baseline", "duration_s": duration, "warmup_s": warmup,
+                     "tasks": len(sc.tasks), "mode": "baseline", "secure": secure,
+                     "duration_s": duration, "warmup_s": warmup,
                      "workdir": str(work), "mem_available_mb_start": mem_available_mb()}
     node = [sys.executable, "-m", "mrta.bench.loop"]
     try:
-        router = _child("router", CLI + ["router", "--listen", ep], env, work)
+        router = _child("router", CLI + ["router", "--listen", ep] + identity("router"), env, work)
         children.append(router)
         router.wait_ready(30.0)
         if observe:
-            observer = CommandObserver(ep)
+            observer = CommandObserver(ep, config_file=str(work / "team" / "viewer.json5") if secure else None)
         zen = ["--connect", ep]
         t_start = time.monotonic()
         agents = [_child(f"agent-{rid}", node + ["agent", "--id", rid, "--scenario", str(scenario_file),
-                                                 "--realtime"] + zen, env, work) for rid in sc.robot_ids]
+                                                 "--realtime"] + zen + identity(rid), env, work)
+                  for rid in sc.robot_ids]
         children += agents
         require_ready(agents, READY_TIMEOUT)
         figures["agents_ready_s"] = time.monotonic() - t_start
         alloc = _child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
                                             "--realtime", "--seed", str(seed), "--steps", str(steps),
-                                            "--out", str(work / "out")] + zen + list(allocator_args), env, work)
+                                            "--out", str(work / "out")] + zen + identity("allocator")
+                      + list(allocator_args), env, work)
         children.append(alloc)
         sampler = Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
                             "router": [router.proc.pid], "bench": [os.getpid()]})
