@@ -153,11 +153,17 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
     for spec in scenario.tasks:
         task, c = spec.task, colors[spec.id]
         path = task.path()
-        if path is not None:
-            ax.plot(path[:, 0], path[:, 1], color=c, linestyle=":", linewidth=1.4, alpha=0.9, zorder=2)
+        if path is not None:  # a wide pale band under the robots' paths, which run along it
+            ax.plot(path[:, 0], path[:, 1], color=c, linewidth=7.0, alpha=0.22, zorder=2, solid_capstyle="round")
         goal = task.marker(t_end)
         if goal is None:
             continue
+        if task.moving:  # which way it goes: an arrow along its motion over the next second
+            ahead = task.marker(t_end + 1.0)
+            step = ahead - goal
+            if np.linalg.norm(step) > 1e-9:
+                ax.annotate("", xy=goal + 0.16 * step / np.linalg.norm(step), xytext=goal, zorder=6,
+                            arrowprops=dict(arrowstyle="-|>", color=c, linewidth=1.6))
         ax.add_patch(Circle(goal, goal_r, facecolor=c, alpha=0.35, edgecolor=c, linewidth=2.0, zorder=3))
         label = f"{spec.id} (t = {t_end:.0f} s)" if task.moving else spec.id
         ax.text(goal[0], goal[1] - goal_r - 0.02, label, ha="center", va="top", fontsize=8,
@@ -195,7 +201,7 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
         present = sorted(set(kinds.get(r) for r in _robot_ids(scenario, data)), key=str)
         handles += [Line2D([], [], color="black", linestyle=kind_linestyle(k), label=kind_label(k)) for k in present]
         if any(spec.task.path() is not None for spec in scenario.tasks):
-            handles.append(Line2D([], [], color="black", linestyle=":", label="moving goal's path"))
+            handles.append(Line2D([], [], color="black", linewidth=7.0, alpha=0.22, label="moving goal's path"))
         handles += [Line2D([], [], marker="s", linestyle="none", color="black", markerfacecolor="white",
                            label="start"),
                     Line2D([], [], marker="^", linestyle="none", color="black", label="end"),
