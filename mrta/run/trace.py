@@ -1,9 +1,11 @@
 """trace.csv (DESIGN.md sec. 3): one row per control step and robot; writing and reading it back.
 
 Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy, solver, s_<task id>...
-- x, y, theta: the body's state (theta = 0 for a single integrator); px, py: its output point;
+- x, y, theta: the body's state (theta: its kind's heading, 0 for a kind without one such as the
+  single integrator); px, py: its output point;
 - task: the id of the robot's alpha_i = 1 task ("" when it has none: infeasible fallback);
-- energy: ||p - goal_task||^2 for that task (0 when it has none);
+- energy: ||p - goal_task||^2 for that task, its goal where it is at t for a moving one (track), in
+  general the task kind's V = -h at (p, t) (0 when it has none);
 - u1, u2: the input applied after the safety filter, in the body's own units ([v, omega] for a
   unicycle, [vx, vy] for a single integrator); wx, wy: the MIQP's output-point velocity;
 - solver: the MIQP status that step; s_<task>: the robot's specialization for each task
