@@ -20,7 +20,7 @@ subscription in the team: key expressions, never data.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from mrta.wire import Keys
 
@@ -35,7 +35,6 @@ class Grants:
     token: tuple[str, ...] = ()  # it declares liveliness tokens on
     read: tuple[str, ...] = ()  # it subscribes to (ingress declare_subscriber, egress put/delete)
     watch: tuple[str, ...] = ()  # it watches liveliness on (subscriber and query in, tokens and replies out)
-    extra: dict = field(default_factory=dict)
 
 
 def grants(keys: Keys, role: str, name: str) -> Grants:
