@@ -76,11 +76,13 @@ QUICK_DURATION = 5.0
 
 
 def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
-              out=None, observe: bool = False, allocator_args=(), secure: bool = False) -> dict:
+              out=None, observe: bool = False, allocator_args=(), secure: bool = False, perturb=()) -> dict:
     """Measure each team in turn, print the tables and targets; returns (and optionally writes) the figures.
 
     secure: each team also secured (mutual TLS, one certificate per process, the ACL), right after
     its plain run, and the two compared (figures["secure"], the ratios and their targets).
+    perturb: cases of mrta.bench.loop.perturb (flood, stall) run again on the first team measured and
+    compared with its unperturbed run (rate, period p99, lost commands; PASS/MISS).
     """
     from mrta.config import resolve_path
 
@@ -131,6 +133,25 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
         figures["targets"] += secure_targets(pairs)
     for line in figures["targets"]:
         say(line)
+    if perturb:
+        from mrta.bench.loop.perturb import compare
+
+        ref = results[0]
+        say("")
+        say(f"perturbations of {ref['scenario']} (issue 8: a flood of {int(20000)} replayed states/s on one key; "
+            f"a subscriber of mrta/<team>/** SIGSTOPped for the whole run)")
+        figures["perturbations"] = {}
+        for case in perturb:
+            try:
+                f = run_team(ref["file"], duration, warmup, seed, log=say, allocator_args=allocator_args, perturb=case)
+            except RuntimeError as exc:
+                say(f"  {case}: not measured: {exc}")
+                figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})
+                continue
+            figures["perturbations"][case] = f
+            line = compare(ref, case, f)
+            figures["targets"].append(line)
+            say(line)
     figures["loadavg_end"] = os.getloadavg()
     if json_path:
         Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
@@ -143,6 +164,8 @@ def main(args) -> int:
     scenario = getattr(args, "scenario", None)
     teams = [scenario] if scenario else list(QUICK_TEAMS if args.quick else TEAMS)
     duration = QUICK_DURATION if args.quick else DURATION
+    from mrta.bench.loop.perturb import CASES
+
     figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None),
-                        secure=getattr(args, "secure", False))
+                        secure=getattr(args, "secure", False), perturb=CASES)
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is

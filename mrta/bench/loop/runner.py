@@ -48,7 +48,8 @@ def _child(name: str, argv: list, env: dict, logdir: Path):
 
 
 def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
-             observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False) -> dict:
+             observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False,
+             perturb: str | None = None) -> dict:
     """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
 
     The children's logs and records go to a temporary directory, removed after a clean run
@@ -58,7 +59,9 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     and report how many of the commands sent it saw. allocator_args: extra `mrta allocator`
     arguments (e.g. ["--config", FILE] to try other zenoh queue settings). secure: the same
     team secured (`mrta secure init` into the work directory): the router on TLS only with the
-    team's ACL, every process with its own certificate (`--secure DIR`).
+    team's ACL, every process with its own certificate (`--secure DIR`). perturb: one of
+    mrta.bench.loop.perturb.CASES (a flood of replayed states, a stalled subscriber) for the whole
+    run (not with secure: they connect in plaintext).
     """
     from mrta.config import load_scenario
     from mrta.launch.supervisor import require_ready, shutdown
@@ -83,7 +86,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     env.pop("MRTA_RERUN_URL", None)
     steps = int(round((warmup + duration) / sc.dt))
     children: list = []
-    observer = sampler = hook = None
+    observer = sampler = hook = pert = None
     figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
                      "tasks": len(sc.tasks), "mode": "baseline", "secure": secure,
                      "duration_s": duration, "warmup_s": warmup,
@@ -111,6 +114,11 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         sampler = Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
                             "router": [router.proc.pid], "bench": [os.getpid()]})
         alloc.wait_ready(READY_TIMEOUT)
+        if perturb is not None:
+            from mrta.bench.loop import perturb as perturbations
+
+            pert = perturbations.start(perturb, ep, "default", sc.robot_ids[0], env, work)
+            figures["perturbation"] = perturb
         log(f"  {sc.name}: {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
             f"running {warmup + duration:g} s ({steps} steps)")
         deadline = time.monotonic() + warmup + duration + 60.0 + 2.0 * len(agents)
@@ -122,6 +130,9 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
                 raise RuntimeError(f"the allocator did not finish its {steps} steps in time:\n{alloc.stderr[-2000:]}")
             time.sleep(0.1)
         sampler.stop()
+        if pert is not None:
+            figures.update(pert.close())
+            pert = None
         hook = json.loads(hook_path.read_text())
         figures["cpu"] = sampler.window(float(hook["t0"]) + warmup, float(hook["t_end"]))
         figures["agent_rss_mb_median"] = float(np.median([proc_rss_mb(a.proc.pid) for a in agents]))
@@ -133,6 +144,8 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     finally:
         if sampler is not None:
             sampler.stop()
+        if pert is not None:
+            pert.close()
         # the allocator and the agents (which write their records as they exit), then the router
         bad = []
         for stage in ([c for c in children if c.name != "router"], [c for c in children if c.name == "router"]):

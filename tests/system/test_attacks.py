@@ -1,0 +1,343 @@
+"""Attacks on protocol v2 by an outside publisher, real processes on a loopback router (multicast and gossip off).
+
+- a hostile "allocator" (a token of its own and commands answering the robots' real states) drives two
+  robots at each other at full speed: the robots' own safety filters keep them apart;
+- real time: a forged high-seq command, forged allocator DELETEs, a fake psi beyond d_max, states outside
+  the arena or out of reach, a flood of replayed states, payloads nested 1000 deep: no robot is moved,
+  frozen or crashed; every receiver counts each under its own reason;
+- lock-step: a run with an attacker connected (copies of every genuine message with their counters pushed
+  to the maximum, psi beyond d_max, states outside the arena, a flapping fake allocator token) has the
+  same trace as the run without it: max difference 0.
+"""
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mrta.run.trace import load_trace
+from mrta.wire import MAX_INT, Allocation, Command, Keys, Psi, RobotState, decode, encode, parse_key
+
+KEYS = Keys()
+DT = 0.033
+# a 1 KB map whose "v" is nested 1000 deep: {"v": [[[...2...]]], "type": "robot_state"}
+DEEP = b"\x82\xa1v" + b"\x91" * 1000 + b"\x02\xa4type\xabrobot_state"
+
+
+def _two_quads(tmp_path: Path) -> Path:
+    """Two single integrators 0.8 m apart, facing nothing in particular, and one task far from both."""
+    text = (f'name = "duel"\nduration = 60.0\ndt = {DT}\nbeta = 1.0\n'
+            '[miqp]\nC = 1000.0\nl = 0.001\nkappa = 10000.0\ndelta_max = 10.0\n'
+            '[gamma]\nkind = "linear"\ngain = 0.08\n'
+            '[[robots]]\nid = "q1"\nkind = "single_integrator"\nx = -0.4\ny = 0.0\n'
+            '[[robots]]\nid = "q2"\nkind = "single_integrator"\nx = 0.4\ny = 0.02\n'
+            '[[tasks]]\nid = "t1"\ngoal = [0.0, 0.9]\npi_star = 1.0\n')
+    path = tmp_path / "duel.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+class Newest:
+    """The newest state of each robot as this test's session hears it (thread-safe)."""
+
+    def __init__(self, session, keys: Keys = KEYS):
+        self.lock = threading.Lock()
+        self.states: dict[str, list] = {}
+        session.declare_subscriber(keys.all_states, self._on)
+
+    def _on(self, sample) -> None:
+        try:
+            m = decode(sample.payload.to_bytes(), RobotState, str(sample.key_expr))
+        except Exception:  # noqa: BLE001 - this test's own junk
+            return
+        with self.lock:
+            self.states.setdefault(m.robot, []).append((time.monotonic(), m))
+
+    def last(self, robot: str) -> RobotState | None:
+        with self.lock:
+            got = self.states.get(robot)
+            return got[-1][1] if got else None
+
+    def rows(self, robot: str, since: float = -math.inf) -> list:
+        with self.lock:
+            return [r for r in self.states.get(robot, []) if r[0] >= since]
+
+
+def _client(ep):
+    import zenoh
+
+    from mrta.wire.session import zenoh_config
+
+    return zenoh.open(zenoh_config("client", [ep]))
+
+
+def _stats(child) -> dict:
+    st = child.stats
+    assert st is not None, child.stderr()[-2000:]
+    return st
+
+
+@pytest.mark.system
+def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_path, router, mrta_child):
+    """The allocator replaced by this test: a token of its own, commands answering each robot's newest state
+    (so they are fresh and obeyed), each at full speed straight at the other robot. Measured from the robots'
+    states: they moved towards each other, and their distance never fell below the collision distance."""
+    from sim.world import ROBOT_DIAMETER
+
+    ep, _ = router
+    sc = _two_quads(tmp_path)
+    agents = {r: mrta_child(["agent", "--id", r, "--scenario", str(sc), "--realtime", "--connect", ep], r)
+              for r in ("q1", "q2")}
+    for a in agents.values():
+        a.wait_ready(60)
+    with _client(ep) as s:
+        seen = Newest(s)
+        instance = "b4dc0ffee0000001"
+        token = s.liveliness().declare_token(KEYS.alive("allocator", "evil", instance))
+        pubs = {r: s.declare_publisher(KEYS.cmd(r)) for r in agents}
+        seq, t_end = 0, time.monotonic() + 6.0
+        while time.monotonic() < t_end:
+            st = {r: seen.last(r) for r in agents}
+            if all(st.values()):
+                for r, other in (("q1", "q2"), ("q2", "q1")):
+                    d = np.array(st[other].x) - np.array(st[r].x)
+                    u = 0.2 * d / max(np.linalg.norm(d), 1e-9) * 2.0  # beyond the limits, straight at it
+                    pubs[r].put(encode(Command(r, -1, u, instance, seq, st[r].seq, time.time())))
+                    seq += 1
+            time.sleep(DT / 2)
+        token.undeclare()
+        rows = {r: seen.rows(r) for r in agents}
+    n = min(len(rows["q1"]), len(rows["q2"]))
+    assert n > 60
+    # pair the two robots' states in time order (both publish every period)
+    p1 = np.array([m.x for _, m in rows["q1"][:n]])
+    p2 = np.array([m.x for _, m in rows["q2"][:n]])
+    dist = np.linalg.norm(p1 - p2, axis=1)
+    assert all(a.stop() == 0 for a in agents.values())
+    print(f"\nhostile allocator: distance {dist[0]:.3f} m -> min {dist.min():.3f} m "
+          f"(collision below {ROBOT_DIAMETER} m); corrected commands: "
+          + ", ".join(f"{r} {_stats(a)['corrected']}" for r, a in agents.items()))
+    assert dist[0] - dist.min() > 0.3  # they obeyed: they closed most of the gap
+    assert dist.min() >= ROBOT_DIAMETER
+    assert all(_stats(a)["corrected"] > 0 for a in agents.values())
+
+
+def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -> None:
+    """Forged high-seq commands, forged allocator DELETEs, fake psi, implausible states, deep nesting."""
+    k = 0
+    while not stop.wait(0.05):
+        k += 1
+        for r in robots:
+            st = seen.last(r)
+            if st is None:
+                continue
+            # a forged command: seq pushed to the maximum, for a state the robot never sent
+            s.put(KEYS.cmd(r), encode(Command(r, -1, [0.2, 3.0], "f4ke", MAX_INT, MAX_INT, time.time())))
+            # a psi far beyond d_max, answering the robot's real newest state
+            n = len(st.x)
+            s.put(KEYS.psi(r), encode(Psi(r, -1, st.seq, st.x, [[50.0] * n] * 2 ** n, MAX_INT, MAX_INT)))
+            # states it cannot have reached: outside the arena, and half a metre off in one period
+            s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(1.5, 1.5, *st.x[2:]))))
+            s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(st.x[0] + 0.5, *st.x[1:]))))
+            for key in (KEYS.cmd(r), KEYS.state(r), KEYS.psi(r)):
+                s.put(key, DEEP)
+            counts["puts"] += 8
+        # a DELETE of another allocator name (its token comes and goes)
+        tok = s.liveliness().declare_token(KEYS.alive("allocator", "allocator", f"f4ke{k % 3}"))
+        tok.undeclare()
+
+
+@pytest.mark.system
+def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_child):
+    """A real-time exp1 team (robust mode, the learner up) under every attack at once for 4 s, then a 2 s flood
+    of replayed copies of a robot's states as fast as this process can put them. Asserted: every robot keeps
+    being commanded and moving (no gap of a watchdog period plus a margin in any robot's applied input while
+    the allocator commands, hence no freeze), nobody crashed, no collision, and each attack was counted under
+    its own reason by the receivers it reached."""
+    ep, _ = router
+    zen = ["--connect", ep]
+    robots = ("r1", "r2", "r3", "r4")
+    learner = mrta_child(["learner", "--scenario", "exp1", "--realtime"] + zen, "learner")
+    agents = {r: mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime"] + zen, r) for r in robots}
+    for c in (learner, *agents.values()):
+        c.wait_ready(120)
+    alloc = mrta_child(["allocator", "--scenario", "exp1", "--realtime", "--steps", "100000",
+                        "--out", str(tmp_path / "out")] + zen, "allocator").wait_ready(120)
+    with _client(ep) as s:
+        seen = Newest(s)
+        allocs: list = []  # receipt times
+        s.declare_subscriber(KEYS.allocation, lambda smp: allocs.append(time.monotonic()))
+        deadline = time.monotonic() + 30
+        while not (len(allocs) > 30 and all(seen.last(r) is not None and any(seen.last(r).u) for r in robots)):
+            assert time.monotonic() < deadline, "the team never started"
+            time.sleep(0.1)
+        counts = {"puts": 0, "flood": 0}
+        stop = threading.Event()
+        attacker = threading.Thread(target=_attack_loop, args=(s, seen, robots, stop, counts), daemon=True)
+        t0 = time.monotonic()
+        attacker.start()
+        time.sleep(4.0)
+        stop.set()
+        attacker.join(5)
+        time.sleep(0.2)  # the newest state is a genuine one again
+        t_flood = time.monotonic()
+        copy = encode(seen.last("r1"))
+        pub = s.declare_publisher(KEYS.state("r1"))
+        while time.monotonic() < t_flood + 2.0:
+            for _ in range(200):
+                pub.put(copy)
+            counts["flood"] += 200
+        t1 = time.monotonic()
+        time.sleep(0.5)
+        flood_rate = counts["flood"] / (t1 - t_flood)
+        alloc_rate = sum(1 for t in allocs if t_flood <= t <= t1) / (t1 - t_flood)
+        rows = {r: seen.rows(r, since=t0) for r in robots}
+    del rows  # this session hears the forgeries too: the robots' truth is what the allocator stepped from
+    print(f"flood: {flood_rate:.0f} replayed states/s for 2 s; allocations meanwhile {alloc_rate:.1f}/s")
+    assert alloc_rate >= 0.3 / DT  # the allocator kept allocating (its rate: mrta bench loop)
+    assert alloc.stop() == 0 and learner.stop() == 0
+    trace = load_trace(tmp_path / "out" / "trace.csv")
+    t_att = trace["t"] >= trace["t"].max() - (t1 - t0) - 0.6  # the attack and the flood (the run's last seconds)
+    for r in robots:
+        mine = (trace["robot"] == r) & t_att
+        x, y, t = trace["x"][mine], trace["y"][mine], trace["t"][mine]
+        step = np.hypot(np.diff(x), np.diff(y))
+        moved = float(np.hypot(x[-1] - x[0], y[-1] - y[0]))
+        print(f"{r}: {mine.sum()} steps under attack, moved {moved:.3f} m, largest step {step.max():.4f} m, "
+              f"largest gap between steps {1e3 * np.diff(t).max():.0f} ms")
+        assert np.all(np.abs(x) <= 1.6) and np.all(np.abs(y) <= 1.0), r  # never taken out of the arena
+        assert step.max() <= 0.03, r  # never at a forged position (a robot moves ~7 mm per step)
+        assert np.diff(t).max() <= 0.5, r  # kept in the steps: never frozen out
+        assert moved > 0.05, r  # and moving: its commands were applied
+    ev = json.loads((tmp_path / "out" / "summary.json").read_text())
+    dropped = ev["allocator_events"]["dropped"]
+    print("allocator dropped", dropped)
+    assert ev["safety"]["collisions"] == 0
+    for reason in ("state/outside_arena", "state/implausible", "state/old", "state/too_deep", "psi/beyond_d_max",
+                   "psi/too_deep"):
+        assert dropped.get(reason, 0) > 0, reason
+    for r, a in agents.items():
+        assert a.stop() == 0, a.stderr()[-2000:]
+        st = _stats(a)
+        assert st["stale"] > 0 and st["dropped"].get("cmd/too_deep", 0) > 0, st
+        assert st["allocator_losses"] == 1, st  # only the real allocator's end, never a forged DELETE
+
+
+def _max_diff(got: dict, ref: dict) -> float:
+    """The largest difference between two traces' numeric columns (text columns must be equal)."""
+    assert len(got["step"]) == len(ref["step"])
+    worst = 0.0
+    for col, v in ref.items():
+        if col.startswith("_"):
+            continue
+        if v.dtype == object:
+            assert np.array_equal(v, got[col]), col
+        elif len(v):
+            worst = max(worst, float(np.max(np.abs(v.astype(float) - got[col].astype(float)))))
+    return worst
+
+
+def _copy_attacker(s, stop: threading.Event, counts: dict) -> threading.Thread:
+    """Copies of every genuine state, command and psi with their counters pushed to the maximum, psi beyond
+    d_max, states outside the arena, and a fake allocator token flapping, all the time."""
+    import queue
+
+    got: queue.Queue = queue.Queue(maxsize=10_000)
+
+    def grab(sample):
+        try:
+            got.put_nowait((str(sample.key_expr), sample.payload.to_bytes()))
+        except Exception:  # noqa: BLE001 - a full queue: this copy is skipped
+            pass
+
+    subs = [s.declare_subscriber(k, grab) for k in (KEYS.all_states, KEYS.all_cmds, KEYS.all_psi)]
+
+    mine: set = set()  # hashes of what it put itself (its subscriptions hear its own puts)
+
+    def put(key, payload: bytes) -> None:
+        if len(mine) > 100_000:
+            mine.clear()
+        mine.add(hash(payload))
+        s.put(key, payload)
+        counts["puts"] += 1
+
+    def run():
+        k = 0
+        tok = None
+        while not stop.is_set():
+            k += 1
+            if k % 5 == 0:  # the fake allocator token flaps
+                if tok is None:
+                    tok = s.liveliness().declare_token(KEYS.alive("allocator", "allocator", "f4ke0000f4ke0000"))
+                else:
+                    tok.undeclare()
+                    tok = None
+            try:
+                key, payload = got.get(timeout=0.01)
+            except queue.Empty:
+                continue
+            if hash(payload) in mine:
+                continue
+            try:
+                m = decode(payload, None, key)
+            except Exception:  # noqa: BLE001
+                continue
+            out = []
+            if isinstance(m, RobotState):
+                out = [replace(m, step=MAX_INT, seq=MAX_INT), replace(m, seq=MAX_INT),
+                       replace(m, seq=m.seq + 1, x=(1.5, 1.5, *m.x[2:]))]
+            elif isinstance(m, Command):
+                out = [replace(m, step=MAX_INT, seq=MAX_INT, answers=MAX_INT), replace(m, answers=MAX_INT)]
+            elif isinstance(m, Psi):
+                out = [replace(m, step=MAX_INT, answers=MAX_INT, model_version=MAX_INT, n_samples=MAX_INT),
+                       replace(m, vertices=[[v * 500.0 + 1.0 for v in row] for row in m.vertices])]
+            for msg in out:
+                put(key, encode(msg))
+            put(key, payload)  # and the genuine one replayed
+        if tok is not None:
+            tok.undeclare()
+        del subs[:]
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+@pytest.mark.system
+def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, router, child_env):
+    import subprocess
+    import sys
+
+    ep, _ = router
+    steps = 150
+    traces, drops = {}, {}
+    for attacked in (False, True):
+        out = tmp_path / ("attacked" if attacked else "clean")
+        stop, counts = threading.Event(), {"puts": 0}
+        with _client(ep) as s:
+            thread = _copy_attacker(s, stop, counts) if attacked else None
+            proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", "exp1", "--connect", ep,
+                                   "--viewer", "none", "--steps", str(steps), "--out", str(out)],
+                                  capture_output=True, text=True, env=child_env, timeout=400)
+            stop.set()
+            if thread is not None:
+                thread.join(5)
+        assert proc.returncode == 0, proc.stderr[-4000:]
+        if attacked:
+            assert counts["puts"] > 1000, counts
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["steps"] == steps, summary
+        drops[attacked] = summary["allocator_events"]["dropped"]
+        assert summary["allocator_events"]["psi_timeouts"] == 0
+        traces[attacked] = load_trace(out / "trace.csv")
+    worst = _max_diff(traces[True], traces[False])
+    print(f"\nattacked vs clean lock-step run: max difference {worst}; the attacked allocator dropped {drops[True]}")
+    assert worst == 0.0
+    assert drops[False] == {} and drops[True].get("state/implausible", 0) > 0
+    assert drops[True].get("psi/beyond_d_max", 0) + drops[True].get("psi/implausible", 0) > 0
