@@ -15,7 +15,8 @@ import time
 FLOOD_RATE = 20_000.0  # messages per second (issue 8)
 CASES = ("flood", "stall")
 
-_SUBSCRIBER = """
+# a recorder of mrta/<team>/** that reads nothing: argv = endpoint, key expression
+SUBSCRIBER_SCRIPT = """
 import sys, threading, zenoh
 from mrta.wire.session import zenoh_config
 s = zenoh.open(zenoh_config("client", [sys.argv[1]]))
@@ -78,7 +79,8 @@ class StalledSubscriber:
         from mrta.launch.supervisor import Child
         from mrta.wire import Keys
 
-        self.child = Child("stalled-subscriber", [sys.executable, "-c", _SUBSCRIBER, endpoint, Keys(team).everything],
+        self.child = Child("stalled-subscriber", [sys.executable, "-c", SUBSCRIBER_SCRIPT, endpoint,
+                                                  Keys(team).everything],
                            env, echo=False, stderr=logdir / "stalled-subscriber.log")
         self.child.wait_ready(60.0)
         self.child.proc.send_signal(signal.SIGSTOP)
