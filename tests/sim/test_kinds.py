@@ -94,7 +94,8 @@ def test_a_third_kind_runs_everywhere_once_registered(omni, tmp_path):
 
     assert ground_kinds() == ("unicycle", "omni")  # a slope acts on it by default
     assert wire.KINDS["omni"] == 2 and "omni" in wire.KINDS
-    wire.RobotState("o1", 0, 0.0, "omni", (0.1, 0.2), (0.0, 0.0), (0.0, 0.0))
+    msg = wire.RobotState(robot="o1", step=0, seq=0, t=0.0, kind="omni", x=(0.1, 0.2), xdot=(0.0, 0.0), u=(0.0, 0.0))
+    assert wire.decode(wire.encode(msg), wire.RobotState) == msg
     assert GPConfig(kind="omni").n_state == 2 and features("omni", np.zeros(2)).shape == (2,)
     assert kind_label("omni") == "omni robot" and kind_linestyle("omni") == "-."
     sc = parse_scenario({
