@@ -63,14 +63,17 @@ from agents.body import Body, BodyStep
 from mrta.wire.process import (Heartbeater, NodeObservers, default_router, say_ready, say_stats, setup_logging,
                                stop_event)
 from mrta.wire import (
-    BAD_KEY, SPOOFED, Command, DropCounter, Keys, RobotState, WireError, encode, is_delete, new_instance, parse_key,
+    BAD_KEY, SPOOFED, Command, DropCounter, Keys, RobotInfo, RobotState, WireError, encode, is_delete, new_instance,
+    parse_key,
 )
 from mrta.run.live import URL_ENV
 from mrta.wire.session import put_options
+from sim.kinds import model_params
 
 log = logging.getLogger("mrta.agent")
 
 REPUBLISH = 0.2  # s, lock-step: re-publish the current state this often while waiting for its command
+INFO_PERIOD = 1.0  # s between announcements of the body's model (RobotInfo)
 LOCKSTEP_WINDOW = 1.0  # s, lock-step: the freshness window's floor (a step may take a solve and a republish)
 SENT_KEPT = 1024  # own states remembered for freshness (>= window / period)
 SEQ_START = 2**32  # the counter starts at a random value below this at every start
@@ -382,6 +385,27 @@ class Agent:
         return out
 
 
+def _announcer(session, keys: Keys, robot_id: str, body: Body, lockstep: bool, period: float = INFO_PERIOD):
+    """A function that puts the body's RobotInfo (its model: kind and limits) now and then every `period` s,
+    so an allocator that starts later learns it too. A body without a model announces nothing."""
+    model = getattr(body, "model", None)
+    if model is None:
+        return lambda: None
+    params = model_params(model)
+    payload = encode(RobotInfo(robot_id, body.kind, tuple(params), tuple(params.values())))
+    pub = session.declare_publisher(keys.info(robot_id), **put_options("info", lockstep))
+    due = [0.0]
+
+    def announce() -> None:
+        now = time.monotonic()
+        if now >= due[0]:
+            pub.put(payload)
+            due[0] = now + period
+
+    announce()
+    return announce
+
+
 def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "default",
          realtime: bool = False, watchdog: float | None = None, republish: float = REPUBLISH,
          stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None,
@@ -411,6 +435,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
         session.liveliness().declare_subscriber(keys.all_alive("allocator"), inbox.on_allocator_alive,
                                                 history=True)
         beats = Heartbeater(session, keys, robot_id, "agent", lockstep=lockstep)
+        announce = _announcer(session, keys, robot_id, body, lockstep)
         with session.liveliness().declare_token(keys.alive("agent", robot_id, instance)):
             log.info("%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s", robot_id,
                      body.kind, instance, dt, "real time" if realtime else "lock-step", agent.watchdog,
@@ -422,6 +447,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                     while not stop.is_set():
                         agent.lockstep_poll(0.05)
                         beats.beat()
+                        announce()
                 else:
                     agent.publish(0.0)
                     ready(f"agent {robot_id} ready")
@@ -437,6 +463,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                             break
                         agent.realtime_tick(time.monotonic())
                         beats.beat()
+                        announce()
             except Exception as exc:  # noqa: BLE001 - a failing driver: stop the robot, leave the team
                 log.error("the body failed: %s: %s: robot stopped", type(exc).__name__, exc)
                 status = 1

@@ -14,9 +14,10 @@ import time
 from collections import OrderedDict
 
 from mrta.wire import (
-    BAD_KEY, BAD_SHAPE, KINDS, OLD, UNKNOWN_ROBOT, DropCounter, Psi, RobotState, is_delete, parse_key,
+    BAD_KEY, BAD_SHAPE, KINDS, OLD, UNKNOWN_ROBOT, DropCounter, Psi, RobotInfo, RobotState, is_delete, parse_key,
 )
 from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
+from sim.kinds import make_model
 
 PSI_KEPT = 8  # per robot, the Psi of its last few states (lock-step matches one by step and x)
 
@@ -48,6 +49,9 @@ class TeamInbox:
         self.psis: dict[str, OrderedDict] = {}  # rid -> {answers: (Psi, receipt time)}, newest last
         self.joined = self.left = 0
         self._unknown_logged: set[str] = set()
+        # robot id -> the model the allocator plans with: the scenario kind's, until the robot's body announces
+        # its own (RobotInfo: its limits); the node reads this dict at every step
+        self.models = dict(zip(scenario.robot_ids, scenario.models()))
 
     # --- zenoh callbacks (zenoh threads) --------------------------------------------------
     def on_agent_alive(self, sample) -> None:
@@ -107,6 +111,16 @@ class TeamInbox:
                 self.cond.notify_all()
         if reason is not None:
             self.drops.drop("state", reason, msg.robot)
+
+    def on_info(self, sample) -> None:
+        """A robot's body announces its model: plan with it from the next step (the kind must be the scenario's)."""
+        msg = self.drops.decode_sample(sample, RobotInfo, topic="info", known_robots=self.kind, kinds=self.kind)
+        if msg is None:
+            return
+        model = make_model(msg.kind, dict(zip(msg.params, msg.values)))  # valid: RobotInfo checked it
+        if model != self.models.get(msg.robot):
+            self.models[msg.robot] = model  # one dict assignment: the step reads the old model or the new one
+            log.info("%s announces its body: %s", msg.robot, model)
 
     def _replayed(self, sample, topic: str) -> bytes | None:
         """The payload, or None after dropping it as old: a copy of one accepted recently on its key."""

@@ -83,7 +83,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.drops = DropCounter()
         self.inbox = TeamInbox(scenario, self.drops, realtime)
         self.dt = scenario.dt
-        self.model = dict(zip(scenario.robot_ids, scenario.models()))
+        self.model = self.inbox.models  # the scenario's models, replaced by what the robots' bodies announce
         s0 = scenario.initial_specializations()
         self.allocator = AdaptiveAllocator(team_config(scenario, mode),
                                            {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)})
@@ -116,6 +116,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
     def subscribe(self) -> None:
         s, k, ib = self.session, self.keys, self.inbox
         s.declare_subscriber(k.all_states, ib.on_state)
+        s.declare_subscriber(k.all_info, ib.on_info)
         if self.mode == "robust":
             s.declare_subscriber(k.all_psi, ib.on_psi)
             s.liveliness().declare_subscriber(k.all_alive("learner"), ib.on_learner_alive, history=True)

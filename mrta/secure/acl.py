@@ -6,8 +6,8 @@ each role may do, by key (docs/protocol.md sec. 1; R = mrta/<team>):
 
 | role      | puts (and its tokens)                                    | reads                               |
 |-----------|----------------------------------------------------------|-------------------------------------|
-| robot rK  | R/robot/rK/state, R/heartbeat/rK, token R/alive/agent/rK/* | R/robot/rK/cmd, states; allocator tokens |
-| allocator | R/robot/*/cmd, allocation, specialization[, tick], R/heartbeat/NAME, token R/alive/allocator/NAME/* | states, psi, heartbeats; agent and learner tokens |
+| robot rK  | R/robot/rK/state, R/robot/rK/info, R/heartbeat/rK, token R/alive/agent/rK/* | R/robot/rK/cmd, states; allocator tokens |
+| allocator | R/robot/*/cmd, allocation, specialization[, tick], R/heartbeat/NAME, token R/alive/allocator/NAME/* | states, robot info, psi, heartbeats; agent and learner tokens |
 | learner   | R/psi/*, R/heartbeat/NAME, token R/alive/learner/NAME/*    | states                              |
 | viewer    | nothing                                                  | R/** and every token                |
 
@@ -40,7 +40,8 @@ class Grants:
 def grants(keys: Keys, role: str, name: str) -> Grants:
     """What identity `name` in `role` may do (the table above)."""
     if role == "robot":
-        return Grants(put=(keys.state(name), keys.heartbeat(name)), token=(keys.alive_any("agent", name),),
+        return Grants(put=(keys.state(name), keys.info(name), keys.heartbeat(name)),
+                      token=(keys.alive_any("agent", name),),
                       read=(keys.cmd(name), keys.all_states),  # states: its own safety filter's neighbours
                       watch=(keys.all_alive("allocator"),))
     if role == "allocator":
@@ -48,7 +49,7 @@ def grants(keys: Keys, role: str, name: str) -> Grants:
         if hasattr(Keys, "tick"):  # protocol v1 has a lock-step tick; later versions may not
             out.append(keys.tick)
         return Grants(put=tuple(out), token=(keys.alive_any("allocator", name),),
-                      read=(keys.all_states, keys.all_psi, keys.all_heartbeats),
+                      read=(keys.all_states, keys.all_info, keys.all_psi, keys.all_heartbeats),
                       watch=(keys.all_alive("agent"), keys.all_alive("learner")))
     if role == "learner":
         return Grants(put=(keys.all_psi, keys.heartbeat(name)), token=(keys.alive_any("learner", name),),

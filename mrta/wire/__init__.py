@@ -41,7 +41,7 @@ from mrta import validate
 from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops by these)
     BAD_FIELD, BAD_ID, BAD_SHAPE, EXTRA_FIELD, MISSING_FIELD, NON_FINITE, OUT_OF_RANGE,
 )
-from sim.kinds import ROBOT_KINDS
+from sim.kinds import ROBOT_KINDS, make_model
 
 VERSION = 2
 ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
@@ -211,6 +211,32 @@ class RobotState:
 
 
 @dataclass(frozen=True)
+class RobotInfo:
+    """Robot -> all, at start and then every second: the model its body declares (kind and parameters).
+
+    The allocator plans with it (a TurtleBot's v_max 0.22, not the scenario kind's default); the kind
+    must be the scenario's for that robot, every value a number in (0, MAX_MODEL_PARAM].
+    """
+
+    TAG: ClassVar[str] = "robot_info"
+    robot: str
+    kind: str
+    params: tuple[str, ...]  # parameter names of the kind's model, e.g. ("l_p", "v_max", "omega_max")
+    values: tuple[float, ...]  # their values, SI units, same length
+
+    def __post_init__(self) -> None:
+        kind = _choice(self.kind, "kind", KINDS)
+        params, values = _ids(self.params, "params"), _vec(self.values, "values")
+        if len(params) != len(values):
+            raise WireError(BAD_SHAPE, "params and values differ in length")
+        try:
+            make_model(kind, dict(zip(params, values)))
+        except ValueError:
+            raise WireError(OUT_OF_RANGE, "a parameter is not the kind's or not in (0, MAX_MODEL_PARAM]") from None
+        _set(self, robot=_id(self.robot, "robot"), kind=kind, params=params, values=values)
+
+
+@dataclass(frozen=True)
 class Command:
     """Allocator -> one robot: the input to apply, computed from the robot's state `answers`."""
 
@@ -320,7 +346,7 @@ class Heartbeat:
              seq=_int(self.seq, "seq"), t=_float(self.t, "t"))
 
 
-Message = RobotState | Command | Allocation | Psi | Specializations | Heartbeat
+Message = RobotState | RobotInfo | Command | Allocation | Psi | Specializations | Heartbeat
 MESSAGE_TYPES: dict[str, type] = {c.TAG: c for c in Message.__args__}
 _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
 
@@ -406,8 +432,8 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         unknown = [r for r in _robot_ids(msg) if r not in known_robots]
         if unknown:
             raise WireError(UNKNOWN_ROBOT, ", ".join(unknown)[:200])
-    if kinds is not None and isinstance(msg, RobotState) and kinds.get(msg.robot, msg.kind) != msg.kind:
-        raise WireError(OUT_OF_RANGE, f"{msg.robot} is a {kinds[msg.robot]}, state says {msg.kind}")
+    if kinds is not None and isinstance(msg, (RobotState, RobotInfo)) and kinds.get(msg.robot, msg.kind) != msg.kind:
+        raise WireError(OUT_OF_RANGE, f"{msg.robot} is a {kinds[msg.robot]}, its message says {msg.kind}")
     return msg
 
 
@@ -424,7 +450,7 @@ def is_delete(sample: Any) -> bool:
 
 
 def _robot_ids(msg: Message) -> tuple[str, ...]:
-    if isinstance(msg, (RobotState, Command, Psi)):
+    if isinstance(msg, (RobotState, RobotInfo, Command, Psi)):
         return (msg.robot,)
     return getattr(msg, "robots", ())
 
@@ -432,12 +458,13 @@ def _robot_ids(msg: Message) -> tuple[str, ...]:
 # --- key expressions ----------------------------------------------------------
 # mrta/<team>/robot/<id>/state   RobotState     mrta/<team>/allocation       Allocation
 # mrta/<team>/robot/<id>/cmd     Command        mrta/<team>/specialization   Specializations
+# mrta/<team>/robot/<id>/info    RobotInfo
 # mrta/<team>/psi/<id>           Psi
 # mrta/<team>/heartbeat/<name>   Heartbeat
 # mrta/<team>/alive/<role>/<name>/<instance>   liveliness token (instance: changes at every start)
 
 TOPIC_OF: dict[type, str] = {
-    RobotState: "state", Command: "cmd", Allocation: "allocation", Psi: "psi",
+    RobotState: "state", RobotInfo: "info", Command: "cmd", Allocation: "allocation", Psi: "psi",
     Specializations: "specialization", Heartbeat: "heartbeat",
 }
 
@@ -445,7 +472,7 @@ TOPIC_OF: dict[type, str] = {
 class KeyInfo(NamedTuple):
     team: str
     topic: str  # one of TOPIC_OF's values or "alive"
-    id: str | None  # robot id (state, cmd, psi), sender name (heartbeat, alive), else None
+    id: str | None  # robot id (state, info, cmd, psi), sender name (heartbeat, alive), else None
     role: str | None = None  # alive tokens only
     instance: str | None = None  # alive tokens only
 
@@ -484,6 +511,9 @@ class Keys:
     def cmd(self, robot: str) -> str:
         return f"{self.root}/robot/{_id(robot, 'robot')}/cmd"
 
+    def info(self, robot: str) -> str:
+        return f"{self.root}/robot/{_id(robot, 'robot')}/info"
+
     def psi(self, robot: str) -> str:
         return f"{self.root}/psi/{_id(robot, 'robot')}"
 
@@ -503,6 +533,7 @@ class Keys:
     # wildcards for subscribers
     all_states = _TeamKey("robot/*/state")
     all_cmds = _TeamKey("robot/*/cmd")
+    all_info = _TeamKey("robot/*/info")
     all_psi = _TeamKey("psi/*")
     all_heartbeats = _TeamKey("heartbeat/*")
     everything = _TeamKey("**")
@@ -512,7 +543,7 @@ class Keys:
 
     def for_message(self, msg: Message) -> str:
         topic = TOPIC_OF[type(msg)]
-        if topic in ("state", "cmd", "psi"):
+        if topic in ("state", "cmd", "psi", "info"):
             return getattr(self, topic)(msg.robot)
         if topic == "heartbeat":
             return self.heartbeat(msg.name)
@@ -526,7 +557,7 @@ def parse_key(key: Any) -> KeyInfo:
         if len(parts) < 3 or parts[0] != "mrta":
             raise WireError(BAD_KEY, "not under mrta/<team>/")
         team, rest = _id(parts[1], "team"), parts[2:]
-        if len(rest) == 3 and rest[0] == "robot" and rest[2] in ("state", "cmd"):
+        if len(rest) == 3 and rest[0] == "robot" and rest[2] in ("state", "cmd", "info"):
             return KeyInfo(team, rest[2], _id(rest[1], "robot"))
         if len(rest) == 2 and rest[0] in ("psi", "heartbeat"):
             return KeyInfo(team, rest[0], _id(rest[1], "id"))
@@ -541,9 +572,9 @@ def parse_key(key: Any) -> KeyInfo:
 
 
 def robot_id_from_key(key: Any) -> str:
-    """The robot id in a state/cmd/psi key, or WireError."""
+    """The robot id in a state/info/cmd/psi key, or WireError."""
     info = parse_key(key)
-    if info.topic not in ("state", "cmd", "psi"):
+    if info.topic not in ("state", "info", "cmd", "psi"):
         raise WireError(BAD_KEY, f"{str(key)[:120]!r} names no robot")
     return info.id
 
@@ -574,6 +605,7 @@ QOS: dict[str, dict[str, QoS]] = {
         "heartbeat": QoS("drop", "data", True)},
     "realtime": {
         "state": QoS("drop", "interactive_low", True),
+        "info": QoS("drop", "data", False),
         "cmd": QoS("drop", "interactive_high", True),
         "allocation": QoS("drop", "data", False),
         "specialization": QoS("drop", "data", False),

@@ -27,5 +27,33 @@ def robot_kind(name: str) -> type:
         raise ValueError(f"unknown robot kind {name!r}; expected one of {', '.join(sorted(ROBOT_KINDS))}") from None
 
 
-__all__ = ["ROBOT_KINDS", "KindStyle", "RobotModel", "SingleIntegrator", "Unicycle", "ground_kinds", "heading", "nominal_step",
+MAX_MODEL_PARAM = 10.0  # SI units: no robot of this arena's scale has a limit (m, m/s, rad/s) beyond this
+
+
+def model_params(model) -> dict:
+    """The parameters a model declares (its dataclass fields: limits and geometry), e.g. {"l_p": 0.05, "v_max": 0.2, ...}."""
+    import dataclasses
+
+    return {f.name: float(getattr(model, f.name)) for f in dataclasses.fields(model)}
+
+
+def make_model(kind: str, params: dict):
+    """The model of `kind` with `params` (a subset of its fields); ValueError naming the offending parameter.
+
+    Every value must be a finite number in (0, MAX_MODEL_PARAM]: what a robot announces is an input to the planner.
+    """
+    import dataclasses
+    import math
+
+    cls = robot_kind(kind)
+    known = {f.name for f in dataclasses.fields(cls)}
+    for name, v in params.items():
+        if name not in known:
+            raise ValueError(f"{name}: not a parameter of a {kind} (it has {', '.join(sorted(known))})")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 < v <= MAX_MODEL_PARAM:
+            raise ValueError(f"{name}: must be a number in (0, {MAX_MODEL_PARAM:g}]")
+    return cls(**{n: float(v) for n, v in params.items()})
+
+
+__all__ = ["MAX_MODEL_PARAM", "make_model", "model_params", "ROBOT_KINDS", "KindStyle", "RobotModel", "SingleIntegrator", "Unicycle", "ground_kinds", "heading", "nominal_step",
            "robot_kind", "wrap_angle", "wrap_heading"]

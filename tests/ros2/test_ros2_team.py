@@ -50,6 +50,7 @@ def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_
         session.declare_subscriber(Keys("default").cmd("r4"), on_cmd)
         ros_env = dict(child_env, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         agent = mrta_child(["agent", "--id", "r4", "--scenario", "exp1", "--realtime", "--body", "ros2",
+                            "--body-option", "v_max=0.22", "--body-option", "omega_max=2.84",  # a TurtleBot3
                             "--connect", ep], "agent r4", env=ros_env)
         while not seen("running"):
             assert launch.running and time.monotonic() < deadline, launch.stderr[-3000:]
@@ -59,6 +60,10 @@ def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_
         turtle.muted = True
         t_mute = time.monotonic()
         assert launch.proc.wait(timeout=STEPS * DT + 60) == 0, launch.stderr[-3000:]
+    # the allocator plans with the model r4's body announced (a TurtleBot3's limits), not the scenario kind's
+    assert seen("r4 announces its body: Unicycle(l_p=0.05, v_max=0.22, omega_max=2.84)"), launch.stderr[-3000:]
+    assert max(abs(v) for _, v, _ in turtle.commands) <= 0.22 + 1e-9
+    assert max(abs(w) for _, _, w in turtle.commands) <= 2.84 + 1e-9
     tr = load_trace(out / "trace.csv")
     r4 = tr["robot"] == "r4"
     assert np.any(r4), "r4 never joined: " + agent.stderr[-3000:]

@@ -97,7 +97,7 @@ def test_the_acl_is_deny_by_default_and_each_role_puts_only_its_keys():
         return {k for rid in next(p for p in acl["policies"] if p["id"] == name)["rules"]
                 for k in rules[rid]["key_exprs"] if "put" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"]}
 
-    assert puts("r1") == {KEYS.state("r1"), KEYS.heartbeat("r1")}
+    assert puts("r1") == {KEYS.state("r1"), KEYS.info("r1"), KEYS.heartbeat("r1")}  # only its own keys
     assert puts("learner") == {KEYS.all_psi, KEYS.heartbeat("learner")}
     assert {KEYS.all_cmds, KEYS.allocation, KEYS.specialization, KEYS.heartbeat("allocator")} <= puts("allocator")
     assert ("tick" in str(puts("allocator"))) == hasattr(Keys, "tick")
