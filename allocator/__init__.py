@@ -1,4 +1,6 @@
-"""The task-allocation MIQP: exact solver, row builders, specialization law, allocator process.
+"""The task-allocation MIQP and the adaptive allocator around it (an algorithm core).
+
+    from allocator import AdaptiveAllocator, TeamConfig, Decision, solve, solve_instance
 
 Names are imported lazily: every robot process imports this package (through
 the scenario module), and the solver's scipy import would cost it a second at start.
@@ -6,6 +8,9 @@ the scenario module), and the solver's scipy import would cost it a second at st
 from importlib import import_module
 
 _EXPORTS = {
+    "AdaptiveAllocator": "allocator.controller", "Decision": "allocator.controller",
+    "TeamConfig": "allocator.controller", "MODES": "allocator.controller",
+    "Gamma": "allocator.rows", "BETA": "allocator.specialization",
     "InstanceError": "allocator.instance", "parse_instance": "allocator.instance",
     "solve_instance": "allocator.instance", "solve": "allocator.miqp",
     "Params": "allocator.problem", "Problem": "allocator.problem", "Solution": "allocator.problem",

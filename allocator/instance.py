@@ -32,8 +32,20 @@ def _field(obj: dict, key: str, where: str):
     return validate.required(obj, key, where)
 
 
-def parse_instance(data) -> tuple[Problem, list | None]:
-    """dict -> (Problem, seed alpha or None). Raises InstanceError naming the bad field."""
+def parse_instance(data: dict) -> tuple[Problem, list | None]:
+    """An instance in the JSON contract (DESIGN.md sec. 3), validated.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed JSON object ("C", "l", "kappa", "delta_max", "pi_star", "T", "robots": [...]).
+
+    Returns
+    -------
+    (Problem, list or None)
+        The problem and the seed allocation (top task per robot) if the
+        instance gives one. Raises InstanceError naming the bad field.
+    """
     try:
         return _parse_instance(data)
     except validate.Invalid as exc:
@@ -124,6 +136,19 @@ def solution_json(sol: Solution, n_tasks: int) -> dict:
 
 
 def solve_instance(data: dict) -> dict:
-    """Python twin of `mrta solve`: instance dict in, solution dict out (InstanceError on bad input)."""
+    """The Python twin of `mrta solve`: an instance dict in, the solution dict out.
+
+    Parameters
+    ----------
+    data : dict
+        An instance in the JSON contract (DESIGN.md sec. 3).
+
+    Returns
+    -------
+    dict
+        {"status", "objective", "alpha" (N lists of M 0/1), "u" (N lists of 2,
+        m/s), "delta" (N lists of M), plus timings and counts}. Raises
+        InstanceError (naming the field) on a malformed instance.
+    """
     problem, seed = parse_instance(data)
     return solution_json(solve(problem, seed_top=seed), problem.n_tasks)

@@ -24,6 +24,7 @@ otherwise the assignment's answer, which is deterministic for equal input.
 from __future__ import annotations
 
 import time
+from typing import Sequence
 
 import numpy as np
 
@@ -35,12 +36,30 @@ from allocator.problem import Problem, Solution, distribution_cost, eligible_cou
 GREEDY_FROM = 200  # pairs: from this size on, a greedy incumbent precedes the first assignment
 
 
-def solve(problem: Problem, seed_top=None, rel_gap: float = 1e-6, engine: str | None = None) -> Solution:
-    """The MIQP's certified optimum.
+def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6,
+          engine: str | None = None) -> Solution:
+    """The task-allocation MIQP's certified global optimum.
 
-    seed_top: the previous step's top task per robot (an incumbent to start from,
-    kept on ties). engine: how the pair QPs are solved, "native" (default) or
-    "piqp" (see `allocator.pair_costs`); the answer is the same either way.
+    Parameters
+    ----------
+    problem : Problem
+        One instance: rows Lg (N, M, 2), r (N, M), specializations s (N, M),
+        output-speed limits u_max (N, 2) in m/s, pi_star (M,), T (M,), Params.
+    seed_top : sequence of int, length N, optional
+        The previous step's top task per robot: an incumbent to start from,
+        kept on ties (it changes the work, not the optimum).
+    rel_gap : float
+        Stop when the bound is within rel_gap * max(1, |objective|) of the
+        incumbent (default 1e-6).
+    engine : str, optional
+        How the pair QPs are solved, "native" (default) or "piqp" (see
+        `allocator.pair_costs`); the answer is the same either way.
+
+    Returns
+    -------
+    Solution
+        status "optimal" (u (N, 2) m/s, top (N,), delta (N, M), bound) or
+        "infeasible" (the robots without a feasible top row in `infeasible_robots`).
     """
     t0 = time.perf_counter()
     N, M = problem.n_robots, problem.n_tasks

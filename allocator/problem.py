@@ -12,7 +12,13 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Params:
-    """Team-level MIQP constants (reference-code ranges in DESIGN.md sec. 1)."""
+    """Team-level MIQP constants (reference-code ranges in DESIGN.md sec. 1); the defaults are the scenarios'.
+
+    C weighs the task-distribution term, l the specialization-weighted slack
+    term; kappa > 1 is the prioritisation ratio and delta_max > 0 the slack cap
+    (big-M), so a top task's slack is at most delta_max / kappa; switch_cost
+    (objective units, >= 0) is charged for every robot whose top task changes.
+    """
 
     C: float = 1e3  # weight of the task-distribution term
     l: float = 1e-3  # weight of the specialization-weighted slack term
@@ -26,11 +32,26 @@ class Params:
 
 @dataclass(frozen=True)
 class Problem:
-    """One MIQP instance.
+    """One MIQP instance (N robots, M tasks): rows  Lg[i, m] . u_i + delta[i, m] >= r[i, m].
 
-    Lg: (N, M, 2); r: (N, M); s: (N, M) in [0, 1]; u_max: (N, 2) > 0;
-    pi_star: (M,); T: (M,) >= 0; prev_top: (N,) int, each robot's previous
-    top task or -1 for none (only params.switch_cost reads it).
+    Attributes
+    ----------
+    Lg : ndarray, shape (N, M, 2)
+        Row gradients in output-velocity space (grad_p h, m).
+    r : ndarray, shape (N, M)
+        Row right-hand sides, m^2/s.
+    s : ndarray, shape (N, M)
+        Specializations in [0, 1] (0: the robot cannot do the task).
+    u_max : ndarray, shape (N, 2)
+        Per-axis output-velocity limits, m/s, > 0.
+    pi_star : ndarray, shape (M,)
+        Desired fraction of the team per task.
+    T : ndarray, shape (M,)
+        Task weights in the distribution term, >= 0.
+    params : Params
+        C, l, kappa, delta_max, switch_cost.
+    prev_top : ndarray of int, shape (N,)
+        Each robot's previous top task, -1 for none (only params.switch_cost reads it).
     """
 
     Lg: np.ndarray
@@ -44,15 +65,20 @@ class Problem:
 
     @property
     def n_robots(self) -> int:
+        """N."""
         return self.r.shape[0]
 
     @property
     def n_tasks(self) -> int:
+        """M."""
         return self.r.shape[1]
 
     @staticmethod
-    def build(Lg, r, s, u_max, pi_star, T=None, params: Params | None = None, prev_top=None) -> "Problem":
-        """Problem from array-likes; T defaults to ones, prev_top to "no previous task" (-1)."""
+    def build(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray, pi_star: np.ndarray,
+              T: np.ndarray | None = None, params: Params | None = None,
+              prev_top: np.ndarray | None = None) -> "Problem":
+        """A Problem from array-likes, reshaped to the attributes' shapes (Lg, r, s, u_max, pi_star as
+        documented on the class; T default all 1; params default Params(); prev_top default -1: none)."""
         r = np.asarray(r, dtype=float)
         n, m = r.shape
         prev = np.full(n, -1, dtype=int) if prev_top is None else np.asarray(prev_top, dtype=int).reshape(n)
@@ -72,7 +98,13 @@ class Problem:
 
 @dataclass
 class Solution:
-    """The MIQP's answer. alpha is given as each robot's top task index."""
+    """The MIQP's answer; alpha is given as each robot's top task index (`alpha()` for the matrix).
+
+    status "optimal" | "infeasible"; objective; top (N,) int, -1 where
+    infeasible; u (N, 2) output velocities, m/s; delta (N, M) slacks; bound, a
+    certified lower bound on the optimum; stats (QP solves, rounds);
+    infeasible_robots, the robots without a feasible top row.
+    """
 
     status: str  # "optimal" | "infeasible"
     objective: float
@@ -84,6 +116,7 @@ class Solution:
     infeasible_robots: list = field(default_factory=list)
 
     def alpha(self, n_tasks: int) -> np.ndarray:
+        """The allocation as a 0/1 matrix (N, n_tasks), one 1 per feasible robot."""
         a = np.zeros((len(self.top), n_tasks), dtype=int)
         for i, m in enumerate(self.top):
             if m >= 0:

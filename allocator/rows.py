@@ -22,12 +22,27 @@ from allocator.tasks import TaskSet, as_task_set
 from sim.kinds import RobotModel
 
 
+# 1/s. The default gain of the task rows: at 0.2 m/s a go-to-goal row
+# 2 d |w| >= gain d^2 is feasible up to d = 0.4 / gain = 5 m from the goal, so
+# the top task's row holds everywhere in the Robotarium arena (3.2 m x 2 m).
+GAMMA_GAIN = 0.08
+
+
 @dataclass(frozen=True)
 class Gamma:
-    """Extended class-K function: 'linear' k*h, or 'cuberoot' k*sign(h)|h|^(1/3) (reference code)."""
+    """Extended class-K function of the task rows.
+
+    Parameters
+    ----------
+    kind : str
+        ``"linear"``: gamma(h) = gain * h; ``"cuberoot"``: gain * sign(h) |h|^(1/3)
+        (the reference code's alternative).
+    gain : float
+        Positive gain, 1/s for ``"linear"`` (h in m^2). Default `GAMMA_GAIN` (0.08).
+    """
 
     kind: str = "linear"
-    gain: float = 1.0
+    gain: float = GAMMA_GAIN
 
     def __post_init__(self):
         if self.kind not in ("linear", "cuberoot"):

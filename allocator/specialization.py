@@ -30,6 +30,8 @@ from allocator.rows import task_values, worst_disturbance_term
 from allocator.tasks import as_task_set
 from sim.kinds import RobotModel, nominal_step
 
+BETA = 1.0  # default update rate beta_1, 1 / (unit of h = m^2): s falls by 0.1 per 0.1 m^2 of missed progress
+
 
 def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_now: np.ndarray,
                  tasks, dt: float, psi_prev: np.ndarray | None = None, t: float | None = None) -> np.ndarray:

@@ -1,0 +1,23 @@
+"""Learning the robots' disturbances with Gaussian processes (an algorithm core).
+
+    from learner import OnlineLearner, DisturbanceGP, GPConfig
+
+`DisturbanceGP` is one robot's model (fit on states and labels, `psi(x)` the
+hull vertices the robust rows use); `OnlineLearner` keeps a bounded sample
+buffer and a model per robot and refits as samples arrive. Names are imported
+lazily (scikit-learn takes a second to import).
+"""
+from importlib import import_module
+
+_EXPORTS = {
+    "OnlineLearner": "learner.online", "PsiEstimate": "learner.online",
+    "DisturbanceGP": "learner.gp", "GPConfig": "learner.gp", "load_model": "learner.gp",
+    "save_model": "learner.gp", "residual_label": "learner.dataset",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'learner' has no attribute {name!r}")

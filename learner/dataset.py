@@ -36,10 +36,10 @@ from typing import Callable
 import numpy as np
 
 from learner.gp import features
-from sim.kinds import robot_kind
+from sim.kinds import RobotModel, robot_kind
 
 
-def residual_label(model, x, u, xdot) -> np.ndarray:
+def residual_label(model: RobotModel, x: np.ndarray, u: np.ndarray, xdot: np.ndarray) -> np.ndarray:
     """The GP label y = xdot_measured - f(x) - g(x) u (paper sec. IV-A).
 
     (The paper's printed formula reads "- f + g u", a typo: the label is what the

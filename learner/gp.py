@@ -62,17 +62,17 @@ class GPConfig:
     The amplitude hyperparameter carries the scale instead.
     """
 
-    kind: str = "unicycle"
+    kind: str = "unicycle"     # the robot kind: "unicycle" | "single_integrator"
     k_c: float = 2.0            # box half-width in standard deviations (2 ~ 95%)
     d_max: float = 0.10         # |psi|_inf cap (paper: 0.10)
     amplitude: float = 1e-3     # initial signal variance, (0.03 m/s)^2
-    amplitude_bounds: tuple[float, float] = (1e-8, 10.0)
+    amplitude_bounds: tuple[float, float] = (1e-8, 10.0)  # of the optimiser, (m/s)^2
     length_scale: float = 0.5   # initial RBF length scale (features are m and unitless)
     length_scale_bounds: tuple[float, float] = (0.05, 30.0)  # 0.05 m ~ half a robot
     noise: float = 1e-4         # initial label-noise variance
-    noise_bounds: tuple[float, float] = (1e-8, 1.0)
+    noise_bounds: tuple[float, float] = (1e-8, 1.0)  # of the optimiser, (m/s)^2
     n_restarts_optimizer: int = 1  # cold fits only; warm refits start from the last optimum
-    random_state: int = 0
+    random_state: int = 0  # seed of the optimiser's restarts
     # sigma from the predictive std (latent + learned WhiteKernel noise, as sklearn's
     # predict) or the latent function's only. In theory the box should hold D(x), so
     # latent. In practice the region edges are discontinuities a smooth RBF cannot
@@ -81,7 +81,7 @@ class GPConfig:
     # (200 samples, 2 mm/s label noise, seeds 0-7; tests/learner/test_gp.py): the
     # latent box holds the true field at 79-88% of held-out points, the predictive one
     # at 95-97%. Cost: a floor of k_c*sqrt(noise) on the box half-width everywhere.
-    sigma_includes_noise: bool = True
+    sigma_includes_noise: bool = True  # sigma: predictive std (True) or the latent function's (see above)
 
     def __post_init__(self):
         robot_kind(self.kind)  # ValueError for an unknown kind
@@ -97,10 +97,12 @@ class GPConfig:
 
     @property
     def n_state(self) -> int:
+        """The robot kind's state size (3 unicycle, 2 single integrator)."""
         return ROBOT_KINDS[self.kind].n_state
 
     @property
     def n_theta(self) -> int:
+        """Hyperparameters per state dimension."""
         return ROBOT_KINDS[self.kind].n_features + 2  # log amplitude, log length scales, log noise
 
 
@@ -227,7 +229,9 @@ def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = Tru
 
 
 class DisturbanceGP:
-    """Learned disturbance of one robot. Untrained (no data) it predicts zero.
+    """Learned disturbance of one robot (one GP per state dimension). Untrained (no data) it predicts zero.
+
+    config: a GPConfig (kind, k_c, d_max, kernel start values), default GPConfig().
 
     Untrained -> mu = sigma = 0, so Psi = {0}: with nothing learned the robust
     constraint reduces to the baseline one. The GP prior's own answer (+-k_c sqrt(amp),
@@ -245,14 +249,16 @@ class DisturbanceGP:
 
     @property
     def trained(self) -> bool:
+        """Has the model seen data (an untrained one predicts zero disturbance)?"""
         return self._post is not None
 
     @property
     def n_samples(self) -> int:
+        """The number of training samples behind the model."""
         return self.X.shape[0]
 
     # -- fitting ---------------------------------------------------------------------
-    def fit(self, X, Y, *, optimize: bool = True) -> "DisturbanceGP":
+    def fit(self, X: np.ndarray, Y: np.ndarray, *, optimize: bool = True) -> "DisturbanceGP":
         """A new model trained on states X (n, n_state), labels Y (n, n_state).
 
         optimize=True: maximise the marginal likelihood, warm-started from this
@@ -289,8 +295,8 @@ class DisturbanceGP:
         return _build(cfg, X, Y, np.array(thetas))
 
     # -- prediction ------------------------------------------------------------------
-    def box(self, x):
-        """(mu, sigma) of the disturbance at state x (n_state,) or states (B, n_state)."""
+    def box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mu, sigma) of the disturbance at state x (n_state,) or states (B, n_state), state units per s."""
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
         Xq = x[None] if single else x
@@ -304,8 +310,11 @@ class DisturbanceGP:
                                         self.config.sigma_includes_noise)
         return (mu[0], sd[0]) if single else (mu, sd)
 
-    def psi(self, x) -> np.ndarray:
-        """Corners of the clipped box: (2^n, n) for one state, (B, 2^n, n) for a batch."""
+    def psi(self, x: np.ndarray) -> np.ndarray:
+        """Psi(x), the corners of the clipped box mu +- k_c sigma (state units per s, each within d_max).
+
+        x: a state (n_state,) or a batch (B, n_state); returns (2^n, n) or (B, 2^n, n).
+        """
         mu, sd = self.box(x)
         return box_corners(mu, sd, self.config.k_c, self.config.d_max)
 
@@ -395,7 +404,7 @@ def model_from_bytes(data: bytes, source: str = "model") -> DisturbanceGP:
 
 
 def save_model(model: DisturbanceGP, path: str | os.PathLike) -> None:
-    """Write atomically (temp file + rename): a reader never sees half a model."""
+    """Write `model` to the file `path` atomically (temp file + rename): a reader never sees half a model."""
     path = os.fspath(path)
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
     try:
@@ -409,6 +418,7 @@ def save_model(model: DisturbanceGP, path: str | os.PathLike) -> None:
 
 
 def load_model(path: str | os.PathLike) -> DisturbanceGP:
+    """The model saved at `path` (FileNotFoundError if missing, ValueError naming the file if damaged)."""
     with open(path, "rb") as f:   # a missing file stays FileNotFoundError
         data = f.read()
     return model_from_bytes(data, source=os.fspath(path))

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Iterable, Mapping, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from learner.dataset import SampleBuffer, residual_label
 from learner.gp import DisturbanceGP, GPConfig
@@ -93,6 +94,7 @@ class _Robot:
 class OnlineLearner:
     """Bounded online GP learning for a team: {robot id: kind} in, Psi out.
 
+    kinds: {robot id: robot kind} ("unicycle", "single_integrator");
     k_c, d_max: the box (GPConfig); capacity: samples kept per robot (fit cost O(capacity^3),
     prediction O(capacity^2)); refit_samples: new stored samples that make a refit due;
     optimize_every: re-optimise the hyperparameters at least every this many refits (and
@@ -127,6 +129,7 @@ class OnlineLearner:
     # -- data ------------------------------------------------------------------------
     @property
     def robots(self) -> list[str]:
+        """The robot ids, in the order given."""
         return list(self._robots)
 
     def _get(self, robot: str) -> _Robot:
@@ -135,7 +138,7 @@ class OnlineLearner:
         except KeyError:
             raise KeyError(f"unknown robot {robot!r}") from None
 
-    def add(self, robot: str, x, u, xdot) -> bool:
+    def add(self, robot: str, x: ArrayLike, u: ArrayLike, xdot: ArrayLike) -> bool:
         """One sample: x the state where input u acted, xdot the measured derivative there.
 
         Returns True if the buffer stored it (False: redundant, or rejected as implausible).
@@ -159,10 +162,10 @@ class OnlineLearner:
 
     # -- prediction ------------------------------------------------------------------
     def model(self, robot: str) -> tuple[DisturbanceGP, int]:
-        """(current model, its version): one atomic read, safe from any thread."""
+        """(current model of `robot`, its version): one atomic read, safe from any thread."""
         return self._get(robot).slot
 
-    def psi(self, robot: str, x) -> PsiEstimate:
+    def psi(self, robot: str, x: ArrayLike) -> PsiEstimate:
         """Psi(x) from the robot's current model (zero until its first fit)."""
         model, version = self._get(robot).slot
         return PsiEstimate(model.psi(x), version, model.n_samples)
@@ -216,7 +219,7 @@ class OnlineLearner:
         return out
 
     def record_fit(self, job: FitJob, seconds: float) -> None:
-        """Note a job's fit time for stats() (callers that run jobs themselves)."""
+        """Note a job's fit time (`seconds`, wall) for stats() (callers that run jobs themselves)."""
         self._get(job.robot).last_fit = {"n_samples": job.n_samples, "optimize": job.optimize,
                                           "seconds": float(seconds)}
 

@@ -263,25 +263,62 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
                          margin_band: float = MARGIN_BAND,
                          boundary_disturbance: float | Mapping[str, float] = 0.0,
                          skip_if_safe: bool = True, eps: float = 1e-9) -> FilterFn:
-    """Build the filter. boundary_gain defaults to 0.4 * barrier_gain (Robotarium).
+    """Build the barrier-certificate safety filter (the Robotarium's, with box limits and mixed kinds).
 
-    magnitude_limits: per robot kind, |u| bounds replacing the model's u_max.
-    disturbance_margin: d_i, the largest output-point velocity disturbance (m/s)
-    each robot's rows tolerate without entering a barrier: one value, or one
-    per robot kind (kinds not named get 0). A pair row subtracts
-    (d_i + d_j) * weight, a wall row d_i * weight, weight = 1 on and inside the
-    barrier, fading to 0 at margin_band (m) outside it.
-    recovery_speed: the largest escape speed (m/s, margin not included)
-    demanded from robots already inside a barrier, reached at a penetration of
-    recovery_speed / recovery_gain (1/s); together with the margin it never
-    exceeds what the robots can produce along the row. np.inf: no cap at all
-    (with recovery_gain = 0 and disturbance_margin = 0, the plain Robotarium rows).
-    boundary_disturbance: the known bound (m/s) of the disturbance per robot kind
-    (one value, or one per kind; sim.world.disturbance_bound of the scenario's
-    regions): a wall row's margin is max(d_i, this), so the boundary holds against
-    a push of that size, not only against the margin the pair rows tolerate.
-    skip_if_safe: return u_nominal untouched, without solving, when it already
-    satisfies every row (it is then the QP's unique optimum anyway).
+    Parameters
+    ----------
+    arena : Arena
+        The walls, m (default the Robotarium's [-1.6, 1.6] x [-1, 1]).
+    safety_radius : float
+        Least distance between two robots' output points, m (default 0.17).
+    barrier_gain : float
+        Gain of the pair barriers' class-K function (cubic: gain * h^3), default 100.
+    boundary_gain : float, optional
+        Gain of the wall barriers; default 0.4 * barrier_gain (Robotarium).
+    boundary_margin : float
+        How far an output point stays inside the walls, m (default a robot's radius).
+    magnitude_limits : mapping of str to (2,) floats, optional
+        Per robot kind, |u| bounds replacing the model's u_max (native units).
+    cubic : bool
+        Cubic class-K function (default, as rps) or linear (for small gains).
+    pair_radius : float
+        Pairs farther apart than this (m) get no row (default 1).
+    recovery_speed : float
+        The largest escape speed (m/s, margin not included) demanded from
+        robots already inside a barrier, reached at a penetration of
+        recovery_speed / recovery_gain; with the margin it never exceeds what
+        the robots can produce along the row. np.inf: no cap at all (with
+        recovery_gain = 0 and disturbance_margin = 0, the plain Robotarium rows).
+    recovery_gain : float
+        Escape speed per metre of penetration, 1/s.
+    disturbance_margin : float or mapping of str to float
+        d_i, the largest output-point velocity disturbance (m/s) each robot's
+        rows tolerate without entering a barrier: one value, or one per robot
+        kind (kinds not named get 0). A pair row subtracts (d_i + d_j) * weight,
+        a wall row d_i * weight, weight = 1 on and inside the barrier, fading
+        to 0 at margin_band outside it.
+    margin_band : float
+        Distance outside a barrier over which its margin fades out, m (> 0; np.inf: constant).
+    boundary_disturbance : float or mapping of str to float
+        The known bound (m/s) of the disturbance per robot kind (one value, or
+        one per kind; sim.world.disturbance_bound of the scenario's regions): a
+        wall row's margin is max(d_i, this), so the boundary holds against a
+        push of that size, not only against the margin the pair rows tolerate.
+    skip_if_safe : bool
+        Return u_nominal untouched, without solving, when it already satisfies
+        every row (it is then the QP's unique optimum anyway).
+    eps : float
+        PIQP's absolute and relative tolerance.
+
+    Returns
+    -------
+    FilterFn
+        ``filter_fn(models, states, u_nominal) -> (u_safe, info)``: models and
+        states one per robot (states of each model's n_state), u_nominal and
+        u_safe (N, 2) native inputs; info {"status": "ok" | "fallback",
+        "reason", "solver_status", "n_pairs", "qp"}. On a failed or non-finite
+        solve every robot gets zero (status "fallback"). For column arrays
+        (rps), wrap it with `sim.columns.pose_filter`.
     """
     b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
     limits = {k: np.asarray(v, dtype=float) for k, v in (magnitude_limits or {}).items()}

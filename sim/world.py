@@ -25,10 +25,10 @@ __all__ = ["DT", "ROBOT_DIAMETER", "Arena", "DisturbanceRegion", "SafetyMonitor"
 class Arena:
     """Axis-aligned workspace; Robotarium bounds by default."""
 
-    x_min: float = ARENA_X_MIN
-    x_max: float = ARENA_X_MAX
-    y_min: float = ARENA_Y_MIN
-    y_max: float = ARENA_Y_MAX
+    x_min: float = ARENA_X_MIN  # m
+    x_max: float = ARENA_X_MAX  # m
+    y_min: float = ARENA_Y_MIN  # m
+    y_max: float = ARENA_Y_MAX  # m
 
     def describe(self) -> str:
         """'[-1.6, 1.6] x [-1, 1]' (m), for messages."""

@@ -3,6 +3,9 @@
 A bad file is rejected with the key and the reason (`ScenarioError`). Every
 parameter has a default with its unit; see deploy/scenarios/exp1.toml for a
 commented example. Bare names (`exp1`) are looked up in deploy/scenarios/.
+The method's defaults have one home, the cores that use them (`Params`,
+`Gamma`, `allocator.specialization.BETA`, the Robotarium's in `sim.robotarium`), which
+`allocator.TeamConfig` takes its defaults from as well.
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import numpy as np
 
 from allocator.problem import Params
 from allocator.rows import Gamma
+from allocator.specialization import BETA
 from allocator.tasks import TASK_KINDS, Task, TaskSet
 from mrta import validate
 from mrta.config.faults import FAULT_DIR, parse_faults
@@ -89,8 +93,8 @@ class Scenario:
     duration: float = 60.0  # s of simulated time
     dt: float = DT  # s, the Robotarium's step
     params: Params = field(default_factory=Params)
-    gamma: Gamma = field(default_factory=lambda: Gamma("linear", 0.08))
-    beta: float = 1.0  # specialization update rate beta_1 (1 / unit of h)
+    gamma: Gamma = field(default_factory=Gamma)  # linear, gain 0.08 1/s
+    beta: float = BETA  # specialization update rate beta_1 (1 / unit of h)
     safety_radius: float = SAFETY_RADIUS  # m, collision barrier
     barrier_gain: float = BARRIER_GAIN
     learner: LearnerSpec = field(default_factory=LearnerSpec)
