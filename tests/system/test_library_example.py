@@ -1,4 +1,4 @@
-"""The README's "Use it as a library" example: the code it shows is examples/library_loop.py, and it runs as shown."""
+"""The README's "Use it as a library" example runs as shown (tests/test_readme.py: it shows examples/library_loop.py)."""
 from __future__ import annotations
 
 import os
@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-EXAMPLE = REPO / "examples" / "library_loop.py"
 ARRIVED = 0.02  # m: every robot's output point ends within this of its goal (120 s at gamma 0.08: ~0.015)
 
 
@@ -25,12 +24,6 @@ def _table(output: str) -> dict:
     """{robot: (task, distance)} from the example's printed table."""
     rows = re.findall(r"^\s*(\S+)\s+(\S+)\s+(\d+\.\d+)\s*$", output, re.M)
     return {robot: (task, float(d)) for robot, task, d in rows}
-
-
-def test_the_readme_shows_the_example_file_verbatim():
-    blocks = re.findall(r"```python\n(.*?)```", _section(), re.S)
-    assert blocks, "no python block in the README's library section"
-    assert blocks[0] == EXAMPLE.read_text(encoding="utf-8")
 
 
 @pytest.mark.system

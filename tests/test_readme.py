@@ -1,0 +1,36 @@
+"""The README a new user reads first: its two commands, a layout table that matches the tree, the library example."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+PACKAGES = ("sim", "allocator", "learner", "agents", "mrta")
+
+
+def section(title: str) -> str:
+    start = README.index(f"## {title}")
+    end = README.find("\n## ", start + 1)
+    return README[start:end if end > 0 else len(README)]
+
+
+def test_the_readme_starts_with_the_two_commands():
+    assert README.startswith("```\nmake demo\nmake test\n```\n")
+
+
+def test_the_layout_table_names_every_package_in_its_layer():
+    table = section("Layout")
+    rows = [line for line in table.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    named = set(re.findall(r"`([\w/.]+/)`", "\n".join(row.split("|")[2] for row in rows)))
+    packages = {str(p.parent.relative_to(ROOT)) + "/" for pkg in PACKAGES for p in (ROOT / pkg).rglob("__init__.py")}
+    missing = packages - named - {"mrta/"}  # mrta/ itself: its subpackages and bottom modules are named one by one
+    assert not missing, f"the README's layout table does not name {sorted(missing)}"
+    layers = [row.split("|")[1].strip() for row in rows if row.split("|")[1].strip()]
+    assert layers == ["bottom", "algorithm cores", "shared runtime", "process nodes", "entry points"]
+
+
+def test_the_library_section_shows_the_example_file_verbatim():
+    blocks = re.findall(r"```python\n(.*?)```", section("Use it as a library"), re.S)
+    assert blocks, "no python block in the README's library section"
+    assert blocks[0] == (ROOT / "examples" / "library_loop.py").read_text(encoding="utf-8")
