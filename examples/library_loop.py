@@ -31,8 +31,9 @@ for k in range(STEPS):
     poses = poses + DT * np.array([v * np.cos(poses[2]), v * np.sin(poses[2]), omega])
     poses[2] = np.arctan2(np.sin(poses[2]), np.cos(poses[2]))
 
-goals = dict(zip(config.task_ids, config.goals))
+decision = allocator.last_decision  # the last step's allocation: a task index per robot
 print("robot  task  distance to goal (m)")
-for i, (rid, task) in enumerate(allocator.allocation().items()):
-    distance = np.linalg.norm(robot.output(poses[:, i]) - goals[task])  # the output point is what the task steers
-    print(f"{rid:>5}  {task:>4}  {distance:.3f}")
+for i, (rid, m) in enumerate(zip(decision.ids, decision.top)):
+    task = config.tasks[m]
+    distance = np.linalg.norm(robot.output(poses[:, i]) - task.goal)  # the output point is what the task steers
+    print(f"{rid:>5}  {task.id:>4}  {distance:.3f}")

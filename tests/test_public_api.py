@@ -29,7 +29,7 @@ def _public_callables():
             elif inspect.isclass(obj):
                 yield f"{package.__name__}.{name}", obj
                 for attr, member in vars(obj).items():
-                    if attr.startswith("_") and attr != "__init__":
+                    if attr.startswith("_"):  # __init__ included: its parameters are the class docstring's
                         continue
                     member = member.fget if isinstance(member, property) else getattr(member, "__func__", member)
                     if inspect.isfunction(member):
@@ -63,8 +63,6 @@ def test_every_public_function_and_class_has_a_docstring_naming_its_parameters()
     undocumented, unnamed, untyped = [], [], []
     for qualname, obj in _public_callables():
         doc = inspect.getdoc(obj) or ""
-        if obj.__name__ == "__init__":
-            continue  # documented by its class (numpy style), checked below
         if not doc.strip():
             undocumented.append(qualname)
             continue

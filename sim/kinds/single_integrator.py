@@ -14,7 +14,7 @@ from sim.robotarium import OUTPUT_SPEED_MAX, ROBOT_RADIUS
 class SingleIntegrator:
     """Planar p' = u, state [x, y] = its output point; no heading, no disturbance from the ground."""
 
-    speed_max: float = OUTPUT_SPEED_MAX
+    speed_max: float = OUTPUT_SPEED_MAX  # m/s, per-axis |u| limit
 
     kind: ClassVar[str] = "single_integrator"
     n_state: ClassVar[int] = 2
@@ -27,28 +27,36 @@ class SingleIntegrator:
 
     @property
     def u_max(self) -> np.ndarray:
+        """|u| limits [speed_max, speed_max], m/s, shape (2,)."""
         return np.array([self.speed_max, self.speed_max])
 
     def f(self, x: np.ndarray) -> np.ndarray:
+        """Drift f(x), shape (2,): zero."""
         return np.zeros(2)
 
     def g(self, x: np.ndarray) -> np.ndarray:
+        """Input matrix g(x) = I, shape (2, 2), at any state x."""
         return np.eye(2)
 
     def output(self, x: np.ndarray) -> np.ndarray:
+        """The output point p(x) = x (m), shape (2,)."""
         return np.array(x[:2], dtype=float)
 
     def output_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """d p / d x = I, shape (2, 2), at any state x."""
         return np.eye(2)
 
     def state_from_output(self, p: np.ndarray, theta: float = 0.0) -> np.ndarray:
+        """The state (2,) whose output point is p (m); theta is ignored (no heading)."""
         return np.array(p[:2], dtype=float)
 
     @property
     def output_speed_limit(self) -> float:
+        """The per-axis limit on the output point's velocity the MIQP may ask for, m/s (speed_max)."""
         return self.speed_max
 
     def input_from_output_velocity(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The input that moves the output point at w (m/s) from state x: u = w."""
         return np.array(w[:2], dtype=float)
 
     @staticmethod

@@ -19,9 +19,9 @@ from sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
 class Unicycle:
     """Differential-drive ground robot, state [x, y, theta], input [v, omega] (Robotarium limits)."""
 
-    l_p: float = LOOK_AHEAD
-    v_max: float = V_MAX
-    omega_max: float = OMEGA_MAX
+    l_p: float = LOOK_AHEAD  # m, look-ahead distance of the output point
+    v_max: float = V_MAX  # m/s, |v| limit
+    omega_max: float = OMEGA_MAX  # rad/s, |omega| limit
 
     kind: ClassVar[str] = "unicycle"
     n_state: ClassVar[int] = 3
@@ -34,16 +34,20 @@ class Unicycle:
 
     @property
     def u_max(self) -> np.ndarray:
+        """|u| limits [v_max (m/s), omega_max (rad/s)], shape (2,)."""
         return np.array([self.v_max, self.omega_max])
 
     def f(self, x: np.ndarray) -> np.ndarray:
+        """Drift f(x), shape (3,): zero (a unicycle does not move by itself)."""
         return np.zeros(3)
 
     def g(self, x: np.ndarray) -> np.ndarray:
+        """Input matrix g(x), shape (3, 2): x' = g(x) [v, omega] at state x = [x, y, theta]."""
         c, s = np.cos(x[2]), np.sin(x[2])
         return np.array([[c, 0.0], [s, 0.0], [0.0, 1.0]])
 
     def output(self, x: np.ndarray) -> np.ndarray:
+        """The output point p(x) = [x + l_p cos(theta), y + l_p sin(theta)], m, shape (2,)."""
         return np.array([x[0] + self.l_p * np.cos(x[2]), x[1] + self.l_p * np.sin(x[2])])
 
     def output_jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -52,17 +56,22 @@ class Unicycle:
         return np.array([[1.0, 0.0, -self.l_p * s], [0.0, 1.0, self.l_p * c]])
 
     def state_from_output(self, p: np.ndarray, theta: float = 0.0) -> np.ndarray:
+        """The state (3,) whose output point is p (m) at heading theta (rad)."""
         return np.array([p[0] - self.l_p * np.cos(theta), p[1] - self.l_p * np.sin(theta), theta])
 
     @property
     def output_speed_limit(self) -> float:
+        """The per-axis limit on the output point's velocity w the MIQP may ask for, m/s (v_max)."""
         # The reference code's u_max on the output point's velocity. A diagonal or
         # sideways w can ask for more than v_max or omega_max; the safety filter,
         # applied last, projects every command onto the body's own limits.
         return self.v_max
 
     def input_from_output_velocity(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """u = diag(1, 1/l_p) R(theta)^T w, the inverse of p' = R(theta) diag(1, l_p) u."""
+        """The input [v, omega] that moves the output point at w (m/s) from state x: u = diag(1, 1/l_p) R(theta)^T w.
+
+        The inverse of p' = R(theta) diag(1, l_p) u (the Robotarium's si_to_uni map).
+        """
         c, s = np.cos(x[2]), np.sin(x[2])
         return np.array([c * w[0] + s * w[1], (-s * w[0] + c * w[1]) / self.l_p])
 
