@@ -44,17 +44,20 @@ class StepOutput:
 def trace_rows(k: int, t: float, ids: Sequence[str], models, states, decision: Decision, u_safe: np.ndarray,
                tasks: TaskSet) -> list:
     """The trace rows of one step (DESIGN.md sec. 3, mrta/run/trace.py); energy is V of the held task at t."""
+    # Python floats once per array (tolist gives the same values float() does).
+    s_keys = [f"s_{tid}" for tid in tasks.ids]
+    u_l, w_l = np.asarray(u_safe).tolist(), np.asarray(decision.w).tolist()
+    s_l, tops = np.asarray(decision.s).tolist(), np.asarray(decision.top).tolist()
     rows = []
     for i, (rid, model, x) in enumerate(zip(ids, models, states)):
         p = model.output(x)
-        m = int(decision.top[i])
+        m = int(tops[i])
         row = {"step": k, "t": t, "robot": rid, "kind": model.kind, "x": float(x[0]), "y": float(x[1]),
                "theta": heading(model, x), "px": float(p[0]), "py": float(p[1]),
                "task": tasks.ids[m] if m >= 0 else "",
                "energy": float(tasks.energies(p, t)[m]) if m >= 0 else 0.0,
-               "u1": float(u_safe[i, 0]), "u2": float(u_safe[i, 1]),
-               "wx": float(decision.w[i, 0]), "wy": float(decision.w[i, 1]), "solver": decision.status}
-        row.update({f"s_{tid}": float(decision.s[i, j]) for j, tid in enumerate(tasks.ids)})
+               "u1": u_l[i][0], "u2": u_l[i][1], "wx": w_l[i][0], "wy": w_l[i][1], "solver": decision.status}
+        row.update(zip(s_keys, s_l[i]))
         rows.append(row)
     return rows
 
