@@ -136,7 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instances", type=int, default=None, help="instances per size")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
-    p.add_argument("--scenario", default=None, help="bench run: the scenario (default exp1)")
+    p.add_argument("--scenario", default=None,
+                   help="bench run: this scenario alone (default: exp1, team24, team100 and their targets)")
     p.add_argument("--secure", action="store_true",
                    help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run")
     p.set_defaults(func=_cmd_bench)

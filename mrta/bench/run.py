@@ -1,9 +1,14 @@
 """`mrta bench run`: how fast the embedded loop runs, and where its time goes.
 
-Runs a scenario (default exp1) in both modes exactly as `mrta run` does
-(trace, plots and the Rerun recording included), and prints the real-time
-factor with the time of each part per step, plus the GP prediction time for
-the whole team per step. Figures, not assertions: the machine is shared.
+Runs exp1 in both modes, then the 24- and 100-robot teams (baseline: no
+learner), exactly as `mrta run` does (trace, plots and the Rerun recording
+included), and prints each one's real-time factor (simulated time over wall
+time, outputs included), its CPU time, and the time of each part per step,
+plus the GP prediction time for the whole team per step. Then the issue-12
+targets as PASS/MISS with their figures: exp1 >= 30x real time (both modes), a
+24-robot team >= 10x, a 100-robot team >= 1x. Figures, not assertions: the
+machine is shared, so the load average is printed next to them.
+--scenario NAME: that scenario alone (both modes); --quick: at most 20 s simulated each.
 """
 from __future__ import annotations
 
@@ -11,60 +16,86 @@ import json
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+# (scenario, modes, the real-time factor each mode must reach)
+TARGETS = (("exp1", ("robust", "baseline"), 30.0), ("team24", ("baseline",), 10.0),
+           ("team100", ("baseline",), 1.0))
 
-def main(args) -> int:
-    from mrta.run.outputs import write_run
+
+def _bench_scenario(scenario, modes, seed, out: Path) -> dict:
+    """Run `scenario` in each mode (outputs written); figures per mode."""
     from mrta.run.embedded import disturbance_models, run_embedded
-    from mrta.config import load_scenario
+    from mrta.run.outputs import write_run
 
-    scenario = load_scenario(getattr(args, "scenario", None) or "exp1")
-    if args.quick:
-        from dataclasses import replace
-
-        scenario = replace(scenario, duration=min(scenario.duration, 20.0))
-    out = Path(tempfile.mkdtemp(prefix="mrta-bench-run-"))
-    figures = {"scenario": scenario.name, "steps": scenario.steps, "load_avg_start": os.getloadavg()}
-    models = disturbance_models(scenario, args.seed)  # trained (or loaded) once, outside the timing
-    print(f"{scenario.name}: {scenario.steps} steps of {scenario.dt} s ({scenario.duration:.0f} s simulated)")
-    header = f"{'mode':<9} {'x real time':>11} {'loop ms/step':>12} {'outputs s':>9}   per step (ms): " \
-             "miqp | rows+update | safety | gp | world | trace"
-    print(header)
-    for mode in ("robust", "baseline"):
-        t0 = time.perf_counter()
-        result = run_embedded(scenario, mode, args.seed, models=models if mode == "robust" else None)
+    figures = {"scenario": scenario.name, "robots": len(scenario.robot_ids), "steps": scenario.steps}
+    models = disturbance_models(scenario, seed) if "robust" in modes else None  # outside the timing
+    print(f"{scenario.name}: {len(scenario.robot_ids)} robots, {len(scenario.task_ids)} tasks, "
+          f"{scenario.steps} steps of {scenario.dt} s ({scenario.duration:.0f} s simulated)")
+    print(f"  {'mode':<9} {'x real time':>11} {'cpu s':>6} {'loop ms/step':>12} {'outputs s':>9}   "
+          "per step (ms): miqp | rows+update | safety | gp | world | trace")
+    for mode in modes:
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = run_embedded(scenario, mode, seed, models=models if mode == "robust" else None)
         loop = time.perf_counter() - t0
         t1 = time.perf_counter()
-        write_run(result, out / mode, loop)
+        write_run(result, out / scenario.name / mode, loop)
         outputs = time.perf_counter() - t1
-        total = loop + outputs
+        cpu = time.process_time() - c0
         per = {k: 1e3 * v / scenario.steps for k, v in result.timing.items() if k != "learner_setup"}
-        factor = scenario.duration / total
+        factor = scenario.duration / (loop + outputs)
         figures[mode] = {"realtime_factor_with_outputs": factor, "loop_s": loop, "outputs_s": outputs,
-                         "per_step_ms": per, "miqp_median_ms": float(np.median(result.solve_times) * 1e3)}
-        print(f"{mode:<9} {factor:>10.1f}x {1e3 * loop / scenario.steps:>12.2f} {outputs:>9.2f}   "
+                         "cpu_s": cpu, "per_step_ms": per,
+                         "miqp_median_ms": float(np.median(result.solve_times) * 1e3)}
+        print(f"  {mode:<9} {factor:>10.1f}x {cpu:>6.1f} {1e3 * loop / scenario.steps:>12.2f} {outputs:>9.2f}   "
               f"{per['miqp']:.2f} | {per['rows_and_update']:.2f} | {per['safety_filter']:.2f} | "
               f"{per['gp_predict']:.2f} | {per['world']:.2f} | {per['trace']:.2f}")
-    # GP prediction for the whole team at one step (the issue's 1 ms target)
-    states = scenario.initial_states()
-    ids = scenario.robot_ids
-    reps = []
-    for _ in range(200):
-        t = time.perf_counter()
-        for rid, x in zip(ids, states):
-            models[rid].psi(x)
-        reps.append(time.perf_counter() - t)
-    gp_ms = float(np.median(reps) * 1e3)
-    figures["gp_team_predict_ms_median"] = gp_ms
+    if models is not None:  # GP prediction for the whole team at one step (target <= 1 ms)
+        states, reps = scenario.initial_states(), []
+        for _ in range(200):
+            t = time.perf_counter()
+            for rid, x in zip(scenario.robot_ids, states):
+                models[rid].psi(x)
+            reps.append(time.perf_counter() - t)
+        figures["gp_team_predict_ms_median"] = float(np.median(reps) * 1e3)
+        print(f"  GP prediction, whole team, per step: median {figures['gp_team_predict_ms_median']:.3f} ms")
+    return figures
+
+
+def main(args) -> int:
+    from mrta.config import load_scenario
+
+    named = getattr(args, "scenario", None)
+    plan = ((named, ("robust", "baseline"), None),) if named else TARGETS
+    out = Path(tempfile.mkdtemp(prefix="mrta-bench-run-"))
+    figures = {"load_avg_start": os.getloadavg(), "runs": {}}
+    verdicts = []
+    for name, modes, target in plan:
+        scenario = load_scenario(name)
+        if args.quick:
+            scenario = replace(scenario, duration=min(scenario.duration, 20.0))
+        fig = _bench_scenario(scenario, modes, args.seed, out)
+        figures["runs"][scenario.name] = fig
+        if target is not None:
+            got = min(fig[m]["realtime_factor_with_outputs"] for m in modes)
+            each = " / ".join(f"{m} {fig[m]['realtime_factor_with_outputs']:.1f}x (cpu {fig[m]['cpu_s']:.1f} s)"
+                              for m in modes)
+            verdicts.append((f"{scenario.name} ({fig['robots']} robots) >= {target:g}x real time", each,
+                             got >= target))
     figures["load_avg_end"] = os.getloadavg()
-    print(f"GP prediction, whole team ({len(ids)} robots), per step: median {gp_ms:.3f} ms (target <= 1 ms)")
-    target = figures["robust"]["realtime_factor_with_outputs"], figures["baseline"]["realtime_factor_with_outputs"]
-    print(f"target >= 20x real time: robust {target[0]:.1f}x, baseline {target[1]:.1f}x -> "
-          f"{'PASS' if min(target) >= 20 else 'MISS'}; load average {figures['load_avg_start']} -> "
-          f"{figures['load_avg_end']}")
+    figures["cpus"] = os.cpu_count()
+    if verdicts:
+        print("targets:")
+        for what, got, ok in verdicts:
+            print(f"  {'PASS' if ok else 'MISS'}  {what}: {got}")
+        figures["targets"] = [{"target": w, "figures": g, "pass": ok} for w, g, ok in verdicts]
+    load = ", ".join(f"{v:.1f}" for v in figures["load_avg_start"]) + " -> " + \
+        ", ".join(f"{v:.1f}" for v in figures["load_avg_end"])
+    print(f"load average {load} on {figures['cpus']} CPUs (wall-time factors fall with the load; cpu s is this "
+          f"process's own time)")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
     return 0
