@@ -13,7 +13,8 @@ import math
 
 import pytest
 
-from mrta.bench.loop import analyse, format_secure, format_table, held, run_bench, secure_targets, targets
+from mrta.bench.loop import (analyse, format_secure, format_table, held, run_bench, scale_targets, secure_targets,
+                             targets)
 
 TABLE_KEYS = ("rate_hz_per_robot_mean", "period_ms_p99", "latency_ms_p50", "latency_ms_p99", "miqp_ms_median")
 
@@ -124,3 +125,16 @@ def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     assert "target: 30 Hz held with p99 latency <= 5 ms at 16 robots: not measured" in text
     saved = json.loads((tmp_path / "loop.json").read_text())
     assert saved["teams"][0]["latency_ms_p99"] == pytest.approx(f["latency_ms_p99"])
+
+
+def test_scale_targets_judge_compute_the_64_robot_team_and_agent_memory():
+    hook, agents = _synthetic()
+    f = analyse(hook, agents, warmup=0.2)
+    lines = scale_targets([dict(f, robots=16)])
+    assert "step compute p99 <= 3 ms at 16 robots" in lines[0] and "not measured" in lines[1]
+    assert lines[0].endswith("PASS" if f["step_compute_ms_p99"] <= 3.0 else "MISS")
+    big = dict(f, robots=64, agent_rss_mb_median=25.0, agent_hwm_mb_median=29.0)
+    lines = scale_targets([big])
+    assert lines[1].endswith("PASS") and lines[2].endswith("PASS")  # held, nothing lost, 29 MB peak
+    lines = scale_targets([dict(big, commands_lost=1, agent_hwm_mb_median=31.0)])
+    assert lines[1].endswith("MISS") and lines[2].endswith("MISS")

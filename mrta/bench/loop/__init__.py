@@ -64,7 +64,7 @@ from pathlib import Path
 
 from mrta.bench.loop.analysis import (  # noqa: F401  (the benchmark's API)
     TARGET_HZ, TARGET_P99_MS, TARGET_ROBOTS, analyse, format_detail, format_secure, format_table, held,
-    secure_targets, targets,
+    scale_targets, secure_targets, targets,
 )
 from mrta.bench.loop.runner import WARMUP, run_team
 from mrta.bench.loop.sampler import mem_available_mb
@@ -125,7 +125,7 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
         "step start (the sampling wait, in [0, dt) with free-running clocks); reaction = step start -> command "
         "at the agent; lost = commands sent that never arrived")
     say(format_detail(results))
-    figures["targets"] = targets(results)
+    figures["targets"] = targets(results) + scale_targets(results)
     if pairs:
         say("")
         say("plain against secured, the same team in the same run (ratio = secured / plain):")

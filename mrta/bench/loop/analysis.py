@@ -8,6 +8,9 @@ from mrta.run.tables import render
 TARGET_HZ = 30.0
 TARGET_P99_MS = 5.0
 TARGET_ROBOTS = 16
+TARGET_AGENT_MB = 30.0  # resident memory of one agent process
+TARGET_COMPUTE_MS = 3.0  # step compute p99 at TARGET_ROBOTS
+TARGET_BIG_TEAM = 64  # robots: 30 Hz held, no command lost
 
 
 def _pct(a, q) -> float:
@@ -176,4 +179,33 @@ def secure_targets(pairs: list) -> list:
         out.append(f"target: secured {plain['robots']} robots hold >= {SECURE_RATE_RATIO:g}x the plain rate with "
                    f"p99 latency <= {SECURE_P99_RATIO:g}x plain: rate {rate:.3f}x, p99 {p99:.2f}x -> "
                    f"{'PASS' if ok else 'MISS'}")
+    return out
+
+
+def scale_targets(results: list) -> list:
+    """Issue 12's other targets (PASS/MISS): step compute p99 at 16 robots, 64 robots held with no lost
+    command, agent resident memory; each 'not measured' without its team."""
+    by_n = {r["robots"]: r for r in results}
+    out = []
+    f = by_n.get(TARGET_ROBOTS)
+    if f is None:
+        out.append(f"target: step compute p99 <= {TARGET_COMPUTE_MS:g} ms at {TARGET_ROBOTS} robots: not measured")
+    else:
+        v = "PASS" if f["step_compute_ms_p99"] <= TARGET_COMPUTE_MS else "MISS"
+        out.append(f"target: step compute p99 <= {TARGET_COMPUTE_MS:g} ms at {TARGET_ROBOTS} robots: "
+                   f"p99 {f['step_compute_ms_p99']:.1f} ms (p50 {f['step_compute_ms_p50']:.1f}) -> {v}")
+    f = by_n.get(TARGET_BIG_TEAM)
+    if f is None:
+        out.append(f"target: 30 Hz held with 0 lost commands at {TARGET_BIG_TEAM} robots: not measured "
+                   f"(mrta bench loop --scenario team64)")
+    else:
+        v = "PASS" if held(f) and f["commands_lost"] == 0 else "MISS"
+        out.append(f"target: 30 Hz held with 0 lost commands at {TARGET_BIG_TEAM} robots: rate "
+                   f"{f['rate_hz_per_robot_min']:.1f} Hz min / period p99 {f['period_ms_p99']:.1f} ms "
+                   f"({'held' if held(f) else 'not held'}), lost {f['commands_lost']} -> {v}")
+    f = max(results, key=lambda r: r["robots"])
+    rss, hwm = f.get("agent_rss_mb_median", float("nan")), f.get("agent_hwm_mb_median", float("nan"))
+    v = "PASS" if max(rss, hwm) <= TARGET_AGENT_MB else "MISS"
+    out.append(f"target: agent resident memory <= {TARGET_AGENT_MB:g} MB: median agent of {f['robots']}: VmRSS "
+               f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB -> {v}")
     return out

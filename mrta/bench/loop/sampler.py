@@ -23,6 +23,18 @@ def proc_rss_mb(pid: int) -> float:
         return 0.0
 
 
+def proc_status_mb(pid: int, field: str) -> float | None:
+    """A memory field of /proc/PID/status in MB (VmRSS: resident now, VmHWM: its peak), None if unreadable."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, IndexError, ValueError):
+        pass
+    return None
+
+
 def _cpu_times() -> tuple[int, int, int] | None:
     """(busy, total, steal) jiffies of all cores from /proc/stat (steal: taken by the hypervisor, counted busy)."""
     try:
