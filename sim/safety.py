@@ -34,6 +34,16 @@ told the disturbance.
 It is solved in w_i = J_i u_i (see below) by PIQP. On a failed or non-finite
 solve every robot gets zero velocity (Robotarium convention): with f = 0 a
 stopped team stays where it is, which is safe without a disturbance.
+
+The QP separates: the cost is a sum over robots and every row but a pair row
+involves one robot, so robots linked by no chain of pair rows (pairs closer
+than `pair_radius`) are independent. By default (`decompose=True`) the filter
+first drops the rows no input inside the box limits can violate (far pairs:
+they cannot change the optimum), then solves one small QP per remaining cluster
+(none for a cluster whose nominal inputs already satisfy its rows, PIQP's
+sparse solver for a large one). That has the same optimum as the one QP over
+the whole team (tests/sim/test_safety_clusters.py); `decompose=False` (scenario
+`[safety] decompose = false`) keeps the whole-team QP.
 """
 from __future__ import annotations
 
@@ -205,16 +215,30 @@ def _box_rows(J_inv, u_lim):
     return G.reshape(4 * n, 2 * n), h.ravel()
 
 
-def _solve(w_nom: np.ndarray, G: np.ndarray, h: np.ndarray, eps: float):
+# From this many variables (robots x 2) on, a cluster's QP goes to PIQP's sparse
+# solver: its rows have at most 4 non-zeros, and a dense factorisation of a
+# 100-robot cluster costs twice as much. Smaller ones stay dense (no scipy import:
+# agents filter their own few rows).
+SPARSE_FROM = 48
+
+
+def _solve(w_nom: np.ndarray, G: np.ndarray, h: np.ndarray, eps: float, sparse: bool = False):
     n = w_nom.size
     if G.shape != (h.size, n) or w_nom.shape != (n,):
         raise ValueError(f"safety QP shapes: w {w_nom.shape}, G {G.shape}, h {h.shape}")
-    solver = piqp.DenseSolver()  # fresh per call: no warm-start state, so the filter stays pure
+    # fresh per call: no warm-start state, so the filter stays pure
+    solver = piqp.SparseSolver() if sparse else piqp.DenseSolver()
     solver.settings.verbose = False
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = eps
-    solver.setup(np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None,
-                 np.asfortranarray(G), None, h.astype(float))
+    if sparse:
+        from scipy import sparse as sp
+
+        solver.setup(sp.identity(n, format="csc") * 2.0, -2.0 * w_nom, None, None, sp.csc_matrix(G), None,
+                     h.astype(float))
+    else:
+        solver.setup(np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None,
+                     np.asfortranarray(G), None, h.astype(float))
     status = solver.solve()
     return status, np.array(solver.result.x, copy=True)  # result.x is reused by the next solve
 
@@ -253,6 +277,86 @@ def _per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], 
     return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
 
 
+def _incidence(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(row, robot) index pairs of the non-zero 2-blocks of rows G (R, 2n) over w = (w_1 .. w_n)."""
+    return np.nonzero(np.any(G.reshape(len(G), n, 2) != 0.0, axis=2))
+
+
+def _redundant(G: np.ndarray, h: np.ndarray, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
+    """Rows G w <= h (w_i = J_i u_i) that hold for every input in the box |u_i| <= u_lim_i.
+
+    max over the box of G_r w = sum_i sum_k |(J_i^T G_ri)_k| u_lim_ik; a row whose
+    h is above that bound (with a relative sliver for rounding) cannot be active.
+    """
+    n = len(J)
+    rows, robots = _incidence(G, n)
+    blocks = G.reshape(len(G), n, 2)[rows, robots]  # (E, 2): each row's share of each robot it involves
+    reach = np.einsum("ed,edk->ek", blocks, J[robots])
+    top = np.bincount(rows, weights=np.einsum("ek,ek->e", np.abs(reach), u_lim[robots]), minlength=len(G))
+    return h >= top * (1.0 + 1e-9) + 1e-12
+
+
+def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
+    """The robots (index arrays, ascending) of each independent block of rows G (R, 2n) over w (2n,).
+
+    Two robots are in one cluster when a chain of rows links them (here: pair
+    rows); a robot that shares no row with another is a cluster of its own.
+    """
+    rows, robots = _incidence(G, n)
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    first = {}  # row -> the first robot it involves; every further one is joined to it
+    for r, i in zip(rows.tolist(), robots.tolist()):
+        if r in first:
+            a, b = root(first[r]), root(i)
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+        else:
+            first[r] = i
+    label = np.array([root(i) for i in range(n)])
+    return [np.flatnonzero(label == c) for c in np.unique(label)]
+
+
+def _solve_filter_qp(w_nom, G, h, eps, skip_if_safe: bool, sparse: bool = False):
+    """(status name or None, w) for one filter QP; w None on a failed or non-finite solve."""
+    if skip_if_safe and np.all(G @ w_nom <= h):
+        return None, w_nom.copy()
+    status, w = _solve(w_nom, G, h, eps, sparse)
+    if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
+        return status.name, None
+    return status.name, _polish(w, w_nom, G, h)
+
+
+def _solve_clusters(w_nom, G, h, n, eps, skip_if_safe: bool):
+    """The filter QP solved cluster by cluster (same optimum as the whole QP): (status names, w or None)."""
+    w = np.empty_like(w_nom)
+    groups = clusters(G, n)
+    label = np.empty(n, dtype=int)
+    for c, robots in enumerate(groups):
+        label[robots] = c
+    rows, robots = _incidence(G, n)
+    row_cluster = np.empty(len(G), dtype=int)
+    row_cluster[rows] = label[robots]  # every row lies in one cluster (that is what makes them clusters)
+    statuses = []
+    for c, robots in enumerate(groups):
+        cols = np.stack([2 * robots, 2 * robots + 1], axis=1).ravel()
+        rows = row_cluster == c
+        status, wc = _solve_filter_qp(w_nom[cols], G[np.ix_(rows, cols)], h[rows], eps, skip_if_safe,
+                                      sparse=cols.size >= SPARSE_FROM)
+        if status is not None:
+            statuses.append(status)
+        if wc is None:
+            return statuses, None
+        w[cols] = wc
+    return statuses, w
+
+
 def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
                          barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
                          boundary_margin: float = ROBOT_DIAMETER / 2,
@@ -262,7 +366,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
                          disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
                          margin_band: float = MARGIN_BAND,
                          boundary_disturbance: float | Mapping[str, float] = 0.0,
-                         skip_if_safe: bool = True, eps: float = 1e-9) -> FilterFn:
+                         skip_if_safe: bool = True, eps: float = 1e-9, decompose: bool = True) -> FilterFn:
     """Build the barrier-certificate safety filter (the Robotarium's, with box limits and mixed kinds).
 
     Parameters
@@ -309,6 +413,11 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         every row (it is then the QP's unique optimum anyway).
     eps : float
         PIQP's absolute and relative tolerance.
+    decompose : bool
+        Drop the rows no input in the box can violate and solve each
+        independent cluster of robots (linked by pair rows) as its own QP,
+        skipping a cluster whose nominal inputs are safe (default); False: one
+        QP over the whole team. Both have the same optimum.
 
     Returns
     -------
@@ -316,7 +425,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         ``filter_fn(models, states, u_nominal) -> (u_safe, info)``: models and
         states one per robot (states of each model's n_state), u_nominal and
         u_safe (N, 2) native inputs; info {"status": "ok" | "fallback",
-        "reason", "solver_status", "n_pairs", "qp"}. On a failed or non-finite
+        "reason", "solver_status", "n_pairs", "qp", "n_qps"}. On a failed or non-finite
         solve every robot gets zero (status "fallback"). For column arrays
         (rps), wrap it with `sim.columns.pose_filter`.
     """
@@ -373,14 +482,21 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             return fallback("singular output map")
         J_inv = np.linalg.inv(J)
         Gu, hu = _box_rows(J_inv, u_lim)
+        if decompose:  # rows no input inside the box can violate leave the optimum as it is
+            need = ~_redundant(G_cbf, h_cbf, J, u_lim)
+            G_cbf, h_cbf = G_cbf[need], h_cbf[need]
         G, h = np.vstack([G_cbf, Gu]), np.concatenate([h_cbf, hu])
-        status, w = _solve(w_nom, G, h, eps)
-        info.update(qp=True, solver_status=status.name)
-        if status != piqp.PIQP_SOLVED:
-            return fallback(f"QP {status.name}")
-        if not np.all(np.isfinite(w)):
-            return fallback("QP returned non-finite values")
-        w = _polish(w, w_nom, G, h).reshape(n, 2)
+        if decompose:
+            statuses, w = _solve_clusters(w_nom, G, h, n, eps, skip_if_safe)
+        else:
+            status, w = _solve_filter_qp(w_nom, G, h, eps, skip_if_safe=False)
+            statuses = [status]
+        bad = [name for name in statuses if name != piqp.PIQP_SOLVED.name]
+        info.update(qp=True, solver_status=bad[0] if bad else (statuses[0] if statuses else None),
+                    n_qps=len(statuses))
+        if w is None:  # one cluster failed: the whole team stops, as with the one QP
+            return fallback(f"QP {bad[0]}" if bad else "QP returned non-finite values")
+        w = w.reshape(n, 2)
         u = np.einsum("nij,nj->ni", J_inv, w)
         # Rounding (and interior-point slack) sits within ~eps of the box: clip so limit checks pass.
         return np.clip(u, -u_lim, u_lim), info
