@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from allocator.miqp import solve
 from allocator.problem import Params, Problem
-from allocator.rows import Gamma, robot_rows
+from allocator.rows import Gamma, team_rows, team_values
 from allocator.specialization import BETA, progress_gap, update_specialization
 from allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
 from sim.columns import inputs_from_columns, states_from_poses, team_models
@@ -245,14 +245,14 @@ class AdaptiveAllocator:
             self.memory[rid] = _Memory(s=self.initial_s.get(rid, np.ones(M)).copy())
         return self.memory[rid]
 
-    def _update_specializations(self, ids, models, states, t) -> None:
+    def _update_specializations(self, ids, models, states, t, h_now) -> None:
         cfg = self.config
-        for rid, model, x in zip(ids, models, states):
+        for rid, model, x, h in zip(ids, models, states, h_now):
             mem = self._memory(rid)
             if mem.x is None or mem.u is None or mem.top < 0:
                 continue
             psi = mem.psi if cfg.mode == "robust" else None
-            dh = progress_gap(model, mem.x, mem.u, x, cfg.tasks, cfg.dt, psi, t)
+            dh = progress_gap(model, mem.x, mem.u, x, cfg.tasks, cfg.dt, psi, t, h_now=h)
             alpha = np.zeros(len(cfg.task_ids))
             alpha[mem.top] = 1.0
             mem.s = update_specialization(mem.s, alpha, dh, cfg.beta)
@@ -289,15 +289,16 @@ class AdaptiveAllocator:
         ids = list(ids)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
-        self._update_specializations(ids, models, states, t)
+        values = team_values(models, states, cfg.tasks, t)  # h at this step's states: rows and the update
+        self._update_specializations(ids, models, states, t, values[0])
         if cfg.mode == "baseline" or psis is None:
             psis = [None] * len(ids)
-        rows = [robot_rows(m, x, cfg.tasks, cfg.gamma, p, t) for m, x, p in zip(models, states, psis)]
+        Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values)
         s = self.specializations(ids)
         # The remembered tops are both the search's seed and, for params.switch_cost,
         # the previous allocation (-1 for a robot that just joined or had no task).
         seed = [self._memory(i).top for i in ids]
-        problem = Problem.build(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), s,
+        problem = Problem.build(Lg, r, s,
                                 np.array([[m.output_speed_limit] * 2 for m in models]), cfg.pi_star, cfg.T,
                                 cfg.params, prev_top=seed)
         t0 = time.perf_counter()

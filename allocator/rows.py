@@ -93,9 +93,25 @@ def robot_rows(model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.nd
     return grad_p, r
 
 
-def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None):
-    """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M)."""
-    tasks = as_task_set(tasks)
+def team_values(models, states, tasks, t: float | None = None):
+    """h (N, M), grad_p h (N, M, 2), dh/dt (N, M) of every task for every robot: one task evaluation for the team.
+
+    Each robot's values are the ones task_values gives it alone (the same arithmetic, batched).
+    """
+    points = np.array([m.output(x) for m, x in zip(models, states)], dtype=float).reshape(len(models), 2)
+    return as_task_set(tasks).values(points, t)
+
+
+def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None, values=None):
+    """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M), equal to robot_rows robot by robot.
+
+    values: team_values(models, states, tasks, t) when the caller has them already.
+    """
+    h, grad_p, dh_dt = values if values is not None else team_values(models, states, tasks, t)
     psis = psis if psis is not None else [None] * len(models)
-    rows = [robot_rows(m, x, tasks, gamma, p, t) for m, x, p in zip(models, states, psis)]
-    return np.array([Lg for Lg, _ in rows]), np.array([r for _, r in rows])
+    g = gamma(h)
+    r = np.empty(h.shape)
+    for i, (model, x, psi) in enumerate(zip(models, states, psis)):
+        grad_x = grad_p[i] @ model.output_jacobian(x)  # chain rule through p(x)
+        r[i] = -(grad_x @ model.f(x)) - dh_dt[i] - g[i] - worst_disturbance_term(grad_x, psi)
+    return grad_p, r

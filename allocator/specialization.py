@@ -34,14 +34,17 @@ BETA = 1.0  # default update rate beta_1, 1 / (unit of h = m^2): s falls by 0.1 
 
 
 def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_now: np.ndarray,
-                 tasks, dt: float, psi_prev: np.ndarray | None = None, t: float | None = None) -> np.ndarray:
+                 tasks, dt: float, psi_prev: np.ndarray | None = None, t: float | None = None,
+                 h_now: np.ndarray | None = None) -> np.ndarray:
     """dh_j for every task j: baseline without psi_prev, robust (eq. (14)-(15)) with it.
 
     t: the time of x_now (s), at which every h is evaluated (see the module docstring);
     needed only when a task moves. tasks: as for allocator.rows.task_values.
+    h_now: h of every task at x_now and t, when the caller has it (the step's rows need it too).
     """
     tasks = as_task_set(tasks)
-    h_now = task_values(model, x_now, tasks, t)[0]
+    if h_now is None:
+        h_now = task_values(model, x_now, tasks, t)[0]
     if psi_prev is None:
         return h_now - task_values(model, nominal_step(model, x_prev, u_prev, dt), tasks, t)[0]
     h, _, grad_x = task_values(model, x_prev, tasks, t)

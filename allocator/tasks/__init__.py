@@ -54,15 +54,19 @@ class TaskSet:
         return f"TaskSet({list(self.tasks)!r})"
 
     def values(self, p: np.ndarray, t: float | None = None) -> tuple:
-        """(h (M,), grad_p h (M, 2), dh/dt (M,)) at output point p and time t (s; needed when a task moves)."""
+        """(h (M,), grad_p h (M, 2), dh/dt (M,)) at output point p and time t (s; needed when a task moves).
+
+        p (N, 2), N robots' points at once: (N, M), (N, M, 2), (N, M), each robot's the same as alone.
+        """
         if t is None and self.moving:
             raise ValueError("a moving task needs the time t of the step")
         if len(self._groups) == 1:
             return self._groups[0][1](p, t)
+        lead = np.shape(p)[:-1]
         M = len(self.tasks)
-        h, grad_p, dh_dt = np.empty(M), np.empty((M, 2)), np.empty(M)
+        h, grad_p, dh_dt = np.empty(lead + (M,)), np.empty(lead + (M, 2)), np.empty(lead + (M,))
         for idx, values in self._groups:
-            h[idx], grad_p[idx], dh_dt[idx] = values(p, t)
+            h[..., idx], grad_p[..., idx, :], dh_dt[..., idx] = values(p, t)
         return h, grad_p, dh_dt
 
     def energies(self, p: np.ndarray, t: float | None = None) -> np.ndarray:

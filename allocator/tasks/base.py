@@ -55,15 +55,16 @@ class Task(Protocol):
 def distance_values(p: np.ndarray, targets: np.ndarray, target_velocities: np.ndarray | None = None) -> tuple:
     """h = -||p - g||^2, grad_p h = -2 (p - g) and dh/dt = 2 (p - g)^T g' for every target g (rows of `targets`).
 
-    dh/dt is the partial derivative in t at fixed p: d/dt [-(p - g)^T (p - g)]
-    = -2 (p - g)^T (-g'). A static target has g' = 0 and dh/dt = 0.
+    p: one point (2,) -> h (K,), grad_p (K, 2), dh/dt (K,); or N points (N, 2) -> (N, K), (N, K, 2), (N, K)
+    (the same values, point by point). dh/dt is the partial derivative in t at fixed p:
+    d/dt [-(p - g)^T (p - g)] = -2 (p - g)^T (-g'). A static target has g' = 0 and dh/dt = 0.
     """
-    diff = p[None, :] - targets  # (K, 2)
-    h = -np.sum(diff**2, axis=1)
+    diff = p[..., None, :] - targets  # (K, 2) or (N, K, 2)
+    h = -np.sum(diff**2, axis=-1)
     grad_p = -2.0 * diff
     if target_velocities is None:
-        return h, grad_p, np.zeros(len(targets))
-    return h, grad_p, 2.0 * np.sum(diff * target_velocities, axis=1)
+        return h, grad_p, np.zeros(h.shape)
+    return h, grad_p, 2.0 * np.sum(diff * target_velocities, axis=-1)
 
 
 def table_number(table: dict, key: str, where: str, default: float | None = None, **bounds) -> float:

@@ -85,3 +85,28 @@ def test_specialization_update_ignores_non_finite_progress():
     assert np.array_equal(s, [0.7, 0.4])
     s = update_specialization(np.array([0.7, 0.4]), np.array([1.0, 0.0]), np.array([-0.1, 0.0]), 2.0)
     assert np.allclose(s, [0.5, 0.4])
+
+
+@pytest.mark.parametrize("robust", [False, True])
+def test_team_rows_equal_each_robots_own_rows_bit_for_bit(robust):
+    """The batched team rows (one task evaluation for the team) are robot_rows robot by robot, exactly,
+    for mixed robot kinds and mixed task kinds (fixed goals and moving ones)."""
+    from allocator.rows import team_rows, team_values
+    from allocator.tasks import TaskSet
+    from allocator.tasks.go_to_goal import go_to_goal_tasks
+    from allocator.tasks.track import Circle, Track
+
+    rng = np.random.default_rng(3)
+    tasks = TaskSet([*go_to_goal_tasks([[-0.5, 0.5], [0.9, -0.2]]), Track("c", Circle((0.2, -0.1), 0.4, 50.0)),
+                     *go_to_goal_tasks([[1.1, 0.7]], ids=["t9"])])
+    models = [Unicycle() if rng.random() < 0.5 else SingleIntegrator() for _ in range(9)]
+    states = [rng.uniform(-1, 1, m.n_state) for m in models]
+    psis = [rng.normal(0, 0.05, (4, m.n_state)) for m in models] if robust else None
+    gamma, t = Gamma("cuberoot", 0.7), 12.3
+    Lg, r = team_rows(models, states, tasks, gamma, psis, t)
+    h = team_values(models, states, tasks, t)[0]
+    for i, (m, x) in enumerate(zip(models, states)):
+        Lg_i, r_i = robot_rows(m, x, tasks, gamma, psis[i] if robust else None, t)
+        np.testing.assert_array_equal(Lg[i], Lg_i)
+        np.testing.assert_array_equal(r[i], r_i)
+        np.testing.assert_array_equal(h[i], task_values(m, x, tasks, t)[0])
