@@ -87,7 +87,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         s0 = scenario.initial_specializations()
         self.allocator = AdaptiveAllocator(team_config(scenario, mode),
                                            {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)})
-        self.safety = create_safety_filter(**scenario.safety_options())
+        self.safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
         self.trace = Trace(list(scenario.task_ids))

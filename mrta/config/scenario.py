@@ -97,6 +97,8 @@ class Scenario:
     beta: float = BETA  # specialization update rate beta_1 (1 / unit of h)
     safety_radius: float = SAFETY_RADIUS  # m, collision barrier
     barrier_gain: float = BARRIER_GAIN
+    # one QP per independent cluster of robots (sim/safety.py); false: one QP for the whole team
+    safety_decompose: bool = True
     learner: LearnerSpec = field(default_factory=LearnerSpec)
     focus_robot: str = ""  # the robot whose specialization the plots follow
     description: str = ""
@@ -275,7 +277,10 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         raise ScenarioError(f"gamma.kind: {exc}") from exc
 
     safety = _table(data, "safety")
-    _check_keys(safety, {"radius", "gain"}, "safety.")
+    _check_keys(safety, {"radius", "gain", "decompose"}, "safety.")
+    decompose = safety.get("decompose", Scenario.safety_decompose)
+    if not isinstance(decompose, bool):
+        raise ScenarioError(f"safety.decompose: must be true or false, got {decompose!r}")
     lrn = _table(data, "learner")
     _check_keys(lrn, {f.name for f in fields(LearnerSpec)}, "learner.")
     dl = LearnerSpec()
@@ -298,7 +303,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         params=params, gamma=gamma, beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
         safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True),
         barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True),
-        learner=learner, focus_robot=focus, description=_str(data, "description", "", Scenario.description),
+        safety_decompose=decompose, learner=learner, focus_robot=focus, description=_str(data, "description", "", Scenario.description),
         source=source, faults=faults)
 
 

@@ -37,7 +37,7 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
     ids = scenario.robot_ids
     bodies = scenario.models()
     world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
-    safety = create_safety_filter(**scenario.safety_options())
+    safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
     monitor = SafetyMonitor()
     s0 = scenario.initial_specializations()
     allocator = AdaptiveAllocator(team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(ids)})

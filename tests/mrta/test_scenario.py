@@ -49,6 +49,7 @@ def test_shipped_scenarios_load_by_bare_name(name):
     ({"miqp": {"delta_max": -1.0}}, "miqp.delta_max: must be > 0"),
     ({"miqp": {"lambda": 1.0}}, "miqp.lambda: unknown key"),
     ({"gamma": {"kind": "quadratic"}}, "gamma.kind"),
+    ({"safety": {"decompose": "yes"}}, "safety.decompose: must be true or false"),
     ({"focus_robot": "zz"}, "focus_robot"),
     ({"disturbances": [{"id": "d", "x_min": 1, "x_max": 0, "y_min": 0, "y_max": 1, "a": 0.1}]}, "disturbances[0].x_min"),
 ])
@@ -121,3 +122,22 @@ def test_track_scenario_ships_and_moves():
     assert kinds == {"track", "go_to_goal"} and {r.kind for r in sc.robots} == {"unicycle", "single_integrator"}
     patrol = sc.tasks[0].task
     assert patrol.moving and not (patrol.marker(0.0) == patrol.marker(10.0)).all()
+
+
+@pytest.mark.parametrize("name", ["team24", "team64", "team100"])
+def test_team_scenarios_ship_spread_out(name):
+    """The benchmarks' teams load, and no two output points start within the filter's margin band (0.25 m)."""
+    import numpy as np
+
+    from sim.kinds import ROBOT_KINDS
+
+    sc = load_scenario(name)
+    assert len(sc.robot_ids) == int(name[4:])
+    p = np.array([ROBOT_KINDS[r.kind]().output(x) for r, x in zip(sc.robots, sc.initial_states())])
+    d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1)) + 9.0 * np.eye(len(p))
+    assert d.min() > 0.25
+
+
+def test_safety_decompose_selects_the_whole_team_qp():
+    assert parse_scenario(BASE).safety_decompose is True
+    assert parse_scenario(variant(safety={"decompose": False})).safety_decompose is False
