@@ -277,11 +277,11 @@ class Allocation:
             if m != "":
                 _id(m, f"top[{i}]")
                 if m not in tasks:
-                    raise WireError(OUT_OF_RANGE, f"top[{i}]={m!r} is not a listed task")
+                    raise WireError(OUT_OF_RANGE, f"top[{i}] is not a listed task")
         if not isinstance(self.status, str):
             raise WireError(BAD_FIELD, "status must be a string")
         if not _STATUS_RE.fullmatch(self.status):
-            raise WireError(OUT_OF_RANGE, f"status {self.status[:80]!r} is not a short status")
+            raise WireError(OUT_OF_RANGE, "status is not a short status")
         obj = None if self.objective is None else _float(self.objective, "objective")
         _set(self, step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=robots,
              tasks=tasks, top=top, objective=obj)
