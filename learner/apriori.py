@@ -1,10 +1,11 @@
-"""A-priori disturbance models, as in the paper: a data-collection drive, then one GP set per robot.
+"""A-priori disturbance models, as in the paper: a data-collection drive, then one GP set per robot (or per kind).
 
 Each robot drives alone through the arena (random waypoints, seeded) in the
 scenario's world, so it crosses the disturbance regions with many headings;
 its samples y = xdot - f(x) - g(x) u go into a bounded SampleBuffer and
-train its DisturbanceGP. The team's models are stored in one .npz ("bundle")
-keyed by robot id; `team_models` caches bundles by a hash of what defines them.
+train its DisturbanceGP. With share="kind" the drives of all robots of a kind
+fill one buffer (in robot order) and train one model, which serves them all.
+The team's models are stored in one .npz ("bundle") keyed by robot id; `team_models` caches bundles by a hash of what defines them.
 """
 from __future__ import annotations
 
@@ -42,28 +43,36 @@ def waypoint_drive(model, world: World, low, high, rng: np.random.Generator, dt:
 
 
 def collect_samples(model, regions, steps: int, seed: int, dt: float, capacity: int,
-                    arena: Arena = Arena()) -> SampleBuffer:
-    """Drive one robot through random waypoints for `steps` steps and keep its labelled samples."""
+                    arena: Arena = Arena(), buffer: SampleBuffer | None = None) -> SampleBuffer:
+    """Drive one robot through random waypoints for `steps` steps and keep its labelled samples
+    (in `buffer` if given, else a new one of `capacity`)."""
     rng = np.random.default_rng(seed)
     low, high = np.array([arena.x_min, arena.y_min]) + 0.2, np.array([arena.x_max, arena.y_max]) - 0.2
     start = rng.uniform(low, high)
     x0 = model.state_from_output(start, rng.uniform(-np.pi, np.pi))
     world = World(["collector"], [model], [x0], regions)
-    buffer = SampleBuffer.for_kind(model.kind, capacity)
+    buffer = SampleBuffer.for_kind(model.kind, capacity) if buffer is None else buffer
     for x, res in waypoint_drive(model, world, low, high, rng, dt, steps, keep_in=arena):
         buffer.add(x, residual_label(model, x, res.u_applied[0], res.xdot[0]))
     return buffer
 
 
 def train_team(ids, models, regions, *, steps: int, seed: int, dt: float, capacity: int,
-               k_c: float, d_max: float) -> dict:
-    """{robot id: fitted DisturbanceGP}, one collection drive per robot (seed + index)."""
-    out = {}
-    for k, (rid, model) in enumerate(zip(ids, models)):
-        buf = collect_samples(model, regions, steps, seed + 1000 * k, dt, capacity)
-        cfg = GPConfig(kind=model.kind, k_c=k_c, d_max=d_max, random_state=seed)
-        out[rid] = DisturbanceGP(cfg).fit(buf.X, buf.Y)
-    return out
+               k_c: float, d_max: float, share: str = "robot") -> dict:
+    """{robot id: fitted DisturbanceGP}, one collection drive per robot (seed + index).
+
+    share="robot": one model per robot from its own drive; "kind": one per kind from the
+    drives of all its robots (one buffer of `capacity`), the same object for each of them.
+    """
+    names = [rid if share == "robot" else model.kind for rid, model in zip(ids, models)]
+    buffers, kinds = {}, {}
+    for k, (name, model) in enumerate(zip(names, models)):
+        buffers[name] = collect_samples(model, regions, steps, seed + 1000 * k, dt, capacity,
+                                        buffer=buffers.get(name))
+        kinds[name] = model.kind
+    fitted = {name: DisturbanceGP(GPConfig(kind=kinds[name], k_c=k_c, d_max=d_max, random_state=seed))
+              .fit(buf.X, buf.Y) for name, buf in buffers.items()}
+    return {rid: fitted[name] for rid, name in zip(ids, names)}
 
 
 def save_bundle(models: dict, path) -> None:
@@ -97,11 +106,14 @@ def cache_dir() -> Path:
 
 
 def team_models(ids, models, regions, *, steps: int, seed: int, dt: float, capacity: int,
-                k_c: float, d_max: float, cache: bool = True) -> dict:
+                k_c: float, d_max: float, share: str = "robot", cache: bool = True) -> dict:
     """train_team, cached on disk by everything that determines the result."""
-    key = json.dumps({"v": BUNDLE_VERSION, "ids": list(ids), "kinds": [m.kind for m in models],
-                      "regions": [repr(r) for r in regions], "steps": steps, "seed": seed, "dt": dt,
-                      "capacity": capacity, "k_c": k_c, "d_max": d_max}, sort_keys=True)
+    spec = {"v": BUNDLE_VERSION, "ids": list(ids), "kinds": [m.kind for m in models],
+            "regions": [repr(r) for r in regions], "steps": steps, "seed": seed, "dt": dt,
+            "capacity": capacity, "k_c": k_c, "d_max": d_max}
+    if share != "robot":  # the per-robot key stays as it was: existing caches stay valid
+        spec["share"] = share
+    key = json.dumps(spec, sort_keys=True)
     path = cache_dir() / "models" / (hashlib.sha256(key.encode()).hexdigest()[:16] + ".npz")
     if cache and path.exists():
         try:
@@ -109,7 +121,7 @@ def team_models(ids, models, regions, *, steps: int, seed: int, dt: float, capac
         except ValueError:
             pass  # a damaged cache entry is rebuilt
     trained = train_team(ids, models, regions, steps=steps, seed=seed, dt=dt, capacity=capacity,
-                         k_c=k_c, d_max=d_max)
+                         k_c=k_c, d_max=d_max, share=share)
     if cache:
         save_bundle(trained, path)
     return trained

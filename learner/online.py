@@ -1,10 +1,14 @@
-"""Online disturbance learning: one bounded buffer and one GP set per robot, refit as data arrives.
+"""Online disturbance learning: one bounded buffer and one GP set per robot (or per robot kind), refit as data arrives.
 
 The paper learns the GPs a priori and names learning them while the team works as
 future work; this is that. Pure logic, no I/O, no threads, no clocks: the learner
 process (learner/node.py) owns the transport, the timer and the training thread.
 
-Per robot:
+Models are shared per robot (`share="robot"`, the default: a robot's model knows only where
+that robot drove) or per kind (`share="kind"`: one model per robot kind, fed by every robot
+of that kind, so a robot also knows the regions its teammates crossed). A model's *key* is
+the robot id or the kind name; `plan`, `needs_refit`, `swap` and FitJob speak keys, `add`,
+`psi` and `model` robot ids. Per model:
 - samples (x, u, xdot) become labels y = xdot - f(x) - g(x) u with the robot's
   nominal model (learner.dataset.residual_label) and go into a SampleBuffer (an r-net,
   bounded by `capacity`, so a fit never sees more than `capacity` samples);
@@ -22,7 +26,8 @@ Per robot:
 
 Refitting is split so that the expensive part can run anywhere: `plan` snapshots the
 data (cheap, must run where `add` runs), `FitJob.run` fits (pure, picklable inputs),
-`swap` installs. `refit` is the three in one call minus the swap.
+`swap` installs. `refit` is the three in one call minus the swap. learner.refit runs
+the fits on a background thread (AsyncRefitter) or on a step schedule (SteppedLearner).
 Everything is deterministic given the sequence of add/refit/swap calls.
 """
 from __future__ import annotations
@@ -59,11 +64,14 @@ class PsiEstimate(NamedTuple):
     n_samples: int  # training samples behind the model
 
 
+SHARES = ("robot", "kind")  # one model per robot, or one per robot kind
+
+
 @dataclass(frozen=True)
 class FitJob:
-    """One robot's refit: everything the fit needs, snapshotted. Picklable."""
+    """One model's refit: everything the fit needs, snapshotted. Picklable."""
 
-    robot: str
+    key: str  # the model: a robot id (share="robot") or a kind name (share="kind")
     base: DisturbanceGP  # the model whose theta is kept or warm-starts the optimiser
     X: np.ndarray
     Y: np.ndarray
@@ -78,7 +86,7 @@ class FitJob:
 
 
 @dataclass
-class _Robot:
+class _Model:
     kind: str
     nominal: object
     buffer: SampleBuffer
@@ -95,48 +103,71 @@ class OnlineLearner:
     """Bounded online GP learning for a team: {robot id: kind} in, Psi out.
 
     kinds: {robot id: robot kind} ("unicycle", "single_integrator");
-    k_c, d_max: the box (GPConfig); capacity: samples kept per robot (fit cost O(capacity^3),
+    k_c, d_max: the box (GPConfig); capacity: samples kept per model (fit cost O(capacity^3),
     prediction O(capacity^2)); refit_samples: new stored samples that make a refit due;
     optimize_every: re-optimise the hyperparameters at least every this many refits (and
     whenever the data has doubled since the last optimisation, so early guesses do not
     stick); min_optimize_samples: below this, fits keep the config's initial theta (an
     optimiser on a handful of points returns nonsense); max_label, max_state: samples whose
     |label|_inf (state units per s) or |x|_inf exceed these are rejected as implausible
-    (one corrupt sample must not poison a model); seed: the optimiser's restarts.
+    (one corrupt sample must not poison a model); seed: the optimiser's restarts;
+    share: "robot" (one model per robot) or "kind" (one per robot kind, fed by all its robots).
     """
 
     def __init__(self, kinds: Mapping[str, str], k_c: float = 2.0, d_max: float = 0.10,
                  capacity: int = 200, *, refit_samples: int = 25, optimize_every: int = 5,
                  min_optimize_samples: int = 20, max_label: float = 5.0, max_state: float = 1e3,
-                 seed: int = 0):
+                 seed: int = 0, share: str = "robot"):
         if refit_samples < 1 or optimize_every < 1 or min_optimize_samples < 1:
             raise ValueError("refit_samples, optimize_every and min_optimize_samples must be >= 1")
         if not (max_label > 0 and max_state > 0):
             raise ValueError("max_label and max_state must be > 0")
+        if share not in SHARES:
+            raise ValueError(f"share must be one of {SHARES}, got {share!r}")
+        self.share = share
         self.capacity = int(capacity)
         self.refit_samples = int(refit_samples)
         self.optimize_every = int(optimize_every)
         self.min_optimize_samples = int(min_optimize_samples)
         self.max_label, self.max_state = float(max_label), float(max_state)
-        self._robots: dict[str, _Robot] = {}
+        self._key: dict[str, str] = {}  # robot id -> model key
+        self._models: dict[str, _Model] = {}
         for rid, kind in kinds.items():
             if kind not in ROBOT_KINDS:
                 raise ValueError(f"robot {rid!r}: unknown kind {kind!r}; expected one of {sorted(ROBOT_KINDS)}")
-            cfg = GPConfig(kind=kind, k_c=k_c, d_max=d_max, random_state=seed)
-            self._robots[rid] = _Robot(kind, ROBOT_KINDS[kind](), SampleBuffer.for_kind(kind, self.capacity),
-                                       (DisturbanceGP(cfg), 0))
+            key = rid if share == "robot" else kind
+            self._key[rid] = key
+            if key not in self._models:
+                cfg = GPConfig(kind=kind, k_c=k_c, d_max=d_max, random_state=seed)
+                self._models[key] = _Model(kind, ROBOT_KINDS[kind](), SampleBuffer.for_kind(kind, self.capacity),
+                                           (DisturbanceGP(cfg), 0))
 
     # -- data ------------------------------------------------------------------------
     @property
     def robots(self) -> list[str]:
         """The robot ids, in the order given."""
-        return list(self._robots)
+        return list(self._key)
 
-    def _get(self, robot: str) -> _Robot:
+    @property
+    def keys(self) -> list[str]:
+        """The models' keys: robot ids (share="robot") or kind names (share="kind")."""
+        return list(self._models)
+
+    def key_of(self, robot: str) -> str:
+        """The key of the model that serves `robot` (KeyError for an unknown robot)."""
         try:
-            return self._robots[robot]
+            return self._key[robot]
         except KeyError:
             raise KeyError(f"unknown robot {robot!r}") from None
+
+    def _get(self, robot: str) -> _Model:
+        return self._models[self.key_of(robot)]
+
+    def _get_key(self, key: str) -> _Model:
+        try:
+            return self._models[key]
+        except KeyError:
+            raise KeyError(f"unknown model {key!r} (models: {', '.join(self._models)})") from None
 
     def add(self, robot: str, x: ArrayLike, u: ArrayLike, xdot: ArrayLike) -> bool:
         """One sample: x the state where input u acted, xdot the measured derivative there.
@@ -160,6 +191,11 @@ class OnlineLearner:
         r.pending += stored
         return stored
 
+    def add_measured(self, robot: str, x, u, xdot, dt: float) -> bool:
+        """One sample from a robot's measurement: x the state at the END of an interval of dt seconds
+        over which u was applied and xdot measured (what a RobotState carries). See interval_start."""
+        return self.add(robot, interval_start(self._get(robot).kind, x, xdot, dt), u, xdot)
+
     # -- prediction ------------------------------------------------------------------
     def model(self, robot: str) -> tuple[DisturbanceGP, int]:
         """(current model of `robot`, its version): one atomic read, safe from any thread."""
@@ -172,35 +208,35 @@ class OnlineLearner:
 
     # -- refits ----------------------------------------------------------------------
     def needs_refit(self, min_new: int | None = None) -> list[str]:
-        """Robots with at least `min_new` (default refit_samples) new stored samples since their last fit."""
+        """Model keys with at least `min_new` (default refit_samples) new stored samples since their last fit."""
         k = self.refit_samples if min_new is None else max(1, int(min_new))
-        return [rid for rid, r in self._robots.items() if r.pending >= k]
+        return [key for key, r in self._models.items() if r.pending >= k]
 
-    def _optimize(self, r: _Robot, n: int) -> bool:
+    def _optimize(self, r: _Model, n: int) -> bool:
         if n < self.min_optimize_samples:
             return False
         if r.optimized_at is None:
             return True
         return r.refits_since_opt + 1 >= self.optimize_every or n >= 2 * r.optimized_at
 
-    def plan(self, robots: str | Iterable[str] | None = None) -> list[FitJob]:
-        """Snapshot the data of `robots` (default: all with new samples) into fit jobs.
+    def plan(self, keys: str | Iterable[str] | None = None) -> list[FitJob]:
+        """Snapshot the data of the models `keys` (default: all with new samples) into fit jobs.
 
         Books the refit (pending samples cleared, the optimisation schedule advanced):
-        call `swap` with the jobs' results. Robots without data get no job.
+        call `swap` with the jobs' results. Models without data get no job.
         """
-        if robots is None:
-            robots = self.needs_refit(1)
-        elif isinstance(robots, str):
-            robots = [robots]
+        if keys is None:
+            keys = self.needs_refit(1)
+        elif isinstance(keys, str):
+            keys = [keys]
         jobs = []
-        for rid in robots:
-            r = self._get(rid)
+        for key in keys:
+            r = self._get_key(key)
             n = len(r.buffer)
             if n == 0:
                 continue
             opt = self._optimize(r, n)
-            jobs.append(FitJob(rid, r.slot[0], r.buffer.X, r.buffer.Y, opt))
+            jobs.append(FitJob(key, r.slot[0], r.buffer.X, r.buffer.Y, opt))
             r.pending = 0
             r.refits += 1
             if opt:
@@ -209,32 +245,36 @@ class OnlineLearner:
                 r.refits_since_opt += 1
         return jobs
 
-    def refit(self, robots: str | Iterable[str] | None = None) -> dict[str, DisturbanceGP]:
-        """Fit `robots` (default: all with new samples) now; returns {robot: new model}, not installed."""
+    def refit(self, keys: str | Iterable[str] | None = None) -> dict[str, DisturbanceGP]:
+        """Fit the models `keys` (default: all with new samples) now; returns {key: new model}, not installed."""
         out = {}
-        for job in self.plan(robots):
+        for job in self.plan(keys):
             t0 = time.perf_counter()
-            out[job.robot] = job.run()
+            out[job.key] = job.run()
             self.record_fit(job, time.perf_counter() - t0)
         return out
 
     def record_fit(self, job: FitJob, seconds: float) -> None:
         """Note a job's fit time (`seconds`, wall) for stats() (callers that run jobs themselves)."""
-        self._get(job.robot).last_fit = {"n_samples": job.n_samples, "optimize": job.optimize,
-                                          "seconds": float(seconds)}
+        self._get_key(job.key).last_fit = {"n_samples": job.n_samples, "optimize": job.optimize,
+                                           "seconds": float(seconds)}
 
     def swap(self, models: Mapping[str, DisturbanceGP]) -> None:
-        """Install new models atomically, one robot at a time; each gets version + 1."""
-        for rid, model in models.items():
-            r = self._get(rid)
+        """Install new models {key: model} atomically, one at a time; each gets version + 1."""
+        for key, model in models.items():
+            r = self._get_key(key)
             if not isinstance(model, DisturbanceGP) or model.config.kind != r.kind:
-                raise ValueError(f"robot {rid!r}: not a {r.kind} DisturbanceGP")
+                raise ValueError(f"model {key!r}: not a {r.kind} DisturbanceGP")
             r.slot = (model, r.slot[1] + 1)
 
     def stats(self) -> dict:
-        """Per robot: buffer size, samples offered/stored/rejected, pending, version, refits, last fit."""
-        return {rid: {"kind": r.kind, "buffer": len(r.buffer), "capacity": r.buffer.capacity,
-                      "offered": r.buffer.n_offered, "rejected": r.rejected, "pending": r.pending,
-                      "spacing": r.buffer.spacing, "model_version": r.slot[1],
-                      "model_samples": r.slot[0].n_samples, "refits": r.refits, "last_fit": r.last_fit}
-                for rid, r in self._robots.items()}
+        """Per robot: its model's key, buffer size, samples offered/stored/rejected, pending, version, refits,
+        last fit (robots sharing a model show the same figures)."""
+        out = {}
+        for rid, key in self._key.items():
+            r = self._models[key]
+            out[rid] = {"kind": r.kind, "model": key, "buffer": len(r.buffer), "capacity": r.buffer.capacity,
+                        "offered": r.buffer.n_offered, "rejected": r.rejected, "pending": r.pending,
+                        "spacing": r.buffer.spacing, "model_version": r.slot[1],
+                        "model_samples": r.slot[0].n_samples, "refits": r.refits, "last_fit": r.last_fit}
+        return out

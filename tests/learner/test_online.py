@@ -49,7 +49,7 @@ def run(learner, samples, robot="r1"):
         if learner.needs_refit():
             jobs = learner.plan()
             fit_sizes += [j.n_samples for j in jobs]
-            learner.swap({j.robot: j.run() for j in jobs})
+            learner.swap({j.key: j.run() for j in jobs})
         X.append(x)
         D.append(d)
     return np.array(X), np.array(D), fit_sizes
