@@ -4,8 +4,10 @@
 
 `DisturbanceGP` is one robot's model (fit on states and labels, `psi(x)` the
 hull vertices the robust rows use); `OnlineLearner` keeps a bounded sample
-buffer and a model per robot and refits as samples arrive. Names are imported
-lazily (scikit-learn takes a second to import).
+buffer and a model per robot (or per kind) and refits as samples arrive;
+`AsyncRefitter` runs its refits on a background thread (no transport needed),
+`SteppedLearner` schedules them by control step (deterministic). Names are
+imported lazily (scikit-learn takes a second to import).
 """
 from importlib import import_module
 
@@ -13,6 +15,7 @@ _EXPORTS = {
     "OnlineLearner": "learner.online", "PsiEstimate": "learner.online",
     "DisturbanceGP": "learner.gp", "GPConfig": "learner.gp", "load_model": "learner.gp",
     "save_model": "learner.gp", "residual_label": "learner.dataset",
+    "AsyncRefitter": "learner.refit", "SteppedLearner": "learner.refit",
 }
 __all__ = sorted(_EXPORTS)
 

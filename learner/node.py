@@ -1,7 +1,8 @@
 """The learner process, `mrta learner`: robot states in, each robot's Psi hull vertices out.
 
     mrta learner --scenario exp1 --connect tcp/127.0.0.1:7447            # a-priori GPs
-    mrta learner --scenario exp1 --online --refit-every 2 -e tcp/...     # learned while the team works
+    mrta learner --scenario exp1 --online -e tcp/...                     # learned while the team works
+    mrta learner --scenario exp1 --online --realtime -e tcp/...          # ... by a real-time team
 
 Subscribes to every robot's state (`mrta/<team>/robot/*/state`) and answers valid, plausible
 RobotStates of scenario robots with a Psi on `mrta/<team>/psi/<robot>`: the vertices of
@@ -19,17 +20,24 @@ the embedded run's own, and the payload's x is the float64 state the agent sent,
 bit-identical to the embedded run's at the same state (the lock-step equivalence of the
 distributed system relies on it). model_version stays 0.
 
-Online mode: starts from no data (zero disturbance). Threads:
-- zenoh callback thread(s): decode, Psi from the current model slot (an atomic read), put,
-  then hand the state to the trainer through a bounded queue (full: counted, dropped);
-- trainer thread: drains the queue into learner.online.OnlineLearner (labels, bounded
-  buffers), and refits a robot when `--refit-samples` new samples are stored or, if it has
-  any new sample, every `--refit-every` seconds; the fit runs here, the new model is
-  swapped in atomically, model_version + 1. Fits are bounded by the buffer capacity
-  (~15 ms at 200 samples with the hyperparameters kept, ~0.05-0.4 s when re-optimised,
-  which OnlineLearner does only every few refits). numpy/LAPACK release the GIL during
-  the heavy parts; the switch interval is lowered to 1 ms so the callback waits at most
-  that long for the GIL while a fit runs in Python code;
+Online mode: starts from no data (zero disturbance); learner.online.OnlineLearner holds the
+samples and models, learner.refit runs the fits on background threads.
+- Lock-step (default): the states follow the deterministic step schedule of the embedded run
+  (learner.refit.SteppedLearner, the scenario's [learner] refit_delay, or --refit-delay): the
+  state of step k >= 1 carries the sample of the interval k-1 -> k; a refit started at step k
+  (from the samples up to step k) answers the states of steps >= k + d, and the answer to a
+  state of step k waits for the refits due by then (the allocator waits for a lock-step Psi up
+  to its --psi-timeout). So `mrta launch --online` equals `mrta run --online`, step for step.
+  These states are answered on the zenoh callback thread.
+- Real time (`--realtime`, which the launcher passes for a real-time team): the callback
+  answers from the current model slot (an atomic read), then hands the state to the trainer
+  thread through a bounded queue (full: counted, dropped). The trainer adds the samples and submits a robot's refit when `--refit-samples` new samples
+  are stored or, if it has any new sample, every `--refit-every` seconds; the fits run on an
+  AsyncRefitter's thread and are swapped in as they finish, model_version + 1. Fits are
+  bounded by the buffer capacity (~15 ms at 200 samples with the hyperparameters kept,
+  ~0.05-0.4 s when re-optimised, which OnlineLearner does only every few refits). numpy/LAPACK
+  release the GIL during the heavy parts; the switch interval is lowered to 1 ms so the
+  callback waits at most that long for the GIL while a fit runs in Python code;
 - main thread: heartbeat every second until SIGINT/SIGTERM or the launcher's death
   (mrta.wire.process.stop_event), then stops the trainer, closes the session (try/finally)
   and logs one `stats {json}` line on stderr: Psi published, drops by reason,
@@ -136,10 +144,17 @@ class _LearnerView:
 
 
 class LearnerNode:
-    """Callbacks and the trainer loop; transport objects are handed in (testable without zenoh)."""
+    """Callbacks and the trainer loop; transport objects are handed in (testable without zenoh).
+
+    online_learner: learn online (else `source` serves fixed models); realtime: the team runs in
+    real time (refits on the trainer's timer) rather than lock-step (the step schedule);
+    refit_every (s): the real-time timer and, rounded to steps, the step schedule's period;
+    refit_delay: the step schedule's d (None: the scenario's [learner] refit_delay).
+    """
 
     def __init__(self, scenario, source, keys, drops, *, online_learner=None, refit_every: float = 2.0,
-                 log=None, stop: threading.Event | None = None, realtime: bool = False):
+                 refit_delay: int | None = None, log=None, stop: threading.Event | None = None,
+                 realtime: bool = False):
         from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
 
         self.scenario, self.source, self.keys, self.drops = scenario, source, keys, drops
@@ -158,15 +173,45 @@ class LearnerNode:
         self.errors = 0
         self.backlog_drops = 0
         self.fit_log: deque = deque(maxlen=10_000)
-        self._fitting = False
         self._count_lock = threading.Lock()
+        self._learn_lock = threading.Lock()  # every OnlineLearner call (lock-step callbacks, trainer)
         self._queue = None
         self.stop = stop if stop is not None else threading.Event()
         self.view: _LearnerView | None = None  # the live view, when the launcher records or a viewer runs
+        self.realtime = realtime
+        self.stepped = self.refitter = None
         if online_learner is not None:
             import queue
 
-            self._queue = queue.Queue(maxsize=QUEUE_SIZE)
+            from learner.refit import AsyncRefitter
+            from mrta.run.embedded import stepped_learner
+
+            # the fits run on its thread; the step schedule takes their results when due, the
+            # real-time trainer as they finish
+            self.refitter = AsyncRefitter(online_learner, on_fit=self._fitted, on_error=self._fit_failed)
+            if realtime:
+                self._queue = queue.Queue(maxsize=QUEUE_SIZE)
+            else:
+                self.stepped = stepped_learner(scenario, online_learner, delay=refit_delay,
+                                               refit_every=refit_every, refitter=self.refitter)
+
+    @property
+    def _fitting(self) -> bool:
+        return self.refitter is not None and self.refitter.fitting
+
+    def _fitted(self, job, model, seconds: float) -> None:
+        self.fit_log.append((job.key, job.n_samples, job.optimize, seconds))
+        self.log.debug("refit %s on %d samples (%s) in %.1f ms", job.key, job.n_samples,
+                       "optimised" if job.optimize else "theta kept", seconds * 1e3)
+
+    def _fit_failed(self, job, exc) -> None:  # the old model keeps serving; the next data tries again
+        self.errors += 1
+        self.log.error("refit of %s failed: %s: %s", job.key, type(exc).__name__, exc)
+
+    def close(self) -> None:
+        """Stop the refit threads (a fit in progress is abandoned: daemon threads)."""
+        if self.refitter is not None:
+            self.refitter.close()
 
     # -- zenoh callback thread ---------------------------------------------------------
     def on_state(self, sample) -> None:
@@ -202,6 +247,12 @@ class LearnerNode:
         if reason is not None:
             self.drops.drop("state", reason, st.robot)
             return
+        if self.stepped is not None:  # lock-step online: this step's sample, for the step schedule
+            import numpy as np
+
+            with self._learn_lock:
+                self.stepped.offer(st.robot, st.step, np.array(st.x, dtype=float), np.array(st.u, dtype=float),
+                                   np.array(st.xdot, dtype=float))
         if due:
             self._publish(st, t0)
         if self._queue is not None and st.step != 0:  # step 0 is the initial state: no interval behind it
@@ -224,7 +275,11 @@ class LearnerNode:
         from mrta.wire import Psi, WireError, encode
 
         x = np.array(st.x, dtype=float)
-        est = self.source.psi(st.robot, x)
+        if self.stepped is not None:  # lock-step online: the models the step schedule has for this step
+            with self._learn_lock:
+                est = self.stepped.psi(st.robot, st.step, x)
+        else:
+            est = self.source.psi(st.robot, x)
         try:
             msg = Psi(st.robot, st.step, st.seq, st.x, est.vertices, est.model_version, est.n_samples)
         except WireError as exc:  # e.g. non-finite vertices from an extreme state: never published
@@ -237,59 +292,46 @@ class LearnerNode:
             self.published += 1
         (self.latency.fitting if self._fitting else self.latency.idle).append(time.perf_counter() - t0)
 
-    # -- trainer thread ----------------------------------------------------------------
+    # -- trainer thread (real time) ---------------------------------------------------
     def _drain(self, timeout: float = 0.0) -> int:
         """Move queued states into the learner; wait up to `timeout` for the first one."""
         import queue
 
-        from learner.online import interval_start
+        import numpy as np
 
-        n = 0
+        got = []
         while True:
             try:
-                st = self._queue.get(timeout=timeout) if (timeout > 0 and n == 0) else self._queue.get_nowait()
+                got.append(self._queue.get(timeout=timeout) if (timeout > 0 and not got) else self._queue.get_nowait())
             except queue.Empty:
-                return n
-            # The sample belongs to the state where u acted, one interval before st.x.
-            x0 = interval_start(st.kind, st.x, st.xdot, self.scenario.dt)
-            try:
-                self.learner.add(st.robot, x0, st.u, st.xdot)
-            except ValueError:  # cannot happen for a validated state of the right kind
-                self.errors += 1
-            n += 1
+                break
+        with self._learn_lock:
+            for st in got:
+                try:  # the sample belongs to the state where u acted, one interval before st.x
+                    self.learner.add_measured(st.robot, np.array(st.x), np.array(st.u), np.array(st.xdot),
+                                              self.scenario.dt)
+                except ValueError:  # cannot happen for a validated state of the right kind
+                    self.errors += 1
+        return len(got)
 
     def train_loop(self) -> None:
+        """Real-time online learning until `stop`: samples in, refits submitted and swapped in as they finish."""
+        if self._queue is None:  # lock-step: the step schedule does the learning
+            return
         last = time.monotonic()
         while not self.stop.is_set():
             self._drain(timeout=0.05)
             now = time.monotonic()
-            due = self.learner.needs_refit()
-            if now - last >= self.refit_every:
-                due = self.learner.needs_refit(1)
-                last = now
-            if not due:
-                continue
-            for job in self.learner.plan(due):
-                if self.stop.is_set():
-                    return
-                self._fitting = True
-                t = time.perf_counter()
-                try:
-                    model = job.run()
-                except Exception as exc:  # keep serving the old model; try again with the next data
-                    self.errors += 1
-                    self.log.error("refit of %s failed: %s: %s", job.robot, type(exc).__name__, exc)
+            with self._learn_lock:
+                self.refitter.poll()
+                due = self.learner.needs_refit()
+                if now - last >= self.refit_every:
+                    due = self.learner.needs_refit(1)
+                    last = now
+                if self.refitter.busy or not due:  # one round of refits at a time, as the data allows
                     continue
-                finally:
-                    self._fitting = False
-                dt = time.perf_counter() - t
-                self.learner.record_fit(job, dt)
-                self.learner.swap({job.robot: model})
-                self.fit_log.append((job.robot, job.n_samples, job.optimize, dt))
-                self.log.debug("refit %s on %d samples (%s) in %.1f ms -> version %d", job.robot, job.n_samples,
-                               "optimised" if job.optimize else "theta kept", dt * 1e3,
-                               self.learner.model(job.robot)[1])
-                self._drain()  # keep the buffers current between robots' fits
+                for job in self.learner.plan(due):
+                    self.refitter.submit([job])  # one batch per model: each is swapped in as soon as it is done
 
     def stats(self) -> dict:
         import numpy as np
@@ -306,17 +348,22 @@ class LearnerNode:
                         "n": len(s), "median_ms": round(float(np.median(s)) * 1e3, 2),
                         "max_ms": round(float(np.max(s)) * 1e3, 2),
                         "max_samples": max(n for (_, n, o, _) in self.fit_log if o == opt)}
+        if self.stepped is not None:
+            out["schedule"] = {"refit_delay": self.stepped.delay, "refit_period": self.stepped.period,
+                               "closed_step": self.stepped.closed, "late": self.stepped.late}
         if self.learner is not None:
             out["robots"] = {rid: {k: v[k] for k in ("buffer", "offered", "rejected", "model_version", "refits")}
                              for rid, v in self.learner.stats().items()}
         return out
 
 
-def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool = False, realtime: bool = False,
-         refit_every: float = 2.0, refit_samples: int = 25, optimize_every: int = 5,
-         verbose: bool = False, models: dict | None = None, stop: threading.Event | None = None,
-         name: str = NAME) -> int:
-    """Run the learner until SIGINT/SIGTERM, the launcher's death, or `stop` is set. Returns 0."""
+def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool = False,
+         refit_every: float | None = None, refit_samples: int | None = None, optimize_every: int | None = None,
+         refit_delay: int | None = None, verbose: bool = False, models: dict | None = None,
+         stop: threading.Event | None = None, name: str = NAME, realtime: bool = False) -> int:
+    """Run the learner until SIGINT/SIGTERM, the launcher's death, or `stop` is set. Returns 0.
+
+    The online refit parameters default to the scenario's [learner] table."""
     import zenoh
 
     from mrta.wire.process import Heartbeater, say_ready, setup_logging, stop_event
@@ -330,11 +377,11 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
     kinds = {r.id: r.kind for r in scenario.robots}
     lc = scenario.learner
     learner = None
+    refit_every = lc.refit_every if refit_every is None else refit_every
     if online:
-        from learner.online import OnlineLearner
+        from mrta.run.embedded import online_learner
 
-        learner = OnlineLearner(kinds, k_c=lc.k_c, d_max=lc.d_max, capacity=lc.capacity,
-                                refit_samples=refit_samples, optimize_every=optimize_every, seed=seed)
+        learner = online_learner(scenario, seed, refit_samples=refit_samples, optimize_every=optimize_every)
         source = learner
     else:
         if models is None:
@@ -357,7 +404,7 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
 
     stop = stop if stop is not None else stop_event()
     node = LearnerNode(scenario, source, keys, DropCounter(), online_learner=learner,
-                       refit_every=refit_every, log=log, stop=stop, realtime=realtime)
+                       refit_every=refit_every, refit_delay=refit_delay, log=log, stop=stop, realtime=realtime)
     from mrta.run.live import ProcessLog
 
     plog = ProcessLog.from_env()
@@ -378,7 +425,7 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
             # held until the session closes: a dropped token is undeclared
             token = session.liveliness().declare_token(keys.alive("learner", name, new_instance()))  # noqa: F841
             heart = Heartbeater(session, keys, name, "learner", period=HEARTBEAT_PERIOD, lockstep=not realtime)
-            if learner is not None:
+            if learner is not None and realtime:
                 trainer = threading.Thread(target=node.train_loop, name="learner-trainer", daemon=True)
                 trainer.start()
             subscriber = session.declare_subscriber(keys.all_states, node.on_state)  # noqa: F841
@@ -391,7 +438,8 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
         finally:
             stop.set()
             if trainer is not None:
-                trainer.join(timeout=0.5)  # a fit in progress finishes or is abandoned (daemon thread)
+                trainer.join(timeout=0.5)
+            node.close()  # a fit in progress is abandoned (daemon threads)
             session.close()
             if plog is not None:
                 plog.close()
@@ -407,10 +455,10 @@ def _cmd_learner(args) -> int:
     from mrta.wire.process import default_router
     from mrta.wire.session import config_from_args
 
-    if not args.refit_every > 0:
+    if args.refit_every is not None and not args.refit_every > 0:
         raise UserError(f"--refit-every must be > 0, got {args.refit_every}")
-    if args.refit_samples < 1 or args.optimize_every < 1:
-        raise UserError("--refit-samples and --optimize-every must be >= 1")
+    if any(v is not None and v < 1 for v in (args.refit_samples, args.optimize_every, args.refit_delay)):
+        raise UserError("--refit-samples, --optimize-every and --refit-delay must be >= 1")
     scenario = load_scenario(args.scenario)
     try:
         from mrta.wire import Keys, WireError
@@ -424,7 +472,8 @@ def _cmd_learner(args) -> int:
         raise UserError(f"zenoh configuration: {exc}") from exc
     return main(conf, scenario, team=args.team, seed=args.seed, online=args.online, realtime=args.realtime,
                 refit_every=args.refit_every, refit_samples=args.refit_samples,
-                optimize_every=args.optimize_every, verbose=args.verbose, name=args.name)
+                optimize_every=args.optimize_every, refit_delay=args.refit_delay, verbose=args.verbose,
+                name=args.name, realtime=args.realtime)
 
 
 def add_command(sub) -> None:
@@ -440,12 +489,19 @@ def add_command(sub) -> None:
                         "(default: lock-step, once per robot per step)")
     p.add_argument("--online", action="store_true",
                    help="learn the GPs from the robots' streams, starting from no data (default: a-priori models)")
-    p.add_argument("--refit-every", type=float, default=2.0, metavar="S",
-                   help="online: refit a robot with new samples at least every S seconds (default 2)")
-    p.add_argument("--refit-samples", type=int, default=25, metavar="N",
-                   help="online: refit a robot as soon as N new samples are stored (default 25)")
-    p.add_argument("--optimize-every", type=int, default=5, metavar="K",
-                   help="online: re-optimise the hyperparameters every K refits (default 5; "
+    p.add_argument("--refit-every", type=float, default=None, metavar="S",
+                   help="online: refit a model with new samples at least every S seconds (lock-step: every "
+                        "round(S / dt) steps; default: the scenario's [learner] refit_every, 2)")
+    p.add_argument("--refit-samples", type=int, default=None, metavar="N",
+                   help="online: refit a model as soon as N new samples are stored (default: [learner], 25)")
+    p.add_argument("--optimize-every", type=int, default=None, metavar="K",
+                   help="online: re-optimise the hyperparameters every K refits (default: [learner], 5; "
                         "also when the data doubled); the others keep them")
+    p.add_argument("--realtime", action="store_true",
+                   help="the team runs in real time (online: refits on a timer); default: lock-step (online: "
+                        "the deterministic step schedule of `mrta run --online`)")
+    p.add_argument("--refit-delay", type=int, default=None, metavar="D",
+                   help="online, lock-step: a refit started at step k answers the states of steps >= k + D "
+                        "(default: the scenario's [learner] refit_delay; as `mrta run --online`)")
     add_node_args(p, name_default=NAME)
     p.set_defaults(func=_cmd_learner)

@@ -61,6 +61,8 @@ def _cmd_run(args) -> int:
     from mrta.config import load_scenario
 
     scenario = load_scenario(args.scenario)
+    if args.refit_delay is not None and args.refit_delay < 1:
+        raise UserError(f"--refit-delay must be >= 1 step, got {args.refit_delay}")
     out = Path(args.out or Path("out") / scenario.name)
     modes = ["robust", "baseline"] if args.mode == "both" else [args.mode]
     summaries, runs = [], {}
@@ -71,7 +73,8 @@ def _cmd_run(args) -> int:
         try:
             result = run_embedded(scenario, mode, args.seed, progress=progress,
                                   on_step=None if view is None else (lambda k, t, o: view.log(k, t, o.rows,
-                                                                                             o.decision.status)))
+                                                                                             o.decision.status)),
+                                  online=args.online, refit_delay=args.refit_delay)
         except ValueError as exc:  # e.g. a damaged model file named by the scenario
             raise UserError(str(exc)) from exc
         finally:
@@ -117,10 +120,16 @@ def _cmd_bench(args) -> int:
         from mrta.bench.loop import main as bench_loop
 
         return bench_loop(args)
+    if args.what == "online":
+        from mrta.bench.online import main as bench_online
+
+        return bench_online(args)
     raise UserError(f"bench: unknown benchmark {args.what!r}")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from mrta.run.args import add_online_args
+
     parser = argparse.ArgumentParser(prog="mrta", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -130,10 +139,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("bench", help="benchmarks that print their figures")
-    p.add_argument("what", choices=["solver", "run", "loop"],
-                   help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency")
+    p.add_argument("what", choices=["solver", "run", "loop", "online"],
+                   help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency; "
+                        "online: real-time online learning (exp1), the claims as PASS/MISS")
     p.add_argument("--quick", action="store_true", help="fewer instances (a smoke run)")
-    p.add_argument("--instances", type=int, default=None, help="instances per size")
+    p.add_argument("--instances", type=int, default=None, help="instances per size (bench online: runs)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.add_argument("--scenario", default=None,
@@ -146,7 +156,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--mode", choices=MODES, default="robust")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the a-priori data-collection drive")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the a-priori data-collection drive (online: of the GP optimiser)")
+    add_online_args(p, "robust mode learns the disturbances while the team works, from no data; refits are "
+                       "scheduled by step count, so the run is deterministic (and equals `mrta launch --online`)")
     g = p.add_argument_group("rerun (rr.script_add_args' flags; recording.rrd in --out is written in any case)")
     g.add_argument("--headless", action="store_true", help="no live view (the default)")
     g.add_argument("--connect", action="store_true", help="stream the run live to a running viewer at --url")

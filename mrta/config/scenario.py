@@ -79,9 +79,17 @@ class RegionSpec:
 class LearnerSpec:
     k_c: float = 2.0  # box half-width in standard deviations
     d_max: float = 0.10  # m/s (state-space units per second), cap on every psi
-    capacity: int = 200  # samples kept per robot
+    capacity: int = 200  # samples kept per model
     model: str = ""  # a-priori model file; empty: collect and train before the run (cached)
     collect_steps: int = 2400  # length of the a-priori data-collection drive, steps per robot
+    share: str = "robot"  # one disturbance model per "robot", or per robot "kind" (fed by all its robots)
+    # online learning (`--online`): when refits happen
+    refit_samples: int = 25  # refit a model as soon as this many new samples are stored
+    refit_every: float = 2.0  # s: and at least this often if it has any new sample
+    optimize_every: int = 5  # re-optimise the hyperparameters every this many refits (or when the data doubled)
+    # steps, deterministic online (embedded, lock-step): a refit started at step k is used from step k + this
+    # (~ a round of four 15 ms fits, or one optimising fit, in real time at dt = 33 ms)
+    refit_delay: int = 3
 
 
 @dataclass(frozen=True)
@@ -288,7 +296,17 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
                           d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True),
                           capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True),
                           model=_str(lrn, "model", "learner.", dl.model),
-                          collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True))
+                          collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True),
+                          share=_str(lrn, "share", "learner.", dl.share),
+                          refit_samples=_num(lrn, "refit_samples", "learner.", dl.refit_samples, positive=True,
+                                             integer=True),
+                          refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True),
+                          optimize_every=_num(lrn, "optimize_every", "learner.", dl.optimize_every, positive=True,
+                                              integer=True),
+                          refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True,
+                                           integer=True))
+    if learner.share not in ("robot", "kind"):  # learner.online.SHARES (not imported: robots read scenarios too)
+        raise ScenarioError(f"learner.share: {learner.share!r} is not one of robot, kind")
 
     focus = _str(data, "focus_robot", "", robots[0].id)
     if focus not in [r.id for r in robots]:

@@ -57,6 +57,10 @@ allocator or the router ends the run 3 s later (unless a restart follows).
 """
 
 READY_TIMEOUT = 180.0  # s for a child's "ready" line (a learner may train its a-priori GPs first)
+# s, lock-step online: the allocator waits this long for a Psi, which may wait for a scheduled refit (an
+# optimising fit takes ~0.05-0.4 s, seconds on a loaded machine); a learner that is gone is still noticed
+# by its liveliness token.
+ONLINE_PSI_TIMEOUT = 30.0
 
 
 # --- router -------------------------------------------------------------------------------
@@ -270,8 +274,11 @@ def _cmd_launch(args) -> int:
         # allocator, which starts its steps once it sees the whole team (and the learner) alive
         first = []
         if args.mode == "robust":
+            online = ["--online"] if args.online else []
+            if args.online and args.refit_delay is not None:
+                online += ["--refit-delay", str(args.refit_delay)]
             first.append(("learner", base + ["learner", "--scenario", scenario_file, "--seed", str(args.seed)]
-                          + (["--online"] if args.online else []) + clock + zargs + identity("learner")))
+                          + online + clock + zargs + identity("learner")))
         elif args.online:
             log.info("baseline mode uses no disturbance model: no learner started")
         first += [(f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs
@@ -281,6 +288,8 @@ def _cmd_launch(args) -> int:
                         "--out", str(out), "--recording-id", recording_id] + clock + zargs + identity("allocator")
         if args.steps is not None:
             alloc += ["--steps", str(args.steps)]
+        if args.online and args.mode == "robust" and not args.realtime:
+            alloc += ["--psi-timeout", str(ONLINE_PSI_TIMEOUT)]
         for u in urls:
             alloc += ["--rerun-url", u]
         stages.append([("allocator", alloc)])
@@ -409,6 +418,7 @@ def _note_recording(summary_path, record: str) -> None:
 
 def add_commands(sub) -> None:
     """`mrta router` and `mrta launch`."""
+    from mrta.run.args import add_online_args
     from mrta.wire.session import add_zenoh_args, add_zenoh_flags
 
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
@@ -422,7 +432,8 @@ def add_commands(sub) -> None:
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
-    p.add_argument("--online", action="store_true", help="the learner learns the disturbances while the team works")
+    add_online_args(p, "the learner learns the disturbances while the team works (lock-step: on the step "
+                       "schedule of `mrta run --online`, the same trace; --realtime: refits on a timer)")
     g = p.add_argument_group("rerun (its script_add_args flags; --connect is the zenoh router's here, so "
                              "--rerun-url names a running viewer)")
     g.add_argument("--viewer", choices=("web", "native", "none"), default="web",

@@ -5,6 +5,13 @@ states -> Psi (robust mode) -> allocator.team_step (rows + MIQP, safety filter,
 trace rows; the same function the distributed allocator runs) -> world step
 (true, disturbed dynamics). Timings of each part are kept so the benchmark can
 say where the time goes.
+
+Psi comes from the a-priori GPs (trained before the run, as in the paper), or, with
+online=True, from GPs learned while the team works, starting from no data: every
+state of step k >= 1 gives each robot a sample of the interval k-1 -> k, and refits
+follow learner.refit.SteppedLearner's step schedule (a refit started at step k is used
+from step k + [learner] refit_delay). The lock-step learner process follows the same
+schedule on the same samples, so `mrta launch --online` equals `mrta run --online`.
 """
 from __future__ import annotations
 
@@ -14,6 +21,8 @@ import numpy as np
 from allocator.controller import AdaptiveAllocator
 from allocator.team_step import RunStats, team_step
 from learner.apriori import load_bundle, team_models
+from learner.online import OnlineLearner
+from learner.refit import AsyncRefitter, SteppedLearner
 from mrta.config import Scenario, team_config
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
@@ -27,13 +36,37 @@ def disturbance_models(scenario: Scenario, seed: int) -> dict:
         return load_bundle(scenario.learner.model)
     lc = scenario.learner
     return team_models(scenario.robot_ids, scenario.models(), scenario.world_regions(), steps=lc.collect_steps,
-                       seed=seed, dt=scenario.dt, capacity=lc.capacity, k_c=lc.k_c, d_max=lc.d_max)
+                       seed=seed, dt=scenario.dt, capacity=lc.capacity, k_c=lc.k_c, d_max=lc.d_max, share=lc.share)
+
+
+def online_learner(scenario: Scenario, seed: int, **overrides) -> OnlineLearner:
+    """The scenario's OnlineLearner, untrained ([learner] k_c, d_max, capacity, share, refit_samples,
+    optimize_every; `overrides` replace any of them); seed: the optimiser's restarts."""
+    lc = scenario.learner
+    kw = dict(k_c=lc.k_c, d_max=lc.d_max, capacity=lc.capacity, refit_samples=lc.refit_samples,
+              optimize_every=lc.optimize_every, share=lc.share)
+    kw.update({k: v for k, v in overrides.items() if v is not None})
+    return OnlineLearner({r.id: r.kind for r in scenario.robots}, seed=seed, **kw)
+
+
+def stepped_learner(scenario: Scenario, learner: OnlineLearner, *, delay: int | None = None,
+                    refitter: AsyncRefitter | None = None, refit_every: float | None = None) -> SteppedLearner:
+    """The deterministic step schedule of online learning: [learner] refit_delay (steps) and
+    refit_every (s, rounded to steps) unless given."""
+    lc = scenario.learner
+    period = max(1, int(round((refit_every if refit_every is not None else lc.refit_every) / scenario.dt)))
+    return SteppedLearner(learner, delay=lc.refit_delay if delay is None else delay, period=period,
+                          dt=scenario.dt, refitter=refitter)
 
 
 def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models=None,
-                 progress=None, on_step=None) -> RunResult:
+                 progress=None, on_step=None, online: bool = False, refit_delay: int | None = None) -> RunResult:
     """Run the scenario; `models` overrides the disturbance models (robust mode); progress(k, n) is called
-    per step, and on_step(k, t, out) with the step's allocator.team_step.StepOutput (a live view)."""
+    per step, and on_step(k, t, out) with the step's allocator.team_step.StepOutput (a live view).
+
+    online: robust mode learns its GPs during the run from no data, on the step schedule
+    (refit_delay: steps from a refit's start to its use; default [learner] refit_delay).
+    """
     ids = scenario.robot_ids
     bodies = scenario.models()
     world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
@@ -43,26 +76,49 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
     allocator = AdaptiveAllocator(team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(ids)})
     stats = RunStats()
     t0 = time.perf_counter()
-    gps = (models if models is not None else disturbance_models(scenario, seed)) if mode == "robust" else {}
+    robust = mode == "robust"
+    stepped = stepped_learner(scenario, online_learner(scenario, seed), delay=refit_delay) \
+        if robust and online else None
+    gps = (models if models is not None else disturbance_models(scenario, seed)) if robust and not online else {}
     stats.add_time("learner_setup", time.perf_counter() - t0)
 
     trace = Trace(scenario.task_ids)
     n_steps = scenario.steps
+    last = None  # the previous world step: what the states of this step measured
     for k in range(n_steps):
         states = [x.copy() for x in world.states]
         t1 = time.perf_counter()
-        psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
+        if stepped is not None:
+            if last is not None:  # as the learner process gets them: the RobotState of step k
+                for i, rid in enumerate(ids):
+                    stepped.offer(rid, k, states[i], last.u_applied[i], last.xdot[i])
+            psis = [stepped.psi(rid, k, x).vertices for rid, x in zip(ids, states)]
+        else:
+            psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
         stats.add_time("gp_predict", time.perf_counter() - t1)
         out = team_step(allocator, safety, k, k * scenario.dt, ids, bodies, states, psis)
         stats.add(out)
         for row in out.rows:
             trace.add(row)
         t2 = time.perf_counter()
-        world.step(out.u_safe, scenario.dt)
+        last = world.step(out.u_safe, scenario.dt)
         monitor.update(bodies, world.states, out.u_safe)
         stats.add_time("world", time.perf_counter() - t2)
         if on_step is not None:
             on_step(k, k * scenario.dt, out)
         if progress is not None:
             progress(k + 1, n_steps)
-    return RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
+    result = RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
+    if stepped is not None:
+        result.learner = learner_summary(stepped)
+    return result
+
+
+def learner_summary(stepped: SteppedLearner) -> dict:
+    """What summary.json reports of an online run's learning: refits, fit errors, late fits, per-model versions."""
+    st = stepped.learner.stats()
+    models = {}
+    for v in st.values():
+        models[v["model"]] = {"version": v["model_version"], "samples": v["model_samples"], "refits": v["refits"]}
+    return {"share": stepped.learner.share, "refit_delay": stepped.delay, "refit_period": stepped.period,
+            "fit_errors": stepped.fit_errors, "late": stepped.late, "models": models}

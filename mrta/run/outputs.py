@@ -31,6 +31,7 @@ class RunResult:
     solve_times: list = field(default_factory=list)
     statuses: dict = field(default_factory=dict)
     filter_fallbacks: int = 0
+    learner: dict | None = None  # online learning: refits, late fits, models (embedded.learner_summary)
 
     @classmethod
     def from_stats(cls, stats, scenario, mode: str, seed: int, trace, violations: dict, events: dict) -> "RunResult":

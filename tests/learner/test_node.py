@@ -349,3 +349,41 @@ def test_node_logic_in_process_without_zenoh():
     assert st["drops"] == {"state:undecodable": 1, "state:spoofed": 1, "state:empty": 1}
     assert st["errors"] == 0 and st["published"] == 202
     assert st["robots"]["r1"]["offered"] >= 199 and st["latency"]["idle"]["n"] + st["latency"]["during_fit"]["n"] == 202
+
+
+def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
+    """--realtime: Psi from the current model at once; the trainer learns from a queue and swaps fits in."""
+    from learner.node import LearnerNode
+    from learner.online import OnlineLearner
+    from mrta.wire import DropCounter, decode
+
+    sc = load_scenario("exp1")
+    learner = OnlineLearner({r.id: r.kind for r in sc.robots}, refit_samples=10)
+    node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1, realtime=True)
+    assert node.stepped is None
+    pubs = {(rid, ls): _Pub() for rid in learner.robots for ls in (True, False)}
+    node.publishers.update(pubs)
+    trainer = threading.Thread(target=node.train_loop, daemon=True)
+    trainer.start()
+    try:
+        for k, x, xdot, u in slope_drive(200):
+            node.on_state(_Sample(KEYS.state("r1"), encode(
+                RobotState("r1", k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
+        assert len(pubs[("r1", True)].sent) == 200  # answered on the callback, never waiting for a fit
+        deadline = time.monotonic() + 30
+        def learned():
+            with node._learn_lock:
+                return learner.model("r1")[1] >= 1 and learner.stats()["r1"]["offered"] == 200
+
+        while not learned() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert learned(), learner.stats()["r1"]
+    finally:
+        node.stop.set()
+        trainer.join(timeout=5)
+        node.close()
+    assert not trainer.is_alive()
+    st = node.stats()
+    assert st["errors"] == 0 and st["fit_theta_kept"]["n"] + st.get("fit_optimised", {}).get("n", 0) >= 1
+    assert "schedule" not in st
+    assert decode(pubs[("r1", True)].sent[0], Psi).model_version == 0

@@ -206,3 +206,12 @@ def test_a_kind_model_is_fed_by_every_robot_of_the_kind():
     assert per_kind.psi("q1", [0.0, 0.0]).model_version == 0  # its own kind's model, never fed
     with pytest.raises(ValueError):
         OnlineLearner({"r1": "unicycle"}, share="team")
+
+
+def test_the_learner_package_exports_the_online_api():
+    import learner
+
+    assert (learner.OnlineLearner, learner.AsyncRefitter, learner.SteppedLearner) == \
+        (OnlineLearner, AsyncRefitter, SteppedLearner)
+    with pytest.raises(AttributeError):
+        learner.NoSuchThing  # noqa: B018

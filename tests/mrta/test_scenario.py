@@ -51,6 +51,9 @@ def test_shipped_scenarios_load_by_bare_name(name):
     ({"gamma": {"kind": "quadratic"}}, "gamma.kind"),
     ({"safety": {"decompose": "yes"}}, "safety.decompose: must be true or false"),
     ({"focus_robot": "zz"}, "focus_robot"),
+    ({"learner": {"share": "team"}}, "learner.share: 'team' is not one of robot, kind"),
+    ({"learner": {"refit_delay": 0}}, "learner.refit_delay: must be > 0"),
+    ({"learner": {"refit_samples": 2.5}}, "learner.refit_samples: expected an integer"),
     ({"disturbances": [{"id": "d", "x_min": 1, "x_max": 0, "y_min": 0, "y_max": 1, "a": 0.1}]}, "disturbances[0].x_min"),
 ])
 def test_bad_scenarios_name_the_key(changes, key):
