@@ -29,6 +29,7 @@ import json
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -124,17 +125,27 @@ def test_two_embedded_online_runs_are_identical(online):
     assert max_difference(online["data"], again, rows) == 0.0
 
 
-def test_lockstep_online_launch_equals_the_embedded_online_run(tmp_path, child_env):
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", "exp1", "--online", "--viewer", "none",
-                           "--steps", str(LOCKSTEP_STEPS), "--out", str(tmp_path), "-v"],
+@pytest.mark.parametrize("share", ["robot", "kind"])
+def test_lockstep_online_launch_equals_the_embedded_online_run(tmp_path, child_env, share):
+    """Per kind, the four robots feed one model: the samples of a step go in in robot order on both sides."""
+    scenario = "exp1"
+    if share == "kind":
+        text = Path(load_scenario("exp1").source).read_text(encoding="utf-8")
+        assert "[learner]\n" in text
+        scenario = str(tmp_path / "exp1_kind.toml")
+        Path(scenario).write_text(text.replace("[learner]\n", '[learner]\nshare = "kind"\n'), encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", scenario, "--online", "--viewer", "none",
+                           "--steps", str(LOCKSTEP_STEPS), "--out", str(tmp_path / "out"), "-v"],
                           capture_output=True, text=True, env=child_env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]
     (line,) = [ln for ln in proc.stderr.splitlines() if "learner: INFO stats {" in ln]
     stats = json.loads(line.split(" stats ", 1)[1])
     assert stats["schedule"]["late"] == 0 and stats["errors"] == 0, stats
     assert all(r["model_version"] >= 3 for r in stats["robots"].values()), stats["robots"]  # it learned
-    ref = run_embedded(_short(LOCKSTEP_STEPS), "robust", 0, online=True)
-    got = load_trace(tmp_path / "trace.csv")
+    sc = _short(LOCKSTEP_STEPS)
+    ref = run_embedded(replace(sc, learner=replace(sc.learner, share=share)), "robust", 0, online=True)
+    assert list(ref.learner["models"]) == (sc.robot_ids if share == "robot" else ["unicycle"])
+    got = load_trace(tmp_path / "out" / "trace.csv")
     assert max_difference(got, ref.trace.arrays()) == 0.0
-    ev = json.loads((tmp_path / "summary.json").read_text())["allocator_events"]
+    ev = json.loads((tmp_path / "out" / "summary.json").read_text())["allocator_events"]
     assert ev["psi_timeouts"] == 0 and ev["psi_nominal"] == 0 and ev["psi_last_used"] == 0, ev
