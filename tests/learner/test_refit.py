@@ -215,3 +215,22 @@ def test_the_learner_package_exports_the_online_api():
         (OnlineLearner, AsyncRefitter, SteppedLearner)
     with pytest.raises(AttributeError):
         learner.NoSuchThing  # noqa: B018
+
+
+def test_apriori_models_per_kind_pool_the_drives_of_all_robots_of_the_kind():
+    from learner.apriori import train_team
+    from sim.robots import SingleIntegrator
+
+    models = [Unicycle(), Unicycle(), SingleIntegrator()]
+    region = [DisturbanceRegion(-0.4, 0.4, -1.0, 1.0, 0.02)]
+    kw = dict(steps=300, seed=0, dt=DT, capacity=60, k_c=2.0, d_max=0.1)
+    per_robot = train_team(["r1", "r2", "q1"], models, region, share="robot", **kw)
+    per_kind = train_team(["r1", "r2", "q1"], models, region, share="kind", **kw)
+    assert per_kind["r1"] is per_kind["r2"] and per_kind["q1"] is not per_kind["r1"]
+    assert per_robot["r1"] is not per_robot["r2"]
+    assert per_kind["r1"].n_samples <= 60  # one buffer of the capacity, holding samples of both drives
+    kept = {tuple(row) for row in per_kind["r1"].X}
+    for rid in ("r1", "r2"):
+        assert kept & {tuple(row) for row in per_robot[rid].X}, rid
+    x = np.array([0.6, 0.2, 0.3])  # the single integrator's model is its own, from its own drive
+    assert np.array_equal(per_kind["q1"].psi(x[:2]), per_robot["q1"].psi(x[:2]))
