@@ -11,9 +11,10 @@ import pytest
 
 from learner.gp import DisturbanceGP
 from learner.online import OnlineLearner
+from learner.apriori import waypoint_drive
 from learner.refit import AsyncRefitter, SteppedLearner
 from sim.robots import Unicycle
-from sim.world import Arena, DisturbanceRegion, World
+from sim.world import DisturbanceRegion, World
 
 DT = 0.033
 
@@ -21,16 +22,10 @@ DT = 0.033
 def stream(steps, seed=0):
     """(x where u acted, u applied, xdot measured, None) of a waypoint drive through the slope."""
     rng = np.random.default_rng(seed)
-    m, arena = Unicycle(), Arena()
+    m = Unicycle()
     world = World(["r"], [m], [m.state_from_output(rng.uniform(-1.2, 1.2, 2) * [1, 0.6], rng.uniform(-3, 3))],
-                  [DisturbanceRegion(-0.4, 0.4, arena.y_min, arena.y_max, 0.02)])
-    goal = rng.uniform(-1.2, 1.2, 2) * [1, 0.6]
-    for _ in range(steps):
-        x = world.states[0]
-        if np.linalg.norm(goal - m.output(x)) < 0.05:
-            goal = rng.uniform(-1.2, 1.2, 2) * [1, 0.6]
-        w = np.clip(goal - m.output(x), -m.output_speed_limit, m.output_speed_limit)
-        res = world.step(m.input_from_output_velocity(x, w)[None], DT)
+                  [DisturbanceRegion(-0.4, 0.4, -1.0, 1.0, 0.02)])
+    for x, res in waypoint_drive(m, world, [-1.2, -0.72], [1.2, 0.72], rng, DT, steps):
         yield x, res.u_applied[0], res.xdot[0] + rng.normal(0.0, 0.002, 3), None
 
 
