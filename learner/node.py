@@ -178,7 +178,6 @@ class LearnerNode:
         self._queue = None
         self.stop = stop if stop is not None else threading.Event()
         self.view: _LearnerView | None = None  # the live view, when the launcher records or a viewer runs
-        self.realtime = realtime
         self.stepped = self.refitter = None
         if online_learner is not None:
             import queue
@@ -473,7 +472,7 @@ def _cmd_learner(args) -> int:
     return main(conf, scenario, team=args.team, seed=args.seed, online=args.online, realtime=args.realtime,
                 refit_every=args.refit_every, refit_samples=args.refit_samples,
                 optimize_every=args.optimize_every, refit_delay=args.refit_delay, verbose=args.verbose,
-                name=args.name, realtime=args.realtime)
+                name=args.name)
 
 
 def add_command(sub) -> None:
@@ -485,8 +484,9 @@ def add_command(sub) -> None:
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the a-priori collection drive (as `mrta run --seed`); online: the optimiser's")
     p.add_argument("--realtime", action="store_true",
-                   help="the team runs in real time: Psi at most once per robot per period, never blocking "
-                        "(default: lock-step, once per robot per step)")
+                   help="the team runs in real time: Psi at most once per robot per period, never blocking, "
+                        "online refits on a timer (default: lock-step, once per robot per step, online refits "
+                        "on the deterministic step schedule of `mrta run --online`)")
     p.add_argument("--online", action="store_true",
                    help="learn the GPs from the robots' streams, starting from no data (default: a-priori models)")
     p.add_argument("--refit-every", type=float, default=None, metavar="S",
@@ -497,9 +497,6 @@ def add_command(sub) -> None:
     p.add_argument("--optimize-every", type=int, default=None, metavar="K",
                    help="online: re-optimise the hyperparameters every K refits (default: [learner], 5; "
                         "also when the data doubled); the others keep them")
-    p.add_argument("--realtime", action="store_true",
-                   help="the team runs in real time (online: refits on a timer); default: lock-step (online: "
-                        "the deterministic step schedule of `mrta run --online`)")
     p.add_argument("--refit-delay", type=int, default=None, metavar="D",
                    help="online, lock-step: a refit started at step k answers the states of steps >= k + D "
                         "(default: the scenario's [learner] refit_delay; as `mrta run --online`)")

@@ -361,15 +361,15 @@ def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
     learner = OnlineLearner({r.id: r.kind for r in sc.robots}, refit_samples=10)
     node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1, realtime=True)
     assert node.stepped is None
-    pubs = {(rid, ls): _Pub() for rid in learner.robots for ls in (True, False)}
+    pubs = {rid: _Pub() for rid in learner.robots}
     node.publishers.update(pubs)
     trainer = threading.Thread(target=node.train_loop, daemon=True)
     trainer.start()
     try:
         for k, x, xdot, u in slope_drive(200):
             node.on_state(_Sample(KEYS.state("r1"), encode(
-                RobotState("r1", k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
-        assert len(pubs[("r1", True)].sent) == 200  # answered on the callback, never waiting for a fit
+                RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
+        assert len(pubs["r1"].sent) + node.skipped == 200  # answered on the callback (or skipped: one per period)
         deadline = time.monotonic() + 30
         def learned():
             with node._learn_lock:
@@ -384,6 +384,6 @@ def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
         node.close()
     assert not trainer.is_alive()
     st = node.stats()
-    assert st["errors"] == 0 and st["fit_theta_kept"]["n"] + st.get("fit_optimised", {}).get("n", 0) >= 1
+    assert st["errors"] == 0 and st.get("fit_theta_kept", {}).get("n", 0) + st.get("fit_optimised", {}).get("n", 0) >= 1
     assert "schedule" not in st
-    assert decode(pubs[("r1", True)].sent[0], Psi).model_version == 0
+    assert decode(pubs["r1"].sent[0], Psi).model_version == 0
