@@ -191,7 +191,7 @@ class OnlineLearner:
         r.pending += stored
         return stored
 
-    def add_measured(self, robot: str, x, u, xdot, dt: float) -> bool:
+    def add_measured(self, robot: str, x: ArrayLike, u: ArrayLike, xdot: ArrayLike, dt: float) -> bool:
         """One sample from a robot's measurement: x the state at the END of an interval of dt seconds
         over which u was applied and xdot measured (what a RobotState carries). See interval_start."""
         return self.add(robot, interval_start(self._get(robot).kind, x, xdot, dt), u, xdot)

@@ -37,6 +37,8 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence
 
+from numpy.typing import ArrayLike
+
 from learner.gp import DisturbanceGP
 from learner.online import FitJob, OnlineLearner, PsiEstimate
 
@@ -59,7 +61,8 @@ class Refit:
 class AsyncRefitter:
     """Runs an OnlineLearner's fit jobs on one background (daemon) thread, in submission order.
 
-    on_fit(job, model, seconds) and on_error(job, exc) are called on the caller's thread
+    learner: the OnlineLearner whose jobs (learner.plan()) are fitted and whose models poll() swaps in;
+    name: the worker thread's name. on_fit(job, model, seconds) and on_error(job, exc) are called on the caller's thread
     (from poll or result) for every finished job; a failed fit keeps the old model.
     The thread is a daemon: close() does not wait for a fit in progress.
     """
@@ -117,7 +120,7 @@ class AsyncRefitter:
         return self._running.is_set()
 
     def result(self, refit: Refit, timeout: float | None = None) -> dict[str, DisturbanceGP]:
-        """Wait for a batch's fits and return {key: model} WITHOUT installing them (the caller swaps).
+        """Wait for the batch `refit` (from submit) and return {key: model} WITHOUT installing them (the caller swaps).
 
         Raises TimeoutError if they are not done within `timeout` seconds (the batch stays open).
         Failed jobs are left out (on_error is told).
@@ -196,6 +199,7 @@ class SteppedLearner:
     from step k + d. period: every `period` steps every model with a new sample is refit;
     in between, a model is refit as soon as `learner.refit_samples` new samples are stored
     (the real-time learner's rules, in steps). A model with a refit in flight gets no new one.
+    dt: the control period (s), to place each sample at the start of its interval.
     refitter: fits run on its thread (they overlap the steps until they are due); None:
     inline, at plan time. wait: seconds `psi` waits for a due fit before using the models it
     has (counted in `late`; that step is then not reproducible).
@@ -211,9 +215,9 @@ class SteppedLearner:
     dt: float = 0.033
     refitter: AsyncRefitter | None = None
     wait: float = 60.0
-    late: int = 0
-    closed: int = -1  # the last closed step
-    fit_errors: int = 0
+    late: int = field(default=0, init=False)  # due fits not done within `wait`
+    closed: int = field(default=-1, init=False)  # the last closed step
+    fit_errors: int = field(default=0, init=False)
     _staged: dict = field(default_factory=dict)  # step -> {robot: (x, u, xdot)}
     _scheduled: deque = field(default_factory=deque)  # of _Scheduled, by ready step
 
@@ -222,8 +226,9 @@ class SteppedLearner:
             raise ValueError(f"delay and period must be >= 1 step, got {self.delay}, {self.period}")
         self._order = {rid: i for i, rid in enumerate(self.learner.robots)}
 
-    def offer(self, robot: str, step: int, x, u, xdot) -> None:
-        """The sample carried by robot's state of `step` (x at the end of the interval). The first one
+    def offer(self, robot: str, step: int, x: ArrayLike, u: ArrayLike, xdot: ArrayLike) -> None:
+        """The sample carried by robot's state of `step`: x at the end of the interval, u applied and xdot
+        measured over it. The first one
         offered for (robot, step) counts (a republished state is the same measurement); step 0 and
         steps already closed carry nothing."""
         if step <= max(0, self.closed) or robot in self._staged.get(step, {}):
@@ -233,7 +238,7 @@ class SteppedLearner:
         if len(self._staged[step]) == len(self._order):
             self.close(step)
 
-    def psi(self, robot: str, step: int, x) -> PsiEstimate:
+    def psi(self, robot: str, step: int, x: ArrayLike) -> PsiEstimate:
         """Psi(x) for robot's state of `step`, from the models scheduled for that step."""
         if step - 1 > self.closed:
             self.close(step - 1)
