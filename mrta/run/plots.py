@@ -93,6 +93,16 @@ def _new_figure(w: float, h: float):
     return Figure(figsize=(w, h), dpi=DPI, layout="constrained")
 
 
+BASELINE_CAPTION = ("baseline: once every specialization is 0 the slacks cost nothing, so u = 0 and robots on a slope "
+                    "drift downhill: the baseline law's own behaviour (DESIGN.md sec. 1), not a fault")
+
+
+def _caption(fig, runs: dict) -> None:
+    """A figure with a baseline run says why its energy may stay up (issue 11: the baseline freezes)."""
+    if "baseline" in runs:
+        fig.supxlabel(BASELINE_CAPTION, fontsize=7, color="#555555", wrap=True)
+
+
 def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -280,6 +290,7 @@ def plot_energy(runs: dict, path, title=None, threshold=None, log=True) -> Path:
     ax = fig.add_subplot()
     draw_energy(ax, runs, threshold=threshold, log=log)
     ax.set_title(title or "sum of squared task energies")
+    _caption(fig, runs)
     return _save(fig, path)
 
 
@@ -338,6 +349,7 @@ def plot_specialization(runs: dict, robot: str, path, title=None, task_ids=None)
     ax.tick_params(labelbottom=False)
     draw_specialization(ax, strips, runs, robot, task_ids)
     ax.set_title(title or f"specialization of {robot} for the task it holds")
+    _caption(fig, runs)
     return _save(fig, path)
 
 
