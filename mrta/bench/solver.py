@@ -284,13 +284,23 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
     n_scip = sum(r["scip"] is not None for r in recs)
     if use["scip"] and n_scip < n_instances:
         notes.append(f"SCIP on the first {n_scip} of {n_instances} (cap {scip_cap}, budget {scip_budget:.0f} s)")
+    summary = _summary(recs, label, N, M, n_instances, do_enum, use, notes,
+                       piqp_engine=_stats([r["piqp_engine"]["time_s"] for r in recs]),
+                       piqp_engine_cpu=_stats([r["piqp_engine"]["cpu_s"] for r in recs]))
+    log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms (PIQP engine {_fmt_ms(summary['piqp_engine'])} ms)"
+        + "".join(f", {n} {_fmt_ms(summary[n]['times'])} ms ({summary[n]['tried']} tried)"
+                  for n in ("gurobi", "scip") if use[n]))
+    return summary, recs
+
+
+def _summary(recs: list, label: str, N: int, M: int, instances: int, do_enum: bool, use: dict, notes: list,
+             **extra) -> dict:
+    """One size's figures (ours, its CPU time, QP solves, enumeration, each anchor against ours), plus `extra`."""
     ours_times = [r["ours"]["time_s"] for r in recs]
     summary = {
-        "size": label, "N": N, "M": M, "instances": n_instances,
+        "size": label, "N": N, "M": M, "instances": instances,
         "ours": _stats(ours_times),
         "ours_cpu": _stats([r["ours"]["cpu_s"] for r in recs]),
-        "piqp_engine": _stats([r["piqp_engine"]["time_s"] for r in recs]),
-        "piqp_engine_cpu": _stats([r["piqp_engine"]["cpu_s"] for r in recs]),
         "loadavg_end": [round(x, 2) for x in os.getloadavg()],
         "ours_status": sorted({r["ours"]["status"] for r in recs}),
         "qp_solves_median": float(np.median([r["ours"]["qp_solves"] for r in recs])),
@@ -299,14 +309,12 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
         "enum": _stats([r["enum"]["time_s"] for r in recs if r["enum"]]) if do_enum else None,
         "enum_errors": sum(bool(r["enum"] and r["enum"]["error"]) for r in recs),
         "notes": notes,
+        **extra,
     }
     for name in ("gurobi", "scip"):
         if use[name]:
             summary[name] = _anchor_summary([r[name] for r in recs], ours_times)
-    log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms (PIQP engine {_fmt_ms(summary['piqp_engine'])} ms)"
-        + "".join(f", {n} {_fmt_ms(summary[n]['times'])} ms ({summary[n]['tried']} tried)"
-                  for n in ("gurobi", "scip") if use[n]))
-    return summary, recs
+    return summary
 
 
 # ---------------------------------------------------------------- sequence
@@ -368,28 +376,13 @@ def _bench_sequence(N, M, steps, rng, use, time_limit, anchor_every, scip_every,
         top = np.asarray(new_top, dtype=int)
         states = _step_team(rng, states, goals, top)
         recs.append(rec)
-    ours_times = [r["ours"]["time_s"] for r in recs]
     notes = [f"warm seed = previous step's allocation; {changes} re-allocations in {steps} steps; "
              f"cold (unseeded) median {_fmt_ms(_stats([r['cold']['time_s'] for r in recs]), p99=False)} ms; "
              f"anchors/enum on every {anchor_every}th step, SCIP every {scip_every}th"]
-    summary = {
-        "size": label, "N": N, "M": M, "instances": steps, "sequence": True,
-        "ours": _stats(ours_times),
-        "ours_cold": _stats([r["cold"]["time_s"] for r in recs]),
-        "ours_cpu": _stats([r["ours"]["cpu_s"] for r in recs]),
-        "loadavg_end": [round(x, 2) for x in os.getloadavg()],
-        "ours_status": sorted({r["ours"]["status"] for r in recs}),
-        "qp_solves_median": float(np.median([r["ours"]["qp_solves"] for r in recs])),
-        "qp_solves_max": int(max(r["ours"]["qp_solves"] for r in recs)),
-        "cold_qp_solves_median": float(np.median([r["cold"]["qp_solves"] for r in recs])),
-        "pairs": N * M, "reallocations": changes,
-        "enum": _stats([r["enum"]["time_s"] for r in recs if r["enum"]]) if do_enum else None,
-        "enum_errors": sum(bool(r["enum"] and r["enum"]["error"]) for r in recs),
-        "notes": notes,
-    }
-    for name in ("gurobi", "scip"):
-        if use[name]:
-            summary[name] = _anchor_summary([r[name] for r in recs], ours_times)
+    summary = _summary(recs, label, N, M, steps, do_enum, use, notes, sequence=True,
+                       ours_cold=_stats([r["cold"]["time_s"] for r in recs]),
+                       cold_qp_solves_median=float(np.median([r["cold"]["qp_solves"] for r in recs])),
+                       reallocations=changes)
     log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms over {steps} steps")
     return summary, recs
 

@@ -256,20 +256,32 @@ class Command:
 
 
 @dataclass(frozen=True)
-class Allocation:
-    """Allocator -> all: the MIQP outcome of one step."""
+class _TeamStep:
+    """The fields allocation and specializations share: the step, its time, and the robots and tasks it is about."""
 
-    TAG: ClassVar[str] = "allocation"
-    step: int
+    step: int  # -1 in real time
     t: float
     robots: tuple[str, ...]
     tasks: tuple[str, ...]
+
+    def _team_fields(self) -> dict:
+        """The shared fields, validated (ids unique), for `_set`."""
+        return dict(step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=_ids(self.robots, "robots"),
+                    tasks=_ids(self.tasks, "tasks"))
+
+
+@dataclass(frozen=True)
+class Allocation(_TeamStep):
+    """Allocator -> all: the MIQP outcome of one step."""
+
+    TAG: ClassVar[str] = "allocation"
     top: tuple[str, ...]  # per robot: its alpha_i = 1 task id, or "" for none
     status: str  # solver status, e.g. "optimal", "infeasible_fallback"
     objective: float | None  # None (nil) when there is no solution
 
     def __post_init__(self) -> None:
-        robots, tasks = _ids(self.robots, "robots"), _ids(self.tasks, "tasks")
+        team = self._team_fields()
+        robots, tasks = team["robots"], team["tasks"]
         top = tuple(_seq(self.top, "top"))
         if len(top) != len(robots):
             raise WireError(BAD_SHAPE, f"top has {len(top)} entries for {len(robots)} robots")
@@ -283,8 +295,7 @@ class Allocation:
         if not _STATUS_RE.fullmatch(self.status):
             raise WireError(OUT_OF_RANGE, "status is not a short status")
         obj = None if self.objective is None else _float(self.objective, "objective")
-        _set(self, step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=robots,
-             tasks=tasks, top=top, objective=obj)
+        _set(self, **team, top=top, objective=obj)
 
 
 @dataclass(frozen=True)
@@ -312,23 +323,18 @@ class Psi:
 
 
 @dataclass(frozen=True)
-class Specializations:
+class Specializations(_TeamStep):
     """Allocator -> all: the specialization matrix s (robots x tasks) after a step."""
 
     TAG: ClassVar[str] = "specializations"
-    step: int
-    t: float
-    robots: tuple[str, ...]
-    tasks: tuple[str, ...]
     s: tuple[tuple[float, ...], ...]  # len(robots) rows of len(tasks) numbers in [0, 1]
 
     def __post_init__(self) -> None:
-        robots, tasks = _ids(self.robots, "robots"), _ids(self.tasks, "tasks")
-        s = _mat(self.s, "s", len(robots), len(tasks))
+        team = self._team_fields()
+        s = _mat(self.s, "s", len(team["robots"]), len(team["tasks"]))
         if any(not 0.0 <= v <= 1.0 for row in s for v in row):
             raise WireError(OUT_OF_RANGE, "s outside [0, 1]")
-        _set(self, step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=robots,
-             tasks=tasks, s=s)
+        _set(self, **team, s=s)
 
 
 @dataclass(frozen=True)

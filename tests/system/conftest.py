@@ -1,4 +1,4 @@
-"""Fixtures of the system tests: a launch with scripted faults (docs/faults.md)."""
+"""Fixtures of the system tests: a launch with scripted faults (docs/faults.md), the difference of two traces."""
 from __future__ import annotations
 
 import json
@@ -27,3 +27,25 @@ def launch_faults(mrta_child, tmp_path):
         return json.loads((out / "summary.json").read_text())
 
     return run
+
+
+def _max_trace_diff(got: dict, ref: dict) -> float:
+    """The largest difference over every numeric column of two traces (text columns must be equal)."""
+    import numpy as np
+
+    assert len(got["step"]) == len(ref["step"])
+    worst = 0.0
+    for col, v in ref.items():
+        if col.startswith("_"):
+            continue
+        if v.dtype == object:
+            assert np.array_equal(v, got[col]), col
+        elif len(v):
+            worst = max(worst, float(np.max(np.abs(v.astype(float) - got[col].astype(float)))))
+    return worst
+
+
+@pytest.fixture(scope="session")
+def max_trace_diff():
+    """max_trace_diff(got, ref) -> the largest numeric difference of two loaded traces; text columns equal."""
+    return _max_trace_diff

@@ -229,20 +229,6 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         assert st["allocator_losses"] == 1, st  # only the real allocator's end, never a forged DELETE
 
 
-def _max_diff(got: dict, ref: dict) -> float:
-    """The largest difference between two traces' numeric columns (text columns must be equal)."""
-    assert len(got["step"]) == len(ref["step"])
-    worst = 0.0
-    for col, v in ref.items():
-        if col.startswith("_"):
-            continue
-        if v.dtype == object:
-            assert np.array_equal(v, got[col]), col
-        elif len(v):
-            worst = max(worst, float(np.max(np.abs(v.astype(float) - got[col].astype(float)))))
-    return worst
-
-
 def _copy_attacker(s, stop: threading.Event, counts: dict) -> threading.Thread:
     """Copies of every genuine state, command and psi with their counters pushed to the maximum, psi beyond
     d_max, states outside the arena, and a fake allocator token flapping, all the time."""
@@ -310,7 +296,7 @@ def _copy_attacker(s, stop: threading.Event, counts: dict) -> threading.Thread:
 
 
 @pytest.mark.system
-def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, router, child_env):
+def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, router, child_env, max_trace_diff):
     import subprocess
     import sys
 
@@ -336,7 +322,7 @@ def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, 
         drops[attacked] = summary["allocator_events"]["dropped"]
         assert summary["allocator_events"]["psi_timeouts"] == 0
         traces[attacked] = load_trace(out / "trace.csv")
-    worst = _max_diff(traces[True], traces[False])
+    worst = max_trace_diff(traces[True], traces[False])
     print(f"\nattacked vs clean lock-step run: max difference {worst}; the attacked allocator dropped {drops[True]}")
     assert worst == 0.0
     assert drops[False] == {} and drops[True].get("state/implausible", 0) > 0

@@ -75,22 +75,6 @@ class Proc:
         return time.monotonic() - t0
 
 
-def _same(got: dict, ref: dict) -> float:
-    """The largest difference over every numeric column (text columns must be equal)."""
-    import numpy as np
-
-    assert len(got["step"]) == len(ref["step"])
-    worst = 0.0
-    for col, v in ref.items():
-        if col.startswith("_"):
-            continue
-        if v.dtype == object:
-            assert np.array_equal(v, got[col]), col
-        elif len(v):
-            worst = max(worst, float(np.max(np.abs(v.astype(float) - got[col].astype(float)))))
-    return worst
-
-
 @pytest.fixture(scope="module")
 def team(tmp_path_factory):
     d = tmp_path_factory.mktemp("secure") / "team"
@@ -140,7 +124,7 @@ class Attacker:
 
 
 @pytest.mark.system
-def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(team, tmp_path):
+def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(team, tmp_path, max_trace_diff):
     from mrta.wire.session import free_tcp_port
 
     ref = run_embedded(replace(load_scenario("exp1"), duration=STEPS * load_scenario("exp1").dt), "robust", 0)
@@ -165,8 +149,8 @@ def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(team, tmp_
         summary = json.loads((out / "summary.json").read_text())  # (the exit times: the Ctrl-C test below)
         assert summary["steps"] == STEPS and summary["allocator_events"]["dropped"] == {}, summary
         traces[attacked] = load_trace(out / "trace.csv")
-    assert _same(traces[False], ref.trace.arrays()) <= 1e-9  # secured = the embedded run
-    worst = _same(traces[True], traces[False])
+    assert max_trace_diff(traces[False], ref.trace.arrays()) <= 1e-9  # secured = the embedded run
+    worst = max_trace_diff(traces[True], traces[False])
     print(f"attacked vs clean secured run: max difference {worst}")
     assert worst == 0.0
 
@@ -316,7 +300,7 @@ def hosts():
 
 
 @pytest.mark.system
-def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts, tmp_path):
+def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts, tmp_path, max_trace_diff):
     """docs/deploy.md's block as written, in namespaces: the trace is the embedded run's."""
     ns, block = hosts
     dirs = {h: tmp_path / h for h in ns.ns}
@@ -359,4 +343,4 @@ def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == STEPS and summary["allocator_events"]["dropped"] == {}
     ref = run_embedded(replace(load_scenario("exp1"), duration=STEPS * load_scenario("exp1").dt), "robust", 0)
-    assert _same(load_trace(out / "trace.csv"), ref.trace.arrays()) <= 1e-9
+    assert max_trace_diff(load_trace(out / "trace.csv"), ref.trace.arrays()) <= 1e-9
