@@ -49,6 +49,7 @@ watchdog trips, corrected by the safety filter, drops by reason).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import random
 import threading
@@ -56,7 +57,6 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-import numpy as np
 import zenoh
 
 from agents.body import Body, BodyStep
@@ -227,7 +227,7 @@ class CommandInbox:
         """Real time: (the command held, monotonic time the state it answers was sent)."""
         with self._cond:
             cmd = self._newest
-            return cmd, (self._sent.get(cmd.answers, -np.inf) if cmd is not None else -np.inf)
+            return cmd, (self._sent.get(cmd.answers, -math.inf) if cmd is not None else -math.inf)
 
     def wake(self) -> None:
         with self._cond:
@@ -260,7 +260,7 @@ class Agent:
         self.clock = clock
         inbox.window = self.watchdog if realtime else max(self.watchdog, LOCKSTEP_WINDOW)
         n = len(body.state())
-        self.last = BodyStep(body.state(), np.zeros(n), np.zeros(2))
+        self.last = BodyStep(body.state(), (0.0,) * n, (0.0, 0.0))
         self.step = -1 if realtime else 0  # step of self.last (-1 in real time)
         self.seq = random.randrange(SEQ_START) if seq0 is None else seq0  # the next state's counter
         self.applied = 0
@@ -280,7 +280,7 @@ class Agent:
 
     def _state_msg(self, t: float, stopped: bool = False) -> RobotState:
         s = self.last
-        xdot, u = (np.zeros_like(s.xdot), np.zeros(2)) if stopped else (s.xdot, s.u)
+        xdot, u = ((0.0,) * len(s.xdot), (0.0, 0.0)) if stopped else (s.xdot, s.u)
         return RobotState(self.id, self.step, self.seq, t, self.body.kind, s.x, xdot, u)
 
     def publish(self, t: float, stopped: bool = False, now: float | None = None) -> RobotState:
@@ -295,9 +295,8 @@ class Agent:
         self._put(msg)
         return msg
 
-    def _input(self, cmd: Command) -> np.ndarray:
-        u = np.array(cmd.u, dtype=float)
-        return u if self.guard is None else self.guard(u, self.body.state())
+    def _input(self, cmd: Command) -> tuple:
+        return cmd.u if self.guard is None else self.guard(cmd.u, self.body.state())
 
     # --- lock-step --------------------------------------------------------------------
     def lockstep_start(self) -> None:
@@ -348,7 +347,7 @@ class Agent:
                 _note(self.resumes, now)
             self.stopped = False
         else:
-            u = np.zeros(2)
+            u = (0.0, 0.0)
             if not self.stopped:
                 self.watchdog_trips += 1
                 log.warning("watchdog: no fresh command for %.3f s: zero velocity", self.watchdog)

@@ -4,16 +4,16 @@ A driver author's guide is docs/driver.md; bodies are chosen by name (agents/bod
 
 The agent (agents/agent.py) only ever talks to a `Body`; it knows nothing of
 the physics. `SimBody` is the simulated robot: the scenario's nominal model
-plus the world's disturbance regions, stepped by sim.world.true_step exactly as
+plus the world's disturbance regions, stepped by sim.dynamics.true_step exactly as
 sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit
-like the embedded run's World). A hardware driver implements the same four
-members:
+like the embedded run's World), in plain floats (an agent with the simulated body
+never loads numpy). A hardware driver implements the same four members:
 
     kind                   a name in sim.kinds.ROBOT_KINDS ("unicycle", "single_integrator"): the state layout
     model                  the robot's nominal model with its own limits (sim.robots), e.g.
                            Unicycle(v_max=0.22, omega_max=2.84) for a TurtleBot3: the agent
                            announces it, the allocator plans with it
-    state() -> x           the current measured state, shape (n,)
+    state() -> x           the current measured state: n floats (a tuple, a list or an array of shape (n,))
     apply(u, dt) -> BodyStep
                            hold the input u (native units: [v, omega] or [vx, vy]) for dt
                            seconds and return the measurement at the end. The simulator
@@ -34,20 +34,19 @@ silent): the body has stopped the robot, and the agent publishes no state for it
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
-import numpy as np
-
-from sim.kinds import ROBOT_KINDS, RobotModel, wrap_heading
-from sim.world import DisturbanceRegion, saturate, true_step
+from sim.dynamics import DisturbanceRegion, true_step
+from sim.kinds import ROBOT_KINDS, RobotModel
 
 
 @dataclass(frozen=True)
 class BodyStep:
-    x: np.ndarray  # state at the end of the interval, (n,)
-    xdot: np.ndarray  # measured derivative over the interval, (n,)
-    u: np.ndarray  # input actually applied (saturated), (2,)
+    x: Sequence[float]  # state at the end of the interval, n floats
+    xdot: Sequence[float]  # measured derivative over the interval, n floats
+    u: Sequence[float]  # input actually applied (saturated), 2 floats
     measured: bool = True  # False: no fresh measurement (the robot was stopped; x is the last known state)
 
 
@@ -56,9 +55,9 @@ class Body(Protocol):
     kind: str
     model: RobotModel
 
-    def state(self) -> np.ndarray: ...
+    def state(self) -> Sequence[float]: ...
 
-    def apply(self, u: np.ndarray, dt: float) -> BodyStep: ...
+    def apply(self, u: Sequence[float], dt: float) -> BodyStep: ...
 
     def stop(self) -> None: ...
 
@@ -70,9 +69,9 @@ class SimBody:
         self.model = model
         self.kind = model.kind
         self.regions = tuple(regions)
-        self._x = np.array(x0, dtype=float)
-        if self._x.shape != (model.n_state,):
-            raise ValueError(f"state shape {self._x.shape}, {model.kind} needs ({model.n_state},)")
+        self._x = tuple(float(v) for v in x0)
+        if len(self._x) != model.n_state:
+            raise ValueError(f"state shape ({len(self._x)},), {model.kind} needs ({model.n_state},)")
 
     @classmethod
     def from_scenario(cls, scenario, robot_id: str) -> "SimBody":
@@ -82,20 +81,19 @@ class SimBody:
             raise KeyError(robot_id)
         k = ids.index(robot_id)
         spec = scenario.robots[k]
-        return cls(ROBOT_KINDS[spec.kind](), scenario.initial_states()[k], scenario.world_regions())
+        kind = ROBOT_KINDS[spec.kind]
+        return cls(kind(), kind.pose_state(spec.x, spec.y, spec.theta), scenario.world_regions())
 
-    def state(self) -> np.ndarray:
-        return self._x.copy()
+    def state(self) -> tuple:
+        return self._x
 
     def apply(self, u, dt: float) -> BodyStep:
-        u = np.asarray(u, dtype=float)
-        if u.shape != (2,) or not np.all(np.isfinite(u)):
+        u = tuple(float(v) for v in u)
+        if len(u) != 2 or not all(math.isfinite(v) for v in u):
             raise ValueError(f"input must be 2 finite numbers, got {u!r}")
-        x = self._x
-        x_next, _ = true_step(self.model, x, u, dt, self.regions)
-        d = wrap_heading(self.model, x_next - x)  # heading crossed +-pi: the true turn
-        self._x = x_next
-        return BodyStep(x_next.copy(), d / dt, saturate(self.model, u))
+        step = true_step(self.model, self._x, u, dt, self.regions)
+        self._x = step.x
+        return BodyStep(step.x, step.xdot, step.u)
 
     def stop(self) -> None:
         pass  # a simulated body has no velocity between apply() calls

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,10 @@ vertex, so it is a min over the given points.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from allocator.tasks import TaskSet, as_task_set
 from sim.kinds import RobotModel
@@ -47,7 +48,7 @@ class Gamma:
     def __post_init__(self):
         if self.kind not in ("linear", "cuberoot"):
             raise ValueError(f"gamma.kind must be 'linear' or 'cuberoot', not {self.kind!r}")
-        if not (np.isfinite(self.gain) and self.gain > 0):
+        if not (math.isfinite(self.gain) and self.gain > 0):
             raise ValueError(f"gamma.gain must be a positive number, not {self.gain!r}")
 
     def __call__(self, h):

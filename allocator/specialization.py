@@ -24,7 +24,7 @@ paper's formula.
 """
 from __future__ import annotations
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from allocator.rows import task_values, worst_disturbance_term
 from allocator.tasks import as_task_set

@@ -54,33 +54,15 @@ import numpy as np
 import piqp
 
 from sim.kinds import RobotModel
+from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re-exported)
+    DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, RECOVERY_GAIN, RECOVERY_SPEED, SUPPORT_SLACK, WALL_TOLERANCE,
+    per_kind as _per_kind)
 from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 from sim.world import Arena
-# m/s per robot: covers exp. 1's slope (a = 0.02) plus the unicycle's Euler drift
-# (l_p |e^{i omega dt} - 1 - i omega dt| / dt <= 0.011 m/s) with headroom, and
-# stays small next to the >= 0.18 m/s a robot can produce in any direction.
-# exp. 2's slope (0.2 = v_max) is beyond any margin that leaves robots mobile;
-# the recovery rule below handles it.
-DISTURBANCE_MARGIN = 0.05
-MARGIN_BAND = 0.08  # m outside a barrier over which its margin fades out
-# Inside a barrier: escape speed recovery_gain * penetration, capped at
-# recovery_speed; with the margin that is 0.2 m/s, the robots' top speed (a
-# robot on exp. 2's slope needs all of it to hold its ground at a wall).
-RECOVERY_SPEED = 0.15
-RECOVERY_GAIN = 5.0
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
 # One robot's own filter (create_robot_filter): (model, x, u_nominal, others) -> (u_safe, info).
 RobotFilterFn = Callable[..., tuple[np.ndarray, dict]]
-# The robot's filter checks the team filter's rows with these tolerances (m/s) before it
-# corrects anything: rounding on a wall row; on a pair row also what the robot cannot know,
-# the other robot's velocity over the coming interval (it takes the last measured one). Over
-# the full exp. 1 and exp. 2 runs, both modes, the team filter's commands exceed the robot's
-# pair rows by at most 0.029 m/s (exp. 1 baseline; 0.005 exp. 2 robust; never in the others):
-# 0.1 leaves a factor 3, and a pair commanded into each other then stops 0.1 / RECOVERY_GAIN
-# = 2 cm inside the safety radius, 4 cm clear of a collision.
-WALL_TOLERANCE = 1e-6
-PAIR_TOLERANCE = 0.1
 
 
 def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
@@ -112,8 +94,7 @@ def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
 # every constraint is a row G w <= h.
 
 # A demand of exactly the top speed leaves the QP a zero-width feasible set
-# (PIQP then stops at its iteration limit); keep a sliver of slack.
-_SUPPORT_SLACK = 1e-4
+# (PIQP then stops at its iteration limit): SUPPORT_SLACK keeps a sliver of slack.
 
 
 @dataclass(frozen=True)
@@ -150,7 +131,7 @@ def _allowed_speed(barrier, clearance, margin, drift, support, spec: _RowSpec):
     if np.isfinite(spec.recovery_speed):
         # Never ask for more than the robots can produce along the row: one row
         # alone then always has a solution.
-        allowed = np.maximum(allowed, -(1.0 - _SUPPORT_SLACK) * support)
+        allowed = np.maximum(allowed, -(1.0 - SUPPORT_SLACK) * support)
     return allowed
 
 
@@ -266,15 +247,6 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, G: np.ndarray, h: np.ndarray,
             return wp if np.all(G @ wp <= h + 1e-10) else w
         act[np.flatnonzero(act)[mu < -1e-9]] = False
     return w
-
-
-def _per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], float]:
-    """A per-kind lookup of a non-negative m/s figure given as one value or {kind: value} (kinds not named: 0)."""
-    table = {k: float(v) for k, v in value.items()} if isinstance(value, Mapping) else None
-    const = 0.0 if table is not None else float(value)
-    if not all(np.isfinite(v) and v >= 0.0 for v in [const, *(table or {}).values()]):
-        raise ValueError(f"{name} must be finite and >= 0, got {value}")
-    return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
 
 
 def _incidence(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -513,6 +485,9 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
                         pair_tolerance: float = PAIR_TOLERANCE, wall_tolerance: float = WALL_TOLERANCE,
                         eps: float = 1e-9) -> RobotFilterFn:
     """One robot's own barrier filter (the agent's, after whatever sent the command): its input only.
+
+    The reference: agents run sim.robot_filter.create_robot_filter, the same rows in plain floats with the
+    QP solved exactly in closed form (tests/sim/test_robot_filter.py holds the two together).
 
     Returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`; `others` holds
     (model_j, x_j, pdot_j) for the robots it hears, pdot_j their measured output-point

@@ -1,97 +1,27 @@
-"""The simulated world: arena, disturbance regions, true dynamics, safety counts.
+"""The simulated world: the team's states stepped by the true dynamics, safety counts.
 
-Pure numpy, no I/O. The robots' *nominal* models live in sim/kinds/; the
-world adds what the controllers do not know: the paper's input disturbance
-u_d = u + a cos(theta) [1, 0]^T inside rectangular regions (sec. V), acting
-only on the robot kinds it names. Everything is deterministic.
+No I/O. The robots' *nominal* models live in sim/kinds/; the world adds what
+the controllers do not know: the paper's input disturbance u_d = u + a cos(theta)
+[1, 0]^T inside rectangular regions (sec. V), acting only on the robot kinds it
+names. One robot's physics (and the arena, the regions) is sim.dynamics, in plain
+floats, which an agent's simulated body steps with too. Everything is deterministic.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from sim.kinds import RobotModel, ground_kinds, heading, wrap_angle, wrap_heading
-from sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, DT, ROBOT_DIAMETER
+from sim.dynamics import (  # noqa: F401  (re-exported: the world's arena, regions and physics)
+    Arena, DisturbanceRegion, disturbance_bound, disturbed_input, saturate, true_step)
+from sim.kinds import RobotModel, heading, wrap_angle
+from sim.robotarium import DT, ROBOT_DIAMETER
 
 LIMIT_TOL = 1e-9
 
 __all__ = ["DT", "ROBOT_DIAMETER", "Arena", "DisturbanceRegion", "SafetyMonitor", "StepResult", "World",
            "count_violations", "disturbed_input", "heading", "saturate", "true_step", "wrap_angle"]
-
-
-@dataclass(frozen=True)
-class Arena:
-    """Axis-aligned workspace; Robotarium bounds by default."""
-
-    x_min: float = ARENA_X_MIN  # m
-    x_max: float = ARENA_X_MAX  # m
-    y_min: float = ARENA_Y_MIN  # m
-    y_max: float = ARENA_Y_MAX  # m
-
-    def describe(self) -> str:
-        """'[-1.6, 1.6] x [-1, 1]' (m), for messages."""
-        return f"[{self.x_min:g}, {self.x_max:g}] x [{self.y_min:g}, {self.y_max:g}]"
-
-    def contains(self, p: np.ndarray, margin: float = 0.0) -> bool:
-        """Is the point p inside the arena shrunk by `margin` on every side (closed set)?"""
-        x, y = float(p[0]), float(p[1])
-        return (self.x_min + margin <= x <= self.x_max - margin
-                and self.y_min + margin <= y <= self.y_max - margin)
-
-
-@dataclass(frozen=True)
-class DisturbanceRegion:
-    """Rectangle where robots of the kinds in `affects` (default: those on the ground) get u_d = u + a cos(theta) [1, 0]^T."""
-
-    x_min: float
-    x_max: float
-    y_min: float
-    y_max: float
-    a: float
-    affects: tuple[str, ...] = field(default_factory=ground_kinds)
-
-    def contains(self, p: np.ndarray) -> bool:
-        return self.x_min <= p[0] <= self.x_max and self.y_min <= p[1] <= self.y_max
-
-    def acts_on(self, model: RobotModel, x: np.ndarray) -> bool:
-        # Membership is decided on the output point p, the point the CBFs steer.
-        return model.kind in self.affects and self.contains(model.output(x))
-
-
-def disturbance_bound(regions: Sequence[DisturbanceRegion], kind: str) -> float:
-    """The largest speed (m/s) the regions can add to a robot of `kind`: sum of |a| of those affecting it.
-
-    |a cos(theta) [1, 0]^T| <= |a| on the input, so on the state's position and the output point too.
-    """
-    return float(sum(abs(r.a) for r in regions if kind in r.affects))
-
-
-def disturbed_input(model: RobotModel, x: np.ndarray, u: np.ndarray,
-                    regions: Sequence[DisturbanceRegion]) -> np.ndarray:
-    """The input the physics sees. Overlapping regions add up (superposed slopes)."""
-    u_d = np.array(u, dtype=float)
-    for region in regions:
-        if region.acts_on(model, x):
-            u_d[0] += region.a * np.cos(heading(model, x))
-    return u_d
-
-
-def saturate(model: RobotModel, u: np.ndarray) -> np.ndarray:
-    return np.clip(np.asarray(u, dtype=float), -model.u_max, model.u_max)
-
-
-def true_step(model: RobotModel, x: np.ndarray, u_cmd: np.ndarray, dt: float,
-              regions: Sequence[DisturbanceRegion]) -> tuple[np.ndarray, np.ndarray]:
-    """One Euler step of the true dynamics -> (x_next, u_d).
-
-    The command is saturated first: the disturbance is physics (a slope), not
-    part of the command, so u_d may exceed u_max.
-    """
-    u_d = disturbed_input(model, x, saturate(model, u_cmd), regions)
-    x_next = x + (model.f(x) + model.g(x) @ u_d) * dt
-    return wrap_heading(model, x_next), u_d
 
 
 @dataclass
@@ -136,11 +66,10 @@ class World:
             raise ValueError(f"non-finite command at step {self.k}: {u_cmd}")
         new, u_app, u_dist, xdot = [], np.zeros((self.n, 2)), np.zeros((self.n, 2)), []
         for i, (m, x) in enumerate(zip(self.models, self.states)):
-            x_next, u_dist[i] = true_step(m, x, u_cmd[i], dt, self.regions)
-            u_app[i] = saturate(m, u_cmd[i])
-            d = wrap_heading(m, x_next - x)  # heading crossed +-pi: measure the true turn
-            new.append(x_next)
-            xdot.append(d / dt)
+            s = true_step(m, x, u_cmd[i], dt, self.regions)  # the one physics, as an agent's SimBody steps
+            new.append(np.array(s.x))
+            u_app[i], u_dist[i] = s.u, s.u_d
+            xdot.append(np.array(s.xdot))
         self.states = new
         self.t += dt
         self.k += 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Iterable, Sequence
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from allocator.tasks.base import Task, distance_values
 from allocator.tasks.go_to_goal import GoToGoal, go_to_goal_tasks

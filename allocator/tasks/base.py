@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from typing import Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from mrta import validate
 
 # (p (2,), t) -> (h (K,), grad_p h (K, 2), dh/dt (K,)) for the K tasks of one kind, in their order.
-Evaluator = Callable[[np.ndarray, float], tuple]
+Evaluator = Callable[["np.ndarray", float], tuple]
 
 
 @runtime_checkable

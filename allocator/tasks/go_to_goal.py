@@ -10,11 +10,11 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar, Sequence
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from allocator.tasks.base import Evaluator, distance_values
 from mrta import validate
-from sim.world import Arena
+from sim.dynamics import Arena
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,10 @@ class GoToGoal:
     TABLE_KEYS: ClassVar[frozenset] = frozenset({"goal"})
 
     def __post_init__(self):
-        g = tuple(float(v) for v in np.asarray(self.goal, dtype=float).reshape(-1))
+        try:
+            g = tuple(float(v) for v in self.goal)
+        except (TypeError, ValueError):
+            g = ()
         if len(g) != 2 or not all(math.isfinite(v) for v in g):
             raise ValueError(f"task {self.id}: goal must be 2 finite numbers (m), got {self.goal!r}")
         object.__setattr__(self, "goal", g)
@@ -47,7 +50,7 @@ class GoToGoal:
     def from_table(cls, task_id: str, table: dict, where: str) -> "GoToGoal":
         goal = validate.vector(validate.required(table, "goal", where), where + "goal", 2)  # [x, y] m
         arena = Arena()
-        if not arena.contains(np.array(goal)):
+        if not arena.contains(goal):
             raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}goal: {list(goal)} is outside the arena "
                                    f"{arena.describe()}")
         return cls(task_id, goal)

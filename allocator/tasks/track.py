@@ -38,12 +38,12 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar, Sequence
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from allocator.tasks.base import Evaluator, distance_values, table_number
 from mrta import validate
 from sim.robotarium import OUTPUT_SPEED_MAX
-from sim.world import Arena
+from sim.dynamics import Arena
 
 TRACK_SPEED_MAX = 0.5 * OUTPUT_SPEED_MAX  # m/s: the rest of the robot's speed closes the gap
 CIRCLE_KEYS = frozenset({"centre", "radius", "period", "phase", "direction"})

@@ -14,7 +14,7 @@ import sys
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 from allocator.problem import Params
 from allocator.rows import Gamma
@@ -25,7 +25,7 @@ from mrta.config.faults import FAULT_DIR, parse_faults
 from mrta.errors import UserError
 from sim.kinds import ROBOT_KINDS, ground_kinds
 from sim.robotarium import BARRIER_GAIN, DT, ROBOT_DIAMETER, SAFETY_RADIUS
-from sim.world import Arena, DisturbanceRegion
+from sim.dynamics import Arena, DisturbanceRegion
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -142,7 +142,7 @@ class Scenario:
         """Keyword arguments of sim.safety's filters (the team's and each robot's): radius, gain, and each kind's
         disturbance bound from the regions (sim.world.disturbance_bound), which the walls must hold against."""
         from sim.robots import ROBOT_KINDS
-        from sim.world import disturbance_bound
+        from sim.dynamics import disturbance_bound
 
         regions = self.world_regions()
         return dict(safety_radius=self.safety_radius, barrier_gain=self.barrier_gain,
@@ -235,7 +235,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
         spec = RobotSpec(_id(r, where), kind, _num(r, "x", where), _num(r, "y", where),
                          _num(r, "theta", where, RobotSpec.theta), s)
-        if not arena.contains(np.array([spec.x, spec.y]), margin=ROBOT_DIAMETER / 2):
+        if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
         robots.append(spec)
     if not robots:

@@ -23,7 +23,7 @@ A robot's track (its last accepted state) starts with the first state seen,
 is forgotten when the robot's liveliness token goes away (a new life counts
 from a new random seq), and re-anchors on any in-arena state once nothing was
 accepted for TRACK_TIMEOUT seconds, so a forged state that won the race for
-the first place holds the track for at most that long. Pure data and numpy:
+the first place holds the track for at most that long. Pure data, no numpy:
 no zenoh, no clocks of its own (the caller passes `now`).
 """
 from __future__ import annotations
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 from mrta.wire import BEYOND_D_MAX, IMPLAUSIBLE, OLD, OUTSIDE_ARENA, Psi, RobotState
 from sim.robots import ROBOT_KINDS
-from sim.world import Arena
+from sim.dynamics import Arena
 
 ARENA_MARGIN = 0.1  # m: a state this far outside the arena is still believed (sensing, a push at a wall)
 REACH_MARGIN = 0.02  # m on top of the reach per state (rounding, a late sensor reading)
@@ -59,12 +59,12 @@ class Bounds:
 
     @classmethod
     def from_scenario(cls, scenario) -> "Bounds":
-        from sim.world import disturbance_bound
+        from sim.dynamics import disturbance_bound
 
         regions = scenario.world_regions()
         speed = {}
         for kind, model_cls in ROBOT_KINDS.items():
-            u_max = model_cls().u_max
+            u_max = model_cls().input_limits
             # a unicycle's centre moves at |v|; a single integrator's at |(vx, vy)|
             top = float(u_max[0]) if kind == "unicycle" else math.hypot(*u_max)
             speed[kind] = top + disturbance_bound(regions, kind)

@@ -8,10 +8,11 @@ plots and the Rerun view) reads the kind's declarations instead of testing its n
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import ClassVar, Protocol, Sequence, runtime_checkable
 
-import numpy as np
+from sim.lazy import np
 
 
 @dataclass(frozen=True)
@@ -90,10 +91,41 @@ class RobotModel(Protocol):
         """The state of a robot whose body is at (x, y) with heading theta (a scenario's start, a ROS pose)."""
         ...
 
+    # Plain floats, no numpy (an agent's simulated body and its own safety filter, sim.dynamics and
+    # sim.robot_filter): x is any sequence of n_state floats, the results are tuples.
+
+    @classmethod
+    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
+        """state_from_pose(x, y, theta) as a tuple of floats."""
+        ...
+
+    @property
+    def input_limits(self) -> tuple:
+        """u_max as a tuple (2 floats)."""
+        ...
+
+    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
+        """One explicit Euler step x + (f(x) + g(x) u) dt (dt in s), heading not wrapped (sim.dynamics.true_step
+        wraps it)."""
+        ...
+
+    def point(self, x: Sequence[float]) -> tuple:
+        """The output point p(x) at state x, (px, py)."""
+        ...
+
+    def point_map(self, x: Sequence[float]) -> tuple:
+        """((J00, J01, J10, J11), (c0, c1)) at state x: p' = J u + c, J = dp/dx g(x) row by row, c = dp/dx f(x)."""
+        ...
+
+    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple:
+        """dp/dx xdot at state x: the output point's velocity when the state moves at xdot."""
+        ...
+
 
 def wrap_angle(a: float) -> float:
     """Wrap to (-pi, pi]."""
-    return float(np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+    # Python's float % is numpy's np.mod for floats, operation for operation (fmod, then the divisor's sign).
+    return float(math.pi - (math.pi - a) % (2.0 * math.pi))
 
 
 def heading(model: RobotModel, x: np.ndarray) -> float:
@@ -102,7 +134,8 @@ def heading(model: RobotModel, x: np.ndarray) -> float:
 
 
 def wrap_heading(model: RobotModel, v: np.ndarray) -> np.ndarray:
-    """Wrap the heading entry of a state, or of a state difference (a turn across +-pi), in place; returns v."""
+    """Wrap the heading entry of a state, or of a state difference (a turn across +-pi), in place; returns v
+    (an array or a list)."""
     if model.heading_index is not None:
         v[model.heading_index] = wrap_angle(v[model.heading_index])
     return v

@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Sequence
 
-import numpy as np
+from sim.lazy import np
 
 from sim.kinds.base import KindStyle
 from sim.robotarium import OUTPUT_SPEED_MAX, ROBOT_RADIUS
@@ -67,4 +67,31 @@ class SingleIntegrator:
     @classmethod
     def state_from_pose(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
         """The state at (x, y); theta is ignored (no heading)."""
-        return np.array([x, y])
+        return np.array(cls.pose_state(x, y, theta))
+
+    # --- plain floats (sim.kinds.base.RobotModel) ---
+    @classmethod
+    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
+        """(x, y); theta is ignored."""
+        return (float(x), float(y))
+
+    @property
+    def input_limits(self) -> tuple:
+        """(speed_max, speed_max), m/s."""
+        return (self.speed_max, self.speed_max)
+
+    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
+        """x + u dt."""
+        return (x[0] + u[0] * dt, x[1] + u[1] * dt)
+
+    def point(self, x: Sequence[float]) -> tuple:
+        """p = x."""
+        return (float(x[0]), float(x[1]))
+
+    def point_map(self, x: Sequence[float]) -> tuple:
+        """J = I and c = 0 at any state x."""
+        return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
+
+    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple:
+        """p' = xdot at any state x."""
+        return (float(xdot[0]), float(xdot[1]))

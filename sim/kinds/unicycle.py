@@ -6,10 +6,11 @@ lets a CBF on p act like one on a single integrator (the Robotarium's si_to_uni)
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Sequence
 
-import numpy as np
+from sim.lazy import np
 
 from sim.kinds.base import KindStyle
 from sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
@@ -94,4 +95,33 @@ class Unicycle:
     @classmethod
     def state_from_pose(cls, x: float, y: float, theta: float = 0.0) -> np.ndarray:
         """The state of a robot whose body (not its look-ahead point) is at (x, y) with heading theta."""
-        return np.array([x, y, theta])
+        return np.array(cls.pose_state(x, y, theta))
+
+    # --- plain floats (sim.kinds.base.RobotModel): the same maps as above, with math.cos/sin ---
+    @classmethod
+    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
+        """(x, y, theta)."""
+        return (float(x), float(y), float(theta))
+
+    @property
+    def input_limits(self) -> tuple:
+        """(v_max, omega_max)."""
+        return (self.v_max, self.omega_max)
+
+    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
+        """x + g(x) u dt = x + [cos(theta) v, sin(theta) v, omega] dt (f = 0)."""
+        return (x[0] + math.cos(x[2]) * u[0] * dt, x[1] + math.sin(x[2]) * u[0] * dt, x[2] + u[1] * dt)
+
+    def point(self, x: Sequence[float]) -> tuple:
+        """[x + l_p cos(theta), y + l_p sin(theta)] at state x."""
+        return (x[0] + self.l_p * math.cos(x[2]), x[1] + self.l_p * math.sin(x[2]))
+
+    def point_map(self, x: Sequence[float]) -> tuple:
+        """J = dp/dx g(x) = R(theta) diag(1, l_p) at state x; c = 0 (f = 0)."""
+        c, s = math.cos(x[2]), math.sin(x[2])
+        return (c, -self.l_p * s, s, self.l_p * c), (0.0, 0.0)
+
+    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple:
+        """dp/dx xdot at state x."""
+        c, s = math.cos(x[2]), math.sin(x[2])
+        return (xdot[0] - self.l_p * s * xdot[2], xdot[1] + self.l_p * c * xdot[2])

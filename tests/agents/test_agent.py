@@ -75,9 +75,7 @@ def test_simbody_is_a_body_and_refuses_bad_input():
         body.apply([0.0], DT)
     with pytest.raises(KeyError):
         SimBody.from_scenario(sc, "nobody")
-    x = body.state()
-    x[0] = 99.0  # state() is a copy
-    assert body.state()[0] != 99.0
+    assert isinstance(body.state(), tuple)  # immutable: no caller can move the robot by writing to it
 
 
 # --- the command inbox -----------------------------------------------------------------------

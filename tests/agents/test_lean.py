@@ -1,19 +1,23 @@
-"""An agent process imports only what it uses: no scikit-learn, matplotlib, rerun or scipy.
+"""An agent process imports only what it uses: no scikit-learn, matplotlib, rerun or scipy, and with the
+simulated body and its own safety filter no numpy or PIQP either (issue 12: ~48 -> ~20 MB at import).
 
 The agent runs as a user starts it (`python -m mrta.cli agent`, the simulated body) against
 a loopback router, under `-X importtime`, which lists on stderr every module the process
 imports, the lazy ones included; the test stops it after it has run for a while and reads
-the list.
+the list. No allocator commands it there, so a second test drives the same code in a fresh
+interpreter: the scenario loaded, the body stepped, commands through the safety filter
+(corrected ones among them) with other robots' states decoded off the wire.
 """
 from __future__ import annotations
 
 import signal
+import subprocess
 import sys
 import time
 
 from mrta.launch.supervisor import KEEP, Child
 
-HEAVY = ("sklearn", "matplotlib", "rerun", "scipy")
+HEAVY = ("sklearn", "matplotlib", "rerun", "scipy", "numpy", "piqp")
 
 
 def imported_modules(stderr: str) -> set:
@@ -39,5 +43,35 @@ def test_agent_process_imports_no_heavy_package(router, child_env):
     finally:
         agent.stop(signal.SIGINT)
     names = imported_modules(agent.stderr)
-    assert {"zenoh", "numpy", "agents"} <= names, sorted(names)  # the list is really the agent's
+    assert {"zenoh", "msgpack", "agents", "sim"} <= names, sorted(names)  # the list is really the agent's
     assert not names & set(HEAVY), f"an agent imported {sorted(names & set(HEAVY))}"
+
+
+DRIVE = """
+import sys
+from agents.bodies import make_body
+from agents.guard import RobotGuard
+from mrta.config import load_scenario
+from mrta.wire import RobotState
+from sim.kinds import ROBOT_KINDS
+
+sc = load_scenario("exp2")
+(me, _), (other, kind) = [(r.id, r.kind) for r in sc.robots[:2]]
+body = make_body("sim", sc, me, {})
+guard = RobotGuard(me, sc, realtime=True)
+x = body.state()
+state = ROBOT_KINDS[kind].pose_state(x[0] + 0.15, x[1], 0.0)  # just ahead of it, at rest
+guard.offer(RobotState(other, -1, 1, 0.0, kind, state, (0.0,) * len(state), (0.0, 0.0)))
+for k in range(60):
+    body.apply(guard((10.0, 0.0), body.state()), sc.dt)  # far beyond the box, at the other robot
+print(guard.corrected, " ".join(sorted({m.split(".")[0] for m in sys.modules})))
+"""
+
+
+def test_the_agents_body_and_safety_filter_run_without_numpy(child_env):
+    out = subprocess.run([sys.executable, "-c", DRIVE], env=child_env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    corrected, *names = out.stdout.split()
+    assert int(corrected) == 60  # every command was corrected: the filter's QP really ran
+    assert {"agents", "sim", "allocator", "mrta"} <= set(names), names
+    assert not set(names) & set(HEAVY), names

@@ -60,6 +60,27 @@ class Omni:
     def state_from_pose(cls, x, y, theta=0.0):
         return np.array([x, y])
 
+    # plain floats (an agent's simulated body and its own safety filter)
+    @classmethod
+    def pose_state(cls, x, y, theta=0.0):
+        return (float(x), float(y))
+
+    @property
+    def input_limits(self):
+        return (self.speed_max, self.speed_max)
+
+    def moved(self, x, u, dt):
+        return (x[0] + u[0] * dt, x[1] + u[1] * dt)
+
+    def point(self, x):
+        return (float(x[0]), float(x[1]))
+
+    def point_map(self, x):
+        return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
+
+    def point_velocity(self, x, xdot):
+        return (float(xdot[0]), float(xdot[1]))
+
 
 @pytest.fixture
 def omni(monkeypatch):
@@ -76,6 +97,29 @@ def test_shipped_kinds_implement_the_protocol(cls):
     assert model.output_jacobian(x).shape == (2, cls.n_state)
     w = np.array([0.05, -0.1])  # the output point moves with the commanded velocity
     assert np.allclose(model.output_jacobian(x) @ model.g(x) @ model.input_from_output_velocity(x, w), w)
+
+
+
+@pytest.mark.parametrize("cls", [Unicycle, SingleIntegrator])
+def test_the_float_methods_are_the_array_methods(cls):
+    """What an agent runs without numpy (pose_state, input_limits, moved, point, point_map, point_velocity)
+    is what the allocator runs with it, to rounding (math.cos against np.cos)."""
+    model = cls()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        pose = rng.uniform([-1.5, -0.9, -np.pi], [1.5, 0.9, np.pi])
+        x = cls.state_from_pose(*pose)
+        assert cls.pose_state(*pose) == tuple(x)
+        assert model.input_limits == tuple(model.u_max)
+        u, xdot, dt = rng.uniform(-1, 1, 2) * model.u_max, rng.normal(0, 0.2, cls.n_state), 0.033
+        Jp = model.output_jacobian(x)
+        J, c = model.point_map(tuple(x))
+        np.testing.assert_allclose(model.point(tuple(x)), model.output(x), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(np.reshape(J, (2, 2)), Jp @ model.g(x), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(c, Jp @ model.f(x), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(model.point_velocity(tuple(x), tuple(xdot)), Jp @ xdot, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(model.moved(tuple(x), tuple(u), dt), x + (model.f(x) + model.g(x) @ u) * dt,
+                                   rtol=0, atol=1e-15)
 
 
 def test_heading_wrapping_follows_the_declaration():

@@ -365,21 +365,23 @@ def test_quadcopter_driven_at_a_unicycle_sliding_down_a_steep_slope():
     assert totals["collisions"] > 0
 
 
-# --- one robot's own filter (the agent's) ------------------------------------------------------
+# --- one robot's own filter (the agent's): the PIQP reference and the closed form agents run ---------------
 
-from sim.safety import create_robot_filter  # noqa: E402
+from sim import robot_filter, safety  # noqa: E402
 
-ROBOT_FILTER = create_robot_filter()
+ROBOT_FILTERS = {"piqp": safety.create_robot_filter, "exact": robot_filter.create_robot_filter}
 
 
 def _others(models, states, w, i):
     return [(models[j], states[j], w[j]) for j in range(len(models)) if j != i]
 
 
+@pytest.mark.parametrize("impl", ROBOT_FILTERS)
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.integers(2, 6))
-def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(seed, n):
+def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(impl, seed, n):
     """Whatever the team filter sent, computed from the same states, comes back unchanged at every robot."""
+    filt = ROBOT_FILTERS[impl]()
     rng = np.random.default_rng(seed)
     models = [UNI if k % 2 else SI for k in range(n)]
     states = [m.state_from_output(rng.uniform([-1.4, -0.8], [1.4, 0.8]), rng.uniform(-np.pi, np.pi))
@@ -388,14 +390,16 @@ def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(seed, n):
     u, _ = FILTER(models, states, go_to(models, states, goals, k=5.0))
     w = [m.output_jacobian(x) @ m.g(x) @ ui for m, x, ui in zip(models, states, u)]
     for i, (m, x) in enumerate(zip(models, states)):
-        got, info = ROBOT_FILTER(m, x, u[i], _others(models, states, w, i))
+        got, info = filt(m, x, u[i], _others(models, states, w, i))
         assert np.array_equal(got, u[i]) and not info["corrected"], (i, got, u[i])
 
 
+@pytest.mark.parametrize("impl", ROBOT_FILTERS)
 @pytest.mark.parametrize("kinds", [(UNI, UNI), (SI, SI), (UNI, SI)])
-def test_robot_filters_alone_stop_a_commanded_collision(kinds):
+def test_robot_filters_alone_stop_a_commanded_collision(kinds, impl):
     """No team filter: both robots commanded straight at each other at full speed (a hostile allocator);
     each robot's own filter, knowing the other only by its measured velocity, keeps them apart."""
+    filt = ROBOT_FILTERS[impl]()
     a, b = kinds
     xa = a.state_from_output(np.array([-0.5, 0.0]), 0.0) if a is UNI else np.array([-0.5, 0.0])
     xb = b.state_from_output(np.array([0.5, 0.01]), np.pi) if b is UNI else np.array([0.5, 0.01])
@@ -409,8 +413,8 @@ def test_robot_filters_alone_stop_a_commanded_collision(kinds):
         u = np.zeros((2, 2))
         for i in range(2):
             j = 1 - i
-            u[i], info = ROBOT_FILTER(world.models[i], world.states[i], nominal[i],
-                                      [(world.models[j], world.states[j], pdot[j])])
+            u[i], info = filt(world.models[i], world.states[i], nominal[i],
+                              [(world.models[j], world.states[j], pdot[j])])
             corrected += info["corrected"]
         mon.update(world.models, world.states, u)
         before = world.outputs()
@@ -421,24 +425,28 @@ def test_robot_filters_alone_stop_a_commanded_collision(kinds):
     assert corrected > 0
 
 
-def test_robot_filter_keeps_a_robot_commanded_out_of_the_arena_inside_on_a_steep_slope():
+@pytest.mark.parametrize("impl", ROBOT_FILTERS)
+def test_robot_filter_keeps_a_robot_commanded_out_of_the_arena_inside_on_a_steep_slope(impl):
     world = World(["g"], [UNI], [UNI.state_from_output(np.array([1.2, 0.5]), 0.0)], [STEEP])
-    filt = create_robot_filter(boundary_disturbance={"unicycle": 0.2})
+    filt = ROBOT_FILTERS[impl](boundary_disturbance={"unicycle": 0.2})
     mon = SafetyMonitor()
     for _ in range(600):
         u, _ = filt(UNI, world.states[0], np.array([0.2, 0.0]))  # full speed at the right wall
-        mon.update(world.models, world.states, u[None])
-        world.step(u[None], DT)
+        u = np.asarray(u)[None]
+        mon.update(world.models, world.states, u)
+        world.step(u, DT)
         assert world.states[0][0] <= ARENA.x_max  # the centre, not only the look-ahead point
     assert_safe(mon.totals)
 
 
-def test_robot_filter_zero_velocity_when_it_cannot_help():
-    u, info = ROBOT_FILTER(UNI, np.array([0.0, 0.0, np.nan]), np.array([0.1, 0.0]))
+@pytest.mark.parametrize("impl", ROBOT_FILTERS)
+def test_robot_filter_zero_velocity_when_it_cannot_help(impl):
+    filt = ROBOT_FILTERS[impl]()
+    u, info = filt(UNI, np.array([0.0, 0.0, np.nan]), np.array([0.1, 0.0]))
     assert np.array_equal(u, np.zeros(2)) and info["status"] == "fallback"
-    u, info = ROBOT_FILTER(SI, np.array([0.0, 0.0]), np.array([np.inf, 0.0]))
+    u, info = filt(SI, np.array([0.0, 0.0]), np.array([np.inf, 0.0]))
     assert np.array_equal(u, np.zeros(2)) and info["status"] == "fallback"
-    u, info = ROBOT_FILTER(SI, np.array([0.0, 0.0]), np.array([5.0, 0.0]))  # beyond its limits: the box
+    u, info = filt(SI, np.array([0.0, 0.0]), np.array([5.0, 0.0]))  # beyond its limits: the box
     assert np.allclose(u, [SI.u_max[0], 0.0]) and info["corrected"]
 
 

@@ -1,0 +1,210 @@
+"""One robot's own barrier filter in plain floats, its QP solved exactly in closed form (the agent's, issue 12).
+
+`create_robot_filter(...)` returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`,
+the same function as sim.safety.create_robot_filter (the reference, solved by PIQP;
+tests/sim/test_robot_filter.py holds the two to 1e-9 on seeded random cases): the team
+filter's rows that involve this robot, in its output-point velocity w = J u,
+
+    pair j:  -e_ij . w <= allowed_ij - (-e_ij . pdot_j) + pair_tolerance
+    wall:    the team filter's four rows + wall_tolerance
+    box:     |u| <= u_max (u = J^-1 w)
+
+A command within the box that satisfies every row comes back unchanged, the very
+object (docs/protocol.md sec. 3.9); any other is replaced by the minimiser of
+||w - w_nom||^2 over the rows; none feasible (or non-finite data, a singular J): zero
+velocity, as the reference does when PIQP fails.
+
+Why a second implementation: an agent filters every command of its robot at 30 Hz, and
+numpy + PIQP cost an agent process ~20 MB and most of its CPU time for a problem with
+two unknowns. The rows are the same arithmetic as sim/safety.py's `_pair_rows`,
+`_boundary_rows` and `_allowed_speed`, written per row in floats. The QP is solved by
+enumerating active sets: its minimiser is w_nom (excluded: the command was unsafe), the
+projection of w_nom onto one violated row's line, or the intersection of two rows' lines
+(with more active rows in the plane, any two non-parallel ones meet at the same point).
+Each of these candidates that is feasible costs at least the optimum, and the objective
+is strictly convex, so the cheapest feasible candidate is the minimiser: exact, no
+iterations, no tolerance to tune beyond rounding. Rows that no input inside the box can
+violate are dropped first (they cannot be active), so a crowded neighbourhood costs a
+handful of candidates, not hundreds.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Mapping, Sequence
+
+from sim.dynamics import Arena
+from sim.kinds import RobotModel
+from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
+
+# The filters' tuning: one home, sim/safety.py's team filter imports these.
+# m/s per robot: covers exp. 1's slope (a = 0.02) plus the unicycle's Euler drift
+# (l_p |e^{i omega dt} - 1 - i omega dt| / dt <= 0.011 m/s) with headroom, and
+# stays small next to the >= 0.18 m/s a robot can produce in any direction.
+# exp. 2's slope (0.2 = v_max) is beyond any margin that leaves robots mobile;
+# the recovery rule handles it.
+DISTURBANCE_MARGIN = 0.05
+MARGIN_BAND = 0.08  # m outside a barrier over which its margin fades out
+# Inside a barrier: escape speed recovery_gain * penetration, capped at
+# recovery_speed; with the margin that is 0.2 m/s, the robots' top speed (a
+# robot on exp. 2's slope needs all of it to hold its ground at a wall).
+RECOVERY_SPEED = 0.15
+RECOVERY_GAIN = 5.0
+# The robot's filter checks the team filter's rows with these tolerances (m/s) before it
+# corrects anything: rounding on a wall row; on a pair row also what the robot cannot know,
+# the other robot's velocity over the coming interval (it takes the last measured one). Over
+# the full exp. 1 and exp. 2 runs, both modes, the team filter's commands exceed the robot's
+# pair rows by at most 0.029 m/s (exp. 1 baseline; 0.005 exp. 2 robust; never in the others):
+# 0.1 leaves a factor 3, and a pair commanded into each other then stops 0.1 / RECOVERY_GAIN
+# = 2 cm inside the safety radius, 4 cm clear of a collision.
+WALL_TOLERANCE = 1e-6
+PAIR_TOLERANCE = 0.1
+# A demand of exactly the top speed leaves the QP a zero-width feasible set; keep a sliver of slack.
+SUPPORT_SLACK = 1e-4
+
+FEASIBLE = 1e-10  # m/s: a candidate may exceed a row by this much (rounding of the row's own solve)
+_NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # towards x_max, x_min, y_max, y_min
+
+
+def per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], float]:
+    """A per-kind lookup of a non-negative m/s figure given as one value or {kind: value} (kinds not named: 0)."""
+    table = {k: float(v) for k, v in value.items()} if isinstance(value, Mapping) else None
+    const = 0.0 if table is not None else float(value)
+    if not all(math.isfinite(v) and v >= 0.0 for v in [const, *(table or {}).values()]):
+        raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
+
+
+def allowed_speed(barrier: float, clearance: float, margin: float, drift: float, support: float,
+                  recovery_speed: float, recovery_gain: float, band: float) -> float:
+    """One row's right-hand side "approach speed <= allowed" (sim.safety._allowed_speed, whose comments say why)."""
+    allowed = min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
+    allowed = max(allowed, -recovery_speed)
+    allowed = allowed - margin * min(max(1.0 - clearance / band, 0.0), 1.0) + drift
+    if math.isfinite(recovery_speed):
+        allowed = max(allowed, -(1.0 - SUPPORT_SLACK) * support)
+    return allowed
+
+
+def _support(J: tuple, u_lim: tuple, n0: float, n1: float) -> float:
+    """max over |u| <= u_lim of n . J u: the robot's top output speed along n."""
+    return abs(n0 * J[0] + n1 * J[2]) * u_lim[0] + abs(n0 * J[1] + n1 * J[3]) * u_lim[1]
+
+
+def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -> tuple | None:
+    """argmin ||w - w_nom||^2 over w in R^2 subject to a0 w0 + a1 w1 <= b for every row (a0, a1, b), |a| = 1;
+    None when no point satisfies every row. Exact: the cheapest feasible active-set candidate (module doc)."""
+    wx, wy = w_nom
+    cands = []
+    for a0, a1, b in rows:
+        v = a0 * wx + a1 * wy - b
+        if v > 0.0:  # violated: its projection may be the answer
+            cands.append((v * v, wx - v * a0, wy - v * a1))
+    for k in range(len(rows)):
+        a0, a1, b = rows[k]
+        for c0, c1, d in rows[k + 1:]:
+            det = a0 * c1 - a1 * c0
+            if abs(det) < 1e-12:
+                continue  # parallel lines: no vertex
+            x, y = (b * c1 - a1 * d) / det, (a0 * d - c0 * b) / det
+            cands.append(((x - wx) ** 2 + (y - wy) ** 2, x, y))
+    cands.sort()
+    for _, x, y in cands:
+        if all(a0 * x + a1 * y <= b + feasible for a0, a1, b in rows):
+            return x, y
+    return None
+
+
+def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
+                        barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
+                        boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
+                        recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
+                        disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+                        margin_band: float = MARGIN_BAND, boundary_disturbance: float | Mapping[str, float] = 0.0,
+                        pair_tolerance: float = PAIR_TOLERANCE, wall_tolerance: float = WALL_TOLERANCE):
+    """One robot's own barrier filter: `robot_fn(model, x, u_nominal, others=()) -> (u, info)`.
+
+    The parameters are sim.safety.create_robot_filter's (the PIQP reference; its docstring
+    describes them and the rows); `others` holds (model_j, x_j, pdot_j) for the robots
+    heard, pdot_j their measured output-point velocity. u is `u_nominal` itself when it
+    passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs"}.
+    """
+    b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
+    rs, rg, band = float(recovery_speed), float(recovery_gain), float(margin_band)
+    d_of, wall = per_kind(disturbance_margin, "disturbance_margin"), per_kind(boundary_disturbance,
+                                                                               "boundary_disturbance")
+    if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
+        raise ValueError("tolerances must be >= 0")
+    r2 = safety_radius * safety_radius
+
+    def gamma(h: float, gain: float) -> float:
+        return gain * h**3 if cubic else gain * h
+
+    def robot_fn(model: RobotModel, x, u_nominal, others: Sequence = ()) -> tuple:
+        info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0}
+
+        def stop(reason: str):
+            info.update(status="fallback", reason=reason, corrected=True)
+            return (0.0, 0.0), info
+
+        if len(u_nominal) != 2 or len(x) != model.n_state:
+            raise ValueError(f"u ({len(u_nominal)},), x ({len(x)},) for a {model.kind}")
+        u0, u1 = float(u_nominal[0]), float(u_nominal[1])
+        if not (math.isfinite(u0) and math.isfinite(u1) and all(math.isfinite(v) for v in x)):
+            return stop("non-finite state or command")
+        lim = model.input_limits
+        d_i = d_of(model.kind)
+        try:
+            px, py = model.point(x)
+            J, c = model.point_map(x)
+            rows = []  # (a0, a1, b): a . w <= b
+            for m_j, x_j, pdot_j in others:
+                qx, qy = m_j.point(x_j)
+                ex, ey = px - qx, py - qy
+                dist = math.sqrt(ex * ex + ey * ey)
+                if not dist < pair_radius:
+                    continue
+                info["n_pairs"] += 1
+                safe_d = max(dist, 1e-9)
+                nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)  # coincident: apart along x
+                J_j, c_j = m_j.point_map(x_j)
+                support = _support(J, lim, nx, ny) + _support(J_j, m_j.input_limits, nx, ny)
+                rhs = allowed_speed(gamma(dist * dist - r2, barrier_gain) / (2.0 * safe_d), dist - safety_radius,
+                                    d_i + d_of(m_j.kind), nx * (c[0] - c_j[0]) + ny * (c[1] - c_j[1]), support,
+                                    rs, rg, band)
+                # team row -e.(w_i - w_j) <= rhs with w_j the other's measured velocity
+                rows.append((-nx, -ny, rhs - (nx * pdot_j[0] + ny * pdot_j[1]) + pair_tolerance))
+            d_wall = max(d_i, wall(model.kind))
+            top_x, top_y = abs(J[0]) * lim[0] + abs(J[1]) * lim[1], abs(J[2]) * lim[0] + abs(J[3]) * lim[1]
+            dists = (arena.x_max - boundary_margin - px, px - arena.x_min - boundary_margin,
+                     arena.y_max - boundary_margin - py, py - arena.y_min - boundary_margin)
+            for (n0, n1), dw, support in zip(_NORMALS, dists, (top_x, top_x, top_y, top_y)):
+                rhs = allowed_speed(gamma(dw, b_gain), dw, d_wall, -(c[0] * n0 + c[1] * n1), support, rs, rg, band)
+                rows.append((n0, n1, rhs + wall_tolerance))
+        except (OverflowError, ZeroDivisionError):
+            return stop("non-finite constraint data")
+        if not all(math.isfinite(v) for row in rows for v in row):
+            return stop("non-finite constraint data")
+        w0, w1 = J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1
+        if abs(u0) <= lim[0] and abs(u1) <= lim[1] and all(a0 * w0 + a1 * w1 <= b for a0, a1, b in rows):
+            return u_nominal, info
+        det = J[0] * J[3] - J[1] * J[2]
+        if abs(det) < 1e-12:
+            return stop("singular output map")
+        inv = (J[3] / det, -J[1] / det, -J[2] / det, J[0] / det)  # u = J^-1 w, row by row
+        # a row no input inside the box can violate is never active: drop it (see the module doc)
+        rows = [(a0, a1, b) for a0, a1, b in rows
+                if not b >= (abs(a0 * J[0] + a1 * J[2]) * lim[0] + abs(a0 * J[1] + a1 * J[3]) * lim[1])
+                * (1.0 + 1e-9) + 1e-12]
+        for k in (0, 1):  # the box |u_k| <= lim_k as two unit rows in w
+            r0, r1 = inv[2 * k], inv[2 * k + 1]
+            norm = math.hypot(r0, r1)
+            rows += [(r0 / norm, r1 / norm, lim[k] / norm), (-r0 / norm, -r1 / norm, lim[k] / norm)]
+        w = solve_qp2((w0, w1), rows)
+        if w is None:
+            return stop("QP infeasible")
+        info["corrected"] = True
+        v = (inv[0] * w[0] + inv[1] * w[1], inv[2] * w[0] + inv[3] * w[1])
+        # rounding sits within ~1e-16 of the box: clip so limit checks pass
+        return (min(max(v[0], -lim[0]), lim[0]), min(max(v[1], -lim[1]), lim[1])), info
+
+    return robot_fn
