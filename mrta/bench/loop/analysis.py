@@ -207,5 +207,7 @@ def scale_targets(results: list) -> list:
     rss, hwm = f.get("agent_rss_mb_median", float("nan")), f.get("agent_hwm_mb_median", float("nan"))
     v = "PASS" if max(rss, hwm) <= TARGET_AGENT_MB else "MISS"
     out.append(f"target: agent resident memory <= {TARGET_AGENT_MB:g} MB: median agent of {f['robots']}: VmRSS "
-               f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB -> {v}")
+               f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB -> {v} (PSS {f.get('agent_pss_mb_median', float('nan')):.1f} "
+               f"MB, private {f.get('agent_private_mb_median', float('nan')):.1f} MB: VmRSS also counts the shared "
+               "libraries' pages, the same in every process)")
     return out

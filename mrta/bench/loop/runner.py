@@ -13,7 +13,7 @@ import numpy as np
 
 from mrta.bench.loop.analysis import analyse
 from mrta.bench.loop.nodes import HOOK_ENV
-from mrta.bench.loop.sampler import Sampler, mem_available_mb, proc_rss_mb, proc_status_mb
+from mrta.bench.loop.sampler import Sampler, mem_available_mb, proc_rollup_mb, proc_rss_mb, proc_status_mb
 
 WARMUP = 1.0  # s of allocator steps before the measured window (routes, first solves)
 READY_TIMEOUT = 120.0  # s for every child's ready line (32 imports on 2 cores take a while)
@@ -138,6 +138,9 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         figures["agent_rss_mb_median"] = float(np.median([proc_rss_mb(a.proc.pid) for a in agents]))
         hwm = [proc_status_mb(a.proc.pid, "VmHWM") for a in agents]
         figures["agent_hwm_mb_median"] = float(np.median([h for h in hwm if h is not None] or [np.nan]))
+        rollups = [r for r in (proc_rollup_mb(a.proc.pid) for a in agents) if r]
+        for key in ("pss", "private"):
+            figures[f"agent_{key}_mb_median"] = float(np.median([r[key] for r in rollups] or [np.nan]))
         try:
             alloc.proc.wait(timeout=30.0)  # it writes trace.csv and summary.json (no plots)
             figures["safety"] = json.loads((work / "out" / "summary.json").read_text()).get("safety")

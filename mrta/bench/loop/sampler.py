@@ -35,6 +35,26 @@ def proc_status_mb(pid: int, field: str) -> float | None:
     return None
 
 
+def proc_rollup_mb(pid: int) -> dict:
+    """{"pss": ..., "private": ...} in MB from /proc/PID/smaps_rollup ({} if unreadable).
+
+    VmRSS counts every resident page a process maps, the shared libraries' too (zenoh's alone is ~18 MB),
+    which are the same physical pages in every process; PSS splits shared pages among the processes mapping
+    them (a team's memory is the sum), and private is what the process alone holds."""
+    out = {"pss": 0.0, "private": 0.0}
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii") as fh:
+            for line in fh:
+                key, _, rest = line.partition(":")
+                if key == "Pss":
+                    out["pss"] += int(rest.split()[0]) / 1024
+                elif key in ("Private_Clean", "Private_Dirty"):
+                    out["private"] += int(rest.split()[0]) / 1024
+    except (OSError, IndexError, ValueError):
+        return {}
+    return out
+
+
 def _cpu_times() -> tuple[int, int, int] | None:
     """(busy, total, steal) jiffies of all cores from /proc/stat (steal: taken by the hypervisor, counted busy)."""
     try:
