@@ -32,7 +32,10 @@ robot twice. Freshness window: max(watchdog, LOCKSTEP_WINDOW).
 Real time (--realtime): a fixed-rate loop at 1/dt on the robot's own clock:
 apply the held command while the state it answers is at most `watchdog`
 seconds old (default 3 dt), otherwise zero velocity (the watchdog), integrate,
-publish.
+publish. Commands of an allocator on the event schedule say how long before
+its step the state they answer arrived (`ahead`); the loop moves its next tick
+by a bounded part of that (agents/phase.py), so its states arrive just before
+the allocator's steps.
 
 Both modes: malformed commands, commands on a wrong key or for another robot
 are counted and dropped (mrta.wire.DropCounter) and never move the robot.
@@ -60,6 +63,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from agents.body import Body, BodyStep
+from agents.phase import PhaseAligner
 from mrta.wire.process import (Heartbeater, NodeObservers, default_router, say_ready, say_stats, setup_logging,
                                stop_event)
 from mrta.wire import (
@@ -427,6 +431,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
         pub = session.declare_publisher(keys.state(robot_id), **put_options("state", lockstep))
         agent = Agent(robot_id, body, dt, inbox, lambda m: pub.put(encode(m)), watchdog, republish,
                       realtime=realtime, guard=guard)
+        phase = PhaseAligner(dt, agent.watchdog)  # real time: its ticks follow the allocator's step grid
         if guard is not None:
             guard.subscribe(session, keys)
 
@@ -452,7 +457,10 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                     ready(f"agent {robot_id} ready")
                     nxt = time.monotonic()
                     while not stop.is_set():
-                        nxt += dt
+                        cmd, t_answered = inbox.newest()  # the command applied: its hint may move the phase
+                        if cmd is not None and time.monotonic() - t_answered <= agent.watchdog:
+                            phase.hear(cmd.instance, cmd.seq, cmd.answers, cmd.ahead)
+                        nxt = phase.next_tick(nxt, agent.seq)
                         delay = nxt - time.monotonic()
                         if delay > 0:
                             stop.wait(delay)
@@ -474,6 +482,8 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                     if hasattr(body, "close"):
                         body.close()
     stats = agent.stats()
+    if realtime:
+        stats.update(phase.stats())
     log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; unbound "
              "commands %d; unmeasured periods %d; dropped %s", agent.applied, agent.step, agent.watchdog_trips,
              inbox.stale, inbox.unbound, agent.unmeasured, stats["dropped"] or "none")

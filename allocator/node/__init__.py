@@ -1,6 +1,6 @@
 """`mrta allocator`: the central allocator as its own process, a thin shell around allocator/team_step.py.
 
-    mrta allocator --scenario exp1 [--mode robust|baseline] [--realtime] [--steps N] [--out DIR]
+    mrta allocator --scenario exp1 [--mode robust|baseline] [--realtime [--schedule event|free]] [--steps N] [--out DIR]
                    [--record FILE] [--rerun-url URL] [--connect tcp/HOST:7447 ...]
 
 Team membership is liveliness: the tokens mrta/<team>/alive/agent/<id> (a
@@ -32,8 +32,14 @@ wall time in real time); else the nominal model (no disturbance term). Each
 change is logged once per robot and the robot-steps are counted
 (summary.json: allocator_events.psi_last_used / psi_nominal).
 
-Real time (--realtime): a fixed-rate loop at 1/dt using the newest state of
-each member (one older than --state-max-age is left out) and the newest Psi.
+Real time (--realtime): a step every dt from the newest state of each member
+(one older than --state-max-age is left out) and the newest Psi. --schedule
+event (default): steps on a grid of period dt, each starting at its grid point
+or later, as soon as every member has a fresh state, at the latest
+EVENT_DEADLINE dt after it (late members from their last state, counted in
+summary.json: allocator_events.late); commands carry `ahead` so agents align
+their clocks to the grid (allocator/node/event_gate.py, agents/phase.py).
+--schedule free: each step at its grid point from whatever states are in.
 """
 from importlib import import_module
 

@@ -1,7 +1,8 @@
 """`mrta allocator`'s arguments. Only argparse here: `mrta --help` and the other processes never import the solver."""
 from __future__ import annotations
 
-from allocator.node.defaults import PSI_MAX_AGE, PSI_TIMEOUT, START_TIMEOUT, STATE_TIMEOUT
+from allocator.node.defaults import (EVENT_DEADLINE, PSI_MAX_AGE, PSI_TIMEOUT, SCHEDULE, SCHEDULES, START_TIMEOUT,
+                                     STATE_TIMEOUT)
 from mrta.wire.process import add_node_args
 
 
@@ -18,6 +19,11 @@ def add_command(sub) -> None:
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
     p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
+    p.add_argument("--schedule", choices=SCHEDULES, default=SCHEDULE,
+                   help="real time: event (default): each step as soon as every robot's fresh state is in, "
+                        f"on a grid of period dt, at the latest {EVENT_DEADLINE:g} dt after its grid point "
+                        "(late robots from their last state); free: each step at its grid point from whatever "
+                        "states are in")
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--rerun-url", action="append", default=[],

@@ -7,3 +7,6 @@ PSI_MAX_AGE = 1.0  # use a robot's last Psi up to this age, then the nominal mod
 RESEND = 0.5  # lock-step: re-send a command whose resulting state is late this often
 START_TIMEOUT = 60.0  # wait this long for the whole team before step 0
 LEARNER_START_WAIT = 10.0  # robust mode: then this long for a learner before starting without one
+SCHEDULES = ("event", "free")
+SCHEDULE = "event"  # real time: step when every member's fresh state is in (allocator/node/event_gate.py), or "free"
+EVENT_DEADLINE = 0.25  # event schedule: start a step at the latest this fraction of dt after its grid point

@@ -17,7 +17,8 @@ import numpy as np
 import zenoh
 
 from allocator.controller import AdaptiveAllocator
-from allocator.node.defaults import LEARNER_START_WAIT, PSI_MAX_AGE, PSI_TIMEOUT, START_TIMEOUT, STATE_TIMEOUT
+from allocator.node.defaults import (LEARNER_START_WAIT, PSI_MAX_AGE, PSI_TIMEOUT, SCHEDULE, SCHEDULES,
+                                     START_TIMEOUT, STATE_TIMEOUT)
 from allocator.node.inbox import TeamInbox
 from mrta.run.live import LiveView
 from allocator.node.lockstep import LockstepLoop
@@ -74,7 +75,10 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                  steps: int | None, stop: threading.Event, state_timeout: float = STATE_TIMEOUT,
                  psi_timeout: float = PSI_TIMEOUT, psi_max_age: float = PSI_MAX_AGE,
                  state_max_age: float | None = None, start_timeout: float = START_TIMEOUT,
-                 view: LiveView | None = None, observers: Observers | None = None):
+                 view: LiveView | None = None, observers: Observers | None = None, schedule: str = SCHEDULE):
+        if schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}")
+        self.schedule = schedule  # real time only; lock-step has its own gate
         self.session, self.mode, self.seed, self.realtime, self.stop = session, mode, seed, realtime, stop
         self.instance = new_instance()  # this run of the allocator: its token's last segment, in every command
         self.n_steps = int(steps) if steps is not None else scenario.steps
@@ -128,8 +132,8 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                                                                  **put_options("cmd", self._lockstep))
         return self._cmd_pubs[rid]
 
-    def _send(self, rid: str, step: int, u, answers: int) -> None:
-        cmd = Command(rid, step, [float(u[0]), float(u[1])], self.instance, self.seq, answers, time.time())
+    def _send(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> None:
+        cmd = Command(rid, step, [float(u[0]), float(u[1])], self.instance, self.seq, answers, time.time(), ahead)
         self._cmd_pub(rid).put(encode(cmd))
         self.seq += 1
         if self.observers.publish:
@@ -178,8 +182,10 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                                 [np.array(states[prev_ids[i]].x) for i in both], u_prev[both])
 
     # --- the step --------------------------------------------------------------------------------
-    def _solve_and_publish(self, k: int, t: float, ids: list, states: list, fresh: dict, used: list) -> None:
-        """Step k from `states` (arrays, `ids` order); `used`: (state seq, state t, receipt time) per robot."""
+    def _solve_and_publish(self, k: int, t: float, ids: list, states: list, fresh: dict, used: list,
+                           ahead: list | None = None) -> None:
+        """Step k from `states` (arrays, `ids` order); `used`: (state seq, state t, receipt time) per robot;
+        `ahead`: per robot, the commands' phase hint (the event schedule), or None."""
         t_in = time.monotonic()
         seq0 = self.seq
         psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
@@ -187,8 +193,8 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.stats.add(out)
         t1 = time.perf_counter()
         step = k if self._lockstep else -1
-        for r, u, (answers, _, _) in zip(ids, out.u_safe, used):
-            self._send(r, step, u, answers)
+        for i, (r, u, (answers, _, _)) in enumerate(zip(ids, out.u_safe, used)):
+            self._send(r, step, u, answers, None if ahead is None else float(ahead[i]))
             self.last_cmd[r] = (step, (float(u[0]), float(u[1])))
         d = out.decision
         top = [self.task_ids[m] if m >= 0 else "" for m in d.top]

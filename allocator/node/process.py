@@ -39,7 +39,8 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
             beats = Heartbeater(session, node.keys, name, "allocator", lockstep=not realtime)
             with session.liveliness().declare_token(node.keys.alive("allocator", name, node.instance)):
                 log.info("%s, %s mode, %s, %d steps of %.4g s, instance %s", scenario.name, mode,
-                         "real time" if realtime else "lock-step", node.n_steps, scenario.dt, node.instance)
+                         f"real time ({node.schedule} schedule)" if realtime else "lock-step", node.n_steps,
+                         scenario.dt, node.instance)
                 ready("allocator ready")
                 if node.wait_for_team(beats):
                     wall0 = time.perf_counter()
@@ -92,6 +93,6 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
                     Path(args.out) if args.out else None, args.name, args.rerun_url, args.recording_id,
                     args.record, state_timeout=args.state_timeout, psi_timeout=args.psi_timeout,
                     psi_max_age=args.psi_max_age, start_timeout=args.start_timeout,
-                    state_max_age=args.state_max_age, observers=observers, plots=plots)
+                    state_max_age=args.state_max_age, schedule=args.schedule, observers=observers, plots=plots)
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc

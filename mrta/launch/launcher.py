@@ -2,7 +2,7 @@
 allocator/node/command.py, learner/node.py).
 
     mrta router   [--secure DIR | --config FILE] [--listen tls/0.0.0.0:7447] [--connect tls/OTHER:7447]
-    mrta launch   exp1 [--mode robust|baseline] [--realtime] [--online] [--viewer web|native|none]
+    mrta launch   exp1 [--mode robust|baseline] [--realtime [--schedule event|free]] [--online] [--viewer web|native|none]
                   [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP]
                   [--secure DIR] [--insecure]
                   [--faults FILE]
@@ -36,6 +36,7 @@ import argparse
 import json
 import sys
 
+from allocator.node.defaults import SCHEDULE, SCHEDULES
 from mrta.launch.supervisor import GRACE
 
 FAULTS_HELP = """\
@@ -286,6 +287,8 @@ def _cmd_launch(args) -> int:
         stages = [first]
         alloc = base + ["allocator", "--scenario", scenario_file, "--mode", args.mode, "--seed", str(args.seed),
                         "--out", str(out), "--recording-id", recording_id] + clock + zargs + identity("allocator")
+        if args.realtime:
+            alloc += ["--schedule", args.schedule]
         if args.steps is not None:
             alloc += ["--steps", str(args.steps)]
         if args.online and args.mode == "robust" and not args.realtime:
@@ -432,6 +435,8 @@ def add_commands(sub) -> None:
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
+    p.add_argument("--schedule", choices=SCHEDULES, default=SCHEDULE,
+                   help="--realtime: the allocator's schedule (`mrta allocator --schedule`): event (default) or free")
     add_online_args(p, "the learner learns the disturbances while the team works (lock-step: on the step "
                        "schedule of `mrta run --online`, the same trace; --realtime: refits on a timer)")
     g = p.add_argument_group("rerun (its script_add_args flags; --connect is the zenoh router's here, so "

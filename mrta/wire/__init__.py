@@ -57,6 +57,7 @@ _UNPACK_LIMITS = dict(
 )
 MAX_DEPTH = 3  # the deepest any message nests: map -> matrix -> row
 MAX_INT = 2**53  # exactly representable in every client language's double
+MAX_AHEAD = 60.0  # s, |command.ahead|: a sanity bound; the agent applies its own, tighter one (agents/phase.py)
 
 
 class _StateSizes(Mapping):
@@ -248,11 +249,16 @@ class Command:
     seq: int  # increasing per instance, for logs and loss counts; receivers do not order by it
     answers: int  # the seq of the robot_state it was computed from: its freshness
     issued_at: float  # seconds on the allocator's clock; not comparable across hosts
+    # optional (omitted when None): the event schedule's phase hint, seconds from the allocator's receipt of
+    # the answered state to the grid point of the step that used it (negative: the state came after it)
+    ahead: float | None = None
 
     def __post_init__(self) -> None:
         _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
              u=_vec(self.u, "u", 2), instance=_id(self.instance, "instance"), seq=_int(self.seq, "seq"),
-             answers=_int(self.answers, "answers"), issued_at=_float(self.issued_at, "issued_at"))
+             answers=_int(self.answers, "answers"), issued_at=_float(self.issued_at, "issued_at"),
+             ahead=None if self.ahead is None else _shallow(validate.number, self.ahead, "ahead",
+                                                           lo=-MAX_AHEAD, hi=MAX_AHEAD))
 
 
 @dataclass(frozen=True)
@@ -355,6 +361,10 @@ class Heartbeat:
 Message = RobotState | RobotInfo | Command | Allocation | Psi | Specializations | Heartbeat
 MESSAGE_TYPES: dict[str, type] = {c.TAG: c for c in Message.__args__}
 _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
+# Optional fields (a default of None): omitted from the map when None, so a message without one is byte for byte
+# what v2 senders wrote before the field existed, and v2 receivers from before it still accept it.
+_OPTIONAL = {c: frozenset(f.name for f in dataclasses.fields(c) if f.default is None)
+             for c in MESSAGE_TYPES.values()}
 
 
 # --- encode / decode ----------------------------------------------------------
@@ -368,7 +378,9 @@ def encode(msg: Message) -> bytes:
     if type(msg) not in _FIELDS:
         raise TypeError(f"not a wire message: {type(msg).__name__}")
     body = {"v": VERSION, "type": msg.TAG}
-    body.update((n, _plain(getattr(msg, n))) for n in _FIELDS[type(msg)])
+    optional = _OPTIONAL[type(msg)]
+    body.update((n, _plain(getattr(msg, n))) for n in _FIELDS[type(msg)]
+                if n not in optional or getattr(msg, n) is not None)
     out = msgpack.packb(body, use_bin_type=True)
     if len(out) > MAX_PAYLOAD_BYTES:  # fail at the sender, not silently at every receiver
         raise WireError(TOO_LARGE, f"{len(out)} bytes > {MAX_PAYLOAD_BYTES}")
@@ -422,7 +434,7 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         got = f"type ({len(tag)} characters)" if isinstance(tag, str) else f"type is {type(tag).__name__}"
         raise WireError(BAD_TYPE, f"{got}, expected {want}")
     names = _FIELDS[cls]
-    if missing := [n for n in names if n not in body]:
+    if missing := [n for n in names if n not in body and n not in _OPTIONAL[cls]]:
         raise WireError(MISSING_FIELD, ", ".join(missing))
     if extra := [n for n in body if n not in names]:
         raise WireError(EXTRA_FIELD, ", ".join(map(str, extra))[:200])

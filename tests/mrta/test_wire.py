@@ -38,7 +38,8 @@ def robot_states(draw):
                       draw(vec(2)))
 
 
-commands = st.builds(Command, ids, steps, vec(2), ids, counts, counts, finite)
+commands = st.builds(Command, ids, steps, vec(2), ids, counts, counts, finite,
+                     st.none() | st.floats(-wire.MAX_AHEAD, wire.MAX_AHEAD))
 heartbeats = st.builds(Heartbeat, ids, st.sampled_from(wire.ROLES), counts, finite)
 
 
@@ -450,3 +451,27 @@ def test_qos_table_covers_every_topic():
         assert set(wire.QOS[mode]) == set(wire.TOPIC_OF.values())
         for q in wire.QOS[mode].values():
             assert q.congestion in ("drop", "block")
+
+
+def test_command_ahead_is_optional_and_omitted_when_none():
+    """The event schedule's phase hint: absent from the map when None, so such a command is byte for byte
+    what v2 senders wrote before the field (and v2 receivers from before it accept it); present, it
+    round-trips and is bounded."""
+    old = Command("r1", -1, [0.125, -0.5], "5f0c2a9e41d7b388", 13, 4242, 1234.5)
+    body = msgpack.unpackb(encode(old))
+    assert "ahead" not in body
+    legacy = msgpack.packb({"v": 2, "type": "command", "robot": "r1", "step": -1, "u": [0.125, -0.5],
+                            "instance": "5f0c2a9e41d7b388", "seq": 13, "answers": 4242, "issued_at": 1234.5})
+    assert encode(old) == legacy and decode(legacy, Command) == old and old.ahead is None
+    hinted = Command("r1", -1, [0.125, -0.5], "5f0c2a9e41d7b388", 13, 4242, 1234.5, 0.0015)
+    assert decode(encode(hinted), Command).ahead == 0.0015
+    assert decode(msgpack.packb({**body, "ahead": None}), Command).ahead is None
+
+
+@pytest.mark.parametrize("ahead, why", [(1e9, "out_of_range"), (-61.0, "out_of_range"), ("1", "bad_field"),
+                                        (float("nan"), "non_finite"), (True, "bad_field")])
+def test_an_absurd_command_ahead_is_dropped_naming_the_field(ahead, why):
+    body = msgpack.unpackb(encode(Command("r1", -1, [0.0, 0.0], "a1", 1, 2, 3.0)))
+    with pytest.raises(WireError) as e:
+        decode(msgpack.packb({**body, "ahead": ahead}), Command)
+    assert e.value.reason == why and "ahead" in str(e.value)

@@ -59,6 +59,10 @@ def test_analyse_pairs_each_command_with_the_state_its_step_used():
     f2 = analyse(hook, agents, warmup=0.2)
     assert f2["commands_lost"] == 3 and f2["pairs"] == f["pairs"] - 3
     assert f2["rate_hz_per_robot_min"] < f["rate_hz_per_robot_min"]
+    # a step from the state the step before used is late: counted per robot-step
+    assert f["late_frac"] == 0.0
+    hook["steps"][-1]["used"][0] = hook["steps"][-2]["used"][0]
+    assert analyse(hook, agents, warmup=0.2)["late_frac"] == pytest.approx(1 / (2 * f["steps"]))
 
 
 def test_targets_say_not_measured_without_a_16_robot_team():
@@ -90,7 +94,7 @@ def test_bench_loop_secure_runs_the_team_plain_and_secured(tmp_path, child_pids)
 
     before = set(child_pids(os.getpid()))
     out = io.StringIO()
-    figures = run_bench(["team4"], duration=2.0, warmup=0.5, out=out, secure=True)
+    figures = run_bench(["team4"], duration=2.0, warmup=0.5, out=out, secure=True, schedules=("event",))
     text = out.getvalue()
     assert set(child_pids(os.getpid())) <= before, "a child process outlived the bench"
     (plain,), (tls,) = figures["teams"], figures["secure"]
@@ -108,7 +112,9 @@ def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     figures = run_bench(["team4"], duration=3.0, warmup=0.5, json_path=str(tmp_path / "loop.json"), out=out)
     text = out.getvalue()
     assert set(child_pids(os.getpid())) <= before, "a child process outlived the bench"
+    assert [t["schedule"] for t in figures["teams"]] == ["free", "event"]  # the team with both schedules
     f = figures["teams"][0]
+    assert all(0.0 <= t["late_frac"] <= 1.0 for t in figures["teams"])
     assert f["robots"] == f["robots_measured"] == 4 and "teardown_problems" not in f, f.get("teardown_problems")
     for key in TABLE_KEYS + ("age_ms_p50", "reaction_ms_p99", "step_compute_ms_p99"):
         assert math.isfinite(f[key]), (key, f[key])
@@ -120,7 +126,7 @@ def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     assert 0.0 < cpu["machine_busy_frac"] <= 1.0 and cpu["allocator_cores"] > 0.0
     header = text.splitlines()
     assert any(line.startswith("robots | rate Hz (target 30)") for line in header), text
-    row = next(line for line in header if line.strip().startswith("4 |"))
+    row = next(line for line in header if line.strip().startswith("4 |") and "| free " in line)
     assert f"{f['latency_ms_p99']:.1f}" in row and "cores" in row
     assert "target: 30 Hz held with p99 latency <= 5 ms at 16 robots: not measured" in text
     saved = json.loads((tmp_path / "loop.json").read_text())

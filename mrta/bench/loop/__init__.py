@@ -4,7 +4,8 @@
 
 For each team (deploy/scenarios/team4.toml, team16.toml, team32.toml: N robot
 processes, unicycles and quadcopters, M = 4 or 8 go-to-goal tasks, no
-disturbance; --quick: team4 and team16; --scenario: that file alone) it starts,
+disturbance; --quick: team4 and team16; --scenario: that file alone), once
+with each allocator schedule (`--schedule free`, then `event`), it starts,
 all on 127.0.0.1:
 
 - a router (`mrta router`, its own process);
@@ -27,22 +28,28 @@ Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
 - latency (state -> command): per Command, from the agent putting the
   RobotState that the allocator's step used (exact pairing through the period
   counter and the seq, no guessing) to that Command arriving in the agent's
-  callback. It includes the state's wait for the allocator's next tick: agents
-  and allocator run free on their own 30 Hz clocks, so that wait is a fixed
-  phase per robot anywhere in [0, dt) (`age`);
+  callback. It includes the state's wait for the allocator's step (`age`):
+  with the free schedule agents and allocator run on their own 30 Hz clocks,
+  so that wait is a fixed phase per robot anywhere in [0, dt); with the event
+  schedule the agents align their clocks to the allocator's step grid and the
+  step starts once the team's states are in, so it is the agents' lead plus
+  the wait for the team's last state;
 - age: the allocator's step start minus the used state's put time;
 - reaction: Command arrival minus the step start: gather, rows, MIQP, safety
   filter, publish and transport, the part the allocator controls;
 - rate: Commands that arrived per second per robot over the measured window
   (mean; `held` uses the slowest robot); period: the allocator's step-start
   intervals, p50 and p99; lost: commands sent that never arrived;
+- late: the share of robot-steps stepped from the state the previous step
+  had used (the event schedule's deadline passed without a fresh one);
 - MIQP median: the allocator's per-step solve time over the window;
 - CPU load: busy share of all cores over the window (/proc/stat: every process
   on the machine, not only ours), and the CPU-seconds per second of the
   allocator, the agents (sum), the router and this process.
 
-Targets (printed as PASS/MISS, never a failure): "30 Hz held with p99 latency
-<= 5 ms at 16 robots"; held = every robot's command rate >= 0.98 / dt and period
+Targets (printed as PASS/MISS, never a failure, for the event schedule's runs): "30 Hz held with p99 latency
+<= 5 ms at 16 robots", step compute p99 <= 3 ms at 16 robots, 30 Hz held with no
+lost command at 64 robots (--scenario team64); held = every robot's command rate >= 0.98 / dt and period
 p99 <= 1.5 dt. Printed for the latency as defined and for the reaction latency,
 which leaves out the sampling wait that free-running clocks make up to a period.
 
@@ -73,14 +80,17 @@ TEAMS = ("team4", "team16", "team32")
 QUICK_TEAMS = ("team4", "team16")
 DURATION = 15.0  # s measured per team
 QUICK_DURATION = 5.0
+SCHEDULES = ("free", "event")  # each team with both allocator schedules (mrta allocator --schedule), in this order
 
 
 def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
-              out=None, observe: bool = False, allocator_args=(), secure: bool = False, perturb=()) -> dict:
-    """Measure each team in turn, print the tables and targets; returns (and optionally writes) the figures.
+              out=None, observe: bool = False, allocator_args=(), secure: bool = False, perturb=(),
+              schedules=SCHEDULES) -> dict:
+    """Measure each team in turn, once per allocator schedule, print the tables and targets (those of the
+    event schedule's runs); returns (and optionally writes) the figures.
 
     secure: each team also secured (mutual TLS, one certificate per process, the ACL), right after
-    its plain run, and the two compared (figures["secure"], the ratios and their targets).
+    its plain run (the last schedule's), and the two compared (figures["secure"], the ratios and their targets).
     perturb: cases of mrta.bench.loop.perturb (flood, stall) run again on the first team measured and
     compared with its unperturbed run (rate, period p99, lost commands; PASS/MISS).
     """
@@ -101,9 +111,11 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     pairs = []
     for f in files:
         try:
-            plain = run_team(f, duration, warmup, seed, log=say, observe=observe, allocator_args=allocator_args)
-            figures["teams"].append(plain)
-            if secure:
+            for schedule in schedules:
+                plain = run_team(f, duration, warmup, seed, log=say, observe=observe, allocator_args=allocator_args,
+                                 schedule=schedule)
+                figures["teams"].append(plain)
+            if secure:  # the event schedule's run (the last) against the same secured
                 say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
                 pairs.append((plain, run_team(f, duration, warmup, seed, log=say, observe=observe,
                                               allocator_args=allocator_args, secure=True)))
@@ -122,10 +134,13 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     say(format_table(results))
     say("")
     say("latency = state put -> its command at the agent = age + reaction; age = state put -> the allocator's "
-        "step start (the sampling wait, in [0, dt) with free-running clocks); reaction = step start -> command "
-        "at the agent; lost = commands sent that never arrived")
+        "step start (the sampling wait: in [0, dt) with the free schedule; with the event schedule the agents' "
+        "lead plus the wait for the team's last state); reaction = step start -> command at the agent; late = "
+        "robot-steps from the state the previous step used; lost = commands sent that never arrived")
     say(format_detail(results))
-    figures["targets"] = targets(results) + scale_targets(results)
+    event = [r for r in results if r["schedule"] == "event"]
+    say("targets: the event schedule's runs (the free schedule's are the reference, same team, same run)")
+    figures["targets"] = targets(event) + scale_targets(event)
     if pairs:
         say("")
         say("plain against secured, the same team in the same run (ratio = secured / plain):")
@@ -136,14 +151,15 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     if perturb:
         from mrta.bench.loop.perturb import compare
 
-        ref = results[0]
+        ref = (event or results)[0]
         say("")
-        say(f"perturbations of {ref['scenario']} (issue 8: a flood of {int(20000)} replayed states/s on one key; "
+        say(f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {int(20000)} replayed states/s on one key; "
             f"a subscriber of mrta/<team>/** SIGSTOPped for the whole run)")
         figures["perturbations"] = {}
         for case in perturb:
             try:
-                f = run_team(ref["file"], duration, warmup, seed, log=say, allocator_args=allocator_args, perturb=case)
+                f = run_team(ref["file"], duration, warmup, seed, log=say, allocator_args=allocator_args, perturb=case,
+                             schedule=ref["schedule"])
             except RuntimeError as exc:
                 say(f"  {case}: not measured: {exc}")
                 figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})

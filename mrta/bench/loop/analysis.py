@@ -36,9 +36,13 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         raise RuntimeError(f"only {len(steps)} allocator steps in the measured window")
     span = steps[-1]["t"] - steps[0]["t"] + dt  # each step covers one period
     latency, age, reaction, compute, oneway, miqp = [], [], [], [], [], []
-    unmatched = lost = 0
+    unmatched = lost = late = 0
     per_robot: dict = {}
+    prev_used: dict = {}  # robot -> seq of the state the previous step used
     for s in steps:
+        for rid, used in zip(s["ids"], s["used"]):
+            late += used is not None and prev_used.get(rid) == used[0]  # stepped again from the same state
+        prev_used = {rid: used[0] for rid, used in zip(s["ids"], s["used"]) if used is not None}
         start = t0 + s["t"]
         compute.append(s["t_out"] - start)
         miqp.append(s["miqp"])
@@ -83,6 +87,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         "state_to_allocator_ms_p50": _pct(oneway, 50) * ms, "state_to_allocator_ms_p99": _pct(oneway, 99) * ms,
         "miqp_ms_median": float(np.nanmedian(miqp)) * ms, "miqp_ms_p99": _pct(miqp, 99) * ms,
         "commands": int(sum(per_robot.values())), "commands_lost": lost, "commands_unmatched": unmatched,
+        "late_frac": late / max(1, sum(len(s["ids"]) for s in steps)),
         "pairs": len(latency), "allocator_events": hook.get("events", {}), "dropped": hook.get("dropped", {}),
     }
 
@@ -97,26 +102,27 @@ def _cpu_text(f: dict) -> str:
 
 
 def format_table(results: list) -> str:
-    head = ("robots", "rate Hz (target 30)", "period p99 ms", "latency p50 ms", "latency p99 ms",
+    head = ("robots", "schedule", "rate Hz (target 30)", "period p99 ms", "latency p50 ms", "latency p99 ms",
             "MIQP median ms", "CPU load")
     rows = []
     for f in results:
-        rows.append((str(f["robots"]), f"{f['rate_hz_per_robot_mean']:.1f}", f"{f['period_ms_p99']:.1f}",
+        rows.append((str(f["robots"]), f.get("schedule", "?"), f"{f['rate_hz_per_robot_mean']:.1f}", f"{f['period_ms_p99']:.1f}",
                      f"{f['latency_ms_p50']:.1f}", f"{f['latency_ms_p99']:.1f}", f"{f['miqp_ms_median']:.2f}",
                      _cpu_text(f)))
     return render(head, rows)
 
 
 def format_detail(results: list) -> str:
-    head = ("robots", "age p50/p99 ms", "reaction p50/p99 ms", "step compute p50/p99 ms", "period p50 ms",
-            "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB", "mem avail MB")
+    head = ("robots", "schedule", "age p50/p99 ms", "reaction p50/p99 ms", "step compute p50/p99 ms",
+            "period p50 ms", "late %", "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB",
+            "mem avail MB")
     rows = []
     for f in results:
         c = f.get("cpu", {})
-        rows.append((str(f["robots"]), f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
+        rows.append((str(f["robots"]), f.get("schedule", "?"), f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
                      f"{f['reaction_ms_p50']:.1f} / {f['reaction_ms_p99']:.1f}",
                      f"{f['step_compute_ms_p50']:.1f} / {f['step_compute_ms_p99']:.1f}",
-                     f"{f['period_ms_p50']:.1f}",
+                     f"{f['period_ms_p50']:.1f}", f"{100 * f.get('late_frac', float('nan')):.1f}",
                      f"{c.get('agents_cores', float('nan')):.2f} / {c.get('router_cores', float('nan')):.2f} / "
                      f"{c.get('bench_cores', float('nan')):.2f}",
                      f"{100 * c.get('steal_frac', float('nan')):.1f}",

@@ -49,7 +49,7 @@ def _child(name: str, argv: list, env: dict, logdir: Path):
 
 def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
              observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False,
-             perturb: str | None = None) -> dict:
+             perturb: str | None = None, schedule: str = "event") -> dict:
     """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
 
     The children's logs and records go to a temporary directory, removed after a clean run
@@ -61,7 +61,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     team secured (`mrta secure init` into the work directory): the router on TLS only with the
     team's ACL, every process with its own certificate (`--secure DIR`). perturb: one of
     mrta.bench.loop.perturb.CASES (a flood of replayed states, a stalled subscriber) for the whole
-    run (not with secure: they connect in plaintext).
+    run (not with secure: they connect in plaintext). schedule: the allocator's (`--schedule event|free`).
     """
     from mrta.config import load_scenario
     from mrta.launch.supervisor import require_ready, shutdown
@@ -88,7 +88,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     children: list = []
     observer = sampler = hook = pert = None
     figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
-                     "tasks": len(sc.tasks), "mode": "baseline", "secure": secure,
+                     "tasks": len(sc.tasks), "mode": "baseline", "secure": secure, "schedule": schedule,
                      "duration_s": duration, "warmup_s": warmup,
                      "workdir": str(work), "mem_available_mb_start": mem_available_mb()}
     node = [sys.executable, "-m", "mrta.bench.loop"]
@@ -108,7 +108,8 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         figures["agents_ready_s"] = time.monotonic() - t_start
         alloc = _child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
                                             "--realtime", "--seed", str(seed), "--steps", str(steps),
-                                            "--out", str(work / "out")] + zen + identity("allocator")
+                                            "--out", str(work / "out"), "--schedule", schedule]
+                      + zen + identity("allocator")
                       + list(allocator_args), env, work)
         children.append(alloc)
         sampler = Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
@@ -119,7 +120,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
 
             pert = perturbations.start(perturb, ep, "default", sc.robot_ids[0], env, work)
             figures["perturbation"] = perturb
-        log(f"  {sc.name}: {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
+        log(f"  {sc.name} ({schedule} schedule): {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
             f"running {warmup + duration:g} s ({steps} steps)")
         deadline = time.monotonic() + warmup + duration + 60.0 + 2.0 * len(agents)
         while not hook_path.exists():
