@@ -126,7 +126,7 @@ def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     assert 0.0 < cpu["machine_busy_frac"] <= 1.0 and cpu["allocator_cores"] > 0.0
     header = text.splitlines()
     assert any(line.startswith("robots | schedule | rate Hz (target 30)") for line in header), text
-    row = next(line for line in header if line.strip().startswith("4 |") and "| free " in line)
+    row = next(line for line in header if line.strip().startswith("4 |") and " free |" in line)
     assert f"{f['latency_ms_p99']:.1f}" in row and "cores" in row
     assert "target: 30 Hz held with p99 latency <= 5 ms at 16 robots: not measured" in text
     saved = json.loads((tmp_path / "loop.json").read_text())
