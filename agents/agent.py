@@ -250,7 +250,9 @@ class Agent:
     """The robot's loop, transport-agnostic: `publish(RobotState)` (the callable given) is the only way out.
 
     `guard(u, x) -> u` (agents/guard.py: RobotGuard, the robot's own safety filter) sees
-    every command's input before the body does; None applies commands as they come.
+    every command's input before the body does, and `guard.poll(x)` takes in the other robots'
+    states in every period without one (its ring stays short: each queued sample pins a
+    zenoh receive buffer, ~50 KB); None applies commands as they come.
     """
 
     def __init__(self, robot_id: str, body: Body, dt: float, inbox: CommandInbox, publish,
@@ -312,6 +314,8 @@ class Agent:
         wake = self._next_pub if self.stopped else min(self._next_pub, self._last_cmd + self.watchdog)
         cmd = self.inbox.take(min(timeout, max(0.0, wake - self.clock())))
         now = self.clock()
+        if cmd is None and self.guard is not None:
+            self.guard.poll(self.body.state())
         if cmd is not None:
             self.last = self.body.apply(self._input(cmd), self.dt)
             self.step = cmd.step + 1
@@ -352,6 +356,8 @@ class Agent:
             self.stopped = False
         else:
             u = (0.0, 0.0)
+            if self.guard is not None:
+                self.guard.poll(self.body.state())
             if not self.stopped:
                 self.watchdog_trips += 1
                 log.warning("watchdog: no fresh command for %.3f s: zero velocity", self.watchdog)

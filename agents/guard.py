@@ -41,7 +41,9 @@ from sim.kinds import ROBOT_KINDS
 from sim.robot_filter import create_robot_filter
 
 OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into account (gone, or starved by a flood)
-RING = 256  # states buffered between two polls (a period of a 32-robot team, several times over)
+# States buffered between two polls (the agent polls every period: a 64-robot team's period twice over). Each
+# sample queued holds on to the zenoh receive buffer it arrived in (measured ~50 KB), so a full ring costs RING x that.
+RING = 128
 FAR_REFRESH = 0.5  # s: a robot out of the pair radius is decoded at least this often (< TRACK_TIMEOUT, OTHERS_MAX_AGE)
 STALE_SLACK = 0.1  # s added to a state's age: the skipped newer state may have been measured this much later
 PAIR_RADIUS = 1.0  # m: the filter's (sim.robot_filter.create_robot_filter's default), which the skipping relies on

@@ -1,7 +1,7 @@
 """The loop benchmark's analysis: pairing each command with the state its step used, the figures, the targets."""
 from __future__ import annotations
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
 
 from mrta.run.tables import render
 
@@ -212,8 +212,8 @@ def scale_targets(results: list) -> list:
     f = max(results, key=lambda r: r["robots"])
     rss, hwm = f.get("agent_rss_mb_median", float("nan")), f.get("agent_hwm_mb_median", float("nan"))
     v = "PASS" if max(rss, hwm) <= TARGET_AGENT_MB else "MISS"
+    shared = (f" (PSS {f['agent_pss_mb_median']:.1f} MB, private {f['agent_private_mb_median']:.1f} MB: VmRSS also "
+              "counts the shared libraries' pages, the same in every process)") if "agent_pss_mb_median" in f else ""
     out.append(f"target: agent resident memory <= {TARGET_AGENT_MB:g} MB: median agent of {f['robots']}: VmRSS "
-               f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB -> {v} (PSS {f.get('agent_pss_mb_median', float('nan')):.1f} "
-               f"MB, private {f.get('agent_private_mb_median', float('nan')):.1f} MB: VmRSS also counts the shared "
-               "libraries' pages, the same in every process)")
+               f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB{shared} -> {v}")
     return out

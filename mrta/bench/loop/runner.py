@@ -9,7 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+from sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
 
 from mrta.bench.loop.analysis import analyse
 from mrta.bench.loop.nodes import HOOK_ENV
