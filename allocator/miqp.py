@@ -33,7 +33,9 @@ from allocator.bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - p
 from allocator.pair_costs import DEFAULT_ENGINE, PairCosts
 from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
 
-GREEDY_FROM = 200  # pairs: from this size on, a greedy incumbent precedes the first assignment
+# Pairs: from this size on, a greedy incumbent precedes the first assignment and the incumbent
+# caps the slots (`slot_caps`); below it the uncapped assignment is cheaper than building the caps.
+GREEDY_FROM = 200
 
 
 def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6,
@@ -79,7 +81,7 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
     seed = None
     if seed_top is not None and len(seed_top) == N and all(0 <= int(m) < M for m in seed_top):
         seed = np.asarray(seed_top, dtype=int)
-        costs.evaluate([(i, int(m)) for i, m in enumerate(seed)])
+        costs.evaluate(np.arange(N), seed)
 
     best_top, best_value = None, np.inf
     if seed is not None and np.all(np.isfinite(exact[np.arange(N), seed])):
@@ -93,26 +95,29 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
             best_top, best_value = top, exact_value(top)
 
     active = np.arange(N)  # robots still feasible for some task
+    every = True  # active holds every robot: est and eligible need no gathering
     bound = -np.inf
     while True:
         stats["rounds"] += 1
         est = costs.estimate()
-        hopeless = ~np.any(np.isfinite(est), axis=1)
-        if np.any(hopeless):
+        hopeless = ~np.isfinite(est).any(1)
+        if hopeless.any():
             # est <= c everywhere, so these robots are infeasible for every top
             # task: the MIQP is infeasible. Carry on for the others (fallback).
-            active = np.flatnonzero(~hopeless)
+            active, every = np.flatnonzero(~hopeless), False
             if active.size == 0:
                 break
-        caps = None if best_top is None else slot_caps(problem.pi_star, problem.T, pr.C, N, best_value)
-        sub_top, sub_value = assign(est[active], eligible[active], increments, caps)
+        est_a, eligible_a = (est, eligible) if every else (est[active], eligible[active])
+        caps = None if best_top is None or N * M < GREEDY_FROM else \
+            slot_caps(problem.pi_star, problem.T, pr.C, N, best_value)
+        sub_top, sub_value = assign(est_a, eligible_a, increments, caps)
         if sub_top is None and caps is not None:
-            sub_top, sub_value = assign(est[active], eligible[active], increments)
+            sub_top, sub_value = assign(est_a, eligible_a, increments)
         bound = sub_value + constant
-        costs.evaluate([(int(i), int(m)) for i, m in zip(active, sub_top)])
+        costs.evaluate(active, sub_top)
         top = np.full(N, -1)
         top[active] = sub_top
-        if np.all(np.isfinite(exact[active, sub_top])):
+        if np.isfinite(exact[active, sub_top]).all():
             value = exact_value(top)
             # Strictly better beyond rounding, so an optimal seed survives ties.
             if best_top is None or value < best_value - 1e-12 * max(1.0, abs(best_value)):
@@ -129,11 +134,10 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
     if best_top is None:
         return Solution("infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)),
                         bound, stats, infeasible)
+    rows = np.flatnonzero(best_top >= 0)
     u = np.zeros((N, 2))
     delta = np.zeros((N, M))
-    for i, m in enumerate(best_top):
-        if m >= 0:
-            u[i], delta[i] = costs.u[i, m], costs.delta[i, m]
+    u[rows], delta[rows] = costs.u[rows, best_top[rows]], costs.delta[rows, best_top[rows]]
     status = "infeasible" if infeasible else "optimal"
     stats["gap"] = float(best_value - bound)
     return Solution(status, best_value, best_top, u, delta, bound, stats, infeasible)

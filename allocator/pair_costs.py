@@ -52,7 +52,8 @@ class PairCosts:
         self.u = np.zeros((N, M, 2))
         self.delta = np.zeros((N, M, M))
         self.stats = {"engine": engine, "qp_solves": 0, "qp_iterations": 0, "native_pairs": 0,
-                      "native_certified": 0, "pairs": N * M, "screened_infeasible": int(screened.sum())}
+                      "native_certified": 0, "native_steps": 0, "pairs": N * M,
+                      "screened_infeasible": int(screened.sum())}
         if engine == "piqp":
             self.bounds = pair_lower_bounds(problem) + self.switch
             return
@@ -65,16 +66,17 @@ class PairCosts:
         """The exact cost where known, else the lower bound."""
         return np.where(np.isnan(self.exact), self.bounds, self.exact)
 
-    def evaluate(self, pairs) -> None:
-        """Make the cost of every (i, m) in pairs exact."""
-        open_ = [(i, m) for i, m in pairs if np.isnan(self.exact[i, m])]
-        if not open_:
+    def evaluate(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        """Make the cost of every pair (rows[k], cols[k]) exact."""
+        unknown = np.isnan(self.exact[rows, cols])
+        if not unknown.any():
             return
-        if self.engine == "native" and len(open_) >= PIQP_BELOW:
-            rows, cols = (np.array(x, dtype=int) for x in zip(*open_))
+        rows, cols = rows[unknown], cols[unknown]
+        if self.engine == "native" and rows.size >= PIQP_BELOW:
             self._native((rows, cols), MORE_STEPS)
-            open_ = [(i, m) for i, m in open_ if np.isnan(self.exact[i, m])]
-        for i, m in open_:
+            unknown = np.isnan(self.exact[rows, cols])
+            rows, cols = rows[unknown], cols[unknown]
+        for i, m in zip(rows.tolist(), cols.tolist()):
             self._piqp(i, m)
 
     def _native(self, pairs, steps: int) -> None:
@@ -86,6 +88,7 @@ class PairCosts:
         ok = batch.certified
         self.stats["native_pairs"] += int(rows.size)
         self.stats["native_certified"] += int(ok.sum())
+        self.stats["native_steps"] += batch.iterations
         r_ok, c_ok = rows[ok], cols[ok]
         self.exact[r_ok, c_ok] = batch.cost[ok] + self.switch[r_ok, c_ok]
         self.u[r_ok, c_ok], self.delta[r_ok, c_ok] = batch.u[ok], batch.delta[ok]

@@ -82,7 +82,7 @@ def test_jointly_infeasible_pair_is_never_certified_and_piqp_settles_it():
     _, _, batch = all_pairs(problem)
     assert not batch.certified.any()
     costs = PairCosts(problem, "native")
-    costs.evaluate([(0, 0), (0, 1)])
+    costs.evaluate(np.array([0, 0]), np.array([0, 1]))
     assert np.all(np.isinf(costs.exact))
     assert solve(problem).status == solve(problem, engine="piqp").status == "infeasible"
 

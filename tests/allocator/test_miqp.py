@@ -4,6 +4,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from allocator.assignment import assign, slot_caps, slot_increments
 from allocator.enumerate import solve_by_enumeration
 from allocator.instances import adversarial_problem as random_instance
 from allocator.instances import random_problem, with_switching
@@ -205,3 +206,25 @@ def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zer
         assert abs(ours.objective - truth.objective) <= REL * max(1.0, abs(truth.objective))
         assert_feasible(problem, ours)
     assert np.all(np.isfinite(ours.u)) and np.all(np.isfinite(ours.delta))
+
+
+def test_slot_caps_from_any_incumbent_keep_the_optimal_assignment():
+    """The search caps the slots with its incumbent only on large teams; the caps must never cut the optimum."""
+    rng = np.random.default_rng(8)
+    checked = 0
+    for _ in range(200):
+        N, M = int(rng.integers(1, 7)), int(rng.integers(1, 5))
+        costs = rng.uniform(0.0, 2.0, size=(N, M))
+        costs[rng.uniform(size=(N, M)) < 0.2] = np.inf
+        eligible = rng.uniform(size=(N, M)) < 0.8
+        pi, T, C = rng.dirichlet(np.ones(M)), rng.uniform(0.0, 2.0, size=M), float(rng.choice([1.0, 1e3]))
+        increments = slot_increments(pi, T, C, N)
+        top, value = assign(costs, eligible, increments)
+        if top is None:
+            continue
+        constant = C * float(np.sum(T * pi**2))
+        for upper in (value + constant, value + constant + rng.uniform(0.0, 5.0)):
+            _, capped = assign(costs, eligible, increments, slot_caps(pi, T, C, N, upper))
+            assert capped == pytest.approx(value, rel=1e-12, abs=1e-12)
+            checked += 1
+    assert checked > 200
