@@ -84,16 +84,21 @@ class PairCosts:
         if rows.size == 0:
             return
         p = self.problem
-        batch = solve_pairs(p.Lg[rows], p.r[rows], p.s[rows], p.u_max[rows], cols, p.params, max_iter=steps)
+        M = p.n_tasks
+        # take and flat indices: on these small arrays several times cheaper than fancy indexing
+        batch = solve_pairs(p.Lg.take(rows, axis=0), p.r.take(rows, axis=0), p.s.take(rows, axis=0),
+                            p.u_max.take(rows, axis=0), cols, p.params, max_iter=steps)
         ok = batch.certified
         self.stats["native_pairs"] += int(rows.size)
         self.stats["native_certified"] += int(ok.sum())
         self.stats["native_steps"] += batch.iterations
-        r_ok, c_ok = rows[ok], cols[ok]
-        self.exact[r_ok, c_ok] = batch.cost[ok] + self.switch[r_ok, c_ok]
-        self.u[r_ok, c_ok], self.delta[r_ok, c_ok] = batch.u[ok], batch.delta[ok]
-        r_no, c_no = rows[~ok], cols[~ok]
-        self.bounds[r_no, c_no] = np.maximum(self.bounds[r_no, c_no], batch.lower[~ok] + self.switch[r_no, c_no])
+        flat = rows * M + cols
+        f_ok, f_no = flat[ok], flat[~ok]
+        self.exact.reshape(-1)[f_ok] = batch.cost[ok] + self.switch.take(f_ok)
+        self.u.reshape(-1, 2)[f_ok] = batch.u.compress(ok, axis=0)
+        self.delta.reshape(-1, M)[f_ok] = batch.delta.compress(ok, axis=0)
+        bounds = self.bounds.reshape(-1)
+        bounds[f_no] = np.maximum(bounds[f_no], batch.lower[~ok] + self.switch.take(f_no))
 
     def _piqp(self, i: int, m: int) -> None:
         p = self.problem

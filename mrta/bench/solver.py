@@ -445,20 +445,20 @@ def _row_notes(summary, use, time_limit):
 
 
 def _table(summaries, use, time_limit):
-    head = ["size", "ours med/p99 ms", "QP solves med", "enum med ms", "gurobi med/p99 ms",
+    head = ["size", "ours med/p99 ms", "ours CPU med ms", "QP solves med", "enum med ms", "gurobi med/p99 ms",
             "scip med/p99 ms", "gurobi/ours", "scip/ours", "anchor errors", "notes"]
     rows = []
     for sm in summaries:
         notes = _row_notes(sm, use, time_limit)
         rows.append([f"{sm['size']} (n={sm['instances']})", _fmt_ms(sm["ours"]),
-                     f"{sm['qp_solves_median']:.0f} of {sm['pairs']}",
+                     _fmt_ms(sm.get("ours_cpu"), p99=False), f"{sm['qp_solves_median']:.0f} of {sm['pairs']}",
                      _fmt_ms(sm["enum"], p99=False) if sm.get("enum") else "-",
                      _anchor_cell(sm, "gurobi", use), _anchor_cell(sm, "scip", use),
                      _ratio_str(sm.get("gurobi")) if use["gurobi"] else "-",
                      _ratio_str(sm.get("scip")) if use["scip"] else "-",
                      _err_str(sm, use), notes[0] if notes else ""])
         for extra in notes[1:]:
-            rows.append([""] * 9 + [extra])
+            rows.append([""] * (len(head) - 1) + [extra])
     widths = [max(len(str(r[c])) for r in rows + [head]) for c in range(len(head) - 1)]
     lines = [" | ".join(str(h).ljust(w) for h, w in zip(head, widths)) + " | " + head[-1]]
     lines.append("-+-".join("-" * w for w in widths) + "-+-" + "-" * 5)
