@@ -15,13 +15,22 @@ from mrta.launch.supervisor import KEEP, Child, shutdown
 
 CHILD_ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 CLI = [sys.executable, "-m", "mrta.cli"]
-GRACE = 3.0  # s a test's child has to exit after SIGINT
+# s a test's child (and a launcher's children, `--grace`) have to exit after SIGINT: a hang guard, not a
+# speed bound (a quiet machine needs ~0.2 s, a loaded one several s). A test asserts a clean exit (status 0,
+# its exit stats, nobody killed); only a process that hangs runs into this and fails it.
+GRACE = 30.0
 
 
 @pytest.fixture(scope="session")
 def child_env() -> dict:
     """The environment of an mrta child process: one BLAS thread, no display, unbuffered output (copy to change)."""
     return CHILD_ENV
+
+
+@pytest.fixture(scope="session")
+def grace() -> float:
+    """GRACE: the hang guard of a stop (pass it to `mrta launch --grace` too)."""
+    return GRACE
 
 
 @pytest.fixture
@@ -38,8 +47,8 @@ def router():
 def mrta_child(child_env):
     """Start `mrta <args>` children: mrta_child(args, name, env=None) -> Child (stdout and stderr kept).
 
-    A child has GRACE s to exit after a signal (Child.stop; a loaded machine: more than the launcher's 2 s);
-    every child still running when the test ends gets SIGINT, then SIGKILL after GRACE.
+    A child has GRACE s to exit after a signal (Child.stop; a hang guard); every child still running
+    when the test ends gets SIGINT, then SIGKILL after GRACE.
     """
     started: list[Child] = []
 

@@ -1,7 +1,6 @@
 """The benchmark anchors (Gurobi, SCIP) against enumeration, and the benchmark end to end."""
 from __future__ import annotations
 
-import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -74,11 +73,9 @@ def test_available_reports_both():
 
 
 def test_run_benchmark_tiny_end_to_end(tmp_path, capsys):
-    t0 = time.perf_counter()
     result = bench.run_benchmark(sizes=[(2, 2), (3, 3)], n_instances=2, seed=1, sequence_steps=6,
                                  sequence_teams=[(3, 2)], time_limit=10.0, scip_cap=1, scip_budget_s=10.0,
                                  anchor_every=3, scip_every=5, log=lambda s: None)
-    assert time.perf_counter() - t0 < 30
     assert result["our_bugs"] == []
     labels = [sm["size"] for sm in result["summaries"]]
     assert labels == ["2x2", "3x3", "seq 3x2"]

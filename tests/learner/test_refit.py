@@ -73,7 +73,7 @@ def test_async_refitter_result_does_not_install_and_a_failed_fit_keeps_the_old_m
                 raise np.linalg.LinAlgError("not positive definite")
 
         rf.submit([Broken()])
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60  # a hang guard
         while rf.busy and time.monotonic() < deadline:
             rf.poll()
             time.sleep(0.01)

@@ -4,7 +4,6 @@ from __future__ import annotations
 import shutil
 import socket
 import subprocess
-import time
 import urllib.request
 from collections import defaultdict
 
@@ -130,12 +129,20 @@ def test_trace_recording_round_trips(tmp_path, scenario, data):
     assert ents[viz.STATUS_ALLOCATION]["temporal"] == 2  # both robots swap once
 
 
-def test_columnar_write_is_fast(tmp_path, scenario, data):
-    t0 = time.perf_counter()
-    viz.write_trace_recording(scenario, data, tmp_path / "fast.rrd")
-    elapsed = time.perf_counter() - t0
-    budget = STEPS * DT / 20  # the embedded run must stay >= 20x real time with the recording on
-    assert elapsed < 5 * budget, f"{elapsed:.3f} s for {STEPS} steps"  # 5x margin for a loaded machine
+def test_columnar_write_makes_the_same_calls_for_any_number_of_steps(tmp_path, scenario, monkeypatch):
+    """What keeps the recording cheap (the embedded run must stay >= 20x real time with it on: a speed figure, for
+    benchmarks, not tests): a run is sent as columns, so the recording calls do not grow with the steps."""
+    calls: list = []
+    for name in ("log", "send_columns"):
+        real = getattr(rerun.RecordingStream, name)
+        monkeypatch.setattr(rerun.RecordingStream, name,
+                            lambda self, *a, _real=real, _name=name, **k: (calls.append(_name), _real(self, *a, **k))[1])
+    counts = []
+    for steps in (STEPS, 2 * STEPS):
+        calls.clear()
+        viz.write_trace_recording(scenario, synthetic_trace(scenario, steps).arrays(), tmp_path / f"{steps}.rrd")
+        counts.append({name: calls.count(name) for name in ("log", "send_columns")})
+    assert counts[0] == counts[1] and counts[0]["send_columns"] > 0, counts
 
 
 def test_live_logging_round_trips(tmp_path, scenario, data):

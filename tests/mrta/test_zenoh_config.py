@@ -23,7 +23,10 @@ from mrta.wire.session import (
     loopback_endpoint, open_router, put_options, zenoh_config,
 )
 
-pytestmark = pytest.mark.timeout(60)
+# s a test waits for a message before it fails: a hang guard (messages come in ms on a quiet machine; peers
+# meeting through gossip, or anything at load 14 on 2 cores, can take seconds), never a speed bound
+HANG_GUARD = 30.0
+pytestmark = pytest.mark.timeout(4 * HANG_GUARD)
 
 
 def get(conf: zenoh.Config, key: str):
@@ -162,7 +165,7 @@ def _exchange(mode: str, gossip: bool) -> None:
         sub_s.declare_subscriber(keys.all_states, on_state)
         pub = pub_s.declare_publisher(keys.state("r1"), **put_options("state", lockstep=True))
         spoof = pub_s.declare_publisher(keys.state("r2"))
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + HANG_GUARD
         received = None
         while received is None and time.monotonic() < deadline:
             # resend until the subscription has propagated through the router
@@ -173,6 +176,9 @@ def _exchange(mode: str, gossip: bool) -> None:
             except queue.Empty:
                 pass
         assert received == msg
+        # the spoofed copy was put first, but peers may also meet directly (gossip): it can come second
+        while drops.count("state", "spoofed") == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert drops.count("state", "spoofed") >= 1
         assert drops.count() == drops.count("state", "spoofed")
 
@@ -186,7 +192,7 @@ def test_robot_state_over_router_between_peers():
     _exchange("peer", gossip=True)
 
 
-def next_of_kind(events, kind, timeout=10):
+def next_of_kind(events, kind, timeout=HANG_GUARD):
     """The next event of this kind; a subscriber with history=True may repeat a PUT it already gave."""
     deadline = time.monotonic() + timeout
     while True:
@@ -206,11 +212,11 @@ def test_liveliness_tokens_and_delete_samples():
             history=True)
         with zenoh.open(zenoh_config("client", [ep])) as agent:
             token = agent.liveliness().declare_token(keys.alive("agent", "r1", "i1"))
-            key, kind, _ = events.get(timeout=10)
+            key, kind, _ = events.get(timeout=HANG_GUARD)
             assert (key, kind) == (keys.alive("agent", "r1", "i1"), zenoh.SampleKind.PUT)
             # a get right after the subscriber saw the token can still come back empty
             # (seen on 1.10.2): membership should come from the subscriber; retry here
-            deadline, alive = time.monotonic() + 10, []
+            deadline, alive = time.monotonic() + HANG_GUARD, []
             while not alive and time.monotonic() < deadline:
                 replies = watcher.liveliness().get(keys.all_alive(), timeout=2)
                 alive = [str(r.ok.key_expr) for r in replies if r.ok is not None]
@@ -223,7 +229,7 @@ def test_liveliness_tokens_and_delete_samples():
             with pytest.raises(WireError, match="empty"):
                 decode_sample(sample, Command)
             token = agent.liveliness().declare_token(keys.alive("agent", "r1", "i1"))
-            assert events.get(timeout=10)[1] == zenoh.SampleKind.PUT
+            assert events.get(timeout=HANG_GUARD)[1] == zenoh.SampleKind.PUT
         # the agent's session closed without undeclaring: its token goes away too
         key, kind, _ = next_of_kind(events, zenoh.SampleKind.DELETE)
         assert (key, kind) == (keys.alive("agent", "r1", "i1"), zenoh.SampleKind.DELETE)

@@ -21,7 +21,8 @@ from mrta.config import load_scenario
 SC = load_scenario("exp1")
 
 
-def _wait_for(pred, timeout: float = 3.0) -> bool:
+def _wait_for(pred, timeout: float = 30.0) -> bool:
+    """pred() true within `timeout` s: a hang guard (ms quiet, seconds at load), never a speed bound."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if pred():

@@ -30,7 +30,23 @@ from mrta.wire.session import zenoh_config
 
 from .conftest import identity_session, tls_endpoint, tls_router
 
-pytestmark = pytest.mark.timeout(120)
+# s a test waits for a message before it fails: a hang guard (ms on a quiet machine, seconds at load 14 on
+# 2 cores or while a restarted router is reconnected to), never a speed bound. A message that must arrive is
+# resent until it does: a declaration may not have reached the router yet.
+HANG_GUARD = 30.0
+pytestmark = pytest.mark.timeout(4 * HANG_GUARD)
+
+
+def resend_until(put, got: queue.Queue, timeout: float = HANG_GUARD):
+    """put() every 0.2 s until `got` yields an item; returns it (fails after the hang guard)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        put()
+        try:
+            return got.get(timeout=0.2)
+        except queue.Empty:
+            pass
+    pytest.fail(f"nothing delivered within {timeout} s")
 KEYS = Keys("default")
 ROBOTS = load_scenario("exp1").robot_ids
 
@@ -165,10 +181,19 @@ class Monitor:
                                                 history=True)
         self.seen: list = []
 
-    def wait_for(self, key: str, payload: bytes, timeout: float = 10.0) -> list:
+    def wait_for(self, key: str, payload: bytes, resend=lambda: None, timeout: float = HANG_GUARD) -> list:
+        """Until (key, payload) was seen, calling resend() every 0.2 s (a put that may precede the routes)."""
         deadline = time.monotonic() + timeout
         while (key, payload) not in self.seen:
-            self.seen.append(self.q.get(timeout=max(0.01, deadline - time.monotonic())))
+            assert time.monotonic() < deadline, f"no {key} within {timeout} s"
+            resend()
+            try:
+                while True:
+                    self.seen.append(self.q.get(timeout=0.2))
+                    if (key, payload) in self.seen:
+                        break
+            except queue.Empty:
+                pass
         return self.seen
 
     def settle(self, quiet: float = 0.5) -> list:
@@ -196,7 +221,9 @@ def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
             mon = Monitor(sessions["monitor"])
             r1_cmds = queue.Queue()
             sessions["r1"].declare_subscriber(KEYS.cmd("r1"), lambda s: r1_cmds.put(s.payload.to_bytes()))
-            time.sleep(0.5)  # the declarations reach the router
+            # the declarations reached the router: r1's own state (a permitted put) comes through
+            mon.wait_for(KEYS.state("r1"), _state("r1", 0.125), lambda: sessions["r1"].put(KEYS.state("r1"),
+                                                                                           _state("r1", 0.125)))
             for who, keys in forbidden.items():
                 for key in keys:
                     sessions[who].put(key, attack)
@@ -204,12 +231,12 @@ def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
                       sessions["viewer"].liveliness().declare_token(KEYS.alive("allocator", "allocator", "i1")),
                       sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1"))]
             # the permitted controls, on the attackers' own links where they have one
-            sessions["r2"].put(KEYS.state("r2"), _state("r2", 0.5))
             tokens.append(sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r2", "i1")))
-            sessions["r1"].put(KEYS.state("r1"), _state("r1", 0.25))
-            mon.wait_for(KEYS.state("r2"), _state("r2", 0.5))
+            mon.wait_for(KEYS.state("r2"), _state("r2", 0.5), lambda: sessions["r2"].put(KEYS.state("r2"),
+                                                                                         _state("r2", 0.5)))
             mon.wait_for(KEYS.alive("agent", "r2", "i1"), b"token")
-            mon.wait_for(KEYS.state("r1"), _state("r1", 0.25))
+            mon.wait_for(KEYS.state("r1"), _state("r1", 0.25), lambda: sessions["r1"].put(KEYS.state("r1"),
+                                                                                          _state("r1", 0.25)))
             seen = mon.settle()
             leaked = [(k, p) for k, p in seen if p == attack]
             assert leaked == [], leaked
@@ -232,12 +259,16 @@ def test_each_identity_reads_only_what_its_role_reads(team):
             got = {w: queue.Queue() for w in subs}
             for (n, what), key in subs.items():
                 sessions[n].declare_subscriber(key, lambda smp, w=(n, what): got[w].put(str(smp.key_expr)))
-            time.sleep(0.5)
-            sessions["allocator"].put(KEYS.cmd("r1"), encode(Command("r1", 0, (0.0, 0.0), "a11ce", 1, 0, 0.0)))
-            sessions["allocator"].put(KEYS.cmd("r2"), encode(Command("r2", 0, (0.0, 0.0), "a11ce", 2, 0, 0.0)))
-            assert got[("r2", "own")].get(timeout=10) == KEYS.cmd("r2")  # the control: its own command
-            assert got[("r1", "own")].get(timeout=10) == KEYS.cmd("r1")
-            assert {got[("viewer", "all")].get(timeout=10) for _ in range(2)} == {KEYS.cmd("r1"), KEYS.cmd("r2")}
+            def put_both():  # resent until every permitted subscriber has both: the routes may lag
+                sessions["allocator"].put(KEYS.cmd("r1"), encode(Command("r1", 0, (0.0, 0.0), "a11ce", 1, 0, 0.0)))
+                sessions["allocator"].put(KEYS.cmd("r2"), encode(Command("r2", 0, (0.0, 0.0), "a11ce", 2, 0, 0.0)))
+
+            assert resend_until(put_both, got[("r2", "own")]) == KEYS.cmd("r2")  # the control: its own command
+            assert resend_until(put_both, got[("r1", "own")]) == KEYS.cmd("r1")
+            viewer = {resend_until(put_both, got[("viewer", "all")])}
+            while viewer != {KEYS.cmd("r1"), KEYS.cmd("r2")}:
+                viewer.add(resend_until(put_both, got[("viewer", "all")]))
+                assert viewer <= {KEYS.cmd("r1"), KEYS.cmd("r2")}, viewer
             time.sleep(0.5)
             assert got[("r2", "r1")].empty()  # r2 never saw r1's command...
             assert set(got[("r2", "all")].queue) <= {KEYS.cmd("r2")}  # ...nor anything but its own
@@ -256,21 +287,15 @@ def test_identities_reconnect_by_themselves_after_a_router_restart(team):
     try:
         r1, alloc = (identity_session(team / f"{n}.json5", ep) for n in ("r1", "allocator"))
         alloc.declare_subscriber(KEYS.state("r1"), lambda s: got.put(time.monotonic()))
-        time.sleep(0.5)
-        r1.put(KEYS.state("r1"), _state("r1"))
-        got.get(timeout=10)
+        resend_until(lambda: r1.put(KEYS.state("r1"), _state("r1")), got)
         router.close()
         down = time.monotonic()
         time.sleep(1.0)
         router = open_router(ep, config_file=str(team / "router.json5"))
-        back = None
-        while back is None and time.monotonic() - down < 30:
-            r1.put(KEYS.state("r1"), _state("r1"))
-            try:
-                back = got.get(timeout=0.25) - down
-            except queue.Empty:
-                pass
-        assert back is not None, "no state delivered within 30 s of the router restart"
+        while not got.empty():
+            got.get()
+        # the clients reconnect (zenoh's backoff, seconds) and redeclare by themselves: no time bound, a hang guard
+        back = resend_until(lambda: r1.put(KEYS.state("r1"), _state("r1")), got, timeout=2 * HANG_GUARD) - down
         print(f"router down for 1.0 s: states flow again {back:.2f} s after it went down")
         r1.close()
         alloc.close()

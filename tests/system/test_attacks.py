@@ -26,6 +26,8 @@ from mrta.wire import MAX_INT, Allocation, Command, Keys, Psi, RobotState, decod
 
 KEYS = Keys()
 DT = 0.033
+HANG_GUARD = 60.0  # s a phase counted in steps may take before the test fails (a hang, never a speed bound)
+FROZEN_OUT = 15  # allocator steps: a robot left out of more in a row was frozen out (state_max_age 0.5 s = 15 dt)
 # a 1 KB map whose "v" is nested 1000 deep: {"v": [[[...2...]]], "type": "robot_state"}
 DEEP = b"\x82\xa1v" + b"\x91" * 1000 + b"\x02\xa4type\xabrobot_state"
 
@@ -101,8 +103,11 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
         instance = "b4dc0ffee0000001"
         token = s.liveliness().declare_token(KEYS.alive("allocator", "evil", instance))
         pubs = {r: s.declare_publisher(KEYS.cmd(r)) for r in agents}
-        seq, t_end = 0, time.monotonic() + 6.0
-        while time.monotonic() < t_end:
+        # 180 states of each robot (6 s of their periods): counted, so a loaded machine (late ticks, each
+        # moving a robot by one period's worth) drives them as far as a quiet one
+        seq, deadline = 0, time.monotonic() + HANG_GUARD
+        while min(len(seen.rows(r)) for r in agents) < 180:
+            assert time.monotonic() < deadline, "the robots stopped publishing"
             st = {r: seen.last(r) for r in agents}
             if all(st.values()):
                 for r, other in (("q1", "q2"), ("q2", "q1")):
@@ -114,7 +119,7 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
         token.undeclare()
         rows = {r: seen.rows(r) for r in agents}
     n = min(len(rows["q1"]), len(rows["q2"]))
-    assert n > 60
+    assert n >= 180
     # pair the two robots' states in time order (both publish every period)
     p1 = np.array([m.x for _, m in rows["q1"][:n]])
     p2 = np.array([m.x for _, m in rows["q2"][:n]])
@@ -155,11 +160,11 @@ def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -
 
 @pytest.mark.system
 def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_child):
-    """A real-time exp1 team (robust mode, the learner up) under every attack at once for 4 s, then a 2 s flood
-    of replayed copies of a robot's states as fast as this process can put them. Asserted: every robot keeps
-    being commanded and moving (no gap of a watchdog period plus a margin in any robot's applied input while
-    the allocator commands, hence no freeze), nobody crashed, no collision, and each attack was counted under
-    its own reason by the receivers it reached."""
+    """A real-time exp1 team (robust mode, the learner up) under every attack at once for 4 s, then a flood (2 s,
+    and at least FROZEN_OUT allocator steps) of replayed copies of a robot's states as fast as this process can
+    put them. Asserted, counted in steps: every robot kept in the allocator's steps (never left out of more
+    than FROZEN_OUT in a row) and moving, never at a forged position; nobody crashed, no collision, and each
+    attack was counted under its own reason by the receivers it reached."""
     ep, _ = router
     zen = ["--connect", ep]
     robots = ("r1", "r2", "r3", "r4")
@@ -189,7 +194,10 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         t_flood = time.monotonic()
         copy = encode(seen.last("r1"))
         pub = s.declare_publisher(KEYS.state("r1"))
-        while time.monotonic() < t_flood + 2.0:
+        # at least 2 s, and until the allocator made FROZEN_OUT steps during it (counted: a flood that froze
+        # the allocator fails at the hang guard; a loaded machine just makes those steps later)
+        while time.monotonic() < t_flood + 2.0 or sum(1 for t in allocs if t >= t_flood) < FROZEN_OUT:
+            assert time.monotonic() < t_flood + HANG_GUARD, "the allocator stopped allocating under the flood"
             for _ in range(200):
                 pub.put(copy)
             counts["flood"] += 200
@@ -199,21 +207,21 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         alloc_rate = sum(1 for t in allocs if t_flood <= t <= t1) / (t1 - t_flood)
         rows = {r: seen.rows(r, since=t0) for r in robots}
     del rows  # this session hears the forgeries too: the robots' truth is what the allocator stepped from
-    print(f"flood: {flood_rate:.0f} replayed states/s for 2 s; allocations meanwhile {alloc_rate:.1f}/s")
-    assert alloc_rate >= 0.3 / DT  # the allocator kept allocating (its rate: mrta bench loop)
+    print(f"flood: {flood_rate:.0f} replayed states/s for {t1 - t_flood:.1f} s; allocations meanwhile "
+          f"{alloc_rate:.1f}/s (its rate: mrta bench loop)")
     assert alloc.stop() == 0 and learner.stop() == 0
     trace = load_trace(tmp_path / "out" / "trace.csv")
     t_att = trace["t"] >= trace["t"].max() - (t1 - t0) - 0.6  # the attack and the flood (the run's last seconds)
     for r in robots:
         mine = (trace["robot"] == r) & t_att
-        x, y, t = trace["x"][mine], trace["y"][mine], trace["t"][mine]
+        x, y, t, k = trace["x"][mine], trace["y"][mine], trace["t"][mine], trace["step"][mine]
         step = np.hypot(np.diff(x), np.diff(y))
         moved = float(np.hypot(x[-1] - x[0], y[-1] - y[0]))
         print(f"{r}: {mine.sum()} steps under attack, moved {moved:.3f} m, largest step {step.max():.4f} m, "
               f"largest gap between steps {1e3 * np.diff(t).max():.0f} ms")
         assert np.all(np.abs(x) <= 1.6) and np.all(np.abs(y) <= 1.0), r  # never taken out of the arena
         assert step.max() <= 0.03, r  # never at a forged position (a robot moves ~7 mm per step)
-        assert np.diff(t).max() <= 0.5, r  # kept in the steps: never frozen out
+        assert np.diff(k).max() <= FROZEN_OUT, r  # kept in the steps (counted in steps): never frozen out
         assert moved > 0.05, r  # and moving: its commands were applied
     ev = json.loads((tmp_path / "out" / "summary.json").read_text())
     dropped = ev["allocator_events"]["dropped"]

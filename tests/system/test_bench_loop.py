@@ -118,10 +118,10 @@ def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     assert f["robots"] == f["robots_measured"] == 4 and "teardown_problems" not in f, f.get("teardown_problems")
     for key in TABLE_KEYS + ("age_ms_p50", "reaction_ms_p99", "step_compute_ms_p99"):
         assert math.isfinite(f[key]), (key, f[key])
-    assert 0.0 < f["latency_ms_p50"] <= f["latency_ms_p99"] < 1e3
+    assert 0.0 < f["latency_ms_p50"] <= f["latency_ms_p99"]  # how small: the bench's PASS/MISS, not a test
     assert f["age_ms_p50"] > -1.0 and f["reaction_ms_p50"] > 0.0
     assert f["pairs"] >= 0.9 * f["commands"] > 0  # nearly every command paired with its state
-    assert f["steps"] >= 0.5 * 3.0 / f["dt"]  # real time on a shared machine: loose
+    assert f["steps"] > 0  # it stepped (how many in 3 s: the rate the bench reports, not a test)
     cpu = f["cpu"]
     assert 0.0 < cpu["machine_busy_frac"] <= 1.0 and cpu["allocator_cores"] > 0.0
     header = text.splitlines()

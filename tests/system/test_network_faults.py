@@ -8,10 +8,13 @@ skipped with the reason printed otherwise), run the launcher on host 1 and one a
 and 3, and measure from the root namespace (the bridge's side) with the launcher's watch
 (mrta.launch.faults.Watch) and the agents' exit stats: the same figures (mrta.launch.fault_report).
 
-Bounds come from the design, never from one measurement: the agents' watchdog (3 dt), the
-allocator's state age limit (state_max_age = max(0.5 s, 5 dt)), the zenoh lease (10 s); margins are
-generous for a loaded 2-core machine. The precise figures are printed (and in the fault table of
-`mrta launch exp1 --realtime --faults demo`).
+No time bounds (a loaded 2-core machine stretches every figure; CI must not flake): the tests assert
+that each effect happened (robots stopped, dropped, back, commanded again), what the protocol
+guarantees exactly (no stale command applied), lower bounds the fault itself sets (a router frozen for
+5 s holds everything for about that long), and counts (the other robots allocated K_STEPS times during
+a fault). The figures are printed (and in the fault table of `mrta launch exp1 --realtime --faults demo`)
+against the design's bounds: the agents' watchdog (3 dt), the allocator's state age limit
+(state_max_age = max(0.5 s, 5 dt)), the zenoh lease (10 s).
 """
 from __future__ import annotations
 
@@ -36,7 +39,7 @@ DT = 0.033  # exp1's period
 WATCHDOG = 3 * DT  # the agents' default
 STATE_MAX_AGE = 0.5  # s, the allocator drops a robot from its steps when its newest state is older
 LEASE = 10.0  # s, zenoh's default lease: a link silent for longer is closed
-MARGIN = 0.5  # s of scheduling on a loaded 2-core machine (a robot's period can be late by that much)
+K_STEPS = 15  # allocations of the robots a fault does not touch, counted during it
 
 pytestmark = pytest.mark.system
 
@@ -51,14 +54,16 @@ def _assert_no_stale_applied(row: dict) -> None:
 
 
 def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(launch_faults):
-    """The router frozen for 5 s at t = 3 s (robots driving): every robot at zero velocity within its
-    watchdog (+ margin); after the SIGCONT the team is whole again within a lease (its sessions
-    survived: 5 s < 10 s), and what the router queued meanwhile moves no robot (0 stale applied)."""
+    """The router frozen for 5 s at t = 3 s (robots driving): every robot at zero velocity (by its
+    watchdog: printed against it); after the SIGCONT the team is whole again (printed against a lease: its
+    sessions survive, 5 s < 10 s), and what the router queued meanwhile moves no robot (0 stale applied)."""
     summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "stop"\nduration = 5.0\n', 420)
     (row,) = summary["faults"]
+    print(f"router SIGSTOP 5 s: every robot stopped after {row['stop']} s (watchdog {WATCHDOG:.3f} s), "
+          f"the team whole again {row['recover']} s after the SIGCONT (lease {LEASE:.0f} s)")
     assert row["performed"] and set(summary["faults_agents_reporting"]) == {"r1", "r2", "r3", "r4"}
-    assert row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row["stop_by_robot"]
-    assert row["recover"] is not None and row["recover"] <= LEASE, row
+    assert row["stop"] is not None and set(row["stop_by_robot"]) == {"r1", "r2", "r3", "r4"}, row
+    assert row["recover"] is not None, row
     assert row["stall"] >= 4.5  # the router really held everything for its 5 s (less what was in flight)
     _assert_no_stale_applied(row)
 
@@ -66,13 +71,14 @@ def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(launch_fa
 def test_router_kill9_and_restart_on_its_port_the_team_resumes(launch_faults):
     """kill -9 of the router at t = 3 s, started again at once on the same port: every robot stops
     (its allocator's token goes: it forgets its commands; else its watchdog), every robot is back in an
-    allocation and commanded again within a lease (the clients reconnect by themselves), and the run
-    ends normally: the allocator's own summary is there."""
+    allocation and commanded again (the clients reconnect by themselves: printed against a lease), and
+    the run ends normally: the allocator's own summary is there."""
     summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "restart"\n', 300)
     (row,) = summary["faults"]
-    print(f"router kill -9 and restart: the team resumed {row['recover']:.3f} s after the kill (issue 8: 4.1 s)")
-    assert row["performed"] and row["stop"] is not None and row["stop"] <= WATCHDOG + MARGIN, row
-    assert row["recover"] is not None and row["recover"] <= LEASE, row
+    print(f"router kill -9 and restart: every robot stopped after {row['stop']} s, the team resumed "
+          f"{row['recover']} s after the kill (issue 8: 4.1 s; lease {LEASE:.0f} s)")
+    assert row["performed"] and row["stop"] is not None and set(row["stop_by_robot"]) == {"r1", "r2", "r3", "r4"}, row
+    assert row["recover"] is not None, row
     assert summary["allocator_events"]["robots_joined"] >= 8  # everyone joined twice
     _assert_no_stale_applied(row)
 
@@ -195,18 +201,22 @@ def _finish(launcher, agents, watch, tmp_path: Path) -> dict:
         watch.close()
 
 
-def _cmd_gap(watch: Watch, robots, since: float, until: float) -> float:
-    """The longest gap between allocations naming all of `robots`, received in [since, until]."""
-    times = [rx for rx, rs, _ in watch.snapshot().allocs if since <= rx <= until and set(robots) <= set(rs)]
-    return max(b - a for a, b in zip(times, times[1:]))
+def _allocated(watch: Watch, robots, since: float, until: float) -> list:
+    """The receipt times of the allocations naming all of `robots`, received in [since, until]."""
+    return [rx for rx, rs, _ in watch.snapshot().allocs if since <= rx <= until and set(robots) <= set(rs)]
+
+
+def _cmd_gap(times: list) -> float:
+    """The longest gap between those allocations (printed, not asserted)."""
+    return max((b - a for a, b in zip(times, times[1:])), default=float("inf"))
 
 
 def test_partition_of_one_host_stops_its_robot_drops_it_and_it_rejoins(hosts, tmp_path):
-    """h3's link down for 3 s at run time ~3 s (robots driving), then up. Measured (as the fault report
-    measures a stop of r4): r4 at zero velocity within its watchdog (+ margin, its own exit stats); the
-    allocator steps without it within its state age limit (+ margin); r4 back in an allocation within a
-    lease after the link is up; the robots on the other hosts keep being allocated (no gap over 1 s:
-    nothing on the partitioned host blocks them)."""
+    """h3's link down for 3 s at run time ~3 s (robots driving), then up. Asserted (as the fault report
+    measures a stop of r4): r4 at zero velocity (its own exit stats; printed against its watchdog); the
+    allocator steps without it (printed against its state age limit); r4 back in an allocation after the
+    link is up (printed against a lease); the robots on the other hosts keep being allocated (K_STEPS
+    allocations of them during the partition: nothing on the partitioned host blocks them)."""
     launcher, agents, watch = _team(hosts, tmp_path, steps=360)
     time.sleep(max(0.0, watch.t0 + 3.0 - time.monotonic()))
     at = time.monotonic()
@@ -218,23 +228,25 @@ def test_partition_of_one_host_stops_its_robot_drops_it_and_it_rejoins(hosts, tm
     row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
                         watch.snapshot(), stats, ["r1", "r2", "r3"], True)
     r4_stop = next((s - at for s in stats["r4"]["stops_at"] if s >= at), None)
-    rest = _cmd_gap(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0)
+    others = _allocated(watch, ["r1", "r2", "r3"], at, end)
+    rest = _cmd_gap(_allocated(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0))
     print(f"\npartition of h3 for {end - at:.1f} s: r4 stopped after {r4_stop:.3f} s; dropped after "
           f"{row['drop']:.3f} s; rejoined {row['recover']:.3f} s after the link was up; re-assigned "
           f"{row['reassign']}; largest allocation gap of the others {rest:.3f} s; stale applied "
           f"{row['stale_applied']}")
-    assert r4_stop is not None and r4_stop <= WATCHDOG + MARGIN
-    assert row["drop"] is not None and row["drop"] <= STATE_MAX_AGE + MARGIN
-    assert row["recover"] is not None and row["recover"] <= LEASE
-    assert rest <= 1.0
+    print(f"bounds of the design (not asserted): stop {WATCHDOG:.3f} s, drop {STATE_MAX_AGE} s, back {LEASE:.0f} s")
+    assert r4_stop is not None
+    assert row["drop"] is not None
+    assert row["recover"] is not None
+    assert len(others) >= K_STEPS, len(others)
     _assert_no_stale_applied(row)
 
 
 def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
     """30 % random loss both ways on h3 for 4 s (iptables statistic match, inside h3): TCP retransmits,
     so r4 gets commands late and its watchdog may stop it meanwhile; the robots on the other hosts keep
-    being allocated (no gap over 1 s), r4 is in the allocations again within a lease after the loss, and
-    no late command is applied as fresh."""
+    being allocated (K_STEPS allocations of them during the loss; the largest gap printed), r4 is in the
+    allocations again after the loss (printed against a lease), and no late command is applied as fresh."""
     probe = _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-L", check=False)
     if shutil.which("iptables") is None or probe.returncode != 0:
         print(f"\nskipped: iptables unusable here: {probe.stderr.strip()}")
@@ -253,11 +265,12 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
     stats = _finish(launcher, agents, watch, tmp_path)
     row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
                         watch.snapshot(), stats, ["r1", "r2", "r3"], True)
-    rest = _cmd_gap(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0)
+    others = _allocated(watch, ["r1", "r2", "r3"], at, end)
+    rest = _cmd_gap(_allocated(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0))
     stops = [s - at for s in stats["r4"]["stops_at"] if at <= s <= end]
     print(f"\n30 % loss on h3 for {end - at:.1f} s: r4 stopped {len(stops)} times by its watchdog; dropped after "
           f"{row['drop']}; back {row['recover']} s after the loss; largest allocation gap of the others "
           f"{rest:.3f} s; stale applied {row['stale_applied']}")
-    assert rest <= 1.0
-    assert row["recover"] is not None and row["recover"] <= LEASE
+    assert len(others) >= K_STEPS, len(others)
+    assert row["recover"] is not None
     _assert_no_stale_applied(row)

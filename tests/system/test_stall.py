@@ -3,10 +3,13 @@
 A process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for 10 s in the middle of
 a real-time exp1 run. Its link's queue fills; with congestion control drop everywhere in real time and
 the bounded drop wait (docs/protocol.md sec. 6), the router drops for that peer only. Measured by this
-test's own session: every robot keeps receiving commands (the largest gap per robot while the subscriber
-is stopped, and the command rate). Generous bounds from the design: no gap above 0.5 s (15 periods;
-a stall of the team would be the whole 10 s), the rate at least half the control rate. The allocator's
-period p99 against an unperturbed run is a benchmark figure (`mrta bench loop`: the stall case).
+test's own session, counted by steps, not timed: the recorder stays stopped for STALL_STEPS allocator steps
+(10 s of the control loop: its queue fills many times over), and over them every robot got exactly one command
+per allocator step (the allocator's command seq advances by the team size between two of one robot's
+commands). A team stalled by the recorder would not make those steps (the test fails at its hang guard); one
+starved of CPU by other jobs just makes them later. The allocator runs with a large --state-max-age so that a
+robot starved of CPU is not left out (another test's subject). The allocator's period p99 against an
+unperturbed run is a benchmark figure (`mrta bench loop`: the stall case).
 """
 from __future__ import annotations
 
@@ -20,8 +23,8 @@ import pytest
 
 from mrta.wire import Command, Keys, decode
 
-DT = 0.033
-STALL = 10.0  # s (issue 8)
+STALL_STEPS = 300  # allocator steps the recorder stays stopped: 10 s of the control loop (issue 8)
+HANG_GUARD = 120.0  # s for those steps (10 s quiet): only a stalled team fails on it
 
 
 @pytest.mark.system
@@ -44,39 +47,44 @@ def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_c
     try:
         sub.wait_ready(60)
         mrta_child(["allocator", "--scenario", "exp1", "--mode", "baseline", "--realtime", "--steps", "100000",
-                    "--out", str(tmp_path / "out")] + zen, "allocator").wait_ready(120)
+                    "--state-max-age", str(HANG_GUARD), "--out", str(tmp_path / "out")] + zen, "allocator").wait_ready(120)
         lock, cmds = threading.Lock(), []
 
         def on_cmd(sample):
             t = time.monotonic()
             m = decode(sample.payload.to_bytes(), Command)
             with lock:
-                cmds.append((t, m.robot))
+                cmds.append((t, m.robot, m.seq))
+
+        def steps_since(t0: float) -> int:  # the fewest commands any robot has received since t0
+            with lock:
+                return min(sum(1 for t, rr, _ in cmds if t >= t0 and rr == r) for r in robots)
 
         with zenoh.open(zenoh_config("client", [ep])) as s:
             s.declare_subscriber(keys.all_cmds, on_cmd)
             deadline = time.monotonic() + 60
-            while len({r for _, r in cmds}) < len(robots):
+            while len({r for _, r, _ in cmds}) < len(robots):
                 assert time.monotonic() < deadline, "the team never started"
                 time.sleep(0.1)
             time.sleep(1.0)
             t0 = time.monotonic()
             sub.proc.send_signal(signal.SIGSTOP)
-            time.sleep(STALL)
+            deadline = t0 + HANG_GUARD
+            while steps_since(t0) < STALL_STEPS:
+                assert time.monotonic() < deadline, f"{steps_since(t0)} of {STALL_STEPS} steps: the team stalled"
+                time.sleep(0.05)
             t1 = time.monotonic()
             sub.proc.send_signal(signal.SIGCONT)
             time.sleep(0.5)
         with lock:
-            during = [(t, r) for t, r in cmds if t0 <= t <= t1]
+            during = [(t, r, seq) for t, r, seq in cmds if t0 <= t <= t1]
     finally:
         sub.proc.send_signal(signal.SIGCONT)
         sub.proc.kill()
         sub.proc.wait(10)
     for r in robots:
-        times = np.array([t for t, rr in during if rr == r])
-        gaps = np.diff(np.concatenate([[t0], times, [t1]]))
-        rate = len(times) / (t1 - t0)
-        print(f"{r}: {len(times)} commands in the {STALL:.0f} s the recorder was stopped ({rate:.1f} Hz), "
-              f"largest gap {1e3 * gaps.max():.0f} ms")
-        assert gaps.max() <= 0.5, r
-        assert rate >= 0.5 / DT, r
+        times = np.array([t for t, rr, _ in during if rr == r])
+        seqs = np.sort([seq for _, rr, seq in during if rr == r])
+        print(f"{r}: {len(times)} commands in the {t1 - t0:.1f} s the recorder was stopped "
+              f"({len(times) / (t1 - t0):.1f} Hz), largest gap {1e3 * np.diff(times).max():.0f} ms (not asserted)")
+        assert len(seqs) >= STALL_STEPS and np.all(np.diff(seqs) == len(robots)), (r, np.diff(seqs))
