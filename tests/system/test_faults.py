@@ -612,7 +612,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
         time.sleep(0.2)
     for tok in bogus_tokens[::2]:
         tok.undeclare()  # a DELETE for some of them
-    time.sleep(1.0)
+    time.sleep(3.0)  # the junk through to every receiver (6 MiB of it too_large: at load, seconds)
     t_check = time.monotonic()
     # everybody keeps publishing after the junk: counted (K_STEPS states of every robot, a heartbeat of
     # every agent, a Psi for every robot, received after it), not a rate
@@ -646,6 +646,9 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     t_junk = time.monotonic()
     t2 = rec.wait_count("alloc", K_STEPS, since=t_junk)  # it keeps allocating after the junk: counted, not a rate
     late = rec.get("alloc", since=t_junk, until=t2)
+    # before its drop counters are read at its exit: let the junk through (6 MiB of too_large payloads
+    # among it; at load 14 their delivery lags by seconds)
+    time.sleep(max(0.0, t_junk + 3.0 - time.monotonic()))
     assert alloc.running and all(len(r[2].robots) == 3 for r in late)
     print(f"phase 2: {len(rec.get('alloc', since=t1))} allocations over {t2 - t1:.1f} s, "
           f"{len(late)} of the whole team after the junk")
@@ -663,7 +666,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     stats = json.loads(line.split(" stats ", 1)[1])
     got_learner = {tuple(k.split(":")): n for k, n in stats["drops"].items()}
     print("learner dropped", stats["drops"])
-    assert got_learner == expect_learner and stats["errors"] == 0
+    assert got_learner == expect_learner and stats["errors"] == 0, learner.stderr[-3000:]
     for r, a in agents.items():
         assert a.stop() == 0
         line = next(ln for ln in a.err if "dropped {" in ln)
