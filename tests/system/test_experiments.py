@@ -23,14 +23,28 @@ DONE_ENERGY = 0.01  # exp2: a task is completed when its holder's energy is belo
 
 @pytest.fixture(scope="session")
 def runs(tmp_path_factory):
+    """Both experiments at once (one process each: two cores; the runs are deterministic, so running them
+    side by side changes nothing but the wall time)."""
     out = tmp_path_factory.mktemp("experiments")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
     result = {}
-    for exp in ("exp1", "exp2"):
-        proc = subprocess.run([sys.executable, "-m", "mrta.cli", "run", exp, "--mode", "both", "--out",
-                               str(out / exp)], capture_output=True, text=True, env=env, timeout=1200)
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        assert "E_sum final" in proc.stdout  # the summary table
+    procs = {}
+    for exp in ("exp1", "exp2"):  # output to files: a full pipe would stall a run
+        with open(out / f"{exp}.out", "w") as fo, open(out / f"{exp}.err", "w") as fe:
+            procs[exp] = subprocess.Popen([sys.executable, "-m", "mrta.cli", "run", exp, "--mode", "both", "--out",
+                                           str(out / exp)], stdout=fo, stderr=fe, env=env)
+    try:
+        for p in procs.values():
+            p.wait(timeout=1200)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for exp, p in procs.items():
+        stdout, stderr = ((out / f"{exp}.{k}").read_text() for k in ("out", "err"))
+        assert p.returncode == 0, stderr[-3000:]
+        assert "E_sum final" in stdout  # the summary table
         for mode in ("robust", "baseline"):
             d = out / exp / mode
             result[exp, mode] = (load_trace(d / "trace.csv"), json.loads((d / "summary.json").read_text()), d)

@@ -50,17 +50,36 @@ LOCKSTEP_STEPS = 400  # lock-step launch vs embedded (13 s: ~6 refits per robot,
 
 
 @pytest.fixture(scope="module")
-def online(tmp_path_factory, child_env):
+def online_run(tmp_path_factory, child_env):
+    """`mrta run exp1 --online`, started (not awaited): the baseline runs in this process meanwhile (two cores;
+    both runs are deterministic, so side by side changes nothing but the wall time)."""
     out = tmp_path_factory.mktemp("online")
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "run", "exp1", "--online", "--out", str(out)],
-                          capture_output=True, text=True, env=child_env, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    with open(out / "stderr.txt", "w") as err:  # a file: a full pipe would stall the run
+        proc = subprocess.Popen([sys.executable, "-m", "mrta.cli", "run", "exp1", "--online", "--out", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=err, env=child_env)
+    yield proc, out
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def online(online_run, baseline, prefix):
+    """The online run's trace and summary (the in-process runs first, while it runs)."""
+    proc, out = online_run
+    assert proc.wait(timeout=900) == 0, (out / "stderr.txt").read_text()[-4000:]
     return {"data": load_trace(out / "trace.csv"), "summary": json.loads((out / "summary.json").read_text())}
 
 
 @pytest.fixture(scope="module")
-def baseline():
+def baseline(online_run):
     return run_embedded(load_scenario("exp1"), "baseline", 0).trace.arrays()
+
+
+@pytest.fixture(scope="module")
+def prefix(online_run):
+    """A second online run, in this process, of the first PREFIX_STEPS steps."""
+    return run_embedded(_short(PREFIX_STEPS), "robust", 0, online=True).trace.arrays()
 
 
 def _short(steps: int):
@@ -117,9 +136,9 @@ def test_online_run_completes_its_tasks_far_below_the_baseline(online, baseline)
     assert below is not None and below < online["summary"]["duration_s"]  # below 1e-3 and stays there
 
 
-def test_two_embedded_online_runs_are_identical(online):
+def test_two_embedded_online_runs_are_identical(online, prefix):
     """A second run (in this process, shorter) repeats the first one's steps exactly: the schedule is causal."""
-    again = run_embedded(_short(PREFIX_STEPS), "robust", 0, online=True).trace.arrays()
+    again = prefix
     rows = len(again["step"])
     assert rows == PREFIX_STEPS * 4
     assert max_difference(online["data"], again, rows) == 0.0
