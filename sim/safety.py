@@ -140,7 +140,49 @@ def _support(J, u_lim, n_hat):
     return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
 
 
-def _pair_rows(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec):
+@dataclass(frozen=True)
+class _Rows:
+    """Filter rows  g_a . w_a + g_b . w_b <= h  over w = (w_1 .. w_n), w_i in R^2, kept sparse.
+
+    A pair row touches robots a and b; a one-robot row (wall, box) has b = a and
+    g_b = 0. At 100 robots the dense (rows, 2n) matrix is mostly zeros, and
+    building and scanning it cost more than the QP.
+    """
+
+    a: np.ndarray   # (R,) int
+    ga: np.ndarray  # (R, 2)
+    b: np.ndarray   # (R,) int
+    gb: np.ndarray  # (R, 2)
+    h: np.ndarray   # (R,)
+
+    def __len__(self) -> int:
+        return len(self.h)
+
+    def take(self, sel) -> "_Rows":
+        return _Rows(self.a[sel], self.ga[sel], self.b[sel], self.gb[sel], self.h[sel])
+
+    @staticmethod
+    def concat(parts: Sequence["_Rows"]) -> "_Rows":
+        return _Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("a", "ga", "b", "gb", "h")))
+
+    def lhs(self, w: np.ndarray) -> np.ndarray:
+        """G w for w (n, 2)."""
+        return np.einsum("rd,rd->r", self.ga, w[self.a]) + np.einsum("rd,rd->r", self.gb, w[self.b])
+
+    def dense(self, n: int) -> np.ndarray:
+        """The rows as a dense (R, 2n) matrix."""
+        G = np.zeros((len(self), n, 2))
+        r = np.arange(len(self))
+        G[r, self.a] += self.ga
+        G[r, self.b] += self.gb
+        return G.reshape(len(self), 2 * n)
+
+
+def _single(robots: np.ndarray, g: np.ndarray, h: np.ndarray) -> _Rows:
+    return _Rows(robots, g, robots, np.zeros_like(g), h)
+
+
+def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec) -> _Rows:
     """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
 
     allowed_ij is gamma(h_ij) / (2 ||e_ij||) outside the safety radius, less the
@@ -159,13 +201,19 @@ def _pair_rows(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, 
     support = _support(J[i], u_lim[i], e_hat) + _support(J[j], u_lim[j], e_hat)
     drift = np.einsum("rd,rd->r", e_hat, c[i] - c[j])
     rhs = _allowed_speed(barrier, dist - safety_radius, margin[i] + margin[j], drift, support, spec)
-    G = np.zeros((len(i), n, 2))
-    rows = np.arange(len(i))
-    G[rows, i], G[rows, j] = -e_hat, e_hat
-    return G.reshape(len(i), 2 * n), rhs
+    return _Rows(i, -e_hat, j, e_hat, rhs)
 
 
-def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: _RowSpec):
+def _pair_rows(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec):
+    """_pair_blocks as a dense (G, h)."""
+    rows = _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec)
+    return rows.dense(len(p)), rows.h
+
+
+_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
+def _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: _RowSpec) -> _Rows:
     """Four rows per robot: p' towards each wall <= allowed(gamma_b(distance to the shrunk wall)), margin d_i.
 
     margin here is the wall margin: at least the disturbance bound of the robot's kind, so a push
@@ -174,26 +222,31 @@ def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, 
     n = len(p)
     dists = np.stack([arena.x_max - boundary_margin - p[:, 0], p[:, 0] - arena.x_min - boundary_margin,
                       arena.y_max - boundary_margin - p[:, 1], p[:, 1] - arena.y_min - boundary_margin], axis=1)
-    normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    G = np.zeros((n, 4, n, 2))
-    idx = np.arange(n)
-    G[idx, :, idx, :] = normals
     # Top speed along +-x and +-y (the box is symmetric): sum_k |J_dk| u_lim_k.
     support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
-    h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ normals.T, support, spec)
-    return G.reshape(4 * n, 2 * n), h.ravel()
+    h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ _NORMALS.T, support, spec)
+    return _single(np.repeat(np.arange(n), 4), np.tile(_NORMALS, (n, 1)), h.ravel())
 
 
-def _box_rows(J_inv, u_lim):
+def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: _RowSpec):
+    """_boundary_blocks as a dense (G, h)."""
+    rows = _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec)
+    return rows.dense(len(p)), rows.h
+
+
+def _box_blocks(J_inv, u_lim) -> _Rows:
     """|u| <= u_lim as rows in w (u = J^-1 w), each scaled to unit norm."""
     n = len(u_lim)
     rows = np.concatenate([J_inv, -J_inv], axis=1)             # (n, 4, 2)
     norm = np.linalg.norm(rows, axis=2)
-    G = np.zeros((n, 4, n, 2))
-    idx = np.arange(n)
-    G[idx, :, idx, :] = rows / norm[:, :, None]
     h = np.concatenate([u_lim, u_lim], axis=1) / norm
-    return G.reshape(4 * n, 2 * n), h.ravel()
+    return _single(np.repeat(np.arange(n), 4), (rows / norm[:, :, None]).reshape(4 * n, 2), h.ravel())
+
+
+def _box_rows(J_inv, u_lim):
+    """_box_blocks as a dense (G, h)."""
+    rows = _box_blocks(J_inv, u_lim)
+    return rows.dense(len(u_lim)), rows.h
 
 
 # From this many variables (robots x 2) on, a cluster's QP goes to PIQP's sparse
@@ -233,48 +286,77 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, G: np.ndarray, h: np.ndarray,
     degenerate rows. Guess the active rows (generously), solve their equality QP
     in closed form, drop rows with negative multipliers and retry. An answer
     that is feasible with mu >= 0 satisfies the KKT conditions, so it is the
-    exact optimum; if none is found PIQP's answer stands.
+    exact optimum; if none is found PIQP's answer stands. The equality QP
+    separates into blocks of active rows that share no robot: each block is
+    solved (and polished or not) on its own, a small system instead of one of
+    all active rows.
     """
     act = G @ w >= h - tol
+    if not act.any():
+        return w
+    k = len(w) // 2
+    rows = np.flatnonzero(act)
+    first, label = _row_robots(G[rows], k)
+    wp = w_nom.copy()  # a robot in no active row: unconstrained, w = w_nom
+    for c in np.unique(label[first]):
+        robots = np.flatnonzero(label == c)
+        cols = np.stack([2 * robots, 2 * robots + 1], axis=1).ravel()
+        block = rows[label[first] == c]
+        wb = _polish_block(w_nom[cols], G[np.ix_(block, cols)], h[block], rounds)
+        wp[cols] = w[cols] if wb is None else wb
+    return wp if np.all(G @ wp <= h + 1e-10) else w
+
+
+def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int) -> np.ndarray | None:
+    """_polish on one block of active rows: the KKT point (mu >= 0) of its equality QP, or None."""
+    act = np.ones(len(ha), dtype=bool)
     for _ in range(rounds):
         if not act.any():
-            return w
-        Ga = G[act]
-        # min ||w - w_nom||^2 s.t. Ga w = h_a  ->  w = w_nom - Ga^T mu / 2
-        mu = 2.0 * np.linalg.lstsq(Ga @ Ga.T, Ga @ w_nom - h[act], rcond=None)[0]
-        wp = w_nom - Ga.T @ mu / 2.0
+            return w_nom.copy()
+        Gb = Ga[act]
+        # min ||w - w_nom||^2 s.t. Gb w = h_b  ->  w = w_nom - Gb^T mu / 2
+        mu = 2.0 * _psd_solve(Gb @ Gb.T, Gb @ w_nom - ha[act])
         if np.all(mu >= -1e-9):
-            return wp if np.all(G @ wp <= h + 1e-10) else w
+            return w_nom - Gb.T @ mu / 2.0
         act[np.flatnonzero(act)[mu < -1e-9]] = False
-    return w
+    return None
 
 
-def _incidence(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(row, robot) index pairs of the non-zero 2-blocks of rows G (R, 2n) over w = (w_1 .. w_n)."""
-    return np.nonzero(np.any(G.reshape(len(G), n, 2) != 0.0, axis=2))
+def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A solution of M x = rhs (M = Gb Gb^T): Cholesky when M is well posed (the usual case), else least squares
+    (dependent active rows make M singular)."""
+    try:
+        L = np.linalg.cholesky(M)
+        x = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+        if np.all(np.isfinite(x)) and np.allclose(M @ x, rhs, rtol=0.0, atol=1e-12 * (1.0 + np.abs(rhs).max())):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(M, rhs, rcond=None)[0]
 
 
-def _redundant(G: np.ndarray, h: np.ndarray, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
+def _row_robots(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(each row's first robot, a component label per robot) of rows G (R, 2n): robots linked by rows."""
+    rows, robots = np.nonzero(np.any(G.reshape(len(G), n, 2) != 0.0, axis=2))
+    first = np.zeros(len(G), dtype=int)
+    first[rows[::-1]] = robots[::-1]  # the last write wins: each row's first robot
+    return first, _components(first[rows], robots, n)
+
+
+def _redundant(rows: _Rows, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
     """Rows G w <= h (w_i = J_i u_i) that hold for every input in the box |u_i| <= u_lim_i.
 
     max over the box of G_r w = sum_i sum_k |(J_i^T G_ri)_k| u_lim_ik; a row whose
     h is above that bound (with a relative sliver for rounding) cannot be active.
     """
-    n = len(J)
-    rows, robots = _incidence(G, n)
-    blocks = G.reshape(len(G), n, 2)[rows, robots]  # (E, 2): each row's share of each robot it involves
-    reach = np.einsum("ed,edk->ek", blocks, J[robots])
-    top = np.bincount(rows, weights=np.einsum("ek,ek->e", np.abs(reach), u_lim[robots]), minlength=len(G))
-    return h >= top * (1.0 + 1e-9) + 1e-12
+    def reach(g, robots):
+        return np.einsum("rk,rk->r", np.abs(np.einsum("rd,rdk->rk", g, J[robots])), u_lim[robots])
+
+    return rows.h >= (reach(rows.ga, rows.a) + reach(rows.gb, rows.b)) * (1.0 + 1e-9) + 1e-12
 
 
-def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
-    """The robots (index arrays, ascending) of each independent block of rows G (R, 2n) over w (2n,).
-
-    Two robots are in one cluster when a chain of rows links them (here: pair
-    rows); a robot that shares no row with another is a cluster of its own.
-    """
-    rows, robots = _incidence(G, n)
+def _components(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """A label per robot 0..n-1 (the smallest robot of its component) for the links a[r] - b[r]."""
     parent = list(range(n))
 
     def root(i: int) -> int:
@@ -283,50 +365,90 @@ def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
             i = parent[i]
         return i
 
-    first = {}  # row -> the first robot it involves; every further one is joined to it
-    for r, i in zip(rows.tolist(), robots.tolist()):
-        if r in first:
-            a, b = root(first[r]), root(i)
-            if a != b:
-                parent[max(a, b)] = min(a, b)
-        else:
-            first[r] = i
-    label = np.array([root(i) for i in range(n)])
+    for i, j in zip(a.tolist(), b.tolist()):
+        x, y = root(i), root(j)
+        if x != y:
+            parent[max(x, y)] = min(x, y)
+    return np.array([root(i) for i in range(n)], dtype=int)
+
+
+def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
+    """The robots (index arrays, ascending) of each independent block of rows G (R, 2n) over w (2n,).
+
+    Two robots are in one cluster when a chain of rows links them (here: pair
+    rows); a robot that shares no row with another is a cluster of its own.
+    """
+    label = _row_robots(G, n)[1]
     return [np.flatnonzero(label == c) for c in np.unique(label)]
 
 
-def _solve_filter_qp(w_nom, G, h, eps, skip_if_safe: bool, sparse: bool = False):
+def _solve_filter_qp(w_nom, G, h, eps, skip_if_safe: bool, sparse: bool = False, polish: bool = True):
     """(status name or None, w) for one filter QP; w None on a failed or non-finite solve."""
     if skip_if_safe and np.all(G @ w_nom <= h):
         return None, w_nom.copy()
     status, w = _solve(w_nom, G, h, eps, sparse)
     if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
         return status.name, None
-    return status.name, _polish(w, w_nom, G, h)
+    return status.name, _polish(w, w_nom, G, h) if polish else w
 
 
-def _solve_clusters(w_nom, G, h, n, eps, skip_if_safe: bool):
-    """The filter QP solved cluster by cluster (same optimum as the whole QP): (status names, w or None)."""
-    w = np.empty_like(w_nom)
-    groups = clusters(G, n)
-    label = np.empty(n, dtype=int)
-    for c, robots in enumerate(groups):
-        label[robots] = c
-    rows, robots = _incidence(G, n)
-    row_cluster = np.empty(len(G), dtype=int)
-    row_cluster[rows] = label[robots]  # every row lies in one cluster (that is what makes them clusters)
-    statuses = []
-    for c, robots in enumerate(groups):
-        cols = np.stack([2 * robots, 2 * robots + 1], axis=1).ravel()
-        rows = row_cluster == c
-        status, wc = _solve_filter_qp(w_nom[cols], G[np.ix_(rows, cols)], h[rows], eps, skip_if_safe,
-                                      sparse=cols.size >= SPARSE_FROM)
-        if status is not None:
-            statuses.append(status)
-        if wc is None:
-            return statuses, None
-        w[cols] = wc
-    return statuses, w
+def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: float, skip_if_safe: bool):
+    """The filter QP, decomposed and with pair rows added as they bind: (status names, w (n, 2) or None,
+    the most robots in one QP).
+
+    A robot's own rows (walls, box) go with it into its cluster's QP; a pair row joins
+    the QPs once it is violated: first at the nominal inputs, then at each round's
+    answer. Clusters are the robots linked by the pair rows in use; a cluster no new
+    row touches keeps its answer. When no pair row is violated, the answer solves a
+    relaxation and satisfies every row, so it is the optimum of the whole QP. The
+    rounds' answers are polished (_polish) only once no row is violated, and checked
+    again after it. (skip_if_safe=False: every pair row from the start, each cluster solved.)
+    """
+    w = w_nom.copy()
+    used = pairs.lhs(w_nom) > pairs.h if skip_if_safe else np.ones(len(pairs), dtype=bool)
+    dirty = np.zeros(n, dtype=bool)
+    dirty[single.a[single.lhs(w_nom) > single.h]] = True
+    dirty[pairs.a[used]] = dirty[pairs.b[used]] = True
+    if not skip_if_safe:
+        dirty[:] = True
+    rough = np.zeros(n, dtype=bool)  # solved by PIQP, not polished yet
+    statuses, largest = [], 0
+
+    def cluster_qp(label, c):
+        robots = np.flatnonzero(label == c)
+        rows = _Rows.concat([pairs.take(used & (label[pairs.a] == c)), single.take(label[single.a] == c)])
+        local = np.full(n, -1)
+        local[robots] = np.arange(len(robots))
+        G = _Rows(local[rows.a], rows.ga, local[rows.b], rows.gb, rows.h).dense(len(robots))
+        return robots, G, rows.h
+
+    while True:
+        label = _components(pairs.a[used], pairs.b[used], n)
+        for c in np.unique(label[dirty]):
+            robots, G, h = cluster_qp(label, c)
+            status, wc = _solve_filter_qp(w_nom[robots].ravel(), G, h, eps, skip_if_safe,
+                                          sparse=2 * len(robots) >= SPARSE_FROM, polish=False)
+            if status is not None:
+                statuses.append(status)
+                largest = max(largest, len(robots))
+            if wc is None:
+                return statuses, None, largest
+            w[robots] = wc.reshape(-1, 2)
+            rough[robots] = status is not None
+        new = ~used & (pairs.lhs(w) > pairs.h)
+        if not new.any():
+            if not rough.any():
+                return statuses, w, largest
+            for c in np.unique(label[rough]):
+                robots, G, h = cluster_qp(label, c)
+                w[robots] = _polish(w[robots].ravel(), w_nom[robots].ravel(), G, h).reshape(-1, 2)
+            rough[:] = False
+            new = ~used & (pairs.lhs(w) > pairs.h)
+            if not new.any():
+                return statuses, w, largest
+        used |= new
+        dirty[:] = False
+        dirty[pairs.a[new]] = dirty[pairs.b[new]] = True
 
 
 def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
@@ -397,7 +519,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         ``filter_fn(models, states, u_nominal) -> (u_safe, info)``: models and
         states one per robot (states of each model's n_state), u_nominal and
         u_safe (N, 2) native inputs; info {"status": "ok" | "fallback",
-        "reason", "solver_status", "n_pairs", "qp", "n_qps"}. On a failed or non-finite
+        "reason", "solver_status", "n_pairs", "qp", "n_qps", "largest_qp"}. On a failed or non-finite
         solve every robot gets zero (status "fallback"). For column arrays
         (rps), wrap it with `sim.columns.pose_filter`.
     """
@@ -440,32 +562,31 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         d_wall = np.maximum(d, [wall(m.kind) for m in models])
         with np.errstate(all="ignore"):  # overflow shows up as non-finite rows below
             p, J, c = _output_maps(models, xs)
-            Gp, hp = _pair_rows(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec)
-            Gb, hb = _boundary_rows(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d_wall, spec)
-        info["n_pairs"] = len(hp)
-        G_cbf, h_cbf = np.vstack([Gp, Gb]), np.concatenate([hp, hb])
-        if not (np.all(np.isfinite(G_cbf)) and np.all(np.isfinite(h_cbf)) and np.all(u_lim >= 0)):
+            pairs = _pair_blocks(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec)
+            walls = _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d_wall, spec)
+        info["n_pairs"] = len(pairs)
+        if not all(np.all(np.isfinite(r.ga)) and np.all(np.isfinite(r.gb)) and np.all(np.isfinite(r.h))
+                   for r in (pairs, walls)) or not np.all(u_lim >= 0):
             return fallback("non-finite constraint data")
-        w_nom = np.einsum("nij,nj->ni", J, u_nom).ravel()
-        if skip_if_safe and np.all(np.abs(u_nom) <= u_lim) and np.all(G_cbf @ w_nom <= h_cbf):
+        w_nom = np.einsum("nij,nj->ni", J, u_nom)
+        if skip_if_safe and np.all(np.abs(u_nom) <= u_lim) and np.all(pairs.lhs(w_nom) <= pairs.h) \
+                and np.all(walls.lhs(w_nom) <= walls.h):
             return u_nom.copy(), info
 
         if np.any(np.abs(np.linalg.det(J)) < 1e-12):
             return fallback("singular output map")
         J_inv = np.linalg.inv(J)
-        Gu, hu = _box_rows(J_inv, u_lim)
+        box = _box_blocks(J_inv, u_lim)
         if decompose:  # rows no input inside the box can violate leave the optimum as it is
-            need = ~_redundant(G_cbf, h_cbf, J, u_lim)
-            G_cbf, h_cbf = G_cbf[need], h_cbf[need]
-        G, h = np.vstack([G_cbf, Gu]), np.concatenate([h_cbf, hu])
-        if decompose:
-            statuses, w = _solve_clusters(w_nom, G, h, n, eps, skip_if_safe)
+            pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
+            statuses, w, largest = _solve_lazy(w_nom, pairs, _Rows.concat([walls, box]), n, eps, skip_if_safe)
         else:
-            status, w = _solve_filter_qp(w_nom, G, h, eps, skip_if_safe=False)
-            statuses = [status]
+            rows = _Rows.concat([pairs, walls, box])
+            status, w = _solve_filter_qp(w_nom.ravel(), rows.dense(n), rows.h, eps, skip_if_safe=False)
+            statuses, largest = [status], n
         bad = [name for name in statuses if name != piqp.PIQP_SOLVED.name]
         info.update(qp=True, solver_status=bad[0] if bad else (statuses[0] if statuses else None),
-                    n_qps=len(statuses))
+                    n_qps=len(statuses), largest_qp=largest)
         if w is None:  # one cluster failed: the whole team stops, as with the one QP
             return fallback(f"QP {bad[0]}" if bad else "QP returned non-finite values")
         w = w.reshape(n, 2)

@@ -106,6 +106,9 @@ def _caption(fig, runs: dict) -> None:
 def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    for ax in fig.axes:  # what is drawn inside an axes does not move the layout: skip its bounding boxes
+        for artist in (*ax.lines, *ax.texts, *ax.patches, *ax.collections):  # (100 robots: ~2 s a figure)
+            artist.set_in_layout(False)
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -138,6 +141,7 @@ def _task_ids(scenario, data) -> list:
 def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
     """Arena, regions, tasks (goals; a moving goal's path and where it is at the run's end) and every
     robot's output-point path onto one Axes."""
+    from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle, Patch, Rectangle
 
@@ -179,23 +183,36 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
         ax.text(goal[0], goal[1] - goal_r - 0.02, label, ha="center", va="top", fontsize=8,
                 color=c, fontweight="bold", zorder=6)
 
+    # One collection per kind of mark (not one line per path piece): 100 robots' paths draw in a
+    # fraction of the time and look the same.
+    segs, seg_colors, seg_styles, new_task, new_colors, starts, ends, end_colors = [], [], [], [], [], [], [], []
     for rid in _robot_ids(scenario, data):
         rs = robot_series(data, rid)
         px, py, held = rs["px"], rs["py"], rs["task"]
         ls = kind_linestyle(kinds.get(rid, ""))
         for a, b, tid in held_intervals(held):
             stop = min(b + 1, len(px))  # join to the next interval's first point
-            ax.plot(px[a:stop], py[a:stop], color=colors.get(tid, NO_TASK_COLOR), linestyle=ls,
-                    linewidth=1.6, zorder=4, solid_capstyle="round")
+            segs.append(np.column_stack([px[a:stop], py[a:stop]]))
+            seg_colors.append(colors.get(tid, NO_TASK_COLOR))
+            seg_styles.append(ls)
             if a > 0:  # a reallocation: the robot got a new task here
-                ax.plot(px[a], py[a], marker="D", markersize=5, markerfacecolor="white",
-                        markeredgecolor=colors.get(tid, NO_TASK_COLOR), markeredgewidth=1.5, zorder=7)
-        ax.plot(px[0], py[0], marker="s", markersize=8, color="black", markerfacecolor="white",
-                markeredgewidth=1.5, zorder=7)
-        ax.plot(px[-1], py[-1], marker="^", markersize=8, color=colors.get(held[-1], NO_TASK_COLOR),
-                markeredgecolor="black", zorder=8)
+                new_task.append((px[a], py[a]))
+                new_colors.append(colors.get(tid, NO_TASK_COLOR))
+        starts.append((px[0], py[0]))
+        ends.append((px[-1], py[-1]))
+        end_colors.append(colors.get(held[-1], NO_TASK_COLOR))
         ax.annotate(rid, (px[0], py[0]), xytext=(6, 6), textcoords="offset points", fontsize=9,
                     fontweight="bold", zorder=9)
+    if segs:
+        ax.add_collection(LineCollection(segs, colors=seg_colors, linestyles=seg_styles, linewidths=1.6, zorder=4,
+                                         capstyle="round"))
+    if new_task:
+        ax.scatter(*np.array(new_task).T, marker="D", s=5 ** 2, facecolors="white", edgecolors=new_colors,
+                   linewidths=1.5, zorder=7)
+    if starts:
+        ax.scatter(*np.array(starts).T, marker="s", s=8 ** 2, facecolors="white", edgecolors="black",
+                   linewidths=1.5, zorder=7)
+        ax.scatter(*np.array(ends).T, marker="^", s=8 ** 2, c=end_colors, edgecolors="black", zorder=8)
 
     ax.set_xlim(arena.x_min - 0.05, arena.x_max + 0.05)
     ax.set_ylim(arena.y_min - 0.05, arena.y_max + 0.05)

@@ -14,6 +14,7 @@ Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy
 from __future__ import annotations
 
 import csv
+from operator import itemgetter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,29 +36,35 @@ class Trace:
 
     task_ids: list
     rows: list = field(default_factory=list)
+    _arrays: dict | None = field(default=None, init=False, repr=False, compare=False)
 
     def add(self, row: dict) -> None:
         self.rows.append(row)
+        self._arrays = None
 
     def write(self, path: Path) -> None:
         cols = columns(self.task_ids)
+        pick = itemgetter(*cols)
         with open(path, "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(cols)
-            for row in self.rows:
-                writer.writerow([_fmt(row[c]) for c in cols])
+            # csv writes a float (np.float64 too: a float subclass) as repr(float), which round-trips
+            # exactly (the lock-step equivalence test compares to 1e-9); other numpy scalars go through _fmt
+            writer.writerows(pick(row) if all(isinstance(v, (float, int, str)) for v in row.values())
+                             else [_fmt(row[c]) for c in cols] for row in self.rows)
 
     def arrays(self) -> dict:
-        """The same dict load_trace returns."""
-        data = _to_arrays(self.rows, columns(self.task_ids))
-        data["_tasks"] = list(self.task_ids)
-        return data
+        """The same dict load_trace returns (built once; the plots, the recording and the summary share it)."""
+        if self._arrays is None or len(self._arrays["step"]) != len(self.rows):
+            self._arrays = _to_arrays(self.rows, columns(self.task_ids))
+            self._arrays["_tasks"] = list(self.task_ids)
+        return self._arrays
 
 
 def _fmt(v):
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))  # round-trips exactly: the lock-step equivalence test compares to 1e-9
-    return v
+    if isinstance(v, np.floating):
+        return repr(float(v))
+    return v.item() if isinstance(v, np.generic) else v
 
 
 def _to_arrays(rows, cols) -> dict:

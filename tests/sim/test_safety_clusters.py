@@ -54,13 +54,13 @@ def test_decomposed_filter_returns_the_whole_team_inputs(seed):
 
 
 def test_far_apart_groups_are_separate_qps():
-    """Two crowded groups at opposite ends of the arena: two QPs, each the whole-team answer."""
+    """Two crowded groups at opposite ends of the arena: no QP spans both, and the answer is the whole team's."""
     rng = np.random.default_rng(7)
     states = [np.array([-1.2 + 0.2 * k, 0.0]) for k in range(3)] + [np.array([0.9 + 0.2 * k, 0.0]) for k in range(3)]
     models = [SI] * 6
     u = np.tile([[0.2, 0.0], [-0.2, 0.0], [0.2, 0.0]], (2, 1)) + rng.normal(0, 0.01, (6, 2))
     u_split, info = SPLIT(models, states, u)
-    assert info["status"] == "ok" and info["qp"] and info["n_qps"] == 2
+    assert info["status"] == "ok" and info["qp"] and info["n_qps"] >= 2 and info["largest_qp"] <= 3
     np.testing.assert_allclose(u_split, WHOLE(models, states, u)[0], rtol=0, atol=1e-9)
 
 
