@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike
 from allocator.miqp import solve
 from allocator.problem import Params, Problem
 from allocator.rows import Gamma, team_rows, team_values
-from allocator.specialization import BETA, progress_gap, update_specialization
+from allocator.specialization import BETA, progress_gaps, update_specialization
 from allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
 from sim.columns import inputs_from_columns, states_from_poses, team_models
 from sim.kinds import RobotModel
@@ -247,15 +247,18 @@ class AdaptiveAllocator:
 
     def _update_specializations(self, ids, models, states, t, h_now) -> None:
         cfg = self.config
-        for rid, model, x, h in zip(ids, models, states, h_now):
-            mem = self._memory(rid)
-            if mem.x is None or mem.u is None or mem.top < 0:
-                continue
-            psi = mem.psi if cfg.mode == "robust" else None
-            dh = progress_gap(model, mem.x, mem.u, x, cfg.tasks, cfg.dt, psi, t, h_now=h)
-            alpha = np.zeros(len(cfg.task_ids))
-            alpha[mem.top] = 1.0
-            mem.s = update_specialization(mem.s, alpha, dh, cfg.beta)
+        idx = [i for i, rid in enumerate(ids) if (m := self._memory(rid)).x is not None and m.u is not None
+               and m.top >= 0]
+        if not idx:
+            return
+        mems = [self._memory(ids[i]) for i in idx]
+        psis = [m.psi for m in mems] if cfg.mode == "robust" else None
+        dh = progress_gaps([models[i] for i in idx], [m.x for m in mems], [m.u for m in mems], h_now[idx],
+                           cfg.tasks, cfg.dt, psis, t)
+        alpha = np.zeros(dh.shape)
+        alpha[np.arange(len(idx)), [m.top for m in mems]] = 1.0
+        for m, s in zip(mems, update_specialization(np.array([m.s for m in mems]), alpha, dh, cfg.beta)):
+            m.s = s
 
     def step(self, ids: Sequence[str], models: Sequence[RobotModel], states: Sequence[np.ndarray],
              psis: Sequence[np.ndarray | None] | None = None, t: float | None = None) -> Decision:

@@ -45,12 +45,32 @@ def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_no
     tasks = as_task_set(tasks)
     if h_now is None:
         h_now = task_values(model, x_now, tasks, t)[0]
-    if psi_prev is None:
-        return h_now - task_values(model, nominal_step(model, x_prev, u_prev, dt), tasks, t)[0]
-    h, _, grad_x = task_values(model, x_prev, tasks, t)
-    xdot = model.f(x_prev) + model.g(x_prev) @ u_prev
-    h_worst = h + dt * (grad_x @ xdot) + dt * worst_disturbance_term(grad_x, psi_prev)
-    return h_now - h_worst
+    return progress_gaps([model], [x_prev], [u_prev], np.asarray(h_now)[None], tasks, dt, [psi_prev], t)[0]
+
+
+def progress_gaps(models, xs_prev, us_prev, h_now: np.ndarray, tasks, dt: float, psis_prev=None,
+                  t: float | None = None) -> np.ndarray:
+    """progress_gap for N robots at once: dh (N, M); h_now (N, M) at their states now and t.
+
+    psis_prev: one Psi or None per robot (robust where given), or None (baseline for all).
+    The baseline's predicted states go through one task evaluation for the team (the same values
+    robot by robot: allocator.tasks.TaskSet.values).
+    """
+    tasks = as_task_set(tasks)
+    psis_prev = [None] * len(models) if psis_prev is None else psis_prev
+    dh = np.empty(np.shape(h_now))
+    plain = [i for i, psi in enumerate(psis_prev) if psi is None]
+    if plain:
+        points = np.array([models[i].output(nominal_step(models[i], xs_prev[i], us_prev[i], dt)) for i in plain],
+                          dtype=float).reshape(len(plain), 2)
+        dh[plain] = h_now[plain] - tasks.values(points, t)[0]
+    for i, psi in enumerate(psis_prev):
+        if psi is not None:
+            model, x_prev = models[i], xs_prev[i]
+            h, _, grad_x = task_values(model, x_prev, tasks, t)
+            xdot = model.f(x_prev) + model.g(x_prev) @ us_prev[i]
+            dh[i] = h_now[i] - (h + dt * (grad_x @ xdot) + dt * worst_disturbance_term(grad_x, psi))
+    return dh
 
 
 def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta: float) -> np.ndarray:

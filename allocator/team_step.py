@@ -48,14 +48,17 @@ def trace_rows(k: int, t: float, ids: Sequence[str], models, states, decision: D
     s_keys = [f"s_{tid}" for tid in tasks.ids]
     u_l, w_l = np.asarray(u_safe).tolist(), np.asarray(decision.w).tolist()
     s_l, tops = np.asarray(decision.s).tolist(), np.asarray(decision.top).tolist()
+    points = np.array([model.output(x) for model, x in zip(models, states)], dtype=float).reshape(len(ids), 2)
+    energy = tasks.energies(points, t).tolist()  # one evaluation for the team (the same values robot by robot)
+    p_l = points.tolist()
     rows = []
     for i, (rid, model, x) in enumerate(zip(ids, models, states)):
-        p = model.output(x)
+        p = p_l[i]
         m = int(tops[i])
         row = {"step": k, "t": t, "robot": rid, "kind": model.kind, "x": float(x[0]), "y": float(x[1]),
-               "theta": heading(model, x), "px": float(p[0]), "py": float(p[1]),
+               "theta": heading(model, x), "px": p[0], "py": p[1],
                "task": tasks.ids[m] if m >= 0 else "",
-               "energy": float(tasks.energies(p, t)[m]) if m >= 0 else 0.0,
+               "energy": energy[i][m] if m >= 0 else 0.0,
                "u1": u_l[i][0], "u2": u_l[i][1], "wx": w_l[i][0], "wy": w_l[i][1], "solver": decision.status}
         row.update(zip(s_keys, s_l[i]))
         rows.append(row)

@@ -39,11 +39,14 @@ The QP separates: the cost is a sum over robots and every row but a pair row
 involves one robot, so robots linked by no chain of pair rows (pairs closer
 than `pair_radius`) are independent. By default (`decompose=True`) the filter
 first drops the rows no input inside the box limits can violate (far pairs:
-they cannot change the optimum), then solves one small QP per remaining cluster
-(none for a cluster whose nominal inputs already satisfy its rows, PIQP's
-sparse solver for a large one). That has the same optimum as the one QP over
-the whole team (tests/sim/test_safety_clusters.py); `decompose=False` (scenario
-`[safety] decompose = false`) keeps the whole-team QP.
+they cannot change the optimum), then solves one small QP per cluster of robots
+linked by the pair rows that bind: a pair row joins once it is violated, at the
+nominal inputs or at a round's answer (_solve_lazy; PIQP's sparse solver for a
+large cluster). The answer of a relaxation that satisfies every row is its
+optimum, so that is the optimum of the one QP over the whole team
+(tests/sim/test_safety_clusters.py); `decompose=False` (scenario `[safety]
+decompose = false`) keeps the whole-team QP. The rows are kept sparse (_Rows):
+at 100 robots a dense (rows, 2n) matrix costs more to build and scan than the QP.
 """
 from __future__ import annotations
 
@@ -254,6 +257,10 @@ def _box_rows(J_inv, u_lim):
 # 100-robot cluster costs twice as much. Smaller ones stay dense (no scipy import:
 # agents filter their own few rows).
 SPARSE_FROM = 48
+# m/s: a pair row this close to binding at the nominal inputs joins the first round's QPs with the violated
+# ones (in a crowd they bind next: one larger QP costs less than a round for each; any rows keep it exact).
+NEAR_SLACK = 0.05
+CHOLESKY_FROM = 64  # active rows
 
 
 def _solve(w_nom: np.ndarray, G: np.ndarray, h: np.ndarray, eps: float, sparse: bool = False):
@@ -323,8 +330,10 @@ def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int
 
 
 def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """A solution of M x = rhs (M = Gb Gb^T): Cholesky when M is well posed (the usual case), else least squares
-    (dependent active rows make M singular)."""
+    """A solution of M x = rhs (M = Gb Gb^T): least squares (dependent active rows make M singular); for a
+    large M first Cholesky, many times cheaper, when M is well posed."""
+    if len(M) < CHOLESKY_FROM:
+        return np.linalg.lstsq(M, rhs, rcond=None)[0]
     try:
         L = np.linalg.cholesky(M)
         x = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
@@ -397,15 +406,15 @@ def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: flo
     the most robots in one QP).
 
     A robot's own rows (walls, box) go with it into its cluster's QP; a pair row joins
-    the QPs once it is violated: first at the nominal inputs, then at each round's
-    answer. Clusters are the robots linked by the pair rows in use; a cluster no new
+    the QPs once it is violated: first at the nominal inputs (or within NEAR_SLACK of
+    it), then at each round's answer. Clusters are the robots linked by the pair rows in use; a cluster no new
     row touches keeps its answer. When no pair row is violated, the answer solves a
     relaxation and satisfies every row, so it is the optimum of the whole QP. The
     rounds' answers are polished (_polish) only once no row is violated, and checked
     again after it. (skip_if_safe=False: every pair row from the start, each cluster solved.)
     """
     w = w_nom.copy()
-    used = pairs.lhs(w_nom) > pairs.h if skip_if_safe else np.ones(len(pairs), dtype=bool)
+    used = pairs.lhs(w_nom) > pairs.h - NEAR_SLACK if skip_if_safe else np.ones(len(pairs), dtype=bool)
     dirty = np.zeros(n, dtype=bool)
     dirty[single.a[single.lhs(w_nom) > single.h]] = True
     dirty[pairs.a[used]] = dirty[pairs.b[used]] = True

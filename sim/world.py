@@ -97,7 +97,8 @@ def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
         pair_d = dist[iu]
         collisions = int(np.sum(~(pair_d >= robot_diameter)))  # NaN counts as a collision
         min_dist = float(np.nanmin(pair_d)) if np.any(np.isfinite(pair_d)) else float("nan")
-    out = sum(1 for q in p if not arena.contains(q)) if n else 0  # NaN is "not inside"
+    inside = (arena.x_min <= p[:, 0]) & (p[:, 0] <= arena.x_max) & (arena.y_min <= p[:, 1]) & (p[:, 1] <= arena.y_max)
+    out = int(np.sum(~inside))  # Arena.contains for every robot at once; NaN is "not inside"
     limits = 0
     if u_cmd is not None:
         u_cmd = np.asarray(u_cmd, dtype=float).reshape(n, 2)

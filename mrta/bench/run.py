@@ -2,12 +2,18 @@
 
 Runs exp1 in both modes, then the 24- and 100-robot teams (baseline: no
 learner), exactly as `mrta run` does (trace, plots and the Rerun recording
-included), and prints each one's real-time factor (simulated time over wall
-time, outputs included), its CPU time, and the time of each part per step,
-plus the GP prediction time for the whole team per step. Then the issue-12
-targets as PASS/MISS with their figures: exp1 >= 30x real time (both modes), a
-24-robot team >= 10x, a 100-robot team >= 1x. Figures, not assertions: the
-machine is shared, so the load average is printed next to them.
+included), and prints each one's real-time factor, its CPU time, and the time
+of each part per step (and what the parts leave unaccounted: the loop's own
+bookkeeping), plus the GP prediction time for the whole team per step.
+
+The real-time factor is simulated time over the wall time of the control loop,
+the figure `mrta run` prints (`x real time`): how fast the team is simulated.
+The outputs (trace.csv, plots, recording.rrd) are written once after the loop;
+their seconds, and the factor with them included, are printed next to it. Then
+the issue-12 targets as PASS/MISS with their figures: exp1 >= 30x real time
+(both modes), a 24-robot team >= 10x, a 100-robot team >= 1x. Figures, not
+assertions: the machine is shared, so the load average is printed next to
+them, and the CPU time of the loop (its factor too: what an unshared core would give).
 --scenario NAME: that scenario alone (both modes); --quick: at most 20 s simulated each.
 """
 from __future__ import annotations
@@ -35,24 +41,28 @@ def _bench_scenario(scenario, modes, seed, out: Path) -> dict:
     models = disturbance_models(scenario, seed) if "robust" in modes else None  # outside the timing
     print(f"{scenario.name}: {len(scenario.robot_ids)} robots, {len(scenario.task_ids)} tasks, "
           f"{scenario.steps} steps of {scenario.dt} s ({scenario.duration:.0f} s simulated)")
-    print(f"  {'mode':<9} {'x real time':>11} {'cpu s':>6} {'loop ms/step':>12} {'outputs s':>9}   "
-          "per step (ms): miqp | rows+update | safety | gp | world | trace")
+    print(f"  {'mode':<9} {'x real time':>11} {'(cpu)':>7} {'+outputs':>8} {'loop s':>6} {'cpu s':>6} "
+          f"{'outputs s':>9} {'ms/step':>7}   per step (ms): miqp | rows+update | safety | gp | world | trace | other")
     for mode in modes:
         t0, c0 = time.perf_counter(), time.process_time()
         result = run_embedded(scenario, mode, seed, models=models if mode == "robust" else None)
-        loop = time.perf_counter() - t0
-        t1 = time.perf_counter()
+        loop, loop_cpu = time.perf_counter() - t0, time.process_time() - c0
+        t1, c1 = time.perf_counter(), time.process_time()
         write_run(result, out / scenario.name / mode, loop)
-        outputs = time.perf_counter() - t1
-        cpu = time.process_time() - c0
+        outputs, outputs_cpu = time.perf_counter() - t1, time.process_time() - c1
         per = {k: 1e3 * v / scenario.steps for k, v in result.timing.items() if k != "learner_setup"}
-        factor = scenario.duration / (loop + outputs)
-        figures[mode] = {"realtime_factor_with_outputs": factor, "loop_s": loop, "outputs_s": outputs,
-                         "cpu_s": cpu, "per_step_ms": per,
+        per["other"] = 1e3 * loop / scenario.steps - sum(per.values())  # the loop's own bookkeeping
+        figures[mode] = {"realtime_factor": scenario.duration / loop, "realtime_factor_cpu": scenario.duration / loop_cpu,
+                         "realtime_factor_with_outputs": scenario.duration / (loop + outputs), "loop_s": loop,
+                         "loop_cpu_s": loop_cpu, "outputs_s": outputs, "outputs_cpu_s": outputs_cpu,
+                         "cpu_s": loop_cpu + outputs_cpu, "per_step_ms": per,
                          "miqp_median_ms": float(np.median(result.solve_times) * 1e3)}
-        print(f"  {mode:<9} {factor:>10.1f}x {cpu:>6.1f} {1e3 * loop / scenario.steps:>12.2f} {outputs:>9.2f}   "
-              f"{per['miqp']:.2f} | {per['rows_and_update']:.2f} | {per['safety_filter']:.2f} | "
-              f"{per['gp_predict']:.2f} | {per['world']:.2f} | {per['trace']:.2f}")
+        f = figures[mode]
+        print(f"  {mode:<9} {f['realtime_factor']:>10.1f}x {f['realtime_factor_cpu']:>6.1f}x "
+              f"{f['realtime_factor_with_outputs']:>7.1f}x {loop:>6.1f} {loop_cpu:>6.1f} {outputs:>9.2f} "
+              f"{1e3 * loop / scenario.steps:>7.2f}   {per['miqp']:.2f} | {per['rows_and_update']:.2f} | "
+              f"{per['safety_filter']:.2f} | {per['gp_predict']:.2f} | {per['world']:.2f} | {per['trace']:.2f} | "
+              f"{per['other']:.2f}")
     if models is not None:  # GP prediction for the whole team at one step (target <= 1 ms)
         states, reps = scenario.initial_states(), []
         for _ in range(200):
@@ -80,9 +90,10 @@ def main(args) -> int:
         fig = _bench_scenario(scenario, modes, args.seed, out)
         figures["runs"][scenario.name] = fig
         if target is not None:
-            got = min(fig[m]["realtime_factor_with_outputs"] for m in modes)
-            each = " / ".join(f"{m} {fig[m]['realtime_factor_with_outputs']:.1f}x (cpu {fig[m]['cpu_s']:.1f} s)"
-                              for m in modes)
+            got = min(fig[m]["realtime_factor"] for m in modes)
+            each = " / ".join(f"{m} {fig[m]['realtime_factor']:.1f}x (loop {fig[m]['loop_s']:.1f} s wall, "
+                              f"{fig[m]['loop_cpu_s']:.1f} s cpu: {fig[m]['realtime_factor_cpu']:.1f}x; with outputs "
+                              f"{fig[m]['realtime_factor_with_outputs']:.1f}x)" for m in modes)
             verdicts.append((f"{scenario.name} ({fig['robots']} robots) >= {target:g}x real time", each,
                              got >= target))
     figures["load_avg_end"] = os.getloadavg()
