@@ -250,8 +250,8 @@ class Agent:
     """The robot's loop, transport-agnostic: `publish(RobotState)` (the callable given) is the only way out.
 
     `guard(u, x) -> u` (agents/guard.py: RobotGuard, the robot's own safety filter) sees
-    every command's input before the body does, and `guard.poll(x)` takes in the other robots'
-    states in every period without one (its ring stays short: each queued sample pins a
+    every command's input before the body does, and `guard.drain()` empties its ring of the other
+    robots' states in every period without one (the ring stays short: each queued sample pins a
     zenoh receive buffer, ~50 KB); None applies commands as they come.
     """
 
@@ -315,7 +315,7 @@ class Agent:
         cmd = self.inbox.take(min(timeout, max(0.0, wake - self.clock())))
         now = self.clock()
         if cmd is None and self.guard is not None:
-            self.guard.poll(self.body.state())
+            self.guard.drain()
         if cmd is not None:
             self.last = self.body.apply(self._input(cmd), self.dt)
             self.step = cmd.step + 1
@@ -357,7 +357,7 @@ class Agent:
         else:
             u = (0.0, 0.0)
             if self.guard is not None:
-                self.guard.poll(self.body.state())
+                self.guard.drain()
             if not self.stopped:
                 self.watchdog_trips += 1
                 log.warning("watchdog: no fresh command for %.3f s: zero velocity", self.watchdog)

@@ -8,13 +8,15 @@ mrta/<team>/robot/*/state: a command that would collide or leave the arena is
 corrected at the robot, and one that satisfies the team filter's rows (what the
 allocator sends) comes back unchanged, bit for bit (docs/protocol.md sec. 4.2).
 
-The states come through a zenoh ring channel that the agent drains when it needs
-them (`poll`), never through a callback: a flood on any state key is absorbed by
-the ring inside zenoh and costs this process nothing; the newest states win.
-Decoding is what costs (~30-80 us a state: a 64-robot team would cost every agent
-63 decodes a period), so `poll` decodes only what can change the filter's answer:
+The states come through a zenoh ring channel, never through a callback: a flood on
+any state key is absorbed by the ring inside zenoh and costs this process nothing;
+the newest states win. The agent empties it every period (`drain`: per key the newest
+sample's bytes, copied, since a queued sample holds on to a zenoh receive buffer) and
+takes the states in when it filters a command (`poll`). Decoding is what costs
+(~30-80 us a state: a 64-robot team would cost every agent 63 decodes a period), so
+`poll` decodes only what can change the filter's answer:
 
-- per key only the newest sample the ring holds (an older one is superseded before use);
+- per key only the newest sample (an older one is superseded before use);
 - in real time, not a robot that cannot be within the filter's pair radius: one whose last decoded
   output point, moved as far as its kind can go since (top output-point speed plus
   the disturbance bound, over the state's age plus STALE_SLACK), is still beyond the
@@ -33,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 from mrta.wire import OUT_OF_RANGE, DropCounter, RobotState
 from mrta.wire.bounds import TRACK_TIMEOUT, Bounds, StateTracks
@@ -41,7 +44,7 @@ from sim.kinds import ROBOT_KINDS
 from sim.robot_filter import create_robot_filter
 
 OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into account (gone, or starved by a flood)
-# States buffered between two polls (the agent polls every period: a 64-robot team's period twice over). Each
+# States buffered between two drains (the agent drains every period: a 64-robot team's period twice over). Each
 # sample queued holds on to the zenoh receive buffer it arrived in (measured ~50 KB), so a full ring costs RING x that.
 RING = 128
 FAR_REFRESH = 0.5  # s: a robot out of the pair radius is decoded at least this often (< TRACK_TIMEOUT, OTHERS_MAX_AGE)
@@ -60,6 +63,14 @@ def point_speed(model, regions) -> float:
     J, _ = model.point_map(model.pose_state(0.0, 0.0, 0.0))
     lim = model.input_limits
     return math.hypot(J[0], J[2]) * lim[0] + math.hypot(J[1], J[3]) * lim[1] + disturbance_bound(regions, model.kind)
+
+
+class _Held(NamedTuple):
+    """A sample's key, kind and payload bytes, copied out of zenoh's receive buffer (decoded like a sample)."""
+
+    key_expr: str
+    kind: str
+    payload: bytes
 
 
 class RobotGuard:
@@ -83,6 +94,7 @@ class RobotGuard:
         self.decoded = self.skipped = 0  # states decoded, and newest states not decoded (out of reach)
         self._sub = None
         self._robot_of: dict[str, str | None] = {}  # state key -> robot id (None: not a robot of the scenario)
+        self._pending: dict[str, tuple] = {}  # state key -> (its newest _Held sample, time taken in), undecoded
 
     # --- inputs -----------------------------------------------------------------------------
     def subscribe(self, session, keys) -> None:
@@ -92,29 +104,43 @@ class RobotGuard:
         self._own_key = keys.state(self.id)
         self._robot_of = {keys.state(rid): rid for rid in self.kinds}
 
-    def poll(self, x=None) -> None:
-        """Take in what the ring holds (at most RING samples): per key its newest sample, decoded unless that
-        robot is out of reach of this one at state x (see the module doc; real time only: in lock-step a
-        robot's motion is not bounded by the wall time; x None: decode every newest sample)."""
+    def drain(self) -> None:
+        """Empty the ring (at most RING samples), keeping per key the newest sample's bytes and the time it was
+        taken in, undecoded: cheap enough for every period (the agent drains in periods without a command), and
+        a copy, so no sample holds on to zenoh's receive buffer. Beyond RING keys, a sample is decoded at once."""
         if self._sub is None:
             return
-        newest = {}
+        now = self.clock()
         for _ in range(RING):
             sample = self._sub.try_recv()
             if sample is None:
                 break
-            newest[str(sample.key_expr)] = sample
-        newest.pop(self._own_key, None)
-        if not newest:
+            key = str(sample.key_expr)
+            if key == self._own_key:
+                continue
+            payload = sample.payload
+            held = _Held(key, str(sample.kind), payload.to_bytes() if hasattr(payload, "to_bytes") else payload)
+            if key in self._pending or len(self._pending) < RING:
+                self._pending[key] = (held, now)
+            else:
+                self.on_sample(held, now)
+
+    def poll(self, x=None) -> None:
+        """drain(), then take in the newest sample of every key, decoded unless that robot is out of reach of
+        this one at state x (see the module doc; real time only: in lock-step a robot's motion is not bounded
+        by the wall time; x None: decode every newest sample)."""
+        self.drain()
+        if not self._pending:
             return
+        pending, self._pending = self._pending, {}
         now = self.clock()
         p = self.model.point(x) if x is not None and self.realtime else None
-        for key, sample in newest.items():
+        for key, (held, rx) in pending.items():
             rid = self._robot_of.get(key)
             if p is not None and rid is not None and self._out_of_reach(rid, p, now):
                 self.skipped += 1
                 continue
-            self.on_sample(sample)
+            self.on_sample(held, rx)
 
     def _out_of_reach(self, rid: str, p: tuple, now: float) -> bool:
         known = self.others.get(rid)
@@ -127,11 +153,12 @@ class RobotGuard:
         reach = self.speed[msg.kind] * (age + STALE_SLACK)
         return math.hypot(p[0] - q[0], p[1] - q[1]) - reach > PAIR_RADIUS
 
-    def on_sample(self, sample) -> None:
+    def on_sample(self, sample, now: float | None = None) -> None:
+        """Decode a sample (or a _Held copy) taken in at monotonic time `now` (default now) and offer it."""
         self.decoded += 1
         msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
         if msg is not None:
-            self.offer(msg)
+            self.offer(msg, now)
 
     def offer(self, msg: RobotState, now: float | None = None) -> bool:
         if msg.robot == self.id:

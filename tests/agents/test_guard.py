@@ -76,7 +76,7 @@ def test_skipping_states_out_of_reach_changes_no_answer():
     assert lean.decoded + lean.skipped == full.decoded == 300 * 31
 
 
-def test_only_the_newest_state_per_key_is_decoded():
+def test_only_the_newest_state_per_key_is_decoded_and_only_when_filtering():
     sc = load_scenario("team4")
     keys, clock = Keys("default"), Clock()
     g = _guard(sc.robot_ids[0], sc, clock, keys)
@@ -87,5 +87,7 @@ def test_only_the_newest_state_per_key_is_decoded():
     for seq in range(1, 11):  # ten states of one robot queued between two polls
         g._sub.items.append(Sample(keys.state(other.id), encode(
             RobotState(other.id, -1, seq, 0.0, other.kind, x, (0.0,) * len(x), (0.0, 0.0)))))
+    g.drain()  # a period without a command: emptied, nothing decoded
+    assert g.decoded == 0 and not g._sub.items
     g.poll()
     assert g.decoded == 1 and g.others[other.id][0].seq == 10
