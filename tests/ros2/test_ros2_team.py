@@ -27,12 +27,12 @@ REACHED = 0.10  # m from the goal of the task it holds, at some step before the 
 
 @pytest.mark.system
 def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_its_pose_is_lost(
-        fake_turtle, ros_domain, mrta_child, child_env, tmp_path):
+        fake_turtle, ros_domain, mrta_child, child_env, tmp_path, grace):
     turtle = fake_turtle("r4")
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     out = tmp_path / "out"
     launch = mrta_child(["launch", "exp1", "--realtime", "--skip-agent", "r4", "--listen", ep, "--viewer", "none",
-                         "--out", str(out), "--steps", str(STEPS)], "launch")
+                         "--out", str(out), "--steps", str(STEPS), "--grace", str(grace)], "launch")
     sent: list = []  # (u, issued_at wall clock, receipt) of every command for r4
 
     def seen(text: str) -> bool:

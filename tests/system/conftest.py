@@ -7,7 +7,7 @@ import pytest
 
 
 @pytest.fixture
-def launch_faults(mrta_child, tmp_path):
+def launch_faults(mrta_child, tmp_path, grace):
     """launch_faults(faults_toml, steps, *extra, scenario="exp1", timeout=240) -> summary.json as a dict.
 
     `mrta launch SCENARIO --mode baseline --realtime --viewer none --steps N --faults FILE` (extra
@@ -18,7 +18,8 @@ def launch_faults(mrta_child, tmp_path):
         plan, out = tmp_path / "faults.toml", tmp_path / "out"
         plan.write_text(faults, encoding="utf-8")
         launch = mrta_child(["launch", scenario, "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
-                             str(steps), "--out", str(out), "--faults", str(plan), *extra], "launch")
+                             str(steps), "--out", str(out), "--faults", str(plan), "--grace", str(grace), *extra],
+                             "launch")
         rc = launch.proc.wait(timeout)
         launch.close()
         assert rc == 0 and "Traceback" not in launch.stderr, launch.stderr[-3000:]

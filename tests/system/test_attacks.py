@@ -317,7 +317,7 @@ def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, 
         with _client(ep) as s:
             thread = _copy_attacker(s, stop, counts) if attacked else None
             proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", "exp1", "--connect", ep,
-                                   "--viewer", "none", "--steps", str(steps), "--out", str(out)],
+                                   "--grace", str(HANG_GUARD), "--viewer", "none", "--steps", str(steps), "--out", str(out)],
                                   capture_output=True, text=True, env=child_env, timeout=400)
             stop.set()
             if thread is not None:

@@ -115,8 +115,13 @@ def test_team_inbox_membership_from_liveliness():
 
 # --- real processes ------------------------------------------------------------------------------
 
+# s the launcher gives its children after SIGINT (--grace): a hang guard like conftest.GRACE, not its 2 s
+LAUNCH_GRACE = "30"
+
+
 def _launch(args, env, timeout=240):
-    proc = subprocess.run(CLI + ["launch"] + args, capture_output=True, text=True, env=env, timeout=timeout)
+    proc = subprocess.run(CLI + ["launch", "--grace", LAUNCH_GRACE] + args, capture_output=True, text=True, env=env,
+                          timeout=timeout)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return proc
 

@@ -22,7 +22,7 @@ CLI = [sys.executable, "-m", "mrta.cli"]
 def test_a_launch_recording_holds_every_process_entities(tmp_path):
     rrd = tmp_path / "launch.rrd"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
-    proc = subprocess.run(CLI + ["launch", "exp1", "--steps", "150", "--headless", "--record", str(rrd),
+    proc = subprocess.run(CLI + ["launch", "exp1", "--grace", "30", "--steps", "150", "--headless", "--record", str(rrd),
                                  "--out", str(tmp_path / "out")], env=env, capture_output=True, text=True,
                           timeout=400)
     assert proc.returncode == 0, proc.stderr[-3000:]

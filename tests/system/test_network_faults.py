@@ -158,7 +158,7 @@ def _team(h: Hosts, tmp_path: Path, steps: int):
     watch in the root namespace. Returns (launcher, {robot: agent}, watch)."""
     ep = f"tcp/{h.ip[0]}:7447"
     insecure = ["--insecure"] if "--insecure" in _run(*CLI, "launch", "--help").stdout else []
-    launcher = h.popen(0, ["launch", "exp1", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
+    launcher = h.popen(0, ["launch", "exp1", "--grace", "30", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
                            str(steps), "--out", str(tmp_path / "out"), "--listen", ep, "--skip-agent", "r3",
                            "--skip-agent", "r4", *insecure], tmp_path / "launch")
     deadline = time.monotonic() + 60
@@ -228,14 +228,18 @@ def test_partition_of_one_host_stops_its_robot_drops_it_and_it_rejoins(hosts, tm
     row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
                         watch.snapshot(), stats, ["r1", "r2", "r3"], True)
     r4_stop = next((s - at for s in stats["r4"]["stops_at"] if s >= at), None)
+    # at zero velocity during the partition: it stopped in it, or it had stopped before and not resumed
+    before = [(s, "stop") for s in stats["r4"]["stops_at"] if s < at] + [(s, "resume") for s in stats["r4"]["resumes_at"]
+                                                                         if s < at]
+    stopped_during = (r4_stop is not None and r4_stop <= end - at) or (bool(before) and max(before)[1] == "stop")
     others = _allocated(watch, ["r1", "r2", "r3"], at, end)
     rest = _cmd_gap(_allocated(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0))
-    print(f"\npartition of h3 for {end - at:.1f} s: r4 stopped after {r4_stop:.3f} s; dropped after "
-          f"{row['drop']:.3f} s; rejoined {row['recover']:.3f} s after the link was up; re-assigned "
+    print(f"\npartition of h3 for {end - at:.1f} s: r4 stopped after {r4_stop} s; dropped after "
+          f"{row['drop']} s; rejoined {row['recover']} s after the link was up; re-assigned "
           f"{row['reassign']}; largest allocation gap of the others {rest:.3f} s; stale applied "
           f"{row['stale_applied']}")
     print(f"bounds of the design (not asserted): stop {WATCHDOG:.3f} s, drop {STATE_MAX_AGE} s, back {LEASE:.0f} s")
-    assert r4_stop is not None
+    assert stopped_during, (r4_stop, sorted(before)[-3:])
     assert row["drop"] is not None
     assert row["recover"] is not None
     assert len(others) >= K_STEPS, len(others)

@@ -145,7 +145,7 @@ def test_two_embedded_online_runs_are_identical(online, prefix):
 
 
 @pytest.mark.parametrize("share", ["robot", "kind"])
-def test_lockstep_online_launch_equals_the_embedded_online_run(tmp_path, child_env, share):
+def test_lockstep_online_launch_equals_the_embedded_online_run(tmp_path, child_env, share, grace):
     """Per kind, the four robots feed one model: the samples of a step go in in robot order on both sides."""
     scenario = "exp1"
     if share == "kind":
@@ -153,7 +153,7 @@ def test_lockstep_online_launch_equals_the_embedded_online_run(tmp_path, child_e
         assert "[learner]\n" in text
         scenario = str(tmp_path / "exp1_kind.toml")
         Path(scenario).write_text(text.replace("[learner]\n", '[learner]\nshare = "kind"\n'), encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", scenario, "--online", "--viewer", "none",
+    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", scenario, "--online", "--grace", str(grace), "--viewer", "none",
                            "--steps", str(LOCKSTEP_STEPS), "--out", str(tmp_path / "out"), "-v"],
                           capture_output=True, text=True, env=child_env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]

@@ -137,7 +137,7 @@ def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(team, tmp_
         ep = f"tls/127.0.0.1:{free_tcp_port()}"
         out = tmp_path / ("attacked" if attacked else "clean")
         launch = Proc(CLI + ["launch", "exp1", "--secure", str(team), "--listen", ep, "--viewer", "none",
-                             "--steps", str(STEPS), "--out", str(out)], "launch")
+                             "--steps", str(STEPS), "--out", str(out), "--grace", str(HANG_GUARD)], "launch")
         attacker = None
         try:
             if attacked:
@@ -330,7 +330,7 @@ def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts
                 assert r.returncode == 0, r.stderr
                 continue
             if command == "launch":
-                argv += ["--viewer", "none", "--steps", str(STEPS), "--out", str(out)]
+                argv += ["--grace", str(HANG_GUARD), "--viewer", "none", "--steps", str(STEPS), "--out", str(out)]
             p = Proc(argv, f"{host}: {cmd}", cwd=dirs[host], prefix=ns.prefix(host))
             procs.append(p)
             p.wait_for("ready")  # the launch: its first child is connected, so its router is up

@@ -62,7 +62,7 @@ def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_c
 
         with zenoh.open(zenoh_config("client", [ep])) as s:
             s.declare_subscriber(keys.all_cmds, on_cmd)
-            deadline = time.monotonic() + 60
+            deadline = time.monotonic() + HANG_GUARD
             while len({r for _, r, _ in cmds}) < len(robots):
                 assert time.monotonic() < deadline, "the team never started"
                 time.sleep(0.1)
