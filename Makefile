@@ -23,9 +23,10 @@ demo: setup
 	OPENBLAS_NUM_THREADS=1 $(BIN)/mrta run exp2 --mode both --out $(OUT)/exp2
 	@echo "plots and recordings in $(OUT)/exp1 and $(OUT)/exp2"
 
-# Every test, the slow system tests included (what CI runs).
+# Every test, the slow system tests included (what CI runs); the 25 slowest listed at the end (CI's time budget:
+# 10 min on 2 quiet cores).
 test: setup
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q --durations=25
 
 # The fast part alone, for development.
 test-fast: setup

@@ -42,10 +42,10 @@ def test_markers_show_goals_robots_and_their_assignment(ros_domain):
         bridge = threading.Thread(target=team_main, args=(zenoh_config("client", [ep]), SC),
                                   kwargs=dict(rate=20.0, stop=stop, ready=lambda _: ready.set()), daemon=True)
         bridge.start()
-        assert ready.wait(10)
+        assert ready.wait(30)  # hang guards (30 s): ms quiet, seconds at load; never a speed bound
         keys = Keys("default")
         with zenoh.open(zenoh_config("client", [ep])) as s:
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + 30
             while time.monotonic() < deadline:
                 s.put(keys.allocation, encode(Allocation(-1, 1.0, SC.robot_ids, SC.task_ids,
                                                          ["t2", "t1", "", "t4"], "optimal", 1.0)))
