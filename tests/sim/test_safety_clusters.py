@@ -76,7 +76,7 @@ def test_clusters_follow_chains_of_rows():
 @pytest.mark.parametrize("seed", range(8))
 def test_a_large_cluster_solved_sparse_gives_the_whole_team_inputs(seed, monkeypatch):
     """A crowded team of 30-60 robots is one cluster of >= SPARSE_FROM variables: PIQP's sparse solver."""
-    import sim.safety as safety
+    import sim.safety_qp as safety
 
     used = []
     real = safety._solve

@@ -1,0 +1,265 @@
+"""The team safety filter's QP, solved exactly and decomposed (sim.safety builds the rows).
+
+The rows G w <= h over w = (w_1 .. w_n), w_i = J_i u_i in R^2, are kept sparse
+(`_Rows`): at 100 robots a dense (rows, 2n) matrix costs more to build and scan
+than the QP. `_solve_lazy` solves min ||w - w_nom||^2 over them cluster by
+cluster, a pair row joining once it binds (the optimum of a relaxation that
+satisfies every row is the optimum); `_solve` is PIQP, the reference engine,
+and `_polish` makes its answer exact on the active set it points to.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import piqp
+
+@dataclass(frozen=True)
+class _Rows:
+    """Filter rows  g_a . w_a + g_b . w_b <= h  over w = (w_1 .. w_n), w_i in R^2, kept sparse.
+
+    A pair row touches robots a and b; a one-robot row (wall, box) has b = a and
+    g_b = 0. At 100 robots the dense (rows, 2n) matrix is mostly zeros, and
+    building and scanning it cost more than the QP.
+    """
+
+    a: np.ndarray   # (R,) int
+    ga: np.ndarray  # (R, 2)
+    b: np.ndarray   # (R,) int
+    gb: np.ndarray  # (R, 2)
+    h: np.ndarray   # (R,)
+
+    def __len__(self) -> int:
+        return len(self.h)
+
+    def take(self, sel) -> "_Rows":
+        return _Rows(self.a[sel], self.ga[sel], self.b[sel], self.gb[sel], self.h[sel])
+
+    @staticmethod
+    def concat(parts: Sequence["_Rows"]) -> "_Rows":
+        return _Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("a", "ga", "b", "gb", "h")))
+
+    def lhs(self, w: np.ndarray) -> np.ndarray:
+        """G w for w (n, 2)."""
+        return np.einsum("rd,rd->r", self.ga, w[self.a]) + np.einsum("rd,rd->r", self.gb, w[self.b])
+
+    def dense(self, n: int) -> np.ndarray:
+        """The rows as a dense (R, 2n) matrix."""
+        G = np.zeros((len(self), n, 2))
+        r = np.arange(len(self))
+        G[r, self.a] += self.ga
+        G[r, self.b] += self.gb
+        return G.reshape(len(self), 2 * n)
+
+
+def _single(robots: np.ndarray, g: np.ndarray, h: np.ndarray) -> _Rows:
+    return _Rows(robots, g, robots, np.zeros_like(g), h)
+
+
+# From this many variables (robots x 2) on, a cluster's QP goes to PIQP's sparse
+# solver: its rows have at most 4 non-zeros, and a dense factorisation of a
+# 100-robot cluster costs twice as much. Smaller ones stay dense (no scipy import:
+# agents filter their own few rows).
+SPARSE_FROM = 48
+# m/s: a pair row this close to binding at the nominal inputs joins the first round's QPs with the violated
+# ones (in a crowd they bind next: one larger QP costs less than a round for each; any rows keep it exact).
+NEAR_SLACK = 0.05
+CHOLESKY_FROM = 64  # active rows
+
+
+def _solve(w_nom: np.ndarray, G: np.ndarray, h: np.ndarray, eps: float, sparse: bool = False):
+    n = w_nom.size
+    if G.shape != (h.size, n) or w_nom.shape != (n,):
+        raise ValueError(f"safety QP shapes: w {w_nom.shape}, G {G.shape}, h {h.shape}")
+    # fresh per call: no warm-start state, so the filter stays pure
+    solver = piqp.SparseSolver() if sparse else piqp.DenseSolver()
+    solver.settings.verbose = False
+    solver.settings.eps_abs = eps
+    solver.settings.eps_rel = eps
+    if sparse:
+        from scipy import sparse as sp
+
+        solver.setup(sp.identity(n, format="csc") * 2.0, -2.0 * w_nom, None, None, sp.csc_matrix(G), None,
+                     h.astype(float))
+    else:
+        solver.setup(np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None,
+                     np.asfortranarray(G), None, h.astype(float))
+    status = solver.solve()
+    return status, np.array(solver.result.x, copy=True)  # result.x is reused by the next solve
+
+
+def _polish(w: np.ndarray, w_nom: np.ndarray, G: np.ndarray, h: np.ndarray,
+            tol: float = 1e-3, rounds: int = 3) -> np.ndarray:
+    """Re-solve exactly on the active set the interior-point answer points to.
+
+    A saturated nominal command sits exactly on its limit with a zero
+    multiplier; interior-point methods stop ~sqrt(gap) ~ 1e-5 short of such
+    degenerate rows. Guess the active rows (generously), solve their equality QP
+    in closed form, drop rows with negative multipliers and retry. An answer
+    that is feasible with mu >= 0 satisfies the KKT conditions, so it is the
+    exact optimum; if none is found PIQP's answer stands. The equality QP
+    separates into blocks of active rows that share no robot: each block is
+    solved (and polished or not) on its own, a small system instead of one of
+    all active rows.
+    """
+    act = G @ w >= h - tol
+    if not act.any():
+        return w
+    k = len(w) // 2
+    rows = np.flatnonzero(act)
+    first, label = _row_robots(G[rows], k)
+    wp = w_nom.copy()  # a robot in no active row: unconstrained, w = w_nom
+    for c in np.unique(label[first]):
+        robots = np.flatnonzero(label == c)
+        cols = np.stack([2 * robots, 2 * robots + 1], axis=1).ravel()
+        block = rows[label[first] == c]
+        wb = _polish_block(w_nom[cols], G[np.ix_(block, cols)], h[block], rounds)
+        wp[cols] = w[cols] if wb is None else wb
+    return wp if np.all(G @ wp <= h + 1e-10) else w
+
+
+def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int) -> np.ndarray | None:
+    """_polish on one block of active rows: the KKT point (mu >= 0) of its equality QP, or None."""
+    act = np.ones(len(ha), dtype=bool)
+    for _ in range(rounds):
+        if not act.any():
+            return w_nom.copy()
+        Gb = Ga[act]
+        # min ||w - w_nom||^2 s.t. Gb w = h_b  ->  w = w_nom - Gb^T mu / 2
+        mu = 2.0 * _psd_solve(Gb @ Gb.T, Gb @ w_nom - ha[act])
+        if np.all(mu >= -1e-9):
+            return w_nom - Gb.T @ mu / 2.0
+        act[np.flatnonzero(act)[mu < -1e-9]] = False
+    return None
+
+
+def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A solution of M x = rhs (M = Gb Gb^T): least squares (dependent active rows make M singular); for a
+    large M first Cholesky, many times cheaper, when M is well posed."""
+    if len(M) < CHOLESKY_FROM:
+        return np.linalg.lstsq(M, rhs, rcond=None)[0]
+    try:
+        L = np.linalg.cholesky(M)
+        x = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+        if np.all(np.isfinite(x)) and np.allclose(M @ x, rhs, rtol=0.0, atol=1e-12 * (1.0 + np.abs(rhs).max())):
+            return x
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.lstsq(M, rhs, rcond=None)[0]
+
+
+def _row_robots(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(each row's first robot, a component label per robot) of rows G (R, 2n): robots linked by rows."""
+    rows, robots = np.nonzero(np.any(G.reshape(len(G), n, 2) != 0.0, axis=2))
+    first = np.zeros(len(G), dtype=int)
+    first[rows[::-1]] = robots[::-1]  # the last write wins: each row's first robot
+    return first, _components(first[rows], robots, n)
+
+
+def _redundant(rows: _Rows, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
+    """Rows G w <= h (w_i = J_i u_i) that hold for every input in the box |u_i| <= u_lim_i.
+
+    max over the box of G_r w = sum_i sum_k |(J_i^T G_ri)_k| u_lim_ik; a row whose
+    h is above that bound (with a relative sliver for rounding) cannot be active.
+    """
+    def reach(g, robots):
+        return np.einsum("rk,rk->r", np.abs(np.einsum("rd,rdk->rk", g, J[robots])), u_lim[robots])
+
+    return rows.h >= (reach(rows.ga, rows.a) + reach(rows.gb, rows.b)) * (1.0 + 1e-9) + 1e-12
+
+
+def _components(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """A label per robot 0..n-1 (the smallest robot of its component) for the links a[r] - b[r]."""
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in zip(a.tolist(), b.tolist()):
+        x, y = root(i), root(j)
+        if x != y:
+            parent[max(x, y)] = min(x, y)
+    return np.array([root(i) for i in range(n)], dtype=int)
+
+
+def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
+    """The robots (index arrays, ascending) of each independent block of rows G (R, 2n) over w (2n,).
+
+    Two robots are in one cluster when a chain of rows links them (here: pair
+    rows); a robot that shares no row with another is a cluster of its own.
+    """
+    label = _row_robots(G, n)[1]
+    return [np.flatnonzero(label == c) for c in np.unique(label)]
+
+
+def _solve_filter_qp(w_nom, G, h, eps, skip_if_safe: bool, sparse: bool = False, polish: bool = True):
+    """(status name or None, w) for one filter QP; w None on a failed or non-finite solve."""
+    if skip_if_safe and np.all(G @ w_nom <= h):
+        return None, w_nom.copy()
+    status, w = _solve(w_nom, G, h, eps, sparse)
+    if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
+        return status.name, None
+    return status.name, _polish(w, w_nom, G, h) if polish else w
+
+
+def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: float, skip_if_safe: bool):
+    """The filter QP, decomposed and with pair rows added as they bind: (status names, w (n, 2) or None,
+    the most robots in one QP).
+
+    A robot's own rows (walls, box) go with it into its cluster's QP; a pair row joins
+    the QPs once it is violated: first at the nominal inputs (or within NEAR_SLACK of
+    it), then at each round's answer. Clusters are the robots linked by the pair rows in use; a cluster no new
+    row touches keeps its answer. When no pair row is violated, the answer solves a
+    relaxation and satisfies every row, so it is the optimum of the whole QP. The
+    rounds' answers are polished (_polish) only once no row is violated, and checked
+    again after it. (skip_if_safe=False: every pair row from the start, each cluster solved.)
+    """
+    w = w_nom.copy()
+    used = pairs.lhs(w_nom) > pairs.h - NEAR_SLACK if skip_if_safe else np.ones(len(pairs), dtype=bool)
+    dirty = np.zeros(n, dtype=bool)
+    dirty[single.a[single.lhs(w_nom) > single.h]] = True
+    dirty[pairs.a[used]] = dirty[pairs.b[used]] = True
+    if not skip_if_safe:
+        dirty[:] = True
+    rough = np.zeros(n, dtype=bool)  # solved by PIQP, not polished yet
+    statuses, largest = [], 0
+
+    def cluster_qp(label, c):
+        robots = np.flatnonzero(label == c)
+        rows = _Rows.concat([pairs.take(used & (label[pairs.a] == c)), single.take(label[single.a] == c)])
+        local = np.full(n, -1)
+        local[robots] = np.arange(len(robots))
+        G = _Rows(local[rows.a], rows.ga, local[rows.b], rows.gb, rows.h).dense(len(robots))
+        return robots, G, rows.h
+
+    while True:
+        label = _components(pairs.a[used], pairs.b[used], n)
+        for c in np.unique(label[dirty]):
+            robots, G, h = cluster_qp(label, c)
+            status, wc = _solve_filter_qp(w_nom[robots].ravel(), G, h, eps, skip_if_safe,
+                                          sparse=2 * len(robots) >= SPARSE_FROM, polish=False)
+            if status is not None:
+                statuses.append(status)
+                largest = max(largest, len(robots))
+            if wc is None:
+                return statuses, None, largest
+            w[robots] = wc.reshape(-1, 2)
+            rough[robots] = status is not None
+        new = ~used & (pairs.lhs(w) > pairs.h)
+        if not new.any():
+            if not rough.any():
+                return statuses, w, largest
+            for c in np.unique(label[rough]):
+                robots, G, h = cluster_qp(label, c)
+                w[robots] = _polish(w[robots].ravel(), w_nom[robots].ravel(), G, h).reshape(-1, 2)
+            rough[:] = False
+            new = ~used & (pairs.lhs(w) > pairs.h)
+            if not new.any():
+                return statuses, w, largest
+        used |= new
+        dirty[:] = False
+        dirty[pairs.a[new]] = dirty[pairs.b[new]] = True
