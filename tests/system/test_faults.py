@@ -661,18 +661,20 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     assert got_alloc == expect_alloc
     assert ev["robots_joined"] == 3  # unknown and bogus tokens are no members
 
-    assert learner.stop() == 0
-    line = next(ln for ln in learner.err if " stats {" in ln)
-    stats = json.loads(line.split(" stats ", 1)[1])
-    got_learner = {tuple(k.split(":")): n for k, n in stats["drops"].items()}
-    print("learner dropped", stats["drops"])
-    assert got_learner == expect_learner and stats["errors"] == 0, learner.stderr[-3000:]
+    # the agents first: a state arriving while the learner closes its session fails its Psi put ("ZError:
+    # session closed", counted as an error: seen at load), and that race is no malformed payload's doing
     for r, a in agents.items():
         assert a.stop() == 0
         line = next(ln for ln in a.err if "dropped {" in ln)
         got_agent = {tuple(k.split("/")): n for k, n in ast.literal_eval(line.split("dropped ", 1)[1]).items()}
         print(f"agent {r} dropped", dict(sorted(got_agent.items())))
         assert got_agent == expect_agent[r]
+    assert learner.stop() == 0
+    line = next(ln for ln in learner.err if " stats {" in ln)
+    stats = json.loads(line.split(" stats ", 1)[1])
+    got_learner = {tuple(k.split(":")): n for k, n in stats["drops"].items()}
+    print("learner dropped", stats["drops"])
+    assert got_learner == expect_learner and stats["errors"] == 0, learner.stderr[-3000:]
 
 
 # --- 5. the same faults, scripted (`mrta launch --faults`, docs/faults.md) -------------------------------
