@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -80,10 +81,16 @@ def save_bundle(models: dict, path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f"robot:{rid}": np.frombuffer(model_to_bytes(m), dtype=np.uint8) for rid, m in models.items()}
     arrays["meta"] = np.frombuffer(json.dumps({"version": BUNDLE_VERSION, "robots": list(models)}).encode(), np.uint8)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-    os.replace(tmp, path)  # atomic: a crashed run never leaves half a cache entry
+    # a temporary file of this process's own (two processes training the same model at once must not
+    # write into one file), renamed into place: atomic, so a crashed run never leaves half a cache entry
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def load_bundle(path) -> dict:
