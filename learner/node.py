@@ -218,6 +218,9 @@ class LearnerNode:
         try:
             self._answer(sample, t0)
         except Exception as exc:  # never let one message kill the callback; count it
+            if self.stop.is_set():  # shutting down: a state arriving while the session closes cannot be answered
+                self.log.debug("state not answered at shutdown: %s: %s", type(exc).__name__, exc)
+                return
             self.errors += 1
             self.log.log(logging.ERROR if self.errors <= 5 else logging.DEBUG,
                          "error handling a state: %s: %s", type(exc).__name__, exc)

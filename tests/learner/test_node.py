@@ -390,3 +390,30 @@ def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
     assert st["errors"] == 0 and st.get("fit_theta_kept", {}).get("n", 0) + st.get("fit_optimised", {}).get("n", 0) >= 1
     assert "schedule" not in st
     assert decode(pubs["r1"].sent[0], Psi).model_version == 0
+
+
+class _ClosedPub:
+    def put(self, payload):
+        raise zenoh.ZError("session closed")
+
+
+def test_a_state_arriving_while_the_session_closes_is_no_error_but_one_before_the_stop_is(caplog):
+    """The learner stops, then closes its session: a state arriving in between cannot be answered (its put fails).
+    That is the shutdown, not an error (no ERROR line for the user); the same failure while running is counted."""
+    from learner.node import LearnerNode
+    from learner.online import OnlineLearner
+    from mrta.wire import DropCounter
+
+    caplog.set_level("DEBUG")
+    sc = load_scenario("exp1")
+    learner = OnlineLearner({r.id: r.kind for r in sc.robots})
+    node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1)
+    node.publishers.update({r.id: _ClosedPub() for r in sc.robots})
+    msg = RobotState("r1", 0, 1, 0.0, "unicycle", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0))
+    node.on_state(_Sample(KEYS.state("r1"), encode(msg)))
+    assert node.errors == 1  # running: a failed answer is an error
+    assert [r.levelname for r in caplog.records if "ZError: session closed" in r.getMessage()] == ["ERROR"]
+    node.stop.set()
+    node.on_state(_Sample(KEYS.state("r1"), encode(replace(msg, step=1, seq=2, t=sc.dt, x=(0.001, 0.0, 0.0)))))
+    assert node.errors == 1  # shutting down: not counted, no ERROR line
+    assert [r.levelname for r in caplog.records if "ZError: session closed" in r.getMessage()] == ["ERROR", "DEBUG"]
