@@ -149,7 +149,10 @@ def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode, child_env)
 
 @pytest.mark.system
 def test_realtime_exp1_completes_its_tasks(tmp_path, child_env):
-    steps = 606  # 20 s of the scenario's 120 s
+    # 30 s of the scenario's 120 s: on a quiet machine the energy is below 0.04 of its start by 20 s; a loaded
+    # one stops robots by their watchdogs now and then (0.115 at 20 s was seen at load 15), so the claim gets
+    # 10 s more, not a looser threshold
+    steps = 909
     _launch(["exp1", "--realtime", "--viewer", "none", "--steps", str(steps), "--out", str(tmp_path)], child_env)
     data = load_trace(tmp_path / "trace.csv")
     t, e = energy_sum_series(data)
