@@ -6,10 +6,10 @@ The engines differ in how they fill it:
 
 * "piqp": the bounds of `bounds.pair_lower_bounds` for every pair, then one PIQP
   solve per pair the search asks for (the design's branch-and-bound with PIQP).
-* "native": `pair_qp.solve_pairs` on every pair at once for a few active-set
-  steps: most pairs come out exact (certified by their duality gap), the rest
-  with a dual lower bound. A pair the search asks for that is still open gets
-  more native steps, then PIQP if even those do not certify it.
+* "native": `pair_qp.solve_pairs` (compiled) on every pair up front, up to
+  FIRST_STEPS active-set steps each: nearly all pairs come out exact (certified
+  by their duality gap), the rest with a dual lower bound. A pair the search
+  asks for that is still open is solved by PIQP.
 
 Both give the same exact costs (to the QPs' accuracy); which one the search
 uses changes its speed, never its answer.
@@ -25,15 +25,11 @@ from allocator.robot_qp import screen_infeasible, solve_robot_qp
 
 ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
-# Native active-set steps on all pairs at once (the batch stops early once every pair is
-# certified). Paper-like 10x5: 90% certified after 2 steps, all after ~3; 100x10: 95%
-# after 3, all but a few after 10. A pair left open costs the search another round
-# (an assignment: cheap at 10x5, ~2 ms at 100x10), so large teams take more steps first.
-FIRST_STEPS = 10
-FIRST_STEPS_SMALL = 3  # up to SMALL_PAIRS pairs
-SMALL_PAIRS = 100
-MORE_STEPS = 10  # for open pairs the search asks for, when there are many ...
-PIQP_BELOW = 4  # ... while fewer than this go straight to PIQP (a native step costs ~2 PIQP solves)
+# Native active-set steps per pair (a pair stops once certified; a step costs well under a
+# microsecond). Paper-like 10x5: 90% certified after 2 steps, all but ~0.2% after 10; 100x10: 96%
+# after 3, all but ~0.1% after 10. The few left after 20 are stuck (active input bounds or
+# slack caps, degenerate kinks): more steps do not certify them, PIQP does.
+FIRST_STEPS = 20
 
 
 class PairCosts:
@@ -58,7 +54,7 @@ class PairCosts:
             self.bounds = pair_lower_bounds(problem) + self.switch
             return
         self.bounds = np.full((N, M), -np.inf)
-        self._native(np.nonzero(~screened), FIRST_STEPS_SMALL if N * M <= SMALL_PAIRS else FIRST_STEPS)
+        self._native(np.nonzero(~screened), FIRST_STEPS)
         if np.isnan(self.exact).any():  # the cheap closed-form bound as a floor under the dual ones
             self.bounds = np.maximum(self.bounds, top_row_bounds(problem) + self.switch)
 
@@ -72,10 +68,6 @@ class PairCosts:
         if not unknown.any():
             return
         rows, cols = rows[unknown], cols[unknown]
-        if self.engine == "native" and rows.size >= PIQP_BELOW:
-            self._native((rows, cols), MORE_STEPS)
-            unknown = np.isnan(self.exact[rows, cols])
-            rows, cols = rows[unknown], cols[unknown]
         for i, m in zip(rows.tolist(), cols.tolist()):
             self._piqp(i, m)
 
@@ -85,9 +77,8 @@ class PairCosts:
             return
         p = self.problem
         M = p.n_tasks
-        # take and flat indices: on these small arrays several times cheaper than fancy indexing
-        batch = solve_pairs(p.Lg.take(rows, axis=0), p.r.take(rows, axis=0), p.s.take(rows, axis=0),
-                            p.u_max.take(rows, axis=0), cols, p.params, max_iter=steps)
+        batch = solve_pairs(p.Lg, p.r, p.s, p.u_max, cols, p.params, max_iter=steps, rows=rows)
+        # flat indices: on these small arrays several times cheaper than fancy indexing
         ok = batch.certified
         self.stats["native_pairs"] += int(rows.size)
         self.stats["native_certified"] += int(ok.sum())

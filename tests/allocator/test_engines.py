@@ -121,3 +121,17 @@ def test_each_engine_is_the_one_used():
     assert set(ENGINES) == {"native", "piqp"}
     with pytest.raises(ValueError, match="engine"):
         solve(problem, engine="gurobi")
+
+
+def test_pairs_by_robot_rows_equal_pairs_by_gathered_rows_and_bad_indices_are_refused():
+    problem = random_problem(np.random.default_rng(46), 7, 4)
+    rows, cols, gathered = all_pairs(problem)
+    by_rows = solve_pairs(problem.Lg, problem.r, problem.s, problem.u_max, cols, problem.params, rows=rows)
+    assert np.array_equal(by_rows.certified, gathered.certified) and by_rows.iterations == gathered.iterations
+    for a, b in ((by_rows.cost, gathered.cost), (by_rows.lower, gathered.lower), (by_rows.u, gathered.u),
+                 (by_rows.delta, gathered.delta)):
+        assert np.array_equal(a, b)
+    for bad_rows, bad_cols in ((np.array([7]), np.array([0])), (np.array([0]), np.array([4])),
+                               (np.array([-1]), np.array([0]))):
+        with pytest.raises(ValueError, match="pairs"):
+            solve_pairs(problem.Lg, problem.r, problem.s, problem.u_max, bad_cols, problem.params, rows=bad_rows)
