@@ -26,9 +26,10 @@ and a value nested deeper than any message is its own reason (`too_deep`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
+import os
 import re
-import secrets
 import threading
 from collections import Counter
 from collections.abc import Mapping
@@ -100,6 +101,9 @@ class WireError(validate.Invalid):
         return f"{self.reason}: {self.detail}" if self.detail else self.reason
 
 
+_ID_MATCH = validate.ID_RE.fullmatch
+_FLOATS = frozenset((float,))
+
 # --- field validators: the shared checks (mrta.validate), raising WireError ---
 # Their details name fields, types and lengths, never an untrusted value's repr. A value the
 # checks reject for its type or shape that nests deeper than any message does is `too_deep`
@@ -154,7 +158,7 @@ def _seq(v: Any, name: str) -> list:
 
 def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
     if type(v) is list and (length is None or len(v) == length) and len(v) <= MAX_ITEMS \
-            and all(type(x) is float for x in v):
+            and {*map(type, v)} <= _FLOATS:
         total = sum(v)
         if total - total == 0.0:  # all finite (a sum overflowing to inf takes the slow path)
             return tuple(v)
@@ -168,6 +172,8 @@ def _mat(v: Any, name: str, rows: int, cols: int) -> tuple[tuple[float, ...], ..
 
 
 def _id(v: Any, name: str) -> str:
+    if type(v) is str and _ID_MATCH(v):
+        return v
     return _shallow(validate.identifier, v, name)
 
 
@@ -179,12 +185,13 @@ def _ids(v: Any, name: str) -> tuple[str, ...]:
 
 
 def _choice(v: Any, name: str, choices: Collection[str]) -> str:
+    if type(v) is str and v in choices:
+        return v
     return _shallow(validate.choice, v, name, choices)
 
 
 def _set(obj: Any, **values: Any) -> None:
-    for k, v in values.items():  # frozen dataclasses: normalise in __post_init__
-        object.__setattr__(obj, k, v)
+    obj.__dict__.update(values)  # frozen dataclasses: normalise in __post_init__
 
 
 # --- the messages -------------------------------------------------------------
@@ -365,22 +372,22 @@ _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPE
 # what v2 senders wrote before the field existed, and v2 receivers from before it still accept it.
 _OPTIONAL = {c: frozenset(f.name for f in dataclasses.fields(c) if f.default is None)
              for c in MESSAGE_TYPES.values()}
+_NAMES = {c: frozenset(names) for c, names in _FIELDS.items()}
+_REQUIRED = {c: _NAMES[c] - _OPTIONAL[c] for c in _FIELDS}
 
 
 # --- encode / decode ----------------------------------------------------------
 
-def _plain(v: Any) -> Any:
-    return [_plain(x) for x in v] if isinstance(v, tuple) else v
-
-
 def encode(msg: Message) -> bytes:
-    """Message -> msgpack bytes: "v" and "type" first, then fields in class order."""
+    """Message -> msgpack bytes: "v" and "type" first, then fields in class order (tuples pack as arrays)."""
     if type(msg) not in _FIELDS:
         raise TypeError(f"not a wire message: {type(msg).__name__}")
     body = {"v": VERSION, "type": msg.TAG}
-    optional = _OPTIONAL[type(msg)]
-    body.update((n, _plain(getattr(msg, n))) for n in _FIELDS[type(msg)]
-                if n not in optional or getattr(msg, n) is not None)
+    fields = msg.__dict__
+    body.update((n, fields[n]) for n in _FIELDS[type(msg)])
+    for n in _OPTIONAL[type(msg)]:
+        if body[n] is None:
+            del body[n]
     out = msgpack.packb(body, use_bin_type=True)
     if len(out) > MAX_PAYLOAD_BYTES:  # fail at the sender, not silently at every receiver
         raise WireError(TOO_LARGE, f"{len(out)} bytes > {MAX_PAYLOAD_BYTES}")
@@ -434,9 +441,10 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         got = f"type ({len(tag)} characters)" if isinstance(tag, str) else f"type is {type(tag).__name__}"
         raise WireError(BAD_TYPE, f"{got}, expected {want}")
     names = _FIELDS[cls]
-    if missing := [n for n in names if n not in body and n not in _OPTIONAL[cls]]:
-        raise WireError(MISSING_FIELD, ", ".join(missing))
-    if extra := [n for n in body if n not in names]:
+    if not _REQUIRED[cls] <= body.keys() <= _NAMES[cls]:  # the common case in one test; the details if not
+        if missing := [n for n in names if n not in body and n not in _OPTIONAL[cls]]:
+            raise WireError(MISSING_FIELD, ", ".join(missing))
+        extra = [n for n in body if n not in names]
         raise WireError(EXTRA_FIELD, ", ".join(map(str, extra))[:200])
     try:
         msg = cls(**body)
@@ -495,9 +503,12 @@ class KeyInfo(NamedTuple):
     instance: str | None = None  # alive tokens only
 
 
+KEYS_KEPT = 4096  # concrete keys parse_key remembers (a team's keys many times over; bounded whatever arrives)
+
+
 def new_instance() -> str:
     """A fresh process-instance id (16 hex digits): the last segment of the liveliness token, new at every start."""
-    return secrets.token_hex(8)
+    return os.urandom(8).hex()  # what secrets.token_hex(8) does; secrets imports hashlib: libcrypto, 3.4 MB
 
 
 class _TeamKey:
@@ -570,7 +581,14 @@ class Keys:
 
 def parse_key(key: Any) -> KeyInfo:
     """Split a concrete key expression (str or zenoh.KeyExpr) into KeyInfo, or WireError."""
-    parts = str(key).split("/")
+    return _parse_key(str(key))
+
+
+@functools.lru_cache(maxsize=KEYS_KEPT)
+def _parse_key(key: str) -> KeyInfo:
+    """parse_key on a str, remembered: a receiver sees the same few keys at every message (a rejected key is
+    not remembered: lru_cache keeps no exception)."""
+    parts = key.split("/")
     try:
         if len(parts) < 3 or parts[0] != "mrta":
             raise WireError(BAD_KEY, "not under mrta/<team>/")
@@ -617,12 +635,16 @@ class QoS(NamedTuple):
 
 # Lock-step: a lost message stalls or desyncs the whole team, so block; one
 # priority for everything keeps per-link FIFO order (zenoh queues per priority).
-# Real time: freshness beats completeness, so drop; commands first.
+# Real time: freshness beats completeness, so drop; commands first. States are not express: every robot's state
+# goes to every other robot's guard and to the allocator, so a link from the router carries a team's states
+# within a few ms of each other (the event schedule aligns them); batched, they cost the router and every
+# receiver one write/read and wake-up per batch instead of per message (measured: the router's and a
+# receiver's CPU per state about halved at 64 robots), and zenoh still sends a batch as soon as its link is free.
 QOS: dict[str, dict[str, QoS]] = {
     "lockstep": {t: QoS("block", "data", True) for t in TOPIC_OF.values()} | {
         "heartbeat": QoS("drop", "data", True)},
     "realtime": {
-        "state": QoS("drop", "interactive_low", True),
+        "state": QoS("drop", "interactive_low", False),
         "info": QoS("drop", "data", False),
         "cmd": QoS("drop", "interactive_high", True),
         "allocation": QoS("drop", "data", False),

@@ -423,6 +423,29 @@ def test_keys_and_parsing():
         k.state("r/1")
 
 
+def test_parsed_keys_are_remembered_and_bounded_and_rejections_never_are():
+    """parse_key remembers concrete keys (a receiver sees the same few at every message), at most KEYS_KEPT of
+    them whatever arrives; a rejected key is rejected again every time (nothing about it is kept)."""
+    k = Keys("lab-1")
+    first = parse_key(k.state("r1"))
+    assert parse_key(k.state("r1")) is first  # the remembered one
+    for i in range(wire.KEYS_KEPT + 10):
+        parse_key(k.state(f"x{i}"))
+    assert wire._parse_key.cache_info().currsize <= wire.KEYS_KEPT
+    assert parse_key(k.state("r1")) == first
+    for _ in range(3):
+        with pytest.raises(WireError, match="bad_key"):
+            parse_key("mrta/lab-1/robot/r 1/state")
+
+
+def test_realtime_states_are_batched_and_commands_express():
+    """A team's states reach each receiver within a few ms of each other: batched, they cost one write and
+    one wake-up per batch; a command is one per robot link and goes at once."""
+    assert wire.QOS["realtime"]["state"].express is False
+    assert wire.QOS["realtime"]["cmd"].express is True
+    assert all(q.express for q in wire.QOS["lockstep"].values())
+
+
 def test_drop_counter_counts_and_is_thread_safe():
     c = DropCounter()
     key = "mrta/t/robot/r1/state"
