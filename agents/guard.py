@@ -17,14 +17,25 @@ takes the states in when it filters a command (`poll`). Decoding is what costs
 `poll` decodes only what can change the filter's answer:
 
 - per key only the newest sample (an older one is superseded before use);
-- in real time, not a robot that cannot be within the filter's pair radius: one whose last decoded
-  output point, moved as far as its kind can go since (top output-point speed plus
-  the disturbance bound, over the state's age plus STALE_SLACK), is still beyond the
-  radius from this robot. The filter gives such a robot no row with its last state,
-  and would give it none with the skipped newer one either, so the answer is the one
-  decoding everything would give (tests/agents/test_guard.py checks that, bit for bit).
-  Such a robot is still decoded every FAR_REFRESH seconds, which keeps its plausibility
-  track (mrta.wire.bounds, TRACK_TIMEOUT) and its entry here (OTHERS_MAX_AGE) alive.
+- in real time, not a robot that cannot be within the row radius (`row_radius`): one whose last
+  decoded output point, moved as far as its kind can go since (top output-point speed plus
+  the disturbance bound, over the state's age plus STALE_SLACK), is still beyond it from this
+  robot. Beyond the row radius a pair's row cannot be violated by any input of this robot
+  inside its box, whatever the two states (the barrier's allowed approach speed there exceeds
+  this robot's top speed plus the other's velocity, capped at PDOT_CAP times its kind's top
+  speed, less the pair tolerance), so the filter answers as if the pair were not there: it
+  accepts a command unchanged on the other rows alone and drops such a row before it
+  corrects (sim.robot_filter), with the last state and with the skipped newer one alike. So
+  the answer is the one decoding everything would give (tests/agents/test_guard.py checks
+  that, bit for bit). The arithmetic: the cubic barrier 100 (d^2 - r^2)^3 / 2d passes the
+  ~1 m/s such a row needs at ~0.5 m, half the filter's 1 m pair radius: a quarter of the
+  area, so in a 64-robot team on the 3.2 x 2 m arena ~6 robots are decoded a period instead
+  of ~25. Such a robot is still decoded every FAR_REFRESH seconds, which keeps its
+  plausibility track (mrta.wire.bounds, TRACK_TIMEOUT) and its entry here (OTHERS_MAX_AGE) alive.
+
+A neighbour's measured output-point velocity (its row's pdot_j) is taken up to PDOT_CAP times its
+kind's top speed (a larger one cannot be true: the position checks bound how it moves; scaled down to
+the cap, direction kept): what makes the row radius hold for states not decoded.
 
 A decoded state is checked (mrta.wire.bounds: outside the arena, old, implausible) and,
 if good, kept for OTHERS_MAX_AGE seconds; drops are counted in the guard's own
@@ -41,7 +52,7 @@ from mrta.wire import OUT_OF_RANGE, DropCounter, RobotState
 from mrta.wire.bounds import TRACK_TIMEOUT, Bounds, StateTracks
 from sim.dynamics import disturbance_bound
 from sim.kinds import ROBOT_KINDS
-from sim.robot_filter import create_robot_filter
+from sim.robot_filter import DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed, create_robot_filter
 
 OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into account (gone, or starved by a flood)
 # States buffered between two drains (the agent drains every period: a 64-robot team's period twice over). Each
@@ -49,7 +60,8 @@ OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into acc
 RING = 128
 FAR_REFRESH = 0.5  # s: a robot out of the pair radius is decoded at least this often (< TRACK_TIMEOUT, OTHERS_MAX_AGE)
 STALE_SLACK = 0.1  # s added to a state's age: the skipped newer state may have been measured this much later
-PAIR_RADIUS = 1.0  # m: the filter's (sim.robot_filter.create_robot_filter's default), which the skipping relies on
+PAIR_RADIUS = 1.0  # m: the filter's (sim.robot_filter.create_robot_filter's default): no row beyond it
+PDOT_CAP = 1.5  # a neighbour's measured output-point velocity is believed up to this times its kind's top speed
 assert FAR_REFRESH < min(TRACK_TIMEOUT, OTHERS_MAX_AGE)
 
 
@@ -63,6 +75,37 @@ def point_speed(model, regions) -> float:
     J, _ = model.point_map(model.pose_state(0.0, 0.0, 0.0))
     lim = model.input_limits
     return math.hypot(J[0], J[2]) * lim[0] + math.hypot(J[1], J[3]) * lim[1] + disturbance_bound(regions, model.kind)
+
+
+def row_radius(model, models: dict, speed: dict, safety_radius: float, barrier_gain: float) -> float:
+    """A distance (m) between output points beyond which the robot filter's pair row for robot `model` and any
+    other robot cannot be violated by an input inside `model`'s box, whatever both states (module doc).
+
+    The row says -e.w <= rhs - e.pdot_j + PAIR_TOLERANCE; robot_fn drops it as inviolable when its right-hand
+    side is at least this robot's top speed along e (<= speed[kind]) times (1 + 1e-9) plus 1e-12. For d beyond
+    the margin band rhs >= the barrier gamma(d^2 - r^2) / 2d (cubic, sim.robot_filter's), increasing in d; the
+    drift term n.(c_i - c_j) is 0 for every kind here (f = 0; checked), and |pdot_j| <= PDOT_CAP speed[kind_j].
+    Found by bisection, plus a millimetre for the rounding of the distances; PAIR_RADIUS when no distance
+    below it holds (or a kind has a drift)."""
+    if any(m.point_map(m.pose_state(0.3, -0.2, 0.7))[1] != (0.0, 0.0) for m in (model, *models.values())):
+        return PAIR_RADIUS
+    r = safety_radius
+    need = speed[model.kind] * (1.0 + 1e-6) + 1e-9 + PDOT_CAP * max(speed.values()) - PAIR_TOLERANCE
+
+    def holds(d: float) -> bool:
+        clearance = d - r
+        if clearance < MARGIN_BAND:
+            return False
+        barrier = barrier_gain * (d * d - r * r) ** 3 / (2.0 * d)
+        return allowed_speed(barrier, clearance, 2 * DISTURBANCE_MARGIN, 0.0, 0.0, math.inf, 0.0, MARGIN_BAND) >= need
+
+    if not holds(PAIR_RADIUS):
+        return PAIR_RADIUS
+    lo, hi = r, PAIR_RADIUS
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+    return min(hi + 1e-3, PAIR_RADIUS)
 
 
 class _Held(NamedTuple):
@@ -84,7 +127,10 @@ class RobotGuard:
         self.models = {k: cls() for k, cls in ROBOT_KINDS.items()}
         regions = scenario.world_regions()
         self.speed = {k: point_speed(m, regions) for k, m in self.models.items()}
-        self.filter = create_robot_filter(pair_radius=PAIR_RADIUS, **scenario.safety_options())
+        options = scenario.safety_options()
+        self.filter = create_robot_filter(pair_radius=PAIR_RADIUS, **options)
+        self.row_radius = row_radius(self.model, self.models, self.speed, options["safety_radius"],
+                                     options["barrier_gain"])
         self.realtime = realtime  # skipping states out of reach needs motion bounded by wall time: real time only
         self.tracks = StateTracks(Bounds.from_scenario(scenario), realtime)
         self.drops = drops if drops is not None else DropCounter()
@@ -110,18 +156,18 @@ class RobotGuard:
         a copy, so no sample holds on to zenoh's receive buffer. Beyond RING keys, a sample is decoded at once."""
         if self._sub is None:
             return
-        now = self.clock()
+        now, recv, own, pending = self.clock(), self._sub.try_recv, self._own_key, self._pending
         for _ in range(RING):
-            sample = self._sub.try_recv()
+            sample = recv()
             if sample is None:
                 break
             key = str(sample.key_expr)
-            if key == self._own_key:
+            if key == own:
                 continue
             payload = sample.payload
             held = _Held(key, str(sample.kind), payload.to_bytes() if hasattr(payload, "to_bytes") else payload)
-            if key in self._pending or len(self._pending) < RING:
-                self._pending[key] = (held, now)
+            if key in pending or len(pending) < RING:
+                pending[key] = (held, now)
             else:
                 self.on_sample(held, now)
 
@@ -151,7 +197,7 @@ class RobotGuard:
         if age >= FAR_REFRESH:
             return False
         reach = self.speed[msg.kind] * (age + STALE_SLACK)
-        return math.hypot(p[0] - q[0], p[1] - q[1]) - reach > PAIR_RADIUS
+        return math.hypot(p[0] - q[0], p[1] - q[1]) - reach > self.row_radius
 
     def on_sample(self, sample, now: float | None = None) -> None:
         """Decode a sample (or a _Held copy) taken in at monotonic time `now` (default now) and offer it."""
@@ -175,19 +221,24 @@ class RobotGuard:
         return True
 
     # --- the filter ---------------------------------------------------------------------------
-    def neighbours(self, now: float) -> list:
-        """(model, x, output-point velocity) of every robot heard within OTHERS_MAX_AGE."""
+    def neighbours(self, now: float, p: tuple | None = None) -> list:
+        """(model, x, output-point velocity capped at PDOT_CAP x its top speed) of every robot heard within
+        OTHERS_MAX_AGE; with p (this robot's output point) only those within the row radius of it: the
+        others' rows cannot be violated, so the filter answers the same without them (and costs ~5 us less
+        for each: a 64-robot team's guard passes ~6 robots, not 63)."""
         out = []
-        for rid, (msg, rx, _) in sorted(self.others.items()):
-            if now - rx > OTHERS_MAX_AGE:
-                continue
+        heard = [(rid, msg) for rid, (msg, rx, q) in self.others.items() if now - rx <= OTHERS_MAX_AGE and (
+            p is None or math.hypot(p[0] - q[0], p[1] - q[1]) <= self.row_radius)]
+        for rid, msg in sorted(heard):  # in id order: the filter's answer does not depend on arrival order
             m = self.models[msg.kind]
-            out.append((m, msg.x, m.point_velocity(msg.x, msg.xdot)))
+            v = m.point_velocity(msg.x, msg.xdot)
+            cap, size = PDOT_CAP * self.speed[msg.kind], math.hypot(v[0], v[1])
+            out.append((m, msg.x, v if size <= cap else (v[0] * cap / size, v[1] * cap / size)))
         return out
 
     def __call__(self, u, x):
         self.poll(x)
-        safe, info = self.filter(self.model, x, u, self.neighbours(self.clock()))
+        safe, info = self.filter(self.model, x, u, self.neighbours(self.clock(), self.model.point(x)))
         if info["corrected"]:
             self.corrected += 1
             self.stopped += info["status"] != "ok"

@@ -1,5 +1,5 @@
 """The robot's guard takes in the other robots' states: only the newest per key, and in real time not those of
-robots that cannot be within the filter's pair radius; its answers are those of decoding every state, bit for bit.
+robots that cannot be within the filter's row radius; its answers are those of decoding every state, bit for bit.
 
 A 32-robot team moves by its true dynamics under random commands at full speed (sim bodies, one injected
 clock, a state from every robot every period into a fake ring); robot 0's guard filters hostile and ordinary
@@ -7,10 +7,11 @@ commands. A second guard on the same states decodes every one of them.
 """
 from __future__ import annotations
 
+import math
 import random
 
 from agents.body import SimBody
-from agents.guard import RobotGuard
+from agents.guard import PAIR_RADIUS, PDOT_CAP, RobotGuard
 from mrta.config import load_scenario
 from mrta.wire import Keys, RobotState, encode
 
@@ -69,7 +70,8 @@ def test_skipping_states_out_of_reach_changes_no_answer():
         u = (3 * lim[0], 0.0) if k % 3 else (rng.uniform(-1, 1) * lim[0], rng.uniform(-1, 1) * lim[1])
         x = bodies[0].state()
         got, ref = lean(u, x), full(u, x)
-        assert got == ref, (k, got, ref)
+        every = full.filter(full.model, x, u, full.neighbours(clock.t))[0]  # every robot heard passed to it
+        assert got == ref == every, (k, got, ref, every)
         bodies[0].apply(got, sc.dt)
     assert lean.corrected == full.corrected > 100  # the filter really worked on what it heard
     assert lean.skipped > 0.3 * 300 * 31 and full.skipped == 0  # and most far states were never decoded
@@ -91,3 +93,72 @@ def test_only_the_newest_state_per_key_is_decoded_and_only_when_filtering():
     assert g.decoded == 0 and not g._sub.items
     g.poll()
     assert g.decoded == 1 and g.others[other.id][0].seq == 10
+
+
+def _pair_case(rng, g, d, kinds):
+    """An own state and command, a few near robots, and one more robot at output-point distance d whose
+    velocity is at the cap pointing anywhere (towards this robot among them)."""
+    from sim.kinds import ROBOT_KINDS
+
+    m = g.model
+    lim = m.input_limits
+    x = m.pose_state(rng.uniform(-1.4, 1.4), rng.uniform(-0.8, 0.8), rng.uniform(-3.1, 3.1))
+    u = tuple(rng.uniform(-3, 3) * lim[k] for k in (0, 1))
+    px, py = m.point(x)
+    near = []
+    for _ in range(rng.randrange(3)):
+        mj = ROBOT_KINDS[rng.choice(kinds)]()
+        a, r = rng.uniform(-3.2, 3.2), rng.uniform(0.18, 0.45)
+        xj = mj.pose_state(px + r * math.cos(a), py + r * math.sin(a), rng.uniform(-3.1, 3.1))
+        near.append((mj, xj, (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))))
+    mf = ROBOT_KINDS[rng.choice(kinds)]()
+    a = rng.uniform(-3.2, 3.2)
+    th = rng.uniform(-3.1, 3.1)
+    q0 = mf.point(mf.pose_state(0.0, 0.0, th))  # the point's offset from the pose
+    xf = mf.pose_state(px + d * math.cos(a) - q0[0], py + d * math.sin(a) - q0[1], th)
+    cap = PDOT_CAP * g.speed[mf.kind]
+    toward = a + math.pi + (rng.uniform(-0.3, 0.3) if rng.random() < 0.7 else rng.uniform(-3.1, 3.1))
+    far = (mf, xf, (cap * math.cos(toward), cap * math.sin(toward)))
+    return x, u, near, far
+
+
+def test_beyond_the_row_radius_a_pair_changes_no_answer_and_within_it_it_does():
+    """What the skipping relies on: a robot at least row_radius away (output points), whatever its state and its
+    velocity up to the cap, changes none of the filter's answers (the command itself when it passes, the
+    correction and status otherwise); 5 cm closer it does change some. The radius is about half the pair radius."""
+    sc = load_scenario("team64")
+    rng = random.Random(11)
+    kinds = sorted({r.kind for r in sc.robots})
+    for rid in sc.robot_ids[:2]:  # a unicycle and a quadcopter
+        g = RobotGuard(rid, sc, realtime=True)
+        assert 0.3 < g.row_radius < 0.6 * PAIR_RADIUS
+        changed = 0
+        for _ in range(4000):
+            x, u, near, far = _pair_case(rng, g, rng.uniform(g.row_radius, PAIR_RADIUS), kinds)
+            (a, ia), (b, ib) = g.filter(g.model, x, u, near), g.filter(g.model, x, u, near + [far])
+            assert a == b and (ia["corrected"], ia["status"]) == (ib["corrected"], ib["status"]), (x, u, far)
+            assert (a is u) == (b is u)
+            x, u, near, far = _pair_case(rng, g, g.row_radius - 0.05, kinds)
+            changed += g.filter(g.model, x, u, near)[0] != g.filter(g.model, x, u, near + [far])[0]
+        assert changed > 0
+
+
+def test_a_neighbours_velocity_is_believed_up_to_the_cap():
+    sc = load_scenario("team4")
+    clock = Clock()
+    g = RobotGuard(sc.robot_ids[0], sc, realtime=True, clock=clock)
+    other = sc.robots[1]
+    from sim.kinds import ROBOT_KINDS
+
+    m = ROBOT_KINDS[other.kind]()
+    x = m.pose_state(other.x, other.y, other.theta)
+    fast = (30.0, -40.0) + (0.0,) * (len(x) - 2)
+    slow = (0.03, -0.04) + (0.0,) * (len(x) - 2)
+    for seq, xdot in ((1, slow), (2, fast)):
+        assert g.offer(RobotState(other.id, -1, seq, 0.0, other.kind, x, xdot, (0.0, 0.0)), clock.t)
+        (_, _, v), = g.neighbours(clock.t)
+        if xdot is slow:
+            assert v == m.point_velocity(x, slow)
+        else:
+            cap = PDOT_CAP * g.speed[other.kind]
+            assert math.isclose(math.hypot(*v), cap) and math.isclose(v[0] / v[1], 30.0 / -40.0)
