@@ -46,9 +46,13 @@ class EventGate:
         """Step k's grid point is now (after an overrun, or a wait with no member to step)."""
         self.origin = now - k * self.dt
 
+    def stale(self, newest: dict) -> list:
+        """The members whose newest state (member -> seq) is the one the previous step used."""
+        return [r for r, s in newest.items() if self.used.get(r) == s]
+
     def start(self, newest: dict) -> list:
         """Step starts from `newest` (member -> seq): remember what it used; returns the late members."""
-        late = [r for r, s in newest.items() if self.used.get(r) == s]
+        late = self.stale(newest)
         self.late.update(late)
         self.used = dict(newest)
         return late

@@ -46,6 +46,10 @@ class TeamInbox:
         self.members: dict[str, float] = {}  # robot id -> monotonic join time
         self.learners: set[str] = set()
         self.states: dict[str, tuple[RobotState, float]] = {}
+        # the event loop's wait (allocator/node/realtime.py): the members still without a fresh state; a state
+        # wakes the loop only when it is the last of them (None: every accepted state wakes every waiter). At 64
+        # robots that is 1 wake-up a step instead of 64, each of which re-read the whole team under the lock.
+        self.awaiting: set | None = None
         self.psis: dict[str, OrderedDict] = {}  # rid -> {answers: (Psi, receipt time)}, newest last
         self.joined = self.left = 0
         self._unknown_logged: set[str] = set()
@@ -108,7 +112,9 @@ class TeamInbox:
             if reason is None:
                 self.states[msg.robot] = (msg, now)
                 self.replays.accepted(str(sample.key_expr), payload)
-                self.cond.notify_all()
+                waited = self.awaiting
+                if waited is None or (msg.robot in waited and (waited.discard(msg.robot) or not waited)):
+                    self.cond.notify_all()
         if reason is not None:
             self.drops.drop("state", reason, msg.robot)
 

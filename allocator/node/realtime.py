@@ -73,10 +73,15 @@ class RealtimeLoop:
                         if not newest:
                             gate.restart(self.k, now)
                             break
-                    until = gate.wait(self.k, now, {r: got[0].seq for r, got in newest.items()})
+                    seqs = {r: got[0].seq for r, got in newest.items()}
+                    until = gate.wait(self.k, now, seqs)
                     if until is None:
                         break
-                    ib.cond.wait(until - now)  # a state arriving wakes it
+                    ib.awaiting = set(gate.stale(seqs))  # the last of their fresh states wakes it (or a join/leave)
+                    try:
+                        ib.cond.wait(until - now)
+                    finally:
+                        ib.awaiting = None
                 if self.stop.is_set():
                     break
                 gate.start({r: got[0].seq for r, got in newest.items()})

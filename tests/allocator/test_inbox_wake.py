@@ -1,0 +1,53 @@
+"""allocator/node/inbox.py: while the event loop waits for the members still without a fresh state, a state
+wakes it only when it is the last of them (one wake-up a step, not one per robot); otherwise every state does."""
+from __future__ import annotations
+
+import threading
+
+from allocator.node.inbox import TeamInbox
+from mrta.config import load_scenario
+from mrta.wire import DropCounter, Keys, RobotState, encode
+
+
+class Sample:
+    kind = "PUT"
+
+    def __init__(self, key, payload):
+        self.key_expr, self.payload = key, payload
+
+
+class CountingCondition(type(threading.Condition())):
+    def __init__(self):
+        super().__init__()
+        self.notified = 0
+
+    def notify_all(self):
+        self.notified += 1
+        super().notify_all()
+
+
+def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
+    sc = load_scenario("team4")
+    ib = TeamInbox(sc, DropCounter(), realtime=True)
+    ib.cond = CountingCondition()
+    keys, seq = Keys("default"), {r.id: 100 for r in sc.robots}
+
+    def state(robot):
+        r = next(s for s in sc.robots if s.id == robot)
+        seq[robot] += 1
+        x = (r.x, r.y, r.theta) if r.kind == "unicycle" else (r.x, r.y)
+        ib.on_state(Sample(keys.state(robot), encode(RobotState(robot, -1, seq[robot], 0.0, r.kind, x,
+                                                                      (0.0,) * len(x), (0.0, 0.0)))))
+
+    ids = sc.robot_ids
+    for r in ids:
+        state(r)
+    assert ib.cond.notified == len(ids)  # nobody waiting on a set: every state wakes
+    ib.awaiting = set(ids[:2])
+    state(ids[3])  # not awaited
+    state(ids[0])  # awaited, not the last
+    state(ids[0])  # again
+    assert ib.cond.notified == len(ids) and ib.awaiting == {ids[1]}
+    state(ids[1])  # the last awaited one
+    assert ib.cond.notified == len(ids) + 1 and not ib.awaiting
+    assert all(ib.states[r][0].seq == seq[r] for r in ids)  # every state was taken in all the same
