@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import importlib
 import math
-from importlib.metadata import entry_points
 from typing import Callable
 
 from mrta.errors import UserError
@@ -63,6 +62,8 @@ def find_factory(name: str) -> Callable:
     """The factory for a body name: built-in, `module:factory`, or an `mrta.bodies` entry point."""
     target = BUILTIN.get(name)
     if target is None and ":" not in name:
+        from importlib.metadata import entry_points  # only for a name not built in: it costs an agent ~1.3 MB
+
         found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
         if not found:
             known = sorted(set(BUILTIN) | {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})

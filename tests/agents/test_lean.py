@@ -18,6 +18,9 @@ import time
 from mrta.launch.supervisor import KEEP, Child
 
 HEAVY = ("sklearn", "matplotlib", "rerun", "scipy", "numpy", "piqp")
+# and what a running agent does not need either: _hashlib maps libcrypto (3.4 MB resident; secrets and hmac
+# import it), email comes with importlib.metadata (entry points, ~1.3 MB: only for a body not built in)
+AVOIDED = ("_hashlib", "email")
 
 
 def imported_modules(stderr: str) -> set:
@@ -44,7 +47,7 @@ def test_agent_process_imports_no_heavy_package(router, child_env):
         agent.stop(signal.SIGINT)
     names = imported_modules(agent.stderr)
     assert {"zenoh", "msgpack", "agents", "sim"} <= names, sorted(names)  # the list is really the agent's
-    assert not names & set(HEAVY), f"an agent imported {sorted(names & set(HEAVY))}"
+    assert not names & set(HEAVY + AVOIDED), f"an agent imported {sorted(names & set(HEAVY + AVOIDED))}"
 
 
 DRIVE = """
@@ -74,4 +77,4 @@ def test_the_agents_body_and_safety_filter_run_without_numpy(child_env):
     corrected, *names = out.stdout.split()
     assert int(corrected) == 60  # every command was corrected: the filter's QP really ran
     assert {"agents", "sim", "allocator", "mrta"} <= set(names), names
-    assert not set(names) & set(HEAVY), names
+    assert not set(names) & set(HEAVY + AVOIDED), names
