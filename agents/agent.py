@@ -503,8 +503,9 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     from agents.guard import RobotGuard
     from mrta.errors import UserError
     from mrta.config import load_scenario
-    from mrta.wire.session import config_from_args
+    from mrta.wire.session import config_from_args, lean_runtime
 
+    lean_runtime()  # one session in this process: one zenoh worker thread per runtime is plenty
     setup_logging(f"agent {args.id}", args.verbose)
     scenario = load_scenario(args.scenario)
     if args.id not in scenario.robot_ids:

@@ -152,6 +152,13 @@ def _float(v: Any, name: str) -> float:
     return _shallow(validate.number, v, name)
 
 
+def _bounded(v: Any, name: str, bound: float) -> float:
+    """A float in [-bound, bound] (NaN fails the comparison: the general check then says why)."""
+    if type(v) is float and -bound <= v <= bound:
+        return v
+    return _shallow(validate.number, v, name, lo=-bound, hi=bound)
+
+
 def _seq(v: Any, name: str) -> list:
     return _shallow(validate.array, v, name, max_items=MAX_ITEMS)
 
@@ -264,8 +271,7 @@ class Command:
         _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
              u=_vec(self.u, "u", 2), instance=_id(self.instance, "instance"), seq=_int(self.seq, "seq"),
              answers=_int(self.answers, "answers"), issued_at=_float(self.issued_at, "issued_at"),
-             ahead=None if self.ahead is None else _shallow(validate.number, self.ahead, "ahead",
-                                                           lo=-MAX_AHEAD, hi=MAX_AHEAD))
+             ahead=None if self.ahead is None else _bounded(self.ahead, "ahead", MAX_AHEAD))
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,12 @@ interpreter: the scenario loaded, the body stepped, commands through the safety 
 """
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from mrta.launch.supervisor import KEEP, Child
 
@@ -43,6 +45,9 @@ def test_agent_process_imports_no_heavy_package(router, child_env):
         agent.wait_ready(60.0)
         time.sleep(1.0)  # its loop runs: states published, body stepped
         assert agent.running, agent.stderr[-2000:]
+        threads = sorted(Path(f"/proc/{agent.proc.pid}/task/{t}/comm").read_text().strip()
+                         for t in os.listdir(f"/proc/{agent.proc.pid}/task"))
+        assert "rx-0" in threads and "rx-1" not in threads, threads  # one rx worker (lean_runtime; zenoh's is 2)
     finally:
         agent.stop(signal.SIGINT)
     names = imported_modules(agent.stderr)
