@@ -10,13 +10,23 @@ optimal assignment fills a task's slots in order, so the total it pays is the
 true distribution cost. A robot with s_im = 0 takes task m outside the slots
 (it does not count towards pi), through one private column holding its best
 such task. That is a rectangular linear assignment problem, solved exactly.
+
+It is solved as a min-cost flow (compiled, numba) on M + 1 nodes: the tasks and
+"free" (the private columns). Robots are placed one at a time, each along the
+cheapest augmenting path: robot i takes node X1, a robot on X1 moves to X2, ...,
+the last node Xk takes one more slot (d_m(n_m + 1); free: 0). The arc a -> b costs
+the cheapest move of a robot from a to b. The placements so far are optimal for
+their robots (successive shortest paths), so the arcs have no negative cycle and
+Bellman-Ford finds the path; after N paths the assignment is optimal. A path
+that a rounding-level cycle spoils (never seen) falls back to scipy's
+`linear_sum_assignment` on the slot matrix (`assign_lsap`: also the tests' reference).
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from numba import njit
 
-# Stands in for +inf in the assignment matrix (scipy rejects inf); anything
+# Stands in for +inf in assign_lsap's matrix (scipy rejects inf); anything
 # that picks it is reported infeasible.
 _FORBIDDEN = 1e30
 
@@ -28,27 +38,117 @@ def slot_increments(pi_star: np.ndarray, T: np.ndarray, C: float, n_robots: int)
     return np.diff(level, axis=1)
 
 
-def slot_caps(pi_star: np.ndarray, T: np.ndarray, C: float, n_robots: int, upper: float) -> np.ndarray:
-    """Most eligible robots any task can have in an allocation of objective <= upper.
-
-    Robot costs are >= 0, so C T_m (pi*_m - n_m/N)^2 <= upper for every task;
-    capping the slots there shrinks the assignment matrix without losing any
-    allocation that could beat the incumbent.
-    """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        reach = np.sqrt(np.maximum(upper, 0.0) / (C * T))
-    cap = np.floor(n_robots * (pi_star + np.where(np.isfinite(reach), reach, np.inf)) + 1e-9)
-    return np.clip(np.nan_to_num(cap, nan=n_robots, posinf=n_robots), 0, n_robots).astype(int)
-
-
-def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, caps=None):
+def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
     """Minimise sum_i costs[i, top_i] + distribution cost over top (one task per robot).
 
-    costs (N, M) may hold +inf (that robot cannot take that task); caps (M,)
-    optionally limits each task's eligible head-count (see slot_caps). Returns
-    (top (N,), value without the constant C*sum T pi*^2) or (None, inf) when
-    some robot has no finite option. Deterministic for identical input.
+    costs (N, M) may hold +inf (that robot cannot take that task); increments (M, K)
+    from slot_increments (K >= N slots per task). Returns (top (N,), value without
+    the constant C*sum T pi*^2) or (None, inf) when some robot has no finite option.
+    Deterministic for identical input.
     """
+    top = np.empty(costs.shape[0], dtype=np.int64)
+    status, value = _flow(np.ascontiguousarray(costs, dtype=float), np.ascontiguousarray(eligible, dtype=np.bool_),
+                          np.ascontiguousarray(increments, dtype=float), top)
+    if status == _CYCLE:
+        return assign_lsap(costs, eligible, increments)
+    if status == _NO_PATH:
+        return None, float("inf")
+    return top, value
+
+
+_DONE, _NO_PATH, _CYCLE = 0, 1, 2
+# A relabel must gain this much (times the largest cost or increment): rounding in path sums
+# (a few ulps of that scale) then never makes a zero-cost cycle look negative.
+_GAIN = 1e-13
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _flow(costs, eligible, increments, top):
+    """The min-cost flow of the module docstring; fills top (N,), returns (status, value)."""
+    N, M = costs.shape
+    F = M  # the free node
+    inf = np.inf
+    scale = 0.0
+    free_cost, free_task = np.full(N, inf), np.zeros(N, np.int64)
+    for i in range(N):
+        has = False
+        for m in range(M):
+            c = costs[i, m]
+            if c < inf:
+                has = True
+                scale = max(scale, abs(c))
+                if not eligible[i, m] and c < free_cost[i]:
+                    free_cost[i], free_task[i] = c, m
+        if not has:
+            return _NO_PATH, inf
+    for m in range(M):
+        for k in range(N):
+            scale = max(scale, abs(increments[m, k]))
+    gain = _GAIN * scale
+    at = np.full(N, -1, np.int64)  # each placed robot's node
+    count = np.zeros(M, np.int64)
+    w = np.empty((M + 1, M + 1))  # the cheapest move a -> b ...
+    by = np.empty((M + 1, M + 1), np.int64)  # ... and the robot making it
+    dist, pred = np.empty(M + 1), np.empty(M + 1, np.int64)
+    for i in range(N):
+        w[:] = inf
+        for j in range(i):
+            a = at[j]
+            here = free_cost[j] if a == F else costs[j, a]
+            for b in range(M + 1):
+                there = free_cost[j] if b == F else (costs[j, b] if eligible[j, b] else inf)
+                if b != a and there < inf and there - here < w[a, b]:
+                    w[a, b], by[a, b] = there - here, j
+        for m in range(M):
+            dist[m] = costs[i, m] if eligible[i, m] else inf
+        dist[F] = free_cost[i]
+        pred[:] = -1
+        for _ in range(M + 1):  # Bellman-Ford: paths of at most M + 1 arcs
+            changed = False
+            for a in range(M + 1):
+                if dist[a] == inf:
+                    continue
+                for b in range(M + 1):
+                    nd = dist[a] + w[a, b]
+                    if nd < dist[b] - gain:
+                        dist[b], pred[b] = nd, a
+                        changed = True
+            if not changed:
+                break
+        end, best = -1, inf
+        for m in range(M):
+            if dist[m] < inf and dist[m] + increments[m, count[m]] < best:
+                end, best = m, dist[m] + increments[m, count[m]]
+        if dist[F] < best:
+            end = F
+        if end < 0:
+            return _NO_PATH, inf
+        if end < M:
+            count[end] += 1
+        node, arcs = end, 0
+        while pred[node] >= 0:  # the robots on the path move one node on
+            a = pred[node]
+            at[by[a, node]] = node
+            node = a
+            arcs += 1
+            if arcs > M + 1:
+                return _CYCLE, inf
+        at[i] = node
+    value = 0.0
+    for i in range(N):
+        a = at[i]
+        top[i] = free_task[i] if a == F else a
+        value += free_cost[i] if a == F else costs[i, a]
+    for m in range(M):
+        for k in range(count[m]):
+            value += increments[m, k]
+    return _DONE, value
+
+
+def assign_lsap(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
+    """`assign` by scipy's linear_sum_assignment on the slot matrix (N, M K + N): the reference."""
+    from scipy.optimize import linear_sum_assignment
+
     N, M = costs.shape
     finite = np.isfinite(costs)
     if not np.all(np.any(finite, axis=1)):
@@ -56,10 +156,6 @@ def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, caps
     c = np.where(finite, costs, _FORBIDDEN)
     slot = np.where(eligible[:, :, None], c[:, :, None] + increments[None, :, :], _FORBIDDEN)
     K = increments.shape[1]  # slots per task: the team size (may exceed N here)
-    if caps is not None:
-        K = max(1, int(np.max(caps)))
-        slot = slot[:, :, :K]
-        slot[:, np.arange(K)[None, :] >= np.asarray(caps)[:, None]] = _FORBIDDEN
     slot = slot.reshape(N, M * K)  # column m*K + (k-1): the k-th slot of task m
     free_cost = np.where(~eligible, c, _FORBIDDEN)
     free_task = np.argmin(free_cost, axis=1)
@@ -73,26 +169,3 @@ def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, caps
     if value >= _FORBIDDEN / 2:
         return None, float("inf")
     return top, value
-
-
-def greedy(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
-    """A quick allocation (an incumbent, not an optimum): robots in turn take the task
-    with the least cost plus marginal distribution cost given the robots before them.
-
-    Its value bounds the optimum from above, which is all `slot_caps` needs. Returns
-    top (N,) or None when some robot has no finite cost.
-    """
-    N, M = costs.shape
-    if not np.all(np.any(np.isfinite(costs), axis=1)):
-        return None
-    order = np.argsort(np.min(costs, axis=1), kind="stable")[::-1]  # the most constrained last
-    counts = np.zeros(M, dtype=int)
-    top = np.empty(N, dtype=int)
-    cols = np.arange(M)
-    K = increments.shape[1]
-    for i in order:
-        extra = np.where(eligible[i], increments[cols, np.minimum(counts, K - 1)], 0.0)
-        m = int(np.argmin(costs[i] + extra))
-        top[i] = m
-        counts[m] += int(eligible[i, m])
-    return top

@@ -28,14 +28,10 @@ from typing import Sequence
 
 import numpy as np
 
-from allocator.assignment import assign, greedy, slot_caps, slot_increments
+from allocator.assignment import assign, slot_increments
 from allocator.bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from allocator.pair_costs import DEFAULT_ENGINE, PairCosts
 from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
-
-# Pairs: from this size on, a greedy incumbent precedes the first assignment and the incumbent
-# caps the slots (`slot_caps`); below it the uncapped assignment is cheaper than building the caps.
-GREEDY_FROM = 200
 
 
 def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6,
@@ -87,13 +83,6 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
     if seed is not None and np.all(np.isfinite(exact[np.arange(N), seed])):
         best_top, best_value = seed.copy(), exact_value(seed)
 
-    if best_top is None and N * M >= GREEDY_FROM:
-        # An incumbent before the first assignment lets slot_caps shrink it (at 100x10
-        # ~6x fewer columns); only pairs already exact are used, so it costs no QP.
-        top = greedy(np.where(np.isnan(exact), np.inf, exact), eligible, increments)
-        if top is not None and np.all(np.isfinite(exact[np.arange(N), top])):
-            best_top, best_value = top, exact_value(top)
-
     active = np.arange(N)  # robots still feasible for some task
     every = True  # active holds every robot: est and eligible need no gathering
     bound = -np.inf
@@ -108,11 +97,7 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
             if active.size == 0:
                 break
         est_a, eligible_a = (est, eligible) if every else (est[active], eligible[active])
-        caps = None if best_top is None or N * M < GREEDY_FROM else \
-            slot_caps(problem.pi_star, problem.T, pr.C, N, best_value)
-        sub_top, sub_value = assign(est_a, eligible_a, increments, caps)
-        if sub_top is None and caps is not None:
-            sub_top, sub_value = assign(est_a, eligible_a, increments)
+        sub_top, sub_value = assign(est_a, eligible_a, increments)
         bound = sub_value + constant
         costs.evaluate(active, sub_top)
         top = np.full(N, -1)

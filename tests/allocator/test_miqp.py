@@ -4,7 +4,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from allocator.assignment import assign, slot_caps, slot_increments
+from allocator.assignment import assign, assign_lsap, slot_increments
 from allocator.enumerate import solve_by_enumeration
 from allocator.instances import adversarial_problem as random_instance
 from allocator.instances import random_problem, with_switching
@@ -208,23 +208,43 @@ def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zer
     assert np.all(np.isfinite(ours.u)) and np.all(np.isfinite(ours.delta))
 
 
-def test_slot_caps_from_any_incumbent_keep_the_optimal_assignment():
-    """The search caps the slots with its incumbent only on large teams; the caps must never cut the optimum."""
+def test_assignment_flow_equals_the_slot_matrix_assignment_and_its_value_is_its_allocations():
+    """The min-cost flow against scipy's assignment on the slot matrix, ties and infeasible pairs included."""
     rng = np.random.default_rng(8)
-    checked = 0
-    for _ in range(200):
-        N, M = int(rng.integers(1, 7)), int(rng.integers(1, 5))
+    solved = 0
+    for k in range(400):
+        N, M = int(rng.integers(1, 12)), int(rng.integers(1, 6))
         costs = rng.uniform(0.0, 2.0, size=(N, M))
+        if k % 2:
+            costs = np.round(costs, 1)  # many exact ties
         costs[rng.uniform(size=(N, M)) < 0.2] = np.inf
         eligible = rng.uniform(size=(N, M)) < 0.8
         pi, T, C = rng.dirichlet(np.ones(M)), rng.uniform(0.0, 2.0, size=M), float(rng.choice([1.0, 1e3]))
         increments = slot_increments(pi, T, C, N)
         top, value = assign(costs, eligible, increments)
+        ref_top, ref_value = assign_lsap(costs, eligible, increments)
+        assert (top is None) == (ref_top is None)
         if top is None:
+            assert value == ref_value == np.inf
             continue
-        constant = C * float(np.sum(T * pi**2))
-        for upper in (value + constant, value + constant + rng.uniform(0.0, 5.0)):
-            _, capped = assign(costs, eligible, increments, slot_caps(pi, T, C, N, upper))
-            assert capped == pytest.approx(value, rel=1e-12, abs=1e-12)
-            checked += 1
-    assert checked > 200
+        solved += 1
+        assert value == pytest.approx(ref_value, rel=1e-12, abs=1e-12)
+        counts = np.bincount(top[eligible[np.arange(N), top]], minlength=M)
+        own = costs[np.arange(N), top].sum() + sum(increments[m, :counts[m]].sum() for m in range(M))
+        assert np.isfinite(own) and own == pytest.approx(value, rel=1e-12, abs=1e-12)
+        # a robot outside the slots is on its cheapest task it does not count for
+        free = ~eligible[np.arange(N), top]
+        assert np.all(costs[free, top[free]] == np.min(np.where(eligible[free], np.inf, costs[free]), axis=1))
+    assert solved > 200
+
+
+def test_assignment_falls_back_to_the_slot_matrix_when_the_flow_meets_a_cycle(monkeypatch):
+    import allocator.assignment as assignment
+
+    rng = np.random.default_rng(9)
+    costs, eligible = rng.uniform(0.0, 2.0, size=(6, 3)), rng.uniform(size=(6, 3)) < 0.7
+    increments = slot_increments(rng.dirichlet(np.ones(3)), np.ones(3), 1e3, 6)
+    monkeypatch.setattr(assignment, "_flow", lambda *args: (assignment._CYCLE, np.inf))
+    top, value = assign(costs, eligible, increments)
+    ref_top, ref_value = assign_lsap(costs, eligible, increments)
+    assert np.array_equal(top, ref_top) and value == ref_value
