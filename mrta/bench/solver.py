@@ -537,7 +537,11 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
 
     # untimed warm-up of every solver (imports, first-call set-up)
     warm = random_problem(np.random.default_rng(size_seeds[-1]), 3, 3)
+    t0 = time.perf_counter()
     miqp.solve(warm)
+    first_solve_s = time.perf_counter() - t0
+    log(f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them on a machine's "
+        f"first run, later runs load its cache)")
     solve_by_enumeration(warm)
     if use["gurobi"]:
         anchors.solve_gurobi(warm, time_limit=time_limit)
@@ -579,6 +583,7 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
         "our_bugs": ledger.bugs,
         "details": details,
         "elapsed_s": time.perf_counter() - t_start,
+        "first_solve_s": first_solve_s,
         "use": use,
     }
 
