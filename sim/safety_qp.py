@@ -127,26 +127,32 @@ def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int
             return w_nom.copy()
         Gb = Ga[act]
         # min ||w - w_nom||^2 s.t. Gb w = h_b  ->  w = w_nom - Gb^T mu / 2
-        mu = 2.0 * _psd_solve(Gb @ Gb.T, Gb @ w_nom - ha[act])
+        mu = _psd_solve(Gb @ Gb.T, Gb @ w_nom - ha[act])
+        if mu is None:
+            return None
+        mu *= 2.0
         if np.all(mu >= -1e-9):
             return w_nom - Gb.T @ mu / 2.0
         act[np.flatnonzero(act)[mu < -1e-9]] = False
     return None
 
 
-def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """A solution of M x = rhs (M = Gb Gb^T): least squares (dependent active rows make M singular); for a
-    large M first Cholesky, many times cheaper, when M is well posed."""
+def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+    """A solution of M x = rhs (M = Gb Gb^T), or None. A small M by least squares (dependent active rows make
+    it singular); a large one by Cholesky alone, None when it is singular: there the rows are degenerate (a
+    jammed crowd: more active rows than inputs, all with positive multipliers), the least-squares multipliers
+    are then no KKT certificate anyway (they come out negative, or the point infeasible), and the
+    decompositions cost ~10x the QP (team100: ~200 rows, 20 ms a step for no change)."""
     if len(M) < CHOLESKY_FROM:
         return np.linalg.lstsq(M, rhs, rcond=None)[0]
     try:
         L = np.linalg.cholesky(M)
-        x = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
-        if np.all(np.isfinite(x)) and np.allclose(M @ x, rhs, rtol=0.0, atol=1e-12 * (1.0 + np.abs(rhs).max())):
-            return x
     except np.linalg.LinAlgError:
-        pass
-    return np.linalg.lstsq(M, rhs, rcond=None)[0]
+        return None
+    x = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+    if np.all(np.isfinite(x)) and np.allclose(M @ x, rhs, rtol=0.0, atol=1e-12 * (1.0 + np.abs(rhs).max())):
+        return x
+    return None
 
 
 def _row_robots(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
