@@ -81,15 +81,17 @@ def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
 
 
 def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
-    """Per robot: output point p, J = dp/dx g (p' = J u + c) and drift c = dp/dx f."""
-    p, J, c = [], [], []
-    for m, x in zip(models, states):
-        Jp = m.output_jacobian(x)
-        p.append(m.output(x))
-        J.append(Jp @ m.g(x))
-        c.append(Jp @ m.f(x))
-    n = len(p)
-    return np.array(p).reshape(n, 2), np.array(J).reshape(n, 2, 2), np.array(c).reshape(n, 2)
+    """Per robot: output point p, J = dp/dx g (p' = J u + c) and drift c = dp/dx f.
+
+    From the kinds' plain-float maps (point, point_map: the same values as output and
+    output_jacobian @ g, f): one call each per robot instead of four small numpy products.
+    """
+    n = len(models)
+    xs = [x.tolist() for x in states]
+    maps = [m.point_map(x) for m, x in zip(models, xs)]
+    p = np.array([m.point(x) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
+    return p, np.array([jc[0] for jc in maps], dtype=float).reshape(n, 2, 2), \
+        np.array([jc[1] for jc in maps], dtype=float).reshape(n, 2)
 
 
 # The QP variable is w_i = J_i u_i, the input's share of p_i' (J is invertible for
@@ -316,7 +318,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
 
         if n == 0:
             return np.zeros((0, 2)), info
-        if not (np.all(np.isfinite(u_nom)) and all(np.all(np.isfinite(x)) for x in xs)):
+        if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(np.concatenate(xs)))):
             return fallback("non-finite state or command")
         u_lim = np.array([limits.get(m.kind, m.u_max) for m in models], dtype=float).reshape(n, 2)
         d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)
@@ -342,8 +344,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
             statuses, w, largest = _solve_lazy(w_nom, pairs, _Rows.concat([walls, box]), n, eps, skip_if_safe)
         else:
-            rows = _Rows.concat([pairs, walls, box])
-            status, w = _solve_filter_qp(w_nom.ravel(), rows.dense(n), rows.h, eps, skip_if_safe=False)
+            status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False)
             statuses, largest = [status], n
         bad = [name for name in statuses if name != piqp.PIQP_SOLVED.name]
         info.update(qp=True, solver_status=bad[0] if bad else (statuses[0] if statuses else None),
@@ -436,7 +437,7 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
         status, w = _solve(w_nom, G, h, eps)
         if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
             return stop(f"QP {status.name}")
-        w = _polish(w, w_nom, G, h)
+        w = _polish(w[None], w_nom[None], _single(np.zeros(len(h), dtype=int), G, h))[0]
         info["corrected"] = True
         return np.clip(J_inv[0] @ w, -u_lim[0], u_lim[0]), info
 

@@ -44,6 +44,23 @@ class _Rows:
         """G w for w (n, 2)."""
         return np.einsum("rd,rd->r", self.ga, w[self.a]) + np.einsum("rd,rd->r", self.gb, w[self.b])
 
+    def local(self, robots: np.ndarray, n: int) -> "_Rows":
+        """These rows (all within `robots`, ascending) over w of `robots` alone, renumbered 0..len - 1."""
+        index = np.full(n, -1)
+        index[robots] = np.arange(len(robots))
+        return _Rows(index[self.a], self.ga, index[self.b], self.gb, self.h)
+
+    def csc(self, n: int):
+        """The rows as a scipy CSC matrix (R, 2n), no explicit zeros (a one-robot row's g_b)."""
+        from scipy import sparse as sp
+
+        r = np.repeat(np.arange(len(self)), 2)
+        rows, cols = np.concatenate([r, r]), np.concatenate([(2 * self.a[:, None] + [0, 1]).ravel(),
+                                                              (2 * self.b[:, None] + [0, 1]).ravel()])
+        data = np.concatenate([self.ga.ravel(), self.gb.ravel()])
+        keep = data != 0.0
+        return sp.csc_matrix((data[keep], (rows[keep], cols[keep])), shape=(len(self), 2 * n))
+
     def dense(self, n: int) -> np.ndarray:
         """The rows as a dense (R, 2n) matrix."""
         G = np.zeros((len(self), n, 2))
@@ -68,7 +85,8 @@ NEAR_SLACK = 0.05
 CHOLESKY_FROM = 64  # active rows
 
 
-def _solve(w_nom: np.ndarray, G: np.ndarray, h: np.ndarray, eps: float, sparse: bool = False):
+def _solve(w_nom: np.ndarray, G, h: np.ndarray, eps: float, sparse: bool = False):
+    """PIQP on min ||w - w_nom||^2 s.t. G w <= h: (status, w); G dense, or a scipy sparse matrix with sparse=True."""
     n = w_nom.size
     if G.shape != (h.size, n) or w_nom.shape != (n,):
         raise ValueError(f"safety QP shapes: w {w_nom.shape}, G {G.shape}, h {h.shape}")
@@ -89,9 +107,8 @@ def _solve(w_nom: np.ndarray, G: np.ndarray, h: np.ndarray, eps: float, sparse: 
     return status, np.array(solver.result.x, copy=True)  # result.x is reused by the next solve
 
 
-def _polish(w: np.ndarray, w_nom: np.ndarray, G: np.ndarray, h: np.ndarray,
-            tol: float = 1e-3, rounds: int = 3) -> np.ndarray:
-    """Re-solve exactly on the active set the interior-point answer points to.
+def _polish(w: np.ndarray, w_nom: np.ndarray, rows: _Rows, tol: float = 1e-3, rounds: int = 3) -> np.ndarray:
+    """Re-solve exactly on the active set the interior-point answer w (n, 2) points to.
 
     A saturated nominal command sits exactly on its limit with a zero
     multiplier; interior-point methods stop ~sqrt(gap) ~ 1e-5 short of such
@@ -103,20 +120,19 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, G: np.ndarray, h: np.ndarray,
     solved (and polished or not) on its own, a small system instead of one of
     all active rows.
     """
-    act = G @ w >= h - tol
+    act = rows.lhs(w) >= rows.h - tol
     if not act.any():
         return w
-    k = len(w) // 2
-    rows = np.flatnonzero(act)
-    first, label = _row_robots(G[rows], k)
+    n = len(w)
+    active = rows.take(act)
+    label = _components(active.a, active.b, n)
     wp = w_nom.copy()  # a robot in no active row: unconstrained, w = w_nom
-    for c in np.unique(label[first]):
+    for c in np.unique(label[active.a]):
         robots = np.flatnonzero(label == c)
-        cols = np.stack([2 * robots, 2 * robots + 1], axis=1).ravel()
-        block = rows[label[first] == c]
-        wb = _polish_block(w_nom[cols], G[np.ix_(block, cols)], h[block], rounds)
-        wp[cols] = w[cols] if wb is None else wb
-    return wp if np.all(G @ wp <= h + 1e-10) else w
+        block = active.take(label[active.a] == c)
+        wb = _polish_block(w_nom[robots].ravel(), block.local(robots, n).dense(len(robots)), block.h, rounds)
+        wp[robots] = w[robots] if wb is None else wb.reshape(-1, 2)
+    return wp if np.all(rows.lhs(wp) <= rows.h + 1e-10) else w
 
 
 def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int) -> np.ndarray | None:
@@ -176,20 +192,23 @@ def _redundant(rows: _Rows, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
 
 
 def _components(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
-    """A label per robot 0..n-1 (the smallest robot of its component) for the links a[r] - b[r]."""
-    parent = list(range(n))
+    """A label per robot 0..n-1 (the smallest robot of its component) for the links a[r] - b[r].
 
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, j in zip(a.tolist(), b.tolist()):
-        x, y = root(i), root(j)
-        if x != y:
-            parent[max(x, y)] = min(x, y)
-    return np.array([root(i) for i in range(n)], dtype=int)
+    Each round every link pulls both ends to the smaller label, then labels jump to their label's label:
+    labels stay robots of their own component, only fall, and stop when every link's ends agree, so each
+    component ends on its smallest robot (a few rounds of array operations, no per-link Python loop).
+    """
+    label = np.arange(n)
+    while len(a):
+        low = np.minimum(label[a], label[b])
+        new = label.copy()
+        np.minimum.at(new, a, low)
+        np.minimum.at(new, b, low)
+        new = new[new]
+        if np.array_equal(new, label):
+            break
+        label = new
+    return label
 
 
 def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
@@ -202,14 +221,19 @@ def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
     return [np.flatnonzero(label == c) for c in np.unique(label)]
 
 
-def _solve_filter_qp(w_nom, G, h, eps, skip_if_safe: bool, sparse: bool = False, polish: bool = True):
-    """(status name or None, w) for one filter QP; w None on a failed or non-finite solve."""
-    if skip_if_safe and np.all(G @ w_nom <= h):
+def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: bool, polish: bool = True):
+    """(status name or None, w (k, 2)) for one filter QP over w_nom (k, 2); w None on a failed or non-finite solve.
+
+    k * 2 >= SPARSE_FROM variables go to PIQP's sparse solver, built from the rows as they are."""
+    if skip_if_safe and np.all(rows.lhs(w_nom) <= rows.h):
         return None, w_nom.copy()
-    status, w = _solve(w_nom, G, h, eps, sparse)
+    k = len(w_nom)
+    sparse = 2 * k >= SPARSE_FROM
+    status, w = _solve(w_nom.ravel(), rows.csc(k) if sparse else rows.dense(k), rows.h, eps, sparse)
     if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
         return status.name, None
-    return status.name, _polish(w, w_nom, G, h) if polish else w
+    w = w.reshape(k, 2)
+    return status.name, _polish(w, w_nom, rows) if polish else w
 
 
 def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: float, skip_if_safe: bool):
@@ -237,31 +261,27 @@ def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: flo
     def cluster_qp(label, c):
         robots = np.flatnonzero(label == c)
         rows = _Rows.concat([pairs.take(used & (label[pairs.a] == c)), single.take(label[single.a] == c)])
-        local = np.full(n, -1)
-        local[robots] = np.arange(len(robots))
-        G = _Rows(local[rows.a], rows.ga, local[rows.b], rows.gb, rows.h).dense(len(robots))
-        return robots, G, rows.h
+        return robots, rows.local(robots, n)
 
     while True:
         label = _components(pairs.a[used], pairs.b[used], n)
         for c in np.unique(label[dirty]):
-            robots, G, h = cluster_qp(label, c)
-            status, wc = _solve_filter_qp(w_nom[robots].ravel(), G, h, eps, skip_if_safe,
-                                          sparse=2 * len(robots) >= SPARSE_FROM, polish=False)
+            robots, rows = cluster_qp(label, c)
+            status, wc = _solve_filter_qp(w_nom[robots], rows, eps, skip_if_safe, polish=False)
             if status is not None:
                 statuses.append(status)
                 largest = max(largest, len(robots))
             if wc is None:
                 return statuses, None, largest
-            w[robots] = wc.reshape(-1, 2)
+            w[robots] = wc
             rough[robots] = status is not None
         new = ~used & (pairs.lhs(w) > pairs.h)
         if not new.any():
             if not rough.any():
                 return statuses, w, largest
             for c in np.unique(label[rough]):
-                robots, G, h = cluster_qp(label, c)
-                w[robots] = _polish(w[robots].ravel(), w_nom[robots].ravel(), G, h).reshape(-1, 2)
+                robots, rows = cluster_qp(label, c)
+                w[robots] = _polish(w[robots], w_nom[robots], rows)
             rough[:] = False
             new = ~used & (pairs.lhs(w) > pairs.h)
             if not new.any():
