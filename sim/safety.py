@@ -39,8 +39,9 @@ The QP separates: the cost is a sum over robots and every row but a pair row
 involves one robot, so robots linked by no chain of pair rows (pairs closer
 than `pair_radius`) are independent. By default (`decompose=True`) the filter
 first drops the rows no input inside the box limits can violate (far pairs:
-they cannot change the optimum), then solves one small QP per cluster of robots
-linked by the pair rows that bind: a pair row joins once it is violated, at the
+they cannot change the optimum; most of them before their rows are built),
+then solves one small QP per cluster of robots linked by the pair rows that
+bind: any row (pair, wall, box) joins once it is violated or nearly so, at the
 nominal inputs or at a round's answer (_solve_lazy; PIQP's sparse solver for a
 large cluster). The answer of a relaxation that satisfies every row is its
 optimum, so that is the optimum of the one QP over the whole team
@@ -50,6 +51,7 @@ at 100 robots a dense (rows, 2n) matrix costs more to build and scan than the QP
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
@@ -147,18 +149,42 @@ def _support(J, u_lim, n_hat):
     return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
 
 
-def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec) -> _Rows:
+@functools.lru_cache(maxsize=64)
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j) of every pair i < j of n robots, in np.triu_indices order (cached: read only)."""
+    i, j = np.triu_indices(n, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
+def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec,
+                 drop_redundant: bool = False) -> _Rows:
     """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
 
     allowed_ij is gamma(h_ij) / (2 ||e_ij||) outside the safety radius, less the
     margin (d_i + d_j) * weight: the worst relative push along e.
+
+    drop_redundant: leave out, before building them, pairs far enough apart that no
+    input in the box can violate their row (a subset of what _redundant drops: the same
+    QP, from a few array operations over all n^2/2 pairs instead of the full rows).
     """
-    n = len(p)
-    i, j = np.triu_indices(n, 1)
-    e = p[i] - p[j]
-    dist = np.sqrt(np.sum(e * e, axis=1))
-    keep = dist < pair_radius
-    i, j, e, dist = i[keep], j[keep], e[keep], dist[keep]
+    i, j = _upper_pairs(len(p))
+    ex, ey = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]  # by coordinate: a gather of 2-d rows costs 2x
+    dist = np.sqrt(ex * ex + ey * ey)
+    keep = np.flatnonzero(dist < pair_radius)
+    i, j, dist = i[keep], j[keep], dist[keep]
+    if drop_redundant:
+        # Outside the radius allowed >= barrier - (d_i + d_j) - |c_i| - |c_j|, and no input
+        # moves robot i faster than reach_i = sum_k |J_i[:, k]| u_lim_k along any row: a row
+        # whose bound beats reach_i + reach_j (with a margin over rounding) never binds.
+        reach = np.sum(np.hypot(J[:, 0, :], J[:, 1, :]) * u_lim, axis=1) + margin + np.hypot(c[:, 0], c[:, 1])
+        with np.errstate(all="ignore"):
+            far = (dist >= safety_radius) & (_gamma(dist**2 - safety_radius**2, gain, cubic)
+                                             / (2.0 * np.maximum(dist, 1e-9))
+                                             >= (reach[i] + reach[j]) * (1.0 + 1e-6) + 1e-9)
+        near = ~far
+        keep, i, j, dist = keep[near], i[near], j[near], dist[near]
+    e = np.stack([ex[keep], ey[keep]], axis=1)
     safe_d = np.maximum(dist, 1e-9)
     # Coincident points have no direction: push apart along x (any fixed choice works).
     e_hat = np.where(dist[:, None] > 1e-9, e / safe_d[:, None], [1.0, 0.0])
@@ -320,12 +346,14 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             return np.zeros((0, 2)), info
         if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(np.concatenate(xs)))):
             return fallback("non-finite state or command")
-        u_lim = np.array([limits.get(m.kind, m.u_max) for m in models], dtype=float).reshape(n, 2)
+        u_lim = np.array([limits[m.kind] if m.kind in limits else m.input_limits for m in models],
+                         dtype=float).reshape(n, 2)
         d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)
         d_wall = np.maximum(d, [wall(m.kind) for m in models])
         with np.errstate(all="ignore"):  # overflow shows up as non-finite rows below
             p, J, c = _output_maps(models, xs)
-            pairs = _pair_blocks(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec)
+            pairs = _pair_blocks(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec,
+                                 drop_redundant=decompose)
             walls = _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d_wall, spec)
         info["n_pairs"] = len(pairs)
         if not all(np.all(np.isfinite(r.ga)) and np.all(np.isfinite(r.gb)) and np.all(np.isfinite(r.h))
@@ -342,7 +370,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         box = _box_blocks(J_inv, u_lim)
         if decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
-            statuses, w, largest = _solve_lazy(w_nom, pairs, _Rows.concat([walls, box]), n, eps, skip_if_safe)
+            statuses, w, largest = _solve_lazy(w_nom, _Rows.concat([pairs, walls, box]), n, eps, skip_if_safe)
         else:
             status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False)
             statuses, largest = [status], n

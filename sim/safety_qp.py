@@ -130,7 +130,10 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, rows: _Rows, tol: float = 1e-3, ro
     for c in np.unique(label[active.a]):
         robots = np.flatnonzero(label == c)
         block = active.take(label[active.a] == c)
-        wb = _polish_block(w_nom[robots].ravel(), block.local(robots, n).dense(len(robots)), block.h, rounds)
+        # more rows than unknowns: dependent, so a large block has no Cholesky (_psd_solve), skip building it
+        hopeless = len(block) >= CHOLESKY_FROM and len(block) > 2 * len(robots)
+        wb = None if hopeless else _polish_block(w_nom[robots].ravel(), block.local(robots, n).dense(len(robots)),
+                                                 block.h, rounds)
         wp[robots] = w[robots] if wb is None else wb.reshape(-1, 2)
     return wp if np.all(rows.lhs(wp) <= rows.h + 1e-10) else w
 
@@ -236,23 +239,23 @@ def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: b
     return status.name, _polish(w, w_nom, rows) if polish else w
 
 
-def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: float, skip_if_safe: bool):
-    """The filter QP, decomposed and with pair rows added as they bind: (status names, w (n, 2) or None,
+def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool):
+    """The filter QP, decomposed and with rows added as they bind: (status names, w (n, 2) or None,
     the most robots in one QP).
 
-    A robot's own rows (walls, box) go with it into its cluster's QP; a pair row joins
-    the QPs once it is violated: first at the nominal inputs (or within NEAR_SLACK of
-    it), then at each round's answer. Clusters are the robots linked by the pair rows in use; a cluster no new
-    row touches keeps its answer. When no pair row is violated, the answer solves a
-    relaxation and satisfies every row, so it is the optimum of the whole QP. The
+    A row (pair, wall or box) joins the QPs once it is violated: first at the nominal
+    inputs (or within NEAR_SLACK of it), then at each round's answer. Clusters are the
+    robots linked by the pair rows in use; a cluster no new row touches keeps its answer.
+    When no row is violated, the answer solves a relaxation and satisfies every row, so
+    it is the optimum of the whole QP. Most rows never bind (team100: of ~670 rows after
+    the redundant ones, ~220 pair rows bind and no box row), so the QPs stay small. The
     rounds' answers are polished (_polish) only once no row is violated, and checked
-    again after it. (skip_if_safe=False: every pair row from the start, each cluster solved.)
+    again after it. (skip_if_safe=False: every row from the start, each cluster solved.)
     """
     w = w_nom.copy()
-    used = pairs.lhs(w_nom) > pairs.h - NEAR_SLACK if skip_if_safe else np.ones(len(pairs), dtype=bool)
+    used = rows.lhs(w_nom) > rows.h - NEAR_SLACK if skip_if_safe else np.ones(len(rows), dtype=bool)
     dirty = np.zeros(n, dtype=bool)
-    dirty[single.a[single.lhs(w_nom) > single.h]] = True
-    dirty[pairs.a[used]] = dirty[pairs.b[used]] = True
+    dirty[rows.a[used]] = dirty[rows.b[used]] = True
     if not skip_if_safe:
         dirty[:] = True
     rough = np.zeros(n, dtype=bool)  # solved by PIQP, not polished yet
@@ -260,14 +263,13 @@ def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: flo
 
     def cluster_qp(label, c):
         robots = np.flatnonzero(label == c)
-        rows = _Rows.concat([pairs.take(used & (label[pairs.a] == c)), single.take(label[single.a] == c)])
-        return robots, rows.local(robots, n)
+        return robots, rows.take(used & (label[rows.a] == c)).local(robots, n)
 
     while True:
-        label = _components(pairs.a[used], pairs.b[used], n)
+        label = _components(rows.a[used], rows.b[used], n)
         for c in np.unique(label[dirty]):
-            robots, rows = cluster_qp(label, c)
-            status, wc = _solve_filter_qp(w_nom[robots], rows, eps, skip_if_safe, polish=False)
+            robots, qp_rows = cluster_qp(label, c)
+            status, wc = _solve_filter_qp(w_nom[robots], qp_rows, eps, skip_if_safe, polish=False)
             if status is not None:
                 statuses.append(status)
                 largest = max(largest, len(robots))
@@ -275,17 +277,17 @@ def _solve_lazy(w_nom: np.ndarray, pairs: _Rows, single: _Rows, n: int, eps: flo
                 return statuses, None, largest
             w[robots] = wc
             rough[robots] = status is not None
-        new = ~used & (pairs.lhs(w) > pairs.h)
+        new = ~used & (rows.lhs(w) > rows.h)
         if not new.any():
             if not rough.any():
                 return statuses, w, largest
             for c in np.unique(label[rough]):
-                robots, rows = cluster_qp(label, c)
-                w[robots] = _polish(w[robots], w_nom[robots], rows)
+                robots, qp_rows = cluster_qp(label, c)
+                w[robots] = _polish(w[robots], w_nom[robots], qp_rows)
             rough[:] = False
-            new = ~used & (pairs.lhs(w) > pairs.h)
+            new = ~used & (rows.lhs(w) > rows.h)
             if not new.any():
                 return statuses, w, largest
         used |= new
         dirty[:] = False
-        dirty[pairs.a[new]] = dirty[pairs.b[new]] = True
+        dirty[rows.a[new]] = dirty[rows.b[new]] = True

@@ -4,7 +4,7 @@ import pytest
 
 from sim.robots import SingleIntegrator, Unicycle
 from sim.safety import clusters, create_safety_filter
-from sim.world import Arena
+from sim.world import DT, Arena, World
 
 UNI, SI = Unicycle(), SingleIntegrator()
 # Solved tightly, so that the two paths differ by the solver's tolerance only (the
@@ -39,6 +39,22 @@ def random_team(rng, n, spread, min_gap=0.2):
         towards = np.array([cx, cy]) - q
         u[i] = np.linalg.solve(m.output_jacobian(states[-1]) @ m.g(states[-1]), towards) * rng.uniform(0.5, 3.0)
         u[i] += rng.normal(0.0, 0.3, 2) * m.u_max
+    return models, states, u
+
+
+def jammed_crowd(rng, rows, cols, gap):
+    """rows x cols robots of both kinds on a jittered hexagonal lattice `gap` apart (just outside the
+    safety radius) around the arena's centre, each driven at the centre beyond its limits."""
+    models, states, u = [], [], np.zeros((rows * cols, 2))
+    for k in range(rows * cols):
+        r, q = divmod(k, cols)
+        p = np.array([(q - (cols - 1) / 2 + 0.5 * (r % 2)) * gap, (r - (rows - 1) / 2) * gap * np.sqrt(0.75)])
+        p += rng.uniform(-0.004, 0.004, 2)
+        m = UNI if rng.random() < 0.5 else SI
+        x = m.state_from_output(p, rng.uniform(-np.pi, np.pi))
+        models.append(m)
+        states.append(x)
+        u[k] = np.linalg.solve(m.output_jacobian(x) @ m.g(x), -p) * rng.uniform(2.0, 5.0)
     return models, states, u
 
 
@@ -89,3 +105,76 @@ def test_a_large_cluster_solved_sparse_gives_the_whole_team_inputs(seed, monkeyp
     assert info_split["status"] == info_whole["status"] == "ok"
     assert True in used  # the sparse path ran
     np.testing.assert_allclose(u_split, u_whole, rtol=0, atol=1e-9)
+
+
+def test_a_box_row_joins_the_qp_once_the_answer_violates_it():
+    """A drives into B, parked inside the safety radius: B's share of the escape is beyond its top speed.
+
+    B's box rows are not close to binding at its nominal (zero) input, so they join only after the first
+    round's answer breaks them; the second round's answer is the whole-team QP's, within B's box."""
+    states, models = [np.array([0.0, 0.0]), np.array([0.14, 0.0])], [SI, SI]
+    u = np.array([[0.2, 0.0], [0.0, 0.0]])
+    u_split, info = SPLIT(models, states, u)
+    assert info["status"] == "ok" and info["n_qps"] >= 2
+    assert np.all(np.abs(u_split) <= SI.u_max + 1e-12) and u_split[1, 0] > 0.19  # B escapes at about full speed
+    np.testing.assert_allclose(u_split, WHOLE(models, states, u)[0], rtol=0, atol=1e-9)
+
+
+def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
+    """96 robots driven at one point until they jam (the filter closing the loop, 80 steps): more rows bind
+    than there are inputs, a degenerate active set with no closed-form polish; the lazy, decomposed answer is
+    still the whole team's."""
+    import sim.safety_qp as qp
+
+    world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
+
+    def at_the_centre(w):
+        return np.array([np.clip(np.linalg.solve(m.output_jacobian(x) @ m.g(x), -2.0 * m.output(x)), -m.u_max, m.u_max)
+                         for m, x in zip(w.models, w.states)])
+
+    filt = create_safety_filter()
+    for _ in range(80):
+        u, info = filt(world.models, world.states, at_the_centre(world))
+        assert info["status"] == "ok"
+        world.step(u, DT)
+    binding = []  # per polished QP: (rows binding at PIQP's answer, unknowns)
+    real = qp._polish
+    monkeypatch.setattr(qp, "_polish", lambda w, w_nom, rows, *a: binding.append(
+        (int(np.sum(rows.lhs(w) >= rows.h - 1e-7)), w.size)) or real(w, w_nom, rows, *a))
+    u = at_the_centre(world)
+    u_split, info_split = SPLIT(world.models, world.states, u)
+    assert any(rows > unknowns for rows, unknowns in binding)
+    u_whole, info_whole = WHOLE(world.models, world.states, u)
+    assert info_split["status"] == info_whole["status"] == "ok" and info_split["largest_qp"] >= 90
+    np.testing.assert_allclose(u_split, u_whole, rtol=0, atol=1e-8)
+
+
+def test_a_crowd_too_tight_to_escape_falls_back_to_zero_like_the_whole_team():
+    """60 robots 0.2 m apart: every pair must separate at its margin at once, which the edge robots cannot
+    do at their top speed; the lazy QP finds the infeasibility too and the team stops (never NaN)."""
+    models, states, u = jammed_crowd(np.random.default_rng(5), 6, 10, gap=0.2)
+    for filt in (SPLIT, WHOLE):
+        out, info = filt(models, states, u)
+        assert info["status"] == "fallback" and info["solver_status"] == "PIQP_PRIMAL_INFEASIBLE"
+        np.testing.assert_array_equal(out, np.zeros((60, 2)))
+
+
+def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
+    """_pair_blocks(drop_redundant=True) keeps every pair row _redundant keeps, bit for bit, and builds fewer."""
+    from sim.safety import _output_maps, _pair_blocks, _redundant, _RowSpec
+
+    spec = _RowSpec(0.15, 5.0, 0.08)
+    dropped = 0
+    for seed in range(20):
+        rng = np.random.default_rng(300 + seed)
+        models, states, _ = random_team(rng, int(rng.integers(2, 60)), spread=rng.choice([0.15, 0.4, 1.0]))
+        p, J, c = _output_maps(models, states)
+        u_lim, d = np.array([m.u_max for m in models]), rng.uniform(0.0, 0.1, len(models))
+        c = rng.normal(0.0, 0.02, c.shape)  # some drift, which the early test must allow for
+        full, early = (_pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec, drop_redundant=flag)
+                       for flag in (False, True))
+        kept_full, kept_early = (r.take(~_redundant(r, J, u_lim)) for r in (full, early))
+        for f in ("a", "ga", "b", "gb", "h"):
+            np.testing.assert_array_equal(getattr(kept_early, f), getattr(kept_full, f))
+        dropped += len(full) - len(early)
+    assert dropped > 0
