@@ -59,6 +59,7 @@ import numpy as np
 import piqp
 
 from sim.kinds import RobotModel
+from sim.robot_filter import create_robot_filter as _float_robot_filter
 from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re-exported)
     DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, RECOVERY_GAIN, RECOVERY_SPEED, SUPPORT_SLACK, WALL_TOLERANCE,
     per_kind as _per_kind)
@@ -94,6 +95,33 @@ def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
     p = np.array([m.point(x) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
     return p, np.array([jc[0] for jc in maps], dtype=float).reshape(n, 2, 2), \
         np.array([jc[1] for jc in maps], dtype=float).reshape(n, 2)
+
+
+# Up to this many robots the nominal inputs are first checked in plain floats (_own_filters_pass):
+# exp1's 4 robots in ~0.06 ms instead of ~0.25 ms of small numpy operations; at 24 robots the
+# per-pair Python costs more than the arrays.
+FLOAT_CHECK_UP_TO = 8
+
+
+def _own_filters_pass(check, models: Sequence[RobotModel], xs: Sequence[np.ndarray], u_nom: np.ndarray) -> bool:
+    """Every robot's own plain-float filter (`check`: sim.robot_filter's, zero tolerances, the team's
+    parameters) passes its nominal input, hearing the others at their nominal output velocities w_j = J_j u_j.
+
+    Those are exactly the team's rows: robot i's pair row -e.w_i <= a_ij - (-e.w_j) is the team row
+    -e.(w_i - w_j) <= a_ij, its wall rows and box are the team's, in the same arithmetic written per row
+    (tests/sim/test_robot_filter.py holds the two together). A decision at a row's rounding edge is
+    harmless either way: the QP's answer is then within rounding of u_nom.
+    """
+    states, inputs = [x.tolist() for x in xs], u_nom.tolist()
+    w = []
+    for m, x, (u0, u1) in zip(models, states, inputs):
+        J = m.point_map(x)[0]
+        w.append((J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1))
+    heard = list(zip(models, states, w))
+    for i, (m, x, u) in enumerate(zip(models, states, inputs)):
+        if check(m, x, u, heard[:i] + heard[i + 1:])[0] is not u:
+            return False
+    return True
 
 
 # The QP variable is w_i = J_i u_i, the input's share of p_i' (J is invertible for
@@ -308,7 +336,8 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         ``filter_fn(models, states, u_nominal) -> (u_safe, info)``: models and
         states one per robot (states of each model's n_state), u_nominal and
         u_safe (N, 2) native inputs; info {"status": "ok" | "fallback",
-        "reason", "solver_status", "n_pairs", "qp", "n_qps", "largest_qp"}. On a failed or non-finite
+        "reason", "solver_status", "n_pairs" (pair rows built: 0 when a small team's nominal inputs
+        passed the plain-float check), "qp", "n_qps", "largest_qp"}. On a failed or non-finite
         solve every robot gets zero (status "fallback"). For column arrays
         (rps), wrap it with `sim.columns.pose_filter`.
     """
@@ -325,6 +354,13 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         raise ValueError(f"recovery_speed {recovery_speed} and recovery_gain {recovery_gain} must be >= 0")
     spec = _RowSpec(float(recovery_speed), float(recovery_gain), float(margin_band))
     wall = _per_kind(boundary_disturbance, "boundary_disturbance")
+    # the robots' own filters know only their models' limits
+    float_check = _float_robot_filter(
+        arena=arena, safety_radius=safety_radius, barrier_gain=barrier_gain, boundary_gain=b_gain,
+        boundary_margin=boundary_margin, cubic=cubic, pair_radius=pair_radius, recovery_speed=recovery_speed,
+        recovery_gain=recovery_gain, disturbance_margin=disturbance_margin, margin_band=margin_band,
+        boundary_disturbance=boundary_disturbance, pair_tolerance=0.0, wall_tolerance=0.0) \
+        if skip_if_safe and not limits else None
 
     def filter_fn(models: Sequence[RobotModel], states: Sequence[np.ndarray],
                   u_nominal: np.ndarray) -> tuple[np.ndarray, dict]:
@@ -346,6 +382,8 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             return np.zeros((0, 2)), info
         if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(np.concatenate(xs)))):
             return fallback("non-finite state or command")
+        if float_check is not None and n <= FLOAT_CHECK_UP_TO and _own_filters_pass(float_check, models, xs, u_nom):
+            return u_nom.copy(), info
         u_lim = np.array([limits[m.kind] if m.kind in limits else m.input_limits for m in models],
                          dtype=float).reshape(n, 2)
         d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)

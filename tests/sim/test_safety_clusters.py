@@ -178,3 +178,27 @@ def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
             np.testing.assert_array_equal(getattr(kept_early, f), getattr(kept_full, f))
         dropped += len(full) - len(early)
     assert dropped > 0
+
+
+def test_a_small_teams_plain_float_check_decides_as_the_rows(monkeypatch):
+    """Up to FLOAT_CHECK_UP_TO robots the nominal inputs are checked by the robots' own plain-float filters
+    first: on random small teams (safe and unsafe nominals, some robots near walls) the answers are the
+    numpy rows' bit for bit, passed or filtered alike; a disturbance margin per kind and a wall bound too."""
+    import sim.safety as safety
+
+    filters = [SPLIT, create_safety_filter(disturbance_margin={"unicycle": 0.03},
+                                           boundary_disturbance={"single_integrator": 0.1})]
+    cases = []
+    for seed in range(60):
+        rng = np.random.default_rng(400 + seed)
+        models, states, u = random_team(rng, int(rng.integers(1, safety.FLOAT_CHECK_UP_TO + 1)),
+                                        spread=rng.choice([0.15, 0.4, 1.0]))
+        cases.append((filters[seed % 2], models, states, u * rng.choice([0.02, 0.2, 1.0])))
+    fast = [filt(m, s, u) for filt, m, s, u in cases]
+    monkeypatch.setattr(safety, "FLOAT_CHECK_UP_TO", 0)
+    rows = [filt(m, s, u) for filt, m, s, u in cases]
+    for (u_fast, i_fast), (u_rows, i_rows) in zip(fast, rows):
+        np.testing.assert_array_equal(u_fast, u_rows)
+        assert i_fast["qp"] == i_rows["qp"] and i_fast["status"] == i_rows["status"] == "ok"
+    passed = sum(not i["qp"] for _, i in rows)
+    assert 0 < passed < len(cases)  # both decisions were taken
