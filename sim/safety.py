@@ -410,7 +410,9 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
             statuses, w, largest = _solve_lazy(w_nom, _Rows.concat([pairs, walls, box]), n, eps, skip_if_safe)
         else:
-            status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False)
+            # the reference: PIQP's dense solver on every row at once
+            status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False,
+                                         sparse=False)
             statuses, largest = [status], n
         bad = [name for name in statuses if name != piqp.PIQP_SOLVED.name]
         info.update(qp=True, solver_status=bad[0] if bad else (statuses[0] if statuses else None),

@@ -224,14 +224,15 @@ def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
     return [np.flatnonzero(label == c) for c in np.unique(label)]
 
 
-def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: bool, polish: bool = True):
+def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: bool, polish: bool = True,
+                     sparse: bool | None = None):
     """(status name or None, w (k, 2)) for one filter QP over w_nom (k, 2); w None on a failed or non-finite solve.
 
-    k * 2 >= SPARSE_FROM variables go to PIQP's sparse solver, built from the rows as they are."""
+    sparse None: k * 2 >= SPARSE_FROM variables go to PIQP's sparse solver, built from the rows as they are."""
     if skip_if_safe and np.all(rows.lhs(w_nom) <= rows.h):
         return None, w_nom.copy()
     k = len(w_nom)
-    sparse = 2 * k >= SPARSE_FROM
+    sparse = 2 * k >= SPARSE_FROM if sparse is None else sparse
     status, w = _solve(w_nom.ravel(), rows.csc(k) if sparse else rows.dense(k), rows.h, eps, sparse)
     if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
         return status.name, None
