@@ -51,15 +51,19 @@ class _Rows:
         return _Rows(index[self.a], self.ga, index[self.b], self.gb, self.h)
 
     def csc(self, n: int):
-        """The rows as a scipy CSC matrix (R, 2n), no explicit zeros (a one-robot row's g_b)."""
+        """The rows as a scipy CSC matrix (R, 2n), no explicit zeros (a one-robot row's g_b), built as CSC
+        directly (a COO matrix's conversion costs twice as much)."""
         from scipy import sparse as sp
 
-        r = np.repeat(np.arange(len(self)), 2)
-        rows, cols = np.concatenate([r, r]), np.concatenate([(2 * self.a[:, None] + [0, 1]).ravel(),
-                                                              (2 * self.b[:, None] + [0, 1]).ravel()])
-        data = np.concatenate([self.ga.ravel(), self.gb.ravel()])
+        cols = np.concatenate([2 * self.a[:, None] + [0, 1], 2 * self.b[:, None] + [0, 1]], axis=1).ravel()
+        data = np.concatenate([self.ga, self.gb], axis=1).ravel()
+        rows = np.repeat(np.arange(len(self)), 4)
         keep = data != 0.0
-        return sp.csc_matrix((data[keep], (rows[keep], cols[keep])), shape=(len(self), 2 * n))
+        cols, data, rows = cols[keep], data[keep], rows[keep]
+        order = np.argsort(cols * len(self) + rows, kind="stable")  # by column, then row
+        indptr = np.zeros(2 * n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(cols, minlength=2 * n), out=indptr[1:])
+        return sp.csc_matrix((data[order], rows[order], indptr), shape=(len(self), 2 * n))
 
     def dense(self, n: int) -> np.ndarray:
         """The rows as a dense (R, 2n) matrix."""
@@ -98,8 +102,8 @@ def _solve(w_nom: np.ndarray, G, h: np.ndarray, eps: float, sparse: bool = False
     if sparse:
         from scipy import sparse as sp
 
-        solver.setup(sp.identity(n, format="csc") * 2.0, -2.0 * w_nom, None, None, sp.csc_matrix(G), None,
-                     h.astype(float))
+        P = sp.csc_matrix((np.full(n, 2.0), np.arange(n), np.arange(n + 1)), shape=(n, n))  # 2 I
+        solver.setup(P, -2.0 * w_nom, None, None, sp.csc_matrix(G), None, h.astype(float))
     else:
         solver.setup(np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None,
                      np.asfortranarray(G), None, h.astype(float))
