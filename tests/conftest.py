@@ -20,6 +20,34 @@ CLI = [sys.executable, "-m", "mrta.cli"]
 # its exit stats, nobody killed); only a process that hangs runs into this and fails it.
 GRACE = 30.0
 
+# pytest-xdist (`make test` runs `-n 2 --dist loadgroup`): each test file is one group, run whole by one worker
+# (a module-scoped run is made once), except files that must share a worker: one expensive run read by
+# several files, or a host-wide resource two workers would both take (ROS 2 domain ids, namespaces and bridges).
+SHARED_GROUPS = {
+    "tests/system/test_experiments.py": "experiments",  # test_online.py reads exp1's baseline run from it
+    "tests/system/test_online.py": "experiments",
+    "tests/system/test_network_faults.py": "netns",  # both build network namespaces and bridges
+    "tests/system/test_secure.py": "netns",
+}
+# The longest groups first, so that the other worker fills in with the many short files (the ones named here take
+# minutes; the order of the rest is the collection order).
+FIRST = ("experiments", "tests/ros2", "netns", "tests/system/test_faults.py", "tests/system/test_track.py")
+
+
+def _group(item) -> str:
+    path = Path(str(item.fspath)).resolve().relative_to(Path(__file__).resolve().parents[1]).as_posix()
+    if path.startswith("tests/ros2/"):
+        return "tests/ros2"  # one ROS 2 domain allocator (tests/ros2/conftest.py) for all of them
+    return SHARED_GROUPS.get(path, path)
+
+
+def pytest_collection_modifyitems(config, items):
+    groups = {id(item): _group(item) for item in items}
+    rank = {g: i for i, g in enumerate(FIRST)}
+    items.sort(key=lambda item: rank.get(groups[id(item)], len(FIRST)))  # stable: the rest keep their order
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(groups[id(item)]))
+
 
 @pytest.fixture(scope="session")
 def child_env() -> dict:

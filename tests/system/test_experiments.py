@@ -1,19 +1,15 @@
 """The paper's claims (sec. V), measured from the traces of `mrta run exp1/exp2 --mode both`.
 
-Each experiment runs once per session through the command line, as a user
-would; every test reads the written trace.csv and summary.json back.
+Each experiment runs once per session through the command line, as a user would (the
+`paper_runs` fixture of tests/system/conftest.py: test_online.py reads exp1's baseline from it
+too); every test reads the written trace.csv and summary.json back.
 Thresholds are stated here, next to the claim they decide.
 """
-import json
-import os
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
 from mrta.run.summary import ENERGY_THRESHOLD, S_ZERO, takeover_time, task_changes, zero_hits
-from mrta.run.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
+from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
 
 pytestmark = pytest.mark.system
 
@@ -21,49 +17,18 @@ FOCUS_S_FLOOR = 0.5  # exp1 robust: r1's specialization for its task stays above
 DONE_ENERGY = 0.01  # exp2: a task is completed when its holder's energy is below this (10 cm)
 
 
-@pytest.fixture(scope="session")
-def runs(tmp_path_factory):
-    """Both experiments at once (one process each: two cores; the runs are deterministic, so running them
-    side by side changes nothing but the wall time)."""
-    out = tmp_path_factory.mktemp("experiments")
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
-    result = {}
-    procs = {}
-    for exp in ("exp1", "exp2"):  # output to files: a full pipe would stall a run
-        with open(out / f"{exp}.out", "w") as fo, open(out / f"{exp}.err", "w") as fe:
-            procs[exp] = subprocess.Popen([sys.executable, "-m", "mrta.cli", "run", exp, "--mode", "both", "--out",
-                                           str(out / exp)], stdout=fo, stderr=fe, env=env)
-    try:
-        for p in procs.values():
-            p.wait(timeout=1200)
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    for exp, p in procs.items():
-        stdout, stderr = ((out / f"{exp}.{k}").read_text() for k in ("out", "err"))
-        assert p.returncode == 0, stderr[-3000:]
-        assert "E_sum final" in stdout  # the summary table
-        for mode in ("robust", "baseline"):
-            d = out / exp / mode
-            result[exp, mode] = (load_trace(d / "trace.csv"), json.loads((d / "summary.json").read_text()), d)
-        result[exp, "dir"] = out / exp
-    return result
-
-
 @pytest.mark.parametrize("exp", ["exp1", "exp2"])
-def test_outputs_written(runs, exp):
+def test_outputs_written(paper_runs, exp):
     for mode in ("robust", "baseline"):
-        _, summary, d = runs[exp, mode]
+        _, summary, d = paper_runs[exp, mode]
         for name in ("trace.csv", "summary.json", "recording.rrd", "arena.png", "energy.png", "specialization.png"):
             assert (d / name).stat().st_size > 1000, name
     for name in ("energy_comparison.png", "specialization_comparison.png"):
-        assert (runs[exp, "dir"] / name).stat().st_size > 10000
+        assert (paper_runs[exp, "dir"] / name).stat().st_size > 10000
 
 
-def test_exp1_robust_energy_goes_to_zero_and_specialization_stays_high(runs):
-    data, summary, _ = runs["exp1", "robust"]
+def test_exp1_robust_energy_goes_to_zero_and_specialization_stays_high(paper_runs):
+    data, summary, _ = paper_runs["exp1", "robust"]
     t, e = energy_sum_series(data)
     assert e[-1] < ENERGY_THRESHOLD, f"final energy sum {e[-1]:.3g}"
     _, s = own_task_specialization(data, "r1")
@@ -71,24 +36,24 @@ def test_exp1_robust_energy_goes_to_zero_and_specialization_stays_high(runs):
     assert np.all(np.isfinite(s))  # r1 holds a task at every step
 
 
-def test_exp1_baseline_energy_does_not_go_to_zero(runs):
-    data, _, _ = runs["exp1", "baseline"]
+def test_exp1_baseline_energy_does_not_go_to_zero(paper_runs):
+    data, _, _ = paper_runs["exp1", "baseline"]
     t, e = energy_sum_series(data)
-    t_r, e_r = energy_sum_series(runs["exp1", "robust"][0])
+    t_r, e_r = energy_sum_series(paper_runs["exp1", "robust"][0])
     first_robust = t_r[np.argmax(e_r < ENERGY_THRESHOLD)]
     # over the same time, and after the robust run got there, the baseline stays above it
     assert np.all(e[t >= first_robust] >= ENERGY_THRESHOLD) or e[-1] >= ENERGY_THRESHOLD
     assert e[-1] >= ENERGY_THRESHOLD
 
 
-def test_exp1_baseline_specialization_cycles(runs):
+def test_exp1_baseline_specialization_cycles(paper_runs):
     """s decays to ~0, r1 is handed another task, whose s decays again: at least twice.
 
     A robot's share only stops counting once its s is exactly 0, so the hand-over
     can lag the fall below S_ZERO; what is measured is every change of task away
     from a task whose specialization had fallen to ~0 (<= S_ZERO).
     """
-    data, _, _ = runs["exp1", "baseline"]
+    data, _, _ = paper_runs["exp1", "baseline"]
     assert len(zero_hits(data, "r1")) >= 2
     rs = robot_series(data, "r1")
     handovers = []
@@ -104,8 +69,8 @@ def test_exp1_baseline_specialization_cycles(runs):
 
 
 @pytest.mark.parametrize("mode", ["robust", "baseline"])
-def test_exp2_quadcopter_takes_over_and_completes_the_ground_robots_task(runs, mode):
-    data, _, _ = runs["exp2", mode]
+def test_exp2_quadcopter_takes_over_and_completes_the_ground_robots_task(paper_runs, mode):
+    data, _, _ = paper_runs["exp2", mode]
     ground_task = robot_series(data, "ground")["task"][0]
     when = takeover_time(data, "ground", ["quad_top", "quad_bottom"])
     assert when is not None, "no quadcopter ever took the ground robot's task"
@@ -114,18 +79,18 @@ def test_exp2_quadcopter_takes_over_and_completes_the_ground_robots_task(runs, m
     assert min(robot_series(data, q)["energy"][-1] for q in holders) < DONE_ENERGY
 
 
-def test_exp2_robust_reallocates_later_than_baseline(runs):
+def test_exp2_robust_reallocates_later_than_baseline(paper_runs):
     quads = ["quad_top", "quad_bottom"]
-    t_robust = takeover_time(runs["exp2", "robust"][0], "ground", quads)
-    t_base = takeover_time(runs["exp2", "baseline"][0], "ground", quads)
+    t_robust = takeover_time(paper_runs["exp2", "robust"][0], "ground", quads)
+    t_base = takeover_time(paper_runs["exp2", "baseline"][0], "ground", quads)
     assert t_robust is not None and t_base is not None
     assert t_robust > t_base, f"robust {t_robust:.2f} s, baseline {t_base:.2f} s"
 
 
 @pytest.mark.parametrize("exp", ["exp1", "exp2"])
 @pytest.mark.parametrize("mode", ["robust", "baseline"])
-def test_safe_and_finite(runs, exp, mode):
-    data, summary, _ = runs[exp, mode]
+def test_safe_and_finite(paper_runs, exp, mode):
+    data, summary, _ = paper_runs[exp, mode]
     assert summary["safety"]["collisions"] == 0
     assert summary["safety"]["out_of_arena"] == 0
     assert summary["safety"]["limit_violations"] == 0

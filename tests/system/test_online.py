@@ -65,15 +65,16 @@ def online_run(tmp_path_factory, child_env):
 
 @pytest.fixture(scope="module")
 def online(online_run, baseline, prefix):
-    """The online run's trace and summary (the in-process runs first, while it runs)."""
+    """The online run's trace and summary (the in-process prefix run first, while it runs)."""
     proc, out = online_run
     assert proc.wait(timeout=900) == 0, (out / "stderr.txt").read_text()[-4000:]
     return {"data": load_trace(out / "trace.csv"), "summary": json.loads((out / "summary.json").read_text())}
 
 
 @pytest.fixture(scope="module")
-def baseline(online_run):
-    return run_embedded(load_scenario("exp1"), "baseline", 0).trace.arrays()
+def baseline(online_run, paper_runs):
+    """exp1's baseline trace: test_experiments.py's run (tests/system/conftest.py), made once per session."""
+    return paper_runs["exp1", "baseline"][0]
 
 
 @pytest.fixture(scope="module")
