@@ -23,14 +23,18 @@ demo: setup
 	OPENBLAS_NUM_THREADS=1 $(BIN)/mrta run exp2 --mode both --out $(OUT)/exp2
 	@echo "plots and recordings in $(OUT)/exp1 and $(OUT)/exp2"
 
+# Two pytest-xdist workers, each running one test file (or group of files, tests/conftest.py) at a time, the
+# longest groups first: a real-time test waits on the clock while the other worker computes.
+XDIST := -n 2 --dist loadgroup --no-loadscope-reorder
+
 # Every test, the slow system tests included (what CI runs); the 25 slowest listed at the end (CI's time budget:
-# 10 min on 2 quiet cores).
+# 10 min on 2 quiet cores). MEASURED
 test: setup
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q --durations=25
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) --durations=25
 
 # The fast part alone, for development.
 test-fast: setup
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -m "not system"
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) -m "not system"
 
 # The ROS 2 tests alone (a TurtleBot-like rclpy robot as a team member); part of `make test` too.
 test-ros2: setup
