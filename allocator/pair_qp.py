@@ -73,6 +73,12 @@ def _clip(x, lo, hi):
 
 
 @_jit
+def _violation(y, two_wd):
+    """How far a kink row's multiplier is outside [0, 2 w delta]."""
+    return -y if y < 0 else (y - two_wd if y > two_wd else 0.0)
+
+
+@_jit
 def _dual_value(g, r, w, um0, um1, m, lam, mu, sum_mu, kappa, dmax):
     """q(lambda, mu) = min over the boxes of the Lagrangian: a lower bound on the pair's cost for any lambda, mu >= 0."""
     v0 = v1 = vr = 0.0  # sum_n lambda_n (g0, g1, r)_n
@@ -284,15 +290,12 @@ def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, 
         # at the minimiser but not certified: release the kink row whose multiplier is worst
         # (below 0: the row itself does not bind, the priority row sets delta_n; above 2 w delta:
         # the priority row does not bind)
-        worst, worst_v, high = -1, 0.0, False
-        for k, yk, on in ((k1, y1, kink1), (k2, y2, kink2)):
-            if on:
-                v = -yk if yk < 0 else (yk - two_wd[k] if yk > two_wd[k] else 0.0)
-                if v > worst_v:
-                    worst, worst_v, high = k, v, yk > two_wd[k]
+        v1 = _violation(y1, two_wd[k1]) if kink1 else 0.0
+        v2 = _violation(y2, two_wd[k2]) if kink2 else 0.0
+        worst = -1 if v1 <= 0 and v2 <= 0 else (k2 if v2 > v1 else k1)
         has_viol = worst >= 0
         if at_min and has_viol:
-            isK[worst], isR[worst] = False, high
+            isK[worst], isR[worst] = False, (y2 if worst == k2 else y1) > two_wd[worst]
         # the top row blocked (T -> S at t = 0, S -> T at a_m = 0) or wants to be slack: rows re-read
         top_neg = at_min and not has_viol and top_on and y0 < 0
         if by_top or top_neg:
