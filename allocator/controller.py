@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from allocator.miqp import solve
 from allocator.problem import Params, Problem
-from allocator.rows import Gamma, team_rows, team_values
+from allocator.rows import Gamma, TeamTerms, robot_terms, team_rows
 from allocator.specialization import BETA, progress_gaps, update_specialization
 from allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
 from sim.columns import inputs_from_columns, states_from_poses, team_models
@@ -150,6 +150,7 @@ class _Memory:
     x: np.ndarray | None = None
     u: np.ndarray | None = None
     psi: np.ndarray | None = None
+    terms: tuple | None = None  # allocator.rows.robot_terms at x: the next update's predictions start there
 
 
 @dataclass
@@ -178,6 +179,10 @@ class Decision:
         Wall time of the MIQP solve, s.
     stats : dict
         Solver statistics (QP solves, bound rounds).
+    points : ndarray, shape (N, 2), optional
+        The robots' output points at the step's states, m.
+    h : ndarray, shape (N, M), optional
+        Every task's h = -V at those points and the step's time (the trace's energy is -h of the held task).
     """
 
     ids: list
@@ -189,6 +194,8 @@ class Decision:
     objective: float
     solve_time: float
     stats: dict = field(default_factory=dict)
+    points: np.ndarray | None = None
+    h: np.ndarray | None = None
 
     def tasks(self, task_ids: Sequence[str]) -> dict:
         """{robot id: allocated task id, or None}, task ids from `TeamConfig.task_ids`."""
@@ -245,7 +252,7 @@ class AdaptiveAllocator:
             self.memory[rid] = _Memory(s=self.initial_s.get(rid, np.ones(M)).copy())
         return self.memory[rid]
 
-    def _update_specializations(self, ids, models, states, t, h_now) -> None:
+    def _update_specializations(self, ids, models, t, h_now) -> None:
         cfg = self.config
         idx = [i for i, rid in enumerate(ids) if (m := self._memory(rid)).x is not None and m.u is not None
                and m.top >= 0]
@@ -254,7 +261,7 @@ class AdaptiveAllocator:
         mems = [self._memory(ids[i]) for i in idx]
         psis = [m.psi for m in mems] if cfg.mode == "robust" else None
         dh = progress_gaps([models[i] for i in idx], [m.x for m in mems], [m.u for m in mems], h_now[idx],
-                           cfg.tasks, cfg.dt, psis, t)
+                           cfg.tasks, cfg.dt, psis, t, terms_prev=TeamTerms([m.terms for m in mems]))
         alpha = np.zeros(dh.shape)
         alpha[np.arange(len(idx)), [m.top for m in mems]] = 1.0
         for m, s in zip(mems, update_specialization(np.array([m.s for m in mems]), alpha, dh, cfg.beta)):
@@ -292,11 +299,13 @@ class AdaptiveAllocator:
         ids = list(ids)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
-        values = team_values(models, states, cfg.tasks, t)  # h at this step's states: rows and the update
-        self._update_specializations(ids, models, states, t, values[0])
+        robots = [robot_terms(m, x) for m, x in zip(models, states)]  # once per step: rows, trace, next update
+        terms = TeamTerms(robots)
+        values = cfg.tasks.values(terms.points, t)  # h at this step's states: rows and the update
+        self._update_specializations(ids, models, t, values[0])
         if cfg.mode == "baseline" or psis is None:
             psis = [None] * len(ids)
-        Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values)
+        Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values, terms=terms)
         s = self.specializations(ids)
         # The remembered tops are both the search's seed and, for params.switch_cost,
         # the previous allocation (-1 for a robot that just joined or had no task).
@@ -321,10 +330,11 @@ class AdaptiveAllocator:
             self.events["nonfinite_commands"] += int(bad.sum())
             u[bad] = 0.0
             w = np.where(bad[:, None], 0.0, w)
-        for rid, x, psi, m in zip(ids, states, psis, top):
+        for rid, rt, psi, m in zip(ids, robots, psis, np.asarray(top).tolist()):
             mem = self._memory(rid)
-            mem.x, mem.psi, mem.top, mem.u = np.array(x, dtype=float), psi, int(m), None
-        self.last_decision = Decision(ids, np.asarray(top), w, u, s, status, objective, solve_time, stats)
+            mem.x, mem.psi, mem.top, mem.u, mem.terms = np.array(rt[0]), psi, int(m), None, rt
+        self.last_decision = Decision(ids, np.asarray(top), w, u, s, status, objective, solve_time, stats,
+                                      terms.points, values[0])
         return self.last_decision
 
     def commit(self, ids: Sequence[str], u_applied: ArrayLike) -> None:

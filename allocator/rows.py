@@ -58,9 +58,51 @@ class Gamma:
         return self.gain * np.cbrt(h)
 
 
+class TeamTerms:
+    """What the rows and the specialization update need of the robots' states, computed once per step.
+
+    From each kind's float maps (RobotModel.point, point_map; math.cos/sin, no small numpy arrays per
+    robot): xs, the states as float lists; points (N, 2), the output points p(x); drift (N, 2) and
+    input_maps (N, 2, 2): the output point moves at p' = input_maps u + drift (dp/dx f(x), dp/dx g(x)).
+    A non-finite state (math.cos(inf) raises) gives NaN terms, as numpy's cos would.
+    """
+
+    __slots__ = ("xs", "points", "drift", "input_maps")
+
+    def __init__(self, robots: list):
+        """robots: robot_terms(model, x) per robot."""
+        n = len(robots)
+        self.xs = [r[0] for r in robots]
+        self.points = np.array([r[1] for r in robots], dtype=float).reshape(n, 2)
+        self.input_maps = np.array([r[2] for r in robots], dtype=float).reshape(n, 2, 2)
+        self.drift = np.array([r[3] for r in robots], dtype=float).reshape(n, 2)
+
+    @classmethod
+    def of(cls, models, states) -> "TeamTerms":
+        return cls([robot_terms(m, x) for m, x in zip(models, states)])
+
+
+_NAN_TERMS = ((math.nan, math.nan), (math.nan,) * 4, (math.nan, math.nan))
+
+
+def robot_terms(model: RobotModel, x) -> tuple:
+    """(x as a float list, p (2 floats), dp/dx g(x) row-major (4 floats), dp/dx f(x) (2 floats)): TeamTerms' row."""
+    xl = np.asarray(x, dtype=float).tolist()
+    try:
+        p = model.point(xl)
+        J, c = model.point_map(xl)
+    except (ValueError, OverflowError):  # math.cos(+-inf)
+        return (xl, *_NAN_TERMS)
+    return xl, p, J, c
+
+
+def output_disturbance(model: RobotModel, x, psi) -> np.ndarray:
+    """The hull vertices psi (p, n_state) as pushes on the output point: dp/dx psi_k, shape (p, 2)."""
+    return np.asarray(psi, dtype=float) @ model.output_jacobian(x).T
+
+
 def _values(model: RobotModel, x: np.ndarray, tasks: TaskSet, t: float | None):
-    p = model.output(x)
-    h, grad_p, dh_dt = tasks.values(p, t)
+    h, grad_p, dh_dt = tasks.values(TeamTerms.of([model], [x]).points[0], t)
     grad_x = grad_p @ model.output_jacobian(x)  # chain rule through p(x)
     return h, grad_p, grad_x, dh_dt
 
@@ -75,44 +117,50 @@ def task_values(model: RobotModel, x: np.ndarray, tasks, t: float | None = None)
 
 def energies(model: RobotModel, x: np.ndarray, tasks, t: float | None = None) -> np.ndarray:
     """V_j = -h_j for every task (||p - goal_j||^2 for go-to-goal)."""
-    return as_task_set(tasks).energies(model.output(x), t)
+    return as_task_set(tasks).energies(TeamTerms.of([model], [x]).points[0], t)
 
 
-def worst_disturbance_term(grad_x: np.ndarray, psi: np.ndarray | None) -> np.ndarray:
-    """min_k grad h_j^T psi_k for every task j (0 without a disturbance model)."""
+def worst_disturbance_term(grad: np.ndarray, psi: np.ndarray | None) -> np.ndarray:
+    """min_k grad h_j^T psi_k for every task j (0 without a disturbance model).
+
+    grad (M, n) and psi (p, n) in one space: the state's (grad_x h, Psi) or the output point's
+    (grad_p h, output_disturbance), the same number up to rounding (grad_x h = grad_p h dp/dx).
+    """
     if psi is None or len(psi) == 0:
-        return np.zeros(grad_x.shape[0])
-    return np.min(grad_x @ np.asarray(psi, dtype=float).T, axis=1)
+        return np.zeros(grad.shape[0])
+    return np.min(grad @ np.asarray(psi, dtype=float).T, axis=1)
 
 
 def robot_rows(model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.ndarray | None = None,
                t: float | None = None):
     """(Lg (M, 2), r (M,)) for one robot in output-velocity space at time t; psi (p, n) gives the robust rows (eq. (12))."""
-    h, grad_p, grad_x, dh_dt = _values(model, x, as_task_set(tasks), t)
-    Lf = grad_x @ model.f(x)
-    r = -Lf - dh_dt - gamma(h) - worst_disturbance_term(grad_x, psi)
-    return grad_p, r
+    Lg, r = team_rows([model], [x], tasks, gamma, [psi], t)
+    return Lg[0], r[0]
 
 
-def team_values(models, states, tasks, t: float | None = None):
+def team_values(models, states, tasks, t: float | None = None, terms: TeamTerms | None = None):
     """h (N, M), grad_p h (N, M, 2), dh/dt (N, M) of every task for every robot: one task evaluation for the team.
 
     Each robot's values are the ones task_values gives it alone (the same arithmetic, batched).
+    terms: TeamTerms.of(models, states) when the caller has them already.
     """
-    points = np.array([m.output(x) for m, x in zip(models, states)], dtype=float).reshape(len(models), 2)
-    return as_task_set(tasks).values(points, t)
+    terms = terms if terms is not None else TeamTerms.of(models, states)
+    return as_task_set(tasks).values(terms.points, t)
 
 
-def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None, values=None):
+def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None, values=None,
+              terms: TeamTerms | None = None):
     """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M), equal to robot_rows robot by robot.
 
-    values: team_values(models, states, tasks, t) when the caller has them already.
+    In output-point space: grad_x h . f(x) = grad_p h . (dp/dx f(x)), and the robust term is the
+    worst of grad_p h over the vertices' pushes on the output point (output_disturbance).
+    values: team_values(models, states, tasks, t), terms: TeamTerms.of(models, states), when the
+    caller has them already.
     """
-    h, grad_p, dh_dt = values if values is not None else team_values(models, states, tasks, t)
-    psis = psis if psis is not None else [None] * len(models)
-    g = gamma(h)
-    r = np.empty(h.shape)
-    for i, (model, x, psi) in enumerate(zip(models, states, psis)):
-        grad_x = grad_p[i] @ model.output_jacobian(x)  # chain rule through p(x)
-        r[i] = -(grad_x @ model.f(x)) - dh_dt[i] - g[i] - worst_disturbance_term(grad_x, psi)
+    terms = terms if terms is not None else TeamTerms.of(models, states)
+    h, grad_p, dh_dt = values if values is not None else team_values(models, states, tasks, t, terms)
+    r = -(grad_p * terms.drift[:, None, :]).sum(-1) - dh_dt - gamma(h)
+    for i, psi in enumerate(psis if psis is not None else ()):
+        if psi is not None and len(psi):
+            r[i] -= worst_disturbance_term(grad_p[i], output_disturbance(models[i], states[i], psi))
     return grad_p, r

@@ -26,9 +26,9 @@ from __future__ import annotations
 
 from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
-from allocator.rows import task_values, worst_disturbance_term
+from allocator.rows import TeamTerms, output_disturbance, task_values, worst_disturbance_term
 from allocator.tasks import as_task_set
-from sim.kinds import RobotModel, nominal_step
+from sim.kinds import RobotModel
 
 BETA = 1.0  # default update rate beta_1, 1 / (unit of h = m^2): s falls by 0.1 per 0.1 m^2 of missed progress
 
@@ -49,28 +49,41 @@ def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_no
 
 
 def progress_gaps(models, xs_prev, us_prev, h_now: np.ndarray, tasks, dt: float, psis_prev=None,
-                  t: float | None = None) -> np.ndarray:
+                  t: float | None = None, terms_prev: TeamTerms | None = None) -> np.ndarray:
     """progress_gap for N robots at once: dh (N, M); h_now (N, M) at their states now and t.
 
     psis_prev: one Psi or None per robot (robust where given), or None (baseline for all).
-    The baseline's predicted states go through one task evaluation for the team (the same values
-    robot by robot: allocator.tasks.TaskSet.values).
+    terms_prev: allocator.rows.TeamTerms.of(models, xs_prev), when the caller kept them from the last step.
+    One task evaluation for the baseline robots' predicted states and one for the robust robots'
+    previous states (the same values robot by robot: allocator.tasks.TaskSet.values). The robust
+    prediction is in output-point space: grad_x h . xdot = grad_p h . p', p' = dp/dx g u + dp/dx f.
     """
     tasks = as_task_set(tasks)
     psis_prev = [None] * len(models) if psis_prev is None else psis_prev
+    terms = terms_prev if terms_prev is not None else TeamTerms.of(models, xs_prev)
     dh = np.empty(np.shape(h_now))
     plain = [i for i, psi in enumerate(psis_prev) if psi is None]
-    if plain:
-        points = np.array([models[i].output(nominal_step(models[i], xs_prev[i], us_prev[i], dt)) for i in plain],
-                          dtype=float).reshape(len(plain), 2)
-        dh[plain] = h_now[plain] - tasks.values(points, t)[0]
-    for i, psi in enumerate(psis_prev):
-        if psi is not None:
-            model, x_prev = models[i], xs_prev[i]
-            h, _, grad_x = task_values(model, x_prev, tasks, t)
-            xdot = model.f(x_prev) + model.g(x_prev) @ us_prev[i]
-            dh[i] = h_now[i] - (h + dt * (grad_x @ xdot) + dt * worst_disturbance_term(grad_x, psi))
+    robust = [i for i, psi in enumerate(psis_prev) if psi is not None]
+    if plain:  # the nominal Euler step (RobotModel.moved), in floats
+        points = [_predicted_point(models[i], terms.xs[i], us_prev[i], dt) for i in plain]
+        dh[plain] = h_now[plain] - tasks.values(np.array(points, dtype=float).reshape(len(plain), 2), t)[0]
+    if robust:
+        h, grad_p, _ = tasks.values(terms.points[robust], t)
+        u = np.array([us_prev[i] for i in robust], dtype=float).reshape(len(robust), 2)
+        p_dot = (terms.input_maps[robust] * u[:, None, :]).sum(-1) + terms.drift[robust]
+        pred = h + dt * (grad_p * p_dot[:, None, :]).sum(-1)
+        for j, i in enumerate(robust):
+            pred[j] += dt * worst_disturbance_term(grad_p[j], output_disturbance(models[i], terms.xs[i],
+                                                                                 psis_prev[i]))
+        dh[robust] = h_now[robust] - pred
     return dh
+
+
+def _predicted_point(model: RobotModel, x: list, u, dt: float) -> tuple:
+    try:
+        return model.point(model.moved(x, (float(u[0]), float(u[1])), dt))
+    except (ValueError, OverflowError):  # math.cos(+-inf): as numpy's cos, NaN (then dh teaches nothing)
+        return (float("nan"), float("nan"))
 
 
 def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta: float) -> np.ndarray:

@@ -21,6 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from allocator.controller import AdaptiveAllocator, Decision
+from allocator.rows import TeamTerms
 from allocator.tasks import TaskSet
 from sim.kinds import heading
 
@@ -48,18 +49,23 @@ def trace_rows(k: int, t: float, ids: Sequence[str], models, states, decision: D
     s_keys = [f"s_{tid}" for tid in tasks.ids]
     u_l, w_l = np.asarray(u_safe).tolist(), np.asarray(decision.w).tolist()
     s_l, tops = np.asarray(decision.s).tolist(), np.asarray(decision.top).tolist()
-    points = np.array([model.output(x) for model, x in zip(models, states)], dtype=float).reshape(len(ids), 2)
-    energy = tasks.energies(points, t).tolist()  # one evaluation for the team (the same values robot by robot)
+    if decision.points is not None and decision.h is not None:  # the step's own points and task values
+        points, h = decision.points, decision.h
+    else:
+        points = TeamTerms.of(models, states).points
+        h = tasks.values(points, t)[0]
+    energy = (-h).tolist()  # TaskSet.energies, from the team's one evaluation
     p_l = points.tolist()
+    task_ids, status = tasks.ids, decision.status
     rows = []
     for i, (rid, model, x) in enumerate(zip(ids, models, states)):
-        p = p_l[i]
-        m = int(tops[i])
-        row = {"step": k, "t": t, "robot": rid, "kind": model.kind, "x": float(x[0]), "y": float(x[1]),
-               "theta": heading(model, x), "px": p[0], "py": p[1],
-               "task": tasks.ids[m] if m >= 0 else "",
+        p, m, u, w = p_l[i], tops[i], u_l[i], w_l[i]
+        xl = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+        row = {"step": k, "t": t, "robot": rid, "kind": model.kind, "x": xl[0], "y": xl[1],
+               "theta": heading(model, xl), "px": p[0], "py": p[1],
+               "task": task_ids[m] if m >= 0 else "",
                "energy": energy[i][m] if m >= 0 else 0.0,
-               "u1": u_l[i][0], "u2": u_l[i][1], "wx": w_l[i][0], "wy": w_l[i][1], "solver": decision.status}
+               "u1": u[0], "u2": u[1], "wx": w[0], "wy": w[1], "solver": status}
         row.update(zip(s_keys, s_l[i]))
         rows.append(row)
     return rows

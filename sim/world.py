@@ -8,7 +8,9 @@ floats, which an agent's simulated body steps with too. Everything is determinis
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -64,16 +66,27 @@ class World:
         if not np.all(np.isfinite(u_cmd)):
             # Refuse loudly rather than poison every later state with NaN.
             raise ValueError(f"non-finite command at step {self.k}: {u_cmd}")
-        new, u_app, u_dist, xdot = [], np.zeros((self.n, 2)), np.zeros((self.n, 2)), []
-        for i, (m, x) in enumerate(zip(self.models, self.states)):
-            s = true_step(m, x, u_cmd[i], dt, self.regions)  # the one physics, as an agent's SimBody steps
-            new.append(np.array(s.x))
-            u_app[i], u_dist[i] = s.u, s.u_d
-            xdot.append(np.array(s.xdot))
-        self.states = new
+        # the one physics, as an agent's SimBody steps (Python floats in, the same numbers as from arrays)
+        steps = [true_step(m, x.tolist(), u, dt, self.regions)
+                 for m, x, u in zip(self.models, self.states, u_cmd.tolist())]
+        self.states = [np.array(s.x) for s in steps]
         self.t += dt
         self.k += 1
-        return StepResult([x.copy() for x in new], u_app, u_dist, xdot)
+        return StepResult([x.copy() for x in self.states], np.array([s.u for s in steps]).reshape(self.n, 2),
+                          np.array([s.u_d for s in steps]).reshape(self.n, 2), [np.array(s.xdot) for s in steps])
+
+
+def _point(model: RobotModel, x) -> tuple:
+    try:
+        return model.point(np.asarray(x, dtype=float).tolist())
+    except (ValueError, OverflowError):  # math.cos(+-inf): not a point (numpy's cos would give NaN too)
+        return (math.nan, math.nan)
+
+
+@lru_cache(maxsize=8)
+def _pairs(n: int) -> tuple:
+    """The robot pairs i < j of a team of n."""
+    return np.triu_indices(n, 1)
 
 
 def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
@@ -86,28 +99,29 @@ def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
     limit_violations: robots whose command exceeds |u| <= u_max by more than tol;
     nonfinite: robots with a NaN/inf state or command.
     """
-    p = np.array([m.output(x) for m, x in zip(models, states)]).reshape(-1, 2)
-    finite = np.all(np.isfinite(p), axis=1)
     n = len(models)
+    points = [_point(m, x) for m, x in zip(models, states)]
+    finite = [math.isfinite(px) and math.isfinite(py) for px, py in points]
+    out = sum(not arena.contains(pt) for pt in points)  # NaN is "not inside"
     min_dist = float("inf")
     collisions = 0
     if n >= 2:
-        dist = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
-        iu = np.triu_indices(n, 1)
-        pair_d = dist[iu]
-        collisions = int(np.sum(~(pair_d >= robot_diameter)))  # NaN counts as a collision
-        min_dist = float(np.nanmin(pair_d)) if np.any(np.isfinite(pair_d)) else float("nan")
-    inside = (arena.x_min <= p[:, 0]) & (p[:, 0] <= arena.x_max) & (arena.y_min <= p[:, 1]) & (p[:, 1] <= arena.y_max)
-    out = int(np.sum(~inside))  # Arena.contains for every robot at once; NaN is "not inside"
+        p = np.array(points, dtype=float)
+        i, j = _pairs(n)
+        d = p[i] - p[j]
+        pair_d = np.sqrt((d * d).sum(axis=1))
+        collisions = int(np.count_nonzero(~(pair_d >= robot_diameter)))  # NaN counts as a collision
+        min_dist = float(np.fmin.reduce(pair_d))  # NaN only if no pair has a finite distance
+        min_dist = min_dist if math.isfinite(min_dist) else float("nan")
     limits = 0
     if u_cmd is not None:
-        u_cmd = np.asarray(u_cmd, dtype=float).reshape(n, 2)
-        u_max = np.array([m.u_max for m in models]).reshape(n, 2)
-        bad = ~np.all(np.abs(u_cmd) <= u_max + tol, axis=1)
-        limits = int(np.sum(bad))
-        finite &= np.all(np.isfinite(u_cmd), axis=1)
-    return {"collisions": collisions, "out_of_arena": int(out), "limit_violations": limits,
-            "nonfinite": int(np.sum(~finite)), "min_distance": min_dist}
+        u_l = np.asarray(u_cmd, dtype=float).reshape(n, 2).tolist()
+        for i, (m, (u0, u1)) in enumerate(zip(models, u_l)):
+            lim0, lim1 = m.input_limits
+            limits += not (abs(u0) <= lim0 + tol and abs(u1) <= lim1 + tol)  # NaN is a violation
+            finite[i] = finite[i] and math.isfinite(u0) and math.isfinite(u1)
+    return {"collisions": collisions, "out_of_arena": out, "limit_violations": limits,
+            "nonfinite": n - sum(finite), "min_distance": min_dist}
 
 
 class SafetyMonitor:
@@ -128,7 +142,9 @@ class SafetyMonitor:
         for k in self.KEYS:
             self._totals[k] += step[k]
         self.steps += 1
-        self.min_distance = float(np.fmin(self.min_distance, step["min_distance"]))
+        d = step["min_distance"]
+        if d < self.min_distance or math.isnan(self.min_distance):  # numpy's fmin: a NaN step changes nothing
+            self.min_distance = d
         return step
 
     @property
