@@ -15,6 +15,9 @@ We keep plain arrays (scaled training features, alpha = K^-1 y, L^-1) and evalua
 mean and std for all dimensions of a batch of states in a few vectorised numpy ops.
 Its cost is one pass over an (n, n) factor per dimension, O(n^2) and memory-bound,
 so the buffer capacity n sets it (~60 us per robot state at n = 200, ~300 at 500).
+Psi of one state, what the allocator asks for every robot every step, is one compiled
+pass (numba, `_psi_one`: the same formulas loop by loop, ~15 us at n = 150); a batch of
+states stays with numpy's matrix products. The two agree to rounding (tested).
 
 Models are immutable: fit() returns a new model, so a learner can keep serving the
 old one while the next is fitted, and swap atomically.
@@ -22,6 +25,7 @@ old one while the next is fitted, and swap atomically.
 from __future__ import annotations
 
 import io
+import math
 import json
 import os
 import tempfile
@@ -31,6 +35,7 @@ from functools import lru_cache
 from itertools import product
 
 import numpy as np
+from numba import njit
 from scipy.linalg import cho_solve, cholesky, solve_triangular
 from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
@@ -43,6 +48,8 @@ from sim.kinds import ROBOT_KINDS, robot_kind
 FORMAT = "mrta.learner.DisturbanceGP"
 VERSION = 1
 _JITTER = 1e-10  # sklearn's default `alpha`, added to diag(K) during fit
+# Compiled once per machine (the code cached next to this file); IEEE division and NaN as numpy's.
+_jit = njit(cache=True, error_model="numpy", nogil=True)
 
 
 def features(kind: str, X: np.ndarray) -> np.ndarray:
@@ -228,6 +235,49 @@ def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = Tru
     return mv[:, :, 0].T, np.sqrt(np.maximum(var, 0.0)).T
 
 
+@_jit
+def _psi_one(z, inv_ls, XsT, logk0, amp, noise, A, include_noise, k_c, d_max, signs):
+    """psi of one state (features z (F,)): posterior_mean_std and box_corners in one compiled pass.
+
+    The same formulas as the batched numpy path, loop by loop (k* = exp(z_s . x_s - |z_s|^2 / 2 + logk0),
+    [mean | v] = k* [alpha | L^-T] row by row, var = amp - |v|^2 (+ noise), the corners clipped); sums in
+    another order, so equal to it at rounding level (tested). One state is what the allocator asks for
+    every robot every step; numpy's per-call cost was most of its time there.
+    """
+    D, F, n = XsT.shape
+    V = signs.shape[0]
+    out = np.empty((V, D))
+    k = np.empty(n)
+    zs = np.empty(F)
+    mv = np.empty(n + 1)
+    for d in range(D):
+        zz = 0.0
+        for f in range(F):
+            zs[f] = z[f] * inv_ls[d, 0, f]
+            zz += zs[f] * zs[f]
+        for j in range(n):
+            acc = 0.0
+            for f in range(F):
+                acc += zs[f] * XsT[d, f, j]
+            k[j] = math.exp(acc - 0.5 * zz + logk0[d, 0, j])
+        mv[:] = 0.0
+        for j in range(n):  # the full rows: skipping L^-T's zeros (upper triangular) defeats vectorization
+            kj = k[j]
+            for c in range(n + 1):
+                mv[c] += kj * A[d, j, c]
+        vv = 0.0
+        for c in range(1, n + 1):
+            vv += mv[c] * mv[c]
+        var = amp[d, 0] - vv
+        if include_noise:
+            var = var + noise[d, 0]
+        half = k_c * math.sqrt(var if var > 0.0 else 0.0)
+        for i in range(V):
+            c = mv[0] + half * signs[i, d]
+            out[i, d] = -d_max if c < -d_max else (d_max if c > d_max else c)  # np.clip (NaN stays NaN)
+    return out
+
+
 class DisturbanceGP:
     """Learned disturbance of one robot (one GP per state dimension). Untrained (no data) it predicts zero.
 
@@ -315,8 +365,14 @@ class DisturbanceGP:
 
         x: a state (n_state,) or a batch (B, n_state); returns (2^n, n) or (B, 2^n, n).
         """
+        x = np.asarray(x, dtype=float)
+        cfg = self.config
+        if x.shape == (cfg.n_state,) and self._post is not None and np.isfinite(x).all():
+            p = self._post
+            return _psi_one(features(cfg.kind, x), p.inv_ls, p.XsT, p.logk0, p.amp, p.noise, p.A,
+                            cfg.sigma_includes_noise, float(cfg.k_c), float(cfg.d_max), corner_signs(cfg.n_state))
         mu, sd = self.box(x)
-        return box_corners(mu, sd, self.config.k_c, self.config.d_max)
+        return box_corners(mu, sd, cfg.k_c, cfg.d_max)
 
 
 def _check_xy(cfg: GPConfig, X, Y):

@@ -77,8 +77,8 @@ def disturbed_input(model: RobotModel, x: Sequence[float], u: Sequence[float],
 
 def saturate(model: RobotModel, u: Sequence[float]) -> tuple:
     """u clipped to the model's box |u_k| <= u_max_k (as numpy.clip: max, then min)."""
-    (lo0, lo1), (hi0, hi1) = (-v for v in model.input_limits), model.input_limits
-    return (min(max(float(u[0]), lo0), hi0), min(max(float(u[1]), lo1), hi1))
+    hi0, hi1 = model.input_limits
+    return (min(max(float(u[0]), -hi0), hi0), min(max(float(u[1]), -hi1), hi1))
 
 
 class TrueStep(NamedTuple):

@@ -242,3 +242,20 @@ def test_box_corners_properties(n, k_c, d_max, data):
     assert np.abs(c).max() <= d_max
     lo, hi = np.clip(mu - k_c * sd, -d_max, d_max), np.clip(mu + k_c * sd, -d_max, d_max)
     assert np.allclose(c.min(axis=0), lo) and np.allclose(c.max(axis=0), hi)  # the clipped box
+
+
+@pytest.mark.parametrize("kind", ["unicycle", "single_integrator"])
+def test_one_state_psi_compiled_equals_the_batched_numpy_path(kind):
+    """psi of one state runs compiled (learner.gp._psi_one, the allocator's per-step call); it is the
+    batched numpy path's corners (posterior_mean_std, box_corners) to rounding, clipped or not."""
+    from learner.gp import GPConfig, features, posterior_mean_std
+    rng = np.random.default_rng(5)
+    cfg = GPConfig(kind=kind, d_max=0.05)
+    n = cfg.n_state
+    model = DisturbanceGP(cfg).fit(rng.uniform(-1, 1, (120, n)), rng.normal(0.0, 0.02, (120, n)), optimize=False)
+    Q = rng.uniform(-2, 2, (60, n))
+    mu, sd = posterior_mean_std(model._post, features(kind, Q), cfg.sigma_includes_noise)
+    ref = box_corners(mu, sd, cfg.k_c, cfg.d_max)
+    assert 0 < np.mean(np.abs(ref) == cfg.d_max) < 0.9  # some corners clipped, not all
+    for q, r in zip(Q, ref):
+        np.testing.assert_allclose(model.psi(q), r, rtol=0, atol=1e-13)
