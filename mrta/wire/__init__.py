@@ -646,13 +646,15 @@ class QoS(NamedTuple):
 # within a few ms of each other (the event schedule aligns them); batched, they cost the router and every
 # receiver one write/read and wake-up per batch instead of per message (measured: the router's and a
 # receiver's CPU per state about halved at 64 robots), and zenoh still sends a batch as soon as its link is free.
+# Commands likewise: the allocator puts one per robot back to back on its one link (measured: CPU per command put,
+# the router's and the receiver's included, 85-92 us express, 41-62 us batched; the loop's reaction latency the same).
 QOS: dict[str, dict[str, QoS]] = {
     "lockstep": {t: QoS("block", "data", True) for t in TOPIC_OF.values()} | {
         "heartbeat": QoS("drop", "data", True)},
     "realtime": {
         "state": QoS("drop", "interactive_low", False),
         "info": QoS("drop", "data", False),
-        "cmd": QoS("drop", "interactive_high", True),
+        "cmd": QoS("drop", "interactive_high", False),
         "allocation": QoS("drop", "data", False),
         "specialization": QoS("drop", "data", False),
         "psi": QoS("drop", "data", False),

@@ -438,11 +438,12 @@ def test_parsed_keys_are_remembered_and_bounded_and_rejections_never_are():
             parse_key("mrta/lab-1/robot/r 1/state")
 
 
-def test_realtime_states_are_batched_and_commands_express():
-    """A team's states reach each receiver within a few ms of each other: batched, they cost one write and
-    one wake-up per batch; a command is one per robot link and goes at once."""
+def test_realtime_states_and_commands_are_batched():
+    """A team's states reach each receiver within a few ms of each other, and the allocator puts a step's commands
+    back to back: batched, they cost one write and one wake-up per batch (zenoh sends a batch as soon as its link
+    is free). Lock-step keeps every topic express."""
     assert wire.QOS["realtime"]["state"].express is False
-    assert wire.QOS["realtime"]["cmd"].express is True
+    assert wire.QOS["realtime"]["cmd"].express is False
     assert all(q.express for q in wire.QOS["lockstep"].values())
 
 

@@ -140,7 +140,8 @@ def test_free_port_and_put_options():
     p = free_tcp_port()
     assert 0 < p < 65536 and loopback_endpoint(p) == f"tcp/127.0.0.1:{p}"
     o = put_options("cmd", lockstep=False)
-    assert o["congestion_control"] == zenoh.CongestionControl.DROP and o["express"] is True
+    assert o["congestion_control"] == zenoh.CongestionControl.DROP and o["express"] is False
+    assert put_options("cmd", lockstep=True)["express"] is True
     assert put_options("state", lockstep=True)["congestion_control"] == zenoh.CongestionControl.BLOCK
 
 

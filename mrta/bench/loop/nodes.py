@@ -15,6 +15,22 @@ import time
 from pathlib import Path
 
 HOOK_ENV = "MRTA_BENCH_LOOP_HOOK"  # the directory where the instrumented nodes write their records
+# `MRTA_BENCH_PROFILE=r5` (a robot id, or "allocator"): that node runs under cProfile, its statistics written to
+# <hook dir>/<node>.prof at exit (read them with `python -m pstats`); the bench keeps the directory then
+PROFILE_ENV = "MRTA_BENCH_PROFILE"
+
+
+def _profiled(name: str, run):
+    """run(), under cProfile when $MRTA_BENCH_PROFILE names this node (its statistics to <hook dir>/<name>.prof)."""
+    if os.environ.get(PROFILE_ENV) != name:
+        return run()
+    import cProfile
+
+    prof = cProfile.Profile()
+    try:
+        return prof.runcall(run)
+    finally:
+        prof.dump_stats(str(Path(os.environ[HOOK_ENV]) / f"{name}.prof"))
 
 
 def allocator_observers(path: str):
@@ -87,8 +103,8 @@ def allocator_child(argv: list) -> int:
 
     _dump_stacks_on_sigusr1()
     args = _node_args(add_command, "allocator", argv)
-    return cmd_allocator(args, observers=allocator_observers(str(Path(os.environ[HOOK_ENV]) / "allocator.json")),
-                         plots=False)
+    observers = allocator_observers(str(Path(os.environ[HOOK_ENV]) / "allocator.json"))
+    return _profiled("allocator", lambda: cmd_allocator(args, observers=observers, plots=False))
 
 
 def agent_child(argv: list) -> int:
@@ -109,6 +125,7 @@ def agent_child(argv: list) -> int:
             os.replace(tmp, path)
 
     try:  # saved when the run ends, whatever happens next
-        return cmd_agent(args, observers=agent_observers(records, on_allocator_gone=save))
+        observers = agent_observers(records, on_allocator_gone=save)
+        return _profiled(args.id, lambda: cmd_agent(args, observers=observers))
     finally:
         save()

@@ -12,7 +12,7 @@ from pathlib import Path
 from sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
 
 from mrta.bench.loop.analysis import analyse
-from mrta.bench.loop.nodes import HOOK_ENV
+from mrta.bench.loop.nodes import HOOK_ENV, PROFILE_ENV
 from mrta.bench.loop.sampler import Sampler, mem_available_mb, proc_rollup_mb, proc_rss_mb, proc_status_mb
 
 WARMUP = 1.0  # s of allocator steps before the measured window (routes, first solves)
@@ -179,6 +179,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
                 pass
         sent = {s["seq0"] + i for s in hook["steps"] if s["t"] >= warmup for i in range(len(s["ids"]))}
         figures["observer_commands_lost"] = len(sent - seen)
+    keep = keep or bool(os.environ.get(PROFILE_ENV))  # a profile is kept for reading
     if not keep and "teardown_problems" not in figures and len(records) == len(sc.robot_ids):
         import shutil
 
