@@ -58,6 +58,9 @@ secure init` into the work directory; the router on TLS only with the ACL,
 every process with its own certificate) and the two compared: rate and latency
 p50/p99 as secured/plain ratios, with a PASS/MISS line per team.
 
+MRTA_BENCH_PROFILE=<robot id> (or =allocator) runs that one node under cProfile; its statistics are
+written to <work directory>/<node>.prof (the path is printed), and the work directory is kept.
+
 The parts: runner.py (one team's processes, start to teardown), nodes.py (the
 instrumented nodes and their observers), analysis.py (pairing, figures,
 targets, tables), sampler.py (CPU and memory from /proc).

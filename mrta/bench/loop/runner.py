@@ -179,7 +179,9 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
                 pass
         sent = {s["seq0"] + i for s in hook["steps"] if s["t"] >= warmup for i in range(len(s["ids"]))}
         figures["observer_commands_lost"] = len(sent - seen)
-    keep = keep or bool(os.environ.get(PROFILE_ENV))  # a profile is kept for reading
+    if os.environ.get(PROFILE_ENV):  # a profile is kept for reading
+        keep = True
+        log(f"  {sc.name}: profile of {os.environ[PROFILE_ENV]} in {work / (os.environ[PROFILE_ENV] + '.prof')}")
     if not keep and "teardown_problems" not in figures and len(records) == len(sc.robot_ids):
         import shutil
 
