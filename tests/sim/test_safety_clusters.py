@@ -194,7 +194,11 @@ def test_a_small_teams_plain_float_check_decides_as_the_rows(monkeypatch):
         models, states, u = random_team(rng, int(rng.integers(1, safety.FLOAT_CHECK_UP_TO + 1)),
                                         spread=rng.choice([0.15, 0.4, 1.0]))
         cases.append((filters[seed % 2], models, states, u * rng.choice([0.02, 0.2, 1.0])))
+    built = []  # one entry per team whose numpy rows were built
+    real = safety._pair_blocks
+    monkeypatch.setattr(safety, "_pair_blocks", lambda *a, **k: built.append(1) or real(*a, **k))
     fast = [filt(m, s, u) for filt, m, s, u in cases]
+    rows_built_fast = len(built)
     monkeypatch.setattr(safety, "FLOAT_CHECK_UP_TO", 0)
     rows = [filt(m, s, u) for filt, m, s, u in cases]
     for (u_fast, i_fast), (u_rows, i_rows) in zip(fast, rows):
@@ -202,3 +206,4 @@ def test_a_small_teams_plain_float_check_decides_as_the_rows(monkeypatch):
         assert i_fast["qp"] == i_rows["qp"] and i_fast["status"] == i_rows["status"] == "ok"
     passed = sum(not i["qp"] for _, i in rows)
     assert 0 < passed < len(cases)  # both decisions were taken
+    assert rows_built_fast == len(cases) - passed  # a team that passed in floats built no numpy row
