@@ -140,7 +140,7 @@ class RobotGuard:
         self.decoded = self.skipped = 0  # states decoded, and newest states not decoded (out of reach)
         self._sub = None
         self._robot_of: dict[str, str | None] = {}  # state key -> robot id (None: not a robot of the scenario)
-        self._pending: dict[str, tuple] = {}  # state key -> (its newest _Held sample, time taken in), undecoded
+        self._pending: dict[str, tuple] = {}  # state key -> (its newest sample's kind, bytes, time taken in)
 
     # --- inputs -----------------------------------------------------------------------------
     def subscribe(self, session, keys) -> None:
@@ -165,11 +165,11 @@ class RobotGuard:
             if key == own:
                 continue
             payload = sample.payload
-            held = _Held(key, str(sample.kind), payload.to_bytes() if hasattr(payload, "to_bytes") else payload)
+            payload = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
             if key in pending or len(pending) < RING:
-                pending[key] = (held, now)
+                pending[key] = (sample.kind, payload, now)  # a _Held only if it is decoded (~1 in 8 at 64 robots)
             else:
-                self.on_sample(held, now)
+                self.on_sample(_Held(key, str(sample.kind), payload), now)
 
     def poll(self, x=None) -> None:
         """drain(), then take in the newest sample of every key, decoded unless that robot is out of reach of
@@ -181,12 +181,12 @@ class RobotGuard:
         pending, self._pending = self._pending, {}
         now = self.clock()
         p = self.model.point(x) if x is not None and self.realtime else None
-        for key, (held, rx) in pending.items():
+        for key, (kind, payload, rx) in pending.items():
             rid = self._robot_of.get(key)
             if p is not None and rid is not None and self._out_of_reach(rid, p, now):
                 self.skipped += 1
                 continue
-            self.on_sample(held, rx)
+            self.on_sample(_Held(key, str(kind), payload), rx)
 
     def _out_of_reach(self, rid: str, p: tuple, now: float) -> bool:
         known = self.others.get(rid)
