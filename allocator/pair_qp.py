@@ -19,6 +19,9 @@ and priority rows, whose Lagrangian dual value q(lambda, mu) <= c_i(m) has a clo
 U - q <= CERT_ABS + CERT_REL * |U|: its cost is then known to that accuracy, far below
 the search's 1e-6. Pairs not certified (active input bounds or slack caps, joint
 infeasibility, degenerate kinks) are reported as such; the caller solves them by PIQP.
+A row equal to another one (the same Lg_n and r_n: two tasks with one value) joins it,
+their weights summed: their least slacks are equal, so the QP's value is unchanged, and
+as one row it cannot make the kink equalities singular.
 
 The method is a few scalar loops over a pair's M rows, so it is compiled: numpy's cost
 per call, not arithmetic, bounded a batched numpy version on the search's small batches.
@@ -189,6 +192,14 @@ def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, 
     um0, um1 = um[0], um[1]
     for n in range(M):
         w[n] = l * s[n]
+        # a row equal to an earlier one (not the top row) joins it: their least slacks are equal,
+        # so the QP's value is that of one row with both weights; two equal kink rows would
+        # make the equalities singular
+        for j in range(n):
+            if n != m and j != m and w[j] > 0 and g[j, 0] == g[n, 0] and g[j, 1] == g[n, 1] and r[j] == r[n]:
+                w[j] += w[n]
+                w[n] = 0.0
+                break
     gm0, gm1, rm = g[m, 0], g[m, 1], r[m]
     # start where the top row alone is met at least cost (u = 0 if it already is)
     a2 = gm0 * gm0 + gm1 * gm1
@@ -294,11 +305,16 @@ def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, 
         v2 = _violation(y2, two_wd[k2]) if kink2 else 0.0
         worst = -1 if v1 <= 0 and v2 <= 0 else (k2 if v2 > v1 else k1)
         has_viol = worst >= 0
-        if at_min and has_viol:
+        # t reaching 0 while a kink row's multiplier is wrong: release that row first (T stays, at
+        # t = 0); the flip to S would forget the kink and come back to it (a cycle)
+        release_first = by_top and regime and has_viol
+        if (at_min or release_first) and has_viol:
             isK[worst], isR[worst] = False, (y2 if worst == k2 else y1) > two_wd[worst]
+            if release_first:
+                t_new = 0.0
         # the top row blocked (T -> S at t = 0, S -> T at a_m = 0) or wants to be slack: rows re-read
         top_neg = at_min and not has_viol and top_on and y0 < 0
-        if by_top or top_neg:
+        if (by_top and not release_first) or top_neg:
             regime = by_top and not regime
             for n in range(M):
                 isR[n] = a_n[n] > 0
@@ -338,8 +354,9 @@ def solve_pairs(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray,
     A primal active-set method on the pieces of F: from a point consistent with its
     pattern, move towards the pattern's minimiser until the first row changes piece
     (a kink row becomes an equality K; a smooth boundary just switches the piece);
-    at the minimiser, release the kink or top row whose multiplier has the wrong sign,
-    or, if none has, certify the pair by the duality gap. Pairs still open after
+    at the minimiser, release the kink or top row whose multiplier has the wrong sign
+    (a kink row also when t reaches 0 on the way), or, if none has, certify the pair by
+    the duality gap. Pairs still open after
     max_iter steps are left uncertified, with the best dual value as their lower bound.
     """
     M = r.shape[1]

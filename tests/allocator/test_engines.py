@@ -135,3 +135,36 @@ def test_pairs_by_robot_rows_equal_pairs_by_gathered_rows_and_bad_indices_are_re
                                (np.array([-1]), np.array([0]))):
         with pytest.raises(ValueError, match="pairs"):
             solve_pairs(problem.Lg, problem.r, problem.s, problem.u_max, bad_cols, problem.params, rows=bad_rows)
+
+
+def test_a_task_row_equal_to_another_joins_it_and_the_pair_is_still_certified():
+    # two tasks with one value give equal rows: as two kink equalities they would be singular
+    rng = np.random.default_rng(47)
+    certified = total = 0
+    for _ in range(40):
+        N, M = int(rng.integers(1, 8)), int(rng.integers(2, 6))
+        base = random_problem(rng, N, M)
+        j = int(rng.integers(M))
+        twice = lambda a: np.concatenate([a, a[:, j:j + 1]], axis=1)  # noqa: E731
+        problem = Problem.build(twice(base.Lg), twice(base.r), twice(base.s), base.u_max, np.ones(M + 1) / (M + 1),
+                                params=base.params)
+        rows, cols, batch = all_pairs(problem, max_iter=20)
+        for k, (i, m) in enumerate(zip(rows, cols)):
+            total += 1
+            if batch.certified[k]:
+                certified += 1
+                ref = solve_robot_qp(problem.Lg[i], problem.r[i], problem.s[i], problem.u_max[i], m, problem.params)
+                assert abs(batch.cost[k] - ref.cost) <= SAME * max(1.0, ref.cost), (batch.cost[k], ref.cost)
+    assert certified >= 0.95 * total, (certified, total)
+
+
+def test_a_kink_row_that_should_leave_when_t_reaches_zero_leaves_and_the_pair_is_certified():
+    # an exp1 baseline pair: the optimum has t ~ 2e-7 with row 2 set by the priority row; flipping
+    # the top row to slack at t = 0 before releasing the kink row cycled between three patterns
+    Lg = np.array([[-3.300000000000352, 1.9999997346410208], [-4.500000000000352, 0.9999997346410207],
+                   [-3.300000000000352, -2.653589793455424e-07], [-4.500000000000352, -1.0000002653589792]])
+    r = np.array([0.2977999787713295, 0.42499998938570555, 0.21780000000004787, 0.4250000106144239])
+    s, u_max, params = np.ones(4), np.array([0.2, 0.2]), Params()
+    batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([0]), params, max_iter=20)
+    ref = solve_robot_qp(Lg, r, s, u_max, 0, params)
+    assert batch.certified[0] and abs(batch.cost[0] - ref.cost) <= SAME * max(1.0, ref.cost)
