@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from allocator.miqp import solve
 from allocator.problem import Params, Problem
-from allocator.rows import Gamma, TeamTerms, robot_terms, team_rows
+from allocator.rows import Gamma, TeamTerms, robot_terms, team_pushes, team_rows
 from allocator.specialization import BETA, progress_gaps, update_specialization
 from allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
 from sim.columns import inputs_from_columns, states_from_poses, team_models
@@ -151,6 +151,7 @@ class _Memory:
     u: np.ndarray | None = None
     psi: np.ndarray | None = None
     terms: tuple | None = None  # allocator.rows.robot_terms at x: the next update's predictions start there
+    push: np.ndarray | None = None  # psi's vertices as pushes on the output point at x (allocator.rows.team_pushes)
 
 
 @dataclass
@@ -261,7 +262,8 @@ class AdaptiveAllocator:
         mems = [self._memory(ids[i]) for i in idx]
         psis = [m.psi for m in mems] if cfg.mode == "robust" else None
         dh = progress_gaps([models[i] for i in idx], [m.x for m in mems], [m.u for m in mems], h_now[idx],
-                           cfg.tasks, cfg.dt, psis, t, terms_prev=TeamTerms([m.terms for m in mems]))
+                           cfg.tasks, cfg.dt, psis, t, terms_prev=TeamTerms([m.terms for m in mems]),
+                           pushes_prev=[m.push for m in mems])
         alpha = np.zeros(dh.shape)
         alpha[np.arange(len(idx)), [m.top for m in mems]] = 1.0
         for m, s in zip(mems, update_specialization(np.array([m.s for m in mems]), alpha, dh, cfg.beta)):
@@ -305,7 +307,8 @@ class AdaptiveAllocator:
         self._update_specializations(ids, models, t, values[0])
         if cfg.mode == "baseline" or psis is None:
             psis = [None] * len(ids)
-        Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values, terms=terms)
+        pushes = team_pushes(models, states, psis)
+        Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values, terms=terms, pushes=pushes)
         s = self.specializations(ids)
         # The remembered tops are both the search's seed and, for params.switch_cost,
         # the previous allocation (-1 for a robot that just joined or had no task).
@@ -330,9 +333,9 @@ class AdaptiveAllocator:
             self.events["nonfinite_commands"] += int(bad.sum())
             u[bad] = 0.0
             w = np.where(bad[:, None], 0.0, w)
-        for rid, rt, psi, m in zip(ids, robots, psis, np.asarray(top).tolist()):
+        for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
-            mem.x, mem.psi, mem.top, mem.u, mem.terms = np.array(rt[0]), psi, int(m), None, rt
+            mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
         self.last_decision = Decision(ids, np.asarray(top), w, u, s, status, objective, solve_time, stats,
                                       terms.points, values[0])
         return self.last_decision

@@ -131,6 +131,44 @@ def worst_disturbance_term(grad: np.ndarray, psi: np.ndarray | None) -> np.ndarr
     return np.min(grad @ np.asarray(psi, dtype=float).T, axis=1)
 
 
+def worst_push_terms(grad_p: np.ndarray, pushes) -> np.ndarray:
+    """worst_disturbance_term in output-point space for the team: (N, M), row i the min over robot i's
+    pushes (output_disturbance, or None: no model, 0) of grad_p h . push, in one product for the team.
+
+    Robots with fewer vertices (another kind) repeat their first one: the minimum is the same.
+    """
+    n = grad_p.shape[0]
+    have = [i for i, P in enumerate(pushes) if P is not None and len(P)]
+    if not have:
+        return np.zeros(grad_p.shape[:2])
+    V = max(len(pushes[i]) for i in have)
+    P = np.empty((len(have), V, 2))
+    for j, i in enumerate(have):
+        k = len(pushes[i])
+        P[j, :k] = pushes[i]
+        P[j, k:] = pushes[i][0]
+    sel = rows_of(have, n)
+    worst = np.matmul(grad_p[sel], P.transpose(0, 2, 1)).min(axis=2)
+    if len(have) == n:
+        return worst
+    out = np.zeros(grad_p.shape[:2])
+    out[sel] = worst
+    return out
+
+
+def rows_of(idx: list, n: int):
+    """An index for rows `idx` (ascending) of an n-row array: all of them as a slice (a view, no copy)."""
+    return slice(None) if len(idx) == n else idx
+
+
+def team_pushes(models, states, psis) -> list:
+    """output_disturbance per robot (None where psi is None or empty)."""
+    if psis is None:
+        return [None] * len(models)
+    return [output_disturbance(m, x, psi) if psi is not None and len(psi) else None
+            for m, x, psi in zip(models, states, psis)]
+
+
 def robot_rows(model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.ndarray | None = None,
                t: float | None = None):
     """(Lg (M, 2), r (M,)) for one robot in output-velocity space at time t; psi (p, n) gives the robust rows (eq. (12))."""
@@ -149,18 +187,18 @@ def team_values(models, states, tasks, t: float | None = None, terms: TeamTerms 
 
 
 def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None, values=None,
-              terms: TeamTerms | None = None):
+              terms: TeamTerms | None = None, pushes=None):
     """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M), equal to robot_rows robot by robot.
 
     In output-point space: grad_x h . f(x) = grad_p h . (dp/dx f(x)), and the robust term is the
     worst of grad_p h over the vertices' pushes on the output point (output_disturbance).
-    values: team_values(models, states, tasks, t), terms: TeamTerms.of(models, states), when the
-    caller has them already.
+    values: team_values(models, states, tasks, t), terms: TeamTerms.of(models, states), pushes:
+    team_pushes(models, states, psis), when the caller has them already.
     """
     terms = terms if terms is not None else TeamTerms.of(models, states)
     h, grad_p, dh_dt = values if values is not None else team_values(models, states, tasks, t, terms)
     r = -(grad_p * terms.drift[:, None, :]).sum(-1) - dh_dt - gamma(h)
-    for i, psi in enumerate(psis if psis is not None else ()):
-        if psi is not None and len(psi):
-            r[i] -= worst_disturbance_term(grad_p[i], output_disturbance(models[i], states[i], psi))
+    pushes = pushes if pushes is not None else team_pushes(models, states, psis)
+    if any(P is not None for P in pushes):
+        r -= worst_push_terms(grad_p, pushes)
     return grad_p, r

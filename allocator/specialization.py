@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
-from allocator.rows import TeamTerms, output_disturbance, task_values, worst_disturbance_term
+from allocator.rows import TeamTerms, rows_of, task_values, team_pushes, worst_push_terms
 from allocator.tasks import as_task_set
 from sim.kinds import RobotModel
 
@@ -49,11 +49,12 @@ def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_no
 
 
 def progress_gaps(models, xs_prev, us_prev, h_now: np.ndarray, tasks, dt: float, psis_prev=None,
-                  t: float | None = None, terms_prev: TeamTerms | None = None) -> np.ndarray:
+                  t: float | None = None, terms_prev: TeamTerms | None = None, pushes_prev=None) -> np.ndarray:
     """progress_gap for N robots at once: dh (N, M); h_now (N, M) at their states now and t.
 
     psis_prev: one Psi or None per robot (robust where given), or None (baseline for all).
-    terms_prev: allocator.rows.TeamTerms.of(models, xs_prev), when the caller kept them from the last step.
+    terms_prev: allocator.rows.TeamTerms.of(models, xs_prev), pushes_prev: allocator.rows.team_pushes of
+    xs_prev and psis_prev, when the caller kept them from the last step.
     One task evaluation for the baseline robots' predicted states and one for the robust robots'
     previous states (the same values robot by robot: allocator.tasks.TaskSet.values). The robust
     prediction is in output-point space: grad_x h . xdot = grad_p h . p', p' = dp/dx g u + dp/dx f.
@@ -66,16 +67,17 @@ def progress_gaps(models, xs_prev, us_prev, h_now: np.ndarray, tasks, dt: float,
     robust = [i for i, psi in enumerate(psis_prev) if psi is not None]
     if plain:  # the nominal Euler step (RobotModel.moved), in floats
         points = [_predicted_point(models[i], terms.xs[i], us_prev[i], dt) for i in plain]
-        dh[plain] = h_now[plain] - tasks.values(np.array(points, dtype=float).reshape(len(plain), 2), t)[0]
+        sel = rows_of(plain, len(models))
+        dh[sel] = h_now[sel] - tasks.values(np.array(points, dtype=float).reshape(len(plain), 2), t)[0]
     if robust:
-        h, grad_p, _ = tasks.values(terms.points[robust], t)
+        sel = rows_of(robust, len(models))
+        h, grad_p, _ = tasks.values(terms.points[sel], t)
         u = np.array([us_prev[i] for i in robust], dtype=float).reshape(len(robust), 2)
-        p_dot = (terms.input_maps[robust] * u[:, None, :]).sum(-1) + terms.drift[robust]
-        pred = h + dt * (grad_p * p_dot[:, None, :]).sum(-1)
-        for j, i in enumerate(robust):
-            pred[j] += dt * worst_disturbance_term(grad_p[j], output_disturbance(models[i], terms.xs[i],
-                                                                                 psis_prev[i]))
-        dh[robust] = h_now[robust] - pred
+        p_dot = (terms.input_maps[sel] * u[:, None, :]).sum(-1) + terms.drift[sel]
+        pushes = [pushes_prev[i] for i in robust] if pushes_prev is not None else \
+            team_pushes([models[i] for i in robust], [terms.xs[i] for i in robust], [psis_prev[i] for i in robust])
+        pred = h + dt * (grad_p * p_dot[:, None, :]).sum(-1) + dt * worst_push_terms(grad_p, pushes)
+        dh[sel] = h_now[sel] - pred
     return dh
 
 
@@ -93,4 +95,4 @@ def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta
     nothing: that step leaves s as it was instead of poisoning it with NaN forever.
     """
     dh = np.where(np.isfinite(dh), dh, 0.0)
-    return np.clip(s + beta * alpha * dh, 0.0, 1.0)
+    return np.minimum(np.maximum(s + beta * alpha * dh, 0.0), 1.0)  # np.clip's values, without its wrapper's cost

@@ -31,12 +31,22 @@ from sim.world import SafetyMonitor, World
 
 
 def disturbance_models(scenario: Scenario, seed: int) -> dict:
-    """The a-priori GPs: the scenario's model file, or a (cached) collection drive and fit."""
+    """The a-priori GPs: the scenario's model file, or a (cached) collection drive and fit.
+
+    Each model predicts once here, at a robot's initial state: that loads the compiled one-state
+    prediction (learner.gp, ~0.5 s in a fresh process) with the models, not in the first control step.
+    """
     if scenario.learner.model:
-        return load_bundle(scenario.learner.model)
-    lc = scenario.learner
-    return team_models(scenario.robot_ids, scenario.models(), scenario.world_regions(), steps=lc.collect_steps,
-                       seed=seed, dt=scenario.dt, capacity=lc.capacity, k_c=lc.k_c, d_max=lc.d_max, share=lc.share)
+        models = load_bundle(scenario.learner.model)
+    else:
+        lc = scenario.learner
+        models = team_models(scenario.robot_ids, scenario.models(), scenario.world_regions(),
+                             steps=lc.collect_steps, seed=seed, dt=scenario.dt, capacity=lc.capacity, k_c=lc.k_c,
+                             d_max=lc.d_max, share=lc.share)
+    for rid, x in zip(scenario.robot_ids, scenario.initial_states()):
+        if rid in models:
+            models[rid].psi(x)
+    return models
 
 
 def online_learner(scenario: Scenario, seed: int, **overrides) -> OnlineLearner:
