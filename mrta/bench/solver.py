@@ -540,8 +540,8 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
     t0 = time.perf_counter()
     miqp.solve(warm)
     first_solve_s = time.perf_counter() - t0
-    log(f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them on a machine's "
-        f"first run, later runs load its cache)")
+    log(f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them when their source is "
+        f"new to this install, a first run or an edit; later runs load its cache)")
     solve_by_enumeration(warm)
     if use["gurobi"]:
         anchors.solve_gurobi(warm, time_limit=time_limit)
