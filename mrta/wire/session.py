@@ -31,6 +31,8 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import json
+import os
+import random
 import socket
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -264,9 +266,33 @@ def check_exposure(listen: Iterable[str], insecure: bool = False) -> None:
                               f"(mutual TLS, `mrta secure init`) or say --insecure to allow it")
 
 
+# free_tcp_port's ports: below Linux's ephemeral range (32768-60999), where every outgoing connection takes its
+# local port, so a port found free is not taken by some client's connect() before its listener binds it; split
+# between pytest-xdist workers (PYTEST_XDIST_WORKER=gwN, inherited by the processes a test starts), so two
+# workers never pick the same one; and below the ROS 2 tests' DDS ports (7400 + 250 x domain id, ids 60..101).
+PORT_RANGE = (12000, 22000)
+
+
 def free_tcp_port() -> int:
-    """A currently free loopback TCP port (for tests; racy by nature, but fine)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A currently free loopback TCP port, random in this process's share of PORT_RANGE (for tests and the
+    launcher's router; a port is racy by nature until its listener binds it: the range makes that window safe
+    from outgoing connections and from the other test worker)."""
+    lo, hi = PORT_RANGE
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if worker.startswith("gw") and worker[2:].isdigit() and count > 1:
+        share = (hi - lo) // count
+        lo = lo + int(worker[2:]) % count * share
+        hi = lo + share
+    for _ in range(64):
+        port = random.randrange(lo, hi)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # a crowded range: any free port
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import queue
+import socket
 import time
 
 import pytest
@@ -143,6 +144,19 @@ def test_free_port_and_put_options():
     assert o["congestion_control"] == zenoh.CongestionControl.DROP and o["express"] is False
     assert put_options("cmd", lockstep=True)["express"] is True
     assert put_options("state", lockstep=True)["congestion_control"] == zenoh.CongestionControl.BLOCK
+
+
+@pytest.mark.parametrize("worker,count,share", [("", "", (12000, 22000)), ("gw0", "2", (12000, 17000)),
+                                                 ("gw1", "2", (17000, 22000))])
+def test_free_port_below_the_ephemeral_range_and_per_test_worker(monkeypatch, worker, count, share):
+    """Outgoing connections take their local ports from 32768 up, so a port found free there may be taken
+    before its listener binds it; two pytest-xdist workers must not pick the same port either."""
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", worker)
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", count)
+    ports = {free_tcp_port() for _ in range(50)}
+    assert all(share[0] <= p < share[1] for p in ports) and len(ports) > 40
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # and it is free
+        s.bind(("127.0.0.1", ports.pop()))
 
 
 def _exchange(mode: str, gossip: bool) -> None:
