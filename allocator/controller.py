@@ -22,7 +22,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from allocator.miqp import solve
+from allocator.miqp import solve, warm_up
 from allocator.problem import Params, Problem
 from allocator.rows import Gamma, TeamTerms, robot_terms, team_pushes, team_rows
 from allocator.specialization import BETA, progress_gaps, update_specialization
@@ -237,6 +237,7 @@ class AdaptiveAllocator:
         self.memory: dict[str, _Memory] = {}
         self.events = {"solver_errors": 0, "infeasible_steps": 0, "nonfinite_commands": 0}
         self.last_decision: Decision | None = None
+        warm_up()  # the compiled kernels loaded now, not in the first step
 
     def specializations(self, ids: Sequence[str]) -> np.ndarray:
         """Current specializations of robots `ids`, shape (N, M), in [0, 1]."""

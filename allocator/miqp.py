@@ -34,6 +34,17 @@ from allocator.pair_costs import DEFAULT_ENGINE, PairCosts
 from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
 
 
+def warm_up() -> None:
+    """Load the search's compiled kernels (allocator.pair_qp, allocator.assignment) by solving a small instance.
+
+    numba loads a kernel's machine code at its first call (~0.5 s from its cache; an install's first run
+    compiles, ~10 s): an allocator calls this when it is built, so that its first step does not pay it, in
+    real time (a whole period's overrun, and a spike in every latency figure) and in the timed loops."""
+    from allocator.instances import random_problem
+
+    solve(random_problem(np.random.default_rng(0), 4, 3), engine="native")
+
+
 def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6,
           engine: str | None = None) -> Solution:
     """The task-allocation MIQP's certified global optimum.

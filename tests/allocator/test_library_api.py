@@ -128,3 +128,26 @@ def test_a_foreign_certificates_nan_never_reaches_a_robot():
 def test_step_poses_checks_ids_against_columns():
     with pytest.raises(ValueError, match="2 ids for 3 pose columns"):
         AdaptiveAllocator(TeamConfig.go_to_goal(GOALS)).step_poses(POSES, TEAM, ids=["a", "b"])
+
+
+def test_an_allocator_loads_the_compiled_kernels_when_built_not_in_its_first_step():
+    """numba loads a kernel at its first call (~0.5 s): in a real-time allocator that was the first step's overrun.
+    In a fresh process: building the allocator loads them, and its first step needs no other specialization."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from allocator import AdaptiveAllocator, TeamConfig
+from allocator import assignment, pair_qp
+from sim import SingleIntegrator, Unicycle
+kernels = (pair_qp._solve_all, assignment._flow)
+assert [len(k.signatures) for k in kernels] == [0, 0]
+alloc = AdaptiveAllocator(TeamConfig.go_to_goal([[1.0, 0.5], [-1.0, -0.5]]))
+built = [len(k.signatures) for k in kernels]
+alloc.step_poses(np.array([[0.0, 0.4, -0.4], [0.6, -0.6, 0.0], [0.0, 3.0, 0.0]]), [Unicycle(), Unicycle(), SingleIntegrator()])
+print(built, [len(k.signatures) for k in kernels])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["[1,", "1]", "[1,", "1]"], out.stdout
