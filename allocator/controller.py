@@ -15,6 +15,7 @@ one call for a simulator that keeps the team in columns (the Robotarium's rps).
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence
@@ -39,6 +40,18 @@ def _float_array(value, shape: tuple, name: str) -> np.ndarray:
     if a.shape != shape or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite array of shape {shape}, got {np.shape(value)}")
     return a
+
+
+def _check_states(ids: list, models: Sequence[RobotModel], states: Sequence) -> None:
+    """One state per robot, of its model's length, finite: a NaN or inf state gave rows the search never
+    finished on (PIQP warning at every pair), so it is refused here, naming the robot."""
+    if not len(ids) == len(models) == len(states):
+        raise ValueError(f"ids, models and states must have one entry per robot, got {len(ids)}, {len(models)}, "
+                         f"{len(states)}")
+    for rid, m, x in zip(ids, models, states):
+        if np.ndim(x) != 1 or len(x) != m.n_state or not all(map(math.isfinite, x)):
+            raise ValueError(f"states[{rid!r}] must be {m.n_state} finite numbers ({type(m).__name__}), "
+                             f"got shape {np.shape(x)}")
 
 
 @dataclass(frozen=True)
@@ -300,6 +313,7 @@ class AdaptiveAllocator:
         """
         cfg = self.config
         ids = list(ids)
+        _check_states(ids, models, states)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
         robots = [robot_terms(m, x) for m, x in zip(models, states)]  # once per step: rows, trace, next update

@@ -151,3 +151,19 @@ print(built, [len(k.signatures) for k in kernels])
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["[1,", "1]", "[1,", "1]"], out.stdout
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_state_is_refused_naming_the_robot(bad):
+    """A NaN or inf state made rows the search never finished on (it spun in PIQP): refused at the door."""
+    alloc = AdaptiveAllocator(TeamConfig.go_to_goal(GOALS))
+    poses = POSES.copy()
+    poses[1, 0] = bad
+    with pytest.raises(ValueError, match=r"states\['0'\] must be 3 finite numbers"):
+        alloc.step_poses(poses, TEAM)
+    states = [np.array([0.0, 0.6, 0.0]), np.array([0.4, -0.6])]  # a unicycle given a single integrator's state
+    with pytest.raises(ValueError, match=r"states\['b'\] must be 3 finite numbers"):
+        alloc.step(["a", "b"], [Unicycle(), Unicycle()], states)
+    with pytest.raises(ValueError, match="one entry per robot"):
+        alloc.step(["a", "b"], [Unicycle()], states[:1])
+    assert alloc.step(["a"], [Unicycle()], states[:1]).status == "optimal"  # and it still works

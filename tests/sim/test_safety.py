@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 from scipy.optimize import minimize
 
 from sim.robots import SingleIntegrator, Unicycle
@@ -380,14 +380,19 @@ def _others(models, states, w, i):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.integers(2, 6))
 def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(impl, seed, n):
-    """Whatever the team filter sent, computed from the same states, comes back unchanged at every robot."""
+    """Whatever the team filter sent, computed from the same states, comes back unchanged at every robot.
+
+    Its answers, that is: drawn robots already closer than the safety radius make its QP infeasible, and the
+    stop it falls back to (status "fallback") is no answer of its rows; each robot's own filter then moves it
+    apart instead, which is right (seed 559, n 3: robots 0.10 m apart)."""
     filt = ROBOT_FILTERS[impl]()
     rng = np.random.default_rng(seed)
     models = [UNI if k % 2 else SI for k in range(n)]
     states = [m.state_from_output(rng.uniform([-1.4, -0.8], [1.4, 0.8]), rng.uniform(-np.pi, np.pi))
               if m is UNI else rng.uniform([-1.4, -0.8], [1.4, 0.8]) for m in models]
     goals = [rng.uniform([-1.5, -0.9], [1.5, 0.9]) for _ in models]
-    u, _ = FILTER(models, states, go_to(models, states, goals, k=5.0))
+    u, team = FILTER(models, states, go_to(models, states, goals, k=5.0))
+    assume(team["status"] == "ok")
     w = [m.output_jacobian(x) @ m.g(x) @ ui for m, x, ui in zip(models, states, u)]
     for i, (m, x) in enumerate(zip(models, states)):
         got, info = filt(m, x, u[i], _others(models, states, w, i))
