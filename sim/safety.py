@@ -51,7 +51,6 @@ at 100 robots a dense (rows, 2n) matrix costs more to build and scan than the QP
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
@@ -66,7 +65,7 @@ from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re
 from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 from sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
     SPARSE_FROM, _polish, _redundant, _Rows, _single, _solve, _solve_filter_qp, _solve_lazy, clusters)
-from sim.world import Arena
+from sim.world import Arena, upper_pairs
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
 # One robot's own filter (create_robot_filter): (model, x, u_nominal, others) -> (u_safe, info).
@@ -177,14 +176,6 @@ def _support(J, u_lim, n_hat):
     return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
 
 
-@functools.lru_cache(maxsize=64)
-def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(i, j) of every pair i < j of n robots, in np.triu_indices order (cached: read only)."""
-    i, j = np.triu_indices(n, 1)
-    i.flags.writeable = j.flags.writeable = False
-    return i, j
-
-
 def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec,
                  drop_redundant: bool = False) -> _Rows:
     """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
@@ -196,7 +187,7 @@ def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin
     input in the box can violate their row (a subset of what _redundant drops: the same
     QP, from a few array operations over all n^2/2 pairs instead of the full rows).
     """
-    i, j = _upper_pairs(len(p))
+    i, j = upper_pairs(len(p))
     ex, ey = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]  # by coordinate: a gather of 2-d rows costs 2x
     dist = np.sqrt(ex * ex + ey * ey)
     keep = np.flatnonzero(dist < pair_radius)

@@ -83,10 +83,12 @@ def _point(model: RobotModel, x) -> tuple:
         return (math.nan, math.nan)
 
 
-@lru_cache(maxsize=8)
-def _pairs(n: int) -> tuple:
-    """The robot pairs i < j of a team of n."""
-    return np.triu_indices(n, 1)
+@lru_cache(maxsize=64)
+def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j) of every robot pair i < j of a team of n, in np.triu_indices order (cached, so read only)."""
+    i, j = np.triu_indices(n, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
 
 
 def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
@@ -107,7 +109,7 @@ def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
     collisions = 0
     if n >= 2:
         p = np.array(points, dtype=float)
-        i, j = _pairs(n)
+        i, j = upper_pairs(n)
         d = p[i] - p[j]
         pair_d = np.sqrt((d * d).sum(axis=1))
         collisions = int(np.count_nonzero(~(pair_d >= robot_diameter)))  # NaN counts as a collision
