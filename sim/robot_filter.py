@@ -114,6 +114,77 @@ def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -
     return None
 
 
+class FilterRows:
+    """The team filter's rows in plain floats, one robot or one pair at a time: the one home of their arithmetic
+    for the robot's own filter (create_robot_filter) and the team filter's small-team path (sim.safety).
+
+    The parameters are create_robot_filter's; every row is (n0, n1, rhs): "n . (velocity) <= rhs" in m/s.
+    """
+
+    def __init__(self, arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
+                 barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
+                 boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
+                 recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
+                 disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+                 margin_band: float = MARGIN_BAND, boundary_disturbance: float | Mapping[str, float] = 0.0):
+        self.arena, self.safety_radius, self.barrier_gain = arena, safety_radius, barrier_gain
+        self.b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
+        self.boundary_margin, self.cubic, self.pair_radius = boundary_margin, cubic, pair_radius
+        self.rs, self.rg, self.band = float(recovery_speed), float(recovery_gain), float(margin_band)
+        self.d_of = per_kind(disturbance_margin, "disturbance_margin")
+        self.wall = per_kind(boundary_disturbance, "boundary_disturbance")
+        self.r2 = safety_radius * safety_radius
+
+    def gamma(self, h: float, gain: float) -> float:
+        return gain * h**3 if self.cubic else gain * h
+
+    def pair(self, p: Sequence[float], J: Sequence[float], c: Sequence[float], lim: Sequence[float], d: float,
+             m_j: RobotModel, x_j: Sequence[float]) -> tuple | None:
+        """Robot i's pair row with robot j (model m_j at state x_j), (nx, ny, rhs): -e . (w_i - w_j) <= rhs,
+        e = (nx, ny) the unit vector from j's output point to p, i's; None beyond pair_radius (j's maps are
+        then not computed). J, c: i's point_map; lim: i's input limits; d: i's margin."""
+        q = m_j.point(x_j)
+        ex, ey = p[0] - q[0], p[1] - q[1]
+        dist = math.sqrt(ex * ex + ey * ey)
+        if not dist < self.pair_radius:
+            return None
+        J_j, c_j = m_j.point_map(x_j)
+        lim_j, d_j = m_j.input_limits, self.d_of(m_j.kind)
+        safe_d = max(dist, 1e-9)
+        nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)  # coincident: apart along x
+        support = _support(J, lim, nx, ny) + _support(J_j, lim_j, nx, ny)
+        rhs = allowed_speed(self.gamma(dist * dist - self.r2, self.barrier_gain) / (2.0 * safe_d),
+                            dist - self.safety_radius, d + d_j, nx * (c[0] - c_j[0]) + ny * (c[1] - c_j[1]),
+                            support, self.rs, self.rg, self.band)
+        return nx, ny, rhs
+
+    def walls(self, p: Sequence[float], J: Sequence[float], c: Sequence[float], lim: Sequence[float],
+              d_wall: float) -> list:
+        """A robot's four wall rows (n0, n1, rhs): n . w <= rhs, n towards x_max, x_min, y_max, y_min;
+        d_wall its wall margin (max of its margin and its kind's disturbance bound)."""
+        arena, margin = self.arena, self.boundary_margin
+        top_x, top_y = abs(J[0]) * lim[0] + abs(J[1]) * lim[1], abs(J[2]) * lim[0] + abs(J[3]) * lim[1]
+        dists = (arena.x_max - margin - p[0], p[0] - arena.x_min - margin,
+                 arena.y_max - margin - p[1], p[1] - arena.y_min - margin)
+        return [(n0, n1, allowed_speed(self.gamma(dw, self.b_gain), dw, d_wall, -(c[0] * n0 + c[1] * n1), support,
+                                       self.rs, self.rg, self.band))
+                for (n0, n1), dw, support in zip(_NORMALS, dists, (top_x, top_x, top_y, top_y))]
+
+
+def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
+    """|u| <= lim as four unit rows (n0, n1, b) in w = J u, and J^-1 (row by row); None when J is singular."""
+    det = J[0] * J[3] - J[1] * J[2]
+    if abs(det) < 1e-12:
+        return None
+    inv = (J[3] / det, -J[1] / det, -J[2] / det, J[0] / det)  # u = J^-1 w, row by row
+    rows = []
+    for k in (0, 1):
+        r0, r1 = inv[2 * k], inv[2 * k + 1]
+        norm = math.hypot(r0, r1)
+        rows += [(r0 / norm, r1 / norm, lim[k] / norm), (-r0 / norm, -r1 / norm, lim[k] / norm)]
+    return rows, inv
+
+
 def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
                         barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
                         boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
@@ -128,16 +199,11 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
     heard, pdot_j their measured output-point velocity. u is `u_nominal` itself when it
     passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs"}.
     """
-    b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
-    rs, rg, band = float(recovery_speed), float(recovery_gain), float(margin_band)
-    d_of, wall = per_kind(disturbance_margin, "disturbance_margin"), per_kind(boundary_disturbance,
-                                                                               "boundary_disturbance")
+    rows_of = FilterRows(arena, safety_radius, barrier_gain, boundary_gain, boundary_margin, cubic, pair_radius,
+                         recovery_speed, recovery_gain, disturbance_margin, margin_band, boundary_disturbance)
+    d_of, wall = rows_of.d_of, rows_of.wall
     if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
         raise ValueError("tolerances must be >= 0")
-    r2 = safety_radius * safety_radius
-
-    def gamma(h: float, gain: float) -> float:
-        return gain * h**3 if cubic else gain * h
 
     def robot_fn(model: RobotModel, x, u_nominal, others: Sequence = ()) -> tuple:
         info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0}
@@ -154,32 +220,19 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
         lim = model.input_limits
         d_i = d_of(model.kind)
         try:
-            px, py = model.point(x)
+            p = model.point(x)
             J, c = model.point_map(x)
             rows = []  # (a0, a1, b): a . w <= b
             for m_j, x_j, pdot_j in others:
-                qx, qy = m_j.point(x_j)
-                ex, ey = px - qx, py - qy
-                dist = math.sqrt(ex * ex + ey * ey)
-                if not dist < pair_radius:
+                row = rows_of.pair(p, J, c, lim, d_i, m_j, x_j)
+                if row is None:
                     continue
                 info["n_pairs"] += 1
-                safe_d = max(dist, 1e-9)
-                nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)  # coincident: apart along x
-                J_j, c_j = m_j.point_map(x_j)
-                support = _support(J, lim, nx, ny) + _support(J_j, m_j.input_limits, nx, ny)
-                rhs = allowed_speed(gamma(dist * dist - r2, barrier_gain) / (2.0 * safe_d), dist - safety_radius,
-                                    d_i + d_of(m_j.kind), nx * (c[0] - c_j[0]) + ny * (c[1] - c_j[1]), support,
-                                    rs, rg, band)
+                nx, ny, rhs = row
                 # team row -e.(w_i - w_j) <= rhs with w_j the other's measured velocity
                 rows.append((-nx, -ny, rhs - (nx * pdot_j[0] + ny * pdot_j[1]) + pair_tolerance))
-            d_wall = max(d_i, wall(model.kind))
-            top_x, top_y = abs(J[0]) * lim[0] + abs(J[1]) * lim[1], abs(J[2]) * lim[0] + abs(J[3]) * lim[1]
-            dists = (arena.x_max - boundary_margin - px, px - arena.x_min - boundary_margin,
-                     arena.y_max - boundary_margin - py, py - arena.y_min - boundary_margin)
-            for (n0, n1), dw, support in zip(_NORMALS, dists, (top_x, top_x, top_y, top_y)):
-                rhs = allowed_speed(gamma(dw, b_gain), dw, d_wall, -(c[0] * n0 + c[1] * n1), support, rs, rg, band)
-                rows.append((n0, n1, rhs + wall_tolerance))
+            rows += [(n0, n1, rhs + wall_tolerance)
+                     for n0, n1, rhs in rows_of.walls(p, J, c, lim, max(d_i, wall(model.kind)))]
         except (OverflowError, ZeroDivisionError):
             return stop("non-finite constraint data")
         if not all(math.isfinite(v) for row in rows for v in row):
@@ -187,19 +240,15 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
         w0, w1 = J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1
         if abs(u0) <= lim[0] and abs(u1) <= lim[1] and all(a0 * w0 + a1 * w1 <= b for a0, a1, b in rows):
             return u_nominal, info
-        det = J[0] * J[3] - J[1] * J[2]
-        if abs(det) < 1e-12:
+        box = box_rows(J, lim)
+        if box is None:
             return stop("singular output map")
-        inv = (J[3] / det, -J[1] / det, -J[2] / det, J[0] / det)  # u = J^-1 w, row by row
+        box, inv = box
         # a row no input inside the box can violate is never active: drop it (see the module doc)
         rows = [(a0, a1, b) for a0, a1, b in rows
                 if not b >= (abs(a0 * J[0] + a1 * J[2]) * lim[0] + abs(a0 * J[1] + a1 * J[3]) * lim[1])
                 * (1.0 + 1e-9) + 1e-12]
-        for k in (0, 1):  # the box |u_k| <= lim_k as two unit rows in w
-            r0, r1 = inv[2 * k], inv[2 * k + 1]
-            norm = math.hypot(r0, r1)
-            rows += [(r0 / norm, r1 / norm, lim[k] / norm), (-r0 / norm, -r1 / norm, lim[k] / norm)]
-        w = solve_qp2((w0, w1), rows)
+        w = solve_qp2((w0, w1), rows + box)
         if w is None:
             return stop("QP infeasible")
         info["corrected"] = True

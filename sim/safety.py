@@ -31,9 +31,14 @@ m/s of separation at the collision distance, so a steady push of a few mm/s
 walks robots into each other (exp. 1) or a wall (exp. 2). The filter is never
 told the disturbance.
 
-It is solved in w_i = J_i u_i (see below) by PIQP. On a failed or non-finite
-solve every robot gets zero velocity (Robotarium convention): with f = 0 a
-stopped team stays where it is, which is safe without a disturbance.
+It is solved in w_i = J_i u_i (see below), a projection (identity Hessian):
+by default exactly by a dual active-set method (sim.projection, compiled:
+certified by the KKT conditions, ~10 us for exp1's QP), and by PIQP, the
+reference engine, wherever that method does not certify its answer (an
+infeasible QP, a degenerate case beyond its exchanges); `active_set=False`
+leaves every QP to PIQP. On a failed or non-finite solve every robot gets zero
+velocity (Robotarium convention): with f = 0 a stopped team stays where it is,
+which is safe without a disturbance.
 
 The QP separates: the cost is a sum over robots and every row but a pair row
 involves one robot, so robots linked by no chain of pair rows (pairs closer
@@ -45,12 +50,14 @@ bind: any row (pair, wall, box) joins once it is violated or nearly so, at the
 nominal inputs or at a round's answer (_solve_lazy; PIQP's sparse solver for a
 large cluster). The answer of a relaxation that satisfies every row is its
 optimum, so that is the optimum of the one QP over the whole team
-(tests/sim/test_safety_clusters.py); `decompose=False` (scenario `[safety]
-decompose = false`) keeps the whole-team QP. The rows are kept sparse (_Rows):
+(tests/sim/test_safety_clusters.py); the active-set method needs no clusters
+(its work stays with the rows it adds). `decompose=False` (scenario `[safety]
+decompose = false`) keeps PIQP's whole-team QP, the reference. The rows are kept sparse (_Rows):
 at 100 robots a dense (rows, 2n) matrix costs more to build and scan than the QP.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
@@ -58,13 +65,14 @@ import numpy as np
 import piqp
 
 from sim.kinds import RobotModel
-from sim.robot_filter import create_robot_filter as _float_robot_filter
+from sim.projection import warm_up as _project_warm_up
+from sim.robot_filter import FilterRows, box_rows
 from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re-exported)
     DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, RECOVERY_GAIN, RECOVERY_SPEED, SUPPORT_SLACK, WALL_TOLERANCE,
     per_kind as _per_kind)
 from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 from sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
-    SPARSE_FROM, _polish, _redundant, _Rows, _single, _solve, _solve_filter_qp, _solve_lazy, clusters)
+    SPARSE_FROM, _polish, _project, _redundant, _Rows, _single, _solve, _solve_filter_qp, _solve_lazy, clusters)
 from sim.world import Arena, upper_pairs
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
@@ -96,31 +104,54 @@ def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
         np.array([jc[1] for jc in maps], dtype=float).reshape(n, 2)
 
 
-# Up to this many robots the nominal inputs are first checked in plain floats (_own_filters_pass):
-# exp1's 4 robots in ~0.06 ms instead of ~0.25 ms of small numpy operations; at 24 robots the
-# per-pair Python costs more than the arrays.
+# Up to this many robots the team's rows are built in plain floats (_float_rows): exp1's 4 robots
+# in ~0.1 ms instead of ~0.35 ms of small numpy operations; at 24 robots the per-pair Python costs
+# more than the arrays.
 FLOAT_CHECK_UP_TO = 8
 
 
-def _own_filters_pass(check, models: Sequence[RobotModel], xs: Sequence[np.ndarray], u_nom: np.ndarray) -> bool:
-    """Every robot's own plain-float filter (`check`: sim.robot_filter's, zero tolerances, the team's
-    parameters) passes its nominal input, hearing the others at their nominal output velocities w_j = J_j u_j.
+def _float_rows(rows_of: FilterRows, models: Sequence[RobotModel], xs: Sequence[np.ndarray], u_nom: np.ndarray):
+    """The team's rows in plain floats, by the robots' own arithmetic (sim.robot_filter.FilterRows): True when
+    the nominal inputs pass every row and the box (they are then the QP's optimum), else (rows with the box
+    rows, w_nom (n, 2), J^-1 per robot) for the QP; None when a row is not finite or a J is singular (the numpy rows decide).
 
-    Those are exactly the team's rows: robot i's pair row -e.w_i <= a_ij - (-e.w_j) is the team row
-    -e.(w_i - w_j) <= a_ij, its wall rows and box are the team's, in the same arithmetic written per row
-    (tests/sim/test_robot_filter.py holds the two together). A decision at a row's rounding edge is
-    harmless either way: the QP's answer is then within rounding of u_nom.
+    The pair row -e.(w_i - w_j) <= a_ij is checked as the numpy rows' lhs adds it up, (-e.w_i) + (e.w_j);
+    a decision at a row's rounding edge is harmless either way: the QP's answer is then within rounding of
+    u_nom (tests/sim/test_safety_clusters.py holds the two paths together).
     """
     states, inputs = [x.tolist() for x in xs], u_nom.tolist()
-    w = []
-    for m, x, (u0, u1) in zip(models, states, inputs):
-        J = m.point_map(x)[0]
-        w.append((J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1))
-    heard = list(zip(models, states, w))
-    for i, (m, x, u) in enumerate(zip(models, states, inputs)):
-        if check(m, x, u, heard[:i] + heard[i + 1:])[0] is not u:
-            return False
-    return True
+    maps = [m.point_map(x) for m, x in zip(models, states)]
+    w = [(J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1) for (J, _), (u0, u1) in zip(maps, inputs)]
+    lims = [m.input_limits for m in models]
+    safe = all(abs(u0) <= l0 and abs(u1) <= l1 for (u0, u1), (l0, l1) in zip(inputs, lims))
+    a, ga, b, gb, h = [], [], [], [], []
+    try:
+        for i, (m, x, (J, c)) in enumerate(zip(models, states, maps)):
+            p, d_i, (wx, wy) = m.point(x), rows_of.d_of(m.kind), w[i]
+            for j in range(i + 1, len(models)):
+                row = rows_of.pair(p, J, c, lims[i], d_i, models[j], states[j])
+                if row is not None:
+                    nx, ny, rhs = row
+                    a.append(i), ga.append((-nx, -ny)), b.append(j), gb.append((nx, ny)), h.append(rhs)
+                    safe = safe and (-nx * wx + -ny * wy) + (nx * w[j][0] + ny * w[j][1]) <= rhs
+            for n0, n1, rhs in rows_of.walls(p, J, c, lims[i], max(d_i, rows_of.wall(m.kind))):
+                a.append(i), ga.append((n0, n1)), b.append(i), gb.append((0.0, 0.0)), h.append(rhs)
+                safe = safe and n0 * wx + n1 * wy <= rhs
+    except (OverflowError, ZeroDivisionError):
+        return None
+    if not all(math.isfinite(v) for v in h):
+        return None
+    if safe:
+        return True
+    invs = []  # the box's rows and J^-1 per robot
+    for i, ((J, _), lim) in enumerate(zip(maps, lims)):
+        box = box_rows(J, lim)
+        if box is None:
+            return None
+        for n0, n1, rhs in box[0]:
+            a.append(i), ga.append((n0, n1)), b.append(i), gb.append((0.0, 0.0)), h.append(rhs)
+        invs.append(box[1])
+    return _Rows(np.array(a), np.array(ga), np.array(b), np.array(gb), np.array(h)), np.array(w), invs
 
 
 # The QP variable is w_i = J_i u_i, the input's share of p_i' (J is invertible for
@@ -268,7 +299,8 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
                          disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
                          margin_band: float = MARGIN_BAND,
                          boundary_disturbance: float | Mapping[str, float] = 0.0,
-                         skip_if_safe: bool = True, eps: float = 1e-9, decompose: bool = True) -> FilterFn:
+                         skip_if_safe: bool = True, eps: float = 1e-9, decompose: bool = True,
+                         active_set: bool = True) -> FilterFn:
     """Build the barrier-certificate safety filter (the Robotarium's, with box limits and mixed kinds).
 
     Parameters
@@ -319,7 +351,11 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         Drop the rows no input in the box can violate and solve each
         independent cluster of robots (linked by pair rows) as its own QP,
         skipping a cluster whose nominal inputs are safe (default); False: one
-        QP over the whole team. Both have the same optimum.
+        QP over the whole team (PIQP, dense: the reference). Both have the same optimum.
+    active_set : bool
+        With decompose: solve the QP by the exact dual active-set projection
+        (sim.projection) first, PIQP where it does not certify (default);
+        False: PIQP for every QP.
 
     Returns
     -------
@@ -328,7 +364,8 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         states one per robot (states of each model's n_state), u_nominal and
         u_safe (N, 2) native inputs; info {"status": "ok" | "fallback",
         "reason", "solver_status", "n_pairs" (pair rows built: 0 when a small team's nominal inputs
-        passed the plain-float check), "qp", "n_qps", "largest_qp"}. On a failed or non-finite
+        passed the plain-float check), "qp", "n_qps" (PIQP QPs: 0 when the projection certified its
+        answer, then "active_rows" its active set's size), "largest_qp"}. On a failed or non-finite
         solve every robot gets zero (status "fallback"). For column arrays
         (rps), wrap it with `sim.columns.pose_filter`.
     """
@@ -345,12 +382,11 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         raise ValueError(f"recovery_speed {recovery_speed} and recovery_gain {recovery_gain} must be >= 0")
     spec = _RowSpec(float(recovery_speed), float(recovery_gain), float(margin_band))
     wall = _per_kind(boundary_disturbance, "boundary_disturbance")
-    # the robots' own filters know only their models' limits
-    float_check = _float_robot_filter(
-        arena=arena, safety_radius=safety_radius, barrier_gain=barrier_gain, boundary_gain=b_gain,
-        boundary_margin=boundary_margin, cubic=cubic, pair_radius=pair_radius, recovery_speed=recovery_speed,
-        recovery_gain=recovery_gain, disturbance_margin=disturbance_margin, margin_band=margin_band,
-        boundary_disturbance=boundary_disturbance, pair_tolerance=0.0, wall_tolerance=0.0) \
+    if decompose and active_set:
+        _project_warm_up()  # the compiled kernel loaded now, not in a real-time loop's first QP
+    # the robots' own rows know only their models' limits
+    rows_of = FilterRows(arena, safety_radius, barrier_gain, b_gain, boundary_margin, cubic, pair_radius,
+                         recovery_speed, recovery_gain, disturbance_margin, margin_band, boundary_disturbance) \
         if skip_if_safe and not limits else None
 
     def filter_fn(models: Sequence[RobotModel], states: Sequence[np.ndarray],
@@ -373,8 +409,17 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
             return np.zeros((0, 2)), info
         if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(np.concatenate(xs)))):
             return fallback("non-finite state or command")
-        if float_check is not None and n <= FLOAT_CHECK_UP_TO and _own_filters_pass(float_check, models, xs, u_nom):
+        small = _float_rows(rows_of, models, xs, u_nom) if rows_of is not None and n <= FLOAT_CHECK_UP_TO else None
+        if small is True:
             return u_nom.copy(), info
+        exact = _project(small[1], small[0]) if small is not None and decompose and active_set else None
+        if exact is not None:  # certified; else the numpy rows and the QP below decide
+            info.update(qp=True, n_qps=0, largest_qp=0, active_rows=len(exact[1]))
+            u = [(inv[0] * w0 + inv[1] * w1, inv[2] * w0 + inv[3] * w1)
+                 for inv, (w0, w1) in zip(small[2], exact[0].tolist())]
+            # rounding sits within ~1e-16 of the box: clip so limit checks pass
+            return np.array([(min(max(u0, -l0), l0), min(max(u1, -l1), l1))
+                             for (u0, u1), (l0, l1) in zip(u, (m.input_limits for m in models))]), info
         u_lim = np.array([limits[m.kind] if m.kind in limits else m.input_limits for m in models],
                          dtype=float).reshape(n, 2)
         d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)
@@ -399,7 +444,13 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         box = _box_blocks(J_inv, u_lim)
         if decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
-            statuses, w, largest = _solve_lazy(w_nom, _Rows.concat([pairs, walls, box]), n, eps, skip_if_safe)
+            rows = _Rows.concat([pairs, walls, box])
+            exact = _project(w_nom, rows) if active_set else None
+            if exact is not None:  # certified: no PIQP QP
+                (w, active), statuses, largest = exact, [], 0
+                info["active_rows"] = len(active)
+            else:
+                statuses, w, largest = _solve_lazy(w_nom, rows, n, eps, skip_if_safe)
         else:
             # the reference: PIQP's dense solver on every row at once
             status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False,

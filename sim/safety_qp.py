@@ -244,6 +244,18 @@ def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: b
     return status.name, _polish(w, w_nom, rows) if polish else w
 
 
+def _project(w_nom: np.ndarray, rows: _Rows):
+    """(w (n, 2), active rows) of the filter QP by the dual active-set method (sim.projection), exact, or None
+    where it does not certify its answer (infeasible, degenerate beyond its exchanges): then PIQP decides."""
+    from sim.projection import SOLVED, project
+
+    f = np.ascontiguousarray
+    status, w, active = project(f(w_nom, dtype=float), f(rows.a, dtype=np.int64), f(rows.ga, dtype=float),
+                                f(rows.b, dtype=np.int64), f(rows.gb, dtype=float), f(rows.h, dtype=float),
+                                4 * len(rows) + 20)
+    return (w, active) if status == SOLVED else None
+
+
 def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool):
     """The filter QP, decomposed and with rows added as they bind: (status names, w (n, 2) or None,
     the most robots in one QP).

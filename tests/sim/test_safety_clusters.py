@@ -1,4 +1,5 @@
-"""The decomposed safety filter (one QP per independent cluster, redundant rows dropped) against the whole-team QP."""
+"""The decomposed safety filter against the whole-team QP (PIQP's dense solver, the reference): the exact dual
+active-set projection (the default, sim.projection) and PIQP's QP per independent cluster (its fallback)."""
 import numpy as np
 import pytest
 
@@ -11,7 +12,8 @@ UNI, SI = Unicycle(), SingleIntegrator()
 # default eps = 1e-9 leaves the whole-team answer up to ~1e-8 off where its polish
 # cannot find the active set; the clusters' smaller QPs are polished more often).
 WHOLE = create_safety_filter(decompose=False, eps=1e-11)
-SPLIT = create_safety_filter(decompose=True, eps=1e-11)
+SPLIT = create_safety_filter(decompose=True, active_set=False, eps=1e-11)  # PIQP per cluster
+ACTIVE = create_safety_filter(eps=1e-11)  # the default: the active-set projection first
 
 
 def random_team(rng, n, spread, min_gap=0.2):
@@ -180,30 +182,168 @@ def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
     assert dropped > 0
 
 
-def test_a_small_teams_plain_float_check_decides_as_the_rows(monkeypatch):
-    """Up to FLOAT_CHECK_UP_TO robots the nominal inputs are checked by the robots' own plain-float filters
-    first: on random small teams (safe and unsafe nominals, some robots near walls) the answers are the
-    numpy rows' bit for bit, passed or filtered alike; a disturbance margin per kind and a wall bound too."""
+def test_a_small_teams_plain_float_rows_decide_and_solve_as_the_numpy_rows(monkeypatch):
+    """Up to FLOAT_CHECK_UP_TO robots the team's rows are built in plain floats (the robots' own arithmetic)
+    first: on random small teams (safe and unsafe nominals, some robots near walls) a nominal that passes
+    comes back as the numpy rows' path returns it, bit for bit, and without building a numpy row; an unsafe
+    one is projected on the float rows (no numpy row either) to the numpy rows' answer within rounding, or,
+    with the active-set path off, goes to the numpy rows. A disturbance margin per kind and a wall bound too."""
     import sim.safety as safety
 
-    filters = [SPLIT, create_safety_filter(disturbance_margin={"unicycle": 0.03},
-                                           boundary_disturbance={"single_integrator": 0.1})]
+    margins = dict(disturbance_margin={"unicycle": 0.03}, boundary_disturbance={"single_integrator": 0.1})
+    filters = [SPLIT, ACTIVE, create_safety_filter(**margins), create_safety_filter(**margins, active_set=False)]
     cases = []
-    for seed in range(60):
+    for seed in range(80):
         rng = np.random.default_rng(400 + seed)
         models, states, u = random_team(rng, int(rng.integers(1, safety.FLOAT_CHECK_UP_TO + 1)),
                                         spread=rng.choice([0.15, 0.4, 1.0]))
-        cases.append((filters[seed % 2], models, states, u * rng.choice([0.02, 0.2, 1.0])))
+        cases.append((seed % 4, models, states, u * rng.choice([0.02, 0.2, 1.0])))
     built = []  # one entry per team whose numpy rows were built
     real = safety._pair_blocks
     monkeypatch.setattr(safety, "_pair_blocks", lambda *a, **k: built.append(1) or real(*a, **k))
-    fast = [filt(m, s, u) for filt, m, s, u in cases]
+    fast = [filters[f](m, s, u) for f, m, s, u in cases]
     rows_built_fast = len(built)
     monkeypatch.setattr(safety, "FLOAT_CHECK_UP_TO", 0)
-    rows = [filt(m, s, u) for filt, m, s, u in cases]
-    for (u_fast, i_fast), (u_rows, i_rows) in zip(fast, rows):
-        np.testing.assert_array_equal(u_fast, u_rows)
+    rows = [filters[f](m, s, u) for f, m, s, u in cases]
+    for (f, *_), (u_fast, i_fast), (u_rows, i_rows) in zip(cases, fast, rows):
         assert i_fast["qp"] == i_rows["qp"] and i_fast["status"] == i_rows["status"] == "ok"
+        if i_rows["qp"]:
+            np.testing.assert_allclose(u_fast, u_rows, rtol=0, atol=1e-12)
+            assert ("active_rows" in i_fast) == (f in (1, 2))  # projected on the float rows
+        else:
+            np.testing.assert_array_equal(u_fast, u_rows)
     passed = sum(not i["qp"] for _, i in rows)
     assert 0 < passed < len(cases)  # both decisions were taken
-    assert rows_built_fast == len(cases) - passed  # a team that passed in floats built no numpy row
+    piqp_filtered = sum(i["qp"] for (f, *_), (_, i) in zip(cases, rows) if f in (0, 3))
+    assert 0 < piqp_filtered and rows_built_fast == piqp_filtered  # numpy rows only for the PIQP path
+
+
+# The active-set projection (sim.projection), the default path, against the whole-team reference.
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_active_set_projection_returns_the_whole_team_inputs(seed):
+    """Random teams of 2-40 robots, crowded or spread, nominals beyond the limits: certified, and PIQP's answer."""
+    rng = np.random.default_rng(500 + seed)
+    models, states, u = random_team(rng, int(rng.integers(2, 40)), spread=rng.choice([0.15, 0.4, 1.0]))
+    u_whole, info_whole = WHOLE(models, states, u)
+    u_active, info = ACTIVE(models, states, u)
+    assert info["status"] == info_whole["status"] == "ok" and info_whole["qp"]
+    assert info["n_qps"] == 0 and info["active_rows"] > 0  # no PIQP QP: the projection certified its answer
+    np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-9)
+
+
+def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact():
+    """The jammed crowd of the lazy test (96 robots driven at one point, 80 steps): more rows bind at the
+    optimum than the active set holds (dependent rows: each enters only by an exchange), and the answer is
+    the whole team's."""
+    world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
+
+    def at_the_centre(w):
+        return np.array([np.clip(np.linalg.solve(m.output_jacobian(x) @ m.g(x), -2.0 * m.output(x)), -m.u_max, m.u_max)
+                         for m, x in zip(w.models, w.states)])
+
+    for _ in range(80):
+        u, info = ACTIVE(world.models, world.states, at_the_centre(world))
+        assert info["status"] == "ok"
+        world.step(u, DT)
+    u = at_the_centre(world)
+    u_active, info = ACTIVE(world.models, world.states, u)
+    u_whole, info_whole = WHOLE(world.models, world.states, u)
+    assert info["status"] == info_whole["status"] == "ok" and info["n_qps"] == 0
+    np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-8)
+    from sim.safety_qp import _project
+    rows = _team_rows(world.models, world.states, u)
+    w, active = _project(_w_nominal(world.models, world.states, u), rows)
+    binding = int(np.sum(rows.lhs(w) >= rows.h - 1e-9))
+    assert binding > len(active)
+
+
+def test_the_active_set_projection_hands_an_infeasible_crowd_to_piqp():
+    """The crowd too tight to escape: the projection finds no exchange for a dependent violated row
+    (INFEASIBLE), and PIQP, the reference, decides: the team stops, as with the whole-team QP."""
+    from sim.projection import INFEASIBLE, project
+
+    models, states, u = jammed_crowd(np.random.default_rng(5), 6, 10, gap=0.2)
+    rows = _team_rows(models, states, u)
+    status, _, _ = project(_w_nominal(models, states, u), rows.a, rows.ga, rows.b, rows.gb, rows.h, 10_000)
+    assert status == INFEASIBLE
+    out, info = ACTIVE(models, states, u)
+    assert info["status"] == "fallback" and info["solver_status"] == "PIQP_PRIMAL_INFEASIBLE"
+    np.testing.assert_array_equal(out, np.zeros((60, 2)))
+
+
+def test_a_box_row_and_a_wall_row_join_the_projection():
+    """A drives B, parked inside the safety radius, into a wall: B's escape needs more than its top speed
+    along the pair and the wall blocks it; the answer is the whole team's, within both robots' boxes."""
+    states, models = [np.array([1.2, 0.0]), np.array([1.34, 0.0])], [SI, SI]
+    u = np.array([[0.2, 0.0], [0.0, 0.0]])
+    u_active, info = ACTIVE(models, states, u)
+    assert info["status"] == "ok" and info["n_qps"] == 0 and info["active_rows"] >= 2
+    assert np.all(np.abs(u_active) <= SI.u_max + 1e-12)
+    np.testing.assert_allclose(u_active, WHOLE(models, states, u)[0], rtol=0, atol=1e-9)
+
+
+def test_an_answer_the_projection_cannot_certify_goes_to_piqp(monkeypatch):
+    """Out of exchanges (max_steps): GAVE_UP, and the lazy PIQP clusters give the whole team's answer."""
+    import sim.projection as projection
+    from sim.projection import GAVE_UP
+
+    rng = np.random.default_rng(9)
+    models, states, u = random_team(rng, 12, spread=0.15)
+    rows = _team_rows(models, states, u)
+    assert projection.project(_w_nominal(models, states, u), rows.a, rows.ga, rows.b, rows.gb, rows.h, 1)[0] == GAVE_UP
+    real = projection.project
+    monkeypatch.setattr(projection, "project", lambda *a: real(*a[:-1], 1))
+    u_active, info = ACTIVE(models, states, u)
+    assert info["status"] == "ok" and info["n_qps"] >= 1 and "active_rows" not in info
+    np.testing.assert_allclose(u_active, WHOLE(models, states, u)[0], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_the_projection_is_piqps_optimum_on_random_sparse_rows(seed):
+    """Random sparse rows (pairs and one-robot rows, some repeated, some parallel, some far from binding)
+    around a random point: a SOLVED answer is PIQP's (polished) optimum; INFEASIBLE only where PIQP finds none."""
+    from sim.projection import INFEASIBLE, SOLVED, project
+    from sim.safety_qp import _polish, _Rows, _solve
+
+    rng = np.random.default_rng(600 + seed)
+    n, R = int(rng.integers(1, 8)), int(rng.integers(1, 30))
+    a, b = rng.integers(0, n, R), rng.integers(0, n, R)
+    ga, gb = rng.normal(size=(R, 2)), rng.normal(size=(R, 2))
+    one = rng.random(R) < 0.4
+    b[one], gb[one] = a[one], 0.0
+    h = rng.normal(size=R) * rng.choice([0.1, 1.0])
+    dup = rng.integers(0, R, R // 4)  # repeated and scaled rows: dependent ones
+    a, b = np.concatenate([a, a[dup]]), np.concatenate([b, b[dup]])
+    scale = rng.choice([1.0, 2.0], len(dup))[:, None]
+    ga, gb, h = np.concatenate([ga, ga[dup] * scale]), np.concatenate([gb, gb[dup] * scale]), \
+        np.concatenate([h, h[dup] * scale[:, 0]])
+    rows = _Rows(a, ga, b, gb, h)
+    w0 = rng.normal(size=(n, 2))
+    status, w, active = project(w0, a, ga, b, gb, h, 10_000)
+    st, ref = _solve(w0.ravel(), rows.dense(n), h, 1e-11)
+    if status == SOLVED:
+        assert st.name == "PIQP_SOLVED"
+        np.testing.assert_allclose(w, _polish(ref.reshape(n, 2), w0, rows), rtol=0, atol=1e-7)
+        assert np.all(rows.lhs(w) <= h + 1e-10)
+    else:
+        assert status == INFEASIBLE and st.name == "PIQP_PRIMAL_INFEASIBLE"
+
+
+def _w_nominal(models, states, u):
+    from sim.safety import _output_maps
+
+    return np.einsum("nij,nj->ni", _output_maps(models, states)[1], u)
+
+
+def _team_rows(models, states, u):
+    """The default filter's rows for these robots (pairs, walls, box), none dropped."""
+    from sim.safety import _RowSpec, _boundary_blocks, _box_blocks, _output_maps, _pair_blocks
+    from sim.safety_qp import _Rows
+
+    p, J, c = _output_maps(models, states)
+    u_lim, d = np.array([m.u_max for m in models]), np.full(len(models), 0.05)
+    spec = _RowSpec(0.15, 5.0, 0.08)
+    return _Rows.concat([_pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec),
+                         _boundary_blocks(p, c, J, u_lim, Arena(), 0.055, 40.0, True, d, spec),
+                         _box_blocks(np.linalg.inv(J), u_lim)])
