@@ -150,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bench run: this scenario alone (default: exp1, team24, team100 and their targets)")
     p.add_argument("--secure", action="store_true",
                    help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run")
+    p.add_argument("--no-perturb", action="store_true",
+                   help="bench loop: skip the perturbations (flood, stall), two more runs of the first team")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("run", help="embedded run of a scenario: trace.csv, summary.json, plots, recording.rrd")

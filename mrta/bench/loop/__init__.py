@@ -1,6 +1,6 @@
 """`mrta bench loop`: the distributed system in real time on loopback: latency and achieved rate.
 
-    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N] [--secure]
+    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N] [--secure] [--no-perturb]
 
 For each team (deploy/scenarios/team4.toml, team16.toml, team32.toml: N robot
 processes, unicycles and quadcopters, M = 4 or 8 go-to-goal tasks, no
@@ -52,6 +52,9 @@ Targets (printed as PASS/MISS, never a failure, for the event schedule's runs): 
 lost command at 64 robots (--scenario team64); held = every robot's command rate >= 0.98 / dt and period
 p99 <= 1.5 dt. Printed for the latency as defined and for the reaction latency,
 which leaves out the sampling wait that free-running clocks make up to a period.
+
+--no-perturb: the perturbations (a flood, a stalled subscriber: two more runs of the first team, sec. below)
+are skipped.
 
 --secure: each team is also run secured right after its plain run (`mrta
 secure init` into the work directory; the router on TLS only with the ACL,
@@ -186,5 +189,6 @@ def main(args) -> int:
     from mrta.bench.loop.perturb import CASES
 
     figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None),
-                        secure=getattr(args, "secure", False), perturb=CASES)
+                        secure=getattr(args, "secure", False),
+                        perturb=() if getattr(args, "no_perturb", False) else CASES)
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is
