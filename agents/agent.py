@@ -435,8 +435,13 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
     status = 0
     with zenoh.open(conf) as session:
         pub = session.declare_publisher(keys.state(robot_id), **put_options("state", lockstep))
-        agent = Agent(robot_id, body, dt, inbox, lambda m: pub.put(encode(m)), watchdog, republish,
-                      realtime=realtime, guard=guard)
+
+        def put_state(m: RobotState) -> None:
+            pub.put(payload := encode(m))
+            if guard is not None:
+                guard.put_near(m.x, payload)  # real time: its copy on its cell's key (agents/guard.py)
+
+        agent = Agent(robot_id, body, dt, inbox, put_state, watchdog, republish, realtime=realtime, guard=guard)
         phase = PhaseAligner(dt, agent.watchdog)  # real time: its ticks follow the allocator's step grid
         if guard is not None:
             guard.subscribe(session, keys)

@@ -3,14 +3,38 @@
 `RobotGuard(u, x)` runs sim.robot_filter.create_robot_filter (plain floats, an exact
 closed-form QP; sim.safety.create_robot_filter is its PIQP reference) with the
 scenario's safety parameters (the allocator's radius and gain, the walls robust to the
-regions' disturbance bound) on the robot's state and the other robots it hears on
-mrta/<team>/robot/*/state: a command that would collide or leave the arena is
-corrected at the robot, and one that satisfies the team filter's rows (what the
+regions' disturbance bound) on the robot's state and the other robots it hears (below):
+a command that would collide or leave the arena is corrected at the robot, and one that satisfies the team filter's rows (what the
 allocator sends) comes back unchanged, bit for bit (docs/protocol.md sec. 4.2).
 
-The states come through a zenoh ring channel, never through a callback: a flood on
-any state key is absorbed by the ring inside zenoh and costs this process nothing;
-the newest states win. The agent empties it every period (`drain`: per key the newest
+Which states it hears. In lock-step, every robot's state key (mrta/<team>/robot/*/state), through one
+ring. In real time, only its neighbourhood: every agent also puts its state on the key of its output
+point's cell (mrta/<team>/near/<i>/<j>/<id>, agents/cells.py; `put_near`, called by the agent right after
+its state put), and the guard subscribes to the cells that meet the disc of radius `near_radius` around
+a centre c, its output point when it last subscribed; it re-subscribes (`follow`) once its point is HOP
+from c, and keeps a cell it leaves subscribed SETUP longer (the new cells may take that long to be
+routed). The rule, with v this robot's top output-point speed (point_speed) and V the team's fastest:
+
+    near_radius = row_radius + HOP + SETUP (v + PDOT_CAP V)      (HOP 0.1 m, SETUP 0.1 s: ~0.69 m)
+
+- until its next subscription takes effect, this robot's point stays within HOP + SETUP v of c (it
+  re-subscribes beyond HOP; that one is routed within SETUP, and the old cells are held that long);
+- a robot it must hear is within row_radius of that point (farther, its row cannot change the answer,
+  as below), or was at its state before its newest: a robot that leaves the cells leaves its last state
+  heard behind, and that one must not be within row_radius either; at 30 Hz the two are at most SETUP
+  (3 periods) apart, at up to PDOT_CAP V.
+So every state that can change the filter's answer is on a subscribed cell (tests/agents/test_near.py:
+a property test over random positions); the others are not delivered at all (a 64-robot team: ~20 a
+period instead of 63). A state lost or late beyond that (a stalled sender, a dropped sample) is kept up
+to OTHERS_MAX_AGE, as on the state key. In lock-step a robot's motion is not bounded by wall time: the
+full subscription stays. A state on a cell key passes the same checks as on the state key (the key's
+robot is the payload's, the bounds) and must lie in the cell its key names.
+
+The states come through zenoh ring channels, never through a callback: a flood on
+a key is absorbed by the ring inside zenoh and costs this process nothing;
+the newest states win. One ring per cell (CELL_RING): a flood on one robot's cell key evicts only the
+states of that cell (the robots within ~0.25 m of the flooder), not its other neighbours'; through the
+one ring of lock-step, RING samples on any key evict every other robot's state. The agent empties it every period (`drain`: per key the newest
 sample's bytes, copied, since a queued sample holds on to a zenoh receive buffer) and
 takes the states in when it filters a command (`poll`). Decoding is what costs
 (~30-80 us a state: a 64-robot team would cost every agent 63 decodes a period), so
@@ -48,7 +72,8 @@ import math
 import time
 from typing import NamedTuple
 
-from mrta.wire import OUT_OF_RANGE, DropCounter, RobotState
+from agents.cells import cell_of, cells_within
+from mrta.wire import BAD_KEY, OUT_OF_RANGE, DropCounter, RobotState, parse_key
 from mrta.wire.bounds import TRACK_TIMEOUT, Bounds, StateTracks
 from sim.dynamics import disturbance_bound
 from sim.kinds import ROBOT_KINDS
@@ -63,6 +88,12 @@ STALE_SLACK = 0.1  # s added to a state's age: the skipped newer state may have 
 PAIR_RADIUS = 1.0  # m: the filter's (sim.robot_filter.create_robot_filter's default): no row beyond it
 PDOT_CAP = 1.5  # a neighbour's measured output-point velocity is believed up to this times its kind's top speed
 assert FAR_REFRESH < min(TRACK_TIMEOUT, OTHERS_MAX_AGE)
+# Neighbourhood delivery (real time; module doc): a subscription takes up to SETUP to reach the router (assumed:
+# 3 periods at 30 Hz; the old cells stay subscribed that long), the guard re-subscribes once its output point is
+# HOP from its cells' centre, and each cell's ring holds CELL_RING samples (a cell of 0.25 m holds ~4 robots).
+SETUP = 0.1  # s
+HOP = 0.1  # m
+CELL_RING = 16
 
 
 def point_speed(model, regions) -> float:
@@ -132,44 +163,101 @@ class RobotGuard:
         self.row_radius = row_radius(self.model, self.models, self.speed, options["safety_radius"],
                                      options["barrier_gain"])
         self.realtime = realtime  # skipping states out of reach needs motion bounded by wall time: real time only
+        # real time: the cells within near_radius of the cells' centre are subscribed (module doc)
+        self.near_radius = self.row_radius + HOP + SETUP * (self.speed[self.model.kind]
+                                                             + PDOT_CAP * max(self.speed.values()))
         self.tracks = StateTracks(Bounds.from_scenario(scenario), realtime)
         self.drops = drops if drops is not None else DropCounter()
         self.clock = clock
         self.others: dict[str, tuple[RobotState, float, tuple]] = {}  # id -> (state, receipt time, output point)
         self.corrected = self.stopped = 0
         self.decoded = self.skipped = 0  # states decoded, and newest states not decoded (out of reach)
-        self._sub = None
+        self.received = self.resubscribed = 0  # samples taken from the rings; re-subscriptions to cells
+        self._sub = None  # lock-step: the ring of every robot's state key
+        self._session = self._keys = None  # real time: where the cells are subscribed and this robot's copy put
+        self._cells: dict[tuple, object] = {}  # cell -> its subscriber (a ring): the cells near this robot
+        self._retiring: dict[tuple, tuple] = {}  # cell -> (its subscriber, when it is undeclared)
+        self._centre = None  # the output point the cells were chosen around
+        self._near_pub = None  # (cell, publisher of this robot's copy on that cell's key)
+        self._own_key, self._own_tail = None, "/" + robot_id  # own samples (a cell's ring has them too): skipped
         self._robot_of: dict[str, str | None] = {}  # state key -> robot id (None: not a robot of the scenario)
         self._pending: dict[str, tuple] = {}  # state key -> (its newest sample's kind, bytes, time taken in)
 
     # --- inputs -----------------------------------------------------------------------------
     def subscribe(self, session, keys) -> None:
+        """Lock-step: every robot's state key. Real time: the cells near this robot, from its first put_near on
+        (the agent calls it after each state put)."""
+        self._own_key = keys.state(self.id)
+        self._robot_of = {keys.state(rid): rid for rid in self.kinds}
+        if self.realtime:
+            self._session, self._keys = session, keys
+            return
         import zenoh
 
         self._sub = session.declare_subscriber(keys.all_states, zenoh.handlers.RingChannel(RING))
-        self._own_key = keys.state(self.id)
-        self._robot_of = {keys.state(rid): rid for rid in self.kinds}
+
+    def put_near(self, x, payload: bytes) -> None:
+        """Real time (else nothing): put this robot's state at x (its encoded `payload`, just put on its state
+        key) on the key of its output point's cell, and keep the cells near that point subscribed."""
+        if self._session is None:
+            return
+        p = self.model.point(x)
+        cell = cell_of(p)
+        if self._near_pub is None or self._near_pub[0] != cell:
+            from mrta.wire.session import put_options
+
+            if self._near_pub is not None:
+                self._near_pub[1].undeclare()
+            self._near_pub = (cell, self._session.declare_publisher(self._keys.near(self.id, cell),
+                                                                    **put_options("state", False)))
+        self._near_pub[1].put(payload)
+        self.follow(p, self.clock())
+
+    def follow(self, p: tuple, now: float) -> None:
+        """Subscribe the cells within near_radius of output point p once p is HOP from the last centre (and at
+        the first call); a cell left is undeclared SETUP later (the new ones may not be routed before)."""
+        for cell, (sub, until) in list(self._retiring.items()):
+            if now >= until:
+                sub.undeclare()
+                del self._retiring[cell]
+        c = self._centre
+        if c is not None and math.hypot(p[0] - c[0], p[1] - c[1]) <= HOP:
+            return
+        import zenoh
+
+        self._centre, self.resubscribed = p, self.resubscribed + 1
+        want = cells_within(p, self.near_radius)
+        for cell in [c for c in self._cells if c not in want]:
+            self._retiring[cell] = (self._cells.pop(cell), now + SETUP)
+        for cell in sorted(want - self._cells.keys()):
+            back = self._retiring.pop(cell, None)
+            self._cells[cell] = back[0] if back is not None else self._session.declare_subscriber(
+                self._keys.near_cell(cell), zenoh.handlers.RingChannel(CELL_RING))
 
     def drain(self) -> None:
         """Empty the ring (at most RING samples), keeping per key the newest sample's bytes and the time it was
         taken in, undecoded: cheap enough for every period (the agent drains in periods without a command), and
         a copy, so no sample holds on to zenoh's receive buffer. Beyond RING keys, a sample is decoded at once."""
-        if self._sub is None:
-            return
-        now, recv, own, pending = self.clock(), self._sub.try_recv, self._own_key, self._pending
-        for _ in range(RING):
-            sample = recv()
-            if sample is None:
-                break
-            key = str(sample.key_expr)
-            if key == own:
-                continue
-            payload = sample.payload
-            payload = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
-            if key in pending or len(pending) < RING:
-                pending[key] = (sample.kind, payload, now)  # a _Held only if it is decoded (~1 in 8 at 64 robots)
-            else:
-                self.on_sample(_Held(key, str(sample.kind), payload), now)
+        rings = [(s, CELL_RING) for s in (*self._cells.values(), *(s for s, _ in self._retiring.values()))]
+        if self._sub is not None:
+            rings.append((self._sub, RING))
+        now, own, tail, pending = self.clock(), self._own_key, self._own_tail, self._pending
+        for ring, size in rings:
+            recv = ring.try_recv
+            for _ in range(size):
+                sample = recv()
+                if sample is None:
+                    break
+                self.received += 1
+                key = str(sample.key_expr)
+                if key == own or key.endswith(tail):  # its own state key, or its own copy on a cell key
+                    continue
+                payload = sample.payload
+                payload = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
+                if key in pending or len(pending) < RING:
+                    pending[key] = (sample.kind, payload, now)  # a _Held only if it is decoded (~1 in 8 at 64)
+                else:
+                    self.on_sample(_Held(key, str(sample.kind), payload), now)
 
     def poll(self, x=None) -> None:
         """drain(), then take in the newest sample of every key, decoded unless that robot is out of reach of
@@ -182,7 +270,7 @@ class RobotGuard:
         now = self.clock()
         p = self.model.point(x) if x is not None and self.realtime else None
         for key, (kind, payload, rx) in pending.items():
-            rid = self._robot_of.get(key)
+            rid = self._robot_of.get(key) if key in self._robot_of else self._near_robot(key)
             if p is not None and rid is not None and self._out_of_reach(rid, p, now):
                 self.skipped += 1
                 continue
@@ -199,12 +287,30 @@ class RobotGuard:
         reach = self.speed[msg.kind] * (age + STALE_SLACK)
         return math.hypot(p[0] - q[0], p[1] - q[1]) - reach > self.row_radius
 
+    def _near_robot(self, key: str) -> str | None:
+        """The robot a cell key names (remembered if it is one of the team's: a bounded number of keys, those of
+        the cells this guard subscribes to), else None."""
+        try:
+            info = parse_key(key)
+        except ValueError:
+            return None
+        rid = info.id if info.topic == "near" and info.id in self.kinds else None
+        if rid is not None:
+            self._robot_of[key] = rid
+        return rid
+
     def on_sample(self, sample, now: float | None = None) -> None:
-        """Decode a sample (or a _Held copy) taken in at monotonic time `now` (default now) and offer it."""
+        """Decode a sample (or a _Held copy) taken in at monotonic time `now` (default now) and offer it. A state
+        on a cell key must come from the robot the key names (as on its state key) and lie in that cell."""
         self.decoded += 1
         msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
-        if msg is not None:
-            self.offer(msg, now)
+        if msg is None:
+            return
+        cell = parse_key(sample.key_expr).cell  # a cell key's (the key parsed and checked by the decode)
+        if cell is not None and cell != cell_of(self.models[msg.kind].point(msg.x)):
+            self.drops.drop("state", BAD_KEY, f"{msg.robot}: a state outside the cell its key names")
+            return
+        self.offer(msg, now)
 
     def offer(self, msg: RobotState, now: float | None = None) -> bool:
         if msg.robot == self.id:
@@ -246,5 +352,6 @@ class RobotGuard:
 
     def stats(self) -> dict:
         return {"corrected": self.corrected, "stopped": self.stopped, "states_decoded": self.decoded,
-                "states_skipped": self.skipped,
+                "states_skipped": self.skipped, "states_received": self.received, "near_cells": len(self._cells),
+                "resubscribed": self.resubscribed,
                 "state_dropped": {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}}

@@ -6,7 +6,7 @@ each role may do, by key (docs/protocol.md sec. 1; R = mrta/<team>):
 
 | role      | puts (and its tokens)                                    | reads                               |
 |-----------|----------------------------------------------------------|-------------------------------------|
-| robot rK  | R/robot/rK/state, R/robot/rK/info, R/heartbeat/rK, token R/alive/agent/rK/* | R/robot/rK/cmd, states; allocator tokens |
+| robot rK  | R/robot/rK/state, R/near/*/*/rK, R/robot/rK/info, R/heartbeat/rK, token R/alive/agent/rK/* | R/robot/rK/cmd, states, R/near/**; allocator tokens |
 | allocator | R/robot/*/cmd, allocation, specialization[, tick], R/heartbeat/NAME, token R/alive/allocator/NAME/* | states, robot info, psi, heartbeats; agent and learner tokens |
 | learner   | R/psi/*, R/heartbeat/NAME, token R/alive/learner/NAME/*    | states                              |
 | viewer    | nothing                                                  | R/** and every token                |
@@ -17,6 +17,10 @@ keys are subscribed, or zenoh's write-side filtering keeps its puts home; the
 ACL passes a declaration only if its key expression lies inside the rule's, and
 subscribers use wildcards (robot/*/state, **), so a publisher is told of every
 subscription in the team: key expressions, never data.
+
+A robot puts a copy of its state on its output point's cell key in real time (R/near/<i>/<j>/rK,
+agents/guard.py): on any cell, since it moves, but only under its own id; the receivers check the rest
+(the bounds, the payload's robot against the key's, the point against the cell).
 """
 from __future__ import annotations
 
@@ -40,9 +44,10 @@ class Grants:
 def grants(keys: Keys, role: str, name: str) -> Grants:
     """What identity `name` in `role` may do (the table above)."""
     if role == "robot":
-        return Grants(put=(keys.state(name), keys.info(name), keys.heartbeat(name)),
+        return Grants(put=(keys.state(name), keys.near_own(name), keys.info(name), keys.heartbeat(name)),
                       token=(keys.alive_any("agent", name),),
-                      read=(keys.cmd(name), keys.all_states),  # states: its own safety filter's neighbours
+                      # states: its own safety filter's neighbours (lock-step: all; real time: near it)
+                      read=(keys.cmd(name), keys.all_states, keys.all_near),
                       watch=(keys.all_alive("allocator"),))
     if role == "allocator":
         out = [keys.all_cmds, keys.allocation, keys.specialization, keys.heartbeat(name)]

@@ -494,6 +494,8 @@ def _robot_ids(msg: Message) -> tuple[str, ...]:
 # mrta/<team>/psi/<id>           Psi
 # mrta/<team>/heartbeat/<name>   Heartbeat
 # mrta/<team>/alive/<role>/<name>/<instance>   liveliness token (instance: changes at every start)
+# mrta/<team>/near/<i>/<j>/<id>  RobotState     real time: a copy of the state on its output point's cell (i, j)
+#                                               (agents/cells.py), for the guards of the robots near it
 
 TOPIC_OF: dict[type, str] = {
     RobotState: "state", RobotInfo: "info", Command: "cmd", Allocation: "allocation", Psi: "psi",
@@ -507,6 +509,7 @@ class KeyInfo(NamedTuple):
     id: str | None  # robot id (state, info, cmd, psi), sender name (heartbeat, alive), else None
     role: str | None = None  # alive tokens only
     instance: str | None = None  # alive tokens only
+    cell: tuple[int, int] | None = None  # near keys only: the cell (i, j) the key names
 
 
 KEYS_KEPT = 4096  # concrete keys parse_key remembers (a team's keys many times over; bounded whatever arrives)
@@ -515,6 +518,23 @@ KEYS_KEPT = 4096  # concrete keys parse_key remembers (a team's keys many times 
 def new_instance() -> str:
     """A fresh process-instance id (16 hex digits): the last segment of the liveliness token, new at every start."""
     return os.urandom(8).hex()  # what secrets.token_hex(8) does; secrets imports hashlib: libcrypto, 3.4 MB
+
+
+MAX_CELL = 10**6  # |i|, |j| of a cell index: far beyond any arena (a bound, so a key cannot name a huge number)
+_CELL_RE = re.compile(r"0|-?[1-9][0-9]{0,6}", re.ASCII)  # one spelling per index: what f"{i}" writes
+
+
+def _cell(cell: Any) -> str:
+    """A cell (i, j) as key chunks "i/j" (two ints within MAX_CELL), or WireError."""
+    if not (isinstance(cell, tuple) and len(cell) == 2):
+        raise WireError(BAD_SHAPE, "cell is not a pair (i, j)")
+    return "/".join(str(_int(v, f"cell[{k}]", -MAX_CELL, MAX_CELL)) for k, v in enumerate(cell))
+
+
+def _cell_index(chunk: str, name: str) -> int:
+    if not _CELL_RE.fullmatch(chunk) or abs(int(chunk)) > MAX_CELL:
+        raise WireError(BAD_ID, f"{name} is not a cell index")
+    return int(chunk)
 
 
 class _TeamKey:
@@ -559,6 +579,18 @@ class Keys:
         """The liveliness token of process `name` (of `role`) in this run of it (`instance`)."""
         return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}/{_id(instance, 'instance')}"
 
+    def near(self, robot: str, cell: tuple[int, int]) -> str:
+        """Where robot `robot` puts a copy of its state in real time: its output point's cell (agents/cells.py)."""
+        return f"{self.root}/near/{_cell(cell)}/{_id(robot, 'robot')}"
+
+    def near_cell(self, cell: tuple[int, int]) -> str:
+        """The states put on one cell, whoever puts them (a guard subscribes to the cells near it)."""
+        return f"{self.root}/near/{_cell(cell)}/*"
+
+    def near_own(self, robot: str) -> str:
+        """Every cell key of robot `robot` (access control grants it these)."""
+        return f"{self.root}/near/*/*/{_id(robot, 'robot')}"
+
     def alive_any(self, role: str, name: str) -> str:
         """The liveliness tokens of process `name` in any run of it (access control grants this)."""
         return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}/*"
@@ -571,6 +603,7 @@ class Keys:
     all_info = _TeamKey("robot/*/info")
     all_psi = _TeamKey("psi/*")
     all_heartbeats = _TeamKey("heartbeat/*")
+    all_near = _TeamKey("near/**")
     everything = _TeamKey("**")
 
     def all_alive(self, role: str | None = None) -> str:
@@ -605,6 +638,9 @@ def _parse_key(key: str) -> KeyInfo:
             return KeyInfo(team, rest[0], _id(rest[1], "id"))
         if len(rest) == 1 and rest[0] in ("allocation", "specialization"):
             return KeyInfo(team, rest[0], None)
+        if len(rest) == 4 and rest[0] == "near":
+            return KeyInfo(team, "near", _id(rest[3], "robot"), cell=(_cell_index(rest[1], "i"),
+                                                                       _cell_index(rest[2], "j")))
         if len(rest) == 4 and rest[0] == "alive":
             return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES),
                            _id(rest[3], "instance"))
@@ -614,17 +650,18 @@ def _parse_key(key: str) -> KeyInfo:
 
 
 def robot_id_from_key(key: Any) -> str:
-    """The robot id in a state/info/cmd/psi key, or WireError."""
+    """The robot id in a state/info/cmd/psi/near key, or WireError."""
     info = parse_key(key)
-    if info.topic not in ("state", "info", "cmd", "psi"):
+    if info.topic not in ("state", "info", "cmd", "psi", "near"):
         raise WireError(BAD_KEY, f"{str(key)[:120]!r} names no robot")
     return info.id
 
 
 def check_key(msg: Message, key: Any) -> None:
-    """The key must be msg's topic and carry msg's own robot/sender id."""
+    """The key must be msg's topic (for a RobotState, its robot's state key or one of its cell keys) and carry
+    msg's own robot/sender id."""
     info = parse_key(key)
-    if info.topic != TOPIC_OF[type(msg)]:
+    if info.topic != TOPIC_OF[type(msg)] and not (info.topic == "near" and type(msg) is RobotState):
         raise WireError(BAD_KEY, f"a {msg.TAG} on a {info.topic} key")
     own = msg.name if isinstance(msg, Heartbeat) else getattr(msg, "robot", None)
     if own is not None and own != info.id:

@@ -405,10 +405,22 @@ def test_keys_and_parsing():
     assert k.alive("agent", "r1", "0f3a") == "mrta/lab-1/alive/agent/r1/0f3a"
     assert k.all_states == "mrta/lab-1/robot/*/state" and k.all_alive() == "mrta/lab-1/alive/**"
     assert k.all_alive("agent") == "mrta/lab-1/alive/agent/*/*"
-    assert parse_key(k.state("r1")) == ("lab-1", "state", "r1", None, None)
-    assert parse_key(k.alive("learner", "gp", "x1")) == ("lab-1", "alive", "gp", "learner", "x1")
-    assert parse_key(k.allocation) == ("lab-1", "allocation", None, None, None)
+    assert parse_key(k.state("r1")) == ("lab-1", "state", "r1", None, None, None)
+    assert parse_key(k.alive("learner", "gp", "x1")) == ("lab-1", "alive", "gp", "learner", "x1", None)
+    assert parse_key(k.allocation) == ("lab-1", "allocation", None, None, None, None)
     assert robot_id_from_key(k.cmd("r7")) == "r7" and robot_id_from_key(k.psi("q2")) == "q2"
+    # the cell keys (real time: a state's copy on its output point's cell, agents/cells.py)
+    assert k.near("r1", (-3, 0)) == "mrta/lab-1/near/-3/0/r1" and k.near_cell((2, -1)) == "mrta/lab-1/near/2/-1/*"
+    assert k.near_own("r1") == "mrta/lab-1/near/*/*/r1" and k.all_near == "mrta/lab-1/near/**"
+    assert parse_key(k.near("r1", (-3, 12))) == ("lab-1", "near", "r1", None, None, (-3, 12))
+    assert robot_id_from_key(k.near("q2", (0, 0))) == "q2"
+    for cell in [(1.5, 0), (0, 10**7), (1,), "1/2", (True, 0)]:
+        with pytest.raises(WireError):
+            k.near("r1", cell)
+    for bad in ["mrta/lab-1/near/1/2", "mrta/lab-1/near/1/x/r1", "mrta/lab-1/near/-0/1/r1",
+                "mrta/lab-1/near/01/1/r1", "mrta/lab-1/near/1/99999999/r1", "mrta/lab-1/near/1/1/r 1"]:
+        with pytest.raises(WireError, match="bad_key"):
+            parse_key(bad)
     for bad in ["", "mrta", "mrta/lab-1", "mrta/lab-1/robot/r1", "mrta/lab 1/tick",
                 "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x/1", "x/lab-1/tick",
                 "mrta/lab-1/tick",  # no tick topic (unused, removed)

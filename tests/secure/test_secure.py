@@ -113,14 +113,14 @@ def test_the_acl_is_deny_by_default_and_each_role_puts_only_its_keys():
         return {k for rid in next(p for p in acl["policies"] if p["id"] == name)["rules"]
                 for k in rules[rid]["key_exprs"] if "put" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"]}
 
-    assert puts("r1") == {KEYS.state("r1"), KEYS.info("r1"), KEYS.heartbeat("r1")}  # only its own keys
+    assert puts("r1") == {KEYS.state("r1"), KEYS.near_own("r1"), KEYS.info("r1"), KEYS.heartbeat("r1")}  # its own
     assert puts("learner") == {KEYS.all_psi, KEYS.heartbeat("learner")}
     assert {KEYS.all_cmds, KEYS.allocation, KEYS.specialization, KEYS.heartbeat("allocator")} <= puts("allocator")
     assert ("tick" in str(puts("allocator"))) == hasattr(Keys, "tick")
     assert "viewer" in subjects and puts("viewer") == set()  # it reads, it never writes
     assert subjects["r2"] == {"id": "r2", "cert_common_names": ["r2"]}
-    # not another robot's commands; every state (its own safety filter's neighbours, protocol v2)
-    assert grants(KEYS, "robot", "r2").read == (KEYS.cmd("r2"), KEYS.all_states)
+    # not another robot's commands; every state (its own safety filter's neighbours, protocol v2), and the cells
+    assert grants(KEYS, "robot", "r2").read == (KEYS.cmd("r2"), KEYS.all_states, KEYS.all_near)
     assert grants(KEYS, "robot", "r1").token == (KEYS.alive_any("agent", "r1"),)
 
 
@@ -244,6 +244,32 @@ def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
             assert got_tokens == {KEYS.alive("agent", "r2", "i1")}  # r2's own; none of the forged ones
             assert r1_cmds.empty()  # r1 got no command from the viewer or from r2
             del tokens
+        finally:
+            for s in sessions.values():
+                s.close()
+
+
+def test_a_robot_puts_a_state_only_on_its_own_cell_keys(team):
+    # r2 on r1's cell keys (the cell r1 is in, and another): refused by the router; r2 on its own: delivered.
+    # The near-key subscriber is a robot (r1), as a guard is: it may read every cell.
+    with tls_router(team) as ep:
+        sessions = {n: identity_session(team / f"{n}.json5", ep) for n in ("monitor", "r1", "r2")}
+        try:
+            mon, near = Monitor(sessions["monitor"]), queue.Queue()
+            sessions["r1"].declare_subscriber(KEYS.all_near, lambda s: near.put((str(s.key_expr), s.payload.to_bytes())))
+            forged = [(KEYS.near("r1", (0, 0)), _state("r1", 0.125)), (KEYS.near("r1", (3, -2)), _state("r2", 0.8)),
+                      (KEYS.near("r1", (0, 0)), _state("r2", 0.1))]
+            mon.wait_for(KEYS.near("r2", (0, 0)), _state("r2", 0.1),
+                         lambda: sessions["r2"].put(KEYS.near("r2", (0, 0)), _state("r2", 0.1)))
+            for key, payload in forged:
+                sessions["r2"].put(key, payload)
+            own = (KEYS.near("r2", (2, 0)), _state("r2", 0.5))  # the control, after them on the same link
+            mon.wait_for(*own, lambda: sessions["r2"].put(*own))
+            got = resend_until(lambda: sessions["r2"].put(*own), near)
+            while got != own:
+                got = near.get(timeout=HANG_GUARD)
+            seen = mon.settle() + list(near.queue)
+            assert [kp for kp in seen if kp in forged] == []
         finally:
             for s in sessions.values():
                 s.close()
