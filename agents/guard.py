@@ -4,8 +4,9 @@
 closed-form QP; sim.safety.create_robot_filter is its PIQP reference) with the
 scenario's safety parameters (the allocator's radius and gain, the walls robust to the
 regions' disturbance bound) on the robot's state and the other robots it hears (below):
-a command that would collide or leave the arena is corrected at the robot, and one that satisfies the team filter's rows (what the
-allocator sends) comes back unchanged, bit for bit (docs/protocol.md sec. 4.2).
+a command that would collide or leave the arena is corrected at the robot, and one that
+satisfies the team filter's rows (what the allocator sends) comes back unchanged, bit for
+bit (docs/protocol.md sec. 4.2).
 
 Which states it hears. In lock-step, every robot's state key (mrta/<team>/robot/*/state), through one
 ring. In real time, only its neighbourhood: every agent also puts its state on the key of its output
@@ -33,9 +34,11 @@ robot is the payload's, the bounds) and must lie in the cell its key names.
 The states come through zenoh ring channels, never through a callback: a flood on
 a key is absorbed by the ring inside zenoh and costs this process nothing;
 the newest states win. One ring per cell (CELL_RING): a flood on one robot's cell key evicts only the
-states of that cell (the robots within ~0.25 m of the flooder), not its other neighbours'; through the
-one ring of lock-step, RING samples on any key evict every other robot's state. The agent empties it every period (`drain`: per key the newest
-sample's bytes, copied, since a queued sample holds on to a zenoh receive buffer) and
+states of that cell (robots within ~0.25 m of the flooder), not its other neighbours'; through lock-step's
+one ring, RING samples on any key evict every other robot's state. (A robot may put on any of its own
+cell keys: one that floods them all must outrun every cell's ring, ~35 x CELL_RING samples a period,
+where RING did before.) The agent empties the rings every period (`drain`: per key the newest sample's
+bytes, copied, since a queued sample holds on to a zenoh receive buffer) and
 takes the states in when it filters a command (`poll`). Decoding is what costs
 (~30-80 us a state: a 64-robot team would cost every agent 63 decodes a period), so
 `poll` decodes only what can change the filter's answer:
@@ -227,7 +230,7 @@ class RobotGuard:
 
         self._centre, self.resubscribed = p, self.resubscribed + 1
         want = cells_within(p, self.near_radius)
-        for cell in [c for c in self._cells if c not in want]:
+        for cell in [k for k in self._cells if k not in want]:
             self._retiring[cell] = (self._cells.pop(cell), now + SETUP)
         for cell in sorted(want - self._cells.keys()):
             back = self._retiring.pop(cell, None)
