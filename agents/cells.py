@@ -21,11 +21,15 @@ def cell_of(p, size: float = CELL) -> tuple[int, int]:
     return math.floor(p[0] / size), math.floor(p[1] / size)
 
 
-def cells_within(c, radius: float, size: float = CELL) -> frozenset[tuple[int, int]]:
+def cells_within(c, radius: float, size: float = CELL, box=None) -> frozenset[tuple[int, int]]:
     """Every cell whose square meets the closed disc of `radius` around point c (so every point within
-    `radius` of c is in one of them)."""
+    `radius` of c is in one of them); with box = (x_min, x_max, y_min, y_max), only the cells of its points
+    (no robot can be beyond a wall: the others would hold nobody)."""
     r = radius + SLACK
     (i0, j0), (i1, j1) = cell_of((c[0] - r, c[1] - r), size), cell_of((c[0] + r, c[1] + r), size)
+    if box is not None:
+        (bi0, bj0), (bi1, bj1) = cell_of((box[0], box[2]), size), cell_of((box[1], box[3]), size)
+        i0, j0, i1, j1 = max(i0, bi0), max(j0, bj0), min(i1, bi1), min(j1, bj1)
     out = []
     for i in range(i0, i1 + 1):
         dx = max(i * size - c[0], 0.0, c[0] - (i + 1) * size)  # the centre's distance to the square, along x

@@ -12,7 +12,7 @@ Which states it hears. In lock-step, every robot's state key (mrta/<team>/robot/
 ring. In real time, only its neighbourhood: every agent also puts its state on the key of its output
 point's cell (mrta/<team>/near/<i>/<j>/<id>, agents/cells.py; `put_near`, called by the agent right after
 its state put), and the guard subscribes to the cells that meet the disc of radius `near_radius` around
-a centre c, its output point when it last subscribed; it re-subscribes (`follow`) once its point is HOP
+a centre c, its output point when it last subscribed (those in the arena: near_box); it re-subscribes (`follow`) once its point is HOP
 from c, and keeps a cell it leaves subscribed SETUP longer (the new cells may take that long to be
 routed). The rule, with v this robot's top output-point speed (point_speed) and V the team's fastest:
 
@@ -77,7 +77,7 @@ from typing import NamedTuple
 
 from agents.cells import cell_of, cells_within
 from mrta.wire import BAD_KEY, OUT_OF_RANGE, DropCounter, RobotState, parse_key
-from mrta.wire.bounds import TRACK_TIMEOUT, Bounds, StateTracks
+from mrta.wire.bounds import ARENA_MARGIN, TRACK_TIMEOUT, Bounds, StateTracks
 from sim.dynamics import disturbance_bound
 from sim.kinds import ROBOT_KINDS
 from sim.robot_filter import DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed, create_robot_filter
@@ -169,7 +169,13 @@ class RobotGuard:
         # real time: the cells within near_radius of the cells' centre are subscribed (module doc)
         self.near_radius = self.row_radius + HOP + SETUP * (self.speed[self.model.kind]
                                                              + PDOT_CAP * max(self.speed.values()))
-        self.tracks = StateTracks(Bounds.from_scenario(scenario), realtime)
+        bounds = Bounds.from_scenario(scenario)
+        self.tracks = StateTracks(bounds, realtime)
+        # where a believed robot's output point can be: the arena grown by the bounds' margin (a state's position
+        # beyond it is dropped) and the farthest output point from a position; no cell beyond it is subscribed
+        a = bounds.arena
+        grow = ARENA_MARGIN + max(math.hypot(*m.point(m.pose_state(0.0, 0.0, 0.0))) for m in self.models.values())
+        self.near_box = (a.x_min - grow, a.x_max + grow, a.y_min - grow, a.y_max + grow)
         self.drops = drops if drops is not None else DropCounter()
         self.clock = clock
         self.others: dict[str, tuple[RobotState, float, tuple]] = {}  # id -> (state, receipt time, output point)
@@ -229,7 +235,7 @@ class RobotGuard:
         import zenoh
 
         self._centre, self.resubscribed = p, self.resubscribed + 1
-        want = cells_within(p, self.near_radius)
+        want = cells_within(p, self.near_radius, box=self.near_box)
         for cell in [k for k in self._cells if k not in want]:
             self._retiring[cell] = (self._cells.pop(cell), now + SETUP)
         for cell in sorted(want - self._cells.keys()):

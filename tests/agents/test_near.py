@@ -22,6 +22,7 @@ from mrta.wire.session import zenoh_config
 from sim.kinds import ROBOT_KINDS
 
 TEAM = load_scenario("team64")
+GUARDS = {rid: RobotGuard(rid, TEAM, realtime=True) for rid in ("r1", "r2")}
 KEYS = Keys("default")
 HANG_GUARD = 30.0  # s a zenoh test waits for a delivery before it fails: a hang guard, never a speed bound
 
@@ -29,23 +30,29 @@ coord = st.floats(-2.0, 2.0, allow_nan=False)
 
 
 @settings(max_examples=400, deadline=None)
-@given(coord, coord, st.floats(0.0, 1.0), coord, coord)
-def test_the_cells_within_a_radius_hold_every_point_within_it_and_only_cells_that_meet_the_disc(cx, cy, r, qx, qy):
-    cells = cells_within((cx, cy), r)
-    if math.hypot(qx - cx, qy - cy) <= r:
+@given(coord, coord, st.floats(0.0, 1.0), coord, coord, st.booleans())
+def test_the_cells_within_a_radius_hold_every_point_within_it_and_only_cells_that_meet_the_disc(
+        cx, cy, r, qx, qy, boxed):
+    box = (-1.0, 0.9, -0.5, 0.6) if boxed else None
+    cells = cells_within((cx, cy), r, box=box)
+    inside = box is None or (box[0] <= qx <= box[1] and box[2] <= qy <= box[3])
+    if math.hypot(qx - cx, qy - cy) <= r and inside:
         assert cell_of((qx, qy)) in cells
-    for i, j in cells:  # the square's nearest point to the centre is within the radius
+    for i, j in cells:  # the square's nearest point to the centre is within the radius (and it meets the box)
         nx, ny = min(max(cx, i * CELL), (i + 1) * CELL), min(max(cy, j * CELL), (j + 1) * CELL)
         assert math.hypot(nx - cx, ny - cy) <= r + 1e-6
+        if box is not None:
+            assert box[0] < (i + 1) * CELL and i * CELL <= box[1] and box[2] < (j + 1) * CELL and j * CELL <= box[3]
 
 
 @pytest.mark.parametrize("rid", ["r1", "r2"])  # a unicycle, a quadcopter
 @settings(max_examples=300, deadline=None)
-@given(cx=st.floats(-1.6, 1.6), cy=st.floats(-1.0, 1.0), a=st.floats(0, 2 * math.pi), s=st.floats(0, 1),
-       b=st.floats(0, 2 * math.pi), t=st.floats(0, 1))
+@given(cx=st.floats(-1.8, 1.8), cy=st.floats(-1.2, 1.2), a=st.floats(0, 2 * math.pi), s=st.floats(0, 1),
+       b=st.floats(0, 2 * math.pi), t=st.floats(0, 1), kind=st.sampled_from(sorted(ROBOT_KINDS)),
+       heading=st.floats(-math.pi, math.pi))
 def test_the_guards_cells_hold_every_robot_that_can_matter_until_its_next_subscription_takes_effect(
-        rid, cx, cy, a, s, b, t):
-    g = RobotGuard(rid, TEAM, realtime=True)
+        rid, cx, cy, a, s, b, t, kind, heading):
+    g = GUARDS[rid]
     fastest = max(g.speed.values())
     # before its next subscription takes effect the robot's point is at most HOP (then it re-subscribes) plus
     # SETUP of its own motion from the centre; a robot matters if its newest state is within the row radius,
@@ -53,8 +60,12 @@ def test_the_guards_cells_hold_every_robot_that_can_matter_until_its_next_subscr
     reach = HOP + SETUP * g.speed[g.model.kind]
     p = (cx + s * reach * math.cos(a), cy + s * reach * math.sin(a))
     matters = g.row_radius + SETUP * PDOT_CAP * fastest
-    q = (p[0] + t * matters * math.cos(b), p[1] + t * matters * math.sin(b))
-    assert cell_of(q) in cells_within((cx, cy), g.near_radius)
+    q = (p[0] + t * matters * math.cos(b), p[1] + t * matters * math.sin(b))  # its output point
+    m = ROBOT_KINDS[kind]()
+    off = m.point(m.pose_state(0.0, 0.0, heading))
+    if g.tracks.bounds.outside((q[0] - off[0], q[1] - off[1])):
+        return  # a state there is dropped (outside the arena): nobody to hear
+    assert cell_of(q) in cells_within((cx, cy), g.near_radius, box=g.near_box)
     assert g.near_radius < 0.8  # ~35 of the arena's 104 cells: a third of a 64-robot team, not all of it
 
 
@@ -122,7 +133,7 @@ def test_the_guard_re_subscribes_after_a_hop_and_keeps_the_cells_it_left_for_the
     assert session.log == []  # nothing before its first state: it does not know where it is
     x0 = _pose("unicycle", 0.02, 0.10)
     g.put_near(x0, b"s0")
-    first = cells_within((0.02, 0.10), g.near_radius)
+    first = cells_within((0.02, 0.10), g.near_radius, box=g.near_box)
     assert _declared(session.log) == {KEYS.near_cell(c) for c in first}
     assert session.puts == [(KEYS.near("r1", (0, 0)), b"s0")]
 
@@ -134,7 +145,7 @@ def test_the_guard_re_subscribes_after_a_hop_and_keeps_the_cells_it_left_for_the
     clock.t += 0.2
     x2 = (0.02 + 1.5 * HOP, 0.10)
     g.put_near(_pose("unicycle", *x2), b"s2")  # beyond HOP: the new cells at once, the old ones kept for now
-    second = cells_within(x2, g.near_radius)
+    second = cells_within(x2, g.near_radius, box=g.near_box)
     assert second - first and first - second
     assert _declared(session.log) == {KEYS.near_cell(c) for c in second - first}
     assert not [e for e in session.log if e[0] == "undeclare"] and g.resubscribed == 2
@@ -152,7 +163,7 @@ def test_the_guard_re_subscribes_after_a_hop_and_keeps_the_cells_it_left_for_the
     x5 = (0.30, 0.10)
     g.put_near(_pose("unicycle", *x5), b"s5")
     assert ("unpublish", KEYS.near("r1", (0, 0))) in session.log and ("publish", KEYS.near("r1", (1, 0))) in session.log
-    assert session.puts[-1] == (KEYS.near("r1", (1, 0)), b"s5") and set(g._cells) == cells_within(x5, g.near_radius)
+    assert session.puts[-1] == (KEYS.near("r1", (1, 0)), b"s5") and set(g._cells) == cells_within(x5, g.near_radius, box=g.near_box)
 
 
 def test_a_lockstep_guard_hears_every_state_key_and_puts_no_copy():
