@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-CELL = 0.25  # m: 13 x 8 cells on the 3.2 x 2 m arena; a guard's ~0.7 m disc meets ~35 of them
+CELL = 0.25  # m: 13 x 8 cells on the 3.2 x 2 m arena; a guard's ~0.7 m disc meets ~31 of them in the arena
 # A cell is kept if its square is within radius + SLACK of the centre: a point's cell comes from a rounded
 # division (p / CELL), so a point a few ulps outside its square's exact bounds is still in the cell that
 # named it, and the disc's test must not lose that cell by the same few ulps.

@@ -25,8 +25,8 @@ routed). The rule, with v this robot's top output-point speed (point_speed) and 
   heard behind, and that one must not be within row_radius either; at 30 Hz the two are at most SETUP
   (3 periods) apart, at up to PDOT_CAP V.
 So every state that can change the filter's answer is on a subscribed cell (tests/agents/test_near.py:
-a property test over random positions); the others are not delivered at all (a 64-robot team: ~20 a
-period instead of 63). A state lost or late beyond that (a stalled sender, a dropped sample) is kept up
+a property test over random positions); the others are not delivered at all (team64's grid: ~31 cells
+and ~16 states a period instead of 63). A state lost or late beyond that (a stalled sender, a dropped sample) is kept up
 to OTHERS_MAX_AGE, as on the state key. In lock-step a robot's motion is not bounded by wall time: the
 full subscription stays. A state on a cell key passes the same checks as on the state key (the key's
 robot is the payload's, the bounds) and must lie in the cell its key names.
@@ -36,7 +36,7 @@ a key is absorbed by the ring inside zenoh and costs this process nothing;
 the newest states win. One ring per cell (CELL_RING): a flood on one robot's cell key evicts only the
 states of that cell (robots within ~0.25 m of the flooder), not its other neighbours'; through lock-step's
 one ring, RING samples on any key evict every other robot's state. (A robot may put on any of its own
-cell keys: one that floods them all must outrun every cell's ring, ~35 x CELL_RING samples a period,
+cell keys: one that floods them all must outrun every cell's ring, ~31 x CELL_RING samples a period,
 where RING did before.) The agent empties the rings every period (`drain`: per key the newest sample's
 bytes, copied, since a queued sample holds on to a zenoh receive buffer) and
 takes the states in when it filters a command (`poll`). Decoding is what costs
