@@ -213,12 +213,15 @@ class RobotGuard:
         p = self.model.point(x)
         cell = cell_of(p)
         if self._near_pub is None or self._near_pub[0] != cell:
+            import zenoh
+
             from mrta.wire.session import put_options
 
             if self._near_pub is not None:
                 self._near_pub[1].undeclare()
-            self._near_pub = (cell, self._session.declare_publisher(self._keys.near(self.id, cell),
-                                                                    **put_options("state", False)))
+            self._near_pub = (cell, self._session.declare_publisher(  # not to its own rings: no local delivery
+                self._keys.near(self.id, cell), allowed_destination=zenoh.Locality.REMOTE,
+                **put_options("state", False)))
         self._near_pub[1].put(payload)
         self.follow(p, self.clock())
 
