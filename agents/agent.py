@@ -35,7 +35,14 @@ seconds old (default 3 dt), otherwise zero velocity (the watchdog), integrate,
 publish. Commands of an allocator on the event schedule say how long before
 its step the state they answer arrived (`ahead`); the loop moves its next tick
 by a bounded part of that (agents/phase.py), so its states arrive just before
-the allocator's steps.
+the allocator's steps. Between ticks, from half a period before the tick on
+(PREPARE_BEFORE), the loop passes the held command through the robot's safety
+filter (below) and each command accepted after that as it arrives, against the
+body's state then, which for the simulated body is the state it will move from;
+the tick applies that answer while the command and the state are the same (else
+it filters again), so the tick itself only integrates and publishes: a team
+phase-aligned to one grid puts its states out together, and a filter in every
+tick was a burst that delayed them all.
 
 Both modes: malformed commands, commands on a wrong key or for another robot
 are counted and dropped (mrta.wire.DropCounter) and never move the robot.
@@ -81,6 +88,10 @@ INFO_PERIOD = 1.0  # s between announcements of the body's model (RobotInfo)
 LOCKSTEP_WINDOW = 1.0  # s, lock-step: the freshness window's floor (a step may take a solve and a republish)
 SENT_KEPT = 1024  # own states remembered for freshness (>= window / period)
 SEQ_START = 2**32  # the counter starts at a random value below this at every start
+# real time: a command is filtered (Agent.prepare) from this fraction of a period before its tick on, or when it
+# arrives if later. Not at once: on the event schedule the team's commands arrive together a few ms after the
+# step's grid point, and 16 robots filtering then delayed the rest of the team's commands (~1 ms at p50)
+PREPARE_BEFORE = 0.5
 
 
 @dataclass
@@ -124,6 +135,7 @@ class CommandInbox:
         self._floor = 0
         self._newest: Command | None = None
         self._fresh = False  # _newest not yet taken
+        self.version = 0  # commands accepted so far (real time: the loop waits for the next one)
         self.alive: dict[str, str] = {}  # allocator instance -> name, from liveliness
         self.bound: str | None = None
         self._bound_used = 0.0  # monotonic time the bound instance last sent an applicable command
@@ -184,6 +196,7 @@ class CommandInbox:
             self._bound_used = now
             self._newest, self._fresh = msg, True
             self.received += 1
+            self.version += 1
             self._cond.notify_all()
         return True
 
@@ -226,6 +239,13 @@ class CommandInbox:
                 return None
             self._fresh = False
             return self._newest
+
+    def wait_newer(self, version: int, timeout: float) -> int:
+        """Real time: wait up to `timeout` s for a command accepted after `version` was read; the version now."""
+        with self._cond:
+            if self.version == version:
+                self._cond.wait(timeout)
+            return self.version
 
     def newest(self) -> tuple[Command | None, float]:
         """Real time: (the command held, monotonic time the state it answers was sent)."""
@@ -281,6 +301,7 @@ class Agent:
         self.resumes: list = []
         self.stale_applied: list = []
         self._used = None  # (instance, seq) of the command applied last period
+        self._ready = None  # real time: ((instance, seq), x, u) of the command filtered ahead of its tick
         self._last_cmd = clock()
         self._t0 = clock()
 
@@ -303,6 +324,24 @@ class Agent:
 
     def _input(self, cmd: Command) -> tuple:
         return cmd.u if self.guard is None else self.guard(cmd.u, self.body.state())
+
+    def prepare(self) -> None:
+        """Real time, between ticks: pass the held command through the guard now, against the body's state now,
+        so that its tick only applies and publishes (the robots tick together on the event schedule: a guard in
+        every tick, ~0.5-1 ms each, delayed every state's transit). Idempotent; the tick filters again unless
+        the command and the body's state are still the ones filtered here."""
+        cmd, _ = self.inbox.newest()
+        if cmd is None or self.guard is None:
+            return
+        key, x = (cmd.instance, cmd.seq), self.body.state()
+        if self._ready is None or self._ready[:2] != (key, tuple(x)):
+            self._ready = (key, tuple(x), self.guard(cmd.u, x))
+
+    def _tick_input(self, cmd: Command) -> tuple:
+        ready = self._ready
+        if ready is not None and ready[0] == (cmd.instance, cmd.seq) and ready[1] == tuple(self.body.state()):
+            return ready[2]  # filtered on arrival, from the state the body is still in: the guard's answer now
+        return self._input(cmd)
 
     # --- lock-step --------------------------------------------------------------------
     def lockstep_start(self) -> None:
@@ -344,7 +383,7 @@ class Agent:
         """One period: the held command while the state it answers is fresh (else zero: the watchdog), publish."""
         cmd, t_answered = self.inbox.newest()
         if cmd is not None and now - t_answered <= self.watchdog:
-            u = self._input(cmd)
+            u = self._tick_input(cmd)
             if (cmd.instance, cmd.seq) != self._used:  # its first period
                 self._used = (cmd.instance, cmd.seq)
                 if time.time() - cmd.issued_at > self.watchdog + self.dt:  # older than it could be fresh
@@ -472,10 +511,18 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                         if cmd is not None and time.monotonic() - t_answered <= agent.watchdog:
                             phase.hear(cmd.instance, cmd.seq, cmd.answers, cmd.ahead)
                         nxt = phase.next_tick(nxt, agent.seq)
-                        delay = nxt - time.monotonic()
+                        delay = nxt - PREPARE_BEFORE * dt - time.monotonic()
                         if delay > 0:
                             stop.wait(delay)
-                        elif delay < -dt:  # overran by more than a period: do not try to catch up
+                        version = inbox.version
+                        agent.prepare()
+                        delay = nxt - time.monotonic()
+                        while delay > 0 and not stop.is_set():  # until the tick, filtering commands as they come
+                            seen, version = version, inbox.wait_newer(version, delay)
+                            if version != seen:
+                                agent.prepare()
+                            delay = nxt - time.monotonic()
+                        if delay < -dt:  # overran by more than a period: do not try to catch up
                             nxt = time.monotonic()
                         if stop.is_set():
                             break

@@ -353,3 +353,93 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
             stop.set()
             th.join(HANG_GUARD)
             assert not th.is_alive()  # it ends by itself on stop (how fast is no test's business)
+
+
+# --- real time: the command filtered ahead of its tick ----------------------------------------
+
+class _CountingGuard:
+    """A guard that halves the input and notes the states it filtered at (as agents/guard.py's RobotGuard is called)."""
+
+    def __init__(self):
+        self.calls, self.drains = [], 0
+
+    def __call__(self, u, x):
+        self.calls.append(tuple(x))
+        return (u[0] / 2, u[1] / 2)
+
+    def drain(self):
+        self.drains += 1
+
+
+class _DriftingBody(SimBody):
+    """A body whose measured state moves between applies (a real robot's odometry)."""
+
+    def drift(self):
+        self._x = (self._x[0] + 1e-3,) + tuple(self._x[1:])
+
+
+def _rt_agent(body=None):
+    clock = [50.0]
+    guard = _CountingGuard()
+    sent: list = []
+    box = CommandInbox("r1", DropCounter(), clock=lambda: clock[0])
+    _alive(box)
+    ag = Agent("r1", body or SimBody(Unicycle(), (0.0, 0.0, 0.0)), DT, box, sent.append, watchdog=0.1,
+               realtime=True, guard=guard, seq0=100, clock=lambda: clock[0])
+    ag.publish(0.0)
+    return ag, box, guard, sent, clock
+
+
+def test_a_command_filtered_before_its_tick_is_applied_as_filtered_then():
+    ag, box, guard, sent, clock = _rt_agent()
+    v0 = box.version
+    assert box.offer(_cmd(-1, (0.2, 0.4), seq=0, answers=100)) and box.version == v0 + 1
+    x0 = ag.body.state()
+    ag.prepare()
+    ag.prepare()  # idempotent: the same command, the same state
+    assert guard.calls == [x0]
+    ag.realtime_tick(50.03)
+    assert guard.calls == [x0]  # the tick did not filter again
+    ref = SimBody(Unicycle(), (0.0, 0.0, 0.0)).apply((0.1, 0.2), DT)
+    assert sent[-1].u == tuple(ref.u) and sent[-1].x == tuple(ref.x)  # the guard's answer, applied
+    # the same command held for a second period: the body has moved, so it is filtered again at that state
+    ag.realtime_tick(50.06)
+    assert guard.calls == [x0, tuple(ref.x)]
+    # a command that arrives after the last prepare is filtered at its tick
+    box.sent(200, 50.06)
+    assert box.offer(_cmd(-1, (0.2, 0.0), seq=1, answers=200))
+    x1 = ag.body.state()
+    ag.realtime_tick(50.09)
+    assert guard.calls[-1] == x1 and sent[-1].u == (0.1, 0.0)
+
+
+def test_a_command_filtered_before_its_tick_is_filtered_again_if_the_body_moved_meanwhile():
+    ag, box, guard, sent, clock = _rt_agent(_DriftingBody(Unicycle(), (0.0, 0.0, 0.0)))
+    box.offer(_cmd(-1, (0.2, 0.4), seq=0, answers=100))
+    ag.prepare()
+    ag.body.drift()
+    ag.realtime_tick(50.03)
+    assert len(guard.calls) == 2 and guard.calls[1] == (1e-3, 0.0, 0.0)  # against the state it moves from
+
+
+def test_a_command_filtered_ahead_never_outlives_the_watchdog():
+    ag, box, guard, sent, clock = _rt_agent()
+    box.offer(_cmd(-1, (0.2, 0.4), seq=0, answers=100))
+    ag.realtime_tick(50.03)
+    box.sent(200, 50.03)
+    clock[0] = 50.04
+    box.offer(_cmd(-1, (0.2, 0.4), seq=1, answers=200))
+    ag.prepare()
+    ag.realtime_tick(50.14)  # its state is 0.11 s old: zero velocity, whatever was filtered
+    assert sent[-1].u == (0.0, 0.0) and ag.watchdog_trips == 1 and ag.applied == 1 and guard.drains == 1
+
+
+def test_the_inbox_version_counts_only_commands_it_accepts():
+    box, clock = _box(window=0.1)
+    box.sent(1, 100.0)
+    v = box.version
+    assert not box.offer(_cmd(0, answers=99))  # stale
+    assert not box.offer(_cmd(0, answers=1, instance="nobody"))  # unbound
+    assert box.wait_newer(v, 0.0) == v
+    assert box.offer(_cmd(0, answers=1))
+    assert box.wait_newer(v, 0.0) == v + 1
