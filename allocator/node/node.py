@@ -50,11 +50,13 @@ class StepRecord:
     k: int
     t: float  # the step's time (simulated in lock-step, since the loop's start in real time)
     t_in: float  # monotonic time the step started (states chosen)
-    t_out: float  # monotonic time its commands and allocation were put
+    t_out: float  # monotonic time its commands and allocation were put (and its trace row kept)
     ids: list
     used: list  # per robot: (state seq, state t, monotonic receipt time) of the state stepped from
     seqs: list  # per robot: the seq of the command sent
     miqp: float  # s, the MIQP's solve time
+    t_solved: float = float("nan")  # monotonic time the step's inputs were known (team_step returned)
+    t_sent: float = float("nan")  # monotonic time its last command was put
 
 
 @dataclass
@@ -132,12 +134,25 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                                                                  **put_options("cmd", self._lockstep))
         return self._cmd_pubs[rid]
 
-    def _send(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> None:
+    def _command(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> Command:
         cmd = Command(rid, step, [float(u[0]), float(u[1])], self.instance, self.seq, answers, time.time(), ahead)
-        self._cmd_pub(rid).put(encode(cmd))
         self.seq += 1
+        return cmd
+
+    def _send(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> None:
+        self._put_commands([self._command(rid, step, u, answers, ahead)])
+
+    def _put_commands(self, cmds: list) -> None:
+        """Put the commands back to back, all built and encoded first: each put wakes zenoh's transmit thread
+        and, through the router, the robot it is for, which on a shared CPU then competes with the puts still
+        to come (16 robots on 2 cores: the sending's CPU p50 0.53 ms encoded put by put, 0.35 ms so, its wall
+        time 0.4-1.9 ms under the robots' wake-ups either way: `mrta bench loop`'s send figure)."""
+        out = [(self._cmd_pub(c.robot), encode(c)) for c in cmds]
+        for pub, payload in out:
+            pub.put(payload)
         if self.observers.publish:
-            self.observers.call("publish", cmd)
+            for c in cmds:
+                self.observers.call("publish", c)
 
     # --- start ---------------------------------------------------------------------------------
     def wait_for_team(self, beats: Heartbeater | None = None) -> bool:
@@ -190,12 +205,16 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         seq0 = self.seq
         psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
         out = team_step(self.allocator, self.safety, k, t, ids, [self.model[r] for r in ids], states, psis)
-        self.stats.add(out)
+        t_solved = time.monotonic()
         t1 = time.perf_counter()
         step = k if self._lockstep else -1
-        for i, (r, u, (answers, _, _)) in enumerate(zip(ids, out.u_safe, used)):
-            self._send(r, step, u, answers, None if ahead is None else float(ahead[i]))
-            self.last_cmd[r] = (step, (float(u[0]), float(u[1])))
+        cmds = [self._command(r, step, u, answers, None if ahead is None else float(ahead[i]))
+                for i, (r, u, (answers, _, _)) in enumerate(zip(ids, out.u_safe, used))]
+        self._put_commands(cmds)
+        t_sent = time.monotonic()
+        self.stats.add(out)
+        for c in cmds:
+            self.last_cmd[c.robot] = (step, tuple(c.u))
         d = out.decision
         top = [self.task_ids[m] if m >= 0 else "" for m in d.top]
         obj = float(d.objective) if d.objective is not None and np.isfinite(d.objective) else None
@@ -212,7 +231,8 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self._prev = (ids, np.asarray(out.u_safe))
         if self.observers.step:
             self.observers.call("step", StepRecord(k, t, t_in, time.monotonic(), list(ids), list(used),
-                                                   list(range(seq0, seq0 + len(ids))), out.decision.solve_time))
+                                                   list(range(seq0, seq0 + len(ids))), out.decision.solve_time,
+                                                   t_solved, t_sent))
 
     def result(self):
         sc = replace(self.scenario, duration=self.k * self.dt)

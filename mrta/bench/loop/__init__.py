@@ -34,9 +34,12 @@ Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
   schedule the agents align their clocks to the allocator's step grid and the
   step starts once the team's states are in, so it is the agents' lead plus
   the wait for the team's last state;
-- age: the allocator's step start minus the used state's put time;
+- age: the allocator's step start minus the used state's put time; to allocator: its
+  receipt in the allocator's inbox (decoded, checked) minus the put time, the state's transit;
 - reaction: Command arrival minus the step start: gather, rows, MIQP, safety
-  filter, publish and transport, the part the allocator controls;
+  filter, publish and transport, the part the allocator controls; step compute:
+  the step start to its commands, allocation and trace row done, of which solve is
+  the step start to its inputs known and send the putting of its commands;
 - rate: Commands that arrived per second per robot over the measured window
   (mean; `held` uses the slowest robot); period: the allocator's step-start
   intervals, p50 and p99; lost: commands sent that never arrived;
@@ -141,7 +144,9 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     say("")
     say("latency = state put -> its command at the agent = age + reaction; age = state put -> the allocator's "
         "step start (the sampling wait: in [0, dt) with the free schedule; with the event schedule the agents' "
-        "lead plus the wait for the team's last state); reaction = step start -> command at the agent; late = "
+        "lead plus the wait for the team's last state); to allocator = state put -> in the allocator's inbox; "
+        "reaction = step start -> command at the agent; solve = step start -> its inputs known, send = putting "
+        "its commands; late = "
         "robot-steps from the state the previous step used; lost = commands sent that never arrived")
     say(format_detail(results))
     event = [r for r in results if r["schedule"] == "event"]

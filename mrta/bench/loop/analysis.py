@@ -35,7 +35,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
     if len(steps) < 2:
         raise RuntimeError(f"only {len(steps)} allocator steps in the measured window")
     span = steps[-1]["t"] - steps[0]["t"] + dt  # each step covers one period
-    latency, age, reaction, compute, oneway, miqp = [], [], [], [], [], []
+    latency, age, reaction, compute, oneway, miqp, solve, send = [], [], [], [], [], [], [], []
     unmatched = lost = late = 0
     per_robot: dict = {}
     prev_used: dict = {}  # robot -> seq of the state the previous step used
@@ -45,6 +45,8 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         prev_used = {rid: used[0] for rid, used in zip(s["ids"], s["used"]) if used is not None}
         start = t0 + s["t"]
         compute.append(s["t_out"] - start)
+        solve.append(s.get("t_solved", float("nan")) - start)
+        send.append(s.get("t_sent", float("nan")) - s.get("t_solved", float("nan")))
         miqp.append(s["miqp"])
         if s["seq1"] - s["seq0"] != len(s["ids"]):
             raise RuntimeError(f"step {s['k']}: {s['seq1'] - s['seq0']} commands for {len(s['ids'])} robots")
@@ -85,6 +87,8 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         "reaction_ms_p50": _pct(reaction, 50) * ms, "reaction_ms_p99": _pct(reaction, 99) * ms,
         "step_compute_ms_p50": _pct(compute, 50) * ms, "step_compute_ms_p99": _pct(compute, 99) * ms,
         "state_to_allocator_ms_p50": _pct(oneway, 50) * ms, "state_to_allocator_ms_p99": _pct(oneway, 99) * ms,
+        "solve_ms_p50": _pct(solve, 50) * ms, "solve_ms_p99": _pct(solve, 99) * ms,
+        "send_ms_p50": _pct(send, 50) * ms, "send_ms_p99": _pct(send, 99) * ms,
         "miqp_ms_median": float(np.nanmedian(miqp)) * ms, "miqp_ms_p99": _pct(miqp, 99) * ms,
         "commands": int(sum(per_robot.values())), "commands_lost": lost, "commands_unmatched": unmatched,
         "late_frac": late / max(1, sum(len(s["ids"]) for s in steps)),
@@ -113,15 +117,17 @@ def format_table(results: list) -> str:
 
 
 def format_detail(results: list) -> str:
-    head = ("robots", "schedule", "age p50/p99 ms", "reaction p50/p99 ms", "step compute p50/p99 ms",
-            "period p50 ms", "late %", "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB",
+    head = ("robots", "schedule", "age p50/p99 ms", "to allocator p50/p99 ms", "reaction p50/p99 ms",
+            "step compute p50/p99 ms", "solve / send p50 ms", "period p50 ms", "late %", "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB",
             "mem avail MB")
     rows = []
     for f in results:
         c = f.get("cpu", {})
         rows.append((str(f["robots"]), f.get("schedule", "?"), f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
+                     f"{f['state_to_allocator_ms_p50']:.1f} / {f['state_to_allocator_ms_p99']:.1f}",
                      f"{f['reaction_ms_p50']:.1f} / {f['reaction_ms_p99']:.1f}",
                      f"{f['step_compute_ms_p50']:.1f} / {f['step_compute_ms_p99']:.1f}",
+                     f"{f.get('solve_ms_p50', float('nan')):.1f} / {f.get('send_ms_p50', float('nan')):.2f}",
                      f"{f['period_ms_p50']:.1f}", f"{100 * f.get('late_frac', float('nan')):.1f}",
                      f"{c.get('agents_cores', float('nan')):.2f} / {c.get('router_cores', float('nan')):.2f} / "
                      f"{c.get('bench_cores', float('nan')):.2f}",
