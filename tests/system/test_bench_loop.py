@@ -131,6 +131,21 @@ def test_bench_loop_tiny_run_end_to_end(tmp_path, child_pids):
     assert "target: 30 Hz held with p99 latency <= 5 ms at 16 robots: not measured" in text
     saved = json.loads((tmp_path / "loop.json").read_text())
     assert saved["teams"][0]["latency_ms_p99"] == pytest.approx(f["latency_ms_p99"])
+    assert f["agent_states_heard_per_period_median"] >= 0.0  # team4's robots are too far apart to hear each other
+
+
+def test_the_states_an_agent_heard_are_read_from_its_exit_stats():
+    from types import SimpleNamespace
+
+    from mrta.bench.loop.runner import _states_heard
+
+    def agent(received, seconds):
+        stats = {"started_at": 10.0, "ended_at": 10.0 + seconds, "states_received": received}
+        return SimpleNamespace(out=["agent r1 ready\n", "stats " + json.dumps(stats) + "\n"])
+
+    # 300 states over 10 s at 30 Hz: 1 a period; 1200: 4; 900: 3; the median is 3
+    assert _states_heard([agent(300, 10.0), agent(1200, 10.0), agent(900, 10.0)], 1 / 30) == pytest.approx(3.0)
+    assert _states_heard([SimpleNamespace(out=["killed before its stats"])], 1 / 30) is None
 
 
 def test_scale_targets_judge_compute_the_64_robot_team_and_agent_memory():

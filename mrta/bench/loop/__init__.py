@@ -46,6 +46,8 @@ Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
 - late: the share of robot-steps stepped from the state the previous step
   had used (the event schedule's deadline passed without a fresh one);
 - MIQP median: the allocator's per-step solve time over the window;
+- heard: the states an agent's guard took from its rings per period (median over the agents, from their
+  exit stats; in real time only its neighbourhood's: agents/guard.py);
 - CPU load: busy share of all cores over the window (/proc/stat: every process
   on the machine, not only ours), and the CPU-seconds per second of the
   allocator, the agents (sum), the router and this process.

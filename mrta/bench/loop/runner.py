@@ -47,6 +47,19 @@ def _child(name: str, argv: list, env: dict, logdir: Path):
     return Child(name, argv, env, echo=False, stderr=logdir / f"{name}.log")
 
 
+def _states_heard(agents, dt: float) -> float | None:
+    """The median over the agents of the states their guards took from their rings per period (their exit
+    stats: states_received over the run), or None without stats (no guard, or killed)."""
+    rates = []
+    for a in agents:
+        for line in a.out:
+            if line.startswith("stats "):
+                st = json.loads(line[6:])
+                if "states_received" in st and st["ended_at"] > st["started_at"]:
+                    rates.append(st["states_received"] * dt / (st["ended_at"] - st["started_at"]))
+    return float(np.median(rates)) if rates else None
+
+
 def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
              observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False,
              perturb: str | None = None, schedule: str = "event") -> dict:
@@ -161,6 +174,10 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         if bad:
             figures["teardown_problems"] = bad
             log(f"  {sc.name}: teardown: {bad} (logs in {work})")
+    heard = _states_heard(agents, sc.dt)
+    if heard is not None:
+        figures["agent_states_heard_per_period_median"] = heard
+        log(f"  {sc.name}: an agent's guard took {heard:.1f} states a period from its rings (median over the agents)")
     records = {}
     for rid in sc.robot_ids:
         try:
