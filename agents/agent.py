@@ -58,6 +58,7 @@ watchdog trips, corrected by the safety filter, drops by reason).
 """
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import os
@@ -494,6 +495,8 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
             log.info("%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s", robot_id,
                      body.kind, instance, dt, "real time" if realtime else "lock-step", agent.watchdog,
                      inbox.window, ", safety filter on" if guard is not None else "")
+            gc.collect()  # what the set-up left (~17k objects) out of the collector's sight: a full collection
+            gc.freeze()  # of it took ~7 ms, a quarter period, at any tick
             try:
                 if lockstep:
                     agent.lockstep_start()

@@ -1,6 +1,7 @@
 """`mrta allocator`: the process shell around AllocatorNode (session, tokens, heartbeats, outputs, arguments)."""
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -43,6 +44,10 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
                          scenario.dt, node.instance)
                 ready("allocator ready")
                 if node.wait_for_team(beats):
+                    # what the set-up left (modules, the compiled kernels: ~120k objects) out of the cyclic garbage
+                    # collector's sight: a full collection of it took ~20-50 ms, a period or more, at any step
+                    gc.collect()
+                    gc.freeze()
                     wall0 = time.perf_counter()
                     node.observers.call("start", node)
                     try:
