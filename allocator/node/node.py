@@ -57,6 +57,7 @@ class StepRecord:
     miqp: float  # s, the MIQP's solve time
     t_solved: float = float("nan")  # monotonic time the step's inputs were known (team_step returned)
     t_sent: float = float("nan")  # monotonic time its last command was put
+    grid: float = float("nan")  # real time: monotonic time of its grid point (it starts at or after it)
 
 
 @dataclass
@@ -198,9 +199,10 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
 
     # --- the step --------------------------------------------------------------------------------
     def _solve_and_publish(self, k: int, t: float, ids: list, states: list, fresh: dict, used: list,
-                           ahead: list | None = None) -> None:
+                           ahead: list | None = None, grid: float = float("nan")) -> None:
         """Step k from `states` (arrays, `ids` order); `used`: (state seq, state t, receipt time) per robot;
-        `ahead`: per robot, the commands' phase hint (the event schedule), or None."""
+        `ahead`: per robot, the commands' phase hint (the event schedule), or None; `grid`: real time, the
+        step's grid point (for the observers)."""
         t_in = time.monotonic()
         seq0 = self.seq
         psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
@@ -232,7 +234,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         if self.observers.step:
             self.observers.call("step", StepRecord(k, t, t_in, time.monotonic(), list(ids), list(used),
                                                    list(range(seq0, seq0 + len(ids))), out.decision.solve_time,
-                                                   t_solved, t_sent))
+                                                   t_solved, t_sent, grid))
 
     def result(self):
         sc = replace(self.scenario, duration=self.k * self.dt)

@@ -52,7 +52,7 @@ class RealtimeLoop:
             with self.inbox.cond:
                 newest = self._usable_states(now)
                 chosen = self._gather(newest, now)
-            self._realtime_step(now - t0, chosen, beats)
+            self._realtime_step(now - t0, chosen, beats, grid=nxt)
 
     def _run_event(self, beats: Heartbeater | None) -> None:
         ib = self.inbox
@@ -87,7 +87,7 @@ class RealtimeLoop:
                 gate.start({r: got[0].seq for r, got in newest.items()})
                 chosen = self._gather(newest, now)
             ahead = [min(max(gate.ahead(self.k, rx), -MAX_AHEAD), MAX_AHEAD) for _, _, rx in chosen[3]]
-            self._realtime_step(now - t0, chosen, beats, ahead)
+            self._realtime_step(now - t0, chosen, beats, ahead, gate.grid(self.k))
         self.events["overruns"] += gate.overruns
         self.events["late"] = dict(sorted(gate.late.items()))
 
@@ -116,7 +116,8 @@ class RealtimeLoop:
                 fresh[r] = np.array(p[0].vertices, dtype=float)
         return ids, states, fresh, used
 
-    def _realtime_step(self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None) -> None:
+    def _realtime_step(self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None,
+                       grid: float = float("nan")) -> None:
         ids, states, fresh, used = chosen
         for gone in [r for r in list(self.psi_policy.mode) if r not in self.inbox.members]:
             self.psi_policy.forget(gone)
@@ -124,6 +125,6 @@ class RealtimeLoop:
             beats.beat()
         if not ids:
             return
-        self._solve_and_publish(self.k, t, ids, states, fresh, used, ahead)
+        self._solve_and_publish(self.k, t, ids, states, fresh, used, ahead, grid)
         self.monitor.update([self.model[r] for r in ids], states, self._prev[1])
         self.k += 1

@@ -36,6 +36,8 @@ Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
   the wait for the team's last state;
 - age: the allocator's step start minus the used state's put time; to allocator: its
   receipt in the allocator's inbox (decoded, checked) minus the put time, the state's transit;
+- after grid: the step start minus its grid point (free schedule: the timer's wake-up; event
+  schedule: that, or the wait for the team's last state, up to the deadline);
 - reaction: Command arrival minus the step start: gather, rows, MIQP, safety
   filter, publish and transport, the part the allocator controls; step compute:
   the step start to its commands, allocation and trace row done, of which solve is
@@ -147,6 +149,7 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     say("latency = state put -> its command at the agent = age + reaction; age = state put -> the allocator's "
         "step start (the sampling wait: in [0, dt) with the free schedule; with the event schedule the agents' "
         "lead plus the wait for the team's last state); to allocator = state put -> in the allocator's inbox; "
+        "after grid = step start - its grid point; "
         "reaction = step start -> command at the agent; solve = step start -> its inputs known, send = putting "
         "its commands; late = "
         "robot-steps from the state the previous step used; lost = commands sent that never arrived")

@@ -35,7 +35,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
     if len(steps) < 2:
         raise RuntimeError(f"only {len(steps)} allocator steps in the measured window")
     span = steps[-1]["t"] - steps[0]["t"] + dt  # each step covers one period
-    latency, age, reaction, compute, oneway, miqp, solve, send = [], [], [], [], [], [], [], []
+    latency, age, reaction, compute, oneway, miqp, solve, send, behind = [], [], [], [], [], [], [], [], []
     unmatched = lost = late = 0
     per_robot: dict = {}
     prev_used: dict = {}  # robot -> seq of the state the previous step used
@@ -46,6 +46,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         start = t0 + s["t"]
         compute.append(s["t_out"] - start)
         solve.append(s.get("t_solved", float("nan")) - start)
+        behind.append(start - s.get("grid", float("nan")))
         send.append(s.get("t_sent", float("nan")) - s.get("t_solved", float("nan")))
         miqp.append(s["miqp"])
         if s["seq1"] - s["seq0"] != len(s["ids"]):
@@ -89,6 +90,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         "state_to_allocator_ms_p50": _pct(oneway, 50) * ms, "state_to_allocator_ms_p99": _pct(oneway, 99) * ms,
         "solve_ms_p50": _pct(solve, 50) * ms, "solve_ms_p99": _pct(solve, 99) * ms,
         "send_ms_p50": _pct(send, 50) * ms, "send_ms_p99": _pct(send, 99) * ms,
+        "start_after_grid_ms_p50": _pct(behind, 50) * ms, "start_after_grid_ms_p99": _pct(behind, 99) * ms,
         "miqp_ms_median": float(np.nanmedian(miqp)) * ms, "miqp_ms_p99": _pct(miqp, 99) * ms,
         "commands": int(sum(per_robot.values())), "commands_lost": lost, "commands_unmatched": unmatched,
         "late_frac": late / max(1, sum(len(s["ids"]) for s in steps)),
@@ -117,7 +119,8 @@ def format_table(results: list) -> str:
 
 
 def format_detail(results: list) -> str:
-    head = ("robots", "schedule", "age p50/p99 ms", "to allocator p50/p99 ms", "reaction p50/p99 ms",
+    head = ("robots", "schedule", "age p50/p99 ms", "to allocator p50/p99 ms", "after grid p50/p99 ms",
+            "reaction p50/p99 ms",
             "step compute p50/p99 ms", "solve / send p50 ms", "period p50 ms", "late %", "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB",
             "mem avail MB")
     rows = []
@@ -125,6 +128,8 @@ def format_detail(results: list) -> str:
         c = f.get("cpu", {})
         rows.append((str(f["robots"]), f.get("schedule", "?"), f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
                      f"{f['state_to_allocator_ms_p50']:.1f} / {f['state_to_allocator_ms_p99']:.1f}",
+                     f"{f.get('start_after_grid_ms_p50', float('nan')):.1f} / "
+                     f"{f.get('start_after_grid_ms_p99', float('nan')):.1f}",
                      f"{f['reaction_ms_p50']:.1f} / {f['reaction_ms_p99']:.1f}",
                      f"{f['step_compute_ms_p50']:.1f} / {f['step_compute_ms_p99']:.1f}",
                      f"{f.get('solve_ms_p50', float('nan')):.1f} / {f.get('send_ms_p50', float('nan')):.2f}",

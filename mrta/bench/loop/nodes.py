@@ -48,7 +48,7 @@ def allocator_observers(path: str):
 
     def step(r) -> None:
         rec["steps"].append({"k": int(r.k), "t": float(r.t), "t_in": r.t_in, "t_out": r.t_out,
-                             "t_solved": r.t_solved, "t_sent": r.t_sent,
+                             "t_solved": r.t_solved, "t_sent": r.t_sent, "grid": r.grid,
                              "seq0": int(r.seqs[0]) if r.seqs else -1, "seq1": int(r.seqs[-1]) + 1 if r.seqs else -1,
                              "ids": list(r.ids), "used": [list(u) for u in r.used], "miqp": float(r.miqp)})
 
