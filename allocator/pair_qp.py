@@ -184,6 +184,58 @@ def _pattern_solve(g, r, w, m, isR, isK, regime, kappa):
 
 
 @_jit
+def _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu):
+    """The pair's optimum when its top slack sits on its cap t = tau = dmax / kappa: (cost, certified, lower).
+
+    There the priority rows hold every other slack at kappa t = dmax, so F is ||u||^2 plus constants and the
+    optimum is the least-norm u on the top row g_m . u = r_m - tau, when that u lies in the box and keeps
+    every other row within dmax (else not certified: PIQP). The active-set steps never reach this pattern
+    (they know no cap on t); exp1's baseline, once its specializations decay, has many such pairs.
+    Certified by the duality gap like the steps' points: lambda_m from 2 u = lambda_m g_m, and the priority
+    rows' mu, each at least the 2 w_n dmax that keeps delta_n at its cap, summing to what holds t at tau.
+    """
+    M = r.shape[0]
+    gm0, gm1 = g[m, 0], g[m, 1]
+    a2 = gm0 * gm0 + gm1 * gm1
+    need = r[m] - tau
+    if not (M > 1 and a2 > 0 and need > 0):
+        return np.inf, False, -np.inf
+    scale = need / a2
+    u0, u1 = scale * gm0, scale * gm1
+    for _ in range(8):  # rounding may leave the top row a hair short of tau: step out (the gap test absorbs it)
+        if r[m] - gm0 * u0 - gm1 * u1 <= tau:
+            break
+        u0, u1 = u0 * (1.0 + 1e-15), u1 * (1.0 + 1e-15)
+    if not (r[m] - gm0 * u0 - gm1 * u1 <= tau and abs(u0) <= um0 and abs(u1) <= um1):
+        return np.inf, False, -np.inf
+    upper = u0 * u0 + u1 * u1 + w[m] * tau * tau
+    floor = 0.0  # sum of the least mu_n (2 w_n dmax) over the other rows
+    for n in range(M):
+        if n != m:
+            if not r[n] - g[n, 0] * u0 - g[n, 1] * u1 <= dmax:
+                return np.inf, False, -np.inf
+            upper += w[n] * dmax * dmax
+            floor += 2.0 * w[n] * dmax
+    lam_m = 2.0 * scale
+    extra = (lam_m - 2.0 * w[m] * tau) / kappa - floor  # what holds t at tau, beyond the floor
+    if not extra >= 0.0:
+        return np.inf, False, -np.inf  # a smaller t pays: not this pattern
+    sum_mu = 0.0
+    for n in range(M):
+        lam[n] = 0.0
+        mu[n] = 0.0 if n == m else 2.0 * w[n] * dmax + extra / (M - 1)
+        sum_mu += mu[n]
+    lam[m] = lam_m if w[m] > 0 else _min(lam_m, kappa * sum_mu)
+    q = _dual_value(g, r, w, um0, um1, m, lam, mu, sum_mu, kappa, dmax)
+    if upper - q <= CERT_ABS + CERT_REL * abs(upper):
+        u_out[0], u_out[1] = u0, u1
+        for n in range(M):
+            d_out[n] = tau if n == m else dmax
+        return upper, True, _min(q, upper)
+    return np.inf, False, -np.inf if q != q else q
+
+
+@_jit
 def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl,
                 two_wd, lam, mu):
     """One pair's active-set steps (the rest of the arguments are scratch rows of length M);
@@ -324,7 +376,8 @@ def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, 
             break  # stuck: left to PIQP
         u0, u1, t = n0, n1, t_new
         a0[:] = a_n
-    return np.inf, False, lower, steps
+    cost, ok, q = _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu)
+    return cost, ok, _max(lower, q), steps
 
 
 @_jit

@@ -168,3 +168,57 @@ def test_a_kink_row_that_should_leave_when_t_reaches_zero_leaves_and_the_pair_is
     batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([0]), params, max_iter=20)
     ref = solve_robot_qp(Lg, r, s, u_max, 0, params)
     assert batch.certified[0] and abs(batch.cost[0] - ref.cost) <= SAME * max(1.0, ref.cost)
+
+
+def _assert_feasible_with_its_cost(problem, i, m, u, d, cost):
+    p = problem.params
+    assert np.all(problem.Lg[i] @ u + d >= problem.r[i] - 1e-12 * (1 + np.abs(problem.r[i])))
+    assert np.all(np.abs(u) <= problem.u_max[i]) and np.all((d >= 0) & (d <= p.delta_max))
+    assert np.all(np.delete(d, m) >= p.kappa * d[m] * (1 - 1e-12))
+    assert cost == pytest.approx(u @ u + p.l * problem.s[i] @ (d * d), rel=1e-12, abs=1e-15)
+
+
+def test_a_pair_whose_top_slack_rests_on_its_cap_is_certified_and_equals_piqp():
+    """exp1's baseline once its specializations decay: the top row asks for more than its slack cap
+    delta_max / kappa, the priority rows then hold every other slack at delta_max, and the optimum is the
+    least-norm u on the top row. The active-set steps never reach that pattern (they know no cap on t); the
+    capped candidate is certified by the duality gap, equals PIQP, and is exact where PIQP is ~1e-6 off in u."""
+    Lg = np.array([[-0.1969004911053388, 2.5769333700041086], [-1.396900491105339, 1.5769333700041084],
+                   [-0.1969004911053388, 0.5769333700041084], [-1.396900491105339, -0.4230666299958916]])
+    r = np.array([0.13358711, 0.088761, 0.00743244, 0.04260633])
+    s, u_max, params = np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.2, 0.2]), Params(kappa=1e4, delta_max=10.0)
+    problem = Problem.build(Lg[None], r[None], s[None], u_max[None], np.ones(4) / 4, params=params)
+    batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([0]), params, max_iter=20)
+    ref = solve_robot_qp(Lg, r, s, u_max, 0, params)
+    assert batch.certified[0] and abs(batch.cost[0] - ref.cost) <= SAME * max(1.0, ref.cost)
+    tau = params.delta_max / params.kappa
+    assert batch.delta[0, 0] == tau and np.all(batch.delta[0, 1:] == params.delta_max)
+    _assert_feasible_with_its_cost(problem, 0, 0, batch.u[0], batch.delta[0], batch.cost[0])
+    # random ones: the cap binds where the other specializations are small; every feasible pair with its
+    # input inside the box comes out certified (before the capped candidate: none whose cap binds)
+    rng = np.random.default_rng(48)
+    capped = certified = total = inside = 0
+    for _ in range(300):
+        M = int(rng.integers(2, 6))
+        params = Params(kappa=float(rng.choice([1e2, 1e4])), delta_max=float(rng.choice([1.0, 10.0])))
+        tau = params.delta_max / params.kappa
+        Lg = rng.normal(size=(1, M, 2))
+        r = rng.normal(0.0, 0.05, (1, M))
+        m = int(rng.integers(M))
+        r[0, m] = tau * (1.0 + rng.uniform(0.0, 20.0))
+        s = np.where(rng.random((1, M)) < 0.6, 0.0, rng.uniform(0.0, 1.0, (1, M)) * rng.choice([1e-6, 1.0]))
+        u_max = np.array([[0.2, 0.2]])
+        problem = Problem.build(Lg, r, s, u_max, np.ones(M) / M, params=params)
+        batch = solve_pairs(Lg, r, s, u_max, np.array([m]), params, max_iter=20)
+        ref = solve_robot_qp(Lg[0], r[0], s[0], u_max[0], m, params)
+        total += 1
+        box_free = ref.feasible and np.all(np.abs(ref.u) < u_max[0] - 1e-6)
+        inside += box_free
+        assert batch.certified[0] or not box_free
+        if not batch.certified[0]:
+            continue
+        certified += 1
+        assert ref.feasible and abs(batch.cost[0] - ref.cost) <= SAME * max(1.0, ref.cost), (batch.cost[0], ref.cost)
+        _assert_feasible_with_its_cost(problem, 0, m, batch.u[0], batch.delta[0], batch.cost[0])
+        capped += bool(batch.delta[0, m] == tau)
+    assert capped >= 0.4 * total and inside >= 0.6 * total, (capped, certified, inside, total)
