@@ -114,7 +114,8 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
         top = np.full(N, -1)
         top[active] = sub_top
         if np.isfinite(exact[active, sub_top]).all():
-            value = exact_value(top)
+            # the incumbent again (the seed, most steps): its value is known
+            value = best_value if best_top is not None and np.array_equal(top, best_top) else exact_value(top)
             # Strictly better beyond rounding, so an optimal seed survives ties.
             if best_top is None or value < best_value - 1e-12 * max(1.0, abs(best_value)):
                 best_top, best_value = top, value

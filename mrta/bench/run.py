@@ -8,6 +8,12 @@ bookkeeping), plus the GP prediction time for the whole team per step.
 
 The real-time factor is simulated time over the wall time of the control loop,
 the figure `mrta run` prints (`x real time`): how fast the team is simulated.
+It is the whole run, one-time setup included (the world, the safety filter and
+the allocator built, their compiled kernels loaded), what a user waits for, and
+the targets are judged on it. Next to it the steps-only factor (`steps`: from
+the end of the first step to the end of the last, so setup and the first
+step's one-time loads are left out) and that setup's seconds (`setup s`: the
+whole loop less the steps at the steps-only rate).
 The outputs (trace.csv, plots, recording.rrd) are written once after the loop;
 their seconds, and the factor with them included, are printed next to it. Then
 the issue-12 targets as PASS/MISS with their figures: exp1 >= 30x real time
@@ -41,25 +47,35 @@ def _bench_scenario(scenario, modes, seed, out: Path) -> dict:
     models = disturbance_models(scenario, seed) if "robust" in modes else None  # outside the timing
     print(f"{scenario.name}: {len(scenario.robot_ids)} robots, {len(scenario.task_ids)} tasks, "
           f"{scenario.steps} steps of {scenario.dt} s ({scenario.duration:.0f} s simulated)")
-    print(f"  {'mode':<9} {'x real time':>11} {'(cpu)':>7} {'+outputs':>8} {'loop s':>6} {'cpu s':>6} "
-          f"{'outputs s':>9} {'ms/step':>7}   per step (ms): miqp | rows+update | safety | gp | world | trace | other")
+    print(f"  {'mode':<9} {'x real time':>11} {'(cpu)':>7} {'steps':>7} {'+outputs':>8} {'loop s':>6} {'setup s':>7} "
+          f"{'cpu s':>6} {'outputs s':>9} {'ms/step':>7}   per step (ms): miqp | rows+update | safety | gp | world | "
+          f"trace | other")
     for mode in modes:
+        ends = []  # perf_counter at the end of each step
+
+        def on_step(k, t, out):
+            ends.append(time.perf_counter())
+
         t0, c0 = time.perf_counter(), time.process_time()
-        result = run_embedded(scenario, mode, seed, models=models if mode == "robust" else None)
+        result = run_embedded(scenario, mode, seed, models=models if mode == "robust" else None, on_step=on_step)
         loop, loop_cpu = time.perf_counter() - t0, time.process_time() - c0
+        steps_s = (ends[-1] - ends[0]) / max(1, len(ends) - 1)  # s per step after the first
+        setup = loop - steps_s * scenario.steps
         t1, c1 = time.perf_counter(), time.process_time()
         write_run(result, out / scenario.name / mode, loop)
         outputs, outputs_cpu = time.perf_counter() - t1, time.process_time() - c1
         per = {k: 1e3 * v / scenario.steps for k, v in result.timing.items() if k != "learner_setup"}
         per["other"] = 1e3 * loop / scenario.steps - sum(per.values())  # the loop's own bookkeeping
         figures[mode] = {"realtime_factor": scenario.duration / loop, "realtime_factor_cpu": scenario.duration / loop_cpu,
+                         "realtime_factor_steps": scenario.dt / steps_s, "setup_s": setup,
                          "realtime_factor_with_outputs": scenario.duration / (loop + outputs), "loop_s": loop,
                          "loop_cpu_s": loop_cpu, "outputs_s": outputs, "outputs_cpu_s": outputs_cpu,
                          "cpu_s": loop_cpu + outputs_cpu, "per_step_ms": per,
                          "miqp_median_ms": float(np.median(result.solve_times) * 1e3)}
         f = figures[mode]
         print(f"  {mode:<9} {f['realtime_factor']:>10.1f}x {f['realtime_factor_cpu']:>6.1f}x "
-              f"{f['realtime_factor_with_outputs']:>7.1f}x {loop:>6.1f} {loop_cpu:>6.1f} {outputs:>9.2f} "
+              f"{f['realtime_factor_steps']:>6.1f}x {f['realtime_factor_with_outputs']:>7.1f}x {loop:>6.1f} "
+              f"{setup:>7.2f} {loop_cpu:>6.1f} {outputs:>9.2f} "
               f"{1e3 * loop / scenario.steps:>7.2f}   {per['miqp']:.2f} | {per['rows_and_update']:.2f} | "
               f"{per['safety_filter']:.2f} | {per['gp_predict']:.2f} | {per['world']:.2f} | {per['trace']:.2f} | "
               f"{per['other']:.2f}")
@@ -92,14 +108,15 @@ def main(args) -> int:
         if target is not None:
             got = min(fig[m]["realtime_factor"] for m in modes)
             each = " / ".join(f"{m} {fig[m]['realtime_factor']:.1f}x (loop {fig[m]['loop_s']:.1f} s wall, "
-                              f"{fig[m]['loop_cpu_s']:.1f} s cpu: {fig[m]['realtime_factor_cpu']:.1f}x; with outputs "
+                              f"{fig[m]['loop_cpu_s']:.1f} s cpu: {fig[m]['realtime_factor_cpu']:.1f}x; steps only "
+                              f"{fig[m]['realtime_factor_steps']:.1f}x; with outputs "
                               f"{fig[m]['realtime_factor_with_outputs']:.1f}x)" for m in modes)
             verdicts.append((f"{scenario.name} ({fig['robots']} robots) >= {target:g}x real time", each,
                              got >= target))
     figures["load_avg_end"] = os.getloadavg()
     figures["cpus"] = os.cpu_count()
     if verdicts:
-        print("targets:")
+        print("targets (judged on the whole run's wall-time factor, setup included):")
         for what, got, ok in verdicts:
             print(f"  {'PASS' if ok else 'MISS'}  {what}: {got}")
         figures["targets"] = [{"target": w, "figures": g, "pass": ok} for w, g, ok in verdicts]
