@@ -72,7 +72,8 @@ from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re
     per_kind as _per_kind)
 from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 from sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
-    SPARSE_FROM, _polish, _project, _redundant, _Rows, _single, _solve, _solve_filter_qp, _solve_lazy, clusters)
+    ACTIVE_SET_UP_TO, SPARSE_FROM, _polish, _project, _redundant, _Rows, _single, _solve, _solve_filter_qp,
+    _solve_lazy, clusters)
 from sim.world import Arena, upper_pairs
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
@@ -113,7 +114,8 @@ FLOAT_CHECK_UP_TO = 8
 def _float_rows(rows_of: FilterRows, models: Sequence[RobotModel], xs: Sequence[np.ndarray], u_nom: np.ndarray):
     """The team's rows in plain floats, by the robots' own arithmetic (sim.robot_filter.FilterRows): True when
     the nominal inputs pass every row and the box (they are then the QP's optimum), else (rows with the box
-    rows, w_nom (n, 2), J^-1 per robot) for the QP; None when a row is not finite or a J is singular (the numpy rows decide).
+    rows, w_nom (n, 2), J^-1 per robot) for the QP; None when a row is not finite or a J is singular (the
+    numpy rows decide).
 
     The pair row -e.(w_i - w_j) <= a_ij is checked as the numpy rows' lhs adds it up, (-e.w_i) + (e.w_j);
     a decision at a row's rounding edge is harmless either way: the QP's answer is then within rounding of
@@ -445,12 +447,12 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         if decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
             rows = _Rows.concat([pairs, walls, box])
-            exact = _project(w_nom, rows) if active_set else None
+            exact = _project(w_nom, rows) if active_set and n <= ACTIVE_SET_UP_TO else None
             if exact is not None:  # certified: no PIQP QP
                 (w, active), statuses, largest = exact, [], 0
                 info["active_rows"] = len(active)
             else:
-                statuses, w, largest = _solve_lazy(w_nom, rows, n, eps, skip_if_safe)
+                statuses, w, largest = _solve_lazy(w_nom, rows, n, eps, skip_if_safe, active_set)
         else:
             # the reference: PIQP's dense solver on every row at once
             status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False,

@@ -87,6 +87,10 @@ SPARSE_FROM = 48
 # ones (in a crowd they bind next: one larger QP costs less than a round for each; any rows keep it exact).
 NEAR_SLACK = 0.05
 CHOLESKY_FROM = 64  # active rows
+# Up to this many robots a QP (the team's, or a cluster's in _solve_lazy) goes to the active-set projection
+# first: its exchanges cost O(active rows^2) each, and a crowd of 100 (team100: ~160 active rows, more in a
+# jam) costs more that way (5-50 ms) than by the lazy clusters and PIQP (3.5 ms).
+ACTIVE_SET_UP_TO = 32
 
 
 def _solve(w_nom: np.ndarray, G, h: np.ndarray, eps: float, sparse: bool = False):
@@ -229,13 +233,17 @@ def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
 
 
 def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: bool, polish: bool = True,
-                     sparse: bool | None = None):
+                     sparse: bool | None = None, active_set: bool = False):
     """(status name or None, w (k, 2)) for one filter QP over w_nom (k, 2); w None on a failed or non-finite solve.
 
+    status None: no PIQP QP (w_nom safe, or active_set and the projection certified w: exact, no polish).
     sparse None: k * 2 >= SPARSE_FROM variables go to PIQP's sparse solver, built from the rows as they are."""
     if skip_if_safe and np.all(rows.lhs(w_nom) <= rows.h):
         return None, w_nom.copy()
     k = len(w_nom)
+    exact = _project(w_nom, rows) if active_set and k <= ACTIVE_SET_UP_TO else None
+    if exact is not None:
+        return None, exact[0]
     sparse = 2 * k >= SPARSE_FROM if sparse is None else sparse
     status, w = _solve(w_nom.ravel(), rows.csc(k) if sparse else rows.dense(k), rows.h, eps, sparse)
     if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
@@ -256,7 +264,7 @@ def _project(w_nom: np.ndarray, rows: _Rows):
     return (w, active) if status == SOLVED else None
 
 
-def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool):
+def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool, active_set: bool = False):
     """The filter QP, decomposed and with rows added as they bind: (status names, w (n, 2) or None,
     the most robots in one QP).
 
@@ -268,6 +276,7 @@ def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe
     the redundant ones, ~220 pair rows bind and no box row), so the QPs stay small. The
     rounds' answers are polished (_polish) only once no row is violated, and checked
     again after it. (skip_if_safe=False: every row from the start, each cluster solved.)
+    active_set: a cluster of up to ACTIVE_SET_UP_TO robots goes to the projection first (exact: not polished).
     """
     w = w_nom.copy()
     used = rows.lhs(w_nom) > rows.h - NEAR_SLACK if skip_if_safe else np.ones(len(rows), dtype=bool)
@@ -286,7 +295,8 @@ def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe
         label = _components(rows.a[used], rows.b[used], n)
         for c in np.unique(label[dirty]):
             robots, qp_rows = cluster_qp(label, c)
-            status, wc = _solve_filter_qp(w_nom[robots], qp_rows, eps, skip_if_safe, polish=False)
+            status, wc = _solve_filter_qp(w_nom[robots], qp_rows, eps, skip_if_safe, polish=False,
+                                          active_set=active_set)
             if status is not None:
                 statuses.append(status)
                 largest = max(largest, len(robots))

@@ -222,20 +222,28 @@ def test_a_small_teams_plain_float_rows_decide_and_solve_as_the_numpy_rows(monke
 
 @pytest.mark.parametrize("seed", range(40))
 def test_the_active_set_projection_returns_the_whole_team_inputs(seed):
-    """Random teams of 2-40 robots, crowded or spread, nominals beyond the limits: certified, and PIQP's answer."""
+    """Random teams of 2-40 robots, crowded or spread, nominals beyond the limits: certified (up to
+    ACTIVE_SET_UP_TO robots the whole team's QP; beyond, the lazy clusters' QPs), and PIQP's answer."""
+    from sim.safety_qp import ACTIVE_SET_UP_TO
+
     rng = np.random.default_rng(500 + seed)
     models, states, u = random_team(rng, int(rng.integers(2, 40)), spread=rng.choice([0.15, 0.4, 1.0]))
     u_whole, info_whole = WHOLE(models, states, u)
     u_active, info = ACTIVE(models, states, u)
     assert info["status"] == info_whole["status"] == "ok" and info_whole["qp"]
-    assert info["n_qps"] == 0 and info["active_rows"] > 0  # no PIQP QP: the projection certified its answer
+    if len(models) <= ACTIVE_SET_UP_TO:
+        assert info["n_qps"] == 0 and info["active_rows"] > 0  # no PIQP QP: the projection certified its answer
     np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-9)
 
 
-def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact():
-    """The jammed crowd of the lazy test (96 robots driven at one point, 80 steps): more rows bind at the
-    optimum than the active set holds (dependent rows: each enters only by an exchange), and the answer is
-    the whole team's."""
+def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(monkeypatch):
+    """The jammed crowd of the lazy test (96 robots driven at one point, 80 steps), projected as one QP: more
+    rows bind at the optimum than the active set holds (dependent rows: each enters only by an exchange), and
+    the answer is the whole team's; by default (beyond ACTIVE_SET_UP_TO robots) the lazy clusters' too."""
+    import sim.safety as safety
+
+    default = create_safety_filter(eps=1e-11)
+    monkeypatch.setattr(safety, "ACTIVE_SET_UP_TO", 1000)
     world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
 
     def at_the_centre(w):
@@ -251,6 +259,10 @@ def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact():
     u_whole, info_whole = WHOLE(world.models, world.states, u)
     assert info["status"] == info_whole["status"] == "ok" and info["n_qps"] == 0
     np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-8)
+    monkeypatch.undo()
+    u_default, info_default = default(world.models, world.states, u)
+    assert info_default["status"] == "ok" and "active_rows" not in info_default
+    np.testing.assert_allclose(u_default, u_whole, rtol=0, atol=1e-8)
     from sim.safety_qp import _project
     rows = _team_rows(world.models, world.states, u)
     w, active = _project(_w_nominal(world.models, world.states, u), rows)
