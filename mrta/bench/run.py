@@ -13,7 +13,10 @@ the allocator built, their compiled kernels loaded), what a user waits for, and
 the targets are judged on it. Next to it the steps-only factor (`steps`: from
 the end of the first step to the end of the last, so setup and the first
 step's one-time loads are left out) and that setup's seconds (`setup s`: the
-whole loop less the steps at the steps-only rate).
+whole loop less the steps at the steps-only rate). The compiled kernels are
+compiled (or loaded) once in a child process first, so the first run after an
+install or an edit measures what every later run does: their load, not their
+compilation (~10 s, printed when it happened).
 The outputs (trace.csv, plots, recording.rrd) are written once after the loop;
 their seconds, and the factor with them included, are printed next to it. Then
 the issue-12 targets as PASS/MISS with their figures: exp1 >= 30x real time
@@ -26,6 +29,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -91,8 +96,27 @@ def _bench_scenario(scenario, modes, seed, out: Path) -> dict:
     return figures
 
 
+# Compiles the kernels (numba) a run loads, in a child process: the first run after an install or an edit of
+# their source compiles them (~10 s) and caches the machine code; every later run loads them (~0.05 s).
+_COMPILE = ("from allocator import miqp; miqp.warm_up(); "
+            "from sim.projection import warm_up; warm_up()")
+
+
+def _compile_kernels() -> float:
+    """Seconds a child process took to compile or load the run's compiled kernels (so the timed runs load them
+    from the cache, as every run but the first after an install does)."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", _COMPILE], check=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    return time.perf_counter() - t0
+
+
 def main(args) -> int:
     from mrta.config import load_scenario
+
+    compiled = _compile_kernels()
+    if compiled > 2.0:
+        print(f"compiled kernels: {compiled:.1f} s in a child process (their source is new to this install: a first "
+              f"run or an edit), not counted: the runs below load them from the cache, as every later run does")
 
     named = getattr(args, "scenario", None)
     plan = ((named, ("robust", "baseline"), None),) if named else TARGETS
