@@ -92,7 +92,8 @@ PAIR_RADIUS = 1.0  # m: the filter's (sim.robot_filter.create_robot_filter's def
 PDOT_CAP = 1.5  # a neighbour's measured output-point velocity is believed up to this times its kind's top speed
 assert FAR_REFRESH < min(TRACK_TIMEOUT, OTHERS_MAX_AGE)
 # Neighbourhood delivery (real time; module doc): a subscription takes up to SETUP to reach the router (assumed:
-# 3 periods at 30 Hz; the old cells stay subscribed that long), the guard re-subscribes once its output point is
+# 3 periods at 30 Hz; the old cells stay subscribed that long; measured on loopback through a router process,
+# declare_subscriber to its first sample of a key put every ms: p50 1.3 ms, max 4.4 ms of 40, load 2), the guard re-subscribes once its output point is
 # HOP from its cells' centre, and each cell's ring holds CELL_RING samples (a cell of 0.25 m holds ~4 robots).
 SETUP = 0.1  # s
 HOP = 0.1  # m
