@@ -71,6 +71,29 @@ class Observers(NodeObservers):
     end: list = field(default_factory=list)
 
 
+STATE_RING = 256  # states queued per key at most (beyond it the oldest go, uncounted: a flood); ~1 a period normally
+
+
+def _drain(session: zenoh.Session, key: str, on_sample):
+    """A subscriber of `key` into a ring of STATE_RING samples, and a daemon thread that hands each to `on_sample`
+    until the subscriber is undeclared (the session closes). Returns the subscriber (keep it: dropped, it goes)."""
+    sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(STATE_RING))
+
+    def run() -> None:
+        while True:
+            try:
+                sample = sub.recv()
+            except zenoh.ZError:
+                return
+            try:
+                on_sample(sample)
+            except Exception:  # noqa: BLE001 - as zenoh does with a callback's: said, and the next sample taken
+                log.exception("receiving on %s", key)
+
+    threading.Thread(target=run, name=f"recv {key}", daemon=True).start()
+    return sub
+
+
 class AllocatorNode(LockstepLoop, RealtimeLoop):
     """The allocator's state and step; zenoh only through `session` (publishers) and `inbox` (callbacks)."""
 
@@ -122,7 +145,15 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
     # --- wiring ------------------------------------------------------------------------------
     def subscribe(self) -> None:
         s, k, ib = self.session, self.keys, self.inbox
-        s.declare_subscriber(k.all_states, ib.on_state)
+        # The states: one ring per robot's key, each emptied by a thread of its own (_drain), and one for the rest
+        # of robot/*/state (robots not in the scenario, counted), which leaves the team's keys alone. A zenoh
+        # callback subscriber blocks the session's receive thread when its queue is full, so through one of them a
+        # 20000 msg/s replay flood on one key held every robot's states behind it (team16 on a loaded machine:
+        # state -> allocator p50 0.24-2.4 s; per-key callback subscribers alike); a ring drops its oldest instead,
+        # so the flood fills its own key's ring and no other.
+        own = {k.state(r) for r in ib.order}
+        self._state_subs = [_drain(s, key, ib.on_state) for key in sorted(own)]
+        self._state_subs.append(_drain(s, k.all_states, lambda smp: str(smp.key_expr) in own or ib.on_state(smp)))
         s.declare_subscriber(k.all_info, ib.on_info)
         if self.mode == "robust":
             s.declare_subscriber(k.all_psi, ib.on_psi)

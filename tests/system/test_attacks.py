@@ -231,7 +231,7 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
                    "psi/too_deep"):
         assert dropped.get(reason, 0) > 0, reason
     for r, a in agents.items():
-        assert a.stop() == 0, a.stderr()[-2000:]
+        assert a.stop() == 0, a.stderr[-2000:]
         st = _stats(a)
         assert st["stale"] > 0 and st["dropped"].get("cmd/too_deep", 0) > 0, st
         assert st["allocator_losses"] == 1, st  # only the real allocator's end, never a forged DELETE
