@@ -13,6 +13,8 @@ $(BIN)/mrta: pyproject.toml
 	# ROS 2 robots (agents/ros2.py): ~260 MB of wheels; without them the ROS 2 tests skip, saying why
 	$(BIN)/python -m pip install -q -e '.[ros2]' || echo "the ros2 extra did not install: ROS 2 tests will be skipped"
 	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
+	# the compiled kernels (numba), compiled once here: every run, test and node then loads them (mrta/run/kernels.py)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m mrta.run.kernels
 	touch $(BIN)/mrta
 
 setup: $(BIN)/mrta

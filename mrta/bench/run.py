@@ -29,14 +29,14 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from mrta.run import kernels
 
 # (scenario, modes, the real-time factor each mode must reach)
 TARGETS = (("exp1", ("robust", "baseline"), 30.0), ("team24", ("baseline",), 10.0),
@@ -96,27 +96,10 @@ def _bench_scenario(scenario, modes, seed, out: Path) -> dict:
     return figures
 
 
-# Compiles the kernels (numba) a run loads, in a child process: the first run after an install or an edit of
-# their source compiles them (~10 s) and caches the machine code; every later run loads them (~0.05 s).
-_COMPILE = ("from allocator import miqp; miqp.warm_up(); "
-            "from sim.projection import warm_up; warm_up()")
-
-
-def _compile_kernels() -> float:
-    """Seconds a child process took to compile or load the run's compiled kernels (so the timed runs load them
-    from the cache, as every run but the first after an install does)."""
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", _COMPILE], check=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
-    return time.perf_counter() - t0
-
-
 def main(args) -> int:
     from mrta.config import load_scenario
 
-    compiled = _compile_kernels()
-    if compiled > 2.0:
-        print(f"compiled kernels: {compiled:.1f} s in a child process (their source is new to this install: a first "
-              f"run or an edit), not counted: the runs below load them from the cache, as every later run does")
+    kernels.compile_in_child()
 
     named = getattr(args, "scenario", None)
     plan = ((named, ("robust", "baseline"), None),) if named else TARGETS

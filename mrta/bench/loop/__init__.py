@@ -197,7 +197,9 @@ def main(args) -> int:
     teams = [scenario] if scenario else list(QUICK_TEAMS if args.quick else TEAMS)
     duration = QUICK_DURATION if args.quick else DURATION
     from mrta.bench.loop.perturb import CASES
+    from mrta.run import kernels
 
+    kernels.compile_in_child()  # an allocator compiling under its agents' load misses its start
     figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None),
                         secure=getattr(args, "secure", False),
                         perturb=() if getattr(args, "no_perturb", False) else CASES)
