@@ -22,7 +22,8 @@ exchange lets in (the QP is infeasible), more steps than `max_steps`, an ill-con
 factor — returns a status other than SOLVED, and the caller solves the QP by PIQP, the
 reference engine (sim.safety_qp._solve_lazy), so the filter's answer never rests on this
 method alone. Each exchange costs O(active rows^2) (a factor row; a drop refactors, O(k^3)),
-so the filter uses it for QPs of up to sim.safety_qp.ACTIVE_SET_UP_TO robots.
+so the filter uses it for QPs of up to sim.safety_qp.ACTIVE_SET_UP_TO robots, or a larger team's
+while few of its rows are near binding (sim.safety_qp.project_whole_team).
 """
 from __future__ import annotations
 

@@ -72,8 +72,8 @@ from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re
     per_kind as _per_kind)
 from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 from sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
-    ACTIVE_SET_UP_TO, SPARSE_FROM, _polish, _project, _redundant, _Rows, _single, _solve, _solve_filter_qp,
-    _solve_lazy, clusters)
+    SPARSE_FROM, _polish, _project, _redundant, _Rows, _single, _solve, _solve_filter_qp, _solve_lazy, clusters,
+    project_whole_team)
 from sim.world import Arena, upper_pairs
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
@@ -447,7 +447,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         if decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
             rows = _Rows.concat([pairs, walls, box])
-            exact = _project(w_nom, rows) if active_set and n <= ACTIVE_SET_UP_TO else None
+            exact = _project(w_nom, rows) if active_set and project_whole_team(n, rows, w_nom) else None
             if exact is not None:  # certified: no PIQP QP
                 (w, active), statuses, largest = exact, [], 0
                 info["active_rows"] = len(active)

@@ -91,6 +91,19 @@ CHOLESKY_FROM = 64  # active rows
 # first: its exchanges cost O(active rows^2) each, and a crowd of 100 (team100: ~160 active rows, more in a
 # jam) costs more that way (5-50 ms) than by the lazy clusters and PIQP (3.5 ms).
 ACTIVE_SET_UP_TO = 32
+# A larger team is still projected whole while few of its pair rows are near binding (within NEAR_SLACK at the
+# nominal inputs): the exchanges follow the rows that bind, not the robots. team64's spread grid has 64-127
+# such rows, and its projection takes 0.2-0.4 ms a step against 1.2-1.6 ms by the lazy clusters; team100's
+# crowd has over 200, and 34 ms against 1.4 ms.
+PROJECT_NEAR_ROWS_UP_TO = 160
+
+
+def project_whole_team(n: int, rows: "_Rows", w_nom: np.ndarray) -> bool:
+    """Whether the whole team's QP goes to the active-set projection first (else the lazy clusters)."""
+    if n <= ACTIVE_SET_UP_TO:
+        return True
+    near = (rows.a != rows.b) & (rows.lhs(w_nom) > rows.h - NEAR_SLACK)
+    return int(np.count_nonzero(near)) <= PROJECT_NEAR_ROWS_UP_TO
 
 
 def _solve(w_nom: np.ndarray, G, h: np.ndarray, eps: float, sparse: bool = False):

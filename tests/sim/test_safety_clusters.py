@@ -239,11 +239,12 @@ def test_the_active_set_projection_returns_the_whole_team_inputs(seed):
 def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(monkeypatch):
     """The jammed crowd of the lazy test (96 robots driven at one point, 80 steps), projected as one QP: more
     rows bind at the optimum than the active set holds (dependent rows: each enters only by an exchange), and
-    the answer is the whole team's; by default (beyond ACTIVE_SET_UP_TO robots) the lazy clusters' too."""
-    import sim.safety as safety
+    the answer is the whole team's; by default (a crowd: beyond ACTIVE_SET_UP_TO robots, and many rows near
+    binding) the lazy clusters' too."""
+    import sim.safety_qp as safety_qp
 
     default = create_safety_filter(eps=1e-11)
-    monkeypatch.setattr(safety, "ACTIVE_SET_UP_TO", 1000)
+    monkeypatch.setattr(safety_qp, "ACTIVE_SET_UP_TO", 1000)
     world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
 
     def at_the_centre(w):
@@ -268,6 +269,27 @@ def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(mon
     w, active = _project(_w_nominal(world.models, world.states, u), rows)
     binding = int(np.sum(rows.lhs(w) >= rows.h - 1e-9))
     assert binding > len(active)
+
+
+def test_a_spread_team_beyond_active_set_up_to_is_projected_whole():
+    """64 robots on a grid 0.29 m apart (team64's), each driven at its right-hand neighbour: more robots than
+    ACTIVE_SET_UP_TO but few pair rows near binding, so the whole team's QP goes to the projection (no PIQP
+    QP, no lazy rounds), and its answer is the whole-team reference's."""
+    from sim.safety_qp import ACTIVE_SET_UP_TO, NEAR_SLACK, PROJECT_NEAR_ROWS_UP_TO
+
+    points = [np.array([-1.35 + 0.29 * (k % 10), -0.87 + 0.29 * (k // 10)]) for k in range(64)]
+    models = [UNI if k % 2 == 0 else SI for k in range(64)]
+    states = [m.state_from_output(q, 0.0) for m, q in zip(models, points)]
+    u = np.array([np.linalg.solve(m.output_jacobian(x) @ m.g(x), [0.3, 0.0]) for m, x in zip(models, states)])
+    rows = _team_rows(models, states, u)
+    w_nom = _w_nominal(models, states, u)
+    near = int(np.sum((rows.a != rows.b) & (rows.lhs(w_nom) > rows.h - NEAR_SLACK)))
+    assert len(models) > ACTIVE_SET_UP_TO and 0 < near <= PROJECT_NEAR_ROWS_UP_TO
+    u_active, info = ACTIVE(models, states, u)
+    u_whole, info_whole = WHOLE(models, states, u)
+    assert info["status"] == info_whole["status"] == "ok" and info_whole["qp"]
+    assert info["n_qps"] == 0 and info["active_rows"] > 0  # the whole team projected, certified
+    np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-9)
 
 
 def test_the_active_set_projection_hands_an_infeasible_crowd_to_piqp():
