@@ -129,6 +129,7 @@ def _cmd_bench(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from mrta.run.args import add_online_args
+    from mrta.wire.process import add_rt_priority_arg
 
     parser = argparse.ArgumentParser(prog="mrta", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -152,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run")
     p.add_argument("--no-perturb", action="store_true",
                    help="bench loop: skip the perturbations (flood, stall), two more runs of the first team")
+    add_rt_priority_arg(p, "bench loop's allocator and router")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("run", help="embedded run of a scenario: trace.csv, summary.json, plots, recording.rrd")

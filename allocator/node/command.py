@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from allocator.node.defaults import (EVENT_DEADLINE, PSI_MAX_AGE, PSI_TIMEOUT, SCHEDULE, SCHEDULES, START_TIMEOUT,
                                      STATE_TIMEOUT)
-from mrta.wire.process import add_node_args
+from mrta.wire.process import add_node_args, add_rt_priority_arg
 
 
 def _run(args) -> int:
@@ -40,5 +40,6 @@ def add_command(sub) -> None:
                    help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))")
     p.add_argument("--start-timeout", type=float, default=START_TIMEOUT, metavar="S",
                    help="wait this long for the whole team before step 0")
+    add_rt_priority_arg(p, "the allocator")
     add_node_args(p, mode_alias=False, name_default="allocator")  # --mode is robust|baseline here
     p.set_defaults(func=_run)

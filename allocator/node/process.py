@@ -12,7 +12,7 @@ import zenoh
 from mrta.run.live import LiveView
 from allocator.node.node import AllocatorNode, Observers
 from mrta.run.outputs import summary_table, write_outputs
-from mrta.wire.process import Heartbeater, default_router, say_ready, setup_logging, stop_event
+from mrta.wire.process import Heartbeater, apply_rt_priority, default_router, say_ready, setup_logging, stop_event
 
 log = logging.getLogger("mrta.allocator")
 
@@ -93,6 +93,7 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
         conf = config_from_args(default_router(args))
     except ValueError as exc:
         raise UserError(str(exc)) from exc
+    apply_rt_priority(args.rt_priority, log)
     try:
         return main(conf, scenario, args.mode, args.seed, args.team, args.realtime, args.steps,
                     Path(args.out) if args.out else None, args.name, args.rerun_url, args.recording_id,

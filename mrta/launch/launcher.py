@@ -70,7 +70,7 @@ def _cmd_router(args) -> int:
     import zenoh
 
     from mrta.errors import UserError
-    from mrta.wire.process import DEFAULT_ROUTER, say_ready, stop_event
+    from mrta.wire.process import DEFAULT_ROUTER, apply_rt_priority, say_ready, setup_logging, stop_event
     from mrta.wire.session import config_from_args, listen_endpoints
 
     try:  # the file's endpoints are kept; with neither --listen nor a file's: DEFAULT_ROUTER (loopback)
@@ -83,6 +83,7 @@ def _cmd_router(args) -> int:
                         "(use --connect to link to other routers)")
     listen = listen_endpoints(conf)
     stop = stop_event()
+    apply_rt_priority(args.rt_priority, setup_logging("router"))
     try:
         with zenoh.open(conf):
             say_ready(f"router ready on {', '.join(listen)}")
@@ -289,6 +290,8 @@ def _cmd_launch(args) -> int:
                         "--out", str(out), "--recording-id", recording_id] + clock + zargs + identity("allocator")
         if args.realtime:
             alloc += ["--schedule", args.schedule]
+        if args.rt_priority is not None:
+            alloc += ["--rt-priority", str(args.rt_priority)]
         if args.steps is not None:
             alloc += ["--steps", str(args.steps)]
         if args.online and args.mode == "robust" and not args.realtime:
@@ -422,11 +425,13 @@ def _note_recording(summary_path, record: str) -> None:
 def add_commands(sub) -> None:
     """`mrta router` and `mrta launch`."""
     from mrta.run.args import add_online_args
+    from mrta.wire.process import add_rt_priority_arg
     from mrta.wire.session import add_zenoh_args, add_zenoh_flags
 
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
     add_zenoh_args(p, default_mode="router")
     p.add_argument("--name", default="router", help="the identity --secure DIR picks (default: router)")
+    add_rt_priority_arg(p, "the router")
     p.set_defaults(func=_cmd_router)
 
     p = sub.add_parser("launch", help="the whole distributed system from one scenario file",
@@ -437,6 +442,8 @@ def add_commands(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
     p.add_argument("--schedule", choices=SCHEDULES, default=SCHEDULE,
                    help="--realtime: the allocator's schedule (`mrta allocator --schedule`): event (default) or free")
+    add_rt_priority_arg(p, "the allocator (`mrta allocator --rt-priority`; the router runs in this process: "
+                           "`mrta router --rt-priority` for it)")
     add_online_args(p, "the learner learns the disturbances while the team works (lock-step: on the step "
                        "schedule of `mrta run --online`, the same trace; --realtime: refits on a timer)")
     g = p.add_argument_group("rerun (its script_add_args flags; --connect is the zenoh router's here, so "

@@ -71,6 +71,51 @@ def add_node_args(parser, mode_alias: bool = True, name_default: str | None = No
     parser.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")
 
 
+RT_PRIORITY_RANGE = (1, 99)  # SCHED_FIFO's priorities on Linux
+
+
+def _rt_priority(text: str) -> int:
+    import argparse
+
+    lo, hi = RT_PRIORITY_RANGE
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"must be an integer {lo}-{hi}, got {text!r}")
+    return value
+
+
+def add_rt_priority_arg(parser, who: str) -> None:
+    """`--rt-priority N`: this process at SCHED_FIFO priority N (apply_rt_priority); checked as it is parsed."""
+    lo, hi = RT_PRIORITY_RANGE
+    parser.add_argument("--rt-priority", type=_rt_priority, default=None, metavar="N",
+                        help=f"run {who} at real-time priority N ({lo}-{hi}, SCHED_FIFO; needs root or "
+                             "CAP_SYS_NICE, else a warning and normal priority): a robot process waking on the "
+                             "same host then does not preempt it")
+
+
+def apply_rt_priority(priority: int | None, log: logging.Logger) -> bool:
+    """This process at SCHED_FIFO `priority` (None: left as it is); True if it now is.
+
+    Called before the zenoh session opens, so zenoh's threads, started later, inherit it (threads do, by
+    default; SCHED_RESET_ON_FORK would stop that for threads too, so a child process would inherit it as
+    well: the allocator and the router start none). A shared host's kernel keeps 5% of each second for
+    normal processes (sched_rt_runtime_us), so a real-time process that spins cannot lock the host up.
+    Without the privilege the run goes on at normal priority, with a warning.
+    """
+    if priority is None:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        log.warning("--rt-priority %d not applied (%s): running at normal priority", priority, exc.strerror or exc)
+        return False
+    log.info("running at real-time priority %d (SCHED_FIFO)", priority)
+    return True
+
+
 def say_ready(text: str) -> None:
     """The one stdout line launchers and tests wait for, e.g. "agent r1 ready"."""
     sys.stdout.write(text + "\n")

@@ -98,14 +98,15 @@ SCHEDULES = ("free", "event")  # each team with both allocator schedules (mrta a
 
 def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
               out=None, observe: bool = False, allocator_args=(), secure: bool = False, perturb=(),
-              schedules=SCHEDULES) -> dict:
+              schedules=SCHEDULES, rt_priority: int | None = None) -> dict:
     """Measure each team in turn, once per allocator schedule, print the tables and targets (those of the
     event schedule's runs); returns (and optionally writes) the figures.
 
     secure: each team also secured (mutual TLS, one certificate per process, the ACL), right after
     its plain run (the last schedule's), and the two compared (figures["secure"], the ratios and their targets).
     perturb: cases of mrta.bench.loop.perturb (flood, stall) run again on the first team measured and
-    compared with its unperturbed run (rate, period p99, lost commands; PASS/MISS).
+    compared with its unperturbed run (rate, period p99, lost commands; PASS/MISS). rt_priority: every run's
+    allocator and router at that real-time priority (SCHED_FIFO), the agents at normal priority.
     """
     from mrta.config import resolve_path
 
@@ -117,21 +118,24 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
 
     files = [str(resolve_path(t).resolve()) for t in teams]
     figures = {"duration_s": duration, "warmup_s": warmup, "target_hz": TARGET_HZ, "cores": os.cpu_count(),
-               "loadavg_start": os.getloadavg(), "mem_available_mb_start": mem_available_mb(), "teams": []}
+               "loadavg_start": os.getloadavg(), "mem_available_mb_start": mem_available_mb(), "teams": [],
+               "rt_priority": rt_priority}
     say(f"mrta bench loop: real time on loopback, baseline mode (no learner), {duration:g} s measured per team "
-        f"after {warmup:g} s warm-up; load average at start {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        f"after {warmup:g} s warm-up; load average at start {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+        + ("" if rt_priority is None else f"; allocator and router at real-time priority {rt_priority} "
+           "(SCHED_FIFO; their logs say if it was not granted)"))
     figures["errors"] = []
     pairs = []
     for f in files:
         try:
             for schedule in schedules:
                 plain = run_team(f, duration, warmup, seed, log=say, observe=observe, allocator_args=allocator_args,
-                                 schedule=schedule)
+                                 schedule=schedule, rt_priority=rt_priority)
                 figures["teams"].append(plain)
             if secure:  # the event schedule's run (the last) against the same secured
                 say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
                 pairs.append((plain, run_team(f, duration, warmup, seed, log=say, observe=observe,
-                                              allocator_args=allocator_args, secure=True)))
+                                              allocator_args=allocator_args, secure=True, rt_priority=rt_priority)))
         except RuntimeError as exc:  # a team that could not be measured; the others still are
             say(f"  {Path(f).stem}: not measured: {exc}")
             figures["errors"].append({"file": f, "error": str(exc)})
@@ -175,7 +179,7 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
         for case in perturb:
             try:
                 f = run_team(ref["file"], duration, warmup, seed, log=say, allocator_args=allocator_args, perturb=case,
-                             schedule=ref["schedule"])
+                             schedule=ref["schedule"], rt_priority=rt_priority)
             except RuntimeError as exc:
                 say(f"  {case}: not measured: {exc}")
                 figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})
@@ -202,5 +206,6 @@ def main(args) -> int:
     kernels.compile_in_child()  # an allocator compiling under its agents' load misses its start
     figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None),
                         secure=getattr(args, "secure", False),
-                        perturb=() if getattr(args, "no_perturb", False) else CASES)
+                        perturb=() if getattr(args, "no_perturb", False) else CASES,
+                        rt_priority=getattr(args, "rt_priority", None))
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is

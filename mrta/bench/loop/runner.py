@@ -62,7 +62,7 @@ def _states_heard(agents, dt: float) -> float | None:
 
 def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
              observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False,
-             perturb: str | None = None, schedule: str = "event") -> dict:
+             perturb: str | None = None, schedule: str = "event", rt_priority: int | None = None) -> dict:
     """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
 
     The children's logs and records go to a temporary directory, removed after a clean run
@@ -75,6 +75,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     team's ACL, every process with its own certificate (`--secure DIR`). perturb: one of
     mrta.bench.loop.perturb.CASES (a flood of replayed states, a stalled subscriber) for the whole
     run (not with secure: they connect in plaintext). schedule: the allocator's (`--schedule event|free`).
+    rt_priority: the allocator and the router at that real-time priority (`--rt-priority`), the agents not.
     """
     from mrta.config import load_scenario
     from mrta.launch.supervisor import require_ready, shutdown
@@ -102,11 +103,13 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
     observer = sampler = hook = pert = None
     figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
                      "tasks": len(sc.tasks), "mode": "baseline", "secure": secure, "schedule": schedule,
+                     "rt_priority": rt_priority,
                      "duration_s": duration, "warmup_s": warmup,
                      "workdir": str(work), "mem_available_mb_start": mem_available_mb()}
     node = [sys.executable, "-m", "mrta.bench.loop"]
+    prio = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
     try:
-        router = _child("router", CLI + ["router", "--listen", ep] + identity("router"), env, work)
+        router = _child("router", CLI + ["router", "--listen", ep] + prio + identity("router"), env, work)
         children.append(router)
         router.wait_ready(30.0)
         if observe:
@@ -122,8 +125,7 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         alloc = _child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
                                             "--realtime", "--seed", str(seed), "--steps", str(steps),
                                             "--out", str(work / "out"), "--schedule", schedule]
-                      + zen + identity("allocator")
-                      + list(allocator_args), env, work)
+                      + zen + prio + identity("allocator") + list(allocator_args), env, work)
         children.append(alloc)
         sampler = Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
                             "router": [router.proc.pid], "bench": [os.getpid()]})
