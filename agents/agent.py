@@ -338,6 +338,14 @@ class Agent:
         if self._ready is None or self._ready[:2] != (key, tuple(x)):
             self._ready = (key, tuple(x), self.guard(cmd.u, x))
 
+    def to_prepare(self, tick: float) -> bool:
+        """Real time: whether prepare() has a command to filter for the tick at monotonic time `tick`: one held
+        whose state is still fresh then (a staler one is not applied: the tick goes to zero velocity)."""
+        if self.guard is None:
+            return False
+        cmd, t_answered = self.inbox.newest()
+        return cmd is not None and tick - t_answered <= self.watchdog
+
     def _tick_input(self, cmd: Command) -> tuple:
         ready = self._ready
         if ready is not None and ready[0] == (cmd.instance, cmd.seq) and ready[1] == tuple(self.body.state()):
@@ -455,6 +463,29 @@ def _announcer(session, keys: Keys, robot_id: str, body: Body, lockstep: bool, p
     return announce
 
 
+def _until_tick(agent: Agent, inbox: CommandInbox, tick: float, prepare_at: float, stop: threading.Event) -> None:
+    """Real time, between ticks: wait for the tick, passing the held command through the guard at `prepare_at`
+    (Agent.prepare) and each command accepted after that as it arrives.
+
+    Every wake-up of a thread costs this VM ~70-90 us of CPU, a good part of an agent's period, so the loop
+    wakes only when there is work: at `prepare_at` only if a command is held that is still fresh at the tick
+    (else the tick applies zero and nothing is worth filtering: an idle robot wakes once a period, at its tick);
+    on a command that arrives before `prepare_at` only to sleep on until then (the first after a pause)."""
+    version = inbox.version
+    while not stop.is_set():
+        now = time.monotonic()
+        if now >= tick:
+            return
+        if now < prepare_at:
+            if agent.to_prepare(tick):
+                time.sleep(prepare_at - now)  # < a period: a stop is seen within one
+                continue
+        else:
+            version = inbox.version  # read before filtering: a command accepted meanwhile is filtered next
+            agent.prepare()
+        version = inbox.wait_newer(version, tick - time.monotonic())
+
+
 def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "default",
          realtime: bool = False, watchdog: float | None = None, republish: float = REPUBLISH,
          stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None,
@@ -514,18 +545,8 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                         if cmd is not None and time.monotonic() - t_answered <= agent.watchdog:
                             phase.hear(cmd.instance, cmd.seq, cmd.answers, cmd.ahead)
                         nxt = phase.next_tick(nxt, agent.seq)
-                        delay = nxt - PREPARE_BEFORE * dt - time.monotonic()
-                        if delay > 0:
-                            stop.wait(delay)
-                        version = inbox.version
-                        agent.prepare()
-                        delay = nxt - time.monotonic()
-                        while delay > 0 and not stop.is_set():  # until the tick, filtering commands as they come
-                            seen, version = version, inbox.wait_newer(version, delay)
-                            if version != seen:
-                                agent.prepare()
-                            delay = nxt - time.monotonic()
-                        if delay < -dt:  # overran by more than a period: do not try to catch up
+                        _until_tick(agent, inbox, nxt, nxt - PREPARE_BEFORE * dt, stop)
+                        if time.monotonic() - nxt > dt:  # overran by more than a period: do not try to catch up
                             nxt = time.monotonic()
                         if stop.is_set():
                             break

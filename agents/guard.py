@@ -187,6 +187,7 @@ class RobotGuard:
         self._session = self._keys = None  # real time: where the cells are subscribed and this robot's copy put
         self._cells: dict[tuple, object] = {}  # cell -> its subscriber (a ring): the cells near this robot
         self._retiring: dict[tuple, tuple] = {}  # cell -> (its subscriber, when it is undeclared)
+        self._rings = None  # [(try_recv, ring size)] of every ring above, made again when they change (drain)
         self._centre = None  # the output point the cells were chosen around
         self._near_pub = None  # (cell, publisher of this robot's copy on that cell's key)
         self._own_key, self._own_tail = None, "/" + robot_id  # own samples (a cell's ring has them too): skipped
@@ -205,6 +206,7 @@ class RobotGuard:
         import zenoh
 
         self._sub = session.declare_subscriber(keys.all_states, zenoh.handlers.RingChannel(RING))
+        self._rings = None
 
     def put_near(self, x, payload: bytes) -> None:
         """Real time (else nothing): put this robot's state at x (its encoded `payload`, just put on its state
@@ -233,12 +235,13 @@ class RobotGuard:
             if now >= until:
                 sub.undeclare()
                 del self._retiring[cell]
+                self._rings = None
         c = self._centre
         if c is not None and math.hypot(p[0] - c[0], p[1] - c[1]) <= HOP:
             return
         import zenoh
 
-        self._centre, self.resubscribed = p, self.resubscribed + 1
+        self._centre, self.resubscribed, self._rings = p, self.resubscribed + 1, None
         want = cells_within(p, self.near_radius, box=self.near_box)
         for cell in [k for k in self._cells if k not in want]:
             self._retiring[cell] = (self._cells.pop(cell), now + SETUP)
@@ -251,12 +254,14 @@ class RobotGuard:
         """Empty the ring (at most RING samples), keeping per key the newest sample's bytes and the time it was
         taken in, undecoded: cheap enough for every period (the agent drains in periods without a command), and
         a copy, so no sample holds on to zenoh's receive buffer. Beyond RING keys, a sample is decoded at once."""
-        rings = [(s, CELL_RING) for s in (*self._cells.values(), *(s for s, _ in self._retiring.values()))]
-        if self._sub is not None:
-            rings.append((self._sub, RING))
+        rings = self._rings
+        if rings is None:  # made once per change of the subscriptions, not every period (~30 rings)
+            rings = [(s.try_recv, CELL_RING) for s in (*self._cells.values(), *(s for s, _ in self._retiring.values()))]
+            if self._sub is not None:
+                rings.append((self._sub.try_recv, RING))
+            self._rings = rings
         now, own, tail, pending = self.clock(), self._own_key, self._own_tail, self._pending
-        for ring, size in rings:
-            recv = ring.try_recv
+        for recv, size in rings:
             for _ in range(size):
                 sample = recv()
                 if sample is None:

@@ -124,6 +124,10 @@ def _cmd_bench(args) -> int:
         from mrta.bench.online import main as bench_online
 
         return bench_online(args)
+    if args.what == "agent":
+        from mrta.bench.agent import main as bench_agent
+
+        return bench_agent(args)
     raise UserError(f"bench: unknown benchmark {args.what!r}")
 
 
@@ -140,9 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("bench", help="benchmarks that print their figures")
-    p.add_argument("what", choices=["solver", "run", "loop", "online"],
+    p.add_argument("what", choices=["solver", "run", "loop", "online", "agent"],
                    help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency; "
-                        "online: real-time online learning (exp1), the claims as PASS/MISS")
+                        "online: real-time online learning (exp1); agent: one real-time agent's CPU per period, "
+                        "the claims as PASS/MISS")
     p.add_argument("--quick", action="store_true", help="fewer instances (a smoke run)")
     p.add_argument("--instances", type=int, default=None, help="instances per size (bench online: runs)")
     p.add_argument("--seed", type=int, default=0)
@@ -154,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-perturb", action="store_true",
                    help="bench loop: skip the perturbations (flood, stall), two more runs of the first team")
     add_rt_priority_arg(p, "bench loop's allocator and router")
+    p.add_argument("--seconds", type=float, default=None, help="bench agent: seconds per phase (default 5)")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("run", help="embedded run of a scenario: trace.csv, summary.json, plots, recording.rrd")

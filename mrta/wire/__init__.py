@@ -103,6 +103,7 @@ class WireError(validate.Invalid):
 
 _ID_MATCH = validate.ID_RE.fullmatch
 _FLOATS = frozenset((float,))
+_ARRAYS = (list, tuple)
 
 # --- field validators: the shared checks (mrta.validate), raising WireError ---
 # Their details name fields, types and lengths, never an untrusted value's repr. A value the
@@ -163,12 +164,17 @@ def _seq(v: Any, name: str) -> list:
     return _shallow(validate.array, v, name, max_items=MAX_ITEMS)
 
 
-def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
-    if type(v) is list and (length is None or len(v) == length) and len(v) <= MAX_ITEMS \
-            and {*map(type, v)} <= _FLOATS:
+def _plain(v: Any, length: int) -> bool:
+    """v is a list or tuple of `length` finite floats (the fast path's test; a sum overflowing to inf fails it)."""
+    if type(v) in _ARRAYS and len(v) == length and {*map(type, v)} <= _FLOATS:
         total = sum(v)
-        if total - total == 0.0:  # all finite (a sum overflowing to inf takes the slow path)
-            return tuple(v)
+        return total - total == 0.0  # all finite: inf - inf and nan - nan are nan
+    return False
+
+
+def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
+    if type(v) in _ARRAYS and len(v) <= MAX_ITEMS and _plain(v, len(v) if length is None else length):
+        return v if type(v) is tuple else tuple(v)
     items = _shallow(validate.array, v, name, length=length, max_items=MAX_ITEMS)
     return tuple(_float(x, f"{name}[{i}]") for i, x in enumerate(items))
 
@@ -218,6 +224,17 @@ class RobotState:
     u: tuple[float, ...]  # input actually applied (after saturation/safety), len 2
 
     def __post_init__(self) -> None:
+        # the fields' checks below, in one expression for the common case (a state decoded or built from a body's
+        # floats: every agent builds one a period and every guard decodes its neighbours'); tuples already, so
+        # there is nothing to normalise
+        kind, x, t = self.kind, self.x, self.t
+        cls = ROBOT_KINDS.get(kind) if type(kind) is str else None
+        if (cls is not None and type(x) is tuple and type(self.xdot) is tuple and type(self.u) is tuple
+                and type(self.robot) is str and _ID_MATCH(self.robot) and type(self.step) is int
+                and -1 <= self.step <= MAX_INT and type(self.seq) is int and 0 <= self.seq <= MAX_INT
+                and type(t) is float and t - t == 0.0 and _plain(x, cls.n_state) and _plain(self.xdot, cls.n_state)
+                and _plain(self.u, 2)):
+            return
         kind = _choice(self.kind, "kind", KINDS)
         n = KINDS[kind]
         _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
@@ -426,7 +443,8 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
     if len(payload) > max_bytes:
         raise WireError(TOO_LARGE, f"{len(payload)} bytes > {max_bytes}")
     try:
-        body = msgpack.unpackb(payload, raw=False, strict_map_key=True,
+        # arrays as tuples: what the messages' fields hold, so a common message passes its checks' fast path as is
+        body = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=False,
                                object_pairs_hook=_no_duplicate_keys, **_UNPACK_LIMITS)
     except msgpack.StackError:
         raise WireError(TOO_DEEP, "nesting deeper than the unpacker's stack") from None

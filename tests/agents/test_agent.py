@@ -434,6 +434,85 @@ def test_a_command_filtered_ahead_never_outlives_the_watchdog():
     assert sent[-1].u == (0.0, 0.0) and ag.watchdog_trips == 1 and ag.applied == 1 and guard.drains == 1
 
 
+class _Waits:
+    """The real-time loop's clock and waits, simulated: `sleep` and `wait_newer` move the clock (noted as the
+    loop's wake-ups); a command scheduled with `at` is offered when the clock passes its time."""
+
+    def __init__(self, ag, box, clock):
+        self.ag, self.box, self.clock = ag, box, clock
+        self.wakes: list = []  # (what woke the loop, clock then)
+        self.arrivals: list = []  # (time, command)
+        box.wait_newer = self.wait_newer
+
+    def monotonic(self):
+        return self.clock[0]
+
+    def sleep(self, s):
+        self.clock[0] += s
+        self.wakes.append(("sleep", self.clock[0]))
+
+    def wait_newer(self, version, timeout):
+        until = self.clock[0] + timeout
+        if self.arrivals and self.arrivals[0][0] <= until:
+            t, cmd = self.arrivals.pop(0)
+            self.clock[0] = max(self.clock[0], t)
+            self.box.offer(cmd)
+            self.wakes.append(("command", self.clock[0]))
+        else:
+            self.clock[0] = until
+            self.wakes.append(("timeout", until))
+        return self.box.version
+
+
+def _between_ticks(monkeypatch, held=None, arrives=None, tick=50.0 + DT):
+    """One wait of the real-time loop from 50.0 to its tick (prepare half a period before it); `held`: a command
+    accepted before; `arrives`: (time, command) offered meanwhile. (loop wake-ups, states the guard filtered at)"""
+    import agents.agent as agent_mod
+
+    ag, box, guard, sent, clock = _rt_agent()
+    if held is not None:
+        assert box.offer(held)
+    waits = _Waits(ag, box, clock)
+    if arrives is not None:
+        waits.arrivals.append(arrives)
+    monkeypatch.setattr(agent_mod, "time", waits)
+    filtered_at = []
+    prepare = ag.prepare
+    ag.prepare = lambda: (prepare(), filtered_at.append((clock[0], len(guard.calls))))
+    agent_mod._until_tick(ag, box, tick, tick - DT / 2, threading.Event())
+    assert clock[0] >= tick
+    return waits.wakes, [t for t, n in filtered_at if n], guard.calls
+
+
+def test_an_idle_agent_wakes_once_a_period_at_its_tick(monkeypatch):
+    wakes, filtered, calls = _between_ticks(monkeypatch)
+    assert wakes == [("timeout", 50.0 + DT)] and calls == []
+
+
+def test_a_held_command_is_filtered_half_a_period_before_the_tick_and_the_loop_wakes_twice(monkeypatch):
+    wakes, filtered, calls = _between_ticks(monkeypatch, held=_cmd(-1, (0.2, 0.4), answers=100))
+    assert [w for w, _ in wakes] == ["sleep", "timeout"] and wakes[0][1] == pytest.approx(50.0 + DT / 2)
+    assert len(calls) == 1 and filtered[0] == pytest.approx(50.0 + DT / 2)
+
+
+def test_a_command_held_but_stale_at_the_tick_is_not_filtered(monkeypatch):
+    # its state was sent at 50.0 and the watchdog is 0.1 s: at a tick at 50.15 the tick applies zero
+    wakes, filtered, calls = _between_ticks(monkeypatch, held=_cmd(-1, (0.2, 0.4), answers=100), tick=50.15)
+    assert wakes == [("timeout", 50.15)] and calls == []
+
+
+def test_a_command_arriving_early_is_filtered_only_from_the_prepare_time_on(monkeypatch):
+    wakes, filtered, calls = _between_ticks(monkeypatch, arrives=(50.005, _cmd(-1, (0.2, 0.4), answers=100)))
+    assert [w for w, _ in wakes] == ["command", "sleep", "timeout"]
+    assert len(calls) == 1 and filtered[0] == pytest.approx(50.0 + DT / 2)
+
+
+def test_a_command_arriving_after_the_prepare_time_is_filtered_as_it_arrives(monkeypatch):
+    wakes, filtered, calls = _between_ticks(monkeypatch, arrives=(50.025, _cmd(-1, (0.2, 0.4), answers=100)))
+    assert [w for w, _ in wakes] == ["command", "timeout"] and len(calls) == 1
+    assert filtered[0] == pytest.approx(50.025)
+
+
 def test_the_inbox_version_counts_only_commands_it_accepts():
     box, clock = _box(window=0.1)
     box.sent(1, 100.0)

@@ -367,6 +367,27 @@ def test_known_robots():
     assert reason(body(), known_robots={"r2": "unicycle"}, kinds={"r2": "unicycle"}) == "unknown_robot"
 
 
+@pytest.mark.parametrize("field, value, why", [
+    ("x", (0.0, math.nan, 0.0), "non_finite"), ("xdot", (math.inf, 0.0, 0.0), "non_finite"),
+    ("u", (0.0, -math.inf), "non_finite"), ("x", (1e308, 1e308, 0.0), None), ("x", (0.0, True, 0.0), "bad_field"),
+    ("u", (0.0, 0.0, 0.0), "bad_shape"), ("x", (0.0, 0.0), "bad_shape"), ("t", math.nan, "non_finite"),
+    ("step", -2, "out_of_range"), ("seq", True, "bad_field"), ("robot", "r 1", "bad_id"), ("kind", "car", "out_of_range"),
+])
+def test_a_state_built_from_a_bodys_tuples_passes_the_checks_a_decoded_one_does(field, value, why):
+    # the agent builds its own state from tuples of floats (the checks' fast path): nothing unchecked goes out
+    fields = {**dict(robot="r1", step=-1, seq=7, t=0.5, kind="unicycle", x=(0.1, 0.2, 0.3), xdot=(0.0,) * 3,
+                     u=(0.0, 0.0)), field: value}
+    if why is None:
+        msg = RobotState(**fields)
+        assert getattr(msg, field) == value and decode(encode(msg), RobotState) == msg
+        return
+    with pytest.raises(WireError) as e:
+        RobotState(**fields)
+    assert e.value.reason == why
+    wire_body = {"v": 2, "type": "robot_state", **{k: list(v) if isinstance(v, tuple) else v for k, v in fields.items()}}
+    assert reason(msgpack.packb(wire_body)) == why
+
+
 def test_construction_validates_too():
     with pytest.raises(WireError, match="non_finite"):
         RobotState("r1", 0, 0, 0.0, "unicycle", [0.0, math.nan, 0.0], [0.0] * 3, [0.0] * 2)
