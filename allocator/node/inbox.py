@@ -1,5 +1,15 @@
 """The allocator's inbox: what the zenoh callbacks deliver (membership, newest states and Psi), for its loops.
 
+States arrive through one subscriber of robot/*/state whose callback, `on_state`, runs in zenoh's receive
+thread (a direct callback: no thread of ours is woken per state; on this 2-core VM a wake-up costs
+~70-90 us of CPU) and does O(1) work: the key looked up (a robot not in the scenario: counted, dropped),
+an exact copy of a recently accepted payload dropped (a hash), the raw payload and its receipt time
+appended to its robot's queue of STATE_QUEUE (full: the oldest goes, counted: a flood), and the main
+loop woken when it waits for this robot's state. The loops decode and check what is queued when they look
+(`take_in`, under `cond`), oldest first, exactly as each state was once taken in on arrival. So a flood on
+one key costs appends and hashes in the receive thread and fills its own queue only: the other robots'
+states are not held behind it (tests/allocator/test_state_flood.py).
+
 States and Psi pass the plausibility checks of mrta.wire.bounds first (outside
 the arena, old, implausible jumps or seqs, Psi beyond d_max: each dropped and
 counted under its reason), so a forged copy of a genuine message with its
@@ -11,15 +21,28 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
+from typing import NamedTuple
 
 from mrta.wire import (
-    BAD_KEY, BAD_SHAPE, KINDS, OLD, UNKNOWN_ROBOT, DropCounter, Psi, RobotInfo, RobotState, is_delete, parse_key,
+    BAD_KEY, BAD_SHAPE, KINDS, OLD, UNKNOWN_ROBOT, DropCounter, Keys, Psi, RobotInfo, RobotState, is_delete,
+    parse_key,
 )
 from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
 from sim.kinds import make_model
 
 PSI_KEPT = 8  # per robot, the Psi of its last few states (lock-step matches one by step and x)
+# per robot, the states queued undecoded at most (~1 between two looks normally; beyond it the oldest go,
+# counted as `state_queue_overflow`: a flood)
+STATE_QUEUE = 256
+
+
+class _Queued(NamedTuple):
+    """A queued state as decode_sample reads a zenoh sample."""
+
+    key_expr: str
+    payload: bytes
+    kind: str = "PUT"
 
 
 def _payload_bytes(sample) -> bytes:
@@ -35,7 +58,7 @@ log = logging.getLogger("mrta.allocator")
 class TeamInbox:
     """What the zenoh callbacks deliver, for the main loop: membership, newest states and Psi. Thread-safe."""
 
-    def __init__(self, scenario, drops: DropCounter, realtime: bool = False):
+    def __init__(self, scenario, drops: DropCounter, realtime: bool = False, keys: Keys | None = None):
         self.order = list(scenario.robot_ids)
         self.kind = {r.id: r.kind for r in scenario.robots}
         self.drops = drops
@@ -45,10 +68,15 @@ class TeamInbox:
         self.cond = threading.Condition()
         self.members: dict[str, float] = {}  # robot id -> monotonic join time
         self.learners: set[str] = set()
-        self.states: dict[str, tuple[RobotState, float]] = {}
-        # the event loop's wait (allocator/node/realtime.py): the members still without a fresh state; a state
-        # wakes the loop only when it is the last of them (None: every accepted state wakes every waiter). At 64
-        # robots that is 1 wake-up a step instead of 64, each of which re-read the whole team under the lock.
+        self.states: dict[str, tuple[RobotState, float]] = {}  # rid -> (newest accepted, its receipt time)
+        keys = keys if keys is not None else Keys()
+        # state key -> (robot id, its queue of (payload, receipt time)): on_state appends, take_in empties
+        self._queues = {keys.state(r): (r, deque(maxlen=STATE_QUEUE)) for r in self.order}
+        self._queue_of = {r: (key, q) for key, (r, q) in self._queues.items()}
+        self.overflow = 0  # states pushed out of a full queue before they were decoded (a flood)
+        # which arriving states wake the loops' waits (`wait`): None, every one (lock-step, the start); else
+        # only the last of these members' (the event loop: the members still without a fresh state), so at
+        # 64 robots 1 wake-up a step instead of 64, and none while nobody waits (the empty set)
         self.awaiting: set | None = None
         self.psis: dict[str, OrderedDict] = {}  # rid -> {answers: (Psi, receipt time)}, newest last
         self.joined = self.left = 0
@@ -77,6 +105,7 @@ class TeamInbox:
                     self.left += 1
                     log.info("robot %s left (liveliness token gone)", rid)
                 self.states.pop(rid, None)
+                self._queue_of[rid][1].clear()  # its last life's
                 self.psis.pop(rid, None)
                 self.tracks.forget(rid)  # its next life counts from a new random seq
             elif rid not in self.members:
@@ -100,23 +129,59 @@ class TeamInbox:
             self.cond.notify_all()
 
     def on_state(self, sample) -> None:
-        payload = self._replayed(sample, "state")
+        """zenoh's receive thread (a direct callback): queue the raw state, decoded later by `take_in`. O(1)."""
+        key = str(sample.key_expr)
+        got = self._queues.get(key)
+        if got is None:
+            self.drops.drop("state", UNKNOWN_ROBOT, key[:120])
+            return
+        payload = b"" if is_delete(sample) else self._replayed(sample, "state")
         if payload is None:
             return
-        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kind, kinds=self.kind)
-        if msg is None:
-            return
-        with self.cond:
-            now = time.monotonic()
-            reason = self.tracks.check(msg, now)
-            if reason is None:
-                self.states[msg.robot] = (msg, now)
-                self.replays.accepted(str(sample.key_expr), payload)
+        rid, q = got
+        if len(q) == q.maxlen:
+            self.overflow += 1
+        q.append((payload, time.monotonic()))  # deque's append and popleft are atomic: no lock
+        waited = self.awaiting
+        if waited is None or rid in waited:
+            with self.cond:
                 waited = self.awaiting
-                if waited is None or (msg.robot in waited and (waited.discard(msg.robot) or not waited)):
+                if waited is None or (rid in waited and (waited.discard(rid) or not waited)):
                     self.cond.notify_all()
-        if reason is not None:
-            self.drops.drop("state", reason, msg.robot)
+
+    def take_in(self, rid: str | None = None) -> None:
+        """Decode and check the states queued for `rid` (None: every robot), oldest first (hold self.cond).
+
+        Each is checked as on arrival (its receipt time is the track's clock) and counted under its reason if
+        dropped, so what the loops see and count is what taking each in at once would have given."""
+        for r in self.order if rid is None else (rid,):
+            key, q = self._queue_of[r]
+            for _ in range(len(q)):  # only this thread pops, so these are there (an append may push one out)
+                payload, rx = q.popleft()
+                if payload and self.replays.seen(key, payload):  # a copy queued before its original was taken in
+                    self.drops.drop("state", OLD, "a copy of a recent payload")
+                    continue
+                msg = self.drops.decode_sample(_Queued(key, payload), RobotState, topic="state",
+                                               known_robots=self.kind, kinds=self.kind)
+                if msg is None:
+                    continue
+                reason = self.tracks.check(msg, rx)
+                if reason is None:
+                    self.states[r] = (msg, rx)
+                    self.replays.accepted(key, payload)
+                else:
+                    self.drops.drop("state", reason, r)
+
+    def wait(self, timeout: float, awaited=None) -> None:
+        """Wait (hold self.cond) up to `timeout` s for a join or leave, or for a state of the last of `awaited`
+        to come (None: any state); at once if one has come already (queued, not taken in yet)."""
+        before = self.awaiting
+        self.awaiting = None if awaited is None else set(awaited)  # before the queues are looked at: no lost wake
+        try:
+            if not any(self.queued(r) for r in (self.order if awaited is None else awaited)):
+                self.cond.wait(timeout)
+        finally:
+            self.awaiting = before
 
     def on_info(self, sample) -> None:
         """A robot's body announces its model: plan with it from the next step (the kind must be the scenario's)."""
@@ -162,6 +227,10 @@ class TeamInbox:
             self.drops.drop("psi", reason, msg.robot)
 
     # --- queries (hold self.cond) ---------------------------------------------------------
+    def queued(self, rid: str) -> int:
+        """How many of the robot's states wait to be taken in."""
+        return len(self._queue_of[rid][1])
+
     def member_ids(self) -> list:
         return [r for r in self.order if r in self.members]
 
@@ -177,7 +246,9 @@ class TeamInbox:
         return None
 
     def state_since_join(self, rid: str) -> tuple[RobotState, float] | None:
-        """The newest state received after the robot's token appeared (older ones may be a past life's)."""
+        """The newest state received after the robot's token appeared (older ones may be a past life's), its
+        queued states taken in first."""
+        self.take_in(rid)
         got = self.states.get(rid)
         if got is None or rid not in self.members or got[1] < self.members[rid]:
             return None

@@ -71,29 +71,6 @@ class Observers(NodeObservers):
     end: list = field(default_factory=list)
 
 
-STATE_RING = 256  # states queued per key at most (beyond it the oldest go, uncounted: a flood); ~1 a period normally
-
-
-def _drain(session: zenoh.Session, key: str, on_sample):
-    """A subscriber of `key` into a ring of STATE_RING samples, and a daemon thread that hands each to `on_sample`
-    until the subscriber is undeclared (the session closes). Returns the subscriber (keep it: dropped, it goes)."""
-    sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(STATE_RING))
-
-    def run() -> None:
-        while True:
-            try:
-                sample = sub.recv()
-            except zenoh.ZError:
-                return
-            try:
-                on_sample(sample)
-            except Exception:  # noqa: BLE001 - as zenoh does with a callback's: said, and the next sample taken
-                log.exception("receiving on %s", key)
-
-    threading.Thread(target=run, name=f"recv {key}", daemon=True).start()
-    return sub
-
-
 class AllocatorNode(LockstepLoop, RealtimeLoop):
     """The allocator's state and step; zenoh only through `session` (publishers) and `inbox` (callbacks)."""
 
@@ -111,7 +88,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.scenario = scenario
         self.keys = Keys(team)
         self.drops = DropCounter()
-        self.inbox = TeamInbox(scenario, self.drops, realtime)
+        self.inbox = TeamInbox(scenario, self.drops, realtime, self.keys)
         self.dt = scenario.dt
         self.model = self.inbox.models  # the scenario's models, replaced by what the robots' bodies announce
         s0 = scenario.initial_specializations()
@@ -145,15 +122,11 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
     # --- wiring ------------------------------------------------------------------------------
     def subscribe(self) -> None:
         s, k, ib = self.session, self.keys, self.inbox
-        # The states: one ring per robot's key, each emptied by a thread of its own (_drain), and one for the rest
-        # of robot/*/state (robots not in the scenario, counted), which leaves the team's keys alone. A zenoh
-        # callback subscriber blocks the session's receive thread when its queue is full, so through one of them a
-        # 20000 msg/s replay flood on one key held every robot's states behind it (team16 on a loaded machine:
-        # state -> allocator p50 0.24-2.4 s; per-key callback subscribers alike); a ring drops its oldest instead,
-        # so the flood fills its own key's ring and no other.
-        own = {k.state(r) for r in ib.order}
-        self._state_subs = [_drain(s, key, ib.on_state) for key in sorted(own)]
-        self._state_subs.append(_drain(s, k.all_states, lambda smp: str(smp.key_expr) in own or ib.on_state(smp)))
+        # The states: one subscriber of robot/*/state whose callback runs in zenoh's receive thread (a direct
+        # callback, awake anyway) and only queues each state on its robot's key (TeamInbox.on_state). A callback
+        # in a thread of its own (zenoh's default) costs a thread wake-up per state, and its bounded queue,
+        # full, blocks the receive thread: a 20000 msg/s replay flood on one key then held every robot's states.
+        self._state_sub = s.declare_subscriber(k.all_states, zenoh.handlers.Callback(ib.on_state, indirect=False))
         s.declare_subscriber(k.all_info, ib.on_info)
         if self.mode == "robust":
             s.declare_subscriber(k.all_psi, ib.on_psi)
@@ -273,6 +246,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         events.update(self.events)
         events.update(self.psi_policy.counts)
         events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
+        events["state_queue_overflow"] = self.inbox.overflow
         events["instance"] = self.instance
         events["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}
         if self.view is not None:

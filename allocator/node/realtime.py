@@ -24,6 +24,8 @@ from mrta.wire.process import Heartbeater
 class RealtimeLoop:
     # --- real time ---------------------------------------------------------------------------------
     def run_realtime(self, beats: Heartbeater | None = None) -> None:
+        with self.inbox.cond:
+            self.inbox.awaiting = set()  # no state wakes the loop but in its waits (TeamInbox.wait)
         if self.schedule == "event":
             self._run_event(beats)
         else:
@@ -67,7 +69,7 @@ class RealtimeLoop:
                     now = time.monotonic()
                     newest = self._usable_states(now)
                     if not newest:  # nobody to step: wait a period for a state, then beat and start again
-                        ib.cond.wait(self.dt)
+                        ib.wait(self.dt)
                         now = time.monotonic()
                         newest = self._usable_states(now)
                         if not newest:
@@ -77,11 +79,7 @@ class RealtimeLoop:
                     until = gate.wait(self.k, now, seqs)
                     if until is None:
                         break
-                    ib.awaiting = set(gate.stale(seqs))  # the last of their fresh states wakes it (or a join/leave)
-                    try:
-                        ib.cond.wait(until - now)
-                    finally:
-                        ib.awaiting = None
+                    ib.wait(until - now, gate.stale(seqs))  # woken by the last of their states (or a join/leave)
                 if self.stop.is_set():
                     break
                 gate.start({r: got[0].seq for r, got in newest.items()})
@@ -93,7 +91,8 @@ class RealtimeLoop:
 
     # --- the parts (the two loops') -------------------------------------------------------------------
     def _usable_states(self, now: float) -> dict:
-        """Member -> (newest state, receipt time), each no older than state_max_age (hold inbox.cond)."""
+        """Member -> (newest state, receipt time), each no older than state_max_age, the states queued taken in
+        (hold inbox.cond)."""
         ib = self.inbox
         out = {}
         for r in ib.member_ids():

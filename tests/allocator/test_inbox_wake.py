@@ -1,5 +1,6 @@
 """allocator/node/inbox.py: while the event loop waits for the members still without a fresh state, a state
-wakes it only when it is the last of them (one wake-up a step, not one per robot); otherwise every state does."""
+wakes it only when it is the last of them (one wake-up a step, not one per robot); otherwise every state does.
+A wait for a member whose state is queued already (not taken in yet) does not wait: no wake-up is lost."""
 from __future__ import annotations
 
 import threading
@@ -21,9 +22,15 @@ class CountingCondition(type(threading.Condition())):
         super().__init__()
         self.notified = 0
 
+        self.waits = 0
+
     def notify_all(self):
         self.notified += 1
         super().notify_all()
+
+    def wait(self, timeout=None):
+        self.waits += 1
+        return super().wait(timeout)
 
 
 def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
@@ -50,4 +57,15 @@ def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
     assert ib.cond.notified == len(ids) and ib.awaiting == {ids[1]}
     state(ids[1])  # the last awaited one
     assert ib.cond.notified == len(ids) + 1 and not ib.awaiting
+    with ib.cond:
+        ib.take_in()
     assert all(ib.states[r][0].seq == seq[r] for r in ids)  # every state was taken in all the same
+
+    ib.awaiting = set()  # the real-time loop between its waits: no state wakes anyone
+    state(ids[2])
+    assert ib.cond.notified == len(ids) + 1
+    with ib.cond:
+        ib.wait(0.0, [ids[1]])  # another member's state is queued: it waits
+        assert ib.cond.waits == 1
+        ib.wait(0.0, ids[1:3])  # this one's is: it returns at once
+        assert ib.cond.waits == 1 and ib.awaiting == set()

@@ -1,12 +1,14 @@
-"""allocator/node/node.py: the allocator's state subscriptions isolate each robot's key (the flood attack).
+"""allocator/node/inbox.py: the allocator's state subscription queues each robot's states apart (the flood
+attack), and delivers each state once.
 
-A replay flood on one robot's state key must not hold the others' states back. The test stands in for a
-flood the allocator cannot keep up with: the handling of robot r1's key is blocked outright while a
-thousand r1 samples arrive, then a state of r2 is put after them on the same link. r2's state is taken in
-while r1's handling is still blocked (through one subscriber of every state key, a zenoh callback whose
-queue is full blocks the session's receive thread: r2 would wait for r1); once released, r1's key has
-queued at most STATE_RING of its samples, the rest dropped, oldest first, and its newest state is taken in.
-No time is measured: the waits are hang guards.
+A replay flood on one robot's state key must not hold the others' states back. The allocator's callback runs
+in zenoh's receive thread and only queues the raw state on its robot's key; the loops decode when they look.
+The test stands in for a flood the allocator cannot keep up with: a thousand r1 samples arrive while nothing
+takes them in, then a state of r2 is put after them on the same link. r2's state is delivered while none of
+r1's has been decoded (no decoding stands between them), r1's key holds at most STATE_QUEUE of its samples,
+the rest pushed out oldest first and counted, and once taken in, the queued copies after the first are
+dropped as old and r1's next genuine state is taken in; a copy of an accepted state is dropped on arrival
+(a hash), never queued. No time is measured: the waits are hang guards.
 """
 from __future__ import annotations
 
@@ -14,7 +16,8 @@ import threading
 
 import zenoh
 
-from allocator.node.node import STATE_RING, AllocatorNode
+from allocator.node.inbox import STATE_QUEUE
+from allocator.node.node import AllocatorNode
 from mrta.config import load_scenario
 from mrta.wire import Keys, RobotState, encode
 from mrta.wire.session import zenoh_config
@@ -29,38 +32,76 @@ def _state(sc, robot: str, seq: int) -> bytes:
     return encode(RobotState(robot, -1, seq, 0.0, sc.robots[i].kind, x, (0.0,) * len(x), (0.0, 0.0)))
 
 
+class _Node:
+    """An allocator node subscribed through `router`, every state delivery to its callback recorded (key)."""
+
+    def __init__(self, session, sc, team: str):
+        self.node = AllocatorNode(session, sc, "baseline", 0, team, True, 10, threading.Event())
+        self.inbox, self.delivered, self.arrived = self.node.inbox, [], threading.Condition()
+        on_state = self.inbox.on_state
+
+        def counted(sample) -> None:
+            on_state(sample)
+            with self.arrived:
+                self.delivered.append(str(sample.key_expr))
+                self.arrived.notify_all()
+
+        self.inbox.on_state = counted
+        self.node.subscribe()
+
+    def wait_delivered(self, key: str, n: int = 1) -> None:
+        with self.arrived:
+            assert self.arrived.wait_for(lambda: self.delivered.count(key) >= n, HANG_GUARD), f"{key} not delivered"
+
+
 def test_a_flood_on_one_state_key_holds_no_other_robot_s_state_back(router):
     ep, _ = router
     sc = load_scenario("team4")
     keys = Keys("flood")
-    release, handled, arrived = threading.Event(), [], threading.Condition()
     with zenoh.open(zenoh_config("client", [ep])) as s, zenoh.open(zenoh_config("client", [ep])) as attacker:
-        node = AllocatorNode(s, sc, "baseline", 0, "flood", True, 10, threading.Event())
-        ib = node.inbox
-        take_in = ib.on_state
-
-        def on_state(sample) -> None:
-            if str(sample.key_expr) == keys.state("r1"):
-                release.wait(HANG_GUARD)  # r1's handling stalls: the allocator falls behind on its key
-                handled.append(1)
-            take_in(sample)
-            with arrived:
-                arrived.notify_all()
-
-        ib.on_state = on_state
-        node.subscribe()
+        n = _Node(s, sc, "flood")
+        ib = n.inbox
         pub = attacker.declare_publisher(keys.state("r1"), congestion_control=zenoh.CongestionControl.BLOCK)
         r2 = attacker.declare_publisher(keys.state("r2"), congestion_control=zenoh.CongestionControl.BLOCK)
         flood = _state(sc, "r1", 1000)
         for _ in range(1000):
             pub.put(flood)
         r2.put(_state(sc, "r2", 7))  # behind the flood on the same link
-        with arrived:
-            assert arrived.wait_for(lambda: "r2" in ib.states, HANG_GUARD), "r2's state waited for r1's key"
-        assert not release.is_set() and handled == []  # r1's handling is still stalled on its first sample
-        release.set()
+        n.wait_delivered(keys.state("r2"))
+        flooded = n.delivered.count(keys.state("r1"))
+        with ib.cond:
+            assert ib.states == {} and ib.drops.count() == 0  # r2 came in with none of r1's decoded
+            assert ib.queued("r1") == min(flooded, STATE_QUEUE) and ib.overflow == flooded - ib.queued("r1")
+            assert ib.queued("r2") == 1
+            ib.take_in()
+            assert ib.states["r2"][0].seq == 7 and ib.states["r1"][0].seq == 1000
+            assert ib.drops.count("state", "old") == ib.drops.count() == min(flooded, STATE_QUEUE) - 1
+        for _ in range(10):
+            pub.put(flood)  # copies of the state taken in: dropped on arrival
         pub.put(_state(sc, "r1", 1001))  # r1's next genuine state, after the flood
-        with arrived:
-            assert arrived.wait_for(lambda: "r1" in ib.states and ib.states["r1"][0].seq == 1001, HANG_GUARD)
-        assert len(handled) <= STATE_RING + 2  # the stalled one, what its ring kept, the new one
-        assert ib.drops.count("state", "old") == len(handled) - 2  # the replays that got through: dropped as old
+        n.wait_delivered(keys.state("r1"), flooded + 11)
+        with ib.cond:
+            assert ib.queued("r1") == 1 and ib.drops.count("state", "old") == min(flooded, STATE_QUEUE) - 1 + 10
+            ib.take_in()
+            assert ib.states["r1"][0].seq == 1001
+
+
+def test_a_state_on_an_unknown_robot_s_key_is_counted_undecoded_and_each_state_delivered_once(router):
+    ep, _ = router
+    sc = load_scenario("team4")
+    keys = Keys("strangers")
+    with zenoh.open(zenoh_config("client", [ep])) as s, zenoh.open(zenoh_config("client", [ep])) as other:
+        n = _Node(s, sc, "strangers")
+        ib = n.inbox
+        opts = dict(congestion_control=zenoh.CongestionControl.BLOCK)
+        other.put(keys.state("r2"), _state(sc, "r2", 7), **opts)
+        other.put(keys.state("zz"), b"\x00garbage", **opts)  # not in the scenario: never decoded (not undecodable)
+        other.put(keys.state("r3"), _state(sc, "r3", 9), **opts)  # the last one, on the same link
+        n.wait_delivered(keys.state("r3"))
+        assert n.delivered == [keys.state("r2"), keys.state("zz"), keys.state("r3")]  # each once, in order
+        assert ib.drops.snapshot() == {("state", "unknown_robot"): 1}
+        with ib.cond:
+            assert [ib.queued(r) for r in sc.robot_ids] == [0, 1, 1, 0]
+            ib.take_in()
+            assert {r: got[0].seq for r, got in ib.states.items()} == {"r2": 7, "r3": 9}
+        assert ib.drops.snapshot() == {("state", "unknown_robot"): 1}

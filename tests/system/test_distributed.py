@@ -107,6 +107,8 @@ def test_team_inbox_membership_from_liveliness():
     ib.on_state(_Sample(keys.state(q1), encode(replace(st, kind="unicycle", x=(0, 0, 0), xdot=(0, 0, 0)))))
     ib.on_state(_Sample(keys.state(g1), encode(st)))  # q1's state on g1's key
     ib.on_state(_Sample(keys.state(q1), b"\x93\x01"))
+    with ib.cond:
+        ib.take_in()  # queued by the callbacks, decoded when the loop looks
     assert drops.count("state", "out_of_range") == 1 and drops.count("state", "spoofed") == 1
     assert drops.count("state") == 3
     ib.on_agent_alive(_Sample(keys.alive("agent", q1, "i1"), kind="SampleKind.DELETE"))
