@@ -51,7 +51,14 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def child_env() -> dict:
-    """The environment of an mrta child process: one BLAS thread, no display, unbuffered output (copy to change)."""
+    """The environment of an mrta child process: one BLAS thread, no display, unbuffered output (copy to change).
+
+    The compiled kernels are compiled first, once per session (or, as a rule, just loaded: ~2 s): a child that
+    compiles them itself (a fresh clone, an edited kernel: mrta/run/kernels.py) takes minutes on a loaded machine,
+    past its ready wait or a lock-step run's wait for Psi, and fails a test while the code is right."""
+    from mrta.run.kernels import compile_in_child
+
+    compile_in_child()
     return CHILD_ENV
 
 
