@@ -4,9 +4,10 @@
   robot, allocator) writes the embedded run's trace.csv, every numeric column to
   1e-9 and every text column equal, for exp1 and exp2 in both modes (the robust
   mode with the real learner serving the a-priori models);
-- real time: exp1 across processes completes its tasks; on the 20 s horizon used
-  here (CI time) that is stated as: the energy sum falls by at least 90 %
-  (the embedded run needs ~12 s for that), with no collision;
+- real time: exp1 across processes completes its tasks, stated as: the energy sum
+  falls by at least 90 % (the embedded run needs ~12 s of its 120 s for that), with
+  no collision; the run lasts until then (at most the scenario's horizon), so a
+  loaded machine makes it later, never makes it fail;
 - team changes and faults during a lock-step run: a robot killed with -9 leaves
   the next step and rejoins when restarted; the learner killed and restarted:
   the allocator keeps commanding (last Psi, then nominal, then Psi again);
@@ -24,6 +25,7 @@ import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
 
@@ -40,6 +42,7 @@ from mrta.wire import DropCounter, Keys, RobotState, encode
 CLI = [sys.executable, "-m", "mrta.cli"]
 TOL = 1e-9
 LOCKSTEP_STEPS = 300
+DONE = 0.1  # real time: "completes its tasks" is the energy sum below DONE of its start
 
 
 def _short(name: str, steps: int):
@@ -149,18 +152,85 @@ def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode, child_env)
         assert (tmp_path / f).stat().st_size > 1000, f
 
 
+class EnergyWatch:
+    """The team's energy sum (sum over robots of V of the held task, squared, as in the trace) as a client hears
+    it: the newest state of each robot and the newest allocation's held tasks (thread-safe)."""
+
+    def __init__(self, session, scenario):
+        from mrta.wire import Allocation, decode
+
+        self.models = dict(zip(scenario.robot_ids, scenario.models()))
+        self.tasks, self.task_ids = scenario.task_set(), list(scenario.task_ids)
+        self.lock, self.x, self.held = threading.Lock(), {}, {}
+        keys = Keys()
+
+        def on_state(sample):
+            m = decode(sample.payload.to_bytes(), RobotState, str(sample.key_expr))
+            with self.lock:
+                self.x[m.robot] = np.array(m.x)
+
+        def on_alloc(sample):
+            m = decode(sample.payload.to_bytes(), Allocation, str(sample.key_expr))
+            with self.lock:
+                self.held.update(zip(m.robots, m.top))
+
+        session.declare_subscriber(keys.all_states, on_state)
+        session.declare_subscriber(keys.allocation, on_alloc)
+
+    def energy_sum(self) -> float | None:
+        """None until every robot's state and held task were heard."""
+        from allocator.rows import energies
+
+        with self.lock:
+            x, held = dict(self.x), dict(self.held)
+        if set(held) != set(self.models) or set(x) != set(self.models) or "" in held.values():
+            return None
+        return float(sum(energies(self.models[r], x[r], self.tasks)[self.task_ids.index(held[r])] ** 2
+                         for r in self.models))
+
+
 @pytest.mark.system
-def test_realtime_exp1_completes_its_tasks(tmp_path, child_env):
-    # 30 s of the scenario's 120 s: on a quiet machine the energy is below 0.04 of its start by 20 s; a loaded
-    # one stops robots by their watchdogs now and then (0.115 at 20 s was seen at load 15), so the claim gets
-    # 10 s more, not a looser threshold
-    steps = 909
-    _launch(["exp1", "--realtime", "--viewer", "none", "--steps", str(steps), "--out", str(tmp_path)], child_env)
+def test_realtime_exp1_completes_its_tasks(tmp_path, mrta_child, grace):
+    """Real-time exp1 across processes brings the energy sum below DONE of its start, with no collision.
+
+    The run lasts until it is done, not a number of seconds: a loaded machine makes the robots stop by their
+    watchdogs now and then (a correct reaction to late commands), so they get there later. It ends on the
+    first of: this test's client hears the energy sum below 0.6 DONE of its start (then Ctrl-C), or the
+    scenario's whole horizon of steps (the claim then fails on the trace). The assertions are on the trace
+    the allocator wrote (its states, its clock): the median over its last second of steps (two robots sharing
+    a task near its goal make the sum wobble from step to step by ~+-30 %). A quiet machine is done in ~20 s;
+    at load 100 on 2 cores it took 60-90 s."""
+    from mrta.wire.session import loopback_endpoint
+
+    sc = load_scenario("exp1")
+    ep = loopback_endpoint()
+    launcher = mrta_child(["launch", "exp1", "--realtime", "--viewer", "none", "--steps", str(sc.steps),
+                           "--listen", ep, "--out", str(tmp_path), "--grace", str(grace)], "launch")
+    deadline = time.monotonic() + 120
+    while not any("allocator ready" in line for line in launcher.out):
+        assert launcher.running, launcher.stderr[-3000:]
+        assert time.monotonic() < deadline, "the team never started"
+        time.sleep(0.1)
+    with _client(ep) as s:
+        watch = EnergyWatch(s, sc)
+        e0 = None
+        while launcher.running:  # the whole horizon's steps at most: the launcher ends the run then
+            e = watch.energy_sum()
+            e0 = e if e0 is None else e0
+            if e is not None and e <= 0.6 * DONE * e0:
+                break
+            time.sleep(0.1)
+    interrupted = launcher.running
+    assert _stop(launcher, signal.SIGINT, grace=2 * grace) == 0, launcher.stderr[-3000:]
     data = load_trace(tmp_path / "trace.csv")
-    t, e = energy_sum_series(data)
-    assert len(t) >= 0.95 * steps and t[-1] >= 0.9 * steps * 0.033  # real time: t is the wall clock
-    assert e[-1] <= 0.1 * e[0], f"energy sum {e[0]:.3g} -> {e[-1]:.3g}"
     summary = json.loads((tmp_path / "summary.json").read_text())
+    t, e = energy_sum_series(data)
+    end = float(np.median(e[t >= t[-1] - 1.0]))
+    print(f"energy sum {e[0]:.3g} -> {end:.3g} in {len(t)} steps, {t[-1]:.1f} s (interrupted: {interrupted})")
+    assert end <= DONE * e[0], f"energy sum {e[0]:.3g} -> {end:.3g} in the whole horizon"
+    assert summary["interrupted"] is interrupted and summary["steps"] == len(t)
+    # real time: step k starts at its grid point of the wall clock, (k + 1) dt after the start, never earlier
+    assert np.all(t >= (np.arange(len(t)) + 1) * sc.dt - 1e-6)
     assert summary["safety"]["collisions"] == 0 and not summary["nan_in_trace"]
     assert sorted(set(data["robot"])) == ["r1", "r2", "r3", "r4"]
 
