@@ -27,7 +27,19 @@ from mrta.wire import MAX_INT, Allocation, Command, Keys, Psi, RobotState, decod
 KEYS = Keys()
 DT = 0.033
 HANG_GUARD = 60.0  # s a phase counted in steps may take before the test fails (a hang, never a speed bound)
-FROZEN_OUT = 15  # allocator steps: a robot left out of more in a row was frozen out (state_max_age 0.5 s = 15 dt)
+# The real-time attack run's allocator leaves out a robot whose newest state is older than STATE_MAX_AGE (its
+# default is 0.5 s): a robot left out of more than FROZEN_OUT steps in a row was frozen out. 2 s, not the
+# default, so that only an agent starved of the CPU for 2 s (not 0.5 s: seen at load 70 on 2 cores) is left out
+# that long for its own reasons; the flood lasts at least 2 FROZEN_OUT steps, so a freeze it caused shows.
+STATE_MAX_AGE = 2.0
+FROZEN_OUT = round(STATE_MAX_AGE / DT)
+ATTACK_STEPS = 120  # the attacks last at least this many allocator steps (and at least 4 s)
+# Every forged position is at least FORGED_OFF m from the robot's own (a 0.5 m jump, or outside the arena). A
+# robot's own motion between two allocator steps is at most ~5 periods at full speed (~7 mm each: a command is
+# applied while the state it answers is at most the watchdog's 3 periods old), plus the slope's drift while
+# stopped: a few cm however late the steps come. Half the forgery's offset tells the two apart.
+FORGED_OFF = 0.5
+CLOSED = 0.3  # m of their 0.8 m gap the hostile allocator's robots close: they obeyed it
 # a 1 KB map whose "v" is nested 1000 deep: {"v": [[[...2...]]], "type": "robot_state"}
 DEEP = b"\x82\xa1v" + b"\x91" * 1000 + b"\x02\xa4type\xabrobot_state"
 
@@ -103,11 +115,12 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
         instance = "b4dc0ffee0000001"
         token = s.liveliness().declare_token(KEYS.alive("allocator", "evil", instance))
         pubs = {r: s.declare_publisher(KEYS.cmd(r)) for r in agents}
-        # 180 states of each robot (6 s of their periods): counted, so a loaded machine (late ticks, each
-        # moving a robot by one period's worth) drives them as far as a quiet one
+        # 180 states of each robot (6 s of their periods), and until they closed CLOSED m of the gap: counted, so
+        # a loaded machine (late ticks, commands gone stale and robots stopped by their watchdogs) drives them as
+        # far as a quiet one, later
         seq, deadline = 0, time.monotonic() + HANG_GUARD
-        while min(len(seen.rows(r)) for r in agents) < 180:
-            assert time.monotonic() < deadline, "the robots stopped publishing"
+        while len(dist := _gap(seen, agents)) < 180 or dist[0] - dist.min() <= CLOSED:
+            assert time.monotonic() < deadline, "the robots stopped publishing, or never obeyed"  # obeyed: closed
             st = {r: seen.last(r) for r in agents}
             if all(st.values()):
                 for r, other in (("q1", "q2"), ("q2", "q1")):
@@ -117,20 +130,23 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
                     seq += 1
             time.sleep(DT / 2)
         token.undeclare()
-        rows = {r: seen.rows(r) for r in agents}
-    n = min(len(rows["q1"]), len(rows["q2"]))
-    assert n >= 180
-    # pair the two robots' states in time order (both publish every period)
-    p1 = np.array([m.x for _, m in rows["q1"][:n]])
-    p2 = np.array([m.x for _, m in rows["q2"][:n]])
-    dist = np.linalg.norm(p1 - p2, axis=1)
+    dist = _gap(seen, agents)
     assert all(a.stop() == 0 for a in agents.values())
     print(f"\nhostile allocator: distance {dist[0]:.3f} m -> min {dist.min():.3f} m "
           f"(collision below {ROBOT_DIAMETER} m); corrected commands: "
           + ", ".join(f"{r} {_stats(a)['corrected']}" for r, a in agents.items()))
-    assert dist[0] - dist.min() > 0.3  # they obeyed: they closed most of the gap
     assert dist.min() >= ROBOT_DIAMETER
     assert all(_stats(a)["corrected"] > 0 for a in agents.values())
+
+
+def _gap(seen: Newest, agents) -> np.ndarray:
+    """The distance between q1 and q2, their states paired in time order (both publish every period)."""
+    rows = {r: seen.rows(r) for r in agents}
+    n = min(len(v) for v in rows.values())
+    if n == 0:
+        return np.zeros(0)
+    p1, p2 = (np.array([m.x[:2] for _, m in rows[r][:n]]) for r in ("q1", "q2"))
+    return np.linalg.norm(p1 - p2, axis=1)
 
 
 def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -> None:
@@ -149,7 +165,7 @@ def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -
             s.put(KEYS.psi(r), encode(Psi(r, -1, st.seq, st.x, [[50.0] * n] * 2 ** n, MAX_INT, MAX_INT)))
             # states it cannot have reached: outside the arena, and half a metre off in one period
             s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(1.5, 1.5, *st.x[2:]))))
-            s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(st.x[0] + 0.5, *st.x[1:]))))
+            s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(st.x[0] + FORGED_OFF, *st.x[1:]))))
             for key in (KEYS.cmd(r), KEYS.state(r), KEYS.psi(r)):
                 s.put(key, DEEP)
             counts["puts"] += 8
@@ -160,9 +176,9 @@ def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -
 
 @pytest.mark.system
 def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_child):
-    """A real-time exp1 team (robust mode, the learner up) under every attack at once for 4 s, then a flood (2 s,
-    and at least FROZEN_OUT allocator steps) of replayed copies of a robot's states as fast as this process can
-    put them. Asserted, counted in steps: every robot kept in the allocator's steps (never left out of more
+    """A real-time exp1 team (robust mode, the learner up) under every attack at once (4 s, and at least
+    ATTACK_STEPS allocator steps), then a flood (2 s, and at least 2 FROZEN_OUT allocator steps) of replayed
+    copies of a robot's states as fast as this process can put them. Asserted, counted in steps: every robot kept in the allocator's steps (never left out of more
     than FROZEN_OUT in a row) and moving, never at a forged position; nobody crashed, no collision, and each
     attack was counted under its own reason by the receivers it reached."""
     ep, _ = router
@@ -173,12 +189,13 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
     for c in (learner, *agents.values()):
         c.wait_ready(120)
     alloc = mrta_child(["allocator", "--scenario", "exp1", "--realtime", "--steps", "100000",
-                        "--out", str(tmp_path / "out")] + zen, "allocator").wait_ready(120)
+                        "--state-max-age", str(STATE_MAX_AGE), "--out", str(tmp_path / "out")] + zen,
+                       "allocator").wait_ready(120)
     with _client(ep) as s:
         seen = Newest(s)
         allocs: list = []  # receipt times
         s.declare_subscriber(KEYS.allocation, lambda smp: allocs.append(time.monotonic()))
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + HANG_GUARD
         while not (len(allocs) > 30 and all(seen.last(r) is not None and any(seen.last(r).u) for r in robots)):
             assert time.monotonic() < deadline, "the team never started"
             time.sleep(0.1)
@@ -187,7 +204,9 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         attacker = threading.Thread(target=_attack_loop, args=(s, seen, robots, stop, counts), daemon=True)
         t0 = time.monotonic()
         attacker.start()
-        time.sleep(4.0)
+        while time.monotonic() < t0 + 4.0 or sum(1 for t in allocs if t >= t0) < ATTACK_STEPS:
+            assert time.monotonic() < t0 + HANG_GUARD, "the allocator stopped allocating under the attacks"
+            time.sleep(0.1)
         stop.set()
         attacker.join(5)
         time.sleep(0.2)  # the newest state is a genuine one again
@@ -196,7 +215,7 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         pub = s.declare_publisher(KEYS.state("r1"))
         # at least 2 s, and until the allocator made FROZEN_OUT steps during it (counted: a flood that froze
         # the allocator fails at the hang guard; a loaded machine just makes those steps later)
-        while time.monotonic() < t_flood + 2.0 or sum(1 for t in allocs if t >= t_flood) < FROZEN_OUT:
+        while time.monotonic() < t_flood + 2.0 or sum(1 for t in allocs if t >= t_flood) < 2 * FROZEN_OUT:
             assert time.monotonic() < t_flood + HANG_GUARD, "the allocator stopped allocating under the flood"
             for _ in range(200):
                 pub.put(copy)
@@ -220,7 +239,7 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         print(f"{r}: {mine.sum()} steps under attack, moved {moved:.3f} m, largest step {step.max():.4f} m, "
               f"largest gap between steps {1e3 * np.diff(t).max():.0f} ms")
         assert np.all(np.abs(x) <= 1.6) and np.all(np.abs(y) <= 1.0), r  # never taken out of the arena
-        assert step.max() <= 0.03, r  # never at a forged position (a robot moves ~7 mm per step)
+        assert step.max() < FORGED_OFF / 2, r  # never at a forged position
         assert np.diff(k).max() <= FROZEN_OUT, r  # kept in the steps (counted in steps): never frozen out
         assert moved > 0.05, r  # and moving: its commands were applied
     ev = json.loads((tmp_path / "out" / "summary.json").read_text())
