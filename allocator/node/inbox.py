@@ -1,14 +1,14 @@
 """The allocator's inbox: what the zenoh callbacks deliver (membership, newest states and Psi), for its loops.
 
-States arrive through one subscriber of robot/*/state whose callback, `on_state`, runs in zenoh's receive
-thread (a direct callback: no thread of ours is woken per state; on this 2-core VM a wake-up costs
-~70-90 us of CPU) and does O(1) work: the key looked up (a robot not in the scenario: counted, dropped),
-an exact copy of a recently accepted payload dropped (a hash), the raw payload and its receipt time
-appended to its robot's queue of STATE_QUEUE (full: the oldest goes, counted: a flood), and the main
-loop woken when it waits for this robot's state. The loops decode and check what is queued when they look
-(`take_in`, under `cond`), oldest first, exactly as each state was once taken in on arrival. So a flood on
-one key costs appends and hashes in the receive thread and fills its own queue only: the other robots'
-states are not held behind it (tests/allocator/test_state_flood.py).
+States arrive through one subscriber of robot/*/state whose callback, `on_state`, runs in zenoh's
+receive thread (a direct callback: no thread of ours is woken per state, and the receive thread keeps its
+Python thread state between calls: `_keep_thread_state`). It does O(1) work: the key looked up (a robot
+not in the scenario: counted, dropped), an exact copy of a recently accepted payload dropped (a hash), the
+raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
+counted: a flood), and the main loop woken when it waits for this robot's state. The loops decode and
+check what is queued when they look (`take_in`, under `cond`), oldest first, exactly as each state was
+once taken in on arrival. So a flood on one key costs appends and hashes in the receive thread and fills
+its own queue only: the other robots' states are not held behind it (tests/allocator/test_state_flood.py).
 
 States and Psi pass the plausibility checks of mrta.wire.bounds first (outside
 the arena, old, implausible jumps or seqs, Psi beyond d_max: each dropped and
@@ -18,6 +18,7 @@ what the robot really sent.
 """
 from __future__ import annotations
 
+import ctypes
 import logging
 import threading
 import time
@@ -35,6 +36,20 @@ PSI_KEPT = 8  # per robot, the Psi of its last few states (lock-step matches one
 # per robot, the states queued undecoded at most (~1 between two looks normally; beyond it the oldest go,
 # counted as `state_queue_overflow`: a flood)
 STATE_QUEUE = 256
+
+
+def _keep_thread_state(pinned: set) -> None:
+    """Keep the calling thread's Python thread state after this callback returns (once per thread).
+
+    zenoh calls a direct callback from a thread Python did not start, and pyo3 makes a thread state for
+    each call and frees it afterwards: ~12-15 us of CPU a call on the 2-core VM, most of a direct callback's
+    cost (20000 samples through a router to an empty callback: 16-20 us of the process's CPU each, 5-6 with
+    the state kept, as much as into a RingChannel nobody reads). One more PyGILState_Ensure, never released,
+    keeps it; the GIL is still released after each call."""
+    ident = threading.get_ident()
+    if ident not in pinned:
+        pinned.add(ident)
+        ctypes.pythonapi.PyGILState_Ensure()
 
 
 class _Queued(NamedTuple):
@@ -74,6 +89,7 @@ class TeamInbox:
         self._queues = {keys.state(r): (r, deque(maxlen=STATE_QUEUE)) for r in self.order}
         self._queue_of = {r: (key, q) for key, (r, q) in self._queues.items()}
         self.overflow = 0  # states pushed out of a full queue before they were decoded (a flood)
+        self._pinned: set = set()  # the threads on_state keeps a Python thread state on
         # which arriving states wake the loops' waits (`wait`): None, every one (lock-step, the start); else
         # only the last of these members' (the event loop: the members still without a fresh state), so at
         # 64 robots 1 wake-up a step instead of 64, and none while nobody waits (the empty set)
@@ -130,6 +146,7 @@ class TeamInbox:
 
     def on_state(self, sample) -> None:
         """zenoh's receive thread (a direct callback): queue the raw state, decoded later by `take_in`. O(1)."""
+        _keep_thread_state(self._pinned)
         key = str(sample.key_expr)
         got = self._queues.get(key)
         if got is None:
