@@ -132,6 +132,11 @@ class CommandInbox:
         self.window = window
         self.clock = clock
         self._cond = threading.Condition()
+        # real time's wait (wait_newer): a plain lock as a doorbell, held while nothing new has come. Waiting on
+        # it is one C call; a Condition's wait is Python (a new lock per wait): ~75 us of CPU per wake-up on this
+        # VM against ~45 (a bare sleep's ~30), at the loop's one or two waits a period
+        self._bell = threading.Lock()
+        self._bell.acquire()
         self._sent: OrderedDict[int, float] = OrderedDict()  # own seq -> monotonic time it was put
         self._floor = 0
         self._newest: Command | None = None
@@ -199,6 +204,7 @@ class CommandInbox:
             self.received += 1
             self.version += 1
             self._cond.notify_all()
+        self._ring()
         return True
 
     # --- allocator liveliness ------------------------------------------------------------------
@@ -228,6 +234,7 @@ class CommandInbox:
             self._newest, self._fresh = None, False
             self.resets += 1
             self._cond.notify_all()
+        self._ring()
         log.info("the allocator's liveliness token went away: forgetting its command seq and binding")
         self.observers.call("allocator_gone")
 
@@ -242,11 +249,18 @@ class CommandInbox:
             return self._newest
 
     def wait_newer(self, version: int, timeout: float) -> int:
-        """Real time: wait up to `timeout` s for a command accepted after `version` was read; the version now."""
-        with self._cond:
-            if self.version == version:
-                self._cond.wait(timeout)
-            return self.version
+        """Real time: wait up to `timeout` s for a command accepted after `version` was read; the version now
+        (the same one, too, when woken by a change already seen before the call: the caller waits again)."""
+        if self.version == version:
+            self._bell.acquire(True, max(timeout, 0.0))  # taken: the bell is held again, the next wait waits
+        return self.version
+
+    def _ring(self) -> None:
+        """Wake wait_newer (from any thread; a Lock, unlike an RLock, may be released by another thread)."""
+        try:
+            self._bell.release()
+        except RuntimeError:
+            pass  # rung already, and not yet heard
 
     def newest(self) -> tuple[Command | None, float]:
         """Real time: (the command held, monotonic time the state it answers was sent)."""
@@ -257,6 +271,7 @@ class CommandInbox:
     def wake(self) -> None:
         with self._cond:
             self._cond.notify_all()
+        self._ring()
 
 
 STATS_TIMES = 1000  # at most this many times kept per list in the exit stats

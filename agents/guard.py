@@ -231,7 +231,7 @@ class RobotGuard:
     def follow(self, p: tuple, now: float) -> None:
         """Subscribe the cells within near_radius of output point p once p is HOP from the last centre (and at
         the first call); a cell left is undeclared SETUP later (the new ones may not be routed before)."""
-        for cell, (sub, until) in list(self._retiring.items()):
+        for cell, (sub, until) in list(self._retiring.items()) if self._retiring else ():
             if now >= until:
                 sub.undeclare()
                 del self._retiring[cell]
@@ -325,12 +325,14 @@ class RobotGuard:
         if msg is None:
             return
         cell = parse_key(sample.key_expr).cell  # a cell key's (the key parsed and checked by the decode)
-        if cell is not None and cell != cell_of(self.models[msg.kind].point(msg.x)):
+        p = self.models[msg.kind].point(msg.x)
+        if cell is not None and cell != cell_of(p):
             self.drops.drop("state", BAD_KEY, f"{msg.robot}: a state outside the cell its key names")
             return
-        self.offer(msg, now)
+        self.offer(msg, now, p)
 
-    def offer(self, msg: RobotState, now: float | None = None) -> bool:
+    def offer(self, msg: RobotState, now: float | None = None, p: tuple | None = None) -> bool:
+        """Keep `msg` (received at `now`; p: its output point, if known) if it passes the checks."""
         if msg.robot == self.id:
             return False
         if msg.kind != self.kinds[msg.robot]:
@@ -341,7 +343,7 @@ class RobotGuard:
         if reason is not None:
             self.drops.drop("state", reason, msg.robot)
             return False
-        self.others[msg.robot] = (msg, now, self.models[msg.kind].point(msg.x))
+        self.others[msg.robot] = (msg, now, self.models[msg.kind].point(msg.x) if p is None else p)
         return True
 
     # --- the filter ---------------------------------------------------------------------------

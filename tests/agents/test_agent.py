@@ -522,3 +522,27 @@ def test_the_inbox_version_counts_only_commands_it_accepts():
     assert box.wait_newer(v, 0.0) == v
     assert box.offer(_cmd(0, answers=1))
     assert box.wait_newer(v, 0.0) == v + 1
+
+
+def test_a_command_accepted_from_another_thread_wakes_the_real_time_wait():
+    box, clock = _box(window=0.1)
+    box.sent(1, 100.0)
+    v = box.version
+    got, waiting, bell = [], threading.Event(), box._bell
+
+    class _Bell:  # the inbox's doorbell, saying when the waiter is at it
+        def acquire(self, *a):
+            waiting.set()
+            return bell.acquire(*a)
+
+        def release(self):
+            bell.release()
+
+    box._bell = _Bell()
+    waiter = threading.Thread(target=lambda: got.append(box.wait_newer(v, 600.0)))
+    waiter.start()
+    assert waiting.wait(600.0)
+    assert box.offer(_cmd(0, answers=1))  # as zenoh's callback thread does
+    waiter.join(600.0)
+    assert got == [v + 1]  # woken by the command (the timeout is ten minutes)
+    assert box.wait_newer(v + 1, 0.0) == v + 1  # nothing newer: a zero wait returns at once, unchanged
