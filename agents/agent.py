@@ -486,6 +486,9 @@ def _until_tick(agent: Agent, inbox: CommandInbox, tick: float, prepare_at: floa
     wakes only when there is work: at `prepare_at` only if a command is held that is still fresh at the tick
     (else the tick applies zero and nothing is worth filtering: an idle robot wakes once a period, at its tick);
     on a command that arrives before `prepare_at` only to sleep on until then (the first after a pause)."""
+    if agent.guard is None:  # nothing is filtered ahead: a command waits for the tick, asleep
+        time.sleep(max(0.0, tick - time.monotonic()))
+        return
     version = inbox.version
     while not stop.is_set():
         now = time.monotonic()

@@ -464,12 +464,14 @@ class _Waits:
         return self.box.version
 
 
-def _between_ticks(monkeypatch, held=None, arrives=None, tick=50.0 + DT):
+def _between_ticks(monkeypatch, held=None, arrives=None, tick=50.0 + DT, guarded=True):
     """One wait of the real-time loop from 50.0 to its tick (prepare half a period before it); `held`: a command
     accepted before; `arrives`: (time, command) offered meanwhile. (loop wake-ups, states the guard filtered at)"""
     import agents.agent as agent_mod
 
     ag, box, guard, sent, clock = _rt_agent()
+    if not guarded:
+        ag.guard = None
     if held is not None:
         assert box.offer(held)
     waits = _Waits(ag, box, clock)
@@ -511,6 +513,12 @@ def test_a_command_arriving_after_the_prepare_time_is_filtered_as_it_arrives(mon
     wakes, filtered, calls = _between_ticks(monkeypatch, arrives=(50.025, _cmd(-1, (0.2, 0.4), answers=100)))
     assert [w for w, _ in wakes] == ["command", "timeout"] and len(calls) == 1
     assert filtered[0] == pytest.approx(50.025)
+
+
+def test_without_a_guard_the_loop_sleeps_to_its_tick_whatever_arrives(monkeypatch):
+    wakes, filtered, calls = _between_ticks(monkeypatch, arrives=(50.005, _cmd(-1, (0.2, 0.4), answers=100)),
+                                            guarded=False)
+    assert wakes == [("sleep", pytest.approx(50.0 + DT))] and calls == []
 
 
 def test_the_inbox_version_counts_only_commands_it_accepts():
