@@ -191,9 +191,11 @@ def _exchange(mode: str, gossip: bool) -> None:
             except queue.Empty:
                 pass
         assert received == msg
-        # the spoofed copy was put first, but peers may also meet directly (gossip): it can come second
+        # the spoofed copy was put first, but peers may also meet directly (gossip): it can come second, or the
+        # copy put before the route was complete may be lost (a loaded machine): it is put again while waiting
         while drops.count("state", "spoofed") == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+            spoof.put(encode(msg))
+            time.sleep(0.05)
         assert drops.count("state", "spoofed") >= 1
         assert drops.count() == drops.count("state", "spoofed")
 
