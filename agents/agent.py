@@ -79,7 +79,7 @@ from mrta.wire import (
     parse_key,
 )
 from mrta.run.live import URL_ENV
-from mrta.wire.session import put_options
+from mrta.wire.session import keep_thread_state, put_options
 from sim.kinds import model_params
 
 log = logging.getLogger("mrta.agent")
@@ -149,6 +149,7 @@ class CommandInbox:
         self.received = 0  # commands accepted
         self.stale = 0  # valid commands that answer no fresh own state (or an older one than held)
         self.unbound = 0  # valid, fresh commands from an instance this robot does not follow
+        self._pinned: set = set()  # the threads on_command keeps a Python thread state on (keep_thread_state)
 
     # --- own states -----------------------------------------------------------------------
     def sent(self, seq: int, t: float) -> None:
@@ -170,6 +171,8 @@ class CommandInbox:
 
     # --- commands --------------------------------------------------------------------------
     def on_command(self, sample) -> None:
+        """zenoh's receive thread (a direct callback, agents.agent.main): decode, check, offer. Small and bounded."""
+        keep_thread_state(self._pinned)
         rx = self.clock()
         msg = self.drops.decode_sample(sample, Command, topic="cmd")
         if msg is not None:
@@ -535,7 +538,11 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
         if guard is not None:
             guard.subscribe(session, keys)
 
-        session.declare_subscriber(keys.cmd(robot_id), inbox.on_command)
+        # in zenoh's receive thread (awake for the sample anyway), not in a Python thread of its own (a plain
+        # function's default: one more thread woken per command): the work is small and bounded (a decode, a few
+        # checks under the inbox's lock, a wake-up); a flood on the key holds up the receive thread as a full
+        # callback queue would
+        session.declare_subscriber(keys.cmd(robot_id), zenoh.handlers.Callback(inbox.on_command, indirect=False))
         session.liveliness().declare_subscriber(keys.all_alive("allocator"), inbox.on_allocator_alive,
                                                 history=True)
         beats = Heartbeater(session, keys, robot_id, "agent", lockstep=lockstep)

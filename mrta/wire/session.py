@@ -327,6 +327,26 @@ def lean_runtime() -> None:
     os.environ.setdefault(RUNTIME_ENV, LEAN_RUNTIME)
 
 
+def keep_thread_state(pinned: set) -> None:
+    """In a direct zenoh callback (zenoh.handlers.Callback(f, indirect=False), run in zenoh's receive thread):
+    keep the calling thread's Python thread state after the callback returns (once per thread; `pinned` holds
+    the threads done).
+
+    zenoh calls a direct callback from a thread Python did not start, and pyo3 makes a thread state for each
+    call and frees it afterwards (~12-15 us of CPU a call on the 2-core VM); one more PyGILState_Ensure, never
+    released, keeps it (the GIL is still released after each call). Measured, one 30 Hz subscriber decoding
+    each command: ~330-365 us of the process's CPU a sample kept, ~365-410 through a Python thread of its own
+    (zenoh's default), ~410-460 direct without it. (allocator/node/inbox.py has the same for its states.)"""
+    import threading
+
+    ident = threading.get_ident()
+    if ident not in pinned:
+        import ctypes  # at the first call only: an agent imports it only when it runs
+
+        pinned.add(ident)
+        ctypes.pythonapi.PyGILState_Ensure()
+
+
 _CONGESTION = {"drop": zenoh.CongestionControl.DROP, "block": zenoh.CongestionControl.BLOCK}
 
 
