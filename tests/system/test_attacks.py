@@ -21,7 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mrta.config import load_scenario
 from mrta.run.trace import load_trace
+from mrta.wire.bounds import Bounds
 from mrta.wire import MAX_INT, Allocation, Command, Keys, Psi, RobotState, decode, encode, parse_key
 
 KEYS = Keys()
@@ -39,6 +41,8 @@ ATTACK_STEPS = 120  # the attacks last at least this many allocator steps (and a
 # applied while the state it answers is at most the watchdog's 3 periods old), plus the slope's drift while
 # stopped: a few cm however late the steps come. Half the forgery's offset tells the two apart.
 FORGED_OFF = 0.5
+FORGED_AHEAD = 30  # states: the jump's seq is 1 s of the robot's states ahead of what this process last heard
+MOVED = 0.05  # m every robot moves during the attacks (and in the allocator's trace of them)
 CLOSED = 0.3  # m of their 0.8 m gap the hostile allocator's robots close: they obeyed it
 # a 1 KB map whose "v" is nested 1000 deep: {"v": [[[...2...]]], "type": "robot_state"}
 DEEP = b"\x82\xa1v" + b"\x91" * 1000 + b"\x02\xa4type\xabrobot_state"
@@ -149,6 +153,19 @@ def _gap(seen: Newest, agents) -> np.ndarray:
     return np.linalg.norm(p1 - p2, axis=1)
 
 
+def _heard(sample, allocs: list, steps_t: dict) -> None:
+    """An allocation heard: its receipt time, and its t."""
+    rx = time.monotonic()
+    steps_t[rx] = decode(sample.payload.to_bytes(), Allocation, str(sample.key_expr)).t
+    allocs.append(rx)
+
+
+def _moved(rows: list, forged: set) -> float:
+    """How far a robot got over these states of it as this session heard them, the ones it forged left out."""
+    xy = [m.x[:2] for _, m in rows if (m.robot, m.seq, m.x[0]) not in forged]
+    return float(np.hypot(xy[-1][0] - xy[0][0], xy[-1][1] - xy[0][1])) if xy else 0.0
+
+
 def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -> None:
     """Forged high-seq commands, forged allocator DELETEs, fake psi, implausible states, deep nesting."""
     k = 0
@@ -163,9 +180,12 @@ def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -
             # a psi far beyond d_max, answering the robot's real newest state
             n = len(st.x)
             s.put(KEYS.psi(r), encode(Psi(r, -1, st.seq, st.x, [[50.0] * n] * 2 ** n, MAX_INT, MAX_INT)))
-            # states it cannot have reached: outside the arena, and half a metre off in one period
+            # states it cannot have reached: outside the arena, and FORGED_OFF (half a metre) off
+            counts["forged"].update({(r, st.seq + 1, 1.5), (r, st.seq + FORGED_AHEAD, st.x[0] + FORGED_OFF)})
             s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(1.5, 1.5, *st.x[2:]))))
-            s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(st.x[0] + FORGED_OFF, *st.x[1:]))))
+            # (its seq FORGED_AHEAD ahead, so it is ahead of the robot's newest one however late this process
+            # runs: with seq + 1 it raced the robot's next state and lost on a loaded machine, dropped as old)
+            s.put(KEYS.state(r), encode(replace(st, seq=st.seq + FORGED_AHEAD, x=(st.x[0] + FORGED_OFF, *st.x[1:]))))
             for key in (KEYS.cmd(r), KEYS.state(r), KEYS.psi(r)):
                 s.put(key, DEEP)
             counts["puts"] += 8
@@ -194,18 +214,22 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
     with _client(ep) as s:
         seen = Newest(s)
         allocs: list = []  # receipt times
-        s.declare_subscriber(KEYS.allocation, lambda smp: allocs.append(time.monotonic()))
+        steps_t: dict = {}  # receipt time -> the allocation's t (the allocator's clock: the trace's)
+        s.declare_subscriber(KEYS.allocation, lambda smp: _heard(smp, allocs, steps_t))
         deadline = time.monotonic() + HANG_GUARD
         while not (len(allocs) > 30 and all(seen.last(r) is not None and any(seen.last(r).u) for r in robots)):
             assert time.monotonic() < deadline, "the team never started"
             time.sleep(0.1)
-        counts = {"puts": 0, "flood": 0}
+        counts = {"puts": 0, "flood": 0, "forged": set()}  # forged: (robot, seq, x) of each forged state
         stop = threading.Event()
         attacker = threading.Thread(target=_attack_loop, args=(s, seen, robots, stop, counts), daemon=True)
         t0 = time.monotonic()
         attacker.start()
-        while time.monotonic() < t0 + 4.0 or sum(1 for t in allocs if t >= t0) < ATTACK_STEPS:
-            assert time.monotonic() < t0 + HANG_GUARD, "the allocator stopped allocating under the attacks"
+        # 4 s, ATTACK_STEPS allocations, and every robot MOVED m (a loaded machine's watchdogs stop robots
+        # now and then: they get there later; a robot the attacks froze fails at the hang guard)
+        while (time.monotonic() < t0 + 4.0 or sum(1 for t in allocs if t >= t0) < ATTACK_STEPS
+               or min(_moved(seen.rows(r, since=t0), counts["forged"]) for r in robots) < MOVED):
+            assert time.monotonic() < t0 + HANG_GUARD, "the allocator stopped allocating, or a robot stopped moving"
             time.sleep(0.1)
         stop.set()
         attacker.join(5)
@@ -224,13 +248,12 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         time.sleep(0.5)
         flood_rate = counts["flood"] / (t1 - t_flood)
         alloc_rate = sum(1 for t in allocs if t_flood <= t <= t1) / (t1 - t_flood)
-        rows = {r: seen.rows(r, since=t0) for r in robots}
-    del rows  # this session hears the forgeries too: the robots' truth is what the allocator stepped from
     print(f"flood: {flood_rate:.0f} replayed states/s for {t1 - t_flood:.1f} s; allocations meanwhile "
           f"{alloc_rate:.1f}/s (its rate: mrta bench loop)")
     assert alloc.stop() == 0 and learner.stop() == 0
     trace = load_trace(tmp_path / "out" / "trace.csv")
-    t_att = trace["t"] >= trace["t"].max() - (t1 - t0) - 0.6  # the attack and the flood (the run's last seconds)
+    t_begin = min(steps_t[rx] for rx in allocs if rx >= t0)
+    t_att = trace["t"] >= t_begin  # the attack and the flood: from the first step this session heard after t0
     for r in robots:
         mine = (trace["robot"] == r) & t_att
         x, y, t, k = trace["x"][mine], trace["y"][mine], trace["t"][mine], trace["step"][mine]
@@ -241,7 +264,9 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         assert np.all(np.abs(x) <= 1.6) and np.all(np.abs(y) <= 1.0), r  # never taken out of the arena
         assert step.max() < FORGED_OFF / 2, r  # never at a forged position
         assert np.diff(k).max() <= FROZEN_OUT, r  # kept in the steps (counted in steps): never frozen out
-        assert moved > 0.05, r  # and moving: its commands were applied
+        assert moved > MOVED, r  # and moving: its commands were applied
+    # the jump is implausible at any lag: further than a robot can go in FORGED_AHEAD states
+    assert Bounds.from_scenario(load_scenario("exp1")).reach("unicycle", FORGED_AHEAD) < FORGED_OFF
     ev = json.loads((tmp_path / "out" / "summary.json").read_text())
     dropped = ev["allocator_events"]["dropped"]
     print("allocator dropped", dropped)
