@@ -41,6 +41,17 @@ def _group(item) -> str:
     return SHARED_GROUPS.get(path, path)
 
 
+def pytest_configure(config):
+    """The compiled kernels compiled (or, as a rule, just loaded: ~2 s) once, before any test and before
+    pytest-xdist starts its workers: a child that compiles them itself (a fresh clone, an edited kernel:
+    mrta/run/kernels.py) takes minutes on a loaded machine, past its ready wait or a lock-step run's wait for
+    Psi, and fails a test while the code is right. Here, outside every test, no test's timeout counts it."""
+    if not hasattr(config, "workerinput"):  # the controller (or a run without xdist), not each worker
+        from mrta.run.kernels import compile_in_child
+
+        compile_in_child()
+
+
 def pytest_collection_modifyitems(config, items):
     groups = {id(item): _group(item) for item in items}
     rank = {g: i for i, g in enumerate(FIRST)}
@@ -51,14 +62,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def child_env() -> dict:
-    """The environment of an mrta child process: one BLAS thread, no display, unbuffered output (copy to change).
-
-    The compiled kernels are compiled first, once per session (or, as a rule, just loaded: ~2 s): a child that
-    compiles them itself (a fresh clone, an edited kernel: mrta/run/kernels.py) takes minutes on a loaded machine,
-    past its ready wait or a lock-step run's wait for Psi, and fails a test while the code is right."""
-    from mrta.run.kernels import compile_in_child
-
-    compile_in_child()
+    """The environment of an mrta child process: one BLAS thread, no display, unbuffered output (copy to change)."""
     return CHILD_ENV
 
 
