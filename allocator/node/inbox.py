@@ -2,7 +2,7 @@
 
 States arrive through one subscriber of robot/*/state whose callback, `on_state`, runs in zenoh's
 receive thread (a direct callback: no thread of ours is woken per state, and the receive thread keeps its
-Python thread state between calls: `_keep_thread_state`). It does O(1) work: the key looked up (a robot
+Python thread state between calls: mrta.wire.session.keep_thread_state). It does O(1) work: the key looked up (a robot
 not in the scenario: counted, dropped), an exact copy of a recently accepted payload dropped (a hash), the
 raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
 counted: a flood), and the main loop woken when it waits for this robot's state. The loops decode and
@@ -18,7 +18,6 @@ what the robot really sent.
 """
 from __future__ import annotations
 
-import ctypes
 import logging
 import threading
 import time
@@ -30,26 +29,13 @@ from mrta.wire import (
     parse_key,
 )
 from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
+from mrta.wire.session import keep_thread_state
 from sim.kinds import make_model
 
 PSI_KEPT = 8  # per robot, the Psi of its last few states (lock-step matches one by step and x)
 # per robot, the states queued undecoded at most (~1 between two looks normally; beyond it the oldest go,
 # counted as `state_queue_overflow`: a flood)
 STATE_QUEUE = 256
-
-
-def _keep_thread_state(pinned: set) -> None:
-    """Keep the calling thread's Python thread state after this callback returns (once per thread).
-
-    zenoh calls a direct callback from a thread Python did not start, and pyo3 makes a thread state for
-    each call and frees it afterwards: ~12-15 us of CPU a call on the 2-core VM, most of a direct callback's
-    cost (20000 samples through a router to an empty callback: 16-20 us of the process's CPU each, 5-6 with
-    the state kept, as much as into a RingChannel nobody reads). One more PyGILState_Ensure, never released,
-    keeps it; the GIL is still released after each call."""
-    ident = threading.get_ident()
-    if ident not in pinned:
-        pinned.add(ident)
-        ctypes.pythonapi.PyGILState_Ensure()
 
 
 class _Queued(NamedTuple):
@@ -146,7 +132,7 @@ class TeamInbox:
 
     def on_state(self, sample) -> None:
         """zenoh's receive thread (a direct callback): queue the raw state, decoded later by `take_in`. O(1)."""
-        _keep_thread_state(self._pinned)
+        keep_thread_state(self._pinned)
         key = str(sample.key_expr)
         got = self._queues.get(key)
         if got is None:

@@ -336,7 +336,7 @@ def keep_thread_state(pinned: set) -> None:
     call and frees it afterwards (~12-15 us of CPU a call on the 2-core VM); one more PyGILState_Ensure, never
     released, keeps it (the GIL is still released after each call). Measured, one 30 Hz subscriber decoding
     each command: ~330-365 us of the process's CPU a sample kept, ~365-410 through a Python thread of its own
-    (zenoh's default), ~410-460 direct without it. (allocator/node/inbox.py has the same for its states.)"""
+    (zenoh's default), ~410-460 direct without it (the allocator's states: 16-20 us a sample direct, 5-6 kept)."""
     import threading
 
     ident = threading.get_ident()
