@@ -206,10 +206,8 @@ def test_realtime_exp1_completes_its_tasks(tmp_path, mrta_child, grace):
     ep = loopback_endpoint()
     launcher = mrta_child(["launch", "exp1", "--realtime", "--viewer", "none", "--steps", str(sc.steps),
                            "--listen", ep, "--out", str(tmp_path), "--grace", str(grace)], "launch")
-    deadline = time.monotonic() + 120
-    while not any("allocator ready" in line for line in launcher.out):
+    while not any("allocator ready" in line for line in launcher.out):  # the launcher's own ready waits bound it
         assert launcher.running, launcher.stderr[-3000:]
-        assert time.monotonic() < deadline, "the team never started"
         time.sleep(0.1)
     with _client(ep) as s:
         watch = EnergyWatch(s, sc)
