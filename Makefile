@@ -4,12 +4,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test test-fast test-ros2 bench setup clean
+.PHONY: demo test test-fast test-ros2 lint bench setup clean
 
 $(BIN)/mrta: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test,dev]'
 	# ROS 2 robots (agents/ros2.py): ~260 MB of wheels; without them the ROS 2 tests skip, saying why
 	$(BIN)/python -m pip install -q -e '.[ros2]' || echo "the ros2 extra did not install: ROS 2 tests will be skipped"
 	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
@@ -33,8 +33,13 @@ XDIST := -n 2 --dist loadgroup --no-loadscope-reorder
 # 10 min on 2 quiet cores). Measured on 2 cores shared with four other jobs (load average 9-15): 708 passed in
 # 1096 s of pytest, 703 s CPU; serially the system tests alone had taken 1421 s (load ~10), 772 s the whole
 # suite on a quiet CI machine (901 s with the setup).
-test: setup
+test: setup lint
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) --durations=25
+
+# Lint and format check (ruff); pre-commit runs the same hooks (.pre-commit-config.yaml).
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 # The fast part alone, for development.
 test-fast: setup

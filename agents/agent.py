@@ -56,6 +56,7 @@ SIGINT/SIGTERM: exit 0 within a control period or so, session closed in every
 case; the last stdout line is `stats {json}` (commands applied, stale, unbound,
 watchdog trips, corrected by the safety filter, drops by reason).
 """
+
 from __future__ import annotations
 
 import gc
@@ -70,17 +71,34 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from agents.body import Body, BodyStep
-from agents.phase import PhaseAligner
-from mrta.wire.process import (Heartbeater, NodeObservers, default_router, say_ready, say_stats, setup_logging,
-                               stop_event)
+from mrta.agents.body import Body, BodyStep
+from mrta.agents.phase import PhaseAligner
+from mrta.run.live import URL_ENV
+from mrta.sim.kinds import model_params
 from mrta.wire import (
-    BAD_KEY, SPOOFED, Command, DropCounter, Keys, RobotInfo, RobotState, WireError, encode, is_delete, new_instance,
+    BAD_KEY,
+    SPOOFED,
+    Command,
+    DropCounter,
+    Keys,
+    RobotInfo,
+    RobotState,
+    WireError,
+    encode,
+    is_delete,
+    new_instance,
     parse_key,
 )
-from mrta.run.live import URL_ENV
+from mrta.wire.process import (
+    Heartbeater,
+    NodeObservers,
+    default_router,
+    say_ready,
+    say_stats,
+    setup_logging,
+    stop_event,
+)
 from mrta.wire.session import keep_thread_state, put_options
-from sim.kinds import model_params
 
 log = logging.getLogger("mrta.agent")
 
@@ -124,8 +142,14 @@ class CommandInbox:
     none is bound).
     """
 
-    def __init__(self, robot_id: str, drops: DropCounter | None = None, observers: AgentObservers | None = None,
-                 window: float = 0.1, clock=time.monotonic):
+    def __init__(
+        self,
+        robot_id: str,
+        drops: DropCounter | None = None,
+        observers: AgentObservers | None = None,
+        window: float = 0.1,
+        clock=time.monotonic,
+    ):
         self.robot_id = robot_id
         self.drops = drops or DropCounter()
         self.observers = observers if observers is not None else AgentObservers()
@@ -171,7 +195,7 @@ class CommandInbox:
 
     # --- commands --------------------------------------------------------------------------
     def on_command(self, sample) -> None:
-        """zenoh's receive thread (a direct callback, agents.agent.main): decode, check, offer. Small and bounded."""
+        """zenoh's receive thread (a direct callback, mrta.agents.agent.main): decode, check, offer. Small and bounded."""
         keep_thread_state(self._pinned)
         rx = self.clock()
         msg = self.drops.decode_sample(sample, Command, topic="cmd")
@@ -189,8 +213,12 @@ class CommandInbox:
         with self._cond:
             t_sent = self._sent.get(msg.answers)
             held = self._newest
-            if (t_sent is None or now - t_sent > self.window or msg.answers < self._floor
-                    or (held is not None and held.instance == msg.instance and msg.answers <= held.answers)):
+            if (
+                t_sent is None
+                or now - t_sent > self.window
+                or msg.answers < self._floor
+                or (held is not None and held.instance == msg.instance and msg.answers <= held.answers)
+            ):
                 self.stale += 1  # queued, delayed, replayed, or not newer than the one held
                 return False
             if msg.instance not in self.alive:
@@ -294,9 +322,20 @@ class Agent:
     zenoh receive buffer, ~50 KB); None applies commands as they come.
     """
 
-    def __init__(self, robot_id: str, body: Body, dt: float, inbox: CommandInbox, publish,
-                 watchdog: float | None = None, republish: float = REPUBLISH, realtime: bool = False,
-                 guard=None, seq0: int | None = None, clock=time.monotonic):
+    def __init__(
+        self,
+        robot_id: str,
+        body: Body,
+        dt: float,
+        inbox: CommandInbox,
+        publish,
+        watchdog: float | None = None,
+        republish: float = REPUBLISH,
+        realtime: bool = False,
+        guard=None,
+        seq0: int | None = None,
+        clock=time.monotonic,
+    ):
         self.id, self.body, self.dt, self.inbox, self._put = robot_id, body, dt, inbox, publish
         self.observers = inbox.observers
         self.watchdog = 3 * dt if watchdog is None else watchdog
@@ -449,12 +488,23 @@ class Agent:
         from an allocator instance it does not follow; allocator_losses: times the token of the
         instance it followed went away; with the safety filter, corrected/stopped/state_dropped."""
         ib = self.inbox
-        out = {"robot": self.id, "started_at": self._t0, "ended_at": self.clock(),
-               "applied": self.applied, "watchdog_trips": self.watchdog_trips,
-               "stale": ib.stale, "unbound": ib.unbound, "allocator_losses": ib.resets, "unmeasured": self.unmeasured,
-               "stale_applied": len(self.stale_applied), "stale_applied_at": self.stale_applied,
-               "stops_at": self.stops, "resumes_at": self.resumes, "seq": self.seq,
-               "dropped": {f"{t}/{r}": n for (t, r), n in sorted(ib.drops.snapshot().items())}}
+        out = {
+            "robot": self.id,
+            "started_at": self._t0,
+            "ended_at": self.clock(),
+            "applied": self.applied,
+            "watchdog_trips": self.watchdog_trips,
+            "stale": ib.stale,
+            "unbound": ib.unbound,
+            "allocator_losses": ib.resets,
+            "unmeasured": self.unmeasured,
+            "stale_applied": len(self.stale_applied),
+            "stale_applied_at": self.stale_applied,
+            "stops_at": self.stops,
+            "resumes_at": self.resumes,
+            "seq": self.seq,
+            "dropped": {f"{t}/{r}": n for (t, r), n in sorted(ib.drops.snapshot().items())},
+        }
         if self.guard is not None:
             out.update(self.guard.stats())
         return out
@@ -507,10 +557,21 @@ def _until_tick(agent: Agent, inbox: CommandInbox, tick: float, prepare_at: floa
         version = inbox.wait_newer(version, tick - time.monotonic())
 
 
-def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "default",
-         realtime: bool = False, watchdog: float | None = None, republish: float = REPUBLISH,
-         stop: threading.Event | None = None, ready=say_ready, drops: DropCounter | None = None,
-         observers: AgentObservers | None = None, guard=None) -> int:
+def main(
+    conf: zenoh.Config,
+    robot_id: str,
+    body: Body,
+    dt: float,
+    team: str = "default",
+    realtime: bool = False,
+    watchdog: float | None = None,
+    republish: float = REPUBLISH,
+    stop: threading.Event | None = None,
+    ready=say_ready,
+    drops: DropCounter | None = None,
+    observers: AgentObservers | None = None,
+    guard=None,
+) -> int:
     """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status.
 
     0 after a stop; 1 when the body failed (any exception from it: the body is stopped, the
@@ -543,14 +604,21 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
         # checks under the inbox's lock, a wake-up); a flood on the key holds up the receive thread as a full
         # callback queue would
         session.declare_subscriber(keys.cmd(robot_id), zenoh.handlers.Callback(inbox.on_command, indirect=False))
-        session.liveliness().declare_subscriber(keys.all_alive("allocator"), inbox.on_allocator_alive,
-                                                history=True)
+        session.liveliness().declare_subscriber(keys.all_alive("allocator"), inbox.on_allocator_alive, history=True)
         beats = Heartbeater(session, keys, robot_id, "agent", lockstep=lockstep)
         announce = _announcer(session, keys, robot_id, body, lockstep)
         with session.liveliness().declare_token(keys.alive("agent", robot_id, instance)):
-            log.info("%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s", robot_id,
-                     body.kind, instance, dt, "real time" if realtime else "lock-step", agent.watchdog,
-                     inbox.window, ", safety filter on" if guard is not None else "")
+            log.info(
+                "%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s",
+                robot_id,
+                body.kind,
+                instance,
+                dt,
+                "real time" if realtime else "lock-step",
+                agent.watchdog,
+                inbox.window,
+                ", safety filter on" if guard is not None else "",
+            )
             gc.collect()  # what the set-up left (~17k objects) out of the collector's sight: a full collection
             gc.freeze()  # of it took ~7 ms, a quarter period, at any tick
             try:
@@ -578,7 +646,7 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
                         agent.realtime_tick(time.monotonic())
                         beats.beat()
                         announce()
-            except Exception as exc:  # noqa: BLE001 - a failing driver: stop the robot, leave the team
+            except Exception as exc:
                 log.error("the body failed: %s: %s: robot stopped", type(exc).__name__, exc)
                 status = 1
             finally:
@@ -591,27 +659,36 @@ def main(conf: zenoh.Config, robot_id: str, body: Body, dt: float, team: str = "
     stats = agent.stats()
     if realtime:
         stats.update(phase.stats())
-    log.info("stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; unbound "
-             "commands %d; unmeasured periods %d; dropped %s", agent.applied, agent.step, agent.watchdog_trips,
-             inbox.stale, inbox.unbound, agent.unmeasured, stats["dropped"] or "none")
+    log.info(
+        "stopped after %d commands applied at step %d; watchdog trips %d; stale commands %d; unbound "
+        "commands %d; unmeasured periods %d; dropped %s",
+        agent.applied,
+        agent.step,
+        agent.watchdog_trips,
+        inbox.stale,
+        inbox.unbound,
+        agent.unmeasured,
+        stats["dropped"] or "none",
+    )
     say_stats(stats)
     return status
 
 
 def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     """`mrta agent`; `observers` for benchmarks (mrta.bench.loop)."""
-    from agents.bodies import make_body, parse_options
-    from agents.guard import RobotGuard
-    from mrta.errors import UserError
+    from mrta.agents.bodies import make_body, parse_options
+    from mrta.agents.guard import RobotGuard
     from mrta.config import load_scenario
+    from mrta.errors import UserError
     from mrta.wire.session import config_from_args, lean_runtime
 
     lean_runtime()  # one session in this process: one zenoh worker thread per runtime is plenty
     setup_logging(f"agent {args.id}", args.verbose)
     scenario = load_scenario(args.scenario)
     if args.id not in scenario.robot_ids:
-        raise UserError(f"robot {args.id!r} is not in scenario {scenario.name} "
-                        f"(robots: {', '.join(scenario.robot_ids)})")
+        raise UserError(
+            f"robot {args.id!r} is not in scenario {scenario.name} (robots: {', '.join(scenario.robot_ids)})"
+        )
     if args.watchdog is not None and args.watchdog <= 0:
         raise UserError("--watchdog must be > 0 seconds")
     try:
@@ -622,7 +699,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     guard = None if args.no_safety_filter else RobotGuard(args.id, scenario, args.realtime)
     view = None
     if os.environ.get(URL_ENV):  # the launcher's live recording (or a viewer named by hand)
-        from agents.live_view import agent_view
+        from mrta.agents.live_view import agent_view
 
         view, callbacks = agent_view(args.id, body.kind)
         seen = AgentObservers(**callbacks)
@@ -632,8 +709,18 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
             body.close()
         raise UserError(f"--body {args.body} drives a real robot: it needs --realtime (and so does the allocator)")
     try:
-        return main(conf, args.id, body, scenario.dt, args.team, args.realtime, args.watchdog,
-                    REPUBLISH if args.republish is None else args.republish, observers=observers, guard=guard)
+        return main(
+            conf,
+            args.id,
+            body,
+            scenario.dt,
+            args.team,
+            args.realtime,
+            args.watchdog,
+            REPUBLISH if args.republish is None else args.republish,
+            observers=observers,
+            guard=guard,
+        )
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
     finally:

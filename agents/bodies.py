@@ -14,16 +14,17 @@ A body is made by a factory with the signature
 Options arrive as strings (`KEY=VALUE` on the command line); `parse_options` turns numbers and
 booleans into Python values, so factories get `watchdog=0.1`, not `"0.1"`.
 """
+
 from __future__ import annotations
 
 import importlib
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from mrta.errors import UserError
 
 ENTRY_POINT_GROUP = "mrta.bodies"
-BUILTIN = {"sim": "agents.body:sim_body", "ros2": "agents.ros2:ros2_body"}
+BUILTIN = {"sim": "mrta.agents.body:sim_body", "ros2": "mrta.agents.ros2:ros2_body"}
 
 
 class BodyError(UserError):
@@ -67,11 +68,10 @@ def find_factory(name: str) -> Callable:
         found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
         if not found:
             known = sorted(set(BUILTIN) | {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
-            raise BodyError(f"--body {name}: unknown body (known: {', '.join(known)}; "
-                            "or give module:factory)")
+            raise BodyError(f"--body {name}: unknown body (known: {', '.join(known)}; or give module:factory)")
         try:
             return found[0].load()
-        except Exception as exc:  # noqa: BLE001 - a broken driver package: one line, not a traceback
+        except Exception as exc:
             raise BodyError(f"--body {name}: cannot load {found[0].value}: {type(exc).__name__}: {exc}") from exc
     module, _, attr = (target or name).partition(":")
     try:

@@ -4,13 +4,13 @@ A driver author's guide is docs/driver.md; bodies are chosen by name (agents/bod
 
 The agent (agents/agent.py) only ever talks to a `Body`; it knows nothing of
 the physics. `SimBody` is the simulated robot: the scenario's nominal model
-plus the world's disturbance regions, stepped by sim.dynamics.true_step exactly as
-sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit
+plus the world's disturbance regions, stepped by mrta.sim.dynamics.true_step exactly as
+mrta.sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit
 like the embedded run's World), in plain floats (an agent with the simulated body
 never loads numpy). A hardware driver implements the same four members:
 
-    kind                   a name in sim.kinds.ROBOT_KINDS ("unicycle", "single_integrator"): the state layout
-    model                  the robot's nominal model with its own limits (sim.robots), e.g.
+    kind                   a name in mrta.sim.kinds.ROBOT_KINDS ("unicycle", "single_integrator"): the state layout
+    model                  the robot's nominal model with its own limits (mrta.sim.robots), e.g.
                            Unicycle(v_max=0.22, omega_max=2.84) for a TurtleBot3: the agent
                            announces it, the allocator plans with it
     state() -> x           the current measured state: n floats (a tuple, a list or an array of shape (n,))
@@ -32,14 +32,16 @@ difference wrapped, as World computes it: what the learner fits disturbances to.
 `BodyStep.measured` is False when the body has no fresh measurement (a sensor went
 silent): the body has stopped the robot, and the agent publishes no state for it.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Protocol, runtime_checkable
 
-from sim.dynamics import DisturbanceRegion, true_step
-from sim.kinds import ROBOT_KINDS, RobotModel
+from mrta.sim.dynamics import DisturbanceRegion, true_step
+from mrta.sim.kinds import ROBOT_KINDS, RobotModel
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,7 @@ class SimBody:
             raise ValueError(f"state shape ({len(self._x)},), {model.kind} needs ({model.n_state},)")
 
     @classmethod
-    def from_scenario(cls, scenario, robot_id: str) -> "SimBody":
+    def from_scenario(cls, scenario, robot_id: str) -> SimBody:
         """The body of robot `robot_id` of a mrta.config.Scenario, at its initial state."""
         ids = scenario.robot_ids
         if robot_id not in ids:

@@ -5,6 +5,7 @@ In real time each robot puts a copy of its state on the key of the cell its outp
 around its own output point (agents/guard.py says which disc and why): so it hears its neighbours and not
 the whole team. Pure functions; the sender and every receiver compute a point's cell with the same one.
 """
+
 from __future__ import annotations
 
 import math

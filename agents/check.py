@@ -5,6 +5,7 @@ assert on them too (`assert all(ok for _, ok, _ in check_body(body, dt))`). The 
 the robot: a few centimetres forward at 0.05 m/s along its output direction, then stops it (and the
 saturation check holds a full-scale command for one period: a few millimetres on a real robot).
 """
+
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ import time
 
 import numpy as np
 
-from agents.body import BodyStep
+from mrta.agents.body import BodyStep
 from mrta.wire import KINDS
 
 MOVE_SPEED = 0.05  # m/s of the output point during the motion check
@@ -37,27 +38,38 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
     if not check("kind", kind in KINDS, f"{kind!r}; known: {', '.join(KINDS)}"):
         return out
     n = KINDS[kind]
-    check("model", model is not None and getattr(model, "kind", None) == kind and getattr(model, "n_state", 0) == n,
-          f"{model!r}")
+    check(
+        "model",
+        model is not None and getattr(model, "kind", None) == kind and getattr(model, "n_state", 0) == n,
+        f"{model!r}",
+    )
     try:
         x0 = body.state()
         check("state", _finite(x0, n), f"{np.asarray(x0).tolist()} (need {n} finite numbers)")
-    except Exception as exc:  # noqa: BLE001 - report, do not crash the check
+    except Exception as exc:
         check("state", False, f"{type(exc).__name__}: {exc}")
         return out
     try:
         step = body.apply(np.zeros(2), dt)
-        shape_ok = (isinstance(step, BodyStep) and _finite(step.x, n) and _finite(step.xdot, n)
-                    and _finite(step.u, 2) and isinstance(step.measured, bool))
+        shape_ok = (
+            isinstance(step, BodyStep)
+            and _finite(step.x, n)
+            and _finite(step.xdot, n)
+            and _finite(step.u, 2)
+            and isinstance(step.measured, bool)
+        )
         check("apply returns a BodyStep", shape_ok, f"{step!r}"[:200])
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         check("apply returns a BodyStep", False, f"{type(exc).__name__}: {exc}")
         return out
     try:
         big = body.apply(np.array([1e3, -1e3]), dt)
         u_max = np.asarray(model.u_max, dtype=float)
-        check("apply saturates to the body's limits", bool(np.all(np.abs(big.u) <= u_max + 1e-9)),
-              f"applied {np.asarray(big.u).tolist()} for [1e3, -1e3], limits {u_max.tolist()}")
+        check(
+            "apply saturates to the body's limits",
+            bool(np.all(np.abs(big.u) <= u_max + 1e-9)),
+            f"applied {np.asarray(big.u).tolist()} for [1e3, -1e3], limits {u_max.tolist()}",
+        )
     finally:
         body.stop()
     for bad in (np.array([np.nan, 0.0]), np.zeros(3)):
@@ -66,20 +78,24 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
             check(f"apply refuses {bad.tolist()}", False, "accepted it")
         except ValueError:
             check(f"apply refuses {bad.tolist()}", True, "ValueError")
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             check(f"apply refuses {bad.tolist()}", False, f"raised {type(exc).__name__}, expected ValueError")
     try:
         body.stop()
         body.stop()
         check("stop is idempotent", True)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         check("stop is idempotent", False, f"{type(exc).__name__}: {exc}")
     if getattr(body, "realtime_only", False):  # a real robot: apply holds u for dt
         t0 = time.monotonic()
         for _ in range(5):
             body.apply(np.zeros(2), dt)
         per = (time.monotonic() - t0) / 5
-        check("apply holds the input for dt", 0.5 * dt <= per <= 2.0 * dt, f"{per * 1e3:.1f} ms per apply, dt {dt * 1e3:.1f} ms")
+        check(
+            "apply holds the input for dt",
+            0.5 * dt <= per <= 2.0 * dt,
+            f"{per * 1e3:.1f} ms per apply, dt {dt * 1e3:.1f} ms",
+        )
     if move:
         x_start = np.asarray(body.state(), dtype=float)
         p0 = model.output(x_start)
@@ -94,19 +110,23 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
         moved = model.output(np.asarray(body.state(), dtype=float)) - p0
         want = w * MOVE_PERIODS * dt
         along = float(moved @ want / (np.linalg.norm(want) ** 2))
-        check("moves as commanded", measured and 0.5 <= along <= 1.5,
-              f"output point moved {np.round(moved, 4).tolist()} m for {np.round(want, 4).tolist()} m commanded")
+        check(
+            "moves as commanded",
+            measured and 0.5 <= along <= 1.5,
+            f"output point moved {np.round(moved, 4).tolist()} m for {np.round(want, 4).tolist()} m commanded",
+        )
     return out
 
 
 def format_report(results) -> str:
-    return "\n".join(f"{'PASS' if ok else 'FAIL'}  {name}" + (f"  ({detail})" if detail else "")
-                     for name, ok, detail in results)
+    return "\n".join(
+        f"{'PASS' if ok else 'FAIL'}  {name}" + (f"  ({detail})" if detail else "") for name, ok, detail in results
+    )
 
 
 def cmd_check_body(args) -> int:
     """`mrta check-body NAME --scenario S --id R [--body-option K=V ...] [--no-move]`: exit 0 if every check passes."""
-    from agents.bodies import make_body, parse_options
+    from mrta.agents.bodies import make_body, parse_options
     from mrta.config import load_scenario
     from mrta.errors import UserError
 

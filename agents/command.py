@@ -1,23 +1,24 @@
 """`mrta agent`'s arguments (argparse only; the agent itself is imported when it runs)."""
+
 from __future__ import annotations
 
 from mrta.wire.process import add_node_args
 
 
 def _run(args) -> int:
-    from agents.agent import cmd_agent
+    from mrta.agents.agent import cmd_agent
 
     return cmd_agent(args)
 
 
 def _check(args) -> int:
-    from agents.check import cmd_check_body
+    from mrta.agents.check import cmd_check_body
 
     return cmd_check_body(args)
 
 
 def _ros2_team(args) -> int:
-    from agents.ros2_team import cmd_ros2_team
+    from mrta.agents.ros2_team import cmd_ros2_team
 
     return cmd_ros2_team(args)
 
@@ -28,17 +29,39 @@ def add_command(sub) -> None:
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
     p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
-    p.add_argument("--watchdog", type=float, default=None, metavar="S",
-                   help="zero velocity when the newest command is older than this (default: 3 dt)")
-    p.add_argument("--republish", type=float, default=None, metavar="S",
-                   help="lock-step: re-publish the state this often while waiting for its command (default 0.2)")
-    p.add_argument("--body", default="sim", metavar="NAME",
-                   help="what moves: sim (default), ros2, module:factory, or an installed `mrta.bodies` "
-                        "entry point (docs/driver.md)")
-    p.add_argument("--body-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an option for the body's factory (repeatable), e.g. pose_topic=/tb3/odom")
-    p.add_argument("--no-safety-filter", action="store_true",
-                   help="apply commands without the robot's own barrier filter (default: filter every command)")
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=None,
+        metavar="S",
+        help="zero velocity when the newest command is older than this (default: 3 dt)",
+    )
+    p.add_argument(
+        "--republish",
+        type=float,
+        default=None,
+        metavar="S",
+        help="lock-step: re-publish the state this often while waiting for its command (default 0.2)",
+    )
+    p.add_argument(
+        "--body",
+        default="sim",
+        metavar="NAME",
+        help="what moves: sim (default), ros2, module:factory, or an installed `mrta.bodies` "
+        "entry point (docs/driver.md)",
+    )
+    p.add_argument(
+        "--body-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option for the body's factory (repeatable), e.g. pose_topic=/tb3/odom",
+    )
+    p.add_argument(
+        "--no-safety-filter",
+        action="store_true",
+        help="apply commands without the robot's own barrier filter (default: filter every command)",
+    )
     add_node_args(p, name_help="identity for --secure DIR (default: the --id)")
     p.set_defaults(func=_run)
 

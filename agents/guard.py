@@ -1,7 +1,7 @@
 """The robot's own safety filter: every command's input passes it before the body gets it, whoever sent it.
 
-`RobotGuard(u, x)` runs sim.robot_filter.create_robot_filter (plain floats, an exact
-closed-form QP; sim.safety.create_robot_filter is its PIQP reference) with the
+`RobotGuard(u, x)` runs mrta.sim.robot_filter.create_robot_filter (plain floats, an exact
+closed-form QP; mrta.sim.safety.create_robot_filter is its PIQP reference) with the
 scenario's safety parameters (the allocator's radius and gain, the walls robust to the
 regions' disturbance bound) on the robot's state and the other robots it hears (below):
 a command that would collide or leave the arena is corrected at the robot, and one that
@@ -52,7 +52,7 @@ takes the states in when it filters a command (`poll`). Decoding is what costs
   this robot's top speed plus the other's velocity, capped at PDOT_CAP times its kind's top
   speed, less the pair tolerance), so the filter answers as if the pair were not there: it
   accepts a command unchanged on the other rows alone and drops such a row before it
-  corrects (sim.robot_filter), with the last state and with the skipped newer one alike. So
+  corrects (mrta.sim.robot_filter), with the last state and with the skipped newer one alike. So
   the answer is the one decoding everything would give (tests/agents/test_guard.py checks
   that, bit for bit). The arithmetic: the cubic barrier 100 (d^2 - r^2)^3 / 2d passes the
   ~1 m/s such a row needs at ~0.5 m, half the filter's 1 m pair radius: a quarter of the
@@ -69,18 +69,19 @@ if good, kept for OTHERS_MAX_AGE seconds; drops are counted in the guard's own
 DropCounter (reported in the agent's stats as `state_dropped`); a skipped sample is not
 decoded, so not counted either.
 """
+
 from __future__ import annotations
 
 import math
 import time
 from typing import NamedTuple
 
-from agents.cells import cell_of, cells_within
+from mrta.agents.cells import cell_of, cells_within
+from mrta.sim.dynamics import disturbance_bound
+from mrta.sim.kinds import ROBOT_KINDS
+from mrta.sim.robot_filter import DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed, create_robot_filter
 from mrta.wire import BAD_KEY, OUT_OF_RANGE, DropCounter, RobotState, parse_key
 from mrta.wire.bounds import ARENA_MARGIN, TRACK_TIMEOUT, Bounds, StateTracks
-from sim.dynamics import disturbance_bound
-from sim.kinds import ROBOT_KINDS
-from sim.robot_filter import DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed, create_robot_filter
 
 OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into account (gone, or starved by a flood)
 # States buffered between two drains (the agent drains every period: a 64-robot team's period twice over). Each
@@ -88,7 +89,7 @@ OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into acc
 RING = 128
 FAR_REFRESH = 0.5  # s: a robot out of the pair radius is decoded at least this often (< TRACK_TIMEOUT, OTHERS_MAX_AGE)
 STALE_SLACK = 0.1  # s added to a state's age: the skipped newer state may have been measured this much later
-PAIR_RADIUS = 1.0  # m: the filter's (sim.robot_filter.create_robot_filter's default): no row beyond it
+PAIR_RADIUS = 1.0  # m: the filter's (mrta.sim.robot_filter.create_robot_filter's default): no row beyond it
 PDOT_CAP = 1.5  # a neighbour's measured output-point velocity is believed up to this times its kind's top speed
 assert FAR_REFRESH < min(TRACK_TIMEOUT, OTHERS_MAX_AGE)
 # Neighbourhood delivery (real time; module doc): a subscription takes up to SETUP to reach the router (assumed:
@@ -118,7 +119,7 @@ def row_radius(model, models: dict, speed: dict, safety_radius: float, barrier_g
 
     The row says -e.w <= rhs - e.pdot_j + PAIR_TOLERANCE; robot_fn drops it as inviolable when its right-hand
     side is at least this robot's top speed along e (<= speed[kind]) times (1 + 1e-9) plus 1e-12. For d beyond
-    the margin band rhs >= the barrier gamma(d^2 - r^2) / 2d (cubic, sim.robot_filter's), increasing in d; the
+    the margin band rhs >= the barrier gamma(d^2 - r^2) / 2d (cubic, mrta.sim.robot_filter's), increasing in d; the
     drift term n.(c_i - c_j) is 0 for every kind here (f = 0; checked), and |pdot_j| <= PDOT_CAP speed[kind_j].
     Found by bisection, plus a millimetre for the rounding of the distances; PAIR_RADIUS when no distance
     below it holds (or a kind has a drift)."""
@@ -152,10 +153,9 @@ class _Held(NamedTuple):
 
 
 class RobotGuard:
-    """Callable `guard(u, x) -> u_safe` for agents.agent.Agent, fed by `offer(RobotState)` or `poll(x)`."""
+    """Callable `guard(u, x) -> u_safe` for mrta.agents.agent.Agent, fed by `offer(RobotState)` or `poll(x)`."""
 
-    def __init__(self, robot_id: str, scenario, realtime: bool, drops: DropCounter | None = None,
-                 clock=time.monotonic):
+    def __init__(self, robot_id: str, scenario, realtime: bool, drops: DropCounter | None = None, clock=time.monotonic):
         self.id = robot_id
         self.kinds = {r.id: r.kind for r in scenario.robots}
         self.model = ROBOT_KINDS[self.kinds[robot_id]]()
@@ -164,12 +164,14 @@ class RobotGuard:
         self.speed = {k: point_speed(m, regions) for k, m in self.models.items()}
         options = scenario.safety_options()
         self.filter = create_robot_filter(pair_radius=PAIR_RADIUS, **options)
-        self.row_radius = row_radius(self.model, self.models, self.speed, options["safety_radius"],
-                                     options["barrier_gain"])
+        self.row_radius = row_radius(
+            self.model, self.models, self.speed, options["safety_radius"], options["barrier_gain"]
+        )
         self.realtime = realtime  # skipping states out of reach needs motion bounded by wall time: real time only
         # real time: the cells within near_radius of the cells' centre are subscribed (module doc)
-        self.near_radius = self.row_radius + HOP + SETUP * (self.speed[self.model.kind]
-                                                             + PDOT_CAP * max(self.speed.values()))
+        self.near_radius = (
+            self.row_radius + HOP + SETUP * (self.speed[self.model.kind] + PDOT_CAP * max(self.speed.values()))
+        )
         bounds = Bounds.from_scenario(scenario)
         self.tracks = StateTracks(bounds, realtime)
         # where a believed robot's output point can be: the arena grown by the bounds' margin (a state's position
@@ -222,9 +224,14 @@ class RobotGuard:
 
             if self._near_pub is not None:
                 self._near_pub[1].undeclare()
-            self._near_pub = (cell, self._session.declare_publisher(  # not to its own rings: no local delivery
-                self._keys.near(self.id, cell), allowed_destination=zenoh.Locality.REMOTE,
-                **put_options("state", False)))
+            self._near_pub = (
+                cell,
+                self._session.declare_publisher(  # not to its own rings: no local delivery
+                    self._keys.near(self.id, cell),
+                    allowed_destination=zenoh.Locality.REMOTE,
+                    **put_options("state", False),
+                ),
+            )
         self._near_pub[1].put(payload)
         self.follow(p, self.clock())
 
@@ -247,8 +254,11 @@ class RobotGuard:
             self._retiring[cell] = (self._cells.pop(cell), now + SETUP)
         for cell in sorted(want - self._cells.keys()):
             back = self._retiring.pop(cell, None)
-            self._cells[cell] = back[0] if back is not None else self._session.declare_subscriber(
-                self._keys.near_cell(cell), zenoh.handlers.RingChannel(CELL_RING))
+            self._cells[cell] = (
+                back[0]
+                if back is not None
+                else self._session.declare_subscriber(self._keys.near_cell(cell), zenoh.handlers.RingChannel(CELL_RING))
+            )
 
     def drain(self) -> None:
         """Empty the ring (at most RING samples), keeping per key the newest sample's bytes and the time it was
@@ -353,9 +363,12 @@ class RobotGuard:
         others' rows cannot be violated, so the filter answers the same without them (and costs ~5 us less
         for each: a 64-robot team's guard passes ~6 robots, not 63)."""
         out = []
-        heard = [(rid, msg) for rid, (msg, rx, q) in self.others.items() if now - rx <= OTHERS_MAX_AGE and (
-            p is None or math.hypot(p[0] - q[0], p[1] - q[1]) <= self.row_radius)]
-        for rid, msg in sorted(heard):  # in id order: the filter's answer does not depend on arrival order
+        heard = [
+            (rid, msg)
+            for rid, (msg, rx, q) in self.others.items()
+            if now - rx <= OTHERS_MAX_AGE and (p is None or math.hypot(p[0] - q[0], p[1] - q[1]) <= self.row_radius)
+        ]
+        for _rid, msg in sorted(heard):  # in id order: the filter's answer does not depend on arrival order
             m = self.models[msg.kind]
             v = m.point_velocity(msg.x, msg.xdot)
             cap, size = PDOT_CAP * self.speed[msg.kind], math.hypot(v[0], v[1])
@@ -371,7 +384,13 @@ class RobotGuard:
         return safe
 
     def stats(self) -> dict:
-        return {"corrected": self.corrected, "stopped": self.stopped, "states_decoded": self.decoded,
-                "states_skipped": self.skipped, "states_received": self.received, "near_cells": len(self._cells),
-                "resubscribed": self.resubscribed,
-                "state_dropped": {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}}
+        return {
+            "corrected": self.corrected,
+            "stopped": self.stopped,
+            "states_decoded": self.decoded,
+            "states_skipped": self.skipped,
+            "states_received": self.received,
+            "near_cells": len(self._cells),
+            "resubscribed": self.resubscribed,
+            "state_dropped": {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())},
+        }

@@ -14,6 +14,7 @@ period, so whatever the commands say, each period of the robot stays within [1 -
 max_shift] dt. After a move, commands answering states sent before it are not heard (they describe
 the old phase: hearing them would correct twice).
 """
+
 from __future__ import annotations
 
 # s: aim each state this long before the grid point. A step starts at its grid point or at the team's last state,
@@ -26,8 +27,14 @@ PHASE_MAX_SHIFT = 0.1  # a tick moves by at most this fraction of dt per period
 
 
 class PhaseAligner:
-    def __init__(self, dt: float, window: float, lead: float = PHASE_LEAD, gain: float = PHASE_GAIN,
-                 max_shift: float = PHASE_MAX_SHIFT):
+    def __init__(
+        self,
+        dt: float,
+        window: float,
+        lead: float = PHASE_LEAD,
+        gain: float = PHASE_GAIN,
+        max_shift: float = PHASE_MAX_SHIFT,
+    ):
         if not (dt > 0 and window > 0 and 0 <= lead < dt and 0 < gain <= 1 and 0 <= max_shift < 1):
             raise ValueError("phase alignment: dt, window > 0; 0 <= lead < dt; 0 < gain <= 1; 0 <= max_shift < 1")
         self.dt, self.window, self.lead, self.gain, self.max_shift = dt, window, lead, gain, max_shift
@@ -66,5 +73,9 @@ class PhaseAligner:
         return tick + self.dt + shift
 
     def stats(self) -> dict:
-        return {"phase_heard": self.heard, "phase_ignored": self.ignored, "phase_moves": self.moves,
-                "phase_moved_s": self.moved}
+        return {
+            "phase_heard": self.heard,
+            "phase_ignored": self.ignored,
+            "phase_moves": self.moves,
+            "phase_moved_s": self.moved,
+        }

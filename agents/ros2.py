@@ -20,6 +20,7 @@ its shutdown, losing the team: no fresh command), on `close()`, and whenever the
 `stale_after` (then `apply` returns `measured=False` and commands nothing else until a fresh pose
 arrives). rclpy spins on its own thread in its own context, so several bodies (tests) coexist.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,8 +32,8 @@ import time
 
 import numpy as np
 
-from agents.body import BodyStep
-from sim.kinds import ROBOT_KINDS, heading, wrap_angle, wrap_heading
+from mrta.agents.body import BodyStep
+from mrta.sim.kinds import ROBOT_KINDS, heading, wrap_angle, wrap_heading
 
 log = logging.getLogger("mrta.agent")
 
@@ -58,9 +59,22 @@ class Ros2Body:
 
     realtime_only = True  # a real robot cannot wait for a lock-step command: its physics does not pause
 
-    def __init__(self, robot_id: str, model, x0, *, pose_topic: str, cmd_topic: str, pose_type: str = "odometry",
-                 origin: str = "start", pose_qos: str = "sensor", cmd_qos: str = "reliable",
-                 stale_after: float = 0.1, start_timeout: float = 10.0, domain_id: int | None = None):
+    def __init__(
+        self,
+        robot_id: str,
+        model,
+        x0,
+        *,
+        pose_topic: str,
+        cmd_topic: str,
+        pose_type: str = "odometry",
+        origin: str = "start",
+        pose_qos: str = "sensor",
+        cmd_qos: str = "reliable",
+        stale_after: float = 0.1,
+        start_timeout: float = 10.0,
+        domain_id: int | None = None,
+    ):
         import rclpy
         from geometry_msgs.msg import PoseStamped, Twist
         from nav_msgs.msg import Odometry
@@ -98,8 +112,14 @@ class Ros2Body:
         self._executor.add_node(self._node)
         self._spin = threading.Thread(target=self._executor.spin, name=f"rclpy-{robot_id}", daemon=True)
         self._spin.start()
-        log.info("%s: ROS 2 body: pose %s (%s), Twist on %s, domain %d", robot_id, pose_topic, pose_type,
-                 cmd_topic, domain_id)
+        log.info(
+            "%s: ROS 2 body: pose %s (%s), Twist on %s, domain %d",
+            robot_id,
+            pose_topic,
+            pose_type,
+            cmd_topic,
+            domain_id,
+        )
         deadline = time.monotonic() + start_timeout
         while self._pose is None:
             if time.monotonic() > deadline:
@@ -159,8 +179,9 @@ class Ros2Body:
             self._twist(u)
         else:
             if not self._stopped_for_stale:
-                log.warning("%s: pose %.3f s old > %.3f s: stopping the robot", self.id, self.pose_age(),
-                            self.stale_after)
+                log.warning(
+                    "%s: pose %.3f s old > %.3f s: stopping the robot", self.id, self.pose_age(), self.stale_after
+                )
                 self._stopped_for_stale = True
             u = np.zeros(2)
             self._twist(u)
@@ -188,7 +209,7 @@ class Ros2Body:
         try:
             self.stop()
             time.sleep(0.02)  # let the reliable zero Twist leave before the node goes
-        except Exception:  # noqa: BLE001 - closing must not raise
+        except Exception:
             pass
         self._executor.shutdown(timeout_sec=1.0)
         self._node.destroy_node()
@@ -197,10 +218,21 @@ class Ros2Body:
         self._ctx = None
 
 
-def ros2_body(scenario, robot_id: str, *, pose_topic: str | None = None, cmd_topic: str | None = None,
-              pose_type: str = "odometry", origin: str | None = None, pose_qos: str = "sensor",
-              cmd_qos: str = "reliable", stale_after: float | None = None, start_timeout: float = 10.0,
-              domain_id: int | None = None, **limits) -> Ros2Body:
+def ros2_body(
+    scenario,
+    robot_id: str,
+    *,
+    pose_topic: str | None = None,
+    cmd_topic: str | None = None,
+    pose_type: str = "odometry",
+    origin: str | None = None,
+    pose_qos: str = "sensor",
+    cmd_qos: str = "reliable",
+    stale_after: float | None = None,
+    start_timeout: float = 10.0,
+    domain_id: int | None = None,
+    **limits,
+) -> Ros2Body:
     """The `ros2` body factory: robot `robot_id` of `scenario` as a ROS 2 robot (options: module docstring)."""
     ids = scenario.robot_ids
     if robot_id not in ids:
@@ -210,15 +242,24 @@ def ros2_body(scenario, robot_id: str, *, pose_topic: str | None = None, cmd_top
     known = {f.name for f in dataclasses.fields(cls) if f.name != "kind"}
     unknown = sorted(set(limits) - known)
     if unknown:
-        raise TypeError(f"unknown option {unknown[0]!r} (a {cls().kind} takes {', '.join(sorted(known))} "
-                        "besides the topic options)")
+        raise TypeError(
+            f"unknown option {unknown[0]!r} (a {cls().kind} takes {', '.join(sorted(known))} besides the topic options)"
+        )
     for name, v in limits.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < 100):
             raise ValueError(f"option {name}: expected a positive number of SI units, got {v!r}")
     model = cls(**{k2: float(v) for k2, v in limits.items()})
-    return Ros2Body(robot_id, model, scenario.initial_states()[k],
-                    pose_topic=pose_topic or f"/{robot_id}/{'odom' if pose_type == 'odometry' else 'pose'}",
-                    cmd_topic=cmd_topic or f"/{robot_id}/cmd_vel", pose_type=pose_type,
-                    origin=origin or ("start" if pose_type == "odometry" else "world"), pose_qos=pose_qos,
-                    cmd_qos=cmd_qos, stale_after=stale_after if stale_after is not None else 3 * scenario.dt,
-                    start_timeout=start_timeout, domain_id=domain_id)
+    return Ros2Body(
+        robot_id,
+        model,
+        scenario.initial_states()[k],
+        pose_topic=pose_topic or f"/{robot_id}/{'odom' if pose_type == 'odometry' else 'pose'}",
+        cmd_topic=cmd_topic or f"/{robot_id}/cmd_vel",
+        pose_type=pose_type,
+        origin=origin or ("start" if pose_type == "odometry" else "world"),
+        pose_qos=pose_qos,
+        cmd_qos=cmd_qos,
+        stale_after=stale_after if stale_after is not None else 3 * scenario.dt,
+        start_timeout=start_timeout,
+        domain_id=domain_id,
+    )

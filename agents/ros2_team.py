@@ -10,6 +10,7 @@ Subscribes to the allocation and every robot's state (read only) and publishes, 
   is, on this process's clock since it started).
 Malformed messages are counted and dropped (mrta.wire.DropCounter), as in every mrta process.
 """
+
 from __future__ import annotations
 
 import logging
@@ -48,7 +49,11 @@ def team_markers(scenario, goals, top: dict, positions: dict, stamp, frame: str 
         m.scale.x = m.scale.y = m.scale.z = 0.08
         out.markers.append(m)
         label = marker("goal_labels", j, Marker.TEXT_VIEW_FACING, colors[tid])
-        label.pose.position.x, label.pose.position.y, label.pose.position.z = float(goals[j][0]), float(goals[j][1]), 0.1
+        label.pose.position.x, label.pose.position.y, label.pose.position.z = (
+            float(goals[j][0]),
+            float(goals[j][1]),
+            0.1,
+        )
         label.scale.z, label.text = 0.08, tid
         out.markers.append(label)
     for i, rid in enumerate(scenario.robot_ids):
@@ -84,8 +89,15 @@ def goal_poses(goals, stamp, frame: str = "map"):
     return arr
 
 
-def main(conf, scenario, team: str = "default", rate: float = RATE, frame: str = "map",
-         stop: threading.Event | None = None, ready=None) -> int:
+def main(
+    conf,
+    scenario,
+    team: str = "default",
+    rate: float = RATE,
+    frame: str = "map",
+    stop: threading.Event | None = None,
+    ready=None,
+) -> int:
     """Bridge the team's allocation and goals to ROS 2 until SIGINT/SIGTERM (or `stop`)."""
     import rclpy
     import zenoh

@@ -1,19 +1,27 @@
 """The task-allocation MIQP and the adaptive allocator around it (an algorithm core).
 
-    from allocator import AdaptiveAllocator, TeamConfig, Decision, solve, solve_instance
+    from mrta.allocator import AdaptiveAllocator, TeamConfig, Decision, solve, solve_instance
 
 Names are imported lazily: every robot process imports this package (through
 the scenario module), and the solver's scipy import would cost it a second at start.
 """
+
 from importlib import import_module
 
 _EXPORTS = {
-    "AdaptiveAllocator": "allocator.controller", "Decision": "allocator.controller",
-    "TeamConfig": "allocator.controller", "MODES": "allocator.controller",
-    "Gamma": "allocator.rows", "BETA": "allocator.specialization",
-    "InstanceError": "allocator.instance", "parse_instance": "allocator.instance",
-    "solve_instance": "allocator.instance", "solve": "allocator.miqp",
-    "Params": "allocator.problem", "Problem": "allocator.problem", "Solution": "allocator.problem",
+    "AdaptiveAllocator": "mrta.allocator.controller",
+    "Decision": "mrta.allocator.controller",
+    "TeamConfig": "mrta.allocator.controller",
+    "MODES": "mrta.allocator.controller",
+    "Gamma": "mrta.allocator.rows",
+    "BETA": "mrta.allocator.specialization",
+    "InstanceError": "mrta.allocator.instance",
+    "parse_instance": "mrta.allocator.instance",
+    "solve_instance": "mrta.allocator.instance",
+    "solve": "mrta.allocator.miqp",
+    "Params": "mrta.allocator.problem",
+    "Problem": "mrta.allocator.problem",
+    "Solution": "mrta.allocator.problem",
 }
 __all__ = sorted(_EXPORTS)
 

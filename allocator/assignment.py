@@ -21,6 +21,7 @@ Bellman-Ford finds the path; after N paths the assignment is optimal. A path
 that a rounding-level cycle spoils (never seen) falls back to scipy's
 `linear_sum_assignment` on the slot matrix (`assign_lsap`: also the tests' reference).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,8 +48,12 @@ def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
     Deterministic for identical input.
     """
     top = np.empty(costs.shape[0], dtype=np.int64)
-    status, value = _flow(np.ascontiguousarray(costs, dtype=float), np.ascontiguousarray(eligible, dtype=np.bool_),
-                          np.ascontiguousarray(increments, dtype=float), top)
+    status, value = _flow(
+        np.ascontiguousarray(costs, dtype=float),
+        np.ascontiguousarray(eligible, dtype=np.bool_),
+        np.ascontiguousarray(increments, dtype=float),
+        top,
+    )
     if status == _CYCLE:
         return assign_lsap(costs, eligible, increments)
     if status == _NO_PATH:

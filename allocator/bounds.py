@@ -4,12 +4,13 @@ The search (`miqp`) prunes every pair whose bound cannot beat the incumbent; the
 tighter the bounds, the fewer pair QPs it solves. Both bounds are valid for any
 input; neither needs a QP solve.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from allocator.problem import Problem
-from allocator.robot_qp import top_slack_cap
+from mrta.allocator.problem import Problem
+from mrta.allocator.robot_qp import top_slack_cap
 
 
 def top_row_bounds(problem: Problem) -> np.ndarray:
@@ -62,10 +63,9 @@ def _penalty(problem: Problem, u: np.ndarray):
     grad = -np.einsum("imn,ink->imk", coef_row, Lg) - coef_top[:, :, None] * Lg
     # Hessian of the active quadratic pieces (2x2 per pair, as [h00, h01, h11])
     curv_row = np.where(via_row, 2.0 * weight, 0.0)
-    curv_top = (2.0 * p.l * s * (t > 0) + p.kappa**2 * np.sum(np.where(via_top, 2.0 * weight, 0.0), axis=2))
+    curv_top = 2.0 * p.l * s * (t > 0) + p.kappa**2 * np.sum(np.where(via_top, 2.0 * weight, 0.0), axis=2)
     L0, L1 = Lg[..., 0], Lg[..., 1]
-    hess = [np.einsum("imn,in->im", curv_row, a * b) + curv_top * a * b
-            for a, b in ((L0, L0), (L0, L1), (L1, L1))]
+    hess = [np.einsum("imn,in->im", curv_row, a * b) + curv_top * a * b for a, b in ((L0, L0), (L0, L1), (L1, L1))]
     return R, grad, hess
 
 
@@ -110,10 +110,12 @@ def pair_lower_bounds(problem: Problem, newton_steps: int = 2) -> np.ndarray:
         step = np.zeros_like(u)
         with np.errstate(all="ignore"):  # extreme kappa can overflow: such steps are dropped below
             det = h00 * h11 - h01 * h01
-            step[..., 0] = np.where(both, (h11 * grad[..., 0] - h01 * grad[..., 1]) / det,
-                                    np.where(f0, grad[..., 0] / h00, 0.0))
-            step[..., 1] = np.where(both, (h00 * grad[..., 1] - h01 * grad[..., 0]) / det,
-                                    np.where(f1, grad[..., 1] / h11, 0.0))
+            step[..., 0] = np.where(
+                both, (h11 * grad[..., 0] - h01 * grad[..., 1]) / det, np.where(f0, grad[..., 0] / h00, 0.0)
+            )
+            step[..., 1] = np.where(
+                both, (h00 * grad[..., 1] - h01 * grad[..., 0]) / det, np.where(f1, grad[..., 1] / h11, 0.0)
+            )
         step[~np.isfinite(step)] = 0.0
         u_next = np.clip(u - step, -umax, umax)
         if np.max(np.abs(u_next - u)) < 1e-12:  # every pair converged: the bound is as tight as it gets

@@ -13,24 +13,25 @@ The specialization update for step k happens at the start of step k+1, when
 the states it needs (x_act[k+1]) are known. `step_poses` is the same cycle in
 one call for a simulator that keeps the team in columns (the Robotarium's rps).
 """
+
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from allocator.miqp import solve, warm_up
-from allocator.problem import Params, Problem
-from allocator.rows import Gamma, TeamTerms, robot_terms, team_pushes, team_rows
-from allocator.specialization import BETA, progress_gaps, update_specialization
-from allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
-from sim.columns import inputs_from_columns, states_from_poses, team_models
-from sim.kinds import RobotModel
-from sim.robotarium import DT
+from mrta.allocator.miqp import solve, warm_up
+from mrta.allocator.problem import Params, Problem
+from mrta.allocator.rows import Gamma, TeamTerms, robot_terms, team_pushes, team_rows
+from mrta.allocator.specialization import BETA, progress_gaps, update_specialization
+from mrta.allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
+from mrta.sim.columns import inputs_from_columns, states_from_poses, team_models
+from mrta.sim.kinds import RobotModel
+from mrta.sim.robotarium import DT
 
 MODES = ("robust", "baseline")
 
@@ -46,12 +47,14 @@ def _check_states(ids: list, models: Sequence[RobotModel], states: Sequence) -> 
     """One state per robot, of its model's length, finite: a NaN or inf state gave rows the search never
     finished on (PIQP warning at every pair), so it is refused here, naming the robot."""
     if not len(ids) == len(models) == len(states):
-        raise ValueError(f"ids, models and states must have one entry per robot, got {len(ids)}, {len(models)}, "
-                         f"{len(states)}")
+        raise ValueError(
+            f"ids, models and states must have one entry per robot, got {len(ids)}, {len(models)}, {len(states)}"
+        )
     for rid, m, x in zip(ids, models, states):
         if np.ndim(x) != 1 or len(x) != m.n_state or not all(map(math.isfinite, x)):
-            raise ValueError(f"states[{rid!r}] must be {m.n_state} finite numbers ({type(m).__name__}), "
-                             f"got shape {np.shape(x)}")
+            raise ValueError(
+                f"states[{rid!r}] must be {m.n_state} finite numbers ({type(m).__name__}), got shape {np.shape(x)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -59,14 +62,14 @@ class TeamConfig:
     """The tasks and the method's constants: everything the allocator needs besides the robots.
 
     Every constant defaults to the value the shipped scenarios use (one home:
-    `Params`, `Gamma`, `allocator.specialization.BETA`, `sim.robotarium.DT`).
+    `Params`, `Gamma`, `mrta.allocator.specialization.BETA`, `mrta.sim.robotarium.DT`).
     `TeamConfig.go_to_goal(goals)` builds one from goal points alone.
 
     Attributes
     ----------
     tasks : TaskSet
-        The M tasks, of any kinds in `allocator.tasks.TASK_KINDS` (go-to-goal,
-        track, ...); anything `allocator.tasks.as_task_set` takes is accepted:
+        The M tasks, of any kinds in `mrta.allocator.tasks.TASK_KINDS` (go-to-goal,
+        track, ...); anything `mrta.allocator.tasks.as_task_set` takes is accepted:
         a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) in m.
         `task_ids` are their names (allocations, trace columns ``s_<task id>``).
     pi_star : ndarray, shape (M,)
@@ -116,9 +119,15 @@ class TeamConfig:
             object.__setattr__(self, name, value)
 
     @classmethod
-    def go_to_goal(cls, goals: ArrayLike, pi_star: ArrayLike | None = None, *,
-                   task_ids: Sequence[str] | None = None, T: ArrayLike | None = None,
-                   **constants) -> "TeamConfig":
+    def go_to_goal(
+        cls,
+        goals: ArrayLike,
+        pi_star: ArrayLike | None = None,
+        *,
+        task_ids: Sequence[str] | None = None,
+        T: ArrayLike | None = None,
+        **constants,
+    ) -> TeamConfig:
         """A team whose tasks are "bring a robot's output point to this goal".
 
         Parameters
@@ -142,8 +151,12 @@ class TeamConfig:
         if goals.ndim != 2 or goals.shape[1] != 2:
             raise ValueError(f"goals must have shape (M, 2) (x, y in m), got {goals.shape}")
         M = len(goals)
-        return cls(tasks=TaskSet(go_to_goal_tasks(goals, task_ids)),
-                   pi_star=np.full(M, 1.0 / max(M, 1)) if pi_star is None else pi_star, T=T, **constants)
+        return cls(
+            tasks=TaskSet(go_to_goal_tasks(goals, task_ids)),
+            pi_star=np.full(M, 1.0 / max(M, 1)) if pi_star is None else pi_star,
+            T=T,
+            **constants,
+        )
 
     @property
     def task_ids(self) -> tuple:
@@ -163,8 +176,10 @@ class _Memory:
     x: np.ndarray | None = None
     u: np.ndarray | None = None
     psi: np.ndarray | None = None
-    terms: tuple | None = None  # allocator.rows.robot_terms at x: the next update's predictions start there
-    push: np.ndarray | None = None  # psi's vertices as pushes on the output point at x (allocator.rows.team_pushes)
+    terms: tuple | None = None  # mrta.allocator.rows.robot_terms at x: the next update's predictions start there
+    push: np.ndarray | None = (
+        None  # psi's vertices as pushes on the output point at x (mrta.allocator.rows.team_pushes)
+    )
 
 
 @dataclass
@@ -269,22 +284,38 @@ class AdaptiveAllocator:
 
     def _update_specializations(self, ids, models, t, h_now) -> None:
         cfg = self.config
-        idx = [i for i, rid in enumerate(ids) if (m := self._memory(rid)).x is not None and m.u is not None
-               and m.top >= 0]
+        idx = [
+            i for i, rid in enumerate(ids) if (m := self._memory(rid)).x is not None and m.u is not None and m.top >= 0
+        ]
         if not idx:
             return
         mems = [self._memory(ids[i]) for i in idx]
         psis = [m.psi for m in mems] if cfg.mode == "robust" else None
-        dh = progress_gaps([models[i] for i in idx], [m.x for m in mems], [m.u for m in mems], h_now[idx],
-                           cfg.tasks, cfg.dt, psis, t, terms_prev=TeamTerms([m.terms for m in mems]),
-                           pushes_prev=[m.push for m in mems])
+        dh = progress_gaps(
+            [models[i] for i in idx],
+            [m.x for m in mems],
+            [m.u for m in mems],
+            h_now[idx],
+            cfg.tasks,
+            cfg.dt,
+            psis,
+            t,
+            terms_prev=TeamTerms([m.terms for m in mems]),
+            pushes_prev=[m.push for m in mems],
+        )
         alpha = np.zeros(dh.shape)
         alpha[np.arange(len(idx)), [m.top for m in mems]] = 1.0
         for m, s in zip(mems, update_specialization(np.array([m.s for m in mems]), alpha, dh, cfg.beta)):
             m.s = s
 
-    def step(self, ids: Sequence[str], models: Sequence[RobotModel], states: Sequence[np.ndarray],
-             psis: Sequence[np.ndarray | None] | None = None, t: float | None = None) -> Decision:
+    def step(
+        self,
+        ids: Sequence[str],
+        models: Sequence[RobotModel],
+        states: Sequence[np.ndarray],
+        psis: Sequence[np.ndarray | None] | None = None,
+        t: float | None = None,
+    ) -> Decision:
         """One control step at time t: update the specializations, solve the MIQP, map to native inputs.
 
         Parameters
@@ -328,14 +359,21 @@ class AdaptiveAllocator:
         # The remembered tops are both the search's seed and, for params.switch_cost,
         # the previous allocation (-1 for a robot that just joined or had no task).
         seed = [self._memory(i).top for i in ids]
-        problem = Problem.build(Lg, r, s,
-                                np.array([[m.output_speed_limit] * 2 for m in models]), cfg.pi_star, cfg.T,
-                                cfg.params, prev_top=seed)
+        problem = Problem.build(
+            Lg,
+            r,
+            s,
+            np.array([[m.output_speed_limit] * 2 for m in models]),
+            cfg.pi_star,
+            cfg.T,
+            cfg.params,
+            prev_top=seed,
+        )
         t0 = time.perf_counter()
         try:
             sol = solve(problem, seed_top=seed if min(seed) >= 0 else None)
             top, w, status, objective, stats = sol.top, sol.u, sol.status, sol.objective, sol.stats
-        except Exception as exc:  # noqa: BLE001 - a solver failure must never stop the robots' loop
+        except Exception as exc:
             self.events["solver_errors"] += 1
             top, w = np.array(seed), np.zeros((len(ids), 2))
             status, objective, stats = f"error: {type(exc).__name__}", float("nan"), {}
@@ -351,8 +389,9 @@ class AdaptiveAllocator:
         for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
             mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
-        self.last_decision = Decision(ids, np.asarray(top), w, u, s, status, objective, solve_time, stats,
-                                      terms.points, values[0])
+        self.last_decision = Decision(
+            ids, np.asarray(top), w, u, s, status, objective, solve_time, stats, terms.points, values[0]
+        )
         return self.last_decision
 
     def commit(self, ids: Sequence[str], u_applied: ArrayLike) -> None:
@@ -369,10 +408,15 @@ class AdaptiveAllocator:
         for rid, u in zip(ids, u_applied):
             self._memory(rid).u = np.array(u, dtype=float)
 
-    def step_poses(self, poses: ArrayLike, models: RobotModel | Sequence[RobotModel],
-                   psis: Sequence[np.ndarray | None] | None = None,
-                   safety: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                   ids: Sequence[str] | None = None, t: float | None = None) -> np.ndarray:
+    def step_poses(
+        self,
+        poses: ArrayLike,
+        models: RobotModel | Sequence[RobotModel],
+        psis: Sequence[np.ndarray | None] | None = None,
+        safety: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        ids: Sequence[str] | None = None,
+        t: float | None = None,
+    ) -> np.ndarray:
         """`step`, safety filter and `commit` in one call, on column arrays (the Robotarium's rps).
 
         Parameters

@@ -6,6 +6,7 @@ problem, every big-M prioritisation row included, nothing eliminated), plus the
 switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. Used by
 the tests and the benchmark as ground truth; exponential in N.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -13,7 +14,7 @@ import itertools
 import numpy as np
 import piqp
 
-from allocator.problem import Problem, Solution, distribution_cost, eligible_counts, switch_cost_of
+from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts, switch_cost_of
 
 
 def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
@@ -36,7 +37,7 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
         for m in range(M):
             P[d_idx(i, m), d_idx(i, m)] = 2.0 * p.l * problem.s[i, m]
             row = np.zeros(nv)  # -(Lg . u) - delta <= -r
-            row[u_idx(i):u_idx(i) + 2] = -problem.Lg[i, m]
+            row[u_idx(i) : u_idx(i) + 2] = -problem.Lg[i, m]
             row[d_idx(i, m)] = -1.0
             G_rows.append(row)
             h.append(-problem.r[i, m])

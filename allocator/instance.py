@@ -4,15 +4,16 @@ Extensions of the contract (both optional, absent = the MIQP as it was):
 "switch_cost": number >= 0, charged per robot whose top task differs from its
 previous one; per robot "previous": that task's index, or -1 for none.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-from allocator.miqp import solve
-from allocator.problem import Params, Problem, Solution
 from mrta import validate
+from mrta.allocator.miqp import solve
+from mrta.allocator.problem import Params, Problem, Solution
 from mrta.errors import UserError
 
 
@@ -129,9 +130,11 @@ def solution_json(sol: Solution, n_tasks: int) -> dict:
     }
     if sol.infeasible_robots:
         out["infeasible_robots"] = sol.infeasible_robots
-        out["fallback"] = ("robots listed in infeasible_robots cannot meet their rows for any top task "
-                           "even at delta_max: they get u = 0 and no task; the others are the optimum "
-                           "of the remaining problem")
+        out["fallback"] = (
+            "robots listed in infeasible_robots cannot meet their rows for any top task "
+            "even at delta_max: they get u = 0 and no task; the others are the optimum "
+            "of the remaining problem"
+        )
     return out
 
 

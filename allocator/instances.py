@@ -7,14 +7,15 @@ with some zeros, and the desired distribution is uniform. The adversarial
 instances (arbitrary rows, scales and parameters) and the switching variant
 serve the exactness tests.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from allocator.problem import Params, Problem
-from allocator.rows import Gamma, team_rows
-from sim.kinds import Unicycle
-from sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, OUTPUT_SPEED_MAX
+from mrta.allocator.problem import Params, Problem
+from mrta.allocator.rows import Gamma, team_rows
+from mrta.sim.kinds import Unicycle
+from mrta.sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, OUTPUT_SPEED_MAX
 
 ARENA_LOW = np.array([ARENA_X_MIN, ARENA_Y_MIN])
 ARENA_HIGH = np.array([ARENA_X_MAX, ARENA_Y_MAX])
@@ -32,9 +33,15 @@ def random_team(rng: np.random.Generator, n_robots: int, n_tasks: int):
     return np.hstack([pos, theta]), goals, s
 
 
-def team_problem(states: np.ndarray, tasks, s: np.ndarray,
-                 gamma: Gamma = BENCH_GAMMA, params: Params = BENCH_PARAMS,
-                 u_max: float = OUTPUT_SPEED_MAX, t: float | None = None) -> Problem:
+def team_problem(
+    states: np.ndarray,
+    tasks,
+    s: np.ndarray,
+    gamma: Gamma = BENCH_GAMMA,
+    params: Params = BENCH_PARAMS,
+    u_max: float = OUTPUT_SPEED_MAX,
+    t: float | None = None,
+) -> Problem:
     """The MIQP of unicycles at `states` (N, 3) for `tasks` (any kinds, or go-to-goal goals (M, 2)) at time t."""
     model = Unicycle()
     N, M = len(states), len(tasks)
@@ -55,8 +62,12 @@ def adversarial_problem(rng: np.random.Generator, N: int, M: int) -> Problem:
     u_max = rng.uniform(0.05, 0.3, size=(N, 2))
     pi_star = rng.dirichlet(np.ones(M))
     T = rng.uniform(0.0, 2.0, size=M)
-    params = Params(C=float(rng.choice([1.0, 1e3])), l=float(rng.choice([1e-3, 1.0])),
-                    kappa=float(rng.choice([10.0, 1e3])), delta_max=float(rng.choice([1.0, 10.0, 1e3])))
+    params = Params(
+        C=float(rng.choice([1.0, 1e3])),
+        l=float(rng.choice([1e-3, 1.0])),
+        kappa=float(rng.choice([10.0, 1e3])),
+        delta_max=float(rng.choice([1.0, 10.0, 1e3])),
+    )
     return Problem.build(Lg, r, s, u_max, pi_star, T, params)
 
 
@@ -66,5 +77,6 @@ def with_switching(rng: np.random.Generator, problem: Problem, switch_cost: floa
     p = problem.params
     params = Params(C=p.C, l=p.l, kappa=p.kappa, delta_max=p.delta_max, switch_cost=sc)
     prev = rng.integers(-1, problem.n_tasks, size=problem.n_robots)
-    return Problem.build(problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params,
-                         prev_top=prev)
+    return Problem.build(
+        problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params, prev_top=prev
+    )

@@ -21,32 +21,34 @@ Ties: among optimal alphas the seed (the previous step's alpha) is kept when it
 is optimal within the gap (no chattering between equal allocations);
 otherwise the assignment's answer, which is deterministic for equal input.
 """
+
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from allocator.assignment import assign, slot_increments
-from allocator.bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
-from allocator.pair_costs import DEFAULT_ENGINE, PairCosts
-from allocator.problem import Problem, Solution, distribution_cost, eligible_counts
+from mrta.allocator.assignment import assign, slot_increments
+from mrta.allocator.bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
+from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
+from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts
 
 
 def warm_up() -> None:
-    """Load the search's compiled kernels (allocator.pair_qp, allocator.assignment) by solving a small instance.
+    """Load the search's compiled kernels (mrta.allocator.pair_qp, mrta.allocator.assignment) by solving a small instance.
 
     numba loads a kernel's machine code at its first call (~0.5 s from its cache; an install's first run
     compiles, ~10 s): an allocator calls this when it is built, so that its first step does not pay it, in
     real time (a whole period's overrun, and a spike in every latency figure) and in the timed loops."""
-    from allocator.instances import random_problem
+    from mrta.allocator.instances import random_problem
 
     solve(random_problem(np.random.default_rng(0), 4, 3), engine="native")
 
 
-def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6,
-          engine: str | None = None) -> Solution:
+def solve(
+    problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6, engine: str | None = None
+) -> Solution:
     """The task-allocation MIQP's certified global optimum.
 
     Parameters
@@ -62,7 +64,7 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
         incumbent (default 1e-6).
     engine : str, optional
         How the pair QPs are solved, "native" (default) or "piqp" (see
-        `allocator.pair_costs`); the answer is the same either way.
+        `mrta.allocator.pair_costs`); the answer is the same either way.
 
     Returns
     -------
@@ -129,8 +131,9 @@ def solve(problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: floa
     infeasible = [int(i) for i in np.flatnonzero(~is_active)]
     stats["time_s"] = time.perf_counter() - t0
     if best_top is None:
-        return Solution("infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)),
-                        bound, stats, infeasible)
+        return Solution(
+            "infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)), bound, stats, infeasible
+        )
     rows = np.flatnonzero(best_top >= 0)
     u = np.zeros((N, 2))
     delta = np.zeros((N, M))

@@ -14,14 +14,15 @@ The engines differ in how they fill it:
 Both give the same exact costs (to the QPs' accuracy); which one the search
 uses changes its speed, never its answer.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
-from allocator.bounds import pair_lower_bounds, top_row_bounds
-from allocator.pair_qp import solve_pairs
-from allocator.problem import Problem, switch_costs
-from allocator.robot_qp import screen_infeasible, solve_robot_qp
+from mrta.allocator.bounds import pair_lower_bounds, top_row_bounds
+from mrta.allocator.pair_qp import solve_pairs
+from mrta.allocator.problem import Problem, switch_costs
+from mrta.allocator.robot_qp import screen_infeasible, solve_robot_qp
 
 ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
@@ -47,9 +48,16 @@ class PairCosts:
         self.exact[screened] = np.inf
         self.u = np.zeros((N, M, 2))
         self.delta = np.zeros((N, M, M))
-        self.stats = {"engine": engine, "qp_solves": 0, "qp_iterations": 0, "native_pairs": 0,
-                      "native_certified": 0, "native_steps": 0, "pairs": N * M,
-                      "screened_infeasible": int(screened.sum())}
+        self.stats = {
+            "engine": engine,
+            "qp_solves": 0,
+            "qp_iterations": 0,
+            "native_pairs": 0,
+            "native_certified": 0,
+            "native_steps": 0,
+            "pairs": N * M,
+            "screened_infeasible": int(screened.sum()),
+        }
         if engine == "piqp":
             self.bounds = pair_lower_bounds(problem) + self.switch
             return

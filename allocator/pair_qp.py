@@ -29,6 +29,7 @@ per call, not arithmetic, bounded a batched numpy version on the search's small 
 pair is not certified); `cache=True` keeps the machine code next to this file (or in
 numba's user cache where that is read-only), so only the first import on a machine compiles.
 """
+
 from __future__ import annotations
 
 import math
@@ -37,8 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from allocator.problem import Params
-from allocator.robot_qp import top_slack_cap
+from mrta.allocator.problem import Params
+from mrta.allocator.robot_qp import top_slack_cap
 
 CERT_ABS = 1e-12  # duality-gap acceptance, absolute ...
 CERT_REL = 1e-10  # ... plus relative to the pair's cost
@@ -108,8 +109,11 @@ def _sym3_solve(g00, g01, g02, g11, g12, g22, b0, b1, b2):
     c00, c01, c02 = g11 * g22 - g12 * g12, g02 * g12 - g01 * g22, g01 * g12 - g02 * g11
     c11, c12, c22 = g00 * g22 - g02 * g02, g01 * g02 - g00 * g12, g00 * g11 - g01 * g01
     det = g00 * c00 + g01 * c01 + g02 * c02
-    return ((c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
-            (c02 * b0 + c12 * b1 + c22 * b2) / det)
+    return (
+        (c00 * b0 + c01 * b1 + c02 * b2) / det,
+        (c01 * b0 + c11 * b1 + c12 * b2) / det,
+        (c02 * b0 + c12 * b1 + c22 * b2) / det,
+    )
 
 
 @_jit
@@ -176,11 +180,28 @@ def _pattern_solve(g, r, w, m, isR, isK, regime, kappa):
         ex2, ey2, et2, pad2 = g[k2, 0], g[k2, 1], kappa, 0.0
         hx2, hy2, hz2 = 0.5 * (q00 * ex2 + q01 * ey2), 0.5 * (q01 * ex2 + q11 * ey2), ht * kappa
         rhs2 = r[k2] - ex2 * uf0 - ey2 * uf1
-    y0, y1, y2 = _sym3_solve(G00, ex0 * hx1 + ey0 * hy1 + hz1, ex0 * hx2 + ey0 * hy2 + hz2,
-                             ex1 * hx1 + ey1 * hy1 + kappa * hz1, ex1 * hx2 + ey1 * hy2 + kappa * hz2,
-                             ex2 * hx2 + ey2 * hy2 + et2 * hz2 + pad2, rhs0, rhs1, rhs2)
-    return (uf0 + (y0 * hx0 + y1 * hx1 + y2 * hx2), uf1 + (y0 * hy0 + y1 * hy1 + y2 * hy2),
-            y0 * hz0 + y1 * hz1 + y2 * hz2, True, y0, y1, y2, k1, k2)
+    y0, y1, y2 = _sym3_solve(
+        G00,
+        ex0 * hx1 + ey0 * hy1 + hz1,
+        ex0 * hx2 + ey0 * hy2 + hz2,
+        ex1 * hx1 + ey1 * hy1 + kappa * hz1,
+        ex1 * hx2 + ey1 * hy2 + kappa * hz2,
+        ex2 * hx2 + ey2 * hy2 + et2 * hz2 + pad2,
+        rhs0,
+        rhs1,
+        rhs2,
+    )
+    return (
+        uf0 + (y0 * hx0 + y1 * hx1 + y2 * hx2),
+        uf1 + (y0 * hy0 + y1 * hy1 + y2 * hy2),
+        y0 * hz0 + y1 * hz1 + y2 * hz2,
+        True,
+        y0,
+        y1,
+        y2,
+        k1,
+        k2,
+    )
 
 
 @_jit
@@ -236,8 +257,9 @@ def _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu):
 
 
 @_jit
-def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl,
-                two_wd, lam, mu):
+def _solve_pair(
+    g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl, two_wd, lam, mu
+):
     """One pair's active-set steps (the rest of the arguments are scratch rows of length M);
     writes its point into u_out, d_out when certified and returns (cost, certified, lower, steps)."""
     M = r.shape[0]
@@ -384,23 +406,61 @@ def _solve_pair(g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, 
 def _solve_all(Lg, r, s, u_max, rows, top, l, kappa, dmax, tau, max_iter, cost, u, delta, certified, lower):
     """Every pair (rows[k], top[k]) in turn; returns the most steps any pair took."""
     M = r.shape[1]
-    w, a0, a_s, a_n, dl, two_wd, lam, mu = (np.empty(M), np.empty(M), np.empty(M), np.empty(M), np.empty(M),
-                                            np.empty(M), np.empty(M), np.empty(M))
+    w, a0, a_s, a_n, dl, two_wd, lam, mu = (
+        np.empty(M),
+        np.empty(M),
+        np.empty(M),
+        np.empty(M),
+        np.empty(M),
+        np.empty(M),
+        np.empty(M),
+        np.empty(M),
+    )
     isR, isK = np.empty(M, np.bool_), np.empty(M, np.bool_)
     most = 0
     for k in range(rows.shape[0]):
         i = rows[k]
         if not (0 <= i < r.shape[0] and 0 <= top[k] < M):
             return -1  # no bounds checks in compiled code: the caller raises
-        c, ok, lo, steps = _solve_pair(Lg[i], r[i], s[i], u_max[i], top[k], l, kappa, dmax, tau, max_iter, u[k],
-                                       delta[k], w, isR, isK, a0, a_s, a_n, dl, two_wd, lam, mu)
+        c, ok, lo, steps = _solve_pair(
+            Lg[i],
+            r[i],
+            s[i],
+            u_max[i],
+            top[k],
+            l,
+            kappa,
+            dmax,
+            tau,
+            max_iter,
+            u[k],
+            delta[k],
+            w,
+            isR,
+            isK,
+            a0,
+            a_s,
+            a_n,
+            dl,
+            two_wd,
+            lam,
+            mu,
+        )
         cost[k], certified[k], lower[k] = c, ok, lo
         most = max(most, steps)
     return most
 
 
-def solve_pairs(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray, top: np.ndarray,
-                params: Params, max_iter: int = 10, rows: np.ndarray | None = None) -> PairBatch:
+def solve_pairs(
+    Lg: np.ndarray,
+    r: np.ndarray,
+    s: np.ndarray,
+    u_max: np.ndarray,
+    top: np.ndarray,
+    params: Params,
+    max_iter: int = 10,
+    rows: np.ndarray | None = None,
+) -> PairBatch:
     """c_i(m) for P pairs: Lg (N, M, 2), r (N, M), s (N, M), u_max (N, 2), top (P,) int, and the
     pairs' robots rows (P,) int (default: pair k is row k, N = P).
 
@@ -420,9 +480,24 @@ def solve_pairs(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray,
     u, delta = np.zeros((P, 2)), np.zeros((P, M))
     certified = np.empty(P, dtype=bool)
     f = np.ascontiguousarray
-    most = _solve_all(f(Lg, dtype=float), f(r, dtype=float), f(s, dtype=float), f(u_max, dtype=float), rows, top,
-                      float(params.l), float(params.kappa), float(params.delta_max),
-                      float(top_slack_cap(params, M)), int(max_iter), cost, u, delta, certified, lower)
+    most = _solve_all(
+        f(Lg, dtype=float),
+        f(r, dtype=float),
+        f(s, dtype=float),
+        f(u_max, dtype=float),
+        rows,
+        top,
+        float(params.l),
+        float(params.kappa),
+        float(params.delta_max),
+        float(top_slack_cap(params, M)),
+        int(max_iter),
+        cost,
+        u,
+        delta,
+        certified,
+        lower,
+    )
     if most < 0:
         raise ValueError(f"pairs: robot rows in [0, {r.shape[0]}) and top tasks in [0, {M}) expected")
     return PairBatch(cost, u, delta, certified, lower, most)

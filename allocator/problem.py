@@ -3,11 +3,12 @@
 Notation follows DESIGN.md sec. 1: N robots, M tasks; for robot i and task m
 the CBF row is  Lg[i, m] . u_i + delta[i, m] >= r[i, m].
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 
 @dataclass(frozen=True)
@@ -74,9 +75,16 @@ class Problem:
         return self.r.shape[1]
 
     @staticmethod
-    def build(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray, pi_star: np.ndarray,
-              T: np.ndarray | None = None, params: Params | None = None,
-              prev_top: np.ndarray | None = None) -> "Problem":
+    def build(
+        Lg: np.ndarray,
+        r: np.ndarray,
+        s: np.ndarray,
+        u_max: np.ndarray,
+        pi_star: np.ndarray,
+        T: np.ndarray | None = None,
+        params: Params | None = None,
+        prev_top: np.ndarray | None = None,
+    ) -> Problem:
         """A Problem from array-likes, reshaped to the attributes' shapes (Lg, r, s, u_max, pi_star as
         documented on the class; T default all 1; params default Params(); prev_top default -1: none)."""
         r = np.asarray(r, dtype=float)

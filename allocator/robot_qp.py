@@ -12,6 +12,7 @@ i's top task m, its QP in z = [u (2), delta (M)] is
 implied by the bounds and left out). Its optimal value is the robot's cost
 c_i(m); the allocation search combines these costs exactly.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from functools import lru_cache
 import numpy as np
 import piqp
 
-from allocator.problem import Params
+from mrta.allocator.problem import Params
 
 # Feasibility and residual tolerance for accepting PIQP's answer; the solver
 # itself runs at PIQP_EPS_ABS so the objective is accurate far below 1e-6.
@@ -79,8 +80,9 @@ def _constraint_template(M: int, top: int, kappa: float) -> np.ndarray:
     return G
 
 
-def solve_robot_qp(Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray,
-                   top: int, params: Params, screened: bool = False) -> RobotQPResult:
+def solve_robot_qp(
+    Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray, top: int, params: Params, screened: bool = False
+) -> RobotQPResult:
     """c_i(top) and its minimiser. Shapes are checked here because PIQP crashes on bad ones.
 
     screened=True: the caller already ran screen_infeasible on this pair.

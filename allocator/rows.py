@@ -12,16 +12,15 @@ moving goal's feed-forward), psi_k the learned disturbance's hull vertices in
 state space. The minimum over the convex hull co{psi_k} is attained at a
 vertex, so it is a min over the given points.
 """
+
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
-
-from allocator.tasks import TaskSet, as_task_set
-from sim.kinds import RobotModel
-
+from mrta.allocator.tasks import TaskSet, as_task_set
+from mrta.sim.kinds import RobotModel
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 # 1/s. The default gain of the task rows: at 0.2 m/s a go-to-goal row
 # 2 d |w| >= gain d^2 is feasible up to d = 0.4 / gain = 5 m from the goal, so
@@ -78,7 +77,7 @@ class TeamTerms:
         self.drift = np.array([r[3] for r in robots], dtype=float).reshape(n, 2)
 
     @classmethod
-    def of(cls, models, states) -> "TeamTerms":
+    def of(cls, models, states) -> TeamTerms:
         return cls([robot_terms(m, x) for m, x in zip(models, states)])
 
 
@@ -110,7 +109,7 @@ def _values(model: RobotModel, x: np.ndarray, tasks: TaskSet, t: float | None):
 def task_values(model: RobotModel, x: np.ndarray, tasks, t: float | None = None):
     """h (M,), grad_p h (M, 2) and grad_x h (M, n) of every task at state x and time t.
 
-    tasks: a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) (allocator.tasks.as_task_set).
+    tasks: a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) (mrta.allocator.tasks.as_task_set).
     """
     return _values(model, x, as_task_set(tasks), t)[:3]
 
@@ -165,12 +164,15 @@ def team_pushes(models, states, psis) -> list:
     """output_disturbance per robot (None where psi is None or empty)."""
     if psis is None:
         return [None] * len(models)
-    return [output_disturbance(m, x, psi) if psi is not None and len(psi) else None
-            for m, x, psi in zip(models, states, psis)]
+    return [
+        output_disturbance(m, x, psi) if psi is not None and len(psi) else None
+        for m, x, psi in zip(models, states, psis)
+    ]
 
 
-def robot_rows(model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.ndarray | None = None,
-               t: float | None = None):
+def robot_rows(
+    model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.ndarray | None = None, t: float | None = None
+):
     """(Lg (M, 2), r (M,)) for one robot in output-velocity space at time t; psi (p, n) gives the robust rows (eq. (12))."""
     Lg, r = team_rows([model], [x], tasks, gamma, [psi], t)
     return Lg[0], r[0]
@@ -186,8 +188,17 @@ def team_values(models, states, tasks, t: float | None = None, terms: TeamTerms 
     return as_task_set(tasks).values(terms.points, t)
 
 
-def team_rows(models, states, tasks, gamma: Gamma, psis=None, t: float | None = None, values=None,
-              terms: TeamTerms | None = None, pushes=None):
+def team_rows(
+    models,
+    states,
+    tasks,
+    gamma: Gamma,
+    psis=None,
+    t: float | None = None,
+    values=None,
+    terms: TeamTerms | None = None,
+    pushes=None,
+):
     """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M), equal to robot_rows robot by robot.
 
     In output-point space: grad_x h . f(x) = grad_p h . (dp/dx f(x)), and the robust term is the

@@ -22,20 +22,28 @@ circle (the goal's centripetal turn), which beta integrates into a steady drift
 of s; evaluating at t[k] has no such term, and for static tasks both are the
 paper's formula.
 """
+
 from __future__ import annotations
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
-
-from allocator.rows import TeamTerms, rows_of, task_values, team_pushes, worst_push_terms
-from allocator.tasks import as_task_set
-from sim.kinds import RobotModel
+from mrta.allocator.rows import TeamTerms, rows_of, task_values, team_pushes, worst_push_terms
+from mrta.allocator.tasks import as_task_set
+from mrta.sim.kinds import RobotModel
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 BETA = 1.0  # default update rate beta_1, 1 / (unit of h = m^2): s falls by 0.1 per 0.1 m^2 of missed progress
 
 
-def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_now: np.ndarray,
-                 tasks, dt: float, psi_prev: np.ndarray | None = None, t: float | None = None,
-                 h_now: np.ndarray | None = None) -> np.ndarray:
+def progress_gap(
+    model: RobotModel,
+    x_prev: np.ndarray,
+    u_prev: np.ndarray,
+    x_now: np.ndarray,
+    tasks,
+    dt: float,
+    psi_prev: np.ndarray | None = None,
+    t: float | None = None,
+    h_now: np.ndarray | None = None,
+) -> np.ndarray:
     """dh_j for every task j: baseline without psi_prev, robust (eq. (14)-(15)) with it.
 
     t: the time of x_now (s), at which every h is evaluated (see the module docstring);
@@ -48,15 +56,25 @@ def progress_gap(model: RobotModel, x_prev: np.ndarray, u_prev: np.ndarray, x_no
     return progress_gaps([model], [x_prev], [u_prev], np.asarray(h_now)[None], tasks, dt, [psi_prev], t)[0]
 
 
-def progress_gaps(models, xs_prev, us_prev, h_now: np.ndarray, tasks, dt: float, psis_prev=None,
-                  t: float | None = None, terms_prev: TeamTerms | None = None, pushes_prev=None) -> np.ndarray:
+def progress_gaps(
+    models,
+    xs_prev,
+    us_prev,
+    h_now: np.ndarray,
+    tasks,
+    dt: float,
+    psis_prev=None,
+    t: float | None = None,
+    terms_prev: TeamTerms | None = None,
+    pushes_prev=None,
+) -> np.ndarray:
     """progress_gap for N robots at once: dh (N, M); h_now (N, M) at their states now and t.
 
     psis_prev: one Psi or None per robot (robust where given), or None (baseline for all).
-    terms_prev: allocator.rows.TeamTerms.of(models, xs_prev), pushes_prev: allocator.rows.team_pushes of
+    terms_prev: allocator.rows.TeamTerms.of(models, xs_prev), pushes_prev: mrta.allocator.rows.team_pushes of
     xs_prev and psis_prev, when the caller kept them from the last step.
     One task evaluation for the baseline robots' predicted states and one for the robust robots'
-    previous states (the same values robot by robot: allocator.tasks.TaskSet.values). The robust
+    previous states (the same values robot by robot: mrta.allocator.tasks.TaskSet.values). The robust
     prediction is in output-point space: grad_x h . xdot = grad_p h . p', p' = dp/dx g u + dp/dx f.
     """
     tasks = as_task_set(tasks)
@@ -74,8 +92,11 @@ def progress_gaps(models, xs_prev, us_prev, h_now: np.ndarray, tasks, dt: float,
         h, grad_p, _ = tasks.values(terms.points[sel], t)
         u = np.array([us_prev[i] for i in robust], dtype=float).reshape(len(robust), 2)
         p_dot = (terms.input_maps[sel] * u[:, None, :]).sum(-1) + terms.drift[sel]
-        pushes = [pushes_prev[i] for i in robust] if pushes_prev is not None else \
-            team_pushes([models[i] for i in robust], [terms.xs[i] for i in robust], [psis_prev[i] for i in robust])
+        pushes = (
+            [pushes_prev[i] for i in robust]
+            if pushes_prev is not None
+            else team_pushes([models[i] for i in robust], [terms.xs[i] for i in robust], [psis_prev[i] for i in robust])
+        )
         pred = h + dt * (grad_p * p_dot[:, None, :]).sum(-1) + dt * worst_push_terms(grad_p, pushes)
         dh[sel] = h_now[sel] - pred
     return dh

@@ -12,18 +12,19 @@ identical inputs: that is what makes the lock-step trace equal the embedded one.
 `RunStats` accumulates what `mrta.run.embedded.RunResult` reports (timings, solve
 times, solver statuses, safety-filter fallbacks) over the steps of a run.
 """
+
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
-from allocator.controller import AdaptiveAllocator, Decision
-from allocator.rows import TeamTerms
-from allocator.tasks import TaskSet
-from sim.kinds import heading
+from mrta.allocator.controller import AdaptiveAllocator, Decision
+from mrta.allocator.rows import TeamTerms
+from mrta.allocator.tasks import TaskSet
+from mrta.sim.kinds import heading
 
 # The parts of a step whose time a run reports (seconds summed over the run).
 TIMING_KEYS = ("learner_setup", "gp_predict", "miqp", "rows_and_update", "safety_filter", "world", "trace")
@@ -42,8 +43,9 @@ class StepOutput:
         return self.filter_info.get("status") != "ok"
 
 
-def trace_rows(k: int, t: float, ids: Sequence[str], models, states, decision: Decision, u_safe: np.ndarray,
-               tasks: TaskSet) -> list:
+def trace_rows(
+    k: int, t: float, ids: Sequence[str], models, states, decision: Decision, u_safe: np.ndarray, tasks: TaskSet
+) -> list:
     """The trace rows of one step (DESIGN.md sec. 3, mrta/run/trace.py); energy is V of the held task at t."""
     # Python floats once per array (tolist gives the same values float() does).
     s_keys = [f"s_{tid}" for tid in tasks.ids]
@@ -61,18 +63,32 @@ def trace_rows(k: int, t: float, ids: Sequence[str], models, states, decision: D
     for i, (rid, model, x) in enumerate(zip(ids, models, states)):
         p, m, u, w = p_l[i], tops[i], u_l[i], w_l[i]
         xl = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
-        row = {"step": k, "t": t, "robot": rid, "kind": model.kind, "x": xl[0], "y": xl[1],
-               "theta": heading(model, xl), "px": p[0], "py": p[1],
-               "task": task_ids[m] if m >= 0 else "",
-               "energy": energy[i][m] if m >= 0 else 0.0,
-               "u1": u[0], "u2": u[1], "wx": w[0], "wy": w[1], "solver": status}
+        row = {
+            "step": k,
+            "t": t,
+            "robot": rid,
+            "kind": model.kind,
+            "x": xl[0],
+            "y": xl[1],
+            "theta": heading(model, xl),
+            "px": p[0],
+            "py": p[1],
+            "task": task_ids[m] if m >= 0 else "",
+            "energy": energy[i][m] if m >= 0 else 0.0,
+            "u1": u[0],
+            "u2": u[1],
+            "wx": w[0],
+            "wy": w[1],
+            "solver": status,
+        }
         row.update(zip(s_keys, s_l[i]))
         rows.append(row)
     return rows
 
 
-def team_step(allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Sequence[str], models, states,
-              psis) -> StepOutput:
+def team_step(
+    allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Sequence[str], models, states, psis
+) -> StepOutput:
     """Step k (time t, s) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None.
 
     `safety` is a filter from sim.safety.create_safety_filter. The allocator's
@@ -87,8 +103,12 @@ def team_step(allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Seque
     allocator.commit(ids, u_safe)
     rows = trace_rows(k, t, ids, models, states, decision, u_safe, allocator.config.tasks)
     t3 = time.perf_counter()
-    timing = {"miqp": decision.solve_time, "rows_and_update": (t1 - t0) - decision.solve_time,
-              "safety_filter": t2 - t1, "trace": t3 - t2}
+    timing = {
+        "miqp": decision.solve_time,
+        "rows_and_update": (t1 - t0) - decision.solve_time,
+        "safety_filter": t2 - t1,
+        "trace": t3 - t2,
+    }
     return StepOutput(decision, np.asarray(u_safe), info, rows, timing)
 
 

@@ -8,24 +8,30 @@ file integrates the unicycles itself. Swap the integration for
 
     python examples/library_loop.py
 """
+
 import numpy as np
 
-from allocator import AdaptiveAllocator, TeamConfig
-from sim import Unicycle, pose_filter, safety_filter
+from mrta.allocator import AdaptiveAllocator, TeamConfig
+from mrta.sim import Unicycle, pose_filter, safety_filter
 
 DT = 0.033  # s, the control period (the Robotarium's)
 STEPS = 3636  # 120 s, as the paper's experiments
 
-config = TeamConfig.go_to_goal([[1.2, 0.6], [1.2, -0.6], [-1.2, 0.6], [-1.2, -0.6]],
-                               task_ids=["ne", "se", "nw", "sw"], dt=DT)
+config = TeamConfig.go_to_goal(
+    [[1.2, 0.6], [1.2, -0.6], [-1.2, 0.6], [-1.2, -0.6]], task_ids=["ne", "se", "nw", "sw"], dt=DT
+)
 robot = Unicycle()  # the same model for every robot; a list gives one per robot
 allocator = AdaptiveAllocator(config)
 certificate = pose_filter(safety_filter(), robot)  # inputs (2, N), poses (3, N) -> inputs
 
-poses = np.array([[-0.45, -0.15, 0.15, 0.45],  # x, m
-                  [0.0, 0.0, 0.0, 0.0],        # y, m
-                  [0.0, 1.5, -1.5, 3.1]])      # theta, rad
-for k in range(STEPS):
+poses = np.array(
+    [
+        [-0.45, -0.15, 0.15, 0.45],  # x, m
+        [0.0, 0.0, 0.0, 0.0],  # y, m
+        [0.0, 1.5, -1.5, 3.1],
+    ]
+)  # theta, rad
+for _k in range(STEPS):
     inputs = allocator.step_poses(poses, robot, safety=certificate)  # rows v (m/s), omega (rad/s)
     v, omega = inputs
     poses = poses + DT * np.array([v * np.cos(poses[2]), v * np.sin(poses[2]), omega])

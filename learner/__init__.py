@@ -1,6 +1,6 @@
 """Learning the robots' disturbances with Gaussian processes (an algorithm core).
 
-    from learner import OnlineLearner, DisturbanceGP, GPConfig
+    from mrta.learner import OnlineLearner, DisturbanceGP, GPConfig
 
 `DisturbanceGP` is one robot's model (fit on states and labels, `psi(x)` the
 hull vertices the robust rows use); `OnlineLearner` keeps a bounded sample
@@ -9,13 +9,19 @@ buffer and a model per robot (or per kind) and refits as samples arrive;
 `SteppedLearner` schedules them by control step (deterministic). Names are
 imported lazily (scikit-learn takes a second to import).
 """
+
 from importlib import import_module
 
 _EXPORTS = {
-    "OnlineLearner": "learner.online", "PsiEstimate": "learner.online",
-    "DisturbanceGP": "learner.gp", "GPConfig": "learner.gp", "load_model": "learner.gp",
-    "save_model": "learner.gp", "residual_label": "learner.dataset",
-    "AsyncRefitter": "learner.refit", "SteppedLearner": "learner.refit",
+    "OnlineLearner": "mrta.learner.online",
+    "PsiEstimate": "mrta.learner.online",
+    "DisturbanceGP": "mrta.learner.gp",
+    "GPConfig": "mrta.learner.gp",
+    "load_model": "mrta.learner.gp",
+    "save_model": "mrta.learner.gp",
+    "residual_label": "mrta.learner.dataset",
+    "AsyncRefitter": "mrta.learner.refit",
+    "SteppedLearner": "mrta.learner.refit",
 }
 __all__ = sorted(_EXPORTS)
 

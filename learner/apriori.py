@@ -7,6 +7,7 @@ train its DisturbanceGP. With share="kind" the drives of all robots of a kind
 fill one buffer (in robot order) and train one model, which serves them all.
 The team's models are stored in one .npz ("bundle") keyed by robot id; `team_models` caches bundles by a hash of what defines them.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -17,16 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.dataset import SampleBuffer, residual_label
-from learner.gp import DisturbanceGP, GPConfig, model_from_bytes, model_to_bytes
-from sim.world import Arena, World
+from mrta.learner.dataset import SampleBuffer, residual_label
+from mrta.learner.gp import DisturbanceGP, GPConfig, model_from_bytes, model_to_bytes
+from mrta.sim.world import Arena, World
 
 BUNDLE_VERSION = 1
 WAYPOINT_GAIN = 1.0  # 1/s, proportional go-to-waypoint law of the collection drive
 
 
-def waypoint_drive(model, world: World, low, high, rng: np.random.Generator, dt: float, steps: int,
-                   keep_in: Arena | None = None):
+def waypoint_drive(
+    model, world: World, low, high, rng: np.random.Generator, dt: float, steps: int, keep_in: Arena | None = None
+):
     """Robot 0 of `world` drives to random waypoints drawn in the box [low, high] (the next one once within
     5 cm), its output point at most at the model's speed limit; with `keep_in`, it heads back to the middle
     whenever it is pushed within 0.1 m of that arena's walls. Yields (its state before the step, World's step)."""
@@ -43,8 +45,16 @@ def waypoint_drive(model, world: World, low, high, rng: np.random.Generator, dt:
         yield x, world.step(model.input_from_output_velocity(x, w)[None, :], dt)
 
 
-def collect_samples(model, regions, steps: int, seed: int, dt: float, capacity: int,
-                    arena: Arena = Arena(), buffer: SampleBuffer | None = None) -> SampleBuffer:
+def collect_samples(
+    model,
+    regions,
+    steps: int,
+    seed: int,
+    dt: float,
+    capacity: int,
+    arena: Arena = Arena(),
+    buffer: SampleBuffer | None = None,
+) -> SampleBuffer:
     """Drive one robot through random waypoints for `steps` steps and keep its labelled samples
     (in `buffer` if given, else a new one of `capacity`)."""
     rng = np.random.default_rng(seed)
@@ -58,8 +68,19 @@ def collect_samples(model, regions, steps: int, seed: int, dt: float, capacity: 
     return buffer
 
 
-def train_team(ids, models, regions, *, steps: int, seed: int, dt: float, capacity: int,
-               k_c: float, d_max: float, share: str = "robot") -> dict:
+def train_team(
+    ids,
+    models,
+    regions,
+    *,
+    steps: int,
+    seed: int,
+    dt: float,
+    capacity: int,
+    k_c: float,
+    d_max: float,
+    share: str = "robot",
+) -> dict:
     """{robot id: fitted DisturbanceGP}, one collection drive per robot (seed + index).
 
     share="robot": one model per robot from its own drive; "kind": one per kind from the
@@ -68,11 +89,12 @@ def train_team(ids, models, regions, *, steps: int, seed: int, dt: float, capaci
     names = [rid if share == "robot" else model.kind for rid, model in zip(ids, models)]
     buffers, kinds = {}, {}
     for k, (name, model) in enumerate(zip(names, models)):
-        buffers[name] = collect_samples(model, regions, steps, seed + 1000 * k, dt, capacity,
-                                        buffer=buffers.get(name))
+        buffers[name] = collect_samples(model, regions, steps, seed + 1000 * k, dt, capacity, buffer=buffers.get(name))
         kinds[name] = model.kind
-    fitted = {name: DisturbanceGP(GPConfig(kind=kinds[name], k_c=k_c, d_max=d_max, random_state=seed))
-              .fit(buf.X, buf.Y) for name, buf in buffers.items()}
+    fitted = {
+        name: DisturbanceGP(GPConfig(kind=kinds[name], k_c=k_c, d_max=d_max, random_state=seed)).fit(buf.X, buf.Y)
+        for name, buf in buffers.items()
+    }
     return {rid: fitted[name] for rid, name in zip(ids, names)}
 
 
@@ -100,8 +122,9 @@ def load_bundle(path) -> dict:
             meta = json.loads(bytes(data["meta"]).decode())
             if meta.get("version") != BUNDLE_VERSION:
                 raise ValueError(f"{path}: bundle version {meta.get('version')}, expected {BUNDLE_VERSION}")
-            return {rid: model_from_bytes(bytes(data[f"robot:{rid}"]), source=f"{path}:{rid}")
-                    for rid in meta["robots"]}
+            return {
+                rid: model_from_bytes(bytes(data[f"robot:{rid}"]), source=f"{path}:{rid}") for rid in meta["robots"]
+            }
     except (KeyError, json.JSONDecodeError, OSError, EOFError) as exc:
         if isinstance(exc, FileNotFoundError):
             raise
@@ -112,12 +135,33 @@ def cache_dir() -> Path:
     return Path(os.environ.get("MRTA_CACHE", Path.home() / ".cache" / "mrta"))
 
 
-def team_models(ids, models, regions, *, steps: int, seed: int, dt: float, capacity: int,
-                k_c: float, d_max: float, share: str = "robot", cache: bool = True) -> dict:
+def team_models(
+    ids,
+    models,
+    regions,
+    *,
+    steps: int,
+    seed: int,
+    dt: float,
+    capacity: int,
+    k_c: float,
+    d_max: float,
+    share: str = "robot",
+    cache: bool = True,
+) -> dict:
     """train_team, cached on disk by everything that determines the result."""
-    spec = {"v": BUNDLE_VERSION, "ids": list(ids), "kinds": [m.kind for m in models],
-            "regions": [repr(r) for r in regions], "steps": steps, "seed": seed, "dt": dt,
-            "capacity": capacity, "k_c": k_c, "d_max": d_max}
+    spec = {
+        "v": BUNDLE_VERSION,
+        "ids": list(ids),
+        "kinds": [m.kind for m in models],
+        "regions": [repr(r) for r in regions],
+        "steps": steps,
+        "seed": seed,
+        "dt": dt,
+        "capacity": capacity,
+        "k_c": k_c,
+        "d_max": d_max,
+    }
     if share != "robot":  # the per-robot key stays as it was: existing caches stay valid
         spec["share"] = share
     key = json.dumps(spec, sort_keys=True)
@@ -127,8 +171,9 @@ def team_models(ids, models, regions, *, steps: int, seed: int, dt: float, capac
             return load_bundle(path)
         except ValueError:
             pass  # a damaged cache entry is rebuilt
-    trained = train_team(ids, models, regions, steps=steps, seed=seed, dt=dt, capacity=capacity,
-                         k_c=k_c, d_max=d_max, share=share)
+    trained = train_team(
+        ids, models, regions, steps=steps, seed=seed, dt=dt, capacity=capacity, k_c=k_c, d_max=d_max, share=share
+    )
     if cache:
         save_bundle(trained, path)
     return trained

@@ -29,14 +29,15 @@ Deterministic: a pure function of the insertion sequence. Cost: O(capacity) per
 sample, O(capacity^2) for a re-thin, which happens at most once per
 (capacity - size after thinning) new samples.
 """
+
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from learner.gp import features
-from sim.kinds import RobotModel, robot_kind
+from mrta.learner.gp import features
+from mrta.sim.kinds import RobotModel, robot_kind
 
 
 def residual_label(model: RobotModel, x: np.ndarray, u: np.ndarray, xdot: np.ndarray) -> np.ndarray:
@@ -59,18 +60,23 @@ def _sqdist(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 class SampleBuffer:
     """At most `capacity` (state, label) pairs, kept as an r-net in feature space."""
 
-    def __init__(self, n_state: int, capacity: int = 200,
-                 featurize: Callable[[np.ndarray], np.ndarray] | None = None,
-                 min_spacing: float = 0.01, growth: float = 1.25):
+    def __init__(
+        self,
+        n_state: int,
+        capacity: int = 200,
+        featurize: Callable[[np.ndarray], np.ndarray] | None = None,
+        min_spacing: float = 0.01,
+        growth: float = 1.25,
+    ):
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         if not (min_spacing > 0 and growth > 1):
             raise ValueError(f"need min_spacing > 0 and growth > 1, got {min_spacing}, {growth}")
         self.n_state, self.capacity, self.growth = n_state, capacity, growth
-        self.spacing = float(min_spacing)   # r, in feature units (m, and unitless cos/sin)
+        self.spacing = float(min_spacing)  # r, in feature units (m, and unitless cos/sin)
         self._featurize = featurize if featurize is not None else (lambda x: np.array(x, float))
         n_feat = np.shape(self._featurize(np.zeros(n_state)))[-1]
-        self._X = np.zeros((capacity + 1, n_state))   # one spare row for the overflow
+        self._X = np.zeros((capacity + 1, n_state))  # one spare row for the overflow
         self._Y = np.zeros((capacity + 1, n_state))
         self._Z = np.zeros((capacity + 1, n_feat))
         self._age = np.zeros(capacity + 1, dtype=np.int64)
@@ -78,7 +84,7 @@ class SampleBuffer:
         self._offered = 0
 
     @classmethod
-    def for_kind(cls, kind: str, capacity: int = 200, **kw) -> "SampleBuffer":
+    def for_kind(cls, kind: str, capacity: int = 200, **kw) -> SampleBuffer:
         """A buffer on the GP's own features (heading as cos/sin: theta = +-pi coincide)."""
         return cls(robot_kind(kind).n_state, capacity, lambda x: features(kind, x), **kw)
 
@@ -88,16 +94,16 @@ class SampleBuffer:
     @property
     def X(self) -> np.ndarray:
         """Stored states (n, n_state), oldest first."""
-        return self._X[:self._n].copy()
+        return self._X[: self._n].copy()
 
     @property
     def Y(self) -> np.ndarray:
-        return self._Y[:self._n].copy()
+        return self._Y[: self._n].copy()
 
     @property
     def ages(self) -> np.ndarray:
         """Insertion index (0, 1, ... over all offered samples) of each stored sample."""
-        return self._age[:self._n].copy()
+        return self._age[: self._n].copy()
 
     @property
     def n_offered(self) -> int:
@@ -119,7 +125,7 @@ class SampleBuffer:
         age = self._offered
         self._offered += 1
         n = self._n
-        if n and _sqdist(self._Z[:n], z).min() < self.spacing ** 2:
+        if n and _sqdist(self._Z[:n], z).min() < self.spacing**2:
             return False
         self._X[n], self._Y[n], self._Z[n], self._age[n] = x, y, z, age
         self._n = n + 1
@@ -139,10 +145,10 @@ class SampleBuffer:
         while self._n > self.capacity:
             # Grow r at least to the closest pair, so each round removes something.
             self.spacing = max(self.spacing * self.growth, np.sqrt(D.min()) * (1 + 1e-9))
-            r2 = self.spacing ** 2
+            r2 = self.spacing**2
             keep = np.zeros(n, dtype=bool)
             gone = np.zeros(n, dtype=bool)
-            for i in range(n):               # storage order is oldest first
+            for i in range(n):  # storage order is oldest first
                 if not gone[i]:
                     keep[i] = True
                     gone |= D[i] < r2

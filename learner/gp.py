@@ -22,11 +22,12 @@ states stays with numpy's matrix products. The two agree to rounding (tested).
 Models are immutable: fit() returns a new model, so a learner can keep serving the
 old one while the next is fitted, and swap atomically.
 """
+
 from __future__ import annotations
 
 import io
-import math
 import json
+import math
 import os
 import tempfile
 import warnings
@@ -43,7 +44,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from sim.kinds import ROBOT_KINDS, robot_kind
+from mrta.sim.kinds import ROBOT_KINDS, robot_kind
 
 FORMAT = "mrta.learner.DisturbanceGP"
 VERSION = 1
@@ -69,14 +70,14 @@ class GPConfig:
     The amplitude hyperparameter carries the scale instead.
     """
 
-    kind: str = "unicycle"     # the robot kind: "unicycle" | "single_integrator"
-    k_c: float = 2.0            # box half-width in standard deviations (2 ~ 95%)
-    d_max: float = 0.10         # |psi|_inf cap (paper: 0.10)
-    amplitude: float = 1e-3     # initial signal variance, (0.03 m/s)^2
+    kind: str = "unicycle"  # the robot kind: "unicycle" | "single_integrator"
+    k_c: float = 2.0  # box half-width in standard deviations (2 ~ 95%)
+    d_max: float = 0.10  # |psi|_inf cap (paper: 0.10)
+    amplitude: float = 1e-3  # initial signal variance, (0.03 m/s)^2
     amplitude_bounds: tuple[float, float] = (1e-8, 10.0)  # of the optimiser, (m/s)^2
-    length_scale: float = 0.5   # initial RBF length scale (features are m and unitless)
+    length_scale: float = 0.5  # initial RBF length scale (features are m and unitless)
     length_scale_bounds: tuple[float, float] = (0.05, 30.0)  # 0.05 m ~ half a robot
-    noise: float = 1e-4         # initial label-noise variance
+    noise: float = 1e-4  # initial label-noise variance
     noise_bounds: tuple[float, float] = (1e-8, 1.0)  # of the optimiser, (m/s)^2
     n_restarts_optimizer: int = 1  # cold fits only; warm refits start from the last optimum
     random_state: int = 0  # seed of the optimiser's restarts
@@ -116,9 +117,9 @@ class GPConfig:
 def make_kernel(cfg: GPConfig):
     """ConstantKernel * RBF(anisotropic) + WhiteKernel. theta = log [amp, l_1..l_F, noise]."""
     ls = np.full(ROBOT_KINDS[cfg.kind].n_features, cfg.length_scale)
-    return (ConstantKernel(cfg.amplitude, cfg.amplitude_bounds)
-            * RBF(ls, cfg.length_scale_bounds)
-            + WhiteKernel(cfg.noise, cfg.noise_bounds))
+    return ConstantKernel(cfg.amplitude, cfg.amplitude_bounds) * RBF(ls, cfg.length_scale_bounds) + WhiteKernel(
+        cfg.noise, cfg.noise_bounds
+    )
 
 
 def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
@@ -130,29 +131,29 @@ def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
     computed once and K^-1 comes from LAPACK potri. This is where fit time goes.
     """
     n, F = Z.shape
-    dsq = (Z.T[:, :, None] - Z.T[:, None, :]) ** 2            # (F, n, n), fixed
+    dsq = (Z.T[:, :, None] - Z.T[:, None, :]) ** 2  # (F, n, n), fixed
     dsq_flat = dsq.reshape(F, -1)
     diag = np.diag_indices(n)
     const = 0.5 * n * np.log(2 * np.pi)
 
     def lml(theta):
         hp = np.exp(theta)
-        amp, ls2, noise = hp[0], hp[1:F + 1] ** 2, hp[F + 1]
+        amp, ls2, noise = hp[0], hp[1 : F + 1] ** 2, hp[F + 1]
         Ks = amp * np.exp(-0.5 * np.tensordot(1.0 / ls2, dsq, axes=1))  # signal part
         K = Ks.copy()
         K[diag] += noise + _JITTER
         try:
             L = cholesky(K, lower=True, check_finite=False)
         except np.linalg.LinAlgError:
-            return -np.inf, np.zeros_like(theta)   # as sklearn: reject this theta
+            return -np.inf, np.zeros_like(theta)  # as sklearn: reject this theta
         a = cho_solve((L, True), y, check_finite=False)
         Kinv = dpotri(L, lower=1)[0]
         Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
-        W = np.outer(a, a) - Kinv          # d lml / dK = W / 2
+        W = np.outer(a, a) - Kinv  # d lml / dK = W / 2
         M = W * Ks
         grad = np.empty(F + 2)
         grad[0] = 0.5 * M.sum()
-        grad[1:F + 1] = 0.5 * (dsq_flat @ M.ravel()) / ls2
+        grad[1 : F + 1] = 0.5 * (dsq_flat @ M.ravel()) / ls2
         grad[F + 1] = 0.5 * noise * np.trace(W)
         return -0.5 * y @ a - np.log(np.diag(L)).sum() - const, grad
 
@@ -161,12 +162,15 @@ def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
 
 def _lbfgs(lml):
     """An optimizer for GaussianProcessRegressor that minimises our -lml, not sklearn's."""
+
     def optimizer(obj_func, initial_theta, bounds):
         def neg(t):
             v, g = lml(t)
             return -v, -g
+
         res = minimize(neg, initial_theta, method="L-BFGS-B", jac=True, bounds=bounds)
         return res.x, res.fun
+
     return optimizer
 
 
@@ -194,25 +198,29 @@ def box_corners(mu: np.ndarray, sigma: np.ndarray, k_c: float, d_max: float) -> 
 class Posterior:
     """Plain arrays for fast prediction, D = state dims, n = samples, F = features."""
 
-    inv_ls: np.ndarray   # (D, 1, F) 1 / length scales
-    XsT: np.ndarray      # (D, F, n) training features * inv_ls, transposed
-    logk0: np.ndarray    # (D, 1, n) log(amp) - |scaled training feature|^2 / 2
-    amp: np.ndarray      # (D, 1) signal variance
-    noise: np.ndarray    # (D, 1) label-noise variance
-    A: np.ndarray        # (D, n, n+1) [alpha | (L^-1)^T], alpha = K^-1 y, L = chol(K)
+    inv_ls: np.ndarray  # (D, 1, F) 1 / length scales
+    XsT: np.ndarray  # (D, F, n) training features * inv_ls, transposed
+    logk0: np.ndarray  # (D, 1, n) log(amp) - |scaled training feature|^2 / 2
+    amp: np.ndarray  # (D, 1) signal variance
+    noise: np.ndarray  # (D, 1) label-noise variance
+    A: np.ndarray  # (D, n, n+1) [alpha | (L^-1)^T], alpha = K^-1 y, L = chol(K)
 
 
 def posterior_from_fit(Z: np.ndarray, theta: np.ndarray, L: np.ndarray, alpha: np.ndarray) -> Posterior:
     """Pack a fitted GP; Z (n, F), theta (D, F+2), L (D, n, n), alpha (D, n)."""
     n, F = Z.shape
     hp = np.exp(theta)
-    inv_ls = 1.0 / hp[:, 1:F + 1]
-    Xs = Z[None] * inv_ls[:, None, :]                              # (D, n, F)
+    inv_ls = 1.0 / hp[:, 1 : F + 1]
+    Xs = Z[None] * inv_ls[:, None, :]  # (D, n, F)
     LinvT = np.stack([solve_triangular(Ld, np.eye(n), lower=True).T for Ld in L])
     return Posterior(
-        inv_ls=inv_ls[:, None, :], XsT=np.ascontiguousarray(Xs.transpose(0, 2, 1)),
+        inv_ls=inv_ls[:, None, :],
+        XsT=np.ascontiguousarray(Xs.transpose(0, 2, 1)),
         logk0=(np.log(hp[:, 0])[:, None] - 0.5 * (Xs * Xs).sum(-1))[:, None, :],
-        amp=hp[:, :1], noise=hp[:, F + 1:], A=np.concatenate([alpha[:, :, None], LinvT], axis=2))
+        amp=hp[:, :1],
+        noise=hp[:, F + 1 :],
+        A=np.concatenate([alpha[:, :, None], LinvT], axis=2),
+    )
 
 
 def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = True):
@@ -225,9 +233,9 @@ def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = Tru
     1e-8 we test), then [mean | v] = k* [alpha | L^-T] in one pass over the
     (n, n) factor, which is what bounds the cost: it is read once per dim per call.
     """
-    Zs = Z[None, :, :] * post.inv_ls                               # (D, B, F)
+    Zs = Z[None, :, :] * post.inv_ls  # (D, B, F)
     k = np.exp(np.matmul(Zs, post.XsT) - 0.5 * (Zs * Zs).sum(-1)[:, :, None] + post.logk0)
-    mv = np.matmul(k, post.A)                                      # (D, B, n+1)
+    mv = np.matmul(k, post.A)  # (D, B, n+1)
     v = mv[:, :, 1:]
     var = post.amp - (v * v).sum(-1)
     if include_noise:
@@ -291,9 +299,9 @@ class DisturbanceGP:
 
     def __init__(self, config: GPConfig | None = None):
         self.config = config if config is not None else GPConfig()
-        self.X = np.zeros((0, self.config.n_state))   # training states
-        self.Y = np.zeros((0, self.config.n_state))   # training labels
-        self.theta: np.ndarray | None = None           # (D, F+2) log hyperparameters
+        self.X = np.zeros((0, self.config.n_state))  # training states
+        self.Y = np.zeros((0, self.config.n_state))  # training labels
+        self.theta: np.ndarray | None = None  # (D, F+2) log hyperparameters
         self.sklearn_models: tuple[GaussianProcessRegressor, ...] = ()  # reference only
         self._post: Posterior | None = None
 
@@ -308,7 +316,7 @@ class DisturbanceGP:
         return self.X.shape[0]
 
     # -- fitting ---------------------------------------------------------------------
-    def fit(self, X: np.ndarray, Y: np.ndarray, *, optimize: bool = True) -> "DisturbanceGP":
+    def fit(self, X: np.ndarray, Y: np.ndarray, *, optimize: bool = True) -> DisturbanceGP:
         """A new model trained on states X (n, n_state), labels Y (n, n_state).
 
         optimize=True: maximise the marginal likelihood, warm-started from this
@@ -332,10 +340,13 @@ class DisturbanceGP:
                 thetas.append(start.theta)
                 continue
             gpr = GaussianProcessRegressor(
-                kernel=start, normalize_y=False, alpha=_JITTER,
+                kernel=start,
+                normalize_y=False,
+                alpha=_JITTER,
                 optimizer=_lbfgs(log_marginal_likelihood(Z, Y[:, d])),
                 n_restarts_optimizer=cfg.n_restarts_optimizer if self.theta is None else 0,
-                random_state=cfg.random_state)
+                random_state=cfg.random_state,
+            )
             with warnings.catch_warnings():
                 # A hyperparameter at its bound is expected (e.g. amplitude -> lower
                 # bound on a dimension with no disturbance); not worth a warning.
@@ -351,13 +362,13 @@ class DisturbanceGP:
         single = x.ndim == 1
         Xq = x[None] if single else x
         if Xq.ndim != 2 or Xq.shape[1] != self.config.n_state:
-            raise ValueError(f"state must have shape ({self.config.n_state},) or "
-                             f"(B, {self.config.n_state}), got {x.shape}")
+            raise ValueError(
+                f"state must have shape ({self.config.n_state},) or (B, {self.config.n_state}), got {x.shape}"
+            )
         if self._post is None:
             mu = sd = np.zeros(Xq.shape)
         else:
-            mu, sd = posterior_mean_std(self._post, features(self.config.kind, Xq),
-                                        self.config.sigma_includes_noise)
+            mu, sd = posterior_mean_std(self._post, features(self.config.kind, Xq), self.config.sigma_includes_noise)
         return (mu[0], sd[0]) if single else (mu, sd)
 
     def psi(self, x: np.ndarray) -> np.ndarray:
@@ -369,8 +380,19 @@ class DisturbanceGP:
         cfg = self.config
         if x.shape == (cfg.n_state,) and self._post is not None and np.isfinite(x).all():
             p = self._post
-            return _psi_one(features(cfg.kind, x), p.inv_ls, p.XsT, p.logk0, p.amp, p.noise, p.A,
-                            cfg.sigma_includes_noise, float(cfg.k_c), float(cfg.d_max), corner_signs(cfg.n_state))
+            return _psi_one(
+                features(cfg.kind, x),
+                p.inv_ls,
+                p.XsT,
+                p.logk0,
+                p.amp,
+                p.noise,
+                p.A,
+                cfg.sigma_includes_noise,
+                float(cfg.k_c),
+                float(cfg.d_max),
+                corner_signs(cfg.n_state),
+            )
         mu, sd = self.box(x)
         return box_corners(mu, sd, cfg.k_c, cfg.d_max)
 
@@ -392,13 +414,13 @@ def _build(cfg: GPConfig, X: np.ndarray, Y: np.ndarray, theta: np.ndarray) -> Di
     base = make_kernel(cfg)
     gprs = []
     for d in range(cfg.n_state):
-        gpr = GaussianProcessRegressor(kernel=base.clone_with_theta(theta[d]), optimizer=None,
-                                       normalize_y=False, alpha=_JITTER)
+        gpr = GaussianProcessRegressor(
+            kernel=base.clone_with_theta(theta[d]), optimizer=None, normalize_y=False, alpha=_JITTER
+        )
         gprs.append(gpr.fit(Z, Y[:, d]))
     m.X, m.Y, m.theta = X.copy(), Y.copy(), np.array(theta, dtype=float)
     m.sklearn_models = tuple(gprs)
-    m._post = posterior_from_fit(Z, m.theta, np.stack([g.L_ for g in gprs]),
-                                   np.stack([g.alpha_ for g in gprs]))
+    m._post = posterior_from_fit(Z, m.theta, np.stack([g.L_ for g in gprs]), np.stack([g.alpha_ for g in gprs]))
     return m
 
 
@@ -409,9 +431,15 @@ _FIELDS = {"format", "version", "config", "X", "Y", "theta"}
 def model_to_bytes(model: DisturbanceGP) -> bytes:
     theta = model.theta if model.theta is not None else np.zeros((0, model.config.n_theta))
     buf = io.BytesIO()
-    np.savez(buf, format=np.array(FORMAT), version=np.array(VERSION),
-             config=np.array(json.dumps(asdict(model.config), sort_keys=True)),
-             X=model.X, Y=model.Y, theta=theta)
+    np.savez(
+        buf,
+        format=np.array(FORMAT),
+        version=np.array(VERSION),
+        config=np.array(json.dumps(asdict(model.config), sort_keys=True)),
+        X=model.X,
+        Y=model.Y,
+        theta=theta,
+    )
     return buf.getvalue()
 
 
@@ -424,16 +452,14 @@ def model_from_bytes(data: bytes, source: str = "model") -> DisturbanceGP:
         raise ValueError(f"{source}: not a readable .npz file ({type(e).__name__}: {e})") from None
     if set(arr) != _FIELDS:
         missing, extra = sorted(_FIELDS - set(arr)), sorted(set(arr) - _FIELDS)
-        raise ValueError(f"{source}: not a {FORMAT} file (missing fields {missing}, "
-                         f"unexpected fields {extra})")
+        raise ValueError(f"{source}: not a {FORMAT} file (missing fields {missing}, unexpected fields {extra})")
     fmt = str(arr["format"]) if arr["format"].dtype.kind == "U" else None
     if fmt != FORMAT:
         raise ValueError(f"{source}: format tag is {fmt!r}, expected {FORMAT!r}")
     if arr["version"].shape != () or arr["version"].dtype.kind not in "iu":
         raise ValueError(f"{source}: version field must be an integer scalar")
     if int(arr["version"]) != VERSION:
-        raise ValueError(f"{source}: unsupported version {int(arr['version'])} "
-                         f"(this code reads version {VERSION})")
+        raise ValueError(f"{source}: unsupported version {int(arr['version'])} (this code reads version {VERSION})")
     try:
         raw = json.loads(str(arr["config"]))
         known = {f.name for f in fields(GPConfig)}
@@ -445,12 +471,14 @@ def model_from_bytes(data: bytes, source: str = "model") -> DisturbanceGP:
     X, Y, theta = arr["X"], arr["Y"], arr["theta"]
     for name, a in (("X", X), ("Y", Y), ("theta", theta)):
         if a.dtype.kind != "f" or a.ndim != 2 or not np.isfinite(a).all():
-            raise ValueError(f"{source}: field {name} must be a finite 2-D float array, "
-                             f"got dtype {a.dtype}, shape {a.shape}")
+            raise ValueError(
+                f"{source}: field {name} must be a finite 2-D float array, got dtype {a.dtype}, shape {a.shape}"
+            )
     n = cfg.n_state
     if X.shape[1] != n or Y.shape != X.shape:
-        raise ValueError(f"{source}: X and Y must both have shape (n, {n}) for a {cfg.kind}, "
-                         f"got {X.shape} and {Y.shape}")
+        raise ValueError(
+            f"{source}: X and Y must both have shape (n, {n}) for a {cfg.kind}, got {X.shape} and {Y.shape}"
+        )
     want = (0 if X.shape[0] == 0 else n, cfg.n_theta)
     if theta.shape != want:
         raise ValueError(f"{source}: theta has shape {theta.shape}, expected {want}")
@@ -475,6 +503,6 @@ def save_model(model: DisturbanceGP, path: str | os.PathLike) -> None:
 
 def load_model(path: str | os.PathLike) -> DisturbanceGP:
     """The model saved at `path` (FileNotFoundError if missing, ValueError naming the file if damaged)."""
-    with open(path, "rb") as f:   # a missing file stays FileNotFoundError
+    with open(path, "rb") as f:  # a missing file stays FileNotFoundError
         data = f.read()
     return model_from_bytes(data, source=os.fspath(path))

@@ -20,10 +20,10 @@ the embedded run's own, and the payload's x is the float64 state the agent sent,
 bit-identical to the embedded run's at the same state (the lock-step equivalence of the
 distributed system relies on it). model_version stays 0.
 
-Online mode: starts from no data (zero disturbance); learner.online.OnlineLearner holds the
-samples and models, learner.refit runs the fits on background threads.
+Online mode: starts from no data (zero disturbance); mrta.learner.online.OnlineLearner holds the
+samples and models, mrta.learner.refit runs the fits on background threads.
 - Lock-step (default): the states follow the deterministic step schedule of the embedded run
-  (learner.refit.SteppedLearner, the scenario's [learner] refit_delay, or --refit-delay): the
+  (mrta.learner.refit.SteppedLearner, the scenario's [learner] refit_delay, or --refit-delay): the
   state of step k >= 1 carries the sample of the interval k-1 -> k; a refit started at step k
   (from the samples up to step k) answers the states of steps >= k + d, and the answer to a
   state of step k waits for the refits due by then (the allocator waits for a lock-step Psi up
@@ -43,6 +43,7 @@ samples and models, learner.refit runs the fits on background threads.
   and logs one `stats {json}` line on stderr: Psi published, drops by reason,
   receive-to-publish latency with and without a fit running, fit times.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -72,9 +73,16 @@ class _Latency:
         out = {}
         for name, d in (("idle", self.idle), ("during_fit", self.fitting)):
             a = np.array(d) * 1e3
-            out[name] = ({"n": int(a.size), "median_ms": round(float(np.median(a)), 4),
-                          "p99_ms": round(float(np.percentile(a, 99)), 4), "max_ms": round(float(a.max()), 4)}
-                         if a.size else {"n": 0})
+            out[name] = (
+                {
+                    "n": int(a.size),
+                    "median_ms": round(float(np.median(a)), 4),
+                    "p99_ms": round(float(np.percentile(a, 99)), 4),
+                    "max_ms": round(float(a.max()), 4),
+                }
+                if a.size
+                else {"n": 0}
+            )
         return out
 
 
@@ -82,7 +90,7 @@ class _StaticModels:
     """The a-priori models behind the same psi() as OnlineLearner's; version 0, never refit."""
 
     def __init__(self, models: dict):
-        from learner.online import PsiEstimate
+        from mrta.learner.online import PsiEstimate
 
         self.models, self._estimate = models, PsiEstimate
 
@@ -109,11 +117,13 @@ class _LearnerView:
 
         self.plog, self.source, self.vp = plog, source, vp
         self.kinds = {r.id: r.kind for r in scenario.robots}
-        from sim.world import Arena
+        from mrta.sim.world import Arena
 
         a = Arena()
-        gx, gy = np.meshgrid(np.linspace(a.x_min + 0.1, a.x_max - 0.1, self.GRID[0]),
-                             np.linspace(a.y_min + 0.1, a.y_max - 0.1, self.GRID[1]))
+        gx, gy = np.meshgrid(
+            np.linspace(a.x_min + 0.1, a.x_max - 0.1, self.GRID[0]),
+            np.linspace(a.y_min + 0.1, a.y_max - 0.1, self.GRID[1]),
+        )
         self.points = np.column_stack([gx.ravel(), gy.ravel()])
         self.count: dict = {}
         self.newest: dict = {}  # robot -> (x, t)
@@ -152,9 +162,20 @@ class LearnerNode:
     refit_delay: the step schedule's d (None: the scenario's [learner] refit_delay).
     """
 
-    def __init__(self, scenario, source, keys, drops, *, online_learner=None, refit_every: float = 2.0,
-                 refit_delay: int | None = None, log=None, stop: threading.Event | None = None,
-                 realtime: bool = False):
+    def __init__(
+        self,
+        scenario,
+        source,
+        keys,
+        drops,
+        *,
+        online_learner=None,
+        refit_every: float = 2.0,
+        refit_delay: int | None = None,
+        log=None,
+        stop: threading.Event | None = None,
+        realtime: bool = False,
+    ):
         from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
 
         self.scenario, self.source, self.keys, self.drops = scenario, source, keys, drops
@@ -182,7 +203,7 @@ class LearnerNode:
         if online_learner is not None:
             import queue
 
-            from learner.refit import AsyncRefitter
+            from mrta.learner.refit import AsyncRefitter
             from mrta.run.embedded import stepped_learner
 
             # the fits run on its thread; the step schedule takes their results when due, the
@@ -191,8 +212,9 @@ class LearnerNode:
             if realtime:
                 self._queue = queue.Queue(maxsize=QUEUE_SIZE)
             else:
-                self.stepped = stepped_learner(scenario, online_learner, delay=refit_delay,
-                                               refit_every=refit_every, refitter=self.refitter)
+                self.stepped = stepped_learner(
+                    scenario, online_learner, delay=refit_delay, refit_every=refit_every, refitter=self.refitter
+                )
 
     @property
     def _fitting(self) -> bool:
@@ -200,8 +222,13 @@ class LearnerNode:
 
     def _fitted(self, job, model, seconds: float) -> None:
         self.fit_log.append((job.key, job.n_samples, job.optimize, seconds))
-        self.log.debug("refit %s on %d samples (%s) in %.1f ms", job.key, job.n_samples,
-                       "optimised" if job.optimize else "theta kept", seconds * 1e3)
+        self.log.debug(
+            "refit %s on %d samples (%s) in %.1f ms",
+            job.key,
+            job.n_samples,
+            "optimised" if job.optimize else "theta kept",
+            seconds * 1e3,
+        )
 
     def _fit_failed(self, job, exc) -> None:  # the old model keeps serving; the next data tries again
         self.errors += 1
@@ -222,8 +249,12 @@ class LearnerNode:
                 self.log.debug("state not answered at shutdown: %s: %s", type(exc).__name__, exc)
                 return
             self.errors += 1
-            self.log.log(logging.ERROR if self.errors <= 5 else logging.DEBUG,
-                         "error handling a state: %s: %s", type(exc).__name__, exc)
+            self.log.log(
+                logging.ERROR if self.errors <= 5 else logging.DEBUG,
+                "error handling a state: %s: %s",
+                type(exc).__name__,
+                exc,
+            )
 
     def _answer(self, sample, t0: float) -> None:
         from mrta.wire import OLD, RobotState
@@ -253,8 +284,13 @@ class LearnerNode:
             import numpy as np
 
             with self._learn_lock:
-                self.stepped.offer(st.robot, st.step, np.array(st.x, dtype=float), np.array(st.u, dtype=float),
-                                   np.array(st.xdot, dtype=float))
+                self.stepped.offer(
+                    st.robot,
+                    st.step,
+                    np.array(st.x, dtype=float),
+                    np.array(st.u, dtype=float),
+                    np.array(st.xdot, dtype=float),
+                )
         if due:
             self._publish(st, t0)
         if self._queue is not None and st.step != 0:  # step 0 is the initial state: no interval behind it
@@ -310,8 +346,9 @@ class LearnerNode:
         with self._learn_lock:
             for st in got:
                 try:  # the sample belongs to the state where u acted, one interval before st.x
-                    self.learner.add_measured(st.robot, np.array(st.x), np.array(st.u), np.array(st.xdot),
-                                              self.scenario.dt)
+                    self.learner.add_measured(
+                        st.robot, np.array(st.x), np.array(st.u), np.array(st.xdot), self.scenario.dt
+                    )
                 except ValueError:  # cannot happen for a validated state of the right kind
                     self.errors += 1
         return len(got)
@@ -338,40 +375,65 @@ class LearnerNode:
     def stats(self) -> dict:
         import numpy as np
 
-        out = {"published": self.published, "skipped": self.skipped, "errors": self.errors,
-               "backlog_drops": self.backlog_drops,
-               "drops": {f"{t}:{r}": n for (t, r), n in sorted(self.drops.snapshot().items())},
-               "latency": self.latency.summary()}
+        out = {
+            "published": self.published,
+            "skipped": self.skipped,
+            "errors": self.errors,
+            "backlog_drops": self.backlog_drops,
+            "drops": {f"{t}:{r}": n for (t, r), n in sorted(self.drops.snapshot().items())},
+            "latency": self.latency.summary(),
+        }
         if self.fit_log:
             for opt in (False, True):
                 s = [d for (_, _, o, d) in self.fit_log if o == opt]
                 if s:
                     out[f"fit_{'optimised' if opt else 'theta_kept'}"] = {
-                        "n": len(s), "median_ms": round(float(np.median(s)) * 1e3, 2),
+                        "n": len(s),
+                        "median_ms": round(float(np.median(s)) * 1e3, 2),
                         "max_ms": round(float(np.max(s)) * 1e3, 2),
-                        "max_samples": max(n for (_, n, o, _) in self.fit_log if o == opt)}
+                        "max_samples": max(n for (_, n, o, _) in self.fit_log if o == opt),
+                    }
         if self.stepped is not None:
-            out["schedule"] = {"refit_delay": self.stepped.delay, "refit_period": self.stepped.period,
-                               "closed_step": self.stepped.closed, "late": self.stepped.late}
+            out["schedule"] = {
+                "refit_delay": self.stepped.delay,
+                "refit_period": self.stepped.period,
+                "closed_step": self.stepped.closed,
+                "late": self.stepped.late,
+            }
         if self.learner is not None:
-            out["robots"] = {rid: {k: v[k] for k in ("buffer", "offered", "rejected", "model_version", "refits")}
-                             for rid, v in self.learner.stats().items()}
+            out["robots"] = {
+                rid: {k: v[k] for k in ("buffer", "offered", "rejected", "model_version", "refits")}
+                for rid, v in self.learner.stats().items()
+            }
         return out
 
 
-def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool = False,
-         refit_every: float | None = None, refit_samples: int | None = None, optimize_every: int | None = None,
-         refit_delay: int | None = None, verbose: bool = False, models: dict | None = None,
-         stop: threading.Event | None = None, name: str = NAME, realtime: bool = False) -> int:
+def main(
+    conf,
+    scenario,
+    *,
+    team: str = "default",
+    seed: int = 0,
+    online: bool = False,
+    refit_every: float | None = None,
+    refit_samples: int | None = None,
+    optimize_every: int | None = None,
+    refit_delay: int | None = None,
+    verbose: bool = False,
+    models: dict | None = None,
+    stop: threading.Event | None = None,
+    name: str = NAME,
+    realtime: bool = False,
+) -> int:
     """Run the learner until SIGINT/SIGTERM, the launcher's death, or `stop` is set. Returns 0.
 
     The online refit parameters default to the scenario's [learner] table."""
     import zenoh
 
-    from mrta.wire.process import Heartbeater, say_ready, setup_logging, stop_event
-    from learner.gp import DisturbanceGP, GPConfig
     from mrta.errors import UserError
+    from mrta.learner.gp import DisturbanceGP, GPConfig
     from mrta.wire import DropCounter, Keys, new_instance
+    from mrta.wire.process import Heartbeater, say_ready, setup_logging, stop_event
     from mrta.wire.session import put_options
 
     log = setup_logging(NAME, verbose)
@@ -400,13 +462,24 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
             if rid not in models:  # the embedded run gives such a robot no Psi: zero is the same rows
                 models[rid] = DisturbanceGP(GPConfig(kind=kind, k_c=lc.k_c, d_max=lc.d_max))
             elif models[rid].config.kind != kind:
-                raise UserError(f"model for robot {rid!r} is for a {models[rid].config.kind}, "
-                                f"the scenario's {rid} is a {kind}")
+                raise UserError(
+                    f"model for robot {rid!r} is for a {models[rid].config.kind}, the scenario's {rid} is a {kind}"
+                )
         source = _StaticModels(models)
 
     stop = stop if stop is not None else stop_event()
-    node = LearnerNode(scenario, source, keys, DropCounter(), online_learner=learner,
-                       refit_every=refit_every, refit_delay=refit_delay, log=log, stop=stop, realtime=realtime)
+    node = LearnerNode(
+        scenario,
+        source,
+        keys,
+        DropCounter(),
+        online_learner=learner,
+        refit_every=refit_every,
+        refit_delay=refit_delay,
+        log=log,
+        stop=stop,
+        realtime=realtime,
+    )
     from mrta.run.live import ProcessLog
 
     plog = ProcessLog.from_env()
@@ -422,8 +495,9 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
             raise UserError(f"cannot open the zenoh session: {exc}") from exc
         try:
             for rid in kinds:  # real time: congestion control drop, never block (docs/protocol.md sec. 6)
-                node.publishers[rid] = session.declare_publisher(keys.psi(rid),
-                                                                 **put_options("psi", lockstep=not realtime))
+                node.publishers[rid] = session.declare_publisher(
+                    keys.psi(rid), **put_options("psi", lockstep=not realtime)
+                )
             # held until the session closes: a dropped token is undeclared
             token = session.liveliness().declare_token(keys.alive("learner", name, new_instance()))  # noqa: F841
             heart = Heartbeater(session, keys, name, "learner", period=HEARTBEAT_PERIOD, lockstep=not realtime)
@@ -452,8 +526,8 @@ def main(conf, scenario, *, team: str = "default", seed: int = 0, online: bool =
 
 
 def _cmd_learner(args) -> int:
-    from mrta.errors import UserError
     from mrta.config import load_scenario
+    from mrta.errors import UserError
     from mrta.wire.process import default_router
     from mrta.wire.session import config_from_args
 
@@ -472,36 +546,80 @@ def _cmd_learner(args) -> int:
         conf = config_from_args(default_router(args))
     except ValueError as exc:  # a bad --config file or endpoint, a missing --secure identity
         raise UserError(f"zenoh configuration: {exc}") from exc
-    return main(conf, scenario, team=args.team, seed=args.seed, online=args.online, realtime=args.realtime,
-                refit_every=args.refit_every, refit_samples=args.refit_samples,
-                optimize_every=args.optimize_every, refit_delay=args.refit_delay, verbose=args.verbose,
-                name=args.name)
+    return main(
+        conf,
+        scenario,
+        team=args.team,
+        seed=args.seed,
+        online=args.online,
+        realtime=args.realtime,
+        refit_every=args.refit_every,
+        refit_samples=args.refit_samples,
+        optimize_every=args.optimize_every,
+        refit_delay=args.refit_delay,
+        verbose=args.verbose,
+        name=args.name,
+    )
 
 
 def add_command(sub) -> None:
     from mrta.wire.process import add_node_args
 
-    p = sub.add_parser("learner", help="the learner process: robot states in, Psi hull vertices out",
-                       description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "learner",
+        help="the learner process: robot states in, Psi hull vertices out",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the a-priori collection drive (as `mrta run --seed`); online: the optimiser's")
-    p.add_argument("--realtime", action="store_true",
-                   help="the team runs in real time: Psi at most once per robot per period, never blocking, "
-                        "online refits on a timer (default: lock-step, once per robot per step, online refits "
-                        "on the deterministic step schedule of `mrta run --online`)")
-    p.add_argument("--online", action="store_true",
-                   help="learn the GPs from the robots' streams, starting from no data (default: a-priori models)")
-    p.add_argument("--refit-every", type=float, default=None, metavar="S",
-                   help="online: refit a model with new samples at least every S seconds (lock-step: every "
-                        "round(S / dt) steps; default: the scenario's [learner] refit_every, 2)")
-    p.add_argument("--refit-samples", type=int, default=None, metavar="N",
-                   help="online: refit a model as soon as N new samples are stored (default: [learner], 25)")
-    p.add_argument("--optimize-every", type=int, default=None, metavar="K",
-                   help="online: re-optimise the hyperparameters every K refits (default: [learner], 5; "
-                        "also when the data doubled); the others keep them")
-    p.add_argument("--refit-delay", type=int, default=None, metavar="D",
-                   help="online, lock-step: a refit started at step k answers the states of steps >= k + D "
-                        "(default: the scenario's [learner] refit_delay; as `mrta run --online`)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the a-priori collection drive (as `mrta run --seed`); online: the optimiser's",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="the team runs in real time: Psi at most once per robot per period, never blocking, "
+        "online refits on a timer (default: lock-step, once per robot per step, online refits "
+        "on the deterministic step schedule of `mrta run --online`)",
+    )
+    p.add_argument(
+        "--online",
+        action="store_true",
+        help="learn the GPs from the robots' streams, starting from no data (default: a-priori models)",
+    )
+    p.add_argument(
+        "--refit-every",
+        type=float,
+        default=None,
+        metavar="S",
+        help="online: refit a model with new samples at least every S seconds (lock-step: every "
+        "round(S / dt) steps; default: the scenario's [learner] refit_every, 2)",
+    )
+    p.add_argument(
+        "--refit-samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="online: refit a model as soon as N new samples are stored (default: [learner], 25)",
+    )
+    p.add_argument(
+        "--optimize-every",
+        type=int,
+        default=None,
+        metavar="K",
+        help="online: re-optimise the hyperparameters every K refits (default: [learner], 5; "
+        "also when the data doubled); the others keep them",
+    )
+    p.add_argument(
+        "--refit-delay",
+        type=int,
+        default=None,
+        metavar="D",
+        help="online, lock-step: a refit started at step k answers the states of steps >= k + D "
+        "(default: the scenario's [learner] refit_delay; as `mrta run --online`)",
+    )
     add_node_args(p, name_default=NAME)
     p.set_defaults(func=_cmd_learner)

@@ -10,7 +10,7 @@ of that kind, so a robot also knows the regions its teammates crossed). A model'
 the robot id or the kind name; `plan`, `needs_refit`, `swap` and FitJob speak keys, `add`,
 `psi` and `model` robot ids. Per model:
 - samples (x, u, xdot) become labels y = xdot - f(x) - g(x) u with the robot's
-  nominal model (learner.dataset.residual_label) and go into a SampleBuffer (an r-net,
+  nominal model (mrta.learner.dataset.residual_label) and go into a SampleBuffer (an r-net,
   bounded by `capacity`, so a fit never sees more than `capacity` samples);
 - a model slot (DisturbanceGP, version) that `psi` reads and `swap` replaces. A slot
   is an immutable tuple replaced by one dict assignment, so a reader on another thread
@@ -26,22 +26,24 @@ the robot id or the kind name; `plan`, `needs_refit`, `swap` and FitJob speak ke
 
 Refitting is split so that the expensive part can run anywhere: `plan` snapshots the
 data (cheap, must run where `add` runs), `FitJob.run` fits (pure, picklable inputs),
-`swap` installs. `refit` is the three in one call minus the swap. learner.refit runs
+`swap` installs. `refit` is the three in one call minus the swap. mrta.learner.refit runs
 the fits on a background thread (AsyncRefitter) or on a step schedule (SteppedLearner).
 Everything is deterministic given the sequence of add/refit/swap calls.
 """
+
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Iterable, Mapping, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from learner.dataset import SampleBuffer, residual_label
-from learner.gp import DisturbanceGP, GPConfig
-from sim.kinds import ROBOT_KINDS, robot_kind, wrap_heading
+from mrta.learner.dataset import SampleBuffer, residual_label
+from mrta.learner.gp import DisturbanceGP, GPConfig
+from mrta.sim.kinds import ROBOT_KINDS, robot_kind, wrap_heading
 
 
 def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
@@ -49,7 +51,7 @@ def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
 
     A RobotState carries the state *after* the step, with the xdot measured and the u
     applied over it; the label belongs to the state where u acted (as in the a-priori
-    collection drive, learner.apriori.collect_samples), one step earlier. Pairing it
+    collection drive, mrta.learner.apriori.collect_samples), one step earlier. Pairing it
     with the later state instead errs by g(x) u rotated by the step's turn: at
     v = 0.2 m/s and omega*dt = 0.1 rad that is 0.02 m/s, the size of the slope itself.
     x_start = x - dt * xdot, heading wrapped (xdot carries the wrapped turn rate).
@@ -114,10 +116,21 @@ class OnlineLearner:
     share: "robot" (one model per robot) or "kind" (one per robot kind, fed by all its robots).
     """
 
-    def __init__(self, kinds: Mapping[str, str], k_c: float = 2.0, d_max: float = 0.10,
-                 capacity: int = 200, *, refit_samples: int = 25, optimize_every: int = 5,
-                 min_optimize_samples: int = 20, max_label: float = 5.0, max_state: float = 1e3,
-                 seed: int = 0, share: str = "robot"):
+    def __init__(
+        self,
+        kinds: Mapping[str, str],
+        k_c: float = 2.0,
+        d_max: float = 0.10,
+        capacity: int = 200,
+        *,
+        refit_samples: int = 25,
+        optimize_every: int = 5,
+        min_optimize_samples: int = 20,
+        max_label: float = 5.0,
+        max_state: float = 1e3,
+        seed: int = 0,
+        share: str = "robot",
+    ):
         if refit_samples < 1 or optimize_every < 1 or min_optimize_samples < 1:
             raise ValueError("refit_samples, optimize_every and min_optimize_samples must be >= 1")
         if not (max_label > 0 and max_state > 0):
@@ -139,8 +152,9 @@ class OnlineLearner:
             self._key[rid] = key
             if key not in self._models:
                 cfg = GPConfig(kind=kind, k_c=k_c, d_max=d_max, random_state=seed)
-                self._models[key] = _Model(kind, ROBOT_KINDS[kind](), SampleBuffer.for_kind(kind, self.capacity),
-                                           (DisturbanceGP(cfg), 0))
+                self._models[key] = _Model(
+                    kind, ROBOT_KINDS[kind](), SampleBuffer.for_kind(kind, self.capacity), (DisturbanceGP(cfg), 0)
+                )
 
     # -- data ------------------------------------------------------------------------
     @property
@@ -179,12 +193,18 @@ class OnlineLearner:
         n = r.nominal.n_state
         x, u, xdot = (np.asarray(a, dtype=float) for a in (x, u, xdot))
         if x.shape != (n,) or xdot.shape != (n,) or u.shape != (2,):
-            raise ValueError(f"robot {robot!r} ({r.kind}): need x, xdot of shape ({n},) and u of shape (2,), "
-                             f"got {x.shape}, {xdot.shape}, {u.shape}")
+            raise ValueError(
+                f"robot {robot!r} ({r.kind}): need x, xdot of shape ({n},) and u of shape (2,), "
+                f"got {x.shape}, {xdot.shape}, {u.shape}"
+            )
         with np.errstate(all="ignore"):
             y = residual_label(r.nominal, x, u, xdot)
-        if not (np.isfinite(y).all() and np.isfinite(x).all()
-                and np.abs(y).max() <= self.max_label and np.abs(x).max() <= self.max_state):
+        if not (
+            np.isfinite(y).all()
+            and np.isfinite(x).all()
+            and np.abs(y).max() <= self.max_label
+            and np.abs(x).max() <= self.max_state
+        ):
             r.rejected += 1
             return False
         stored = r.buffer.add(x, y)
@@ -256,8 +276,11 @@ class OnlineLearner:
 
     def record_fit(self, job: FitJob, seconds: float) -> None:
         """Note a job's fit time (`seconds`, wall) for stats() (callers that run jobs themselves)."""
-        self._get_key(job.key).last_fit = {"n_samples": job.n_samples, "optimize": job.optimize,
-                                           "seconds": float(seconds)}
+        self._get_key(job.key).last_fit = {
+            "n_samples": job.n_samples,
+            "optimize": job.optimize,
+            "seconds": float(seconds),
+        }
 
     def swap(self, models: Mapping[str, DisturbanceGP]) -> None:
         """Install new models {key: model} atomically, one at a time; each gets version + 1."""
@@ -273,8 +296,18 @@ class OnlineLearner:
         out = {}
         for rid, key in self._key.items():
             r = self._models[key]
-            out[rid] = {"kind": r.kind, "model": key, "buffer": len(r.buffer), "capacity": r.buffer.capacity,
-                        "offered": r.buffer.n_offered, "rejected": r.rejected, "pending": r.pending,
-                        "spacing": r.buffer.spacing, "model_version": r.slot[1],
-                        "model_samples": r.slot[0].n_samples, "refits": r.refits, "last_fit": r.last_fit}
+            out[rid] = {
+                "kind": r.kind,
+                "model": key,
+                "buffer": len(r.buffer),
+                "capacity": r.buffer.capacity,
+                "offered": r.buffer.n_offered,
+                "rejected": r.rejected,
+                "pending": r.pending,
+                "spacing": r.buffer.spacing,
+                "model_version": r.slot[1],
+                "model_samples": r.slot[0].n_samples,
+                "refits": r.refits,
+                "last_fit": r.last_fit,
+            }
         return out

@@ -26,21 +26,22 @@ Threads: only the worker runs fits (`FitJob.run`, pure); every OnlineLearner cal
 (add, plan, swap, record_fit) stays on the caller's thread. numpy/LAPACK release the
 GIL in the heavy parts (set OPENBLAS_NUM_THREADS=1: one core per fit).
 """
+
 from __future__ import annotations
 
 import queue
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
 
 from numpy.typing import ArrayLike
 
-from learner.gp import DisturbanceGP
-from learner.online import FitJob, OnlineLearner, PsiEstimate
+from mrta.learner.gp import DisturbanceGP
+from mrta.learner.online import FitJob, OnlineLearner, PsiEstimate
 
 OnFit = Callable[[FitJob, DisturbanceGP, float], None]  # (job, new model, fit seconds)
 OnError = Callable[[FitJob, BaseException], None]
@@ -67,8 +68,14 @@ class AsyncRefitter:
     The thread is a daemon: close() does not wait for a fit in progress.
     """
 
-    def __init__(self, learner: OnlineLearner, *, on_fit: OnFit | None = None, on_error: OnError | None = None,
-                 name: str = "gp-refit"):
+    def __init__(
+        self,
+        learner: OnlineLearner,
+        *,
+        on_fit: OnFit | None = None,
+        on_error: OnError | None = None,
+        name: str = "gp-refit",
+    ):
         self.learner, self.on_fit, self.on_error = learner, on_fit, on_error
         self.errors = 0
         self._todo: queue.Queue = queue.Queue()
@@ -91,7 +98,7 @@ class AsyncRefitter:
             t0 = time.perf_counter()
             try:
                 model = job.run()
-            except BaseException as exc:  # noqa: BLE001 - handed to the caller, never kills the worker
+            except BaseException as exc:
                 fut.set_exception(exc)
             else:
                 fut.set_result((model, time.perf_counter() - t0))
@@ -175,7 +182,7 @@ class AsyncRefitter:
                 fut.cancel()
         self._todo.put(None)
 
-    def __enter__(self) -> "AsyncRefitter":
+    def __enter__(self) -> AsyncRefitter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -249,8 +256,7 @@ class SteppedLearner:
         """Close every step up to `step`: add its samples (robot order), plan its refits."""
         for k in range(self.closed + 1, step + 1):
             self._install(k)
-            for robot, (x, u, xdot) in sorted(self._staged.pop(k, {}).items(),
-                                             key=lambda item: self._order[item[0]]):
+            for robot, (x, u, xdot) in sorted(self._staged.pop(k, {}).items(), key=lambda item: self._order[item[0]]):
                 self.learner.add_measured(robot, x, u, xdot, self.dt)
             self._plan(k)
             self.closed = k
@@ -275,7 +281,7 @@ class SteppedLearner:
                 t0 = time.perf_counter()
                 try:
                     entry.models[job.key] = job.run()
-                except Exception:  # noqa: BLE001 - deterministic: the same data fails the same way; old model kept
+                except Exception:
                     self.fit_errors += 1
                     continue
                 self.learner.record_fit(job, time.perf_counter() - t0)

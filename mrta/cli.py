@@ -3,6 +3,7 @@
 Errors the user can fix (bad files, bad arguments) are reported in one line
 on stderr with exit status 2, never a traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,7 +16,7 @@ from mrta.errors import UserError
 
 
 def _cmd_solve(args) -> int:
-    from allocator.instance import InstanceError, solve_instance
+    from mrta.allocator.instance import InstanceError, solve_instance
 
     try:
         with open(args.instance, encoding="utf-8") as fh:
@@ -54,11 +55,11 @@ def _live_view(args, scenario, mode: str):
 
 
 def _cmd_run(args) -> int:
+    from mrta.config import load_scenario
     from mrta.run.embedded import run_embedded
-    from mrta.run.progress import RunProgress
     from mrta.run.outputs import summary_table, write_run
     from mrta.run.plots import plot_comparison
-    from mrta.config import load_scenario
+    from mrta.run.progress import RunProgress
 
     scenario = load_scenario(args.scenario)
     if args.refit_delay is not None and args.refit_delay < 1:
@@ -71,10 +72,17 @@ def _cmd_run(args) -> int:
         progress = RunProgress(f"{scenario.name} {mode}", scenario.steps)
         view = _live_view(args, scenario, mode)
         try:
-            result = run_embedded(scenario, mode, args.seed, progress=progress,
-                                  on_step=None if view is None else (lambda k, t, o: view.log(k, t, o.rows,
-                                                                                             o.decision.status)),
-                                  online=args.online, refit_delay=args.refit_delay)
+            result = run_embedded(
+                scenario,
+                mode,
+                args.seed,
+                progress=progress,
+                on_step=None
+                if view is None
+                else (lambda k, t, o, view=view: view.log(k, t, o.rows, o.decision.status)),
+                online=args.online,
+                refit_delay=args.refit_delay,
+            )
         except ValueError as exc:  # e.g. a damaged model file named by the scenario
             raise UserError(str(exc)) from exc
         finally:
@@ -144,20 +152,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("bench", help="benchmarks that print their figures")
-    p.add_argument("what", choices=["solver", "run", "loop", "online", "agent"],
-                   help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency; "
-                        "online: real-time online learning (exp1); agent: one real-time agent's CPU per period, "
-                        "the claims as PASS/MISS")
+    p.add_argument(
+        "what",
+        choices=["solver", "run", "loop", "online", "agent"],
+        help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency; "
+        "online: real-time online learning (exp1); agent: one real-time agent's CPU per period, "
+        "the claims as PASS/MISS",
+    )
     p.add_argument("--quick", action="store_true", help="fewer instances (a smoke run)")
     p.add_argument("--instances", type=int, default=None, help="instances per size (bench online: runs)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
-    p.add_argument("--scenario", default=None,
-                   help="bench run: this scenario alone (default: exp1, team24, team100 and their targets)")
-    p.add_argument("--secure", action="store_true",
-                   help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run")
-    p.add_argument("--no-perturb", action="store_true",
-                   help="bench loop: skip the perturbations (flood, stall), two more runs of the first team")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="bench run: this scenario alone (default: exp1, team24, team100 and their targets)",
+    )
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run",
+    )
+    p.add_argument(
+        "--no-perturb",
+        action="store_true",
+        help="bench loop: skip the perturbations (flood, stall), two more runs of the first team",
+    )
     add_rt_priority_arg(p, "bench loop's allocator and router")
     p.add_argument("--seconds", type=float, default=None, help="bench agent: seconds per phase (default 5)")
     p.set_defaults(func=_cmd_bench)
@@ -166,29 +186,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--mode", choices=MODES, default="robust")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the a-priori data-collection drive (online: of the GP optimiser)")
-    add_online_args(p, "robust mode learns the disturbances while the team works, from no data; refits are "
-                       "scheduled by step count, so the run is deterministic (and equals `mrta launch --online`)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the a-priori data-collection drive (online: of the GP optimiser)"
+    )
+    add_online_args(
+        p,
+        "robust mode learns the disturbances while the team works, from no data; refits are "
+        "scheduled by step count, so the run is deterministic (and equals `mrta launch --online`)",
+    )
     g = p.add_argument_group("rerun (rr.script_add_args' flags; recording.rrd in --out is written in any case)")
     g.add_argument("--headless", action="store_true", help="no live view (the default)")
     g.add_argument("--connect", action="store_true", help="stream the run live to a running viewer at --url")
     g.add_argument("--url", default="rerun+http://127.0.0.1:9876/proxy", help="the viewer's gRPC URL for --connect")
-    g.add_argument("--serve", "--serve-web", dest="serve", action="store_true",
-                   help="serve the web viewer on loopback and stream the run to it live")
-    g.add_argument("--save", default=None, metavar="FILE",
-                   help="also save the live stream to FILE (.rrd; with --mode both, FILE-robust.rrd and FILE-baseline.rrd)")
+    g.add_argument(
+        "--serve",
+        "--serve-web",
+        dest="serve",
+        action="store_true",
+        help="serve the web viewer on loopback and stream the run to it live",
+    )
+    g.add_argument(
+        "--save",
+        default=None,
+        metavar="FILE",
+        help="also save the live stream to FILE (.rrd; with --mode both, FILE-robust.rrd and FILE-baseline.rrd)",
+    )
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("scenarios", help="list the scenarios shipped with the package (names `run` and `launch` accept)")
+    p = sub.add_parser(
+        "scenarios", help="list the scenarios shipped with the package (names `run` and `launch` accept)"
+    )
     p.set_defaults(func=_cmd_scenarios)
 
-
     # The distributed system's processes: each node package owns its arguments.
-    from agents.command import add_command as add_agent
-    from allocator.node.command import add_command as add_allocator
-    from learner.node import add_command as add_learner
+    from mrta.agents.command import add_command as add_agent
+    from mrta.allocator.node.command import add_command as add_allocator
     from mrta.launch.launcher import add_commands as add_launch
+    from mrta.learner.node import add_command as add_learner
     from mrta.secure.command import add_command as add_secure
 
     add_agent(sub)

@@ -5,20 +5,22 @@ Each check returns the normalised value or raises ``error(reason, detail)``, whe
 ``detail`` is ``"<field>: <what is wrong>"``.  The default error is `Invalid`;
 the wire passes its `WireError` (a subclass).  A parser of user files raises
 `Invalid` from these checks and turns it into its own `UserError` once, at its
-boundary (`mrta.config.scenario`, `allocator.instance`).
+boundary (`mrta.config.scenario`, `mrta.allocator.instance`).
 
 A rejected id or string value is never echoed (it may come from the network);
 numbers are, since a number has no room for mischief and the user needs to see it.
 """
+
 from __future__ import annotations
 
 import math
 import numbers
 import re
-from typing import Any, Callable, Collection
+from collections.abc import Callable, Collection
+from typing import Any
 
 MAX_ID_LEN = 64
-ID_PATTERN = r"[A-Za-z0-9_-]{1,%d}" % MAX_ID_LEN  # docs/protocol.md; ASCII only: ids become key expressions
+ID_PATTERN = rf"[A-Za-z0-9_-]{{1,{MAX_ID_LEN}}}"  # docs/protocol.md; ASCII only: ids become key expressions
 ID_RE = re.compile(ID_PATTERN, re.ASCII)
 
 # The reasons a value is rejected (the wire adds its own: mrta.wire.REASONS).
@@ -39,9 +41,18 @@ class Invalid(ValueError):
 Error = Callable[[str, str], Exception]  # (reason, detail) -> the exception to raise
 
 
-def number(v: Any, where: str, *, error: Error = Invalid, integer: bool = False, positive: bool = False,
-           nonneg: bool = False, above: float | None = None, lo: float | None = None,
-           hi: float | None = None) -> float | int:
+def number(
+    v: Any,
+    where: str,
+    *,
+    error: Error = Invalid,
+    integer: bool = False,
+    positive: bool = False,
+    nonneg: bool = False,
+    above: float | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+) -> float | int:
     """A finite number (an int when `integer`), within the bounds asked for; bool is never a number.
 
     `positive`: > 0; `nonneg`: >= 0; `above`: > above; `lo`/`hi`: inclusive bounds.
@@ -96,8 +107,9 @@ def choice(v: Any, where: str, choices: Collection[str], *, error: Error = Inval
     return v
 
 
-def array(v: Any, where: str, *, error: Error = Invalid, length: int | None = None,
-          max_items: int | None = None) -> list:
+def array(
+    v: Any, where: str, *, error: Error = Invalid, length: int | None = None, max_items: int | None = None
+) -> list:
     """A list (or tuple, or numpy array) of `length` items, at most `max_items`."""
     if hasattr(v, "tolist") and not isinstance(v, (str, bytes)):
         v = v.tolist()  # numpy arrays, for a sending side's convenience
@@ -110,8 +122,15 @@ def array(v: Any, where: str, *, error: Error = Invalid, length: int | None = No
     return list(v)
 
 
-def vector(v: Any, where: str, length: int | None = None, *, error: Error = Invalid,
-           max_items: int | None = None, **bounds: Any) -> tuple[float, ...]:
+def vector(
+    v: Any,
+    where: str,
+    length: int | None = None,
+    *,
+    error: Error = Invalid,
+    max_items: int | None = None,
+    **bounds: Any,
+) -> tuple[float, ...]:
     """An array of `length` numbers, each checked by `number(**bounds)`; item k is named where[k]."""
     items = array(v, where, error=error, length=length, max_items=max_items)
     return tuple(number(x, f"{where}[{k}]", error=error, **bounds) for k, x in enumerate(items))
@@ -124,9 +143,10 @@ def required(table: dict, key: str, where: str = "", *, error: Error = Invalid) 
     return table[key]
 
 
-def known_keys(table: dict, allowed: Collection[str], where: str = "", *, error: Error = Invalid,
-               word: str = "key") -> None:
+def known_keys(
+    table: dict, allowed: Collection[str], where: str = "", *, error: Error = Invalid, word: str = "key"
+) -> None:
     """No key outside `allowed`: an EXTRA_FIELD error naming the first unknown one and the allowed ones."""
-    extra = sorted((str(k) for k in table if k not in allowed))
+    extra = sorted(str(k) for k in table if k not in allowed)
     if extra:
         raise error(EXTRA_FIELD, f"{where}{extra[0]}: unknown {word} (allowed: {', '.join(sorted(allowed))})")

@@ -13,15 +13,16 @@ helpers convert between the two, so an rps-style loop reads
 
 A single integrator's column is [x; y; (ignored)] in, [vx; vy] (m/s) out.
 """
+
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sim.kinds import RobotModel
-from sim.safety import FilterFn
+from mrta.sim.kinds import RobotModel
+from mrta.sim.safety import FilterFn
 
 # certificate(inputs (2, N), poses (3, N)) -> inputs (2, N): the rps barrier-certificate signature.
 PoseFilterFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -89,7 +90,7 @@ def poses_from_states(states: Sequence[np.ndarray]) -> np.ndarray:
     poses = np.zeros((3, len(states)))
     for i, x in enumerate(states):
         x = np.asarray(x, dtype=float)
-        poses[:len(x), i] = x
+        poses[: len(x), i] = x
     return poses
 
 
@@ -119,7 +120,7 @@ def pose_filter(filter_fn: FilterFn, models: RobotModel | Sequence[RobotModel]) 
     Parameters
     ----------
     filter_fn : FilterFn
-        A filter from `sim.safety_filter(...)` (`sim.safety.create_safety_filter`),
+        A filter from `sim.safety_filter(...)` (`mrta.sim.safety.create_safety_filter`),
         `filter_fn(models, states, u_rows) -> (u_safe_rows, info)`.
     models : RobotModel or sequence of RobotModel
         A model for every column, or one for all.
@@ -132,6 +133,7 @@ def pose_filter(filter_fn: FilterFn, models: RobotModel | Sequence[RobotModel]) 
         failed QP every robot gets zero (the filter's fallback); the info dict
         is dropped, call `filter_fn` itself to see it.
     """
+
     def certificate(inputs: ArrayLike, poses: ArrayLike) -> np.ndarray:
         states = states_from_poses(models, poses)
         team = team_models(models, len(states))

@@ -2,20 +2,22 @@
 
 The paper's input disturbance u_d = u + a cos(theta) [1, 0]^T inside rectangular
 regions (sec. V), acting only on the robot kinds a region names. `true_step` is the
-one home of a robot's physics: sim.world.World steps every robot of an embedded run
-with it and agents.body.SimBody steps an agent's simulated robot with it, so a
+one home of a robot's physics: mrta.sim.world.World steps every robot of an embedded run
+with it and mrta.agents.body.SimBody steps an agent's simulated robot with it, so a
 lock-step team of agents moves bit for bit like the embedded run. No numpy: an agent
 process imports this and stays lean (issue 12); Python floats, math.cos/sin and the
-robot kinds' float methods (sim.kinds.base.RobotModel) only.
+robot kinds' float methods (mrta.sim.kinds.base.RobotModel) only.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
-from sim.kinds import RobotModel, ground_kinds, heading, wrap_heading
-from sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN
+from mrta.sim.kinds import RobotModel, ground_kinds, heading, wrap_heading
+from mrta.sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN
 
 
 @dataclass(frozen=True)
@@ -34,8 +36,7 @@ class Arena:
     def contains(self, p: Sequence[float], margin: float = 0.0) -> bool:
         """Is the point p inside the arena shrunk by `margin` on every side (closed set)?"""
         x, y = float(p[0]), float(p[1])
-        return (self.x_min + margin <= x <= self.x_max - margin
-                and self.y_min + margin <= y <= self.y_max - margin)
+        return self.x_min + margin <= x <= self.x_max - margin and self.y_min + margin <= y <= self.y_max - margin
 
 
 @dataclass(frozen=True)
@@ -65,8 +66,9 @@ def disturbance_bound(regions: Sequence[DisturbanceRegion], kind: str) -> float:
     return float(sum(abs(r.a) for r in regions if kind in r.affects))
 
 
-def disturbed_input(model: RobotModel, x: Sequence[float], u: Sequence[float],
-                    regions: Sequence[DisturbanceRegion]) -> tuple:
+def disturbed_input(
+    model: RobotModel, x: Sequence[float], u: Sequence[float], regions: Sequence[DisturbanceRegion]
+) -> tuple:
     """The input the physics sees. Overlapping regions add up (superposed slopes)."""
     u0, u1 = float(u[0]), float(u[1])
     for region in regions:
@@ -88,8 +90,9 @@ class TrueStep(NamedTuple):
     u_d: tuple  # what the physics saw (ground truth, for tests and plots)
 
 
-def true_step(model: RobotModel, x: Sequence[float], u_cmd: Sequence[float], dt: float,
-              regions: Sequence[DisturbanceRegion]) -> TrueStep:
+def true_step(
+    model: RobotModel, x: Sequence[float], u_cmd: Sequence[float], dt: float, regions: Sequence[DisturbanceRegion]
+) -> TrueStep:
     """One Euler step of the true dynamics of one robot.
 
     The command is saturated first: the disturbance is physics (a slope), not

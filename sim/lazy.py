@@ -1,6 +1,6 @@
 """`np`: numpy, imported at its first use, for the modules a robot process imports (issue 12: lean agents).
 
-    from sim.lazy import np
+    from mrta.sim.lazy import np
 
 An agent stepping its simulated body imports the robot kinds, the scenario parser and
 the task kinds, but calls none of their array methods: with this stand-in for
@@ -12,6 +12,7 @@ cost a lookup per call on the allocator's hot path). Annotations stay strings
 or the import is no longer lazy (tests/agents/test_lean.py checks that an agent
 process has no numpy in sys.modules).
 """
+
 from __future__ import annotations
 
 import importlib

@@ -15,22 +15,23 @@ violated the point is feasible with lambda >= 0, so it satisfies the KKT conditi
 the strictly convex QP: its unique optimum, exact, no tolerance to tune. The active rows'
 Gram matrix G_A G_A^T is kept as a Cholesky factor (a row appended: one triangular solve).
 
-Rows are the filter's sparse ones (sim.safety_qp._Rows: a row touches robots a and b). The
+Rows are the filter's sparse ones (mrta.sim.safety_qp._Rows: a row touches robots a and b). The
 answer is recomputed at the end from the final active set (no drift from the steps) and
 checked: every row within FEASIBLE of its bound. Anything else — a dependent row no
 exchange lets in (the QP is infeasible), more steps than `max_steps`, an ill-conditioned
 factor — returns a status other than SOLVED, and the caller solves the QP by PIQP, the
-reference engine (sim.safety_qp._solve_lazy), so the filter's answer never rests on this
+reference engine (mrta.sim.safety_qp._solve_lazy), so the filter's answer never rests on this
 method alone. Each exchange costs O(active rows^2) (a factor row; a drop refactors, O(k^3)),
-so the filter uses it for QPs of up to sim.safety_qp.ACTIVE_SET_UP_TO robots, or a larger team's
-while few of its rows are near binding (sim.safety_qp.project_whole_team).
+so the filter uses it for QPs of up to mrta.sim.safety_qp.ACTIVE_SET_UP_TO robots, or a larger team's
+while few of its rows are near binding (mrta.sim.safety_qp.project_whole_team).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from sim.robot_filter import FEASIBLE  # m/s: the final answer may exceed a row by this much (rounding)
+from mrta.sim.robot_filter import FEASIBLE  # m/s: the final answer may exceed a row by this much (rounding)
 
 SOLVED, INFEASIBLE, GAVE_UP = 0, 1, 2
 VIOLATED = 1e-13  # m/s: a row exceeded by less is not added (rounding of the steps; the answer is checked to FEASIBLE)
@@ -204,5 +205,12 @@ def project(w_nom, a, ga, b, gb, h, max_steps):
 def warm_up() -> None:
     """Load the compiled kernel (numba: ~25 ms from its cache) by one tiny projection, so that a filter's
     first QP in a real-time loop does not pay it."""
-    project(np.zeros((1, 2)), np.zeros(1, np.int64), np.ones((1, 2)), np.zeros(1, np.int64), np.zeros((1, 2)),
-            np.array([-1.0]), 10)
+    project(
+        np.zeros((1, 2)),
+        np.zeros(1, np.int64),
+        np.ones((1, 2)),
+        np.zeros(1, np.int64),
+        np.zeros((1, 2)),
+        np.array([-1.0]),
+        10,
+    )

@@ -1,7 +1,7 @@
 """One robot's own barrier filter in plain floats, its QP solved exactly in closed form (the agent's, issue 12).
 
 `create_robot_filter(...)` returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`,
-the same function as sim.safety.create_robot_filter (the reference, solved by PIQP;
+the same function as mrta.sim.safety.create_robot_filter (the reference, solved by PIQP;
 tests/sim/test_robot_filter.py holds the two to 1e-9 on seeded random cases): the team
 filter's rows that involve this robot, in its output-point velocity w = J u,
 
@@ -27,14 +27,15 @@ iterations, no tolerance to tune beyond rounding. Rows that no input inside the 
 violate are dropped first (they cannot be active), so a crowded neighbourhood costs a
 handful of candidates, not hundreds.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
-from sim.dynamics import Arena
-from sim.kinds import RobotModel
-from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
+from mrta.sim.dynamics import Arena
+from mrta.sim.kinds import RobotModel
+from mrta.sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 
 # The filters' tuning: one home, sim/safety.py's team filter imports these.
 # m/s per robot: covers exp. 1's slope (a = 0.02) plus the unicycle's Euler drift
@@ -74,9 +75,17 @@ def per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], f
     return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
 
 
-def allowed_speed(barrier: float, clearance: float, margin: float, drift: float, support: float,
-                  recovery_speed: float, recovery_gain: float, band: float) -> float:
-    """One row's right-hand side "approach speed <= allowed" (sim.safety._allowed_speed, whose comments say why)."""
+def allowed_speed(
+    barrier: float,
+    clearance: float,
+    margin: float,
+    drift: float,
+    support: float,
+    recovery_speed: float,
+    recovery_gain: float,
+    band: float,
+) -> float:
+    """One row's right-hand side "approach speed <= allowed" (mrta.sim.safety._allowed_speed, whose comments say why)."""
     allowed = min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
     allowed = max(allowed, -recovery_speed)
     allowed = allowed - margin * min(max(1.0 - clearance / band, 0.0), 1.0) + drift
@@ -101,7 +110,7 @@ def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -
             cands.append((v * v, wx - v * a0, wy - v * a1))
     for k in range(len(rows)):
         a0, a1, b = rows[k]
-        for c0, c1, d in rows[k + 1:]:
+        for c0, c1, d in rows[k + 1 :]:
             det = a0 * c1 - a1 * c0
             if abs(det) < 1e-12:
                 continue  # parallel lines: no vertex
@@ -116,17 +125,26 @@ def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -
 
 class FilterRows:
     """The team filter's rows in plain floats, one robot or one pair at a time: the one home of their arithmetic
-    for the robot's own filter (create_robot_filter) and the team filter's small-team path (sim.safety).
+    for the robot's own filter (create_robot_filter) and the team filter's small-team path (mrta.sim.safety).
 
     The parameters are create_robot_filter's; every row is (n0, n1, rhs): "n . (velocity) <= rhs" in m/s.
     """
 
-    def __init__(self, arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
-                 barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
-                 boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
-                 recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
-                 disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
-                 margin_band: float = MARGIN_BAND, boundary_disturbance: float | Mapping[str, float] = 0.0):
+    def __init__(
+        self,
+        arena: Arena = Arena(),
+        safety_radius: float = SAFETY_RADIUS,
+        barrier_gain: float = BARRIER_GAIN,
+        boundary_gain: float | None = None,
+        boundary_margin: float = ROBOT_DIAMETER / 2,
+        cubic: bool = True,
+        pair_radius: float = 1.0,
+        recovery_speed: float = RECOVERY_SPEED,
+        recovery_gain: float = RECOVERY_GAIN,
+        disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+        margin_band: float = MARGIN_BAND,
+        boundary_disturbance: float | Mapping[str, float] = 0.0,
+    ):
         self.arena, self.safety_radius, self.barrier_gain = arena, safety_radius, barrier_gain
         self.b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
         self.boundary_margin, self.cubic, self.pair_radius = boundary_margin, cubic, pair_radius
@@ -138,8 +156,16 @@ class FilterRows:
     def gamma(self, h: float, gain: float) -> float:
         return gain * h**3 if self.cubic else gain * h
 
-    def pair(self, p: Sequence[float], J: Sequence[float], c: Sequence[float], lim: Sequence[float], d: float,
-             m_j: RobotModel, x_j: Sequence[float]) -> tuple | None:
+    def pair(
+        self,
+        p: Sequence[float],
+        J: Sequence[float],
+        c: Sequence[float],
+        lim: Sequence[float],
+        d: float,
+        m_j: RobotModel,
+        x_j: Sequence[float],
+    ) -> tuple | None:
         """Robot i's pair row with robot j (model m_j at state x_j), (nx, ny, rhs): -e . (w_i - w_j) <= rhs,
         e = (nx, ny) the unit vector from j's output point to p, i's; None beyond pair_radius (j's maps are
         then not computed). J, c: i's point_map; lim: i's input limits; d: i's margin."""
@@ -153,22 +179,48 @@ class FilterRows:
         safe_d = max(dist, 1e-9)
         nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)  # coincident: apart along x
         support = _support(J, lim, nx, ny) + _support(J_j, lim_j, nx, ny)
-        rhs = allowed_speed(self.gamma(dist * dist - self.r2, self.barrier_gain) / (2.0 * safe_d),
-                            dist - self.safety_radius, d + d_j, nx * (c[0] - c_j[0]) + ny * (c[1] - c_j[1]),
-                            support, self.rs, self.rg, self.band)
+        rhs = allowed_speed(
+            self.gamma(dist * dist - self.r2, self.barrier_gain) / (2.0 * safe_d),
+            dist - self.safety_radius,
+            d + d_j,
+            nx * (c[0] - c_j[0]) + ny * (c[1] - c_j[1]),
+            support,
+            self.rs,
+            self.rg,
+            self.band,
+        )
         return nx, ny, rhs
 
-    def walls(self, p: Sequence[float], J: Sequence[float], c: Sequence[float], lim: Sequence[float],
-              d_wall: float) -> list:
+    def walls(
+        self, p: Sequence[float], J: Sequence[float], c: Sequence[float], lim: Sequence[float], d_wall: float
+    ) -> list:
         """A robot's four wall rows (n0, n1, rhs): n . w <= rhs, n towards x_max, x_min, y_max, y_min;
         d_wall its wall margin (max of its margin and its kind's disturbance bound)."""
         arena, margin = self.arena, self.boundary_margin
         top_x, top_y = abs(J[0]) * lim[0] + abs(J[1]) * lim[1], abs(J[2]) * lim[0] + abs(J[3]) * lim[1]
-        dists = (arena.x_max - margin - p[0], p[0] - arena.x_min - margin,
-                 arena.y_max - margin - p[1], p[1] - arena.y_min - margin)
-        return [(n0, n1, allowed_speed(self.gamma(dw, self.b_gain), dw, d_wall, -(c[0] * n0 + c[1] * n1), support,
-                                       self.rs, self.rg, self.band))
-                for (n0, n1), dw, support in zip(_NORMALS, dists, (top_x, top_x, top_y, top_y))]
+        dists = (
+            arena.x_max - margin - p[0],
+            p[0] - arena.x_min - margin,
+            arena.y_max - margin - p[1],
+            p[1] - arena.y_min - margin,
+        )
+        return [
+            (
+                n0,
+                n1,
+                allowed_speed(
+                    self.gamma(dw, self.b_gain),
+                    dw,
+                    d_wall,
+                    -(c[0] * n0 + c[1] * n1),
+                    support,
+                    self.rs,
+                    self.rg,
+                    self.band,
+                ),
+            )
+            for (n0, n1), dw, support in zip(_NORMALS, dists, (top_x, top_x, top_y, top_y))
+        ]
 
 
 def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
@@ -185,22 +237,43 @@ def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
     return rows, inv
 
 
-def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
-                        barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
-                        boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
-                        recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
-                        disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
-                        margin_band: float = MARGIN_BAND, boundary_disturbance: float | Mapping[str, float] = 0.0,
-                        pair_tolerance: float = PAIR_TOLERANCE, wall_tolerance: float = WALL_TOLERANCE):
+def create_robot_filter(
+    arena: Arena = Arena(),
+    safety_radius: float = SAFETY_RADIUS,
+    barrier_gain: float = BARRIER_GAIN,
+    boundary_gain: float | None = None,
+    boundary_margin: float = ROBOT_DIAMETER / 2,
+    cubic: bool = True,
+    pair_radius: float = 1.0,
+    recovery_speed: float = RECOVERY_SPEED,
+    recovery_gain: float = RECOVERY_GAIN,
+    disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+    margin_band: float = MARGIN_BAND,
+    boundary_disturbance: float | Mapping[str, float] = 0.0,
+    pair_tolerance: float = PAIR_TOLERANCE,
+    wall_tolerance: float = WALL_TOLERANCE,
+):
     """One robot's own barrier filter: `robot_fn(model, x, u_nominal, others=()) -> (u, info)`.
 
-    The parameters are sim.safety.create_robot_filter's (the PIQP reference; its docstring
+    The parameters are mrta.sim.safety.create_robot_filter's (the PIQP reference; its docstring
     describes them and the rows); `others` holds (model_j, x_j, pdot_j) for the robots
     heard, pdot_j their measured output-point velocity. u is `u_nominal` itself when it
     passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs"}.
     """
-    rows_of = FilterRows(arena, safety_radius, barrier_gain, boundary_gain, boundary_margin, cubic, pair_radius,
-                         recovery_speed, recovery_gain, disturbance_margin, margin_band, boundary_disturbance)
+    rows_of = FilterRows(
+        arena,
+        safety_radius,
+        barrier_gain,
+        boundary_gain,
+        boundary_margin,
+        cubic,
+        pair_radius,
+        recovery_speed,
+        recovery_gain,
+        disturbance_margin,
+        margin_band,
+        boundary_disturbance,
+    )
     d_of, wall = rows_of.d_of, rows_of.wall
     if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
         raise ValueError("tolerances must be >= 0")
@@ -231,8 +304,10 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
                 nx, ny, rhs = row
                 # team row -e.(w_i - w_j) <= rhs with w_j the other's measured velocity
                 rows.append((-nx, -ny, rhs - (nx * pdot_j[0] + ny * pdot_j[1]) + pair_tolerance))
-            rows += [(n0, n1, rhs + wall_tolerance)
-                     for n0, n1, rhs in rows_of.walls(p, J, c, lim, max(d_i, wall(model.kind)))]
+            rows += [
+                (n0, n1, rhs + wall_tolerance)
+                for n0, n1, rhs in rows_of.walls(p, J, c, lim, max(d_i, wall(model.kind)))
+            ]
         except (OverflowError, ZeroDivisionError):
             return stop("non-finite constraint data")
         if not all(math.isfinite(v) for row in rows for v in row):
@@ -245,9 +320,12 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
             return stop("singular output map")
         box, inv = box
         # a row no input inside the box can violate is never active: drop it (see the module doc)
-        rows = [(a0, a1, b) for a0, a1, b in rows
-                if not b >= (abs(a0 * J[0] + a1 * J[2]) * lim[0] + abs(a0 * J[1] + a1 * J[3]) * lim[1])
-                * (1.0 + 1e-9) + 1e-12]
+        rows = [
+            (a0, a1, b)
+            for a0, a1, b in rows
+            if not b
+            >= (abs(a0 * J[0] + a1 * J[2]) * lim[0] + abs(a0 * J[1] + a1 * J[3]) * lim[1]) * (1.0 + 1e-9) + 1e-12
+        ]
         w = solve_qp2((w0, w1), rows + box)
         if w is None:
             return stop("QP infeasible")

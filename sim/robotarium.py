@@ -5,6 +5,7 @@ limits, or the collision certificate's defaults imports them from here (the
 scenario defaults, the robot kinds, the world, the safety filter, plots and
 the Rerun view, the benchmark instances).
 """
+
 from __future__ import annotations
 
 # Arena: x in [-1.6, 1.6] m, y in [-1.0, 1.0] m.

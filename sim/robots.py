@@ -7,6 +7,7 @@ u_max); each body maps w to its native input, as the Robotarium's si_to_uni
 mapping does, and the safety filter enforces the body's own limits. That keeps
 the MIQP's cost ||w||^2 and its limits in metres per second for every kind.
 """
-from sim.kinds import ROBOT_KINDS, RobotModel, SingleIntegrator, Unicycle, nominal_step
+
+from mrta.sim.kinds import ROBOT_KINDS, RobotModel, SingleIntegrator, Unicycle, nominal_step
 
 __all__ = ["ROBOT_KINDS", "RobotModel", "SingleIntegrator", "Unicycle", "nominal_step"]

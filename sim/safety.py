@@ -32,7 +32,7 @@ walks robots into each other (exp. 1) or a wall (exp. 2). The filter is never
 told the disturbance.
 
 It is solved in w_i = J_i u_i (see below), a projection (identity Hessian):
-by default exactly by a dual active-set method (sim.projection, compiled:
+by default exactly by a dual active-set method (mrta.sim.projection, compiled:
 certified by the KKT conditions, ~10 us for exp1's QP), and by PIQP, the
 reference engine, wherever that method does not certify its answer (an
 infeasible QP, a degenerate case beyond its exchanges); `active_set=False`
@@ -55,26 +55,45 @@ optimum, so that is the optimum of the one QP over the whole team
 decompose = false`) keeps PIQP's whole-team QP, the reference. The rows are kept sparse (_Rows):
 at 100 robots a dense (rows, 2n) matrix costs more to build and scan than the QP.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import piqp
 
-from sim.kinds import RobotModel
-from sim.projection import warm_up as _project_warm_up
-from sim.robot_filter import FilterRows, box_rows
-from sim.robot_filter import (  # noqa: F401  (the filters' tuning, one home; re-exported)
-    DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, RECOVERY_GAIN, RECOVERY_SPEED, SUPPORT_SLACK, WALL_TOLERANCE,
-    per_kind as _per_kind)
-from sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
-from sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
-    SPARSE_FROM, _polish, _project, _redundant, _Rows, _single, _solve, _solve_filter_qp, _solve_lazy, clusters,
-    project_whole_team)
-from sim.world import Arena, upper_pairs
+from mrta.sim.kinds import RobotModel
+from mrta.sim.projection import warm_up as _project_warm_up
+from mrta.sim.robot_filter import (
+    DISTURBANCE_MARGIN,
+    MARGIN_BAND,
+    PAIR_TOLERANCE,
+    RECOVERY_GAIN,
+    RECOVERY_SPEED,
+    SUPPORT_SLACK,
+    WALL_TOLERANCE,
+    FilterRows,
+    box_rows,
+)
+from mrta.sim.robot_filter import per_kind as _per_kind
+from mrta.sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
+from mrta.sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
+    SPARSE_FROM,
+    _polish,
+    _project,
+    _redundant,
+    _Rows,
+    _single,
+    _solve,
+    _solve_filter_qp,
+    _solve_lazy,
+    clusters,
+    project_whole_team,
+)
+from mrta.sim.world import Arena, upper_pairs
 
 FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
 # One robot's own filter (create_robot_filter): (model, x, u_nominal, others) -> (u_safe, info).
@@ -101,8 +120,11 @@ def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
     xs = [x.tolist() for x in states]
     maps = [m.point_map(x) for m, x in zip(models, xs)]
     p = np.array([m.point(x) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
-    return p, np.array([jc[0] for jc in maps], dtype=float).reshape(n, 2, 2), \
-        np.array([jc[1] for jc in maps], dtype=float).reshape(n, 2)
+    return (
+        p,
+        np.array([jc[0] for jc in maps], dtype=float).reshape(n, 2, 2),
+        np.array([jc[1] for jc in maps], dtype=float).reshape(n, 2),
+    )
 
 
 # Up to this many robots the team's rows are built in plain floats (_float_rows): exp1's 4 robots
@@ -112,7 +134,7 @@ FLOAT_CHECK_UP_TO = 8
 
 
 def _float_rows(rows_of: FilterRows, models: Sequence[RobotModel], xs: Sequence[np.ndarray], u_nom: np.ndarray):
-    """The team's rows in plain floats, by the robots' own arithmetic (sim.robot_filter.FilterRows): True when
+    """The team's rows in plain floats, by the robots' own arithmetic (mrta.sim.robot_filter.FilterRows): True when
     the nominal inputs pass every row and the box (they are then the QP's optimum), else (rows with the box
     rows, w_nom (n, 2), J^-1 per robot) for the QP; None when a row is not finite or a J is singular (the
     numpy rows decide).
@@ -209,8 +231,9 @@ def _support(J, u_lim, n_hat):
     return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
 
 
-def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec,
-                 drop_redundant: bool = False) -> _Rows:
+def _pair_blocks(
+    p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec, drop_redundant: bool = False
+) -> _Rows:
     """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
 
     allowed_ij is gamma(h_ij) / (2 ||e_ij||) outside the safety radius, less the
@@ -231,9 +254,10 @@ def _pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin
         # whose bound beats reach_i + reach_j (with a margin over rounding) never binds.
         reach = np.sum(np.hypot(J[:, 0, :], J[:, 1, :]) * u_lim, axis=1) + margin + np.hypot(c[:, 0], c[:, 1])
         with np.errstate(all="ignore"):
-            far = (dist >= safety_radius) & (_gamma(dist**2 - safety_radius**2, gain, cubic)
-                                             / (2.0 * np.maximum(dist, 1e-9))
-                                             >= (reach[i] + reach[j]) * (1.0 + 1e-6) + 1e-9)
+            far = (dist >= safety_radius) & (
+                _gamma(dist**2 - safety_radius**2, gain, cubic) / (2.0 * np.maximum(dist, 1e-9))
+                >= (reach[i] + reach[j]) * (1.0 + 1e-6) + 1e-9
+            )
         near = ~far
         keep, i, j, dist = keep[near], i[near], j[near], dist[near]
     e = np.stack([ex[keep], ey[keep]], axis=1)
@@ -263,8 +287,15 @@ def _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin
     of known size cannot carry a robot through the wall (exp. 2's slope is the robot's top speed).
     """
     n = len(p)
-    dists = np.stack([arena.x_max - boundary_margin - p[:, 0], p[:, 0] - arena.x_min - boundary_margin,
-                      arena.y_max - boundary_margin - p[:, 1], p[:, 1] - arena.y_min - boundary_margin], axis=1)
+    dists = np.stack(
+        [
+            arena.x_max - boundary_margin - p[:, 0],
+            p[:, 0] - arena.x_min - boundary_margin,
+            arena.y_max - boundary_margin - p[:, 1],
+            p[:, 1] - arena.y_min - boundary_margin,
+        ],
+        axis=1,
+    )
     # Top speed along +-x and +-y (the box is symmetric): sum_k |J_dk| u_lim_k.
     support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
     h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ _NORMALS.T, support, spec)
@@ -280,7 +311,7 @@ def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, 
 def _box_blocks(J_inv, u_lim) -> _Rows:
     """|u| <= u_lim as rows in w (u = J^-1 w), each scaled to unit norm."""
     n = len(u_lim)
-    rows = np.concatenate([J_inv, -J_inv], axis=1)             # (n, 4, 2)
+    rows = np.concatenate([J_inv, -J_inv], axis=1)  # (n, 4, 2)
     norm = np.linalg.norm(rows, axis=2)
     h = np.concatenate([u_lim, u_lim], axis=1) / norm
     return _single(np.repeat(np.arange(n), 4), (rows / norm[:, :, None]).reshape(4 * n, 2), h.ravel())
@@ -292,17 +323,25 @@ def _box_rows(J_inv, u_lim):
     return rows.dense(len(u_lim)), rows.h
 
 
-def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
-                         barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
-                         boundary_margin: float = ROBOT_DIAMETER / 2,
-                         magnitude_limits: Mapping[str, Sequence[float]] | None = None,
-                         cubic: bool = True, pair_radius: float = 1.0,
-                         recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
-                         disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
-                         margin_band: float = MARGIN_BAND,
-                         boundary_disturbance: float | Mapping[str, float] = 0.0,
-                         skip_if_safe: bool = True, eps: float = 1e-9, decompose: bool = True,
-                         active_set: bool = True) -> FilterFn:
+def create_safety_filter(
+    arena: Arena = Arena(),
+    safety_radius: float = SAFETY_RADIUS,
+    barrier_gain: float = BARRIER_GAIN,
+    boundary_gain: float | None = None,
+    boundary_margin: float = ROBOT_DIAMETER / 2,
+    magnitude_limits: Mapping[str, Sequence[float]] | None = None,
+    cubic: bool = True,
+    pair_radius: float = 1.0,
+    recovery_speed: float = RECOVERY_SPEED,
+    recovery_gain: float = RECOVERY_GAIN,
+    disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+    margin_band: float = MARGIN_BAND,
+    boundary_disturbance: float | Mapping[str, float] = 0.0,
+    skip_if_safe: bool = True,
+    eps: float = 1e-9,
+    decompose: bool = True,
+    active_set: bool = True,
+) -> FilterFn:
     """Build the barrier-certificate safety filter (the Robotarium's, with box limits and mixed kinds).
 
     Parameters
@@ -341,7 +380,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         Distance outside a barrier over which its margin fades out, m (> 0; np.inf: constant).
     boundary_disturbance : float or mapping of str to float
         The known bound (m/s) of the disturbance per robot kind (one value, or
-        one per kind; sim.world.disturbance_bound of the scenario's regions): a
+        one per kind; mrta.sim.world.disturbance_bound of the scenario's regions): a
         wall row's margin is max(d_i, this), so the boundary holds against a
         push of that size, not only against the margin the pair rows tolerate.
     skip_if_safe : bool
@@ -356,7 +395,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         QP over the whole team (PIQP, dense: the reference). Both have the same optimum.
     active_set : bool
         With decompose: solve the QP by the exact dual active-set projection
-        (sim.projection) first, PIQP where it does not certify (default);
+        (mrta.sim.projection) first, PIQP where it does not certify (default);
         False: PIQP for every QP.
 
     Returns
@@ -369,7 +408,7 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         passed the plain-float check), "qp", "n_qps" (PIQP QPs: 0 when the projection certified its
         answer, then "active_rows" its active set's size), "largest_qp"}. On a failed or non-finite
         solve every robot gets zero (status "fallback"). For column arrays
-        (rps), wrap it with `sim.columns.pose_filter`.
+        (rps), wrap it with `mrta.sim.columns.pose_filter`.
     """
     b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
     limits = {k: np.asarray(v, dtype=float) for k, v in (magnitude_limits or {}).items()}
@@ -387,12 +426,28 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
     if decompose and active_set:
         _project_warm_up()  # the compiled kernel loaded now, not in a real-time loop's first QP
     # the robots' own rows know only their models' limits
-    rows_of = FilterRows(arena, safety_radius, barrier_gain, b_gain, boundary_margin, cubic, pair_radius,
-                         recovery_speed, recovery_gain, disturbance_margin, margin_band, boundary_disturbance) \
-        if skip_if_safe and not limits else None
+    rows_of = (
+        FilterRows(
+            arena,
+            safety_radius,
+            barrier_gain,
+            b_gain,
+            boundary_margin,
+            cubic,
+            pair_radius,
+            recovery_speed,
+            recovery_gain,
+            disturbance_margin,
+            margin_band,
+            boundary_disturbance,
+        )
+        if skip_if_safe and not limits
+        else None
+    )
 
-    def filter_fn(models: Sequence[RobotModel], states: Sequence[np.ndarray],
-                  u_nominal: np.ndarray) -> tuple[np.ndarray, dict]:
+    def filter_fn(
+        models: Sequence[RobotModel], states: Sequence[np.ndarray], u_nominal: np.ndarray
+    ) -> tuple[np.ndarray, dict]:
         n = len(models)
         u_nom = np.asarray(u_nominal, dtype=float)
         if len(states) != n or u_nom.shape != (n, 2):
@@ -417,27 +472,40 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
         exact = _project(small[1], small[0]) if small is not None and decompose and active_set else None
         if exact is not None:  # certified; else the numpy rows and the QP below decide
             info.update(qp=True, n_qps=0, largest_qp=0, active_rows=len(exact[1]))
-            u = [(inv[0] * w0 + inv[1] * w1, inv[2] * w0 + inv[3] * w1)
-                 for inv, (w0, w1) in zip(small[2], exact[0].tolist())]
+            u = [
+                (inv[0] * w0 + inv[1] * w1, inv[2] * w0 + inv[3] * w1)
+                for inv, (w0, w1) in zip(small[2], exact[0].tolist())
+            ]
             # rounding sits within ~1e-16 of the box: clip so limit checks pass
-            return np.array([(min(max(u0, -l0), l0), min(max(u1, -l1), l1))
-                             for (u0, u1), (l0, l1) in zip(u, (m.input_limits for m in models))]), info
-        u_lim = np.array([limits[m.kind] if m.kind in limits else m.input_limits for m in models],
-                         dtype=float).reshape(n, 2)
+            return np.array(
+                [
+                    (min(max(u0, -l0), l0), min(max(u1, -l1), l1))
+                    for (u0, u1), (l0, l1) in zip(u, (m.input_limits for m in models))
+                ]
+            ), info
+        u_lim = np.array([limits[m.kind] if m.kind in limits else m.input_limits for m in models], dtype=float).reshape(
+            n, 2
+        )
         d = np.array([margins.get(m.kind, d_all) for m in models], dtype=float)
         d_wall = np.maximum(d, [wall(m.kind) for m in models])
         with np.errstate(all="ignore"):  # overflow shows up as non-finite rows below
             p, J, c = _output_maps(models, xs)
-            pairs = _pair_blocks(p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec,
-                                 drop_redundant=decompose)
+            pairs = _pair_blocks(
+                p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec, drop_redundant=decompose
+            )
             walls = _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d_wall, spec)
         info["n_pairs"] = len(pairs)
-        if not all(np.all(np.isfinite(r.ga)) and np.all(np.isfinite(r.gb)) and np.all(np.isfinite(r.h))
-                   for r in (pairs, walls)) or not np.all(u_lim >= 0):
+        if not all(
+            np.all(np.isfinite(r.ga)) and np.all(np.isfinite(r.gb)) and np.all(np.isfinite(r.h)) for r in (pairs, walls)
+        ) or not np.all(u_lim >= 0):
             return fallback("non-finite constraint data")
         w_nom = np.einsum("nij,nj->ni", J, u_nom)
-        if skip_if_safe and np.all(np.abs(u_nom) <= u_lim) and np.all(pairs.lhs(w_nom) <= pairs.h) \
-                and np.all(walls.lhs(w_nom) <= walls.h):
+        if (
+            skip_if_safe
+            and np.all(np.abs(u_nom) <= u_lim)
+            and np.all(pairs.lhs(w_nom) <= pairs.h)
+            and np.all(walls.lhs(w_nom) <= walls.h)
+        ):
             return u_nom.copy(), info
 
         if np.any(np.abs(np.linalg.det(J)) < 1e-12):
@@ -455,12 +523,17 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
                 statuses, w, largest = _solve_lazy(w_nom, rows, n, eps, skip_if_safe, active_set)
         else:
             # the reference: PIQP's dense solver on every row at once
-            status, w = _solve_filter_qp(w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False,
-                                         sparse=False)
+            status, w = _solve_filter_qp(
+                w_nom, _Rows.concat([pairs, walls, box]), eps, skip_if_safe=False, sparse=False
+            )
             statuses, largest = [status], n
         bad = [name for name in statuses if name != piqp.PIQP_SOLVED.name]
-        info.update(qp=True, solver_status=bad[0] if bad else (statuses[0] if statuses else None),
-                    n_qps=len(statuses), largest_qp=largest)
+        info.update(
+            qp=True,
+            solver_status=bad[0] if bad else (statuses[0] if statuses else None),
+            n_qps=len(statuses),
+            largest_qp=largest,
+        )
         if w is None:  # one cluster failed: the whole team stops, as with the one QP
             return fallback(f"QP {bad[0]}" if bad else "QP returned non-finite values")
         w = w.reshape(n, 2)
@@ -471,17 +544,26 @@ def create_safety_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_R
     return filter_fn
 
 
-def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RADIUS,
-                        barrier_gain: float = BARRIER_GAIN, boundary_gain: float | None = None,
-                        boundary_margin: float = ROBOT_DIAMETER / 2, cubic: bool = True, pair_radius: float = 1.0,
-                        recovery_speed: float = RECOVERY_SPEED, recovery_gain: float = RECOVERY_GAIN,
-                        disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
-                        margin_band: float = MARGIN_BAND, boundary_disturbance: float | Mapping[str, float] = 0.0,
-                        pair_tolerance: float = PAIR_TOLERANCE, wall_tolerance: float = WALL_TOLERANCE,
-                        eps: float = 1e-9) -> RobotFilterFn:
+def create_robot_filter(
+    arena: Arena = Arena(),
+    safety_radius: float = SAFETY_RADIUS,
+    barrier_gain: float = BARRIER_GAIN,
+    boundary_gain: float | None = None,
+    boundary_margin: float = ROBOT_DIAMETER / 2,
+    cubic: bool = True,
+    pair_radius: float = 1.0,
+    recovery_speed: float = RECOVERY_SPEED,
+    recovery_gain: float = RECOVERY_GAIN,
+    disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
+    margin_band: float = MARGIN_BAND,
+    boundary_disturbance: float | Mapping[str, float] = 0.0,
+    pair_tolerance: float = PAIR_TOLERANCE,
+    wall_tolerance: float = WALL_TOLERANCE,
+    eps: float = 1e-9,
+) -> RobotFilterFn:
     """One robot's own barrier filter (the agent's, after whatever sent the command): its input only.
 
-    The reference: agents run sim.robot_filter.create_robot_filter, the same rows in plain floats with the
+    The reference: agents run mrta.sim.robot_filter.create_robot_filter, the same rows in plain floats with the
     QP solved exactly in closed form (tests/sim/test_robot_filter.py holds the two together).
 
     Returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`; `others` holds
@@ -502,8 +584,10 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
     """
     b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
     spec = _RowSpec(float(recovery_speed), float(recovery_gain), float(margin_band))
-    d_of, wall = _per_kind(disturbance_margin, "disturbance_margin"), _per_kind(boundary_disturbance,
-                                                                                 "boundary_disturbance")
+    d_of, wall = (
+        _per_kind(disturbance_margin, "disturbance_margin"),
+        _per_kind(boundary_disturbance, "boundary_disturbance"),
+    )
     if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
         raise ValueError("tolerances must be >= 0")
 
@@ -532,8 +616,18 @@ def create_robot_filter(arena: Arena = Arena(), safety_radius: float = SAFETY_RA
             mine = np.any(Gp[:, :2] != 0.0, axis=1)
             Gp, hp = Gp[mine], hp[mine]
             h_pair = hp - Gp[:, 2:] @ pdot.ravel() + pair_tolerance
-            Gb, hb = _boundary_rows(p[:1], c[:1], J[:1], u_lim[:1], arena, boundary_margin, b_gain, cubic,
-                                    np.maximum(d[:1], wall(model.kind)), spec)
+            Gb, hb = _boundary_rows(
+                p[:1],
+                c[:1],
+                J[:1],
+                u_lim[:1],
+                arena,
+                boundary_margin,
+                b_gain,
+                cubic,
+                np.maximum(d[:1], wall(model.kind)),
+                spec,
+            )
         info["n_pairs"] = len(hp)
         G, h = np.vstack([Gp[:, :2], Gb]), np.concatenate([h_pair, hb + wall_tolerance])
         if not (np.all(np.isfinite(G)) and np.all(np.isfinite(h))):

@@ -1,4 +1,4 @@
-"""The team safety filter's QP, solved exactly and decomposed (sim.safety builds the rows).
+"""The team safety filter's QP, solved exactly and decomposed (mrta.sim.safety builds the rows).
 
 The rows G w <= h over w = (w_1 .. w_n), w_i = J_i u_i in R^2, are kept sparse
 (`_Rows`): at 100 robots a dense (rows, 2n) matrix costs more to build and scan
@@ -7,13 +7,15 @@ cluster, a pair row joining once it binds (the optimum of a relaxation that
 satisfies every row is the optimum); `_solve` is PIQP, the reference engine,
 and `_polish` makes its answer exact on the active set it points to.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import piqp
+
 
 @dataclass(frozen=True)
 class _Rows:
@@ -24,27 +26,27 @@ class _Rows:
     building and scanning it cost more than the QP.
     """
 
-    a: np.ndarray   # (R,) int
+    a: np.ndarray  # (R,) int
     ga: np.ndarray  # (R, 2)
-    b: np.ndarray   # (R,) int
+    b: np.ndarray  # (R,) int
     gb: np.ndarray  # (R, 2)
-    h: np.ndarray   # (R,)
+    h: np.ndarray  # (R,)
 
     def __len__(self) -> int:
         return len(self.h)
 
-    def take(self, sel) -> "_Rows":
+    def take(self, sel) -> _Rows:
         return _Rows(self.a[sel], self.ga[sel], self.b[sel], self.gb[sel], self.h[sel])
 
     @staticmethod
-    def concat(parts: Sequence["_Rows"]) -> "_Rows":
+    def concat(parts: Sequence[_Rows]) -> _Rows:
         return _Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("a", "ga", "b", "gb", "h")))
 
     def lhs(self, w: np.ndarray) -> np.ndarray:
         """G w for w (n, 2)."""
         return np.einsum("rd,rd->r", self.ga, w[self.a]) + np.einsum("rd,rd->r", self.gb, w[self.b])
 
-    def local(self, robots: np.ndarray, n: int) -> "_Rows":
+    def local(self, robots: np.ndarray, n: int) -> _Rows:
         """These rows (all within `robots`, ascending) over w of `robots` alone, renumbered 0..len - 1."""
         index = np.full(n, -1)
         index[robots] = np.arange(len(robots))
@@ -98,7 +100,7 @@ ACTIVE_SET_UP_TO = 32
 PROJECT_NEAR_ROWS_UP_TO = 160
 
 
-def project_whole_team(n: int, rows: "_Rows", w_nom: np.ndarray) -> bool:
+def project_whole_team(n: int, rows: _Rows, w_nom: np.ndarray) -> bool:
     """Whether the whole team's QP goes to the active-set projection first (else the lazy clusters)."""
     if n <= ACTIVE_SET_UP_TO:
         return True
@@ -122,8 +124,9 @@ def _solve(w_nom: np.ndarray, G, h: np.ndarray, eps: float, sparse: bool = False
         P = sp.csc_matrix((np.full(n, 2.0), np.arange(n), np.arange(n + 1)), shape=(n, n))  # 2 I
         solver.setup(P, -2.0 * w_nom, None, None, sp.csc_matrix(G), None, h.astype(float))
     else:
-        solver.setup(np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None,
-                     np.asfortranarray(G), None, h.astype(float))
+        solver.setup(
+            np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None, np.asfortranarray(G), None, h.astype(float)
+        )
     status = solver.solve()
     return status, np.array(solver.result.x, copy=True)  # result.x is reused by the next solve
 
@@ -153,8 +156,11 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, rows: _Rows, tol: float = 1e-3, ro
         block = active.take(label[active.a] == c)
         # more rows than unknowns: dependent, so a large block has no Cholesky (_psd_solve), skip building it
         hopeless = len(block) >= CHOLESKY_FROM and len(block) > 2 * len(robots)
-        wb = None if hopeless else _polish_block(w_nom[robots].ravel(), block.local(robots, n).dense(len(robots)),
-                                                 block.h, rounds)
+        wb = (
+            None
+            if hopeless
+            else _polish_block(w_nom[robots].ravel(), block.local(robots, n).dense(len(robots)), block.h, rounds)
+        )
         wp[robots] = w[robots] if wb is None else wb.reshape(-1, 2)
     return wp if np.all(rows.lhs(wp) <= rows.h + 1e-10) else w
 
@@ -209,6 +215,7 @@ def _redundant(rows: _Rows, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
     max over the box of G_r w = sum_i sum_k |(J_i^T G_ri)_k| u_lim_ik; a row whose
     h is above that bound (with a relative sliver for rounding) cannot be active.
     """
+
     def reach(g, robots):
         return np.einsum("rk,rk->r", np.abs(np.einsum("rd,rdk->rk", g, J[robots])), u_lim[robots])
 
@@ -245,8 +252,15 @@ def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
     return [np.flatnonzero(label == c) for c in np.unique(label)]
 
 
-def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: bool, polish: bool = True,
-                     sparse: bool | None = None, active_set: bool = False):
+def _solve_filter_qp(
+    w_nom: np.ndarray,
+    rows: _Rows,
+    eps: float,
+    skip_if_safe: bool,
+    polish: bool = True,
+    sparse: bool | None = None,
+    active_set: bool = False,
+):
     """(status name or None, w (k, 2)) for one filter QP over w_nom (k, 2); w None on a failed or non-finite solve.
 
     status None: no PIQP QP (w_nom safe, or active_set and the projection certified w: exact, no polish).
@@ -266,14 +280,20 @@ def _solve_filter_qp(w_nom: np.ndarray, rows: _Rows, eps: float, skip_if_safe: b
 
 
 def _project(w_nom: np.ndarray, rows: _Rows):
-    """(w (n, 2), active rows) of the filter QP by the dual active-set method (sim.projection), exact, or None
+    """(w (n, 2), active rows) of the filter QP by the dual active-set method (mrta.sim.projection), exact, or None
     where it does not certify its answer (infeasible, degenerate beyond its exchanges): then PIQP decides."""
-    from sim.projection import SOLVED, project
+    from mrta.sim.projection import SOLVED, project
 
     f = np.ascontiguousarray
-    status, w, active = project(f(w_nom, dtype=float), f(rows.a, dtype=np.int64), f(rows.ga, dtype=float),
-                                f(rows.b, dtype=np.int64), f(rows.gb, dtype=float), f(rows.h, dtype=float),
-                                4 * len(rows) + 20)
+    status, w, active = project(
+        f(w_nom, dtype=float),
+        f(rows.a, dtype=np.int64),
+        f(rows.ga, dtype=float),
+        f(rows.b, dtype=np.int64),
+        f(rows.gb, dtype=float),
+        f(rows.h, dtype=float),
+        4 * len(rows) + 20,
+    )
     return (w, active) if status == SOLVED else None
 
 
@@ -308,8 +328,9 @@ def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe
         label = _components(rows.a[used], rows.b[used], n)
         for c in np.unique(label[dirty]):
             robots, qp_rows = cluster_qp(label, c)
-            status, wc = _solve_filter_qp(w_nom[robots], qp_rows, eps, skip_if_safe, polish=False,
-                                          active_set=active_set)
+            status, wc = _solve_filter_qp(
+                w_nom[robots], qp_rows, eps, skip_if_safe, polish=False, active_set=active_set
+            )
             if status is not None:
                 statuses.append(status)
                 largest = max(largest, len(robots))

@@ -3,42 +3,67 @@
 No I/O. The robots' *nominal* models live in sim/kinds/; the world adds what
 the controllers do not know: the paper's input disturbance u_d = u + a cos(theta)
 [1, 0]^T inside rectangular regions (sec. V), acting only on the robot kinds it
-names. One robot's physics (and the arena, the regions) is sim.dynamics, in plain
+names. One robot's physics (and the arena, the regions) is mrta.sim.dynamics, in plain
 floats, which an agent's simulated body steps with too. Everything is deterministic.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 
-from sim.dynamics import (  # noqa: F401  (re-exported: the world's arena, regions and physics)
-    Arena, DisturbanceRegion, disturbance_bound, disturbed_input, saturate, true_step)
-from sim.kinds import RobotModel, heading, wrap_angle
-from sim.robotarium import DT, ROBOT_DIAMETER
+from mrta.sim.dynamics import (  # noqa: F401  (re-exported: the world's arena, regions and physics)
+    Arena,
+    DisturbanceRegion,
+    disturbance_bound,
+    disturbed_input,
+    saturate,
+    true_step,
+)
+from mrta.sim.kinds import RobotModel, heading, wrap_angle
+from mrta.sim.robotarium import DT, ROBOT_DIAMETER
 
 LIMIT_TOL = 1e-9
 
-__all__ = ["DT", "ROBOT_DIAMETER", "Arena", "DisturbanceRegion", "SafetyMonitor", "StepResult", "World",
-           "count_violations", "disturbed_input", "heading", "saturate", "true_step", "wrap_angle"]
+__all__ = [
+    "DT",
+    "ROBOT_DIAMETER",
+    "Arena",
+    "DisturbanceRegion",
+    "SafetyMonitor",
+    "StepResult",
+    "World",
+    "count_violations",
+    "disturbed_input",
+    "heading",
+    "saturate",
+    "true_step",
+    "wrap_angle",
+]
 
 
 @dataclass
 class StepResult:
-    states: list[np.ndarray]   # x[k+1] per robot
-    u_applied: np.ndarray      # (N, 2) saturated command: the learner's u
-    u_disturbed: np.ndarray    # (N, 2) what the physics saw (ground truth, for tests/plots)
-    xdot: list[np.ndarray]     # measured (x[k+1] - x[k]) / dt, angle difference wrapped
+    states: list[np.ndarray]  # x[k+1] per robot
+    u_applied: np.ndarray  # (N, 2) saturated command: the learner's u
+    u_disturbed: np.ndarray  # (N, 2) what the physics saw (ground truth, for tests/plots)
+    xdot: list[np.ndarray]  # measured (x[k+1] - x[k]) / dt, angle difference wrapped
 
 
 class World:
     """Robot ids, models and states (a list: state lengths differ by kind), stepped in place."""
 
-    def __init__(self, ids: Sequence[str], models: Sequence[RobotModel],
-                 states: Sequence[np.ndarray], regions: Sequence[DisturbanceRegion] = ()):
+    def __init__(
+        self,
+        ids: Sequence[str],
+        models: Sequence[RobotModel],
+        states: Sequence[np.ndarray],
+        regions: Sequence[DisturbanceRegion] = (),
+    ):
         if not len(ids) == len(models) == len(states):
             raise ValueError(f"{len(ids)} ids, {len(models)} models, {len(states)} states")
         self.ids = list(ids)
@@ -67,13 +92,18 @@ class World:
             # Refuse loudly rather than poison every later state with NaN.
             raise ValueError(f"non-finite command at step {self.k}: {u_cmd}")
         # the one physics, as an agent's SimBody steps (Python floats in, the same numbers as from arrays)
-        steps = [true_step(m, x.tolist(), u, dt, self.regions)
-                 for m, x, u in zip(self.models, self.states, u_cmd.tolist())]
+        steps = [
+            true_step(m, x.tolist(), u, dt, self.regions) for m, x, u in zip(self.models, self.states, u_cmd.tolist())
+        ]
         self.states = [np.array(s.x) for s in steps]
         self.t += dt
         self.k += 1
-        return StepResult([x.copy() for x in self.states], np.array([s.u for s in steps]).reshape(self.n, 2),
-                          np.array([s.u_d for s in steps]).reshape(self.n, 2), [np.array(s.xdot) for s in steps])
+        return StepResult(
+            [x.copy() for x in self.states],
+            np.array([s.u for s in steps]).reshape(self.n, 2),
+            np.array([s.u_d for s in steps]).reshape(self.n, 2),
+            [np.array(s.xdot) for s in steps],
+        )
 
 
 def _point(model: RobotModel, x) -> tuple:
@@ -91,9 +121,14 @@ def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
-def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
-                     u_cmd: np.ndarray | None = None, arena: Arena = Arena(),
-                     robot_diameter: float = ROBOT_DIAMETER, tol: float = LIMIT_TOL) -> dict:
+def count_violations(
+    models: Sequence[RobotModel],
+    states: Sequence[np.ndarray],
+    u_cmd: np.ndarray | None = None,
+    arena: Arena = Arena(),
+    robot_diameter: float = ROBOT_DIAMETER,
+    tol: float = LIMIT_TOL,
+) -> dict:
     """Safety violations in one configuration (and the command sent in it).
 
     collisions: pairs whose output points are closer than the robot diameter;
@@ -122,8 +157,13 @@ def count_violations(models: Sequence[RobotModel], states: Sequence[np.ndarray],
             lim0, lim1 = m.input_limits
             limits += not (abs(u0) <= lim0 + tol and abs(u1) <= lim1 + tol)  # NaN is a violation
             finite[i] = finite[i] and math.isfinite(u0) and math.isfinite(u1)
-    return {"collisions": collisions, "out_of_arena": out, "limit_violations": limits,
-            "nonfinite": n - sum(finite), "min_distance": min_dist}
+    return {
+        "collisions": collisions,
+        "out_of_arena": out,
+        "limit_violations": limits,
+        "nonfinite": n - sum(finite),
+        "min_distance": min_dist,
+    }
 
 
 class SafetyMonitor:
@@ -131,15 +171,15 @@ class SafetyMonitor:
 
     KEYS = ("collisions", "out_of_arena", "limit_violations", "nonfinite")
 
-    def __init__(self, arena: Arena = Arena(), robot_diameter: float = ROBOT_DIAMETER,
-                 tol: float = LIMIT_TOL):
+    def __init__(self, arena: Arena = Arena(), robot_diameter: float = ROBOT_DIAMETER, tol: float = LIMIT_TOL):
         self.arena, self.robot_diameter, self.tol = arena, robot_diameter, tol
         self._totals = {k: 0 for k in self.KEYS}
         self.steps = 0
         self.min_distance = float("inf")
 
-    def update(self, models: Sequence[RobotModel], states: Sequence[np.ndarray],
-               u_cmd: np.ndarray | None = None) -> dict:
+    def update(
+        self, models: Sequence[RobotModel], states: Sequence[np.ndarray], u_cmd: np.ndarray | None = None
+    ) -> dict:
         step = count_violations(models, states, u_cmd, self.arena, self.robot_diameter, self.tol)
         for k in self.KEYS:
             self._totals[k] += step[k]

@@ -3,6 +3,7 @@
 Children are started with the process supervisor the launcher uses (mrta.launch.supervisor):
 stdout and stderr kept, awaited by their ready line, stopped (SIGINT, then SIGKILL) at the end.
 """
+
 from __future__ import annotations
 
 import os
@@ -92,8 +93,14 @@ def mrta_child(child_env):
     started: list[Child] = []
 
     def start(args: list, name: str | None = None, env: dict | None = None) -> Child:
-        c = Child(name or args[0], CLI + list(args), env if env is not None else child_env, echo=False, stderr=KEEP,
-                  grace=GRACE)
+        c = Child(
+            name or args[0],
+            CLI + list(args),
+            env if env is not None else child_env,
+            echo=False,
+            stderr=KEEP,
+            grace=GRACE,
+        )
         started.append(c)
         return c
 

@@ -4,30 +4,49 @@ Every source module's imports are read with `ast` (module level, inside function
 `from X import Y` with Y a submodule or a name, `import_module("X")` with a constant,
 and the lazy `_EXPORTS` tables of the package inits), mapped to their layers:
 
-    0  sim, mrta.errors, mrta.validate              (models, world, safety filter; the bottom)
-    1  allocator, learner                           (the algorithm cores)
-    2  mrta.wire, mrta.config, mrta.run, mrta.secure (the shared runtime)
-    3  agents, allocator.node, learner.node         (the process nodes)
-    4  mrta.cli, mrta.launch, mrta.bench            (the entry points)
+    0  mrta.sim, mrta.errors, mrta.validate            (models, world, safety filter; the bottom)
+    1  mrta.allocator, mrta.learner                    (the algorithm cores)
+    2  mrta.wire, mrta.config, mrta.run, mrta.secure   (the shared runtime)
+    3  mrta.agents, mrta.allocator.node, mrta.learner.node (the process nodes)
+    4  mrta.cli, mrta.launch, mrta.bench               (the entry points)
 
 A module may import its own layer or a lower one, never a higher one; and the
 import graph between modules has no cycle.
 """
+
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("sim", "allocator", "learner", "agents", "mrta")
+# Installed name -> the repository folder it comes from (pyproject's package-dir).
+PACKAGES = {
+    "mrta.sim": "sim",
+    "mrta.allocator": "allocator",
+    "mrta.learner": "learner",
+    "mrta.agents": "agents",
+    "mrta": "mrta",
+}
 
-# The most specific prefix wins: allocator.node is a node, allocator.problem a core.
+# The most specific prefix wins: mrta.allocator.node is a node, mrta.allocator.problem a core.
 LAYERS = {
-    "sim": 0, "mrta": 0, "mrta.errors": 0, "mrta.validate": 0,
-    "allocator": 1, "learner": 1,
-    "mrta.wire": 2, "mrta.config": 2, "mrta.run": 2, "mrta.secure": 2,
-    "agents": 3, "allocator.node": 3, "learner.node": 3,
-    "mrta.cli": 4, "mrta.launch": 4, "mrta.bench": 4,
+    "mrta.sim": 0,
+    "mrta": 0,
+    "mrta.errors": 0,
+    "mrta.validate": 0,
+    "mrta.allocator": 1,
+    "mrta.learner": 1,
+    "mrta.wire": 2,
+    "mrta.config": 2,
+    "mrta.run": 2,
+    "mrta.secure": 2,
+    "mrta.agents": 3,
+    "mrta.allocator.node": 3,
+    "mrta.learner.node": 3,
+    "mrta.cli": 4,
+    "mrta.launch": 4,
+    "mrta.bench": 4,
 }
 LAYER_NAMES = ("sim/bottom", "algorithm cores", "shared runtime", "process nodes", "entry points")
 
@@ -35,9 +54,9 @@ LAYER_NAMES = ("sim/bottom", "algorithm cores", "shared runtime", "process nodes
 def source_modules() -> dict[str, Path]:
     """Dotted module name -> file, for every .py of the project's packages."""
     out = {}
-    for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    for name, folder in PACKAGES.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = [*name.split("."), *path.relative_to(ROOT / folder).with_suffix("").parts]
             if parts[-1] == "__init__":
                 parts.pop()
             out[".".join(parts)] = path
@@ -74,11 +93,19 @@ def imports_of(module: str, path: Path, modules: dict) -> list[tuple[str, int]]:
                 anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
                 base = ".".join(anchor + ([base] if base else []))
             names = [(base, a.name) for a in node.names]
-        elif (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
-              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
             names = [(node.args[0].value, None)]
-        elif isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "_EXPORTS" for t in node.targets) \
-                and isinstance(node.value, ast.Dict):  # lazy exports: imported on first use
+        elif (
+            isinstance(node, ast.Assign)
+            and any(getattr(t, "id", "") == "_EXPORTS" for t in node.targets)
+            and isinstance(node.value, ast.Dict)
+        ):  # lazy exports: imported on first use
             names = [(v.value, None) for v in node.value.values if isinstance(v, ast.Constant)]
         for mod, name in names:
             target = _resolve(mod, name, modules)
@@ -102,7 +129,7 @@ def find_cycle(graph: dict[str, list]) -> list[str] | None:
         path.append(m)
         for target, _ in graph.get(m, ()):
             if state.get(target) == 1:
-                return path[path.index(target):] + [target]
+                return path[path.index(target) :] + [target]
             if target not in state and (cycle := visit(target)) is not None:
                 return cycle
         path.pop()
@@ -122,10 +149,13 @@ def test_every_module_has_a_layer():
 
 def test_imports_go_one_way_down_the_layers():
     graph = import_graph()
-    against = [f"{source_modules()[m].relative_to(ROOT)}:{line}: {m} (layer {layer_of(m)}, "
-               f"{LAYER_NAMES[layer_of(m)]}) imports {t} (layer {layer_of(t)}, {LAYER_NAMES[layer_of(t)]})"
-               for m, edges in sorted(graph.items()) for t, line in edges
-               if layer_of(m) is not None and layer_of(t) is not None and layer_of(t) > layer_of(m)]
+    against = [
+        f"{source_modules()[m].relative_to(ROOT)}:{line}: {m} (layer {layer_of(m)}, "
+        f"{LAYER_NAMES[layer_of(m)]}) imports {t} (layer {layer_of(t)}, {LAYER_NAMES[layer_of(t)]})"
+        for m, edges in sorted(graph.items())
+        for t, line in edges
+        if layer_of(m) is not None and layer_of(t) is not None and layer_of(t) > layer_of(m)
+    ]
     assert not against, "imports against the layer order:\n" + "\n".join(against)
 
 
@@ -139,8 +169,9 @@ def test_the_scanner_sees_every_kind_of_import(tmp_path):
     pkg = tmp_path / "p"
     pkg.mkdir()
     (pkg / "__init__.py").write_text('_EXPORTS = {"X": "p.lazy"}\n')
-    (pkg / "a.py").write_text("def f():\n    from p import b\n    import p.c\n    from .d import g\n"
-                              "    importlib.import_module('p.e')\n")
+    (pkg / "a.py").write_text(
+        "def f():\n    from p import b\n    import p.c\n    from .d import g\n    importlib.import_module('p.e')\n"
+    )
     for name in "bcde":
         (pkg / f"{name}.py").write_text("g = 1\n")
     (pkg / "lazy.py").write_text("")

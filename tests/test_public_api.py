@@ -1,4 +1,5 @@
 """The public library API (README "Use it as a library"): what it exports, that it stays lazy, and its docstrings."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,14 +10,14 @@ import sys
 
 import pytest
 
-import allocator
-import learner
-import sim
+from mrta import allocator, learner, sim
 
 PACKAGES = (allocator, learner, sim)
-NAMED_IN_THE_README = {"allocator": {"AdaptiveAllocator", "TeamConfig", "Decision", "solve", "solve_instance"},
-                       "learner": {"OnlineLearner", "DisturbanceGP"},
-                       "sim": {"Unicycle", "SingleIntegrator", "safety_filter", "pose_filter"}}
+NAMED_IN_THE_README = {
+    "mrta.allocator": {"AdaptiveAllocator", "TeamConfig", "Decision", "solve", "solve_instance"},
+    "mrta.learner": {"OnlineLearner", "DisturbanceGP"},
+    "mrta.sim": {"Unicycle", "SingleIntegrator", "safety_filter", "pose_filter"},
+}
 
 
 def _public_callables():
@@ -50,11 +51,11 @@ def test_the_readme_names_are_exported():
         for name in package.__all__:
             assert getattr(package, name) is not None
         with pytest.raises(AttributeError):
-            getattr(package, "no_such_name")
+            _ = package.no_such_name
 
 
 def test_safety_filter_has_one_home():
-    from sim.safety import create_safety_filter
+    from mrta.sim.safety import create_safety_filter
 
     assert sim.safety_filter is create_safety_filter
 
@@ -80,14 +81,18 @@ def test_every_public_function_and_class_has_a_docstring_naming_its_parameters()
                 unnamed.append(f"{qualname}({p.name})")
             if p.annotation is inspect.Parameter.empty:
                 untyped.append(f"{qualname}({p.name})")
-    assert not (undocumented or unnamed or untyped), (f"no docstring: {undocumented}\n"
-                                                      f"parameters the docstring does not name: {unnamed}\n"
-                                                      f"parameters without a type annotation: {untyped}")
+    assert not (undocumented or unnamed or untyped), (
+        f"no docstring: {undocumented}\n"
+        f"parameters the docstring does not name: {unnamed}\n"
+        f"parameters without a type annotation: {untyped}"
+    )
 
 
 def test_importing_the_packages_loads_no_heavy_dependency():
     """Every robot process imports these packages; the solver stack (scipy, piqp, scikit-learn) must wait until used."""
-    code = ("import sys, allocator, learner, sim; from sim import Unicycle; "
-            "print(sorted(m for m in ('scipy', 'piqp', 'sklearn', 'allocator.miqp') if m in sys.modules))")
+    code = (
+        "import sys; from mrta import allocator, learner, sim; from mrta.sim import Unicycle; "
+        "print(sorted(m for m in ('scipy', 'piqp', 'sklearn', 'mrta.allocator.miqp') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     assert out.stdout.strip() == "[]"

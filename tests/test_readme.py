@@ -1,4 +1,5 @@
 """The README a new user reads first: its two commands, a layout table that matches the tree, the library example."""
+
 from __future__ import annotations
 
 import re
@@ -12,7 +13,7 @@ PACKAGES = ("sim", "allocator", "learner", "agents", "mrta")
 def section(title: str) -> str:
     start = README.index(f"## {title}")
     end = README.find("\n## ", start + 1)
-    return README[start:end if end > 0 else len(README)]
+    return README[start : end if end > 0 else len(README)]
 
 
 def test_the_readme_starts_with_the_two_commands():

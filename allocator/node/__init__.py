@@ -41,17 +41,24 @@ summary.json: allocator_events.late); commands carry `ahead` so agents align
 their clocks to the grid (allocator/node/event_gate.py, agents/phase.py).
 --schedule free: each step at its grid point from whatever states are in.
 """
+
 from importlib import import_module
 
-# Lazy, as in allocator/__init__.py: `allocator.node.command` (argparse only) must not pull in the solver.
-_EXPORTS = {"AllocatorNode": "allocator.node.node", "Observers": "allocator.node.node",
-            "StepRecord": "allocator.node.node", "TeamInbox": "allocator.node.inbox",
-            "PsiPolicy": "allocator.node.psi_policy", "LiveView": "mrta.run.live",
-            "main": "allocator.node.process", "cmd_allocator": "allocator.node.process"}
+# Lazy, as in allocator/__init__.py: `mrta.allocator.node.command` (argparse only) must not pull in the solver.
+_EXPORTS = {
+    "AllocatorNode": "mrta.allocator.node.node",
+    "Observers": "mrta.allocator.node.node",
+    "StepRecord": "mrta.allocator.node.node",
+    "TeamInbox": "mrta.allocator.node.inbox",
+    "PsiPolicy": "mrta.allocator.node.psi_policy",
+    "LiveView": "mrta.run.live",
+    "main": "mrta.allocator.node.process",
+    "cmd_allocator": "mrta.allocator.node.process",
+}
 __all__ = sorted(_EXPORTS)
 
 
 def __getattr__(name):
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module 'allocator.node' has no attribute {name!r}")
+    raise AttributeError(f"module 'mrta.allocator.node' has no attribute {name!r}")

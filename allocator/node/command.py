@@ -1,13 +1,21 @@
 """`mrta allocator`'s arguments. Only argparse here: `mrta --help` and the other processes never import the solver."""
+
 from __future__ import annotations
 
-from allocator.node.defaults import (EVENT_DEADLINE, PSI_MAX_AGE, PSI_TIMEOUT, SCHEDULE, SCHEDULES, START_TIMEOUT,
-                                     STATE_TIMEOUT)
+from mrta.allocator.node.defaults import (
+    EVENT_DEADLINE,
+    PSI_MAX_AGE,
+    PSI_TIMEOUT,
+    SCHEDULE,
+    SCHEDULES,
+    START_TIMEOUT,
+    STATE_TIMEOUT,
+)
 from mrta.wire.process import add_node_args, add_rt_priority_arg
 
 
 def _run(args) -> int:
-    from allocator.node.process import cmd_allocator
+    from mrta.allocator.node.process import cmd_allocator
 
     return cmd_allocator(args)
 
@@ -19,27 +27,57 @@ def add_command(sub) -> None:
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
     p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
-    p.add_argument("--schedule", choices=SCHEDULES, default=SCHEDULE,
-                   help="real time: event (default): each step as soon as every robot's fresh state is in, "
-                        f"on a grid of period dt, at the latest {EVENT_DEADLINE:g} dt after its grid point "
-                        "(late robots from their last state); free: each step at its grid point from whatever "
-                        "states are in")
+    p.add_argument(
+        "--schedule",
+        choices=SCHEDULES,
+        default=SCHEDULE,
+        help="real time: event (default): each step as soon as every robot's fresh state is in, "
+        f"on a grid of period dt, at the latest {EVENT_DEADLINE:g} dt after its grid point "
+        "(late robots from their last state); free: each step at its grid point from whatever "
+        "states are in",
+    )
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--rerun-url", action="append", default=[],
-                   help="stream the live recording to this Rerun gRPC URL (repeatable)")
+    p.add_argument(
+        "--rerun-url", action="append", default=[], help="stream the live recording to this Rerun gRPC URL (repeatable)"
+    )
     p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
     p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
-    p.add_argument("--state-timeout", type=float, default=STATE_TIMEOUT, metavar="S",
-                   help="lock-step: leave a robot out of a step after waiting this long for its state")
-    p.add_argument("--psi-timeout", type=float, default=PSI_TIMEOUT, metavar="S",
-                   help="lock-step: wait this long for the learner's Psi of a step")
-    p.add_argument("--psi-max-age", type=float, default=PSI_MAX_AGE, metavar="S",
-                   help="use a robot's last Psi up to this age, then the nominal model")
-    p.add_argument("--state-max-age", type=float, default=None, metavar="S",
-                   help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))")
-    p.add_argument("--start-timeout", type=float, default=START_TIMEOUT, metavar="S",
-                   help="wait this long for the whole team before step 0")
+    p.add_argument(
+        "--state-timeout",
+        type=float,
+        default=STATE_TIMEOUT,
+        metavar="S",
+        help="lock-step: leave a robot out of a step after waiting this long for its state",
+    )
+    p.add_argument(
+        "--psi-timeout",
+        type=float,
+        default=PSI_TIMEOUT,
+        metavar="S",
+        help="lock-step: wait this long for the learner's Psi of a step",
+    )
+    p.add_argument(
+        "--psi-max-age",
+        type=float,
+        default=PSI_MAX_AGE,
+        metavar="S",
+        help="use a robot's last Psi up to this age, then the nominal model",
+    )
+    p.add_argument(
+        "--state-max-age",
+        type=float,
+        default=None,
+        metavar="S",
+        help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))",
+    )
+    p.add_argument(
+        "--start-timeout",
+        type=float,
+        default=START_TIMEOUT,
+        metavar="S",
+        help="wait this long for the whole team before step 0",
+    )
     add_rt_priority_arg(p, "the allocator")
     add_node_args(p, mode_alias=False, name_default="allocator")  # --mode is robust|baseline here
     p.set_defaults(func=_run)

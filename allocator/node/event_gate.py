@@ -10,6 +10,7 @@ the states are in would let the agents' clocks set the rate. So every step start
 that cannot start within a period of its grid point (the previous one overran) moves the grid to now
 (counted as an overrun), rather than running a burst of steps to catch up.
 """
+
 from __future__ import annotations
 
 from collections import Counter

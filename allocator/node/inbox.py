@@ -16,6 +16,7 @@ counted under its reason), so a forged copy of a genuine message with its
 counters pushed up, or a state the robot cannot have reached, never replaces
 what the robot really sent.
 """
+
 from __future__ import annotations
 
 import logging
@@ -24,13 +25,23 @@ import time
 from collections import OrderedDict, deque
 from typing import NamedTuple
 
+from mrta.sim.kinds import make_model
 from mrta.wire import (
-    BAD_KEY, BAD_SHAPE, KINDS, OLD, UNKNOWN_ROBOT, DropCounter, Keys, Psi, RobotInfo, RobotState, is_delete,
+    BAD_KEY,
+    BAD_SHAPE,
+    KINDS,
+    OLD,
+    UNKNOWN_ROBOT,
+    DropCounter,
+    Keys,
+    Psi,
+    RobotInfo,
+    RobotState,
+    is_delete,
     parse_key,
 )
 from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
 from mrta.wire.session import keep_thread_state
-from sim.kinds import make_model
 
 PSI_KEPT = 8  # per robot, the Psi of its last few states (lock-step matches one by step and x)
 # per robot, the states queued undecoded at most (~1 between two looks normally; beyond it the oldest go,
@@ -52,6 +63,7 @@ def _payload_bytes(sample) -> bytes:
     if hasattr(p, "to_bytes"):
         return p.to_bytes()
     return bytes(p) if isinstance(p, (bytes, bytearray, memoryview)) else b""
+
 
 log = logging.getLogger("mrta.allocator")
 
@@ -91,7 +103,7 @@ class TeamInbox:
     def on_agent_alive(self, sample) -> None:
         try:
             info = parse_key(sample.key_expr)
-        except Exception:  # noqa: BLE001 - a bad key is dropped, never raised into zenoh
+        except Exception:
             self.drops.drop("alive", BAD_KEY, str(sample.key_expr)[:120])
             return
         rid, gone = info.id, is_delete(sample)
@@ -119,7 +131,7 @@ class TeamInbox:
     def on_learner_alive(self, sample) -> None:
         try:
             name = parse_key(sample.key_expr).id
-        except Exception:  # noqa: BLE001
+        except Exception:
             return
         with self.cond:
             if str(sample.kind).endswith("DELETE"):
@@ -164,8 +176,9 @@ class TeamInbox:
                 if payload and self.replays.seen(key, payload):  # a copy queued before its original was taken in
                     self.drops.drop("state", OLD, "a copy of a recent payload")
                     continue
-                msg = self.drops.decode_sample(_Queued(key, payload), RobotState, topic="state",
-                                               known_robots=self.kind, kinds=self.kind)
+                msg = self.drops.decode_sample(
+                    _Queued(key, payload), RobotState, topic="state", known_robots=self.kind, kinds=self.kind
+                )
                 if msg is None:
                     continue
                 reason = self.tracks.check(msg, rx)

@@ -3,6 +3,7 @@
 A mixin of AllocatorNode (allocator/node/node.py): it reads the node's inbox,
 expectations and timeouts, and calls its `_solve_and_publish` for each step.
 """
+
 from __future__ import annotations
 
 import logging
@@ -10,7 +11,7 @@ import time
 
 import numpy as np
 
-from allocator.node.defaults import PSI_DEGRADED_WAIT, RESEND
+from mrta.allocator.node.defaults import PSI_DEGRADED_WAIT, RESEND
 from mrta.wire.process import Heartbeater
 
 log = logging.getLogger("mrta.allocator")
@@ -61,8 +62,9 @@ class LockstepLoop:
                         ib.cond.wait(min(0.1, next_resend - now))
                 else:
                     for r in missing:
-                        log.warning("step %d: no state from %s within %.3g s: left out of this step", k, r,
-                                    self.state_timeout)
+                        log.warning(
+                            "step %d: no state from %s within %.3g s: left out of this step", k, r, self.state_timeout
+                        )
                         self.events["state_timeouts"] += 1
                         self.expect[r] = (ib.members[r], None)  # from now on: its newest state, any step
                         left_out.add(r)
@@ -85,8 +87,12 @@ class LockstepLoop:
                                 ib.cond.wait(min(0.1, limit - (now - psi_from)))
                                 continue
                             if not self.psi_degraded:
-                                log.warning("step %d: no Psi from the learner within %.3g s for %s", k,
-                                            self.psi_timeout, ", ".join(r for r in have if r not in psis))
+                                log.warning(
+                                    "step %d: no Psi from the learner within %.3g s for %s",
+                                    k,
+                                    self.psi_timeout,
+                                    ", ".join(r for r in have if r not in psis),
+                                )
                                 self.psi_degraded = True
                             self.events["psi_timeouts"] += 1
                         elif self.psi_degraded and psis:
@@ -132,8 +138,11 @@ class LockstepLoop:
         ids = self._prev[0]
         with self.inbox.cond:
             while not self.stop.is_set():
-                have = {r: st for r in ids if (st := self._acceptable(r)) is not None
-                        and self.expect.get(r, (0, -1))[1] == self.k}
+                have = {
+                    r: st
+                    for r in ids
+                    if (st := self._acceptable(r)) is not None and self.expect.get(r, (0, -1))[1] == self.k
+                }
                 if len(have) == len(ids) or time.monotonic() >= deadline:
                     return have
                 self.inbox.cond.wait(0.05)

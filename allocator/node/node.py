@@ -1,10 +1,11 @@
-"""AllocatorNode: the allocator process's state, its publishers, and the step it runs (allocator.team_step).
+"""AllocatorNode: the allocator process's state, its publishers, and the step it runs (mrta.allocator.team_step).
 
 The lock-step gate and the real-time loop are mixins (lockstep.py,
 realtime.py); the inbox, the Psi policy and the live view are their own
 modules. Observers (`StepRecord` per step, `on_publish` per command) let
 benchmarks and tests watch a run without touching private methods.
 """
+
 from __future__ import annotations
 
 import logging
@@ -16,23 +17,30 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import zenoh
 
-from allocator.controller import AdaptiveAllocator
-from allocator.node.defaults import (LEARNER_START_WAIT, PSI_MAX_AGE, PSI_TIMEOUT, SCHEDULE, SCHEDULES,
-                                     START_TIMEOUT, STATE_TIMEOUT)
-from allocator.node.inbox import TeamInbox
-from mrta.run.live import LiveView
-from allocator.node.lockstep import LockstepLoop
-from allocator.node.psi_policy import PsiPolicy
-from allocator.node.realtime import RealtimeLoop
-from allocator.team_step import RunStats, team_step
+from mrta.allocator.controller import AdaptiveAllocator
+from mrta.allocator.node.defaults import (
+    LEARNER_START_WAIT,
+    PSI_MAX_AGE,
+    PSI_TIMEOUT,
+    SCHEDULE,
+    SCHEDULES,
+    START_TIMEOUT,
+    STATE_TIMEOUT,
+)
+from mrta.allocator.node.inbox import TeamInbox
+from mrta.allocator.node.lockstep import LockstepLoop
+from mrta.allocator.node.psi_policy import PsiPolicy
+from mrta.allocator.node.realtime import RealtimeLoop
+from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import team_config
+from mrta.run.live import LiveView
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
+from mrta.sim.safety import create_safety_filter
+from mrta.sim.world import SafetyMonitor
 from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode, new_instance
 from mrta.wire.process import Heartbeater, NodeObservers
 from mrta.wire.session import put_options
-from sim.safety import create_safety_filter
-from sim.world import SafetyMonitor
 
 log = logging.getLogger("mrta.allocator")
 
@@ -74,11 +82,25 @@ class Observers(NodeObservers):
 class AllocatorNode(LockstepLoop, RealtimeLoop):
     """The allocator's state and step; zenoh only through `session` (publishers) and `inbox` (callbacks)."""
 
-    def __init__(self, session: zenoh.Session, scenario, mode: str, seed: int, team: str, realtime: bool,
-                 steps: int | None, stop: threading.Event, state_timeout: float = STATE_TIMEOUT,
-                 psi_timeout: float = PSI_TIMEOUT, psi_max_age: float = PSI_MAX_AGE,
-                 state_max_age: float | None = None, start_timeout: float = START_TIMEOUT,
-                 view: LiveView | None = None, observers: Observers | None = None, schedule: str = SCHEDULE):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        scenario,
+        mode: str,
+        seed: int,
+        team: str,
+        realtime: bool,
+        steps: int | None,
+        stop: threading.Event,
+        state_timeout: float = STATE_TIMEOUT,
+        psi_timeout: float = PSI_TIMEOUT,
+        psi_max_age: float = PSI_MAX_AGE,
+        state_max_age: float | None = None,
+        start_timeout: float = START_TIMEOUT,
+        view: LiveView | None = None,
+        observers: Observers | None = None,
+        schedule: str = SCHEDULE,
+    ):
         if schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}")
         self.schedule = schedule  # real time only; lock-step has its own gate
@@ -92,8 +114,9 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.dt = scenario.dt
         self.model = self.inbox.models  # the scenario's models, replaced by what the robots' bodies announce
         s0 = scenario.initial_specializations()
-        self.allocator = AdaptiveAllocator(team_config(scenario, mode),
-                                           {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)})
+        self.allocator = AdaptiveAllocator(
+            team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)}
+        )
         self.safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
@@ -115,8 +138,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self._cmd_pubs: dict[str, zenoh.Publisher] = {}
         lockstep = not realtime
         self._alloc_pub = session.declare_publisher(self.keys.allocation, **put_options("allocation", lockstep))
-        self._spec_pub = session.declare_publisher(self.keys.specialization,
-                                                   **put_options("specialization", lockstep))
+        self._spec_pub = session.declare_publisher(self.keys.specialization, **put_options("specialization", lockstep))
         self._lockstep = lockstep
 
     # --- wiring ------------------------------------------------------------------------------
@@ -135,8 +157,9 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
 
     def _cmd_pub(self, rid: str):
         if rid not in self._cmd_pubs:
-            self._cmd_pubs[rid] = self.session.declare_publisher(self.keys.cmd(rid),
-                                                                 **put_options("cmd", self._lockstep))
+            self._cmd_pubs[rid] = self.session.declare_publisher(
+                self.keys.cmd(rid), **put_options("cmd", self._lockstep)
+            )
         return self._cmd_pubs[rid]
 
     def _command(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> Command:
@@ -180,13 +203,20 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                 else:
                     team_at = None
                 if waited >= self.start_timeout and with_state:
-                    log.warning("start timeout: starting with %s%s", ", ".join(with_state),
-                                "" if learner else " and no learner (nominal model)")
+                    log.warning(
+                        "start timeout: starting with %s%s",
+                        ", ".join(with_state),
+                        "" if learner else " and no learner (nominal model)",
+                    )
                     return True
                 if not said and waited > 2.0:
                     said = True
-                    log.info("waiting for the team: %d/%d robots%s", len(with_state), len(self.inbox.order),
-                             "" if learner else ", no learner yet")
+                    log.info(
+                        "waiting for the team: %d/%d robots%s",
+                        len(with_state),
+                        len(self.inbox.order),
+                        "" if learner else ", no learner yet",
+                    )
                 self.inbox.cond.wait(0.1)
             if beats:
                 beats.beat()
@@ -198,12 +228,22 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         prev_ids, u_prev = self._prev
         both = [i for i, r in enumerate(prev_ids) if r in states]
         if both:
-            self.monitor.update([self.model[prev_ids[i]] for i in both],
-                                [np.array(states[prev_ids[i]].x) for i in both], u_prev[both])
+            self.monitor.update(
+                [self.model[prev_ids[i]] for i in both], [np.array(states[prev_ids[i]].x) for i in both], u_prev[both]
+            )
 
     # --- the step --------------------------------------------------------------------------------
-    def _solve_and_publish(self, k: int, t: float, ids: list, states: list, fresh: dict, used: list,
-                           ahead: list | None = None, grid: float = float("nan")) -> None:
+    def _solve_and_publish(
+        self,
+        k: int,
+        t: float,
+        ids: list,
+        states: list,
+        fresh: dict,
+        used: list,
+        ahead: list | None = None,
+        grid: float = float("nan"),
+    ) -> None:
         """Step k from `states` (arrays, `ids` order); `used`: (state seq, state t, receipt time) per robot;
         `ahead`: per robot, the commands' phase hint (the event schedule), or None; `grid`: real time, the
         step's grid point (for the observers)."""
@@ -214,8 +254,10 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         t_solved = time.monotonic()
         t1 = time.perf_counter()
         step = k if self._lockstep else -1
-        cmds = [self._command(r, step, u, answers, None if ahead is None else float(ahead[i]))
-                for i, (r, u, (answers, _, _)) in enumerate(zip(ids, out.u_safe, used))]
+        cmds = [
+            self._command(r, step, u, answers, None if ahead is None else float(ahead[i]))
+            for i, (r, u, (answers, _, _)) in enumerate(zip(ids, out.u_safe, used))
+        ]
         self._put_commands(cmds)
         t_sent = time.monotonic()
         self.stats.add(out)
@@ -227,7 +269,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         try:
             self._alloc_pub.put(encode(Allocation(step, t, ids, self.task_ids, top, _wire_status(d.status), obj)))
             self._spec_pub.put(encode(Specializations(step, t, ids, self.task_ids, np.clip(d.s, 0.0, 1.0))))
-        except Exception as exc:  # noqa: BLE001 - never stop the team over a status message
+        except Exception as exc:
             log.warning("step %d: allocation/specializations not published: %s", k, exc)
         self.stats.add_time("publish", time.perf_counter() - t1)
         for row in out.rows:
@@ -236,9 +278,22 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
             self.view.log(k, t, out.rows, d.status)
         self._prev = (ids, np.asarray(out.u_safe))
         if self.observers.step:
-            self.observers.call("step", StepRecord(k, t, t_in, time.monotonic(), list(ids), list(used),
-                                                   list(range(seq0, seq0 + len(ids))), out.decision.solve_time,
-                                                   t_solved, t_sent, grid))
+            self.observers.call(
+                "step",
+                StepRecord(
+                    k,
+                    t,
+                    t_in,
+                    time.monotonic(),
+                    list(ids),
+                    list(used),
+                    list(range(seq0, seq0 + len(ids))),
+                    out.decision.solve_time,
+                    t_solved,
+                    t_sent,
+                    grid,
+                ),
+            )
 
     def result(self):
         sc = replace(self.scenario, duration=self.k * self.dt)

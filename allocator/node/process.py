@@ -1,4 +1,5 @@
 """`mrta allocator`: the process shell around AllocatorNode (session, tokens, heartbeats, outputs, arguments)."""
+
 from __future__ import annotations
 
 import gc
@@ -9,22 +10,36 @@ from pathlib import Path
 
 import zenoh
 
+from mrta.allocator.node.node import AllocatorNode, Observers
 from mrta.run.live import LiveView
-from allocator.node.node import AllocatorNode, Observers
 from mrta.run.outputs import summary_table, write_outputs
 from mrta.wire.process import Heartbeater, apply_rt_priority, default_router, say_ready, setup_logging, stop_event
 
 log = logging.getLogger("mrta.allocator")
 
 
-def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team: str = "default",
-         realtime: bool = False, steps: int | None = None, out: Path | None = None, name: str = "allocator",
-         rerun_url=None, recording_id: str | None = None, record: str | None = None,
-         stop: threading.Event | None = None, ready=say_ready, observers: Observers | None = None,
-         plots: bool = True, **options) -> int:
+def main(
+    conf: zenoh.Config,
+    scenario,
+    mode: str = "robust",
+    seed: int = 0,
+    team: str = "default",
+    realtime: bool = False,
+    steps: int | None = None,
+    out: Path | None = None,
+    name: str = "allocator",
+    rerun_url=None,
+    recording_id: str | None = None,
+    record: str | None = None,
+    stop: threading.Event | None = None,
+    ready=say_ready,
+    observers: Observers | None = None,
+    plots: bool = True,
+    **options,
+) -> int:
     """Run the allocator until the scenario's steps are done or SIGINT/SIGTERM; write the outputs.
 
-    `observers` watch the run (allocator.node.node.Observers); `plots=False` writes trace.csv and
+    `observers` watch the run (mrta.allocator.node.node.Observers); `plots=False` writes trace.csv and
     summary.json only (benchmarks: the plots and the .rrd cost seconds of CPU after the run).
     """
     stop = stop if stop is not None else stop_event()
@@ -34,14 +49,21 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
     node = None
     try:
         with zenoh.open(conf) as session:
-            node = AllocatorNode(session, scenario, mode, seed, team, realtime, steps, stop, view=view,
-                                 observers=observers, **options)
+            node = AllocatorNode(
+                session, scenario, mode, seed, team, realtime, steps, stop, view=view, observers=observers, **options
+            )
             node.subscribe()
             beats = Heartbeater(session, node.keys, name, "allocator", lockstep=not realtime)
             with session.liveliness().declare_token(node.keys.alive("allocator", name, node.instance)):
-                log.info("%s, %s mode, %s, %d steps of %.4g s, instance %s", scenario.name, mode,
-                         f"real time ({node.schedule} schedule)" if realtime else "lock-step", node.n_steps,
-                         scenario.dt, node.instance)
+                log.info(
+                    "%s, %s mode, %s, %d steps of %.4g s, instance %s",
+                    scenario.name,
+                    mode,
+                    f"real time ({node.schedule} schedule)" if realtime else "lock-step",
+                    node.n_steps,
+                    scenario.dt,
+                    node.instance,
+                )
                 ready("allocator ready")
                 if node.wait_for_team(beats):
                     # what the set-up left (modules, the compiled kernels: ~120k objects) out of the cyclic garbage
@@ -68,8 +90,14 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
     interrupted = node.k < node.n_steps
     summary = write_outputs(result, out, wall, full=plots and not interrupted, record=record)
     dropped = result.events["dropped"]
-    log.info("%s after %d steps (%.1f s); dropped messages: %s; outputs in %s/",
-             "interrupted" if interrupted else "done", node.k, wall, dropped or "none", out)
+    log.info(
+        "%s after %d steps (%.1f s); dropped messages: %s; outputs in %s/",
+        "interrupted" if interrupted else "done",
+        node.k,
+        wall,
+        dropped or "none",
+        out,
+    )
     if not interrupted:
         print(f"{scenario.name} ({'real time' if realtime else 'lock-step'}, distributed)", flush=True)
         print(summary_table([summary]), flush=True)
@@ -78,8 +106,8 @@ def main(conf: zenoh.Config, scenario, mode: str = "robust", seed: int = 0, team
 
 def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) -> int:
     """`mrta allocator` (registered in mrta/launch.py)."""
-    from mrta.errors import UserError
     from mrta.config import load_scenario
+    from mrta.errors import UserError
     from mrta.wire.session import config_from_args
 
     setup_logging("allocator", args.verbose)
@@ -95,10 +123,27 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
         raise UserError(str(exc)) from exc
     apply_rt_priority(args.rt_priority, log)
     try:
-        return main(conf, scenario, args.mode, args.seed, args.team, args.realtime, args.steps,
-                    Path(args.out) if args.out else None, args.name, args.rerun_url, args.recording_id,
-                    args.record, state_timeout=args.state_timeout, psi_timeout=args.psi_timeout,
-                    psi_max_age=args.psi_max_age, start_timeout=args.start_timeout,
-                    state_max_age=args.state_max_age, schedule=args.schedule, observers=observers, plots=plots)
+        return main(
+            conf,
+            scenario,
+            args.mode,
+            args.seed,
+            args.team,
+            args.realtime,
+            args.steps,
+            Path(args.out) if args.out else None,
+            args.name,
+            args.rerun_url,
+            args.recording_id,
+            args.record,
+            state_timeout=args.state_timeout,
+            psi_timeout=args.psi_timeout,
+            psi_max_age=args.psi_max_age,
+            start_timeout=args.start_timeout,
+            state_max_age=args.state_max_age,
+            schedule=args.schedule,
+            observers=observers,
+            plots=plots,
+        )
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc

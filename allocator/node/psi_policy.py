@@ -1,4 +1,5 @@
 """Robust mode's choice of disturbance model per robot and step: fresh Psi, last Psi up to an age, or nominal."""
+
 from __future__ import annotations
 
 import logging
@@ -53,9 +54,9 @@ class PsiPolicy:
             if before is not None:
                 log.info("step %d: %s: Psi from the learner again", k, rid)
         elif mode == "last":
-            log.warning("step %d: %s: no Psi from the learner: using its last Psi (for up to %.3g s)",
-                        k, rid, self.max_age)
+            log.warning(
+                "step %d: %s: no Psi from the learner: using its last Psi (for up to %.3g s)", k, rid, self.max_age
+            )
         else:
             why = "no Psi yet" if age is None else f"last Psi {age:.3g} s old > {self.max_age:.3g} s"
-            log.warning("step %d: %s: %s: nominal model (no disturbance term) until the learner answers",
-                        k, rid, why)
+            log.warning("step %d: %s: %s: nominal model (no disturbance term) until the learner answers", k, rid, why)

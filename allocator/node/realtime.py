@@ -9,14 +9,15 @@ Two schedules (`mrta allocator --realtime --schedule event|free`):
 
 A mixin of AllocatorNode (allocator/node/node.py).
 """
+
 from __future__ import annotations
 
 import time
 
 import numpy as np
 
-from allocator.node.defaults import EVENT_DEADLINE
-from allocator.node.event_gate import EventGate
+from mrta.allocator.node.defaults import EVENT_DEADLINE
+from mrta.allocator.node.event_gate import EventGate
 from mrta.wire import MAX_AHEAD
 from mrta.wire.process import Heartbeater
 
@@ -115,8 +116,9 @@ class RealtimeLoop:
                 fresh[r] = np.array(p[0].vertices, dtype=float)
         return ids, states, fresh, used
 
-    def _realtime_step(self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None,
-                       grid: float = float("nan")) -> None:
+    def _realtime_step(
+        self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None, grid: float = float("nan")
+    ) -> None:
         ids, states, fresh, used = chosen
         for gone in [r for r in list(self.psi_policy.mode) if r not in self.inbox.members]:
             self.psi_policy.forget(gone)

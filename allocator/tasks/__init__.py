@@ -1,20 +1,20 @@
 """The task kinds: `TASK_KINDS` maps a kind's name to its task class, and `TaskSet` evaluates a team's tasks.
 
 A task kind is one module here (a frozen dataclass implementing
-`allocator.tasks.base.Task`: its energy, gradient and time derivative through
+`mrta.allocator.tasks.base.Task`: its energy, gradient and time derivative through
 `evaluator`, its scenario table through `from_table`, what to draw through
 `marker` and `path`) plus one line below. Rows, the specialization law, the
 trace, the scenario parser, plots and the Rerun view read them from here.
 """
+
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
-
-from allocator.tasks.base import Task, distance_values
-from allocator.tasks.go_to_goal import GoToGoal, go_to_goal_tasks
-from allocator.tasks.track import Track
+from mrta.allocator.tasks.base import Task, distance_values
+from mrta.allocator.tasks.go_to_goal import GoToGoal, go_to_goal_tasks
+from mrta.allocator.tasks.track import Track
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal, Track)}
 
@@ -92,5 +92,14 @@ def as_task_set(tasks) -> TaskSet:
     return TaskSet(tasks)
 
 
-__all__ = ["TASK_KINDS", "GoToGoal", "Task", "TaskSet", "Track", "as_task_set", "distance_values", "go_to_goal_tasks",
-           "task_kind"]
+__all__ = [
+    "TASK_KINDS",
+    "GoToGoal",
+    "Task",
+    "TaskSet",
+    "Track",
+    "as_task_set",
+    "distance_values",
+    "go_to_goal_tasks",
+    "task_kind",
+]

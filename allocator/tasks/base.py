@@ -7,13 +7,14 @@ with respect to the full state by the chain rule through the robot kind's
 output Jacobian: grad_x h = grad_p h dp/dx. So a task kind declares only
 functions of (p, t), and works for every robot kind.
 """
+
 from __future__ import annotations
 
-from typing import Callable, ClassVar, Protocol, Sequence, runtime_checkable
-
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+from collections.abc import Callable, Sequence
+from typing import ClassVar, Protocol, runtime_checkable
 
 from mrta import validate
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 # (p (2,), t) -> (h (K,), grad_p h (K, 2), dh/dt (K,)) for the K tasks of one kind, in their order.
 Evaluator = Callable[["np.ndarray", float], tuple]
@@ -34,12 +35,12 @@ class Task(Protocol):
     TABLE_KEYS: ClassVar[frozenset]
 
     @classmethod
-    def evaluator(cls, tasks: Sequence["Task"]) -> Evaluator:
+    def evaluator(cls, tasks: Sequence[Task]) -> Evaluator:
         """One vectorised function for these tasks (all of this kind), built once per task set."""
         ...
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict, where: str) -> "Task":
+    def from_table(cls, task_id: str, table: dict, where: str) -> Task:
         """The task from its scenario table (a dict of the TOML's [[tasks]] entry); ValueError "<where><key>: why"."""
         ...
 

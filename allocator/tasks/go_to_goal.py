@@ -4,17 +4,18 @@ Scenario table (besides id, kind, pi_star, T):
 
     goal = [x, y]   # m, inside the arena
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Sequence
+from typing import ClassVar
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
-
-from allocator.tasks.base import Evaluator, distance_values
 from mrta import validate
-from sim.dynamics import Arena
+from mrta.allocator.tasks.base import Evaluator, distance_values
+from mrta.sim.dynamics import Arena
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class GoToGoal:
         object.__setattr__(self, "goal", g)
 
     @classmethod
-    def evaluator(cls, tasks: Sequence["GoToGoal"]) -> Evaluator:
+    def evaluator(cls, tasks: Sequence[GoToGoal]) -> Evaluator:
         goals = np.array([t.goal for t in tasks], dtype=float).reshape(-1, 2)
 
         def values(p: np.ndarray, t: float | None) -> tuple:
@@ -47,12 +48,13 @@ class GoToGoal:
         return values
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict, where: str) -> "GoToGoal":
+    def from_table(cls, task_id: str, table: dict, where: str) -> GoToGoal:
         goal = validate.vector(validate.required(table, "goal", where), where + "goal", 2)  # [x, y] m
         arena = Arena()
         if not arena.contains(goal):
-            raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}goal: {list(goal)} is outside the arena "
-                                   f"{arena.describe()}")
+            raise validate.Invalid(
+                validate.OUT_OF_RANGE, f"{where}goal: {list(goal)} is outside the arena {arena.describe()}"
+            )
         return cls(task_id, goal)
 
     def marker(self, t: float) -> np.ndarray:

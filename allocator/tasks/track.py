@@ -32,18 +32,19 @@ Two goal paths (scenario table, besides id, kind, pi_star, T):
 The goal's speed is at most TRACK_SPEED_MAX (half the robots' output speed
 limit), so a robot can both keep up and close a gap; the path stays in the arena.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Sequence
+from typing import ClassVar
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
-
-from allocator.tasks.base import Evaluator, distance_values, table_number
 from mrta import validate
-from sim.robotarium import OUTPUT_SPEED_MAX
-from sim.dynamics import Arena
+from mrta.allocator.tasks.base import Evaluator, distance_values, table_number
+from mrta.sim.dynamics import Arena
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+from mrta.sim.robotarium import OUTPUT_SPEED_MAX
 
 TRACK_SPEED_MAX = 0.5 * OUTPUT_SPEED_MAX  # m/s: the rest of the robot's speed closes the gap
 CIRCLE_KEYS = frozenset({"centre", "radius", "period", "phase", "direction"})
@@ -70,8 +71,10 @@ class Circle:
         rate = (2.0 * math.pi / self.period) * (1.0 if self.direction == "ccw" else -1.0)
         phi = self.phase + rate * t
         c, s = math.cos(phi), math.sin(phi)
-        return (np.array([self.centre[0] + self.radius * c, self.centre[1] + self.radius * s]),
-                np.array([-self.radius * rate * s, self.radius * rate * c]))
+        return (
+            np.array([self.centre[0] + self.radius * c, self.centre[1] + self.radius * s]),
+            np.array([-self.radius * rate * s, self.radius * rate * c]),
+        )
 
     def points(self) -> np.ndarray:
         phi = np.linspace(0.0, 2.0 * math.pi, PATH_SAMPLES + 1)
@@ -124,7 +127,7 @@ class Track:
         return self.route.at(t)
 
     @classmethod
-    def evaluator(cls, tasks: Sequence["Track"]) -> Evaluator:
+    def evaluator(cls, tasks: Sequence[Track]) -> Evaluator:
         routes = [task.route for task in tasks]
         last: dict = {}  # the goals at the last time asked for: every robot of a step asks for the same t
 
@@ -137,21 +140,29 @@ class Track:
         return values
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict, where: str) -> "Track":
+    def from_table(cls, task_id: str, table: dict, where: str) -> Track:
         circle, loop = CIRCLE_KEYS & set(table), LOOP_KEYS & set(table)
         if circle and loop:
-            raise validate.Invalid(validate.EXTRA_FIELD, f"{where}{sorted(loop)[0]}: a track is a circle "
-                                   f"({', '.join(sorted(CIRCLE_KEYS))}) or a loop ({', '.join(sorted(LOOP_KEYS))}), "
-                                   "not both")
+            raise validate.Invalid(
+                validate.EXTRA_FIELD,
+                f"{where}{sorted(loop)[0]}: a track is a circle "
+                f"({', '.join(sorted(CIRCLE_KEYS))}) or a loop ({', '.join(sorted(LOOP_KEYS))}), "
+                "not both",
+            )
         if not circle and not loop:
-            raise validate.Invalid(validate.MISSING_FIELD, f"{where}centre: missing (a circle: centre, radius, "
-                                   "period; or a loop: waypoints, speed)")
+            raise validate.Invalid(
+                validate.MISSING_FIELD,
+                f"{where}centre: missing (a circle: centre, radius, period; or a loop: waypoints, speed)",
+            )
         route = _circle(table, where) if circle else _loop(table, where)
         speed = route.speed
         if speed > TRACK_SPEED_MAX:
             key = "period" if circle else "speed"
-            raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}{key}: the goal moves at {speed:.3g} m/s, at most "
-                                   f"{TRACK_SPEED_MAX:g} m/s lets a robot ({OUTPUT_SPEED_MAX:g} m/s) keep up")
+            raise validate.Invalid(
+                validate.OUT_OF_RANGE,
+                f"{where}{key}: the goal moves at {speed:.3g} m/s, at most "
+                f"{TRACK_SPEED_MAX:g} m/s lets a robot ({OUTPUT_SPEED_MAX:g} m/s) keep up",
+            )
         arena = Arena()
         if not all(arena.contains(q) for q in route.points()):
             key = "radius" if circle else "waypoints"
@@ -167,19 +178,29 @@ class Track:
 
 def _circle(table: dict, where: str) -> Circle:
     centre = validate.vector(validate.required(table, "centre", where), where + "centre", 2)
-    return Circle(centre, table_number(table, "radius", where, positive=True),
-                  table_number(table, "period", where, positive=True), table_number(table, "phase", where, 0.0),
-                  validate.choice(table.get("direction", "ccw"), where + "direction", ("ccw", "cw")))
+    return Circle(
+        centre,
+        table_number(table, "radius", where, positive=True),
+        table_number(table, "period", where, positive=True),
+        table_number(table, "phase", where, 0.0),
+        validate.choice(table.get("direction", "ccw"), where + "direction", ("ccw", "cw")),
+    )
 
 
 def _loop(table: dict, where: str) -> Loop:
     points = validate.array(validate.required(table, "waypoints", where), where + "waypoints", max_items=1024)
     if len(points) < 2:
-        raise validate.Invalid(validate.BAD_SHAPE, f"{where}waypoints: a loop needs at least 2 points, got {len(points)}")
+        raise validate.Invalid(
+            validate.BAD_SHAPE, f"{where}waypoints: a loop needs at least 2 points, got {len(points)}"
+        )
     w = tuple(validate.vector(q, f"{where}waypoints[{k}]", 2) for k, q in enumerate(points))
     for k in range(len(w)):
         if w[k] == w[(k + 1) % len(w)]:
-            raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}waypoints[{(k + 1) % len(w)}]: the same point as "
-                                   f"waypoints[{k}] (every leg of the loop needs a length)")
-    return Loop(w, table_number(table, "speed", where, positive=True),
-                table_number(table, "offset", where, 0.0, nonneg=True))
+            raise validate.Invalid(
+                validate.OUT_OF_RANGE,
+                f"{where}waypoints[{(k + 1) % len(w)}]: the same point as "
+                f"waypoints[{k}] (every leg of the loop needs a length)",
+            )
+    return Loop(
+        w, table_number(table, "speed", where, positive=True), table_number(table, "offset", where, 0.0, nonneg=True)
+    )

@@ -16,6 +16,7 @@ this machine; on the shared VM ~70-90 us). Target: the whole agent process, comm
 TARGET_MS_PER_PERIOD: 64 agents at 30 Hz on 2 cores, next to the allocator and the router (~0.8 core between
 them at 64), leave each agent ~0.6 ms a period.
 """
+
 from __future__ import annotations
 
 import os
@@ -67,10 +68,13 @@ def per_period(pid: int, before: dict, after: dict, periods: float) -> dict:
 
 def sleep_anchor(dt: float, seconds: float) -> float:
     """ms of CPU per iteration of a bare `time.sleep(dt)` loop, in a fresh interpreter (one wake-up each)."""
-    code = ("import time,sys\nn=int(float(sys.argv[2])/float(sys.argv[1]))\nt=time.process_time()\n"
-            "for _ in range(n): time.sleep(float(sys.argv[1]))\nprint((time.process_time()-t)/n*1e3)")
-    out = subprocess.run([sys.executable, "-c", code, str(dt), str(seconds)], capture_output=True, text=True,
-                         check=True)
+    code = (
+        "import time,sys\nn=int(float(sys.argv[2])/float(sys.argv[1]))\nt=time.process_time()\n"
+        "for _ in range(n): time.sleep(float(sys.argv[1]))\nprint((time.process_time()-t)/n*1e3)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(dt), str(seconds)], capture_output=True, text=True, check=True
+    )
     return float(out.stdout)
 
 
@@ -80,10 +84,10 @@ class Team:
     def __init__(self, endpoint: str, scenario, robot_id: str):
         import zenoh
 
-        from agents.cells import cell_of
+        from mrta.agents.cells import cell_of
+        from mrta.sim.kinds import ROBOT_KINDS
         from mrta.wire import Command, Keys, RobotState, decode_sample, encode, new_instance
         from mrta.wire.session import put_options, zenoh_config
-        from sim.kinds import ROBOT_KINDS
 
         self.dt, self.id = scenario.dt, robot_id
         keys = Keys("default")
@@ -97,9 +101,15 @@ class Team:
                 continue
             model = ROBOT_KINDS[r.kind]()
             x = model.pose_state(r.x, r.y, r.theta)
-            self.puts.append((self.session.declare_publisher(keys.state(r.id), **opts),
-                              self.session.declare_publisher(keys.near(r.id, cell_of(model.point(x))), **opts),
-                              r.id, r.kind, tuple(x)))
+            self.puts.append(
+                (
+                    self.session.declare_publisher(keys.state(r.id), **opts),
+                    self.session.declare_publisher(keys.near(r.id, cell_of(model.point(x))), **opts),
+                    r.id,
+                    r.kind,
+                    tuple(x),
+                )
+            )
         self.commanding = False
         self.sent = 0
         self._seq = 0
@@ -173,8 +183,13 @@ def run(seconds: float = 5.0, scenario_name: str = "team16", robot_id: str | Non
     try:
         router.wait_ready(READY_TIMEOUT)
         team = Team(endpoint, scenario, robot_id)
-        agent = Child("agent", cli + ["agent", "--id", robot_id, "--scenario", scenario_name, "--realtime",
-                                      "--connect", endpoint], env, echo=False, stderr=logdir / "agent.log")
+        agent = Child(
+            "agent",
+            cli + ["agent", "--id", robot_id, "--scenario", scenario_name, "--realtime", "--connect", endpoint],
+            env,
+            echo=False,
+            stderr=logdir / "agent.log",
+        )
         agent.wait_ready(READY_TIMEOUT)
         time.sleep(1.0)  # its cells subscribed, the neighbours heard
         pid = agent.proc.pid
@@ -198,19 +213,27 @@ def run(seconds: float = 5.0, scenario_name: str = "team16", robot_id: str | Non
 
 
 def report(f: dict, log=print) -> bool:
-    log(f"load average {f['loadavg'][0]:.2f} {f['loadavg'][1]:.2f} {f['loadavg'][2]:.2f}; a bare sleep loop's "
-        f"wake-up: {f['sleep_anchor_ms']:.3f} ms CPU")
+    log(
+        f"load average {f['loadavg'][0]:.2f} {f['loadavg'][1]:.2f} {f['loadavg'][2]:.2f}; a bare sleep loop's "
+        f"wake-up: {f['sleep_anchor_ms']:.3f} ms CPU"
+    )
     log(f"{'ms CPU per period':<20}{'main':>8}{'rx':>8}{'other':>8}{'total':>8}{'total/wake-up':>15}")
     for phase in ("idle", "commanded"):
         p = f[phase]
-        log(f"{phase:<20}{p['main']:8.3f}{p['rx']:8.3f}{p['other']:8.3f}{p['total']:8.3f}"
-            f"{p['total'] / f['sleep_anchor_ms']:15.1f}   other: {p['others']}")
+        log(
+            f"{phase:<20}{p['main']:8.3f}{p['rx']:8.3f}{p['other']:8.3f}{p['total']:8.3f}"
+            f"{p['total'] / f['sleep_anchor_ms']:15.1f}   other: {p['others']}"
+        )
     st = f.get("stats") or {}
-    log(f"commands per period {f['commands_per_period']:.2f}; agent applied {st.get('applied')}, "
-        f"stale {st.get('stale')}, states decoded {st.get('states_decoded')}, received {st.get('states_received')}")
+    log(
+        f"commands per period {f['commands_per_period']:.2f}; agent applied {st.get('applied')}, "
+        f"stale {st.get('stale')}, states decoded {st.get('states_decoded')}, received {st.get('states_received')}"
+    )
     ok = f["commanded"]["total"] <= TARGET_MS_PER_PERIOD
-    log(f"{'PASS' if ok else 'MISS'} agent process, commanded: {f['commanded']['total']:.3f} ms CPU per period "
-        f"(target <= {TARGET_MS_PER_PERIOD})")
+    log(
+        f"{'PASS' if ok else 'MISS'} agent process, commanded: {f['commanded']['total']:.3f} ms CPU per period "
+        f"(target <= {TARGET_MS_PER_PERIOD})"
+    )
     return ok
 
 

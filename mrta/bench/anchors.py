@@ -38,6 +38,7 @@ gurobipy and pyscipopt are imported lazily; `gurobi_available()` and
 size-limited; its refusal ("Model too large for size-limited license") is
 reported as status "size_limit", never raised.
 """
+
 from __future__ import annotations
 
 import time
@@ -45,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from allocator.problem import Problem
+from mrta.allocator.problem import Problem
 
 
 @dataclass
@@ -72,7 +73,7 @@ _GUROBI_ENV = None
 def gurobi_available() -> bool:
     try:
         _gurobi_env()
-    except Exception:  # noqa: BLE001 - not installed, or no usable licence
+    except Exception:
         return False
     return True
 
@@ -80,7 +81,7 @@ def gurobi_available() -> bool:
 def scip_available() -> bool:
     try:
         import pyscipopt  # noqa: F401
-    except Exception:  # noqa: BLE001
+    except Exception:
         return False
     return True
 
@@ -119,16 +120,17 @@ def _switching(problem: Problem) -> list[tuple[int, int]]:
 
 # ---------------------------------------------------------------- Gurobi
 
+
 def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
     """The MIQP by Gurobi, one thread, default tolerances."""
     try:
         import gurobipy as gp
         from gurobipy import GRB
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         return AnchorResult("gurobi", f"error: gurobipy not importable ({exc})")
     try:
         env = _gurobi_env()
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         return AnchorResult("gurobi", f"error: no Gurobi environment ({exc})")
 
     N, M = problem.n_robots, problem.n_tasks
@@ -151,8 +153,7 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
             for m in range(M):
                 for n in range(M):
                     if n != m:
-                        model.addConstr(delta[i][m] - delta[i][n] / p.kappa
-                                        <= p.delta_max - p.delta_max * alpha[i][m])
+                        model.addConstr(delta[i][m] - delta[i][n] / p.kappa <= p.delta_max - p.delta_max * alpha[i][m])
         elig = (problem.s > 0).astype(float)
         obj = gp.QuadExpr()
         for m in range(M):
@@ -177,15 +178,23 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
         except gp.GurobiError as exc:
             elapsed = time.perf_counter() - t1
             if exc.errno == GRB.Error.SIZE_LIMIT_EXCEEDED or "size-limited" in str(exc):
-                return AnchorResult("gurobi", "size_limit", solve_time_s=elapsed, build_time_s=build,
-                                    info={"message": str(exc), "vars": model.NumVars,
-                                          "constrs": model.NumConstrs})
+                return AnchorResult(
+                    "gurobi",
+                    "size_limit",
+                    solve_time_s=elapsed,
+                    build_time_s=build,
+                    info={"message": str(exc), "vars": model.NumVars, "constrs": model.NumConstrs},
+                )
             return AnchorResult("gurobi", f"error: {exc}", solve_time_s=elapsed, build_time_s=build)
         elapsed = time.perf_counter() - t1
 
         st = model.Status
-        status = {GRB.OPTIMAL: "optimal", GRB.TIME_LIMIT: "time_limit",
-                  GRB.INFEASIBLE: "infeasible", GRB.INF_OR_UNBD: "infeasible"}.get(st, f"error: status {st}")
+        status = {
+            GRB.OPTIMAL: "optimal",
+            GRB.TIME_LIMIT: "time_limit",
+            GRB.INFEASIBLE: "infeasible",
+            GRB.INF_OR_UNBD: "infeasible",
+        }.get(st, f"error: status {st}")
         info = {"vars": model.NumVars, "constrs": model.NumConstrs, "nodes": float(model.NodeCount)}
         if model.SolCount == 0:
             return AnchorResult("gurobi", status, solve_time_s=elapsed, build_time_s=build, info=info)
@@ -199,6 +208,7 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
 
 
 # ---------------------------------------------------------------- SCIP
+
 
 def solve_scip(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
     """The MIQP by SCIP, in a forked child process.
@@ -227,8 +237,12 @@ def solve_scip(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
         child.join()
         return result or AnchorResult("scip", "error: hung past its time limit")
     if result is None:
-        return AnchorResult("scip", f"error: crashed (signal {-child.exitcode})" if child.exitcode and
-                            child.exitcode < 0 else f"error: exited with status {child.exitcode}")
+        return AnchorResult(
+            "scip",
+            f"error: crashed (signal {-child.exitcode})"
+            if child.exitcode and child.exitcode < 0
+            else f"error: exited with status {child.exitcode}",
+        )
     return result
 
 
@@ -243,7 +257,7 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
     """The MIQP by SCIP (epigraph objective), sequential, default tolerances."""
     try:
         from pyscipopt import Model, quicksum
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         return AnchorResult("scip", f"error: pyscipopt not importable ({exc})")
 
     N, M = problem.n_robots, problem.n_tasks
@@ -255,27 +269,31 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
         model.setParam("limits/time", float(time_limit))
         model.setParam("parallel/maxnthreads", 1)
         model.setParam("lp/threads", 1)
-        u = [[model.addVar(lb=-problem.u_max[i, k], ub=problem.u_max[i, k], name=f"u_{i}_{k}")
-              for k in range(2)] for i in range(N)]
-        delta = [[model.addVar(lb=0.0, ub=p.delta_max, name=f"d_{i}_{m}") for m in range(M)]
-                 for i in range(N)]
+        u = [
+            [model.addVar(lb=-problem.u_max[i, k], ub=problem.u_max[i, k], name=f"u_{i}_{k}") for k in range(2)]
+            for i in range(N)
+        ]
+        delta = [[model.addVar(lb=0.0, ub=p.delta_max, name=f"d_{i}_{m}") for m in range(M)] for i in range(N)]
         alpha = [[model.addVar(vtype="B", name=f"a_{i}_{m}") for m in range(M)] for i in range(N)]
         z = [model.addVar(lb=0.0, ub=None, name=f"z_{i}") for i in range(N)]
         w = [model.addVar(lb=0.0, ub=None, name=f"w_{m}") for m in range(M)]
         for i in range(N):
             for m in range(M):
                 Lg = problem.Lg[i, m]
-                model.addCons(float(Lg[0]) * u[i][0] + float(Lg[1]) * u[i][1] + delta[i][m]
-                              >= float(problem.r[i, m]))
+                model.addCons(float(Lg[0]) * u[i][0] + float(Lg[1]) * u[i][1] + delta[i][m] >= float(problem.r[i, m]))
             model.addCons(quicksum(alpha[i]) == 1)
             for m in range(M):
                 for n in range(M):
                     if n != m:
-                        model.addCons(delta[i][m] - delta[i][n] / p.kappa
-                                      <= p.delta_max - p.delta_max * alpha[i][m])
-            model.addCons(z[i] >= u[i][0] * u[i][0] + u[i][1] * u[i][1]
-                          + quicksum(float(p.l * problem.s[i, m]) * delta[i][m] * delta[i][m]
-                                     for m in range(M) if problem.s[i, m] > 0))
+                        model.addCons(delta[i][m] - delta[i][n] / p.kappa <= p.delta_max - p.delta_max * alpha[i][m])
+            model.addCons(
+                z[i]
+                >= u[i][0] * u[i][0]
+                + u[i][1] * u[i][1]
+                + quicksum(
+                    float(p.l * problem.s[i, m]) * delta[i][m] * delta[i][m] for m in range(M) if problem.s[i, m] > 0
+                )
+            )
         for m in range(M):
             pi_m = quicksum((1.0 / N) * alpha[i][m] for i in range(N) if problem.s[i, m] > 0)
             dev = float(problem.pi_star[m]) - pi_m
@@ -290,7 +308,8 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
 
         st = model.getStatus()
         status = {"optimal": "optimal", "timelimit": "time_limit", "infeasible": "infeasible"}.get(
-            st, f"error: status {st}")
+            st, f"error: status {st}"
+        )
         info = {"vars": model.getNVars(), "constrs": model.getNConss(), "nodes": float(model.getNNodes())}
         if model.getNSols() == 0:
             return AnchorResult("scip", status, solve_time_s=elapsed, build_time_s=build, info=info)
@@ -299,6 +318,5 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
         top, frac = _round_top(a)
         info["gap"] = float(model.getGap())
         return AnchorResult("scip", status, float(model.getObjVal()), top, elapsed, build, frac, info)
-    except Exception as exc:  # noqa: BLE001 - an anchor's failure is a reported result, never a crash
-        return AnchorResult("scip", f"error: {type(exc).__name__}: {exc}",
-                            build_time_s=time.perf_counter() - t0)
+    except Exception as exc:
+        return AnchorResult("scip", f"error: {type(exc).__name__}: {exc}", build_time_s=time.perf_counter() - t0)

@@ -21,6 +21,7 @@ with a task change over the last 20 s (a 2-cycle of tied allocations shows as ~1
 Psi timeouts, the learner's fit times and its answer latency while a fit runs.
 --quick: one run of 40 s, figures only (the claims need the whole run).
 """
+
 from __future__ import annotations
 
 import json
@@ -55,8 +56,21 @@ def one_run(out: Path, steps: int | None, seed: int, baseline_final: float) -> d
     from mrta.run.summary import online_claims
     from mrta.run.trace import load_trace
 
-    cmd = [sys.executable, "-m", "mrta.cli", "launch", "exp1", "--realtime", "--online", "--viewer", "none",
-           "--out", str(out), "--seed", str(seed)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mrta.cli",
+        "launch",
+        "exp1",
+        "--realtime",
+        "--online",
+        "--viewer",
+        "none",
+        "--out",
+        str(out),
+        "--seed",
+        str(seed),
+    ]
     if steps is not None:
         cmd += ["--steps", str(steps)]
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
@@ -67,14 +81,18 @@ def one_run(out: Path, steps: int | None, seed: int, baseline_final: float) -> d
     learner = json.loads(m.group(1)) if m else {}
     data = load_trace(out / "trace.csv")
     summary = json.loads((out / "summary.json").read_text())
-    fig = {"steps": summary["steps"], "final_energy_sum": summary["energy_sum"]["final"],
-           "below_threshold_from_s": summary["energy_sum"]["stays_below_threshold_from_s"],
-           "switch_backs": summary["switch_backs"]["total"], "cycle_share_last_20s": _cycle_share(data),
-           "psi_timeouts": summary["allocator_events"].get("psi_timeouts", 0),
-           "collisions": summary["safety"]["collisions"],
-           "fit_ms": {k: learner[k] for k in ("fit_theta_kept", "fit_optimised") if k in learner},
-           "latency_during_fit_ms": learner.get("latency", {}).get("during_fit"),
-           "model_versions": {r: v["model_version"] for r, v in learner.get("robots", {}).items()}}
+    fig = {
+        "steps": summary["steps"],
+        "final_energy_sum": summary["energy_sum"]["final"],
+        "below_threshold_from_s": summary["energy_sum"]["stays_below_threshold_from_s"],
+        "switch_backs": summary["switch_backs"]["total"],
+        "cycle_share_last_20s": _cycle_share(data),
+        "psi_timeouts": summary["allocator_events"].get("psi_timeouts", 0),
+        "collisions": summary["safety"]["collisions"],
+        "fit_ms": {k: learner[k] for k in ("fit_theta_kept", "fit_optimised") if k in learner},
+        "latency_during_fit_ms": learner.get("latency", {}).get("during_fit"),
+        "model_versions": {r: v["model_version"] for r, v in learner.get("robots", {}).items()},
+    }
     if steps is None:
         fig["claims"] = online_claims(data, summary["focus_robot"]["id"], baseline_final)
     return fig
@@ -90,8 +108,10 @@ def main(args) -> int:
     out = Path(tempfile.mkdtemp(prefix="mrta-bench-online-"))
     baseline_final = float(energy_sum_series(run_embedded(load_scenario("exp1"), "baseline", 0).trace.arrays())[1][-1])
     results = []
-    print(f"mrta launch exp1 --realtime --online: {runs} run(s){' of 40 s (quick)' if args.quick else ''}; "
-          f"load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"mrta launch exp1 --realtime --online: {runs} run(s){' of 40 s (quick)' if args.quick else ''}; "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
     for k in range(runs):
         fig = one_run(out / f"run{k}", steps, args.seed, baseline_final)
         results.append(fig)
@@ -100,12 +120,16 @@ def main(args) -> int:
             continue
         fits = ", ".join(f"{name[4:]} median {v['median_ms']} ms (n {v['n']})" for name, v in fig["fit_ms"].items())
         lat = fig["latency_during_fit_ms"] or {}
-        print(f"run {k}: final energy sum {fig['final_energy_sum']:.2e} (below 1e-3 from "
-              f"{fig['below_threshold_from_s']} s), switch-backs {fig['switch_backs']}, task changes at "
-              f"{fig['cycle_share_last_20s']:.2f} of the last 20 s of steps, Psi timeouts {fig['psi_timeouts']}, "
-              f"collisions {fig['collisions']}")
-        print(f"        fits: {fits or 'none'}; Psi answer while fitting: p99 {lat.get('p99_ms', '-')} ms; "
-              f"model versions {fig['model_versions']}")
+        print(
+            f"run {k}: final energy sum {fig['final_energy_sum']:.2e} (below 1e-3 from "
+            f"{fig['below_threshold_from_s']} s), switch-backs {fig['switch_backs']}, task changes at "
+            f"{fig['cycle_share_last_20s']:.2f} of the last 20 s of steps, Psi timeouts {fig['psi_timeouts']}, "
+            f"collisions {fig['collisions']}"
+        )
+        print(
+            f"        fits: {fits or 'none'}; Psi answer while fitting: p99 {lat.get('p99_ms', '-')} ms; "
+            f"model versions {fig['model_versions']}"
+        )
         for name, (value, ok) in fig.get("claims", {}).items():
             print(f"        {name:<34} {value!s:<40} {'PASS' if ok else 'MISS'}")
     claimed = [f for f in results if "claims" in f]

@@ -1,6 +1,6 @@
 """`mrta bench solver`: the exact MIQP solver against enumeration, Gurobi and SCIP.
 
-Instances are the paper-like ones of `allocator.instances` (unicycles uniform
+Instances are the paper-like ones of `mrta.allocator.instances` (unicycles uniform
 in the 3.2 m x 2 m arena, go-to-goal tasks, u_max = 0.2, random
 specializations with some zeros). For every size, every solver gets the SAME
 instances, one after the other (side by side). Then a sequence: a team whose
@@ -25,6 +25,7 @@ loudly and exit status 1: our objective above any re-evaluated answer or
 above enumeration, or (N <= 20) our objective disagreeing with the
 whole-team QP of our allocation (`enumerate.fixed_alpha_qp`).
 """
+
 from __future__ import annotations
 
 import json
@@ -34,12 +35,12 @@ import time
 
 import numpy as np
 
+from mrta.allocator import miqp
+from mrta.allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
+from mrta.allocator.instances import ARENA_HIGH, ARENA_LOW, random_problem, random_team, team_problem
+from mrta.allocator.problem import Problem, distribution_cost, eligible_counts, switch_cost_of
+from mrta.allocator.robot_qp import solve_robot_qp
 from mrta.bench import anchors
-from allocator import miqp
-from allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
-from allocator.instances import ARENA_HIGH, ARENA_LOW, random_problem, random_team, team_problem
-from allocator.problem import Problem, distribution_cost, eligible_counts, switch_cost_of
-from allocator.robot_qp import solve_robot_qp
 
 SIZES = [(4, 4), (10, 5), (20, 5), (50, 5), (100, 10)]
 DEFAULT_INSTANCES = 30
@@ -65,7 +66,7 @@ SCIP_EVERY = 50  # sequence: SCIP on every 50th step
 
 TARGETS = {
     "exact": "exact on every instance, every size (no solver finds a better allocation; "
-             "enumeration and the whole-team QP agree)",
+    "enumeration and the whole-team QP agree)",
     "median_10x5_ms": 1.0,  # issue 12
     "median_100x10_ms": 20.0,  # issue 12
     "gurobi_ratio_min": 30.0,  # issue 12: at 10x5 (Gurobi's pip licence refuses larger models)
@@ -79,6 +80,7 @@ ENGINE_TOL = 1e-8  # the two QP engines agree to this, relative to max(1, |objec
 
 
 # ---------------------------------------------------------------- helpers
+
 
 def _worse(a: float, b: float) -> bool:
     """a exceeds b by more than REL_TOL relative (inf counts as worse)."""
@@ -119,8 +121,12 @@ def _stats(times):
     t = np.asarray([x for x in times if x is not None and np.isfinite(x)], dtype=float)
     if t.size == 0:
         return {"n": 0, "median_s": None, "p99_s": None, "max_s": None}
-    return {"n": int(t.size), "median_s": float(np.median(t)), "p99_s": float(np.percentile(t, 99)),
-            "max_s": float(t.max())}
+    return {
+        "n": int(t.size),
+        "median_s": float(np.median(t)),
+        "p99_s": float(np.percentile(t, 99)),
+        "max_s": float(t.max()),
+    }
 
 
 def _fmt_ms(st, p99=True):
@@ -146,14 +152,24 @@ class Ledger:
 
 # ---------------------------------------------------------------- one instance
 
+
 def _run_ours(problem, seed_top=None, engine=None):
     c0, t0 = time.process_time(), time.perf_counter()
-    sol = miqp.solve(problem, seed_top=seed_top) if engine is None else \
-        miqp.solve(problem, seed_top=seed_top, engine=engine)
+    sol = (
+        miqp.solve(problem, seed_top=seed_top)
+        if engine is None
+        else miqp.solve(problem, seed_top=seed_top, engine=engine)
+    )
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return sol, {"time_s": dt, "cpu_s": cpu, "status": sol.status, "objective": float(sol.objective),
-                 "top": [int(m) for m in sol.top], "qp_solves": int(sol.stats.get("qp_solves", 0)),
-                 "rounds": int(sol.stats.get("rounds", 0))}
+    return sol, {
+        "time_s": dt,
+        "cpu_s": cpu,
+        "status": sol.status,
+        "objective": float(sol.objective),
+        "top": [int(m) for m in sol.top],
+        "qp_solves": int(sol.stats.get("qp_solves", 0)),
+        "rounds": int(sol.stats.get("rounds", 0)),
+    }
 
 
 def _check_ours(problem, sol, ev: ExactEvaluator, ledger: Ledger, where: str, team_check: bool = True) -> float:
@@ -179,12 +195,16 @@ def _check_engines(sol, alt, ledger: Ledger, where: str) -> None:
         ledger.bug(where, f"engines disagree: native {sol.objective!r}, piqp {alt.objective!r}")
 
 
-def _judge_anchor(res: anchors.AnchorResult, ours_obj: float, ev: ExactEvaluator,
-                  ledger: Ledger, where: str) -> dict:
-    rec = {"status": res.status, "time_s": res.solve_time_s, "build_s": res.build_time_s,
-           "objective_reported": res.objective, "alpha_frac": res.alpha_frac,
-           "top": None if res.top is None else [int(m) for m in res.top],
-           "info": {k: v for k, v in res.info.items() if k != "message"}}
+def _judge_anchor(res: anchors.AnchorResult, ours_obj: float, ev: ExactEvaluator, ledger: Ledger, where: str) -> dict:
+    rec = {
+        "status": res.status,
+        "time_s": res.solve_time_s,
+        "build_s": res.build_time_s,
+        "objective_reported": res.objective,
+        "alpha_frac": res.alpha_frac,
+        "top": None if res.top is None else [int(m) for m in res.top],
+        "info": {k: v for k, v in res.info.items() if k != "message"},
+    }
     if "message" in res.info:
         rec["message"] = res.info["message"]
     exact = ev(res.top) if res.has_solution else float("inf")
@@ -194,40 +214,53 @@ def _judge_anchor(res: anchors.AnchorResult, ours_obj: float, ev: ExactEvaluator
     if res.status == "optimal":
         rec["error"] = _worse(exact, ours_obj)
         rec["reported_below_optimum"] = bool(np.isfinite(ours_obj) and _worse(ours_obj, res.objective))
-        rec["underreport_rel"] = float((ours_obj - res.objective) / max(abs(ours_obj), 1e-12)) \
-            if np.isfinite(ours_obj) else None
+        rec["underreport_rel"] = (
+            float((ours_obj - res.objective) / max(abs(ours_obj), 1e-12)) if np.isfinite(ours_obj) else None
+        )
     elif res.status == "infeasible":
         rec["error"] = bool(np.isfinite(ours_obj))
     elif res.status == "time_limit":
         rec["incumbent_worse"] = _worse(exact, ours_obj)
     if res.has_solution and _worse(ours_obj, exact):
-        ledger.bug(where, f"{res.solver} allocation {rec['top']} has exact objective {exact!r} "
-                          f"< ours {ours_obj!r}")
+        ledger.bug(where, f"{res.solver} allocation {rec['top']} has exact objective {exact!r} < ours {ours_obj!r}")
     return rec
 
 
 # ---------------------------------------------------------------- sizes
 
+
 def _anchor_summary(recs, ours_times):
     """Times, errors and the ratio of medians over the instances the anchor answered."""
-    timed = [(r["time_s"], t) for r, t in zip(recs, ours_times)
-             if r is not None and r["status"] in ("optimal", "time_limit", "infeasible")]
-    out = {"tried": sum(r is not None for r in recs),
-           "optimal": sum(r is not None and r["status"] == "optimal" for r in recs),
-           "time_limit": sum(r is not None and r["status"] == "time_limit" for r in recs),
-           "size_limit": sum(r is not None and r["status"] == "size_limit" for r in recs),
-           "other": sorted({r["status"] for r in recs if r is not None
-                            and r["status"] not in ("optimal", "time_limit", "size_limit", "infeasible")}),
-           "errors": sum(r is not None and r["error"] for r in recs),
-           "claimed": sum(r is not None and r["claims_optimal"] for r in recs),
-           "reported_below_optimum": sum(r is not None and r.get("reported_below_optimum", False) for r in recs),
-           "time_limit_incumbent_worse": sum(r is not None and r.get("incumbent_worse", False) for r in recs),
-           "max_underreport_rel": max([r["underreport_rel"] for r in recs if r is not None
-                                       and r.get("underreport_rel") is not None], default=None),
-           "max_alpha_frac": max([r["alpha_frac"] for r in recs if r is not None
-                                  and np.isfinite(r["alpha_frac"])], default=None),
-           "build": _stats([r["build_s"] for r in recs if r is not None]),
-           "times": _stats([a for a, _ in timed])}
+    timed = [
+        (r["time_s"], t)
+        for r, t in zip(recs, ours_times)
+        if r is not None and r["status"] in ("optimal", "time_limit", "infeasible")
+    ]
+    out = {
+        "tried": sum(r is not None for r in recs),
+        "optimal": sum(r is not None and r["status"] == "optimal" for r in recs),
+        "time_limit": sum(r is not None and r["status"] == "time_limit" for r in recs),
+        "size_limit": sum(r is not None and r["status"] == "size_limit" for r in recs),
+        "other": sorted(
+            {
+                r["status"]
+                for r in recs
+                if r is not None and r["status"] not in ("optimal", "time_limit", "size_limit", "infeasible")
+            }
+        ),
+        "errors": sum(r is not None and r["error"] for r in recs),
+        "claimed": sum(r is not None and r["claims_optimal"] for r in recs),
+        "reported_below_optimum": sum(r is not None and r.get("reported_below_optimum", False) for r in recs),
+        "time_limit_incumbent_worse": sum(r is not None and r.get("incumbent_worse", False) for r in recs),
+        "max_underreport_rel": max(
+            [r["underreport_rel"] for r in recs if r is not None and r.get("underreport_rel") is not None], default=None
+        ),
+        "max_alpha_frac": max(
+            [r["alpha_frac"] for r in recs if r is not None and np.isfinite(r["alpha_frac"])], default=None
+        ),
+        "build": _stats([r["build_s"] for r in recs if r is not None]),
+        "times": _stats([a for a, _ in timed]),
+    }
     if timed:
         a = np.array([x for x, _ in timed])
         o = np.array([y for _, y in timed])
@@ -242,7 +275,7 @@ def _anchor_summary(recs, ours_times):
 
 def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, ledger, log):
     label = f"{N}x{M}"
-    do_enum = M ** N <= ENUM_LIMIT
+    do_enum = M**N <= ENUM_LIMIT
     recs = []
     grb_spent = scip_spent = 0.0
     grb_refused = False
@@ -259,8 +292,7 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
         if do_enum:
             t0 = time.perf_counter()
             en = solve_by_enumeration(problem)
-            rec["enum"] = {"time_s": time.perf_counter() - t0, "status": en.status,
-                           "objective": float(en.objective)}
+            rec["enum"] = {"time_s": time.perf_counter() - t0, "status": en.status, "objective": float(en.objective)}
             en_obj = en.objective if en.status == "optimal" else float("inf")
             if _worse(ours_obj, en_obj):
                 ledger.bug(where, f"enumeration {en_obj!r} < ours {ours_obj!r}")
@@ -271,9 +303,11 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
             grb_spent += g.solve_time_s if np.isfinite(g.solve_time_s) else 0.0
             if g.status == "size_limit":
                 grb_refused = True
-                notes.append(f"Gurobi refused: {g.info.get('message', '')} "
-                             f"({g.info.get('vars')} vars, {g.info.get('constrs')} constrs); "
-                             f"not retried on the other instances")
+                notes.append(
+                    f"Gurobi refused: {g.info.get('message', '')} "
+                    f"({g.info.get('vars')} vars, {g.info.get('constrs')} constrs); "
+                    f"not retried on the other instances"
+                )
         if use["scip"] and k < scip_cap and scip_spent < scip_budget:
             c = anchors.solve_scip(problem, time_limit=time_limit)
             rec["scip"] = _judge_anchor(c, ours_obj, ev, ledger, where)
@@ -284,21 +318,39 @@ def _bench_size(N, M, n_instances, rng, use, time_limit, scip_cap, scip_budget, 
     n_scip = sum(r["scip"] is not None for r in recs)
     if use["scip"] and n_scip < n_instances:
         notes.append(f"SCIP on the first {n_scip} of {n_instances} (cap {scip_cap}, budget {scip_budget:.0f} s)")
-    summary = _summary(recs, label, N, M, n_instances, do_enum, use, notes,
-                       piqp_engine=_stats([r["piqp_engine"]["time_s"] for r in recs]),
-                       piqp_engine_cpu=_stats([r["piqp_engine"]["cpu_s"] for r in recs]))
-    log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms (PIQP engine {_fmt_ms(summary['piqp_engine'])} ms)"
-        + "".join(f", {n} {_fmt_ms(summary[n]['times'])} ms ({summary[n]['tried']} tried)"
-                  for n in ("gurobi", "scip") if use[n]))
+    summary = _summary(
+        recs,
+        label,
+        N,
+        M,
+        n_instances,
+        do_enum,
+        use,
+        notes,
+        piqp_engine=_stats([r["piqp_engine"]["time_s"] for r in recs]),
+        piqp_engine_cpu=_stats([r["piqp_engine"]["cpu_s"] for r in recs]),
+    )
+    log(
+        f"  {label}: ours median {_fmt_ms(summary['ours'])} ms (PIQP engine {_fmt_ms(summary['piqp_engine'])} ms)"
+        + "".join(
+            f", {n} {_fmt_ms(summary[n]['times'])} ms ({summary[n]['tried']} tried)"
+            for n in ("gurobi", "scip")
+            if use[n]
+        )
+    )
     return summary, recs
 
 
-def _summary(recs: list, label: str, N: int, M: int, instances: int, do_enum: bool, use: dict, notes: list,
-             **extra) -> dict:
+def _summary(
+    recs: list, label: str, N: int, M: int, instances: int, do_enum: bool, use: dict, notes: list, **extra
+) -> dict:
     """One size's figures (ours, its CPU time, QP solves, enumeration, each anchor against ours), plus `extra`."""
     ours_times = [r["ours"]["time_s"] for r in recs]
     summary = {
-        "size": label, "N": N, "M": M, "instances": instances,
+        "size": label,
+        "N": N,
+        "M": M,
+        "instances": instances,
         "ours": _stats(ours_times),
         "ours_cpu": _stats([r["ours"]["cpu_s"] for r in recs]),
         "loadavg_end": [round(x, 2) for x in os.getloadavg()],
@@ -319,6 +371,7 @@ def _summary(recs: list, label: str, N: int, M: int, instances: int, do_enum: bo
 
 # ---------------------------------------------------------------- sequence
 
+
 def _step_team(rng, states, goals, top, step_size=0.01, pull=0.005):
     """Every robot: a ~1 cm random walk plus `pull` m toward its current task's goal."""
     out = states.copy()
@@ -337,7 +390,7 @@ def _step_team(rng, states, goals, top, step_size=0.01, pull=0.005):
 def _bench_sequence(N, M, steps, rng, use, time_limit, anchor_every, scip_every, scip_budget, ledger, log):
     label = f"seq {N}x{M}"
     states, goals, s = random_team(rng, N, M)
-    do_enum = M ** N <= ENUM_LIMIT
+    do_enum = M**N <= ENUM_LIMIT
     top = None
     recs = []
     changes = 0
@@ -358,8 +411,11 @@ def _bench_sequence(N, M, steps, rng, use, time_limit, anchor_every, scip_every,
             t0 = time.perf_counter()
             en = solve_by_enumeration(problem)
             en_obj = en.objective if en.status == "optimal" else float("inf")
-            rec["enum"] = {"time_s": time.perf_counter() - t0, "objective": float(en.objective),
-                           "error": _worse(en_obj, ours_obj)}
+            rec["enum"] = {
+                "time_s": time.perf_counter() - t0,
+                "objective": float(en.objective),
+                "error": _worse(en_obj, ours_obj),
+            }
             if _worse(ours_obj, en_obj):
                 ledger.bug(where, f"enumeration {en_obj!r} < ours {ours_obj!r}")
         if use["gurobi"] and not grb_refused and k % anchor_every == 0:
@@ -376,18 +432,31 @@ def _bench_sequence(N, M, steps, rng, use, time_limit, anchor_every, scip_every,
         top = np.asarray(new_top, dtype=int)
         states = _step_team(rng, states, goals, top)
         recs.append(rec)
-    notes = [f"warm seed = previous step's allocation; {changes} re-allocations in {steps} steps; "
-             f"cold (unseeded) median {_fmt_ms(_stats([r['cold']['time_s'] for r in recs]), p99=False)} ms; "
-             f"anchors/enum on every {anchor_every}th step, SCIP every {scip_every}th"]
-    summary = _summary(recs, label, N, M, steps, do_enum, use, notes, sequence=True,
-                       ours_cold=_stats([r["cold"]["time_s"] for r in recs]),
-                       cold_qp_solves_median=float(np.median([r["cold"]["qp_solves"] for r in recs])),
-                       reallocations=changes)
+    notes = [
+        f"warm seed = previous step's allocation; {changes} re-allocations in {steps} steps; "
+        f"cold (unseeded) median {_fmt_ms(_stats([r['cold']['time_s'] for r in recs]), p99=False)} ms; "
+        f"anchors/enum on every {anchor_every}th step, SCIP every {scip_every}th"
+    ]
+    summary = _summary(
+        recs,
+        label,
+        N,
+        M,
+        steps,
+        do_enum,
+        use,
+        notes,
+        sequence=True,
+        ours_cold=_stats([r["cold"]["time_s"] for r in recs]),
+        cold_qp_solves_median=float(np.median([r["cold"]["qp_solves"] for r in recs])),
+        reallocations=changes,
+    )
     log(f"  {label}: ours median {_fmt_ms(summary['ours'])} ms over {steps} steps")
     return summary, recs
 
 
 # ---------------------------------------------------------------- report
+
 
 def _ratio_str(a):
     if not a or a.get("ratio_of_medians") is None:
@@ -427,36 +496,61 @@ def _row_notes(summary, use, time_limit):
             continue
         a = summary[name]
         if a["reported_below_optimum"]:
-            notes.append(f"{name}: own objective below the exact optimum on {a['reported_below_optimum']} "
-                         f"of {a['optimal']} (by up to {a['max_underreport_rel']:.1e} rel.; "
-                         f"max |alpha - round(alpha)| {a['max_alpha_frac']:.1e})")
+            notes.append(
+                f"{name}: own objective below the exact optimum on {a['reported_below_optimum']} "
+                f"of {a['optimal']} (by up to {a['max_underreport_rel']:.1e} rel.; "
+                f"max |alpha - round(alpha)| {a['max_alpha_frac']:.1e})"
+            )
         if a["time_limit"]:
-            notes.append(f"{name}: {a['time_limit']} hit the {time_limit:g} s limit "
-                         f"({a['time_limit_incumbent_worse']} with a worse incumbent)")
+            notes.append(
+                f"{name}: {a['time_limit']} hit the {time_limit:g} s limit "
+                f"({a['time_limit_incumbent_worse']} with a worse incumbent)"
+            )
         if a["other"]:
             notes.append(f"{name}: {', '.join(a['other'])}")
     wall, cpu = summary["ours"].get("median_s"), summary.get("ours_cpu", {}).get("median_s")
     if wall and cpu and wall > 1.3 * cpu:
-        notes.append(f"contended: our median wall {1e3 * wall:.3g} ms vs CPU {1e3 * cpu:.3g} ms "
-                     f"(load {summary['loadavg_end'][0]:.2f})")
+        notes.append(
+            f"contended: our median wall {1e3 * wall:.3g} ms vs CPU {1e3 * cpu:.3g} ms "
+            f"(load {summary['loadavg_end'][0]:.2f})"
+        )
     if summary["ours_status"] != ["optimal"]:
         notes.append(f"ours status {summary['ours_status']}")
     return notes
 
 
 def _table(summaries, use, time_limit):
-    head = ["size", "ours med/p99 ms", "ours CPU med ms", "QP solves med", "enum med ms", "gurobi med/p99 ms",
-            "scip med/p99 ms", "gurobi/ours", "scip/ours", "anchor errors", "notes"]
+    head = [
+        "size",
+        "ours med/p99 ms",
+        "ours CPU med ms",
+        "QP solves med",
+        "enum med ms",
+        "gurobi med/p99 ms",
+        "scip med/p99 ms",
+        "gurobi/ours",
+        "scip/ours",
+        "anchor errors",
+        "notes",
+    ]
     rows = []
     for sm in summaries:
         notes = _row_notes(sm, use, time_limit)
-        rows.append([f"{sm['size']} (n={sm['instances']})", _fmt_ms(sm["ours"]),
-                     _fmt_ms(sm.get("ours_cpu"), p99=False), f"{sm['qp_solves_median']:.0f} of {sm['pairs']}",
-                     _fmt_ms(sm["enum"], p99=False) if sm.get("enum") else "-",
-                     _anchor_cell(sm, "gurobi", use), _anchor_cell(sm, "scip", use),
-                     _ratio_str(sm.get("gurobi")) if use["gurobi"] else "-",
-                     _ratio_str(sm.get("scip")) if use["scip"] else "-",
-                     _err_str(sm, use), notes[0] if notes else ""])
+        rows.append(
+            [
+                f"{sm['size']} (n={sm['instances']})",
+                _fmt_ms(sm["ours"]),
+                _fmt_ms(sm.get("ours_cpu"), p99=False),
+                f"{sm['qp_solves_median']:.0f} of {sm['pairs']}",
+                _fmt_ms(sm["enum"], p99=False) if sm.get("enum") else "-",
+                _anchor_cell(sm, "gurobi", use),
+                _anchor_cell(sm, "scip", use),
+                _ratio_str(sm.get("gurobi")) if use["gurobi"] else "-",
+                _ratio_str(sm.get("scip")) if use["scip"] else "-",
+                _err_str(sm, use),
+                notes[0] if notes else "",
+            ]
+        )
         for extra in notes[1:]:
             rows.append([""] * (len(head) - 1) + [extra])
     widths = [max(len(str(r[c])) for r in rows + [head]) for c in range(len(head) - 1)]
@@ -475,16 +569,28 @@ def _targets(summaries, bugs, use):
         sm = by.get(label)
         return None if sm is None or sm["ours"]["n"] == 0 else 1e3 * sm["ours"]["median_s"]
 
-    res.append({"target": "exact on every instance, every size", "value": f"{len(bugs)} our-bug reports",
-                "verdict": "PASS" if not bugs else "MISS"})
+    res.append(
+        {
+            "target": "exact on every instance, every size",
+            "value": f"{len(bugs)} our-bug reports",
+            "verdict": "PASS" if not bugs else "MISS",
+        }
+    )
     for label, key in (("10x5", "median_10x5_ms"), ("100x10", "median_100x10_ms")):
         v = med_ms(label)
         sm = by.get(label)
-        cpu = "" if v is None or not sm.get("ours_cpu", {}).get("n") else \
-            f" (CPU {1e3 * sm['ours_cpu']['median_s']:.3g} ms, load {sm['loadavg_end'][0]:.2f})"
-        res.append({"target": f"median <= {TARGETS[key]:g} ms at {label}",
-                    "value": "not measured" if v is None else f"{v:.3g} ms{cpu}",
-                    "verdict": "n/a" if v is None else ("PASS" if v <= TARGETS[key] else "MISS")})
+        cpu = (
+            ""
+            if v is None or not sm.get("ours_cpu", {}).get("n")
+            else f" (CPU {1e3 * sm['ours_cpu']['median_s']:.3g} ms, load {sm['loadavg_end'][0]:.2f})"
+        )
+        res.append(
+            {
+                "target": f"median <= {TARGETS[key]:g} ms at {label}",
+                "value": "not measured" if v is None else f"{v:.3g} ms{cpu}",
+                "verdict": "n/a" if v is None else ("PASS" if v <= TARGETS[key] else "MISS"),
+            }
+        )
     for name, key in (("gurobi", "gurobi_ratio_min"), ("scip", "scip_ratio_min")):
         need = TARGETS[key]
         parts, verdicts = [], []
@@ -503,32 +609,57 @@ def _targets(summaries, bugs, use):
             verdicts.append(ok)
             parts.append(f"{label} {_ratio_str(a)}")
         verdict = "n/a" if not verdicts else ("PASS" if all(verdicts) else "MISS")
-        res.append({"target": f">= {need:g}x faster than {name} at 10x5 and above", "value": ", ".join(parts),
-                    "verdict": verdict})
+        res.append(
+            {
+                "target": f">= {need:g}x faster than {name} at 10x5 and above",
+                "value": ", ".join(parts),
+                "verdict": verdict,
+            }
+        )
     parts = []
     for label, sm in by.items():
         nat, alt = sm["ours"], sm.get("piqp_engine")
         if alt and alt["n"] and nat["n"]:
-            parts.append(f"{label} {1e3 * alt['median_s']:.3g} vs {1e3 * nat['median_s']:.3g} ms "
-                         f"({alt['median_s'] / nat['median_s']:.3g}x)")
-    res.append({"target": "engines: PIQP-engine vs native-engine median, same instances, same answers",
-                "value": ", ".join(parts) or "not measured", "verdict": "info"})
+            parts.append(
+                f"{label} {1e3 * alt['median_s']:.3g} vs {1e3 * nat['median_s']:.3g} ms "
+                f"({alt['median_s'] / nat['median_s']:.3g}x)"
+            )
+    res.append(
+        {
+            "target": "engines: PIQP-engine vs native-engine median, same instances, same answers",
+            "value": ", ".join(parts) or "not measured",
+            "verdict": "info",
+        }
+    )
     return res
-
 
 
 # ---------------------------------------------------------------- entry points
 
-def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_steps=SEQUENCE_STEPS,
-                  sequence_teams=SEQUENCE_TEAMS, use_anchors=("gurobi", "scip"),
-                  time_limit=ANCHOR_TIME_LIMIT, scip_cap=None, scip_budget_s=SCIP_BUDGET_S,
-                  anchor_every=ANCHOR_EVERY, scip_every=SCIP_EVERY, log=print) -> dict:
+
+def run_benchmark(
+    sizes=SIZES,
+    n_instances=DEFAULT_INSTANCES,
+    seed=0,
+    sequence_steps=SEQUENCE_STEPS,
+    sequence_teams=SEQUENCE_TEAMS,
+    use_anchors=("gurobi", "scip"),
+    time_limit=ANCHOR_TIME_LIMIT,
+    scip_cap=None,
+    scip_budget_s=SCIP_BUDGET_S,
+    anchor_every=ANCHOR_EVERY,
+    scip_every=SCIP_EVERY,
+    log=print,
+) -> dict:
     """Run everything and return all figures (JSON-serialisable). Prints progress through `log`."""
     t_start = time.perf_counter()
     avail = anchors.available()
     use = {name: (name in use_anchors and avail[name]) for name in ("gurobi", "scip")}
-    skipped = [f"{name} not installed (or no licence): skipped" for name in ("gurobi", "scip")
-               if name in use_anchors and not avail[name]]
+    skipped = [
+        f"{name} not installed (or no licence): skipped"
+        for name in ("gurobi", "scip")
+        if name in use_anchors and not avail[name]
+    ]
     for line in skipped:
         log(f"note: {line}")
     ledger = Ledger(log)
@@ -540,8 +671,10 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
     t0 = time.perf_counter()
     miqp.solve(warm)
     first_solve_s = time.perf_counter() - t0
-    log(f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them when their source is "
-        f"new to this install, a first run or an edit; later runs load its cache)")
+    log(
+        f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them when their source is "
+        f"new to this install, a first run or an edit; later runs load its cache)"
+    )
     solve_by_enumeration(warm)
     if use["gurobi"]:
         anchors.solve_gurobi(warm, time_limit=time_limit)
@@ -554,30 +687,55 @@ def run_benchmark(sizes=SIZES, n_instances=DEFAULT_INSTANCES, seed=0, sequence_s
             cap = scip_cap.get((N, M), SCIP_CAP_DEFAULT)
         else:
             cap = scip_cap if scip_cap is not None else SCIP_CAP.get((N, M), SCIP_CAP_DEFAULT)
-        sm, recs = _bench_size(N, M, n_instances, np.random.default_rng(sd), use, time_limit,
-                               cap, scip_budget_s, ledger, log)
+        sm, recs = _bench_size(
+            N, M, n_instances, np.random.default_rng(sd), use, time_limit, cap, scip_budget_s, ledger, log
+        )
         summaries.append(sm)
         details[sm["size"]] = recs
     if sequence_steps > 0:
-        for (N, M), sd in zip(sequence_teams, size_seeds[len(sizes):]):
-            sm, recs = _bench_sequence(N, M, sequence_steps, np.random.default_rng(sd), use, time_limit,
-                                       anchor_every, scip_every, scip_budget_s, ledger, log)
+        for (N, M), sd in zip(sequence_teams, size_seeds[len(sizes) :]):
+            sm, recs = _bench_sequence(
+                N,
+                M,
+                sequence_steps,
+                np.random.default_rng(sd),
+                use,
+                time_limit,
+                anchor_every,
+                scip_every,
+                scip_budget_s,
+                ledger,
+                log,
+            )
             summaries.append(sm)
             details[sm["size"]] = recs
     return {
-        "config": {"sizes": [f"{N}x{M}" for N, M in sizes], "instances": n_instances, "seed": seed,
-                   "sequence_steps": sequence_steps, "sequence_teams": [f"{N}x{M}" for N, M in sequence_teams],
-                   "anchor_time_limit_s": time_limit,
-                   "scip_cap": {f"{N}x{M}": c for (N, M), c in (scip_cap if isinstance(scip_cap, dict)
-                                                                 else SCIP_CAP).items()}
-                   if not isinstance(scip_cap, int) else scip_cap,
-                   "scip_cap_default": SCIP_CAP_DEFAULT, "scip_budget_s": scip_budget_s,
-                   "gurobi_budget_s": GUROBI_BUDGET_S, "anchor_every": anchor_every, "scip_every": scip_every,
-                   "rel_tol": REL_TOL, "enum_limit": ENUM_LIMIT, "timing": "single runs after a warm-up, "
-                   "perf_counter around the call; anchors around optimize() only"},
+        "config": {
+            "sizes": [f"{N}x{M}" for N, M in sizes],
+            "instances": n_instances,
+            "seed": seed,
+            "sequence_steps": sequence_steps,
+            "sequence_teams": [f"{N}x{M}" for N, M in sequence_teams],
+            "anchor_time_limit_s": time_limit,
+            "scip_cap": {f"{N}x{M}": c for (N, M), c in (scip_cap if isinstance(scip_cap, dict) else SCIP_CAP).items()}
+            if not isinstance(scip_cap, int)
+            else scip_cap,
+            "scip_cap_default": SCIP_CAP_DEFAULT,
+            "scip_budget_s": scip_budget_s,
+            "gurobi_budget_s": GUROBI_BUDGET_S,
+            "anchor_every": anchor_every,
+            "scip_every": scip_every,
+            "rel_tol": REL_TOL,
+            "enum_limit": ENUM_LIMIT,
+            "timing": "single runs after a warm-up, perf_counter around the call; anchors around optimize() only",
+        },
         "anchors": {"available": avail, "used": use, "skipped": skipped},
-        "machine": {"cpus": os.cpu_count(), "loadavg_start": None, "python": platform.python_version(),
-                    "platform": platform.platform()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "loadavg_start": None,
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+        },
         "summaries": summaries,
         "targets": _targets(summaries, ledger.bugs, use),
         "our_bugs": ledger.bugs,
@@ -592,17 +750,21 @@ def report(result: dict) -> str:
     use = result["use"]
     cfg = result["config"]
     lines = [_table(result["summaries"], use, cfg["anchor_time_limit_s"]), ""]
-    lines.append("anchor errors: G/S/E = Gurobi/SCIP/enumeration answers claimed optimal whose rounded "
-                 f"allocation is worse than our optimum by > {REL_TOL:g} relative (exact per-robot QPs), "
-                 "out of those claimed optimal.")
-    lines.append("Times: single runs after a warm-up (perf_counter); anchors around optimize() only "
-                 f"(model build: Gurobi median {_build(result, 'gurobi')}, SCIP median {_build(result, 'scip')}); "
-                 "Gurobi Threads=1, SCIP sequential, default tolerances, "
-                 f"{cfg['anchor_time_limit_s']:g} s limit per instance ('TL': hit; its ratio is a lower bound). "
-                 f"SCIP only on the first {_caps(cfg)} instances per size and while that size's SCIP time "
-                 f"is below {cfg['scip_budget_s']:g} s; in the sequences Gurobi/enumeration on every "
-                 f"{cfg['anchor_every']}th step, SCIP every {cfg['scip_every']}th. "
-                 "Ratios: median anchor time / our median time on the same instances.")
+    lines.append(
+        "anchor errors: G/S/E = Gurobi/SCIP/enumeration answers claimed optimal whose rounded "
+        f"allocation is worse than our optimum by > {REL_TOL:g} relative (exact per-robot QPs), "
+        "out of those claimed optimal."
+    )
+    lines.append(
+        "Times: single runs after a warm-up (perf_counter); anchors around optimize() only "
+        f"(model build: Gurobi median {_build(result, 'gurobi')}, SCIP median {_build(result, 'scip')}); "
+        "Gurobi Threads=1, SCIP sequential, default tolerances, "
+        f"{cfg['anchor_time_limit_s']:g} s limit per instance ('TL': hit; its ratio is a lower bound). "
+        f"SCIP only on the first {_caps(cfg)} instances per size and while that size's SCIP time "
+        f"is below {cfg['scip_budget_s']:g} s; in the sequences Gurobi/enumeration on every "
+        f"{cfg['anchor_every']}th step, SCIP every {cfg['scip_every']}th. "
+        "Ratios: median anchor time / our median time on the same instances."
+    )
     for line in result["anchors"]["skipped"]:
         lines.append(f"note: {line}")
     lines.append("")
@@ -611,12 +773,16 @@ def report(result: dict) -> str:
         lines.append(f"  [{t['verdict']:4}] {t['target']}: {t['value']}")
     if result["our_bugs"]:
         lines.append("")
-        lines.append(f"!!! {len(result['our_bugs'])} OUR-BUG REPORT(S): our solver was beaten or disagreed "
-                     "with an exact re-evaluation:")
+        lines.append(
+            f"!!! {len(result['our_bugs'])} OUR-BUG REPORT(S): our solver was beaten or disagreed "
+            "with an exact re-evaluation:"
+        )
         for b in result["our_bugs"][:20]:
             lines.append(f"!!!   [{b['where']}] {b['message']}")
-    lines.append(f"total {result['elapsed_s']:.0f} s; load average at start {result['machine']['loadavg_start']}, "
-                 f"at end {result['machine'].get('loadavg_end')} ({result['machine']['cpus']} CPUs)")
+    lines.append(
+        f"total {result['elapsed_s']:.0f} s; load average at start {result['machine']['loadavg_start']}, "
+        f"at end {result['machine'].get('loadavg_end')} ({result['machine']['cpus']} CPUs)"
+    )
     return "\n".join(lines)
 
 
@@ -658,10 +824,18 @@ def main(args) -> int:
     load0 = os.getloadavg()
     kw = {}
     if quick:
-        kw = {"sizes": QUICK_SIZES, "sequence_steps": QUICK_SEQUENCE_STEPS, "time_limit": 20.0,
-              "scip_cap": QUICK_SCIP_CAP, "scip_budget_s": 20.0}
-    print(f"mrta bench solver: {'quick, ' if quick else ''}{n} instances per size, seed {seed}, "
-          f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} on {os.cpu_count()} CPUs", flush=True)
+        kw = {
+            "sizes": QUICK_SIZES,
+            "sequence_steps": QUICK_SEQUENCE_STEPS,
+            "time_limit": 20.0,
+            "scip_cap": QUICK_SCIP_CAP,
+            "scip_budget_s": 20.0,
+        }
+    print(
+        f"mrta bench solver: {'quick, ' if quick else ''}{n} instances per size, seed {seed}, "
+        f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} on {os.cpu_count()} CPUs",
+        flush=True,
+    )
     result = run_benchmark(n_instances=n, seed=seed, log=lambda s: print(s, flush=True), **kw)
     result["machine"]["loadavg_start"] = [round(x, 2) for x in load0]
     result["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]

@@ -3,9 +3,20 @@
 `load_scenario("exp1")` finds a bare name among the scenarios shipped with the
 package (mrta/config/scenarios/, also reachable as deploy/scenarios/).
 """
+
+from mrta.config.faults import FaultSpec, parse_faults  # noqa: F401
 from mrta.config.scenario import (  # noqa: F401
-    SCENARIO_DIR, LearnerSpec, RegionSpec, RobotSpec, Scenario, ScenarioError, TaskSpec, load_scenario,
-    parse_scenario, resolve_path, shipped_scenarios, team_config,
+    SCENARIO_DIR,
+    LearnerSpec,
+    RegionSpec,
+    RobotSpec,
+    Scenario,
+    ScenarioError,
+    TaskSpec,
+    load_faults,
+    load_scenario,
+    parse_scenario,
+    resolve_path,
+    shipped_scenarios,
+    team_config,
 )
-from mrta.config.faults import FaultSpec, parse_faults  # noqa: F401,E402
-from mrta.config.scenario import load_faults  # noqa: F401,E402

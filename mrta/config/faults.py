@@ -12,6 +12,7 @@ its key named (`faults[1].process: ...`), before any process starts. The
 launcher performs them (mrta/launch/faults.py); docs/faults.md says what is
 measured.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -47,6 +48,7 @@ def parse_faults(tables, robot_ids, run_time: float | None = None, where: str = 
     `robot_ids`: the processes a fault may name besides ROLES; `run_time` (s), when given:
     every fault must fall inside the run. (Files: mrta.config.scenario.load_faults.)
     """
+
     def bad(detail: str):
         return validate.Invalid(validate.OUT_OF_RANGE, detail)
 
@@ -67,14 +69,17 @@ def parse_faults(tables, robot_ids, run_time: float | None = None, where: str = 
         if action == "stop":
             duration = validate.number(validate.required(f, "duration", at), at + "duration", positive=True)
         elif "duration" in f:
-            raise validate.Invalid(validate.EXTRA_FIELD,
-                                   f"{at}duration: only a \"stop\" lasts (this fault is a {action})")
+            raise validate.Invalid(
+                validate.EXTRA_FIELD, f'{at}duration: only a "stop" lasts (this fault is a {action})'
+            )
         else:
             duration = 0.0
         out.append(FaultSpec(float(t), process, action, float(duration)))
     out.sort(key=lambda s: s.t)
     for a, b in zip(out, out[1:]):
         if a.process == b.process and a.action == "stop" and b.t < a.end:
-            raise bad(f"{where}faults: {b.label()} falls inside {a.label()} (a stopped process "
-                      f"can be faulted again once it is continued)")
+            raise bad(
+                f"{where}faults: {b.label()} falls inside {a.label()} (a stopped process "
+                f"can be faulted again once it is continued)"
+            )
     return tuple(out)

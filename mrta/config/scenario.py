@@ -4,9 +4,10 @@ A bad file is rejected with the key and the reason (`ScenarioError`). Every
 parameter has a default with its unit; see deploy/scenarios/exp1.toml for a
 commented example. Bare names (`exp1`) are looked up in deploy/scenarios/.
 The method's defaults have one home, the cores that use them (`Params`,
-`Gamma`, `allocator.specialization.BETA`, the Robotarium's in `sim.robotarium`), which
+`Gamma`, `mrta.allocator.specialization.BETA`, the Robotarium's in `mrta.sim.robotarium`), which
 `allocator.TeamConfig` takes its defaults from as well.
 """
+
 from __future__ import annotations
 
 import math
@@ -14,18 +15,17 @@ import sys
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
-from sim.lazy import np  # numpy at first use: an agent reads scenarios without it
-
-from allocator.problem import Params
-from allocator.rows import Gamma
-from allocator.specialization import BETA
-from allocator.tasks import TASK_KINDS, Task, TaskSet
 from mrta import validate
+from mrta.allocator.problem import Params
+from mrta.allocator.rows import Gamma
+from mrta.allocator.specialization import BETA
+from mrta.allocator.tasks import TASK_KINDS, Task, TaskSet
 from mrta.config.faults import FAULT_DIR, parse_faults
 from mrta.errors import UserError
-from sim.kinds import ROBOT_KINDS, ground_kinds
-from sim.robotarium import BARRIER_GAIN, DT, ROBOT_DIAMETER, SAFETY_RADIUS
-from sim.dynamics import Arena, DisturbanceRegion
+from mrta.sim.dynamics import Arena, DisturbanceRegion
+from mrta.sim.kinds import ROBOT_KINDS, ground_kinds
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+from mrta.sim.robotarium import BARRIER_GAIN, DT, ROBOT_DIAMETER, SAFETY_RADIUS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -42,7 +42,7 @@ class ScenarioError(UserError, ValueError):
 @dataclass(frozen=True)
 class RobotSpec:
     id: str
-    kind: str  # a robot kind (sim.kinds.ROBOT_KINDS): "unicycle" | "single_integrator"
+    kind: str  # a robot kind (mrta.sim.kinds.ROBOT_KINDS): "unicycle" | "single_integrator"
     x: float  # m, the body's position (for a unicycle its centre, not the look-ahead point)
     y: float  # m
     theta: float = 0.0  # rad (ignored for single integrators)
@@ -51,7 +51,7 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class TaskSpec:
-    task: Task  # the task itself, of a kind in allocator.tasks.TASK_KINDS (its energy, rows, drawing)
+    task: Task  # the task itself, of a kind in mrta.allocator.tasks.TASK_KINDS (its energy, rows, drawing)
     pi_star: float  # desired fraction of the team
     T: float = 1.0  # weight of this task in the distribution term
 
@@ -139,20 +139,24 @@ class Scenario:
         return TaskSet(t.task for t in self.tasks)
 
     def safety_options(self) -> dict:
-        """Keyword arguments of sim.safety's filters (the team's and each robot's): radius, gain, and each kind's
-        disturbance bound from the regions (sim.world.disturbance_bound), which the walls must hold against."""
-        from sim.robots import ROBOT_KINDS
-        from sim.dynamics import disturbance_bound
+        """Keyword arguments of mrta.sim.safety's filters (the team's and each robot's): radius, gain, and each kind's
+        disturbance bound from the regions (mrta.sim.world.disturbance_bound), which the walls must hold against."""
+        from mrta.sim.dynamics import disturbance_bound
+        from mrta.sim.robots import ROBOT_KINDS
 
         regions = self.world_regions()
-        return dict(safety_radius=self.safety_radius, barrier_gain=self.barrier_gain,
-                    boundary_disturbance={k: disturbance_bound(regions, k) for k in ROBOT_KINDS})
+        return dict(
+            safety_radius=self.safety_radius,
+            barrier_gain=self.barrier_gain,
+            boundary_disturbance={k: disturbance_bound(regions, k) for k in ROBOT_KINDS},
+        )
 
     def world_regions(self) -> list:
         return [DisturbanceRegion(g.x_min, g.x_max, g.y_min, g.y_max, g.a, tuple(g.affects)) for g in self.regions]
 
 
 # ---- parsing -----------------------------------------------------------------------------
+
 
 def default(cls, name: str):
     """The default of dataclass `cls`'s field `name`, a factory's too: the dataclasses above are the one home
@@ -205,8 +209,22 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 def _parse_scenario(data: dict, source: str) -> Scenario:
-    top = {"name", "description", "duration", "dt", "beta", "focus_robot", "robots", "tasks",
-           "disturbances", "miqp", "gamma", "safety", "learner", "faults"}
+    top = {
+        "name",
+        "description",
+        "duration",
+        "dt",
+        "beta",
+        "focus_robot",
+        "robots",
+        "tasks",
+        "disturbances",
+        "miqp",
+        "gamma",
+        "safety",
+        "learner",
+        "faults",
+    }
     _check_keys(data, top, "")
     arena = Arena()
 
@@ -220,7 +238,9 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         _check_keys(t, {"id", "kind", "pi_star", "T"} | cls.TABLE_KEYS, where)
         tid = _id(t, where)
         task = cls.from_table(tid, t, where)  # the kind reads its own keys (validate.Invalid naming the key)
-        tasks.append(TaskSpec(task, _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, TaskSpec.T, nonneg=True)))
+        tasks.append(
+            TaskSpec(task, _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, TaskSpec.T, nonneg=True))
+        )
     if not tasks:
         raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
     M = len(tasks)
@@ -233,8 +253,9 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         if kind not in ROBOT_KINDS:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
         s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
-        spec = RobotSpec(_id(r, where), kind, _num(r, "x", where), _num(r, "y", where),
-                         _num(r, "theta", where, RobotSpec.theta), s)
+        spec = RobotSpec(
+            _id(r, where), kind, _num(r, "x", where), _num(r, "y", where), _num(r, "theta", where, RobotSpec.theta), s
+        )
         if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
         robots.append(spec)
@@ -243,8 +264,10 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     for a in range(len(robots)):
         for b in range(a):
             if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
-                raise ScenarioError(f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
-                                    f"(closer than {ROBOT_DIAMETER} m)")
+                raise ScenarioError(
+                    f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
+                    f"(closer than {ROBOT_DIAMETER} m)"
+                )
     for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
@@ -260,8 +283,12 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         affects = g.get("affects", list(default(RegionSpec, "affects")))
         if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
             raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
-        spec = RegionSpec(_id(g, where), *(_num(g, key, where) for key in ("x_min", "x_max", "y_min", "y_max")),
-                          _num(g, "a", where), tuple(affects))
+        spec = RegionSpec(
+            _id(g, where),
+            *(_num(g, key, where) for key in ("x_min", "x_max", "y_min", "y_max")),
+            _num(g, "a", where),
+            tuple(affects),
+        )
         if spec.x_min >= spec.x_max or spec.y_min >= spec.y_max:
             raise ScenarioError(f"{where}x_min: the region is empty (need x_min < x_max and y_min < y_max)")
         regions.append(spec)
@@ -269,10 +296,13 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     miqp = _table(data, "miqp")
     _check_keys(miqp, {"C", "l", "kappa", "delta_max", "switch_cost"}, "miqp.")
     d = Params()
-    params = Params(C=_num(miqp, "C", "miqp.", d.C, nonneg=True), l=_num(miqp, "l", "miqp.", d.l, nonneg=True),
-                    kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True),
-                    delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True),
-                    switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, nonneg=True))
+    params = Params(
+        C=_num(miqp, "C", "miqp.", d.C, nonneg=True),
+        l=_num(miqp, "l", "miqp.", d.l, nonneg=True),
+        kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True),
+        delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True),
+        switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, nonneg=True),
+    )
     if params.kappa <= 1:
         raise ScenarioError(f"miqp.kappa: must be > 1, got {params.kappa}")
 
@@ -292,20 +322,19 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     lrn = _table(data, "learner")
     _check_keys(lrn, {f.name for f in fields(LearnerSpec)}, "learner.")
     dl = LearnerSpec()
-    learner = LearnerSpec(k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True),
-                          d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True),
-                          capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True),
-                          model=_str(lrn, "model", "learner.", dl.model),
-                          collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True),
-                          share=_str(lrn, "share", "learner.", dl.share),
-                          refit_samples=_num(lrn, "refit_samples", "learner.", dl.refit_samples, positive=True,
-                                             integer=True),
-                          refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True),
-                          optimize_every=_num(lrn, "optimize_every", "learner.", dl.optimize_every, positive=True,
-                                              integer=True),
-                          refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True,
-                                           integer=True))
-    if learner.share not in ("robot", "kind"):  # learner.online.SHARES (not imported: robots read scenarios too)
+    learner = LearnerSpec(
+        k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True),
+        d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True),
+        capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True),
+        model=_str(lrn, "model", "learner.", dl.model),
+        collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True),
+        share=_str(lrn, "share", "learner.", dl.share),
+        refit_samples=_num(lrn, "refit_samples", "learner.", dl.refit_samples, positive=True, integer=True),
+        refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True),
+        optimize_every=_num(lrn, "optimize_every", "learner.", dl.optimize_every, positive=True, integer=True),
+        refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True, integer=True),
+    )
+    if learner.share not in ("robot", "kind"):  # mrta.learner.online.SHARES (not imported: robots read scenarios too)
         raise ScenarioError(f"learner.share: {learner.share!r} is not one of robot, kind")
 
     focus = _str(data, "focus_robot", "", robots[0].id)
@@ -315,14 +344,23 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     faults = parse_faults(data.get("faults", []), [r.id for r in robots], duration)
     return Scenario(
         name=_str(data, "name", "", Path(source).stem if source else "scenario"),
-        robots=tuple(robots), tasks=tuple(tasks), regions=tuple(regions),
+        robots=tuple(robots),
+        tasks=tuple(tasks),
+        regions=tuple(regions),
         duration=duration,
         dt=_num(data, "dt", "", Scenario.dt, positive=True),
-        params=params, gamma=gamma, beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
+        params=params,
+        gamma=gamma,
+        beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
         safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True),
         barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True),
-        safety_decompose=decompose, learner=learner, focus_robot=focus, description=_str(data, "description", "", Scenario.description),
-        source=source, faults=faults)
+        safety_decompose=decompose,
+        learner=learner,
+        focus_robot=focus,
+        description=_str(data, "description", "", Scenario.description),
+        source=source,
+        faults=faults,
+    )
 
 
 def shipped_scenarios() -> list:
@@ -380,9 +418,15 @@ def load_faults(path: str, robot_ids, run_time: float | None = None) -> tuple:
 
 def team_config(scenario: Scenario, mode: str):
     """The allocator's TeamConfig for this scenario in `mode` (robust | baseline)."""
-    from allocator.controller import TeamConfig  # here: a robot process reads scenarios but needs no solver
+    from mrta.allocator.controller import TeamConfig  # here: a robot process reads scenarios but needs no solver
 
-    return TeamConfig(tasks=scenario.task_set(),
-                      pi_star=np.array([t.pi_star for t in scenario.tasks]),
-                      T=np.array([t.T for t in scenario.tasks]), params=scenario.params,
-                      gamma=scenario.gamma, beta=scenario.beta, dt=scenario.dt, mode=mode)
+    return TeamConfig(
+        tasks=scenario.task_set(),
+        pi_star=np.array([t.pi_star for t in scenario.tasks]),
+        T=np.array([t.T for t in scenario.tasks]),
+        params=scenario.params,
+        gamma=scenario.gamma,
+        beta=scenario.beta,
+        dt=scenario.dt,
+        mode=mode,
+    )

@@ -29,6 +29,7 @@ Per fault (seconds; None where it does not apply or did not happen):
 - stall: the longest gap between allocations received from `at` to the window's
   end (the next fault, or `end` + STALL_WINDOW).
 """
+
 from __future__ import annotations
 
 import bisect
@@ -61,7 +62,7 @@ def _stops_from_states(rows: list, since: float, until: float) -> list:
         return []
     offset = min(before)
     out, moving = [], True
-    for rx, t, mv in rows:
+    for _rx, t, mv in rows:
         sent = t + offset
         if sent >= since - 1.0 and sent < until and moving and not mv:
             out.append(sent)
@@ -98,14 +99,29 @@ def _stall(allocs: list, since: float, until: float):
     return max(b - a for a, b in zip(edges, edges[1:])) if len(edges) > 1 else 0.0
 
 
-def fault_figures(fault, at: float | None, end: float | None, next_at: float, obs: Observed,
-                  agent_stats: dict, expected: list, realtime: bool, fresh_from: float | None = None) -> dict:
+def fault_figures(
+    fault,
+    at: float | None,
+    end: float | None,
+    next_at: float,
+    obs: Observed,
+    agent_stats: dict,
+    expected: list,
+    realtime: bool,
+    fresh_from: float | None = None,
+) -> dict:
     """One fault's figures (see the module docstring). `agent_stats`: robot -> its stats (all its lives
     merged); `expected`: the robots that should be in the team after this fault; `next_at`: the next
     fault's `at` (or the end of the observation); `fresh_from`: when a restarted process was ready
     (evidence of recovery counts from then; recover is still measured from `end`)."""
-    row = {"fault": fault.label(), "t": fault.t, "process": fault.process, "action": fault.action,
-           "performed": at is not None, **{k: None for k in FIGURES}}
+    row = {
+        "fault": fault.label(),
+        "t": fault.t,
+        "process": fault.process,
+        "action": fault.action,
+        "performed": at is not None,
+        **{k: None for k in FIGURES},
+    }
     if at is None:
         return row
     end = at if end is None else end
@@ -121,8 +137,9 @@ def fault_figures(fault, at: float | None, end: float | None, next_at: float, ob
             task = top[robots.index(victim)]
             holders = {r for r, m in zip(robots, top) if m == task} | {victim}
             if task:
-                hit = next((rx for rx, rs, tp in allocs if any(m == task and r not in holders
-                                                                  for r, m in zip(rs, tp))), None)
+                hit = next(
+                    (rx for rx, rs, tp in allocs if any(m == task and r not in holders for r, m in zip(rs, tp))), None
+                )
                 row["reassign"] = None if hit is None else hit - at
         if fault.action != "kill":
             back = next((rx for rx, robots, _ in obs.allocs if rx >= since and victim in robots), None)
@@ -159,8 +176,10 @@ def merge_stats(stats_list: list) -> dict:
     for st in stats_list:
         if not st or "robot" not in st:
             continue
-        m = out.setdefault(st["robot"], {"stops_at": [], "resumes_at": [], "stale_applied_at": [],
-                                         "stale_applied": 0, "stale": 0, "lives": []})
+        m = out.setdefault(
+            st["robot"],
+            {"stops_at": [], "resumes_at": [], "stale_applied_at": [], "stale_applied": 0, "stale": 0, "lives": []},
+        )
         if "started_at" in st and "ended_at" in st:
             m["lives"] = sorted(m["lives"] + [(st["started_at"], st["ended_at"])])
         for k in ("stops_at", "resumes_at", "stale_applied_at"):
@@ -179,6 +198,5 @@ def fault_table(rows: list, stream=None) -> str:
         return "-" if v is None else (str(v) if isinstance(v, int) else f"{v:.3f}")
 
     head = ("fault", "stop s", "drop s", "re-assign s", "recover s", "stale applied", "stall s")
-    cells = [(r["fault"] + ("" if r["performed"] else " (not performed)"), *(fmt(r[k]) for k in FIGURES))
-             for r in rows]
+    cells = [(r["fault"] + ("" if r["performed"] else " (not performed)"), *(fmt(r[k]) for k in FIGURES)) for r in rows]
     return render(head, cells, left=1, stream=stream)

@@ -12,6 +12,7 @@ child's process group; `stop` is SIGSTOP, then SIGCONT `duration` seconds
 (wall clock) later; `restart` is SIGKILL, then the same command again, not
 awaited (the others go on). The figures come from mrta/launch/fault_report.py.
 """
+
 from __future__ import annotations
 
 import logging
@@ -176,11 +177,20 @@ class FaultRunner(threading.Thread):
         horizon = time.monotonic()
         rows, gone = [], set()
         for i, f in enumerate(self.faults):
-            later = [a for a in self.at[i + 1:] if a is not None]
+            later = [a for a in self.at[i + 1 :] if a is not None]
             expected = [r for r in robot_ids if r not in gone and r != f.process]
             new = self.new_life.get(i)
-            row = fault_figures(f, self.at[i], self.end[i], later[0] if later else horizon, obs, merged,
-                                expected, realtime, fresh_from=None if new is None else new.ready_at)
+            row = fault_figures(
+                f,
+                self.at[i],
+                self.end[i],
+                later[0] if later else horizon,
+                obs,
+                merged,
+                expected,
+                realtime,
+                fresh_from=None if new is None else new.ready_at,
+            )
             t0 = self.watch.t0
             row["at"] = None if self.at[i] is None or t0 is None else self.at[i] - t0  # run time performed
             rows.append(row)

@@ -30,13 +30,14 @@ mrta/launch/faults.py and mrta/launch/fault_report.py (docs/faults.md).
 
 Imports stay inside the command functions so `mrta --help` stays fast.
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import sys
 
-from allocator.node.defaults import SCHEDULE, SCHEDULES
+from mrta.allocator.node.defaults import SCHEDULE, SCHEDULES
 from mrta.launch.supervisor import GRACE
 
 FAULTS_HELP = """\
@@ -66,6 +67,7 @@ ONLINE_PSI_TIMEOUT = 30.0
 
 # --- router -------------------------------------------------------------------------------
 
+
 def _cmd_router(args) -> int:
     import zenoh
 
@@ -79,8 +81,9 @@ def _cmd_router(args) -> int:
         raise UserError(str(exc)) from exc
     mode = json.loads(conf.get_json("mode"))
     if mode != "router":
-        raise UserError(f"mrta router: the session mode is {mode!r}; it must be router "
-                        "(use --connect to link to other routers)")
+        raise UserError(
+            f"mrta router: the session mode is {mode!r}; it must be router (use --connect to link to other routers)"
+        )
     listen = listen_endpoints(conf)
     stop = stop_event()
     apply_rt_priority(args.rt_priority, setup_logging("router"))
@@ -94,6 +97,7 @@ def _cmd_router(args) -> int:
 
 
 # --- launch ---------------------------------------------------------------------------------
+
 
 def _has_screen() -> bool:
     import os
@@ -182,8 +186,9 @@ def _cmd_launch(args) -> int:
     faults = _fault_plan(args, scenario, log)
     out = Path(args.out) if args.out else Path("out") / scenario.name
     stop = stop_event()
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
-               **{PARENT_ENV: str(os.getpid())})
+    env = dict(
+        os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg", **{PARENT_ENV: str(os.getpid())}
+    )
     base = [sys.executable, "-m", "mrta.cli"]
 
     # the router: a session of this process; a child `mrta router` (restartable on its port) when faulted
@@ -197,8 +202,7 @@ def _cmd_launch(args) -> int:
                 identity_file(args.secure, name)
             plain = [ep for ep in args.listen if not ep.startswith("tls/")]
             if plain:
-                raise ConfigError(f"--listen {plain[0]}: with --secure the router listens on TLS only "
-                                  "(tls/HOST:PORT)")
+                raise ConfigError(f"--listen {plain[0]}: with --secure the router listens on TLS only (tls/HOST:PORT)")
         check_exposure(args.listen, args.insecure)
     except ConfigError as exc:
         raise UserError(str(exc)) from exc
@@ -213,8 +217,13 @@ def _cmd_launch(args) -> int:
         listen = [local] + list(args.listen)
         if any(f.process == "router" for f in faults):
             argv = base + ["router"] + [a for ep in listen for a in ("--listen", ep)]
-            argv += (["--secure", args.secure] if args.secure else
-                     ["--config", args.zenoh_config] if args.zenoh_config else [])
+            argv += (
+                ["--secure", args.secure]
+                if args.secure
+                else ["--config", args.zenoh_config]
+                if args.zenoh_config
+                else []
+            )
             argv += (["--gossip-scouting"] if args.gossip_scouting else []) + (["--insecure"] if args.insecure else [])
             children["router"] = Child("router", argv, env)
             why = wait_ready([children["router"]], args.ready_timeout, stop)
@@ -228,10 +237,14 @@ def _cmd_launch(args) -> int:
                 router = zenoh.open(zenoh_config("router", (), listen, router_file, gossip=args.gossip_scouting))
             except ConfigError as exc:
                 raise UserError(str(exc)) from exc
-            except Exception as exc:  # noqa: BLE001 - zenoh.ZError: a taken port, a bad endpoint or file
+            except Exception as exc:
                 raise UserError(f"cannot start the router on {listen}: {str(exc).split(' at /')[0]}") from exc
-        log.info("router on %s%s%s", ", ".join(listen), " (mutual TLS, access control)" if args.secure else "",
-                 " (a child process: it has faults)" if "router" in children else "")
+        log.info(
+            "router on %s%s%s",
+            ", ".join(listen),
+            " (mutual TLS, access control)" if args.secure else "",
+            " (a child process: it has faults)" if "router" in children else "",
+        )
 
     recorder = None  # the `rerun --save` process, with --record
     viewer, url = args.viewer, args.rerun_url
@@ -270,6 +283,7 @@ def _cmd_launch(args) -> int:
 
         def identity(name: str) -> list:  # each child with its own certificate and ACL subject
             return ["--secure", args.secure, "--name", name] if args.secure else []
+
         clock = ["--realtime"] if args.realtime else []
 
         # two stages: the learner and the agents together (they need nothing from each other), then the
@@ -279,15 +293,44 @@ def _cmd_launch(args) -> int:
             online = ["--online"] if args.online else []
             if args.online and args.refit_delay is not None:
                 online += ["--refit-delay", str(args.refit_delay)]
-            first.append(("learner", base + ["learner", "--scenario", scenario_file, "--seed", str(args.seed)]
-                          + online + clock + zargs + identity("learner")))
+            first.append(
+                (
+                    "learner",
+                    base
+                    + ["learner", "--scenario", scenario_file, "--seed", str(args.seed)]
+                    + online
+                    + clock
+                    + zargs
+                    + identity("learner"),
+                )
+            )
         elif args.online:
             log.info("baseline mode uses no disturbance model: no learner started")
-        first += [(f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs
-                   + identity(rid)) for rid in scenario.robot_ids if rid not in args.skip_agent]
+        first += [
+            (f"agent {rid}", base + ["agent", "--id", rid, "--scenario", scenario_file] + clock + zargs + identity(rid))
+            for rid in scenario.robot_ids
+            if rid not in args.skip_agent
+        ]
         stages = [first]
-        alloc = base + ["allocator", "--scenario", scenario_file, "--mode", args.mode, "--seed", str(args.seed),
-                        "--out", str(out), "--recording-id", recording_id] + clock + zargs + identity("allocator")
+        alloc = (
+            base
+            + [
+                "allocator",
+                "--scenario",
+                scenario_file,
+                "--mode",
+                args.mode,
+                "--seed",
+                str(args.seed),
+                "--out",
+                str(out),
+                "--recording-id",
+                recording_id,
+            ]
+            + clock
+            + zargs
+            + identity("allocator")
+        )
         if args.realtime:
             alloc += ["--schedule", args.schedule]
         if args.rt_priority is not None:
@@ -301,9 +344,14 @@ def _cmd_launch(args) -> int:
         stages.append([("allocator", alloc)])
         if faults:
             try:
-                watch = Watch(endpoints, args.team, scenario.robot_ids, args.realtime,
-                              str(identity_file(args.secure, "viewer")) if args.secure else None)
-            except Exception as exc:  # noqa: BLE001 - zenoh.ZError
+                watch = Watch(
+                    endpoints,
+                    args.team,
+                    scenario.robot_ids,
+                    args.realtime,
+                    str(identity_file(args.secure, "viewer")) if args.secure else None,
+                )
+            except Exception as exc:
                 raise UserError(f"the launcher's fault watch cannot connect to {endpoints}: {exc}") from exc
             runner = FaultRunner(faults, children, lock, watch, scenario.dt, stop)
 
@@ -319,12 +367,14 @@ def _cmd_launch(args) -> int:
                 status = 1
                 break
         if status == 0 and "allocator" in children and children["allocator"].ready.is_set():
-            log.info("running%s%s: Ctrl-C to stop", f" (viewer: {url})" if url else "",
-                     f", {len(faults)} scripted faults" if faults else "")
+            log.info(
+                "running%s%s: Ctrl-C to stop",
+                f" (viewer: {url})" if url else "",
+                f", {len(faults)} scripted faults" if faults else "",
+            )
             if runner is not None:
                 runner.start()
-            progress = _watch_progress(router, args.team, f"{scenario.name} {args.mode}",
-                                       args.steps or scenario.steps)
+            progress = _watch_progress(router, args.team, f"{scenario.name} {args.mode}", args.steps or scenario.steps)
             reported = set()
             while not stop.is_set():
                 stop.wait(0.1)
@@ -434,54 +484,108 @@ def add_commands(sub) -> None:
     add_rt_priority_arg(p, "the router")
     p.set_defaults(func=_cmd_router)
 
-    p = sub.add_parser("launch", help="the whole distributed system from one scenario file",
-                       description="The whole distributed system from one scenario file.",
-                       epilog=FAULTS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "launch",
+        help="the whole distributed system from one scenario file",
+        description="The whole distributed system from one scenario file.",
+        epilog=FAULTS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
-    p.add_argument("--schedule", choices=SCHEDULES, default=SCHEDULE,
-                   help="--realtime: the allocator's schedule (`mrta allocator --schedule`): event (default) or free")
-    add_rt_priority_arg(p, "the allocator (`mrta allocator --rt-priority`; the router runs in this process: "
-                           "`mrta router --rt-priority` for it)")
-    add_online_args(p, "the learner learns the disturbances while the team works (lock-step: on the step "
-                       "schedule of `mrta run --online`, the same trace; --realtime: refits on a timer)")
-    g = p.add_argument_group("rerun (its script_add_args flags; --connect is the zenoh router's here, so "
-                             "--rerun-url names a running viewer)")
-    g.add_argument("--viewer", choices=("web", "native", "none"), default="web",
-                   help="web: the Rerun web viewer on loopback (default; at a terminal it keeps serving "
-                        "after the run until Ctrl-C); native: the desktop viewer")
-    g.add_argument("--serve", "--serve-web", dest="viewer", action="store_const", const="web",
-                   help="the web viewer (the default)")
+    p.add_argument(
+        "--schedule",
+        choices=SCHEDULES,
+        default=SCHEDULE,
+        help="--realtime: the allocator's schedule (`mrta allocator --schedule`): event (default) or free",
+    )
+    add_rt_priority_arg(
+        p,
+        "the allocator (`mrta allocator --rt-priority`; the router runs in this process: "
+        "`mrta router --rt-priority` for it)",
+    )
+    add_online_args(
+        p,
+        "the learner learns the disturbances while the team works (lock-step: on the step "
+        "schedule of `mrta run --online`, the same trace; --realtime: refits on a timer)",
+    )
+    g = p.add_argument_group(
+        "rerun (its script_add_args flags; --connect is the zenoh router's here, so --rerun-url names a running viewer)"
+    )
+    g.add_argument(
+        "--viewer",
+        choices=("web", "native", "none"),
+        default="web",
+        help="web: the Rerun web viewer on loopback (default; at a terminal it keeps serving "
+        "after the run until Ctrl-C); native: the desktop viewer",
+    )
+    g.add_argument(
+        "--serve", "--serve-web", dest="viewer", action="store_const", const="web", help="the web viewer (the default)"
+    )
     g.add_argument("--headless", dest="viewer", action="store_const", const="none", help="no viewer")
-    g.add_argument("--rerun-url", "--url", dest="rerun_url", default=None, metavar="URL",
-                   help="stream to this running viewer (e.g. rerun+http://127.0.0.1:9876/proxy) and start none")
-    g.add_argument("--record", "--save", dest="record", default=None, metavar="FILE",
-                   help="save the live recording of every process (allocator, robots, learner) to FILE (.rrd)")
+    g.add_argument(
+        "--rerun-url",
+        "--url",
+        dest="rerun_url",
+        default=None,
+        metavar="URL",
+        help="stream to this running viewer (e.g. rerun+http://127.0.0.1:9876/proxy) and start none",
+    )
+    g.add_argument(
+        "--record",
+        "--save",
+        dest="record",
+        default=None,
+        metavar="FILE",
+        help="save the live recording of every process (allocator, robots, learner) to FILE (.rrd)",
+    )
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
-    p.add_argument("--faults", default=None, metavar="FILE",
-                   help="perform the [[faults]] of this TOML file (instead of the scenario's own); see below")
-    p.add_argument("--skip-agent", action="append", default=[], metavar="ID",
-                   help="do not start this robot here (it runs on another machine); repeatable")
+    p.add_argument(
+        "--faults",
+        default=None,
+        metavar="FILE",
+        help="perform the [[faults]] of this TOML file (instead of the scenario's own); see below",
+    )
+    p.add_argument(
+        "--skip-agent",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="do not start this robot here (it runs on another machine); repeatable",
+    )
     p.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (loopback)")
     p.add_argument("--grpc-port", type=int, default=9876, help="Rerun gRPC port (loopback)")
-    p.add_argument("--grace", type=float, default=GRACE, metavar="S",
-                   help="after SIGINT, kill a child still running after this long")
-    p.add_argument("--ready-timeout", type=float, default=READY_TIMEOUT, metavar="S",
-                   help="give up when a child is not ready within this long")
-    add_zenoh_flags(p.add_argument_group("zenoh"), {
-        "connect": "use this router instead of starting one (repeatable)",
-        "listen": "the started router also listens here for other hosts: tls/0.0.0.0:7447 with --secure "
-                  "(plaintext tcp/0.0.0.0:7447 needs --insecure)",
-        "config": "zenoh JSON5 config file, the base of the started router's (mrta's required settings "
-                  "merged in, a contradiction is an error)",
-        "secure": "run secured with the identities of `mrta secure init DIR`: the router on TLS only "
-                  "(mutual TLS, the ACL of DIR/router.json5), each child with its own certificate",
-        "insecure": "allow a plaintext --listen endpoint reachable from other hosts",
-        "gossip_scouting": "gossip in the started router (for peers that meet through it)",
-    })
+    p.add_argument(
+        "--grace",
+        type=float,
+        default=GRACE,
+        metavar="S",
+        help="after SIGINT, kill a child still running after this long",
+    )
+    p.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=READY_TIMEOUT,
+        metavar="S",
+        help="give up when a child is not ready within this long",
+    )
+    add_zenoh_flags(
+        p.add_argument_group("zenoh"),
+        {
+            "connect": "use this router instead of starting one (repeatable)",
+            "listen": "the started router also listens here for other hosts: tls/0.0.0.0:7447 with --secure "
+            "(plaintext tcp/0.0.0.0:7447 needs --insecure)",
+            "config": "zenoh JSON5 config file, the base of the started router's (mrta's required settings "
+            "merged in, a contradiction is an error)",
+            "secure": "run secured with the identities of `mrta secure init DIR`: the router on TLS only "
+            "(mutual TLS, the ACL of DIR/router.json5), each child with its own certificate",
+            "insecure": "allow a plaintext --listen endpoint reachable from other hosts",
+            "gossip_scouting": "gossip in the started router (for peers that meet through it)",
+        },
+    )
     p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/")
     p.add_argument("--verbose", "-v", action="store_true")
     p.set_defaults(func=_cmd_launch)

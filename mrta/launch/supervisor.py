@@ -11,6 +11,7 @@ is kept, not forwarded: `Child.stats`. Scripted faults (mrta/launch/faults.py)
 signal children (`Child.send`: SIGKILL, SIGSTOP, SIGCONT) and start them
 again (`Child.respawn`).
 """
+
 from __future__ import annotations
 
 import json
@@ -34,8 +35,16 @@ class NotReady(RuntimeError):
 class Child:
     """One child process: stdout kept (and forwarded unless echo=False) and watched for "ready"."""
 
-    def __init__(self, name: str, argv: list, env: dict, *, echo: bool = True, stderr: str | Path | None = None,
-                 grace: float = GRACE):
+    def __init__(
+        self,
+        name: str,
+        argv: list,
+        env: dict,
+        *,
+        echo: bool = True,
+        stderr: str | Path | None = None,
+        grace: float = GRACE,
+    ):
         self.name = name
         self._spawn = (list(argv), env, dict(echo=echo, stderr=stderr, grace=grace))  # for respawn()
         self.grace = grace  # s it has to exit after a signal, in stop()
@@ -44,17 +53,34 @@ class Child:
         self.log_path = Path(stderr) if stderr not in (None, KEEP) else None
         self._log = open(self.log_path, "w", encoding="utf-8") if self.log_path else None
         err = subprocess.PIPE if stderr == KEEP else self._log
-        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
-                                     env=env, text=True, bufsize=1, start_new_session=True)
+        self.proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            env=env,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+        )
         self.ready = threading.Event()
         self.ready_at: float | None = None  # monotonic time its ready line was read
         self.killed = False  # by stop()/shutdown(), after its grace
         self.stop_seconds: float | None = None  # from the stop signal until it was seen to exit (shutdown)
-        self._readers = [threading.Thread(target=self._read, args=(self.proc.stdout, self.out, echo, True),
-                                          name=f"stdout-{name}", daemon=True)]
+        self._readers = [
+            threading.Thread(
+                target=self._read, args=(self.proc.stdout, self.out, echo, True), name=f"stdout-{name}", daemon=True
+            )
+        ]
         if stderr == KEEP:
-            self._readers.append(threading.Thread(target=self._read, args=(self.proc.stderr, self.err, False, False),
-                                                  name=f"stderr-{name}", daemon=True))
+            self._readers.append(
+                threading.Thread(
+                    target=self._read,
+                    args=(self.proc.stderr, self.err, False, False),
+                    name=f"stderr-{name}",
+                    daemon=True,
+                )
+            )
         for t in self._readers:
             t.start()
 
@@ -74,7 +100,7 @@ class Child:
         for line in reversed(self.out):
             if line.startswith(STATS):
                 try:
-                    return json.loads(line[len(STATS) - 1:])
+                    return json.loads(line[len(STATS) - 1 :])
                 except ValueError:
                     return None
         return None
@@ -167,8 +193,9 @@ def _signal(c: Child, sig: int, group: bool = False) -> None:
         pass
 
 
-def shutdown(children, grace: float = GRACE, *, sig: int = signal.SIGINT, dump_stacks: bool = False,
-             kill_group: bool = False) -> list:
+def shutdown(
+    children, grace: float = GRACE, *, sig: int = signal.SIGINT, dump_stacks: bool = False, kill_group: bool = False
+) -> list:
     """`sig` (SIGINT) to every running child (in the order given), wait up to `grace` s, SIGKILL the rest.
 
     dump_stacks: a child still running after `grace` first gets SIGUSR1 (a child that registered

@@ -1,7 +1,7 @@
 """The embedded run: the whole method in one process, deterministic, faster than real time.
 
 Per control step (the paper's Algorithm 1, with the Robotarium's safety filter last):
-states -> Psi (robust mode) -> allocator.team_step (rows + MIQP, safety filter,
+states -> Psi (robust mode) -> mrta.allocator.team_step (rows + MIQP, safety filter,
 trace rows; the same function the distributed allocator runs) -> world step
 (true, disturbed dynamics). Timings of each part are kept so the benchmark can
 say where the time goes.
@@ -9,40 +9,49 @@ say where the time goes.
 Psi comes from the a-priori GPs (trained before the run, as in the paper), or, with
 online=True, from GPs learned while the team works, starting from no data: every
 state of step k >= 1 gives each robot a sample of the interval k-1 -> k, and refits
-follow learner.refit.SteppedLearner's step schedule (a refit started at step k is used
+follow mrta.learner.refit.SteppedLearner's step schedule (a refit started at step k is used
 from step k + [learner] refit_delay). The lock-step learner process follows the same
 schedule on the same samples, so `mrta launch --online` equals `mrta run --online`.
 """
+
 from __future__ import annotations
 
 import time
-import numpy as np
 
-from allocator.controller import AdaptiveAllocator
-from allocator.team_step import RunStats, team_step
-from learner.apriori import load_bundle, team_models
-from learner.online import OnlineLearner
-from learner.refit import AsyncRefitter, SteppedLearner
+from mrta.allocator.controller import AdaptiveAllocator
+from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import Scenario, team_config
+from mrta.learner.apriori import load_bundle, team_models
+from mrta.learner.online import OnlineLearner
+from mrta.learner.refit import AsyncRefitter, SteppedLearner
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
-from sim.safety import create_safety_filter
-from sim.world import SafetyMonitor, World
+from mrta.sim.safety import create_safety_filter
+from mrta.sim.world import SafetyMonitor, World
 
 
 def disturbance_models(scenario: Scenario, seed: int) -> dict:
     """The a-priori GPs: the scenario's model file, or a (cached) collection drive and fit.
 
     Each model predicts once here, at a robot's initial state: that loads the compiled one-state
-    prediction (learner.gp, ~0.5 s in a fresh process) with the models, not in the first control step.
+    prediction (mrta.learner.gp, ~0.5 s in a fresh process) with the models, not in the first control step.
     """
     if scenario.learner.model:
         models = load_bundle(scenario.learner.model)
     else:
         lc = scenario.learner
-        models = team_models(scenario.robot_ids, scenario.models(), scenario.world_regions(),
-                             steps=lc.collect_steps, seed=seed, dt=scenario.dt, capacity=lc.capacity, k_c=lc.k_c,
-                             d_max=lc.d_max, share=lc.share)
+        models = team_models(
+            scenario.robot_ids,
+            scenario.models(),
+            scenario.world_regions(),
+            steps=lc.collect_steps,
+            seed=seed,
+            dt=scenario.dt,
+            capacity=lc.capacity,
+            k_c=lc.k_c,
+            d_max=lc.d_max,
+            share=lc.share,
+        )
     for rid, x in zip(scenario.robot_ids, scenario.initial_states()):
         if rid in models:
             models[rid].psi(x)
@@ -53,26 +62,47 @@ def online_learner(scenario: Scenario, seed: int, **overrides) -> OnlineLearner:
     """The scenario's OnlineLearner, untrained ([learner] k_c, d_max, capacity, share, refit_samples,
     optimize_every; `overrides` replace any of them); seed: the optimiser's restarts."""
     lc = scenario.learner
-    kw = dict(k_c=lc.k_c, d_max=lc.d_max, capacity=lc.capacity, refit_samples=lc.refit_samples,
-              optimize_every=lc.optimize_every, share=lc.share)
+    kw = dict(
+        k_c=lc.k_c,
+        d_max=lc.d_max,
+        capacity=lc.capacity,
+        refit_samples=lc.refit_samples,
+        optimize_every=lc.optimize_every,
+        share=lc.share,
+    )
     kw.update({k: v for k, v in overrides.items() if v is not None})
     return OnlineLearner({r.id: r.kind for r in scenario.robots}, seed=seed, **kw)
 
 
-def stepped_learner(scenario: Scenario, learner: OnlineLearner, *, delay: int | None = None,
-                    refitter: AsyncRefitter | None = None, refit_every: float | None = None) -> SteppedLearner:
+def stepped_learner(
+    scenario: Scenario,
+    learner: OnlineLearner,
+    *,
+    delay: int | None = None,
+    refitter: AsyncRefitter | None = None,
+    refit_every: float | None = None,
+) -> SteppedLearner:
     """The deterministic step schedule of online learning: [learner] refit_delay (steps) and
     refit_every (s, rounded to steps) unless given."""
     lc = scenario.learner
     period = max(1, int(round((refit_every if refit_every is not None else lc.refit_every) / scenario.dt)))
-    return SteppedLearner(learner, delay=lc.refit_delay if delay is None else delay, period=period,
-                          dt=scenario.dt, refitter=refitter)
+    return SteppedLearner(
+        learner, delay=lc.refit_delay if delay is None else delay, period=period, dt=scenario.dt, refitter=refitter
+    )
 
 
-def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models=None,
-                 progress=None, on_step=None, online: bool = False, refit_delay: int | None = None) -> RunResult:
+def run_embedded(
+    scenario: Scenario,
+    mode: str = "robust",
+    seed: int = 0,
+    models=None,
+    progress=None,
+    on_step=None,
+    online: bool = False,
+    refit_delay: int | None = None,
+) -> RunResult:
     """Run the scenario; `models` overrides the disturbance models (robust mode); progress(k, n) is called
-    per step, and on_step(k, t, out) with the step's allocator.team_step.StepOutput (a live view).
+    per step, and on_step(k, t, out) with the step's mrta.allocator.team_step.StepOutput (a live view).
 
     online: robust mode learns its GPs during the run from no data, on the step schedule
     (refit_delay: steps from a refit's start to its use; default [learner] refit_delay).
@@ -87,8 +117,9 @@ def run_embedded(scenario: Scenario, mode: str = "robust", seed: int = 0, models
     stats = RunStats()
     t0 = time.perf_counter()
     robust = mode == "robust"
-    stepped = stepped_learner(scenario, online_learner(scenario, seed), delay=refit_delay) \
-        if robust and online else None
+    stepped = (
+        stepped_learner(scenario, online_learner(scenario, seed), delay=refit_delay) if robust and online else None
+    )
     gps = (models if models is not None else disturbance_models(scenario, seed)) if robust and not online else {}
     stats.add_time("learner_setup", time.perf_counter() - t0)
 
@@ -130,5 +161,11 @@ def learner_summary(stepped: SteppedLearner) -> dict:
     models = {}
     for v in st.values():
         models[v["model"]] = {"version": v["model_version"], "samples": v["model_samples"], "refits": v["refits"]}
-    return {"share": stepped.learner.share, "refit_delay": stepped.delay, "refit_period": stepped.period,
-            "fit_errors": stepped.fit_errors, "late": stepped.late, "models": models}
+    return {
+        "share": stepped.learner.share,
+        "refit_delay": stepped.delay,
+        "refit_period": stepped.period,
+        "fit_errors": stepped.fit_errors,
+        "late": stepped.late,
+        "models": models,
+    }

@@ -6,9 +6,10 @@ compiling next to 64 agents missed the bench's 120 s readiness wait). Every late
 them (~0.5 s). So `make setup` compiles them (`python -m mrta.run.kernels`), and the benches do
 it in a child process before timing anything, in case a source was edited since: no run, test
 or real-time node then pays a compilation. The kernels: the MIQP's pair QP and assignment
-(allocator.miqp), the safety filter's projection (sim.projection), the GP's one-state Psi
-(learner.gp).
+(mrta.allocator.miqp), the safety filter's projection (mrta.sim.projection), the GP's one-state Psi
+(mrta.learner.gp).
 """
+
 from __future__ import annotations
 
 import os
@@ -23,9 +24,9 @@ def warm_up() -> None:
     """Compile (first time) or load every compiled kernel, each by one tiny call."""
     import numpy as np
 
-    from allocator import miqp
-    from learner.gp import DisturbanceGP
-    from sim.projection import warm_up as projection_warm_up
+    from mrta.allocator import miqp
+    from mrta.learner.gp import DisturbanceGP
+    from mrta.sim.projection import warm_up as projection_warm_up
 
     miqp.warm_up()
     projection_warm_up()
@@ -38,12 +39,15 @@ def compile_in_child(say=print) -> float:
     """Compile or load the kernels in a child process (after it, every process loads them); says so if it
     compiled. Returns its seconds."""
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "mrta.run.kernels"], check=True,
-                   env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    subprocess.run(
+        [sys.executable, "-m", "mrta.run.kernels"], check=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    )
     took = time.perf_counter() - t0
     if took > LOADED_WITHIN:
-        say(f"compiled kernels: {took:.1f} s in a child process (their source is new to this install, or was "
-            f"edited), not timed: every process from here on loads them from the cache")
+        say(
+            f"compiled kernels: {took:.1f} s in a child process (their source is new to this install, or was "
+            f"edited), not timed: every process from here on loads them from the cache"
+        )
     return took
 
 

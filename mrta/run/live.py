@@ -8,6 +8,7 @@ drops (and counts) what does not fit: a viewer never slows a robot, the allocato
 
 rerun is imported only when a process is asked to log (a robot process stays lean otherwise).
 """
+
 from __future__ import annotations
 
 import logging
@@ -53,7 +54,7 @@ class _LogThread:
             fn, args = item
             try:
                 fn(*args)
-            except Exception as exc:  # noqa: BLE001 - logging must never stop the process (nor the team)
+            except Exception as exc:
                 log.warning("rerun logging failed: %s", exc)
 
     def close(self, timeout: float) -> None:
@@ -82,14 +83,14 @@ class ProcessLog:
         self._log = _LogThread("rerun-log", maxsize)
 
     @classmethod
-    def from_env(cls, save_path: str | None = None) -> "ProcessLog | None":
+    def from_env(cls, save_path: str | None = None) -> ProcessLog | None:
         """The launcher's recording (MRTA_RERUN_URL, MRTA_RECORDING_ID), or None when nothing asks for logging."""
         urls = urls_from_env()
         if not urls and not save_path:
             return None
         try:
             return cls(urls, os.environ.get(RECORDING_ENV) or None, save_path)
-        except Exception as exc:  # noqa: BLE001 - no viewer is never a reason to stop a robot
+        except Exception as exc:
             log.warning("no live view: %s", exc)
             return None
 
@@ -107,7 +108,7 @@ class ProcessLog:
         try:
             self.rec.flush()
             self.rec.disconnect()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             log.warning("closing the recording failed: %s", exc)
 
 
@@ -116,13 +117,15 @@ class LiveView:
     (it costs ~4 ms a step), fed by a bounded queue; `block` (lock-step, embedded) waits up to 1 s rather
     than drop a step."""
 
-    def __init__(self, scenario, recording_id: str | None, connect_url: str | None, record: str | None,
-                 block: bool = True):
+    def __init__(
+        self, scenario, recording_id: str | None, connect_url: str | None, record: str | None, block: bool = True
+    ):
         from mrta.run import viz
 
         self.viz, self.scenario = viz, scenario
-        self.rec = viz.open_recording(recording_id=recording_id, save_path=record, connect_url=connect_url,
-                                      scenario=scenario)
+        self.rec = viz.open_recording(
+            recording_id=recording_id, save_path=record, connect_url=connect_url, scenario=scenario
+        )
         viz.log_static(self.rec, scenario)
         self.task_ids, self.tasks = list(scenario.task_ids), scenario.task_set()
         self._log = _LogThread("rerun", 256, block=block)
@@ -137,15 +140,26 @@ class LiveView:
 
     def _log_step(self, k: int, t: float, rows: list, solver: str) -> None:
         task_ids = self.task_ids
-        self.viz.log_step(self.rec, k, t, [r["robot"] for r in rows], [r["kind"] for r in rows],
-                          [r["px"] for r in rows], [r["py"] for r in rows], [r["theta"] for r in rows],
-                          [r["task"] for r in rows], [r["energy"] for r in rows],
-                          [[r[f"s_{tid}"] for tid in task_ids] for r in rows], self.tasks, solver)
+        self.viz.log_step(
+            self.rec,
+            k,
+            t,
+            [r["robot"] for r in rows],
+            [r["kind"] for r in rows],
+            [r["px"] for r in rows],
+            [r["py"] for r in rows],
+            [r["theta"] for r in rows],
+            [r["task"] for r in rows],
+            [r["energy"] for r in rows],
+            [[r[f"s_{tid}"] for tid in task_ids] for r in rows],
+            self.tasks,
+            solver,
+        )
 
     def close(self, timeout: float = 1.0) -> None:
         """Log what is queued (up to `timeout`), then close the recording."""
         self._log.close(timeout)
         try:
             self.viz.close_recording(self.rec)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             log.warning("closing the rerun recording failed: %s", exc)

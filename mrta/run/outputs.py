@@ -3,6 +3,7 @@
 The embedded run and the distributed allocator both end here, so their outputs
 are the same files written by the same code.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,10 +35,20 @@ class RunResult:
     learner: dict | None = None  # online learning: refits, late fits, models (embedded.learner_summary)
 
     @classmethod
-    def from_stats(cls, stats, scenario, mode: str, seed: int, trace, violations: dict, events: dict) -> "RunResult":
-        """From the allocator.team_step.RunStats a run accumulated."""
-        return cls(scenario, mode, seed, trace, violations, events, dict(stats.timing), list(stats.solve_times),
-                   dict(stats.statuses), stats.filter_fallbacks)
+    def from_stats(cls, stats, scenario, mode: str, seed: int, trace, violations: dict, events: dict) -> RunResult:
+        """From the mrta.allocator.team_step.RunStats a run accumulated."""
+        return cls(
+            scenario,
+            mode,
+            seed,
+            trace,
+            violations,
+            events,
+            dict(stats.timing),
+            list(stats.solve_times),
+            dict(stats.statuses),
+            stats.filter_fallbacks,
+        )
 
 
 def write_run(result, out_dir: Path, wall_time: float) -> dict:
@@ -51,8 +62,11 @@ def write_run(result, out_dir: Path, wall_time: float) -> dict:
     summary = summarize(result, wall_time)
     data = result.trace.arrays()
     summary["plots"] = [str(p) for p in plot_run(result.scenario, data, out_dir, result.mode)]
-    summary["recording"] = str(write_trace_recording(result.scenario, data, out_dir / "recording.rrd",
-                                                     recording_id=f"{result.scenario.name}-{result.mode}"))
+    summary["recording"] = str(
+        write_trace_recording(
+            result.scenario, data, out_dir / "recording.rrd", recording_id=f"{result.scenario.name}-{result.mode}"
+        )
+    )
     with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=2)
     return summary
@@ -60,16 +74,35 @@ def write_run(result, out_dir: Path, wall_time: float) -> dict:
 
 def summary_table(summaries: list) -> str:
     """One row per run summary (mode, final energy sum, focus robot, safety, solver time, speed): text to print."""
-    head = ("mode", "E_sum final", "E<thr from", "focus s min", "s->0 hits", "task changes",
-            "collisions", "left arena", "MIQP med ms", "x real time")
+    head = (
+        "mode",
+        "E_sum final",
+        "E<thr from",
+        "focus s min",
+        "s->0 hits",
+        "task changes",
+        "collisions",
+        "left arena",
+        "MIQP med ms",
+        "x real time",
+    )
     rows = []
     for s in summaries:
         below = s["energy_sum"]["stays_below_threshold_from_s"]
-        rows.append((s["mode"], f"{s['energy_sum']['final']:.2e}", "never" if below is None else f"{below:.1f} s",
-                     f"{s['focus_robot']['min_own_task_specialization']:.3f}", str(len(s["focus_robot"]["zero_hits_s"])),
-                     str(len(s["focus_robot"]["task_changes"])), str(s["safety"]["collisions"]),
-                     str(s["safety"]["out_of_arena"]), f"{s['solver']['median_ms']:.2f}",
-                     f"{s['realtime_factor']:.1f}"))
+        rows.append(
+            (
+                s["mode"],
+                f"{s['energy_sum']['final']:.2e}",
+                "never" if below is None else f"{below:.1f} s",
+                f"{s['focus_robot']['min_own_task_specialization']:.3f}",
+                str(len(s["focus_robot"]["zero_hits_s"])),
+                str(len(s["focus_robot"]["task_changes"])),
+                str(s["safety"]["collisions"]),
+                str(s["safety"]["out_of_arena"]),
+                f"{s['solver']['median_ms']:.2f}",
+                f"{s['realtime_factor']:.1f}",
+            )
+        )
     return render(head, rows, left=1)
 
 

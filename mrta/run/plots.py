@@ -9,6 +9,7 @@ Matplotlib is used through `Figure` objects only (no pyplot, no global backend
 switch), and imported lazily: `task_colors` is shared with `mrta.run.viz`, which
 must stay light to import.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,27 +18,44 @@ from pathlib import Path
 import numpy as np
 
 from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
-from sim.kinds import ROBOT_KINDS
+from mrta.sim.kinds import ROBOT_KINDS
 
 DPI = 120
 
 # Task colours: tab10 without brown (the disturbance regions) and grey (no task).
-TASK_PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
-                "#e377c2", "#17becf", "#bcbd22", "#393b79", "#637939"]
+TASK_PALETTE = [
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#393b79",
+    "#637939",
+]
 # A task named after a colour is drawn in it (exp2's "orange" and "blue").
-NAMED_COLORS = {"blue": "#1f77b4", "orange": "#ff7f0e", "green": "#2ca02c", "red": "#d62728",
-                "purple": "#9467bd", "pink": "#e377c2", "cyan": "#17becf", "olive": "#bcbd22"}
+NAMED_COLORS = {
+    "blue": "#1f77b4",
+    "orange": "#ff7f0e",
+    "green": "#2ca02c",
+    "red": "#d62728",
+    "purple": "#9467bd",
+    "pink": "#e377c2",
+    "cyan": "#17becf",
+    "olive": "#bcbd22",
+}
 NO_TASK_COLOR = "#7f7f7f"
 REGION_COLOR = "#8c564b"
 # Run styles: fixed for the two modes, so every figure draws "robust" the same way.
-RUN_STYLES = {"robust": dict(color="#111111", linestyle="-"),
-              "baseline": dict(color="#c51b7d", linestyle="-")}
+RUN_STYLES = {"robust": dict(color="#111111", linestyle="-"), "baseline": dict(color="#c51b7d", linestyle="-")}
 RUN_PALETTE = ["#111111", "#c51b7d", "#4d9221", "#2166ac", "#e08214"]
 GOAL_RADIUS = 0.07  # m, the disc drawn at a task's goal (plots and the Rerun view)
 
 
 def kind_linestyle(kind: str):
-    """The path line style of a robot kind (sim.kinds: its style), solid for an unknown one."""
+    """The path line style of a robot kind (mrta.sim.kinds: its style), solid for an unknown one."""
     cls = ROBOT_KINDS.get(kind)
     return cls.style.linestyle if cls is not None else "-"
 
@@ -66,7 +84,7 @@ def task_colors(task_ids) -> dict:
 
 def hex_to_rgb(color: str) -> tuple:
     c = color.lstrip("#")
-    return tuple(int(c[i:i + 2], 16) for i in (0, 2, 4))
+    return tuple(int(c[i : i + 2], 16) for i in (0, 2, 4))
 
 
 def run_style(label: str, index: int) -> dict:
@@ -88,13 +106,17 @@ def held_intervals(tasks: np.ndarray) -> list:
 
 # ---- figure helpers ------------------------------------------------------------------------
 
+
 def _new_figure(w: float, h: float):
     from matplotlib.figure import Figure
+
     return Figure(figsize=(w, h), dpi=DPI, layout="constrained")
 
 
-BASELINE_CAPTION = ("baseline: once every specialization is 0 the slacks cost nothing, so u = 0 and robots on a slope "
-                    "drift downhill: the baseline law's own behaviour (DESIGN.md sec. 1), not a fault")
+BASELINE_CAPTION = (
+    "baseline: once every specialization is 0 the slacks cost nothing, so u = 0 and robots on a slope "
+    "drift downhill: the baseline law's own behaviour (DESIGN.md sec. 1), not a fault"
+)
 
 
 def _caption(fig, runs: dict) -> None:
@@ -138,6 +160,7 @@ def _task_ids(scenario, data) -> list:
 
 # ---- arena -----------------------------------------------------------------------------------
 
+
 def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
     """Arena, regions, tasks (goals; a moving goal's path and where it is at the run's end) and every
     robot's output-point path onto one Axes."""
@@ -145,22 +168,49 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle, Patch, Rectangle
 
-    from sim.world import Arena
+    from mrta.sim.world import Arena
 
     arena = Arena()
     tids = _task_ids(scenario, data)
     colors = task_colors(tids)
     kinds = _robot_kinds(scenario, data)
 
-    ax.add_patch(Rectangle((arena.x_min, arena.y_min), arena.x_max - arena.x_min, arena.y_max - arena.y_min,
-                           fill=False, edgecolor="black", linewidth=1.5, zorder=1))
+    ax.add_patch(
+        Rectangle(
+            (arena.x_min, arena.y_min),
+            arena.x_max - arena.x_min,
+            arena.y_max - arena.y_min,
+            fill=False,
+            edgecolor="black",
+            linewidth=1.5,
+            zorder=1,
+        )
+    )
     for g in scenario.regions:
         x0, x1 = max(g.x_min, arena.x_min), min(g.x_max, arena.x_max)
         y0, y1 = max(g.y_min, arena.y_min), min(g.y_max, arena.y_max)
-        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=REGION_COLOR, alpha=0.28,
-                               edgecolor=REGION_COLOR, linewidth=1.0, zorder=0))
-        ax.text((x0 + x1) / 2, y1 - 0.03, f"{g.id}\na = {g.a:g} m/s", ha="center", va="top",
-                fontsize=8, color="#4a2b22", zorder=2)
+        ax.add_patch(
+            Rectangle(
+                (x0, y0),
+                x1 - x0,
+                y1 - y0,
+                facecolor=REGION_COLOR,
+                alpha=0.28,
+                edgecolor=REGION_COLOR,
+                linewidth=1.0,
+                zorder=0,
+            )
+        )
+        ax.text(
+            (x0 + x1) / 2,
+            y1 - 0.03,
+            f"{g.id}\na = {g.a:g} m/s",
+            ha="center",
+            va="top",
+            fontsize=8,
+            color="#4a2b22",
+            zorder=2,
+        )
 
     t_end = float(np.max(data["t"])) if len(data["t"]) else 0.0
     goal_r = GOAL_RADIUS
@@ -176,12 +226,26 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
             ahead = task.marker(t_end + 1.0)
             step = ahead - goal
             if np.linalg.norm(step) > 1e-9:
-                ax.annotate("", xy=goal + 0.16 * step / np.linalg.norm(step), xytext=goal, zorder=6,
-                            arrowprops=dict(arrowstyle="-|>", color=c, linewidth=1.6))
+                ax.annotate(
+                    "",
+                    xy=goal + 0.16 * step / np.linalg.norm(step),
+                    xytext=goal,
+                    zorder=6,
+                    arrowprops=dict(arrowstyle="-|>", color=c, linewidth=1.6),
+                )
         ax.add_patch(Circle(goal, goal_r, facecolor=c, alpha=0.35, edgecolor=c, linewidth=2.0, zorder=3))
         label = f"{spec.id} (t = {t_end:.0f} s)" if task.moving else spec.id
-        ax.text(goal[0], goal[1] - goal_r - 0.02, label, ha="center", va="top", fontsize=8,
-                color=c, fontweight="bold", zorder=6)
+        ax.text(
+            goal[0],
+            goal[1] - goal_r - 0.02,
+            label,
+            ha="center",
+            va="top",
+            fontsize=8,
+            color=c,
+            fontweight="bold",
+            zorder=6,
+        )
 
     # One collection per kind of mark (not one line per path piece): 100 robots' paths draw in a
     # fraction of the time and look the same.
@@ -201,18 +265,28 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
         starts.append((px[0], py[0]))
         ends.append((px[-1], py[-1]))
         end_colors.append(colors.get(held[-1], NO_TASK_COLOR))
-        ax.annotate(rid, (px[0], py[0]), xytext=(6, 6), textcoords="offset points", fontsize=9,
-                    fontweight="bold", zorder=9)
+        ax.annotate(
+            rid, (px[0], py[0]), xytext=(6, 6), textcoords="offset points", fontsize=9, fontweight="bold", zorder=9
+        )
     if segs:
-        ax.add_collection(LineCollection(segs, colors=seg_colors, linestyles=seg_styles, linewidths=1.6, zorder=4,
-                                         capstyle="round"))
+        ax.add_collection(
+            LineCollection(segs, colors=seg_colors, linestyles=seg_styles, linewidths=1.6, zorder=4, capstyle="round")
+        )
     if new_task:
-        ax.scatter(*np.array(new_task).T, marker="D", s=5 ** 2, facecolors="white", edgecolors=new_colors,
-                   linewidths=1.5, zorder=7)
+        ax.scatter(
+            *np.array(new_task).T,
+            marker="D",
+            s=5**2,
+            facecolors="white",
+            edgecolors=new_colors,
+            linewidths=1.5,
+            zorder=7,
+        )
     if starts:
-        ax.scatter(*np.array(starts).T, marker="s", s=8 ** 2, facecolors="white", edgecolors="black",
-                   linewidths=1.5, zorder=7)
-        ax.scatter(*np.array(ends).T, marker="^", s=8 ** 2, c=end_colors, edgecolors="black", zorder=8)
+        ax.scatter(
+            *np.array(starts).T, marker="s", s=8**2, facecolors="white", edgecolors="black", linewidths=1.5, zorder=7
+        )
+        ax.scatter(*np.array(ends).T, marker="^", s=8**2, c=end_colors, edgecolors="black", zorder=8)
 
     ax.set_xlim(arena.x_min - 0.05, arena.x_max + 0.05)
     ax.set_ylim(arena.y_min - 0.05, arena.y_max + 0.05)
@@ -223,22 +297,34 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
     if title:
         ax.set_title(title)
     if legend:
-        handles = [Line2D([], [], marker="o", linestyle="none", markersize=9, markerfacecolor=colors[t],
-                          markeredgecolor=colors[t], alpha=0.7, label=f"task {t}") for t in tids]
+        handles = [
+            Line2D(
+                [],
+                [],
+                marker="o",
+                linestyle="none",
+                markersize=9,
+                markerfacecolor=colors[t],
+                markeredgecolor=colors[t],
+                alpha=0.7,
+                label=f"task {t}",
+            )
+            for t in tids
+        ]
         present = sorted(set(kinds.get(r) for r in _robot_ids(scenario, data)), key=str)
         handles += [Line2D([], [], color="black", linestyle=kind_linestyle(k), label=kind_label(k)) for k in present]
         if any(spec.task.path() is not None for spec in scenario.tasks):
             handles.append(Line2D([], [], color="black", linewidth=7.0, alpha=0.22, label="moving goal's path"))
-        handles += [Line2D([], [], marker="s", linestyle="none", color="black", markerfacecolor="white",
-                           label="start"),
-                    Line2D([], [], marker="^", linestyle="none", color="black", label="end"),
-                    Line2D([], [], marker="D", linestyle="none", markerfacecolor="white", color="black",
-                           label="new task")]
+        handles += [
+            Line2D([], [], marker="s", linestyle="none", color="black", markerfacecolor="white", label="start"),
+            Line2D([], [], marker="^", linestyle="none", color="black", label="end"),
+            Line2D([], [], marker="D", linestyle="none", markerfacecolor="white", color="black", label="new task"),
+        ]
         if scenario.regions:
-            handles.append(Patch(facecolor=REGION_COLOR, alpha=0.28, edgecolor=REGION_COLOR,
-                                 label="disturbance"))
-        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
-                  frameon=False, borderaxespad=0.0)
+            handles.append(Patch(facecolor=REGION_COLOR, alpha=0.28, edgecolor=REGION_COLOR, label="disturbance"))
+        ax.legend(
+            handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False, borderaxespad=0.0
+        )
 
 
 def plot_arena(scenario, data, path, title=None) -> Path:
@@ -279,8 +365,14 @@ def draw_energy(ax, runs: dict, threshold=None, log=True) -> None:
         if np.any(np.abs(ec - e) > 1e-3 * np.maximum(e, floor or 0.0)):
             # robots whose s fell to 0 everywhere still hold a task; without them the
             # curve shows how the tasks the team counts on are being completed
-            ax.plot(tc, np.maximum(ec, floor) if log else ec, linewidth=1.4, linestyle="--",
-                    color=style["color"], label=f"{label}, robots with s > 0 (final {float(ec[-1]):.2g})")
+            ax.plot(
+                tc,
+                np.maximum(ec, floor) if log else ec,
+                linewidth=1.4,
+                linestyle="--",
+                color=style["color"],
+                label=f"{label}, robots with s > 0 (final {float(ec[-1]):.2g})",
+            )
     if threshold is not None:
         ax.axhline(threshold, color="#555555", linestyle="--", linewidth=1.0, label=f"threshold {threshold:g}")
     if log:
@@ -293,8 +385,17 @@ def draw_energy(ax, runs: dict, threshold=None, log=True) -> None:
         ax.yaxis.set_minor_locator(NullLocator())
         ax.set_ylim(bottom=floor * 0.3)
         ax.axhline(floor, color="#999999", linestyle=":", linewidth=1.0)
-        ax.annotate(f"floor {floor:.1g}: smaller values drawn here", (0.99, floor), xycoords=("axes fraction", "data"),
-                    xytext=(0, 3), textcoords="offset points", ha="right", va="bottom", fontsize=7, color="#777777")
+        ax.annotate(
+            f"floor {floor:.1g}: smaller values drawn here",
+            (0.99, floor),
+            xycoords=("axes fraction", "data"),
+            xytext=(0, 3),
+            textcoords="offset points",
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color="#777777",
+        )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("Σᵢ Vᵢ²  [m⁴],  Vᵢ = ‖pᵢ − goalᵢ‖²")
     ax.grid(True, which="major", alpha=0.3)
@@ -312,6 +413,7 @@ def plot_energy(runs: dict, path, title=None, threshold=None, log=True) -> Path:
 
 
 # ---- specialization --------------------------------------------------------------------------
+
 
 def draw_specialization(ax, strip_axes, runs: dict, robot: str, task_ids=None) -> None:
     """The robot's s for its held task per run on `ax`; one task strip per run on `strip_axes`."""
@@ -338,8 +440,16 @@ def draw_specialization(ax, strip_axes, runs: dict, robot: str, task_ids=None) -
             t1 = t[b] if b < len(t) else t[-1] + (t[-1] - t[-2] if len(t) > 1 else 1.0)
             sax.axvspan(t0, t1, color=colors.get(tid, NO_TASK_COLOR), alpha=0.8, linewidth=0)
             if (t1 - t0) > 0.025 * span:
-                sax.text((t0 + t1) / 2, 0.5, tid if tid else "none", ha="center", va="center",
-                         fontsize=8, color="white", fontweight="bold")
+                sax.text(
+                    (t0 + t1) / 2,
+                    0.5,
+                    tid if tid else "none",
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                    color="white",
+                    fontweight="bold",
+                )
         sax.set_yticks([0.5])
         sax.set_yticklabels([label], fontsize=8)
         sax.set_ylim(0, 1)
@@ -372,6 +482,7 @@ def plot_specialization(runs: dict, robot: str, path, title=None, task_ids=None)
 
 # ---- bundles -----------------------------------------------------------------------------------
 
+
 def _focus(scenario, data) -> str:
     if scenario.focus_robot:
         return scenario.focus_robot
@@ -382,10 +493,17 @@ def plot_run(scenario, data, out_dir, label) -> list:
     """arena.png, energy.png, specialization.png of one run in out_dir."""
     out = Path(out_dir)
     focus = _focus(scenario, data)
-    return [plot_arena(scenario, data, out / "arena.png", f"{scenario.name} ({label}): paths, colour = task held"),
-            plot_energy({label: data}, out / "energy.png", f"{scenario.name} ({label}): sum of squared task energies"),
-            plot_specialization({label: data}, focus, out / "specialization.png",
-                                f"{scenario.name} ({label}): specialization of {focus}", scenario.task_ids)]
+    return [
+        plot_arena(scenario, data, out / "arena.png", f"{scenario.name} ({label}): paths, colour = task held"),
+        plot_energy({label: data}, out / "energy.png", f"{scenario.name} ({label}): sum of squared task energies"),
+        plot_specialization(
+            {label: data},
+            focus,
+            out / "specialization.png",
+            f"{scenario.name} ({label}): specialization of {focus}",
+            scenario.task_ids,
+        ),
+    ]
 
 
 def plot_comparison(scenario, runs: dict, out_dir) -> list:
@@ -393,9 +511,16 @@ def plot_comparison(scenario, runs: dict, out_dir) -> list:
     out = Path(out_dir)
     first = next(iter(runs.values()))
     focus = _focus(scenario, first)
-    paths = [plot_energy(runs, out / "energy_comparison.png", f"{scenario.name}: sum of squared task energies"),
-             plot_specialization(runs, focus, out / "specialization_comparison.png",
-                                 f"{scenario.name}: specialization of {focus} for its task", scenario.task_ids)]
+    paths = [
+        plot_energy(runs, out / "energy_comparison.png", f"{scenario.name}: sum of squared task energies"),
+        plot_specialization(
+            runs,
+            focus,
+            out / "specialization_comparison.png",
+            f"{scenario.name}: specialization of {focus} for its task",
+            scenario.task_ids,
+        ),
+    ]
     n = len(runs)
     fig = _new_figure(6.4 * n + 1.6, 4.4)
     axes = [fig.add_subplot(1, n, k + 1) for k in range(n)]

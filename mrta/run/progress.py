@@ -5,6 +5,7 @@ otherwise, so logs and CI output stay readable.
     progress(k, n)   # after each step (cheap: redraws are rate-limited)
     progress.close()
 """
+
 from __future__ import annotations
 
 import sys
@@ -14,8 +15,9 @@ PLAIN_EVERY = 10.0  # s between plain lines (and one at the end)
 
 
 class RunProgress:
-    def __init__(self, label: str, total: int, stream=None, plain_every: float = PLAIN_EVERY,
-                 force_terminal: bool | None = None):
+    def __init__(
+        self, label: str, total: int, stream=None, plain_every: float = PLAIN_EVERY, force_terminal: bool | None = None
+    ):
         from rich.console import Console
 
         self.label, self.total, self.plain_every = label, max(int(total), 1), plain_every
@@ -28,9 +30,15 @@ class RunProgress:
         if self.console.is_terminal:
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-            self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("steps  {task.fields[rate]}"), TimeRemainingColumn(),
-                                 console=self.console, transient=False)
+            self._bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("steps  {task.fields[rate]}"),
+                TimeRemainingColumn(),
+                console=self.console,
+                transient=False,
+            )
             self._task = self._bar.add_task(label, total=self.total, rate="")
             self._bar.start()
 

@@ -1,4 +1,5 @@
 """summary.json: the figures of one run, measured from its trace (the same ones the tests check)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -80,15 +81,21 @@ def online_claims(data: dict, focus: str, baseline_final: float | None = None) -
     falls = fall_episodes(zero_hits(data, focus))
     out = {"final energy sum < 1e-3": (f"{e[-1]:.3g}", bool(e[-1] < ONLINE_DONE))}
     if baseline_final is not None:
-        out["100x below the baseline"] = (f"{e[-1]:.3g} vs {baseline_final:.3g}",
-                                          bool(e[-1] * BASELINE_FACTOR < baseline_final))
+        out["100x below the baseline"] = (
+            f"{e[-1]:.3g} vs {baseline_final:.3g}",
+            bool(e[-1] * BASELINE_FACTOR < baseline_final),
+        )
     holds = bool(np.all(rs["task"][tail] == rs["task"][0]))
     s_tail = float(np.nanmin(s[tail])) if np.isfinite(s[tail]).any() else float("nan")
     out[f"{focus} holds its task, last {FOCUS_TAIL_S:g} s"] = (holds, holds)
-    out[f"{focus} s over the last {FOCUS_TAIL_S:g} s > {FOCUS_TAIL_FLOOR}"] = (round(s_tail, 3),
-                                                                          bool(s_tail > FOCUS_TAIL_FLOOR))
+    out[f"{focus} s over the last {FOCUS_TAIL_S:g} s > {FOCUS_TAIL_FLOOR}"] = (
+        round(s_tail, 3),
+        bool(s_tail > FOCUS_TAIL_FLOOR),
+    )
     out[f"<= {MAX_FALLS} falls of s, all before {LEARNED_BY_S:g} s"] = (
-        [round(ep[0], 1) for ep in falls], len(falls) <= MAX_FALLS and all(ep[-1] < LEARNED_BY_S for ep in falls))
+        [round(ep[0], 1) for ep in falls],
+        len(falls) <= MAX_FALLS and all(ep[-1] < LEARNED_BY_S for ep in falls),
+    )
     return out
 
 
@@ -117,8 +124,12 @@ def first_time_below(t: np.ndarray, e: np.ndarray, threshold: float) -> float | 
 
 def _switch_backs(data: dict, robot_ids) -> dict:
     per = {rid: len(switch_backs(data, rid)) for rid in robot_ids}
-    return {"definition": f"task changes undone within {SWITCH_BACK_STEPS} steps", "window_steps": SWITCH_BACK_STEPS,
-            "total": sum(per.values()), "per_robot": per}
+    return {
+        "definition": f"task changes undone within {SWITCH_BACK_STEPS} steps",
+        "window_steps": SWITCH_BACK_STEPS,
+        "total": sum(per.values()),
+        "per_robot": per,
+    }
 
 
 def summarize(result, wall_time: float) -> dict:
@@ -128,26 +139,44 @@ def summarize(result, wall_time: float) -> dict:
     focus = sc.focus_robot
     solve_ms = np.array(result.solve_times) * 1e3
     return {
-        "scenario": sc.name, "mode": result.mode, "seed": result.seed, "steps": sc.steps, "dt": sc.dt,
-        "duration_s": sc.duration, "robots": sc.robot_ids, "tasks": sc.task_ids,
-        "energy_sum": {"definition": "sum over robots of ||p - goal_task||^4 (squared task energies)",
-                       "initial": float(e[0]), "final": float(e[-1]), "min": float(e.min()),
-                       "threshold": ENERGY_THRESHOLD,
-                       "stays_below_threshold_from_s": first_time_below(t, e, ENERGY_THRESHOLD)},
-        "focus_robot": {"id": focus, "zero_hits_s": zero_hits(data, focus),
-                        "task_changes": task_changes(data, focus),
-                        "min_own_task_specialization": float(np.nanmin(own_task_specialization(data, focus)[1])),
-                        "initial_task_taken_over_at_s": takeover_time(data, focus, sc.robot_ids)},
+        "scenario": sc.name,
+        "mode": result.mode,
+        "seed": result.seed,
+        "steps": sc.steps,
+        "dt": sc.dt,
+        "duration_s": sc.duration,
+        "robots": sc.robot_ids,
+        "tasks": sc.task_ids,
+        "energy_sum": {
+            "definition": "sum over robots of ||p - goal_task||^4 (squared task energies)",
+            "initial": float(e[0]),
+            "final": float(e[-1]),
+            "min": float(e.min()),
+            "threshold": ENERGY_THRESHOLD,
+            "stays_below_threshold_from_s": first_time_below(t, e, ENERGY_THRESHOLD),
+        },
+        "focus_robot": {
+            "id": focus,
+            "zero_hits_s": zero_hits(data, focus),
+            "task_changes": task_changes(data, focus),
+            "min_own_task_specialization": float(np.nanmin(own_task_specialization(data, focus)[1])),
+            "initial_task_taken_over_at_s": takeover_time(data, focus, sc.robot_ids),
+        },
         "task_changes": {rid: len(task_changes(data, rid)) for rid in sc.robot_ids},
         "switch_backs": _switch_backs(data, sc.robot_ids),
         "safety": dict(result.violations, filter_fallbacks=result.filter_fallbacks),
         "allocator_events": result.events,
         **({"online_learning": result.learner} if getattr(result, "learner", None) else {}),
-        "solver": {"statuses": result.statuses, "median_ms": float(np.median(solve_ms)),
-                   "p99_ms": float(np.percentile(solve_ms, 99)), "max_ms": float(solve_ms.max())},
+        "solver": {
+            "statuses": result.statuses,
+            "median_ms": float(np.median(solve_ms)),
+            "p99_ms": float(np.percentile(solve_ms, 99)),
+            "max_ms": float(solve_ms.max()),
+        },
         "timing_s": {k: round(v, 4) for k, v in result.timing.items()},
         "wall_time_s": wall_time,
         "realtime_factor": sc.duration / wall_time if wall_time > 0 else None,
-        "nan_in_trace": bool(any(np.isnan(v).any() for k, v in data.items()
-                                 if not k.startswith("_") and v.dtype.kind == "f")),
+        "nan_in_trace": bool(
+            any(np.isnan(v).any() for k, v in data.items() if not k.startswith("_") and v.dtype.kind == "f")
+        ),
     }

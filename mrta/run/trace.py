@@ -11,17 +11,34 @@ Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy
 - solver: the MIQP status that step; s_<task>: the robot's specialization for each task
   at that step, before this step's update.
 """
+
 from __future__ import annotations
 
 import csv
-from operator import itemgetter
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
 
-BASE_COLUMNS = ["step", "t", "robot", "kind", "x", "y", "theta", "px", "py", "task", "energy",
-                "u1", "u2", "wx", "wy", "solver"]
+BASE_COLUMNS = [
+    "step",
+    "t",
+    "robot",
+    "kind",
+    "x",
+    "y",
+    "theta",
+    "px",
+    "py",
+    "task",
+    "energy",
+    "u1",
+    "u2",
+    "wx",
+    "wy",
+    "solver",
+]
 TEXT_COLUMNS = {"robot", "kind", "task", "solver"}
 INT_COLUMNS = {"step"}
 
@@ -50,8 +67,12 @@ class Trace:
             writer.writerow(cols)
             # csv writes a float (np.float64 too: a float subclass) as repr(float), which round-trips
             # exactly (the lock-step equivalence test compares to 1e-9); other numpy scalars go through _fmt
-            writer.writerows(pick(row) if all(isinstance(v, (float, int, str)) for v in row.values())
-                             else [_fmt(row[c]) for c in cols] for row in self.rows)
+            writer.writerows(
+                pick(row)
+                if all(isinstance(v, (float, int, str)) for v in row.values())
+                else [_fmt(row[c]) for c in cols]
+                for row in self.rows
+            )
 
     def arrays(self) -> dict:
         """The same dict load_trace returns (built once; the plots, the recording and the summary share it)."""
@@ -86,8 +107,13 @@ def load_trace(path) -> dict:
         reader = csv.DictReader(fh)
         rows = list(reader)
         cols = reader.fieldnames or []
-    data = _to_arrays([{c: (r[c] if c in TEXT_COLUMNS else (int(r[c]) if c in INT_COLUMNS else float(r[c])))
-                        for c in cols} for r in rows], cols)
+    data = _to_arrays(
+        [
+            {c: (r[c] if c in TEXT_COLUMNS else (int(r[c]) if c in INT_COLUMNS else float(r[c]))) for c in cols}
+            for r in rows
+        ],
+        cols,
+    )
     data["_tasks"] = [c[2:] for c in cols if c.startswith("s_")]
     return data
 

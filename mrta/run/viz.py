@@ -37,6 +37,7 @@ arena the right way up while every logged coordinate stays the scenario's.
 Live logging: `log_step` per control step. Finished embedded runs:
 `write_trace_recording`, column-wise with `send_columns` (fast).
 """
+
 from __future__ import annotations
 
 import atexit
@@ -55,9 +56,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from mrta.run.plots import GOAL_RADIUS, NO_TASK_COLOR, REGION_COLOR, hex_to_rgb, held_intervals, task_colors
-from sim.kinds import ROBOT_KINDS
-from sim.robotarium import ROBOT_RADIUS
+from mrta.run.plots import GOAL_RADIUS, NO_TASK_COLOR, REGION_COLOR, held_intervals, hex_to_rgb, task_colors
+from mrta.sim.kinds import ROBOT_KINDS
+from mrta.sim.robotarium import ROBOT_RADIUS
 
 APP_ID = "mrta"
 
@@ -147,22 +148,29 @@ def _goal_table(tasks, times) -> np.ndarray:
 
 # ---- blueprint ------------------------------------------------------------------------------
 
+
 def blueprint(scenario=None) -> rrb.Blueprint:
     """Arena on the left (big); energy sum, per-robot energies, specializations (focus robot first) right."""
     robots = list(scenario.robot_ids) if scenario is not None else []
     focus = (scenario.focus_robot or (robots[0] if robots else "")) if scenario is not None else ""
-    spatial = rrb.Spatial2DView(origin=WORLD, name="arena",
-                                visual_bounds=rrb.VisualBounds2D(x_range=[-1.7, 1.7], y_range=[-1.1, 1.1]))
-    series = [rrb.TimeSeriesView(origin=ENERGY_SUM, name="sum of squared task energies"),
-              rrb.TimeSeriesView(origin=ENERGY, contents=["+ $origin/**", f"- /{ENERGY_SUM}"],
-                                 name="task energy per robot")]
+    spatial = rrb.Spatial2DView(
+        origin=WORLD, name="arena", visual_bounds=rrb.VisualBounds2D(x_range=[-1.7, 1.7], y_range=[-1.1, 1.1])
+    )
+    series = [
+        rrb.TimeSeriesView(origin=ENERGY_SUM, name="sum of squared task energies"),
+        rrb.TimeSeriesView(origin=ENERGY, contents=["+ $origin/**", f"- /{ENERGY_SUM}"], name="task energy per robot"),
+    ]
     s_axis = rrb.ScalarAxis(range=(0.0, 1.05), zoom_lock=False)
     if focus:
-        series.append(rrb.TimeSeriesView(origin=f"{SPECIALIZATION}/{focus}", name=f"specialization of {focus}",
-                                         axis_y=s_axis))
-        others = rrb.TimeSeriesView(origin=SPECIALIZATION,
-                                    contents=["+ $origin/**", f"- /{SPECIALIZATION}/{focus}/**"],
-                                    name="specializations of the others", axis_y=s_axis)
+        series.append(
+            rrb.TimeSeriesView(origin=f"{SPECIALIZATION}/{focus}", name=f"specialization of {focus}", axis_y=s_axis)
+        )
+        others = rrb.TimeSeriesView(
+            origin=SPECIALIZATION,
+            contents=["+ $origin/**", f"- /{SPECIALIZATION}/{focus}/**"],
+            name="specializations of the others",
+            axis_y=s_axis,
+        )
     else:
         others = rrb.TimeSeriesView(origin=SPECIALIZATION, name="specializations", axis_y=s_axis)
     series.append(rrb.Tabs(others, rrb.TextLogView(origin=STATUS, name="solver / allocation")))
@@ -176,6 +184,7 @@ def blueprint(scenario=None) -> rrb.Blueprint:
 
 # ---- the recording --------------------------------------------------------------------------
 
+
 def _grpc_url(url: str) -> str:
     """'host:port' or a full rerun+http URL -> the proxy URL GrpcSink wants."""
     if "://" in url:
@@ -184,7 +193,7 @@ def _grpc_url(url: str) -> str:
 
 
 _SERVERS: list = []  # web-viewer server processes started here (ended at exit)
-_SERVED: "weakref.WeakSet" = weakref.WeakSet()  # recordings streaming to them (flushed first)
+_SERVED: weakref.WeakSet = weakref.WeakSet()  # recordings streaming to them (flushed first)
 
 
 def _rerun_cli() -> str | None:
@@ -217,7 +226,7 @@ def stop_web_viewers() -> None:
         try:
             rec.flush(timeout_sec=5.0)
             rec.disconnect()
-        except Exception:  # noqa: BLE001 - best effort at exit
+        except Exception:
             pass
     while _SERVERS:
         proc = _SERVERS.pop()
@@ -242,9 +251,13 @@ def start_web_viewer(grpc_port: int = 9876, web_port: int = 9090, timeout: float
     if cli is None:
         raise RuntimeError("the rerun executable is not installed (pip install rerun-sdk)")
     env = dict(os.environ, RERUN_APP_ONLY="true")
-    proc = subprocess.Popen([cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-                             "--web-viewer-port", str(web_port)],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    proc = subprocess.Popen(
+        [cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port), "--web-viewer-port", str(web_port)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
     _SERVERS.append(proc)
     if not _wait_port(grpc_port, timeout) or proc.poll() is not None:
         stop_web_viewers()
@@ -261,9 +274,13 @@ def start_recorder(path, port: int, timeout: float = 20.0) -> tuple[subprocess.P
     if cli is None:
         raise RuntimeError("the rerun executable is not installed (pip install rerun-sdk)")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.Popen([cli, "--save", str(path), "--bind", "127.0.0.1", "--port", str(port)],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env=dict(os.environ, RERUN_APP_ONLY="true"))
+    proc = subprocess.Popen(
+        [cli, "--save", str(path), "--bind", "127.0.0.1", "--port", str(port)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, RERUN_APP_ONLY="true"),
+    )
     if not _wait_port(port, timeout) or proc.poll() is not None:
         proc.kill()
         raise RuntimeError(f"the rerun recorder did not start on 127.0.0.1:{port}")
@@ -283,8 +300,16 @@ def stop_recorder(proc: subprocess.Popen, timeout: float = 5.0) -> None:
             proc.wait()
 
 
-def open_recording(recording_id=None, save_path=None, serve_web=False, web_port=None, spawn=False,
-                   connect_url=None, scenario=None, grpc_port=None) -> rr.RecordingStream:
+def open_recording(
+    recording_id=None,
+    save_path=None,
+    serve_web=False,
+    web_port=None,
+    spawn=False,
+    connect_url=None,
+    scenario=None,
+    grpc_port=None,
+) -> rr.RecordingStream:
     """A RecordingStream (not the global one) with application id "mrta", its sinks and the blueprint.
 
     save_path: write an .rrd; serve_web: a gRPC server and the web viewer, both on loopback
@@ -305,7 +330,7 @@ def open_recording(recording_id=None, save_path=None, serve_web=False, web_port=
         sinks.append(rr.GrpcSink(_grpc_url("127.0.0.1:9876")))
     if serve_web:
         sinks.append(rr.GrpcSink(start_web_viewer(grpc_port or (9877 if spawn else 9876), web_port or 9090)))
-    for url in ([connect_url] if isinstance(connect_url, str) else list(connect_url or ())):
+    for url in [connect_url] if isinstance(connect_url, str) else list(connect_url or ()):
         sinks.append(rr.GrpcSink(_grpc_url(url)))
     if sinks:
         rec.set_sinks(*sinks)
@@ -323,56 +348,100 @@ def close_recording(rec: rr.RecordingStream) -> None:
 
 # ---- static content -------------------------------------------------------------------------
 
+
 def log_static(rec: rr.RecordingStream, scenario) -> None:
     """Arena, regions, static goals, moving goals' paths, and the styling of every time series, all static."""
-    from sim.world import Arena
+    from mrta.sim.world import Arena
 
     a = Arena()
     colors = _color_table(scenario.task_ids)
     for ent in FLIPPED:
         rec.log(ent, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-    rec.log(ARENA, rr.LineStrips2D([[(a.x_min, a.y_min), (a.x_max, a.y_min), (a.x_max, a.y_max),
-                                     (a.x_min, a.y_max), (a.x_min, a.y_min)]],
-                                   colors=[(200, 200, 200)], radii=[0.008], draw_order=1.0), static=True)
+    rec.log(
+        ARENA,
+        rr.LineStrips2D(
+            [[(a.x_min, a.y_min), (a.x_max, a.y_min), (a.x_max, a.y_max), (a.x_min, a.y_max), (a.x_min, a.y_min)]],
+            colors=[(200, 200, 200)],
+            radii=[0.008],
+            draw_order=1.0,
+        ),
+        static=True,
+    )
     if scenario.regions:
-        rec.log(REGIONS, rr.Boxes2D(mins=[(g.x_min, g.y_min) for g in scenario.regions],
-                                    sizes=[(g.x_max - g.x_min, g.y_max - g.y_min) for g in scenario.regions],
-                                    colors=[_rgb(REGION_COLOR, 255)] * len(scenario.regions),
-                                    radii=[0.01], labels=[f"{g.id} a={g.a:g} m/s" for g in scenario.regions],
-                                    show_labels=True, draw_order=0.0), static=True)
+        rec.log(
+            REGIONS,
+            rr.Boxes2D(
+                mins=[(g.x_min, g.y_min) for g in scenario.regions],
+                sizes=[(g.x_max - g.x_min, g.y_max - g.y_min) for g in scenario.regions],
+                colors=[_rgb(REGION_COLOR, 255)] * len(scenario.regions),
+                radii=[0.01],
+                labels=[f"{g.id} a={g.a:g} m/s" for g in scenario.regions],
+                show_labels=True,
+                draw_order=0.0,
+            ),
+            static=True,
+        )
     fixed = [(t.id, t.task.marker(0.0)) for t in scenario.tasks if not t.task.moving]
     fixed = [(tid, g) for tid, g in fixed if g is not None]
     if fixed:
-        rec.log(TASKS, rr.Points2D([g for _, g in fixed], radii=[GOAL_RADIUS],
-                                   colors=[colors[tid][:3] + (150,) for tid, _ in fixed],
-                                   labels=[tid for tid, _ in fixed], show_labels=True, draw_order=8.0), static=True)
+        rec.log(
+            TASKS,
+            rr.Points2D(
+                [g for _, g in fixed],
+                radii=[GOAL_RADIUS],
+                colors=[colors[tid][:3] + (150,) for tid, _ in fixed],
+                labels=[tid for tid, _ in fixed],
+                show_labels=True,
+                draw_order=8.0,
+            ),
+            static=True,
+        )
     paths = [(t.id, t.task.path()) for t in scenario.tasks]
     paths = [(tid, path) for tid, path in paths if path is not None]
     if paths:
-        rec.log(TASK_PATHS, rr.LineStrips2D([path for _, path in paths], radii=[0.005],
-                                            colors=[colors[tid][:3] + (180,) for tid, _ in paths],
-                                            draw_order=2.0), static=True)
+        rec.log(
+            TASK_PATHS,
+            rr.LineStrips2D(
+                [path for _, path in paths],
+                radii=[0.005],
+                colors=[colors[tid][:3] + (180,) for tid, _ in paths],
+                draw_order=2.0,
+            ),
+            static=True,
+        )
     moving = [t.id for t in scenario.tasks if t.task.moving]
     if moving:
-        rec.log(MOVING_TASKS, rr.Points2D.from_fields(radii=[GOAL_RADIUS],
-                                                      colors=[colors[tid][:3] + (150,) for tid in moving],
-                                                      labels=moving, show_labels=True, draw_order=8.0), static=True)
-    rec.log(ROBOTS, rr.Points2D.from_fields(labels=list(scenario.robot_ids), show_labels=True,
-                                            draw_order=10.0), static=True)
+        rec.log(
+            MOVING_TASKS,
+            rr.Points2D.from_fields(
+                radii=[GOAL_RADIUS],
+                colors=[colors[tid][:3] + (150,) for tid in moving],
+                labels=moving,
+                show_labels=True,
+                draw_order=8.0,
+            ),
+            static=True,
+        )
+    rec.log(
+        ROBOTS, rr.Points2D.from_fields(labels=list(scenario.robot_ids), show_labels=True, draw_order=10.0), static=True
+    )
     rec.log(HEADINGS, rr.Arrows2D.from_fields(radii=[0.008], draw_order=11.0), static=True)
     rec.log(ASSIGNMENT, rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0), static=True)
     for k, rid in enumerate(scenario.robot_ids):
         rec.log(trail_path(rid), rr.LineStrips2D.from_fields(radii=[0.006], draw_order=5.0), static=True)
         rec.log(energy_path(rid), rr.SeriesLines(colors=[_robot_color(k)], names=[f"{rid} energy"]), static=True)
         for tid in scenario.task_ids:
-            rec.log(specialization_path(rid, tid),
-                    rr.SeriesLines(colors=[colors[tid]], names=[f"{rid} s_{tid}"]), static=True)
+            rec.log(
+                specialization_path(rid, tid),
+                rr.SeriesLines(colors=[colors[tid]], names=[f"{rid} s_{tid}"]),
+                static=True,
+            )
     rec.log(ENERGY_SUM, rr.SeriesLines(colors=[SUM_COLOR], names=["sum of energy^2"], widths=[2.0]), static=True)
 
 
 # ---- live, per step --------------------------------------------------------------------------
 
-_LIVE_TRAILS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_LIVE_TRAILS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _trail_strips(px, py, held, colors) -> tuple:
@@ -390,11 +459,24 @@ def _trail_strips(px, py, held, colors) -> tuple:
     return strips, cols
 
 
-def log_step(rec: rr.RecordingStream, step: int, t: float, robot_ids, kinds, px, py, theta, task_ids_held,
-             energies, s, tasks, solver=None) -> None:
+def log_step(
+    rec: rr.RecordingStream,
+    step: int,
+    t: float,
+    robot_ids,
+    kinds,
+    px,
+    py,
+    theta,
+    task_ids_held,
+    energies,
+    s,
+    tasks,
+    solver=None,
+) -> None:
     """One control step at time t: robots, headings, moving goals, assignment lines, trails, energies, specializations.
 
-    tasks: the scenario's TaskSet (allocator.tasks), whose goals are drawn where they are at t.
+    tasks: the scenario's TaskSet (mrta.allocator.tasks), whose goals are drawn where they are at t.
     """
     rec.set_time(TIMELINE_STEP, sequence=int(step))
     rec.set_time(TIMELINE_TIME, duration=float(t))
@@ -410,17 +492,28 @@ def log_step(rec: rr.RecordingStream, step: int, t: float, robot_ids, kinds, px,
     if moving:
         rec.log(MOVING_TASKS, rr.Points2D(marks[moving]))
     pos = np.column_stack([px, py])
-    rec.log(ROBOTS, rr.Points2D(pos, radii=[_kind_radius(k) for k in kinds],
-                                colors=[colors.get(h, colors[""]) for h in held],
-                                labels=list(robot_ids), show_labels=True, draw_order=10.0))
+    rec.log(
+        ROBOTS,
+        rr.Points2D(
+            pos,
+            radii=[_kind_radius(k) for k in kinds],
+            colors=[colors.get(h, colors[""]) for h in held],
+            labels=list(robot_ids),
+            show_labels=True,
+            draw_order=10.0,
+        ),
+    )
     uni = [i for i, k in enumerate(kinds) if _kind_arrow(k)]
     if uni:
         vec = HEADING_LENGTH * np.column_stack([np.cos(theta[uni]), np.sin(theta[uni])])
-        rec.log(HEADINGS, rr.Arrows2D(origins=pos[uni], vectors=vec,
-                                      colors=[colors.get(held[i], colors[""]) for i in uni]))
+        rec.log(
+            HEADINGS, rr.Arrows2D(origins=pos[uni], vectors=vec, colors=[colors.get(held[i], colors[""]) for i in uni])
+        )
     lines = [(pos[i], goal_of[h]) for i, h in enumerate(held) if h in goal_of]
-    rec.log(ASSIGNMENT, rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines],
-                                        colors=[colors[h] for h in held if h in goal_of]))
+    rec.log(
+        ASSIGNMENT,
+        rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines], colors=[colors[h] for h in held if h in goal_of]),
+    )
     # trails: kept per recording (decimated), re-logged every LIVE_TRAIL_EVERY steps
     state = _LIVE_TRAILS.setdefault(rec, {"n": 0, "paths": {}, "held": {}})
     if state["n"] % LIVE_TRAIL_STRIDE == 0 or state["n"] == 0:
@@ -430,8 +523,7 @@ def log_step(rec: rr.RecordingStream, step: int, t: float, robot_ids, kinds, px,
     if state["n"] % LIVE_TRAIL_EVERY == 0:
         for rid in robot_ids:
             path = np.asarray(state["paths"][rid])
-            strips, cols = _trail_strips(path[:, 0], path[:, 1], np.array(state["held"][rid], dtype=object),
-                                         colors)
+            strips, cols = _trail_strips(path[:, 0], path[:, 1], np.array(state["held"][rid], dtype=object), colors)
             if strips:
                 rec.log(trail_path(rid), rr.LineStrips2D(strips, colors=cols))
     state["n"] += 1
@@ -439,7 +531,7 @@ def log_step(rec: rr.RecordingStream, step: int, t: float, robot_ids, kinds, px,
         rec.log(energy_path(rid), rr.Scalars(energies[i]))
         for j, tid in enumerate(task_ids):
             rec.log(specialization_path(rid, tid), rr.Scalars(s[i, j]))
-    rec.log(ENERGY_SUM, rr.Scalars(float(np.sum(energies ** 2))))
+    rec.log(ENERGY_SUM, rr.Scalars(float(np.sum(energies**2))))
     if solver is not None:
         last = state.get("solver")
         if solver != last:
@@ -454,6 +546,7 @@ def log_step(rec: rr.RecordingStream, step: int, t: float, robot_ids, kinds, px,
 
 
 # ---- a finished run, column-wise -------------------------------------------------------------
+
 
 def _strips_array(strips):
     """Many 2-D line strips as one Arrow array (LineStrip2D's type), without a per-strip conversion."""
@@ -495,8 +588,10 @@ def _per_robot(data: dict, robot_ids) -> tuple:
 def _time_columns(steps, t, idx=None) -> list:
     if idx is not None:
         steps, t = steps[idx], t[idx]
-    return [rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)),
-            rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(t, dtype=np.float64))]
+    return [
+        rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)),
+        rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(t, dtype=np.float64)),
+    ]
 
 
 def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
@@ -511,8 +606,11 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
         return
     times = _time_columns(steps, t)
     px, py, theta, held = cols["px"], cols["py"], cols["theta"], cols["task"]
-    kinds = cols["kind"][0] if "kind" in cols else np.array(
-        [next(r.kind for r in scenario.robots if r.id == rid) for rid in robot_ids], dtype=object)
+    kinds = (
+        cols["kind"][0]
+        if "kind" in cols
+        else np.array([next(r.kind for r in scenario.robots if r.id == rid) for rid in robot_ids], dtype=object)
+    )
 
     # held task as an integer code: 0 = none, 1 + m = task_ids[m]
     code_of = {tid: 1 + m for m, tid in enumerate(task_ids)}
@@ -524,30 +622,43 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
     # robots: one point per robot per step, coloured by the held task
     pos = np.stack([px, py], axis=-1)  # (T, N, 2)
     radii = np.tile(np.array([_kind_radius(k) for k in kinds], dtype=np.float32), T)
-    rec.send_columns(ROBOTS, indexes=times,
-                     columns=rr.Points2D.columns(positions=pos.reshape(-1, 2), colors=rgba_u32.reshape(-1),
-                                                 radii=radii).partition(np.full(T, N)))
+    rec.send_columns(
+        ROBOTS,
+        indexes=times,
+        columns=rr.Points2D.columns(positions=pos.reshape(-1, 2), colors=rgba_u32.reshape(-1), radii=radii).partition(
+            np.full(T, N)
+        ),
+    )
     uni = np.flatnonzero([_kind_arrow(k) for k in kinds])
     if len(uni):
         vec = HEADING_LENGTH * np.stack([np.cos(theta[:, uni]), np.sin(theta[:, uni])], axis=-1)
-        rec.send_columns(HEADINGS, indexes=times,
-                         columns=rr.Arrows2D.columns(origins=pos[:, uni].reshape(-1, 2), vectors=vec.reshape(-1, 2),
-                                                     colors=rgba_u32[:, uni].reshape(-1))
-                         .partition(np.full(T, len(uni))))
+        rec.send_columns(
+            HEADINGS,
+            indexes=times,
+            columns=rr.Arrows2D.columns(
+                origins=pos[:, uni].reshape(-1, 2), vectors=vec.reshape(-1, 2), colors=rgba_u32[:, uni].reshape(-1)
+            ).partition(np.full(T, len(uni))),
+        )
     # moving goals: where each is at every step
     goal_table = _goal_table(tasks, t)  # (T, 1 + M, 2)
     moving = [1 + m for m, task in enumerate(tasks) if task.moving]
     if moving:
-        rec.send_columns(MOVING_TASKS, indexes=times,
-                         columns=rr.Points2D.columns(positions=goal_table[:, moving].reshape(-1, 2))
-                         .partition(np.full(T, len(moving))))
+        rec.send_columns(
+            MOVING_TASKS,
+            indexes=times,
+            columns=rr.Points2D.columns(positions=goal_table[:, moving].reshape(-1, 2)).partition(
+                np.full(T, len(moving))
+            ),
+        )
     # assignment lines robot -> goal of its task, where it is at that step
     goal_at = np.take_along_axis(goal_table, codes[:, :, None], axis=1)  # (T, N, 2)
     has = (codes > 0) & np.all(np.isfinite(goal_at), axis=-1)
     segs = np.stack([pos, goal_at], axis=2)[has]  # (K, 2, 2), step-major
-    rec.send_columns(ASSIGNMENT, indexes=times,
-                     columns=rr.LineStrips2D.columns(strips=_strips_array(segs), colors=rgba_u32[has])
-                     .partition(has.sum(axis=1)))
+    rec.send_columns(
+        ASSIGNMENT,
+        indexes=times,
+        columns=rr.LineStrips2D.columns(strips=_strips_array(segs), colors=rgba_u32[has]).partition(has.sum(axis=1)),
+    )
     # trails: growing, decimated, one strip per held-task interval
     stride = max(1, math.ceil(T / TRAIL_POINTS))
     dec = np.arange(0, T, stride)
@@ -555,7 +666,7 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
     for k, rid in enumerate(robot_ids):
         strips, scolors, lengths, keep = [], [], [], []
         for r in rows:
-            idx = dec[:np.searchsorted(dec, r, side="right")]
+            idx = dec[: np.searchsorted(dec, r, side="right")]
             if idx[-1] != r:
                 idx = np.append(idx, r)
             st, sc = _trail_strips(px[idx, k], py[idx, k], codes[idx, k], palette_u32)
@@ -566,10 +677,13 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
             scolors += sc
             lengths.append(len(st))
         if keep:
-            rec.send_columns(trail_path(rid), indexes=_time_columns(steps, t, np.asarray(keep)),
-                             columns=rr.LineStrips2D.columns(strips=_strips_array(strips),
-                                                             colors=np.asarray(scolors, dtype=np.uint32))
-                             .partition(lengths))
+            rec.send_columns(
+                trail_path(rid),
+                indexes=_time_columns(steps, t, np.asarray(keep)),
+                columns=rr.LineStrips2D.columns(
+                    strips=_strips_array(strips), colors=np.asarray(scolors, dtype=np.uint32)
+                ).partition(lengths),
+            )
     # time series
     energy = cols["energy"]
     for k, rid in enumerate(robot_ids):
@@ -577,16 +691,22 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
         for tid in task_ids:
             key = f"s_{tid}"
             if key in cols:
-                rec.send_columns(specialization_path(rid, tid), indexes=times,
-                                 columns=rr.Scalars.columns(scalars=cols[key][:, k]))
-    rec.send_columns(ENERGY_SUM, indexes=times, columns=rr.Scalars.columns(scalars=np.nansum(energy ** 2, axis=1)))
+                rec.send_columns(
+                    specialization_path(rid, tid), indexes=times, columns=rr.Scalars.columns(scalars=cols[key][:, k])
+                )
+    rec.send_columns(ENERGY_SUM, indexes=times, columns=rr.Scalars.columns(scalars=np.nansum(energy**2, axis=1)))
     # solver status when it changes; reallocations
     if "solver" in cols:
         status = cols["solver"][:, 0]
         ch = np.concatenate([[0], np.flatnonzero(status[1:] != status[:-1]) + 1])
-        rec.send_columns(STATUS_SOLVER, indexes=_time_columns(steps, t, ch),
-                         columns=rr.TextLog.columns(text=[f"solver: {status[i]}" for i in ch],
-                                                    level=["INFO" if status[i] == "optimal" else "WARN" for i in ch]))
+        rec.send_columns(
+            STATUS_SOLVER,
+            indexes=_time_columns(steps, t, ch),
+            columns=rr.TextLog.columns(
+                text=[f"solver: {status[i]}" for i in ch],
+                level=["INFO" if status[i] == "optimal" else "WARN" for i in ch],
+            ),
+        )
     ev_rows, ev_text = [], []
     for r in np.flatnonzero(np.any(held[1:] != held[:-1], axis=1)) + 1:
         for k, rid in enumerate(robot_ids):
@@ -594,8 +714,11 @@ def send_trace(rec: rr.RecordingStream, scenario, data: dict) -> None:
                 ev_rows.append(r)
                 ev_text.append(f"{rid}: {held[r - 1, k] or 'none'} -> {held[r, k] or 'none'}")
     if ev_rows:
-        rec.send_columns(STATUS_ALLOCATION, indexes=_time_columns(steps, t, np.asarray(ev_rows)),
-                         columns=rr.TextLog.columns(text=ev_text, level=["INFO"] * len(ev_text)))
+        rec.send_columns(
+            STATUS_ALLOCATION,
+            indexes=_time_columns(steps, t, np.asarray(ev_rows)),
+            columns=rr.TextLog.columns(text=ev_text, level=["INFO"] * len(ev_text)),
+        )
 
 
 def write_trace_recording(scenario, data: dict, path, recording_id=None) -> Path:

@@ -4,13 +4,14 @@ Pure logging functions of plain data: a process calls them through mrta.run.live
 logging thread). Times: the message's step (lock-step; -1 in real time) and t, on the viewer's
 "step" and "sim_time" timelines, as the allocator logs its own steps.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import rerun as rr
 
 from mrta.run.viz import AGENTS, HEADING_LENGTH, LEARNER_WORLD, PROCESSES, TIMELINE_STEP, TIMELINE_TIME
-from sim.kinds import ROBOT_KINDS
+from mrta.sim.kinds import ROBOT_KINDS
 
 PSI_SCALE = 3.0  # m drawn per m/s of disturbance (0.1 m/s, d_max, is 0.3 m)
 FIELD_SCALE = 3.0
@@ -56,9 +57,12 @@ def log_agent_state(rec: rr.RecordingStream, robot: str, step: int, t: float, ki
     cls = ROBOT_KINDS.get(kind)
     if cls is not None and cls.style.heading_arrow:
         th = x[cls.heading_index]
-        rec.log(f"{agent_path(robot)}/heading",
-                rr.Arrows2D(origins=[x[:2]], vectors=[HEADING_LENGTH * np.array([np.cos(th), np.sin(th)])],
-                            colors=[AGENT_COLOR]))
+        rec.log(
+            f"{agent_path(robot)}/heading",
+            rr.Arrows2D(
+                origins=[x[:2]], vectors=[HEADING_LENGTH * np.array([np.cos(th), np.sin(th)])], colors=[AGENT_COLOR]
+            ),
+        )
     names = cls.input_names if cls is not None else ("u1", "u2")
     for name, value in zip(names, u):
         rec.log(f"{agent_input_path(robot)}/{name}", rr.Scalars(float(value)))
@@ -75,16 +79,28 @@ def log_psi(rec: rr.RecordingStream, robot: str, step: int, t: float, x, vertice
     v = np.asarray(vertices, dtype=float)[:, :2]
     lo, hi = v.min(axis=0), v.max(axis=0)
     centre = np.asarray(x, dtype=float)[:2] + PSI_SCALE * (lo + hi) / 2
-    rec.log(psi_path(robot), rr.Boxes2D(centers=[centre], half_sizes=[np.maximum(PSI_SCALE * (hi - lo) / 2, 1e-3)],
-                                        colors=[PSI_COLOR], labels=[f"Psi {robot}"]))
+    rec.log(
+        psi_path(robot),
+        rr.Boxes2D(
+            centers=[centre],
+            half_sizes=[np.maximum(PSI_SCALE * (hi - lo) / 2, 1e-3)],
+            colors=[PSI_COLOR],
+            labels=[f"Psi {robot}"],
+        ),
+    )
 
 
 def log_field(rec: rr.RecordingStream, robot: str, t: float, points, mean) -> None:
     """The GP's mean disturbance (x, y components) at grid points of the arena."""
     rec.set_time(TIMELINE_TIME, duration=float(t))
-    rec.log(field_path(robot), rr.Arrows2D(origins=np.asarray(points, dtype=float),
-                                           vectors=FIELD_SCALE * np.asarray(mean, dtype=float)[:, :2],
-                                           colors=[FIELD_COLOR]))
+    rec.log(
+        field_path(robot),
+        rr.Arrows2D(
+            origins=np.asarray(points, dtype=float),
+            vectors=FIELD_SCALE * np.asarray(mean, dtype=float)[:, :2],
+            colors=[FIELD_COLOR],
+        ),
+    )
 
 
 def log_learner_event(rec: rr.RecordingStream, t: float, text: str) -> None:

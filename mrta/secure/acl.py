@@ -22,6 +22,7 @@ A robot puts a copy of its state on its output point's cell key in real time (R/
 agents/guard.py): on any cell, since it moves, but only under its own id; the receivers check the rest
 (the bounds, the payload's robot against the key's, the point against the cell).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,21 +45,30 @@ class Grants:
 def grants(keys: Keys, role: str, name: str) -> Grants:
     """What identity `name` in `role` may do (the table above)."""
     if role == "robot":
-        return Grants(put=(keys.state(name), keys.near_own(name), keys.info(name), keys.heartbeat(name)),
-                      token=(keys.alive_any("agent", name),),
-                      # states: its own safety filter's neighbours (lock-step: all; real time: near it)
-                      read=(keys.cmd(name), keys.all_states, keys.all_near),
-                      watch=(keys.all_alive("allocator"),))
+        return Grants(
+            put=(keys.state(name), keys.near_own(name), keys.info(name), keys.heartbeat(name)),
+            token=(keys.alive_any("agent", name),),
+            # states: its own safety filter's neighbours (lock-step: all; real time: near it)
+            read=(keys.cmd(name), keys.all_states, keys.all_near),
+            watch=(keys.all_alive("allocator"),),
+        )
     if role == "allocator":
         out = [keys.all_cmds, keys.allocation, keys.specialization, keys.heartbeat(name)]
         if hasattr(Keys, "tick"):  # protocol v1 has a lock-step tick; later versions may not
             out.append(keys.tick)
-        return Grants(put=tuple(out), token=(keys.alive_any("allocator", name),),
-                      read=(keys.all_states, keys.all_info, keys.all_psi, keys.all_heartbeats),
-                      watch=(keys.all_alive("agent"), keys.all_alive("learner")))
+        return Grants(
+            put=tuple(out),
+            token=(keys.alive_any("allocator", name),),
+            read=(keys.all_states, keys.all_info, keys.all_psi, keys.all_heartbeats),
+            watch=(keys.all_alive("agent"), keys.all_alive("learner")),
+        )
     if role == "learner":
-        return Grants(put=(keys.all_psi, keys.heartbeat(name)), token=(keys.alive_any("learner", name),),
-                      read=(keys.all_states,), watch=(keys.all_alive("allocator"),))
+        return Grants(
+            put=(keys.all_psi, keys.heartbeat(name)),
+            token=(keys.alive_any("learner", name),),
+            read=(keys.all_states,),
+            watch=(keys.all_alive("allocator"),),
+        )
     if role == "viewer":
         return Grants(read=(keys.everything,), watch=(keys.all_alive(),))
     raise ValueError(f"role {role!r} not in {ROLES}")
@@ -72,16 +82,22 @@ def identity_rules(name: str, g: Grants, team_keys: str) -> list[dict]:
     """The zenoh ACL rules for one identity (ids prefixed by its name); `team_keys` is mrta/<team>/**."""
     rules = []
     if g.put:
-        rules += [_rule(f"{name}-put", ["put", "delete"], "ingress", g.put),
-                  _rule(f"{name}-matching", ["declare_subscriber"], "egress", [team_keys])]
+        rules += [
+            _rule(f"{name}-put", ["put", "delete"], "ingress", g.put),
+            _rule(f"{name}-matching", ["declare_subscriber"], "egress", [team_keys]),
+        ]
     if g.token:
         rules.append(_rule(f"{name}-token", ["liveliness_token"], "ingress", g.token))
     if g.read:
-        rules += [_rule(f"{name}-subscribe", ["declare_subscriber"], "ingress", g.read),
-                  _rule(f"{name}-receive", ["put", "delete"], "egress", g.read)]
+        rules += [
+            _rule(f"{name}-subscribe", ["declare_subscriber"], "ingress", g.read),
+            _rule(f"{name}-receive", ["put", "delete"], "egress", g.read),
+        ]
     if g.watch:
-        rules += [_rule(f"{name}-watch", ["declare_liveliness_subscriber", "liveliness_query"], "ingress", g.watch),
-                  _rule(f"{name}-tokens", ["liveliness_token", "reply"], "egress", g.watch)]
+        rules += [
+            _rule(f"{name}-watch", ["declare_liveliness_subscriber", "liveliness_query"], "ingress", g.watch),
+            _rule(f"{name}-tokens", ["liveliness_token", "reply"], "egress", g.watch),
+        ]
     return rules
 
 
@@ -98,5 +114,4 @@ def access_control(keys: Keys, identities: dict[str, str]) -> dict:
         rules += mine
         subjects.append({"id": name, "cert_common_names": [name]})
         policies.append({"id": name, "rules": [r["id"] for r in mine], "subjects": [name]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
-            "policies": policies}
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -1,4 +1,5 @@
 """`mrta secure init` and `mrta secure revoke` (argparse only; the crypto is imported when they run)."""
+
 from __future__ import annotations
 
 
@@ -14,8 +15,10 @@ def _init(args) -> int:
     except (ScenarioError, SecureError, WireError) as exc:
         raise UserError(str(exc)) from exc
     names = [n for n in m["identities"]]
-    print(f"{args.dir}: CA and {len(names) + 1} identities for team {m['team']!r} ({scenario.name}): "
-          f"router, {', '.join(names)}")
+    print(
+        f"{args.dir}: CA and {len(names) + 1} identities for team {m['team']!r} ({scenario.name}): "
+        f"router, {', '.join(names)}"
+    )
     print(f"router listens on {', '.join(m['listen'])}; the others connect to tls/{m['router_hosts'][0]}:{m['port']}")
     print(f"copy {args.dir}/<name>.json5 (secret, 0600) to the host that runs <name>; keep {args.dir}/ca.key offline")
     return 0
@@ -30,8 +33,10 @@ def _revoke(args) -> int:
     except SecureError as exc:
         raise UserError(str(exc)) from exc
     print(f"{args.name} revoked (out of the router's trust bundle and its ACL; revoked: {', '.join(m['revoked'])})")
-    print(f"{args.dir}/router.json5 regenerated: restart the router (mrta router --secure {args.dir}, "
-          f"or mrta launch ... --secure {args.dir}) for it to take effect")
+    print(
+        f"{args.dir}/router.json5 regenerated: restart the router (mrta router --secure {args.dir}, "
+        f"or mrta launch ... --secure {args.dir}) for it to take effect"
+    )
     return 0
 
 
@@ -42,12 +47,22 @@ def add_command(sub) -> None:
     q = ss.add_parser("init", help="a CA, one identity per process of the scenario, every zenoh config")
     q.add_argument("dir", help="directory to create (refused if it already holds a team)")
     q.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
-    q.add_argument("--router-host", action="append", default=[], metavar="HOST",
-                   help="a name or address the other hosts dial the router by (repeatable; the first one goes "
-                        "into every identity's connect endpoint; default 127.0.0.1). A non-loopback host makes "
-                        "the router listen on tls/0.0.0.0:PORT")
-    q.add_argument("--extra", action="append", default=[], metavar="NAME[=ROLE]",
-                   help="one more identity: a read-only viewer, or ROLE allocator|learner (repeatable)")
+    q.add_argument(
+        "--router-host",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="a name or address the other hosts dial the router by (repeatable; the first one goes "
+        "into every identity's connect endpoint; default 127.0.0.1). A non-loopback host makes "
+        "the router listen on tls/0.0.0.0:PORT",
+    )
+    q.add_argument(
+        "--extra",
+        action="append",
+        default=[],
+        metavar="NAME[=ROLE]",
+        help="one more identity: a read-only viewer, or ROLE allocator|learner (repeatable)",
+    )
     q.add_argument("--port", type=int, default=7447, help="the router's TLS port (default 7447)")
     q.add_argument("--team", default="default", help="team id the access control is written for (default: default)")
     q.set_defaults(func=_init)

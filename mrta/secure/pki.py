@@ -14,6 +14,7 @@ root: zenoh's TLS has no CRL, so revoking an identity removes its issuer from
 the bundle and the TLS handshake itself fails (mrta/secure/layout.py).
 Keys are ECDSA P-256; certificates last `VALID_DAYS`.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -44,8 +45,9 @@ def new_key() -> ec.EllipticCurvePrivateKey:
 
 
 def key_pem(key) -> bytes:
-    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption())
+    return key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
 
 
 def cert_pem(cert: x509.Certificate) -> bytes:
@@ -53,32 +55,48 @@ def cert_pem(cert: x509.Certificate) -> bytes:
 
 
 def _name(cn: str) -> x509.Name:
-    return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "mrta"),
-                      x509.NameAttribute(NameOID.COMMON_NAME, cn)])
+    return x509.Name(
+        [x509.NameAttribute(NameOID.ORGANIZATION_NAME, "mrta"), x509.NameAttribute(NameOID.COMMON_NAME, cn)]
+    )
 
 
 def _usage(ca: bool) -> x509.KeyUsage:
-    return x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=False,
-                         data_encipherment=False, key_agreement=False, key_cert_sign=ca, crl_sign=ca,
-                         encipher_only=False, decipher_only=False)
+    return x509.KeyUsage(
+        digital_signature=True,
+        content_commitment=False,
+        key_encipherment=False,
+        data_encipherment=False,
+        key_agreement=False,
+        key_cert_sign=ca,
+        crl_sign=ca,
+        encipher_only=False,
+        decipher_only=False,
+    )
 
 
 def _builder(subject: str, public_key, issuer: x509.Name, days: int) -> x509.CertificateBuilder:
     now = datetime.datetime.now(datetime.timezone.utc)
-    return (x509.CertificateBuilder().subject_name(_name(subject)).issuer_name(issuer)
-            .public_key(public_key).serial_number(x509.random_serial_number())
-            .not_valid_before(now - datetime.timedelta(minutes=5))  # clocks of other hosts a little behind
-            .not_valid_after(now + datetime.timedelta(days=days))
-            .add_extension(x509.SubjectKeyIdentifier.from_public_key(public_key), critical=False))
+    return (
+        x509.CertificateBuilder()
+        .subject_name(_name(subject))
+        .issuer_name(issuer)
+        .public_key(public_key)
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))  # clocks of other hosts a little behind
+        .not_valid_after(now + datetime.timedelta(days=days))
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(public_key), critical=False)
+    )
 
 
 def new_root(days: int = VALID_DAYS + 365) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
     """A self-signed root CA that may sign issuer CAs (path length 1)."""
     key = new_key()
-    cert = (_builder(ROOT_CN, key.public_key(), _name(ROOT_CN), days)
-            .add_extension(x509.BasicConstraints(ca=True, path_length=1), critical=True)
-            .add_extension(_usage(ca=True), critical=True)
-            .sign(key, hashes.SHA256()))
+    cert = (
+        _builder(ROOT_CN, key.public_key(), _name(ROOT_CN), days)
+        .add_extension(x509.BasicConstraints(ca=True, path_length=1), critical=True)
+        .add_extension(_usage(ca=True), critical=True)
+        .sign(key, hashes.SHA256())
+    )
     return cert, key
 
 
@@ -99,19 +117,23 @@ def issue(name: str, root: x509.Certificate, root_key, hosts=(), days: int = VAL
     certificate must name every host its clients dial (zenoh checks it, verify_name_on_connect).
     """
     issuer_key = new_key()
-    issuer = (_builder(f"mrta-issuer-{name}", issuer_key.public_key(), root.subject, days)
-              .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-              .add_extension(_usage(ca=True), critical=True)
-              .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(root_key.public_key()), critical=False)
-              .sign(root_key, hashes.SHA256()))
+    issuer = (
+        _builder(f"mrta-issuer-{name}", issuer_key.public_key(), root.subject, days)
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(_usage(ca=True), critical=True)
+        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(root_key.public_key()), critical=False)
+        .sign(root_key, hashes.SHA256())
+    )
     key = new_key()
-    leaf = (_builder(name, key.public_key(), issuer.subject, days)
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(_usage(ca=False), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                                  ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
-            .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(issuer_key.public_key()),
-                           critical=False))
+    leaf = (
+        _builder(name, key.public_key(), issuer.subject, days)
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(_usage(ca=False), critical=True)
+        .add_extension(
+            x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False
+        )
+        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(issuer_key.public_key()), critical=False)
+    )
     if hosts:
         leaf = leaf.add_extension(_san(hosts), critical=False)
     leaf = leaf.sign(issuer_key, hashes.SHA256())

@@ -32,17 +32,23 @@ import os
 import re
 import threading
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, Collection, Mapping, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import msgpack
 
 from mrta import validate
+from mrta.sim.kinds import ROBOT_KINDS, make_model
 from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops by these)
-    BAD_FIELD, BAD_ID, BAD_SHAPE, EXTRA_FIELD, MISSING_FIELD, NON_FINITE, OUT_OF_RANGE,
+    BAD_FIELD,
+    BAD_ID,
+    BAD_SHAPE,
+    EXTRA_FIELD,
+    MISSING_FIELD,
+    NON_FINITE,
+    OUT_OF_RANGE,
 )
-from sim.kinds import ROBOT_KINDS, make_model
 
 VERSION = 2
 ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
@@ -53,16 +59,14 @@ MAX_PAYLOAD_BYTES = 1 << 20
 MAX_ITEMS = 1024  # robots, tasks, any array
 MAX_ID_LEN = validate.MAX_ID_LEN
 MAX_STATUS_LEN = 64
-_UNPACK_LIMITS = dict(
-    max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ITEMS, max_map_len=16
-)
+_UNPACK_LIMITS = dict(max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ITEMS, max_map_len=16)
 MAX_DEPTH = 3  # the deepest any message nests: map -> matrix -> row
 MAX_INT = 2**53  # exactly representable in every client language's double
 MAX_AHEAD = 60.0  # s, |command.ahead|: a sanity bound; the agent applies its own, tighter one (agents/phase.py)
 
 
 class _StateSizes(Mapping):
-    """kind -> state dimension n, read from the robot-kind registry (sim.kinds.ROBOT_KINDS) at every use."""
+    """kind -> state dimension n, read from the robot-kind registry (mrta.sim.kinds.ROBOT_KINDS) at every use."""
 
     def __getitem__(self, kind: str) -> int:
         return ROBOT_KINDS[kind].n_state
@@ -77,7 +81,7 @@ class _StateSizes(Mapping):
 KINDS = _StateSizes()
 ROLES = ("allocator", "learner", "agent", "launcher")
 
-_STATUS_RE = re.compile(r"[A-Za-z0-9_.:=+ -]{1,%d}" % MAX_STATUS_LEN, re.ASCII)
+_STATUS_RE = re.compile(rf"[A-Za-z0-9_.:=+ -]{{1,{MAX_STATUS_LEN}}}", re.ASCII)
 
 # The reasons a message is rejected (WireError.reason): the value checks' (mrta.validate) and the wire's own.
 TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP = "too_large", "empty", "undecodable", "not_a_map"
@@ -86,8 +90,22 @@ SPOOFED, UNKNOWN_ROBOT = "spoofed", "unknown_robot"
 TOO_DEEP = "too_deep"
 # Plausibility (mrta.wire.bounds): well-formed messages that cannot be true.
 OUTSIDE_ARENA, IMPLAUSIBLE, OLD, BEYOND_D_MAX = "outside_arena", "implausible", "old", "beyond_d_max"
-REASONS = validate.REASONS | {TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP, BAD_VERSION, BAD_TYPE, BAD_KEY, SPOOFED,
-                              UNKNOWN_ROBOT, TOO_DEEP, OUTSIDE_ARENA, IMPLAUSIBLE, OLD, BEYOND_D_MAX}
+REASONS = validate.REASONS | {
+    TOO_LARGE,
+    EMPTY,
+    UNDECODABLE,
+    NOT_A_MAP,
+    BAD_VERSION,
+    BAD_TYPE,
+    BAD_KEY,
+    SPOOFED,
+    UNKNOWN_ROBOT,
+    TOO_DEEP,
+    OUTSIDE_ARENA,
+    IMPLAUSIBLE,
+    OLD,
+    BEYOND_D_MAX,
+}
 
 
 class WireError(validate.Invalid):
@@ -111,6 +129,7 @@ _ARRAYS = (list, tuple)
 # (counted on its own; measured iteratively, so a 1 KB payload nested 1000 deep costs nothing).
 # The common case (a finite float, an int in range, a list of floats) takes a fast path: a
 # flood of messages is decoded here.
+
 
 def _depth(v: Any, limit: int = MAX_DEPTH + 1) -> int:
     """Nesting depth of lists/dicts in v, counted iteratively and only up to `limit`."""
@@ -209,6 +228,7 @@ def _set(obj: Any, **values: Any) -> None:
 
 # --- the messages -------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class RobotState:
     """Robot -> all. Measured state after a step (lock-step) or periodically."""
@@ -229,17 +249,37 @@ class RobotState:
         # there is nothing to normalise
         kind, x, t = self.kind, self.x, self.t
         cls = ROBOT_KINDS.get(kind) if type(kind) is str else None
-        if (cls is not None and type(x) is tuple and type(self.xdot) is tuple and type(self.u) is tuple
-                and type(self.robot) is str and _ID_MATCH(self.robot) and type(self.step) is int
-                and -1 <= self.step <= MAX_INT and type(self.seq) is int and 0 <= self.seq <= MAX_INT
-                and type(t) is float and t - t == 0.0 and _plain(x, cls.n_state) and _plain(self.xdot, cls.n_state)
-                and _plain(self.u, 2)):
+        if (
+            cls is not None
+            and type(x) is tuple
+            and type(self.xdot) is tuple
+            and type(self.u) is tuple
+            and type(self.robot) is str
+            and _ID_MATCH(self.robot)
+            and type(self.step) is int
+            and -1 <= self.step <= MAX_INT
+            and type(self.seq) is int
+            and 0 <= self.seq <= MAX_INT
+            and type(t) is float
+            and t - t == 0.0
+            and _plain(x, cls.n_state)
+            and _plain(self.xdot, cls.n_state)
+            and _plain(self.u, 2)
+        ):
             return
         kind = _choice(self.kind, "kind", KINDS)
         n = KINDS[kind]
-        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
-             seq=_int(self.seq, "seq"), t=_float(self.t, "t"), kind=kind, x=_vec(self.x, "x", n),
-             xdot=_vec(self.xdot, "xdot", n), u=_vec(self.u, "u", 2))
+        _set(
+            self,
+            robot=_id(self.robot, "robot"),
+            step=_int(self.step, "step", -1),
+            seq=_int(self.seq, "seq"),
+            t=_float(self.t, "t"),
+            kind=kind,
+            x=_vec(self.x, "x", n),
+            xdot=_vec(self.xdot, "xdot", n),
+            u=_vec(self.u, "u", 2),
+        )
 
 
 @dataclass(frozen=True)
@@ -285,10 +325,17 @@ class Command:
     ahead: float | None = None
 
     def __post_init__(self) -> None:
-        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
-             u=_vec(self.u, "u", 2), instance=_id(self.instance, "instance"), seq=_int(self.seq, "seq"),
-             answers=_int(self.answers, "answers"), issued_at=_float(self.issued_at, "issued_at"),
-             ahead=None if self.ahead is None else _bounded(self.ahead, "ahead", MAX_AHEAD))
+        _set(
+            self,
+            robot=_id(self.robot, "robot"),
+            step=_int(self.step, "step", -1),
+            u=_vec(self.u, "u", 2),
+            instance=_id(self.instance, "instance"),
+            seq=_int(self.seq, "seq"),
+            answers=_int(self.answers, "answers"),
+            issued_at=_float(self.issued_at, "issued_at"),
+            ahead=None if self.ahead is None else _bounded(self.ahead, "ahead", MAX_AHEAD),
+        )
 
 
 @dataclass(frozen=True)
@@ -302,8 +349,12 @@ class _TeamStep:
 
     def _team_fields(self) -> dict:
         """The shared fields, validated (ids unique), for `_set`."""
-        return dict(step=_int(self.step, "step", -1), t=_float(self.t, "t"), robots=_ids(self.robots, "robots"),
-                    tasks=_ids(self.tasks, "tasks"))
+        return dict(
+            step=_int(self.step, "step", -1),
+            t=_float(self.t, "t"),
+            robots=_ids(self.robots, "robots"),
+            tasks=_ids(self.tasks, "tasks"),
+        )
 
 
 @dataclass(frozen=True)
@@ -351,11 +402,16 @@ class Psi:
         x = _vec(self.x, "x")
         if len(x) not in (2, 3):
             raise WireError(BAD_SHAPE, f"x has length {len(x)}, expected 2 or 3")
-        _set(self, robot=_id(self.robot, "robot"), step=_int(self.step, "step", -1),
-             answers=_int(self.answers, "answers"), x=x,
-             vertices=_mat(self.vertices, "vertices", 2 ** len(x), len(x)),
-             model_version=_int(self.model_version, "model_version"),
-             n_samples=_int(self.n_samples, "n_samples"))
+        _set(
+            self,
+            robot=_id(self.robot, "robot"),
+            step=_int(self.step, "step", -1),
+            answers=_int(self.answers, "answers"),
+            x=x,
+            vertices=_mat(self.vertices, "vertices", 2 ** len(x), len(x)),
+            model_version=_int(self.model_version, "model_version"),
+            n_samples=_int(self.n_samples, "n_samples"),
+        )
 
 
 @dataclass(frozen=True)
@@ -384,8 +440,13 @@ class Heartbeat:
     t: float  # seconds on the sender's clock
 
     def __post_init__(self) -> None:
-        _set(self, name=_id(self.name, "name"), role=_choice(self.role, "role", ROLES),
-             seq=_int(self.seq, "seq"), t=_float(self.t, "t"))
+        _set(
+            self,
+            name=_id(self.name, "name"),
+            role=_choice(self.role, "role", ROLES),
+            seq=_int(self.seq, "seq"),
+            t=_float(self.t, "t"),
+        )
 
 
 Message = RobotState | RobotInfo | Command | Allocation | Psi | Specializations | Heartbeat
@@ -393,13 +454,13 @@ MESSAGE_TYPES: dict[str, type] = {c.TAG: c for c in Message.__args__}
 _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
 # Optional fields (a default of None): omitted from the map when None, so a message without one is byte for byte
 # what v2 senders wrote before the field existed, and v2 receivers from before it still accept it.
-_OPTIONAL = {c: frozenset(f.name for f in dataclasses.fields(c) if f.default is None)
-             for c in MESSAGE_TYPES.values()}
+_OPTIONAL = {c: frozenset(f.name for f in dataclasses.fields(c) if f.default is None) for c in MESSAGE_TYPES.values()}
 _NAMES = {c: frozenset(names) for c, names in _FIELDS.items()}
 _REQUIRED = {c: _NAMES[c] - _OPTIONAL[c] for c in _FIELDS}
 
 
 # --- encode / decode ----------------------------------------------------------
+
 
 def encode(msg: Message) -> bytes:
     """Message -> msgpack bytes: "v" and "type" first, then fields in class order (tuples pack as arrays)."""
@@ -424,9 +485,15 @@ def _no_duplicate_keys(pairs: list) -> dict:
     return d
 
 
-def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
-           known_robots: Collection[str] | None = None, kinds: Mapping[str, str] | None = None,
-           max_bytes: int = MAX_PAYLOAD_BYTES) -> Message:
+def decode(
+    payload: Any,
+    expected_type: type | None,
+    key: str | None = None,
+    *,
+    known_robots: Collection[str] | None = None,
+    kinds: Mapping[str, str] | None = None,
+    max_bytes: int = MAX_PAYLOAD_BYTES,
+) -> Message:
     """bytes -> validated message of `expected_type` (None: any type), or WireError.
 
     With `key` (the sample's key expression), the key must be the topic of that
@@ -444,8 +511,14 @@ def decode(payload: Any, expected_type: type | None, key: str | None = None, *,
         raise WireError(TOO_LARGE, f"{len(payload)} bytes > {max_bytes}")
     try:
         # arrays as tuples: what the messages' fields hold, so a common message passes its checks' fast path as is
-        body = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=False,
-                               object_pairs_hook=_no_duplicate_keys, **_UNPACK_LIMITS)
+        body = msgpack.unpackb(
+            payload,
+            raw=False,
+            strict_map_key=True,
+            use_list=False,
+            object_pairs_hook=_no_duplicate_keys,
+            **_UNPACK_LIMITS,
+        )
     except msgpack.StackError:
         raise WireError(TOO_DEEP, "nesting deeper than the unpacker's stack") from None
     except Exception as e:  # msgpack raises ValueError, FormatError, TypeError, ...
@@ -516,8 +589,13 @@ def _robot_ids(msg: Message) -> tuple[str, ...]:
 #                                               (agents/cells.py), for the guards of the robots near it
 
 TOPIC_OF: dict[type, str] = {
-    RobotState: "state", RobotInfo: "info", Command: "cmd", Allocation: "allocation", Psi: "psi",
-    Specializations: "specialization", Heartbeat: "heartbeat",
+    RobotState: "state",
+    RobotInfo: "info",
+    Command: "cmd",
+    Allocation: "allocation",
+    Psi: "psi",
+    Specializations: "specialization",
+    Heartbeat: "heartbeat",
 }
 
 
@@ -657,11 +735,11 @@ def _parse_key(key: str) -> KeyInfo:
         if len(rest) == 1 and rest[0] in ("allocation", "specialization"):
             return KeyInfo(team, rest[0], None)
         if len(rest) == 4 and rest[0] == "near":
-            return KeyInfo(team, "near", _id(rest[3], "robot"), cell=(_cell_index(rest[1], "i"),
-                                                                       _cell_index(rest[2], "j")))
+            return KeyInfo(
+                team, "near", _id(rest[3], "robot"), cell=(_cell_index(rest[1], "i"), _cell_index(rest[2], "j"))
+            )
         if len(rest) == 4 and rest[0] == "alive":
-            return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES),
-                           _id(rest[3], "instance"))
+            return KeyInfo(team, "alive", _id(rest[2], "id"), _choice(rest[1], "role", ROLES), _id(rest[3], "instance"))
     except WireError as e:
         raise WireError(BAD_KEY, f"{str(key)[:120]!r}: {e}") from None
     raise WireError(BAD_KEY, f"{str(key)[:120]!r} is not an mrta key")
@@ -688,6 +766,7 @@ def check_key(msg: Message, key: Any) -> None:
 
 # --- QoS: how each topic is put (names, mapped to zenoh enums in zenoh_config) --
 
+
 class QoS(NamedTuple):
     congestion: str  # "drop" | "block"
     priority: str  # zenoh Priority name, lower case
@@ -704,8 +783,7 @@ class QoS(NamedTuple):
 # Commands likewise: the allocator puts one per robot back to back on its one link (measured: CPU per command put,
 # the router's and the receiver's included, 85-92 us express, 41-62 us batched; the loop's reaction latency the same).
 QOS: dict[str, dict[str, QoS]] = {
-    "lockstep": {t: QoS("block", "data", True) for t in TOPIC_OF.values()} | {
-        "heartbeat": QoS("drop", "data", True)},
+    "lockstep": {t: QoS("block", "data", True) for t in TOPIC_OF.values()} | {"heartbeat": QoS("drop", "data", True)},
     "realtime": {
         "state": QoS("drop", "interactive_low", False),
         "info": QoS("drop", "data", False),
@@ -738,20 +816,19 @@ class DropCounter:
         with self._lock:
             self._counts[(topic, reason)] += 1
             first = self._counts[(topic, reason)] == 1
-        log.log(logging.WARNING if first else logging.DEBUG,
-                "dropped %s message: %s %s", topic, reason, detail)
+        log.log(logging.WARNING if first else logging.DEBUG, "dropped %s message: %s %s", topic, reason, detail)
 
     def count(self, topic: str | None = None, reason: str | None = None) -> int:
         with self._lock:
-            return sum(n for (t, r), n in self._counts.items()
-                       if topic in (None, t) and reason in (None, r))
+            return sum(n for (t, r), n in self._counts.items() if topic in (None, t) and reason in (None, r))
 
     def snapshot(self) -> dict[tuple[str, str], int]:
         with self._lock:
             return dict(self._counts)
 
-    def decode_sample(self, sample: Any, expected_type: type | None, *,
-                      topic: str | None = None, **kw: Any) -> Message | None:
+    def decode_sample(
+        self, sample: Any, expected_type: type | None, *, topic: str | None = None, **kw: Any
+    ) -> Message | None:
         try:
             return decode_sample(sample, expected_type, **kw)
         except WireError as e:

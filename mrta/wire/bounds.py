@@ -26,6 +26,7 @@ accepted for TRACK_TIMEOUT seconds, so a forged state that won the race for
 the first place holds the track for at most that long. Pure data, no numpy:
 no zenoh, no clocks of its own (the caller passes `now`).
 """
+
 from __future__ import annotations
 
 import math
@@ -33,9 +34,9 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 
+from mrta.sim.dynamics import Arena
+from mrta.sim.robots import ROBOT_KINDS
 from mrta.wire import BEYOND_D_MAX, IMPLAUSIBLE, OLD, OUTSIDE_ARENA, Psi, RobotState
-from sim.robots import ROBOT_KINDS
-from sim.dynamics import Arena
 
 ARENA_MARGIN = 0.1  # m: a state this far outside the arena is still believed (sensing, a push at a wall)
 REACH_MARGIN = 0.02  # m on top of the reach per state (rounding, a late sensor reading)
@@ -58,8 +59,8 @@ class Bounds:
     arena: Arena = field(default_factory=Arena)
 
     @classmethod
-    def from_scenario(cls, scenario) -> "Bounds":
-        from sim.dynamics import disturbance_bound
+    def from_scenario(cls, scenario) -> Bounds:
+        from mrta.sim.dynamics import disturbance_bound
 
         regions = scenario.world_regions()
         speed = {}

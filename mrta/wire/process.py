@@ -5,6 +5,7 @@ Each node is a `main(conf, ...)` function with a `with zenoh.open(conf)` block
 raising in the middle of a step, so a node finishes the step it is in, closes
 its session and exits 0 well within the 2 s the launcher allows.
 """
+
 from __future__ import annotations
 
 import json
@@ -39,6 +40,7 @@ def stop_event(signals=(signal.SIGINT, signal.SIGTERM)) -> threading.Event:
         for sig in signals:
             signal.signal(sig, lambda *_: ev.set())
     if os.environ.get(PARENT_ENV, "").isdigit():
+
         def watch() -> None:
             while not ev.wait(0.2):
                 if parent_gone():
@@ -57,8 +59,12 @@ def default_router(args):
     return args
 
 
-def add_node_args(parser, mode_alias: bool = True, name_default: str | None = None,
-                  name_help: str = "process name: liveliness token, heartbeat key and --secure identity") -> None:
+def add_node_args(
+    parser,
+    mode_alias: bool = True,
+    name_default: str | None = None,
+    name_help: str = "process name: liveliness token, heartbeat key and --secure identity",
+) -> None:
     """A node's common flags: the zenoh ones (mrta.wire.session.add_zenoh_args), --name, --team and --verbose.
 
     `--name` is also the identity `--secure DIR` picks (DIR/<name>.json5); None: the command decides.
@@ -90,10 +96,15 @@ def _rt_priority(text: str) -> int:
 def add_rt_priority_arg(parser, who: str) -> None:
     """`--rt-priority N`: this process at SCHED_FIFO priority N (apply_rt_priority); checked as it is parsed."""
     lo, hi = RT_PRIORITY_RANGE
-    parser.add_argument("--rt-priority", type=_rt_priority, default=None, metavar="N",
-                        help=f"run {who} at real-time priority N ({lo}-{hi}, SCHED_FIFO; needs root or "
-                             "CAP_SYS_NICE, else a warning and normal priority): a robot process waking on the "
-                             "same host then does not preempt it")
+    parser.add_argument(
+        "--rt-priority",
+        type=_rt_priority,
+        default=None,
+        metavar="N",
+        help=f"run {who} at real-time priority N ({lo}-{hi}, SCHED_FIFO; needs root or "
+        "CAP_SYS_NICE, else a warning and normal priority): a robot process waking on the "
+        "same host then does not preempt it",
+    )
 
 
 def apply_rt_priority(priority: int | None, log: logging.Logger) -> bool:
@@ -145,26 +156,32 @@ class NodeObservers:
     `call` never raises into the node: an observer (a benchmark, a test) must never stop the team.
     """
 
-    def merged(self, other: "NodeObservers") -> "NodeObservers":
+    def merged(self, other: NodeObservers) -> NodeObservers:
         """Both sets of callbacks (self's first), as one of self's type."""
         import dataclasses
 
-        return type(self)(**{f.name: getattr(self, f.name) + getattr(other, f.name)
-                             for f in dataclasses.fields(self)})
+        return type(self)(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in dataclasses.fields(self)})
 
     def call(self, which: str, *args) -> None:
         for fn in getattr(self, which):
             try:
                 fn(*args)
-            except Exception as exc:  # noqa: BLE001 - whatever the observer does wrong
+            except Exception as exc:
                 logging.getLogger("mrta.observers").warning("observer %r failed: %s", fn, exc)
 
 
 class Heartbeater:
     """Publishes a Heartbeat on mrta/<team>/heartbeat/<name> whenever `beat()` finds one due."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, name: str, role: str,
-                 period: float = HEARTBEAT_PERIOD, lockstep: bool = True):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        name: str,
+        role: str,
+        period: float = HEARTBEAT_PERIOD,
+        lockstep: bool = True,
+    ):
         self.name, self.role, self.period = name, role, period
         self.pub = session.declare_publisher(keys.heartbeat(name), **put_options("heartbeat", lockstep))
         self.seq = 0

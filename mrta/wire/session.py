@@ -34,8 +34,9 @@ import json
 import os
 import random
 import socket
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import zenoh
 
@@ -69,8 +70,9 @@ def add_zenoh_flags(group, helps: dict[str, str]) -> None:
         group.add_argument(*flags, help=text, **kw)
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser, mode_alias: bool = True,
-                   default_mode: str = DEFAULT_MODE) -> argparse.ArgumentParser:
+def add_zenoh_args(
+    parser: argparse.ArgumentParser, mode_alias: bool = True, default_mode: str = DEFAULT_MODE
+) -> argparse.ArgumentParser:
     """Add --zenoh-mode, --connect/--listen/--config, --secure/--insecure and the scouting switches.
 
     The session mode is `--zenoh-mode` in every command (`--mode` means robust|baseline in `run`,
@@ -79,25 +81,42 @@ def add_zenoh_args(parser: argparse.ArgumentParser, mode_alias: bool = True,
     """
     g = parser.add_argument_group("zenoh")
     names = ("--zenoh-mode", "--mode", "-m") if mode_alias else ("--zenoh-mode",)
-    g.add_argument(*names, dest="zenoh_mode", choices=MODES, default=None, metavar="{peer,client,router}",
-                   help=f"zenoh session mode (default: the --config file's, else {default_mode})")
+    g.add_argument(
+        *names,
+        dest="zenoh_mode",
+        choices=MODES,
+        default=None,
+        metavar="{peer,client,router}",
+        help=f"zenoh session mode (default: the --config file's, else {default_mode})",
+    )
     parser.set_defaults(default_zenoh_mode=default_mode)
-    add_zenoh_flags(g, {
-        "connect": "endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the file's)",
-        "listen": "endpoint to listen on, e.g. tls/0.0.0.0:7447 (repeatable; replaces the file's); "
-                  "plaintext beyond loopback needs --insecure",
-        "config": "zenoh JSON5 config file, the base: mrta's required settings are merged in "
-                  "(a contradiction is an error); its mode and endpoints hold unless a flag gives them",
-        "secure": "the identity DIR/<name>.json5 written by `mrta secure init` (mutual TLS, ACL)",
-        "insecure": "allow a plaintext --listen endpoint reachable from other hosts",
-        "multicast_scouting": "UDP multicast discovery (default: off)",
-        "gossip_scouting": "gossip discovery; needed for peers that meet only via a router (default: off)",
-    })
+    add_zenoh_flags(
+        g,
+        {
+            "connect": "endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; replaces the file's)",
+            "listen": "endpoint to listen on, e.g. tls/0.0.0.0:7447 (repeatable; replaces the file's); "
+            "plaintext beyond loopback needs --insecure",
+            "config": "zenoh JSON5 config file, the base: mrta's required settings are merged in "
+            "(a contradiction is an error); its mode and endpoints hold unless a flag gives them",
+            "secure": "the identity DIR/<name>.json5 written by `mrta secure init` (mutual TLS, ACL)",
+            "insecure": "allow a plaintext --listen endpoint reachable from other hosts",
+            "multicast_scouting": "UDP multicast discovery (default: off)",
+            "gossip_scouting": "gossip discovery; needed for peers that meet only via a router (default: off)",
+        },
+    )
     return parser
 
 
-TX_QUEUE_SIZE = {"control": 2, "real_time": 16, "interactive_high": 16, "interactive_low": 16,
-                 "data_high": 16, "data": 16, "data_low": 16, "background": 16}
+TX_QUEUE_SIZE = {
+    "control": 2,
+    "real_time": 16,
+    "interactive_high": 16,
+    "interactive_low": 16,
+    "data_high": 16,
+    "data": 16,
+    "data_low": 16,
+    "background": 16,
+}
 
 # Transport settings every mrta session gets (required_settings; a config file's own value wins;
 # keys checked against zenoh 1.10.2's DEFAULT_CONFIG). A peer that stops reading (SIGSTOPped, partitioned)
@@ -121,8 +140,7 @@ TRANSPORT = {
 
 
 def _at_least(required: dict) -> Callable[[Any], bool]:
-    return lambda v: isinstance(v, dict) and all(
-        isinstance(v.get(k), int) and v[k] >= n for k, n in required.items())
+    return lambda v: isinstance(v, dict) and all(isinstance(v.get(k), int) and v[k] >= n for k, n in required.items())
 
 
 def required_settings(multicast: bool = False, gossip: bool = False) -> dict[str, tuple[Any, Callable[[Any], bool]]]:
@@ -163,10 +181,17 @@ def _file_sets(conf: zenoh.Config, key: str) -> bool:
     return _get(conf, key) != _default(key)
 
 
-def zenoh_config(mode: str | None = DEFAULT_MODE, connect: Iterable[str] = (),
-                 listen: Iterable[str] = (), config_file: str | None = None,
-                 multicast: bool = False, gossip: bool = False, *, default_mode: str = DEFAULT_MODE,
-                 default_listen: Iterable[str] = ()) -> zenoh.Config:
+def zenoh_config(
+    mode: str | None = DEFAULT_MODE,
+    connect: Iterable[str] = (),
+    listen: Iterable[str] = (),
+    config_file: str | None = None,
+    multicast: bool = False,
+    gossip: bool = False,
+    *,
+    default_mode: str = DEFAULT_MODE,
+    default_listen: Iterable[str] = (),
+) -> zenoh.Config:
     """A zenoh.Config: the file (if any) as the base, mode and endpoints from the arguments, REQUIRED merged in.
 
     `mode` None keeps the file's mode (else `default_mode`); empty endpoint lists keep the file's
@@ -192,10 +217,15 @@ def zenoh_config(mode: str | None = DEFAULT_MODE, connect: Iterable[str] = (),
         conf.insert_json5("listen/endpoints", json.dumps(default_listen))
     for key, (value, satisfies) in required_settings(multicast, gossip).items():
         if config_file and _file_sets(conf, key) and not satisfies(_get(conf, key)):
-            raise ConfigError(f"{where}{key} = {json.dumps(_get(conf, key))} contradicts what mrta requires "
-                              f"({json.dumps(value)}); remove it from the file"
-                              + (" or use the matching --multicast-scouting/--gossip-scouting flag"
-                                 if key.startswith("scouting/") else ""))
+            raise ConfigError(
+                f"{where}{key} = {json.dumps(_get(conf, key))} contradicts what mrta requires "
+                f"({json.dumps(value)}); remove it from the file"
+                + (
+                    " or use the matching --multicast-scouting/--gossip-scouting flag"
+                    if key.startswith("scouting/")
+                    else ""
+                )
+            )
         if not (config_file and _file_sets(conf, key)):
             conf.insert_json5(key, json.dumps(value))
     return conf
@@ -205,8 +235,10 @@ def identity_file(secure_dir: str | Path, name: str) -> Path:
     """DIR/<name>.json5: the zenoh config `mrta secure init` wrote for identity `name`."""
     path = Path(secure_dir) / f"{name}.json5"
     if not path.is_file():
-        raise ConfigError(f"--secure {secure_dir}: no identity {name!r} ({path} does not exist; "
-                          f"`mrta secure init {secure_dir} --scenario ... --extra {name}` makes one)")
+        raise ConfigError(
+            f"--secure {secure_dir}: no identity {name!r} ({path} does not exist; "
+            f"`mrta secure init {secure_dir} --scenario ... --extra {name}` makes one)"
+        )
     return path
 
 
@@ -220,13 +252,20 @@ def config_file_of(args: argparse.Namespace, name: str | None = None) -> str | N
     return args.zenoh_config
 
 
-def config_from_args(args: argparse.Namespace, name: str | None = None, *,
-                     default_listen: Iterable[str] = ()) -> zenoh.Config:
+def config_from_args(
+    args: argparse.Namespace, name: str | None = None, *, default_listen: Iterable[str] = ()
+) -> zenoh.Config:
     """The session config a command's flags ask for (add_zenoh_args), plaintext exposure checked."""
-    conf = zenoh_config(args.zenoh_mode, args.connect, args.listen, config_file_of(args, name),
-                        multicast=args.multicast_scouting, gossip=args.gossip_scouting,
-                        default_mode=getattr(args, "default_zenoh_mode", DEFAULT_MODE),
-                        default_listen=default_listen)
+    conf = zenoh_config(
+        args.zenoh_mode,
+        args.connect,
+        args.listen,
+        config_file_of(args, name),
+        multicast=args.multicast_scouting,
+        gossip=args.gossip_scouting,
+        default_mode=getattr(args, "default_zenoh_mode", DEFAULT_MODE),
+        default_listen=default_listen,
+    )
     check_exposure(listen_endpoints(conf), getattr(args, "insecure", False))
     return conf
 
@@ -262,8 +301,10 @@ def check_exposure(listen: Iterable[str], insecure: bool = False) -> None:
     """Refuse a plaintext listener other hosts can reach unless --insecure says so (ConfigError)."""
     for ep in listen:
         if _host(ep)[0] in PLAINTEXT and not is_loopback(ep) and not insecure:
-            raise ConfigError(f"--listen {ep}: plaintext reachable from other hosts; use --secure DIR "
-                              f"(mutual TLS, `mrta secure init`) or say --insecure to allow it")
+            raise ConfigError(
+                f"--listen {ep}: plaintext reachable from other hosts; use --secure DIR "
+                f"(mutual TLS, `mrta secure init`) or say --insecure to allow it"
+            )
 
 
 # free_tcp_port's ports: below Linux's ephemeral range (32768-60999), where every outgoing connection takes its
@@ -301,8 +342,9 @@ def loopback_endpoint(port: int | None = None) -> str:
     return f"tcp/127.0.0.1:{free_tcp_port() if port is None else port}"
 
 
-def open_router(listen: str | Iterable[str], connect: Iterable[str] = (),
-                gossip: bool = False, config_file: str | None = None) -> zenoh.Session:
+def open_router(
+    listen: str | Iterable[str], connect: Iterable[str] = (), gossip: bool = False, config_file: str | None = None
+) -> zenoh.Session:
     """A zenoh session in router mode: with no zenohd binary, this IS the router.
 
     Close it (or use it in a `with` block) like any session.
@@ -314,8 +356,10 @@ def open_router(listen: str | Iterable[str], connect: Iterable[str] = (),
 # zenoh's runtimes with one worker thread each (zenoh 1.x reads ZENOH_RUNTIME once, at the first session of the
 # process): a process with one session and a few hundred messages a second (an agent) needs no more, and
 # fewer threads hand a message over fewer times: measured at 64 robots, a receiver's CPU per state ~15% lower.
-LEAN_RUNTIME = ("(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), "
-                "rx: (worker_threads: 1), net: (worker_threads: 1))")
+LEAN_RUNTIME = (
+    "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), "
+    "rx: (worker_threads: 1), net: (worker_threads: 1))"
+)
 RUNTIME_ENV = "ZENOH_RUNTIME"
 
 
@@ -353,6 +397,9 @@ _CONGESTION = {"drop": zenoh.CongestionControl.DROP, "block": zenoh.CongestionCo
 def put_options(topic: str, lockstep: bool) -> dict:
     """kwargs for Session.put / Session.declare_publisher for a wire topic (wire.QOS)."""
     q = QOS["lockstep" if lockstep else "realtime"][topic]
-    return dict(congestion_control=_CONGESTION[q.congestion],
-                priority=getattr(zenoh.Priority, q.priority.upper()),
-                express=q.express, encoding=zenoh.Encoding(ENCODING))
+    return dict(
+        congestion_control=_CONGESTION[q.congestion],
+        priority=getattr(zenoh.Priority, q.priority.upper()),
+        express=q.express,
+        encoding=zenoh.Encoding(ENCODING),
+    )

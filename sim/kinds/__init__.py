@@ -1,15 +1,16 @@
 """The robot kinds: `ROBOT_KINDS` maps a kind's name to its model class.
 
 A new kind is one module here (a frozen dataclass implementing
-`sim.kinds.base.RobotModel`, with its class-level declarations) plus one line
+`mrta.sim.kinds.base.RobotModel`, with its class-level declarations) plus one line
 below; the world, the learner, the wire, the scenario parser, plots and the
 Rerun view all read the registry.
 """
+
 from __future__ import annotations
 
-from sim.kinds.base import KindStyle, RobotModel, heading, nominal_step, wrap_angle, wrap_heading
-from sim.kinds.single_integrator import SingleIntegrator
-from sim.kinds.unicycle import Unicycle
+from mrta.sim.kinds.base import KindStyle, RobotModel, heading, nominal_step, wrap_angle, wrap_heading
+from mrta.sim.kinds.single_integrator import SingleIntegrator
+from mrta.sim.kinds.unicycle import Unicycle
 
 ROBOT_KINDS: dict[str, type] = {cls.kind: cls for cls in (Unicycle, SingleIntegrator)}
 
@@ -50,10 +51,29 @@ def make_model(kind: str, params: dict):
     for name, v in params.items():
         if name not in known:
             raise ValueError(f"{name}: not a parameter of a {kind} (it has {', '.join(sorted(known))})")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 < v <= MAX_MODEL_PARAM:
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float))
+            or not math.isfinite(v)
+            or not 0 < v <= MAX_MODEL_PARAM
+        ):
             raise ValueError(f"{name}: must be a number in (0, {MAX_MODEL_PARAM:g}]")
     return cls(**{n: float(v) for n, v in params.items()})
 
 
-__all__ = ["MAX_MODEL_PARAM", "make_model", "model_params", "ROBOT_KINDS", "KindStyle", "RobotModel", "SingleIntegrator", "Unicycle", "ground_kinds", "heading", "nominal_step",
-           "robot_kind", "wrap_angle", "wrap_heading"]
+__all__ = [
+    "MAX_MODEL_PARAM",
+    "make_model",
+    "model_params",
+    "ROBOT_KINDS",
+    "KindStyle",
+    "RobotModel",
+    "SingleIntegrator",
+    "Unicycle",
+    "ground_kinds",
+    "heading",
+    "nominal_step",
+    "robot_kind",
+    "wrap_angle",
+    "wrap_heading",
+]

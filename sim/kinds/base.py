@@ -2,17 +2,19 @@
 helpers that read a kind's declarations (heading, angle wrapping, the nominal Euler step).
 
 A robot kind is one module in sim/kinds/ with one frozen dataclass implementing
-`RobotModel`, registered in `sim.kinds.ROBOT_KINDS`. Everything else (the world,
+`RobotModel`, registered in `mrta.sim.kinds.ROBOT_KINDS`. Everything else (the world,
 the learner's features and labels, the wire's state sizes, scenario parsing,
 plots and the Rerun view) reads the kind's declarations instead of testing its name.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, Sequence, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
-from sim.lazy import np
+from mrta.sim.lazy import np
 
 
 @dataclass(frozen=True)
@@ -91,8 +93,8 @@ class RobotModel(Protocol):
         """The state of a robot whose body is at (x, y) with heading theta (a scenario's start, a ROS pose)."""
         ...
 
-    # Plain floats, no numpy (an agent's simulated body and its own safety filter, sim.dynamics and
-    # sim.robot_filter): x is any sequence of n_state floats, the results are tuples.
+    # Plain floats, no numpy (an agent's simulated body and its own safety filter, mrta.sim.dynamics and
+    # mrta.sim.robot_filter): x is any sequence of n_state floats, the results are tuples.
 
     @classmethod
     def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
@@ -105,7 +107,7 @@ class RobotModel(Protocol):
         ...
 
     def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
-        """One explicit Euler step x + (f(x) + g(x) u) dt (dt in s), heading not wrapped (sim.dynamics.true_step
+        """One explicit Euler step x + (f(x) + g(x) u) dt (dt in s), heading not wrapped (mrta.sim.dynamics.true_step
         wraps it)."""
         ...
 

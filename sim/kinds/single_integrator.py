@@ -1,13 +1,14 @@
 """The paper's "simulated quadcopter": a planar single integrator p' = u, |u| <= u_max element-wise."""
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Sequence
+from typing import ClassVar
 
-from sim.lazy import np
-
-from sim.kinds.base import KindStyle
-from sim.robotarium import OUTPUT_SPEED_MAX, ROBOT_RADIUS
+from mrta.sim.kinds.base import KindStyle
+from mrta.sim.lazy import np
+from mrta.sim.robotarium import OUTPUT_SPEED_MAX, ROBOT_RADIUS
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ class SingleIntegrator:
         """The state at (x, y); theta is ignored (no heading)."""
         return np.array(cls.pose_state(x, y, theta))
 
-    # --- plain floats (sim.kinds.base.RobotModel) ---
+    # --- plain floats (mrta.sim.kinds.base.RobotModel) ---
     @classmethod
     def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
         """(x, y); theta is ignored."""

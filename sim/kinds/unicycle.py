@@ -4,16 +4,17 @@ State [x, y, theta], input [v, omega]. Output point p = [x + l_p cos(theta), y +
 so p' = R(theta) diag(1, l_p) u: the map from u to p' is invertible, which is what
 lets a CBF on p act like one on a single integrator (the Robotarium's si_to_uni).
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Sequence
+from typing import ClassVar
 
-from sim.lazy import np
-
-from sim.kinds.base import KindStyle
-from sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
+from mrta.sim.kinds.base import KindStyle
+from mrta.sim.lazy import np
+from mrta.sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ class Unicycle:
         """The state of a robot whose body (not its look-ahead point) is at (x, y) with heading theta."""
         return np.array(cls.pose_state(x, y, theta))
 
-    # --- plain floats (sim.kinds.base.RobotModel): the same maps as above, with math.cos/sin ---
+    # --- plain floats (mrta.sim.kinds.base.RobotModel): the same maps as above, with math.cos/sin ---
     @classmethod
     def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
         """(x, y, theta)."""

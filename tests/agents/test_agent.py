@@ -2,9 +2,10 @@
 
 The loops are driven directly (a fake publish, commands offered by hand), so
 the lock-step rules and the watchdog are checked without timing luck; one test
-runs `agents.agent.main` in a thread against a loopback router and feeds it
+runs `mrta.agents.agent.main` in a thread against a loopback router and feeds it
 malformed payloads.
 """
+
 from __future__ import annotations
 
 import queue
@@ -16,13 +17,14 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.agent import AgentObservers, CommandInbox, Agent, main as agent_main
-from agents.body import Body, SimBody
+from mrta.agents.agent import Agent, AgentObservers, CommandInbox
+from mrta.agents.agent import main as agent_main
+from mrta.agents.body import Body, SimBody
 from mrta.config import load_scenario
+from mrta.sim.robots import SingleIntegrator, Unicycle
+from mrta.sim.world import DisturbanceRegion, World
 from mrta.wire import Command, DropCounter, Keys, RobotState, encode
 from mrta.wire.session import loopback_endpoint, open_router, zenoh_config
-from sim.robots import SingleIntegrator, Unicycle
-from sim.world import DisturbanceRegion, World
 
 # s a test waits for the agent before it fails: a hang guard (ms quiet, seconds at load 14), never a speed bound
 HANG_GUARD = 30.0
@@ -46,6 +48,7 @@ class _Sample:
 
 
 # --- SimBody -------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("model,x0", [(Unicycle(), [0.1, 0.2, 3.0]), (SingleIntegrator(), [-0.5, 0.3])])
 def test_simbody_moves_exactly_like_the_world(model, x0):
@@ -82,9 +85,11 @@ def test_simbody_is_a_body_and_refuses_bad_input():
 
 # --- the command inbox -----------------------------------------------------------------------
 
+
 def _alive(box, instance=INST, name="allocator", gone=False):
-    box.on_allocator_alive(_Sample(b"", Keys().alive("allocator", name, instance),
-                                   kind="SampleKind.DELETE" if gone else "SampleKind.PUT"))
+    box.on_allocator_alive(
+        _Sample(b"", Keys().alive("allocator", name, instance), kind="SampleKind.DELETE" if gone else "SampleKind.PUT")
+    )
 
 
 def _box(window=0.1):
@@ -113,11 +118,28 @@ def test_inbox_applies_only_commands_answering_its_own_fresh_states():
     box.on_command(_Sample(encode(_cmd(0, seq=9, answers=8)), key))  # the same state answered twice: the first wins
     assert box.take(0.0) is None and box.stale == 4
     # malformed payloads of every sort: counted, dropped, never a command
-    for junk in (b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 2, "type": "command"}),
-                 msgpack.packb({"v": 2, "type": "command", "robot": "r1", "step": 1, "u": [float("nan"), 0.0],
-                                "instance": INST, "seq": 10, "answers": 8, "issued_at": 0.0}),
-                 encode(RobotState("r1", 0, 0, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])),
-                 b"x" * (2 << 20), encode(_cmd(0, robot="r2", answers=8))):
+    for junk in (
+        b"",
+        b"\xc1",
+        msgpack.packb([1, 2]),
+        msgpack.packb({"v": 2, "type": "command"}),
+        msgpack.packb(
+            {
+                "v": 2,
+                "type": "command",
+                "robot": "r1",
+                "step": 1,
+                "u": [float("nan"), 0.0],
+                "instance": INST,
+                "seq": 10,
+                "answers": 8,
+                "issued_at": 0.0,
+            }
+        ),
+        encode(RobotState("r1", 0, 0, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])),
+        b"x" * (2 << 20),
+        encode(_cmd(0, robot="r2", answers=8)),
+    ):
         box.on_command(_Sample(junk, key))
     box.on_command(_Sample(b"", key, kind="SampleKind.DELETE"))
     assert box.take(0.0) is None and box.received == 2
@@ -162,8 +184,11 @@ def test_inbox_lets_go_of_a_silent_instance_after_the_window():
 
 def test_observers_see_each_state_put_each_command_received_and_the_allocator_going():
     states, cmds, gone = [], [], []
-    obs = AgentObservers(state=[lambda m, t: states.append((m.step, t))], command=[lambda m, t: cmds.append((m.seq, t))],
-                         allocator_gone=[lambda: gone.append(1), lambda: 1 / 0])  # a failing observer is harmless
+    obs = AgentObservers(
+        state=[lambda m, t: states.append((m.step, t))],
+        command=[lambda m, t: cmds.append((m.seq, t))],
+        allocator_gone=[lambda: gone.append(1), lambda: 1 / 0],
+    )  # a failing observer is harmless
     box = CommandInbox("r1", DropCounter(), obs)
     _alive(box)
     sent: list = []
@@ -184,13 +209,23 @@ def test_observers_see_each_state_put_each_command_received_and_the_allocator_go
 
 # --- the agent's loops -----------------------------------------------------------------------
 
+
 def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0), realtime=False):
     model = model or Unicycle()
     sent: list = []
     box = CommandInbox("r1", DropCounter())
     _alive(box)
-    ag = Agent("r1", SimBody(model, x0), DT, box, sent.append, watchdog=watchdog, republish=republish,
-               realtime=realtime, seq0=100)
+    ag = Agent(
+        "r1",
+        SimBody(model, x0),
+        DT,
+        box,
+        sent.append,
+        watchdog=watchdog,
+        republish=republish,
+        realtime=realtime,
+        seq0=100,
+    )
     return ag, box, sent
 
 
@@ -302,6 +337,7 @@ def test_realtime_exit_stats_time_the_stops_resumes_and_stale_commands_applied()
 
 # --- one agent over zenoh ---------------------------------------------------------------------
 
+
 def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
     ep = loopback_endpoint()
     keys = Keys("t-agent")
@@ -312,9 +348,20 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
     drops = DropCounter()
     with open_router(ep), zenoh.open(zenoh_config("client", [ep])) as s:
         s.declare_subscriber(keys.state("r1"), lambda smp: states.put(smp.payload.to_bytes()))
-        th = threading.Thread(target=agent_main, kwargs=dict(
-            conf=zenoh_config("client", [ep]), robot_id="r1", body=body, dt=DT, team="t-agent",
-            republish=0.05, stop=stop, ready=lambda _: ready.set(), drops=drops))
+        th = threading.Thread(
+            target=agent_main,
+            kwargs=dict(
+                conf=zenoh_config("client", [ep]),
+                robot_id="r1",
+                body=body,
+                dt=DT,
+                team="t-agent",
+                republish=0.05,
+                stop=stop,
+                ready=lambda _: ready.set(),
+                drops=drops,
+            ),
+        )
         th.start()
         try:
             assert ready.wait(HANG_GUARD)
@@ -327,10 +374,26 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
             assert first.step == 0 and first.x == (0.5, 0.0, 0.0)
             pub = s.declare_publisher(keys.cmd("r1"))
             token = s.liveliness().declare_token(keys.alive("allocator", "allocator", INST))
-            junk = [b"", b"\x00garbage", msgpack.packb({"v": 2}), encode(_cmd(0, seq=0, robot="r2")),
-                    msgpack.packb({"v": 2, "type": "command", "robot": "r1", "step": 0, "u": [1e309, 0.0],
-                                   "instance": INST, "seq": 1, "answers": first.seq, "issued_at": 0.0}),
-                    encode(_cmd(0, seq=0, answers=first.seq))[:-3].replace(b"\xa1v\x02", b"\xa1v\x01")]
+            junk = [
+                b"",
+                b"\x00garbage",
+                msgpack.packb({"v": 2}),
+                encode(_cmd(0, seq=0, robot="r2")),
+                msgpack.packb(
+                    {
+                        "v": 2,
+                        "type": "command",
+                        "robot": "r1",
+                        "step": 0,
+                        "u": [1e309, 0.0],
+                        "instance": INST,
+                        "seq": 1,
+                        "answers": first.seq,
+                        "issued_at": 0.0,
+                    }
+                ),
+                encode(_cmd(0, seq=0, answers=first.seq))[:-3].replace(b"\xa1v\x02", b"\xa1v\x01"),
+            ]
             for j in junk:
                 pub.put(j)
             s.put(keys.cmd("r2"), encode(_cmd(0, seq=2, robot="r2")))  # someone else's command
@@ -356,6 +419,7 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
 
 
 # --- real time: the command filtered ahead of its tick ----------------------------------------
+
 
 class _CountingGuard:
     """A guard that halves the input and notes the states it filtered at (as agents/guard.py's RobotGuard is called)."""
@@ -384,8 +448,18 @@ def _rt_agent(body=None):
     sent: list = []
     box = CommandInbox("r1", DropCounter(), clock=lambda: clock[0])
     _alive(box)
-    ag = Agent("r1", body or SimBody(Unicycle(), (0.0, 0.0, 0.0)), DT, box, sent.append, watchdog=0.1,
-               realtime=True, guard=guard, seq0=100, clock=lambda: clock[0])
+    ag = Agent(
+        "r1",
+        body or SimBody(Unicycle(), (0.0, 0.0, 0.0)),
+        DT,
+        box,
+        sent.append,
+        watchdog=0.1,
+        realtime=True,
+        guard=guard,
+        seq0=100,
+        clock=lambda: clock[0],
+    )
     ag.publish(0.0)
     return ag, box, guard, sent, clock
 
@@ -467,7 +541,7 @@ class _Waits:
 def _between_ticks(monkeypatch, held=None, arrives=None, tick=50.0 + DT, guarded=True):
     """One wait of the real-time loop from 50.0 to its tick (prepare half a period before it); `held`: a command
     accepted before; `arrives`: (time, command) offered meanwhile. (loop wake-ups, states the guard filtered at)"""
-    import agents.agent as agent_mod
+    import mrta.agents.agent as agent_mod
 
     ag, box, guard, sent, clock = _rt_agent()
     if not guarded:
@@ -516,8 +590,9 @@ def test_a_command_arriving_after_the_prepare_time_is_filtered_as_it_arrives(mon
 
 
 def test_without_a_guard_the_loop_sleeps_to_its_tick_whatever_arrives(monkeypatch):
-    wakes, filtered, calls = _between_ticks(monkeypatch, arrives=(50.005, _cmd(-1, (0.2, 0.4), answers=100)),
-                                            guarded=False)
+    wakes, filtered, calls = _between_ticks(
+        monkeypatch, arrives=(50.005, _cmd(-1, (0.2, 0.4), answers=100)), guarded=False
+    )
     assert wakes == [("sleep", pytest.approx(50.0 + DT))] and calls == []
 
 

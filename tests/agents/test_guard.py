@@ -5,13 +5,14 @@ A 32-robot team moves by its true dynamics under random commands at full speed (
 clock, a state from every robot every period into a fake ring); robot 0's guard filters hostile and ordinary
 commands. A second guard on the same states decodes every one of them.
 """
+
 from __future__ import annotations
 
 import math
 import random
 
-from agents.body import SimBody
-from agents.guard import PAIR_RADIUS, PDOT_CAP, RobotGuard
+from mrta.agents.body import SimBody
+from mrta.agents.guard import PAIR_RADIUS, PDOT_CAP, RobotGuard
 from mrta.config import load_scenario
 from mrta.wire import Keys, RobotState, encode
 
@@ -83,12 +84,16 @@ def test_only_the_newest_state_per_key_is_decoded_and_only_when_filtering():
     keys, clock = Keys("default"), Clock()
     g = _guard(sc.robot_ids[0], sc, clock, keys)
     other = sc.robots[1]
-    from sim.kinds import ROBOT_KINDS
+    from mrta.sim.kinds import ROBOT_KINDS
 
     x = ROBOT_KINDS[other.kind].pose_state(other.x, other.y, other.theta)
     for seq in range(1, 11):  # ten states of one robot queued between two polls
-        g._sub.items.append(Sample(keys.state(other.id), encode(
-            RobotState(other.id, -1, seq, 0.0, other.kind, x, (0.0,) * len(x), (0.0, 0.0)))))
+        g._sub.items.append(
+            Sample(
+                keys.state(other.id),
+                encode(RobotState(other.id, -1, seq, 0.0, other.kind, x, (0.0,) * len(x), (0.0, 0.0))),
+            )
+        )
     g.drain()  # a period without a command: emptied, nothing decoded
     assert g.decoded == 0 and not g._sub.items
     g.poll()
@@ -98,7 +103,7 @@ def test_only_the_newest_state_per_key_is_decoded_and_only_when_filtering():
 def _pair_case(rng, g, d, kinds):
     """An own state and command, a few near robots, and one more robot at output-point distance d whose
     velocity is at the cap pointing anywhere (towards this robot among them)."""
-    from sim.kinds import ROBOT_KINDS
+    from mrta.sim.kinds import ROBOT_KINDS
 
     m = g.model
     lim = m.input_limits
@@ -148,7 +153,7 @@ def test_a_neighbours_velocity_is_believed_up_to_the_cap():
     clock = Clock()
     g = RobotGuard(sc.robot_ids[0], sc, realtime=True, clock=clock)
     other = sc.robots[1]
-    from sim.kinds import ROBOT_KINDS
+    from mrta.sim.kinds import ROBOT_KINDS
 
     m = ROBOT_KINDS[other.kind]()
     x = m.pose_state(other.x, other.y, other.theta)
@@ -156,7 +161,7 @@ def test_a_neighbours_velocity_is_believed_up_to_the_cap():
     slow = (0.03, -0.04) + (0.0,) * (len(x) - 2)
     for seq, xdot in ((1, slow), (2, fast)):
         assert g.offer(RobotState(other.id, -1, seq, 0.0, other.kind, x, xdot, (0.0, 0.0)), clock.t)
-        (_, _, v), = g.neighbours(clock.t)
+        ((_, _, v),) = g.neighbours(clock.t)
         if xdot is slow:
             assert v == m.point_velocity(x, slow)
         else:

@@ -8,6 +8,7 @@ the list. No allocator commands it there, so a second test drives the same code 
 interpreter: the scenario loaded, the body stepped, commands through the safety filter
 (corrected ones among them) with other robots' states decoded off the wire.
 """
+
 from __future__ import annotations
 
 import os
@@ -26,42 +27,58 @@ AVOIDED = ("_hashlib", "email")
 
 
 def imported_modules(stderr: str) -> set:
-    """Top-level package names of the `import time: ... | module` lines of -X importtime."""
+    """Top-level package names of the `import time: ... | module` lines of -X importtime (mrta's by subpackage)."""
     names = set()
     for line in stderr.splitlines():
         if line.startswith("import time:") and "|" in line:
             name = line.rsplit("|", 1)[1].strip()
             if name and name != "package":
-                names.add(name.split(".")[0])
+                parts = name.split(".")
+                names.add(".".join(parts[:2]) if parts[0] == "mrta" else parts[0])
     return names
 
 
 def test_agent_process_imports_no_heavy_package(router, child_env):
     endpoint, _ = router
-    argv = [sys.executable, "-X", "importtime", "-m", "mrta.cli", "agent", "--id", "r1", "--scenario", "exp1",
-            "--realtime", "--connect", endpoint]
+    argv = [
+        sys.executable,
+        "-X",
+        "importtime",
+        "-m",
+        "mrta.cli",
+        "agent",
+        "--id",
+        "r1",
+        "--scenario",
+        "exp1",
+        "--realtime",
+        "--connect",
+        endpoint,
+    ]
     agent = Child("agent", argv, child_env, echo=False, stderr=KEEP, grace=5.0)
     try:
         agent.wait_ready(60.0)
         time.sleep(1.0)  # its loop runs: states published, body stepped
         assert agent.running, agent.stderr[-2000:]
-        threads = sorted(Path(f"/proc/{agent.proc.pid}/task/{t}/comm").read_text().strip()
-                         for t in os.listdir(f"/proc/{agent.proc.pid}/task"))
+        threads = sorted(
+            Path(f"/proc/{agent.proc.pid}/task/{t}/comm").read_text().strip()
+            for t in os.listdir(f"/proc/{agent.proc.pid}/task")
+        )
         assert "rx-0" in threads and "rx-1" not in threads, threads  # one rx worker (lean_runtime; zenoh's is 2)
     finally:
         agent.stop(signal.SIGINT)
     names = imported_modules(agent.stderr)
-    assert {"zenoh", "msgpack", "agents", "sim"} <= names, sorted(names)  # the list is really the agent's
+    assert {"zenoh", "msgpack", "mrta.agents", "mrta.sim"} <= names, sorted(names)  # the list is really the agent's
     assert not names & set(HEAVY + AVOIDED), f"an agent imported {sorted(names & set(HEAVY + AVOIDED))}"
 
 
 DRIVE = """
 import sys
-from agents.bodies import make_body
-from agents.guard import RobotGuard
+from mrta.agents.bodies import make_body
+from mrta.agents.guard import RobotGuard
 from mrta.config import load_scenario
 from mrta.wire import RobotState
-from sim.kinds import ROBOT_KINDS
+from mrta.sim.kinds import ROBOT_KINDS
 
 sc = load_scenario("exp2")
 (me, _), (other, kind) = [(r.id, r.kind) for r in sc.robots[:2]]
@@ -72,7 +89,8 @@ state = ROBOT_KINDS[kind].pose_state(x[0] + 0.15, x[1], 0.0)  # just ahead of it
 guard.offer(RobotState(other, -1, 1, 0.0, kind, state, (0.0,) * len(state), (0.0, 0.0)))
 for k in range(60):
     body.apply(guard((10.0, 0.0), body.state()), sc.dt)  # far beyond the box, at the other robot
-print(guard.corrected, " ".join(sorted({m.split(".")[0] for m in sys.modules})))
+print(guard.corrected, " ".join(sorted({".".join(m.split(".")[:2]) if m.startswith("mrta.") else m.split(".")[0]
+                                       for m in sys.modules})))
 """
 
 
@@ -81,5 +99,5 @@ def test_the_agents_body_and_safety_filter_run_without_numpy(child_env):
     assert out.returncode == 0, out.stderr[-2000:]
     corrected, *names = out.stdout.split()
     assert int(corrected) == 60  # every command was corrected: the filter's QP really ran
-    assert {"agents", "sim", "allocator", "mrta"} <= set(names), names
+    assert {"mrta.agents", "mrta.sim", "mrta.allocator", "mrta"} <= set(names), names
     assert not set(names) & set(HEAVY + AVOIDED), names

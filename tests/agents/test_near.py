@@ -3,6 +3,7 @@ cells near its output point, which hold every robot that can matter to its filte
 takes effect; it re-subscribes as it moves; a state on a cell key passes the same checks as on a state key; and a
 flood on one cell's key evicts no state of another cell (it did, and does in lock-step, in the one ring).
 """
+
 from __future__ import annotations
 
 import math
@@ -14,12 +15,12 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.cells import CELL, cell_of, cells_within
-from agents.guard import HOP, PDOT_CAP, RING, SETUP, RobotGuard
+from mrta.agents.cells import CELL, cell_of, cells_within
+from mrta.agents.guard import HOP, PDOT_CAP, RING, SETUP, RobotGuard
 from mrta.config import load_scenario
+from mrta.sim.kinds import ROBOT_KINDS
 from mrta.wire import Keys, RobotState, encode
 from mrta.wire.session import zenoh_config
-from sim.kinds import ROBOT_KINDS
 
 TEAM = load_scenario("team64")
 GUARDS = {rid: RobotGuard(rid, TEAM, realtime=True) for rid in ("r1", "r2")}
@@ -32,7 +33,8 @@ coord = st.floats(-2.0, 2.0, allow_nan=False)
 @settings(max_examples=400, deadline=None)
 @given(coord, coord, st.floats(0.0, 1.0), coord, coord, st.booleans())
 def test_the_cells_within_a_radius_hold_every_point_within_it_and_only_cells_that_meet_the_disc(
-        cx, cy, r, qx, qy, boxed):
+    cx, cy, r, qx, qy, boxed
+):
     box = (-1.0, 0.9, -0.5, 0.6) if boxed else None
     cells = cells_within((cx, cy), r, box=box)
     inside = box is None or (box[0] <= qx <= box[1] and box[2] <= qy <= box[3])
@@ -47,11 +49,19 @@ def test_the_cells_within_a_radius_hold_every_point_within_it_and_only_cells_tha
 
 @pytest.mark.parametrize("rid", ["r1", "r2"])  # a unicycle, a quadcopter
 @settings(max_examples=300, deadline=None)
-@given(cx=st.floats(-1.8, 1.8), cy=st.floats(-1.2, 1.2), a=st.floats(0, 2 * math.pi), s=st.floats(0, 1),
-       b=st.floats(0, 2 * math.pi), t=st.floats(0, 1), kind=st.sampled_from(sorted(ROBOT_KINDS)),
-       heading=st.floats(-math.pi, math.pi))
+@given(
+    cx=st.floats(-1.8, 1.8),
+    cy=st.floats(-1.2, 1.2),
+    a=st.floats(0, 2 * math.pi),
+    s=st.floats(0, 1),
+    b=st.floats(0, 2 * math.pi),
+    t=st.floats(0, 1),
+    kind=st.sampled_from(sorted(ROBOT_KINDS)),
+    heading=st.floats(-math.pi, math.pi),
+)
 def test_the_guards_cells_hold_every_robot_that_can_matter_until_its_next_subscription_takes_effect(
-        rid, cx, cy, a, s, b, t, kind, heading):
+    rid, cx, cy, a, s, b, t, kind, heading
+):
     g = GUARDS[rid]
     fastest = max(g.speed.values())
     # before its next subscription takes effect the robot's point is at most HOP (then it re-subscribes) plus
@@ -163,7 +173,9 @@ def test_the_guard_re_subscribes_after_a_hop_and_keeps_the_cells_it_left_for_the
     x5 = (0.30, 0.10)
     g.put_near(_pose("unicycle", *x5), b"s5")
     assert ("unpublish", KEYS.near("r1", (0, 0))) in session.log and ("publish", KEYS.near("r1", (1, 0))) in session.log
-    assert session.puts[-1] == (KEYS.near("r1", (1, 0)), b"s5") and set(g._cells) == cells_within(x5, g.near_radius, box=g.near_box)
+    assert session.puts[-1] == (KEYS.near("r1", (1, 0)), b"s5") and set(g._cells) == cells_within(
+        x5, g.near_radius, box=g.near_box
+    )
 
 
 def test_a_lockstep_guard_hears_every_state_key_and_puts_no_copy():
@@ -200,7 +212,8 @@ def test_a_state_on_a_cell_key_passes_the_state_keys_checks_and_must_lie_in_its_
         Sample(KEYS.near("r5", (0, 0)), encode(_state("r5", 1, 0.6, 0.1))),  # its point is in cell (2, 0)
     ]
     session.subs[KEYS.near_cell((-1, 0))].items.append(
-        Sample(KEYS.near("r6", (-1, 0)), encode(_state("r6", 1, -0.1, 0.1))))  # good, another cell
+        Sample(KEYS.near("r6", (-1, 0)), encode(_state("r6", 1, -0.1, 0.1)))
+    )  # good, another cell
     g.poll()
     assert set(g.others) == {"r2", "r6"} and g.received == 5 and g.decoded == 4
     assert g.drops.snapshot() == {("state", "spoofed"): 1, ("state", "bad_key"): 1}

@@ -5,6 +5,7 @@ the first step whose deadline it makes, at that step's grid point or on arrival 
 simulated time, the agent's loop as agents/agent.py runs it: tick, publish, hear the newest applied
 command, schedule the next tick.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from agents.phase import PHASE_LEAD, PHASE_MAX_SHIFT, PhaseAligner
-from allocator.node.defaults import EVENT_DEADLINE
+from mrta.agents.phase import PHASE_LEAD, PHASE_MAX_SHIFT, PhaseAligner
+from mrta.allocator.node.defaults import EVENT_DEADLINE
 
 DT = 0.033
 DEADLINE = EVENT_DEADLINE * DT

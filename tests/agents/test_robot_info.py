@@ -1,13 +1,14 @@
 """A robot's body declares its model (kind and limits); the agent announces it (RobotInfo) and the allocator
 plans with it, within bounds: the kind must be the scenario's, every value a number in (0, 10]."""
+
 from __future__ import annotations
 
 import pytest
 
-from allocator.node.inbox import TeamInbox
+from mrta.allocator.node.inbox import TeamInbox
 from mrta.config import load_scenario
+from mrta.sim.kinds import Unicycle, make_model, model_params
 from mrta.wire import OUT_OF_RANGE, DropCounter, Keys, RobotInfo, WireError, check_key, decode, encode
-from sim.kinds import Unicycle, make_model, model_params
 
 SC = load_scenario("exp2")  # "ground" a unicycle, "quad_top" and "quad_bottom" single integrators
 KEYS = Keys("default")
@@ -31,8 +32,9 @@ def test_a_model_round_trips_through_its_parameters_and_the_wire():
     assert KEYS.for_message(msg) == "mrta/default/robot/ground/info"
 
 
-@pytest.mark.parametrize("params", [{"speed": 1.0}, {"v_max": 0.0}, {"v_max": 11.0}, {"omega_max": -1.0},
-                                    {"l_p": float("inf")}])
+@pytest.mark.parametrize(
+    "params", [{"speed": 1.0}, {"v_max": 0.0}, {"v_max": 11.0}, {"omega_max": -1.0}, {"l_p": float("inf")}]
+)
 def test_implausible_or_unknown_parameters_are_refused(params):
     with pytest.raises(WireError) as err:
         _info("ground", "unicycle", **params)
@@ -48,8 +50,12 @@ def test_the_allocator_plans_with_the_announced_model_and_refuses_the_wrong_kind
     inbox.on_info(_Sample(KEYS.info("ground"), encode(_info("ground", "unicycle", v_max=0.22, omega_max=2.84))))
     assert inbox.models["ground"] == Unicycle(v_max=0.22, omega_max=2.84)
     before = dict(inbox.models)
-    inbox.on_info(_Sample(KEYS.info("quad_top"), encode(_info("quad_top", "unicycle", v_max=0.3))))  # q1 is a single integrator
-    inbox.on_info(_Sample(KEYS.info("ground"), encode(_info("quad_top", "single_integrator", speed_max=0.3))))  # spoofed: not its key
+    inbox.on_info(
+        _Sample(KEYS.info("quad_top"), encode(_info("quad_top", "unicycle", v_max=0.3)))
+    )  # q1 is a single integrator
+    inbox.on_info(
+        _Sample(KEYS.info("ground"), encode(_info("quad_top", "single_integrator", speed_max=0.3)))
+    )  # spoofed: not its key
     inbox.on_info(_Sample(KEYS.info("zz"), encode(_info("zz", "unicycle", v_max=0.3))))  # not in the scenario
     inbox.on_info(_Sample(KEYS.info("ground"), b"\x00garbage"))
     assert inbox.models == before

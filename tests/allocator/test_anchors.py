@@ -1,4 +1,5 @@
 """The benchmark anchors (Gurobi, SCIP) against enumeration, and the benchmark end to end."""
+
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -6,10 +7,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mrta.bench import anchors, solver as bench
-from allocator.enumerate import solve_by_enumeration
-from allocator.instances import random_problem, random_team, team_problem
-from allocator.problem import Params
+from mrta.allocator.enumerate import solve_by_enumeration
+from mrta.allocator.instances import random_problem, random_team, team_problem
+from mrta.allocator.problem import Params
+from mrta.bench import anchors
+from mrta.bench import solver as bench
 
 TINY = [(2, 2, 0), (2, 3, 1), (3, 2, 2), (3, 3, 3), (3, 3, 4)]  # (N, M, seed)
 # A well-scaled big-M (delta_max 30, top-task slack cap 3 > every r here): at
@@ -73,9 +75,19 @@ def test_available_reports_both():
 
 
 def test_run_benchmark_tiny_end_to_end(tmp_path, capsys):
-    result = bench.run_benchmark(sizes=[(2, 2), (3, 3)], n_instances=2, seed=1, sequence_steps=6,
-                                 sequence_teams=[(3, 2)], time_limit=10.0, scip_cap=1, scip_budget_s=10.0,
-                                 anchor_every=3, scip_every=5, log=lambda s: None)
+    result = bench.run_benchmark(
+        sizes=[(2, 2), (3, 3)],
+        n_instances=2,
+        seed=1,
+        sequence_steps=6,
+        sequence_teams=[(3, 2)],
+        time_limit=10.0,
+        scip_cap=1,
+        scip_budget_s=10.0,
+        anchor_every=3,
+        scip_every=5,
+        log=lambda s: None,
+    )
     assert result["our_bugs"] == []
     labels = [sm["size"] for sm in result["summaries"]]
     assert labels == ["2x2", "3x3", "seq 3x2"]
@@ -92,8 +104,9 @@ def test_run_benchmark_tiny_end_to_end(tmp_path, capsys):
 def test_missing_anchors_are_skipped_with_a_note(monkeypatch):
     monkeypatch.setattr(anchors, "available", lambda: {"gurobi": False, "scip": False})
     lines = []
-    result = bench.run_benchmark(sizes=[(2, 2)], n_instances=2, seed=0, sequence_steps=3,
-                                 sequence_teams=[(2, 2)], log=lines.append)
+    result = bench.run_benchmark(
+        sizes=[(2, 2)], n_instances=2, seed=0, sequence_steps=3, sequence_teams=[(2, 2)], log=lines.append
+    )
     assert result["our_bugs"] == [] and result["use"] == {"gurobi": False, "scip": False}
     assert any("gurobi not installed" in x for x in lines) and any("scip not installed" in x for x in lines)
     assert "not inst." in bench.report(result)
@@ -104,8 +117,16 @@ def test_main_quick_config_returns_zero(tmp_path, monkeypatch, capsys):
     real = bench.run_benchmark
 
     def tiny(**kw):
-        kw.update(sizes=[(2, 2)], sequence_steps=4, sequence_teams=[(2, 2)], time_limit=10.0,
-                  scip_cap=1, scip_budget_s=10.0, anchor_every=2, scip_every=4)
+        kw.update(
+            sizes=[(2, 2)],
+            sequence_steps=4,
+            sequence_teams=[(2, 2)],
+            time_limit=10.0,
+            scip_cap=1,
+            scip_budget_s=10.0,
+            anchor_every=2,
+            scip_every=4,
+        )
         return real(**kw)
 
     monkeypatch.setattr(bench, "run_benchmark", tiny)
@@ -150,14 +171,16 @@ def test_engines_disagreeing_is_reported_loudly(monkeypatch, capsys):
         return sol
 
     monkeypatch.setattr(bench.miqp, "solve", skewed)
-    result = bench.run_benchmark(sizes=[(2, 2)], n_instances=1, seed=0, sequence_steps=0, use_anchors=(),
-                                 log=lambda s: None)
+    result = bench.run_benchmark(
+        sizes=[(2, 2)], n_instances=1, seed=0, sequence_steps=0, use_anchors=(), log=lambda s: None
+    )
     assert any("engines disagree" in b["message"] for b in result["our_bugs"])
 
 
 def test_report_prints_the_issue_targets_and_the_engine_line():
-    result = bench.run_benchmark(sizes=[(10, 5)], n_instances=2, seed=0, sequence_steps=0, use_anchors=(),
-                                 log=lambda s: None)
+    result = bench.run_benchmark(
+        sizes=[(10, 5)], n_instances=2, seed=0, sequence_steps=0, use_anchors=(), log=lambda s: None
+    )
     text = bench.report(result)
     assert "median <= 1 ms at 10x5" in text and "median <= 20 ms at 100x10: not measured" in text
     assert ">= 30x faster than gurobi" in text

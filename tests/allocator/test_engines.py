@@ -1,15 +1,16 @@
 """The two QP engines of the exact search (native active-set vs PIQP): the same answers, pair by pair
 and instance by instance, including infeasible rows and zero specializations."""
+
 import numpy as np
 import pytest
 
-from allocator.instances import adversarial_problem as random_instance
-from allocator.instances import random_problem, with_switching
-from allocator.miqp import solve
-from allocator.pair_costs import ENGINES, PairCosts
-from allocator.pair_qp import solve_pairs
-from allocator.problem import Params, Problem
-from allocator.robot_qp import solve_robot_qp
+from mrta.allocator.instances import adversarial_problem as random_instance
+from mrta.allocator.instances import random_problem, with_switching
+from mrta.allocator.miqp import solve
+from mrta.allocator.pair_costs import ENGINES, PairCosts
+from mrta.allocator.pair_qp import solve_pairs
+from mrta.allocator.problem import Params, Problem
+from mrta.allocator.robot_qp import solve_robot_qp
 
 SAME = 1e-8  # relative to max(1, |objective|), as the search's gap is measured
 
@@ -17,8 +18,9 @@ SAME = 1e-8  # relative to max(1, |objective|), as the search's gap is measured
 def all_pairs(problem, max_iter=10):
     N, M = problem.n_robots, problem.n_tasks
     rows, cols = np.repeat(np.arange(N), M), np.tile(np.arange(M), N)
-    batch = solve_pairs(problem.Lg[rows], problem.r[rows], problem.s[rows], problem.u_max[rows], cols,
-                        problem.params, max_iter=max_iter)
+    batch = solve_pairs(
+        problem.Lg[rows], problem.r[rows], problem.s[rows], problem.u_max[rows], cols, problem.params, max_iter=max_iter
+    )
     return rows, cols, batch
 
 
@@ -33,8 +35,9 @@ def edge_cases(rng, problem):
         s[0] = 0.0
     elif kind == 2:
         r[-1, -1] = 1e3 * (1.0 + problem.params.delta_max)  # infeasible for every top task
-    return Problem.build(problem.Lg, r, s, problem.u_max, problem.pi_star, problem.T, problem.params,
-                         prev_top=problem.prev_top)
+    return Problem.build(
+        problem.Lg, r, s, problem.u_max, problem.pi_star, problem.T, problem.params, prev_top=problem.prev_top
+    )
 
 
 @pytest.mark.parametrize("kind", ["paper", "adversarial"])
@@ -77,8 +80,9 @@ def test_dual_lower_bounds_are_valid_even_after_one_step():
 def test_jointly_infeasible_pair_is_never_certified_and_piqp_settles_it():
     # each row alone is meetable, but u_0 >= 0.15 and u_0 <= -0.15 together are not (delta_max 0.01)
     params = Params(kappa=10.0, delta_max=0.01)
-    problem = Problem.build([[[1.0, 0.0], [-1.0, 0.0]]], [[0.15, 0.15]], [[1.0, 1.0]], [[0.2, 0.2]], [0.5, 0.5],
-                            params=params)
+    problem = Problem.build(
+        [[[1.0, 0.0], [-1.0, 0.0]]], [[0.15, 0.15]], [[1.0, 1.0]], [[0.2, 0.2]], [0.5, 0.5], params=params
+    )
     _, _, batch = all_pairs(problem)
     assert not batch.certified.any()
     costs = PairCosts(problem, "native")
@@ -100,8 +104,11 @@ def test_engines_agree_on_the_optimum(kind):
         assert native.status == piqp.status, k
         assert native.infeasible_robots == piqp.infeasible_robots
         if np.isfinite(piqp.objective):
-            assert abs(native.objective - piqp.objective) <= SAME * max(1.0, abs(piqp.objective)), \
-                (k, native.objective, piqp.objective)
+            assert abs(native.objective - piqp.objective) <= SAME * max(1.0, abs(piqp.objective)), (
+                k,
+                native.objective,
+                piqp.objective,
+            )
 
 
 def test_engines_agree_at_the_benchmark_sizes():
@@ -128,11 +135,18 @@ def test_pairs_by_robot_rows_equal_pairs_by_gathered_rows_and_bad_indices_are_re
     rows, cols, gathered = all_pairs(problem)
     by_rows = solve_pairs(problem.Lg, problem.r, problem.s, problem.u_max, cols, problem.params, rows=rows)
     assert np.array_equal(by_rows.certified, gathered.certified) and by_rows.iterations == gathered.iterations
-    for a, b in ((by_rows.cost, gathered.cost), (by_rows.lower, gathered.lower), (by_rows.u, gathered.u),
-                 (by_rows.delta, gathered.delta)):
+    for a, b in (
+        (by_rows.cost, gathered.cost),
+        (by_rows.lower, gathered.lower),
+        (by_rows.u, gathered.u),
+        (by_rows.delta, gathered.delta),
+    ):
         assert np.array_equal(a, b)
-    for bad_rows, bad_cols in ((np.array([7]), np.array([0])), (np.array([0]), np.array([4])),
-                               (np.array([-1]), np.array([0]))):
+    for bad_rows, bad_cols in (
+        (np.array([7]), np.array([0])),
+        (np.array([0]), np.array([4])),
+        (np.array([-1]), np.array([0])),
+    ):
         with pytest.raises(ValueError, match="pairs"):
             solve_pairs(problem.Lg, problem.r, problem.s, problem.u_max, bad_cols, problem.params, rows=bad_rows)
 
@@ -145,9 +159,10 @@ def test_a_task_row_equal_to_another_joins_it_and_the_pair_is_still_certified():
         N, M = int(rng.integers(1, 8)), int(rng.integers(2, 6))
         base = random_problem(rng, N, M)
         j = int(rng.integers(M))
-        twice = lambda a: np.concatenate([a, a[:, j:j + 1]], axis=1)  # noqa: E731
-        problem = Problem.build(twice(base.Lg), twice(base.r), twice(base.s), base.u_max, np.ones(M + 1) / (M + 1),
-                                params=base.params)
+        twice = lambda a, j=j: np.concatenate([a, a[:, j : j + 1]], axis=1)
+        problem = Problem.build(
+            twice(base.Lg), twice(base.r), twice(base.s), base.u_max, np.ones(M + 1) / (M + 1), params=base.params
+        )
         rows, cols, batch = all_pairs(problem, max_iter=20)
         for k, (i, m) in enumerate(zip(rows, cols)):
             total += 1
@@ -161,8 +176,14 @@ def test_a_task_row_equal_to_another_joins_it_and_the_pair_is_still_certified():
 def test_a_kink_row_that_should_leave_when_t_reaches_zero_leaves_and_the_pair_is_certified():
     # an exp1 baseline pair: the optimum has t ~ 2e-7 with row 2 set by the priority row; flipping
     # the top row to slack at t = 0 before releasing the kink row cycled between three patterns
-    Lg = np.array([[-3.300000000000352, 1.9999997346410208], [-4.500000000000352, 0.9999997346410207],
-                   [-3.300000000000352, -2.653589793455424e-07], [-4.500000000000352, -1.0000002653589792]])
+    Lg = np.array(
+        [
+            [-3.300000000000352, 1.9999997346410208],
+            [-4.500000000000352, 0.9999997346410207],
+            [-3.300000000000352, -2.653589793455424e-07],
+            [-4.500000000000352, -1.0000002653589792],
+        ]
+    )
     r = np.array([0.2977999787713295, 0.42499998938570555, 0.21780000000004787, 0.4250000106144239])
     s, u_max, params = np.ones(4), np.array([0.2, 0.2]), Params()
     batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([0]), params, max_iter=20)
@@ -183,8 +204,14 @@ def test_a_pair_whose_top_slack_rests_on_its_cap_is_certified_and_equals_piqp():
     delta_max / kappa, the priority rows then hold every other slack at delta_max, and the optimum is the
     least-norm u on the top row. The active-set steps never reach that pattern (they know no cap on t); the
     capped candidate is certified by the duality gap, equals PIQP, and is exact where PIQP is ~1e-6 off in u."""
-    Lg = np.array([[-0.1969004911053388, 2.5769333700041086], [-1.396900491105339, 1.5769333700041084],
-                   [-0.1969004911053388, 0.5769333700041084], [-1.396900491105339, -0.4230666299958916]])
+    Lg = np.array(
+        [
+            [-0.1969004911053388, 2.5769333700041086],
+            [-1.396900491105339, 1.5769333700041084],
+            [-0.1969004911053388, 0.5769333700041084],
+            [-1.396900491105339, -0.4230666299958916],
+        ]
+    )
     r = np.array([0.13358711, 0.088761, 0.00743244, 0.04260633])
     s, u_max, params = np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.2, 0.2]), Params(kappa=1e4, delta_max=10.0)
     problem = Problem.build(Lg[None], r[None], s[None], u_max[None], np.ones(4) / 4, params=params)

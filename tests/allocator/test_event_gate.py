@@ -4,6 +4,7 @@
 allocator/node/realtime.py calls the gate: ask `wait`, sleep until its answer or the next arrival,
 ask again; no thread, no wall clock, so every start time is exact.
 """
+
 from __future__ import annotations
 
 import math
@@ -11,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from allocator.node.defaults import EVENT_DEADLINE
-from allocator.node.event_gate import EventGate
+from mrta.allocator.node.defaults import EVENT_DEADLINE
+from mrta.allocator.node.event_gate import EventGate
 
 DT = 0.033
 DEADLINE = EVENT_DEADLINE * DT

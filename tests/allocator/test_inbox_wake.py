@@ -1,11 +1,12 @@
 """allocator/node/inbox.py: while the event loop waits for the members still without a fresh state, a state
 wakes it only when it is the last of them (one wake-up a step, not one per robot); otherwise every state does.
 A wait for a member whose state is queued already (not taken in yet) does not wait: no wake-up is lost."""
+
 from __future__ import annotations
 
 import threading
 
-from allocator.node.inbox import TeamInbox
+from mrta.allocator.node.inbox import TeamInbox
 from mrta.config import load_scenario
 from mrta.wire import DropCounter, Keys, RobotState, encode
 
@@ -43,8 +44,12 @@ def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
         r = next(s for s in sc.robots if s.id == robot)
         seq[robot] += 1
         x = (r.x, r.y, r.theta) if r.kind == "unicycle" else (r.x, r.y)
-        ib.on_state(Sample(keys.state(robot), encode(RobotState(robot, -1, seq[robot], 0.0, r.kind, x,
-                                                                      (0.0,) * len(x), (0.0, 0.0)))))
+        ib.on_state(
+            Sample(
+                keys.state(robot),
+                encode(RobotState(robot, -1, seq[robot], 0.0, r.kind, x, (0.0,) * len(x), (0.0, 0.0))),
+            )
+        )
 
     ids = sc.robot_ids
     for r in ids:

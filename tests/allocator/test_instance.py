@@ -1,4 +1,5 @@
 """The instance JSON contract: `solve_instance` and `mrta solve`, including every rejection."""
+
 import copy
 import json
 import math
@@ -8,13 +9,21 @@ import sys
 import numpy as np
 import pytest
 
-from allocator import InstanceError, solve_instance
-from allocator.enumerate import solve_by_enumeration
-from allocator.instance import parse_instance
+from mrta.allocator import InstanceError, solve_instance
+from mrta.allocator.enumerate import solve_by_enumeration
+from mrta.allocator.instance import parse_instance
 
-GOOD = {"C": 1000.0, "l": 0.001, "kappa": 100.0, "delta_max": 1000.0, "pi_star": [0.5, 0.5],
-        "robots": [{"s": [1, 0.5], "u_max": [0.2, 0.2], "Lg": [[-1, 0], [0, 1]], "r": [0.1, 0.05]},
-                   {"s": [0.2, 1], "u_max": [0.2, 0.2], "Lg": [[1, 1], [0.5, -1]], "r": [0.2, 0.1]}]}
+GOOD = {
+    "C": 1000.0,
+    "l": 0.001,
+    "kappa": 100.0,
+    "delta_max": 1000.0,
+    "pi_star": [0.5, 0.5],
+    "robots": [
+        {"s": [1, 0.5], "u_max": [0.2, 0.2], "Lg": [[-1, 0], [0, 1]], "r": [0.1, 0.05]},
+        {"s": [0.2, 1], "u_max": [0.2, 0.2], "Lg": [[1, 1], [0.5, -1]], "r": [0.2, 0.1]},
+    ],
+}
 
 
 def test_solution_has_the_contract_fields_and_is_the_optimum():
@@ -39,26 +48,29 @@ def mutate(path, value):
     return data
 
 
-@pytest.mark.parametrize("path,value,field", [
-    (("C",), KeyError, "C"),
-    (("kappa",), 1.0, "kappa"),
-    (("kappa",), 0.5, "kappa"),
-    (("delta_max",), 0.0, "delta_max"),
-    (("delta_max",), -1.0, "delta_max"),
-    (("l",), "big", "l"),
-    (("pi_star",), [], "pi_star"),
-    (("T",), [1.0], "T"),
-    (("robots",), [], "robots"),
-    (("robots", 0, "s"), [1.5, 0.5], "robots[0].s[0]"),
-    (("robots", 0, "s"), [-0.1, 0.5], "robots[0].s[0]"),
-    (("robots", 1, "s"), [0.5], "robots[1].s"),
-    (("robots", 0, "Lg"), [[1, 0]], "robots[0].Lg"),
-    (("robots", 0, "Lg"), [[1, 0], [0, 1, 2]], "robots[0].Lg[1]"),
-    (("robots", 1, "r"), KeyError, "robots[1].r"),
-    (("robots", 0, "u_max"), [0.2, 0.0], "robots[0].u_max[1]"),
-    (("robots", 0, "bogus"), 1, "robots[0].bogus"),
-    (("extra",), 1, "extra"),
-])
+@pytest.mark.parametrize(
+    "path,value,field",
+    [
+        (("C",), KeyError, "C"),
+        (("kappa",), 1.0, "kappa"),
+        (("kappa",), 0.5, "kappa"),
+        (("delta_max",), 0.0, "delta_max"),
+        (("delta_max",), -1.0, "delta_max"),
+        (("l",), "big", "l"),
+        (("pi_star",), [], "pi_star"),
+        (("T",), [1.0], "T"),
+        (("robots",), [], "robots"),
+        (("robots", 0, "s"), [1.5, 0.5], "robots[0].s[0]"),
+        (("robots", 0, "s"), [-0.1, 0.5], "robots[0].s[0]"),
+        (("robots", 1, "s"), [0.5], "robots[1].s"),
+        (("robots", 0, "Lg"), [[1, 0]], "robots[0].Lg"),
+        (("robots", 0, "Lg"), [[1, 0], [0, 1, 2]], "robots[0].Lg[1]"),
+        (("robots", 1, "r"), KeyError, "robots[1].r"),
+        (("robots", 0, "u_max"), [0.2, 0.0], "robots[0].u_max[1]"),
+        (("robots", 0, "bogus"), 1, "robots[0].bogus"),
+        (("extra",), 1, "extra"),
+    ],
+)
 def test_malformed_instances_name_the_field(path, value, field):
     with pytest.raises(InstanceError) as err:
         solve_instance(mutate(path, value))
@@ -74,8 +86,9 @@ def test_non_finite_numbers_are_rejected(bad):
 def run_cli(tmp_path, text):
     path = tmp_path / "instance.json"
     path.write_text(text)
-    return subprocess.run([sys.executable, "-m", "mrta.cli", "solve", str(path)],
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "mrta.cli", "solve", str(path)], capture_output=True, text=True, timeout=60
+    )
 
 
 def test_cli_prints_solution_json(tmp_path):
@@ -84,12 +97,15 @@ def test_cli_prints_solution_json(tmp_path):
     assert json.loads(proc.stdout)["status"] == "optimal"
 
 
-@pytest.mark.parametrize("text,needle", [
-    ('{"C": 1', "invalid JSON"),
-    (json.dumps(mutate(("kappa",), 1.0)), "kappa"),
-    (json.dumps(mutate(("robots", 0, "s"), [2, 0])), "robots[0].s[0]"),
-    ('{"C": NaN}', "C"),
-])
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ('{"C": 1', "invalid JSON"),
+        (json.dumps(mutate(("kappa",), 1.0)), "kappa"),
+        (json.dumps(mutate(("robots", 0, "s"), [2, 0])), "robots[0].s[0]"),
+        ('{"C": NaN}', "C"),
+    ],
+)
 def test_cli_rejects_malformed_files_with_one_line_and_status_2(tmp_path, text, needle):
     proc = run_cli(tmp_path, text)
     assert proc.returncode == 2
@@ -98,8 +114,12 @@ def test_cli_rejects_malformed_files_with_one_line_and_status_2(tmp_path, text, 
 
 
 def test_cli_missing_file(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "solve", str(tmp_path / "nope.json")],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrta.cli", "solve", str(tmp_path / "nope.json")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr
 
 

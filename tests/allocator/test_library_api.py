@@ -1,11 +1,12 @@
 """The allocator as a library: TeamConfig's defaults and go_to_goal, and the column (rps-style) step."""
+
 import numpy as np
 import pytest
 
-from allocator import AdaptiveAllocator, Decision, TeamConfig
-from allocator.rows import Gamma, robot_rows
+from mrta.allocator import AdaptiveAllocator, Decision, TeamConfig
+from mrta.allocator.rows import Gamma, robot_rows
 from mrta.config import parse_scenario, team_config
-from sim import SingleIntegrator, Unicycle, pose_filter, safety_filter, states_from_poses
+from mrta.sim import SingleIntegrator, Unicycle, pose_filter, safety_filter, states_from_poses
 
 GOALS = [[1.0, 0.5], [-1.0, -0.5]]
 TEAM = [Unicycle(), Unicycle(), SingleIntegrator()]
@@ -14,8 +15,12 @@ POSES = np.array([[0.0, 0.4, -0.4], [0.6, -0.6, 0.0], [0.0, 3.0, 0.0]])
 
 def test_team_config_defaults_are_the_scenario_defaults():
     """One home: a scenario that sets nothing and go_to_goal(goals) give the same constants."""
-    scenario = parse_scenario({"robots": [{"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0}],
-                               "tasks": [{"id": "g", "goal": [1.0, 0.5], "pi_star": 1.0}]})
+    scenario = parse_scenario(
+        {
+            "robots": [{"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0}],
+            "tasks": [{"id": "g", "goal": [1.0, 0.5], "pi_star": 1.0}],
+        }
+    )
     from_file = team_config(scenario, "robust")
     direct = TeamConfig.go_to_goal([[1.0, 0.5]])
     for name in ("params", "gamma", "beta", "dt", "mode"):
@@ -43,15 +48,18 @@ def test_go_to_goal_fills_in_names_fractions_and_weights():
     assert named.task_ids == ("ne", "sw") and named.beta == 2.0 and named.mode == "baseline"
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"goals": [[1.0, 0.5, 0.0]]}, "goals"),
-    ({"goals": GOALS, "pi_star": [0.5]}, "pi_star"),
-    ({"goals": GOALS, "pi_star": [-0.5, 1.5]}, ">= 0"),
-    ({"goals": GOALS, "task_ids": ["a", "a"]}, "unique"),
-    ({"goals": [[np.nan, 0.0]]}, "finite"),
-    ({"goals": GOALS, "dt": 0.0}, "dt"),
-    ({"goals": GOALS, "mode": "fast"}, "mode"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"goals": [[1.0, 0.5, 0.0]]}, "goals"),
+        ({"goals": GOALS, "pi_star": [0.5]}, "pi_star"),
+        ({"goals": GOALS, "pi_star": [-0.5, 1.5]}, ">= 0"),
+        ({"goals": GOALS, "task_ids": ["a", "a"]}, "unique"),
+        ({"goals": [[np.nan, 0.0]]}, "finite"),
+        ({"goals": GOALS, "dt": 0.0}, "dt"),
+        ({"goals": GOALS, "mode": "fast"}, "mode"),
+    ],
+)
 def test_a_bad_team_config_names_the_field(kwargs, message):
     with pytest.raises(ValueError, match=message):
         TeamConfig.go_to_goal(**kwargs)
@@ -138,9 +146,9 @@ def test_an_allocator_loads_the_compiled_kernels_when_built_not_in_its_first_ste
 
     code = """
 import numpy as np
-from allocator import AdaptiveAllocator, TeamConfig
-from allocator import assignment, pair_qp
-from sim import SingleIntegrator, Unicycle
+from mrta.allocator import AdaptiveAllocator, TeamConfig
+from mrta.allocator import assignment, pair_qp
+from mrta.sim import SingleIntegrator, Unicycle
 kernels = (pair_qp._solve_all, assignment._flow)
 assert [len(k.signatures) for k in kernels] == [0, 0]
 alloc = AdaptiveAllocator(TeamConfig.go_to_goal([[1.0, 0.5], [-1.0, -0.5]]))

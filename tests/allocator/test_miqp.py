@@ -1,24 +1,29 @@
 """The exact MIQP solver against brute-force enumeration, its constraints, and its edge cases."""
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from allocator.assignment import assign, assign_lsap, slot_increments
-from allocator.enumerate import solve_by_enumeration
-from allocator.instances import adversarial_problem as random_instance
-from allocator.instances import random_problem, with_switching
-from allocator.miqp import pair_lower_bounds, solve
-from allocator.problem import Params, Problem, distribution_cost, eligible_counts, switch_cost_of
-from allocator.robot_qp import solve_robot_qp
+from mrta.allocator.assignment import assign, assign_lsap, slot_increments
+from mrta.allocator.enumerate import solve_by_enumeration
+from mrta.allocator.instances import adversarial_problem as random_instance
+from mrta.allocator.instances import random_problem, with_switching
+from mrta.allocator.miqp import pair_lower_bounds, solve
+from mrta.allocator.problem import Params, Problem, distribution_cost, eligible_counts, switch_cost_of
+from mrta.allocator.robot_qp import solve_robot_qp
 
 REL = 1e-6  # the issue's exactness and feasibility tolerance
 
 
 def objective_of(problem, top, u, delta):
     p = problem.params
-    return float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2)
-                 + distribution_cost(eligible_counts(top, problem), problem) + switch_cost_of(top, problem))
+    return float(
+        np.sum(u**2)
+        + p.l * np.sum(problem.s * delta**2)
+        + distribution_cost(eligible_counts(top, problem), problem)
+        + switch_cost_of(top, problem)
+    )
 
 
 def assert_feasible(problem, sol, tol=REL):
@@ -51,7 +56,9 @@ def enumerable_sizes(rng, count):
 
 @pytest.mark.parametrize("kind", ["paper", "adversarial", "paper+switch", "adversarial+switch"])
 def test_objective_equals_enumeration_on_hundreds_of_instances(kind):
-    rng = np.random.default_rng({"paper": 20210530, "adversarial": 7, "paper+switch": 11, "adversarial+switch": 12}[kind])
+    rng = np.random.default_rng(
+        {"paper": 20210530, "adversarial": 7, "paper+switch": 11, "adversarial+switch": 12}[kind]
+    )
     mismatches, infeasible_agree = [], 0
     for k, (N, M) in enumerate(enumerable_sizes(rng, 150 if "switch" not in kind else 80)):
         problem = random_problem(rng, N, M) if kind.startswith("paper") else random_instance(rng, N, M)
@@ -150,8 +157,9 @@ def test_rows_needing_slack_up_to_delta_max_are_feasible():
     # Lg . u <= 0.2 on the box: r = 0.2 + delta_max - 1e-4 needs delta almost exactly delta_max
     dmax = 5.0
     params = Params(kappa=10.0, delta_max=dmax)
-    problem = Problem.build([[[1.0, 0.0], [1.0, 0.0]]], [[0.1, 0.2 + dmax - 1e-4]], [[1.0, 1.0]],
-                            [[0.2, 0.2]], [1.0, 0.0], params=params)
+    problem = Problem.build(
+        [[[1.0, 0.0], [1.0, 0.0]]], [[0.1, 0.2 + dmax - 1e-4]], [[1.0, 1.0]], [[0.2, 0.2]], [1.0, 0.0], params=params
+    )
     sol = solve(problem)
     truth = solve_by_enumeration(problem)
     assert sol.status == truth.status == "optimal"
@@ -172,13 +180,16 @@ def test_rows_unmeetable_even_at_delta_max_are_infeasible_with_fallback():
     assert sol.top[0] in (0, 1) and np.all(np.isfinite(sol.u))
 
 
-@pytest.mark.parametrize("C,l,kappa,delta_max", [(1e-9, 1e-9, 1.0001, 1e-6), (1e9, 1e6, 1e9, 1e9),
-                                                 (0.0, 0.0, 2.0, 1.0), (1e3, 1e-3, 1e6, 10.0)])
+@pytest.mark.parametrize(
+    "C,l,kappa,delta_max",
+    [(1e-9, 1e-9, 1.0001, 1e-6), (1e9, 1e6, 1e9, 1e9), (0.0, 0.0, 2.0, 1.0), (1e3, 1e-3, 1e6, 10.0)],
+)
 def test_extreme_parameter_values(C, l, kappa, delta_max):
     rng = np.random.default_rng(4)
     base = random_problem(rng, 3, 3)
-    problem = Problem.build(base.Lg, base.r, base.s, base.u_max, base.pi_star,
-                            params=Params(C=C, l=l, kappa=kappa, delta_max=delta_max))
+    problem = Problem.build(
+        base.Lg, base.r, base.s, base.u_max, base.pi_star, params=Params(C=C, l=l, kappa=kappa, delta_max=delta_max)
+    )
     sol, truth = solve(problem), solve_by_enumeration(problem)
     assert sol.status == truth.status
     if truth.status == "optimal":
@@ -187,8 +198,14 @@ def test_extreme_parameter_values(C, l, kappa, delta_max):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(N=st.integers(1, 4), M=st.integers(1, 3), seed=st.integers(0, 2**31 - 1),
-       zero_task=st.booleans(), zero_robot=st.booleans(), switch_cost=st.sampled_from([0.0, 1e-3, 0.1, 10.0]))
+@given(
+    N=st.integers(1, 4),
+    M=st.integers(1, 3),
+    seed=st.integers(0, 2**31 - 1),
+    zero_task=st.booleans(),
+    zero_robot=st.booleans(),
+    switch_cost=st.sampled_from([0.0, 1e-3, 0.1, 10.0]),
+)
 def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zero_robot, switch_cost):
     rng = np.random.default_rng(seed)
     problem = with_switching(rng, random_instance(rng, N, M), switch_cost)
@@ -197,8 +214,9 @@ def test_property_matches_enumeration_and_is_feasible(N, M, seed, zero_task, zer
         s[:, 0] = 0.0
     if zero_robot:
         s[0] = 0.0
-    problem = Problem.build(problem.Lg, problem.r, s, problem.u_max, problem.pi_star, problem.T, problem.params,
-                            prev_top=problem.prev_top)
+    problem = Problem.build(
+        problem.Lg, problem.r, s, problem.u_max, problem.pi_star, problem.T, problem.params, prev_top=problem.prev_top
+    )
     ours, truth = solve(problem), solve_by_enumeration(problem)
     assert ours.status == truth.status or (truth.status == "infeasible" and ours.status == "infeasible")
     if truth.status == "optimal":
@@ -230,7 +248,7 @@ def test_assignment_flow_equals_the_slot_matrix_assignment_and_its_value_is_its_
         solved += 1
         assert value == pytest.approx(ref_value, rel=1e-12, abs=1e-12)
         counts = np.bincount(top[eligible[np.arange(N), top]], minlength=M)
-        own = costs[np.arange(N), top].sum() + sum(increments[m, :counts[m]].sum() for m in range(M))
+        own = costs[np.arange(N), top].sum() + sum(increments[m, : counts[m]].sum() for m in range(M))
         assert np.isfinite(own) and own == pytest.approx(value, rel=1e-12, abs=1e-12)
         # a robot outside the slots is on its cheapest task it does not count for
         free = ~eligible[np.arange(N), top]
@@ -239,7 +257,7 @@ def test_assignment_flow_equals_the_slot_matrix_assignment_and_its_value_is_its_
 
 
 def test_assignment_falls_back_to_the_slot_matrix_when_the_flow_meets_a_cycle(monkeypatch):
-    import allocator.assignment as assignment
+    import mrta.allocator.assignment as assignment
 
     rng = np.random.default_rng(9)
     costs, eligible = rng.uniform(0.0, 2.0, size=(6, 3)), rng.uniform(size=(6, 3)) < 0.7

@@ -1,9 +1,10 @@
 """Row builders: go-to-goal CBF rows for both robot types, gamma, and the robust term."""
+
 import numpy as np
 import pytest
 
-from allocator.rows import Gamma, robot_rows, task_values, worst_disturbance_term
-from sim.robots import SingleIntegrator, Unicycle
+from mrta.allocator.rows import Gamma, robot_rows, task_values, worst_disturbance_term
+from mrta.sim.robots import SingleIntegrator, Unicycle
 
 GOALS = np.array([[1.0, 0.5], [-0.5, -0.2]])
 
@@ -12,8 +13,9 @@ def numeric_grad(fun, x, eps=1e-6):
     return np.array([(fun(x + eps * e) - fun(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]).T
 
 
-@pytest.mark.parametrize("model,x", [(Unicycle(), np.array([0.2, -0.3, 0.7])),
-                                     (SingleIntegrator(), np.array([0.2, -0.3]))])
+@pytest.mark.parametrize(
+    "model,x", [(Unicycle(), np.array([0.2, -0.3, 0.7])), (SingleIntegrator(), np.array([0.2, -0.3]))]
+)
 def test_task_gradient_matches_finite_differences(model, x):
     h, grad_p, grad_x = task_values(model, x, GOALS)
     assert np.allclose(grad_x, numeric_grad(lambda z: task_values(model, z, GOALS)[0], x), atol=1e-6)
@@ -76,7 +78,7 @@ def test_robust_term_is_min_over_hull_vertices():
 
 
 def test_specialization_update_ignores_non_finite_progress():
-    from allocator.specialization import progress_gap, update_specialization
+    from mrta.allocator.specialization import progress_gap, update_specialization
 
     model = Unicycle()
     with np.errstate(over="ignore", invalid="ignore"):  # the absurd state overflows, as it would live
@@ -91,14 +93,19 @@ def test_specialization_update_ignores_non_finite_progress():
 def test_team_rows_equal_each_robots_own_rows_bit_for_bit(robust):
     """The batched team rows (one task evaluation for the team) are robot_rows robot by robot, exactly,
     for mixed robot kinds and mixed task kinds (fixed goals and moving ones)."""
-    from allocator.rows import team_rows, team_values
-    from allocator.tasks import TaskSet
-    from allocator.tasks.go_to_goal import go_to_goal_tasks
-    from allocator.tasks.track import Circle, Track
+    from mrta.allocator.rows import team_rows, team_values
+    from mrta.allocator.tasks import TaskSet
+    from mrta.allocator.tasks.go_to_goal import go_to_goal_tasks
+    from mrta.allocator.tasks.track import Circle, Track
 
     rng = np.random.default_rng(3)
-    tasks = TaskSet([*go_to_goal_tasks([[-0.5, 0.5], [0.9, -0.2]]), Track("c", Circle((0.2, -0.1), 0.4, 50.0)),
-                     *go_to_goal_tasks([[1.1, 0.7]], ids=["t9"])])
+    tasks = TaskSet(
+        [
+            *go_to_goal_tasks([[-0.5, 0.5], [0.9, -0.2]]),
+            Track("c", Circle((0.2, -0.1), 0.4, 50.0)),
+            *go_to_goal_tasks([[1.1, 0.7]], ids=["t9"]),
+        ]
+    )
     models = [Unicycle() if rng.random() < 0.5 else SingleIntegrator() for _ in range(9)]
     states = [rng.uniform(-1, 1, m.n_state) for m in models]
     psis = [rng.normal(0, 0.05, (4, m.n_state)) for m in models] if robust else None

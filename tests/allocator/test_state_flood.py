@@ -10,14 +10,15 @@ the rest pushed out oldest first and counted, and once taken in, the queued copi
 dropped as old and r1's next genuine state is taken in; a copy of an accepted state is dropped on arrival
 (a hash), never queued. No time is measured: the waits are hang guards.
 """
+
 from __future__ import annotations
 
 import threading
 
 import zenoh
 
-from allocator.node.inbox import STATE_QUEUE
-from allocator.node.node import AllocatorNode
+from mrta.allocator.node.inbox import STATE_QUEUE
+from mrta.allocator.node.node import AllocatorNode
 from mrta.config import load_scenario
 from mrta.wire import Keys, RobotState, encode
 from mrta.wire.session import zenoh_config

@@ -1,25 +1,27 @@
 """The switch cost (issue 11): its term in the objective, its effect on the allocation, and its plumbing
 (Problem, controller, instance JSON, scenario)."""
+
 import copy
 
 import numpy as np
 import pytest
 
-from allocator import InstanceError, solve_instance
-from allocator import controller as controller_mod
-from allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
-from allocator.instance import parse_instance
-from allocator.instances import random_problem
-from allocator.miqp import solve
-from allocator.problem import Params, Problem, switch_cost_of, switch_costs
+from mrta.allocator import InstanceError, solve_instance
+from mrta.allocator import controller as controller_mod
+from mrta.allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
+from mrta.allocator.instance import parse_instance
+from mrta.allocator.instances import random_problem
+from mrta.allocator.miqp import solve
+from mrta.allocator.problem import Params, Problem, switch_cost_of, switch_costs
 from mrta.config.scenario import ScenarioError, parse_scenario
 
 
 def rebuild(problem, switch_cost, prev_top):
     p = problem.params
     params = Params(C=p.C, l=p.l, kappa=p.kappa, delta_max=p.delta_max, switch_cost=switch_cost)
-    return Problem.build(problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params,
-                         prev_top=prev_top)
+    return Problem.build(
+        problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params, prev_top=prev_top
+    )
 
 
 def test_switch_costs_charge_only_robots_that_had_a_task_and_leave_it():
@@ -93,9 +95,18 @@ def test_controller_passes_its_remembered_tops_as_the_previous_allocation(monkey
     assert seen[1].tolist() == d1.top.tolist() and d2.status == "optimal"
 
 
-GOOD = {"C": 1000.0, "l": 0.001, "kappa": 100.0, "delta_max": 1000.0, "pi_star": [0.5, 0.5], "switch_cost": 2.0,
-        "robots": [{"s": [1, 0.5], "u_max": [0.2, 0.2], "Lg": [[-1, 0], [0, 1]], "r": [0.1, 0.05], "previous": 1},
-                   {"s": [0.2, 1], "u_max": [0.2, 0.2], "Lg": [[1, 1], [0.5, -1]], "r": [0.2, 0.1], "previous": -1}]}
+GOOD = {
+    "C": 1000.0,
+    "l": 0.001,
+    "kappa": 100.0,
+    "delta_max": 1000.0,
+    "pi_star": [0.5, 0.5],
+    "switch_cost": 2.0,
+    "robots": [
+        {"s": [1, 0.5], "u_max": [0.2, 0.2], "Lg": [[-1, 0], [0, 1]], "r": [0.1, 0.05], "previous": 1},
+        {"s": [0.2, 1], "u_max": [0.2, 0.2], "Lg": [[1, 1], [0.5, -1]], "r": [0.2, 0.1], "previous": -1},
+    ],
+}
 
 
 def test_instance_json_reads_switch_cost_and_previous():
@@ -110,14 +121,17 @@ def test_instance_json_reads_switch_cost_and_previous():
     assert problem.params.switch_cost == 0.0 and problem.prev_top.tolist() == [-1, -1]
 
 
-@pytest.mark.parametrize("path,value,field", [
-    (("switch_cost",), -1.0, "switch_cost"),
-    (("switch_cost",), "high", "switch_cost"),
-    (("robots", 0, "previous"), 2, "robots[0].previous"),
-    (("robots", 0, "previous"), -2, "robots[0].previous"),
-    (("robots", 1, "previous"), 0.5, "robots[1].previous"),
-    (("robots", 1, "previous"), True, "robots[1].previous"),
-])
+@pytest.mark.parametrize(
+    "path,value,field",
+    [
+        (("switch_cost",), -1.0, "switch_cost"),
+        (("switch_cost",), "high", "switch_cost"),
+        (("robots", 0, "previous"), 2, "robots[0].previous"),
+        (("robots", 0, "previous"), -2, "robots[0].previous"),
+        (("robots", 1, "previous"), 0.5, "robots[1].previous"),
+        (("robots", 1, "previous"), True, "robots[1].previous"),
+    ],
+)
 def test_malformed_switch_fields_name_the_field(path, value, field):
     data = copy.deepcopy(GOOD)
     target = data
@@ -129,11 +143,14 @@ def test_malformed_switch_fields_name_the_field(path, value, field):
     assert str(err.value).startswith(field)
 
 
-SCENARIO = {"name": "t",
-            "robots": [{"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0},
-                       {"id": "b", "kind": "single_integrator", "x": 0.5, "y": 0.0}],
-            "tasks": [{"id": "g1", "goal": [1.0, 0.5], "pi_star": 0.5},
-                      {"id": "g2", "goal": [-1.0, 0.5], "pi_star": 0.5}]}
+SCENARIO = {
+    "name": "t",
+    "robots": [
+        {"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0},
+        {"id": "b", "kind": "single_integrator", "x": 0.5, "y": 0.0},
+    ],
+    "tasks": [{"id": "g1", "goal": [1.0, 0.5], "pi_star": 0.5}, {"id": "g2", "goal": [-1.0, 0.5], "pi_star": 0.5}],
+}
 
 
 def test_scenario_miqp_switch_cost_is_parsed_and_validated():
@@ -149,7 +166,8 @@ def test_scenario_miqp_switch_cost_is_parsed_and_validated():
 
 @pytest.mark.parametrize("name", ["gurobi", "scip"])
 def test_anchors_include_the_switch_term(name):
-    from mrta.bench import anchors, solver as bench
+    from mrta.bench import anchors
+    from mrta.bench import solver as bench
 
     if not anchors.available()[name]:
         pytest.skip(f"{name} not installed")

@@ -1,14 +1,15 @@
 """Task kinds: go-to-goal and track energies, gradients and time derivatives; the rows' feed-forward term."""
+
 import math
 
 import numpy as np
 import pytest
 
-from allocator.rows import Gamma, robot_rows, task_values
-from allocator.specialization import progress_gap
-from allocator.tasks import TASK_KINDS, GoToGoal, TaskSet, as_task_set
-from allocator.tasks.track import Circle, Loop, Track
-from sim.kinds import SingleIntegrator, Unicycle
+from mrta.allocator.rows import Gamma, robot_rows, task_values
+from mrta.allocator.specialization import progress_gap
+from mrta.allocator.tasks import TASK_KINDS, GoToGoal, TaskSet, as_task_set
+from mrta.allocator.tasks.track import Circle, Loop, Track
+from mrta.sim.kinds import SingleIntegrator, Unicycle
 
 CIRCLE = Track("c", Circle((0.2, -0.1), 0.4, 50.0, phase=0.3))
 LOOP = Track("l", Loop(((-0.5, -0.5), (0.5, -0.5), (0.5, 0.3)), speed=0.05, offset=0.2))

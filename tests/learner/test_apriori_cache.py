@@ -1,15 +1,16 @@
-"""The a-priori model cache (learner.apriori.save_bundle) under concurrent writers.
+"""The a-priori model cache (mrta.learner.apriori.save_bundle) under concurrent writers.
 
 Several processes (a launch's learner and a test run beside it, or two engineers' runs sharing
 ~/.cache/mrta) may train the same model and save it to the same path at once: each must write
 its own temporary file, so every save succeeds and the entry left is a whole bundle.
 """
+
 import multiprocessing as mp
 
 import numpy as np
 
-from learner.apriori import load_bundle, save_bundle
-from learner.gp import DisturbanceGP
+from mrta.learner.apriori import load_bundle, save_bundle
+from mrta.learner.gp import DisturbanceGP
 
 WRITERS, SAVES = 4, 15
 

@@ -1,10 +1,12 @@
 """The sample buffer: bounded, coverage-keeping, deterministic; the residual label."""
-import numpy as np
-from hypothesis import given, settings, strategies as st
 
-from learner.dataset import SampleBuffer, residual_label
-from learner.gp import features
-from sim.robots import SingleIntegrator, Unicycle
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mrta.learner.dataset import SampleBuffer, residual_label
+from mrta.learner.gp import features
+from mrta.sim.robots import SingleIntegrator, Unicycle
 
 
 def _crossing(n=100):
@@ -55,25 +57,24 @@ def test_deterministic():
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 10_000), capacity=st.integers(1, 40), n=st.integers(1, 400),
-       step=st.floats(0.001, 0.5))
+@given(seed=st.integers(0, 10_000), capacity=st.integers(1, 40), n=st.integers(1, 400), step=st.floats(0.001, 0.5))
 def test_bounded_pairs_consistent_and_covering(seed, capacity, n, step):
     rng = np.random.default_rng(seed)
-    walk = np.cumsum(rng.normal(0, step, (n, 3)), axis=0)     # random walk, SI states in 3-D
+    walk = np.cumsum(rng.normal(0, step, (n, 3)), axis=0)  # random walk, SI states in 3-D
     labels = rng.normal(size=(n, 3))
     buf = SampleBuffer(3, capacity)
     for x, y in zip(walk, labels):
         buf.add(x, y)
         assert 1 <= len(buf) <= capacity
     ages = buf.ages
-    assert np.all(np.diff(ages) > 0)                         # oldest first, no duplicates
+    assert np.all(np.diff(ages) > 0)  # oldest first, no duplicates
     assert np.array_equal(buf.X, walk[ages]) and np.array_equal(buf.Y, labels[ages])  # pairs intact
     d = np.sqrt(((walk[:, None, :] - buf.X[None]) ** 2).sum(-1)).min(axis=1)
-    assert d.max() <= buf.cover_radius_bound * (1 + 1e-9)   # every visited state stays covered
+    assert d.max() <= buf.cover_radius_bound * (1 + 1e-9)  # every visited state stays covered
     if len(buf) > 1:
         pair = np.sqrt(((buf.X[:, None] - buf.X[None]) ** 2).sum(-1))
         np.fill_diagonal(pair, np.inf)
-        assert pair.min() >= buf.spacing * (1 - 1e-9)       # and spread: an r-net
+        assert pair.min() >= buf.spacing * (1 - 1e-9)  # and spread: an r-net
 
 
 def test_rejects_bad_samples():
@@ -93,8 +94,7 @@ def test_residual_label_recovers_input_disturbance():
     c, s = np.cos(x[2]), np.sin(x[2])
     assert np.allclose(residual_label(uni, x, u, xdot), a * c * np.array([c, s, 0.0]), atol=1e-15)
     si = SingleIntegrator()
-    assert np.allclose(residual_label(si, np.zeros(2), np.array([0.1, 0.0]), np.array([0.12, 0.01])),
-                       [0.02, 0.01])
+    assert np.allclose(residual_label(si, np.zeros(2), np.array([0.1, 0.0]), np.array([0.12, 0.01])), [0.02, 0.01])
 
 
 def test_features_are_gp_features():

@@ -3,21 +3,33 @@ equal to sklearn, zero when untrained, exact save/load, malformed files rejected
 
 Run with OPENBLAS_NUM_THREADS=1 (GP fits are erratic with two BLAS threads on 2 cores).
 """
+
 import dataclasses
 import io
 import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sklearn.gaussian_process import GaussianProcessRegressor
 
-from learner.gp import (VERSION, DisturbanceGP, GPConfig, box_corners, features,
-                        load_model, log_marginal_likelihood, make_kernel, model_from_bytes,
-                        model_to_bytes, save_model)
+from mrta.learner.gp import (
+    VERSION,
+    DisturbanceGP,
+    GPConfig,
+    box_corners,
+    features,
+    load_model,
+    log_marginal_likelihood,
+    make_kernel,
+    model_from_bytes,
+    model_to_bytes,
+    save_model,
+)
 
 ARENA = ((-1.6, 1.6), (-1.0, 1.0))
-REGION_X = 0.4   # the slope: |x| <= 0.4, full height of the arena
+REGION_X = 0.4  # the slope: |x| <= 0.4, full height of the arena
 
 
 def slope_field(X, a):
@@ -29,8 +41,7 @@ def slope_field(X, a):
 
 
 def uniform_states(rng, n):
-    return np.column_stack([rng.uniform(*ARENA[0], n), rng.uniform(*ARENA[1], n),
-                            rng.uniform(-np.pi, np.pi, n)])
+    return np.column_stack([rng.uniform(*ARENA[0], n), rng.uniform(*ARENA[1], n), rng.uniform(-np.pi, np.pi, n)])
 
 
 def trained(a, n=200, noise=0.002, seed=0):
@@ -55,7 +66,7 @@ def steep():
 
 def test_box_contains_true_disturbance(slope):
     model, rng = slope
-    X = uniform_states(rng, 2000)                      # held out
+    X = uniform_states(rng, 2000)  # held out
     D = slope_field(X, 0.02)
     mu, sd = model.box(X)
     k_c = model.config.k_c
@@ -71,7 +82,7 @@ def test_box_contains_true_disturbance(slope):
     assert (k_c * sd[:, :2]).mean() < 0.5 * 0.02
     core = (np.abs(X[:, 0]) < REGION_X - 0.1) & (np.cos(X[:, 2]) ** 2 > 0.5)
     assert mu[core, 0].mean() > 0.5 * 0.02
-    assert np.abs(mu[~far | core, 2]).max() < 0.005    # no heading disturbance anywhere
+    assert np.abs(mu[~far | core, 2]).max() < 0.005  # no heading disturbance anywhere
 
 
 def test_psi_never_exceeds_d_max(steep):
@@ -79,10 +90,10 @@ def test_psi_never_exceeds_d_max(steep):
     X = np.vstack([uniform_states(rng, 1000), 5 * uniform_states(rng, 200)])  # and far outside
     psi = model.psi(X)
     assert psi.shape == (1200, 8, 3)
-    assert np.abs(psi).max() <= model.config.d_max    # exactly: corners are clipped
+    assert np.abs(psi).max() <= model.config.d_max  # exactly: corners are clipped
     assert np.isclose(np.abs(psi).max(), model.config.d_max)  # and the clip does bind here
     mu, sd = model.box(X)
-    assert np.abs(mu + 2 * sd).max() > 0.15            # the unclipped box is bigger
+    assert np.abs(mu + 2 * sd).max() > 0.15  # the unclipped box is bigger
 
 
 def test_psi_corners_and_batch(slope):
@@ -100,7 +111,7 @@ def test_psi_corners_and_batch(slope):
 
 def test_fast_predictor_equals_sklearn(slope):
     model, rng = slope
-    X = np.vstack([uniform_states(rng, 300), model.X[:20]])   # include training points
+    X = np.vstack([uniform_states(rng, 300), model.X[:20]])  # include training points
     Z = features("unicycle", X)
     mu, sd = model.box(X)
     latent = dataclasses.replace(model.config, sigma_includes_noise=False)
@@ -111,7 +122,7 @@ def test_fast_predictor_equals_sklearn(slope):
         assert np.abs(sd[:, d] - s_sk).max() <= 1e-8
     for d, gpr in enumerate(lat.sklearn_models):
         m_sk, s_sk = gpr.predict(Z, return_std=True)
-        s_lat = np.sqrt(np.maximum(s_sk ** 2 - gpr.kernel_.k2.noise_level, 0))
+        s_lat = np.sqrt(np.maximum(s_sk**2 - gpr.kernel_.k2.noise_level, 0))
         m, s = lat.box(X)
         assert np.abs(m[:, d] - m_sk).max() <= 1e-8 and np.abs(s[:, d] - s_lat).max() <= 1e-8
 
@@ -132,8 +143,8 @@ def test_untrained_is_zero():
     for cfg, n in [(GPConfig(), 3), (GPConfig(kind="single_integrator"), 2)]:
         m = DisturbanceGP(cfg)
         assert not m.trained
-        assert np.array_equal(m.psi(np.ones(n)), np.zeros((2 ** n, n)))
-        assert np.array_equal(m.psi(np.ones((5, n))), np.zeros((5, 2 ** n, n)))
+        assert np.array_equal(m.psi(np.ones(n)), np.zeros((2**n, n)))
+        assert np.array_equal(m.psi(np.ones((5, n))), np.zeros((5, 2**n, n)))
         assert not m.fit(np.zeros((0, n)), np.zeros((0, n))).trained
 
 
@@ -156,11 +167,11 @@ def test_refit_and_determinism(slope):
     X = uniform_states(rng, 50)
     assert np.array_equal(again.psi(X), model.psi(X))
     Xn = uniform_states(rng, 60)
-    fast = model.fit(Xn, slope_field(Xn, 0.02), optimize=False)   # online refit: theta kept
+    fast = model.fit(Xn, slope_field(Xn, 0.02), optimize=False)  # online refit: theta kept
     assert np.array_equal(fast.theta, model.theta) and fast.n_samples == 60
-    warm = model.fit(Xn, slope_field(Xn, 0.02))                    # warm-started re-optimisation
+    warm = model.fit(Xn, slope_field(Xn, 0.02))  # warm-started re-optimisation
     assert warm.trained and not np.array_equal(warm.theta, model.theta)
-    assert model.n_samples == 200                                  # fit never mutates
+    assert model.n_samples == 200  # fit never mutates
 
 
 def test_save_load_round_trip(slope, tmp_path):
@@ -172,7 +183,7 @@ def test_save_load_round_trip(slope, tmp_path):
     assert back.config == model.config
     assert np.array_equal(back.theta, model.theta)
     for a, b in zip(back.box(X), model.box(X)):
-        assert np.array_equal(a, b)                    # bit for bit
+        assert np.array_equal(a, b)  # bit for bit
     empty = tmp_path / "empty.npz"
     save_model(DisturbanceGP(GPConfig(kind="single_integrator", d_max=0.05)), empty)
     e = load_model(empty)
@@ -194,22 +205,25 @@ def _cfg(**kw):
     return np.array(json.dumps({**dataclasses.asdict(GPConfig()), **kw}))
 
 
-@pytest.mark.parametrize("change, match", [
-    (lambda f: f.pop("theta"), r"missing fields \['theta'\]"),
-    (lambda f: f.update(extra=np.zeros(1)), r"unexpected fields \['extra'\]"),
-    (lambda f: f.update(format=np.array("something.else")), "format tag"),
-    (lambda f: f.update(version=np.array(VERSION + 1)), "unsupported version 2"),
-    (lambda f: f.update(version=np.array("1")), "version field"),
-    (lambda f: f.update(config=np.array("{not json")), "bad config"),
-    (lambda f: f.update(config=_cfg(colour="red")), "bad config.*colour"),
-    (lambda f: f.update(config=_cfg(kind="hovercraft")), "bad config.*hovercraft"),
-    (lambda f: f.update(config=_cfg(d_max=-1.0)), "bad config.*d_max"),
-    (lambda f: f.update(theta=f["theta"][:, :3]), "theta has shape"),
-    (lambda f: f.update(X=f["X"][:, :2]), "X and Y"),
-    (lambda f: f.update(Y=f["Y"][:-1]), "X and Y"),
-    (lambda f: f.update(X=np.where(f["X"] > 1, np.nan, f["X"])), "field X must be a finite"),
-    (lambda f: f.update(Y=f["Y"].astype(np.int64)), "field Y must be a finite"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda f: f.pop("theta"), r"missing fields \['theta'\]"),
+        (lambda f: f.update(extra=np.zeros(1)), r"unexpected fields \['extra'\]"),
+        (lambda f: f.update(format=np.array("something.else")), "format tag"),
+        (lambda f: f.update(version=np.array(VERSION + 1)), "unsupported version 2"),
+        (lambda f: f.update(version=np.array("1")), "version field"),
+        (lambda f: f.update(config=np.array("{not json")), "bad config"),
+        (lambda f: f.update(config=_cfg(colour="red")), "bad config.*colour"),
+        (lambda f: f.update(config=_cfg(kind="hovercraft")), "bad config.*hovercraft"),
+        (lambda f: f.update(config=_cfg(d_max=-1.0)), "bad config.*d_max"),
+        (lambda f: f.update(theta=f["theta"][:, :3]), "theta has shape"),
+        (lambda f: f.update(X=f["X"][:, :2]), "X and Y"),
+        (lambda f: f.update(Y=f["Y"][:-1]), "X and Y"),
+        (lambda f: f.update(X=np.where(f["X"] > 1, np.nan, f["X"])), "field X must be a finite"),
+        (lambda f: f.update(Y=f["Y"].astype(np.int64)), "field Y must be a finite"),
+    ],
+)
 def test_malformed_rejected(slope, change, match):
     model, _ = slope
     f = _fields(model)
@@ -231,14 +245,13 @@ def test_not_an_npz_rejected(tmp_path):
 
 
 @settings(max_examples=60, deadline=None)
-@given(n=st.integers(1, 4), k_c=st.floats(0, 4), d_max=st.floats(0.01, 1.0),
-       data=st.data())
+@given(n=st.integers(1, 4), k_c=st.floats(0, 4), d_max=st.floats(0.01, 1.0), data=st.data())
 def test_box_corners_properties(n, k_c, d_max, data):
     vec = st.lists(st.floats(-2, 2), min_size=n, max_size=n)
     mu = np.array(data.draw(vec))
     sd = np.abs(np.array(data.draw(vec)))
     c = box_corners(mu, sd, k_c, d_max)
-    assert c.shape == (2 ** n, n)
+    assert c.shape == (2**n, n)
     assert np.abs(c).max() <= d_max
     lo, hi = np.clip(mu - k_c * sd, -d_max, d_max), np.clip(mu + k_c * sd, -d_max, d_max)
     assert np.allclose(c.min(axis=0), lo) and np.allclose(c.max(axis=0), hi)  # the clipped box
@@ -246,9 +259,10 @@ def test_box_corners_properties(n, k_c, d_max, data):
 
 @pytest.mark.parametrize("kind", ["unicycle", "single_integrator"])
 def test_one_state_psi_compiled_equals_the_batched_numpy_path(kind):
-    """psi of one state runs compiled (learner.gp._psi_one, the allocator's per-step call); it is the
+    """psi of one state runs compiled (mrta.learner.gp._psi_one, the allocator's per-step call); it is the
     batched numpy path's corners (posterior_mean_std, box_corners) to rounding, clipped or not."""
-    from learner.gp import GPConfig, features, posterior_mean_std
+    from mrta.learner.gp import GPConfig, features, posterior_mean_std
+
     rng = np.random.default_rng(5)
     cfg = GPConfig(kind=kind, d_max=0.05)
     n = cfg.n_state

@@ -8,6 +8,7 @@ it answers; garbage, spoofed, unknown-robot and NaN states get no Psi, and the p
 keeps serving. Online mode: zero Psi at first, a non-zero box after a few hundred samples
 from inside the slope. SIGINT -> exit 0 by itself (not killed), with its stats line.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,12 +26,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from learner.apriori import waypoint_drive
 from mrta.config import load_scenario
+from mrta.learner.apriori import waypoint_drive
+from mrta.sim.robots import Unicycle
+from mrta.sim.world import World
 from mrta.wire import Heartbeat, Keys, Psi, RobotState, decode_sample, encode
 from mrta.wire.session import loopback_endpoint, put_options, zenoh_config
-from sim.robots import Unicycle
-from sim.world import World
 
 pytestmark = pytest.mark.timeout(300)
 KEYS = Keys("default")
@@ -73,7 +74,8 @@ class Client:
     def put_raw(self, robot_key: str, payload: bytes):
         if robot_key not in self.pubs:
             self.pubs[robot_key] = self.session.declare_publisher(
-                KEYS.state(robot_key), **put_options("state", lockstep=True))
+                KEYS.state(robot_key), **put_options("state", lockstep=True)
+            )
         self.pubs[robot_key].put(payload)
 
     def put(self, state: RobotState, key_robot: str | None = None):
@@ -154,8 +156,11 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
         # liveliness token of the learner
         deadline, alive = time.monotonic() + HANG_GUARD, []
         while not alive and time.monotonic() < deadline:
-            alive = [str(r.ok.key_expr) for r in client.session.liveliness().get(KEYS.all_alive("learner"), timeout=2)
-                     if r.ok is not None]
+            alive = [
+                str(r.ok.key_expr)
+                for r in client.session.liveliness().get(KEYS.all_alive("learner"), timeout=2)
+                if r.ok is not None
+            ]
         assert len(alive) == 1 and alive[0].startswith(KEYS.alive("learner", "learner", "x")[:-1])
 
         step = connect(client, 0)
@@ -168,7 +173,7 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
             latencies.append(lat)
             want = apriori["r1"].psi(np.array(x))
             assert msg.robot == "r1" and msg.step == step + k and msg.x == x
-            assert np.array_equal(np.array(msg.vertices), want)      # bit-identical
+            assert np.array_equal(np.array(msg.vertices), want)  # bit-identical
             assert msg.model_version == 0 and msg.n_samples == apriori["r1"].n_samples
         step += 60
         # inside the slope the a-priori box is not zero
@@ -182,18 +187,37 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
         step += 1
 
         bad_steps = list(range(step, step + 5))
-        client.put_raw("r1", b"\x00garbage\xff")                                   # undecodable
+        client.put_raw("r1", b"\x00garbage\xff")  # undecodable
         # spoofed: r1's payload on r2's key
         client.put(state(bad_steps[0], (0.1, 0.1, 0.1), robot="r1"), key_robot="r2")
-        client.put(state(bad_steps[1], (0.1, 0.1, 0.1), robot="r9"))               # not a robot of the scenario
-        nan = {"v": 2, "type": "robot_state", "robot": "r1", "step": bad_steps[2], "seq": bad_steps[2], "t": 0.0,
-               "kind": "unicycle",
-               "x": [float("nan"), 0.0, 0.0], "xdot": [0.0, 0.0, 0.0], "u": [0.0, 0.0]}
-        client.put_raw("r1", msgpack.packb(nan))                                   # non-finite
-        wrong_kind = {"v": 2, "type": "robot_state", "robot": "r1", "step": bad_steps[3], "seq": bad_steps[3], "t": 0.0,
-                      "kind": "single_integrator", "x": [0.0, 0.0], "xdot": [0.0, 0.0], "u": [0.0, 0.0]}
-        client.put_raw("r1", msgpack.packb(wrong_kind))                            # r1 is a unicycle
-        client.put_raw("r1", b"")                                                  # empty
+        client.put(state(bad_steps[1], (0.1, 0.1, 0.1), robot="r9"))  # not a robot of the scenario
+        nan = {
+            "v": 2,
+            "type": "robot_state",
+            "robot": "r1",
+            "step": bad_steps[2],
+            "seq": bad_steps[2],
+            "t": 0.0,
+            "kind": "unicycle",
+            "x": [float("nan"), 0.0, 0.0],
+            "xdot": [0.0, 0.0, 0.0],
+            "u": [0.0, 0.0],
+        }
+        client.put_raw("r1", msgpack.packb(nan))  # non-finite
+        wrong_kind = {
+            "v": 2,
+            "type": "robot_state",
+            "robot": "r1",
+            "step": bad_steps[3],
+            "seq": bad_steps[3],
+            "t": 0.0,
+            "kind": "single_integrator",
+            "x": [0.0, 0.0],
+            "xdot": [0.0, 0.0],
+            "u": [0.0, 0.0],
+        }
+        client.put_raw("r1", msgpack.packb(wrong_kind))  # r1 is a unicycle
+        client.put_raw("r1", b"")  # empty
         seen: list = []
         time.sleep(0.3)
         _, msg = client.request(state(bad_steps[4], (-1.0, 0.01, -1.0)), seen=seen)  # still serving
@@ -208,12 +232,21 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
 
         assert interrupt(learner) == 0 and not learner.killed, learner.stderr
         stats = stats_of(learner.stderr)
-        for reason in ("state:undecodable", "state:spoofed", "state:unknown_robot", "state:non_finite",
-                       "state:out_of_range", "state:empty"):
+        for reason in (
+            "state:undecodable",
+            "state:spoofed",
+            "state:unknown_robot",
+            "state:non_finite",
+            "state:out_of_range",
+            "state:empty",
+        ):
             assert stats["drops"].get(reason, 0) >= 1, (reason, stats["drops"])
         assert stats["errors"] == 0
-        print("apriori round trip ms: median %.2f p99 %.2f; in-node %s" % (
-            np.median(latencies) * 1e3, np.percentile(latencies, 99) * 1e3, stats["latency"]["idle"]))
+        print(
+            "apriori round trip ms: median {:.2f} p99 {:.2f}; in-node {}".format(
+                np.median(latencies) * 1e3, np.percentile(latencies, 99) * 1e3, stats["latency"]["idle"]
+            )
+        )
     finally:
         learner.kill()
 
@@ -245,8 +278,9 @@ def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
         versions, latencies = [], []
         jump()
         for k, x, xdot, u in slope_drive(400):
-            lat, msg = client.request(RobotState("r1", step + k, step + k, (step + k) * 0.033, "unicycle",
-                                                 tuple(x), tuple(xdot), tuple(u)))
+            lat, msg = client.request(
+                RobotState("r1", step + k, step + k, (step + k) * 0.033, "unicycle", tuple(x), tuple(xdot), tuple(u))
+            )
             versions.append(msg.model_version)
             latencies.append(lat)
         step += 401
@@ -262,7 +296,7 @@ def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
             time.sleep(0.2)
         assert msg.model_version >= 1 and msg.n_samples > 20
         assert np.abs(V).max() <= 0.10
-        assert V[:, 0].max() > 0.01                          # the push along +x is learned ...
+        assert V[:, 0].max() > 0.01  # the push along +x is learned ...
         assert V[:, 0].min() <= 0.02 <= V[:, 0].max() + 0.005  # ... about its true size
         assert learner.proc.poll() is None
         assert interrupt(learner) == 0 and not learner.killed, learner.stderr
@@ -270,9 +304,14 @@ def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
         assert "refit r1 on" in err
         stats = stats_of(err)
         assert stats["robots"]["r1"]["buffer"] <= load_scenario("exp1").learner.capacity
-        print("online round trip ms: median %.2f p99 %.2f; in-node %s; fits %s" % (
-            np.median(latencies) * 1e3, np.percentile(latencies, 99) * 1e3, stats["latency"],
-            {k: v for k, v in stats.items() if k.startswith("fit_")}))
+        print(
+            "online round trip ms: median {:.2f} p99 {:.2f}; in-node {}; fits {}".format(
+                np.median(latencies) * 1e3,
+                np.percentile(latencies, 99) * 1e3,
+                stats["latency"],
+                {k: v for k, v in stats.items() if k.startswith("fit_")},
+            )
+        )
     finally:
         learner.kill()
 
@@ -281,16 +320,25 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     bad = tmp_path / "bad.toml"
     bad.write_text("name = 3\n")
-    for args in (["--scenario", str(bad)], ["--scenario", "exp1", "--refit-every", "0"],
-                 ["--scenario", "exp1", "--team", "no/slash"]):
-        r = subprocess.run([sys.executable, "-m", "mrta.cli", "learner", *args], capture_output=True, text=True,
-                           env=env, timeout=60)
+    for args in (
+        ["--scenario", str(bad)],
+        ["--scenario", "exp1", "--refit-every", "0"],
+        ["--scenario", "exp1", "--team", "no/slash"],
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "mrta.cli", "learner", *args], capture_output=True, text=True, env=env, timeout=60
+        )
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert r.stderr.startswith("mrta learner: error:"), r.stderr
     # no router to connect to: a client fails at open, also as one line
     ep = loopback_endpoint()
-    r = subprocess.run([sys.executable, "-m", "mrta.cli", "learner", "--scenario", "exp1", "--online", "--connect", ep],
-                       capture_output=True, text=True, env=env, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "mrta.cli", "learner", "--scenario", "exp1", "--online", "--connect", ep],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
 
 
@@ -311,8 +359,8 @@ class _Pub:
 
 def test_node_logic_in_process_without_zenoh():
     """LearnerNode with fake samples and publishers: answers, drops, trainer thread, swap, stop."""
-    from learner.node import LearnerNode
-    from learner.online import OnlineLearner
+    from mrta.learner.node import LearnerNode
+    from mrta.learner.online import OnlineLearner
     from mrta.wire import DropCounter, decode
 
     sc = load_scenario("exp1")
@@ -329,10 +377,14 @@ def test_node_logic_in_process_without_zenoh():
         node.on_state(_Sample(KEYS.state("r1"), b"", kind="SampleKind.DELETE"))
         assert all(not p.sent for p in pubs.values())
         for k, x, xdot, u in slope_drive(200):
-            node.on_state(_Sample(KEYS.state("r1"), encode(
-                RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
+            node.on_state(
+                _Sample(
+                    KEYS.state("r1"),
+                    encode(RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u))),
+                )
+            )
         rt = RobotState("r1", -1, 201, 0.0, "unicycle", tuple(x), (0.02, 0.0, 0.0), (0.0, 0.0))
-        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))                 # a new step (-1): answered
+        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))  # a new step (-1): answered
         node.on_state(_Sample(KEYS.state("r1"), encode(replace(rt, seq=202))))  # re-published at once: not again
         first = decode(pubs["r1"].sent[0], Psi)
         assert first.step == 1 and first.answers == 1 and first.model_version == 0
@@ -356,8 +408,8 @@ def test_node_logic_in_process_without_zenoh():
 
 def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
     """--realtime: Psi from the current model at once; the trainer learns from a queue and swaps fits in."""
-    from learner.node import LearnerNode
-    from learner.online import OnlineLearner
+    from mrta.learner.node import LearnerNode
+    from mrta.learner.online import OnlineLearner
     from mrta.wire import DropCounter, decode
 
     sc = load_scenario("exp1")
@@ -370,10 +422,15 @@ def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
     trainer.start()
     try:
         for k, x, xdot, u in slope_drive(200):
-            node.on_state(_Sample(KEYS.state("r1"), encode(
-                RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u)))))
+            node.on_state(
+                _Sample(
+                    KEYS.state("r1"),
+                    encode(RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u))),
+                )
+            )
         assert len(pubs["r1"].sent) + node.skipped == 200  # answered on the callback (or skipped: one per period)
         deadline = time.monotonic() + 30
+
         def learned():
             with node._learn_lock:
                 return learner.model("r1")[1] >= 1 and learner.stats()["r1"]["offered"] == 200
@@ -400,8 +457,8 @@ class _ClosedPub:
 def test_a_state_arriving_while_the_session_closes_is_no_error_but_one_before_the_stop_is(caplog):
     """The learner stops, then closes its session: a state arriving in between cannot be answered (its put fails).
     That is the shutdown, not an error (no ERROR line for the user); the same failure while running is counted."""
-    from learner.node import LearnerNode
-    from learner.online import OnlineLearner
+    from mrta.learner.node import LearnerNode
+    from mrta.learner.online import OnlineLearner
     from mrta.wire import DropCounter
 
     caplog.set_level("DEBUG")

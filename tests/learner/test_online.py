@@ -1,6 +1,6 @@
-"""learner.online: the online learner on a synthetic stream from a known disturbance.
+"""mrta.learner.online: the online learner on a synthetic stream from a known disturbance.
 
-A unicycle drives random waypoints through sim.world.World with the paper's slope
+A unicycle drives random waypoints through mrta.sim.world.World with the paper's slope
 (u_d = u + a cos(theta) [1, 0] inside |p_x| <= 0.4), and its samples are fed in as a
 learner process gets them; refits run whenever the learner says one is due.
 
@@ -14,14 +14,15 @@ With noiseless measurements the GP learns a near-zero noise level and rings at t
 
 Run with OPENBLAS_NUM_THREADS=1.
 """
+
 import numpy as np
 import pytest
 
-from learner.apriori import waypoint_drive
-from learner.gp import DisturbanceGP
-from learner.online import OnlineLearner, interval_start
-from sim.robots import SingleIntegrator, Unicycle
-from sim.world import Arena, DisturbanceRegion, World
+from mrta.learner.apriori import waypoint_drive
+from mrta.learner.gp import DisturbanceGP
+from mrta.learner.online import OnlineLearner, interval_start
+from mrta.sim.robots import SingleIntegrator, Unicycle
+from mrta.sim.world import Arena, DisturbanceRegion, World
 
 REGION_X = 0.4
 DT = 0.033
@@ -36,8 +37,8 @@ def stream(steps, seed=0, a=0.02, noise=0.002):
     high = np.array([arena.x_max, arena.y_max]) - 0.2
     world = World(["r1"], [m], [m.state_from_output(rng.uniform(low, high), rng.uniform(-np.pi, np.pi))], [region])
     for x, res in waypoint_drive(m, world, low, high, rng, DT, steps):
-        push = res.u_disturbed[0, 0] - res.u_applied[0, 0]          # a cos(theta) inside, else 0
-        D = push * np.array([np.cos(x[2]), np.sin(x[2]), 0.0])       # through g(x)
+        push = res.u_disturbed[0, 0] - res.u_applied[0, 0]  # a cos(theta) inside, else 0
+        D = push * np.array([np.cos(x[2]), np.sin(x[2]), 0.0])  # through g(x)
         yield x, res.u_applied[0], res.xdot[0] + rng.normal(0.0, noise, 3), D
 
 
@@ -71,8 +72,8 @@ def test_untrained_learner_gives_zero_psi():
     learner = OnlineLearner({"r1": "unicycle", "q1": "single_integrator"})
     for rid, n in (("r1", 3), ("q1", 2)):
         est = learner.psi(rid, np.zeros(n) + 0.3)
-        assert est.vertices.shape == (2 ** n, n)
-        assert np.array_equal(est.vertices, np.zeros((2 ** n, n)))
+        assert est.vertices.shape == (2**n, n)
+        assert np.array_equal(est.vertices, np.zeros((2**n, n)))
         assert (est.model_version, est.n_samples) == (0, 0)
     assert learner.needs_refit(1) == [] and learner.plan() == []
 
@@ -156,14 +157,14 @@ def test_refit_returns_models_and_swap_installs_them():
     x = np.array([0.0, 0.0, 0.0])
     new = learner.refit()
     assert list(new) == ["r1"] and isinstance(new["r1"], DisturbanceGP)
-    assert learner.psi("r1", x).model_version == 0            # not installed yet
+    assert learner.psi("r1", x).model_version == 0  # not installed yet
     assert np.array_equal(learner.psi("r1", x).vertices, np.zeros((8, 3)))
     assert learner.stats()["r1"]["last_fit"]["n_samples"] == new["r1"].n_samples
     learner.swap(new)
     est = learner.psi("r1", x)
     assert (est.model_version, est.n_samples) == (1, new["r1"].n_samples)
     assert np.array_equal(est.vertices, new["r1"].psi(x))
-    assert learner.refit("r2") == {}                          # no data, no model
+    assert learner.refit("r2") == {}  # no data, no model
     with pytest.raises(ValueError):
         learner.swap({"r1": DisturbanceGP(new["r1"].config.__class__(kind="single_integrator"))})
     with pytest.raises(KeyError):
@@ -191,8 +192,8 @@ def test_optimisation_schedule():
 def test_implausible_and_malformed_samples():
     learner = OnlineLearner({"r1": "unicycle", "q1": "single_integrator"})
     assert learner.add("r1", [0.0, 0.0, 0.0], [0.1, 0.0], [0.1, 0.0, 0.0]) is True
-    assert learner.add("r1", [0.5, 0.0, 0.0], [0.1, 0.0], [1e6, 0.0, 0.0]) is False   # |label| > max_label
-    assert learner.add("r1", [1e9, 0.0, 0.0], [0.1, 0.0], [0.1, 0.0, 0.0]) is False   # |x| > max_state
+    assert learner.add("r1", [0.5, 0.0, 0.0], [0.1, 0.0], [1e6, 0.0, 0.0]) is False  # |label| > max_label
+    assert learner.add("r1", [1e9, 0.0, 0.0], [0.1, 0.0], [0.1, 0.0, 0.0]) is False  # |x| > max_state
     assert learner.add("r1", [0.5, np.nan, 0.0], [0.1, 0.0], [0.1, 0.0, 0.0]) is False
     s = learner.stats()["r1"]
     assert (s["buffer"], s["rejected"], s["pending"]) == (1, 3, 1)
@@ -225,7 +226,7 @@ def test_interval_start_inverts_the_step():
     m = Unicycle()
     world = World(["r1"], [m], [np.array([0.0, 0.0, np.pi - 0.01])])
     x0 = world.states[0].copy()
-    res = world.step(np.array([[0.1, 2.0]]), DT)               # turns across +-pi
+    res = world.step(np.array([[0.1, 2.0]]), DT)  # turns across +-pi
     assert res.states[0][2] < 0
     back = interval_start("unicycle", res.states[0], res.xdot[0], DT)
     assert np.allclose(back, x0, atol=1e-12)

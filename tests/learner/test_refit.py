@@ -1,20 +1,21 @@
-"""learner.refit: background refits (AsyncRefitter) and refits scheduled by step (SteppedLearner); per-kind models.
+"""mrta.learner.refit: background refits (AsyncRefitter) and refits scheduled by step (SteppedLearner); per-kind models.
 
 The stream: a unicycle driving random waypoints through a slope (|p_x| <= 0.4,
 u_d = u + 0.02 cos(theta) [1, 0]). Run with OPENBLAS_NUM_THREADS=1.
 """
+
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from learner.gp import DisturbanceGP
-from learner.online import OnlineLearner
-from learner.apriori import waypoint_drive
-from learner.refit import AsyncRefitter, SteppedLearner
-from sim.robots import Unicycle
-from sim.world import DisturbanceRegion, World
+from mrta.learner.apriori import waypoint_drive
+from mrta.learner.gp import DisturbanceGP
+from mrta.learner.online import OnlineLearner
+from mrta.learner.refit import AsyncRefitter, SteppedLearner
+from mrta.sim.robots import Unicycle
+from mrta.sim.world import DisturbanceRegion, World
 
 DT = 0.033
 
@@ -23,8 +24,12 @@ def stream(steps, seed=0):
     """(x where u acted, u applied, xdot measured, None) of a waypoint drive through the slope."""
     rng = np.random.default_rng(seed)
     m = Unicycle()
-    world = World(["r"], [m], [m.state_from_output(rng.uniform(-1.2, 1.2, 2) * [1, 0.6], rng.uniform(-3, 3))],
-                  [DisturbanceRegion(-0.4, 0.4, -1.0, 1.0, 0.02)])
+    world = World(
+        ["r"],
+        [m],
+        [m.state_from_output(rng.uniform(-1.2, 1.2, 2) * [1, 0.6], rng.uniform(-3, 3))],
+        [DisturbanceRegion(-0.4, 0.4, -1.0, 1.0, 0.02)],
+    )
     for x, res in waypoint_drive(m, world, [-1.2, -0.72], [1.2, 0.72], rng, DT, steps):
         yield x, res.u_applied[0], res.xdot[0] + rng.normal(0.0, 0.002, 3), None
 
@@ -120,8 +125,9 @@ def _drive(stepped: SteppedLearner, robots, steps: int, seed: int = 0):
                 stepped.offer(rid, k, x, *prev[i])
             prev[i] = (u, xdot)
             xs.append(x)
-        out.append([(stepped.psi(rid, k, x).model_version, stepped.psi(rid, k, x).vertices)
-                    for rid, x in zip(robots, xs)])
+        out.append(
+            [(stepped.psi(rid, k, x).model_version, stepped.psi(rid, k, x).vertices) for rid, x in zip(robots, xs)]
+        )
     return out
 
 
@@ -140,7 +146,7 @@ def test_a_refit_started_at_step_k_is_used_from_step_k_plus_d():
         versions.append(stepped.psi("r1", k, x).model_version)
     changes = [k for k in range(1, 400) if versions[k] != versions[k - 1]]
     assert len(changes) >= 3
-    assert sorted(planned)[:len(changes)] == changes  # each new version appears exactly at its ready step
+    assert sorted(planned)[: len(changes)] == changes  # each new version appears exactly at its ready step
     assert all(k - 7 >= 0 for k in changes)
 
 
@@ -179,14 +185,16 @@ def test_the_first_state_offered_for_a_step_counts():
 
 def test_a_kind_model_is_fed_by_every_robot_of_the_kind():
     """r2 never enters the slope; with share="kind" its model knows the slope from r1's samples."""
+
     def learn(share):
         learner = OnlineLearner({"r1": "unicycle", "r2": "unicycle", "q1": "single_integrator"}, share=share)
         for x, u, xdot, _ in stream(3000, seed=0):
             learner.add("r1", x, u, xdot)
         flat = np.array([1.2, 0.5, np.pi])  # far from the slope (|p_x| <= 0.4)
         for _ in range(30):
-            learner.add("r2", flat + np.random.default_rng(len(learner.keys)).normal(0, 0.05, 3), [0.0, 0.0],
-                        [0.0, 0.0, 0.0])
+            learner.add(
+                "r2", flat + np.random.default_rng(len(learner.keys)).normal(0, 0.05, 3), [0.0, 0.0], [0.0, 0.0, 0.0]
+            )
         learner.swap(learner.refit())
         return learner
 
@@ -204,17 +212,20 @@ def test_a_kind_model_is_fed_by_every_robot_of_the_kind():
 
 
 def test_the_learner_package_exports_the_online_api():
-    import learner
+    from mrta import learner
 
-    assert (learner.OnlineLearner, learner.AsyncRefitter, learner.SteppedLearner) == \
-        (OnlineLearner, AsyncRefitter, SteppedLearner)
+    assert (learner.OnlineLearner, learner.AsyncRefitter, learner.SteppedLearner) == (
+        OnlineLearner,
+        AsyncRefitter,
+        SteppedLearner,
+    )
     with pytest.raises(AttributeError):
         learner.NoSuchThing  # noqa: B018
 
 
 def test_apriori_models_per_kind_pool_the_drives_of_all_robots_of_the_kind():
-    from learner.apriori import train_team
-    from sim.robots import SingleIntegrator
+    from mrta.learner.apriori import train_team
+    from mrta.sim.robots import SingleIntegrator
 
     models = [Unicycle(), Unicycle(), SingleIntegrator()]
     region = [DisturbanceRegion(-0.4, 0.4, -1.0, 1.0, 0.02)]

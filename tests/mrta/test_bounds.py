@@ -1,4 +1,5 @@
 """mrta.wire.bounds: what a robot cannot have done is dropped under its own reason, and nothing locks a track."""
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -20,7 +21,7 @@ def test_bounds_from_the_scenario():
     b = Bounds.from_scenario(SC)
     assert b.d_max == SC.learner.d_max and b.dt == SC.dt
     assert b.speed["unicycle"] == pytest.approx(0.2 + 0.2)  # v_max + the slope
-    assert b.speed["single_integrator"] == pytest.approx(0.2 * 2 ** 0.5)  # no region affects it
+    assert b.speed["single_integrator"] == pytest.approx(0.2 * 2**0.5)  # no region affects it
     assert b.reach("unicycle", 1) < 0.04 and b.reach("unicycle", 10) > 10 * 0.4 * SC.dt
 
 

@@ -1,4 +1,5 @@
 """`mrta run --online` embedded: deterministic online learning (the full exp1 claims: tests/system/test_online.py)."""
+
 from dataclasses import replace
 
 import numpy as np

@@ -1,4 +1,5 @@
 """The fault figures (mrta/launch/fault_report.py) on made-up observations: each figure is what its definition says."""
+
 import pytest
 
 from mrta.config import FaultSpec
@@ -24,8 +25,11 @@ def test_robot_kill_drop_and_reassign():
 
 
 def test_robot_stop_recovers_when_it_is_back_in_an_allocation():
-    obs = Observed(allocs=allocs(0.0, 5.0, ["r1", "r2"], ["t1", "t2"]) + allocs(5.5, 7.2, ["r1"], ["t1"])
-                   + allocs(7.2, 9.0, ["r1", "r2"], ["t1", "t2"]))
+    obs = Observed(
+        allocs=allocs(0.0, 5.0, ["r1", "r2"], ["t1", "t2"])
+        + allocs(5.5, 7.2, ["r1"], ["t1"])
+        + allocs(7.2, 9.0, ["r1", "r2"], ["t1", "t2"])
+    )
     row = fault_figures(FaultSpec(5.0, "r2", "stop", 2.0), 5.0, 7.0, 20.0, obs, {}, ["r1"], True)
     assert row["drop"] == pytest.approx(0.5) and row["recover"] == pytest.approx(0.2)
     assert row["reassign"] is None  # nobody else took t2
@@ -33,12 +37,26 @@ def test_robot_stop_recovers_when_it_is_back_in_an_allocation():
 
 def test_allocator_stop_stop_recover_and_stale_from_the_agents_stats():
     obs = Observed(allocs=allocs(0.0, 3.0, ["r1", "r2"], ["t1", "t2"]) + allocs(4.02, 6.0, ["r1", "r2"], ["t1", "t2"]))
-    stats = merge_stats([
-        {"robot": "r1", "started_at": 0.0, "ended_at": 100.0, "stops_at": [3.09], "resumes_at": [0.5, 4.05],
-         "stale_applied_at": [4.03, 99.0]},
-        {"robot": "r2", "started_at": 0.0, "ended_at": 100.0, "stops_at": [1.0, 3.1], "resumes_at": [0.5, 2.0, 4.1],
-         "stale_applied_at": []},
-    ])
+    stats = merge_stats(
+        [
+            {
+                "robot": "r1",
+                "started_at": 0.0,
+                "ended_at": 100.0,
+                "stops_at": [3.09],
+                "resumes_at": [0.5, 4.05],
+                "stale_applied_at": [4.03, 99.0],
+            },
+            {
+                "robot": "r2",
+                "started_at": 0.0,
+                "ended_at": 100.0,
+                "stops_at": [1.0, 3.1],
+                "resumes_at": [0.5, 2.0, 4.1],
+                "stale_applied_at": [],
+            },
+        ]
+    )
     row = fault_figures(FaultSpec(3.0, "allocator", "stop", 1.0), 3.0, 4.0, 10.0, obs, stats, ["r1", "r2"], True)
     assert row["stop"] == pytest.approx(0.1) and row["stop_by_robot"]["r1"] == pytest.approx(0.09)
     assert row["recover"] == pytest.approx(0.1)  # the last robot commanded again, after the first whole allocation
@@ -48,9 +66,13 @@ def test_allocator_stop_stop_recover_and_stale_from_the_agents_stats():
 
 def test_a_robot_already_stopped_counts_zero_and_one_that_never_stops_makes_stop_none():
     obs = Observed(allocs=allocs(0.0, 3.0, ["r1", "r2"], ["t1", "t2"]))
-    stats = merge_stats([{"robot": "r1", "started_at": 0.0, "ended_at": 20.0, "stops_at": [2.5], "resumes_at": [1.0]},
-                         {"robot": "r2", "started_at": 0.0, "ended_at": 20.0, "stops_at": [], "resumes_at": [1.0]},
-                         {"robot": "r3", "started_at": 2.0, "ended_at": 20.0, "stops_at": [], "resumes_at": []}])
+    stats = merge_stats(
+        [
+            {"robot": "r1", "started_at": 0.0, "ended_at": 20.0, "stops_at": [2.5], "resumes_at": [1.0]},
+            {"robot": "r2", "started_at": 0.0, "ended_at": 20.0, "stops_at": [], "resumes_at": [1.0]},
+            {"robot": "r3", "started_at": 2.0, "ended_at": 20.0, "stops_at": [], "resumes_at": []},
+        ]
+    )
     row = fault_figures(FaultSpec(3.0, "router", "kill"), 3.0, 3.0, 10.0, obs, stats, ["r1", "r2", "r3"], True)
     # r1 stopped before the fault, r3 never commanded in its life yet: both at rest; r2 never stopped
     assert row["stop_by_robot"] == {"r1": 0.0, "r2": None, "r3": 0.0} and row["stop"] is None
@@ -83,8 +105,11 @@ def test_after_a_restart_only_what_comes_once_the_new_process_is_ready_counts():
     obs = Observed(psi=[4.9, 5.01, 9.5], allocs=allocs(0.0, 12.0, ["r1"], ["t1"]))
     row = fault_figures(FaultSpec(5.0, "learner", "restart"), 5.0, 5.0, 20.0, obs, {}, ["r1"], True, fresh_from=8.0)
     assert row["recover"] == pytest.approx(4.5)
-    robot = Observed(allocs=allocs(0.0, 5.1, ["r1", "r2"], ["t1", "t2"]) + allocs(5.1, 7.0, ["r1"], ["t1"])
-                     + allocs(7.0, 9.0, ["r1", "r2"], ["t1", "t2"]))
+    robot = Observed(
+        allocs=allocs(0.0, 5.1, ["r1", "r2"], ["t1", "t2"])
+        + allocs(5.1, 7.0, ["r1"], ["t1"])
+        + allocs(7.0, 9.0, ["r1", "r2"], ["t1", "t2"])
+    )
     row = fault_figures(FaultSpec(5.0, "r2", "restart"), 5.0, 5.0, 20.0, robot, {}, ["r1"], True, fresh_from=6.5)
     assert row["recover"] == pytest.approx(2.0) and row["drop"] == pytest.approx(0.1, abs=0.04)
 

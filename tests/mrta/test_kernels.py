@@ -1,5 +1,6 @@
 """mrta.run.kernels.warm_up reaches every compiled kernel: `make setup` and the benches rely on it so that no
 run, test or node compiles one (minutes under load: an allocator doing it among 64 agents missed its start)."""
+
 from __future__ import annotations
 
 import pathlib
@@ -9,8 +10,12 @@ import sys
 import mrta
 
 # The kernels Python calls (the others are called from these, compiled with them).
-ENTRIES = {"allocator.assignment": "_flow", "allocator.pair_qp": "_solve_all", "learner.gp": "_psi_one",
-           "sim.projection": "project"}
+ENTRIES = {
+    "mrta.allocator.assignment": "_flow",
+    "mrta.allocator.pair_qp": "_solve_all",
+    "mrta.learner.gp": "_psi_one",
+    "mrta.sim.projection": "project",
+}
 
 PROBE = f"""
 import importlib
@@ -22,8 +27,13 @@ for name, attr in {ENTRIES!r}.items():
 
 
 def test_warm_up_compiles_or_loads_every_entry_kernel():
-    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=600,
-                         env={"OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={"OPENBLAS_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"},
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     counts = {line.split()[0]: int(line.split()[2]) for line in out.stdout.strip().splitlines()}
     assert set(counts) == set(ENTRIES) and all(n >= 1 for n in counts.values()), out.stdout
@@ -31,7 +41,10 @@ def test_warm_up_compiles_or_loads_every_entry_kernel():
 
 def test_every_module_with_a_kernel_is_listed():
     root = pathlib.Path(mrta.__file__).resolve().parent.parent
-    with_kernels = {".".join(p.relative_to(root).with_suffix("").parts)
-                    for pkg in ("allocator", "sim", "learner", "agents", "mrta")
-                    for p in (root / pkg).rglob("*.py") if "njit(" in p.read_text()}
+    with_kernels = {
+        ".".join(["mrta", *p.relative_to(root).with_suffix("").parts]).replace("mrta.mrta.", "mrta.")
+        for pkg in ("allocator", "sim", "learner", "agents", "mrta")
+        for p in (root / pkg).rglob("*.py")
+        if "njit(" in p.read_text()
+    }
     assert with_kernels == set(ENTRIES)

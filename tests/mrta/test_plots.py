@@ -1,4 +1,5 @@
 """mrta.run.plots: every figure is written, non-trivial, and matplotlib's global state is left alone."""
+
 from __future__ import annotations
 
 import struct
@@ -27,12 +28,28 @@ def synthetic_trace(sc, swap: bool = True) -> Trace:
             v = np.clip(0.8 * (g - pos[r.id]), -0.3, 0.3)
             pos[r.id] = pos[r.id] + v * DT
             s1 = max(0.0, 1.0 - k / (STEPS // 2)) if (r.id == "a" and not late and swap) else 1.0
-            tr.add({"step": k, "t": k * DT, "robot": r.id, "kind": r.kind,
-                    "x": float(pos[r.id][0]), "y": float(pos[r.id][1]),
+            tr.add(
+                {
+                    "step": k,
+                    "t": k * DT,
+                    "robot": r.id,
+                    "kind": r.kind,
+                    "x": float(pos[r.id][0]),
+                    "y": float(pos[r.id][1]),
                     "theta": float(np.arctan2(v[1], v[0])) if r.kind == "unicycle" else 0.0,
-                    "px": float(pos[r.id][0]), "py": float(pos[r.id][1]), "task": held[r.id],
-                    "energy": float(np.sum((pos[r.id] - g) ** 2)), "u1": float(v[0]), "u2": float(v[1]),
-                    "wx": float(v[0]), "wy": float(v[1]), "solver": "optimal", "s_t1": s1, "s_t2": 1.0})
+                    "px": float(pos[r.id][0]),
+                    "py": float(pos[r.id][1]),
+                    "task": held[r.id],
+                    "energy": float(np.sum((pos[r.id] - g) ** 2)),
+                    "u1": float(v[0]),
+                    "u2": float(v[1]),
+                    "wx": float(v[0]),
+                    "wy": float(v[1]),
+                    "solver": "optimal",
+                    "s_t1": s1,
+                    "s_t2": 1.0,
+                }
+            )
     return tr
 
 
@@ -51,8 +68,10 @@ def assert_png(path, min_w=600, min_h=300, min_bytes=10_000):
 
 @pytest.fixture(scope="module")
 def runs(scenario):
-    return {"robust": synthetic_trace(scenario, swap=False).arrays(),
-            "baseline": synthetic_trace(scenario, swap=True).arrays()}
+    return {
+        "robust": synthetic_trace(scenario, swap=False).arrays(),
+        "baseline": synthetic_trace(scenario, swap=True).arrays(),
+    }
 
 
 def _pyplot_figs():
@@ -72,8 +91,7 @@ def test_plot_run_writes_three_pngs(tmp_path, scenario, runs):
 
 def test_plot_comparison_writes_three_pngs(tmp_path, scenario, runs):
     paths = plots.plot_comparison(scenario, runs, tmp_path)
-    assert [p.name for p in paths] == ["energy_comparison.png", "specialization_comparison.png",
-                                       "arena_comparison.png"]
+    assert [p.name for p in paths] == ["energy_comparison.png", "specialization_comparison.png", "arena_comparison.png"]
     for p in paths:
         assert_png(p)
     w_cmp, _ = png_size(tmp_path / "arena_comparison.png")

@@ -1,4 +1,5 @@
 """Progress output: plain periodic lines (no carriage return) when stderr is not a terminal, a rich bar when it is."""
+
 from __future__ import annotations
 
 import io

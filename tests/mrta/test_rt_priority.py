@@ -1,6 +1,7 @@
 """`--rt-priority N` (mrta.wire.process.apply_rt_priority): the allocator and the router at SCHED_FIFO, every one
 of their threads (zenoh's included); refused out of range before any work; without the privilege, a warning and
 a run at normal priority."""
+
 from __future__ import annotations
 
 import logging
@@ -17,13 +18,17 @@ PRIORITY = 3  # low: nothing else on a test machine is at real-time priority
 
 def _can_set_fifo() -> str | None:
     """None if this process may use SCHED_FIFO (checked in a child, so this one keeps its policy), else why not."""
-    probe = subprocess.run([sys.executable, "-c", f"import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
-                                                  f"os.sched_param({PRIORITY}))"], capture_output=True, text=True)
+    probe = subprocess.run(
+        [sys.executable, "-c", f"import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param({PRIORITY}))"],
+        capture_output=True,
+        text=True,
+    )
     return None if probe.returncode == 0 else probe.stderr.strip().splitlines()[-1]
 
 
-@pytest.mark.parametrize("command", [["allocator", "--scenario", "exp1"], ["router"], ["bench", "loop"],
-                                     ["launch", "exp1"]])
+@pytest.mark.parametrize(
+    "command", [["allocator", "--scenario", "exp1"], ["router"], ["bench", "loop"], ["launch", "exp1"]]
+)
 @pytest.mark.parametrize("value", ["0", "100", "high"])
 def test_an_rt_priority_out_of_range_is_refused_naming_the_flag(command, value, capsys):
     from mrta.cli import build_parser

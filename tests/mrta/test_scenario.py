@@ -1,4 +1,5 @@
 """Scenario files: the shipped ones load by bare name; bad ones are rejected naming the key."""
+
 import subprocess
 import sys
 
@@ -9,8 +10,10 @@ from mrta.config.scenario import RobotSpec, Scenario, TaskSpec, default
 
 BASE = {
     "name": "t",
-    "robots": [{"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0},
-               {"id": "b", "kind": "single_integrator", "x": 0.5, "y": 0.0}],
+    "robots": [
+        {"id": "a", "kind": "unicycle", "x": 0.0, "y": 0.0},
+        {"id": "b", "kind": "single_integrator", "x": 0.5, "y": 0.0},
+    ],
     "tasks": [{"id": "g1", "goal": [1.0, 0.5], "pi_star": 0.5}, {"id": "g2", "goal": [-1.0, 0.5], "pi_star": 0.5}],
 }
 
@@ -34,28 +37,34 @@ def test_shipped_scenarios_load_by_bare_name(name):
     assert sc.name == name and sc.steps > 0 and sc.focus_robot in sc.robot_ids
 
 
-@pytest.mark.parametrize("changes,key", [
-    ({"bogus": 1}, "bogus: unknown key"),
-    ({"duration": "long"}, "duration: expected a number"),
-    ({"robots__0__x": 5.0}, "robots[0].x: robot a at (5.0, 0.0) is outside the arena"),
-    ({"robots__1__x": 0.02}, "robots[1].x: robots a and b are on one spot"),
-    ({"robots__0__kind": "tank"}, "robots[0].kind"),
-    ({"robots__0__s": [0.0, 1.0], "robots__1__s": [0.0, 0.5]}, "tasks[0]: no robot can ever do task 'g1'"),
-    ({"robots__0__s": [2.0, 1.0]}, "robots[0].s"),
-    ({"tasks__0__goal": [3.0, 0.0]}, "tasks[0].goal"),
-    ({"tasks__1__id": "g1"}, "tasks: id 'g1' is used twice"),
-    ({"robots__1__id": "rö"}, "robots[1].id: not an id"),  # ASCII only, as on the wire
-    ({"miqp": {"kappa": 1.0}}, "miqp.kappa: must be > 1"),
-    ({"miqp": {"delta_max": -1.0}}, "miqp.delta_max: must be > 0"),
-    ({"miqp": {"lambda": 1.0}}, "miqp.lambda: unknown key"),
-    ({"gamma": {"kind": "quadratic"}}, "gamma.kind"),
-    ({"safety": {"decompose": "yes"}}, "safety.decompose: must be true or false"),
-    ({"focus_robot": "zz"}, "focus_robot"),
-    ({"learner": {"share": "team"}}, "learner.share: 'team' is not one of robot, kind"),
-    ({"learner": {"refit_delay": 0}}, "learner.refit_delay: must be > 0"),
-    ({"learner": {"refit_samples": 2.5}}, "learner.refit_samples: expected an integer"),
-    ({"disturbances": [{"id": "d", "x_min": 1, "x_max": 0, "y_min": 0, "y_max": 1, "a": 0.1}]}, "disturbances[0].x_min"),
-])
+@pytest.mark.parametrize(
+    "changes,key",
+    [
+        ({"bogus": 1}, "bogus: unknown key"),
+        ({"duration": "long"}, "duration: expected a number"),
+        ({"robots__0__x": 5.0}, "robots[0].x: robot a at (5.0, 0.0) is outside the arena"),
+        ({"robots__1__x": 0.02}, "robots[1].x: robots a and b are on one spot"),
+        ({"robots__0__kind": "tank"}, "robots[0].kind"),
+        ({"robots__0__s": [0.0, 1.0], "robots__1__s": [0.0, 0.5]}, "tasks[0]: no robot can ever do task 'g1'"),
+        ({"robots__0__s": [2.0, 1.0]}, "robots[0].s"),
+        ({"tasks__0__goal": [3.0, 0.0]}, "tasks[0].goal"),
+        ({"tasks__1__id": "g1"}, "tasks: id 'g1' is used twice"),
+        ({"robots__1__id": "rö"}, "robots[1].id: not an id"),  # ASCII only, as on the wire
+        ({"miqp": {"kappa": 1.0}}, "miqp.kappa: must be > 1"),
+        ({"miqp": {"delta_max": -1.0}}, "miqp.delta_max: must be > 0"),
+        ({"miqp": {"lambda": 1.0}}, "miqp.lambda: unknown key"),
+        ({"gamma": {"kind": "quadratic"}}, "gamma.kind"),
+        ({"safety": {"decompose": "yes"}}, "safety.decompose: must be true or false"),
+        ({"focus_robot": "zz"}, "focus_robot"),
+        ({"learner": {"share": "team"}}, "learner.share: 'team' is not one of robot, kind"),
+        ({"learner": {"refit_delay": 0}}, "learner.refit_delay: must be > 0"),
+        ({"learner": {"refit_samples": 2.5}}, "learner.refit_samples: expected an integer"),
+        (
+            {"disturbances": [{"id": "d", "x_min": 1, "x_max": 0, "y_min": 0, "y_max": 1, "a": 0.1}]},
+            "disturbances[0].x_min",
+        ),
+    ],
+)
 def test_bad_scenarios_name_the_key(changes, key):
     with pytest.raises(ScenarioError) as err:
         parse_scenario(variant(**changes))
@@ -72,8 +81,12 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 def test_cli_rejects_a_bad_scenario_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\nwhat = 1\n')
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "run", str(bad), "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrta.cli", "run", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2 and "what: unknown key" in proc.stderr and "Traceback" not in proc.stderr
 
 
@@ -85,8 +98,17 @@ def test_unknown_scenario_name_lists_known_ones():
 def test_an_absent_key_takes_the_dataclass_default():
     """One home per default: what a file leaves out is what the dataclasses say."""
     sc = parse_scenario(BASE)
-    for name in ("duration", "dt", "beta", "safety_radius", "barrier_gain", "gamma", "params", "learner",
-                 "description"):
+    for name in (
+        "duration",
+        "dt",
+        "beta",
+        "safety_radius",
+        "barrier_gain",
+        "gamma",
+        "params",
+        "learner",
+        "description",
+    ):
         assert getattr(sc, name) == default(Scenario, name), name
     assert sc.tasks[0].T == default(TaskSpec, "T") and sc.robots[0].theta == default(RobotSpec, "theta")
     with_region = variant(disturbances=[{"id": "d", "x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "a": 0.1}])
@@ -96,21 +118,36 @@ def test_an_absent_key_takes_the_dataclass_default():
 TRACK = {"id": "c", "kind": "track", "centre": [0.0, 0.0], "radius": 0.4, "period": 50.0, "pi_star": 0.5}
 
 
-@pytest.mark.parametrize("task,key", [
-    ({"kind": "patrol"}, "tasks[0].kind"),
-    ({"goal": [0.0, 0.0], "centre": [0.0, 0.0]}, "tasks[0].centre: unknown key"),  # a go-to-goal has no centre
-    ({**TRACK, "waypoints": [[0, 0], [1, 0]]}, "tasks[0].waypoints: a track is a circle"),
-    ({"id": "c", "kind": "track", "pi_star": 0.5}, "tasks[0].centre: missing"),
-    ({**TRACK, "radius": -1.0}, "tasks[0].radius: must be > 0"),
-    ({**TRACK, "period": 5.0}, "tasks[0].period: the goal moves at 0.503 m/s, at most 0.1"),
-    ({**TRACK, "radius": 1.2, "period": 120.0}, "tasks[0].radius: the path leaves the arena"),
-    ({**TRACK, "direction": "up"}, "tasks[0].direction"),
-    ({"id": "l", "kind": "track", "waypoints": [[0, 0]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints: a loop needs"),
-    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [0, 0]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints[1]"),
-    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [2.0, 0]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints: the path"),
-    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [1, 0]], "pi_star": 0.5}, "tasks[0].speed: missing"),
-    ({"id": "l", "kind": "track", "waypoints": [[0, 0], [1, "x"]], "speed": 0.05, "pi_star": 0.5}, "tasks[0].waypoints[1][1]"),
-])
+@pytest.mark.parametrize(
+    "task,key",
+    [
+        ({"kind": "patrol"}, "tasks[0].kind"),
+        ({"goal": [0.0, 0.0], "centre": [0.0, 0.0]}, "tasks[0].centre: unknown key"),  # a go-to-goal has no centre
+        ({**TRACK, "waypoints": [[0, 0], [1, 0]]}, "tasks[0].waypoints: a track is a circle"),
+        ({"id": "c", "kind": "track", "pi_star": 0.5}, "tasks[0].centre: missing"),
+        ({**TRACK, "radius": -1.0}, "tasks[0].radius: must be > 0"),
+        ({**TRACK, "period": 5.0}, "tasks[0].period: the goal moves at 0.503 m/s, at most 0.1"),
+        ({**TRACK, "radius": 1.2, "period": 120.0}, "tasks[0].radius: the path leaves the arena"),
+        ({**TRACK, "direction": "up"}, "tasks[0].direction"),
+        (
+            {"id": "l", "kind": "track", "waypoints": [[0, 0]], "speed": 0.05, "pi_star": 0.5},
+            "tasks[0].waypoints: a loop needs",
+        ),
+        (
+            {"id": "l", "kind": "track", "waypoints": [[0, 0], [0, 0]], "speed": 0.05, "pi_star": 0.5},
+            "tasks[0].waypoints[1]",
+        ),
+        (
+            {"id": "l", "kind": "track", "waypoints": [[0, 0], [2.0, 0]], "speed": 0.05, "pi_star": 0.5},
+            "tasks[0].waypoints: the path",
+        ),
+        ({"id": "l", "kind": "track", "waypoints": [[0, 0], [1, 0]], "pi_star": 0.5}, "tasks[0].speed: missing"),
+        (
+            {"id": "l", "kind": "track", "waypoints": [[0, 0], [1, "x"]], "speed": 0.05, "pi_star": 0.5},
+            "tasks[0].waypoints[1][1]",
+        ),
+    ],
+)
 def test_bad_task_tables_name_the_key(task, key):
     data = variant()
     data["tasks"][0] = task
@@ -132,7 +169,7 @@ def test_team_scenarios_ship_spread_out(name):
     """The benchmarks' teams load, and no two output points start within the filter's margin band (0.25 m)."""
     import numpy as np
 
-    from sim.kinds import ROBOT_KINDS
+    from mrta.sim.kinds import ROBOT_KINDS
 
     sc = load_scenario(name)
     assert len(sc.robot_ids) == int(name[4:])

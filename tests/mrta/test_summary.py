@@ -1,4 +1,5 @@
 """mrta.run.summary: figures measured from a trace (here: hand-made traces with known answers)."""
+
 import numpy as np
 
 from mrta.run.summary import SWITCH_BACK_STEPS, switch_backs, task_changes
@@ -7,8 +8,12 @@ from mrta.run.summary import SWITCH_BACK_STEPS, switch_backs, task_changes
 def _trace(tasks: str) -> dict:
     """One robot "r1" holding the task named by each character, one step each."""
     n = len(tasks)
-    return {"step": np.arange(n), "t": np.arange(n) * 0.033, "robot": np.array(["r1"] * n, dtype=object),
-            "task": np.array([f"t{c}" for c in tasks], dtype=object)}
+    return {
+        "step": np.arange(n),
+        "t": np.arange(n) * 0.033,
+        "robot": np.array(["r1"] * n, dtype=object),
+        "task": np.array([f"t{c}" for c in tasks], dtype=object),
+    }
 
 
 def test_a_change_undone_within_the_window_is_a_switch_back():

@@ -1,4 +1,5 @@
 """mrta.run.tables: plain ASCII off a terminal (pipes, logs, tests), styled on one; the cells as given."""
+
 import io
 
 import pytest

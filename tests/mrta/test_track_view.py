@@ -1,4 +1,5 @@
 """A moving goal in the plots and the Rerun view: its path as a static line strip, its position per step."""
+
 import numpy as np
 import pytest
 
@@ -13,14 +14,26 @@ from rerun.chunk import RrdReader  # noqa: E402
 
 @pytest.fixture(scope="module")
 def run():
-    sc = parse_scenario({
-        "name": "tiny_track", "duration": 1.0,
-        "robots": [{"id": "a", "kind": "unicycle", "x": 0.6, "y": 0.0, "theta": 1.5708},
-                   {"id": "q", "kind": "single_integrator", "x": -1.0, "y": -0.6}],
-        "tasks": [{"id": "loop", "kind": "track", "waypoints": [[0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]],
-                   "speed": 0.05, "pi_star": 0.5},
-                  {"id": "g", "goal": [-1.2, -0.7], "pi_star": 0.5}],
-    })
+    sc = parse_scenario(
+        {
+            "name": "tiny_track",
+            "duration": 1.0,
+            "robots": [
+                {"id": "a", "kind": "unicycle", "x": 0.6, "y": 0.0, "theta": 1.5708},
+                {"id": "q", "kind": "single_integrator", "x": -1.0, "y": -0.6},
+            ],
+            "tasks": [
+                {
+                    "id": "loop",
+                    "kind": "track",
+                    "waypoints": [[0.3, -0.3], [0.3, 0.3], [-0.3, 0.3]],
+                    "speed": 0.05,
+                    "pi_star": 0.5,
+                },
+                {"id": "g", "goal": [-1.2, -0.7], "pi_star": 0.5},
+            ],
+        }
+    )
     return sc, run_embedded(sc, mode="baseline")
 
 
@@ -49,10 +62,21 @@ def test_live_logging_moves_the_goal(run, tmp_path):
     rows = res.trace.rows
     for k in range(5):
         step = [r for r in rows if r["step"] == k]
-        viz.log_step(rec, k, step[0]["t"], [r["robot"] for r in step], [r["kind"] for r in step],
-                     [r["px"] for r in step], [r["py"] for r in step], [r["theta"] for r in step],
-                     [r["task"] for r in step], [r["energy"] for r in step],
-                     [[r[f"s_{t}"] for t in sc.task_ids] for r in step], tasks, "optimal")
+        viz.log_step(
+            rec,
+            k,
+            step[0]["t"],
+            [r["robot"] for r in step],
+            [r["kind"] for r in step],
+            [r["px"] for r in step],
+            [r["py"] for r in step],
+            [r["theta"] for r in step],
+            [r["task"] for r in step],
+            [r["energy"] for r in step],
+            [[r[f"s_{t}"] for t in sc.task_ids] for r in step],
+            tasks,
+            "optimal",
+        )
     viz.close_recording(rec)
     assert _entities(tmp_path / "live.rrd")[viz.MOVING_TASKS]["temporal"] == 5
 

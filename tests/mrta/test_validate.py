@@ -1,8 +1,9 @@
 """mrta.validate: one rule for ids and values, so a file that loads is a team the wire can carry."""
+
 import pytest
 
-from allocator.instance import InstanceError
 from mrta import validate, wire
+from mrta.allocator.instance import InstanceError
 from mrta.config import ScenarioError, parse_scenario
 from mrta.errors import UserError
 from mrta.wire import Heartbeat, WireError
@@ -12,8 +13,11 @@ GOOD_IDS = ["r1", "R_2", "a-b", "a" * 64, "0"]
 
 
 def scenario_with_robot_id(rid):
-    return {"robots": [{"id": rid, "kind": "single_integrator", "x": 0.0, "y": 0.0}],
-            "tasks": [{"id": "t", "goal": [1.0, 0.0], "pi_star": 1.0}], "focus_robot": rid}
+    return {
+        "robots": [{"id": rid, "kind": "single_integrator", "x": 0.0, "y": 0.0}],
+        "tasks": [{"id": "t", "goal": [1.0, 0.0], "pi_star": 1.0}],
+        "focus_robot": rid,
+    }
 
 
 @pytest.mark.parametrize("rid", BAD_IDS)
@@ -37,12 +41,20 @@ def test_user_file_errors_are_user_errors_and_the_wire_error_is_not():
     assert issubclass(WireError, validate.Invalid) and not issubclass(WireError, UserError)
 
 
-@pytest.mark.parametrize("value,bounds,reason", [
-    (True, {}, validate.BAD_FIELD), ("1", {}, validate.BAD_FIELD), (float("nan"), {}, validate.NON_FINITE),
-    (10**400, {}, validate.NON_FINITE), (0.0, {"positive": True}, validate.OUT_OF_RANGE),
-    (-1, {"nonneg": True}, validate.OUT_OF_RANGE), (1.0, {"above": 1.0}, validate.OUT_OF_RANGE),
-    (2, {"integer": True, "hi": 1}, validate.OUT_OF_RANGE), (1.5, {"integer": True}, validate.BAD_FIELD),
-])
+@pytest.mark.parametrize(
+    "value,bounds,reason",
+    [
+        (True, {}, validate.BAD_FIELD),
+        ("1", {}, validate.BAD_FIELD),
+        (float("nan"), {}, validate.NON_FINITE),
+        (10**400, {}, validate.NON_FINITE),
+        (0.0, {"positive": True}, validate.OUT_OF_RANGE),
+        (-1, {"nonneg": True}, validate.OUT_OF_RANGE),
+        (1.0, {"above": 1.0}, validate.OUT_OF_RANGE),
+        (2, {"integer": True, "hi": 1}, validate.OUT_OF_RANGE),
+        (1.5, {"integer": True}, validate.BAD_FIELD),
+    ],
+)
 def test_number_rejections_carry_a_fixed_reason_and_name_the_field(value, bounds, reason):
     with pytest.raises(validate.Invalid) as err:
         validate.number(value, "x.y", **bounds)

@@ -1,4 +1,5 @@
 """mrta.run.viz: the .rrd of a run reads back with the entity paths and one sample per step."""
+
 from __future__ import annotations
 
 import shutil
@@ -44,13 +45,28 @@ def synthetic_trace(sc, steps=STEPS) -> Trace:
             g = goals[held[r.id]]
             v = np.clip(0.8 * (g - pos[r.id]), -0.3, 0.3)
             pos[r.id] = pos[r.id] + v * DT
-            tr.add({"step": k, "t": k * DT, "robot": r.id, "kind": r.kind,
-                    "x": float(pos[r.id][0]), "y": float(pos[r.id][1]),
+            tr.add(
+                {
+                    "step": k,
+                    "t": k * DT,
+                    "robot": r.id,
+                    "kind": r.kind,
+                    "x": float(pos[r.id][0]),
+                    "y": float(pos[r.id][1]),
                     "theta": float(np.arctan2(v[1], v[0])) if r.kind == "unicycle" else 0.0,
-                    "px": float(pos[r.id][0]), "py": float(pos[r.id][1]), "task": held[r.id],
-                    "energy": float(np.sum((pos[r.id] - g) ** 2)), "u1": float(v[0]), "u2": float(v[1]),
-                    "wx": float(v[0]), "wy": float(v[1]), "solver": "infeasible" if k == 50 else "optimal",
-                    "s_t1": max(0.0, 1.0 - k / steps), "s_t2": 1.0})
+                    "px": float(pos[r.id][0]),
+                    "py": float(pos[r.id][1]),
+                    "task": held[r.id],
+                    "energy": float(np.sum((pos[r.id] - g) ** 2)),
+                    "u1": float(v[0]),
+                    "u2": float(v[1]),
+                    "wx": float(v[0]),
+                    "wy": float(v[1]),
+                    "solver": "infeasible" if k == 50 else "optimal",
+                    "s_t1": max(0.0, 1.0 - k / steps),
+                    "s_t2": 1.0,
+                }
+            )
     return tr
 
 
@@ -78,7 +94,12 @@ def data(scenario):
 
 def test_entity_paths():
     assert (viz.ARENA, viz.REGIONS, viz.TASKS, viz.ROBOTS, viz.ASSIGNMENT) == (
-        "world/arena", "world/regions", "world/tasks", "world/robots", "world/assignment")
+        "world/arena",
+        "world/regions",
+        "world/tasks",
+        "world/robots",
+        "world/assignment",
+    )
     assert viz.trail_path("r1") == "world/trails/r1"
     assert viz.energy_path("r1") == "energy/r1" and viz.ENERGY_SUM == "energy/sum"
     assert viz.specialization_path("r1", "t2") == "specialization/r1/t2"
@@ -114,8 +135,11 @@ def test_trace_recording_round_trips(tmp_path, scenario, data):
     assert "Boxes2D:labels" in ents[viz.REGIONS]["cols"]
     assert {"Points2D:positions", "Points2D:labels", "Points2D:colors"} <= ents[viz.TASKS]["cols"]
 
-    series = [viz.ENERGY_SUM] + [viz.energy_path(r) for r in scenario.robot_ids] + [
-        viz.specialization_path(r, t) for r in scenario.robot_ids for t in scenario.task_ids]
+    series = (
+        [viz.ENERGY_SUM]
+        + [viz.energy_path(r) for r in scenario.robot_ids]
+        + [viz.specialization_path(r, t) for r in scenario.robot_ids for t in scenario.task_ids]
+    )
     for ent in series:
         assert "Scalars:scalars" in ents[ent]["cols"], ent
         assert ents[ent]["temporal"] == STEPS, ent
@@ -135,8 +159,11 @@ def test_columnar_write_makes_the_same_calls_for_any_number_of_steps(tmp_path, s
     calls: list = []
     for name in ("log", "send_columns"):
         real = getattr(rerun.RecordingStream, name)
-        monkeypatch.setattr(rerun.RecordingStream, name,
-                            lambda self, *a, _real=real, _name=name, **k: (calls.append(_name), _real(self, *a, **k))[1])
+        monkeypatch.setattr(
+            rerun.RecordingStream,
+            name,
+            lambda self, *a, _real=real, _name=name, **k: (calls.append(_name), _real(self, *a, **k))[1],
+        )
     counts = []
     for steps in (STEPS, 2 * STEPS):
         calls.clear()
@@ -153,15 +180,34 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
     rs = {r: robot_series(data, r) for r in scenario.robot_ids}
     kinds = [r.kind for r in scenario.robots]
     for k in range(n):
-        col = lambda key: [rs[r][key][k] for r in scenario.robot_ids]  # noqa: E731
+        col = lambda key, k=k: [rs[r][key][k] for r in scenario.robot_ids]
         s = np.array([[rs[r][f"s_{t}"][k] for t in scenario.task_ids] for r in scenario.robot_ids])
-        viz.log_step(rec, k, k * DT, scenario.robot_ids, kinds, col("px"), col("py"), col("theta"),
-                     col("task"), col("energy"), s, scenario.task_set(), solver=col("solver")[0])
+        viz.log_step(
+            rec,
+            k,
+            k * DT,
+            scenario.robot_ids,
+            kinds,
+            col("px"),
+            col("py"),
+            col("theta"),
+            col("task"),
+            col("energy"),
+            s,
+            scenario.task_set(),
+            solver=col("solver")[0],
+        )
     viz.close_recording(rec)
     ents, recordings, _ = read_rrd(path)
     assert recordings[0].recording_id == "live-1"
-    for ent in [viz.ENERGY_SUM, viz.ROBOTS, viz.ASSIGNMENT, viz.HEADINGS,
-                viz.specialization_path("a", "t1"), viz.energy_path("q")]:
+    for ent in [
+        viz.ENERGY_SUM,
+        viz.ROBOTS,
+        viz.ASSIGNMENT,
+        viz.HEADINGS,
+        viz.specialization_path("a", "t1"),
+        viz.energy_path("q"),
+    ]:
         assert ents[ent]["temporal"] == n, ent
     assert ents[viz.trail_path("a")]["temporal"] >= n // viz.LIVE_TRAIL_EVERY - 1
     assert ents[viz.STATUS_SOLVER]["temporal"] == 1
@@ -176,8 +222,9 @@ def _free_port() -> int:
 @pytest.mark.skipif(viz._rerun_cli() is None, reason="no rerun executable")
 def test_serve_web_on_loopback(scenario):
     grpc_port, web_port = _free_port(), _free_port()
-    rec = viz.open_recording(recording_id="web-1", serve_web=True, grpc_port=grpc_port, web_port=web_port,
-                             scenario=scenario)
+    rec = viz.open_recording(
+        recording_id="web-1", serve_web=True, grpc_port=grpc_port, web_port=web_port, scenario=scenario
+    )
     try:
         viz.log_static(rec, scenario)
         with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=10) as resp:

@@ -14,8 +14,20 @@ from hypothesis import strategies as st
 
 from mrta import wire
 from mrta.wire import (
-    Allocation, Command, DropCounter, Heartbeat, Keys, Psi, RobotState, Specializations,
-    WireError, decode, decode_sample, encode, parse_key, robot_id_from_key,
+    Allocation,
+    Command,
+    DropCounter,
+    Heartbeat,
+    Keys,
+    Psi,
+    RobotState,
+    Specializations,
+    WireError,
+    decode,
+    decode_sample,
+    encode,
+    parse_key,
+    robot_id_from_key,
 )
 
 # --- strategies for random valid messages ------------------------------------
@@ -34,12 +46,14 @@ def vec(n):
 def robot_states(draw):
     kind = draw(st.sampled_from(sorted(wire.KINDS)))
     n = wire.KINDS[kind]
-    return RobotState(draw(ids), draw(steps), draw(counts), draw(finite), kind, draw(vec(n)), draw(vec(n)),
-                      draw(vec(2)))
+    return RobotState(
+        draw(ids), draw(steps), draw(counts), draw(finite), kind, draw(vec(n)), draw(vec(n)), draw(vec(2))
+    )
 
 
-commands = st.builds(Command, ids, steps, vec(2), ids, counts, counts, finite,
-                     st.none() | st.floats(-wire.MAX_AHEAD, wire.MAX_AHEAD))
+commands = st.builds(
+    Command, ids, steps, vec(2), ids, counts, counts, finite, st.none() | st.floats(-wire.MAX_AHEAD, wire.MAX_AHEAD)
+)
 heartbeats = st.builds(Heartbeat, ids, st.sampled_from(wire.ROLES), counts, finite)
 
 
@@ -56,21 +70,18 @@ def allocations(draw):
     tasks = draw(st.lists(ids, max_size=8, unique=True))
     top = [draw(st.sampled_from(tasks + [""])) for _ in robots]
     status = draw(st.sampled_from(["optimal", "infeasible_fallback", "time_limit"]))
-    return Allocation(draw(steps), draw(finite), robots, tasks, top, status,
-                      draw(st.none() | finite))
+    return Allocation(draw(steps), draw(finite), robots, tasks, top, status, draw(st.none() | finite))
 
 
 @st.composite
 def specializations(draw):
     robots = draw(st.lists(ids, max_size=8, unique=True))
     tasks = draw(st.lists(ids, max_size=8, unique=True))
-    s = [draw(st.lists(st.floats(0, 1), min_size=len(tasks), max_size=len(tasks)))
-         for _ in robots]
+    s = [draw(st.lists(st.floats(0, 1), min_size=len(tasks), max_size=len(tasks))) for _ in robots]
     return Specializations(draw(steps), draw(finite), robots, tasks, s)
 
 
-any_message = st.one_of(robot_states(), commands, allocations(), psis(), specializations(),
-                        heartbeats)
+any_message = st.one_of(robot_states(), commands, allocations(), psis(), specializations(), heartbeats)
 
 
 @settings(max_examples=200, deadline=None)
@@ -124,11 +135,13 @@ def test_the_protocol_page_quotes_what_the_encoder_writes():
     cmd = Command("r1", 12, [0.125, -0.5], "5f0c2a9e41d7b388", 13, 4242, 1234.5)
     assert dumps == [encode(state), encode(cmd)]
     assert f"({len(dumps[0])} bytes)" in page and f"({len(dumps[1])} bytes)" in page
-    others = [Allocation(12, 0.396, ["r1", "q1"], ["goal-a", "goal-b"], ["goal-a", ""], "optimal", 1.25),
-              Specializations(12, 0.396, ["r1", "q1"], ["goal-a", "goal-b"], [[1.0, 0.0], [0.5, 1.0]]),
-              Psi("r1", 12, 4242, [0.5, -0.25], [[-0.1, -0.1], [0.1, -0.1], [-0.1, 0.1], [0.1, 0.1]], 3, 250),
-              Heartbeat("allocator", "allocator", 7, 1234.5)]
-    block = page[page.index("The other types, as the reference encoder writes them"):]
+    others = [
+        Allocation(12, 0.396, ["r1", "q1"], ["goal-a", "goal-b"], ["goal-a", ""], "optimal", 1.25),
+        Specializations(12, 0.396, ["r1", "q1"], ["goal-a", "goal-b"], [[1.0, 0.0], [0.5, 1.0]]),
+        Psi("r1", 12, 4242, [0.5, -0.25], [[-0.1, -0.1], [0.1, -0.1], [-0.1, 0.1], [0.1, 0.1]], 3, 250),
+        Heartbeat("allocator", "allocator", 7, 1234.5),
+    ]
+    block = page[page.index("The other types, as the reference encoder writes them") :]
     lines = re.sub(r"\n ", "", block.split("```")[1]).strip().splitlines()
     assert [json.loads(line) for line in lines] == [msgpack.unpackb(encode(m)) for m in others]
 
@@ -137,7 +150,8 @@ def test_v1_messages_are_dropped_as_bad_version():
     v1 = bytes.fromhex(  # protocol v1's example robot_state (no seq)
         "89a17601a474797065ab726f626f745f7374617465a5726f626f74a27231a4737465700ca174cb3fd8000000000000"
         "a46b696e64a8756e696379636c65a17893cb3fe0000000000000cbbfd0000000000000cb3ff8000000000000"
-        "a478646f7493cb3fc0000000000000cb0000000000000000cb0000000000000000a17592cb3fc0000000000000cb0000000000000000")
+        "a478646f7493cb3fc0000000000000cb0000000000000000cb0000000000000000a17592cb3fc0000000000000cb0000000000000000"
+    )
     assert reason(v1) == "bad_version"
 
 
@@ -147,8 +161,18 @@ GOOD = RobotState("r1", 7, 40, 0.231, "unicycle", [0.1, -0.2, 1.5], [0.0, 0.01, 
 
 
 def body(**changes):
-    b = {"v": 2, "type": "robot_state", "robot": "r1", "step": 7, "seq": 40, "t": 0.231, "kind": "unicycle",
-         "x": [0.1, -0.2, 1.5], "xdot": [0.0, 0.01, 0.0], "u": [0.1, 0.5]}
+    b = {
+        "v": 2,
+        "type": "robot_state",
+        "robot": "r1",
+        "step": 7,
+        "seq": 40,
+        "t": 0.231,
+        "kind": "unicycle",
+        "x": [0.1, -0.2, 1.5],
+        "xdot": [0.0, 0.01, 0.0],
+        "u": [0.1, 0.5],
+    }
     for k, v in changes.items():
         if v is ...:
             del b[k]
@@ -168,12 +192,20 @@ def test_body_helper_makes_a_valid_message():
     assert decode(body(), RobotState) == GOOD
 
 
-@pytest.mark.parametrize("payload", [
-    b"\xc1", b"\xff\xfe garbage", b"\x93\x01", bytes(range(256)), b"\x81\x01\x02",
-    msgpack.packb({"v": 2}) + b"trailing",
-    b"\x82\xa1v\x01\xa1v\x01",  # duplicate key
-    msgpack.packb(msgpack.ExtType(5, b"xx")), msgpack.packb({"v": 1, "x": b"bin"}),
-])
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"\xc1",
+        b"\xff\xfe garbage",
+        b"\x93\x01",
+        bytes(range(256)),
+        b"\x81\x01\x02",
+        msgpack.packb({"v": 2}) + b"trailing",
+        b"\x82\xa1v\x01\xa1v\x01",  # duplicate key
+        msgpack.packb(msgpack.ExtType(5, b"xx")),
+        msgpack.packb({"v": 1, "x": b"bin"}),
+    ],
+)
 def test_undecodable(payload):
     assert reason(payload) == "undecodable"
 
@@ -211,14 +243,17 @@ def test_not_bytes_and_empty():
     assert reason(b"") == "empty"
 
 
-@pytest.mark.parametrize("header", [
-    b"\xdd\xff\xff\xff\xff",  # array32 claiming 4 G items
-    b"\xdc\xff\xff",  # array16 claiming 65535 items
-    b"\xdf\xff\xff\xff\xff",  # map32
-    b"\xdb\xff\xff\xff\xff",  # str32
-    b"\xc6\xff\xff\xff\xff",  # bin32
-    b"\x89\xa1v\x01\xa1x\xdd\x7f\xff\xff\xff",  # huge array inside a valid-looking map
-])
+@pytest.mark.parametrize(
+    "header",
+    [
+        b"\xdd\xff\xff\xff\xff",  # array32 claiming 4 G items
+        b"\xdc\xff\xff",  # array16 claiming 65535 items
+        b"\xdf\xff\xff\xff\xff",  # map32
+        b"\xdb\xff\xff\xff\xff",  # str32
+        b"\xc6\xff\xff\xff\xff",  # bin32
+        b"\x89\xa1v\x01\xa1x\xdd\x7f\xff\xff\xff",  # huge array inside a valid-looking map
+    ],
+)
 def test_huge_declared_length_is_rejected_without_allocating(header):
     assert reason(header + b"\x00" * 16) == "undecodable"
 
@@ -255,11 +290,22 @@ def test_missing_and_extra_fields():
     assert reason(body(extra=1)) == "extra_field"
 
 
-@pytest.mark.parametrize("changes", [
-    dict(step=1.0), dict(step=True), dict(step="7"), dict(t="now"), dict(t=None),
-    dict(x="abc"), dict(x=[0.1, "a", 0.3]), dict(u={"a": 1}), dict(robot=5), dict(kind=3),
-    dict(x=[True, 0.0, 0.0]),
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        dict(step=1.0),
+        dict(step=True),
+        dict(step="7"),
+        dict(t="now"),
+        dict(t=None),
+        dict(x="abc"),
+        dict(x=[0.1, "a", 0.3]),
+        dict(u={"a": 1}),
+        dict(robot=5),
+        dict(kind=3),
+        dict(x=[True, 0.0, 0.0]),
+    ],
+)
 def test_ill_typed(changes):
     assert reason(body(**changes)) == "bad_field"
 
@@ -280,10 +326,16 @@ def test_non_finite_float32_and_other_types():
     assert reason(raw, Allocation) == "non_finite"
 
 
-@pytest.mark.parametrize("changes", [
-    dict(x=[0.0, 0.0]), dict(xdot=[0.0, 0.0]), dict(u=[0.0, 0.0, 0.0]), dict(u=[]),
-    dict(kind="single_integrator"),  # x has 3 entries, a single integrator 2
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        dict(x=[0.0, 0.0]),
+        dict(xdot=[0.0, 0.0]),
+        dict(u=[0.0, 0.0, 0.0]),
+        dict(u=[]),
+        dict(kind="single_integrator"),  # x has 3 entries, a single integrator 2
+    ],
+)
 def test_wrong_shapes(changes):
     assert reason(body(**changes)) == "bad_shape"
 
@@ -367,16 +419,29 @@ def test_known_robots():
     assert reason(body(), known_robots={"r2": "unicycle"}, kinds={"r2": "unicycle"}) == "unknown_robot"
 
 
-@pytest.mark.parametrize("field, value, why", [
-    ("x", (0.0, math.nan, 0.0), "non_finite"), ("xdot", (math.inf, 0.0, 0.0), "non_finite"),
-    ("u", (0.0, -math.inf), "non_finite"), ("x", (1e308, 1e308, 0.0), None), ("x", (0.0, True, 0.0), "bad_field"),
-    ("u", (0.0, 0.0, 0.0), "bad_shape"), ("x", (0.0, 0.0), "bad_shape"), ("t", math.nan, "non_finite"),
-    ("step", -2, "out_of_range"), ("seq", True, "bad_field"), ("robot", "r 1", "bad_id"), ("kind", "car", "out_of_range"),
-])
+@pytest.mark.parametrize(
+    "field, value, why",
+    [
+        ("x", (0.0, math.nan, 0.0), "non_finite"),
+        ("xdot", (math.inf, 0.0, 0.0), "non_finite"),
+        ("u", (0.0, -math.inf), "non_finite"),
+        ("x", (1e308, 1e308, 0.0), None),
+        ("x", (0.0, True, 0.0), "bad_field"),
+        ("u", (0.0, 0.0, 0.0), "bad_shape"),
+        ("x", (0.0, 0.0), "bad_shape"),
+        ("t", math.nan, "non_finite"),
+        ("step", -2, "out_of_range"),
+        ("seq", True, "bad_field"),
+        ("robot", "r 1", "bad_id"),
+        ("kind", "car", "out_of_range"),
+    ],
+)
 def test_a_state_built_from_a_bodys_tuples_passes_the_checks_a_decoded_one_does(field, value, why):
     # the agent builds its own state from tuples of floats (the checks' fast path): nothing unchecked goes out
-    fields = {**dict(robot="r1", step=-1, seq=7, t=0.5, kind="unicycle", x=(0.1, 0.2, 0.3), xdot=(0.0,) * 3,
-                     u=(0.0, 0.0)), field: value}
+    fields = {
+        **dict(robot="r1", step=-1, seq=7, t=0.5, kind="unicycle", x=(0.1, 0.2, 0.3), xdot=(0.0,) * 3, u=(0.0, 0.0)),
+        field: value,
+    }
     if why is None:
         msg = RobotState(**fields)
         assert getattr(msg, field) == value and decode(encode(msg), RobotState) == msg
@@ -384,7 +449,11 @@ def test_a_state_built_from_a_bodys_tuples_passes_the_checks_a_decoded_one_does(
     with pytest.raises(WireError) as e:
         RobotState(**fields)
     assert e.value.reason == why
-    wire_body = {"v": 2, "type": "robot_state", **{k: list(v) if isinstance(v, tuple) else v for k, v in fields.items()}}
+    wire_body = {
+        "v": 2,
+        "type": "robot_state",
+        **{k: list(v) if isinstance(v, tuple) else v for k, v in fields.items()},
+    }
     assert reason(msgpack.packb(wire_body)) == why
 
 
@@ -400,6 +469,7 @@ def test_construction_validates_too():
 
 
 # --- samples, keys, drop counter ------------------------------------------------
+
 
 class FakeSample:
     def __init__(self, key, payload, kind="SampleKind.PUT"):
@@ -438,14 +508,29 @@ def test_keys_and_parsing():
     for cell in [(1.5, 0), (0, 10**7), (1,), "1/2", (True, 0)]:
         with pytest.raises(WireError):
             k.near("r1", cell)
-    for bad in ["mrta/lab-1/near/1/2", "mrta/lab-1/near/1/x/r1", "mrta/lab-1/near/-0/1/r1",
-                "mrta/lab-1/near/01/1/r1", "mrta/lab-1/near/1/99999999/r1", "mrta/lab-1/near/1/1/r 1"]:
+    for bad in [
+        "mrta/lab-1/near/1/2",
+        "mrta/lab-1/near/1/x/r1",
+        "mrta/lab-1/near/-0/1/r1",
+        "mrta/lab-1/near/01/1/r1",
+        "mrta/lab-1/near/1/99999999/r1",
+        "mrta/lab-1/near/1/1/r 1",
+    ]:
         with pytest.raises(WireError, match="bad_key"):
             parse_key(bad)
-    for bad in ["", "mrta", "mrta/lab-1", "mrta/lab-1/robot/r1", "mrta/lab 1/tick",
-                "mrta/lab-1/robot/*/state", "mrta/lab-1/alive/god/x/1", "x/lab-1/tick",
-                "mrta/lab-1/tick",  # no tick topic (unused, removed)
-                "mrta/lab-1/alive/agent/r1", "mrta/lab-1/alive/agent/r1/a.b"]:  # v1 tokens had no instance
+    for bad in [
+        "",
+        "mrta",
+        "mrta/lab-1",
+        "mrta/lab-1/robot/r1",
+        "mrta/lab 1/tick",
+        "mrta/lab-1/robot/*/state",
+        "mrta/lab-1/alive/god/x/1",
+        "x/lab-1/tick",
+        "mrta/lab-1/tick",  # no tick topic (unused, removed)
+        "mrta/lab-1/alive/agent/r1",
+        "mrta/lab-1/alive/agent/r1/a.b",
+    ]:  # v1 tokens had no instance
         with pytest.raises(WireError, match="bad_key"):
             parse_key(bad)
     with pytest.raises(WireError, match="bad_key"):
@@ -486,10 +571,8 @@ def test_drop_counter_counts_and_is_thread_safe():
     assert c.decode_sample(FakeSample(key, body()), RobotState) == GOOD and c.count() == 0
     assert c.decode_sample(FakeSample(key, b"junk"), RobotState) is None
     assert c.decode_sample(FakeSample(Keys("t").state("r2"), body()), RobotState, topic="state") is None
-    assert c.decode_sample(FakeSample("mrta/t/robot/r1/state", b"", "SampleKind.DELETE"),
-                           RobotState) is None
-    assert c.snapshot() == {("robot_state", "undecodable"): 1, ("state", "spoofed"): 1,
-                            ("robot_state", "empty"): 1}
+    assert c.decode_sample(FakeSample("mrta/t/robot/r1/state", b"", "SampleKind.DELETE"), RobotState) is None
+    assert c.snapshot() == {("robot_state", "undecodable"): 1, ("state", "spoofed"): 1, ("robot_state", "empty"): 1}
 
     def hammer():
         for _ in range(1000):
@@ -517,16 +600,35 @@ def test_command_ahead_is_optional_and_omitted_when_none():
     old = Command("r1", -1, [0.125, -0.5], "5f0c2a9e41d7b388", 13, 4242, 1234.5)
     body = msgpack.unpackb(encode(old))
     assert "ahead" not in body
-    legacy = msgpack.packb({"v": 2, "type": "command", "robot": "r1", "step": -1, "u": [0.125, -0.5],
-                            "instance": "5f0c2a9e41d7b388", "seq": 13, "answers": 4242, "issued_at": 1234.5})
+    legacy = msgpack.packb(
+        {
+            "v": 2,
+            "type": "command",
+            "robot": "r1",
+            "step": -1,
+            "u": [0.125, -0.5],
+            "instance": "5f0c2a9e41d7b388",
+            "seq": 13,
+            "answers": 4242,
+            "issued_at": 1234.5,
+        }
+    )
     assert encode(old) == legacy and decode(legacy, Command) == old and old.ahead is None
     hinted = Command("r1", -1, [0.125, -0.5], "5f0c2a9e41d7b388", 13, 4242, 1234.5, 0.0015)
     assert decode(encode(hinted), Command).ahead == 0.0015
     assert decode(msgpack.packb({**body, "ahead": None}), Command).ahead is None
 
 
-@pytest.mark.parametrize("ahead, why", [(1e9, "out_of_range"), (-61.0, "out_of_range"), ("1", "bad_field"),
-                                        (float("nan"), "non_finite"), (True, "bad_field")])
+@pytest.mark.parametrize(
+    "ahead, why",
+    [
+        (1e9, "out_of_range"),
+        (-61.0, "out_of_range"),
+        ("1", "bad_field"),
+        (float("nan"), "non_finite"),
+        (True, "bad_field"),
+    ],
+)
 def test_an_absurd_command_ahead_is_dropped_naming_the_field(ahead, why):
     body = msgpack.unpackb(encode(Command("r1", -1, [0.0, 0.0], "a1", 1, 2, 3.0)))
     with pytest.raises(WireError) as e:

@@ -17,11 +17,25 @@ import pytest
 import zenoh
 
 from mrta.wire import (
-    Command, DropCounter, Keys, RobotState, WireError, decode_sample, encode,
+    Command,
+    DropCounter,
+    Keys,
+    RobotState,
+    WireError,
+    decode_sample,
+    encode,
 )
 from mrta.wire.session import (
-    TX_QUEUE_SIZE, ConfigError, add_zenoh_args, check_exposure, config_from_args, free_tcp_port,
-    loopback_endpoint, open_router, put_options, zenoh_config,
+    TX_QUEUE_SIZE,
+    ConfigError,
+    add_zenoh_args,
+    check_exposure,
+    config_from_args,
+    free_tcp_port,
+    loopback_endpoint,
+    open_router,
+    put_options,
+    zenoh_config,
 )
 
 # s a test waits for a message before it fails: a hang guard (messages come in ms on a quiet machine; peers
@@ -40,8 +54,20 @@ def test_args_defaults_and_flags():
     assert (a.zenoh_mode, a.connect, a.listen, a.zenoh_config) == (None, [], [], None)  # None: file's, else client
     assert get(config_from_args(a), "mode") == "client"
     assert a.multicast_scouting is False and a.gossip_scouting is False
-    a = p.parse_args(["--mode", "peer", "-e", "tcp/127.0.0.1:1", "--connect", "tcp/127.0.0.1:2",
-                      "--listen", "tcp/127.0.0.1:3", "--no-multicast-scouting", "--gossip-scouting"])
+    a = p.parse_args(
+        [
+            "--mode",
+            "peer",
+            "-e",
+            "tcp/127.0.0.1:1",
+            "--connect",
+            "tcp/127.0.0.1:2",
+            "--listen",
+            "tcp/127.0.0.1:3",
+            "--no-multicast-scouting",
+            "--gossip-scouting",
+        ]
+    )
     assert a.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"] and a.listen == ["tcp/127.0.0.1:3"]
     conf = config_from_args(a)
     assert get(conf, "mode") == "peer"
@@ -56,8 +82,10 @@ def test_scouting_is_off_even_if_the_file_turns_it_on(tmp_path):
     # a file that turns scouting on contradicts mrta's required settings: an error naming the key
     # (never a silent override); with the matching flag it is what was asked for
     f = tmp_path / "z.json5"
-    f.write_text('{ mode: "peer", scouting: { multicast: { enabled: true }, gossip: { enabled: true } },'
-                 ' listen: { endpoints: ["tcp/127.0.0.1:0"] } }')
+    f.write_text(
+        '{ mode: "peer", scouting: { multicast: { enabled: true }, gossip: { enabled: true } },'
+        ' listen: { endpoints: ["tcp/127.0.0.1:0"] } }'
+    )
     with pytest.raises(ConfigError, match="scouting/multicast/enabled = true"):
         zenoh_config(None, config_file=str(f))
     conf = zenoh_config(None, config_file=str(f), multicast=True, gossip=True)
@@ -75,9 +103,11 @@ def test_scouting_is_off_even_if_the_file_turns_it_on(tmp_path):
 
 def test_a_config_file_is_the_base_and_required_settings_are_merged_in(tmp_path):
     f = tmp_path / "z.json5"
-    f.write_text('{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:7001"] },'
-                 ' connect: { endpoints: ["tcp/127.0.0.1:7002"] },'
-                 ' transport: { link: { tx: { lease: 5000 } } } }')
+    f.write_text(
+        '{ mode: "router", listen: { endpoints: ["tcp/127.0.0.1:7001"] },'
+        ' connect: { endpoints: ["tcp/127.0.0.1:7002"] },'
+        " transport: { link: { tx: { lease: 5000 } } } }"
+    )
     conf = zenoh_config(None, config_file=str(f))
     assert get(conf, "mode") == "router"  # the file's mode and endpoints are kept
     assert get(conf, "listen/endpoints") == ["tcp/127.0.0.1:7001"]
@@ -89,17 +119,20 @@ def test_a_config_file_is_the_base_and_required_settings_are_merged_in(tmp_path)
     conf = zenoh_config("client", ["tcp/127.0.0.1:7003"], (), str(f))
     assert get(conf, "mode") == "client" and get(conf, "connect/endpoints") == ["tcp/127.0.0.1:7003"]
     # default_listen (mrta router's loopback default) only where neither flag nor file gives one
-    assert get(zenoh_config("router", config_file=str(f), default_listen=["tcp/127.0.0.1:9"]),
-               "listen/endpoints") == ["tcp/127.0.0.1:7001"]
+    assert get(zenoh_config("router", config_file=str(f), default_listen=["tcp/127.0.0.1:9"]), "listen/endpoints") == [
+        "tcp/127.0.0.1:7001"
+    ]
     assert get(zenoh_config("router", default_listen=["tcp/127.0.0.1:9"]), "listen/endpoints") == ["tcp/127.0.0.1:9"]
     # deeper queues than required are kept; shallower ones, or QoS off, are contradictions
-    f.write_text('{ transport: { link: { tx: { queue: { size: { control: 4, real_time: 16, interactive_high: 16,'
-                 ' interactive_low: 16, data_high: 16, data: 16, data_low: 16, background: 16 } } } } } }')
+    f.write_text(
+        "{ transport: { link: { tx: { queue: { size: { control: 4, real_time: 16, interactive_high: 16,"
+        " interactive_low: 16, data_high: 16, data: 16, data_low: 16, background: 16 } } } } } }"
+    )
     assert get(zenoh_config(None, config_file=str(f)), "transport/link/tx/queue/size")["control"] == 4
-    f.write_text('{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }')
+    f.write_text("{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }")
     with pytest.raises(ConfigError, match="transport/link/tx/queue/size"):
         zenoh_config(None, config_file=str(f))
-    f.write_text('{ transport: { unicast: { qos: { enabled: false } } } }')
+    f.write_text("{ transport: { unicast: { qos: { enabled: false } } } }")
     with pytest.raises(ConfigError, match="transport/unicast/qos/enabled"):
         zenoh_config(None, config_file=str(f))
     f.write_text('{ mode: "router", ')
@@ -108,11 +141,15 @@ def test_a_config_file_is_the_base_and_required_settings_are_merged_in(tmp_path)
 
 
 def test_plaintext_beyond_loopback_is_refused_without_insecure(tmp_path):
-    for ep in ("tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "tls/0.0.0.0:7447",
-               "tls/192.168.1.2:7447"):
+    for ep in (
+        "tcp/127.0.0.1:7447",
+        "tcp/[::1]:7447",
+        "tcp/localhost:7447",
+        "tls/0.0.0.0:7447",
+        "tls/192.168.1.2:7447",
+    ):
         check_exposure([ep])
-    for ep in ("tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/192.168.1.2:7447", "udp/10.0.0.1:7447",
-               "tcp/robot-host:7447"):
+    for ep in ("tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/192.168.1.2:7447", "udp/10.0.0.1:7447", "tcp/robot-host:7447"):
         with pytest.raises(ConfigError, match="--insecure"):
             check_exposure([ep])
         check_exposure([ep], insecure=True)
@@ -129,8 +166,10 @@ def test_the_command_line_refuses_plaintext_listen_beyond_loopback():
     import subprocess
     import sys
 
-    for argv in (["router", "--listen", "tcp/0.0.0.0:7447"],
-                 ["launch", "exp1", "--listen", "tcp/0.0.0.0:7447", "--viewer", "none"]):
+    for argv in (
+        ["router", "--listen", "tcp/0.0.0.0:7447"],
+        ["launch", "exp1", "--listen", "tcp/0.0.0.0:7447", "--viewer", "none"],
+    ):
         r = subprocess.run([sys.executable, "-m", "mrta.cli", *argv], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
@@ -146,8 +185,9 @@ def test_free_port_and_put_options():
     assert put_options("state", lockstep=True)["congestion_control"] == zenoh.CongestionControl.BLOCK
 
 
-@pytest.mark.parametrize("worker,count,share", [("", "", (12000, 22000)), ("gw0", "2", (12000, 17000)),
-                                                 ("gw1", "2", (17000, 22000))])
+@pytest.mark.parametrize(
+    "worker,count,share", [("", "", (12000, 22000)), ("gw0", "2", (12000, 17000)), ("gw1", "2", (17000, 22000))]
+)
 def test_free_port_below_the_ephemeral_range_and_per_test_worker(monkeypatch, worker, count, share):
     """Outgoing connections take their local ports from 32768 up, so a port found free there may be taken
     before its listener binds it; two pytest-xdist workers must not pick the same port either."""
@@ -174,9 +214,11 @@ def _exchange(mode: str, gossip: bool) -> None:
         if m is not None:
             got.put(m)
 
-    with open_router(ep, gossip=gossip), \
-         zenoh.open(zenoh_config(mode, [ep], listen, gossip=gossip)) as sub_s, \
-         zenoh.open(zenoh_config(mode, [ep], listen, gossip=gossip)) as pub_s:
+    with (
+        open_router(ep, gossip=gossip),
+        zenoh.open(zenoh_config(mode, [ep], listen, gossip=gossip)) as sub_s,
+        zenoh.open(zenoh_config(mode, [ep], listen, gossip=gossip)) as pub_s,
+    ):
         sub_s.declare_subscriber(keys.all_states, on_state)
         pub = pub_s.declare_publisher(keys.state("r1"), **put_options("state", lockstep=True))
         spoof = pub_s.declare_publisher(keys.state("r2"))
@@ -225,8 +267,8 @@ def test_liveliness_tokens_and_delete_samples():
     events: queue.Queue = queue.Queue()
     with open_router(ep), zenoh.open(zenoh_config("client", [ep])) as watcher:
         watcher.liveliness().declare_subscriber(
-            keys.all_alive("agent"), lambda s: events.put((str(s.key_expr), s.kind, s)),
-            history=True)
+            keys.all_alive("agent"), lambda s: events.put((str(s.key_expr), s.kind, s)), history=True
+        )
         with zenoh.open(zenoh_config("client", [ep])) as agent:
             token = agent.liveliness().declare_token(keys.alive("agent", "r1", "i1"))
             key, kind, _ = events.get(timeout=HANG_GUARD)

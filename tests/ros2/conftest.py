@@ -3,6 +3,7 @@
 Skipped, with the reason printed, where the `ros2` extra (rclpy and the message packages) is missing.
 Each test gets its own ROS_DOMAIN_ID and discovery stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE).
 """
+
 from __future__ import annotations
 
 import math
@@ -16,6 +17,7 @@ try:
     import rclpy  # noqa: F401
     from geometry_msgs.msg import Twist  # noqa: F401
     from nav_msgs.msg import Odometry  # noqa: F401
+
     HAVE_ROS2, WHY = True, ""
 except ImportError as exc:  # pragma: no cover - depends on the machine
     HAVE_ROS2, WHY = False, f"the ros2 extra is not installed (pip install -e '.[ros2]'): {exc}"

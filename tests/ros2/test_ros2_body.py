@@ -6,6 +6,7 @@
 - a pose older than stale_after stops the robot (zero Twist) and apply reports measured=False;
 - stop() and close() send a zero Twist; bad options are one-line errors.
 """
+
 from __future__ import annotations
 
 import math
@@ -14,8 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from agents.bodies import BodyError, make_body
-from agents.check import check_body
+from mrta.agents.bodies import BodyError, make_body
+from mrta.agents.check import check_body
 from mrta.config import load_scenario
 
 SC = load_scenario("exp1")

@@ -16,6 +16,7 @@ recommended switch cost: in the embedded run of that scenario the simulated r4 h
 and is within 0.10 m of its goal at 36.7 s (exp1: 0.05 m at 80 s); the ROS 2 run gets there in
 about 35 s on a lightly loaded machine (the run was 106 s of real time, now about 45 s).
 """
+
 from __future__ import annotations
 
 import json
@@ -30,9 +31,9 @@ import zenoh
 
 from mrta.config import load_scenario
 from mrta.run.trace import load_trace
+from mrta.sim.robotarium import LOOK_AHEAD
 from mrta.wire import Allocation, Command, Keys, RobotState, decode
 from mrta.wire.session import free_tcp_port, zenoh_config
-from sim.robotarium import LOOK_AHEAD
 
 DT = 0.033
 GAIN = 0.16  # [gamma] gain of the scenario (exp1: 0.08)
@@ -45,19 +46,41 @@ HANG_GUARD = 300.0  # s for r4 to get within REACHED (quiet: ~35 s), or for the 
 
 @pytest.mark.system
 def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_its_pose_is_lost(
-        fake_turtle, ros_domain, mrta_child, child_env, tmp_path, grace):
+    fake_turtle, ros_domain, mrta_child, child_env, tmp_path, grace
+):
     text = Path(load_scenario("exp1").source).read_text(encoding="utf-8")
     assert "gain = 0.08\n" in text and "delta_max = 10.0\n" in text
     scenario = tmp_path / "exp1.toml"  # exp1, its name and robots, with the faster task gain and a switch cost
-    scenario.write_text(text.replace("gain = 0.08\n", f"gain = {GAIN}\n")
-                        .replace("delta_max = 10.0\n", f"delta_max = 10.0\nswitch_cost = {SWITCH_COST}\n"),
-                        encoding="utf-8")
+    scenario.write_text(
+        text.replace("gain = 0.08\n", f"gain = {GAIN}\n").replace(
+            "delta_max = 10.0\n", f"delta_max = 10.0\nswitch_cost = {SWITCH_COST}\n"
+        ),
+        encoding="utf-8",
+    )
     goals = {t.id: t.task.goal for t in load_scenario(str(scenario)).tasks}  # go-to-goal tasks
     turtle = fake_turtle("r4")
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     out = tmp_path / "out"
-    launch = mrta_child(["launch", str(scenario), "--realtime", "--skip-agent", "r4", "--listen", ep, "--viewer", "none",
-                         "--out", str(out), "--steps", "100000", "--grace", str(grace)], "launch")
+    launch = mrta_child(
+        [
+            "launch",
+            str(scenario),
+            "--realtime",
+            "--skip-agent",
+            "r4",
+            "--listen",
+            ep,
+            "--viewer",
+            "none",
+            "--out",
+            str(out),
+            "--steps",
+            "100000",
+            "--grace",
+            str(grace),
+        ],
+        "launch",
+    )
     sent: list = []  # (u, issued_at wall clock, receipt) of every command for r4
     allocs: list = []  # (t, r4's top task or None) of every allocation
     near: list = []  # allocator t of the allocations after which r4's output point was within REACHED of its task
@@ -86,16 +109,36 @@ def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_
         def on_state(sample):  # the output point (the look-ahead point, as trace.csv's energy) near its task's goal
             x, y, th = decode(sample.payload.to_bytes(), RobotState).x
             task = allocs[-1][1] if allocs else None
-            if task and math.dist((x + LOOK_AHEAD * math.cos(th), y + LOOK_AHEAD * math.sin(th)), goals[task]) < REACHED:
+            if (
+                task
+                and math.dist((x + LOOK_AHEAD * math.cos(th), y + LOOK_AHEAD * math.sin(th)), goals[task]) < REACHED
+            ):
                 near.append(allocs[-1][0])
 
         session.declare_subscriber(keys.cmd("r4"), on_cmd)
         session.declare_subscriber(keys.allocation, on_alloc)
         session.declare_subscriber(keys.state("r4"), on_state)
         ros_env = dict(child_env, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        agent = mrta_child(["agent", "--id", "r4", "--scenario", str(scenario), "--realtime", "--body", "ros2",
-                            "--body-option", "v_max=0.22", "--body-option", "omega_max=2.84",  # a TurtleBot3
-                            "--connect", ep], "agent r4", env=ros_env)
+        agent = mrta_child(
+            [
+                "agent",
+                "--id",
+                "r4",
+                "--scenario",
+                str(scenario),
+                "--realtime",
+                "--body",
+                "ros2",
+                "--body-option",
+                "v_max=0.22",
+                "--body-option",
+                "omega_max=2.84",  # a TurtleBot3
+                "--connect",
+                ep,
+            ],
+            "agent r4",
+            env=ros_env,
+        )
         wait("running", lambda: seen("running"))
         # r4 reaches its task (on a loaded machine later: no time bound), drives on SETTLE_STEPS allocations; muted
         wait(f"r4 within {REACHED} m of its task", lambda: bool(near))
@@ -117,9 +160,11 @@ def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_
     before = t <= muted_at
     dist = np.sqrt(energy[before])  # to the goal of the task held at each step
     k = int(np.argmax(dist < REACHED)) if np.any(dist < REACHED) else None
-    print(f"r4 (ROS 2): tasks held {sorted(set(task[before]) - {''})}; final {dist[-1]:.3f} m from the goal of "
-          f"{task[before][-1]}" + ("" if k is None else f"; within {REACHED} m of {task[before][k]}'s goal "
-                                                        f"from t = {t[before][k]:.1f} s"))
+    print(
+        f"r4 (ROS 2): tasks held {sorted(set(task[before]) - {''})}; final {dist[-1]:.3f} m from the goal of "
+        f"{task[before][-1]}"
+        + ("" if k is None else f"; within {REACHED} m of {task[before][k]}'s goal from t = {t[before][k]:.1f} s")
+    )
     assert k is not None, f"closest {dist.min():.3f} m"
     # the pose went silent: once stale (stale_after = 3 dt) the body sends zero Twists, and only those from
     # then on (no time bound on when a loaded machine gets there: the first zero Twist after it, then all)
@@ -145,5 +190,7 @@ def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_
         if key in issued and key not in seen and key != (0.0, 0.0):
             seen.add(key)
             lat.append(mono + offset - issued[key])
-    print(f"command latency allocator -> Twist at the ROS 2 robot: p50 {np.median(lat) * 1e3:.1f} ms, "
-          f"p99 {np.percentile(lat, 99) * 1e3:.1f} ms over {len(lat)} commands")
+    print(
+        f"command latency allocator -> Twist at the ROS 2 robot: p50 {np.median(lat) * 1e3:.1f} ms, "
+        f"p99 {np.percentile(lat, 99) * 1e3:.1f} ms over {len(lat)} commands"
+    )

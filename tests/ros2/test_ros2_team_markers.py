@@ -1,18 +1,18 @@
 """`mrta ros2-team`: the team's allocation and goals as ROS 2 messages (RViz), from the zenoh topics.
 
-A router and the bridge (agents.ros2_team.main on a thread) in this process; the test publishes an
+A router and the bridge (mrta.agents.ros2_team.main on a thread) in this process; the test publishes an
 Allocation and robot states over zenoh and reads the MarkerArray and PoseArray back with rclpy.
 """
+
 from __future__ import annotations
 
 import threading
 import time
 
 import numpy as np
-import pytest
 import zenoh
 
-from agents.ros2_team import main as team_main
+from mrta.agents.ros2_team import main as team_main
 from mrta.config import load_scenario
 from mrta.wire import Allocation, Keys, RobotState, encode
 from mrta.wire.session import loopback_endpoint, open_router, zenoh_config
@@ -39,18 +39,26 @@ def test_markers_show_goals_robots_and_their_assignment(ros_domain):
     stop = threading.Event()
     ready = threading.Event()
     with open_router(ep):
-        bridge = threading.Thread(target=team_main, args=(zenoh_config("client", [ep]), SC),
-                                  kwargs=dict(rate=20.0, stop=stop, ready=lambda _: ready.set()), daemon=True)
+        bridge = threading.Thread(
+            target=team_main,
+            args=(zenoh_config("client", [ep]), SC),
+            kwargs=dict(rate=20.0, stop=stop, ready=lambda _: ready.set()),
+            daemon=True,
+        )
         bridge.start()
         assert ready.wait(30)  # hang guards (30 s): ms quiet, seconds at load; never a speed bound
         keys = Keys("default")
         with zenoh.open(zenoh_config("client", [ep])) as s:
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:
-                s.put(keys.allocation, encode(Allocation(-1, 1.0, SC.robot_ids, SC.task_ids,
-                                                         ["t2", "t1", "", "t4"], "optimal", 1.0)))
-                s.put(keys.state("r1"), encode(RobotState("r1", -1, 1, 1.0, "unicycle", [0.5, 0.5, 0.0],
-                                                          [0.0] * 3, [0.0, 0.0])))
+                s.put(
+                    keys.allocation,
+                    encode(Allocation(-1, 1.0, SC.robot_ids, SC.task_ids, ["t2", "t1", "", "t4"], "optimal", 1.0)),
+                )
+                s.put(
+                    keys.state("r1"),
+                    encode(RobotState("r1", -1, 1, 1.0, "unicycle", [0.5, 0.5, 0.0], [0.0] * 3, [0.0, 0.0])),
+                )
                 s.put(keys.state("r1"), b"\x00garbage")  # counted and dropped, never drawn
                 m = got.get("markers")
                 if m is not None and any(k.ns == "robots" and k.action == Marker.ADD for k in m.markers):
@@ -71,7 +79,9 @@ def test_markers_show_goals_robots_and_their_assignment(ros_domain):
     assert r1.action == Marker.ADD and r1.text == "r1: t2" and (r1.pose.position.x, r1.pose.position.y) == (0.5, 0.5)
     line = markers[("assignment", 0)]  # r1 -> t2's goal, in t2's colour
     assert [(p.x, p.y) for p in line.points] == [(0.5, 0.5), tuple(goals[1])]
-    assert np.allclose([line.color.r, line.color.g, line.color.b], [markers[("goals", 1)].color.r,
-                       markers[("goals", 1)].color.g, markers[("goals", 1)].color.b])
+    assert np.allclose(
+        [line.color.r, line.color.g, line.color.b],
+        [markers[("goals", 1)].color.r, markers[("goals", 1)].color.g, markers[("goals", 1)].color.b],
+    )
     assert markers[("robots", 1)].action == Marker.DELETE  # r2: no state heard: not drawn
     assert [(p.position.x, p.position.y) for p in got["goals"].poses] == [tuple(g) for g in goals]

@@ -1,4 +1,5 @@
 """Fixtures of the secured-deployment tests: team directories (`mrta secure init`) and a TLS router."""
+
 from __future__ import annotations
 
 import contextlib

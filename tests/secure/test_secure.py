@@ -8,6 +8,7 @@ arrives, and each attacker's link also carries a permitted message after the
 forbidden ones where its role has one (a link is FIFO, so that one arriving
 means the forbidden ones were dealt with).
 """
+
 from __future__ import annotations
 
 import json
@@ -47,6 +48,8 @@ def resend_until(put, got: queue.Queue, timeout: float = HANG_GUARD):
         except queue.Empty:
             pass
     pytest.fail(f"nothing delivered within {timeout} s")
+
+
 KEYS = Keys("default")
 ROBOTS = load_scenario("exp1").robot_ids
 
@@ -56,6 +59,7 @@ def _json5(path):
 
 
 # --- the directory ----------------------------------------------------------------------------
+
 
 def test_init_writes_a_ca_and_one_identity_per_process_with_secret_files_0600(team, tmp_path):
     m = load_manifest(team)
@@ -103,15 +107,20 @@ def test_init_refuses_an_existing_team_and_bad_names(team, tmp_path):
 
 
 def test_the_acl_is_deny_by_default_and_each_role_puts_only_its_keys():
-    acl = access_control(KEYS, {"allocator": "allocator", "learner": "learner", "viewer": "viewer",
-                                **{r: "robot" for r in ROBOTS}})
+    acl = access_control(
+        KEYS, {"allocator": "allocator", "learner": "learner", "viewer": "viewer", **{r: "robot" for r in ROBOTS}}
+    )
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
     subjects = {s["id"]: s for s in acl["subjects"]}
 
     def puts(name):
-        return {k for rid in next(p for p in acl["policies"] if p["id"] == name)["rules"]
-                for k in rules[rid]["key_exprs"] if "put" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"]}
+        return {
+            k
+            for rid in next(p for p in acl["policies"] if p["id"] == name)["rules"]
+            for k in rules[rid]["key_exprs"]
+            if "put" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"]
+        }
 
     assert puts("r1") == {KEYS.state("r1"), KEYS.near_own("r1"), KEYS.info("r1"), KEYS.heartbeat("r1")}  # its own
     assert puts("learner") == {KEYS.all_psi, KEYS.heartbeat("learner")}
@@ -125,6 +134,7 @@ def test_the_acl_is_deny_by_default_and_each_role_puts_only_its_keys():
 
 
 # --- refusals -----------------------------------------------------------------------------------
+
 
 def _refused(conf: zenoh.Config) -> bool:
     try:
@@ -142,7 +152,8 @@ def _tls_conf(ep: str, **tls) -> zenoh.Config:
 
 
 def test_the_tls_router_refuses_plain_tcp_no_ca_no_certificate_another_ca_and_a_revoked_identity(
-        team, other_team, tmp_path):
+    team, other_team, tmp_path
+):
     own = _json5(team / "r1.json5")["transport"]["link"]["tls"]
     with tls_router(team) as ep:
         identity_session(team / "r1.json5", ep).close()  # the control: a good identity gets in
@@ -153,10 +164,15 @@ def test_the_tls_router_refuses_plain_tcp_no_ca_no_certificate_another_ca_and_a_
         assert _refused(zenoh_config(None, [ep], (), str(other_team / "r1.json5")))  # another CA's identity
         # another CA's certificate, but trusting this team's CA: the router refuses it (mutual TLS)
         theirs = _json5(other_team / "r1.json5")["transport"]["link"]["tls"]
-        assert _refused(_tls_conf(ep, root_ca_certificate_base64=own["root_ca_certificate_base64"],
-                                  connect_certificate_base64=theirs["connect_certificate_base64"],
-                                  connect_private_key_base64=theirs["connect_private_key_base64"],
-                                  enable_mtls=True))
+        assert _refused(
+            _tls_conf(
+                ep,
+                root_ca_certificate_base64=own["root_ca_certificate_base64"],
+                connect_certificate_base64=theirs["connect_certificate_base64"],
+                connect_private_key_base64=theirs["connect_private_key_base64"],
+                enable_mtls=True,
+            )
+        )
     d = tmp_path / "team"
     shutil.copytree(team, d)
     stolen = tmp_path / "r2-stolen.json5"
@@ -171,14 +187,16 @@ def test_the_tls_router_refuses_plain_tcp_no_ca_no_certificate_another_ca_and_a_
 
 # --- the ACL --------------------------------------------------------------------------------------
 
+
 class Monitor:
     """A read-only identity subscribed to the whole team: every put and liveliness token that arrives."""
 
     def __init__(self, session):
         self.q = queue.Queue()
         session.declare_subscriber(KEYS.everything, lambda s: self.q.put((str(s.key_expr), s.payload.to_bytes())))
-        session.liveliness().declare_subscriber(KEYS.all_alive(), lambda s: self.q.put((str(s.key_expr), b"token")),
-                                                history=True)
+        session.liveliness().declare_subscriber(
+            KEYS.all_alive(), lambda s: self.q.put((str(s.key_expr), b"token")), history=True
+        )
         self.seen: list = []
 
     def wait_for(self, key: str, payload: bytes, resend=lambda: None, timeout: float = HANG_GUARD) -> list:
@@ -210,8 +228,15 @@ def _state(robot: str, x: float = 0.0) -> bytes:
 
 def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
     forbidden = {
-        "viewer": [KEYS.cmd("r1"), KEYS.state("r1"), KEYS.psi("r1"), KEYS.allocation, KEYS.specialization,
-                   KEYS.heartbeat("viewer"), KEYS.heartbeat("allocator")],
+        "viewer": [
+            KEYS.cmd("r1"),
+            KEYS.state("r1"),
+            KEYS.psi("r1"),
+            KEYS.allocation,
+            KEYS.specialization,
+            KEYS.heartbeat("viewer"),
+            KEYS.heartbeat("allocator"),
+        ],
         "r2": [KEYS.state("r1"), KEYS.heartbeat("r1"), KEYS.cmd("r1"), KEYS.psi("r1"), KEYS.allocation],
     }
     attack = encode(Command("r1", 0, (0.2, 0.2), "f4ke", 10**9, 10**9, 0.0))
@@ -222,21 +247,26 @@ def test_the_viewer_cannot_put_on_any_key_and_r2_cannot_put_on_r1s_keys(team):
             r1_cmds = queue.Queue()
             sessions["r1"].declare_subscriber(KEYS.cmd("r1"), lambda s: r1_cmds.put(s.payload.to_bytes()))
             # the declarations reached the router: r1's own state (a permitted put) comes through
-            mon.wait_for(KEYS.state("r1"), _state("r1", 0.125), lambda: sessions["r1"].put(KEYS.state("r1"),
-                                                                                           _state("r1", 0.125)))
+            mon.wait_for(
+                KEYS.state("r1"), _state("r1", 0.125), lambda: sessions["r1"].put(KEYS.state("r1"), _state("r1", 0.125))
+            )
             for who, keys in forbidden.items():
                 for key in keys:
                     sessions[who].put(key, attack)
-            tokens = [sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1")),
-                      sessions["viewer"].liveliness().declare_token(KEYS.alive("allocator", "allocator", "i1")),
-                      sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1"))]
+            tokens = [
+                sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1")),
+                sessions["viewer"].liveliness().declare_token(KEYS.alive("allocator", "allocator", "i1")),
+                sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "i1")),
+            ]
             # the permitted controls, on the attackers' own links where they have one
             tokens.append(sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r2", "i1")))
-            mon.wait_for(KEYS.state("r2"), _state("r2", 0.5), lambda: sessions["r2"].put(KEYS.state("r2"),
-                                                                                         _state("r2", 0.5)))
+            mon.wait_for(
+                KEYS.state("r2"), _state("r2", 0.5), lambda: sessions["r2"].put(KEYS.state("r2"), _state("r2", 0.5))
+            )
             mon.wait_for(KEYS.alive("agent", "r2", "i1"), b"token")
-            mon.wait_for(KEYS.state("r1"), _state("r1", 0.25), lambda: sessions["r1"].put(KEYS.state("r1"),
-                                                                                          _state("r1", 0.25)))
+            mon.wait_for(
+                KEYS.state("r1"), _state("r1", 0.25), lambda: sessions["r1"].put(KEYS.state("r1"), _state("r1", 0.25))
+            )
             seen = mon.settle()
             leaked = [(k, p) for k, p in seen if p == attack]
             assert leaked == [], leaked
@@ -256,11 +286,19 @@ def test_a_robot_puts_a_state_only_on_its_own_cell_keys(team):
         sessions = {n: identity_session(team / f"{n}.json5", ep) for n in ("monitor", "r1", "r2")}
         try:
             mon, near = Monitor(sessions["monitor"]), queue.Queue()
-            sessions["r1"].declare_subscriber(KEYS.all_near, lambda s: near.put((str(s.key_expr), s.payload.to_bytes())))
-            forged = [(KEYS.near("r1", (0, 0)), _state("r1", 0.125)), (KEYS.near("r1", (3, -2)), _state("r2", 0.8)),
-                      (KEYS.near("r1", (0, 0)), _state("r2", 0.1))]
-            mon.wait_for(KEYS.near("r2", (0, 0)), _state("r2", 0.1),
-                         lambda: sessions["r2"].put(KEYS.near("r2", (0, 0)), _state("r2", 0.1)))
+            sessions["r1"].declare_subscriber(
+                KEYS.all_near, lambda s: near.put((str(s.key_expr), s.payload.to_bytes()))
+            )
+            forged = [
+                (KEYS.near("r1", (0, 0)), _state("r1", 0.125)),
+                (KEYS.near("r1", (3, -2)), _state("r2", 0.8)),
+                (KEYS.near("r1", (0, 0)), _state("r2", 0.1)),
+            ]
+            mon.wait_for(
+                KEYS.near("r2", (0, 0)),
+                _state("r2", 0.1),
+                lambda: sessions["r2"].put(KEYS.near("r2", (0, 0)), _state("r2", 0.1)),
+            )
             for key, payload in forged:
                 sessions["r2"].put(key, payload)
             own = (KEYS.near("r2", (2, 0)), _state("r2", 0.5))  # the control, after them on the same link
@@ -280,11 +318,17 @@ def test_each_identity_reads_only_what_its_role_reads(team):
     with tls_router(team) as ep:
         sessions = {n: identity_session(team / f"{n}.json5", ep) for n in ("allocator", "r1", "r2", "viewer")}
         try:
-            subs = {("r2", "own"): KEYS.cmd("r2"), ("r2", "r1"): KEYS.cmd("r1"), ("r2", "all"): KEYS.everything,
-                    ("r1", "own"): KEYS.cmd("r1"), ("viewer", "all"): KEYS.everything}
+            subs = {
+                ("r2", "own"): KEYS.cmd("r2"),
+                ("r2", "r1"): KEYS.cmd("r1"),
+                ("r2", "all"): KEYS.everything,
+                ("r1", "own"): KEYS.cmd("r1"),
+                ("viewer", "all"): KEYS.everything,
+            }
             got = {w: queue.Queue() for w in subs}
             for (n, what), key in subs.items():
                 sessions[n].declare_subscriber(key, lambda smp, w=(n, what): got[w].put(str(smp.key_expr)))
+
             def put_both():  # resent until every permitted subscriber has both: the routes may lag
                 sessions["allocator"].put(KEYS.cmd("r1"), encode(Command("r1", 0, (0.0, 0.0), "a11ce", 1, 0, 0.0)))
                 sessions["allocator"].put(KEYS.cmd("r2"), encode(Command("r2", 0, (0.0, 0.0), "a11ce", 2, 0, 0.0)))

@@ -1,10 +1,11 @@
 """Column arrays (the Robotarium's rps layout): poses (3, N) in, inputs (2, N) out, the filter with rps's signature."""
+
 import re
 
 import numpy as np
 import pytest
 
-from sim import SingleIntegrator, Unicycle, pose_filter, poses_from_states, safety_filter, states_from_poses
+from mrta.sim import SingleIntegrator, Unicycle, pose_filter, poses_from_states, safety_filter, states_from_poses
 
 TEAM = [Unicycle(), SingleIntegrator(), Unicycle()]
 POSES = np.array([[0.0, 0.12, 0.5], [0.0, 0.0, -0.4], [0.3, 9.9, -2.0]])  # the integrator's theta is ignored
@@ -22,12 +23,15 @@ def test_one_model_stands_for_the_whole_team():
     assert len(states_from_poses(Unicycle(), POSES)) == 3
 
 
-@pytest.mark.parametrize("models, poses, message", [
-    (TEAM[:2], POSES, "2 robot models for 3 columns"),
-    (Unicycle(), POSES[:2], "a unicycle needs 3"),
-    (Unicycle(), np.zeros((4, 3)), "shape (3, N)"),
-    (Unicycle(), np.zeros(3), "shape (3, N)"),
-])
+@pytest.mark.parametrize(
+    "models, poses, message",
+    [
+        (TEAM[:2], POSES, "2 robot models for 3 columns"),
+        (Unicycle(), POSES[:2], "a unicycle needs 3"),
+        (Unicycle(), np.zeros((4, 3)), "shape (3, N)"),
+        (Unicycle(), np.zeros(3), "shape (3, N)"),
+    ],
+)
 def test_bad_shapes_are_named(models, poses, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         states_from_poses(models, poses)

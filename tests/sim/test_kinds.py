@@ -1,13 +1,14 @@
 """The robot-kind registry: the shipped kinds declare what the rest reads, and a third kind is one module
 plus its registration (here: a class in this file and one dict entry) for the world, the learner,
 the wire, the scenario parser, the embedded run, plots and the Rerun view."""
+
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 import pytest
 
-from sim.kinds import ROBOT_KINDS, KindStyle, RobotModel, SingleIntegrator, Unicycle, ground_kinds, wrap_heading
+from mrta.sim.kinds import ROBOT_KINDS, KindStyle, RobotModel, SingleIntegrator, Unicycle, ground_kinds, wrap_heading
 
 
 @dataclass(frozen=True)
@@ -99,7 +100,6 @@ def test_shipped_kinds_implement_the_protocol(cls):
     assert np.allclose(model.output_jacobian(x) @ model.g(x) @ model.input_from_output_velocity(x, w), w)
 
 
-
 @pytest.mark.parametrize("cls", [Unicycle, SingleIntegrator])
 def test_the_float_methods_are_the_array_methods(cls):
     """What an agent runs without numpy (pose_state, input_limits, moved, point, point_map, point_velocity)
@@ -118,8 +118,9 @@ def test_the_float_methods_are_the_array_methods(cls):
         np.testing.assert_allclose(np.reshape(J, (2, 2)), Jp @ model.g(x), rtol=0, atol=1e-15)
         np.testing.assert_allclose(c, Jp @ model.f(x), rtol=0, atol=1e-15)
         np.testing.assert_allclose(model.point_velocity(tuple(x), tuple(xdot)), Jp @ xdot, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(model.moved(tuple(x), tuple(u), dt), x + (model.f(x) + model.g(x) @ u) * dt,
-                                   rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            model.moved(tuple(x), tuple(u), dt), x + (model.f(x) + model.g(x) @ u) * dt, rtol=0, atol=1e-15
+        )
 
 
 def test_heading_wrapping_follows_the_declaration():
@@ -129,9 +130,9 @@ def test_heading_wrapping_follows_the_declaration():
 
 
 def test_a_third_kind_runs_everywhere_once_registered(omni, tmp_path):
-    from learner.gp import GPConfig, features
     from mrta import wire
     from mrta.config import parse_scenario
+    from mrta.learner.gp import GPConfig, features
     from mrta.run.embedded import run_embedded
     from mrta.run.outputs import write_run
     from mrta.run.plots import kind_label, kind_linestyle
@@ -142,13 +143,21 @@ def test_a_third_kind_runs_everywhere_once_registered(omni, tmp_path):
     assert wire.decode(wire.encode(msg), wire.RobotState) == msg
     assert GPConfig(kind="omni").n_state == 2 and features("omni", np.zeros(2)).shape == (2,)
     assert kind_label("omni") == "omni robot" and kind_linestyle("omni") == "-."
-    sc = parse_scenario({
-        "name": "omni", "duration": 3.0,
-        "robots": [{"id": "u", "kind": "unicycle", "x": 1.0, "y": 0.4, "theta": 3.14159},
-                   {"id": "o", "kind": "omni", "x": 1.0, "y": -0.4}],
-        "tasks": [{"id": "t1", "goal": [-1.0, 0.4], "pi_star": 0.5}, {"id": "t2", "goal": [-1.0, -0.4], "pi_star": 0.5}],
-        "disturbances": [{"id": "slope", "x_min": 0.5, "x_max": 1.6, "y_min": -1.0, "y_max": 1.0, "a": 0.05}],
-    })
+    sc = parse_scenario(
+        {
+            "name": "omni",
+            "duration": 3.0,
+            "robots": [
+                {"id": "u", "kind": "unicycle", "x": 1.0, "y": 0.4, "theta": 3.14159},
+                {"id": "o", "kind": "omni", "x": 1.0, "y": -0.4},
+            ],
+            "tasks": [
+                {"id": "t1", "goal": [-1.0, 0.4], "pi_star": 0.5},
+                {"id": "t2", "goal": [-1.0, -0.4], "pi_star": 0.5},
+            ],
+            "disturbances": [{"id": "slope", "x_min": 0.5, "x_max": 1.6, "y_min": -1.0, "y_max": 1.0, "a": 0.05}],
+        }
+    )
     assert sc.regions[0].affects == ("unicycle", "omni")
     res = run_embedded(sc, mode="baseline")
     rows = [r for r in res.trace.rows if r["robot"] == "o"]

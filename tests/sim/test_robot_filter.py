@@ -1,17 +1,18 @@
-"""The agents' robot filter (sim.robot_filter: plain floats, closed-form QP) against its PIQP reference (sim.safety).
+"""The agents' robot filter (mrta.sim.robot_filter: plain floats, closed-form QP) against its PIQP reference (mrta.sim.safety).
 
 Seeded random cases: a robot anywhere in the arena (often near a wall), up to five others
 around it (often inside the safety radius), each with a measured velocity, and a nominal
 input inside or far outside the box. The two must agree on whether to correct, on the
 status, and on the input to 1e-9.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim import robot_filter, safety
-from sim.robots import SingleIntegrator, Unicycle
+from mrta.sim import robot_filter, safety
+from mrta.sim.robots import SingleIntegrator, Unicycle
 
 UNI, SI = Unicycle(), SingleIntegrator()
 TOL = 1e-9
@@ -23,6 +24,7 @@ def _case(rng):
         p = rng.uniform([-1.55, -0.95], [1.55, 0.95]) if centre is None else centre + rng.normal(0, spread, 2)
         x = m.state_from_output(p, rng.uniform(-np.pi, np.pi))
         return m, x
+
     m, x = robot()
     p = m.output(x)
     others = []
@@ -45,7 +47,10 @@ def test_the_closed_form_matches_piqp_on_random_cases(boundary_disturbance):
         u_ref, i_ref = ref(m, x, u, others)
         u_fast, i_fast = fast(m, x, tuple(u), [(mj, tuple(xj), tuple(v)) for mj, xj, v in others])
         assert (i_fast["corrected"], i_fast["status"], i_fast["n_pairs"]) == (
-            i_ref["corrected"], i_ref["status"], i_ref["n_pairs"]), (case, i_fast, i_ref)
+            i_ref["corrected"],
+            i_ref["status"],
+            i_ref["n_pairs"],
+        ), (case, i_fast, i_ref)
         np.testing.assert_allclose(u_fast, u_ref, rtol=0, atol=TOL, err_msg=f"case {case}")
         corrected += i_ref["corrected"]
     assert 100 < corrected < 470  # both kinds of case are well represented
@@ -62,7 +67,7 @@ def test_solve_qp2_is_the_exact_minimiser_and_says_when_nothing_is_feasible():
     # min ||w - (1, 1)||^2 s.t. w0 <= 0, w1 <= 0.5: the vertex (0, 0.5)
     assert robot_filter.solve_qp2((1.0, 1.0), [(1.0, 0.0, 0.0), (0.0, 1.0, 0.5)]) == (0.0, 0.5)
     # one row active: the projection onto w0 + w1 <= 0 (unit normal)
-    s = 2 ** -0.5
+    s = 2**-0.5
     w = robot_filter.solve_qp2((1.0, 1.0), [(s, s, 0.0), (-1.0, 0.0, 5.0)])
     assert w == pytest.approx((0.0, 0.0), abs=1e-15)
     # w0 <= -1 and w0 >= 1: empty

@@ -1,11 +1,12 @@
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from scipy.optimize import minimize
 
-from sim.robots import SingleIntegrator, Unicycle
-from sim.safety import create_safety_filter
-from sim.world import DT, ROBOT_DIAMETER, Arena, DisturbanceRegion, SafetyMonitor, World
+from mrta.sim.robots import SingleIntegrator, Unicycle
+from mrta.sim.safety import create_safety_filter
+from mrta.sim.world import DT, ROBOT_DIAMETER, Arena, DisturbanceRegion, SafetyMonitor, World
 
 UNI, SI = Unicycle(), SingleIntegrator()
 ARENA = Arena()
@@ -94,20 +95,25 @@ def test_active_filter_minimises_the_output_velocity_cost(gap):
     d = np.linalg.norm(e)
     assert d == pytest.approx(R + gap)
     # Outside: the cube; inside: an escape speed of 5 /s * penetration; both less the margin.
-    allowed = 100.0 * (d**2 - R**2)**3 / (2 * d) if gap > 0 else 5.0 * gap
+    allowed = 100.0 * (d**2 - R**2) ** 3 / (2 * d) if gap > 0 else 5.0 * gap
     allowed -= pair_margin(d) / (2 * d)
-    cost = lambda v: sum(np.sum((J[i] @ (v[2 * i:2 * i + 2] - u_nom[i]))**2) for i in range(2))
+    cost = lambda v: sum(np.sum((J[i] @ (v[2 * i : 2 * i + 2] - u_nom[i])) ** 2) for i in range(2))
     row = lambda v: 2 * d * allowed + 2 * e @ (J[0] @ v[:2] - J[1] @ v[2:])  # >= 0
     bounds = [(-0.2, 0.2), (-3.6, 3.6)] * 2
-    ref = minimize(cost, np.zeros(4), bounds=bounds, constraints=[{"type": "ineq", "fun": row}],
-                   method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
+    ref = minimize(
+        cost,
+        np.zeros(4),
+        bounds=bounds,
+        constraints=[{"type": "ineq", "fun": row}],
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
     assert ref.success
     assert cost(out.ravel()) == pytest.approx(ref.fun, rel=1e-4, abs=1e-9)
     assert row(out.ravel()) >= -1e-7
 
 
-@pytest.mark.parametrize("kinds,offset", [((UNI, UNI), 0.0), ((UNI, UNI), 0.03), ((SI, SI), 0.0),
-                                          ((UNI, SI), 0.03)])
+@pytest.mark.parametrize("kinds,offset", [((UNI, UNI), 0.0), ((UNI, UNI), 0.03), ((SI, SI), 0.0), ((UNI, SI), 0.03)])
 def test_head_on_at_full_speed_never_collides(kinds, offset):
     a, b = kinds
     sa = a.state_from_output(np.array([-0.6, 0.0]), 0.0)
@@ -119,15 +125,21 @@ def test_head_on_at_full_speed_never_collides(kinds, offset):
         for i, (m, sign) in enumerate(zip(w.models, (1.0, -1.0))):
             u[i] = [m.u_max[0], 0.0] if m.kind == "unicycle" else [sign * m.u_max[0], 0.0]
         return u
+
     totals, infos = run(world, full_speed, steps=300)
     assert_safe(totals)
     assert totals["min_distance"] > 0.15  # held near the 0.17 m safety radius
     assert all(i["status"] == "ok" for i in infos)
 
 
-@pytest.mark.parametrize("model,theta,goal", [
-    (UNI, 0.0, [5.0, 0.0]), (UNI, -2.5, [-5.0, -4.0]), (SI, 0.0, [5.0, -5.0]),
-])
+@pytest.mark.parametrize(
+    "model,theta,goal",
+    [
+        (UNI, 0.0, [5.0, 0.0]),
+        (UNI, -2.5, [-5.0, -4.0]),
+        (SI, 0.0, [5.0, -5.0]),
+    ],
+)
 def test_robot_driven_at_a_wall_stays_in_the_arena(model, theta, goal):
     world = World(["r"], [model], [model.state_from_output(np.array([0.8, 0.3]), theta)])
     totals, infos = run(world, lambda w: go_to(w.models, w.states, [np.array(goal)], k=10.0), 300)
@@ -153,8 +165,7 @@ def test_infeasible_qp_falls_back_to_zero():
     # Far outside the arena with the plain Robotarium rows: the wall row demands
     # an inward speed of 40 * 0.5^3 = 5 m/s against a 0.2 m/s limit.
     filt = create_safety_filter(recovery_speed=np.inf)
-    out, info = filt([SI, UNI], [np.array([2.2, 0.0]), np.array([0.0, 0.0, 0.0])],
-                     np.array([[0.1, 0.0], [0.1, 0.0]]))
+    out, info = filt([SI, UNI], [np.array([2.2, 0.0]), np.array([0.0, 0.0, 0.0])], np.array([[0.1, 0.0], [0.1, 0.0]]))
     assert info["status"] == "fallback" and info["qp"]
     assert info["solver_status"] != "PIQP_SOLVED"
     np.testing.assert_array_equal(out, np.zeros((2, 2)))
@@ -215,8 +226,11 @@ def test_random_teams_make_progress():
 def test_crowded_qp_matches_a_generic_solver(seed):
     rng = np.random.default_rng(seed)
     models = [UNI, SI, UNI]
-    pts = [np.array([0.0, 0.0]), rng.uniform(0.18, 0.3) * np.array([1.0, 0.0]),
-           rng.uniform(0.18, 0.3) * np.array([0.0, 1.0])]
+    pts = [
+        np.array([0.0, 0.0]),
+        rng.uniform(0.18, 0.3) * np.array([1.0, 0.0]),
+        rng.uniform(0.18, 0.3) * np.array([0.0, 1.0]),
+    ]
     states = [m.state_from_output(q, rng.uniform(-np.pi, np.pi)) for m, q in zip(models, pts)]
     u_max = np.concatenate([m.u_max for m in models])
     u_nom = rng.uniform(-1, 1, size=(3, 2)) * u_max.reshape(3, 2)
@@ -224,17 +238,30 @@ def test_crowded_qp_matches_a_generic_solver(seed):
     assert info["status"] == "ok"
     p = [m.output(x) for m, x in zip(models, states)]
     J = [m.output_jacobian(x) @ m.g(x) for m, x in zip(models, states)]
-    cost = lambda v: sum(np.sum((J[i] @ (v[2 * i:2 * i + 2] - u_nom[i]))**2) for i in range(3))
+    cost = lambda v: sum(np.sum((J[i] @ (v[2 * i : 2 * i + 2] - u_nom[i])) ** 2) for i in range(3))
     cons = []
     for a in range(3):
         for b in range(a + 1, 3):
             e = p[a] - p[b]
             h = e @ e - R**2
-            cons.append({"type": "ineq", "fun": lambda v, a=a, b=b, e=e, h=h:
-                         100.0 * h**3 - pair_margin(np.linalg.norm(e))
-                         + 2 * e @ (J[a] @ v[2 * a:2 * a + 2] - J[b] @ v[2 * b:2 * b + 2])})
-    ref = minimize(cost, np.zeros(6), bounds=list(zip(-u_max, u_max)), constraints=cons,
-                   method="SLSQP", options={"ftol": 1e-15, "maxiter": 1000})
+            cons.append(
+                {
+                    "type": "ineq",
+                    "fun": lambda v, a=a, b=b, e=e, h=h: (
+                        100.0 * h**3
+                        - pair_margin(np.linalg.norm(e))
+                        + 2 * e @ (J[a] @ v[2 * a : 2 * a + 2] - J[b] @ v[2 * b : 2 * b + 2])
+                    ),
+                }
+            )
+    ref = minimize(
+        cost,
+        np.zeros(6),
+        bounds=list(zip(-u_max, u_max)),
+        constraints=cons,
+        method="SLSQP",
+        options={"ftol": 1e-15, "maxiter": 1000},
+    )
     assert cost(out.ravel()) <= ref.fun + 1e-7
     assert all(c["fun"](out.ravel()) >= -1e-7 for c in cons)
     assert np.all(np.abs(out.ravel()) <= u_max)
@@ -253,8 +280,8 @@ def test_magnitude_limits_and_linear_gain():
 # The world applies the paper's slope u_d = u + a cos(theta) [1, 0] to unicycles; the filter
 # only knows its default margin (0.05 m/s per robot) and escalating recovery inside a barrier.
 
-SLOPE = DisturbanceRegion(-1.6, -0.3, -1.0, 1.0, a=0.02)      # exp. 1: can be overcome
-STEEP = DisturbanceRegion(-0.5, 1.6, 0.15, 1.0, a=0.2)        # exp. 2: cancels v_max, reaches two walls
+SLOPE = DisturbanceRegion(-1.6, -0.3, -1.0, 1.0, a=0.02)  # exp. 1: can be overcome
+STEEP = DisturbanceRegion(-0.5, 1.6, 0.15, 1.0, a=0.2)  # exp. 2: cancels v_max, reaches two walls
 OLD_ROWS = dict(disturbance_margin=0.0, recovery_gain=0.0, recovery_speed=0.05)  # the filter before
 
 
@@ -267,7 +294,7 @@ def test_margin_fades_out_and_is_set_per_kind():
     gap = 0.04
     out, info = FILTER([SI, SI], [np.array([0.0, 0.0]), np.array([R + gap, 0.0])], still)
     d = R + gap
-    need = 2 * MARGIN * (1 - gap / BAND) - 100.0 * (d**2 - R**2)**3 / (2 * d)
+    need = 2 * MARGIN * (1 - gap / BAND) - 100.0 * (d**2 - R**2) ** 3 / (2 * d)
     np.testing.assert_allclose(out, [[-need / 2, 0.0], [need / 2, 0.0]], atol=1e-7)
     # Per kind: only the unicycle's margin counts, and a kind not named gets none.
     filt = create_safety_filter(disturbance_margin={"unicycle": MARGIN})
@@ -283,8 +310,7 @@ def test_parked_robots_on_a_slope_are_not_pushed_into_each_other():
     # exp. 1's deadlock: two unicycles the allocator holds still (v = 0), facing each other
     # across 0.2 m on the slope; the slope moves each along its heading at a cos(theta).
     th = 1.437
-    states = [UNI.state_from_output(np.array([-0.534, 0.1]), -th),
-              UNI.state_from_output(np.array([-0.534, -0.1]), th)]
+    states = [UNI.state_from_output(np.array([-0.534, 0.1]), -th), UNI.state_from_output(np.array([-0.534, -0.1]), th)]
     parked = lambda w: np.array([[0.0, -0.0005], [0.0, 0.0005]])
     world = World(["a", "b"], [UNI, UNI], states, [SLOPE])
     totals, infos = run(world, parked, steps=1500)
@@ -367,7 +393,7 @@ def test_quadcopter_driven_at_a_unicycle_sliding_down_a_steep_slope():
 
 # --- one robot's own filter (the agent's): the PIQP reference and the closed form agents run ---------------
 
-from sim import robot_filter, safety  # noqa: E402
+from mrta.sim import robot_filter, safety  # noqa: E402
 
 ROBOT_FILTERS = {"piqp": safety.create_robot_filter, "exact": robot_filter.create_robot_filter}
 
@@ -388,8 +414,12 @@ def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(impl, seed, n
     filt = ROBOT_FILTERS[impl]()
     rng = np.random.default_rng(seed)
     models = [UNI if k % 2 else SI for k in range(n)]
-    states = [m.state_from_output(rng.uniform([-1.4, -0.8], [1.4, 0.8]), rng.uniform(-np.pi, np.pi))
-              if m is UNI else rng.uniform([-1.4, -0.8], [1.4, 0.8]) for m in models]
+    states = [
+        m.state_from_output(rng.uniform([-1.4, -0.8], [1.4, 0.8]), rng.uniform(-np.pi, np.pi))
+        if m is UNI
+        else rng.uniform([-1.4, -0.8], [1.4, 0.8])
+        for m in models
+    ]
     goals = [rng.uniform([-1.5, -0.9], [1.5, 0.9]) for _ in models]
     u, team = FILTER(models, states, go_to(models, states, goals, k=5.0))
     assume(team["status"] == "ok")
@@ -418,8 +448,9 @@ def test_robot_filters_alone_stop_a_commanded_collision(kinds, impl):
         u = np.zeros((2, 2))
         for i in range(2):
             j = 1 - i
-            u[i], info = filt(world.models[i], world.states[i], nominal[i],
-                              [(world.models[j], world.states[j], pdot[j])])
+            u[i], info = filt(
+                world.models[i], world.states[i], nominal[i], [(world.models[j], world.states[j], pdot[j])]
+            )
             corrected += info["corrected"]
         mon.update(world.models, world.states, u)
         before = world.outputs()

@@ -1,11 +1,12 @@
 """The decomposed safety filter against the whole-team QP (PIQP's dense solver, the reference): the exact dual
-active-set projection (the default, sim.projection) and PIQP's QP per independent cluster (its fallback)."""
+active-set projection (the default, mrta.sim.projection) and PIQP's QP per independent cluster (its fallback)."""
+
 import numpy as np
 import pytest
 
-from sim.robots import SingleIntegrator, Unicycle
-from sim.safety import clusters, create_safety_filter
-from sim.world import DT, Arena, World
+from mrta.sim.robots import SingleIntegrator, Unicycle
+from mrta.sim.safety import clusters, create_safety_filter
+from mrta.sim.world import DT, Arena, World
 
 UNI, SI = Unicycle(), SingleIntegrator()
 # Solved tightly, so that the two paths differ by the solver's tolerance only (the
@@ -23,8 +24,11 @@ def random_team(rng, n, spread, min_gap=0.2):
     cx, cy = rng.uniform(-0.8, 0.8), rng.uniform(-0.4, 0.4)
     points = []
     while len(points) < n:
-        q = np.clip([cx + rng.uniform(-spread, spread) * 1.6, cy + rng.uniform(-spread, spread)],
-                    [arena.x_min + 0.15, arena.y_min + 0.15], [arena.x_max - 0.15, arena.y_max - 0.15])
+        q = np.clip(
+            [cx + rng.uniform(-spread, spread) * 1.6, cy + rng.uniform(-spread, spread)],
+            [arena.x_min + 0.15, arena.y_min + 0.15],
+            [arena.x_max - 0.15, arena.y_max - 0.15],
+        )
         if all(np.hypot(*(q - o)) >= min_gap for o in points):
             points.append(q)
         else:
@@ -85,16 +89,16 @@ def test_far_apart_groups_are_separate_qps():
 def test_clusters_follow_chains_of_rows():
     """Rows linking 0-1 and 1-3 make {0, 1, 3} one cluster; 2 and 4 stand alone."""
     G = np.zeros((3, 10))
-    G[0, [0, 2]] = 1.0   # robots 0, 1
-    G[1, [3, 7]] = 1.0   # robots 1, 3
-    G[2, [4]] = 1.0      # robot 2 alone
+    G[0, [0, 2]] = 1.0  # robots 0, 1
+    G[1, [3, 7]] = 1.0  # robots 1, 3
+    G[2, [4]] = 1.0  # robot 2 alone
     assert [c.tolist() for c in clusters(G, 5)] == [[0, 1, 3], [2], [4]]
 
 
 @pytest.mark.parametrize("seed", range(8))
 def test_a_large_cluster_solved_sparse_gives_the_whole_team_inputs(seed, monkeypatch):
     """A crowded team of 30-60 robots is one cluster of >= SPARSE_FROM variables: PIQP's sparse solver."""
-    import sim.safety_qp as safety
+    import mrta.sim.safety_qp as safety
 
     used = []
     real = safety._solve
@@ -126,13 +130,17 @@ def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
     """96 robots driven at one point until they jam (the filter closing the loop, 80 steps): more rows bind
     than there are inputs, a degenerate active set with no closed-form polish; the lazy, decomposed answer is
     still the whole team's."""
-    import sim.safety_qp as qp
+    import mrta.sim.safety_qp as qp
 
     world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
 
     def at_the_centre(w):
-        return np.array([np.clip(np.linalg.solve(m.output_jacobian(x) @ m.g(x), -2.0 * m.output(x)), -m.u_max, m.u_max)
-                         for m, x in zip(w.models, w.states)])
+        return np.array(
+            [
+                np.clip(np.linalg.solve(m.output_jacobian(x) @ m.g(x), -2.0 * m.output(x)), -m.u_max, m.u_max)
+                for m, x in zip(w.models, w.states)
+            ]
+        )
 
     filt = create_safety_filter()
     for _ in range(80):
@@ -141,8 +149,13 @@ def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
         world.step(u, DT)
     binding = []  # per polished QP: (rows binding at PIQP's answer, unknowns)
     real = qp._polish
-    monkeypatch.setattr(qp, "_polish", lambda w, w_nom, rows, *a: binding.append(
-        (int(np.sum(rows.lhs(w) >= rows.h - 1e-7)), w.size)) or real(w, w_nom, rows, *a))
+    monkeypatch.setattr(
+        qp,
+        "_polish",
+        lambda w, w_nom, rows, *a: (
+            binding.append((int(np.sum(rows.lhs(w) >= rows.h - 1e-7)), w.size)) or real(w, w_nom, rows, *a)
+        ),
+    )
     u = at_the_centre(world)
     u_split, info_split = SPLIT(world.models, world.states, u)
     assert any(rows > unknowns for rows, unknowns in binding)
@@ -163,7 +176,7 @@ def test_a_crowd_too_tight_to_escape_falls_back_to_zero_like_the_whole_team():
 
 def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
     """_pair_blocks(drop_redundant=True) keeps every pair row _redundant keeps, bit for bit, and builds fewer."""
-    from sim.safety import _output_maps, _pair_blocks, _redundant, _RowSpec
+    from mrta.sim.safety import _output_maps, _pair_blocks, _redundant, _RowSpec
 
     spec = _RowSpec(0.15, 5.0, 0.08)
     dropped = 0
@@ -173,8 +186,9 @@ def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
         p, J, c = _output_maps(models, states)
         u_lim, d = np.array([m.u_max for m in models]), rng.uniform(0.0, 0.1, len(models))
         c = rng.normal(0.0, 0.02, c.shape)  # some drift, which the early test must allow for
-        full, early = (_pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec, drop_redundant=flag)
-                       for flag in (False, True))
+        full, early = (
+            _pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec, drop_redundant=flag) for flag in (False, True)
+        )
         kept_full, kept_early = (r.take(~_redundant(r, J, u_lim)) for r in (full, early))
         for f in ("a", "ga", "b", "gb", "h"):
             np.testing.assert_array_equal(getattr(kept_early, f), getattr(kept_full, f))
@@ -188,15 +202,16 @@ def test_a_small_teams_plain_float_rows_decide_and_solve_as_the_numpy_rows(monke
     comes back as the numpy rows' path returns it, bit for bit, and without building a numpy row; an unsafe
     one is projected on the float rows (no numpy row either) to the numpy rows' answer within rounding, or,
     with the active-set path off, goes to the numpy rows. A disturbance margin per kind and a wall bound too."""
-    import sim.safety as safety
+    import mrta.sim.safety as safety
 
     margins = dict(disturbance_margin={"unicycle": 0.03}, boundary_disturbance={"single_integrator": 0.1})
     filters = [SPLIT, ACTIVE, create_safety_filter(**margins), create_safety_filter(**margins, active_set=False)]
     cases = []
     for seed in range(80):
         rng = np.random.default_rng(400 + seed)
-        models, states, u = random_team(rng, int(rng.integers(1, safety.FLOAT_CHECK_UP_TO + 1)),
-                                        spread=rng.choice([0.15, 0.4, 1.0]))
+        models, states, u = random_team(
+            rng, int(rng.integers(1, safety.FLOAT_CHECK_UP_TO + 1)), spread=rng.choice([0.15, 0.4, 1.0])
+        )
         cases.append((seed % 4, models, states, u * rng.choice([0.02, 0.2, 1.0])))
     built = []  # one entry per team whose numpy rows were built
     real = safety._pair_blocks
@@ -218,13 +233,14 @@ def test_a_small_teams_plain_float_rows_decide_and_solve_as_the_numpy_rows(monke
     assert 0 < piqp_filtered and rows_built_fast == piqp_filtered  # numpy rows only for the PIQP path
 
 
-# The active-set projection (sim.projection), the default path, against the whole-team reference.
+# The active-set projection (mrta.sim.projection), the default path, against the whole-team reference.
+
 
 @pytest.mark.parametrize("seed", range(40))
 def test_the_active_set_projection_returns_the_whole_team_inputs(seed):
     """Random teams of 2-40 robots, crowded or spread, nominals beyond the limits: certified (up to
     ACTIVE_SET_UP_TO robots the whole team's QP; beyond, the lazy clusters' QPs), and PIQP's answer."""
-    from sim.safety_qp import ACTIVE_SET_UP_TO
+    from mrta.sim.safety_qp import ACTIVE_SET_UP_TO
 
     rng = np.random.default_rng(500 + seed)
     models, states, u = random_team(rng, int(rng.integers(2, 40)), spread=rng.choice([0.15, 0.4, 1.0]))
@@ -241,15 +257,19 @@ def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(mon
     rows bind at the optimum than the active set holds (dependent rows: each enters only by an exchange), and
     the answer is the whole team's; by default (a crowd: beyond ACTIVE_SET_UP_TO robots, and many rows near
     binding) the lazy clusters' too."""
-    import sim.safety_qp as safety_qp
+    import mrta.sim.safety_qp as safety_qp
 
     default = create_safety_filter(eps=1e-11)
     monkeypatch.setattr(safety_qp, "ACTIVE_SET_UP_TO", 1000)
     world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
 
     def at_the_centre(w):
-        return np.array([np.clip(np.linalg.solve(m.output_jacobian(x) @ m.g(x), -2.0 * m.output(x)), -m.u_max, m.u_max)
-                         for m, x in zip(w.models, w.states)])
+        return np.array(
+            [
+                np.clip(np.linalg.solve(m.output_jacobian(x) @ m.g(x), -2.0 * m.output(x)), -m.u_max, m.u_max)
+                for m, x in zip(w.models, w.states)
+            ]
+        )
 
     for _ in range(80):
         u, info = ACTIVE(world.models, world.states, at_the_centre(world))
@@ -264,7 +284,8 @@ def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(mon
     u_default, info_default = default(world.models, world.states, u)
     assert info_default["status"] == "ok" and "active_rows" not in info_default
     np.testing.assert_allclose(u_default, u_whole, rtol=0, atol=1e-8)
-    from sim.safety_qp import _project
+    from mrta.sim.safety_qp import _project
+
     rows = _team_rows(world.models, world.states, u)
     w, active = _project(_w_nominal(world.models, world.states, u), rows)
     binding = int(np.sum(rows.lhs(w) >= rows.h - 1e-9))
@@ -275,7 +296,7 @@ def test_a_spread_team_beyond_active_set_up_to_is_projected_whole():
     """64 robots on a grid 0.29 m apart (team64's), each driven at its right-hand neighbour: more robots than
     ACTIVE_SET_UP_TO but few pair rows near binding, so the whole team's QP goes to the projection (no PIQP
     QP, no lazy rounds), and its answer is the whole-team reference's."""
-    from sim.safety_qp import ACTIVE_SET_UP_TO, NEAR_SLACK, PROJECT_NEAR_ROWS_UP_TO
+    from mrta.sim.safety_qp import ACTIVE_SET_UP_TO, NEAR_SLACK, PROJECT_NEAR_ROWS_UP_TO
 
     points = [np.array([-1.35 + 0.29 * (k % 10), -0.87 + 0.29 * (k // 10)]) for k in range(64)]
     models = [UNI if k % 2 == 0 else SI for k in range(64)]
@@ -295,7 +316,7 @@ def test_a_spread_team_beyond_active_set_up_to_is_projected_whole():
 def test_the_active_set_projection_hands_an_infeasible_crowd_to_piqp():
     """The crowd too tight to escape: the projection finds no exchange for a dependent violated row
     (INFEASIBLE), and PIQP, the reference, decides: the team stops, as with the whole-team QP."""
-    from sim.projection import INFEASIBLE, project
+    from mrta.sim.projection import INFEASIBLE, project
 
     models, states, u = jammed_crowd(np.random.default_rng(5), 6, 10, gap=0.2)
     rows = _team_rows(models, states, u)
@@ -319,8 +340,8 @@ def test_a_box_row_and_a_wall_row_join_the_projection():
 
 def test_an_answer_the_projection_cannot_certify_goes_to_piqp(monkeypatch):
     """Out of exchanges (max_steps): GAVE_UP, and the lazy PIQP clusters give the whole team's answer."""
-    import sim.projection as projection
-    from sim.projection import GAVE_UP
+    import mrta.sim.projection as projection
+    from mrta.sim.projection import GAVE_UP
 
     rng = np.random.default_rng(9)
     models, states, u = random_team(rng, 12, spread=0.15)
@@ -337,8 +358,8 @@ def test_an_answer_the_projection_cannot_certify_goes_to_piqp(monkeypatch):
 def test_the_projection_is_piqps_optimum_on_random_sparse_rows(seed):
     """Random sparse rows (pairs and one-robot rows, some repeated, some parallel, some far from binding)
     around a random point: a SOLVED answer is PIQP's (polished) optimum; INFEASIBLE only where PIQP finds none."""
-    from sim.projection import INFEASIBLE, SOLVED, project
-    from sim.safety_qp import _polish, _Rows, _solve
+    from mrta.sim.projection import INFEASIBLE, SOLVED, project
+    from mrta.sim.safety_qp import _polish, _Rows, _solve
 
     rng = np.random.default_rng(600 + seed)
     n, R = int(rng.integers(1, 8)), int(rng.integers(1, 30))
@@ -350,8 +371,11 @@ def test_the_projection_is_piqps_optimum_on_random_sparse_rows(seed):
     dup = rng.integers(0, R, R // 4)  # repeated and scaled rows: dependent ones
     a, b = np.concatenate([a, a[dup]]), np.concatenate([b, b[dup]])
     scale = rng.choice([1.0, 2.0], len(dup))[:, None]
-    ga, gb, h = np.concatenate([ga, ga[dup] * scale]), np.concatenate([gb, gb[dup] * scale]), \
-        np.concatenate([h, h[dup] * scale[:, 0]])
+    ga, gb, h = (
+        np.concatenate([ga, ga[dup] * scale]),
+        np.concatenate([gb, gb[dup] * scale]),
+        np.concatenate([h, h[dup] * scale[:, 0]]),
+    )
     rows = _Rows(a, ga, b, gb, h)
     w0 = rng.normal(size=(n, 2))
     status, w, active = project(w0, a, ga, b, gb, h, 10_000)
@@ -365,19 +389,23 @@ def test_the_projection_is_piqps_optimum_on_random_sparse_rows(seed):
 
 
 def _w_nominal(models, states, u):
-    from sim.safety import _output_maps
+    from mrta.sim.safety import _output_maps
 
     return np.einsum("nij,nj->ni", _output_maps(models, states)[1], u)
 
 
 def _team_rows(models, states, u):
     """The default filter's rows for these robots (pairs, walls, box), none dropped."""
-    from sim.safety import _RowSpec, _boundary_blocks, _box_blocks, _output_maps, _pair_blocks
-    from sim.safety_qp import _Rows
+    from mrta.sim.safety import _boundary_blocks, _box_blocks, _output_maps, _pair_blocks, _RowSpec
+    from mrta.sim.safety_qp import _Rows
 
     p, J, c = _output_maps(models, states)
     u_lim, d = np.array([m.u_max for m in models]), np.full(len(models), 0.05)
     spec = _RowSpec(0.15, 5.0, 0.08)
-    return _Rows.concat([_pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec),
-                         _boundary_blocks(p, c, J, u_lim, Arena(), 0.055, 40.0, True, d, spec),
-                         _box_blocks(np.linalg.inv(J), u_lim)])
+    return _Rows.concat(
+        [
+            _pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec),
+            _boundary_blocks(p, c, J, u_lim, Arena(), 0.055, 40.0, True, d, spec),
+            _box_blocks(np.linalg.inv(J), u_lim),
+        ]
+    )

@@ -1,10 +1,19 @@
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
-from sim.robots import SingleIntegrator, Unicycle
-from sim.world import (DT, Arena, DisturbanceRegion, SafetyMonitor, World, count_violations,
-                       disturbed_input, wrap_angle)
+from mrta.sim.robots import SingleIntegrator, Unicycle
+from mrta.sim.world import (
+    DT,
+    Arena,
+    DisturbanceRegion,
+    SafetyMonitor,
+    World,
+    count_violations,
+    disturbed_input,
+    wrap_angle,
+)
 
 UNI, SI = Unicycle(), SingleIntegrator()
 REGION = DisturbanceRegion(0.0, 1.0, -0.5, 0.5, a=0.02)  # affects unicycles only (default)
@@ -88,8 +97,7 @@ def test_saturation_before_disturbance_and_learner_label():
     np.testing.assert_allclose(res.u_disturbed[0], [0.2 + 0.02 * np.cos(theta), -3.6])
     # The learner's label y = xdot - f - g u_applied is exactly the disturbance g (u_d - u).
     y = res.xdot[0] - UNI.f(x0) - UNI.g(x0) @ res.u_applied[0]
-    np.testing.assert_allclose(y, 0.02 * np.cos(theta) * np.array([np.cos(theta), np.sin(theta), 0.0]),
-                               atol=1e-12)
+    np.testing.assert_allclose(y, 0.02 * np.cos(theta) * np.array([np.cos(theta), np.sin(theta), 0.0]), atol=1e-12)
 
 
 def test_strong_disturbance_cancels_top_speed():
@@ -103,12 +111,12 @@ def test_strong_disturbance_cancels_top_speed():
 
 def test_mixed_world_is_deterministic_and_keeps_state_lengths():
     def run():
-        w = World(["r", "q"], [UNI, SI], [np.array([0.2, 0.1, 0.3]), np.array([0.4, 0.0])],
-                  regions=[REGION])
+        w = World(["r", "q"], [UNI, SI], [np.array([0.2, 0.1, 0.3]), np.array([0.4, 0.0])], regions=[REGION])
         rng = np.random.default_rng(3)
         for _ in range(40):
             w.step(rng.uniform(-0.3, 0.3, size=(2, 2)))
         return w.states
+
     a, b = run(), run()
     assert [x.shape for x in a] == [(3,), (2,)]
     for xa, xb in zip(a, b):

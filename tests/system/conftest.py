@@ -1,5 +1,6 @@
 """Fixtures of the system tests: the paper's two experiments, a launch with scripted faults (docs/faults.md), the
 difference of two traces."""
+
 from __future__ import annotations
 
 import json
@@ -20,17 +21,36 @@ def launch_faults(mrta_child, tmp_path, grace):
     arguments last: `--mode robust` overrides); asserts it exits 0 without a traceback and prints
     its fault table. The figures are in summary["faults"], one dict per fault.
     """
+
     def run(faults: str, steps: int, *extra: str, scenario: str = "exp1", timeout: float = 240.0) -> dict:
         plan, out = tmp_path / "faults.toml", tmp_path / "out"
         plan.write_text(faults, encoding="utf-8")
-        launch = mrta_child(["launch", scenario, "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
-                             str(steps), "--out", str(out), "--faults", str(plan), "--grace", str(grace), *extra],
-                             "launch")
+        launch = mrta_child(
+            [
+                "launch",
+                scenario,
+                "--mode",
+                "baseline",
+                "--realtime",
+                "--viewer",
+                "none",
+                "--steps",
+                str(steps),
+                "--out",
+                str(out),
+                "--faults",
+                str(plan),
+                "--grace",
+                str(grace),
+                *extra,
+            ],
+            "launch",
+        )
         rc = launch.proc.wait(timeout)
         launch.close()
         assert rc == 0 and "Traceback" not in launch.stderr, launch.stderr[-3000:]
         text = "".join(launch.out)
-        print("\n" + text[text.find("faults ("):])
+        print("\n" + text[text.find("faults (") :])
         return json.loads((out / "summary.json").read_text())
 
     return run
@@ -70,8 +90,12 @@ def paper_runs(tmp_path_factory):
     procs = {}
     for exp in ("exp1", "exp2"):  # output to files: a full pipe would stall a run
         with open(out / f"{exp}.out", "w") as fo, open(out / f"{exp}.err", "w") as fe:
-            procs[exp] = subprocess.Popen([sys.executable, "-m", "mrta.cli", "run", exp, "--mode", "both", "--out",
-                                           str(out / exp)], stdout=fo, stderr=fe, env=env)
+            procs[exp] = subprocess.Popen(
+                [sys.executable, "-m", "mrta.cli", "run", exp, "--mode", "both", "--out", str(out / exp)],
+                stdout=fo,
+                stderr=fe,
+                env=env,
+            )
     try:
         for p in procs.values():
             p.wait(timeout=1200)

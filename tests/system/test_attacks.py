@@ -9,6 +9,7 @@
   to the maximum, psi beyond d_max, states outside the arena, a flapping fake allocator token) has the
   same trace as the run without it: max difference 0.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,8 @@ import pytest
 
 from mrta.config import load_scenario
 from mrta.run.trace import load_trace
+from mrta.wire import MAX_INT, Allocation, Command, Keys, Psi, RobotState, decode, encode
 from mrta.wire.bounds import Bounds
-from mrta.wire import MAX_INT, Allocation, Command, Keys, Psi, RobotState, decode, encode, parse_key
 
 KEYS = Keys()
 DT = 0.033
@@ -50,12 +51,14 @@ DEEP = b"\x82\xa1v" + b"\x91" * 1000 + b"\x02\xa4type\xabrobot_state"
 
 def _two_quads(tmp_path: Path) -> Path:
     """Two single integrators 0.8 m apart, facing nothing in particular, and one task far from both."""
-    text = (f'name = "duel"\nduration = 60.0\ndt = {DT}\nbeta = 1.0\n'
-            '[miqp]\nC = 1000.0\nl = 0.001\nkappa = 10000.0\ndelta_max = 10.0\n'
-            '[gamma]\nkind = "linear"\ngain = 0.08\n'
-            '[[robots]]\nid = "q1"\nkind = "single_integrator"\nx = -0.4\ny = 0.0\n'
-            '[[robots]]\nid = "q2"\nkind = "single_integrator"\nx = 0.4\ny = 0.02\n'
-            '[[tasks]]\nid = "t1"\ngoal = [0.0, 0.9]\npi_star = 1.0\n')
+    text = (
+        f'name = "duel"\nduration = 60.0\ndt = {DT}\nbeta = 1.0\n'
+        "[miqp]\nC = 1000.0\nl = 0.001\nkappa = 10000.0\ndelta_max = 10.0\n"
+        '[gamma]\nkind = "linear"\ngain = 0.08\n'
+        '[[robots]]\nid = "q1"\nkind = "single_integrator"\nx = -0.4\ny = 0.0\n'
+        '[[robots]]\nid = "q2"\nkind = "single_integrator"\nx = 0.4\ny = 0.02\n'
+        '[[tasks]]\nid = "t1"\ngoal = [0.0, 0.9]\npi_star = 1.0\n'
+    )
     path = tmp_path / "duel.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -72,7 +75,7 @@ class Newest:
     def _on(self, sample) -> None:
         try:
             m = decode(sample.payload.to_bytes(), RobotState, str(sample.key_expr))
-        except Exception:  # noqa: BLE001 - this test's own junk
+        except Exception:
             return
         with self.lock:
             self.states.setdefault(m.robot, []).append((time.monotonic(), m))
@@ -106,12 +109,14 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
     """The allocator replaced by this test: a token of its own, commands answering each robot's newest state
     (so they are fresh and obeyed), each at full speed straight at the other robot. Measured from the robots'
     states: they moved towards each other, and their distance never fell below the collision distance."""
-    from sim.world import ROBOT_DIAMETER
+    from mrta.sim.world import ROBOT_DIAMETER
 
     ep, _ = router
     sc = _two_quads(tmp_path)
-    agents = {r: mrta_child(["agent", "--id", r, "--scenario", str(sc), "--realtime", "--connect", ep], r)
-              for r in ("q1", "q2")}
+    agents = {
+        r: mrta_child(["agent", "--id", r, "--scenario", str(sc), "--realtime", "--connect", ep], r)
+        for r in ("q1", "q2")
+    }
     for a in agents.values():
         a.wait_ready(60)
     with _client(ep) as s:
@@ -136,9 +141,11 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
         token.undeclare()
     dist = _gap(seen, agents)
     assert all(a.stop() == 0 for a in agents.values())
-    print(f"\nhostile allocator: distance {dist[0]:.3f} m -> min {dist.min():.3f} m "
-          f"(collision below {ROBOT_DIAMETER} m); corrected commands: "
-          + ", ".join(f"{r} {_stats(a)['corrected']}" for r, a in agents.items()))
+    print(
+        f"\nhostile allocator: distance {dist[0]:.3f} m -> min {dist.min():.3f} m "
+        f"(collision below {ROBOT_DIAMETER} m); corrected commands: "
+        + ", ".join(f"{r} {_stats(a)['corrected']}" for r, a in agents.items())
+    )
     assert dist.min() >= ROBOT_DIAMETER
     assert all(_stats(a)["corrected"] > 0 for a in agents.values())
 
@@ -179,7 +186,7 @@ def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -
             s.put(KEYS.cmd(r), encode(Command(r, -1, [0.2, 3.0], "f4ke", MAX_INT, MAX_INT, time.time())))
             # a psi far beyond d_max, answering the robot's real newest state
             n = len(st.x)
-            s.put(KEYS.psi(r), encode(Psi(r, -1, st.seq, st.x, [[50.0] * n] * 2 ** n, MAX_INT, MAX_INT)))
+            s.put(KEYS.psi(r), encode(Psi(r, -1, st.seq, st.x, [[50.0] * n] * 2**n, MAX_INT, MAX_INT)))
             # states it cannot have reached: outside the arena, and FORGED_OFF (half a metre) off
             counts["forged"].update({(r, st.seq + 1, 1.5), (r, st.seq + FORGED_AHEAD, st.x[0] + FORGED_OFF)})
             s.put(KEYS.state(r), encode(replace(st, seq=st.seq + 1, x=(1.5, 1.5, *st.x[2:]))))
@@ -208,9 +215,22 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
     agents = {r: mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime"] + zen, r) for r in robots}
     for c in (learner, *agents.values()):
         c.wait_ready(120)
-    alloc = mrta_child(["allocator", "--scenario", "exp1", "--realtime", "--steps", "100000",
-                        "--state-max-age", str(STATE_MAX_AGE), "--out", str(tmp_path / "out")] + zen,
-                       "allocator").wait_ready(120)
+    alloc = mrta_child(
+        [
+            "allocator",
+            "--scenario",
+            "exp1",
+            "--realtime",
+            "--steps",
+            "100000",
+            "--state-max-age",
+            str(STATE_MAX_AGE),
+            "--out",
+            str(tmp_path / "out"),
+        ]
+        + zen,
+        "allocator",
+    ).wait_ready(120)
     with _client(ep) as s:
         seen = Newest(s)
         allocs: list = []  # receipt times
@@ -227,8 +247,11 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         attacker.start()
         # 4 s, ATTACK_STEPS allocations, and every robot MOVED m (a loaded machine's watchdogs stop robots
         # now and then: they get there later; a robot the attacks froze fails at the hang guard)
-        while (time.monotonic() < t0 + 4.0 or sum(1 for t in allocs if t >= t0) < ATTACK_STEPS
-               or min(_moved(seen.rows(r, since=t0), counts["forged"]) for r in robots) < MOVED):
+        while (
+            time.monotonic() < t0 + 4.0
+            or sum(1 for t in allocs if t >= t0) < ATTACK_STEPS
+            or min(_moved(seen.rows(r, since=t0), counts["forged"]) for r in robots) < MOVED
+        ):
             assert time.monotonic() < t0 + HANG_GUARD, "the allocator stopped allocating, or a robot stopped moving"
             time.sleep(0.1)
         stop.set()
@@ -248,8 +271,10 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         time.sleep(0.5)
         flood_rate = counts["flood"] / (t1 - t_flood)
         alloc_rate = sum(1 for t in allocs if t_flood <= t <= t1) / (t1 - t_flood)
-    print(f"flood: {flood_rate:.0f} replayed states/s for {t1 - t_flood:.1f} s; allocations meanwhile "
-          f"{alloc_rate:.1f}/s (its rate: mrta bench loop)")
+    print(
+        f"flood: {flood_rate:.0f} replayed states/s for {t1 - t_flood:.1f} s; allocations meanwhile "
+        f"{alloc_rate:.1f}/s (its rate: mrta bench loop)"
+    )
     assert alloc.stop() == 0 and learner.stop() == 0
     trace = load_trace(tmp_path / "out" / "trace.csv")
     t_begin = min(steps_t[rx] for rx in allocs if rx >= t0)
@@ -259,8 +284,10 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         x, y, t, k = trace["x"][mine], trace["y"][mine], trace["t"][mine], trace["step"][mine]
         step = np.hypot(np.diff(x), np.diff(y))
         moved = float(np.hypot(x[-1] - x[0], y[-1] - y[0]))
-        print(f"{r}: {mine.sum()} steps under attack, moved {moved:.3f} m, largest step {step.max():.4f} m, "
-              f"largest gap between steps {1e3 * np.diff(t).max():.0f} ms")
+        print(
+            f"{r}: {mine.sum()} steps under attack, moved {moved:.3f} m, largest step {step.max():.4f} m, "
+            f"largest gap between steps {1e3 * np.diff(t).max():.0f} ms"
+        )
         assert np.all(np.abs(x) <= 1.6) and np.all(np.abs(y) <= 1.0), r  # never taken out of the arena
         assert step.max() < FORGED_OFF / 2, r  # never at a forged position
         assert np.diff(k).max() <= FROZEN_OUT, r  # kept in the steps (counted in steps): never frozen out
@@ -271,10 +298,16 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
     dropped = ev["allocator_events"]["dropped"]
     print("allocator dropped", dropped)
     assert ev["safety"]["collisions"] == 0
-    for reason in ("state/outside_arena", "state/implausible", "state/old", "state/too_deep", "psi/beyond_d_max",
-                   "psi/too_deep"):
+    for reason in (
+        "state/outside_arena",
+        "state/implausible",
+        "state/old",
+        "state/too_deep",
+        "psi/beyond_d_max",
+        "psi/too_deep",
+    ):
         assert dropped.get(reason, 0) > 0, reason
-    for r, a in agents.items():
+    for a in agents.values():
         assert a.stop() == 0, a.stderr[-2000:]
         st = _stats(a)
         assert st["stale"] > 0 and st["dropped"].get("cmd/too_deep", 0) > 0, st
@@ -291,7 +324,7 @@ def _copy_attacker(s, stop: threading.Event, counts: dict) -> threading.Thread:
     def grab(sample):
         try:
             got.put_nowait((str(sample.key_expr), sample.payload.to_bytes()))
-        except Exception:  # noqa: BLE001 - a full queue: this copy is skipped
+        except Exception:
             pass
 
     subs = [s.declare_subscriber(k, grab) for k in (KEYS.all_states, KEYS.all_cmds, KEYS.all_psi)]
@@ -324,17 +357,22 @@ def _copy_attacker(s, stop: threading.Event, counts: dict) -> threading.Thread:
                 continue
             try:
                 m = decode(payload, None, key)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 continue
             out = []
             if isinstance(m, RobotState):
-                out = [replace(m, step=MAX_INT, seq=MAX_INT), replace(m, seq=MAX_INT),
-                       replace(m, seq=m.seq + 1, x=(1.5, 1.5, *m.x[2:]))]
+                out = [
+                    replace(m, step=MAX_INT, seq=MAX_INT),
+                    replace(m, seq=MAX_INT),
+                    replace(m, seq=m.seq + 1, x=(1.5, 1.5, *m.x[2:])),
+                ]
             elif isinstance(m, Command):
                 out = [replace(m, step=MAX_INT, seq=MAX_INT, answers=MAX_INT), replace(m, answers=MAX_INT)]
             elif isinstance(m, Psi):
-                out = [replace(m, step=MAX_INT, answers=MAX_INT, model_version=MAX_INT, n_samples=MAX_INT),
-                       replace(m, vertices=[[v * 500.0 + 1.0 for v in row] for row in m.vertices])]
+                out = [
+                    replace(m, step=MAX_INT, answers=MAX_INT, model_version=MAX_INT, n_samples=MAX_INT),
+                    replace(m, vertices=[[v * 500.0 + 1.0 for v in row] for row in m.vertices]),
+                ]
             for msg in out:
                 put(key, encode(msg))
             put(key, payload)  # and the genuine one replayed
@@ -360,9 +398,29 @@ def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, 
         stop, counts = threading.Event(), {"puts": 0}
         with _client(ep) as s:
             thread = _copy_attacker(s, stop, counts) if attacked else None
-            proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", "exp1", "--connect", ep,
-                                   "--grace", str(HANG_GUARD), "--viewer", "none", "--steps", str(steps), "--out", str(out)],
-                                  capture_output=True, text=True, env=child_env, timeout=400)
+            proc = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "mrta.cli",
+                    "launch",
+                    "exp1",
+                    "--connect",
+                    ep,
+                    "--grace",
+                    str(HANG_GUARD),
+                    "--viewer",
+                    "none",
+                    "--steps",
+                    str(steps),
+                    "--out",
+                    str(out),
+                ],
+                capture_output=True,
+                text=True,
+                env=child_env,
+                timeout=400,
+            )
             stop.set()
             if thread is not None:
                 thread.join(5)

@@ -5,6 +5,7 @@ finite, that the table and the target line are printed and the JSON written,
 that each command was paired with the state its step used, and that no child
 process outlives the bench. It asserts no timing figure: the machine is shared.
 """
+
 from __future__ import annotations
 
 import io
@@ -13,8 +14,16 @@ import math
 
 import pytest
 
-from mrta.bench.loop import (analyse, format_secure, format_table, held, run_bench, scale_targets, secure_targets,
-                             targets)
+from mrta.bench.loop import (
+    analyse,
+    format_secure,
+    format_table,
+    held,
+    run_bench,
+    scale_targets,
+    secure_targets,
+    targets,
+)
 
 TABLE_KEYS = ("rate_hz_per_robot_mean", "period_ms_p99", "latency_ms_p50", "latency_ms_p99", "miqp_ms_median")
 
@@ -22,21 +31,34 @@ TABLE_KEYS = ("rate_hz_per_robot_mean", "period_ms_p99", "latency_ms_p50", "late
 def _synthetic(dt=0.033, n_steps=40, phase=(0.010, 0.020), react=0.004, trip=0.0002):
     """Two robots put a state every dt at fixed phases; the allocator steps at k*dt; commands arrive `react` later."""
     t0 = 100.0
-    agents = {rid: {"pub": [(j, t0 + ph + (j - 1) * dt) for j in range(n_steps + 2)], "rx": []}
-              for rid, ph in zip(("r1", "r2"), phase)}
+    agents = {
+        rid: {"pub": [(j, t0 + ph + (j - 1) * dt) for j in range(n_steps + 2)], "rx": []}
+        for rid, ph in zip(("r1", "r2"), phase)
+    }
     steps, seq = [], 0
     for k in range(n_steps):
         start = t0 + k * dt
         used = []
-        for rid, ph in zip(("r1", "r2"), phase):
+        for ph in phase:
             j = int(math.floor((start - (t0 + ph)) / dt + 1e-9)) + 1  # the newest state put before the start
             t_pub = t0 + ph + (j - 1) * dt
             used.append((j, t_pub - 50.0, t_pub + trip))  # (period counter, the agent's own t, allocator receipt)
         for rid in ("r1", "r2"):
             agents[rid]["rx"].append((seq, start + react))
             seq += 1
-        steps.append({"k": k, "t": k * dt, "t_in": start, "t_out": start + react / 2, "seq0": seq - 2, "seq1": seq,
-                      "ids": ["r1", "r2"], "used": used, "miqp": 0.002})
+        steps.append(
+            {
+                "k": k,
+                "t": k * dt,
+                "t_in": start,
+                "t_out": start + react / 2,
+                "seq0": seq - 2,
+                "seq1": seq,
+                "ids": ["r1", "r2"],
+                "used": used,
+                "miqp": 0.002,
+            }
+        )
     return {"t0": t0, "t_end": t0 + n_steps * dt, "dt": dt, "steps": steps, "events": {"overruns": 0}}, agents
 
 

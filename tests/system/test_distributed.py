@@ -17,6 +17,7 @@
   SIGTERM/SIGINT the same way (no time bound: conftest.GRACE is a hang guard).
 The first tests (not marked system) check the transport-free parts fast.
 """
+
 from __future__ import annotations
 
 import json
@@ -32,10 +33,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from allocator.node import PsiPolicy, TeamInbox
-from mrta.run.embedded import run_embedded
+from mrta.allocator.node import PsiPolicy, TeamInbox
 from mrta.config import load_scenario
 from mrta.launch.supervisor import shutdown
+from mrta.run.embedded import run_embedded
 from mrta.run.trace import energy_sum_series, load_trace
 from mrta.wire import DropCounter, Keys, RobotState, encode
 
@@ -68,6 +69,7 @@ def assert_same_trace(got: dict, ref: dict, tol: float = TOL) -> float:
 
 
 # --- transport-free parts (fast) ---------------------------------------------------------------
+
 
 def test_psi_policy_falls_back_to_the_last_psi_then_nominal_and_counts():
     p = PsiPolicy(robust=True, max_age=0.1, dt=0.033, lockstep=True)
@@ -125,18 +127,22 @@ LAUNCH_GRACE = "30"
 
 
 def _launch(args, env, timeout=240):
-    proc = subprocess.run(CLI + ["launch", "--grace", LAUNCH_GRACE] + args, capture_output=True, text=True, env=env,
-                          timeout=timeout)
+    proc = subprocess.run(
+        CLI + ["launch", "--grace", LAUNCH_GRACE] + args, capture_output=True, text=True, env=env, timeout=timeout
+    )
     assert proc.returncode == 0, proc.stderr[-4000:]
     return proc
 
 
 @pytest.mark.system
-@pytest.mark.parametrize("name,mode", [("exp1", "robust"), ("exp1", "baseline"), ("exp2", "robust"),
-                                       ("exp2", "baseline"), ("track", "baseline")])  # track: a moving goal
+@pytest.mark.parametrize(
+    "name,mode",
+    [("exp1", "robust"), ("exp1", "baseline"), ("exp2", "robust"), ("exp2", "baseline"), ("track", "baseline")],
+)  # track: a moving goal
 def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode, child_env):
-    proc = _launch([name, "--mode", mode, "--viewer", "none", "--steps", str(LOCKSTEP_STEPS),
-                    "--out", str(tmp_path)], child_env)
+    proc = _launch(
+        [name, "--mode", mode, "--viewer", "none", "--steps", str(LOCKSTEP_STEPS), "--out", str(tmp_path)], child_env
+    )
     assert "killed" not in proc.stderr and "exited with status" not in proc.stderr, proc.stderr[-3000:]
     ref = run_embedded(_short(name, LOCKSTEP_STEPS), mode, 0)
     got = load_trace(tmp_path / "trace.csv")
@@ -179,14 +185,15 @@ class EnergyWatch:
 
     def energy_sum(self) -> float | None:
         """None until every robot's state and held task were heard."""
-        from allocator.rows import energies
+        from mrta.allocator.rows import energies
 
         with self.lock:
             x, held = dict(self.x), dict(self.held)
         if set(held) != set(self.models) or set(x) != set(self.models) or "" in held.values():
             return None
-        return float(sum(energies(self.models[r], x[r], self.tasks)[self.task_ids.index(held[r])] ** 2
-                         for r in self.models))
+        return float(
+            sum(energies(self.models[r], x[r], self.tasks)[self.task_ids.index(held[r])] ** 2 for r in self.models)
+        )
 
 
 @pytest.mark.system
@@ -204,8 +211,24 @@ def test_realtime_exp1_completes_its_tasks(tmp_path, mrta_child, grace):
 
     sc = load_scenario("exp1")
     ep = loopback_endpoint()
-    launcher = mrta_child(["launch", "exp1", "--realtime", "--viewer", "none", "--steps", str(sc.steps),
-                           "--listen", ep, "--out", str(tmp_path), "--grace", str(grace)], "launch")
+    launcher = mrta_child(
+        [
+            "launch",
+            "exp1",
+            "--realtime",
+            "--viewer",
+            "none",
+            "--steps",
+            str(sc.steps),
+            "--listen",
+            ep,
+            "--out",
+            str(tmp_path),
+            "--grace",
+            str(grace),
+        ],
+        "launch",
+    )
     while not any("allocator ready" in line for line in launcher.out):  # the launcher's own ready waits bound it
         assert launcher.running, launcher.stderr[-3000:]
         time.sleep(0.1)
@@ -256,12 +279,27 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
         s.declare_subscriber(keys.allocation, lambda smp: allocs.put(decode(smp.payload.to_bytes(), Allocation)))
         try:
             learner = mrta_child(["learner", "--scenario", "exp1"] + zen, "learner")
-            agents = {r: mrta_child(["agent", "--id", r, "--scenario", "exp1"] + zen, r) for r in ("r1", "r2", "r3", "r4")}
+            agents = {
+                r: mrta_child(["agent", "--id", r, "--scenario", "exp1"] + zen, r) for r in ("r1", "r2", "r3", "r4")
+            }
             procs += [learner, *agents.values()]
             for p in procs:
                 p.wait_ready(120)
-            alloc = mrta_child(["allocator", "--scenario", "exp1", "--steps", str(steps), "--out", str(tmp_path),
-                                "--psi-max-age", "0.3"] + zen, "allocator")
+            alloc = mrta_child(
+                [
+                    "allocator",
+                    "--scenario",
+                    "exp1",
+                    "--steps",
+                    str(steps),
+                    "--out",
+                    str(tmp_path),
+                    "--psi-max-age",
+                    "0.3",
+                ]
+                + zen,
+                "allocator",
+            )
             procs.append(alloc)
             alloc.wait_ready(120)
 
@@ -280,9 +318,13 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
             assert gone.step <= k_kill + 2, (k_kill, gone.step)
             until(lambda a: a.step >= gone.step + 20)
             learner.kill()
-            junk = [(keys.state("r1"), b"\xff"), (keys.state("r9"), b"{}"), (keys.psi("r2"), b""),
-                    (keys.psi("r3"), encode(RobotState("r3", 1, 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
-                    (keys.state("r2"), encode(RobotState("r1", 1, 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0])))]
+            junk = [
+                (keys.state("r1"), b"\xff"),
+                (keys.state("r9"), b"{}"),
+                (keys.psi("r2"), b""),
+                (keys.psi("r3"), encode(RobotState("r3", 1, 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
+                (keys.state("r2"), encode(RobotState("r1", 1, 1, 0.0, "unicycle", [0, 0, 0], [0, 0, 0], [0, 0]))),
+            ]
             for key, payload in junk:
                 s.put(key, payload)
             until(lambda a: a.step >= gone.step + 60)  # > 0.3 s of simulated time without Psi: nominal
@@ -327,8 +369,9 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.system
 def test_ctrl_c_stops_every_process_with_status_0(tmp_path, mrta_child, child_pids, grace):
-    launcher = mrta_child(["launch", "exp1", "--viewer", "none", "--out", str(tmp_path), "--grace", str(grace)],
-                          "launch")
+    launcher = mrta_child(
+        ["launch", "exp1", "--viewer", "none", "--out", str(tmp_path), "--grace", str(grace)], "launch"
+    )
     deadline = time.monotonic() + 120
     while not any("allocator ready" in line for line in launcher.out):
         assert launcher.running, launcher.stderr[-3000:]

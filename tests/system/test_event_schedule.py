@@ -6,6 +6,7 @@ one per step) and the agents' phase hints heard (every agent aligns to the grid,
 the free schedule sends no hint. No timing is asserted (the machine is shared): the figures of the
 schedules are `mrta bench loop`'s.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,8 +27,24 @@ def test_a_realtime_run_on_each_schedule_completes_and_counts(schedule, tmp_path
     zen = ["--connect", ep]
     agents = [mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime"] + zen, f"agent {r}") for r in robots]
     require_ready(agents, 120)
-    alloc = mrta_child(["allocator", "--scenario", "exp1", "--mode", "baseline", "--realtime", "--schedule", schedule,
-                        "--steps", str(STEPS), "--out", str(tmp_path)] + zen, "allocator")
+    alloc = mrta_child(
+        [
+            "allocator",
+            "--scenario",
+            "exp1",
+            "--mode",
+            "baseline",
+            "--realtime",
+            "--schedule",
+            schedule,
+            "--steps",
+            str(STEPS),
+            "--out",
+            str(tmp_path),
+        ]
+        + zen,
+        "allocator",
+    )
     assert alloc.proc.wait(180) == 0, alloc.stderr[-3000:]
     assert f"real time ({schedule} schedule)" in alloc.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -37,8 +54,15 @@ def test_a_realtime_run_on_each_schedule_completes_and_counts(schedule, tmp_path
     for a in agents:
         a.stop()
         stats.append(a.stats)
-    print(schedule, "late", events.get("late"), "overruns", events["overruns"], "phase heard/moves/moved",
-          [(s["phase_heard"], s["phase_moves"], round(s["phase_moved_s"], 4)) for s in stats if s])
+    print(
+        schedule,
+        "late",
+        events.get("late"),
+        "overruns",
+        events["overruns"],
+        "phase heard/moves/moved",
+        [(s["phase_heard"], s["phase_moves"], round(s["phase_moved_s"], 4)) for s in stats if s],
+    )
     assert all(s is not None and s["applied"] > 0 for s in stats), [a.stderr[-1000:] for a in agents]
     assert all(s["phase_ignored"] == 0 for s in stats)
     if schedule == "event":

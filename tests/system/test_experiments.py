@@ -5,6 +5,7 @@ Each experiment runs once per session through the command line, as a user would 
 too); every test reads the written trace.csv and summary.json back.
 Thresholds are stated here, next to the claim they decide.
 """
+
 import numpy as np
 import pytest
 

@@ -21,6 +21,7 @@ to a router that is a session of this test process (multicast and gossip off);
 the test's own client session records what crosses the network, stamped with
 its monotonic clock at receipt. The `cluster` fixture kills whatever is left.
 """
+
 from __future__ import annotations
 
 import ast
@@ -37,7 +38,16 @@ import pytest
 
 from mrta.launch.supervisor import Child, shutdown
 from mrta.wire import (
-    MAX_PAYLOAD_BYTES, Allocation, Command, Heartbeat, Keys, Psi, RobotState, Specializations, decode, encode,
+    MAX_PAYLOAD_BYTES,
+    Allocation,
+    Command,
+    Heartbeat,
+    Keys,
+    Psi,
+    RobotState,
+    Specializations,
+    decode,
+    encode,
 )
 
 DT = 0.033  # s, the fixture scenarios' control period
@@ -72,8 +82,7 @@ collect_steps = 300   # a short a-priori drive: the learner is ready in about a 
 """
 
 
-def write_scenario(tmp_path: Path, name: str, tasks: list, duration: float = 60.0,
-                   disturbance: bool = False) -> Path:
+def write_scenario(tmp_path: Path, name: str, tasks: list, duration: float = 60.0, disturbance: bool = False) -> Path:
     """Three unicycles on the right facing -x, the goals ~2.2 m away on the left (~10 s of driving)."""
     text = _HEAD.format(name=name, duration=duration, dt=DT)
     for rid, y in zip(ROBOTS, (0.5, 0.0, -0.5)):
@@ -81,8 +90,10 @@ def write_scenario(tmp_path: Path, name: str, tasks: list, duration: float = 60.
     for tid, (gx, gy), pi_star in tasks:
         text += f'\n[[tasks]]\nid = "{tid}"\ngoal = [{gx}, {gy}]\npi_star = {pi_star}\n'
     if disturbance:
-        text += ('\n[[disturbances]]\nid = "slope"\nx_min = -1.6\nx_max = 0.6\ny_min = -1.0\ny_max = 1.0\n'
-                 'a = 0.02\naffects = ["unicycle"]\n')
+        text += (
+            '\n[[disturbances]]\nid = "slope"\nx_min = -1.6\nx_max = 0.6\ny_min = -1.0\ny_max = 1.0\n'
+            'a = 0.02\naffects = ["unicycle"]\n'
+        )
     path = tmp_path / f"{name}.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -95,6 +106,7 @@ THREE_TASKS = [("t1", (-1.0, 0.6), 0.3333), ("t2", (-1.1, 0.0), 0.3333), ("t3", 
 
 
 # --- processes -----------------------------------------------------------------------------------
+
 
 class Recorder:
     """Everything the test's session hears: (monotonic receipt time, key, decoded message or kind)."""
@@ -111,7 +123,7 @@ class Recorder:
             t = time.monotonic()
             try:
                 msg = decode(sample.payload.to_bytes(), cls, str(sample.key_expr))  # key checked too
-            except Exception as exc:  # noqa: BLE001 - junk this test injected itself is expected here
+            except Exception as exc:
                 with self.lock:
                     self.bad.append((name, str(sample.key_expr), repr(exc)))
                 return
@@ -149,8 +161,9 @@ class Recorder:
                 pytest.fail(f"no {name} message as expected within {timeout} s")
             time.sleep(0.01)
 
-    def wait_count(self, name: str, n: int, pred=lambda r: True, since: float = -math.inf,
-                   timeout: float = HANG_GUARD) -> float:
+    def wait_count(
+        self, name: str, n: int, pred=lambda r: True, since: float = -math.inf, timeout: float = HANG_GUARD
+    ) -> float:
         """The receipt time of the n-th row received at or after `since` satisfying pred (hang guard: timeout)."""
         deadline = time.monotonic() + timeout
         while True:
@@ -186,18 +199,33 @@ class Cluster:
         return p
 
     def agents(self, scenario: Path, *extra: str) -> dict:
-        agents = {r: self.spawn(["agent", "--id", r, "--scenario", str(scenario), "--realtime", *extra], r)
-                  for r in ROBOTS}
+        agents = {
+            r: self.spawn(["agent", "--id", r, "--scenario", str(scenario), "--realtime", *extra], r) for r in ROBOTS
+        }
         for a in agents.values():
             a.wait_ready(60.0)
         return agents
 
     def allocator(self, scenario: Path, *extra: str, steps: int = 3000) -> Child:
-        return self.spawn(["allocator", "--scenario", str(scenario), "--realtime", "--steps", str(steps),
-                           "--out", str(self.tmp / "out"), *extra], "allocator").wait_ready(60.0)
+        return self.spawn(
+            [
+                "allocator",
+                "--scenario",
+                str(scenario),
+                "--realtime",
+                "--steps",
+                str(steps),
+                "--out",
+                str(self.tmp / "out"),
+                *extra,
+            ],
+            "allocator",
+        ).wait_ready(60.0)
 
     def learner(self, scenario: Path, name: str = "learner") -> Child:
-        return self.spawn(["learner", "--scenario", str(scenario), "--realtime"], name).wait_ready(60.0)  # the team's mode
+        return self.spawn(["learner", "--scenario", str(scenario), "--realtime"], name).wait_ready(
+            60.0
+        )  # the team's mode
 
     def close(self) -> None:
         shutdown(self.procs, 3.0)  # SIGKILL also ends a SIGSTOPped process
@@ -226,6 +254,7 @@ def _gaps(times) -> np.ndarray:
 
 
 # --- 1. a robot killed -------------------------------------------------------------------------------
+
 
 @pytest.mark.system
 def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, tmp_path):
@@ -256,9 +285,11 @@ def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, t
     t_del = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "DELETE", since=t_kill)[0]
     t_drop, _, _ = rec.wait_for("alloc", lambda r: victim not in r[2].robots, since=t_kill)
     with_victim = [r for r in rec.get("alloc", since=t_del) if victim in r[2].robots]
-    print(f"\nkill -9 {victim}: liveliness DELETE seen {1e3 * (t_del - t_kill):.1f} ms after the kill; "
-          f"{len(with_victim)} allocations with it after the DELETE, the first without it "
-          f"{1e3 * (t_drop - t_del):.1f} ms after the DELETE")
+    print(
+        f"\nkill -9 {victim}: liveliness DELETE seen {1e3 * (t_del - t_kill):.1f} ms after the kill; "
+        f"{len(with_victim)} allocations with it after the DELETE, the first without it "
+        f"{1e3 * (t_drop - t_del):.1f} ms after the DELETE"
+    )
     assert len(with_victim) <= 2, f"{len(with_victim)} allocations still with {victim} after its DELETE"
     assert [r for r in rec.get("alloc", since=t_drop) if victim in r[2].robots] == []  # out for good
 
@@ -355,8 +386,11 @@ def test_kill9_allocator_every_robot_at_zero_velocity_within_its_watchdog(cluste
         assert a.stop() == 0
         assert "forgetting its command seq" in a.stderr
     took = _watchdog_held(agents, seen)
-    print("\nallocator kill -9: zero velocity after " + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
-          + f" (watchdog {1e3 * WATCHDOG:.0f} ms)")
+    print(
+        "\nallocator kill -9: zero velocity after "
+        + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
+        + f" (watchdog {1e3 * WATCHDOG:.0f} ms)"
+    )
 
 
 @pytest.mark.system
@@ -374,19 +408,23 @@ def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
     agents = cluster.agents(sc, "--watchdog", str(WATCHDOG))
     alloc = cluster.allocator(sc, "--mode", "baseline")
     wall = []
-    seen = _moving_then_stopped(cluster, agents, lambda: (alloc.proc.send_signal(signal.SIGSTOP),
-                                                          wall.append(time.time())))
+    seen = _moving_then_stopped(
+        cluster, agents, lambda: (alloc.proc.send_signal(signal.SIGSTOP), wall.append(time.time()))
+    )
     for r, a in agents.items():
         assert "watchdog: no fresh command" in a.stderr and "forgetting its command seq" not in a.stderr, r
     # frozen: no command issued after the stop (issued_at: the allocator's wall clock, this host's)
     assert [m for _, _, m in rec.get("cmd") if m.issued_at > wall[0]] == []
     assert rec.bad == []
     alloc.kill()
-    for r, a in agents.items():
+    for a in agents.values():
         assert a.running and a.stop() == 0
     took = _watchdog_held(agents, seen)
-    print("\nallocator SIGSTOP: zero velocity after " + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
-          + f" (watchdog {1e3 * WATCHDOG:.0f} ms)")
+    print(
+        "\nallocator SIGSTOP: zero velocity after "
+        + ", ".join(f"{r} {1e3 * t:.0f} ms" for r, t in took.items())
+        + f" (watchdog {1e3 * WATCHDOG:.0f} ms)"
+    )
 
 
 # --- 3. the learner killed and restarted ---------------------------------------------------------------
@@ -423,8 +461,9 @@ def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
     rec.sub(cluster.session, keys.allocation, Allocation, "alloc")
     learner = cluster.learner(sc)
     agents = cluster.agents(sc)
-    alloc = cluster.allocator(sc, "--mode", "robust", "--psi-max-age", str(PSI_MAX_AGE),
-                              "--state-max-age", str(HANG_GUARD))
+    alloc = cluster.allocator(
+        sc, "--mode", "robust", "--psi-max-age", str(PSI_MAX_AGE), "--state-max-age", str(HANG_GUARD)
+    )
     t_first = rec.wait_for("alloc", lambda r: len(r[2].robots) == 3)[0]
     rec.wait_count("alloc", K_STEPS, since=t_first)  # some steps of driving with the learner's Psi
 
@@ -435,7 +474,9 @@ def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
         deadline = time.monotonic() + HANG_GUARD
         while said(text) < len(ROBOTS):
             assert alloc.running, alloc.stderr[-3000:]
-            assert time.monotonic() < deadline, f"no {text!r} for every robot within {HANG_GUARD} s: " + alloc.stderr[-3000:]
+            assert time.monotonic() < deadline, (
+                f"no {text!r} for every robot within {HANG_GUARD} s: " + alloc.stderr[-3000:]
+            )
             time.sleep(0.02)
 
     n_err = len(alloc.err)  # the allocator's log from the kill on
@@ -451,9 +492,11 @@ def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
     t_end = rec.wait_count("alloc", K_STEPS, since=t_again)
 
     away = [m for t, _, m in rec.get("alloc", since=t_kill + 0.1, until=t_restart)]
-    print(f"\nlearner down {t_restart - t_kill:.2f} s ({len(away)} allocator steps), ready {t_ready - t_restart:.2f} s "
-          f"after its restart, Psi used again {t_again - t_ready:.2f} s after it was ready; largest command gaps "
-          f"(not asserted) away {_cmd_gaps(rec, t_kill, t_restart)}, restarting {_cmd_gaps(rec, t_restart, t_end)}")
+    print(
+        f"\nlearner down {t_restart - t_kill:.2f} s ({len(away)} allocator steps), ready {t_ready - t_restart:.2f} s "
+        f"after its restart, Psi used again {t_again - t_ready:.2f} s after it was ready; largest command gaps "
+        f"(not asserted) away {_cmd_gaps(rec, t_kill, t_restart)}, restarting {_cmd_gaps(rec, t_restart, t_end)}"
+    )
     assert len(away) >= K_STEPS  # it stepped on while no learner ran
     window = rec.get("alloc", since=t_kill, until=t_end)
     assert all(len(m.robots) == 3 for _, _, m in window), [m.robots for _, _, m in window if len(m.robots) != 3]
@@ -476,6 +519,7 @@ def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
 
 
 # --- 4. malformed payloads on every topic ---------------------------------------------------------------
+
 
 def _raw(body: dict) -> bytes:
     return msgpack.packb(body, use_bin_type=True)
@@ -544,9 +588,11 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     st = {r: RobotState(r, 5, 5, 1.0, "unicycle", [1.2, 0.0, 3.14], [0.0, 0.0, 0.0], [0.1, 0.0]) for r in ROBOTS}
     cmd = {r: Command(r, -1, [0.2, 1.0], "f4ke", 10**9, 10**9, time.time()) for r in ROBOTS}
     psi = Psi("r1", 5, 5, [1.2, 0.0, 3.14], [[0.0] * 3] * 8, 1, 10)
-    other = {"allocation": Allocation(-1, 1.0, ["r1"], ["t1"], ["t1"], "optimal", 1.0),
-             "specialization": Specializations(-1, 1.0, ["r1"], ["t1"], [[1.0]]),
-             "heartbeat": Heartbeat("allocator", "allocator", 1, 1.0)}
+    other = {
+        "allocation": Allocation(-1, 1.0, ["r1"], ["t1"], ["t1"], "optimal", 1.0),
+        "specialization": Specializations(-1, 1.0, ["r1"], ["t1"], [[1.0]]),
+        "heartbeat": Heartbeat("allocator", "allocator", 1, 1.0),
+    }
 
     def inject_state_and_psi(r: str) -> dict:
         """Junk for the allocator's and the learner's inputs; returns the expected (topic, reason) counts."""
@@ -606,8 +652,12 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
                 s.put(key, payload, **opts)
             s.put(key, encode(st["r1"]), **opts)  # a state on the wrong topic
         # liveliness: an agent token with an invalid id, an unknown robot's, a fake allocator's
-        for key in (f"{keys.root}/alive/agent/bad.id{rep}/i1", keys.alive("agent", f"r9x{rep}", "i1"),
-                    keys.alive("allocator", f"fake{rep}", "f4ke"), f"{keys.root}/alive/nobody/x{rep}/i1"):
+        for key in (
+            f"{keys.root}/alive/agent/bad.id{rep}/i1",
+            keys.alive("agent", f"r9x{rep}", "i1"),
+            keys.alive("allocator", f"fake{rep}", "f4ke"),
+            f"{keys.root}/alive/nobody/x{rep}/i1",
+        ):
             bogus_tokens.append(s.liveliness().declare_token(key))
         time.sleep(0.2)
     for tok in bogus_tokens[::2]:
@@ -625,8 +675,10 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
         assert all(row[2].u == (0.0, 0.0) and row[2].x == x0[r] for row in rows), f"{r} moved on junk"
         assert agents[r].running
     assert learner.running
-    print(f"\nphase 1: {len(rec.get('state', since=t_inject))} states, no robot moved "
-          f"(u = 0, x unchanged over {t_check - t0:.1f} s)")
+    print(
+        f"\nphase 1: {len(rec.get('state', since=t_inject))} states, no robot moved "
+        f"(u = 0, x unchanged over {t_check - t0:.1f} s)"
+    )
 
     # --- phase 2: the allocator running; junk on its inputs; it keeps allocating -------------------
     alloc = cluster.allocator(sc, "--mode", "robust")
@@ -650,8 +702,10 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     # among it; at load 14 their delivery lags by seconds)
     time.sleep(max(0.0, t_junk + 3.0 - time.monotonic()))
     assert alloc.running and all(len(r[2].robots) == 3 for r in late)
-    print(f"phase 2: {len(rec.get('alloc', since=t1))} allocations over {t2 - t1:.1f} s, "
-          f"{len(late)} of the whole team after the junk")
+    print(
+        f"phase 2: {len(rec.get('alloc', since=t1))} allocations over {t2 - t1:.1f} s, "
+        f"{len(late)} of the whole team after the junk"
+    )
     assert alloc.stop() == 0, alloc.stderr[-3000:]
 
     # --- the drop counters --------------------------------------------------------------------------
@@ -679,6 +733,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
 
 # --- 5. the same faults, scripted (`mrta launch --faults`, docs/faults.md) -------------------------------
 
+
 @pytest.mark.system
 def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(launch_faults):
     """The launcher performs the faults and reports them (summary.json "faults"): exp1 in real time,
@@ -687,8 +742,11 @@ def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(launch_
     stretches them; what the protocol guarantees is asserted, counted, by the tests above); r4 out of the allocations and left the team; every robot at zero velocity
     during the stop, and the team whole and commanded again after it; the allocations stalled for the
     stop (at least its 1 s, less what was in flight at the SIGSTOP); no stale command applied."""
-    summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "r4"\naction = "kill"\n\n'
-                            '[[faults]]\nt = 6.0\nprocess = "allocator"\naction = "stop"\nduration = 1.0\n', 300)
+    summary = launch_faults(
+        '[[faults]]\nt = 3.0\nprocess = "r4"\naction = "kill"\n\n'
+        '[[faults]]\nt = 6.0\nprocess = "allocator"\naction = "stop"\nduration = 1.0\n',
+        300,
+    )
     kill, hang = summary["faults"]
     assert kill["performed"] and kill["drop"] is not None and kill["drop"] > 0, kill
     assert summary["allocator_events"]["robots_left"] == 1

@@ -1,5 +1,8 @@
-"""The scenarios ship as package data: a real (not editable) install runs them from any directory.
+"""A real (not editable) install: one import namespace, and the scenarios shipped as package data.
 
+The wheel installs only `mrta` (its folders agents/, allocator/, learner/, sim/ as
+mrta.agents, ...): the venv also holds unrelated packages named `agents`,
+`allocator` and `learner`, as the package index has, and both keep working.
 The test builds this repository's wheel, installs it into a fresh venv and runs
 the installed `mrta` from an unrelated directory, with PYTHONPATH cleared, so
 nothing can be found through the source tree. The venv gets its dependencies
@@ -8,6 +11,7 @@ nothing can be found through the source tree. The venv gets its dependencies
 install of a development checkout) are not processed, and the venv's own
 site-packages, holding the wheel, comes first.
 """
+
 from __future__ import annotations
 
 import csv
@@ -22,15 +26,16 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+RIVALS = ("agents", "allocator", "learner")  # names other projects on the package index install
 SHIPPED = sorted(p.stem for p in (REPO / "mrta" / "config" / "scenarios").glob("*.toml"))
 # Built from a copy: building in place would leave build/ and *.egg-info in the checkout.
-_NOT_SOURCE = shutil.ignore_patterns(".git", ".venv", "out", "build", "*.egg-info", "__pycache__",
-                                     ".pytest_cache", ".hypothesis", "*.rrd")
+_NOT_SOURCE = shutil.ignore_patterns(
+    ".git", ".venv", "out", "build", "*.egg-info", "__pycache__", ".pytest_cache", ".hypothesis", "*.rrd"
+)
 
 
 def _run(cmd, cwd, env=None, timeout=300) -> subprocess.CompletedProcess:
-    proc = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    proc = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, f"{cmd} -> {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
     return proc
 
@@ -41,14 +46,30 @@ def installed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("install")
     src, wheels, venv = tmp / "src", tmp / "wheels", tmp / "venv"
     shutil.copytree(REPO, src, ignore=_NOT_SOURCE, symlinks=True)
-    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "--no-index",
-          "-w", wheels, src], cwd=tmp)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "-w",
+            wheels,
+            src,
+        ],
+        cwd=tmp,
+    )
     (wheel,) = wheels.glob("mrta-*.whl")
     _run([sys.executable, "-m", "venv", "--without-pip", venv], cwd=tmp)
     python = venv / "bin" / "python"
-    _run([sys.executable, "-m", "pip", "--python", python, "install", "-q", "--no-deps", "--no-index", wheel],
-         cwd=tmp)
+    _run([sys.executable, "-m", "pip", "--python", python, "install", "-q", "--no-deps", "--no-index", wheel], cwd=tmp)
     site = _run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=tmp).stdout.strip()
+    for rival in RIVALS:  # what `pip install agents allocator learner` would put there
+        Path(site, rival).mkdir()
+        Path(site, rival, "__init__.py").write_text(f"WHO = {rival!r}\n")
     deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
     Path(site, "_mrta_test_deps.pth").write_text("".join(f"{d}\n" for d in sorted(deps)))
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
@@ -62,13 +83,34 @@ def installed(tmp_path_factory):
 def test_the_installed_packages_come_from_the_wheel(installed):
     bin_dir, env, cwd = installed
     venv = bin_dir.parent.resolve()
-    out = _run([bin_dir / "python", "-c",
-                "import allocator, learner, mrta, sim; from mrta.config import SCENARIO_DIR; "
-                "print(allocator.__file__, learner.__file__, mrta.__file__, sim.__file__, SCENARIO_DIR)"],
-               cwd=cwd, env=env).stdout.split()
-    assert len(out) == 5
+    out = _run(
+        [
+            bin_dir / "python",
+            "-c",
+            "import mrta; from mrta import agents, allocator, learner, sim; from mrta.config import SCENARIO_DIR; "
+            "print(agents.__file__, allocator.__file__, learner.__file__, mrta.__file__, sim.__file__, "
+            "SCENARIO_DIR)",
+        ],
+        cwd=cwd,
+        env=env,
+    ).stdout.split()
+    assert len(out) == 6
     for path in out:
         assert Path(path).resolve().is_relative_to(venv), f"{path} is not inside the fresh venv {venv}"
+
+
+@pytest.mark.system
+def test_the_wheel_installs_nothing_generic_at_the_top_level(installed):
+    """Packages named agents, allocator and learner beside mrta are theirs, untouched; no `sim` is installed."""
+    bin_dir, env, cwd = installed
+    code = (
+        "import importlib.util, agents, allocator, learner; print(agents.WHO, allocator.WHO, learner.WHO, "
+        "importlib.util.find_spec('sim'))"
+    )
+    assert _run([bin_dir / "python", "-c", code], cwd=cwd, env=env).stdout.split() == [*RIVALS, "None"]
+    record = next((bin_dir.parent / "lib").glob("python*/site-packages/mrta-*.dist-info/RECORD")).read_text()
+    tops = {line.split("/")[0] for line in record.splitlines() if line and not line.startswith("../")}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"mrta"}
 
 
 @pytest.mark.system
@@ -97,7 +139,13 @@ def test_mrta_run_exp1_by_name_from_another_directory(installed):
 @pytest.mark.system
 def test_an_unknown_name_names_the_shipped_scenarios(installed):
     bin_dir, env, cwd = installed
-    proc = subprocess.run([str(bin_dir / "mrta"), "run", "no_such_scenario"], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [str(bin_dir / "mrta"), "run", "no_such_scenario"],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2
     assert f"known: {', '.join(SHIPPED)}" in proc.stderr and "Traceback" not in proc.stderr

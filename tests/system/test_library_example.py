@@ -1,4 +1,5 @@
 """The README's "Use it as a library" example runs as shown (tests/test_readme.py: it shows examples/library_loop.py)."""
+
 from __future__ import annotations
 
 import os
@@ -17,7 +18,7 @@ def _section() -> str:
     text = (REPO / "README.md").read_text(encoding="utf-8")
     start = text.index("## Use it as a library")
     end = text.find("\n## ", start + 1)
-    return text[start:end if end > 0 else len(text)]
+    return text[start : end if end > 0 else len(text)]
 
 
 def _table(output: str) -> dict:
@@ -30,8 +31,14 @@ def _table(output: str) -> dict:
 def test_the_library_example_runs_as_the_readme_shows():
     section = _section()
     (command,) = re.findall(r"^\.venv/bin/python (examples/\S+\.py)$", section, re.M)
-    proc = subprocess.run([sys.executable, command], cwd=REPO, capture_output=True, text=True, timeout=600,
-                          env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    proc = subprocess.run(
+        [sys.executable, command],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=dict(os.environ, OPENBLAS_NUM_THREADS="1"),
+    )
     assert proc.returncode == 0, proc.stderr
     got = _table(proc.stdout)
     assert sorted(got) == ["0", "1", "2", "3"]

@@ -4,6 +4,7 @@ allocator, every robot process and the learner have their own entities (mrta.run
 A short lock-step exp1 run (robust: the learner runs) with the viewer off and the recorder on; the
 .rrd is read back with rerun.chunk.RrdReader.
 """
+
 from __future__ import annotations
 
 import json
@@ -22,9 +23,26 @@ CLI = [sys.executable, "-m", "mrta.cli"]
 def test_a_launch_recording_holds_every_process_entities(tmp_path):
     rrd = tmp_path / "launch.rrd"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
-    proc = subprocess.run(CLI + ["launch", "exp1", "--grace", "30", "--steps", "150", "--headless", "--record", str(rrd),
-                                 "--out", str(tmp_path / "out")], env=env, capture_output=True, text=True,
-                          timeout=400)
+    proc = subprocess.run(
+        CLI
+        + [
+            "launch",
+            "exp1",
+            "--grace",
+            "30",
+            "--steps",
+            "150",
+            "--headless",
+            "--record",
+            str(rrd),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     reader = RrdReader(str(rrd))
     rows = Counter()

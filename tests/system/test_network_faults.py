@@ -16,6 +16,7 @@ a fault). The figures are printed (and in the fault table of `mrta launch exp1 -
 against the design's bounds: the agents' watchdog (3 dt), the allocator's state age limit
 (state_max_age = max(0.5 s, 5 dt)), the zenoh lease (10 s).
 """
+
 from __future__ import annotations
 
 import json
@@ -59,8 +60,10 @@ def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(launch_fa
     sessions survive, 5 s < 10 s), and what the router queued meanwhile moves no robot (0 stale applied)."""
     summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "stop"\nduration = 5.0\n', 420)
     (row,) = summary["faults"]
-    print(f"router SIGSTOP 5 s: every robot stopped after {row['stop']} s (watchdog {WATCHDOG:.3f} s), "
-          f"the team whole again {row['recover']} s after the SIGCONT (lease {LEASE:.0f} s)")
+    print(
+        f"router SIGSTOP 5 s: every robot stopped after {row['stop']} s (watchdog {WATCHDOG:.3f} s), "
+        f"the team whole again {row['recover']} s after the SIGCONT (lease {LEASE:.0f} s)"
+    )
     assert row["performed"] and set(summary["faults_agents_reporting"]) == {"r1", "r2", "r3", "r4"}
     assert row["stop"] is not None and set(row["stop_by_robot"]) == {"r1", "r2", "r3", "r4"}, row
     assert row["recover"] is not None, row
@@ -75,8 +78,10 @@ def test_router_kill9_and_restart_on_its_port_the_team_resumes(launch_faults):
     the run ends normally: the allocator's own summary is there."""
     summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "restart"\n', 300)
     (row,) = summary["faults"]
-    print(f"router kill -9 and restart: every robot stopped after {row['stop']} s, the team resumed "
-          f"{row['recover']} s after the kill (issue 8: 4.1 s; lease {LEASE:.0f} s)")
+    print(
+        f"router kill -9 and restart: every robot stopped after {row['stop']} s, the team resumed "
+        f"{row['recover']} s after the kill (issue 8: 4.1 s; lease {LEASE:.0f} s)"
+    )
     assert row["performed"] and row["stop"] is not None and set(row["stop_by_robot"]) == {"r1", "r2", "r3", "r4"}, row
     assert row["recover"] is not None, row
     assert summary["allocator_events"]["robots_joined"] >= 8  # everyone joined twice
@@ -84,6 +89,7 @@ def test_router_kill9_and_restart_on_its_port_the_team_resumes(launch_faults):
 
 
 # --- three hosts in network namespaces -----------------------------------------------------------------
+
 
 def _run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
     r = subprocess.run(list(cmd), capture_output=True, text=True, timeout=20)
@@ -131,8 +137,14 @@ class Hosts:
         """`mrta <args>` on host `host`; its stdout in log + ".out", its stderr in log + ".err" (files: a full
         pipe would block it)."""
         with open(f"{log}.out", "w") as out, open(f"{log}.err", "w") as err:
-            return subprocess.Popen(["ip", "netns", "exec", self.ns[host]] + CLI + args, stdout=out, stderr=err,
-                                    text=True, env=ENV, stdin=subprocess.DEVNULL)
+            return subprocess.Popen(
+                ["ip", "netns", "exec", self.ns[host]] + CLI + args,
+                stdout=out,
+                stderr=err,
+                text=True,
+                env=ENV,
+                stdin=subprocess.DEVNULL,
+            )
 
 
 @pytest.fixture
@@ -158,19 +170,44 @@ def _team(h: Hosts, tmp_path: Path, steps: int):
     watch in the root namespace. Returns (launcher, {robot: agent}, watch)."""
     ep = f"tcp/{h.ip[0]}:7447"
     insecure = ["--insecure"] if "--insecure" in _run(*CLI, "launch", "--help").stdout else []
-    launcher = h.popen(0, ["launch", "exp1", "--grace", "30", "--mode", "baseline", "--realtime", "--viewer", "none", "--steps",
-                           str(steps), "--out", str(tmp_path / "out"), "--listen", ep, "--skip-agent", "r3",
-                           "--skip-agent", "r4", *insecure], tmp_path / "launch")
+    launcher = h.popen(
+        0,
+        [
+            "launch",
+            "exp1",
+            "--grace",
+            "30",
+            "--mode",
+            "baseline",
+            "--realtime",
+            "--viewer",
+            "none",
+            "--steps",
+            str(steps),
+            "--out",
+            str(tmp_path / "out"),
+            "--listen",
+            ep,
+            "--skip-agent",
+            "r3",
+            "--skip-agent",
+            "r4",
+            *insecure,
+        ],
+        tmp_path / "launch",
+    )
     deadline = time.monotonic() + 60
     while True:  # the router listens once the launcher logs it
         try:
             watch = Watch([ep], "default", ["r1", "r2", "r3", "r4"], realtime=True)
             break
-        except Exception:  # noqa: BLE001 - zenoh.ZError: not listening yet
+        except Exception:
             assert launcher.poll() is None and time.monotonic() < deadline, _tail(tmp_path / "launch")
             time.sleep(0.5)
-    agents = {r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep],
-                         tmp_path / r) for r, host in (("r3", 1), ("r4", 2))}
+    agents = {
+        r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep], tmp_path / r)
+        for r, host in (("r3", 1), ("r4", 2))
+    }
     while watch.t0 is None:  # the allocator's first step: the whole team is there
         assert launcher.poll() is None and time.monotonic() < deadline + 60, _tail(tmp_path / "launch")
         time.sleep(0.1)
@@ -225,19 +262,30 @@ def test_partition_of_one_host_stops_its_robot_drops_it_and_it_rejoins(hosts, tm
     end = time.monotonic()
     hosts.link(2, "up")
     stats = _finish(launcher, agents, watch, tmp_path)
-    row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
-                        watch.snapshot(), stats, ["r1", "r2", "r3"], True)
+    row = fault_figures(
+        FaultSpec(at - watch.t0, "r4", "stop", end - at),
+        at,
+        end,
+        time.monotonic(),
+        watch.snapshot(),
+        stats,
+        ["r1", "r2", "r3"],
+        True,
+    )
     r4_stop = next((s - at for s in stats["r4"]["stops_at"] if s >= at), None)
     # at zero velocity during the partition: it stopped in it, or it had stopped before and not resumed
-    before = [(s, "stop") for s in stats["r4"]["stops_at"] if s < at] + [(s, "resume") for s in stats["r4"]["resumes_at"]
-                                                                         if s < at]
+    before = [(s, "stop") for s in stats["r4"]["stops_at"] if s < at] + [
+        (s, "resume") for s in stats["r4"]["resumes_at"] if s < at
+    ]
     stopped_during = (r4_stop is not None and r4_stop <= end - at) or (bool(before) and max(before)[1] == "stop")
     others = _allocated(watch, ["r1", "r2", "r3"], at, end)
     rest = _cmd_gap(_allocated(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0))
-    print(f"\npartition of h3 for {end - at:.1f} s: r4 stopped after {r4_stop} s; dropped after "
-          f"{row['drop']} s; rejoined {row['recover']} s after the link was up; re-assigned "
-          f"{row['reassign']}; largest allocation gap of the others {rest:.3f} s; stale applied "
-          f"{row['stale_applied']}")
+    print(
+        f"\npartition of h3 for {end - at:.1f} s: r4 stopped after {r4_stop} s; dropped after "
+        f"{row['drop']} s; rejoined {row['recover']} s after the link was up; re-assigned "
+        f"{row['reassign']}; largest allocation gap of the others {rest:.3f} s; stale applied "
+        f"{row['stale_applied']}"
+    )
     print(f"bounds of the design (not asserted): stop {WATCHDOG:.3f} s, drop {STATE_MAX_AGE} s, back {LEASE:.0f} s")
     assert stopped_during, (r4_stop, sorted(before)[-3:])
     assert row["drop"] is not None
@@ -257,8 +305,10 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
         pytest.skip("iptables unusable (apt-get install -y iptables)")
     launcher, agents, watch = _team(hosts, tmp_path, steps=360)
     time.sleep(max(0.0, watch.t0 + 3.0 - time.monotonic()))
-    rules = [[chain, "-m", "statistic", "--mode", "random", "--probability", "0.3", "-j", "DROP"]
-             for chain in ("INPUT", "OUTPUT")]
+    rules = [
+        [chain, "-m", "statistic", "--mode", "random", "--probability", "0.3", "-j", "DROP"]
+        for chain in ("INPUT", "OUTPUT")
+    ]
     at = time.monotonic()
     for rule in rules:
         _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-A", *rule)
@@ -267,14 +317,24 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
         _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-D", *rule)
     end = time.monotonic()
     stats = _finish(launcher, agents, watch, tmp_path)
-    row = fault_figures(FaultSpec(at - watch.t0, "r4", "stop", end - at), at, end, time.monotonic(),
-                        watch.snapshot(), stats, ["r1", "r2", "r3"], True)
+    row = fault_figures(
+        FaultSpec(at - watch.t0, "r4", "stop", end - at),
+        at,
+        end,
+        time.monotonic(),
+        watch.snapshot(),
+        stats,
+        ["r1", "r2", "r3"],
+        True,
+    )
     others = _allocated(watch, ["r1", "r2", "r3"], at, end)
     rest = _cmd_gap(_allocated(watch, ["r1", "r2", "r3"], at - 0.5, end + 2.0))
     stops = [s - at for s in stats["r4"]["stops_at"] if at <= s <= end]
-    print(f"\n30 % loss on h3 for {end - at:.1f} s: r4 stopped {len(stops)} times by its watchdog; dropped after "
-          f"{row['drop']}; back {row['recover']} s after the loss; largest allocation gap of the others "
-          f"{rest:.3f} s; stale applied {row['stale_applied']}")
+    print(
+        f"\n30 % loss on h3 for {end - at:.1f} s: r4 stopped {len(stops)} times by its watchdog; dropped after "
+        f"{row['drop']}; back {row['recover']} s after the loss; largest allocation gap of the others "
+        f"{rest:.3f} s; stale applied {row['stale_applied']}"
+    )
     assert len(others) >= K_STEPS, len(others)
     assert row["recover"] is not None
     _assert_no_stale_applied(row)

@@ -23,6 +23,7 @@ The real-time online run (background refits on a timer, `mrta launch --realtime
 --online`) is not deterministic: its figures are a benchmark (`mrta bench online`),
 not a test.
 """
+
 from __future__ import annotations
 
 import json
@@ -36,11 +37,20 @@ import pytest
 
 from mrta.config import load_scenario
 from mrta.run.embedded import run_embedded
+
 # The thresholds (mrta.run.summary, shared with `mrta bench online`): final energy sum < ONLINE_DONE (1e-3)
 # and BASELINE_FACTOR (100x) below the baseline's; r1 holds its task over the last FOCUS_TAIL_S (30 s) with
 # s > FOCUS_TAIL_FLOOR (0.5); r1's s falls to ~0 in at most MAX_FALLS (2) episodes, all before LEARNED_BY_S (60 s).
-from mrta.run.summary import (BASELINE_FACTOR, FOCUS_TAIL_FLOOR, FOCUS_TAIL_S, LEARNED_BY_S, MAX_FALLS, ONLINE_DONE,
-                              fall_episodes, zero_hits)
+from mrta.run.summary import (
+    BASELINE_FACTOR,
+    FOCUS_TAIL_FLOOR,
+    FOCUS_TAIL_S,
+    LEARNED_BY_S,
+    MAX_FALLS,
+    ONLINE_DONE,
+    fall_episodes,
+    zero_hits,
+)
 from mrta.run.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
 
 pytestmark = pytest.mark.system
@@ -55,8 +65,12 @@ def online_run(tmp_path_factory, child_env):
     both runs are deterministic, so side by side changes nothing but the wall time)."""
     out = tmp_path_factory.mktemp("online")
     with open(out / "stderr.txt", "w") as err:  # a file: a full pipe would stall the run
-        proc = subprocess.Popen([sys.executable, "-m", "mrta.cli", "run", "exp1", "--online", "--out", str(out)],
-                                stdout=subprocess.DEVNULL, stderr=err, env=child_env)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mrta.cli", "run", "exp1", "--online", "--out", str(out)],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            env=child_env,
+        )
     yield proc, out
     if proc.poll() is None:
         proc.kill()
@@ -154,9 +168,29 @@ def test_lockstep_online_launch_equals_the_embedded_online_run(tmp_path, child_e
         assert "[learner]\n" in text
         scenario = str(tmp_path / "exp1_kind.toml")
         Path(scenario).write_text(text.replace("[learner]\n", '[learner]\nshare = "kind"\n'), encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "launch", scenario, "--online", "--grace", str(grace), "--viewer", "none",
-                           "--steps", str(LOCKSTEP_STEPS), "--out", str(tmp_path / "out"), "-v"],
-                          capture_output=True, text=True, env=child_env, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mrta.cli",
+            "launch",
+            scenario,
+            "--online",
+            "--grace",
+            str(grace),
+            "--viewer",
+            "none",
+            "--steps",
+            str(LOCKSTEP_STEPS),
+            "--out",
+            str(tmp_path / "out"),
+            "-v",
+        ],
+        capture_output=True,
+        text=True,
+        env=child_env,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-4000:]
     (line,) = [ln for ln in proc.stderr.splitlines() if "learner: INFO stats {" in ln]
     stats = json.loads(line.split(" stats ", 1)[1])

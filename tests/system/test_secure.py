@@ -15,6 +15,7 @@
   `--viewer none --steps N --out DIR` to the launch and replaces `scp` by a
   copy. Skipped, with the reason printed, where namespaces cannot be made.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,8 +38,13 @@ from mrta.run.trace import load_trace
 from mrta.wire import Command, Keys, Psi, RobotState, encode
 
 ROOT = Path(__file__).resolve().parents[2]
-ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1",
-           PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+ENV = dict(
+    os.environ,
+    OPENBLAS_NUM_THREADS="1",
+    MPLBACKEND="Agg",
+    PYTHONUNBUFFERED="1",
+    PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]),
+)
 CLI = [sys.executable, "-m", "mrta.cli"]
 STEPS = 150
 # s a process has to exit after a signal (and the launcher's --grace for its children): a hang guard, not a
@@ -52,8 +58,15 @@ class Proc:
 
     def __init__(self, argv, name, cwd=None, prefix=()):
         self.name = name
-        self.p = subprocess.Popen(list(prefix) + argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env=ENV, cwd=cwd, stdin=subprocess.DEVNULL)
+        self.p = subprocess.Popen(
+            list(prefix) + argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+            cwd=cwd,
+            stdin=subprocess.DEVNULL,
+        )
         self.out: list = []
         self.err: list = []
         for stream, lines in ((self.p.stdout, self.out), (self.p.stderr, self.err)):
@@ -82,8 +95,9 @@ class Proc:
 @pytest.fixture(scope="module")
 def team(tmp_path_factory):
     d = tmp_path_factory.mktemp("secure") / "team"
-    r = subprocess.run(CLI + ["secure", "init", str(d), "--scenario", "exp1"], capture_output=True, text=True,
-                       env=ENV, timeout=60)
+    r = subprocess.run(
+        CLI + ["secure", "init", str(d), "--scenario", "exp1"], capture_output=True, text=True, env=ENV, timeout=60
+    )
     assert r.returncode == 0, r.stderr
     return d
 
@@ -92,13 +106,18 @@ class Attacker:
     """Sessions with the viewer's and r2's identities putting everything they should not, until stopped."""
 
     def __init__(self, team: Path, ep: str):
-        from mrta.wire.session import zenoh_config
         import zenoh
 
-        self.sessions = {n: zenoh.open(zenoh_config(None, [ep], (), str(team / f"{n}.json5"))) for n in ("viewer", "r2")}
-        self.tokens = [self.sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1", "f4ke")),
-                       self.sessions["viewer"].liveliness().declare_token(KEYS.alive("learner", "learner", "f4ke")),
-                       self.sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "f4ke"))]
+        from mrta.wire.session import zenoh_config
+
+        self.sessions = {
+            n: zenoh.open(zenoh_config(None, [ep], (), str(team / f"{n}.json5"))) for n in ("viewer", "r2")
+        }
+        self.tokens = [
+            self.sessions["viewer"].liveliness().declare_token(KEYS.alive("agent", "r1", "f4ke")),
+            self.sessions["viewer"].liveliness().declare_token(KEYS.alive("learner", "learner", "f4ke")),
+            self.sessions["r2"].liveliness().declare_token(KEYS.alive("agent", "r1", "f4ke")),
+        ]
         self.stop = threading.Event()
         self.puts = 0
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -136,8 +155,26 @@ def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(team, tmp_
     for attacked in (False, True):
         ep = f"tls/127.0.0.1:{free_tcp_port()}"
         out = tmp_path / ("attacked" if attacked else "clean")
-        launch = Proc(CLI + ["launch", "exp1", "--secure", str(team), "--listen", ep, "--viewer", "none",
-                             "--steps", str(STEPS), "--out", str(out), "--grace", str(HANG_GUARD)], "launch")
+        launch = Proc(
+            CLI
+            + [
+                "launch",
+                "exp1",
+                "--secure",
+                str(team),
+                "--listen",
+                ep,
+                "--viewer",
+                "none",
+                "--steps",
+                str(STEPS),
+                "--out",
+                str(out),
+                "--grace",
+                str(HANG_GUARD),
+            ],
+            "launch",
+        )
         attacker = None
         try:
             if attacked:
@@ -197,8 +234,22 @@ def test_launch_secure_has_no_plaintext_listener_and_ctrl_c_ends_everything_with
 
     from mrta.wire.session import zenoh_config
 
-    launch = Proc(CLI + ["launch", "exp1", "--secure", str(team), "--viewer", "none", "--out", str(tmp_path),
-                         "--grace", str(HANG_GUARD)], "launch")
+    launch = Proc(
+        CLI
+        + [
+            "launch",
+            "exp1",
+            "--secure",
+            str(team),
+            "--viewer",
+            "none",
+            "--out",
+            str(tmp_path),
+            "--grace",
+            str(HANG_GUARD),
+        ],
+        "launch",
+    )
     try:
         launch.wait_for("allocator ready")
         time.sleep(2.0)  # some steps
@@ -223,6 +274,7 @@ def test_launch_secure_has_no_plaintext_listener_and_ctrl_c_ends_everything_with
 
 
 # --- robots on two other hosts (network namespaces) -----------------------------------------------
+
 
 def deploy_block(path: Path, name: str) -> list:
     """[(host, address, command)] of the fenced block after `<!-- deploy-test: NAME -->` in a doc."""
@@ -325,8 +377,9 @@ def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts
             command = argv[1]
             argv = CLI + argv[1:]
             if command == "secure":
-                r = subprocess.run(ns.prefix(host) + argv, cwd=dirs[host], env=ENV, capture_output=True, text=True,
-                                   timeout=60)
+                r = subprocess.run(
+                    ns.prefix(host) + argv, cwd=dirs[host], env=ENV, capture_output=True, text=True, timeout=60
+                )
                 assert r.returncode == 0, r.stderr
                 continue
             if command == "launch":

@@ -11,6 +11,7 @@ starved of CPU by other jobs just makes them later. The allocator runs with a la
 robot starved of CPU is not left out (another test's subject). The allocator's period p99 against an
 unperturbed run is a benchmark figure (`mrta bench loop`: the stall case).
 """
+
 from __future__ import annotations
 
 import signal
@@ -42,12 +43,29 @@ def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_c
     agents = [mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime"] + zen, r) for r in robots]
     for a in agents:
         a.wait_ready(120)
-    sub = Child("recorder", [sys.executable, "-c", SUBSCRIBER_SCRIPT, ep, keys.everything], child_env, echo=False,
-                stderr=KEEP)
+    sub = Child(
+        "recorder", [sys.executable, "-c", SUBSCRIBER_SCRIPT, ep, keys.everything], child_env, echo=False, stderr=KEEP
+    )
     try:
         sub.wait_ready(60)
-        mrta_child(["allocator", "--scenario", "exp1", "--mode", "baseline", "--realtime", "--steps", "100000",
-                    "--state-max-age", str(HANG_GUARD), "--out", str(tmp_path / "out")] + zen, "allocator").wait_ready(120)
+        mrta_child(
+            [
+                "allocator",
+                "--scenario",
+                "exp1",
+                "--mode",
+                "baseline",
+                "--realtime",
+                "--steps",
+                "100000",
+                "--state-max-age",
+                str(HANG_GUARD),
+                "--out",
+                str(tmp_path / "out"),
+            ]
+            + zen,
+            "allocator",
+        ).wait_ready(120)
         lock, cmds = threading.Lock(), []
 
         def on_cmd(sample):
@@ -85,6 +103,8 @@ def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_c
     for r in robots:
         times = np.array([t for t, rr, _ in during if rr == r])
         seqs = np.sort([seq for _, rr, seq in during if rr == r])
-        print(f"{r}: {len(times)} commands in the {t1 - t0:.1f} s the recorder was stopped "
-              f"({len(times) / (t1 - t0):.1f} Hz), largest gap {1e3 * np.diff(times).max():.0f} ms (not asserted)")
+        print(
+            f"{r}: {len(times)} commands in the {t1 - t0:.1f} s the recorder was stopped "
+            f"({len(times) / (t1 - t0):.1f} Hz), largest gap {1e3 * np.diff(times).max():.0f} ms (not asserted)"
+        )
         assert len(seqs) >= STALL_STEPS and np.all(np.diff(seqs) == len(robots)), (r, np.diff(seqs))

@@ -6,6 +6,7 @@ back and forth between the two mirrored assignments from ~33 to ~37 s, 43
 switch-backs per robot (task changes undone within 10 steps); with switch_cost =
 1e-3 (objective units) none, and the energy sum ends lower (0.038 against 0.119).
 """
+
 from dataclasses import replace
 
 import pytest

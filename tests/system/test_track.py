@@ -13,6 +13,7 @@ of it), so the error must stay below sqrt(V(0) e^(-k SETTLE) + delta_max / (kapp
 step). Without the feed-forward term d_t h the robot would lag |g'| / (k / 2) = 1.25 m behind (the
 sign is checked in tests/allocator/test_tasks.py).
 """
+
 import json
 import math
 import os
@@ -35,11 +36,18 @@ EULER = 0.005  # m
 def runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("track")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, "-m", "mrta.cli", "run", "track", "--mode", "both", "--out", str(out)],
-                          capture_output=True, text=True, env=env, timeout=1800)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrta.cli", "run", "track", "--mode", "both", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=1800,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return {mode: (load_trace(out / mode / "trace.csv"), json.loads((out / mode / "summary.json").read_text()),
-                   out / mode) for mode in ("robust", "baseline")}
+    return {
+        mode: (load_trace(out / mode / "trace.csv"), json.loads((out / mode / "summary.json").read_text()), out / mode)
+        for mode in ("robust", "baseline")
+    }
 
 
 @pytest.mark.parametrize("mode", ["robust", "baseline"])
@@ -60,7 +68,9 @@ def test_the_patrolling_robot_keeps_up_with_the_moving_goal(runs, mode):
     v0 = err[0] ** 2
     assert math.hypot(0.05, 0.0) + k * err[0] / 2 < 0.2  # the row is feasible from the start
     envelope = np.sqrt(v0 * np.exp(-k * t) + floor) + EULER
-    assert np.all(err <= envelope), f"worst excess {np.max(err - envelope):.4f} m at t = {t[np.argmax(err - envelope)]:.1f} s"
+    assert np.all(err <= envelope), (
+        f"worst excess {np.max(err - envelope):.4f} m at t = {t[np.argmax(err - envelope)]:.1f} s"
+    )
     late = t >= SETTLE
     bound = math.sqrt(v0 * math.exp(-k * SETTLE) + floor) + EULER
     assert err[late].max() <= bound, f"{err[late].max():.4f} m > {bound:.4f} m after {SETTLE} s"

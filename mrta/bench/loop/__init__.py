@@ -75,6 +75,7 @@ The parts: runner.py (one team's processes, start to teardown), nodes.py (the
 instrumented nodes and their observers), analysis.py (pairing, figures,
 targets, tables), sampler.py (CPU and memory from /proc).
 """
+
 from __future__ import annotations
 
 import json
@@ -83,8 +84,17 @@ import sys
 from pathlib import Path
 
 from mrta.bench.loop.analysis import (  # noqa: F401  (the benchmark's API)
-    TARGET_HZ, TARGET_P99_MS, TARGET_ROBOTS, analyse, format_detail, format_secure, format_table, held,
-    scale_targets, secure_targets, targets,
+    TARGET_HZ,
+    TARGET_P99_MS,
+    TARGET_ROBOTS,
+    analyse,
+    format_detail,
+    format_secure,
+    format_table,
+    held,
+    scale_targets,
+    secure_targets,
+    targets,
 )
 from mrta.bench.loop.runner import WARMUP, run_team
 from mrta.bench.loop.sampler import mem_available_mb
@@ -96,9 +106,20 @@ QUICK_DURATION = 5.0
 SCHEDULES = ("free", "event")  # each team with both allocator schedules (mrta allocator --schedule), in this order
 
 
-def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, json_path: str | None = None,
-              out=None, observe: bool = False, allocator_args=(), secure: bool = False, perturb=(),
-              schedules=SCHEDULES, rt_priority: int | None = None) -> dict:
+def run_bench(
+    teams,
+    duration: float,
+    warmup: float = WARMUP,
+    seed: int = 0,
+    json_path: str | None = None,
+    out=None,
+    observe: bool = False,
+    allocator_args=(),
+    secure: bool = False,
+    perturb=(),
+    schedules=SCHEDULES,
+    rt_priority: int | None = None,
+) -> dict:
     """Measure each team in turn, once per allocator schedule, print the tables and targets (those of the
     event schedule's runs); returns (and optionally writes) the figures.
 
@@ -117,25 +138,61 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
         out.flush()
 
     files = [str(resolve_path(t).resolve()) for t in teams]
-    figures = {"duration_s": duration, "warmup_s": warmup, "target_hz": TARGET_HZ, "cores": os.cpu_count(),
-               "loadavg_start": os.getloadavg(), "mem_available_mb_start": mem_available_mb(), "teams": [],
-               "rt_priority": rt_priority}
-    say(f"mrta bench loop: real time on loopback, baseline mode (no learner), {duration:g} s measured per team "
+    figures = {
+        "duration_s": duration,
+        "warmup_s": warmup,
+        "target_hz": TARGET_HZ,
+        "cores": os.cpu_count(),
+        "loadavg_start": os.getloadavg(),
+        "mem_available_mb_start": mem_available_mb(),
+        "teams": [],
+        "rt_priority": rt_priority,
+    }
+    say(
+        f"mrta bench loop: real time on loopback, baseline mode (no learner), {duration:g} s measured per team "
         f"after {warmup:g} s warm-up; load average at start {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
-        + ("" if rt_priority is None else f"; allocator and router at real-time priority {rt_priority} "
-           "(SCHED_FIFO; their logs say if it was not granted)"))
+        + (
+            ""
+            if rt_priority is None
+            else f"; allocator and router at real-time priority {rt_priority} "
+            "(SCHED_FIFO; their logs say if it was not granted)"
+        )
+    )
     figures["errors"] = []
     pairs = []
     for f in files:
         try:
             for schedule in schedules:
-                plain = run_team(f, duration, warmup, seed, log=say, observe=observe, allocator_args=allocator_args,
-                                 schedule=schedule, rt_priority=rt_priority)
+                plain = run_team(
+                    f,
+                    duration,
+                    warmup,
+                    seed,
+                    log=say,
+                    observe=observe,
+                    allocator_args=allocator_args,
+                    schedule=schedule,
+                    rt_priority=rt_priority,
+                )
                 figures["teams"].append(plain)
             if secure:  # the event schedule's run (the last) against the same secured
                 say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
-                pairs.append((plain, run_team(f, duration, warmup, seed, log=say, observe=observe,
-                                              allocator_args=allocator_args, secure=True, rt_priority=rt_priority)))
+                pairs.append(
+                    (
+                        plain,
+                        run_team(
+                            f,
+                            duration,
+                            warmup,
+                            seed,
+                            log=say,
+                            observe=observe,
+                            allocator_args=allocator_args,
+                            secure=True,
+                            rt_priority=rt_priority,
+                        ),
+                    )
+                )
         except RuntimeError as exc:  # a team that could not be measured; the others still are
             say(f"  {Path(f).stem}: not measured: {exc}")
             figures["errors"].append({"file": f, "error": str(exc)})
@@ -150,13 +207,15 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
     say("")
     say(format_table(results))
     say("")
-    say("latency = state put -> its command at the agent = age + reaction; age = state put -> the allocator's "
+    say(
+        "latency = state put -> its command at the agent = age + reaction; age = state put -> the allocator's "
         "step start (the sampling wait: in [0, dt) with the free schedule; with the event schedule the agents' "
         "lead plus the wait for the team's last state); to allocator = state put -> in the allocator's inbox; "
         "after grid = step start - its grid point; "
         "reaction = step start -> command at the agent; solve = step start -> its inputs known, send = putting "
         "its commands; late = "
-        "robot-steps from the state the previous step used; lost = commands sent that never arrived")
+        "robot-steps from the state the previous step used; lost = commands sent that never arrived"
+    )
     say(format_detail(results))
     event = [r for r in results if r["schedule"] == "event"]
     say("targets: the event schedule's runs (the free schedule's are the reference, same team, same run)")
@@ -173,13 +232,24 @@ def run_bench(teams, duration: float, warmup: float = WARMUP, seed: int = 0, jso
 
         ref = (event or results)[0]
         say("")
-        say(f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {int(20000)} replayed states/s on one key; "
-            f"a subscriber of mrta/<team>/** SIGSTOPped for the whole run)")
+        say(
+            f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {20000} replayed states/s on one key; "
+            f"a subscriber of mrta/<team>/** SIGSTOPped for the whole run)"
+        )
         figures["perturbations"] = {}
         for case in perturb:
             try:
-                f = run_team(ref["file"], duration, warmup, seed, log=say, allocator_args=allocator_args, perturb=case,
-                             schedule=ref["schedule"], rt_priority=rt_priority)
+                f = run_team(
+                    ref["file"],
+                    duration,
+                    warmup,
+                    seed,
+                    log=say,
+                    allocator_args=allocator_args,
+                    perturb=case,
+                    schedule=ref["schedule"],
+                    rt_priority=rt_priority,
+                )
             except RuntimeError as exc:
                 say(f"  {case}: not measured: {exc}")
                 figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})
@@ -204,8 +274,14 @@ def main(args) -> int:
     from mrta.run import kernels
 
     kernels.compile_in_child()  # an allocator compiling under its agents' load misses its start
-    figures = run_bench(teams, duration, WARMUP, getattr(args, "seed", 0) or 0, getattr(args, "json", None),
-                        secure=getattr(args, "secure", False),
-                        perturb=() if getattr(args, "no_perturb", False) else CASES,
-                        rt_priority=getattr(args, "rt_priority", None))
+    figures = run_bench(
+        teams,
+        duration,
+        WARMUP,
+        getattr(args, "seed", 0) or 0,
+        getattr(args, "json", None),
+        secure=getattr(args, "secure", False),
+        perturb=() if getattr(args, "no_perturb", False) else CASES,
+        rt_priority=getattr(args, "rt_priority", None),
+    )
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is

@@ -1,4 +1,5 @@
 """`python -m mrta.bench.loop allocator|agent ...`: the benchmark's instrumented nodes (nodes.py)."""
+
 import sys
 
 from mrta.bench.loop.nodes import agent_child, allocator_child

@@ -1,9 +1,9 @@
 """The loop benchmark's analysis: pairing each command with the state its step used, the figures, the targets."""
+
 from __future__ import annotations
 
-from sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
-
 from mrta.run.tables import render
+from mrta.sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
 
 TARGET_HZ = 30.0
 TARGET_P99_MS = 5.0
@@ -77,24 +77,43 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
     rates = np.array([per_robot[r] / span for r in per_robot])
     ms = 1e3
     return {
-        "robots": len(per_robot), "robots_measured": len(per_robot), "dt": dt, "window_s": span,
-        "steps": len(steps), "allocator_rate_hz": len(steps) / span,
-        "rate_hz_per_robot_mean": float(rates.mean()), "rate_hz_per_robot_min": float(rates.min()),
-        "period_ms_p50": _pct(period, 50) * ms, "period_ms_p99": _pct(period, 99) * ms,
+        "robots": len(per_robot),
+        "robots_measured": len(per_robot),
+        "dt": dt,
+        "window_s": span,
+        "steps": len(steps),
+        "allocator_rate_hz": len(steps) / span,
+        "rate_hz_per_robot_mean": float(rates.mean()),
+        "rate_hz_per_robot_min": float(rates.min()),
+        "period_ms_p50": _pct(period, 50) * ms,
+        "period_ms_p99": _pct(period, 99) * ms,
         "period_ms_max": float(period.max()) * ms,
-        "latency_ms_p50": _pct(latency, 50) * ms, "latency_ms_p99": _pct(latency, 99) * ms,
+        "latency_ms_p50": _pct(latency, 50) * ms,
+        "latency_ms_p99": _pct(latency, 99) * ms,
         "latency_ms_max": float(np.max(latency)) * ms if latency else float("nan"),
-        "age_ms_p50": _pct(age, 50) * ms, "age_ms_p99": _pct(age, 99) * ms,
-        "reaction_ms_p50": _pct(reaction, 50) * ms, "reaction_ms_p99": _pct(reaction, 99) * ms,
-        "step_compute_ms_p50": _pct(compute, 50) * ms, "step_compute_ms_p99": _pct(compute, 99) * ms,
-        "state_to_allocator_ms_p50": _pct(oneway, 50) * ms, "state_to_allocator_ms_p99": _pct(oneway, 99) * ms,
-        "solve_ms_p50": _pct(solve, 50) * ms, "solve_ms_p99": _pct(solve, 99) * ms,
-        "send_ms_p50": _pct(send, 50) * ms, "send_ms_p99": _pct(send, 99) * ms,
-        "start_after_grid_ms_p50": _pct(behind, 50) * ms, "start_after_grid_ms_p99": _pct(behind, 99) * ms,
-        "miqp_ms_median": float(np.nanmedian(miqp)) * ms, "miqp_ms_p99": _pct(miqp, 99) * ms,
-        "commands": int(sum(per_robot.values())), "commands_lost": lost, "commands_unmatched": unmatched,
+        "age_ms_p50": _pct(age, 50) * ms,
+        "age_ms_p99": _pct(age, 99) * ms,
+        "reaction_ms_p50": _pct(reaction, 50) * ms,
+        "reaction_ms_p99": _pct(reaction, 99) * ms,
+        "step_compute_ms_p50": _pct(compute, 50) * ms,
+        "step_compute_ms_p99": _pct(compute, 99) * ms,
+        "state_to_allocator_ms_p50": _pct(oneway, 50) * ms,
+        "state_to_allocator_ms_p99": _pct(oneway, 99) * ms,
+        "solve_ms_p50": _pct(solve, 50) * ms,
+        "solve_ms_p99": _pct(solve, 99) * ms,
+        "send_ms_p50": _pct(send, 50) * ms,
+        "send_ms_p99": _pct(send, 99) * ms,
+        "start_after_grid_ms_p50": _pct(behind, 50) * ms,
+        "start_after_grid_ms_p99": _pct(behind, 99) * ms,
+        "miqp_ms_median": float(np.nanmedian(miqp)) * ms,
+        "miqp_ms_p99": _pct(miqp, 99) * ms,
+        "commands": int(sum(per_robot.values())),
+        "commands_lost": lost,
+        "commands_unmatched": unmatched,
         "late_frac": late / max(1, sum(len(s["ids"]) for s in steps)),
-        "pairs": len(latency), "allocator_events": hook.get("events", {}), "dropped": hook.get("dropped", {}),
+        "pairs": len(latency),
+        "allocator_events": hook.get("events", {}),
+        "dropped": hook.get("dropped", {}),
     }
 
 
@@ -103,43 +122,84 @@ def _cpu_text(f: dict) -> str:
     busy = c.get("machine_busy_frac")
     if busy is None:
         return "n/a"
-    return (f"{100 * busy:.0f}% of {c.get('cores')} cores (alloc {c.get('allocator_cores', float('nan')):.2f}, "
-            f"other jobs {c.get('others_cores', float('nan')):.2f})")
+    return (
+        f"{100 * busy:.0f}% of {c.get('cores')} cores (alloc {c.get('allocator_cores', float('nan')):.2f}, "
+        f"other jobs {c.get('others_cores', float('nan')):.2f})"
+    )
 
 
 def format_table(results: list) -> str:
-    head = ("robots", "schedule", "rate Hz (target 30)", "period p99 ms", "latency p50 ms", "latency p99 ms",
-            "MIQP median ms", "CPU load")
+    head = (
+        "robots",
+        "schedule",
+        "rate Hz (target 30)",
+        "period p99 ms",
+        "latency p50 ms",
+        "latency p99 ms",
+        "MIQP median ms",
+        "CPU load",
+    )
     rows = []
     for f in results:
-        rows.append((str(f["robots"]), f.get("schedule", "?"), f"{f['rate_hz_per_robot_mean']:.1f}", f"{f['period_ms_p99']:.1f}",
-                     f"{f['latency_ms_p50']:.1f}", f"{f['latency_ms_p99']:.1f}", f"{f['miqp_ms_median']:.2f}",
-                     _cpu_text(f)))
+        rows.append(
+            (
+                str(f["robots"]),
+                f.get("schedule", "?"),
+                f"{f['rate_hz_per_robot_mean']:.1f}",
+                f"{f['period_ms_p99']:.1f}",
+                f"{f['latency_ms_p50']:.1f}",
+                f"{f['latency_ms_p99']:.1f}",
+                f"{f['miqp_ms_median']:.2f}",
+                _cpu_text(f),
+            )
+        )
     return render(head, rows)
 
 
 def format_detail(results: list) -> str:
-    head = ("robots", "schedule", "age p50/p99 ms", "to allocator p50/p99 ms", "after grid p50/p99 ms",
-            "reaction p50/p99 ms",
-            "step compute p50/p99 ms", "solve / send p50 ms", "period p50 ms", "late %", "agents/router/bench cores", "steal %", "lost cmds", "overruns", "RSS MB",
-            "mem avail MB")
+    head = (
+        "robots",
+        "schedule",
+        "age p50/p99 ms",
+        "to allocator p50/p99 ms",
+        "after grid p50/p99 ms",
+        "reaction p50/p99 ms",
+        "step compute p50/p99 ms",
+        "solve / send p50 ms",
+        "period p50 ms",
+        "late %",
+        "agents/router/bench cores",
+        "steal %",
+        "lost cmds",
+        "overruns",
+        "RSS MB",
+        "mem avail MB",
+    )
     rows = []
     for f in results:
         c = f.get("cpu", {})
-        rows.append((str(f["robots"]), f.get("schedule", "?"), f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
-                     f"{f['state_to_allocator_ms_p50']:.1f} / {f['state_to_allocator_ms_p99']:.1f}",
-                     f"{f.get('start_after_grid_ms_p50', float('nan')):.1f} / "
-                     f"{f.get('start_after_grid_ms_p99', float('nan')):.1f}",
-                     f"{f['reaction_ms_p50']:.1f} / {f['reaction_ms_p99']:.1f}",
-                     f"{f['step_compute_ms_p50']:.1f} / {f['step_compute_ms_p99']:.1f}",
-                     f"{f.get('solve_ms_p50', float('nan')):.1f} / {f.get('send_ms_p50', float('nan')):.2f}",
-                     f"{f['period_ms_p50']:.1f}", f"{100 * f.get('late_frac', float('nan')):.1f}",
-                     f"{c.get('agents_cores', float('nan')):.2f} / {c.get('router_cores', float('nan')):.2f} / "
-                     f"{c.get('bench_cores', float('nan')):.2f}",
-                     f"{100 * c.get('steal_frac', float('nan')):.1f}",
-                     f"{f['commands_lost']}/{f['commands'] + f['commands_lost']}",
-                     str(f["allocator_events"].get("overruns", "?")), f"{c.get('rss_mb_max', 0):.0f}",
-                     f"{c.get('mem_available_mb_min') or 0:.0f}"))
+        rows.append(
+            (
+                str(f["robots"]),
+                f.get("schedule", "?"),
+                f"{f['age_ms_p50']:.1f} / {f['age_ms_p99']:.1f}",
+                f"{f['state_to_allocator_ms_p50']:.1f} / {f['state_to_allocator_ms_p99']:.1f}",
+                f"{f.get('start_after_grid_ms_p50', float('nan')):.1f} / "
+                f"{f.get('start_after_grid_ms_p99', float('nan')):.1f}",
+                f"{f['reaction_ms_p50']:.1f} / {f['reaction_ms_p99']:.1f}",
+                f"{f['step_compute_ms_p50']:.1f} / {f['step_compute_ms_p99']:.1f}",
+                f"{f.get('solve_ms_p50', float('nan')):.1f} / {f.get('send_ms_p50', float('nan')):.2f}",
+                f"{f['period_ms_p50']:.1f}",
+                f"{100 * f.get('late_frac', float('nan')):.1f}",
+                f"{c.get('agents_cores', float('nan')):.2f} / {c.get('router_cores', float('nan')):.2f} / "
+                f"{c.get('bench_cores', float('nan')):.2f}",
+                f"{100 * c.get('steal_frac', float('nan')):.1f}",
+                f"{f['commands_lost']}/{f['commands'] + f['commands_lost']}",
+                str(f["allocator_events"].get("overruns", "?")),
+                f"{c.get('rss_mb_max', 0):.0f}",
+                f"{c.get('mem_available_mb_min') or 0:.0f}",
+            )
+        )
     return render(head, rows)
 
 
@@ -152,15 +212,19 @@ def targets(results: list) -> list:
     """The target lines (PASS/MISS), for the team of TARGET_ROBOTS robots if it was measured."""
     f = next((r for r in results if r["robots"] == TARGET_ROBOTS), None)
     if f is None:
-        return [f"target: 30 Hz held with p99 latency <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
-                f"not measured (no {TARGET_ROBOTS}-robot team in this run)"]
+        return [
+            f"target: 30 Hz held with p99 latency <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
+            f"not measured (no {TARGET_ROBOTS}-robot team in this run)"
+        ]
     ok = held(f)
     rate = f"rate {f['rate_hz_per_robot_min']:.1f} Hz min / period p99 {f['period_ms_p99']:.1f} ms"
     out = []
     for name, key in (("latency", "latency_ms_p99"), ("reaction latency (no sampling wait)", "reaction_ms_p99")):
         verdict = "PASS" if ok and f[key] <= TARGET_P99_MS else "MISS"
-        out.append(f"target: 30 Hz held with p99 {name} <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
-                   f"{rate} ({'held' if ok else 'not held'}), p99 {f[key]:.1f} ms -> {verdict}")
+        out.append(
+            f"target: 30 Hz held with p99 {name} <= {TARGET_P99_MS:g} ms at {TARGET_ROBOTS} robots: "
+            f"{rate} ({'held' if ok else 'not held'}), p99 {f[key]:.1f} ms -> {verdict}"
+        )
     return out
 
 
@@ -170,19 +234,31 @@ SECURE_P99_RATIO = 1.25  # ...with a p99 latency at most this many times the pla
 
 def format_secure(pairs: list) -> str:
     """Plain against secured (mutual TLS + ACL), the same team in the same run: figures and ratios."""
-    head = ("robots", "rate Hz plain / TLS", "ratio", "latency p50 ms plain / TLS", "ratio",
-            "latency p99 ms plain / TLS", "ratio", "router cores plain / TLS")
+    head = (
+        "robots",
+        "rate Hz plain / TLS",
+        "ratio",
+        "latency p50 ms plain / TLS",
+        "ratio",
+        "latency p99 ms plain / TLS",
+        "ratio",
+        "router cores plain / TLS",
+    )
     rows = []
     for plain, tls in pairs:
-        rows.append((str(plain["robots"]),
-                     f"{plain['rate_hz_per_robot_mean']:.1f} / {tls['rate_hz_per_robot_mean']:.1f}",
-                     f"{tls['rate_hz_per_robot_mean'] / plain['rate_hz_per_robot_mean']:.3f}",
-                     f"{plain['latency_ms_p50']:.2f} / {tls['latency_ms_p50']:.2f}",
-                     f"{tls['latency_ms_p50'] / plain['latency_ms_p50']:.2f}",
-                     f"{plain['latency_ms_p99']:.2f} / {tls['latency_ms_p99']:.2f}",
-                     f"{tls['latency_ms_p99'] / plain['latency_ms_p99']:.2f}",
-                     f"{plain.get('cpu', {}).get('router_cores', float('nan')):.2f} / "
-                     f"{tls.get('cpu', {}).get('router_cores', float('nan')):.2f}"))
+        rows.append(
+            (
+                str(plain["robots"]),
+                f"{plain['rate_hz_per_robot_mean']:.1f} / {tls['rate_hz_per_robot_mean']:.1f}",
+                f"{tls['rate_hz_per_robot_mean'] / plain['rate_hz_per_robot_mean']:.3f}",
+                f"{plain['latency_ms_p50']:.2f} / {tls['latency_ms_p50']:.2f}",
+                f"{tls['latency_ms_p50'] / plain['latency_ms_p50']:.2f}",
+                f"{plain['latency_ms_p99']:.2f} / {tls['latency_ms_p99']:.2f}",
+                f"{tls['latency_ms_p99'] / plain['latency_ms_p99']:.2f}",
+                f"{plain.get('cpu', {}).get('router_cores', float('nan')):.2f} / "
+                f"{tls.get('cpu', {}).get('router_cores', float('nan')):.2f}",
+            )
+        )
     return render(head, rows)
 
 
@@ -193,9 +269,11 @@ def secure_targets(pairs: list) -> list:
         rate = tls["rate_hz_per_robot_mean"] / plain["rate_hz_per_robot_mean"]
         p99 = tls["latency_ms_p99"] / plain["latency_ms_p99"]
         ok = rate >= SECURE_RATE_RATIO and p99 <= SECURE_P99_RATIO
-        out.append(f"target: secured {plain['robots']} robots hold >= {SECURE_RATE_RATIO:g}x the plain rate with "
-                   f"p99 latency <= {SECURE_P99_RATIO:g}x plain: rate {rate:.3f}x, p99 {p99:.2f}x -> "
-                   f"{'PASS' if ok else 'MISS'}")
+        out.append(
+            f"target: secured {plain['robots']} robots hold >= {SECURE_RATE_RATIO:g}x the plain rate with "
+            f"p99 latency <= {SECURE_P99_RATIO:g}x plain: rate {rate:.3f}x, p99 {p99:.2f}x -> "
+            f"{'PASS' if ok else 'MISS'}"
+        )
     return out
 
 
@@ -209,22 +287,36 @@ def scale_targets(results: list) -> list:
         out.append(f"target: step compute p99 <= {TARGET_COMPUTE_MS:g} ms at {TARGET_ROBOTS} robots: not measured")
     else:
         v = "PASS" if f["step_compute_ms_p99"] <= TARGET_COMPUTE_MS else "MISS"
-        out.append(f"target: step compute p99 <= {TARGET_COMPUTE_MS:g} ms at {TARGET_ROBOTS} robots: "
-                   f"p99 {f['step_compute_ms_p99']:.1f} ms (p50 {f['step_compute_ms_p50']:.1f}) -> {v}")
+        out.append(
+            f"target: step compute p99 <= {TARGET_COMPUTE_MS:g} ms at {TARGET_ROBOTS} robots: "
+            f"p99 {f['step_compute_ms_p99']:.1f} ms (p50 {f['step_compute_ms_p50']:.1f}) -> {v}"
+        )
     f = by_n.get(TARGET_BIG_TEAM)
     if f is None:
-        out.append(f"target: 30 Hz held with 0 lost commands at {TARGET_BIG_TEAM} robots: not measured "
-                   f"(mrta bench loop --scenario team64)")
+        out.append(
+            f"target: 30 Hz held with 0 lost commands at {TARGET_BIG_TEAM} robots: not measured "
+            f"(mrta bench loop --scenario team64)"
+        )
     else:
         v = "PASS" if held(f) and f["commands_lost"] == 0 else "MISS"
-        out.append(f"target: 30 Hz held with 0 lost commands at {TARGET_BIG_TEAM} robots: rate "
-                   f"{f['rate_hz_per_robot_min']:.1f} Hz min / period p99 {f['period_ms_p99']:.1f} ms "
-                   f"({'held' if held(f) else 'not held'}), lost {f['commands_lost']} -> {v}")
+        out.append(
+            f"target: 30 Hz held with 0 lost commands at {TARGET_BIG_TEAM} robots: rate "
+            f"{f['rate_hz_per_robot_min']:.1f} Hz min / period p99 {f['period_ms_p99']:.1f} ms "
+            f"({'held' if held(f) else 'not held'}), lost {f['commands_lost']} -> {v}"
+        )
     f = max(results, key=lambda r: r["robots"])
     rss, hwm = f.get("agent_rss_mb_median", float("nan")), f.get("agent_hwm_mb_median", float("nan"))
     v = "PASS" if max(rss, hwm) <= TARGET_AGENT_MB else "MISS"
-    shared = (f" (PSS {f['agent_pss_mb_median']:.1f} MB, private {f['agent_private_mb_median']:.1f} MB: VmRSS also "
-              "counts the shared libraries' pages, the same in every process)") if "agent_pss_mb_median" in f else ""
-    out.append(f"target: agent resident memory <= {TARGET_AGENT_MB:g} MB: median agent of {f['robots']}: VmRSS "
-               f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB{shared} -> {v}")
+    shared = (
+        (
+            f" (PSS {f['agent_pss_mb_median']:.1f} MB, private {f['agent_private_mb_median']:.1f} MB: VmRSS also "
+            "counts the shared libraries' pages, the same in every process)"
+        )
+        if "agent_pss_mb_median" in f
+        else ""
+    )
+    out.append(
+        f"target: agent resident memory <= {TARGET_AGENT_MB:g} MB: median agent of {f['robots']}: VmRSS "
+        f"{rss:.1f} MB, peak VmHWM {hwm:.1f} MB{shared} -> {v}"
+    )
     return out

@@ -1,10 +1,11 @@
 """The loop benchmark's instrumented nodes: `mrta allocator` and `mrta agent` with observers that note times.
 
 `python -m mrta.bench.loop allocator|agent <the node's arguments>` (see __main__.py) runs the node's own
-command with observers (allocator.node.node.Observers, agents.agent.AgentObservers) that write their
+command with observers (mrta.allocator.node.node.Observers, mrta.agents.agent.AgentObservers) that write their
 records, as JSON, into the directory named by $MRTA_BENCH_LOOP_HOOK. The wire format, the QoS and the
 algorithm are untouched, and no extra subscriber loads the router.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,12 +35,12 @@ def _profiled(name: str, run):
 
 
 def allocator_observers(path: str):
-    """Observers (allocator.node.Observers) that record, per real-time step, the states used and the seqs sent.
+    """Observers (mrta.allocator.node.Observers) that record, per real-time step, the states used and the seqs sent.
 
     Each StepRecord gives the step's times, the (step, t, receipt time) of every state it used and the
     seq of every command it sent; at the end the records go atomically to `path` as JSON.
     """
-    from allocator.node.node import Observers
+    from mrta.allocator.node.node import Observers
 
     rec: dict = {"steps": [], "t0": None}
 
@@ -47,10 +48,22 @@ def allocator_observers(path: str):
         rec["t0"] = time.monotonic()  # run_realtime's own t0 is taken microseconds later
 
     def step(r) -> None:
-        rec["steps"].append({"k": int(r.k), "t": float(r.t), "t_in": r.t_in, "t_out": r.t_out,
-                             "t_solved": r.t_solved, "t_sent": r.t_sent, "grid": r.grid,
-                             "seq0": int(r.seqs[0]) if r.seqs else -1, "seq1": int(r.seqs[-1]) + 1 if r.seqs else -1,
-                             "ids": list(r.ids), "used": [list(u) for u in r.used], "miqp": float(r.miqp)})
+        rec["steps"].append(
+            {
+                "k": int(r.k),
+                "t": float(r.t),
+                "t_in": r.t_in,
+                "t_out": r.t_out,
+                "t_solved": r.t_solved,
+                "t_sent": r.t_sent,
+                "grid": r.grid,
+                "seq0": int(r.seqs[0]) if r.seqs else -1,
+                "seq1": int(r.seqs[-1]) + 1 if r.seqs else -1,
+                "ids": list(r.ids),
+                "used": [list(u) for u in r.used],
+                "miqp": float(r.miqp),
+            }
+        )
 
     def end(node) -> None:
         rec["t_end"] = time.monotonic()
@@ -66,19 +79,21 @@ def allocator_observers(path: str):
 
 
 def agent_observers(records: dict, on_allocator_gone=None):
-    """Observers (agents.agent.AgentObservers) that note when each state left and each command arrived.
+    """Observers (mrta.agents.agent.AgentObservers) that note when each state left and each command arrived.
 
     Each RobotState's (seq, monotonic time just before the put) goes to records["pub"]; each
     valid command's (seq, arrival time in the zenoh callback, before decoding), stale or not, to
     records["rx"]; when the allocator's liveliness token goes away (its run is over)
     `on_allocator_gone()` is called, so the records are saved before the agent is asked to stop.
     """
-    from agents.agent import AgentObservers
+    from mrta.agents.agent import AgentObservers
 
     pub, rx = records.setdefault("pub", []), records.setdefault("rx", [])
-    return AgentObservers(state=[lambda msg, t: pub.append((int(msg.seq), t))],
-                          command=[lambda msg, t: rx.append((int(msg.seq), t))],
-                          allocator_gone=[on_allocator_gone] if on_allocator_gone is not None else [])
+    return AgentObservers(
+        state=[lambda msg, t: pub.append((int(msg.seq), t))],
+        command=[lambda msg, t: rx.append((int(msg.seq), t))],
+        allocator_gone=[on_allocator_gone] if on_allocator_gone is not None else [],
+    )
 
 
 def _dump_stacks_on_sigusr1() -> None:
@@ -89,7 +104,7 @@ def _dump_stacks_on_sigusr1() -> None:
 
 
 def _node_args(add_command, name: str, argv: list):
-    """`mrta <name> <argv>` parsed by the node's own arguments (agents.command, allocator.node.command)."""
+    """`mrta <name> <argv>` parsed by the node's own arguments (mrta.agents.command, mrta.allocator.node.command)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="mrta")
@@ -99,8 +114,8 @@ def _node_args(add_command, name: str, argv: list):
 
 def allocator_child(argv: list) -> int:
     """`python -m mrta.bench.loop allocator <mrta allocator arguments>`."""
-    from allocator.node.command import add_command
-    from allocator.node.process import cmd_allocator
+    from mrta.allocator.node.command import add_command
+    from mrta.allocator.node.process import cmd_allocator
 
     _dump_stacks_on_sigusr1()
     args = _node_args(add_command, "allocator", argv)
@@ -110,8 +125,8 @@ def allocator_child(argv: list) -> int:
 
 def agent_child(argv: list) -> int:
     """`python -m mrta.bench.loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
-    from agents.agent import cmd_agent
-    from agents.command import add_command
+    from mrta.agents.agent import cmd_agent
+    from mrta.agents.command import add_command
 
     _dump_stacks_on_sigusr1()
     args = _node_args(add_command, "agent", argv)

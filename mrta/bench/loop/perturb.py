@@ -5,6 +5,7 @@
 - stall: a child process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for the whole
   run: it stops reading, its link's queue fills; nothing may wait for it (docs/protocol.md sec. 6).
 """
+
 from __future__ import annotations
 
 import signal
@@ -79,9 +80,13 @@ class StalledSubscriber:
         from mrta.launch.supervisor import Child
         from mrta.wire import Keys
 
-        self.child = Child("stalled-subscriber", [sys.executable, "-c", SUBSCRIBER_SCRIPT, endpoint,
-                                                  Keys(team).everything],
-                           env, echo=False, stderr=logdir / "stalled-subscriber.log")
+        self.child = Child(
+            "stalled-subscriber",
+            [sys.executable, "-c", SUBSCRIBER_SCRIPT, endpoint, Keys(team).everything],
+            env,
+            echo=False,
+            stderr=logdir / "stalled-subscriber.log",
+        )
         self.child.wait_ready(60.0)
         self.child.proc.send_signal(signal.SIGSTOP)
         self.t0 = time.monotonic()
@@ -111,8 +116,13 @@ def compare(reference: dict, case: str, f: dict) -> str:
     rate, ref_rate = f["rate_hz_per_robot_mean"], reference["rate_hz_per_robot_mean"]
     p99, ref_p99 = f["period_ms_p99"], reference["period_ms_p99"]
     ok = rate >= 0.9 * ref_rate and (case != "stall" or p99 <= 1.1 * ref_p99)
-    extra = (f", {f.get('flood_rate_per_s', 0):.0f} msg/s replayed" if case == "flood"
-             else f", subscriber stopped {f.get('stalled_s', 0):.1f} s")
-    return (f"{case}: rate {rate:.1f} Hz (unperturbed {ref_rate:.1f}), period p99 {p99:.1f} ms (unperturbed "
-            f"{ref_p99:.1f}), lost commands {f['commands_lost']}/{f['commands'] + f['commands_lost']}{extra}: "
-            f"{'PASS' if ok else 'MISS'}")
+    extra = (
+        f", {f.get('flood_rate_per_s', 0):.0f} msg/s replayed"
+        if case == "flood"
+        else f", subscriber stopped {f.get('stalled_s', 0):.1f} s"
+    )
+    return (
+        f"{case}: rate {rate:.1f} Hz (unperturbed {ref_rate:.1f}), period p99 {p99:.1f} ms (unperturbed "
+        f"{ref_p99:.1f}), lost commands {f['commands_lost']}/{f['commands'] + f['commands_lost']}{extra}: "
+        f"{'PASS' if ok else 'MISS'}"
+    )

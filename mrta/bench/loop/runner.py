@@ -1,4 +1,5 @@
 """The loop benchmark's runner: one team's router, agents and allocator as processes; measured; torn down."""
+
 from __future__ import annotations
 
 import json
@@ -9,11 +10,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
-
 from mrta.bench.loop.analysis import analyse
 from mrta.bench.loop.nodes import HOOK_ENV, PROFILE_ENV
 from mrta.bench.loop.sampler import Sampler, mem_available_mb, proc_rollup_mb, proc_rss_mb, proc_status_mb
+from mrta.sim.lazy import np  # numpy at first use: the instrumented agent nodes import this package
 
 WARMUP = 1.0  # s of allocator steps before the measured window (routes, first solves)
 READY_TIMEOUT = 120.0  # s for every child's ready line (32 imports on 2 cores take a while)
@@ -60,9 +60,20 @@ def _states_heard(agents, dt: float) -> float | None:
     return float(np.median(rates)) if rates else None
 
 
-def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: int = 0, log=print,
-             observe: bool = False, allocator_args=(), keep: bool = False, secure: bool = False,
-             perturb: str | None = None, schedule: str = "event", rt_priority: int | None = None) -> dict:
+def run_team(
+    scenario_file: str,
+    duration: float,
+    warmup: float = WARMUP,
+    seed: int = 0,
+    log=print,
+    observe: bool = False,
+    allocator_args=(),
+    keep: bool = False,
+    secure: bool = False,
+    perturb: str | None = None,
+    schedule: str = "event",
+    rt_priority: int | None = None,
+) -> dict:
     """Start router, agents and allocator for one scenario; measure; tear down. Returns the figures.
 
     The children's logs and records go to a temporary directory, removed after a clean run
@@ -95,17 +106,32 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
         init(work / "team", sc)
         ids = {n: ["--secure", str(work / "team"), "--name", n] for n in ["router", "allocator", *sc.robot_ids]}
     hook_path = work / "allocator.json"
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg",
-               MRTA_LAUNCHER_PID=str(os.getpid()), **{HOOK_ENV: str(work)})
+    env = dict(
+        os.environ,
+        OPENBLAS_NUM_THREADS="1",
+        PYTHONUNBUFFERED="1",
+        MPLBACKEND="Agg",
+        MRTA_LAUNCHER_PID=str(os.getpid()),
+        **{HOOK_ENV: str(work)},
+    )
     env.pop("MRTA_RERUN_URL", None)
     steps = int(round((warmup + duration) / sc.dt))
     children: list = []
     observer = sampler = hook = pert = None
-    figures: dict = {"scenario": sc.name, "file": str(scenario_file), "robots": len(sc.robots),
-                     "tasks": len(sc.tasks), "mode": "baseline", "secure": secure, "schedule": schedule,
-                     "rt_priority": rt_priority,
-                     "duration_s": duration, "warmup_s": warmup,
-                     "workdir": str(work), "mem_available_mb_start": mem_available_mb()}
+    figures: dict = {
+        "scenario": sc.name,
+        "file": str(scenario_file),
+        "robots": len(sc.robots),
+        "tasks": len(sc.tasks),
+        "mode": "baseline",
+        "secure": secure,
+        "schedule": schedule,
+        "rt_priority": rt_priority,
+        "duration_s": duration,
+        "warmup_s": warmup,
+        "workdir": str(work),
+        "mem_available_mb_start": mem_available_mb(),
+    }
     node = [sys.executable, "-m", "mrta.bench.loop"]
     prio = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
     try:
@@ -116,32 +142,70 @@ def run_team(scenario_file: str, duration: float, warmup: float = WARMUP, seed: 
             observer = CommandObserver(ep, config_file=str(work / "team" / "viewer.json5") if secure else None)
         zen = ["--connect", ep]
         t_start = time.monotonic()
-        agents = [_child(f"agent-{rid}", node + ["agent", "--id", rid, "--scenario", str(scenario_file),
-                                                 "--realtime"] + zen + identity(rid), env, work)
-                  for rid in sc.robot_ids]
+        agents = [
+            _child(
+                f"agent-{rid}",
+                node + ["agent", "--id", rid, "--scenario", str(scenario_file), "--realtime"] + zen + identity(rid),
+                env,
+                work,
+            )
+            for rid in sc.robot_ids
+        ]
         children += agents
         require_ready(agents, READY_TIMEOUT)
         figures["agents_ready_s"] = time.monotonic() - t_start
-        alloc = _child("allocator", node + ["allocator", "--scenario", str(scenario_file), "--mode", "baseline",
-                                            "--realtime", "--seed", str(seed), "--steps", str(steps),
-                                            "--out", str(work / "out"), "--schedule", schedule]
-                      + zen + prio + identity("allocator") + list(allocator_args), env, work)
+        alloc = _child(
+            "allocator",
+            node
+            + [
+                "allocator",
+                "--scenario",
+                str(scenario_file),
+                "--mode",
+                "baseline",
+                "--realtime",
+                "--seed",
+                str(seed),
+                "--steps",
+                str(steps),
+                "--out",
+                str(work / "out"),
+                "--schedule",
+                schedule,
+            ]
+            + zen
+            + prio
+            + identity("allocator")
+            + list(allocator_args),
+            env,
+            work,
+        )
         children.append(alloc)
-        sampler = Sampler({"allocator": [alloc.proc.pid], "agents": [a.proc.pid for a in agents],
-                            "router": [router.proc.pid], "bench": [os.getpid()]})
+        sampler = Sampler(
+            {
+                "allocator": [alloc.proc.pid],
+                "agents": [a.proc.pid for a in agents],
+                "router": [router.proc.pid],
+                "bench": [os.getpid()],
+            }
+        )
         alloc.wait_ready(READY_TIMEOUT)
         if perturb is not None:
             from mrta.bench.loop import perturb as perturbations
 
             pert = perturbations.start(perturb, ep, "default", sc.robot_ids[0], env, work)
             figures["perturbation"] = perturb
-        log(f"  {sc.name} ({schedule} schedule): {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
-            f"running {warmup + duration:g} s ({steps} steps)")
+        log(
+            f"  {sc.name} ({schedule} schedule): {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
+            f"running {warmup + duration:g} s ({steps} steps)"
+        )
         deadline = time.monotonic() + warmup + duration + 60.0 + 2.0 * len(agents)
         while not hook_path.exists():
             if not alloc.running:
-                raise RuntimeError(f"the allocator exited with status {alloc.proc.returncode} before the end "
-                                   f"of its run:\n{alloc.stderr[-2000:]}")
+                raise RuntimeError(
+                    f"the allocator exited with status {alloc.proc.returncode} before the end "
+                    f"of its run:\n{alloc.stderr[-2000:]}"
+                )
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the allocator did not finish its {steps} steps in time:\n{alloc.stderr[-2000:]}")
             time.sleep(0.1)

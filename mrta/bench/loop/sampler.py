@@ -1,4 +1,5 @@
 """The loop benchmark's CPU and memory sampler (Linux /proc): machine load, each role's CPU, RSS."""
+
 from __future__ import annotations
 
 import os
