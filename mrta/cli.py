@@ -219,11 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     # The distributed system's processes: each node package owns its arguments.
-    from mrta.agents.command import add_command as add_agent
-    from mrta.allocator.node.command import add_command as add_allocator
+    from mrta.agents.arguments import add_command as add_agent
+    from mrta.allocator.node.arguments import add_command as add_allocator
     from mrta.launch.launcher import add_commands as add_launch
     from mrta.learner.node import add_command as add_learner
-    from mrta.secure.command import add_command as add_secure
+    from mrta.secure.arguments import add_command as add_secure
 
     add_agent(sub)
     add_allocator(sub)

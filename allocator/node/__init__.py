@@ -44,7 +44,7 @@ their clocks to the grid (allocator/node/event_gate.py, agents/phase.py).
 
 from importlib import import_module
 
-# Lazy, as in allocator/__init__.py: `mrta.allocator.node.command` (argparse only) must not pull in the solver.
+# Lazy, as in allocator/__init__.py: `mrta.allocator.node.arguments` (argparse only) must not pull in the solver.
 _EXPORTS = {
     "AllocatorNode": "mrta.allocator.node.node",
     "Observers": "mrta.allocator.node.node",

@@ -104,7 +104,7 @@ def _dump_stacks_on_sigusr1() -> None:
 
 
 def _node_args(add_command, name: str, argv: list):
-    """`mrta <name> <argv>` parsed by the node's own arguments (mrta.agents.command, mrta.allocator.node.command)."""
+    """`mrta <name> <argv>` parsed by the node's own arguments (mrta.agents.arguments, mrta.allocator.node.arguments)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="mrta")
@@ -114,7 +114,7 @@ def _node_args(add_command, name: str, argv: list):
 
 def allocator_child(argv: list) -> int:
     """`python -m mrta.bench.loop allocator <mrta allocator arguments>`."""
-    from mrta.allocator.node.command import add_command
+    from mrta.allocator.node.arguments import add_command
     from mrta.allocator.node.process import cmd_allocator
 
     _dump_stacks_on_sigusr1()
@@ -126,7 +126,7 @@ def allocator_child(argv: list) -> int:
 def agent_child(argv: list) -> int:
     """`python -m mrta.bench.loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
     from mrta.agents.agent import cmd_agent
-    from mrta.agents.command import add_command
+    from mrta.agents.arguments import add_command
 
     _dump_stacks_on_sigusr1()
     args = _node_args(add_command, "agent", argv)
