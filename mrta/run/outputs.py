@@ -72,38 +72,65 @@ def write_run(result, out_dir: Path, wall_time: float) -> dict:
     return summary
 
 
-def summary_table(summaries: list) -> str:
-    """One row per run summary (mode, final energy sum, focus robot, safety, solver time, speed): text to print."""
-    head = (
-        "mode",
-        "E_sum final",
-        "E<thr from",
-        "focus s min",
-        "s->0 hits",
-        "task changes",
-        "collisions",
-        "left arena",
-        "MIQP med ms",
-        "x real time",
-    )
+# The summary table's columns: (title, what it means), the legend printed under the table.
+SUMMARY_COLUMNS = (
+    ("mode", "robust (the GP's box in the rows) or baseline (no disturbance model)"),
+    ("E_sum final", "sum over robots of the squared task energies at the end (0: every task done)"),
+    ("E<thr from", "time from which E_sum stays below its threshold to the end (never: it does not)"),
+    ("focus s min", "lowest specialization of the focus robot for the task it holds"),
+    ("s->0 hits", "times the focus robot's specialization for its task fell to ~0"),
+    ("task changes", "top-task changes over all robots, and the robot with the most"),
+    ("switch-backs", "task changes undone within a few steps (the allocation flipping), all robots"),
+    ("taken over", "when another robot first holds the focus robot's initial task (never: nobody does)"),
+    ("collisions", "robot pairs closer than a robot diameter, counted per step"),
+    ("left arena", "robot-steps outside the arena"),
+    ("MIQP med ms", "median time of the task-allocation MIQP per step"),
+    ("x real time", "simulated time over the run's wall time"),
+)
+
+
+def _changes_cell(per_robot: dict) -> str:
+    """'62 (r3: 30)': the total over the robots and the robot with the most."""
+    if not per_robot:
+        return "0"
+    worst = max(per_robot, key=lambda rid: per_robot[rid])
+    total = sum(per_robot.values())
+    return f"{total} ({worst}: {per_robot[worst]})" if total else "0"
+
+
+def _seconds_or_never(value) -> str:
+    return "never" if value is None else f"{value:.1f} s"
+
+
+def summary_table(summaries: list, legend: bool = True) -> str:
+    """One row per run summary, then a line per column saying what it means (with `legend`): text to print."""
+    head = tuple(title for title, _ in SUMMARY_COLUMNS)
     rows = []
     for s in summaries:
-        below = s["energy_sum"]["stays_below_threshold_from_s"]
+        focus = s["focus_robot"]
         rows.append(
             (
                 s["mode"],
                 f"{s['energy_sum']['final']:.2e}",
-                "never" if below is None else f"{below:.1f} s",
-                f"{s['focus_robot']['min_own_task_specialization']:.3f}",
-                str(len(s["focus_robot"]["zero_hits_s"])),
-                str(len(s["focus_robot"]["task_changes"])),
+                _seconds_or_never(s["energy_sum"]["stays_below_threshold_from_s"]),
+                f"{focus['min_own_task_specialization']:.3f}",
+                str(len(focus["zero_hits_s"])),
+                _changes_cell(s["task_changes"]),
+                str(s["switch_backs"]["total"]),
+                _seconds_or_never(focus["initial_task_taken_over_at_s"]),
                 str(s["safety"]["collisions"]),
                 str(s["safety"]["out_of_arena"]),
                 f"{s['solver']['median_ms']:.2f}",
                 f"{s['realtime_factor']:.1f}",
             )
         )
-    return render(head, rows, left=1)
+    table = render(head, rows, left=1)
+    if not legend:
+        return table
+    focus_ids = sorted({s["focus_robot"]["id"] for s in summaries})
+    width = max(len(title) for title, _ in SUMMARY_COLUMNS)
+    lines = [f"  {title:<{width}}  {meaning}" for title, meaning in SUMMARY_COLUMNS]
+    return "\n".join([table, f"columns (focus robot: {', '.join(focus_ids)}):", *lines])
 
 
 def write_outputs(result, out_dir: Path, wall: float, full: bool, record: str | None = None) -> dict:
