@@ -54,6 +54,11 @@ Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
   on the machine, not only ours), and the CPU-seconds per second of the
   allocator, the agents (sum), the router and this process.
 
+The floor: after each team's runs, the same number of bare zenoh processes with the team's traffic shape and
+no project code (floor.py); the team's event-schedule figures are also judged against it: at 16 robots latency
+p50 <= floor p50 + 2 ms and p99 <= 1.2x floor p99 with the rate held, at 64 robots the slowest robot's command
+rate >= 0.9x the floor's and no command lost.
+
 Targets (printed as PASS/MISS, never a failure, for the event schedule's runs): "30 Hz held with p99 latency
 <= 5 ms at 16 robots", step compute p99 <= 3 ms at 16 robots, 30 Hz held with no
 lost command at 64 robots (--scenario team64); held = every robot's command rate >= 0.98 / dt and period
@@ -96,6 +101,7 @@ from mrta.bench.loop.analysis import (  # noqa: F401  (the benchmark's API)
     secure_targets,
     targets,
 )
+from mrta.bench.loop.floor import floor_targets, run_floor
 from mrta.bench.loop.runner import WARMUP, run_team
 from mrta.bench.loop.sampler import mem_available_mb
 
@@ -119,6 +125,7 @@ def run_bench(
     perturb=(),
     schedules=SCHEDULES,
     rt_priority: int | None = None,
+    floor: bool = True,
 ) -> dict:
     """Measure each team in turn, once per allocator schedule, print the tables and targets (those of the
     event schedule's runs); returns (and optionally writes) the figures.
@@ -127,7 +134,8 @@ def run_bench(
     its plain run (the last schedule's), and the two compared (figures["secure"], the ratios and their targets).
     perturb: cases of mrta.bench.loop.perturb (flood, stall) run again on the first team measured and
     compared with its unperturbed run (rate, period p99, lost commands; PASS/MISS). rt_priority: every run's
-    allocator and router at that real-time priority (SCHED_FIFO), the agents at normal priority.
+    allocator and router at that real-time priority (SCHED_FIFO), the agents at normal priority. floor: each
+    team's floor too (mrta.bench.loop.floor: bare zenoh processes with its traffic), right after its runs.
     """
     from mrta.config import resolve_path
 
@@ -175,6 +183,8 @@ def run_bench(
                     rt_priority=rt_priority,
                 )
                 figures["teams"].append(plain)
+            if floor:
+                figures.setdefault("floors", {})[plain["scenario"]] = _floor_of(f, duration, warmup, say)
             if secure:  # the event schedule's run (the last) against the same secured
                 say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
                 pairs.append(
@@ -220,6 +230,8 @@ def run_bench(
     event = [r for r in results if r["schedule"] == "event"]
     say("targets: the event schedule's runs (the free schedule's are the reference, same team, same run)")
     figures["targets"] = targets(event) + scale_targets(event)
+    for team in event if floor else ():
+        figures["targets"] += floor_targets(team, figures.get("floors", {}).get(team["scenario"], {}))
     if pairs:
         say("")
         say("plain against secured, the same team in the same run (ratio = secured / plain):")
@@ -263,6 +275,23 @@ def run_bench(
         Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
         say(f"figures in {json_path}")
     return figures
+
+
+def _floor_of(scenario_file: str, duration: float, warmup: float, say) -> dict:
+    """The floor for one team (its robot ids and dt), printed as one line; {} if it could not be measured."""
+    from mrta.config import load_scenario
+
+    sc = load_scenario(scenario_file)
+    try:
+        f = run_floor(sc.robot_ids, sc.dt, duration, warmup, log=say)
+    except RuntimeError as exc:
+        say(f"  floor of {sc.name}: not measured: {exc}")
+        return {}
+    say(
+        f"  floor of {sc.name}: latency p50 {f.get('latency_ms_p50', float('nan')):.1f} ms, p99 "
+        f"{f.get('latency_ms_p99', float('nan')):.1f} ms, slowest robot {f.get('rate_hz_per_robot_min', 0):.1f} Hz"
+    )
+    return f
 
 
 def main(args) -> int:
