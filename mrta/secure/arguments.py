@@ -6,7 +6,7 @@ from __future__ import annotations
 def _init(args) -> int:
     from mrta.config import ScenarioError, load_scenario
     from mrta.errors import UserError
-    from mrta.secure.layout import SecureError, init
+    from mrta.secure.layout import LOOPBACK_HOSTS, SecureError, init
     from mrta.wire import WireError
 
     try:
@@ -21,6 +21,8 @@ def _init(args) -> int:
     )
     print(f"router listens on {', '.join(m['listen'])}; the others connect to tls/{m['router_hosts'][0]}:{m['port']}")
     print(f"copy {args.dir}/<name>.json5 (secret, 0600) to the host that runs <name>; keep {args.dir}/ca.key offline")
+    if any(h not in LOOPBACK_HOSTS for h in m["router_hosts"]):
+        print(f"guard the router's port from connection churn: docs/deploy.md sec. 8 (iptables, port {m['port']})")
     return 0
 
 

@@ -30,6 +30,7 @@ from mrta.secure import pki
 from mrta.secure.acl import ROLES, access_control
 from mrta.validate import ID_RE
 from mrta.wire import Keys
+from mrta.wire.session import ROUTER_TRANSPORT, router_endpoint
 
 MANIFEST = "identities.json"
 DEFAULT_PORT = 7447
@@ -101,8 +102,9 @@ def router_config(manifest: dict, router: pki.Issued, trust: bytes) -> dict:
     acting = {n: r for n, r in manifest["identities"].items() if n not in manifest["revoked"]}
     return {
         "mode": "router",
-        "listen": {"endpoints": manifest["listen"]},
+        "listen": {"endpoints": [router_endpoint(e) for e in manifest["listen"]]},
         "transport": {
+            "unicast": {"accept_timeout": ROUTER_TRANSPORT["transport/unicast/accept_timeout"]},
             "link": {
                 "protocols": ["tls"],  # no plaintext link, whatever endpoint is added
                 "tls": {
@@ -113,7 +115,7 @@ def router_config(manifest: dict, router: pki.Issued, trust: bytes) -> dict:
                     ),
                     "enable_mtls": True,
                 },
-            }
+            },
         },
         "access_control": access_control(keys, acting),
     }

@@ -139,6 +139,24 @@ TRANSPORT = {
 }
 
 
+# A router's TLS listener. zenoh's accept loop sleeps 100 ms after every failed TLS handshake (zenoh issue
+# 2685, open), so anyone reaching the port with ~10 connect-and-close a second holds back every new session:
+# no setting lifts that (docs/deploy.md sec. 8 gives the per-source rate limit that does, mrta.secure.firewall).
+# What the settings do bound: a connection that never completes its TLS handshake is dropped after 3 s, not
+# 10 (tls_handshake_timeout_ms, an endpoint option), and a TLS link of an identity that then never opens its
+# zenoh session holds one of the `accept_pending` places for 5 s, not 10 (accept_timeout).
+TLS_HANDSHAKE_TIMEOUT_MS = 3000
+ROUTER_TRANSPORT = {"transport/unicast/accept_timeout": 5000}  # ms
+
+
+def router_endpoint(endpoint: str) -> str:
+    """A listen endpoint with the router's TLS handshake timeout, unless it names one itself."""
+    if not endpoint.startswith("tls/") or "tls_handshake_timeout_ms=" in endpoint:
+        return endpoint
+    sep = ";" if "#" in endpoint else "#"
+    return f"{endpoint}{sep}tls_handshake_timeout_ms={TLS_HANDSHAKE_TIMEOUT_MS}"
+
+
 def _at_least(required: dict) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, dict) and all(isinstance(v.get(k), int) and v[k] >= n for k, n in required.items())
 
@@ -215,6 +233,11 @@ def zenoh_config(
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     elif (default_listen := list(default_listen)) and not _file_sets(conf, "listen/endpoints"):
         conf.insert_json5("listen/endpoints", json.dumps(default_listen))
+    if mode == "router":
+        conf.insert_json5("listen/endpoints", json.dumps([router_endpoint(e) for e in listen_endpoints(conf)]))
+        for key, value in ROUTER_TRANSPORT.items():
+            if not (config_file and _file_sets(conf, key)):
+                conf.insert_json5(key, json.dumps(value))
     for key, (value, satisfies) in required_settings(multicast, gossip).items():
         if config_file and _file_sets(conf, key) and not satisfies(_get(conf, key)):
             raise ConfigError(

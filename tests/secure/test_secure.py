@@ -27,7 +27,7 @@ from mrta.secure import pki
 from mrta.secure.acl import access_control, grants
 from mrta.secure.layout import SecureError, init, load_manifest, revoke
 from mrta.wire import Command, Keys, RobotState, encode
-from mrta.wire.session import zenoh_config
+from mrta.wire.session import router_endpoint, zenoh_config
 
 from .conftest import identity_session, tls_endpoint, tls_router
 
@@ -79,7 +79,7 @@ def test_init_writes_a_ca_and_one_identity_per_process_with_secret_files_0600(te
     assert stat.S_IMODE((team / "ca.key").stat().st_mode) == 0o600
     assert stat.S_IMODE(team.stat().st_mode) == 0o700
     assert _json5(team / "r1.json5")["connect"]["endpoints"] == ["tls/127.0.0.1:7447"]
-    assert _json5(team / "router.json5")["listen"]["endpoints"] == ["tls/127.0.0.1:7447"]
+    assert _json5(team / "router.json5")["listen"]["endpoints"] == [router_endpoint("tls/127.0.0.1:7447")]
     # remote router hosts: in the router's certificate, the first one dialled, all interfaces listened on
     d = tmp_path / "lan"
     init(d, load_scenario("exp1"), router_hosts=["10.0.0.1", "alloc-host"], extras=["standby=allocator"])
@@ -88,7 +88,7 @@ def test_init_writes_a_ca_and_one_identity_per_process_with_secret_files_0600(te
     assert {"localhost", "alloc-host"} <= set(san.get_values_for_type(x509.DNSName))
     assert {"127.0.0.1", "10.0.0.1"} <= {str(a) for a in san.get_values_for_type(x509.IPAddress)}
     assert _json5(d / "r3.json5")["connect"]["endpoints"] == ["tls/10.0.0.1:7447"]
-    assert _json5(d / "router.json5")["listen"]["endpoints"] == ["tls/0.0.0.0:7447"]
+    assert _json5(d / "router.json5")["listen"]["endpoints"] == [router_endpoint("tls/0.0.0.0:7447")]
     assert load_manifest(d)["identities"]["standby"] == "allocator"
 
 

@@ -5,12 +5,17 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from mrta.run.trace import load_trace
+
+NETNS_ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")  # the netns children
+NETNS_CLI = [sys.executable, "-m", "mrta.cli"]
 
 
 @pytest.fixture
@@ -113,3 +118,82 @@ def paper_runs(tmp_path_factory):
             result[exp, mode] = (load_trace(d / "trace.csv"), json.loads((d / "summary.json").read_text()), d)
         result[exp, "dir"] = out / exp
     return result
+
+
+# --- hosts in network namespaces (root only) ------------------------------------------------------------
+
+
+def netns_run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
+    r = subprocess.run(list(cmd), capture_output=True, text=True, timeout=20)
+    if check and r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)}: {r.stderr.strip()}")
+    return r
+
+
+class Hosts:
+    """Three namespaces h1..h3 with one veth each on a bridge in the root namespace (which gets .254, so
+    this test can watch). Names and the /24 derive from the pid: parallel runs do not collide."""
+
+    def __init__(self):
+        tag = os.getpid() % 100000
+        self.ns = [f"mrtaf{tag}h{i}" for i in (1, 2, 3)]
+        self.veth = [f"mf{tag}v{i}" for i in (1, 2, 3)]
+        self.bridge = f"mf{tag}br"
+        self.net = f"10.{200 + tag % 50}.{tag % 250}"
+        self.ip = [f"{self.net}.{i}" for i in (1, 2, 3)]
+        self.made: list = []
+
+    run = staticmethod(netns_run)
+
+    def up(self) -> None:
+        netns_run("ip", "link", "add", self.bridge, "type", "bridge")
+        self.made.append(("link", self.bridge))
+        netns_run("ip", "addr", "add", f"{self.net}.254/24", "dev", self.bridge)
+        netns_run("ip", "link", "set", self.bridge, "up")
+        for ns, veth, ip in zip(self.ns, self.veth, self.ip):
+            netns_run("ip", "netns", "add", ns)
+            self.made.append(("netns", ns))
+            netns_run("ip", "link", "add", veth, "type", "veth", "peer", "name", "eth0", "netns", ns)
+            netns_run("ip", "link", "set", veth, "master", self.bridge, "up")
+            netns_run("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", "eth0")
+            netns_run("ip", "-n", ns, "link", "set", "eth0", "up")
+            netns_run("ip", "-n", ns, "link", "set", "lo", "up")
+
+    def down(self) -> None:
+        for kind, name in reversed(self.made):  # deleting a namespace deletes its veth pair
+            netns_run("ip", kind, "del", name, check=False)
+        self.made.clear()
+
+    def link(self, host: int, state: str) -> None:
+        netns_run("ip", "link", "set", self.veth[host], state)
+
+    def popen(self, host: int, args: list, log: Path) -> subprocess.Popen:
+        """`mrta <args>` on host `host`; its stdout in log + ".out", its stderr in log + ".err" (files: a full
+        pipe would block it)."""
+        with open(f"{log}.out", "w") as out, open(f"{log}.err", "w") as err:
+            return subprocess.Popen(
+                ["ip", "netns", "exec", self.ns[host]] + NETNS_CLI + args,
+                stdout=out,
+                stderr=err,
+                text=True,
+                env=NETNS_ENV,
+                stdin=subprocess.DEVNULL,
+            )
+
+
+@pytest.fixture
+def hosts():
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2 (`ip`)")
+    h = Hosts()
+    probe = netns_run("ip", "netns", "add", h.ns[0], check=False)
+    if probe.returncode != 0:
+        print(f"\nskipped: `ip netns add` failed: {probe.stderr.strip()}")
+        pytest.skip(f"`ip netns add` failed: {probe.stderr.strip()}")
+    netns_run("ip", "netns", "del", h.ns[0], check=False)
+    try:
+        h.up()
+        yield h
+    finally:
+        h.down()
+    assert not any(ns in netns_run("ip", "netns", "list").stdout for ns in h.ns)

@@ -20,9 +20,7 @@ against the design's bounds: the agents' watchdog (3 dt), the allocator's state 
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -34,7 +32,6 @@ from mrta.launch.fault_report import fault_figures, merge_stats
 from mrta.launch.faults import Watch
 from mrta.wire import VERSION
 
-ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")  # the netns children
 CLI = [sys.executable, "-m", "mrta.cli"]
 DT = 0.033  # exp1's period
 WATCHDOG = 3 * DT  # the agents' default
@@ -88,88 +85,14 @@ def test_router_kill9_and_restart_on_its_port_the_team_resumes(launch_faults):
     _assert_no_stale_applied(row)
 
 
-# --- three hosts in network namespaces -----------------------------------------------------------------
+# --- three hosts in network namespaces (the `hosts` fixture: tests/system/conftest.py) ------------------
 
 
-def _run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
-    r = subprocess.run(list(cmd), capture_output=True, text=True, timeout=20)
-    if check and r.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)}: {r.stderr.strip()}")
-    return r
-
-
-class Hosts:
-    """Three namespaces h1..h3 with one veth each on a bridge in the root namespace (which gets .254, so
-    this test can watch). Names and the /24 derive from the pid: parallel runs do not collide."""
-
-    def __init__(self):
-        tag = os.getpid() % 100000
-        self.ns = [f"mrtaf{tag}h{i}" for i in (1, 2, 3)]
-        self.veth = [f"mf{tag}v{i}" for i in (1, 2, 3)]
-        self.bridge = f"mf{tag}br"
-        self.net = f"10.{200 + tag % 50}.{tag % 250}"
-        self.ip = [f"{self.net}.{i}" for i in (1, 2, 3)]
-        self.made: list = []
-
-    def up(self) -> None:
-        _run("ip", "link", "add", self.bridge, "type", "bridge")
-        self.made.append(("link", self.bridge))
-        _run("ip", "addr", "add", f"{self.net}.254/24", "dev", self.bridge)
-        _run("ip", "link", "set", self.bridge, "up")
-        for ns, veth, ip in zip(self.ns, self.veth, self.ip):
-            _run("ip", "netns", "add", ns)
-            self.made.append(("netns", ns))
-            _run("ip", "link", "add", veth, "type", "veth", "peer", "name", "eth0", "netns", ns)
-            _run("ip", "link", "set", veth, "master", self.bridge, "up")
-            _run("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", "eth0")
-            _run("ip", "-n", ns, "link", "set", "eth0", "up")
-            _run("ip", "-n", ns, "link", "set", "lo", "up")
-
-    def down(self) -> None:
-        for kind, name in reversed(self.made):  # deleting a namespace deletes its veth pair
-            _run("ip", kind, "del", name, check=False)
-        self.made.clear()
-
-    def link(self, host: int, state: str) -> None:
-        _run("ip", "link", "set", self.veth[host], state)
-
-    def popen(self, host: int, args: list, log: Path) -> subprocess.Popen:
-        """`mrta <args>` on host `host`; its stdout in log + ".out", its stderr in log + ".err" (files: a full
-        pipe would block it)."""
-        with open(f"{log}.out", "w") as out, open(f"{log}.err", "w") as err:
-            return subprocess.Popen(
-                ["ip", "netns", "exec", self.ns[host]] + CLI + args,
-                stdout=out,
-                stderr=err,
-                text=True,
-                env=ENV,
-                stdin=subprocess.DEVNULL,
-            )
-
-
-@pytest.fixture
-def hosts():
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        pytest.skip("network namespaces need root and iproute2 (`ip`)")
-    h = Hosts()
-    probe = _run("ip", "netns", "add", h.ns[0], check=False)
-    if probe.returncode != 0:
-        print(f"\nskipped: `ip netns add` failed: {probe.stderr.strip()}")
-        pytest.skip(f"`ip netns add` failed: {probe.stderr.strip()}")
-    _run("ip", "netns", "del", h.ns[0], check=False)
-    try:
-        h.up()
-        yield h
-    finally:
-        h.down()
-    assert not any(ns in _run("ip", "netns", "list").stdout for ns in h.ns)
-
-
-def _team(h: Hosts, tmp_path: Path, steps: int):
+def _team(h, tmp_path: Path, steps: int):
     """exp1 across the hosts: the launcher (router, allocator, r1, r2) on h1, r3 on h2, r4 on h3; the
     watch in the root namespace. Returns (launcher, {robot: agent}, watch)."""
     ep = f"tcp/{h.ip[0]}:7447"
-    insecure = ["--insecure"] if "--insecure" in _run(*CLI, "launch", "--help").stdout else []
+    insecure = ["--insecure"] if "--insecure" in h.run(*CLI, "launch", "--help").stdout else []
     launcher = h.popen(
         0,
         [
@@ -299,7 +222,7 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
     so r4 gets commands late and its watchdog may stop it meanwhile; the robots on the other hosts keep
     being allocated (K_STEPS allocations of them during the loss; the largest gap printed), r4 is in the
     allocations again after the loss (printed against a lease), and no late command is applied as fresh."""
-    probe = _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-L", check=False)
+    probe = hosts.run("ip", "netns", "exec", hosts.ns[2], "iptables", "-L", check=False)
     if shutil.which("iptables") is None or probe.returncode != 0:
         print(f"\nskipped: iptables unusable here: {probe.stderr.strip()}")
         pytest.skip("iptables unusable (apt-get install -y iptables)")
@@ -311,10 +234,10 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
     ]
     at = time.monotonic()
     for rule in rules:
-        _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-A", *rule)
+        hosts.run("ip", "netns", "exec", hosts.ns[2], "iptables", "-A", *rule)
     time.sleep(4.0)
     for rule in rules:
-        _run("ip", "netns", "exec", hosts.ns[2], "iptables", "-D", *rule)
+        hosts.run("ip", "netns", "exec", hosts.ns[2], "iptables", "-D", *rule)
     end = time.monotonic()
     stats = _finish(launcher, agents, watch, tmp_path)
     row = fault_figures(
