@@ -1,7 +1,7 @@
 """Reference solver by enumeration: every alpha, each fixed-alpha QP solved on its own.
 
 Deliberately independent of the fast search: the fixed-alpha QP is the whole
-team's QP written straight from DESIGN.md sec. 1 (all N robots in one PIQP
+team's QP written straight from docs/method.md sec. 4 (all N robots in one PIQP
 problem, every big-M prioritisation row included, nothing eliminated), plus the
 switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. Used by
 the tests and the benchmark as ground truth; exponential in N.

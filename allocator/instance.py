@@ -1,4 +1,4 @@
-"""The MIQP instance JSON of DESIGN.md sec. 3: parsing with field-naming errors, and the solution JSON.
+"""The MIQP instance JSON of docs/method.md sec. 10: parsing with field-naming errors, and the solution JSON.
 
 Extensions of the contract (both optional, absent = the MIQP as it was):
 "switch_cost": number >= 0, charged per robot whose top task differs from its
@@ -34,7 +34,7 @@ def _field(obj: dict, key: str, where: str):
 
 
 def parse_instance(data: dict) -> tuple[Problem, list | None]:
-    """An instance in the JSON contract (DESIGN.md sec. 3), validated.
+    """An instance in the JSON contract (docs/method.md sec. 10), validated.
 
     Parameters
     ----------
@@ -118,7 +118,7 @@ def _seed_row(row, where: str, M: int) -> int:
 
 
 def solution_json(sol: Solution, n_tasks: int) -> dict:
-    """The solution contract of DESIGN.md sec. 3, plus bound, gap and search statistics."""
+    """The solution contract of docs/method.md sec. 10, plus bound, gap and search statistics."""
     out = {
         "status": sol.status,
         "objective": None if not math.isfinite(sol.objective) else sol.objective,
@@ -144,7 +144,7 @@ def solve_instance(data: dict) -> dict:
     Parameters
     ----------
     data : dict
-        An instance in the JSON contract (DESIGN.md sec. 3).
+        An instance in the JSON contract (docs/method.md sec. 10).
 
     Returns
     -------

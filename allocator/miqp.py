@@ -1,4 +1,4 @@
-"""Exact solver for the task-allocation MIQP (DESIGN.md sec. 1; the paper's eq. (4)).
+"""Exact solver for the task-allocation MIQP (docs/method.md sec. 4 and 8; the paper's eq. (4)).
 
 The search is a branch-and-bound over alpha that exploits the MIQP's structure:
 

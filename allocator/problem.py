@@ -1,6 +1,6 @@
 """The task-allocation MIQP's data: one home for its inputs and outputs.
 
-Notation follows DESIGN.md sec. 1: N robots, M tasks; for robot i and task m
+Notation follows docs/method.md sec. 1 and 4: N robots, M tasks; for robot i and task m
 the CBF row is  Lg[i, m] . u_i + delta[i, m] >= r[i, m].
 """
 
@@ -13,7 +13,7 @@ from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios wit
 
 @dataclass(frozen=True)
 class Params:
-    """Team-level MIQP constants (reference-code ranges in DESIGN.md sec. 1); the defaults are the scenarios'.
+    """Team-level MIQP constants (docs/method.md sec. 1); the defaults are the scenarios'.
 
     C weighs the task-distribution term, l the specialization-weighted slack
     term; kappa > 1 is the prioritisation ratio and delta_max > 0 the slack cap
@@ -27,7 +27,7 @@ class Params:
     delta_max: float = 10.0  # slack cap and big-M constant, > 0 (top-task slack <= delta_max/kappa)
     # Objective units charged for every robot whose top task differs from its
     # previous one (issue 11): damps flips between nearly tied allocations.
-    # 0 leaves the MIQP of DESIGN.md sec. 1 exactly as it was.
+    # 0 leaves the MIQP of docs/method.md sec. 4 exactly as it was.
     switch_cost: float = 0.0
 
 

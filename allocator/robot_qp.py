@@ -1,6 +1,6 @@
 """One robot's QP for a fixed top-priority task, solved by PIQP.
 
-For a fixed alpha the MIQP separates per robot (DESIGN.md sec. 1). With robot
+For a fixed alpha the MIQP separates per robot (docs/method.md sec. 4). With robot
 i's top task m, its QP in z = [u (2), delta (M)] is
 
     minimise   ||u||^2 + l * sum_n s_n delta_n^2

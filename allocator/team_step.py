@@ -46,7 +46,7 @@ class StepOutput:
 def trace_rows(
     k: int, t: float, ids: Sequence[str], models, states, decision: Decision, u_safe: np.ndarray, tasks: TaskSet
 ) -> list:
-    """The trace rows of one step (DESIGN.md sec. 3, mrta/run/trace.py); energy is V of the held task at t."""
+    """The trace rows of one step (docs/method.md sec. 10, mrta/run/trace.py); energy is V of the held task at t."""
     # Python floats once per array (tolist gives the same values float() does).
     s_keys = [f"s_{tid}" for tid in tasks.ids]
     u_l, w_l = np.asarray(u_safe).tolist(), np.asarray(decision.w).tolist()

@@ -1,4 +1,4 @@
-"""The learned disturbance D_i(x) of one robot (paper sec. IV-A, DESIGN.md sec. 1).
+"""The learned disturbance D_i(x) of one robot (paper sec. IV-A, docs/method.md sec. 5).
 
 One Gaussian process per state dimension d, trained on y_d = [xdot - f(x) - g(x) u]_d.
 The disturbance estimate is the box mu_d(x) +- k_c sigma_d(x); Psi(x) is its 2^n corner

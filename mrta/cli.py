@@ -1,4 +1,4 @@
-"""`mrta`: the command line (DESIGN.md sec. 3). Each subcommand is a thin shell.
+"""`mrta`: the command line (README.md, Commands). Each subcommand is a thin shell.
 
 Errors the user can fix (bad files, bad arguments) are reported in one line
 on stderr with exit status 2, never a traceback.
@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("solve", help="solve one MIQP instance (JSON) and print the solution JSON")
-    p.add_argument("instance", help="instance JSON file (DESIGN.md sec. 3)")
+    p.add_argument("instance", help="instance JSON file (docs/method.md sec. 10)")
     p.add_argument("--compact", action="store_true", help="print the solution on one line")
     p.set_defaults(func=_cmd_solve)
 

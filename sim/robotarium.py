@@ -1,4 +1,4 @@
-"""The Robotarium's constants (DESIGN.md sec. 1): the one home of every number the testbed fixes.
+"""The Robotarium's constants (docs/method.md sec. 2): the one home of every number the testbed fixes.
 
 Everything that needs the arena, the control period, a robot's size or speed
 limits, or the collision certificate's defaults imports them from here (the

@@ -16,8 +16,11 @@ def section(title: str) -> str:
     return README[start : end if end > 0 else len(README)]
 
 
-def test_the_readme_starts_with_the_two_commands():
-    assert README.startswith("```\nmake demo\nmake test\n```\n")
+def test_the_readme_opens_with_a_title_two_sentences_and_the_two_commands():
+    title, intro, block = README.split("\n\n", 3)[:3]
+    assert re.fullmatch(r"# \S.*", title), f"the README's first line is not a title: {title!r}"
+    assert len(re.findall(r"\.(?=\s|$)", intro)) == 2, f"the opening paragraph is not two sentences: {intro!r}"
+    assert block == "```\nmake demo\nmake test\n```"
 
 
 def test_the_layout_table_names_every_package_in_its_layer():

@@ -1,7 +1,7 @@
 """What every task kind provides (the `Task` protocol), and the distance energy the point tasks share.
 
 A task is an energy V(p, t) >= 0 on a robot's output point p (and time); its
-CBF is h = -V (DESIGN.md sec. 1, "tasks as CBFs"). The rows the MIQP needs are
+CBF is h = -V (docs/method.md sec. 3). The rows the MIQP needs are
 built generically from h, grad_p h and dh/dt (allocator/rows.py), the gradient
 with respect to the full state by the chain rule through the robot kind's
 output Jacobian: grad_x h = grad_p h dp/dx. So a task kind declares only

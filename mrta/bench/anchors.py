@@ -1,6 +1,6 @@
 """Commercial / academic MIQP solvers on the same model, for the solver benchmark.
 
-Each anchor builds the MIQP of DESIGN.md sec. 1 literally (no decomposition,
+Each anchor builds the MIQP of docs/method.md sec. 4 literally (no decomposition,
 nothing eliminated):
 
     variables   u_i in R^2 (box -u_max_i..u_max_i), delta_im in [0, delta_max],

@@ -115,7 +115,7 @@ def _new_figure(w: float, h: float):
 
 BASELINE_CAPTION = (
     "baseline: once every specialization is 0 the slacks cost nothing, so u = 0 and robots on a slope "
-    "drift downhill: the baseline law's own behaviour (DESIGN.md sec. 1), not a fault"
+    "drift downhill: the baseline law's own behaviour (docs/method.md sec. 9), not a fault"
 )
 
 

@@ -1,4 +1,4 @@
-"""trace.csv (DESIGN.md sec. 3): one row per control step and robot; writing and reading it back.
+"""trace.csv (docs/method.md sec. 10): one row per control step and robot; writing and reading it back.
 
 Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy, solver, s_<task id>...
 - x, y, theta: the body's state (theta: its kind's heading, 0 for a kind without one such as the

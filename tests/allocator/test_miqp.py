@@ -27,7 +27,7 @@ def objective_of(problem, top, u, delta):
 
 
 def assert_feasible(problem, sol, tol=REL):
-    """Every constraint of DESIGN.md sec. 1, checked on the returned (alpha, u, delta)."""
+    """Every constraint of docs/method.md sec. 4, checked on the returned (alpha, u, delta)."""
     p = problem.params
     N, M = problem.n_robots, problem.n_tasks
     alpha = sol.alpha(M)
