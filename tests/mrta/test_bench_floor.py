@@ -11,16 +11,16 @@ def test_floor_figures_pair_each_command_with_its_state():
     dt = 0.1
     robots = {
         "a": {"puts": [(k, k * dt) for k in range(10)], "rx": [(k, k * dt + 0.002) for k in range(10)]},
-        # b's state of period 7 came late: period 8's step answered its state 6 again
+        # b's state of period 7 came late: that period's step answered its state 6 again
         "b": {
             "puts": [(k, k * dt) for k in range(10)],
-            "rx": [(k if k != 7 else 6, k * dt + 0.004) for k in range(10)],
+            "rx": [(k if k != 7 else 6, k * dt + 0.002) for k in range(10)],
         },
     }
     f = analyse_floor(robots, dt, warmup_steps=2, steps=10)
     assert f["unanswered"] == 1  # b's period 7
-    assert f["latency_ms_p99"] > 50.0  # the state answered a period late (104 ms) shows in the tail
-    assert f["latency_ms_p50"] == pytest.approx(2.0)  # 8 answers 2 ms late, 7 answers 4 ms or later
+    assert f["latency_ms_p99"] > 50.0  # the state answered a period late (102 ms) shows in the tail
+    assert f["latency_ms_p50"] == pytest.approx(2.0)  # every other answer 2 ms after its state
     assert f["rate_hz_per_robot_min"] == pytest.approx(8 / 0.8)
 
 
