@@ -4,20 +4,34 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test test-fast test-ros2 lint bench setup clean
+.PHONY: demo test test-fast test-ros2 lint bench setup setup-dev setup-ros2 clean
 
+# What the demo needs: mrta and its dependencies, nothing else.
 $(BIN)/mrta: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,dev]'
-	# ROS 2 robots (agents/ros2.py): ~260 MB of wheels; without them the ROS 2 tests skip, saying why
-	$(BIN)/python -m pip install -q -e '.[ros2]' || echo "the ros2 extra did not install: ROS 2 tests will be skipped"
+	$(BIN)/python -m pip install -q -e .
 	$(BIN)/rerun analytics disable >/dev/null 2>&1 || true
 	# the compiled kernels (numba), compiled once here: every run, test and node then loads them (mrta/run/kernels.py)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m mrta.run.kernels
 	touch $(BIN)/mrta
 
 setup: $(BIN)/mrta
+
+# The test and lint tools (the test and dev extras).
+$(VENV)/.dev: $(BIN)/mrta
+	$(BIN)/python -m pip install -q -e '.[test,dev]'
+	touch $@
+
+setup-dev: $(VENV)/.dev
+
+# ROS 2 robots (agents/ros2.py): ~260 MB of wheels, for `mrta agent --body ros2` and the ROS 2 tests, which
+# `make test` (CI) runs; without them those tests skip, saying why.
+$(VENV)/.ros2: $(BIN)/mrta
+	$(BIN)/python -m pip install -q -e '.[ros2]' || echo "the ros2 extra did not install: ROS 2 tests will be skipped"
+	touch $@
+
+setup-ros2: $(VENV)/.ros2
 
 # The main job: both paper experiments, robust and baseline, with plots and Rerun recordings.
 demo: setup
@@ -33,20 +47,20 @@ XDIST := -n 2 --dist loadgroup --no-loadscope-reorder
 # 10 min on 2 quiet cores). Measured on 2 cores shared with four other jobs (load average 9-15): 708 passed in
 # 1096 s of pytest, 703 s CPU; serially the system tests alone had taken 1421 s (load ~10), 772 s the whole
 # suite on a quiet CI machine (901 s with the setup).
-test: setup lint
+test: setup-dev setup-ros2 lint
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) --durations=25
 
 # Lint and format check (ruff); pre-commit runs the same hooks (.pre-commit-config.yaml).
-lint: setup
+lint: setup-dev
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
 # The fast part alone, for development.
-test-fast: setup
+test-fast: setup-dev
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) -m "not system"
 
 # The ROS 2 tests alone (a TurtleBot-like rclpy robot as a team member); part of `make test` too.
-test-ros2: setup
+test-ros2: setup-dev setup-ros2
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q tests/ros2
 
 bench: setup

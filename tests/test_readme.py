@@ -38,3 +38,23 @@ def test_the_library_section_shows_the_example_file_verbatim():
     blocks = re.findall(r"```python\n(.*?)```", section("Use it as a library"), re.S)
     assert blocks, "no python block in the README's library section"
     assert blocks[0] == (ROOT / "examples" / "library_loop.py").read_text(encoding="utf-8")
+
+
+def _make_plan(target: str) -> str:
+    """The commands `make TARGET` would run from scratch (-B: as on a fresh clone; -n: none is run)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None:
+        import pytest
+
+        pytest.skip("no make on this machine")
+    out = subprocess.run(["make", "-n", "-B", "-C", str(ROOT), target], capture_output=True, text=True, check=True)
+    return out.stdout
+
+
+def test_make_demo_installs_only_what_the_demo_needs_and_make_test_the_ros2_extra():
+    demo = _make_plan("demo")
+    assert "pip install -q -e ." in demo
+    assert not re.search(r"\.\[[^\]]*(ros2|test|dev)", demo), "make demo installs an extra it does not use"
+    assert ".[ros2]" in _make_plan("test"), "CI runs `make test`: it must install the ros2 extra for the ROS 2 tests"
