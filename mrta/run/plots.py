@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mrta.run.summary import SWITCH_BACK_STEPS
 from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
 from mrta.sim.kinds import ROBOT_KINDS
 
@@ -51,6 +52,9 @@ REGION_COLOR = "#8c564b"
 # Run styles: fixed for the two modes, so every figure draws "robust" the same way.
 RUN_STYLES = {"robust": dict(color="#111111", linestyle="-"), "baseline": dict(color="#c51b7d", linestyle="-")}
 RUN_PALETTE = ["#111111", "#c51b7d", "#4d9221", "#2166ac", "#e08214"]
+# a new-task mark only where the robot then held the task this many steps (a switch-back's flip draws none)
+MARK_HELD_STEPS = SWITCH_BACK_STEPS
+MAX_STRIPS = 6  # task strips per run under the specialization plot
 GOAL_RADIUS = 0.07  # m, the disc drawn at a task's goal (plots and the Rerun view)
 
 
@@ -204,7 +208,7 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
         ax.text(
             (x0 + x1) / 2,
             y1 - 0.03,
-            f"{g.id}\na = {g.a:g} m/s",
+            f"{g.id.replace('_', ' ')}\na = {g.a:g} m/s",
             ha="center",
             va="top",
             fontsize=8,
@@ -259,14 +263,22 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
             segs.append(np.column_stack([px[a:stop], py[a:stop]]))
             seg_colors.append(colors.get(tid, NO_TASK_COLOR))
             seg_styles.append(ls)
-            if a > 0:  # a reallocation: the robot got a new task here
+            if a > 0 and b - a >= MARK_HELD_STEPS:  # a reallocation that held: the robot got a new task here
                 new_task.append((px[a], py[a]))
                 new_colors.append(colors.get(tid, NO_TASK_COLOR))
         starts.append((px[0], py[0]))
         ends.append((px[-1], py[-1]))
         end_colors.append(colors.get(held[-1], NO_TASK_COLOR))
+        east = px[0] > (arena.x_min + arena.x_max) / 2  # the name on the side away from the nearer wall
         ax.annotate(
-            rid, (px[0], py[0]), xytext=(6, 6), textcoords="offset points", fontsize=9, fontweight="bold", zorder=9
+            rid,
+            (px[0], py[0]),
+            xytext=(-6 if east else 6, 6),
+            textcoords="offset points",
+            ha="right" if east else "left",
+            fontsize=9,
+            fontweight="bold",
+            zorder=9,
         )
     if segs:
         ax.add_collection(
@@ -384,17 +396,9 @@ def draw_energy(ax, runs: dict, threshold=None, log=True) -> None:
         ax.yaxis.set_major_formatter(FuncFormatter(_pow10))
         ax.yaxis.set_minor_locator(NullLocator())
         ax.set_ylim(bottom=floor * 0.3)
-        ax.axhline(floor, color="#999999", linestyle=":", linewidth=1.0)
-        ax.annotate(
-            f"floor {floor:.1g}: smaller values drawn here",
-            (0.99, floor),
-            xycoords=("axes fraction", "data"),
-            xytext=(0, 3),
-            textcoords="offset points",
-            ha="right",
-            va="bottom",
-            fontsize=7,
-            color="#777777",
+        # said in the legend, not on the plot, where the curves resting on it would cross the words
+        ax.axhline(
+            floor, color="#999999", linestyle=":", linewidth=1.0, label=f"floor {floor:.1g} (smaller: drawn on it)"
         )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("Σᵢ Vᵢ²  [m⁴],  Vᵢ = ‖pᵢ − goalᵢ‖²")
@@ -415,8 +419,50 @@ def plot_energy(runs: dict, path, title=None, threshold=None, log=True) -> Path:
 # ---- specialization --------------------------------------------------------------------------
 
 
+def _task_strip(sax, t, held, colors: dict, label: str) -> None:
+    """The task `held` over time `t` as coloured spans on a thin axis, named `label` on its left."""
+    span = (t[-1] - t[0]) if len(t) > 1 else 1.0
+    for a, b, tid in held_intervals(held):
+        t0 = t[a]
+        t1 = t[b] if b < len(t) else t[-1] + (t[-1] - t[-2] if len(t) > 1 else 1.0)
+        sax.axvspan(t0, t1, color=colors.get(tid, NO_TASK_COLOR), alpha=0.8, linewidth=0)
+        if (t1 - t0) > 0.025 * span:
+            sax.text(
+                (t0 + t1) / 2,
+                0.5,
+                tid or "none",
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="white",
+                fontweight="bold",
+            )
+    sax.set_yticks([0.5])
+    sax.set_yticklabels([label], fontsize=8)
+    sax.set_ylim(0, 1)
+    sax.tick_params(axis="y", length=0)
+    for spine in ("top", "right", "left"):
+        sax.spines[spine].set_visible(False)
+
+
+def strip_rows(runs: dict, robot: str) -> list:
+    """(run label, robot id) of every task strip, per run: the focus robot, then (MAX_STRIPS - 1 at most) the
+    other robots that ever held a task the focus robot held: where a take-over of its task can be seen."""
+    rows = []
+    for label, d in runs.items():
+        mine = set(robot_series(d, robot)["task"].tolist()) - {""}
+        others = [
+            r
+            for r in dict.fromkeys(d["robot"].tolist())
+            if r != robot and mine & set(robot_series(d, r)["task"].tolist())
+        ]
+        rows += [(label, r) for r in [robot, *others[: MAX_STRIPS - 1]]]
+    return rows
+
+
 def draw_specialization(ax, strip_axes, runs: dict, robot: str, task_ids=None) -> None:
-    """The robot's s for its held task per run on `ax`; one task strip per run on `strip_axes`."""
+    """The robot's s for its held task per run on `ax`; a task strip per robot and run on `strip_axes`
+    (strip_rows' order), so a take-over of the focus robot's task shows as the colour moving to another strip."""
     all_tids = list(task_ids or [])
     for d in runs.values():
         all_tids += [t for t in d.get("_tasks", []) if t not in all_tids]
@@ -425,37 +471,15 @@ def draw_specialization(ax, strip_axes, runs: dict, robot: str, task_ids=None) -
     for k, (label, d) in enumerate(runs.items()):
         style = run_style(label, k)
         t, s = own_task_specialization(d, robot)
-        held = robot_series(d, robot)["task"]
         if len(t):
             t_max = max(t_max, float(t[-1]))
         ax.plot(t, s, linewidth=1.8, label=label, **style)
-        iv = held_intervals(held)
-        changes = [a for a, _, _ in iv[1:]]
-        for c in changes:  # a reallocation: a dotted vertical line in the run's colour
-            ax.axvline(t[c], color=style["color"], linestyle=":", linewidth=1.2, alpha=0.6, zorder=1)
-        sax = strip_axes[k]
-        span = (t[-1] - t[0]) if len(t) > 1 else 1.0
-        for a, b, tid in iv:
-            t0 = t[a]
-            t1 = t[b] if b < len(t) else t[-1] + (t[-1] - t[-2] if len(t) > 1 else 1.0)
-            sax.axvspan(t0, t1, color=colors.get(tid, NO_TASK_COLOR), alpha=0.8, linewidth=0)
-            if (t1 - t0) > 0.025 * span:
-                sax.text(
-                    (t0 + t1) / 2,
-                    0.5,
-                    tid if tid else "none",
-                    ha="center",
-                    va="center",
-                    fontsize=8,
-                    color="white",
-                    fontweight="bold",
-                )
-        sax.set_yticks([0.5])
-        sax.set_yticklabels([label], fontsize=8)
-        sax.set_ylim(0, 1)
-        sax.tick_params(axis="y", length=0)
-        for spine in ("top", "right", "left"):
-            sax.spines[spine].set_visible(False)
+        for a, _, _ in held_intervals(robot_series(d, robot)["task"])[1:]:  # reallocations: dotted lines
+            ax.axvline(t[a], color=style["color"], linestyle=":", linewidth=1.2, alpha=0.6, zorder=1)
+    several = len(runs) > 1
+    for sax, (label, rid) in zip(strip_axes, strip_rows(runs, robot)):
+        rs = robot_series(runs[label], rid)
+        _task_strip(sax, rs["t"], rs["task"], colors, f"{label}: {rid}" if several else rid)
     ax.set_ylim(-0.03, 1.05)
     ax.set_xlim(0, t_max if t_max > 0 else 1)
     ax.set_ylabel(f"s of {robot} for its task")
@@ -463,14 +487,14 @@ def draw_specialization(ax, strip_axes, runs: dict, robot: str, task_ids=None) -
     ax.legend(fontsize=9, loc="lower left")
     for sax in strip_axes[:-1]:
         sax.tick_params(labelbottom=False)
-    strip_axes[-1].set_xlabel("t [s]   (strips: task held; dotted lines: reallocations)")
+    strip_axes[-1].set_xlabel("t [s]   (strips: task held by each robot; dotted lines: reallocations)")
 
 
 def plot_specialization(runs: dict, robot: str, path, title=None, task_ids=None) -> Path:
     """The robot's specialization for the task it holds vs time, one line per run, task strips below."""
-    n = len(runs)
-    fig = _new_figure(7.0, 3.6 + 0.35 * n)
-    gs = fig.add_gridspec(1 + n, 1, height_ratios=[6] + [0.7] * n, hspace=0.05)
+    n = len(strip_rows(runs, robot))
+    fig = _new_figure(7.0, 3.6 + 0.3 * n)
+    gs = fig.add_gridspec(1 + n, 1, height_ratios=[6] + [0.6] * n, hspace=0.05)
     ax = fig.add_subplot(gs[0])
     strips = [fig.add_subplot(gs[1 + k], sharex=ax) for k in range(n)]
     ax.tick_params(labelbottom=False)

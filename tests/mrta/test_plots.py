@@ -124,3 +124,39 @@ def test_held_intervals():
     tasks = np.array(["t1", "t1", "t2", "t2", "t2", "", "t1"], dtype=object)
     assert plots.held_intervals(tasks) == [(0, 2, "t1"), (2, 5, "t2"), (5, 6, ""), (6, 7, "t1")]
     assert plots.held_intervals(np.array([], dtype=object)) == []
+
+
+def test_task_strips_show_who_takes_the_focus_robots_task_over(runs):
+    """The swap run: q takes a's task t1 half way; its strip is drawn under a's, and per run."""
+    rows = plots.strip_rows(runs, "a")
+    assert rows == [("robust", "a"), ("baseline", "a"), ("baseline", "q")]  # robust: nobody holds a's t1
+
+
+def test_task_strips_are_capped_per_run(scenario):
+    tr = Trace(scenario.task_ids)
+    for k in range(3):
+        for i in range(12):  # 12 robots, all holding t1 at some step
+            tr.add(
+                {
+                    "step": k,
+                    "t": k * DT,
+                    "robot": f"r{i}",
+                    "kind": "unicycle",
+                    "x": 0.0,
+                    "y": 0.0,
+                    "theta": 0.0,
+                    "px": 0.0,
+                    "py": 0.0,
+                    "task": "t1",
+                    "energy": 0.0,
+                    "u1": 0.0,
+                    "u2": 0.0,
+                    "wx": 0.0,
+                    "wy": 0.0,
+                    "solver": "optimal",
+                    "s_t1": 1.0,
+                    "s_t2": 1.0,
+                }
+            )
+    rows = plots.strip_rows({"run": tr.arrays()}, "r0")
+    assert len(rows) == plots.MAX_STRIPS and rows[0] == ("run", "r0")
