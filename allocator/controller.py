@@ -24,23 +24,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import solve, warm_up
-from mrta.allocator.problem import Params, Problem
-from mrta.allocator.rows import Gamma, TeamTerms, robot_terms, team_pushes, team_rows
-from mrta.allocator.specialization import BETA, progress_gaps, update_specialization
-from mrta.allocator.tasks import TaskSet, as_task_set, go_to_goal_tasks
+from mrta.allocator.mission import Mission, TaskSpec, with_weights
+from mrta.allocator.problem import Problem
+from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
+from mrta.allocator.specialization import progress_gaps, update_specialization
+from mrta.allocator.team_config import MODES, TeamConfig, _float_array
 from mrta.sim.columns import inputs_from_columns, states_from_poses, team_models
 from mrta.sim.kinds import RobotModel
-from mrta.sim.robotarium import DT
 
-MODES = ("robust", "baseline")
-
-
-def _float_array(value, shape: tuple, name: str) -> np.ndarray:
-    a = np.array(value, dtype=float)
-    if a.shape != shape or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be a finite array of shape {shape}, got {np.shape(value)}")
-    return a
+__all__ = ["MODES", "AdaptiveAllocator", "Decision", "TaskInfo", "TeamConfig"]
 
 
 def _check_states(ids: list, models: Sequence[RobotModel], states: Sequence) -> None:
@@ -57,121 +51,10 @@ def _check_states(ids: list, models: Sequence[RobotModel], states: Sequence) -> 
             )
 
 
-@dataclass(frozen=True)
-class TeamConfig:
-    """The tasks and the method's constants: everything the allocator needs besides the robots.
-
-    Every constant defaults to the value the shipped scenarios use (one home:
-    `Params`, `Gamma`, `mrta.allocator.specialization.BETA`, `mrta.sim.robotarium.DT`).
-    `TeamConfig.go_to_goal(goals)` builds one from goal points alone.
-
-    Attributes
-    ----------
-    tasks : TaskSet
-        The M tasks, of any kinds in `mrta.allocator.tasks.TASK_KINDS` (go-to-goal,
-        track, ...); anything `mrta.allocator.tasks.as_task_set` takes is accepted:
-        a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) in m.
-        `task_ids` are their names (allocations, trace columns ``s_<task id>``).
-    pi_star : ndarray, shape (M,)
-        Desired fraction of the team on each task, >= 0 (usually summing to 1).
-    T : ndarray, shape (M,), optional
-        Weight of each task in the distribution term, >= 0; default all 1.
-    params : Params
-        MIQP constants C, l, kappa, delta_max.
-    gamma : Gamma
-        Class-K function of the task rows; default linear, gain 0.08 1/s.
-    beta : float
-        Specialization update rate beta_1, 1/m^2, >= 0; default 1.
-    dt : float
-        Control period, s: the time between two `step` calls (the
-        specialization law compares one step's progress with the model's);
-        default 0.033, the Robotarium's.
-    mode : str
-        ``"robust"`` (rows and updates use the Psi hulls passed to `step`) or
-        ``"baseline"`` (the nominal model, Psi ignored).
-    """
-
-    tasks: TaskSet
-    pi_star: np.ndarray
-    T: np.ndarray | None = None
-    params: Params = field(default_factory=Params)
-    gamma: Gamma = field(default_factory=Gamma)
-    beta: float = BETA
-    dt: float = DT
-    mode: str = "robust"
-
-    def __post_init__(self):
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
-        tasks = as_task_set(self.tasks)
-        M = len(tasks)
-        if M == 0:
-            raise ValueError("tasks: at least one task is needed")
-        pi_star = _float_array(self.pi_star, (M,), "pi_star")
-        T = np.ones(M) if self.T is None else _float_array(self.T, (M,), "T")
-        if np.any(pi_star < 0) or np.any(T < 0):
-            raise ValueError("pi_star and T must be >= 0")
-        if not (np.isfinite(self.beta) and self.beta >= 0):
-            raise ValueError(f"beta must be finite and >= 0, got {self.beta!r}")
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt must be a positive number of seconds, got {self.dt!r}")
-        for name, value in (("tasks", tasks), ("pi_star", pi_star), ("T", T)):
-            object.__setattr__(self, name, value)
-
-    @classmethod
-    def go_to_goal(
-        cls,
-        goals: ArrayLike,
-        pi_star: ArrayLike | None = None,
-        *,
-        task_ids: Sequence[str] | None = None,
-        T: ArrayLike | None = None,
-        **constants,
-    ) -> TeamConfig:
-        """A team whose tasks are "bring a robot's output point to this goal".
-
-        Parameters
-        ----------
-        goals : array_like, shape (M, 2)
-            Goal points, m (the Robotarium arena is [-1.6, 1.6] x [-1, 1]).
-        pi_star : array_like, shape (M,), optional
-            Desired fraction of the team per task; default 1/M each.
-        task_ids : sequence of str, optional
-            Task names; default ``"t1"``, ``"t2"``, ...
-        T : array_like, shape (M,), optional
-            Task weights in the distribution term; default all 1.
-        **constants
-            Any other field: params, gamma, beta, dt, mode (defaults as in the class).
-
-        Returns
-        -------
-        TeamConfig
-        """
-        goals = np.asarray(goals, dtype=float)
-        if goals.ndim != 2 or goals.shape[1] != 2:
-            raise ValueError(f"goals must have shape (M, 2) (x, y in m), got {goals.shape}")
-        M = len(goals)
-        return cls(
-            tasks=TaskSet(go_to_goal_tasks(goals, task_ids)),
-            pi_star=np.full(M, 1.0 / max(M, 1)) if pi_star is None else pi_star,
-            T=T,
-            **constants,
-        )
-
-    @property
-    def task_ids(self) -> tuple:
-        """The tasks' names, in order (index m = column m of every row)."""
-        return self.tasks.ids
-
-    @property
-    def n_tasks(self) -> int:
-        """M, the number of tasks."""
-        return len(self.task_ids)
-
-
 @dataclass
 class _Memory:
     s: np.ndarray
+    kind: str | None = None  # the robot's kind (the default specialization of a task added later)
     top: int = -1
     x: np.ndarray | None = None
     u: np.ndarray | None = None
@@ -225,13 +108,14 @@ class Decision:
     stats: dict = field(default_factory=dict)
     points: np.ndarray | None = None
     h: np.ndarray | None = None
+    task_ids: tuple = ()  # the tasks of this step's columns (the active ones then); top indexes them
 
     def tasks(self, task_ids: Sequence[str]) -> dict:
         """{robot id: allocated task id, or None}, task ids from `TeamConfig.task_ids`."""
         return {rid: (task_ids[m] if m >= 0 else None) for rid, m in zip(self.ids, self.top)}
 
 
-class AdaptiveAllocator:
+class AdaptiveAllocator(TaskLifecycle):
     """The paper's adaptive allocator (Algorithm 1) for a team that may change between steps.
 
     Parameters
@@ -253,33 +137,50 @@ class AdaptiveAllocator:
         The most recent `step`'s answer.
     """
 
-    def __init__(self, config: TeamConfig, initial_s: Mapping[str, Sequence[float]] | None = None):
-        self.config = config
+    def __init__(
+        self,
+        config: TeamConfig,
+        initial_s: Mapping[str, Sequence[float]] | None = None,
+        *,
+        specs: Sequence[TaskSpec] | None = None,
+    ):
         M = config.n_tasks
-        self.initial_s = {}
+        self.initial_s = {}  # rid -> {task id: s}
         for rid, v in (initial_s or {}).items():
             s0 = _float_array(v, (M,), f"initial_s[{rid!r}]")
             if np.any(s0 < 0) or np.any(s0 > 1):
                 raise ValueError(f"initial_s[{rid!r}]: every specialization must be in [0, 1]")
-            self.initial_s[rid] = s0
+            self.initial_s[rid] = dict(zip(config.task_ids, s0.tolist()))
+        if specs is None:  # the config's tasks, without completion rules
+            specs = [
+                TaskSpec(task, float(p), float(T), table={"goal": list(task.goal)} if task.kind == "go_to_goal" else {})
+                for task, p, T in zip(config.tasks, config.pi_star, config.T)
+            ]
+        self.mission = Mission(specs)
+        self.config = with_weights(config, self.mission)
+        self.idle = False  # every task done: the robots are stopped until a task is added
         self.memory: dict[str, _Memory] = {}
         self.events = {"solver_errors": 0, "infeasible_steps": 0, "nonfinite_commands": 0}
         self.last_decision: Decision | None = None
+        self._t: float | None = None  # the last step's time (an operation's time when none is given)
         warm_up()  # the compiled kernels loaded now, not in the first step
 
     def specializations(self, ids: Sequence[str]) -> np.ndarray:
         """Current specializations of robots `ids`, shape (N, M), in [0, 1]."""
-        return np.array([self._memory(i).s for i in ids])
+        return np.array([self._memory(i).s for i in ids]).reshape(len(ids), self.config.n_tasks)
 
     def allocation(self) -> dict:
         """{robot id: the task id it holds, or None}, as of the last step."""
         tids = self.config.task_ids
         return {rid: (tids[m.top] if m.top >= 0 else None) for rid, m in self.memory.items()}
 
-    def _memory(self, rid: str) -> _Memory:
+    def _s0(self, rid: str, kind: str | None, tid: str) -> float:
+        own = self.initial_s.get(rid, {})
+        return own[tid] if tid in own else self.mission.initial_s(tid, rid, kind)
+
+    def _memory(self, rid: str, kind: str | None = None) -> _Memory:
         if rid not in self.memory:
-            M = len(self.config.task_ids)
-            self.memory[rid] = _Memory(s=self.initial_s.get(rid, np.ones(M)).copy())
+            self.memory[rid] = _Memory(s=np.array([self._s0(rid, kind, t) for t in self.config.task_ids]), kind=kind)
         return self.memory[rid]
 
     def _update_specializations(self, ids, models, t, h_now) -> None:
@@ -347,6 +248,8 @@ class AdaptiveAllocator:
         _check_states(ids, models, states)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
+        for rid, m in zip(ids, models):
+            self._memory(rid, m.kind)
         robots = [robot_terms(m, x) for m, x in zip(models, states)]  # once per step: rows, trace, next update
         terms = TeamTerms(robots)
         values = cfg.tasks.values(terms.points, t)  # h at this step's states: rows and the update
@@ -356,9 +259,43 @@ class AdaptiveAllocator:
         pushes = team_pushes(models, states, psis)
         Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values, terms=terms, pushes=pushes)
         s = self.specializations(ids)
+        seed = [self._memory(i).top for i in ids]
+        if self.idle:  # every task done: stop the team until one is added
+            top, w, status, objective, solve_time, stats = (
+                np.full(len(ids), -1),
+                np.zeros((len(ids), 2)),
+                "no_task",
+                float("nan"),
+                0.0,
+                {},
+            )
+        else:
+            top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed)
+        u = np.array([m.input_from_output_velocity(x, wi) for m, x, wi in zip(models, states, w)])
+        bad = ~np.all(np.isfinite(u), axis=1)
+        if np.any(bad):  # never a NaN to a robot: stop it instead
+            self.events["nonfinite_commands"] += int(bad.sum())
+            u[bad] = 0.0
+            w = np.where(bad[:, None], 0.0, w)
+        for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
+            mem = self._memory(rid)
+            mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
+        self.last_decision = Decision(
+            ids, np.asarray(top), w, u, s, status, objective, solve_time, stats, terms.points, values[0], cfg.task_ids
+        )
+        self._t = t
+        done = self.mission.check_completion(np.asarray(top).tolist(), -values[0], t or 0.0, cfg.task_ids)
+        for tid in done:  # from the next step: nobody holds it
+            self.mission.complete(tid, t)
+        if done:
+            self._sync()
+        return self.last_decision
+
+    def _solve(self, Lg, r, s, models, seed) -> tuple:
+        """(top, w, status, objective, solve time, stats) of the MIQP; a solver error keeps the seed, w = 0."""
+        cfg = self.config
         # The remembered tops are both the search's seed and, for params.switch_cost,
         # the previous allocation (-1 for a robot that just joined or had no task).
-        seed = [self._memory(i).top for i in ids]
         problem = Problem.build(
             Lg,
             r,
@@ -375,24 +312,9 @@ class AdaptiveAllocator:
             top, w, status, objective, stats = sol.top, sol.u, sol.status, sol.objective, sol.stats
         except Exception as exc:
             self.events["solver_errors"] += 1
-            top, w = np.array(seed), np.zeros((len(ids), 2))
+            top, w = np.array(seed), np.zeros((len(seed), 2))
             status, objective, stats = f"error: {type(exc).__name__}", float("nan"), {}
-        solve_time = time.perf_counter() - t0
-        if status == "infeasible":
-            self.events["infeasible_steps"] += 1
-        u = np.array([m.input_from_output_velocity(x, wi) for m, x, wi in zip(models, states, w)])
-        bad = ~np.all(np.isfinite(u), axis=1)
-        if np.any(bad):  # never a NaN to a robot: stop it instead
-            self.events["nonfinite_commands"] += int(bad.sum())
-            u[bad] = 0.0
-            w = np.where(bad[:, None], 0.0, w)
-        for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
-            mem = self._memory(rid)
-            mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
-        self.last_decision = Decision(
-            ids, np.asarray(top), w, u, s, status, objective, solve_time, stats, terms.points, values[0]
-        )
-        return self.last_decision
+        return top, w, status, objective, time.perf_counter() - t0, stats
 
     def commit(self, ids: Sequence[str], u_applied: ArrayLike) -> None:
         """Record the inputs actually applied (after the safety filter) for the next update.

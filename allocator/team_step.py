@@ -48,7 +48,8 @@ def trace_rows(
 ) -> list:
     """The trace rows of one step (docs/method.md sec. 10, mrta/run/trace.py); energy is V of the held task at t."""
     # Python floats once per array (tolist gives the same values float() does).
-    s_keys = [f"s_{tid}" for tid in tasks.ids]
+    task_ids = decision.task_ids or tasks.ids  # the step's own columns (the task set may change after it)
+    s_keys = [f"s_{tid}" for tid in task_ids]
     u_l, w_l = np.asarray(u_safe).tolist(), np.asarray(decision.w).tolist()
     s_l, tops = np.asarray(decision.s).tolist(), np.asarray(decision.top).tolist()
     if decision.points is not None and decision.h is not None:  # the step's own points and task values
@@ -58,7 +59,7 @@ def trace_rows(
         h = tasks.values(points, t)[0]
     energy = (-h).tolist()  # TaskSet.energies, from the team's one evaluation
     p_l = points.tolist()
-    task_ids, status = tasks.ids, decision.status
+    status = decision.status
     rows = []
     for i, (rid, model, x) in enumerate(zip(ids, models, states)):
         p, m, u, w = p_l[i], tops[i], u_l[i], w_l[i]

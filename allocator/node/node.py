@@ -17,7 +17,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import zenoh
 
-from mrta.allocator.controller import AdaptiveAllocator
 from mrta.allocator.node.defaults import (
     LEARNER_START_WAIT,
     PSI_MAX_AGE,
@@ -32,7 +31,7 @@ from mrta.allocator.node.lockstep import LockstepLoop
 from mrta.allocator.node.psi_policy import PsiPolicy
 from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.allocator.team_step import RunStats, team_step
-from mrta.config import team_config
+from mrta.config import scenario_allocator
 from mrta.run.live import LiveView
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
@@ -113,15 +112,11 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.inbox = TeamInbox(scenario, self.drops, realtime, self.keys)
         self.dt = scenario.dt
         self.model = self.inbox.models  # the scenario's models, replaced by what the robots' bodies announce
-        s0 = scenario.initial_specializations()
-        self.allocator = AdaptiveAllocator(
-            team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)}
-        )
+        self.allocator = scenario_allocator(scenario, mode)
         self.safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
         self.trace = Trace(list(scenario.task_ids))
-        self.task_ids = list(scenario.task_ids)
         self.psi_policy = PsiPolicy(mode == "robust", psi_max_age, self.dt, lockstep=not realtime)
         self.state_timeout, self.psi_timeout, self.start_timeout = state_timeout, psi_timeout, start_timeout
         self.state_max_age = max(0.5, 5 * self.dt) if state_max_age is None else state_max_age
@@ -264,11 +259,12 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         for c in cmds:
             self.last_cmd[c.robot] = (step, tuple(c.u))
         d = out.decision
-        top = [self.task_ids[m] if m >= 0 else "" for m in d.top]
+        tids = list(d.task_ids)  # the step's columns: the task set may have changed since the scenario's
+        top = [tids[m] if m >= 0 else "" for m in d.top]
         obj = float(d.objective) if d.objective is not None and np.isfinite(d.objective) else None
         try:
-            self._alloc_pub.put(encode(Allocation(step, t, ids, self.task_ids, top, _wire_status(d.status), obj)))
-            self._spec_pub.put(encode(Specializations(step, t, ids, self.task_ids, np.clip(d.s, 0.0, 1.0))))
+            self._alloc_pub.put(encode(Allocation(step, t, ids, tids, top, _wire_status(d.status), obj)))
+            self._spec_pub.put(encode(Specializations(step, t, ids, tids, np.clip(d.s, 0.0, 1.0))))
         except Exception as exc:
             log.warning("step %d: allocation/specializations not published: %s", k, exc)
         self.stats.add_time("publish", time.perf_counter() - t1)

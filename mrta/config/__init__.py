@@ -17,6 +17,7 @@ from mrta.config.scenario import (  # noqa: F401
     load_scenario,
     parse_scenario,
     resolve_path,
+    scenario_allocator,
     shipped_scenarios,
     team_config,
 )

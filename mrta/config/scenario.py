@@ -16,10 +16,11 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 from mrta import validate
+from mrta.allocator.mission import parse_task
 from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
-from mrta.allocator.tasks import TASK_KINDS, Task, TaskSet
+from mrta.allocator.tasks import TaskSet
 from mrta.config.faults import FAULT_DIR, parse_faults
 from mrta.errors import UserError
 from mrta.sim.dynamics import Arena, DisturbanceRegion
@@ -47,21 +48,6 @@ class RobotSpec:
     y: float  # m
     theta: float = 0.0  # rad (ignored for single integrators)
     s: tuple = ()  # initial specialization per task, in [0, 1]; default 1 for every task
-
-
-@dataclass(frozen=True)
-class TaskSpec:
-    task: Task  # the task itself, of a kind in mrta.allocator.tasks.TASK_KINDS (its energy, rows, drawing)
-    pi_star: float  # desired fraction of the team
-    T: float = 1.0  # weight of this task in the distribution term
-
-    @property
-    def id(self) -> str:
-        return self.task.id
-
-    @property
-    def kind(self) -> str:
-        return self.task.kind
 
 
 @dataclass(frozen=True)
@@ -228,19 +214,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(data, top, "")
     arena = Arena()
 
-    tasks = []
-    for k, t in enumerate(_tables(data, "tasks")):
-        where = f"tasks[{k}]."
-        kind = _str(t, "kind", where, "go_to_goal")
-        if kind not in TASK_KINDS:
-            raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(TASK_KINDS)}")
-        cls = TASK_KINDS[kind]
-        _check_keys(t, {"id", "kind", "pi_star", "T"} | cls.TABLE_KEYS, where)
-        tid = _id(t, where)
-        task = cls.from_table(tid, t, where)  # the kind reads its own keys (validate.Invalid naming the key)
-        tasks.append(
-            TaskSpec(task, _num(t, "pi_star", where, nonneg=True), _num(t, "T", where, TaskSpec.T, nonneg=True))
-        )
+    tasks = [parse_task(t, f"tasks[{k}].") for k, t in enumerate(_tables(data, "tasks"))]
     if not tasks:
         raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
     M = len(tasks)
@@ -418,7 +392,7 @@ def load_faults(path: str, robot_ids, run_time: float | None = None) -> tuple:
 
 def team_config(scenario: Scenario, mode: str):
     """The allocator's TeamConfig for this scenario in `mode` (robust | baseline)."""
-    from mrta.allocator.controller import TeamConfig  # here: a robot process reads scenarios but needs no solver
+    from mrta.allocator.team_config import TeamConfig  # here: a robot process reads scenarios but needs no solver
 
     return TeamConfig(
         tasks=scenario.task_set(),
@@ -429,4 +403,14 @@ def team_config(scenario: Scenario, mode: str):
         beta=scenario.beta,
         dt=scenario.dt,
         mode=mode,
+    )
+
+
+def scenario_allocator(scenario: Scenario, mode: str):
+    """The scenario's AdaptiveAllocator: its tasks (completion rules, specializations) and robots' initial s."""
+    from mrta.allocator.controller import AdaptiveAllocator
+
+    s0 = scenario.initial_specializations()
+    return AdaptiveAllocator(
+        team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)}, specs=scenario.tasks
     )

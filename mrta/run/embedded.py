@@ -18,9 +18,8 @@ from __future__ import annotations
 
 import time
 
-from mrta.allocator.controller import AdaptiveAllocator
 from mrta.allocator.team_step import RunStats, team_step
-from mrta.config import Scenario, team_config
+from mrta.config import Scenario, scenario_allocator
 from mrta.learner.apriori import load_bundle, team_models
 from mrta.learner.online import OnlineLearner
 from mrta.learner.refit import AsyncRefitter, SteppedLearner
@@ -112,8 +111,7 @@ def run_embedded(
     world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
     safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
     monitor = SafetyMonitor()
-    s0 = scenario.initial_specializations()
-    allocator = AdaptiveAllocator(team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(ids)})
+    allocator = scenario_allocator(scenario, mode)
     stats = RunStats()
     t0 = time.perf_counter()
     robust = mode == "robust"

@@ -9,7 +9,9 @@ Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy
 - u1, u2: the input applied after the safety filter, in the body's own units ([v, omega] for a
   unicycle, [vx, vy] for a single integrator); wx, wy: the MIQP's output-point velocity;
 - solver: the MIQP status that step; s_<task>: the robot's specialization for each task
-  at that step, before this step's update.
+  at that step, before this step's update: one column for every task the run ever had, in order
+  of addition, `nan` in the rows of steps where that task was not active (added later, or done or
+  cancelled: docs/missions.md). A run whose tasks never change has exactly its tasks' columns.
 """
 
 from __future__ import annotations
@@ -54,14 +56,26 @@ class Trace:
     task_ids: list
     rows: list = field(default_factory=list)
     _arrays: dict | None = field(default=None, init=False, repr=False, compare=False)
+    _keys: object = field(default=None, init=False, repr=False, compare=False)  # the last row's (a new task?)
+
+    def __post_init__(self):
+        self.task_ids = list(self.task_ids)
 
     def add(self, row: dict) -> None:
+        """A row; an s_<task> column not seen before (a task added while the team runs) is added to the trace,
+        NaN in the rows where that task was not active."""
         self.rows.append(row)
         self._arrays = None
+        if row.keys() != self._keys:
+            known = set(self.task_ids)
+            self.task_ids.extend(k[2:] for k in row if k.startswith("s_") and k[2:] not in known)
+            self._keys = row.keys()
 
     def write(self, path: Path) -> None:
         cols = columns(self.task_ids)
         pick = itemgetter(*cols)
+        nan = float("nan")
+        full = [row if len(row) == len(cols) else {c: row.get(c, nan) for c in cols} for row in self.rows]
         with open(path, "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(cols)
@@ -71,7 +85,7 @@ class Trace:
                 pick(row)
                 if all(isinstance(v, (float, int, str)) for v in row.values())
                 else [_fmt(row[c]) for c in cols]
-                for row in self.rows
+                for row in full
             )
 
     def arrays(self) -> dict:
@@ -90,8 +104,9 @@ def _fmt(v):
 
 def _to_arrays(rows, cols) -> dict:
     out = {}
+    nan = float("nan")
     for c in cols:
-        vals = [r[c] for r in rows]
+        vals = [r.get(c, nan) for r in rows]
         if c in TEXT_COLUMNS:
             out[c] = np.array(vals, dtype=object)
         elif c in INT_COLUMNS:
