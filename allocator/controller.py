@@ -125,6 +125,9 @@ class AdaptiveAllocator(TaskLifecycle):
     initial_s : mapping of str to array_like (M,), optional
         Initial specialization of robots by id, in [0, 1]; robots not named
         (and all robots, by default) start at 1 for every task.
+    specs : sequence of mrta.allocator.mission.TaskSpec, optional
+        The tasks with their completion rules and default specializations
+        (a scenario's); default: `config`'s tasks and weights, no rules.
 
     Attributes
     ----------

@@ -16,7 +16,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 from mrta import validate
-from mrta.allocator.mission import parse_task
+from mrta.allocator.mission import TaskSpec, parse_task  # noqa: F401 (TaskSpec: mrta.config re-exports it)
 from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
