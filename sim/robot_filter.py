@@ -5,12 +5,12 @@ the same function as mrta.sim.safety.create_robot_filter (the reference, solved 
 tests/sim/test_robot_filter.py holds the two to 1e-9 on seeded random cases): the team
 filter's rows that involve this robot, in its output-point velocity w = J u,
 
-    pair j:  -e_ij . w <= allowed_ij - (-e_ij . pdot_j) + pair_tolerance
+    pair j:  -e_ij . w <= allowed_ij - e_ij . pdot_j + pair_tolerance
     wall:    the team filter's four rows + wall_tolerance
     box:     |u| <= u_max (u = J^-1 w)
 
 A command within the box that satisfies every row comes back unchanged, the very
-object (docs/protocol.md sec. 3.9); any other is replaced by the minimiser of
+object (docs/protocol.md sec. 4.2); any other is replaced by the minimiser of
 ||w - w_nom||^2 over the rows; none feasible (or non-finite data, a singular J): zero
 velocity, as the reference does when PIQP fails.
 

@@ -14,7 +14,7 @@ guarantees exactly (no stale command applied), lower bounds the fault itself set
 5 s holds everything for about that long), and counts (the other robots allocated K_STEPS times during
 a fault). The figures are printed (and in the fault table of `mrta launch exp1 --realtime --faults demo`)
 against the design's bounds: the agents' watchdog (3 dt), the allocator's state age limit
-(state_max_age = max(0.5 s, 5 dt)), the zenoh lease (10 s).
+(state_max_age = max(0.5 s, 5 dt)), the lease of mrta's zenoh sessions (3 s, mrta.wire.session.TRANSPORT).
 """
 
 from __future__ import annotations
@@ -31,12 +31,13 @@ from mrta.config import FaultSpec
 from mrta.launch.fault_report import fault_figures, merge_stats
 from mrta.launch.faults import Watch
 from mrta.wire import VERSION
+from mrta.wire.session import TRANSPORT
 
 CLI = [sys.executable, "-m", "mrta.cli"]
 DT = 0.033  # exp1's period
 WATCHDOG = 3 * DT  # the agents' default
 STATE_MAX_AGE = 0.5  # s, the allocator drops a robot from its steps when its newest state is older
-LEASE = 10.0  # s, zenoh's default lease: a link silent for longer is closed
+LEASE = TRANSPORT["transport/link/tx/lease"] / 1000  # s, mrta's sessions' lease: a link silent for longer is closed
 K_STEPS = 15  # allocations of the robots a fault does not touch, counted during it
 
 pytestmark = pytest.mark.system
@@ -53,8 +54,9 @@ def _assert_no_stale_applied(row: dict) -> None:
 
 def test_router_sigstop_5s_robots_stop_and_no_stale_command_is_applied(launch_faults):
     """The router frozen for 5 s at t = 3 s (robots driving): every robot at zero velocity (by its
-    watchdog: printed against it); after the SIGCONT the team is whole again (printed against a lease: its
-    sessions survive, 5 s < 10 s), and what the router queued meanwhile moves no robot (0 stale applied)."""
+    watchdog: printed against it); after the SIGCONT the team is whole again (printed against a lease: the
+    clients' links expired after the 3 s lease and reconnect), and what the router queued meanwhile moves no
+    robot (0 stale applied)."""
     summary = launch_faults('[[faults]]\nt = 3.0\nprocess = "router"\naction = "stop"\nduration = 5.0\n', 420)
     (row,) = summary["faults"]
     print(
