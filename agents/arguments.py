@@ -6,7 +6,7 @@ from mrta.wire.process import add_node_args
 
 
 def _run(args) -> int:
-    from mrta.agents.agent import cmd_agent
+    from mrta.agents.node.process import cmd_agent
 
     return cmd_agent(args)
 

@@ -2,7 +2,7 @@
 
 A driver author's guide is docs/driver.md; bodies are chosen by name (agents/bodies.py).
 
-The agent (agents/agent.py) only ever talks to a `Body`; it knows nothing of
+The agent (agents/node/) only ever talks to a `Body`; it knows nothing of
 the physics. `SimBody` is the simulated robot: the scenario's nominal model
 plus the world's disturbance regions, stepped by mrta.sim.dynamics.true_step exactly as
 mrta.sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit

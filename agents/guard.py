@@ -153,7 +153,7 @@ class _Held(NamedTuple):
 
 
 class RobotGuard:
-    """Callable `guard(u, x) -> u_safe` for mrta.agents.agent.Agent, fed by `offer(RobotState)` or `poll(x)`."""
+    """Callable `guard(u, x) -> u_safe` for mrta.agents.node.Agent, fed by `offer(RobotState)` or `poll(x)`."""
 
     def __init__(self, robot_id: str, scenario, realtime: bool, drops: DropCounter | None = None, clock=time.monotonic):
         self.id = robot_id

@@ -1,6 +1,6 @@
 """A robot process in the team's live view: its measured pose, the input it applied, its watchdog events.
 
-Callbacks for the agent's observers (mrta.agents.agent.AgentObservers), logged through
+Callbacks for the agent's observers (mrta.agents.node.AgentObservers), logged through
 mrta.run.live.ProcessLog, off the robot's loop: a slow viewer drops frames, never a control period.
 """
 
@@ -12,7 +12,7 @@ POSE_EVERY = 3  # log every 3rd state: 10 Hz at the Robotarium's 30 Hz
 
 
 def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
-    """(ProcessLog or None, {observer moment: [callbacks]}) for robot `robot_id` (mrta.agents.agent.AgentObservers'
+    """(ProcessLog or None, {observer moment: [callbacks]}) for robot `robot_id` (mrta.agents.node.AgentObservers'
     moments); close the log at exit."""
     from mrta.run import viz_processes as vp
 

@@ -7,7 +7,7 @@ whose states come after the grid point holds the step back, up to the deadline. 
 next tick by part of (ahead - lead): its states then arrive `lead` seconds before the grid point.
 
 Every input is bounded: only the commands the agent applies are heard (fresh, from the instance it
-follows: agents/agent.py's CommandInbox); an `ahead` outside what the event gate can produce
+follows: agents/node/inbox.py's CommandInbox); an `ahead` outside what the event gate can produce
 ([-dt, the freshness window]: a state used later than that would have made the command stale) is
 ignored and counted; the error is taken modulo dt; and a tick moves by at most `max_shift` dt per
 period, so whatever the commands say, each period of the robot stays within [1 - max_shift, 1 +

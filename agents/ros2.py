@@ -34,6 +34,7 @@ import numpy as np
 
 from mrta.agents.body import BodyStep
 from mrta.sim.kinds import ROBOT_KINDS, heading, wrap_angle, wrap_heading
+from mrta.wire.timing import Timing
 
 log = logging.getLogger("mrta.agent")
 
@@ -259,7 +260,7 @@ def ros2_body(
         origin=origin or ("start" if pose_type == "odometry" else "world"),
         pose_qos=pose_qos,
         cmd_qos=cmd_qos,
-        stale_after=stale_after if stale_after is not None else 3 * scenario.dt,
+        stale_after=stale_after if stale_after is not None else Timing.of(scenario.dt).pose_stale,
         start_timeout=start_timeout,
         domain_id=domain_id,
     )

@@ -2,7 +2,7 @@
 
 The paper learns the GPs a priori and names learning them while the team works as
 future work; this is that. Pure logic, no I/O, no threads, no clocks: the learner
-process (learner/node.py) owns the transport, the timer and the training thread.
+process (learner/node/) owns the transport, the timer and the training thread.
 
 Models are shared per robot (`share="robot"`, the default: a robot's model knows only where
 that robot drove) or per kind (`share="kind"`: one model per robot kind, fed by every robot

@@ -222,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     from mrta.agents.arguments import add_command as add_agent
     from mrta.allocator.node.arguments import add_command as add_allocator
     from mrta.launch.launcher import add_commands as add_launch
-    from mrta.learner.node import add_command as add_learner
+    from mrta.learner.node.arguments import add_command as add_learner
     from mrta.secure.arguments import add_command as add_secure
 
     add_agent(sub)

@@ -36,7 +36,7 @@ Real time (--realtime): a step every dt from the newest state of each member
 (one older than --state-max-age is left out) and the newest Psi. --schedule
 event (default): steps on a grid of period dt, each starting at its grid point
 or later, as soon as every member has a fresh state, at the latest
-EVENT_DEADLINE dt after it (late members from their last state, counted in
+a quarter period after it (mrta.wire.timing) (late members from their last state, counted in
 summary.json: allocator_events.late); commands carry `ahead` so agents align
 their clocks to the grid (allocator/node/event_gate.py, agents/phase.py).
 --schedule free: each step at its grid point from whatever states are in.

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from mrta.allocator.node.defaults import (
-    EVENT_DEADLINE,
     PSI_MAX_AGE,
     PSI_TIMEOUT,
     SCHEDULE,
@@ -12,6 +11,7 @@ from mrta.allocator.node.defaults import (
     STATE_TIMEOUT,
 )
 from mrta.wire.process import add_node_args, add_rt_priority_arg
+from mrta.wire.timing import Timing
 
 
 def _run(args) -> int:
@@ -32,7 +32,7 @@ def add_command(sub) -> None:
         choices=SCHEDULES,
         default=SCHEDULE,
         help="real time: event (default): each step as soon as every robot's fresh state is in, "
-        f"on a grid of period dt, at the latest {EVENT_DEADLINE:g} dt after its grid point "
+        f"on a grid of period dt, at the latest {Timing.of(1.0).event_deadline:g} dt after its grid point "
         "(late robots from their last state); free: each step at its grid point from whatever "
         "states are in",
     )

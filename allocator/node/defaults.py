@@ -9,4 +9,3 @@ START_TIMEOUT = 60.0  # wait this long for the whole team before step 0
 LEARNER_START_WAIT = 10.0  # robust mode: then this long for a learner before starting without one
 SCHEDULES = ("event", "free")
 SCHEDULE = "event"  # real time: step when every member's fresh state is in (allocator/node/event_gate.py), or "free"
-EVENT_DEADLINE = 0.25  # event schedule: start a step at the latest this fraction of dt after its grid point

@@ -1,7 +1,7 @@
 """AllocatorNode: the allocator process's state, its publishers, and the step it runs (mrta.allocator.team_step).
 
-The lock-step gate and the real-time loop are mixins (lockstep.py,
-realtime.py); the inbox, the Psi policy and the live view are their own
+Its loop is an object of its own that holds the node, the lock-step gate (lockstep.py) or the
+real-time loop (realtime.py), made by the process (process.py); the inbox, the Psi policy and the live view are their own
 modules. Observers (`StepRecord` per step, `on_publish` per command) let
 benchmarks and tests watch a run without touching private methods.
 """
@@ -27,9 +27,7 @@ from mrta.allocator.node.defaults import (
     STATE_TIMEOUT,
 )
 from mrta.allocator.node.inbox import TeamInbox
-from mrta.allocator.node.lockstep import LockstepLoop
 from mrta.allocator.node.psi_policy import PsiPolicy
-from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import scenario_allocator
 from mrta.run.live import LiveView
@@ -40,6 +38,7 @@ from mrta.sim.world import SafetyMonitor
 from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode, new_instance
 from mrta.wire.process import Heartbeater, NodeObservers
 from mrta.wire.session import put_options
+from mrta.wire.timing import Timing
 
 log = logging.getLogger("mrta.allocator")
 
@@ -78,7 +77,7 @@ class Observers(NodeObservers):
     end: list = field(default_factory=list)
 
 
-class AllocatorNode(LockstepLoop, RealtimeLoop):
+class AllocatorNode:
     """The allocator's state and step; zenoh only through `session` (publishers) and `inbox` (callbacks)."""
 
     def __init__(
@@ -94,7 +93,6 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         state_timeout: float = STATE_TIMEOUT,
         psi_timeout: float = PSI_TIMEOUT,
         psi_max_age: float = PSI_MAX_AGE,
-        state_max_age: float | None = None,
         start_timeout: float = START_TIMEOUT,
         view: LiveView | None = None,
         observers: Observers | None = None,
@@ -111,6 +109,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.drops = DropCounter()
         self.inbox = TeamInbox(scenario, self.drops, realtime, self.keys)
         self.dt = scenario.dt
+        self.timing = Timing.of(self.dt)
         self.model = self.inbox.models  # the scenario's models, replaced by what the robots' bodies announce
         self.allocator = scenario_allocator(scenario, mode)
         self.safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
@@ -119,17 +118,13 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.trace = Trace(list(scenario.task_ids))
         self.psi_policy = PsiPolicy(mode == "robust", psi_max_age, self.dt, lockstep=not realtime)
         self.state_timeout, self.psi_timeout, self.start_timeout = state_timeout, psi_timeout, start_timeout
-        self.state_max_age = max(0.5, 5 * self.dt) if state_max_age is None else state_max_age
         self.view = view
         self.observers = observers if observers is not None else Observers()
-        # lock-step: rid -> (join time of the member, step of the state we wait for, None: its newest)
-        self.expect: dict[str, tuple] = {}
         self.last_cmd: dict[str, tuple[int, tuple]] = {}  # rid -> (step, u) of the last command sent
         self.seq = 0
         self.k = 0
         self.events = {"state_timeouts": 0, "command_resends": 0, "psi_timeouts": 0, "overruns": 0}
-        self.psi_degraded = False
-        self._prev = None  # (ids, u_safe) of the previous step, for the safety monitor
+        self.prev = None  # (ids, u_safe) of the previous step, for the safety monitor
         self._cmd_pubs: dict[str, zenoh.Publisher] = {}
         lockstep = not realtime
         self._alloc_pub = session.declare_publisher(self.keys.allocation, **put_options("allocation", lockstep))
@@ -162,7 +157,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
         self.seq += 1
         return cmd
 
-    def _send(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> None:
+    def send(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> None:
         self._put_commands([self._command(rid, step, u, answers, ahead)])
 
     def _put_commands(self, cmds: list) -> None:
@@ -217,10 +212,10 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
                 beats.beat()
         return False
 
-    def _monitor_previous(self, ids, states: dict) -> None:
-        if self._prev is None:
+    def monitor_previous(self, ids, states: dict) -> None:
+        if self.prev is None:
             return
-        prev_ids, u_prev = self._prev
+        prev_ids, u_prev = self.prev
         both = [i for i, r in enumerate(prev_ids) if r in states]
         if both:
             self.monitor.update(
@@ -228,7 +223,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
             )
 
     # --- the step --------------------------------------------------------------------------------
-    def _solve_and_publish(
+    def solve_and_publish(
         self,
         k: int,
         t: float,
@@ -272,7 +267,7 @@ class AllocatorNode(LockstepLoop, RealtimeLoop):
             self.trace.add(row)
         if self.view is not None:
             self.view.log(k, t, out.rows, d.status)
-        self._prev = (ids, np.asarray(out.u_safe))
+        self.prev = (ids, np.asarray(out.u_safe))
         if self.observers.step:
             self.observers.call(
                 "step",

@@ -10,12 +10,21 @@ from pathlib import Path
 
 import zenoh
 
+from mrta.allocator.node.lockstep import LockstepLoop
 from mrta.allocator.node.node import AllocatorNode, Observers
+from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.run.live import LiveView
 from mrta.run.outputs import summary_table, write_outputs
 from mrta.wire.process import Heartbeater, apply_rt_priority, default_router, say_ready, setup_logging, stop_event
 
 log = logging.getLogger("mrta.allocator")
+
+
+def make_loop(node: AllocatorNode, state_max_age: float | None = None) -> LockstepLoop | RealtimeLoop:
+    """The node's loop: the real-time one (`state_max_age` s, default max(0.5 s, 5 dt)) or the lock-step gate."""
+    if not node.realtime:
+        return LockstepLoop(node)
+    return RealtimeLoop(node, node.schedule, node.timing.state_max_age if state_max_age is None else state_max_age)
 
 
 def main(
@@ -35,6 +44,7 @@ def main(
     ready=say_ready,
     observers: Observers | None = None,
     plots: bool = True,
+    state_max_age: float | None = None,
     **options,
 ) -> int:
     """Run the allocator until the scenario's steps are done or SIGINT/SIGTERM; write the outputs.
@@ -52,6 +62,7 @@ def main(
             node = AllocatorNode(
                 session, scenario, mode, seed, team, realtime, steps, stop, view=view, observers=observers, **options
             )
+            loop = make_loop(node, state_max_age)
             node.subscribe()
             beats = Heartbeater(session, node.keys, name, "allocator", lockstep=not realtime)
             with session.liveliness().declare_token(node.keys.alive("allocator", name, node.instance)):
@@ -73,10 +84,7 @@ def main(
                     wall0 = time.perf_counter()
                     node.observers.call("start", node)
                     try:
-                        if realtime:
-                            node.run_realtime(beats)
-                        else:
-                            node.run_lockstep(beats)
+                        loop.run(beats)
                     finally:
                         node.observers.call("end", node)
     finally:

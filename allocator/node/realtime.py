@@ -7,94 +7,104 @@ Two schedules (`mrta allocator --realtime --schedule event|free`):
   came (`ahead`), so agents can align their clocks to arrive just before it (agents/phase.py);
 - free: steps at every grid point from whatever states are in, so a state waits up to a period.
 
-A mixin of AllocatorNode (allocator/node/node.py).
+Composed into AllocatorNode (allocator/node/node.py) as its loop; it calls the node's `solve_and_publish`.
 """
 
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mrta.allocator.node.defaults import EVENT_DEADLINE
 from mrta.allocator.node.event_gate import EventGate
 from mrta.wire import MAX_AHEAD
 from mrta.wire.process import Heartbeater
 
+if TYPE_CHECKING:
+    from mrta.allocator.node.node import AllocatorNode
+
 
 class RealtimeLoop:
-    # --- real time ---------------------------------------------------------------------------------
-    def run_realtime(self, beats: Heartbeater | None = None) -> None:
-        with self.inbox.cond:
-            self.inbox.awaiting = set()  # no state wakes the loop but in its waits (TeamInbox.wait)
+    """A step every dt on the wall clock, on the event or the free schedule."""
+
+    def __init__(self, node: AllocatorNode, schedule: str, state_max_age: float):
+        self.node = node
+        self.schedule = schedule
+        self.state_max_age = state_max_age  # s: a member whose newest state is older is left out of a step
+        self.gate: EventGate | None = None  # the event schedule's, while it runs
+
+    def run(self, beats: Heartbeater | None = None) -> None:
+        with self.node.inbox.cond:
+            self.node.inbox.awaiting = set()  # no state wakes the loop but in its waits (TeamInbox.wait)
         if self.schedule == "event":
             self._run_event(beats)
         else:
             self._run_free(beats)
-        if self._prev is not None:  # the run is over: stop the robots now, not after their watchdogs
-            ib = self.inbox
+        if self.node.prev is not None:  # the run is over: stop the robots now, not after their watchdogs
+            ib = self.node.inbox
             with ib.cond:
-                last = {r: ib.states[r][0].seq for r in self._prev[0] if r in ib.states}
+                last = {r: ib.states[r][0].seq for r in self.node.prev[0] if r in ib.states}
             for r, seq in last.items():
-                self._send(r, -1, (0.0, 0.0), seq)
+                self.node.send(r, -1, (0.0, 0.0), seq)
 
     def _run_free(self, beats: Heartbeater | None) -> None:
         t0 = time.monotonic()
         nxt = t0
-        while self.k < self.n_steps and not self.stop.is_set():
-            nxt += self.dt
+        while self.node.k < self.node.n_steps and not self.node.stop.is_set():
+            nxt += self.node.dt
             delay = nxt - time.monotonic()
             if delay > 0:
-                self.stop.wait(delay)
-            elif delay < -self.dt:
-                self.events["overruns"] += 1
+                self.node.stop.wait(delay)
+            elif delay < -self.node.dt:
+                self.node.events["overruns"] += 1
                 nxt = time.monotonic()
-            if self.stop.is_set():
+            if self.node.stop.is_set():
                 break
             now = time.monotonic()
-            with self.inbox.cond:
+            with self.node.inbox.cond:
                 newest = self._usable_states(now)
                 chosen = self._gather(newest, now)
             self._realtime_step(now - t0, chosen, beats, grid=nxt)
 
     def _run_event(self, beats: Heartbeater | None) -> None:
-        ib = self.inbox
+        ib = self.node.inbox
         t0 = time.monotonic()
-        gate = self.gate = EventGate(self.dt, t0 + self.dt, EVENT_DEADLINE * self.dt)
-        while self.k < self.n_steps and not self.stop.is_set():
-            delay = gate.grid(self.k) - time.monotonic()
+        gate = self.gate = EventGate(self.node.dt, t0 + self.node.dt, self.node.timing.event_deadline)
+        while self.node.k < self.node.n_steps and not self.node.stop.is_set():
+            delay = gate.grid(self.node.k) - time.monotonic()
             if delay > 0:  # before the grid point nothing can start: sleep, not woken by every state
-                self.stop.wait(delay)
+                self.node.stop.wait(delay)
             with ib.cond:
-                while not self.stop.is_set():
+                while not self.node.stop.is_set():
                     now = time.monotonic()
                     newest = self._usable_states(now)
                     if not newest:  # nobody to step: wait a period for a state, then beat and start again
-                        ib.wait(self.dt)
+                        ib.wait(self.node.dt)
                         now = time.monotonic()
                         newest = self._usable_states(now)
                         if not newest:
-                            gate.restart(self.k, now)
+                            gate.restart(self.node.k, now)
                             break
                     seqs = {r: got[0].seq for r, got in newest.items()}
-                    until = gate.wait(self.k, now, seqs)
+                    until = gate.wait(self.node.k, now, seqs)
                     if until is None:
                         break
                     ib.wait(until - now, gate.stale(seqs))  # woken by the last of their states (or a join/leave)
-                if self.stop.is_set():
+                if self.node.stop.is_set():
                     break
                 gate.start({r: got[0].seq for r, got in newest.items()})
                 chosen = self._gather(newest, now)
-            ahead = [min(max(gate.ahead(self.k, rx), -MAX_AHEAD), MAX_AHEAD) for _, _, rx in chosen[3]]
-            self._realtime_step(now - t0, chosen, beats, ahead, gate.grid(self.k))
-        self.events["overruns"] += gate.overruns
-        self.events["late"] = dict(sorted(gate.late.items()))
+            ahead = [min(max(gate.ahead(self.node.k, rx), -MAX_AHEAD), MAX_AHEAD) for _, _, rx in chosen[3]]
+            self._realtime_step(now - t0, chosen, beats, ahead, gate.grid(self.node.k))
+        self.node.events["overruns"] += gate.overruns
+        self.node.events["late"] = dict(sorted(gate.late.items()))
 
     # --- the parts (the two loops') -------------------------------------------------------------------
     def _usable_states(self, now: float) -> dict:
         """Member -> (newest state, receipt time), each no older than state_max_age, the states queued taken in
         (hold inbox.cond)."""
-        ib = self.inbox
+        ib = self.node.inbox
         out = {}
         for r in ib.member_ids():
             got = ib.state_since_join(r)
@@ -104,8 +114,8 @@ class RealtimeLoop:
 
     def _gather(self, newest: dict, now: float) -> tuple:
         """(ids, states, fresh Psi, used) of a step from these states (hold inbox.cond)."""
-        ib = self.inbox
-        fresh_window = max(3 * self.dt, 0.1)
+        ib = self.node.inbox
+        fresh_window = self.node.timing.psi_fresh
         ids, states, fresh, used = [], [], {}, []
         for r, (msg, rx) in newest.items():
             ids.append(r)
@@ -120,12 +130,12 @@ class RealtimeLoop:
         self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None, grid: float = float("nan")
     ) -> None:
         ids, states, fresh, used = chosen
-        for gone in [r for r in list(self.psi_policy.mode) if r not in self.inbox.members]:
-            self.psi_policy.forget(gone)
+        for gone in [r for r in list(self.node.psi_policy.mode) if r not in self.node.inbox.members]:
+            self.node.psi_policy.forget(gone)
         if beats:
             beats.beat()
         if not ids:
             return
-        self._solve_and_publish(self.k, t, ids, states, fresh, used, ahead, grid)
-        self.monitor.update([self.model[r] for r in ids], states, self._prev[1])
-        self.k += 1
+        self.node.solve_and_publish(self.node.k, t, ids, states, fresh, used, ahead, grid)
+        self.node.monitor.update([self.node.model[r] for r in ids], states, self.node.prev[1])
+        self.node.k += 1

@@ -6,7 +6,7 @@ one clock for every process of a host, network namespaces included):
 - `Observed`: what the launcher's own zenoh session received: per robot its
   states (receipt time, the robot's own t, moving or not), the allocations
   (receipt time, robots, top tasks) and the receipt times of `psi`;
-- the agents' exit stats (`stats {json}` lines, agents/agent.py), one per life
+- the agents' exit stats (`stats {json}` lines, agents/node/process.py), one per life
   of a robot (a killed life reports nothing): when it started and ended, the
   times it went to zero velocity and was commanded again, and the times it first
   applied a command older than its watchdog plus one period;

@@ -1,5 +1,5 @@
 """`mrta router` and `mrta launch`: the distributed system from one file (the nodes' own commands: agents/arguments.py,
-allocator/node/arguments.py, learner/node.py).
+allocator/node/arguments.py, learner/node/arguments.py).
 
     mrta router   [--secure DIR | --config FILE] [--listen tls/0.0.0.0:7447] [--connect tls/OTHER:7447]
     mrta launch   exp1 [--mode robust|baseline] [--realtime [--schedule event|free]] [--online] [--viewer web|native|none]

@@ -2,7 +2,7 @@
 
 The loops are driven directly (a fake publish, commands offered by hand), so
 the lock-step rules and the watchdog are checked without timing luck; one test
-runs `mrta.agents.agent.main` in a thread against a loopback router and feeds it
+runs `mrta.agents.node.process.main` in a thread against a loopback router and feeds it
 malformed payloads.
 """
 
@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from mrta.agents.agent import Agent, AgentObservers, CommandInbox
-from mrta.agents.agent import main as agent_main
 from mrta.agents.body import Body, SimBody
+from mrta.agents.node.inbox import AgentObservers, CommandInbox
+from mrta.agents.node.loop import Agent
+from mrta.agents.node.process import main as agent_main
 from mrta.config import load_scenario
 from mrta.sim.robots import SingleIntegrator, Unicycle
 from mrta.sim.world import DisturbanceRegion, World
@@ -541,7 +542,7 @@ class _Waits:
 def _between_ticks(monkeypatch, held=None, arrives=None, tick=50.0 + DT, guarded=True):
     """One wait of the real-time loop from 50.0 to its tick (prepare half a period before it); `held`: a command
     accepted before; `arrives`: (time, command) offered meanwhile. (loop wake-ups, states the guard filtered at)"""
-    import mrta.agents.agent as agent_mod
+    import mrta.agents.node.loop as agent_mod
 
     ag, box, guard, sent, clock = _rt_agent()
     if not guarded:

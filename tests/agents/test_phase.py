@@ -2,7 +2,7 @@
 
 `_simulate` plays one agent against an event-scheduled allocator (one member: its state is used by
 the first step whose deadline it makes, at that step's grid point or on arrival if later) in exact
-simulated time, the agent's loop as agents/agent.py runs it: tick, publish, hear the newest applied
+simulated time, the agent's loop as agents/node/loop.py runs it: tick, publish, hear the newest applied
 command, schedule the next tick.
 """
 
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from mrta.agents.phase import PHASE_LEAD, PHASE_MAX_SHIFT, PhaseAligner
-from mrta.allocator.node.defaults import EVENT_DEADLINE
+from mrta.wire.timing import Timing
 
 DT = 0.033
-DEADLINE = EVENT_DEADLINE * DT
+DEADLINE = Timing.of(DT).event_deadline
 WINDOW = 3 * DT  # the agent's default watchdog: its freshness window
 
 

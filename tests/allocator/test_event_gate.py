@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from mrta.allocator.node.defaults import EVENT_DEADLINE
 from mrta.allocator.node.event_gate import EventGate
+from mrta.wire.timing import Timing
 
 DT = 0.033
-DEADLINE = EVENT_DEADLINE * DT
+DEADLINE = Timing.of(DT).event_deadline
 
 
 def _drive(gate: EventGate, arrivals: list, steps: int, compute: float = 0.002):

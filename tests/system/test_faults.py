@@ -315,7 +315,7 @@ WATCHDOG = 0.15  # s, the agents' --watchdog in these tests (the default is 3 DT
 
 
 def _agent_stats(agent: Child) -> dict:
-    """An agent's exit stats (its `stats {json}` stdout line, agents/agent.py), after it stopped."""
+    """An agent's exit stats (its `stats {json}` stdout line, agents/node/process.py), after it stopped."""
     line = next(ln for ln in reversed(agent.out) if ln.startswith("stats {"))
     return json.loads(line.split(" ", 1)[1])
 
@@ -351,7 +351,7 @@ def _moving_then_stopped(cluster, agents, fault) -> dict:
 
 
 def _watchdog_held(agents, seen: dict) -> dict:
-    """The watchdog's guarantee, exactly (agents/agent.py realtime_tick), after the agents stopped: a robot
+    """The watchdog's guarantee, exactly (agents/node/loop.py realtime_tick), after the agents stopped: a robot
     applies a command only while the state it answers is at most WATCHDOG old, and every command came from
     an allocator that sent nothing after t_fault, answering a state put before it; so every state a robot
     put at a tick later than t_fault + WATCHDOG has u == 0. A state's tick time on the host's monotonic

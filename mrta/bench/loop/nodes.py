@@ -1,7 +1,7 @@
 """The loop benchmark's instrumented nodes: `mrta allocator` and `mrta agent` with observers that note times.
 
 `python -m mrta.bench.loop allocator|agent <the node's arguments>` (see __main__.py) runs the node's own
-command with observers (mrta.allocator.node.node.Observers, mrta.agents.agent.AgentObservers) that write their
+command with observers (mrta.allocator.node.node.Observers, mrta.agents.node.AgentObservers) that write their
 records, as JSON, into the directory named by $MRTA_BENCH_LOOP_HOOK. The wire format, the QoS and the
 algorithm are untouched, and no extra subscriber loads the router.
 """
@@ -45,7 +45,7 @@ def allocator_observers(path: str):
     rec: dict = {"steps": [], "t0": None}
 
     def start(node) -> None:
-        rec["t0"] = time.monotonic()  # run_realtime's own t0 is taken microseconds later
+        rec["t0"] = time.monotonic()  # the real-time loop's own t0 is taken microseconds later
 
     def step(r) -> None:
         rec["steps"].append(
@@ -79,14 +79,14 @@ def allocator_observers(path: str):
 
 
 def agent_observers(records: dict, on_allocator_gone=None):
-    """Observers (mrta.agents.agent.AgentObservers) that note when each state left and each command arrived.
+    """Observers (mrta.agents.node.AgentObservers) that note when each state left and each command arrived.
 
     Each RobotState's (seq, monotonic time just before the put) goes to records["pub"]; each
     valid command's (seq, arrival time in the zenoh callback, before decoding), stale or not, to
     records["rx"]; when the allocator's liveliness token goes away (its run is over)
     `on_allocator_gone()` is called, so the records are saved before the agent is asked to stop.
     """
-    from mrta.agents.agent import AgentObservers
+    from mrta.agents.node.inbox import AgentObservers
 
     pub, rx = records.setdefault("pub", []), records.setdefault("rx", [])
     return AgentObservers(
@@ -125,8 +125,8 @@ def allocator_child(argv: list) -> int:
 
 def agent_child(argv: list) -> int:
     """`python -m mrta.bench.loop agent --id ID <mrta agent arguments>`: the records go to <hook dir>/agent-ID.json."""
-    from mrta.agents.agent import cmd_agent
     from mrta.agents.arguments import add_command
+    from mrta.agents.node.process import cmd_agent
 
     _dump_stacks_on_sigusr1()
     args = _node_args(add_command, "agent", argv)
