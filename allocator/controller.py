@@ -333,6 +333,21 @@ class AdaptiveAllocator(TaskLifecycle):
         for rid, u in zip(ids, u_applied):
             self._memory(rid).u = np.array(u, dtype=float)
 
+    def skip_update(self, ids: Sequence[str]) -> None:
+        """Leave these robots out of the next step's specialization update.
+
+        Parameters
+        ----------
+        ids : sequence of str
+            Robots that did not execute their committed input over the interval to the states of the next
+            `step` (a watchdog stop, a late or skipped state, a corrected input: see
+            `mrta.allocator.specialization.executed_committed_input`); their s stays as it is for that step.
+        """
+        for rid in ids:
+            if rid in self.memory:
+                self.memory[rid].u = None
+                self.events["unjudged"] = self.events.get("unjudged", 0) + 1
+
     def step_poses(
         self,
         poses: ArrayLike,

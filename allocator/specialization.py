@@ -109,6 +109,23 @@ def _predicted_point(model: RobotModel, x: list, u, dt: float) -> tuple:
         return (float("nan"), float("nan"))
 
 
+EXECUTED_TOL = 1e-9  # per input component: the robot applied the committed input, up to float noise
+
+
+def executed_committed_input(seq_prev: int, seq_now: int, committed, applied) -> bool:
+    """Whether the interval from a robot's previous judged state to this one may be judged (real time).
+
+    It may when the two states are consecutive (the robot's own counter advanced by one: one period, no state
+    skipped or reused) and the input the robot says it applied over it is the one committed for it. A robot
+    its watchdog stopped, that held an older command, or whose guard corrected the input did not execute
+    the allocator's input: its lack of progress says nothing about its capability, so the specialization
+    update leaves it out (docs/method.md, "Real time").
+    """
+    if seq_now != seq_prev + 1 or committed is None or applied is None or len(committed) != len(applied):
+        return False
+    return all(abs(float(a) - float(c)) <= EXECUTED_TOL * max(1.0, abs(float(c))) for a, c in zip(applied, committed))
+
+
 def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta: float) -> np.ndarray:
     """One step of eq. (5)/(13): only the task the robot was assigned changes.
 

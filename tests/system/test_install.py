@@ -70,12 +70,17 @@ def installed(tmp_path_factory):
     for rival in RIVALS:  # what `pip install agents allocator learner` would put there
         Path(site, rival).mkdir()
         Path(site, rival, "__init__.py").write_text(f"WHO = {rival!r}\n")
+    # every site-packages directory this interpreter reads (its venv's, and those a .pth line of it adds)
     deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
+    deps |= {p for p in sys.path if p.endswith("site-packages")}
     Path(site, "_mrta_test_deps.pth").write_text("".join(f"{d}\n" for d in sorted(deps)))
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(MRTA_CACHE=str(tmp / "cache"), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
     elsewhere = tmp / "elsewhere"
     elsewhere.mkdir()
+    # the installed copy's compiled kernels, compiled once here (minutes on a loaded machine) and not inside a
+    # command below, which then only loads them, as after `make setup`
+    _run([venv / "bin" / "python", "-m", "mrta.run.kernels"], cwd=elsewhere, env=env, timeout=1200)
     return venv / "bin", env, elsewhere
 
 
