@@ -43,10 +43,8 @@ demo: setup
 # longest groups first: a real-time test waits on the clock while the other worker computes.
 XDIST := -n 2 --dist loadgroup --no-loadscope-reorder
 
-# Every test, the slow system tests included (what CI runs); the 25 slowest listed at the end (CI's time budget:
-# 10 min on 2 quiet cores). Measured on 2 cores shared with four other jobs (load average 9-15): 708 passed in
-# 1096 s of pytest, 703 s CPU; serially the system tests alone had taken 1421 s (load ~10), 772 s the whole
-# suite on a quiet CI machine (901 s with the setup).
+# Every test, the slow system tests included (what CI runs); the 25 slowest listed at the end (its time:
+# docs/performance.md sec. 1).
 test: setup-dev setup-ros2 lint
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) --durations=25
 

@@ -1,73 +1,17 @@
 """The robot's own safety filter: every command's input passes it before the body gets it, whoever sent it.
 
-`RobotGuard(u, x)` runs mrta.sim.robot_filter.create_robot_filter (plain floats, an exact
-closed-form QP; mrta.sim.safety.create_robot_filter is its PIQP reference) with the
-scenario's safety parameters (the allocator's radius and gain, the walls robust to the
-regions' disturbance bound) on the robot's state and the other robots it hears (below):
-a command that would collide or leave the arena is corrected at the robot, and one that
-satisfies the team filter's rows (what the allocator sends) comes back unchanged, bit for
-bit (docs/protocol.md sec. 4.2).
-
-Which states it hears. In lock-step, every robot's state key (mrta/<team>/robot/*/state), through one
-ring. In real time, only its neighbourhood: every agent also puts its state on the key of its output
-point's cell (mrta/<team>/near/<i>/<j>/<id>, agents/cells.py; `put_near`, called by the agent right after
-its state put), and the guard subscribes to the cells that meet the disc of radius `near_radius` around
-a centre c, its output point when it last subscribed (those in the arena: near_box); it re-subscribes (`follow`) once its point is HOP
-from c, and keeps a cell it leaves subscribed SETUP longer (the new cells may take that long to be
-routed). The rule, with v this robot's top output-point speed (point_speed) and V the team's fastest:
-
-    near_radius = row_radius + HOP + SETUP (v + PDOT_CAP V)      (HOP 0.1 m, SETUP 0.1 s: ~0.69 m)
-
-- until its next subscription takes effect, this robot's point stays within HOP + SETUP v of c (it
-  re-subscribes beyond HOP; that one is routed within SETUP, and the old cells are held that long);
-- a robot it must hear is within row_radius of that point (farther, its row cannot change the answer,
-  as below), or was at its state before its newest: a robot that leaves the cells leaves its last state
-  heard behind, and that one must not be within row_radius either; at 30 Hz the two are at most SETUP
-  (3 periods) apart, at up to PDOT_CAP V.
-So every state that can change the filter's answer is on a subscribed cell (tests/agents/test_near.py:
-a property test over random positions); the others are not delivered at all (team64's grid: ~31 cells
-and ~16 states a period instead of 63). A state lost or late beyond that (a stalled sender, a dropped sample) is kept up
-to OTHERS_MAX_AGE, as on the state key. In lock-step a robot's motion is not bounded by wall time: the
-full subscription stays. A state on a cell key passes the same checks as on the state key (the key's
-robot is the payload's, the bounds) and must lie in the cell its key names.
-
-The states come through zenoh ring channels, never through a callback: a flood on
-a key is absorbed by the ring inside zenoh and costs this process nothing;
-the newest states win. One ring per cell (CELL_RING): a flood on one robot's cell key evicts only the
-states of that cell (robots within ~0.25 m of the flooder), not its other neighbours'; through lock-step's
-one ring, RING samples on any key evict every other robot's state. (A robot may put on any of its own
-cell keys: one that floods them all must outrun every cell's ring, ~31 x CELL_RING samples a period,
-where RING did before.) The agent empties the rings every period (`drain`: per key the newest sample's
-bytes, copied, since a queued sample holds on to a zenoh receive buffer) and
-takes the states in when it filters a command (`poll`). Decoding is what costs
-(~30-80 us a state: a 64-robot team would cost every agent 63 decodes a period), so
-`poll` decodes only what can change the filter's answer:
-
-- per key only the newest sample (an older one is superseded before use);
-- in real time, not a robot that cannot be within the row radius (`row_radius`): one whose last
-  decoded output point, moved as far as its kind can go since (top output-point speed plus
-  the disturbance bound, over the state's age plus STALE_SLACK), is still beyond it from this
-  robot. Beyond the row radius a pair's row cannot be violated by any input of this robot
-  inside its box, whatever the two states (the barrier's allowed approach speed there exceeds
-  this robot's top speed plus the other's velocity, capped at PDOT_CAP times its kind's top
-  speed, less the pair tolerance), so the filter answers as if the pair were not there: it
-  accepts a command unchanged on the other rows alone and drops such a row before it
-  corrects (mrta.sim.robot_filter), with the last state and with the skipped newer one alike. So
-  the answer is the one decoding everything would give (tests/agents/test_guard.py checks
-  that, bit for bit). The arithmetic: the cubic barrier 100 (d^2 - r^2)^3 / 2d passes the
-  ~1 m/s such a row needs at ~0.5 m, half the filter's 1 m pair radius: a quarter of the
-  area, so in a 64-robot team on the 3.2 x 2 m arena ~6 robots are decoded a period instead
-  of ~25. Such a robot is still decoded every FAR_REFRESH seconds, which keeps its
-  plausibility track (mrta.wire.bounds, TRACK_TIMEOUT) and its entry here (OTHERS_MAX_AGE) alive.
-
-A neighbour's measured output-point velocity (its row's pdot_j) is taken up to PDOT_CAP times its
-kind's top speed (a larger one cannot be true: the position checks bound how it moves; scaled down to
-the cap, direction kept): what makes the row radius hold for states not decoded.
-
-A decoded state is checked (mrta.wire.bounds: outside the arena, old, implausible) and,
-if good, kept for OTHERS_MAX_AGE seconds; drops are counted in the guard's own
-DropCounter (reported in the agent's stats as `state_dropped`); a skipped sample is not
-decoded, so not counted either.
+`RobotGuard(u, x)` runs mrta.sim.robot_filter.create_robot_filter (plain floats, an exact closed-form QP)
+with the scenario's safety parameters on the robot's state and the other robots it hears: a command that
+would collide or leave the arena is corrected at the robot, and one that satisfies the team filter's rows
+(what the allocator sends) comes back unchanged, bit for bit. The rules, which docs/protocol.md sec. 4.2
+states for any implementation: in lock-step it hears every robot's state key; in real time only the cell
+keys near its output point (`near_radius`, re-subscribing after HOP, old cells kept SETUP longer), one
+ring per cell so a flood on one cell evicts no other cell's states; per key it decodes only the newest
+sample, and not that of a robot that cannot be within the row radius (`row_radius`: beyond it no input
+inside the box can violate the pair's row, so the answer is the one decoding everything would give,
+tests/agents/test_guard.py), yet every robot at least every FAR_REFRESH s. States come through zenoh ring
+channels, never a callback: a flood costs this process nothing, the newest states win. A decoded state
+is checked (mrta.wire.bounds) and kept OTHERS_MAX_AGE s; drops are counted (`state_dropped` in the stats).
 """
 
 from __future__ import annotations
@@ -85,7 +29,8 @@ from mrta.wire.bounds import ARENA_MARGIN, TRACK_TIMEOUT, Bounds, StateTracks
 
 OTHERS_MAX_AGE = 1.0  # s: a robot not heard for this long is not taken into account (gone, or starved by a flood)
 # States buffered between two drains (the agent drains every period: a 64-robot team's period twice over). Each
-# sample queued holds on to the zenoh receive buffer it arrived in (measured ~50 KB), so a full ring costs RING x that.
+# sample queued holds on to the zenoh receive buffer it arrived in, so a full ring costs RING of them
+# (docs/performance.md sec. 2).
 RING = 128
 FAR_REFRESH = 0.5  # s: a robot out of the pair radius is decoded at least this often (< TRACK_TIMEOUT, OTHERS_MAX_AGE)
 STALE_SLACK = 0.1  # s added to a state's age: the skipped newer state may have been measured this much later
@@ -93,9 +38,9 @@ PAIR_RADIUS = 1.0  # m: the filter's (mrta.sim.robot_filter.create_robot_filter'
 PDOT_CAP = 1.5  # a neighbour's measured output-point velocity is believed up to this times its kind's top speed
 assert FAR_REFRESH < min(TRACK_TIMEOUT, OTHERS_MAX_AGE)
 # Neighbourhood delivery (real time; module doc): a subscription takes up to SETUP to reach the router (assumed:
-# 3 periods at 30 Hz; the old cells stay subscribed that long; measured on loopback through a router process,
-# declare_subscriber to its first sample of a key put every ms: p50 1.3 ms, max 4.4 ms of 40, load 2), the guard re-subscribes once its output point is
-# HOP from its cells' centre, and each cell's ring holds CELL_RING samples (a cell of 0.25 m holds ~4 robots).
+# 3 periods at 30 Hz, well above what was measured, docs/performance.md sec. 2; the old cells stay subscribed that
+# long), the guard re-subscribes once its output point is HOP from its cells' centre, and each cell's ring holds
+# CELL_RING samples (a cell of 0.25 m holds ~4 robots).
 SETUP = 0.1  # s
 HOP = 0.1  # m
 CELL_RING = 16

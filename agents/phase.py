@@ -18,9 +18,8 @@ the old phase: hearing them would correct twice).
 from __future__ import annotations
 
 # s: aim each state this long before the grid point. A step starts at its grid point or at the team's last state,
-# whichever comes later, so a lead beyond the spread of the team's arrivals is only waited out; measured at 16 robots
-# on 2 shared cores (team16, event schedule, 3 runs each, back to back): age p50 6.5 ms with 2 ms, 6.0 with 1 ms,
-# though even then the last state came after the grid point in ~60 % of the steps (the arrivals spread over ~4 ms)
+# whichever comes later, so a lead beyond the spread of the team's arrivals is only waited out (1 ms beat 2 ms:
+# docs/performance.md sec. 2)
 PHASE_LEAD = 0.001
 PHASE_GAIN = 0.5  # the share of the phase error corrected in one move (smoothing out one period's jitter)
 PHASE_MAX_SHIFT = 0.1  # a tick moves by at most this fraction of dt per period

@@ -1,33 +1,16 @@
 """Many robot QPs, compiled (numba): an active-set solve per pair, certified by Lagrangian duality.
 
-The pair (robot i, top task m) has the QP of `robot_qp`. Writing a_n(u) = r_n - Lg_n . u
-and w_n = l s_n, its slacks are at their smallest for a given u,
-    t = delta_m = max(0, a_m(u)),   delta_n = max(a_n(u), kappa t, 0)  (n != m),
-(larger slacks only cost more), so the QP is a convex piecewise quadratic in u alone,
-    F(u) = ||u||^2 + w_m t^2 + sum_{n != m} w_n delta_n^2,
-on the box, with the hard caps t <= delta_max/kappa and delta_n <= delta_max.
-Each other row is in one of three states: R (its own row sets delta_n = a_n),
-P (the priority row sets delta_n = kappa t) or K (both: a_n = kappa t > 0, where F has a
-kink); the top row is either met with t = a_m >= 0 (regime T) or slack with t = 0 (S).
-A guess of the states (a pattern) makes F one quadratic, with up to two kink lines as
-equalities: a 3x3 solve. A primal active-set method moves between patterns.
+The pair (robot i, top task m) has the QP of `robot_qp`. For a given u its slacks are at their smallest
+in closed form, so the QP is a convex piecewise quadratic in u alone; a guess of each row's state (a
+pattern) makes it one quadratic (a 3x3 solve), and a primal active-set method moves between patterns.
+Exactness does not rest on the method: every iterate gives a feasible point (an upper bound) and
+multipliers whose Lagrangian dual value (a closed form) bounds the cost from below; a pair is solved
+when the two meet within CERT_ABS + CERT_REL * |U|, far below the search's 1e-6. Pairs not certified
+are reported as such and the caller solves them by PIQP. The derivation: docs/method.md sec. 11.2.
 
-Exactness does not rest on the method. Every iterate is turned into a feasible point
-(its objective is an upper bound U) and into multipliers lambda, mu >= 0 of the task
-and priority rows, whose Lagrangian dual value q(lambda, mu) <= c_i(m) has a closed form
-(the Lagrangian separates over u and each slack on their boxes). A pair is solved when
-U - q <= CERT_ABS + CERT_REL * |U|: its cost is then known to that accuracy, far below
-the search's 1e-6. Pairs not certified (active input bounds or slack caps, joint
-infeasibility, degenerate kinks) are reported as such; the caller solves them by PIQP.
-A row equal to another one (the same Lg_n and r_n: two tasks with one value) joins it,
-their weights summed: their least slacks are equal, so the QP's value is unchanged, and
-as one row it cannot make the kink equalities singular.
-
-The method is a few scalar loops over a pair's M rows, so it is compiled: numpy's cost
-per call, not arithmetic, bounded a batched numpy version on the search's small batches.
-`error_model="numpy"` keeps IEEE division (a singular pattern gives inf/nan, and such a
-pair is not certified); `cache=True` keeps the machine code next to this file (or in
-numba's user cache where that is read-only), so only the first import on a machine compiles.
+Compiled because it is a few scalar loops over a pair's M rows; `error_model="numpy"` keeps IEEE
+division (a singular pattern gives inf/nan and is not certified); `cache=True` keeps the machine code,
+so only the first import on a machine compiles.
 """
 
 from __future__ import annotations

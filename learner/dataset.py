@@ -1,33 +1,13 @@
 """A bounded, coverage-keeping sample buffer for one robot's disturbance data.
 
-Why not a FIFO window: a robot spends most of its time parked at its goal, where it
-emits one near-identical sample per control step (30 per second). A window of the
-last N samples would, within N/30 seconds of arriving, hold nothing but the goal and
-forget the disturbance region the robot crossed on the way, exactly the part the GP
-needs for the next crossing. The GP needs samples spread over the states the robot
-has visited, not the most recent ones.
-
-Why not "when full, drop the stored sample nearest to the new one": along a path
-sampled at even spacing every pair ties, so each new sample replaces the previous
-one and a single point is dragged along the path, leaving the path uncovered (we
-tried it). A slowly creeping robot drags points the same way.
-
-Policy: an r-net in feature space. The buffer keeps a spacing r:
-- a new sample closer than r to a stored one is dropped (it adds nothing the GP
-  does not already have nearby): a parked robot adds one sample, however long it
-  stays, and a stored point never moves;
-- otherwise it is stored; if that overflows the capacity, r grows (by `growth`, or
-  more if needed) and the buffer is re-thinned greedily, oldest samples first, to
-  spacing r: only points that have a kept neighbour within r go.
-Guarantee: every state ever offered lies within r * growth / (growth - 1) of a stored
-sample (each drop is within the then-current r of a kept point, and the r's grow
-geometrically), while the stored samples stay pairwise >= r apart. So a region
-visited early stays represented for good, at a resolution set by the capacity.
-Trade-off: labels are never refreshed at an already-covered state, fine for the
-paper's static disturbances; a drifting one would need an age rule on top.
-Deterministic: a pure function of the insertion sequence. Cost: O(capacity) per
-sample, O(capacity^2) for a re-thin, which happens at most once per
-(capacity - size after thinning) new samples.
+Not a FIFO window: a robot parked at its goal emits 30 near-identical samples a second, and a window
+would soon forget the disturbance region it crossed, the part the GP needs for the next crossing. The
+policy is an r-net in feature space: a new sample closer than r to a stored one is dropped (a parked
+robot adds one sample, however long it stays); otherwise it is stored, and on overflow r grows and the
+buffer is re-thinned, oldest first. So every state ever offered stays within r * growth / (growth - 1)
+of a stored sample, and a region visited early stays represented for good, at a resolution set by the
+capacity. Deterministic: a pure function of the insertion sequence. Why not the alternatives, the
+guarantee's proof and the costs: docs/method.md sec. 11.1.
 """
 
 from __future__ import annotations

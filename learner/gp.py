@@ -1,26 +1,18 @@
 """The learned disturbance D_i(x) of one robot (paper sec. IV-A, docs/method.md sec. 5).
 
-One Gaussian process per state dimension d, trained on y_d = [xdot - f(x) - g(x) u]_d.
-The disturbance estimate is the box mu_d(x) +- k_c sigma_d(x); Psi(x) is its 2^n corner
-points, each clipped element-wise to [-d_max, d_max] so a robot only plans around
-disturbances it can overcome (the rest is left to the specialization update).
+One Gaussian process per state dimension d, trained on y_d = [xdot - f(x) - g(x) u]_d. The estimate is
+the box mu_d(x) +- k_c sigma_d(x); Psi(x) is its 2^n corners, each clipped element-wise to
+[-d_max, d_max] so a robot only plans around disturbances it can overcome.
 
-Life cycle: sklearn optimises the kernel hyperparameters (theta) only, on our own
-numpy marginal likelihood (same numbers, ~4x faster than sklearn's). The posterior
-is then always built the same way, from (config, X, Y, theta) with the optimiser off,
-so a freshly fitted model and one loaded from a file are computed identically,
-bit for bit. Prediction does not go through sklearn: its predict() costs 100 us+ of
-Python per call, while the allocator needs Psi for the whole team every 33 ms step.
-We keep plain arrays (scaled training features, alpha = K^-1 y, L^-1) and evaluate
-mean and std for all dimensions of a batch of states in a few vectorised numpy ops.
-Its cost is one pass over an (n, n) factor per dimension, O(n^2) and memory-bound,
-so the buffer capacity n sets it (~60 us per robot state at n = 200, ~300 at 500).
-Psi of one state, what the allocator asks for every robot every step, is one compiled
-pass (numba, `_psi_one`: the same formulas loop by loop, ~15 us at n = 150); a batch of
-states stays with numpy's matrix products. The two agree to rounding (tested).
-
-Models are immutable: fit() returns a new model, so a learner can keep serving the
-old one while the next is fitted, and swap atomically.
+Life cycle: sklearn optimises the hyperparameters (theta) only, on our own numpy marginal likelihood
+(the same numbers, faster). The posterior is then always built the same way, from (config, X, Y, theta)
+with the optimiser off, so a fitted model and one loaded from a file are identical, bit for bit.
+Prediction does not go through sklearn (its predict() is too slow for the whole team every step): plain
+arrays (scaled features, alpha = K^-1 y, L^-1), mean and std of a batch of states in a few vectorised
+numpy ops, O(n^2) per state, so the buffer capacity n sets the cost; Psi of one state is one compiled
+pass (numba, `_psi_one`), which agrees with numpy's to rounding (tested). The figures:
+docs/performance.md sec. 5. Models are immutable: fit() returns a new model, so a learner can keep
+serving the old one while the next is fitted, and swap atomically.
 """
 
 from __future__ import annotations
@@ -126,7 +118,7 @@ def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
     """f(theta) -> (lml, d lml / d theta) for make_kernel's kernel, jitter included.
 
     Same value and gradient as sklearn's GaussianProcessRegressor.log_marginal_likelihood
-    (tested to 1e-9), ~4x faster: sklearn rebuilds the kernel objects and an (n, n, F+2)
+    (tested to 1e-9), faster: sklearn rebuilds the kernel objects and an (n, n, F+2)
     gradient tensor at every evaluation; here the squared feature differences are
     computed once and K^-1 comes from LAPACK potri. This is where fit time goes.
     """

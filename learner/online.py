@@ -22,7 +22,7 @@ the robot id or the kind name; `plan`, `needs_refit`, `swap` and FitJob speak ke
   Samples the buffer drops (a robot parked at its goal) are not new data and never
   trigger a refit. Hyperparameters are re-optimised only now and then (`_optimize`);
   the other refits keep the last theta and only rebuild the posterior (one Cholesky per
-  dimension, ~15 ms at 200 samples against ~0.05 s warm / ~0.4 s cold optimisation).
+  dimension, far cheaper than an optimisation: docs/performance.md sec. 5).
 
 Refitting is split so that the expensive part can run anywhere: `plan` snapshots the
 data (cheap, must run where `add` runs), `FitJob.run` fits (pure, picklable inputs),

@@ -1,30 +1,16 @@
 """Keeping an OnlineLearner current while the team works: refits off the caller's thread, or on a step schedule.
 
-Two ways, both transport-free (no zenoh, no timers):
+Both transport-free (no zenoh, no timers):
 
-- `AsyncRefitter(learner)`: fits run on one background thread, so the caller never
-  waits for a fit. `submit(learner.plan())` returns at once; `poll()` installs every
-  finished fit (in submission order). The real-time learner process uses it; so can
-  a library user driving their own simulator:
+- `AsyncRefitter(learner)`: fits run on one background thread, so the caller never waits for one:
+  `submit(learner.plan())` returns at once, `poll()` installs every finished fit in submission order.
+  The real-time learner process uses it, and so can a library user's own loop (the class's docstring).
+- `SteppedLearner(learner, delay=d)`: deterministic. A refit that starts at step k, from the samples of
+  steps <= k, is used from step k + d (d >= 1) whatever the machine's speed, so runs repeat exactly;
+  the embedded run and the lock-step learner process use it, which is why their traces are equal.
 
-      learner = OnlineLearner({"r1": "unicycle"})
-      with AsyncRefitter(learner) as refitter:
-          for ...:                                    # the control loop
-              learner.add_measured("r1", x, u, xdot, dt)
-              refitter.poll()                         # install what has finished
-              if not refitter.busy and learner.needs_refit():
-                  refitter.submit(learner.plan())
-              psi = learner.psi("r1", x).vertices
-
-- `SteppedLearner(learner, delay=d)`: deterministic online learning. Samples
-  and refits are indexed by control step: a refit that starts at step k, from the
-  samples of steps <= k, is used from step k + d (d >= 1), whatever the machine's
-  speed, so runs repeat exactly. The embedded run (`mrta run --online`) and the
-  lock-step learner process use it, which is why their traces are equal.
-
-Threads: only the worker runs fits (`FitJob.run`, pure); every OnlineLearner call
-(add, plan, swap, record_fit) stays on the caller's thread. numpy/LAPACK release the
-GIL in the heavy parts (set OPENBLAS_NUM_THREADS=1: one core per fit).
+Only the worker runs fits (`FitJob.run`, pure); every OnlineLearner call stays on the caller's thread.
+numpy/LAPACK release the GIL in the heavy parts (set OPENBLAS_NUM_THREADS=1: one core per fit).
 """
 
 from __future__ import annotations
@@ -65,7 +51,16 @@ class AsyncRefitter:
     learner: the OnlineLearner whose jobs (learner.plan()) are fitted and whose models poll() swaps in;
     name: the worker thread's name. on_fit(job, model, seconds) and on_error(job, exc) are called on the caller's thread
     (from poll or result) for every finished job; a failed fit keeps the old model.
-    The thread is a daemon: close() does not wait for a fit in progress.
+    The thread is a daemon: close() does not wait for a fit in progress. A library user's loop:
+
+        learner = OnlineLearner({"r1": "unicycle"})
+        with AsyncRefitter(learner) as refitter:
+            for ...:                                    # the control loop
+                learner.add_measured("r1", x, u, xdot, dt)
+                refitter.poll()                         # install what has finished
+                if not refitter.busy and learner.needs_refit():
+                    refitter.submit(learner.plan())
+                psi = learner.psi("r1", x).vertices
     """
 
     def __init__(

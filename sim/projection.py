@@ -1,29 +1,14 @@
 """The safety filter's QP, min ||w - w_nom||^2 over sparse rows G w <= h, by a dual active-set method (compiled).
 
-The filter's QP is a projection: its Hessian is the identity. Goldfarb and Idnani's dual
-method (Math. Programming 27, 1983) then needs no factorisation of the Hessian: it starts
-at the unconstrained minimiser w_nom and adds one violated row at a time, keeping the
-point the exact minimiser over the rows in its active set A, with multipliers lambda >= 0:
-
-    w = w_nom - G_A^T lambda,   G_A w = h_A.
-
-Adding row p moves w along z = the part of g_p orthogonal to the active rows (g_p's value
-falls, the active rows' stay) while lambda_p grows; a multiplier that would turn negative
-first leaves A (a partial step), and a row dependent on the active ones (z = 0: a jammed
-crowd, more binding rows than inputs) enters only by such exchanges. When no row is
-violated the point is feasible with lambda >= 0, so it satisfies the KKT conditions of
-the strictly convex QP: its unique optimum, exact, no tolerance to tune. The active rows'
-Gram matrix G_A G_A^T is kept as a Cholesky factor (a row appended: one triangular solve).
-
-Rows are the filter's sparse ones (mrta.sim.safety_qp._Rows: a row touches robots a and b). The
-answer is recomputed at the end from the final active set (no drift from the steps) and
-checked: every row within FEASIBLE of its bound. Anything else — a dependent row no
-exchange lets in (the QP is infeasible), more steps than `max_steps`, an ill-conditioned
-factor — returns a status other than SOLVED, and the caller solves the QP by PIQP, the
-reference engine (mrta.sim.safety_qp._solve_lazy), so the filter's answer never rests on this
-method alone. Each exchange costs O(active rows^2) (a factor row; a drop refactors, O(k^3)),
-so the filter uses it for QPs of up to mrta.sim.safety_qp.ACTIVE_SET_UP_TO robots, or a larger team's
-while few of its rows are near binding (mrta.sim.safety_qp.project_whole_team).
+The QP is a projection (identity Hessian), so Goldfarb and Idnani's dual method (Math. Programming 27,
+1983) needs no factorisation of the Hessian: from w_nom it adds one violated row at a time, keeping the
+exact minimiser over its active set; when no row is violated the KKT conditions hold: the unique
+optimum, exact. The answer is recomputed from the final active set and checked (every row within
+FEASIBLE of its bound); anything else (an infeasible QP, more than `max_steps`, an ill-conditioned
+factor) returns a status other than SOLVED and the caller solves the QP by PIQP, the reference engine,
+so the filter's answer never rests on this method alone. An exchange costs O(active rows^2), so the
+filter uses it for QPs of up to mrta.sim.safety_qp.ACTIVE_SET_UP_TO robots, or a larger team's while few
+of its rows are near binding. The method step by step: docs/method.md sec. 11.3.
 """
 
 from __future__ import annotations

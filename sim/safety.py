@@ -127,9 +127,8 @@ def _output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
     )
 
 
-# Up to this many robots the team's rows are built in plain floats (_float_rows): exp1's 4 robots
-# in ~0.1 ms instead of ~0.35 ms of small numpy operations; at 24 robots the per-pair Python costs
-# more than the arrays.
+# Up to this many robots the team's rows are built in plain floats (_float_rows), cheaper than small numpy
+# operations; at 24 robots the per-pair Python costs more than the arrays (docs/performance.md sec. 4).
 FLOAT_CHECK_UP_TO = 8
 
 

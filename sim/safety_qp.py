@@ -91,12 +91,11 @@ NEAR_SLACK = 0.05
 CHOLESKY_FROM = 64  # active rows
 # Up to this many robots a QP (the team's, or a cluster's in _solve_lazy) goes to the active-set projection
 # first: its exchanges cost O(active rows^2) each, and a crowd of 100 (team100: ~160 active rows, more in a
-# jam) costs more that way (5-50 ms) than by the lazy clusters and PIQP (3.5 ms).
+# jam) costs more that way than by the lazy clusters and PIQP (docs/performance.md sec. 4).
 ACTIVE_SET_UP_TO = 32
 # A larger team is still projected whole while few of its pair rows are near binding (within NEAR_SLACK at the
 # nominal inputs): the exchanges follow the rows that bind, not the robots. team64's spread grid has 64-127
-# such rows, and its projection takes 0.2-0.4 ms a step against 1.2-1.6 ms by the lazy clusters; team100's
-# crowd has over 200, and 34 ms against 1.4 ms.
+# such rows and is cheaper projected whole; team100's crowd has over 200 and is not (docs/performance.md sec. 4).
 PROJECT_NEAR_ROWS_UP_TO = 160
 
 
@@ -188,7 +187,7 @@ def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
     it singular); a large one by Cholesky alone, None when it is singular: there the rows are degenerate (a
     jammed crowd: more active rows than inputs, all with positive multipliers), the least-squares multipliers
     are then no KKT certificate anyway (they come out negative, or the point infeasible), and the
-    decompositions cost ~10x the QP (team100: ~200 rows, 20 ms a step for no change)."""
+    decompositions cost many times the QP (team100: docs/performance.md sec. 4)."""
     if len(M) < CHOLESKY_FROM:
         return np.linalg.lstsq(M, rhs, rcond=None)[0]
     try:

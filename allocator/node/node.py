@@ -163,8 +163,7 @@ class AllocatorNode:
     def _put_commands(self, cmds: list) -> None:
         """Put the commands back to back, all built and encoded first: each put wakes zenoh's transmit thread
         and, through the router, the robot it is for, which on a shared CPU then competes with the puts still
-        to come (16 robots on 2 cores: the sending's CPU p50 0.53 ms encoded put by put, 0.35 ms so, its wall
-        time 0.4-1.9 ms under the robots' wake-ups either way: `mrta bench loop`'s send figure)."""
+        to come (docs/performance.md sec. 3: `mrta bench loop`'s send figure)."""
         out = [(self._cmd_pub(c.robot), encode(c)) for c in cmds]
         for pub, payload in out:
             pub.put(payload)

@@ -77,8 +77,8 @@ def main(
                 )
                 ready("allocator ready")
                 if node.wait_for_team(beats):
-                    # what the set-up left (modules, the compiled kernels: ~120k objects) out of the cyclic garbage
-                    # collector's sight: a full collection of it took ~20-50 ms, a period or more, at any step
+                    # what the set-up left (modules, the compiled kernels) out of the cyclic garbage collector's
+                    # sight: a full collection of it took a period or more, at any step (docs/performance.md sec. 3)
                     gc.collect()
                     gc.freeze()
                     wall0 = time.perf_counter()

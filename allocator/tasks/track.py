@@ -1,36 +1,16 @@
 """Follow a moving goal g(t): V = ||p - g(t)||^2, h = -V, with the feed-forward dh/dt = 2 (p - g)^T g'(t).
 
-The paper's tasks are energy functions; nothing in the method needs them to be
-static. With a moving goal the CBF condition dh/dt + gamma(h) >= 0 has the
-partial derivative d_t h = -2 (p - g)^T (-g') = 2 (p - g)^T g' besides
-grad_p h . p', and the row (allocator/rows.py) becomes
+The row asks the robot to move with the goal and, on top, to close the gap at the static rate; the
+tracking error then settles to at most sqrt(delta_max / (kappa k)) while the robot can produce
+|g'| + k |p - g| / 2 (docs/method.md sec. 3). Two goal paths (scenario table, besides id, kind, pi_star, T):
 
-    -2 (p - g)^T w + delta >= r = -d_t h - gamma(h) [- robust term]
-                              = -2 (p - g)^T g' + k ||p - g||^2   (linear gamma, gain k)
+    centre = [x, y], radius = 0.4, period = 60.0       # a circle: m, m, s per lap
+    phase = 0.0, direction = "ccw"                     # rad at t = 0 (0: the +x side); "ccw" | "cw"
+    waypoints = [[x, y], ...], speed = 0.05            # or a closed loop: m (at least 2), m/s
+    offset = 0.0                                       # m along the loop at t = 0 (0: the first waypoint)
 
-so the robot is asked to move with the goal (w = g' meets the d_t h part
-exactly) and, on top, to close the gap at the static rate. With the top
-task's slack delta <= delta_max / kappa it gives d/dt ||p - g||^2 <= -k ||p - g||^2 + delta_max / kappa:
-the tracking error settles to at most sqrt(delta_max / (kappa k)), as long as
-the robot can produce |g'| + k |p - g| / 2 (0.05 + 0.04 m/s for a 1 m gap at the
-scenarios' k = 0.08, well inside 0.2 m/s).
-
-Two goal paths (scenario table, besides id, kind, pi_star, T):
-
-    # a circle
-    centre = [x, y]       # m
-    radius = 0.4          # m
-    period = 60.0         # s per lap
-    phase = 0.0           # rad, the goal's angle at t = 0 (default 0: on the +x side)
-    direction = "ccw"     # "ccw" (default) or "cw"
-
-    # or a closed loop through waypoints (back from the last to the first)
-    waypoints = [[x, y], ...]   # m, at least 2
-    speed = 0.05                # m/s along the loop
-    offset = 0.0                # m along the loop at t = 0 (default 0: at the first waypoint)
-
-The goal's speed is at most TRACK_SPEED_MAX (half the robots' output speed
-limit), so a robot can both keep up and close a gap; the path stays in the arena.
+The goal's speed is at most TRACK_SPEED_MAX (half the robots' output speed limit), so a robot can both
+keep up and close a gap; the path stays in the arena.
 """
 
 from __future__ import annotations

@@ -1,42 +1,17 @@
 """Commercial / academic MIQP solvers on the same model, for the solver benchmark.
 
-Each anchor builds the MIQP of docs/method.md sec. 4 literally (no decomposition,
-nothing eliminated):
+Each anchor builds the MIQP of docs/method.md sec. 4 literally (no decomposition, nothing eliminated;
+the switch cost as sum_{i: prev_i >= 0} (1 - alpha_i,prev_i)). Gurobi (gurobipy) takes the quadratic
+objective as it is; SCIP (pyscipopt) only a linear one, so each robot's and each task's term is an
+epigraph variable (convex quadratic rows, outer-approximated; one per term keeps the cuts tight).
+Fair comparison: output silenced, one thread, the solvers' default tolerances; solve_time_s is the wall
+time around optimize() only, build_time_s the model's building.
 
-    variables   u_i in R^2 (box -u_max_i..u_max_i), delta_im in [0, delta_max],
-                alpha_im in {0, 1}
-    minimise    C sum_m T_m (pi*_m - (1/N) sum_i [s_im > 0] alpha_im)^2
-                + sum_i ||u_i||^2 + l sum_im s_im delta_im^2
-                + switch_cost sum_{i: prev_i >= 0} (1 - alpha_i,prev_i)
-    subject to  Lg_im . u_i + delta_im >= r_im                     (task rows)
-                sum_m alpha_im = 1                                 (one top task)
-                delta_im - delta_in / kappa <= delta_max (1 - alpha_im), n != m
-                                                                   (big-M rows)
-
-Gurobi (gurobipy) takes the quadratic objective as it is. SCIP (pyscipopt)
-only accepts a linear objective, so the objective is an epigraph: one
-variable per robot, z_i >= ||u_i||^2 + l sum_m s_im delta_im^2, and one per
-task, w_m >= C T_m (pi*_m - pi_m(alpha))^2, minimising sum z + sum w (convex
-quadratic constraints, which SCIP handles by outer approximation; one
-epigraph per term rather than a single one keeps its cuts tight).
-
-Fair-comparison settings: output silenced, one thread, the solvers' DEFAULT
-tolerances (Gurobi MIPGap 1e-4, IntFeasTol 1e-5, FeasibilityTol 1e-6; SCIP
-limits/gap 0, feastol 1e-6). solve_time_s is wall time around optimize()
-only; building the model is timed separately as build_time_s.
-
-The anchors are not ground truth: with a large delta_max the big-M rows are
-badly scaled and an alpha within the integrality tolerance of 1 (1 - 1e-5)
-buys delta_max * 1e-5 of slack the exact problem does not have (Gurobi
-returns such alphas; SCIP's integrality tolerance, feastol 1e-6, allows the
-same on a 10x smaller scale). SCIP's epigraph rows are also met only to
-feastol, so its reported objective sits up to ~N * 1e-6 below the true value
-of its own point. Callers should round alpha (`top`) and re-evaluate it exactly.
-
-gurobipy and pyscipopt are imported lazily; `gurobi_available()` and
-`scip_available()` say whether each can run. Gurobi's bundled pip licence is
-size-limited; its refusal ("Model too large for size-limited license") is
-reported as status "size_limit", never raised.
+The anchors are not ground truth: with a large delta_max the big-M rows are badly scaled, and an alpha
+within the integrality tolerance of 1 buys slack the exact problem does not have (SCIP's epigraph rows
+are also met only to its feastol). Callers round alpha (`top`) and re-evaluate it exactly.
+gurobipy and pyscipopt are imported lazily (`gurobi_available()`, `scip_available()`); the size-limited
+pip licence's refusal is reported as status "size_limit", never raised.
 """
 
 from __future__ import annotations

@@ -1,29 +1,14 @@
 """`mrta bench run`: how fast the embedded loop runs, and where its time goes.
 
-Runs exp1 in both modes, then the 24- and 100-robot teams (baseline: no
-learner), exactly as `mrta run` does (trace, plots and the Rerun recording
-included), and prints each one's real-time factor, its CPU time, and the time
-of each part per step (and what the parts leave unaccounted: the loop's own
-bookkeeping), plus the GP prediction time for the whole team per step.
-
-The real-time factor is simulated time over the wall time of the control loop,
-the figure `mrta run` prints (`x real time`): how fast the team is simulated.
-It is the whole run, one-time setup included (the world, the safety filter and
-the allocator built, their compiled kernels loaded), what a user waits for, and
-the targets are judged on it. Next to it the steps-only factor (`steps`: from
-the end of the first step to the end of the last, so setup and the first
-step's one-time loads are left out) and that setup's seconds (`setup s`: the
-whole loop less the steps at the steps-only rate). The compiled kernels are
-compiled (or loaded) once in a child process first, so the first run after an
-install or an edit measures what every later run does: their load, not their
-compilation (~10 s, printed when it happened).
-The outputs (trace.csv, plots, recording.rrd) are written once after the loop;
-their seconds, and the factor with them included, are printed next to it. Then
-the issue-12 targets as PASS/MISS with their figures: exp1 >= 30x real time
-(both modes), a 24-robot team >= 10x, a 100-robot team >= 1x. Figures, not
-assertions: the machine is shared, so the load average is printed next to
-them, and the CPU time of the loop (its factor too: what an unshared core would give).
+Runs exp1 in both modes, then the 24- and 100-robot teams (baseline: no learner), exactly as `mrta run`
+does (outputs included), and prints each one's real-time factor (simulated time over the loop's wall
+time, setup included: what `mrta run` prints), its steps-only factor and setup seconds, its CPU time,
+the time of each part per step and the GP prediction time for the team per step. The compiled kernels
+are compiled (or loaded) in a child process first, so every run measures their load, not their
+compilation. Then the targets as PASS/MISS (exp1 >= 30x real time in both modes, 24 robots >= 10x,
+100 robots >= 1x), figures next to the load average, never assertions.
 --scenario NAME: that scenario alone (both modes); --quick: at most 20 s simulated each.
+What each figure means, exactly: docs/performance.md sec. 7.
 """
 
 from __future__ import annotations

@@ -1,29 +1,12 @@
 """`mrta bench solver`: the exact MIQP solver against enumeration, Gurobi and SCIP.
 
-Instances are the paper-like ones of `mrta.allocator.instances` (unicycles uniform
-in the 3.2 m x 2 m arena, go-to-goal tasks, u_max = 0.2, random
-specializations with some zeros). For every size, every solver gets the SAME
-instances, one after the other (side by side). Then a sequence: a team whose
-robots move a little each step, solved with the previous step's allocation as
-the seed, the way the allocator runs in the control loop.
-
-Timing: wall time by time.perf_counter around the one solve call; every
-instance is solved ONCE (single runs, no min-of-k: p99 is then a real
-per-step latency), after one untimed warm-up solve per solver. p99 is
-numpy's linear-interpolation percentile (with 30 samples, close to the max).
-Anchor times are around optimize() only; their model-build times are
-reported separately.
-
-Exactness: every solver's answer is rounded to an allocation (each robot's
-argmax alpha) and re-evaluated exactly: the sum of the robots' fixed-alpha
-QPs (`robot_qp`, PIQP at 1e-9) plus the distribution term. An anchor answer
-whose exact value exceeds our optimum by more than 1e-6 relative (or 1e-8
-absolute, the QPs' own resolution, whichever is larger) is an
-anchor error (the anchors are not ground truth: at default tolerances they
-exploit the big-M rows' slack, see `mrta.bench.anchors`). Our bug, printed
-loudly and exit status 1: our objective above any re-evaluated answer or
-above enumeration, or (N <= 20) our objective disagreeing with the
-whole-team QP of our allocation (`enumerate.fixed_alpha_qp`).
+Every solver gets the same paper-like instances (mrta.allocator.instances), one after the other, then a
+sequence of steps of a slowly moving team seeded with the previous allocation, as the allocator runs.
+Each instance is solved once after one untimed warm-up per solver (p99 is then a real per-step
+latency); anchor times are around optimize() only. Every answer is rounded to an allocation and
+re-evaluated exactly; an anchor worse than our optimum is the anchor's error (mrta.bench.anchors), and
+our objective above any re-evaluated answer, above enumeration or (N <= 20) off the whole-team QP of our
+allocation is our bug: printed loudly, exit status 1. Definitions: docs/performance.md sec. 8.
 """
 
 from __future__ import annotations

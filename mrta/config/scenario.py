@@ -74,7 +74,7 @@ class LearnerSpec:
     refit_every: float = 2.0  # s: and at least this often if it has any new sample
     optimize_every: int = 5  # re-optimise the hyperparameters every this many refits (or when the data doubled)
     # steps, deterministic online (embedded, lock-step): a refit started at step k is used from step k + this
-    # (~ a round of four 15 ms fits, or one optimising fit, in real time at dt = 33 ms)
+    # (about what a round of fits takes in real time at dt = 33 ms: docs/performance.md sec. 5)
     refit_delay: int = 3
 
 

@@ -1,41 +1,17 @@
 """Rerun (0.41) visualisation: the one home of the entity paths, the blueprint and the recording.
 
-Every process (embedded run, robots, allocator, learner) logs into one recording
-with application id "mrta"; pass the same `recording_id` to `open_recording` in
-each process and the viewer merges their streams.
+Every process (embedded run, robots, allocator, learner) logs into one recording with application id
+"mrta"; pass the same `recording_id` to `open_recording` in each process and the viewer merges their
+streams. Timelines "step" (sequence) and "sim_time" (s); coordinates in metres, x right, y up. The entity
+paths are the module's constants below: `world/...` (arena, regions, tasks, robots, headings, assignment,
+trails; what each process measured under `world/agents/<robot>` and `world/learner/...`), `energy/...`,
+`specialization/<robot>/<task>`, `status/...` and `processes/...` (each process's own inputs and events,
+logged through mrta.run.viz_processes and mrta.run.live).
 
-Entity tree (x right, y up, metres; timelines "step" (sequence) and "sim_time" (s)):
-
-    world/arena                    LineStrips2D, static     the arena outline
-    world/regions                  Boxes2D, static          disturbance regions, labelled with a
-    world/tasks                    Points2D, static         goals of the static tasks, labelled, one colour per task
-    world/task_paths               LineStrips2D, static     the paths of the moving goals (track tasks)
-    world/moving_tasks             Points2D                 where each moving goal is, per step
-    world/robots                   Points2D                 output points, coloured by the held task, sized by kind
-    world/headings                 Arrows2D                 headings of the kinds that draw one (unicycles)
-    world/assignment               LineStrips2D             robot -> goal of its task (where it is at that step)
-    world/trails/<robot>           LineStrips2D             path so far, coloured by the task held
-    energy/<robot>                 Scalars                  ||p_i - goal_task||^2 of its task
-    energy/sum                     Scalars                  sum_i energy_i^2 (the paper's plot)
-    specialization/<robot>/<task>  Scalars                  s_ij
-    status/solver                  TextLog                  MIQP status (logged when it changes)
-    status/allocation              TextLog                  reallocations ("r1: t1 -> t2")
-    world/agents/<robot>           Points2D, Arrows2D       the pose the robot process measured (its body)
-    world/learner/psi/<robot>      Boxes2D                  the learner's Psi box (x, y velocity), drawn
-                                                            at the robot, PSI_SCALE m per m/s
-    world/learner/field/<robot>    Arrows2D                 the GP's mean disturbance over the arena (low rate)
-    processes/agent/<robot>/input  Scalars                  the input the agent applied ([v, omega] | [vx, vy])
-    processes/agent/<robot>/events TextLog                  watchdog trips, commands again, sensor lost
-    processes/learner/events       TextLog                  model versions (refits)
-
-Each process of a launch logs its own entities (mrta.run.viz_processes, through mrta.run.live).
-
-The viewer's 2-D view draws y downwards (image convention); a static
-Transform3D scaling y by -1 on each child of world/ (`FLIPPED`) shows the
-arena the right way up while every logged coordinate stays the scenario's.
-
-Live logging: `log_step` per control step. Finished embedded runs:
-`write_trace_recording`, column-wise with `send_columns` (fast).
+The viewer's 2-D view draws y downwards (image convention); a static Transform3D scaling y by -1 on each
+child of world/ (`FLIPPED`) shows the arena the right way up while every logged coordinate stays the
+scenario's. Live logging: `log_step` per control step. Finished embedded runs: `write_trace_recording`,
+column-wise with `send_columns` (fast).
 """
 
 from __future__ import annotations

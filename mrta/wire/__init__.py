@@ -778,10 +778,9 @@ class QoS(NamedTuple):
 # Real time: freshness beats completeness, so drop; commands first. States are not express: every robot's state
 # goes to every other robot's guard and to the allocator, so a link from the router carries a team's states
 # within a few ms of each other (the event schedule aligns them); batched, they cost the router and every
-# receiver one write/read and wake-up per batch instead of per message (measured: the router's and a
-# receiver's CPU per state about halved at 64 robots), and zenoh still sends a batch as soon as its link is free.
-# Commands likewise: the allocator puts one per robot back to back on its one link (measured: CPU per command put,
-# the router's and the receiver's included, 85-92 us express, 41-62 us batched; the loop's reaction latency the same).
+# receiver one write/read and wake-up per batch instead of per message, and zenoh still sends a batch as soon as
+# its link is free. Commands likewise: the allocator puts one per robot back to back on its one link. (The CPU
+# per state and per command, express and batched: docs/performance.md sec. 3.)
 QOS: dict[str, dict[str, QoS]] = {
     "lockstep": {t: QoS("block", "data", True) for t in TOPIC_OF.values()} | {"heartbeat": QoS("drop", "data", True)},
     "realtime": {

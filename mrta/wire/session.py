@@ -4,26 +4,14 @@
     args = parser.parse_args()
     with zenoh.open(config_from_args(args)) as session: ...
 
-Scouting is OFF unless asked for: multicast scouting would make test runs on
-one machine (and CI neighbours) find each other, and gossip makes peers dial
-each other directly.  So endpoints are always explicit (`--connect/--listen`).
-
-`--config FILE` is the base: the settings the project relies on (`REQUIRED`:
-scouting as the flags say, deep send queues, QoS on) are merged into it, the
-file's mode and endpoints are kept unless a flag gives them, and a file value
-that contradicts a required one is an error naming the key, never silently
-replaced.  `--secure DIR` is `--config DIR/<name>.json5`, the identity file
-`mrta secure init` wrote for this process (mrta/secure/).
-
-Topology with zenoh >= 1.9 (checked on 1.10.2): a router forwards between its
-*clients* (and between a client and a peer), but two *peers* that reach each
-other only through a router hear NOTHING from each other unless gossip
-scouting is on in the router and both peers (gossip then makes them connect
-directly; it is unicast, over the existing sessions, never multicast).  The
-old `routing/router/peers_failover_brokering` option is gone.  Hence the
-default mode here is "client": a process pointed at a router just works, and
-a client with no reachable router fails loudly at open instead of sitting
-alone.  (A peer opens even when nothing answers and retries in the background.)
+Scouting is off unless asked for (multicast would make test runs on one machine find each other), so
+endpoints are always explicit. `--config FILE` is the base: the settings mrta relies on (docs/protocol.md
+sec. 6: scouting as the flags say, deep send queues, QoS on, the transport timeouts) are merged into it,
+its mode and endpoints are kept unless a flag gives them, and a file value that contradicts a required one
+is an error naming the key. `--secure DIR` is `--config DIR/<name>.json5` (mrta/secure/). The default
+mode is client: with zenoh >= 1.9 two peers that meet only through a router hear nothing from each other
+unless gossip is on in all three, while a client pointed at a router just works and one with no router
+fails loudly at open (docs/protocol.md sec. 7).
 """
 
 from __future__ import annotations
@@ -125,7 +113,7 @@ TX_QUEUE_SIZE = {
 #   message for room, then drops it for that peer only: 1 ms by default, paid per message by
 #   whoever forwards to the stalled peer (the router), which for a recorder of mrta/<team>/**
 #   is every message of the team; 100 us keeps a 32-robot step's ~70 messages well inside one
-#   period. Healthy links never wait: 16 batches per priority (TX_QUEUE_SIZE) hold a step's commands;
+#   period (docs/performance.md sec. 3). Healthy links never wait: 16 batches per priority (TX_QUEUE_SIZE) hold a step's commands;
 # - congestion control BLOCK (lock-step) waits up to `wait_before_close`, then closes that link:
 #   2 s instead of 5 s, the longest a lock-step team pauses for a peer that stopped reading;
 # - the lease: a peer silent for 3 s (partitioned, frozen) is dropped, its liveliness tokens
@@ -378,7 +366,7 @@ def open_router(
 
 # zenoh's runtimes with one worker thread each (zenoh 1.x reads ZENOH_RUNTIME once, at the first session of the
 # process): a process with one session and a few hundred messages a second (an agent) needs no more, and
-# fewer threads hand a message over fewer times: measured at 64 robots, a receiver's CPU per state ~15% lower.
+# fewer threads hand a message over fewer times (a receiver's CPU per state: docs/performance.md sec. 2).
 LEAN_RUNTIME = (
     "(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), "
     "rx: (worker_threads: 1), net: (worker_threads: 1))"
@@ -400,10 +388,8 @@ def keep_thread_state(pinned: set) -> None:
     the threads done).
 
     zenoh calls a direct callback from a thread Python did not start, and pyo3 makes a thread state for each
-    call and frees it afterwards (~12-15 us of CPU a call on the 2-core VM); one more PyGILState_Ensure, never
-    released, keeps it (the GIL is still released after each call). Measured, one 30 Hz subscriber decoding
-    each command: ~330-365 us of the process's CPU a sample kept, ~365-410 through a Python thread of its own
-    (zenoh's default), ~410-460 direct without it (the allocator's states: 16-20 us a sample direct, 5-6 kept)."""
+    call and frees it afterwards; one more PyGILState_Ensure, never released, keeps it (the GIL is still
+    released after each call). What that saves per sample: docs/performance.md sec. 2."""
     import threading
 
     ident = threading.get_ident()

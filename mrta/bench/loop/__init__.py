@@ -2,83 +2,18 @@
 
     mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N] [--secure] [--no-perturb]
 
-For each team (deploy/scenarios/team4.toml, team16.toml, team32.toml: N robot
-processes, unicycles and quadcopters, M = 4 or 8 go-to-goal tasks, no
-disturbance; --quick: team4 and team16; --scenario: that file alone), once
-with each allocator schedule (`--schedule free`, then `event`), it starts,
-all on 127.0.0.1:
+For each team (team4, team16, team32; --quick: team4 and team16; --scenario: that file alone) and each
+allocator schedule (free, then event) it starts a router, one `mrta agent --realtime` process per robot and
+the allocator on 127.0.0.1, runs WARMUP s plus 15 s (--quick 5 s), and tears everything down in every case.
+The processes are the real commands with observers that note times (nodes.py), so the wire, the QoS and the
+algorithm are untouched. It prints latency (state put to command arrival, split into its parts), step
+compute, rates and CPU, the team's figures against a floor of bare zenoh processes (floor.py), and the
+targets as PASS/MISS, never a failure. --secure also runs each team secured and prints the ratios;
+--no-perturb skips the flood and stalled-subscriber runs; MRTA_BENCH_PROFILE=<node> profiles one node.
+What each figure means, exactly: docs/performance.md sec. 6.
 
-- a router (`mrta router`, its own process);
-- one agent process per robot, all at once: `mrta agent --realtime`, run as
-  `python -m mrta.bench.loop agent ...`;
-- the allocator, `mrta allocator --realtime --mode baseline` (baseline: no
-  learner), run as `python -m mrta.bench.loop allocator ...`;
-
-lets the allocator run WARMUP s plus the measured duration (15 s; --quick 5 s)
-and tears everything down (SIGINT, then SIGKILL of the process groups) in every
-case, errors included. The `python -m mrta.bench.loop` wrappers are the same
-commands with observers that note times (`allocator_observers`,
-`agent_observers`): the allocator notes, per step, which RobotState of each
-robot the step used (its period counter) and the seq of each Command it sent;
-an agent notes when each of its states was put and when each command arrived.
-The wire format, the QoS and the algorithm are untouched, and no extra
-subscriber loads the router.
-
-Definitions (one clock: CLOCK_MONOTONIC, which all processes on a host share):
-- latency (state -> command): per Command, from the agent putting the
-  RobotState that the allocator's step used (exact pairing through the period
-  counter and the seq, no guessing) to that Command arriving in the agent's
-  callback. It includes the state's wait for the allocator's step (`age`):
-  with the free schedule agents and allocator run on their own 30 Hz clocks,
-  so that wait is a fixed phase per robot anywhere in [0, dt); with the event
-  schedule the agents align their clocks to the allocator's step grid and the
-  step starts once the team's states are in, so it is the agents' lead plus
-  the wait for the team's last state;
-- age: the allocator's step start minus the used state's put time; to allocator: its
-  receipt in the allocator's inbox (decoded, checked) minus the put time, the state's transit;
-- after grid: the step start minus its grid point (free schedule: the timer's wake-up; event
-  schedule: that, or the wait for the team's last state, up to the deadline);
-- reaction: Command arrival minus the step start: gather, rows, MIQP, safety
-  filter, publish and transport, the part the allocator controls; step compute:
-  the step start to its commands, allocation and trace row done, of which solve is
-  the step start to its inputs known and send the putting of its commands;
-- rate: Commands that arrived per second per robot over the measured window
-  (mean; `held` uses the slowest robot); period: the allocator's step-start
-  intervals, p50 and p99; lost: commands sent that never arrived;
-- late: the share of robot-steps stepped from the state the previous step
-  had used (the event schedule's deadline passed without a fresh one);
-- MIQP median: the allocator's per-step solve time over the window;
-- heard: the states an agent's guard took from its rings per period (median over the agents, from their
-  exit stats; in real time only its neighbourhood's: agents/guard.py);
-- CPU load: busy share of all cores over the window (/proc/stat: every process
-  on the machine, not only ours), and the CPU-seconds per second of the
-  allocator, the agents (sum), the router and this process.
-
-The floor: after each team's runs, the same number of bare zenoh processes with the team's traffic shape and
-no project code (floor.py); the team's event-schedule figures are also judged against it: at 16 robots latency
-p50 <= floor p50 + 2 ms and p99 <= 1.2x floor p99 with the rate held, at 64 robots the slowest robot's command
-rate >= 0.9x the floor's and no command lost.
-
-Targets (printed as PASS/MISS, never a failure, for the event schedule's runs): "30 Hz held with p99 latency
-<= 5 ms at 16 robots", step compute p99 <= 3 ms at 16 robots, 30 Hz held with no
-lost command at 64 robots (--scenario team64); held = every robot's command rate >= 0.98 / dt and period
-p99 <= 1.5 dt. Printed for the latency as defined and for the reaction latency,
-which leaves out the sampling wait that free-running clocks make up to a period.
-
---no-perturb: the perturbations (a flood, a stalled subscriber: two more runs of the first team, sec. below)
-are skipped.
-
---secure: each team is also run secured right after its plain run (`mrta
-secure init` into the work directory; the router on TLS only with the ACL,
-every process with its own certificate) and the two compared: rate and latency
-p50/p99 as secured/plain ratios, with a PASS/MISS line per team.
-
-MRTA_BENCH_PROFILE=<robot id> (or =allocator) runs that one node under cProfile; its statistics are
-written to <work directory>/<node>.prof (the path is printed), and the work directory is kept.
-
-The parts: runner.py (one team's processes, start to teardown), nodes.py (the
-instrumented nodes and their observers), analysis.py (pairing, figures,
-targets, tables), sampler.py (CPU and memory from /proc).
+The parts: runner.py (one team's processes, start to teardown), nodes.py (the instrumented nodes and
+their observers), analysis.py (pairing, figures, targets, tables), sampler.py (CPU and memory from /proc).
 """
 
 from __future__ import annotations
