@@ -62,8 +62,8 @@ class CommandInbox:
         self.clock = clock
         self._cond = threading.Condition()
         # real time's wait (wait_newer): a plain lock as a doorbell, held while nothing new has come. Waiting on
-        # it is one C call; a Condition's wait is Python (a new lock per wait): ~75 us of CPU per wake-up on this
-        # VM against ~45 (a bare sleep's ~30), at the loop's one or two waits a period
+        # it is one C call; a Condition's wait is Python (a new lock per wait), dearer per wake-up, at the loop's
+        # one or two waits a period (docs/performance.md sec. 2)
         self._bell = threading.Lock()
         self._bell.acquire()
         self._sent: OrderedDict[int, float] = OrderedDict()  # own seq -> monotonic time it was put

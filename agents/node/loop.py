@@ -101,7 +101,7 @@ class Agent:
     def prepare(self) -> None:
         """Real time, between ticks: pass the held command through the guard now, against the body's state now,
         so that its tick only applies and publishes (the robots tick together on the event schedule: a guard in
-        every tick, ~0.5-1 ms each, delayed every state's transit). Idempotent; the tick filters again unless
+        every tick delayed every state's transit: docs/performance.md sec. 2). Idempotent; the tick filters again unless
         the command and the body's state are still the ones filtered here."""
         cmd, _ = self.inbox.newest()
         if cmd is None or self.guard is None:
@@ -229,7 +229,7 @@ def _until_tick(agent: Agent, inbox: CommandInbox, tick: float, prepare_at: floa
     """Real time, between ticks: wait for the tick, passing the held command through the guard at `prepare_at`
     (Agent.prepare) and each command accepted after that as it arrives.
 
-    Every wake-up of a thread costs this VM ~70-90 us of CPU, a good part of an agent's period, so the loop
+    Every wake-up of a thread costs a good part of an agent's CPU per period (docs/performance.md sec. 2), so the loop
     wakes only when there is work: at `prepare_at` only if a command is held that is still fresh at the tick
     (else the tick applies zero and nothing is worth filtering: an idle robot wakes once a period, at its tick);
     on a command that arrives before `prepare_at` only to sleep on until then (the first after a pause)."""

@@ -113,8 +113,8 @@ def main(
                 inbox.window,
                 ", safety filter on" if guard is not None else "",
             )
-            gc.collect()  # what the set-up left (~17k objects) out of the collector's sight: a full collection
-            gc.freeze()  # of it took ~7 ms, a quarter period, at any tick
+            gc.collect()  # what the set-up left out of the collector's sight: a full collection of it took a
+            gc.freeze()  # good part of a period, at any tick (docs/performance.md sec. 2)
             try:
                 if lockstep:
                     run_lockstep(agent, stop, lambda: ready(f"agent {robot_id} ready"), each_period)

@@ -34,8 +34,8 @@ samples and models, mrta.learner.refit runs the fits on background threads.
   thread through a bounded queue (full: counted, dropped). The trainer adds the samples and submits a robot's refit when `--refit-samples` new samples
   are stored or, if it has any new sample, every `--refit-every` seconds; the fits run on an
   AsyncRefitter's thread and are swapped in as they finish, model_version + 1. Fits are
-  bounded by the buffer capacity (~15 ms at 200 samples with the hyperparameters kept,
-  ~0.05-0.4 s when re-optimised, which OnlineLearner does only every few refits). numpy/LAPACK
+  bounded by the buffer capacity (far cheaper with the hyperparameters kept than re-optimised,
+  which OnlineLearner does only every few refits: docs/performance.md sec. 5). numpy/LAPACK
   release the GIL during the heavy parts; the switch interval is lowered to 1 ms so the
   callback waits at most that long for the GIL while a fit runs in Python code;
 - main thread: heartbeat every second until SIGINT/SIGTERM or the launcher's death

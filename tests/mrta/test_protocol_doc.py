@@ -7,7 +7,6 @@ and every key the code sets must have a row. Changing either side without the ot
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
 from pathlib import Path
@@ -15,6 +14,9 @@ from pathlib import Path
 import pytest
 
 from mrta.agents import phase
+from mrta.agents.node import loop as agent_loop
+from mrta.agents.node import process as agent_process
+from mrta.learner.node import process as learner_process
 from mrta.wire import process
 from mrta.wire import session as zs
 
@@ -22,22 +24,6 @@ ROOT = Path(__file__).resolve().parents[2]
 PROTOCOL = (ROOT / "docs" / "protocol.md").read_text(encoding="utf-8")
 DOCS = {p.name: p.read_text(encoding="utf-8") for p in [*(ROOT / "docs").glob("*.md"), ROOT / "README.md"]}
 LEASE_S = zs.TRANSPORT["transport/link/tx/lease"] / 1000  # ms -> s
-
-
-def constant(name: str, *modules: str):
-    """The first of `modules` that defines `name` (the agent's and learner's nodes are being split by job)."""
-    for module in modules:
-        try:
-            found = importlib.import_module(module)
-        except ImportError:
-            continue
-        if hasattr(found, name):
-            return getattr(found, name)
-    raise AssertionError(f"no module of {modules} defines {name}")
-
-
-AGENT = ("mrta.agents.agent", "mrta.agents.node.loop", "mrta.agents.node.process")
-LEARNER = ("mrta.learner.node", "mrta.learner.node.process")
 
 
 def settings_table() -> dict[str, tuple[object, str, str]]:
@@ -103,10 +89,10 @@ def test_every_lease_figure_in_the_docs_is_the_sessions_lease(name):
 def test_the_stated_robot_timings_are_the_codes():
     text = re.sub(r"\s+", " ", PROTOCOL)
     assert f"an agent and the allocator put one every {process.HEARTBEAT_PERIOD:g} s" in text
-    assert f"the learner every {constant('HEARTBEAT_PERIOD', *LEARNER):g} s" in text
-    assert f"then every {constant('INFO_PERIOD', *AGENT):g} s" in text
-    assert f"re-published every {constant('REPUBLISH', *AGENT):g} s" in text
-    assert constant("SEQ_START", *AGENT) == 2**32 and "from 0 .. 2^32 - 1" in text
+    assert f"the learner every {learner_process.HEARTBEAT_PERIOD:g} s" in text
+    assert f"then every {agent_process.INFO_PERIOD:g} s" in text
+    assert f"re-published every {agent_loop.REPUBLISH:g} s" in text
+    assert agent_loop.SEQ_START == 2**32 and "from 0 .. 2^32 - 1" in text
     assert f"With L = {phase.PHASE_LEAD * 1000:g} ms" in text
     assert (
         f"shift = clamp({phase.PHASE_GAIN:g} e, -{phase.PHASE_MAX_SHIFT:g} dt, +{phase.PHASE_MAX_SHIFT:g} dt)" in text
