@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mrta.run.args import SCENARIO_HELP
 from mrta.wire.process import add_node_args
 
 
@@ -27,7 +28,7 @@ def add_command(sub) -> None:
     """`mrta agent`, `mrta check-body` and `mrta ros2-team`."""
     p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
     p.add_argument(
         "--watchdog",
@@ -67,14 +68,14 @@ def add_command(sub) -> None:
 
     p = sub.add_parser("check-body", help="check a robot body (driver) against the Body contract (docs/driver.md)")
     p.add_argument("body", help="body name: sim, ros2, module:factory, or an `mrta.bodies` entry point")
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a shipped scenario's name")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument("--id", required=True, help="the robot's id in the scenario")
     p.add_argument("--body-option", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--no-move", action="store_true", help="skip the motion check (it drives the robot a few cm)")
     p.set_defaults(func=_check)
 
     p = sub.add_parser("ros2-team", help="the team's allocation and goals as ROS 2 topics (RViz markers)")
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a shipped scenario's name")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="publishing rate (default 5 Hz)")
     p.add_argument("--frame", default="map", help="frame id of the markers (the arena frame; default map)")
     add_node_args(p, name_help="identity for --secure DIR (default: viewer, the read-only one)")

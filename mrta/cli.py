@@ -38,13 +38,16 @@ MODES = ("robust", "baseline", "both")
 
 
 def _live_view(args, scenario, mode: str):
-    """Rerun's script flags on `mrta run`: stream the steps live (--connect/--url, --serve) and/or --save."""
-    if not (args.connect or args.serve or args.save):
+    """Rerun's script flags on `mrta run`: stream the steps live (--rerun-connect/--rerun-url, --serve) and/or --save."""
+    from mrta.run.args import rerun_url
+
+    url = rerun_url(args)
+    if not (url or args.serve or args.save):
         return None
     from mrta.run.live import LiveView
     from mrta.run.viz import start_web_viewer
 
-    urls = [args.url] if args.connect else []
+    urls = [url] if url else []
     if args.serve:
         urls.append(start_web_viewer())
     save = None
@@ -115,76 +118,21 @@ def _cmd_scenarios(args) -> int:
     return 0
 
 
-def _cmd_bench(args) -> int:
-    if args.what == "solver":
-        from mrta.bench.solver import main as bench_solver
-
-        return bench_solver(args)
-    if args.what == "run":
-        from mrta.bench.run import main as bench_run
-
-        return bench_run(args)
-    if args.what == "loop":
-        from mrta.bench.loop import main as bench_loop
-
-        return bench_loop(args)
-    if args.what == "online":
-        from mrta.bench.online import main as bench_online
-
-        return bench_online(args)
-    if args.what == "agent":
-        from mrta.bench.agent import main as bench_agent
-
-        return bench_agent(args)
-    raise UserError(f"bench: unknown benchmark {args.what!r}")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from mrta.run.args import add_online_args
-    from mrta.wire.process import add_rt_priority_arg
+    from mrta.run.args import RERUN_URL, SCENARIO_HELP, Parser, VersionAction, add_online_args, add_rerun_args
 
-    parser = argparse.ArgumentParser(prog="mrta", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = Parser(prog="mrta", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action=VersionAction, help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("solve", help="solve one MIQP instance (JSON) and print the solution JSON")
     p.add_argument("instance", help="instance JSON file (docs/method.md sec. 10)")
     p.add_argument("--compact", action="store_true", help="print the solution on one line")
     p.set_defaults(func=_cmd_solve)
 
-    p = sub.add_parser("bench", help="benchmarks that print their figures")
-    p.add_argument(
-        "what",
-        choices=["solver", "run", "loop", "online", "agent"],
-        help="solver: MIQP vs anchors; run: embedded loop; loop: distributed real-time latency; "
-        "online: real-time online learning (exp1); agent: one real-time agent's CPU per period, "
-        "the claims as PASS/MISS",
-    )
-    p.add_argument("--quick", action="store_true", help="fewer instances (a smoke run)")
-    p.add_argument("--instances", type=int, default=None, help="instances per size (bench online: runs)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", default=None, help="also write the figures to this JSON file")
-    p.add_argument(
-        "--scenario",
-        default=None,
-        help="bench run: this scenario alone (default: exp1, team24, team100 and their targets)",
-    )
-    p.add_argument(
-        "--secure",
-        action="store_true",
-        help="bench loop: also each team secured (mutual TLS, ACL), compared with the plain run",
-    )
-    p.add_argument(
-        "--no-perturb",
-        action="store_true",
-        help="bench loop: skip the perturbations (flood, stall), two more runs of the first team",
-    )
-    add_rt_priority_arg(p, "bench loop's allocator and router")
-    p.add_argument("--seconds", type=float, default=None, help="bench agent: seconds per phase (default 5)")
-    p.set_defaults(func=_cmd_bench)
-
     p = sub.add_parser("run", help="embedded run of a scenario: trace.csv, summary.json, plots, recording.rrd")
-    p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
-    p.add_argument("--mode", choices=MODES, default="robust")
+    p.add_argument("scenario", help=SCENARIO_HELP)
+    p.add_argument("--mode", choices=MODES, default="robust", help="the allocator's: robust, baseline, or both in turn")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the a-priori data-collection drive (online: of the GP optimiser)"
@@ -194,10 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
         "robust mode learns the disturbances while the team works, from no data; refits are "
         "scheduled by step count, so the run is deterministic (and equals `mrta launch --online`)",
     )
-    g = p.add_argument_group("rerun (rr.script_add_args' flags; recording.rrd in --out is written in any case)")
+    g = p.add_argument_group("rerun (a live view; recording.rrd in --out is written in any case)")
     g.add_argument("--headless", action="store_true", help="no live view (the default)")
-    g.add_argument("--connect", action="store_true", help="stream the run live to a running viewer at --url")
-    g.add_argument("--url", default="rerun+http://127.0.0.1:9876/proxy", help="the viewer's gRPC URL for --connect")
+    add_rerun_args(
+        g, f"stream the run live to a running viewer (at {RERUN_URL}, or --rerun-url)", "the running viewer's gRPC URL"
+    )
     g.add_argument(
         "--serve",
         "--serve-web",
@@ -218,13 +167,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_scenarios)
 
-    # The distributed system's processes: each node package owns its arguments.
+    # The benchmarks and the distributed system's processes: each package owns its arguments.
     from mrta.agents.arguments import add_command as add_agent
     from mrta.allocator.node.arguments import add_command as add_allocator
+    from mrta.bench.arguments import add_command as add_bench
     from mrta.launch.launcher import add_commands as add_launch
     from mrta.learner.node.arguments import add_command as add_learner
     from mrta.secure.arguments import add_command as add_secure
 
+    add_bench(sub)
     add_agent(sub)
     add_allocator(sub)
     add_learner(sub)
@@ -233,17 +184,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
+    from mrta.wire.process import interrupted_status
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:  # a bare `mrta`
+        parser.print_help()
+        return 0
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so a closed pipe is caught below, not at the interpreter's exit
     except UserError as exc:
         print(f"mrta {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"mrta {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `mrta scenarios | head`: the reader is gone; nothing to report
+        return _closed_stdout()
+    return interrupted_status(status)
+
+
+def _closed_stdout() -> int:
+    """After a BrokenPipeError on stdout: no second error at exit, the status of a program SIGPIPE ends."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())  # the interpreter's exit flushes stdout again: into /dev/null now
+    return 128 + 13  # SIGPIPE
 
 
 if __name__ == "__main__":

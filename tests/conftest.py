@@ -16,7 +16,7 @@ from mrta.launch.supervisor import KEEP, Child, shutdown
 
 CHILD_ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 CLI = [sys.executable, "-m", "mrta.cli"]
-# s a test's child (and a launcher's children, `--grace`) have to exit after SIGINT: a hang guard, not a
+# s a test's child (and a launcher's children, `--grace`) have to exit after a stop signal: a hang guard, not a
 # speed bound (a quiet machine needs ~0.2 s, a loaded one several s). A test asserts a clean exit (status 0,
 # its exit stats, nobody killed); only a process that hangs runs into this and fails it.
 GRACE = 30.0

@@ -10,6 +10,7 @@ from mrta.allocator.node.defaults import (
     START_TIMEOUT,
     STATE_TIMEOUT,
 )
+from mrta.run.args import SCENARIO_HELP
 from mrta.wire.process import add_node_args, add_rt_priority_arg
 from mrta.wire.timing import Timing
 
@@ -23,8 +24,8 @@ def _run(args) -> int:
 def add_command(sub) -> None:
     """`mrta allocator`."""
     p = sub.add_parser("allocator", help="the central allocator: states and Psi in, commands and allocation out")
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
-    p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
+    p.add_argument("--mode", choices=("robust", "baseline"), default="robust", help="robust: with the learner's Psi")
     p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
     p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
     p.add_argument(
@@ -39,7 +40,11 @@ def add_command(sub) -> None:
     p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument(
-        "--rerun-url", action="append", default=[], help="stream the live recording to this Rerun gRPC URL (repeatable)"
+        "--rerun-url",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="stream the live recording to this running Rerun viewer's gRPC URL (repeatable)",
     )
     p.add_argument("--recording-id", default=None, help="Rerun recording id (the same in every process)")
     p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
@@ -79,5 +84,5 @@ def add_command(sub) -> None:
         help="wait this long for the whole team before step 0",
     )
     add_rt_priority_arg(p, "the allocator")
-    add_node_args(p, mode_alias=False, name_default="allocator")  # --mode is robust|baseline here
+    add_node_args(p, name_default="allocator")
     p.set_defaults(func=_run)

@@ -14,6 +14,7 @@ def _run(args) -> int:
 
 
 def add_command(sub) -> None:
+    from mrta.run.args import SCENARIO_HELP
     from mrta.wire.process import add_node_args
 
     p = sub.add_parser(
@@ -22,7 +23,7 @@ def add_command(sub) -> None:
         description="The learner process: robot states in, each robot's Psi hull vertices out.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
+    p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument(
         "--seed",
         type=int,

@@ -20,8 +20,8 @@ The allocator streams the run into one live Rerun recording (the viewer's gRPC
 URL and the recording id are also in every child's environment as
 MRTA_RERUN_URL / MRTA_RECORDING_ID) and writes trace.csv and summary.json
 (plus plots and recording.rrd when not interrupted) into --out. When the
-allocator exits, or on Ctrl-C, every child gets SIGINT; a child still running
-after --grace seconds (2) is killed, and that is reported. Children run in
+allocator exits, or on Ctrl-C, every child gets SIGTERM; a child still running
+after --grace seconds (2), or at a second Ctrl-C, is killed, and that is reported. Children run in
 their own process groups (a terminal's Ctrl-C reaches the launcher only); agents
 and the allocator stop by themselves if the launcher dies (MRTA_LAUNCHER_PID,
 mrta/wire/process.py); the children are started and stopped by mrta/launch/supervisor.py.
@@ -33,7 +33,6 @@ Imports stay inside the command functions so `mrta --help` stays fast.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
@@ -85,8 +84,8 @@ def _cmd_router(args) -> int:
             f"mrta router: the session mode is {mode!r}; it must be router (use --connect to link to other routers)"
         )
     listen = listen_endpoints(conf)
+    apply_rt_priority(args.rt_priority, setup_logging("router"))  # first: every thread after it inherits it
     stop = stop_event()
-    apply_rt_priority(args.rt_priority, setup_logging("router"))
     try:
         with zenoh.open(conf):
             say_ready(f"router ready on {', '.join(listen)}")
@@ -185,7 +184,8 @@ def _cmd_launch(args) -> int:
         raise UserError(f"--skip-agent {unknown[0]}: not a robot of {scenario.name}")
     faults = _fault_plan(args, scenario, log)
     out = Path(args.out) if args.out else Path("out") / scenario.name
-    stop = stop_event()
+    forced = threading.Event()  # a second Ctrl-C: the children are killed, not awaited
+    stop = stop_event(on_force=lambda _sig: forced.set())
     env = dict(
         os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1", MPLBACKEND="Agg", **{PARENT_ENV: str(os.getpid())}
     )
@@ -247,7 +247,8 @@ def _cmd_launch(args) -> int:
         )
 
     recorder = None  # the `rerun --save` process, with --record
-    viewer, url = args.viewer, args.rerun_url
+    viewer = args.viewer
+    url = args.rerun_url or (f"rerun+http://127.0.0.1:{args.grpc_port}/proxy" if args.rerun_connect else None)
     if url:
         viewer = "url"  # a viewer the user runs: stream to it, start none
     recording_id = f"{scenario.name}-{args.mode}-{uuid.uuid4().hex[:8]}"
@@ -409,12 +410,14 @@ def _cmd_launch(args) -> int:
             # the allocator first: it writes the outputs while the rest stops; a router child last
             order = sorted(children.values(), key=lambda c: (c.name != "allocator", c.name == "router"))
         killed = {c.name for c in order if runner is not None and runner.killed(c.name)}
-        bad = shutdown(order, args.grace)
+        bad = shutdown(order, args.grace, force=forced)
         for name, why in bad:
             if name in killed:
                 continue
             if why == "killed":
-                log.warning("%s did not exit within %.3g s of SIGINT: killed", name, args.grace)
+                log.warning(
+                    "%s killed (%s)", name, "a second Ctrl-C" if forced.is_set() else f"not stopped in {args.grace:g} s"
+                )
             else:
                 log.warning("%s exited with status %s", name, why)
         if children:
@@ -474,7 +477,7 @@ def _note_recording(summary_path, record: str) -> None:
 
 def add_commands(sub) -> None:
     """`mrta router` and `mrta launch`."""
-    from mrta.run.args import add_online_args
+    from mrta.run.args import SCENARIO_HELP, add_online_args, add_rerun_args
     from mrta.wire.process import add_rt_priority_arg
     from mrta.wire.session import add_zenoh_args, add_zenoh_flags
 
@@ -489,10 +492,9 @@ def add_commands(sub) -> None:
         help="the whole distributed system from one scenario file",
         description="The whole distributed system from one scenario file.",
         epilog=FAULTS_HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("scenario", help="scenario TOML file, or a name in deploy/scenarios (exp1, exp2)")
-    p.add_argument("--mode", choices=("robust", "baseline"), default="robust")
+    p.add_argument("scenario", help=SCENARIO_HELP)
+    p.add_argument("--mode", choices=("robust", "baseline"), default="robust", help="the allocator's")
     p.add_argument("--realtime", action="store_true", help="every process on its own clock (default: lock-step)")
     p.add_argument(
         "--schedule",
@@ -511,7 +513,7 @@ def add_commands(sub) -> None:
         "schedule of `mrta run --online`, the same trace; --realtime: refits on a timer)",
     )
     g = p.add_argument_group(
-        "rerun (its script_add_args flags; --connect is the zenoh router's here, so --rerun-url names a running viewer)"
+        "rerun (--connect is the zenoh router's here; --rerun-connect/--rerun-url name a running viewer)"
     )
     g.add_argument(
         "--viewer",
@@ -524,13 +526,10 @@ def add_commands(sub) -> None:
         "--serve", "--serve-web", dest="viewer", action="store_const", const="web", help="the web viewer (the default)"
     )
     g.add_argument("--headless", dest="viewer", action="store_const", const="none", help="no viewer")
-    g.add_argument(
-        "--rerun-url",
-        "--url",
-        dest="rerun_url",
-        default=None,
-        metavar="URL",
-        help="stream to this running viewer (e.g. rerun+http://127.0.0.1:9876/proxy) and start none",
+    add_rerun_args(
+        g,
+        "stream to the viewer running at --grpc-port (a local `rerun`) and start none",
+        "stream to this running viewer and start none",
     )
     g.add_argument(
         "--record",
@@ -563,7 +562,7 @@ def add_commands(sub) -> None:
         type=float,
         default=GRACE,
         metavar="S",
-        help="after SIGINT, kill a child still running after this long",
+        help="after the stop (SIGTERM), kill a child still running after this long",
     )
     p.add_argument(
         "--ready-timeout",

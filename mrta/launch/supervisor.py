@@ -23,7 +23,7 @@ import threading
 import time
 from pathlib import Path
 
-GRACE = 2.0  # s a child has to exit after SIGINT
+GRACE = 2.0  # s a child has to exit after its stop signal
 KEEP = "keep"  # Child(stderr=KEEP): stderr lines kept in Child.err
 STATS = "stats {"  # the start of a node's exit-stats line (mrta.wire.process.say_stats)
 
@@ -140,7 +140,7 @@ class Child:
         require_ready([self], timeout, stop)
         return self
 
-    def stop(self, sig: int = signal.SIGINT, grace: float | None = None) -> int:
+    def stop(self, sig: int = signal.SIGTERM, grace: float | None = None) -> int:
         """`sig`, up to `grace` s (default self.grace) to exit, then SIGKILL (`killed` set). Returns the exit status."""
         shutdown([self], self.grace if grace is None else grace, sig=sig)
         return self.proc.returncode
@@ -194,9 +194,16 @@ def _signal(c: Child, sig: int, group: bool = False) -> None:
 
 
 def shutdown(
-    children, grace: float = GRACE, *, sig: int = signal.SIGINT, dump_stacks: bool = False, kill_group: bool = False
+    children,
+    grace: float = GRACE,
+    *,
+    sig: int = signal.SIGTERM,
+    dump_stacks: bool = False,
+    kill_group: bool = False,
+    force: threading.Event | None = None,
 ) -> list:
-    """`sig` (SIGINT) to every running child (in the order given), wait up to `grace` s, SIGKILL the rest.
+    """`sig` (SIGTERM: a node's clean stop, exit 0) to every running child (in the order given), wait up to
+    `grace` s (or until `force` is set: a second Ctrl-C), SIGKILL the rest.
 
     dump_stacks: a child still running after `grace` first gets SIGUSR1 (a child that registered
     faulthandler for it writes its threads' stacks to its stderr) and half a second.
@@ -213,11 +220,8 @@ def shutdown(
             _signal(c, sig)
     deadline = t_sig + grace
     for c in children:
-        try:
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        if _exits_by(c, deadline, force):
             c.stop_seconds = time.monotonic() - t_sig
-        except subprocess.TimeoutExpired:
-            pass
     bad = []
     for c in children:
         if c.running:
@@ -236,3 +240,16 @@ def shutdown(
         c.proc.wait()
         c.close()
     return bad
+
+
+def _exits_by(c: Child, deadline: float, force: threading.Event | None) -> bool:
+    """Wait for `c` to exit until `deadline` (monotonic) or until `force` is set; True if it exited."""
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0 or (force is not None and force.is_set()):
+            return not c.running
+        try:
+            c.proc.wait(timeout=left if force is None else min(left, 0.05))  # 0.05: how soon `force` is seen
+            return True
+        except subprocess.TimeoutExpired:
+            pass

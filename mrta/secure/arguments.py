@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from mrta.run.args import SCENARIO_HELP
+
 
 def _init(args) -> int:
     from mrta.config import ScenarioError, load_scenario
@@ -48,7 +50,7 @@ def add_command(sub) -> None:
     ss = p.add_subparsers(dest="secure_command", required=True)
     q = ss.add_parser("init", help="a CA, one identity per process of the scenario, every zenoh config")
     q.add_argument("dir", help="directory to create (refused if it already holds a team)")
-    q.add_argument("--scenario", required=True, help="scenario TOML file, or a name in deploy/scenarios")
+    q.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     q.add_argument(
         "--router-host",
         action="append",

@@ -3,7 +3,9 @@
 Each node is a `main(conf, ...)` function with a `with zenoh.open(conf)` block
 (zenoh-examples style). SIGINT and SIGTERM set a `threading.Event` instead of
 raising in the middle of a step, so a node finishes the step it is in, closes
-its session and exits 0 well within the 2 s the launcher allows.
+its session and exits well within the 2 s the launcher allows: 130 after SIGINT
+(Ctrl-C), 0 after SIGTERM (a supervisor's stop: the launcher stops its children
+so). A second stop signal forces the stop (`stop_event`'s `on_force`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import signal
 import sys
 import threading
 import time
+import weakref
+from collections.abc import Callable
 
 import zenoh
 
@@ -33,12 +37,70 @@ def parent_gone() -> bool:
     return pid.isdigit() and os.getppid() != int(pid)
 
 
-def stop_event(signals=(signal.SIGINT, signal.SIGTERM)) -> threading.Event:
-    """An Event set by SIGINT/SIGTERM (handlers only from the main thread) or by the launcher's death."""
-    ev = threading.Event()
-    if threading.current_thread() is threading.main_thread():
+class _StopSignals:
+    """The process's stop signals, from their handler to the stop events through a self-pipe.
+
+    The handler runs in the main thread between two bytecodes, possibly while that thread holds a
+    lock (inside an Event's set or wait): it only records the signal and writes one byte, and a
+    thread of its own sets the events. (Setting an Event in the handler deadlocked on two SIGINTs.)
+    """
+
+    def __init__(self) -> None:
+        self.received: list[int] = []  # in order of arrival
+        self.events: weakref.WeakSet[threading.Event] = weakref.WeakSet()
+        self.on_force: Callable[[int], None] = _exit_now
+        self._wake_w: int | None = None
+
+    def install(self, signals: tuple[int, ...]) -> None:
+        if self._wake_w is None:
+            r, self._wake_w = os.pipe()
+            os.set_blocking(self._wake_w, False)
+            threading.Thread(target=self._deliver, args=(r,), name="stop-signals", daemon=True).start()
         for sig in signals:
-            signal.signal(sig, lambda *_: ev.set())
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, _frame: object) -> None:
+        self.received.append(signum)
+        try:
+            os.write(self._wake_w, bytes([signum]))  # type: ignore[arg-type]
+        except BlockingIOError:  # a full pipe: wake-ups are pending already
+            pass
+
+    def _deliver(self, r: int) -> None:
+        seen = 0
+        while True:
+            for signum in os.read(r, 64):
+                seen += 1
+                if seen == 1:
+                    for ev in list(self.events):
+                        ev.set()
+                else:
+                    self.on_force(signum)
+
+
+def _exit_now(signum: int) -> None:
+    logging.getLogger("mrta").warning("second %s: exiting now", signal.Signals(signum).name)
+    logging.shutdown()
+    os._exit(128 + signum)
+
+
+_SIGNALS = _StopSignals()
+
+
+def stop_event(
+    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM), on_force: Callable[[int], None] | None = None
+) -> threading.Event:
+    """An Event set by the first SIGINT/SIGTERM (handlers only from the main thread) or by the launcher's death.
+
+    A second signal calls `on_force(signum)` (from a thread, not the handler); by default the process
+    exits at once, 128 + signum.
+    """
+    ev = threading.Event()
+    _SIGNALS.events.add(ev)
+    if on_force is not None:
+        _SIGNALS.on_force = on_force
+    if threading.current_thread() is threading.main_thread():
+        _SIGNALS.install(signals)
     if os.environ.get(PARENT_ENV, "").isdigit():
 
         def watch() -> None:
@@ -51,6 +113,13 @@ def stop_event(signals=(signal.SIGINT, signal.SIGTERM)) -> threading.Event:
     return ev
 
 
+def interrupted_status(status: int) -> int:
+    """A command's exit status: 130 for a run that a SIGINT (Ctrl-C) stopped and that did not fail otherwise."""
+    if status == 0 and _SIGNALS.received[:1] == [signal.SIGINT]:
+        return 128 + signal.SIGINT
+    return status
+
+
 def default_router(args):
     """A client given no endpoint and no config file connects to the local `mrta router` (DEFAULT_ROUTER)."""
     mode = args.zenoh_mode or getattr(args, "default_zenoh_mode", "client")
@@ -61,7 +130,6 @@ def default_router(args):
 
 def add_node_args(
     parser,
-    mode_alias: bool = True,
     name_default: str | None = None,
     name_help: str = "process name: liveliness token, heartbeat key and --secure identity",
 ) -> None:
@@ -71,7 +139,7 @@ def add_node_args(
     """
     from mrta.wire.session import add_zenoh_args
 
-    add_zenoh_args(parser, mode_alias)
+    add_zenoh_args(parser)
     parser.add_argument("--name", default=name_default, help=name_help)
     parser.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
     parser.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")

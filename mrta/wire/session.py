@@ -58,19 +58,16 @@ def add_zenoh_flags(group, helps: dict[str, str]) -> None:
         group.add_argument(*flags, help=text, **kw)
 
 
-def add_zenoh_args(
-    parser: argparse.ArgumentParser, mode_alias: bool = True, default_mode: str = DEFAULT_MODE
-) -> argparse.ArgumentParser:
+def add_zenoh_args(parser: argparse.ArgumentParser, default_mode: str = DEFAULT_MODE) -> argparse.ArgumentParser:
     """Add --zenoh-mode, --connect/--listen/--config, --secure/--insecure and the scouting switches.
 
-    The session mode is `--zenoh-mode` in every command (`--mode` means robust|baseline in `run`,
-    `launch` and `allocator`); `mode_alias` also accepts `--mode`/`-m` where that is unambiguous.
-    Its default is None: the file's mode, else `default_mode` (resolved in `config_from_args`).
+    The session mode is `--zenoh-mode` in every command (`--mode` is robust|baseline, in `run`,
+    `launch` and `allocator`). Its default is None: the file's mode, else `default_mode` (resolved
+    in `config_from_args`).
     """
     g = parser.add_argument_group("zenoh")
-    names = ("--zenoh-mode", "--mode", "-m") if mode_alias else ("--zenoh-mode",)
     g.add_argument(
-        *names,
+        "--zenoh-mode",
         dest="zenoh_mode",
         choices=MODES,
         default=None,

@@ -6,7 +6,7 @@ scouting are off everywhere. The learner is `python -m mrta.cli learner ...`.
 A-priori mode: Psi equals disturbance_models(exp1, 0)[robot].psi(x) exactly, for the step
 it answers; garbage, spoofed, unknown-robot and NaN states get no Psi, and the process
 keeps serving. Online mode: zero Psi at first, a non-zero box after a few hundred samples
-from inside the slope. SIGINT -> exit 0 by itself (not killed), with its stats line.
+from inside the slope. SIGINT -> exit 130 by itself (not killed), with its stats line.
 """
 
 from __future__ import annotations
@@ -230,7 +230,7 @@ def test_apriori_psi_is_the_embedded_models_and_bad_states_are_dropped(network, 
         hb = client.heartbeats.get(timeout=HANG_GUARD)
         assert (hb.name, hb.role) == ("learner", "learner")
 
-        assert interrupt(learner) == 0 and not learner.killed, learner.stderr
+        assert interrupt(learner) == 130 and not learner.killed, learner.stderr
         stats = stats_of(learner.stderr)
         for reason in (
             "state:undecodable",
@@ -299,7 +299,7 @@ def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
         assert V[:, 0].max() > 0.01  # the push along +x is learned ...
         assert V[:, 0].min() <= 0.02 <= V[:, 0].max() + 0.005  # ... about its true size
         assert learner.proc.poll() is None
-        assert interrupt(learner) == 0 and not learner.killed, learner.stderr
+        assert interrupt(learner) == 130 and not learner.killed, learner.stderr
         err = learner.stderr
         assert "refit r1 on" in err
         stats = stats_of(err)

@@ -56,7 +56,7 @@ def test_args_defaults_and_flags():
     assert a.multicast_scouting is False and a.gossip_scouting is False
     a = p.parse_args(
         [
-            "--mode",
+            "--zenoh-mode",
             "peer",
             "-e",
             "tcp/127.0.0.1:1",
@@ -75,7 +75,7 @@ def test_args_defaults_and_flags():
     assert get(conf, "scouting/multicast/enabled") is False
     assert get(conf, "scouting/gossip/enabled") is True
     with pytest.raises(SystemExit):
-        p.parse_args(["--mode", "zenohd"])
+        p.parse_args(["--zenoh-mode", "zenohd"])
 
 
 def test_scouting_is_off_even_if_the_file_turns_it_on(tmp_path):

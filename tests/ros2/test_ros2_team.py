@@ -8,7 +8,7 @@ goes silent the robot gets zero Twists only, the agent stops reporting it, and t
 
 Scheduled by events, not by the clock: the test watches the allocations and r4's states, mutes the
 robot once its output point has come within REACHED of the goal of the task it holds and
-SETTLE_STEPS allocations more have passed, and stops the launch (Ctrl-C, exit status 0) when the
+SETTLE_STEPS allocations more have passed, and stops the launch (Ctrl-C, exit status 130) when the
 allocator's clock is AFTER_MUTE past the mute. A loaded machine only makes that later (it was a fixed
 mute at 100 s of the wall clock, which a loaded machine missed: the team lagged and r4 was still 0.9
 m from its goal). exp1 with its task gain doubled (GAIN: the energy decays twice as fast) and the
@@ -146,7 +146,7 @@ def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_
         turtle.muted = True
         t_mute, muted_at = time.monotonic(), allocs[-1][0]
         wait("the run after the mute", lambda: allocs[-1][0] >= muted_at + AFTER_MUTE)
-        assert launch.stop(signal.SIGINT, grace=2 * grace) == 0, launch.stderr[-3000:]
+        assert launch.stop(signal.SIGINT, grace=2 * grace) == 130, launch.stderr[-3000:]
     # the allocator plans with the model r4's body announced (a TurtleBot3's limits), not the scenario kind's
     assert seen("r4 announces its body: Unicycle(l_p=0.05, v_max=0.22, omega_max=2.84)"), launch.stderr[-3000:]
     assert max(abs(v) for _, v, _ in turtle.commands) <= 0.22 + 1e-9

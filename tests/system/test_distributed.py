@@ -12,9 +12,10 @@
   the next step and rejoins when restarted; the learner killed and restarted:
   the allocator keeps commanding (last Psi, then nominal, then Psi again);
   malformed payloads on the state and psi topics are counted and dropped;
-- clean shutdown: Ctrl-C (SIGINT) to the launcher stops every process with
-  exit status 0, none killed, no orphans; a lone agent and router stop on
-  SIGTERM/SIGINT the same way (no time bound: conftest.GRACE is a hang guard).
+- clean shutdown: Ctrl-C (SIGINT) to the launcher stops every process (its
+  children on SIGTERM, status 0), none killed, no orphans, and the launcher exits
+  130; a lone agent and router stop on SIGTERM (0) and SIGINT (130) the same way
+  (no time bound: conftest.GRACE is a hang guard).
 The first tests (not marked system) check the transport-free parts fast.
 """
 
@@ -242,7 +243,7 @@ def test_realtime_exp1_completes_its_tasks(tmp_path, mrta_child, grace):
                 break
             time.sleep(0.1)
     interrupted = launcher.running
-    assert _stop(launcher, signal.SIGINT, grace=2 * grace) == 0, launcher.stderr[-3000:]
+    assert _stop(launcher, signal.SIGINT, grace=2 * grace) == 130, launcher.stderr[-3000:]
     data = load_trace(tmp_path / "trace.csv")
     summary = json.loads((tmp_path / "summary.json").read_text())
     t, e = energy_sum_series(data)
@@ -368,7 +369,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.system
-def test_ctrl_c_stops_every_process_with_status_0(tmp_path, mrta_child, child_pids, grace):
+def test_ctrl_c_stops_every_process_and_exits_130(tmp_path, mrta_child, child_pids, grace):
     launcher = mrta_child(
         ["launch", "exp1", "--viewer", "none", "--out", str(tmp_path), "--grace", str(grace)], "launch"
     )
@@ -380,7 +381,7 @@ def test_ctrl_c_stops_every_process_with_status_0(tmp_path, mrta_child, child_pi
     time.sleep(2.0)  # let it run some steps
     kids = child_pids(launcher.proc.pid)
     assert len(kids) == 6  # learner, 4 agents, allocator
-    assert _stop(launcher, signal.SIGINT, grace=2 * grace) == 0, launcher.stderr[-3000:]  # its children: `grace`
+    assert _stop(launcher, signal.SIGINT, grace=2 * grace) == 130, launcher.stderr[-3000:]  # its children: `grace`
     err = launcher.stderr
     assert "killed" not in err and "exited with status" not in err, err[-3000:]
     assert [k for k in kids if _alive(k)] == []
@@ -390,7 +391,7 @@ def test_ctrl_c_stops_every_process_with_status_0(tmp_path, mrta_child, child_pi
 
 
 @pytest.mark.system
-def test_lone_agent_and_router_exit_0_on_sigterm_and_sigint(router, mrta_child):
+def test_lone_agent_and_router_exit_0_on_sigterm_130_on_sigint(router, mrta_child):
     from mrta.wire.session import loopback_endpoint
 
     ep, _ = router
@@ -398,6 +399,6 @@ def test_lone_agent_and_router_exit_0_on_sigterm_and_sigint(router, mrta_child):
         agent = mrta_child(["agent", "--id", "r1", "--scenario", "exp1", "--realtime", "--connect", ep], "agent")
         agent.wait_ready(120)
         time.sleep(0.3)  # in its loop, the watchdog holding it at zero velocity
-        assert _stop(agent, sig) == 0 and not agent.killed, agent.stderr[-2000:]
+        assert _stop(agent, sig) == (130 if sig == signal.SIGINT else 0) and not agent.killed, agent.stderr[-2000:]
     r = mrta_child(["router", "--listen", loopback_endpoint()], "router").wait_ready(120)
-    assert _stop(r, signal.SIGINT) == 0 and not r.killed
+    assert _stop(r, signal.SIGINT) == 130 and not r.killed

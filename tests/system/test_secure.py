@@ -7,7 +7,7 @@
   identical to the run without them: max difference 0;
 - `mrta launch --secure`: the launcher listens on no plaintext port (a plain
   zenoh client is refused on every port it listens on, loopback included),
-  and Ctrl-C ends every process with status 0, none killed (no time bound: a
+  and Ctrl-C ends every process (the launcher with status 130), none killed (no time bound: a
   hang guard of HANG_GUARD s only);
 - robots on two other hosts: docs/deploy.md's secured block, run as written in
   three network namespaces (alloc-host 10.0.0.1, robot3 10.0.0.2, robot4
@@ -265,7 +265,7 @@ def test_launch_secure_has_no_plaintext_listener_and_ctrl_c_ends_everything_with
         if launch.p.poll() is None:
             launch.stop(signal.SIGKILL)
     err = "".join(launch.err)
-    assert launch.p.returncode == 0, err[-3000:]
+    assert launch.p.returncode == 130, err[-3000:]  # Ctrl-C's status; its children stopped cleanly (below)
     print(f"launcher exited {took:.2f} s after SIGINT")
     assert "killed" not in err and "exited with status" not in err, err[-3000:]
     assert [k for k in kids if Path(f"/proc/{k}").exists()] == []
@@ -394,7 +394,7 @@ def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts
         for p in procs[1:]:  # remote agents keep running after the run...
             assert p.p.poll() is None, "".join(p.err)[-2000:]
             p.stop(signal.SIGINT)
-            assert p.p.returncode == 0  # ...until Ctrl-C
+            assert p.p.returncode == 130  # ...until Ctrl-C
     finally:
         for p in procs:
             if p.p.poll() is None:

@@ -1,0 +1,79 @@
+"""`mrta bench NAME`'s arguments: one subcommand per benchmark, each with its own flags and help.
+
+Argparse only: a benchmark's module (and the solver stack) is imported when it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+from importlib import import_module
+from typing import Any
+
+from mrta.wire.process import add_rt_priority_arg
+
+# name -> (module with main(args), help)
+BENCHES = {
+    "solver": ("mrta.bench.solver", "the MIQP solver against the anchors (exact references), the claims as PASS/MISS"),
+    "run": ("mrta.bench.run", "the embedded loop's real-time factor and where its time goes"),
+    "loop": ("mrta.bench.loop", "the distributed real-time loop's latency (a router, agents, the allocator)"),
+    "online": ("mrta.bench.online", "real-time online learning: `mrta launch exp1 --realtime --online`, measured"),
+    "agent": ("mrta.bench.agent", "one real-time agent process's CPU per period, idle and commanded"),
+}
+
+
+def _run(args: argparse.Namespace) -> int:
+    main = import_module(BENCHES[args.bench][0]).main
+    return int(main(args) or 0)
+
+
+def _common(p: argparse.ArgumentParser, quick: bool = True, seed: bool = True) -> None:
+    if quick:
+        p.add_argument("--quick", action="store_true", help="a smoke run: fewer or shorter cases")
+    if seed:
+        p.add_argument("--seed", type=int, default=0, help="seed of the generated instances or runs")
+    p.add_argument("--json", default=None, metavar="FILE", help="also write the figures to this JSON file")
+
+
+def add_command(sub: Any) -> None:
+    """`mrta bench solver|run|loop|online|agent`."""
+    p = sub.add_parser("bench", help="benchmarks that print their figures (and their claims as PASS/MISS)")
+    benches = p.add_subparsers(dest="bench", required=True, metavar="NAME")
+    parsers = {name: benches.add_parser(name, help=text, description=text) for name, (_, text) in BENCHES.items()}
+    for q in parsers.values():
+        q.set_defaults(func=_run)
+
+    q = parsers["solver"]
+    _common(q)
+    q.add_argument(
+        "--instances",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instances per size (default: the bench's, fewer with --quick)",
+    )
+
+    q = parsers["run"]
+    _common(q)
+    q.add_argument(
+        "--scenario", default=None, help="this scenario alone, both modes (default: exp1, team24, team100 and targets)"
+    )
+
+    q = parsers["loop"]
+    _common(q)
+    q.add_argument("--scenario", default=None, help="this team alone (default: the bench's teams)")
+    q.add_argument("--secure", action="store_true", help="also each team secured (mutual TLS, ACL), against plain")
+    q.add_argument(
+        "--no-perturb",
+        action="store_true",
+        help="skip the perturbations (flood, stall): two more runs of the first team",
+    )
+    add_rt_priority_arg(q, "the bench's allocator and router")
+
+    q = parsers["online"]
+    _common(q)
+    q.add_argument("--instances", type=int, default=None, metavar="RUNS", help="runs (default 1)")
+
+    q = parsers["agent"]
+    _common(q, quick=False, seed=False)
+    q.add_argument("--seconds", type=float, default=5.0, metavar="S", help="seconds per phase")
+    q.add_argument("--scenario", default="team16", help="the team the agent is part of")
