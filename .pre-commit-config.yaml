@@ -12,3 +12,9 @@ repos:
         entry: .venv/bin/ruff format
         language: system
         types: [python]
+      - id: mypy
+        name: mypy (strict on mrta.sim, the cores and mrta.wire; pyproject's [tool.mypy])
+        entry: .venv/bin/python .ci/mypy
+        language: system
+        types: [python]
+        pass_filenames: false  # the whole package: a change in one module can break its importers

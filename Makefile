@@ -48,10 +48,11 @@ XDIST := -n 2 --dist loadgroup --no-loadscope-reorder
 test: setup-dev setup-ros2 lint
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q $(XDIST) --durations=25
 
-# Lint and format check (ruff); pre-commit runs the same hooks (.pre-commit-config.yaml).
+# Lint, format and type check (ruff, mypy through .ci/mypy); pre-commit runs the same hooks (.pre-commit-config.yaml).
 lint: setup-dev
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/python .ci/mypy
 
 # The fast part alone, for development.
 test-fast: setup-dev

@@ -16,15 +16,16 @@ process has no numpy in sys.modules).
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING, Any
 
 
 class LazyModule:
     """Stands for the module `name`, imported when the first attribute is read."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str) -> None:
         self._name = name
 
-    def __getattr__(self, attr: str):  # called only for attributes not yet kept
+    def __getattr__(self, attr: str) -> Any:  # called only for attributes not yet kept
         if attr.startswith("__") and attr.endswith("__"):
             raise AttributeError(attr)  # copy/pickle/inspect probing the stand-in: not a reason to import
         value = getattr(importlib.import_module(self._name), attr)
@@ -35,4 +36,7 @@ class LazyModule:
         return f"<lazy module {self._name!r}>"
 
 
-np = LazyModule("numpy")
+if TYPE_CHECKING:  # the type checker sees numpy itself
+    import numpy as np
+else:
+    np = LazyModule("numpy")

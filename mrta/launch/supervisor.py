@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 GRACE = 2.0  # s a child has to exit after its stop signal
 KEEP = "keep"  # Child(stderr=KEEP): stderr lines kept in Child.err
@@ -46,7 +47,8 @@ class Child:
         grace: float = GRACE,
     ):
         self.name = name
-        self._spawn = (list(argv), env, dict(echo=echo, stderr=stderr, grace=grace))  # for respawn()
+        # for respawn()
+        self._spawn: tuple[list, dict, dict[str, Any]] = (list(argv), env, dict(echo=echo, stderr=stderr, grace=grace))
         self.grace = grace  # s it has to exit after a signal, in stop()
         self.out: list[str] = []  # stdout lines
         self.err: list[str] = []  # stderr lines (stderr=KEEP)

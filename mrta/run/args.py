@@ -50,9 +50,11 @@ class Parser(argparse.ArgumentParser):
         if kwargs.get("formatter_class") in (None, argparse.HelpFormatter, argparse.RawDescriptionHelpFormatter):
             kwargs["formatter_class"] = HelpFormatter  # ours keeps descriptions as written too
         super().__init__(*args, **kwargs)
-        self._commands: argparse._SubParsersAction | None = None  # type: ignore[type-arg]
+        self._commands: argparse._SubParsersAction[Parser] | None = None
 
-    def add_subparsers(self, **kwargs: Any) -> argparse._SubParsersAction:  # type: ignore[type-arg]
+    # type: ignore: typeshed spells add_subparsers as two overloads (with and without parser_class); this one
+    # passes every keyword through and returns what argparse's does
+    def add_subparsers(self, **kwargs: Any) -> argparse._SubParsersAction[Parser]:  # type: ignore[override]
         self._commands = super().add_subparsers(**kwargs)
         return self._commands
 

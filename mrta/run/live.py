@@ -118,7 +118,12 @@ class LiveView:
     than drop a step."""
 
     def __init__(
-        self, scenario, recording_id: str | None, connect_url: str | None, record: str | None, block: bool = True
+        self,
+        scenario,
+        recording_id: str | None,
+        connect_url: str | list[str] | None,
+        record: str | None,
+        block: bool = True,
     ):
         from mrta.run import viz
 
