@@ -32,7 +32,9 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from mrta.sim.dynamics import Arena
 from mrta.sim.robots import ROBOT_KINDS
@@ -55,11 +57,11 @@ class Bounds:
 
     dt: float
     d_max: float
-    speed: dict  # kind -> top speed of the state's position (m/s), disturbance included
+    speed: dict[str, float]  # kind -> top speed of the state's position (m/s), disturbance included
     arena: Arena = field(default_factory=Arena)
 
     @classmethod
-    def from_scenario(cls, scenario) -> Bounds:
+    def from_scenario(cls, scenario: Any) -> Bounds:  # a mrta.config Scenario (a layer above)
         from mrta.sim.dynamics import disturbance_bound
 
         regions = scenario.world_regions()
@@ -71,7 +73,7 @@ class Bounds:
             speed[kind] = top + disturbance_bound(regions, kind)
         return cls(scenario.dt, float(scenario.learner.d_max), speed)
 
-    def outside(self, x) -> bool:
+    def outside(self, x: Sequence[float]) -> bool:
         a, m = self.arena, ARENA_MARGIN
         return not (a.x_min - m <= x[0] <= a.x_max + m and a.y_min - m <= x[1] <= a.y_max + m)
 
@@ -137,7 +139,7 @@ class ReplayFilter:
     def __init__(self, per_key: int = 64, max_keys: int = 4096):
         self.per_key, self.max_keys = per_key, max_keys
         self._lock = threading.Lock()
-        self._seen: dict[str, tuple[deque, set]] = {}
+        self._seen: dict[str, tuple[deque[int], set[int]]] = {}  # key -> the payloads' hashes, oldest first
 
     def seen(self, key: str, payload: bytes) -> bool:
         got = self._seen.get(key)

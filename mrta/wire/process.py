@@ -10,6 +10,7 @@ so). A second stop signal forces the stop (`stop_event`'s `on_force`).
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import os
@@ -19,6 +20,7 @@ import threading
 import time
 import weakref
 from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -120,7 +122,7 @@ def interrupted_status(status: int) -> int:
     return status
 
 
-def default_router(args):
+def default_router(args: argparse.Namespace) -> argparse.Namespace:
     """A client given no endpoint and no config file connects to the local `mrta router` (DEFAULT_ROUTER)."""
     mode = args.zenoh_mode or getattr(args, "default_zenoh_mode", "client")
     if mode == "client" and not args.connect and not args.zenoh_config and not getattr(args, "secure", None):
@@ -129,7 +131,7 @@ def default_router(args):
 
 
 def add_node_args(
-    parser,
+    parser: argparse.ArgumentParser,
     name_default: str | None = None,
     name_help: str = "process name: liveliness token, heartbeat key and --secure identity",
 ) -> None:
@@ -149,8 +151,6 @@ RT_PRIORITY_RANGE = (1, 99)  # SCHED_FIFO's priorities on Linux
 
 
 def _rt_priority(text: str) -> int:
-    import argparse
-
     lo, hi = RT_PRIORITY_RANGE
     try:
         value = int(text)
@@ -161,7 +161,7 @@ def _rt_priority(text: str) -> int:
     return value
 
 
-def add_rt_priority_arg(parser, who: str) -> None:
+def add_rt_priority_arg(parser: argparse.ArgumentParser, who: str) -> None:
     """`--rt-priority N`: this process at SCHED_FIFO priority N (apply_rt_priority); checked as it is parsed."""
     lo, hi = RT_PRIORITY_RANGE
     parser.add_argument(
@@ -201,7 +201,7 @@ def say_ready(text: str) -> None:
     sys.stdout.flush()
 
 
-def say_stats(stats: dict) -> None:
+def say_stats(stats: dict[str, Any]) -> None:
     """A process's exit figures as one stdout line `stats {json}` (the launcher keeps it: mrta/launch/supervisor.py)."""
     sys.stdout.write("stats " + json.dumps(stats, separators=(",", ":")) + "\n")
     sys.stdout.flush()
@@ -228,9 +228,10 @@ class NodeObservers:
         """Both sets of callbacks (self's first), as one of self's type."""
         import dataclasses
 
-        return type(self)(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in dataclasses.fields(self)})
+        fields = dataclasses.fields(self)  # type: ignore[arg-type]  # every subclass is a dataclass
+        return type(self)(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields})
 
-    def call(self, which: str, *args) -> None:
+    def call(self, which: str, *args: Any) -> None:
         for fn in getattr(self, which):
             try:
                 fn(*args)

@@ -40,7 +40,7 @@ class ConfigError(ValueError):
 
 
 # Each zenoh flag's spelling and type, in one place; its help is the command's own (mrta launch's differ).
-ZENOH_FLAGS = {
+ZENOH_FLAGS: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "connect": (("--connect", "-e"), dict(action="append", default=[], metavar="ENDPOINT")),
     "listen": (("--listen", "-l"), dict(action="append", default=[], metavar="ENDPOINT")),
     "config": (("--config", "-c"), dict(dest="zenoh_config", metavar="FILE")),
@@ -51,7 +51,7 @@ ZENOH_FLAGS = {
 }
 
 
-def add_zenoh_flags(group, helps: dict[str, str]) -> None:
+def add_zenoh_flags(group: argparse._ActionsContainer, helps: dict[str, str]) -> None:
     """Add the ZENOH_FLAGS named by `helps` (flag name -> its help), in that order."""
     for name, text in helps.items():
         flags, kw = ZENOH_FLAGS[name]
@@ -142,7 +142,7 @@ def router_endpoint(endpoint: str) -> str:
     return f"{endpoint}{sep}tls_handshake_timeout_ms={TLS_HANDSHAKE_TIMEOUT_MS}"
 
 
-def _at_least(required: dict) -> Callable[[Any], bool]:
+def _at_least(required: dict[str, int]) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, dict) and all(isinstance(v.get(k), int) and v[k] >= n for k, n in required.items())
 
 
@@ -181,7 +181,7 @@ def _default(key: str) -> Any:
 
 def _file_sets(conf: zenoh.Config, key: str) -> bool:
     """Whether the file gave `key` a value other than zenoh's default (the API cannot tell more)."""
-    return _get(conf, key) != _default(key)
+    return bool(_get(conf, key) != _default(key))
 
 
 def zenoh_config(
@@ -257,7 +257,7 @@ def config_file_of(args: argparse.Namespace, name: str | None = None) -> str | N
         raise ConfigError("give --secure DIR or --config FILE, not both (--secure DIR is --config DIR/<name>.json5)")
     if secure:
         return str(identity_file(secure, name or getattr(args, "name", None) or ""))
-    return args.zenoh_config
+    return str(args.zenoh_config) if args.zenoh_config is not None else None
 
 
 def config_from_args(
@@ -343,7 +343,7 @@ def free_tcp_port() -> int:
             return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # a crowded range: any free port
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        return int(s.getsockname()[1])
 
 
 def loopback_endpoint(port: int | None = None) -> str:
@@ -379,7 +379,7 @@ def lean_runtime() -> None:
     os.environ.setdefault(RUNTIME_ENV, LEAN_RUNTIME)
 
 
-def keep_thread_state(pinned: set) -> None:
+def keep_thread_state(pinned: set[int]) -> None:
     """In a direct zenoh callback (zenoh.handlers.Callback(f, indirect=False), run in zenoh's receive thread):
     keep the calling thread's Python thread state after the callback returns (once per thread; `pinned` holds
     the threads done).
@@ -400,7 +400,7 @@ def keep_thread_state(pinned: set) -> None:
 _CONGESTION = {"drop": zenoh.CongestionControl.DROP, "block": zenoh.CongestionControl.BLOCK}
 
 
-def put_options(topic: str, lockstep: bool) -> dict:
+def put_options(topic: str, lockstep: bool) -> dict[str, Any]:
     """kwargs for Session.put / Session.declare_publisher for a wire topic (wire.QOS)."""
     q = QOS["lockstep" if lockstep else "realtime"][topic]
     return dict(
