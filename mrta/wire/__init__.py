@@ -32,9 +32,9 @@ import os
 import re
 import threading
 from collections import Counter
-from collections.abc import Collection, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, cast
 
 import msgpack
 
@@ -65,13 +65,13 @@ MAX_INT = 2**53  # exactly representable in every client language's double
 MAX_AHEAD = 60.0  # s, |command.ahead|: a sanity bound; the agent applies its own, tighter one (agents/phase.py)
 
 
-class _StateSizes(Mapping):
+class _StateSizes(Mapping[str, int]):
     """kind -> state dimension n, read from the robot-kind registry (mrta.sim.kinds.ROBOT_KINDS) at every use."""
 
     def __getitem__(self, kind: str) -> int:
         return ROBOT_KINDS[kind].n_state
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(ROBOT_KINDS)
 
     def __len__(self) -> int:
@@ -150,7 +150,7 @@ def _too_deep(v: Any) -> None:
         raise WireError(TOO_DEEP, f"a {type(v).__name__} nested deeper than {MAX_DEPTH}")
 
 
-def _shallow(check, v: Any, *args: Any, **kw: Any) -> Any:
+def _shallow(check: Callable[..., Any], v: Any, *args: Any, **kw: Any) -> Any:
     """check(v, ...), with a rejection of a too-deep value turned into TOO_DEEP."""
     try:
         return check(v, *args, error=WireError, **kw)
@@ -163,24 +163,24 @@ def _shallow(check, v: Any, *args: Any, **kw: Any) -> Any:
 def _int(v: Any, name: str, lo: int = 0, hi: int = MAX_INT) -> int:
     if type(v) is int and lo <= v <= hi:
         return v
-    return _shallow(validate.number, v, name, integer=True, lo=lo, hi=hi)
+    return cast(int, _shallow(validate.number, v, name, integer=True, lo=lo, hi=hi))
 
 
 def _float(v: Any, name: str) -> float:
     if type(v) is float and v - v == 0.0:  # finite: inf - inf and nan - nan are nan
         return v
-    return _shallow(validate.number, v, name)
+    return cast(float, _shallow(validate.number, v, name))
 
 
 def _bounded(v: Any, name: str, bound: float) -> float:
     """A float in [-bound, bound] (NaN fails the comparison: the general check then says why)."""
     if type(v) is float and -bound <= v <= bound:
         return v
-    return _shallow(validate.number, v, name, lo=-bound, hi=bound)
+    return cast(float, _shallow(validate.number, v, name, lo=-bound, hi=bound))
 
 
-def _seq(v: Any, name: str) -> list:
-    return _shallow(validate.array, v, name, max_items=MAX_ITEMS)
+def _seq(v: Any, name: str) -> list[Any]:
+    return cast(list[Any], _shallow(validate.array, v, name, max_items=MAX_ITEMS))
 
 
 def _plain(v: Any, length: int) -> bool:
@@ -206,7 +206,7 @@ def _mat(v: Any, name: str, rows: int, cols: int) -> tuple[tuple[float, ...], ..
 def _id(v: Any, name: str) -> str:
     if type(v) is str and _ID_MATCH(v):
         return v
-    return _shallow(validate.identifier, v, name)
+    return cast(str, _shallow(validate.identifier, v, name))
 
 
 def _ids(v: Any, name: str) -> tuple[str, ...]:
@@ -219,7 +219,7 @@ def _ids(v: Any, name: str) -> tuple[str, ...]:
 def _choice(v: Any, name: str, choices: Collection[str]) -> str:
     if type(v) is str and v in choices:
         return v
-    return _shallow(validate.choice, v, name, choices)
+    return cast(str, _shallow(validate.choice, v, name, choices))
 
 
 def _set(obj: Any, **values: Any) -> None:
@@ -347,7 +347,7 @@ class _TeamStep:
     robots: tuple[str, ...]
     tasks: tuple[str, ...]
 
-    def _team_fields(self) -> dict:
+    def _team_fields(self) -> dict[str, Any]:
         """The shared fields, validated (ids unique), for `_set`."""
         return dict(
             step=_int(self.step, "step", -1),
@@ -450,7 +450,7 @@ class Heartbeat:
 
 
 Message = RobotState | RobotInfo | Command | Allocation | Psi | Specializations | Heartbeat
-MESSAGE_TYPES: dict[str, type] = {c.TAG: c for c in Message.__args__}
+MESSAGE_TYPES: dict[str, type[Any]] = {c.TAG: c for c in Message.__args__}
 _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
 # Optional fields (a default of None): omitted from the map when None, so a message without one is byte for byte
 # what v2 senders wrote before the field existed, and v2 receivers from before it still accept it.
@@ -472,13 +472,13 @@ def encode(msg: Message) -> bytes:
     for n in _OPTIONAL[type(msg)]:
         if body[n] is None:
             del body[n]
-    out = msgpack.packb(body, use_bin_type=True)
+    out: bytes = msgpack.packb(body, use_bin_type=True)
     if len(out) > MAX_PAYLOAD_BYTES:  # fail at the sender, not silently at every receiver
         raise WireError(TOO_LARGE, f"{len(out)} bytes > {MAX_PAYLOAD_BYTES}")
     return out
 
 
-def _no_duplicate_keys(pairs: list) -> dict:
+def _no_duplicate_keys(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
     d = dict(pairs)
     if len(d) != len(pairs):
         raise ValueError("duplicate map key")  # would silently shadow a field
@@ -487,7 +487,7 @@ def _no_duplicate_keys(pairs: list) -> dict:
 
 def decode(
     payload: Any,
-    expected_type: type | None,
+    expected_type: type[Any] | None,
     key: str | None = None,
     *,
     known_robots: Collection[str] | None = None,
@@ -544,7 +544,7 @@ def decode(
         extra = [n for n in body if n not in names]
         raise WireError(EXTRA_FIELD, ", ".join(map(str, extra))[:200])
     try:
-        msg = cls(**body)
+        msg: Message = cls(**body)
     except WireError:
         raise
     except Exception as e:  # belt and braces: nothing but WireError escapes (no repr of the value)
@@ -560,7 +560,7 @@ def decode(
     return msg
 
 
-def decode_sample(sample: Any, expected_type: type | None, **kw: Any) -> Message:
+def decode_sample(sample: Any, expected_type: type[Any] | None, **kw: Any) -> Message:
     """decode() a zenoh Sample (duck-typed: .kind, .payload, .key_expr)."""
     if is_delete(sample):
         raise WireError(EMPTY, "DELETE sample")
@@ -708,10 +708,10 @@ class Keys:
     def for_message(self, msg: Message) -> str:
         topic = TOPIC_OF[type(msg)]
         if topic in ("state", "cmd", "psi", "info"):
-            return getattr(self, topic)(msg.robot)
+            return cast(str, getattr(self, topic)(cast(Any, msg).robot))  # the types of these topics have one
         if topic == "heartbeat":
-            return self.heartbeat(msg.name)
-        return getattr(self, topic)
+            return self.heartbeat(cast(Heartbeat, msg).name)
+        return cast(str, getattr(self, topic))
 
 
 def parse_key(key: Any) -> KeyInfo:
@@ -750,7 +750,7 @@ def robot_id_from_key(key: Any) -> str:
     info = parse_key(key)
     if info.topic not in ("state", "info", "cmd", "psi", "near"):
         raise WireError(BAD_KEY, f"{str(key)[:120]!r} names no robot")
-    return info.id
+    return cast(str, info.id)  # every key of these topics names one
 
 
 def check_key(msg: Message, key: Any) -> None:
@@ -826,7 +826,7 @@ class DropCounter:
             return dict(self._counts)
 
     def decode_sample(
-        self, sample: Any, expected_type: type | None, *, topic: str | None = None, **kw: Any
+        self, sample: Any, expected_type: type[Any] | None, *, topic: str | None = None, **kw: Any
     ) -> Message | None:
         try:
             return decode_sample(sample, expected_type, **kw)

@@ -12,7 +12,7 @@ from mrta.sim.kinds.base import KindStyle, RobotModel, heading, nominal_step, wr
 from mrta.sim.kinds.single_integrator import SingleIntegrator
 from mrta.sim.kinds.unicycle import Unicycle
 
-ROBOT_KINDS: dict[str, type] = {cls.kind: cls for cls in (Unicycle, SingleIntegrator)}
+ROBOT_KINDS: dict[str, type[RobotModel]] = {cls.kind: cls for cls in (Unicycle, SingleIntegrator)}
 
 
 def ground_kinds() -> tuple:
@@ -20,7 +20,7 @@ def ground_kinds() -> tuple:
     return tuple(name for name, cls in ROBOT_KINDS.items() if cls.on_ground)
 
 
-def robot_kind(name: str) -> type:
+def robot_kind(name: str) -> type[RobotModel]:
     """The model class of kind `name`; ValueError naming the known kinds otherwise."""
     try:
         return ROBOT_KINDS[name]
