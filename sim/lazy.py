@@ -40,3 +40,5 @@ if TYPE_CHECKING:  # the type checker sees numpy itself
     import numpy as np
 else:
     np = LazyModule("numpy")
+
+__all__ = ["LazyModule", "np"]
