@@ -1,36 +1,17 @@
 """A robot's body: the interface between the agent process and whatever moves (simulator or hardware).
 
-A driver author's guide is docs/driver.md; bodies are chosen by name (agents/bodies.py).
+The agent (agents/node/) only ever talks to a `Body`: `kind`, `model` (its nominal model with its own
+limits, which the agent announces and the allocator plans with), `state()`, `apply(u, dt) -> BodyStep`
+(hold u for dt, return the measurement at the end, saturated to the body's limits), `stop()`, and
+optionally `close()` and `realtime_only`. The contract in full, for driver authors: docs/driver.md;
+bodies are chosen by name (agents/bodies.py).
 
-The agent (agents/node/) only ever talks to a `Body`; it knows nothing of
-the physics. `SimBody` is the simulated robot: the scenario's nominal model
-plus the world's disturbance regions, stepped by mrta.sim.dynamics.true_step exactly as
-mrta.sim.world.World steps it (so a lock-step team of SimBodies moves bit for bit
-like the embedded run's World), in plain floats (an agent with the simulated body
-never loads numpy). A hardware driver implements the same four members:
-
-    kind                   a name in mrta.sim.kinds.ROBOT_KINDS ("unicycle", "single_integrator"): the state layout
-    model                  the robot's nominal model with its own limits (mrta.sim.robots), e.g.
-                           Unicycle(v_max=0.22, omega_max=2.84) for a TurtleBot3: the agent
-                           announces it, the allocator plans with it
-    state() -> x           the current measured state: n floats (a tuple, a list or an array of shape (n,))
-    apply(u, dt) -> BodyStep
-                           hold the input u (native units: [v, omega] or [vx, vy]) for dt
-                           seconds and return the measurement at the end. The simulator
-                           integrates at once (the agent's loop paces real time); a driver
-                           sends u, waits until dt has passed since its previous apply and
-                           reads its sensors (the agent's loop then finds no time left to
-                           sleep). The body saturates u to its own limits and reports what
-                           it really applied.
-    stop()                 zero velocity now (watchdog, shutdown); idempotent
-    close()                (optional) release the hardware; called once at exit, after stop()
-    realtime_only          (optional, default False) True for a body whose physics does not pause:
-                           the agent then refuses lock-step
-
-`BodyStep.xdot` is the *measured* derivative (x_next - x) / dt with the heading
-difference wrapped, as World computes it: what the learner fits disturbances to.
-`BodyStep.measured` is False when the body has no fresh measurement (a sensor went
-silent): the body has stopped the robot, and the agent publishes no state for it.
+`SimBody` is the simulated robot: the scenario's nominal model plus the world's disturbance regions,
+stepped by mrta.sim.dynamics.true_step exactly as mrta.sim.world.World steps it, so a lock-step team of
+SimBodies moves bit for bit like the embedded run; in plain floats (an agent with it never loads numpy).
+`BodyStep.xdot` is the measured derivative (x_next - x) / dt with the heading difference wrapped (what
+the learner fits disturbances to); `BodyStep.measured` is False when the body has no fresh measurement
+(it has stopped the robot, and the agent publishes no state for it).
 """
 
 from __future__ import annotations

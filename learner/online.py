@@ -1,34 +1,17 @@
 """Online disturbance learning: one bounded buffer and one GP set per robot (or per robot kind), refit as data arrives.
 
-The paper learns the GPs a priori and names learning them while the team works as
-future work; this is that. Pure logic, no I/O, no threads, no clocks: the learner
-process (learner/node/) owns the transport, the timer and the training thread.
-
-Models are shared per robot (`share="robot"`, the default: a robot's model knows only where
-that robot drove) or per kind (`share="kind"`: one model per robot kind, fed by every robot
-of that kind, so a robot also knows the regions its teammates crossed). A model's *key* is
-the robot id or the kind name; `plan`, `needs_refit`, `swap` and FitJob speak keys, `add`,
-`psi` and `model` robot ids. Per model:
-- samples (x, u, xdot) become labels y = xdot - f(x) - g(x) u with the robot's
-  nominal model (mrta.learner.dataset.residual_label) and go into a SampleBuffer (an r-net,
-  bounded by `capacity`, so a fit never sees more than `capacity` samples);
-- a model slot (DisturbanceGP, version) that `psi` reads and `swap` replaces. A slot
-  is an immutable tuple replaced by one dict assignment, so a reader on another thread
-  sees the old model or the new one, never a mix. Version 0 is the untrained model:
-  zero disturbance, Psi = {0}, i.e. the robust rows reduce to the baseline ones until
-  something has been learned;
-- the refit schedule: a robot needs a refit once `refit_samples` new samples have been
-  stored since its last fit (a timer in the caller may refit earlier, see `needs_refit`).
-  Samples the buffer drops (a robot parked at its goal) are not new data and never
-  trigger a refit. Hyperparameters are re-optimised only now and then (`_optimize`);
-  the other refits keep the last theta and only rebuild the posterior (one Cholesky per
-  dimension, far cheaper than an optimisation: docs/performance.md sec. 5).
-
-Refitting is split so that the expensive part can run anywhere: `plan` snapshots the
-data (cheap, must run where `add` runs), `FitJob.run` fits (pure, picklable inputs),
-`swap` installs. `refit` is the three in one call minus the swap. mrta.learner.refit runs
-the fits on a background thread (AsyncRefitter) or on a step schedule (SteppedLearner).
-Everything is deterministic given the sequence of add/refit/swap calls.
+The paper learns the GPs a priori and names learning them while the team works as future work; this is
+that. Pure logic, no I/O, no threads, no clocks: the learner process (learner/node/) owns the transport,
+the timer and the training thread. Models are shared per robot (`share="robot"`, the default) or per
+kind (`share="kind"`: fed by every robot of that kind); `plan`, `needs_refit`, `swap` and FitJob speak
+model keys (the robot id or the kind), `add`, `psi` and `model` robot ids. Per model: samples become
+labels y = xdot - f(x) - g(x) u in a SampleBuffer (mrta.learner.dataset, bounded by `capacity`); a model
+slot (DisturbanceGP, version), an immutable tuple replaced in one assignment, so a reader on another
+thread sees the old model or the new one (version 0: zero disturbance, the robust rows are the baseline
+ones); and a refit schedule (`refit_samples` new stored samples; hyperparameters re-optimised only now and
+then, the other refits only rebuild the posterior). `plan` snapshots the data, `FitJob.run` fits (pure),
+`swap` installs; mrta.learner.refit runs the fits on a thread or a step schedule. Deterministic given the
+sequence of add/refit/swap calls.
 """
 
 from __future__ import annotations
