@@ -2,7 +2,7 @@
 
 A router, one process per robot and an echo allocator (floor_node.py: zenoh and msgpack only, no project
 code) with the team's shape: N states of a RobotState's size on a grid of dt, the answer to each step one
-command of a Command's size per robot, the step started once the period's states are in or EVENT_DEADLINE dt
+command of a Command's size per robot, the step started once the period's states are in or Timing.event_deadline
 after its grid point, the same zenoh settings as the team's sessions. The team's figures are then judged as
 ratios to the floor's (`floor_targets`), not against absolute figures a 2-core host shared by 17 or 65 Python
 processes may never reach.
@@ -82,9 +82,9 @@ def analyse_floor(robots: dict, dt: float, warmup_steps: int, steps: int) -> dic
 
 def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict:
     """Start the floor's router, robots and echo allocator; run warmup + duration; tear down; the figures."""
-    from mrta.allocator.node.defaults import EVENT_DEADLINE
     from mrta.launch.supervisor import Child, require_ready, shutdown
     from mrta.wire.session import LEAN_RUNTIME, RUNTIME_ENV, free_tcp_port
+    from mrta.wire.timing import Timing
 
     work = Path(tempfile.mkdtemp(prefix="mrta-bench-floor-"))
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
@@ -113,7 +113,7 @@ def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict
         echo = start(
             "echo",
             "echo",
-            {"ids": list(ids), "wait": EVENT_DEADLINE * dt, "command_bytes": command_bytes, "zenoh": client},
+            {"ids": list(ids), "wait": Timing.of(dt).event_deadline, "command_bytes": command_bytes, "zenoh": client},
             env,
         )
         require_ready([*robots, echo], READY_TIMEOUT)
