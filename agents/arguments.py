@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mrta.flags import bounded, seconds
 from mrta.run.args import SCENARIO_HELP
 from mrta.wire.process import add_node_args
 
@@ -32,14 +33,14 @@ def add_command(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
     p.add_argument(
         "--watchdog",
-        type=float,
+        type=seconds(),
         default=None,
         metavar="S",
         help="zero velocity when the newest command is older than this (default: 3 dt)",
     )
     p.add_argument(
         "--republish",
-        type=float,
+        type=seconds(),
         default=None,
         metavar="S",
         help="lock-step: re-publish the state this often while waiting for its command (default 0.2)",
@@ -76,7 +77,13 @@ def add_command(sub) -> None:
 
     p = sub.add_parser("ros2-team", help="the team's allocation and goals as ROS 2 topics (RViz markers)")
     p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
-    p.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="publishing rate (default 5 Hz)")
+    p.add_argument(
+        "--rate",
+        type=bounded(float, 0.0, 1000.0, above=True),
+        default=5.0,
+        metavar="HZ",
+        help="publishing rate (default 5 Hz)",
+    )
     p.add_argument("--frame", default="map", help="frame id of the markers (the arena frame; default map)")
     add_node_args(p, name_help="identity for --secure DIR (default: viewer, the read-only one)")
     p.set_defaults(func=_ros2_team)

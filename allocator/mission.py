@@ -84,10 +84,10 @@ def parse_task(table: dict, where: str = "", *, default_pi: float | None = None)
     tid = validate.identifier(validate.required(table, "id", where), where + "id")
     task = cls.from_table(tid, table, where)
     if "pi_star" in table or default_pi is None:
-        pi = validate.number(validate.required(table, "pi_star", where), where + "pi_star", nonneg=True)
+        pi = validate.number(validate.required(table, "pi_star", where), where + "pi_star", lo=0.0, hi=1e6)
     else:
         pi = default_pi
-    T = validate.number(table.get("T", 1.0), where + "T", nonneg=True)
+    T = validate.number(table.get("T", 1.0), where + "T", lo=0.0, hi=1e6)
     return TaskSpec(
         task,
         pi,

@@ -13,18 +13,14 @@ import time
 from pathlib import Path
 
 from mrta.errors import UserError
+from mrta.flags import SEED
 
 
 def _cmd_solve(args) -> int:
     from mrta.allocator.instance import InstanceError, solve_instance
+    from mrta.config.files import read_json
 
-    try:
-        with open(args.instance, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except OSError as exc:
-        raise UserError(f"{args.instance}: cannot read: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{args.instance}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from exc
+    data = read_json(args.instance)
     try:
         out = solve_instance(data)
     except InstanceError as exc:
@@ -60,16 +56,16 @@ def _live_view(args, scenario, mode: str):
 def _cmd_run(args) -> int:
     from mrta.config import load_scenario
     from mrta.run.embedded import run_embedded
-    from mrta.run.outputs import summary_table, write_run
+    from mrta.run.outputs import output_dir, save, summary_table, write_run
     from mrta.run.plots import plot_comparison
     from mrta.run.progress import RunProgress
 
     scenario = load_scenario(args.scenario)
     if args.refit_delay is not None and args.refit_delay < 1:
         raise UserError(f"--refit-delay must be >= 1 step, got {args.refit_delay}")
-    out = Path(args.out or Path("out") / scenario.name)
+    out = output_dir(Path(args.out or Path("out") / scenario.name))  # before the run: a bad --out loses nothing
     modes = ["robust", "baseline"] if args.mode == "both" else [args.mode]
-    summaries, runs = [], {}
+    summaries, runs, moved = [], {}, None
     for mode in modes:
         t0 = time.perf_counter()
         progress = RunProgress(f"{scenario.name} {mode}", scenario.steps)
@@ -94,12 +90,16 @@ def _cmd_run(args) -> int:
                 view.close(timeout=30.0)
         wall = time.perf_counter() - t0
         run_dir = out / mode if args.mode == "both" else out
-        summaries.append(write_run(result, run_dir, wall))
+        summary, written = save(write_run, result, run_dir, wall)
+        summaries.append(summary)
+        moved = moved or (written != run_dir and written)
         runs[mode] = result.trace.arrays()
     if args.mode == "both":
         plot_comparison(scenario, runs, out)
     print(f"{scenario.name}: {scenario.description}")
     print(summary_table(summaries))
+    if moved:
+        raise UserError(f"--out {out}: could not be written at the end of the run: the outputs are in {moved}/")
     print(f"outputs in {out}/")
     return 0
 
@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=MODES, default="robust", help="the allocator's: robust, baseline, or both in turn")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument(
-        "--seed", type=int, default=0, help="seed of the a-priori data-collection drive (online: of the GP optimiser)"
+        "--seed", type=SEED, default=0, help="seed of the a-priori data-collection drive (online: of the GP optimiser)"
     )
     add_online_args(
         p,

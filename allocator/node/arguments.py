@@ -10,6 +10,7 @@ from mrta.allocator.node.defaults import (
     START_TIMEOUT,
     STATE_TIMEOUT,
 )
+from mrta.flags import SEED, STEPS, seconds
 from mrta.run.args import SCENARIO_HELP
 from mrta.wire.process import add_node_args, add_rt_priority_arg
 from mrta.wire.timing import Timing
@@ -26,7 +27,7 @@ def add_command(sub) -> None:
     p = sub.add_parser("allocator", help="the central allocator: states and Psi in, commands and allocation out")
     p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument("--mode", choices=("robust", "baseline"), default="robust", help="robust: with the learner's Psi")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run (recorded in summary.json)")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the run (recorded in summary.json)")
     p.add_argument("--realtime", action="store_true", help="fixed-rate loop on the wall clock instead of lock-step")
     p.add_argument(
         "--schedule",
@@ -37,7 +38,7 @@ def add_command(sub) -> None:
         "(late robots from their last state); free: each step at its grid point from whatever "
         "states are in",
     )
-    p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
+    p.add_argument("--steps", type=STEPS, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument(
         "--rerun-url",
@@ -50,35 +51,35 @@ def add_command(sub) -> None:
     p.add_argument("--record", default=None, metavar="FILE", help="also save the live recording to FILE (.rrd)")
     p.add_argument(
         "--state-timeout",
-        type=float,
+        type=seconds(),
         default=STATE_TIMEOUT,
         metavar="S",
         help="lock-step: leave a robot out of a step after waiting this long for its state",
     )
     p.add_argument(
         "--psi-timeout",
-        type=float,
+        type=seconds(),
         default=PSI_TIMEOUT,
         metavar="S",
         help="lock-step: wait this long for the learner's Psi of a step",
     )
     p.add_argument(
         "--psi-max-age",
-        type=float,
+        type=seconds(),
         default=PSI_MAX_AGE,
         metavar="S",
         help="use a robot's last Psi up to this age, then the nominal model",
     )
     p.add_argument(
         "--state-max-age",
-        type=float,
+        type=seconds(),
         default=None,
         metavar="S",
         help="real time: leave out a robot whose newest state is older (default: max(0.5 s, 5 dt))",
     )
     p.add_argument(
         "--start-timeout",
-        type=float,
+        type=seconds(),
         default=START_TIMEOUT,
         metavar="S",
         help="wait this long for the whole team before step 0",

@@ -14,7 +14,7 @@ from mrta.allocator.node.lockstep import LockstepLoop
 from mrta.allocator.node.node import AllocatorNode, Observers
 from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.run.live import LiveView
-from mrta.run.outputs import summary_table, write_outputs
+from mrta.run.outputs import output_dir, save, summary_table, write_outputs
 from mrta.wire.process import Heartbeater, apply_rt_priority, default_router, say_ready, setup_logging, stop_event
 
 log = logging.getLogger("mrta.allocator")
@@ -96,7 +96,7 @@ def main(
         return 0
     result = node.result()
     interrupted = node.k < node.n_steps
-    summary = write_outputs(result, out, wall, full=plots and not interrupted, record=record)
+    summary, out = save(write_outputs, result, out, wall, full=plots and not interrupted, record=record)
     dropped = result.events["dropped"]
     log.info(
         "%s after %d steps (%.1f s); dropped messages: %s; outputs in %s/",
@@ -120,6 +120,7 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
 
     setup_logging("allocator", args.verbose)
     scenario = load_scenario(args.scenario)
+    output_dir(Path(args.out) if args.out else Path("out") / scenario.name)  # before any step: nothing lost
     if args.steps is not None and args.steps <= 0:
         raise UserError("--steps must be > 0")
     for flag in ("state_timeout", "psi_timeout", "psi_max_age", "start_timeout", "state_max_age"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from mrta.flags import MAX_STEPS, SEED, bounded, seconds
 from mrta.learner.node.node import NAME
 
 
@@ -26,7 +27,7 @@ def add_command(sub) -> None:
     p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
     p.add_argument(
         "--seed",
-        type=int,
+        type=SEED,
         default=0,
         help="seed of the a-priori collection drive (as `mrta run --seed`); online: the optimiser's",
     )
@@ -44,7 +45,7 @@ def add_command(sub) -> None:
     )
     p.add_argument(
         "--refit-every",
-        type=float,
+        type=seconds(),
         default=None,
         metavar="S",
         help="online: refit a model with new samples at least every S seconds (lock-step: every "
@@ -52,14 +53,14 @@ def add_command(sub) -> None:
     )
     p.add_argument(
         "--refit-samples",
-        type=int,
+        type=bounded(int, 1, MAX_STEPS),
         default=None,
         metavar="N",
         help="online: refit a model as soon as N new samples are stored (default: [learner], 25)",
     )
     p.add_argument(
         "--optimize-every",
-        type=int,
+        type=bounded(int, 1, MAX_STEPS),
         default=None,
         metavar="K",
         help="online: re-optimise the hyperparameters every K refits (default: [learner], 5; "
@@ -67,7 +68,7 @@ def add_command(sub) -> None:
     )
     p.add_argument(
         "--refit-delay",
-        type=int,
+        type=bounded(int, 1, 10_000),
         default=None,
         metavar="D",
         help="online, lock-step: a refit started at step k answers the states of steps >= k + D "

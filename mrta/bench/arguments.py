@@ -9,6 +9,7 @@ import argparse
 from importlib import import_module
 from typing import Any
 
+from mrta.flags import SEED, bounded, seconds
 from mrta.wire.process import add_rt_priority_arg
 
 # name -> (module with main(args), help)
@@ -30,7 +31,7 @@ def _common(p: argparse.ArgumentParser, quick: bool = True, seed: bool = True) -
     if quick:
         p.add_argument("--quick", action="store_true", help="a smoke run: fewer or shorter cases")
     if seed:
-        p.add_argument("--seed", type=int, default=0, help="seed of the generated instances or runs")
+        p.add_argument("--seed", type=SEED, default=0, help="seed of the generated instances or runs")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the figures to this JSON file")
 
 
@@ -46,7 +47,7 @@ def add_command(sub: Any) -> None:
     _common(q)
     q.add_argument(
         "--instances",
-        type=int,
+        type=bounded(int, 1, 100_000),
         default=None,
         metavar="N",
         help="instances per size (default: the bench's, fewer with --quick)",
@@ -71,9 +72,9 @@ def add_command(sub: Any) -> None:
 
     q = parsers["online"]
     _common(q)
-    q.add_argument("--instances", type=int, default=None, metavar="RUNS", help="runs (default 1)")
+    q.add_argument("--instances", type=bounded(int, 1, 1000), default=None, metavar="RUNS", help="runs (default 1)")
 
     q = parsers["agent"]
     _common(q, quick=False, seed=False)
-    q.add_argument("--seconds", type=float, default=5.0, metavar="S", help="seconds per phase")
+    q.add_argument("--seconds", type=seconds(3600.0), default=5.0, metavar="S", help="seconds per phase")
     q.add_argument("--scenario", default="team16", help="the team the agent is part of")

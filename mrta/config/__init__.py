@@ -4,7 +4,7 @@
 package (mrta/config/scenarios/, also reachable as deploy/scenarios/).
 """
 
-from mrta.config.faults import FaultSpec, parse_faults  # noqa: F401
+from mrta.config.faults import FaultSpec, load_faults, parse_faults  # noqa: F401
 from mrta.config.scenario import (  # noqa: F401
     SCENARIO_DIR,
     LearnerSpec,
@@ -13,7 +13,6 @@ from mrta.config.scenario import (  # noqa: F401
     Scenario,
     ScenarioError,
     TaskSpec,
-    load_faults,
     load_scenario,
     parse_scenario,
     resolve_path,

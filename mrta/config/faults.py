@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mrta import validate
+from mrta.config.files import ScenarioError, read_toml
+from mrta.flags import MAX_SECONDS
 
 FAULT_DIR = Path(__file__).resolve().parent / "fault_plans"  # package data (deploy/faults links here)
 ACTIONS = ("kill", "stop", "restart")
@@ -59,7 +61,7 @@ def parse_faults(tables, robot_ids, run_time: float | None = None, where: str = 
     for k, f in enumerate(tables):
         at = f"{where}faults[{k}]."
         validate.known_keys(f, {"t", "process", "action", "duration"}, at)
-        t = validate.number(validate.required(f, "t", at), at + "t", nonneg=True)
+        t = validate.number(validate.required(f, "t", at), at + "t", nonneg=True, hi=MAX_SECONDS)
         if run_time is not None and t >= run_time:
             raise bad(f"{at}t: {t:g} s is not inside the run ({run_time:g} s)")
         process = validate.text(validate.required(f, "process", at), at + "process")
@@ -67,7 +69,9 @@ def parse_faults(tables, robot_ids, run_time: float | None = None, where: str = 
             raise bad(f"{at}process: not one of {', '.join(names)}")
         action = validate.choice(validate.required(f, "action", at), at + "action", ACTIONS)
         if action == "stop":
-            duration = validate.number(validate.required(f, "duration", at), at + "duration", positive=True)
+            # a stop ends inside the run's time: a longer one would hold the launch (lock-step: for ever)
+            longest = MAX_SECONDS if run_time is None else run_time
+            duration = validate.number(validate.required(f, "duration", at), at + "duration", positive=True, hi=longest)
         elif "duration" in f:
             raise validate.Invalid(
                 validate.EXTRA_FIELD, f'{at}duration: only a "stop" lasts (this fault is a {action})'
@@ -83,3 +87,17 @@ def parse_faults(tables, robot_ids, run_time: float | None = None, where: str = 
                 f"can be faulted again once it is continued)"
             )
     return tuple(out)
+
+
+def load_faults(path: str, robot_ids, run_time: float | None = None) -> tuple:
+    """A TOML file holding only `[[faults]]` tables (a path, or a bare name in mrta/config/fault_plans/) ->
+    FaultSpecs (mrta/config/faults.py); ScenarioError naming the file and the key."""
+    p = Path(path)
+    if not p.exists() and (FAULT_DIR / f"{path.removesuffix('.toml')}.toml").exists():
+        p = FAULT_DIR / f"{path.removesuffix('.toml')}.toml"
+    data = read_toml(p)
+    try:
+        validate.known_keys(data, {"faults"}, "")
+        return parse_faults(validate.required(data, "faults", ""), robot_ids, run_time)
+    except validate.Invalid as exc:
+        raise ScenarioError(f"{p}: {exc}") from None

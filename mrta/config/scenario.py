@@ -11,7 +11,6 @@ The method's defaults have one home, the cores that use them (`Params`,
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -21,23 +20,13 @@ from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
 from mrta.allocator.tasks import TaskSet
-from mrta.config.faults import FAULT_DIR, parse_faults
-from mrta.errors import UserError
+from mrta.config.faults import parse_faults
+from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401
+from mrta.flags import MAX_SECONDS, MAX_STEPS
 from mrta.sim.dynamics import Arena, DisturbanceRegion
 from mrta.sim.kinds import ROBOT_KINDS, ground_kinds
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 from mrta.sim.robotarium import BARRIER_GAIN, DT, ROBOT_DIAMETER, SAFETY_RADIUS
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"  # package data (deploy/scenarios links here)
-
-
-class ScenarioError(UserError, ValueError):
-    """A scenario file that cannot be used; the message names the key."""
 
 
 @dataclass(frozen=True)
@@ -155,6 +144,10 @@ def _check_keys(table: dict, allowed: set, where: str) -> None:
     validate.known_keys(table, allowed, where)
 
 
+BIG = 1e6  # weights and gains at most (with MIN_DT, MAX_DT: ranges a run can finish in and a solver works with)
+MIN_DT, MAX_DT = 1e-3, 1.0  # s
+
+
 def _num(table: dict, key: str, where: str, default=None, **bounds):
     """table[key] checked by validate.number(**bounds); `default` when absent (None: required)."""
     if key not in table and default is not None:
@@ -228,7 +221,12 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
         s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
         spec = RobotSpec(
-            _id(r, where), kind, _num(r, "x", where), _num(r, "y", where), _num(r, "theta", where, RobotSpec.theta), s
+            _id(r, where),
+            kind,
+            _num(r, "x", where),
+            _num(r, "y", where),
+            _num(r, "theta", where, RobotSpec.theta, lo=-1e3, hi=1e3),
+            s,
         )
         if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
@@ -259,8 +257,8 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
             raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
         spec = RegionSpec(
             _id(g, where),
-            *(_num(g, key, where) for key in ("x_min", "x_max", "y_min", "y_max")),
-            _num(g, "a", where),
+            *(_num(g, key, where, lo=-1e3, hi=1e3) for key in ("x_min", "x_max", "y_min", "y_max")),
+            _num(g, "a", where, lo=-10.0, hi=10.0),  # m/s
             tuple(affects),
         )
         if spec.x_min >= spec.x_max or spec.y_min >= spec.y_max:
@@ -271,11 +269,11 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(miqp, {"C", "l", "kappa", "delta_max", "switch_cost"}, "miqp.")
     d = Params()
     params = Params(
-        C=_num(miqp, "C", "miqp.", d.C, nonneg=True),
-        l=_num(miqp, "l", "miqp.", d.l, nonneg=True),
-        kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True),
-        delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True),
-        switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, nonneg=True),
+        C=_num(miqp, "C", "miqp.", d.C, lo=0.0, hi=BIG),
+        l=_num(miqp, "l", "miqp.", d.l, lo=0.0, hi=BIG),
+        kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True, hi=BIG),
+        delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True, hi=BIG),
+        switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, lo=0.0, hi=BIG),
     )
     if params.kappa <= 1:
         raise ScenarioError(f"miqp.kappa: must be > 1, got {params.kappa}")
@@ -284,7 +282,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(gam, {"kind", "gain"}, "gamma.")
     try:
         dg = default(Scenario, "gamma")
-        gamma = Gamma(_str(gam, "kind", "gamma.", dg.kind), _num(gam, "gain", "gamma.", dg.gain, positive=True))
+        gamma = Gamma(_str(gam, "kind", "gamma.", dg.kind), _num(gam, "gain", "gamma.", dg.gain, positive=True, hi=1e3))
     except ValueError as exc:
         raise ScenarioError(f"gamma.kind: {exc}") from exc
 
@@ -297,16 +295,22 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(lrn, {f.name for f in fields(LearnerSpec)}, "learner.")
     dl = LearnerSpec()
     learner = LearnerSpec(
-        k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True),
-        d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True),
-        capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True),
+        k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True, hi=100.0),
+        d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True, hi=10.0),
+        capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True, hi=10_000),
         model=_str(lrn, "model", "learner.", dl.model),
-        collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True),
+        collect_steps=_num(
+            lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True, hi=MAX_STEPS
+        ),
         share=_str(lrn, "share", "learner.", dl.share),
-        refit_samples=_num(lrn, "refit_samples", "learner.", dl.refit_samples, positive=True, integer=True),
-        refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True),
-        optimize_every=_num(lrn, "optimize_every", "learner.", dl.optimize_every, positive=True, integer=True),
-        refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True, integer=True),
+        refit_samples=_num(
+            lrn, "refit_samples", "learner.", dl.refit_samples, positive=True, integer=True, hi=MAX_STEPS
+        ),
+        refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True, hi=MAX_SECONDS),
+        optimize_every=_num(
+            lrn, "optimize_every", "learner.", dl.optimize_every, positive=True, integer=True, hi=MAX_STEPS
+        ),
+        refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True, integer=True, hi=10_000),
     )
     if learner.share not in ("robot", "kind"):  # mrta.learner.online.SHARES (not imported: robots read scenarios too)
         raise ScenarioError(f"learner.share: {learner.share!r} is not one of robot, kind")
@@ -314,7 +318,12 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     focus = _str(data, "focus_robot", "", robots[0].id)
     if focus not in [r.id for r in robots]:
         raise ScenarioError(f"focus_robot: {focus!r} is not a robot of this scenario")
-    duration = _num(data, "duration", "", Scenario.duration, positive=True)
+    duration = _num(data, "duration", "", Scenario.duration, positive=True, hi=MAX_SECONDS)
+    dt = _num(data, "dt", "", Scenario.dt, lo=MIN_DT, hi=MAX_DT)
+    if round(duration / dt) > MAX_STEPS or round(duration / dt) < 1:
+        raise ScenarioError(
+            f"duration: {duration:g} s at dt = {dt:g} s is {round(duration / dt)} steps, from 1 to {MAX_STEPS} allowed"
+        )
     faults = parse_faults(data.get("faults", []), [r.id for r in robots], duration)
     return Scenario(
         name=_str(data, "name", "", Path(source).stem if source else "scenario"),
@@ -322,12 +331,12 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         tasks=tuple(tasks),
         regions=tuple(regions),
         duration=duration,
-        dt=_num(data, "dt", "", Scenario.dt, positive=True),
+        dt=dt,
         params=params,
         gamma=gamma,
-        beta=_num(data, "beta", "", Scenario.beta, nonneg=True),
-        safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True),
-        barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True),
+        beta=_num(data, "beta", "", Scenario.beta, lo=0.0, hi=1e3),
+        safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True, hi=1.0),
+        barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True, hi=BIG),
         safety_decompose=decompose,
         learner=learner,
         focus_robot=focus,
@@ -335,33 +344,6 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         source=source,
         faults=faults,
     )
-
-
-def shipped_scenarios() -> list:
-    """The names of the scenarios shipped with the package (mrta/config/scenarios/*.toml), sorted."""
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
-
-
-def resolve_path(name: str) -> Path:
-    """A path, or a bare scenario name found in deploy/scenarios/."""
-    path = Path(name)
-    if path.exists():
-        return path
-    candidate = SCENARIO_DIR / (name if name.endswith(".toml") else name + ".toml")
-    if candidate.exists():
-        return candidate
-    known = ", ".join(shipped_scenarios())
-    raise ScenarioError(f"{name}: no such file, and no scenario of that name (known: {known})")
-
-
-def read_toml(path: Path) -> dict:
-    """A TOML file's tables, or ScenarioError naming the file (and the line of a syntax error)."""
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: {exc}") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from exc
 
 
 def load_scenario(name: str) -> Scenario:
@@ -374,20 +356,6 @@ def load_scenario(name: str) -> Scenario:
     if scenario.learner.model and not Path(scenario.learner.model).is_absolute():
         scenario = replace(scenario, learner=replace(scenario.learner, model=str(path.parent / scenario.learner.model)))
     return scenario
-
-
-def load_faults(path: str, robot_ids, run_time: float | None = None) -> tuple:
-    """A TOML file holding only `[[faults]]` tables (a path, or a bare name in mrta/config/fault_plans/) ->
-    FaultSpecs (mrta/config/faults.py); ScenarioError naming the file and the key."""
-    p = Path(path)
-    if not p.exists() and (FAULT_DIR / f"{path.removesuffix('.toml')}.toml").exists():
-        p = FAULT_DIR / f"{path.removesuffix('.toml')}.toml"
-    data = read_toml(p)
-    try:
-        validate.known_keys(data, {"faults"}, "")
-        return parse_faults(validate.required(data, "faults", ""), robot_ids, run_time)
-    except validate.Invalid as exc:
-        raise ScenarioError(f"{p}: {exc}") from None
 
 
 def team_config(scenario: Scenario, mode: str):

@@ -37,6 +37,7 @@ import json
 import sys
 
 from mrta.allocator.node.defaults import SCHEDULE, SCHEDULES
+from mrta.flags import PORT, SEED, STEPS, seconds
 from mrta.launch.supervisor import GRACE
 
 FAULTS_HELP = """\
@@ -171,6 +172,7 @@ def _cmd_launch(args) -> int:
     from mrta.errors import UserError
     from mrta.launch.faults import SETTLE, FaultRunner, Watch
     from mrta.launch.supervisor import Child, shutdown, wait_ready
+    from mrta.run.outputs import output_dir
     from mrta.wire.process import PARENT_ENV, setup_logging, stop_event
     from mrta.wire.session import ConfigError, check_exposure, free_tcp_port, identity_file, zenoh_config
 
@@ -183,7 +185,7 @@ def _cmd_launch(args) -> int:
     if unknown:
         raise UserError(f"--skip-agent {unknown[0]}: not a robot of {scenario.name}")
     faults = _fault_plan(args, scenario, log)
-    out = Path(args.out) if args.out else Path("out") / scenario.name
+    out = output_dir(Path(args.out) if args.out else Path("out") / scenario.name)  # before anything starts
     forced = threading.Event()  # a second Ctrl-C: the children are killed, not awaited
     stop = stop_event(on_force=lambda _sig: forced.set())
     env = dict(
@@ -540,8 +542,8 @@ def add_commands(sub) -> None:
         help="save the live recording of every process (allocator, robots, learner) to FILE (.rrd)",
     )
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=None, help="stop after N steps (default: the scenario's duration)")
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--steps", type=STEPS, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument(
         "--faults",
         default=None,
@@ -555,18 +557,18 @@ def add_commands(sub) -> None:
         metavar="ID",
         help="do not start this robot here (it runs on another machine); repeatable",
     )
-    p.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (loopback)")
-    p.add_argument("--grpc-port", type=int, default=9876, help="Rerun gRPC port (loopback)")
+    p.add_argument("--web-port", type=PORT, default=9090, help="web viewer HTTP port (loopback)")
+    p.add_argument("--grpc-port", type=PORT, default=9876, help="Rerun gRPC port (loopback)")
     p.add_argument(
         "--grace",
-        type=float,
+        type=seconds(),
         default=GRACE,
         metavar="S",
         help="after the stop (SIGTERM), kill a child still running after this long",
     )
     p.add_argument(
         "--ready-timeout",
-        type=float,
+        type=seconds(),
         default=READY_TIMEOUT,
         metavar="S",
         help="give up when a child is not ready within this long",

@@ -3,7 +3,7 @@
 One home for it: the launcher, the benchmarks and the tests (tests/conftest.py)
 all start mrta processes this way. A child prints one line containing "ready"
 on stdout once it is serving (mrta.wire.process.say_ready). Each child runs in
-its own session (process group), so a stop can reach its own children too.
+its own process group, so a stop can reach its own children too.
 Its stdout is kept line by line (and forwarded, `echo=True`); its stderr is
 inherited, kept in memory (`stderr="keep"`) or written to a log file (a Path).
 A `stats {json}` line on stdout (a node's exit figures, mrta.wire.process.say_stats)
@@ -63,7 +63,10 @@ class Child:
             env=env,
             text=True,
             bufsize=1,
-            start_new_session=True,
+            # its own process group in our session: if this process dies (even by SIGKILL) while a fault holds the
+            # child stopped, the kernel continues the orphaned group and sends it SIGHUP (its stop_event): no
+            # child outlives us stopped; a session of its own would leave it stopped for ever
+            process_group=0,
         )
         self.ready = threading.Event()
         self.ready_at: float | None = None  # monotonic time its ready line was read

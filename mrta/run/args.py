@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from typing import Any, NoReturn
 
+from mrta.flags import bounded
+
 # In a help text, replaced by the names of the shipped scenarios when the help is shown (not when parsing:
 # listing them imports mrta.config).
 SHIPPED = "%(shipped)s"
@@ -85,6 +87,13 @@ class Parser(argparse.ArgumentParser):
             parser = child
         return parser
 
+    def error(self, message: str) -> NoReturn:
+        """A bad value of a named flag is one line naming it (`argument --steps: ...`); anything else (an unknown
+        flag, a missing one) gets the command's usage too."""
+        if message.startswith("argument "):
+            self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+        super().error(message)
+
     def unrecognized(self, extras: list[str]) -> NoReturn:
         flags = [s for a in self._actions for s in a.option_strings if s.startswith("--")]
         hints = [_closest(e.split("=", 1)[0], flags) for e in extras if e.startswith("-")]
@@ -114,7 +123,7 @@ def add_online_args(p: argparse.ArgumentParser, online_help: str) -> None:
     p.add_argument("--online", action="store_true", help=online_help)
     p.add_argument(
         "--refit-delay",
-        type=int,
+        type=bounded(int, 1, 10_000),
         default=None,
         metavar="D",
         help="--online (embedded, lock-step): a refit started at step k is used from step k + D "

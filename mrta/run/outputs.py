@@ -7,10 +7,13 @@ are the same files written by the same code.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from mrta.errors import UserError
 from mrta.run.tables import render
 
 if TYPE_CHECKING:
@@ -155,3 +158,33 @@ def write_outputs(result, out_dir: Path, wall: float, full: bool, record: str | 
         with open(out_dir / "summary.json", "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=2)
     return summary
+
+
+def output_dir(path: Path, flag: str = "--out") -> Path:
+    """The run's output directory, created and checked writable before the run; UserError naming `flag` if not."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if not path.is_dir():
+            raise NotADirectoryError(20, "not a directory")
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".mrta-write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise UserError(f"{flag} {path}: not a writable directory ({exc.strerror or exc})") from None
+    return path
+
+
+def save(write, result, out_dir: Path, *args, **kwargs) -> tuple[dict, Path]:
+    """`write(result, out_dir, ...)`; if out_dir fails at the end (a full disk, removed, unmounted), the same
+    outputs in a new directory under the system's temporary one. Returns (its summary, where it wrote)."""
+    try:
+        return write(result, out_dir, *args, **kwargs), out_dir
+    except OSError as exc:
+        fallback = Path(tempfile.mkdtemp(prefix=f"mrta-{result.scenario.name}-"))
+        import logging
+
+        logging.getLogger("mrta").error(
+            "%s: cannot write the outputs (%s): writing them to %s/", out_dir, exc, fallback
+        )
+        return write(result, fallback, *args, **kwargs), fallback

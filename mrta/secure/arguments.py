@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mrta.flags import PORT, host
 from mrta.run.args import SCENARIO_HELP
 
 
@@ -54,6 +55,7 @@ def add_command(sub) -> None:
     q.add_argument(
         "--router-host",
         action="append",
+        type=host,
         default=[],
         metavar="HOST",
         help="a name or address the other hosts dial the router by (repeatable; the first one goes "
@@ -67,7 +69,7 @@ def add_command(sub) -> None:
         metavar="NAME[=ROLE]",
         help="one more identity: a read-only viewer, or ROLE allocator|learner (repeatable)",
     )
-    q.add_argument("--port", type=int, default=7447, help="the router's TLS port (default 7447)")
+    q.add_argument("--port", type=PORT, default=7447, help="the router's TLS port (default 7447)")
     q.add_argument("--team", default="default", help="team id the access control is written for (default: default)")
     q.set_defaults(func=_init)
     q = ss.add_parser("revoke", help="refuse an identity from the next router start on")

@@ -90,9 +90,11 @@ _SIGNALS = _StopSignals()
 
 
 def stop_event(
-    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM), on_force: Callable[[int], None] | None = None
+    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP),
+    on_force: Callable[[int], None] | None = None,
 ) -> threading.Event:
-    """An Event set by the first SIGINT/SIGTERM (handlers only from the main thread) or by the launcher's death.
+    """An Event set by the first SIGINT/SIGTERM/SIGHUP (handlers only from the main thread) or by the launcher's
+    death (SIGHUP too: the kernel's, when the launcher dies while a fault holds this process stopped).
 
     A second signal calls `on_force(signum)` (from a thread, not the handler); by default the process
     exits at once, 128 + signum.

@@ -23,20 +23,16 @@ import os
 import random
 import socket
 from collections.abc import Callable, Iterable
-from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from mrta.wire import ENCODING, QOS
+from mrta.wire.identity import ConfigError, config_file_of, identity_file, read_config  # noqa: F401
 
 MODES = ("peer", "client", "router")
 DEFAULT_MODE = "client"
 PLAINTEXT = ("tcp", "udp", "ws")  # link protocols without encryption or authentication
-
-
-class ConfigError(ValueError):
-    """A zenoh configuration that cannot be used as asked (a conflict, a bad endpoint, a missing identity)."""
 
 
 # Each zenoh flag's spelling and type, in one place; its help is the command's own (mrta launch's differ).
@@ -202,10 +198,7 @@ def zenoh_config(
     router, tcp/[::]:7447, would listen on every interface). Raises ConfigError for an unknown
     mode, an unreadable file, or a file value that contradicts a required setting.
     """
-    try:
-        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    except zenoh.ZError as exc:  # zenoh's message may end with the whole config: keep its first part
-        raise ConfigError(f"{config_file}: {str(exc).split(' at /')[0].split(': {')[0][:300]}") from exc
+    conf = read_config(config_file) if config_file else zenoh.Config()
     where = f"{config_file}: " if config_file else ""
     if mode is None:
         mode = _get(conf, "mode") or default_mode
@@ -237,27 +230,6 @@ def zenoh_config(
         if not (config_file and _file_sets(conf, key)):
             conf.insert_json5(key, json.dumps(value))
     return conf
-
-
-def identity_file(secure_dir: str | Path, name: str) -> Path:
-    """DIR/<name>.json5: the zenoh config `mrta secure init` wrote for identity `name`."""
-    path = Path(secure_dir) / f"{name}.json5"
-    if not path.is_file():
-        raise ConfigError(
-            f"--secure {secure_dir}: no identity {name!r} ({path} does not exist; "
-            f"`mrta secure init {secure_dir} --scenario ... --extra {name}` makes one)"
-        )
-    return path
-
-
-def config_file_of(args: argparse.Namespace, name: str | None = None) -> str | None:
-    """The base config file: --config, or --secure DIR's file for `name` (default args.name); not both."""
-    secure = getattr(args, "secure", None)
-    if secure and args.zenoh_config:
-        raise ConfigError("give --secure DIR or --config FILE, not both (--secure DIR is --config DIR/<name>.json5)")
-    if secure:
-        return str(identity_file(secure, name or getattr(args, "name", None) or ""))
-    return str(args.zenoh_config) if args.zenoh_config is not None else None
 
 
 def config_from_args(
