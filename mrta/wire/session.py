@@ -28,7 +28,10 @@ from typing import Any
 import zenoh
 
 from mrta.wire import ENCODING, QOS
-from mrta.wire.identity import ConfigError, config_file_of, identity_file, read_config  # noqa: F401
+from mrta.wire.identity import ConfigError as ConfigError
+from mrta.wire.identity import config_file_of as config_file_of
+from mrta.wire.identity import identity_file as identity_file
+from mrta.wire.identity import read_config as read_config
 
 MODES = ("peer", "client", "router")
 DEFAULT_MODE = "client"
