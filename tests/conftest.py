@@ -37,8 +37,8 @@ FIRST = ("experiments", "tests/ros2", "netns", "tests/system/test_faults.py", "t
 
 def _group(item) -> str:
     path = Path(str(item.fspath)).resolve().relative_to(Path(__file__).resolve().parents[1]).as_posix()
-    if path.startswith("tests/ros2/"):
-        return "tests/ros2"  # one ROS 2 domain allocator (tests/ros2/conftest.py) for all of them
+    if path.startswith(("tests/ros2/", "tests/system/ros2/")):
+        return "tests/ros2"  # one ROS 2 domain allocator (tests/ros2_kit.py) for all of them
     return SHARED_GROUPS.get(path, path)
 
 
@@ -53,7 +53,21 @@ def pytest_configure(config):
         compile_in_child()
 
 
+SYSTEM = "tests/system/"  # the folder decides: a test under it launches processes (marker `system`), no other does
+SYSTEM_TIMEOUT = 900  # s, a system test's hang guard (whole launches on a loaded machine); pyproject's 180 for the rest
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker
 def pytest_collection_modifyitems(config, items):
+    root = Path(__file__).resolve().parents[1]
+    for item in items:
+        in_system = Path(str(item.fspath)).resolve().relative_to(root).as_posix().startswith(SYSTEM)
+        if not in_system and item.get_closest_marker("system") is not None:
+            raise pytest.UsageError(f"{item.nodeid}: marked system outside {SYSTEM} (the folder decides)")
+        if in_system:
+            item.add_marker(pytest.mark.system)
+            if item.get_closest_marker("timeout") is None:
+                item.add_marker(pytest.mark.timeout(SYSTEM_TIMEOUT))
     groups = {id(item): _group(item) for item in items}
     rank = {g: i for i, g in enumerate(FIRST)}
     items.sort(key=lambda item: rank.get(groups[id(item)], len(FIRST)))  # stable: the rest keep their order

@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from kit import deploy_block
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 PACKAGES = ("sim", "allocator", "learner", "agents", "mrta")
@@ -58,3 +60,9 @@ def test_make_demo_installs_only_what_the_demo_needs_and_make_test_the_ros2_extr
     assert "pip install -q -e ." in demo
     assert not re.search(r"\.\[[^\]]*(ros2|test|dev)", demo), "make demo installs an extra it does not use"
     assert ".[ros2]" in _make_plan("test"), "CI runs `make test`: it must install the ros2 extra for the ROS 2 tests"
+
+
+def test_the_readme_shows_the_same_secured_two_host_commands_as_the_guide():
+    doc = deploy_block(ROOT / "docs" / "deploy.md", "secured-robots-on-two-hosts")
+    assert deploy_block(ROOT / "README.md", "secured-robots-on-two-hosts") == doc
+    assert {h for h, _, _ in doc} == {"alloc-host", "robot3", "robot4"}

@@ -16,6 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+from kit import FakeSample, ManualClock
 
 from mrta.agents.body import Body, SimBody
 from mrta.agents.node.inbox import AgentObservers, CommandInbox
@@ -39,13 +40,6 @@ INST = "a11ce"  # the allocator instance of these tests
 
 def _cmd(step, u=(0.1, 0.5), seq=0, robot="r1", answers=0, instance=INST):
     return Command(robot, step, list(u), instance, seq, answers, 0.0)
-
-
-class _Sample:
-    """Duck-typed zenoh Sample for the callbacks."""
-
-    def __init__(self, payload: bytes, key: str, kind: str = "SampleKind.PUT"):
-        self.payload, self.key_expr, self.kind = payload, key, kind
 
 
 # --- SimBody -------------------------------------------------------------------------------
@@ -89,7 +83,9 @@ def test_simbody_is_a_body_and_refuses_bad_input():
 
 def _alive(box, instance=INST, name="allocator", gone=False):
     box.on_allocator_alive(
-        _Sample(b"", Keys().alive("allocator", name, instance), kind="SampleKind.DELETE" if gone else "SampleKind.PUT")
+        FakeSample(
+            Keys().alive("allocator", name, instance), b"", kind="SampleKind.DELETE" if gone else "SampleKind.PUT"
+        )
     )
 
 
@@ -106,17 +102,17 @@ def test_inbox_applies_only_commands_answering_its_own_fresh_states():
     box, clock = _box(window=0.1)
     key = Keys().cmd("r1")
     box.sent(7, 100.0)
-    box.on_command(_Sample(encode(_cmd(0, seq=2**53, answers=99)), key))  # never sent: stale
-    box.on_command(_Sample(encode(_cmd(0, seq=2**53, answers=2**53)), key))
+    box.on_command(FakeSample(key, encode(_cmd(0, seq=2**53, answers=99))))  # never sent: stale
+    box.on_command(FakeSample(key, encode(_cmd(0, seq=2**53, answers=2**53))))
     assert box.take(0.0) is None and box.stale == 2 and box.drops.count() == 0
-    box.on_command(_Sample(encode(_cmd(0, seq=5, answers=7)), key))  # answers state 7, 0 s old
+    box.on_command(FakeSample(key, encode(_cmd(0, seq=5, answers=7))))  # answers state 7, 0 s old
     assert box.take(0.0).seq == 5
     clock[0] = 100.2  # the same command again, delivered 0.2 s later (a frozen router's queue)
-    box.on_command(_Sample(encode(_cmd(0, seq=6, answers=7)), key))
+    box.on_command(FakeSample(key, encode(_cmd(0, seq=6, answers=7))))
     box.sent(8, 100.2)
-    box.on_command(_Sample(encode(_cmd(0, seq=1, answers=8)), key))  # a low seq after a high one: fine
+    box.on_command(FakeSample(key, encode(_cmd(0, seq=1, answers=8))))  # a low seq after a high one: fine
     assert box.take(0.0).answers == 8 and box.stale == 3
-    box.on_command(_Sample(encode(_cmd(0, seq=9, answers=8)), key))  # the same state answered twice: the first wins
+    box.on_command(FakeSample(key, encode(_cmd(0, seq=9, answers=8))))  # the same state answered twice: the first wins
     assert box.take(0.0) is None and box.stale == 4
     # malformed payloads of every sort: counted, dropped, never a command
     for junk in (
@@ -141,8 +137,8 @@ def test_inbox_applies_only_commands_answering_its_own_fresh_states():
         b"x" * (2 << 20),
         encode(_cmd(0, robot="r2", answers=8)),
     ):
-        box.on_command(_Sample(junk, key))
-    box.on_command(_Sample(b"", key, kind="SampleKind.DELETE"))
+        box.on_command(FakeSample(key, junk))
+    box.on_command(FakeSample(key, b"", kind="SampleKind.DELETE"))
     assert box.take(0.0) is None and box.received == 2
     assert box.drops.count("cmd") == 9 and box.drops.count("cmd", "spoofed") == 1
 
@@ -196,9 +192,9 @@ def test_observers_see_each_state_put_each_command_received_and_the_allocator_go
     ag = Agent("r1", SimBody(Unicycle(), (0.0, 0.0, 0.0)), DT, box, sent.append, republish=10.0, seq0=100)
     t0 = time.monotonic()
     ag.lockstep_start()
-    box.on_command(_Sample(encode(_cmd(0, seq=4, answers=100)), Keys().cmd("r1")))
-    box.on_command(_Sample(encode(_cmd(0, seq=4, answers=100)), Keys().cmd("r1")))  # stale: still seen
-    box.on_command(_Sample(b"junk", Keys().cmd("r1")))  # malformed: a drop, not a command
+    box.on_command(FakeSample(Keys().cmd("r1"), encode(_cmd(0, seq=4, answers=100))))
+    box.on_command(FakeSample(Keys().cmd("r1"), encode(_cmd(0, seq=4, answers=100))))  # stale: still seen
+    box.on_command(FakeSample(Keys().cmd("r1"), b"junk"))  # malformed: a drop, not a command
     assert ag.lockstep_poll(0.0) is True
     _alive(box, gone=True)  # the token of the instance it follows
     assert [m.step for m in sent] == [s for s, _ in states] == [0, 1]
@@ -211,7 +207,7 @@ def test_observers_see_each_state_put_each_command_received_and_the_allocator_go
 # --- the agent's loops -----------------------------------------------------------------------
 
 
-def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0), realtime=False):
+def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0), realtime=False, clock=None):
     model = model or Unicycle()
     sent: list = []
     box = CommandInbox("r1", DropCounter())
@@ -226,7 +222,10 @@ def _agent(watchdog=None, republish=10.0, model=None, x0=(0.0, 0.0, 0.0), realti
         republish=republish,
         realtime=realtime,
         seq0=100,
+        **({} if clock is None else {"clock": clock}),
     )
+    if clock is not None:
+        box.clock = clock
     return ag, box, sent
 
 
@@ -261,15 +260,16 @@ def test_lockstep_one_command_one_step_and_never_twice():
 
 
 def test_lockstep_republishes_and_reports_rest_after_the_watchdog():
-    ag, box, sent = _agent(watchdog=0.05, republish=0.01)
+    clock = ManualClock()  # the agent's own clock, moved by the test: no race against real sleeps
+    ag, box, sent = _agent(watchdog=0.05, republish=0.01, clock=clock)
     ag.lockstep_start()
     box.offer(_cmd(0, (0.1, 0.0), seq=0, answers=100))
     ag.lockstep_poll(0.0)
     moved = sent[-1]
-    time.sleep(0.02)
+    clock.advance(0.02)  # past the republish period, within the watchdog's
     ag.lockstep_poll(0.0)  # re-published as it is (a new seq): the allocator may have missed it
     assert sent[-1].x == moved.x and sent[-1].u == moved.u and sent[-1].seq == moved.seq + 1
-    time.sleep(0.06)
+    clock.advance(0.06)  # past the watchdog's
     ag.lockstep_poll(0.0)
     assert sent[-1].step == moved.step and sent[-1].x == moved.x  # same state, but now at rest
     assert sent[-1].u == (0.0, 0.0) and sent[-1].xdot == (0.0, 0.0, 0.0) and ag.watchdog_trips == 1

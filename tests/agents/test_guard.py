@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 import random
 
+from kit import FakeSample, ManualClock
+
 from mrta.agents.body import SimBody
 from mrta.agents.guard import PAIR_RADIUS, PDOT_CAP, RobotGuard
 from mrta.config import load_scenario
@@ -27,20 +29,6 @@ class Ring:
         return self.items.pop(0) if self.items else None
 
 
-class Sample:
-    kind = "PUT"
-
-    def __init__(self, key, payload):
-        self.key_expr, self.payload = key, payload
-
-
-class Clock:
-    t = 100.0
-
-    def __call__(self):
-        return self.t
-
-
 def _guard(rid, sc, clock, keys):
     g = RobotGuard(rid, sc, realtime=True, clock=clock)
     g._sub, g._own_key = Ring(), keys.state(rid)
@@ -50,7 +38,7 @@ def _guard(rid, sc, clock, keys):
 
 def test_skipping_states_out_of_reach_changes_no_answer():
     sc = load_scenario("team32")
-    keys, clock, rng = Keys("default"), Clock(), random.Random(7)
+    keys, clock, rng = Keys("default"), ManualClock(), random.Random(7)
     bodies = [SimBody.from_scenario(sc, rid) for rid in sc.robot_ids]
     me = sc.robot_ids[0]
     lean, full = _guard(me, sc, clock, keys), _guard(me, sc, clock, keys)
@@ -64,7 +52,7 @@ def test_skipping_states_out_of_reach_changes_no_answer():
             s = last[rid]
             payload = encode(RobotState(rid, -1, seq[rid], clock.t, b.kind, s.x, s.xdot, s.u))
             for g in (lean, full):
-                g._sub.items.append(Sample(keys.state(rid), payload))
+                g._sub.items.append(FakeSample(keys.state(rid), payload))
             lim = b.model.input_limits
             last[rid] = b.apply((rng.choice((-1, 1)) * lim[0], rng.uniform(-1, 1) * lim[1]), sc.dt)
         lim = bodies[0].model.input_limits
@@ -81,7 +69,7 @@ def test_skipping_states_out_of_reach_changes_no_answer():
 
 def test_only_the_newest_state_per_key_is_decoded_and_only_when_filtering():
     sc = load_scenario("team4")
-    keys, clock = Keys("default"), Clock()
+    keys, clock = Keys("default"), ManualClock()
     g = _guard(sc.robot_ids[0], sc, clock, keys)
     other = sc.robots[1]
     from mrta.sim.kinds import ROBOT_KINDS
@@ -89,7 +77,7 @@ def test_only_the_newest_state_per_key_is_decoded_and_only_when_filtering():
     x = ROBOT_KINDS[other.kind].pose_state(other.x, other.y, other.theta)
     for seq in range(1, 11):  # ten states of one robot queued between two polls
         g._sub.items.append(
-            Sample(
+            FakeSample(
                 keys.state(other.id),
                 encode(RobotState(other.id, -1, seq, 0.0, other.kind, x, (0.0,) * len(x), (0.0, 0.0))),
             )
@@ -150,7 +138,7 @@ def test_beyond_the_row_radius_a_pair_changes_no_answer_and_within_it_it_does():
 
 def test_a_neighbours_velocity_is_believed_up_to_the_cap():
     sc = load_scenario("team4")
-    clock = Clock()
+    clock = ManualClock()
     g = RobotGuard(sc.robot_ids[0], sc, realtime=True, clock=clock)
     other = sc.robots[1]
     from mrta.sim.kinds import ROBOT_KINDS

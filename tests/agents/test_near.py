@@ -14,6 +14,7 @@ import pytest
 import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kit import FakeSample, FakeSession, ManualClock
 
 from mrta.agents.cells import CELL, cell_of, cells_within
 from mrta.agents.guard import HOP, PDOT_CAP, RING, SETUP, RobotGuard
@@ -79,51 +80,6 @@ def test_the_guards_cells_hold_every_robot_that_can_matter_until_its_next_subscr
     assert g.near_radius < 0.8  # ~35 of the arena's 104 cells: a third of a 64-robot team, not all of it
 
 
-class FakeSub:
-    def __init__(self, key, log):
-        self.key, self.items, self.log = key, [], log
-
-    def try_recv(self):
-        return self.items.pop(0) if self.items else None
-
-    def undeclare(self):
-        self.log.append(("undeclare", self.key))
-
-
-class FakePub:
-    def __init__(self, key, session):
-        self.key, self.session = key, session
-
-    def put(self, payload):
-        self.session.puts.append((self.key, payload))
-
-    def undeclare(self):
-        self.session.log.append(("unpublish", self.key))
-
-
-class FakeSession:
-    """zenoh.Session's declare_subscriber / declare_publisher, recorded; a subscriber is a list-backed ring."""
-
-    def __init__(self):
-        self.log, self.puts, self.subs = [], [], {}
-
-    def declare_subscriber(self, key, handler=None):
-        self.log.append(("declare", key))
-        self.subs[key] = FakeSub(key, self.log)
-        return self.subs[key]
-
-    def declare_publisher(self, key, **options):
-        self.log.append(("publish", key))
-        return FakePub(key, self)
-
-
-class Clock:
-    t = 100.0
-
-    def __call__(self):
-        return self.t
-
-
 def _pose(kind, px, py):
     """A state of `kind` whose output point is (px, py), facing +x."""
     m = ROBOT_KINDS[kind]()
@@ -137,7 +93,7 @@ def _declared(log):
 
 
 def test_the_guard_re_subscribes_after_a_hop_and_keeps_the_cells_it_left_for_the_setup_time():
-    clock, session = Clock(), FakeSession()
+    clock, session = ManualClock(), FakeSession()
     g = RobotGuard("r1", TEAM, realtime=True, clock=clock)
     g.subscribe(session, KEYS)
     assert session.log == []  # nothing before its first state: it does not know where it is
@@ -186,13 +142,6 @@ def test_a_lockstep_guard_hears_every_state_key_and_puts_no_copy():
     assert session.log == [("declare", KEYS.all_states)] and session.puts == []
 
 
-class Sample:
-    kind = "PUT"
-
-    def __init__(self, key, payload):
-        self.key_expr, self.payload = key, payload
-
-
 def _state(rid, seq, px, py, t=0.0):
     kind = {r.id: r.kind for r in TEAM.robots}[rid]
     x = _pose(kind, px, py)
@@ -200,19 +149,19 @@ def _state(rid, seq, px, py, t=0.0):
 
 
 def test_a_state_on_a_cell_key_passes_the_state_keys_checks_and_must_lie_in_its_cell():
-    clock, session = Clock(), FakeSession()
+    clock, session = ManualClock(), FakeSession()
     g = RobotGuard("r1", TEAM, realtime=True, clock=clock)
     g.subscribe(session, KEYS)
     g.put_near(_pose("unicycle", 0.1, 0.1), b"own")
     ring = session.subs[KEYS.near_cell((0, 0))]
     ring.items += [
-        Sample(KEYS.near("r1", (0, 0)), b"own"),  # its own copy: skipped, not decoded
-        Sample(KEYS.near("r2", (0, 0)), encode(_state("r2", 1, 0.2, 0.1))),  # good
-        Sample(KEYS.near("r3", (0, 0)), encode(_state("r4", 1, 0.2, 0.2))),  # r4's state on r3's key
-        Sample(KEYS.near("r5", (0, 0)), encode(_state("r5", 1, 0.6, 0.1))),  # its point is in cell (2, 0)
+        FakeSample(KEYS.near("r1", (0, 0)), b"own"),  # its own copy: skipped, not decoded
+        FakeSample(KEYS.near("r2", (0, 0)), encode(_state("r2", 1, 0.2, 0.1))),  # good
+        FakeSample(KEYS.near("r3", (0, 0)), encode(_state("r4", 1, 0.2, 0.2))),  # r4's state on r3's key
+        FakeSample(KEYS.near("r5", (0, 0)), encode(_state("r5", 1, 0.6, 0.1))),  # its point is in cell (2, 0)
     ]
     session.subs[KEYS.near_cell((-1, 0))].items.append(
-        Sample(KEYS.near("r6", (-1, 0)), encode(_state("r6", 1, -0.1, 0.1)))
+        FakeSample(KEYS.near("r6", (-1, 0)), encode(_state("r6", 1, -0.1, 0.1)))
     )  # good, another cell
     g.poll()
     assert set(g.others) == {"r2", "r6"} and g.received == 5 and g.decoded == 4

@@ -4,6 +4,7 @@ plans with it, within bounds: the kind must be the scenario's, every value a num
 from __future__ import annotations
 
 import pytest
+from kit import FakeSample
 
 from mrta.allocator.node.inbox import TeamInbox
 from mrta.config import load_scenario
@@ -12,11 +13,6 @@ from mrta.wire import OUT_OF_RANGE, DropCounter, Keys, RobotInfo, WireError, che
 
 SC = load_scenario("exp2")  # "ground" a unicycle, "quad_top" and "quad_bottom" single integrators
 KEYS = Keys("default")
-
-
-class _Sample:
-    def __init__(self, key, payload=b"", kind="SampleKind.PUT"):
-        self.key_expr, self.payload, self.kind = key, payload, kind
 
 
 def _info(robot, kind, **params):
@@ -47,17 +43,17 @@ def test_the_allocator_plans_with_the_announced_model_and_refuses_the_wrong_kind
     drops = DropCounter()
     inbox = TeamInbox(SC, drops)
     assert inbox.models["ground"] == Unicycle()  # the scenario kind's until the body speaks
-    inbox.on_info(_Sample(KEYS.info("ground"), encode(_info("ground", "unicycle", v_max=0.22, omega_max=2.84))))
+    inbox.on_info(FakeSample(KEYS.info("ground"), encode(_info("ground", "unicycle", v_max=0.22, omega_max=2.84))))
     assert inbox.models["ground"] == Unicycle(v_max=0.22, omega_max=2.84)
     before = dict(inbox.models)
     inbox.on_info(
-        _Sample(KEYS.info("quad_top"), encode(_info("quad_top", "unicycle", v_max=0.3)))
+        FakeSample(KEYS.info("quad_top"), encode(_info("quad_top", "unicycle", v_max=0.3)))
     )  # q1 is a single integrator
     inbox.on_info(
-        _Sample(KEYS.info("ground"), encode(_info("quad_top", "single_integrator", speed_max=0.3)))
+        FakeSample(KEYS.info("ground"), encode(_info("quad_top", "single_integrator", speed_max=0.3)))
     )  # spoofed: not its key
-    inbox.on_info(_Sample(KEYS.info("zz"), encode(_info("zz", "unicycle", v_max=0.3))))  # not in the scenario
-    inbox.on_info(_Sample(KEYS.info("ground"), b"\x00garbage"))
+    inbox.on_info(FakeSample(KEYS.info("zz"), encode(_info("zz", "unicycle", v_max=0.3))))  # not in the scenario
+    inbox.on_info(FakeSample(KEYS.info("ground"), b"\x00garbage"))
     assert inbox.models == before
     assert drops.count("info") == 4
     assert drops.count("info", OUT_OF_RANGE) == 1

@@ -6,16 +6,11 @@ from __future__ import annotations
 
 import threading
 
+from kit import FakeSample
+
 from mrta.allocator.node.inbox import TeamInbox
 from mrta.config import load_scenario
 from mrta.wire import DropCounter, Keys, RobotState, encode
-
-
-class Sample:
-    kind = "PUT"
-
-    def __init__(self, key, payload):
-        self.key_expr, self.payload = key, payload
 
 
 class CountingCondition(type(threading.Condition())):
@@ -45,7 +40,7 @@ def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
         seq[robot] += 1
         x = (r.x, r.y, r.theta) if r.kind == "unicycle" else (r.x, r.y)
         ib.on_state(
-            Sample(
+            FakeSample(
                 keys.state(robot),
                 encode(RobotState(robot, -1, seq[robot], 0.0, r.kind, x, (0.0,) * len(x), (0.0, 0.0))),
             )

@@ -25,6 +25,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+from kit import FakeSample
 
 from mrta.config import load_scenario
 from mrta.learner.apriori import waypoint_drive
@@ -342,13 +343,6 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
 
 
-class _Sample:
-    """Duck-typed zenoh.Sample for the in-process tests."""
-
-    def __init__(self, key, payload, kind="SampleKind.PUT"):
-        self.key_expr, self.payload, self.kind = key, payload, kind
-
-
 class _Pub:
     def __init__(self):
         self.sent = []
@@ -372,20 +366,20 @@ def test_node_logic_in_process_without_zenoh():
     trainer = threading.Thread(target=node.train_loop, daemon=True)
     trainer.start()
     try:
-        node.on_state(_Sample(KEYS.state("r1"), b"\xc1"))
-        node.on_state(_Sample(KEYS.state("r1"), encode(state(1, (0.0, 0.0, 0.0), robot="r2"))))
-        node.on_state(_Sample(KEYS.state("r1"), b"", kind="SampleKind.DELETE"))
+        node.on_state(FakeSample(KEYS.state("r1"), b"\xc1"))
+        node.on_state(FakeSample(KEYS.state("r1"), encode(state(1, (0.0, 0.0, 0.0), robot="r2"))))
+        node.on_state(FakeSample(KEYS.state("r1"), b"", kind="SampleKind.DELETE"))
         assert all(not p.sent for p in pubs.values())
         for k, x, xdot, u in slope_drive(200):
             node.on_state(
-                _Sample(
+                FakeSample(
                     KEYS.state("r1"),
                     encode(RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u))),
                 )
             )
         rt = RobotState("r1", -1, 201, 0.0, "unicycle", tuple(x), (0.02, 0.0, 0.0), (0.0, 0.0))
-        node.on_state(_Sample(KEYS.state("r1"), encode(rt)))  # a new step (-1): answered
-        node.on_state(_Sample(KEYS.state("r1"), encode(replace(rt, seq=202))))  # re-published at once: not again
+        node.on_state(FakeSample(KEYS.state("r1"), encode(rt)))  # a new step (-1): answered
+        node.on_state(FakeSample(KEYS.state("r1"), encode(replace(rt, seq=202))))  # re-published at once: not again
         first = decode(pubs["r1"].sent[0], Psi)
         assert first.step == 1 and first.answers == 1 and first.model_version == 0
         assert len(pubs["r1"].sent) == 201 and node.skipped == 1
@@ -393,7 +387,7 @@ def test_node_logic_in_process_without_zenoh():
         while learner.model("r1")[1] == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert learner.model("r1")[1] >= 1
-        node.on_state(_Sample(KEYS.state("r1"), encode(replace(rt, seq=203, x=(x[0], x[1], x[2] + 0.1)))))
+        node.on_state(FakeSample(KEYS.state("r1"), encode(replace(rt, seq=203, x=(x[0], x[1], x[2] + 0.1)))))
         last = decode(pubs["r1"].sent[-1], Psi)
         assert last.model_version >= 1 and last.n_samples > 0
     finally:
@@ -423,7 +417,7 @@ def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
     try:
         for k, x, xdot, u in slope_drive(200):
             node.on_state(
-                _Sample(
+                FakeSample(
                     KEYS.state("r1"),
                     encode(RobotState("r1", k, k, k * sc.dt, "unicycle", tuple(x), tuple(xdot), tuple(u))),
                 )
@@ -467,10 +461,10 @@ def test_a_state_arriving_while_the_session_closes_is_no_error_but_one_before_th
     node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1)
     node.publishers.update({r.id: _ClosedPub() for r in sc.robots})
     msg = RobotState("r1", 0, 1, 0.0, "unicycle", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0))
-    node.on_state(_Sample(KEYS.state("r1"), encode(msg)))
+    node.on_state(FakeSample(KEYS.state("r1"), encode(msg)))
     assert node.errors == 1  # running: a failed answer is an error
     assert [r.levelname for r in caplog.records if "ZError: session closed" in r.getMessage()] == ["ERROR"]
     node.stop.set()
-    node.on_state(_Sample(KEYS.state("r1"), encode(replace(msg, step=1, seq=2, t=sc.dt, x=(0.001, 0.0, 0.0)))))
+    node.on_state(FakeSample(KEYS.state("r1"), encode(replace(msg, step=1, seq=2, t=sc.dt, x=(0.001, 0.0, 0.0)))))
     assert node.errors == 1  # shutting down: not counted, no ERROR line
     assert [r.levelname for r in caplog.records if "ZError: session closed" in r.getMessage()] == ["ERROR", "DEBUG"]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kit import FakeSample
 
 from mrta import wire
 from mrta.wire import (
@@ -469,11 +470,6 @@ def test_construction_validates_too():
 
 
 # --- samples, keys, drop counter ------------------------------------------------
-
-
-class FakeSample:
-    def __init__(self, key, payload, kind="SampleKind.PUT"):
-        self.key_expr, self.payload, self.kind = key, payload, kind
 
 
 def test_decode_sample_and_delete():

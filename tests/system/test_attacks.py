@@ -20,7 +20,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from mrta.config import load_scenario
 from mrta.run.trace import load_trace
@@ -104,7 +103,6 @@ def _stats(child) -> dict:
     return st
 
 
-@pytest.mark.system
 def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_path, router, mrta_child):
     """The allocator replaced by this test: a token of its own, commands answering each robot's newest state
     (so they are fresh and obeyed), each at full speed straight at the other robot. Measured from the robots'
@@ -201,7 +199,6 @@ def _attack_loop(s, seen: Newest, robots, stop: threading.Event, counts: dict) -
         tok.undeclare()
 
 
-@pytest.mark.system
 def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_child):
     """A real-time exp1 team (robust mode, the learner up) under every attack at once (4 s, and at least
     ATTACK_STEPS allocator steps), then a flood (2 s, and at least 2 FROZEN_OUT allocator steps) of replayed
@@ -385,7 +382,6 @@ def _copy_attacker(s, stop: threading.Event, counts: dict) -> threading.Thread:
     return t
 
 
-@pytest.mark.system
 def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(tmp_path, router, child_env, max_trace_diff):
     import subprocess
     import sys

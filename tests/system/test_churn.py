@@ -20,8 +20,6 @@ import pytest
 from mrta.secure.firewall import iptables_rules
 from mrta.wire.session import free_tcp_port
 
-pytestmark = pytest.mark.system
-
 CHURN = 30  # connect-and-close a second, no certificate
 CHURN_S = 4.0  # of churn before the robot restarts: without the filter ~80 connections queue up, ~8 s to drain
 

@@ -16,7 +16,6 @@
   children on SIGTERM, status 0), none killed, no orphans, and the launcher exits
   130; a lone agent and router stop on SIGTERM (0) and SIGINT (130) the same way
   (no time bound: conftest.GRACE is a hang guard).
-The first tests (not marked system) check the transport-free parts fast.
 """
 
 from __future__ import annotations
@@ -34,12 +33,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mrta.allocator.node import PsiPolicy, TeamInbox
 from mrta.config import load_scenario
 from mrta.launch.supervisor import shutdown
 from mrta.run.embedded import run_embedded
 from mrta.run.trace import energy_sum_series, load_trace
-from mrta.wire import DropCounter, Keys, RobotState, encode
+from mrta.wire import Keys, RobotState, encode
 
 CLI = [sys.executable, "-m", "mrta.cli"]
 TOL = 1e-9
@@ -69,58 +67,6 @@ def assert_same_trace(got: dict, ref: dict, tol: float = TOL) -> float:
     return worst
 
 
-# --- transport-free parts (fast) ---------------------------------------------------------------
-
-
-def test_psi_policy_falls_back_to_the_last_psi_then_nominal_and_counts():
-    p = PsiPolicy(robust=True, max_age=0.1, dt=0.033, lockstep=True)
-    a, b = np.full((8, 3), 0.01), np.full((8, 3), 0.02)
-    assert p.choose(0, 0.0, ["r1", "r2"], {"r1": a}) == [a, None]  # r2: no Psi yet: nominal
-    out = p.choose(1, 0.0, ["r1", "r2"], {"r2": b})
-    assert out[0] is a and out[1] is b  # r1: last Psi, 1 step old
-    assert p.choose(3, 0.0, ["r1"], {})[0] is a  # 3 steps = 0.099 s <= 0.1 s
-    assert p.choose(4, 0.0, ["r1"], {}) == [None]  # 0.132 s: nominal
-    assert p.counts == {"psi_last_used": 2, "psi_nominal": 2}
-    assert p.choose(5, 0.0, ["r1"], {"r1": b})[0] is b and p.mode["r1"] == "fresh"
-    assert PsiPolicy(robust=False, max_age=1.0, dt=0.033, lockstep=True).choose(0, 0.0, ["r1"], {"r1": a}) is None
-    rt = PsiPolicy(robust=True, max_age=0.5, dt=0.033, lockstep=False)
-    rt.choose(0, 10.0, ["r1"], {"r1": a})
-    assert rt.choose(9, 10.4, ["r1"], {})[0] is a and rt.choose(10, 10.6, ["r1"], {}) == [None]
-
-
-class _Sample:
-    def __init__(self, key, payload=b"", kind="SampleKind.PUT"):
-        self.key_expr, self.payload, self.kind = key, payload, kind
-
-
-def test_team_inbox_membership_from_liveliness():
-    sc = load_scenario("exp2")
-    keys, drops = Keys(), DropCounter()
-    ib = TeamInbox(sc, drops)
-    g1, q1 = sc.robot_ids[0], sc.robot_ids[1]
-    st = RobotState(q1, 0, 0, 0.0, "single_integrator", [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
-    ib.on_state(_Sample(keys.state(q1), encode(st)))  # before its token: kept, not usable yet
-    ib.on_agent_alive(_Sample(keys.alive("agent", q1, "i1")))
-    ib.on_agent_alive(_Sample(keys.alive("agent", g1, "i1")))
-    ib.on_agent_alive(_Sample(keys.alive("agent", "stranger", "i1")))
-    assert ib.member_ids() == [g1, q1]  # scenario order, not join order; strangers ignored
-    with ib.cond:
-        assert ib.state_since_join(q1) is None
-    st = replace(st, seq=1)  # its next state
-    ib.on_state(_Sample(keys.state(q1), encode(st)))
-    with ib.cond:
-        assert ib.state_since_join(q1)[0] == st
-    ib.on_state(_Sample(keys.state(q1), encode(replace(st, kind="unicycle", x=(0, 0, 0), xdot=(0, 0, 0)))))
-    ib.on_state(_Sample(keys.state(g1), encode(st)))  # q1's state on g1's key
-    ib.on_state(_Sample(keys.state(q1), b"\x93\x01"))
-    with ib.cond:
-        ib.take_in()  # queued by the callbacks, decoded when the loop looks
-    assert drops.count("state", "out_of_range") == 1 and drops.count("state", "spoofed") == 1
-    assert drops.count("state") == 3
-    ib.on_agent_alive(_Sample(keys.alive("agent", q1, "i1"), kind="SampleKind.DELETE"))
-    assert ib.member_ids() == [g1] and q1 not in ib.states and (ib.joined, ib.left) == (2, 1)
-
-
 # --- real processes ------------------------------------------------------------------------------
 
 # s the launcher gives its children after SIGINT (--grace): a hang guard like conftest.GRACE, not its 2 s
@@ -135,7 +81,6 @@ def _launch(args, env, timeout=240):
     return proc
 
 
-@pytest.mark.system
 @pytest.mark.parametrize(
     "name,mode",
     [("exp1", "robust"), ("exp1", "baseline"), ("exp2", "robust"), ("exp2", "baseline"), ("track", "baseline")],
@@ -197,7 +142,6 @@ class EnergyWatch:
         )
 
 
-@pytest.mark.system
 def test_realtime_exp1_completes_its_tasks(tmp_path, mrta_child, grace):
     """Real-time exp1 across processes brings the energy sum below DONE of its start, with no collision.
 
@@ -265,7 +209,6 @@ def _client(ep):
     return zenoh.open(zenoh_config("client", [ep]))
 
 
-@pytest.mark.system
 def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router, mrta_child):
     """kill -9 of a robot: out within a step or two; restarted: back in; learner killed and restarted."""
     from mrta.wire import Allocation, decode
@@ -368,7 +311,6 @@ def _alive(pid: int) -> bool:
     return True
 
 
-@pytest.mark.system
 def test_ctrl_c_stops_every_process_and_exits_130(tmp_path, mrta_child, child_pids, grace):
     launcher = mrta_child(
         ["launch", "exp1", "--viewer", "none", "--out", str(tmp_path), "--grace", str(grace)], "launch"
@@ -390,7 +332,6 @@ def test_ctrl_c_stops_every_process_and_exits_130(tmp_path, mrta_child, child_pi
     assert len(load_trace(tmp_path / "trace.csv")["step"]) == 4 * summary["steps"]
 
 
-@pytest.mark.system
 def test_lone_agent_and_router_exit_0_on_sigterm_130_on_sigint(router, mrta_child):
     from mrta.wire.session import loopback_endpoint
 

@@ -16,7 +16,6 @@ import pytest
 STEPS = 90  # 3 s
 
 
-@pytest.mark.system
 @pytest.mark.parametrize("schedule", ["event", "free"])
 def test_a_realtime_run_on_each_schedule_completes_and_counts(schedule, tmp_path, router, mrta_child):
     from mrta.config import load_scenario

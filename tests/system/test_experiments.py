@@ -12,8 +12,6 @@ import pytest
 from mrta.run.summary import ENERGY_THRESHOLD, S_ZERO, takeover_time, task_changes, zero_hits
 from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
 
-pytestmark = pytest.mark.system
-
 FOCUS_S_FLOOR = 0.5  # exp1 robust: r1's specialization for its task stays above this
 DONE_ENERGY = 0.01  # exp2: a task is completed when its holder's energy is below this (10 cm)
 

@@ -256,7 +256,6 @@ def _gaps(times) -> np.ndarray:
 # --- 1. a robot killed -------------------------------------------------------------------------------
 
 
-@pytest.mark.system
 def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, tmp_path):
     """Counted by steps, not timed: the test's own liveliness subscriber sees the DELETE of the killed
     robot's token; the allocator drops a member in its liveliness callback, before its next step, so of
@@ -368,7 +367,6 @@ def _watchdog_held(agents, seen: dict) -> dict:
     return took
 
 
-@pytest.mark.system
 def test_kill9_allocator_every_robot_at_zero_velocity_within_its_watchdog(cluster, tmp_path):
     """After the allocator's kill -9, every robot's states at ticks later than the fault plus its watchdog
     are at zero velocity, and it stays stopped where it is (_watchdog_held: the robots' own clocks, no bound
@@ -393,7 +391,6 @@ def test_kill9_allocator_every_robot_at_zero_velocity_within_its_watchdog(cluste
     )
 
 
-@pytest.mark.system
 def test_hung_allocator_robots_stop_by_their_watchdog(cluster, tmp_path):
     """SIGSTOP: the allocator's session is frozen, its liveliness token stays (until the zenoh lease),
     its commands stop. Only the robots' watchdog can stop them. Protocol v2: the watchdog ages a command
@@ -442,7 +439,6 @@ def _cmd_gaps(rec, since: float, until: float) -> dict:
     return out
 
 
-@pytest.mark.system
 def test_learner_kill9_and_restart_commands_never_stop(cluster, tmp_path):
     """Robust mode, real time; counted by steps, not timed. The learner is killed -9 and the test waits
     (events, with a hang guard) until the allocator says it uses the last Psi and then the nominal model
@@ -556,7 +552,6 @@ def _reason(name: str) -> str:
     return name.split("__")[0]
 
 
-@pytest.mark.system
 def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_path):
     """Phase 1, no allocator: junk on every topic (state, cmd, psi, allocation, specialization,
     heartbeat, a DELETE, bogus liveliness tokens): no robot moves (u == 0, position unchanged)
@@ -734,7 +729,6 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
 # --- 5. the same faults, scripted (`mrta launch --faults`, docs/faults.md) -------------------------------
 
 
-@pytest.mark.system
 def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(launch_faults):
     """The launcher performs the faults and reports them (summary.json "faults"): exp1 in real time,
     baseline; r4 killed at 3 s, the allocator SIGSTOPped for 1 s at 6 s. Asserted: both performed and

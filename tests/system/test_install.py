@@ -84,7 +84,6 @@ def installed(tmp_path_factory):
     return venv / "bin", env, elsewhere
 
 
-@pytest.mark.system
 def test_the_installed_packages_come_from_the_wheel(installed):
     bin_dir, env, cwd = installed
     venv = bin_dir.parent.resolve()
@@ -104,7 +103,6 @@ def test_the_installed_packages_come_from_the_wheel(installed):
         assert Path(path).resolve().is_relative_to(venv), f"{path} is not inside the fresh venv {venv}"
 
 
-@pytest.mark.system
 def test_the_wheel_installs_nothing_generic_at_the_top_level(installed):
     """Packages named agents, allocator and learner beside mrta are theirs, untouched; no `sim` is installed."""
     bin_dir, env, cwd = installed
@@ -118,7 +116,6 @@ def test_the_wheel_installs_nothing_generic_at_the_top_level(installed):
     assert {t for t in tops if not t.endswith(".dist-info")} == {"mrta"}
 
 
-@pytest.mark.system
 def test_mrta_scenarios_lists_every_shipped_scenario_from_another_directory(installed):
     bin_dir, env, cwd = installed
     listing = _run([bin_dir / "mrta", "scenarios"], cwd=cwd, env=env).stdout
@@ -127,7 +124,6 @@ def test_mrta_scenarios_lists_every_shipped_scenario_from_another_directory(inst
     assert " error: " not in listing
 
 
-@pytest.mark.system
 def test_mrta_run_exp1_by_name_from_another_directory(installed):
     bin_dir, env, cwd = installed
     _run([bin_dir / "mrta", "run", "exp1", "--mode", "baseline", "--out", "out/exp1"], cwd=cwd, env=env)
@@ -141,7 +137,6 @@ def test_mrta_run_exp1_by_name_from_another_directory(installed):
     assert summary["scenario"] == "exp1" and summary["mode"] == "baseline"
 
 
-@pytest.mark.system
 def test_an_unknown_name_names_the_shipped_scenarios(installed):
     bin_dir, env, cwd = installed
     proc = subprocess.run(

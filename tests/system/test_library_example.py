@@ -8,8 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[2]
 ARRIVED = 0.02  # m: every robot's output point ends within this of its goal (120 s at gamma 0.08: ~0.015)
 
@@ -27,7 +25,6 @@ def _table(output: str) -> dict:
     return {robot: (task, float(d)) for robot, task, d in rows}
 
 
-@pytest.mark.system
 def test_the_library_example_runs_as_the_readme_shows():
     section = _section()
     (command,) = re.findall(r"^\.venv/bin/python (examples/\S+\.py)$", section, re.M)

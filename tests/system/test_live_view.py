@@ -13,13 +13,11 @@ import subprocess
 import sys
 from collections import Counter
 
-import pytest
 from rerun.chunk import RrdReader
 
 CLI = [sys.executable, "-m", "mrta.cli"]
 
 
-@pytest.mark.system
 def test_a_launch_recording_holds_every_process_entities(tmp_path):
     rrd = tmp_path / "launch.rrd"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")

@@ -40,8 +40,6 @@ STATE_MAX_AGE = 0.5  # s, the allocator drops a robot from its steps when its ne
 LEASE = TRANSPORT["transport/link/tx/lease"] / 1000  # s, mrta's sessions' lease: a link silent for longer is closed
 K_STEPS = 15  # allocations of the robots a fault does not touch, counted during it
 
-pytestmark = pytest.mark.system
-
 
 def _assert_no_stale_applied(row: dict) -> None:
     """0 stale commands applied: the freshness rule of protocol v2 (issue 8); protocol v1 agents age a

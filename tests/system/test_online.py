@@ -53,8 +53,6 @@ from mrta.run.summary import (
 )
 from mrta.run.trace import energy_sum_series, load_trace, own_task_specialization, robot_series
 
-pytestmark = pytest.mark.system
-
 PREFIX_STEPS = 900  # a second, shorter run equals the first one's first steps (27 s: refits, first slope crossing)
 LOCKSTEP_STEPS = 400  # lock-step launch vs embedded (13 s: ~6 refits per robot, optimising ones among them)
 

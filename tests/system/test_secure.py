@@ -31,6 +31,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from kit import deploy_block
 
 from mrta.config import load_scenario
 from mrta.run.embedded import run_embedded
@@ -146,7 +147,6 @@ class Attacker:
             s.close()
 
 
-@pytest.mark.system
 def test_a_lockstep_run_with_an_attacker_connected_has_the_same_trace(team, tmp_path, max_trace_diff):
     from mrta.wire.session import free_tcp_port
 
@@ -227,7 +227,6 @@ def _listening_ports(pid: int) -> set:
     return ports
 
 
-@pytest.mark.system
 @pytest.mark.skipif(not Path("/proc/self/fd").exists(), reason="needs /proc")
 def test_launch_secure_has_no_plaintext_listener_and_ctrl_c_ends_everything_with_status_0(team, tmp_path):
     import zenoh
@@ -274,27 +273,6 @@ def test_launch_secure_has_no_plaintext_listener_and_ctrl_c_ends_everything_with
 
 
 # --- robots on two other hosts (network namespaces) -----------------------------------------------
-
-
-def deploy_block(path: Path, name: str) -> list:
-    """[(host, address, command)] of the fenced block after `<!-- deploy-test: NAME -->` in a doc."""
-    text = path.read_text()
-    m = re.search(rf"<!-- deploy-test: {re.escape(name)} -->\s*```\n(.*?)```", text, re.S)
-    assert m, f"{path}: no deploy-test block {name!r}"
-    host = addr = None
-    out = []
-    for line in m.group(1).splitlines():
-        if h := re.fullmatch(r"# on (\S+) \((\S+)\)", line.strip()):
-            host, addr = h.groups()
-        elif line.strip():
-            out.append((host, addr, line.strip()))
-    return out
-
-
-def test_the_readme_shows_the_same_secured_two_host_commands_as_the_guide():
-    doc = deploy_block(ROOT / "docs" / "deploy.md", "secured-robots-on-two-hosts")
-    assert deploy_block(ROOT / "README.md", "secured-robots-on-two-hosts") == doc
-    assert {h for h, _, _ in doc} == {"alloc-host", "robot3", "robot4"}
 
 
 class Hosts:
@@ -356,7 +334,6 @@ def hosts():
         made.close()
 
 
-@pytest.mark.system
 def test_secured_exp1_with_robots_on_two_other_hosts_from_the_deploy_guide(hosts, tmp_path, max_trace_diff):
     """docs/deploy.md's block as written, in namespaces: the trace is the embedded run's."""
     ns, block = hosts

@@ -20,7 +20,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from mrta.wire import Command, Keys, decode
 
@@ -28,7 +27,6 @@ STALL_STEPS = 300  # allocator steps the recorder stays stopped: 10 s of the con
 HANG_GUARD = 120.0  # s for those steps (10 s quiet): only a stalled team fails on it
 
 
-@pytest.mark.system
 def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_child, child_env):
     import zenoh
 

@@ -9,14 +9,10 @@ switch-backs per robot (task changes undone within 10 steps); with switch_cost =
 
 from dataclasses import replace
 
-import pytest
-
 from mrta.config import load_scenario
 from mrta.run.embedded import run_embedded
 from mrta.run.summary import switch_backs
 from mrta.run.trace import energy_sum_series
-
-pytestmark = pytest.mark.system
 
 SWITCH_COST = 1e-3  # objective units: the recommended value (issue 11)
 FLIPS_AT_ZERO = 40  # switch_cost 0: at least this many switch-backs over the team (measured 86) ...

@@ -26,8 +26,6 @@ import pytest
 from mrta.config import load_scenario
 from mrta.run.trace import load_trace
 
-pytestmark = pytest.mark.system
-
 SETTLE = 40.0  # s
 EULER = 0.005  # m
 

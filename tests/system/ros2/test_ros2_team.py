@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 import zenoh
 
 from mrta.config import load_scenario
@@ -44,7 +43,6 @@ AFTER_MUTE = 5.0  # s of the allocator's clock the run goes on after the mute (t
 HANG_GUARD = 300.0  # s for r4 to get within REACHED (quiet: ~35 s), or for the run after the mute: a hang guard
 
 
-@pytest.mark.system
 def test_a_ros2_robot_joins_a_realtime_exp1_run_reaches_its_task_and_stops_when_its_pose_is_lost(
     fake_turtle, ros_domain, mrta_child, child_env, tmp_path, grace
 ):
