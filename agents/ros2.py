@@ -1,24 +1,15 @@
 """A ROS 2 robot as a team member: `mrta agent --id r1 --scenario exp1 --realtime --body ros2 --connect ...`.
 
-The body bridges the agent's Body protocol (agents/body.py) to ROS 2 topics (docs/driver.md):
+The body bridges the agent's Body protocol (agents/body.py) to ROS 2 topics: the pose in on /<id>/odom
+(nav_msgs/Odometry, TurtleBot style; or a geometry_msgs/PoseStamped, e.g. motion capture), the input out
+on /<id>/cmd_vel (geometry_msgs/Twist: linear.x = v, angular.z = omega for a unicycle; linear.x, linear.y
+for a single integrator). Its options (`--body-option KEY=VALUE`: topics, pose type, origin, QoS,
+stale_after, start_timeout, domain_id, the robot's own limits) and their defaults: docs/driver.md.
 
-    pose in   /<id>/odom     nav_msgs/Odometry           (pose_type=odometry, the default; TurtleBot style)
-              or a geometry_msgs/PoseStamped (pose_type=pose_stamped, e.g. motion capture)
-    input out /<id>/cmd_vel  geometry_msgs/Twist         unicycle: linear.x = v, angular.z = omega;
-                                                         single integrator: linear.x, linear.y = vx, vy
-
-Options (`--body-option KEY=VALUE`): pose_topic, cmd_topic, pose_type (odometry | pose_stamped),
-origin (start: the first pose is the scenario's initial pose, as odometry starts at 0 — the default
-for odometry; world: poses are arena coordinates — the default for pose_stamped), pose_qos (sensor |
-reliable; default sensor: best effort, keep last 5), cmd_qos (reliable | sensor; default reliable,
-keep last 1), stale_after (s, default 3 dt: a pose older than this stops the robot), start_timeout
-(s to wait for the first pose, default 10), domain_id (default: $ROS_DOMAIN_ID), v_max, omega_max,
-speed_max (the robot's own limits, declared to the team; default the scenario kind's).
-
-Safety, in the body itself, whatever the agent does: a zero Twist on `stop()` (the agent's watchdog,
-its shutdown, losing the team: no fresh command), on `close()`, and whenever the pose is older than
-`stale_after` (then `apply` returns `measured=False` and commands nothing else until a fresh pose
-arrives). rclpy spins on its own thread in its own context, so several bodies (tests) coexist.
+Safety, in the body itself, whatever the agent does: a zero Twist on `stop()` (the agent's watchdog, its
+shutdown, losing the team), on `close()`, and whenever the pose is older than `stale_after` (then `apply`
+returns `measured=False` and commands nothing else until a fresh pose arrives). rclpy spins on its own
+thread in its own context, so several bodies (tests) coexist.
 """
 
 from __future__ import annotations

@@ -1,25 +1,12 @@
 """Exact allocation for given per-robot costs: an assignment with convex slot costs.
 
-With every robot's cost c_i(m) for each top task m fixed, the MIQP objective is
-    sum_i c_i(top_i) + C * sum_m T_m (pi*_m - n_m / N)^2,
-n_m counting the robots on m with s_im > 0. The distribution term is convex
-in each n_m, so it is the sum of increasing marginal costs
-    d_m(k) = C T_m [(pi*_m - k/N)^2 - (pi*_m - (k-1)/N)^2],  k = 1..N:
-task m gets N "slots", the k-th costing d_m(k); because d_m is increasing, an
-optimal assignment fills a task's slots in order, so the total it pays is the
-true distribution cost. A robot with s_im = 0 takes task m outside the slots
-(it does not count towards pi), through one private column holding its best
-such task. That is a rectangular linear assignment problem, solved exactly.
-
-It is solved as a min-cost flow (compiled, numba) on M + 1 nodes: the tasks and
-"free" (the private columns). Robots are placed one at a time, each along the
-cheapest augmenting path: robot i takes node X1, a robot on X1 moves to X2, ...,
-the last node Xk takes one more slot (d_m(n_m + 1); free: 0). The arc a -> b costs
-the cheapest move of a robot from a to b. The placements so far are optimal for
-their robots (successive shortest paths), so the arcs have no negative cycle and
-Bellman-Ford finds the path; after N paths the assignment is optimal. A path
-that a rounding-level cycle spoils (never seen) falls back to scipy's
-`linear_sum_assignment` on the slot matrix (`assign_lsap`: also the tests' reference).
+With every robot's cost c_i(m) fixed, the MIQP objective is sum_i c_i(top_i) + C sum_m T_m (pi*_m - n_m/N)^2,
+n_m counting the robots on m with s_im > 0. The distribution term is convex in each n_m, so task m gets N
+"slots" at increasing marginal costs, which an optimal assignment fills in order; a robot with s_im = 0
+takes m outside the slots. That is a rectangular linear assignment problem, solved exactly as a min-cost
+flow (compiled, numba) on M + 1 nodes by successive shortest paths (Bellman-Ford); a path a rounding-level
+cycle spoils falls back to scipy's `linear_sum_assignment` on the slot matrix (`assign_lsap`, also the
+tests' reference). The construction in full: docs/method.md sec. 11.5.
 """
 
 from __future__ import annotations

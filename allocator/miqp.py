@@ -1,25 +1,12 @@
 """Exact solver for the task-allocation MIQP (docs/method.md sec. 4 and 8; the paper's eq. (4)).
 
-The search is a branch-and-bound over alpha that exploits the MIQP's structure:
-
-* For a fixed alpha the QP separates into one QP per robot, so the objective
-  of any alpha is  sum_i c_i(top_i) + distribution(n(alpha)),  where c_i(m)
-  is robot i's QP value with top task m (`robot_qp`).
-* Relaxation: replace every c_i(m) not yet solved by a cheap lower bound
-  b_i(m) <= c_i(m). The best alpha under these costs is an assignment with
-  convex slot costs, solved exactly (`assignment`): its value is a valid lower
-  bound on the MIQP optimum over all alpha at once.
-* Refinement instead of branching: if the relaxation's alpha uses pairs whose
-  QPs are unsolved, solve exactly those (`pair_costs`: natively, or by PIQP) — which turns their bounds into
-  exact costs and gives an incumbent — and re-bound. Pairs that never appear
-  in a bounding alpha are pruned without a QP.
-* Stop when incumbent - bound <= rel_gap * max(1, |incumbent|). When the
-  relaxation's alpha is fully solved the gap is zero: the answer is certified.
-
-Every iteration solves at least one new pair, so it ends after at most N*M QPs.
-Ties: among optimal alphas the seed (the previous step's alpha) is kept when it
-is optimal within the gap (no chattering between equal allocations);
-otherwise the assignment's answer, which is deterministic for equal input.
+A bound-and-refine search over alpha that exploits the MIQP's structure: for a fixed alpha the QP
+separates per robot, so an allocation's objective is the robots' pair costs c_i(m) plus the distribution
+term. Unsolved pair costs are replaced by cheap valid lower bounds; the best allocation under them, an
+assignment with convex slot costs solved exactly, is a lower bound on the optimum; the pairs it uses are
+solved exactly (an incumbent), and the loop repeats until incumbent - bound <= rel_gap * max(1, |incumbent|).
+Every round solves at least one new pair, so it ends after at most N*M QPs. On ties the seed (the previous
+step's alpha) is kept. The algorithm step by step: docs/method.md sec. 11.4.
 """
 
 from __future__ import annotations

@@ -2,25 +2,13 @@
 
     s_ij[k+1] = clip(s_ij[k] + beta_1 * alpha*_ij[k] * dh_ij[k], 0, 1)
 
-dh compares the progress the robot actually made on each task with the
-progress its model predicted for the input it was given:
-- baseline: the nominal model, dh = h(x_act[k]) - h(x_act[k-1] + (f + g u) dt);
-- robust: the worst trajectory of the learned differential inclusion,
-  dh = h(x_act[k]) - [h + dt (L_f h + L_g h u) + dt min_k grad h^T psi_k],
-  everything on the right at x_act[k-1], u[k-1], Psi(x_act[k-1]).
-So a disturbance the model already accounts for does not lower s; one beyond
-it (the learned hull is capped at d_max) still does.
-
-Time-varying tasks (a moving goal, h(x, t)): every h and gradient here is
-evaluated at the time t of x_act[k], the state being judged, also those taken
-at x_act[k-1]. The question the law asks is "did the robot move as its model
-said?"; comparing the actual and the predicted state against the same h(., t)
-removes the goal's own motion over the step exactly. The alternative, a
-first-order expansion in time from t[k-1] (h + dt (grad h . xdot + d_t h)),
-leaves an O(dt^2 d_tt h) error whose sign is the same at every step on a
-circle (the goal's centripetal turn), which beta integrates into a steady drift
-of s; evaluating at t[k] has no such term, and for static tasks both are the
-paper's formula.
+dh compares the progress the robot made on each task with the progress its model predicted for the
+input it was given: the nominal model (baseline), or the worst trajectory of the learned differential
+inclusion (robust), everything predicted at x_act[k-1], u[k-1], Psi(x_act[k-1]). So a disturbance the
+model already accounts for does not lower s; one beyond it (the hull is capped at d_max) still does.
+Time-varying tasks: every h is evaluated at the time of x_act[k], also those at x_act[k-1], which removes
+the goal's own motion over the step exactly (a first-order expansion in time would leave a drift of s
+on a circle). The formulas and that argument: docs/method.md sec. 6.
 """
 
 from __future__ import annotations

@@ -2,24 +2,15 @@
 
     mrta bench online [--instances RUNS] [--quick] [--json FILE]
 
-Each run starts the whole distributed system in real time (router, the learner in
-online mode from no data, one agent per robot, the allocator; no viewer) for the
-scenario's 120 s, then reads its trace.csv, summary.json and the learner's stats
-line. Refits run on the learner's background thread on a timer (every 25 new
-samples or 2 s), so which model answers which state depends on the machine: the
-figures vary from run to run, and a loaded machine changes them. That is why this is a
-benchmark and the claims test runs the deterministic embedded mode instead
-(tests/system/test_online.py, `mrta run exp1 --online`).
-
-Per run it prints the figures and PASS/MISS against the claims of the embedded
-online test (same thresholds, mrta.run.summary):
-- done: final energy sum < 1e-3 (tasks completed) and 100x below the baseline's 0.59;
-- focus: r1 holds its task over the last 30 s with s > 0.5;
-- falls: r1's specialization falls to ~0 in <= 2 episodes, all before 60 s;
-plus switch-backs (task changes undone within 10 steps), the largest share of steps
-with a task change over the last 20 s (a 2-cycle of tied allocations shows as ~1),
-Psi timeouts, the learner's fit times and its answer latency while a fit runs.
---quick: one run of 40 s, figures only (the claims need the whole run).
+Each run starts the whole distributed system in real time (the learner online from no data; no viewer)
+for the scenario's 120 s and reads its outputs and the learner's stats. Refits run on a timer, so which
+model answers which state depends on the machine and the figures vary from run to run: that is why this
+is a benchmark, and the claims test runs the deterministic embedded mode (tests/system/test_online.py).
+Per run it prints PASS/MISS against that test's claims (mrta.run.summary): done (final energy sum < 1e-3,
+100x below the baseline's 0.59), focus (r1 holds its task over the last 30 s with s > 0.5), falls (r1's
+specialization falls to ~0 in <= 2 episodes, all before 60 s); plus switch-backs, the largest share of
+steps with a task change over the last 20 s, Psi timeouts, the fit times and the answer latency during a
+fit. --quick: one run of 40 s, figures only.
 """
 
 from __future__ import annotations

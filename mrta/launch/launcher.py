@@ -3,31 +3,17 @@ allocator/node/arguments.py, learner/node/arguments.py).
 
     mrta router   [--secure DIR | --config FILE] [--listen tls/0.0.0.0:7447] [--connect tls/OTHER:7447]
     mrta launch   exp1 [--mode robust|baseline] [--realtime [--schedule event|free]] [--online] [--viewer web|native|none]
-                  [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP]
-                  [--secure DIR] [--insecure]
+                  [--record FILE] [--out DIR] [--steps N] [--skip-agent ID ...] [--listen EP] [--secure DIR] [--insecure]
                   [--faults FILE]
 
-`launch` is the process graph in one place: a router (a zenoh session in router
-mode inside the launcher, on a free loopback port, plus any --listen endpoint so
-agents on other machines can join), then the learner (robust mode) and one agent
-per robot together, then the allocator, each `python -m mrta.cli <command>
---connect tcp/127.0.0.1:PORT` and awaited by its "ready" line. With `--secure DIR`
-(`mrta secure init`) the router listens on TLS only (tls/127.0.0.1:PORT, no
-plaintext listener) with DIR/router.json5's mutual TLS and access control, and
-each child runs with `--secure DIR --name <its identity>`. A plaintext --listen
-endpoint other hosts can reach is refused unless --insecure.
-The allocator streams the run into one live Rerun recording (the viewer's gRPC
-URL and the recording id are also in every child's environment as
-MRTA_RERUN_URL / MRTA_RECORDING_ID) and writes trace.csv and summary.json
-(plus plots and recording.rrd when not interrupted) into --out. When the
-allocator exits, or on Ctrl-C, every child gets SIGTERM; a child still running
-after --grace seconds (2), or at a second Ctrl-C, is killed, and that is reported. Children run in
-their own process groups (a terminal's Ctrl-C reaches the launcher only); agents
-and the allocator stop by themselves if the launcher dies (MRTA_LAUNCHER_PID,
-mrta/wire/process.py); the children are started and stopped by mrta/launch/supervisor.py.
-Scripted faults ([[faults]], --faults FILE) are performed and measured by
-mrta/launch/faults.py and mrta/launch/fault_report.py (docs/faults.md).
-
+`launch` is the process graph in one place: a router (in the launcher, on a free loopback port, plus any
+--listen endpoint), then the learner (robust mode) and one agent per robot, then the allocator, each
+`python -m mrta.cli <command> --connect tcp/127.0.0.1:PORT` awaited by its "ready" line; secured, the
+router listens on TLS only and each child runs with its own identity (docs/deploy.md). The allocator
+streams into one live Rerun recording and writes the run's outputs into --out. When it exits, or on
+Ctrl-C, every child gets SIGTERM, then SIGKILL after --grace seconds or at a second Ctrl-C (reported);
+children run in their own process groups and stop by themselves if the launcher dies
+(mrta/launch/supervisor.py, mrta/wire/process.py). Scripted faults: mrta/launch/faults.py, docs/faults.md.
 Imports stay inside the command functions so `mrta --help` stays fast.
 """
 

@@ -1,26 +1,17 @@
-"""The wire protocol of distributed mrta: its one home.
+"""The wire protocol of distributed mrta: its one home (docs/protocol.md is the language-neutral description).
 
-Every message that crosses Zenoh is a frozen dataclass below, encoded as one
-msgpack map ``{"v": 2, "type": <tag>, <fields>...}`` and validated on receipt.
-Validation lives in each class's ``__post_init__``, so a message that can be
-constructed can be sent, and a payload that decodes is as trustworthy as one
-built locally.  Everything a receiver can reject raises the single exception
-`WireError`, whose ``reason`` is one of a small fixed set (see `REASONS`) so that
-`DropCounter` can count drops per topic and reason without unbounded labels.
+Every message that crosses Zenoh is a frozen dataclass below, encoded as one msgpack map
+``{"v": 2, "type": <tag>, <fields>...}`` and validated on receipt in its ``__post_init__``, so a message
+that can be constructed can be sent, and a payload that decodes is as trustworthy as one built locally.
+Everything a receiver can reject raises `WireError`, whose ``reason`` is one of a fixed set (`REASONS`),
+so `DropCounter` counts drops per topic and reason without unbounded labels. The key expressions (`Keys`,
+`parse_key`) and the QoS table (`QOS`) are here too, so no other module spells a topic by hand. No zenoh
+import: plain data in, bytes out (mrta.wire.session maps the QoS names to zenoh's enums).
 
-The key expressions (`Keys`, `parse_key`) and the QoS table (`QOS`) are here as
-well, so that no other module spells a topic by hand.  This module does not
-import zenoh: it is plain data in, bytes out (``mrta.wire.session`` maps the QoS
-names to zenoh enums).  docs/protocol.md is the language-neutral description.
-
-Version 2 makes commands *fresh* and *bound*: every robot_state carries the
-robot's own counter (`seq`), and a command names the state it answers
-(`answers`) and the allocator instance that computed it (`instance`, also the
-last segment of that allocator's liveliness token). A robot applies a command
-only if it answers one of its own recent states, from the instance it follows.
-Decoding never formats untrusted values into its messages (only type names,
-lengths and field names), so no payload can make an error message expensive,
-and a value nested deeper than any message is its own reason (`too_deep`).
+Version 2 makes commands fresh and bound: a robot_state carries the robot's own counter (`seq`), and a
+command names the state it answers (`answers`) and the allocator instance that computed it (`instance`).
+Decoding never formats untrusted values into its messages (only type names, lengths and field names), so
+no payload can make an error message expensive; a value nested deeper than any message is `too_deep`.
 """
 
 from __future__ import annotations
