@@ -21,6 +21,11 @@ class InstanceError(UserError, ValueError):
     """A malformed instance; the message names the field."""
 
 
+# What a solve can finish with, and numbers the solver's arithmetic stays finite in (every term is a product
+# of at most a few of them); the paper's instances are 4-100 robots, 2-5 tasks, values of order 1.
+MAX_ROBOTS, MAX_TASKS, BIG = 1000, 64, 1e6
+
+
 def _number(value, where: str, **bounds) -> float:
     return validate.number(value, where, **bounds)
 
@@ -61,21 +66,23 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
     if extra:
         raise InstanceError(f"{extra[0]}: unknown field (known: {', '.join(sorted(known))})")
     params = Params(
-        C=_number(_field(data, "C", ""), "C", nonneg=True),
-        l=_number(_field(data, "l", ""), "l", nonneg=True),
-        kappa=_number(_field(data, "kappa", ""), "kappa", above=1.0),
-        delta_max=_number(_field(data, "delta_max", ""), "delta_max", positive=True),
-        switch_cost=_number(data["switch_cost"], "switch_cost", nonneg=True) if "switch_cost" in data else 0.0,
+        C=_number(_field(data, "C", ""), "C", lo=0.0, hi=BIG),
+        l=_number(_field(data, "l", ""), "l", lo=0.0, hi=BIG),
+        kappa=_number(_field(data, "kappa", ""), "kappa", above=1.0, hi=BIG),
+        delta_max=_number(_field(data, "delta_max", ""), "delta_max", positive=True, hi=BIG),
+        switch_cost=_number(data["switch_cost"], "switch_cost", lo=0.0, hi=BIG) if "switch_cost" in data else 0.0,
     )
     pi_star = _field(data, "pi_star", "")
     if not isinstance(pi_star, list) or not pi_star:
         raise InstanceError("pi_star: expected a non-empty list of numbers (one per task)")
     M = len(pi_star)
-    pi_star = _vector(pi_star, "pi_star", M)
-    T = _vector(data["T"], "T", M, nonneg=True) if "T" in data else [1.0] * M
+    pi_star = _vector(pi_star, "pi_star", M, max_items=MAX_TASKS, lo=-BIG, hi=BIG)
+    T = _vector(data["T"], "T", M, lo=0.0, hi=BIG) if "T" in data else [1.0] * M
     robots = _field(data, "robots", "")
     if not isinstance(robots, list) or not robots:
         raise InstanceError("robots: expected a non-empty list of robot objects")
+    if len(robots) > MAX_ROBOTS:
+        raise InstanceError(f"robots: {len(robots)} robots, at most {MAX_ROBOTS}")
     Lg, r, s, u_max, previous = [], [], [], [], []
     for i, rob in enumerate(robots):
         where = f"robots[{i}]"
@@ -91,10 +98,10 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         rows = _field(rob, "Lg", where + ".")
         if not isinstance(rows, list) or len(rows) != M:
             raise InstanceError(f"{where}.Lg: expected {M} rows of 2 numbers")
-        Lg.append([_vector(row, f"{where}.Lg[{m}]", 2) for m, row in enumerate(rows)])
-        r.append(_vector(_field(rob, "r", where + "."), where + ".r", M))
+        Lg.append([_vector(row, f"{where}.Lg[{m}]", 2, lo=-BIG, hi=BIG) for m, row in enumerate(rows)])
+        r.append(_vector(_field(rob, "r", where + "."), where + ".r", M, lo=-BIG, hi=BIG))
         s.append(si)
-        u_max.append(_vector(_field(rob, "u_max", where + "."), where + ".u_max", 2, positive=True))
+        u_max.append(_vector(_field(rob, "u_max", where + "."), where + ".u_max", 2, positive=True, hi=BIG))
         previous.append(_task_index(rob.get("previous", -1), where + ".previous", M))
     seed = data.get("alpha_seed")
     if seed is not None:

@@ -171,7 +171,7 @@ def _cmd_launch(args) -> int:
     if unknown:
         raise UserError(f"--skip-agent {unknown[0]}: not a robot of {scenario.name}")
     faults = _fault_plan(args, scenario, log)
-    out = output_dir(Path(args.out) if args.out else Path("out") / scenario.name)  # before anything starts
+    out = Path(args.out) if args.out else Path("out") / scenario.name
     forced = threading.Event()  # a second Ctrl-C: the children are killed, not awaited
     stop = stop_event(on_force=lambda _sig: forced.set())
     env = dict(
@@ -194,6 +194,7 @@ def _cmd_launch(args) -> int:
         check_exposure(args.listen, args.insecure)
     except ConfigError as exc:
         raise UserError(str(exc)) from exc
+    output_dir(out)  # created and probed writable after every other check, before anything starts
     if args.connect:
         endpoints = list(args.connect)
         if args.listen or args.zenoh_config:
