@@ -164,8 +164,8 @@ def cmd_ros2_team(args) -> int:
     if not args.rate > 0:
         raise UserError("--rate must be > 0")
     try:
-        import rclpy  # noqa: F401
-        import visualization_msgs.msg  # noqa: F401
+        import rclpy  # noqa: F401 (imported only to learn whether the ros2 extra is installed)
+        import visualization_msgs.msg  # noqa: F401 (the same)
     except ImportError as exc:
         raise UserError(f"ros2-team needs the ros2 extra (pip install 'mrta[ros2]'): {exc}") from exc
     conf = config_from_args(default_router(args), name=args.name or "viewer")  # read only: the viewer identity

@@ -15,9 +15,9 @@ import time
 import pytest
 
 try:
-    import rclpy  # noqa: F401
-    from geometry_msgs.msg import Twist  # noqa: F401
-    from nav_msgs.msg import Odometry  # noqa: F401
+    import rclpy  # noqa: F401 (imported only to learn whether the ros2 extra is installed)
+    from geometry_msgs.msg import Twist  # noqa: F401 (the same)
+    from nav_msgs.msg import Odometry  # noqa: F401 (the same)
 
     HAVE_ROS2, WHY = True, ""
 except ImportError as exc:  # pragma: no cover - depends on the machine

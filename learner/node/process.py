@@ -119,12 +119,12 @@ def _serve(node: LearnerNode, conf, keys, name: str, plog) -> None:
         for rid in node.kinds:  # real time: congestion control drop, never block (docs/protocol.md sec. 6)
             node.publishers[rid] = session.declare_publisher(keys.psi(rid), **put_options("psi", lockstep=not realtime))
         # held until the session closes: a dropped token is undeclared
-        token = session.liveliness().declare_token(keys.alive("learner", name, new_instance()))  # noqa: F841
+        token = session.liveliness().declare_token(keys.alive("learner", name, new_instance()))  # noqa: F841 (held, not read)
         heart = Heartbeater(session, keys, name, "learner", period=HEARTBEAT_PERIOD, lockstep=not realtime)
         if node.trainer is not None:
             trainer = threading.Thread(target=node.train_loop, name="learner-trainer", daemon=True)
             trainer.start()
-        subscriber = session.declare_subscriber(keys.all_states, node.on_state)  # noqa: F841
+        subscriber = session.declare_subscriber(keys.all_states, node.on_state)  # noqa: F841 (held, not read)
         say_ready("learner ready")
         while not stop.is_set():
             heart.beat()

@@ -55,7 +55,7 @@ def gurobi_available() -> bool:
 
 def scip_available() -> bool:
     try:
-        import pyscipopt  # noqa: F401
+        import pyscipopt  # noqa: F401 (probing for the optional SCIP)
     except Exception:
         return False
     return True

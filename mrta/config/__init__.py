@@ -4,8 +4,8 @@
 package (mrta/config/scenarios/, also reachable as deploy/scenarios/).
 """
 
-from mrta.config.faults import FaultSpec, load_faults, parse_faults  # noqa: F401
-from mrta.config.scenario import (  # noqa: F401
+from mrta.config.faults import FaultSpec, load_faults, parse_faults  # noqa: F401 (the package's API)
+from mrta.config.scenario import (  # noqa: F401 (the package's API)
     SCENARIO_DIR,
     LearnerSpec,
     RegionSpec,

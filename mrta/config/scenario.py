@@ -21,7 +21,7 @@ from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
 from mrta.allocator.tasks import TaskSet
 from mrta.config.faults import parse_faults
-from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401
+from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
 from mrta.flags import MAX_SECONDS, MAX_STEPS
 from mrta.sim.dynamics import Arena, DisturbanceRegion
 from mrta.sim.kinds import ROBOT_KINDS, ground_kinds

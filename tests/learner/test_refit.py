@@ -220,7 +220,7 @@ def test_the_learner_package_exports_the_online_api():
         SteppedLearner,
     )
     with pytest.raises(AttributeError):
-        learner.NoSuchThing  # noqa: B018
+        learner.NoSuchThing  # noqa: B018 (reading it is the test)
 
 
 def test_apriori_models_per_kind_pool_the_drives_of_all_robots_of_the_kind():

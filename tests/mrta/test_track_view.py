@@ -9,7 +9,7 @@ from mrta.run.embedded import run_embedded
 from mrta.run.plots import plot_arena
 
 rerun = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader  # noqa: E402 (after the importorskip)
 
 
 @pytest.fixture(scope="module")

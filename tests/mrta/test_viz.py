@@ -15,7 +15,7 @@ from mrta.run import viz
 from mrta.run.trace import Trace, robot_series
 
 rerun = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader  # noqa: E402 (after the importorskip)
 
 STEPS = 200
 DT = 0.033

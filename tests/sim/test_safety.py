@@ -393,7 +393,7 @@ def test_quadcopter_driven_at_a_unicycle_sliding_down_a_steep_slope():
 
 # --- one robot's own filter (the agent's): the PIQP reference and the closed form agents run ---------------
 
-from mrta.sim import robot_filter, safety  # noqa: E402
+from mrta.sim import robot_filter, safety  # noqa: E402 (this section's own imports)
 
 ROBOT_FILTERS = {"piqp": safety.create_robot_filter, "exact": robot_filter.create_robot_filter}
 
