@@ -70,6 +70,7 @@ class Parser(argparse.ArgumentParser):
                 + (f"; did you mean {hint!r}?" if hint else ""),
             )
 
+    # type: ignore: typeshed overloads parse_args by namespace type; this one returns what argparse's does
     def parse_args(self, args: Any = None, namespace: Any = None) -> argparse.Namespace:  # type: ignore[override]
         ns, extras = self.parse_known_args(args, namespace)
         if extras:

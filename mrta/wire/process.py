@@ -64,7 +64,7 @@ class _StopSignals:
     def _handler(self, signum: int, _frame: object) -> None:
         self.received.append(signum)
         try:
-            os.write(self._wake_w, bytes([signum]))  # type: ignore[arg-type]
+            os.write(self._wake_w, bytes([signum]))  # type: ignore[arg-type]  # set by install(), before any handler
         except BlockingIOError:  # a full pipe: wake-ups are pending already
             pass
 
