@@ -9,6 +9,7 @@ that needs only the models does not load the QP solver.
 """
 
 from importlib import import_module
+from typing import Any
 
 _EXPORTS = {  # public name: (module, attribute)
     "Unicycle": ("mrta.sim.kinds", "Unicycle"),
@@ -26,7 +27,7 @@ _EXPORTS = {  # public name: (module, attribute)
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         module, attr = _EXPORTS[name]
         return getattr(import_module(module), attr)

@@ -17,6 +17,7 @@ A single integrator's column is [x; y; (ignored)] in, [vx; vy] (m/s) out.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -28,7 +29,7 @@ from mrta.sim.safety import FilterFn
 PoseFilterFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-def team_models(models: RobotModel | Sequence[RobotModel], n: int) -> list:
+def team_models(models: RobotModel | Sequence[RobotModel], n: int) -> list[RobotModel]:
     """One model per robot: `models` itself (checked to have n entries), or one model repeated n times.
 
     Parameters
@@ -43,14 +44,14 @@ def team_models(models: RobotModel | Sequence[RobotModel], n: int) -> list:
     list of RobotModel, length n.
     """
     if hasattr(models, "n_state"):
-        return [models] * n
+        return [cast(RobotModel, models)] * n  # one model (a sequence has no n_state)
     models = list(models)
     if len(models) != n:
         raise ValueError(f"{len(models)} robot models for {n} columns")
     return models
 
 
-def states_from_poses(models: RobotModel | Sequence[RobotModel], poses: ArrayLike) -> list:
+def states_from_poses(models: RobotModel | Sequence[RobotModel], poses: ArrayLike) -> list[np.ndarray]:
     """Per-robot states from a pose array.
 
     Parameters

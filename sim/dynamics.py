@@ -68,7 +68,7 @@ def disturbance_bound(regions: Sequence[DisturbanceRegion], kind: str) -> float:
 
 def disturbed_input(
     model: RobotModel, x: Sequence[float], u: Sequence[float], regions: Sequence[DisturbanceRegion]
-) -> tuple:
+) -> tuple[float, float]:
     """The input the physics sees. Overlapping regions add up (superposed slopes)."""
     u0, u1 = float(u[0]), float(u[1])
     for region in regions:
@@ -77,17 +77,17 @@ def disturbed_input(
     return (u0, u1)
 
 
-def saturate(model: RobotModel, u: Sequence[float]) -> tuple:
+def saturate(model: RobotModel, u: Sequence[float]) -> tuple[float, float]:
     """u clipped to the model's box |u_k| <= u_max_k (as numpy.clip: max, then min)."""
     hi0, hi1 = model.input_limits
     return (min(max(float(u[0]), -hi0), hi0), min(max(float(u[1]), -hi1), hi1))
 
 
 class TrueStep(NamedTuple):
-    x: tuple  # x[k+1], heading wrapped
-    xdot: tuple  # measured (x[k+1] - x[k]) / dt, the heading difference wrapped (the true turn)
-    u: tuple  # the saturated command: what the robot applied (the learner's u)
-    u_d: tuple  # what the physics saw (ground truth, for tests and plots)
+    x: tuple[float, ...]  # x[k+1], heading wrapped
+    xdot: tuple[float, ...]  # measured (x[k+1] - x[k]) / dt, the heading difference wrapped (the true turn)
+    u: tuple[float, float]  # the saturated command: what the robot applied (the learner's u)
+    u_d: tuple[float, float]  # what the physics saw (ground truth, for tests and plots)
 
 
 def true_step(

@@ -27,7 +27,7 @@ _jit = njit(cache=True, error_model="numpy", nogil=True)
 
 
 @_jit
-def _dot(r, s, a, ga, b, gb):
+def _dot(r: int, s: int, a: np.ndarray, ga: np.ndarray, b: np.ndarray, gb: np.ndarray) -> float:
     """g_r . g_s of two sparse rows (a one-robot row has g_b = 0, so a == b double-counts nothing)."""
     v = 0.0
     if a[r] == a[s]:
@@ -42,14 +42,15 @@ def _dot(r, s, a, ga, b, gb):
 
 
 @_jit
-def _value(r, w, a, ga, b, gb):
+def _value(r: int, w: np.ndarray, a: np.ndarray, ga: np.ndarray, b: np.ndarray, gb: np.ndarray) -> float:
     """g_r . w, w (n, 2)."""
     i, j = a[r], b[r]
-    return ga[r, 0] * w[i, 0] + ga[r, 1] * w[i, 1] + gb[r, 0] * w[j, 0] + gb[r, 1] * w[j, 1]
+    v: float = ga[r, 0] * w[i, 0] + ga[r, 1] * w[i, 1] + gb[r, 0] * w[j, 0] + gb[r, 1] * w[j, 1]
+    return v
 
 
 @_jit
-def _add_row(w, r, t, a, ga, b, gb):
+def _add_row(w: np.ndarray, r: int, t: float, a: np.ndarray, ga: np.ndarray, b: np.ndarray, gb: np.ndarray) -> None:
     """w += t g_r."""
     i, j = a[r], b[r]
     w[i, 0] += t * ga[r, 0]
@@ -59,7 +60,7 @@ def _add_row(w, r, t, a, ga, b, gb):
 
 
 @_jit
-def _solve_lower(L, k, x, out):
+def _solve_lower(L: np.ndarray, k: int, x: np.ndarray, out: np.ndarray) -> None:
     """out = L[:k, :k]^-1 x."""
     for i in range(k):
         s = x[i]
@@ -69,7 +70,7 @@ def _solve_lower(L, k, x, out):
 
 
 @_jit
-def _solve_upper(L, k, x, out):
+def _solve_upper(L: np.ndarray, k: int, x: np.ndarray, out: np.ndarray) -> None:
     """out = L[:k, :k]^-T x."""
     for i in range(k - 1, -1, -1):
         s = x[i]
@@ -79,7 +80,9 @@ def _solve_upper(L, k, x, out):
 
 
 @_jit
-def _factor(L, act, k, a, ga, b, gb):
+def _factor(
+    L: np.ndarray, act: np.ndarray, k: int, a: np.ndarray, ga: np.ndarray, b: np.ndarray, gb: np.ndarray
+) -> bool:
     """L[:k, :k] = the Cholesky factor of the active rows' Gram matrix; False when it is not positive definite."""
     for i in range(k):
         for j in range(i + 1):
@@ -96,7 +99,9 @@ def _factor(L, act, k, a, ga, b, gb):
 
 
 @_jit
-def project(w_nom, a, ga, b, gb, h, max_steps):
+def project(
+    w_nom: np.ndarray, a: np.ndarray, ga: np.ndarray, b: np.ndarray, gb: np.ndarray, h: np.ndarray, max_steps: int
+) -> tuple[int, np.ndarray, np.ndarray]:
     """min ||w - w_nom||^2 s.t. g_r . w <= h_r for every row r: (status, w (n, 2), the active rows).
 
     status SOLVED (w the exact optimum), INFEASIBLE (no exchange lets a dependent violated row in) or

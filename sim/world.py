@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -106,7 +107,7 @@ class World:
         )
 
 
-def _point(model: RobotModel, x) -> tuple:
+def _point(model: RobotModel, x: Sequence[float] | np.ndarray) -> tuple[float, float]:
     try:
         return model.point(np.asarray(x, dtype=float).tolist())
     except (ValueError, OverflowError):  # math.cos(+-inf): not a point (numpy's cos would give NaN too)
@@ -128,7 +129,7 @@ def count_violations(
     arena: Arena = Arena(),
     robot_diameter: float = ROBOT_DIAMETER,
     tol: float = LIMIT_TOL,
-) -> dict:
+) -> dict[str, Any]:
     """Safety violations in one configuration (and the command sent in it).
 
     collisions: pairs whose output points are closer than the robot diameter;
@@ -153,10 +154,10 @@ def count_violations(
     limits = 0
     if u_cmd is not None:
         u_l = np.asarray(u_cmd, dtype=float).reshape(n, 2).tolist()
-        for i, (m, (u0, u1)) in enumerate(zip(models, u_l)):
+        for r, (m, (u0, u1)) in enumerate(zip(models, u_l)):
             lim0, lim1 = m.input_limits
             limits += not (abs(u0) <= lim0 + tol and abs(u1) <= lim1 + tol)  # NaN is a violation
-            finite[i] = finite[i] and math.isfinite(u0) and math.isfinite(u1)
+            finite[r] = finite[r] and math.isfinite(u0) and math.isfinite(u1)
     return {
         "collisions": collisions,
         "out_of_arena": out,
@@ -179,7 +180,7 @@ class SafetyMonitor:
 
     def update(
         self, models: Sequence[RobotModel], states: Sequence[np.ndarray], u_cmd: np.ndarray | None = None
-    ) -> dict:
+    ) -> dict[str, Any]:
         step = count_violations(models, states, u_cmd, self.arena, self.robot_diameter, self.tol)
         for k in self.KEYS:
             self._totals[k] += step[k]
@@ -190,5 +191,5 @@ class SafetyMonitor:
         return step
 
     @property
-    def totals(self) -> dict:
+    def totals(self) -> dict[str, Any]:
         return {**self._totals, "steps": self.steps, "min_distance": self.min_distance}

@@ -8,6 +8,9 @@ Rerun view all read the registry.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from mrta.sim.kinds.base import KindStyle, RobotModel, heading, nominal_step, wrap_angle, wrap_heading
 from mrta.sim.kinds.single_integrator import SingleIntegrator
 from mrta.sim.kinds.unicycle import Unicycle
@@ -15,7 +18,7 @@ from mrta.sim.kinds.unicycle import Unicycle
 ROBOT_KINDS: dict[str, type[RobotModel]] = {cls.kind: cls for cls in (Unicycle, SingleIntegrator)}
 
 
-def ground_kinds() -> tuple:
+def ground_kinds() -> tuple[str, ...]:
     """The kinds that drive on the ground (`on_ground`): what a disturbance region acts on by default."""
     return tuple(name for name, cls in ROBOT_KINDS.items() if cls.on_ground)
 
@@ -31,14 +34,15 @@ def robot_kind(name: str) -> type[RobotModel]:
 MAX_MODEL_PARAM = 10.0  # SI units: no robot of this arena's scale has a limit (m, m/s, rad/s) beyond this
 
 
-def model_params(model) -> dict:
+def model_params(model: RobotModel) -> dict[str, float]:
     """The parameters a model declares (its dataclass fields: limits and geometry), e.g. {"l_p": 0.05, "v_max": 0.2, ...}."""
     import dataclasses
 
-    return {f.name: float(getattr(model, f.name)) for f in dataclasses.fields(model)}
+    fields = dataclasses.fields(model)  # type: ignore[arg-type]  # every kind is a dataclass (base.RobotModel)
+    return {f.name: float(getattr(model, f.name)) for f in fields}
 
 
-def make_model(kind: str, params: dict):
+def make_model(kind: str, params: Mapping[str, Any]) -> RobotModel:
     """The model of `kind` with `params` (a subset of its fields); ValueError naming the offending parameter.
 
     Every value must be a finite number in (0, MAX_MODEL_PARAM]: what a robot announces is an input to the planner.
@@ -47,7 +51,7 @@ def make_model(kind: str, params: dict):
     import math
 
     cls = robot_kind(kind)
-    known = {f.name for f in dataclasses.fields(cls)}
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]  # a dataclass, as above
     for name, v in params.items():
         if name not in known:
             raise ValueError(f"{name}: not a parameter of a {kind} (it has {', '.join(sorted(known))})")

@@ -12,9 +12,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 from mrta.sim.lazy import np
+
+if TYPE_CHECKING:
+    import numpy
+
+_Vec = TypeVar("_Vec", list[Any], "numpy.ndarray")  # a state as a list or an array (wrap_heading)
 
 
 @dataclass(frozen=True)
@@ -45,8 +50,8 @@ class RobotModel(Protocol):
     heading_index: ClassVar[int | None]
     on_ground: ClassVar[bool]
     n_features: ClassVar[int]
-    input_names: ClassVar[tuple]
-    twist_fields: ClassVar[tuple]
+    input_names: ClassVar[tuple[str, ...]]
+    twist_fields: ClassVar[tuple[str, ...]]
     style: ClassVar[KindStyle]
 
     @property
@@ -97,29 +102,29 @@ class RobotModel(Protocol):
     # mrta.sim.robot_filter): x is any sequence of n_state floats, the results are tuples.
 
     @classmethod
-    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
+    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple[float, ...]:
         """state_from_pose(x, y, theta) as a tuple of floats."""
         ...
 
     @property
-    def input_limits(self) -> tuple:
+    def input_limits(self) -> tuple[float, float]:
         """u_max as a tuple (2 floats)."""
         ...
 
-    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
+    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple[float, ...]:
         """One explicit Euler step x + (f(x) + g(x) u) dt (dt in s), heading not wrapped (mrta.sim.dynamics.true_step
         wraps it)."""
         ...
 
-    def point(self, x: Sequence[float]) -> tuple:
+    def point(self, x: Sequence[float]) -> tuple[float, float]:
         """The output point p(x) at state x, (px, py)."""
         ...
 
-    def point_map(self, x: Sequence[float]) -> tuple:
+    def point_map(self, x: Sequence[float]) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
         """((J00, J01, J10, J11), (c0, c1)) at state x: p' = J u + c, J = dp/dx g(x) row by row, c = dp/dx f(x)."""
         ...
 
-    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple:
+    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """dp/dx xdot at state x: the output point's velocity when the state moves at xdot."""
         ...
 
@@ -130,12 +135,12 @@ def wrap_angle(a: float) -> float:
     return float(math.pi - (math.pi - a) % (2.0 * math.pi))
 
 
-def heading(model: RobotModel, x: np.ndarray) -> float:
+def heading(model: RobotModel, x: Sequence[float] | np.ndarray) -> float:
     """The robot's heading (its `heading_index` entry); 0 for kinds without one."""
     return float(x[model.heading_index]) if model.heading_index is not None else 0.0
 
 
-def wrap_heading(model: RobotModel, v: np.ndarray) -> np.ndarray:
+def wrap_heading(model: RobotModel, v: _Vec) -> _Vec:
     """Wrap the heading entry of a state, or of a state difference (a turn across +-pi), in place; returns v
     (an array or a list)."""
     if model.heading_index is not None:
@@ -145,4 +150,5 @@ def wrap_heading(model: RobotModel, v: np.ndarray) -> np.ndarray:
 
 def nominal_step(model: RobotModel, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """One explicit Euler step of the nominal model (the paper's eq. for x_sim)."""
-    return x + (model.f(x) + model.g(x) @ u) * dt
+    out: np.ndarray = x + (model.f(x) + model.g(x) @ u) * dt
+    return out

@@ -22,8 +22,8 @@ class SingleIntegrator:
     heading_index: ClassVar[int | None] = None
     on_ground: ClassVar[bool] = False
     n_features: ClassVar[int] = 2
-    input_names: ClassVar[tuple] = ("vx", "vy")
-    twist_fields: ClassVar[tuple] = ("linear.x", "linear.y")  # [vx, vy]
+    input_names: ClassVar[tuple[str, ...]] = ("vx", "vy")
+    twist_fields: ClassVar[tuple[str, ...]] = ("linear.x", "linear.y")  # [vx, vy]
     style: ClassVar[KindStyle] = KindStyle("quadcopter", (0, (4, 2)), ROBOT_RADIUS, heading_arrow=False)
 
     @property
@@ -72,27 +72,27 @@ class SingleIntegrator:
 
     # --- plain floats (mrta.sim.kinds.base.RobotModel) ---
     @classmethod
-    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
+    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple[float, ...]:
         """(x, y); theta is ignored."""
         return (float(x), float(y))
 
     @property
-    def input_limits(self) -> tuple:
+    def input_limits(self) -> tuple[float, float]:
         """(speed_max, speed_max), m/s."""
         return (self.speed_max, self.speed_max)
 
-    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
+    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple[float, ...]:
         """x + u dt."""
         return (x[0] + u[0] * dt, x[1] + u[1] * dt)
 
-    def point(self, x: Sequence[float]) -> tuple:
+    def point(self, x: Sequence[float]) -> tuple[float, float]:
         """p = x."""
         return (float(x[0]), float(x[1]))
 
-    def point_map(self, x: Sequence[float]) -> tuple:
+    def point_map(self, x: Sequence[float]) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
         """J = I and c = 0 at any state x."""
         return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
 
-    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple:
+    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """p' = xdot at any state x."""
         return (float(xdot[0]), float(xdot[1]))

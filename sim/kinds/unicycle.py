@@ -30,8 +30,8 @@ class Unicycle:
     heading_index: ClassVar[int | None] = 2
     on_ground: ClassVar[bool] = True
     n_features: ClassVar[int] = 4
-    input_names: ClassVar[tuple] = ("v", "omega")
-    twist_fields: ClassVar[tuple] = ("linear.x", "angular.z")  # [v, omega]
+    input_names: ClassVar[tuple[str, ...]] = ("v", "omega")
+    twist_fields: ClassVar[tuple[str, ...]] = ("linear.x", "angular.z")  # [v, omega]
     style: ClassVar[KindStyle] = KindStyle("ground robot", "-", ROBOT_RADIUS, heading_arrow=True)
 
     @property
@@ -100,29 +100,29 @@ class Unicycle:
 
     # --- plain floats (mrta.sim.kinds.base.RobotModel): the same maps as above, with math.cos/sin ---
     @classmethod
-    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple:
+    def pose_state(cls, x: float, y: float, theta: float = 0.0) -> tuple[float, ...]:
         """(x, y, theta)."""
         return (float(x), float(y), float(theta))
 
     @property
-    def input_limits(self) -> tuple:
+    def input_limits(self) -> tuple[float, float]:
         """(v_max, omega_max)."""
         return (self.v_max, self.omega_max)
 
-    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple:
+    def moved(self, x: Sequence[float], u: Sequence[float], dt: float) -> tuple[float, ...]:
         """x + g(x) u dt = x + [cos(theta) v, sin(theta) v, omega] dt (f = 0)."""
         return (x[0] + math.cos(x[2]) * u[0] * dt, x[1] + math.sin(x[2]) * u[0] * dt, x[2] + u[1] * dt)
 
-    def point(self, x: Sequence[float]) -> tuple:
+    def point(self, x: Sequence[float]) -> tuple[float, float]:
         """[x + l_p cos(theta), y + l_p sin(theta)] at state x."""
         return (x[0] + self.l_p * math.cos(x[2]), x[1] + self.l_p * math.sin(x[2]))
 
-    def point_map(self, x: Sequence[float]) -> tuple:
+    def point_map(self, x: Sequence[float]) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
         """J = dp/dx g(x) = R(theta) diag(1, l_p) at state x; c = 0 (f = 0)."""
         c, s = math.cos(x[2]), math.sin(x[2])
         return (c, -self.l_p * s, s, self.l_p * c), (0.0, 0.0)
 
-    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple:
+    def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """dp/dx xdot at state x."""
         c, s = math.cos(x[2]), math.sin(x[2])
         return (xdot[0] - self.l_p * s * xdot[2], xdot[1] + self.l_p * c * xdot[2])
