@@ -305,8 +305,8 @@ class RobotGuard:
     def neighbours(self, now: float, p: tuple | None = None) -> list:
         """(model, x, output-point velocity capped at PDOT_CAP x its top speed) of every robot heard within
         OTHERS_MAX_AGE; with p (this robot's output point) only those within the row radius of it: the
-        others' rows cannot be violated, so the filter answers the same without them (and costs ~5 us less
-        for each: a 64-robot team's guard passes ~6 robots, not 63)."""
+        others' rows cannot be violated, so the filter answers the same without them, cheaper (a 64-robot
+        team's guard passes ~6 robots, not 63)."""
         out = []
         heard = [
             (rid, msg)

@@ -193,7 +193,7 @@ def project(
 
 
 def warm_up() -> None:
-    """Load the compiled kernel (numba: ~25 ms from its cache) by one tiny projection, so that a filter's
+    """Load the compiled kernel (numba, from its cache) by one tiny projection, so that a filter's
     first QP in a real-time loop does not pay it."""
     project(
         np.zeros((1, 2)),

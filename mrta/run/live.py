@@ -114,7 +114,7 @@ class ProcessLog:
 
 class LiveView:
     """The team's steps in Rerun (the allocator's, or an embedded run's): viz.log_step on its own thread
-    (it costs ~4 ms a step), fed by a bounded queue; `block` (lock-step, embedded) waits up to 1 s rather
+    (it costs a good part of a period: docs/performance.md sec. 3), fed by a bounded queue; `block` (lock-step, embedded) waits up to 1 s rather
     than drop a step."""
 
     def __init__(
