@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     from mrta.agents.arguments import add_command as add_agent
     from mrta.allocator.node.arguments import add_command as add_allocator
     from mrta.bench.arguments import add_command as add_bench
-    from mrta.launch.launcher import add_commands as add_launch
+    from mrta.launch.arguments import add_commands as add_launch
     from mrta.learner.node.arguments import add_command as add_learner
     from mrta.secure.arguments import add_command as add_secure
 

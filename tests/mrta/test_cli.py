@@ -61,7 +61,7 @@ def test_mode_is_robust_or_baseline_and_zenoh_mode_is_the_session_mode_everywher
             assert f["--connect"].dest == "connect" and "viewer" not in (f["--connect"].help or ""), name
     zenoh_commands = [n for n, p in PARSERS.items() if "--listen" in flags(p) and n != "mrta launch"]
     assert sorted(zenoh_commands) == sorted(
-        f"mrta {c}" for c in ("agent", "allocator", "learner", "router", "ros2-team")
+        f"mrta {c}" for c in ("agent", "allocator", "learner", "router", "ros2-team", "team status")
     )
     assert all("--zenoh-mode" in flags(PARSERS[n]) for n in zenoh_commands)
 

@@ -1,0 +1,33 @@
+"""`mrta router`: a zenoh router as a Python session in router mode (the launcher runs the same in its own process)."""
+
+from __future__ import annotations
+
+import json
+
+
+def cmd_router(args) -> int:
+    import zenoh
+
+    from mrta.errors import UserError
+    from mrta.wire.process import DEFAULT_ROUTER, apply_rt_priority, say_ready, setup_logging, stop_event
+    from mrta.wire.session import config_from_args, listen_endpoints
+
+    try:  # the file's endpoints are kept; with neither --listen nor a file's: DEFAULT_ROUTER (loopback)
+        conf = config_from_args(args, default_listen=[DEFAULT_ROUTER])
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    mode = json.loads(conf.get_json("mode"))
+    if mode != "router":
+        raise UserError(
+            f"mrta router: the session mode is {mode!r}; it must be router (use --connect to link to other routers)"
+        )
+    listen = listen_endpoints(conf)
+    apply_rt_priority(args.rt_priority, setup_logging("router"))  # first: every thread after it inherits it
+    stop = stop_event()
+    try:
+        with zenoh.open(conf):
+            say_ready(f"router ready on {', '.join(listen)}")
+            stop.wait()
+    except zenoh.ZError as exc:
+        raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
+    return 0
