@@ -72,6 +72,15 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
         )
     finally:
         body.stop()
+    _check_refusals_and_stop(body, dt, check)
+    if getattr(body, "realtime_only", False):  # a real robot: apply holds u for dt
+        _check_holds(body, dt, check)
+    if move:
+        _check_moves(body, model, n, dt, check)
+    return out
+
+
+def _check_refusals_and_stop(body, dt: float, check) -> None:
     for bad in (np.array([np.nan, 0.0]), np.zeros(3)):
         try:
             body.apply(bad, dt)
@@ -86,36 +95,40 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
         check("stop is idempotent", True)
     except Exception as exc:
         check("stop is idempotent", False, f"{type(exc).__name__}: {exc}")
-    if getattr(body, "realtime_only", False):  # a real robot: apply holds u for dt
-        t0 = time.monotonic()
-        for _ in range(5):
-            body.apply(np.zeros(2), dt)
-        per = (time.monotonic() - t0) / 5
-        check(
-            "apply holds the input for dt",
-            0.5 * dt <= per <= 2.0 * dt,
-            f"{per * 1e3:.1f} ms per apply, dt {dt * 1e3:.1f} ms",
-        )
-    if move:
-        x_start = np.asarray(body.state(), dtype=float)
-        p0 = model.output(x_start)
-        heading = (math.cos(x_start[2]), math.sin(x_start[2])) if n >= 3 else (1.0, 0.0)
-        w = MOVE_SPEED * np.array(heading)
-        measured = True
-        for _ in range(MOVE_PERIODS):
-            x = np.asarray(body.state(), dtype=float)
-            step = body.apply(model.input_from_output_velocity(x, w), dt)
-            measured &= step.measured
-        body.stop()
-        moved = model.output(np.asarray(body.state(), dtype=float)) - p0
-        want = w * MOVE_PERIODS * dt
-        along = float(moved @ want / (np.linalg.norm(want) ** 2))
-        check(
-            "moves as commanded",
-            measured and 0.5 <= along <= 1.5,
-            f"output point moved {np.round(moved, 4).tolist()} m for {np.round(want, 4).tolist()} m commanded",
-        )
-    return out
+
+
+def _check_holds(body, dt: float, check) -> None:
+    t0 = time.monotonic()
+    for _ in range(5):
+        body.apply(np.zeros(2), dt)
+    per = (time.monotonic() - t0) / 5
+    check(
+        "apply holds the input for dt",
+        0.5 * dt <= per <= 2.0 * dt,
+        f"{per * 1e3:.1f} ms per apply, dt {dt * 1e3:.1f} ms",
+    )
+
+
+def _check_moves(body, model, n: int, dt: float, check) -> None:
+    """MOVE_PERIODS periods at MOVE_SPEED along its heading: the output point moves about as commanded."""
+    x_start = np.asarray(body.state(), dtype=float)
+    p0 = model.output(x_start)
+    heading = (math.cos(x_start[2]), math.sin(x_start[2])) if n >= 3 else (1.0, 0.0)
+    w = MOVE_SPEED * np.array(heading)
+    measured = True
+    for _ in range(MOVE_PERIODS):
+        x = np.asarray(body.state(), dtype=float)
+        step = body.apply(model.input_from_output_velocity(x, w), dt)
+        measured &= step.measured
+    body.stop()
+    moved = model.output(np.asarray(body.state(), dtype=float)) - p0
+    want = w * MOVE_PERIODS * dt
+    along = float(moved @ want / (np.linalg.norm(want) ** 2))
+    check(
+        "moves as commanded",
+        measured and 0.5 <= along <= 1.5,
+        f"output point moved {np.round(moved, 4).tolist()} m for {np.round(want, 4).tolist()} m commanded",
+    )
 
 
 def format_report(results) -> str:

@@ -35,42 +35,9 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
     if len(steps) < 2:
         raise RuntimeError(f"only {len(steps)} allocator steps in the measured window")
     span = steps[-1]["t"] - steps[0]["t"] + dt  # each step covers one period
-    latency, age, reaction, compute, oneway, miqp, solve, send, behind = [], [], [], [], [], [], [], [], []
-    unmatched = lost = late = 0
-    per_robot: dict = {}
-    prev_used: dict = {}  # robot -> seq of the state the previous step used
-    for s in steps:
-        for rid, used in zip(s["ids"], s["used"]):
-            late += used is not None and prev_used.get(rid) == used[0]  # stepped again from the same state
-        prev_used = {rid: used[0] for rid, used in zip(s["ids"], s["used"]) if used is not None}
-        start = t0 + s["t"]
-        compute.append(s["t_out"] - start)
-        solve.append(s.get("t_solved", float("nan")) - start)
-        behind.append(start - s.get("grid", float("nan")))
-        send.append(s.get("t_sent", float("nan")) - s.get("t_solved", float("nan")))
-        miqp.append(s["miqp"])
-        if s["seq1"] - s["seq0"] != len(s["ids"]):
-            raise RuntimeError(f"step {s['k']}: {s['seq1'] - s['seq0']} commands for {len(s['ids'])} robots")
-        for i, (rid, used) in enumerate(zip(s["ids"], s["used"])):
-            if rid not in agents:  # no records from this agent (killed before it wrote them): not counted
-                unmatched += 1
-                continue
-            per_robot.setdefault(rid, 0)
-            cmd = arrival.get(s["seq0"] + i)
-            if cmd is None:
-                lost += 1
-                continue
-            if cmd[0] != rid:
-                raise RuntimeError(f"command seq {s['seq0'] + i} was for {rid}, arrived at {cmd[0]}")
-            per_robot[rid] += 1
-            reaction.append(cmd[1] - start)
-            t_pub = pub.get((rid, used[0])) if used is not None else None
-            if t_pub is None:
-                unmatched += 1
-                continue
-            latency.append(cmd[1] - t_pub)
-            age.append(start - t_pub)
-            oneway.append(used[2] - t_pub)
+    v, per_robot, unmatched, lost, late = _pair(steps, agents, pub, arrival, t0)
+    latency, age, reaction, compute, oneway = v["latency"], v["age"], v["reaction"], v["compute"], v["oneway"]
+    miqp, solve, send, behind = v["miqp"], v["solve"], v["send"], v["behind"]
     if not per_robot:
         raise RuntimeError("no records from any agent: nothing to pair")
     period = np.diff(np.array([s["t"] for s in steps]))
@@ -115,6 +82,50 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         "allocator_events": hook.get("events", {}),
         "dropped": hook.get("dropped", {}),
     }
+
+
+def _pair(steps: list, agents: dict, pub: dict, arrival: dict, t0: float) -> tuple:
+    """Each step's commands paired with their arrival and the publication of the state used:
+    ({series name: values}, {robot: commands arrived}, unmatched, lost, late)."""
+    v: dict = {k: [] for k in ("latency", "age", "reaction", "compute", "oneway", "miqp", "solve", "send", "behind")}
+    latency, age, reaction, compute, oneway = v["latency"], v["age"], v["reaction"], v["compute"], v["oneway"]
+    miqp, solve, send, behind = v["miqp"], v["solve"], v["send"], v["behind"]
+    unmatched = lost = late = 0
+    per_robot: dict = {}
+    prev_used: dict = {}  # robot -> seq of the state the previous step used
+    for s in steps:
+        for rid, used in zip(s["ids"], s["used"]):
+            late += used is not None and prev_used.get(rid) == used[0]  # stepped again from the same state
+        prev_used = {rid: used[0] for rid, used in zip(s["ids"], s["used"]) if used is not None}
+        start = t0 + s["t"]
+        compute.append(s["t_out"] - start)
+        solve.append(s.get("t_solved", float("nan")) - start)
+        behind.append(start - s.get("grid", float("nan")))
+        send.append(s.get("t_sent", float("nan")) - s.get("t_solved", float("nan")))
+        miqp.append(s["miqp"])
+        if s["seq1"] - s["seq0"] != len(s["ids"]):
+            raise RuntimeError(f"step {s['k']}: {s['seq1'] - s['seq0']} commands for {len(s['ids'])} robots")
+        for i, (rid, used) in enumerate(zip(s["ids"], s["used"])):
+            if rid not in agents:  # no records from this agent (killed before it wrote them): not counted
+                unmatched += 1
+                continue
+            per_robot.setdefault(rid, 0)
+            cmd = arrival.get(s["seq0"] + i)
+            if cmd is None:
+                lost += 1
+                continue
+            if cmd[0] != rid:
+                raise RuntimeError(f"command seq {s['seq0'] + i} was for {rid}, arrived at {cmd[0]}")
+            per_robot[rid] += 1
+            reaction.append(cmd[1] - start)
+            t_pub = pub.get((rid, used[0])) if used is not None else None
+            if t_pub is None:
+                unmatched += 1
+                continue
+            latency.append(cmd[1] - t_pub)
+            age.append(start - t_pub)
+            oneway.append(used[2] - t_pub)
+    return v, per_robot, unmatched, lost, late
 
 
 def _cpu_text(f: dict) -> str:

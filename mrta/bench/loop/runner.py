@@ -89,35 +89,10 @@ def run_team(
     rt_priority: the allocator and the router at that real-time priority (`--rt-priority`), the agents not.
     """
     from mrta.config import load_scenario
-    from mrta.launch.supervisor import require_ready, shutdown
-    from mrta.wire.session import free_tcp_port
 
     sc = load_scenario(scenario_file)
-    ep = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
     work = Path(tempfile.mkdtemp(prefix=f"mrta-bench-loop-{sc.name}-"))
-    ids: dict = {}  # process name -> its identity flags
-
-    def identity(name: str) -> list:
-        return ids.get(name, [])
-
-    if secure:
-        from mrta.secure.layout import init
-
-        init(work / "team", sc)
-        ids = {n: ["--secure", str(work / "team"), "--name", n] for n in ["router", "allocator", *sc.robot_ids]}
-    hook_path = work / "allocator.json"
-    env = dict(
-        os.environ,
-        OPENBLAS_NUM_THREADS="1",
-        PYTHONUNBUFFERED="1",
-        MPLBACKEND="Agg",
-        MRTA_LAUNCHER_PID=str(os.getpid()),
-        **{HOOK_ENV: str(work)},
-    )
-    env.pop("MRTA_RERUN_URL", None)
-    steps = int(round((warmup + duration) / sc.dt))
-    children: list = []
-    observer = sampler = hook = pert = None
+    run = _TeamRun(sc, str(scenario_file), work, secure, rt_priority, int(round((warmup + duration) / sc.dt)))
     figures: dict = {
         "scenario": sc.name,
         "file": str(scenario_file),
@@ -132,59 +107,92 @@ def run_team(
         "workdir": str(work),
         "mem_available_mb_start": mem_available_mb(),
     }
-    node = [sys.executable, "-m", "mrta.bench.loop"]
-    prio = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
     try:
-        router = _child("router", CLI + ["router", "--listen", ep] + prio + identity("router"), env, work)
-        children.append(router)
+        run.start(figures, observe, seed, schedule, allocator_args, perturb, log)
+        log(
+            f"  {sc.name} ({schedule} schedule): {len(run.agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
+            f"running {warmup + duration:g} s ({run.steps} steps)"
+        )
+        run.wait_done(warmup + duration + 60.0 + 2.0 * len(run.agents))
+        run.measure(figures, warmup)
+    finally:
+        run.teardown(figures, log)
+    return _results(run, figures, warmup, keep, log)
+
+
+class _TeamRun:
+    """One team of the bench: its work directory, its children (router, agents, allocator) and what watches them."""
+
+    def __init__(self, sc, scenario_file: str, work: Path, secure: bool, rt_priority: int | None, steps: int):
+        from mrta.wire.session import free_tcp_port
+
+        self.sc, self.scenario_file, self.work, self.secure, self.steps = sc, scenario_file, work, secure, steps
+        self.ep = f"{'tls' if secure else 'tcp'}/127.0.0.1:{free_tcp_port()}"
+        self.ids: dict = {}  # process name -> its identity flags
+        if secure:
+            from mrta.secure.layout import init
+
+            init(work / "team", sc)
+            self.ids = {
+                n: ["--secure", str(work / "team"), "--name", n] for n in ["router", "allocator", *sc.robot_ids]
+            }
+        self.hook_path = work / "allocator.json"
+        self.env = dict(
+            os.environ,
+            OPENBLAS_NUM_THREADS="1",
+            PYTHONUNBUFFERED="1",
+            MPLBACKEND="Agg",
+            MRTA_LAUNCHER_PID=str(os.getpid()),
+            **{HOOK_ENV: str(work)},
+        )
+        self.env.pop("MRTA_RERUN_URL", None)
+        self.prio = [] if rt_priority is None else ["--rt-priority", str(rt_priority)]
+        self.children: list = []
+        self.agents: list = []
+        self.alloc = self.observer = self.sampler = self.hook = self.pert = None
+
+    def identity(self, name: str) -> list:
+        return self.ids.get(name, [])
+
+    def start(self, figures: dict, observe: bool, seed: int, schedule: str, allocator_args, perturb, log) -> None:
+        """The router, then the agents (awaited), then the allocator (awaited) and the sampler of their CPU."""
+        from mrta.launch.supervisor import require_ready
+
+        sc, work, ep, env = self.sc, self.work, self.ep, self.env
+        node = [sys.executable, "-m", "mrta.bench.loop"]
+        router = _child("router", CLI + ["router", "--listen", ep] + self.prio + self.identity("router"), env, work)
+        self.children.append(router)
         router.wait_ready(30.0)
         if observe:
-            observer = CommandObserver(ep, config_file=str(work / "team" / "viewer.json5") if secure else None)
+            self.observer = CommandObserver(
+                ep, config_file=str(work / "team" / "viewer.json5") if self.secure else None
+            )
         zen = ["--connect", ep]
         t_start = time.monotonic()
-        agents = [
+        self.agents = [
             _child(
                 f"agent-{rid}",
-                node + ["agent", "--id", rid, "--scenario", str(scenario_file), "--realtime"] + zen + identity(rid),
+                node
+                + ["agent", "--id", rid, "--scenario", self.scenario_file, "--realtime"]
+                + zen
+                + self.identity(rid),
                 env,
                 work,
             )
             for rid in sc.robot_ids
         ]
-        children += agents
-        require_ready(agents, READY_TIMEOUT)
+        self.children += self.agents
+        require_ready(self.agents, READY_TIMEOUT)
         figures["agents_ready_s"] = time.monotonic() - t_start
-        alloc = _child(
-            "allocator",
-            node
-            + [
-                "allocator",
-                "--scenario",
-                str(scenario_file),
-                "--mode",
-                "baseline",
-                "--realtime",
-                "--seed",
-                str(seed),
-                "--steps",
-                str(steps),
-                "--out",
-                str(work / "out"),
-                "--schedule",
-                schedule,
-            ]
-            + zen
-            + prio
-            + identity("allocator")
-            + list(allocator_args),
-            env,
-            work,
-        )
-        children.append(alloc)
-        sampler = Sampler(
+        argv = ["allocator", "--scenario", self.scenario_file, "--mode", "baseline", "--realtime", "--seed", str(seed)]
+        argv += ["--steps", str(self.steps), "--out", str(work / "out"), "--schedule", schedule]
+        argv += zen + self.prio + self.identity("allocator") + list(allocator_args)
+        self.alloc = alloc = _child("allocator", node + argv, env, work)
+        self.children.append(alloc)
+        self.sampler = Sampler(
             {
                 "allocator": [alloc.proc.pid],
-                "agents": [a.proc.pid for a in agents],
+                "agents": [a.proc.pid for a in self.agents],
                 "router": [router.proc.pid],
                 "bench": [os.getpid()],
             }
@@ -193,28 +201,33 @@ def run_team(
         if perturb is not None:
             from mrta.bench.loop import perturb as perturbations
 
-            pert = perturbations.start(perturb, ep, "default", sc.robot_ids[0], env, work)
+            self.pert = perturbations.start(perturb, ep, "default", sc.robot_ids[0], env, work)
             figures["perturbation"] = perturb
-        log(
-            f"  {sc.name} ({schedule} schedule): {len(agents)} agents ready in {figures['agents_ready_s']:.1f} s; "
-            f"running {warmup + duration:g} s ({steps} steps)"
-        )
-        deadline = time.monotonic() + warmup + duration + 60.0 + 2.0 * len(agents)
-        while not hook_path.exists():
+
+    def wait_done(self, seconds: float) -> None:
+        """Until the allocator wrote its hook file (its run is over); RuntimeError if it exits first or is late."""
+        alloc, deadline = self.alloc, time.monotonic() + seconds
+        while not self.hook_path.exists():
             if not alloc.running:
                 raise RuntimeError(
                     f"the allocator exited with status {alloc.proc.returncode} before the end "
                     f"of its run:\n{alloc.stderr[-2000:]}"
                 )
             if time.monotonic() > deadline:
-                raise RuntimeError(f"the allocator did not finish its {steps} steps in time:\n{alloc.stderr[-2000:]}")
+                raise RuntimeError(
+                    f"the allocator did not finish its {self.steps} steps in time:\n{alloc.stderr[-2000:]}"
+                )
             time.sleep(0.1)
-        sampler.stop()
-        if pert is not None:
-            figures.update(pert.close())
-            pert = None
-        hook = json.loads(hook_path.read_text())
-        figures["cpu"] = sampler.window(float(hook["t0"]) + warmup, float(hook["t_end"]))
+
+    def measure(self, figures: dict, warmup: float) -> None:
+        """CPU over the measured window, the agents' memory, the allocator's safety figures."""
+        self.sampler.stop()
+        if self.pert is not None:
+            figures.update(self.pert.close())
+            self.pert = None
+        self.hook = hook = json.loads(self.hook_path.read_text())
+        agents = self.agents
+        figures["cpu"] = self.sampler.window(float(hook["t0"]) + warmup, float(hook["t_end"]))
         figures["agent_rss_mb_median"] = float(np.median([proc_rss_mb(a.proc.pid) for a in agents]))
         hwm = [proc_status_mb(a.proc.pid, "VmHWM") for a in agents]
         figures["agent_hwm_mb_median"] = float(np.median([h for h in hwm if h is not None] or [np.nan]))
@@ -222,25 +235,35 @@ def run_team(
         for key in ("pss", "private"):
             figures[f"agent_{key}_mb_median"] = float(np.median([r[key] for r in rollups] or [np.nan]))
         try:
-            alloc.proc.wait(timeout=30.0)  # it writes trace.csv and summary.json (no plots)
-            figures["safety"] = json.loads((work / "out" / "summary.json").read_text()).get("safety")
+            self.alloc.proc.wait(timeout=30.0)  # it writes trace.csv and summary.json (no plots)
+            figures["safety"] = json.loads((self.work / "out" / "summary.json").read_text()).get("safety")
         except (subprocess.TimeoutExpired, OSError, ValueError):
             pass
-    finally:
-        if sampler is not None:
-            sampler.stop()
-        if pert is not None:
-            pert.close()
+
+    def teardown(self, figures: dict, log) -> None:
+        from mrta.launch.supervisor import shutdown
+
+        if self.sampler is not None:
+            self.sampler.stop()
+        if self.pert is not None:
+            self.pert.close()
         # the allocator and the agents (which write their records as they exit), then the router
         bad = []
+        children = self.children
         for stage in ([c for c in children if c.name != "router"], [c for c in children if c.name == "router"]):
             bad += shutdown(stage, GRACE, dump_stacks=True, kill_group=True)
-        if observer is not None:
-            observer.close()
+        if self.observer is not None:
+            self.observer.close()
         if bad:
             figures["teardown_problems"] = bad
-            log(f"  {sc.name}: teardown: {bad} (logs in {work})")
-    heard = _states_heard(agents, sc.dt)
+            log(f"  {self.sc.name}: teardown: {bad} (logs in {self.work})")
+
+
+def _results(run: _TeamRun, figures: dict, warmup: float, keep: bool, log) -> dict:
+    """The figures of a finished run from the agents' records and the allocator's hook; the work directory
+    removed after a clean run."""
+    sc, work, hook = run.sc, run.work, run.hook
+    heard = _states_heard(run.agents, sc.dt)
     if heard is not None:
         figures["agent_states_heard_per_period_median"] = heard
         log(f"  {sc.name}: an agent's guard took {heard:.1f} states a period from its rings (median over the agents)")
@@ -251,11 +274,11 @@ def run_team(
         except (OSError, ValueError):
             log(f"  {sc.name}: no records from agent {rid}")
     figures.update({k: v for k, v in analyse(hook, records, warmup).items() if k != "robots"})
-    if observer is not None:
+    if run.observer is not None:
         from mrta.wire import Command, WireError, decode
 
         seen = set()
-        for _, payload in observer.cmds:
+        for _, payload in run.observer.cmds:
             try:
                 seen.add(decode(payload, Command).seq)
             except WireError:
