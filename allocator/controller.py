@@ -339,9 +339,9 @@ class AdaptiveAllocator(TaskLifecycle):
         Parameters
         ----------
         ids : sequence of str
-            Robots that did not execute their committed input over the interval to the states of the next
-            `step` (a watchdog stop, a late or skipped state, a corrected input: see
-            `mrta.allocator.specialization.executed_committed_input`); their s stays as it is for that step.
+            Robots that did not execute the allocator's commands over the interval to the states of the next
+            `step` (a watchdog stop, a late or skipped state: see `mrta.allocator.specialization.judged_input`);
+            their s stays as it is for that step.
         """
         for rid in ids:
             if rid in self.memory:

@@ -97,21 +97,23 @@ def _predicted_point(model: RobotModel, x: list, u, dt: float) -> tuple:
         return (float("nan"), float("nan"))
 
 
-EXECUTED_TOL = 1e-9  # per input component: the robot applied the committed input, up to float noise
+def judged_input(seq_prev: int, seq_now: int, committed, applied) -> tuple | None:
+    """The input to judge a robot's last interval with in real time, or None to leave the interval out.
 
-
-def executed_committed_input(seq_prev: int, seq_now: int, committed, applied) -> bool:
-    """Whether the interval from a robot's previous judged state to this one may be judged (real time).
-
-    It may when the two states are consecutive (the robot's own counter advanced by one: one period, no state
-    skipped or reused) and the input the robot says it applied over it is the one committed for it. A robot
-    its watchdog stopped, that held an older command, or whose guard corrected the input did not execute
-    the allocator's input: its lack of progress says nothing about its capability, so the specialization
-    update leaves it out (docs/method.md, "Real time").
+    An interval is judged when its two states are consecutive (the robot's own counter advanced by one: one
+    period, no state skipped or reused), with the input the robot says it applied over it (its state's `u`:
+    the allocator's command it held, as its own guard passed it); it is left out when the robot was stopped
+    instead (it says u = 0 while a nonzero input was committed: its watchdog stopped it). A robot that did not
+    execute the allocator's commands made no progress for reasons that say nothing of its capability
+    (docs/method.md sec. 6, "Real time").
     """
-    if seq_now != seq_prev + 1 or committed is None or applied is None or len(committed) != len(applied):
-        return False
-    return all(abs(float(a) - float(c)) <= EXECUTED_TOL * max(1.0, abs(float(c))) for a, c in zip(applied, committed))
+    if seq_now != seq_prev + 1 or applied is None or len(applied) != 2:
+        return None
+    u = (float(applied[0]), float(applied[1]))
+    moving = committed is not None and any(float(c) != 0.0 for c in committed)
+    if u == (0.0, 0.0) and moving:
+        return None
+    return u
 
 
 def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta: float) -> np.ndarray:

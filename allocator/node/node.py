@@ -30,6 +30,7 @@ from mrta.allocator.node.inbox import TeamInbox
 from mrta.allocator.node.psi_policy import PsiPolicy
 from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import scenario_allocator
+from mrta.run.health import LoopHealth
 from mrta.run.live import LiveView
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
@@ -124,6 +125,7 @@ class AllocatorNode:
         self.seq = 0
         self.k = 0
         self.events = {"state_timeouts": 0, "command_resends": 0, "psi_timeouts": 0, "overruns": 0}
+        self.health = LoopHealth()  # real time: late and unjudged robot-steps, said when they cross (realtime.py)
         self.prev = None  # (ids, u_safe) of the previous step, for the safety monitor
         self._cmd_pubs: dict[str, zenoh.Publisher] = {}
         lockstep = not realtime
@@ -293,6 +295,8 @@ class AllocatorNode:
         events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
         events["state_queue_overflow"] = self.inbox.overflow
         events["instance"] = self.instance
+        if self.realtime:
+            events["health"] = self.health.summary()
         events["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}
         if self.view is not None:
             events["viewer_steps_dropped"] = self.view.dropped

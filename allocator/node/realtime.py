@@ -12,17 +12,21 @@ Composed into AllocatorNode (allocator/node/node.py) as its loop; it calls the n
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mrta.allocator.node.event_gate import EventGate
+from mrta.allocator.specialization import judged_input
 from mrta.wire import MAX_AHEAD
 from mrta.wire.process import Heartbeater
 
 if TYPE_CHECKING:
     from mrta.allocator.node.node import AllocatorNode
+
+log = logging.getLogger("mrta.allocator")
 
 
 class RealtimeLoop:
@@ -33,6 +37,7 @@ class RealtimeLoop:
         self.schedule = schedule
         self.state_max_age = state_max_age  # s: a member whose newest state is older is left out of a step
         self.gate: EventGate | None = None  # the event schedule's, while it runs
+        self.judged: dict[str, int] = {}  # robot -> the seq of the state its last step used
 
     def run(self, beats: Heartbeater | None = None) -> None:
         with self.node.inbox.cond:
@@ -113,29 +118,56 @@ class RealtimeLoop:
         return out
 
     def _gather(self, newest: dict, now: float) -> tuple:
-        """(ids, states, fresh Psi, used) of a step from these states (hold inbox.cond)."""
+        """(ids, states, fresh Psi, used, applied inputs) of a step from these states (hold inbox.cond)."""
         ib = self.node.inbox
         fresh_window = self.node.timing.psi_fresh
-        ids, states, fresh, used = [], [], {}, []
+        ids, states, fresh, used, applied = [], [], {}, [], []
         for r, (msg, rx) in newest.items():
             ids.append(r)
             states.append(np.array(msg.x))
             used.append((msg.seq, msg.t, rx))
+            applied.append(msg.u)
             p = ib.newest_psi(r)
             if p is not None and now - p[1] <= fresh_window:
                 fresh[r] = np.array(p[0].vertices, dtype=float)
-        return ids, states, fresh, used
+        return ids, states, fresh, used, applied
+
+    def _judge(self, t: float, ids: list, used: list, applied: list) -> None:
+        """Judge each robot's last interval with the input it applied, or leave it out of this step's
+        specialization update when it did not execute the allocator's commands (docs/method.md sec. 6);
+        feed the loop's health."""
+        alloc, health = self.node.allocator, self.node.health
+        skip, judged, inputs = [], [], []
+        for r, (seq, _, _), u in zip(ids, used, applied):
+            prev = self.judged.get(r)
+            mem = alloc.memory.get(r)
+            if prev is not None:
+                health.add(t, "late", r, seq == prev)
+                u_judged = judged_input(prev, seq, None if mem is None else mem.u, u)
+                if u_judged is None:
+                    skip.append(r)
+                else:
+                    judged.append(r)
+                    inputs.append(u_judged)
+                health.add(t, "unjudged", r, u_judged is None)
+            self.judged[r] = seq
+        if judged:
+            alloc.commit(judged, inputs)
+        alloc.skip_update(skip)
+        for line in health.crossings():
+            log.warning("health: %s", line)
 
     def _realtime_step(
         self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None, grid: float = float("nan")
     ) -> None:
-        ids, states, fresh, used = chosen
+        ids, states, fresh, used, applied = chosen
         for gone in [r for r in list(self.node.psi_policy.mode) if r not in self.node.inbox.members]:
             self.node.psi_policy.forget(gone)
         if beats:
             beats.beat()
         if not ids:
             return
+        self._judge(t, ids, used, applied)
         self.node.solve_and_publish(self.node.k, t, ids, states, fresh, used, ahead, grid)
         self.node.monitor.update([self.node.model[r] for r in ids], states, self.node.prev[1])
         self.node.k += 1
