@@ -46,6 +46,14 @@ class _LogThread:
         except queue.Full:
             self.dropped += 1
 
+    def submit_last(self, fn, *args, timeout: float) -> None:
+        """fn(*args) after what is queued, waiting up to `timeout` for room (the closing call, never dropped
+        while there is time)."""
+        try:
+            self._queue.put((fn, args), timeout=timeout)
+        except queue.Full:
+            self.dropped += 1
+
     def _run(self) -> None:
         while True:
             item = self._queue.get()
@@ -106,7 +114,9 @@ class ProcessLog:
         """Log what is queued (up to `timeout`), then flush and detach the sinks."""
         self._log.close(timeout)
         try:
-            self.rec.flush()
+            from mrta.run.viz import FLUSH_TIMEOUT
+
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
             self.rec.disconnect()
         except Exception as exc:
             log.warning("closing the recording failed: %s", exc)
@@ -159,11 +169,16 @@ class LiveView:
             [[r[f"s_{tid}"] for tid in task_ids] for r in rows],
             self.tasks,
             solver,
+            focus=self.scenario.focus_robot,
         )
 
     def close(self, timeout: float = 1.0) -> None:
-        """Log what is queued (up to `timeout`), then close the recording."""
+        """Log what is queued, the plot values not sent yet, and close the recording, all on the logging thread
+        and in that order; waits `timeout` for it (plus the flush's own FLUSH_TIMEOUT at most), never longer."""
+        self._log.submit_last(self._close_recording, timeout=timeout)
         self._log.close(timeout)
+
+    def _close_recording(self) -> None:
         try:
             self.viz.close_recording(self.rec)
         except Exception as exc:

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 import weakref
+from collections import deque
 from pathlib import Path
 from urllib.parse import quote
 
@@ -67,8 +68,12 @@ TIMELINE_TIME = "sim_time"
 HEADING_LENGTH = 0.12
 TRAIL_ROWS = 200  # a finished run's trails are re-logged this many times (growing)
 TRAIL_POINTS = 600  # at most this many points per trail row (decimated)
-LIVE_TRAIL_EVERY = 10  # steps between live trail updates
-LIVE_TRAIL_STRIDE = 3  # live trails keep every 3rd point
+# The live view's volume stays flat over a run, so a browser's viewer keeps up with a 16-robot team:
+LIVE_TRAIL_EVERY = 15  # steps between live trail updates (0.5 s at 30 Hz)
+LIVE_TRAIL_STRIDE = 6  # live trails keep every 6th point ...
+LIVE_TRAIL_POINTS = 150  # ... the last 150 of them (30 s at 30 Hz): each update is bounded, never the whole path
+FLUSH_TIMEOUT = 5.0  # s a recording's last flush may take (a gRPC sink whose viewer is not there waits for ever)
+LIVE_SERIES_EVERY = 15  # steps of energies and specializations sent together, one message per plot line
 
 ROBOT_PALETTE = ["#e41a1c", "#377eb8", "#4daf4a", "#984ea3", "#ff7f00", "#a65628", "#f781bf", "#999999"]
 SUM_COLOR = (240, 240, 240)
@@ -166,6 +171,24 @@ def _grpc_url(url: str) -> str:
     if "://" in url:
         return url
     return f"rerun+http://{url}/proxy"
+
+
+def viewer_reachable(url: str, timeout: float = 1.0) -> bool:
+    """Whether something listens at a viewer URL's host and port ('host:port' or rerun+http://host:port/...)."""
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(_grpc_url(url))
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        return False
+    if not host or not port:
+        return False
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
 
 
 _SERVERS: list = []  # web-viewer server processes started here (ended at exit)
@@ -317,8 +340,10 @@ def open_recording(
 
 
 def close_recording(rec: rr.RecordingStream) -> None:
-    """Flush and detach every sink (finishes an .rrd file's footer)."""
-    rec.flush()
+    """Flush (FLUSH_TIMEOUT at most: a viewer that is gone never holds a run's end) and detach every sink
+    (finishes an .rrd file's footer)."""
+    flush_live(rec)
+    rec.flush(timeout_sec=FLUSH_TIMEOUT)
     rec.disconnect()
 
 
@@ -449,10 +474,13 @@ def log_step(
     s,
     tasks,
     solver=None,
+    focus=None,
 ) -> None:
     """One control step at time t: robots, headings, moving goals, assignment lines, trails, energies, specializations.
 
-    tasks: the scenario's TaskSet (mrta.allocator.tasks), whose goals are drawn where they are at t.
+    tasks: the scenario's TaskSet (mrta.allocator.tasks), whose goals are drawn where they are at t. The
+    specializations: every task's for the focus robot, the held task's for the others (a 16 x 8 team's 128
+    lines would cost the viewer more than they show).
     """
     rec.set_time(TIMELINE_STEP, sequence=int(step))
     rec.set_time(TIMELINE_TIME, duration=float(t))
@@ -468,17 +496,17 @@ def log_step(
     if moving:
         rec.log(MOVING_TASKS, rr.Points2D(marks[moving]))
     pos = np.column_stack([px, py])
-    rec.log(
-        ROBOTS,
-        rr.Points2D(
-            pos,
-            radii=[_kind_radius(k) for k in kinds],
-            colors=[colors.get(h, colors[""]) for h in held],
-            labels=list(robot_ids),
-            show_labels=True,
-            draw_order=10.0,
-        ),
-    )
+    state = _LIVE_TRAILS.setdefault(rec, {"n": 0, "paths": {}, "held": {}, "series": {}, "ids": None})
+    if state.get("ids") != (ids := tuple(robot_ids)):  # names and sizes once per team, not every step
+        state["ids"] = ids
+        rec.log(
+            ROBOTS,
+            rr.Points2D.from_fields(
+                labels=list(ids), radii=[_kind_radius(k) for k in kinds], show_labels=True, draw_order=10.0
+            ),
+            static=True,
+        )
+    rec.log(ROBOTS, rr.Points2D.from_fields(positions=pos, colors=[colors.get(h, colors[""]) for h in held]))
     uni = [i for i, k in enumerate(kinds) if _kind_arrow(k)]
     if uni:
         vec = HEADING_LENGTH * np.column_stack([np.cos(theta[uni]), np.sin(theta[uni])])
@@ -490,24 +518,27 @@ def log_step(
         ASSIGNMENT,
         rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines], colors=[colors[h] for h in held if h in goal_of]),
     )
-    # trails: kept per recording (decimated), re-logged every LIVE_TRAIL_EVERY steps
-    state = _LIVE_TRAILS.setdefault(rec, {"n": 0, "paths": {}, "held": {}})
+    # trails: kept per recording (decimated, the last LIVE_TRAIL_POINTS), re-logged every LIVE_TRAIL_EVERY steps
     if state["n"] % LIVE_TRAIL_STRIDE == 0 or state["n"] == 0:
         for i, rid in enumerate(robot_ids):
-            state["paths"].setdefault(rid, []).append((px[i], py[i]))
-            state["held"].setdefault(rid, []).append(held[i])
+            state["paths"].setdefault(rid, deque(maxlen=LIVE_TRAIL_POINTS)).append((px[i], py[i]))
+            state["held"].setdefault(rid, deque(maxlen=LIVE_TRAIL_POINTS)).append(held[i])
     if state["n"] % LIVE_TRAIL_EVERY == 0:
         for rid in robot_ids:
             path = np.asarray(state["paths"][rid])
             strips, cols = _trail_strips(path[:, 0], path[:, 1], np.array(state["held"][rid], dtype=object), colors)
             if strips:
                 rec.log(trail_path(rid), rr.LineStrips2D(strips, colors=cols))
-    state["n"] += 1
+    series = state["series"]
     for i, rid in enumerate(robot_ids):
-        rec.log(energy_path(rid), rr.Scalars(energies[i]))
+        series.setdefault(energy_path(rid), []).append((step, t, float(energies[i])))
         for j, tid in enumerate(task_ids):
-            rec.log(specialization_path(rid, tid), rr.Scalars(s[i, j]))
-    rec.log(ENERGY_SUM, rr.Scalars(float(np.sum(energies**2))))
+            if rid == focus or tid == held[i]:
+                series.setdefault(specialization_path(rid, tid), []).append((step, t, float(s[i, j])))
+    series.setdefault(ENERGY_SUM, []).append((step, t, float(np.sum(energies**2))))
+    state["n"] += 1
+    if state["n"] % LIVE_SERIES_EVERY == 0:
+        flush_live(rec)
     if solver is not None:
         last = state.get("solver")
         if solver != last:
@@ -519,6 +550,25 @@ def log_step(
             if a != b:
                 rec.log(STATUS_ALLOCATION, rr.TextLog(f"{rid}: {a or 'none'} -> {b or 'none'}", level="INFO"))
     state["prev_held"] = held
+
+
+def flush_live(rec: rr.RecordingStream) -> None:
+    """Send the live plot values not sent yet, one send_columns per plot line (log_step batches them)."""
+    state = _LIVE_TRAILS.get(rec)
+    if not state:
+        return
+    for path, rows in state["series"].items():
+        if rows:
+            steps, times, values = zip(*rows)
+            rec.send_columns(
+                path,
+                indexes=[
+                    rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)),
+                    rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(times, dtype=np.float64)),
+                ],
+                columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+            )
+            rows.clear()
 
 
 # ---- a finished run, column-wise -------------------------------------------------------------

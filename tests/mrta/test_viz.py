@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import socket
 import subprocess
+import sys
 import urllib.request
 from collections import defaultdict
 
@@ -196,8 +197,9 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
             s,
             scenario.task_set(),
             solver=col("solver")[0],
+            focus="a",
         )
-    viz.close_recording(rec)
+    viz.close_recording(rec)  # the plot values of the last, partial batch too
     ents, recordings, _ = read_rrd(path)
     assert recordings[0].recording_id == "live-1"
     for ent in [
@@ -206,9 +208,14 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
         viz.ASSIGNMENT,
         viz.HEADINGS,
         viz.specialization_path("a", "t1"),
+        viz.specialization_path("a", "t2"),  # the focus robot: every task's
         viz.energy_path("q"),
     ]:
         assert ents[ent]["temporal"] == n, ent
+    held_q = set(rs["q"]["task"][:n].tolist())
+    for tid in scenario.task_ids:  # the others: the held task's only
+        logged = ents.get(viz.specialization_path("q", tid), {}).get("temporal", 0)  # its style is static
+        assert (logged > 0) == (tid in held_q), tid
     assert ents[viz.trail_path("a")]["temporal"] >= n // viz.LIVE_TRAIL_EVERY - 1
     assert ents[viz.STATUS_SOLVER]["temporal"] == 1
 
@@ -236,3 +243,55 @@ def test_serve_web_on_loopback(scenario):
     finally:
         viz.close_recording(rec)
         viz.stop_web_viewers()
+
+
+def test_live_trails_stay_bounded_however_long_the_run(tmp_path, scenario):
+    """Each trail update carries at most LIVE_TRAIL_POINTS points: the view's volume is flat over a run."""
+    rec = viz.open_recording(recording_id="long", save_path=tmp_path / "long.rrd", scenario=scenario)
+    logged: list = []
+    real = rec.log
+
+    def spy(path, entity, *a, **k):
+        if path.startswith(viz.TRAILS):
+            logged.append(sum(len(s) for s in entity.strips.as_arrow_array().to_pylist()))
+        return real(path, entity, *a, **k)
+
+    rec.log = spy
+    ids, kinds = scenario.robot_ids, [r.kind for r in scenario.robots]
+    steps = 3 * viz.LIVE_TRAIL_STRIDE * viz.LIVE_TRAIL_POINTS
+    for k in range(steps):
+        x = [0.001 * k, -0.001 * k]
+        viz.log_step(
+            rec,
+            k,
+            k * DT,
+            ids,
+            kinds,
+            x,
+            x,
+            [0.0, 0.0],
+            ["t1", "t2"],
+            [1.0, 1.0],
+            np.ones((2, len(scenario.task_ids))),
+            scenario.task_set(),
+        )
+    viz.close_recording(rec)
+    assert logged and max(logged) <= viz.LIVE_TRAIL_POINTS
+    assert logged[-1] == viz.LIVE_TRAIL_POINTS  # full, not growing
+
+
+def test_run_connect_to_no_viewer_is_one_line_before_any_work():
+    port = _free_port()
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrta.cli", "run", "exp1", "--rerun-url", f"127.0.0.1:{port}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert (
+        proc.stderr.strip()
+        .splitlines()[-1]
+        .endswith(f"no Rerun viewer at 127.0.0.1:{port}: start one (`rerun`), or run without --connect")
+    )
+    assert "steps" not in proc.stderr  # nothing ran
