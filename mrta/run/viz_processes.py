@@ -79,14 +79,13 @@ def log_psi(rec: rr.RecordingStream, robot: str, step: int, t: float, x, vertice
     v = np.asarray(vertices, dtype=float)[:, :2]
     lo, hi = v.min(axis=0), v.max(axis=0)
     centre = np.asarray(x, dtype=float)[:2] + PSI_SCALE * (lo + hi) / 2
+    half = np.maximum(PSI_SCALE * (hi - lo) / 2, 1e-3)
+    rec.log(psi_path(robot), rr.Boxes2D(centers=[centre], half_sizes=[half], colors=[PSI_COLOR]))
+    # the name as a point's label: a box's label is placed in the box's own frame, which the arena's y-flip
+    # mirrors (it showed "Psi r4" next to r1); a point's label sits at the point, as the robots' names do
     rec.log(
-        psi_path(robot),
-        rr.Boxes2D(
-            centers=[centre],
-            half_sizes=[np.maximum(PSI_SCALE * (hi - lo) / 2, 1e-3)],
-            colors=[PSI_COLOR],
-            labels=[f"Psi {robot}"],
-        ),
+        f"{psi_path(robot)}/label",
+        rr.Points2D([centre + np.array([0.0, half[1]])], radii=[0.001], colors=[PSI_COLOR], labels=[f"Psi {robot}"]),
     )
 
 
