@@ -292,6 +292,8 @@ def test_run_connect_to_no_viewer_is_one_line_before_any_work():
     assert (
         proc.stderr.strip()
         .splitlines()[-1]
-        .endswith(f"no Rerun viewer at 127.0.0.1:{port}: start one (`rerun`), or run without --connect")
+        .endswith(
+            f"no Rerun viewer at 127.0.0.1:{port}: start one (`rerun`), or run without --rerun-connect/--rerun-url"
+        )
     )
     assert "steps" not in proc.stderr  # nothing ran
