@@ -11,6 +11,7 @@ imported lazily (scikit-learn takes a second to import).
 """
 
 from importlib import import_module
+from typing import Any
 
 _EXPORTS = {
     "OnlineLearner": "mrta.learner.online",
@@ -26,7 +27,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'learner' has no attribute {name!r}")

@@ -14,12 +14,16 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from mrta.learner.dataset import SampleBuffer, residual_label
 from mrta.learner.gp import DisturbanceGP, GPConfig, model_from_bytes, model_to_bytes
+from mrta.sim.dynamics import DisturbanceRegion
+from mrta.sim.kinds import RobotModel
 from mrta.sim.world import Arena, World
 
 BUNDLE_VERSION = 1
@@ -27,8 +31,15 @@ WAYPOINT_GAIN = 1.0  # 1/s, proportional go-to-waypoint law of the collection dr
 
 
 def waypoint_drive(
-    model, world: World, low, high, rng: np.random.Generator, dt: float, steps: int, keep_in: Arena | None = None
-):
+    model: RobotModel,
+    world: World,
+    low: Sequence[float] | np.ndarray,
+    high: Sequence[float] | np.ndarray,
+    rng: np.random.Generator,
+    dt: float,
+    steps: int,
+    keep_in: Arena | None = None,
+) -> Iterator[tuple[np.ndarray, Any]]:
     """Robot 0 of `world` drives to random waypoints drawn in the box [low, high] (the next one once within
     5 cm), its output point at most at the model's speed limit; with `keep_in`, it heads back to the middle
     whenever it is pushed within 0.1 m of that arena's walls. Yields (its state before the step, World's step)."""
@@ -46,8 +57,8 @@ def waypoint_drive(
 
 
 def collect_samples(
-    model,
-    regions,
+    model: RobotModel,
+    regions: Sequence[DisturbanceRegion],
     steps: int,
     seed: int,
     dt: float,
@@ -69,9 +80,9 @@ def collect_samples(
 
 
 def train_team(
-    ids,
-    models,
-    regions,
+    ids: Sequence[str],
+    models: Sequence[RobotModel],
+    regions: Sequence[DisturbanceRegion],
     *,
     steps: int,
     seed: int,
@@ -80,14 +91,15 @@ def train_team(
     k_c: float,
     d_max: float,
     share: str = "robot",
-) -> dict:
+) -> dict[str, DisturbanceGP]:
     """{robot id: fitted DisturbanceGP}, one collection drive per robot (seed + index).
 
     share="robot": one model per robot from its own drive; "kind": one per kind from the
     drives of all its robots (one buffer of `capacity`), the same object for each of them.
     """
     names = [rid if share == "robot" else model.kind for rid, model in zip(ids, models)]
-    buffers, kinds = {}, {}
+    buffers: dict[str, SampleBuffer] = {}
+    kinds: dict[str, str] = {}
     for k, (name, model) in enumerate(zip(names, models)):
         buffers[name] = collect_samples(model, regions, steps, seed + 1000 * k, dt, capacity, buffer=buffers.get(name))
         kinds[name] = model.kind
@@ -98,7 +110,7 @@ def train_team(
     return {rid: fitted[name] for rid, name in zip(ids, names)}
 
 
-def save_bundle(models: dict, path) -> None:
+def save_bundle(models: Mapping[str, DisturbanceGP], path: str | os.PathLike[str]) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f"robot:{rid}": np.frombuffer(model_to_bytes(m), dtype=np.uint8) for rid, m in models.items()}
@@ -108,14 +120,14 @@ def save_bundle(models: dict, path) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
+            np.savez(fh, **arrays)  # type: ignore[arg-type]  # numpy types **kwds as allow_pickle
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
-def load_bundle(path) -> dict:
+def load_bundle(path: str | os.PathLike[str]) -> dict[str, DisturbanceGP]:
     """{robot id: DisturbanceGP}; ValueError naming the problem for a bad file."""
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -136,9 +148,9 @@ def cache_dir() -> Path:
 
 
 def team_models(
-    ids,
-    models,
-    regions,
+    ids: Sequence[str],
+    models: Sequence[RobotModel],
+    regions: Sequence[DisturbanceRegion],
     *,
     steps: int,
     seed: int,
@@ -148,7 +160,7 @@ def team_models(
     d_max: float,
     share: str = "robot",
     cache: bool = True,
-) -> dict:
+) -> dict[str, DisturbanceGP]:
     """train_team, cached on disk by everything that determines the result."""
     spec = {
         "v": BUNDLE_VERSION,

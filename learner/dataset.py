@@ -13,8 +13,10 @@ guarantee's proof and the costs: docs/method.md sec. 11.1.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from mrta.learner.gp import features
 from mrta.sim.kinds import RobotModel, robot_kind
@@ -29,12 +31,14 @@ def residual_label(model: RobotModel, x: np.ndarray, u: np.ndarray, xdot: np.nda
     disturbance.
     """
     x, u, xdot = (np.asarray(a, dtype=float) for a in (x, u, xdot))
-    return xdot - model.f(x) - model.g(x) @ u
+    label: np.ndarray = xdot - model.f(x) - model.g(x) @ u
+    return label
 
 
 def _sqdist(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = A - b
-    return (d * d).sum(axis=-1)
+    out: np.ndarray = (d * d).sum(axis=-1)
+    return out
 
 
 class SampleBuffer:
@@ -64,7 +68,7 @@ class SampleBuffer:
         self._offered = 0
 
     @classmethod
-    def for_kind(cls, kind: str, capacity: int = 200, **kw) -> SampleBuffer:
+    def for_kind(cls, kind: str, capacity: int = 200, **kw: Any) -> SampleBuffer:
         """A buffer on the GP's own features (heading as cos/sin: theta = +-pi coincide)."""
         return cls(robot_kind(kind).n_state, capacity, lambda x: features(kind, x), **kw)
 
@@ -94,7 +98,7 @@ class SampleBuffer:
         """Every offered state lies within this feature distance of a stored sample."""
         return self.spacing * self.growth / (self.growth - 1)
 
-    def add(self, x, y) -> bool:
+    def add(self, x: ArrayLike, y: ArrayLike) -> bool:
         """Offer one sample; True if it was stored."""
         x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
         if x.shape != (self.n_state,) or y.shape != (self.n_state,):
@@ -113,7 +117,7 @@ class SampleBuffer:
             self._thin()
         return bool(self._n and self._age[self._n - 1] == age)
 
-    def extend(self, X, Y) -> int:
+    def extend(self, X: ArrayLike, Y: ArrayLike) -> int:
         """Offer samples in order; returns how many were stored."""
         return sum(self.add(x, y) for x, y in zip(np.asarray(X, float), np.asarray(Y, float)))
 

@@ -23,12 +23,15 @@ import math
 import os
 import tempfile
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from functools import lru_cache
 from itertools import product
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import ArrayLike
 from scipy.linalg import cho_solve, cholesky, solve_triangular
 from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
@@ -83,7 +86,7 @@ class GPConfig:
     # at 95-97%. Cost: a floor of k_c*sqrt(noise) on the box half-width everywhere.
     sigma_includes_noise: bool = True  # sigma: predictive std (True) or the latent function's (see above)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         robot_kind(self.kind)  # ValueError for an unknown kind
         if not (self.k_c >= 0 and np.isfinite(self.k_c)):
             raise ValueError(f"k_c must be finite and >= 0, got {self.k_c}")
@@ -106,7 +109,7 @@ class GPConfig:
         return ROBOT_KINDS[self.kind].n_features + 2  # log amplitude, log length scales, log noise
 
 
-def make_kernel(cfg: GPConfig):
+def make_kernel(cfg: GPConfig) -> Any:  # a scikit-learn kernel
     """ConstantKernel * RBF(anisotropic) + WhiteKernel. theta = log [amp, l_1..l_F, noise]."""
     ls = np.full(ROBOT_KINDS[cfg.kind].n_features, cfg.length_scale)
     return ConstantKernel(cfg.amplitude, cfg.amplitude_bounds) * RBF(ls, cfg.length_scale_bounds) + WhiteKernel(
@@ -114,7 +117,7 @@ def make_kernel(cfg: GPConfig):
     )
 
 
-def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
+def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
     """f(theta) -> (lml, d lml / d theta) for make_kernel's kernel, jitter included.
 
     Same value and gradient as sklearn's GaussianProcessRegressor.log_marginal_likelihood
@@ -128,7 +131,7 @@ def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
     diag = np.diag_indices(n)
     const = 0.5 * n * np.log(2 * np.pi)
 
-    def lml(theta):
+    def lml(theta: np.ndarray) -> tuple[float, np.ndarray]:
         hp = np.exp(theta)
         amp, ls2, noise = hp[0], hp[1 : F + 1] ** 2, hp[F + 1]
         Ks = amp * np.exp(-0.5 * np.tensordot(1.0 / ls2, dsq, axes=1))  # signal part
@@ -152,11 +155,11 @@ def log_marginal_likelihood(Z: np.ndarray, y: np.ndarray):
     return lml
 
 
-def _lbfgs(lml):
+def _lbfgs(lml: Callable[[np.ndarray], tuple[float, np.ndarray]]) -> Callable[..., tuple[np.ndarray, float]]:
     """An optimizer for GaussianProcessRegressor that minimises our -lml, not sklearn's."""
 
-    def optimizer(obj_func, initial_theta, bounds):
-        def neg(t):
+    def optimizer(obj_func: Any, initial_theta: np.ndarray, bounds: Any) -> tuple[np.ndarray, float]:
+        def neg(t: np.ndarray) -> tuple[float, np.ndarray]:
             v, g = lml(t)
             return -v, -g
 
@@ -183,7 +186,8 @@ def box_corners(mu: np.ndarray, sigma: np.ndarray, k_c: float, d_max: float) -> 
     """
     mu, sigma = np.asarray(mu, float), np.asarray(sigma, float)
     c = mu[..., None, :] + (k_c * sigma)[..., None, :] * corner_signs(mu.shape[-1])
-    return np.clip(c, -d_max, d_max)
+    out: np.ndarray = np.clip(c, -d_max, d_max)
+    return out
 
 
 @dataclass(frozen=True)
@@ -215,7 +219,7 @@ def posterior_from_fit(Z: np.ndarray, theta: np.ndarray, L: np.ndarray, alpha: n
     )
 
 
-def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = True):
+def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Mean and std (B, D) at query features Z (B, F), all dims at once.
 
     Same formulas as sklearn's predict(return_std=True): mean = k*^T alpha,
@@ -236,7 +240,19 @@ def posterior_mean_std(post: Posterior, Z: np.ndarray, include_noise: bool = Tru
 
 
 @_jit
-def _psi_one(z, inv_ls, XsT, logk0, amp, noise, A, include_noise, k_c, d_max, signs):
+def _psi_one(
+    z: np.ndarray,
+    inv_ls: np.ndarray,
+    XsT: np.ndarray,
+    logk0: np.ndarray,
+    amp: np.ndarray,
+    noise: np.ndarray,
+    A: np.ndarray,
+    include_noise: bool,
+    k_c: float,
+    d_max: float,
+    signs: np.ndarray,
+) -> np.ndarray:
     """psi of one state (features z (F,)): posterior_mean_std and box_corners in one compiled pass.
 
     The same formulas as the batched numpy path, loop by loop (k* = exp(z_s . x_s - |z_s|^2 / 2 + logk0),
@@ -363,7 +379,7 @@ class DisturbanceGP:
             mu, sd = posterior_mean_std(self._post, features(self.config.kind, Xq), self.config.sigma_includes_noise)
         return (mu[0], sd[0]) if single else (mu, sd)
 
-    def psi(self, x: np.ndarray) -> np.ndarray:
+    def psi(self, x: ArrayLike) -> np.ndarray:
         """Psi(x), the corners of the clipped box mu +- k_c sigma (state units per s, each within d_max).
 
         x: a state (n_state,) or a batch (B, n_state); returns (2^n, n) or (B, 2^n, n).
@@ -389,7 +405,7 @@ class DisturbanceGP:
         return box_corners(mu, sd, cfg.k_c, cfg.d_max)
 
 
-def _check_xy(cfg: GPConfig, X, Y):
+def _check_xy(cfg: GPConfig, X: ArrayLike, Y: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
     n = cfg.n_state
     if X.ndim != 2 or X.shape[1] != n or Y.shape != X.shape:
@@ -479,7 +495,7 @@ def model_from_bytes(data: bytes, source: str = "model") -> DisturbanceGP:
     return _build(cfg, X, Y, theta)
 
 
-def save_model(model: DisturbanceGP, path: str | os.PathLike) -> None:
+def save_model(model: DisturbanceGP, path: str | os.PathLike[str]) -> None:
     """Write `model` to the file `path` atomically (temp file + rename): a reader never sees half a model."""
     path = os.fspath(path)
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".tmp")
@@ -493,7 +509,7 @@ def save_model(model: DisturbanceGP, path: str | os.PathLike) -> None:
         raise
 
 
-def load_model(path: str | os.PathLike) -> DisturbanceGP:
+def load_model(path: str | os.PathLike[str]) -> DisturbanceGP:
     """The model saved at `path` (FileNotFoundError if missing, ValueError naming the file if damaged)."""
     with open(path, "rb") as f:  # a missing file stays FileNotFoundError
         data = f.read()

@@ -19,17 +19,17 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from mrta.learner.dataset import SampleBuffer, residual_label
 from mrta.learner.gp import DisturbanceGP, GPConfig
-from mrta.sim.kinds import ROBOT_KINDS, robot_kind, wrap_heading
+from mrta.sim.kinds import ROBOT_KINDS, RobotModel, robot_kind, wrap_heading
 
 
-def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
+def interval_start(kind: str, x: ArrayLike, xdot: ArrayLike, dt: float) -> np.ndarray:
     """The state at which the input was applied, from the state x at the end of the interval.
 
     A RobotState carries the state *after* the step, with the xdot measured and the u
@@ -40,7 +40,8 @@ def interval_start(kind: str, x, xdot, dt: float) -> np.ndarray:
     x_start = x - dt * xdot, heading wrapped (xdot carries the wrapped turn rate).
     """
     x = np.asarray(x, dtype=float)
-    return wrap_heading(robot_kind(kind), x - dt * np.asarray(xdot, dtype=float))
+    start: np.ndarray = wrap_heading(robot_kind(kind), x - dt * np.asarray(xdot, dtype=float))
+    return start
 
 
 class PsiEstimate(NamedTuple):
@@ -73,15 +74,15 @@ class FitJob:
 @dataclass
 class _Model:
     kind: str
-    nominal: object
+    nominal: RobotModel
     buffer: SampleBuffer
-    slot: tuple  # (model, version): replaced whole, never mutated
+    slot: tuple[DisturbanceGP, int]  # (model, version): replaced whole, never mutated
     pending: int = 0  # stored samples since the last planned fit
     refits: int = 0
     optimized_at: int | None = None  # n_samples of the last optimising fit
     refits_since_opt: int = 0
     rejected: int = 0  # samples refused (non-finite or implausible labels/states)
-    last_fit: dict | None = None
+    last_fit: dict[str, Any] | None = None
 
 
 class OnlineLearner:
@@ -273,7 +274,7 @@ class OnlineLearner:
                 raise ValueError(f"model {key!r}: not a {r.kind} DisturbanceGP")
             r.slot = (model, r.slot[1] + 1)
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         """Per robot: its model's key, buffer size, samples offered/stored/rejected, pending, version, refits,
         last fit (robots sharing a model show the same figures)."""
         out = {}

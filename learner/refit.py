@@ -23,6 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
+from typing import cast
 
 from numpy.typing import ArrayLike
 
@@ -37,8 +38,8 @@ OnError = Callable[[FitJob, BaseException], None]
 class Refit:
     """One submitted batch of fit jobs; `AsyncRefitter.result` or `poll` takes its models."""
 
-    jobs: list
-    futures: list  # one Future[(model, seconds)] per job
+    jobs: list[FitJob]
+    futures: list[Future[tuple[DisturbanceGP, float]]]  # one (model, seconds) per job
     taken: bool = False
 
     def done(self) -> bool:
@@ -73,7 +74,7 @@ class AsyncRefitter:
     ):
         self.learner, self.on_fit, self.on_error = learner, on_fit, on_error
         self.errors = 0
-        self._todo: queue.Queue = queue.Queue()
+        self._todo: queue.Queue[tuple[FitJob, Future[tuple[DisturbanceGP, float]]] | None] = queue.Queue()
         self._open: deque[Refit] = deque()  # submitted, not yet taken
         self._running = threading.Event()
         self._closed = False
@@ -180,15 +181,15 @@ class AsyncRefitter:
     def __enter__(self) -> AsyncRefitter:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
 @dataclass
 class _Scheduled:
     ready: int  # the step from which the models are used
-    keys: tuple
-    models: dict | None = None  # inline: fitted at once
+    keys: tuple[str, ...]
+    models: dict[str, DisturbanceGP] | None = None  # inline: fitted at once
     refit: Refit | None = None  # asynchronous: taken when due
 
 
@@ -220,10 +221,12 @@ class SteppedLearner:
     late: int = field(default=0, init=False)  # due fits not done within `wait`
     closed: int = field(default=-1, init=False)  # the last closed step
     fit_errors: int = field(default=0, init=False)
-    _staged: dict = field(default_factory=dict)  # step -> {robot: (x, u, xdot)}
-    _scheduled: deque = field(default_factory=deque)  # of _Scheduled, by ready step
+    _staged: dict[int, dict[str, tuple[ArrayLike, ArrayLike, ArrayLike]]] = field(
+        default_factory=dict
+    )  # step -> {robot: (x, u, xdot)}
+    _scheduled: deque[_Scheduled] = field(default_factory=deque)  # by ready step
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.delay < 1 or self.period < 1:
             raise ValueError(f"delay and period must be >= 1 step, got {self.delay}, {self.period}")
         self._order = {rid: i for i, rid in enumerate(self.learner.robots)}
@@ -289,14 +292,15 @@ class SteppedLearner:
             entry = self._scheduled[0]
             if entry.models is None:
                 try:
-                    entry.models = self.refitter.result(entry.refit, self.wait)
+                    refitter = cast(AsyncRefitter, self.refitter)  # entry.models is None: an asynchronous refit
+                    entry.models = refitter.result(cast(Refit, entry.refit), self.wait)
                 except TimeoutError:
                     self.late += 1
                     return  # answer with the models installed so far; retried at the next call
-                self.fit_errors = self.refitter.errors
+                self.fit_errors = refitter.errors
             self.learner.swap(entry.models)
             self._scheduled.popleft()
 
-    def pending(self) -> Mapping[int, tuple]:
+    def pending(self) -> Mapping[int, tuple[str, ...]]:
         """{ready step: model keys} of the refits planned and not yet installed."""
         return {s.ready: s.keys for s in self._scheduled}

@@ -14,7 +14,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:  # numpy for the annotations only: an agent never imports it
+    import numpy
 
 from mrta.sim.kinds import RobotModel, ground_kinds, heading, wrap_heading
 from mrta.sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN
@@ -33,7 +36,7 @@ class Arena:
         """'[-1.6, 1.6] x [-1, 1]' (m), for messages."""
         return f"[{self.x_min:g}, {self.x_max:g}] x [{self.y_min:g}, {self.y_max:g}]"
 
-    def contains(self, p: Sequence[float], margin: float = 0.0) -> bool:
+    def contains(self, p: Sequence[float] | numpy.ndarray, margin: float = 0.0) -> bool:
         """Is the point p inside the arena shrunk by `margin` on every side (closed set)?"""
         x, y = float(p[0]), float(p[1])
         return self.x_min + margin <= x <= self.x_max - margin and self.y_min + margin <= y <= self.y_max - margin

@@ -140,7 +140,7 @@ def heading(model: RobotModel, x: Sequence[float] | np.ndarray) -> float:
     return float(x[model.heading_index]) if model.heading_index is not None else 0.0
 
 
-def wrap_heading(model: RobotModel, v: _Vec) -> _Vec:
+def wrap_heading(model: RobotModel | type[RobotModel], v: _Vec) -> _Vec:
     """Wrap the heading entry of a state, or of a state difference (a turn across +-pi), in place; returns v
     (an array or a list)."""
     if model.heading_index is not None:
