@@ -231,3 +231,31 @@ def test_a_bad_input_is_one_line_naming_the_key_and_nothing_starts(
     assert not any(work.iterdir()) and not (tmp_path / "t").exists(), list(work.iterdir())  # nothing written
     if (tmp_path / "team").exists():
         (tmp_path / "team").chmod(0o700)  # for the clean-up
+
+
+def test_outputs_that_fail_at_the_end_are_written_elsewhere_and_said_where(tmp_path, caplog):
+    """mrta.run.outputs.save: the directory checked before the run fails at its end (removed, full, unmounted):
+    the same outputs go to a new temporary directory, logged, and the caller is told where."""
+    from types import SimpleNamespace
+
+    from mrta.run.outputs import save
+
+    gone = tmp_path / "gone"
+    written = []
+
+    def write(result, out_dir, wall):
+        if out_dir == gone:
+            raise OSError(28, "No space left on device")
+        (out_dir / "trace.csv").write_text("t\n0\n")
+        written.append(out_dir)
+        return {"wall": wall}
+
+    result = SimpleNamespace(scenario=SimpleNamespace(name="exp1"))
+    summary, where = save(write, result, gone, 1.5)
+    try:
+        assert summary == {"wall": 1.5} and written == [where] and where != gone
+        assert (where / "trace.csv").read_text() == "t\n0\n"
+        assert str(where) in caplog.text and "No space left" in caplog.text
+        assert save(write, result, tmp_path, 2.0) == ({"wall": 2.0}, tmp_path)  # a good directory is used as is
+    finally:
+        shutil.rmtree(where, ignore_errors=True)
