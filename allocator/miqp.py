@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from mrta.allocator.assignment import assign, slot_increments
-from mrta.allocator.bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
+from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
 from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts
 
@@ -28,7 +28,7 @@ def warm_up() -> None:
     numba loads a kernel's machine code at its first call (~0.5 s from its cache; an install's first run
     compiles, ~10 s): an allocator calls this when it is built, so that its first step does not pay it, in
     real time (a whole period's overrun, and a spike in every latency figure) and in the timed loops."""
-    from mrta.allocator.instances import random_problem
+    from mrta.allocator.random_instances import random_problem
 
     solve(random_problem(np.random.default_rng(0), 4, 3), engine="native")
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mrta.allocator.bounds import pair_lower_bounds, top_row_bounds
+from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds
 from mrta.allocator.pair_qp import solve_pairs
 from mrta.allocator.problem import Problem, switch_costs
 from mrta.allocator.robot_qp import screen_infeasible, solve_robot_qp

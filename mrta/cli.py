@@ -17,7 +17,7 @@ from mrta.flags import SEED
 
 
 def _cmd_solve(args) -> int:
-    from mrta.allocator.instance import InstanceError, solve_instance
+    from mrta.allocator.instance_json import InstanceError, solve_instance
     from mrta.config.files import read_json
 
     data = read_json(args.instance)

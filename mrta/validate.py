@@ -5,7 +5,7 @@ Each check returns the normalised value or raises ``error(reason, detail)``, whe
 ``detail`` is ``"<field>: <what is wrong>"``.  The default error is `Invalid`;
 the wire passes its `WireError` (a subclass).  A parser of user files raises
 `Invalid` from these checks and turns it into its own `UserError` once, at its
-boundary (`mrta.config.scenario`, `mrta.allocator.instance`).
+boundary (`mrta.config.scenario`, `mrta.allocator.instance_json`).
 
 A rejected id or string value is never echoed (it may come from the network);
 numbers are, since a number has no room for mischief and the user needs to see it.

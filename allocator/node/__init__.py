@@ -6,7 +6,7 @@
 Membership is liveliness (the tokens mrta/<team>/alive/agent/*/*, with history): a robot that joins is in
 the next step, one whose token goes away is out of it, without a restart. Every step it solves from the
 newest states and Psi (team_step, the embedded run's own loop body), then publishes one Command per robot,
-the Allocation and the Specializations; at the end it writes the run's outputs (mrta.run.outputs.write_run).
+the Allocation and the Specializations; at the end it writes the run's outputs (mrta.run.outputs.write_outputs).
 Lock-step waits for every member's state of step k (and, robust with a learner, its Psi), up to
 --state-timeout and --psi-timeout; real time steps every dt on the event schedule (as soon as the team's
 fresh states are in, a quarter period after the grid point at the latest; commands carry `ahead`) or the

@@ -113,7 +113,7 @@ def main(
 
 
 def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) -> int:
-    """`mrta allocator` (registered in mrta/launch.py)."""
+    """`mrta allocator` (its arguments: allocator/node/arguments.py)."""
     from mrta.config import load_scenario
     from mrta.errors import UserError
     from mrta.wire.session import config_from_args

@@ -1,6 +1,6 @@
 """`mrta bench solver`: the exact MIQP solver against enumeration, Gurobi and SCIP.
 
-Every solver gets the same paper-like instances (mrta.allocator.instances), one after the other, then a
+Every solver gets the same paper-like instances (mrta.allocator.random_instances), one after the other, then a
 sequence of steps of a slowly moving team seeded with the previous allocation, as the allocator runs.
 Each instance is solved once after one untimed warm-up per solver (p99 is then a real per-step
 latency); anchor times are around optimize() only. Every answer is rounded to an allocation and
@@ -20,8 +20,8 @@ import numpy as np
 
 from mrta.allocator import miqp
 from mrta.allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
-from mrta.allocator.instances import ARENA_HIGH, ARENA_LOW, random_problem, random_team, team_problem
 from mrta.allocator.problem import Problem, distribution_cost, eligible_counts, switch_cost_of
+from mrta.allocator.random_instances import ARENA_HIGH, ARENA_LOW, random_problem, random_team, team_problem
 from mrta.allocator.robot_qp import solve_robot_qp
 from mrta.bench import anchors
 

@@ -53,11 +53,8 @@ def grants(keys: Keys, role: str, name: str) -> Grants:
             watch=(keys.all_alive("allocator"),),
         )
     if role == "allocator":
-        out = [keys.all_cmds, keys.allocation, keys.specialization, keys.heartbeat(name)]
-        if hasattr(Keys, "tick"):  # protocol v1 has a lock-step tick; later versions may not
-            out.append(keys.tick)
         return Grants(
-            put=tuple(out),
+            put=(keys.all_cmds, keys.allocation, keys.specialization, keys.heartbeat(name)),
             token=(keys.alive_any("allocator", name),),
             read=(keys.all_states, keys.all_info, keys.all_psi, keys.all_heartbeats),
             watch=(keys.all_alive("agent"), keys.all_alive("learner")),

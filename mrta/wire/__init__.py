@@ -354,7 +354,7 @@ class Allocation(_TeamStep):
 
     TAG: ClassVar[str] = "allocation"
     top: tuple[str, ...]  # per robot: its alpha_i = 1 task id, or "" for none
-    status: str  # solver status, e.g. "optimal", "infeasible_fallback"
+    status: str  # solver status, e.g. "optimal", "infeasible", "error: ..."
     objective: float | None  # None (nil) when there is no solution
 
     def __post_init__(self) -> None:

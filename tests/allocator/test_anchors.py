@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from mrta.allocator.enumerate import solve_by_enumeration
-from mrta.allocator.instances import random_problem, random_team, team_problem
 from mrta.allocator.problem import Params
+from mrta.allocator.random_instances import random_problem, random_team, team_problem
 from mrta.bench import anchors
 from mrta.bench import solver as bench
 

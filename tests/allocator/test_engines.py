@@ -4,12 +4,12 @@ and instance by instance, including infeasible rows and zero specializations."""
 import numpy as np
 import pytest
 
-from mrta.allocator.instances import adversarial_problem as random_instance
-from mrta.allocator.instances import random_problem, with_switching
 from mrta.allocator.miqp import solve
 from mrta.allocator.pair_costs import ENGINES, PairCosts
 from mrta.allocator.pair_qp import solve_pairs
 from mrta.allocator.problem import Params, Problem
+from mrta.allocator.random_instances import adversarial_problem as random_instance
+from mrta.allocator.random_instances import random_problem, with_switching
 from mrta.allocator.robot_qp import solve_robot_qp
 
 SAME = 1e-8  # relative to max(1, |objective|), as the search's gap is measured

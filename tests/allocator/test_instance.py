@@ -11,7 +11,7 @@ import pytest
 
 from mrta.allocator import InstanceError, solve_instance
 from mrta.allocator.enumerate import solve_by_enumeration
-from mrta.allocator.instance import parse_instance
+from mrta.allocator.instance_json import parse_instance
 
 GOOD = {
     "C": 1000.0,

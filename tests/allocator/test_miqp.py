@@ -7,10 +7,10 @@ from hypothesis import strategies as st
 
 from mrta.allocator.assignment import assign, assign_lsap, slot_increments
 from mrta.allocator.enumerate import solve_by_enumeration
-from mrta.allocator.instances import adversarial_problem as random_instance
-from mrta.allocator.instances import random_problem, with_switching
 from mrta.allocator.miqp import pair_lower_bounds, solve
 from mrta.allocator.problem import Params, Problem, distribution_cost, eligible_counts, switch_cost_of
+from mrta.allocator.random_instances import adversarial_problem as random_instance
+from mrta.allocator.random_instances import random_problem, with_switching
 from mrta.allocator.robot_qp import solve_robot_qp
 
 REL = 1e-6  # the exactness and feasibility tolerance

@@ -9,10 +9,10 @@ import pytest
 from mrta.allocator import InstanceError, solve_instance
 from mrta.allocator import controller as controller_mod
 from mrta.allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
-from mrta.allocator.instance import parse_instance
-from mrta.allocator.instances import random_problem
+from mrta.allocator.instance_json import parse_instance
 from mrta.allocator.miqp import solve
 from mrta.allocator.problem import Params, Problem, switch_cost_of, switch_costs
+from mrta.allocator.random_instances import random_problem
 from mrta.config.scenario import ScenarioError, parse_scenario
 
 

@@ -3,7 +3,7 @@
 import pytest
 
 from mrta import validate, wire
-from mrta.allocator.instance import InstanceError
+from mrta.allocator.instance_json import InstanceError
 from mrta.config import ScenarioError, parse_scenario
 from mrta.errors import UserError
 from mrta.wire import Heartbeat, WireError

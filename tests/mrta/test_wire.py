@@ -70,7 +70,7 @@ def allocations(draw):
     robots = draw(st.lists(ids, max_size=8, unique=True))
     tasks = draw(st.lists(ids, max_size=8, unique=True))
     top = [draw(st.sampled_from(tasks + [""])) for _ in robots]
-    status = draw(st.sampled_from(["optimal", "infeasible_fallback", "time_limit"]))
+    status = draw(st.sampled_from(["optimal", "infeasible", "error: ValueError"]))
     return Allocation(draw(steps), draw(finite), robots, tasks, top, status, draw(st.none() | finite))
 
 

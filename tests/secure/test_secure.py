@@ -125,7 +125,7 @@ def test_the_acl_is_deny_by_default_and_each_role_puts_only_its_keys():
     assert puts("r1") == {KEYS.state("r1"), KEYS.near_own("r1"), KEYS.info("r1"), KEYS.heartbeat("r1")}  # its own
     assert puts("learner") == {KEYS.all_psi, KEYS.heartbeat("learner")}
     assert {KEYS.all_cmds, KEYS.allocation, KEYS.specialization, KEYS.heartbeat("allocator")} <= puts("allocator")
-    assert ("tick" in str(puts("allocator"))) == hasattr(Keys, "tick")
+    assert "tick" not in str(puts("allocator"))  # protocol v2 has no lock-step tick key
     assert "viewer" in subjects and puts("viewer") == set()  # it reads, it never writes
     assert subjects["r2"] == {"id": "r2", "cert_common_names": ["r2"]}
     # not another robot's commands; every state (its own safety filter's neighbours, protocol v2), and the cells

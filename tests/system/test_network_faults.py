@@ -30,7 +30,6 @@ import pytest
 from mrta.config import FaultSpec
 from mrta.launch.fault_report import fault_figures, merge_stats
 from mrta.launch.faults import Watch
-from mrta.wire import VERSION
 from mrta.wire.session import TRANSPORT
 
 CLI = [sys.executable, "-m", "mrta.cli"]
@@ -42,11 +41,8 @@ K_STEPS = 15  # allocations of the robots a fault does not touch, counted during
 
 
 def _assert_no_stale_applied(row: dict) -> None:
-    """0 stale commands applied: the freshness rule of protocol v2 (issue 8); protocol v1 agents age a
-    command by its receipt, so a queued burst is applied as fresh: expected to fail until v2 lands."""
+    """0 stale commands applied: the freshness rule of protocol v2 (issue 8)."""
     assert row["stale_applied"] is not None, "no agent reported its stats"
-    if VERSION < 2 and row["stale_applied"] > 0:
-        pytest.xfail(f"{row['stale_applied']} stale commands applied: protocol v1 has no freshness rule")
     assert row["stale_applied"] == 0
 
 
