@@ -9,12 +9,16 @@ trace, the scenario parser, plots and the Rerun view read them from here.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING
 
-from mrta.allocator.tasks.base import Task, distance_values
+from mrta.allocator.tasks.base import Task, Values, distance_values
 from mrta.allocator.tasks.go_to_goal import GoToGoal, go_to_goal_tasks
 from mrta.allocator.tasks.track import Track
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal, Track)}
 
@@ -35,7 +39,7 @@ class TaskSet:
         self.ids = tuple(t.id for t in self.tasks)
         if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"task ids must be unique, got {list(self.ids)}")
-        order: dict[type, list] = {}
+        order: dict[type[Task], list[int]] = {}
         for m, task in enumerate(self.tasks):
             order.setdefault(type(task), []).append(m)
         self._groups = [(np.array(idx), cls.evaluator([self.tasks[m] for m in idx])) for cls, idx in order.items()]
@@ -44,7 +48,7 @@ class TaskSet:
     def __len__(self) -> int:
         return len(self.tasks)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Task]:
         return iter(self.tasks)
 
     def __getitem__(self, m: int) -> Task:
@@ -53,7 +57,7 @@ class TaskSet:
     def __repr__(self) -> str:
         return f"TaskSet({list(self.tasks)!r})"
 
-    def values(self, p: np.ndarray, t: float | None = None) -> tuple:
+    def values(self, p: np.ndarray, t: float | None = None) -> Values:
         """(h (M,), grad_p h (M, 2), dh/dt (M,)) at output point p and time t (s; needed when a task moves).
 
         p (N, 2), N robots' points at once: (N, M), (N, M, 2), (N, M), each robot's the same as alone.
@@ -71,7 +75,8 @@ class TaskSet:
 
     def energies(self, p: np.ndarray, t: float | None = None) -> np.ndarray:
         """V_m = -h_m of every task at output point p and time t."""
-        return -self.values(p, t)[0]
+        v: np.ndarray = -self.values(p, t)[0]
+        return v
 
     def marker_points(self, t: float) -> np.ndarray:
         """(M, 2): where each task is drawn at time t (its goal there), NaN for a task without a point."""
@@ -83,7 +88,7 @@ class TaskSet:
         return out
 
 
-def as_task_set(tasks) -> TaskSet:
+def as_task_set(tasks: TaskSet | Sequence[Task] | ArrayLike) -> TaskSet:
     """A TaskSet from a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) (named t1 ... tM)."""
     if isinstance(tasks, TaskSet):
         return tasks

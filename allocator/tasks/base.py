@@ -11,13 +11,15 @@ functions of (p, t), and works for every robot kind.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 from mrta import validate
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
-# (p (2,), t) -> (h (K,), grad_p h (K, 2), dh/dt (K,)) for the K tasks of one kind, in their order.
-Evaluator = Callable[["np.ndarray", float], tuple]
+# (h, grad_p h, dh/dt): (K,), (K, 2), (K,) at one point (N points: (N, K), (N, K, 2), (N, K))
+Values = tuple["np.ndarray", "np.ndarray", "np.ndarray"]
+# (p (2,), t) -> Values for the K tasks of one kind, in their order (t: s, None for tasks that do not move).
+Evaluator = Callable[["np.ndarray", Any], Values]
 
 
 @runtime_checkable
@@ -32,7 +34,7 @@ class Task(Protocol):
     id: str
     kind: ClassVar[str]
     moving: ClassVar[bool]
-    TABLE_KEYS: ClassVar[frozenset]
+    TABLE_KEYS: ClassVar[frozenset[str]]
 
     @classmethod
     def evaluator(cls, tasks: Sequence[Task]) -> Evaluator:
@@ -40,7 +42,7 @@ class Task(Protocol):
         ...
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict, where: str) -> Task:
+    def from_table(cls, task_id: str, table: dict[str, Any], where: str) -> Task:
         """The task from its scenario table (a dict of the TOML's [[tasks]] entry); ValueError "<where><key>: why"."""
         ...
 
@@ -53,7 +55,7 @@ class Task(Protocol):
         ...
 
 
-def distance_values(p: np.ndarray, targets: np.ndarray, target_velocities: np.ndarray | None = None) -> tuple:
+def distance_values(p: np.ndarray, targets: np.ndarray, target_velocities: np.ndarray | None = None) -> Values:
     """h = -||p - g||^2, grad_p h = -2 (p - g) and dh/dt = 2 (p - g)^T g' for every target g (rows of `targets`).
 
     p: one point (2,) -> h (K,), grad_p (K, 2), dh/dt (K,); or N points (N, 2) -> (N, K), (N, K, 2), (N, K)
@@ -68,7 +70,7 @@ def distance_values(p: np.ndarray, targets: np.ndarray, target_velocities: np.nd
     return h, grad_p, 2.0 * np.sum(diff * target_velocities, axis=-1)
 
 
-def table_number(table: dict, key: str, where: str, default: float | None = None, **bounds) -> float:
+def table_number(table: dict[str, Any], key: str, where: str, default: float | None = None, **bounds: Any) -> float:
     """table[key] checked by mrta.validate.number(**bounds), `default` when absent (None: required)."""
     if key not in table and default is not None:
         return default

@@ -10,12 +10,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from mrta import validate
-from mrta.allocator.tasks.base import Evaluator, distance_values
+from mrta.allocator.tasks.base import Evaluator, Values, distance_values
 from mrta.sim.dynamics import Arena
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 
 @dataclass(frozen=True)
@@ -23,13 +26,13 @@ class GoToGoal:
     """Drive the output point to `goal` (m) and stay there."""
 
     id: str
-    goal: tuple
+    goal: tuple[float, ...]  # (x, y)
 
     kind: ClassVar[str] = "go_to_goal"
     moving: ClassVar[bool] = False
-    TABLE_KEYS: ClassVar[frozenset] = frozenset({"goal"})
+    TABLE_KEYS: ClassVar[frozenset[str]] = frozenset({"goal"})
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         try:
             g = tuple(float(v) for v in self.goal)
         except (TypeError, ValueError):
@@ -42,13 +45,13 @@ class GoToGoal:
     def evaluator(cls, tasks: Sequence[GoToGoal]) -> Evaluator:
         goals = np.array([t.goal for t in tasks], dtype=float).reshape(-1, 2)
 
-        def values(p: np.ndarray, t: float | None) -> tuple:
+        def values(p: np.ndarray, t: float | None) -> Values:
             return distance_values(p, goals)
 
         return values
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict, where: str) -> GoToGoal:
+    def from_table(cls, task_id: str, table: dict[str, Any], where: str) -> GoToGoal:
         goal = validate.vector(validate.required(table, "goal", where), where + "goal", 2)  # [x, y] m
         arena = Arena()
         if not arena.contains(goal):
@@ -64,7 +67,7 @@ class GoToGoal:
         return None
 
 
-def go_to_goal_tasks(goals, ids: Sequence[str] | None = None) -> list:
+def go_to_goal_tasks(goals: ArrayLike, ids: Sequence[str] | None = None) -> list[GoToGoal]:
     """One GoToGoal per row of `goals` (M, 2), named `ids` or t1 ... tM."""
     goals = np.asarray(goals, dtype=float).reshape(-1, 2)
     ids = list(ids) if ids is not None else [f"t{m + 1}" for m in range(len(goals))]

@@ -18,10 +18,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from mrta import validate
-from mrta.allocator.tasks.base import Evaluator, distance_values, table_number
+from mrta.allocator.tasks.base import Evaluator, Values, distance_values, table_number
 from mrta.sim.dynamics import Arena
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 from mrta.sim.robotarium import OUTPUT_SPEED_MAX
@@ -36,7 +36,7 @@ PATH_SAMPLES = 180  # points of a drawn circle
 class Circle:
     """g(t) = centre + radius [cos phi, sin phi], phi = phase +- 2 pi t / period (+ for ccw)."""
 
-    centre: tuple
+    centre: tuple[float, ...]  # (x, y)
     radius: float
     period: float
     phase: float = 0.0
@@ -46,7 +46,7 @@ class Circle:
     def speed(self) -> float:
         return 2.0 * math.pi * self.radius / self.period
 
-    def at(self, t: float) -> tuple:
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(g (2,), g' (2,)) at time t."""
         rate = (2.0 * math.pi / self.period) * (1.0 if self.direction == "ccw" else -1.0)
         phi = self.phase + rate * t
@@ -65,11 +65,16 @@ class Circle:
 class Loop:
     """g(t) moves at `speed` along the closed polyline through `waypoints`, starting `offset` m along it."""
 
-    waypoints: tuple  # ((x, y), ...)
+    waypoints: tuple[tuple[float, ...], ...]  # ((x, y), ...)
     speed: float
     offset: float = 0.0
 
-    def __post_init__(self):
+    if TYPE_CHECKING:  # per instance, set by __post_init__ (frozen: object.__setattr__); ClassVar: not fields
+        _start: ClassVar[np.ndarray]
+        _unit: ClassVar[np.ndarray]
+        _cum: ClassVar[np.ndarray]
+
+    def __post_init__(self) -> None:
         w = np.asarray(self.waypoints, dtype=float)
         seg = np.roll(w, -1, axis=0) - w
         length = np.linalg.norm(seg, axis=1)
@@ -81,7 +86,7 @@ class Loop:
     def length(self) -> float:
         return float(self._cum[-1])
 
-    def at(self, t: float) -> tuple:
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(g (2,), g' (2,)) at time t; g' jumps at the corners (h stays continuous)."""
         sigma = (self.offset + self.speed * t) % self.length
         k = min(int(np.searchsorted(self._cum, sigma, side="right")) - 1, len(self._start) - 1)
@@ -100,18 +105,18 @@ class Track:
 
     kind: ClassVar[str] = "track"
     moving: ClassVar[bool] = True
-    TABLE_KEYS: ClassVar[frozenset] = CIRCLE_KEYS | LOOP_KEYS
+    TABLE_KEYS: ClassVar[frozenset[str]] = CIRCLE_KEYS | LOOP_KEYS
 
-    def goal(self, t: float) -> tuple:
+    def goal(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(g (2,), g' (2,)) at time t (s)."""
         return self.route.at(t)
 
     @classmethod
     def evaluator(cls, tasks: Sequence[Track]) -> Evaluator:
         routes = [task.route for task in tasks]
-        last: dict = {}  # the goals at the last time asked for: every robot of a step asks for the same t
+        last: dict[str, Any] = {}  # the goals at the last time asked for: every robot of a step asks for the same t
 
-        def values(p: np.ndarray, t: float) -> tuple:
+        def values(p: np.ndarray, t: float) -> Values:
             if last.get("t") != t:
                 at = [route.at(t) for route in routes]
                 last.update(t=t, g=np.array([g for g, _ in at]), v=np.array([v for _, v in at]))
@@ -120,7 +125,7 @@ class Track:
         return values
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict, where: str) -> Track:
+    def from_table(cls, task_id: str, table: dict[str, Any], where: str) -> Track:
         circle, loop = CIRCLE_KEYS & set(table), LOOP_KEYS & set(table)
         if circle and loop:
             raise validate.Invalid(
@@ -150,13 +155,14 @@ class Track:
         return cls(task_id, route)
 
     def marker(self, t: float) -> np.ndarray:
-        return self.route.at(t)[0]
+        g: np.ndarray = self.route.at(t)[0]
+        return g
 
     def path(self) -> np.ndarray:
         return self.route.points()
 
 
-def _circle(table: dict, where: str) -> Circle:
+def _circle(table: dict[str, Any], where: str) -> Circle:
     centre = validate.vector(validate.required(table, "centre", where), where + "centre", 2)
     return Circle(
         centre,
@@ -167,7 +173,7 @@ def _circle(table: dict, where: str) -> Circle:
     )
 
 
-def _loop(table: dict, where: str) -> Loop:
+def _loop(table: dict[str, Any], where: str) -> Loop:
     points = validate.array(validate.required(table, "waypoints", where), where + "waypoints", max_items=1024)
     if len(points) < 2:
         raise validate.Invalid(
