@@ -36,6 +36,21 @@ while True:
     time.sleep(max(0.0, t0 + n / rate - time.monotonic()))
 """
 
+HOLD_CODE = """
+import socket, sys, time
+held = []
+for _ in range(int(sys.argv[3])):  # as fast as it can: the limit lets a burst through, then 2 a second
+    try:
+        held.append(socket.create_connection((sys.argv[1], int(sys.argv[2])), timeout=0.2))
+    except OSError:
+        pass
+time.sleep(1.0)
+for s in held:
+    s.close()
+print(len(held))
+"""
+HOLD = 100  # idle connections tried at once: each one held costs zenoh's accept loop 100 ms when it ends
+
 OPEN_CODE = """
 import sys, time, zenoh
 t = time.monotonic()
@@ -84,6 +99,9 @@ def test_a_restarted_robot_rejoins_under_handshake_churn_behind_the_per_source_l
             time.sleep(0.2)
         before = _open_seconds(hosts, team / "r3.json5", 60)
         assert before is not None  # the team works before the churn
+        hold = [sys.executable, "-c", HOLD_CODE, hosts.ip[0], str(port), str(HOLD)]
+        held = subprocess.run(_netns(hosts, 1, *hold), capture_output=True, text=True, timeout=120).stdout.strip()
+        after_hold = _open_seconds(hosts, team / "r3.json5", 60)
         churn = subprocess.Popen(
             _netns(hosts, 1, sys.executable, "-c", CHURN_CODE, hosts.ip[0], str(port), str(CHURN)),
             stdout=subprocess.DEVNULL,
@@ -96,12 +114,13 @@ def test_a_restarted_robot_rejoins_under_handshake_churn_behind_the_per_source_l
         time.sleep(CHURN_S)
         unlimited = _open_seconds(hosts, team / "r3.json5", 15)
         print(
-            f"\na robot process on h3 opened its session in {before:.3f} s; under "
+            f"\na robot process on h3 opened its session in {before:.3f} s; right after h2 held {held} of {HOLD} "
+            f"idle connections and closed them in {after_hold if after_hold is None else round(after_hold, 3)} s; under "
             f"{CHURN} failed TLS handshakes/s from h2 in "
             f"{limited if limited is None else round(limited, 3)} s behind the per-source limit (target 2 s); "
             f"without it {'not within 15 s' if unlimited is None else f'{unlimited:.3f} s'}"
         )
-        assert limited is not None
+        assert limited is not None and after_hold is not None
     finally:
         for p in (churn, router):
             if p is not None and p.poll() is None:
