@@ -23,10 +23,11 @@ def slot_increments(pi_star: np.ndarray, T: np.ndarray, C: float, n_robots: int)
     """d[m, k-1] = marginal distribution cost of the k-th eligible robot on task m."""
     k = np.arange(n_robots + 1)[None, :] / n_robots
     level = C * T[:, None] * (pi_star[:, None] - k) ** 2
-    return np.diff(level, axis=1)
+    d: np.ndarray = np.diff(level, axis=1)
+    return d
 
 
-def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
+def assign(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray) -> tuple[np.ndarray | None, float]:
     """Minimise sum_i costs[i, top_i] + distribution cost over top (one task per robot).
 
     costs (N, M) may hold +inf (that robot cannot take that task); increments (M, K)
@@ -55,7 +56,7 @@ _GAIN = 1e-13
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _flow(costs, eligible, increments, top):
+def _flow(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, top: np.ndarray) -> tuple[int, float]:
     """The min-cost flow of the module docstring; fills top (N,), returns (status, value)."""
     N, M = costs.shape
     F = M  # the free node
@@ -137,7 +138,7 @@ def _flow(costs, eligible, increments, top):
     return _DONE, value
 
 
-def assign_lsap(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray):
+def assign_lsap(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray) -> tuple[np.ndarray | None, float]:
     """`assign` by scipy's linear_sum_assignment on the slot matrix (N, M K + N): the reference."""
     from scipy.optimize import linear_sum_assignment
 

@@ -16,11 +16,20 @@ vertex, so it is a min over the given points.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-from mrta.allocator.tasks import TaskSet, as_task_set
+from mrta.allocator.tasks import Task, TaskSet, as_task_set
+from mrta.allocator.tasks.base import Values
 from mrta.sim.kinds import RobotModel
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    Tasks = TaskSet | Sequence[Task] | ArrayLike  # what as_task_set takes
+    Pushes = Sequence[Any]  # per robot: output_disturbance (an array), or None (no model)
 
 # 1/s. The default gain of the task rows: at 0.2 m/s a go-to-goal row
 # 2 d |w| >= gain d^2 is feasible up to d = 0.4 / gain = 5 m from the goal, so
@@ -44,17 +53,16 @@ class Gamma:
     kind: str = "linear"
     gain: float = GAMMA_GAIN
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.kind not in ("linear", "cuberoot"):
             raise ValueError(f"gamma.kind must be 'linear' or 'cuberoot', not {self.kind!r}")
         if not (math.isfinite(self.gain) and self.gain > 0):
             raise ValueError(f"gamma.gain must be a positive number, not {self.gain!r}")
 
-    def __call__(self, h):
+    def __call__(self, h: ArrayLike) -> np.ndarray:
         h = np.asarray(h, dtype=float)
-        if self.kind == "linear":
-            return self.gain * h
-        return self.gain * np.cbrt(h)
+        out: np.ndarray = self.gain * h if self.kind == "linear" else self.gain * np.cbrt(h)
+        return out
 
 
 class TeamTerms:
@@ -68,7 +76,7 @@ class TeamTerms:
 
     __slots__ = ("xs", "points", "drift", "input_maps")
 
-    def __init__(self, robots: list):
+    def __init__(self, robots: Sequence[tuple[Any, ...]]):
         """robots: robot_terms(model, x) per robot."""
         n = len(robots)
         self.xs = [r[0] for r in robots]
@@ -77,14 +85,14 @@ class TeamTerms:
         self.drift = np.array([r[3] for r in robots], dtype=float).reshape(n, 2)
 
     @classmethod
-    def of(cls, models, states) -> TeamTerms:
+    def of(cls, models: Sequence[RobotModel], states: Sequence[ArrayLike]) -> TeamTerms:
         return cls([robot_terms(m, x) for m, x in zip(models, states)])
 
 
 _NAN_TERMS = ((math.nan, math.nan), (math.nan,) * 4, (math.nan, math.nan))
 
 
-def robot_terms(model: RobotModel, x) -> tuple:
+def robot_terms(model: RobotModel, x: ArrayLike) -> tuple[Any, ...]:
     """(x as a float list, p (2 floats), dp/dx g(x) row-major (4 floats), dp/dx f(x) (2 floats)): TeamTerms' row."""
     xl = np.asarray(x, dtype=float).tolist()
     try:
@@ -95,18 +103,19 @@ def robot_terms(model: RobotModel, x) -> tuple:
     return xl, p, J, c
 
 
-def output_disturbance(model: RobotModel, x, psi) -> np.ndarray:
+def output_disturbance(model: RobotModel, x: np.ndarray, psi: ArrayLike) -> np.ndarray:
     """The hull vertices psi (p, n_state) as pushes on the output point: dp/dx psi_k, shape (p, 2)."""
-    return np.asarray(psi, dtype=float) @ model.output_jacobian(x).T
+    pushes: np.ndarray = np.asarray(psi, dtype=float) @ model.output_jacobian(x).T
+    return pushes
 
 
-def _values(model: RobotModel, x: np.ndarray, tasks: TaskSet, t: float | None):
+def _values(model: RobotModel, x: np.ndarray, tasks: TaskSet, t: float | None) -> tuple[np.ndarray, ...]:
     h, grad_p, dh_dt = tasks.values(TeamTerms.of([model], [x]).points[0], t)
     grad_x = grad_p @ model.output_jacobian(x)  # chain rule through p(x)
     return h, grad_p, grad_x, dh_dt
 
 
-def task_values(model: RobotModel, x: np.ndarray, tasks, t: float | None = None):
+def task_values(model: RobotModel, x: np.ndarray, tasks: Tasks, t: float | None = None) -> tuple[np.ndarray, ...]:
     """h (M,), grad_p h (M, 2) and grad_x h (M, n) of every task at state x and time t.
 
     tasks: a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) (mrta.allocator.tasks.as_task_set).
@@ -114,7 +123,7 @@ def task_values(model: RobotModel, x: np.ndarray, tasks, t: float | None = None)
     return _values(model, x, as_task_set(tasks), t)[:3]
 
 
-def energies(model: RobotModel, x: np.ndarray, tasks, t: float | None = None) -> np.ndarray:
+def energies(model: RobotModel, x: np.ndarray, tasks: Tasks, t: float | None = None) -> np.ndarray:
     """V_j = -h_j for every task (||p - goal_j||^2 for go-to-goal)."""
     return as_task_set(tasks).energies(TeamTerms.of([model], [x]).points[0], t)
 
@@ -127,10 +136,11 @@ def worst_disturbance_term(grad: np.ndarray, psi: np.ndarray | None) -> np.ndarr
     """
     if psi is None or len(psi) == 0:
         return np.zeros(grad.shape[0])
-    return np.min(grad @ np.asarray(psi, dtype=float).T, axis=1)
+    worst: np.ndarray = np.min(grad @ np.asarray(psi, dtype=float).T, axis=1)
+    return worst
 
 
-def worst_push_terms(grad_p: np.ndarray, pushes) -> np.ndarray:
+def worst_push_terms(grad_p: np.ndarray, pushes: Pushes) -> np.ndarray:
     """worst_disturbance_term in output-point space for the team: (N, M), row i the min over robot i's
     pushes (output_disturbance, or None: no model, 0) of grad_p h . push, in one product for the team.
 
@@ -147,7 +157,7 @@ def worst_push_terms(grad_p: np.ndarray, pushes) -> np.ndarray:
         P[j, :k] = pushes[i]
         P[j, k:] = pushes[i][0]
     sel = rows_of(have, n)
-    worst = np.matmul(grad_p[sel], P.transpose(0, 2, 1)).min(axis=2)
+    worst: np.ndarray = np.matmul(grad_p[sel], P.transpose(0, 2, 1)).min(axis=2)
     if len(have) == n:
         return worst
     out = np.zeros(grad_p.shape[:2])
@@ -155,12 +165,14 @@ def worst_push_terms(grad_p: np.ndarray, pushes) -> np.ndarray:
     return out
 
 
-def rows_of(idx: list, n: int):
+def rows_of(idx: list[int], n: int) -> slice | list[int]:
     """An index for rows `idx` (ascending) of an n-row array: all of them as a slice (a view, no copy)."""
     return slice(None) if len(idx) == n else idx
 
 
-def team_pushes(models, states, psis) -> list:
+def team_pushes(
+    models: Sequence[RobotModel], states: Sequence[np.ndarray], psis: Sequence[Any] | None
+) -> list[np.ndarray | None]:
     """output_disturbance per robot (None where psi is None or empty)."""
     if psis is None:
         return [None] * len(models)
@@ -171,14 +183,20 @@ def team_pushes(models, states, psis) -> list:
 
 
 def robot_rows(
-    model: RobotModel, x: np.ndarray, tasks, gamma: Gamma, psi: np.ndarray | None = None, t: float | None = None
-):
+    model: RobotModel, x: np.ndarray, tasks: Tasks, gamma: Gamma, psi: np.ndarray | None = None, t: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(Lg (M, 2), r (M,)) for one robot in output-velocity space at time t; psi (p, n) gives the robust rows (eq. (12))."""
     Lg, r = team_rows([model], [x], tasks, gamma, [psi], t)
     return Lg[0], r[0]
 
 
-def team_values(models, states, tasks, t: float | None = None, terms: TeamTerms | None = None):
+def team_values(
+    models: Sequence[RobotModel],
+    states: Sequence[np.ndarray],
+    tasks: Tasks,
+    t: float | None = None,
+    terms: TeamTerms | None = None,
+) -> Values:
     """h (N, M), grad_p h (N, M, 2), dh/dt (N, M) of every task for every robot: one task evaluation for the team.
 
     Each robot's values are the ones task_values gives it alone (the same arithmetic, batched).
@@ -189,16 +207,16 @@ def team_values(models, states, tasks, t: float | None = None, terms: TeamTerms 
 
 
 def team_rows(
-    models,
-    states,
-    tasks,
+    models: Sequence[RobotModel],
+    states: Sequence[np.ndarray],
+    tasks: Tasks,
     gamma: Gamma,
-    psis=None,
+    psis: Sequence[Any] | None = None,
     t: float | None = None,
-    values=None,
+    values: Values | None = None,
     terms: TeamTerms | None = None,
-    pushes=None,
-):
+    pushes: Pushes | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Stacked rows for the team at time t: Lg (N, M, 2), r (N, M), equal to robot_rows robot by robot.
 
     In output-point space: grad_x h . f(x) = grad_p h . (dp/dx f(x)), and the robust term is the
