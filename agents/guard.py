@@ -128,6 +128,7 @@ class RobotGuard:
         self.clock = clock
         self.others: dict[str, tuple[RobotState, float, tuple]] = {}  # id -> (state, receipt time, output point)
         self.corrected = self.stopped = 0
+        self.clipped = 0  # commands beyond the robot's limits, clipped to them before the filter
         self.decoded = self.skipped = 0  # states decoded, and newest states not decoded (out of reach)
         self.received = self.resubscribed = 0  # samples taken from the rings; re-subscriptions to cells
         self._sub = None  # lock-step: the ring of every robot's state key
@@ -322,6 +323,10 @@ class RobotGuard:
 
     def __call__(self, u, x):
         self.poll(x)
+        lim = self.model.input_limits
+        if not (abs(u[0]) <= lim[0] and abs(u[1]) <= lim[1]):  # checked before any arithmetic (decoded: finite)
+            self.clipped += 1
+            u = (min(max(u[0], -lim[0]), lim[0]), min(max(u[1], -lim[1]), lim[1]))
         safe, info = self.filter(self.model, x, u, self.neighbours(self.clock(), self.model.point(x)))
         if info["corrected"]:
             self.corrected += 1
@@ -332,6 +337,7 @@ class RobotGuard:
         return {
             "corrected": self.corrected,
             "stopped": self.stopped,
+            "clipped": self.clipped,
             "states_decoded": self.decoded,
             "states_skipped": self.skipped,
             "states_received": self.received,

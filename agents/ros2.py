@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from mrta.agents.body import BodyStep
-from mrta.sim.kinds import ROBOT_KINDS, heading, wrap_angle, wrap_heading
+from mrta.sim.kinds import ROBOT_KINDS, heading, make_model, wrap_angle, wrap_heading
 from mrta.wire.timing import Timing
 
 log = logging.getLogger("mrta.agent")
@@ -237,10 +237,10 @@ def ros2_body(
         raise TypeError(
             f"unknown option {unknown[0]!r} (a {cls().kind} takes {', '.join(sorted(known))} besides the topic options)"
         )
-    for name, v in limits.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < 100):
-            raise ValueError(f"option {name}: expected a positive number of SI units, got {v!r}")
-    model = cls(**{k2: float(v) for k2, v in limits.items()})
+    try:
+        model = make_model(cls.kind, limits)  # each within the kind's plausible range, as the team will check
+    except ValueError as exc:
+        raise ValueError(f"option {exc}") from None
     return Ros2Body(
         robot_id,
         model,

@@ -62,6 +62,7 @@ PAIR_TOLERANCE = 0.1
 # A demand of exactly the top speed leaves the QP a zero-width feasible set; keep a sliver of slack.
 SUPPORT_SLACK = 1e-4
 
+FAR_BEYOND = 1e3  # x the input limits: a command beyond is clipped to them before any arithmetic
 FEASIBLE = 1e-10  # m/s: a candidate may exceed a row by this much (rounding of the row's own solve)
 _NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # towards x_max, x_min, y_max, y_min
 
@@ -115,7 +116,7 @@ def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -
             if abs(det) < 1e-12:
                 continue  # parallel lines: no vertex
             x, y = (b * c1 - a1 * d) / det, (a0 * d - c0 * b) / det
-            cands.append(((x - wx) ** 2 + (y - wy) ** 2, x, y))
+            cands.append(((x - wx) * (x - wx) + (y - wy) * (y - wy), x, y))  # never ** (it raises on overflow)
     cands.sort()
     for _, x, y in cands:
         if all(a0 * x + a1 * y <= b + feasible for a0, a1, b in rows):
@@ -258,7 +259,8 @@ def create_robot_filter(
     The parameters are mrta.sim.safety.create_robot_filter's (the PIQP reference; its docstring
     describes them and the rows); `others` holds (model_j, x_j, pdot_j) for the robots
     heard, pdot_j their measured output-point velocity. u is `u_nominal` itself when it
-    passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs"}.
+    passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs", "clipped" (a command beyond FAR_BEYOND x the
+    limits, clipped to them first)}. Total: any float input gives a finite input within the limits, never an exception.
     """
     rows_of = FilterRows(
         arena,
@@ -279,7 +281,7 @@ def create_robot_filter(
         raise ValueError("tolerances must be >= 0")
 
     def robot_fn(model: RobotModel, x, u_nominal, others: Sequence = ()) -> tuple:
-        info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0}
+        info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0, "clipped": False}
 
         def stop(reason: str):
             info.update(status="fallback", reason=reason, corrected=True)
@@ -291,6 +293,11 @@ def create_robot_filter(
         if not (math.isfinite(u0) and math.isfinite(u1) and all(math.isfinite(v) for v in x)):
             return stop("non-finite state or command")
         lim = model.input_limits
+        if not (abs(u0) <= FAR_BEYOND * lim[0] and abs(u1) <= FAR_BEYOND * lim[1]):
+            # far outside the box no input is "nearer" it in any useful sense, and its squares overflow: clip first
+            u0, u1 = min(max(u0, -lim[0]), lim[0]), min(max(u1, -lim[1]), lim[1])
+            info["clipped"] = True
+            u_nominal = (u0, u1)
         d_i = d_of(model.kind)
         try:
             p = model.point(x)
@@ -313,6 +320,8 @@ def create_robot_filter(
         if not all(math.isfinite(v) for row in rows for v in row):
             return stop("non-finite constraint data")
         w0, w1 = J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1
+        if not (math.isfinite(w0) and math.isfinite(w1)):
+            return stop("non-finite constraint data")
         if abs(u0) <= lim[0] and abs(u1) <= lim[1] and all(a0 * w0 + a1 * w1 <= b for a0, a1, b in rows):
             return u_nominal, info
         box = box_rows(J, lim)

@@ -36,9 +36,10 @@ by default exactly by a dual active-set method (mrta.sim.projection, compiled:
 certified by the KKT conditions, ~10 us for exp1's QP), and by PIQP, the
 reference engine, wherever that method does not certify its answer (an
 infeasible QP, a degenerate case beyond its exchanges); `active_set=False`
-leaves every QP to PIQP. On a failed or non-finite solve every robot gets zero
-velocity (Robotarium convention): with f = 0 a stopped team stays where it is,
-which is safe without a disturbance.
+leaves every QP to PIQP. On a failed or non-finite solve the robots concerned
+get zero velocity (Robotarium convention): with f = 0 a stopped robot stays where
+it is, which is safe without a disturbance. Only they: a robot the filter cannot
+use is parked or left out and a failed QP stops only its clusters (mrta.sim.isolation).
 
 The QP separates: the cost is a sum over robots and every row but a pair row
 involves one robot, so robots linked by no chain of pair rows (pairs closer
@@ -65,6 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 import piqp
 
+from mrta.sim.isolation import isolating
 from mrta.sim.kinds import RobotModel
 from mrta.sim.projection import warm_up as _project_warm_up
 from mrta.sim.robot_filter import (
@@ -405,8 +407,9 @@ def create_safety_filter(
         u_safe (N, 2) native inputs; info {"status": "ok" | "fallback",
         "reason", "solver_status", "n_pairs" (pair rows built: 0 when a small team's nominal inputs
         passed the plain-float check), "qp", "n_qps" (PIQP QPs: 0 when the projection certified its
-        answer, then "active_rows" its active set's size), "largest_qp"}. On a failed or non-finite
-        solve every robot gets zero (status "fallback"). For column arrays
+        answer, then "active_rows" its active set's size), "largest_qp", "isolated" (index -> why, for
+        robots taken out: zero for them), "stopped" (robots given zero by a failed cluster)}. On a failed
+        or non-finite solve the robots of the failing clusters get zero (status "fallback"). For column arrays
         (rps), wrap it with `mrta.sim.columns.pose_filter`.
     """
     b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
@@ -540,7 +543,27 @@ def create_safety_filter(
         # Rounding (and interior-point slack) sits within ~eps of the box: clip so limit checks pass.
         return np.clip(u, -u_lim, u_lim), info
 
-    return filter_fn
+    # a robot the filter cannot use, or a QP that fails, stops only the robots concerned (mrta.sim.isolation);
+    # the clusters of a failed QP are judged with the models' own limits, so not with magnitude_limits
+    clusters_of = (
+        None
+        if limits
+        else FilterRows(
+            arena,
+            safety_radius,
+            barrier_gain,
+            b_gain,
+            boundary_margin,
+            cubic,
+            pair_radius,
+            recovery_speed,
+            recovery_gain,
+            disturbance_margin,
+            margin_band,
+            boundary_disturbance,
+        )
+    )
+    return isolating(filter_fn, clusters_of)
 
 
 def create_robot_filter(

@@ -81,6 +81,8 @@ SPOOFED, UNKNOWN_ROBOT = "spoofed", "unknown_robot"
 TOO_DEEP = "too_deep"
 # Plausibility (mrta.wire.bounds): well-formed messages that cannot be true.
 OUTSIDE_ARENA, IMPLAUSIBLE, OLD, BEYOND_D_MAX = "outside_arena", "implausible", "old", "beyond_d_max"
+# A peer's key sent more often than the protocol allows (mrta.wire.bounds.Budget): dropped before decoding.
+OVER_BUDGET = "over_budget"
 REASONS = validate.REASONS | {
     TOO_LARGE,
     EMPTY,
@@ -96,6 +98,7 @@ REASONS = validate.REASONS | {
     IMPLAUSIBLE,
     OLD,
     BEYOND_D_MAX,
+    OVER_BUDGET,
 }
 
 
@@ -278,7 +281,7 @@ class RobotInfo:
     """Robot -> all, at start and then every second: the model its body declares (kind and parameters).
 
     The allocator plans with it (a TurtleBot's v_max 0.22, not the scenario kind's default); the kind
-    must be the scenario's for that robot, every value a number in (0, MAX_MODEL_PARAM].
+    must be the scenario's for that robot, every value within the kind's plausible range (its `param_range`).
     """
 
     TAG: ClassVar[str] = "robot_info"
@@ -295,7 +298,7 @@ class RobotInfo:
         try:
             make_model(kind, dict(zip(params, values)))
         except ValueError:
-            raise WireError(OUT_OF_RANGE, "a parameter is not the kind's or not in (0, MAX_MODEL_PARAM]") from None
+            raise WireError(OUT_OF_RANGE, "a parameter is not the kind's or outside its plausible range") from None
         _set(self, robot=_id(self.robot, "robot"), kind=kind, params=params, values=values)
 
 

@@ -21,10 +21,23 @@ through these checks before using it and drop it under its own reason
 
 A robot's track (its last accepted state) starts with the first state seen,
 is forgotten when the robot's liveliness token goes away (a new life counts
-from a new random seq), and re-anchors on any in-arena state once nothing was
-accepted for TRACK_TIMEOUT seconds, so a forged state that won the race for
-the first place holds the track for at most that long. Pure data, no numpy:
-no zenoh, no clocks of its own (the caller passes `now`).
+from a new random seq), and its seq re-anchors once nothing was accepted for
+TRACK_TIMEOUT seconds. In real time a position is also judged against time on
+the receiver's clock, not against the sender's counter: each accepted state is
+dated on the receiver's clock, the previous date plus the sender's own time
+step (its `t`), never later than the state's receipt and never more than
+LAG_MAX before it (a delayed batch of states keeps its spacing; a sender's
+clock cannot run ahead of the receiver's). A state may be no further from the
+last accepted one than REACH_SLACK x the top speed x the time between their
+dates, plus a credit of at most one period's reach that a slower motion leaves.
+So a fast walk of small steps moves a robot no faster than its speed, and a
+teleport (a ghost parked in front of a neighbour) is believed only once the
+time since the robot's last believed state could have carried it there.
+
+`Budget` holds each peer's key to the rate the protocol allows (a token bucket
+on the receiver's clock): the excess is dropped before it is decoded or hashed.
+`RateLog` writes at most one line per reason per few seconds, with a count.
+Pure data, no numpy: no zenoh, no clocks of its own (the caller passes `now`).
 """
 
 from __future__ import annotations
@@ -48,7 +61,15 @@ AHEAD_BASE = 16  # states a seq may jump at any time (losses, a re-publication b
 # 1/dt; a lock-step one once per step, and lock-step runs as fast as the allocator solves
 AHEAD_RATE_LOCKSTEP = 1000.0
 SEQ_BEHIND = 1024  # a psi may answer a state this many states older than the newest accepted
-TRACK_TIMEOUT = 1.0  # s without an accepted state: the next in-arena state re-anchors the track
+TRACK_TIMEOUT = 1.0  # s without an accepted state: the next state's seq re-anchors the track
+LAG_MAX = 1.0  # s: real time, a state is dated at most this long before its receipt (a batch held up that long)
+
+
+def position_speed(model) -> float:
+    """The top speed (m/s) of the state's position under the model's input limits."""
+    u_max = model.input_limits
+    # a unicycle's centre moves at |v|; a single integrator's at |(vx, vy)|
+    return float(u_max[0]) if model.kind == "unicycle" else math.hypot(*u_max)
 
 
 @dataclass(frozen=True)
@@ -59,19 +80,20 @@ class Bounds:
     d_max: float
     speed: dict[str, float]  # kind -> top speed of the state's position (m/s), disturbance included
     arena: Arena = field(default_factory=Arena)
+    disturbance: dict = field(default_factory=dict)  # kind -> the scenario's disturbance bound (m/s)
 
     @classmethod
     def from_scenario(cls, scenario: Any) -> Bounds:  # a mrta.config Scenario (a layer above)
         from mrta.sim.dynamics import disturbance_bound
 
         regions = scenario.world_regions()
-        speed = {}
-        for kind, model_cls in ROBOT_KINDS.items():
-            u_max = model_cls().input_limits
-            # a unicycle's centre moves at |v|; a single integrator's at |(vx, vy)|
-            top = float(u_max[0]) if kind == "unicycle" else math.hypot(*u_max)
-            speed[kind] = top + disturbance_bound(regions, kind)
-        return cls(scenario.dt, float(scenario.learner.d_max), speed)
+        dist = {kind: disturbance_bound(regions, kind) for kind in ROBOT_KINDS}
+        speed = {kind: position_speed(model_cls()) + dist[kind] for kind, model_cls in ROBOT_KINDS.items()}
+        return cls(scenario.dt, float(scenario.learner.d_max), speed, disturbance=dist)
+
+    def model_speed(self, model) -> float:
+        """The top speed (m/s) of a robot with this model's own limits, the disturbance included."""
+        return position_speed(model) + self.disturbance.get(model.kind, 0.0)
 
     def outside(self, x: Sequence[float]) -> bool:
         a, m = self.arena, ARENA_MARGIN
@@ -97,24 +119,45 @@ class StateTracks:
 
     def __init__(self, bounds: Bounds, realtime: bool):
         self.bounds = bounds
+        self.realtime = realtime
         self.rate = 2.0 / bounds.dt if realtime else AHEAD_RATE_LOCKSTEP
-        self._last: dict[str, tuple[int, float, float, float]] = {}  # rid -> (seq, x, y, receipt time)
+        # rid -> (seq, x, y, receipt time, sender's t, date on the receiver's clock, credit m): the last accepted
+        self._last: dict[str, tuple] = {}
+        self._speed: dict[str, float] = {}  # rid -> its own top speed (m/s), where it announced one
+
+    def speed(self, robot: str, kind: str) -> float:
+        return self._speed.get(robot, self.bounds.speed[kind])
+
+    def set_speed(self, robot: str, speed: float) -> None:
+        """The robot's top speed (m/s, disturbance included) from its announced model, instead of its kind's."""
+        self._speed[robot] = float(speed)
 
     def check(self, msg: RobotState, now: float) -> str | None:
         b = self.bounds
         if b.outside(msg.x):
             return OUTSIDE_ARENA
         last = self._last.get(msg.robot)
-        if last is not None and now - last[3] <= TRACK_TIMEOUT:
-            seq, x, y, t = last
-            if msg.seq <= seq:
-                return OLD
-            n = msg.seq - seq
-            if n > AHEAD_BASE + self.rate * (now - t):
-                return IMPLAUSIBLE
-            if math.hypot(msg.x[0] - x, msg.x[1] - y) > b.reach(msg.kind, n):
-                return IMPLAUSIBLE
-        self._last[msg.robot] = (msg.seq, float(msg.x[0]), float(msg.x[1]), now)
+        speed = REACH_SLACK * self.speed(msg.robot, msg.kind)
+        cap = speed * b.dt + REACH_MARGIN  # the credit a track holds at most: one period's reach
+        date, credit = now, cap
+        if last is not None:
+            seq, x, y, rx, t, d, held = last
+            moved = math.hypot(msg.x[0] - x, msg.x[1] - y)
+            if now - rx <= TRACK_TIMEOUT:
+                if msg.seq <= seq:
+                    return OLD
+                n = msg.seq - seq
+                if n > AHEAD_BASE + self.rate * (now - rx):
+                    return IMPLAUSIBLE
+                if moved > speed * b.dt * n + REACH_MARGIN:
+                    return IMPLAUSIBLE
+            if self.realtime:  # no further than the time between the two dates on the receiver's clock allows
+                date = max(d, min(now, max(now - LAG_MAX, d + max(msg.t - t, 0.0))))
+                allowed = held + speed * (date - d)
+                if not moved <= allowed:
+                    return IMPLAUSIBLE
+                credit = min(cap, allowed - moved)
+        self._last[msg.robot] = (msg.seq, float(msg.x[0]), float(msg.x[1]), now, float(msg.t), date, credit)
         return None
 
     def answers_reason(self, robot: str, answers: int) -> str | None:
@@ -126,6 +169,62 @@ class StateTracks:
 
     def forget(self, robot: str) -> None:
         self._last.pop(robot, None)
+
+
+class Budget:
+    """Per key, a token bucket on the receiver's clock: `allow(key, now)` is False for a message beyond `rate` per
+    second (after a burst of `burst`), which the caller drops before decoding it. O(1), no lock: one receive
+    thread calls it per key (a lost update under a race admits one message more, never one fewer)."""
+
+    def __init__(self, rate: float, burst: float):
+        self.rate, self.burst = float(rate), float(burst)
+        self._tokens: dict[str, list] = {}  # key -> [tokens, time of the last refill]
+
+    def allow(self, key: str, now: float) -> bool:
+        got = self._tokens.get(key)
+        if got is None:
+            got = self._tokens[key] = [self.burst, now]
+        tokens = min(self.burst, got[0] + (now - got[1]) * self.rate)
+        got[1] = now
+        if tokens < 1.0:
+            got[0] = tokens
+            return False
+        got[0] = tokens - 1.0
+        return True
+
+    def forget(self, key: str) -> None:
+        self._tokens.pop(key, None)
+
+
+LOG_EVERY = 5.0  # s: RateLog's least interval between two lines of one reason
+
+
+class RateLog:
+    """At most one log line per reason per `every` s, saying how many were held back since the last one: a flood
+    of anything writes a line every few seconds, never one per message. Thread-safe; `clock` is injectable."""
+
+    def __init__(self, logger, every: float = LOG_EVERY, clock=None):
+        import time
+
+        self.logger, self.every = logger, float(every)
+        self.clock = clock if clock is not None else time.monotonic
+        self._lock = threading.Lock()
+        self._last: dict[str, list] = {}  # reason -> [time of its last line, lines held back since]
+
+    def log(self, level: int, reason: str, fmt: str, *args) -> bool:
+        """Log `fmt % args` at `level` unless `reason` was logged less than `every` s ago (then count it)."""
+        now = self.clock()
+        with self._lock:
+            got = self._last.get(reason)
+            if got is not None and now - got[0] < self.every:
+                got[1] += 1
+                return False
+            held = got[1] if got is not None else 0
+            self._last[reason] = [now, 0]
+        if held:
+            fmt, args = fmt + " (and %d more like it in %.0f s)", (*args, held, self.every)
+        self.logger.log(level, fmt, *args)
+        return True
 
 
 class ReplayFilter:

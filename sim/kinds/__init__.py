@@ -31,9 +31,6 @@ def robot_kind(name: str) -> type[RobotModel]:
         raise ValueError(f"unknown robot kind {name!r}; expected one of {', '.join(sorted(ROBOT_KINDS))}") from None
 
 
-MAX_MODEL_PARAM = 10.0  # SI units: no robot of this arena's scale has a limit (m, m/s, rad/s) beyond this
-
-
 def model_params(model: RobotModel) -> dict[str, float]:
     """The parameters a model declares (its dataclass fields: limits and geometry), e.g. {"l_p": 0.05, "v_max": 0.2, ...}."""
     import dataclasses
@@ -45,7 +42,8 @@ def model_params(model: RobotModel) -> dict[str, float]:
 def make_model(kind: str, params: Mapping[str, Any]) -> RobotModel:
     """The model of `kind` with `params` (a subset of its fields); ValueError naming the offending parameter.
 
-    Every value must be a finite number in (0, MAX_MODEL_PARAM]: what a robot announces is an input to the planner.
+    Every value must be a finite number within the kind's `param_range` for it: what a robot announces is an
+    input to the planner and to every other robot's safety rows.
     """
     import dataclasses
     import math
@@ -55,18 +53,13 @@ def make_model(kind: str, params: Mapping[str, Any]) -> RobotModel:
     for name, v in params.items():
         if name not in known:
             raise ValueError(f"{name}: not a parameter of a {kind} (it has {', '.join(sorted(known))})")
-        if (
-            isinstance(v, bool)
-            or not isinstance(v, (int, float))
-            or not math.isfinite(v)
-            or not 0 < v <= MAX_MODEL_PARAM
-        ):
-            raise ValueError(f"{name}: must be a number in (0, {MAX_MODEL_PARAM:g}]")
+        lo, hi = cls.param_range[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            raise ValueError(f"{name}: must be a number in [{lo:g}, {hi:g}] for a {kind}")
     return cls(**{n: float(v) for n, v in params.items()})
 
 
 __all__ = [
-    "MAX_MODEL_PARAM",
     "make_model",
     "model_params",
     "ROBOT_KINDS",

@@ -42,7 +42,8 @@ class RobotModel(Protocol):
     kind (registry name), n_state, heading_index (the state entry that is an angle,
     wrapped to (-pi, pi], or None), on_ground (ground disturbances act on it by
     default), n_features (size of `features`), input_names (of u[0], u[1], for
-    the viewer), twist_fields (the ROS Twist fields they are sent in), style.
+    the viewer), twist_fields (the ROS Twist fields they are sent in), style, param_range (per
+    parameter, the closed range (lo, hi) of values a body may announce: mrta.sim.kinds.make_model).
     """
 
     kind: ClassVar[str]
@@ -53,6 +54,7 @@ class RobotModel(Protocol):
     input_names: ClassVar[tuple[str, ...]]
     twist_fields: ClassVar[tuple[str, ...]]
     style: ClassVar[KindStyle]
+    param_range: ClassVar[dict]
 
     @property
     def u_max(self) -> np.ndarray:

@@ -8,7 +8,7 @@ from typing import ClassVar
 
 from mrta.sim.kinds.base import KindStyle
 from mrta.sim.lazy import np
-from mrta.sim.robotarium import OUTPUT_SPEED_MAX, ROBOT_RADIUS
+from mrta.sim.robotarium import OUTPUT_SPEED_MAX, OUTPUT_SPEED_TOP, ROBOT_RADIUS
 
 
 @dataclass(frozen=True)
@@ -25,6 +25,8 @@ class SingleIntegrator:
     input_names: ClassVar[tuple[str, ...]] = ("vx", "vy")
     twist_fields: ClassVar[tuple[str, ...]] = ("linear.x", "linear.y")  # [vx, vy]
     style: ClassVar[KindStyle] = KindStyle("quadcopter", (0, (4, 2)), ROBOT_RADIUS, heading_arrow=False)
+    # what a body may announce (mrta.sim.kinds.make_model): from a twentieth of the default to the physical top
+    param_range: ClassVar[dict] = {"speed_max": (OUTPUT_SPEED_MAX / 20, OUTPUT_SPEED_TOP)}
 
     @property
     def u_max(self) -> np.ndarray:

@@ -14,7 +14,7 @@ from typing import ClassVar
 
 from mrta.sim.kinds.base import KindStyle
 from mrta.sim.lazy import np
-from mrta.sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
+from mrta.sim.robotarium import LOOK_AHEAD, OMEGA_MAX, OMEGA_MAX_TOP, ROBOT_RADIUS, V_MAX, V_MAX_TOP
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,13 @@ class Unicycle:
     input_names: ClassVar[tuple[str, ...]] = ("v", "omega")
     twist_fields: ClassVar[tuple[str, ...]] = ("linear.x", "angular.z")  # [v, omega]
     style: ClassVar[KindStyle] = KindStyle("ground robot", "-", ROBOT_RADIUS, heading_arrow=True)
+    # what a body may announce (mrta.sim.kinds.make_model): l_p within a factor 4 of the default (a
+    # tiny one makes the output map singular), limits from a twentieth of the default to the physical top
+    param_range: ClassVar[dict] = {
+        "l_p": (LOOK_AHEAD / 4, LOOK_AHEAD * 4),
+        "v_max": (V_MAX / 20, V_MAX_TOP),
+        "omega_max": (OMEGA_MAX / 20, OMEGA_MAX_TOP),
+    }
 
     @property
     def u_max(self) -> np.ndarray:

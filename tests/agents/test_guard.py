@@ -59,7 +59,8 @@ def test_skipping_states_out_of_reach_changes_no_answer():
         u = (3 * lim[0], 0.0) if k % 3 else (rng.uniform(-1, 1) * lim[0], rng.uniform(-1, 1) * lim[1])
         x = bodies[0].state()
         got, ref = lean(u, x), full(u, x)
-        every = full.filter(full.model, x, u, full.neighbours(clock.t))[0]  # every robot heard passed to it
+        boxed = tuple(min(max(v, -m), m) for v, m in zip(u, lim))  # what the guard filters: u clipped to the box
+        every = full.filter(full.model, x, boxed, full.neighbours(clock.t))[0]  # every robot heard passed to it
         assert got == ref == every, (k, got, ref, every)
         bodies[0].apply(got, sc.dt)
     assert lean.corrected == full.corrected > 100  # the filter really worked on what it heard
@@ -155,3 +156,19 @@ def test_a_neighbours_velocity_is_believed_up_to_the_cap():
         else:
             cap = PDOT_CAP * g.speed[other.kind]
             assert math.isclose(math.hypot(*v), cap) and math.isclose(v[0] / v[1], 30.0 / -40.0)
+
+
+def test_a_command_beyond_the_robots_limits_is_clipped_and_counted_before_the_filter():
+    """A compromised or buggy allocator's u = (1e200, 0) (it raised OverflowError in the filter and ended every
+    agent): the guard clips it to the robot's limits, counts it, and the filter answers a safe input."""
+    sc = load_scenario("exp1")
+    rid = sc.robot_ids[0]
+    guard = RobotGuard(rid, sc, realtime=True, clock=Clock())
+    x = sc.initial_states()[0].tolist()
+    lim = guard.model.input_limits
+    for u in [(1e200, 0.0), (-1e308, 1e308), (0.5 * lim[0], 10 * lim[1])]:
+        out = guard(u, x)
+        assert all(math.isfinite(v) and abs(v) <= m for v, m in zip(out, lim))
+    assert guard.stats()["clipped"] == 3
+    inside = (0.5 * lim[0], 0.0)
+    assert guard(inside, x) == inside and guard.stats()["clipped"] == 3  # within the limits: untouched

@@ -1,5 +1,5 @@
 """A robot's body declares its model (kind and limits); the agent announces it (RobotInfo) and the allocator
-plans with it, within bounds: the kind must be the scenario's, every value a number in (0, 10]."""
+plans with it, within bounds: the kind must be the scenario's, every value within the kind's plausible range."""
 
 from __future__ import annotations
 
@@ -29,7 +29,18 @@ def test_a_model_round_trips_through_its_parameters_and_the_wire():
 
 
 @pytest.mark.parametrize(
-    "params", [{"speed": 1.0}, {"v_max": 0.0}, {"v_max": 11.0}, {"omega_max": -1.0}, {"l_p": float("inf")}]
+    "params",
+    [
+        {"speed": 1.0},
+        {"v_max": 0.0},
+        {"v_max": 11.0},
+        {"v_max": 0.31},  # above any ground robot of this arena's scale
+        {"omega_max": -1.0},
+        {"l_p": float("inf")},
+        {"l_p": 1e-13},  # inside the old (0, 10]: made the team filter's output map singular, froze everyone
+        {"l_p": 0.5},  # ten times the default look-ahead
+        {"v_max": 1e-9},
+    ],
 )
 def test_implausible_or_unknown_parameters_are_refused(params):
     with pytest.raises(WireError) as err:
@@ -57,3 +68,13 @@ def test_the_allocator_plans_with_the_announced_model_and_refuses_the_wrong_kind
     assert inbox.models == before
     assert drops.count("info") == 4
     assert drops.count("info", OUT_OF_RANGE) == 1
+
+
+def test_the_kinds_plausible_ranges_hold_the_robots_this_arena_has():
+    """The defaults and a TurtleBot3 Burger's and Waffle's limits are inside; a look-ahead of a quarter or four
+    times the default is the edge."""
+    for model in [Unicycle(), Unicycle(v_max=0.22, omega_max=2.84), Unicycle(v_max=0.26, omega_max=1.82)]:
+        assert make_model("unicycle", model_params(model)) == model
+    assert make_model("unicycle", {"l_p": 0.0125}).l_p == 0.0125 and make_model("unicycle", {"l_p": 0.2}).l_p == 0.2
+    with pytest.raises(ValueError, match="l_p"):
+        make_model("unicycle", {"l_p": 0.0124})

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mrta.sim import robot_filter, safety
 from mrta.sim.robots import SingleIntegrator, Unicycle
@@ -72,3 +74,38 @@ def test_solve_qp2_is_the_exact_minimiser_and_says_when_nothing_is_feasible():
     assert w == pytest.approx((0.0, 0.0), abs=1e-15)
     # w0 <= -1 and w0 >= 1: empty
     assert robot_filter.solve_qp2((0.0, 0.0), [(1.0, 0.0, -1.0), (-1.0, 0.0, -1.0)]) is None
+
+
+_ANY_FLOAT = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([1e200, -1e200, 1e308, -1e308, 1e-300, -5e-324, 0.0, -0.0]),
+    st.floats(-2.0, 2.0),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    kind=st.sampled_from([UNI, SI]),
+    u=st.tuples(_ANY_FLOAT, _ANY_FLOAT),
+    x=st.tuples(_ANY_FLOAT, _ANY_FLOAT, _ANY_FLOAT),
+    near=st.lists(
+        st.tuples(st.tuples(_ANY_FLOAT, _ANY_FLOAT, _ANY_FLOAT), st.tuples(_ANY_FLOAT, _ANY_FLOAT)), max_size=3
+    ),
+)
+def test_the_robot_filter_is_total_over_every_float(kind, u, x, near):
+    """Whatever a command, a state or a neighbour holds (huge, tiny, inf, nan: a buggy or hostile allocator, u =
+    (1e200, 0) raised OverflowError here and killed every agent), the filter answers a finite input within the
+    robot's limits, and never raises."""
+    fast = robot_filter.create_robot_filter()
+    others = [(UNI, xj, v) for xj, v in near]
+    out, info = fast(kind, x[: kind.n_state], u, others)
+    assert all(np.isfinite(out)) and all(abs(v) <= lim for v, lim in zip(out, kind.input_limits))
+    assert info["status"] in ("ok", "fallback")
+
+
+def test_a_huge_command_is_clipped_to_the_box_before_any_arithmetic():
+    fast = robot_filter.create_robot_filter()
+    out, info = fast(UNI, (0.0, 0.0, 0.0), (1e200, 0.0))
+    assert info["clipped"] and out == pytest.approx((UNI.v_max, 0.0))  # nothing near: full speed ahead, no more
+    out, info = fast(UNI, (0.0, 0.0, 0.0), (0.1, 0.0))
+    assert not info["clipped"] and out == (0.1, 0.0)

@@ -149,26 +149,29 @@ def test_robot_driven_at_a_wall_stays_in_the_arena(model, theta, goal):
     assert all(i["status"] == "ok" for i in infos)
 
 
-def test_nan_inputs_fall_back_to_zero():
+def test_nan_inputs_stop_only_their_robot():
+    """A non-finite nominal input is filtered from zero; a non-finite or absurd state stops its robot, left out
+    (tests/sim/test_isolation.py attacks this from every side)."""
     models, states = [UNI, SI], [np.array([0.0, 0.0, 0.0]), np.array([0.5, 0.0])]
     out, info = FILTER(models, states, np.array([[np.nan, 0.0], [0.1, 0.0]]))
-    assert info["status"] == "fallback"
-    np.testing.assert_array_equal(out, np.zeros((2, 2)))
+    assert info["status"] == "ok" and np.all(out[0] == 0.0) and out[1, 0] > 0.0
     out, info = FILTER(models, [np.array([0.0, np.inf, 0.0]), states[1]], np.full((2, 2), 0.1))
-    assert info["status"] == "fallback" and np.all(out == 0.0)
-    # Overflowing geometry (cube of a huge distance) is caught before PIQP.
+    assert np.all(out[0] == 0.0) and info["isolated"] == {0: "non-finite or absurd state"}
+    np.testing.assert_array_equal(out[1], FILTER([SI], [states[1]], np.full((1, 2), 0.1))[0][0])
+    # Overflowing geometry (cube of a huge distance) is caught before PIQP: that robot is no robot.
     out, info = FILTER([SI], [np.array([1e120, 0.0])], np.zeros((1, 2)))
-    assert info["status"] == "fallback" and np.all(np.isfinite(out)) and np.all(out == 0.0)
+    assert np.all(np.isfinite(out)) and np.all(out == 0.0) and 0 in info["isolated"]
 
 
-def test_infeasible_qp_falls_back_to_zero():
+def test_infeasible_qp_stops_only_the_robots_it_cannot_separate():
     # Far outside the arena with the plain Robotarium rows: the wall row demands
     # an inward speed of 40 * 0.5^3 = 5 m/s against a 0.2 m/s limit.
     filt = create_safety_filter(recovery_speed=np.inf)
     out, info = filt([SI, UNI], [np.array([2.2, 0.0]), np.array([0.0, 0.0, 0.0])], np.array([[0.1, 0.0], [0.1, 0.0]]))
-    assert info["status"] == "fallback" and info["qp"]
+    assert info["status"] == "fallback" and info["qp"] and info["stopped"] == 1
     assert info["solver_status"] != "PIQP_SOLVED"
-    np.testing.assert_array_equal(out, np.zeros((2, 2)))
+    np.testing.assert_array_equal(out[0], np.zeros(2))  # the robot outside stops
+    np.testing.assert_array_equal(out[1], [0.1, 0.0])  # the other, 2.2 m away, is commanded as alone
     # With the default bounded recovery demand the same state is recoverable.
     out, info = FILTER([SI], [np.array([2.2, 0.0])], np.array([[0.1, 0.0]]))
     assert info["status"] == "ok" and out[0, 0] <= -0.05 + 1e-6

@@ -1,0 +1,150 @@
+"""The team filter's isolation: one robot's bad model, state or command never changes what the others are commanded.
+
+`isolating(filter_fn, rows_of)` wraps a team filter (mrta.sim.safety.create_safety_filter's) so that
+
+- a robot the filter cannot steer (its output map singular or not finite, e.g. a look-ahead of 1e-13 m; its
+  limits not finite and positive) gets zero velocity and stays in the QP as a static obstacle at its output
+  point (`Parked`), so the others still keep clear of it;
+- a robot whose state is not finite or absurd (beyond STATE_ABS m or rad) gets zero and is left out: there is
+  no position to keep clear of;
+- a robot whose nominal input is not finite is filtered from zero;
+- when the QP fails (infeasible, non-finite), only the robots it cannot separate stop: the team is cut into the
+  clusters no bindable pair row links (a pair row that no input inside the two boxes can violate leaves the
+  optimum as it is, so each cluster's QP is exactly its share of the team's), each cluster filtered on its own,
+  and zero velocity goes only to the clusters that fail.
+
+Before, any of these gave every robot zero (the filter's fallback): r3 announcing l_p = 1e-13 froze r1, r2, r4.
+`info["isolated"]` maps the index of each robot taken out to why; `info["stopped"]` counts the robots given zero
+by a failed cluster.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from mrta.sim.robot_filter import FilterRows
+
+SINGULAR = 1e-9  # |det J| below this: the output map cannot be inverted reliably (sound kinds: >= 0.0125)
+STATE_ABS = 1e6  # m (or rad): a state entry beyond this is no robot's
+
+
+@dataclass(frozen=True)
+class Parked:
+    """A robot the filter cannot steer: a static obstacle at its output point (state (px, py), no input)."""
+
+    kind: str  # the robot's own kind (its margin)
+    n_state: ClassVar[int] = 2
+    input_limits: ClassVar[tuple] = (0.0, 0.0)
+
+    def point(self, x) -> tuple:
+        return (float(x[0]), float(x[1]))
+
+    def point_map(self, x) -> tuple:
+        return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
+
+
+def unsound(model, x) -> tuple[str, tuple | None] | None:
+    """Why the filter cannot use this robot, and its output point where it has one (then it is parked); None if
+    it can."""
+    try:
+        if not all(math.isfinite(v) and abs(v) <= STATE_ABS for v in x):
+            return "non-finite or absurd state", None
+        p = model.point(x)
+        lim = model.input_limits
+        if not all(math.isfinite(v) and abs(v) <= STATE_ABS for v in p):
+            return "non-finite output point", None
+        if not all(math.isfinite(v) and v > 0.0 for v in lim):
+            return "limits not finite and positive", p
+        J, c = model.point_map(x)
+        if not all(math.isfinite(v) for v in (*J, *c)):
+            return "non-finite output map", p
+        if not abs(J[0] * J[3] - J[1] * J[2]) >= SINGULAR:
+            return "singular output map", p
+    except (ArithmeticError, ValueError, TypeError):
+        return "unusable model", None
+    return None
+
+
+def bindable_clusters(rows_of: FilterRows, models: Sequence, states: Sequence) -> list[list[int]]:
+    """The robots (indices) of each cluster linked by pair rows that some inputs inside the boxes can violate."""
+    n = len(models)
+    label = list(range(n))
+
+    def root(i: int) -> int:
+        while label[i] != i:
+            label[i] = label[label[i]]
+            i = label[i]
+        return i
+
+    xs = [tuple(float(v) for v in x) for x in states]
+    for i in range(n):
+        m, x = models[i], xs[i]
+        p, (J, c), lim = m.point(x), m.point_map(x), m.input_limits
+        for j in range(i + 1, n):
+            row = rows_of.pair(p, J, c, lim, rows_of.d_of(m.kind), models[j], xs[j])
+            if row is None:
+                continue
+            nx, ny, rhs = row
+            Jj, lj = models[j].point_map(xs[j])[0], models[j].input_limits
+            reach = _support(J, lim, nx, ny) + _support(Jj, lj, nx, ny)
+            if not rhs >= reach * (1.0 + 1e-9) + 1e-12:  # bindable (or not finite: keep them together)
+                label[root(i)] = root(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return list(groups.values())
+
+
+def _support(J, lim, n0, n1) -> float:
+    return abs(n0 * J[0] + n1 * J[2]) * lim[0] + abs(n0 * J[1] + n1 * J[3]) * lim[1]
+
+
+def isolating(filter_fn: Callable, rows_of: FilterRows | None) -> Callable:
+    """filter_fn with its robots isolated (module doc); rows_of: the filter's rows, for the clusters of a failed QP
+    (None: a failed QP stops the whole team, as filter_fn does)."""
+
+    def isolated_fn(models: Sequence, states: Sequence, u_nominal) -> tuple[np.ndarray, dict]:
+        n = len(models)
+        u_nom = np.array(u_nominal, dtype=float)
+        if len(states) != n or u_nom.shape != (n, 2) or any(len(x) != m.n_state for m, x in zip(models, states)):
+            return filter_fn(models, states, u_nominal)  # a caller's bug: its own error
+        out = {i: why for i, (m, x) in enumerate(zip(models, states)) if (why := unsound(m, x)) is not None}
+        u_nom[~np.all(np.isfinite(u_nom), axis=1)] = 0.0
+        keep = [i for i in range(n) if i not in out or out[i][1] is not None]
+        sub_models = [Parked(models[i].kind) if i in out else models[i] for i in keep]
+        sub_states = [np.array(out[i][1]) if i in out else states[i] for i in keep]
+        sub_u = np.array([(0.0, 0.0) if i in out else u_nom[i] for i in keep]).reshape(len(keep), 2)
+        u_sub, info = filter_fn(sub_models, sub_states, sub_u)
+        stopped = 0
+        if info["status"] != "ok" and rows_of is not None and len(keep) > 1:
+            u_sub, stopped = _by_cluster(filter_fn, rows_of, sub_models, sub_states, sub_u, info)
+        u = np.zeros((n, 2))
+        for k, i in enumerate(keep):
+            if i not in out:
+                u[i] = u_sub[k]
+        info["isolated"] = {i: why for i, (why, _) in out.items()}
+        info["stopped"] = stopped
+        return u, info
+
+    return isolated_fn
+
+
+def _by_cluster(filter_fn, rows_of, models, states, u_nom, info) -> tuple[np.ndarray, int]:
+    """The team's QP failed: each cluster filtered on its own, zero only for those that fail. (u, robots stopped)"""
+    u = np.zeros((len(models), 2))
+    stopped, failed = 0, []
+    for group in bindable_clusters(rows_of, models, states):
+        u_c, info_c = filter_fn([models[i] for i in group], [states[i] for i in group], u_nom[group])
+        if info_c["status"] == "ok":
+            u[group] = u_c
+        else:
+            stopped += sum(not isinstance(models[i], Parked) for i in group)
+            failed.append(info_c["reason"])
+    if not failed:  # every cluster solved alone: what the team's QP should have answered
+        info.update(status="ok", reason="")
+    return u, stopped
