@@ -25,13 +25,6 @@ LOOK_AHEAD = 0.05  # m, l_p
 # The reference code's u_max: the per-axis limit on every robot's output-point velocity.
 OUTPUT_SPEED_MAX = 0.2  # m/s
 
-# The most a robot of this arena's scale can physically do: the top of what a body may announce as its
-# limits (robot_info; a TurtleBot3 Waffle's 0.26 m/s and a Burger's 2.84 rad/s fit), and what the
-# receivers' plausibility checks believe a robot's speed can be.
-V_MAX_TOP = 0.3  # m/s
-OMEGA_MAX_TOP = 6.0  # rad/s
-OUTPUT_SPEED_TOP = 0.3  # m/s per axis
-
 # Collision barrier certificate (rps/utilities/barrier_certificates.py uses 0.12-0.17 m and 100-150).
 SAFETY_RADIUS = 0.17  # m
 BARRIER_GAIN = 100.0

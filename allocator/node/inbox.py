@@ -4,7 +4,8 @@ States arrive through one subscriber of robot/*/state whose callback, `on_state`
 receive thread (a direct callback: no thread of ours is woken per state, and the receive thread keeps its
 Python thread state between calls: mrta.wire.session.keep_thread_state). It does O(1) work: the key looked up (a robot
 not in the scenario: counted, dropped), an exact copy of a recently accepted payload dropped (a hash), the
-raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
+key over its budget dropped (mrta.wire.bounds.Budget: a robot may send states at twice its period's rate;
+counted `over_budget`, before any hash or decode), the raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
 counted: a flood), and the main loop woken when it waits for this robot's state. The loops decode and
 check what is queued when they look (`take_in`, under `cond`), oldest first, exactly as each state was
 once taken in on arrival. So a flood on one key costs appends and hashes in the receive thread and fills
@@ -14,7 +15,12 @@ States and Psi pass the plausibility checks of mrta.wire.bounds first (outside
 the arena, old, implausible jumps or seqs, Psi beyond d_max: each dropped and
 counted under its reason), so a forged copy of a genuine message with its
 counters pushed up, or a state the robot cannot have reached, never replaces
-what the robot really sent.
+what the robot really sent. robot_info and Psi have budgets of their own (a robot's model at most a few times
+a second; a Psi per state), and every log line a peer can cause is rate-limited per reason (RateLog).
+
+Membership is by instance: a robot is the newest of its live liveliness tokens (`alive/agent/<id>/<instance>`).
+A new instance of a robot takes over at once, and the DELETE of an older one changes nothing (a hung r4 replaced
+by a new r4: the new one is commanded at the allocator's next step, not never).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from mrta.wire import (
     BAD_SHAPE,
     KINDS,
     OLD,
+    OVER_BUDGET,
     UNKNOWN_ROBOT,
     DropCounter,
     Keys,
@@ -40,13 +47,16 @@ from mrta.wire import (
     is_delete,
     parse_key,
 )
-from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
+from mrta.wire.bounds import AHEAD_BASE, AHEAD_RATE_LOCKSTEP, Bounds, Budget, RateLog, ReplayFilter, StateTracks
 from mrta.wire.session import keep_thread_state
 
 PSI_KEPT = 8  # per robot, the Psi of its last few states (lock-step matches one by step and x)
 # per robot, the states queued undecoded at most (~1 between two looks normally; beyond it the oldest go,
 # counted as `state_queue_overflow`: a flood)
 STATE_QUEUE = 256
+# per robot, what the protocol lets it send (docs/protocol.md sec. 4.3): states at twice its period's rate (lock-step:
+# as fast as steps go) after a burst of AHEAD_BASE; robot_info once a second, a few at once; Psi as states
+INFO_RATE, INFO_BURST = 2.0, 4.0
 
 
 class _Queued(NamedTuple):
@@ -78,8 +88,17 @@ class TeamInbox:
         self.bounds = Bounds.from_scenario(scenario)
         self.tracks = StateTracks(self.bounds, realtime)
         self.replays = ReplayFilter()
+        state_rate = 2.0 / scenario.dt if realtime else AHEAD_RATE_LOCKSTEP
+        self.state_budget = Budget(state_rate, AHEAD_BASE)
+        self.psi_budget = Budget(state_rate, AHEAD_BASE)
+        self.info_budget = Budget(INFO_RATE, INFO_BURST)
+        self.logs = RateLog(log)  # one line per reason per few seconds, never one per message
+        self.clock = time.monotonic
         self.cond = threading.Condition()
-        self.members: dict[str, float] = {}  # robot id -> monotonic join time
+        self.members: dict[str, float] = {}  # robot id -> monotonic join time of its current instance
+        # robot id -> {instance: join time} of its live tokens; the newest is the one commanded (`current`)
+        self.instances: dict[str, dict[str, float]] = {}
+        self.current: dict[str, str] = {}
         self.learners: set[str] = set()
         self.states: dict[str, tuple[RobotState, float]] = {}  # rid -> (newest accepted, its receipt time)
         keys = keys if keys is not None else Keys()
@@ -109,24 +128,55 @@ class TeamInbox:
         rid, gone = info.id, is_delete(sample)
         if rid not in self.kind:
             self.drops.drop("alive", UNKNOWN_ROBOT, f"{rid} ({'DELETE' if gone else 'PUT'})")  # counted like a message
-            if rid not in self._unknown_logged:
+            if rid not in self._unknown_logged and len(self._unknown_logged) < 64:
                 self._unknown_logged.add(rid)
                 log.warning("robot %s is not in the scenario: ignored", rid)
             return
         with self.cond:
-            if gone:
-                if self.members.pop(rid, None) is not None:
-                    self.left += 1
-                    log.info("robot %s left (liveliness token gone)", rid)
-                self.states.pop(rid, None)
-                self._queue_of[rid][1].clear()  # its last life's
-                self.psis.pop(rid, None)
-                self.tracks.forget(rid)  # its next life counts from a new random seq
-            elif rid not in self.members:
-                self.members[rid] = time.monotonic()
-                self.joined += 1
-                log.info("robot %s joined", rid)
+            self._membership(rid, info.instance, gone)
             self.cond.notify_all()
+
+    def _membership(self, rid: str, instance: str, gone: bool) -> None:
+        """A token of robot `rid`'s instance came (or went): the newest live instance is the member (hold cond).
+
+        A new instance takes over at once (a replaced robot: its old process may hang with its token alive);
+        the DELETE of an instance that is not the current one changes nothing, and the old one's late states
+        are not taken in: the track starts again from the new life's first state (its own random seq)."""
+        lives = self.instances.setdefault(rid, {})
+        if gone:
+            lives.pop(instance, None)
+            if self.current.get(rid) != instance:
+                return  # an old life's token went away (or one never seen): the member is unchanged
+            self.current.pop(rid, None)
+            if lives:  # an older instance is still alive: it is the member again, from now on
+                self._new_life(rid, max(lives, key=lives.get))
+                return
+            if self.members.pop(rid, None) is not None:
+                self.left += 1
+                self.logs.log(logging.INFO, f"left {rid}", "robot %s left (liveliness token gone)", rid)
+            self._forget_life(rid)
+            return
+        if instance in lives:
+            return  # a PUT again (history): nothing new
+        lives[instance] = self.clock()
+        joined = rid not in self.members
+        self._new_life(rid, instance)
+        if joined:
+            self.joined += 1
+            self.logs.log(logging.INFO, f"joined {rid}", "robot %s joined", rid)
+        else:
+            self.logs.log(logging.INFO, f"replaced {rid}", "robot %s: a new instance %s takes over", rid, instance)
+
+    def _new_life(self, rid: str, instance: str) -> None:
+        self.current[rid] = instance
+        self.members[rid] = self.clock()
+        self._forget_life(rid)
+
+    def _forget_life(self, rid: str) -> None:
+        self.states.pop(rid, None)
+        self._queue_of[rid][1].clear()  # its last life's
+        self.psis.pop(rid, None)
+        self.tracks.forget(rid)  # its next life counts from a new random seq
 
     def on_learner_alive(self, sample) -> None:
         try:
@@ -136,10 +186,10 @@ class TeamInbox:
         with self.cond:
             if str(sample.kind).endswith("DELETE"):
                 self.learners.discard(name)
-                log.warning("learner %s gone", name)
+                self.logs.log(logging.WARNING, "learner gone", "learner %s gone", name)
             else:
                 self.learners.add(name)
-                log.info("learner %s alive", name)
+                self.logs.log(logging.INFO, "learner alive", "learner %s alive", name)
             self.cond.notify_all()
 
     def on_state(self, sample) -> None:
@@ -150,13 +200,17 @@ class TeamInbox:
         if got is None:
             self.drops.drop("state", UNKNOWN_ROBOT, key[:120])
             return
+        rid, q = got
+        now = self.clock()
+        if not self.state_budget.allow(rid, now):  # beyond its rate: dropped before a hash or a decode
+            self.drops.drop("state", OVER_BUDGET, rid)
+            return
         payload = b"" if is_delete(sample) else self._replayed(sample, "state")
         if payload is None:
             return
-        rid, q = got
         if len(q) == q.maxlen:
             self.overflow += 1
-        q.append((payload, time.monotonic()))  # deque's append and popleft are atomic: no lock
+        q.append((payload, now))  # deque's append and popleft are atomic: no lock
         waited = self.awaiting
         if waited is None or rid in waited:
             with self.cond:
@@ -201,13 +255,30 @@ class TeamInbox:
 
     def on_info(self, sample) -> None:
         """A robot's body announces its model: plan with it from the next step (the kind must be the scenario's)."""
+        if not self._within(self.info_budget, "info", sample):
+            return
         msg = self.drops.decode_sample(sample, RobotInfo, topic="info", known_robots=self.kind, kinds=self.kind)
         if msg is None:
             return
         model = make_model(msg.kind, dict(zip(msg.params, msg.values)))  # valid: RobotInfo checked it
         if model != self.models.get(msg.robot):
             self.models[msg.robot] = model  # one dict assignment: the step reads the old model or the new one
-            log.info("%s announces its body: %s", msg.robot, model)
+            with self.cond:
+                self.tracks.set_speed(msg.robot, self.bounds.model_speed(model))
+            self.logs.log(logging.INFO, f"body {msg.robot}", "%s announces its body: %s", msg.robot, model)
+
+    def _within(self, budget: Budget, topic: str, sample) -> bool:
+        """False (the sample dropped, counted) when its robot's key is over its budget; a key that names no robot
+        of the scenario is left to the decoder (it counts it under its own reason)."""
+        key = str(sample.key_expr)
+        parts = key.rsplit("/", 2)
+        rid = parts[-1] if topic == "psi" else parts[-2] if len(parts) == 3 else None
+        if rid not in self.kind:
+            return True
+        if budget.allow(rid, self.clock()):
+            return True
+        self.drops.drop(topic, OVER_BUDGET, rid)
+        return False
 
     def _replayed(self, sample, topic: str) -> bytes | None:
         """The payload, or None after dropping it as old: a copy of one accepted recently on its key."""
@@ -218,6 +289,8 @@ class TeamInbox:
         return payload
 
     def on_psi(self, sample) -> None:
+        if not self._within(self.psi_budget, "psi", sample):
+            return
         payload = self._replayed(sample, "psi")
         if payload is None:
             return
@@ -234,7 +307,7 @@ class TeamInbox:
                 if reason is None:
                     kept = self.psis.setdefault(msg.robot, OrderedDict())
                     if msg.answers not in kept:  # the first Psi of a state stands (a copy comes later)
-                        kept[msg.answers] = (msg, time.monotonic())
+                        kept[msg.answers] = (msg, self.clock())
                         self.replays.accepted(str(sample.key_expr), payload)
                         while len(kept) > PSI_KEPT:
                             kept.popitem(last=False)

@@ -15,7 +15,11 @@ one clock for every process of a host, network namespaces included):
 
 Per fault (seconds; None where it does not apply or did not happen):
 - stop: from `at` until every robot still in the team is at zero velocity
-  (allocator and router faults, real time);
+  (allocator and router faults, real time), from the robots' own view: their
+  agents' stats, else their states' own t; None for a robot whose states around
+  its stop were not received (the launcher's session lost them: a router
+  restart), its window in `stop_unseen_by_robot`, never the time the first
+  stopped state was heard;
 - drop: from `at` to the first allocation without the robot (robot faults);
 - reassign: from `at` to the first allocation in which a robot that did not hold
   the victim's task before the fault holds it (robot faults);
@@ -35,6 +39,7 @@ from __future__ import annotations
 import bisect
 from dataclasses import dataclass, field
 
+GAP_PERIODS = 2.5  # a robot's states further apart than this many of its periods: some were not received
 STALL_WINDOW = 10.0  # s after a fault's end over which its stall is measured (or up to the next fault)
 FIGURES = ("stop", "drop", "reassign", "recover", "stale_applied", "stall")
 
@@ -56,23 +61,30 @@ def _first(times, since: float, until: float = float("inf")):
 
 def _stops_from_states(rows: list, since: float, until: float) -> list:
     """Zero-velocity onsets seen in a robot's states, mapped to the launcher's clock by the offset of its own
-    clock (the smallest receipt-minus-t of the states received in the 2 s before `since`)."""
-    before = [rx - t for rx, t, _ in rows if since - 2.0 <= rx < since]
+    clock (the smallest receipt-minus-t of the states received in the 2 s before `since`): (onset, hidden from)
+    per onset, hidden from the previous state's time when states between were not received (the launcher's
+    session lost them, e.g. through a router restart), so the onset is only known to lie in (hidden from, onset]:
+    the first state heard stopped is not when the robot stopped. Else hidden from is None."""
+    before = [(rx - t, t) for rx, t, _ in rows if since - 2.0 <= rx < since]
     if not before:
         return []
-    offset = min(before)
-    out, moving = [], True
+    offset = min(before)[0]
+    steps = sorted(b - a for (_, a), (_, b) in zip(before, before[1:]) if b > a)
+    gap = GAP_PERIODS * (steps[len(steps) // 2] if steps else 0.1)  # periods of its own clock
+    out, moving, prev = [], True, None
     for _rx, t, mv in rows:
         sent = t + offset
         if sent >= since - 1.0 and sent < until and moving and not mv:
-            out.append(sent)
-        moving = mv
+            hidden = prev + offset if prev is not None and t - prev > gap else None
+            out.append((sent, hidden))
+        moving, prev = mv, t
     return out
 
 
 def _robot_stop(robot: str, stats: dict | None, obs: Observed, at: float, until: float):
-    """When the robot was at zero velocity after `at` (0 if it already was), or None. From its agent's stats
-    when the life it was in at `at` reported them, else from its states."""
+    """When the robot was at zero velocity after `at` (0 if it already was), or None; (lo, hi) when only its
+    states tell and they were not received around its stop (the onset lies in between). From its agent's
+    stats (the robot's own view) when the life it was in at `at` reported them, else from its states."""
     life = next(((a, b) for a, b in (stats or {}).get("lives", []) if a <= at <= b), None)
     if life is not None:
         stops, resumes = stats.get("stops_at", []), stats.get("resumes_at", [])
@@ -82,8 +94,10 @@ def _robot_stop(robot: str, stats: dict | None, obs: Observed, at: float, until:
             return 0.0  # at rest at the fault: not commanded yet in this life, or stopped since
         first = _first(sorted(stops), at, until)
     else:
-        onsets = [s for s in _stops_from_states(obs.states.get(robot, []), at, until) if s >= at]
-        first = onsets[0] if onsets else None
+        onsets = [(s, h) for s, h in _stops_from_states(obs.states.get(robot, []), at, until) if s >= at]
+        if onsets and onsets[0][1] is not None:
+            return (max(onsets[0][1], at) - at, onsets[0][0] - at)
+        first = onsets[0][0] if onsets else None
     return None if first is None else first - at
 
 
@@ -151,8 +165,12 @@ def fault_figures(
     else:  # the allocator or the router: every robot has to stop, then the team has to resume
         if realtime:
             stops = [_robot_stop(r, agent_stats.get(r), obs, at, next_at) for r in expected]
+            unseen = {r: s for r, s in zip(expected, stops) if isinstance(s, tuple)}
+            stops = [None if isinstance(s, tuple) else s for s in stops]
             row["stop"] = None if not stops or any(s is None for s in stops) else max(stops)
             row["stop_by_robot"] = dict(zip(expected, stops))
+            if unseen:  # its stop not seen: within (lo, hi] s of the fault, not at the first state heard
+                row["stop_unseen_by_robot"] = unseen
         if fault.action != "kill":
             whole = next((rx for rx, robots, _ in obs.allocs if rx >= since and set(expected) <= set(robots)), None)
             if whole is not None:

@@ -8,7 +8,9 @@ from typing import ClassVar
 
 from mrta.sim.kinds.base import KindStyle
 from mrta.sim.lazy import np
-from mrta.sim.robotarium import OUTPUT_SPEED_MAX, OUTPUT_SPEED_TOP, ROBOT_RADIUS
+from mrta.sim.robotarium import OUTPUT_SPEED_MAX, ROBOT_RADIUS
+
+OUTPUT_SPEED_TOP = 0.3  # m/s per axis: the most a body may announce (a robot of this arena's scale)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,12 @@ from typing import ClassVar
 
 from mrta.sim.kinds.base import KindStyle
 from mrta.sim.lazy import np
-from mrta.sim.robotarium import LOOK_AHEAD, OMEGA_MAX, OMEGA_MAX_TOP, ROBOT_RADIUS, V_MAX, V_MAX_TOP
+from mrta.sim.robotarium import LOOK_AHEAD, OMEGA_MAX, ROBOT_RADIUS, V_MAX
+
+# The most a ground robot of this arena's scale can do: the top of what a body may announce (a TurtleBot3
+# Waffle's 0.26 m/s and a Burger's 2.84 rad/s fit).
+V_MAX_TOP = 0.3  # m/s
+OMEGA_MAX_TOP = 6.0  # rad/s
 
 
 @dataclass(frozen=True)

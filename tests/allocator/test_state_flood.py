@@ -21,6 +21,7 @@ from mrta.allocator.node.inbox import STATE_QUEUE
 from mrta.allocator.node.node import AllocatorNode
 from mrta.config import load_scenario
 from mrta.wire import Keys, RobotState, encode
+from mrta.wire.bounds import Budget
 from mrta.wire.session import zenoh_config
 
 HANG_GUARD = 60.0  # s before a wait fails: a hang guard, never a speed bound
@@ -62,6 +63,9 @@ def test_a_flood_on_one_state_key_holds_no_other_robot_s_state_back(router):
     with zenoh.open(zenoh_config("client", [ep])) as s, zenoh.open(zenoh_config("client", [ep])) as attacker:
         n = _Node(s, sc, "flood")
         ib = n.inbox
+        # the queues are what this test is about: without the budget, which takes a flood's excess out before
+        # them (tests/allocator/test_inbox_peers.py), as a flood within a lock-step budget (1000/s) would be
+        ib.state_budget = Budget(1e12, 1e12)
         pub = attacker.declare_publisher(keys.state("r1"), congestion_control=zenoh.CongestionControl.BLOCK)
         r2 = attacker.declare_publisher(keys.state("r2"), congestion_control=zenoh.CongestionControl.BLOCK)
         flood = _state(sc, "r1", 1000)

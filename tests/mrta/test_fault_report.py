@@ -119,3 +119,20 @@ def test_a_fault_not_performed_has_no_figures_and_the_table_says_so():
     assert not row["performed"] and all(row[k] is None for k in ("stop", "drop", "recover", "stall"))
     text = fault_table([row])
     assert "r1 kill at 50 s (not performed)" in text and "stale applied" in text.splitlines()[0]
+
+
+def test_a_stop_hidden_by_a_router_restart_is_not_the_first_stopped_state_heard():
+    """A remote robot (no stats) whose states the launcher's session lost while the router restarted: it stopped
+    0.02 s after the fault by its own view, but the first state heard, stopped, was sent 1.07 s after it. The
+    report said 1.078 s; the onset is unknown within the gap, so its stop is None with the window kept."""
+    rows = [(100.0 + k * DT + 0.004, k * DT, True) for k in range(100)]  # moving until the router goes
+    rows += [(100.0 + k * DT + 0.004, k * DT, False) for k in range(130, 150)]  # heard again, stopped
+    obs = Observed(states={"r1": rows}, allocs=allocs(100.0, 103.0, ["r1"], ["t1"]))
+    at = 100.0 + 99 * DT + 0.01
+    row = fault_figures(FaultSpec(3.0, "router", "restart"), at, at, 110.0, obs, {}, ["r1"], True)
+    assert row["stop"] is None and row["stop_by_robot"] == {"r1": None}
+    lo, hi = row["stop_unseen_by_robot"]["r1"]
+    assert lo == 0.0 and hi == pytest.approx(130 * DT + 0.004 - 99 * DT - 0.01)
+    stats = {"r1": {"lives": [(90.0, 120.0)], "stops_at": [at + 0.02], "resumes_at": [95.0]}}  # its own view
+    row = fault_figures(FaultSpec(3.0, "router", "restart"), at, at, 110.0, obs, stats, ["r1"], True)
+    assert row["stop"] == pytest.approx(0.02) and "stop_unseen_by_robot" not in row
