@@ -315,7 +315,7 @@ def create_robot_filter(
                 (n0, n1, rhs + wall_tolerance)
                 for n0, n1, rhs in rows_of.walls(p, J, c, lim, max(d_i, wall(model.kind)))
             ]
-        except (OverflowError, ZeroDivisionError):
+        except (OverflowError, ZeroDivisionError, ValueError):  # ValueError: cos(inf) of a neighbour's heading
             return stop("non-finite constraint data")
         if not all(math.isfinite(v) for row in rows for v in row):
             return stop("non-finite constraint data")

@@ -80,7 +80,7 @@ class LearnerNode:
         stop: threading.Event | None = None,
         realtime: bool = False,
     ):
-        from mrta.wire.bounds import Bounds, ReplayFilter, StateTracks
+        from mrta.wire.bounds import AHEAD_BASE, AHEAD_RATE_LOCKSTEP, Bounds, Budget, ReplayFilter, StateTracks
 
         self.scenario, self.source, self.keys, self.drops = scenario, source, keys, drops
         self.kinds = {r.id: r.kind for r in scenario.robots}
@@ -88,6 +88,9 @@ class LearnerNode:
         self.timing = Timing.of(scenario.dt)
         self.tracks = StateTracks(Bounds.from_scenario(scenario), realtime)
         self.replays = ReplayFilter()
+        # each robot's state key held to its rate (docs/protocol.md sec. 4.3): the excess not hashed, not decoded
+        self.budget = Budget(2.0 / scenario.dt if realtime else AHEAD_RATE_LOCKSTEP, AHEAD_BASE)
+        self.clock = time.monotonic  # the receiver's clock (injectable)
         self._answered: dict = {}  # rid -> (step, x, monotonic time) of the last state answered
         self.skipped = 0  # plausible states not answered: one Psi per robot per period
         self.learner = online_learner
@@ -161,9 +164,13 @@ class LearnerNode:
             )
 
     def _answer(self, sample, t0: float) -> None:
-        from mrta.wire import OLD, RobotState
+        from mrta.wire import OLD, OVER_BUDGET, RobotState
 
         key = str(sample.key_expr)
+        now = self.clock()
+        if not self.budget.allow(key, now):
+            self.drops.drop("state", OVER_BUDGET, key[-80:])
+            return
         payload = sample.payload.to_bytes() if hasattr(sample.payload, "to_bytes") else sample.payload
         if isinstance(payload, bytes) and payload and self.replays.seen(key, payload):
             self.drops.drop("state", OLD, "a copy of a recent payload")  # a replay or a flood: not decoded
@@ -171,7 +178,6 @@ class LearnerNode:
         st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
         if st is None:
             return
-        now = time.monotonic()
         with self._count_lock:
             reason = self.tracks.check(st, now)
             if reason is None and isinstance(payload, bytes):

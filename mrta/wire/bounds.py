@@ -139,7 +139,7 @@ class StateTracks:
         last = self._last.get(msg.robot)
         speed = REACH_SLACK * self.speed(msg.robot, msg.kind)
         cap = speed * b.dt + REACH_MARGIN  # the credit a track holds at most: one period's reach
-        date, credit = now, cap
+        date, credit = now - LAG_MAX, cap  # a first state may have been sent up to LAG_MAX before its receipt
         if last is not None:
             seq, x, y, rx, t, d, held = last
             moved = math.hypot(msg.x[0] - x, msg.x[1] - y)

@@ -18,6 +18,7 @@ import numpy as np
 
 from mrta.allocator.node.inbox import INFO_BURST, INFO_RATE, TeamInbox
 from mrta.allocator.node.node import AllocatorNode
+from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.config import load_scenario
 from mrta.wire import Command, DropCounter, Keys, RobotInfo, RobotState, decode, encode
 from mrta.wire.bounds import AHEAD_BASE, LOG_EVERY
@@ -78,10 +79,11 @@ def _node(clock):
 def _step(node, clock) -> dict:
     """One real-time step at the clock's time, as the free schedule takes it: {robot: the seq its command answers}."""
     sent = len(node.session.sent)
+    loop = RealtimeLoop(node, "free", 0.5)
     with node.inbox.cond:
-        newest = node._usable_states(clock())
-        chosen = node._gather(newest, clock())
-    node._realtime_step(clock(), chosen, None)
+        newest = loop._usable_states(clock())
+        chosen = loop._gather(newest, clock())
+    loop._realtime_step(clock(), chosen, None)
     cmds = [decode(p, Command) for k, p in node.session.sent[sent:] if k.endswith("/cmd")]
     return {c.robot: c.answers for c in cmds}
 
@@ -148,7 +150,7 @@ def test_a_robot_flooding_its_own_keys_gets_its_budget_through_and_the_others_al
         ib.on_agent_alive(_alive(rid, "a" * 16))
     seq = dict.fromkeys(SC.robot_ids, 100)
     taken = dict.fromkeys(SC.robot_ids, 0)
-    for k in range(90):  # 3 s; r3 floods 600 states a period (20k/s) of 1-mm steps
+    for _ in range(90):  # 3 s; r3 floods 600 states a period (20k/s)
         clock.t += DT
         for rid in SC.robot_ids:
             for _ in range(600 if rid == "r3" else 1):

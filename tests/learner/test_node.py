@@ -414,8 +414,11 @@ def test_realtime_node_refits_on_the_trainer_thread_and_answers_at_once():
     node.publishers.update(pubs)
     trainer = threading.Thread(target=node.train_loop, daemon=True)
     trainer.start()
+    clock = [1000.0]
+    node.clock = lambda: clock[0]  # the robot's states a period apart on the receiver's clock, as they come
     try:
         for k, x, xdot, u in slope_drive(200):
+            clock[0] += sc.dt
             node.on_state(
                 FakeSample(
                     KEYS.state("r1"),
