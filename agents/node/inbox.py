@@ -9,7 +9,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-from mrta.wire import BAD_KEY, SPOOFED, Command, DropCounter, WireError, is_delete, parse_key
+from mrta.wire import BAD_KEY, OVER_BUDGET, SPOOFED, Command, DropCounter, WireError, is_delete, parse_key
 from mrta.wire.process import NodeObservers
 from mrta.wire.session import keep_thread_state
 
@@ -54,12 +54,16 @@ class CommandInbox:
         observers: AgentObservers | None = None,
         window: float = 0.1,
         clock=time.monotonic,
+        budget=None,
     ):
         self.robot_id = robot_id
         self.drops = drops or DropCounter()
         self.observers = observers if observers is not None else AgentObservers()
         self.window = window
         self.clock = clock
+        # the allocator's commands held to the protocol's rate (a mrta.wire.bounds.Budget; None: none): the
+        # excess of a flooding (compromised) allocator identity is dropped before it is decoded, counted
+        self.budget = budget
         self._cond = threading.Condition()
         # real time's wait (wait_newer): a plain lock as a doorbell, held while nothing new has come. Waiting on
         # it is one C call; a Condition's wait is Python (a new lock per wait), dearer per wake-up, at the loop's
@@ -103,6 +107,9 @@ class CommandInbox:
         """zenoh's receive thread (a direct callback, mrta.agents.node.process.main): decode, check, offer. Small and bounded."""
         keep_thread_state(self._pinned)
         rx = self.clock()
+        if self.budget is not None and not self.budget.allow("cmd", rx):
+            self.drops.drop("cmd", OVER_BUDGET, self.robot_id)
+            return
         msg = self.drops.decode_sample(sample, Command, topic="cmd")
         if msg is not None:
             self.offer(msg, rx)

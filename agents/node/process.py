@@ -17,6 +17,7 @@ from mrta.agents.phase import PhaseAligner
 from mrta.run.live import URL_ENV
 from mrta.sim.kinds import model_params
 from mrta.wire import DropCounter, Keys, RobotInfo, RobotState, encode, new_instance
+from mrta.wire.bounds import AHEAD_BASE, AHEAD_RATE_LOCKSTEP, Budget
 from mrta.wire.process import Heartbeater, default_router, say_ready, say_stats, setup_logging, stop_event
 from mrta.wire.session import put_options
 
@@ -71,8 +72,10 @@ def main(
     stop = stop if stop is not None else stop_event()
     keys = Keys(team)
     drops = drops if drops is not None else DropCounter()
-    inbox = CommandInbox(robot_id, drops, observers)
     lockstep = not realtime
+    # an allocator answers each state once, re-sends a late one in lock-step: 2 per period (lock-step: per ms)
+    budget = Budget(2.0 / dt if realtime else AHEAD_RATE_LOCKSTEP, AHEAD_BASE)
+    inbox = CommandInbox(robot_id, drops, observers, budget=budget)
     instance = new_instance()
     status = 0
     with zenoh.open(conf) as session:

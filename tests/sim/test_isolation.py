@@ -52,8 +52,8 @@ def _team(rng, n, x_max=0.6):
 def test_r3_announcing_a_look_ahead_of_1e_13_freezes_nobody_else():
     """exp1's four unicycles side by side, r3 with l_p = 1e-13: before, all four got zero."""
     models = [UNI, UNI, Unicycle(l_p=1e-13), UNI]
-    states = [np.array([x, 0.0, 0.0]) for x in (-1.2, -0.4, 0.4, 1.2)]
-    u = np.array([[0.1, 0.0], [0.1, 0.5], [0.1, 0.0], [-0.1, 0.0]])
+    states = [np.array([x, 0.0, 0.0]) for x in (-1.2, 0.05, 0.4, 1.2)]  # r2 driving at r3: the QP must run
+    u = np.array([[0.1, 0.0], [0.2, 0.0], [0.1, 0.0], [-0.1, 0.0]])
     out, info = FILTER(models, states, u)
     assert info["isolated"] == {2: "singular output map"}
     assert np.all(out[2] == 0.0)

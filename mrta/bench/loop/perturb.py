@@ -1,7 +1,8 @@
 """The loop benchmark's perturbations (issue 8): a flood of replayed states on one key, and a stalled subscriber.
 
 - flood: this process replays copies of one robot's newest genuine state on its key, paced at up to
-  FLOOD_RATE messages per second for the whole run (every receiver drops them as `old` before decoding);
+  FLOOD_RATE messages per second for the whole run (every receiver drops them before decoding: beyond the
+  key's budget as `over_budget`, the rest as `old`);
 - stall: a child process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for the whole
   run: it stops reading, its link's queue fills; nothing may wait for it (docs/protocol.md sec. 6).
 """
@@ -111,11 +112,13 @@ def start(case: str, endpoint: str, team: str, robot: str, env: dict, logdir):
 def compare(reference: dict, case: str, f: dict) -> str:
     """One line: the case's rate, period p99 and lost commands against the unperturbed run, PASS/MISS.
 
-    flood: the allocator keeps its rate (>= 90 % of the unperturbed one); stall: its period p99 within
-    10 % of the unperturbed run's (issue 8), and commands keep arriving (rate >= 90 %)."""
+    flood: a member flooding its own key costs the others nothing measurable: the allocator keeps its rate
+    within 5 % of the unperturbed one (issue 20; each robot's key has a budget, mrta.wire.bounds.Budget, so the
+    excess is dropped before a hash); stall: its period p99 within 10 % of the unperturbed run's (issue 8),
+    and commands keep arriving (rate >= 90 %)."""
     rate, ref_rate = f["rate_hz_per_robot_mean"], reference["rate_hz_per_robot_mean"]
     p99, ref_p99 = f["period_ms_p99"], reference["period_ms_p99"]
-    ok = rate >= 0.9 * ref_rate and (case != "stall" or p99 <= 1.1 * ref_p99)
+    ok = rate >= (0.95 if case == "flood" else 0.9) * ref_rate and (case != "stall" or p99 <= 1.1 * ref_p99)
     extra = (
         f", {f.get('flood_rate_per_s', 0):.0f} msg/s replayed"
         if case == "flood"
