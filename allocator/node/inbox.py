@@ -5,7 +5,7 @@ receive thread (a direct callback: no thread of ours is woken per state, and the
 Python thread state between calls: mrta.wire.session.keep_thread_state). It does O(1) work: the key looked up (a robot
 not in the scenario: counted, dropped), an exact copy of a recently accepted payload dropped (a hash), the
 key over its budget dropped (mrta.wire.bounds.Budget: a robot may send states at twice its period's rate;
-counted `over_budget`, before any hash or decode), the raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
+counted `over_budget`, before any decode), the raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
 counted: a flood), and the main loop woken when it waits for this robot's state. The loops decode and
 check what is queued when they look (`take_in`, under `cond`), oldest first, exactly as each state was
 once taken in on arrival. So a flood on one key costs appends and hashes in the receive thread and fills
@@ -201,12 +201,14 @@ class TeamInbox:
             self.drops.drop("state", UNKNOWN_ROBOT, key[:120])
             return
         rid, q = got
-        now = self.clock()
-        if not self.state_budget.allow(rid, now):  # beyond its rate: dropped before a hash or a decode
-            self.drops.drop("state", OVER_BUDGET, rid)
-            return
         payload = b"" if is_delete(sample) else self._replayed(sample, "state")
         if payload is None:
+            return
+        # beyond its rate: dropped before it is decoded. After the replay check: a flood of copies of a genuine
+        # state (anyone's, where no ACL holds the key) then spends none of the robot's budget
+        now = self.clock()
+        if not self.state_budget.allow(rid, now):
+            self.drops.drop("state", OVER_BUDGET, rid)
             return
         if len(q) == q.maxlen:
             self.overflow += 1

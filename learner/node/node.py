@@ -167,13 +167,13 @@ class LearnerNode:
         from mrta.wire import OLD, OVER_BUDGET, RobotState
 
         key = str(sample.key_expr)
-        now = self.clock()
-        if not self.budget.allow(key, now):
-            self.drops.drop("state", OVER_BUDGET, key[-80:])
-            return
         payload = sample.payload.to_bytes() if hasattr(sample.payload, "to_bytes") else sample.payload
         if isinstance(payload, bytes) and payload and self.replays.seen(key, payload):
             self.drops.drop("state", OLD, "a copy of a recent payload")  # a replay or a flood: not decoded
+            return
+        now = self.clock()
+        if not self.budget.allow(key, now):  # beyond its rate (copies aside: they spend none of it), not decoded
+            self.drops.drop("state", OVER_BUDGET, key[-80:])
             return
         st = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
         if st is None:

@@ -21,8 +21,10 @@ through these checks before using it and drop it under its own reason
 
 A robot's track (its last accepted state) starts with the first state seen,
 is forgotten when the robot's liveliness token goes away (a new life counts
-from a new random seq), and its seq re-anchors once nothing was accepted for
-TRACK_TIMEOUT seconds. In real time a position is also judged against time on
+from a new random seq), and starts again, anywhere in the arena, from a state
+whose seq cannot continue it once nothing was accepted for TRACK_TIMEOUT
+seconds (a restarted robot: receivers without liveliness see its new life so).
+Within a life, in real time a position is also judged against time on
 the receiver's clock, not against the sender's counter: each accepted state is
 dated on the receiver's clock, the previous date plus the sender's own time
 step (its `t`), never later than the state's receipt and never more than
@@ -31,11 +33,13 @@ clock cannot run ahead of the receiver's). A state may be no further from the
 last accepted one than REACH_SLACK x the top speed x the time between their
 dates, plus a credit of at most one period's reach that a slower motion leaves.
 So a fast walk of small steps moves a robot no faster than its speed, and a
-teleport (a ghost parked in front of a neighbour) is believed only once the
-time since the robot's last believed state could have carried it there.
+teleport within a life (a ghost parked in front of a neighbour) is believed only
+once the time since the robot's last believed state could have carried it there.
+(A robot that falls silent for TRACK_TIMEOUT and then pretends to restart can
+still move its claim anywhere: at most once per such silence.)
 
 `Budget` holds each peer's key to the rate the protocol allows (a token bucket
-on the receiver's clock): the excess is dropped before it is decoded or hashed.
+on the receiver's clock): the excess is dropped before it is decoded.
 `RateLog` writes at most one line per reason per few seconds, with a count.
 Pure data, no numpy: no zenoh, no clocks of its own (the caller passes `now`).
 """
@@ -140,6 +144,8 @@ class StateTracks:
         speed = REACH_SLACK * self.speed(msg.robot, msg.kind)
         cap = speed * b.dt + REACH_MARGIN  # the credit a track holds at most: one period's reach
         date, credit = now - LAG_MAX, cap  # a first state may have been sent up to LAG_MAX before its receipt
+        if last is not None and now - last[3] > TRACK_TIMEOUT and not self._continues(last, msg.seq, now):
+            last = None  # a new life after silence (a restarted robot: its own random seq): anchored anew
         if last is not None:
             seq, x, y, rx, t, d, held = last
             moved = math.hypot(msg.x[0] - x, msg.x[1] - y)
@@ -159,6 +165,10 @@ class StateTracks:
                 credit = min(cap, allowed - moved)
         self._last[msg.robot] = (msg.seq, float(msg.x[0]), float(msg.x[1]), now, float(msg.t), date, credit)
         return None
+
+    def _continues(self, last: tuple, seq: int, now: float) -> bool:
+        """Whether `seq` can be the same life's, after the last accepted one (its counter's reach since)."""
+        return last[0] < seq <= last[0] + AHEAD_BASE + self.rate * (now - last[3])
 
     def answers_reason(self, robot: str, answers: int) -> str | None:
         """IMPLAUSIBLE for a psi (or command) naming a seq far from the robot's last accepted state."""

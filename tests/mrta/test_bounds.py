@@ -40,10 +40,12 @@ def test_states_the_robot_cannot_have_reached_are_dropped_each_under_its_reason(
     assert tr.check(_st(103, x=1.5, y=1.5), 0.07) == "outside_arena"
     assert tr.check(_st(102, x=0.02), 0.07) is None  # the genuine stream goes on, never locked out
     assert tr.check(_st(102 + AHEAD_BASE, x=0.03), 0.08) is None  # a burst of losses is fine
-    if realtime:  # a teleport after silence: believed only once the time since could have carried it there
-        assert tr.check(_st(2**40, x=0.9), 0.09 + TRACK_TIMEOUT) == "implausible"
+    if realtime:  # a teleport in the same life after silence: believed once the time since could carry it there
+        after = 103 + AHEAD_BASE
+        assert tr.check(_st(after, x=0.9), 0.09 + TRACK_TIMEOUT) == "implausible"
         far = 0.08 + LAG_MAX + 0.9 / (REACH_SLACK * 0.4)
-        assert tr.check(_st(2**40, x=0.9), far) is None
+        assert tr.check(_st(after, x=0.9), far) is None
+        assert tr.check(_st(2**40, x=-0.9), far + TRACK_TIMEOUT + 0.01) is None  # a new life after silence: anywhere
     else:  # lock-step: wall time says nothing of motion; after silence the track re-anchors
         assert tr.check(_st(2**40, x=0.9), 0.09 + TRACK_TIMEOUT) is None
     tr.forget("ground")  # its token went away: a new life, a new random seq

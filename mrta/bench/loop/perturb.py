@@ -1,8 +1,8 @@
 """The loop benchmark's perturbations (issue 8): a flood of replayed states on one key, and a stalled subscriber.
 
 - flood: this process replays copies of one robot's newest genuine state on its key, paced at up to
-  FLOOD_RATE messages per second for the whole run (every receiver drops them before decoding: beyond the
-  key's budget as `over_budget`, the rest as `old`);
+  FLOOD_RATE messages per second for the whole run (every receiver drops them as `old` before decoding: copies
+  spend none of the key's budget);
 - stall: a child process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for the whole
   run: it stops reading, its link's queue fills; nothing may wait for it (docs/protocol.md sec. 6).
 """
@@ -114,7 +114,7 @@ def compare(reference: dict, case: str, f: dict) -> str:
 
     flood: a member flooding its own key costs the others nothing measurable: the allocator keeps its rate
     within 5 % of the unperturbed one (issue 20; each robot's key has a budget, mrta.wire.bounds.Budget, so the
-    excess is dropped before a hash); stall: its period p99 within 10 % of the unperturbed run's (issue 8),
+    excess is dropped undecoded); stall: its period p99 within 10 % of the unperturbed run's (issue 8),
     and commands keep arriving (rate >= 90 %)."""
     rate, ref_rate = f["rate_hz_per_robot_mean"], reference["rate_hz_per_robot_mean"]
     p99, ref_p99 = f["period_ms_p99"], reference["period_ms_p99"]
