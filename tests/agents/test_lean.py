@@ -73,6 +73,7 @@ def test_agent_process_imports_no_heavy_package(router, child_env):
 
 
 DRIVE = """
+import math
 import sys
 from mrta.agents.bodies import make_body
 from mrta.agents.guard import RobotGuard
@@ -85,11 +86,12 @@ sc = load_scenario("exp2")
 body = make_body("sim", sc, me, {})
 guard = RobotGuard(me, sc, realtime=True)
 x = body.state()
-state = ROBOT_KINDS[kind].pose_state(x[0] + 0.15, x[1], 0.0)  # just ahead of it, at rest
+th = x[2] if len(x) == 3 else 0.0
+state = ROBOT_KINDS[kind].pose_state(x[0] + 0.15 * math.cos(th), x[1] + 0.15 * math.sin(th), 0.0)  # just ahead, at rest
 guard.offer(RobotState(other, -1, 1, 0.0, kind, state, (0.0,) * len(state), (0.0, 0.0)))
 for k in range(60):
-    body.apply(guard((10.0, 0.0), body.state()), sc.dt)  # far beyond the box, at the other robot
-print(guard.corrected, " ".join(sorted({".".join(m.split(".")[:2]) if m.startswith("mrta.") else m.split(".")[0]
+    body.apply(guard((10.0, 0.0), body.state()), sc.dt)  # far beyond the box (clipped to it), at the other robot
+print(min(guard.corrected, guard.clipped), " ".join(sorted({".".join(m.split(".")[:2]) if m.startswith("mrta.") else m.split(".")[0]
                                        for m in sys.modules})))
 """
 
@@ -98,6 +100,6 @@ def test_the_agents_body_and_safety_filter_run_without_numpy(child_env):
     out = subprocess.run([sys.executable, "-c", DRIVE], env=child_env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     corrected, *names = out.stdout.split()
-    assert int(corrected) == 60  # every command was corrected: the filter's QP really ran
+    assert int(corrected) == 60  # every command was clipped to the box and corrected: the filter's QP really ran
     assert {"mrta.agents", "mrta.sim", "mrta.allocator", "mrta"} <= set(names), names
     assert not set(names) & set(HEAVY + AVOIDED), names
