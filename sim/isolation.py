@@ -23,11 +23,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from mrta.sim.robot_filter import FilterRows
+
+# a team filter: (models, states, u_nominal (N, 2)) -> (u (N, 2), info)
+FilterFn = Callable[[Sequence[Any], Sequence[Any], Any], tuple[np.ndarray, dict[str, Any]]]
 
 SINGULAR = 1e-9  # |det J| below this: the output map cannot be inverted reliably (sound kinds: >= 0.0125)
 STATE_ABS = 1e6  # m (or rad): a state entry beyond this is no robot's
@@ -39,16 +42,16 @@ class Parked:
 
     kind: str  # the robot's own kind (its margin)
     n_state: ClassVar[int] = 2
-    input_limits: ClassVar[tuple] = (0.0, 0.0)
+    input_limits: ClassVar[tuple[float, float]] = (0.0, 0.0)
 
-    def point(self, x) -> tuple:
+    def point(self, x: Sequence[float]) -> tuple[float, float]:
         return (float(x[0]), float(x[1]))
 
-    def point_map(self, x) -> tuple:
+    def point_map(self, x: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, float]]:
         return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
 
 
-def unsound(model, x) -> tuple[str, tuple | None] | None:
+def unsound(model: Any, x: Sequence[float]) -> tuple[str, tuple[float, ...] | None] | None:
     """Why the filter cannot use this robot, and its output point where it has one (then it is parked); None if
     it can."""
     try:
@@ -70,7 +73,7 @@ def unsound(model, x) -> tuple[str, tuple | None] | None:
     return None
 
 
-def bindable_clusters(rows_of: FilterRows, models: Sequence, states: Sequence) -> list[list[int]]:
+def bindable_clusters(rows_of: FilterRows, models: Sequence[Any], states: Sequence[Any]) -> list[list[int]]:
     """The robots (indices) of each cluster linked by pair rows that some inputs inside the boxes can violate."""
     n = len(models)
     label = list(range(n))
@@ -100,15 +103,15 @@ def bindable_clusters(rows_of: FilterRows, models: Sequence, states: Sequence) -
     return list(groups.values())
 
 
-def _support(J, lim, n0, n1) -> float:
-    return abs(n0 * J[0] + n1 * J[2]) * lim[0] + abs(n0 * J[1] + n1 * J[3]) * lim[1]
+def _support(J: Sequence[float], lim: Sequence[float], n0: float, n1: float) -> float:
+    return float(abs(n0 * J[0] + n1 * J[2]) * lim[0] + abs(n0 * J[1] + n1 * J[3]) * lim[1])
 
 
-def isolating(filter_fn: Callable, rows_of: FilterRows | None) -> Callable:
+def isolating(filter_fn: FilterFn, rows_of: FilterRows | None) -> FilterFn:
     """filter_fn with its robots isolated (module doc); rows_of: the filter's rows, for the clusters of a failed QP
     (None: a failed QP stops the whole team, as filter_fn does)."""
 
-    def isolated_fn(models: Sequence, states: Sequence, u_nominal) -> tuple[np.ndarray, dict]:
+    def isolated_fn(models: Sequence[Any], states: Sequence[Any], u_nominal: Any) -> tuple[np.ndarray, dict[str, Any]]:
         n = len(models)
         u_nom = np.array(u_nominal, dtype=float)
         if len(states) != n or u_nom.shape != (n, 2) or any(len(x) != m.n_state for m, x in zip(models, states)):
@@ -134,7 +137,14 @@ def isolating(filter_fn: Callable, rows_of: FilterRows | None) -> Callable:
     return isolated_fn
 
 
-def _by_cluster(filter_fn, rows_of, models, states, u_nom, info) -> tuple[np.ndarray, int]:
+def _by_cluster(
+    filter_fn: FilterFn,
+    rows_of: FilterRows,
+    models: list[Any],
+    states: list[Any],
+    u_nom: np.ndarray,
+    info: dict[str, Any],
+) -> tuple[np.ndarray, int]:
     """The team's QP failed: each cluster filtered on its own, zero only for those that fail. (u, robots stopped)"""
     u = np.zeros((len(models), 2))
     stopped, failed = 0, []

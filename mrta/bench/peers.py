@@ -97,7 +97,8 @@ def info_flood() -> str:
         ib.logs.clock = ib.clock
     stream, logger = io.StringIO(), logging.getLogger("mrta.allocator")
     handler = logging.StreamHandler(stream)
-    logger.addHandler(handler), logger.setLevel(logging.INFO)
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
 
     class Sample:
         kind = "SampleKind.PUT"

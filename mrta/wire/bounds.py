@@ -46,14 +46,16 @@ Pure data, no numpy: no zenoh, no clocks of its own (the caller passes `now`).
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from mrta.sim.dynamics import Arena
+from mrta.sim.kinds import RobotModel
 from mrta.sim.robots import ROBOT_KINDS
 from mrta.wire import BEYOND_D_MAX, IMPLAUSIBLE, OLD, OUTSIDE_ARENA, Psi, RobotState
 
@@ -66,14 +68,16 @@ AHEAD_BASE = 16  # states a seq may jump at any time (losses, a re-publication b
 AHEAD_RATE_LOCKSTEP = 1000.0
 SEQ_BEHIND = 1024  # a psi may answer a state this many states older than the newest accepted
 TRACK_TIMEOUT = 1.0  # s without an accepted state: the next state's seq re-anchors the track
+# a track: (seq, x, y, receipt time, sender's t, date on the receiver's clock, credit m)
+Track = tuple[int, float, float, float, float, float, float]
 LAG_MAX = 1.0  # s: real time, a state is dated at most this long before its receipt (a batch held up that long)
 
 
-def position_speed(model) -> float:
+def position_speed(model: RobotModel) -> float:
     """The top speed (m/s) of the state's position under the model's input limits."""
     u_max = model.input_limits
     # a unicycle's centre moves at |v|; a single integrator's at |(vx, vy)|
-    return float(u_max[0]) if model.kind == "unicycle" else math.hypot(*u_max)
+    return float(u_max[0]) if model.kind == "unicycle" else float(math.hypot(*u_max))
 
 
 @dataclass(frozen=True)
@@ -84,7 +88,7 @@ class Bounds:
     d_max: float
     speed: dict[str, float]  # kind -> top speed of the state's position (m/s), disturbance included
     arena: Arena = field(default_factory=Arena)
-    disturbance: dict = field(default_factory=dict)  # kind -> the scenario's disturbance bound (m/s)
+    disturbance: dict[str, float] = field(default_factory=dict)  # kind -> the scenario's disturbance bound (m/s)
 
     @classmethod
     def from_scenario(cls, scenario: Any) -> Bounds:  # a mrta.config Scenario (a layer above)
@@ -95,7 +99,7 @@ class Bounds:
         speed = {kind: position_speed(model_cls()) + dist[kind] for kind, model_cls in ROBOT_KINDS.items()}
         return cls(scenario.dt, float(scenario.learner.d_max), speed, disturbance=dist)
 
-    def model_speed(self, model) -> float:
+    def model_speed(self, model: RobotModel) -> float:
         """The top speed (m/s) of a robot with this model's own limits, the disturbance included."""
         return position_speed(model) + self.disturbance.get(model.kind, 0.0)
 
@@ -126,7 +130,7 @@ class StateTracks:
         self.realtime = realtime
         self.rate = 2.0 / bounds.dt if realtime else AHEAD_RATE_LOCKSTEP
         # rid -> (seq, x, y, receipt time, sender's t, date on the receiver's clock, credit m): the last accepted
-        self._last: dict[str, tuple] = {}
+        self._last: dict[str, Track] = {}
         self._speed: dict[str, float] = {}  # rid -> its own top speed (m/s), where it announced one
 
     def speed(self, robot: str, kind: str) -> float:
@@ -166,9 +170,9 @@ class StateTracks:
         self._last[msg.robot] = (msg.seq, float(msg.x[0]), float(msg.x[1]), now, float(msg.t), date, credit)
         return None
 
-    def _continues(self, last: tuple, seq: int, now: float) -> bool:
+    def _continues(self, last: Track, seq: int, now: float) -> bool:
         """Whether `seq` can be the same life's, after the last accepted one (its counter's reach since)."""
-        return last[0] < seq <= last[0] + AHEAD_BASE + self.rate * (now - last[3])
+        return bool(last[0] < seq <= last[0] + AHEAD_BASE + self.rate * (now - last[3]))
 
     def answers_reason(self, robot: str, answers: int) -> str | None:
         """IMPLAUSIBLE for a psi (or command) naming a seq far from the robot's last accepted state."""
@@ -186,9 +190,9 @@ class Budget:
     second (after a burst of `burst`), which the caller drops before decoding it. O(1), no lock: one receive
     thread calls it per key (a lost update under a race admits one message more, never one fewer)."""
 
-    def __init__(self, rate: float, burst: float):
+    def __init__(self, rate: float, burst: float) -> None:
         self.rate, self.burst = float(rate), float(burst)
-        self._tokens: dict[str, list] = {}  # key -> [tokens, time of the last refill]
+        self._tokens: dict[str, list[float]] = {}  # key -> [tokens, time of the last refill]
 
     def allow(self, key: str, now: float) -> bool:
         got = self._tokens.get(key)
@@ -213,15 +217,17 @@ class RateLog:
     """At most one log line per reason per `every` s, saying how many were held back since the last one: a flood
     of anything writes a line every few seconds, never one per message. Thread-safe; `clock` is injectable."""
 
-    def __init__(self, logger, every: float = LOG_EVERY, clock=None):
+    def __init__(
+        self, logger: logging.Logger, every: float = LOG_EVERY, clock: Callable[[], float] | None = None
+    ) -> None:
         import time
 
         self.logger, self.every = logger, float(every)
         self.clock = clock if clock is not None else time.monotonic
         self._lock = threading.Lock()
-        self._last: dict[str, list] = {}  # reason -> [time of its last line, lines held back since]
+        self._last: dict[str, list[float]] = {}  # reason -> [time of its last line, lines held back since]
 
-    def log(self, level: int, reason: str, fmt: str, *args) -> bool:
+    def log(self, level: int, reason: str, fmt: str, *args: object) -> bool:
         """Log `fmt % args` at `level` unless `reason` was logged less than `every` s ago (then count it)."""
         now = self.clock()
         with self._lock:

@@ -54,7 +54,7 @@ class RobotModel(Protocol):
     input_names: ClassVar[tuple[str, ...]]
     twist_fields: ClassVar[tuple[str, ...]]
     style: ClassVar[KindStyle]
-    param_range: ClassVar[dict]
+    param_range: ClassVar[dict[str, tuple[float, float]]]
 
     @property
     def u_max(self) -> np.ndarray:

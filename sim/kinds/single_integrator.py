@@ -28,7 +28,7 @@ class SingleIntegrator:
     twist_fields: ClassVar[tuple[str, ...]] = ("linear.x", "linear.y")  # [vx, vy]
     style: ClassVar[KindStyle] = KindStyle("quadcopter", (0, (4, 2)), ROBOT_RADIUS, heading_arrow=False)
     # what a body may announce (mrta.sim.kinds.make_model): from a twentieth of the default to the physical top
-    param_range: ClassVar[dict] = {"speed_max": (OUTPUT_SPEED_MAX / 20, OUTPUT_SPEED_TOP)}
+    param_range: ClassVar[dict[str, tuple[float, float]]] = {"speed_max": (OUTPUT_SPEED_MAX / 20, OUTPUT_SPEED_TOP)}
 
     @property
     def u_max(self) -> np.ndarray:

@@ -40,7 +40,7 @@ class Unicycle:
     style: ClassVar[KindStyle] = KindStyle("ground robot", "-", ROBOT_RADIUS, heading_arrow=True)
     # what a body may announce (mrta.sim.kinds.make_model): l_p within a factor 4 of the default (a
     # tiny one makes the output map singular), limits from a twentieth of the default to the physical top
-    param_range: ClassVar[dict] = {
+    param_range: ClassVar[dict[str, tuple[float, float]]] = {
         "l_p": (LOOK_AHEAD / 4, LOOK_AHEAD * 4),
         "v_max": (V_MAX / 20, V_MAX_TOP),
         "omega_max": (OMEGA_MAX / 20, OMEGA_MAX_TOP),
