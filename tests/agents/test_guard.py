@@ -163,7 +163,7 @@ def test_a_command_beyond_the_robots_limits_is_clipped_and_counted_before_the_fi
     agent): the guard clips it to the robot's limits, counts it, and the filter answers a safe input."""
     sc = load_scenario("exp1")
     rid = sc.robot_ids[0]
-    guard = RobotGuard(rid, sc, realtime=True, clock=Clock())
+    guard = RobotGuard(rid, sc, realtime=True, clock=ManualClock())
     x = sc.initial_states()[0].tolist()
     lim = guard.model.input_limits
     for u in [(1e200, 0.0), (-1e308, 1e308), (0.5 * lim[0], 10 * lim[1])]:
