@@ -1,60 +1,17 @@
 """Robotarium-style barrier-certificate safety filter, applied last to every command.
 
-`create_safety_filter(...)` returns a pure function
-`filter_fn(models, states, u_nominal) -> (u_safe, info)` that solves ONE QP in
-all robots' inputs (the Robotarium's `rps/utilities/barrier_certificates.py`
-style, but with the box limits inside the QP and mixed robot kinds):
-
-    minimise   sum_i ||J_i (u_i - u_nom_i)||^2     p_i' = J_i u_i + c_i, J_i = dp_i/dx g_i, c_i = dp_i/dx f_i
-    subject to -e_ij^T (p_i' - p_j') <= allowed(gamma(h_ij) / (2 ||e_ij||))   e_ij = (p_i - p_j) / ||.||,
-                                                       h_ij = ||p_i - p_j||^2 - r^2
-               n_w^T p_i' (towards wall w)    <= allowed(gamma_b(distance to the shrunk wall))
-               |u_i| <= u_max_i
-
-Every row is an approach speed in m/s. Outside a barrier `allowed` is the
-Robotarium bound less a robustness margin; inside it is a demanded escape speed:
-
-- margin: d_i (`disturbance_margin`, m/s) is the largest unmodelled velocity of
-  robot i's output point the filter tolerates (a slope, model error, the
-  unicycle's Euler drift). A pair row subtracts d_i + d_j, a wall row d_i, so a
-  push up to d_i cannot lower any h: the rows hold for the true motion, not just
-  the nominal model. The margin fades out over `margin_band` metres outside the
-  barrier, which keeps the filter out of the way of robots that are not close.
-- recovery: inside a barrier the escape speed grows as recovery_gain *
-  penetration up to recovery_speed (plus the margin), never more than the
-  robots can produce along the row. A push beyond the margin is thus held at a
-  penetration of about (push - margin) / recovery_gain.
-
-Without both, the cubic barrier is blind to a push: at rest next to its boundary
-it allows ~zero approach speed, and inside it asks only gamma(h) / (2 d) ~ 1e-3
-m/s of separation at the collision distance, so a steady push of a few mm/s
-walks robots into each other (exp. 1) or a wall (exp. 2). The filter is never
-told the disturbance.
-
-It is solved in w_i = J_i u_i (see below), a projection (identity Hessian):
-by default exactly by a dual active-set method (mrta.sim.projection, compiled:
-certified by the KKT conditions, ~10 us for exp1's QP), and by PIQP, the
-reference engine, wherever that method does not certify its answer (an
-infeasible QP, a degenerate case beyond its exchanges); `active_set=False`
-leaves every QP to PIQP. On a failed or non-finite solve the robots concerned
-get zero velocity (Robotarium convention): with f = 0 a stopped robot stays where
-it is, which is safe without a disturbance. Only they: a robot the filter cannot
-use is parked or left out and a failed QP stops only its clusters (mrta.sim.isolation).
-
-The QP separates: the cost is a sum over robots and every row but a pair row
-involves one robot, so robots linked by no chain of pair rows (pairs closer
-than `pair_radius`) are independent. By default (`decompose=True`) the filter
-first drops the rows no input inside the box limits can violate (far pairs:
-they cannot change the optimum; most of them before their rows are built),
-then solves one small QP per cluster of robots linked by the pair rows that
-bind: any row (pair, wall, box) joins once it is violated or nearly so, at the
-nominal inputs or at a round's answer (_solve_lazy; PIQP's sparse solver for a
-large cluster). The answer of a relaxation that satisfies every row is its
-optimum, so that is the optimum of the one QP over the whole team
-(tests/sim/test_safety_clusters.py); the active-set method needs no clusters
-(its work stays with the rows it adds). `decompose=False` (scenario `[safety]
-decompose = false`) keeps PIQP's whole-team QP, the reference. The rows are kept sparse (_Rows):
-at 100 robots a dense (rows, 2n) matrix costs more to build and scan than the QP.
+`create_safety_filter(...)` returns a pure function `filter_fn(models, states, u_nominal) -> (u_safe, info)`
+that solves one QP in all robots' inputs (rps's `barrier_certificates.py` style, with the box limits
+inside the QP and mixed robot kinds): the inputs nearest the nominal ones in each output point's
+velocity, under a pair row per pair closer than `pair_radius`, four wall rows per robot and the box.
+Every row is an approach speed in m/s, with a robustness margin outside a barrier (so a push up to the
+margin cannot lower any h) and a demanded escape speed inside it (so a push beyond it is held at a small
+penetration); the filter is never told the disturbance. It is solved exactly by a dual active-set
+projection (mrta.sim.projection), and by PIQP, the reference, wherever that does not certify its answer;
+robots linked by no chain of binding pair rows are solved apart (`decompose`), which is still the
+optimum of the one QP over the team (tests/sim/test_safety_clusters.py). On a failed or non-finite solve
+the robots concerned get zero velocity (mrta.sim.isolation). The rows, the margin and recovery rules
+and why both are needed: docs/method.md sec. 11.6 (and sec. 8 for the defaults).
 """
 
 from __future__ import annotations

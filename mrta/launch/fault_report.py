@@ -1,37 +1,14 @@
 """The figures of scripted faults, from what the launcher observed: pure functions (docs/faults.md).
 
-Inputs, every time on the launcher host's monotonic clock (CLOCK_MONOTONIC is
-one clock for every process of a host, network namespaces included):
-
-- `Observed`: what the launcher's own zenoh session received: per robot its
-  states (receipt time, the robot's own t, moving or not), the allocations
-  (receipt time, robots, top tasks) and the receipt times of `psi`;
-- the agents' exit stats (`stats {json}` lines, agents/node/process.py), one per life
-  of a robot (a killed life reports nothing): when it started and ended, the
-  times it went to zero velocity and was commanded again, and the times it first
-  applied a command older than its watchdog plus one period;
-- per fault, when the launcher performed it (`at`) and when it was over (`end`:
-  the SIGCONT of a stop, the kill itself otherwise).
-
-Per fault (seconds; None where it does not apply or did not happen):
-- stop: from `at` until every robot still in the team is at zero velocity
-  (allocator and router faults, real time), from the robots' own view: their
-  agents' stats, else their states' own t; None for a robot whose states around
-  its stop were not received (the launcher's session lost them: a router
-  restart), its window in `stop_unseen_by_robot`, never the time the first
-  stopped state was heard;
-- drop: from `at` to the first allocation without the robot (robot faults);
-- reassign: from `at` to the first allocation in which a robot that did not hold
-  the victim's task before the fault holds it (robot faults);
-- recover: from `end` until the team is whole again: the robot back in an
-  allocation (robot stop/restart); every expected robot in an allocation and
-  commanded again (allocator and router stop/restart); the first psi (learner).
-  After a restart only what arrives once the new process is ready counts (what
-  the old one sent just before its kill may still be in flight);
-- stale_applied: commands the agents applied older than their watchdog, from
-  `at` to the next fault (None when no agent reported);
-- stall: the longest gap between allocations received from `at` to the window's
-  end (the next fault, or `end` + STALL_WINDOW).
+Inputs, every time on the launcher host's monotonic clock (one clock for every process of a host, network
+namespaces included): `Observed`, what the launcher's own zenoh session received (per robot its states,
+the allocations, the receipt times of `psi`); the agents' exit stats (`stats {json}` lines, one per life
+of a robot: when it stopped, was commanded again, applied a stale command); and per fault when the
+launcher performed it (`at`) and when it was over (`end`). Per fault it computes, in seconds (None where
+it does not apply or did not happen), `stop`, `drop`, `reassign`, `recover`, `stale_applied` and `stall`,
+each defined in docs/faults.md's table of figures. A robot whose states around its stop were not received
+(a router restart) has no `stop` figure, only its window in `stop_unseen_by_robot`; after a restart only
+what arrives once the new process is ready counts toward `recover`.
 """
 
 from __future__ import annotations

@@ -1,46 +1,15 @@
 """Plausibility of well-formed messages: states a robot cannot have reached, Psi beyond d_max.
 
-A message that decodes (mrta.wire) can still be impossible. Receivers run it
-through these checks before using it and drop it under its own reason
-(docs/protocol.md sec. 4.1):
-
-- `outside_arena`: a robot_state whose position lies outside the arena by more
-  than ARENA_MARGIN (the boundary filter keeps real robots inside);
-- `old`: a robot_state whose seq is not above the last one accepted from that
-  robot (a duplicate, a replay, a reordered copy);
-- `implausible`: a robot_state whose seq is far ahead of the last accepted
-  (more than AHEAD_BASE, plus 2/dt states per second since it in real time,
-  AHEAD_RATE_LOCKSTEP in lock-step), or whose
-  position moved further than the robot can go in the states between:
-  (v_max + disturbance bound) * dt per state, plus REACH_MARGIN;
-- `beyond_d_max`: a psi with a vertex component beyond the scenario's d_max
-  (the learner clips every vertex to it).
-
-`ReplayFilter` drops exact copies of a recently accepted payload on the same key
-(`old`) before they are decoded: a replayed or flooded copy costs a hash, not a decode.
-
-A robot's track (its last accepted state) starts with the first state seen,
-is forgotten when the robot's liveliness token goes away (a new life counts
-from a new random seq), and starts again, anywhere in the arena, from a state
-whose seq cannot continue it once nothing was accepted for TRACK_TIMEOUT
-seconds (a restarted robot: receivers without liveliness see its new life so).
-Within a life, in real time a position is also judged against time on
-the receiver's clock, not against the sender's counter: each accepted state is
-dated on the receiver's clock, the previous date plus the sender's own time
-step (its `t`), never later than the state's receipt and never more than
-LAG_MAX before it (a delayed batch of states keeps its spacing; a sender's
-clock cannot run ahead of the receiver's). A state may be no further from the
-last accepted one than REACH_SLACK x the top speed x the time between their
-dates, plus a credit of at most one period's reach that a slower motion leaves.
-So a fast walk of small steps moves a robot no faster than its speed, and a
-teleport within a life (a ghost parked in front of a neighbour) is believed only
-once the time since the robot's last believed state could have carried it there.
-(A robot that falls silent for TRACK_TIMEOUT and then pretends to restart can
-still move its claim anywhere: at most once per such silence.)
-
-`Budget` holds each peer's key to the rate the protocol allows (a token bucket
-on the receiver's clock): the excess is dropped before it is decoded.
-`RateLog` writes at most one line per reason per few seconds, with a count.
+A message that decodes (mrta.wire) can still be impossible. Receivers run it through these checks before
+using it and drop it under its own reason: `outside_arena` (beyond ARENA_MARGIN), `old` (a seq not above
+the last accepted one), `implausible` (a seq far ahead, or a position further than the robot can go: per
+state, and in real time against time on the receiver's clock), `beyond_d_max` (a Psi vertex beyond the
+scenario's d_max). The rules and their constants, for any implementation: docs/protocol.md sec. 4.1.
+A robot's track (its last accepted state) starts with the first state seen, is forgotten with its
+liveliness token, and starts again from a state whose seq cannot continue it after TRACK_TIMEOUT s of
+silence. `ReplayFilter` drops exact copies of a recently accepted payload before they are decoded;
+`Budget` holds each peer's key to the rate the protocol allows (a token bucket: the excess is dropped
+before it is decoded); `RateLog` writes at most one line per reason per few seconds, with a count.
 Pure data, no numpy: no zenoh, no clocks of its own (the caller passes `now`).
 """
 
