@@ -181,7 +181,7 @@ def run_bench(
         say("")
         say(
             f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {20000} replayed states/s on one key; "
-            f"a subscriber of mrta/<team>/** SIGSTOPped for the whole run)"
+            f"issue 20: as many distinct states/s, a flooding member; a subscriber of mrta/<team>/** SIGSTOPped)"
         )
         figures["perturbations"] = {}
         for case in perturb:

@@ -3,6 +3,8 @@
 - flood: this process replays copies of one robot's newest genuine state on its key, paced at up to
   FLOOD_RATE messages per second for the whole run (every receiver drops them as `old` before decoding: copies
   spend none of the key's budget);
+- member_flood: the same rate of distinct states on that key (new seqs, as a flooding member would send):
+  no copies, so each receiver's budget for the key (docs/protocol.md sec. 4.3) is what drops them undecoded;
 - stall: a child process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for the whole
   run: it stops reading, its link's queue fills; nothing may wait for it (docs/protocol.md sec. 6).
 """
@@ -15,7 +17,7 @@ import threading
 import time
 
 FLOOD_RATE = 20_000.0  # messages per second (issue 8)
-CASES = ("flood", "stall")
+CASES = ("flood", "member_flood", "stall")
 
 # a recorder of mrta/<team>/** that reads nothing: argv = endpoint, key expression
 SUBSCRIBER_SCRIPT = """
@@ -31,13 +33,13 @@ threading.Event().wait()
 class Flood:
     """Replays the newest state of `robot` on its key at up to `rate` per second, in a thread of this process."""
 
-    def __init__(self, endpoint: str, team: str, robot: str, rate: float = FLOOD_RATE):
+    def __init__(self, endpoint: str, team: str, robot: str, rate: float = FLOOD_RATE, distinct: bool = False):
         import zenoh
 
         from mrta.wire import Keys
         from mrta.wire.session import zenoh_config
 
-        self.keys, self.robot, self.rate = Keys(team), robot, rate
+        self.keys, self.robot, self.rate, self.distinct = Keys(team), robot, rate, distinct
         self.session = zenoh.open(zenoh_config("client", [endpoint]))
         self.newest: bytes | None = None
         self.session.declare_subscriber(self.keys.state(robot), self._on)
@@ -55,16 +57,27 @@ class Flood:
         pub = self.session.declare_publisher(self.keys.state(self.robot))
         while self.newest is None and not self._stop.wait(0.01):
             pass
+        payloads = self._distinct(self.newest) if self.distinct else [self.newest]
         self.t0 = time.monotonic()
         batch = 100
         while not self._stop.is_set():
-            for _ in range(batch):
-                pub.put(self.newest)
+            for k in range(batch):
+                pub.put(payloads[(self.sent + k) % len(payloads)])
             self.sent += batch
             ahead = self.t0 + self.sent / self.rate - time.monotonic()
             if ahead > 0:
                 self._stop.wait(ahead)
         self.t1 = time.monotonic()
+
+    @staticmethod
+    def _distinct(payload: bytes, n: int = 4096) -> list:
+        """n copies of the state with seqs ahead of it: no two alike (encoded before the flood starts)."""
+        from dataclasses import replace
+
+        from mrta.wire import RobotState, decode, encode
+
+        st = decode(payload, RobotState)
+        return [encode(replace(st, seq=st.seq + 100 + k)) for k in range(n)]
 
     def close(self) -> dict:
         self._stop.set()
@@ -102,8 +115,8 @@ class StalledSubscriber:
 
 def start(case: str, endpoint: str, team: str, robot: str, env: dict, logdir):
     """The perturbation `case` (one of CASES), running; its close() returns its own figures."""
-    if case == "flood":
-        return Flood(endpoint, team, robot)
+    if case in ("flood", "member_flood"):
+        return Flood(endpoint, team, robot, distinct=case == "member_flood")
     if case == "stall":
         return StalledSubscriber(endpoint, team, env, logdir)
     raise ValueError(f"unknown perturbation {case!r} (one of {', '.join(CASES)})")
@@ -118,10 +131,10 @@ def compare(reference: dict, case: str, f: dict) -> str:
     and commands keep arriving (rate >= 90 %)."""
     rate, ref_rate = f["rate_hz_per_robot_mean"], reference["rate_hz_per_robot_mean"]
     p99, ref_p99 = f["period_ms_p99"], reference["period_ms_p99"]
-    ok = rate >= (0.95 if case == "flood" else 0.9) * ref_rate and (case != "stall" or p99 <= 1.1 * ref_p99)
+    ok = rate >= (0.95 if case.endswith("flood") else 0.9) * ref_rate and (case != "stall" or p99 <= 1.1 * ref_p99)
     extra = (
         f", {f.get('flood_rate_per_s', 0):.0f} msg/s replayed"
-        if case == "flood"
+        if case.endswith("flood")
         else f", subscriber stopped {f.get('stalled_s', 0):.1f} s"
     )
     return (
