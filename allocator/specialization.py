@@ -13,10 +13,18 @@ on a circle). The formulas and that argument: docs/method.md sec. 6.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
 from mrta.allocator.rows import TeamTerms, rows_of, task_values, team_pushes, worst_push_terms
 from mrta.allocator.tasks import as_task_set
 from mrta.sim.kinds import RobotModel
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from mrta.allocator.rows import Pushes, Tasks
 
 BETA = 1.0  # default update rate beta_1, 1 / (unit of h = m^2): s falls by 0.1 per 0.1 m^2 of missed progress
 
@@ -26,7 +34,7 @@ def progress_gap(
     x_prev: np.ndarray,
     u_prev: np.ndarray,
     x_now: np.ndarray,
-    tasks,
+    tasks: Tasks,
     dt: float,
     psi_prev: np.ndarray | None = None,
     t: float | None = None,
@@ -41,20 +49,21 @@ def progress_gap(
     tasks = as_task_set(tasks)
     if h_now is None:
         h_now = task_values(model, x_now, tasks, t)[0]
-    return progress_gaps([model], [x_prev], [u_prev], np.asarray(h_now)[None], tasks, dt, [psi_prev], t)[0]
+    dh: np.ndarray = progress_gaps([model], [x_prev], [u_prev], np.asarray(h_now)[None], tasks, dt, [psi_prev], t)[0]
+    return dh
 
 
 def progress_gaps(
-    models,
-    xs_prev,
-    us_prev,
+    models: Sequence[RobotModel],
+    xs_prev: Sequence[ArrayLike],
+    us_prev: Sequence[Sequence[float] | np.ndarray],
     h_now: np.ndarray,
-    tasks,
+    tasks: Tasks,
     dt: float,
-    psis_prev=None,
+    psis_prev: Sequence[Any] | None = None,
     t: float | None = None,
     terms_prev: TeamTerms | None = None,
-    pushes_prev=None,
+    pushes_prev: Pushes | None = None,
 ) -> np.ndarray:
     """progress_gap for N robots at once: dh (N, M); h_now (N, M) at their states now and t.
 
@@ -90,14 +99,18 @@ def progress_gaps(
     return dh
 
 
-def _predicted_point(model: RobotModel, x: list, u, dt: float) -> tuple:
+def _predicted_point(
+    model: RobotModel, x: list[float], u: Sequence[float] | np.ndarray, dt: float
+) -> tuple[float, float]:
     try:
         return model.point(model.moved(x, (float(u[0]), float(u[1])), dt))
     except (ValueError, OverflowError):  # math.cos(+-inf): as numpy's cos, NaN (then dh teaches nothing)
         return (float("nan"), float("nan"))
 
 
-def judged_input(seq_prev: int, seq_now: int, committed, applied) -> tuple | None:
+def judged_input(
+    seq_prev: int, seq_now: int, committed: Sequence[float] | None, applied: Sequence[float] | None
+) -> tuple[float, float] | None:
     """The input to judge a robot's last interval with in real time, or None to leave the interval out.
 
     An interval is judged when its two states are consecutive (the robot's own counter advanced by one: one
@@ -123,4 +136,5 @@ def update_specialization(s: np.ndarray, alpha: np.ndarray, dh: np.ndarray, beta
     nothing: that step leaves s as it was instead of poisoning it with NaN forever.
     """
     dh = np.where(np.isfinite(dh), dh, 0.0)
-    return np.minimum(np.maximum(s + beta * alpha * dh, 0.0), 1.0)  # np.clip's values, without its wrapper's cost
+    s_new: np.ndarray = np.minimum(np.maximum(s + beta * alpha * dh, 0.0), 1.0)  # np.clip's values, not its cost
+    return s_new

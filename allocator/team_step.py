@@ -16,15 +16,16 @@ times, solver statuses, safety-filter fallbacks) over the steps of a run.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from mrta.allocator.controller import AdaptiveAllocator, Decision
 from mrta.allocator.rows import TeamTerms
 from mrta.allocator.tasks import TaskSet
-from mrta.sim.kinds import heading
+from mrta.sim.kinds import RobotModel, heading
 
 # The parts of a step whose time a run reports (seconds summed over the run).
 TIMING_KEYS = ("learner_setup", "gp_predict", "miqp", "rows_and_update", "safety_filter", "world", "trace")
@@ -34,9 +35,9 @@ TIMING_KEYS = ("learner_setup", "gp_predict", "miqp", "rows_and_update", "safety
 class StepOutput:
     decision: Decision
     u_safe: np.ndarray  # (N, 2) the inputs to apply, after the safety filter
-    filter_info: dict
-    rows: list  # trace rows (dicts, mrta.run.trace columns), one per robot, in `ids` order
-    timing: dict  # this step's share of TIMING_KEYS (miqp, rows_and_update, safety_filter, trace)
+    filter_info: dict[str, Any]
+    rows: list[dict[str, Any]]  # trace rows (dicts, mrta.run.trace columns), one per robot, in `ids` order
+    timing: dict[str, float]  # this step's share of TIMING_KEYS (miqp, rows_and_update, safety_filter, trace)
 
     @property
     def filter_fallback(self) -> bool:
@@ -44,8 +45,15 @@ class StepOutput:
 
 
 def trace_rows(
-    k: int, t: float, ids: Sequence[str], models, states, decision: Decision, u_safe: np.ndarray, tasks: TaskSet
-) -> list:
+    k: int,
+    t: float,
+    ids: Sequence[str],
+    models: Sequence[RobotModel],
+    states: Sequence[np.ndarray],
+    decision: Decision,
+    u_safe: np.ndarray,
+    tasks: TaskSet,
+) -> list[dict[str, Any]]:
     """The trace rows of one step (docs/method.md sec. 10, mrta/run/trace.py); energy is V of the held task at t."""
     # Python floats once per array (tolist gives the same values float() does).
     task_ids = decision.task_ids or tasks.ids  # the step's own columns (the task set may change after it)
@@ -88,7 +96,14 @@ def trace_rows(
 
 
 def team_step(
-    allocator: AdaptiveAllocator, safety, k: int, t: float, ids: Sequence[str], models, states, psis
+    allocator: AdaptiveAllocator,
+    safety: Callable[..., tuple[Any, dict[str, Any]]],
+    k: int,
+    t: float,
+    ids: Sequence[str],
+    models: Sequence[RobotModel],
+    states: Sequence[np.ndarray],
+    psis: Sequence[Any] | None,
 ) -> StepOutput:
     """Step k (time t, s) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None.
 
@@ -117,9 +132,9 @@ def team_step(
 class RunStats:
     """Per-run sums of what team_step reports (plus the caller's own parts, via `add_time`)."""
 
-    timing: dict = field(default_factory=lambda: {k: 0.0 for k in TIMING_KEYS})
-    solve_times: list = field(default_factory=list)
-    statuses: dict = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=lambda: {k: 0.0 for k in TIMING_KEYS})
+    solve_times: list[float] = field(default_factory=list)
+    statuses: dict[str, int] = field(default_factory=dict)
     filter_fallbacks: int = 0
 
     def add(self, out: StepOutput) -> None:
