@@ -29,7 +29,7 @@ def team_markers(scenario, goals, top: dict, positions: dict, stamp, frame: str 
     from geometry_msgs.msg import Point
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from mrta.run.plots import NO_TASK_COLOR, hex_to_rgb, task_colors
+    from mrta.run.plot_style import NO_TASK_COLOR, hex_to_rgb, task_colors
 
     colors = task_colors(scenario.task_ids)
     out = MarkerArray()

@@ -77,7 +77,6 @@ def main(
     budget = Budget(2.0 / dt if realtime else AHEAD_RATE_LOCKSTEP, AHEAD_BASE)
     inbox = CommandInbox(robot_id, drops, observers, budget=budget)
     instance = new_instance()
-    status = 0
     with zenoh.open(conf) as session:
         pub = session.declare_publisher(keys.state(robot_id), **put_options("state", lockstep))
 
@@ -105,40 +104,51 @@ def main(
             announce()
 
         with session.liveliness().declare_token(keys.alive("agent", robot_id, instance)):
-            log.info(
-                "%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s",
-                robot_id,
-                body.kind,
-                instance,
-                dt,
-                "real time" if realtime else "lock-step",
-                agent.watchdog,
-                inbox.window,
-                ", safety filter on" if guard is not None else "",
-            )
+            _log_start(agent, instance, realtime)
             gc.collect()  # what the set-up left out of the collector's sight: a full collection of it took a
             gc.freeze()  # good part of a period, at any tick (docs/performance.md sec. 2)
-            try:
-                if lockstep:
-                    run_lockstep(agent, stop, lambda: ready(f"agent {robot_id} ready"), each_period)
-                else:
-                    run_realtime(agent, phase, stop, lambda: ready(f"agent {robot_id} ready"), each_period)
-            except Exception as exc:
-                log.error("the body failed: %s: %s: robot stopped", type(exc).__name__, exc)
-                status = 1
-            finally:
-                try:
-                    body.stop()
-                finally:
-                    inbox.wake()
-                    if hasattr(body, "close"):
-                        body.close()
+            status = _run(agent, phase, stop, lambda: ready(f"agent {robot_id} ready"), each_period, realtime)
     stats = agent.stats()
     if realtime:
         stats.update(phase.stats())
     _log_stopped(agent, stats)
     say_stats(stats)
     return status
+
+
+def _log_start(agent: Agent, instance: str, realtime: bool) -> None:
+    log.info(
+        "%s %s (instance %s), dt %.4g s, %s, watchdog %.3g s, freshness window %.3g s%s",
+        agent.id,
+        agent.body.kind,
+        instance,
+        agent.dt,
+        "real time" if realtime else "lock-step",
+        agent.watchdog,
+        agent.inbox.window,
+        ", safety filter on" if agent.guard is not None else "",
+    )
+
+
+def _run(agent: Agent, phase: PhaseAligner, stop: threading.Event, ready, each_period, realtime: bool) -> int:
+    """The loop until `stop`: 0, or 1 when the body failed (logged in one line); the body stopped and closed."""
+    body = agent.body
+    try:
+        if realtime:
+            run_realtime(agent, phase, stop, ready, each_period)
+        else:
+            run_lockstep(agent, stop, ready, each_period)
+        return 0
+    except Exception as exc:
+        log.error("the body failed: %s: %s: robot stopped", type(exc).__name__, exc)
+        return 1
+    finally:
+        try:
+            body.stop()
+        finally:
+            agent.inbox.wake()
+            if hasattr(body, "close"):
+                body.close()
 
 
 def _log_stopped(agent: Agent, stats: dict) -> None:

@@ -88,41 +88,55 @@ class LockstepLoop:
                         t_begin, left_out = now, set()
                         ib.cond.wait(0.1)
                         continue
-                    psis = {}
-                    if self.node.mode == "robust":
-                        for r, st in have.items():
-                            p = ib.psi_for(r, st)
-                            if p is not None:
-                                psis[r] = np.array(p.vertices, dtype=float)
-                        if ib.learners and len(psis) < len(have):
-                            psi_from = now if psi_from is None else psi_from
-                            limit = PSI_DEGRADED_WAIT if self.psi_degraded else self.node.psi_timeout
-                            if now - psi_from < limit:
-                                ib.cond.wait(min(0.1, limit - (now - psi_from)))
-                                continue
-                            if not self.psi_degraded:
-                                log.warning(
-                                    "step %d: no Psi from the learner within %.3g s for %s",
-                                    k,
-                                    self.node.psi_timeout,
-                                    ", ".join(r for r in have if r not in psis),
-                                )
-                                self.psi_degraded = True
-                            self.node.events["psi_timeouts"] += 1
-                        elif self.psi_degraded and psis:
-                            self.psi_degraded = False
-                            log.info("step %d: the learner answers again", k)
+                    psis, psi_from = self._psis(k, have, now, psi_from)
+                    if psis is None:
+                        continue
                     return [r for r in ids if r in have], have, psis
-            for r in resend:  # outside the lock: a blocking put must not stall the callbacks
-                step, u = self.node.last_cmd[r]
-                got = self.node.inbox.states.get(r)
-                if got is None or got[0].step != step:
-                    continue
-                self.node.send(r, step, u, got[0].seq)  # answers its newest state of that step: fresh
-                self.node.events["command_resends"] += 1
+            self._resend(resend)  # outside the lock: a blocking put must not stall the callbacks
             if beats:
                 beats.beat()
         return None
+
+    def _psis(self, k: int, have: dict, now: float, psi_from: float | None) -> tuple[dict | None, float | None]:
+        """(the learner's Psi for the states in `have`, when the Psi wait began): None while they are still
+        awaited (after a wait of at most 0.1 s, inbox.cond held), the ones there after the Psi timeout."""
+        ib = self.node.inbox
+        psis: dict = {}
+        if self.node.mode == "robust":
+            for r, st in have.items():
+                p = ib.psi_for(r, st)
+                if p is not None:
+                    psis[r] = np.array(p.vertices, dtype=float)
+            if ib.learners and len(psis) < len(have):
+                psi_from = now if psi_from is None else psi_from
+                limit = PSI_DEGRADED_WAIT if self.psi_degraded else self.node.psi_timeout
+                if now - psi_from < limit:
+                    ib.cond.wait(min(0.1, limit - (now - psi_from)))
+                    return None, psi_from
+                if not self.psi_degraded:
+                    log.warning(
+                        "step %d: no Psi from the learner within %.3g s for %s",
+                        k,
+                        self.node.psi_timeout,
+                        ", ".join(r for r in have if r not in psis),
+                    )
+                    self.psi_degraded = True
+                self.node.events["psi_timeouts"] += 1
+            elif self.psi_degraded and psis:
+                self.psi_degraded = False
+                log.info("step %d: the learner answers again", k)
+        return psis, psi_from
+
+    def _resend(self, resend: list) -> None:
+        """The last command again to each robot whose state of its step is late (a fresh seq: it answers its
+        newest state of that step; one that moved meanwhile ignores it)."""
+        for r in resend:
+            step, u = self.node.last_cmd[r]
+            got = self.node.inbox.states.get(r)
+            if got is None or got[0].step != step:
+                continue
+            self.node.send(r, step, u, got[0].seq)  # answers its newest state of that step: fresh
+            self.node.events["command_resends"] += 1
 
     def run(self, beats: Heartbeater | None = None) -> None:
         while self.node.k < self.node.n_steps and not self.node.stop.is_set():

@@ -94,6 +94,12 @@ def main(
     if node is None or node.k == 0:
         log.warning("no step was run: nothing written")
         return 0
+    return _write(node, out, wall, plots, record)
+
+
+def _write(node: AllocatorNode, out: Path, wall: float, plots: bool, record: str | None) -> int:
+    """The run's outputs (plots and the recording too unless interrupted), the last log line and the summary table."""
+    scenario, realtime = node.scenario, node.realtime
     result = node.result()
     interrupted = node.k < node.n_steps
     summary, out = save(write_outputs, result, out, wall, full=plots and not interrupted, record=record)

@@ -33,7 +33,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from mrta.run.plots import GOAL_RADIUS, NO_TASK_COLOR, REGION_COLOR, held_intervals, hex_to_rgb, task_colors
+from mrta.run.plot_style import GOAL_RADIUS, NO_TASK_COLOR, REGION_COLOR, held_intervals, hex_to_rgb, task_colors
 from mrta.sim.kinds import ROBOT_KINDS
 from mrta.sim.robotarium import ROBOT_RADIUS
 

@@ -5,8 +5,8 @@ import pytest
 
 from mrta.config import parse_scenario
 from mrta.run import viz
+from mrta.run.arena_plot import plot_arena
 from mrta.run.embedded import run_embedded
-from mrta.run.plots import plot_arena
 
 rerun = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402 (after the importorskip)

@@ -135,7 +135,7 @@ def test_a_third_kind_runs_everywhere_once_registered(omni, tmp_path):
     from mrta.learner.gp import GPConfig, features
     from mrta.run.embedded import run_embedded
     from mrta.run.outputs import write_run
-    from mrta.run.plots import kind_label, kind_linestyle
+    from mrta.run.plot_style import kind_label, kind_linestyle
 
     assert ground_kinds() == ("unicycle", "omni")  # a slope acts on it by default
     assert wire.KINDS["omni"] == 2 and "omni" in wire.KINDS
