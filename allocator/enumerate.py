@@ -17,7 +17,7 @@ import piqp
 from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts, switch_cost_of
 
 
-def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
+def fixed_alpha_qp(problem: Problem, top: tuple[int, ...] | np.ndarray) -> tuple[float, np.ndarray, np.ndarray] | None:
     """(objective incl. distribution and switch terms, u (N,2), delta (N,M)) of the team QP
     for this alpha, or None if infeasible."""
     N, M = problem.n_robots, problem.n_tasks
@@ -26,10 +26,10 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...]):
     P = np.zeros((nv, nv), order="F")
     G_rows, h = [], []
 
-    def u_idx(i):
+    def u_idx(i: int) -> int:
         return i * (2 + M)
 
-    def d_idx(i, m):
+    def d_idx(i: int, m: int) -> int:
         return i * (2 + M) + 2 + m
 
     for i in range(N):
