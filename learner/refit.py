@@ -32,6 +32,7 @@ from mrta.learner.online import FitJob, OnlineLearner, PsiEstimate
 
 OnFit = Callable[[FitJob, DisturbanceGP, float], None]  # (job, new model, fit seconds)
 OnError = Callable[[FitJob, BaseException], None]
+_Staged = dict[int, dict[str, tuple[ArrayLike, ArrayLike, ArrayLike]]]  # SteppedLearner's samples, per step
 
 
 @dataclass
@@ -221,9 +222,7 @@ class SteppedLearner:
     late: int = field(default=0, init=False)  # due fits not done within `wait`
     closed: int = field(default=-1, init=False)  # the last closed step
     fit_errors: int = field(default=0, init=False)
-    _staged: dict[int, dict[str, tuple[ArrayLike, ArrayLike, ArrayLike]]] = field(
-        default_factory=dict
-    )  # step -> {robot: (x, u, xdot)}
+    _staged: _Staged = field(default_factory=dict)  # step -> {robot: (x, u, xdot)}
     _scheduled: deque[_Scheduled] = field(default_factory=deque)  # by ready step
 
     def __post_init__(self) -> None:
