@@ -167,8 +167,8 @@ def _circle(table: dict[str, Any], where: str) -> Circle:
     return Circle(
         centre,
         table_number(table, "radius", where, positive=True),
-        table_number(table, "period", where, positive=True),
-        table_number(table, "phase", where, 0.0),
+        table_number(table, "period", where, positive=True, hi=1e6),  # s
+        table_number(table, "phase", where, 0.0, lo=-1e3, hi=1e3),  # rad
         validate.choice(table.get("direction", "ccw"), where + "direction", ("ccw", "cw")),
     )
 
@@ -188,5 +188,7 @@ def _loop(table: dict[str, Any], where: str) -> Loop:
                 f"waypoints[{k}] (every leg of the loop needs a length)",
             )
     return Loop(
-        w, table_number(table, "speed", where, positive=True), table_number(table, "offset", where, 0.0, nonneg=True)
+        w,
+        table_number(table, "speed", where, positive=True, hi=100.0),
+        table_number(table, "offset", where, 0.0, nonneg=True),
     )
