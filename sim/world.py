@@ -77,6 +77,11 @@ class World:
         self.t = 0.0
         self.k = 0
 
+    def remove(self, rid: str) -> None:
+        """Robot `rid` leaves the world (it left the team: a remove_robot event)."""
+        i = self.ids.index(rid)
+        del self.ids[i], self.models[i], self.states[i]
+
     @property
     def n(self) -> int:
         return len(self.models)

@@ -251,13 +251,17 @@ def _until_tick(agent: Agent, inbox: CommandInbox, tick: float, prepare_at: floa
         version = inbox.wait_newer(version, tick - time.monotonic())
 
 
-def run_lockstep(agent: Agent, stop: threading.Event, ready, each_period) -> None:
-    """Lock-step until `stop`: step 0's state out, `ready()`, then move when told; `each_period()` after each poll."""
+def run_lockstep(agent: Agent, stop: threading.Event, ready, each_period, leave_step: int | None = None) -> None:
+    """Lock-step until `stop`: step 0's state out, `ready()`, then move when told; `each_period()` after each poll.
+    `leave_step`: a remove_robot event's step (docs/missions.md): the robot stops there and the loop returns."""
     agent.lockstep_start()
     ready()
     while not stop.is_set():
         agent.lockstep_poll(0.05)
         each_period()
+        if leave_step is not None and agent.step >= leave_step:
+            log.info("step %d: removed from the team (the scenario's remove_robot): leaving", agent.step)
+            return
 
 
 def run_realtime(agent: Agent, phase: PhaseAligner, stop: threading.Event, ready, each_period) -> None:

@@ -61,6 +61,7 @@ def main(
     drops: DropCounter | None = None,
     observers: AgentObservers | None = None,
     guard=None,
+    leave_step: int | None = None,
 ) -> int:
     """Run one robot until SIGINT/SIGTERM (or `stop` is set). Returns the exit status.
 
@@ -68,6 +69,7 @@ def main(
     failure logged in one line, the session closed, so the team drops the robot and re-assigns).
     `observers` watch it (AgentObservers: per state put, per command received, allocator gone).
     `guard`: the robot's own safety filter (agents/guard.py: RobotGuard), fed with the states it hears.
+    `leave_step`: lock-step, a remove_robot event's step (docs/missions.md): the robot exits 0 on reaching it.
     """
     stop = stop if stop is not None else stop_event()
     keys = Keys(team)
@@ -107,7 +109,9 @@ def main(
             _log_start(agent, instance, realtime)
             gc.collect()  # what the set-up left out of the collector's sight: a full collection of it took a
             gc.freeze()  # good part of a period, at any tick (docs/performance.md sec. 2)
-            status = _run(agent, phase, stop, lambda: ready(f"agent {robot_id} ready"), each_period, realtime)
+            status = _run(
+                agent, phase, stop, lambda: ready(f"agent {robot_id} ready"), each_period, realtime, leave_step
+            )
     stats = agent.stats()
     if realtime:
         stats.update(phase.stats())
@@ -130,14 +134,16 @@ def _log_start(agent: Agent, instance: str, realtime: bool) -> None:
     )
 
 
-def _run(agent: Agent, phase: PhaseAligner, stop: threading.Event, ready, each_period, realtime: bool) -> int:
+def _run(
+    agent: Agent, phase: PhaseAligner, stop: threading.Event, ready, each_period, realtime: bool, leave_step=None
+) -> int:
     """The loop until `stop`: 0, or 1 when the body failed (logged in one line); the body stopped and closed."""
     body = agent.body
     try:
         if realtime:
             run_realtime(agent, phase, stop, ready, each_period)
         else:
-            run_lockstep(agent, stop, ready, each_period)
+            run_lockstep(agent, stop, ready, each_period, leave_step)
         return 0
     except Exception as exc:
         log.error("the body failed: %s: %s: robot stopped", type(exc).__name__, exc)
@@ -163,6 +169,13 @@ def _log_stopped(agent: Agent, stats: dict) -> None:
         agent.unmeasured,
         stats["dropped"] or "none",
     )
+
+
+def _leave_step(scenario, rid: str, realtime: bool) -> int | None:
+    """Lock-step: the step at which a remove_robot event takes this robot out (the allocator's, the same rule)."""
+    if realtime:  # real time: the allocator stops commanding it; its watchdog stops it
+        return None
+    return next((e.step(scenario.dt) for e in scenario.events if e.op == "remove_robot" and e.value == rid), None)
 
 
 def cmd_agent(args, observers: AgentObservers | None = None) -> int:
@@ -211,6 +224,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
             REPUBLISH if args.republish is None else args.republish,
             observers=observers,
             guard=guard,
+            leave_step=_leave_step(scenario, args.id, args.realtime),
         )
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc

@@ -52,7 +52,7 @@ class LockstepLoop:
             resend = []
             with ib.cond:
                 now = time.monotonic()
-                ids = ib.member_ids()
+                ids = [r for r in ib.member_ids() if r not in self.node.removed]
                 for gone in [r for r in self.expect if r not in ib.members]:
                     del self.expect[gone]
                     self.node.psi_policy.forget(gone)
@@ -141,6 +141,7 @@ class LockstepLoop:
     def run(self, beats: Heartbeater | None = None) -> None:
         while self.node.k < self.node.n_steps and not self.node.stop.is_set():
             t0 = time.perf_counter()
+            self.node.apply_events(self.node.k * self.node.dt)
             got = self.gather_lockstep(self.node.k, beats)
             if got is None:
                 break

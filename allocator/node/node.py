@@ -30,8 +30,10 @@ from mrta.allocator.node.inbox import TeamInbox
 from mrta.allocator.node.psi_policy import PsiPolicy
 from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import scenario_allocator
+from mrta.config.events import Timeline
 from mrta.run.health import LoopHealth
 from mrta.run.live import LiveView
+from mrta.run.mission import mission_events, mission_summary
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
 from mrta.sim.safety import create_safety_filter
@@ -113,6 +115,8 @@ class AllocatorNode:
         self.timing = Timing.of(self.dt)
         self.model = self.inbox.models  # the scenario's models, replaced by what the robots' bodies announce
         self.allocator = scenario_allocator(scenario, mode)
+        self.timeline = Timeline(scenario.events, self.dt)  # the scenario's [[events]] (docs/missions.md)
+        self.removed: set = set()  # robots a remove_robot event took out of the team
         self.safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
@@ -223,6 +227,12 @@ class AllocatorNode:
                 [self.model[prev_ids[i]] for i in both], [np.array(states[prev_ids[i]].x) for i in both], u_prev[both]
             )
 
+    def apply_events(self, t: float) -> None:
+        """The mission's events due at step time t: tasks changed for this step, removed robots left out."""
+        for rid in self.timeline.take(t, self.allocator):
+            log.info("t = %.3f s: robot %s leaves the team (remove_robot)", t, rid)
+            self.removed.add(rid)
+
     # --- the step --------------------------------------------------------------------------------
     def solve_and_publish(
         self,
@@ -292,6 +302,7 @@ class AllocatorNode:
         events = dict(self.allocator.events)
         events.update(self.events)
         events.update(self.psi_policy.counts)
+        events.update(mission_events(self.timeline))
         events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
         events["state_queue_overflow"] = self.inbox.overflow
         events["instance"] = self.instance
@@ -300,4 +311,6 @@ class AllocatorNode:
         events["dropped"] = {f"{t}/{r}": n for (t, r), n in sorted(self.drops.snapshot().items())}
         if self.view is not None:
             events["viewer_steps_dropped"] = self.view.dropped
-        return RunResult.from_stats(self.stats, sc, self.mode, self.seed, self.trace, self.monitor.totals, events)
+        result = RunResult.from_stats(self.stats, sc, self.mode, self.seed, self.trace, self.monitor.totals, events)
+        result.tasks = mission_summary(self.allocator, self.trace)
+        return result

@@ -112,6 +112,8 @@ class RealtimeLoop:
         ib = self.node.inbox
         out = {}
         for r in ib.member_ids():
+            if r in self.node.removed:
+                continue
             got = ib.state_since_join(r)
             if got is not None and now - got[1] <= self.state_max_age:
                 out[r] = got
@@ -160,7 +162,12 @@ class RealtimeLoop:
     def _realtime_step(
         self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None, grid: float = float("nan")
     ) -> None:
-        ids, states, fresh, used, applied = chosen
+        self.node.apply_events(t)
+        removed = self.node.removed
+        keep = [i for i, r in enumerate(chosen[0]) if r not in removed]
+        ids, states, used, applied = ([part[i] for i in keep] for part in (chosen[0], chosen[1], chosen[3], chosen[4]))
+        fresh = {r: p for r, p in chosen[2].items() if r not in removed}
+        ahead = None if ahead is None else [ahead[i] for i in keep]
         for gone in [r for r in list(self.node.psi_policy.mode) if r not in self.node.inbox.members]:
             self.node.psi_policy.forget(gone)
         if beats:

@@ -16,7 +16,6 @@ from mrta.config.scenario import (  # noqa: F401 (the package's API)
     load_scenario,
     parse_scenario,
     resolve_path,
-    scenario_allocator,
     shipped_scenarios,
-    team_config,
 )
+from mrta.config.team import scenario_allocator, team_config  # noqa: F401

@@ -20,6 +20,7 @@ from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
 from mrta.allocator.tasks import TaskSet
+from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
 from mrta.flags import MAX_SECONDS, MAX_STEPS
@@ -87,10 +88,15 @@ class Scenario:
     description: str = ""
     source: str = ""
     faults: tuple = ()  # FaultSpec (mrta/config/faults.py): what `mrta launch` does to which process, when
+    events: tuple = ()  # EventSpec (mrta/config/events.py): the mission's timeline
 
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    def leaves_at(self, rid: str) -> float | None:
+        """When a remove_robot event takes robot `rid` out of the team (s), or None."""
+        return next((e.at for e in self.events if e.op == "remove_robot" and e.value == rid), None)
 
     @property
     def robot_ids(self) -> list:
@@ -203,6 +209,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         "safety",
         "learner",
         "faults",
+        "events",
     }
     _check_keys(data, top, "")
     arena = Arena()
@@ -325,6 +332,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
             f"duration: {duration:g} s at dt = {dt:g} s is {round(duration / dt)} steps, from 1 to {MAX_STEPS} allowed"
         )
     faults = parse_faults(data.get("faults", []), [r.id for r in robots], duration)
+    events = parse_events(data.get("events", []), tasks, [r.id for r in robots], duration)
     return Scenario(
         name=_str(data, "name", "", Path(source).stem if source else "scenario"),
         robots=tuple(robots),
@@ -343,6 +351,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         description=_str(data, "description", "", Scenario.description),
         source=source,
         faults=faults,
+        events=events,
     )
 
 
@@ -356,29 +365,3 @@ def load_scenario(name: str) -> Scenario:
     if scenario.learner.model and not Path(scenario.learner.model).is_absolute():
         scenario = replace(scenario, learner=replace(scenario.learner, model=str(path.parent / scenario.learner.model)))
     return scenario
-
-
-def team_config(scenario: Scenario, mode: str):
-    """The allocator's TeamConfig for this scenario in `mode` (robust | baseline)."""
-    from mrta.allocator.team_config import TeamConfig  # here: a robot process reads scenarios but needs no solver
-
-    return TeamConfig(
-        tasks=scenario.task_set(),
-        pi_star=np.array([t.pi_star for t in scenario.tasks]),
-        T=np.array([t.T for t in scenario.tasks]),
-        params=scenario.params,
-        gamma=scenario.gamma,
-        beta=scenario.beta,
-        dt=scenario.dt,
-        mode=mode,
-    )
-
-
-def scenario_allocator(scenario: Scenario, mode: str):
-    """The scenario's AdaptiveAllocator: its tasks (completion rules, specializations) and robots' initial s."""
-    from mrta.allocator.controller import AdaptiveAllocator
-
-    s0 = scenario.initial_specializations()
-    return AdaptiveAllocator(
-        team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)}, specs=scenario.tasks
-    )

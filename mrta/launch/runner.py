@@ -76,8 +76,9 @@ class Runner:
         c = self.children.get("allocator")
         return c is not None and c.ready.is_set()
 
-    def supervise(self, faults, realtime: bool, settle: float) -> int:
-        """Until the allocator exits (its status: 0 or 1), Ctrl-C, or a fault that ended the run has settled."""
+    def supervise(self, faults, realtime: bool, settle: float, leaving=()) -> int:
+        """Until the allocator exits (its status: 0 or 1), Ctrl-C, or a fault that ended the run has settled.
+        `leaving`: the robots a remove_robot event takes out (their agents exit 0: docs/missions.md)."""
         reported: set = set()
         while not self.stop.is_set():
             self.stop.wait(0.1)
@@ -97,7 +98,9 @@ class Runner:
                 for c in self.children.values():
                     if c is not allocator and not c.running and c.proc not in reported:
                         reported.add(c.proc)
-                        if faults is None or not faults.killed(c.name):
+                        if c.proc.returncode == 0 and c.name.removeprefix("agent ") in leaving:
+                            log.info("%s left the team (its remove_robot event)", c.name)
+                        elif faults is None or not faults.killed(c.name):
                             log.warning("%s exited with status %s", c.name, c.proc.returncode)
         return 0
 
@@ -239,7 +242,8 @@ def run_launch(args, scenario, faults, endpoints: list, listen: list, recording_
             progress = _watch_progress(
                 run.router, args.team, f"{scenario.name} {args.mode}", args.steps or scenario.steps
             )
-            status = run.supervise(faulter, args.realtime, SETTLE)
+            leaving = {e.value for e in scenario.events if e.op == "remove_robot"}
+            status = run.supervise(faulter, args.realtime, SETTLE, leaving)
             if progress is not None:
                 progress[1].undeclare()
                 progress[0].close()

@@ -20,9 +20,11 @@ import time
 
 from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import Scenario, scenario_allocator
+from mrta.config.events import Timeline
 from mrta.learner.apriori import load_bundle, team_models
 from mrta.learner.online import OnlineLearner
 from mrta.learner.refit import AsyncRefitter, SteppedLearner
+from mrta.run.mission import mission_events, mission_summary
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
 from mrta.sim.safety import create_safety_filter
@@ -122,15 +124,20 @@ def run_embedded(
     stats.add_time("learner_setup", time.perf_counter() - t0)
 
     trace = Trace(scenario.task_ids)
+    timeline = Timeline(scenario.events, scenario.dt)
     n_steps = scenario.steps
     last = None  # the previous world step: what the states of this step measured
     for k in range(n_steps):
+        for rid in timeline.take(k * scenario.dt, allocator):  # the mission's events due now (docs/missions.md)
+            world.remove(rid)
+        prev_ids, ids, bodies = ids, list(world.ids), list(world.models)
         states = [x.copy() for x in world.states]
         t1 = time.perf_counter()
         if stepped is not None:
             if last is not None:  # as the learner process gets them: the RobotState of step k
-                for i, rid in enumerate(ids):
-                    stepped.offer(rid, k, states[i], last.u_applied[i], last.xdot[i])
+                for i, rid in enumerate(prev_ids):
+                    if rid in ids:
+                        stepped.offer(rid, k, states[ids.index(rid)], last.u_applied[i], last.xdot[i])
             psis = [stepped.psi(rid, k, x).vertices for rid, x in zip(ids, states)]
         else:
             psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
@@ -147,7 +154,10 @@ def run_embedded(
             on_step(k, k * scenario.dt, out)
         if progress is not None:
             progress(k + 1, n_steps)
-    result = RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, dict(allocator.events))
+    events = dict(allocator.events)
+    events.update(mission_events(timeline))
+    result = RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, events)
+    result.tasks = mission_summary(allocator, trace)
     if stepped is not None:
         result.learner = learner_summary(stepped)
     return result

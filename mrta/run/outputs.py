@@ -36,6 +36,7 @@ class RunResult:
     statuses: dict = field(default_factory=dict)
     filter_fallbacks: int = 0
     learner: dict | None = None  # online learning: refits, late fits, models (embedded.learner_summary)
+    tasks: dict | None = None  # per task: its life and holders (mrta.run.mission.mission_summary)
 
     @classmethod
     def from_stats(cls, stats, scenario, mode: str, seed: int, trace, violations: dict, events: dict) -> RunResult:

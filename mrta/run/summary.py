@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mrta.run.trace import energy_sum_series, own_task_specialization, robot_series
+from mrta.run.trace import energy_sum_series, held_specialization, own_task_specialization, robot_series
 
 # A robot "reaches" a specialization of zero below this value (1% of its range: the MIQP
 # often hands the robot another task a few steps before s is clipped at exactly 0).
@@ -167,6 +167,7 @@ def summarize(result, wall_time: float) -> dict:
         "safety": dict(result.violations, filter_fallbacks=result.filter_fallbacks),
         "allocator_events": result.events,
         **({"online_learning": result.learner} if getattr(result, "learner", None) else {}),
+        **({"mission": result.tasks} if getattr(result, "tasks", None) else {}),
         "solver": {
             "statuses": result.statuses,
             "median_ms": float(np.median(solve_ms)),
@@ -176,7 +177,9 @@ def summarize(result, wall_time: float) -> dict:
         "timing_s": {k: round(v, 4) for k, v in result.timing.items()},
         "wall_time_s": wall_time,
         "realtime_factor": sc.duration / wall_time if wall_time > 0 else None,
+        # an s_<task> column is nan where the task was not active (docs/missions.md); nowhere else
         "nan_in_trace": bool(
-            any(np.isnan(v).any() for k, v in data.items() if not k.startswith("_") and v.dtype.kind == "f")
+            any(np.isnan(v).any() for k, v in data.items() if not k.startswith(("_", "s_")) and v.dtype.kind == "f")
+            or np.isnan(held_specialization(data)[data["task"] != ""]).any()
         ),
     }

@@ -74,7 +74,7 @@ def test_prev_top_is_validated():
 
 
 def test_controller_passes_its_remembered_tops_as_the_previous_allocation(monkeypatch):
-    from mrta.config.scenario import load_scenario, team_config
+    from mrta.config import load_scenario, team_config
 
     sc = load_scenario("exp1")
     cfg = team_config(sc, "baseline")

@@ -1,0 +1,49 @@
+"""summary.json's account of a live mission: per task its life (added, done, cancelled) and who held it when."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def holder_intervals(data: dict) -> dict:
+    """{task id: [[robot, from s, to s], ...]}: each run of steps in which a robot held the task (to: its last
+    step's t), in order of start."""
+    out: dict = {}
+    robots = data["robot"]
+    for rid in dict.fromkeys(robots.tolist()):
+        rows = np.flatnonzero(robots == rid)
+        rows = rows[np.argsort(data["step"][rows], kind="stable")]
+        task, t = data["task"][rows], data["t"][rows]
+        cut = np.flatnonzero(task[1:] != task[:-1]) + 1
+        for a, b in zip(np.concatenate([[0], cut]), np.concatenate([cut, [len(rows)]]) - 1):
+            if task[a]:
+                out.setdefault(str(task[a]), []).append([rid, float(t[a]), float(t[b])])
+    return {tid: sorted(v, key=lambda h: (h[1], h[0])) for tid, v in out.items()}
+
+
+def mission_summary(allocator, trace) -> dict:
+    """{task id: {kind, state, pi_star, added_at, done_at, cancelled_at, holders}} for every task of the run."""
+    data = trace.arrays()
+    holders = holder_intervals(data) if len(data["step"]) else {}
+    out = {}
+    for info in allocator.tasks():
+        out[info.id] = {
+            "kind": info.kind,
+            "state": info.state,
+            "pi_star": info.pi_star,
+            "added_at": info.added_at,
+            "done_at": info.ended_at if info.state == "done" else None,
+            "cancelled_at": info.ended_at if info.state == "cancelled" else None,
+            "holders": holders.get(info.id, []),
+        }
+    return out
+
+
+def mission_events(timeline) -> dict:
+    """The allocator events a scenario's timeline adds: what was applied, and what was refused with its reason."""
+    if not (timeline.applied or timeline.refused):
+        return {}
+    return {
+        "mission_events": [{"t": t, "op": op, "id": i} for t, op, i in timeline.applied],
+        "mission_events_refused": [{"t": t, "op": op, "id": i, "reason": r} for t, op, i, r in timeline.refused],
+    }
