@@ -99,6 +99,14 @@ class TaskLifecycle:
         self.mission.cancel(task_id, self._t if t is None else t)
         return self._synced(task_id)
 
+    def mission_points(self, t: float | None) -> dict:
+        """{task id: (x, y)}: where every task (active or not) is drawn at time t (its goal; (0, 0) if none)."""
+        out = {}
+        for tid, e in self.mission.entries.items():
+            m = e.spec.task.marker(0.0 if t is None else t)
+            out[tid] = (0.0, 0.0) if m is None else (float(m[0]), float(m[1]))
+        return out
+
     def _synced(self, tid: str) -> TaskInfo:
         self._sync()
         return next(i for i in self.tasks() if i.id == tid)

@@ -174,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     from mrta.allocator.node.arguments import add_command as add_allocator
     from mrta.bench.arguments import add_command as add_bench
     from mrta.launch.arguments import add_commands as add_launch
+    from mrta.launch.task import add_command as add_task
     from mrta.learner.node.arguments import add_command as add_learner
     from mrta.secure.arguments import add_command as add_secure
 
@@ -183,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_learner(sub)
     add_launch(sub)  # router, launch
     add_secure(sub)
+    add_task(sub)  # task add|update|cancel|list: an operator's
     return parser
 
 

@@ -27,6 +27,7 @@ from mrta.allocator.node.defaults import (
     STATE_TIMEOUT,
 )
 from mrta.allocator.node.inbox import TeamInbox
+from mrta.allocator.node.operators import OperatorDesk
 from mrta.allocator.node.psi_policy import PsiPolicy
 from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import scenario_allocator
@@ -117,6 +118,7 @@ class AllocatorNode:
         self.allocator = scenario_allocator(scenario, mode)
         self.timeline = Timeline(scenario.events, self.dt)  # the scenario's [[events]] (docs/missions.md)
         self.removed: set = set()  # robots a remove_robot event took out of the team
+        self.desk = OperatorDesk(session, self.keys, self.drops)  # task operations from the wire
         self.safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
         self.monitor = SafetyMonitor()
         self.stats = RunStats()
@@ -150,6 +152,7 @@ class AllocatorNode:
             s.declare_subscriber(k.all_psi, ib.on_psi)
             s.liveliness().declare_subscriber(k.all_alive("learner"), ib.on_learner_alive, history=True)
         s.liveliness().declare_subscriber(k.all_alive("agent"), ib.on_agent_alive, history=True)
+        s.declare_subscriber(k.all_task_ops, self.desk.on_op)
 
     def _cmd_pub(self, rid: str):
         if rid not in self._cmd_pubs:
@@ -232,6 +235,7 @@ class AllocatorNode:
         for rid in self.timeline.take(t, self.allocator):
             log.info("t = %.3f s: robot %s leaves the team (remove_robot)", t, rid)
             self.removed.add(rid)
+        self.desk.apply(self.allocator, t)  # the operators' (mrta task), in order of arrival
 
     # --- the step --------------------------------------------------------------------------------
     def solve_and_publish(
@@ -273,6 +277,7 @@ class AllocatorNode:
             self._spec_pub.put(encode(Specializations(step, t, ids, tids, np.clip(d.s, 0.0, 1.0))))
         except Exception as exc:
             log.warning("step %d: allocation/specializations not published: %s", k, exc)
+        self.desk.list_tasks(self.allocator, step, t)  # on change, and every second
         self.stats.add_time("publish", time.perf_counter() - t1)
         for row in out.rows:
             self.trace.add(row)
@@ -303,6 +308,7 @@ class AllocatorNode:
         events.update(self.events)
         events.update(self.psi_policy.counts)
         events.update(mission_events(self.timeline))
+        events.update(self.desk.counts)
         events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
         events["state_queue_overflow"] = self.inbox.overflow
         events["instance"] = self.instance

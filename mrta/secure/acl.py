@@ -7,7 +7,8 @@ each role may do, by key (docs/protocol.md sec. 1; R = mrta/<team>):
 | role      | puts (and its tokens)                                    | reads                               |
 |-----------|----------------------------------------------------------|-------------------------------------|
 | robot rK  | R/robot/rK/state, R/near/*/*/rK, R/robot/rK/info, R/heartbeat/rK, token R/alive/agent/rK/* | R/robot/rK/cmd, states, R/near/**; allocator tokens |
-| allocator | R/robot/*/cmd, allocation, specialization[, tick], R/heartbeat/NAME, token R/alive/allocator/NAME/* | states, robot info, psi, heartbeats; agent and learner tokens |
+| allocator | R/robot/*/cmd, allocation, specialization[, tick], R/task/reply/*, R/tasks, R/heartbeat/NAME, token R/alive/allocator/NAME/* | states, robot info, psi, heartbeats, R/task/op/*; agent and learner tokens |
+| operator  | R/task/op/NAME (task operations, docs/missions.md)       | R/task/reply/NAME, R/tasks          |
 | learner   | R/psi/*, R/heartbeat/NAME, token R/alive/learner/NAME/*    | states                              |
 | viewer    | nothing                                                  | R/** and every token                |
 
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 
 from mrta.wire import Keys
 
-ROLES = ("robot", "allocator", "learner", "viewer")
+ROLES = ("robot", "allocator", "learner", "viewer", "operator")
 
 
 @dataclass(frozen=True)
@@ -54,9 +55,16 @@ def grants(keys: Keys, role: str, name: str) -> Grants:
         )
     if role == "allocator":
         return Grants(
-            put=(keys.all_cmds, keys.allocation, keys.specialization, keys.heartbeat(name)),
+            put=(
+                keys.all_cmds,
+                keys.allocation,
+                keys.specialization,
+                keys.all_task_replies,
+                keys.tasks,
+                keys.heartbeat(name),
+            ),
             token=(keys.alive_any("allocator", name),),
-            read=(keys.all_states, keys.all_info, keys.all_psi, keys.all_heartbeats),
+            read=(keys.all_states, keys.all_info, keys.all_psi, keys.all_heartbeats, keys.all_task_ops),
             watch=(keys.all_alive("agent"), keys.all_alive("learner")),
         )
     if role == "learner":
@@ -66,6 +74,8 @@ def grants(keys: Keys, role: str, name: str) -> Grants:
             read=(keys.all_states,),
             watch=(keys.all_alive("allocator"),),
         )
+    if role == "operator":
+        return Grants(put=(keys.task_op(name),), read=(keys.task_reply(name), keys.tasks))
     if role == "viewer":
         return Grants(read=(keys.everything,), watch=(keys.all_alive(),))
     raise ValueError(f"role {role!r} not in {ROLES}")

@@ -1,4 +1,4 @@
-"""`mrta secure init` and `mrta secure revoke` (argparse only; the crypto is imported when they run)."""
+"""`mrta secure init`, `add` and `revoke` (argparse only; the crypto is imported when they run)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ def _init(args) -> int:
 
     try:
         scenario = load_scenario(args.scenario)
-        m = init(args.dir, scenario, args.router_host, args.extra, team=args.team, port=args.port)
+        extras = list(args.extra) + [f"{name}=operator" for name in args.operator]
+        m = init(args.dir, scenario, args.router_host, extras, team=args.team, port=args.port)
     except (ScenarioError, SecureError, WireError) as exc:
         raise UserError(str(exc)) from exc
     names = [n for n in m["identities"]]
@@ -26,6 +27,20 @@ def _init(args) -> int:
     print(f"copy {args.dir}/<name>.json5 (secret, 0600) to the host that runs <name>; keep {args.dir}/ca.key offline")
     if any(h not in LOOPBACK_HOSTS for h in m["router_hosts"]):
         print(f"guard the router's port from connection churn: docs/deploy.md sec. 8 (iptables, port {m['port']})")
+    return 0
+
+
+def _add(args) -> int:
+    from mrta.errors import UserError
+    from mrta.secure.layout import SecureError, add
+
+    name, role = (args.operator, "operator") if args.operator else (args.viewer, "viewer")
+    try:
+        add(args.dir, name, role)
+    except SecureError as exc:
+        raise UserError(str(exc)) from exc
+    print(f"{name} ({role}) added: {args.dir}/{name}.json5 (secret, 0600)")
+    print(f"{args.dir}/router.json5 regenerated: restart the router for it to take effect")
     return 0
 
 
@@ -69,9 +84,22 @@ def add_command(sub) -> None:
         metavar="NAME[=ROLE]",
         help="one more identity: a read-only viewer, or ROLE allocator|learner (repeatable)",
     )
+    q.add_argument(
+        "--operator",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="an operator identity: may put task operations (mrta task; docs/missions.md) (repeatable)",
+    )
     q.add_argument("--port", type=PORT, default=7447, help="the router's TLS port (default 7447)")
     q.add_argument("--team", default="default", help="team id the access control is written for (default: default)")
     q.set_defaults(func=_init)
+    q = ss.add_parser("add", help="one more identity in an existing team (needs DIR/ca.key); restart the router")
+    q.add_argument("dir", help="the team directory of `mrta secure init`")
+    g = q.add_mutually_exclusive_group(required=True)
+    g.add_argument("--operator", metavar="NAME", help="an operator (may put task operations)")
+    g.add_argument("--viewer", metavar="NAME", help="a read-only viewer")
+    q.set_defaults(func=_add)
     q = ss.add_parser("revoke", help="refuse an identity from the next router start on")
     q.add_argument("dir", help="the team directory of `mrta secure init`")
     q.add_argument("name", help="the identity to refuse")

@@ -223,6 +223,34 @@ def init(d: str | Path, scenario, router_hosts=(), extras=(), team: str = "defau
     return manifest
 
 
+def add(d: str | Path, name: str, role: str) -> dict:
+    """One more identity in an existing team (an operator, a viewer, ...): issued by the team's CA (DIR/ca.key),
+    its DIR/<name>.json5 written, router.json5 regenerated (restart the router). Returns the manifest."""
+    d = Path(d)
+    manifest = load_manifest(d)
+    parse_extras([f"{name}={role}"])  # the role checked
+    if not ID_RE.fullmatch(name):
+        raise SecureError(f"{name!r}: a name is 1-64 characters from [A-Za-z0-9_-]")
+    if name in manifest["identities"] or name in RESERVED:
+        raise SecureError(f"{name!r}: the name is taken (an identity of {d}, a revoked one, or reserved)")
+    try:
+        root = x509.load_pem_x509_certificate((d / "ca.pem").read_bytes())
+        root_key = serialization.load_pem_private_key((d / "ca.key").read_bytes(), None)
+    except OSError as exc:
+        raise SecureError(f"{d}: the CA's key is needed to add an identity: {exc.strerror}") from None
+    ident = pki.issue(name, root, root_key)
+    _write(d / "certs" / f"{name}.pem", ident.chain_pem)
+    manifest["identities"][name] = role
+    header = (
+        f"mrta secure: identity {name!r} ({role}) of team {manifest['team']!r} (scenario {manifest['scenario']}).\n"
+        f"SECRET: holds its private key. Use: mrta <command> --config {name}.json5, or --secure DIR --name {name}."
+    )
+    _write(d / f"{name}.json5", _json5(header, identity_config(manifest, ident, pki.cert_pem(root))), secret=True)
+    _router_json5(d, manifest)
+    _write(d / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
 def revoke(d: str | Path, name: str) -> dict:
     """Refuse identity `name` from the next router start on: out of the trust bundle and the ACL."""
     d = Path(d)

@@ -23,13 +23,12 @@ import os
 import re
 import threading
 from collections import Counter
-from collections.abc import Callable, Collection, Iterator, Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple, cast
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, cast
 
 import msgpack
 
-from mrta import validate
 from mrta.sim.kinds import ROBOT_KINDS, make_model
 from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops by these)
     BAD_FIELD,
@@ -40,185 +39,54 @@ from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops b
     NON_FINITE,
     OUT_OF_RANGE,
 )
-
-VERSION = 2
-ENCODING = "application/msgpack"  # the zenoh encoding string senders attach
-
-# Limits.  The payload limit is checked before unpacking; the msgpack limits
-# stop a tiny payload that *declares* a huge array/map/str from allocating.
-MAX_PAYLOAD_BYTES = 1 << 20
-MAX_ITEMS = 1024  # robots, tasks, any array
-MAX_ID_LEN = validate.MAX_ID_LEN
-MAX_STATUS_LEN = 64
-_UNPACK_LIMITS = dict(max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ITEMS, max_map_len=16)
-MAX_DEPTH = 3  # the deepest any message nests: map -> matrix -> row
-MAX_INT = 2**53  # exactly representable in every client language's double
-MAX_AHEAD = 60.0  # s, |command.ahead|: a sanity bound; the agent applies its own, tighter one (agents/phase.py)
-
-
-class _StateSizes(Mapping[str, int]):
-    """kind -> state dimension n, read from the robot-kind registry (mrta.sim.kinds.ROBOT_KINDS) at every use."""
-
-    def __getitem__(self, kind: str) -> int:
-        return ROBOT_KINDS[kind].n_state
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(ROBOT_KINDS)
-
-    def __len__(self) -> int:
-        return len(ROBOT_KINDS)
-
-
-KINDS = _StateSizes()
-ROLES = ("allocator", "learner", "agent", "launcher")
-
-_STATUS_RE = re.compile(rf"[A-Za-z0-9_.:=+ -]{{1,{MAX_STATUS_LEN}}}", re.ASCII)
-
-# The reasons a message is rejected (WireError.reason): the value checks' (mrta.validate) and the wire's own.
-TOO_LARGE, EMPTY, UNDECODABLE, NOT_A_MAP = "too_large", "empty", "undecodable", "not_a_map"
-BAD_VERSION, BAD_TYPE, BAD_KEY = "bad_version", "bad_type", "bad_key"
-SPOOFED, UNKNOWN_ROBOT = "spoofed", "unknown_robot"
-TOO_DEEP = "too_deep"
-# Plausibility (mrta.wire.bounds): well-formed messages that cannot be true.
-OUTSIDE_ARENA, IMPLAUSIBLE, OLD, BEYOND_D_MAX = "outside_arena", "implausible", "old", "beyond_d_max"
-# A peer's key sent more often than the protocol allows (mrta.wire.bounds.Budget): dropped before decoding.
-OVER_BUDGET = "over_budget"
-REASONS = validate.REASONS | {
-    TOO_LARGE,
-    EMPTY,
-    UNDECODABLE,
-    NOT_A_MAP,
-    BAD_VERSION,
-    BAD_TYPE,
-    BAD_KEY,
-    SPOOFED,
-    UNKNOWN_ROBOT,
-    TOO_DEEP,
-    OUTSIDE_ARENA,
-    IMPLAUSIBLE,
-    OLD,
-    BEYOND_D_MAX,
-    OVER_BUDGET,
-}
-
-
-class WireError(validate.Invalid):
-    """A message that must not be used. ``reason`` is one of `REASONS`; ``str()`` starts with it."""
-
-    def __init__(self, reason: str, detail: str = ""):
-        assert reason in REASONS, reason
-        super().__init__(reason, detail)
-
-    def __str__(self) -> str:
-        return f"{self.reason}: {self.detail}" if self.detail else self.reason
-
-
-_ID_MATCH = validate.ID_RE.fullmatch
-_FLOATS = frozenset((float,))
-_ARRAYS = (list, tuple)
-
-# --- field validators: the shared checks (mrta.validate), raising WireError ---
-# Their details name fields, types and lengths, never an untrusted value's repr. A value the
-# checks reject for its type or shape that nests deeper than any message does is `too_deep`
-# (counted on its own; measured iteratively, so a 1 KB payload nested 1000 deep costs nothing).
-# The common case (a finite float, an int in range, a list of floats) takes a fast path: a
-# flood of messages is decoded here.
-
-
-def _depth(v: Any, limit: int = MAX_DEPTH + 1) -> int:
-    """Nesting depth of lists/dicts in v, counted iteratively and only up to `limit`."""
-    deepest, stack = 0, [(v, 0)]
-    while stack:
-        item, d = stack.pop()
-        if isinstance(item, (list, tuple, dict)):
-            d += 1
-            deepest = max(deepest, d)
-            if deepest >= limit:
-                return deepest
-            stack.extend((x, d) for x in (item.values() if isinstance(item, dict) else item))
-    return deepest
-
-
-def _too_deep(v: Any) -> None:
-    if isinstance(v, (list, tuple, dict)) and _depth(v) > MAX_DEPTH:
-        raise WireError(TOO_DEEP, f"a {type(v).__name__} nested deeper than {MAX_DEPTH}")
-
-
-def _shallow(check: Callable[..., Any], v: Any, *args: Any, **kw: Any) -> Any:
-    """check(v, ...), with a rejection of a too-deep value turned into TOO_DEEP."""
-    try:
-        return check(v, *args, error=WireError, **kw)
-    except WireError as e:
-        if e.reason in (BAD_FIELD, BAD_SHAPE):
-            _too_deep(v)
-        raise
-
-
-def _int(v: Any, name: str, lo: int = 0, hi: int = MAX_INT) -> int:
-    if type(v) is int and lo <= v <= hi:
-        return v
-    return cast(int, _shallow(validate.number, v, name, integer=True, lo=lo, hi=hi))
-
-
-def _float(v: Any, name: str) -> float:
-    if type(v) is float and v - v == 0.0:  # finite: inf - inf and nan - nan are nan
-        return v
-    return cast(float, _shallow(validate.number, v, name))
-
-
-def _bounded(v: Any, name: str, bound: float) -> float:
-    """A float in [-bound, bound] (NaN fails the comparison: the general check then says why)."""
-    if type(v) is float and -bound <= v <= bound:
-        return v
-    return cast(float, _shallow(validate.number, v, name, lo=-bound, hi=bound))
-
-
-def _seq(v: Any, name: str) -> list[Any]:
-    return cast(list[Any], _shallow(validate.array, v, name, max_items=MAX_ITEMS))
-
-
-def _plain(v: Any, length: int) -> bool:
-    """v is a list or tuple of `length` finite floats (the fast path's test; a sum overflowing to inf fails it)."""
-    if type(v) in _ARRAYS and len(v) == length and {*map(type, v)} <= _FLOATS:
-        total = sum(v)
-        return total - total == 0.0  # all finite: inf - inf and nan - nan are nan
-    return False
-
-
-def _vec(v: Any, name: str, length: int | None = None) -> tuple[float, ...]:
-    if type(v) in _ARRAYS and len(v) <= MAX_ITEMS and _plain(v, len(v) if length is None else length):
-        return v if type(v) is tuple else tuple(v)
-    items = _shallow(validate.array, v, name, length=length, max_items=MAX_ITEMS)
-    return tuple(_float(x, f"{name}[{i}]") for i, x in enumerate(items))
-
-
-def _mat(v: Any, name: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
-    items = _shallow(validate.array, v, name, length=rows, max_items=MAX_ITEMS)
-    return tuple(_vec(r, f"{name}[{i}]", cols) for i, r in enumerate(items))
-
-
-def _id(v: Any, name: str) -> str:
-    if type(v) is str and _ID_MATCH(v):
-        return v
-    return cast(str, _shallow(validate.identifier, v, name))
-
-
-def _ids(v: Any, name: str) -> tuple[str, ...]:
-    out = tuple(_id(x, f"{name}[{i}]") for i, x in enumerate(_seq(v, name)))
-    if len(set(out)) != len(out):
-        raise WireError(BAD_ID, f"{name} has duplicate ids")
-    return out
-
-
-def _choice(v: Any, name: str, choices: Collection[str]) -> str:
-    if type(v) is str and v in choices:
-        return v
-    return cast(str, _shallow(validate.choice, v, name, choices))
-
-
-def _set(obj: Any, **values: Any) -> None:
-    obj.__dict__.update(values)  # frozen dataclasses: normalise in __post_init__
-
+from mrta.wire.fields import _ARRAYS as _ARRAYS
+from mrta.wire.fields import _FLOATS as _FLOATS
+from mrta.wire.fields import _ID_MATCH as _ID_MATCH
+from mrta.wire.fields import _STATUS_RE as _STATUS_RE
+from mrta.wire.fields import _UNPACK_LIMITS as _UNPACK_LIMITS
+from mrta.wire.fields import BAD_KEY as BAD_KEY  # the one home of these; re-exported here
+from mrta.wire.fields import BAD_TYPE as BAD_TYPE
+from mrta.wire.fields import BAD_VERSION as BAD_VERSION
+from mrta.wire.fields import BEYOND_D_MAX as BEYOND_D_MAX
+from mrta.wire.fields import EMPTY as EMPTY
+from mrta.wire.fields import ENCODING as ENCODING
+from mrta.wire.fields import IMPLAUSIBLE as IMPLAUSIBLE
+from mrta.wire.fields import KINDS as KINDS
+from mrta.wire.fields import MAX_AHEAD as MAX_AHEAD
+from mrta.wire.fields import MAX_DEPTH as MAX_DEPTH
+from mrta.wire.fields import MAX_ID_LEN as MAX_ID_LEN
+from mrta.wire.fields import MAX_INT as MAX_INT
+from mrta.wire.fields import MAX_ITEMS as MAX_ITEMS
+from mrta.wire.fields import MAX_PAYLOAD_BYTES as MAX_PAYLOAD_BYTES
+from mrta.wire.fields import MAX_STATUS_LEN as MAX_STATUS_LEN
+from mrta.wire.fields import NOT_A_MAP as NOT_A_MAP
+from mrta.wire.fields import OLD as OLD
+from mrta.wire.fields import OUTSIDE_ARENA as OUTSIDE_ARENA
+from mrta.wire.fields import OVER_BUDGET as OVER_BUDGET
+from mrta.wire.fields import REASONS as REASONS
+from mrta.wire.fields import ROLES as ROLES
+from mrta.wire.fields import SPOOFED as SPOOFED
+from mrta.wire.fields import TOO_DEEP as TOO_DEEP
+from mrta.wire.fields import TOO_LARGE as TOO_LARGE
+from mrta.wire.fields import UNDECODABLE as UNDECODABLE
+from mrta.wire.fields import UNKNOWN_ROBOT as UNKNOWN_ROBOT
+from mrta.wire.fields import VERSION as VERSION
+from mrta.wire.fields import WireError as WireError
+from mrta.wire.fields import _bounded as _bounded
+from mrta.wire.fields import _choice as _choice
+from mrta.wire.fields import _depth as _depth
+from mrta.wire.fields import _float as _float
+from mrta.wire.fields import _id as _id
+from mrta.wire.fields import _ids as _ids
+from mrta.wire.fields import _int as _int
+from mrta.wire.fields import _mat as _mat
+from mrta.wire.fields import _plain as _plain
+from mrta.wire.fields import _seq as _seq
+from mrta.wire.fields import _set as _set
+from mrta.wire.fields import _shallow as _shallow
+from mrta.wire.fields import _StateSizes as _StateSizes
+from mrta.wire.fields import _too_deep as _too_deep
+from mrta.wire.fields import _vec as _vec
 
 # --- the messages -------------------------------------------------------------
 
@@ -443,7 +311,23 @@ class Heartbeat:
         )
 
 
-Message = RobotState | RobotInfo | Command | Allocation | Psi | Specializations | Heartbeat
+if TYPE_CHECKING:  # the live-mission messages, registered at the end of this module
+    from mrta.wire.tasks import TaskList, TaskOp, TaskReply
+
+    Message = (
+        RobotState
+        | RobotInfo
+        | Command
+        | Allocation
+        | Psi
+        | Specializations
+        | Heartbeat
+        | TaskOp
+        | TaskReply
+        | TaskList
+    )
+else:
+    Message = RobotState | RobotInfo | Command | Allocation | Psi | Specializations | Heartbeat
 MESSAGE_TYPES: dict[str, type[Any]] = {c.TAG: c for c in Message.__args__}
 _FIELDS = {c: tuple(f.name for f in dataclasses.fields(c)) for c in MESSAGE_TYPES.values()}
 # Optional fields (a default of None): omitted from the map when None, so a message without one is byte for byte
@@ -685,8 +569,19 @@ class Keys:
         """The liveliness tokens of process `name` in any run of it (access control grants this)."""
         return f"{self.root}/alive/{_choice(role, 'role', ROLES)}/{_id(name, 'name')}/*"
 
+    def task_op(self, operator: str) -> str:
+        """Where operator `operator` puts its task operations (mrta/wire/tasks.py)."""
+        return f"{self.root}/task/op/{_id(operator, 'operator')}"
+
+    def task_reply(self, operator: str) -> str:
+        """Where the allocator answers operator `operator`."""
+        return f"{self.root}/task/reply/{_id(operator, 'operator')}"
+
     allocation = _TeamKey("allocation")
     specialization = _TeamKey("specialization")
+    tasks = _TeamKey("tasks")
+    all_task_ops = _TeamKey("task/op/*")
+    all_task_replies = _TeamKey("task/reply/*")
     # wildcards for subscribers
     all_states = _TeamKey("robot/*/state")
     all_cmds = _TeamKey("robot/*/cmd")
@@ -705,6 +600,8 @@ class Keys:
             return cast(str, getattr(self, topic)(cast(Any, msg).robot))  # the types of these topics have one
         if topic == "heartbeat":
             return self.heartbeat(cast(Heartbeat, msg).name)
+        if topic in ("task_op", "task_reply"):
+            return cast(str, getattr(self, topic)(cast(Any, msg).operator))
         return cast(str, getattr(self, topic))
 
 
@@ -726,8 +623,10 @@ def _parse_key(key: str) -> KeyInfo:
             return KeyInfo(team, rest[2], _id(rest[1], "robot"))
         if len(rest) == 2 and rest[0] in ("psi", "heartbeat"):
             return KeyInfo(team, rest[0], _id(rest[1], "id"))
-        if len(rest) == 1 and rest[0] in ("allocation", "specialization"):
+        if len(rest) == 1 and rest[0] in ("allocation", "specialization", "tasks"):
             return KeyInfo(team, rest[0], None)
+        if len(rest) == 3 and rest[0] == "task" and rest[1] in ("op", "reply"):
+            return KeyInfo(team, f"task_{rest[1]}", _id(rest[2], "operator"))
         if len(rest) == 4 and rest[0] == "near":
             return KeyInfo(
                 team, "near", _id(rest[3], "robot"), cell=(_cell_index(rest[1], "i"), _cell_index(rest[2], "j"))
@@ -753,7 +652,7 @@ def check_key(msg: Message, key: Any) -> None:
     info = parse_key(key)
     if info.topic != TOPIC_OF[type(msg)] and not (info.topic == "near" and type(msg) is RobotState):
         raise WireError(BAD_KEY, f"a {msg.TAG} on a {info.topic} key")
-    own = msg.name if isinstance(msg, Heartbeat) else getattr(msg, "robot", None)
+    own = msg.name if isinstance(msg, Heartbeat) else getattr(msg, "robot", getattr(msg, "operator", None))
     if own is not None and own != info.id:
         raise WireError(SPOOFED, f"payload says {own!r}, key says {info.id!r}")
 
@@ -827,3 +726,17 @@ class DropCounter:
         except WireError as e:
             self.drop(topic or (expected_type.TAG if expected_type else "any"), e.reason, e.detail)
             return None
+
+
+# --- the live-mission messages (mrta/wire/tasks.py): registered last, they use the validators of mrta.wire.fields
+from mrta.wire.tasks import TaskList, TaskOp, TaskReply  # noqa: E402
+
+for _cls, _topic in ((TaskOp, "task_op"), (TaskReply, "task_reply"), (TaskList, "tasks")):
+    MESSAGE_TYPES[_cls.TAG] = _cls
+    TOPIC_OF[_cls] = _topic
+    _FIELDS[_cls] = tuple(f.name for f in dataclasses.fields(_cls))
+    _OPTIONAL[_cls] = frozenset()
+    _NAMES[_cls] = frozenset(_FIELDS[_cls])
+    _REQUIRED[_cls] = _NAMES[_cls]
+    QOS["lockstep"][_topic] = QoS("block", "data", True)
+    QOS["realtime"][_topic] = QoS("drop", "data", False)

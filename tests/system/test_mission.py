@@ -71,3 +71,123 @@ def test_lockstep_launch_applies_the_timeline_at_the_embedded_runs_steps(tmp_pat
     assert np.all(np.isnan(got["s_t5"][steps < k_add])) and not np.any(np.isnan(got["s_t5"][steps >= k_add]))
     assert "t5" in set(task[steps >= k_add]) and "t2" not in set(task[steps >= k_cancel])
     assert "r4" not in set(robots[steps >= k_remove]) and "r4" in set(robots[steps == k_remove - 1])
+
+
+def _task(args, env, timeout=60):
+    return subprocess.run(CLI + ["task", *args], capture_output=True, text=True, env=env, timeout=timeout)
+
+
+class MissionWatch:
+    """What a client hears: the first allocation in which a robot holds `tid`, and the task lists."""
+
+    def __init__(self, session, tid: str):
+        import threading
+        import time
+
+        from mrta.wire import Allocation, Keys, decode
+        from mrta.wire.tasks import TaskList
+
+        self.tid, self.lock, self.first_held, self.lists = tid, threading.Lock(), None, []
+        keys = Keys()
+
+        def on_alloc(sample):
+            m = decode(sample.payload.to_bytes(), Allocation, str(sample.key_expr))
+            with self.lock:
+                if self.first_held is None and tid in m.top:
+                    self.first_held = time.monotonic()
+
+        def on_list(sample):
+            m = decode(sample.payload.to_bytes(), TaskList, str(sample.key_expr))
+            with self.lock:
+                self.lists.append((time.monotonic(), m))
+
+        session.declare_subscriber(keys.allocation, on_alloc)
+        session.declare_subscriber(keys.tasks, on_list)
+
+    def newest(self):
+        with self.lock:
+            return self.lists[-1][1] if self.lists else None
+
+    def reached(self, below: float):
+        """The monotonic time of the first task list in which a holder of the task is within `below` (V, m^2)."""
+        with self.lock:
+            for at, m in self.lists:
+                if self.tid in m.tasks:
+                    i = m.tasks.index(self.tid)
+                    if m.holders[i] and 0 <= m.energy[i] < below:
+                        return at
+        return None
+
+
+REACHED = 2.5e-3  # V = |p - goal|^2 below this (5 cm): the robot is at the task
+
+
+@pytest.mark.system
+def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_env):
+    """`mrta task add` while `mrta launch exp1 --realtime` runs: a robot holds the new task within 1 s of its
+    first step (steps counted in the trace) and reaches it; refusals give their reason and change nothing;
+    `mrta task cancel`: nobody holds it from the step that applied it; `mrta task list` shows both states."""
+    import signal
+    import time
+
+    import zenoh
+
+    from mrta.wire.session import loopback_endpoint, zenoh_config
+
+    sc = load_scenario("exp1")
+    ep = loopback_endpoint()
+    out = tmp_path / "out"
+    launcher = mrta_child(
+        ["launch", "exp1", "--realtime", "--viewer", "none", "--listen", ep, "--out", str(out), "--grace", str(grace)],
+        "launch",
+    )
+    while not any("allocator ready" in line for line in launcher.out):
+        assert launcher.running, launcher.stderr[-3000:]
+        time.sleep(0.1)
+    conn = ["--connect", ep]
+    with zenoh.open(zenoh_config("client", [ep], [])) as s:
+        watch = MissionWatch(s, "t5")
+        while watch.newest() is None:  # the team is stepping
+            assert launcher.running, launcher.stderr[-3000:]
+            time.sleep(0.1)
+        t_cmd = time.monotonic()
+        add = _task(["add", *conn, "t5", "--goal", "0.3,0", "--pi-star", "0.25"], child_env)
+        t_ack = time.monotonic()
+        assert add.returncode == 0 and "acknowledged" in add.stdout, add.stderr
+        version = watch.newest().version
+        for args, reason in (
+            (["add", *conn, "t5", "--goal", "0,0"], "duplicate_task"),
+            (["cancel", *conn, "nope"], "unknown_task"),
+            (["add", *conn, "t6", "--goal", "5,0"], "bad_parameters: goal"),
+            (["update", *conn, "t1", "--param", "colour=1"], "bad_parameters: colour"),
+        ):
+            bad = _task(args, child_env)
+            assert bad.returncode == 2 and reason in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad
+        time.sleep(1.5)  # a periodic list after the refusals
+        assert watch.newest().version == version  # nothing changed
+        while watch.reached(REACHED) is None:
+            assert launcher.running, launcher.stderr[-3000:]
+            time.sleep(0.1)
+        t_reach = watch.reached(REACHED)
+        listed = _task(["list", *conn], child_env)
+        assert listed.returncode == 0 and "t5" in listed.stdout and "t1" in listed.stdout, listed
+        assert [ln.split()[2] for ln in listed.stdout.splitlines() if ln.startswith("t5")] == ["active"]
+        cancel = _task(["cancel", *conn, "t5"], child_env)
+        assert cancel.returncode == 0, cancel.stderr
+        after = _task(["list", *conn], child_env)
+        assert [ln.split()[2] for ln in after.stdout.splitlines() if ln.startswith("t5")] == ["cancelled"], after
+    print(add.stdout.strip())
+    print(
+        f"mrta task add (its process started) -> ack {t_ack - t_cmd:.2f} s, -> first allocation holding t5 {watch.first_held - t_cmd:.2f} s, "
+        f"-> arrival (V < {REACHED:g}) {t_reach - t_cmd:.2f} s"
+    )
+    time.sleep(1.5)  # steps after the cancel
+    assert launcher.stop(signal.SIGINT, 2 * grace) == 0, launcher.stderr[-3000:]
+    data = load_trace(out / "trace.csv")
+    steps, task = data["step"], data["task"]
+    active = steps[~np.isnan(data["s_t5"])]
+    k_add, k_cancel = int(active.min()), int(active.max()) + 1
+    held = steps[task == "t5"]
+    assert held.size and (held.min() - k_add) * sc.dt <= 1.0  # a robot holds it within 1 s of its first step
+    assert held.max() < k_cancel and steps.max() >= k_cancel  # nobody holds it from the step that cancelled it
+    print(f"t5 active from step {k_add}, first held at {held.min()}, cancelled at step {k_cancel}")
