@@ -38,6 +38,7 @@ class StepOutput:
     filter_info: dict[str, Any]
     rows: list[dict[str, Any]]  # trace rows (dicts, mrta.run.trace columns), one per robot, in `ids` order
     timing: dict[str, float]  # this step's share of TIMING_KEYS (miqp, rows_and_update, safety_filter, trace)
+    tasks: TaskSet | None = None  # the step's tasks (the active ones then), in the order of decision's columns
 
     @property
     def filter_fallback(self) -> bool:
@@ -112,12 +113,13 @@ def team_step(
     """
     ids = list(ids)
     t0 = time.perf_counter()
+    tasks = allocator.config.tasks  # before the step: a task done by its rule leaves the config after it
     decision = allocator.step(ids, models, states, psis, t)
     t1 = time.perf_counter()
     u_safe, info = safety(models, states, decision.u)
     t2 = time.perf_counter()
     allocator.commit(ids, u_safe)
-    rows = trace_rows(k, t, ids, models, states, decision, u_safe, allocator.config.tasks)
+    rows = trace_rows(k, t, ids, models, states, decision, u_safe, tasks)
     t3 = time.perf_counter()
     timing = {
         "miqp": decision.solve_time,
@@ -125,7 +127,7 @@ def team_step(
         "safety_filter": t2 - t1,
         "trace": t3 - t2,
     }
-    return StepOutput(decision, np.asarray(u_safe), info, rows, timing)
+    return StepOutput(decision, np.asarray(u_safe), info, rows, timing, tasks)
 
 
 @dataclass

@@ -80,7 +80,7 @@ def _cmd_run(args) -> int:
                 progress=progress,
                 on_step=None
                 if view is None
-                else (lambda k, t, o, view=view: view.log(k, t, o.rows, o.decision.status)),
+                else (lambda k, t, o, view=view: view.log(k, t, o.rows, o.decision.status, o.tasks)),
                 online=args.online,
                 refit_delay=args.refit_delay,
             )

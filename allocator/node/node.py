@@ -34,7 +34,7 @@ from mrta.config import scenario_allocator
 from mrta.config.events import Timeline
 from mrta.run.health import LoopHealth
 from mrta.run.live import LiveView
-from mrta.run.mission import mission_events, mission_summary
+from mrta.run.mission import mission_events, mission_scenario, mission_summary
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
 from mrta.sim.safety import create_safety_filter
@@ -282,7 +282,7 @@ class AllocatorNode:
         for row in out.rows:
             self.trace.add(row)
         if self.view is not None:
-            self.view.log(k, t, out.rows, d.status)
+            self.view.log(k, t, out.rows, d.status, out.tasks)
         self.prev = (ids, np.asarray(out.u_safe))
         if self.observers.step:
             self.observers.call(
@@ -303,7 +303,7 @@ class AllocatorNode:
             )
 
     def result(self):
-        sc = replace(self.scenario, duration=self.k * self.dt)
+        sc = replace(mission_scenario(self.scenario, self.allocator), duration=self.k * self.dt)
         events = dict(self.allocator.events)
         events.update(self.events)
         events.update(self.psi_policy.counts)

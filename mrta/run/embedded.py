@@ -24,7 +24,7 @@ from mrta.config.events import Timeline
 from mrta.learner.apriori import load_bundle, team_models
 from mrta.learner.online import OnlineLearner
 from mrta.learner.refit import AsyncRefitter, SteppedLearner
-from mrta.run.mission import mission_events, mission_summary
+from mrta.run.mission import mission_events, mission_scenario, mission_summary
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
 from mrta.sim.safety import create_safety_filter
@@ -156,7 +156,9 @@ def run_embedded(
             progress(k + 1, n_steps)
     events = dict(allocator.events)
     events.update(mission_events(timeline))
-    result = RunResult.from_stats(stats, scenario, mode, seed, trace, monitor.totals, events)
+    result = RunResult.from_stats(
+        stats, mission_scenario(scenario, allocator), mode, seed, trace, monitor.totals, events
+    )
     result.tasks = mission_summary(allocator, trace)
     if stepped is not None:
         result.learner = learner_summary(stepped)

@@ -122,6 +122,10 @@ class ProcessLog:
             log.warning("closing the recording failed: %s", exc)
 
 
+MISSION_TASKS = "world/mission_tasks"  # the active tasks, logged at every change of the task set (docs/missions.md)
+MISSION_STATUS = "status/mission"
+
+
 class LiveView:
     """The team's steps in Rerun (the allocator's, or an embedded run's): viz.log_step on its own thread
     (it costs a good part of a period: docs/performance.md sec. 3), fed by a bounded queue; `block` (lock-step, embedded) waits up to 1 s rather
@@ -149,12 +153,17 @@ class LiveView:
     def dropped(self) -> int:
         return self._log.dropped
 
-    def log(self, k: int, t: float, rows: list, solver: str) -> None:
-        """Step k (time t, the trace rows of its robots, the solver's status) to the viewer thread."""
-        self._log.submit(self._log_step, k, t, rows, solver)
+    def log(self, k: int, t: float, rows: list, solver: str, tasks=None) -> None:
+        """Step k (time t, the trace rows of its robots, the solver's status) to the viewer thread; `tasks`: the
+        step's TaskSet when the mission's tasks change while it runs (docs/missions.md), else the scenario's."""
+        self._log.submit(self._log_step, k, t, rows, solver, tasks)
 
-    def _log_step(self, k: int, t: float, rows: list, solver: str) -> None:
-        task_ids = self.task_ids
+    def _log_step(self, k: int, t: float, rows: list, solver: str, tasks=None) -> None:
+        changed = tasks is not None and tasks is not self.tasks and tuple(tasks.ids) != tuple(self.task_ids)
+        before = self.task_ids
+        if tasks is not None:
+            self.tasks, self.task_ids = tasks, list(tasks.ids)
+        task_ids, nan = self.task_ids, float("nan")
         self.viz.log_step(
             self.rec,
             k,
@@ -166,11 +175,40 @@ class LiveView:
             [r["theta"] for r in rows],
             [r["task"] for r in rows],
             [r["energy"] for r in rows],
-            [[r[f"s_{tid}"] for tid in task_ids] for r in rows],
+            [[r.get(f"s_{tid}", nan) for tid in task_ids] for r in rows],
             self.tasks,
             solver,
             focus=self.scenario.focus_robot,
         )
+        if changed:
+            self._log_task_change(before)
+
+    def _log_task_change(self, before: list) -> None:
+        """The active tasks' goals (world/mission_tasks) and what changed (status/mission), at the step's time."""
+        import rerun as rr
+
+        fixed = [(task.id, task.marker(0.0)) for task in self.tasks if not task.moving]
+        fixed = [(tid, g) for tid, g in fixed if g is not None]
+        colors = self.viz._color_table(self.task_ids)
+        self.rec.log(
+            MISSION_TASKS,
+            rr.Points2D(
+                [g for _, g in fixed],
+                radii=[1.4 * self.viz.GOAL_RADIUS],
+                colors=[colors[tid][:3] + (90,) for tid, _ in fixed],
+                labels=[tid for tid, _ in fixed],
+                show_labels=True,
+                draw_order=7.0,
+            ),
+        )
+        added = [t for t in self.task_ids if t not in before]
+        gone = [t for t in before if t not in self.task_ids]
+        text = "; ".join(
+            part
+            for part in (f"added {', '.join(added)}" if added else "", f"ended {', '.join(gone)}" if gone else "")
+            if part
+        )
+        self.rec.log(MISSION_STATUS, rr.TextLog(f"tasks: {text}", level="INFO"))
 
     def close(self, timeout: float = 1.0) -> None:
         """Log what is queued, the plot values not sent yet, and close the recording, all on the logging thread

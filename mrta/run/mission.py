@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 
@@ -37,6 +39,12 @@ def mission_summary(allocator, trace) -> dict:
             "holders": holders.get(info.id, []),
         }
     return out
+
+
+def mission_scenario(scenario, allocator):
+    """The scenario with every task its run had (added ones too, in order of addition): what the plots, the
+    recording and summary.json draw and list."""
+    return replace(scenario, tasks=tuple(e.spec for e in allocator.mission.entries.values()))
 
 
 def mission_events(timeline) -> dict:
