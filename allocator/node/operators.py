@@ -43,7 +43,7 @@ class OperatorDesk:
     # --- zenoh's thread -------------------------------------------------------------------------------
     def on_op(self, sample) -> None:
         op = self.drops.decode_sample(sample, TaskOp, topic="task_op")
-        if op is not None:
+        if isinstance(op, TaskOp):
             self.offer(op)
 
     def offer(self, op: TaskOp) -> bool:

@@ -9,15 +9,13 @@ from typing import Any, cast
 
 from mrta import validate
 from mrta.sim.kinds import ROBOT_KINDS
-from mrta.validate import (  # noqa: F401  (re-exported: receivers count drops by these)
-    BAD_FIELD,
-    BAD_ID,
-    BAD_SHAPE,
-    EXTRA_FIELD,
-    MISSING_FIELD,
-    NON_FINITE,
-    OUT_OF_RANGE,
-)
+from mrta.validate import BAD_FIELD as BAD_FIELD  # re-exported: receivers count drops by these
+from mrta.validate import BAD_ID as BAD_ID
+from mrta.validate import BAD_SHAPE as BAD_SHAPE
+from mrta.validate import EXTRA_FIELD as EXTRA_FIELD
+from mrta.validate import MISSING_FIELD as MISSING_FIELD
+from mrta.validate import NON_FINITE as NON_FINITE
+from mrta.validate import OUT_OF_RANGE as OUT_OF_RANGE
 
 VERSION = 2
 ENCODING = "application/msgpack"  # the zenoh encoding string senders attach

@@ -87,12 +87,12 @@ class TaskOp:
             values=values,
         )
 
-    def table(self) -> dict:
+    def table(self) -> dict[str, Any]:
         """The keys of a [[tasks]] table this operation gives (the id and, for add, the kind included)."""
-        out: dict = {"id": self.task}
+        out: dict[str, Any] = {"id": self.task}
         if self.op == "add":
             out["kind"] = self.kind or "go_to_goal"
-        rule = {}
+        rule: dict[str, Any] = {}
         for name, v in zip(self.params, self.values):
             value = (
                 v[0] if len(v) == 1 else list(v) if len(v) == 2 else [list(v[i : i + 2]) for i in range(0, len(v), 2)]
@@ -103,9 +103,10 @@ class TaskOp:
         return out
 
 
-def op_values(table: dict) -> tuple:
+def op_values(table: dict[str, Any]) -> tuple[tuple[str, ...], tuple[tuple[float, ...], ...]]:
     """(params, values) of TaskOp for a table's keys (numbers, points, lists of points; complete_when unfolded)."""
-    params, values = [], []
+    params: list[str] = []
+    values: list[tuple[float, ...]] = []
     items = dict(table)
     items.update(items.pop("complete_when", None) or {})
     for name, v in items.items():

@@ -47,7 +47,6 @@ def same_trace(got: dict, ref: dict) -> float:
     return worst
 
 
-@pytest.mark.system
 @pytest.mark.parametrize("mode", ["robust", "baseline"])
 def test_lockstep_launch_applies_the_timeline_at_the_embedded_runs_steps(tmp_path, mode, child_env):
     path = short_mission(tmp_path)
@@ -122,7 +121,6 @@ class MissionWatch:
 REACHED = 2.5e-3  # V = |p - goal|^2 below this (5 cm): the robot is at the task
 
 
-@pytest.mark.system
 def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_env):
     """`mrta task add` while `mrta launch exp1 --realtime` runs: a robot holds the new task within 1 s of its
     first step (steps counted in the trace) and reaches it; refusals give their reason and change nothing;
