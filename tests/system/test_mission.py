@@ -68,7 +68,7 @@ def test_lockstep_launch_applies_the_timeline_at_the_embedded_runs_steps(tmp_pat
     k_add, k_cancel, k_remove = (int(np.ceil(at / dt - 1e-9)) for at in (2.0, 4.0, 6.0))
     steps, robots, task = got["step"], got["robot"], got["task"]
     assert np.all(np.isnan(got["s_t5"][steps < k_add])) and not np.any(np.isnan(got["s_t5"][steps >= k_add]))
-    assert "t5" in set(task[steps >= k_add]) and "t2" not in set(task[steps >= k_cancel])
+    assert "t5" in set(task[steps >= k_add]) and "t3" not in set(task[steps >= k_cancel])
     assert "r4" not in set(robots[steps >= k_remove]) and "r4" in set(robots[steps == k_remove - 1])
 
 
@@ -136,7 +136,9 @@ def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_en
     ep = loopback_endpoint()
     out = tmp_path / "out"
     launcher = mrta_child(
-        ["launch", "exp1", "--realtime", "--viewer", "none", "--listen", ep, "--out", str(out), "--grace", str(grace)],
+        # twice exp1's horizon of steps: the test ends the run (a loaded machine makes the robots slower)
+        ["launch", "exp1", "--realtime", "--viewer", "none", "--listen", ep, "--out", str(out), "--grace", str(grace)]
+        + ["--steps", str(2 * sc.steps)],
         "launch",
     )
     while not any("allocator ready" in line for line in launcher.out):
@@ -149,7 +151,8 @@ def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_en
             assert launcher.running, launcher.stderr[-3000:]
             time.sleep(0.1)
         t_cmd = time.monotonic()
-        add = _task(["add", *conn, "t5", "--goal", "0.3,0", "--pi-star", "0.25"], child_env)
+        # twice the others' weight: 5 tasks on 4 robots would tie otherwise (the allocation flipping)
+        add = _task(["add", *conn, "t5", "--goal", "0.3,0", "--pi-star", "0.5"], child_env)
         t_ack = time.monotonic()
         assert add.returncode == 0 and "acknowledged" in add.stdout, add.stderr
         version = watch.newest().version
