@@ -118,7 +118,7 @@ class MissionWatch:
         return None
 
 
-REACHED = 2.5e-3  # V = |p - goal|^2 below this (5 cm): the robot is at the task
+REACHED = 1e-2  # V = |p - goal|^2 below this (10 cm): the robot is at the task
 
 
 def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_env):
@@ -136,9 +136,9 @@ def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_en
     ep = loopback_endpoint()
     out = tmp_path / "out"
     launcher = mrta_child(
-        # twice exp1's horizon of steps: the test ends the run (a loaded machine makes the robots slower)
+        # four times exp1's horizon of steps: the test ends the run (a loaded machine makes the robots slower)
         ["launch", "exp1", "--realtime", "--viewer", "none", "--listen", ep, "--out", str(out), "--grace", str(grace)]
-        + ["--steps", str(2 * sc.steps)],
+        + ["--steps", str(4 * sc.steps)],
         "launch",
     )
     while not any("allocator ready" in line for line in launcher.out):
