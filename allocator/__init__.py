@@ -10,7 +10,7 @@ from importlib import import_module
 
 _EXPORTS = {
     "AdaptiveAllocator": "mrta.allocator.controller",
-    "Decision": "mrta.allocator.controller",
+    "Decision": "mrta.allocator.decision",
     "TeamConfig": "mrta.allocator.controller",
     "MODES": "mrta.allocator.controller",
     "Gamma": "mrta.allocator.rows",

@@ -19,11 +19,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mrta.allocator.decision import Decision
 from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import solve, warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
@@ -34,7 +35,7 @@ from mrta.allocator.team_config import MODES, TeamConfig, _float_array
 from mrta.sim.columns import inputs_from_columns, states_from_poses, team_models
 from mrta.sim.kinds import RobotModel
 
-__all__ = ["MODES", "AdaptiveAllocator", "Decision", "TaskInfo", "TeamConfig"]
+__all__ = ["MODES", "AdaptiveAllocator", "TaskInfo", "TeamConfig"]
 
 
 def _check_states(ids: list, models: Sequence[RobotModel], states: Sequence) -> None:
@@ -63,56 +64,6 @@ class _Memory:
     push: np.ndarray | None = (
         None  # psi's vertices as pushes on the output point at x (mrta.allocator.rows.team_pushes)
     )
-
-
-@dataclass
-class Decision:
-    """One step's answer of the allocator, before the safety filter.
-
-    Attributes
-    ----------
-    ids : list of str
-        The robots, in the order of every array below (N).
-    top : ndarray of int, shape (N,)
-        Index into `TeamConfig.task_ids` of each robot's allocated task, -1 for none.
-    w : ndarray, shape (N, 2)
-        The MIQP's output-point velocities, m/s.
-    u : ndarray, shape (N, 2)
-        The same as each body's native input ([v, omega] in m/s, rad/s for a
-        unicycle, [vx, vy] in m/s for a single integrator), before the safety filter.
-    s : ndarray, shape (N, M)
-        The specializations this step's MIQP used, in [0, 1].
-    status : str
-        The solver's status: ``"optimal"``, ``"infeasible"`` or ``"error: ..."``
-        (then w = u = 0 and the previous allocation is kept).
-    objective : float
-        The MIQP's optimal value (nan on a solver error).
-    solve_time : float
-        Wall time of the MIQP solve, s.
-    stats : dict
-        Solver statistics (QP solves, bound rounds).
-    points : ndarray, shape (N, 2), optional
-        The robots' output points at the step's states, m.
-    h : ndarray, shape (N, M), optional
-        Every task's h = -V at those points and the step's time (the trace's energy is -h of the held task).
-    """
-
-    ids: list
-    top: np.ndarray
-    w: np.ndarray
-    u: np.ndarray
-    s: np.ndarray
-    status: str
-    objective: float
-    solve_time: float
-    stats: dict = field(default_factory=dict)
-    points: np.ndarray | None = None
-    h: np.ndarray | None = None
-    task_ids: tuple = ()  # the tasks of this step's columns (the active ones then); top indexes them
-
-    def tasks(self, task_ids: Sequence[str]) -> dict:
-        """{robot id: allocated task id, or None}, task ids from `TeamConfig.task_ids`."""
-        return {rid: (task_ids[m] if m >= 0 else None) for rid, m in zip(self.ids, self.top)}
 
 
 class AdaptiveAllocator(TaskLifecycle):
@@ -274,12 +225,7 @@ class AdaptiveAllocator(TaskLifecycle):
             )
         else:
             top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed)
-        u = np.array([m.input_from_output_velocity(x, wi) for m, x, wi in zip(models, states, w)])
-        bad = ~np.all(np.isfinite(u), axis=1)
-        if np.any(bad):  # never a NaN to a robot: stop it instead
-            self.events["nonfinite_commands"] += int(bad.sum())
-            u[bad] = 0.0
-            w = np.where(bad[:, None], 0.0, w)
+        u, w = self._inputs(models, states, w)
         for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
             mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
@@ -293,6 +239,16 @@ class AdaptiveAllocator(TaskLifecycle):
         if done:
             self._sync()
         return self.last_decision
+
+    def _inputs(self, models: Sequence[RobotModel], states: Sequence, w: np.ndarray) -> tuple:
+        """(native inputs u, output velocities w) for the MIQP's w; never a NaN to a robot: it is stopped instead."""
+        u = np.array([m.input_from_output_velocity(x, wi) for m, x, wi in zip(models, states, w)])
+        bad = ~np.all(np.isfinite(u), axis=1)
+        if np.any(bad):
+            self.events["nonfinite_commands"] += int(bad.sum())
+            u[bad] = 0.0
+            w = np.where(bad[:, None], 0.0, w)
+        return u, w
 
     def _solve(self, Lg, r, s, models, seed) -> tuple:
         """(top, w, status, objective, solve time, stats) of the MIQP; a solver error keeps the seed, w = 0."""

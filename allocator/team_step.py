@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from mrta.allocator.controller import AdaptiveAllocator, Decision
+from mrta.allocator.controller import AdaptiveAllocator
+from mrta.allocator.decision import Decision
 from mrta.allocator.rows import TeamTerms
 from mrta.allocator.tasks import TaskSet
 from mrta.sim.kinds import RobotModel, heading

@@ -18,8 +18,6 @@ TABLES: dict[str, str] = {}  # "path" or "path:function" -> why it is a table, n
 # Not split yet (issue 19; their sizes when listed): code other work was changing while the rest was split (the
 # solver, the safety filters, the wire, the viewer, the benchmarks). Not tables: each leaves the list once it fits.
 NOT_YET_SPLIT: dict[str, int] = {
-    "allocator/controller.py": 403,
-    "allocator/controller.py:step": 81,
     "allocator/miqp.py:solve": 95,
     "allocator/pair_qp.py": 486,
     "allocator/pair_qp.py:_pattern_solve": 85,
@@ -31,8 +29,6 @@ NOT_YET_SPLIT: dict[str, int] = {
     "sim/safety.py:create_safety_filter": 240,
     "sim/safety.py:create_robot_filter": 104,
     "sim/safety.py:filter_fn": 95,
-    "mrta/bench/anchors.py:solve_gurobi": 84,
-    "mrta/bench/loop/__init__.py:run_bench": 163,
     "mrta/bench/solver.py": 831,
     "mrta/bench/solver.py:run_benchmark": 107,
     "mrta/config/scenario.py:_parse_scenario": 157,

@@ -96,6 +96,27 @@ def _switching(problem: Problem) -> list[tuple[int, int]]:
 # ---------------------------------------------------------------- Gurobi
 
 
+def _gurobi_objective(gp, problem: Problem, u: list, delta: list, alpha: list):
+    """The MIQP's objective over Gurobi's variables: distribution error, input effort, slack cost, switching."""
+    N, M = problem.n_robots, problem.n_tasks
+    p = problem.params
+    elig = (problem.s > 0).astype(float)
+    obj = gp.QuadExpr()
+    for m in range(M):
+        pi_m = gp.LinExpr()
+        pi_m.addTerms((elig[:, m] / N).tolist(), [alpha[i][m] for i in range(N)])
+        dev = problem.pi_star[m] - pi_m
+        obj += p.C * problem.T[m] * dev * dev
+    for i in range(N):
+        obj += u[i][0] * u[i][0] + u[i][1] * u[i][1]
+        for m in range(M):
+            if problem.s[i, m] > 0:
+                obj += p.l * problem.s[i, m] * delta[i][m] * delta[i][m]
+    for i, j in _switching(problem):  # switch term: switch_cost * (1 - alpha_i,prev_i)
+        obj += p.switch_cost * (1.0 - alpha[i][j])
+    return obj
+
+
 def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
     """The MIQP by Gurobi, one thread, default tolerances."""
     try:
@@ -129,20 +150,7 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
                 for n in range(M):
                     if n != m:
                         model.addConstr(delta[i][m] - delta[i][n] / p.kappa <= p.delta_max - p.delta_max * alpha[i][m])
-        elig = (problem.s > 0).astype(float)
-        obj = gp.QuadExpr()
-        for m in range(M):
-            pi_m = gp.LinExpr()
-            pi_m.addTerms((elig[:, m] / N).tolist(), [alpha[i][m] for i in range(N)])
-            dev = problem.pi_star[m] - pi_m
-            obj += p.C * problem.T[m] * dev * dev
-        for i in range(N):
-            obj += u[i][0] * u[i][0] + u[i][1] * u[i][1]
-            for m in range(M):
-                if problem.s[i, m] > 0:
-                    obj += p.l * problem.s[i, m] * delta[i][m] * delta[i][m]
-        for i, j in _switching(problem):  # switch term: switch_cost * (1 - alpha_i,prev_i)
-            obj += p.switch_cost * (1.0 - alpha[i][j])
+        obj = _gurobi_objective(gp, problem, u, delta, alpha)
         model.setObjective(obj, GRB.MINIMIZE)
         model.update()
         build = time.perf_counter() - t0

@@ -102,45 +102,8 @@ def run_bench(
         )
     )
     figures["errors"] = []
-    pairs = []
-    for f in files:
-        try:
-            for schedule in schedules:
-                plain = run_team(
-                    f,
-                    duration,
-                    warmup,
-                    seed,
-                    log=say,
-                    observe=observe,
-                    allocator_args=allocator_args,
-                    schedule=schedule,
-                    rt_priority=rt_priority,
-                )
-                figures["teams"].append(plain)
-            if floor:
-                figures.setdefault("floors", {})[plain["scenario"]] = _floor_of(f, duration, warmup, say)
-            if secure:  # the event schedule's run (the last) against the same secured
-                say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
-                pairs.append(
-                    (
-                        plain,
-                        run_team(
-                            f,
-                            duration,
-                            warmup,
-                            seed,
-                            log=say,
-                            observe=observe,
-                            allocator_args=allocator_args,
-                            secure=True,
-                            rt_priority=rt_priority,
-                        ),
-                    )
-                )
-        except RuntimeError as exc:  # a team that could not be measured; the others still are
-            say(f"  {Path(f).stem}: not measured: {exc}")
-            figures["errors"].append({"file": f, "error": str(exc)})
+    run = dict(log=say, allocator_args=allocator_args, rt_priority=rt_priority)
+    pairs = _measure_teams(files, duration, warmup, seed, observe, secure, schedules, floor, figures, run)
     if pairs:
         figures["secure"] = [tls for _, tls in pairs]
     results = figures["teams"]
@@ -149,6 +112,43 @@ def run_bench(
         if json_path:
             Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
         return figures
+    event = _report(results, figures, pairs, floor, say)
+    if perturb:
+        _perturbations((event or results)[0], perturb, duration, warmup, seed, figures, run)
+    figures["loadavg_end"] = os.getloadavg()
+    if json_path:
+        Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
+        say(f"figures in {json_path}")
+    return figures
+
+
+def _measure_teams(files, duration, warmup, seed, observe, secure, schedules, floor, figures: dict, run: dict) -> list:
+    """Each team once per schedule (figures["teams"]), its floor, its secured run: the (plain, secured) pairs."""
+    say = run["log"]
+    pairs: list = []
+    for f in files:
+        try:
+            for schedule in schedules:
+                plain = run_team(f, duration, warmup, seed, observe=observe, schedule=schedule, **run)
+                figures["teams"].append(plain)
+            if floor:
+                figures.setdefault("floors", {})[plain["scenario"]] = _floor_of(f, duration, warmup, say)
+            if secure:  # the event schedule's run (the last) against the same secured
+                say(f"  {Path(f).stem}: the same team secured (mutual TLS, ACL)")
+                pairs.append(
+                    (
+                        plain,
+                        run_team(f, duration, warmup, seed, observe=observe, secure=True, **run),
+                    )
+                )
+        except RuntimeError as exc:  # a team that could not be measured; the others still are
+            say(f"  {Path(f).stem}: not measured: {exc}")
+            figures["errors"].append({"file": f, "error": str(exc)})
+    return pairs
+
+
+def _report(results: list, figures: dict, pairs: list, floor: bool, say) -> list:
+    """The tables and the targets (figures["targets"]) of the event schedule's runs, which it returns."""
     say("")
     say(format_table(results))
     say("")
@@ -174,42 +174,31 @@ def run_bench(
         figures["targets"] += secure_targets(pairs)
     for line in figures["targets"]:
         say(line)
-    if perturb:
-        from mrta.bench.loop.perturb import compare
+    return event
 
-        ref = (event or results)[0]
-        say("")
-        say(
-            f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {20000} replayed states/s on one key; "
-            f"issue 20: as many distinct states/s, a flooding member; a subscriber of mrta/<team>/** SIGSTOPped)"
-        )
-        figures["perturbations"] = {}
-        for case in perturb:
-            try:
-                f = run_team(
-                    ref["file"],
-                    duration,
-                    warmup,
-                    seed,
-                    log=say,
-                    allocator_args=allocator_args,
-                    perturb=case,
-                    schedule=ref["schedule"],
-                    rt_priority=rt_priority,
-                )
-            except RuntimeError as exc:
-                say(f"  {case}: not measured: {exc}")
-                figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})
-                continue
-            figures["perturbations"][case] = f
-            line = compare(ref, case, f)
-            figures["targets"].append(line)
-            say(line)
-    figures["loadavg_end"] = os.getloadavg()
-    if json_path:
-        Path(json_path).write_text(json.dumps(figures, indent=2, default=float))
-        say(f"figures in {json_path}")
-    return figures
+
+def _perturbations(ref: dict, perturb, duration, warmup, seed, figures: dict, run: dict) -> None:
+    """Each perturbation case on the reference team's run, compared with it (figures["perturbations"])."""
+    from mrta.bench.loop.perturb import compare
+
+    say = run["log"]
+    say("")
+    say(
+        f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {20000} replayed states/s on one key; "
+        f"issue 20: as many distinct states/s, a flooding member; a subscriber of mrta/<team>/** SIGSTOPped)"
+    )
+    figures["perturbations"] = {}
+    for case in perturb:
+        try:
+            f = run_team(ref["file"], duration, warmup, seed, perturb=case, schedule=ref["schedule"], **run)
+        except RuntimeError as exc:
+            say(f"  {case}: not measured: {exc}")
+            figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})
+            continue
+        figures["perturbations"][case] = f
+        line = compare(ref, case, f)
+        figures["targets"].append(line)
+        say(line)
 
 
 def _floor_of(scenario_file: str, duration: float, warmup: float, say) -> dict:
