@@ -54,6 +54,7 @@ def enumerable_sizes(rng, count):
     return sizes
 
 
+@pytest.mark.timeout(900)  # hundreds of enumerations: ~50 s at load 20, past the 180 s default when loaded more
 @pytest.mark.parametrize("kind", ["paper", "adversarial", "paper+switch", "adversarial+switch"])
 def test_objective_equals_enumeration_on_hundreds_of_instances(kind):
     rng = np.random.default_rng(

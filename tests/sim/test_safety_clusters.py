@@ -252,6 +252,7 @@ def test_the_active_set_projection_returns_the_whole_team_inputs(seed):
     np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-9)
 
 
+@pytest.mark.timeout(900)  # ~50 s at load 20, past the 180 s default when loaded more
 def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(monkeypatch):
     """The jammed crowd of the lazy test (96 robots driven at one point, 80 steps), projected as one QP: more
     rows bind at the optimum than the active set holds (dependent rows: each enters only by an exchange), and
