@@ -649,20 +649,8 @@ def run_benchmark(
     ss = np.random.SeedSequence(seed)
     size_seeds = ss.spawn(len(sizes) + len(sequence_teams) + 1)
 
-    # untimed warm-up of every solver (imports, first-call set-up)
-    warm = random_problem(np.random.default_rng(size_seeds[-1]), 3, 3)
-    t0 = time.perf_counter()
-    miqp.solve(warm)
-    first_solve_s = time.perf_counter() - t0
-    log(
-        f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them when their source is "
-        f"new to this install, a first run or an edit; later runs load its cache)"
-    )
-    solve_by_enumeration(warm)
-    if use["gurobi"]:
-        anchors.solve_gurobi(warm, time_limit=time_limit)
-    if use["scip"]:
-        anchors.solve_scip(warm, time_limit=time_limit)
+    first_solve_s = _warm_up(np.random.default_rng(size_seeds[-1]), use, time_limit, log)
+    budget = (scip_budget_s, anchor_every, scip_every)  # _config's last three
 
     summaries, details = [], {}
     for (N, M), sd in zip(sizes, size_seeds):
@@ -677,41 +665,14 @@ def run_benchmark(
         details[sm["size"]] = recs
     if sequence_steps > 0:
         for (N, M), sd in zip(sequence_teams, size_seeds[len(sizes) :]):
+            periods = (anchor_every, scip_every, scip_budget_s)
             sm, recs = _bench_sequence(
-                N,
-                M,
-                sequence_steps,
-                np.random.default_rng(sd),
-                use,
-                time_limit,
-                anchor_every,
-                scip_every,
-                scip_budget_s,
-                ledger,
-                log,
+                N, M, sequence_steps, np.random.default_rng(sd), use, time_limit, *periods, ledger, log
             )
             summaries.append(sm)
             details[sm["size"]] = recs
     return {
-        "config": {
-            "sizes": [f"{N}x{M}" for N, M in sizes],
-            "instances": n_instances,
-            "seed": seed,
-            "sequence_steps": sequence_steps,
-            "sequence_teams": [f"{N}x{M}" for N, M in sequence_teams],
-            "anchor_time_limit_s": time_limit,
-            "scip_cap": {f"{N}x{M}": c for (N, M), c in (scip_cap if isinstance(scip_cap, dict) else SCIP_CAP).items()}
-            if not isinstance(scip_cap, int)
-            else scip_cap,
-            "scip_cap_default": SCIP_CAP_DEFAULT,
-            "scip_budget_s": scip_budget_s,
-            "gurobi_budget_s": GUROBI_BUDGET_S,
-            "anchor_every": anchor_every,
-            "scip_every": scip_every,
-            "rel_tol": REL_TOL,
-            "enum_limit": ENUM_LIMIT,
-            "timing": "single runs after a warm-up, perf_counter around the call; anchors around optimize() only",
-        },
+        "config": _config(sizes, n_instances, seed, sequence_steps, sequence_teams, time_limit, scip_cap, *budget),
         "anchors": {"available": avail, "used": use, "skipped": skipped},
         "machine": {
             "cpus": os.cpu_count(),
@@ -726,6 +687,58 @@ def run_benchmark(
         "elapsed_s": time.perf_counter() - t_start,
         "first_solve_s": first_solve_s,
         "use": use,
+    }
+
+
+def _warm_up(rng, use: dict, time_limit: float, log) -> float:
+    """An untimed first call of every solver (imports, first-call set-up); the first MIQP solve's seconds."""
+    warm = random_problem(rng, 3, 3)
+    t0 = time.perf_counter()
+    miqp.solve(warm)
+    first_solve_s = time.perf_counter() - t0
+    log(
+        f"first solve {first_solve_s:.2f} s (the compiled kernels: numba compiles them when their source is "
+        f"new to this install, a first run or an edit; later runs load its cache)"
+    )
+    solve_by_enumeration(warm)
+    if use["gurobi"]:
+        anchors.solve_gurobi(warm, time_limit=time_limit)
+    if use["scip"]:
+        anchors.solve_scip(warm, time_limit=time_limit)
+    return first_solve_s
+
+
+def _config(
+    sizes,
+    n_instances,
+    seed,
+    sequence_steps,
+    sequence_teams,
+    time_limit,
+    scip_cap,
+    scip_budget_s,
+    anchor_every,
+    scip_every,
+) -> dict:
+    """The benchmark's settings, as recorded with its figures."""
+    return {
+        "sizes": [f"{N}x{M}" for N, M in sizes],
+        "instances": n_instances,
+        "seed": seed,
+        "sequence_steps": sequence_steps,
+        "sequence_teams": [f"{N}x{M}" for N, M in sequence_teams],
+        "anchor_time_limit_s": time_limit,
+        "scip_cap": {f"{N}x{M}": c for (N, M), c in (scip_cap if isinstance(scip_cap, dict) else SCIP_CAP).items()}
+        if not isinstance(scip_cap, int)
+        else scip_cap,
+        "scip_cap_default": SCIP_CAP_DEFAULT,
+        "scip_budget_s": scip_budget_s,
+        "gurobi_budget_s": GUROBI_BUDGET_S,
+        "anchor_every": anchor_every,
+        "scip_every": scip_every,
+        "rel_tol": REL_TOL,
+        "enum_limit": ENUM_LIMIT,
+        "timing": "single runs after a warm-up, perf_counter around the call; anchors around optimize() only",
     }
 
 
