@@ -59,11 +59,10 @@ def test_mode_is_robust_or_baseline_and_zenoh_mode_is_the_session_mode_everywher
             assert set(f["--zenoh-mode"].choices) == {"peer", "client", "router"}, name
         if "--connect" in f:  # always a zenoh endpoint (a router), never a viewer
             assert f["--connect"].dest == "connect" and "viewer" not in (f["--connect"].help or ""), name
-    zenoh_commands = [n for n, p in PARSERS.items() if "--listen" in flags(p) and n != "mrta launch"]
-    assert sorted(zenoh_commands) == sorted(
-        f"mrta {c}" for c in ("agent", "allocator", "learner", "router", "ros2-team", "team status")
-    )
-    assert all("--zenoh-mode" in flags(PARSERS[n]) for n in zenoh_commands)
+    # every command that opens a zenoh session takes its mode as --zenoh-mode (launch starts a router: none)
+    zenoh_commands = {n for n, p in PARSERS.items() if "--connect" in flags(p) and n != "mrta launch"}
+    assert {f"mrta {c}" for c in ("agent", "allocator", "learner", "router", "ros2-team")} <= zenoh_commands
+    assert [n for n in sorted(zenoh_commands) if "--zenoh-mode" not in flags(PARSERS[n])] == []
 
 
 def test_a_running_viewer_is_rerun_url_and_rerun_connect():
