@@ -56,8 +56,10 @@ def solve(
     Returns
     -------
     Solution
-        status "optimal" (u (N, 2) m/s, top (N,), delta (N, M), bound) or
-        "infeasible" (the robots without a feasible top row in `infeasible_robots`).
+        status "optimal" (u (N, 2) m/s, top (N,), delta (N, M), bound: proven within rel_gap),
+        "infeasible" (the robots without a feasible top row in `infeasible_robots`), or, when a pair
+        QP could be neither solved nor proven infeasible, "suboptimal" (the best allocation found, its
+        bound and gap in stats) or "unresolved" (none found: every robot -1, u = 0, the safe command).
     """
     t0 = time.perf_counter()
     N, M = problem.n_robots, problem.n_tasks
@@ -86,6 +88,7 @@ def solve(
     active = np.arange(N)  # robots still feasible for some task
     every = True  # active holds every robot: est and eligible need no gathering
     bound = -np.inf
+    unresolved = False
     while True:
         stats["rounds"] += 1
         est = costs.estimate()
@@ -112,6 +115,11 @@ def solve(
         # hopeless, so the incumbent and the bound always refer to one problem.
         if best_top is not None and best_value - bound <= rel_gap * max(1.0, abs(best_value)):
             break
+        if costs.unresolved[active, sub_top].any():
+            # the relaxation rests on a pair no engine could solve: its bound stays valid, but the
+            # gap cannot close. Never seen on well-posed instances; reported, not hidden.
+            unresolved = True
+            break
 
     is_active = np.zeros(N, dtype=bool)
     is_active[active] = True
@@ -119,12 +127,19 @@ def solve(
     stats["time_s"] = time.perf_counter() - t0
     if best_top is None:
         return Solution(
-            "infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)), bound, stats, infeasible
+            "unresolved" if unresolved else "infeasible",
+            float("nan"),
+            np.full(N, -1),
+            np.zeros((N, 2)),
+            np.zeros((N, M)),
+            bound,
+            stats,
+            infeasible,
         )
     rows = np.flatnonzero(best_top >= 0)
     u = np.zeros((N, 2))
     delta = np.zeros((N, M))
     u[rows], delta[rows] = costs.u[rows, best_top[rows]], costs.delta[rows, best_top[rows]]
-    status = "infeasible" if infeasible else "optimal"
+    status = "infeasible" if infeasible else ("suboptimal" if unresolved else "optimal")
     stats["gap"] = float(best_value - bound)
     return Solution(status, best_value, best_top, u, delta, bound, stats, infeasible)

@@ -12,17 +12,21 @@ The engines differ in how they fill it:
   asks for that is still open is solved by PIQP.
 
 Both give the same exact costs (to the QPs' accuracy); which one the search
-uses changes its speed, never its answer.
+uses changes its speed, never its answer. A pair is +inf only with a proof
+(`robot_qp.screen_infeasible`'s single rows, or `feasibility`'s Farkas
+certificate): when PIQP calls a pair infeasible without one, or fails, the
+pair stays unresolved (nan, with its lower bound) and the search says so.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from mrta.allocator.feasibility import infeasibility_certificate
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds
-from mrta.allocator.pair_qp import solve_pairs
+from mrta.allocator.pair_qp import CERT_ABS, solve_pairs
 from mrta.allocator.problem import Problem, switch_costs
-from mrta.allocator.robot_qp import screen_infeasible, solve_robot_qp
+from mrta.allocator.robot_qp import screen_infeasible, slack_caps, solve_robot_qp
 
 ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
@@ -31,10 +35,14 @@ DEFAULT_ENGINE = "native"
 # after 3, all but ~0.1% after 10. The few left after 20 are stuck (active input bounds or
 # slack caps, degenerate kinks): more steps do not certify them, PIQP does.
 FIRST_STEPS = 20
+# A fallback solve's duality gap must close to this, relative: an interior point's multipliers are good to
+# ~1e-10 of the cost on the wide family (the native engine's own points, to 1e-10).
+FALLBACK_REL = 1e-9
 
 
 class PairCosts:
-    """exact (N, M): c_i(m) + switch, nan while unknown; bounds (N, M): lower bounds where unknown."""
+    """exact (N, M): c_i(m) + switch, nan while unknown; bounds (N, M): lower bounds where unknown;
+    unresolved (N, M): pairs no engine could solve or prove infeasible (their exact cost stays nan)."""
 
     def __init__(self, problem: Problem, engine: str = DEFAULT_ENGINE):
         if engine not in ENGINES:
@@ -46,6 +54,7 @@ class PairCosts:
         self.exact = np.full((N, M), np.nan)
         screened = screen_infeasible(problem.Lg, problem.r, problem.u_max, pr)
         self.exact[screened] = np.inf
+        self.unresolved = np.zeros((N, M), dtype=bool)
         self.u = np.zeros((N, M, 2))
         self.delta = np.zeros((N, M, M))
         self.stats = {
@@ -57,6 +66,9 @@ class PairCosts:
             "native_steps": 0,
             "pairs": N * M,
             "screened_infeasible": int(screened.sum()),
+            "certified_infeasible": 0,
+            "clarabel_solves": 0,
+            "unresolved": 0,
         }
         if engine == "piqp":
             self.bounds = pair_lower_bounds(problem) + self.switch
@@ -71,8 +83,8 @@ class PairCosts:
         return np.where(np.isnan(self.exact), self.bounds, self.exact)
 
     def evaluate(self, rows: np.ndarray, cols: np.ndarray) -> None:
-        """Make the cost of every pair (rows[k], cols[k]) exact."""
-        unknown = np.isnan(self.exact[rows, cols])
+        """Make the cost of every pair (rows[k], cols[k]) exact, where an engine can (else: unresolved)."""
+        unknown = np.isnan(self.exact[rows, cols]) & ~self.unresolved[rows, cols]
         if not unknown.any():
             return
         rows, cols = rows[unknown], cols[unknown]
@@ -104,5 +116,43 @@ class PairCosts:
         res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True)
         self.stats["qp_solves"] += 1
         self.stats["qp_iterations"] += res.iterations
+        if not res.feasible and infeasibility_certificate(p.Lg[i], p.r[i], p.u_max[i], m, p.params) is None:
+            # PIQP's word is no proof, and the pair may be feasible: a second interior-point method
+            res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True, backend="clarabel")
+            self.stats["clarabel_solves"] += 1
+            if not (res.feasible and _gap_closes(p, i, m, res)):
+                self.unresolved[i, m] = True
+                self.stats["unresolved"] += 1
+                return
+        elif not res.feasible:
+            self.stats["certified_infeasible"] += 1
         self.exact[i, m] = res.cost + self.switch[i, m]
         self.u[i, m], self.delta[i, m] = res.u, res.delta
+
+
+def dual_value(p: Problem, i: int, m: int, lam: np.ndarray, mu: np.ndarray) -> float:
+    """q(lambda, mu) <= c_i(m) for any lambda, mu >= 0: the Lagrangian of the pair's QP (task rows
+    lambda, priority rows kappa delta_m - delta_n <= 0 mu) minimised over the boxes, the slacks' boxes
+    those of `slack_caps` (the same QP, so the same value)."""
+    g, r, w, um = p.Lg[i], p.r[i], p.params.l * p.s[i], p.u_max[i]
+    v = lam @ g
+    x = np.clip(0.5 * v, -um, um)
+    c = lam + mu
+    c[m] = lam[m] - p.params.kappa * mu.sum()
+    cap = slack_caps(g, r, um, m, p.params)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.clip(np.where(w > 0, c / (2.0 * w), 0.0), 0.0, cap)
+    slack = np.where(w > 0, w * d * d - c * d, -np.maximum(c, 0.0) * cap)
+    return float(lam @ r + x @ x - v @ x + slack.sum())
+
+
+def _gap_closes(p: Problem, i: int, m: int, res) -> bool:
+    """Whether the solver's multipliers prove its cost optimal: cost - q(lambda, mu) within the native
+    engine's tolerance (`dual_value`)."""
+    M = p.n_tasks
+    if res.duals is None or res.duals.shape != (2 * M - 1,) or not np.all(np.isfinite(res.duals)):
+        return False
+    lam = np.maximum(res.duals[:M], 0.0)
+    mu = np.zeros(M)
+    mu[np.arange(M) != m] = np.maximum(res.duals[M:], 0.0) / p.params.kappa  # rows d_m - d_n / kappa <= 0
+    return res.cost - dual_value(p, i, m, lam, mu) <= CERT_ABS + FALLBACK_REL * abs(res.cost)

@@ -114,7 +114,7 @@ class Solution:
     infeasible_robots, the robots without a feasible top row.
     """
 
-    status: str  # "optimal" | "infeasible"
+    status: str  # "optimal" | "infeasible" | "suboptimal" | "unresolved" (see miqp.solve)
     objective: float
     top: np.ndarray  # (N,) int: the task m with alpha[i, m] = 1 (-1 where infeasible)
     u: np.ndarray  # (N, 2)

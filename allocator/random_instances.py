@@ -80,3 +80,45 @@ def with_switching(rng: np.random.Generator, problem: Problem, switch_cost: floa
     return Problem.build(
         problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params, prev_top=prev
     )
+
+
+# Per-axis output-velocity limits of the two kinds the wide family mixes (m/s): a quadcopter's and a
+# unicycle's whose second axis is fast (the issue-21 families).
+QUADCOPTER_LIMITS = (0.3, 0.3)
+UNICYCLE_LIMITS = (0.2, 3.6)
+
+
+def _log_uniform(rng: np.random.Generator, low: float, high: float) -> float:
+    return float(np.exp(rng.uniform(np.log(low), np.log(high))))
+
+
+def wide_problem(rng: np.random.Generator, N: int, M: int) -> Problem:
+    """Wide-range instances: parameters spread over decades, sparse and badly scaled (issue 21).
+
+    C in [1, 1e6], l in [1e-6, 1], kappa in [1.6, 1e3], delta_max in [1e-1, 1e6] (log-uniform); go-to-goal
+    rows in the arena with a random gain and a robust term (a disturbance box of up to 0.1 m/s per axis:
+    r += d . |Lg|); ~35% of the specializations zero and one task no robot may do (its column all zero);
+    quadcopter and unicycle limits mixed.
+    """
+    pos = rng.uniform(ARENA_LOW, ARENA_HIGH, size=(N, 2))
+    goals = rng.uniform(ARENA_LOW, ARENA_HIGH, size=(M, 2))
+    diff = pos[:, None, :] - goals[None, :, :]
+    Lg = -2.0 * diff  # grad_p of h = -||p - goal||^2
+    gain = _log_uniform(rng, 0.01, 3.0)
+    d = rng.uniform(0.0, 0.1, size=(N, 1, 2))
+    r = gain * np.sum(diff**2, axis=2) + np.sum(np.abs(Lg) * d, axis=2)
+    s = rng.uniform(size=(N, M))
+    s[rng.uniform(size=(N, M)) < 0.35] = 0.0
+    if M > 1:
+        s[:, rng.integers(M)] = 0.0
+    kinds = rng.integers(2, size=N)
+    u_max = np.where(kinds[:, None] == 0, QUADCOPTER_LIMITS, UNICYCLE_LIMITS)
+    pi_star = rng.dirichlet(np.ones(M))
+    T = rng.uniform(0.1, 2.0, size=M)
+    params = Params(
+        C=_log_uniform(rng, 1.0, 1e6),
+        l=_log_uniform(rng, 1e-6, 1.0),
+        kappa=_log_uniform(rng, 1.6, 1e3),
+        delta_max=_log_uniform(rng, 0.1, 1e6),
+    )
+    return Problem.build(Lg, r, s, u_max, pi_star, T, params)

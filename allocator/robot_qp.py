@@ -31,6 +31,7 @@ FEAS_TOL = 1e-6
 # native optimum per pair (a few robots add up past 1e-8).
 PIQP_EPS_ABS = 1e-11
 PIQP_EPS_REL = 1e-12
+CLARABEL_TOL = 1e-10  # Clarabel's gap and feasibility tolerances (its defaults are 1e-8)
 
 
 @dataclass
@@ -40,6 +41,7 @@ class RobotQPResult:
     u: np.ndarray
     delta: np.ndarray
     iterations: int = 0
+    duals: np.ndarray | None = None  # multipliers of the task rows (M) then the priority rows (M - 1), if known
 
 
 def _infeasible(n_tasks: int) -> RobotQPResult:
@@ -67,6 +69,22 @@ def screen_infeasible(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, params: 
     return top_bad | any_bad
 
 
+def slack_caps(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, top: int, params: Params) -> np.ndarray:
+    """Upper bounds on the slacks (M,) that change neither the QP's value nor its feasibility.
+
+    At the optimum every weighted slack is its least value for u (`_least_slacks`), and an unweighted one
+    may take it: t = (a_m(u))_+ <= min(tau, R_m^+) and delta_n = max(a_n(u), kappa t, 0) <= max(R_n,
+    kappa t, 0), with R_n = r_n + |Lg_n| . u_max the most a row can ask within the box. Capping at these
+    instead of delta_max (up to ~1e6 where the rows ask ~1) keeps the interior-point solve scaled: with
+    the loose cap PIQP called feasible pairs infeasible (issue 21).
+    """
+    reach = r + np.abs(Lg) @ u_max
+    t_cap = min(top_slack_cap(params, r.shape[0]), max(float(reach[top]), 0.0))
+    caps = np.minimum(params.delta_max, np.maximum(np.maximum(reach, params.kappa * t_cap), 0.0))
+    caps[top] = t_cap
+    return caps
+
+
 @lru_cache(maxsize=256)
 def _constraint_template(M: int, top: int, kappa: float) -> np.ndarray:
     """G without the Lg block: -I on the slacks of the task rows, then the priority rows
@@ -81,11 +99,20 @@ def _constraint_template(M: int, top: int, kappa: float) -> np.ndarray:
 
 
 def solve_robot_qp(
-    Lg: np.ndarray, r: np.ndarray, s: np.ndarray, u_max: np.ndarray, top: int, params: Params, screened: bool = False
+    Lg: np.ndarray,
+    r: np.ndarray,
+    s: np.ndarray,
+    u_max: np.ndarray,
+    top: int,
+    params: Params,
+    screened: bool = False,
+    backend: str = "piqp",
 ) -> RobotQPResult:
     """c_i(top) and its minimiser. Shapes are checked here because PIQP crashes on bad ones.
 
-    screened=True: the caller already ran screen_infeasible on this pair.
+    screened=True: the caller already ran screen_infeasible on this pair. backend "piqp" (the
+    reference engine) or "clarabel" (a second interior-point method, for the pairs PIQP fails on).
+    A result with feasible False is that solver's word only, not a proof (`mrta.allocator.feasibility`).
     """
     M = r.shape[0]
     if Lg.shape != (M, 2) or s.shape != (M,) or u_max.shape != (2,) or not 0 <= top < M:
@@ -93,14 +120,29 @@ def solve_robot_qp(
     if not screened and screen_infeasible(Lg, r, u_max, params)[top]:
         return _infeasible(M)
 
-    n = 2 + M
     P = np.diag(np.concatenate(([2.0, 2.0], 2.0 * params.l * s))).T  # symmetric: .T is Fortran-ordered
     G = _constraint_template(M, top, params.kappa).copy(order="F")
     G[:M, :2] = -Lg
     h = np.concatenate((-r, np.zeros(M - 1)))
     x_l = np.concatenate((-u_max, np.zeros(M)))
-    x_u = np.concatenate((u_max, np.full(M, params.delta_max)))
+    x_u = np.concatenate((u_max, slack_caps(Lg, r, u_max, top, params)))
+    z, iters, duals = (_piqp if backend == "piqp" else _clarabel)(P, G, h, x_l, x_u)
+    if z is None:
+        return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
 
+    np.clip(z, x_l, x_u, out=z)
+    # the least slacks at the solver's u meet every row exactly: within the caps they are a feasible point
+    u, delta = z[:2], _least_slacks(Lg, r, z[:2], top, params.kappa)
+    if delta[top] > top_slack_cap(params, M) or np.any(delta > params.delta_max):
+        if np.max(G @ z - h) > FEAS_TOL * (1.0 + np.max(np.abs(h))):
+            return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
+        delta = z[2:]  # within FEAS_TOL of the caps: keep the solver's own slacks
+    cost = float(u @ u + params.l * (s @ (delta * delta)))
+    return RobotQPResult(True, cost, u, delta, iters, duals)
+
+
+def _piqp(P, G, h, x_l, x_u):
+    """(z, iterations, row multipliers) from PIQP, z None unless solved."""
     solver = piqp.DenseSolver()
     settings = solver.settings
     settings.verbose = False
@@ -108,23 +150,32 @@ def solve_robot_qp(
     settings.eps_rel = PIQP_EPS_REL
     settings.eps_duality_gap_abs = PIQP_EPS_ABS
     settings.eps_duality_gap_rel = PIQP_EPS_REL
-    solver.setup(P=P, c=np.zeros(n), G=G, h_u=h, x_l=x_l, x_u=x_u)
+    solver.setup(P=P, c=np.zeros(P.shape[0]), G=G, h_u=h, x_l=x_l, x_u=x_u)
     status = solver.solve()
     z = np.array(solver.result.x, copy=True)  # PIQP reuses result.x on the next solve
     iters = int(solver.result.info.iter)
-    if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(z)):
-        # PIQP_PRIMAL_INFEASIBLE, or a numerical failure that we also treat as
-        # "no certified solution for this top task".
-        return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
+    y = np.array(solver.result.z_u, copy=True)  # the multipliers of G z <= h_u
+    return (z if status == piqp.PIQP_SOLVED and np.all(np.isfinite(z)) else None), iters, y
 
-    np.clip(z, x_l, x_u, out=z)
-    if np.max(G @ z - h) > FEAS_TOL * (1.0 + np.max(np.abs(h))):
-        return RobotQPResult(False, float("inf"), np.zeros(2), np.zeros(M), iters)
-    u, delta = z[:2], _least_slacks(Lg, r, z[:2], top, params.kappa)
-    if delta[top] > top_slack_cap(params, M) or np.any(delta > params.delta_max):
-        delta = z[2:]  # within FEAS_TOL of the caps: keep PIQP's own slacks
-    cost = float(u @ u + params.l * (s @ (delta * delta)))
-    return RobotQPResult(True, cost, u, delta, iters)
+
+def _clarabel(P, G, h, x_l, x_u):
+    """(z, iterations, row multipliers) from Clarabel on the same model (the box as rows), z None unless solved."""
+    import clarabel
+    import scipy.sparse as sp
+
+    n = P.shape[0]
+    eye = np.eye(n)
+    A = sp.csc_matrix(np.vstack([G, eye, -eye]))
+    b = np.concatenate([h, x_u, -x_l])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = CLARABEL_TOL
+    sol = clarabel.DefaultSolver(
+        sp.csc_matrix(P), np.zeros(n), A, b, [clarabel.NonnegativeConeT(b.size)], settings
+    ).solve()
+    z = np.array(sol.x, dtype=float)
+    ok = str(sol.status) == "Solved" and z.shape == (n,) and np.all(np.isfinite(z))
+    return (z if ok else None), int(sol.iterations), np.array(sol.z, dtype=float)[: G.shape[0]]
 
 
 def _least_slacks(Lg: np.ndarray, r: np.ndarray, u: np.ndarray, top: int, kappa: float) -> np.ndarray:

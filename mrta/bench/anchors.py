@@ -178,7 +178,12 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
             GRB.INFEASIBLE: "infeasible",
             GRB.INF_OR_UNBD: "infeasible",
         }.get(st, f"error: status {st}")
-        info = {"vars": model.NumVars, "constrs": model.NumConstrs, "nodes": float(model.NodeCount)}
+        info = {
+            "vars": model.NumVars,
+            "constrs": model.NumConstrs,
+            "nodes": float(model.NodeCount),
+            "runtime_s": float(model.Runtime),  # Gurobi's own solve time (the model already built)
+        }
         if model.SolCount == 0:
             return AnchorResult("gurobi", status, solve_time_s=elapsed, build_time_s=build, info=info)
         top, frac = _round_top(np.asarray(alpha_mv.X))

@@ -52,6 +52,12 @@ def add_command(sub: Any) -> None:
         metavar="N",
         help="instances per size (default: the bench's, fewer with --quick)",
     )
+    q.add_argument(
+        "--families",
+        action="store_true",
+        help="per instance family (paper, adversarial, wide) and size: both engines, Gurobi (build+solve and its "
+        "own runtime), SCIP, the exactness count and issue 21's targets as PASS/MISS",
+    )
 
     q = parsers["run"]
     _common(q)

@@ -192,6 +192,13 @@ def test_extreme_parameter_values(C, l, kappa, delta_max):
         base.Lg, base.r, base.s, base.u_max, base.pi_star, params=Params(C=C, l=l, kappa=kappa, delta_max=delta_max)
     )
     sol, truth = solve(problem), solve_by_enumeration(problem)
+    if kappa == 1e9:
+        # u = 0 meets every row (r - delta_max / kappa < 0): feasible, though enumeration's whole-team PIQP
+        # calls it infeasible. Without a proof either way the search must say it is unresolved, never
+        # "infeasible" or "optimal" (issue 21).
+        assert np.all(base.r - delta_max / kappa < 0) and truth.status == "infeasible"
+        assert sol.status in ("unresolved", "suboptimal") and sol.stats["unresolved"] > 0
+        return
     assert sol.status == truth.status
     if truth.status == "optimal":
         assert sol.objective == pytest.approx(truth.objective, rel=1e-5, abs=1e-9)

@@ -1,0 +1,58 @@
+"""Proofs that a pair (robot, top task) is infeasible: a Farkas certificate, checked with a margin.
+
+With top task m the slacks can be at their least for u (`robot_qp._least_slacks`), so the pair is
+feasible iff some u in the box meets the M half-planes
+    Lg_m . u >= r_m - tau,   Lg_n . u >= r_n - delta_max  (n != m),   tau = `top_slack_cap`
+(the priority rows then cap every other slack at kappa t <= delta_max). A 2-variable LP: HiGHS
+(scipy's linprog) maximises the margin e of all rows at once; when e < 0 its dual multipliers y >= 0
+combine the rows into one that no u in the box meets:
+    sum_j y_j b_j  >  |sum_j y_j Lg_j| . u_max,
+which is checked here in floating point with a margin far above its rounding. A pair is called
+infeasible only when that check passes: an interior-point solver's "infeasible" is not a proof.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mrta.allocator.problem import Params
+from mrta.allocator.robot_qp import top_slack_cap
+
+# The certificate must beat its rounding error by this much, relative to the rows' magnitudes.
+MARGIN_REL = 1e-9
+
+
+def half_planes(r: np.ndarray, top: int, params: Params) -> np.ndarray:
+    """The right-hand sides b (M,) of the pair's feasibility rows Lg_j . u >= b_j."""
+    b = np.asarray(r, dtype=float) - params.delta_max
+    b[top] = r[top] - top_slack_cap(params, r.shape[0])
+    return b
+
+
+def farkas_holds(Lg: np.ndarray, b: np.ndarray, u_max: np.ndarray, y: np.ndarray) -> bool:
+    """Whether multipliers y >= 0 prove {u in the box : Lg u >= b} empty, with a margin."""
+    y = np.asarray(y, dtype=float)
+    if y.shape != b.shape or not np.all(np.isfinite(y)) or np.any(y < 0) or not np.any(y > 0):
+        return False
+    v = y @ Lg
+    excess = float(y @ b - np.abs(v) @ u_max)
+    scale = float(y @ (np.abs(b) + np.abs(Lg) @ u_max))
+    return excess > MARGIN_REL * scale + 1e-300
+
+
+def infeasibility_certificate(
+    Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, top: int, params: Params
+) -> np.ndarray | None:
+    """Multipliers y (M,) proving the pair infeasible (`farkas_holds`), or None when there is no proof."""
+    from scipy.optimize import linprog
+
+    b = half_planes(r, top, params)
+    sigma = 1.0 + np.abs(Lg) @ u_max + np.abs(b)  # each row's margin in units of its own size
+    # variables (u0, u1, e): maximise e subject to Lg_j . u - sigma_j e >= b_j, u in the box, e <= 1
+    A = np.hstack([-Lg, sigma[:, None]])
+    bounds = [(-u_max[0], u_max[0]), (-u_max[1], u_max[1]), (None, 1.0)]
+    res = linprog(np.array([0.0, 0.0, -1.0]), A_ub=A, b_ub=-b, bounds=bounds, method="highs")
+    if res.status != 0 or -res.fun >= 0:
+        return None
+    y = np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0)
+    return y if farkas_holds(Lg, b, u_max, y) else None

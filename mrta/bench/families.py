@@ -1,0 +1,173 @@
+"""`mrta bench solver --families`: both engines, Gurobi and SCIP on three instance families, with targets.
+
+Families (`mrta.allocator.instances`): "paper" (the scenarios' go-to-goal unicycles), "adversarial"
+(arbitrary rows and scales) and "wide" (issue 21: parameters over decades, sparse specializations, a
+task no robot may do, robust terms, mixed limits). Every solver gets the same instances; each solve is
+timed once (perf_counter around the call) after one untimed warm-up.
+
+Exactness, per instance: both engines "optimal" and equal (ENGINE_TOL), our objective equal to the
+exact re-evaluation of our allocation (per-robot PIQP QPs), and no anchor's rounded allocation better
+by more than REL_TOL once re-evaluated. Gurobi is timed two ways: build + optimize() wall time, and its
+own `m.Runtime` (the model already built, one environment reused); the 30x target divides by the latter.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from mrta.allocator import miqp
+from mrta.allocator.random_instances import adversarial_problem, random_problem, wide_problem
+from mrta.bench import anchors
+from mrta.bench.solver import ENGINE_TOL, ExactEvaluator, _worse
+
+FAMILIES = {"paper": random_problem, "adversarial": adversarial_problem, "wide": wide_problem}
+SIZES = [(10, 5), (40, 6), (100, 10), (1000, 20)]
+INSTANCES = {(1000, 20): 10}  # else the run's instance count
+SCIP_INSTANCES = 2  # SCIP takes seconds per instance: the first few at the smallest size only
+TIME_LIMIT_S = 20.0
+TARGET_MEDIAN_MS = {(10, 5): 1.0, (40, 6): 3.0, (100, 10): 8.0, (1000, 20): 33.0}
+TARGET_P99_MS = {(1000, 20): 66.0}
+GUROBI_RATIO = 30.0
+
+
+def _timed(problem, engine):
+    t0 = time.perf_counter()
+    sol = miqp.solve(problem, engine=engine)
+    return sol, time.perf_counter() - t0
+
+
+def _instance(problem, use: dict, scip: bool) -> dict:
+    nat, t_nat = _timed(problem, "native")
+    alt, t_alt = _timed(problem, "piqp")
+    ev = ExactEvaluator(problem)
+    exact = nat.status == "optimal" and alt.status == "optimal"
+    exact = exact and abs(nat.objective - alt.objective) <= ENGINE_TOL * max(1.0, abs(alt.objective))
+    exact = exact and not _worse(abs(ev(nat.top) - nat.objective), 0.0)
+    rec = {"native_s": t_nat, "piqp_s": t_alt, "status": nat.status, "piqp_status": alt.status}
+    for name in ("gurobi", "scip"):
+        if not use[name] or (name == "scip" and not scip):
+            continue
+        res = (anchors.solve_gurobi if name == "gurobi" else anchors.solve_scip)(problem, time_limit=TIME_LIMIT_S)
+        rec[name] = {"status": res.status, "build_s": res.build_time_s, "solve_s": res.solve_time_s}
+        rec[name]["runtime_s"] = res.info.get("runtime_s")
+        if res.has_solution and _worse(nat.objective, ev(res.top)):
+            exact = False  # the anchor found a better allocation
+    rec["exact"] = bool(exact)
+    return rec
+
+
+def _ms(values, q):
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    return None if not v else 1e3 * float(np.percentile(v, q))
+
+
+def bench_family(name: str, N: int, M: int, n: int, rng, use: dict) -> dict:
+    recs = [_instance(FAMILIES[name](rng, N, M), use, scip=k < SCIP_INSTANCES and N * M <= 50) for k in range(n)]
+    out = {"family": name, "N": N, "M": M, "instances": n, "exact": sum(r["exact"] for r in recs)}
+    for key in ("native_s", "piqp_s"):
+        out[key[:-2] + "_ms"] = (_ms([r[key] for r in recs], 50), _ms([r[key] for r in recs], 99))
+    for a in ("gurobi", "scip"):
+        ran = [r[a] for r in recs if a in r and r[a]["status"] in ("optimal", "time_limit", "infeasible")]
+        if not ran:
+            refused = [r[a]["status"] for r in recs if a in r]
+            out[a] = {"note": refused[0] if refused else "not run"}
+            continue
+        out[a] = {
+            "n": len(ran),
+            "build_solve_ms": _ms([x["build_s"] + x["solve_s"] for x in ran], 50),
+            "runtime_ms": _ms([x["runtime_s"] if a == "gurobi" else x["solve_s"] for x in ran], 50),
+        }
+    return out
+
+
+def _cell(pair):
+    return "-" if pair[0] is None else f"{pair[0]:.3g}/{pair[1]:.3g}"
+
+
+def _anchor(a):
+    if "note" in a:
+        return a["note"]
+    return f"{a['build_solve_ms']:.3g} ({a['runtime_ms']:.3g} own, n={a['n']})"
+
+
+def table(rows: list) -> str:
+    head = ["family", "size", "native med/p99 ms", "piqp med/p99 ms", "gurobi build+solve (own) ms", "scip ms", "exact"]
+    body = [
+        [
+            r["family"],
+            f"{r['N']}x{r['M']}",
+            _cell(r["native_ms"]),
+            _cell(r["piqp_ms"]),
+            _anchor(r["gurobi"]),
+            _anchor(r["scip"]),
+            f"{r['exact']}/{r['instances']}",
+        ]
+        for r in rows
+    ]
+    widths = [max(len(x[c]) for x in body + [head]) for c in range(len(head))]
+    return "\n".join(" | ".join(x.ljust(w) for x, w in zip(line, widths)) for line in [head] + body)
+
+
+def targets(rows: list) -> list[tuple[str, str, str]]:
+    """(verdict, target, value) for every target of issue 21 this benchmark measures."""
+    out = []
+    bad = [f"{r['family']} {r['N']}x{r['M']}" for r in rows if r["exact"] < r["instances"]]
+    out.append(("PASS" if not bad else "MISS", "exact on every instance", "all" if not bad else ", ".join(bad)))
+    for r in rows:
+        size, label = (r["N"], r["M"]), f"{r['family']} {r['N']}x{r['M']}"
+        med, p99 = r["native_ms"]
+        if r["family"] == "wide" and size in TARGET_MEDIAN_MS and med is not None:
+            need = TARGET_MEDIAN_MS[size]
+            out.append(("PASS" if med <= need else "MISS", f"median <= {need:g} ms, {label}", f"{med:.3g} ms"))
+        if size in TARGET_P99_MS and p99 is not None:
+            need = TARGET_P99_MS[size]
+            out.append(("PASS" if p99 <= need else "MISS", f"p99 <= {need:g} ms, {label}", f"{p99:.3g} ms"))
+        alt = r["piqp_ms"][0]
+        if med is not None and alt is not None:
+            out.append(
+                ("PASS" if med <= alt else "MISS", f"native no slower than piqp, {label}", f"{med:.3g} vs {alt:.3g}")
+            )
+        g = r["gurobi"]
+        if size == (10, 5) and "runtime_ms" in g and med:
+            ratio = g["runtime_ms"] / med
+            out.append(
+                (
+                    "PASS" if ratio >= GUROBI_RATIO else "MISS",
+                    f">= {GUROBI_RATIO:g}x Gurobi's own runtime, {label}",
+                    f"{ratio:.3g}x",
+                )
+            )
+    return out
+
+
+def run(n_instances: int = 30, seed: int = 0, families=tuple(FAMILIES), sizes=SIZES, log=print) -> list:
+    avail = anchors.available()
+    use = {"gurobi": avail["gurobi"], "scip": avail["scip"]}
+    miqp.warm_up()
+    warm = random_problem(np.random.default_rng(seed), 4, 3)
+    miqp.solve(warm, engine="piqp")
+    if use["gurobi"]:
+        anchors.solve_gurobi(warm)
+    rows = []
+    seeds = np.random.SeedSequence(seed).spawn(len(families) * len(sizes))
+    for k, (fam, (N, M)) in enumerate((f, s) for f in families for s in sizes):
+        n = min(n_instances, INSTANCES.get((N, M), n_instances))
+        rows.append(bench_family(fam, N, M, n, np.random.default_rng(seeds[k]), use))
+        log(f"  {fam} {N}x{M}: native {_cell(rows[-1]['native_ms'])} ms, exact {rows[-1]['exact']}/{n}")
+    return rows
+
+
+def main(args) -> int:
+    n = getattr(args, "instances", None) or (5 if getattr(args, "quick", False) else 30)
+    load = os.getloadavg()
+    print(f"mrta bench solver --families: {n} instances per family and size, load {load[0]:.2f}", flush=True)
+    rows = run(n, int(getattr(args, "seed", 0) or 0), log=lambda s: print(s, flush=True))
+    print()
+    print(table(rows))
+    print("\ntargets (printed, not enforced):")
+    for verdict, target, value in targets(rows):
+        print(f"  [{verdict}] {target}: {value}")
+    return 0 if all(r["exact"] == r["instances"] for r in rows) else 1
