@@ -56,3 +56,8 @@ def infeasibility_certificate(
         return None
     y = np.maximum(-np.asarray(res.ineqlin.marginals, dtype=float), 0.0)
     return y if farkas_holds(Lg, b, u_max, y) else None
+
+
+def warm_up() -> None:
+    """Import scipy's LP solver now (a first import takes ~0.3-3 s): not inside an allocator's first step."""
+    from scipy.optimize import linprog  # noqa: F401

@@ -31,6 +31,9 @@ def warm_up() -> None:
     from mrta.allocator.random_instances import random_problem
 
     solve(random_problem(np.random.default_rng(0), 4, 3), engine="native")
+    from mrta.allocator.feasibility import warm_up as feasibility_warm_up
+
+    feasibility_warm_up()
 
 
 def solve(

@@ -5,9 +5,9 @@ Families (`mrta.allocator.instances`): "paper" (the scenarios' go-to-goal unicyc
 task no robot may do, robust terms, mixed limits). Every solver gets the same instances; each solve is
 timed once (perf_counter around the call) after one untimed warm-up.
 
-Exactness, per instance: both engines "optimal" and equal (ENGINE_TOL), our objective equal to the
-exact re-evaluation of our allocation (per-robot PIQP QPs), and no anchor's rounded allocation better
-by more than REL_TOL once re-evaluated. Gurobi is timed two ways: build + optimize() wall time, and its
+Exactness, per instance: both engines with one status ("optimal", or "infeasible" for the same robots)
+and objectives within REL_TOL (the search's own gap), our objective equal to the exact re-evaluation of
+our allocation (per-robot PIQP QPs), and no anchor's rounded allocation better by more than REL_TOL. Gurobi is timed two ways: build + optimize() wall time, and its
 own `m.Runtime` (the model already built, one environment reused); the 30x target divides by the latter.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 from mrta.allocator import miqp
 from mrta.allocator.random_instances import adversarial_problem, random_problem, wide_problem
 from mrta.bench import anchors
-from mrta.bench.solver import ENGINE_TOL, ExactEvaluator, _worse
+from mrta.bench.solver import ExactEvaluator, _worse
 
 FAMILIES = {"paper": random_problem, "adversarial": adversarial_problem, "wide": wide_problem}
 SIZES = [(10, 5), (40, 6), (100, 10), (1000, 20)]
@@ -34,26 +34,30 @@ GUROBI_RATIO = 30.0
 
 
 def _timed(problem, engine):
-    t0 = time.perf_counter()
+    """(solution, wall s, this thread's CPU s): on a loaded machine the CPU time is the steadier figure."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     sol = miqp.solve(problem, engine=engine)
-    return sol, time.perf_counter() - t0
+    return sol, time.perf_counter() - t0, time.thread_time() - c0
 
 
 def _instance(problem, use: dict, scip: bool) -> dict:
-    nat, t_nat = _timed(problem, "native")
-    alt, t_alt = _timed(problem, "piqp")
+    nat, t_nat, c_nat = _timed(problem, "native")
+    alt, t_alt, c_alt = _timed(problem, "piqp")
     ev = ExactEvaluator(problem)
-    exact = nat.status == "optimal" and alt.status == "optimal"
-    exact = exact and abs(nat.objective - alt.objective) <= ENGINE_TOL * max(1.0, abs(alt.objective))
-    exact = exact and not _worse(abs(ev(nat.top) - nat.objective), 0.0)
-    rec = {"native_s": t_nat, "piqp_s": t_alt, "status": nat.status, "piqp_status": alt.status}
+    # exact: both engines proven within the search's gap (REL_TOL) of each other, our value that of our allocation
+    agree = nat.status == alt.status and nat.infeasible_robots == alt.infeasible_robots
+    exact = agree and nat.status in ("optimal", "infeasible") and not _worse(nat.objective, alt.objective)
+    exact = exact and not _worse(alt.objective, nat.objective)
+    if nat.status == "optimal":
+        exact = exact and not _worse(ev(nat.top), nat.objective) and not _worse(nat.objective, ev(nat.top))
+    rec = {"native_s": t_nat, "piqp_s": t_alt, "native_cpu_s": c_nat, "piqp_cpu_s": c_alt, "status": nat.status}
     for name in ("gurobi", "scip"):
         if not use[name] or (name == "scip" and not scip):
             continue
         res = (anchors.solve_gurobi if name == "gurobi" else anchors.solve_scip)(problem, time_limit=TIME_LIMIT_S)
         rec[name] = {"status": res.status, "build_s": res.build_time_s, "solve_s": res.solve_time_s}
         rec[name]["runtime_s"] = res.info.get("runtime_s")
-        if res.has_solution and _worse(nat.objective, ev(res.top)):
+        if nat.status == "optimal" and res.has_solution and _worse(nat.objective, ev(res.top)):
             exact = False  # the anchor found a better allocation
     rec["exact"] = bool(exact)
     return rec
@@ -67,7 +71,7 @@ def _ms(values, q):
 def bench_family(name: str, N: int, M: int, n: int, rng, use: dict) -> dict:
     recs = [_instance(FAMILIES[name](rng, N, M), use, scip=k < SCIP_INSTANCES and N * M <= 50) for k in range(n)]
     out = {"family": name, "N": N, "M": M, "instances": n, "exact": sum(r["exact"] for r in recs)}
-    for key in ("native_s", "piqp_s"):
+    for key in ("native_s", "piqp_s", "native_cpu_s", "piqp_cpu_s"):
         out[key[:-2] + "_ms"] = (_ms([r[key] for r in recs], 50), _ms([r[key] for r in recs], 99))
     for a in ("gurobi", "scip"):
         ran = [r[a] for r in recs if a in r and r[a]["status"] in ("optimal", "time_limit", "infeasible")]
@@ -94,13 +98,14 @@ def _anchor(a):
 
 
 def table(rows: list) -> str:
-    head = ["family", "size", "native med/p99 ms", "piqp med/p99 ms", "gurobi build+solve (own) ms", "scip ms", "exact"]
+    head = ["family", "size", "native med/p99 ms (CPU)", "piqp med/p99 ms (CPU)", "gurobi build+solve (own) ms"]
+    head += ["scip ms", "exact"]
     body = [
         [
             r["family"],
             f"{r['N']}x{r['M']}",
-            _cell(r["native_ms"]),
-            _cell(r["piqp_ms"]),
+            f"{_cell(r['native_ms'])} ({_cell(r['native_cpu_ms'])})",
+            f"{_cell(r['piqp_ms'])} ({_cell(r['piqp_cpu_ms'])})",
             _anchor(r["gurobi"]),
             _anchor(r["scip"]),
             f"{r['exact']}/{r['instances']}",
@@ -119,9 +124,12 @@ def targets(rows: list) -> list[tuple[str, str, str]]:
     for r in rows:
         size, label = (r["N"], r["M"]), f"{r['family']} {r['N']}x{r['M']}"
         med, p99 = r["native_ms"]
+        cpu = r["native_cpu_ms"][0]
         if r["family"] == "wide" and size in TARGET_MEDIAN_MS and med is not None:
             need = TARGET_MEDIAN_MS[size]
-            out.append(("PASS" if med <= need else "MISS", f"median <= {need:g} ms, {label}", f"{med:.3g} ms"))
+            out.append(
+                ("PASS" if med <= need else "MISS", f"median <= {need:g} ms, {label}", f"{med:.3g} ms (CPU {cpu:.3g})")
+            )
         if size in TARGET_P99_MS and p99 is not None:
             need = TARGET_P99_MS[size]
             out.append(("PASS" if p99 <= need else "MISS", f"p99 <= {need:g} ms, {label}", f"{p99:.3g} ms"))

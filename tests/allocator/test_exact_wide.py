@@ -35,7 +35,8 @@ def _load_reference():
 
 Reference = _load_reference().Reference
 
-TOL_REL, TOL_ABS = 1e-7, 1e-9
+TOL_REL, TOL_ABS = 1e-7, 1e-9  # pair costs: certified far below this
+GAP_REL = 1e-6  # the search's own rel_gap: its objective is proven within this of the optimum
 ISSUE_21 = Path(__file__).with_name("issue21_one_robot.json")
 
 
@@ -87,7 +88,8 @@ def _check(problem: Problem, ref: Reference) -> None:
         want = "infeasible" if ref.hopeless else "optimal"
         assert sol.status == want, (engine, sol.status, sol.stats)
         assert sorted(sol.infeasible_robots) == ref.hopeless, engine
-        assert abs(sol.objective - best) <= TOL_REL * max(1.0, abs(best)) + TOL_ABS, (engine, sol.objective, best)
+        assert sol.objective >= best - TOL_REL * max(1.0, abs(best)) - TOL_ABS, (engine, sol.objective, best)
+        assert sol.objective <= best + GAP_REL * max(1.0, abs(best)) + TOL_ABS, (engine, sol.objective, best)
 
 
 @seed(21)
