@@ -23,7 +23,8 @@ BENCHES = {
 
 
 def _run(args: argparse.Namespace) -> int:
-    main = import_module(BENCHES[args.bench][0]).main
+    name = "mrta.bench.families" if getattr(args, "families", False) else BENCHES[args.bench][0]
+    main = import_module(name).main
     return int(main(args) or 0)
 
 

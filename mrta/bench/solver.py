@@ -813,11 +813,7 @@ def _jsonable(obj):
 
 
 def main(args) -> int:
-    """`mrta bench solver [--quick] [--families] [--instances N] [--seed S] [--json FILE]`."""
-    if getattr(args, "families", False):
-        from mrta.bench.families import main as families
-
-        return families(args)
+    """`mrta bench solver [--quick] [--instances N] [--seed S] [--json FILE]` (--families: mrta.bench.families)."""
     quick = bool(getattr(args, "quick", False))
     n = getattr(args, "instances", None) or (QUICK_INSTANCES if quick else DEFAULT_INSTANCES)
     seed = int(getattr(args, "seed", 0) or 0)
