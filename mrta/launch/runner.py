@@ -227,6 +227,10 @@ def run_launch(args, scenario, faults, endpoints: list, listen: list, recording_
     status = 0
     try:
         viewer, url, urls, recorder = _start_viewer(args, log)
+        if url and viewer in ("web", "native"):  # a viewer of ours: its layout before any process logs
+            from mrta.run.viz import send_blueprint_first
+
+            send_blueprint_first(url, scenario, recording_id)
         run.plan = plan_from_args(args, scenario, endpoints, listen, recording_id, urls)
         run.env = child_env(run.plan, recording_id)
         watch, faulter = _fault_runner(args, scenario, faults, endpoints, run)

@@ -208,6 +208,16 @@ def _rerun_cli() -> str | None:
     return shutil.which("rerun")
 
 
+def _port_free(port: int) -> bool:
+    """Whether a listener could bind 127.0.0.1:port now (nothing listens there)."""
+    with socket.socket() as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def _wait_port(port: int, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -249,6 +259,14 @@ def start_web_viewer(grpc_port: int = 9876, web_port: int = 9090, timeout: float
     cli = _rerun_cli()
     if cli is None:
         raise RuntimeError("the rerun executable is not installed (pip install rerun-sdk)")
+    busy = [str(p) for p in (grpc_port, web_port) if not _port_free(p)]
+    if busy:  # else the new server fails to bind and the port answers for another launch's viewer
+        from mrta.errors import UserError
+
+        raise UserError(
+            f"127.0.0.1:{' and :'.join(busy)} already in use (another launch's viewer?): give this one "
+            "--grpc-port and --web-port of its own, or stream to that viewer with --rerun-url"
+        )
     env = dict(os.environ, RERUN_APP_ONLY="true")
     proc = subprocess.Popen(
         [cli, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port), "--web-viewer-port", str(web_port)],
@@ -337,6 +355,16 @@ def open_recording(
         _SERVED.add(rec)
     rec.send_blueprint(bp)
     return rec
+
+
+def send_blueprint_first(url: str, scenario, recording_id: str | None) -> None:
+    """The designed layout to a viewer the moment it is up, before any process logs: a viewer opened early
+    would otherwise lay the first entities it sees out in its own automatic grid."""
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    rec.set_sinks(rr.GrpcSink(_grpc_url(url)))
+    rec.send_blueprint(blueprint(scenario))
+    rec.flush(timeout_sec=FLUSH_TIMEOUT)
+    rec.disconnect()
 
 
 def close_recording(rec: rr.RecordingStream) -> None:

@@ -297,3 +297,17 @@ def test_run_connect_to_no_viewer_is_one_line_before_any_work():
         )
     )
     assert "steps" not in proc.stderr  # nothing ran
+
+
+@pytest.mark.skipif(viz._rerun_cli() is None, reason="no rerun executable")
+def test_a_second_viewer_on_taken_ports_is_a_clear_error_not_the_first_ones():
+    from mrta.errors import UserError
+
+    with socket.socket() as held:  # another launch's viewer
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        before = len(viz._SERVERS)
+        with pytest.raises(UserError, match=rf"127.0.0.1:{port} already in use .*--grpc-port and --web-port"):
+            viz.start_web_viewer(grpc_port=port, web_port=_free_port())
+        assert len(viz._SERVERS) == before  # nothing started
