@@ -209,12 +209,35 @@ def say_stats(stats: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
+class ReasonThrottle(logging.Filter):
+    """At most one line per reason (a logger and its message's format) every `period` s; the next line of that
+    reason says how many were held back. A line a peer, a loaded host or a long fault repeats every step
+    ("no Psi from the learner") is said every few seconds with a count, never once a step."""
+
+    def __init__(self, period: float = 5.0, clock=time.monotonic):
+        super().__init__()
+        self.period, self.clock = period, clock
+        self.last: dict[tuple[str, str], tuple[float, int]] = {}  # reason -> (time said, lines held back since)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        key, now = (record.name, str(record.msg)), self.clock()
+        said, held = self.last.get(key, (float("-inf"), 0))
+        if now - said < self.period:
+            self.last[key] = (said, held + 1)
+            return False
+        self.last[key] = (now, 0)
+        if held:
+            record.msg = f"{record.msg} ({held} more like this in the last {now - said:.0f} s)"
+        return True
+
+
 def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
-    """stderr logging, `<name>: message`, once per process."""
+    """stderr logging, `<name>: message`, once per process, throttled per reason (ReasonThrottle)."""
     root = logging.getLogger()
     if not root.handlers:
         h = logging.StreamHandler(sys.stderr)
         h.setFormatter(logging.Formatter(f"{name}: %(levelname)s %(message)s"))
+        h.addFilter(ReasonThrottle())
         root.addHandler(h)
     root.setLevel(logging.DEBUG if verbose else logging.INFO)
     return logging.getLogger(name)
