@@ -210,17 +210,19 @@ def say_stats(stats: dict[str, Any]) -> None:
 
 
 class ReasonThrottle(logging.Filter):
-    """At most one line per reason (a logger and its message's format) every `period` s; the next line of that
-    reason says how many were held back. A line a peer, a loaded host or a long fault repeats every step
-    ("no Psi from the learner") is said every few seconds with a count, never once a step."""
+    """At most one line per reason every `period` s; the next line of that reason says how many were held back.
+    A reason is a logger, its message's format and the format's text arguments (who: a robot's id), not its
+    numbers (when, how many): "step %d: %s: no Psi from the learner", repeated every step for r1, is said for
+    r1 every few seconds with a count, and r2's line is its own."""
 
     def __init__(self, period: float = 5.0, clock=time.monotonic):
         super().__init__()
         self.period, self.clock = period, clock
-        self.last: dict[tuple[str, str], tuple[float, int]] = {}  # reason -> (time said, lines held back since)
+        self.last: dict[tuple[str, ...], tuple[float, int]] = {}  # reason -> (time said, lines held back since)
 
     def filter(self, record: logging.LogRecord) -> bool:
-        key, now = (record.name, str(record.msg)), self.clock()
+        args = record.args if isinstance(record.args, tuple) else ()
+        key, now = (record.name, str(record.msg), *(a for a in args if isinstance(a, str))), self.clock()
         said, held = self.last.get(key, (float("-inf"), 0))
         if now - said < self.period:
             self.last[key] = (said, held + 1)

@@ -27,12 +27,12 @@ def test_a_line_every_step_is_said_once_per_period_with_the_count_held_back():
     clock = Clock()
     throttle = ReasonThrottle(period=5.0, clock=clock)
     said = []
-    for k in range(400):  # 13.2 s of steps, one line each, robots changing
+    for k in range(400):  # 13.2 s of steps, one line for each of two robots
         clock.now = k * 0.033
-        said += _said(throttle, [_record("step %d: %s: no Psi from the learner", k, f"r{k % 4 + 1}")])
-    assert said[0] == "step 0: r1: no Psi from the learner"
-    assert len(said) == 3  # at 0 s, ~5 s and ~10 s
-    assert said[1].endswith("(151 more like this in the last 5 s)")
+        said += _said(throttle, [_record("step %d: %s: no Psi from the learner", k, r) for r in ("r1", "r2")])
+    assert said[:2] == ["step 0: r1: no Psi from the learner", "step 0: r2: no Psi from the learner"]
+    assert len(said) == 6  # each robot's at 0 s, ~5 s and ~10 s
+    assert said[2].endswith("(151 more like this in the last 5 s)") and said[2].startswith("step 152: r1:")
 
 
 def test_different_reasons_are_throttled_apart():
@@ -44,4 +44,5 @@ def test_different_reasons_are_throttled_apart():
         _record("robot %s left", "r3"),
         _record("robot %s left", "r4", name="mrta.learner"),
     ]
-    assert _said(throttle, records) == ["robot r4 left", "robot r4 joined", "robot r4 left"]
+    assert _said(throttle, records) == ["robot r4 left", "robot r4 joined", "robot r3 left", "robot r4 left"]
+    assert _said(throttle, [_record("robot %s left", "r4")]) == []  # r4 again, within the period
