@@ -8,7 +8,7 @@ states for any implementation: in lock-step it hears every robot's state key; in
 keys near its output point (`near_radius`, re-subscribing after HOP, old cells kept SETUP longer), one
 ring per cell so a flood on one cell evicts no other cell's states; per key it decodes only the newest
 sample, and not that of a robot that cannot be within the row radius (`row_radius`: beyond it no input
-inside the box can violate the pair's row, so the answer is the one decoding everything would give,
+inside the box can violate the pair's rows (on the output points and on the body centres), so the answer is the one decoding everything would give,
 tests/agents/test_guard.py), yet every robot at least every FAR_REFRESH s. States come through zenoh ring
 channels, never a callback: a flood costs this process nothing, the newest states win. A decoded state
 is checked (mrta.wire.bounds) and kept OTHERS_MAX_AGE s; drops are counted (`state_dropped` in the stats).
@@ -23,7 +23,14 @@ from typing import NamedTuple
 from mrta.agents.cells import cell_of, cells_within
 from mrta.sim.dynamics import disturbance_bound
 from mrta.sim.kinds import ROBOT_KINDS
-from mrta.sim.robot_filter import DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed, create_robot_filter
+from mrta.sim.robot_filter import (
+    BODY_SLACK,
+    DISTURBANCE_MARGIN,
+    MARGIN_BAND,
+    PAIR_TOLERANCE,
+    allowed_speed,
+    create_robot_filter,
+)
 from mrta.wire import BAD_KEY, OUT_OF_RANGE, DropCounter, RobotState, parse_key
 from mrta.wire.bounds import ARENA_MARGIN, TRACK_TIMEOUT, Bounds, StateTracks
 
@@ -46,47 +53,71 @@ HOP = 0.1  # m
 CELL_RING = 16
 
 
-def point_speed(model, regions) -> float:
-    """A bound (m/s) on how fast a robot's output point moves: sum_k |J e_k| u_max_k, plus the regions' push.
+def _capped(v: tuple, cap: float) -> tuple:
+    """v scaled down to length cap (direction kept) if longer."""
+    size = math.hypot(v[0], v[1])
+    return v if size <= cap else (v[0] * cap / size, v[1] * cap / size)
+
+
+def point_speed(model, regions, maps: str = "point_map") -> float:
+    """A bound (m/s) on how fast a robot's output point moves: sum_k |J e_k| u_max_k, plus the regions' push
+    (maps "centre_map": its body centre's, K for J; the push moves the centre as much).
 
     J = dp/dx g is R(theta) diag(1, l_p) for a unicycle and I for a single integrator, so the bound does not
     depend on the state, and it holds for an Euler step too (the unicycle's centre moves v dt, its look-ahead
     point turns l_p omega dt at most); a push of size a on the input moves the point by at most |a| (J's first
     column is a unit vector for both)."""
-    J, _ = model.point_map(model.pose_state(0.0, 0.0, 0.0))
+    J, _ = getattr(model, maps)(model.pose_state(0.0, 0.0, 0.0))
     lim = model.input_limits
     return math.hypot(J[0], J[2]) * lim[0] + math.hypot(J[1], J[3]) * lim[1] + disturbance_bound(regions, model.kind)
 
 
-def row_radius(model, models: dict, speed: dict, safety_radius: float, barrier_gain: float) -> float:
-    """A distance (m) between output points beyond which the robot filter's pair row for robot `model` and any
-    other robot cannot be violated by an input inside `model`'s box, whatever both states (module doc).
+def row_radius(model, models: dict, speeds: tuple, safety_radius: float, barrier_gain: float) -> float:
+    """A distance (m) between output points beyond which the robot filter's rows for robot `model` and any other
+    robot (the pair row on the output points, the body row on the centres) cannot be violated by an input inside
+    `model`'s box, whatever both states (module doc). speeds: (point_speed, its "centre_map" one) per kind.
 
-    The row says -e.w <= rhs - e.pdot_j + PAIR_TOLERANCE; robot_fn drops it as inviolable when its right-hand
+    The pair row says -e.w <= rhs - e.pdot_j + PAIR_TOLERANCE; robot_fn drops it as inviolable when its right-hand
     side is at least this robot's top speed along e (<= speed[kind]) times (1 + 1e-9) plus 1e-12. For d beyond
     the margin band rhs >= the barrier gamma(d^2 - r^2) / 2d (cubic, mrta.sim.robot_filter's), increasing in d; the
     drift term n.(c_i - c_j) is 0 for every kind here (f = 0; checked), and |pdot_j| <= PDOT_CAP speed[kind_j].
-    Found by bisection, plus a millimetre for the rounding of the distances; PAIR_RADIUS when no distance
-    below it holds (or a kind has a drift)."""
-    if any(m.point_map(m.pose_state(0.3, -0.2, 0.7))[1] != (0.0, 0.0) for m in (model, *models.values())):
+    The body row is the same on the centres, at least d minus the two output points' offsets from their centres
+    apart, with the centres' speeds and radius r_i + r_j + BODY_SLACK. Found by bisection, plus a millimetre for
+    the rounding of the distances; PAIR_RADIUS when no distance below it holds (or a kind has a drift)."""
+    kinds = (model, *models.values())
+    x0 = [m.pose_state(0.3, -0.2, 0.7) for m in kinds]
+    if any(m.point_map(x)[1] != (0.0, 0.0) or m.centre_map(x)[1] != (0.0, 0.0) for m, x in zip(kinds, x0)):
         return PAIR_RADIUS
-    r = safety_radius
+    speed, cspeed = speeds
+    offset = {m.kind: max(_offset(m, th) for th in (0.0, 1.0, 2.0, 3.0, -1.0, -2.0)) for m in kinds}
+    off = offset[model.kind] + max(offset.values())
+    r_c = model.body_radius + max(m.body_radius for m in kinds) + BODY_SLACK
     need = speed[model.kind] * (1.0 + 1e-6) + 1e-9 + PDOT_CAP * max(speed.values()) - PAIR_TOLERANCE
+    need_c = cspeed[model.kind] * (1.0 + 1e-6) + 1e-9 + PDOT_CAP * max(cspeed.values()) - PAIR_TOLERANCE
 
-    def holds(d: float) -> bool:
+    def beyond(d: float, r: float, need: float) -> bool:
         clearance = d - r
         if clearance < MARGIN_BAND:
             return False
         barrier = barrier_gain * (d * d - r * r) ** 3 / (2.0 * d)
         return allowed_speed(barrier, clearance, 2 * DISTURBANCE_MARGIN, 0.0, 0.0, math.inf, 0.0, MARGIN_BAND) >= need
 
+    def holds(d: float) -> bool:
+        return beyond(d, safety_radius, need) and beyond(d - off, r_c, need_c)
+
     if not holds(PAIR_RADIUS):
         return PAIR_RADIUS
-    lo, hi = r, PAIR_RADIUS
+    lo, hi = safety_radius, PAIR_RADIUS
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if holds(mid) else (mid, hi)
     return min(hi + 1e-3, PAIR_RADIUS)
+
+
+def _offset(model, theta: float) -> float:
+    """How far the output point is from the body's centre at heading theta."""
+    x = model.pose_state(0.0, 0.0, theta)
+    return math.dist(model.point(x), model.centre(x))
 
 
 class _Held(NamedTuple):
@@ -107,10 +138,11 @@ class RobotGuard:
         self.models = {k: cls() for k, cls in ROBOT_KINDS.items()}
         regions = scenario.world_regions()
         self.speed = {k: point_speed(m, regions) for k, m in self.models.items()}
+        self.cspeed = {k: point_speed(m, regions, "centre_map") for k, m in self.models.items()}
         options = scenario.safety_options()
         self.filter = create_robot_filter(pair_radius=PAIR_RADIUS, **options)
         self.row_radius = row_radius(
-            self.model, self.models, self.speed, options["safety_radius"], options["barrier_gain"]
+            self.model, self.models, (self.speed, self.cspeed), options["safety_radius"], options["barrier_gain"]
         )
         self.realtime = realtime  # skipping states out of reach needs motion bounded by wall time: real time only
         # real time: the cells within near_radius of the cells' centre are subscribed (module doc)
@@ -316,9 +348,10 @@ class RobotGuard:
         ]
         for _rid, msg in sorted(heard):  # in id order: the filter's answer does not depend on arrival order
             m = self.models[msg.kind]
-            v = m.point_velocity(msg.x, msg.xdot)
-            cap, size = PDOT_CAP * self.speed[msg.kind], math.hypot(v[0], v[1])
-            out.append((m, msg.x, v if size <= cap else (v[0] * cap / size, v[1] * cap / size)))
+            v, vc = m.point_velocity(msg.x, msg.xdot), m.centre_velocity(msg.x, msg.xdot)
+            out.append(
+                (m, msg.x, _capped(v, PDOT_CAP * self.speed[msg.kind]), _capped(vc, PDOT_CAP * self.cspeed[msg.kind]))
+            )
         return out
 
     def __call__(self, u, x):

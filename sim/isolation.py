@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from mrta.sim.robot_filter import FilterRows
+from mrta.sim.robotarium import LOOK_AHEAD, ROBOT_RADIUS
 
 # a team filter: (models, states, u_nominal (N, 2)) -> (u (N, 2), info)
 FilterFn = Callable[[Sequence[Any], Sequence[Any], Any], tuple[np.ndarray, dict[str, Any]]]
@@ -43,12 +44,23 @@ class Parked:
     kind: str  # the robot's own kind (its margin)
     n_state: ClassVar[int] = 2
     input_limits: ClassVar[tuple[float, float]] = (0.0, 0.0)
+    # its body, of unknown heading: within a GRITSbot's radius of a centre up to a look-ahead from the point
+    body_radius: ClassVar[float] = ROBOT_RADIUS + LOOK_AHEAD
 
     def point(self, x: Sequence[float]) -> tuple[float, float]:
         return (float(x[0]), float(x[1]))
 
     def point_map(self, x: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, float]]:
         return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
+
+    def centre(self, x: Sequence[float]) -> tuple[float, float]:
+        return (float(x[0]), float(x[1]))
+
+    def centre_map(self, x: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, float]]:
+        return (0.0, 0.0, 0.0, 0.0), (0.0, 0.0)  # it does not move
+
+    def centre_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
+        return (0.0, 0.0)
 
 
 def unsound(model: Any, x: Sequence[float]) -> tuple[str, tuple[float, ...] | None] | None:

@@ -6,7 +6,8 @@ tests/sim/test_robot_filter.py holds the two to 1e-9 on seeded random cases): th
 filter's rows that involve this robot, in its output-point velocity w = J u,
 
     pair j:  -e_ij . w <= allowed_ij - e_ij . pdot_j + pair_tolerance
-    wall:    the team filter's four rows + wall_tolerance
+    body j:  the same on the body centres, c_i' = K_i u, r_i + r_j + BODY_SLACK apart (cdot_j measured)
+    wall:    the team filter's four rows (the output point wall_margin inside) + wall_tolerance
     box:     |u| <= u_max (u = J^-1 w)
 
 A command within the box that satisfies every row comes back unchanged, the very
@@ -59,6 +60,12 @@ RECOVERY_GAIN = 5.0
 # = 2 cm inside the safety radius, 4 cm clear of a collision.
 WALL_TOLERANCE = 1e-6
 PAIR_TOLERANCE = 0.1
+# Bodies (docs/safety.md sec. 1): body rows keep centres r_i + r_j + BODY_SLACK apart, BODY_MARGIN beyond the robot
+# filter's tolerated penetration; the walls keep the output point wall_margin inside, the body BODY_MARGIN inside.
+BODY_MARGIN = 0.01  # m
+BODY_SLACK = BODY_MARGIN + PAIR_TOLERANCE / RECOVERY_GAIN
+FLAT = 1e-12  # a body row whose gradient is below this norm cannot be moved by the robots: left out
+BODY_BAND = 1e-6  # m: a body row's disturbance margin applies inside its barrier only (FilterRows.body_pair)
 # A demand of exactly the top speed leaves the QP a zero-width feasible set; keep a sliver of slack.
 SUPPORT_SLACK = 1e-4
 
@@ -98,6 +105,11 @@ def allowed_speed(
 def _support(J: tuple, u_lim: tuple, n0: float, n1: float) -> float:
     """max over |u| <= u_lim of n . J u: the robot's top output speed along n."""
     return abs(n0 * J[0] + n1 * J[2]) * u_lim[0] + abs(n0 * J[1] + n1 * J[3]) * u_lim[1]
+
+
+def wall_margin(boundary_margin: float, model: RobotModel, x, p: Sequence[float]) -> float:
+    """How far (m) the output point p of a robot at state x stays inside the walls, its body then BODY_MARGIN inside."""
+    return max(boundary_margin, model.body_radius + math.dist(p, model.centre(x)) + BODY_MARGIN)
 
 
 def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -> tuple | None:
@@ -152,7 +164,6 @@ class FilterRows:
         self.rs, self.rg, self.band = float(recovery_speed), float(recovery_gain), float(margin_band)
         self.d_of = per_kind(disturbance_margin, "disturbance_margin")
         self.wall = per_kind(boundary_disturbance, "boundary_disturbance")
-        self.r2 = safety_radius * safety_radius
 
     def gamma(self, h: float, gain: float) -> float:
         return gain * h**3 if self.cubic else gain * h
@@ -172,32 +183,56 @@ class FilterRows:
         then not computed). J, c: i's point_map; lim: i's input limits; d: i's margin."""
         q = m_j.point(x_j)
         ex, ey = p[0] - q[0], p[1] - q[1]
-        dist = math.sqrt(ex * ex + ey * ey)
-        if not dist < self.pair_radius:
+        if not math.sqrt(ex * ex + ey * ey) < self.pair_radius:
             return None
-        J_j, c_j = m_j.point_map(x_j)
-        lim_j, d_j = m_j.input_limits, self.d_of(m_j.kind)
+        maps_j = (*m_j.point_map(x_j), m_j.input_limits)
+        return self._between(ex, ey, self.safety_radius, (J, c, lim), maps_j, d + self.d_of(m_j.kind), self.band)
+
+    def body_pair(
+        self, c: Sequence[float], K: tuple, lim: Sequence[float], d: float, radius: float, offset: float, m_j, x_j
+    ):
+        """Robot i's body row with robot j on the centres (c: i's, K: i's centre_map, d: its margin, radius: its body
+        radius, offset: p's distance from c): (nx, ny, rhs), -e . (c_i' - c_j') <= rhs, e from j's centre to i's;
+        None beyond pair_radius or where the pair row covers the bodies (docs/safety.md sec. 1: condition (1)).
+        The margin applies inside the barrier only (BODY_BAND): outside, it would ask a unicycle's centre for
+        separation it may not be able to give two neighbours at once."""
+        q = m_j.centre(x_j)
+        ex, ey = c[0] - q[0], c[1] - q[1]
+        if not math.sqrt(ex * ex + ey * ey) < self.pair_radius:
+            return None
+        r = radius + m_j.body_radius + BODY_SLACK
+        if self.safety_radius >= (r + offset) + math.dist(m_j.point(x_j), q):
+            return None
+        maps_j = (*m_j.centre_map(x_j), m_j.input_limits)
+        return self._between(ex, ey, r, (*K, lim), maps_j, d + self.d_of(m_j.kind), BODY_BAND)
+
+    def _between(
+        self, ex: float, ey: float, r: float, maps_i: tuple, maps_j: tuple, margin: float, band: float
+    ) -> tuple:
+        """A pair row (nx, ny, rhs) for points e = (ex, ey) apart kept r apart; maps (A, a, lim): the points move
+        at A u + a, |u| <= lim; margin: the pair's disturbance margin, fading out over band outside."""
+        (A, a, lim), (A_j, a_j, lim_j) = maps_i, maps_j
+        dist = math.sqrt(ex * ex + ey * ey)
         safe_d = max(dist, 1e-9)
         nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)  # coincident: apart along x
-        support = _support(J, lim, nx, ny) + _support(J_j, lim_j, nx, ny)
-        rhs = allowed_speed(
-            self.gamma(dist * dist - self.r2, self.barrier_gain) / (2.0 * safe_d),
-            dist - self.safety_radius,
-            d + d_j,
-            nx * (c[0] - c_j[0]) + ny * (c[1] - c_j[1]),
-            support,
-            self.rs,
-            self.rg,
-            self.band,
-        )
-        return nx, ny, rhs
+        support = _support(A, lim, nx, ny) + _support(A_j, lim_j, nx, ny)
+        barrier = self.gamma(dist * dist - r * r, self.barrier_gain) / (2.0 * safe_d)
+        drift = nx * (a[0] - a_j[0]) + ny * (a[1] - a_j[1])
+        return nx, ny, allowed_speed(barrier, dist - r, margin, drift, support, self.rs, self.rg, band)
 
     def walls(
-        self, p: Sequence[float], J: Sequence[float], c: Sequence[float], lim: Sequence[float], d_wall: float
+        self,
+        p: Sequence[float],
+        J: Sequence[float],
+        c: Sequence[float],
+        lim: Sequence[float],
+        d_wall: float,
+        margin: float | None = None,
     ) -> list:
         """A robot's four wall rows (n0, n1, rhs): n . w <= rhs, n towards x_max, x_min, y_max, y_min;
-        d_wall its wall margin (max of its margin and its kind's disturbance bound)."""
-        arena, margin = self.arena, self.boundary_margin
+        d_wall its wall margin (max of its margin and its kind's disturbance bound); margin: how far p stays inside
+        (wall_margin; default boundary_margin)."""
+        arena, margin = self.arena, self.boundary_margin if margin is None else margin
         top_x, top_y = abs(J[0]) * lim[0] + abs(J[1]) * lim[1], abs(J[2]) * lim[0] + abs(J[3]) * lim[1]
         dists = (
             arena.x_max - margin - p[0],
@@ -238,6 +273,34 @@ def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
     return rows, inv
 
 
+def in_w(rows_u: Sequence[tuple], inv: Sequence[float]) -> list:
+    """Rows g . u <= b as unit rows a . w <= b' in w = J u (inv: J^-1 row by row)."""
+    rows = [(g0 * inv[0] + g1 * inv[2], g0 * inv[1] + g1 * inv[3], b) for g0, g1, b in rows_u]
+    return [(a0 / (n := math.hypot(a0, a1)), a1 / n, b / n) for a0, a1, b in rows]
+
+
+def _own_rows(rows_of: FilterRows, model, x, J, c, others, pair_tolerance: float, wall_tolerance: float, info) -> tuple:
+    """Robot i's rows for its own filter: (rows a . w <= b on its output point, body rows g . u <= b on the centres,
+    in its input u; those no input moves, |g| <= FLAT, left out). `others` (m_j, x_j, pdot_j, cdot_j)."""
+    lim, d_i, radius = model.input_limits, rows_of.d_of(model.kind), model.body_radius
+    p, centre, (K, k), rows, body = model.point(x), model.centre(x), model.centre_map(x), [], []
+    offset, d_wall = math.dist(p, centre), max(d_i, rows_of.wall(model.kind))
+    for m_j, x_j, pdot_j, cdot_j in others:
+        row = rows_of.pair(p, J, c, lim, d_i, m_j, x_j)
+        if row is not None:
+            info["n_pairs"] += 1
+            nx, ny, rhs = row
+            # team row -e.(w_i - w_j) <= rhs with w_j the other's measured velocity
+            rows.append((-nx, -ny, rhs - (nx * pdot_j[0] + ny * pdot_j[1]) + pair_tolerance))
+        row = rows_of.body_pair(centre, (K, k), lim, d_i, radius, offset, m_j, x_j)
+        if row is not None:  # -e.(K u_i - c_j') <= rhs
+            (nx, ny, rhs), g = row, (-(row[0] * K[0] + row[1] * K[2]), -(row[0] * K[1] + row[1] * K[3]))
+            body.append((*g, rhs - (nx * cdot_j[0] + ny * cdot_j[1]) + pair_tolerance))
+    margin = wall_margin(rows_of.boundary_margin, model, x, p)
+    rows += [(n0, n1, rhs + wall_tolerance) for n0, n1, rhs in rows_of.walls(p, J, c, lim, d_wall, margin)]
+    return rows, [g for g in body if math.hypot(g[0], g[1]) > FLAT]
+
+
 def create_robot_filter(
     arena: Arena = Arena(),
     safety_radius: float = SAFETY_RADIUS,
@@ -257,8 +320,8 @@ def create_robot_filter(
     """One robot's own barrier filter: `robot_fn(model, x, u_nominal, others=()) -> (u, info)`.
 
     The parameters are mrta.sim.safety.create_robot_filter's (the PIQP reference; its docstring
-    describes them and the rows); `others` holds (model_j, x_j, pdot_j) for the robots
-    heard, pdot_j their measured output-point velocity. u is `u_nominal` itself when it
+    describes them and the rows); `others` holds (model_j, x_j, pdot_j, cdot_j) for the robots
+    heard, pdot_j and cdot_j their measured output-point and body-centre velocities. u is `u_nominal` itself when it
     passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs", "clipped" (a command beyond FAR_BEYOND x the
     limits, clipped to them first)}. Total: any float input gives a finite input within the limits, never an exception.
     """
@@ -276,7 +339,6 @@ def create_robot_filter(
         margin_band,
         boundary_disturbance,
     )
-    d_of, wall = rows_of.d_of, rows_of.wall
     if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
         raise ValueError("tolerances must be >= 0")
 
@@ -298,36 +360,28 @@ def create_robot_filter(
             u0, u1 = min(max(u0, -lim[0]), lim[0]), min(max(u1, -lim[1]), lim[1])
             info["clipped"] = True
             u_nominal = (u0, u1)
-        d_i = d_of(model.kind)
         try:
-            p = model.point(x)
             J, c = model.point_map(x)
-            rows = []  # (a0, a1, b): a . w <= b
-            for m_j, x_j, pdot_j in others:
-                row = rows_of.pair(p, J, c, lim, d_i, m_j, x_j)
-                if row is None:
-                    continue
-                info["n_pairs"] += 1
-                nx, ny, rhs = row
-                # team row -e.(w_i - w_j) <= rhs with w_j the other's measured velocity
-                rows.append((-nx, -ny, rhs - (nx * pdot_j[0] + ny * pdot_j[1]) + pair_tolerance))
-            rows += [
-                (n0, n1, rhs + wall_tolerance)
-                for n0, n1, rhs in rows_of.walls(p, J, c, lim, max(d_i, wall(model.kind)))
-            ]
+            rows, body = _own_rows(rows_of, model, x, J, c, others, pair_tolerance, wall_tolerance, info)
         except (OverflowError, ZeroDivisionError, ValueError):  # ValueError: cos(inf) of a neighbour's heading
             return stop("non-finite constraint data")
-        if not all(math.isfinite(v) for row in rows for v in row):
+        if not all(math.isfinite(v) for row in (*rows, *body) for v in row):
             return stop("non-finite constraint data")
         w0, w1 = J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1
         if not (math.isfinite(w0) and math.isfinite(w1)):
             return stop("non-finite constraint data")
-        if abs(u0) <= lim[0] and abs(u1) <= lim[1] and all(a0 * w0 + a1 * w1 <= b for a0, a1, b in rows):
+        if (
+            abs(u0) <= lim[0]
+            and abs(u1) <= lim[1]
+            and all(a0 * w0 + a1 * w1 <= b for a0, a1, b in rows)
+            and all(g0 * u0 + g1 * u1 <= b for g0, g1, b in body)
+        ):
             return u_nominal, info
         box = box_rows(J, lim)
         if box is None:
             return stop("singular output map")
         box, inv = box
+        rows += in_w(body, inv)
         # a row no input inside the box can violate is never active: drop it (see the module doc)
         rows = [
             (a0, a1, b)

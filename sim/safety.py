@@ -27,7 +27,10 @@ from mrta.sim.isolation import isolating
 from mrta.sim.kinds import RobotModel
 from mrta.sim.projection import warm_up as _project_warm_up
 from mrta.sim.robot_filter import (
+    BODY_BAND,
+    BODY_SLACK,
     DISTURBANCE_MARGIN,
+    FLAT,
     MARGIN_BAND,
     PAIR_TOLERANCE,
     RECOVERY_GAIN,
@@ -36,6 +39,7 @@ from mrta.sim.robot_filter import (
     WALL_TOLERANCE,
     FilterRows,
     box_rows,
+    wall_margin,
 )
 from mrta.sim.robot_filter import per_kind as _per_kind
 from mrta.sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
@@ -116,14 +120,16 @@ def _float_rows(rows_of: FilterRows, models: Sequence[RobotModel], xs: Sequence[
                     nx, ny, rhs = row
                     a.append(i), ga.append((-nx, -ny)), b.append(j), gb.append((nx, ny)), h.append(rhs)
                     safe = safe and (-nx * wx + -ny * wy) + (nx * w[j][0] + ny * w[j][1]) <= rhs
-            for n0, n1, rhs in rows_of.walls(p, J, c, lims[i], max(d_i, rows_of.wall(m.kind))):
+            margin = wall_margin(rows_of.boundary_margin, m, x, p)
+            for n0, n1, rhs in rows_of.walls(p, J, c, lims[i], max(d_i, rows_of.wall(m.kind)), margin):
                 a.append(i), ga.append((n0, n1)), b.append(i), gb.append((0.0, 0.0)), h.append(rhs)
                 safe = safe and n0 * wx + n1 * wy <= rhs
+        body, body_safe = _float_body_rows(rows_of, models, states, inputs)
     except (OverflowError, ZeroDivisionError):
         return None
-    if not all(math.isfinite(v) for v in h):
+    if not all(math.isfinite(v) for v in h) or not all(math.isfinite(row[-1]) for row in body):
         return None
-    if safe:
+    if safe and body_safe:
         return True
     invs = []  # the box's rows and J^-1 per robot
     for i, ((J, _), lim) in enumerate(zip(maps, lims)):
@@ -133,7 +139,38 @@ def _float_rows(rows_of: FilterRows, models: Sequence[RobotModel], xs: Sequence[
         for n0, n1, rhs in box[0]:
             a.append(i), ga.append((n0, n1)), b.append(i), gb.append((0.0, 0.0)), h.append(rhs)
         invs.append(box[1])
+    for i, (g0, g1), j, (k0, k1), rhs in body:  # g . u_i + k . u_j <= rhs in w (u = J^-1 w), a unit row
+        inv, inv_j = invs[i], invs[j]
+        a0, a1 = g0 * inv[0] + g1 * inv[2], g0 * inv[1] + g1 * inv[3]
+        b0, b1 = k0 * inv_j[0] + k1 * inv_j[2], k0 * inv_j[1] + k1 * inv_j[3]
+        norm = math.sqrt((a0 * a0 + a1 * a1) + (b0 * b0 + b1 * b1))
+        a.append(i), ga.append((a0 / norm, a1 / norm)), b.append(j), gb.append((b0 / norm, b1 / norm))
+        h.append(rhs / norm)
     return _Rows(np.array(a), np.array(ga), np.array(b), np.array(gb), np.array(h)), np.array(w), invs
+
+
+def _float_body_rows(rows_of: FilterRows, models, states, inputs) -> tuple:
+    """The team's body rows in plain floats, (i, g_i, j, g_j, rhs): g_i . u_i + g_j . u_j <= rhs in the inputs,
+    those no input moves left out; and whether the inputs `inputs` satisfy them all."""
+    rows, safe = [], True
+    cmaps = [m.centre_map(x) for m, x in zip(models, states)]
+    for i, (m, x, (K, k)) in enumerate(zip(models, states, cmaps)):
+        c, lim = m.centre(x), m.input_limits
+        for j in range(i + 1, len(models)):
+            d_i, offset = rows_of.d_of(m.kind), math.dist(m.point(x), c)
+            row = rows_of.body_pair(c, (K, k), lim, d_i, m.body_radius, offset, models[j], states[j])
+            if row is not None:
+                (nx, ny, rhs), L = row, cmaps[j][0]
+                g, g_j = (
+                    (-(nx * K[0] + ny * K[2]), -(nx * K[1] + ny * K[3])),
+                    (nx * L[0] + ny * L[2], nx * L[1] + ny * L[3]),
+                )
+                rows.append((i, g, j, g_j, rhs))
+    rows = [r for r in rows if math.hypot(*r[1]) > FLAT or math.hypot(*r[3]) > FLAT]
+    for i, g, j, g_j, rhs in rows:
+        u, u_j = inputs[i], inputs[j]
+        safe = safe and (g[0] * u[0] + g[1] * u[1]) + (g_j[0] * u_j[0] + g_j[1] * u_j[1]) <= rhs
+    return rows, safe
 
 
 # The QP variable is w_i = J_i u_i, the input's share of p_i' (J is invertible for
@@ -190,12 +227,24 @@ def _support(J, u_lim, n_hat):
 
 
 def _pair_blocks(
-    p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: _RowSpec, drop_redundant: bool = False
+    p,
+    c,
+    J,
+    u_lim,
+    safety_radius,
+    gain,
+    cubic,
+    pair_radius,
+    margin,
+    spec: _RowSpec,
+    drop_redundant: bool = False,
+    radii=None,
 ) -> _Rows:
     """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
 
     allowed_ij is gamma(h_ij) / (2 ||e_ij||) outside the safety radius, less the
-    margin (d_i + d_j) * weight: the worst relative push along e.
+    margin (d_i + d_j) * weight: the worst relative push along e. With radii (n,) the
+    pair's radius is radii_i + radii_j + safety_radius (the body rows, _body_blocks).
 
     drop_redundant: leave out, before building them, pairs far enough apart that no
     input in the box can violate their row (a subset of what _redundant drops: the same
@@ -206,26 +255,28 @@ def _pair_blocks(
     dist = np.sqrt(ex * ex + ey * ey)
     keep = np.flatnonzero(dist < pair_radius)
     i, j, dist = i[keep], j[keep], dist[keep]
+    r = safety_radius if radii is None else (radii[i] + radii[j]) + safety_radius
     if drop_redundant:
         # Outside the radius allowed >= barrier - (d_i + d_j) - |c_i| - |c_j|, and no input
         # moves robot i faster than reach_i = sum_k |J_i[:, k]| u_lim_k along any row: a row
         # whose bound beats reach_i + reach_j (with a margin over rounding) never binds.
         reach = np.sum(np.hypot(J[:, 0, :], J[:, 1, :]) * u_lim, axis=1) + margin + np.hypot(c[:, 0], c[:, 1])
         with np.errstate(all="ignore"):
-            far = (dist >= safety_radius) & (
-                _gamma(dist**2 - safety_radius**2, gain, cubic) / (2.0 * np.maximum(dist, 1e-9))
+            far = (dist >= r) & (
+                _gamma(dist**2 - r**2, gain, cubic) / (2.0 * np.maximum(dist, 1e-9))
                 >= (reach[i] + reach[j]) * (1.0 + 1e-6) + 1e-9
             )
         near = ~far
         keep, i, j, dist = keep[near], i[near], j[near], dist[near]
+        r = r if radii is None else r[near]
     e = np.stack([ex[keep], ey[keep]], axis=1)
     safe_d = np.maximum(dist, 1e-9)
     # Coincident points have no direction: push apart along x (any fixed choice works).
     e_hat = np.where(dist[:, None] > 1e-9, e / safe_d[:, None], [1.0, 0.0])
-    barrier = _gamma(dist**2 - safety_radius**2, gain, cubic) / (2.0 * safe_d)
+    barrier = _gamma(dist**2 - r**2, gain, cubic) / (2.0 * safe_d)
     support = _support(J[i], u_lim[i], e_hat) + _support(J[j], u_lim[j], e_hat)
     drift = np.einsum("rd,rd->r", e_hat, c[i] - c[j])
-    rhs = _allowed_speed(barrier, dist - safety_radius, margin[i] + margin[j], drift, support, spec)
+    rhs = _allowed_speed(barrier, dist - r, margin[i] + margin[j], drift, support, spec)
     return _Rows(i, -e_hat, j, e_hat, rhs)
 
 
@@ -258,6 +309,40 @@ def _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin
     support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
     h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ _NORMALS.T, support, spec)
     return _single(np.repeat(np.arange(n), 4), np.tile(_NORMALS, (n, 1)), h.ravel())
+
+
+def _body_blocks(
+    models, xs, J_inv, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec, drop, unit: bool = True
+):
+    """The body rows in w (docs/safety.md sec. 1): per pair, -e_ij^T (c_i' - c_j') <= allowed on the body centres
+    kept r_i + r_j + BODY_SLACK apart, c_i' = K_i u_i = K_i J_i^-1 w_i, the margin inside the barrier only
+    (FilterRows.body_pair). A row no input moves (|K^T g| <= FLAT on both of its robots) is left out, and so is a pair whose pair row covers the bodies (FilterRows.body_pair); unit:
+    each row scaled to unit norm. Returns (the rows, their e_ij (R, 2))."""
+    n = len(models)
+    cc = np.array([m.centre(x.tolist()) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
+    maps = [m.centre_map(x.tolist()) for m, x in zip(models, xs)]
+    K = np.array([mk[0] for mk in maps], dtype=float).reshape(n, 2, 2)
+    k = np.array([mk[1] for mk in maps], dtype=float).reshape(n, 2)
+    radii = np.array([m.body_radius for m in models], dtype=float)
+    spec = _RowSpec(spec.recovery_speed, spec.recovery_gain, BODY_BAND)
+    rows = _pair_blocks(cc, k, K, u_lim, BODY_SLACK, gain, cubic, pair_radius, margin, spec, drop, radii=radii)
+    off = np.array([math.dist(m.point(x.tolist()), c) for m, x, c in zip(models, xs, cc.tolist())])
+    rows = rows.take(~(safety_radius >= ((radii[rows.a] + radii[rows.b]) + BODY_SLACK + off[rows.a]) + off[rows.b]))
+    ga, gb = (np.einsum("rd,rdk->rk", g, K[r]) for g, r in ((rows.ga, rows.a), (rows.gb, rows.b)))  # in u
+    keep = (np.hypot(ga[:, 0], ga[:, 1]) > FLAT) | (np.hypot(gb[:, 0], gb[:, 1]) > FLAT)
+    ga, gb = (np.einsum("rk,rkd->rd", g, J_inv[r]) for g, r in ((ga, rows.a), (gb, rows.b)))
+    e = rows.gb
+    if not unit:
+        return _Rows(rows.a, ga, rows.b, gb, rows.h).take(keep), e[keep]
+    norm = np.sqrt(np.sum(ga * ga, axis=1) + np.sum(gb * gb, axis=1))  # unit rows, as the others: well scaled
+    with np.errstate(all="ignore"):
+        unit_rows = _Rows(rows.a, ga / norm[:, None], rows.b, gb / norm[:, None], rows.h / norm)
+    return unit_rows.take(keep), e[keep]
+
+
+def _wall_margins(boundary_margin: float, models, xs, p: np.ndarray) -> np.ndarray:
+    """Per robot, how far its output point stays inside the walls (mrta.sim.robot_filter.wall_margin)."""
+    return np.array([wall_margin(boundary_margin, m, x.tolist(), q) for m, x, q in zip(models, xs, p.tolist())])
 
 
 def _boundary_rows(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: _RowSpec):
@@ -452,8 +537,16 @@ def create_safety_filter(
             pairs = _pair_blocks(
                 p, c, J, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec, drop_redundant=decompose
             )
-            walls = _boundary_blocks(p, c, J, u_lim, arena, boundary_margin, b_gain, cubic, d_wall, spec)
-        info["n_pairs"] = len(pairs)
+            inside = _wall_margins(boundary_margin, models, xs, p)
+            walls = _boundary_blocks(p, c, J, u_lim, arena, inside, b_gain, cubic, d_wall, spec)
+            info["n_pairs"] = len(pairs)
+            if np.any(np.abs(np.linalg.det(J)) < 1e-12):
+                return fallback("singular output map")
+            J_inv = np.linalg.inv(J)
+            body, _ = _body_blocks(
+                models, xs, J_inv, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec, decompose
+            )
+            pairs = _Rows.concat([pairs, body])
         if not all(
             np.all(np.isfinite(r.ga)) and np.all(np.isfinite(r.gb)) and np.all(np.isfinite(r.h)) for r in (pairs, walls)
         ) or not np.all(u_lim >= 0):
@@ -466,10 +559,6 @@ def create_safety_filter(
             and np.all(walls.lhs(w_nom) <= walls.h)
         ):
             return u_nom.copy(), info
-
-        if np.any(np.abs(np.linalg.det(J)) < 1e-12):
-            return fallback("singular output map")
-        J_inv = np.linalg.inv(J)
         box = _box_blocks(J_inv, u_lim)
         if decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
@@ -601,24 +690,34 @@ def create_robot_filter(
                 J[:1],
                 u_lim[:1],
                 arena,
-                boundary_margin,
+                _wall_margins(boundary_margin, models[:1], xs[:1], p[:1]),
                 b_gain,
                 cubic,
                 np.maximum(d[:1], wall(model.kind)),
                 spec,
             )
+            # the body rows in u (J^-1 = I): robot 0's side of those it can move
+            eye = np.tile(np.eye(2), (n, 1, 1))
+            bp, e = _body_blocks(
+                models, xs, eye, u_lim, safety_radius, barrier_gain, cubic, pair_radius, d, spec, False, False
+            )
+            own = (bp.a == 0) & (np.hypot(*bp.ga.T) > FLAT)
+            cdot = np.array([np.asarray(o[3], dtype=float) for o in others], dtype=float).reshape(len(others), 2)
+            Gc, hc = bp.ga[own], bp.h[own] - np.einsum("rd,rd->r", e[own], cdot[bp.b[own] - 1]) + pair_tolerance
         info["n_pairs"] = len(hp)
         G, h = np.vstack([Gp[:, :2], Gb]), np.concatenate([h_pair, hb + wall_tolerance])
-        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(h))):
+        if not (
+            np.all(np.isfinite(G)) and np.all(np.isfinite(h)) and np.all(np.isfinite(Gc)) and np.all(np.isfinite(hc))
+        ):
             return stop("non-finite constraint data")
         w_nom = J[0] @ u
-        if np.all(np.abs(u) <= u_lim[0]) and np.all(G @ w_nom <= h):
+        if np.all(np.abs(u) <= u_lim[0]) and np.all(G @ w_nom <= h) and np.all(Gc @ u <= hc):
             return u, info
         if abs(np.linalg.det(J[0])) < 1e-12:
             return stop("singular output map")
         J_inv = np.linalg.inv(J[:1])
         Gu, hu = _box_rows(J_inv, u_lim[:1])
-        G, h = np.vstack([G, Gu]), np.concatenate([h, hu])
+        G, h = np.vstack([G, Gc @ J_inv[0], Gu]), np.concatenate([h, hc, hu])
         status, w = _solve(w_nom, G, h, eps)
         if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
             return stop(f"QP {status.name}")

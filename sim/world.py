@@ -112,9 +112,10 @@ class World:
         )
 
 
-def _point(model: RobotModel, x: Sequence[float] | np.ndarray) -> tuple[float, float]:
+def _point(model: RobotModel, x: Sequence[float] | np.ndarray, of: str = "point") -> tuple[float, float]:
     try:
-        return model.point(np.asarray(x, dtype=float).tolist())
+        at = model.centre if of == "centre" else model.point
+        return at(np.asarray(x, dtype=float).tolist())
     except (ValueError, OverflowError):  # math.cos(+-inf): not a point (numpy's cos would give NaN too)
         return (math.nan, math.nan)
 
@@ -127,35 +128,46 @@ def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return i, j
 
 
+def _least(d: np.ndarray) -> float:
+    least = float(np.fmin.reduce(d)) if d.size else float("inf")  # NaN only if no pair has a finite one
+    return least if math.isfinite(least) or least == math.inf else float("nan")
+
+
 def count_violations(
     models: Sequence[RobotModel],
     states: Sequence[np.ndarray],
     u_cmd: np.ndarray | None = None,
     arena: Arena = Arena(),
-    robot_diameter: float = ROBOT_DIAMETER,
     tol: float = LIMIT_TOL,
 ) -> dict[str, Any]:
-    """Safety violations in one configuration (and the command sent in it).
+    """Safety violations in one configuration (and the command sent in it), of the robots' bodies.
 
-    collisions: pairs whose output points are closer than the robot diameter;
-    out_of_arena: robots whose output point is outside the arena;
+    collisions: pairs whose bodies overlap (centres closer than the sum of their radii, body_radius);
+    out_of_arena: robots whose body is not inside the arena (its centre closer to a wall than its radius);
     limit_violations: robots whose command exceeds |u| <= u_max by more than tol;
-    nonfinite: robots with a NaN/inf state or command.
+    nonfinite: robots with a NaN/inf state or command;
+    min_distance: the closest pair's distance between output points and between body centres (m), and the
+    least body clearance (centre distance less the two radii: negative when they overlap).
     """
     n = len(models)
     points = [_point(m, x) for m, x in zip(models, states)]
+    centres = [_point(m, x, "centre") for m, x in zip(models, states)]
+    radii = np.array([m.body_radius for m in models], dtype=float)
     finite = [math.isfinite(px) and math.isfinite(py) for px, py in points]
-    out = sum(not arena.contains(pt) for pt in points)  # NaN is "not inside"
-    min_dist = float("inf")
+    out = sum(not arena.contains(c, r) for c, r in zip(centres, radii))  # NaN is "not inside"
+    least = {"output_points": float("inf"), "centres": float("inf"), "body_clearance": float("inf")}
     collisions = 0
     if n >= 2:
-        p = np.array(points, dtype=float)
         i, j = upper_pairs(n)
-        d = p[i] - p[j]
-        pair_d = np.sqrt((d * d).sum(axis=1))
-        collisions = int(np.count_nonzero(~(pair_d >= robot_diameter)))  # NaN counts as a collision
-        min_dist = float(np.fmin.reduce(pair_d))  # NaN only if no pair has a finite distance
-        min_dist = min_dist if math.isfinite(min_dist) else float("nan")
+        p, c = np.array(points, dtype=float), np.array(centres, dtype=float)
+        point_d = np.hypot(*(p[i] - p[j]).T)
+        clearance = np.hypot(*(c[i] - c[j]).T) - radii[i] - radii[j]
+        collisions = int(np.count_nonzero(~(clearance >= 0.0)))  # NaN counts as a collision
+        least = {
+            "output_points": _least(point_d),
+            "centres": _least(np.hypot(*(c[i] - c[j]).T)),
+            "body_clearance": _least(clearance),
+        }
     limits = 0
     if u_cmd is not None:
         u_l = np.asarray(u_cmd, dtype=float).reshape(n, 2).tolist()
@@ -168,33 +180,34 @@ def count_violations(
         "out_of_arena": out,
         "limit_violations": limits,
         "nonfinite": n - sum(finite),
-        "min_distance": min_dist,
+        "min_distance": least,
     }
 
 
 class SafetyMonitor:
-    """Call `update` every step; `totals` sums the counts (robot-steps / pair-steps)."""
+    """Call `update` every step; `totals` sums the counts (robot-steps / pair-steps) and keeps the least distances
+    over the run (count_violations' min_distance: output points, body centres, body clearance)."""
 
     KEYS = ("collisions", "out_of_arena", "limit_violations", "nonfinite")
 
-    def __init__(self, arena: Arena = Arena(), robot_diameter: float = ROBOT_DIAMETER, tol: float = LIMIT_TOL):
-        self.arena, self.robot_diameter, self.tol = arena, robot_diameter, tol
+    def __init__(self, arena: Arena = Arena(), tol: float = LIMIT_TOL):
+        self.arena, self.tol = arena, tol
         self._totals = {k: 0 for k in self.KEYS}
         self.steps = 0
-        self.min_distance = float("inf")
+        self.min_distance = {"output_points": float("inf"), "centres": float("inf"), "body_clearance": float("inf")}
 
     def update(
         self, models: Sequence[RobotModel], states: Sequence[np.ndarray], u_cmd: np.ndarray | None = None
     ) -> dict[str, Any]:
-        step = count_violations(models, states, u_cmd, self.arena, self.robot_diameter, self.tol)
+        step = count_violations(models, states, u_cmd, self.arena, self.tol)
         for k in self.KEYS:
             self._totals[k] += step[k]
         self.steps += 1
-        d = step["min_distance"]
-        if d < self.min_distance or math.isnan(self.min_distance):  # numpy's fmin: a NaN step changes nothing
-            self.min_distance = d
+        for k, d in step["min_distance"].items():
+            if d < self.min_distance[k] or math.isnan(self.min_distance[k]):  # fmin: a NaN step changes nothing
+                self.min_distance[k] = d
         return step
 
     @property
     def totals(self) -> dict[str, Any]:
-        return {**self._totals, "steps": self.steps, "min_distance": self.min_distance}
+        return {**self._totals, "steps": self.steps, "min_distance": dict(self.min_distance)}

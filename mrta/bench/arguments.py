@@ -19,6 +19,7 @@ BENCHES = {
     "loop": ("mrta.bench.loop", "the distributed real-time loop's latency (a router, agents, the allocator)"),
     "online": ("mrta.bench.online", "real-time online learning: `mrta launch exp1 --realtime --online`, measured"),
     "agent": ("mrta.bench.agent", "one real-time agent process's CPU per period, idle and commanded"),
+    "bodies": ("mrta.bench.bodies", "a hostile allocator driving robots at each other: the bodies' closest distance"),
 }
 
 
@@ -37,12 +38,14 @@ def _common(p: argparse.ArgumentParser, quick: bool = True, seed: bool = True) -
 
 
 def add_command(sub: Any) -> None:
-    """`mrta bench solver|run|loop|online|agent`."""
+    """`mrta bench solver|run|loop|online|agent|bodies`."""
     p = sub.add_parser("bench", help="benchmarks that print their figures (and their claims as PASS/MISS)")
     benches = p.add_subparsers(dest="bench", required=True, metavar="NAME")
     parsers = {name: benches.add_parser(name, help=text, description=text) for name, (_, text) in BENCHES.items()}
     for q in parsers.values():
         q.set_defaults(func=_run)
+
+    _common(parsers["bodies"], quick=False, seed=False)
 
     q = parsers["solver"]
     _common(q)

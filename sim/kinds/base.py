@@ -55,6 +55,7 @@ class RobotModel(Protocol):
     twist_fields: ClassVar[tuple[str, ...]]
     style: ClassVar[KindStyle]
     param_range: ClassVar[dict[str, tuple[float, float]]]
+    body_radius: ClassVar[float]
 
     @property
     def u_max(self) -> np.ndarray:
@@ -128,6 +129,18 @@ class RobotModel(Protocol):
 
     def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """dp/dx xdot at state x: the output point's velocity when the state moves at xdot."""
+        ...
+
+    def centre(self, x: Sequence[float]) -> tuple[float, float]:
+        """The centre of the robot's body at state x, (cx, cy)."""
+        ...
+
+    def centre_map(self, x: Sequence[float]) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
+        """((K00, K01, K10, K11), (k0, k1)) at state x: the centre moves at c' = K u + k (dc/dx g and dc/dx f)."""
+        ...
+
+    def centre_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
+        """dc/dx xdot at state x: the body centre's velocity when the state moves at xdot."""
         ...
 
 

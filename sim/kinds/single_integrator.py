@@ -29,6 +29,7 @@ class SingleIntegrator:
     style: ClassVar[KindStyle] = KindStyle("quadcopter", (0, (4, 2)), ROBOT_RADIUS, heading_arrow=False)
     # what a body may announce (mrta.sim.kinds.make_model): from a twentieth of the default to the physical top
     param_range: ClassVar[dict[str, tuple[float, float]]] = {"speed_max": (OUTPUT_SPEED_MAX / 20, OUTPUT_SPEED_TOP)}
+    body_radius: ClassVar[float] = ROBOT_RADIUS  # m, a GRITSbot's (the paper simulates the quadcopters as such)
 
     @property
     def u_max(self) -> np.ndarray:
@@ -99,4 +100,16 @@ class SingleIntegrator:
 
     def point_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """p' = xdot at any state x."""
+        return (float(xdot[0]), float(xdot[1]))
+
+    def centre(self, x: Sequence[float]) -> tuple[float, float]:
+        """The output point itself: (x[0], x[1]) of state x."""
+        return (float(x[0]), float(x[1]))
+
+    def centre_map(self, x: Sequence[float]) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
+        """The output point's at any state x: K = I, k = 0."""
+        return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
+
+    def centre_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
+        """p' = xdot."""
         return (float(xdot[0]), float(xdot[1]))

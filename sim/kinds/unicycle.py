@@ -45,6 +45,7 @@ class Unicycle:
         "v_max": (V_MAX / 20, V_MAX_TOP),
         "omega_max": (OMEGA_MAX / 20, OMEGA_MAX_TOP),
     }
+    body_radius: ClassVar[float] = ROBOT_RADIUS  # m, the GRITSbot's
 
     @property
     def u_max(self) -> np.ndarray:
@@ -138,3 +139,15 @@ class Unicycle:
         """dp/dx xdot at state x."""
         c, s = math.cos(x[2]), math.sin(x[2])
         return (xdot[0] - self.l_p * s * xdot[2], xdot[1] + self.l_p * c * xdot[2])
+
+    def centre(self, x: Sequence[float]) -> tuple[float, float]:
+        """(x, y): the wheels' axle midpoint, l_p behind the output point."""
+        return (float(x[0]), float(x[1]))
+
+    def centre_map(self, x: Sequence[float]) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
+        """K = [[cos(theta), 0], [sin(theta), 0]] at state x (only v moves the centre, along the heading); k = 0."""
+        return (math.cos(x[2]), 0.0, math.sin(x[2]), 0.0), (0.0, 0.0)
+
+    def centre_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
+        """(xdot[0], xdot[1])."""
+        return (float(xdot[0]), float(xdot[1]))

@@ -104,22 +104,33 @@ def _pair_case(rng, g, d, kinds):
         mj = ROBOT_KINDS[rng.choice(kinds)]()
         a, r = rng.uniform(-3.2, 3.2), rng.uniform(0.18, 0.45)
         xj = mj.pose_state(px + r * math.cos(a), py + r * math.sin(a), rng.uniform(-3.1, 3.1))
-        near.append((mj, xj, (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))))
+        v = [(rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3)) for _ in range(2)]
+        near.append((mj, xj, *v))  # its measured output-point and centre velocities
     mf = ROBOT_KINDS[rng.choice(kinds)]()
     a = rng.uniform(-3.2, 3.2)
     th = rng.uniform(-3.1, 3.1)
     q0 = mf.point(mf.pose_state(0.0, 0.0, th))  # the point's offset from the pose
     xf = mf.pose_state(px + d * math.cos(a) - q0[0], py + d * math.sin(a) - q0[1], th)
-    cap = PDOT_CAP * g.speed[mf.kind]
+    cap, cap_c = PDOT_CAP * g.speed[mf.kind], PDOT_CAP * g.cspeed[mf.kind]
     toward = a + math.pi + (rng.uniform(-0.3, 0.3) if rng.random() < 0.7 else rng.uniform(-3.1, 3.1))
-    far = (mf, xf, (cap * math.cos(toward), cap * math.sin(toward)))
+    far = (
+        mf,
+        xf,
+        (cap * math.cos(toward), cap * math.sin(toward)),
+        (cap_c * math.cos(toward), cap_c * math.sin(toward)),
+    )
     return x, u, near, far
+
+
+# How much closer than the row radius some answer must change: the body rows' bound takes the centres as close as
+# the output points' offsets allow (0.1 m for two unicycles), which few states reach.
+CLOSER = 0.08
 
 
 def test_beyond_the_row_radius_a_pair_changes_no_answer_and_within_it_it_does():
     """What the skipping relies on: a robot at least row_radius away (output points), whatever its state and its
     velocity up to the cap, changes none of the filter's answers (the command itself when it passes, the
-    correction and status otherwise); 5 cm closer it does change some. The radius is about half the pair radius."""
+    correction and status otherwise); CLOSER it does change some. The radius is about half the pair radius."""
     sc = load_scenario("team64")
     rng = random.Random(11)
     kinds = sorted({r.kind for r in sc.robots})
@@ -132,7 +143,7 @@ def test_beyond_the_row_radius_a_pair_changes_no_answer_and_within_it_it_does():
             (a, ia), (b, ib) = g.filter(g.model, x, u, near), g.filter(g.model, x, u, near + [far])
             assert a == b and (ia["corrected"], ia["status"]) == (ib["corrected"], ib["status"]), (x, u, far)
             assert (a is u) == (b is u)
-            x, u, near, far = _pair_case(rng, g, g.row_radius - 0.05, kinds)
+            x, u, near, far = _pair_case(rng, g, g.row_radius - CLOSER, kinds)
             changed += g.filter(g.model, x, u, near)[0] != g.filter(g.model, x, u, near + [far])[0]
         assert changed > 0
 
@@ -150,12 +161,13 @@ def test_a_neighbours_velocity_is_believed_up_to_the_cap():
     slow = (0.03, -0.04) + (0.0,) * (len(x) - 2)
     for seq, xdot in ((1, slow), (2, fast)):
         assert g.offer(RobotState(other.id, -1, seq, 0.0, other.kind, x, xdot, (0.0, 0.0)), clock.t)
-        ((_, _, v),) = g.neighbours(clock.t)
+        ((_, _, v, vc),) = g.neighbours(clock.t)
         if xdot is slow:
-            assert v == m.point_velocity(x, slow)
+            assert v == m.point_velocity(x, slow) and vc == m.centre_velocity(x, slow)
         else:
-            cap = PDOT_CAP * g.speed[other.kind]
+            cap, cap_c = PDOT_CAP * g.speed[other.kind], PDOT_CAP * g.cspeed[other.kind]
             assert math.isclose(math.hypot(*v), cap) and math.isclose(v[0] / v[1], 30.0 / -40.0)
+            assert math.isclose(math.hypot(*vc), cap_c) and math.isclose(vc[0] / vc[1], 30.0 / -40.0)
 
 
 def test_a_command_beyond_the_robots_limits_is_clipped_and_counted_before_the_filter():

@@ -59,7 +59,7 @@ def test_r3_announcing_a_look_ahead_of_1e_13_freezes_nobody_else():
     assert np.all(out[2] == 0.0)
     for i in (0, 1, 3):  # each moves, and keeps clear of r3 standing where it is
         assert np.any(out[i] != 0.0)
-        others = [(Parked("unicycle"), tuple(states[2][:2]), (0.0, 0.0))]
+        others = [(Parked("unicycle"), tuple(states[2][:2]), (0.0, 0.0), (0.0, 0.0))]
         kept, sinfo = STRICT(models[i], tuple(states[i]), tuple(out[i]), others)
         assert not sinfo["corrected"], (i, out[i], kept)
 
@@ -102,8 +102,12 @@ def test_near_robots_keep_clear_of_a_bad_robot_where_it_stands(seed, n, bad):
         return
     p_bad = models[0].point(tuple(states[0]))
     for i in range(1, n):
-        others = [(Parked(models[0].kind), p_bad, (0.0, 0.0))]
-        others += [(models[j], tuple(states[j]), _w(models[j], states[j], out[j])) for j in range(1, n) if j != i]
+        others = [(Parked(models[0].kind), p_bad, (0.0, 0.0), (0.0, 0.0))]
+        others += [
+            (models[j], tuple(states[j]), _w(models[j], states[j], out[j]), _c(models[j], states[j], out[j]))
+            for j in range(1, n)
+            if j != i
+        ]
         _, sinfo = create_robot_filter(pair_tolerance=0.1)(models[i], tuple(states[i]), tuple(out[i]), others)
         assert not sinfo["corrected"], i
 
@@ -111,6 +115,12 @@ def test_near_robots_keep_clear_of_a_bad_robot_where_it_stands(seed, n, bad):
 def _w(m, x, u):
     J, _ = m.point_map(tuple(x))
     return (J[0] * u[0] + J[1] * u[1], J[2] * u[0] + J[3] * u[1])
+
+
+def _c(m, x, u):
+    """The body centre's velocity of robot m at state x under input u (c' = K u)."""
+    K, _ = m.centre_map(tuple(x))
+    return (K[0] * u[0] + K[1] * u[1], K[2] * u[0] + K[3] * u[1])
 
 
 def _sound(models):

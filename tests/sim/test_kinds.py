@@ -26,6 +26,7 @@ class Omni:
     input_names: ClassVar[tuple] = ("vx", "vy")
     twist_fields: ClassVar[tuple] = ("linear.x", "linear.y")
     style: ClassVar[KindStyle] = KindStyle("omni robot", "-.", 0.08, heading_arrow=False)
+    body_radius: ClassVar[float] = 0.08
 
     @property
     def u_max(self):
@@ -80,6 +81,15 @@ class Omni:
         return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
 
     def point_velocity(self, x, xdot):
+        return (float(xdot[0]), float(xdot[1]))
+
+    def centre(self, x):
+        return (float(x[0]), float(x[1]))
+
+    def centre_map(self, x):
+        return (1.0, 0.0, 0.0, 1.0), (0.0, 0.0)
+
+    def centre_velocity(self, x, xdot):
         return (float(xdot[0]), float(xdot[1]))
 
 
@@ -164,3 +174,22 @@ def test_a_third_kind_runs_everywhere_once_registered(omni, tmp_path):
     assert rows[-1]["kind"] == "omni" and rows[-1]["px"] < rows[0]["px"]  # it drove towards its goal
     write_run(res, tmp_path, wall_time=1.0)
     assert (tmp_path / "arena.png").stat().st_size > 0 and (tmp_path / "recording.rrd").stat().st_size > 0
+
+
+@pytest.mark.parametrize("cls", [Unicycle, SingleIntegrator])
+def test_the_centre_moves_by_its_centre_map(cls):
+    """What the filters' body rows rest on (docs/safety.md sec. 1): one Euler step moves the body's centre by
+    (K u + k) dt, K and k from centre_map; centre_velocity is dc/dx xdot; the centre is the pose a state is made
+    from."""
+    model = cls()
+    rng = np.random.default_rng(4)
+    for pose in rng.uniform([-1.5, -0.9, -np.pi], [1.5, 0.9, np.pi], size=(100, 3)):
+        x = cls.pose_state(*pose)
+        assert model.centre(x) == pytest.approx(tuple(pose[:2]), abs=1e-15)
+        u, dt = tuple(rng.uniform(-1, 1, 2) * model.u_max), 0.033
+        K, k = model.centre_map(x)
+        moved = np.subtract(model.centre(model.moved(x, u, dt)), model.centre(x)) / dt
+        np.testing.assert_allclose(moved, np.reshape(K, (2, 2)) @ u + k, rtol=0, atol=1e-12)
+        xdot = np.subtract(model.moved(x, u, dt), x) / dt
+        np.testing.assert_allclose(model.centre_velocity(x, tuple(xdot)), moved, rtol=0, atol=1e-12)
+    assert 0.0 < cls.body_radius < 1.0

@@ -32,7 +32,7 @@ def _case(rng):
     others = []
     for _ in range(rng.integers(0, 6)):
         mj, xj = robot(p, spread=rng.choice([0.1, 0.3, 0.8]))
-        others.append((mj, xj, rng.normal(0, 0.1, 2)))
+        others.append((mj, xj, rng.normal(0, 0.1, 2), rng.normal(0, 0.1, 2)))  # measured point and centre velocities
     scale = rng.choice([0.5, 1.0, 3.0])
     u = rng.uniform(-1, 1, 2) * m.u_max * scale
     return m, x, u, others
@@ -40,14 +40,15 @@ def _case(rng):
 
 @pytest.mark.parametrize("boundary_disturbance", [0.0, {"unicycle": 0.2}])
 def test_the_closed_form_matches_piqp_on_random_cases(boundary_disturbance):
-    ref = safety.create_robot_filter(boundary_disturbance=boundary_disturbance)
+    # the reference solved tighter than its default eps: 1e-9 in w leaves up to ~4e-9 in omega = w / l_p
+    ref = safety.create_robot_filter(boundary_disturbance=boundary_disturbance, eps=1e-12)
     fast = robot_filter.create_robot_filter(boundary_disturbance=boundary_disturbance)
     rng = np.random.default_rng(12)
     corrected = 0
     for case in range(500):
         m, x, u, others = _case(rng)
         u_ref, i_ref = ref(m, x, u, others)
-        u_fast, i_fast = fast(m, x, tuple(u), [(mj, tuple(xj), tuple(v)) for mj, xj, v in others])
+        u_fast, i_fast = fast(m, x, tuple(u), [(mj, tuple(xj), tuple(v), tuple(vc)) for mj, xj, v, vc in others])
         assert (i_fast["corrected"], i_fast["status"], i_fast["n_pairs"]) == (
             i_ref["corrected"],
             i_ref["status"],
@@ -61,7 +62,7 @@ def test_the_closed_form_matches_piqp_on_random_cases(boundary_disturbance):
 def test_a_safe_command_comes_back_as_the_same_object():
     fast = robot_filter.create_robot_filter()
     u = (0.05, -0.3)
-    got, info = fast(UNI, (0.0, 0.0, 0.4), u, [(SI, (0.6, 0.1), (0.0, 0.0))])
+    got, info = fast(UNI, (0.0, 0.0, 0.4), u, [(SI, (0.6, 0.1), (0.0, 0.0), (0.0, 0.0))])
     assert got is u and not info["corrected"]
 
 

@@ -4,6 +4,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
+from mrta.sim.robot_filter import BODY_MARGIN
 from mrta.sim.robots import SingleIntegrator, Unicycle
 from mrta.sim.safety import create_safety_filter
 from mrta.sim.world import DT, ROBOT_DIAMETER, Arena, DisturbanceRegion, SafetyMonitor, World
@@ -12,6 +13,8 @@ UNI, SI = Unicycle(), SingleIntegrator()
 ARENA = Arena()
 FILTER = create_safety_filter()
 MARGIN, BAND, R = 0.05, 0.08, 0.17  # the defaults: disturbance margin per robot, its fade band, safety radius
+BODY = 2 * 0.055 + 0.01 + 0.1 / 5.0  # centres: two GRITSbot radii, 1 cm, the robot filter's tolerance / gain
+STEEP_FILTER = create_safety_filter(boundary_disturbance={"unicycle": 0.2})  # as exp. 2's scenario builds it
 
 
 def pair_margin(dist, n_robots=2):
@@ -43,7 +46,8 @@ def run(world, command, steps=300, filt=FILTER):
 def assert_safe(totals):
     assert totals["collisions"] == 0 and totals["out_of_arena"] == 0
     assert totals["limit_violations"] == 0 and totals["nonfinite"] == 0
-    assert totals["min_distance"] >= ROBOT_DIAMETER
+    assert totals["min_distance"]["body_clearance"] >= 0.0  # centres at least the two radii apart
+    assert totals["min_distance"]["output_points"] >= ROBOT_DIAMETER
 
 
 def test_safe_command_is_returned_unchanged():
@@ -128,7 +132,8 @@ def test_head_on_at_full_speed_never_collides(kinds, offset):
 
     totals, infos = run(world, full_speed, steps=300)
     assert_safe(totals)
-    assert totals["min_distance"] > 0.15  # held near the 0.17 m safety radius
+    assert totals["min_distance"]["output_points"] > 0.15  # held near the 0.17 m safety radius
+    assert totals["min_distance"]["body_clearance"] >= BODY_MARGIN  # and the bodies beyond theirs
     assert all(i["status"] == "ok" for i in infos)
 
 
@@ -231,8 +236,8 @@ def test_crowded_qp_matches_a_generic_solver(seed):
     models = [UNI, SI, UNI]
     pts = [
         np.array([0.0, 0.0]),
-        rng.uniform(0.18, 0.3) * np.array([1.0, 0.0]),
-        rng.uniform(0.18, 0.3) * np.array([0.0, 1.0]),
+        rng.uniform(0.2, 0.3) * np.array([1.0, 0.0]),
+        rng.uniform(0.25, 0.3) * np.array([0.0, 1.0]),  # every pair's centres outside the body rows' 0.14 m
     ]
     states = [m.state_from_output(q, rng.uniform(-np.pi, np.pi)) for m, q in zip(models, pts)]
     u_max = np.concatenate([m.u_max for m in models])
@@ -257,6 +262,25 @@ def test_crowded_qp_matches_a_generic_solver(seed):
                     ),
                 }
             )
+    # the body rows, on the centres (x, y of both kinds' states), moved by v along the heading or by u itself
+    for a in range(3):
+        for b in range(a + 1, 3):
+            e = states[a][:2] - states[b][:2]
+            h = e @ e - BODY**2
+            cons.append(
+                {
+                    "type": "ineq",
+                    "fun": lambda v, a=a, b=b, e=e, h=h: (
+                        100.0 * h**3  # outside its barrier: no margin (it applies inside only)
+                        + 2 * e @ (centre_velocity(a, v) - centre_velocity(b, v))
+                    ),
+                }
+            )
+
+    def centre_velocity(i, v):
+        ui = v[2 * i : 2 * i + 2]
+        return ui[0] * np.array([np.cos(states[i][2]), np.sin(states[i][2])]) if models[i] is UNI else ui
+
     ref = minimize(
         cost,
         np.zeros(6),
@@ -318,7 +342,7 @@ def test_parked_robots_on_a_slope_are_not_pushed_into_each_other():
     world = World(["a", "b"], [UNI, UNI], states, [SLOPE])
     totals, infos = run(world, parked, steps=1500)
     assert_safe(totals)
-    assert totals["min_distance"] >= R - 1e-3  # the margin keeps them out of the safety radius
+    assert totals["min_distance"]["output_points"] >= R - 1e-3  # the margin keeps them out of the safety radius
     assert all(i["status"] == "ok" for i in infos)
     # The plain rows allow ~zero approach at the radius and ask ~1e-3 m/s back inside it:
     # the 2 * 0.02 * cos(1.437) * sin(1.437) = 5 mm/s relative push walks them together.
@@ -335,7 +359,7 @@ def test_unicycles_driven_at_each_other_on_a_slope_never_collide():
     at_each_other = lambda w: go_to(w.models, w.states, [w.outputs()[1], w.outputs()[0]], k=10.0)
     totals, infos = run(world, at_each_other, steps=600)
     assert_safe(totals)
-    assert totals["min_distance"] >= R - 1e-3
+    assert totals["min_distance"]["output_points"] >= R - 1e-3
     assert all(i["status"] == "ok" for i in infos)
 
 
@@ -353,7 +377,7 @@ def test_parked_block_of_four_and_a_robot_at_the_wall_on_a_slope():
     assert all(i["status"] == "ok" for i in infos)
     world = World(list("abcde"), [UNI] * 5, states, [SLOPE])
     totals, _ = run(world, parked, steps=1500, filt=create_safety_filter(**OLD_ROWS))
-    assert totals["collisions"] > 0 and totals["out_of_arena"] > 0
+    assert totals["collisions"] > 0  # (the wall robot's body stays in: its wall clearance is the body's too)
 
 
 def test_unicycle_on_a_steep_slope_is_held_at_the_wall():
@@ -362,6 +386,11 @@ def test_unicycle_on_a_steep_slope_is_held_at_the_wall():
     # (0.05) would not: the filter must escalate to the robot's top speed inside the barrier.
     world = World(["g"], [UNI], [np.array([1.2, 0.5, np.pi])], [STEEP])
     totals, infos = run(world, lambda w: np.array([[0.1, 0.0]]), steps=900)
+    assert all(i["status"] == "ok" for i in infos)
+    assert world.outputs()[0, 0] < ARENA.x_max - 0.02  # the escalation holds its output point (its body is 2 cm out)
+    # told the slope's bound (as the scenario tells it), the wall rows hold the body too
+    world = World(["g"], [UNI], [np.array([1.2, 0.5, np.pi])], [STEEP])
+    totals, infos = run(world, lambda w: np.array([[0.1, 0.0]]), steps=900, filt=STEEP_FILTER)
     assert_safe(totals)
     assert all(i["status"] == "ok" for i in infos)
     assert world.outputs()[0, 0] < ARENA.x_max - 0.02
@@ -374,7 +403,7 @@ def test_unicycle_on_a_steep_slope_is_held_at_the_wall():
 def test_unicycle_driven_at_a_wall_on_a_steep_slope_stays_in(theta, goal):
     # Driven at the top/right wall (and the corner) while the slope adds up to 0.2 m/s on top.
     world = World(["g"], [UNI], [UNI.state_from_output(np.array([0.8, 0.5]), theta)], [STEEP])
-    totals, infos = run(world, lambda w: go_to(w.models, w.states, [np.array(goal)], k=10.0), 600)
+    totals, infos = run(world, lambda w: go_to(w.models, w.states, [np.array(goal)], k=10.0), 600, STEEP_FILTER)
     assert_safe(totals)
     assert all(i["status"] == "ok" for i in infos)
 
@@ -401,8 +430,10 @@ from mrta.sim import robot_filter, safety  # noqa: E402 (this section's own impo
 ROBOT_FILTERS = {"piqp": safety.create_robot_filter, "exact": robot_filter.create_robot_filter}
 
 
-def _others(models, states, w, i):
-    return [(models[j], states[j], w[j]) for j in range(len(models)) if j != i]
+def _others(models, states, u, w, i):
+    """What robot i hears of the others: their states, output-point velocities w and centre velocities K u."""
+    centre = [np.reshape(m.centre_map(x.tolist())[0], (2, 2)) @ uj for m, x, uj in zip(models, states, u)]
+    return [(models[j], states[j], w[j], centre[j]) for j in range(len(models)) if j != i]
 
 
 @pytest.mark.parametrize("impl", ROBOT_FILTERS)
@@ -428,7 +459,7 @@ def test_robot_filter_passes_the_team_filters_commands_bit_for_bit(impl, seed, n
     assume(team["status"] == "ok")
     w = [m.output_jacobian(x) @ m.g(x) @ ui for m, x, ui in zip(models, states, u)]
     for i, (m, x) in enumerate(zip(models, states)):
-        got, info = filt(m, x, u[i], _others(models, states, w, i))
+        got, info = filt(m, x, u[i], _others(models, states, u, w, i))
         assert np.array_equal(got, u[i]) and not info["corrected"], (i, got, u[i])
 
 
@@ -443,7 +474,7 @@ def test_robot_filters_alone_stop_a_commanded_collision(kinds, impl):
     xb = b.state_from_output(np.array([0.5, 0.01]), np.pi) if b is UNI else np.array([0.5, 0.01])
     world = World(["a", "b"], [a, b], [xa, xb])
     mon = SafetyMonitor()
-    pdot = [np.zeros(2), np.zeros(2)]
+    pdot = cdot = [np.zeros(2), np.zeros(2)]
     corrected = 0
     for _ in range(300):
         p = world.outputs()
@@ -452,13 +483,14 @@ def test_robot_filters_alone_stop_a_commanded_collision(kinds, impl):
         for i in range(2):
             j = 1 - i
             u[i], info = filt(
-                world.models[i], world.states[i], nominal[i], [(world.models[j], world.states[j], pdot[j])]
+                world.models[i], world.states[i], nominal[i], [(world.models[j], world.states[j], pdot[j], cdot[j])]
             )
             corrected += info["corrected"]
         mon.update(world.models, world.states, u)
-        before = world.outputs()
+        before, centres = world.outputs(), [np.array(m.centre(x.tolist())) for m, x in zip(world.models, world.states)]
         world.step(u, DT)
-        pdot = list((world.outputs() - before) / DT)  # what each hears: the other's measured velocity
+        pdot = list((world.outputs() - before) / DT)  # what each hears: the other's measured velocities
+        cdot = [(np.array(m.centre(x.tolist())) - c) / DT for m, x, c in zip(world.models, world.states, centres)]
     mon.update(world.models, world.states)
     assert_safe(mon.totals)
     assert corrected > 0

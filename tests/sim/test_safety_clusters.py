@@ -17,46 +17,60 @@ SPLIT = create_safety_filter(decompose=True, active_set=False, eps=1e-11)  # PIQ
 ACTIVE = create_safety_filter(eps=1e-11)  # the default: the active-set projection first
 
 
-def random_team(rng, n, spread, min_gap=0.2):
-    """n robots of both kinds, output points at least min_gap apart in a box around a random centre
-    (crowded when `spread` is small), nominal inputs towards the box's centre, some beyond the limits."""
+def random_team(rng, n, spread, min_gap=0.2, body_gap=0.2):
+    """n robots of both kinds, output points at least min_gap apart and body centres body_gap (near the end of the
+    body rows' 0.14 m and their 0.08 m band: few such rows bind at the start) in a box around a random centre (crowded when `spread` is small), nominal inputs
+    towards the box's centre, some beyond the limits."""
     arena = Arena()
     cx, cy = rng.uniform(-0.8, 0.8), rng.uniform(-0.4, 0.4)
-    points = []
+    models, states, points = [], [], []
     while len(points) < n:
         q = np.clip(
             [cx + rng.uniform(-spread, spread) * 1.6, cy + rng.uniform(-spread, spread)],
             [arena.x_min + 0.15, arena.y_min + 0.15],
             [arena.x_max - 0.15, arena.y_max - 0.15],
         )
-        if all(np.hypot(*(q - o)) >= min_gap for o in points):
-            points.append(q)
-        else:
-            spread *= 1.01  # room for the rest
-    models, states, u = [], [], np.zeros((n, 2))
-    for i, q in enumerate(points):
         m = UNI if rng.random() < 0.5 else SI
-        models.append(m)
         if m is UNI:
             th = rng.uniform(-np.pi, np.pi)
-            states.append(np.array([q[0] - m.l_p * np.cos(th), q[1] - m.l_p * np.sin(th), th]))
+            x = np.array([q[0] - m.l_p * np.cos(th), q[1] - m.l_p * np.sin(th), th])
         else:
-            states.append(np.array(q))
+            x = np.array(q)
+        if all(np.hypot(*(q - o)) >= min_gap for o in points) and all(
+            np.hypot(*(x[:2] - o[:2])) >= body_gap for o in states
+        ):
+            models.append(m), states.append(x), points.append(q)
+        else:
+            spread *= 1.01  # room for the rest
+    u = np.zeros((n, 2))
+    for i, (m, q) in enumerate(zip(models, points)):
         towards = np.array([cx, cy]) - q
-        u[i] = np.linalg.solve(m.output_jacobian(states[-1]) @ m.g(states[-1]), towards) * rng.uniform(0.5, 3.0)
+        u[i] = np.linalg.solve(m.output_jacobian(states[i]) @ m.g(states[i]), towards) * rng.uniform(0.5, 3.0)
         u[i] += rng.normal(0.0, 0.3, 2) * m.u_max
     return models, states, u
 
 
-def jammed_crowd(rng, rows, cols, gap):
-    """rows x cols robots of both kinds on a jittered hexagonal lattice `gap` apart (just outside the
+def assert_same_answer(u, u_ref, models, states, u_nom, atol=1e-9):
+    """u is the reference QP's answer u_ref: within atol, or, where PIQP's reference cannot polish its answer (the
+    body rows, nearly parallel to a pair's row, make degenerate active sets: ~1e-7 off), within 1e-6 and at most
+    its cost in the output points' velocities (the tested answer is the exact one)."""
+    J = [m.output_jacobian(x) @ m.g(x) for m, x in zip(models, states)]
+    cost = lambda v: sum(np.sum((Ji @ (vi - ui)) ** 2) for Ji, vi, ui in zip(J, v, u_nom))
+    if np.max(np.abs(u - u_ref)) > atol:
+        assert cost(u) <= cost(u_ref) * (1 + 1e-12) + 1e-15
+        w, w_ref = ([Ji @ vi for Ji, vi in zip(J, v)] for v in (u, u_ref))  # m/s (omega is w / l_p)
+        np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-6)
+
+
+def jammed_crowd(rng, rows, cols, gap, kinds=(UNI, SI)):
+    """rows x cols robots of `kinds` on a jittered hexagonal lattice `gap` apart (just outside the
     safety radius) around the arena's centre, each driven at the centre beyond its limits."""
     models, states, u = [], [], np.zeros((rows * cols, 2))
     for k in range(rows * cols):
         r, q = divmod(k, cols)
         p = np.array([(q - (cols - 1) / 2 + 0.5 * (r % 2)) * gap, (r - (rows - 1) / 2) * gap * np.sqrt(0.75)])
         p += rng.uniform(-0.004, 0.004, 2)
-        m = UNI if rng.random() < 0.5 else SI
+        m = kinds[0] if rng.random() < 0.5 else kinds[-1]
         x = m.state_from_output(p, rng.uniform(-np.pi, np.pi))
         models.append(m)
         states.append(x)
@@ -72,7 +86,7 @@ def test_decomposed_filter_returns_the_whole_team_inputs(seed):
     u_whole, info_whole = WHOLE(models, states, u)
     u_split, info_split = SPLIT(models, states, u)
     assert info_split["status"] == info_whole["status"] == "ok" and info_whole["qp"]
-    np.testing.assert_allclose(u_split, u_whole, rtol=0, atol=1e-9)
+    assert_same_answer(u_split, u_whole, models, states, u)
 
 
 def test_far_apart_groups_are_separate_qps():
@@ -110,7 +124,7 @@ def test_a_large_cluster_solved_sparse_gives_the_whole_team_inputs(seed, monkeyp
     u_split, info_split = SPLIT(models, states, u)
     assert info_split["status"] == info_whole["status"] == "ok"
     assert True in used  # the sparse path ran
-    np.testing.assert_allclose(u_split, u_whole, rtol=0, atol=1e-9)
+    assert_same_answer(u_split, u_whole, models, states, u)
 
 
 def test_a_box_row_joins_the_qp_once_the_answer_violates_it():
@@ -127,12 +141,13 @@ def test_a_box_row_joins_the_qp_once_the_answer_violates_it():
 
 
 def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
-    """96 robots driven at one point until they jam (the filter closing the loop, 80 steps): more rows bind
+    """96 quadcopters driven at one point until they jam (the filter closing the loop, 80 steps): more rows bind
     than there are inputs, a degenerate active set with no closed-form polish; the lazy, decomposed answer is
     still the whole team's."""
     import mrta.sim.safety_qp as qp
 
-    world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
+    # quadcopters: a unicycle's body rows (its centre moves only along its heading) leave a jam no input
+    world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, 0.25, (SI,))[:2])
 
     def at_the_centre(w):
         return np.array(
@@ -215,7 +230,10 @@ def test_a_small_teams_plain_float_rows_decide_and_solve_as_the_numpy_rows(monke
         cases.append((seed % 4, models, states, u * rng.choice([0.02, 0.2, 1.0])))
     built = []  # one entry per team whose numpy rows were built
     real = safety._pair_blocks
-    monkeypatch.setattr(safety, "_pair_blocks", lambda *a, **k: built.append(1) or real(*a, **k))
+    # the pair rows' (the body rows are built from the same function, with radii)
+    monkeypatch.setattr(
+        safety, "_pair_blocks", lambda *a, **k: (built.append(1) if k.get("radii") is None else None) or real(*a, **k)
+    )
     fast = [filters[f](m, s, u) for f, m, s, u in cases]
     rows_built_fast = len(built)
     monkeypatch.setattr(safety, "FLOAT_CHECK_UP_TO", 0)
@@ -249,12 +267,12 @@ def test_the_active_set_projection_returns_the_whole_team_inputs(seed):
     assert info["status"] == info_whole["status"] == "ok" and info_whole["qp"]
     if len(models) <= ACTIVE_SET_UP_TO:
         assert info["n_qps"] == 0 and info["active_rows"] > 0  # no PIQP QP: the projection certified its answer
-    np.testing.assert_allclose(u_active, u_whole, rtol=0, atol=1e-9)
+    assert_same_answer(u_active, u_whole, models, states, u)
 
 
 @pytest.mark.timeout(900)  # ~50 s at load 20, past the 180 s default when loaded more
 def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(monkeypatch):
-    """The jammed crowd of the lazy test (96 robots driven at one point, 80 steps), projected as one QP: more
+    """The jammed crowd of the lazy test (96 quadcopters driven at one point, 80 steps), projected as one QP: more
     rows bind at the optimum than the active set holds (dependent rows: each enters only by an exchange), and
     the answer is the whole team's; by default (a crowd: beyond ACTIVE_SET_UP_TO robots, and many rows near
     binding) the lazy clusters' too."""
@@ -262,7 +280,8 @@ def test_the_active_set_projection_on_a_jammed_crowd_is_degenerate_and_exact(mon
 
     default = create_safety_filter(eps=1e-11)
     monkeypatch.setattr(safety_qp, "ACTIVE_SET_UP_TO", 1000)
-    world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, gap=0.25)[:2])
+    # quadcopters: a unicycle's body rows (its centre moves only along its heading) leave a jam no input
+    world = World([f"r{k}" for k in range(96)], *jammed_crowd(np.random.default_rng(200), 8, 12, 0.25, (SI,))[:2])
 
     def at_the_centre(w):
         return np.array(

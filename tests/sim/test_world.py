@@ -135,12 +135,25 @@ def test_world_rejects_bad_shapes_and_nan():
 
 def test_count_violations():
     models = [SI, SI, SI]
-    states = [np.array([0.0, 0.0]), np.array([0.1, 0.0]), np.array([1.7, 0.0])]
+    # the third robot's centre is inside, its body not (0.03 m from the wall, radius 0.055)
+    states = [np.array([0.0, 0.0]), np.array([0.1, 0.0]), np.array([1.57, 0.0])]
     u = np.array([[0.2 + 1e-10, 0.0], [0.2 + 1e-6, 0.0], [np.nan, 0.0]])
     v = count_violations(models, states, u)
     assert v["collisions"] == 1 and v["out_of_arena"] == 1
     assert v["limit_violations"] == 2 and v["nonfinite"] == 1
-    assert v["min_distance"] == pytest.approx(0.1)
+    assert v["min_distance"]["output_points"] == v["min_distance"]["centres"] == pytest.approx(0.1)
+    assert v["min_distance"]["body_clearance"] == pytest.approx(0.1 - 2 * SI.body_radius)
+
+
+def test_violations_are_of_the_bodies_not_the_output_points():
+    """Two unicycles backed into each other: output points 0.2 m apart (clear of a diameter), centres 0.1 m
+    (their bodies overlap); one with its output point inside the arena and its body across the wall."""
+    models = [UNI, UNI, UNI]
+    states = [np.array([-0.05, 0.0, np.pi]), np.array([0.05, 0.0, 0.0]), np.array([1.58, 0.5, np.pi])]
+    v = count_violations(models, states)
+    assert v["min_distance"]["output_points"] == pytest.approx(0.2)
+    assert v["min_distance"]["centres"] == pytest.approx(0.1)
+    assert v["collisions"] == 1 and v["out_of_arena"] == 1
 
 
 def test_monitor_accumulates():
@@ -150,7 +163,12 @@ def test_monitor_accumulates():
     mon.update(models, [np.array([0.0, 0.0, 0.0]), np.array([0.1, 0.0])], np.zeros((2, 2)))
     t = mon.totals
     assert t["steps"] == 2 and t["collisions"] == 1 and t["out_of_arena"] == 0
-    assert t["min_distance"] == pytest.approx(0.05)
+    # the unicycle's output point is 0.05 m ahead of its centre, at (0.05, 0): on the quadcopter's 0.1
+    assert t["min_distance"] == {
+        "output_points": pytest.approx(0.05),
+        "centres": pytest.approx(0.1),
+        "body_clearance": pytest.approx(-0.01),
+    }
 
 
 @given(st.floats(-np.pi, np.pi), st.floats(-0.2, 0.2), st.floats(-3.6, 3.6))
