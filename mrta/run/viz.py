@@ -410,6 +410,26 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
             ),
             static=True,
         )
+    _log_tasks(rec, scenario, colors)
+    rec.log(
+        ROBOTS, rr.Points2D.from_fields(labels=list(scenario.robot_ids), show_labels=True, draw_order=10.0), static=True
+    )
+    rec.log(HEADINGS, rr.Arrows2D.from_fields(radii=[0.008], draw_order=11.0), static=True)
+    rec.log(ASSIGNMENT, rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0), static=True)
+    for k, rid in enumerate(scenario.robot_ids):
+        rec.log(trail_path(rid), rr.LineStrips2D.from_fields(radii=[0.006], draw_order=5.0), static=True)
+        rec.log(energy_path(rid), rr.SeriesLines(colors=[_robot_color(k)], names=[f"{rid} energy"]), static=True)
+        for tid in scenario.task_ids:
+            rec.log(
+                specialization_path(rid, tid),
+                rr.SeriesLines(colors=[colors[tid]], names=[f"{rid} s_{tid}"]),
+                static=True,
+            )
+    rec.log(ENERGY_SUM, rr.SeriesLines(colors=[SUM_COLOR], names=["sum of energy^2"], widths=[2.0]), static=True)
+
+
+def _log_tasks(rec: rr.RecordingStream, scenario, colors: dict) -> None:
+    """The static goals, the moving goals' paths, and the moving goals' styling (their points come per step)."""
     fixed = [(t.id, t.task.marker(0.0)) for t in scenario.tasks if not t.task.moving]
     fixed = [(tid, g) for tid, g in fixed if g is not None]
     if fixed:
@@ -451,21 +471,6 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
             ),
             static=True,
         )
-    rec.log(
-        ROBOTS, rr.Points2D.from_fields(labels=list(scenario.robot_ids), show_labels=True, draw_order=10.0), static=True
-    )
-    rec.log(HEADINGS, rr.Arrows2D.from_fields(radii=[0.008], draw_order=11.0), static=True)
-    rec.log(ASSIGNMENT, rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0), static=True)
-    for k, rid in enumerate(scenario.robot_ids):
-        rec.log(trail_path(rid), rr.LineStrips2D.from_fields(radii=[0.006], draw_order=5.0), static=True)
-        rec.log(energy_path(rid), rr.SeriesLines(colors=[_robot_color(k)], names=[f"{rid} energy"]), static=True)
-        for tid in scenario.task_ids:
-            rec.log(
-                specialization_path(rid, tid),
-                rr.SeriesLines(colors=[colors[tid]], names=[f"{rid} s_{tid}"]),
-                static=True,
-            )
-    rec.log(ENERGY_SUM, rr.SeriesLines(colors=[SUM_COLOR], names=["sum of energy^2"], widths=[2.0]), static=True)
 
 
 # ---- live, per step --------------------------------------------------------------------------
