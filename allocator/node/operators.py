@@ -15,7 +15,7 @@ import logging
 import threading
 import time
 
-from mrta.allocator.mission import MissionError
+from mrta.allocator.mission import BAD_PARAMETERS, MissionError
 from mrta.wire import OLD, DropCounter, Keys, encode
 from mrta.wire.tasks import ACK, MAX_DETAIL, TASK_LIST_PERIOD, TaskList, TaskOp, TaskReply
 
@@ -88,13 +88,12 @@ class OperatorDesk:
                 result, detail = ACK, ""
                 self.counts["task_ops_applied"] += 1
                 log.info("t = %.3f s: %s %s %s (operator %s)", t, op.op, op.task, "applied", op.operator)
-            except MissionError as exc:
-                result, detail = exc.reason, str(exc)[:MAX_DETAIL]
+            except (MissionError, ValueError, TypeError) as exc:  # anything but a refusal: its parameters
+                result = exc.reason if isinstance(exc, MissionError) else BAD_PARAMETERS
+                detail = "".join(ch for ch in str(exc) if ch.isprintable())[:MAX_DETAIL]
                 self.counts["task_ops_refused"] += 1
                 log.info("t = %.3f s: %s %s refused: %s (operator %s)", t, op.op, op.task, exc.reason, op.operator)
-            reply = TaskReply(
-                op.operator, op.op_id, op.task, result, "".join(detail.splitlines()), allocator.mission.version
-            )
+            reply = TaskReply(op.operator, op.op_id, op.task, result, detail, allocator.mission.version)
             self._put(self.keys.task_reply(op.operator), reply)
         return len(ops)
 

@@ -183,7 +183,7 @@ def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_en
         f"-> arrival (V < {REACHED:g}) {t_reach - t_cmd:.2f} s"
     )
     time.sleep(1.5)  # steps after the cancel
-    assert launcher.stop(signal.SIGINT, 2 * grace) == 0, launcher.stderr[-3000:]
+    assert launcher.stop(signal.SIGINT, 2 * grace) == 130, launcher.stderr[-3000:]  # Ctrl-C: 130, nothing killed
     data = load_trace(out / "trace.csv")
     steps, task = data["step"], data["task"]
     active = steps[~np.isnan(data["s_t5"])]
@@ -191,4 +191,12 @@ def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_en
     held = steps[task == "t5"]
     assert held.size and (held.min() - k_add) * sc.dt <= 1.0  # a robot holds it within 1 s of its first step
     assert held.max() < k_cancel and steps.max() >= k_cancel  # nobody holds it from the step that cancelled it
-    print(f"t5 active from step {k_add}, first held at {held.min()}, cancelled at step {k_cancel}")
+    t_of = {int(k): float(t) for k, t in zip(steps, data["t"])}
+    arrived = steps[(task == "t5") & (data["energy"] < REACHED)]
+    print(
+        f"t5 active from step {k_add} (t = {t_of[k_add]:.2f} s on the allocator's clock), first held at step "
+        f"{held.min()} (+{t_of[int(held.min())] - t_of[k_add]:.2f} s), within {REACHED:g} m^2 at step "
+        f"{arrived.min() if arrived.size else None}"
+        + (f" (+{t_of[int(arrived.min())] - t_of[k_add]:.2f} s)" if arrived.size else "")
+        + f", cancelled at step {k_cancel}; {len(set(steps))} steps"
+    )
