@@ -32,7 +32,6 @@ NOT_YET_SPLIT: dict[str, int] = {
     "mrta/bench/solver.py": 844,
     "mrta/config/scenario.py:_parse_scenario": 157,
     "mrta/run/viz.py": 759,
-    "mrta/run/viz.py:log_step": 90,
     "mrta/run/viz.py:send_trace": 125,
     "mrta/wire/__init__.py": 829,
 }

@@ -493,6 +493,21 @@ def _trail_strips(px, py, held, colors) -> tuple:
     return strips, cols
 
 
+def _log_trails(rec: rr.RecordingStream, state: dict, robot_ids, px, py, held: list, colors: dict) -> None:
+    """The trails, kept per recording (decimated, the last LIVE_TRAIL_POINTS), re-logged every LIVE_TRAIL_EVERY
+    steps."""
+    if state["n"] % LIVE_TRAIL_STRIDE == 0 or state["n"] == 0:
+        for i, rid in enumerate(robot_ids):
+            state["paths"].setdefault(rid, deque(maxlen=LIVE_TRAIL_POINTS)).append((px[i], py[i]))
+            state["held"].setdefault(rid, deque(maxlen=LIVE_TRAIL_POINTS)).append(held[i])
+    if state["n"] % LIVE_TRAIL_EVERY == 0:
+        for rid in robot_ids:
+            path = np.asarray(state["paths"][rid])
+            strips, cols = _trail_strips(path[:, 0], path[:, 1], np.array(state["held"][rid], dtype=object), colors)
+            if strips:
+                rec.log(trail_path(rid), rr.LineStrips2D(strips, colors=cols))
+
+
 def log_step(
     rec: rr.RecordingStream,
     step: int,
@@ -551,17 +566,7 @@ def log_step(
         ASSIGNMENT,
         rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines], colors=[colors[h] for h in held if h in goal_of]),
     )
-    # trails: kept per recording (decimated, the last LIVE_TRAIL_POINTS), re-logged every LIVE_TRAIL_EVERY steps
-    if state["n"] % LIVE_TRAIL_STRIDE == 0 or state["n"] == 0:
-        for i, rid in enumerate(robot_ids):
-            state["paths"].setdefault(rid, deque(maxlen=LIVE_TRAIL_POINTS)).append((px[i], py[i]))
-            state["held"].setdefault(rid, deque(maxlen=LIVE_TRAIL_POINTS)).append(held[i])
-    if state["n"] % LIVE_TRAIL_EVERY == 0:
-        for rid in robot_ids:
-            path = np.asarray(state["paths"][rid])
-            strips, cols = _trail_strips(path[:, 0], path[:, 1], np.array(state["held"][rid], dtype=object), colors)
-            if strips:
-                rec.log(trail_path(rid), rr.LineStrips2D(strips, colors=cols))
+    _log_trails(rec, state, robot_ids, px, py, held, colors)
     series = state["series"]
     for i, rid in enumerate(robot_ids):
         series.setdefault(energy_path(rid), []).append((step, t, float(energies[i])))
