@@ -215,7 +215,7 @@ class ReasonThrottle(logging.Filter):
     numbers (when, how many): "step %d: %s: no Psi from the learner", repeated every step for r1, is said for
     r1 every few seconds with a count, and r2's line is its own."""
 
-    def __init__(self, period: float = 5.0, clock=time.monotonic):
+    def __init__(self, period: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__()
         self.period, self.clock = period, clock
         self.last: dict[tuple[str, ...], tuple[float, int]] = {}  # reason -> (time said, lines held back since)
