@@ -24,7 +24,7 @@ MARGIN_REL = 1e-9
 
 def half_planes(r: np.ndarray, top: int, params: Params) -> np.ndarray:
     """The right-hand sides b (M,) of the pair's feasibility rows Lg_j . u >= b_j."""
-    b = np.asarray(r, dtype=float) - params.delta_max
+    b: np.ndarray = np.asarray(r, dtype=float) - params.delta_max
     b[top] = r[top] - top_slack_cap(params, r.shape[0])
     return b
 

@@ -92,7 +92,7 @@ class OperatorDesk:
                 result = exc.reason if isinstance(exc, MissionError) else BAD_PARAMETERS
                 detail = "".join(ch for ch in str(exc) if ch.isprintable())[:MAX_DETAIL]
                 self.counts["task_ops_refused"] += 1
-                log.info("t = %.3f s: %s %s refused: %s (operator %s)", t, op.op, op.task, exc.reason, op.operator)
+                log.info("t = %.3f s: %s %s refused: %s (operator %s)", t, op.op, op.task, result, op.operator)
             reply = TaskReply(op.operator, op.op_id, op.task, result, detail, allocator.mission.version)
             self._put(self.keys.task_reply(op.operator), reply)
         return len(ops)

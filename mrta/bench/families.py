@@ -15,15 +15,21 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from mrta.allocator import miqp
+from mrta.allocator.problem import Problem
 from mrta.allocator.random_instances import adversarial_problem, random_problem, wide_problem
 from mrta.bench import anchors
 from mrta.bench.solver import ExactEvaluator, _worse
 
-FAMILIES = {"paper": random_problem, "adversarial": adversarial_problem, "wide": wide_problem}
+FAMILIES: dict[str, Callable[..., Problem]] = {
+    "paper": random_problem,
+    "adversarial": adversarial_problem,
+    "wide": wide_problem,
+}
 SIZES = [(10, 5), (40, 6), (100, 10), (1000, 20)]
 INSTANCES = {(1000, 20): 10}  # else the run's instance count
 SCIP_INSTANCES = 2  # SCIP takes seconds per instance: the first few at the smallest size only
