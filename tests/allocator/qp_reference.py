@@ -1,7 +1,7 @@
 """An independent reference for the MIQP, sharing no QP code with mrta: Clarabel and HiGHS per pair, then
 every alpha enumerated (or, for larger teams, scipy's assignment on a slot matrix written here).
 
-Each pair (robot i, top task m) is the QP of DESIGN.md sec. 1 written out in z = (u, delta): HiGHS
+Each pair (robot i, top task m) is the QP of docs/method.md sec. 4 written out in z = (u, delta): HiGHS
 (scipy's linprog) decides feasibility, by the largest margin e every row can be met with (a pair whose
 |e| is tiny is ill-posed: `Reference.ambiguous`), Clarabel gives the value. The slack bounds are
 tightened to what a least slack can reach (a fact about the QP, not the project's code): an

@@ -67,8 +67,8 @@ def test_r3_announcing_a_look_ahead_of_1e_13_freezes_nobody_else():
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 7), bad=st.integers(0, 6), how=st.integers(0, 2))
 def test_one_bad_robot_never_changes_what_the_others_beyond_its_reach_are_commanded(seed, n, bad, how):
-    """A bad model, state or nominal input on a robot beyond the pair radius of all the others: they get bit for
-    bit what the filter gives the team without it (before, every one of them got zero)."""
+    """A bad model, state or nominal input on a robot beyond the pair radius of all the others: they get what
+    the filter gives the team without it, to rounding (before, every one of them got zero)."""
     rng = np.random.default_rng(seed)
     models, states, u = _team(rng, n, x_max=-0.3)  # the others' output points within x <= -0.3
     corner = np.array([1.45, 0.85])  # over 1.75 m from every one of them
@@ -84,7 +84,8 @@ def test_one_bad_robot_never_changes_what_the_others_beyond_its_reach_are_comman
     if how < 2:
         assert np.all(out[0] == 0.0) and 0 in info["isolated"]
     ref, _ = FILTER(models[1:], states[1:], u[1:])
-    np.testing.assert_array_equal(out[1:], ref)
+    # to rounding: the team's rows are summed in another order with one robot more (the body rows' 1 ulp)
+    np.testing.assert_allclose(out[1:], ref, rtol=1e-12, atol=1e-15)
 
 
 @settings(max_examples=60, deadline=None)
