@@ -552,6 +552,24 @@ def _reason(name: str) -> str:
     return name.split("__")[0]
 
 
+BUDGETED = ("state", "psi", "cmd", "info")  # per-key budgets (protocol sec. 4.3) drop a burst before decoding
+
+
+def _assert_drops_counted(got: dict, expected: dict) -> None:
+    """Every junk message counted once: by its reason, or, on a budgeted topic, as `over_budget` (the budget
+    is checked first, and may also take genuine states of that burst's period: at least the junk)."""
+    for key, n in expected.items():
+        if key[0] in BUDGETED:
+            assert got.get(key, 0) <= n, (key, got.get(key, 0), n)
+        else:
+            assert got.get(key, 0) == n, (key, got.get(key, 0), n)
+    for topic in BUDGETED:
+        sent = sum(n for k, n in expected.items() if k[0] == topic)
+        counted = sum(n for k, n in got.items() if k[0] == topic)
+        assert counted >= sent, (topic, counted, sent)
+    assert {k for k in got if k[1] != "over_budget"} <= set(expected), set(got) - set(expected)
+
+
 def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_path):
     """Phase 1, no allocator: junk on every topic (state, cmd, psi, allocation, specialization,
     heartbeat, a DELETE, bogus liveliness tokens): no robot moves (u == 0, position unchanged)
@@ -707,7 +725,7 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     ev = _summary(tmp_path)["allocator_events"]
     got_alloc = {tuple(k.split("/")): n for k, n in ev["dropped"].items()}
     print("allocator dropped", ev["dropped"])
-    assert got_alloc == expect_alloc
+    _assert_drops_counted(got_alloc, expect_alloc)
     assert ev["robots_joined"] == 3  # unknown and bogus tokens are no members
 
     # the agents first: a state arriving while the learner closes its session fails its Psi put ("ZError:
@@ -717,13 +735,14 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
         line = next(ln for ln in a.err if "dropped {" in ln)
         got_agent = {tuple(k.split("/")): n for k, n in ast.literal_eval(line.split("dropped ", 1)[1]).items()}
         print(f"agent {r} dropped", dict(sorted(got_agent.items())))
-        assert got_agent == expect_agent[r]
+        _assert_drops_counted(got_agent, expect_agent[r])
     assert learner.stop() == 0
     line = next(ln for ln in learner.err if " stats {" in ln)
     stats = json.loads(line.split(" stats ", 1)[1])
     got_learner = {tuple(k.split(":")): n for k, n in stats["drops"].items()}
     print("learner dropped", stats["drops"])
-    assert got_learner == expect_learner and stats["errors"] == 0, learner.stderr[-3000:]
+    _assert_drops_counted(got_learner, expect_learner)
+    assert stats["errors"] == 0, learner.stderr[-3000:]
 
 
 # --- 5. the same faults, scripted (`mrta launch --faults`, docs/faults.md) -------------------------------
