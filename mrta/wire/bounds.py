@@ -19,7 +19,7 @@ import logging
 import math
 import threading
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -182,6 +182,30 @@ class Budget:
 LOG_EVERY = 5.0  # s: RateLog's least interval between two lines of one reason
 
 
+class ReasonGate:
+    """The one home of "once per reason per `every` s": `admit(reason)` is None while that reason was let through
+    less than `every` s ago (the call is counted), else how many it held back since. Thread-safe; `clock`
+    is injectable. RateLog (explicit reasons) and the nodes' stderr handler (mrta.wire.process) use it."""
+
+    def __init__(self, every: float = LOG_EVERY, clock: Callable[[], float] | None = None) -> None:
+        import time
+
+        self.every = float(every)
+        self.clock = clock if clock is not None else time.monotonic
+        self._lock = threading.Lock()
+        self._last: dict[Hashable, list[float]] = {}  # reason -> [time let through, calls held back since]
+
+    def admit(self, reason: Hashable) -> int | None:
+        now = self.clock()
+        with self._lock:
+            got = self._last.get(reason)
+            if got is not None and now - got[0] < self.every:
+                got[1] += 1
+                return None
+            self._last[reason] = [now, 0]
+            return int(got[1]) if got is not None else 0
+
+
 class RateLog:
     """At most one log line per reason per `every` s, saying how many were held back since the last one: a flood
     of anything writes a line every few seconds, never one per message. Thread-safe; `clock` is injectable."""
@@ -189,23 +213,23 @@ class RateLog:
     def __init__(
         self, logger: logging.Logger, every: float = LOG_EVERY, clock: Callable[[], float] | None = None
     ) -> None:
-        import time
-
         self.logger, self.every = logger, float(every)
-        self.clock = clock if clock is not None else time.monotonic
-        self._lock = threading.Lock()
-        self._last: dict[str, list[float]] = {}  # reason -> [time of its last line, lines held back since]
+        self._gate = ReasonGate(every, clock)
+
+    @property
+    def clock(self) -> Callable[[], float]:
+        """The gate's clock (replaceable: tests and benchmarks step it)."""
+        return self._gate.clock
+
+    @clock.setter
+    def clock(self, clock: Callable[[], float]) -> None:
+        self._gate.clock = clock
 
     def log(self, level: int, reason: str, fmt: str, *args: object) -> bool:
         """Log `fmt % args` at `level` unless `reason` was logged less than `every` s ago (then count it)."""
-        now = self.clock()
-        with self._lock:
-            got = self._last.get(reason)
-            if got is not None and now - got[0] < self.every:
-                got[1] += 1
-                return False
-            held = got[1] if got is not None else 0
-            self._last[reason] = [now, 0]
+        held = self._gate.admit(reason)
+        if held is None:
+            return False
         if held:
             fmt, args = fmt + " (and %d more like it in %.0f s)", (*args, held, self.every)
         self.logger.log(level, fmt, *args)

@@ -217,19 +217,18 @@ class ReasonThrottle(logging.Filter):
 
     def __init__(self, period: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__()
-        self.period, self.clock = period, clock
-        self.last: dict[tuple[str, ...], tuple[float, int]] = {}  # reason -> (time said, lines held back since)
+        from mrta.wire.bounds import ReasonGate
+
+        self.period = period
+        self._gate = ReasonGate(period, clock)
 
     def filter(self, record: logging.LogRecord) -> bool:
         args = record.args if isinstance(record.args, tuple) else ()
-        key, now = (record.name, str(record.msg), *(a for a in args if isinstance(a, str))), self.clock()
-        said, held = self.last.get(key, (float("-inf"), 0))
-        if now - said < self.period:
-            self.last[key] = (said, held + 1)
+        held = self._gate.admit((record.name, str(record.msg), *(a for a in args if isinstance(a, str))))
+        if held is None:
             return False
-        self.last[key] = (now, 0)
         if held:
-            record.msg = f"{record.msg} ({held} more like this in the last {now - said:.0f} s)"
+            record.msg = f"{record.msg} ({held} more like this in the last {self.period:.0f} s)"
         return True
 
 
