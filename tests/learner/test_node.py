@@ -363,6 +363,8 @@ def test_node_logic_in_process_without_zenoh():
     node = LearnerNode(sc, learner, KEYS, DropCounter(), online_learner=learner, refit_every=0.1)
     pubs = {rid: _Pub() for rid in kinds}
     node.publishers.update(pubs)
+    now = [100.0]  # the receiver's clock, stepped a period per state: "at once" does not depend on the load
+    node.clock = lambda: now[0]
     trainer = threading.Thread(target=node.train_loop, daemon=True)
     trainer.start()
     try:
@@ -371,6 +373,7 @@ def test_node_logic_in_process_without_zenoh():
         node.on_state(FakeSample(KEYS.state("r1"), b"", kind="SampleKind.DELETE"))
         assert all(not p.sent for p in pubs.values())
         for k, x, xdot, u in slope_drive(200):
+            now[0] += sc.dt
             node.on_state(
                 FakeSample(
                     KEYS.state("r1"),
@@ -378,6 +381,7 @@ def test_node_logic_in_process_without_zenoh():
                 )
             )
         rt = RobotState("r1", -1, 201, 0.0, "unicycle", tuple(x), (0.02, 0.0, 0.0), (0.0, 0.0))
+        now[0] += sc.dt
         node.on_state(FakeSample(KEYS.state("r1"), encode(rt)))  # a new step (-1): answered
         node.on_state(FakeSample(KEYS.state("r1"), encode(replace(rt, seq=202))))  # re-published at once: not again
         first = decode(pubs["r1"].sent[0], Psi)
@@ -387,6 +391,7 @@ def test_node_logic_in_process_without_zenoh():
         while learner.model("r1")[1] == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert learner.model("r1")[1] >= 1
+        now[0] += sc.dt
         node.on_state(FakeSample(KEYS.state("r1"), encode(replace(rt, seq=203, x=(x[0], x[1], x[2] + 0.1)))))
         last = decode(pubs["r1"].sent[-1], Psi)
         assert last.model_version >= 1 and last.n_samples > 0
