@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import subprocess
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -13,8 +14,10 @@ OUTSIDE = re.compile("DESIGN" + r"\.md|\.\./" + "shared")
 
 
 def _files():
-    for path in ROOT.rglob("*"):
-        rel = path.relative_to(ROOT)
+    """The repository's own files (git's list: a build's PKG-INFO copies an older README and is no part of it)."""
+    listed = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    for line in listed.splitlines():
+        rel, path = Path(line), ROOT / line
         if path.is_file() and not SKIP & set(rel.parts) and path.suffix in SUFFIXES:
             yield rel, path
 
