@@ -193,144 +193,26 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
         raise ScenarioError(str(exc)) from None
 
 
+_TOP = set(
+    "name description duration dt beta focus_robot robots tasks disturbances miqp gamma safety learner faults events".split()
+)  # the top-level keys
+
+
 def _parse_scenario(data: dict, source: str) -> Scenario:
-    top = {
-        "name",
-        "description",
-        "duration",
-        "dt",
-        "beta",
-        "focus_robot",
-        "robots",
-        "tasks",
-        "disturbances",
-        "miqp",
-        "gamma",
-        "safety",
-        "learner",
-        "faults",
-        "events",
-    }
-    _check_keys(data, top, "")
-    arena = Arena()
-
-    tasks = [parse_task(t, f"tasks[{k}].") for k, t in enumerate(_tables(data, "tasks"))]
-    if not tasks:
-        raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
-    M = len(tasks)
-
-    robots = []
-    for k, r in enumerate(_tables(data, "robots")):
-        where = f"robots[{k}]."
-        _check_keys(r, {"id", "kind", "x", "y", "theta", "s"}, where)
-        kind = _str(r, "kind", where)
-        if kind not in ROBOT_KINDS:
-            raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
-        s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
-        spec = RobotSpec(
-            _id(r, where),
-            kind,
-            _num(r, "x", where),
-            _num(r, "y", where),
-            _num(r, "theta", where, RobotSpec.theta, lo=-1e3, hi=1e3),
-            s,
-        )
-        if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
-            raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
-        robots.append(spec)
-    if not robots:
-        raise ScenarioError("robots: at least one [[robots]] entry is needed")
-    for a in range(len(robots)):
-        for b in range(a):
-            if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
-                raise ScenarioError(
-                    f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
-                    f"(closer than {ROBOT_DIAMETER} m)"
-                )
-    for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        if dup:
-            raise ScenarioError(f"{name}: id {dup[0]!r} is used twice")
-    for m, t in enumerate(tasks):
-        if all(r.s[m] == 0.0 for r in robots):
-            raise ScenarioError(f"tasks[{m}]: no robot can ever do task {t.id!r} (every robot's s for it is 0)")
-
-    regions = []
-    for k, g in enumerate(_tables(data, "disturbances")):
-        where = f"disturbances[{k}]."
-        _check_keys(g, {"id", "x_min", "x_max", "y_min", "y_max", "a", "affects"}, where)
-        affects = g.get("affects", list(default(RegionSpec, "affects")))
-        if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
-            raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
-        spec = RegionSpec(
-            _id(g, where),
-            *(_num(g, key, where, lo=-1e3, hi=1e3) for key in ("x_min", "x_max", "y_min", "y_max")),
-            _num(g, "a", where, lo=-10.0, hi=10.0),  # m/s
-            tuple(affects),
-        )
-        if spec.x_min >= spec.x_max or spec.y_min >= spec.y_max:
-            raise ScenarioError(f"{where}x_min: the region is empty (need x_min < x_max and y_min < y_max)")
-        regions.append(spec)
-
-    miqp = _table(data, "miqp")
-    _check_keys(miqp, {"C", "l", "kappa", "delta_max", "switch_cost"}, "miqp.")
-    d = Params()
-    params = Params(
-        C=_num(miqp, "C", "miqp.", d.C, lo=0.0, hi=BIG),
-        l=_num(miqp, "l", "miqp.", d.l, lo=0.0, hi=BIG),
-        kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True, hi=BIG),
-        delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True, hi=BIG),
-        switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, lo=0.0, hi=BIG),
-    )
-    if params.kappa <= 1:
-        raise ScenarioError(f"miqp.kappa: must be > 1, got {params.kappa}")
-
-    gam = _table(data, "gamma")
-    _check_keys(gam, {"kind", "gain"}, "gamma.")
-    try:
-        dg = default(Scenario, "gamma")
-        gamma = Gamma(_str(gam, "kind", "gamma.", dg.kind), _num(gam, "gain", "gamma.", dg.gain, positive=True, hi=1e3))
-    except ValueError as exc:
-        raise ScenarioError(f"gamma.kind: {exc}") from exc
-
+    _check_keys(data, _TOP, "")
+    tasks = _parse_tasks(data)
+    robots = _parse_robots(data, len(tasks))
+    _check_team(robots, tasks)
+    regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
+    params = _parse_miqp(_table(data, "miqp"))
+    gamma = _parse_gamma(_table(data, "gamma"))
     safety = _table(data, "safety")
-    _check_keys(safety, {"radius", "gain", "decompose"}, "safety.")
-    decompose = safety.get("decompose", Scenario.safety_decompose)
-    if not isinstance(decompose, bool):
-        raise ScenarioError(f"safety.decompose: must be true or false, got {decompose!r}")
-    lrn = _table(data, "learner")
-    _check_keys(lrn, {f.name for f in fields(LearnerSpec)}, "learner.")
-    dl = LearnerSpec()
-    learner = LearnerSpec(
-        k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True, hi=100.0),
-        d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True, hi=10.0),
-        capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True, hi=10_000),
-        model=_str(lrn, "model", "learner.", dl.model),
-        collect_steps=_num(
-            lrn, "collect_steps", "learner.", dl.collect_steps, positive=True, integer=True, hi=MAX_STEPS
-        ),
-        share=_str(lrn, "share", "learner.", dl.share),
-        refit_samples=_num(
-            lrn, "refit_samples", "learner.", dl.refit_samples, positive=True, integer=True, hi=MAX_STEPS
-        ),
-        refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True, hi=MAX_SECONDS),
-        optimize_every=_num(
-            lrn, "optimize_every", "learner.", dl.optimize_every, positive=True, integer=True, hi=MAX_STEPS
-        ),
-        refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True, integer=True, hi=10_000),
-    )
-    if learner.share not in ("robot", "kind"):  # mrta.learner.online.SHARES (not imported: robots read scenarios too)
-        raise ScenarioError(f"learner.share: {learner.share!r} is not one of robot, kind")
-
+    decompose = _parse_decompose(safety)
+    learner = _parse_learner(_table(data, "learner"))
     focus = _str(data, "focus_robot", "", robots[0].id)
     if focus not in [r.id for r in robots]:
         raise ScenarioError(f"focus_robot: {focus!r} is not a robot of this scenario")
-    duration = _num(data, "duration", "", Scenario.duration, positive=True, hi=MAX_SECONDS)
-    dt = _num(data, "dt", "", Scenario.dt, lo=MIN_DT, hi=MAX_DT)
-    if round(duration / dt) > MAX_STEPS or round(duration / dt) < 1:
-        raise ScenarioError(
-            f"duration: {duration:g} s at dt = {dt:g} s is {round(duration / dt)} steps, from 1 to {MAX_STEPS} allowed"
-        )
+    duration, dt = _parse_clock(data)
     faults = parse_faults(data.get("faults", []), [r.id for r in robots], duration)
     events = parse_events(data.get("events", []), tasks, [r.id for r in robots], duration)
     return Scenario(
@@ -353,6 +235,139 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         faults=faults,
         events=events,
     )
+
+
+def _parse_tasks(data: dict) -> list:
+    tasks = [parse_task(t, f"tasks[{k}].") for k, t in enumerate(_tables(data, "tasks"))]
+    if not tasks:
+        raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
+    return tasks
+
+
+def _parse_robots(data: dict, M: int) -> list:
+    """The [[robots]] entries, each inside the arena with one specialization per task (M of them)."""
+    arena = Arena()
+    robots = []
+    for k, r in enumerate(_tables(data, "robots")):
+        where = f"robots[{k}]."
+        _check_keys(r, {"id", "kind", "x", "y", "theta", "s"}, where)
+        kind = _str(r, "kind", where)
+        if kind not in ROBOT_KINDS:
+            raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
+        s = validate.vector(r.get("s", [1.0] * M), f"{where}s", M, lo=0.0, hi=1.0)  # one per task, in [0, 1]
+        spec = RobotSpec(
+            _id(r, where),
+            kind,
+            _num(r, "x", where),
+            _num(r, "y", where),
+            _num(r, "theta", where, RobotSpec.theta, lo=-1e3, hi=1e3),
+            s,
+        )
+        if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
+            raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
+        robots.append(spec)
+    if not robots:
+        raise ScenarioError("robots: at least one [[robots]] entry is needed")
+    return robots
+
+
+def _check_team(robots: list, tasks: list) -> None:
+    """No two robots on one spot, no id used twice, and every task doable by some robot."""
+    for a in range(len(robots)):
+        for b in range(a):
+            if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
+                raise ScenarioError(
+                    f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
+                    f"(closer than {ROBOT_DIAMETER} m)"
+                )
+    for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ScenarioError(f"{name}: id {dup[0]!r} is used twice")
+    for m, t in enumerate(tasks):
+        if all(r.s[m] == 0.0 for r in robots):
+            raise ScenarioError(f"tasks[{m}]: no robot can ever do task {t.id!r} (every robot's s for it is 0)")
+
+
+def _parse_region(g: dict, where: str) -> RegionSpec:
+    _check_keys(g, {"id", "x_min", "x_max", "y_min", "y_max", "a", "affects"}, where)
+    affects = g.get("affects", list(default(RegionSpec, "affects")))
+    if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
+        raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
+    spec = RegionSpec(
+        _id(g, where),
+        *(_num(g, key, where, lo=-1e3, hi=1e3) for key in ("x_min", "x_max", "y_min", "y_max")),
+        _num(g, "a", where, lo=-10.0, hi=10.0),  # m/s
+        tuple(affects),
+    )
+    if spec.x_min >= spec.x_max or spec.y_min >= spec.y_max:
+        raise ScenarioError(f"{where}x_min: the region is empty (need x_min < x_max and y_min < y_max)")
+    return spec
+
+
+def _parse_miqp(miqp: dict) -> Params:
+    _check_keys(miqp, {"C", "l", "kappa", "delta_max", "switch_cost"}, "miqp.")
+    d = Params()
+    params = Params(
+        C=_num(miqp, "C", "miqp.", d.C, lo=0.0, hi=BIG),
+        l=_num(miqp, "l", "miqp.", d.l, lo=0.0, hi=BIG),
+        kappa=_num(miqp, "kappa", "miqp.", d.kappa, positive=True, hi=BIG),
+        delta_max=_num(miqp, "delta_max", "miqp.", d.delta_max, positive=True, hi=BIG),
+        switch_cost=_num(miqp, "switch_cost", "miqp.", d.switch_cost, lo=0.0, hi=BIG),
+    )
+    if params.kappa <= 1:
+        raise ScenarioError(f"miqp.kappa: must be > 1, got {params.kappa}")
+    return params
+
+
+def _parse_gamma(gam: dict) -> Gamma:
+    _check_keys(gam, {"kind", "gain"}, "gamma.")
+    try:
+        dg = default(Scenario, "gamma")
+        return Gamma(_str(gam, "kind", "gamma.", dg.kind), _num(gam, "gain", "gamma.", dg.gain, positive=True, hi=1e3))
+    except ValueError as exc:
+        raise ScenarioError(f"gamma.kind: {exc}") from exc
+
+
+def _parse_decompose(safety: dict) -> bool:
+    """[safety]'s keys checked and its `decompose` flag (its radius and gain are read with the rest)."""
+    _check_keys(safety, {"radius", "gain", "decompose"}, "safety.")
+    decompose = safety.get("decompose", Scenario.safety_decompose)
+    if not isinstance(decompose, bool):
+        raise ScenarioError(f"safety.decompose: must be true or false, got {decompose!r}")
+    return decompose
+
+
+def _parse_learner(lrn: dict) -> LearnerSpec:
+    _check_keys(lrn, {f.name for f in fields(LearnerSpec)}, "learner.")
+    dl = LearnerSpec()
+    steps = dict(positive=True, integer=True, hi=MAX_STEPS)
+    learner = LearnerSpec(
+        k_c=_num(lrn, "k_c", "learner.", dl.k_c, positive=True, hi=100.0),
+        d_max=_num(lrn, "d_max", "learner.", dl.d_max, positive=True, hi=10.0),
+        capacity=_num(lrn, "capacity", "learner.", dl.capacity, positive=True, integer=True, hi=10_000),
+        model=_str(lrn, "model", "learner.", dl.model),
+        collect_steps=_num(lrn, "collect_steps", "learner.", dl.collect_steps, **steps),
+        share=_str(lrn, "share", "learner.", dl.share),
+        refit_samples=_num(lrn, "refit_samples", "learner.", dl.refit_samples, **steps),
+        refit_every=_num(lrn, "refit_every", "learner.", dl.refit_every, positive=True, hi=MAX_SECONDS),
+        optimize_every=_num(lrn, "optimize_every", "learner.", dl.optimize_every, **steps),
+        refit_delay=_num(lrn, "refit_delay", "learner.", dl.refit_delay, positive=True, integer=True, hi=10_000),
+    )
+    if learner.share not in ("robot", "kind"):  # mrta.learner.online.SHARES (not imported: robots read scenarios too)
+        raise ScenarioError(f"learner.share: {learner.share!r} is not one of robot, kind")
+    return learner
+
+
+def _parse_clock(data: dict) -> tuple:
+    """(duration, dt) in s, with a step count from 1 to MAX_STEPS."""
+    duration = _num(data, "duration", "", Scenario.duration, positive=True, hi=MAX_SECONDS)
+    dt = _num(data, "dt", "", Scenario.dt, lo=MIN_DT, hi=MAX_DT)
+    if round(duration / dt) > MAX_STEPS or round(duration / dt) < 1:
+        raise ScenarioError(
+            f"duration: {duration:g} s at dt = {dt:g} s is {round(duration / dt)} steps, from 1 to {MAX_STEPS} allowed"
+        )
+    return duration, dt
 
 
 def load_scenario(name: str) -> Scenario:
