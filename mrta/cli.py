@@ -41,7 +41,7 @@ def _live_view(args, scenario, mode: str):
     if not (url or args.serve or args.save):
         return None
     from mrta.run.live import LiveView
-    from mrta.run.viz import start_web_viewer, viewer_reachable
+    from mrta.run.viz_sinks import start_web_viewer, viewer_reachable
 
     if url and not viewer_reachable(url):  # a gRPC sink to nobody would buffer, then block the run's end
         raise UserError(f"no Rerun viewer at {url}: start one (`rerun`), or run without --rerun-connect/--rerun-url")

@@ -139,7 +139,7 @@ def _start_viewer(args, log) -> tuple:
         log.warning("no screen (DISPLAY/WAYLAND_DISPLAY unset): serving the web viewer instead")
         viewer = "web"
     if viewer == "web":
-        from mrta.run.viz import start_web_viewer
+        from mrta.run.viz_sinks import start_web_viewer
 
         url = start_web_viewer(args.grpc_port, args.web_port)
     elif viewer == "native":
@@ -150,7 +150,7 @@ def _start_viewer(args, log) -> tuple:
     recorder = None
     urls = [url] if url else []
     if args.record:  # every process streams to a recorder, which writes one merged .rrd
-        from mrta.run.viz import start_recorder
+        from mrta.run.viz_sinks import start_recorder
 
         recorder, rec_url = start_recorder(args.record, free_tcp_port())
         urls = [u for u in (url, rec_url) if u]
@@ -228,7 +228,7 @@ def run_launch(args, scenario, faults, endpoints: list, listen: list, recording_
     try:
         viewer, url, urls, recorder = _start_viewer(args, log)
         if url and viewer in ("web", "native"):  # a viewer of ours: its layout before any process logs
-            from mrta.run.viz import send_blueprint_first
+            from mrta.run.viz_sinks import send_blueprint_first
 
             send_blueprint_first(url, scenario, recording_id)
         run.plan = plan_from_args(args, scenario, endpoints, listen, recording_id, urls)
@@ -257,7 +257,7 @@ def run_launch(args, scenario, faults, endpoints: list, listen: list, recording_
         log.info("the run is over; the web viewer keeps serving: Ctrl-C to quit")
         stop.wait()
     if viewer == "web":
-        from mrta.run.viz import stop_web_viewers
+        from mrta.run.viz_sinks import stop_web_viewers
 
         stop_web_viewers()
     if (out / "summary.json").exists():
@@ -274,7 +274,7 @@ def _finish(run: Runner, faulter, watch, recorder, args, scenario, out, log) -> 
             faulter.join(2.0)  # it continues what it stopped
     run.stop_all(faulter)
     if recorder is not None:  # after the children: their last logs are in
-        from mrta.run.viz import stop_recorder
+        from mrta.run.viz_sinks import stop_recorder
 
         stop_recorder(recorder)
         _note_recording(out / "summary.json", args.record)

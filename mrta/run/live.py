@@ -80,7 +80,8 @@ class ProcessLog:
     def __init__(self, urls, recording_id: str | None, save_path: str | None = None, maxsize: int = QUEUE_SIZE):
         import rerun as rr
 
-        from mrta.run.viz import APP_ID, _grpc_url
+        from mrta.run.viz import APP_ID
+        from mrta.run.viz_sinks import _grpc_url
 
         self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
         sinks = [rr.GrpcSink(_grpc_url(u)) for u in urls]
@@ -127,9 +128,9 @@ MISSION_STATUS = "status/mission"
 
 
 class LiveView:
-    """The team's steps in Rerun (the allocator's, or an embedded run's): viz.log_step on its own thread
-    (it costs a good part of a period: docs/performance.md sec. 3), fed by a bounded queue; `block` (lock-step, embedded) waits up to 1 s rather
-    than drop a step."""
+    """The team's steps in Rerun (the allocator's, or an embedded run's): viz_live.log_step on its own thread
+    (it costs a good part of a period: docs/performance.md sec. 3), fed by a bounded queue; `block` (lock-step,
+    embedded) waits up to 1 s rather than drop a step."""
 
     def __init__(
         self,
@@ -139,10 +140,10 @@ class LiveView:
         record: str | None,
         block: bool = True,
     ):
-        from mrta.run import viz
+        from mrta.run import viz, viz_live, viz_sinks
 
-        self.viz, self.scenario = viz, scenario
-        self.rec = viz.open_recording(
+        self.viz, self.live, self.sinks, self.scenario = viz, viz_live, viz_sinks, scenario
+        self.rec = viz_sinks.open_recording(
             recording_id=recording_id, save_path=record, connect_url=connect_url, scenario=scenario
         )
         viz.log_static(self.rec, scenario)
@@ -164,7 +165,7 @@ class LiveView:
         if tasks is not None:
             self.tasks, self.task_ids = tasks, list(tasks.ids)
         task_ids, nan = self.task_ids, float("nan")
-        self.viz.log_step(
+        self.live.log_step(
             self.rec,
             k,
             t,
@@ -218,6 +219,6 @@ class LiveView:
 
     def _close_recording(self) -> None:
         try:
-            self.viz.close_recording(self.rec)
+            self.sinks.close_recording(self.rec)
         except Exception as exc:
             log.warning("closing the rerun recording failed: %s", exc)

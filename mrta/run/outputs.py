@@ -59,7 +59,7 @@ def write_run(result, out_dir: Path, wall_time: float) -> dict:
     """trace.csv, summary.json, the run's plots and recording.rrd in out_dir; returns the summary."""
     from mrta.run.plots import plot_run
     from mrta.run.summary import summarize
-    from mrta.run.viz import write_trace_recording
+    from mrta.run.viz_trace import write_trace_recording
 
     out_dir.mkdir(parents=True, exist_ok=True)
     result.trace.write(out_dir / "trace.csv")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mrta.config import parse_scenario
-from mrta.run import viz
+from mrta.run import viz, viz_live, viz_sinks, viz_trace
 from mrta.run.arena_plot import plot_arena
 from mrta.run.embedded import run_embedded
 
@@ -47,7 +47,7 @@ def _entities(path):
 
 def test_recording_has_the_path_and_the_goal_per_step(run, tmp_path):
     sc, res = run
-    path = viz.write_trace_recording(sc, res.trace.arrays(), tmp_path / "r.rrd")
+    path = viz_trace.write_trace_recording(sc, res.trace.arrays(), tmp_path / "r.rrd")
     ents = _entities(path)
     assert ents[viz.TASK_PATHS]["static"] >= 1
     assert ents[viz.MOVING_TASKS]["temporal"] == sc.steps  # one position per step
@@ -56,13 +56,13 @@ def test_recording_has_the_path_and_the_goal_per_step(run, tmp_path):
 
 def test_live_logging_moves_the_goal(run, tmp_path):
     sc, res = run
-    rec = viz.open_recording(save_path=tmp_path / "live.rrd", scenario=sc)
+    rec = viz_sinks.open_recording(save_path=tmp_path / "live.rrd", scenario=sc)
     viz.log_static(rec, sc)
     tasks = sc.task_set()
     rows = res.trace.rows
     for k in range(5):
         step = [r for r in rows if r["step"] == k]
-        viz.log_step(
+        viz_live.log_step(
             rec,
             k,
             step[0]["t"],
@@ -77,7 +77,7 @@ def test_live_logging_moves_the_goal(run, tmp_path):
             tasks,
             "optimal",
         )
-    viz.close_recording(rec)
+    viz_sinks.close_recording(rec)
     assert _entities(tmp_path / "live.rrd")[viz.MOVING_TASKS]["temporal"] == 5
 
 

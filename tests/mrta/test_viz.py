@@ -12,7 +12,7 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
-from mrta.run import viz
+from mrta.run import viz, viz_live, viz_sinks, viz_trace
 from mrta.run.trace import Trace, robot_series
 
 rerun = pytest.importorskip("rerun")
@@ -25,7 +25,7 @@ DT = 0.033
 @pytest.fixture(scope="module", autouse=True)
 def no_rerun_analytics():
     """Opt out of Rerun's usage analytics once (the setting lives in the user's rerun config)."""
-    cli = viz._rerun_cli()
+    cli = viz_sinks._rerun_cli()
     if cli:
         try:
             subprocess.run([cli, "analytics", "disable"], capture_output=True, timeout=30, check=False)
@@ -114,17 +114,17 @@ def test_blueprint_builds(scenario):
 
 
 def test_open_recording_is_not_the_global_one(tmp_path):
-    rec = viz.open_recording(recording_id="solo", save_path=tmp_path / "x.rrd")
+    rec = viz_sinks.open_recording(recording_id="solo", save_path=tmp_path / "x.rrd")
     try:
         assert rec.get_application_id() == "mrta"
         assert rec.get_recording_id() == "solo"
         assert rerun.get_global_data_recording() is not rec
     finally:
-        viz.close_recording(rec)
+        viz_sinks.close_recording(rec)
 
 
 def test_trace_recording_round_trips(tmp_path, scenario, data):
-    path = viz.write_trace_recording(scenario, data, tmp_path / "recording.rrd", recording_id="rt-1")
+    path = viz_trace.write_trace_recording(scenario, data, tmp_path / "recording.rrd", recording_id="rt-1")
     assert path.exists() and path.stat().st_size > 10_000
     ents, recordings, blueprints = read_rrd(path)
     assert [(r.application_id, r.recording_id) for r in recordings] == [("mrta", "rt-1")]
@@ -168,7 +168,7 @@ def test_columnar_write_makes_the_same_calls_for_any_number_of_steps(tmp_path, s
     counts = []
     for steps in (STEPS, 2 * STEPS):
         calls.clear()
-        viz.write_trace_recording(scenario, synthetic_trace(scenario, steps).arrays(), tmp_path / f"{steps}.rrd")
+        viz_trace.write_trace_recording(scenario, synthetic_trace(scenario, steps).arrays(), tmp_path / f"{steps}.rrd")
         counts.append({name: calls.count(name) for name in ("log", "send_columns")})
     assert counts[0] == counts[1] and counts[0]["send_columns"] > 0, counts
 
@@ -176,14 +176,14 @@ def test_columnar_write_makes_the_same_calls_for_any_number_of_steps(tmp_path, s
 def test_live_logging_round_trips(tmp_path, scenario, data):
     n = 40
     path = tmp_path / "live.rrd"
-    rec = viz.open_recording(recording_id="live-1", save_path=path, scenario=scenario)
+    rec = viz_sinks.open_recording(recording_id="live-1", save_path=path, scenario=scenario)
     viz.log_static(rec, scenario)
     rs = {r: robot_series(data, r) for r in scenario.robot_ids}
     kinds = [r.kind for r in scenario.robots]
     for k in range(n):
         col = lambda key, k=k: [rs[r][key][k] for r in scenario.robot_ids]
         s = np.array([[rs[r][f"s_{t}"][k] for t in scenario.task_ids] for r in scenario.robot_ids])
-        viz.log_step(
+        viz_live.log_step(
             rec,
             k,
             k * DT,
@@ -199,7 +199,7 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
             solver=col("solver")[0],
             focus="a",
         )
-    viz.close_recording(rec)  # the plot values of the last, partial batch too
+    viz_sinks.close_recording(rec)  # the plot values of the last, partial batch too
     ents, recordings, _ = read_rrd(path)
     assert recordings[0].recording_id == "live-1"
     for ent in [
@@ -216,7 +216,7 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
     for tid in scenario.task_ids:  # the others: the held task's only
         logged = ents.get(viz.specialization_path("q", tid), {}).get("temporal", 0)  # its style is static
         assert (logged > 0) == (tid in held_q), tid
-    assert ents[viz.trail_path("a")]["temporal"] >= n // viz.LIVE_TRAIL_EVERY - 1
+    assert ents[viz.trail_path("a")]["temporal"] >= n // viz_live.LIVE_TRAIL_EVERY - 1
     assert ents[viz.STATUS_SOLVER]["temporal"] == 1
 
 
@@ -226,10 +226,10 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-@pytest.mark.skipif(viz._rerun_cli() is None, reason="no rerun executable")
+@pytest.mark.skipif(viz_sinks._rerun_cli() is None, reason="no rerun executable")
 def test_serve_web_on_loopback(scenario):
     grpc_port, web_port = _free_port(), _free_port()
-    rec = viz.open_recording(
+    rec = viz_sinks.open_recording(
         recording_id="web-1", serve_web=True, grpc_port=grpc_port, web_port=web_port, scenario=scenario
     )
     try:
@@ -241,13 +241,13 @@ def test_serve_web_on_loopback(scenario):
             for port in (grpc_port, web_port):
                 assert f"127.0.0.1:{port} " in listening and f"0.0.0.0:{port} " not in listening
     finally:
-        viz.close_recording(rec)
-        viz.stop_web_viewers()
+        viz_sinks.close_recording(rec)
+        viz_sinks.stop_web_viewers()
 
 
 def test_live_trails_stay_bounded_however_long_the_run(tmp_path, scenario):
     """Each trail update carries at most LIVE_TRAIL_POINTS points: the view's volume is flat over a run."""
-    rec = viz.open_recording(recording_id="long", save_path=tmp_path / "long.rrd", scenario=scenario)
+    rec = viz_sinks.open_recording(recording_id="long", save_path=tmp_path / "long.rrd", scenario=scenario)
     logged: list = []
     real = rec.log
 
@@ -258,10 +258,10 @@ def test_live_trails_stay_bounded_however_long_the_run(tmp_path, scenario):
 
     rec.log = spy
     ids, kinds = scenario.robot_ids, [r.kind for r in scenario.robots]
-    steps = 3 * viz.LIVE_TRAIL_STRIDE * viz.LIVE_TRAIL_POINTS
+    steps = 3 * viz_live.LIVE_TRAIL_STRIDE * viz_live.LIVE_TRAIL_POINTS
     for k in range(steps):
         x = [0.001 * k, -0.001 * k]
-        viz.log_step(
+        viz_live.log_step(
             rec,
             k,
             k * DT,
@@ -275,9 +275,9 @@ def test_live_trails_stay_bounded_however_long_the_run(tmp_path, scenario):
             np.ones((2, len(scenario.task_ids))),
             scenario.task_set(),
         )
-    viz.close_recording(rec)
-    assert logged and max(logged) <= viz.LIVE_TRAIL_POINTS
-    assert logged[-1] == viz.LIVE_TRAIL_POINTS  # full, not growing
+    viz_sinks.close_recording(rec)
+    assert logged and max(logged) <= viz_live.LIVE_TRAIL_POINTS
+    assert logged[-1] == viz_live.LIVE_TRAIL_POINTS  # full, not growing
 
 
 def test_run_connect_to_no_viewer_is_one_line_before_any_work():
@@ -299,7 +299,7 @@ def test_run_connect_to_no_viewer_is_one_line_before_any_work():
     assert "steps" not in proc.stderr  # nothing ran
 
 
-@pytest.mark.skipif(viz._rerun_cli() is None, reason="no rerun executable")
+@pytest.mark.skipif(viz_sinks._rerun_cli() is None, reason="no rerun executable")
 def test_a_second_viewer_on_taken_ports_is_a_clear_error_not_the_first_ones():
     from mrta.errors import UserError
 
@@ -307,7 +307,7 @@ def test_a_second_viewer_on_taken_ports_is_a_clear_error_not_the_first_ones():
         held.bind(("127.0.0.1", 0))
         held.listen()
         port = held.getsockname()[1]
-        before = len(viz._SERVERS)
+        before = len(viz_sinks._SERVERS)
         with pytest.raises(UserError, match=rf"127.0.0.1:{port} already in use .*--grpc-port and --web-port"):
-            viz.start_web_viewer(grpc_port=port, web_port=_free_port())
-        assert len(viz._SERVERS) == before  # nothing started
+            viz_sinks.start_web_viewer(grpc_port=port, web_port=_free_port())
+        assert len(viz_sinks._SERVERS) == before  # nothing started
