@@ -30,7 +30,6 @@ NOT_YET_SPLIT: dict[str, int] = {
     "sim/safety.py:create_robot_filter": 104,
     "sim/safety.py:filter_fn": 95,
     "mrta/bench/solver.py": 844,
-    "mrta/wire/__init__.py": 829,
 }
 
 

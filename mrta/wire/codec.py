@@ -1,0 +1,203 @@
+"""bytes <-> messages: `encode`, `decode` (with the key, team and kind checks a receiver needs) and `DropCounter`.
+
+Everything a receiver can reject raises `WireError`, whose ``reason`` is one of a fixed set (`REASONS`), so
+`DropCounter` counts drops per topic and reason without unbounded labels. Decoding never formats untrusted values
+into its messages (only type names, lengths and field names), so no payload can make an error message expensive.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import Counter
+from collections.abc import Collection, Mapping
+from typing import Any
+
+import msgpack
+
+from mrta.wire.fields import (
+    _UNPACK_LIMITS,
+    BAD_FIELD,
+    BAD_TYPE,
+    BAD_VERSION,
+    EMPTY,
+    EXTRA_FIELD,
+    MAX_PAYLOAD_BYTES,
+    MISSING_FIELD,
+    NOT_A_MAP,
+    OUT_OF_RANGE,
+    TOO_DEEP,
+    TOO_LARGE,
+    UNDECODABLE,
+    UNKNOWN_ROBOT,
+    VERSION,
+    WireError,
+    _too_deep,
+)
+from mrta.wire.keys import check_key
+from mrta.wire.messages import (
+    _FIELDS,
+    _NAMES,
+    _OPTIONAL,
+    _REQUIRED,
+    MESSAGE_TYPES,
+    Command,
+    Message,
+    Psi,
+    RobotInfo,
+    RobotState,
+)
+
+
+def encode(msg: Message) -> bytes:
+    """Message -> msgpack bytes: "v" and "type" first, then fields in class order (tuples pack as arrays)."""
+    if type(msg) not in _FIELDS:
+        raise TypeError(f"not a wire message: {type(msg).__name__}")
+    body = {"v": VERSION, "type": msg.TAG}
+    fields = msg.__dict__
+    body.update((n, fields[n]) for n in _FIELDS[type(msg)])
+    for n in _OPTIONAL[type(msg)]:
+        if body[n] is None:
+            del body[n]
+    out: bytes = msgpack.packb(body, use_bin_type=True)
+    if len(out) > MAX_PAYLOAD_BYTES:  # fail at the sender, not silently at every receiver
+        raise WireError(TOO_LARGE, f"{len(out)} bytes > {MAX_PAYLOAD_BYTES}")
+    return out
+
+
+def _no_duplicate_keys(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
+    d = dict(pairs)
+    if len(d) != len(pairs):
+        raise ValueError("duplicate map key")  # would silently shadow a field
+    return d
+
+
+def decode(
+    payload: Any,
+    expected_type: type[Any] | None,
+    key: str | None = None,
+    *,
+    known_robots: Collection[str] | None = None,
+    kinds: Mapping[str, str] | None = None,
+    max_bytes: int = MAX_PAYLOAD_BYTES,
+) -> Message:
+    """bytes -> validated message of `expected_type` (None: any type), or WireError.
+
+    With `key` (the sample's key expression), the key must be the topic of that
+    message type and its robot/sender id must equal the payload's (anti-spoofing).
+    With `known_robots`, every robot id in the message must be in it. With `kinds`
+    (robot id -> kind, a team's), a RobotState must be of its robot's kind.
+    """
+    if hasattr(payload, "to_bytes"):  # zenoh.ZBytes
+        payload = payload.to_bytes()
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise WireError(UNDECODABLE, f"payload is {type(payload).__name__}, not bytes")
+    if len(payload) == 0:
+        raise WireError(EMPTY, "empty payload (a zenoh DELETE sample?)")
+    if len(payload) > max_bytes:
+        raise WireError(TOO_LARGE, f"{len(payload)} bytes > {max_bytes}")
+    try:
+        # arrays as tuples: what the messages' fields hold, so a common message passes its checks' fast path as is
+        body = msgpack.unpackb(
+            payload,
+            raw=False,
+            strict_map_key=True,
+            use_list=False,
+            object_pairs_hook=_no_duplicate_keys,
+            **_UNPACK_LIMITS,
+        )
+    except msgpack.StackError:
+        raise WireError(TOO_DEEP, "nesting deeper than the unpacker's stack") from None
+    except Exception as e:  # msgpack raises ValueError, FormatError, TypeError, ...
+        raise WireError(UNDECODABLE, type(e).__name__) from None
+    if not isinstance(body, dict):
+        raise WireError(NOT_A_MAP, f"top level is {type(body).__name__}")
+    v = body.pop("v", None)
+    if type(v) is not int or v != VERSION:
+        _too_deep(v)
+        got = f"v={v}" if type(v) is int else f"v is {type(v).__name__}"
+        raise WireError(BAD_VERSION, f"{got}, this code speaks v={VERSION}")
+    tag = body.pop("type", None)
+    cls = MESSAGE_TYPES.get(tag) if isinstance(tag, str) else None
+    if cls is None or (expected_type is not None and cls is not expected_type):
+        _too_deep(tag)
+        want = expected_type.TAG if expected_type is not None else "a known type"
+        got = f"type ({len(tag)} characters)" if isinstance(tag, str) else f"type is {type(tag).__name__}"
+        raise WireError(BAD_TYPE, f"{got}, expected {want}")
+    names = _FIELDS[cls]
+    if not _REQUIRED[cls] <= body.keys() <= _NAMES[cls]:  # the common case in one test; the details if not
+        if missing := [n for n in names if n not in body and n not in _OPTIONAL[cls]]:
+            raise WireError(MISSING_FIELD, ", ".join(missing))
+        extra = [n for n in body if n not in names]
+        raise WireError(EXTRA_FIELD, ", ".join(map(str, extra))[:200])
+    try:
+        msg: Message = cls(**body)
+    except WireError:
+        raise
+    except Exception as e:  # belt and braces: nothing but WireError escapes (no repr of the value)
+        raise WireError(BAD_FIELD, type(e).__name__) from None
+    if key is not None:
+        check_key(msg, key)
+    if known_robots is not None:
+        unknown = [r for r in _robot_ids(msg) if r not in known_robots]
+        if unknown:
+            raise WireError(UNKNOWN_ROBOT, ", ".join(unknown)[:200])
+    if kinds is not None and isinstance(msg, (RobotState, RobotInfo)) and kinds.get(msg.robot, msg.kind) != msg.kind:
+        raise WireError(OUT_OF_RANGE, f"{msg.robot} is a {kinds[msg.robot]}, its message says {msg.kind}")
+    return msg
+
+
+def decode_sample(sample: Any, expected_type: type[Any] | None, **kw: Any) -> Message:
+    """decode() a zenoh Sample (duck-typed: .kind, .payload, .key_expr)."""
+    if is_delete(sample):
+        raise WireError(EMPTY, "DELETE sample")
+    return decode(sample.payload, expected_type, str(sample.key_expr), **kw)
+
+
+def is_delete(sample: Any) -> bool:
+    """A zenoh DELETE sample (a liveliness token gone, or a deleted key)."""
+    return str(getattr(sample, "kind", "")).endswith("DELETE")
+
+
+def _robot_ids(msg: Message) -> tuple[str, ...]:
+    if isinstance(msg, (RobotState, RobotInfo, Command, Psi)):
+        return (msg.robot,)
+    return getattr(msg, "robots", ())
+
+
+log = logging.getLogger("mrta.wire")  # the package's name: what operators filter on
+
+
+class DropCounter:
+    """Thread-safe count of dropped messages per (topic, reason).
+
+    Zenoh callbacks run on zenoh's threads, hence the lock.  The first drop of
+    each (topic, reason) is logged as a warning, the rest at debug level.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: Counter[tuple[str, str]] = Counter()
+
+    def drop(self, topic: str, reason: str, detail: str = "") -> None:
+        with self._lock:
+            self._counts[(topic, reason)] += 1
+            first = self._counts[(topic, reason)] == 1
+        log.log(logging.WARNING if first else logging.DEBUG, "dropped %s message: %s %s", topic, reason, detail)
+
+    def count(self, topic: str | None = None, reason: str | None = None) -> int:
+        with self._lock:
+            return sum(n for (t, r), n in self._counts.items() if topic in (None, t) and reason in (None, r))
+
+    def snapshot(self) -> dict[tuple[str, str], int]:
+        with self._lock:
+            return dict(self._counts)
+
+    def decode_sample(
+        self, sample: Any, expected_type: type[Any] | None, *, topic: str | None = None, **kw: Any
+    ) -> Message | None:
+        try:
+            return decode_sample(sample, expected_type, **kw)
+        except WireError as e:
+            self.drop(topic or (expected_type.TAG if expected_type else "any"), e.reason, e.detail)
+            return None
