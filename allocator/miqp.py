@@ -16,10 +16,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mrta.allocator.assignment import assign, slot_increments
+from mrta.allocator.assignment import slot_increments
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
 from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts
+from mrta.allocator.reassign import assign_from
 
 
 def warm_up() -> None:
@@ -30,7 +31,8 @@ def warm_up() -> None:
     real time (a whole period's overrun, and a spike in every latency figure) and in the timed loops."""
     from mrta.allocator.random_instances import random_problem
 
-    solve(random_problem(np.random.default_rng(0), 4, 3), engine="native")
+    warm = random_problem(np.random.default_rng(0), 4, 3)
+    solve(warm, seed_top=solve(warm, engine="native").top, engine="native")  # the seeded path: `reassign`
     from mrta.allocator.feasibility import warm_up as feasibility_warm_up
 
     feasibility_warm_up()
@@ -88,6 +90,8 @@ def solve(
     if seed is not None and np.all(np.isfinite(exact[np.arange(N), seed])):
         best_top, best_value = seed.copy(), exact_value(seed)
 
+    # each round's assignment starts from the last (the seed first): between rounds few costs change
+    start = seed
     active = np.arange(N)  # robots still feasible for some task
     every = True  # active holds every robot: est and eligible need no gathering
     bound = -np.inf
@@ -99,11 +103,14 @@ def solve(
         if hopeless.any():
             # est <= c everywhere, so these robots are infeasible for every top
             # task: the MIQP is infeasible. Carry on for the others (fallback).
-            active, every = np.flatnonzero(~hopeless), False
+            still = np.flatnonzero(~hopeless)
+            start = start if still.size == active.size else None  # another robot fell out: rows renumbered
+            active, every = still, False
             if active.size == 0:
                 break
         est_a, eligible_a = (est, eligible) if every else (est[active], eligible[active])
-        sub_top, sub_value = assign(est_a, eligible_a, increments)
+        sub_top, sub_value = assign_from(est_a, eligible_a, increments, start)
+        start = sub_top
         bound = sub_value + constant
         costs.evaluate(active, sub_top)
         top = np.full(N, -1)
