@@ -18,7 +18,8 @@ counters pushed up, or a state the robot cannot have reached, never replaces
 what the robot really sent. robot_info and Psi have budgets of their own (a robot's model at most a few times
 a second; a Psi per state), and every log line a peer can cause is rate-limited per reason (RateLog).
 
-Membership is by instance: a robot is the newest of its live liveliness tokens (`alive/agent/<id>/<instance>`).
+Membership is by instance: a robot is the one of its live liveliness tokens (`alive/agent/<id>/<instance>`) first
+seen last.
 A new instance of a robot takes over at once, and the DELETE of an older one changes nothing (a hung r4 replaced
 by a new r4: the new one is commanded at the allocator's next step, not never).
 """
@@ -57,6 +58,7 @@ STATE_QUEUE = 256
 # per robot, what the protocol lets it send (docs/protocol.md sec. 4.3): states at twice its period's rate (lock-step:
 # as fast as steps go) after a burst of AHEAD_BASE; robot_info once a second, a few at once; Psi as states
 INFO_RATE, INFO_BURST = 2.0, 4.0
+INSTANCES_KEPT = 16  # per robot, the instances remembered (first seen), live or gone
 
 
 class _Queued(NamedTuple):
@@ -96,8 +98,11 @@ class TeamInbox:
         self.clock = time.monotonic
         self.cond = threading.Condition()
         self.members: dict[str, float] = {}  # robot id -> monotonic join time of its current instance
-        # robot id -> {instance: join time} of its live tokens; the newest is the one commanded (`current`)
+        # robot id -> {instance: first seen} of its live tokens; the one first seen last is commanded (`current`)
         self.instances: dict[str, dict[str, float]] = {}
+        # robot id -> {instance: first seen} of its last INSTANCES_KEPT instances, live or gone: an old life whose
+        # token comes back (a hung process resumed, its session re-opened) keeps its place behind the newer one
+        self.seen: dict[str, OrderedDict[str, float]] = {}
         self.current: dict[str, str] = {}
         self.learners: set[str] = set()
         self.states: dict[str, tuple[RobotState, float]] = {}  # rid -> (newest accepted, its receipt time)
@@ -140,8 +145,9 @@ class TeamInbox:
         """A token of robot `rid`'s instance came (or went): the newest live instance is the member (hold cond).
 
         A new instance takes over at once (a replaced robot: its old process may hang with its token alive);
-        the DELETE of an instance that is not the current one changes nothing, and the old one's late states
-        are not taken in: the track starts again from the new life's first state (its own random seq)."""
+        the DELETE of an instance that is not the current one changes nothing, nor does its token coming back,
+        and the old one's late states are not taken in: the track starts again from the new life's first state
+        (its own random seq)."""
         lives = self.instances.setdefault(rid, {})
         if gone:
             lives.pop(instance, None)
@@ -158,7 +164,15 @@ class TeamInbox:
             return
         if instance in lives:
             return  # a PUT again (history): nothing new
-        lives[instance] = self.clock()
+        seen = self.seen.setdefault(rid, OrderedDict())
+        lives[instance] = seen.setdefault(instance, self.clock())
+        while len(seen) > INSTANCES_KEPT:
+            seen.popitem(last=False)
+        current = self.current.get(rid)
+        if current is not None and lives[current] >= lives[instance]:
+            # an older life's token back: live again (the member should the current one go), not the member
+            self.logs.log(logging.INFO, f"back {rid}", "robot %s: an older instance %s is back: ignored", rid, instance)
+            return
         joined = rid not in self.members
         self._new_life(rid, instance)
         if joined:

@@ -16,7 +16,7 @@ import threading
 
 import numpy as np
 
-from mrta.allocator.node.inbox import INFO_BURST, INFO_RATE, TeamInbox
+from mrta.allocator.node.inbox import INFO_BURST, INFO_RATE, INSTANCES_KEPT, TeamInbox
 from mrta.allocator.node.node import AllocatorNode
 from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.config import load_scenario
@@ -139,6 +139,38 @@ def test_the_old_instances_late_states_are_not_taken_in():
     with ib.cond:
         assert ib.state_since_join("r1")[0].seq == 9_000
     assert ib.drops.count("state", "old") == 1
+
+
+def test_an_old_instance_whose_token_comes_back_does_not_take_over_again():
+    """The hung r4 resumed after its lease ran out: its session re-opens and declares its token again (a PUT after
+    its DELETE). The new r4 stays the member; the old one is only a fallback should the new one go."""
+    clock = Clock()
+    ib = TeamInbox(SC, DropCounter(), realtime=True)
+    ib.clock = clock
+    old, new = "a" * 16, "b" * 16
+    ib.on_agent_alive(_alive("r4", old))
+    clock.t += 1.0
+    ib.on_agent_alive(_alive("r4", new))  # replaced
+    clock.t += 3.0
+    ib.on_agent_alive(_alive("r4", old, gone=True))  # the old lease ran out
+    clock.t += 1.0
+    ib.on_agent_alive(_alive("r4", old))  # ... and the old process is back
+    assert ib.current["r4"] == new and ib.left == 0 and ib.joined == 1
+    ib.on_state(_state("r4", 9_000, clock.t))  # the new life's state is the one taken in
+    with ib.cond:
+        assert ib.state_since_join("r4")[0].seq == 9_000
+    ib.on_agent_alive(_alive("r4", new, gone=True))  # the new one goes: the old one, live, is the member again
+    assert ib.current["r4"] == old and "r4" in ib.members and ib.left == 0
+    ib.on_agent_alive(_alive("r4", old, gone=True))
+    assert "r4" not in ib.members and ib.left == 1
+
+
+def test_instances_remembered_per_robot_are_bounded():
+    ib = TeamInbox(SC, DropCounter(), realtime=True)
+    for k in range(5 * INSTANCES_KEPT):
+        ib.on_agent_alive(_alive("r1", f"{k:016x}"))
+        ib.on_agent_alive(_alive("r1", f"{k:016x}", gone=True))
+    assert len(ib.seen["r1"]) == INSTANCES_KEPT and ib.instances["r1"] == {}
 
 
 def test_a_robot_flooding_its_own_keys_gets_its_budget_through_and_the_others_all_theirs():

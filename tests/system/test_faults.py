@@ -308,6 +308,129 @@ def test_kill9_robot_is_dropped_within_a_step_and_its_task_taken_over(cluster, t
     assert rec.bad == []  # everything the system published decoded, on the right key
 
 
+def _instance_of(row) -> str:
+    return row[1].rsplit("/", 1)[1]
+
+
+def _old_or_new(seq: int, old: tuple, new: int) -> str:
+    """Which life sent a state of the replaced robot, by its seq: each life counts up from its own random start
+    (agents/node/loop.py SEQ_START), so its seqs stay near where it started."""
+    return "old" if abs(seq - old[1]) < abs(seq - new) else "new"
+
+
+def test_hung_robot_replaced_by_a_new_process_is_commanded_within_a_second_and_keeps_it(cluster, tmp_path):
+    """Membership by instance, real processes (issue 20; the issue's r4 is r3 here). The old r3 hangs (SIGSTOP)
+    with its token alive (a lease of 600 s: its DELETE comes when this test kills it, not when the lease
+    runs out, so the order of events is the test's); a new r3 process starts. Counted, never timed: of the
+    allocations after the new r3's first state, at most one second's worth (1 / dt) come before a command
+    answers a state of the new r3. Then the old one resumes (SIGCONT: its late states reach the allocator)
+    and is killed (its DELETE): every command to r3 from the takeover on answers a state of the new life,
+    the allocations keep r3, and the allocator never says r3 left."""
+    victim = ROBOTS[-1]
+    sc = write_scenario(tmp_path, "replace_robot", THREE_TASKS)
+    rec, keys = cluster.rec, cluster.keys
+    rec.sub(cluster.session, keys.allocation, Allocation, "alloc")
+    rec.sub(cluster.session, keys.state(victim), RobotState, "state")
+    rec.sub(cluster.session, keys.cmd(victim), Command, "cmd")
+    rec.sub_alive(cluster.session, keys.all_alive("agent"))
+    long_lease = tmp_path / "long_lease.json5"
+    long_lease.write_text("{transport: {link: {tx: {lease: 600000}}}}\n", encoding="utf-8")
+
+    def agent(rid: str, name: str, *extra: str) -> Child:
+        return cluster.spawn(["agent", "--id", rid, "--scenario", str(sc), "--realtime", *extra], name)
+
+    agents = {r: agent(r, r) for r in ROBOTS[:-1]}
+    old = agent(victim, f"{victim}-old", "--config", str(long_lease))
+    for a in (*agents.values(), old):
+        a.wait_ready(60.0)
+    alloc = cluster.allocator(sc, "--mode", "baseline")
+    first = rec.wait_for("alloc", lambda r: victim in r[2].robots)
+    old_token = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "PUT")
+    rec.wait_count("alloc", K_STEPS, since=first[0])
+
+    old.send(signal.SIGSTOP)  # hung: its token stays (the lease), its states stop
+    t_stop = time.monotonic()
+    rec.wait_count("alloc", K_STEPS, since=t_stop)  # what it sent before the stop has arrived
+    old_seqs = sorted(r[2].seq for r in rec.get("state"))
+    old_range = (old_seqs[0], old_seqs[-1])
+
+    t_spawn = time.monotonic()
+    new = agent(victim, f"{victim}-new").wait_ready(60.0)
+    new_token = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "PUT", since=t_spawn)
+    assert _instance_of(new_token) != _instance_of(old_token)
+    t_new, _, st = rec.wait_for("state", lambda r: True, since=t_spawn)  # the old one is stopped: the new one's
+    new_start = st.seq
+    assert old_range[1] + 10**6 < new_start or new_start + 10**6 < old_range[0], "the lives' seqs overlap"
+    t_cmd = rec.wait_for("cmd", lambda r: _old_or_new(r[2].answers, old_range, new_start) == "new", since=t_new)[0]
+    before = rec.get("alloc", since=t_new, until=t_cmd)
+    print(
+        f"\n{victim} replaced: the new life commanded {len(before)} allocations after its first state "
+        f"({1e3 * (t_cmd - t_new):.0f} ms)"
+    )
+    assert len(before) <= round(1.0 / DT), f"{len(before)} allocations before the new {victim} was commanded"
+
+    old.send(signal.SIGCONT)  # the old one wakes up: its late states go to the allocator
+    t_cont = time.monotonic()
+    rec.wait_count("state", K_STEPS, lambda r: _old_or_new(r[2].seq, old_range, new_start) == "old", since=t_cont)
+    old.kill()  # its token's DELETE
+    t_del = rec.wait_for("alive", lambda r: r[1] == old_token[1] and r[2] == "DELETE", since=t_cont)[0]
+    t_end = rec.wait_count("alloc", K_STEPS, since=t_del)
+    rec.wait_count("cmd", K_STEPS, since=t_del)  # still commanded after the old one's DELETE
+
+    answered = [_old_or_new(r[2].answers, old_range, new_start) for r in rec.get("cmd", since=t_cmd)]
+    print(f"{len(answered)} commands to {victim} from the takeover on: {answered.count('old')} for the old life")
+    assert answered.count("old") == 0
+    after = rec.get("alloc", since=t_del, until=t_end)
+    assert sum(victim in r[2].robots for r in after) >= len(after) - 2, "the old DELETE took it out"
+    assert alloc.stop() == 0 and new.stop() == 0 and all(a.stop() == 0 for a in agents.values())
+    ev = _summary(tmp_path)["allocator_events"]
+    assert ev["robots_left"] == 0 and f"robot {victim} left" not in alloc.stderr
+    assert ev["dropped"].get("state/old", 0) + ev["dropped"].get("state/implausible", 0) > 0  # its late states
+
+
+def test_hung_robot_back_after_its_lease_does_not_take_over_from_its_replacement(cluster, tmp_path):
+    """The other order (issue 20): the hung r3's lease runs out (its DELETE: r3 left), a new r3 joins, then the
+    old process resumes: its session opens again and declares its old token again. Counted, never timed: the
+    new r3 stays the member (every command to r3 after the old token's return answers a state of the new
+    life, K_STEPS of them) and r3 leaves the team once only (the old life's lease)."""
+    victim = ROBOTS[-1]
+    sc = write_scenario(tmp_path, "replace_after_lease", THREE_TASKS)
+    rec, keys = cluster.rec, cluster.keys
+    rec.sub(cluster.session, keys.allocation, Allocation, "alloc")
+    rec.sub(cluster.session, keys.state(victim), RobotState, "state")
+    rec.sub(cluster.session, keys.cmd(victim), Command, "cmd")
+    rec.sub_alive(cluster.session, keys.all_alive("agent"))
+    agents = cluster.agents(sc)
+    alloc = cluster.allocator(sc, "--mode", "baseline")
+    first = rec.wait_for("alloc", lambda r: victim in r[2].robots)
+    old_token = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "PUT")
+    rec.wait_count("alloc", K_STEPS, since=first[0])
+
+    agents[victim].send(signal.SIGSTOP)
+    t_stop = time.monotonic()
+    rec.wait_for("alive", lambda r: r[1] == old_token[1] and r[2] == "DELETE", since=t_stop)  # its lease ran out
+    old_seqs = sorted(r[2].seq for r in rec.get("state"))
+    old_range = (old_seqs[0], old_seqs[-1])
+    t_spawn = time.monotonic()
+    new = cluster.spawn(["agent", "--id", victim, "--scenario", str(sc), "--realtime"], f"{victim}-new")
+    new.wait_ready(60.0)
+    t_new, _, st = rec.wait_for("state", lambda r: True, since=t_spawn)
+    new_start = st.seq
+    assert old_range[1] + 10**6 < new_start or new_start + 10**6 < old_range[0], "the lives' seqs overlap"
+    rec.wait_for("cmd", lambda r: _old_or_new(r[2].answers, old_range, new_start) == "new", since=t_new)
+
+    agents[victim].send(signal.SIGCONT)
+    t_back = rec.wait_for("alive", lambda r: r[1] == old_token[1] and r[2] == "PUT", since=t_new)[0]
+    rec.wait_count("state", K_STEPS, lambda r: _old_or_new(r[2].seq, old_range, new_start) == "old", since=t_back)
+    rec.wait_count("cmd", K_STEPS, since=t_back)
+    answered = [_old_or_new(r[2].answers, old_range, new_start) for r in rec.get("cmd", since=t_back)]
+    print(f"\nold {victim} back: {len(answered)} commands to {victim} since, {answered.count('old')} for the old life")
+    assert answered.count("old") == 0
+    assert alloc.stop() == 0
+    ev = _summary(tmp_path)["allocator_events"]
+    assert ev["robots_left"] == 1 and alloc.stderr.count(f"robot {victim} left") == 1
+
+
 # --- 2. the allocator killed, or hung ------------------------------------------------------------------
 
 WATCHDOG = 0.15  # s, the agents' --watchdog in these tests (the default is 3 DT = 0.099 s)
