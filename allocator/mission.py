@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from mrta import validate
 from mrta.allocator.tasks import TASK_KINDS, Task, TaskSet
+from mrta.sim.dynamics import Arena
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 ACTIVE, DONE, CANCELLED = "active", "done", "cancelled"
@@ -70,8 +71,11 @@ def _bad(exc: validate.Invalid) -> MissionError:
     return MissionError(BAD_PARAMETERS, str(exc))
 
 
-def parse_task(table: dict, where: str = "", *, default_pi: float | None = None) -> TaskSpec:
-    """A [[tasks]] table (or an add_task event's / operation's) -> TaskSpec; validate.Invalid naming the key."""
+def parse_task(
+    table: dict, where: str = "", *, default_pi: float | None = None, arena: Arena | None = None
+) -> TaskSpec:
+    """A [[tasks]] table (or an add_task event's / operation's) -> TaskSpec inside `arena` (default: the
+    Robotarium's); validate.Invalid naming the key."""
     if not isinstance(table, dict):
         raise validate.Invalid(validate.BAD_FIELD, f"{where.rstrip('.') or 'task'}: expected a table")
     kind = validate.text(table.get("kind", "go_to_goal"), where + "kind")
@@ -82,7 +86,7 @@ def parse_task(table: dict, where: str = "", *, default_pi: float | None = None)
     cls = TASK_KINDS[kind]
     validate.known_keys(table, COMMON_KEYS | cls.TABLE_KEYS, where)
     tid = validate.identifier(validate.required(table, "id", where), where + "id")
-    task = cls.from_table(tid, table, where)
+    task = cls.from_table(tid, table, where, arena)
     if "pi_star" in table or default_pi is None:
         pi = validate.number(validate.required(table, "pi_star", where), where + "pi_star", lo=0.0, hi=1e6)
     else:

@@ -133,6 +133,30 @@ def _least(d: np.ndarray) -> float:
     return least if math.isfinite(least) or least == math.inf else float("nan")
 
 
+# Beyond this many robots only the pairs that can be the closest or overlap are measured (a k-d tree):
+# all n (n - 1) / 2 pairs of a 1000-robot team cost ~20 ms a step.
+ALL_PAIRS_UP_TO = 64
+
+
+def _near_pairs(p: np.ndarray, c: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j) of a set of pairs holding the closest output points, the closest centres, the least clearance
+    and every overlap: the nearest neighbours' distances bound each least, and pairs within those bounds
+    (plus twice the largest radius) are all that can reach it."""
+    from scipy.spatial import cKDTree
+
+    pairs = []
+    for q, extra in ((p, 0.0), (c, 2.0 * float(radii.max()))):
+        tree = cKDTree(q)
+        d, k = tree.query(q, k=2)
+        reach = float(d[:, 1].min()) * (1.0 + 1e-9) + 1e-12  # the closest pair's distance, rounding allowed
+        if extra:  # the least clearance is at most a nearest pair's; an overlap is within the radii
+            clear = d[:, 1] - radii - radii[k[:, 1]]
+            reach = max(float(clear.min()), 0.0) * (1.0 + 1e-9) + 1e-12 + extra
+        pairs.append(tree.query_pairs(reach, output_type="ndarray"))
+    both = np.unique(np.concatenate(pairs), axis=0) if sum(len(x) for x in pairs) else np.zeros((0, 2), int)
+    return both[:, 0], both[:, 1]
+
+
 def count_violations(
     models: Sequence[RobotModel],
     states: Sequence[np.ndarray],
@@ -158,8 +182,12 @@ def count_violations(
     least = {"output_points": float("inf"), "centres": float("inf"), "body_clearance": float("inf")}
     collisions = 0
     if n >= 2:
-        i, j = upper_pairs(n)
         p, c = np.array(points, dtype=float), np.array(centres, dtype=float)
+        i, j = (
+            _near_pairs(p, c, radii)
+            if n > ALL_PAIRS_UP_TO and np.isfinite(p).all() and np.isfinite(c).all()
+            else upper_pairs(n)
+        )
         point_d = np.hypot(*(p[i] - p[j]).T)
         clearance = np.hypot(*(c[i] - c[j]).T) - radii[i] - radii[j]
         collisions = int(np.count_nonzero(~(clearance >= 0.0)))  # NaN counts as a collision

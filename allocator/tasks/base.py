@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 from mrta import validate
+from mrta.sim.dynamics import Arena
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
 
 # (h, grad_p h, dh/dt): (K,), (K, 2), (K,) at one point (N points: (N, K), (N, K, 2), (N, K))
@@ -42,8 +43,9 @@ class Task(Protocol):
         ...
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict[str, Any], where: str) -> Task:
-        """The task from its scenario table (a dict of the TOML's [[tasks]] entry); ValueError "<where><key>: why"."""
+    def from_table(cls, task_id: str, table: dict[str, Any], where: str, arena: Arena | None = None) -> Task:
+        """The task from its scenario table (a dict of the TOML's [[tasks]] entry), inside `arena` (default: the
+        Robotarium's); ValueError "<where><key>: why"."""
         ...
 
     def marker(self, t: float) -> np.ndarray | None:

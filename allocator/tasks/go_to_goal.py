@@ -51,9 +51,9 @@ class GoToGoal:
         return values
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict[str, Any], where: str) -> GoToGoal:
+    def from_table(cls, task_id: str, table: dict[str, Any], where: str, arena: Arena | None = None) -> GoToGoal:
         goal = validate.vector(validate.required(table, "goal", where), where + "goal", 2)  # [x, y] m
-        arena = Arena()
+        arena = arena or Arena()
         if not arena.contains(goal):
             raise validate.Invalid(
                 validate.OUT_OF_RANGE, f"{where}goal: {list(goal)} is outside the arena {arena.describe()}"

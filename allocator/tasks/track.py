@@ -125,7 +125,7 @@ class Track:
         return values
 
     @classmethod
-    def from_table(cls, task_id: str, table: dict[str, Any], where: str) -> Track:
+    def from_table(cls, task_id: str, table: dict[str, Any], where: str, arena: Arena | None = None) -> Track:
         circle, loop = CIRCLE_KEYS & set(table), LOOP_KEYS & set(table)
         if circle and loop:
             raise validate.Invalid(
@@ -148,7 +148,7 @@ class Track:
                 f"{where}{key}: the goal moves at {speed:.3g} m/s, at most "
                 f"{TRACK_SPEED_MAX:g} m/s lets a robot ({OUTPUT_SPEED_MAX:g} m/s) keep up",
             )
-        arena = Arena()
+        arena = arena or Arena()
         if not all(arena.contains(q) for q in route.points()):
             key = "radius" if circle else "waypoints"
             raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}{key}: the path leaves the arena {arena.describe()}")

@@ -20,7 +20,7 @@ class LearnerView:
         self.kinds = {r.id: r.kind for r in scenario.robots}
         from mrta.sim.world import Arena
 
-        a = Arena()
+        a = getattr(scenario, "arena", None) or Arena()
         gx, gy = np.meshgrid(
             np.linspace(a.x_min + 0.1, a.x_max - 0.1, self.GRID[0]),
             np.linspace(a.y_min + 0.1, a.y_max - 0.1, self.GRID[1]),

@@ -89,6 +89,7 @@ class Scenario:
     source: str = ""
     faults: tuple = ()  # FaultSpec (mrta/config/faults.py): what `mrta launch` does to which process, when
     events: tuple = ()  # EventSpec (mrta/config/events.py): the mission's timeline
+    arena: Arena = field(default_factory=Arena)  # m: the walls; default the Robotarium's
 
     @property
     def steps(self) -> int:
@@ -127,6 +128,7 @@ class Scenario:
 
         regions = self.world_regions()
         return dict(
+            arena=self.arena,
             safety_radius=self.safety_radius,
             barrier_gain=self.barrier_gain,
             boundary_disturbance={k: disturbance_bound(regions, k) for k in ROBOT_KINDS},
@@ -194,14 +196,15 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 _TOP = set(
-    "name description duration dt beta focus_robot robots tasks disturbances miqp gamma safety learner faults events".split()
+    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events".split()
 )  # the top-level keys
 
 
 def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(data, _TOP, "")
-    tasks = _parse_tasks(data)
-    robots = _parse_robots(data, len(tasks))
+    arena = _parse_arena(_table(data, "arena"))
+    tasks = _parse_tasks(data, arena)
+    robots = _parse_robots(data, len(tasks), arena)
     _check_team(robots, tasks)
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
     params = _parse_miqp(_table(data, "miqp"))
@@ -234,19 +237,36 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         source=source,
         faults=faults,
         events=events,
+        arena=arena,
     )
 
 
-def _parse_tasks(data: dict) -> list:
-    tasks = [parse_task(t, f"tasks[{k}].") for k, t in enumerate(_tables(data, "tasks"))]
+def _parse_tasks(data: dict, arena: Arena) -> list:
+    tasks = [parse_task(t, f"tasks[{k}].", arena=arena) for k, t in enumerate(_tables(data, "tasks"))]
     if not tasks:
         raise ScenarioError("tasks: at least one [[tasks]] entry is needed")
     return tasks
 
 
-def _parse_robots(data: dict, M: int) -> list:
+ARENA_MAX = 1e3  # m: any wall within this of the origin
+
+
+def _parse_arena(table: dict) -> Arena:
+    """[arena]: x_min, x_max, y_min, y_max in m (each default the Robotarium's), a box at least a robot wide."""
+    _check_keys(table, {"x_min", "x_max", "y_min", "y_max"}, "arena.")
+    d = Arena()
+    bounds = {
+        k: _num(table, k, "arena.", getattr(d, k), lo=-ARENA_MAX, hi=ARENA_MAX)
+        for k in ("x_min", "x_max", "y_min", "y_max")
+    }
+    for lo, hi in (("x_min", "x_max"), ("y_min", "y_max")):
+        if bounds[hi] - bounds[lo] < 2 * ROBOT_DIAMETER:
+            raise ScenarioError(f"arena.{hi}: the arena must be at least {2 * ROBOT_DIAMETER:g} m wide ({lo} < {hi})")
+    return Arena(**bounds)
+
+
+def _parse_robots(data: dict, M: int, arena: Arena) -> list:
     """The [[robots]] entries, each inside the arena with one specialization per task (M of them)."""
-    arena = Arena()
     robots = []
     for k, r in enumerate(_tables(data, "robots")):
         where = f"robots[{k}]."

@@ -31,7 +31,7 @@ def draw_arena(ax, scenario, data, title=None, legend=True) -> None:
 
     from mrta.sim.world import Arena
 
-    arena = Arena()
+    arena = getattr(scenario, "arena", None) or Arena()
     tids = task_ids_of(scenario, data)
     colors = task_colors(tids)
     kinds = robot_kinds(scenario, data)

@@ -112,7 +112,7 @@ def run_embedded(
     bodies = scenario.models()
     world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
     safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
-    monitor = SafetyMonitor()
+    monitor = SafetyMonitor(scenario.arena)
     allocator = scenario_allocator(scenario, mode)
     stats = RunStats()
     t0 = time.perf_counter()

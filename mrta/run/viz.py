@@ -151,7 +151,7 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
     """Arena, regions, static goals, moving goals' paths, and the styling of every time series, all static."""
     from mrta.sim.world import Arena
 
-    a = Arena()
+    a = getattr(scenario, "arena", None) or Arena()
     colors = _color_table(scenario.task_ids)
     for ent in FLIPPED:
         rec.log(ent, rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)

@@ -55,6 +55,10 @@ def test_shipped_scenarios_load_by_bare_name(name):
         ({"miqp": {"lambda": 1.0}}, "miqp.lambda: unknown key"),
         ({"gamma": {"kind": "quadratic"}}, "gamma.kind"),
         ({"safety": {"decompose": "yes"}}, "safety.decompose: must be true or false"),
+        ({"arena": {"x_max": -1.5}}, "arena.x_max: the arena must be at least"),
+        ({"arena": {"y_min": "low"}}, "arena.y_min: expected a number"),
+        ({"arena": {"z_max": 1.0}}, "arena.z_max: unknown key"),
+        ({"arena": {"x_min": -1e9}}, "arena.x_min"),
         ({"focus_robot": "zz"}, "focus_robot"),
         ({"learner": {"share": "team"}}, "learner.share: 'team' is not one of robot, kind"),
         ({"learner": {"refit_delay": 0}}, "learner.refit_delay: must be > 0"),
@@ -164,7 +168,7 @@ def test_track_scenario_ships_and_moves():
     assert patrol.moving and not (patrol.marker(0.0) == patrol.marker(10.0)).all()
 
 
-@pytest.mark.parametrize("name", ["team24", "team64", "team100"])
+@pytest.mark.parametrize("name", ["team24", "team64", "team100", "team1000"])
 def test_team_scenarios_ship_spread_out(name):
     """The benchmarks' teams load, and no two output points start within the filter's margin band (0.25 m)."""
     import numpy as np
@@ -176,6 +180,16 @@ def test_team_scenarios_ship_spread_out(name):
     p = np.array([ROBOT_KINDS[r.kind]().output(x) for r, x in zip(sc.robots, sc.initial_states())])
     d = np.hypot(*(p[:, None] - p[None]).transpose(2, 0, 1)) + 9.0 * np.eye(len(p))
     assert d.min() > 0.25
+
+
+def test_an_arena_table_moves_the_walls_for_robots_tasks_and_the_safety_filters():
+    big = {"x_min": -6.0, "x_max": 6.0, "y_min": -4.0, "y_max": 4.0}
+    sc = parse_scenario(variant(arena=big, robots__0__x=5.0, tasks__0__goal=[-5.5, 3.5]))
+    assert (sc.arena.x_min, sc.arena.x_max, sc.arena.y_min, sc.arena.y_max) == (-6.0, 6.0, -4.0, 4.0)
+    assert sc.safety_options()["arena"] == sc.arena
+    assert parse_scenario(BASE).arena == default(Scenario, "arena")  # the Robotarium's
+    with pytest.raises(ScenarioError, match="tasks.0..goal"):
+        parse_scenario(variant(arena=big, tasks__0__goal=[6.5, 0.0]))
 
 
 def test_safety_decompose_selects_the_whole_team_qp():

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mrta.sim.robots import SingleIntegrator, Unicycle
@@ -186,3 +186,18 @@ def test_output_point_moves_within_the_filter_margin_of_its_nominal_velocity(the
     euler = UNI.l_p * abs(np.exp(1j * phi) - 1 - 1j * phi) / DT
     np.testing.assert_allclose(np.linalg.norm(p_dot - nominal - push), euler, atol=1e-12)
     assert euler <= 0.011 and np.linalg.norm(push) <= 0.02 + 1e-12
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(n=st.integers(2, 150), spread=st.floats(0.05, 3.0), seed=st.integers(0, 2**32 - 1))
+def test_a_large_team_is_measured_on_its_near_pairs_exactly_as_on_all_pairs(n, spread, seed, monkeypatch):
+    import mrta.sim.world as world
+
+    rng = np.random.default_rng(seed)
+    models = [Unicycle() if k % 3 else SingleIntegrator() for k in range(n)]
+    states = [np.array([*rng.uniform(-spread, spread, 2), rng.uniform(-np.pi, np.pi)]) for _ in range(n)]
+    states = [x if isinstance(m, Unicycle) else x[:2] for m, x in zip(models, states)]
+    monkeypatch.setattr(world, "ALL_PAIRS_UP_TO", 1)
+    near = count_violations(models, states)
+    monkeypatch.setattr(world, "ALL_PAIRS_UP_TO", 10**9)
+    assert near == count_violations(models, states)
