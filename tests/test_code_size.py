@@ -29,7 +29,6 @@ NOT_YET_SPLIT: dict[str, int] = {
     "sim/safety.py:create_safety_filter": 240,
     "sim/safety.py:create_robot_filter": 104,
     "sim/safety.py:filter_fn": 95,
-    "mrta/bench/solver.py": 844,
 }
 
 

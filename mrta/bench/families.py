@@ -21,9 +21,10 @@ import numpy as np
 
 from mrta.allocator import miqp
 from mrta.allocator.problem import Problem
-from mrta.allocator.random_instances import adversarial_problem, random_problem, wide_problem
+from mrta.allocator.random_instances import adversarial_problem, random_problem, random_team, team_problem, wide_problem
 from mrta.bench import anchors
-from mrta.bench.solver import ExactEvaluator, _worse
+from mrta.bench.solver_checks import ExactEvaluator, _worse
+from mrta.bench.solver_runs import _step_team
 
 FAMILIES: dict[str, Callable[..., Problem]] = {
     "paper": random_problem,
@@ -37,6 +38,9 @@ TIME_LIMIT_S = 20.0
 TARGET_MEDIAN_MS = {(10, 5): 1.0, (40, 6): 3.0, (100, 10): 8.0, (1000, 20): 33.0}
 TARGET_P99_MS = {(1000, 20): 66.0}
 GUROBI_RATIO = 30.0
+MOVING = (1000, 20)  # the moving team's size
+MOVING_STEPS, QUICK_MOVING_STEPS = 100, 20
+SEQUENCE_CHECK_EVERY = 10
 
 
 def _timed(problem, engine):
@@ -93,6 +97,46 @@ def bench_family(name: str, N: int, M: int, n: int, rng, use: dict) -> dict:
     return out
 
 
+def bench_moving(N: int, M: int, steps: int, rng, check_every: int = SEQUENCE_CHECK_EVERY) -> dict:
+    """A moving paper-like team, each step seeded with the last allocation (as the allocator solves): the
+    per-step latency at scale. Exact: every check_every-th step against an unseeded solve of the same step
+    and the exact re-evaluation of our allocation."""
+    states, goals, s = random_team(rng, N, M)
+    top, times, cpus, checked, exact = None, [], [], 0, 0
+    for k in range(steps):
+        problem = team_problem(states, goals, s)
+        t0, c0 = time.perf_counter(), time.thread_time()
+        sol = miqp.solve(problem, seed_top=None if top is None else top.tolist())
+        times.append(time.perf_counter() - t0)
+        cpus.append(time.thread_time() - c0)
+        if k % check_every == 0:
+            cold = miqp.solve(problem)
+            ok = sol.status == cold.status == "optimal" and not _worse(sol.objective, cold.objective)
+            ok = (
+                ok
+                and not _worse(cold.objective, sol.objective)
+                and not _worse(ExactEvaluator(problem)(sol.top), sol.objective)
+            )
+            checked, exact = checked + 1, exact + ok
+        top = sol.top if sol.status == "optimal" else top
+        states = _step_team(rng, states, goals, top if top is not None else sol.top)
+    empty = {"note": "-"}
+    return {
+        "family": "moving, seeded",
+        "N": N,
+        "M": M,
+        "instances": checked,
+        "steps": steps,
+        "exact": exact,
+        "native_ms": (_ms(times, 50), _ms(times, 99)),
+        "native_cpu_ms": (_ms(cpus, 50), _ms(cpus, 99)),
+        "piqp_ms": (None, None),
+        "piqp_cpu_ms": (None, None),
+        "gurobi": empty,
+        "scip": empty,
+    }
+
+
 def _cell(pair):
     return "-" if pair[0] is None else f"{pair[0]:.3g}/{pair[1]:.3g}"
 
@@ -104,7 +148,13 @@ def _anchor(a):
 
 
 def table(rows: list) -> str:
-    head = ["family", "size", "native med/p99 ms (CPU)", "piqp med/p99 ms (CPU)", "gurobi build+solve (own) ms"]
+    head = [
+        "family",
+        "size",
+        "native med/p99 ms (CPU)",
+        "piqp med/p99 ms (CPU)",
+        "gurobi build+solve (own m.Runtime) ms",
+    ]
     head += ["scip ms", "exact"]
     body = [
         [
@@ -131,7 +181,7 @@ def targets(rows: list) -> list[tuple[str, str, str]]:
         size, label = (r["N"], r["M"]), f"{r['family']} {r['N']}x{r['M']}"
         med, p99 = r["native_ms"]
         cpu = r["native_cpu_ms"][0]
-        if r["family"] == "wide" and size in TARGET_MEDIAN_MS and med is not None:
+        if (r["family"] == "wide" or size == (1000, 20)) and size in TARGET_MEDIAN_MS and med is not None:
             need = TARGET_MEDIAN_MS[size]
             out.append(
                 ("PASS" if med <= need else "MISS", f"median <= {need:g} ms, {label}", f"{med:.3g} ms (CPU {cpu:.3g})")
@@ -151,13 +201,24 @@ def targets(rows: list) -> list[tuple[str, str, str]]:
                 (
                     "PASS" if ratio >= GUROBI_RATIO else "MISS",
                     f">= {GUROBI_RATIO:g}x Gurobi's own runtime, {label}",
-                    f"{ratio:.3g}x",
+                    f"{ratio:.3g}x: Gurobi's m.Runtime median (model built, one environment) / our median; "
+                    f"build+solve {g['build_solve_ms'] / med:.3g}x",
                 )
             )
+        c = r["scip"]
+        if "runtime_ms" in c and med:
+            out.append(("info", f"SCIP's solve / ours, {label}", f"{c['runtime_ms'] / med:.3g}x (n={c['n']})"))
     return out
 
 
-def run(n_instances: int = 30, seed: int = 0, families=tuple(FAMILIES), sizes=SIZES, log=print) -> list:
+def run(
+    n_instances: int = 30,
+    seed: int = 0,
+    families=tuple(FAMILIES),
+    sizes=SIZES,
+    moving_steps: int = MOVING_STEPS,
+    log=print,
+) -> list:
     avail = anchors.available()
     use = {"gurobi": avail["gurobi"], "scip": avail["scip"]}
     miqp.warm_up()
@@ -171,6 +232,9 @@ def run(n_instances: int = 30, seed: int = 0, families=tuple(FAMILIES), sizes=SI
         n = min(n_instances, INSTANCES.get((N, M), n_instances))
         rows.append(bench_family(fam, N, M, n, np.random.default_rng(seeds[k]), use))
         log(f"  {fam} {N}x{M}: native {_cell(rows[-1]['native_ms'])} ms, exact {rows[-1]['exact']}/{n}")
+    if moving_steps:
+        rows.append(bench_moving(*MOVING, moving_steps, np.random.default_rng(seeds[-1].spawn(1)[0])))
+        log(f"  moving {MOVING[0]}x{MOVING[1]}: seeded {_cell(rows[-1]['native_ms'])} ms per step")
     return rows
 
 
@@ -178,7 +242,8 @@ def main(args) -> int:
     n = getattr(args, "instances", None) or (5 if getattr(args, "quick", False) else 30)
     load = os.getloadavg()
     print(f"mrta bench solver --families: {n} instances per family and size, load {load[0]:.2f}", flush=True)
-    rows = run(n, int(getattr(args, "seed", 0) or 0), log=lambda s: print(s, flush=True))
+    steps = QUICK_MOVING_STEPS if getattr(args, "quick", False) else MOVING_STEPS
+    rows = run(n, int(getattr(args, "seed", 0) or 0), moving_steps=steps, log=lambda s: print(s, flush=True))
     print()
     print(table(rows))
     print("\ntargets (printed, not enforced):")

@@ -13,6 +13,7 @@ import mrta
 ENTRIES = {
     "mrta.allocator.assignment": "_flow",
     "mrta.allocator.pair_qp": "_solve_all",
+    "mrta.allocator.reassign": "_cancel",
     "mrta.learner.gp": "_psi_one",
     "mrta.sim.projection": "project",
 }
