@@ -248,17 +248,12 @@ def _parse_tasks(data: dict, arena: Arena) -> list:
     return tasks
 
 
-ARENA_MAX = 1e3  # m: any wall within this of the origin
-
-
 def _parse_arena(table: dict) -> Arena:
-    """[arena]: x_min, x_max, y_min, y_max in m (each default the Robotarium's), a box at least a robot wide."""
-    _check_keys(table, {"x_min", "x_max", "y_min", "y_max"}, "arena.")
-    d = Arena()
-    bounds = {
-        k: _num(table, k, "arena.", getattr(d, k), lo=-ARENA_MAX, hi=ARENA_MAX)
-        for k in ("x_min", "x_max", "y_min", "y_max")
-    }
+    """[arena]: x_min, x_max, y_min, y_max in m, within 1 km of the origin (default the Robotarium's), and
+    at least two robots wide."""
+    keys, d = ("x_min", "x_max", "y_min", "y_max"), Arena()
+    _check_keys(table, set(keys), "arena.")
+    bounds = {k: _num(table, k, "arena.", getattr(d, k), lo=-1e3, hi=1e3) for k in keys}
     for lo, hi in (("x_min", "x_max"), ("y_min", "y_max")):
         if bounds[hi] - bounds[lo] < 2 * ROBOT_DIAMETER:
             raise ScenarioError(f"arena.{hi}: the arena must be at least {2 * ROBOT_DIAMETER:g} m wide ({lo} < {hi})")
