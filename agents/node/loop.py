@@ -66,6 +66,7 @@ class Agent:
         self.watchdog_trips = 0
         self.unmeasured = 0  # real-time periods the body had no fresh measurement (a silent sensor)
         self.stopped = True  # no command yet: at rest
+        self.left = False  # real time: a fresh command told it to leave the team (Command.leave)
         # real time, for the fault report (exit stats, mrta/launch/faults.py): monotonic times the robot
         # went to zero velocity and was commanded again, and commands first applied when older than
         # the watchdog plus a period by the allocator's issued_at (one host's clock: the launcher's own check,
@@ -163,6 +164,10 @@ class Agent:
     def realtime_tick(self, now: float) -> None:
         """One period: the held command while the state it answers is fresh (else zero: the watchdog), publish."""
         cmd, t_answered = self.inbox.newest()
+        if cmd is not None and now - t_answered <= self.watchdog and cmd.leave:
+            self.body.stop()  # out of the team (a remove_robot event): stopped, no more states; the loop ends
+            self.left = True
+            return
         if cmd is not None and now - t_answered <= self.watchdog:
             u = self._tick_input(cmd)
             if (cmd.instance, cmd.seq) != self._used:  # its first period
@@ -265,7 +270,8 @@ def run_lockstep(agent: Agent, stop: threading.Event, ready, each_period, leave_
 
 
 def run_realtime(agent: Agent, phase: PhaseAligner, stop: threading.Event, ready, each_period) -> None:
-    """Real time until `stop`: a tick every dt, moved by the allocator's phase hints (agents/phase.py)."""
+    """Real time until `stop`, or until a fresh command says leave: a tick every dt, moved by the allocator's phase
+    hints (agents/phase.py)."""
     inbox, dt = agent.inbox, agent.dt
     agent.publish(0.0)
     ready()
@@ -281,4 +287,7 @@ def run_realtime(agent: Agent, phase: PhaseAligner, stop: threading.Event, ready
         if stop.is_set():
             break
         agent.realtime_tick(time.monotonic())
+        if agent.left:
+            log.info("removed from the team (the allocator's leave: a remove_robot event): stopped, leaving")
+            return
         each_period()

@@ -173,7 +173,7 @@ def _log_stopped(agent: Agent, stats: dict) -> None:
 
 def _leave_step(scenario, rid: str, realtime: bool) -> int | None:
     """Lock-step: the step at which a remove_robot event takes this robot out (the allocator's, the same rule)."""
-    if realtime:  # real time: the allocator stops commanding it; its watchdog stops it
+    if realtime:  # real time: the allocator's command with `leave` ends its loop (run_realtime)
         return None
     return next((e.step(scenario.dt) for e in scenario.events if e.op == "remove_robot" and e.value == rid), None)
 

@@ -161,13 +161,14 @@ class AllocatorNode:
             )
         return self._cmd_pubs[rid]
 
-    def _command(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> Command:
-        cmd = Command(rid, step, [float(u[0]), float(u[1])], self.instance, self.seq, answers, time.time(), ahead)
+    def _command(self, rid: str, step: int, u, answers: int, ahead: float | None = None, leave=None) -> Command:
+        u = [float(u[0]), float(u[1])]
+        cmd = Command(rid, step, u, self.instance, self.seq, answers, time.time(), ahead, leave)
         self.seq += 1
         return cmd
 
-    def send(self, rid: str, step: int, u, answers: int, ahead: float | None = None) -> None:
-        self._put_commands([self._command(rid, step, u, answers, ahead)])
+    def send(self, rid: str, step: int, u, answers: int, ahead: float | None = None, leave=None) -> None:
+        self._put_commands([self._command(rid, step, u, answers, ahead, leave)])
 
     def _put_commands(self, cmds: list) -> None:
         """Put the commands back to back, all built and encoded first: each put wakes zenoh's transmit thread

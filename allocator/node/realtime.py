@@ -38,6 +38,7 @@ class RealtimeLoop:
         self.state_max_age = state_max_age  # s: a member whose newest state is older is left out of a step
         self.gate: EventGate | None = None  # the event schedule's, while it runs
         self.judged: dict[str, int] = {}  # robot -> the seq of the state its last step used
+        self.told: dict[str, int] = {}  # removed robot -> the seq of its state last answered with `leave`
 
     def run(self, beats: Heartbeater | None = None) -> None:
         with self.node.inbox.cond:
@@ -159,11 +160,24 @@ class RealtimeLoop:
         for line in health.crossings():
             log.warning("health: %s", line)
 
+    def _tell_removed(self) -> None:
+        """Each robot a remove_robot event took out that still sends states gets, once per state, a command
+        answering it with u = 0 and `leave` (docs/protocol.md sec. 3.3): its agent stops and exits."""
+        ib = self.node.inbox
+        with ib.cond:
+            newest = {r: ib.state_since_join(r) for r in self.node.removed if r in ib.members}
+        for r, got in newest.items():
+            if got is not None and self.told.get(r) != got[0].seq:
+                self.told[r] = got[0].seq
+                self.node.send(r, -1, (0.0, 0.0), got[0].seq, leave=True)
+
     def _realtime_step(
         self, t: float, chosen: tuple, beats: Heartbeater | None, ahead: list | None = None, grid: float = float("nan")
     ) -> None:
         self.node.apply_events(t)
         removed = self.node.removed
+        if removed:
+            self._tell_removed()
         keep = [i for i, r in enumerate(chosen[0]) if r not in removed]
         ids, states, used, applied = ([part[i] for i in keep] for part in (chosen[0], chosen[1], chosen[3], chosen[4]))
         fresh = {r: p for r, p in chosen[2].items() if r not in removed}

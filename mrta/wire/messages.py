@@ -131,8 +131,12 @@ class Command:
     # optional (omitted when None): the event schedule's phase hint, seconds from the allocator's receipt of
     # the answered state to the grid point of the step that used it (negative: the state came after it)
     ahead: float | None = None
+    # optional (omitted when None): true when the robot is out of the team (a remove_robot event): it stops, leaves
+    leave: bool | None = None
 
     def __post_init__(self) -> None:
+        if self.leave is not None and self.leave is not True:
+            raise WireError(BAD_FIELD, "leave must be true when present")
         _set(
             self,
             robot=_id(self.robot, "robot"),

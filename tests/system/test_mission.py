@@ -200,3 +200,31 @@ def test_mrta_task_against_a_realtime_team(tmp_path, mrta_child, grace, child_en
         + (f" (+{t_of[int(arrived.min())] - t_of[k_add]:.2f} s)" if arrived.size else "")
         + f", cancelled at step {k_cancel}; {len(set(steps))} steps"
     )
+
+
+def test_a_removed_robots_agent_exits_in_real_time(tmp_path, mrta_child, grace):
+    """`mrta launch MISSION --realtime`: at its remove_robot event r4 is out of the allocation and its agent,
+    told to leave, exits 0 with its line while the others run on (no count of steps or seconds asserted: the test
+    waits for the line, then ends the run)."""
+    import signal
+    import time
+
+    path = short_mission(tmp_path)
+    sc = load_scenario(str(path))
+    out = tmp_path / "out"
+    launcher = mrta_child(
+        ["launch", str(path), "--realtime", "--mode", "baseline", "--viewer", "none", "--out", str(out)]
+        + ["--grace", str(grace), "--steps", str(20 * sc.steps)],  # long enough for any load: the test ends it
+        "launch",
+    )
+    while not any("agent r4 left the team" in line for line in launcher.err):
+        assert launcher.running, launcher.stderr[-3000:]
+        time.sleep(0.2)
+    assert launcher.running  # the team runs on without it
+    assert launcher.stop(signal.SIGINT, 2 * grace) == 130, launcher.stderr[-3000:]
+    err = launcher.stderr
+    assert "removed from the team" in err and "r4 exited with status" not in err, err[-3000:]
+    data = load_trace(out / "trace.csv")
+    robots, t = data["robot"], data["t"]
+    assert t[robots == "r4"].max() < 6.0 <= t.max()  # in the allocation up to its event's time, never after
+    assert {"r1", "r2", "r3"} <= set(robots[t >= 6.0])
