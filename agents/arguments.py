@@ -28,8 +28,15 @@ def _ros2_team(args) -> int:
 def add_command(sub) -> None:
     """`mrta agent`, `mrta check-body` and `mrta ros2-team`."""
     p = sub.add_parser("agent", help="one robot: its simulated body, its state out, commands in")
-    p.add_argument("--id", required=True, help="the robot's id in the scenario")
+    p.add_argument("--id", required=True, help="the robot's id in the scenario (or a new one, with --kind, --pose)")
     p.add_argument("--scenario", required=True, help=SCENARIO_HELP)
+    p.add_argument("--kind", default=None, help="a robot not in the scenario: its kind (it joins a team that is open)")
+    p.add_argument(
+        "--pose",
+        default=None,
+        metavar="X,Y[,THETA]",
+        help="a robot not in the scenario: where it starts (m, rad; a negative X: --pose=-0.5,0.5)",
+    )
     p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
     p.add_argument(
         "--watchdog",

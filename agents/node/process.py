@@ -178,6 +178,29 @@ def _leave_step(scenario, rid: str, realtime: bool) -> int | None:
     return next((e.step(scenario.dt) for e in scenario.events if e.op == "remove_robot" and e.value == rid), None)
 
 
+def _scenario_of(args, scenario):
+    """The scenario this robot runs in: as read, or, for a robot not in it (--kind, --pose), with it added (it joins
+    a team that is open: docs/missions.md sec. 4)."""
+    from mrta.config.guests import with_guest
+    from mrta.errors import UserError
+
+    guest = args.kind is not None or args.pose is not None
+    if args.id in scenario.robot_ids:
+        if guest:
+            raise UserError(f"--kind and --pose are for a robot not in the scenario; {args.id!r} is in it")
+        return scenario
+    if args.kind is None or args.pose is None:
+        raise UserError(
+            f"robot {args.id!r} is not in scenario {scenario.name} (robots: {', '.join(scenario.robot_ids)}); "
+            "to join an open team give its --kind and --pose"
+        )
+    try:
+        pose = [float(v) for v in args.pose.split(",")]
+    except ValueError:
+        raise UserError(f"--pose: expected X,Y or X,Y,THETA, got {args.pose!r}") from None
+    return with_guest(scenario, args.id, args.kind, pose)
+
+
 def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     """`mrta agent`; `observers` for benchmarks (mrta.bench.loop)."""
     from mrta.agents.bodies import make_body, parse_options
@@ -188,11 +211,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
 
     lean_runtime()  # one session in this process: one zenoh worker thread per runtime is plenty
     setup_logging(f"agent {args.id}", args.verbose)
-    scenario = load_scenario(args.scenario)
-    if args.id not in scenario.robot_ids:
-        raise UserError(
-            f"robot {args.id!r} is not in scenario {scenario.name} (robots: {', '.join(scenario.robot_ids)})"
-        )
+    scenario = _scenario_of(args, load_scenario(args.scenario))
     if args.watchdog is not None and args.watchdog <= 0:
         raise UserError("--watchdog must be > 0 seconds")
     try:

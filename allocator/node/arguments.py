@@ -38,6 +38,11 @@ def add_command(sub) -> None:
         "(late robots from their last state); free: each step at its grid point from whatever "
         "states are in",
     )
+    p.add_argument(
+        "--open",
+        action="store_true",
+        help="robots not in the scenario may join while it runs (as the scenario's [team] open = true)",
+    )
     p.add_argument("--steps", type=STEPS, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument(

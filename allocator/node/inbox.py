@@ -32,6 +32,7 @@ import time
 from collections import OrderedDict, deque
 from typing import NamedTuple
 
+from mrta.allocator.node.guests import Guests
 from mrta.sim.kinds import make_model
 from mrta.wire import (
     BAD_KEY,
@@ -122,6 +123,8 @@ class TeamInbox:
         # robot id -> the model the allocator plans with: the scenario kind's, until the robot's body announces
         # its own (RobotInfo: its limits); the node reads this dict at every step
         self.models = dict(zip(scenario.robot_ids, scenario.models()))
+        self.keys = keys
+        self.guests = Guests(self, drops) if scenario.open else None  # robots beyond the list (docs/missions.md)
 
     # --- zenoh callbacks (zenoh threads) --------------------------------------------------
     def on_agent_alive(self, sample) -> None:
@@ -131,6 +134,11 @@ class TeamInbox:
             self.drops.drop("alive", BAD_KEY, str(sample.key_expr)[:120])
             return
         rid, gone = info.id, is_delete(sample)
+        if rid not in self.kind and self.guests is not None:  # an open team: kept until its robot_info admits it
+            with self.cond:
+                if rid not in self.kind:
+                    self.guests.token(rid, info.instance, gone)
+                    return
         if rid not in self.kind:
             self.drops.drop("alive", UNKNOWN_ROBOT, f"{rid} ({'DELETE' if gone else 'PUT'})")  # counted like a message
             if rid not in self._unknown_logged and len(self._unknown_logged) < 64:
@@ -270,9 +278,15 @@ class TeamInbox:
             self.awaiting = before
 
     def on_info(self, sample) -> None:
-        """A robot's body announces its model: plan with it from the next step (the kind must be the scenario's)."""
+        """A robot's body announces its model: plan with it from the next step (the kind must be the scenario's,
+        or, in an open team, a robot not in it asks to join: Guests)."""
         if not self._within(self.info_budget, "info", sample):
             return
+        if self.guests is not None:
+            parts = str(sample.key_expr).rsplit("/", 2)
+            if len(parts) == 3 and parts[-1] == "info" and parts[-2] not in self.kind:
+                self.guests.on_info(sample, parts[-2])
+                return
         msg = self.drops.decode_sample(sample, RobotInfo, topic="info", known_robots=self.kind, kinds=self.kind)
         if msg is None:
             return
@@ -330,6 +344,21 @@ class TeamInbox:
                     self.cond.notify_all()
         if reason is not None:
             self.drops.drop("psi", reason, msg.robot)
+
+    def admit(self, rid: str, kind: str, model, tokens: dict) -> None:
+        """Robot `rid` (not in the scenario) is one of the team from now on, its `tokens` taken as just come
+        (hold self.cond). Its queue first: on_state finds it by the key, and the loops by `order`."""
+        q: deque = deque(maxlen=STATE_QUEUE)
+        key = self.keys.state(rid)
+        self._queue_of[rid] = (key, q)
+        self._queues[key] = (rid, q)
+        self.models[rid] = model
+        self.kind[rid] = kind
+        self.tracks.set_speed(rid, self.bounds.model_speed(model))
+        self.order.append(rid)
+        for instance in sorted(tokens, key=tokens.get):
+            self._membership(rid, instance, False)
+        self.cond.notify_all()
 
     # --- queries (hold self.cond) ---------------------------------------------------------
     def queued(self, rid: str) -> int:

@@ -107,7 +107,8 @@ class LockstepLoop:
                 p = ib.psi_for(r, st)
                 if p is not None:
                     psis[r] = np.array(p.vertices, dtype=float)
-            if ib.learners and len(psis) < len(have):
+            # the learner models the scenario's robots: one that joined beyond them is planned without Psi
+            if ib.learners and any(r not in psis and r in self.node.scenario_ids for r in have):
                 psi_from = now if psi_from is None else psi_from
                 limit = PSI_DEGRADED_WAIT if self.psi_degraded else self.node.psi_timeout
                 if now - psi_from < limit:

@@ -34,7 +34,7 @@ from mrta.config import scenario_allocator
 from mrta.config.events import Timeline
 from mrta.run.health import LoopHealth
 from mrta.run.live import LiveView
-from mrta.run.mission import mission_events, mission_scenario, mission_summary
+from mrta.run.mission import mission_events, mission_scenario, mission_summary, with_guests
 from mrta.run.outputs import RunResult
 from mrta.run.trace import Trace
 from mrta.sim.safety import create_safety_filter
@@ -109,6 +109,7 @@ class AllocatorNode:
         self.instance = new_instance()  # this run of the allocator: its token's last segment, in every command
         self.n_steps = int(steps) if steps is not None else scenario.steps
         self.scenario = scenario
+        self.scenario_ids = frozenset(scenario.robot_ids)  # the robots of the list (others may join an open team)
         self.keys = Keys(team)
         self.drops = DropCounter()
         self.inbox = TeamInbox(scenario, self.drops, realtime, self.keys)
@@ -311,6 +312,9 @@ class AllocatorNode:
         events.update(mission_events(self.timeline))
         events.update(self.desk.counts)
         events["robots_joined"], events["robots_left"] = self.inbox.joined, self.inbox.left
+        if self.inbox.guests is not None:  # an open team: who joined beyond the scenario's list, and its kind
+            events["guests"] = dict(self.inbox.guests.admitted)
+            sc = with_guests(sc, self.inbox.guests.admitted, self.trace)
         events["state_queue_overflow"] = self.inbox.overflow
         events["instance"] = self.instance
         if self.realtime:

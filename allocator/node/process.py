@@ -6,6 +6,7 @@ import gc
 import logging
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import zenoh
@@ -126,6 +127,8 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
 
     setup_logging("allocator", args.verbose)
     scenario = load_scenario(args.scenario)
+    if getattr(args, "open", False):  # --open (a Namespace built by hand may lack it)
+        scenario = replace(scenario, open=True)
     output_dir(Path(args.out) if args.out else Path("out") / scenario.name)  # before any step: nothing lost
     if args.steps is not None and args.steps <= 0:
         raise UserError("--steps must be > 0")

@@ -23,6 +23,7 @@ from mrta.allocator.tasks import TaskSet
 from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
+from mrta.config.guests import parse_team
 from mrta.flags import MAX_SECONDS, MAX_STEPS
 from mrta.sim.dynamics import Arena, DisturbanceRegion
 from mrta.sim.kinds import ROBOT_KINDS, ground_kinds
@@ -90,6 +91,7 @@ class Scenario:
     faults: tuple = ()  # FaultSpec (mrta/config/faults.py): what `mrta launch` does to which process, when
     events: tuple = ()  # EventSpec (mrta/config/events.py): the mission's timeline
     arena: Arena = field(default_factory=Arena)  # m: the walls; default the Robotarium's
+    open: bool = False  # [team] open: robots not in the list may join while it runs (mrta/config/guests.py)
 
     @property
     def steps(self) -> int:
@@ -196,7 +198,7 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 _TOP = set(
-    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events".split()
+    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events team".split()
 )  # the top-level keys
 
 
@@ -238,6 +240,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         faults=faults,
         events=events,
         arena=arena,
+        open=parse_team(_table(data, "team")),
     )
 
 

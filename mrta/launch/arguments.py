@@ -147,6 +147,12 @@ def _add_run(p) -> None:
     )
     p.add_argument("--out", default=None, help="output directory (default out/<scenario>)")
     p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument(
+        "--open",
+        action="store_true",
+        help="robots not in the scenario may join while it runs: `mrta agent --id ID --kind K --pose X,Y` "
+        "(as the scenario's [team] open = true; docs/missions.md)",
+    )
     p.add_argument("--steps", type=STEPS, default=None, help="stop after N steps (default: the scenario's duration)")
     p.add_argument(
         "--faults",

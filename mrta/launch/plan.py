@@ -74,6 +74,7 @@ class Team:
     insecure: bool = False
     rt_priority: int | None = None
     verbose: bool = False
+    open: bool = False  # robots not in the scenario may join (docs/missions.md sec. 4)
 
 
 def _router(t: Team) -> Process | None:
@@ -101,6 +102,8 @@ def _allocator(t: Team) -> Process:
         argv += ["--rt-priority", str(t.rt_priority)]
     if t.steps is not None:
         argv += ["--steps", str(t.steps)]
+    if t.open:
+        argv += ["--open"]
     if t.online and t.mode == "robust" and not t.realtime:
         argv += ["--psi-timeout", str(ONLINE_PSI_TIMEOUT)]
     for u in t.rerun_urls:
@@ -158,6 +161,7 @@ def plan_from_args(args, scenario, endpoints: list, listen: list, recording_id: 
         insecure=args.insecure,
         rt_priority=args.rt_priority,
         verbose=args.verbose,
+        open=getattr(args, "open", False),
     )
     env = {"MRTA_RERUN_URL": " ".join(urls), "MRTA_RECORDING_ID": recording_id} if urls else {}
     return make_plan(team, env)

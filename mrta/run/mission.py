@@ -47,6 +47,20 @@ def mission_scenario(scenario, allocator):
     return replace(scenario, tasks=tuple(e.spec for e in allocator.mission.entries.values()))
 
 
+def with_guests(scenario, guests: dict, trace):
+    """The scenario with the robots that joined beyond its list (docs/missions.md sec. 4; {id: kind}), each at its
+    first pose in the trace (one that never stepped: at the origin), so summary.json and the plots list them."""
+    from mrta.config.scenario import RobotSpec
+
+    data = trace.arrays()
+    robots = list(scenario.robots)
+    for rid, kind in guests.items():
+        rows = np.flatnonzero(data["robot"] == rid) if len(data["step"]) else np.array([], dtype=int)
+        x, y, theta = (float(np.nan_to_num(data[c][rows[0]])) if len(rows) else 0.0 for c in ("x", "y", "theta"))
+        robots.append(RobotSpec(rid, kind, x, y, theta))
+    return replace(scenario, robots=tuple(robots))
+
+
 def mission_events(timeline) -> dict:
     """The allocator events a scenario's timeline adds: what was applied, and what was refused with its reason."""
     if not (timeline.applied or timeline.refused):

@@ -34,12 +34,20 @@ def _add(args) -> int:
     from mrta.errors import UserError
     from mrta.secure.layout import SecureError, add
 
-    name, role = (args.operator, "operator") if args.operator else (args.viewer, "viewer")
+    name, role = (
+        (args.operator, "operator")
+        if args.operator
+        else (args.robot, "robot")
+        if args.robot
+        else (args.viewer, "viewer")
+    )
+    if (args.kind is not None) != (role == "robot"):
+        raise UserError("--kind goes with --robot (and --robot needs it)")
     try:
-        add(args.dir, name, role)
+        add(args.dir, name, role, args.kind)
     except SecureError as exc:
         raise UserError(str(exc)) from exc
-    print(f"{name} ({role}) added: {args.dir}/{name}.json5 (secret, 0600)")
+    print(f"{name} ({role}{f', {args.kind}' if args.kind else ''}) added: {args.dir}/{name}.json5 (secret, 0600)")
     print(f"{args.dir}/router.json5 regenerated: restart the router for it to take effect")
     return 0
 
@@ -99,6 +107,10 @@ def add_command(sub) -> None:
     g = q.add_mutually_exclusive_group(required=True)
     g.add_argument("--operator", metavar="NAME", help="an operator (may put task operations)")
     g.add_argument("--viewer", metavar="NAME", help="a read-only viewer")
+    g.add_argument(
+        "--robot", metavar="ID", help="a robot not in the scenario (with --kind): it may join a team launched --open"
+    )
+    q.add_argument("--kind", default=None, help="--robot's kind (unicycle, single_integrator)")
     q.set_defaults(func=_add)
     q = ss.add_parser("revoke", help="refuse an identity from the next router start on")
     q.add_argument("dir", help="the team directory of `mrta secure init`")

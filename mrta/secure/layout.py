@@ -223,12 +223,19 @@ def init(d: str | Path, scenario, router_hosts=(), extras=(), team: str = "defau
     return manifest
 
 
-def add(d: str | Path, name: str, role: str) -> dict:
-    """One more identity in an existing team (an operator, a viewer, ...): issued by the team's CA (DIR/ca.key),
-    its DIR/<name>.json5 written, router.json5 regenerated (restart the router). Returns the manifest."""
+def add(d: str | Path, name: str, role: str, kind: str | None = None) -> dict:
+    """One more identity in an existing team (an operator, a viewer, a robot not in the scenario of `kind`, which
+    may join a team launched open: docs/missions.md sec. 4): issued by the team's CA (DIR/ca.key), its
+    DIR/<name>.json5 written, router.json5 regenerated (restart the router). Returns the manifest."""
     d = Path(d)
     manifest = load_manifest(d)
-    parse_extras([f"{name}={role}"])  # the role checked
+    if role == "robot":
+        from mrta.sim.kinds import ROBOT_KINDS
+
+        if kind not in ROBOT_KINDS:
+            raise SecureError(f"--kind: a robot's kind, one of {', '.join(ROBOT_KINDS)} (got {kind!r})")
+    else:
+        parse_extras([f"{name}={role}"])  # the role checked
     if not ID_RE.fullmatch(name):
         raise SecureError(f"{name!r}: a name is 1-64 characters from [A-Za-z0-9_-]")
     if name in manifest["identities"] or name in RESERVED:
@@ -241,6 +248,8 @@ def add(d: str | Path, name: str, role: str) -> dict:
     ident = pki.issue(name, root, root_key)
     _write(d / "certs" / f"{name}.pem", ident.chain_pem)
     manifest["identities"][name] = role
+    if kind is not None:
+        manifest.setdefault("kinds", {})[name] = kind  # for the record: what it said it is when it was added
     header = (
         f"mrta secure: identity {name!r} ({role}) of team {manifest['team']!r} (scenario {manifest['scenario']}).\n"
         f"SECRET: holds its private key. Use: mrta <command> --config {name}.json5, or --secure DIR --name {name}."

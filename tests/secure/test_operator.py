@@ -65,11 +65,17 @@ def test_secure_add_and_its_refusals(ops_team):
         ("op2", "operator", "taken"),
         ("r1", "operator", "taken"),
         ("a/b", "operator", "characters"),
-        ("x", "robot", "role"),
+        ("x", "robot", "kind"),  # a robot beyond the scenario needs its kind
+        ("x", "pilot", "role"),
         ("router", "viewer", "taken"),
     ):
         with pytest.raises(SecureError, match=why):
             add(ops_team, name, role)
+    with pytest.raises(SecureError, match="kind"):
+        add(ops_team, "r9", "robot", "hovercraft")
+    m = add(ops_team, "r9", "robot", "single_integrator")  # a robot beyond the scenario's list
+    assert m["identities"]["r9"] == "robot" and m["kinds"] == {"r9": "single_integrator"}
+    assert load_manifest(ops_team)["kinds"]["r9"] == "single_integrator" and (ops_team / "r9.json5").exists()
 
 
 def test_only_an_operator_puts_operations_on_its_own_key_and_a_revoked_one_is_refused(ops_team):
@@ -107,3 +113,24 @@ def test_only_an_operator_puts_operations_on_its_own_key_and_a_revoked_one_is_re
         with pytest.raises(zenoh.ZError):
             identity_session(ops_team / "op1-kept.json5", ep).close()
         identity_session(ops_team / "op2.json5", ep).close()  # the control: the other operator gets in
+
+
+def test_a_robot_added_beyond_the_scenario_gets_its_own_robot_rows_and_nothing_else(ops_team):
+    """`mrta secure add DIR --robot r9 --kind K` (docs/missions.md sec. 4): the router's ACL gives r9 exactly a robot's
+    rows on its own keys (an identity for joining an open team), and r1's rows do not reach r9's keys."""
+    m = add(ops_team, "r9", "robot", "unicycle")
+    acl = access_control(KEYS, m["identities"])
+    rules = {r["id"]: r for r in acl["rules"]}
+
+    def puts(name):
+        pol = next(p for p in acl["policies"] if p["id"] == name)
+        return {
+            k
+            for rid in pol["rules"]
+            if "put" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"]
+            for k in rules[rid]["key_exprs"]
+        }
+
+    assert puts("r9") == {KEYS.state("r9"), KEYS.near_own("r9"), KEYS.info("r9"), KEYS.heartbeat("r9")}
+    assert not any("/r9/" in k or k.endswith("/r9") for k in puts("r1"))
+    assert grants(KEYS, "robot", "r9").token == (KEYS.alive_any("agent", "r9"),)
