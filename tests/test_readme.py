@@ -66,3 +66,20 @@ def test_the_readme_shows_the_same_secured_two_host_commands_as_the_guide():
     doc = deploy_block(ROOT / "docs" / "deploy.md", "secured-robots-on-two-hosts")
     assert deploy_block(ROOT / "README.md", "secured-robots-on-two-hosts") == doc
     assert {h for h, _, _ in doc} == {"alloc-host", "robot3", "robot4"}
+
+
+def test_every_command_of_the_live_missions_section_is_one_the_cli_takes():
+    """The README's "Live missions" blocks, line by line, through `mrta`'s own parser (its flags and values as
+    written: a renamed flag or subcommand fails here, not for a reader)."""
+    import shlex
+
+    from mrta.cli import build_parser
+
+    blocks = re.findall(r"```\n(.*?)```", section("Live missions"), re.S)
+    lines = [ln.split("#")[0].strip() for b in blocks for ln in b.splitlines() if ln.startswith("mrta ")]
+    assert len(lines) >= 8, lines
+    parser = build_parser()
+    for line in lines:
+        words = [w for w in shlex.split(line) if not (w.startswith("[") or w.endswith("]"))]
+        args = parser.parse_args(words[1:])
+        assert callable(args.func), line

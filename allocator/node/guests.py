@@ -11,15 +11,12 @@ member like the scenario's robots (TeamInbox), allocated from the next step, out
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING
+from typing import Any
 
 from mrta.config.guests import JOIN_BURST, JOIN_RATE, MAX_GUESTS
 from mrta.sim.kinds import make_model
 from mrta.wire import OVER_BUDGET, DropCounter, RobotInfo
 from mrta.wire.bounds import Budget
-
-if TYPE_CHECKING:
-    from mrta.allocator.node.inbox import TeamInbox
 
 log = logging.getLogger("mrta.allocator")
 
@@ -29,7 +26,7 @@ PENDING_IDS, PENDING_LIVES = 2 * MAX_GUESTS, 4  # tokens kept before an admissio
 class Guests:
     """The admissions of one open team's allocator (its inbox's callbacks call it; it holds no lock of its own)."""
 
-    def __init__(self, inbox: TeamInbox, drops: DropCounter):
+    def __init__(self, inbox: Any, drops: DropCounter):  # its TeamInbox (which imports this module)
         self.inbox, self.drops = inbox, drops
         self.budget = Budget(JOIN_RATE, JOIN_BURST)
         self.pending: dict[str, dict[str, float]] = {}  # id -> {instance: time} of tokens before its admission
