@@ -44,6 +44,6 @@ def with_guest(scenario: Any, rid: str, kind: str, pose: list) -> Any:
     x, y, theta = (list(pose) + [0.0])[:3]
     if not scenario.arena.contains((x, y), margin=ROBOT_DIAMETER / 2):
         raise ScenarioError(f"--pose: ({x}, {y}) is outside the arena")
-    from mrta.config.scenario import RobotSpec  # here: the scenario module reads [team] with parse_team
-
-    return replace(scenario, robots=scenario.robots + (RobotSpec(rid, kind, x, y, theta, ()),))
+    # a RobotSpec made from the first's (the scenario module imports this one: no import of it here)
+    guest = replace(scenario.robots[0], id=rid, kind=kind, x=x, y=y, theta=theta, s=())
+    return replace(scenario, robots=scenario.robots + (guest,))
