@@ -3,8 +3,10 @@
 Deliberately independent of the fast search: the fixed-alpha QP is the whole
 team's QP written straight from docs/method.md sec. 4 (all N robots in one PIQP
 problem, every big-M prioritisation row included, nothing eliminated), plus the
-switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. Used by
-the tests and the benchmark as ground truth; exponential in N.
+switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. With needs (sec. 12)
+the allocations are filtered by their head counts and requirements, written out here
+again, and an idle robot (top -1, where allowed) has alpha_i = 0 and w_i = 0 in the same
+QP. Used by the tests and the benchmark as ground truth; exponential in N.
 """
 
 from __future__ import annotations
@@ -50,8 +52,10 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...] | np.ndarray) -> tuple
                 G_rows.append(row)
                 h.append(p.delta_max * (0.0 if top[i] == m else 1.0))
     G = np.asfortranarray(np.array(G_rows)) if G_rows else None
-    x_l = np.concatenate([np.concatenate([-problem.u_max[i], np.zeros(M)]) for i in range(N)])
-    x_u = np.concatenate([np.concatenate([problem.u_max[i], np.full(M, p.delta_max)]) for i in range(N)])
+    # |w_i| <= u_max sum_m alpha_im: an idle robot (no top task) stops
+    reach = [problem.u_max[i] * (1.0 if top[i] >= 0 else 0.0) for i in range(N)]
+    x_l = np.concatenate([np.concatenate([-reach[i], np.zeros(M)]) for i in range(N)])
+    x_u = np.concatenate([np.concatenate([reach[i], np.full(M, p.delta_max)]) for i in range(N)])
     solver = piqp.DenseSolver()
     solver.settings.verbose = False
     solver.settings.eps_abs = 1e-9
@@ -60,21 +64,39 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...] | np.ndarray) -> tuple
     if solver.solve() != piqp.PIQP_SOLVED:
         return None
     z = np.array(solver.result.x, copy=True).reshape(N, 2 + M)
-    u = np.clip(z[:, :2], -problem.u_max, problem.u_max)
+    u = np.clip(z[:, :2], -np.array(reach), np.array(reach))
     delta = np.clip(z[:, 2:], 0.0, p.delta_max)
     value = float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2))
     top = np.array(top)
     return value + distribution_cost(eligible_counts(top, problem), problem) + switch_cost_of(top, problem), u, delta
 
 
+def meets_needs(problem: Problem, top: tuple[int, ...]) -> bool:
+    """Head counts n_min <= #{i : top_i = m} <= n_max and requirements sum_{i : top_i = m} cap_i >= req_m."""
+    needs = problem.needs
+    if needs is None:
+        return True
+    for m in range(problem.n_tasks):
+        on = [i for i, t in enumerate(top) if t == m]
+        if not needs.n_min[m] <= len(on) <= needs.n_max[m]:
+            return False
+        for k, req in enumerate(needs.requires[m]):
+            if sum(needs.capability[i, k] for i in on) < req - 1e-9 * max(1.0, req):
+                return False
+    return True
+
+
 def solve_by_enumeration(problem: Problem) -> Solution:
-    """Global optimum by trying all M^N allocations (first optimum in lexicographic order)."""
+    """Global optimum by trying all M^N allocations, (M+1)^N with idling (first optimum in lexicographic order)."""
     N, M = problem.n_robots, problem.n_tasks
     best = None
-    for top in itertools.product(range(M), repeat=N):
+    choices = ([-1] if problem.allow_idle else []) + list(range(M))
+    for top in itertools.product(choices, repeat=N):
+        if not meets_needs(problem, top):
+            continue
         res = fixed_alpha_qp(problem, top)
         if res is not None and (best is None or res[0] < best[0]):
             best = (res[0], np.array(top), res[1], res[2])
     if best is None:
         return Solution("infeasible", float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)))
-    return Solution("optimal", best[0], best[1], best[2], best[3], best[0], {"qp_solves": M**N})
+    return Solution("optimal", best[0], best[1], best[2], best[3], best[0], {"qp_solves": len(choices) ** N})

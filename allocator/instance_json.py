@@ -1,8 +1,10 @@
 """The MIQP instance JSON of docs/method.md sec. 10: parsing with field-naming errors, and the solution JSON.
 
-Extensions of the contract (both optional, absent = the MIQP as it was):
+Extensions of the contract (all optional, absent = the MIQP as it was):
 "switch_cost": number >= 0, charged per robot whose top task differs from its
-previous one; per robot "previous": that task's index, or -1 for none.
+previous one; per robot "previous": that task's index, or -1 for none. The needs of
+docs/method.md sec. 12: "n_min", "n_max" (M integers, like pi_star), "requires" (M tables
+{feature: number}), "allow_idle" (bool), per robot "capabilities" ({feature: number}).
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ import numpy as np
 
 from mrta import validate
 from mrta.allocator.miqp import solve
-from mrta.allocator.problem import Params, Problem, Solution
+from mrta.allocator.needs import check_needs, feature_map, needs_from_maps
+from mrta.allocator.problem import Needs, Params, Problem, Solution
 from mrta.errors import UserError
 
 
@@ -62,6 +65,7 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
     if not isinstance(data, dict):
         raise InstanceError("instance: expected a JSON object")
     known = {"C", "l", "kappa", "delta_max", "switch_cost", "pi_star", "T", "robots", "alpha_seed"}
+    known |= {"n_min", "n_max", "requires", "allow_idle"}
     extra = sorted(set(data) - known)
     if extra:
         raise InstanceError(f"{extra[0]}: unknown field (known: {', '.join(sorted(known))})")
@@ -88,9 +92,9 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         where = f"robots[{i}]"
         if not isinstance(rob, dict):
             raise InstanceError(f"{where}: expected an object")
-        extra = sorted(set(rob) - {"s", "u_max", "Lg", "r", "previous"})
+        extra = sorted(set(rob) - {"s", "u_max", "Lg", "r", "previous", "capabilities"})
         if extra:
-            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: Lg, previous, r, s, u_max)")
+            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: Lg, capabilities, previous, r, s, u_max)")
         si = _vector(_field(rob, "s", where + "."), where + ".s", M, nonneg=True)
         bad = [k for k, v in enumerate(si) if v > 1.0]
         if bad:
@@ -108,7 +112,32 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         if not isinstance(seed, list) or len(seed) != len(robots):
             raise InstanceError(f"alpha_seed: expected {len(robots)} rows of {M} 0/1 values")
         seed = [_seed_row(row, f"alpha_seed[{i}]", M) for i, row in enumerate(seed)]
-    return Problem.build(Lg, r, s, u_max, pi_star, T, params, prev_top=previous), seed
+    needs = _parse_needs(data, robots, M)
+    return Problem.build(Lg, r, s, u_max, pi_star, T, params, prev_top=previous, needs=needs), seed
+
+
+def _parse_needs(data: dict, robots: list, M: int) -> Needs | None:
+    """The needs fields (docs/method.md sec. 12), checked to be meetable: else the error names the task."""
+    keys = ("n_min", "n_max", "requires", "allow_idle")
+    if not any(k in data for k in keys) and not any("capabilities" in rob for rob in robots):
+        return None
+    counts = {}
+    for key in ("n_min", "n_max"):
+        if key in data:
+            counts[key] = [int(v) for v in validate.vector(data[key], key, M, integer=True, lo=0, hi=MAX_ROBOTS)]
+    requires = data.get("requires", [{}] * M)
+    if not isinstance(requires, list) or len(requires) != M:
+        raise InstanceError(f"requires: expected {M} tables of feature: number (one per task)")
+    reqs = [feature_map(table, f"requires[{m}]") for m, table in enumerate(requires)]
+    caps = [feature_map(rob.get("capabilities", {}), f"robots[{i}].capabilities") for i, rob in enumerate(robots)]
+    idle = data.get("allow_idle", False)
+    if not isinstance(idle, bool):
+        raise InstanceError(f"allow_idle: expected true or false, got {idle!r}")
+    needs = needs_from_maps(caps, reqs, counts.get("n_min"), counts.get("n_max"), idle)
+    reason = check_needs(needs)
+    if reason:
+        raise InstanceError(reason)
+    return needs
 
 
 def _task_index(value, where: str, M: int) -> int:
@@ -135,6 +164,8 @@ def solution_json(sol: Solution, n_tasks: int) -> dict:
         "bound": None if not math.isfinite(sol.bound) else sol.bound,
         "stats": {k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in sol.stats.items()},
     }
+    if sol.reason:
+        out["reason"] = sol.reason
     if sol.infeasible_robots:
         out["infeasible_robots"] = sol.infeasible_robots
         out["fallback"] = (

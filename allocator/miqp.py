@@ -7,19 +7,28 @@ assignment with convex slot costs solved exactly, is a lower bound on the optimu
 solved exactly (an incumbent), and the loop repeats until incumbent - bound <= rel_gap * max(1, |incumbent|).
 Every round solves at least one new pair, so it ends after at most N*M QPs. On ties the seed (the previous
 step's alpha) is kept. The algorithm step by step: docs/method.md sec. 11.4.
+
+With needs (sec. 12): head counts and idling are part of the assignment (a bounded flow); a requirement the
+relaxation's allocation violates is branched on (`needs.branch`), each node's bound its own assignment's
+value, the nodes explored best bound first.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import heapq
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from mrta.allocator.assignment import slot_increments
+from mrta.allocator.bounded_assignment import assign_bounded
+from mrta.allocator.needs import branch, needs_reason
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
-from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts
+from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts, idle_costs
 from mrta.allocator.reassign import assign_from
 
 
@@ -47,10 +56,11 @@ def solve(
     ----------
     problem : Problem
         One instance: rows Lg (N, M, 2), r (N, M), specializations s (N, M),
-        output-speed limits u_max (N, 2) in m/s, pi_star (M,), T (M,), Params.
+        output-speed limits u_max (N, 2) in m/s, pi_star (M,), T (M,), Params,
+        and optionally needs (head counts, requirements, idling: docs/method.md sec. 12).
     seed_top : sequence of int, length N, optional
-        The previous step's top task per robot: an incumbent to start from,
-        kept on ties (it changes the work, not the optimum).
+        The previous step's top task per robot (-1: idle, where allowed): an incumbent
+        to start from, kept on ties (it changes the work, not the optimum).
     rel_gap : float
         Stop when the bound is within rel_gap * max(1, |objective|) of the
         incumbent (default 1e-6).
@@ -61,95 +71,213 @@ def solve(
     Returns
     -------
     Solution
-        status "optimal" (u (N, 2) m/s, top (N,), delta (N, M), bound: proven within rel_gap),
-        "infeasible" (the robots without a feasible top row in `infeasible_robots`), or, when a pair
-        QP could be neither solved nor proven infeasible, "suboptimal" (the best allocation found, its
-        bound and gap in stats) or "unresolved" (none found: every robot -1, u = 0, the safe command).
+        status "optimal" (u (N, 2) m/s, top (N,), -1 idle, delta (N, M), bound: proven within rel_gap),
+        "infeasible" (the robots without a feasible top row in `infeasible_robots`; or needs no allocation
+        meets, the reason in `reason`, the allocation then the optimum without head counts and requirements),
+        or, when a pair QP could be neither solved nor proven infeasible, "suboptimal" (the best allocation
+        found, its bound and gap in stats) or "unresolved" (none found: every robot -1, u = 0, the safe command).
     """
     t0 = time.perf_counter()
+    search = _Search(problem, engine or DEFAULT_ENGINE, rel_gap)
+    search.seed(seed_top)
+    search.run()
+    sol = search.solution()
+    if search.best_top is None and not search.unresolved and search.active.size and problem.needs is not None:
+        sol = _without_needs(problem, seed_top, rel_gap, engine, search.reason())
+    sol.stats["time_s"] = time.perf_counter() - t0
+    return sol
+
+
+def _without_needs(
+    problem: Problem, seed_top: Sequence[int] | None, rel_gap: float, engine: str | None, reason: str
+) -> Solution:
+    """Needs no allocation meets: the optimum without head counts and requirements (idling kept), as the
+    fallback of an "infeasible" status that says why."""
+    needs = problem.needs
+    assert needs is not None
     N, M = problem.n_robots, problem.n_tasks
-    pr = problem.params
-    eligible = problem.s > 0
-    increments = slot_increments(problem.pi_star, problem.T, pr.C, N)
-    constant = pr.C * float(np.sum(problem.T * problem.pi_star**2))
-    costs = PairCosts(problem, engine or DEFAULT_ENGINE)
-    exact = costs.exact  # c_i(m) + switch once known (+inf: infeasible); updated in place
-    stats = costs.stats
-    stats["rounds"] = 0
+    relaxed = dataclasses.replace(
+        needs, n_min=np.zeros(M, dtype=int), n_max=np.full(M, N), requires=np.zeros_like(needs.requires)
+    )
+    sol = solve(dataclasses.replace(problem, needs=relaxed if relaxed.active else None), seed_top, rel_gap, engine)
+    sol.status, sol.reason = "infeasible", reason
+    return sol
 
-    def exact_value(top) -> float:
+
+class _Search:
+    """The search's state: the pair-cost table, the incumbent, the open nodes (docs/method.md sec. 11.4, 12)."""
+
+    def __init__(self, problem: Problem, engine: str, rel_gap: float):
+        N, M = problem.n_robots, problem.n_tasks
+        self.problem, self.rel_gap, self.needs = problem, rel_gap, problem.needs
+        self.eligible = problem.s > 0
+        self.increments = slot_increments(problem.pi_star, problem.T, problem.params.C, N)
+        self.constant = problem.params.C * float(np.sum(problem.T * problem.pi_star**2))
+        self.costs = PairCosts(problem, engine)
+        self.exact = self.costs.exact  # c_i(m) + switch once known (+inf: infeasible); updated in place
+        self.idle = idle_costs(problem) if problem.allow_idle else np.full(N, np.inf)
+        self.stats: dict[str, Any] = self.costs.stats
+        self.stats["rounds"] = 0
+        self.active = np.arange(N)  # robots still feasible for some choice
+        # each round's assignment starts from the last (the seed first): between rounds few costs change
+        self.start: np.ndarray | None = None
+        self.best_top: np.ndarray | None = None
+        self.best_value, self.bound, self.closed_min = np.inf, -np.inf, np.inf
+        self.unresolved = False
+        self.bounded = self.needs is not None and (self.needs.counted or self.needs.allow_idle)
+        self.branches = self.needs is not None and bool(np.any(self.needs.requires > 0))
+        self.stats["nodes"] = 1
+        self.M = M
+
+    def exact_value(self, top: np.ndarray) -> float:
+        """The objective of an allocation of the active robots whose pairs are all exact (-1: idle)."""
         rows = np.flatnonzero(top >= 0)
-        return float(exact[rows, top[rows]].sum()) + distribution_cost(eligible_counts(top, problem), problem)
+        idle = self.active[top[self.active] < 0]
+        value = float(self.exact[rows, top[rows]].sum()) + float(self.idle[idle].sum())
+        return value + distribution_cost(eligible_counts(top, self.problem), self.problem)
 
-    seed = None
-    if seed_top is not None and len(seed_top) == N and all(0 <= int(m) < M for m in seed_top):
+    def meets_needs(self, top: np.ndarray) -> bool:
+        needs = self.needs
+        return needs is None or (needs.counts_ok(top) and not needs.shortfall(top).any())
+
+    def seed(self, seed_top: Sequence[int] | None) -> None:
+        """The previous allocation as the first incumbent, where it is valid, feasible and meets the needs."""
+        N, M = self.problem.n_robots, self.M
+        low = -1 if self.problem.allow_idle else 0
+        if seed_top is None or len(seed_top) != N or not all(low <= int(m) < M for m in seed_top):
+            return
         seed = np.asarray(seed_top, dtype=int)
-        costs.evaluate(np.arange(N), seed)
+        tasked = np.flatnonzero(seed >= 0)
+        self.costs.evaluate(tasked, seed[tasked])
+        finite = np.isfinite(self.exact[tasked, seed[tasked]]).all() and np.isfinite(self.idle[seed < 0]).all()
+        self.start = seed if np.all(seed >= 0) else None
+        if finite and self.meets_needs(seed):
+            self.best_top, self.best_value = seed.copy(), self.exact_value(seed)
 
-    best_top, best_value = None, np.inf
-    if seed is not None and np.all(np.isfinite(exact[np.arange(N), seed])):
-        best_top, best_value = seed.copy(), exact_value(seed)
+    def closes(self, value: float) -> bool:
+        """Whether a lower bound `value` is within the gap of the incumbent."""
+        return self.best_top is not None and self.best_value - value <= self.rel_gap * max(1.0, abs(self.best_value))
 
-    # each round's assignment starts from the last (the seed first): between rounds few costs change
-    start = seed
-    active = np.arange(N)  # robots still feasible for some task
-    every = True  # active holds every robot: est and eligible need no gathering
-    bound = -np.inf
-    unresolved = False
-    while True:
-        stats["rounds"] += 1
-        est = costs.estimate()
-        hopeless = ~np.isfinite(est).any(1)
+    def assign(self, mask: np.ndarray | None) -> tuple[np.ndarray | None, float]:
+        """The relaxation at a node (mask (n, M+1) over the active robots, column M idle; None: no restriction):
+        its allocation of the active robots (-1 idle) and value, a lower bound over the node's allocations."""
+        est, idle = self.costs.estimate(), self.idle
+        a = self.active
+        est, idle, eligible = (est, idle, self.eligible) if a.size == len(est) else (est[a], idle[a], self.eligible[a])
+        if mask is not None:
+            est, idle = np.where(mask[:, : self.M], est, np.inf), np.where(mask[:, self.M], idle, np.inf)
+        if not self.bounded:
+            sub_top, value = assign_from(est, eligible, self.increments, self.start)
+            self.start = sub_top
+            return sub_top, value
+        needs = self.needs
+        assert needs is not None
+        return assign_bounded(est, eligible, self.increments, idle, needs.n_min, needs.n_max)
+
+    def drop_hopeless(self) -> bool:
+        """Robots whose every choice is proven infeasible leave the search (est <= c: the MIQP is infeasible;
+        the others carry on, the fallback); True when some did."""
+        est = self.costs.estimate()[self.active]
+        hopeless = ~(np.isfinite(est).any(1) | np.isfinite(self.idle[self.active]))
         if hopeless.any():
-            # est <= c everywhere, so these robots are infeasible for every top
-            # task: the MIQP is infeasible. Carry on for the others (fallback).
-            still = np.flatnonzero(~hopeless)
-            start = start if still.size == active.size else None  # another robot fell out: rows renumbered
-            active, every = still, False
-            if active.size == 0:
-                break
-        est_a, eligible_a = (est, eligible) if every else (est[active], eligible[active])
-        sub_top, sub_value = assign_from(est_a, eligible_a, increments, start)
-        start = sub_top
-        bound = sub_value + constant
-        costs.evaluate(active, sub_top)
-        top = np.full(N, -1)
-        top[active] = sub_top
-        if np.isfinite(exact[active, sub_top]).all():
-            # the incumbent again (the seed, most steps): its value is known
-            value = best_value if best_top is not None and np.array_equal(top, best_top) else exact_value(top)
-            # Strictly better beyond rounding, so an optimal seed survives ties.
-            if best_top is None or value < best_value - 1e-12 * max(1.0, abs(best_value)):
-                best_top, best_value = top, value
-        # An incumbent with every robot feasible means no robot ever becomes
-        # hopeless, so the incumbent and the bound always refer to one problem.
-        if best_top is not None and best_value - bound <= rel_gap * max(1.0, abs(best_value)):
-            break
-        if costs.unresolved[active, sub_top].any():
-            # the relaxation rests on a pair no engine could solve: its bound stays valid, but the
-            # gap cannot close. Never seen on well-posed instances; reported, not hidden.
-            unresolved = True
-            break
+            self.active, self.start = self.active[~hopeless], None  # rows renumbered
+        return bool(hopeless.any())
 
-    is_active = np.zeros(N, dtype=bool)
-    is_active[active] = True
-    infeasible = [int(i) for i in np.flatnonzero(~is_active)]
-    stats["time_s"] = time.perf_counter() - t0
-    if best_top is None:
-        return Solution(
-            "unresolved" if unresolved else "infeasible",
-            float("nan"),
-            np.full(N, -1),
-            np.zeros((N, 2)),
-            np.zeros((N, M)),
-            bound,
-            stats,
-            infeasible,
-        )
-    rows = np.flatnonzero(best_top >= 0)
-    u = np.zeros((N, 2))
-    delta = np.zeros((N, M))
-    u[rows], delta[rows] = costs.u[rows, best_top[rows]], costs.delta[rows, best_top[rows]]
-    status = "infeasible" if infeasible else ("suboptimal" if unresolved else "optimal")
-    stats["gap"] = float(best_value - bound)
-    return Solution(status, best_value, best_top, u, delta, bound, stats, infeasible)
+    def run(self) -> None:
+        """Nodes depth first until an incumbent exists (the forced branch first), then best bound first, until
+        the incumbent is within the gap of every open node's bound."""
+        heap: list[tuple[float, int, float, int, np.ndarray | None]] = [(-np.inf, 0, -np.inf, 0, None)]
+        order, diving = 1, True
+        while heap:
+            if self.drop_hopeless():  # the problem changed: start over on the remaining robots
+                self.best_top, heap, diving = None, [(-np.inf, order, -np.inf, 0, None)], True
+                if self.active.size == 0:
+                    break
+            if diving and self.best_top is not None:  # re-keyed by bound: best first from here
+                diving, heap = False, [(b, o, b, d, mk) for _, o, b, d, mk in heap]
+                heapq.heapify(heap)
+            key, _, lb, depth, mask = heapq.heappop(heap)
+            if self.closes(lb):
+                self.bound = min(lb, self.closed_min)
+                return
+            self.stats["rounds"] += 1
+            sub_top, value = self.assign(mask)
+            if sub_top is None:
+                continue  # no allocation of this node meets the head counts
+            value = max(value + self.constant, lb)
+            children = self.children(sub_top, mask)
+            if children is not None:
+                for k, child in enumerate(children):
+                    heapq.heappush(heap, (-depth - 1.0 if diving else value, order + k, value, depth + 1, child))
+                order += len(children)
+            elif not self.refine(sub_top, value):
+                heapq.heappush(heap, (key if diving else value, order, value, depth, mask))
+                order += 1
+            if self.unresolved:
+                self.bound = min([value, self.closed_min] + [b for _, _, b, _, _ in heap])
+                return
+        self.bound = min(self.best_value, self.closed_min)
+
+    def children(self, sub_top: np.ndarray, mask: np.ndarray | None) -> list[np.ndarray] | None:
+        """A violated requirement's branches (None: every requirement met)."""
+        if not self.branches:
+            return None
+        needs = self.needs
+        assert needs is not None
+        n = self.active.size
+        full = np.ones((n, self.M + 1), dtype=bool) if mask is None else mask
+        kids = branch(needs, needs.capability[self.active], sub_top, full)
+        self.stats["nodes"] += 0 if kids is None else len(kids)
+        return kids
+
+    def refine(self, sub_top: np.ndarray, value: float) -> bool:
+        """Solve the pairs the node's allocation uses; a new incumbent if it is better. True: the node is done."""
+        top = np.full(self.problem.n_robots, -1)
+        top[self.active] = sub_top
+        rows = np.flatnonzero(top >= 0)
+        cols = top[rows]
+        self.costs.evaluate(rows, cols)
+        if np.isfinite(self.exact[rows, cols]).all():
+            # the incumbent again (the seed, most steps): its value is known
+            same = self.best_top is not None and np.array_equal(top, self.best_top)
+            exact = self.best_value if same else self.exact_value(top)
+            # Strictly better beyond rounding, so an optimal seed survives ties.
+            if self.best_top is None or exact < self.best_value - 1e-12 * max(1.0, abs(self.best_value)):
+                self.best_top, self.best_value = top, exact
+        if self.closes(value):
+            self.closed_min = min(self.closed_min, value)
+            return True
+        # the relaxation rests on a pair no engine could solve: its bound stays valid, but the
+        # gap cannot close. Never seen on well-posed instances; reported, not hidden.
+        self.unresolved = bool(self.costs.unresolved[rows, cols].any())
+        return False
+
+    def reason(self) -> str:
+        """Why no allocation meets the needs (the robots still in the search)."""
+        needs = self.needs
+        if needs is None:
+            return ""
+        sub = dataclasses.replace(needs, capability=needs.capability[self.active])
+        why = needs_reason(sub, np.arange(self.active.size), needs.names, needs.features)
+        return why or f"head counts and requirements cannot be met together by the {self.active.size} robots"
+
+    def solution(self) -> Solution:
+        """The answer: the incumbent's commands, or the safe command when there is none."""
+        N, M = self.problem.n_robots, self.M
+        is_active = np.zeros(N, dtype=bool)
+        is_active[self.active] = True
+        infeasible = [int(i) for i in np.flatnonzero(~is_active)]
+        if self.best_top is None:
+            status = "unresolved" if self.unresolved else "infeasible"
+            empty = Solution(status, float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)), self.bound)
+            empty.stats, empty.infeasible_robots = self.stats, infeasible
+            return empty
+        best = self.best_top
+        rows = np.flatnonzero(best >= 0)
+        u, delta = np.zeros((N, 2)), np.zeros((N, M))
+        u[rows], delta[rows] = self.costs.u[rows, best[rows]], self.costs.delta[rows, best[rows]]
+        idle = self.active[best[self.active] < 0]
+        delta[idle] = np.maximum(self.problem.r[idle], 0.0)  # an idle robot stops: its least slacks
+        status = "infeasible" if infeasible else ("suboptimal" if self.unresolved else "optimal")
+        self.stats["gap"] = float(self.best_value - self.bound)
+        return Solution(status, self.best_value, best, u, delta, self.bound, self.stats, infeasible)

@@ -7,8 +7,12 @@ the CBF row is  Lg[i, m] . u_i + delta[i, m] >= r[i, m].
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 
 @dataclass(frozen=True)
@@ -29,6 +33,109 @@ class Params:
     # previous one (issue 11): damps flips between nearly tied allocations.
     # 0 leaves the MIQP of docs/method.md sec. 4 exactly as it was.
     switch_cost: float = 0.0
+
+
+@dataclass(frozen=True)
+class Needs:
+    """What the tasks need of the team (docs/method.md sec. 12); every part optional.
+
+    Attributes
+    ----------
+    n_min, n_max : ndarray of int, shape (M,)
+        Bounds on each task's head count: the robots whose top task it is (eligible or not).
+    capability : ndarray, shape (N, K)
+        Robot i's amount of feature k (a camera: 1.0; a payload: kg), >= 0.
+    requires : ndarray, shape (M, K)
+        Task m's requirement on feature k: the robots whose top task it is sum to at least this.
+    allow_idle : bool
+        A robot may have no top task; it then stops (w = 0).
+    names, features : tuple of str
+        The tasks' and the features' names, for messages only (default: their indices).
+    """
+
+    n_min: np.ndarray
+    n_max: np.ndarray
+    capability: np.ndarray
+    requires: np.ndarray
+    allow_idle: bool = False
+    names: tuple[str, ...] = ()
+    features: tuple[str, ...] = ()
+
+    @staticmethod
+    def build(
+        n_robots: int,
+        n_tasks: int,
+        n_min: ArrayLike | None = None,
+        n_max: ArrayLike | None = None,
+        capability: ArrayLike | None = None,
+        requires: ArrayLike | None = None,
+        allow_idle: bool = False,
+        names: tuple[str, ...] = (),
+        features: tuple[str, ...] = (),
+    ) -> Needs:
+        """Needs from array-likes; defaults: no lower bound, at most every robot, no requirements."""
+        req = np.zeros((n_tasks, 0)) if requires is None else np.asarray(requires, dtype=float).reshape(n_tasks, -1)
+        K = req.shape[1]
+        cap = np.zeros((n_robots, K)) if capability is None else np.asarray(capability, dtype=float)
+        return Needs(
+            n_min=np.zeros(n_tasks, dtype=int) if n_min is None else np.asarray(n_min, dtype=int).reshape(n_tasks),
+            n_max=np.full(n_tasks, n_robots) if n_max is None else np.asarray(n_max, dtype=int).reshape(n_tasks),
+            capability=cap.reshape(n_robots, K),
+            requires=req,
+            allow_idle=bool(allow_idle),
+            names=tuple(names),
+            features=tuple(features),
+        )
+
+    @property
+    def active(self) -> bool:
+        """Whether anything here restricts the allocation."""
+        N = self.capability.shape[0]
+        return bool(self.allow_idle or np.any(self.n_min > 0) or np.any(self.n_max < N) or np.any(self.requires > 0))
+
+    @property
+    def counted(self) -> bool:
+        """Whether the head counts bind (the assignment then is a bounded flow)."""
+        return bool(np.any(self.n_min > 0) or np.any(self.n_max < self.capability.shape[0]))
+
+    def check_shape(self, n_robots: int, n_tasks: int) -> None:
+        """ValueError unless the arrays fit N robots and M tasks."""
+        K = self.requires.shape[1] if self.requires.ndim == 2 else -1
+        shapes = {
+            "n_min": (self.n_min.shape, (n_tasks,)),
+            "n_max": (self.n_max.shape, (n_tasks,)),
+            "requires": (self.requires.shape, (n_tasks, K)),
+            "capability": (self.capability.shape, (n_robots, K)),
+        }
+        for name, (got, want) in shapes.items():
+            if got != want:
+                raise ValueError(f"{name}: shape {want} expected, got {got}")
+
+    def lacking(self) -> np.ndarray:
+        """(N, M) bool: robot i lacks some capability task m requires (its s_im is zero by construction)."""
+        needed = self.requires > 0  # (M, K)
+        absent = self.capability <= 0  # (N, K)
+        return np.asarray((absent[:, None, :] & needed[None, :, :]).any(axis=2))
+
+    def shortfall(self, top: np.ndarray) -> np.ndarray:
+        """(M, K) how far the robots on each task fall short of its requirements (0 where met)."""
+        top = np.asarray(top, dtype=int)
+        M = self.requires.shape[0]
+        have = np.zeros_like(self.requires)
+        rows = np.flatnonzero(top >= 0)
+        np.add.at(have, top[rows], self.capability[rows])
+        need = self.requires - have
+        return np.where(need > REQUIRE_TOL * np.maximum(1.0, self.requires), need, 0.0).reshape(M, -1)
+
+    def counts_ok(self, top: np.ndarray) -> bool:
+        """Whether every task's head count is within [n_min, n_max] (and no robot idles unless allowed)."""
+        top = np.asarray(top, dtype=int)
+        n = np.bincount(top[top >= 0], minlength=len(self.n_min))
+        return bool(np.all(n >= self.n_min) and np.all(n <= self.n_max) and (self.allow_idle or np.all(top >= 0)))
+
+
+# A requirement is met when the sum falls short by at most this, relative (capabilities are decimals).
+REQUIRE_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -63,16 +170,22 @@ class Problem:
     T: np.ndarray
     params: Params = field(default_factory=Params)
     prev_top: np.ndarray | None = None  # None: no robot has a previous task
+    needs: Needs | None = None  # head counts, requirements, idling (docs/method.md sec. 12); None: none
+
+    @property
+    def allow_idle(self) -> bool:
+        """Whether a robot may have no top task (docs/method.md sec. 12.3)."""
+        return self.needs is not None and self.needs.allow_idle
 
     @property
     def n_robots(self) -> int:
         """N."""
-        return self.r.shape[0]
+        return int(self.r.shape[0])
 
     @property
     def n_tasks(self) -> int:
         """M."""
-        return self.r.shape[1]
+        return int(self.r.shape[1])
 
     @staticmethod
     def build(
@@ -84,23 +197,30 @@ class Problem:
         T: np.ndarray | None = None,
         params: Params | None = None,
         prev_top: np.ndarray | None = None,
+        needs: Needs | None = None,
     ) -> Problem:
         """A Problem from array-likes, reshaped to the attributes' shapes (Lg, r, s, u_max, pi_star as
-        documented on the class; T default all 1; params default Params(); prev_top default -1: none)."""
+        documented on the class; T default all 1; params default Params(); prev_top default -1: none).
+        With needs, s is zero where a robot lacks a capability the task requires (sec. 12.2)."""
         r = np.asarray(r, dtype=float)
         n, m = r.shape
         prev = np.full(n, -1, dtype=int) if prev_top is None else np.asarray(prev_top, dtype=int).reshape(n)
         if np.any((prev < -1) | (prev >= m)):
             raise ValueError(f"prev_top: task indices in [-1, {m}) expected, got {prev.tolist()}")
+        s = np.asarray(s, dtype=float).reshape(n, m)
+        if needs is not None:
+            needs.check_shape(n, m)
+            s = np.where(needs.lacking(), 0.0, s)
         return Problem(
             Lg=np.asarray(Lg, dtype=float).reshape(n, m, 2),
             r=r,
-            s=np.asarray(s, dtype=float).reshape(n, m),
+            s=s,
             u_max=np.asarray(u_max, dtype=float).reshape(n, 2),
             pi_star=np.asarray(pi_star, dtype=float).reshape(m),
             T=np.ones(m) if T is None else np.asarray(T, dtype=float).reshape(m),
             params=params or Params(),
             prev_top=prev,
+            needs=None if needs is None or not needs.active else needs,
         )
 
 
@@ -109,9 +229,9 @@ class Solution:
     """The MIQP's answer; alpha is given as each robot's top task index (`alpha()` for the matrix).
 
     status "optimal" | "infeasible"; objective; top (N,) int, -1 where
-    infeasible; u (N, 2) output velocities, m/s; delta (N, M) slacks; bound, a
+    infeasible or idle; u (N, 2) output velocities, m/s; delta (N, M) slacks; bound, a
     certified lower bound on the optimum; stats (QP solves, rounds);
-    infeasible_robots, the robots without a feasible top row.
+    infeasible_robots, the robots without a feasible top row; reason, one line.
     """
 
     status: str  # "optimal" | "infeasible" | "suboptimal" | "unresolved" (see miqp.solve)
@@ -120,8 +240,9 @@ class Solution:
     u: np.ndarray  # (N, 2)
     delta: np.ndarray  # (N, M)
     bound: float = float("nan")  # certified lower bound on the optimum
-    stats: dict = field(default_factory=dict)
-    infeasible_robots: list = field(default_factory=list)
+    stats: dict[str, Any] = field(default_factory=dict)
+    infeasible_robots: list[int] = field(default_factory=list)
+    reason: str = ""  # why the status is not "optimal", when the search knows (a task's needs unmet)
 
     def alpha(self, n_tasks: int) -> np.ndarray:
         """The allocation as a 0/1 matrix (N, n_tasks), one 1 per feasible robot."""
@@ -158,10 +279,26 @@ def switch_costs(problem: Problem) -> np.ndarray:
 
 
 def switch_cost_of(top: np.ndarray, problem: Problem) -> float:
-    """switch_cost * #{i : prev_i >= 0 and top_i != prev_i} (robots without a task pay nothing)."""
+    """switch_cost * #{i : prev_i >= 0 and top_i != prev_i}; top_i = -1 is idle when the problem
+    allows it (a change, charged), else infeasible (not part of the objective, nothing charged)."""
     top = np.asarray(top, dtype=int)
     rows = np.flatnonzero(top >= 0)
-    return float(np.sum(switch_costs(problem)[rows, top[rows]]))
+    paid = float(np.sum(switch_costs(problem)[rows, top[rows]]))
+    if problem.allow_idle and problem.prev_top is not None:
+        paid += problem.params.switch_cost * int(np.sum((top < 0) & (np.asarray(problem.prev_top) >= 0)))
+    return paid
+
+
+def idle_costs(problem: Problem) -> np.ndarray:
+    """(N,) each robot's cost with no top task (docs/method.md sec. 12.3): it stops, w = 0, and its slacks
+    take their least values delta_n = max(0, r_n), so it pays l sum_n s_n max(0, r_n)^2 (+ switch_cost when it
+    had a task); +inf when some r_n > delta_max (the stop breaks a task row even at the slack cap)."""
+    p = problem.params
+    least = np.maximum(problem.r, 0.0)
+    cost = p.l * np.sum(problem.s * least**2, axis=1)
+    if p.switch_cost > 0 and problem.prev_top is not None:
+        cost = cost + p.switch_cost * (np.asarray(problem.prev_top) >= 0)
+    return np.where(np.all(problem.r <= p.delta_max, axis=1), cost, np.inf)
 
 
 def eligible_counts(top: np.ndarray, problem: Problem) -> np.ndarray:

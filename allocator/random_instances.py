@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mrta.allocator.problem import Params, Problem
+from mrta.allocator.problem import Needs, Params, Problem
 from mrta.allocator.rows import Gamma, team_rows
 from mrta.sim.kinds import Unicycle
 from mrta.sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, OUTPUT_SPEED_MAX
@@ -80,6 +80,26 @@ def with_switching(rng: np.random.Generator, problem: Problem, switch_cost: floa
     return Problem.build(
         problem.Lg, problem.r, problem.s, problem.u_max, problem.pi_star, problem.T, params, prev_top=prev
     )
+
+
+def random_needs(rng: np.random.Generator, n_robots: int, n_tasks: int, idle: bool | None = None) -> Needs:
+    """Random head counts, capabilities (0, 1 or 2 of one or two features) and requirements (on some tasks),
+    and idling (drawn unless given): mostly meetable, some not (the search must say so)."""
+    N, M = n_robots, n_tasks
+    K = int(rng.integers(1, 3))
+    cap = rng.choice([0.0, 1.0, 2.0], size=(N, K), p=[0.3, 0.5, 0.2])
+    req = np.where(rng.uniform(size=(M, K)) < 0.3, rng.choice([1.0, 2.0, 3.0], size=(M, K), p=[0.5, 0.4, 0.1]), 0.0)
+    n_min = np.where(rng.uniform(size=M) < 0.4, rng.integers(0, 3, size=M), 0)
+    n_max = np.where(rng.uniform(size=M) < 0.4, n_min + rng.integers(1, 3, size=M), N)
+    allow = bool(rng.uniform() < 0.5) if idle is None else idle
+    return Needs.build(N, M, n_min, n_max, cap, req, allow_idle=allow)
+
+
+def with_needs(rng: np.random.Generator, problem: Problem, idle: bool | None = None) -> Problem:
+    """The same instance with random needs (`random_needs`); s is zeroed where a capability is lacking."""
+    p = problem
+    needs = random_needs(rng, p.n_robots, p.n_tasks, idle)
+    return Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, prev_top=p.prev_top, needs=needs)
 
 
 # Per-axis output-velocity limits of the two kinds the wide family mixes (m/s): a quadcopter's and a
