@@ -41,7 +41,7 @@ def warm_up() -> None:
     from mrta.allocator.random_instances import random_problem
 
     warm = random_problem(np.random.default_rng(0), 4, 3)
-    solve(warm, seed_top=solve(warm, engine="native").top, engine="native")  # the seeded path: `reassign`
+    solve(warm, seed_top=solve(warm, engine="native").top.tolist(), engine="native")  # the seeded path: `reassign`
     from mrta.allocator.feasibility import warm_up as feasibility_warm_up
 
     feasibility_warm_up()
