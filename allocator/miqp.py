@@ -28,7 +28,7 @@ from mrta.allocator.bounded_assignment import assign_bounded
 from mrta.allocator.needs import branch, needs_reason
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
-from mrta.allocator.problem import Problem, Solution, distribution_cost, eligible_counts, idle_costs
+from mrta.allocator.problem import Needs, Problem, Solution, distribution_cost, eligible_counts, idle_costs
 from mrta.allocator.reassign import assign_from
 
 
@@ -42,6 +42,8 @@ def warm_up() -> None:
 
     warm = random_problem(np.random.default_rng(0), 4, 3)
     solve(warm, seed_top=solve(warm, engine="native").top.tolist(), engine="native")  # the seeded path: `reassign`
+    needs = Needs.build(4, 3, n_max=[2, 2, 2], allow_idle=True)  # the bounded flow
+    solve(dataclasses.replace(warm, needs=needs), engine="native")
     from mrta.allocator.feasibility import warm_up as feasibility_warm_up
 
     feasibility_warm_up()

@@ -12,6 +12,8 @@ import mrta
 # The kernels Python calls (the others are called from these, compiled with them).
 ENTRIES = {
     "mrta.allocator.assignment": "_flow",
+    "mrta.allocator.bounded_assignment": "_bounded_flow",
+    "mrta.allocator.reassign": "_cancel",
     "mrta.allocator.pair_qp": "_solve_all",
     "mrta.allocator.reassign": "_cancel",
     "mrta.learner.gp": "_psi_one",
