@@ -13,7 +13,6 @@ import mrta
 ENTRIES = {
     "mrta.allocator.assignment": "_flow",
     "mrta.allocator.bounded_assignment": "_bounded_flow",
-    "mrta.allocator.reassign": "_cancel",
     "mrta.allocator.pair_qp": "_solve_all",
     "mrta.allocator.reassign": "_cancel",
     "mrta.learner.gp": "_psi_one",
