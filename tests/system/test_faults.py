@@ -37,6 +37,7 @@ import numpy as np
 import pytest
 
 from mrta.launch.supervisor import Child, shutdown
+from mrta.run.trace import load_trace
 from mrta.wire import (
     MAX_PAYLOAD_BYTES,
     Allocation,
@@ -871,23 +872,31 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
 # --- 5. the same faults, scripted (`mrta launch --faults`, docs/faults.md) -------------------------------
 
 
-def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(launch_faults):
+def test_scripted_robot_kill_and_hung_allocator_measured_by_the_launcher(launch_faults, tmp_path):
     """The launcher performs the faults and reports them (summary.json "faults"): exp1 in real time,
     baseline; r4 killed at 3 s, the allocator SIGSTOPped for 1 s at 6 s. Asserted: both performed and
     measured (the figures are printed in the launcher's fault table, not bounded: a loaded machine
-    stretches them; what the protocol guarantees is asserted, counted, by the tests above); r4 out of the allocations and left the team; every robot at zero velocity
-    during the stop, and the team whole and commanded again after it; the allocations stalled for the
-    stop (at least its 1 s, less what was in flight at the SIGSTOP); no stale command applied."""
+    stretches them; what the protocol guarantees is asserted, counted, by the tests above); r4 out of the
+    allocations and left the team; every robot at zero velocity during the stop (each robot's own stats; one
+    already at rest when it began counts, at 0 s), and the team whole and commanded again after it (the
+    allocator steps about 90 times after the stop: counted in steps, not a time to wait); the allocator's
+    steps stalled for the stop, on its own clock (the trace's step times: no receipt lag of the launcher's);
+    no stale command applied."""
     summary = launch_faults(
         '[[faults]]\nt = 3.0\nprocess = "r4"\naction = "kill"\n\n'
         '[[faults]]\nt = 6.0\nprocess = "allocator"\naction = "stop"\nduration = 1.0\n',
         300,
     )
     kill, hang = summary["faults"]
-    assert kill["performed"] and kill["drop"] is not None and kill["drop"] > 0, kill
+    assert kill["performed"] and kill["drop"] is not None, kill
     assert summary["allocator_events"]["robots_left"] == 1
-    assert hang["performed"] and hang["stop"] is not None and hang["stop"] > 0, hang
+    assert hang["performed"] and hang["stop"] is not None, hang
     assert set(hang["stop_by_robot"]) == {"r1", "r2", "r3"}
-    assert hang["recover"] is not None, hang
-    assert hang["stall"] >= 1.0 - 5 * DT, hang
+    assert all(s is not None for s in hang["stop_by_robot"].values()), hang
+    assert hang["recover"] is not None and hang["stall"] is not None, hang
+    trace = load_trace(tmp_path / "out" / "trace.csv")
+    _, first = np.unique(trace["step"], return_index=True)
+    t = trace["t"][first]  # each step's time on the allocator's clock
+    around = t[(t > hang["at"] - 1.0) & (t < hang["at"] + 3.0)]
+    assert np.max(np.diff(around)) >= 1.0 - 5 * DT  # nothing stepped while it was stopped
     assert kill["stale_applied"] == 0 and hang["stale_applied"] == 0
