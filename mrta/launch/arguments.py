@@ -48,6 +48,13 @@ def add_commands(sub) -> None:
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
     add_zenoh_args(p, default_mode="router")
     p.add_argument("--name", default="router", help="the identity --secure DIR picks (default: router)")
+    p.add_argument(
+        "--budgets",
+        metavar="SCENARIO",
+        help="real time: hold each robot of this scenario to a few times its keys' rates on every link "
+        "(docs/protocol.md sec. 4.3): a flooding peer's excess is dropped here, before anyone receives it",
+    )
+    p.add_argument("--team", default="default", help="the team whose keys --budgets names (default: default)")
     add_rt_priority_arg(p, "the router")
     p.set_defaults(func=_router)
 

@@ -83,6 +83,8 @@ def _router(t: Team) -> Process | None:
     argv = [PROGRAM, "router"] + [a for ep in t.listen for a in ("--listen", ep)]
     argv += ["--secure", t.secure] if t.secure else ["--config", t.zenoh_config] if t.zenoh_config else []
     argv += (["--gossip-scouting"] if t.gossip_scouting else []) + (["--insecure"] if t.insecure else [])
+    if t.realtime:  # each robot's keys held to their rates on every link (lock-step never drops a sample)
+        argv += ["--budgets", t.scenario_file, "--team", t.team]
     return Process("router", tuple(argv))
 
 

@@ -21,6 +21,8 @@ def cmd_router(args) -> int:
         raise UserError(
             f"mrta router: the session mode is {mode!r}; it must be router (use --connect to link to other routers)"
         )
+    if args.budgets:
+        _add_budgets(conf, args.budgets, args.team)
     listen = listen_endpoints(conf)
     apply_rt_priority(args.rt_priority, setup_logging("router"))  # first: every thread after it inherits it
     stop = stop_event()
@@ -31,3 +33,18 @@ def cmd_router(args) -> int:
     except zenoh.ZError as exc:
         raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
     return 0
+
+
+def _add_budgets(conf, scenario_file: str, team: str) -> None:
+    """The scenario's robots' key budgets (mrta.wire.keys.router_budgets) as the router's zenoh downsampling."""
+    from mrta.config import load_scenario
+    from mrta.errors import UserError
+    from mrta.wire import Keys, WireError
+    from mrta.wire.keys import router_budgets
+
+    sc = load_scenario(scenario_file)
+    try:
+        keys = Keys(team)
+    except WireError as exc:
+        raise UserError(f"--team: {exc}") from None
+    conf.insert_json5("downsampling", json.dumps(router_budgets(keys, sc.robot_ids, sc.dt)))

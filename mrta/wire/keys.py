@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import os
 import re
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any, NamedTuple, cast
 
@@ -258,3 +259,28 @@ QOS: dict[str, dict[str, QoS]] = {
         "tasks": QoS("drop", "data", False),
     },
 }
+
+
+# --- a router's per-link budgets: what a peer may put on each robot's keys ------------------------------------
+ROUTER_RATE_FACTOR = 4.0  # x the protocol's rate (docs/protocol.md sec. 4.3): the receivers' budgets hold the rest
+INFO_PER_S = 1.0  # robot_info is put once a second
+
+
+def router_budgets(keys: Keys, robot_ids: Collection[str], dt: float) -> list[dict[str, Any]]:
+    """zenoh's `downsampling` setting for a real-time router: on every link it receives (ingress), each robot's
+    state, cell (near) and Psi keys at most ROUTER_RATE_FACTOR / dt samples a second, its info key
+    ROUTER_RATE_FACTOR * INFO_PER_S. zenoh keeps a sample only when 1 / rate s have passed since the last one
+    it kept from that link on that rule (no burst), hence the factor above the protocol's own rate: a robot's
+    states bunched by its scheduler pass, a flood is cut to a few dozen a second before anyone receives it."""
+    if not (isinstance(dt, float | int) and 0.0 < dt < 1e6):
+        raise ValueError(f"dt must be a positive number of seconds, not {dt!r}")
+    per_state = ROUTER_RATE_FACTOR / float(dt)
+    rules = []
+    for rid in robot_ids:
+        rules += [
+            {"key_expr": keys.state(rid), "freq": per_state},
+            {"key_expr": keys.near_own(rid), "freq": per_state},
+            {"key_expr": keys.psi(rid), "freq": per_state},
+            {"key_expr": keys.info(rid), "freq": ROUTER_RATE_FACTOR * INFO_PER_S},
+        ]
+    return [{"id": "mrta-robot-keys", "flows": ["ingress"], "messages": ["put", "delete"], "rules": rules}]

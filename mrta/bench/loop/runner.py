@@ -160,7 +160,9 @@ class _TeamRun:
 
         sc, work, ep, env = self.sc, self.work, self.ep, self.env
         node = [sys.executable, "-m", "mrta.bench.loop"]
-        router = _child("router", CLI + ["router", "--listen", ep] + self.prio + self.identity("router"), env, work)
+        budgets = ["--budgets", self.scenario_file]  # what `mrta launch --realtime` gives its router
+        argv = CLI + ["router", "--listen", ep, *budgets] + self.prio + self.identity("router")
+        router = _child("router", argv, env, work)
         self.children.append(router)
         router.wait_ready(30.0)
         if observe:
