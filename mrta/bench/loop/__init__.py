@@ -185,7 +185,8 @@ def _perturbations(ref: dict, perturb, duration, warmup, seed, figures: dict, ru
     say("")
     say(
         f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {20000} replayed states/s on one key; "
-        f"issue 20: as many distinct states/s, a flooding member; a subscriber of mrta/<team>/** SIGSTOPped)"
+        f"issue 20: as many distinct states/s, a flooding member, and robot_info with two models in turn; "
+        "a subscriber of mrta/<team>/** SIGSTOPped)"
     )
     figures["perturbations"] = {}
     for case in perturb:

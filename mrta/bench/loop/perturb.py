@@ -5,6 +5,8 @@
   spend none of the key's budget);
 - member_flood: the same rate of distinct states on that key (new seqs, as a flooding member would send):
   no copies, so each receiver's budget for the key (docs/protocol.md sec. 4.3) is what drops them undecoded;
+- info_flood: the same rate on that robot's info key, two models in turn (each a change of its body, which the
+  allocator logs: once per few seconds, mrta.wire.bounds.RateLog);
 - stall: a child process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for the whole
   run: it stops reading, its link's queue fills; nothing may wait for it (docs/protocol.md sec. 6).
 """
@@ -17,7 +19,7 @@ import threading
 import time
 
 FLOOD_RATE = 20_000.0  # messages per second (issue 8)
-CASES = ("flood", "member_flood", "stall")
+CASES = ("flood", "member_flood", "info_flood", "stall")
 
 # a recorder of mrta/<team>/** that reads nothing: argv = endpoint, key expression
 SUBSCRIBER_SCRIPT = """
@@ -33,13 +35,15 @@ threading.Event().wait()
 class Flood:
     """Replays the newest state of `robot` on its key at up to `rate` per second, in a thread of this process."""
 
-    def __init__(self, endpoint: str, team: str, robot: str, rate: float = FLOOD_RATE, distinct: bool = False):
+    def __init__(
+        self, endpoint: str, team: str, robot: str, rate: float = FLOOD_RATE, distinct: bool = False, info: bool = False
+    ):
         import zenoh
 
         from mrta.wire import Keys
         from mrta.wire.session import zenoh_config
 
-        self.keys, self.robot, self.rate, self.distinct = Keys(team), robot, rate, distinct
+        self.keys, self.robot, self.rate, self.distinct, self.info = Keys(team), robot, rate, distinct, info
         self.session = zenoh.open(zenoh_config("client", [endpoint]))
         self.newest: bytes | None = None
         self.session.declare_subscriber(self.keys.state(robot), self._on)
@@ -54,10 +58,12 @@ class Flood:
             self.newest = sample.payload.to_bytes()
 
     def _run(self) -> None:
-        pub = self.session.declare_publisher(self.keys.state(self.robot))
+        pub = self.session.declare_publisher((self.keys.info if self.info else self.keys.state)(self.robot))
         while self.newest is None and not self._stop.wait(0.01):
             pass
-        payloads = self._distinct(self.newest) if self.distinct else [self.newest]
+        payloads = (
+            self._models(self.newest) if self.info else self._distinct(self.newest) if self.distinct else [self.newest]
+        )
         self.t0 = time.monotonic()
         batch = 100
         while not self._stop.is_set():
@@ -78,6 +84,16 @@ class Flood:
 
         st = decode(payload, RobotState)
         return [encode(replace(st, seq=st.seq + 100 + k)) for k in range(n)]
+
+    @staticmethod
+    def _models(payload: bytes) -> list:
+        """Two robot_info of the state's robot, its kind's model with two top speeds, in turn."""
+        from mrta.sim.kinds import make_model
+        from mrta.wire import RobotInfo, RobotState, decode, encode
+
+        st = decode(payload, RobotState)
+        v = make_model(st.kind, {}).input_limits[0]
+        return [encode(RobotInfo(st.robot, st.kind, ("v_max",), (f * v,))) for f in (0.5, 0.9)]
 
     def close(self) -> dict:
         self._stop.set()
@@ -115,8 +131,8 @@ class StalledSubscriber:
 
 def start(case: str, endpoint: str, team: str, robot: str, env: dict, logdir):
     """The perturbation `case` (one of CASES), running; its close() returns its own figures."""
-    if case in ("flood", "member_flood"):
-        return Flood(endpoint, team, robot, distinct=case == "member_flood")
+    if case in ("flood", "member_flood", "info_flood"):
+        return Flood(endpoint, team, robot, distinct=case == "member_flood", info=case == "info_flood")
     if case == "stall":
         return StalledSubscriber(endpoint, team, env, logdir)
     raise ValueError(f"unknown perturbation {case!r} (one of {', '.join(CASES)})")
