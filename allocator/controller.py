@@ -28,7 +28,8 @@ from mrta.allocator.decision import Decision
 from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import solve, warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
-from mrta.allocator.problem import Problem
+from mrta.allocator.needs import needs_from_maps
+from mrta.allocator.problem import Needs, Problem
 from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
 from mrta.allocator.specialization import progress_gaps, update_specialization
 from mrta.allocator.team_config import MODES, TeamConfig, _float_array
@@ -224,7 +225,7 @@ class AdaptiveAllocator(TaskLifecycle):
                 {},
             )
         else:
-            top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed)
+            top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed, ids)
         u, w = self._inputs(models, states, w)
         for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
@@ -250,7 +251,26 @@ class AdaptiveAllocator(TaskLifecycle):
             w = np.where(bad[:, None], 0.0, w)
         return u, w
 
-    def _solve(self, Lg, r, s, models, seed) -> tuple:
+    def _needs(self, ids: Sequence[str]) -> Needs | None:
+        """The active tasks' head counts and requirements, the robots' capabilities (docs/method.md sec. 12)."""
+        cfg = self.config
+        specs = {spec.id: spec for spec in self.mission.active_specs()}
+        tasks = [specs[tid] for tid in cfg.task_ids if tid in specs]
+        if len(tasks) != cfg.n_tasks or not (
+            cfg.allow_idle or cfg.capabilities or any(t.n_min or t.n_max >= 0 or t.requires for t in tasks)
+        ):
+            return None
+        N = len(ids)
+        return needs_from_maps(
+            [cfg.capability(rid, self._memory(rid).kind) for rid in ids],
+            [dict(t.requires) for t in tasks],
+            [t.n_min for t in tasks],
+            [t.n_max if t.n_max >= 0 else N for t in tasks],
+            cfg.allow_idle,
+            names=tuple(cfg.task_ids),
+        )
+
+    def _solve(self, Lg, r, s, models, seed, ids) -> tuple:
         """(top, w, status, objective, solve time, stats) of the MIQP; a solver error keeps the seed, w = 0."""
         cfg = self.config
         # The remembered tops are both the search's seed and, for params.switch_cost,
@@ -264,11 +284,14 @@ class AdaptiveAllocator(TaskLifecycle):
             cfg.T,
             cfg.params,
             prev_top=seed,
+            needs=self._needs(ids),
         )
         t0 = time.perf_counter()
         try:
-            sol = solve(problem, seed_top=seed if min(seed) >= 0 else None)
+            sol = solve(problem, seed_top=seed if min(seed) >= 0 or cfg.allow_idle else None)
             top, w, status, objective, stats = sol.top, sol.u, sol.status, sol.objective, sol.stats
+            if sol.reason:
+                stats["reason"] = sol.reason
         except Exception as exc:
             self.events["solver_errors"] += 1
             top, w = np.array(seed), np.zeros((len(seed), 2))

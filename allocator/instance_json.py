@@ -14,8 +14,9 @@ import math
 import numpy as np
 
 from mrta import validate
+from mrta.allocator.features import feature_map
 from mrta.allocator.miqp import solve
-from mrta.allocator.needs import check_needs, feature_map, needs_from_maps
+from mrta.allocator.needs import check_needs, needs_from_maps
 from mrta.allocator.problem import Needs, Params, Problem, Solution
 from mrta.errors import UserError
 

@@ -27,7 +27,7 @@ UNKNOWN_TASK, DUPLICATE_TASK, BAD_PARAMETERS, NO_TASK_LEFT, NOT_ACTIVE = (
     "not_active",
 )
 REFUSALS = (UNKNOWN_TASK, DUPLICATE_TASK, BAD_PARAMETERS, NO_TASK_LEFT, NOT_ACTIVE)
-COMMON_KEYS = frozenset({"id", "kind", "pi_star", "T", "s", "complete_when"})
+COMMON_KEYS = frozenset({"id", "kind", "pi_star", "T", "s", "complete_when", "n_min", "n_max", "requires"})
 MAX_TASKS = 256  # tasks ever known to one mission (active or not): every one is a column of the trace
 
 
@@ -57,6 +57,10 @@ class TaskSpec:
     s: tuple = ()  # ((robot id or robot kind, initial specialization in [0, 1]), ...); default 1
     complete_when: CompleteWhen | None = None
     table: dict = field(default_factory=dict, compare=False)  # the kind's own keys, for update_task
+    # what the task needs (docs/method.md sec. 12): head counts (n_max -1: no bound) and requirements
+    n_min: int = 0
+    n_max: int = -1
+    requires: tuple = ()  # ((feature, amount), ...)
 
     @property
     def id(self) -> str:
@@ -99,7 +103,20 @@ def parse_task(
         _parse_s(table.get("s", {}), where + "s"),
         _parse_complete(table.get("complete_when"), where),
         _own(table, cls),
+        *_parse_needs(table, where),
     )
+
+
+def _parse_needs(table: dict, where: str) -> tuple:
+    """(n_min, n_max, requires) of a task table (docs/method.md sec. 12); n_max -1 when not given."""
+    from mrta.allocator.features import feature_map
+
+    n_min = int(validate.number(table.get("n_min", 0), where + "n_min", integer=True, lo=0, hi=1_000_000))
+    n_max = int(validate.number(table.get("n_max", -1), where + "n_max", integer=True, lo=-1, hi=1_000_000))
+    if n_max >= 0 and n_min > n_max:
+        raise validate.Invalid(validate.OUT_OF_RANGE, f"{where}n_min: {n_min} is more than n_max {n_max}")
+    requires = feature_map(table.get("requires", {}), where + "requires")
+    return n_min, n_max, tuple(sorted(requires.items()))
 
 
 def _own(table: dict, cls) -> dict:

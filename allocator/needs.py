@@ -117,27 +117,6 @@ def branch(needs: Needs, cap: np.ndarray, top: np.ndarray, mask: np.ndarray) -> 
     return [child for child in (forced, kept_off) if mask_can_meet(needs, cap, child)]
 
 
-# A capability or requirement's largest value (kg, counts of cameras: far below it).
-MAX_AMOUNT = 1e6
-
-
-def feature_map(value: object, where: str) -> dict[str, float]:
-    """A {feature: amount >= 0} table (capabilities, requirements), validated; names are ids."""
-    from mrta import validate
-
-    if not isinstance(value, dict):
-        raise validate.Invalid(validate.BAD_FIELD, f"{where}: expected a table of feature = number")
-    if len(value) > MAX_FEATURES:
-        raise validate.Invalid(validate.BAD_SHAPE, f"{where}: {len(value)} features, at most {MAX_FEATURES}")
-    return {
-        validate.identifier(k, f"{where} key"): float(validate.number(v, f"{where}.{k}", lo=0.0, hi=MAX_AMOUNT))
-        for k, v in value.items()
-    }
-
-
-MAX_FEATURES = 32
-
-
 def needs_from_maps(
     capabilities: list[dict[str, float]],
     requires: list[dict[str, float]],

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,6 +56,11 @@ class TeamConfig:
     mode : str
         ``"robust"`` (rows and updates use the Psi hulls passed to `step`) or
         ``"baseline"`` (the nominal model, Psi ignored).
+    capabilities : mapping of str to mapping of str to float, optional
+        Per robot id or robot kind, its capabilities ({"camera": 1.0}) for the tasks' requirements
+        (`TaskSpec.requires`, docs/method.md sec. 12); an id's table comes over its kind's.
+    allow_idle : bool
+        A robot may hold no task (it then stops); default False.
     """
 
     tasks: TaskSet
@@ -66,6 +71,12 @@ class TeamConfig:
     beta: float = BETA
     dt: float = DT
     mode: str = "robust"
+    capabilities: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    allow_idle: bool = False
+
+    def capability(self, rid: str, kind: str | None) -> dict[str, float]:
+        """Robot rid's capabilities: its kind's, its own over them."""
+        return {**self.capabilities.get(kind or "", {}), **self.capabilities.get(rid, {})}
 
     def __post_init__(self):
         if self.mode not in MODES:

@@ -15,6 +15,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 from mrta import validate
+from mrta.allocator.features import feature_map
 from mrta.allocator.mission import TaskSpec, parse_task  # noqa: F401 (TaskSpec: mrta.config re-exports it)
 from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
@@ -39,6 +40,7 @@ class RobotSpec:
     y: float  # m
     theta: float = 0.0  # rad (ignored for single integrators)
     s: tuple = ()  # initial specialization per task, in [0, 1]; default 1 for every task
+    capabilities: tuple = ()  # ((feature, amount), ...): its own and its kind's ([capabilities]), docs/method.md sec. 12
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,7 @@ class Scenario:
     events: tuple = ()  # EventSpec (mrta/config/events.py): the mission's timeline
     arena: Arena = field(default_factory=Arena)  # m: the walls; default the Robotarium's
     open: bool = False  # [team] open: robots not in the list may join while it runs (mrta/config/guests.py)
+    allow_idle: bool = False  # [team] allow_idle: a robot may hold no task (docs/method.md sec. 12)
 
     @property
     def steps(self) -> int:
@@ -198,7 +201,7 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 _TOP = set(
-    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events team".split()
+    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events team capabilities".split()
 )  # the top-level keys
 
 
@@ -206,8 +209,11 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(data, _TOP, "")
     arena = _parse_arena(_table(data, "arena"))
     tasks = _parse_tasks(data, arena)
-    robots = _parse_robots(data, len(tasks), arena)
+    robots = _with_capabilities(_parse_robots(data, len(tasks), arena), _table(data, "capabilities"))
     _check_team(robots, tasks)
+    team = _table(data, "team")
+    allow_idle = _parse_idle(team)
+    _check_needs(robots, tasks, allow_idle)
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
     params = _parse_miqp(_table(data, "miqp"))
     gamma = _parse_gamma(_table(data, "gamma"))
@@ -240,7 +246,8 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         faults=faults,
         events=events,
         arena=arena,
-        open=parse_team(_table(data, "team")),
+        open=parse_team({k: v for k, v in team.items() if k != "allow_idle"}),
+        allow_idle=allow_idle,
     )
 
 
@@ -268,7 +275,7 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
     robots = []
     for k, r in enumerate(_tables(data, "robots")):
         where = f"robots[{k}]."
-        _check_keys(r, {"id", "kind", "x", "y", "theta", "s"}, where)
+        _check_keys(r, {"id", "kind", "x", "y", "theta", "s", "capabilities"}, where)
         kind = _str(r, "kind", where)
         if kind not in ROBOT_KINDS:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")
@@ -280,6 +287,7 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
             _num(r, "y", where),
             _num(r, "theta", where, RobotSpec.theta, lo=-1e3, hi=1e3),
             s,
+            tuple(sorted(feature_map(r.get("capabilities", {}), f"{where}capabilities").items())),
         )
         if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
@@ -287,6 +295,55 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
     if not robots:
         raise ScenarioError("robots: at least one [[robots]] entry is needed")
     return robots
+
+
+def _with_capabilities(robots: list, table: dict) -> list:
+    """[capabilities]: a table per robot kind or robot id ({ camera = 1.0 }); a robot's own capabilities
+    come over its kind's, a robot id's table over both."""
+    kinds = {k: feature_map(v, f"capabilities.{k}") for k, v in table.items()}
+    ids = {r.id for r in robots}
+    for k in kinds:
+        if k not in ROBOT_KINDS and k not in ids:
+            raise ScenarioError(f"capabilities.{k}: not a robot kind ({', '.join(ROBOT_KINDS)}) nor a robot id")
+    return [
+        replace(
+            r,
+            capabilities=tuple(
+                sorted({**kinds.get(r.kind, {}), **dict(r.capabilities), **kinds.get(r.id, {})}.items())
+            ),
+        )
+        for r in robots
+    ]
+
+
+def _parse_idle(team: dict) -> bool:
+    idle = team.get("allow_idle", False)
+    if not isinstance(idle, bool):
+        raise ScenarioError(f"team.allow_idle: must be true or false, got {idle!r}")
+    return idle
+
+
+def _check_needs(robots: list, tasks: list, allow_idle: bool) -> None:
+    """Head counts and requirements some allocation of the robots meets: else the error names the task."""
+    if not (
+        allow_idle or any(r.capabilities for r in robots) or any(t.n_min or t.n_max >= 0 or t.requires for t in tasks)
+    ):
+        return
+    from mrta.allocator.needs import check_needs, needs_from_maps  # numpy: only a scenario with needs
+
+    N = len(robots)
+    needs = needs_from_maps(
+        [dict(r.capabilities) for r in robots],
+        [dict(t.requires) for t in tasks],
+        [t.n_min for t in tasks],
+        [t.n_max if t.n_max >= 0 else N for t in tasks],
+        allow_idle,
+        names=tuple(t.id for t in tasks),
+    )
+    reason = check_needs(needs)
+    if reason:
+        where = next((f"tasks[{m}]" for m, t in enumerate(tasks) if f"task {t.id!r}" in reason), "tasks")
+        raise ScenarioError(f"{where}: {reason}")
 
 
 def _check_team(robots: list, tasks: list) -> None:

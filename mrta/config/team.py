@@ -20,6 +20,8 @@ def team_config(scenario: Scenario, mode: str):
         beta=scenario.beta,
         dt=scenario.dt,
         mode=mode,
+        capabilities={r.id: dict(r.capabilities) for r in scenario.robots if r.capabilities},
+        allow_idle=scenario.allow_idle,
     )
 
 

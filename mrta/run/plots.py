@@ -202,10 +202,14 @@ def _focus(scenario, data) -> str:
 
 
 def plot_run(scenario, data, out_dir, label) -> list:
-    """arena.png, energy.png, specialization.png of one run in out_dir."""
+    """arena.png, energy.png, specialization.png of one run in out_dir (and heads.png: the head counts)."""
+    from mrta.run.heads_plot import has_heads, plot_heads
+
     out = Path(out_dir)
     focus = _focus(scenario, data)
-    return [
+    title = f"{scenario.name} ({label}): robots per task"
+    heads = [plot_heads(scenario, data, out / "heads.png", title)] if has_heads(scenario) else []
+    return heads + [
         plot_arena(scenario, data, out / "arena.png", f"{scenario.name} ({label}): paths, colour = task held"),
         plot_energy({label: data}, out / "energy.png", f"{scenario.name} ({label}): sum of squared task energies"),
         plot_specialization(

@@ -83,8 +83,15 @@ def _launch(args, env, timeout=240):
 
 @pytest.mark.parametrize(
     "name,mode",
-    [("exp1", "robust"), ("exp1", "baseline"), ("exp2", "robust"), ("exp2", "baseline"), ("track", "baseline")],
-)  # track: a moving goal
+    [
+        ("exp1", "robust"),
+        ("exp1", "baseline"),
+        ("exp2", "robust"),
+        ("exp2", "baseline"),
+        ("track", "baseline"),
+        ("capabilities", "baseline"),
+    ],
+)  # track: a moving goal; capabilities: head counts, requirements, an idle robot
 def test_lockstep_trace_equals_the_embedded_run(tmp_path, name, mode, child_env):
     proc = _launch(
         [name, "--mode", mode, "--viewer", "none", "--steps", str(LOCKSTEP_STEPS), "--out", str(tmp_path)], child_env
