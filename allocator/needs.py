@@ -80,17 +80,18 @@ def mask_can_meet(needs: Needs, cap: np.ndarray, mask: np.ndarray) -> bool:
     (n, K)) could meet the needs: a necessary condition. Per task: the robots forced onto it (allowed nothing
     else) at most n_max, those allowed at least n_min, and per requirement the forced robots plus the most
     capable others allowed, n_max in all, reach it."""
-    forced = mask.sum(axis=1) == 1
-    for m in range(len(needs.n_min)):
-        on, must = mask[:, m], forced & mask[:, m]
-        n_must = int(must.sum())
-        if n_must > needs.n_max[m] or int(on.sum()) < needs.n_min[m]:
+    M = len(needs.n_min)
+    on = mask[:, :M]
+    must = on & (mask.sum(axis=1) == 1)[:, None]
+    n_must = must.sum(axis=0)
+    if np.any(n_must > needs.n_max) or np.any(on.sum(axis=0) < needs.n_min):
+        return False
+    for m, k in np.argwhere(needs.requires > 0):
+        room = max(0, int(needs.n_max[m] - n_must[m]))
+        rest = cap[on[:, m] & ~must[:, m], k]
+        best = cap[must[:, m], k].sum() + (np.sort(rest)[::-1][:room].sum() if room < rest.size else rest.sum())
+        if best < needs.requires[m, k] * (1 - REQUIRE_TOL):
             return False
-        room = max(0, int(needs.n_max[m]) - n_must)
-        for k in np.flatnonzero(needs.requires[m] > 0):
-            best = cap[must, k].sum() + np.sort(cap[on & ~must, k])[::-1][:room].sum()
-            if best < needs.requires[m, k] * (1 - REQUIRE_TOL):
-                return False
     return True
 
 

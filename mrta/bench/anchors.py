@@ -1,7 +1,8 @@
 """Commercial / academic MIQP solvers on the same model, for the solver benchmark.
 
 Each anchor builds the MIQP of docs/method.md sec. 4 literally (no decomposition, nothing eliminated;
-the switch cost as sum_{i: prev_i >= 0} (1 - alpha_i,prev_i)). Gurobi (gurobipy) takes the quadratic
+the switch cost as sum_{i: prev_i >= 0} (1 - alpha_i,prev_i); the needs of docs/method.md sec. 12 as its
+rows: head counts, requirements, sum_m alpha_im <= 1 with |w_i| <= u_max sum_m alpha_im for idling). Gurobi (gurobipy) takes the quadratic
 objective as it is; SCIP (pyscipopt) only a linear one, so each robot's and each task's term is an
 epigraph variable (convex quadratic rows, outer-approximated; one per term keeps the cuts tight).
 Fair comparison: output silenced, one thread, the solvers' default tolerances; solve_time_s is the wall
@@ -81,9 +82,35 @@ def _gurobi_env():
 
 
 def _round_top(alpha: np.ndarray) -> tuple[np.ndarray, float]:
-    top = np.argmax(alpha, axis=1).astype(int)
+    top = np.where(alpha.max(axis=1) > 0.5, np.argmax(alpha, axis=1), -1).astype(int)  # -1: idle
     frac = float(np.max(np.abs(alpha - np.round(alpha)))) if alpha.size else 0.0
     return top, frac
+
+
+def _need_rows(problem: Problem, alpha: list, u: list) -> list:
+    """The needs' rows as (lhs, sense, rhs) over a solver's expressions: alpha (N lists of M), u (N lists of 2)."""
+    needs = problem.needs
+    N, M = problem.n_robots, problem.n_tasks
+    if needs is None:
+        return [(sum(alpha[i]), "==", 1.0) for i in range(N)]
+    rows = [(sum(alpha[i]), "<=" if needs.allow_idle else "==", 1.0) for i in range(N)]
+    for m in range(M):
+        heads = sum(alpha[i][m] for i in range(N))
+        rows += [(heads, ">=", float(needs.n_min[m])), (heads, "<=", float(needs.n_max[m]))]
+        for k in np.flatnonzero(needs.requires[m] > 0):
+            have = sum(float(needs.capability[i, k]) * alpha[i][m] for i in range(N))
+            rows.append((have, ">=", float(needs.requires[m, k])))
+    if needs.allow_idle:  # an idle robot stops
+        for i in range(N):
+            for k in range(2):
+                reach = float(problem.u_max[i, k]) * sum(alpha[i])
+                rows += [(u[i][k] - reach, "<=", 0.0), (u[i][k] + reach, ">=", 0.0)]
+    return rows
+
+
+def _add_rows(add, rows: list) -> None:
+    for lhs, sense, rhs in rows:
+        add(lhs <= rhs if sense == "<=" else (lhs >= rhs if sense == ">=" else lhs == rhs))
 
 
 def _switching(problem: Problem) -> list[tuple[int, int]]:
@@ -145,11 +172,11 @@ def solve_gurobi(problem: Problem, time_limit: float = 60.0) -> AnchorResult:
             for m in range(M):
                 Lg = problem.Lg[i, m]
                 model.addConstr(Lg[0] * u[i][0] + Lg[1] * u[i][1] + delta[i][m] >= problem.r[i, m])
-            model.addConstr(gp.quicksum(alpha[i]) == 1.0)
             for m in range(M):
                 for n in range(M):
                     if n != m:
                         model.addConstr(delta[i][m] - delta[i][n] / p.kappa <= p.delta_max - p.delta_max * alpha[i][m])
+        _add_rows(model.addConstr, _need_rows(problem, alpha, u))
         obj = _gurobi_objective(gp, problem, u, delta, alpha)
         model.setObjective(obj, GRB.MINIMIZE)
         model.update()
@@ -269,7 +296,6 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
             for m in range(M):
                 Lg = problem.Lg[i, m]
                 model.addCons(float(Lg[0]) * u[i][0] + float(Lg[1]) * u[i][1] + delta[i][m] >= float(problem.r[i, m]))
-            model.addCons(quicksum(alpha[i]) == 1)
             for m in range(M):
                 for n in range(M):
                     if n != m:
@@ -282,6 +308,7 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
                     float(p.l * problem.s[i, m]) * delta[i][m] * delta[i][m] for m in range(M) if problem.s[i, m] > 0
                 )
             )
+        _add_rows(model.addCons, _need_rows(problem, alpha, u))
         for m in range(M):
             pi_m = quicksum((1.0 / N) * alpha[i][m] for i in range(N) if problem.s[i, m] > 0)
             dev = float(problem.pi_star[m]) - pi_m

@@ -15,6 +15,7 @@ from mrta.wire.process import add_rt_priority_arg
 # name -> (module with main(args), help)
 BENCHES = {
     "solver": ("mrta.bench.solver", "the MIQP solver against the anchors (exact references), the claims as PASS/MISS"),
+    "needs": ("mrta.bench.needs", "the MIQP with head counts and requirements against without, exactness, PASS/MISS"),
     "run": ("mrta.bench.run", "the embedded loop's real-time factor and where its time goes"),
     "loop": ("mrta.bench.loop", "the distributed real-time loop's latency (a router, agents, the allocator)"),
     "online": ("mrta.bench.online", "real-time online learning: `mrta launch exp1 --realtime --online`, measured"),
@@ -62,6 +63,10 @@ def add_command(sub: Any) -> None:
         help="per instance family (paper, adversarial, wide) and size: both engines, Gurobi (build+solve and its "
         "own runtime), SCIP, the exactness count and issue 21's targets as PASS/MISS",
     )
+
+    q = parsers["needs"]
+    _common(q)
+    q.add_argument("--instances", type=bounded(int, 1, 100_000), default=None, metavar="N", help="instances per family")
 
     q = parsers["run"]
     _common(q)

@@ -187,3 +187,27 @@ def test_report_prints_the_issue_targets_and_the_engine_line():
     line = next(x for x in text.splitlines() if "engines: PIQP-engine vs native-engine" in x)
     assert "10x5" in line and " vs " in line
     assert result["summaries"][0]["piqp_engine"]["n"] == 2
+
+
+@pytest.mark.parametrize("name", ["gurobi", "scip"])
+def test_anchors_model_the_needs(name):
+    """Head counts, requirements and idling as the anchors' rows: their optimum is enumeration's."""
+    from mrta.allocator.problem import Needs, Problem
+
+    pytest.importorskip("gurobipy" if name == "gurobi" else "pyscipopt")
+    if name == "gurobi" and not anchors.gurobi_available():
+        pytest.skip("gurobipy installed but no usable licence")
+    solve = anchors.solve_gurobi if name == "gurobi" else anchors.solve_scip
+    cases = [
+        Needs.build(3, 2, n_max=[1, 1], allow_idle=True),
+        Needs.build(3, 2, n_min=[2, 0], capability=[[1.0], [0.0], [1.0]], requires=[[0.0], [1.0]]),
+        Needs.build(3, 3, n_min=[1, 1, 0], n_max=[1, 1, 0], allow_idle=True),
+    ]
+    for seed, needs in enumerate(cases):
+        p = _tiny(3, needs.requires.shape[0], seed, WELL_SCALED)
+        problem = Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, needs=needs)
+        truth = solve_by_enumeration(problem)
+        res = solve(problem, time_limit=30)
+        assert res.status == "optimal" and truth.status == "optimal", (seed, res.status)
+        assert res.objective == pytest.approx(truth.objective, rel=1e-4, abs=SCIP_ABS * 6), seed
+        assert np.array_equal(np.bincount(res.top[res.top >= 0], minlength=3)[:2] >= needs.n_min[:2], [True, True])
