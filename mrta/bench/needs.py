@@ -45,7 +45,9 @@ def _timed(problem: Problem, engine: str = "native"):
 
 def timing(family: str, instances: int, seed: int) -> dict:
     rng = np.random.default_rng(seed)
-    plain, needed, statuses = [], [], {}
+    plain: list[float] = []
+    needed: list[float] = []
+    statuses: dict[str, int] = {}
     for _ in range(instances):
         p = random_problem(rng, 10, 5)
         q = Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, needs=family_needs(rng, family))

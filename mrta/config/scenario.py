@@ -10,12 +10,10 @@ The method's defaults have one home, the cores that use them (`Params`,
 
 from __future__ import annotations
 
-import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 from mrta import validate
-from mrta.allocator.features import feature_map
 from mrta.allocator.mission import TaskSpec, parse_task  # noqa: F401 (TaskSpec: mrta.config re-exports it)
 from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
@@ -25,6 +23,7 @@ from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
 from mrta.config.guests import parse_team
+from mrta.config.needs import check_team, parse_idle, robot_capabilities, with_capabilities
 from mrta.flags import MAX_SECONDS, MAX_STEPS
 from mrta.sim.dynamics import Arena, DisturbanceRegion
 from mrta.sim.kinds import ROBOT_KINDS, ground_kinds
@@ -209,11 +208,9 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(data, _TOP, "")
     arena = _parse_arena(_table(data, "arena"))
     tasks = _parse_tasks(data, arena)
-    robots = _with_capabilities(_parse_robots(data, len(tasks), arena), _table(data, "capabilities"))
-    _check_team(robots, tasks)
+    robots = with_capabilities(_parse_robots(data, len(tasks), arena), _table(data, "capabilities"))
     team = _table(data, "team")
-    allow_idle = _parse_idle(team)
-    _check_needs(robots, tasks, allow_idle)
+    allow_idle = check_team(robots, tasks, parse_idle(team))
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
     params = _parse_miqp(_table(data, "miqp"))
     gamma = _parse_gamma(_table(data, "gamma"))
@@ -287,7 +284,7 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
             _num(r, "y", where),
             _num(r, "theta", where, RobotSpec.theta, lo=-1e3, hi=1e3),
             s,
-            tuple(sorted(feature_map(r.get("capabilities", {}), f"{where}capabilities").items())),
+            robot_capabilities(r, where),
         )
         if not arena.contains((spec.x, spec.y), margin=ROBOT_DIAMETER / 2):
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
@@ -295,73 +292,6 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
     if not robots:
         raise ScenarioError("robots: at least one [[robots]] entry is needed")
     return robots
-
-
-def _with_capabilities(robots: list, table: dict) -> list:
-    """[capabilities]: a table per robot kind or robot id ({ camera = 1.0 }); a robot's own capabilities
-    come over its kind's, a robot id's table over both."""
-    kinds = {k: feature_map(v, f"capabilities.{k}") for k, v in table.items()}
-    ids = {r.id for r in robots}
-    for k in kinds:
-        if k not in ROBOT_KINDS and k not in ids:
-            raise ScenarioError(f"capabilities.{k}: not a robot kind ({', '.join(ROBOT_KINDS)}) nor a robot id")
-    return [
-        replace(
-            r,
-            capabilities=tuple(
-                sorted({**kinds.get(r.kind, {}), **dict(r.capabilities), **kinds.get(r.id, {})}.items())
-            ),
-        )
-        for r in robots
-    ]
-
-
-def _parse_idle(team: dict) -> bool:
-    idle = team.get("allow_idle", False)
-    if not isinstance(idle, bool):
-        raise ScenarioError(f"team.allow_idle: must be true or false, got {idle!r}")
-    return idle
-
-
-def _check_needs(robots: list, tasks: list, allow_idle: bool) -> None:
-    """Head counts and requirements some allocation of the robots meets: else the error names the task."""
-    if not (
-        allow_idle or any(r.capabilities for r in robots) or any(t.n_min or t.n_max >= 0 or t.requires for t in tasks)
-    ):
-        return
-    from mrta.allocator.needs import check_needs, needs_from_maps  # numpy: only a scenario with needs
-
-    N = len(robots)
-    needs = needs_from_maps(
-        [dict(r.capabilities) for r in robots],
-        [dict(t.requires) for t in tasks],
-        [t.n_min for t in tasks],
-        [t.n_max if t.n_max >= 0 else N for t in tasks],
-        allow_idle,
-        names=tuple(t.id for t in tasks),
-    )
-    reason = check_needs(needs)
-    if reason:
-        where = next((f"tasks[{m}]" for m, t in enumerate(tasks) if f"task {t.id!r}" in reason), "tasks")
-        raise ScenarioError(f"{where}: {reason}")
-
-
-def _check_team(robots: list, tasks: list) -> None:
-    """No two robots on one spot, no id used twice, and every task doable by some robot."""
-    for a in range(len(robots)):
-        for b in range(a):
-            if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
-                raise ScenarioError(
-                    f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
-                    f"(closer than {ROBOT_DIAMETER} m)"
-                )
-    for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
-        if dup:
-            raise ScenarioError(f"{name}: id {dup[0]!r} is used twice")
-    for m, t in enumerate(tasks):
-        if all(r.s[m] == 0.0 for r in robots):
-            raise ScenarioError(f"tasks[{m}]: no robot can ever do task {t.id!r} (every robot's s for it is 0)")
 
 
 def _parse_region(g: dict, where: str) -> RegionSpec:

@@ -1,0 +1,88 @@
+"""A scenario's team checked, and its needs (docs/method.md sec. 12): robots' capabilities (their own,
+[capabilities] per robot kind or id), [team] allow_idle, and the check that some allocation meets the tasks'
+head counts and requirements."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from mrta.allocator.features import feature_map
+from mrta.config.files import ScenarioError
+from mrta.sim.kinds import ROBOT_KINDS
+from mrta.sim.robotarium import ROBOT_DIAMETER
+
+
+def robot_capabilities(table: dict, where: str) -> tuple:
+    """A [[robots]] entry's own capabilities, ((feature, amount), ...) sorted."""
+    return tuple(sorted(feature_map(table.get("capabilities", {}), f"{where}capabilities").items()))
+
+
+def with_capabilities(robots: list, table: dict) -> list:
+    """[capabilities]: a table per robot kind or robot id ({ camera = 1.0 }); a robot's own capabilities
+    come over its kind's, a robot id's table over both."""
+    kinds = {k: feature_map(v, f"capabilities.{k}") for k, v in table.items()}
+    ids = {r.id for r in robots}
+    for k in kinds:
+        if k not in ROBOT_KINDS and k not in ids:
+            raise ScenarioError(f"capabilities.{k}: not a robot kind ({', '.join(ROBOT_KINDS)}) nor a robot id")
+    return [
+        replace(
+            r,
+            capabilities=tuple(
+                sorted({**kinds.get(r.kind, {}), **dict(r.capabilities), **kinds.get(r.id, {})}.items())
+            ),
+        )
+        for r in robots
+    ]
+
+
+def parse_idle(team: dict) -> bool:
+    idle = team.get("allow_idle", False)
+    if not isinstance(idle, bool):
+        raise ScenarioError(f"team.allow_idle: must be true or false, got {idle!r}")
+    return idle
+
+
+def check_team_needs(robots: list, tasks: list, allow_idle: bool) -> None:
+    """Head counts and requirements some allocation of the robots meets: else the error names the task."""
+    if not (
+        allow_idle or any(r.capabilities for r in robots) or any(t.n_min or t.n_max >= 0 or t.requires for t in tasks)
+    ):
+        return
+    from mrta.allocator.needs import check_needs, needs_from_maps  # numpy: only a scenario with needs
+
+    N = len(robots)
+    needs = needs_from_maps(
+        [dict(r.capabilities) for r in robots],
+        [dict(t.requires) for t in tasks],
+        [t.n_min for t in tasks],
+        [t.n_max if t.n_max >= 0 else N for t in tasks],
+        allow_idle,
+        names=tuple(t.id for t in tasks),
+    )
+    reason = check_needs(needs)
+    if reason:
+        where = next((f"tasks[{m}]" for m, t in enumerate(tasks) if f"task {t.id!r}" in reason), "tasks")
+        raise ScenarioError(f"{where}: {reason}")
+
+
+def check_team(robots: list, tasks: list, allow_idle: bool) -> bool:
+    """No two robots on one spot, no id used twice, every task doable by some robot, and the needs meetable
+    (`check_team_needs`); returns allow_idle."""
+    for a in range(len(robots)):
+        for b in range(a):
+            if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
+                raise ScenarioError(
+                    f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
+                    f"(closer than {ROBOT_DIAMETER} m)"
+                )
+    for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ScenarioError(f"{name}: id {dup[0]!r} is used twice")
+    for m, t in enumerate(tasks):
+        if all(r.s[m] == 0.0 for r in robots):
+            raise ScenarioError(f"tasks[{m}]: no robot can ever do task {t.id!r} (every robot's s for it is 0)")
+    check_team_needs(robots, tasks, allow_idle)
+    return allow_idle
