@@ -29,6 +29,7 @@ from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import solve, warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
 from mrta.allocator.needs import needs_from_maps
+from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.problem import Needs, Problem
 from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
 from mrta.allocator.specialization import progress_gaps, update_specialization
@@ -116,6 +117,7 @@ class AdaptiveAllocator(TaskLifecycle):
         self.idle = False  # every task done: the robots are stopped until a task is added
         self.memory: dict[str, _Memory] = {}
         self.events = {"solver_errors": 0, "infeasible_steps": 0, "nonfinite_commands": 0}
+        self.pair_cache = PairCache()  # the pairs' multipliers, step to step: speed only (mrta.allocator.pair_batch)
         self.last_decision: Decision | None = None
         self._t: float | None = None  # the last step's time (an operation's time when none is given)
         warm_up()  # the compiled kernels loaded now, not in the first step
@@ -288,7 +290,8 @@ class AdaptiveAllocator(TaskLifecycle):
         )
         t0 = time.perf_counter()
         try:
-            sol = solve(problem, seed_top=seed if min(seed) >= 0 or cfg.allow_idle else None)
+            seed_top = seed if min(seed) >= 0 or cfg.allow_idle else None
+            sol = solve(problem, seed_top=seed_top, cache=self.pair_cache)
             top, w, status, objective, stats = sol.top, sol.u, sol.status, sol.objective, sol.stats
             if sol.reason:
                 stats["reason"] = sol.reason

@@ -26,6 +26,7 @@ import numpy as np
 from mrta.allocator.assignment import slot_increments
 from mrta.allocator.bounded_assignment import assign_bounded
 from mrta.allocator.needs import branch, needs_reason
+from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
 from mrta.allocator.problem import Needs, Problem, Solution, distribution_cost, eligible_counts, idle_costs
@@ -40,8 +41,9 @@ def warm_up() -> None:
     real time (a whole period's overrun, and a spike in every latency figure) and in the timed loops."""
     from mrta.allocator.random_instances import random_problem
 
-    warm = random_problem(np.random.default_rng(0), 4, 3)
-    solve(warm, seed_top=solve(warm, engine="native").top.tolist(), engine="native")  # the seeded path: `reassign`
+    warm, cache = random_problem(np.random.default_rng(0), 4, 3), PairCache()
+    top = solve(warm, engine="native", cache=cache).top.tolist()  # `pair_batch`'s multipliers kept ...
+    solve(warm, seed_top=top, engine="native", cache=cache)  # ... and used; the seeded path: `reassign`
     needs = Needs.build(4, 3, n_max=[2, 2, 2], allow_idle=True)  # the bounded flow
     solve(dataclasses.replace(warm, needs=needs), engine="native")
     from mrta.allocator.feasibility import warm_up as feasibility_warm_up
@@ -50,7 +52,11 @@ def warm_up() -> None:
 
 
 def solve(
-    problem: Problem, seed_top: Sequence[int] | None = None, rel_gap: float = 1e-6, engine: str | None = None
+    problem: Problem,
+    seed_top: Sequence[int] | None = None,
+    rel_gap: float = 1e-6,
+    engine: str | None = None,
+    cache: PairCache | None = None,
 ) -> Solution:
     """The task-allocation MIQP's certified global optimum.
 
@@ -69,6 +75,10 @@ def solve(
     engine : str, optional
         How the pair QPs are solved, "native" (default) or "piqp" (see
         `mrta.allocator.pair_costs`); the answer is the same either way.
+    cache : PairCache, optional
+        The pairs' multipliers from the previous step (`mrta.allocator.pair_batch`), updated here: the
+        native engine then bounds every pair by them and solves only the pairs the search asks for.
+        Speed only: any cache gives the same optimum.
 
     Returns
     -------
@@ -80,9 +90,11 @@ def solve(
         found, its bound and gap in stats) or "unresolved" (none found: every robot -1, u = 0, the safe command).
     """
     t0 = time.perf_counter()
-    search = _Search(problem, engine or DEFAULT_ENGINE, rel_gap)
+    search = _Search(problem, engine or DEFAULT_ENGINE, rel_gap, cache)
     search.seed(seed_top)
     search.run()
+    if cache is not None:
+        search.costs.remember(cache)
     sol = search.solution()
     if search.best_top is None and not search.unresolved and search.active.size and problem.needs is not None:
         sol = _without_needs(problem, seed_top, rel_gap, engine, search.reason())
@@ -109,13 +121,13 @@ def _without_needs(
 class _Search:
     """The search's state: the pair-cost table, the incumbent, the open nodes (docs/method.md sec. 11.4, 12)."""
 
-    def __init__(self, problem: Problem, engine: str, rel_gap: float):
+    def __init__(self, problem: Problem, engine: str, rel_gap: float, cache: PairCache | None = None):
         N, M = problem.n_robots, problem.n_tasks
         self.problem, self.rel_gap, self.needs = problem, rel_gap, problem.needs
         self.eligible = problem.s > 0
         self.increments = slot_increments(problem.pi_star, problem.T, problem.params.C, N)
         self.constant = problem.params.C * float(np.sum(problem.T * problem.pi_star**2))
-        self.costs = PairCosts(problem, engine)
+        self.costs = PairCosts(problem, engine, cache)
         self.exact = self.costs.exact  # c_i(m) + switch once known (+inf: infeasible); updated in place
         self.idle = idle_costs(problem) if problem.allow_idle else np.full(N, np.inf)
         self.stats: dict[str, Any] = self.costs.stats

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from mrta.allocator.feasibility import infeasibility_certificate
+from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds
 from mrta.allocator.pair_qp import CERT_ABS, solve_pairs
 from mrta.allocator.problem import Problem, switch_costs
@@ -44,7 +45,7 @@ class PairCosts:
     """exact (N, M): c_i(m) + switch, nan while unknown; bounds (N, M): lower bounds where unknown;
     unresolved (N, M): pairs no engine could solve or prove infeasible (their exact cost stays nan)."""
 
-    def __init__(self, problem: Problem, engine: str = DEFAULT_ENGINE):
+    def __init__(self, problem: Problem, engine: str = DEFAULT_ENGINE, cache: PairCache | None = None):
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, not {engine!r}")
         self.problem, self.engine = problem, engine
@@ -54,6 +55,7 @@ class PairCosts:
         self.exact = np.full((N, M), np.nan)
         screened = screen_infeasible(problem.Lg, problem.r, problem.u_max, pr)
         self.exact[screened] = np.inf
+        self.screened = screened
         self.unresolved = np.zeros((N, M), dtype=bool)
         self.u = np.zeros((N, M, 2))
         self.delta = np.zeros((N, M, M))
@@ -70,11 +72,17 @@ class PairCosts:
             "clarabel_solves": 0,
             "unresolved": 0,
         }
+        self.lazy = False
         if engine == "piqp":
             self.bounds = pair_lower_bounds(problem) + self.switch
             return
         self.bounds = np.full((N, M), -np.inf)
-        self._native(np.nonzero(~screened), FIRST_STEPS)
+        # with the last step's multipliers (`pair_batch`): their dual bounds now, the pairs when asked for
+        self.lazy = cache is not None and cache.fits(problem)
+        if self.lazy:
+            self.bounds = cache.bounds(problem) + self.switch
+        else:
+            self._native(np.nonzero(~screened), FIRST_STEPS)
         if np.isnan(self.exact).any():  # the cheap closed-form bound as a floor under the dual ones
             self.bounds = np.maximum(self.bounds, top_row_bounds(problem) + self.switch)
 
@@ -88,8 +96,17 @@ class PairCosts:
         if not unknown.any():
             return
         rows, cols = rows[unknown], cols[unknown]
+        if self.lazy:
+            self._native((rows, cols), FIRST_STEPS)
+            still = np.isnan(self.exact[rows, cols])
+            rows, cols = rows[still], cols[still]
         for i, m in zip(rows.tolist(), cols.tolist()):
             self._piqp(i, m)
+
+    def remember(self, cache: PairCache) -> None:
+        """Keep the multipliers of every pair solved here (finite, exact) in `cache`, for the next step."""
+        rows, cols = np.nonzero(np.isfinite(self.exact) & ~self.screened)
+        cache.remember(self.problem, rows, cols, self.u[rows, cols], self.delta[rows, cols])
 
     def _native(self, pairs, steps: int) -> None:
         rows, cols = pairs

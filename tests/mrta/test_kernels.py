@@ -13,6 +13,7 @@ import mrta
 ENTRIES = {
     "mrta.allocator.assignment": "_flow",
     "mrta.allocator.bounded_assignment": "_bounded_flow",
+    "mrta.allocator.pair_batch": "_bounds",
     "mrta.allocator.pair_qp": "_solve_all",
     "mrta.allocator.reassign": "_cancel",
     "mrta.learner.gp": "_psi_one",
