@@ -109,7 +109,8 @@ class PairCosts:
         cache.remember(self.problem, rows, cols, self.u[rows, cols], self.delta[rows, cols])
 
     def _native(self, pairs, steps: int) -> None:
-        rows, cols = pairs
+        # contiguous, as every caller's: one compiled specialisation of the kernel, loaded at warm-up
+        rows, cols = np.ascontiguousarray(pairs[0]), np.ascontiguousarray(pairs[1])
         if rows.size == 0:
             return
         p = self.problem

@@ -6,7 +6,7 @@ time, setup included: what `mrta run` prints), its steps-only factor and setup s
 the time of each part per step and the GP prediction time for the team per step. The compiled kernels
 are compiled (or loaded) in a child process first, so every run measures their load, not their
 compilation. Then the targets as PASS/MISS (exp1 >= 30x real time in both modes, 24 robots >= 10x,
-100 robots >= 1x), figures next to the load average, never assertions.
+100 robots >= 1x, team1000's >= 0.5x), figures next to the load average, never assertions.
 --scenario NAME: that scenario alone (both modes); --quick: at most 20 s simulated each.
 What each figure means, exactly: docs/performance.md sec. 7.
 """
@@ -25,7 +25,12 @@ import numpy as np
 from mrta.run import kernels
 
 # (scenario, modes, the real-time factor each mode must reach)
-TARGETS = (("exp1", ("robust", "baseline"), 30.0), ("team24", ("baseline",), 10.0), ("team100", ("baseline",), 1.0))
+TARGETS = (
+    ("exp1", ("robust", "baseline"), 30.0),
+    ("team24", ("baseline",), 10.0),
+    ("team100", ("baseline",), 1.0),
+    ("team1000", ("baseline",), 0.5),  # issue 21
+)
 
 
 def _bench_scenario(scenario, modes, seed, out: Path) -> dict:
