@@ -135,6 +135,8 @@ ROWS = [
     ("router-host-space", {}, "secure init {tmp}/t --scenario exp1 --router-host a<sp>b/c", "--router-host"),
     ("router-host-empty", {}, "secure init {tmp}/t --scenario exp1 --router-host=", "--router-host"),
     ("port-70000", {}, "secure init {tmp}/t --scenario exp1 --port 70000", "--port"),
+    ("router-budgets-missing", {}, "router --budgets {tmp}/none.toml", "none.toml"),
+    ("router-budgets-team", {}, "router --budgets exp1 --team a<sp>b", "--team"),
     ("out-under-a-file", {"f": "x"}, "run exp1 --out {f}/out", "--out"),
     ("out-in-proc", {}, "launch exp1 --out /proc/1/out", "--out"),
     ("out-proc-dir", {}, "allocator --scenario exp1 --out /proc/1", "--out"),
