@@ -37,6 +37,12 @@ def add_command(sub) -> None:
         metavar="X,Y[,THETA]",
         help="a robot not in the scenario: where it starts (m, rad; a negative X: --pose=-0.5,0.5)",
     )
+    p.add_argument(
+        "--open",
+        action="store_true",
+        help="the team is open: its own safety filter also keeps clear of robots not in the scenario (a robot "
+        "given --kind and --pose is open anyway)",
+    )
     p.add_argument("--realtime", action="store_true", help="own fixed-rate clock instead of lock-step")
     p.add_argument(
         "--watchdog",

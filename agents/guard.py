@@ -21,6 +21,7 @@ import time
 from typing import NamedTuple
 
 from mrta.agents.cells import cell_of, cells_within
+from mrta.config.guests import MAX_GUESTS
 from mrta.sim.dynamics import disturbance_bound
 from mrta.sim.kinds import ROBOT_KINDS
 from mrta.sim.robot_filter import (
@@ -134,6 +135,9 @@ class RobotGuard:
     def __init__(self, robot_id: str, scenario, realtime: bool, drops: DropCounter | None = None, clock=time.monotonic):
         self.id = robot_id
         self.kinds = {r.id: r.kind for r in scenario.robots}
+        # an open team (docs/missions.md sec. 4): up to this many robots not in the scenario are heard too (their
+        # kind from their first valid state), as the allocator admits them; a closed team's guard hears none
+        self.guest_slots = MAX_GUESTS if getattr(scenario, "open", False) else 0
         self.model = ROBOT_KINDS[self.kinds[robot_id]]()
         self.models = {k: cls() for k, cls in ROBOT_KINDS.items()}
         regions = scenario.world_regions()
@@ -309,15 +313,24 @@ class RobotGuard:
         """Decode a sample (or a _Held copy) taken in at monotonic time `now` (default now) and offer it. A state
         on a cell key must come from the robot the key names (as on its state key) and lie in that cell."""
         self.decoded += 1
-        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=self.kinds, kinds=self.kinds)
+        known = None if self.guest_slots else self.kinds
+        msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=known, kinds=self.kinds)
         if msg is None:
             return
+        guest = msg.robot not in self.kinds  # open, a slot left: a robot beyond the list, of the kind it says
+        if guest:
+            self.kinds[msg.robot] = msg.kind
         cell = parse_key(sample.key_expr).cell  # a cell key's (the key parsed and checked by the decode)
         p = self.models[msg.kind].point(msg.x)
         if cell is not None and cell != cell_of(p):
             self.drops.drop("state", BAD_KEY, f"{msg.robot}: a state outside the cell its key names")
-            return
-        self.offer(msg, now, p)
+            ok = False
+        else:
+            ok = self.offer(msg, now, p)
+        if guest and ok:
+            self.guest_slots -= 1  # a slot spent only on a state the checks accepted
+        elif guest:
+            del self.kinds[msg.robot]
 
     def offer(self, msg: RobotState, now: float | None = None, p: tuple | None = None) -> bool:
         """Keep `msg` (received at `now`; p: its output point, if known) if it passes the checks."""

@@ -7,6 +7,7 @@ import logging
 import os
 import threading
 import time
+from dataclasses import replace
 
 import zenoh
 
@@ -185,6 +186,8 @@ def _scenario_of(args, scenario):
     from mrta.errors import UserError
 
     guest = args.kind is not None or args.pose is not None
+    if getattr(args, "open", False):  # its own safety filter hears the robots that join too (agents/guard.py)
+        scenario = replace(scenario, open=True)
     if args.id in scenario.robot_ids:
         if guest:
             raise UserError(f"--kind and --pose are for a robot not in the scenario; {args.id!r} is in it")
@@ -198,7 +201,7 @@ def _scenario_of(args, scenario):
         pose = [float(v) for v in args.pose.split(",")]
     except ValueError:
         raise UserError(f"--pose: expected X,Y or X,Y,THETA, got {args.pose!r}") from None
-    return with_guest(scenario, args.id, args.kind, pose)
+    return replace(with_guest(scenario, args.id, args.kind, pose), open=True)  # it joins an open team
 
 
 def cmd_agent(args, observers: AgentObservers | None = None) -> int:

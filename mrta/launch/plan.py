@@ -126,6 +126,7 @@ def make_plan(t: Team, env: dict | None = None) -> LaunchPlan:
     for rid in t.robot_ids:
         if rid not in t.skip_agent:
             argv = [PROGRAM, "agent", "--id", rid, "--scenario", t.scenario_file] + _common(t, rid)
+            argv += ["--open"] if t.open else []  # their own safety filters hear the robots that join
             first.append(Process(f"agent {rid}", tuple(argv)))
     return LaunchPlan(_router(t), (tuple(first), (_allocator(t),)), dict(env or {}))
 
