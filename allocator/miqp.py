@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from mrta.allocator.assignment import slot_increments
+from mrta.allocator.assignment import assign, slot_increments
 from mrta.allocator.bounded_assignment import assign_bounded
 from mrta.allocator.needs import branch, needs_reason
 from mrta.allocator.pair_batch import PairCache
@@ -118,6 +118,10 @@ def _without_needs(
     return sol
 
 
+# Subgradient steps fitting the requirement rows' multipliers (each one assignment).
+LAGRANGE_STEPS = 6
+
+
 class _Search:
     """The search's state: the pair-cost table, the incumbent, the open nodes (docs/method.md sec. 11.4, 12)."""
 
@@ -142,6 +146,7 @@ class _Search:
         self.branches = self.needs is not None and bool(np.any(self.needs.requires > 0))
         self.stats["nodes"] = 1
         self.M = M
+        self.lam: np.ndarray | None = None  # multipliers on the requirement rows (sec. 12.2), once fitted
 
     def exact_value(self, top: np.ndarray) -> float:
         """The objective of an allocation of the active robots whose pairs are all exact (-1: idle)."""
@@ -172,21 +177,58 @@ class _Search:
         """Whether a lower bound `value` is within the gap of the incumbent."""
         return self.best_top is not None and self.best_value - value <= self.rel_gap * max(1.0, abs(self.best_value))
 
-    def assign(self, mask: np.ndarray | None) -> tuple[np.ndarray | None, float]:
+    def assign(self, mask: np.ndarray | None, lam: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
         """The relaxation at a node (mask (n, M+1) over the active robots, column M idle; None: no restriction):
-        its allocation of the active robots (-1 idle) and value, a lower bound over the node's allocations."""
+        its allocation of the active robots (-1 idle) and value, a lower bound over the node's allocations.
+        With multipliers lam (M, K) >= 0 on the requirement rows: the Lagrangian's (sec. 12.2), constant
+        included, a lower bound too."""
         est, idle = self.costs.estimate(), self.idle
         a = self.active
         est, idle, eligible = (est, idle, self.eligible) if a.size == len(est) else (est[a], idle[a], self.eligible[a])
         if mask is not None:
             est, idle = np.where(mask[:, : self.M], est, np.inf), np.where(mask[:, self.M], idle, np.inf)
+        if lam is not None:
+            needs = self.needs
+            assert needs is not None
+            est = est - needs.capability[a] @ lam.T  # each holder's capability priced at lam
+            top, value = self.flow(est, idle, eligible)
+            return top, value + self.constant + float(np.sum(lam * needs.requires))
         if not self.bounded:
             sub_top, value = assign_from(est, eligible, self.increments, self.start)
             self.start = sub_top
             return sub_top, value
+        return self.flow(est, idle, eligible)
+
+    def flow(self, est: np.ndarray, idle: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """The assignment for these costs: the bounded flow with head counts or idling, else the plain one."""
         needs = self.needs
-        assert needs is not None
+        if not self.bounded or needs is None:
+            return assign(est, eligible, self.increments)
         return assign_bounded(est, eligible, self.increments, idle, needs.n_min, needs.n_max)
+
+    def fit_multipliers(self) -> None:
+        """Multipliers on the requirement rows by projected subgradient steps (Polyak, towards the incumbent):
+        the largest Lagrangian bound found. Any lam >= 0 gives a valid bound; this only makes it tight."""
+        needs = self.needs
+        assert needs is not None and self.best_top is not None
+        cap, lam = needs.capability[self.active], np.zeros_like(needs.requires)
+        best, theta = -np.inf, 1.0
+        for _ in range(LAGRANGE_STEPS):
+            top, value = self.assign(None, lam)
+            if top is None:
+                return
+            if value > best:
+                best, self.lam = value, lam.copy()
+            else:
+                theta *= 0.5
+            have = np.zeros_like(lam)
+            on = np.flatnonzero(top >= 0)
+            np.add.at(have, top[on], cap[on])
+            g = np.where((lam <= 0) & (needs.requires - have < 0), 0.0, needs.requires - have)
+            norm = float(np.sum(g * g))
+            if norm == 0.0 or self.best_value - value <= 0.0:
+                return
+            lam = np.maximum(0.0, lam + theta * (self.best_value - value) / norm * g)
 
     def drop_hopeless(self) -> bool:
         """Robots whose every choice is proven infeasible leave the search (est <= c: the MIQP is infeasible;
@@ -210,10 +252,20 @@ class _Search:
             if diving and self.best_top is not None:  # re-keyed by bound: best first from here
                 diving, heap = False, [(b, o, b, d, mk) for _, o, b, d, mk in heap]
                 heapq.heapify(heap)
+                if self.branches:
+                    self.fit_multipliers()
             key, _, lb, depth, mask = heapq.heappop(heap)
             if self.closes(lb):
                 self.bound = min(lb, self.closed_min)
                 return
+            if self.lam is not None:  # the node's Lagrangian bound: prune on it, or a stronger key for its children
+                lag_top, lag = self.assign(mask, self.lam)
+                if lag_top is None:
+                    continue
+                if self.closes(lag):
+                    self.closed_min = min(self.closed_min, lag)
+                    continue
+                lb = max(lb, lag)
             self.stats["rounds"] += 1
             sub_top, value = self.assign(mask)
             if sub_top is None:

@@ -225,3 +225,21 @@ def test_cli_exits_2_with_one_line_naming_the_task(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "mrta.cli", "solve", str(path)], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stdout == "" and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "task 0" in proc.stderr
+
+
+def test_binding_requirements_branch_and_stay_exact():
+    """Requirements the unconstrained optimum violates: the search branches (and fits its multipliers) and
+    still finds enumeration's optimum."""
+    rng = np.random.default_rng(5)
+    branched = 0
+    for _ in range(6):
+        p = random_problem(rng, 5, 3)
+        cap = np.stack([rng.uniform(size=5) < 0.5, rng.choice([0.0, 1.0, 2.0], size=5)], axis=1).astype(float)
+        needs = Needs.build(5, 3, [1, 1, 1], [3, 3, 3], cap, [[2.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
+        problem = Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, needs=needs)
+        ours, truth = solve(problem), solve_by_enumeration(problem)
+        assert ours.status == truth.status
+        if truth.status == "optimal":
+            assert abs(ours.objective - truth.objective) <= REL * max(1.0, abs(truth.objective))
+        branched += ours.stats["nodes"] > 1
+    assert branched >= 2
