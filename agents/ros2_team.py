@@ -176,10 +176,10 @@ def cmd_ros2_team(args) -> int:
     """`mrta ros2-team`."""
     from mrta.config import load_scenario
     from mrta.errors import UserError
-    from mrta.wire.process import default_router, setup_logging
+    from mrta.wire.process import default_router, log_level, setup_logging
     from mrta.wire.session import config_from_args
 
-    setup_logging("ros2-team", args.verbose)
+    setup_logging("ros2-team", log_level(args))
     scenario = load_scenario(args.scenario)
     if not args.rate > 0:
         raise UserError("--rate must be > 0")

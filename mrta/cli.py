@@ -61,7 +61,9 @@ def _cmd_run(args) -> int:
     from mrta.run.outputs import output_dir, save, summary_table, write_run
     from mrta.run.plots import plot_comparison
     from mrta.run.progress import RunProgress
+    from mrta.wire.process import log_level, setup_logging
 
+    setup_logging("run", log_level(args))
     scenario = load_scenario(args.scenario)
     if args.refit_delay is not None and args.refit_delay < 1:
         raise UserError(f"--refit-delay must be >= 1 step, got {args.refit_delay}")
@@ -70,7 +72,7 @@ def _cmd_run(args) -> int:
     summaries, runs, moved = [], {}, None
     for mode in modes:
         t0 = time.perf_counter()
-        progress = RunProgress(f"{scenario.name} {mode}", scenario.steps)
+        progress = RunProgress(f"{scenario.name} {mode}", scenario.steps, quiet=args.quiet)
         view = _live_view(args, scenario, mode)
         try:
             result = run_embedded(
@@ -122,6 +124,7 @@ def _cmd_scenarios(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from mrta.run.args import RERUN_URL, SCENARIO_HELP, Parser, VersionAction, add_online_args, add_rerun_args
+    from mrta.wire.process import add_log_args
 
     parser = Parser(prog="mrta", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action=VersionAction, help="print the version and exit")
@@ -162,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="also save the live stream to FILE (.rrd; with --mode both, FILE-robust.rrd and FILE-baseline.rrd)",
     )
+    add_log_args(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(

@@ -175,7 +175,7 @@ class Agent:
                 if time.time() - cmd.issued_at > self.watchdog + self.dt:  # older than it could be fresh
                     _note(self.stale_applied, now)
             if self.stopped:
-                log.info("commanded again")
+                log.debug("commanded again")
                 self.observers.call("event", "commanded again")
                 _note(self.resumes, now)
             self.stopped = False

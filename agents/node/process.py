@@ -19,7 +19,7 @@ from mrta.run.live import URL_ENV
 from mrta.sim.kinds import model_params
 from mrta.wire import DropCounter, Keys, RobotInfo, RobotState, encode, new_instance
 from mrta.wire.bounds import AHEAD_BASE, AHEAD_RATE_LOCKSTEP, Budget
-from mrta.wire.process import Heartbeater, default_router, say_ready, say_stats, setup_logging, stop_event
+from mrta.wire.process import Heartbeater, default_router, log_level, say_ready, say_stats, setup_logging, stop_event
 from mrta.wire.session import put_options
 
 log = logging.getLogger("mrta.agent")
@@ -213,7 +213,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     from mrta.wire.session import config_from_args, lean_runtime
 
     lean_runtime()  # one session in this process: one zenoh worker thread per runtime is plenty
-    setup_logging(f"agent {args.id}", args.verbose)
+    setup_logging(f"agent {args.id}", log_level(args))
     scenario = _scenario_of(args, load_scenario(args.scenario))
     if args.watchdog is not None and args.watchdog <= 0:
         raise UserError("--watchdog must be > 0 seconds")

@@ -16,7 +16,15 @@ from mrta.allocator.node.node import AllocatorNode, Observers
 from mrta.allocator.node.realtime import RealtimeLoop
 from mrta.run.live import LiveView
 from mrta.run.outputs import output_dir, save, summary_table, write_outputs
-from mrta.wire.process import Heartbeater, apply_rt_priority, default_router, say_ready, setup_logging, stop_event
+from mrta.wire.process import (
+    Heartbeater,
+    apply_rt_priority,
+    default_router,
+    log_level,
+    say_ready,
+    setup_logging,
+    stop_event,
+)
 
 log = logging.getLogger("mrta.allocator")
 
@@ -125,7 +133,7 @@ def cmd_allocator(args, observers: Observers | None = None, plots: bool = True) 
     from mrta.errors import UserError
     from mrta.wire.session import config_from_args
 
-    setup_logging("allocator", args.verbose)
+    setup_logging("allocator", log_level(args))
     scenario = load_scenario(args.scenario)
     if getattr(args, "open", False):  # --open (a Namespace built by hand may lack it)
         scenario = replace(scenario, open=True)

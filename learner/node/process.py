@@ -24,7 +24,7 @@ def main(
     refit_samples: int | None = None,
     optimize_every: int | None = None,
     refit_delay: int | None = None,
-    verbose: bool = False,
+    level: str = "info",
     models: dict | None = None,
     stop: threading.Event | None = None,
     name: str = NAME,
@@ -37,7 +37,7 @@ def main(
     from mrta.wire import DropCounter, Keys
     from mrta.wire.process import setup_logging, stop_event
 
-    log = setup_logging(NAME, verbose)
+    log = setup_logging(NAME, level)
     keys = Keys(team)
     refit_every = scenario.learner.refit_every if refit_every is None else refit_every
     learner = None
@@ -144,7 +144,7 @@ def _serve(node: LearnerNode, conf, keys, name: str, plog) -> None:
 def cmd_learner(args) -> int:
     from mrta.config import load_scenario
     from mrta.errors import UserError
-    from mrta.wire.process import default_router
+    from mrta.wire.process import default_router, log_level
     from mrta.wire.session import config_from_args
 
     if args.refit_every is not None and not args.refit_every > 0:
@@ -173,6 +173,6 @@ def cmd_learner(args) -> int:
         refit_samples=args.refit_samples,
         optimize_every=args.optimize_every,
         refit_delay=args.refit_delay,
-        verbose=args.verbose,
+        level=log_level(args),
         name=args.name,
     )

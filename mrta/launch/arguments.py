@@ -42,7 +42,7 @@ def _launch(args) -> int:
 def add_commands(sub) -> None:
     """`mrta router`, `mrta launch` and `mrta team`."""
     from mrta.launch.team_status import add_command as add_team
-    from mrta.wire.process import add_rt_priority_arg
+    from mrta.wire.process import add_log_args, add_rt_priority_arg
     from mrta.wire.session import add_zenoh_args
 
     p = sub.add_parser("router", help="a zenoh router (a Python session in router mode)")
@@ -55,6 +55,7 @@ def add_commands(sub) -> None:
         "(docs/protocol.md sec. 4.3): a flooding peer's excess is dropped here, before anyone receives it",
     )
     p.add_argument("--team", default="default", help="the team whose keys --budgets names (default: default)")
+    add_log_args(p)
     add_rt_priority_arg(p, "the router")
     p.set_defaults(func=_router)
 
@@ -64,7 +65,7 @@ def add_commands(sub) -> None:
 
 def _add_launch(sub) -> None:
     from mrta.run.args import SCENARIO_HELP, add_online_args
-    from mrta.wire.process import add_rt_priority_arg
+    from mrta.wire.process import add_log_args, add_rt_priority_arg
     from mrta.wire.session import add_zenoh_flags
 
     p = sub.add_parser(
@@ -109,7 +110,7 @@ def _add_launch(sub) -> None:
         },
     )
     p.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/")
-    p.add_argument("--verbose", "-v", action="store_true")
+    add_log_args(p)
     p.set_defaults(func=_launch)
 
 

@@ -93,9 +93,9 @@ def cmd_launch(args) -> int:
     from mrta.launch.plan import plan_from_args
     from mrta.launch.runner import run_launch, viewer_url
     from mrta.run.outputs import output_dir
-    from mrta.wire.process import setup_logging
+    from mrta.wire.process import log_level, setup_logging
 
-    log = setup_logging("launch", args.verbose)
+    log = setup_logging("launch", log_level(args))
     scenario = load_scenario(args.scenario)  # a ScenarioError is a UserError: one line, status 2
     _check(args, scenario)
     faults = _fault_plan(args, scenario, log)

@@ -73,7 +73,7 @@ class Team:
     gossip_scouting: bool = False
     insecure: bool = False
     rt_priority: int | None = None
-    verbose: bool = False
+    log_level: str = "info"  # the children's --log-level
     open: bool = False  # robots not in the scenario may join (docs/missions.md sec. 4)
 
 
@@ -89,9 +89,9 @@ def _router(t: Team) -> Process | None:
 
 
 def _common(t: Team, name: str) -> list[str]:
-    """The flags every child takes: its clock, the endpoints, the team, -v, and its identity when secured."""
+    """The flags every child takes: its clock, the endpoints, the team, --log-level, and its identity when secured."""
     out = (["--realtime"] if t.realtime else []) + [a for ep in t.endpoints for a in ("--connect", ep)]
-    out += ["--team", t.team] + (["-v"] if t.verbose else [])
+    out += ["--team", t.team] + (["--log-level", t.log_level] if t.log_level != "info" else [])
     return out + (["--secure", t.secure, "--name", name] if t.secure else [])
 
 
@@ -136,6 +136,7 @@ def plan_from_args(args, scenario, endpoints: list, listen: list, recording_id: 
     from pathlib import Path
 
     from mrta.config import SCENARIO_DIR, resolve_path
+    from mrta.wire.process import log_level
 
     out = Path(args.out) if args.out else Path("out") / scenario.name
     path = resolve_path(args.scenario).resolve()
@@ -163,7 +164,7 @@ def plan_from_args(args, scenario, endpoints: list, listen: list, recording_id: 
         gossip_scouting=args.gossip_scouting,
         insecure=args.insecure,
         rt_priority=args.rt_priority,
-        verbose=args.verbose,
+        log_level=log_level(args),
         open=getattr(args, "open", False),
     )
     env = {"MRTA_RERUN_URL": " ".join(urls), "MRTA_RECORDING_ID": recording_id} if urls else {}

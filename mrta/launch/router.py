@@ -9,7 +9,7 @@ def cmd_router(args) -> int:
     import zenoh
 
     from mrta.errors import UserError
-    from mrta.wire.process import DEFAULT_ROUTER, apply_rt_priority, say_ready, setup_logging, stop_event
+    from mrta.wire.process import DEFAULT_ROUTER, apply_rt_priority, log_level, say_ready, setup_logging, stop_event
     from mrta.wire.session import config_from_args, listen_endpoints
 
     try:  # the file's endpoints are kept; with neither --listen nor a file's: DEFAULT_ROUTER (loopback)
@@ -24,7 +24,9 @@ def cmd_router(args) -> int:
     if args.budgets:
         _add_budgets(conf, args.budgets, args.team)
     listen = listen_endpoints(conf)
-    apply_rt_priority(args.rt_priority, setup_logging("router"))  # first: every thread after it inherits it
+    apply_rt_priority(
+        args.rt_priority, setup_logging("router", log_level(args))
+    )  # first: every thread after it inherits it
     stop = stop_event()
     try:
         with zenoh.open(conf):

@@ -10,7 +10,7 @@ import threading
 import time
 
 from mrta.launch.plan import PROGRAM, LaunchPlan, Process, plan_from_args
-from mrta.launch.supervisor import Child, shutdown, wait_ready
+from mrta.launch.supervisor import RELAY, Child, shutdown, wait_ready
 from mrta.wire.process import PARENT_ENV
 
 log = logging.getLogger("mrta.launch")
@@ -52,7 +52,7 @@ class Runner:
     def start_router_child(self) -> str | None:
         """The plan's router as a child `mrta router` (restartable on its port); why it failed, or None."""
         assert self.plan.router is not None
-        self.children["router"] = Child("router", argv_of(self.plan.router), self.env)
+        self.children["router"] = Child("router", argv_of(self.plan.router), self.env, stderr=RELAY)
         why = wait_ready([self.children["router"]], self.ready_timeout, self.stop)
         if why is not None:
             shutdown(list(self.children.values()), self.grace)
@@ -61,7 +61,7 @@ class Runner:
     def start_stages(self) -> int:
         """Each stage started together and awaited; 0 when all are ready (or interrupted), 1 when one failed."""
         for stage in self.plan.stages:
-            started = [Child(p.name, argv_of(p), self.env) for p in stage]
+            started = [Child(p.name, argv_of(p), self.env, stderr=RELAY) for p in stage]
             with self.lock:
                 self.children.update((c.name, c) for c in started)
             why = wait_ready(started, self.ready_timeout, self.stop)
@@ -227,7 +227,7 @@ def run_launch(args, scenario, faults, endpoints: list, listen: list, recording_
     status = 0
     try:
         viewer, url, urls, recorder = _start_viewer(args, log)
-        if url and viewer in ("web", "native"):  # a viewer of ours: its layout before any process logs
+        if url:  # the designed layout before any process logs (this launch's recording id only)
             from mrta.run.viz_sinks import send_blueprint_first
 
             send_blueprint_first(url, scenario, recording_id)
@@ -244,7 +244,7 @@ def run_launch(args, scenario, faults, endpoints: list, listen: list, recording_
             if faulter is not None:
                 faulter.start()
             progress = _watch_progress(
-                run.router, args.team, f"{scenario.name} {args.mode}", args.steps or scenario.steps
+                run.router, args.team, f"{scenario.name} {args.mode}", args.steps or scenario.steps, args.quiet
             )
             leaving = {e.value for e in scenario.events if e.op == "remove_robot"}
             status = run.supervise(faulter, args.realtime, SETTLE, leaving)
@@ -312,7 +312,7 @@ def _report_faults(runner, children, robot_ids, realtime: bool, out, scenario, l
         log.warning("%d stale commands applied during the faults", bad)
 
 
-def _watch_progress(router, team: str, label: str, steps: int):
+def _watch_progress(router, team: str, label: str, steps: int, quiet: bool = False):
     """(RunProgress, subscriber) counting the allocator's Allocation messages (one per step) on the
     launcher's own router session; None when the launcher runs no router (--connect)."""
     if router is None:
@@ -320,7 +320,7 @@ def _watch_progress(router, team: str, label: str, steps: int):
     from mrta.run.progress import RunProgress
     from mrta.wire import Keys
 
-    progress = RunProgress(label, steps)
+    progress = RunProgress(label, steps, quiet=quiet)
     count = [0]
 
     def on_allocation(_sample) -> None:  # not decoded: a count is all a progress bar needs

@@ -5,7 +5,8 @@ all start mrta processes this way. A child prints one line containing "ready"
 on stdout once it is serving (mrta.wire.process.say_ready). Each child runs in
 its own process group, so a stop can reach its own children too.
 Its stdout is kept line by line (and forwarded, `echo=True`); its stderr is
-inherited, kept in memory (`stderr="keep"`) or written to a log file (a Path).
+inherited, kept in memory (`stderr="keep"`), kept and relayed through this process's console (`"relay"`:
+above the progress bar, mrta.run.console) or written to a log file (a Path).
 A `stats {json}` line on stdout (a node's exit figures, mrta.wire.process.say_stats)
 is kept, not forwarded: `Child.stats`. Scripted faults (mrta/launch/faults.py)
 signal children (`Child.send`: SIGKILL, SIGSTOP, SIGCONT) and start them
@@ -21,11 +22,15 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
+from mrta.run import console
+
 GRACE = 2.0  # s a child has to exit after its stop signal
 KEEP = "keep"  # Child(stderr=KEEP): stderr lines kept in Child.err
+RELAY = "relay"  # Child(stderr=RELAY): stderr lines kept and printed through this process's console
 STATS = "stats {"  # the start of a node's exit-stats line (mrta.wire.process.say_stats)
 
 
@@ -51,10 +56,11 @@ class Child:
         self._spawn: tuple[list, dict, dict[str, Any]] = (list(argv), env, dict(echo=echo, stderr=stderr, grace=grace))
         self.grace = grace  # s it has to exit after a signal, in stop()
         self.out: list[str] = []  # stdout lines
-        self.err: list[str] = []  # stderr lines (stderr=KEEP)
-        self.log_path = Path(stderr) if stderr not in (None, KEEP) else None
+        # stderr lines (stderr=KEEP; RELAY: the last 500, printed as they come)
+        self.err: list[str] | deque[str] = deque(maxlen=500) if stderr == RELAY else []
+        self.log_path = Path(stderr) if stderr not in (None, KEEP, RELAY) else None
         self._log = open(self.log_path, "w", encoding="utf-8") if self.log_path else None
-        err = subprocess.PIPE if stderr == KEEP else self._log
+        err = subprocess.PIPE if stderr in (KEEP, RELAY) else self._log
         self.proc = subprocess.Popen(
             argv,
             stdin=subprocess.DEVNULL,
@@ -77,11 +83,11 @@ class Child:
                 target=self._read, args=(self.proc.stdout, self.out, echo, True), name=f"stdout-{name}", daemon=True
             )
         ]
-        if stderr == KEEP:
+        if stderr in (KEEP, RELAY):
             self._readers.append(
                 threading.Thread(
                     target=self._read,
-                    args=(self.proc.stderr, self.err, False, False),
+                    args=(self.proc.stderr, self.err, stderr == RELAY, False),
                     name=f"stderr-{name}",
                     daemon=True,
                 )
@@ -96,8 +102,7 @@ class Child:
                 self.ready_at = time.monotonic()
                 self.ready.set()
             if echo and not line.startswith(STATS):
-                sys.stdout.write(line)
-                sys.stdout.flush()
+                console.say(line, sys.stdout if stream is self.proc.stdout else sys.stderr)
 
     @property
     def stats(self) -> dict | None:

@@ -137,7 +137,8 @@ def add_node_args(
     name_default: str | None = None,
     name_help: str = "process name: liveliness token, heartbeat key and --secure identity",
 ) -> None:
-    """A node's common flags: the zenoh ones (mrta.wire.session.add_zenoh_args), --name, --team and --verbose.
+    """A node's common flags: the zenoh ones (mrta.wire.session.add_zenoh_args), --name, --team and the log flags
+    (add_log_args).
 
     `--name` is also the identity `--secure DIR` picks (DIR/<name>.json5); None: the command decides.
     """
@@ -146,7 +147,29 @@ def add_node_args(
     add_zenoh_args(parser)
     parser.add_argument("--name", default=name_default, help=name_help)
     parser.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
-    parser.add_argument("--verbose", "-v", action="store_true", help="debug logging on stderr")
+    add_log_args(parser)
+
+
+LOG_LEVELS = ("debug", "info", "warning", "error")
+
+
+def add_log_args(parser: argparse.ArgumentParser) -> None:
+    """`--log-level L`, `--quiet` and `--verbose`, one meaning in every command that runs something: the lowest
+    level of log line printed on stderr (default info); --quiet: warnings and errors only, and no progress
+    bar; --verbose: debug lines too."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--log-level", choices=LOG_LEVELS, default=None, help="lowest level of log line (default: info)")
+    g.add_argument("--quiet", "-q", action="store_true", help="warnings and errors only, no progress bar")
+    g.add_argument("--verbose", "-v", action="store_true", help="debug lines too (--log-level debug)")
+
+
+def log_level(args: argparse.Namespace) -> str:
+    """The level the log flags of `add_log_args` ask for (a name of LOG_LEVELS)."""
+    if getattr(args, "quiet", False):
+        return "warning"
+    if getattr(args, "verbose", False):
+        return "debug"
+    return getattr(args, "log_level", None) or "info"
 
 
 RT_PRIORITY_RANGE = (1, 99)  # SCHED_FIFO's priorities on Linux
@@ -232,15 +255,20 @@ class ReasonThrottle(logging.Filter):
         return True
 
 
-def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
-    """stderr logging, `<name>: message`, once per process, throttled per reason (ReasonThrottle)."""
+def setup_logging(name: str, level: str | bool = "info") -> logging.Logger:
+    """stderr logging, `<name>: message`, once per process, throttled per reason (ReasonThrottle), through the
+    process's console (mrta.run.console: above a progress bar, never glued to it). level: a name of LOG_LEVELS
+    (True: debug, False: info)."""
+    from mrta.run.console import ConsoleHandler
+
     root = logging.getLogger()
     if not root.handlers:
-        h = logging.StreamHandler(sys.stderr)
+        h = ConsoleHandler()
         h.setFormatter(logging.Formatter(f"{name}: %(levelname)s %(message)s"))
         h.addFilter(ReasonThrottle())
         root.addHandler(h)
-    root.setLevel(logging.DEBUG if verbose else logging.INFO)
+    name_of = {True: "debug", False: "info"}
+    root.setLevel(getattr(logging, (name_of[level] if isinstance(level, bool) else level).upper()))
     return logging.getLogger(name)
 
 

@@ -13,6 +13,7 @@ from mrta.cli import build_parser
 from mrta.config import load_scenario
 from mrta.launch import runner as runner_mod
 from mrta.launch.plan import plan_from_args
+from mrta.launch.supervisor import RELAY
 
 EP = "tcp/127.0.0.1:7447"
 VARIANTS = [
@@ -70,8 +71,8 @@ def test_the_rerun_url_reaches_every_child():
 
 
 class _FakeChild:
-    def __init__(self, name, argv, env):
-        self.name, self.argv, self.env = name, argv, env
+    def __init__(self, name, argv, env, stderr=None):
+        self.name, self.argv, self.env, self.stderr = name, argv, env, stderr
         started.append(self)
 
 
@@ -88,6 +89,7 @@ def test_the_runner_starts_exactly_the_printed_commands(monkeypatch):
     assert [c.argv[:3] for c in started] == [[sys.executable, "-m", "mrta.cli"]] * len(started)
     assert [shlex.join(["mrta", *c.argv[3:]]) for c in started] == plan.commands()
     assert set(run.children) == {p.name for p in plan.processes()}
+    assert {c.stderr for c in started} == {RELAY}  # their log lines print through the launcher's console
 
 
 def test_launch_print_prints_and_starts_nothing():
