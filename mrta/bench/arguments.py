@@ -21,6 +21,7 @@ BENCHES = {
     "online": ("mrta.bench.online", "real-time online learning: `mrta launch exp1 --realtime --online`, measured"),
     "agent": ("mrta.bench.agent", "one real-time agent process's CPU per period, idle and commanded"),
     "bodies": ("mrta.bench.bodies", "a hostile allocator driving robots at each other: the bodies' closest distance"),
+    "view": ("mrta.bench.view", "the live web viewer's latency in headless Chromium, with screenshots"),
 }
 
 
@@ -39,7 +40,7 @@ def _common(p: argparse.ArgumentParser, quick: bool = True, seed: bool = True) -
 
 
 def add_command(sub: Any) -> None:
-    """`mrta bench solver|run|loop|online|agent|bodies`."""
+    """`mrta bench solver|run|loop|online|agent|bodies|view`."""
     p = sub.add_parser("bench", help="benchmarks that print their figures (and their claims as PASS/MISS)")
     benches = p.add_subparsers(dest="bench", required=True, metavar="NAME")
     parsers = {name: benches.add_parser(name, help=text, description=text) for name, (_, text) in BENCHES.items()}
@@ -88,6 +89,12 @@ def add_command(sub: Any) -> None:
     q = parsers["online"]
     _common(q)
     q.add_argument("--instances", type=bounded(int, 1, 1000), default=None, metavar="RUNS", help="runs (default 1)")
+
+    q = parsers["view"]
+    _common(q, quick=False)
+    q.add_argument("--scenario", default="team16", help="the real-time team (default: team16)")
+    q.add_argument("--steps", type=bounded(int, 100, 100_000), default=2000, help="its steps (default 2000: 66 s)")
+    q.add_argument("--out", default="out/bench_view", help="the recording, screenshots and launch log go here")
 
     q = parsers["agent"]
     _common(q, quick=False, seed=False)

@@ -15,6 +15,7 @@ import logging
 import os
 import queue
 import threading
+import time
 
 log = logging.getLogger("mrta.live")
 
@@ -149,6 +150,7 @@ class LiveView:
         viz.log_static(self.rec, scenario)
         self.task_ids, self.tasks = list(scenario.task_ids), scenario.task_set()
         self._log = _LogThread("rerun", 256, block=block)
+        self._next_stamp = 0.0  # the next wall-clock second to stamp
 
     @property
     def dropped(self) -> int:
@@ -157,9 +159,9 @@ class LiveView:
     def log(self, k: int, t: float, rows: list, solver: str, tasks=None) -> None:
         """Step k (time t, the trace rows of its robots, the solver's status) to the viewer thread; `tasks`: the
         step's TaskSet when the mission's tasks change while it runs (docs/missions.md), else the scenario's."""
-        self._log.submit(self._log_step, k, t, rows, solver, tasks)
+        self._log.submit(self._log_step, k, t, rows, solver, tasks, time.time())
 
-    def _log_step(self, k: int, t: float, rows: list, solver: str, tasks=None) -> None:
+    def _log_step(self, k: int, t: float, rows: list, solver: str, tasks=None, wall: float | None = None) -> None:
         changed = tasks is not None and tasks is not self.tasks and tuple(tasks.ids) != tuple(self.task_ids)
         before = self.task_ids
         if tasks is not None:
@@ -183,6 +185,15 @@ class LiveView:
         )
         if changed:
             self._log_task_change(before)
+        if wall is not None and wall >= self._next_stamp:
+            self._log_clock(wall)
+
+    def _log_clock(self, wall: float) -> None:
+        """The wall-clock time the step was submitted at (viz.CLOCK), at the step's time: once a second."""
+        import rerun as rr
+
+        self.rec.log(self.viz.CLOCK, rr.Scalars(wall))
+        self._next_stamp = float(int(wall) + 1)
 
     def _log_task_change(self, before: list) -> None:
         """The active tasks' goals (world/mission_tasks) and what changed (status/mission), at the step's time."""

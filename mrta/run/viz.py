@@ -10,7 +10,7 @@ logged through mrta.run.viz_processes and mrta.run.live).
 
 The viewer's 2-D view draws y downwards (image convention); a static Transform3D scaling y by -1 on each
 child of world/ (`FLIPPED`) shows the arena the right way up while every logged coordinate stays the
-scenario's. This module: the paths, the blueprint and the static scene. Where a recording goes (files,
+scenario's. The energy plots show log10 of the energies (`log_energy`). This module: the paths, the blueprint and the static scene. Where a recording goes (files,
 viewers, the recorder): mrta.run.viz_sinks; live logging per control step: mrta.run.viz_live; a finished
 run, column-wise: mrta.run.viz_trace.
 """
@@ -37,23 +37,43 @@ ROBOTS = "world/robots"
 HEADINGS = "world/headings"
 ASSIGNMENT = "world/assignment"
 TRAILS = "world/trails"
+AXES = "world/axes"
 # The children of world/ that carry the y-flip (see the module docstring).
 AGENTS = "world/agents"
 LEARNER_WORLD = "world/learner"
 PROCESSES = "processes"
 
-FLIPPED = (ARENA, REGIONS, TASKS, TASK_PATHS, MOVING_TASKS, ROBOTS, HEADINGS, ASSIGNMENT, TRAILS, AGENTS, LEARNER_WORLD)
+FLIPPED = (
+    ARENA,
+    AXES,
+    REGIONS,
+    TASKS,
+    TASK_PATHS,
+    MOVING_TASKS,
+    ROBOTS,
+    HEADINGS,
+    ASSIGNMENT,
+    TRAILS,
+    AGENTS,
+    LEARNER_WORLD,
+)
 ENERGY = "energy"
 ENERGY_SUM = "energy/sum"
 SPECIALIZATION = "specialization"
 STATUS = "status"
 STATUS_SOLVER = "status/solver"
 STATUS_ALLOCATION = "status/allocation"
+# The wall-clock time (unix s) at which the team's step was taken, once a second, in no view: `mrta bench view`
+# compares it with the time the viewer shows.
+CLOCK = "clock/wall"
 
 TIMELINE_STEP = "step"
 TIMELINE_TIME = "sim_time"
 
 HEADING_LENGTH = 0.12
+LEGEND_LINES = 3  # a specialization plot of at most this many lines shows its legend (below the curves)
+ENERGY_FLOOR = 1e-12  # energies are plotted as log10(max(E, ENERGY_FLOOR)): an energy of 0 is -12
+AXIS_TICK = 0.5  # m between the arena's axis ticks
 FLUSH_TIMEOUT = 5.0  # s a recording's last flush may take (a gRPC sink whose viewer is not there waits for ever)
 
 ROBOT_PALETTE = ["#e41a1c", "#377eb8", "#4daf4a", "#984ea3", "#ff7f00", "#a65628", "#f781bf", "#999999"]
@@ -111,36 +131,66 @@ def _goal_table(tasks, times) -> np.ndarray:
 # ---- blueprint ------------------------------------------------------------------------------
 
 
+def _series(origin: str, name: str, contents=None, axis=None, legend: bool = False) -> rrb.TimeSeriesView:
+    corner = rrb.Corner2D.LeftBottom  # below the curves: the axis leaves a band there (`_s_axis`)
+    return rrb.TimeSeriesView(
+        origin=origin,
+        contents=contents or ["+ $origin/**"],
+        name=name,
+        axis_y=axis,
+        plot_legend=rrb.PlotLegend(corner=corner, visible=legend),
+    )
+
+
+def s_range(lines: int) -> tuple[float, float]:
+    """The specialization axis (values in [0, 1]): with a legend of `lines` rows (~18 px each in a ~170 px
+    plot) it starts below 0, so the legend sits in the band under the curves, never over them."""
+    band = min(0.6, (18 * lines + 10) / 170) if lines else 0.0
+    return (-1.05 * band / (1 - band) if band else -0.02, 1.05)
+
+
+def _s_axis(lines: int) -> rrb.ScalarAxis:
+    return rrb.ScalarAxis(range=s_range(lines), zoom_lock=False)
+
+
 def blueprint(scenario=None) -> rrb.Blueprint:
-    """Arena on the left (big); energy sum, per-robot energies, specializations (focus robot first) right."""
+    """Arena on the left (big, with axes in m); on the right three plots of one height each (~170 px at
+    1280x720): the energies (log10: Rerun has no log axis; the sum and per robot in tabs), the focus robot's
+    specializations, the others' (and the solver / allocation log) in tabs. A plot keeps its legend only where it
+    fits under the curves (at most LEGEND_LINES lines); the others' lines take their tasks' colours, as in the
+    arena, and name themselves on hover."""
     robots = list(scenario.robot_ids) if scenario is not None else []
+    tasks = len(scenario.task_ids) if scenario is not None else 0
     focus = (scenario.focus_robot or (robots[0] if robots else "")) if scenario is not None else ""
     spatial = rrb.Spatial2DView(
-        origin=WORLD, name="arena", visual_bounds=rrb.VisualBounds2D(x_range=[-1.7, 1.7], y_range=[-1.1, 1.1])
+        origin=WORLD, name="arena (m)", visual_bounds=rrb.VisualBounds2D(x_range=[-1.8, 1.7], y_range=[-1.2, 1.1])
     )
-    series = [
-        rrb.TimeSeriesView(origin=ENERGY_SUM, name="sum of squared task energies"),
-        rrb.TimeSeriesView(origin=ENERGY, contents=["+ $origin/**", f"- /{ENERGY_SUM}"], name="task energy per robot"),
-    ]
-    s_axis = rrb.ScalarAxis(range=(0.0, 1.05), zoom_lock=False)
+    energy = rrb.Tabs(
+        _series(ENERGY_SUM, "log10 sum of squared task energies", legend=False),
+        _series(ENERGY, "log10 task energy per robot", ["+ $origin/**", f"- /{ENERGY_SUM}"]),
+    )
+    legend = 0 < tasks <= LEGEND_LINES
+    rows: list = [energy]
     if focus:
-        series.append(
-            rrb.TimeSeriesView(origin=f"{SPECIALIZATION}/{focus}", name=f"specialization of {focus}", axis_y=s_axis)
+        rows.append(
+            _series(
+                f"{SPECIALIZATION}/{focus}", f"specialization of {focus}", axis=_s_axis(tasks * legend), legend=legend
+            )
         )
-        others = rrb.TimeSeriesView(
-            origin=SPECIALIZATION,
-            contents=["+ $origin/**", f"- /{SPECIALIZATION}/{focus}/**"],
-            name="specializations of the others",
-            axis_y=s_axis,
+        others = _series(
+            SPECIALIZATION,
+            "specializations of the others",
+            ["+ $origin/**", f"- /{SPECIALIZATION}/{focus}/**"],
+            axis=_s_axis(0),
         )
     else:
-        others = rrb.TimeSeriesView(origin=SPECIALIZATION, name="specializations", axis_y=s_axis)
-    series.append(rrb.Tabs(others, rrb.TextLogView(origin=STATUS, name="solver / allocation")))
+        others = _series(SPECIALIZATION, "specializations", axis=_s_axis(0))
+    rows.append(rrb.Tabs(others, rrb.TextLogView(origin=STATUS, name="solver / allocation")))
     return rrb.Blueprint(
-        rrb.Horizontal(spatial, rrb.Vertical(*series), column_shares=[3, 2]),
+        rrb.Horizontal(spatial, rrb.Vertical(*rows, row_shares=[1] * len(rows)), column_shares=[3, 2]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=TIMELINE_TIME, state="expanded"),
+        rrb.TimePanel(timeline=TIMELINE_TIME, state="collapsed"),
     )
 
 
@@ -179,6 +229,7 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
             ),
             static=True,
         )
+    _log_axes(rec, a)
     _log_tasks(rec, scenario, colors)
     rec.log(
         ROBOTS, rr.Points2D.from_fields(labels=list(scenario.robot_ids), show_labels=True, draw_order=10.0), static=True
@@ -187,14 +238,34 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
     rec.log(ASSIGNMENT, rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0), static=True)
     for k, rid in enumerate(scenario.robot_ids):
         rec.log(trail_path(rid), rr.LineStrips2D.from_fields(radii=[0.006], draw_order=5.0), static=True)
-        rec.log(energy_path(rid), rr.SeriesLines(colors=[_robot_color(k)], names=[f"{rid} energy"]), static=True)
+        rec.log(energy_path(rid), rr.SeriesLines(colors=[_robot_color(k)], names=[f"{rid} log10 energy"]), static=True)
         for tid in scenario.task_ids:
             rec.log(
                 specialization_path(rid, tid),
                 rr.SeriesLines(colors=[colors[tid]], names=[f"{rid} s_{tid}"]),
                 static=True,
             )
-    rec.log(ENERGY_SUM, rr.SeriesLines(colors=[SUM_COLOR], names=["sum of energy^2"], widths=[2.0]), static=True)
+    rec.log(ENERGY_SUM, rr.SeriesLines(colors=[SUM_COLOR], names=["log10 sum of energy^2"], widths=[2.0]), static=True)
+
+
+def log_energy(values) -> np.ndarray:
+    """What the energy plots show: log10 of the energies, an energy of 0 (or below ENERGY_FLOOR) at the floor."""
+    return np.log10(np.maximum(np.asarray(values, dtype=float), ENERGY_FLOOR))
+
+
+def _log_axes(rec: rr.RecordingStream, a) -> None:
+    """Ticks every AXIS_TICK m under and left of the arena, labelled in m (the 2-D view draws no axes)."""
+    xs = np.arange(np.ceil(a.x_min / AXIS_TICK), np.floor(a.x_max / AXIS_TICK) + 1) * AXIS_TICK
+    ys = np.arange(np.ceil(a.y_min / AXIS_TICK), np.floor(a.y_max / AXIS_TICK) + 1) * AXIS_TICK
+    ticks = [[(x, a.y_min), (x, a.y_min - 0.04)] for x in xs] + [[(a.x_min, y), (a.x_min - 0.04, y)] for y in ys]
+    rec.log(f"{AXES}/ticks", rr.LineStrips2D(ticks, colors=[(160, 160, 160)], radii=[0.004]), static=True)
+    at = [(x, a.y_min - 0.1) for x in xs] + [(a.x_min - 0.14, y) for y in ys] + [(a.x_min - 0.14, a.y_min - 0.1)]
+    text = [f"{x:g}" for x in xs] + [f"{y:g}" for y in ys] + ["m"]
+    rec.log(
+        f"{AXES}/labels",
+        rr.Points2D(at, radii=[0.001], colors=[(160, 160, 160)], labels=text, show_labels=True),
+        static=True,
+    )
 
 
 def _log_tasks(rec: rr.RecordingStream, scenario, colors: dict) -> None:

@@ -26,6 +26,7 @@ from mrta.run.viz import (
     _kind_arrow,
     _kind_radius,
     energy_path,
+    log_energy,
     specialization_path,
     trail_path,
     trail_strips,
@@ -116,11 +117,11 @@ def log_step(
     _log_trails(rec, state, robot_ids, px, py, held, colors)
     series = state["series"]
     for i, rid in enumerate(robot_ids):
-        series.setdefault(energy_path(rid), []).append((step, t, float(energies[i])))
+        series.setdefault(energy_path(rid), []).append((step, t, float(log_energy(energies[i]))))
         for j, tid in enumerate(task_ids):
             if rid == focus or tid == held[i]:
                 series.setdefault(specialization_path(rid, tid), []).append((step, t, float(s[i, j])))
-    series.setdefault(ENERGY_SUM, []).append((step, t, float(np.sum(energies**2))))
+    series.setdefault(ENERGY_SUM, []).append((step, t, float(log_energy(np.sum(energies**2)))))
     state["n"] += 1
     if state["n"] % LIVE_SERIES_EVERY == 0:
         flush_live(rec)

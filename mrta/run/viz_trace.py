@@ -25,6 +25,7 @@ from mrta.run.viz import (
     _kind_arrow,
     _kind_radius,
     energy_path,
+    log_energy,
     log_static,
     specialization_path,
     trail_path,
@@ -181,12 +182,13 @@ def _send_series(rec: rr.RecordingStream, run: _Run) -> None:
     """Energies, the sum of their squares, and every specialization the trace has."""
     energy = run.cols["energy"]
     for k, rid in enumerate(run.robot_ids):
-        rec.send_columns(energy_path(rid), indexes=run.times, columns=rr.Scalars.columns(scalars=energy[:, k]))
+        scalars = rr.Scalars.columns(scalars=log_energy(energy[:, k]))
+        rec.send_columns(energy_path(rid), indexes=run.times, columns=scalars)
         for tid in run.task_ids:
             if (key := f"s_{tid}") in run.cols:
                 scalars = rr.Scalars.columns(scalars=run.cols[key][:, k])
                 rec.send_columns(specialization_path(rid, tid), indexes=run.times, columns=scalars)
-    sums = rr.Scalars.columns(scalars=np.nansum(energy**2, axis=1))
+    sums = rr.Scalars.columns(scalars=log_energy(np.nansum(energy**2, axis=1)))
     rec.send_columns(ENERGY_SUM, indexes=run.times, columns=sums)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 import socket
 import subprocess
@@ -311,3 +312,55 @@ def test_a_second_viewer_on_taken_ports_is_a_clear_error_not_the_first_ones():
         with pytest.raises(UserError, match=rf"127.0.0.1:{port} already in use .*--grpc-port and --web-port"):
             viz_sinks.start_web_viewer(grpc_port=port, web_port=_free_port())
         assert len(viz_sinks._SERVERS) == before  # nothing started
+
+
+def _scalars(path, entity) -> list:
+    out = []
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if chunk.entity_path.lstrip("/") == entity and not chunk.is_static:
+            out += [v[0] for v in chunk.to_record_batch().column("Scalars:scalars").to_pylist()]
+    return out
+
+
+def test_energy_plots_show_log10_with_a_floor(tmp_path, scenario, data):
+    trace = synthetic_trace(scenario).arrays()
+    a = trace["robot"] == "a"
+    trace["energy"][np.flatnonzero(a)[:5]] = 0.0  # an energy of 0 is drawn at the floor, never -inf
+    path = viz_trace.write_trace_recording(scenario, trace, tmp_path / "log.rrd")
+    shown = np.array(_scalars(path, viz.energy_path("a")))
+    expected = np.log10(np.maximum(trace["energy"][a], viz.ENERGY_FLOOR))
+    np.testing.assert_allclose(shown, expected)
+    assert shown[:5].tolist() == [math.log10(viz.ENERGY_FLOOR)] * 5
+
+
+def test_the_arena_has_axes_labelled_in_metres(tmp_path, scenario):
+    path = tmp_path / "axes.rrd"
+    rec = viz_sinks.open_recording(save_path=path, scenario=scenario)
+    viz.log_static(rec, scenario)
+    viz_sinks.close_recording(rec)
+    ents, _, _ = read_rrd(path)
+    assert ents[f"{viz.AXES}/ticks"]["static"] and ents[f"{viz.AXES}/labels"]["static"]
+    assert viz.AXES in viz.FLIPPED  # drawn the right way up with the arena
+
+
+@pytest.mark.parametrize("lines", [0, 1, 2, 3])
+def test_a_legend_sits_in_a_band_below_the_specializations(lines):
+    low, high = viz.s_range(lines)
+    assert high > 1.0 and low < 0.0  # curves in [0, 1] stay inside
+    if lines:  # the band under 0 is at least the legend's rows (18 px each of a 170 px plot)
+        assert -low / (high - low) >= 18 * lines / 170
+        assert low < viz.s_range(lines - 1)[0]
+
+
+def test_live_view_stamps_the_wall_clock_once_a_second(tmp_path, scenario, data):
+    from mrta.run.live import LiveView
+
+    path = tmp_path / "clock.rrd"
+    view = LiveView(scenario, "clock-1", None, str(path), block=True)
+    rs = {r: robot_series(data, r) for r in scenario.robot_ids}
+    rows = lambda k: [{key: rs[r][key][k] for key in rs[r]} | {"robot": r} for r in scenario.robot_ids]
+    walls = [100.2, 100.5, 100.99, 101.0, 101.7, 104.3]  # stamps at 100.2, 101.0, 104.3
+    for k, wall in enumerate(walls):
+        view._log_step(k, k * DT, rows(k), "optimal", None, wall)
+    view._close_recording()
+    assert _scalars(path, viz.CLOCK) == [100.2, 101.0, 104.3]

@@ -1,0 +1,71 @@
+"""mrta.bench.view.latency: a stamp's latency is the first moment the viewer showed its run time, minus its wall
+clock; checked against a brute-force reference over seeded families, and on the degenerate cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mrta.bench.view.latency import TARGET_S, figures, latencies, percentile, shown_times
+
+times = st.floats(0.0, 100.0, allow_nan=False)
+stamps_st = st.lists(st.tuples(times, st.floats(1e9, 1e9 + 100.0)), max_size=12)
+shown_st = st.lists(st.tuples(st.floats(1e9, 1e9 + 200.0), times), max_size=15)
+
+
+def reference(stamps, shown):
+    """Scan the updates in arrival order for each stamp (no running maximum, no bisection)."""
+    out = []
+    for t, w in stamps:
+        first = next((b for b, s in shown if s >= t), None)
+        out.append(None if first is None else first - w)
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(stamps_st, shown_st)
+def test_latencies_match_the_brute_force_scan(stamps, shown):
+    assert latencies(stamps, shown) == reference(stamps, shown)
+
+
+def test_a_view_that_jumps_back_does_not_show_later_times_early():
+    # The view showed 5 s at b=10, went back to 1 s (a user scrolled), showed 6 s at b=20: 5.5 s shown at 20.
+    shown = [(10.0, 5.0), (12.0, 1.0), (20.0, 6.0)]
+    assert latencies([(5.5, 3.0), (1.0, 0.0)], shown) == [17.0, 10.0]
+
+
+def test_nothing_shown_means_every_stamp_unseen():
+    assert latencies([(1.0, 0.0), (2.0, 1.0)], []) == [None, None]
+    fig = figures([(1.0, 100.0), (2.0, 101.0)], [], 99.0, 110.0)
+    assert fig["unseen"] == 2 and fig["max_s"] == 10.0 and not fig["pass"]
+
+
+def test_figures_count_only_the_watched_window_and_judge_the_target():
+    stamps = [(float(k), 1000.0 + k) for k in range(10)]
+    fast = [(1000.0 + k + 0.25, float(k)) for k in range(10)]
+    fig = figures(stamps, fast, 1002.0, 1007.0)
+    assert fig["stamps"] == 6 and fig["unseen"] == 0
+    assert math.isclose(fig["max_s"], 0.25) and fig["pass"]
+    slow = [(b + TARGET_S, s) for b, s in fast]
+    assert not figures(stamps, slow, 1002.0, 1007.0)["pass"]
+    assert not figures(stamps, fast, 2000.0, 3000.0)["pass"]  # nothing measured is no pass
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=50), st.floats(0.0, 1.0))
+def test_percentile_is_numpys_linear_one(values, q):
+    assert math.isclose(percentile(values, q), float(np.percentile(values, 100 * q)), rel_tol=1e-9, abs_tol=1e-6)
+
+
+def test_shown_times_reads_the_viewers_time_updates_only():
+    events = [
+        [1000, {"type": "recording_open"}],
+        [2000, {"type": "timeline_change", "timeline": "sim_time", "time": 5e8}],
+        [3000, {"type": "time_update", "time": 2e9}],
+        [4000, {"type": "time_update", "time": "junk"}],
+        [5000, "not an event"],
+    ]
+    assert shown_times(events) == [(2.0, 0.5), (3.0, 2.0)]
