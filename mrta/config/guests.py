@@ -45,5 +45,6 @@ def with_guest(scenario: Any, rid: str, kind: str, pose: list) -> Any:
     if not scenario.arena.contains((x, y), margin=ROBOT_DIAMETER / 2):
         raise ScenarioError(f"--pose: ({x}, {y}) is outside the arena")
     # a RobotSpec made from the first's (the scenario module imports this one: no import of it here)
-    guest = replace(scenario.robots[0], id=rid, kind=kind, x=x, y=y, theta=theta, s=())
+    caps = dict(scenario.kind_capabilities).get(kind, ())  # its kind's, not the first robot's own
+    guest = replace(scenario.robots[0], id=rid, kind=kind, x=x, y=y, theta=theta, s=(), capabilities=caps)
     return replace(scenario, robots=scenario.robots + (guest,))

@@ -18,6 +18,13 @@ def robot_capabilities(table: dict, where: str) -> tuple:
     return tuple(sorted(feature_map(table.get("capabilities", {}), f"{where}capabilities").items()))
 
 
+def kind_capabilities(table: dict) -> tuple:
+    """The [capabilities] tables of robot kinds, ((kind, ((feature, amount), ...)), ...): a guest's."""
+    return tuple(
+        (k, tuple(sorted(feature_map(v, f"capabilities.{k}").items()))) for k, v in table.items() if k in ROBOT_KINDS
+    )
+
+
 def with_capabilities(robots: list, table: dict) -> list:
     """[capabilities]: a table per robot kind or robot id ({ camera = 1.0 }); a robot's own capabilities
     come over its kind's, a robot id's table over both."""

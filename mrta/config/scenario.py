@@ -23,7 +23,7 @@ from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
 from mrta.config.guests import parse_team
-from mrta.config.needs import check_team, parse_idle, robot_capabilities, with_capabilities
+from mrta.config.needs import check_team, kind_capabilities, parse_idle, robot_capabilities, with_capabilities
 from mrta.flags import MAX_SECONDS, MAX_STEPS
 from mrta.sim.dynamics import Arena, DisturbanceRegion
 from mrta.sim.kinds import ROBOT_KINDS, ground_kinds
@@ -94,6 +94,7 @@ class Scenario:
     arena: Arena = field(default_factory=Arena)  # m: the walls; default the Robotarium's
     open: bool = False  # [team] open: robots not in the list may join while it runs (mrta/config/guests.py)
     allow_idle: bool = False  # [team] allow_idle: a robot may hold no task (docs/method.md sec. 12)
+    kind_capabilities: tuple = ()  # ((kind, ((feature, amount), ...)), ...): [capabilities] of kinds, a guest's
 
     @property
     def steps(self) -> int:
@@ -245,6 +246,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         arena=arena,
         open=parse_team({k: v for k, v in team.items() if k != "allow_idle"}),
         allow_idle=allow_idle,
+        kind_capabilities=kind_capabilities(_table(data, "capabilities")),
     )
 
 

@@ -20,7 +20,10 @@ def team_config(scenario: Scenario, mode: str):
         beta=scenario.beta,
         dt=scenario.dt,
         mode=mode,
-        capabilities={r.id: dict(r.capabilities) for r in scenario.robots if r.capabilities},
+        capabilities={  # a joining robot's: its kind's
+            **{kind: dict(caps) for kind, caps in scenario.kind_capabilities},
+            **{r.id: dict(r.capabilities) for r in scenario.robots if r.capabilities},
+        },
         allow_idle=scenario.allow_idle,
     )
 

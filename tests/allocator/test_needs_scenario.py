@@ -88,3 +88,20 @@ def test_robots_lost_at_run_time_give_a_status_with_the_task_named():
     decision = alloc.step(ids, [models[i] for i in keep], [states[i] for i in keep], t=0.0)
     assert decision.status == "infeasible" and "survey" in decision.stats["reason"]
     assert np.all(np.isfinite(decision.w))
+
+
+def test_a_guest_has_its_kinds_capabilities_not_the_first_robots():
+    from mrta.config.guests import with_guest
+
+    sc = load_scenario("capabilities")
+    quad = with_guest(sc, "scout_c", "single_integrator", [0.5, 0.9]).robots[-1]
+    rover = with_guest(sc, "rover_c", "unicycle", [0.5, 0.9]).robots[-1]
+    assert dict(quad.capabilities) == {"camera": 1.0} and rover.capabilities == ()
+
+
+def test_the_allocator_gives_a_joining_robot_its_kinds_capabilities():
+    from mrta.config.team import team_config
+
+    cfg = team_config(load_scenario("capabilities"), "baseline")
+    assert cfg.capability("scout_c", "single_integrator") == {"camera": 1.0}
+    assert cfg.capability("carrier_a", "unicycle") == {"payload_kg": 2.0} and cfg.capability("x", "unicycle") == {}
