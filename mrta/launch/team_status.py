@@ -28,7 +28,7 @@ class Member:
 
 def team_status(session, team: str, wait: float = WAIT, clock=time.time) -> list[Member]:
     """The team's processes: its liveliness tokens (a query), each with the newest heartbeat of its name heard
-    during `wait` s. Malformed keys and heartbeats are skipped (the listing is for a person, not a decision)."""
+    within `wait` s (less once every process has been heard). Malformed keys and heartbeats are skipped (the listing is for a person, not a decision)."""
     from mrta.wire import Heartbeat, Keys, WireError, decode_sample, parse_key
 
     keys, beats, lock = Keys(team), {}, threading.Lock()
@@ -50,7 +50,9 @@ def team_status(session, team: str, wait: float = WAIT, clock=time.time) -> list
             except (WireError, AttributeError):  # a malformed key, or an error reply
                 continue
             tokens.add((info.role, info.id, info.instance))
-        time.sleep(max(0.0, wait))
+        deadline = time.monotonic() + max(0.0, wait)
+        while time.monotonic() < deadline and not _all_heard(tokens, beats, lock):
+            time.sleep(0.02)  # done early once every process has been heard: no wait for a full team
     finally:
         sub.undeclare()
     now = clock()
@@ -61,6 +63,11 @@ def team_status(session, team: str, wait: float = WAIT, clock=time.time) -> list
             seen = hb is not None and hb.role == role
             out.append(Member(role, name, instance, hb.seq if seen else None, now - hb.t if seen else None))
     return out
+
+
+def _all_heard(tokens: set, beats: dict, lock: threading.Lock) -> bool:
+    with lock:
+        return all(name in beats and beats[name].role == role for role, name, _ in tokens)
 
 
 def format_status(members: list[Member], team: str) -> str:

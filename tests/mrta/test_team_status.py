@@ -58,7 +58,7 @@ def _status_while(viewer, beat):
     t = threading.Thread(target=pump, daemon=True)
     t.start()
     try:
-        return team_status(viewer, "blue", wait=0.5)
+        return team_status(viewer, "blue", wait=5.0)  # long: a loaded host; it ends at 5 s (the allocator is silent)
     finally:
         done.set()
         t.join()
