@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mrta import validate
+from mrta.allocator.features import MAX_FEATURES
 from mrta.allocator.problem import REQUIRE_TOL, Needs
 
 
@@ -129,6 +131,8 @@ def needs_from_maps(
     """Needs from per-robot capability tables and per-task requirement tables (features: their names' union,
     sorted); a feature a robot does not name it has 0 of."""
     features = tuple(sorted({k for table in capabilities + requires for k in table}))
+    if len(features) > MAX_FEATURES:  # the matrices are N x K: a bound on K bounds them
+        raise validate.Invalid(validate.BAD_SHAPE, f"capabilities: {len(features)} features, at most {MAX_FEATURES}")
     cap = np.array([[table.get(f, 0.0) for f in features] for table in capabilities]).reshape(-1, len(features))
     req = np.array([[table.get(f, 0.0) for f in features] for table in requires]).reshape(-1, len(features))
     return Needs.build(

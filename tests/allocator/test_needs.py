@@ -199,6 +199,7 @@ def test_instance_json_reads_the_needs_and_the_solution_meets_them():
         ({"n_min": [1.5, 0]}, "n_min[0]"),
         ({"requires": [{"camera": -1}, {}]}, "requires[0].camera"),
         ({"allow_idle": 1}, "allow_idle"),
+        ({"requires": [{f"f{k}": 1.0 for k in range(20)}, {f"g{k}": 1.0 for k in range(20)}]}, "at most 32"),
     ],
 )
 def test_instance_json_rejects_needs_no_allocation_meets_naming_the_task(change, needle):
