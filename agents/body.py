@@ -9,7 +9,9 @@ bodies are chosen by name (agents/bodies.py).
 `SimBody` is the simulated robot: the scenario's nominal model plus the world's disturbance regions,
 stepped by mrta.sim.dynamics.true_step exactly as mrta.sim.world.World steps it, so a lock-step team of
 SimBodies moves bit for bit like the embedded run; in plain floats (an agent with it never loads numpy).
-`BodyStep.xdot` is the measured derivative (x_next - x) / dt with the heading difference wrapped (what
+A body with a battery also has `charge() -> float | None` (J; None: no reading now): the agent puts it in
+its states (docs/protocol.md sec. 3.2), and the allocator's persistification barrier plans with it
+(docs/method.md sec. 13); a body without it has no battery as far as mrta knows. `BodyStep.xdot` is the measured derivative (x_next - x) / dt with the heading difference wrapped (what
 the learner fits disturbances to); `BodyStep.measured` is False when the body has no fresh measurement
 (it has stopped the robot, and the agent publishes no state for it).
 """
@@ -21,6 +23,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from mrta.sim.battery import Battery, Station, body_charge_step
 from mrta.sim.dynamics import DisturbanceRegion, true_step
 from mrta.sim.kinds import ROBOT_KINDS, RobotModel
 
@@ -48,8 +51,17 @@ class Body(Protocol):
 class SimBody:
     """A simulated robot: nominal model + the true (disturbed) dynamics of sim.world."""
 
-    def __init__(self, model: RobotModel, x0, regions: Sequence[DisturbanceRegion] = ()):
+    def __init__(
+        self,
+        model: RobotModel,
+        x0,
+        regions: Sequence[DisturbanceRegion] = (),
+        battery: Battery | None = None,
+        stations: Sequence[Station] = (),
+    ):
         self.model = model
+        self.battery, self.stations = battery, tuple(stations)
+        self._charge = battery.start if battery is not None else None
         self.kind = model.kind
         self.regions = tuple(regions)
         self._x = tuple(float(v) for v in x0)
@@ -63,9 +75,17 @@ class SimBody:
         if robot_id not in ids:
             raise KeyError(robot_id)
         k = ids.index(robot_id)
+        from mrta.config.batteries import stations
+
         spec = scenario.robots[k]
         kind = ROBOT_KINDS[spec.kind]
-        return cls(kind(), kind.pose_state(spec.x, spec.y, spec.theta), scenario.world_regions())
+        return cls(
+            kind(),
+            kind.pose_state(spec.x, spec.y, spec.theta),
+            scenario.world_regions(),
+            spec.battery,
+            stations(scenario),
+        )
 
     def state(self) -> tuple:
         return self._x
@@ -75,8 +95,14 @@ class SimBody:
         if len(u) != 2 or not all(math.isfinite(v) for v in u):
             raise ValueError(f"input must be 2 finite numbers, got {u!r}")
         step = true_step(self.model, self._x, u, dt, self.regions)
+        if self.battery is not None and self._charge is not None:  # as mrta.sim.world.World steps it
+            self._charge = body_charge_step(self.model, self.battery, self._charge, self._x, step.u, dt, self.stations)
         self._x = step.x
         return BodyStep(step.x, step.xdot, step.u)
+
+    def charge(self) -> float | None:
+        """The battery's charge (J), None without a battery."""
+        return self._charge
 
     def stop(self) -> None:
         pass  # a simulated body has no velocity between apply() calls

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mrta.allocator.battery import Persistence, TeamBatteries
 from mrta.allocator.decision import Decision
 from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import solve, warm_up
@@ -34,6 +35,7 @@ from mrta.allocator.problem import Needs, Problem
 from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
 from mrta.allocator.specialization import progress_gaps, update_specialization
 from mrta.allocator.team_config import MODES, TeamConfig, _float_array
+from mrta.sim.battery import Battery
 from mrta.sim.columns import inputs_from_columns, states_from_poses, team_models
 from mrta.sim.kinds import RobotModel
 
@@ -81,6 +83,8 @@ class AdaptiveAllocator(TaskLifecycle):
     specs : sequence of mrta.allocator.mission.TaskSpec, optional
         The tasks with their completion rules and default specializations
         (a scenario's); default: `config`'s tasks and weights, no rules.
+    batteries : mapping of str to mrta.sim.battery.Battery, optional
+        The robots with a battery, by id: the persistification barrier (docs/method.md sec. 13).
 
     Attributes
     ----------
@@ -99,7 +103,9 @@ class AdaptiveAllocator(TaskLifecycle):
         initial_s: Mapping[str, Sequence[float]] | None = None,
         *,
         specs: Sequence[TaskSpec] | None = None,
+        batteries: Mapping[str, Battery] | None = None,
     ):
+        self.power = Persistence(batteries or {})  # the batteries' barrier and charging (sec. 13)
         M = config.n_tasks
         self.initial_s = {}  # rid -> {task id: s}
         for rid, v in (initial_s or {}).items():
@@ -173,6 +179,7 @@ class AdaptiveAllocator(TaskLifecycle):
         states: Sequence[np.ndarray],
         psis: Sequence[np.ndarray | None] | None = None,
         t: float | None = None,
+        charges: Sequence[float | None] | None = None,
     ) -> Decision:
         """One control step at time t: update the specializations, solve the MIQP, map to native inputs.
 
@@ -192,6 +199,8 @@ class AdaptiveAllocator(TaskLifecycle):
         t : float, optional
             The time of `states`, s; needed when a task moves (its goal is
             evaluated at t), ignored otherwise.
+        charges : sequence of (float or None), optional
+            Each robot's battery charge, J (None: no reading), for the robots in `batteries`.
 
         Returns
         -------
@@ -227,7 +236,8 @@ class AdaptiveAllocator(TaskLifecycle):
                 {},
             )
         else:
-            top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed, ids)
+            power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks)
+            top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed, ids, power)
         u, w = self._inputs(models, states, w)
         for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
@@ -272,7 +282,7 @@ class AdaptiveAllocator(TaskLifecycle):
             names=tuple(cfg.task_ids),
         )
 
-    def _solve(self, Lg, r, s, models, seed, ids) -> tuple:
+    def _solve(self, Lg, r, s, models, seed, ids, power: TeamBatteries | None = None) -> tuple:
         """(top, w, status, objective, solve time, stats) of the MIQP; a solver error keeps the seed, w = 0."""
         cfg = self.config
         # The remembered tops are both the search's seed and, for params.switch_cost,
@@ -287,6 +297,8 @@ class AdaptiveAllocator(TaskLifecycle):
             cfg.params,
             prev_top=seed,
             needs=self._needs(ids),
+            barrier=power.barrier if power is not None else None,
+            allowed=power.allowed if power is not None else None,
         )
         t0 = time.perf_counter()
         try:

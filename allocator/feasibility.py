@@ -41,12 +41,17 @@ def farkas_holds(Lg: np.ndarray, b: np.ndarray, u_max: np.ndarray, y: np.ndarray
 
 
 def infeasibility_certificate(
-    Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, top: int, params: Params
+    Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, top: int, params: Params, hard: np.ndarray | None = None
 ) -> np.ndarray | None:
-    """Multipliers y (M,) proving the pair infeasible (`farkas_holds`), or None when there is no proof."""
+    """Multipliers y (M,) proving the pair infeasible (`farkas_holds`), or None when there is no proof.
+
+    hard: [Lb_x, Lb_y, rb], a row Lb . u >= rb without a slack (Problem.barrier): one more half-plane,
+    whose multiplier is y's last (M + 1)."""
     from scipy.optimize import linprog
 
     b = half_planes(r, top, params)
+    if hard is not None:
+        Lg, b = np.vstack((Lg, hard[None, :2])), np.append(b, hard[2])
     sigma = 1.0 + np.abs(Lg) @ u_max + np.abs(b)  # each row's margin in units of its own size
     # variables (u0, u1, e): maximise e subject to Lg_j . u - sigma_j e >= b_j, u in the box, e <= 1
     A = np.hstack([-Lg, sigma[:, None]])

@@ -91,11 +91,12 @@ def parse_task(
     validate.known_keys(table, COMMON_KEYS | cls.TABLE_KEYS, where)
     tid = validate.identifier(validate.required(table, "id", where), where + "id")
     task = cls.from_table(tid, table, where, arena)
-    if "pi_star" in table or default_pi is None:
+    charge = kind == "charge"  # a station: no share of the team wanted there (docs/method.md sec. 13)
+    if "pi_star" in table or (default_pi is None and not charge):
         pi = validate.number(validate.required(table, "pi_star", where), where + "pi_star", lo=0.0, hi=1e6)
     else:
-        pi = default_pi
-    T = validate.number(table.get("T", 1.0), where + "T", lo=0.0, hi=1e6)
+        pi = 0.0 if default_pi is None else default_pi
+    T = validate.number(table.get("T", 0.0 if charge else 1.0), where + "T", lo=0.0, hi=1e6)
     return TaskSpec(
         task,
         pi,

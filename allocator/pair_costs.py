@@ -54,6 +54,12 @@ class PairCosts:
         self.switch = switch_costs(problem)  # a pair constant: added to exact costs and bounds alike
         self.exact = np.full((N, M), np.nan)
         screened = screen_infeasible(problem.Lg, problem.r, problem.u_max, pr)
+        if problem.allowed is not None:
+            screened |= ~problem.allowed  # a top task a robot may not take: as if infeasible
+        self.hard = _binding_rows(problem)
+        for i, row in self.hard.items():
+            if np.abs(row[:2]) @ problem.u_max[i] < row[2]:  # the hard row alone is unmeetable
+                screened[i] = True
         self.exact[screened] = np.inf
         self.screened = screened
         self.unresolved = np.zeros((N, M), dtype=bool)
@@ -128,17 +134,32 @@ class PairCosts:
         self.delta.reshape(-1, M)[f_ok] = batch.delta.compress(ok, axis=0)
         bounds = self.bounds.reshape(-1)
         bounds[f_no] = np.maximum(bounds[f_no], batch.lower[~ok] + self.switch.take(f_no))
+        if self.hard:
+            self._demote_violating(rows[ok], cols[ok])
+
+    def _demote_violating(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        """The native engine solves without the hard rows: a pair it certified (rows[k], cols[k]) whose input
+        meets its robot's hard row is optimal with it too; any other's cost is only a lower bound, for PIQP."""
+        for i, m in zip(rows.tolist(), cols.tolist()):
+            row = self.hard.get(i)
+            if row is not None and self.u[i, m] @ row[:2] < row[2]:
+                self.bounds[i, m] = max(self.bounds[i, m], self.exact[i, m])
+                self.exact[i, m] = np.nan
 
     def _piqp(self, i: int, m: int) -> None:
         p = self.problem
-        res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True)
+        hard = self.hard.get(i)
+        row = {} if hard is None else {"hard": hard}  # the robot's hard row, where it has one that binds
+        res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True, **row)
         self.stats["qp_solves"] += 1
         self.stats["qp_iterations"] += res.iterations
-        if not res.feasible and infeasibility_certificate(p.Lg[i], p.r[i], p.u_max[i], m, p.params) is None:
+        if not res.feasible and infeasibility_certificate(p.Lg[i], p.r[i], p.u_max[i], m, p.params, **row) is None:
             # PIQP's word is no proof, and the pair may be feasible: a second interior-point method
-            res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True, backend="clarabel")
+            res = solve_robot_qp(
+                p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True, backend="clarabel", **row
+            )
             self.stats["clarabel_solves"] += 1
-            if not (res.feasible and _gap_closes(p, i, m, res)):
+            if not (res.feasible and _gap_closes(p, i, m, res, hard)):
                 self.unresolved[i, m] = True
                 self.stats["unresolved"] += 1
                 return
@@ -148,12 +169,24 @@ class PairCosts:
         self.u[i, m], self.delta[i, m] = res.u, res.delta
 
 
-def dual_value(p: Problem, i: int, m: int, lam: np.ndarray, mu: np.ndarray) -> float:
+def _binding_rows(p: Problem) -> dict[int, np.ndarray]:
+    """{robot: its hard row [Lb_x, Lb_y, rb]} for the robots whose row some input in their box violates
+    (a row the box implies changes no pair QP)."""
+    if p.barrier is None:
+        return {}
+    reach = np.abs(p.barrier[:, :2]) * p.u_max
+    binding = p.barrier[:, 2] > -reach.sum(axis=1)
+    return {int(i): p.barrier[i] for i in np.flatnonzero(binding)}
+
+
+def dual_value(
+    p: Problem, i: int, m: int, lam: np.ndarray, mu: np.ndarray, hard: np.ndarray | None = None, nu: float = 0.0
+) -> float:
     """q(lambda, mu) <= c_i(m) for any lambda, mu >= 0: the Lagrangian of the pair's QP (task rows
-    lambda, priority rows kappa delta_m - delta_n <= 0 mu) minimised over the boxes, the slacks' boxes
-    those of `slack_caps` (the same QP, so the same value)."""
+    lambda, priority rows kappa delta_m - delta_n <= 0 mu, the robot's hard row nu) minimised over the
+    boxes, the slacks' boxes those of `slack_caps` (the same QP, so the same value)."""
     g, r, w, um = p.Lg[i], p.r[i], p.params.l * p.s[i], p.u_max[i]
-    v = lam @ g
+    v = lam @ g + (nu * hard[:2] if hard is not None else 0.0)
     x = np.clip(0.5 * v, -um, um)
     c = lam + mu
     c[m] = lam[m] - p.params.kappa * mu.sum()
@@ -161,16 +194,18 @@ def dual_value(p: Problem, i: int, m: int, lam: np.ndarray, mu: np.ndarray) -> f
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.clip(np.where(w > 0, c / (2.0 * w), 0.0), 0.0, cap)
     slack = np.where(w > 0, w * d * d - c * d, -np.maximum(c, 0.0) * cap)
-    return float(lam @ r + x @ x - v @ x + slack.sum())
+    return float(lam @ r + x @ x - v @ x + slack.sum() + (nu * hard[2] if hard is not None else 0.0))
 
 
-def _gap_closes(p: Problem, i: int, m: int, res) -> bool:
+def _gap_closes(p: Problem, i: int, m: int, res, hard: np.ndarray | None = None) -> bool:
     """Whether the solver's multipliers prove its cost optimal: cost - q(lambda, mu) within the native
     engine's tolerance (`dual_value`)."""
     M = p.n_tasks
-    if res.duals is None or res.duals.shape != (2 * M - 1,) or not np.all(np.isfinite(res.duals)):
+    rows = 2 * M - 1 + (hard is not None)
+    if res.duals is None or res.duals.shape != (rows,) or not np.all(np.isfinite(res.duals)):
         return False
     lam = np.maximum(res.duals[:M], 0.0)
     mu = np.zeros(M)
-    mu[np.arange(M) != m] = np.maximum(res.duals[M:], 0.0) / p.params.kappa  # rows d_m - d_n / kappa <= 0
-    return res.cost - dual_value(p, i, m, lam, mu) <= CERT_ABS + FALLBACK_REL * abs(res.cost)
+    mu[np.arange(M) != m] = np.maximum(res.duals[M : 2 * M - 1], 0.0) / p.params.kappa  # d_m - d_n / kappa <= 0
+    nu = max(float(res.duals[-1]), 0.0) if hard is not None else 0.0
+    return res.cost - dual_value(p, i, m, lam, mu, hard, nu) <= CERT_ABS + FALLBACK_REL * abs(res.cost)

@@ -160,6 +160,11 @@ class Problem:
         C, l, kappa, delta_max, switch_cost.
     prev_top : ndarray of int, shape (N,)
         Each robot's previous top task, -1 for none (only params.switch_cost reads it).
+    barrier : ndarray, shape (N, 3), optional
+        A hard row Lb_i . u_i >= rb_i per robot, as [Lb_x, Lb_y, rb] (rb = -inf: none): the
+        persistification barrier of docs/method.md sec. 13, in every pair QP of that robot.
+    allowed : ndarray of bool, shape (N, M), optional
+        Which top tasks each robot may take (False: alpha_im = 0); None: all.
     """
 
     Lg: np.ndarray
@@ -171,6 +176,8 @@ class Problem:
     params: Params = field(default_factory=Params)
     prev_top: np.ndarray | None = None  # None: no robot has a previous task
     needs: Needs | None = None  # head counts, requirements, idling (docs/method.md sec. 12); None: none
+    barrier: np.ndarray | None = None  # (N, 3) [Lb_x, Lb_y, rb]; None: no robot has one (sec. 13)
+    allowed: np.ndarray | None = None  # (N, M) bool; None: every top task allowed
 
     @property
     def allow_idle(self) -> bool:
@@ -198,10 +205,13 @@ class Problem:
         params: Params | None = None,
         prev_top: np.ndarray | None = None,
         needs: Needs | None = None,
+        barrier: np.ndarray | None = None,
+        allowed: np.ndarray | None = None,
     ) -> Problem:
         """A Problem from array-likes, reshaped to the attributes' shapes (Lg, r, s, u_max, pi_star as
         documented on the class; T default all 1; params default Params(); prev_top default -1: none).
-        With needs, s is zero where a robot lacks a capability the task requires (sec. 12.2)."""
+        With needs, s is zero where a robot lacks a capability the task requires (sec. 12.2); barrier,
+        allowed default None: no hard rows, every top task allowed (sec. 13)."""
         r = np.asarray(r, dtype=float)
         n, m = r.shape
         prev = np.full(n, -1, dtype=int) if prev_top is None else np.asarray(prev_top, dtype=int).reshape(n)
@@ -221,6 +231,8 @@ class Problem:
             params=params or Params(),
             prev_top=prev,
             needs=None if needs is None or not needs.active else needs,
+            barrier=None if barrier is None else np.asarray(barrier, dtype=float).reshape(n, 3),
+            allowed=None if allowed is None else np.asarray(allowed, dtype=bool).reshape(n, m),
         )
 
 

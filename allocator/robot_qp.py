@@ -107,12 +107,15 @@ def solve_robot_qp(
     params: Params,
     screened: bool = False,
     backend: str = "piqp",
+    hard: np.ndarray | None = None,
 ) -> RobotQPResult:
     """c_i(top) and its minimiser. Shapes are checked here because PIQP crashes on bad ones.
 
     screened=True: the caller already ran screen_infeasible on this pair. backend "piqp" (the
     reference engine) or "clarabel" (a second interior-point method, for the pairs PIQP fails on).
     A result with feasible False is that solver's word only, not a proof (`mrta.allocator.feasibility`).
+    hard: [Lb_x, Lb_y, rb], one more row Lb . u >= rb without a slack (Problem.barrier); its multiplier
+    is the last of `duals`.
     """
     M = r.shape[0]
     if Lg.shape != (M, 2) or s.shape != (M,) or u_max.shape != (2,) or not 0 <= top < M:
@@ -124,6 +127,9 @@ def solve_robot_qp(
     G = _constraint_template(M, top, params.kappa).copy(order="F")
     G[:M, :2] = -Lg
     h = np.concatenate((-r, np.zeros(M - 1)))
+    if hard is not None:
+        G = np.vstack((G, np.concatenate((-hard[:2], np.zeros(M))))).copy(order="F")
+        h = np.append(h, -hard[2])
     x_l = np.concatenate((-u_max, np.zeros(M)))
     x_u = np.concatenate((u_max, slack_caps(Lg, r, u_max, top, params)))
     z, iters, duals = (_piqp if backend == "piqp" else _clarabel)(P, G, h, x_l, x_u)

@@ -55,8 +55,10 @@ def trace_rows(
     decision: Decision,
     u_safe: np.ndarray,
     tasks: TaskSet,
+    charges: Sequence[float | None] | None = None,
 ) -> list[dict[str, Any]]:
-    """The trace rows of one step (docs/method.md sec. 10, mrta/run/trace.py); energy is V of the held task at t."""
+    """The trace rows of one step (docs/method.md sec. 10, mrta/run/trace.py); energy is V of the held task at t;
+    `charge` (J) in the rows of robots with a battery reading."""
     # Python floats once per array (tolist gives the same values float() does).
     task_ids = decision.task_ids or tasks.ids  # the step's own columns (the task set may change after it)
     s_keys = [f"s_{tid}" for tid in task_ids]
@@ -92,6 +94,9 @@ def trace_rows(
             "wy": w[1],
             "solver": status,
         }
+        charge = charges[i] if charges is not None else None
+        if charge is not None:
+            row["charge"] = float(charge)
         row.update(zip(s_keys, s_l[i]))
         rows.append(row)
     return rows
@@ -106,8 +111,10 @@ def team_step(
     models: Sequence[RobotModel],
     states: Sequence[np.ndarray],
     psis: Sequence[Any] | None,
+    charges: Sequence[float | None] | None = None,
 ) -> StepOutput:
-    """Step k (time t, s) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None.
+    """Step k (time t, s) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None;
+    charges: each robot's battery charge (J), None where it has no battery reading.
 
     `safety` is a filter from sim.safety.create_safety_filter. The allocator's
     memory is committed with the filtered inputs, as the robots will apply them.
@@ -115,12 +122,12 @@ def team_step(
     ids = list(ids)
     t0 = time.perf_counter()
     tasks = allocator.config.tasks  # before the step: a task done by its rule leaves the config after it
-    decision = allocator.step(ids, models, states, psis, t)
+    decision = allocator.step(ids, models, states, psis, t, charges)
     t1 = time.perf_counter()
     u_safe, info = safety(models, states, decision.u)
     t2 = time.perf_counter()
     allocator.commit(ids, u_safe)
-    rows = trace_rows(k, t, ids, models, states, decision, u_safe, tasks)
+    rows = trace_rows(k, t, ids, models, states, decision, u_safe, tasks, charges)
     t3 = time.perf_counter()
     timing = {
         "miqp": decision.solve_time,

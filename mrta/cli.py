@@ -59,6 +59,7 @@ def _cmd_run(args) -> int:
     from mrta.config import load_scenario
     from mrta.run.embedded import run_embedded
     from mrta.run.outputs import output_dir, save, summary_table, write_run
+    from mrta.run.persistence import persistence_line
     from mrta.run.plots import plot_comparison
     from mrta.run.progress import RunProgress
     from mrta.wire.process import log_level, setup_logging
@@ -102,6 +103,9 @@ def _cmd_run(args) -> int:
         plot_comparison(scenario, runs, out)
     print(f"{scenario.name}: {scenario.description}")
     print(summary_table(summaries))
+    for summary in summaries:
+        if "persistence" in summary:
+            print(persistence_line(summary["mode"], summary["persistence"]))
     if moved:
         raise UserError(f"--out {out}: could not be written at the end of the run: the outputs are in {moved}/")
     print(f"outputs in {out}/")

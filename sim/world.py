@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from mrta.sim.battery import Battery, Station, body_charge_step
 from mrta.sim.dynamics import (  # noqa: F401  (re-exported: the world's arena, regions and physics)
     Arena,
     DisturbanceRegion,
@@ -53,6 +54,7 @@ class StepResult:
     u_applied: np.ndarray  # (N, 2) saturated command: the learner's u
     u_disturbed: np.ndarray  # (N, 2) what the physics saw (ground truth, for tests/plots)
     xdot: list[np.ndarray]  # measured (x[k+1] - x[k]) / dt, angle difference wrapped
+    charges: list[float | None] | None = None  # battery charge at k+1 per robot (J), None: no battery
 
 
 class World:
@@ -64,7 +66,10 @@ class World:
         models: Sequence[RobotModel],
         states: Sequence[np.ndarray],
         regions: Sequence[DisturbanceRegion] = (),
+        batteries: Sequence[Battery | None] | None = None,
+        stations: Sequence[Station] = (),
     ):
+        """batteries: each robot's battery (None: none), charged at `stations` (mrta.sim.battery)."""
         if not len(ids) == len(models) == len(states):
             raise ValueError(f"{len(ids)} ids, {len(models)} models, {len(states)} states")
         self.ids = list(ids)
@@ -74,13 +79,16 @@ class World:
             if x.shape != (m.n_state,):
                 raise ValueError(f"robot {rid}: state shape {x.shape}, {m.kind} needs ({m.n_state},)")
         self.regions = tuple(regions)
+        self.batteries = list(batteries) if batteries is not None else [None] * len(self.ids)
+        self.charges = [b.start if b is not None else None for b in self.batteries]
+        self.stations = tuple(stations)
         self.t = 0.0
         self.k = 0
 
     def remove(self, rid: str) -> None:
         """Robot `rid` leaves the world (it left the team: a remove_robot event)."""
         i = self.ids.index(rid)
-        del self.ids[i], self.models[i], self.states[i]
+        del self.ids[i], self.models[i], self.states[i], self.batteries[i], self.charges[i]
 
     @property
     def n(self) -> int:
@@ -101,6 +109,10 @@ class World:
         steps = [
             true_step(m, x.tolist(), u, dt, self.regions) for m, x, u in zip(self.models, self.states, u_cmd.tolist())
         ]
+        self.charges = [
+            body_charge_step(m, b, e, x.tolist(), s.u, dt, self.stations) if b is not None and e is not None else None
+            for m, b, e, x, s in zip(self.models, self.batteries, self.charges, self.states, steps)
+        ]
         self.states = [np.array(s.x) for s in steps]
         self.t += dt
         self.k += 1
@@ -109,6 +121,7 @@ class World:
             np.array([s.u for s in steps]).reshape(self.n, 2),
             np.array([s.u_d for s in steps]).reshape(self.n, 2),
             [np.array(s.xdot) for s in steps],
+            list(self.charges),
         )
 
 

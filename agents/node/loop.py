@@ -82,7 +82,9 @@ class Agent:
     def _state_msg(self, t: float, stopped: bool = False) -> RobotState:
         s = self.last
         xdot, u = ((0.0,) * len(s.xdot), (0.0, 0.0)) if stopped else (s.xdot, s.u)
-        return RobotState(self.id, self.step, self.seq, t, self.body.kind, s.x, xdot, u)
+        reading = getattr(self.body, "charge", None)  # an optional battery reading (agents/body.py)
+        charge = reading() if reading is not None else None
+        return RobotState(self.id, self.step, self.seq, t, self.body.kind, s.x, xdot, u, charge)
 
     def publish(self, t: float, stopped: bool = False, now: float | None = None) -> RobotState:
         """Put the current state (at time t; `stopped`: saying u = 0, xdot = 0) with the next seq, remembering

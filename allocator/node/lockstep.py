@@ -151,7 +151,13 @@ class LockstepLoop:
             self.node.monitor_previous(ids, states)
             used = [(states[r].seq, states[r].t, self.node.inbox.states.get(r, (None, float("nan")))[1]) for r in ids]
             self.node.solve_and_publish(
-                self.node.k, self.node.k * self.node.dt, ids, [np.array(states[r].x) for r in ids], fresh, used
+                self.node.k,
+                self.node.k * self.node.dt,
+                ids,
+                [np.array(states[r].x) for r in ids],
+                fresh,
+                used,
+                charges=[states[r].charge for r in ids],
             )
             with self.node.inbox.cond:
                 for r in ids:

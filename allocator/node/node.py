@@ -250,14 +250,20 @@ class AllocatorNode:
         used: list,
         ahead: list | None = None,
         grid: float = float("nan"),
+        charges: list | None = None,
     ) -> None:
         """Step k from `states` (arrays, `ids` order); `used`: (state seq, state t, receipt time) per robot;
         `ahead`: per robot, the commands' phase hint (the event schedule), or None; `grid`: real time, the
-        step's grid point (for the observers)."""
+        step's grid point (for the observers); `charges`: per robot its state's battery charge (J) or None
+        (default: the last accepted state's, docs/method.md sec. 12)."""
         t_in = time.monotonic()
         seq0 = self.seq
         psis = self.psi_policy.choose(k, time.monotonic(), ids, fresh)
-        out = team_step(self.allocator, self.safety, k, t, ids, [self.model[r] for r in ids], states, psis)
+        if charges is None:
+            charges = [getattr(self.inbox.states.get(r, (None,))[0], "charge", None) for r in ids]
+        if all(c is None for c in charges):
+            charges = None
+        out = team_step(self.allocator, self.safety, k, t, ids, [self.model[r] for r in ids], states, psis, charges)
         t_solved = time.monotonic()
         t1 = time.perf_counter()
         step = k if self._lockstep else -1

@@ -13,6 +13,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING
 
 from mrta.allocator.tasks.base import Task, Values, distance_values
+from mrta.allocator.tasks.charge import Charge
 from mrta.allocator.tasks.go_to_goal import GoToGoal, go_to_goal_tasks
 from mrta.allocator.tasks.track import Track
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
@@ -20,7 +21,7 @@ from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios wit
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal, Track)}
+TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal, Track, Charge)}
 
 
 def task_kind(name: str) -> type:
@@ -99,6 +100,7 @@ def as_task_set(tasks: TaskSet | Sequence[Task] | ArrayLike) -> TaskSet:
 
 __all__ = [
     "TASK_KINDS",
+    "Charge",
     "GoToGoal",
     "Task",
     "TaskSet",

@@ -19,6 +19,7 @@ from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
 from mrta.allocator.tasks import TaskSet
+from mrta.config.batteries import Battery, attach_batteries
 from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
@@ -40,6 +41,7 @@ class RobotSpec:
     theta: float = 0.0  # rad (ignored for single integrators)
     s: tuple = ()  # initial specialization per task, in [0, 1]; default 1 for every task
     capabilities: tuple = ()  # ((feature, amount), ...): its own and its kind's ([capabilities]), docs/method.md sec. 12
+    battery: Battery | None = None  # mrta.sim.battery.Battery; None: no battery (mrta.config.batteries)
 
 
 @dataclass(frozen=True)
@@ -201,7 +203,7 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 _TOP = set(
-    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events team capabilities".split()
+    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events team capabilities battery".split()
 )  # the top-level keys
 
 
@@ -210,6 +212,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     arena = _parse_arena(_table(data, "arena"))
     tasks = _parse_tasks(data, arena)
     robots = with_capabilities(_parse_robots(data, len(tasks), arena), _table(data, "capabilities"))
+    robots = attach_batteries(data, _tables(data, "robots"), robots, tasks)
     team = _table(data, "team")
     allow_idle = check_team(robots, tasks, parse_idle(team))
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
@@ -274,7 +277,7 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
     robots = []
     for k, r in enumerate(_tables(data, "robots")):
         where = f"robots[{k}]."
-        _check_keys(r, {"id", "kind", "x", "y", "theta", "s", "capabilities"}, where)
+        _check_keys(r, {"id", "kind", "x", "y", "theta", "s", "capabilities", "battery"}, where)
         kind = _str(r, "kind", where)
         if kind not in ROBOT_KINDS:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")

@@ -34,5 +34,8 @@ def scenario_allocator(scenario: Scenario, mode: str):
 
     s0 = scenario.initial_specializations()
     return AdaptiveAllocator(
-        team_config(scenario, mode), {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)}, specs=scenario.tasks
+        team_config(scenario, mode),
+        {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)},
+        specs=scenario.tasks,
+        batteries={r.id: r.battery for r in scenario.robots if r.battery is not None},
     )

@@ -20,6 +20,7 @@ import time
 
 from mrta.allocator.team_step import RunStats, team_step
 from mrta.config import Scenario, scenario_allocator
+from mrta.config.batteries import batteries, stations
 from mrta.config.events import Timeline
 from mrta.learner.apriori import load_bundle, team_models
 from mrta.learner.online import OnlineLearner
@@ -110,7 +111,9 @@ def run_embedded(
     """
     ids = scenario.robot_ids
     bodies = scenario.models()
-    world = World(ids, bodies, scenario.initial_states(), scenario.world_regions())
+    world = World(
+        ids, bodies, scenario.initial_states(), scenario.world_regions(), batteries(scenario), stations(scenario)
+    )
     safety = create_safety_filter(**scenario.safety_options(), decompose=scenario.safety_decompose)
     monitor = SafetyMonitor(scenario.arena)
     allocator = scenario_allocator(scenario, mode)
@@ -142,7 +145,8 @@ def run_embedded(
         else:
             psis = [gps[rid].psi(x) if rid in gps else None for rid, x in zip(ids, states)] if gps else None
         stats.add_time("gp_predict", time.perf_counter() - t1)
-        out = team_step(allocator, safety, k, k * scenario.dt, ids, bodies, states, psis)
+        charges = list(world.charges) if any(c is not None for c in world.charges) else None
+        out = team_step(allocator, safety, k, k * scenario.dt, ids, bodies, states, psis, charges)
         stats.add(out)
         for row in out.rows:
             trace.add(row)

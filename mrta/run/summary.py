@@ -168,6 +168,7 @@ def summarize(result, wall_time: float) -> dict:
         "allocator_events": result.events,
         **({"online_learning": result.learner} if getattr(result, "learner", None) else {}),
         **({"mission": result.tasks} if getattr(result, "tasks", None) else {}),
+        **({"persistence": _persistence(sc, data)} if "charge" in data else {}),
         "solver": {
             "statuses": result.statuses,
             "median_ms": float(np.median(solve_ms)),
@@ -183,3 +184,11 @@ def summarize(result, wall_time: float) -> dict:
             or np.isnan(held_specialization(data)[data["task"] != ""]).any()
         ),
     }
+
+
+def _persistence(sc, data: dict) -> dict:
+    """mrta.run.persistence's figures: charges per robot, each work task's steps above its threshold."""
+    from mrta.run.persistence import persistence
+
+    stations = [t.id for t in sc.tasks if t.kind == "charge"]
+    return persistence(data, [t.id for t in sc.tasks if t.kind != "charge"], stations)

@@ -8,7 +8,8 @@ Columns: step, t, robot, kind, x, y, theta, px, py, task, energy, u1, u2, wx, wy
   general the task kind's V = -h at (p, t) (0 when it has none);
 - u1, u2: the input applied after the safety filter, in the body's own units ([v, omega] for a
   unicycle, [vx, vy] for a single integrator); wx, wy: the MIQP's output-point velocity;
-- solver: the MIQP status that step; s_<task>: the robot's specialization for each task
+- solver: the MIQP status that step; charge: the robot's battery charge (J) as the step read it, a
+  column only in runs with batteries (docs/method.md sec. 13), nan for a robot without one; s_<task>: the robot's specialization for each task
   at that step, before this step's update: one column for every task the run ever had, in order
   of addition, `nan` in the rows of steps where that task was not active (added later, or done or
   cancelled: docs/missions.md). A run whose tasks never change has exactly its tasks' columns.
@@ -45,8 +46,8 @@ TEXT_COLUMNS = {"robot", "kind", "task", "solver"}
 INT_COLUMNS = {"step"}
 
 
-def columns(task_ids) -> list:
-    return BASE_COLUMNS + [f"s_{t}" for t in task_ids]
+def columns(task_ids, charge: bool = False) -> list:
+    return BASE_COLUMNS + (["charge"] if charge else []) + [f"s_{t}" for t in task_ids]
 
 
 @dataclass
@@ -57,6 +58,7 @@ class Trace:
     rows: list = field(default_factory=list)
     _arrays: dict | None = field(default=None, init=False, repr=False, compare=False)
     _keys: object = field(default=None, init=False, repr=False, compare=False)  # the last row's (a new task?)
+    charge: bool = False  # a row had a battery charge: the trace has the charge column
 
     def __post_init__(self):
         self.task_ids = list(self.task_ids)
@@ -69,10 +71,11 @@ class Trace:
         if row.keys() != self._keys:
             known = set(self.task_ids)
             self.task_ids.extend(k[2:] for k in row if k.startswith("s_") and k[2:] not in known)
+            self.charge = self.charge or "charge" in row
             self._keys = row.keys()
 
     def write(self, path: Path) -> None:
-        cols = columns(self.task_ids)
+        cols = columns(self.task_ids, self.charge)
         pick = itemgetter(*cols)
         nan = float("nan")
         full = [row if len(row) == len(cols) else {c: row.get(c, nan) for c in cols} for row in self.rows]
@@ -91,7 +94,7 @@ class Trace:
     def arrays(self) -> dict:
         """The same dict load_trace returns (built once; the plots, the recording and the summary share it)."""
         if self._arrays is None or len(self._arrays["step"]) != len(self.rows):
-            self._arrays = _to_arrays(self.rows, columns(self.task_ids))
+            self._arrays = _to_arrays(self.rows, columns(self.task_ids, self.charge))
             self._arrays["_tasks"] = list(self.task_ids)
         return self._arrays
 

@@ -58,6 +58,7 @@ class Bounds:
     speed: dict[str, float]  # kind -> top speed of the state's position (m/s), disturbance included
     arena: Arena = field(default_factory=Arena)
     disturbance: dict[str, float] = field(default_factory=dict)  # kind -> the scenario's disturbance bound (m/s)
+    capacity: dict[str, float] = field(default_factory=dict)  # robot -> its battery's capacity (J), if it has one
 
     @classmethod
     def from_scenario(cls, scenario: Any) -> Bounds:  # a mrta.config Scenario (a layer above)
@@ -66,7 +67,15 @@ class Bounds:
         regions = scenario.world_regions()
         dist = {kind: disturbance_bound(regions, kind) for kind in ROBOT_KINDS}
         speed = {kind: position_speed(model_cls()) + dist[kind] for kind, model_cls in ROBOT_KINDS.items()}
-        return cls(scenario.dt, float(scenario.learner.d_max), speed, disturbance=dist)
+        capacity = {r.id: r.battery.capacity for r in scenario.robots if r.battery is not None}
+        return cls(scenario.dt, float(scenario.learner.d_max), speed, disturbance=dist, capacity=capacity)
+
+    def charge_implausible(self, msg: RobotState) -> bool:
+        """A charge from a robot without a battery, or above its capacity (docs/protocol.md sec. 4.1)."""
+        if msg.charge is None:
+            return False
+        cap = self.capacity.get(msg.robot)
+        return cap is None or msg.charge > cap * (1.0 + 1e-9)
 
     def model_speed(self, model: RobotModel) -> float:
         """The top speed (m/s) of a robot with this model's own limits, the disturbance included."""
@@ -113,6 +122,8 @@ class StateTracks:
         b = self.bounds
         if b.outside(msg.x):
             return OUTSIDE_ARENA
+        if b.charge_implausible(msg):
+            return IMPLAUSIBLE
         last = self._last.get(msg.robot)
         speed = REACH_SLACK * self.speed(msg.robot, msg.kind)
         cap = speed * b.dt + REACH_MARGIN  # the credit a track holds at most: one period's reach

@@ -10,6 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from mrta.sim.battery import CAPACITY_MAX as MAX_CHARGE  # J
 from mrta.sim.kinds import ROBOT_KINDS, make_model
 from mrta.wire.fields import (
     _ID_MATCH,
@@ -50,6 +51,7 @@ class RobotState:
     x: tuple[float, ...]
     xdot: tuple[float, ...]  # measured derivative, same length as x
     u: tuple[float, ...]  # input actually applied (after saturation/safety), len 2
+    charge: float | None = None  # J, the battery's charge (optional: robots with a battery; docs/method.md sec. 12)
 
     def __post_init__(self) -> None:
         # the fields' checks below, in one expression for the common case (a state decoded or built from a body's
@@ -73,10 +75,14 @@ class RobotState:
             and _plain(x, cls.n_state)
             and _plain(self.xdot, cls.n_state)
             and _plain(self.u, 2)
+            and (self.charge is None or (type(self.charge) is float and 0.0 <= self.charge <= MAX_CHARGE))
         ):
             return
         kind = _choice(self.kind, "kind", KINDS)
         n = KINDS[kind]
+        charge = None if self.charge is None else _bounded(self.charge, "charge", MAX_CHARGE)
+        if charge is not None and charge < 0.0:
+            raise WireError(OUT_OF_RANGE, "charge: below 0 J")
         _set(
             self,
             robot=_id(self.robot, "robot"),
@@ -87,6 +93,7 @@ class RobotState:
             x=_vec(self.x, "x", n),
             xdot=_vec(self.xdot, "xdot", n),
             u=_vec(self.u, "u", 2),
+            charge=charge,
         )
 
 

@@ -350,3 +350,20 @@ def test_lone_agent_and_router_exit_0_on_sigterm_130_on_sigint(router, mrta_chil
         assert _stop(agent, sig) == (130 if sig == signal.SIGINT else 0) and not agent.killed, agent.stderr[-2000:]
     r = mrta_child(["router", "--listen", loopback_endpoint()], "router").wait_ready(120)
     assert _stop(r, signal.SIGINT) == 130 and not r.killed
+
+
+def test_lockstep_with_batteries_is_the_embedded_run_exactly(tmp_path, child_env):
+    """persistent.toml (docs/method.md sec. 13): the charges travel in the robots' states and the barrier rows,
+    the charging robot's lock and the charge column of the trace come out exactly as embedded (max difference 0)."""
+    steps = 300  # r1 starts below its barrier's level: it leaves for the station within these
+    proc = _launch(
+        ["persistent", "--mode", "baseline", "--viewer", "none", "--steps", str(steps), "--out", str(tmp_path)],
+        child_env,
+    )
+    assert "killed" not in proc.stderr, proc.stderr[-3000:]
+    ref = run_embedded(_short("persistent", steps), "baseline", 0).trace.arrays()
+    got = load_trace(tmp_path / "trace.csv")
+    assert "charge" in got and "station" in set(ref["task"].tolist())
+    assert assert_same_trace(got, ref, tol=0.0) == 0.0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["allocator_events"]["dropped"] == {}

@@ -1,0 +1,218 @@
+"""The persistification barrier (docs/method.md sec. 13): a robot's charge kept above what it needs to reach
+a station, as one hard row of its QP, and the charging state that holds it at the station until charged.
+
+With E the charge, q the station and d = ||p - q||, the barrier is
+
+    h_E = E - reserve - c (d - radius / 2)_+,    c = D / v_r  (J/m),   D = drain_idle + drain_per_input ||u_max||,
+
+v_r = RETURN_SHARE * min(u_max) the speed the budget assumes for the way back. Away from the station
+E' >= -D for every input in the box, so dh_E/dt + gain h_E >= 0 holds whenever
+
+    -c e . w >= D - gain h_E,    e = (p - q) / d             (the row Lb . w >= rb)
+
+and within half the station's radius (inside the disk where E' = charge_rate >= 0) no row is needed. Pure functions of floats and
+small arrays: the allocator evaluates them for its robots every step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from mrta.sim.battery import Battery, Station
+from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+RETURN_SHARE = 0.5  # of the slowest axis' limit: the speed the energy budget of the way back assumes
+# of a station's radius: the barrier's home, inside the disk where the battery charges, so that a robot
+# skimming the edge of that disk (charging inside, draining outside) is inside the barrier's rows
+HOME_SHARE = 0.5
+REACH_SHARE = 1.0 - 1e-3  # a violated barrier (h_E < 0) asks at most this share of the most the box allows
+
+
+@dataclass(frozen=True)
+class BarrierRow:
+    """Lb . w >= rb (Lb (2,), rb: J/s; rb = -inf: no row), with the barrier's value h (J) and station index."""
+
+    Lb: tuple[float, float]
+    rb: float
+    h: float
+    station: int
+
+
+NO_ROW = BarrierRow((0.0, 0.0), -math.inf, math.inf, -1)
+
+
+def drain_bound(battery: Battery, u_max: Sequence[float]) -> float:
+    """D (J/s): the most the battery drains per second for any input in the box |w_k| <= u_max_k."""
+    return battery.drain_idle + battery.drain_per_input * math.hypot(u_max[0], u_max[1])
+
+
+def per_metre(battery: Battery, u_max: Sequence[float]) -> float:
+    """c (J/m): the energy the way back costs per metre at the budgeted speed v_r."""
+    return drain_bound(battery, u_max) / (RETURN_SHARE * min(u_max))
+
+
+def needed(battery: Battery, p: Sequence[float], station: Station, u_max: Sequence[float]) -> float:
+    """reserve + c (d - radius / 2)_+: the least charge (J) from which the barrier still brings the robot home."""
+    d = math.hypot(p[0] - station.x, p[1] - station.y)
+    return battery.reserve + per_metre(battery, u_max) * max(d - HOME_SHARE * station.radius, 0.0)
+
+
+def nearest_free(p: Sequence[float], stations: Sequence[Station], taken: set[int]) -> int:
+    """The station nearest p (by distance to its radius) among those no other robot charges at; the
+    nearest of all when every one is taken (the robot queues); -1 without stations."""
+    order = sorted(range(len(stations)), key=lambda k: math.hypot(p[0] - stations[k].x, p[1] - stations[k].y))
+    free = [k for k in order if k not in taken]
+    return free[0] if free else (order[0] if order else -1)
+
+
+def barrier_row(
+    battery: Battery,
+    charge: float,
+    p: Sequence[float],
+    stations: Sequence[Station],
+    u_max: Sequence[float],
+    k: int,
+    going: bool = False,
+) -> BarrierRow:
+    """The barrier's row for the robot at output point p (m) with `charge` (J), towards station k; `going`
+    (a charging robot on its way): the row at min(h, 0), approach at least at v_r."""
+    if k < 0:
+        return NO_ROW
+    s = stations[k]
+    dx, dy = p[0] - s.x, p[1] - s.y
+    d = math.hypot(dx, dy)
+    h = charge - needed(battery, p, s, u_max)
+    if d <= HOME_SHARE * s.radius:
+        return BarrierRow((0.0, 0.0), -math.inf, h, k)
+    c = per_metre(battery, u_max)
+    Lb = (-c * dx / d, -c * dy / d)
+    reach = abs(Lb[0]) * u_max[0] + abs(Lb[1]) * u_max[1]  # the most Lb . w can be in the box
+    rb = min(drain_bound(battery, u_max) - battery.gain * (min(h, 0.0) if going else h), REACH_SHARE * reach)
+    return BarrierRow(Lb, rb, h, k)
+
+
+def binds(row: BarrierRow, u_max: Sequence[float]) -> bool:
+    """Whether some input in the box violates the row (else the box implies it and it changes nothing)."""
+    return row.rb > -(abs(row.Lb[0]) * u_max[0] + abs(row.Lb[1]) * u_max[1])
+
+
+def next_charging(battery: Battery, charge: float, h: float, u_max: Sequence[float], was: bool, held: bool) -> bool:
+    """Whether the robot is charging this step: its top task fixed to its station's charge task, and its row
+    asking it home at least at the budgeted speed v_r. It starts when the barrier begins to bind for a
+    robot at rest (h <= D / gain), or the step after the search gave it the charge task (`held`), and lasts
+    until its charge reaches `leave` (it charges within the station's radius, and waits near it while
+    another robot charges there)."""
+    if charge >= battery.leave:
+        return False
+    return was or held or h <= drain_bound(battery, u_max) / battery.gain
+
+
+def rows_array(rows: Sequence[BarrierRow]) -> np.ndarray:
+    """(N, 3): [Lb_x, Lb_y, rb] per robot (rb = -inf: none), Problem.barrier's layout."""
+    return np.array([[*r.Lb, r.rb] for r in rows], dtype=float).reshape(len(rows), 3)
+
+
+def check_reachable(
+    battery: Battery, start: Sequence[float], stations: Sequence[Station], u_max: Sequence[float], where: str
+) -> None:
+    """ValueError "<where>start: ..." when the battery cannot bring the robot from its start to any station."""
+    if not stations:
+        raise ValueError(f"{where}battery: a robot with a battery needs a charge task (a station)")
+    best = min(needed(battery, start, s, u_max) for s in stations)
+    if battery.start < best:
+        raise ValueError(
+            f"{where}battery.start: {battery.start:g} J cannot reach a station "
+            f"(the nearest needs {best:g} J: reserve plus {per_metre(battery, u_max):.3g} J/m)"
+        )
+
+
+@dataclass
+class TeamBatteries:
+    """One step's battery terms for the team: Problem.barrier (N, 3), Problem.allowed (N, M) and each
+    robot's station while it charges (-1: not charging), with the barriers' values h (J; inf: none)."""
+
+    barrier: np.ndarray
+    allowed: np.ndarray
+    charging: list[int]
+    h: list[float]
+
+
+def team_batteries(
+    batteries: Sequence[Battery | None],
+    charges: Sequence[float | None],
+    points: np.ndarray,
+    u_max: Sequence[Sequence[float]],
+    station_cols: Sequence[int],
+    stations: Sequence[Station],
+    n_tasks: int,
+    held: Sequence[int],
+    charging: Sequence[int],
+) -> TeamBatteries:
+    """The battery terms of a step: robot i has `batteries[i]` (None: no battery) at charge `charges[i]` (J;
+    None: no reading), output point points[i], box u_max[i], last top task held[i] (a column, -1: none) and last charging station charging[i]
+    (-1: none); station k is task column station_cols[k]. A robot without a battery or a
+    reading may not take a charge task; a charging robot may take only its station's."""
+    n = len(batteries)
+    allowed = np.ones((n, n_tasks), dtype=bool)
+    allowed[:, list(station_cols)] = False
+    taken = {c for c in charging if c >= 0}
+    rows, hs, now = [NO_ROW] * n, [math.inf] * n, [-1] * n
+    for i, (b, e) in enumerate(zip(batteries, charges)):
+        if b is None or e is None:
+            continue
+        if held[i] in station_cols:
+            k = station_cols.index(held[i])
+        elif charging[i] >= 0:
+            k = charging[i]
+        else:
+            k = nearest_free(points[i], stations, taken - {charging[i]})
+        row = barrier_row(b, e, points[i], stations, u_max[i], k)
+        if next_charging(b, e, row.h, u_max[i], charging[i] >= 0, held[i] in station_cols):
+            now[i] = k
+            allowed[i] = False
+            allowed[i, station_cols[k]] = True
+            row = barrier_row(b, e, points[i], stations, u_max[i], k, going=True)
+        else:
+            allowed[i, list(station_cols)] = True
+        rows[i] = row if binds(row, u_max[i]) else NO_ROW
+        hs[i] = row.h
+    return TeamBatteries(rows_array(rows), allowed, now, hs)
+
+
+class Persistence:
+    """A team's batteries across steps: `step` gives team_batteries' terms and remembers who charges where."""
+
+    def __init__(self, batteries: Mapping[str, Battery]):
+        self.batteries = dict(batteries)
+        self.charging: dict[str, int] = {}  # robot -> the station (among the charge tasks) it charges at
+
+    def step(
+        self,
+        ids: Sequence[str],
+        models: Sequence[Any],
+        points: np.ndarray,
+        charges: Sequence[float | None] | None,
+        held: Sequence[int],
+        tasks: Sequence[Any],
+    ) -> TeamBatteries | None:
+        """The step's terms for robots `ids` (their models, output points, charges and last top tasks) over the
+        task set `tasks`; None when no task is a charge task."""
+        cols = [m for m, task in enumerate(tasks) if task.kind == "charge"]
+        if not cols:
+            return None
+        power = team_batteries(
+            [self.batteries.get(rid) for rid in ids],
+            list(charges) if charges is not None else [None] * len(ids),
+            points,
+            [[m.output_speed_limit] * 2 for m in models],
+            cols,
+            [tasks[m].place for m in cols],
+            len(tasks),
+            held,
+            [self.charging.get(rid, -1) for rid in ids],
+        )
+        self.charging = {rid: k for rid, k in zip(ids, power.charging) if k >= 0}
+        return power
