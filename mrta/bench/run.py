@@ -1,6 +1,6 @@
 """`mrta bench run`: how fast the embedded loop runs, and where its time goes.
 
-Runs exp1 in both modes, then the 24- and 100-robot teams (baseline: no learner), exactly as `mrta run`
+Runs exp1 in both modes, then the 24-, 100- and 1000-robot teams (baseline: no learner), as `mrta run`
 does (outputs included), and prints each one's real-time factor (simulated time over the loop's wall
 time, setup included: what `mrta run` prints), its steps-only factor and setup seconds, its CPU time,
 the time of each part per step and the GP prediction time for the team per step. The compiled kernels
