@@ -202,13 +202,18 @@ def _focus(scenario, data) -> str:
 
 
 def plot_run(scenario, data, out_dir, label) -> list:
-    """arena.png, energy.png, specialization.png of one run in out_dir (and heads.png: the head counts)."""
+    """arena.png, energy.png, specialization.png of one run in out_dir (and heads.png: the head counts;
+    charges.png: the batteries)."""
     from mrta.run.heads_plot import has_heads, plot_heads
 
     out = Path(out_dir)
     focus = _focus(scenario, data)
     title = f"{scenario.name} ({label}): robots per task"
     heads = [plot_heads(scenario, data, out / "heads.png", title)] if has_heads(scenario) else []
+    if "charge" in data:  # a run with batteries (docs/method.md sec. 13)
+        from mrta.run.charge_plot import plot_charges
+
+        heads.append(plot_charges(scenario, data, out / "charges.png"))
     return heads + [
         plot_arena(scenario, data, out / "arena.png", f"{scenario.name} ({label}): paths, colour = task held"),
         plot_energy({label: data}, out / "energy.png", f"{scenario.name} ({label}): sum of squared task energies"),
