@@ -23,15 +23,9 @@ from typing import NamedTuple
 from mrta.agents.cells import cell_of, cells_within
 from mrta.config.guests import MAX_GUESTS
 from mrta.sim.dynamics import disturbance_bound
+from mrta.sim.filter_rows import BODY_SLACK, DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed
 from mrta.sim.kinds import ROBOT_KINDS
-from mrta.sim.robot_filter import (
-    BODY_SLACK,
-    DISTURBANCE_MARGIN,
-    MARGIN_BAND,
-    PAIR_TOLERANCE,
-    allowed_speed,
-    create_robot_filter,
-)
+from mrta.sim.robot_filter import create_robot_filter
 from mrta.wire import BAD_KEY, OUT_OF_RANGE, DropCounter, RobotState, parse_key
 from mrta.wire.bounds import ARENA_MARGIN, TRACK_TIMEOUT, Bounds, StateTracks
 

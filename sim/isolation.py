@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from mrta.sim.robot_filter import FilterRows
+from mrta.sim.filter_rows import FilterRows
 from mrta.sim.robotarium import LOOK_AHEAD, ROBOT_RADIUS
 
 # a team filter: (models, states, u_nominal (N, 2)) -> (u (N, 2), info)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mrta.sim.robot_filter import FEASIBLE  # m/s: the final answer may exceed a row by this much (rounding)
+from mrta.sim.filter_rows import FEASIBLE  # m/s: the final answer may exceed a row by this much (rounding)
 
 SOLVED, INFEASIBLE, GAVE_UP = 0, 1, 2
 VIOLATED = 1e-13  # m/s: a row exceeded by less is not added (rounding of the steps; the answer is checked to FEASIBLE)
@@ -176,7 +176,25 @@ def project(
             return GAVE_UP, w, act[:k].copy()
     if not done:
         return GAVE_UP, w, act[:k].copy()
-    # the answer from the active set alone: lambda = (G_A G_A^T)^-1 (G_A w_nom - h_A), w = w_nom - G_A^T lambda
+    return _from_active_set(w, w_nom, act[:k].copy(), L, a, ga, b, gb, h)
+
+
+@_jit
+def _from_active_set(
+    w: np.ndarray,
+    w_nom: np.ndarray,
+    act: np.ndarray,
+    L: np.ndarray,
+    a: np.ndarray,
+    ga: np.ndarray,
+    b: np.ndarray,
+    gb: np.ndarray,
+    h: np.ndarray,
+) -> tuple[int, np.ndarray, np.ndarray]:
+    """The answer from the active set alone, checked: lambda = (G_A G_A^T)^-1 (G_A w_nom - h_A) (L: its
+    Cholesky factor), w = w_nom - G_A^T lambda; SOLVED when every lambda >= NEGATIVE and every row holds."""
+    k = act.shape[0]
+    ng, lv, rv = np.empty(k), np.empty(k), np.empty(k)
     for j in range(k):
         ng[j] = _value(act[j], w_nom, a, ga, b, gb) - h[act[j]]
     _solve_lower(L, k, ng, lv)
@@ -184,12 +202,12 @@ def project(
     w[:] = w_nom
     for j in range(k):
         if not rv[j] >= NEGATIVE:
-            return GAVE_UP, w, act[:k].copy()
+            return GAVE_UP, w, act
         _add_row(w, act[j], -rv[j], a, ga, b, gb)
-    for r in range(R):
+    for r in range(h.shape[0]):
         if not _value(r, w, a, ga, b, gb) <= h[r] + FEASIBLE:
-            return GAVE_UP, w, act[:k].copy()
-    return SOLVED, w, act[:k].copy()
+            return GAVE_UP, w, act
+    return SOLVED, w, act
 
 
 def warm_up() -> None:

@@ -1,120 +1,47 @@
-"""One robot's own barrier filter in plain floats, its QP solved exactly in closed form (the agent's, issue 12).
+"""One robot's own barrier filter in plain floats, its QP solved exactly in closed form: the agent's.
 
-`create_robot_filter(...)` returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`,
-the same function as mrta.sim.safety.create_robot_filter (the reference, solved by PIQP;
-tests/sim/test_robot_filter.py holds the two to 1e-9 on seeded random cases): the team
-filter's rows that involve this robot, in its output-point velocity w = J u,
+`create_robot_filter(...)` returns `robot_fn(model, x, u_nominal, others=()) -> (u, info)`: the team filter's
+rows that involve this robot (mrta.sim.filter_rows) in its output-point velocity w = J u: a pair and a body
+row per robot heard (its measured velocity taken for the coming interval, plus a tolerance), its four wall
+rows and its box |u| <= u_max. A command within the box that passes every row comes back unchanged, the very
+object (docs/protocol.md sec. 4.2); any other is replaced by the minimiser of ||w - w_nom||^2 over the rows
+(`solve_qp2`); none feasible, non-finite data or a singular J: zero velocity.
 
-    pair j:  -e_ij . w <= allowed_ij - e_ij . pdot_j + pair_tolerance
-    body j:  the same on the body centres, c_i' = K_i u, r_i + r_j + BODY_SLACK apart (cdot_j measured)
-    wall:    the team filter's four rows (the output point wall_margin inside) + wall_tolerance
-    box:     |u| <= u_max (u = J^-1 w)
-
-A command within the box that satisfies every row comes back unchanged, the very
-object (docs/protocol.md sec. 4.2); any other is replaced by the minimiser of
-||w - w_nom||^2 over the rows; none feasible (or non-finite data, a singular J): zero
-velocity, as the reference does when PIQP fails.
-
-Why a second implementation: an agent filters every command of its robot at 30 Hz, and
-numpy + PIQP cost an agent process ~20 MB and most of its CPU time for a problem with
-two unknowns. The rows are the same arithmetic as sim/safety.py's `_pair_rows`,
-`_boundary_rows` and `_allowed_speed`, written per row in floats. The QP is solved by
-enumerating active sets: its minimiser is w_nom (excluded: the command was unsafe), the
-projection of w_nom onto one violated row's line, or the intersection of two rows' lines
-(with more active rows in the plane, any two non-parallel ones meet at the same point).
-Each of these candidates that is feasible costs at least the optimum, and the objective
-is strictly convex, so the cheapest feasible candidate is the minimiser: exact, no
-iterations, no tolerance to tune beyond rounding. Rows that no input inside the box can
-violate are dropped first (they cannot be active), so a crowded neighbourhood costs a
-handful of candidates, not hundreds.
+Why a second implementation beside the PIQP reference (mrta.sim.robot_reference; tests/sim/test_robot_filter.py
+holds the two to 1e-9): an agent filters every command of its robot at 30 Hz, and numpy and PIQP would cost
+its process memory and CPU for a problem with two unknowns (docs/performance.md sec. 2).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
-from mrta.sim.dynamics import Arena
+from mrta.sim.filter_rows import (
+    FEASIBLE,
+    FLAT,
+    PAIR_TOLERANCE,
+    WALL_TOLERANCE,
+    FilterRows,
+    box_rows,
+    in_w,
+    wall_margin,
+)
 from mrta.sim.kinds import RobotModel
-from mrta.sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
-
-# The filters' tuning: one home, sim/safety.py's team filter imports these.
-# m/s per robot: covers exp. 1's slope (a = 0.02) plus the unicycle's Euler drift
-# (l_p |e^{i omega dt} - 1 - i omega dt| / dt <= 0.011 m/s) with headroom, and
-# stays small next to the >= 0.18 m/s a robot can produce in any direction.
-# exp. 2's slope (0.2 = v_max) is beyond any margin that leaves robots mobile;
-# the recovery rule handles it.
-DISTURBANCE_MARGIN = 0.05
-MARGIN_BAND = 0.08  # m outside a barrier over which its margin fades out
-# Inside a barrier: escape speed recovery_gain * penetration, capped at
-# recovery_speed; with the margin that is 0.2 m/s, the robots' top speed (a
-# robot on exp. 2's slope needs all of it to hold its ground at a wall).
-RECOVERY_SPEED = 0.15
-RECOVERY_GAIN = 5.0
-# The robot's filter checks the team filter's rows with these tolerances (m/s) before it
-# corrects anything: rounding on a wall row; on a pair row also what the robot cannot know,
-# the other robot's velocity over the coming interval (it takes the last measured one). Over
-# the full exp. 1 and exp. 2 runs, both modes, the team filter's commands exceed the robot's
-# pair rows by at most 0.029 m/s (exp. 1 baseline; 0.005 exp. 2 robust; never in the others):
-# 0.1 leaves a factor 3, and a pair commanded into each other then stops 0.1 / RECOVERY_GAIN
-# = 2 cm inside the safety radius, 4 cm clear of a collision.
-WALL_TOLERANCE = 1e-6
-PAIR_TOLERANCE = 0.1
-# Bodies (docs/safety.md sec. 1): body rows keep centres r_i + r_j + BODY_SLACK apart, BODY_MARGIN beyond the robot
-# filter's tolerated penetration; the walls keep the output point wall_margin inside, the body BODY_MARGIN inside.
-BODY_MARGIN = 0.01  # m
-BODY_SLACK = BODY_MARGIN + PAIR_TOLERANCE / RECOVERY_GAIN
-FLAT = 1e-12  # a body row whose gradient is below this norm cannot be moved by the robots: left out
-BODY_BAND = 1e-6  # m: a body row's disturbance margin applies inside its barrier only (FilterRows.body_pair)
-# A demand of exactly the top speed leaves the QP a zero-width feasible set; keep a sliver of slack.
-SUPPORT_SLACK = 1e-4
 
 FAR_BEYOND = 1e3  # x the input limits: a command beyond is clipped to them before any arithmetic
-FEASIBLE = 1e-10  # m/s: a candidate may exceed a row by this much (rounding of the row's own solve)
-_NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # towards x_max, x_min, y_max, y_min
-
-
-def per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], float]:
-    """A per-kind lookup of a non-negative m/s figure given as one value or {kind: value} (kinds not named: 0)."""
-    table = {k: float(v) for k, v in value.items()} if isinstance(value, Mapping) else None
-    const = 0.0 if table is not None else float(value)
-    if not all(math.isfinite(v) and v >= 0.0 for v in [const, *(table or {}).values()]):
-        raise ValueError(f"{name} must be finite and >= 0, got {value}")
-    return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
-
-
-def allowed_speed(
-    barrier: float,
-    clearance: float,
-    margin: float,
-    drift: float,
-    support: float,
-    recovery_speed: float,
-    recovery_gain: float,
-    band: float,
-) -> float:
-    """One row's right-hand side "approach speed <= allowed" (mrta.sim.safety._allowed_speed, whose comments say why)."""
-    allowed = min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
-    allowed = max(allowed, -recovery_speed)
-    allowed = allowed - margin * min(max(1.0 - clearance / band, 0.0), 1.0) + drift
-    if math.isfinite(recovery_speed):
-        allowed = max(allowed, -(1.0 - SUPPORT_SLACK) * support)
-    return allowed
-
-
-def _support(J: tuple, u_lim: tuple, n0: float, n1: float) -> float:
-    """max over |u| <= u_lim of n . J u: the robot's top output speed along n."""
-    return abs(n0 * J[0] + n1 * J[2]) * u_lim[0] + abs(n0 * J[1] + n1 * J[3]) * u_lim[1]
-
-
-def wall_margin(boundary_margin: float, model: RobotModel, x, p: Sequence[float]) -> float:
-    """How far (m) the output point p of a robot at state x stays inside the walls, its body then BODY_MARGIN inside."""
-    return max(boundary_margin, model.body_radius + math.dist(p, model.centre(x)) + BODY_MARGIN)
 
 
 def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -> tuple | None:
     """argmin ||w - w_nom||^2 over w in R^2 subject to a0 w0 + a1 w1 <= b for every row (a0, a1, b), |a| = 1;
-    None when no point satisfies every row. Exact: the cheapest feasible active-set candidate (module doc)."""
+    None when no point satisfies every row.
+
+    Exact, by enumerating active sets: the minimiser is w_nom, the projection of w_nom onto one violated row's
+    line, or the meeting point of two rows' lines (more active rows in the plane meet at the same point). Each
+    feasible candidate costs at least the optimum and the objective is strictly convex, so the cheapest
+    feasible candidate is the minimiser: no iterations, no tolerance beyond rounding. The caller drops the rows
+    no input in the box can violate first (they are never active): a crowd costs a handful of candidates."""
     wx, wy = w_nom
     cands = []
     for a0, a1, b in rows:
@@ -134,149 +61,6 @@ def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -
         if all(a0 * x + a1 * y <= b + feasible for a0, a1, b in rows):
             return x, y
     return None
-
-
-class FilterRows:
-    """The team filter's rows in plain floats, one robot or one pair at a time: the one home of their arithmetic
-    for the robot's own filter (create_robot_filter) and the team filter's small-team path (mrta.sim.safety).
-
-    The parameters are create_robot_filter's; every row is (n0, n1, rhs): "n . (velocity) <= rhs" in m/s.
-    """
-
-    def __init__(
-        self,
-        arena: Arena = Arena(),
-        safety_radius: float = SAFETY_RADIUS,
-        barrier_gain: float = BARRIER_GAIN,
-        boundary_gain: float | None = None,
-        boundary_margin: float = ROBOT_DIAMETER / 2,
-        cubic: bool = True,
-        pair_radius: float = 1.0,
-        recovery_speed: float = RECOVERY_SPEED,
-        recovery_gain: float = RECOVERY_GAIN,
-        disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
-        margin_band: float = MARGIN_BAND,
-        boundary_disturbance: float | Mapping[str, float] = 0.0,
-    ):
-        self.arena, self.safety_radius, self.barrier_gain = arena, safety_radius, barrier_gain
-        self.b_gain = 0.4 * barrier_gain if boundary_gain is None else boundary_gain
-        self.boundary_margin, self.cubic, self.pair_radius = boundary_margin, cubic, pair_radius
-        self.rs, self.rg, self.band = float(recovery_speed), float(recovery_gain), float(margin_band)
-        self.d_of = per_kind(disturbance_margin, "disturbance_margin")
-        self.wall = per_kind(boundary_disturbance, "boundary_disturbance")
-
-    def gamma(self, h: float, gain: float) -> float:
-        return gain * h**3 if self.cubic else gain * h
-
-    def pair(
-        self,
-        p: Sequence[float],
-        J: Sequence[float],
-        c: Sequence[float],
-        lim: Sequence[float],
-        d: float,
-        m_j: RobotModel,
-        x_j: Sequence[float],
-    ) -> tuple | None:
-        """Robot i's pair row with robot j (model m_j at state x_j), (nx, ny, rhs): -e . (w_i - w_j) <= rhs,
-        e = (nx, ny) the unit vector from j's output point to p, i's; None beyond pair_radius (j's maps are
-        then not computed). J, c: i's point_map; lim: i's input limits; d: i's margin."""
-        q = m_j.point(x_j)
-        ex, ey = p[0] - q[0], p[1] - q[1]
-        if not math.sqrt(ex * ex + ey * ey) < self.pair_radius:
-            return None
-        maps_j = (*m_j.point_map(x_j), m_j.input_limits)
-        return self._between(ex, ey, self.safety_radius, (J, c, lim), maps_j, d + self.d_of(m_j.kind), self.band)
-
-    def body_pair(
-        self, c: Sequence[float], K: tuple, lim: Sequence[float], d: float, radius: float, offset: float, m_j, x_j
-    ):
-        """Robot i's body row with robot j on the centres (c: i's, K: i's centre_map, d: its margin, radius: its body
-        radius, offset: p's distance from c): (nx, ny, rhs), -e . (c_i' - c_j') <= rhs, e from j's centre to i's;
-        None beyond pair_radius or where the pair row covers the bodies (docs/safety.md sec. 1: condition (1)).
-        The margin applies inside the barrier only (BODY_BAND): outside, it would ask a unicycle's centre for
-        separation it may not be able to give two neighbours at once."""
-        q = m_j.centre(x_j)
-        ex, ey = c[0] - q[0], c[1] - q[1]
-        if not math.sqrt(ex * ex + ey * ey) < self.pair_radius:
-            return None
-        r = radius + m_j.body_radius + BODY_SLACK
-        if self.safety_radius >= (r + offset) + math.dist(m_j.point(x_j), q):
-            return None
-        maps_j = (*m_j.centre_map(x_j), m_j.input_limits)
-        return self._between(ex, ey, r, (*K, lim), maps_j, d + self.d_of(m_j.kind), BODY_BAND)
-
-    def _between(
-        self, ex: float, ey: float, r: float, maps_i: tuple, maps_j: tuple, margin: float, band: float
-    ) -> tuple:
-        """A pair row (nx, ny, rhs) for points e = (ex, ey) apart kept r apart; maps (A, a, lim): the points move
-        at A u + a, |u| <= lim; margin: the pair's disturbance margin, fading out over band outside."""
-        (A, a, lim), (A_j, a_j, lim_j) = maps_i, maps_j
-        dist = math.sqrt(ex * ex + ey * ey)
-        safe_d = max(dist, 1e-9)
-        nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)  # coincident: apart along x
-        support = _support(A, lim, nx, ny) + _support(A_j, lim_j, nx, ny)
-        barrier = self.gamma(dist * dist - r * r, self.barrier_gain) / (2.0 * safe_d)
-        drift = nx * (a[0] - a_j[0]) + ny * (a[1] - a_j[1])
-        return nx, ny, allowed_speed(barrier, dist - r, margin, drift, support, self.rs, self.rg, band)
-
-    def walls(
-        self,
-        p: Sequence[float],
-        J: Sequence[float],
-        c: Sequence[float],
-        lim: Sequence[float],
-        d_wall: float,
-        margin: float | None = None,
-    ) -> list:
-        """A robot's four wall rows (n0, n1, rhs): n . w <= rhs, n towards x_max, x_min, y_max, y_min;
-        d_wall its wall margin (max of its margin and its kind's disturbance bound); margin: how far p stays inside
-        (wall_margin; default boundary_margin)."""
-        arena, margin = self.arena, self.boundary_margin if margin is None else margin
-        top_x, top_y = abs(J[0]) * lim[0] + abs(J[1]) * lim[1], abs(J[2]) * lim[0] + abs(J[3]) * lim[1]
-        dists = (
-            arena.x_max - margin - p[0],
-            p[0] - arena.x_min - margin,
-            arena.y_max - margin - p[1],
-            p[1] - arena.y_min - margin,
-        )
-        return [
-            (
-                n0,
-                n1,
-                allowed_speed(
-                    self.gamma(dw, self.b_gain),
-                    dw,
-                    d_wall,
-                    -(c[0] * n0 + c[1] * n1),
-                    support,
-                    self.rs,
-                    self.rg,
-                    self.band,
-                ),
-            )
-            for (n0, n1), dw, support in zip(_NORMALS, dists, (top_x, top_x, top_y, top_y))
-        ]
-
-
-def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
-    """|u| <= lim as four unit rows (n0, n1, b) in w = J u, and J^-1 (row by row); None when J is singular."""
-    det = J[0] * J[3] - J[1] * J[2]
-    if abs(det) < 1e-12:
-        return None
-    inv = (J[3] / det, -J[1] / det, -J[2] / det, J[0] / det)  # u = J^-1 w, row by row
-    rows = []
-    for k in (0, 1):
-        r0, r1 = inv[2 * k], inv[2 * k + 1]
-        norm = math.hypot(r0, r1)
-        rows += [(r0 / norm, r1 / norm, lim[k] / norm), (-r0 / norm, -r1 / norm, lim[k] / norm)]
-    return rows, inv
-
-
-def in_w(rows_u: Sequence[tuple], inv: Sequence[float]) -> list:
-    """Rows g . u <= b as unit rows a . w <= b' in w = J u (inv: J^-1 row by row)."""
-    rows = [(g0 * inv[0] + g1 * inv[2], g0 * inv[1] + g1 * inv[3], b) for g0, g1, b in rows_u]
-    return [(a0 / (n := math.hypot(a0, a1)), a1 / n, b / n) for a0, a1, b in rows]
 
 
 def _own_rows(rows_of: FilterRows, model, x, J, c, others, pair_tolerance: float, wall_tolerance: float, info) -> tuple:
@@ -302,58 +86,28 @@ def _own_rows(rows_of: FilterRows, model, x, J, c, others, pair_tolerance: float
 
 
 def create_robot_filter(
-    arena: Arena = Arena(),
-    safety_radius: float = SAFETY_RADIUS,
-    barrier_gain: float = BARRIER_GAIN,
-    boundary_gain: float | None = None,
-    boundary_margin: float = ROBOT_DIAMETER / 2,
-    cubic: bool = True,
-    pair_radius: float = 1.0,
-    recovery_speed: float = RECOVERY_SPEED,
-    recovery_gain: float = RECOVERY_GAIN,
-    disturbance_margin: float | Mapping[str, float] = DISTURBANCE_MARGIN,
-    margin_band: float = MARGIN_BAND,
-    boundary_disturbance: float | Mapping[str, float] = 0.0,
-    pair_tolerance: float = PAIR_TOLERANCE,
-    wall_tolerance: float = WALL_TOLERANCE,
-):
+    pair_tolerance: float = PAIR_TOLERANCE, wall_tolerance: float = WALL_TOLERANCE, **params: Any
+) -> Callable[..., tuple[Any, dict[str, Any]]]:
     """One robot's own barrier filter: `robot_fn(model, x, u_nominal, others=()) -> (u, info)`.
 
-    The parameters are mrta.sim.safety.create_robot_filter's (the PIQP reference; its docstring
-    describes them and the rows); `others` holds (model_j, x_j, pdot_j, cdot_j) for the robots
-    heard, pdot_j and cdot_j their measured output-point and body-centre velocities. u is `u_nominal` itself when it
-    passes, else a tuple; info {"status": "ok" | "fallback", "reason", "corrected", "n_pairs", "clipped" (a command beyond FAR_BEYOND x the
-    limits, clipped to them first)}. Total: any float input gives a finite input within the limits, never an exception.
+    params: the rows' (mrta.sim.filter_rows.FilterRows: radius, gains, margins, ...), the team filter's;
+    `others` holds (model_j, x_j, pdot_j, cdot_j) for the robots heard, pdot_j and cdot_j their measured
+    output-point and body-centre velocities. u is `u_nominal` itself when it passes, else a tuple; info
+    {"status": "ok" | "fallback", "reason", "corrected", "n_pairs", "clipped" (a command beyond FAR_BEYOND x
+    the limits, clipped to them first)}. Total: any float input gives a finite input within the limits, never
+    an exception. The reference, solved by PIQP: mrta.sim.robot_reference.
     """
-    rows_of = FilterRows(
-        arena,
-        safety_radius,
-        barrier_gain,
-        boundary_gain,
-        boundary_margin,
-        cubic,
-        pair_radius,
-        recovery_speed,
-        recovery_gain,
-        disturbance_margin,
-        margin_band,
-        boundary_disturbance,
-    )
+    rows_of = FilterRows(**params)
     if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
         raise ValueError("tolerances must be >= 0")
 
-    def robot_fn(model: RobotModel, x, u_nominal, others: Sequence = ()) -> tuple:
-        info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0, "clipped": False}
-
-        def stop(reason: str):
-            info.update(status="fallback", reason=reason, corrected=True)
-            return (0.0, 0.0), info
-
+    def robot_fn(model: RobotModel, x: Any, u_nominal: Any, others: Sequence[Any] = ()) -> tuple[Any, dict[str, Any]]:
+        info: dict[str, Any] = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0, "clipped": False}
         if len(u_nominal) != 2 or len(x) != model.n_state:
             raise ValueError(f"u ({len(u_nominal)},), x ({len(x)},) for a {model.kind}")
         u0, u1 = float(u_nominal[0]), float(u_nominal[1])
         if not (math.isfinite(u0) and math.isfinite(u1) and all(math.isfinite(v) for v in x)):
-            return stop("non-finite state or command")
+            return _stop(info, "non-finite state or command")
         lim = model.input_limits
         if not (abs(u0) <= FAR_BEYOND * lim[0] and abs(u1) <= FAR_BEYOND * lim[1]):
             # far outside the box no input is "nearer" it in any useful sense, and its squares overflow: clip first
@@ -364,12 +118,12 @@ def create_robot_filter(
             J, c = model.point_map(x)
             rows, body = _own_rows(rows_of, model, x, J, c, others, pair_tolerance, wall_tolerance, info)
         except (OverflowError, ZeroDivisionError, ValueError):  # ValueError: cos(inf) of a neighbour's heading
-            return stop("non-finite constraint data")
+            return _stop(info, "non-finite constraint data")
         if not all(math.isfinite(v) for row in (*rows, *body) for v in row):
-            return stop("non-finite constraint data")
+            return _stop(info, "non-finite constraint data")
         w0, w1 = J[0] * u0 + J[1] * u1, J[2] * u0 + J[3] * u1
         if not (math.isfinite(w0) and math.isfinite(w1)):
-            return stop("non-finite constraint data")
+            return _stop(info, "non-finite constraint data")
         if (
             abs(u0) <= lim[0]
             and abs(u1) <= lim[1]
@@ -377,24 +131,40 @@ def create_robot_filter(
             and all(g0 * u0 + g1 * u1 <= b for g0, g1, b in body)
         ):
             return u_nominal, info
-        box = box_rows(J, lim)
-        if box is None:
-            return stop("singular output map")
-        box, inv = box
-        rows += in_w(body, inv)
-        # a row no input inside the box can violate is never active: drop it (see the module doc)
-        rows = [
-            (a0, a1, b)
-            for a0, a1, b in rows
-            if not b
-            >= (abs(a0 * J[0] + a1 * J[2]) * lim[0] + abs(a0 * J[1] + a1 * J[3]) * lim[1]) * (1.0 + 1e-9) + 1e-12
-        ]
-        w = solve_qp2((w0, w1), rows + box)
-        if w is None:
-            return stop("QP infeasible")
-        info["corrected"] = True
-        v = (inv[0] * w[0] + inv[1] * w[1], inv[2] * w[0] + inv[3] * w[1])
-        # rounding sits within ~1e-16 of the box: clip so limit checks pass
-        return (min(max(v[0], -lim[0]), lim[0]), min(max(v[1], -lim[1]), lim[1])), info
+        return _correct((w0, w1), J, lim, rows, body, info)
 
     return robot_fn
+
+
+def _stop(info: dict[str, Any], reason: str) -> tuple[tuple[float, float], dict[str, Any]]:
+    info.update(status="fallback", reason=reason, corrected=True)
+    return (0.0, 0.0), info
+
+
+def _correct(
+    w_nom: tuple[float, float],
+    J: Sequence[float],
+    lim: Sequence[float],
+    rows: list[tuple[float, float, float]],
+    body: list[tuple[float, float, float]],
+    info: dict[str, Any],
+) -> tuple[tuple[float, float], dict[str, Any]]:
+    """The QP's answer for a command that failed a row: the nearest input in w that passes them all."""
+    box = box_rows(J, lim)
+    if box is None:
+        return _stop(info, "singular output map")
+    box_w, inv = box
+    rows = rows + in_w(body, inv)
+    # a row no input inside the box can violate is never active: drop it (solve_qp2)
+    rows = [
+        (a0, a1, b)
+        for a0, a1, b in rows
+        if not b >= (abs(a0 * J[0] + a1 * J[2]) * lim[0] + abs(a0 * J[1] + a1 * J[3]) * lim[1]) * (1.0 + 1e-9) + 1e-12
+    ]
+    w = solve_qp2(w_nom, rows + box_w)
+    if w is None:
+        return _stop(info, "QP infeasible")
+    info["corrected"] = True
+    v = (inv[0] * w[0] + inv[1] * w[1], inv[2] * w[0] + inv[3] * w[1])
+    # rounding sits within ~1e-16 of the box: clip so limit checks pass
+    return (min(max(v[0], -lim[0]), lim[0]), min(max(v[1], -lim[1]), lim[1])), info

@@ -21,13 +21,6 @@ NOT_YET_SPLIT: dict[str, int] = {
     "allocator/pair_qp.py": 486,
     "allocator/pair_qp.py:_pattern_solve": 85,
     "allocator/pair_qp.py:_solve_pair": 143,
-    "learner/gp.py": 516,
-    "sim/projection.py:project": 91,
-    "sim/robot_filter.py:create_robot_filter": 106,
-    "sim/safety.py": 629,
-    "sim/safety.py:create_safety_filter": 240,
-    "sim/safety.py:create_robot_filter": 104,
-    "sim/safety.py:filter_fn": 95,
 }
 
 

@@ -23,8 +23,9 @@ import json
 import math
 
 from mrta.sim.dynamics import Arena, true_step
+from mrta.sim.filter_rows import BODY_MARGIN
 from mrta.sim.kinds import RobotModel, SingleIntegrator, Unicycle
-from mrta.sim.robot_filter import BODY_MARGIN, create_robot_filter
+from mrta.sim.robot_filter import create_robot_filter
 
 ATTACK_PHASE = 60  # steps each style lasts
 STYLES = ("full", "huge", "back")

@@ -7,7 +7,7 @@ them (~0.5 s). So `make setup` compiles them (`python -m mrta.run.kernels`), and
 it in a child process before timing anything, in case a source was edited since: no run, test
 or real-time node then pays a compilation. The kernels: the MIQP's pair QP and assignment (from empty,
 and improved from a start: mrta.allocator.miqp), the safety filter's projection (mrta.sim.projection),
-the GP's one-state Psi (mrta.learner.gp).
+the GP's one-state Psi (mrta.learner.posterior).
 """
 
 from __future__ import annotations

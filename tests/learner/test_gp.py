@@ -259,7 +259,7 @@ def test_box_corners_properties(n, k_c, d_max, data):
 
 @pytest.mark.parametrize("kind", ["unicycle", "single_integrator"])
 def test_one_state_psi_compiled_equals_the_batched_numpy_path(kind):
-    """psi of one state runs compiled (mrta.learner.gp._psi_one, the allocator's per-step call); it is the
+    """psi of one state runs compiled (mrta.learner.posterior._psi_one, the allocator's per-step call); it is the
     batched numpy path's corners (posterior_mean_std, box_corners) to rounding, clipped or not."""
     from mrta.learner.gp import GPConfig, features, posterior_mean_std
 

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mrta.sim import robot_filter, safety
+from mrta.sim import robot_filter, robot_reference
 from mrta.sim.robots import SingleIntegrator, Unicycle
 
 UNI, SI = Unicycle(), SingleIntegrator()
@@ -41,7 +41,7 @@ def _case(rng):
 @pytest.mark.parametrize("boundary_disturbance", [0.0, {"unicycle": 0.2}])
 def test_the_closed_form_matches_piqp_on_random_cases(boundary_disturbance):
     # the reference solved tighter than its default eps: 1e-9 in w leaves up to ~4e-9 in omega = w / l_p
-    ref = safety.create_robot_filter(boundary_disturbance=boundary_disturbance, eps=1e-12)
+    ref = robot_reference.create_robot_filter(boundary_disturbance=boundary_disturbance, eps=1e-12)
     fast = robot_filter.create_robot_filter(boundary_disturbance=boundary_disturbance)
     rng = np.random.default_rng(12)
     corrected = 0

@@ -4,7 +4,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
-from mrta.sim.robot_filter import BODY_MARGIN
+from mrta.sim.filter_rows import BODY_MARGIN
 from mrta.sim.robots import SingleIntegrator, Unicycle
 from mrta.sim.safety import create_safety_filter
 from mrta.sim.world import DT, ROBOT_DIAMETER, Arena, DisturbanceRegion, SafetyMonitor, World
@@ -425,9 +425,9 @@ def test_quadcopter_driven_at_a_unicycle_sliding_down_a_steep_slope():
 
 # --- one robot's own filter (the agent's): the PIQP reference and the closed form agents run ---------------
 
-from mrta.sim import robot_filter, safety  # noqa: E402 (this section's own imports)
+from mrta.sim import robot_filter, robot_reference  # noqa: E402 (this section's own imports)
 
-ROBOT_FILTERS = {"piqp": safety.create_robot_filter, "exact": robot_filter.create_robot_filter}
+ROBOT_FILTERS = {"piqp": robot_reference.create_robot_filter, "exact": robot_filter.create_robot_filter}
 
 
 def _others(models, states, u, w, i):

@@ -190,19 +190,19 @@ def test_a_crowd_too_tight_to_escape_falls_back_to_zero_like_the_whole_team():
 
 
 def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
-    """_pair_blocks(drop_redundant=True) keeps every pair row _redundant keeps, bit for bit, and builds fewer."""
-    from mrta.sim.safety import _output_maps, _pair_blocks, _redundant, _RowSpec
+    """pair_blocks(drop_redundant=True) keeps every pair row _redundant keeps, bit for bit, and builds fewer."""
+    from mrta.sim.safety import RowSpec, _redundant, output_maps, pair_blocks
 
-    spec = _RowSpec(0.15, 5.0, 0.08)
+    spec = RowSpec(0.15, 5.0, 0.08)
     dropped = 0
     for seed in range(20):
         rng = np.random.default_rng(300 + seed)
         models, states, _ = random_team(rng, int(rng.integers(2, 60)), spread=rng.choice([0.15, 0.4, 1.0]))
-        p, J, c = _output_maps(models, states)
+        p, J, c = output_maps(models, states)
         u_lim, d = np.array([m.u_max for m in models]), rng.uniform(0.0, 0.1, len(models))
         c = rng.normal(0.0, 0.02, c.shape)  # some drift, which the early test must allow for
         full, early = (
-            _pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec, drop_redundant=flag) for flag in (False, True)
+            pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec, drop_redundant=flag) for flag in (False, True)
         )
         kept_full, kept_early = (r.take(~_redundant(r, J, u_lim)) for r in (full, early))
         for f in ("a", "ga", "b", "gb", "h"):
@@ -229,10 +229,10 @@ def test_a_small_teams_plain_float_rows_decide_and_solve_as_the_numpy_rows(monke
         )
         cases.append((seed % 4, models, states, u * rng.choice([0.02, 0.2, 1.0])))
     built = []  # one entry per team whose numpy rows were built
-    real = safety._pair_blocks
+    real = safety.pair_blocks
     # the pair rows' (the body rows are built from the same function, with radii)
     monkeypatch.setattr(
-        safety, "_pair_blocks", lambda *a, **k: (built.append(1) if k.get("radii") is None else None) or real(*a, **k)
+        safety, "pair_blocks", lambda *a, **k: (built.append(1) if k.get("radii") is None else None) or real(*a, **k)
     )
     fast = [filters[f](m, s, u) for f, m, s, u in cases]
     rows_built_fast = len(built)
@@ -409,23 +409,23 @@ def test_the_projection_is_piqps_optimum_on_random_sparse_rows(seed):
 
 
 def _w_nominal(models, states, u):
-    from mrta.sim.safety import _output_maps
+    from mrta.sim.safety import output_maps
 
-    return np.einsum("nij,nj->ni", _output_maps(models, states)[1], u)
+    return np.einsum("nij,nj->ni", output_maps(models, states)[1], u)
 
 
 def _team_rows(models, states, u):
     """The default filter's rows for these robots (pairs, walls, box), none dropped."""
-    from mrta.sim.safety import _boundary_blocks, _box_blocks, _output_maps, _pair_blocks, _RowSpec
+    from mrta.sim.safety import RowSpec, boundary_blocks, box_blocks, output_maps, pair_blocks
     from mrta.sim.safety_qp import _Rows
 
-    p, J, c = _output_maps(models, states)
+    p, J, c = output_maps(models, states)
     u_lim, d = np.array([m.u_max for m in models]), np.full(len(models), 0.05)
-    spec = _RowSpec(0.15, 5.0, 0.08)
+    spec = RowSpec(0.15, 5.0, 0.08)
     return _Rows.concat(
         [
-            _pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec),
-            _boundary_blocks(p, c, J, u_lim, Arena(), 0.055, 40.0, True, d, spec),
-            _box_blocks(np.linalg.inv(J), u_lim),
+            pair_blocks(p, c, J, u_lim, 0.17, 100.0, True, 1.0, d, spec),
+            boundary_blocks(p, c, J, u_lim, Arena(), 0.055, 40.0, True, d, spec),
+            box_blocks(np.linalg.inv(J), u_lim),
         ]
     )

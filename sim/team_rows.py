@@ -1,0 +1,239 @@
+"""The team filter's rows over numpy arrays: pair, body, wall and box rows for every robot at once.
+
+Each row is g_a . w_a + g_b . w_b <= h over the robots' output-point velocities w_i = J_i u_i
+(mrta.sim.safety_qp._Rows), the right-hand side an allowed approach speed in m/s (`allowed_speed`). The
+same rows one at a time in plain floats: mrta.sim.filter_rows. The rows and why: docs/method.md sec. 11.6.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mrta.sim.filter_rows import BODY_BAND, BODY_SLACK, FLAT, SUPPORT_SLACK, wall_margin
+from mrta.sim.kinds import RobotModel
+from mrta.sim.safety_qp import _Rows, _single
+from mrta.sim.world import upper_pairs
+
+
+def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
+    # The Robotarium's cube: gain*h^3 is negligible far from the boundary (the
+    # barrier stays out of the way of the task controller) and flattens as
+    # h -> 0, so the allowed approach speed falls smoothly to zero and the Euler
+    # step (dt = 0.033) does not overshoot. A linear gain brakes from far away
+    # or, with gain*dt > 1, lets one step jump the barrier; it is kept as an
+    # option (cubic=False) for small gains.
+    return gain * h**3 if cubic else gain * h
+
+
+def output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
+    """Per robot: output point p, J = dp/dx g (p' = J u + c) and drift c = dp/dx f.
+
+    From the kinds' plain-float maps (point, point_map: the same values as output and
+    output_jacobian @ g, f): one call each per robot instead of four small numpy products.
+    """
+    n = len(models)
+    xs = [x.tolist() for x in states]
+    maps = [m.point_map(x) for m, x in zip(models, xs)]
+    p = np.array([m.point(x) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
+    return (
+        p,
+        np.array([jc[0] for jc in maps], dtype=float).reshape(n, 2, 2),
+        np.array([jc[1] for jc in maps], dtype=float).reshape(n, 2),
+    )
+
+
+# The QP variable is w_i = J_i u_i, the input's share of p_i' (J is invertible for
+# both kinds: the look-ahead point makes a unicycle act like a single integrator).
+# The cost sum ||J_i (u_i - u_nom_i)||^2 is then ||w - w_nom||^2, a well-scaled
+# identity even though it weighs a unicycle's omega by only l_p^2 = 0.0025, and
+# every constraint is a row G w <= h.
+
+# A demand of exactly the top speed leaves the QP a zero-width feasible set
+# (PIQP then stops at its iteration limit): SUPPORT_SLACK keeps a sliver of slack.
+
+
+@dataclass(frozen=True)
+class RowSpec:
+    """How a barrier row turns its clearance into an allowed approach speed (m/s)."""
+
+    recovery_speed: float
+    recovery_gain: float
+    band: float
+
+
+def _margin_weight(clearance, band):
+    """1 on and inside a barrier, falling linearly to 0 at `band` metres outside it."""
+    return np.clip(1.0 - clearance / band, 0.0, 1.0)
+
+
+def _allowed_speed(barrier, clearance, margin, drift, support, spec: RowSpec):
+    """The right-hand side of a row "input's approach speed <= allowed".
+
+    barrier: gamma(h) / |dh/dp|, the plain Robotarium bound; clearance: metres
+    outside the barrier (< 0 inside); margin: the worst push along the row;
+    drift: the modelled drift's share (f, zero for both robot kinds here);
+    support: the fastest the row's robots can move away along it.
+    """
+    # Inside the barrier the cube is almost flat (~1e-3 m/s at the collision
+    # distance): escalate linearly with the penetration instead, up to
+    # recovery_speed, so a push larger than the margin meets a growing
+    # resistance and is held at a penetration of (push - margin) / recovery_gain.
+    allowed = np.where(clearance < 0.0, np.minimum(barrier, spec.recovery_gain * clearance), barrier)
+    allowed = np.maximum(allowed, -spec.recovery_speed)
+    # The margin comes on top (inside the radius too); it fades out within
+    # `band` of the barrier so that it does not brake robots far apart.
+    allowed = allowed - margin * _margin_weight(clearance, spec.band) + drift
+    if np.isfinite(spec.recovery_speed):
+        # Never ask for more than the robots can produce along the row: one row
+        # alone then always has a solution.
+        allowed = np.maximum(allowed, -(1.0 - SUPPORT_SLACK) * support)
+    return allowed
+
+
+def _support(J, u_lim, n_hat):
+    """max over the box |u| <= u_lim of n_hat^T J u: a robot's top output speed along n_hat."""
+    return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
+
+
+def pair_blocks(
+    p,
+    c,
+    J,
+    u_lim,
+    safety_radius,
+    gain,
+    cubic,
+    pair_radius,
+    margin,
+    spec: RowSpec,
+    drop_redundant: bool = False,
+    radii=None,
+) -> _Rows:
+    """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
+
+    allowed_ij is gamma(h_ij) / (2 ||e_ij||) outside the safety radius, less the
+    margin (d_i + d_j) * weight: the worst relative push along e. With radii (n,) the
+    pair's radius is radii_i + radii_j + safety_radius (the body rows, body_blocks).
+
+    drop_redundant: leave out, before building them, pairs far enough apart that no
+    input in the box can violate their row (a subset of what _redundant drops: the same
+    QP, from a few array operations over all n^2/2 pairs instead of the full rows).
+    """
+    i, j = upper_pairs(len(p))
+    ex, ey = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]  # by coordinate: a gather of 2-d rows costs 2x
+    dist = np.sqrt(ex * ex + ey * ey)
+    keep = np.flatnonzero(dist < pair_radius)
+    i, j, dist = i[keep], j[keep], dist[keep]
+    r = safety_radius if radii is None else (radii[i] + radii[j]) + safety_radius
+    if drop_redundant:
+        # Outside the radius allowed >= barrier - (d_i + d_j) - |c_i| - |c_j|, and no input
+        # moves robot i faster than reach_i = sum_k |J_i[:, k]| u_lim_k along any row: a row
+        # whose bound beats reach_i + reach_j (with a margin over rounding) never binds.
+        reach = np.sum(np.hypot(J[:, 0, :], J[:, 1, :]) * u_lim, axis=1) + margin + np.hypot(c[:, 0], c[:, 1])
+        with np.errstate(all="ignore"):
+            far = (dist >= r) & (
+                _gamma(dist**2 - r**2, gain, cubic) / (2.0 * np.maximum(dist, 1e-9))
+                >= (reach[i] + reach[j]) * (1.0 + 1e-6) + 1e-9
+            )
+        near = ~far
+        keep, i, j, dist = keep[near], i[near], j[near], dist[near]
+        r = r if radii is None else r[near]
+    e = np.stack([ex[keep], ey[keep]], axis=1)
+    safe_d = np.maximum(dist, 1e-9)
+    # Coincident points have no direction: push apart along x (any fixed choice works).
+    e_hat = np.where(dist[:, None] > 1e-9, e / safe_d[:, None], [1.0, 0.0])
+    barrier = _gamma(dist**2 - r**2, gain, cubic) / (2.0 * safe_d)
+    support = _support(J[i], u_lim[i], e_hat) + _support(J[j], u_lim[j], e_hat)
+    drift = np.einsum("rd,rd->r", e_hat, c[i] - c[j])
+    rhs = _allowed_speed(barrier, dist - r, margin[i] + margin[j], drift, support, spec)
+    return _Rows(i, -e_hat, j, e_hat, rhs)
+
+
+def pair_dense(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: RowSpec):
+    """pair_blocks as a dense (G, h)."""
+    rows = pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec)
+    return rows.dense(len(p)), rows.h
+
+
+_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
+def boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: RowSpec) -> _Rows:
+    """Four rows per robot: p' towards each wall <= allowed(gamma_b(distance to the shrunk wall)), margin d_i.
+
+    margin here is the wall margin: at least the disturbance bound of the robot's kind, so a push
+    of known size cannot carry a robot through the wall (exp. 2's slope is the robot's top speed).
+    """
+    n = len(p)
+    dists = np.stack(
+        [
+            arena.x_max - boundary_margin - p[:, 0],
+            p[:, 0] - arena.x_min - boundary_margin,
+            arena.y_max - boundary_margin - p[:, 1],
+            p[:, 1] - arena.y_min - boundary_margin,
+        ],
+        axis=1,
+    )
+    # Top speed along +-x and +-y (the box is symmetric): sum_k |J_dk| u_lim_k.
+    support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
+    h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ _NORMALS.T, support, spec)
+    return _single(np.repeat(np.arange(n), 4), np.tile(_NORMALS, (n, 1)), h.ravel())
+
+
+def body_blocks(
+    models, xs, J_inv, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec, drop, unit: bool = True
+):
+    """The body rows in w (docs/safety.md sec. 1): per pair, -e_ij^T (c_i' - c_j') <= allowed on the body centres
+    kept r_i + r_j + BODY_SLACK apart, c_i' = K_i u_i = K_i J_i^-1 w_i, the margin inside the barrier only
+    (FilterRows.body_pair). A row no input moves (|K^T g| <= FLAT on both of its robots) is left out, and so is a pair whose pair row covers the bodies (FilterRows.body_pair); unit:
+    each row scaled to unit norm. Returns (the rows, their e_ij (R, 2))."""
+    n = len(models)
+    cc = np.array([m.centre(x.tolist()) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
+    maps = [m.centre_map(x.tolist()) for m, x in zip(models, xs)]
+    K = np.array([mk[0] for mk in maps], dtype=float).reshape(n, 2, 2)
+    k = np.array([mk[1] for mk in maps], dtype=float).reshape(n, 2)
+    radii = np.array([m.body_radius for m in models], dtype=float)
+    spec = RowSpec(spec.recovery_speed, spec.recovery_gain, BODY_BAND)
+    rows = pair_blocks(cc, k, K, u_lim, BODY_SLACK, gain, cubic, pair_radius, margin, spec, drop, radii=radii)
+    off = np.array([math.dist(m.point(x.tolist()), c) for m, x, c in zip(models, xs, cc.tolist())])
+    rows = rows.take(~(safety_radius >= ((radii[rows.a] + radii[rows.b]) + BODY_SLACK + off[rows.a]) + off[rows.b]))
+    ga, gb = (np.einsum("rd,rdk->rk", g, K[r]) for g, r in ((rows.ga, rows.a), (rows.gb, rows.b)))  # in u
+    keep = (np.hypot(ga[:, 0], ga[:, 1]) > FLAT) | (np.hypot(gb[:, 0], gb[:, 1]) > FLAT)
+    ga, gb = (np.einsum("rk,rkd->rd", g, J_inv[r]) for g, r in ((ga, rows.a), (gb, rows.b)))
+    e = rows.gb
+    if not unit:
+        return _Rows(rows.a, ga, rows.b, gb, rows.h).take(keep), e[keep]
+    norm = np.sqrt(np.sum(ga * ga, axis=1) + np.sum(gb * gb, axis=1))  # unit rows, as the others: well scaled
+    with np.errstate(all="ignore"):
+        unit_rows = _Rows(rows.a, ga / norm[:, None], rows.b, gb / norm[:, None], rows.h / norm)
+    return unit_rows.take(keep), e[keep]
+
+
+def wall_margins(boundary_margin: float, models, xs, p: np.ndarray) -> np.ndarray:
+    """Per robot, how far its output point stays inside the walls (mrta.sim.filter_rows.wall_margin)."""
+    return np.array([wall_margin(boundary_margin, m, x.tolist(), q) for m, x, q in zip(models, xs, p.tolist())])
+
+
+def boundary_dense(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: RowSpec):
+    """boundary_blocks as a dense (G, h)."""
+    rows = boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec)
+    return rows.dense(len(p)), rows.h
+
+
+def box_blocks(J_inv, u_lim) -> _Rows:
+    """|u| <= u_lim as rows in w (u = J^-1 w), each scaled to unit norm."""
+    n = len(u_lim)
+    rows = np.concatenate([J_inv, -J_inv], axis=1)  # (n, 4, 2)
+    norm = np.linalg.norm(rows, axis=2)
+    h = np.concatenate([u_lim, u_lim], axis=1) / norm
+    return _single(np.repeat(np.arange(n), 4), (rows / norm[:, :, None]).reshape(4 * n, 2), h.ravel())
+
+
+def box_dense(J_inv, u_lim):
+    """box_blocks as a dense (G, h)."""
+    rows = box_blocks(J_inv, u_lim)
+    return rows.dense(len(u_lim)), rows.h
