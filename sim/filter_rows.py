@@ -47,13 +47,16 @@ BODY_BAND = 1e-6  # m: a body row's disturbance margin applies inside its barrie
 SUPPORT_SLACK = 1e-4
 
 FEASIBLE = 1e-10  # m/s: a candidate may exceed a row by this much (rounding of the row's own solve)
+Row = tuple[float, float, float]  # (n0, n1, rhs): n . (a velocity) <= rhs, m/s
+# (A, a, lim): a point moves at A u + a (A row by row), |u| <= lim
+Maps = tuple[Sequence[float], Sequence[float], Sequence[float]]
 _NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # towards x_max, x_min, y_max, y_min
 
 
 def per_kind(value: float | Mapping[str, float], name: str) -> Callable[[str], float]:
     """A per-kind lookup of a non-negative m/s figure given as one value or {kind: value} (kinds not named: 0)."""
     table = {k: float(v) for k, v in value.items()} if isinstance(value, Mapping) else None
-    const = 0.0 if table is not None else float(value)
+    const = 0.0 if isinstance(value, Mapping) else float(value)
     if not all(math.isfinite(v) and v >= 0.0 for v in [const, *(table or {}).values()]):
         raise ValueError(f"{name} must be finite and >= 0, got {value}")
     return (lambda kind: table.get(kind, 0.0)) if table is not None else (lambda kind: const)
@@ -78,12 +81,12 @@ def allowed_speed(
     return allowed
 
 
-def _support(J: tuple, u_lim: tuple, n0: float, n1: float) -> float:
+def _support(J: Sequence[float], u_lim: Sequence[float], n0: float, n1: float) -> float:
     """max over |u| <= u_lim of n . J u: the robot's top output speed along n."""
-    return abs(n0 * J[0] + n1 * J[2]) * u_lim[0] + abs(n0 * J[1] + n1 * J[3]) * u_lim[1]
+    return float(abs(n0 * J[0] + n1 * J[2]) * u_lim[0] + abs(n0 * J[1] + n1 * J[3]) * u_lim[1])
 
 
-def wall_margin(boundary_margin: float, model: RobotModel, x, p: Sequence[float]) -> float:
+def wall_margin(boundary_margin: float, model: RobotModel, x: Sequence[float], p: Sequence[float]) -> float:
     """How far (m) the output point p of a robot at state x stays inside the walls, its body then BODY_MARGIN inside."""
     return max(boundary_margin, model.body_radius + math.dist(p, model.centre(x)) + BODY_MARGIN)
 
@@ -129,7 +132,7 @@ class FilterRows:
         d: float,
         m_j: RobotModel,
         x_j: Sequence[float],
-    ) -> tuple | None:
+    ) -> Row | None:
         """Robot i's pair row with robot j (model m_j at state x_j), (nx, ny, rhs): -e . (w_i - w_j) <= rhs,
         e = (nx, ny) the unit vector from j's output point to p, i's; None beyond pair_radius (j's maps are
         then not computed). J, c: i's point_map; lim: i's input limits; d: i's margin."""
@@ -141,8 +144,16 @@ class FilterRows:
         return self._between(ex, ey, self.safety_radius, (J, c, lim), maps_j, d + self.d_of(m_j.kind), self.band)
 
     def body_pair(
-        self, c: Sequence[float], K: tuple, lim: Sequence[float], d: float, radius: float, offset: float, m_j, x_j
-    ):
+        self,
+        c: Sequence[float],
+        K: tuple[Sequence[float], Sequence[float]],
+        lim: Sequence[float],
+        d: float,
+        radius: float,
+        offset: float,
+        m_j: RobotModel,
+        x_j: Sequence[float],
+    ) -> Row | None:
         """Robot i's body row with robot j on the centres (c: i's, K: i's centre_map, d: its margin, radius: its body
         radius, offset: p's distance from c): (nx, ny, rhs), -e . (c_i' - c_j') <= rhs, e from j's centre to i's;
         None beyond pair_radius or where the pair row covers the bodies (docs/safety.md sec. 1: condition (1)).
@@ -158,9 +169,7 @@ class FilterRows:
         maps_j = (*m_j.centre_map(x_j), m_j.input_limits)
         return self._between(ex, ey, r, (*K, lim), maps_j, d + self.d_of(m_j.kind), BODY_BAND)
 
-    def _between(
-        self, ex: float, ey: float, r: float, maps_i: tuple, maps_j: tuple, margin: float, band: float
-    ) -> tuple:
+    def _between(self, ex: float, ey: float, r: float, maps_i: Maps, maps_j: Maps, margin: float, band: float) -> Row:
         """A pair row (nx, ny, rhs) for points e = (ex, ey) apart kept r apart; maps (A, a, lim): the points move
         at A u + a, |u| <= lim; margin: the pair's disturbance margin, fading out over band outside."""
         (A, a, lim), (A_j, a_j, lim_j) = maps_i, maps_j
@@ -180,7 +189,7 @@ class FilterRows:
         lim: Sequence[float],
         d_wall: float,
         margin: float | None = None,
-    ) -> list:
+    ) -> list[Row]:
         """A robot's four wall rows (n0, n1, rhs): n . w <= rhs, n towards x_max, x_min, y_max, y_min;
         d_wall its wall margin (max of its margin and its kind's disturbance bound); margin: how far p stays inside
         (wall_margin; default boundary_margin)."""
@@ -211,7 +220,7 @@ class FilterRows:
         ]
 
 
-def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
+def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple[list[Row], tuple[float, float, float, float]] | None:
     """|u| <= lim as four unit rows (n0, n1, b) in w = J u, and J^-1 (row by row); None when J is singular."""
     det = J[0] * J[3] - J[1] * J[2]
     if abs(det) < 1e-12:
@@ -225,7 +234,7 @@ def box_rows(J: Sequence[float], lim: Sequence[float]) -> tuple | None:
     return rows, inv
 
 
-def in_w(rows_u: Sequence[tuple], inv: Sequence[float]) -> list:
+def in_w(rows_u: Sequence[Row], inv: Sequence[float]) -> list[Row]:
     """Rows g . u <= b as unit rows a . w <= b' in w = J u (inv: J^-1 row by row)."""
     rows = [(g0 * inv[0] + g1 * inv[2], g0 * inv[1] + g1 * inv[3], b) for g0, g1, b in rows_u]
     return [(a0 / (n := math.hypot(a0, a1)), a1 / n, b / n) for a0, a1, b in rows]

@@ -1,21 +1,13 @@
 """The team filter's isolation: one robot's bad model, state or command never changes what the others are commanded.
 
-`isolating(filter_fn, rows_of)` wraps a team filter (mrta.sim.safety.create_safety_filter's) so that
-
-- a robot the filter cannot steer (its output map singular or not finite, e.g. a look-ahead of 1e-13 m; its
-  limits not finite and positive) gets zero velocity and stays in the QP as a static obstacle at its output
-  point (`Parked`), so the others still keep clear of it;
-- a robot whose state is not finite or absurd (beyond STATE_ABS m or rad) gets zero and is left out: there is
-  no position to keep clear of;
-- a robot whose nominal input is not finite is filtered from zero;
-- when the QP fails (infeasible, non-finite), only the robots it cannot separate stop: the team is cut into the
-  clusters no bindable pair row links (a pair row that no input inside the two boxes can violate leaves the
-  optimum as it is, so each cluster's QP is exactly its share of the team's), each cluster filtered on its own,
-  and zero velocity goes only to the clusters that fail.
-
-Before, any of these gave every robot zero (the filter's fallback): r3 announcing l_p = 1e-13 froze r1, r2, r4.
-`info["isolated"]` maps the index of each robot taken out to why; `info["stopped"]` counts the robots given zero
-by a failed cluster.
+`isolating(filter_fn, rows_of)` wraps a team filter (mrta.sim.safety.create_safety_filter's): a robot the
+filter cannot steer (its output map singular or not finite, its limits not finite and positive) gets zero
+velocity and stays in the QP as a static obstacle at its output point (`Parked`); a robot whose state is not
+finite or absurd (beyond STATE_ABS) gets zero and is left out; a non-finite nominal input is filtered from
+zero; and when the QP fails, the team is cut into the clusters no bindable pair row links (each cluster's QP
+is exactly its share of the team's) and only the clusters that fail stop. Without it any of these stopped
+the whole team. `info["isolated"]` maps each robot taken out to why; `info["stopped"]` counts the robots a
+failed cluster stopped.
 """
 
 from __future__ import annotations

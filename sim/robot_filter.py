@@ -24,6 +24,7 @@ from mrta.sim.filter_rows import (
     PAIR_TOLERANCE,
     WALL_TOLERANCE,
     FilterRows,
+    Row,
     box_rows,
     in_w,
     wall_margin,
@@ -33,7 +34,9 @@ from mrta.sim.kinds import RobotModel
 FAR_BEYOND = 1e3  # x the input limits: a command beyond is clipped to them before any arithmetic
 
 
-def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -> tuple | None:
+def solve_qp2(
+    w_nom: tuple[float, float], rows: Sequence[Row], feasible: float = FEASIBLE
+) -> tuple[float, float] | None:
     """argmin ||w - w_nom||^2 over w in R^2 subject to a0 w0 + a1 w1 <= b for every row (a0, a1, b), |a| = 1;
     None when no point satisfies every row.
 
@@ -63,7 +66,17 @@ def solve_qp2(w_nom: tuple, rows: Sequence[tuple], feasible: float = FEASIBLE) -
     return None
 
 
-def _own_rows(rows_of: FilterRows, model, x, J, c, others, pair_tolerance: float, wall_tolerance: float, info) -> tuple:
+def _own_rows(
+    rows_of: FilterRows,
+    model: RobotModel,
+    x: Sequence[float],
+    J: Sequence[float],
+    c: Sequence[float],
+    others: Sequence[Any],
+    pair_tolerance: float,
+    wall_tolerance: float,
+    info: dict[str, Any],
+) -> tuple[list[Row], list[Row]]:
     """Robot i's rows for its own filter: (rows a . w <= b on its output point, body rows g . u <= b on the centres,
     in its input u; those no input moves, |g| <= FLAT, left out). `others` (m_j, x_j, pdot_j, cdot_j)."""
     lim, d_i, radius = model.input_limits, rows_of.d_of(model.kind), model.body_radius

@@ -15,7 +15,7 @@ from mrta.sim.safety_qp import _polish, _single, _solve
 from mrta.sim.team_rows import RowSpec, body_blocks, boundary_dense, box_dense, output_maps, pair_dense, wall_margins
 
 # (model, x, u_nominal, others) -> (u_safe, info)
-RobotFilterFn = Callable[..., tuple[np.ndarray, dict]]
+RobotFilterFn = Callable[..., tuple[np.ndarray, dict[str, Any]]]
 
 
 def create_robot_filter(
@@ -40,12 +40,14 @@ def create_robot_filter(
     if not (pair_tolerance >= 0.0 and wall_tolerance >= 0.0):
         raise ValueError("tolerances must be >= 0")
 
-    def robot_fn(model: RobotModel, x: Any, u_nominal: Any, others: Sequence[Any] = ()) -> tuple[np.ndarray, dict]:
-        info = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0}
+    def robot_fn(
+        model: RobotModel, x: Any, u_nominal: Any, others: Sequence[Any] = ()
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        info: dict[str, Any] = {"status": "ok", "reason": "", "corrected": False, "n_pairs": 0}
         u = np.asarray(u_nominal, dtype=float)
         x = np.asarray(x, dtype=float)
 
-        def stop(reason: str) -> tuple[np.ndarray, dict]:
+        def stop(reason: str) -> tuple[np.ndarray, dict[str, Any]]:
             info.update(status="fallback", reason=reason, corrected=True)
             return np.zeros(2), info
 
@@ -90,7 +92,7 @@ def _own_rows(
     others: Sequence[Any],
     pair_tolerance: float,
     wall_tolerance: float,
-    info: dict,
+    info: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Robot 0's rows: (G, h) its pair and wall rows in w, (Gc, hc) its body rows in u."""
     n, spec, model = len(models), RowSpec(rows.rs, rows.rg, rows.band), models[0]

@@ -48,7 +48,7 @@ from mrta.sim.team_floats import float_rows
 from mrta.sim.team_rows import RowSpec, body_blocks, boundary_blocks, box_blocks, output_maps, pair_blocks, wall_margins
 from mrta.sim.world import Arena
 
-FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict]]
+FilterFn = Callable[[Sequence[RobotModel], Sequence[np.ndarray], np.ndarray], tuple[np.ndarray, dict[str, Any]]]
 
 # Up to this many robots the team's rows are built in plain floats (mrta.sim.team_floats), cheaper than small
 # numpy operations; at 24 robots the per-pair Python costs more than the arrays (docs/performance.md sec. 4).
@@ -161,7 +161,7 @@ class _TeamFilter:
         if small is True:
             return u_nom.copy(), info
         exact = _project(small[1], small[0]) if small is not None and self.decompose and self.active_set else None
-        if exact is not None:  # certified; else the numpy rows and the QP below decide
+        if small is not None and exact is not None:  # certified; else the numpy rows and the QP below decide
             info.update(qp=True, n_qps=0, largest_qp=0, active_rows=len(exact[1]))
             u = [
                 (inv[0] * w0 + inv[1] * w1, inv[2] * w0 + inv[3] * w1)
@@ -235,6 +235,8 @@ class _TeamFilter:
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """The QP over the rows, in w: by the projection, the lazy clusters or (not decompose) PIQP dense."""
         n = len(w_nom)
+        statuses: list[str | None]
+        w: np.ndarray | None
         if self.decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
             rows = _Rows.concat([pairs, walls, box])
@@ -243,7 +245,8 @@ class _TeamFilter:
                 (w, active), statuses, largest = exact, [], 0
                 info["active_rows"] = len(active)
             else:
-                statuses, w, largest = _solve_lazy(w_nom, rows, n, self.eps, self.skip_if_safe, self.active_set)
+                lazy, w, largest = _solve_lazy(w_nom, rows, n, self.eps, self.skip_if_safe, self.active_set)
+                statuses = list(lazy)
         else:
             # the reference: PIQP's dense solver on every row at once
             rows = _Rows.concat([pairs, walls, box])

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import piqp
@@ -35,7 +36,7 @@ class _Rows:
     def __len__(self) -> int:
         return len(self.h)
 
-    def take(self, sel) -> _Rows:
+    def take(self, sel: Any) -> _Rows:
         return _Rows(self.a[sel], self.ga[sel], self.b[sel], self.gb[sel], self.h[sel])
 
     @staticmethod
@@ -44,7 +45,8 @@ class _Rows:
 
     def lhs(self, w: np.ndarray) -> np.ndarray:
         """G w for w (n, 2)."""
-        return np.einsum("rd,rd->r", self.ga, w[self.a]) + np.einsum("rd,rd->r", self.gb, w[self.b])
+        out: np.ndarray = np.einsum("rd,rd->r", self.ga, w[self.a]) + np.einsum("rd,rd->r", self.gb, w[self.b])
+        return out
 
     def local(self, robots: np.ndarray, n: int) -> _Rows:
         """These rows (all within `robots`, ascending) over w of `robots` alone, renumbered 0..len - 1."""
@@ -52,7 +54,7 @@ class _Rows:
         index[robots] = np.arange(len(robots))
         return _Rows(index[self.a], self.ga, index[self.b], self.gb, self.h)
 
-    def csc(self, n: int):
+    def csc(self, n: int) -> Any:
         """The rows as a scipy CSC matrix (R, 2n), no explicit zeros (a one-robot row's g_b), built as CSC
         directly (a COO matrix's conversion costs twice as much)."""
         from scipy import sparse as sp
@@ -107,7 +109,7 @@ def project_whole_team(n: int, rows: _Rows, w_nom: np.ndarray) -> bool:
     return int(np.count_nonzero(near)) <= PROJECT_NEAR_ROWS_UP_TO
 
 
-def _solve(w_nom: np.ndarray, G, h: np.ndarray, eps: float, sparse: bool = False):
+def _solve(w_nom: np.ndarray, G: Any, h: np.ndarray, eps: float, sparse: bool = False) -> tuple[Any, np.ndarray]:
     """PIQP on min ||w - w_nom||^2 s.t. G w <= h: (status, w); G dense, or a scipy sparse matrix with sparse=True."""
     n = w_nom.size
     if G.shape != (h.size, n) or w_nom.shape != (n,):
@@ -177,7 +179,8 @@ def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int
             return None
         mu *= 2.0
         if np.all(mu >= -1e-9):
-            return w_nom - Gb.T @ mu / 2.0
+            out: np.ndarray = w_nom - Gb.T @ mu / 2.0
+            return out
         act[np.flatnonzero(act)[mu < -1e-9]] = False
     return None
 
@@ -189,7 +192,8 @@ def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
     are then no KKT certificate anyway (they come out negative, or the point infeasible), and the
     decompositions cost many times the QP (team100: docs/performance.md sec. 4)."""
     if len(M) < CHOLESKY_FROM:
-        return np.linalg.lstsq(M, rhs, rcond=None)[0]
+        x: np.ndarray = np.linalg.lstsq(M, rhs, rcond=None)[0]
+        return x
     try:
         L = np.linalg.cholesky(M)
     except np.linalg.LinAlgError:
@@ -215,10 +219,12 @@ def _redundant(rows: _Rows, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
     h is above that bound (with a relative sliver for rounding) cannot be active.
     """
 
-    def reach(g, robots):
-        return np.einsum("rk,rk->r", np.abs(np.einsum("rd,rdk->rk", g, J[robots])), u_lim[robots])
+    def reach(g: np.ndarray, robots: np.ndarray) -> np.ndarray:
+        out: np.ndarray = np.einsum("rk,rk->r", np.abs(np.einsum("rd,rdk->rk", g, J[robots])), u_lim[robots])
+        return out
 
-    return rows.h >= (reach(rows.ga, rows.a) + reach(rows.gb, rows.b)) * (1.0 + 1e-9) + 1e-12
+    out: np.ndarray = rows.h >= (reach(rows.ga, rows.a) + reach(rows.gb, rows.b)) * (1.0 + 1e-9) + 1e-12
+    return out
 
 
 def _components(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
@@ -259,7 +265,7 @@ def _solve_filter_qp(
     polish: bool = True,
     sparse: bool | None = None,
     active_set: bool = False,
-):
+) -> tuple[str | None, np.ndarray | None]:
     """(status name or None, w (k, 2)) for one filter QP over w_nom (k, 2); w None on a failed or non-finite solve.
 
     status None: no PIQP QP (w_nom safe, or active_set and the projection certified w: exact, no polish).
@@ -278,7 +284,7 @@ def _solve_filter_qp(
     return status.name, _polish(w, w_nom, rows) if polish else w
 
 
-def _project(w_nom: np.ndarray, rows: _Rows):
+def _project(w_nom: np.ndarray, rows: _Rows) -> tuple[np.ndarray, np.ndarray] | None:
     """(w (n, 2), active rows) of the filter QP by the dual active-set method (mrta.sim.projection), exact, or None
     where it does not certify its answer (infeasible, degenerate beyond its exchanges): then PIQP decides."""
     from mrta.sim.projection import SOLVED, project
@@ -296,7 +302,9 @@ def _project(w_nom: np.ndarray, rows: _Rows):
     return (w, active) if status == SOLVED else None
 
 
-def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool, active_set: bool = False):
+def _solve_lazy(
+    w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool, active_set: bool = False
+) -> tuple[list[str], np.ndarray | None, int]:
     """The filter QP, decomposed and with rows added as they bind: (status names, w (n, 2) or None,
     the most robots in one QP).
 
@@ -319,7 +327,7 @@ def _solve_lazy(w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe
     rough = np.zeros(n, dtype=bool)  # solved by PIQP, not polished yet
     statuses, largest = [], 0
 
-    def cluster_qp(label, c):
+    def cluster_qp(label: np.ndarray, c: int) -> tuple[np.ndarray, _Rows]:
         robots = np.flatnonzero(label == c)
         return robots, rows.take(used & (label[rows.a] == c)).local(robots, n)
 

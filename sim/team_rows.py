@@ -10,13 +10,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from mrta.sim.filter_rows import BODY_BAND, BODY_SLACK, FLAT, SUPPORT_SLACK, wall_margin
 from mrta.sim.kinds import RobotModel
 from mrta.sim.safety_qp import _Rows, _single
-from mrta.sim.world import upper_pairs
+from mrta.sim.world import Arena, upper_pairs
 
 
 def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
@@ -26,10 +27,13 @@ def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
     # step (dt = 0.033) does not overshoot. A linear gain brakes from far away
     # or, with gain*dt > 1, lets one step jump the barrier; it is kept as an
     # option (cubic=False) for small gains.
-    return gain * h**3 if cubic else gain * h
+    out: np.ndarray = gain * h**3 if cubic else gain * h
+    return out
 
 
-def output_maps(models: Sequence[RobotModel], states: Sequence[np.ndarray]):
+def output_maps(
+    models: Sequence[RobotModel], states: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per robot: output point p, J = dp/dx g (p' = J u + c) and drift c = dp/dx f.
 
     From the kinds' plain-float maps (point, point_map: the same values as output and
@@ -65,12 +69,20 @@ class RowSpec:
     band: float
 
 
-def _margin_weight(clearance, band):
+def _margin_weight(clearance: np.ndarray, band: float) -> np.ndarray:
     """1 on and inside a barrier, falling linearly to 0 at `band` metres outside it."""
-    return np.clip(1.0 - clearance / band, 0.0, 1.0)
+    out: np.ndarray = np.clip(1.0 - clearance / band, 0.0, 1.0)
+    return out
 
 
-def _allowed_speed(barrier, clearance, margin, drift, support, spec: RowSpec):
+def _allowed_speed(
+    barrier: np.ndarray,
+    clearance: np.ndarray,
+    margin: np.ndarray,
+    drift: np.ndarray,
+    support: np.ndarray,
+    spec: RowSpec,
+) -> np.ndarray:
     """The right-hand side of a row "input's approach speed <= allowed".
 
     barrier: gamma(h) / |dh/dp|, the plain Robotarium bound; clearance: metres
@@ -91,27 +103,29 @@ def _allowed_speed(barrier, clearance, margin, drift, support, spec: RowSpec):
         # Never ask for more than the robots can produce along the row: one row
         # alone then always has a solution.
         allowed = np.maximum(allowed, -(1.0 - SUPPORT_SLACK) * support)
-    return allowed
+    out: np.ndarray = allowed
+    return out
 
 
-def _support(J, u_lim, n_hat):
+def _support(J: np.ndarray, u_lim: np.ndarray, n_hat: np.ndarray) -> np.ndarray:
     """max over the box |u| <= u_lim of n_hat^T J u: a robot's top output speed along n_hat."""
-    return np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
+    out: np.ndarray = np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
+    return out
 
 
 def pair_blocks(
-    p,
-    c,
-    J,
-    u_lim,
-    safety_radius,
-    gain,
-    cubic,
-    pair_radius,
-    margin,
+    p: np.ndarray,
+    c: np.ndarray,
+    J: np.ndarray,
+    u_lim: np.ndarray,
+    safety_radius: float,
+    gain: float,
+    cubic: bool,
+    pair_radius: float,
+    margin: np.ndarray,
     spec: RowSpec,
     drop_redundant: bool = False,
-    radii=None,
+    radii: np.ndarray | None = None,
 ) -> _Rows:
     """Collision rows -e_ij^T (p_i' - p_j') <= allowed_ij: a speed along e_ij = p_i - p_j.
 
@@ -128,7 +142,7 @@ def pair_blocks(
     dist = np.sqrt(ex * ex + ey * ey)
     keep = np.flatnonzero(dist < pair_radius)
     i, j, dist = i[keep], j[keep], dist[keep]
-    r = safety_radius if radii is None else (radii[i] + radii[j]) + safety_radius
+    r: Any = safety_radius if radii is None else (radii[i] + radii[j]) + safety_radius
     if drop_redundant:
         # Outside the radius allowed >= barrier - (d_i + d_j) - |c_i| - |c_j|, and no input
         # moves robot i faster than reach_i = sum_k |J_i[:, k]| u_lim_k along any row: a row
@@ -153,7 +167,18 @@ def pair_blocks(
     return _Rows(i, -e_hat, j, e_hat, rhs)
 
 
-def pair_dense(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec: RowSpec):
+def pair_dense(
+    p: np.ndarray,
+    c: np.ndarray,
+    J: np.ndarray,
+    u_lim: np.ndarray,
+    safety_radius: float,
+    gain: float,
+    cubic: bool,
+    pair_radius: float,
+    margin: np.ndarray,
+    spec: RowSpec,
+) -> tuple[np.ndarray, np.ndarray]:
     """pair_blocks as a dense (G, h)."""
     rows = pair_blocks(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec)
     return rows.dense(len(p)), rows.h
@@ -162,7 +187,18 @@ def pair_dense(p, c, J, u_lim, safety_radius, gain, cubic, pair_radius, margin, 
 _NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
-def boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: RowSpec) -> _Rows:
+def boundary_blocks(
+    p: np.ndarray,
+    c: np.ndarray,
+    J: np.ndarray,
+    u_lim: np.ndarray,
+    arena: Arena,
+    boundary_margin: np.ndarray,
+    gain: float,
+    cubic: bool,
+    margin: np.ndarray,
+    spec: RowSpec,
+) -> _Rows:
     """Four rows per robot: p' towards each wall <= allowed(gamma_b(distance to the shrunk wall)), margin d_i.
 
     margin here is the wall margin: at least the disturbance bound of the robot's kind, so a push
@@ -185,8 +221,19 @@ def boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin,
 
 
 def body_blocks(
-    models, xs, J_inv, u_lim, safety_radius, gain, cubic, pair_radius, margin, spec, drop, unit: bool = True
-):
+    models: Sequence[RobotModel],
+    xs: Sequence[np.ndarray],
+    J_inv: np.ndarray,
+    u_lim: np.ndarray,
+    safety_radius: float,
+    gain: float,
+    cubic: bool,
+    pair_radius: float,
+    margin: np.ndarray,
+    spec: RowSpec,
+    drop: bool,
+    unit: bool = True,
+) -> tuple[_Rows, np.ndarray]:
     """The body rows in w (docs/safety.md sec. 1): per pair, -e_ij^T (c_i' - c_j') <= allowed on the body centres
     kept r_i + r_j + BODY_SLACK apart, c_i' = K_i u_i = K_i J_i^-1 w_i, the margin inside the barrier only
     (FilterRows.body_pair). A row no input moves (|K^T g| <= FLAT on both of its robots) is left out, and so is a pair whose pair row covers the bodies (FilterRows.body_pair); unit:
@@ -213,18 +260,31 @@ def body_blocks(
     return unit_rows.take(keep), e[keep]
 
 
-def wall_margins(boundary_margin: float, models, xs, p: np.ndarray) -> np.ndarray:
+def wall_margins(
+    boundary_margin: float, models: Sequence[RobotModel], xs: Sequence[np.ndarray], p: np.ndarray
+) -> np.ndarray:
     """Per robot, how far its output point stays inside the walls (mrta.sim.filter_rows.wall_margin)."""
     return np.array([wall_margin(boundary_margin, m, x.tolist(), q) for m, x, q in zip(models, xs, p.tolist())])
 
 
-def boundary_dense(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec: RowSpec):
+def boundary_dense(
+    p: np.ndarray,
+    c: np.ndarray,
+    J: np.ndarray,
+    u_lim: np.ndarray,
+    arena: Arena,
+    boundary_margin: np.ndarray,
+    gain: float,
+    cubic: bool,
+    margin: np.ndarray,
+    spec: RowSpec,
+) -> tuple[np.ndarray, np.ndarray]:
     """boundary_blocks as a dense (G, h)."""
     rows = boundary_blocks(p, c, J, u_lim, arena, boundary_margin, gain, cubic, margin, spec)
     return rows.dense(len(p)), rows.h
 
 
-def box_blocks(J_inv, u_lim) -> _Rows:
+def box_blocks(J_inv: np.ndarray, u_lim: np.ndarray) -> _Rows:
     """|u| <= u_lim as rows in w (u = J^-1 w), each scaled to unit norm."""
     n = len(u_lim)
     rows = np.concatenate([J_inv, -J_inv], axis=1)  # (n, 4, 2)
@@ -233,7 +293,7 @@ def box_blocks(J_inv, u_lim) -> _Rows:
     return _single(np.repeat(np.arange(n), 4), (rows / norm[:, :, None]).reshape(4 * n, 2), h.ravel())
 
 
-def box_dense(J_inv, u_lim):
+def box_dense(J_inv: np.ndarray, u_lim: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """box_blocks as a dense (G, h)."""
     rows = box_blocks(J_inv, u_lim)
     return rows.dense(len(u_lim)), rows.h
