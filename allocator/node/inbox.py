@@ -1,27 +1,15 @@
 """The allocator's inbox: what the zenoh callbacks deliver (membership, newest states and Psi), for its loops.
 
-States arrive through one subscriber of robot/*/state whose callback, `on_state`, runs in zenoh's
-receive thread (a direct callback: no thread of ours is woken per state, and the receive thread keeps its
-Python thread state between calls: mrta.wire.session.keep_thread_state). It does O(1) work: the key looked up (a robot
-not in the scenario: counted, dropped), an exact copy of a recently accepted payload dropped (a hash), the
-key over its budget dropped (mrta.wire.bounds.Budget: a robot may send states at twice its period's rate;
-counted `over_budget`, before any decode), the raw payload and its receipt time appended to its robot's queue of STATE_QUEUE (full: the oldest goes,
-counted: a flood), and the main loop woken when it waits for this robot's state. The loops decode and
-check what is queued when they look (`take_in`, under `cond`), oldest first, exactly as each state was
-once taken in on arrival. So a flood on one key costs appends and hashes in the receive thread and fills
-its own queue only: the other robots' states are not held behind it (tests/allocator/test_state_flood.py).
-
-States and Psi pass the plausibility checks of mrta.wire.bounds first (outside
-the arena, old, implausible jumps or seqs, Psi beyond d_max: each dropped and
-counted under its reason), so a forged copy of a genuine message with its
-counters pushed up, or a state the robot cannot have reached, never replaces
-what the robot really sent. robot_info and Psi have budgets of their own (a robot's model at most a few times
-a second; a Psi per state), and every log line a peer can cause is rate-limited per reason (RateLog).
-
-Membership is by instance: a robot is the one of its live liveliness tokens (`alive/agent/<id>/<instance>`) first
-seen last.
-A new instance of a robot takes over at once, and the DELETE of an older one changes nothing (a hung r4 replaced
-by a new r4: the new one is commanded at the allocator's next step, not never).
+States arrive through one subscriber of robot/*/state whose direct callback, `on_state`, runs in zenoh's
+receive thread and does O(1) work: an unknown key, an exact copy of a recent payload (a hash) or a key over
+its budget (mrta.wire.bounds.Budget) is counted and dropped before any decode; the raw payload is queued
+per robot (STATE_QUEUE, the oldest dropped and counted when full) and the main loop woken if it waits for
+it. The loops decode and check the queue when they look (`take_in`), so a flood on one key fills only its
+own queue (tests/allocator/test_state_flood.py). States and Psi pass mrta.wire.bounds' plausibility checks
+(each failure counted under its reason), robot_info and Psi have budgets of their own, and every log line a
+peer can cause is rate-limited. Membership is by instance: a robot is the one of its live liveliness tokens
+(`alive/agent/<id>/<instance>`) first seen last, so a new instance takes over at once and an older one's
+DELETE changes nothing. The rules: docs/protocol.md sec. 4.
 """
 
 from __future__ import annotations

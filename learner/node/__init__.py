@@ -3,18 +3,14 @@
     mrta learner --scenario exp1 --connect tcp/127.0.0.1:7447            # a-priori GPs
     mrta learner --scenario exp1 --online [--realtime] -e tcp/...        # learned while the team works
 
-It answers each valid, plausible state of a scenario robot with a Psi on mrta/<team>/psi/<robot> (the
-box's vertices at that state, with its step and seq; docs/protocol.md sec. 3.6), computed on the zenoh
-callback thread from the current model, so an answer never waits for training; at most one per robot
-per 0.75 dt, and in lock-step also one per new step. Everything else is counted and dropped. A priori,
-the models are the embedded run's own, so Psi is bit-identical to it at the same state. Online, it starts
-from no data: in lock-step on the embedded run's deterministic step schedule (so `mrta launch --online`
-equals `mrta run --online`, step for step); in real time a trainer thread refits in the background and
-swaps each model in as it finishes (model_version + 1).
-
-Split by job as allocator/node/ is: node.py (the states in, Psi out, on the callback), trainer.py
-(real-time online learning on its own thread), view.py (the live view), process.py (the zenoh
-session around them), arguments.py (the command line).
+It answers each valid, plausible state of a scenario robot with a Psi on mrta/<team>/psi/<robot>
+(docs/protocol.md sec. 3.6), computed on the zenoh callback thread from the current model so an answer never
+waits for training; at most one per robot per 0.75 dt (and per step in lock-step); anything else is counted
+and dropped. A priori the models are the embedded run's own (Psi bit-identical at the same state); online,
+lock-step follows the embedded run's step schedule (`mrta launch --online` equals `mrta run --online`) and
+real time refits on a trainer thread, swapping each model in as it finishes. Split by job as allocator/node/
+is: node.py (states in, Psi out), trainer.py (online refits), view.py (the live view), process.py (the zenoh
+session), arguments.py (the command line).
 """
 
 from importlib import import_module

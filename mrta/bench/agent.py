@@ -2,19 +2,14 @@
 
     mrta bench agent [--seconds S] [--scenario team16] [--json FILE]
 
-At 64 robot processes on 2 cores the agents are the binding limit (issue 12: 30 Hz held at 64), so what counts is
-CPU time, not wall time: it is robust to the load of the machine (the wall clock of a loaded machine is not).
-The bench starts a router process and one `mrta agent --realtime` (the scenario's r5, or its first robot) (the simulated body, its own safety filter),
-and plays the rest of the team from its own process: every other robot of the scenario puts its state at rest
-(its initial pose) every period, on its state key and its cell key, as a team's agents do; and in the commanded
-phase a stand-in allocator (a liveliness token, as an allocator's) answers each of the agent's states with a
-command COMMAND_AFTER later. It reads the agent's per-thread CPU from /proc before and after each phase and prints, per
-period: the main thread's, zenoh's receive thread's, every other thread's, and the whole process's.
-
-Anchor, in the same run: a bare `time.sleep(dt)` loop in a process of its own (what one thread wake-up costs on
-this machine; on the shared VM ~70-90 us). Target: the whole agent process, commanded, at most
-TARGET_MS_PER_PERIOD: 64 agents at 30 Hz on 2 cores, next to the allocator and the router (~0.8 core between
-them at 64), leave each agent ~0.6 ms a period.
+At 64 robot processes on 2 cores the agents are the binding limit, so it measures CPU time, which a loaded
+machine's wall clock would blur. It starts a router and one `mrta agent --realtime` (the scenario's r5, or
+its first robot) and plays the rest of the team from its own process: every other robot puts its state at
+rest every period, on its state and cell keys; in the commanded phase a stand-in allocator answers each of
+the agent's states with a command COMMAND_AFTER later. From /proc it prints, per period, the CPU of the
+agent's main thread, zenoh's receive thread, its other threads and the whole process, next to an anchor
+measured in the same run (a bare `time.sleep(dt)` loop: one wake-up), and the whole process against
+TARGET_MS_PER_PERIOD (why that figure: docs/performance.md sec. 2).
 """
 
 from __future__ import annotations

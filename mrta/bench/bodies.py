@@ -2,19 +2,14 @@
 
     mrta bench bodies [--json FILE]
 
-The allocator is the attacker: every period it commands each robot straight at its target (the other robot of
-a head-on pair, the middle of a converging group, a point beyond a wall), each command in one of three styles
-that change every ATTACK_PHASE steps: full speed through the output point (twice the limit), the same scaled by
-1e6, and "back into it" (a unicycle turned away from its target at top turn rate and reversing into it at top
-speed: its body leads, l_p ahead of the output point the barriers keep clear). Every robot passes its command through its own
-filter (mrta.sim.robot_filter, as an agent does: the others' states and measured output-point velocities of
-the same period), optionally after the team filter (mrta.sim.safety, as an honest allocator's output), then
-moves by the true dynamics (mrta.sim.dynamics.true_step, no disturbance). Deterministic.
-
-Printed per case: the closest distance between the robots' body centres and between their output points over
-the run, against the sum of the two radii plus BODY_MARGIN; and the body's least clearance from the walls
-(centre to wall less its radius). PASS: every centre distance at least the radii plus the margin and every
-body inside the arena. tests/sim/test_bodies.py asserts the same property on the same attacks.
+The allocator is the attacker: every period it commands each robot straight at its target (the other of a
+head-on pair, the middle of a converging group, a point beyond a wall) in one of three styles that change
+every ATTACK_PHASE steps: full speed through the output point (twice the limit), the same x 1e6, and "back
+into it" (a unicycle reversing into its target, its body leading). Every robot passes its command through
+its own filter (mrta.sim.robot_filter, as an agent does), optionally after the team filter, then moves by the
+true dynamics; deterministic. It prints per case the closest body centres and output points against the
+radii plus BODY_MARGIN and the body's least wall clearance; PASS when every body kept clear and inside.
+tests/sim/test_bodies.py asserts the same on the same attacks.
 """
 
 from __future__ import annotations

@@ -1,20 +1,14 @@
 """`mrta launch`: the distributed system from one file, as a plan (mrta/launch/plan.py) and its runner.
 
-`launch` is the process graph in one place: a router (a zenoh session in router
-mode inside the launcher, on a free loopback port, plus any --listen endpoint so
-agents on other machines can join), then the learner (robust mode) and one agent
-per robot together, then the allocator, each `mrta <command> --connect
-tcp/127.0.0.1:PORT` and awaited by its "ready" line; `--print` prints these
-commands and starts nothing. With `--secure DIR` (`mrta secure init`) the router
-listens on TLS only with DIR/router.json5's mutual TLS and access control, and
-each child runs with `--secure DIR --name <its identity>`. A plaintext --listen
-endpoint other hosts can reach is refused unless --insecure.
-The allocator streams the run into one live Rerun recording (the viewer's URL and
-the recording id are also in every child's environment as MRTA_RERUN_URL /
-MRTA_RECORDING_ID) and writes its outputs into --out. When the allocator exits,
-or on Ctrl-C, every child gets SIGTERM; one still running after --grace seconds, or
-at a second Ctrl-C, is killed (mrta/launch/supervisor.py). Scripted faults ([[faults]], --faults FILE)
-are performed and measured by mrta/launch/faults.py and fault_report.py.
+The process graph in one place: a router (a zenoh session in router mode inside the launcher, on a free
+loopback port, plus any --listen endpoint for agents on other machines), then the learner (robust mode) and
+one agent per robot together, then the allocator, each `mrta <command> --connect tcp/127.0.0.1:PORT` awaited
+by its "ready" line; `--print` prints these commands and starts nothing. With `--secure DIR` the router
+listens on TLS only with DIR/router.json5's mutual TLS and access control, and each child runs with its own
+identity; a plaintext --listen endpoint other hosts can reach is refused unless --insecure. The allocator
+streams into one live Rerun recording (MRTA_RERUN_URL, MRTA_RECORDING_ID in every child's environment) and
+writes its outputs into --out. When it exits, or on Ctrl-C, every child gets SIGTERM and is killed after
+--grace seconds or a second Ctrl-C (mrta/launch/supervisor.py). Scripted faults: mrta/launch/faults.py.
 """
 
 from __future__ import annotations

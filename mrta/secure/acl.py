@@ -1,27 +1,11 @@
 """The router's access-control list, derived from the protocol's key table (mrta.wire.Keys) and the team.
 
-Deny by default; one zenoh ACL subject per identity, matched by the common
-name of its TLS certificate (so only mutual-TLS links get any permission). What
-each role may do, by key (docs/protocol.md sec. 1; R = mrta/<team>):
-
-| role      | puts (and its tokens)                                    | reads                               |
-|-----------|----------------------------------------------------------|-------------------------------------|
-| robot rK  | R/robot/rK/state, R/near/*/*/rK, R/robot/rK/info, R/heartbeat/rK, token R/alive/agent/rK/* | R/robot/rK/cmd, states, R/near/**; allocator tokens |
-| allocator | R/robot/*/cmd, allocation, specialization[, tick], R/task/reply/*, R/tasks, R/heartbeat/NAME, token R/alive/allocator/NAME/* | states, robot info, psi, heartbeats, R/task/op/*; agent and learner tokens |
-| operator  | R/task/op/NAME (task operations, docs/missions.md)       | R/task/reply/NAME, R/tasks          |
-| learner   | R/psi/*, R/heartbeat/NAME, token R/alive/learner/NAME/*    | states                              |
-| viewer    | nothing                                                  | R/** and every token                |
-
-A put needs two grants: *ingress* on the sender's link and *egress* on each
-receiver's. A publisher must also be told (egress declare_subscriber) that its
-keys are subscribed, or zenoh's write-side filtering keeps its puts home; the
-ACL passes a declaration only if its key expression lies inside the rule's, and
-subscribers use wildcards (robot/*/state, **), so a publisher is told of every
-subscription in the team: key expressions, never data.
-
-A robot puts a copy of its state on its output point's cell key in real time (R/near/<i>/<j>/rK,
-agents/guard.py): on any cell, since it moves, but only under its own id; the receivers check the rest
-(the bounds, the payload's robot against the key's, the point against the cell).
+Deny by default; one zenoh ACL subject per identity, matched by the common name of its TLS certificate, so
+only mutual-TLS links get any permission. What each role may put and read: docs/deploy.md sec. 3. A put
+needs ingress on the sender's link and egress on each receiver's; a publisher must also be told (egress
+declare_subscriber) that its keys are subscribed, or zenoh's write-side filtering keeps its puts home, so
+each identity may see every subscription's key expression (never its data). A robot may put its state on
+any cell key (R/near/<i>/<j>/rK) but only under its own id; the receivers check the rest.
 """
 
 from __future__ import annotations
