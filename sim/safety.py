@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import piqp
 
+from mrta.sim import pair_kernel
 from mrta.sim.filter_rows import (
     DISTURBANCE_MARGIN,
     MARGIN_BAND,
@@ -119,8 +120,9 @@ def create_safety_filter(
         margin_band,
         boundary_disturbance,
     )
+    pair_kernel.warm_up()  # the compiled kernels loaded now, not in a real-time loop's first step
     if decompose and active_set:
-        _project_warm_up()  # the compiled kernel loaded now, not in a real-time loop's first QP
+        _project_warm_up()
     limits = {k: np.asarray(v, dtype=float) for k, v in (magnitude_limits or {}).items()}
     # the float rows know only the models' own limits: not with magnitude_limits
     team = _TeamFilter(rows, bool(skip_if_safe and not limits), limits, skip_if_safe, eps, decompose, active_set)

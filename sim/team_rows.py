@@ -10,14 +10,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from mrta.sim import pair_kernel
 from mrta.sim.filter_rows import BODY_BAND, BODY_SLACK, FLAT, SUPPORT_SLACK, wall_margin
 from mrta.sim.kinds import RobotModel
 from mrta.sim.safety_qp import _Rows, _single
-from mrta.sim.world import Arena, upper_pairs
+from mrta.sim.world import Arena
 
 
 def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
@@ -135,35 +135,30 @@ def pair_blocks(
 
     drop_redundant: leave out, before building them, pairs far enough apart that no
     input in the box can violate their row (a subset of what _redundant drops: the same
-    QP, from a few array operations over all n^2/2 pairs instead of the full rows).
+    QP): outside the radius allowed >= barrier - (d_i + d_j) - |c_i| - |c_j|, and no input
+    moves robot i faster than reach_i = sum_k |J_i[:, k]| u_lim_k along any row, so a row
+    whose bound beats reach_i + reach_j (with a margin over rounding) never binds.
+    Computed pair by pair in one compiled pass (mrta.sim.pair_kernel).
     """
-    i, j = upper_pairs(len(p))
-    ex, ey = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]  # by coordinate: a gather of 2-d rows costs 2x
-    dist = np.sqrt(ex * ex + ey * ey)
-    keep = np.flatnonzero(dist < pair_radius)
-    i, j, dist = i[keep], j[keep], dist[keep]
-    r: Any = safety_radius if radii is None else (radii[i] + radii[j]) + safety_radius
-    if drop_redundant:
-        # Outside the radius allowed >= barrier - (d_i + d_j) - |c_i| - |c_j|, and no input
-        # moves robot i faster than reach_i = sum_k |J_i[:, k]| u_lim_k along any row: a row
-        # whose bound beats reach_i + reach_j (with a margin over rounding) never binds.
-        reach = np.sum(np.hypot(J[:, 0, :], J[:, 1, :]) * u_lim, axis=1) + margin + np.hypot(c[:, 0], c[:, 1])
-        with np.errstate(all="ignore"):
-            far = (dist >= r) & (
-                _gamma(dist**2 - r**2, gain, cubic) / (2.0 * np.maximum(dist, 1e-9))
-                >= (reach[i] + reach[j]) * (1.0 + 1e-6) + 1e-9
-            )
-        near = ~far
-        keep, i, j, dist = keep[near], i[near], j[near], dist[near]
-        r = r if radii is None else r[near]
-    e = np.stack([ex[keep], ey[keep]], axis=1)
-    safe_d = np.maximum(dist, 1e-9)
-    # Coincident points have no direction: push apart along x (any fixed choice works).
-    e_hat = np.where(dist[:, None] > 1e-9, e / safe_d[:, None], [1.0, 0.0])
-    barrier = _gamma(dist**2 - r**2, gain, cubic) / (2.0 * safe_d)
-    support = _support(J[i], u_lim[i], e_hat) + _support(J[j], u_lim[j], e_hat)
-    drift = np.einsum("rd,rd->r", e_hat, c[i] - c[j])
-    rhs = _allowed_speed(barrier, dist - r, margin[i] + margin[j], drift, support, spec)
+    f = np.ascontiguousarray
+    i, j, e_hat, rhs = pair_kernel.pair_rows(
+        f(p, dtype=float),
+        f(c, dtype=float),
+        f(J, dtype=float),
+        f(u_lim, dtype=float),
+        f(margin, dtype=float),
+        np.zeros(len(p)) if radii is None else f(radii, dtype=float),
+        radii is not None,
+        float(safety_radius),
+        float(safety_radius**2),  # as the numpy rows squared a float radius: by pow
+        float(gain),
+        bool(cubic),
+        float(pair_radius),
+        float(spec.recovery_speed),
+        float(spec.recovery_gain),
+        float(spec.band),
+        bool(drop_redundant),
+    )
     return _Rows(i, -e_hat, j, e_hat, rhs)
 
 
@@ -236,8 +231,9 @@ def body_blocks(
 ) -> tuple[_Rows, np.ndarray]:
     """The body rows in w (docs/safety.md sec. 1): per pair, -e_ij^T (c_i' - c_j') <= allowed on the body centres
     kept r_i + r_j + BODY_SLACK apart, c_i' = K_i u_i = K_i J_i^-1 w_i, the margin inside the barrier only
-    (FilterRows.body_pair). A row no input moves (|K^T g| <= FLAT on both of its robots) is left out, and so is a pair whose pair row covers the bodies (FilterRows.body_pair); unit:
-    each row scaled to unit norm. Returns (the rows, their e_ij (R, 2))."""
+    (FilterRows.body_pair). A row no input moves (|K^T g| <= FLAT on both of its robots) is left out, and so is
+    a pair whose pair row covers the bodies (FilterRows.body_pair); unit: each row scaled to unit norm. Returns
+    (the rows, their e_ij (R, 2)), computed pair by pair (mrta.sim.pair_kernel.body_rows)."""
     n = len(models)
     cc = np.array([m.centre(x.tolist()) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
     maps = [m.centre_map(x.tolist()) for m, x in zip(models, xs)]
@@ -246,18 +242,23 @@ def body_blocks(
     radii = np.array([m.body_radius for m in models], dtype=float)
     spec = RowSpec(spec.recovery_speed, spec.recovery_gain, BODY_BAND)
     rows = pair_blocks(cc, k, K, u_lim, BODY_SLACK, gain, cubic, pair_radius, margin, spec, drop, radii=radii)
-    off = np.array([math.dist(m.point(x.tolist()), c) for m, x, c in zip(models, xs, cc.tolist())])
-    rows = rows.take(~(safety_radius >= ((radii[rows.a] + radii[rows.b]) + BODY_SLACK + off[rows.a]) + off[rows.b]))
-    ga, gb = (np.einsum("rd,rdk->rk", g, K[r]) for g, r in ((rows.ga, rows.a), (rows.gb, rows.b)))  # in u
-    keep = (np.hypot(ga[:, 0], ga[:, 1]) > FLAT) | (np.hypot(gb[:, 0], gb[:, 1]) > FLAT)
-    ga, gb = (np.einsum("rk,rkd->rd", g, J_inv[r]) for g, r in ((ga, rows.a), (gb, rows.b)))
-    e = rows.gb
-    if not unit:
-        return _Rows(rows.a, ga, rows.b, gb, rows.h).take(keep), e[keep]
-    norm = np.sqrt(np.sum(ga * ga, axis=1) + np.sum(gb * gb, axis=1))  # unit rows, as the others: well scaled
-    with np.errstate(all="ignore"):
-        unit_rows = _Rows(rows.a, ga / norm[:, None], rows.b, gb / norm[:, None], rows.h / norm)
-    return unit_rows.take(keep), e[keep]
+    off = np.array([math.dist(m.point(x.tolist()), c) for m, x, c in zip(models, xs, cc.tolist())], dtype=float)
+    f = np.ascontiguousarray
+    a, ga, b, gb, h, e = pair_kernel.body_rows(
+        rows.a,
+        rows.b,
+        f(rows.gb),
+        rows.h,
+        K,
+        f(J_inv, dtype=float),
+        radii,
+        off.reshape(n),
+        float(safety_radius),
+        BODY_SLACK,
+        FLAT,
+        bool(unit),
+    )
+    return _Rows(a, ga, b, gb, h), e
 
 
 def wall_margins(

@@ -16,7 +16,8 @@ ENTRIES = {
     "mrta.allocator.pair_batch": "_bounds",
     "mrta.allocator.pair_qp": "_solve_all",
     "mrta.allocator.reassign": "_cancel",
-    "mrta.learner.gp": "_psi_one",
+    "mrta.learner.posterior": "_psi_one",
+    "mrta.sim.pair_kernel": "pair_rows",
     "mrta.sim.projection": "project",
 }
 
