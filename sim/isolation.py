@@ -58,18 +58,22 @@ class Parked:
 def unsound(model: Any, x: Sequence[float]) -> tuple[str, tuple[float, ...] | None] | None:
     """Why the filter cannot use this robot, and its output point where it has one (then it is parked); None if
     it can."""
-    try:
-        if not all(math.isfinite(v) and abs(v) <= STATE_ABS for v in x):
-            return "non-finite or absurd state", None
-        p = model.point(x)
-        lim = model.input_limits
-        if not all(math.isfinite(v) and abs(v) <= STATE_ABS for v in p):
-            return "non-finite output point", None
-        if not all(math.isfinite(v) and v > 0.0 for v in lim):
-            return "limits not finite and positive", p
-        J, c = model.point_map(x)
-        if not all(math.isfinite(v) for v in (*J, *c)):
-            return "non-finite output map", p
+    try:  # plain loops over plain floats: this runs for every robot at every step
+        xs = x.tolist() if isinstance(x, np.ndarray) else x
+        for v in xs:
+            if not (math.isfinite(v) and abs(v) <= STATE_ABS):
+                return "non-finite or absurd state", None
+        p = model.point(xs)
+        for v in p:
+            if not (math.isfinite(v) and abs(v) <= STATE_ABS):
+                return "non-finite output point", None
+        for v in model.input_limits:
+            if not (math.isfinite(v) and v > 0.0):
+                return "limits not finite and positive", p
+        J, c = model.point_map(xs)
+        for v in (*J, *c):
+            if not math.isfinite(v):
+                return "non-finite output map", p
         if not abs(J[0] * J[3] - J[1] * J[2]) >= SINGULAR:
             return "singular output map", p
     except (ArithmeticError, ValueError, TypeError):
@@ -122,6 +126,14 @@ def isolating(filter_fn: FilterFn, rows_of: FilterRows | None) -> FilterFn:
             return filter_fn(models, states, u_nominal)  # a caller's bug: its own error
         out = {i: why for i, (m, x) in enumerate(zip(models, states)) if (why := unsound(m, x)) is not None}
         u_nom[~np.all(np.isfinite(u_nom), axis=1)] = 0.0
+        if not out:  # every robot usable (the common case): the filter's answer as it is
+            u_all, info = filter_fn(list(models), list(states), u_nom)
+            if info["status"] != "ok" and rows_of is not None and n > 1:
+                u_all, stopped = _by_cluster(filter_fn, rows_of, list(models), list(states), u_nom, info)
+            else:
+                stopped = 0
+            info["isolated"], info["stopped"] = {}, stopped
+            return np.array(u_all, dtype=float).reshape(n, 2), info
         keep = [i for i in range(n) if i not in out or out[i][1] is not None]
         sub_models = [Parked(models[i].kind) if i in out else models[i] for i in keep]
         sub_states = [np.array(out[i][1]) if i in out else states[i] for i in keep]

@@ -1,9 +1,10 @@
-"""The team filter's pair rows in one compiled pass: mrta.sim.team_rows.pair_blocks' arithmetic, pair by pair.
+"""The team filter's pair, body and wall rows in one compiled pass: mrta.sim.team_rows' arithmetic, row by row.
 
-At 16 robots a pair row's numpy operations work on arrays of a dozen rows, so their per-call cost was most
-of the filter's time (docs/performance.md sec. 4). This kernel does the same operations in the same order
-on each pair, so its rows are those of the numpy expressions bit for bit (tests/sim/test_pair_kernel.py
-holds it to them): x**2 of an array is x * x, an array's h**3 is libm's pow (math.pow here), np.hypot is libm's hypot, and np.maximum / np.minimum / np.clip keep a NaN.
+At 16 robots a row's numpy operations work on arrays of a dozen rows, so their per-call cost was most of the
+filter's time (docs/performance.md sec. 4). These kernels do the same operations in the same order on each
+row, so their rows are the numpy expressions' bit for bit, zeros' signs included (tests/sim/test_pair_kernel.py
+holds them to it): an array's x**2 is x * x and its h**3 libm's pow (math.pow here), np.hypot is libm's
+hypot, an einsum or matrix product adds up from +0, and np.maximum / np.minimum / np.clip keep a NaN.
 """
 
 from __future__ import annotations
@@ -42,6 +43,69 @@ def _support(J: np.ndarray, u_lim: np.ndarray, r: int, n0: float, n1: float) -> 
     s1 = J[r, 0, 1] * n0 + J[r, 1, 1] * n1
     out: float = abs(s0) * u_lim[r, 0] + abs(s1) * u_lim[r, 1]
     return out
+
+
+@_jit
+def _allowed(
+    barrier: float,
+    clearance: float,
+    margin: float,
+    drift: float,
+    support: float,
+    recovery_speed: float,
+    recovery_gain: float,
+    band: float,
+) -> float:
+    """team_rows._allowed_speed of one row (its comments say why)."""
+    allowed = _min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
+    allowed = _max(allowed, -recovery_speed)
+    weight = _min(_max(1.0 - clearance / band, 0.0), 1.0)
+    allowed = allowed - margin * weight + drift
+    if np.isfinite(recovery_speed):
+        allowed = _max(allowed, -(1.0 - SUPPORT_SLACK) * support)
+    return allowed
+
+
+@_jit
+def wall_rows(
+    p: np.ndarray,
+    c: np.ndarray,
+    J: np.ndarray,
+    u_lim: np.ndarray,
+    inside: np.ndarray,
+    margin: np.ndarray,
+    walls: np.ndarray,
+    gain: float,
+    cubic: bool,
+    recovery_speed: float,
+    recovery_gain: float,
+    band: float,
+) -> np.ndarray:
+    """team_rows.boundary_blocks' right-hand sides (4 n,): per robot, towards x_max, x_min, y_max, y_min.
+
+    walls: (x_min, x_max, y_min, y_max); inside: how far each output point stays inside them. The drift's
+    share -c . n_k is added up from zero, as the numpy rows' matrix product does (a zero drift is +0)."""
+    n = p.shape[0]
+    h = np.empty(4 * n)
+    x_min, x_max, y_min, y_max = walls[0], walls[1], walls[2], walls[3]
+    for a in range(n):
+        bm, px, py, ca, cb = inside[a], p[a, 0], p[a, 1], -c[a, 0], -c[a, 1]
+        top_x = abs(J[a, 0, 0]) * u_lim[a, 0] + abs(J[a, 0, 1]) * u_lim[a, 1]
+        top_y = abs(J[a, 1, 0]) * u_lim[a, 0] + abs(J[a, 1, 1]) * u_lim[a, 1]
+        dists = ((x_max - bm) - px, (px - x_min) - bm, (y_max - bm) - py, (py - y_min) - bm)
+        drifts = (
+            (0.0 + ca * 1.0) + cb * 0.0,
+            (0.0 + ca * -1.0) + cb * 0.0,
+            (0.0 + ca * 0.0) + cb * 1.0,
+            (0.0 + ca * 0.0) + cb * -1.0,
+        )
+        tops = (top_x, top_x, top_y, top_y)
+        for k in range(4):
+            d = dists[k]
+            h[4 * a + k] = _allowed(
+                _gamma(d, gain, cubic), d, margin[a], drifts[k], tops[k], recovery_speed, recovery_gain, band
+            )
+    return h
 
 
 @_jit
@@ -93,15 +157,10 @@ def pair_rows(
             nx, ny = (ex / safe_d, ey / safe_d) if dist > 1e-9 else (1.0, 0.0)
             barrier = _gamma(dist * dist - r2, gain, cubic) / (2.0 * safe_d)
             support = _support(J, u_lim, i, nx, ny) + _support(J, u_lim, j, nx, ny)
-            drift = nx * (c[i, 0] - c[j, 0]) + ny * (c[i, 1] - c[j, 1])
-            clearance = dist - r
-            # team_rows._allowed_speed, whose comments say why
-            allowed = _min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
-            allowed = _max(allowed, -recovery_speed)
-            weight = _min(_max(1.0 - clearance / band, 0.0), 1.0)
-            allowed = allowed - (margin[i] + margin[j]) * weight + drift
-            if np.isfinite(recovery_speed):
-                allowed = _max(allowed, -(1.0 - SUPPORT_SLACK) * support)
+            drift = (0.0 + nx * (c[i, 0] - c[j, 0])) + ny * (c[i, 1] - c[j, 1])
+            allowed = _allowed(
+                barrier, dist - r, margin[i] + margin[j], drift, support, recovery_speed, recovery_gain, band
+            )
             rows_i[k], rows_j[k], e_hat[k, 0], e_hat[k, 1], rhs[k] = i, j, nx, ny, allowed
             k += 1
     return rows_i[:k], rows_j[:k], e_hat[:k], rhs[:k]
@@ -134,14 +193,16 @@ def body_rows(
             continue
         n0, n1 = e_hat[r, 0], e_hat[r, 1]
         g0, g1 = -n0, -n1
-        # in u: g . K (einsum "rd,rdk->rk")
-        ua0, ua1 = g0 * K[a, 0, 0] + g1 * K[a, 1, 0], g0 * K[a, 0, 1] + g1 * K[a, 1, 1]
-        ub0, ub1 = n0 * K[b, 0, 0] + n1 * K[b, 1, 0], n0 * K[b, 0, 1] + n1 * K[b, 1, 1]
+        # in u: g . K (einsum "rd,rdk->rk", which adds up from zero)
+        ua0, ua1 = (0.0 + g0 * K[a, 0, 0]) + g1 * K[a, 1, 0], (0.0 + g0 * K[a, 0, 1]) + g1 * K[a, 1, 1]
+        ub0, ub1 = (0.0 + n0 * K[b, 0, 0]) + n1 * K[b, 1, 0], (0.0 + n0 * K[b, 0, 1]) + n1 * K[b, 1, 1]
         if not (np.hypot(ua0, ua1) > flat or np.hypot(ub0, ub1) > flat):
             continue
         # in w: (g K) J^-1 (einsum "rk,rkd->rd")
-        wa0, wa1 = ua0 * J_inv[a, 0, 0] + ua1 * J_inv[a, 1, 0], ua0 * J_inv[a, 0, 1] + ua1 * J_inv[a, 1, 1]
-        wb0, wb1 = ub0 * J_inv[b, 0, 0] + ub1 * J_inv[b, 1, 0], ub0 * J_inv[b, 0, 1] + ub1 * J_inv[b, 1, 1]
+        wa0 = (0.0 + ua0 * J_inv[a, 0, 0]) + ua1 * J_inv[a, 1, 0]
+        wa1 = (0.0 + ua0 * J_inv[a, 0, 1]) + ua1 * J_inv[a, 1, 1]
+        wb0 = (0.0 + ub0 * J_inv[b, 0, 0]) + ub1 * J_inv[b, 1, 0]
+        wb1 = (0.0 + ub0 * J_inv[b, 0, 1]) + ub1 * J_inv[b, 1, 1]
         h = rhs[r]
         if unit:
             norm = np.sqrt((wa0 * wa0 + wa1 * wa1) + (wb0 * wb0 + wb1 * wb1))
@@ -158,3 +219,4 @@ def warm_up() -> None:
     z2, one, eye = np.zeros((2, 2)), np.ones(2), np.tile(np.eye(2), (2, 1, 1))
     i, j, e, h = pair_rows(z2, z2, eye, z2, one, one, True, 0.1, 0.01, 1.0, True, 1.0, 0.1, 1.0, 0.1, True)
     body_rows(i, j, e, h, eye, eye, one, one, 0.1, 0.01, 1e-12, True)
+    wall_rows(z2, z2, eye, z2, one, one, np.array([-1.0, 1.0, -1.0, 1.0]), 1.0, True, 0.1, 1.0, 0.1)

@@ -198,21 +198,25 @@ def boundary_blocks(
 
     margin here is the wall margin: at least the disturbance bound of the robot's kind, so a push
     of known size cannot carry a robot through the wall (exp. 2's slope is the robot's top speed).
+    Computed robot by robot in one compiled pass (mrta.sim.pair_kernel.wall_rows).
     """
-    n = len(p)
-    dists = np.stack(
-        [
-            arena.x_max - boundary_margin - p[:, 0],
-            p[:, 0] - arena.x_min - boundary_margin,
-            arena.y_max - boundary_margin - p[:, 1],
-            p[:, 1] - arena.y_min - boundary_margin,
-        ],
-        axis=1,
+    n, f = len(p), np.ascontiguousarray
+    # the support: the top speed along +-x and +-y (the box is symmetric), sum_k |J_dk| u_lim_k
+    h = pair_kernel.wall_rows(
+        f(p, dtype=float),
+        f(c, dtype=float),
+        f(J, dtype=float),
+        f(u_lim, dtype=float),
+        f(np.broadcast_to(boundary_margin, (n,)), dtype=float),
+        f(np.broadcast_to(margin, (n,)), dtype=float),
+        np.array([arena.x_min, arena.x_max, arena.y_min, arena.y_max], dtype=float),
+        float(gain),
+        bool(cubic),
+        float(spec.recovery_speed),
+        float(spec.recovery_gain),
+        float(spec.band),
     )
-    # Top speed along +-x and +-y (the box is symmetric): sum_k |J_dk| u_lim_k.
-    support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
-    h = _allowed_speed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ _NORMALS.T, support, spec)
-    return _single(np.repeat(np.arange(n), 4), np.tile(_NORMALS, (n, 1)), h.ravel())
+    return _single(np.repeat(np.arange(n), 4), np.tile(_NORMALS, (n, 1)), h)
 
 
 def body_blocks(

@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 
 from mrta.sim import pair_kernel
 from mrta.sim.filter_rows import BODY_SLACK, FLAT, SUPPORT_SLACK
-from mrta.sim.team_rows import RowSpec, pair_blocks
-from mrta.sim.world import upper_pairs
+from mrta.sim.team_rows import RowSpec, boundary_blocks, pair_blocks
+from mrta.sim.world import Arena, upper_pairs
 
 
 def _gamma(h, gain, cubic):
@@ -99,6 +99,7 @@ def test_the_compiled_pair_rows_are_the_numpy_rows_bit_for_bit(seed):
     np.testing.assert_array_equal(rows.gb, e_hat)
     np.testing.assert_array_equal(rows.ga, -e_hat)
     np.testing.assert_array_equal(rows.h, rhs)  # NaN where the reference has NaN, too
+    assert np.array_equal(np.signbit(rows.h), np.signbit(rhs))  # and zeros of the same sign
 
 
 @pytest.mark.parametrize("drop", [False, True])
@@ -145,3 +146,42 @@ def test_the_compiled_body_rows_are_the_numpy_rows_bit_for_bit(seed):
     got = pair_kernel.body_rows(i, j, e_hat, rhs, K, J_inv, radii, off, safety_radius, BODY_SLACK, FLAT, unit)
     for w, g in zip(want, got):
         np.testing.assert_array_equal(g, w)
+        assert np.array_equal(np.signbit(g), np.signbit(w))
+
+
+_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
+def reference_wall_rhs(p, c, J, u_lim, arena, inside, gain, cubic, margin, spec):
+    """team_rows.boundary_blocks' right-hand sides by whole-array numpy operations."""
+    dists = np.stack(
+        [
+            arena.x_max - inside - p[:, 0],
+            p[:, 0] - arena.x_min - inside,
+            arena.y_max - inside - p[:, 1],
+            p[:, 1] - arena.y_min - inside,
+        ],
+        axis=1,
+    )
+    support = np.einsum("ndk,nk->nd", np.abs(J), u_lim)[:, [0, 0, 1, 1]]
+    return _allowed(_gamma(dists, gain, cubic), dists, margin[:, None], -c @ _NORMALS.T, support, spec).ravel()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_the_compiled_wall_rows_are_the_numpy_rows_bit_for_bit(seed):
+    """Robots inside, on and beyond the walls; zero drift (both kinds' drift is zero: its sign of zero too),
+    drift with signed zeros, and random drift."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 30))
+    p = rng.uniform([-1.8, -1.2], [1.8, 1.2], (n, 2))
+    c = rng.choice([np.zeros((n, 2)), -np.zeros((n, 2)), rng.normal(0.0, 0.05, (n, 2))])
+    J, u_lim = rng.normal(0.0, 1.0, (n, 2, 2)), rng.uniform(0.05, 2.0, (n, 2))
+    inside, margin = rng.uniform(0.0, 0.2, n), rng.uniform(0.0, 0.2, n)
+    spec = RowSpec(rng.choice([0.15, np.inf]), float(rng.choice([0.0, 5.0])), float(rng.choice([1e-6, 0.08])))
+    gain, cubic = float(rng.choice([40.0, 1.0])), bool(rng.random() < 0.7)
+    want = reference_wall_rhs(p, c, J, u_lim, Arena(), inside, gain, cubic, margin, spec)
+    rows = boundary_blocks(p, c, J, u_lim, Arena(), inside, gain, cubic, margin, spec)
+    np.testing.assert_array_equal(rows.h, want)
+    assert np.array_equal(np.signbit(rows.h), np.signbit(want))
+    np.testing.assert_array_equal(rows.ga, np.tile(_NORMALS, (n, 1)))
