@@ -191,7 +191,8 @@ def test_a_crowd_too_tight_to_escape_falls_back_to_zero_like_the_whole_team():
 
 def test_pairs_too_far_apart_to_bind_are_dropped_before_their_rows_are_built():
     """pair_blocks(drop_redundant=True) keeps every pair row _redundant keeps, bit for bit, and builds fewer."""
-    from mrta.sim.safety import RowSpec, _redundant, output_maps, pair_blocks
+    from mrta.sim.safety_qp import _redundant
+    from mrta.sim.team_rows import RowSpec, output_maps, pair_blocks
 
     spec = RowSpec(0.15, 5.0, 0.08)
     dropped = 0
@@ -409,15 +410,15 @@ def test_the_projection_is_piqps_optimum_on_random_sparse_rows(seed):
 
 
 def _w_nominal(models, states, u):
-    from mrta.sim.safety import output_maps
+    from mrta.sim.team_rows import output_maps
 
     return np.einsum("nij,nj->ni", output_maps(models, states)[1], u)
 
 
 def _team_rows(models, states, u):
     """The default filter's rows for these robots (pairs, walls, box), none dropped."""
-    from mrta.sim.safety import RowSpec, boundary_blocks, box_blocks, output_maps, pair_blocks
     from mrta.sim.safety_qp import _Rows
+    from mrta.sim.team_rows import RowSpec, boundary_blocks, box_blocks, output_maps, pair_blocks
 
     p, J, c = output_maps(models, states)
     u_lim, d = np.array([m.u_max for m in models]), np.full(len(models), 0.05)
