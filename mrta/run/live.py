@@ -182,6 +182,7 @@ class LiveView:
             self.tasks,
             solver,
             focus=self.scenario.focus_robot,
+            charges=[r.get("charge", nan) for r in rows] if any("charge" in r for r in rows) else None,
         )
         if changed:
             self._log_task_change(before)

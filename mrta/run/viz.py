@@ -60,6 +60,7 @@ FLIPPED = (
 ENERGY = "energy"
 ENERGY_SUM = "energy/sum"
 SPECIALIZATION = "specialization"
+CHARGE = "charge"  # each robot's battery charge, J (docs/method.md sec. 13)
 STATUS = "status"
 STATUS_SOLVER = "status/solver"
 STATUS_ALLOCATION = "status/allocation"
@@ -86,6 +87,10 @@ def trail_path(robot: str) -> str:
 
 def energy_path(robot: str) -> str:
     return f"{ENERGY}/{robot}"
+
+
+def charge_path(robot: str) -> str:
+    return f"{CHARGE}/{robot}"
 
 
 def specialization_path(robot: str, task: str) -> str:
@@ -165,9 +170,11 @@ def blueprint(scenario=None) -> rrb.Blueprint:
     spatial = rrb.Spatial2DView(
         origin=WORLD, name="arena (m)", visual_bounds=rrb.VisualBounds2D(x_range=[-1.8, 1.7], y_range=[-1.2, 1.1])
     )
+    batteries = scenario is not None and any(getattr(r, "battery", None) for r in scenario.robots)
     energy = rrb.Tabs(
         _series(ENERGY_SUM, "log10 sum of squared task energies", legend=False),
         _series(ENERGY, "log10 task energy per robot", ["+ $origin/**", f"- /{ENERGY_SUM}"]),
+        *([_series(CHARGE, "battery charge (J)", legend=len(robots) <= LEGEND_LINES)] if batteries else []),
     )
     legend = 0 < tasks <= LEGEND_LINES
     rows: list = [energy]

@@ -25,6 +25,7 @@ from mrta.run.viz import (
     _goal_table,
     _kind_arrow,
     _kind_radius,
+    charge_path,
     energy_path,
     log_energy,
     specialization_path,
@@ -71,12 +72,13 @@ def log_step(
     tasks,
     solver=None,
     focus=None,
+    charges=None,
 ) -> None:
     """One control step at time t: robots, headings, moving goals, assignment lines, trails, energies, specializations.
 
     tasks: the scenario's TaskSet (mrta.allocator.tasks), whose goals are drawn where they are at t. The
     specializations: every task's for the focus robot, the held task's for the others (a 16 x 8 team's 128
-    lines would cost the viewer more than they show).
+    lines would cost the viewer more than they show). charges: each robot's battery charge (J, nan: none), or None.
     """
     rec.set_time(TIMELINE_STEP, sequence=int(step))
     rec.set_time(TIMELINE_TIME, duration=float(t))
@@ -122,6 +124,9 @@ def log_step(
             if rid == focus or tid == held[i]:
                 series.setdefault(specialization_path(rid, tid), []).append((step, t, float(s[i, j])))
     series.setdefault(ENERGY_SUM, []).append((step, t, float(log_energy(np.sum(energies**2)))))
+    for rid, charge in zip(robot_ids, charges if charges is not None else ()):
+        if np.isfinite(charge):
+            series.setdefault(charge_path(rid), []).append((step, t, float(charge)))
     state["n"] += 1
     if state["n"] % LIVE_SERIES_EVERY == 0:
         flush_live(rec)

@@ -24,6 +24,7 @@ from mrta.run.viz import (
     _goal_table,
     _kind_arrow,
     _kind_radius,
+    charge_path,
     energy_path,
     log_energy,
     log_static,
@@ -190,6 +191,10 @@ def _send_series(rec: rr.RecordingStream, run: _Run) -> None:
                 rec.send_columns(specialization_path(rid, tid), indexes=run.times, columns=scalars)
     sums = rr.Scalars.columns(scalars=log_energy(np.nansum(energy**2, axis=1)))
     rec.send_columns(ENERGY_SUM, indexes=run.times, columns=sums)
+    for k, rid in enumerate(run.robot_ids if "charge" in run.cols else ()):  # a run with batteries
+        rec.send_columns(
+            charge_path(rid), indexes=run.times, columns=rr.Scalars.columns(scalars=run.cols["charge"][:, k])
+        )
 
 
 def _send_status(rec: rr.RecordingStream, run: _Run) -> None:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -29,3 +31,49 @@ def test_the_trace_charge_follows_the_model_and_the_figure_is_drawn(tmp_path):
     assert all(math.isfinite(v["min_charge"]) and v["min_charge"] > 0 for v in figures["robots"].values())
     path = plot_charges(sc, data, tmp_path / "charges.png")
     assert path.stat().st_size > 10_000
+
+
+def test_the_recording_and_the_live_view_carry_the_charges(tmp_path):
+    """recording.rrd (the finished trace) and the live log: one charge series per robot, one value per step."""
+    import pytest
+
+    pytest.importorskip("rerun")
+    spec = importlib.util.spec_from_file_location("test_viz_reader", Path(__file__).with_name("test_viz.py"))
+    reader = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(reader)  # tests/mrta/test_viz.py's read_rrd: a recording's entities, read back
+    read_rrd = reader.read_rrd
+
+    from mrta.run import viz, viz_live, viz_sinks, viz_trace
+
+    sc = load_scenario("persistent")
+    steps = 20
+    sc = replace(sc, duration=steps * sc.dt)
+    data = run_embedded(sc, "baseline").trace.arrays()
+    ents, _, _ = read_rrd(viz_trace.write_trace_recording(sc, data, tmp_path / "recording.rrd"))
+    for rid in sc.robot_ids:
+        assert ents[viz.charge_path(rid)]["temporal"] == steps, rid
+    path = tmp_path / "live.rrd"
+    rec = viz_sinks.open_recording(recording_id="live-b", save_path=path, scenario=sc)
+    rs = {r: robot_series(data, r) for r in sc.robot_ids}
+    for k in range(steps):
+        col = [rs[r]["px"][k] for r in sc.robot_ids]
+        viz_live.log_step(
+            rec,
+            k,
+            k * sc.dt,
+            sc.robot_ids,
+            ["unicycle"] * 4,
+            col,
+            col,
+            col,
+            [""] * 4,
+            [0.0] * 4,
+            np.ones((4, len(sc.task_ids))),
+            sc.task_set(),
+            charges=[rs[r]["charge"][k] for r in sc.robot_ids],
+        )
+    viz_live.flush_live(rec)
+    rec.flush()
+    del rec
+    live, _, _ = read_rrd(path)
+    assert all(live[viz.charge_path(r)]["temporal"] == steps for r in sc.robot_ids)
