@@ -57,6 +57,19 @@ def _log_trails(rec: rr.RecordingStream, state: dict, robot_ids, px, py, held: l
                 rec.log(trail_path(rid), rr.LineStrips2D(strips, colors=cols))
 
 
+def _add_series(series: dict, step, t, robot_ids, task_ids, held, energies, s, focus, charges) -> None:
+    """The step's plot values, kept until `flush_live` sends them: energies, specializations, charges."""
+    for i, rid in enumerate(robot_ids):
+        series.setdefault(energy_path(rid), []).append((step, t, float(log_energy(energies[i]))))
+        for j, tid in enumerate(task_ids):
+            if rid == focus or tid == held[i]:
+                series.setdefault(specialization_path(rid, tid), []).append((step, t, float(s[i, j])))
+    series.setdefault(ENERGY_SUM, []).append((step, t, float(log_energy(np.sum(energies**2)))))
+    for rid, charge in zip(robot_ids, charges if charges is not None else ()):
+        if np.isfinite(charge):
+            series.setdefault(charge_path(rid), []).append((step, t, float(charge)))
+
+
 def log_step(
     rec: rr.RecordingStream,
     step: int,
@@ -117,16 +130,7 @@ def log_step(
         rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines], colors=[colors[h] for h in held if h in goal_of]),
     )
     _log_trails(rec, state, robot_ids, px, py, held, colors)
-    series = state["series"]
-    for i, rid in enumerate(robot_ids):
-        series.setdefault(energy_path(rid), []).append((step, t, float(log_energy(energies[i]))))
-        for j, tid in enumerate(task_ids):
-            if rid == focus or tid == held[i]:
-                series.setdefault(specialization_path(rid, tid), []).append((step, t, float(s[i, j])))
-    series.setdefault(ENERGY_SUM, []).append((step, t, float(log_energy(np.sum(energies**2)))))
-    for rid, charge in zip(robot_ids, charges if charges is not None else ()):
-        if np.isfinite(charge):
-            series.setdefault(charge_path(rid), []).append((step, t, float(charge)))
+    _add_series(state["series"], step, t, robot_ids, task_ids, held, energies, s, focus, charges)
     state["n"] += 1
     if state["n"] % LIVE_SERIES_EVERY == 0:
         flush_live(rec)
