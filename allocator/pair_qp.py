@@ -5,8 +5,10 @@ in closed form, so the QP is a convex piecewise quadratic in u alone; a guess of
 pattern) makes it one quadratic (a 3x3 solve), and a primal active-set method moves between patterns.
 Exactness does not rest on the method: every iterate gives a feasible point (an upper bound) and
 multipliers whose Lagrangian dual value (a closed form) bounds the cost from below; a pair is solved
-when the two meet within CERT_ABS + CERT_REL * |U|, far below the search's 1e-6. Pairs not certified
-are reported as such and the caller solves them by PIQP. The derivation: docs/method.md sec. 11.2.
+when the two meet within CERT_ABS + CERT_REL * |U|, far below the search's 1e-6. The steps clip u to
+its box, so a pair whose optimum holds an input on its bound is solved again on that side (the input
+fixed, its column folded into r: a one-input QP) and certified on the pair's own dual. Pairs not
+certified are reported as such and the caller solves them by PIQP. The derivation: docs/method.md sec. 11.2.
 
 Compiled because it is a few scalar loops over a pair's M rows; `error_model="numpy"` keeps IEEE
 division (a singular pattern gives inf/nan and is not certified); `cache=True` keeps the machine code,
@@ -202,7 +204,7 @@ def _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu):
     gm0, gm1 = g[m, 0], g[m, 1]
     a2 = gm0 * gm0 + gm1 * gm1
     need = r[m] - tau
-    if not (M > 1 and a2 > 0 and need > 0):
+    if not (a2 > 0 and need > 0):
         return np.inf, False, -np.inf
     scale = need / a2
     u0, u1 = scale * gm0, scale * gm1
@@ -221,7 +223,8 @@ def _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu):
             upper += w[n] * dmax * dmax
             floor += 2.0 * w[n] * dmax
     lam_m = 2.0 * scale
-    extra = (lam_m - 2.0 * w[m] * tau) / kappa - floor  # what holds t at tau, beyond the floor
+    # what holds t at tau beyond the floor (a lone task: its slack's own box [0, delta_max] does)
+    extra = (lam_m - 2.0 * w[m] * tau) / (kappa if M > 1 else 1.0) - floor
     if not extra >= 0.0:
         return np.inf, False, -np.inf  # a smaller t pays: not this pattern
     sum_mu = 0.0
@@ -229,7 +232,7 @@ def _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu):
         lam[n] = 0.0
         mu[n] = 0.0 if n == m else 2.0 * w[n] * dmax + extra / (M - 1)
         sum_mu += mu[n]
-    lam[m] = lam_m if w[m] > 0 else _min(lam_m, kappa * sum_mu)
+    lam[m] = lam_m if w[m] > 0 or M == 1 else _min(lam_m, kappa * sum_mu)
     q = _dual_value(g, r, w, um0, um1, m, lam, mu, sum_mu, kappa, dmax)
     if upper - q <= CERT_ABS + CERT_REL * abs(upper):
         u_out[0], u_out[1] = u0, u1
@@ -240,23 +243,25 @@ def _capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu):
 
 
 @_jit
-def _solve_pair(
-    g, r, s, um, m, l, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl, two_wd, lam, mu
-):
-    """One pair's active-set steps (the rest of the arguments are scratch rows of length M);
-    writes its point into u_out, d_out when certified and returns (cost, certified, lower, steps)."""
-    M = r.shape[0]
-    um0, um1 = um[0], um[1]
-    for n in range(M):
+def _weights(g, r, s, m, l, w):
+    """w = l s, a row equal to an earlier one (not the top row) joined to it: their least slacks are equal,
+    so the QP's value is that of one row with both weights; two equal kink rows would make the equalities
+    singular."""
+    for n in range(r.shape[0]):
         w[n] = l * s[n]
-        # a row equal to an earlier one (not the top row) joins it: their least slacks are equal,
-        # so the QP's value is that of one row with both weights; two equal kink rows would
-        # make the equalities singular
         for j in range(n):
             if n != m and j != m and w[j] > 0 and g[j, 0] == g[n, 0] and g[j, 1] == g[n, 1] and r[j] == r[n]:
                 w[j] += w[n]
                 w[n] = 0.0
                 break
+
+
+@_jit
+def _solve_pair(g, r, um, m, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl, two_wd, lam, mu):
+    """One pair's active-set steps (the rest of the arguments are scratch rows of length M);
+    writes its point into u_out, d_out when certified and returns (cost, certified, lower, steps)."""
+    M = r.shape[0]
+    um0, um1 = um[0], um[1]
     gm0, gm1, rm = g[m, 0], g[m, 1], r[m]
     # start where the top row alone is met at least cost (u = 0 if it already is)
     a2 = gm0 * gm0 + gm1 * gm1
@@ -386,6 +391,40 @@ def _solve_pair(
 
 
 @_jit
+def _solve_on_side(
+    g, r, um, m, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl, two_wd, lam, mu, side, gs, rs
+):
+    """The pair with u_k held at one bound (side: k = side // 2, sign + for even): the rows with column k
+    folded into r, solved as a one-input QP, then certified on the pair's own dual (the box is in it)."""
+    # sides 0-3: u_0 = +-um_0 or u_1 = +-um_1; 4-7: a corner (both held)
+    b0 = um[0] if side in (0, 4, 5) else (-um[0] if side in (1, 6, 7) else 0.0)
+    b1 = um[1] if side in (2, 4, 6) else (-um[1] if side in (3, 5, 7) else 0.0)
+    M = r.shape[0]
+    for n in range(M):
+        gs[n, 0] = 0.0 if side in (0, 1) or side >= 4 else g[n, 0]
+        gs[n, 1] = 0.0 if side >= 2 else g[n, 1]
+        rs[n] = r[n] - g[n, 0] * b0 - g[n, 1] * b1
+    c, ok, lo, steps = _solve_pair(
+        gs, rs, um, m, kappa, dmax, tau, max_iter, u_out, d_out, w, isR, isK, a0, a_s, a_n, dl, two_wd, lam, mu
+    )
+    # the sub-problem's multipliers on the pair's own Lagrangian (valid whatever they are)
+    sum_mu = 0.0
+    for n in range(M):
+        sum_mu += mu[n]
+    q = _dual_value(g, r, w, um[0], um[1], m, lam, mu, sum_mu, kappa, dmax)
+    if not ok:
+        return np.inf, False, -np.inf if q != q else q, steps
+    if side in (0, 1) or side >= 4:
+        u_out[0] = b0
+    if side >= 2:
+        u_out[1] = b1
+    upper = c + b0 * b0 + b1 * b1
+    if upper - q <= CERT_ABS + CERT_REL * abs(upper):
+        return upper, True, _min(q, upper), steps
+    return np.inf, False, -np.inf if q != q else q, steps
+
+
+@_jit
 def _solve_all(Lg, r, s, u_max, rows, top, l, kappa, dmax, tau, max_iter, cost, u, delta, certified, lower):
     """Every pair (rows[k], top[k]) in turn; returns the most steps any pair took."""
     M = r.shape[1]
@@ -400,18 +439,18 @@ def _solve_all(Lg, r, s, u_max, rows, top, l, kappa, dmax, tau, max_iter, cost, 
         np.empty(M),
     )
     isR, isK = np.empty(M, np.bool_), np.empty(M, np.bool_)
+    gs, rs = np.empty((M, 2)), np.empty(M)
     most = 0
     for k in range(rows.shape[0]):
         i = rows[k]
         if not (0 <= i < r.shape[0] and 0 <= top[k] < M):
             return -1  # no bounds checks in compiled code: the caller raises
+        _weights(Lg[i], r[i], s[i], top[k], l, w)
         c, ok, lo, steps = _solve_pair(
             Lg[i],
             r[i],
-            s[i],
             u_max[i],
             top[k],
-            l,
             kappa,
             dmax,
             tau,
@@ -429,6 +468,38 @@ def _solve_all(Lg, r, s, u_max, rows, top, l, kappa, dmax, tau, max_iter, cost, 
             lam,
             mu,
         )
+        if not ok:
+            for side in range(8):
+                c2, ok2, lo2, st2 = _solve_on_side(
+                    Lg[i],
+                    r[i],
+                    u_max[i],
+                    top[k],
+                    kappa,
+                    dmax,
+                    tau,
+                    max_iter,
+                    u[k],
+                    delta[k],
+                    w,
+                    isR,
+                    isK,
+                    a0,
+                    a_s,
+                    a_n,
+                    dl,
+                    two_wd,
+                    lam,
+                    mu,
+                    side,
+                    gs,
+                    rs,
+                )
+                lo = max(lo, lo2)
+                steps += st2
+                if ok2:
+                    c, ok = c2, ok2
+                    break
         cost[k], certified[k], lower[k] = c, ok, lo
         most = max(most, steps)
     return most

@@ -130,6 +130,14 @@ def test_a_pair_qp_that_claims_infeasibility_without_proof_never_makes_the_answe
         return RobotQPResult(False, np.inf, np.zeros(2), np.zeros(r.shape[0]))
 
     monkeypatch.setattr(pair_costs, "solve_robot_qp", liar)
+    solve_pairs = pair_costs.solve_pairs
+
+    def uncertain(*args, **kw):  # the native engine certifies this robot's pairs: leave them to the liar
+        batch = solve_pairs(*args, **kw)
+        batch.certified[:] = False
+        return batch
+
+    monkeypatch.setattr(pair_costs, "solve_pairs", uncertain)
     sol = miqp.solve(problem, engine=engine)
     assert sol.status in ("suboptimal", "unresolved"), sol.status
     assert sol.stats["unresolved"] >= 1 and sol.stats["certified_infeasible"] == 0

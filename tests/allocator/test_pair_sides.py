@@ -1,0 +1,99 @@
+"""The native pair engine on wide-range pairs and pairs whose optimum rests on the input box, against the
+independent reference (`qp_reference`: HiGHS and Clarabel, no code shared with mrta's QPs)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mrta.allocator.pair_qp import solve_pairs
+from mrta.allocator.problem import Params
+from mrta.allocator.random_instances import wide_problem
+
+
+def _load_reference():
+    spec = importlib.util.spec_from_file_location("qp_reference", Path(__file__).with_name("qp_reference.py"))
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["qp_reference"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_reference = _load_reference()
+pair_cost, feasibility_margin = _reference.pair_cost, _reference.feasibility_margin
+TOL_REL, TOL_ABS = 1e-7, 1e-9  # the reference's own accuracy (Clarabel at 1e-10); certified pairs are far closer
+
+
+def _check_point(Lg, r, s, u_max, m, params, u, d, cost):
+    """The certified point meets every row of the pair's QP and costs what the engine says."""
+    assert np.all(Lg @ u + d >= r - 1e-12 * (1 + np.abs(r)))
+    assert np.all(np.abs(u) <= u_max) and np.all((d >= 0) & (d <= params.delta_max))
+    assert np.all(np.delete(d, m) >= params.kappa * d[m] * (1 - 1e-12))
+    assert cost == pytest.approx(u @ u + params.l * s @ (d * d), rel=1e-12, abs=1e-300)
+
+
+def _pairs_against_reference(problems):
+    """(certified, feasible by the reference, on the box at the reference's optimum and certified)."""
+    certified = feasible = 0
+    for pb in problems:
+        p = pb.params
+        N, M = pb.n_robots, pb.n_tasks
+        rows, cols = np.repeat(np.arange(N), M), np.tile(np.arange(M), N)
+        batch = solve_pairs(pb.Lg, pb.r, pb.s, pb.u_max, cols, p, max_iter=20, rows=rows)
+        for k, (i, m) in enumerate(zip(rows.tolist(), cols.tolist())):
+            ref = pair_cost(pb.Lg[i], pb.r[i], pb.s[i], pb.u_max[i], m, p.l, p.kappa, p.delta_max)
+            feasible += bool(np.isfinite(ref))
+            if not batch.certified[k]:
+                assert batch.lower[k] <= ref + TOL_ABS + TOL_REL * abs(ref)  # the bound stays a bound
+                continue
+            certified += 1
+            assert np.isfinite(ref), (i, m)
+            assert abs(batch.cost[k] - ref) <= TOL_ABS + TOL_REL * abs(ref), (batch.cost[k], ref)
+            _check_point(pb.Lg[i], pb.r[i], pb.s[i], pb.u_max[i], m, p, batch.u[k], batch.delta[k], batch.cost[k])
+    return certified, feasible
+
+
+def test_wide_family_pairs_are_certified_at_the_reference_cost():
+    rng = np.random.default_rng(2101)
+    certified, feasible = _pairs_against_reference([wide_problem(rng, 6, int(rng.integers(2, 7))) for _ in range(16)])
+    # most feasible pairs certified (the rest, with a task row's slack on delta_max, go to PIQP)
+    assert certified >= 0.9 * feasible, (certified, feasible)
+
+
+@pytest.mark.parametrize("corner", [False, True])
+def test_a_pair_whose_input_rests_on_the_box_is_certified_at_the_reference_cost(corner):
+    """Rows that ask for more than the box gives: the optimum holds one input (or both: a corner) at its
+    bound, which the active-set steps, clipping to the box, never reach by themselves."""
+    rng = np.random.default_rng(2102 + corner)
+    on_box = certified = feasible = 0
+    for _ in range(200):
+        M = int(rng.integers(1, 6))
+        kappa, dmax, l = rng.choice([1.6, 30.0, 1e3]), rng.choice([1.0, 10.0, 1e3]), rng.choice([1e-3, 1.0])
+        params = Params(kappa=float(kappa), delta_max=float(dmax), l=float(l))
+        u_max = np.array([0.3, 0.3]) if rng.random() < 0.5 else np.array([0.2, 3.6])
+        Lg = rng.normal(size=(M, 2)) * rng.choice([0.1, 1.0, 10.0])
+        if corner:  # every row pulls the same diagonal way
+            Lg = np.abs(Lg) * rng.choice([-1.0, 1.0], size=2)
+        r = rng.uniform(0.5, 2.0, size=M) * (np.abs(Lg) @ u_max)  # up to twice what the box gives
+        s = np.where(rng.random(M) < 0.3, 0.0, rng.uniform(size=M))
+        m = int(rng.integers(M))
+        batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([m]), params, max_iter=20)
+        margin = feasibility_margin(Lg, r, u_max, m, params.kappa, params.delta_max)
+        if abs(margin) < _reference.AMBIGUOUS_MARGIN:
+            continue  # ill-posed: feasible or not by less than the reference can tell
+        ref = pair_cost(Lg, r, s, u_max, m, params.l, params.kappa, params.delta_max)
+        feasible += bool(np.isfinite(ref))
+        if not batch.certified[0]:
+            continue
+        certified += 1
+        assert abs(batch.cost[0] - ref) <= TOL_ABS + TOL_REL * abs(ref), (batch.cost[0], ref)
+        u = batch.u[0]
+        _check_point(Lg, r, s, u_max, m, params, u, batch.delta[0], batch.cost[0])
+        held = np.abs(u) == u_max
+        on_box += bool(held.all() if corner else held.any())
+    # the rest rest on a task row's slack cap (left to PIQP); a corner is the rarer optimum
+    assert certified >= 0.95 * feasible and on_box >= (0.1 if corner else 0.3) * feasible, (certified, on_box, feasible)
