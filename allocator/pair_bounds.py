@@ -36,7 +36,7 @@ def top_row_bounds(problem: Problem) -> np.ndarray:
     return np.where(q > 0, lb, 0.0)
 
 
-def _penalty(problem: Problem, u: np.ndarray):
+def _penalty(problem: Problem, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """R(u), its gradient and its Hessian for every pair (i, top m); u is (N, M, 2): one input per pair.
 
     With slacks at their smallest for a given u (t = delta_m = (r_m - Lg_m.u)_+,
@@ -78,7 +78,8 @@ def _linearised_bound(problem: Problem, u0: np.ndarray, R: np.ndarray, g: np.nda
     """
     umax = problem.u_max[:, None, :]
     u = np.clip(-g / 2.0, -umax, umax)
-    return R - np.sum(g * u0, axis=2) + np.sum(u**2 + g * u, axis=2)
+    bound: np.ndarray = R - np.sum(g * u0, axis=2) + np.sum(u**2 + g * u, axis=2)
+    return bound
 
 
 def pair_lower_bounds(problem: Problem, newton_steps: int = 2) -> np.ndarray:

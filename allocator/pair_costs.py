@@ -20,14 +20,17 @@ pair stays unresolved (nan, with its lower bound) and the search says so.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from mrta.allocator.feasibility import infeasibility_certificate
 from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds
-from mrta.allocator.pair_qp import CERT_ABS, solve_pairs
+from mrta.allocator.pair_dual import CERT_ABS
+from mrta.allocator.pair_qp import solve_pairs
 from mrta.allocator.problem import Problem, switch_costs
-from mrta.allocator.robot_qp import screen_infeasible, slack_caps, solve_robot_qp
+from mrta.allocator.robot_qp import RobotQPResult, screen_infeasible, slack_caps, solve_robot_qp
 
 ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
@@ -65,7 +68,7 @@ class PairCosts:
         self.unresolved = np.zeros((N, M), dtype=bool)
         self.u = np.zeros((N, M, 2))
         self.delta = np.zeros((N, M, M))
-        self.stats = {
+        self.stats: dict[str, Any] = {
             "engine": engine,
             "qp_solves": 0,
             "qp_iterations": 0,
@@ -114,7 +117,7 @@ class PairCosts:
         rows, cols = np.nonzero(np.isfinite(self.exact) & ~self.screened)
         cache.remember(self.problem, rows, cols, self.u[rows, cols], self.delta[rows, cols])
 
-    def _native(self, pairs, steps: int) -> None:
+    def _native(self, pairs: tuple[np.ndarray, ...], steps: int) -> None:
         # contiguous, as every caller's: one compiled specialisation of the kernel, loaded at warm-up
         rows, cols = np.ascontiguousarray(pairs[0]), np.ascontiguousarray(pairs[1])
         if rows.size == 0:
@@ -197,7 +200,7 @@ def dual_value(
     return float(lam @ r + x @ x - v @ x + slack.sum() + (nu * hard[2] if hard is not None else 0.0))
 
 
-def _gap_closes(p: Problem, i: int, m: int, res, hard: np.ndarray | None = None) -> bool:
+def _gap_closes(p: Problem, i: int, m: int, res: RobotQPResult, hard: np.ndarray | None = None) -> bool:
     """Whether the solver's multipliers prove its cost optimal: cost - q(lambda, mu) within the native
     engine's tolerance (`dual_value`)."""
     M = p.n_tasks
@@ -208,4 +211,4 @@ def _gap_closes(p: Problem, i: int, m: int, res, hard: np.ndarray | None = None)
     mu = np.zeros(M)
     mu[np.arange(M) != m] = np.maximum(res.duals[M : 2 * M - 1], 0.0) / p.params.kappa  # d_m - d_n / kappa <= 0
     nu = max(float(res.duals[-1]), 0.0) if hard is not None else 0.0
-    return res.cost - dual_value(p, i, m, lam, mu, hard, nu) <= CERT_ABS + FALLBACK_REL * abs(res.cost)
+    return bool(res.cost - dual_value(p, i, m, lam, mu, hard, nu) <= CERT_ABS + FALLBACK_REL * abs(res.cost))

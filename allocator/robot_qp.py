@@ -66,7 +66,8 @@ def screen_infeasible(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, params: 
     slack = FEAS_TOL * (1.0 + np.abs(r))
     top_bad = reach < r - top_slack_cap(params, r.shape[-1]) - slack
     any_bad = np.any(reach < r - params.delta_max - slack, axis=-1, keepdims=True)
-    return top_bad | any_bad
+    out: np.ndarray = top_bad | any_bad
+    return out
 
 
 def slack_caps(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, top: int, params: Params) -> np.ndarray:
@@ -80,7 +81,7 @@ def slack_caps(Lg: np.ndarray, r: np.ndarray, u_max: np.ndarray, top: int, param
     """
     reach = r + np.abs(Lg) @ u_max
     t_cap = min(top_slack_cap(params, r.shape[0]), max(float(reach[top]), 0.0))
-    caps = np.minimum(params.delta_max, np.maximum(np.maximum(reach, params.kappa * t_cap), 0.0))
+    caps: np.ndarray = np.minimum(params.delta_max, np.maximum(np.maximum(reach, params.kappa * t_cap), 0.0))
     caps[top] = t_cap
     return caps
 
@@ -147,7 +148,10 @@ def solve_robot_qp(
     return RobotQPResult(True, cost, u, delta, iters, duals)
 
 
-def _piqp(P, G, h, x_l, x_u):
+Solved = tuple[np.ndarray | None, int, np.ndarray]  # (z or None, iterations, row multipliers)
+
+
+def _piqp(P: np.ndarray, G: np.ndarray, h: np.ndarray, x_l: np.ndarray, x_u: np.ndarray) -> Solved:
     """(z, iterations, row multipliers) from PIQP, z None unless solved."""
     solver = piqp.DenseSolver()
     settings = solver.settings
@@ -164,7 +168,7 @@ def _piqp(P, G, h, x_l, x_u):
     return (z if status == piqp.PIQP_SOLVED and np.all(np.isfinite(z)) else None), iters, y
 
 
-def _clarabel(P, G, h, x_l, x_u):
+def _clarabel(P: np.ndarray, G: np.ndarray, h: np.ndarray, x_l: np.ndarray, x_u: np.ndarray) -> Solved:
     """(z, iterations, row multipliers) from Clarabel on the same model (the box as rows), z None unless solved."""
     import clarabel
     import scipy.sparse as sp
@@ -193,6 +197,6 @@ def _least_slacks(Lg: np.ndarray, r: np.ndarray, u: np.ndarray, top: int, kappa:
     """
     a = r - Lg @ u
     t = max(float(a[top]), 0.0)
-    delta = np.maximum(np.maximum(a, kappa * t), 0.0)
+    delta: np.ndarray = np.maximum(np.maximum(a, kappa * t), 0.0)
     delta[top] = t
     return delta

@@ -17,11 +17,7 @@ MAX_FUNCTION_LINES = 80
 TABLES: dict[str, str] = {}  # "path" or "path:function" -> why it is a table, not code
 # Not split yet (issue 19; their sizes when listed): code other work was changing while the rest was split (the
 # solver, the safety filters, the wire, the viewer, the benchmarks). Not tables: each leaves the list once it fits.
-NOT_YET_SPLIT: dict[str, int] = {
-    "allocator/pair_qp.py": 486,
-    "allocator/pair_qp.py:_pattern_solve": 85,
-    "allocator/pair_qp.py:_solve_pair": 143,
-}
+NOT_YET_SPLIT: dict[str, int] = {}
 
 
 def sizes(root: Path = ROOT, folders=FOLDERS) -> tuple[list, list]:

@@ -21,6 +21,13 @@ ENTRIES = {
     "mrta.sim.projection": "project",
 }
 
+# Modules whose kernels only compiled code calls: compiled into their caller's (and cached with it).
+CALLED_FROM = {
+    "mrta.allocator.pair_dual": "mrta.allocator.pair_qp",
+    "mrta.allocator.pair_pattern": "mrta.allocator.pair_qp",
+    "mrta.allocator.pair_steps": "mrta.allocator.pair_qp",
+}
+
 PROBE = f"""
 import importlib
 from mrta.run import kernels
@@ -51,4 +58,4 @@ def test_every_module_with_a_kernel_is_listed():
         for p in (root / pkg).rglob("*.py")
         if "njit(" in p.read_text()
     }
-    assert with_kernels == set(ENTRIES)
+    assert with_kernels == set(ENTRIES) | set(CALLED_FROM) and set(CALLED_FROM.values()) <= set(ENTRIES)
