@@ -88,7 +88,7 @@ class PairCosts:
         self.bounds = np.full((N, M), -np.inf)
         # with the last step's multipliers (`pair_batch`): their dual bounds now, the pairs when asked for
         self.lazy = cache is not None and cache.fits(problem)
-        if self.lazy:
+        if cache is not None and self.lazy:
             self.bounds = cache.bounds(problem) + self.switch
         else:
             self._native(np.nonzero(~screened), FIRST_STEPS)
