@@ -152,7 +152,7 @@ class PairCosts:
     def _piqp(self, i: int, m: int) -> None:
         p = self.problem
         hard = self.hard.get(i)
-        row = {} if hard is None else {"hard": hard}  # the robot's hard row, where it has one that binds
+        row: dict[str, Any] = {} if hard is None else {"hard": hard}  # the robot's hard row, where it binds
         res = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params, screened=True, **row)
         self.stats["qp_solves"] += 1
         self.stats["qp_iterations"] += res.iterations
