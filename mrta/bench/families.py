@@ -20,6 +20,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mrta.allocator import miqp
+from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.problem import Problem
 from mrta.allocator.random_instances import adversarial_problem, random_problem, random_team, team_problem, wide_problem
 from mrta.bench import anchors
@@ -98,15 +99,16 @@ def bench_family(name: str, N: int, M: int, n: int, rng, use: dict) -> dict:
 
 
 def bench_moving(N: int, M: int, steps: int, rng, check_every: int = SEQUENCE_CHECK_EVERY) -> dict:
-    """A moving paper-like team, each step seeded with the last allocation (as the allocator solves): the
+    """A moving paper-like team, each step seeded with the last allocation and cached (as the allocator solves): the
     per-step latency at scale. Exact: every check_every-th step against an unseeded solve of the same step
     and the exact re-evaluation of our allocation."""
     states, goals, s = random_team(rng, N, M)
     top, times, cpus, checked, exact = None, [], [], 0, 0
+    cache = PairCache()  # the pairs' multipliers step to step, as the allocator keeps them
     for k in range(steps):
         problem = team_problem(states, goals, s)
         t0, c0 = time.perf_counter(), time.thread_time()
-        sol = miqp.solve(problem, seed_top=None if top is None else top.tolist())
+        sol = miqp.solve(problem, seed_top=None if top is None else top.tolist(), cache=cache)
         times.append(time.perf_counter() - t0)
         cpus.append(time.thread_time() - c0)
         if k % check_every == 0:
