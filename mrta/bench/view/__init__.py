@@ -19,14 +19,17 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from urllib.parse import quote
 
 from mrta.bench.view.latency import TARGET_S, figures, shown_times, stamps_from_recording
 
+STOP = threading.Event()  # set by SIGTERM or Ctrl-C: the team is stopped, the figures so far reported
 SETTLE = 5.0  # s after the viewer's first update before stamps count
 SHOTS = (20.0, 60.0)  # run times (s) of the screenshots
 
@@ -50,7 +53,7 @@ def _wait_started(browser, timeout: float) -> float:
     from mrta.bench.view.browser import Busy
 
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and not STOP.is_set():
         try:
             data = browser.drain(timeout=POLL_WAIT)
         except Busy:
@@ -70,6 +73,9 @@ def _watch(browser, team: subprocess.Popen, out: Path) -> dict:
     seen: dict = {"events": [], "frames": [], "shots": {}, "busy": 0}
     shown_max, ended = 0.0, None
     while True:
+        if STOP.is_set() and team.poll() is None and not seen.get("stopped"):
+            team.send_signal(signal.SIGINT)  # the launch stops its team and writes its outputs, as on Ctrl-C
+            seen["stopped"] = True
         if ended is None and team.poll() is not None:
             ended = time.time()
         try:
@@ -200,9 +206,9 @@ def report(fig: dict) -> None:
 
 
 def main(args) -> int:
-    import signal
-
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # a stop ends the team, browser and viewer too
+    # a stop (SIGTERM, Ctrl-C) ends the team early: what was measured until then is reported
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: STOP.set())
     fig = run(args)
     report(fig)
     if getattr(args, "json", None):
