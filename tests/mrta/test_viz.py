@@ -360,7 +360,13 @@ def test_live_view_stamps_the_wall_clock_once_a_second(tmp_path, scenario, data)
     rs = {r: robot_series(data, r) for r in scenario.robot_ids}
     rows = lambda k: [{key: rs[r][key][k] for key in rs[r]} | {"robot": r} for r in scenario.robot_ids]
     walls = [100.2, 100.5, 100.99, 101.0, 101.7, 104.3]  # stamps at 100.2, 101.0, 104.3
+    odd = 0.0331234567  # run times in ns that are no whole microseconds
     for k, wall in enumerate(walls):
-        view._log_step(k, k * DT, rows(k), "optimal", None, wall)
+        view._log_step(k, k * odd, rows(k), "optimal", None, wall)
     view._close_recording()
     assert _scalars(path, viz.CLOCK) == [100.2, 101.0, 104.3]
+    from mrta.bench.view.latency import stamps_from_recording
+
+    stamps = stamps_from_recording(path, viz.CLOCK)
+    assert [w for _, w in stamps] == [100.2, 101.0, 104.3]
+    np.testing.assert_allclose([t for t, _ in stamps], [0.0, 3 * odd, 5 * odd], atol=1e-9)

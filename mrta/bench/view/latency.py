@@ -24,9 +24,9 @@ def stamps_from_recording(path, entity: str) -> list[tuple[float, float]]:
         if chunk.entity_path.lstrip("/") != entity or chunk.is_static:
             continue
         batch = chunk.to_record_batch()
-        times = batch.column("sim_time").to_pylist()
+        times = batch.column("sim_time").cast("int64").to_pylist()  # ns (a timedelta would round to us)
         values = batch.column("Scalars:scalars").to_pylist()
-        out += [(t.total_seconds(), v[0]) for t, v in zip(times, values) if t is not None and v]
+        out += [(t / 1e9, v[0]) for t, v in zip(times, values) if t is not None and v]
     return sorted(out)
 
 
