@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, cast
 
 import numpy as np
 
@@ -37,7 +38,7 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
     model = getattr(body, "model", None)
     if not check("kind", kind in KINDS, f"{kind!r}; known: {', '.join(KINDS)}"):
         return out
-    n = KINDS[kind]
+    n = KINDS[cast(str, kind)]
     check(
         "model",
         model is not None and getattr(model, "kind", None) == kind and getattr(model, "n_state", 0) == n,
@@ -64,7 +65,7 @@ def check_body(body, dt: float, move: bool = True) -> list[tuple[str, bool, str]
         return out
     try:
         big = body.apply(np.array([1e3, -1e3]), dt)
-        u_max = np.asarray(model.u_max, dtype=float)
+        u_max = np.asarray(cast(Any, model).u_max, dtype=np.float64)
         check(
             "apply saturates to the body's limits",
             bool(np.all(np.abs(big.u) <= u_max + 1e-9)),

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from mrta.agents.cells import cell_of, cells_within
 from mrta.config.guests import MAX_GUESTS
@@ -161,13 +161,18 @@ class RobotGuard:
         self.clipped = 0  # commands beyond the robot's limits, clipped to them before the filter
         self.decoded = self.skipped = 0  # states decoded, and newest states not decoded (out of reach)
         self.received = self.resubscribed = 0  # samples taken from the rings; re-subscriptions to cells
-        self._sub = None  # lock-step: the ring of every robot's state key
-        self._session = self._keys = None  # real time: where the cells are subscribed and this robot's copy put
-        self._cells: dict[tuple, object] = {}  # cell -> its subscriber (a ring): the cells near this robot
-        self._retiring: dict[tuple, tuple] = {}  # cell -> (its subscriber, when it is undeclared)
-        self._rings = None  # [(try_recv, ring size)] of every ring above, made again when they change (drain)
-        self._centre = None  # the output point the cells were chosen around
-        self._near_pub = None  # (cell, publisher of this robot's copy on that cell's key)
+        self._sub: Any = None  # lock-step: the ring of every robot's state key
+        self._session: Any = None  # real time: where the cells are subscribed and this robot's copy put
+        self._keys: Any = None
+        self._cells: dict[tuple[int, int], Any] = {}  # cell -> its subscriber (a ring): the cells near this robot
+        self._retiring: dict[tuple[int, int], tuple[Any, float]] = {}  # cell -> (its subscriber, when it is undeclared)
+        self._rings: list[tuple[Any, int]] | None = (
+            None  # [(try_recv, ring size)] of every ring above, made again when they change (drain)
+        )
+        self._centre: tuple[float, ...] | None = None  # the output point the cells were chosen around
+        self._near_pub: tuple[tuple[int, int], Any] | None = (
+            None  # (cell, publisher of this robot's copy on that cell's key)
+        )
         self._own_key, self._own_tail = None, "/" + robot_id  # own samples (a cell's ring has them too): skipped
         self._robot_of: dict[str, str | None] = {}  # state key -> robot id (None: not a robot of the scenario)
         self._pending: dict[str, tuple] = {}  # state key -> (its newest sample's kind, bytes, time taken in)
@@ -309,7 +314,7 @@ class RobotGuard:
         self.decoded += 1
         known = None if self.guest_slots else self.kinds
         msg = self.drops.decode_sample(sample, RobotState, topic="state", known_robots=known, kinds=self.kinds)
-        if msg is None:
+        if not isinstance(msg, RobotState):  # None: dropped and counted
             return
         guest = msg.robot not in self.kinds  # open, a slot left: a robot beyond the list, of the kind it says
         if guest:

@@ -39,7 +39,7 @@ class PhaseAligner:
         self.dt, self.window, self.lead, self.gain, self.max_shift = dt, window, lead, gain, max_shift
         self._error: float | None = None  # the newest phase error heard, not yet acted on
         self._from_seq = -1  # hear only commands answering states from this seq on
-        self._heard_cmd = None  # (instance, seq) of the last command heard
+        self._heard_cmd: tuple[str, int] | None = None  # (instance, seq) of the last command heard
         self.heard = self.ignored = self.moves = 0
         self.moved = 0.0  # s, the sum of the moves (the offset from the agent's own period grid)
 

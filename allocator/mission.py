@@ -9,6 +9,7 @@ allocator (allocator/controller.py) asks `Mission` for the active tasks and thei
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 from mrta import validate
@@ -158,7 +159,7 @@ class TaskEntry:
 class Mission:
     """The tasks in order of addition (a cancelled or done task keeps its place, so ids stay unique)."""
 
-    def __init__(self, specs):
+    def __init__(self, specs: Iterable[TaskSpec]) -> None:
         self.entries: dict[str, TaskEntry] = {}
         for spec in specs:
             self._check_new(spec.id)
@@ -239,7 +240,7 @@ class Mission:
         e.state, e.ended_at = CANCELLED, t
         self.version += 1
 
-    def complete(self, tid: str, t: float) -> None:
+    def complete(self, tid: str, t: float | None) -> None:
         """Mark done (its completion rule held): the last active task may be done too."""
         e = self._active(tid)
         e.state, e.ended_at = DONE, t

@@ -60,6 +60,7 @@ def number(
     ok = isinstance(v, numbers.Integral) if integer else isinstance(v, numbers.Real)
     if isinstance(v, bool) or not ok:
         raise error(BAD_FIELD, f"{where}: expected {'an integer' if integer else 'a number'}, got {type(v).__name__}")
+    x: float
     if integer:
         x = int(v)
     else:

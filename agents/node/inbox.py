@@ -111,7 +111,7 @@ class CommandInbox:
             self.drops.drop("cmd", OVER_BUDGET, self.robot_id)
             return
         msg = self.drops.decode_sample(sample, Command, topic="cmd")
-        if msg is not None:
+        if isinstance(msg, Command):  # or None: dropped and counted
             self.offer(msg, rx)
 
     def offer(self, msg: Command, now: float | None = None) -> bool:
@@ -157,7 +157,7 @@ class CommandInbox:
         except WireError:
             self.drops.drop("alive", BAD_KEY, "not an allocator token key")
             return
-        if info.role != "allocator":
+        if info.role != "allocator" or info.instance is None or info.id is None:
             self.drops.drop("alive", BAD_KEY, "not an allocator token key")
             return
         if not is_delete(sample):

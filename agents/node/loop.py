@@ -6,6 +6,7 @@ import logging
 import random
 import threading
 import time
+from typing import Any, cast
 
 from mrta.agents.body import Body, BodyStep
 from mrta.agents.node.inbox import CommandInbox
@@ -74,8 +75,9 @@ class Agent:
         self.stops: list = []
         self.resumes: list = []
         self.stale_applied: list = []
-        self._used = None  # (instance, seq) of the command applied last period
-        self._ready = None  # real time: ((instance, seq), x, u) of the command filtered ahead of its tick
+        self._used: tuple[str, int] | None = None  # (instance, seq) of the command applied last period
+        # real time: ((instance, seq), x, u) of the command filtered ahead of its tick
+        self._ready: tuple[tuple[str, int], tuple[float, ...], Any] | None = None
         self._last_cmd = clock()
         self._t0 = clock()
 
@@ -84,7 +86,10 @@ class Agent:
         xdot, u = ((0.0,) * len(s.xdot), (0.0, 0.0)) if stopped else (s.xdot, s.u)
         reading = getattr(self.body, "charge", None)  # an optional battery reading (agents/body.py)
         charge = reading() if reading is not None else None
-        return RobotState(self.id, self.step, self.seq, t, self.body.kind, s.x, xdot, u, charge)
+        vec = tuple[float, ...]
+        return RobotState(
+            self.id, self.step, self.seq, t, self.body.kind, cast(vec, s.x), cast(vec, xdot), cast(vec, u), charge
+        )
 
     def publish(self, t: float, stopped: bool = False, now: float | None = None) -> RobotState:
         """Put the current state (at time t; `stopped`: saying u = 0, xdot = 0) with the next seq, remembering

@@ -8,6 +8,7 @@ import os
 import threading
 import time
 from dataclasses import replace
+from typing import cast
 
 import zenoh
 
@@ -229,7 +230,7 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
 
         view, callbacks = agent_view(args.id, body.kind)
         seen = AgentObservers(**callbacks)
-        observers = seen if observers is None else observers.merged(seen)
+        observers = seen if observers is None else cast(AgentObservers, observers.merged(seen))
     if getattr(body, "realtime_only", False) and not args.realtime:
         if hasattr(body, "close"):
             body.close()

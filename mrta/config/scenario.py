@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 from mrta import validate
 from mrta.allocator.mission import TaskSpec, parse_task  # noqa: F401 (TaskSpec: mrta.config re-exports it)
@@ -152,7 +153,8 @@ def default(cls, name: str):
     """The default of dataclass `cls`'s field `name`, a factory's too: the dataclasses above are the one home
     of every default (a plain one is also the class attribute, e.g. Scenario.dt)."""
     f = next(f for f in fields(cls) if f.name == name)
-    return f.default_factory() if f.default is MISSING else f.default
+    factory: Any = f.default_factory
+    return factory() if f.default is MISSING else f.default
 
 
 def _check_keys(table: dict, allowed: set, where: str) -> None:
@@ -304,9 +306,14 @@ def _parse_region(g: dict, where: str) -> RegionSpec:
     affects = g.get("affects", list(default(RegionSpec, "affects")))
     if not (isinstance(affects, list) and all(a in ROBOT_KINDS for a in affects)):
         raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
+    rid = _id(g, where)
+    x_min, x_max, y_min, y_max = (_num(g, key, where, lo=-1e3, hi=1e3) for key in ("x_min", "x_max", "y_min", "y_max"))
     spec = RegionSpec(
-        _id(g, where),
-        *(_num(g, key, where, lo=-1e3, hi=1e3) for key in ("x_min", "x_max", "y_min", "y_max")),
+        rid,
+        x_min,
+        x_max,
+        y_min,
+        y_max,
         _num(g, "a", where, lo=-10.0, hi=10.0),  # m/s
         tuple(affects),
     )

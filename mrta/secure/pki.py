@@ -101,7 +101,7 @@ def new_root(days: int = VALID_DAYS + 365) -> tuple[x509.Certificate, ec.Ellipti
 
 
 def _san(hosts) -> x509.SubjectAlternativeName:
-    names = []
+    names: list[x509.GeneralName] = []
     for h in hosts:
         try:
             names.append(x509.IPAddress(ipaddress.ip_address(h)))
@@ -136,11 +136,12 @@ def issue(name: str, root: x509.Certificate, root_key, hosts=(), days: int = VAL
     )
     if hosts:
         leaf = leaf.add_extension(_san(hosts), critical=False)
-    leaf = leaf.sign(issuer_key, hashes.SHA256())
-    return Issued(name, cert_pem(leaf) + cert_pem(issuer), cert_pem(issuer), key_pem(key))
+    cert = leaf.sign(issuer_key, hashes.SHA256())
+    return Issued(name, cert_pem(cert) + cert_pem(issuer), cert_pem(issuer), key_pem(key))
 
 
 def common_name(chain_pem: bytes) -> str:
     """The CN of the first certificate of a PEM chain."""
     cert = x509.load_pem_x509_certificates(chain_pem)[0]
-    return cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value
+    value = cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value
+    return value if isinstance(value, str) else value.decode()
