@@ -69,3 +69,11 @@ def test_shown_times_reads_the_viewers_time_updates_only():
         [5000, "not an event"],
     ]
     assert shown_times(events) == [(2.0, 0.5), (3.0, 2.0)]
+
+
+def test_a_view_ahead_of_the_stamps_is_no_pass():
+    # the view showed 5 s of run time (another process's) before the team logged its 5 s stamp at wall 110
+    stamps = [(5.0, 110.0)]
+    fig = figures(stamps, [(100.0, 6.0)], 100.0, 120.0)
+    assert fig["ahead"] == 1 and not fig["pass"]
+    assert figures(stamps, [(110.5, 6.0)], 100.0, 120.0)["pass"]

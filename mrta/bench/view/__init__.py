@@ -199,6 +199,11 @@ def report(fig: dict) -> None:
     for at, path in fig["shots"].items():
         show, taken = fig["shots_show_s"][at], fig["shots_taken_s"][at]
         print(f"  screenshot for {at} s: {path} (taken {taken:.0f} s after the launch; the view showed {show:.1f} s)")
+    if fig["ahead"]:
+        print(
+            f"  not a viewer figure: {fig['ahead']} stamps were shown over {TARGET_S:g} s before they were logged (the "
+            "processes' run times disagree: the allocator fell behind real time)"
+        )
     if fig["page_busy"]:
         print(f"  the viewer's page was too busy to answer {fig['page_busy']} times ({POLL_WAIT:g} s each)")
     verdict = "PASS" if fig["pass"] else "MISS"

@@ -79,11 +79,15 @@ def figures(stamps: list, shown: list, watched_from: float, watched_to: float) -
     worst = max(seen, default=math.nan)
     if unseen:
         worst = max(worst if seen else 0.0, max(watched_to - w for (_, w), x in zip(measured, lat) if x is None))
+    # shown before it was logged: another process's time ran ahead of the team's steps (an allocator behind
+    # real time), so the view's time says nothing of the team's stamps
+    ahead = sum(x < -TARGET_S for x in seen)
     return {
         "stamps": len(measured),
+        "ahead": ahead,
         "p50_s": percentile(seen, 0.5),
         "p95_s": percentile(seen, 0.95),
         "max_s": worst,
         "unseen": unseen,
-        "pass": bool(measured) and unseen == 0 and worst <= TARGET_S,
+        "pass": bool(measured) and unseen == 0 and ahead == 0 and worst <= TARGET_S,
     }
