@@ -4,7 +4,7 @@ A bound-and-refine search over alpha that exploits the MIQP's structure: for a f
 separates per robot, so an allocation's objective is the robots' pair costs c_i(m) plus the distribution
 term. Unsolved pair costs are replaced by cheap valid lower bounds; the best allocation under them, an
 assignment with convex slot costs solved exactly, is a lower bound on the optimum; the pairs it uses are
-solved exactly (an incumbent), and the loop repeats until incumbent - bound <= rel_gap * max(1, |incumbent|).
+solved exactly (an incumbent), and the loop repeats until incumbent - bound <= max(rel_gap * |incumbent|, ABS_GAP).
 Every round solves at least one new pair, so it ends after at most N*M QPs. On ties the seed (the previous
 step's alpha) is kept. The algorithm step by step: docs/method.md sec. 11.4.
 
@@ -70,8 +70,8 @@ def solve(
         The previous step's top task per robot (-1: idle, where allowed): an incumbent
         to start from, kept on ties (it changes the work, not the optimum).
     rel_gap : float
-        Stop when the bound is within rel_gap * max(1, |objective|) of the
-        incumbent (default 1e-6).
+        Stop when the bound is within max(rel_gap * |objective|, ABS_GAP) of
+        the incumbent (default 1e-6).
     engine : str, optional
         How the pair QPs are solved, "native" (default) or "piqp" (see
         `mrta.allocator.pair_costs`); the answer is the same either way.
@@ -118,6 +118,9 @@ def _without_needs(
     return sol
 
 
+# The search's absolute gap floor, the pair QPs' own resolution (PIQP's eps_abs 1e-9): below it a bound and an
+# incumbent cannot be told apart. The gap is relative above it, however small the objective.
+ABS_GAP = 1e-9
 # Subgradient steps fitting the requirement rows' multipliers (each one assignment).
 LAGRANGE_STEPS = 6
 
@@ -175,7 +178,8 @@ class _Search:
 
     def closes(self, value: float) -> bool:
         """Whether a lower bound `value` is within the gap of the incumbent."""
-        return self.best_top is not None and self.best_value - value <= self.rel_gap * max(1.0, abs(self.best_value))
+        gap = max(self.rel_gap * abs(self.best_value), ABS_GAP)
+        return self.best_top is not None and self.best_value - value <= gap
 
     def assign(self, mask: np.ndarray | None, lam: np.ndarray | None = None) -> tuple[np.ndarray | None, float]:
         """The relaxation at a node (mask (n, M+1) over the active robots, column M idle; None: no restriction):

@@ -38,6 +38,9 @@ Reference = _load_reference().Reference
 TOL_REL, TOL_ABS = 1e-7, 1e-9  # pair costs: certified far below this
 GAP_REL = 1e-6  # the search's own rel_gap: its objective is proven within this of the optimum
 ISSUE_21 = Path(__file__).with_name("issue21_one_robot.json")
+# `mrta bench solver --families`, seed 0, sizes 10x5, 40x6, 100x10: the adversarial 100x10 row's 4th instance, where
+# the PIQP engine ended 2.8e-7 (3e-5 relative) above the optimum of 0.0087 under a gap of 1e-6 * max(1, |objective|)
+ADVERSARIAL_100X10 = Path(__file__).with_name("adversarial_100x10.json")
 
 
 def _log(rng, lo, hi):
@@ -89,7 +92,8 @@ def _check(problem: Problem, ref: Reference) -> None:
         assert sol.status == want, (engine, sol.status, sol.stats)
         assert sorted(sol.infeasible_robots) == ref.hopeless, engine
         assert sol.objective >= best - TOL_REL * max(1.0, abs(best)) - TOL_ABS, (engine, sol.objective, best)
-        assert sol.objective <= best + GAP_REL * max(1.0, abs(best)) + TOL_ABS, (engine, sol.objective, best)
+        # the search's gap is relative however small the objective, down to the QPs' resolution (miqp.ABS_GAP)
+        assert sol.objective <= best + GAP_REL * abs(best) + miqp.ABS_GAP + TOL_ABS, (engine, sol.objective, best)
 
 
 @seed(21)
@@ -114,6 +118,13 @@ def test_issue_21_one_robot_instance_is_solved_exactly():
     problem, _ = parse_instance(json.loads(ISSUE_21.read_text()))
     ref = Reference(problem)
     assert not ref.ambiguous
+    _check(problem, ref)
+
+
+def test_a_small_objective_is_solved_to_a_relative_gap_by_both_engines():
+    problem, _ = parse_instance(json.loads(ADVERSARIAL_100X10.read_text()))
+    ref = Reference(problem)  # Clarabel per pair, scipy's assignment over alpha
+    assert not ref.ambiguous and 1e-3 < ref.optimum() < 1e-1  # an objective well below 1: where the gap was absolute
     _check(problem, ref)
 
 
