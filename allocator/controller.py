@@ -16,44 +16,29 @@ one call for a simulator that keeps the team in columns (the Robotarium's rps).
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mrta.allocator.battery import Persistence, TeamBatteries
+from mrta.allocator.battery import Persistence
 from mrta.allocator.decision import Decision
 from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
-from mrta.allocator.miqp import solve, warm_up
+from mrta.allocator.miqp import warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
-from mrta.allocator.needs import needs_from_maps
 from mrta.allocator.pair_batch import PairCache
-from mrta.allocator.problem import Needs, Problem
 from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
 from mrta.allocator.specialization import progress_gaps, update_specialization
+from mrta.allocator.tasks.go_to_goal import GoToGoal
 from mrta.allocator.team_config import MODES, TeamConfig, _float_array
+from mrta.allocator.team_solve import check_states, idle_solution, safe_inputs, solve_team, team_needs
 from mrta.sim.battery import Battery
 from mrta.sim.columns import inputs_from_columns, states_from_poses, team_models
 from mrta.sim.kinds import RobotModel
 
 __all__ = ["MODES", "AdaptiveAllocator", "TaskInfo", "TeamConfig"]
-
-
-def _check_states(ids: list, models: Sequence[RobotModel], states: Sequence) -> None:
-    """One state per robot, of its model's length, finite: a NaN or inf state gave rows the search never
-    finished on (PIQP warning at every pair), so it is refused here, naming the robot."""
-    if not len(ids) == len(models) == len(states):
-        raise ValueError(
-            f"ids, models and states must have one entry per robot, got {len(ids)}, {len(models)}, {len(states)}"
-        )
-    for rid, m, x in zip(ids, models, states):
-        if np.ndim(x) != 1 or len(x) != m.n_state or not all(map(math.isfinite, x)):
-            raise ValueError(
-                f"states[{rid!r}] must be {m.n_state} finite numbers ({type(m).__name__}), got shape {np.shape(x)}"
-            )
 
 
 @dataclass
@@ -64,7 +49,9 @@ class _Memory:
     x: np.ndarray | None = None
     u: np.ndarray | None = None
     psi: np.ndarray | None = None
-    terms: tuple | None = None  # mrta.allocator.rows.robot_terms at x: the next update's predictions start there
+    terms: tuple[Any, ...] | None = (
+        None  # mrta.allocator.rows.robot_terms at x: the next update's predictions start there
+    )
     push: np.ndarray | None = (
         None  # psi's vertices as pushes on the output point at x (mrta.allocator.rows.team_pushes)
     )
@@ -107,16 +94,19 @@ class AdaptiveAllocator(TaskLifecycle):
     ):
         self.power = Persistence(batteries or {})  # the batteries' barrier and charging (sec. 13)
         M = config.n_tasks
-        self.initial_s = {}  # rid -> {task id: s}
+        self.initial_s: dict[str, dict[str, float]] = {}  # rid -> {task id: s}
         for rid, v in (initial_s or {}).items():
             s0 = _float_array(v, (M,), f"initial_s[{rid!r}]")
             if np.any(s0 < 0) or np.any(s0 > 1):
                 raise ValueError(f"initial_s[{rid!r}]: every specialization must be in [0, 1]")
             self.initial_s[rid] = dict(zip(config.task_ids, s0.tolist()))
         if specs is None:  # the config's tasks, without completion rules
+            Ts = config.T if config.T is not None else np.ones(M)  # TeamConfig fills it in: never None here
             specs = [
-                TaskSpec(task, float(p), float(T), table={"goal": list(task.goal)} if task.kind == "go_to_goal" else {})
-                for task, p, T in zip(config.tasks, config.pi_star, config.T)
+                TaskSpec(
+                    task, float(p), float(T), table={"goal": list(task.goal)} if isinstance(task, GoToGoal) else {}
+                )
+                for task, p, T in zip(config.tasks, config.pi_star, Ts)
             ]
         self.mission = Mission(specs)
         self.config = with_weights(config, self.mission)
@@ -132,7 +122,7 @@ class AdaptiveAllocator(TaskLifecycle):
         """Current specializations of robots `ids`, shape (N, M), in [0, 1]."""
         return np.array([self._memory(i).s for i in ids]).reshape(len(ids), self.config.n_tasks)
 
-    def allocation(self) -> dict:
+    def allocation(self) -> dict[str, str | None]:
         """{robot id: the task id it holds, or None}, as of the last step."""
         tids = self.config.task_ids
         return {rid: (tids[m.top] if m.top >= 0 else None) for rid, m in self.memory.items()}
@@ -146,10 +136,14 @@ class AdaptiveAllocator(TaskLifecycle):
             self.memory[rid] = _Memory(s=np.array([self._s0(rid, kind, t) for t in self.config.task_ids]), kind=kind)
         return self.memory[rid]
 
-    def _update_specializations(self, ids, models, t, h_now) -> None:
+    def _update_specializations(
+        self, ids: Sequence[str], models: Sequence[RobotModel], t: float | None, h_now: np.ndarray
+    ) -> None:
         cfg = self.config
         idx = [
-            i for i, rid in enumerate(ids) if (m := self._memory(rid)).x is not None and m.u is not None and m.top >= 0
+            i
+            for i, rid in enumerate(ids)
+            if (m := self._memory(rid)).x is not None and m.u is not None and m.terms is not None and m.top >= 0
         ]
         if not idx:
             return
@@ -157,14 +151,14 @@ class AdaptiveAllocator(TaskLifecycle):
         psis = [m.psi for m in mems] if cfg.mode == "robust" else None
         dh = progress_gaps(
             [models[i] for i in idx],
-            [m.x for m in mems],
-            [m.u for m in mems],
+            [m.x for m in mems if m.x is not None],  # all of them (idx): the filters narrow the types
+            [m.u for m in mems if m.u is not None],
             h_now[idx],
             cfg.tasks,
             cfg.dt,
             psis,
             t,
-            terms_prev=TeamTerms([m.terms for m in mems]),
+            terms_prev=TeamTerms([m.terms for m in mems if m.terms is not None]),
             pushes_prev=[m.push for m in mems],
         )
         alpha = np.zeros(dh.shape)
@@ -211,7 +205,7 @@ class AdaptiveAllocator(TaskLifecycle):
         """
         cfg = self.config
         ids = list(ids)
-        _check_states(ids, models, states)
+        check_states(ids, models, states)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
         for rid, m in zip(ids, models):
@@ -227,18 +221,19 @@ class AdaptiveAllocator(TaskLifecycle):
         s = self.specializations(ids)
         seed = [self._memory(i).top for i in ids]
         if self.idle:  # every task done: stop the team until one is added
-            top, w, status, objective, solve_time, stats = (
-                np.full(len(ids), -1),
-                np.zeros((len(ids), 2)),
-                "no_task",
-                float("nan"),
-                0.0,
-                {},
-            )
+            solved = idle_solution(len(ids))
         else:
             power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks)
-            top, w, status, objective, solve_time, stats = self._solve(Lg, r, s, models, seed, ids, power)
-        u, w = self._inputs(models, states, w)
+            needs = team_needs(cfg, self.mission.active_specs(), ids, [self._memory(i).kind for i in ids])
+            solved = solve_team(cfg, Lg, r, s, models, seed, needs, power, self.pair_cache, self.events)
+        top, status, objective, solve_time, stats = (
+            solved.top,
+            solved.status,
+            solved.objective,
+            solved.solve_time,
+            solved.stats,
+        )
+        u, w = safe_inputs(models, states, solved.w, self.events)
         for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
             mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
@@ -253,66 +248,6 @@ class AdaptiveAllocator(TaskLifecycle):
             self._sync()
         return self.last_decision
 
-    def _inputs(self, models: Sequence[RobotModel], states: Sequence, w: np.ndarray) -> tuple:
-        """(native inputs u, output velocities w) for the MIQP's w; never a NaN to a robot: it is stopped instead."""
-        u = np.array([m.input_from_output_velocity(x, wi) for m, x, wi in zip(models, states, w)])
-        bad = ~np.all(np.isfinite(u), axis=1)
-        if np.any(bad):
-            self.events["nonfinite_commands"] += int(bad.sum())
-            u[bad] = 0.0
-            w = np.where(bad[:, None], 0.0, w)
-        return u, w
-
-    def _needs(self, ids: Sequence[str]) -> Needs | None:
-        """The active tasks' head counts and requirements, the robots' capabilities (docs/method.md sec. 12)."""
-        cfg = self.config
-        specs = {spec.id: spec for spec in self.mission.active_specs()}
-        tasks = [specs[tid] for tid in cfg.task_ids if tid in specs]
-        if len(tasks) != cfg.n_tasks or not (
-            cfg.allow_idle or cfg.capabilities or any(t.n_min or t.n_max >= 0 or t.requires for t in tasks)
-        ):
-            return None
-        N = len(ids)
-        return needs_from_maps(
-            [cfg.capability(rid, self._memory(rid).kind) for rid in ids],
-            [dict(t.requires) for t in tasks],
-            [t.n_min for t in tasks],
-            [t.n_max if t.n_max >= 0 else N for t in tasks],
-            cfg.allow_idle,
-            names=tuple(cfg.task_ids),
-        )
-
-    def _solve(self, Lg, r, s, models, seed, ids, power: TeamBatteries | None = None) -> tuple:
-        """(top, w, status, objective, solve time, stats) of the MIQP; a solver error keeps the seed, w = 0."""
-        cfg = self.config
-        # The remembered tops are both the search's seed and, for params.switch_cost,
-        # the previous allocation (-1 for a robot that just joined or had no task).
-        problem = Problem.build(
-            Lg,
-            r,
-            s,
-            np.array([[m.output_speed_limit] * 2 for m in models]),
-            cfg.pi_star,
-            cfg.T,
-            cfg.params,
-            prev_top=seed,
-            needs=self._needs(ids),
-            barrier=power.barrier if power is not None else None,
-            allowed=power.allowed if power is not None else None,
-        )
-        t0 = time.perf_counter()
-        try:
-            seed_top = seed if min(seed) >= 0 or cfg.allow_idle else None
-            sol = solve(problem, seed_top=seed_top, cache=self.pair_cache)
-            top, w, status, objective, stats = sol.top, sol.u, sol.status, sol.objective, sol.stats
-            if sol.reason:
-                stats["reason"] = sol.reason
-        except Exception as exc:
-            self.events["solver_errors"] += 1
-            top, w = np.array(seed), np.zeros((len(seed), 2))
-            status, objective, stats = f"error: {type(exc).__name__}", float("nan"), {}
-        return top, w, status, objective, time.perf_counter() - t0, stats
-
     def commit(self, ids: Sequence[str], u_applied: ArrayLike) -> None:
         """Record the inputs actually applied (after the safety filter) for the next update.
 
@@ -324,8 +259,8 @@ class AdaptiveAllocator(TaskLifecycle):
             Their inputs as applied, native units. A robot without a committed
             input is skipped by the next specialization update.
         """
-        for rid, u in zip(ids, u_applied):
-            self._memory(rid).u = np.array(u, dtype=float)
+        for rid, u in zip(ids, np.asarray(u_applied, dtype=float)):
+            self._memory(rid).u = u.copy()
 
     def skip_update(self, ids: Sequence[str]) -> None:
         """Leave these robots out of the next step's specialization update.

@@ -6,7 +6,7 @@ import copy
 import numpy as np
 import pytest
 
-from mrta.allocator import InstanceError, solve_instance
+from mrta.allocator import InstanceError, solve_instance, team_solve
 from mrta.allocator import controller as controller_mod
 from mrta.allocator.enumerate import fixed_alpha_qp, solve_by_enumeration
 from mrta.allocator.instance_json import parse_instance
@@ -79,13 +79,13 @@ def test_controller_passes_its_remembered_tops_as_the_previous_allocation(monkey
     sc = load_scenario("exp1")
     cfg = team_config(sc, "baseline")
     seen = []
-    real = controller_mod.solve
+    real = team_solve.solve
 
     def spy(problem, **kw):
         seen.append(problem.prev_top.copy())
         return real(problem, **kw)
 
-    monkeypatch.setattr(controller_mod, "solve", spy)
+    monkeypatch.setattr(team_solve, "solve", spy)
     alloc = controller_mod.AdaptiveAllocator(cfg, dict(zip(sc.robot_ids, sc.initial_specializations())))
     models, states = sc.models(), sc.initial_states()
     d1 = alloc.step(sc.robot_ids, models, states)
