@@ -226,20 +226,12 @@ class AdaptiveAllocator(TaskLifecycle):
             power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks)
             needs = team_needs(cfg, self.mission.active_specs(), ids, [self._memory(i).kind for i in ids])
             solved = solve_team(cfg, Lg, r, s, models, seed, needs, power, self.pair_cache, self.events)
-        top, status, objective, solve_time, stats = (
-            solved.top,
-            solved.status,
-            solved.objective,
-            solved.solve_time,
-            solved.stats,
-        )
+        top = solved.top
         u, w = safe_inputs(models, states, solved.w, self.events)
         for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
             mem = self._memory(rid)
             mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
-        self.last_decision = Decision(
-            ids, np.asarray(top), w, u, s, status, objective, solve_time, stats, terms.points, values[0], cfg.task_ids
-        )
+        self.last_decision = Decision(ids, np.asarray(top), w, u, s, *solved[2:], terms.points, values[0], cfg.task_ids)
         self._t = t
         done = self.mission.check_completion(np.asarray(top).tolist(), -values[0], t or 0.0, cfg.task_ids)
         for tid in done:  # from the next step: nobody holds it
