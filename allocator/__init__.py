@@ -7,6 +7,7 @@ the scenario module), and the solver's scipy import would cost it a second at st
 """
 
 from importlib import import_module
+from typing import Any
 
 _EXPORTS = {
     "AdaptiveAllocator": "mrta.allocator.controller",
@@ -26,7 +27,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'allocator' has no attribute {name!r}")

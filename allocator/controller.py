@@ -223,7 +223,7 @@ class AdaptiveAllocator(TaskLifecycle):
         if self.idle:  # every task done: stop the team until one is added
             solved = idle_solution(len(ids))
         else:
-            power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks)
+            power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks.tasks)
             needs = team_needs(cfg, self.mission.active_specs(), ids, [self._memory(i).kind for i in ids])
             solved = solve_team(cfg, Lg, r, s, models, seed, needs, power, self.pair_cache, self.events)
         top = solved.top

@@ -10,6 +10,7 @@ docs/method.md sec. 12: "n_min", "n_max" (M integers, like pi_star), "requires" 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -30,19 +31,19 @@ class InstanceError(UserError, ValueError):
 MAX_ROBOTS, MAX_TASKS, BIG = 1000, 64, 1e6
 
 
-def _number(value, where: str, **bounds) -> float:
+def _number(value: Any, where: str, **bounds: Any) -> float:
     return validate.number(value, where, **bounds)
 
 
-def _vector(value, where: str, length: int, **bounds) -> list[float]:
+def _vector(value: Any, where: str, length: int, **bounds: Any) -> list[float]:
     return list(validate.vector(value, where, length, **bounds))
 
 
-def _field(obj: dict, key: str, where: str):
+def _field(obj: dict[str, Any], key: str, where: str) -> Any:
     return validate.required(obj, key, where)
 
 
-def parse_instance(data: dict) -> tuple[Problem, list | None]:
+def parse_instance(data: dict[str, Any]) -> tuple[Problem, list[int] | None]:
     """An instance in the JSON contract (docs/method.md sec. 10), validated.
 
     Parameters
@@ -62,7 +63,7 @@ def parse_instance(data: dict) -> tuple[Problem, list | None]:
         raise InstanceError(str(exc)) from None
 
 
-def _parse_instance(data) -> tuple[Problem, list | None]:
+def _parse_instance(data: Any) -> tuple[Problem, list[int] | None]:
     if not isinstance(data, dict):
         raise InstanceError("instance: expected a JSON object")
     known = {"C", "l", "kappa", "delta_max", "switch_cost", "pi_star", "T", "robots", "alpha_seed"}
@@ -88,7 +89,11 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         raise InstanceError("robots: expected a non-empty list of robot objects")
     if len(robots) > MAX_ROBOTS:
         raise InstanceError(f"robots: {len(robots)} robots, at most {MAX_ROBOTS}")
-    Lg, r, s, u_max, previous = [], [], [], [], []
+    Lg: list[list[list[float]]] = []
+    r: list[list[float]] = []
+    s: list[list[float]] = []
+    u_max: list[list[float]] = []
+    previous: list[int] = []
     for i, rob in enumerate(robots):
         where = f"robots[{i}]"
         if not isinstance(rob, dict):
@@ -108,21 +113,23 @@ def _parse_instance(data) -> tuple[Problem, list | None]:
         s.append(si)
         u_max.append(_vector(_field(rob, "u_max", where + "."), where + ".u_max", 2, positive=True, hi=BIG))
         previous.append(_task_index(rob.get("previous", -1), where + ".previous", M))
-    seed = data.get("alpha_seed")
-    if seed is not None:
-        if not isinstance(seed, list) or len(seed) != len(robots):
+    rows_seed = data.get("alpha_seed")
+    seed: list[int] | None = None
+    if rows_seed is not None:
+        if not isinstance(rows_seed, list) or len(rows_seed) != len(robots):
             raise InstanceError(f"alpha_seed: expected {len(robots)} rows of {M} 0/1 values")
-        seed = [_seed_row(row, f"alpha_seed[{i}]", M) for i, row in enumerate(seed)]
+        seed = [_seed_row(row, f"alpha_seed[{i}]", M) for i, row in enumerate(rows_seed)]
     needs = _parse_needs(data, robots, M)
-    return Problem.build(Lg, r, s, u_max, pi_star, T, params, prev_top=previous, needs=needs), seed
+    Lg_a, r_a, s_a, u_a, pi_a, T_a = (np.asarray(a, dtype=float) for a in (Lg, r, s, u_max, pi_star, T))
+    return Problem.build(Lg_a, r_a, s_a, u_a, pi_a, T_a, params, prev_top=np.asarray(previous), needs=needs), seed
 
 
-def _parse_needs(data: dict, robots: list, M: int) -> Needs | None:
+def _parse_needs(data: dict[str, Any], robots: list[Any], M: int) -> Needs | None:
     """The needs fields (docs/method.md sec. 12), checked to be meetable: else the error names the task."""
     keys = ("n_min", "n_max", "requires", "allow_idle")
     if not any(k in data for k in keys) and not any("capabilities" in rob for rob in robots):
         return None
-    counts = {}
+    counts: dict[str, list[int]] = {}
     for key in ("n_min", "n_max"):
         if key in data:
             counts[key] = [int(v) for v in validate.vector(data[key], key, M, integer=True, lo=0, hi=MAX_ROBOTS)]
@@ -141,22 +148,22 @@ def _parse_needs(data: dict, robots: list, M: int) -> Needs | None:
     return needs
 
 
-def _task_index(value, where: str, M: int) -> int:
+def _task_index(value: Any, where: str, M: int) -> int:
     """A robot's previous top task: an integer in [0, M), or -1 for none."""
     if isinstance(value, bool) or not isinstance(value, int) or not -1 <= value < M:
         raise InstanceError(f"{where}: expected a task index in 0..{M - 1} or -1 (none), got {value!r}")
     return value
 
 
-def _seed_row(row, where: str, M: int) -> int:
+def _seed_row(row: Any, where: str, M: int) -> int:
     if not isinstance(row, list) or len(row) != M or any(v not in (0, 1) for v in row) or sum(row) != 1:
         raise InstanceError(f"{where}: expected {M} values of 0/1 with exactly one 1")
     return row.index(1)
 
 
-def solution_json(sol: Solution, n_tasks: int) -> dict:
+def solution_json(sol: Solution, n_tasks: int) -> dict[str, Any]:
     """The solution contract of docs/method.md sec. 10, plus bound, gap and search statistics."""
-    out = {
+    out: dict[str, Any] = {
         "status": sol.status,
         "objective": None if not math.isfinite(sol.objective) else sol.objective,
         "alpha": sol.alpha(n_tasks).tolist(),
@@ -177,7 +184,7 @@ def solution_json(sol: Solution, n_tasks: int) -> dict:
     return out
 
 
-def solve_instance(data: dict) -> dict:
+def solve_instance(data: dict[str, Any]) -> dict[str, Any]:
     """The Python twin of `mrta solve`: an instance dict in, the solution dict out.
 
     Parameters

@@ -9,11 +9,17 @@ robot that held a cancelled or done task is re-allocated in it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mrta import validate
-from mrta.allocator.mission import ACTIVE, BAD_PARAMETERS, MissionError, parse_task, with_weights
+from mrta.allocator.decision import Decision
+from mrta.allocator.mission import ACTIVE, BAD_PARAMETERS, Mission, MissionError, parse_task, with_weights
+from mrta.allocator.team_config import TeamConfig
+
+if TYPE_CHECKING:
+    from mrta.allocator.controller import _Memory
 
 
 @dataclass(frozen=True)
@@ -26,25 +32,38 @@ class TaskInfo:
     pi_star: float  # as given
     weight: float  # pi_star normalised over the active tasks (0 when not active)
     T: float
-    holders: tuple  # robot ids holding it as of the last step
+    holders: tuple[str, ...]  # robot ids holding it as of the last step
     energy: float | None  # the least V among its holders at the last step (None: nobody holds it)
     added_at: float | None  # s; None: a task of the start
     ended_at: float | None  # s, when done or cancelled
-    params: dict  # the kind's own keys (goal, ...)
+    params: dict[str, Any]  # the kind's own keys (goal, ...)
 
 
 class TaskLifecycle:
     """Needs self.mission, self.config, self.memory, self.last_decision, self._t, self.idle, self._s0."""
 
+    mission: Mission
+    config: TeamConfig
+    memory: dict[str, _Memory]
+    last_decision: Decision | None
+    _t: float | None
+    idle: bool
+
+    def allocation(self) -> dict[str, str | None]:
+        raise NotImplementedError  # AdaptiveAllocator's
+
+    def _s0(self, rid: str, kind: str | None, tid: str) -> float:
+        raise NotImplementedError  # AdaptiveAllocator's
+
     # --- the task lifecycle (docs/missions.md) -------------------------------------------------------
-    def tasks(self) -> list:
+    def tasks(self) -> list[TaskInfo]:
         """Every task the allocator knows, in order of addition, as `TaskInfo` (holders as of the last step)."""
-        held: dict = {}
+        held: dict[str, list[str]] = {}
         d = self.last_decision
         for rid, tid in self.allocation().items():
             if tid is not None:
                 held.setdefault(tid, []).append(rid)
-        energy = {}
+        energy: dict[str, float | None] = {}
         if d is not None and d.h is not None and len(d.ids):
             for m, tid in enumerate(d.task_ids):
                 rows = [i for i, j in enumerate(np.asarray(d.top).tolist()) if j == m]
@@ -68,7 +87,7 @@ class TaskLifecycle:
             for tid, e in self.mission.entries.items()
         ]
 
-    def add_task(self, task_id: str, kind: str = "go_to_goal", *, t: float | None = None, **keys) -> TaskInfo:
+    def add_task(self, task_id: str, kind: str = "go_to_goal", *, t: float | None = None, **keys: Any) -> TaskInfo:
         """Add an active task from the keys of a [[tasks]] table (goal=[x, y], pi_star, T, s, complete_when, ...).
 
         pi_star defaults to the mean of the active tasks' (an equal share). Allocated from the next step.
@@ -76,7 +95,7 @@ class TaskLifecycle:
         """
         return self.add_task_table({"id": task_id, "kind": kind, **keys}, t)
 
-    def add_task_table(self, table: dict, t: float | None = None) -> TaskInfo:
+    def add_task_table(self, table: dict[str, Any], t: float | None = None) -> TaskInfo:
         """`add_task` from one table (a scenario event's or an operator's)."""
         active = self.mission.active_specs()
         mean = float(np.mean([s.pi_star for s in active])) if active else 1.0
@@ -87,7 +106,7 @@ class TaskLifecycle:
         self.mission.add(spec, self._t if t is None else t)
         return self._synced(spec.id)
 
-    def update_task(self, task_id: str, **changes) -> TaskInfo:
+    def update_task(self, task_id: str, **changes: Any) -> TaskInfo:
         """Change an active task's keys (its kind's parameters, pi_star, T, complete_when); its specializations
         are kept. Raises MissionError (unknown_task, not_active, bad_parameters) and then changes nothing."""
         self.mission.update(task_id, changes)
@@ -99,7 +118,7 @@ class TaskLifecycle:
         self.mission.cancel(task_id, self._t if t is None else t)
         return self._synced(task_id)
 
-    def mission_points(self, t: float | None) -> dict:
+    def mission_points(self, t: float | None) -> dict[str, tuple[float, float]]:
         """{task id: (x, y)}: where every task (active or not) is drawn at time t (its goal; (0, 0) if none)."""
         out = {}
         for tid, e in self.mission.entries.items():

@@ -10,10 +10,14 @@ serve the exactness tests.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from mrta.allocator.problem import Needs, Params, Problem
 from mrta.allocator.rows import Gamma, team_rows
+from mrta.allocator.tasks import Task, TaskSet
 from mrta.sim.kinds import Unicycle
 from mrta.sim.robotarium import ARENA_X_MAX, ARENA_X_MIN, ARENA_Y_MAX, ARENA_Y_MIN, OUTPUT_SPEED_MAX
 
@@ -23,7 +27,7 @@ BENCH_GAMMA = Gamma("linear", 0.08)
 BENCH_PARAMS = Params(C=1e3, l=1e-3, kappa=1e4, delta_max=10.0)  # the scenarios' values
 
 
-def random_team(rng: np.random.Generator, n_robots: int, n_tasks: int):
+def random_team(rng: np.random.Generator, n_robots: int, n_tasks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(states (N, 3), goals (M, 2), s (N, M)) for a random paper-like team."""
     pos = rng.uniform(ARENA_LOW, ARENA_HIGH, size=(n_robots, 2))
     theta = rng.uniform(-np.pi, np.pi, size=(n_robots, 1))
@@ -35,7 +39,7 @@ def random_team(rng: np.random.Generator, n_robots: int, n_tasks: int):
 
 def team_problem(
     states: np.ndarray,
-    tasks,
+    tasks: TaskSet | Sequence[Task] | np.ndarray,
     s: np.ndarray,
     gamma: Gamma = BENCH_GAMMA,
     params: Params = BENCH_PARAMS,
@@ -49,7 +53,7 @@ def team_problem(
     return Problem.build(Lg, r, s, np.full((N, 2), u_max), np.full(M, 1.0 / M), params=params)
 
 
-def random_problem(rng: np.random.Generator, n_robots: int, n_tasks: int, **kw) -> Problem:
+def random_problem(rng: np.random.Generator, n_robots: int, n_tasks: int, **kw: Any) -> Problem:
     return team_problem(*random_team(rng, n_robots, n_tasks), **kw)
 
 
