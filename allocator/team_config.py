@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -17,7 +18,7 @@ from mrta.sim.robotarium import DT
 MODES = ("robust", "baseline")
 
 
-def _float_array(value, shape: tuple, name: str) -> np.ndarray:
+def _float_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> np.ndarray:
     a = np.array(value, dtype=float)
     if a.shape != shape or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be a finite array of shape {shape}, got {np.shape(value)}")
@@ -78,7 +79,7 @@ class TeamConfig:
         """Robot rid's capabilities: its kind's, its own over them."""
         return {**self.capabilities.get(kind or "", {}), **self.capabilities.get(rid, {})}
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
         tasks = as_task_set(self.tasks)
@@ -104,7 +105,7 @@ class TeamConfig:
         *,
         task_ids: Sequence[str] | None = None,
         T: ArrayLike | None = None,
-        **constants,
+        **constants: Any,
     ) -> TeamConfig:
         """A team whose tasks are "bring a robot's output point to this goal".
 
@@ -131,13 +132,13 @@ class TeamConfig:
         M = len(goals)
         return cls(
             tasks=TaskSet(go_to_goal_tasks(goals, task_ids)),
-            pi_star=np.full(M, 1.0 / max(M, 1)) if pi_star is None else pi_star,
-            T=T,
+            pi_star=np.full(M, 1.0 / max(M, 1)) if pi_star is None else np.asarray(pi_star),
+            T=None if T is None else np.asarray(T),
             **constants,
         )
 
     @property
-    def task_ids(self) -> tuple:
+    def task_ids(self) -> tuple[str, ...]:
         """The tasks' names, in order (index m = column m of every row)."""
         return self.tasks.ids
 

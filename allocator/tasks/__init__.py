@@ -10,7 +10,7 @@ trace, the scenario parser, plots and the Rerun view read them from here.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
 from mrta.allocator.tasks.base import Task, Values, distance_values
 from mrta.allocator.tasks.charge import Charge
@@ -93,9 +93,12 @@ def as_task_set(tasks: TaskSet | Sequence[Task] | ArrayLike) -> TaskSet:
     """A TaskSet from a TaskSet, a sequence of tasks, or go-to-goal goals (M, 2) (named t1 ... tM)."""
     if isinstance(tasks, TaskSet):
         return tasks
-    if isinstance(tasks, np.ndarray) or (len(tasks) and not isinstance(tasks[0], Task)):
+    if isinstance(tasks, np.ndarray):
         return TaskSet(go_to_goal_tasks(tasks))
-    return TaskSet(tasks)
+    items = cast("Sequence[Any]", tasks)  # tasks, or goal points
+    if len(items) and not isinstance(items[0], Task):
+        return TaskSet(go_to_goal_tasks(items))
+    return TaskSet(items)
 
 
 __all__ = [

@@ -32,13 +32,17 @@ class Task(Protocol):
     scenario table takes besides the common id, kind, pi_star and T.
     """
 
-    id: str
+    @property
+    def id(self) -> str:
+        """The task's name (frozen dataclasses: read-only)."""
+        ...
+
     kind: ClassVar[str]
     moving: ClassVar[bool]
     TABLE_KEYS: ClassVar[frozenset[str]]
 
     @classmethod
-    def evaluator(cls, tasks: Sequence[Task]) -> Evaluator:
+    def evaluator(cls, tasks: Sequence[Any]) -> Evaluator:  # Any: each kind takes its own tasks
         """One vectorised function for these tasks (all of this kind), built once per task set."""
         ...
 
