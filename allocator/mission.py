@@ -9,13 +9,17 @@ allocator (allocator/controller.py) asks `Mission` for the active tasks and thei
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 from mrta import validate
 from mrta.allocator.tasks import TASK_KINDS, Task, TaskSet
 from mrta.sim.dynamics import Arena
 from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios without it
+
+if TYPE_CHECKING:
+    from mrta.allocator.team_config import TeamConfig
 
 ACTIVE, DONE, CANCELLED = "active", "done", "cancelled"
 STATES = (ACTIVE, DONE, CANCELLED)
@@ -55,13 +59,15 @@ class TaskSpec:
     task: Task  # of a kind in mrta.allocator.tasks.TASK_KINDS
     pi_star: float  # desired fraction of the team (normalised over the active tasks)
     T: float = 1.0  # weight in the distribution term
-    s: tuple = ()  # ((robot id or robot kind, initial specialization in [0, 1]), ...); default 1
+    s: tuple[
+        tuple[str, float], ...
+    ] = ()  # ((robot id or robot kind, initial specialization in [0, 1]), ...); default 1
     complete_when: CompleteWhen | None = None
-    table: dict = field(default_factory=dict, compare=False)  # the kind's own keys, for update_task
+    table: dict[str, Any] = field(default_factory=dict, compare=False)  # the kind's own keys, for update_task
     # what the task needs (docs/method.md sec. 12): head counts (n_max -1: no bound) and requirements
     n_min: int = 0
     n_max: int = -1
-    requires: tuple = ()  # ((feature, amount), ...)
+    requires: tuple[tuple[str, float], ...] = ()  # ((feature, amount), ...)
 
     @property
     def id(self) -> str:
@@ -77,7 +83,7 @@ def _bad(exc: validate.Invalid) -> MissionError:
 
 
 def parse_task(
-    table: dict, where: str = "", *, default_pi: float | None = None, arena: Arena | None = None
+    table: dict[str, Any], where: str = "", *, default_pi: float | None = None, arena: Arena | None = None
 ) -> TaskSpec:
     """A [[tasks]] table (or an add_task event's / operation's) -> TaskSpec inside `arena` (default: the
     Robotarium's); validate.Invalid naming the key."""
@@ -109,7 +115,7 @@ def parse_task(
     )
 
 
-def _parse_needs(table: dict, where: str) -> tuple:
+def _parse_needs(table: dict[str, Any], where: str) -> tuple[int, int, tuple[tuple[str, float], ...]]:
     """(n_min, n_max, requires) of a task table (docs/method.md sec. 12); n_max -1 when not given."""
     from mrta.allocator.features import feature_map
 
@@ -121,11 +127,11 @@ def _parse_needs(table: dict, where: str) -> tuple:
     return n_min, n_max, tuple(sorted(requires.items()))
 
 
-def _own(table: dict, cls) -> dict:
+def _own(table: dict[str, Any], cls: type[Task]) -> dict[str, Any]:
     return {k: v for k, v in table.items() if k in cls.TABLE_KEYS}
 
 
-def _parse_s(v, where: str) -> tuple:
+def _parse_s(v: Any, where: str) -> tuple[tuple[str, float], ...]:
     if not isinstance(v, dict) or len(v) > 1024:
         raise validate.Invalid(validate.BAD_FIELD, f"{where}: expected a table of robot id or kind = s in [0, 1]")
     return tuple(
@@ -134,7 +140,7 @@ def _parse_s(v, where: str) -> tuple:
     )
 
 
-def _parse_complete(v, where: str) -> CompleteWhen | None:
+def _parse_complete(v: Any, where: str) -> CompleteWhen | None:
     if v is None:
         return None
     w = where + "complete_when"
@@ -169,16 +175,16 @@ class Mission:
         self.version = 0  # +1 per change of the task set (the wire's task list carries it)
 
     # --- reading --------------------------------------------------------------------------------
-    def active_ids(self) -> list:
+    def active_ids(self) -> list[str]:
         return [tid for tid, e in self.entries.items() if e.state == ACTIVE]
 
-    def active_specs(self) -> list:
+    def active_specs(self) -> list[TaskSpec]:
         return [e.spec for e in self.entries.values() if e.state == ACTIVE]
 
     def task_set(self) -> TaskSet:
         return TaskSet(s.task for s in self.active_specs())
 
-    def weights(self) -> tuple:
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
         """(pi_star normalised over the active tasks, T), each (M,): pi_m / sum of the active pi (kept at 0 if
         that sum is 0). Weights that already sum to 1 are returned bit for bit."""
         specs = self.active_specs()
@@ -189,7 +195,7 @@ class Mission:
     def initial_s(self, tid: str, rid: str, kind: str | None) -> float:
         """A robot's initial specialization for a task: the task's s for its id, else for its kind, else 1."""
         s = dict(self.entries[tid].spec.s)
-        return s.get(rid, s.get(kind, 1.0) if kind is not None else 1.0)
+        return float(s.get(rid, s.get(kind, 1.0) if kind is not None else 1.0))
 
     # --- operations (each raises MissionError and then changes nothing) ------------------------------
     def _check_new(self, tid: str) -> None:
@@ -211,7 +217,7 @@ class Mission:
         self.entries[spec.id] = TaskEntry(spec, added_at=t)
         self.version += 1
 
-    def update(self, tid: str, changes: dict) -> None:
+    def update(self, tid: str, changes: dict[str, Any]) -> None:
         """`changes`: the keys of a [[tasks]] table to change (not id or kind), merged over the task's own."""
         e = self._active(tid)
         for key in ("id", "kind"):
@@ -246,10 +252,10 @@ class Mission:
         e.state, e.ended_at = DONE, t
         self.version += 1
 
-    def check_completion(self, top, energy, t: float, task_ids) -> list:
+    def check_completion(self, top: Sequence[int], energy: np.ndarray, t: float, task_ids: Sequence[str]) -> list[str]:
         """The tasks whose completion rule holds after a step at time t: `top` (N,) indices into `task_ids`
         (the step's columns, -1: none), `energy` (N, M) the V of every robot and task there."""
-        done = []
+        done: list[str] = []
         for m, tid in enumerate(task_ids):
             e = self.entries.get(tid)
             if e is None or e.state != ACTIVE or e.spec.complete_when is None:
@@ -265,7 +271,7 @@ class Mission:
         return done
 
 
-def with_weights(config, mission: Mission):
+def with_weights(config: TeamConfig, mission: Mission) -> TeamConfig:
     """`config` (a TeamConfig) over the mission's active tasks, weights normalised (dataclasses.replace)."""
     pi, T = mission.weights()
     return replace(config, tasks=mission.task_set(), pi_star=pi, T=T)

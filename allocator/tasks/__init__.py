@@ -21,7 +21,7 @@ from mrta.sim.lazy import np  # numpy at first use: an agent reads scenarios wit
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-TASK_KINDS: dict[str, type] = {cls.kind: cls for cls in (GoToGoal, Track, Charge)}
+TASK_KINDS: dict[str, type[Task]] = {cls.kind: cls for cls in (GoToGoal, Track, Charge)}
 
 
 def task_kind(name: str) -> type:
