@@ -1,21 +1,17 @@
 """The search's table of pair costs c_i(m), by one of two QP engines.
 
-For every pair (robot i, top task m) the table holds either the exact cost
-c_i(m) + switch_i(m) (once solved; +inf when infeasible) or a lower bound on it.
-The engines differ in how they fill it:
+For every pair (robot i, top task m) the table holds the exact cost c_i(m) + switch_i(m) (once solved;
++inf when infeasible) or a lower bound on it. The engines fill it differently:
 
-* "piqp": the bounds of `bounds.pair_lower_bounds` for every pair, then one PIQP
-  solve per pair the search asks for (the design's branch-and-bound with PIQP).
-* "native": `pair_qp.solve_pairs` (compiled) on every pair up front, up to
-  FIRST_STEPS active-set steps each: nearly all pairs come out exact (certified
-  by their duality gap), the rest with a dual lower bound. A pair the search
-  asks for that is still open is solved by PIQP.
+* "piqp": `bounds.pair_lower_bounds` for every pair, then one PIQP solve per pair the search asks for.
+* "native": `pair_qp.solve_pairs` (compiled) on every pair up front, up to FIRST_STEPS active-set steps
+  each (exact when the duality gap certifies it, else a dual lower bound); a pair still open when the
+  search asks for it is solved by PIQP.
 
-Both give the same exact costs (to the QPs' accuracy); which one the search
-uses changes its speed, never its answer. A pair is +inf only with a proof
-(`robot_qp.screen_infeasible`'s single rows, or `feasibility`'s Farkas
-certificate): when PIQP calls a pair infeasible without one, or fails, the
-pair stays unresolved (nan, with its lower bound) and the search says so.
+Both give the same exact costs (to the QPs' accuracy): the engine changes the search's speed, never its
+answer. A pair is +inf only with a proof (`robot_qp.screen_infeasible`'s single rows, or `feasibility`'s
+Farkas certificate); a PIQP infeasible without one, or a failure, leaves the pair unresolved (nan, with its
+lower bound) and the search says so.
 """
 
 from __future__ import annotations

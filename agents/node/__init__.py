@@ -11,9 +11,8 @@ tick while the state it answers is fresh (else zero velocity: the watchdog), and
 the robot's own safety filter (agents/guard.py). The rules, for any implementation: docs/protocol.md
 sec. 3.3 and 4.2. SIGINT/SIGTERM: exit 0 within a period or so; the last stdout line is `stats {json}`.
 
-Split by job as allocator/node/ is: inbox.py (the commands it may apply: freshness and binding),
-loop.py (the robot's loop, lock-step and real time), process.py (the zenoh session around them);
-its arguments are agents/arguments.py.
+Split by job as allocator/node/ is: inbox.py (which commands it may apply), loop.py (lock-step and real
+time), process.py (the zenoh session); its arguments are agents/arguments.py.
 """
 
 from importlib import import_module

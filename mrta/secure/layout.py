@@ -8,12 +8,10 @@
     DIR/<name>.json5      every other identity: connect endpoint, the CA, its certificate and key (0600)
     DIR/revoked/<name>.json5   a revoked identity's file, kept for the record
 
-Each <name>.json5 is self-contained (certificates and key inline, base64): the
-one file a remote host needs is `DIR/<name>.json5` (`--config` it, or `--secure
-DIR --name NAME` with DIR holding it). Revoking a name removes its issuer from
-the router's trust bundle (its TLS handshake is refused) AND its subject from
-the ACL (it could do nothing even if it got in); zenoh's TLS config has no CRL
-and reads both at start, so the router must be restarted to apply it.
+Each <name>.json5 is self-contained (certificates and key inline): the one file a remote host needs
+(`--config` it, or `--secure DIR --name NAME`). Revoking a name removes its issuer from the router's trust
+bundle (its handshake is refused) AND its subject from the ACL; zenoh's TLS config has no CRL and reads
+both at start, so the router must be restarted to apply it.
 """
 
 from __future__ import annotations

@@ -10,10 +10,8 @@ algorithm are untouched. It prints latency (state put to command arrival, split 
 compute, rates and CPU, the team's figures against a floor of bare zenoh processes (floor.py), and the
 targets as PASS/MISS, never a failure. --secure also runs each team secured and prints the ratios;
 --no-perturb skips the flood and stalled-subscriber runs; MRTA_BENCH_PROFILE=<node> profiles one node.
-What each figure means, exactly: docs/performance.md sec. 6.
-
-The parts: runner.py (one team's processes, start to teardown), nodes.py (the instrumented nodes and
-their observers), analysis.py (pairing, figures, targets, tables), sampler.py (CPU and memory from /proc).
+What each figure means, exactly: docs/performance.md sec. 6. The parts: runner.py (one team's processes),
+nodes.py (the instrumented nodes), analysis.py (figures, targets, tables), sampler.py (CPU, memory).
 """
 
 from __future__ import annotations
