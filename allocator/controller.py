@@ -17,15 +17,13 @@ one call for a simulator that keeps the team in columns (the Robotarium's rps).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from mrta.allocator.battery import Persistence
 from mrta.allocator.decision import Decision
-from mrta.allocator.lifecycle import TaskInfo, TaskLifecycle
+from mrta.allocator.lifecycle import RobotMemory, TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
 from mrta.allocator.pair_batch import PairCache
@@ -39,22 +37,6 @@ from mrta.sim.columns import inputs_from_columns, states_from_poses, team_models
 from mrta.sim.kinds import RobotModel
 
 __all__ = ["MODES", "AdaptiveAllocator", "TaskInfo", "TeamConfig"]
-
-
-@dataclass
-class _Memory:
-    s: np.ndarray
-    kind: str | None = None  # the robot's kind (the default specialization of a task added later)
-    top: int = -1
-    x: np.ndarray | None = None
-    u: np.ndarray | None = None
-    psi: np.ndarray | None = None
-    terms: tuple[Any, ...] | None = (
-        None  # mrta.allocator.rows.robot_terms at x: the next update's predictions start there
-    )
-    push: np.ndarray | None = (
-        None  # psi's vertices as pushes on the output point at x (mrta.allocator.rows.team_pushes)
-    )
 
 
 class AdaptiveAllocator(TaskLifecycle):
@@ -111,7 +93,7 @@ class AdaptiveAllocator(TaskLifecycle):
         self.mission = Mission(specs)
         self.config = with_weights(config, self.mission)
         self.idle = False  # every task done: the robots are stopped until a task is added
-        self.memory: dict[str, _Memory] = {}
+        self.memory: dict[str, RobotMemory] = {}
         self.events = {"solver_errors": 0, "infeasible_steps": 0, "nonfinite_commands": 0}
         self.pair_cache = PairCache()  # the pairs' multipliers, step to step: speed only (mrta.allocator.pair_batch)
         self.last_decision: Decision | None = None
@@ -131,9 +113,11 @@ class AdaptiveAllocator(TaskLifecycle):
         own = self.initial_s.get(rid, {})
         return own[tid] if tid in own else self.mission.initial_s(tid, rid, kind)
 
-    def _memory(self, rid: str, kind: str | None = None) -> _Memory:
+    def _memory(self, rid: str, kind: str | None = None) -> RobotMemory:
         if rid not in self.memory:
-            self.memory[rid] = _Memory(s=np.array([self._s0(rid, kind, t) for t in self.config.task_ids]), kind=kind)
+            self.memory[rid] = RobotMemory(
+                s=np.array([self._s0(rid, kind, t) for t in self.config.task_ids]), kind=kind
+            )
         return self.memory[rid]
 
     def _update_specializations(

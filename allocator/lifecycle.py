@@ -3,13 +3,14 @@
 An operation is validated by mrta.allocator.mission.Mission (MissionError, nothing changed) and applied at
 once: the allocator's config then covers the active tasks, weights normalised, and every robot's
 specializations and held task move to the new columns, so the next step solves over the new set and a
-robot that held a cancelled or done task is re-allocated in it.
+robot that held a cancelled or done task is re-allocated in it. RobotMemory, what the allocator keeps of a
+robot, lives here because the lifecycle moves it to the new columns.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -18,8 +19,19 @@ from mrta.allocator.decision import Decision
 from mrta.allocator.mission import ACTIVE, BAD_PARAMETERS, Mission, MissionError, parse_task, with_weights
 from mrta.allocator.team_config import TeamConfig
 
-if TYPE_CHECKING:
-    from mrta.allocator.controller import _Memory
+
+@dataclass
+class RobotMemory:
+    """What the allocator remembers of one robot between steps (its s, held task, last state and input)."""
+
+    s: np.ndarray
+    kind: str | None = None  # the robot's kind (the default specialization of a task added later)
+    top: int = -1
+    x: np.ndarray | None = None
+    u: np.ndarray | None = None
+    psi: np.ndarray | None = None
+    terms: tuple[Any, ...] | None = None  # rows.robot_terms at x: the next update's predictions start there
+    push: np.ndarray | None = None  # psi's vertices as pushes on the output point at x (rows.team_pushes)
 
 
 @dataclass(frozen=True)
@@ -44,7 +56,7 @@ class TaskLifecycle:
 
     mission: Mission
     config: TeamConfig
-    memory: dict[str, _Memory]
+    memory: dict[str, RobotMemory]
     last_decision: Decision | None
     _t: float | None
     idle: bool
