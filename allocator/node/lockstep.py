@@ -173,7 +173,9 @@ class LockstepLoop:
 
     def _final_states(self) -> dict:
         deadline = time.monotonic() + min(self.node.state_timeout, 2.0)
-        ids = self.node.prev[0]
+        prev = self.node.prev
+        assert prev is not None  # the caller's condition
+        ids = prev[0]
         with self.node.inbox.cond:
             while not self.node.stop.is_set():
                 have = {

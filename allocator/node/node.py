@@ -13,6 +13,7 @@ import re
 import threading
 import time
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -131,9 +132,11 @@ class AllocatorNode:
         self.last_cmd: dict[str, tuple[int, tuple]] = {}  # rid -> (step, u) of the last command sent
         self.seq = 0
         self.k = 0
-        self.events = {"state_timeouts": 0, "command_resends": 0, "psi_timeouts": 0, "overruns": 0}
+        self.events: dict[str, Any] = {"state_timeouts": 0, "command_resends": 0, "psi_timeouts": 0, "overruns": 0}
         self.health = LoopHealth()  # real time: late and unjudged robot-steps, said when they cross (realtime.py)
-        self.prev = None  # (ids, u_safe) of the previous step, for the safety monitor
+        self.prev: tuple[list[str], np.ndarray] | None = (
+            None  # (ids, u_safe) of the previous step, for the safety monitor
+        )
         self._cmd_pubs: dict[str, zenoh.Publisher] = {}
         lockstep = not realtime
         self._alloc_pub = session.declare_publisher(self.keys.allocation, **put_options("allocation", lockstep))

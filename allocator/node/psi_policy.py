@@ -31,7 +31,7 @@ class PsiPolicy:
                 continue
             last = self.last.get(rid)
             age = None if last is None else ((k - last[1]) * self.dt if self.lockstep else now - last[2])
-            if age is not None and age <= self.max_age:
+            if last is not None and age is not None and age <= self.max_age:  # age is None iff last is
                 out.append(last[0])
                 self.counts["psi_last_used"] += 1
                 self._say(rid, "last", k, age)

@@ -190,5 +190,7 @@ class RealtimeLoop:
             return
         self._judge(t, ids, used, applied)
         self.node.solve_and_publish(self.node.k, t, ids, states, fresh, used, ahead, grid)
-        self.node.monitor.update([self.node.model[r] for r in ids], states, self.node.prev[1])
+        prev = self.node.prev
+        assert prev is not None  # solve_and_publish has just set it
+        self.node.monitor.update([self.node.model[r] for r in ids], states, prev[1])
         self.node.k += 1
