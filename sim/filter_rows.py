@@ -72,7 +72,7 @@ def allowed_speed(
     recovery_gain: float,
     band: float,
 ) -> float:
-    """One row's right-hand side "approach speed <= allowed" (mrta.sim.team_rows._allowed_speed says why)."""
+    """One row's right-hand side "approach speed <= allowed" (mrta.sim.pair_kernel._allowed says why)."""
     allowed = min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
     allowed = max(allowed, -recovery_speed)
     allowed = allowed - margin * min(max(1.0 - clearance / band, 0.0), 1.0) + drift

@@ -33,12 +33,15 @@ def _min(a: float, b: float) -> float:
 
 @_jit
 def _gamma(h: float, gain: float, cubic: bool) -> float:
+    # The Robotarium's cube: negligible far from the boundary (out of the task controller's way) and flat as
+    # h -> 0, so the allowed approach speed falls smoothly to zero and an Euler step does not overshoot. The
+    # linear gain (cubic=False) brakes from far away, or with gain*dt > 1 jumps the barrier: small gains only.
     return gain * math.pow(h, 3.0) if cubic else gain * h
 
 
 @_jit
 def _support(J: np.ndarray, u_lim: np.ndarray, r: int, n0: float, n1: float) -> float:
-    """team_rows._support of robot r along (n0, n1)."""
+    """max over the box |u| <= u_lim of n^T J_r u: robot r's top output speed along n = (n0, n1)."""
     s0 = J[r, 0, 0] * n0 + J[r, 1, 0] * n1
     s1 = J[r, 0, 1] * n0 + J[r, 1, 1] * n1
     out: float = abs(s0) * u_lim[r, 0] + abs(s1) * u_lim[r, 1]
@@ -56,12 +59,22 @@ def _allowed(
     recovery_gain: float,
     band: float,
 ) -> float:
-    """team_rows._allowed_speed of one row (its comments say why)."""
+    """The right-hand side of a row "input's approach speed <= allowed".
+
+    barrier: gamma(h) / |dh/dp|, the plain Robotarium bound; clearance: metres outside the barrier (< 0
+    inside); margin: the worst push along the row; drift: the modelled drift's share; support: the fastest
+    the row's robots can move away along it.
+    """
+    # Inside the barrier the cube is almost flat: escalate linearly with the penetration instead, up to
+    # recovery_speed, so a push larger than the margin is held at (push - margin) / recovery_gain.
     allowed = _min(barrier, recovery_gain * clearance) if clearance < 0.0 else barrier
     allowed = _max(allowed, -recovery_speed)
+    # The margin comes on top (inside the radius too), fading out within `band` so it does not brake robots
+    # far apart.
     weight = _min(_max(1.0 - clearance / band, 0.0), 1.0)
     allowed = allowed - margin * weight + drift
     if np.isfinite(recovery_speed):
+        # Never more than the robots can produce along the row: one row alone always has a solution.
         allowed = _max(allowed, -(1.0 - SUPPORT_SLACK) * support)
     return allowed
 

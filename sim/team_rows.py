@@ -14,21 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrta.sim import pair_kernel
-from mrta.sim.filter_rows import BODY_BAND, BODY_SLACK, FLAT, SUPPORT_SLACK, wall_margin
+from mrta.sim.filter_rows import BODY_BAND, BODY_SLACK, FLAT, wall_margin
 from mrta.sim.kinds import RobotModel
 from mrta.sim.safety_qp import _Rows, _single
 from mrta.sim.world import Arena
-
-
-def _gamma(h: np.ndarray, gain: float, cubic: bool) -> np.ndarray:
-    # The Robotarium's cube: gain*h^3 is negligible far from the boundary (the
-    # barrier stays out of the way of the task controller) and flattens as
-    # h -> 0, so the allowed approach speed falls smoothly to zero and the Euler
-    # step (dt = 0.033) does not overshoot. A linear gain brakes from far away
-    # or, with gain*dt > 1, lets one step jump the barrier; it is kept as an
-    # option (cubic=False) for small gains.
-    out: np.ndarray = gain * h**3 if cubic else gain * h
-    return out
 
 
 def output_maps(
@@ -67,50 +56,6 @@ class RowSpec:
     recovery_speed: float
     recovery_gain: float
     band: float
-
-
-def _margin_weight(clearance: np.ndarray, band: float) -> np.ndarray:
-    """1 on and inside a barrier, falling linearly to 0 at `band` metres outside it."""
-    out: np.ndarray = np.clip(1.0 - clearance / band, 0.0, 1.0)
-    return out
-
-
-def _allowed_speed(
-    barrier: np.ndarray,
-    clearance: np.ndarray,
-    margin: np.ndarray,
-    drift: np.ndarray,
-    support: np.ndarray,
-    spec: RowSpec,
-) -> np.ndarray:
-    """The right-hand side of a row "input's approach speed <= allowed".
-
-    barrier: gamma(h) / |dh/dp|, the plain Robotarium bound; clearance: metres
-    outside the barrier (< 0 inside); margin: the worst push along the row;
-    drift: the modelled drift's share (f, zero for both robot kinds here);
-    support: the fastest the row's robots can move away along it.
-    """
-    # Inside the barrier the cube is almost flat (~1e-3 m/s at the collision
-    # distance): escalate linearly with the penetration instead, up to
-    # recovery_speed, so a push larger than the margin meets a growing
-    # resistance and is held at a penetration of (push - margin) / recovery_gain.
-    allowed = np.where(clearance < 0.0, np.minimum(barrier, spec.recovery_gain * clearance), barrier)
-    allowed = np.maximum(allowed, -spec.recovery_speed)
-    # The margin comes on top (inside the radius too); it fades out within
-    # `band` of the barrier so that it does not brake robots far apart.
-    allowed = allowed - margin * _margin_weight(clearance, spec.band) + drift
-    if np.isfinite(spec.recovery_speed):
-        # Never ask for more than the robots can produce along the row: one row
-        # alone then always has a solution.
-        allowed = np.maximum(allowed, -(1.0 - SUPPORT_SLACK) * support)
-    out: np.ndarray = allowed
-    return out
-
-
-def _support(J: np.ndarray, u_lim: np.ndarray, n_hat: np.ndarray) -> np.ndarray:
-    """max over the box |u| <= u_lim of n_hat^T J u: a robot's top output speed along n_hat."""
-    out: np.ndarray = np.sum(np.abs(np.einsum("rdk,rd->rk", J, n_hat)) * u_lim, axis=1)
-    return out
 
 
 def pair_blocks(
