@@ -44,17 +44,9 @@ class PairCache:
 
     def bounds(self, problem: Problem) -> np.ndarray:
         """(N, M) lower bounds on the pair costs c_i(m) (without the switch term): -inf where none is held."""
-        p, pr = problem, problem.params
-        out = np.full((p.n_robots, p.n_tasks), -np.inf)
-        f = np.ascontiguousarray
+        out = np.full((problem.n_robots, problem.n_tasks), -np.inf)
         _bounds(
-            f(p.Lg, dtype=float),
-            f(p.r, dtype=float),
-            f(pr.l * p.s, dtype=float),
-            f(p.u_max, dtype=float),
-            float(pr.kappa),
-            float(pr.delta_max),
-            float(top_slack_cap(pr, p.n_tasks)),
+            *_pair_data(problem),
             self.lam,
             self.mu,
             self.have,
@@ -70,16 +62,9 @@ class PairCache:
             self.have = np.zeros((N, M), dtype=bool)
         if len(rows) == 0:
             return
-        p, pr = problem, problem.params
         f = np.ascontiguousarray
         _rebuild(
-            f(p.Lg, dtype=float),
-            f(p.r, dtype=float),
-            f(pr.l * p.s, dtype=float),
-            f(p.u_max, dtype=float),
-            float(pr.kappa),
-            float(pr.delta_max),
-            float(top_slack_cap(pr, p.n_tasks)),
+            *_pair_data(problem),
             f(rows, dtype=np.int64),
             f(cols, dtype=np.int64),
             f(u, dtype=float),
@@ -205,3 +190,18 @@ def _rebuild(
         lam[m] = by_u if q_u >= q_t else by_t
         lam_out[i, m, :] = lam
         mu_out[i, m, :] = mu
+
+
+def _pair_data(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, float]:
+    """The pair QPs' data as the kernels take it: Lg, r, l*s, u_max (contiguous floats), kappa, delta_max, cap."""
+    p, pr = problem, problem.params
+    f = np.ascontiguousarray
+    return (
+        f(p.Lg, dtype=float),
+        f(p.r, dtype=float),
+        f(pr.l * p.s, dtype=float),
+        f(p.u_max, dtype=float),
+        float(pr.kappa),
+        float(pr.delta_max),
+        float(top_slack_cap(pr, p.n_tasks)),
+    )
