@@ -15,6 +15,7 @@ import threading
 from dataclasses import replace
 
 import msgpack
+from kit import DELETE, PUT, FakeSample, FakeSession, ManualClock
 
 from mrta.allocator.node.node import AllocatorNode
 from mrta.allocator.node.realtime import RealtimeLoop
@@ -29,43 +30,14 @@ KEYS = Keys("default")
 DT = SC.dt
 
 
-class Clock:
-    def __init__(self, t=1000.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-
-class Sample:
-    def __init__(self, key, payload=b"", kind="SampleKind.PUT"):
-        self.key_expr, self.payload, self.kind = key, payload, kind
-
-
-class Session:
-    """What AllocatorNode needs of a zenoh session to publish: every put recorded as (key, payload)."""
-
-    def __init__(self):
-        self.sent = []
-
-    def declare_publisher(self, key, **_):
-        sent, key = self.sent, str(key)
-
-        class Publisher:
-            def put(self, payload):
-                sent.append((key, payload))
-
-        return Publisher()
-
-
 def _node(scenario, clock):
-    node = AllocatorNode(Session(), scenario, "baseline", 0, "default", True, 10_000, threading.Event())
+    node = AllocatorNode(FakeSession(), scenario, "baseline", 0, "default", True, 10_000, threading.Event())
     node.inbox.clock = clock
     return node
 
 
 def _alive(rid, instance="a" * 16, gone=False):
-    return Sample(f"mrta/default/alive/agent/{rid}/{instance}", kind="SampleKind.DELETE" if gone else "SampleKind.PUT")
+    return FakeSample(f"mrta/default/alive/agent/{rid}/{instance}", kind=DELETE if gone else PUT)
 
 
 def _info(rid, key_id=None, **limits):
@@ -73,7 +45,7 @@ def _info(rid, key_id=None, **limits):
     params = model_params(SingleIntegrator())
     body = msgpack.unpackb(encode(RobotInfo(rid, "single_integrator", tuple(params), tuple(params.values()))))
     body["values"] = [limits.get(n, v) for n, v in zip(body["params"], body["values"])]
-    return Sample(KEYS.info(key_id or rid), msgpack.packb(body))
+    return FakeSample(KEYS.info(key_id or rid), msgpack.packb(body))
 
 
 def _state(rid, seq, t, kind="unicycle", x=None):
@@ -81,19 +53,19 @@ def _state(rid, seq, t, kind="unicycle", x=None):
         i = SC.robot_ids.index(rid)
         x = tuple(float(v) for v in SC.initial_states()[i])
     n = len(x)
-    return Sample(KEYS.state(rid), encode(RobotState(rid, -1, seq, t, kind, x, (0.0,) * n, (0.0, 0.0))))
+    return FakeSample(KEYS.state(rid), encode(RobotState(rid, -1, seq, t, kind, x, (0.0,) * n, (0.0, 0.0))))
 
 
 def _step(node, clock) -> tuple[dict, list]:
     """One real-time step (the free schedule's): ({robot: its command}, the allocation's robots)."""
-    sent = len(node.session.sent)
+    sent = len(node.session.puts)
     loop = node.loop if hasattr(node, "loop") else RealtimeLoop(node, "free", 0.5)
     node.loop = loop
     with node.inbox.cond:
         newest = loop._usable_states(clock())
         chosen = loop._gather(newest, clock())
     loop._realtime_step(clock(), chosen, None)
-    out = node.session.sent[sent:]
+    out = node.session.puts[sent:]
     cmds = {c.robot: c for c in (decode(p, Command) for k, p in out if k.endswith("/cmd"))}
     allocs = [decode(p, Allocation) for k, p in out if k == KEYS.allocation]
     return cmds, list(allocs[-1].robots) if allocs else []
@@ -113,7 +85,7 @@ def _join(node, clock, rid="r9", x=(0.0, 0.5)):
 
 
 def test_an_open_team_admits_a_robot_beyond_its_list_and_commands_it_from_the_next_step():
-    clock = Clock()
+    clock = ManualClock(1000.0)
     node = _node(replace(SC, open=True), clock)
     for rid in SC.robot_ids:
         node.inbox.on_agent_alive(_alive(rid))
@@ -137,7 +109,7 @@ def test_an_open_team_admits_a_robot_beyond_its_list_and_commands_it_from_the_ne
 
 
 def test_a_closed_team_refuses_it_counted_on_every_key():
-    clock = Clock()
+    clock = ManualClock(1000.0)
     node = _node(SC, clock)
     for rid in SC.robot_ids:
         node.inbox.on_agent_alive(_alive(rid))
@@ -151,7 +123,7 @@ def test_a_closed_team_refuses_it_counted_on_every_key():
 
 
 def test_admissions_are_bounded_and_a_bad_announcement_admits_nobody():
-    clock = Clock()
+    clock = ManualClock(1000.0)
     node = _node(replace(SC, open=True), clock)
     ib = node.inbox
     ib.on_info(_info("r8", speed_max=100.0))  # beyond the kind's plausible range
@@ -184,7 +156,7 @@ def _step_after_states(node, clock):
 
 
 def test_a_removed_robot_is_answered_with_leave_once_per_state_in_real_time():
-    clock = Clock()
+    clock = ManualClock(1000.0)
     sc = load_scenario("mission")  # r4 removed at 60 s: the first step on this clock is past it
     node = _node(sc, clock)
     for rid in sc.robot_ids:
