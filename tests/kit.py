@@ -3,12 +3,15 @@
 FakeSample is what a subscriber callback receives (key_expr, payload, kind); FakeSession records what a
 node declares and puts; ManualClock is a monotonic clock that moves only when the test says, so a test
 of timeouts and watchdogs counts steps instead of racing real sleeps. Also: the fenced command blocks
-the docs mark for the deploy tests (deploy_block).
+the docs mark for the deploy tests (deploy_block), and wait_matched, the handshake before a real
+session puts to another session's fresh subscription (a put the router takes before it knows the
+subscription is dropped, which a loaded host makes likely).
 """
 
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 
 PUT, DELETE = "SampleKind.PUT", "SampleKind.DELETE"  # str(zenoh.SampleKind.X), what the nodes compare
@@ -95,3 +98,11 @@ def deploy_block(path: Path, name: str) -> list:
         elif line.strip():
             out.append((host, addr, line.strip()))
     return out
+
+
+def wait_matched(*publishers, guard: float = 60.0) -> None:
+    """Wait until every zenoh publisher has a matching subscriber; `guard` s is a hang guard, not a bound."""
+    end = time.monotonic() + guard
+    while not all(p.matching_status.matching for p in publishers):
+        assert time.monotonic() < end, "no subscription ever matched the publisher"
+        time.sleep(0.01)

@@ -8,7 +8,8 @@ takes them in, then a state of r2 is put after them on the same link. r2's state
 r1's has been decoded (no decoding stands between them), r1's key holds at most STATE_QUEUE of its samples,
 the rest pushed out oldest first and counted, and once taken in, the queued copies after the first are
 dropped as old and r1's next genuine state is taken in; a copy of an accepted state is dropped on arrival
-(a hash), never queued. No time is measured: the waits are hang guards.
+(a hash), never queued. No time is measured: the waits are hang guards. Nothing is put before the router
+has told the putting session that the allocator subscribes (a put before that is dropped by the router).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import threading
 
 import zenoh
+from kit import wait_matched
 
 from mrta.allocator.node.inbox import STATE_QUEUE
 from mrta.allocator.node.node import AllocatorNode
@@ -68,6 +70,7 @@ def test_a_flood_on_one_state_key_holds_no_other_robot_s_state_back(router):
         ib.state_budget = Budget(1e12, 1e12)
         pub = attacker.declare_publisher(keys.state("r1"), congestion_control=zenoh.CongestionControl.BLOCK)
         r2 = attacker.declare_publisher(keys.state("r2"), congestion_control=zenoh.CongestionControl.BLOCK)
+        wait_matched(pub, r2)
         flood = _state(sc, "r1", 1000)
         for _ in range(1000):
             pub.put(flood)
@@ -99,9 +102,11 @@ def test_a_state_on_an_unknown_robot_s_key_is_counted_undecoded_and_each_state_d
         n = _Node(s, sc, "strangers")
         ib = n.inbox
         opts = dict(congestion_control=zenoh.CongestionControl.BLOCK)
-        other.put(keys.state("r2"), _state(sc, "r2", 7), **opts)
-        other.put(keys.state("zz"), b"\x00garbage", **opts)  # not in the scenario: never decoded (not undecodable)
-        other.put(keys.state("r3"), _state(sc, "r3", 9), **opts)  # the last one, on the same link
+        pubs = [other.declare_publisher(keys.state(r), **opts) for r in ("r2", "zz", "r3")]
+        wait_matched(*pubs)
+        pubs[0].put(_state(sc, "r2", 7))
+        pubs[1].put(b"\x00garbage")  # not in the scenario: never decoded (not undecodable)
+        pubs[2].put(_state(sc, "r3", 9))  # the last one, on the same link
         n.wait_delivered(keys.state("r3"))
         assert n.delivered == [keys.state("r2"), keys.state("zz"), keys.state("r3")]  # each once, in order
         assert ib.drops.snapshot() == {("state", "unknown_robot"): 1}
