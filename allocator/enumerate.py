@@ -6,7 +6,9 @@ problem, every big-M prioritisation row included, nothing eliminated), plus the
 switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. With needs (sec. 12)
 the allocations are filtered by their head counts and requirements, written out here
 again, and an idle robot (top -1, where allowed) has alpha_i = 0 and w_i = 0 in the same
-QP. Used by the tests and the benchmark as ground truth; exponential in N.
+QP. The batteries' terms (sec. 13): a robot's hard row Lb_i . w_i >= rb_i is one more row of the same QP,
+and an allocation giving a robot a top task it is not allowed is skipped. Used by the tests and the
+benchmark as ground truth; exponential in N.
 """
 
 from __future__ import annotations
@@ -51,6 +53,14 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...] | np.ndarray) -> tuple
                 row[d_idx(i, n)] = -1.0 / p.kappa
                 G_rows.append(row)
                 h.append(p.delta_max * (0.0 if top[i] == m else 1.0))
+    for i in range(N):
+        if problem.barrier is not None and np.isfinite(problem.barrier[i, 2]):
+            if top[i] < 0 and problem.barrier[i, 2] > 0:
+                return None  # an idle robot stops: w_i = 0 breaks its hard row
+            row = np.zeros(nv)  # -(Lb . u) <= -rb
+            row[u_idx(i) : u_idx(i) + 2] = -problem.barrier[i, :2]
+            G_rows.append(row)
+            h.append(-problem.barrier[i, 2])
     G = np.asfortranarray(np.array(G_rows)) if G_rows else None
     # |w_i| <= u_max sum_m alpha_im: an idle robot (no top task) stops
     reach = [problem.u_max[i] * (1.0 if top[i] >= 0 else 0.0) for i in range(N)]
@@ -86,13 +96,20 @@ def meets_needs(problem: Problem, top: tuple[int, ...]) -> bool:
     return True
 
 
+def is_allowed(problem: Problem, top: tuple[int, ...]) -> bool:
+    """Every robot's top task is one it may take (Problem.allowed; idling is not a task)."""
+    if problem.allowed is None:
+        return True
+    return all(m < 0 or bool(problem.allowed[i, m]) for i, m in enumerate(top))
+
+
 def solve_by_enumeration(problem: Problem) -> Solution:
     """Global optimum by trying all M^N allocations, (M+1)^N with idling (first optimum in lexicographic order)."""
     N, M = problem.n_robots, problem.n_tasks
     best = None
     choices = ([-1] if problem.allow_idle else []) + list(range(M))
     for top in itertools.product(choices, repeat=N):
-        if not meets_needs(problem, top):
+        if not meets_needs(problem, top) or not is_allowed(problem, top):
             continue
         res = fixed_alpha_qp(problem, top)
         if res is not None and (best is None or res[0] < best[0]):

@@ -4,7 +4,9 @@ Extensions of the contract (all optional, absent = the MIQP as it was):
 "switch_cost": number >= 0, charged per robot whose top task differs from its
 previous one; per robot "previous": that task's index, or -1 for none. The needs of
 docs/method.md sec. 12: "n_min", "n_max" (M integers, like pi_star), "requires" (M tables
-{feature: number}), "allow_idle" (bool), per robot "capabilities" ({feature: number}).
+{feature: number}), "allow_idle" (bool), per robot "capabilities" ({feature: number}). The batteries of
+sec. 13 as their terms in the MIQP, per robot: "barrier" ([Lb_x, Lb_y, rb], the hard row Lb . u >= rb) and
+"allowed" (M booleans: the top tasks the robot may take).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ class InstanceError(UserError, ValueError):
 # What a solve can finish with, and numbers the solver's arithmetic stays finite in (every term is a product
 # of at most a few of them); the paper's instances are 4-100 robots, 2-5 tasks, values of order 1.
 MAX_ROBOTS, MAX_TASKS, BIG = 1000, 64, 1e6
+ROBOT_FIELDS = ("Lg", "allowed", "barrier", "capabilities", "previous", "r", "s", "u_max")
 
 
 def _number(value: Any, where: str, **bounds: Any) -> float:
@@ -98,9 +101,9 @@ def _parse_instance(data: Any) -> tuple[Problem, list[int] | None]:
         where = f"robots[{i}]"
         if not isinstance(rob, dict):
             raise InstanceError(f"{where}: expected an object")
-        extra = sorted(set(rob) - {"s", "u_max", "Lg", "r", "previous", "capabilities"})
+        extra = sorted(set(rob) - set(ROBOT_FIELDS))
         if extra:
-            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: Lg, capabilities, previous, r, s, u_max)")
+            raise InstanceError(f"{where}.{extra[0]}: unknown field (known: {', '.join(ROBOT_FIELDS)})")
         si = _vector(_field(rob, "s", where + "."), where + ".s", M, nonneg=True)
         bad = [k for k, v in enumerate(si) if v > 1.0]
         if bad:
@@ -120,8 +123,53 @@ def _parse_instance(data: Any) -> tuple[Problem, list[int] | None]:
             raise InstanceError(f"alpha_seed: expected {len(robots)} rows of {M} 0/1 values")
         seed = [_seed_row(row, f"alpha_seed[{i}]", M) for i, row in enumerate(rows_seed)]
     needs = _parse_needs(data, robots, M)
+    barrier, allowed = _parse_charge_rows(robots, u_max, M, needs is not None and needs.allow_idle)
     Lg_a, r_a, s_a, u_a, pi_a, T_a = (np.asarray(a, dtype=float) for a in (Lg, r, s, u_max, pi_star, T))
-    return Problem.build(Lg_a, r_a, s_a, u_a, pi_a, T_a, params, prev_top=np.asarray(previous), needs=needs), seed
+    problem = Problem.build(
+        Lg_a,
+        r_a,
+        s_a,
+        u_a,
+        pi_a,
+        T_a,
+        params,
+        prev_top=np.asarray(previous),
+        needs=needs,
+        barrier=barrier,
+        allowed=allowed,
+    )
+    return problem, seed
+
+
+def _parse_charge_rows(
+    robots: list[Any], u_max: list[list[float]], M: int, idle: bool
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per robot "barrier" ([Lb_x, Lb_y, rb]: Lb . u >= rb, docs/method.md sec. 13) and "allowed" (M booleans),
+    as Problem.barrier (N, 3; rb = -inf: none) and Problem.allowed (N, M); None when no robot gives one. A row no
+    input in the box meets, or a robot allowed no task and no idling, is refused naming the robot's field."""
+    N = len(robots)
+    barrier = np.array([[0.0, 0.0, -np.inf]] * N)
+    allowed = np.ones((N, M), dtype=bool)
+    for i, rob in enumerate(robots):
+        where = f"robots[{i}]."
+        if "barrier" in rob:
+            row = _vector(rob["barrier"], where + "barrier", 3, lo=-BIG, hi=BIG)
+            reach = abs(row[0]) * u_max[i][0] + abs(row[1]) * u_max[i][1]
+            if row[2] > reach:
+                raise InstanceError(
+                    f"{where}barrier: no input within u_max meets it (Lb . u reaches {reach:g} < rb = {row[2]:g})"
+                )
+            barrier[i] = row
+        if "allowed" in rob:
+            flags = validate.array(rob["allowed"], where + "allowed", length=M)
+            bad = [k for k, v in enumerate(flags) if not isinstance(v, bool)]
+            if bad:
+                raise InstanceError(f"{where}allowed[{bad[0]}]: expected true or false, got {flags[bad[0]]!r}")
+            if not any(flags) and not idle:
+                raise InstanceError(f"{where}allowed: no task is allowed and allow_idle is off")
+            allowed[i] = flags
+    has_row = any("barrier" in rob for rob in robots)
+    return (barrier if has_row else None), (allowed if any("allowed" in rob for rob in robots) else None)
 
 
 def _parse_needs(data: dict[str, Any], robots: list[Any], M: int) -> Needs | None:

@@ -133,8 +133,10 @@ def needs_from_maps(
     features = tuple(sorted({k for table in capabilities + requires for k in table}))
     if len(features) > MAX_FEATURES:  # the matrices are N x K: a bound on K bounds them
         raise validate.Invalid(validate.BAD_SHAPE, f"capabilities: {len(features)} features, at most {MAX_FEATURES}")
-    cap = np.array([[table.get(f, 0.0) for f in features] for table in capabilities]).reshape(-1, len(features))
-    req = np.array([[table.get(f, 0.0) for f in features] for table in requires]).reshape(-1, len(features))
+    cap = np.array([[table.get(f, 0.0) for f in features] for table in capabilities], dtype=float)
+    cap = cap.reshape(len(capabilities), len(features))
+    req = np.array([[table.get(f, 0.0) for f in features] for table in requires], dtype=float)
+    req = req.reshape(len(requires), len(features))
     return Needs.build(
         len(capabilities), len(requires), n_min, n_max, cap, req, allow_idle, names=names, features=features
     )

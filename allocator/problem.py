@@ -304,13 +304,17 @@ def switch_cost_of(top: np.ndarray, problem: Problem) -> float:
 def idle_costs(problem: Problem) -> np.ndarray:
     """(N,) each robot's cost with no top task (docs/method.md sec. 12.3): it stops, w = 0, and its slacks
     take their least values delta_n = max(0, r_n), so it pays l sum_n s_n max(0, r_n)^2 (+ switch_cost when it
-    had a task); +inf when some r_n > delta_max (the stop breaks a task row even at the slack cap)."""
+    had a task); +inf when some r_n > delta_max (the stop breaks a task row even at the slack cap) or the robot's
+    hard row asks it to move (rb > 0: the barrier of sec. 13 sends it to a station)."""
     p = problem.params
     least = np.maximum(problem.r, 0.0)
     cost = p.l * np.sum(problem.s * least**2, axis=1)
     if p.switch_cost > 0 and problem.prev_top is not None:
         cost = cost + p.switch_cost * (np.asarray(problem.prev_top) >= 0)
-    return np.where(np.all(problem.r <= p.delta_max, axis=1), cost, np.inf)
+    stops = np.all(problem.r <= p.delta_max, axis=1)
+    if problem.barrier is not None:
+        stops &= ~(problem.barrier[:, 2] > 0.0)
+    return np.where(stops, cost, np.inf)
 
 
 def eligible_counts(top: np.ndarray, problem: Problem) -> np.ndarray:

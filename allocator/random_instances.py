@@ -146,3 +146,49 @@ def wide_problem(rng: np.random.Generator, N: int, M: int) -> Problem:
         delta_max=_log_uniform(rng, 0.1, 1e6),
     )
     return Problem.build(Lg, r, s, u_max, pi_star, T, params)
+
+
+def random_charge_terms(rng: np.random.Generator, problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Random batteries' terms (docs/method.md sec. 13) for `problem`: (barrier (N, 3), allowed (N, M)).
+
+    Half the draws as a team's batteries make them (`team_batteries`: random charges and reserves, robots at
+    random points, the last task a station's charge task, some robots charging); the others arbitrary: hard rows
+    in any direction with rb from far inside the box to 0.999 of its reach, and random disallowed top tasks."""
+    from mrta.allocator.battery import team_batteries
+    from mrta.sim.battery import Battery, Station
+
+    N, M = problem.n_robots, problem.n_tasks
+    if M > 1 and rng.uniform() < 0.5:  # (one task, the station, would leave robots without a battery nothing)
+        q = rng.uniform(ARENA_LOW, ARENA_HIGH)
+        station = Station(float(q[0]), float(q[1]), 0.08)
+        batteries: list[Battery | None] = []
+        for _ in range(N):
+            cap = float(rng.uniform(10.0, 100.0))
+            res, leave = rng.uniform(0.0, 0.3) * cap, rng.uniform(0.5, 1.0) * cap
+            b = Battery(cap, cap, float(rng.uniform(0.0, 2.0)), float(rng.uniform(0.0, 10.0)), 5.0, res, leave)
+            batteries.append(b if rng.uniform() < 0.7 else None)
+        charges = [None if b is None else float(rng.uniform(0.0, b.capacity)) for b in batteries]
+        points = rng.uniform(ARENA_LOW, ARENA_HIGH, size=(N, 2))
+        held = rng.integers(-1, M, size=N).tolist()
+        charging = [0 if rng.uniform() < 0.2 else -1 for _ in range(N)]
+        terms = team_batteries(
+            batteries, charges, points, problem.u_max.tolist(), [M - 1], [station], M, held, charging
+        )
+        return terms.barrier, terms.allowed
+    Lb = rng.normal(size=(N, 2)) * rng.choice([0.1, 1.0, 10.0])
+    reach = np.sum(np.abs(Lb) * problem.u_max, axis=1)
+    rb = reach * rng.choice([-2.0, -0.5, 0.0, 0.5, 0.9, 0.999], size=N)
+    rb[rng.uniform(size=N) < 0.3] = -np.inf
+    allowed = rng.uniform(size=(N, M)) > 0.15
+    allowed[np.arange(N), rng.integers(M, size=N)] = True  # a robot allowed nothing: only on some draws
+    allowed[rng.uniform(size=N) < 0.05] = False
+    return np.column_stack([Lb, rb]), allowed
+
+
+def with_charges(rng: np.random.Generator, problem: Problem) -> Problem:
+    """The same instance with random batteries' terms (`random_charge_terms`)."""
+    p = problem
+    barrier, allowed = random_charge_terms(rng, p)
+    return Problem.build(
+        p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, p.prev_top, p.needs, barrier=barrier, allowed=allowed
+    )

@@ -2,7 +2,8 @@
 
 Each anchor builds the MIQP of docs/method.md sec. 4 literally (no decomposition, nothing eliminated;
 the switch cost as sum_{i: prev_i >= 0} (1 - alpha_i,prev_i); the needs of docs/method.md sec. 12 as its
-rows: head counts, requirements, sum_m alpha_im <= 1 with |w_i| <= u_max sum_m alpha_im for idling). Gurobi (gurobipy) takes the quadratic
+rows: head counts, requirements, sum_m alpha_im <= 1 with |w_i| <= u_max sum_m alpha_im for idling; the batteries'
+terms of sec. 13 as rows too: Lb_i . w_i >= rb_i, and alpha_im = 0 for a top task robot i may not take). Gurobi (gurobipy) takes the quadratic
 objective as it is; SCIP (pyscipopt) only a linear one, so each robot's and each task's term is an
 epigraph variable (convex quadratic rows, outer-approximated; one per term keeps the cuts tight).
 Fair comparison: output silenced, one thread, the solvers' default tolerances; solve_time_s is the wall
@@ -91,9 +92,10 @@ def _need_rows(problem: Problem, alpha: list, u: list) -> list:
     """The needs' rows as (lhs, sense, rhs) over a solver's expressions: alpha (N lists of M), u (N lists of 2)."""
     needs = problem.needs
     N, M = problem.n_robots, problem.n_tasks
+    rows = _charge_rows(problem, alpha, u)
     if needs is None:
-        return [(sum(alpha[i]), "==", 1.0) for i in range(N)]
-    rows = [(sum(alpha[i]), "<=" if needs.allow_idle else "==", 1.0) for i in range(N)]
+        return rows + [(sum(alpha[i]), "==", 1.0) for i in range(N)]
+    rows += [(sum(alpha[i]), "<=" if needs.allow_idle else "==", 1.0) for i in range(N)]
     for m in range(M):
         heads = sum(alpha[i][m] for i in range(N))
         rows += [(heads, ">=", float(needs.n_min[m])), (heads, "<=", float(needs.n_max[m]))]
@@ -105,6 +107,18 @@ def _need_rows(problem: Problem, alpha: list, u: list) -> list:
             for k in range(2):
                 reach = float(problem.u_max[i, k]) * sum(alpha[i])
                 rows += [(u[i][k] - reach, "<=", 0.0), (u[i][k] + reach, ">=", 0.0)]
+    return rows
+
+
+def _charge_rows(problem: Problem, alpha: list, u: list) -> list:
+    """The batteries' rows (docs/method.md sec. 13): each robot's hard row, and its disallowed top tasks at 0."""
+    rows = []
+    if problem.barrier is not None:
+        for i, (bx, by, rb) in enumerate(problem.barrier.tolist()):
+            if np.isfinite(rb):
+                rows.append((bx * u[i][0] + by * u[i][1], ">=", rb))
+    if problem.allowed is not None:
+        rows += [(alpha[i][m], "<=", 0.0) for i, m in zip(*np.nonzero(~problem.allowed))]
     return rows
 
 

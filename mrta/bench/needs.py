@@ -5,7 +5,8 @@ Instances: the paper-like 10x5 family (`random_problem`). "moderate" needs: ever
 and at most three, a camera on ~60% of the robots and a payload of 0-2 kg, task 0 needing two cameras and
 task 1 2 kg; "binding": cameras on ~40%, both requirements 3 and task 2 at least two robots (the
 unconstrained optimum violates them: the search branches). Each solve is timed once after a warm-up.
-Target: with the needs, the 10x5 median within 2x of the same instances without them.
+Target: with the needs, the 10x5 median within 2x of the same instances without them. Exactness and the
+anchors also with random batteries' terms (docs/method.md sec. 13: hard rows, disallowed top tasks).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from mrta.allocator import miqp
 from mrta.allocator.enumerate import solve_by_enumeration
 from mrta.allocator.problem import Needs, Problem
-from mrta.allocator.random_instances import random_problem, with_needs
+from mrta.allocator.random_instances import random_problem, with_charges, with_needs
 from mrta.bench import anchors
 
 RATIO_TARGET = 2.0
@@ -65,13 +66,15 @@ def timing(family: str, instances: int, seed: int) -> dict:
     }
 
 
-def exactness(instances: int, seed: int) -> dict:
-    """Random needs (`with_needs`) on small instances: both engines against enumeration."""
-    rng = np.random.default_rng(seed + 1)
+def exactness(instances: int, seed: int, charges: bool = False) -> dict:
+    """Random needs (`with_needs`) on small instances, and with `charges` random batteries' terms
+    (`with_charges`, docs/method.md sec. 13) too: both engines against enumeration."""
+    rng = np.random.default_rng(seed + 1 + charges)
     agree = total = 0
     for _ in range(instances):
         N, M = int(rng.integers(2, 6)), int(rng.integers(2, 4))
         problem = with_needs(rng, random_problem(rng, N, M))
+        problem = with_charges(rng, problem) if charges else problem
         truth = solve_by_enumeration(problem)
         for engine in ("native", "piqp"):
             ours = miqp.solve(problem, engine=engine)
@@ -85,8 +88,9 @@ def exactness(instances: int, seed: int) -> dict:
     return {"agree": agree, "total": total}
 
 
-def anchor_check(instances: int, seed: int) -> dict:
-    """The binding family's first instances: Gurobi's and SCIP's objectives against ours (within 1e-4)."""
+def anchor_check(instances: int, seed: int, charges: bool = False) -> dict:
+    """The binding family's first instances (with `charges`, random batteries' terms too): Gurobi's and SCIP's
+    objectives against ours (within 1e-4)."""
     out = {}
     for name, solve in (("gurobi", anchors.solve_gurobi), ("scip", anchors.solve_scip)):
         if not anchors.available()[name]:
@@ -97,6 +101,7 @@ def anchor_check(instances: int, seed: int) -> dict:
         for _ in range(instances):
             p = random_problem(r, 10, 5)
             q = Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, needs=family_needs(r, "binding"))
+            q = with_charges(r, q) if charges else q
             ours, theirs = miqp.solve(q), solve(q, time_limit=30.0)
             if ours.status != "optimal":
                 same += theirs.status == "infeasible"
@@ -120,13 +125,14 @@ def main(args) -> int:
             f"(p99 {f['needs_p99_ms']:.2f} ms): {f['ratio']:.2f}x, target <= {RATIO_TARGET:g}x  {verdict}  "
             f"statuses {f['statuses']}"
         )
-    ex = exactness(10 if args.quick else 60, args.seed)
-    figures["exactness"] = ex
-    print(f"  exact against enumeration (random needs, both engines): {ex['agree']}/{ex['total']}")
-    an = anchor_check(2 if args.quick else 5, args.seed)
-    figures["anchors"] = an
-    for name, text in an.items():
-        print(f"  {name}: {text}")
+    for charges, key, what in ((False, "", "random needs"), (True, "_charges", "random needs and charge rows")):
+        ex = exactness(10 if args.quick else 60, args.seed, charges)
+        figures["exactness" + key] = ex
+        print(f"  exact against enumeration ({what}, both engines): {ex['agree']}/{ex['total']}")
+        an = anchor_check(2 if args.quick else 5, args.seed, charges)
+        figures["anchors" + key] = an
+        for name, text in an.items():
+            print(f"  {name}{' with charge rows' if charges else ''}: {text}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(figures, fh, indent=2)

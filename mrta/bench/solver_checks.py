@@ -47,8 +47,9 @@ class ExactEvaluator:
         for i, m in enumerate(top):
             key = (i, int(m))
             if key not in self.cost:
-                res = solve_robot_qp(pr.Lg[i], pr.r[i], pr.s[i], pr.u_max[i], int(m), pr.params)
-                self.cost[key] = res.cost
+                hard = pr.barrier[i] if pr.barrier is not None and np.isfinite(pr.barrier[i, 2]) else None
+                res = solve_robot_qp(pr.Lg[i], pr.r[i], pr.s[i], pr.u_max[i], int(m), pr.params, hard=hard)
+                self.cost[key] = res.cost if pr.allowed is None or pr.allowed[i, int(m)] else np.inf
             total += self.cost[key]
         if not np.isfinite(total):
             return float("inf")
