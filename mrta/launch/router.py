@@ -38,12 +38,21 @@ def cmd_router(args) -> int:
 
 
 def _add_budgets(conf, scenario_file: str, team: str) -> None:
-    """The scenario's robots' key budgets (mrta.wire.keys.router_budgets) as the router's zenoh downsampling."""
+    """The robots' key budgets (mrta.wire.keys.router_budgets: any robot id, the scenario's Psi) as the router's
+    zenoh downsampling; UserError when the router links to other routers (their links carry many robots)."""
     from mrta.config import load_scenario
     from mrta.errors import UserError
     from mrta.wire import Keys, WireError
     from mrta.wire.keys import router_budgets
 
+    connect = json.loads(conf.get_json("connect/endpoints"))
+    if isinstance(connect, dict):
+        connect = connect.get("router") or []
+    if connect:  # a link to another router carries all its robots: one link's budget would cut them
+        raise UserError(
+            f"--budgets: this router links to other routers ({', '.join(connect)}); budget the routers the robots "
+            "connect to, not the links between routers"
+        )
     sc = load_scenario(scenario_file)
     try:
         keys = Keys(team)

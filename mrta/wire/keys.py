@@ -264,23 +264,29 @@ QOS: dict[str, dict[str, QoS]] = {
 # --- a router's per-link budgets: what a peer may put on each robot's keys ------------------------------------
 ROUTER_RATE_FACTOR = 4.0  # x the protocol's rate (docs/protocol.md sec. 4.3): the receivers' budgets hold the rest
 INFO_PER_S = 1.0  # robot_info is put once a second
+HEARTBEATS_PER_S = 2.0  # the most often a process puts its heartbeat (mrta.wire.process.HEARTBEAT_PERIOD)
 
 
 def router_budgets(keys: Keys, robot_ids: Collection[str], dt: float) -> list[dict[str, Any]]:
-    """zenoh's `downsampling` setting for a real-time router: on every link it receives (ingress), each robot's
-    state, cell (near) and Psi keys at most ROUTER_RATE_FACTOR / dt samples a second, its info key
-    ROUTER_RATE_FACTOR * INFO_PER_S. zenoh keeps a sample only when 1 / rate s have passed since the last one
-    it kept from that link on that rule (no burst), hence the factor above the protocol's own rate: a robot's
-    states bunched by its scheduler pass, a flood is cut to a few dozen a second before anyone receives it."""
+    """zenoh's `downsampling` setting for a real-time router: on every link it receives (ingress), the robots'
+    states, cell (near) copies and heartbeats at most ROUTER_RATE_FACTOR times their rate, robot_info
+    ROUTER_RATE_FACTOR * INFO_PER_S a second, and each scenario robot's Psi ROUTER_RATE_FACTOR / dt. zenoh keeps
+    a sample only when 1 / rate s have passed since the last one it kept from that link on that rule (no burst),
+    hence the factor above the protocol's own rate: a robot's states bunched by its scheduler pass, a flood is
+    cut to a few dozen a second before anyone receives it.
+
+    A rule holds one link, not one key: the robot keys' rules name any robot id (a robot that joins an open team
+    too), since a link is one process and a robot's process puts only its own (the ACL's grants); the learner
+    puts every robot's Psi on its one link, hence a rule per scenario robot there. So a link from another router,
+    which carries many robots, must not be budgeted (`mrta router` refuses --budgets with --connect)."""
     if not (isinstance(dt, float | int) and 0.0 < dt < 1e6):
         raise ValueError(f"dt must be a positive number of seconds, not {dt!r}")
     per_state = ROUTER_RATE_FACTOR / float(dt)
-    rules = []
-    for rid in robot_ids:
-        rules += [
-            {"key_expr": keys.state(rid), "freq": per_state},
-            {"key_expr": keys.near_own(rid), "freq": per_state},
-            {"key_expr": keys.psi(rid), "freq": per_state},
-            {"key_expr": keys.info(rid), "freq": ROUTER_RATE_FACTOR * INFO_PER_S},
-        ]
+    rules = [
+        {"key_expr": keys.all_states, "freq": per_state},
+        {"key_expr": keys.all_near, "freq": per_state},
+        {"key_expr": keys.all_info, "freq": ROUTER_RATE_FACTOR * INFO_PER_S},
+        {"key_expr": keys.all_heartbeats, "freq": ROUTER_RATE_FACTOR * HEARTBEATS_PER_S},
+    ]
+    rules += [{"key_expr": keys.psi(rid), "freq": per_state} for rid in robot_ids]
     return [{"id": "mrta-robot-keys", "flows": ["ingress"], "messages": ["put", "delete"], "rules": rules}]

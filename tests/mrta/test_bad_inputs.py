@@ -137,6 +137,7 @@ ROWS = [
     ("port-70000", {}, "secure init {tmp}/t --scenario exp1 --port 70000", "--port"),
     ("router-budgets-missing", {}, "router --budgets {tmp}/none.toml", "none.toml"),
     ("router-budgets-team", {}, "router --budgets exp1 --team a<sp>b", "--team"),
+    ("router-budgets-linked", {}, "router --budgets exp1 --connect tcp/127.0.0.1:9", "--budgets: this router links"),
     ("out-under-a-file", {"f": "x"}, "run exp1 --out {f}/out", "--out"),
     ("out-in-proc", {}, "launch exp1 --out /proc/1/out", "--out"),
     ("out-proc-dir", {}, "allocator --scenario exp1 --out /proc/1", "--out"),

@@ -1,6 +1,7 @@
 """A real-time router's per-link budgets (`mrta router --budgets SCENARIO`, mrta.wire.keys.router_budgets): a peer
 flooding a robot's keys gets a few dozen samples a second through the router, whatever it sends, and nobody
-downstream receives (or pays for) the rest. Loopback, a router and two client sessions of this process; counted
+downstream receives (or pays for) the rest; a robot that joins an open team too (the rules name any robot id, one
+budget per link). Loopback, a router and three client sessions of this process; counted
 (no timed assertion: the bound is on samples per second of the window the test itself observed)."""
 
 from __future__ import annotations
@@ -10,12 +11,13 @@ import time
 
 import pytest
 import zenoh
+from kit import wait_matched
 
 from mrta.config import load_scenario
 from mrta.errors import UserError
 from mrta.launch.router import _add_budgets
 from mrta.wire import Keys, RobotState, encode
-from mrta.wire.keys import INFO_PER_S, ROUTER_RATE_FACTOR, router_budgets
+from mrta.wire.keys import HEARTBEATS_PER_S, INFO_PER_S, ROUTER_RATE_FACTOR, router_budgets
 from mrta.wire.session import loopback_endpoint, zenoh_config
 
 SC = load_scenario("exp1")
@@ -27,16 +29,20 @@ def _state(rid: str, seq: int) -> bytes:
     return encode(RobotState(rid, -1, seq, 0.0, "unicycle", (0.0, 0.0, 0.0), (0.0,) * 3, (0.0, 0.0)))
 
 
-def test_the_budgets_name_every_robots_keys_at_a_few_times_their_rate():
+def test_the_budgets_name_any_robots_keys_and_each_scenario_robots_psi_at_a_few_times_their_rate():
+    from mrta.learner.node import process as learner_process
+    from mrta.wire import process
+
     keys = Keys("lab")
     (item,) = router_budgets(keys, SC.robot_ids, SC.dt)
     assert item["flows"] == ["ingress"] and "put" in item["messages"]
     rate = {r["key_expr"]: r["freq"] for r in item["rules"]}
-    for rid in SC.robot_ids:
-        for key in (keys.state(rid), keys.near_own(rid), keys.psi(rid)):
-            assert rate[key] == pytest.approx(ROUTER_RATE_FACTOR / SC.dt)
-        assert rate[keys.info(rid)] == ROUTER_RATE_FACTOR * INFO_PER_S
-    assert len(rate) == 4 * len(SC.robot_ids)
+    assert rate.pop(keys.all_states) == rate.pop(keys.all_near) == pytest.approx(ROUTER_RATE_FACTOR / SC.dt)
+    assert rate.pop(keys.all_info) == ROUTER_RATE_FACTOR * INFO_PER_S
+    beats = rate.pop(keys.all_heartbeats)
+    assert beats == ROUTER_RATE_FACTOR * HEARTBEATS_PER_S
+    assert HEARTBEATS_PER_S >= 1 / min(process.HEARTBEAT_PERIOD, learner_process.HEARTBEAT_PERIOD)
+    assert rate == {keys.psi(rid): pytest.approx(ROUTER_RATE_FACTOR / SC.dt) for rid in SC.robot_ids}
 
 
 @pytest.mark.parametrize("dt", [0.0, -1.0, float("nan"), float("inf"), "0.1"])
@@ -50,12 +56,20 @@ def test_a_bad_team_name_is_one_line():
         _add_budgets(zenoh.Config(), "exp1", "a b")
 
 
-def test_a_flood_on_a_robots_keys_is_cut_at_the_router_and_the_others_keys_pass():
+def test_a_router_that_links_to_another_router_refuses_budgets():
+    # the link between routers carries every robot behind the other one: a link's budget would cut them
+    conf = zenoh_config("router", [loopback_endpoint()], [loopback_endpoint()])
+    with pytest.raises(UserError, match="--budgets: this router links to other routers"):
+        _add_budgets(conf, "exp1", "default")
+
+
+def _flood(flooded: list[str], robots: list[str], other: str) -> tuple[dict, float]:
+    """N samples on each key of `flooded` (states of `robots` in turn) from one client, then one state on key
+    `other` from another client: {key: samples a subscriber got}, the window in s from the first put to the
+    last sample received."""
     ep = loopback_endpoint()
     conf = zenoh_config("router", [], [ep])
     _add_budgets(conf, "exp1", "default")
-    keys = Keys()
-    flooded = [keys.state("r1"), keys.near("r1", (0, 0)), keys.info("r1")]
     got: dict[str, int] = {}
     lock, last = threading.Lock(), threading.Event()
     t_last = [0.0]
@@ -65,31 +79,51 @@ def test_a_flood_on_a_robots_keys_is_cut_at_the_router_and_the_others_keys_pass(
             k = str(sample.key_expr)
             got[k] = got.get(k, 0) + 1
             t_last[0] = time.monotonic()
-        if k == keys.state("r2"):
+        if k == other:
             last.set()
 
     with (
         zenoh.open(conf),
         zenoh.open(zenoh_config("client", [ep])) as sub,
         zenoh.open(zenoh_config("client", [ep])) as pub,
+        zenoh.open(zenoh_config("client", [ep])) as own,
     ):
-        sub.declare_subscriber(keys.everything, on)
+        sub.declare_subscriber(Keys().everything, on)
         pubs = [pub.declare_publisher(k) for k in flooded]
-        other = pub.declare_publisher(keys.state("r2"))
-        time.sleep(0.5)  # routes in place (a hang guard of the routing, not a bound)
+        other_pub = own.declare_publisher(other)
+        wait_matched(*pubs, other_pub)
         t0 = time.monotonic()
         for seq in range(N):
-            payload = _state("r1", seq)
+            payload = _state(robots[seq % len(robots)], seq)
             for p in pubs:
                 p.put(payload)
-        other.put(_state("r2", 0))  # after the flood on the same link: it arrives after every sample kept
+        other_pub.put(_state("r2", 0))  # the router has kept or dropped the flood's samples before (one router)
         assert last.wait(HANG_GUARD)
-    span = t_last[0] - t0
+        time.sleep(0.2)  # the flood's last kept samples (a hang guard of the delivery, not a bound)
+    return got, t_last[0] - t0
+
+
+@pytest.mark.parametrize("rid", ["r1", "guest7"])  # a scenario robot, and one that joins an open team
+def test_a_flood_on_a_robots_keys_is_cut_at_the_router_and_another_link_passes(rid):
+    keys = Keys()
+    flooded = [keys.state(rid), keys.near(rid, (0, 0)), keys.info(rid), keys.heartbeat(rid)]
+    got, span = _flood(flooded, [rid], keys.state("r2"))
     print(f"\n{N} samples a key in {span:.3f} s: {dict(sorted(got.items()))}")
-    assert got[keys.state("r2")] == 1  # another robot's key: its own budget, untouched by r1's flood
-    for key, rate in zip(flooded, (ROUTER_RATE_FACTOR / SC.dt,) * 2 + (ROUTER_RATE_FACTOR * INFO_PER_S,)):
+    assert got[keys.state("r2")] == 1  # another link's: its own budget, untouched by the flood
+    rates = (ROUTER_RATE_FACTOR / SC.dt,) * 2 + (ROUTER_RATE_FACTOR * INFO_PER_S, ROUTER_RATE_FACTOR * HEARTBEATS_PER_S)
+    for key, rate in zip(flooded, rates):
         assert 1 <= got.get(key, 0) <= 1 + rate * span, key  # kept ones are >= 1 / rate apart, inside the window
         assert got.get(key, 0) < N / 10, key
+
+
+def test_one_link_flooding_many_robots_states_gets_one_robots_budget_in_all():
+    keys = Keys()
+    robots = [f"g{k}" for k in range(20)]
+    got, span = _flood([keys.state(r) for r in robots], robots, keys.state("r2"))
+    kept = sum(got.get(keys.state(r), 0) for r in robots)
+    print(f"\n{N} puts on each of {len(robots)} keys in {span:.3f} s: {kept} kept")
+    assert got[keys.state("r2")] == 1
+    assert 1 <= kept <= 1 + ROUTER_RATE_FACTOR / SC.dt * span
 
 
 def test_a_lockstep_launch_has_no_router_budgets_and_a_realtime_one_has_them():
