@@ -184,7 +184,8 @@ def _perturbations(ref: dict, perturb, duration, warmup, seed, figures: dict, ru
     say(
         f"perturbations of {ref['scenario']}, {ref['schedule']} schedule (issue 8: a flood of {20000} replayed states/s on one key; "
         f"issue 20: as many distinct states/s, a flooding member, and robot_info with two models in turn; "
-        "a subscriber of mrta/<team>/** SIGSTOPped)"
+        "a subscriber of mrta/<team>/** SIGSTOPped; the control: the member's flood on a key no one subscribes, "
+        "its flooder's own CPU alone)"
     )
     figures["perturbations"] = {}
     for case in perturb:
@@ -195,7 +196,7 @@ def _perturbations(ref: dict, perturb, duration, warmup, seed, figures: dict, ru
             figures["errors"].append({"file": ref["file"], "perturb": case, "error": str(exc)})
             continue
         figures["perturbations"][case] = f
-        line = compare(ref, case, f)
+        line = compare(ref, case, f, figures["perturbations"].get("control_flood"))
         figures["targets"].append(line)
         say(line)
 

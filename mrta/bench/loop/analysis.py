@@ -52,6 +52,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         "allocator_rate_hz": len(steps) / span,
         "rate_hz_per_robot_mean": float(rates.mean()),
         "rate_hz_per_robot_min": float(rates.min()),
+        "rate_hz_by_robot": {r: per_robot[r] / span for r in per_robot},
         "period_ms_p50": _pct(period, 50) * ms,
         "period_ms_p99": _pct(period, 99) * ms,
         "period_ms_max": float(period.max()) * ms,

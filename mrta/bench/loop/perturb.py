@@ -1,14 +1,18 @@
 """The loop benchmark's perturbations (issue 8): a flood of replayed states on one key, and a stalled subscriber.
 
+- control_flood: the flooder of member_flood putting on a key no one subscribes (zenoh keeps the puts in the
+  flooder's process): what a flood costs the team through the flooder's own CPU alone, on cores it shares;
 - flood: this process replays copies of one robot's newest genuine state on its key, paced at up to
-  FLOOD_RATE messages per second for the whole run (every receiver drops them as `old` before decoding: copies
-  spend none of the key's budget);
+  FLOOD_RATE messages per second, on for HALF s and off for HALF s in turn for the whole run (every receiver
+  drops them as `old` before decoding: copies spend none of the key's budget);
 - member_flood: the same rate of distinct states on that key (new seqs, as a flooding member would send):
   no copies, so each receiver's budget for the key (docs/protocol.md sec. 4.3) is what drops them undecoded;
 - info_flood: the same rate on that robot's info key, two models in turn (each a change of its body, which the
   allocator logs: once per few seconds, mrta.wire.bounds.RateLog);
 - stall: a child process subscribed to mrta/<team>/** (what a recorder does) is SIGSTOPped for the whole
   run: it stops reading, its link's queue fills; nothing may wait for it (docs/protocol.md sec. 6).
+Every flood is on and off in turn: the team's rates in its on halves against its off halves, in the same run
+(mrta.bench.loop.phases), are its verdict; the router in front has the team's budgets (`mrta router --budgets`).
 """
 
 from __future__ import annotations
@@ -18,8 +22,12 @@ import sys
 import threading
 import time
 
-FLOOD_RATE = 20_000.0  # messages per second (issue 8)
-CASES = ("flood", "member_flood", "info_flood", "stall")
+from mrta.bench.loop.phases import flooded_time, on_off_ratio
+
+FLOOD_RATE = 20_000.0  # messages per second (issue 8), while it floods
+HALF = 0.5  # s: a flood is on for HALF, off for HALF, in turn (mrta.bench.loop.phases compares the two)
+CASES = ("control_flood", "flood", "member_flood", "info_flood", "stall")
+FLOODS = ("control_flood", "flood", "member_flood", "info_flood")
 
 # a recorder of mrta/<team>/** that reads nothing: argv = endpoint, key expression
 SUBSCRIBER_SCRIPT = """
@@ -36,7 +44,15 @@ class Flood:
     """Replays the newest state of `robot` on its key at up to `rate` per second, in a thread of this process."""
 
     def __init__(
-        self, endpoint: str, team: str, robot: str, rate: float = FLOOD_RATE, distinct: bool = False, info: bool = False
+        self,
+        endpoint: str,
+        team: str,
+        robot: str,
+        rate: float = FLOOD_RATE,
+        distinct: bool = False,
+        info: bool = False,
+        unheard: bool = False,
+        half: float = HALF,
     ):
         import zenoh
 
@@ -44,6 +60,8 @@ class Flood:
         from mrta.wire.session import zenoh_config
 
         self.keys, self.robot, self.rate, self.distinct, self.info = Keys(team), robot, rate, distinct, info
+        self.half = half
+        self.key = f"mrta-bench/unheard/{robot}" if unheard else (self.keys.info if info else self.keys.state)(robot)
         self.session = zenoh.open(zenoh_config("client", [endpoint]))
         self.newest: bytes | None = None
         self.session.declare_subscriber(self.keys.state(robot), self._on)
@@ -58,21 +76,25 @@ class Flood:
             self.newest = sample.payload.to_bytes()
 
     def _run(self) -> None:
-        pub = self.session.declare_publisher((self.keys.info if self.info else self.keys.state)(self.robot))
+        pub = self.session.declare_publisher(self.key)
         while self.newest is None and not self._stop.wait(0.01):
             pass
         payloads = (
             self._models(self.newest) if self.info else self._distinct(self.newest) if self.distinct else [self.newest]
         )
         self.t0 = time.monotonic()
-        batch = 100
+        batch, h = 100, self.half
         while not self._stop.is_set():
+            n, into = divmod(time.monotonic() - self.t0, h)
+            if int(n) % 2:  # an off half: quiet until the next on half
+                self._stop.wait(h - into)
+                continue
             for k in range(batch):
                 pub.put(payloads[(self.sent + k) % len(payloads)])
             self.sent += batch
-            ahead = self.t0 + self.sent / self.rate - time.monotonic()
+            ahead = self.sent / self.rate - (n // 2 * h + into)  # paced on the time flooded so far
             if ahead > 0:
-                self._stop.wait(ahead)
+                self._stop.wait(min(ahead, h - into))
         self.t1 = time.monotonic()
 
     @staticmethod
@@ -99,8 +121,17 @@ class Flood:
         self._stop.set()
         self._thread.join(5)
         self.session.close()
-        span = (self.t1 or time.monotonic()) - (self.t0 or time.monotonic())
-        return {"flood_sent": self.sent, "flood_rate_per_s": self.sent / span if span > 0 else 0.0}
+        t1 = self.t1 or time.monotonic()
+        flooded = flooded_time(self.t0, self.half, t1) if self.t0 is not None else 0.0
+        return {
+            "flood_sent": self.sent,
+            "flood_rate_per_s": self.sent / flooded if flooded > 0 else 0.0,
+            "flood_robot": self.robot,
+            "flood_key": self.key,
+            "flood_t0": self.t0,
+            "flood_t1": t1,
+            "flood_half_s": self.half,
+        }
 
 
 class StalledSubscriber:
@@ -131,30 +162,70 @@ class StalledSubscriber:
 
 def start(case: str, endpoint: str, team: str, robot: str, env: dict, logdir):
     """The perturbation `case` (one of CASES), running; its close() returns its own figures."""
-    if case in ("flood", "member_flood", "info_flood"):
-        return Flood(endpoint, team, robot, distinct=case == "member_flood", info=case == "info_flood")
+    if case in FLOODS:
+        distinct = case in ("member_flood", "control_flood")
+        return Flood(
+            endpoint, team, robot, distinct=distinct, info=case == "info_flood", unheard=case == "control_flood"
+        )
     if case == "stall":
         return StalledSubscriber(endpoint, team, env, logdir)
     raise ValueError(f"unknown perturbation {case!r} (one of {', '.join(CASES)})")
 
 
-def compare(reference: dict, case: str, f: dict) -> str:
-    """One line: the case's rate, period p99 and lost commands against the unperturbed run, PASS/MISS.
+def compare(reference: dict, case: str, f: dict, control: dict | None = None) -> str:
+    """One line: the case's figures against the unperturbed run's, PASS/MISS.
 
-    flood: a member flooding its own key costs the others nothing measurable: the allocator keeps its rate
-    within 5 % of the unperturbed one (issue 20; each robot's key has a budget, mrta.wire.bounds.Budget, so the
-    excess is dropped undecoded); stall: its period p99 within 10 % of the unperturbed run's (issue 8),
-    and commands keep arriving (rate >= 90 %)."""
-    rate, ref_rate = f["rate_hz_per_robot_mean"], reference["rate_hz_per_robot_mean"]
+    A flood (issue 20: a member flooding its own keys costs the others nothing measurable): the team's rate
+    with the flood on within 5 % of its rate with it off, in the same run (mrta.bench.loop.phases: the
+    allocator's rate and the slowest other robot's); the control flood's ratio (the same flooder heard by no
+    one: its own CPU alone) is printed next to it. The flooded robot's own rate is printed, not judged (a
+    member flooding its own state key can only confuse what is believed of itself). stall (issue 8): its
+    period p99 within 10 % of the unperturbed run's, and commands keep arriving (rate >= 90 %)."""
     p99, ref_p99 = f["period_ms_p99"], reference["period_ms_p99"]
-    ok = rate >= (0.95 if case.endswith("flood") else 0.9) * ref_rate and (case != "stall" or p99 <= 1.1 * ref_p99)
-    extra = (
-        f", {f.get('flood_rate_per_s', 0):.0f} msg/s replayed"
-        if case.endswith("flood")
-        else f", subscriber stopped {f.get('stalled_s', 0):.1f} s"
+    lost = f"lost commands {f['commands_lost']}/{f['commands'] + f['commands_lost']}"
+    if case == "stall":
+        rate, ref_rate = f["rate_hz_per_robot_mean"], reference["rate_hz_per_robot_mean"]
+        ok = rate >= 0.9 * ref_rate and p99 <= 1.1 * ref_p99
+        return (
+            f"{case}: rate {rate:.1f} Hz (unperturbed {ref_rate:.1f}), period p99 {p99:.1f} ms (unperturbed "
+            f"{ref_p99:.1f}), {lost}, subscriber stopped {f.get('stalled_s', 0):.1f} s: {'PASS' if ok else 'MISS'}"
+        )
+    flooded = f.get("flood_robot")
+    others = sorted(r for r in f["rate_hz_by_robot"] if r != flooded)
+    on, off = f["phases"]["on"], f["phases"]["off"]
+    ratio = on_off_ratio(f["phases"], others)
+    slowest = min((on["rate_hz_by_robot"].get(r, 0.0) for r in others), default=0.0)
+    text = (
+        f"{case}: flood on / off: allocator {on['allocator_rate_hz']:.1f} / {off['allocator_rate_hz']:.1f} Hz, "
+        f"the others ({' '.join(others)}) {slowest:.1f} Hz min on: {ratio:.3f}x"
     )
+    if control is not None and control is not f and "phases" in control:
+        c = on_off_ratio(control["phases"], others)
+        text += f" (the control's {c:.3f}x: {ratio / c:.3f}x of it)" if c > 0 else ""
+    whole = f["allocator_rate_hz"] / reference["allocator_rate_hz"]
     return (
-        f"{case}: rate {rate:.1f} Hz (unperturbed {ref_rate:.1f}), period p99 {p99:.1f} ms (unperturbed "
-        f"{ref_p99:.1f}), lost commands {f['commands_lost']}/{f['commands'] + f['commands_lost']}{extra}: "
-        f"{'PASS' if ok else 'MISS'}"
+        f"{text}; {flooded} (flooded, not judged) {on['rate_hz_by_robot'].get(flooded, 0.0):.1f} Hz on; whole run "
+        f"{whole:.3f}x the unperturbed allocator's, period p99 {p99:.1f} ms (unperturbed {ref_p99:.1f}), {lost}, "
+        f"{f.get('flood_rate_per_s', 0):.0f} msg/s while on; {_cores(reference, f, control)}: "
+        f"{'PASS' if ratio >= 0.95 else 'MISS'}"
     )
+
+
+def _cores(reference: dict, f: dict, control: dict | None) -> str:
+    """The flood's CPU per second flooded: the flooder's (this process), the router's, the allocator's and the
+    agents' above the unperturbed run's, and the flooder's own share (the control flood's) of it all."""
+    c, ref = f.get("cpu", {}), reference.get("cpu", {})
+    duty = 2.0  # the flood is on half the time
+
+    def extra(g: dict, k: str) -> float:
+        return duty * (g.get("cpu", {}).get(f"{k}_cores", 0.0) - ref.get(f"{k}_cores", 0.0))
+
+    parts = {k: extra(f, k) for k in ("bench", "router", "allocator", "agents")}
+    text = "cores per second flooded over unperturbed: " + ", ".join(
+        f"{'flooder' if k == 'bench' else k} {v:+.3f}" for k, v in parts.items()
+    )
+    total = sum(parts.values())
+    if control is not None and total > 0 and c:
+        own = extra(control, "bench")
+        text += f" (the flooder's own, the control's: {own:.3f}, {100 * own / total:.0f} % of {total:.3f})"
+    return text

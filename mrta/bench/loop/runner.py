@@ -276,6 +276,10 @@ def _results(run: _TeamRun, figures: dict, warmup: float, keep: bool, log) -> di
         except (OSError, ValueError):
             log(f"  {sc.name}: no records from agent {rid}")
     figures.update({k: v for k, v in analyse(hook, records, warmup).items() if k != "robots"})
+    if figures.get("flood_t0") is not None:  # a flood on and off in turn: the team's rates in each
+        from mrta.bench.loop.phases import phase_rates
+
+        figures["phases"] = phase_rates(hook, records, figures, warmup)
     if run.observer is not None:
         from mrta.wire import Command, WireError, decode
 
