@@ -1,14 +1,18 @@
-"""The allocation for given costs under head counts and idling: a bounded min-cost flow (docs/method.md sec. 12.1).
+"""The allocation for given costs under head counts, capable head counts and idling: a bounded min-cost flow
+(docs/method.md sec. 12.1).
 
 `assignment.assign` without bounds: robot i takes task m (c_im) or, when allowed, no task (its idle cost); the
 distribution term's convex slot costs count the eligible robots on each task; each task's head count (every
-robot on it) must lie in [n_min, n_max]. As a flow: robot -> E_m (eligible) or I_m (not) or Z (idle);
-E_m -> H_m through the slots (d_m(1), d_m(2), ...: convex, filled in order), I_m -> H_m free; H_m -> t
-carries [n_min, n_max], Z -> t free. The lower bounds become demands (H_m needs n_min units, t the rest), and
-successive shortest paths (Bellman-Ford on the 3M + 2 nodes, robots contracted into the arcs between E, I and
-Z as in `assignment`) place one robot per path, each path ending at a node still short of its demand: exact,
-and a robot left with no path proves the bounds infeasible. `assign_milp` (scipy's HiGHS on the same model,
-with the requirement rows too) is the reference, and the fallback for a path a rounding-level cycle spoils.
+robot on it) must lie in [n_min, n_max], and its capable head count (the robots of a set `capable`, which
+holds every eligible one) at least n_cap. As a flow: robot -> E_m (eligible) or J_m (capable, not eligible)
+or I_m (neither) or Z (idle); E_m -> C_m through the slots (d_m(1), d_m(2), ...: convex, filled in order),
+J_m -> C_m and C_m -> H_m and I_m -> H_m free; C_m keeps n_cap units, H_m max(0, n_min - n_cap), and H_m -> t
+carries at most n_max - max(n_min, n_cap); Z -> t free. Those kept units are demands (the sink t takes the
+rest), and successive shortest paths (Bellman-Ford on the 5M + 2 nodes, robots contracted into the arcs
+between E, J, I and Z as in `assignment`) place one robot per path, each path ending at a node still short
+of its demand: exact, and a robot left with no path proves the bounds infeasible. `assign_milp` (scipy's
+HiGHS on the plain model, with the requirement rows too) is the reference, and the fallback for a path a
+rounding-level cycle spoils.
 """
 
 from __future__ import annotations
@@ -26,121 +30,171 @@ def assign_bounded(
     idle: np.ndarray | None,
     n_min: np.ndarray,
     n_max: np.ndarray,
+    capable: np.ndarray | None = None,
+    n_cap: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, float]:
-    """Minimise sum_i cost of i's choice + distribution cost, each task's head count in [n_min, n_max].
+    """Minimise sum_i cost of i's choice + distribution cost, each task's head count in [n_min, n_max] and
+    at least n_cap[m] of the robots capable[:, m] on it.
 
     costs (N, M) may hold +inf; idle (N,) each robot's cost with no task (None or +inf: not allowed);
-    increments (M, K >= N) from `assignment.slot_increments`. Returns (top (N,), -1 for idle; value without
-    the constant C sum T pi*^2) or (None, inf) when no choice meets the bounds. Deterministic.
+    increments (M, K >= N) from `assignment.slot_increments`; capable (N, M) bool must hold every eligible
+    robot of a task with n_cap > 0 (ValueError). Returns (top (N,), -1 for idle; value without the constant
+    C sum T pi*^2) or (None, inf) when no choice meets the bounds. Deterministic.
     """
     N, M = costs.shape
-    idle_c = np.full(N, np.inf) if idle is None else np.asarray(idle, dtype=float)
+    eligible = np.ascontiguousarray(eligible, dtype=np.bool_)
+    idle_c = np.full(N, np.inf) if idle is None else np.ascontiguousarray(idle, dtype=float)
+    cap = np.zeros((N, M), dtype=np.bool_) if capable is None else np.asarray(capable, dtype=np.bool_)
+    need = np.zeros(M, dtype=np.int64) if n_cap is None else np.asarray(n_cap, dtype=np.int64)
+    if capable is not None and np.any(eligible[:, need > 0] > cap[:, need > 0]):
+        raise ValueError("capable: every eligible robot of a task with n_cap > 0 must be capable")
     lo, hi = np.asarray(n_min, dtype=np.int64), np.minimum(np.asarray(n_max, dtype=np.int64), N)
-    if lo.sum() > N or np.any(lo > hi):
+    bounds = np.empty((3, M), dtype=np.int64)  # the units C_m and H_m keep, H_m -> t's capacity
+    held = np.maximum(lo, need)  # the least head count; the counted capable robots are part of it
+    bounds[0], bounds[1], bounds[2] = need, held - need, hi - held
+    if held.sum() > N or np.any(bounds[2] < 0):
         return None, float("inf")
     top = np.empty(N, dtype=np.int64)
     status, value = _bounded_flow(
         np.ascontiguousarray(costs, dtype=float),
-        np.ascontiguousarray(eligible, dtype=np.bool_),
+        eligible,
+        cap if capable is None else cap > eligible,  # capable, not eligible
         np.ascontiguousarray(increments, dtype=float),
-        np.ascontiguousarray(idle_c),
-        np.ascontiguousarray(lo),
-        np.ascontiguousarray(hi),
+        idle_c,
+        bounds,
         top,
     )
-    if status == _CYCLE:
-        return assign_milp(costs, eligible, increments, idle, n_min, n_max)
+    if status == _CYCLE:  # the capable head counts as requirement rows: feature m, task m's
+        return assign_milp(costs, eligible, increments, idle, n_min, n_max, cap.astype(float), np.diag(need))
     if status == _NO_PATH:
         return None, float("inf")
     return top, value
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _choice_cost(costs: np.ndarray, eligible: np.ndarray, idle: np.ndarray, j: int, node: int) -> float:
-    """Robot j's cost at node: E_m (0..M-1), I_m (M..2M-1) or Z (3M); +inf where it cannot be."""
+def _choice_cost(
+    costs: np.ndarray, eligible: np.ndarray, cap_only: np.ndarray, idle: np.ndarray, j: int, node: int
+) -> float:
+    """Robot j's cost at node: E_m (0..M-1), I_m (M..2M-1), Z (3M) or J_m (3M+2..4M+1); +inf where it cannot
+    be (cap_only: capable, not eligible)."""
     M = costs.shape[1]
     if node < M:
         return float(costs[j, node]) if eligible[j, node] else np.inf
     if node < 2 * M:
-        return np.inf if eligible[j, node - M] else float(costs[j, node - M])
-    return float(idle[j])
+        m = node - M
+        return np.inf if eligible[j, m] or cap_only[j, m] else float(costs[j, m])
+    if node == 3 * M:
+        return float(idle[j])
+    if 3 * M + 2 <= node < 4 * M + 2:
+        m = node - 3 * M - 2
+        return float(costs[j, m]) if cap_only[j, m] else np.inf
+    return np.inf
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _put(w: np.ndarray, arcs: np.ndarray, n: np.ndarray, a: int, b: int, value: float) -> None:
+    """Arc a -> b of weight value into w and, when new, the arc list arcs[: n[0]]."""
+    if w[a, b] == np.inf:
+        arcs[n[0], 0], arcs[n[0], 1] = a, b
+        n[0] += 1
+    w[a, b] = value
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def _structural(
     w: np.ndarray,
-    M: int,
-    e: np.ndarray,
-    ic: np.ndarray,
-    g: np.ndarray,
+    arcs: np.ndarray,
+    n: np.ndarray,
+    fl: np.ndarray,
     z: int,
-    spare: np.ndarray,
+    bounds: np.ndarray,
     increments: np.ndarray,
     idle_ok: bool,
 ) -> None:
-    """The residual arcs of the flow's fixed part into w (V, V): slots, free arcs, the sink's."""
-    K = increments.shape[1]
+    """The residual arcs of the flow's fixed part: slots, free arcs, the sink's. fl (5, M): the flow on E->C
+    (slots), J->C, I->H, C->H, H->t."""
+    M, K = increments.shape
     t, Z = 3 * M + 1, 3 * M
     for m in range(M):
-        H = 2 * M + m
-        if e[m] < K:
-            w[m, H] = increments[m, e[m]]
-        if e[m] > 0:
-            w[H, m] = -increments[m, e[m] - 1]
-        w[M + m, H] = 0.0
-        if ic[m] > 0:
-            w[H, M + m] = 0.0
-        if g[m] < spare[m]:
-            w[H, t] = 0.0
-        if g[m] > 0:
-            w[t, H] = 0.0
+        H, J, C = 2 * M + m, 3 * M + 2 + m, 4 * M + 2 + m
+        if fl[0, m] < K:
+            _put(w, arcs, n, m, C, increments[m, fl[0, m]])
+        if fl[0, m] > 0:
+            _put(w, arcs, n, C, m, -increments[m, fl[0, m] - 1])
+        _put(w, arcs, n, J, C, 0.0)
+        _put(w, arcs, n, M + m, H, 0.0)
+        _put(w, arcs, n, C, H, 0.0)
+        if fl[1, m] > 0:
+            _put(w, arcs, n, C, J, 0.0)
+        if fl[2, m] > 0:
+            _put(w, arcs, n, H, M + m, 0.0)
+        if fl[3, m] > 0:
+            _put(w, arcs, n, H, C, 0.0)
+        if fl[4, m] < bounds[2, m]:
+            _put(w, arcs, n, H, t, 0.0)
+        if fl[4, m] > 0:
+            _put(w, arcs, n, t, H, 0.0)
     if idle_ok:
-        w[Z, t] = 0.0
+        _put(w, arcs, n, Z, t, 0.0)
         if z > 0:
-            w[t, Z] = 0.0
+            _put(w, arcs, n, t, Z, 0.0)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _node_of(eligible: np.ndarray, cap_only: np.ndarray, j: int, m: int) -> int:
+    """Robot j's node when it takes task m: E_m, J_m or I_m."""
+    M = eligible.shape[1]
+    return m if eligible[j, m] else (3 * M + 2 + m if cap_only[j, m] else M + m)
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def _robot_arcs(
     w: np.ndarray,
     by: np.ndarray,
+    arcs: np.ndarray,
+    n: np.ndarray,
     costs: np.ndarray,
     eligible: np.ndarray,
+    cap_only: np.ndarray,
     idle: np.ndarray,
     at: np.ndarray,
     placed: int,
 ) -> None:
-    """w (V, V) reset to the cheapest move a -> b of one of the first `placed` robots between E, I and Z
-    (by: which robot); every other arc +inf."""
+    """The arcs reset: the last round's cleared (w +inf, by -1), then the cheapest move a -> b of one of the
+    first `placed` robots between E, I, J and Z (by: which robot)."""
     M = costs.shape[1]
-    Z = 3 * M
-    w[:] = np.inf
-    by[:] = -1
+    for k in range(n[0]):
+        w[arcs[k, 0], arcs[k, 1]], by[arcs[k, 0], arcs[k, 1]] = np.inf, -1
+    n[0] = 0
     for j in range(placed):
         a = at[j]
-        here = _choice_cost(costs, eligible, idle, j, a)
-        for xb in range(2 * M + 1):  # the robots' nodes: E_m, I_m and (last) Z
-            b = Z if xb == 2 * M else xb
-            there = _choice_cost(costs, eligible, idle, j, b)
+        here = _choice_cost(costs, eligible, cap_only, idle, j, a)
+        for xb in range(M + 1):  # the task nodes j may take, then Z
+            b = 3 * M if xb == M else _node_of(eligible, cap_only, j, xb)
+            there = float(idle[j]) if xb == M else float(costs[j, xb])
             if b != a and there < np.inf and there - here < w[a, b]:
-                w[a, b], by[a, b] = there - here, j
+                _put(w, arcs, n, a, b, there - here)
+                by[a, b] = j
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _bellman_ford(dist: np.ndarray, pred: np.ndarray, w: np.ndarray, gain: float) -> None:
-    """Shortest paths from the finite entries of dist over arcs w, in place (a relabel must gain `gain`)."""
+def _bellman_ford(
+    dist: np.ndarray, pred: np.ndarray, w: np.ndarray, gain: float, arcs: np.ndarray, n_arcs: int
+) -> None:
+    """Shortest paths from the finite entries of dist over the arcs arcs[:n_arcs] (weights w), in place (a
+    relabel must gain `gain`)."""
     V = len(dist)
     pred[:] = -1
     for _ in range(V):  # paths of at most V arcs
         changed = False
-        for a in range(V):
+        for k in range(n_arcs):
+            a, b = arcs[k, 0], arcs[k, 1]
             if dist[a] == np.inf:
                 continue
-            for b in range(V):
-                nd = dist[a] + w[a, b]
-                if nd < dist[b] - gain:
-                    dist[b], pred[b] = nd, a
-                    changed = True
+            nd = dist[a] + w[a, b]
+            if nd < dist[b] - gain:
+                dist[b], pred[b] = nd, a
+                changed = True
         if not changed:
             break
 
@@ -149,15 +203,16 @@ def _bellman_ford(dist: np.ndarray, pred: np.ndarray, w: np.ndarray, gain: float
 def _bounded_flow(
     costs: np.ndarray,
     eligible: np.ndarray,
+    cap_only: np.ndarray,
     increments: np.ndarray,
     idle: np.ndarray,
-    n_min: np.ndarray,
-    n_max: np.ndarray,
+    bounds: np.ndarray,
     top: np.ndarray,
 ) -> tuple[int, float]:
-    """The flow of the module docstring; fills top (N,), returns (status, value)."""
+    """The flow of the module docstring; fills top (N,), returns (status, value). bounds (3, M): the units
+    C_m and H_m keep, H_m -> t's capacity."""
     N, M = costs.shape
-    V, Z, t = 3 * M + 2, 3 * M, 3 * M + 1
+    V, Z, t = 5 * M + 2, 3 * M, 3 * M + 1
     inf = np.inf
     idle_ok = False
     scale = 0.0
@@ -172,74 +227,81 @@ def _bounded_flow(
         for k in range(increments.shape[1]):
             scale = max(scale, abs(increments[m, k]))
     gain = _GAIN * scale
-    spare = n_max - n_min
+    to_t = N - bounds[0].sum() - bounds[1].sum()  # the units the sink takes
     at = np.full(N, -1, np.int64)
-    e, ic, g = np.zeros(M, np.int64), np.zeros(M, np.int64), np.zeros(M, np.int64)
+    fl = np.zeros((5, M), np.int64)
     z = np.zeros(1, np.int64)  # robots idle
-    w = np.empty((V, V))
+    w = np.full((V, V), inf)
     by = np.full((V, V), -1, np.int64)
-    dist, pred = np.empty(V), np.empty(V, np.int64)
+    dist, pred, arcs, n = np.empty(V), np.empty(V, np.int64), np.empty((V * V, 2), np.int64), np.zeros(1, np.int64)
     for i in range(N):
-        _robot_arcs(w, by, costs, eligible, idle, at, i)
-        _structural(w, M, e, ic, g, z[0], spare, increments, idle_ok)
-        for node in range(V):
-            dist[node] = _choice_cost(costs, eligible, idle, i, node) if node < 2 * M or node == Z else inf
-        _bellman_ford(dist, pred, w, gain)
-        end, best = -1, inf
-        for m in range(M):  # a task still short of its n_min
-            H = 2 * M + m
-            if e[m] + ic[m] - g[m] < n_min[m] and dist[H] < best:
-                end, best = H, dist[H]
-        placed_t = z[0]
+        _robot_arcs(w, by, arcs, n, costs, eligible, cap_only, idle, at, i)
+        _structural(w, arcs, n, fl, z[0], bounds, increments, idle_ok)
+        dist[:] = inf
+        dist[Z] = idle[i]
         for m in range(M):
-            placed_t += g[m]
-        if placed_t < N - n_min.sum() and dist[t] < best:
+            dist[_node_of(eligible, cap_only, i, m)] = costs[i, m]
+        _bellman_ford(dist, pred, w, gain, arcs, n[0])
+        end, best = -1, inf
+        for m in range(M):  # a node still short of the units it keeps
+            H, C = 2 * M + m, 4 * M + 2 + m
+            if fl[0, m] + fl[1, m] - fl[3, m] < bounds[0, m] and dist[C] < best:
+                end, best = C, dist[C]
+            if fl[3, m] + fl[2, m] - fl[4, m] < bounds[1, m] and dist[H] < best:
+                end, best = H, dist[H]
+        if z[0] + fl[4].sum() < to_t and dist[t] < best:
             end = t
         if end < 0:
             return _NO_PATH, inf
-        node, arcs = end, 0
+        node, steps = end, 0
         while pred[node] >= 0:
             a = pred[node]
-            _apply(a, node, M, at, by, e, ic, g, z)
+            _apply(a, node, M, at, by, fl, z)
             node = a
-            arcs += 1
-            if arcs > V:
+            steps += 1
+            if steps > V:
                 return _CYCLE, inf
         at[i] = node
     value = 0.0
     for i in range(N):
         a = at[i]
-        top[i] = -1 if a == Z else (a if a < M else a - M)
-        value += _choice_cost(costs, eligible, idle, i, a)
+        top[i] = -1 if a == Z else (a if a < M else (a - M if a < 2 * M else a - 3 * M - 2))
+        value += _choice_cost(costs, eligible, cap_only, idle, i, a)
     for m in range(M):
-        for k in range(e[m]):
+        for k in range(fl[0, m]):
             value += increments[m, k]
     return _DONE, value
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _apply(
-    a: int, b: int, M: int, at: np.ndarray, by: np.ndarray, e: np.ndarray, ic: np.ndarray, g: np.ndarray, z: np.ndarray
-) -> None:
+def _apply(a: int, b: int, M: int, at: np.ndarray, by: np.ndarray, fl: np.ndarray, z: np.ndarray) -> None:
     """One unit of flow along the residual arc a -> b: a robot moves, or a slot, free or sink arc's flow changes."""
-    H0, Z, t = 2 * M, 3 * M, 3 * M + 1
+    H0, Z, t, J0, C0 = 2 * M, 3 * M, 3 * M + 1, 3 * M + 2, 4 * M + 2
     if a == Z and b == t:
         z[0] += 1
     elif a == t and b == Z:
         z[0] -= 1
-    elif H0 <= b < H0 + M and a == b - H0:
-        e[a] += 1
-    elif H0 <= a < H0 + M and b == a - H0:
-        e[b] -= 1
-    elif H0 <= b < H0 + M and a == b - M:
-        ic[a - M] += 1
-    elif H0 <= a < H0 + M and b == a - M:
-        ic[b - M] -= 1
-    elif H0 <= a < H0 + M and b == t:
-        g[a - H0] += 1
-    elif a == t and H0 <= b < H0 + M:
-        g[b - H0] -= 1
-    elif a != t and b != t:  # a robot arc between E, I and Z
+    elif b == t:
+        fl[4, a - H0] += 1
+    elif a == t:
+        fl[4, b - H0] -= 1
+    elif b >= C0 and a < M:  # E -> C: a slot
+        fl[0, a] += 1
+    elif a >= C0 and b < M:
+        fl[0, b] -= 1
+    elif b >= C0 and J0 <= a < C0:
+        fl[1, a - J0] += 1
+    elif a >= C0 and J0 <= b < C0:
+        fl[1, b - J0] -= 1
+    elif a >= C0 and H0 <= b < Z:
+        fl[3, b - H0] += 1
+    elif b >= C0 and H0 <= a < Z:
+        fl[3, a - H0] -= 1
+    elif H0 <= b < Z and M <= a < H0:
+        fl[2, a - M] += 1
+    elif H0 <= a < Z and M <= b < H0:
+        fl[2, b - M] -= 1
+    else:  # a robot arc between E, I, J and Z
         at[by[a, b]] = b
 
 

@@ -8,9 +8,9 @@ solved exactly (an incumbent), and the loop repeats until incumbent - bound <= m
 Every round solves at least one new pair, so it ends after at most N*M QPs. On ties the seed (the previous
 step's alpha) is kept. The algorithm step by step: docs/method.md sec. 11.4.
 
-With needs (sec. 12): head counts and idling are part of the assignment (a bounded flow); a requirement the
-relaxation's allocation violates is branched on (`needs.branch`), each node's bound its own assignment's
-value, the nodes explored best bound first.
+With needs (sec. 12): head counts, idling and the requirements as capable head counts are part of the
+assignment (a bounded flow); a requirement the relaxation's allocation still violates is branched on
+(`needs.branch`), each node's bound its own assignment's value, the nodes explored best bound first.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 
 from mrta.allocator.assignment import assign, slot_increments
 from mrta.allocator.bounded_assignment import assign_bounded
-from mrta.allocator.needs import branch, needs_reason
+from mrta.allocator.needs import branch, capable_counts, needs_reason
 from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
@@ -145,8 +145,11 @@ class _Search:
         self.best_top: np.ndarray | None = None
         self.best_value, self.bound, self.closed_min = np.inf, -np.inf, np.inf
         self.unresolved = False
-        self.bounded = self.needs is not None and (self.needs.counted or self.needs.allow_idle)
         self.branches = self.needs is not None and bool(np.any(self.needs.requires > 0))
+        self.bounded = self.needs is not None and (self.needs.counted or self.needs.allow_idle or self.branches)
+        if self.branches:  # the requirements' capable head counts, in every node's flow
+            assert self.needs is not None
+            self.capable, self.n_cap = capable_counts(self.needs, self.eligible)
         self.stats["nodes"] = 1
         self.M = M
         self.lam: np.ndarray | None = None  # multipliers on the requirement rows (sec. 12.2), once fitted
@@ -208,7 +211,10 @@ class _Search:
         needs = self.needs
         if not self.bounded or needs is None:
             return assign(est, eligible, self.increments)
-        return assign_bounded(est, eligible, self.increments, idle, needs.n_min, needs.n_max)
+        if not self.branches:
+            return assign_bounded(est, eligible, self.increments, idle, needs.n_min, needs.n_max)
+        capable = self.capable if len(est) == len(self.capable) else self.capable[self.active]
+        return assign_bounded(est, eligible, self.increments, idle, needs.n_min, needs.n_max, capable, self.n_cap)
 
     def fit_multipliers(self) -> None:
         """Multipliers on the requirement rows by projected subgradient steps (Polyak, towards the incumbent):

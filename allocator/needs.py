@@ -1,7 +1,8 @@
 """Head counts, requirements and idling (docs/method.md sec. 12): why a set of needs cannot be met, and the
 search's branching on a violated requirement.
 
-The search (`miqp`) relaxes the requirement rows sum_i cap_ik alpha_im >= req_mk: where the relaxation's
+The search (`miqp`) relaxes the requirement rows sum_i cap_ik alpha_im >= req_mk to capable head counts
+in the flow (`capable_counts`; exact with equal capabilities): where the relaxation's
 allocation violates one, it branches on a capable robot i not on m, "i takes m" or "i does not take m".
 Both children are restrictions of one node's allocations, so each child's bound is at least its parent's and
 every allocation of the node is in exactly one child: exact. A node whose allowed robots cannot meet a
@@ -75,6 +76,27 @@ def check_needs(needs: Needs, names: tuple[str, ...] = (), features: tuple[str, 
     if reason or jointly_feasible(needs):
         return reason
     return "head counts and requirements cannot be met together by the robots (no allocation satisfies all)"
+
+
+def capable_counts(needs: Needs, eligible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The requirements as capable head counts for the flow (sec. 12.2): per task, the feature k that
+    needs the most robots of the team's most capable, n_cap = ceil(req / max_i cap_ik), and capable those
+    with cap_ik > 0. Every allocation meeting req_mk has that many, so the flow stays a relaxation; with
+    equal capabilities it is the requirement itself. (N, M) bool and (M,) int; 0 where a task has no
+    requirement or an eligible robot lacks the feature (never, from `Problem.build`)."""
+    N, M = eligible.shape
+    capable, n_cap = np.zeros((N, M), dtype=bool), np.zeros(M, dtype=np.int64)
+    most = needs.capability.max(axis=0, initial=0.0)
+    for m, k in np.argwhere(needs.requires > 0):
+        req = needs.requires[m, k]
+        if most[k] <= 0:
+            count = needs.capability.shape[0] + 1  # no robot has it: no allocation meets it
+        else:
+            count = int(np.ceil((req - REQUIRE_TOL * max(1.0, req)) / most[k] - 1e-9))
+        has = needs.capability[:, k] > 0
+        if count > n_cap[m] and not np.any(eligible[:, m] & ~has):
+            capable[:, m], n_cap[m] = has, count
+    return capable, n_cap
 
 
 def mask_can_meet(needs: Needs, cap: np.ndarray, mask: np.ndarray) -> bool:

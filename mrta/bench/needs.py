@@ -4,7 +4,8 @@ instances without them, exactness against enumeration and the anchors, the claim
 Instances: the paper-like 10x5 family (`random_problem`). "moderate" needs: every task at least one robot
 and at most three, a camera on ~60% of the robots and a payload of 0-2 kg, task 0 needing two cameras and
 task 1 2 kg; "binding": cameras on ~40%, both requirements 3 and task 2 at least two robots (the
-unconstrained optimum violates them: the search branches). Each solve is timed once after a warm-up.
+unconstrained optimum violates them: the cameras are a capable head count the flow meets, the payloads of
+1 and 2 kg may still need branching). Each solve is timed once after a warm-up.
 Target: with the needs, the 10x5 median within 2x of the same instances without them. Exactness and the
 anchors also with random batteries' terms (docs/method.md sec. 13: hard rows, disallowed top tasks).
 """

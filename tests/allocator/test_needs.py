@@ -23,15 +23,21 @@ from mrta.allocator.random_instances import adversarial_problem, random_problem,
 REL = 1e-6
 
 
-def brute_assignment(costs, eligible, inc, idle, lo, hi):
-    """Every choice of every robot, by hand: the smallest value meeting the head counts (inf: none)."""
+def brute_assignment(costs, eligible, inc, idle, lo, hi, capable=None, n_cap=None):
+    """Every choice of every robot, by hand: the smallest value meeting the head counts and the capable
+    head counts (inf: none)."""
     N, M = costs.shape
+    capable = np.zeros((N, M), dtype=bool) if capable is None else capable
+    n_cap = np.zeros(M, dtype=int) if n_cap is None else n_cap
     options = list(range(M)) + ([-1] if idle is not None else [])
     best = np.inf
     for top in itertools.product(options, repeat=N):
         value = sum(idle[i] if m < 0 else costs[i, m] for i, m in enumerate(top))
         heads = [sum(1 for m in top if m == t) for t in range(M)]
+        able = [sum(1 for i, m in enumerate(top) if m == t and capable[i, t]) for t in range(M)]
         if not np.isfinite(value) or any(h < a or h > b for h, a, b in zip(heads, lo, hi)):
+            continue
+        if any(c < n for c, n in zip(able, n_cap)):
             continue
         elig = [sum(1 for i, m in enumerate(top) if m == t and eligible[i, t]) for t in range(M)]
         best = min(best, value + sum(inc[t, : elig[t]].sum() for t in range(M)))
@@ -39,8 +45,14 @@ def brute_assignment(costs, eligible, inc, idle, lo, hi):
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(N=st.integers(1, 6), M=st.integers(1, 3), seed=st.integers(0, 2**31 - 1), idle=st.booleans())
-def test_bounded_assignment_equals_brute_force_and_the_milp_reference(N, M, seed, idle):
+@given(
+    N=st.integers(1, 6),
+    M=st.integers(1, 3),
+    seed=st.integers(0, 2**31 - 1),
+    idle=st.booleans(),
+    counted=st.booleans(),
+)
+def test_bounded_assignment_equals_brute_force_and_the_milp_reference(N, M, seed, idle, counted):
     rng = np.random.default_rng(seed)
     costs = rng.uniform(-1.0, 3.0, (N, M)) * rng.choice([1e-3, 1.0, 1e3])
     costs[rng.uniform(size=(N, M)) < 0.15] = np.inf
@@ -49,10 +61,14 @@ def test_bounded_assignment_equals_brute_force_and_the_milp_reference(N, M, seed
     idle_c = rng.uniform(0, 3, N) if idle else None
     lo = rng.integers(0, 3, M)
     hi = lo + rng.integers(0, 4, M)
-    truth = brute_assignment(costs, eligible, inc, idle_c, lo, hi)
+    # capable head counts: every eligible robot capable, some others too
+    capable = (eligible | (rng.uniform(size=(N, M)) < 0.4)) if counted else None
+    n_cap = rng.integers(0, 4, M) if counted else None
+    truth = brute_assignment(costs, eligible, inc, idle_c, lo, hi, capable, n_cap)
+    as_rows = {} if capable is None else {"capability": capable.astype(float), "requires": np.diag(n_cap)}
     for top, value in (
-        assign_bounded(costs, eligible, inc, idle_c, lo, hi),
-        assign_milp(costs, eligible, inc, idle_c, lo, hi),
+        assign_bounded(costs, eligible, inc, idle_c, lo, hi, capable, n_cap),
+        assign_milp(costs, eligible, inc, idle_c, lo, hi, **as_rows),
     ):
         if not np.isfinite(truth):
             assert top is None
@@ -60,6 +76,17 @@ def test_bounded_assignment_equals_brute_force_and_the_milp_reference(N, M, seed
         assert value == pytest.approx(truth, rel=1e-9, abs=1e-9 * max(1.0, abs(truth)))
         heads = np.bincount(top[top >= 0], minlength=M)
         assert np.all(heads >= lo) and np.all(heads <= hi) and (idle or np.all(top >= 0))
+        if capable is not None:
+            on = top >= 0
+            able = np.bincount(top[on], weights=capable[np.flatnonzero(on), top[on]], minlength=M)
+            assert np.all(able >= n_cap)
+
+
+def test_bounded_assignment_refuses_an_eligible_robot_outside_the_capable_set():
+    costs, eligible = np.zeros((2, 1)), np.ones((2, 1), dtype=bool)
+    inc = slot_increments(np.ones(1), np.ones(1), 1.0, 2)
+    with pytest.raises(ValueError, match="capable"):
+        assign_bounded(costs, eligible, inc, None, [0], [2], np.array([[True], [False]]), [1])
 
 
 def _objective_of(problem, sol):
@@ -229,14 +256,15 @@ def test_cli_exits_2_with_one_line_naming_the_task(tmp_path):
 
 
 def test_binding_requirements_branch_and_stay_exact():
-    """Requirements the unconstrained optimum violates: the search branches (and fits its multipliers) and
-    still finds enumeration's optimum."""
+    """Requirements over unequal capabilities (payloads of 1 and 2 kg, 3 kg needed) that the capable head
+    count does not settle: the search branches (and fits its multipliers) and still finds enumeration's
+    optimum."""
     rng = np.random.default_rng(5)
     branched = 0
-    for _ in range(6):
-        p = random_problem(rng, 5, 3)
-        cap = np.stack([rng.uniform(size=5) < 0.5, rng.choice([0.0, 1.0, 2.0], size=5)], axis=1).astype(float)
-        needs = Needs.build(5, 3, [1, 1, 1], [3, 3, 3], cap, [[2.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
+    for _ in range(8):
+        p = random_problem(rng, 6, 3)
+        cap = np.stack([rng.uniform(size=6) < 0.5, rng.choice([1.0, 2.0], size=6, p=[0.7, 0.3])], axis=1)
+        needs = Needs.build(6, 3, [1, 1, 1], [3, 3, 3], cap.astype(float), [[0.0, 3.0], [2.0, 0.0], [0.0, 0.0]])
         problem = Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, needs=needs)
         ours, truth = solve(problem), solve_by_enumeration(problem)
         assert ours.status == truth.status
@@ -244,3 +272,19 @@ def test_binding_requirements_branch_and_stay_exact():
             assert abs(ours.objective - truth.objective) <= REL * max(1.0, abs(truth.objective))
         branched += ours.stats["nodes"] > 1
     assert branched >= 2
+
+
+def test_a_requirement_of_equal_capabilities_is_met_in_the_flow_without_branching():
+    """Cameras of 1.0 each, two needed: a capable head count, which the bounded flow meets exactly: the
+    search never branches, and agrees with enumeration."""
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        p = random_problem(rng, 6, 3)
+        cap = (rng.uniform(size=(6, 1)) < 0.6).astype(float)
+        needs = Needs.build(6, 3, None, [3, 3, 3], cap, [[2.0], [0.0], [1.0]])
+        problem = Problem.build(p.Lg, p.r, p.s, p.u_max, p.pi_star, p.T, p.params, needs=needs)
+        ours, truth = solve(problem), solve_by_enumeration(problem)
+        assert ours.status == truth.status and ours.stats["nodes"] == 1
+        if truth.status == "optimal":
+            assert abs(ours.objective - truth.objective) <= REL * max(1.0, abs(truth.objective))
+            assert not needs.shortfall(ours.top).any()
