@@ -52,7 +52,10 @@ def test_the_control_flood_and_the_flooders_share_of_the_cpu_are_printed():
     flood = _run({"r1": 30.0, "r2": 29.0, "r3": 29.0}, bench=0.05, router=0.045, allocator=0.015)
     line = compare(REF, "flood", flood, control)
     assert line.endswith("PASS") and "0.967x (the control's 0.990x: 0.976x of it)" in line
-    assert "flooder +0.100, router +0.050, allocator +0.030" in line and "0.100, 56 % of 0.180" in line
+    assert "flooder +0.100, router +0.050, allocator +0.030" in line
+    assert "(the flooder 56 % of 0.180; its puts alone, the control's: 0.100)" in line
+    fewer = _run({"r1": 30.0, "r2": 30.0}, bench=0.05, router=0.045, allocator=-0.1)  # less: noise, no share
+    assert "allocator -0.200, agents +0.000 (the flooder 67 % of 0.150)" in compare(REF, "flood", fewer)
 
 
 @given(st.floats(0.05, 5.0), st.floats(0.0, 50.0))

@@ -213,8 +213,9 @@ def compare(reference: dict, case: str, f: dict, control: dict | None = None) ->
 
 def _cores(reference: dict, f: dict, control: dict | None) -> str:
     """The flood's CPU per second flooded: the flooder's (this process), the router's, the allocator's and the
-    agents' above the unperturbed run's, and the flooder's own share (the control flood's) of it all."""
-    c, ref = f.get("cpu", {}), reference.get("cpu", {})
+    agents' above the unperturbed run's; the flooder's share of the increases, and its puts' alone (the control
+    flood's: zenoh keeps them in its process). Decreases are the noise of two runs, left out of the shares."""
+    ref = reference.get("cpu", {})
     duty = 2.0  # the flood is on half the time
 
     def extra(g: dict, k: str) -> float:
@@ -224,8 +225,10 @@ def _cores(reference: dict, f: dict, control: dict | None) -> str:
     text = "cores per second flooded over unperturbed: " + ", ".join(
         f"{'flooder' if k == 'bench' else k} {v:+.3f}" for k, v in parts.items()
     )
-    total = sum(parts.values())
-    if control is not None and total > 0 and c:
-        own = extra(control, "bench")
-        text += f" (the flooder's own, the control's: {own:.3f}, {100 * own / total:.0f} % of {total:.3f})"
+    total = sum(max(0.0, v) for v in parts.values())
+    if total > 0 and f.get("cpu"):
+        text += f" (the flooder {100 * max(0.0, parts['bench']) / total:.0f} % of {total:.3f}"
+        if control is not None and control is not f:
+            text += f"; its puts alone, the control's: {extra(control, 'bench'):.3f}"
+        text += ")"
     return text
