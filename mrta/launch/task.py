@@ -5,7 +5,7 @@
     mrta task list --connect ...                              (each with --secure DIR --name NAME)
 
 Exit 0 once the allocator acknowledged the operation, 2 with one line when it refused it (its reason and the
-key), or when no allocator answered within --timeout.
+key), or when no allocator subscribed, or answered, within --timeout.
 """
 
 from __future__ import annotations
@@ -59,6 +59,8 @@ def _session(args):
 
 
 def _operate(args) -> int:
+    import zenoh
+
     from mrta.wire import Keys, WireError, decode, encode
     from mrta.wire.tasks import ACK, TaskOp, TaskReply, op_values
 
@@ -83,11 +85,21 @@ def _operate(args) -> int:
             done.set()
 
     with _session(args) as s:
+        # the reply's subscription goes first: on this session's one link the router takes it in before the
+        # operation, so it routes the answer; the operation is put once the router has told this session that
+        # an allocator subscribes (a put before that, to an allocator just started, would be dropped unseen)
         s.declare_subscriber(keys.task_reply(name), on_reply)
-        time.sleep(0.2)  # the subscription routed before the operation can be answered
+        pub = s.declare_publisher(keys.task_op(name), congestion_control=zenoh.CongestionControl.BLOCK)
+        end = time.monotonic() + args.timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() >= end:
+                raise UserError(
+                    f"no allocator of team {args.team!r} subscribed to task operations within {args.timeout:g} s"
+                )
+            time.sleep(0.01)
         t_put = time.monotonic()
-        s.put(keys.task_op(name), encode(op))
-        if not done.wait(args.timeout):
+        pub.put(encode(op))
+        if not done.wait(max(0.0, end - t_put)):
             raise UserError(f"no answer from an allocator of team {args.team!r} within {args.timeout:g} s")
     reply = got[0]
     if reply.result != ACK:

@@ -16,7 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from kit import FakeSample, ManualClock
+from kit import FakeSample, ManualClock, wait_matched
 
 from mrta.agents.body import Body, SimBody
 from mrta.agents.node.inbox import AgentObservers, CommandInbox
@@ -374,6 +374,7 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
             first = next_state()
             assert first.step == 0 and first.x == (0.5, 0.0, 0.0)
             pub = s.declare_publisher(keys.cmd("r1"))
+            wait_matched(pub)  # the junk is put once the router routes it to the agent (else it is lost, uncounted)
             token = s.liveliness().declare_token(keys.alive("allocator", "allocator", INST))
             junk = [
                 b"",
@@ -404,11 +405,13 @@ def test_agent_over_zenoh_moves_only_on_valid_commands_and_stops_cleanly():
                 st = next_state()
                 assert st.step == 0 and st.x == (0.5, 0.0, 0.0)
             pub.put(encode(_cmd(0, (0.2, 0.0), seq=3, answers=first.seq - 1)))  # a state it never sent: stale
-            pub.put(encode(_cmd(0, (0.2, 0.0), seq=4, answers=st.seq)))
             deadline = time.monotonic() + HANG_GUARD
-            moved = None
+            moved, seq = None, 4
             while moved is None and time.monotonic() < deadline:
-                st = next_state()
+                # each state answered, as an allocator does: one that comes after the token reached the agent,
+                # within its freshness window, moves it (a loaded host may delay either)
+                pub.put(encode(_cmd(0, (0.2, 0.0), seq=seq, answers=st.seq)))
+                st, seq = next_state(), seq + 1
                 moved = st if st.step == 1 else None
             assert moved is not None and moved.x[0] == pytest.approx(0.5 + 0.2 * DT)
             assert drops.count("cmd") == len(junk)  # the r2 key is not ours: never even seen

@@ -25,7 +25,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from kit import FakeSample
+from kit import FakeSample, wait_matched
 
 from mrta.config import load_scenario
 from mrta.learner.apriori import waypoint_drive
@@ -77,6 +77,7 @@ class Client:
             self.pubs[robot_key] = self.session.declare_publisher(
                 KEYS.state(robot_key), **put_options("state", lockstep=True)
             )
+            wait_matched(self.pubs[robot_key])  # a put before the router routes it to the learner is lost
         self.pubs[robot_key].put(payload)
 
     def put(self, state: RobotState, key_robot: str | None = None):
@@ -267,7 +268,7 @@ def test_online_starts_at_zero_and_learns_the_slope(network, mrta_child):
     ep, client = network
     learner = start_learner(mrta_child, ep, "--online", "--refit-every", "0.5", "--verbose")
     try:
-        learner.wait_ready(30.0)
+        learner.wait_ready(120.0)  # a hang guard: a fresh process at load 20 takes tens of s
         # Inside the slope, heading +x: D = (0.02, 0, 0). The learner learns from every state,
         # so even the probes must be physics: standing still there, the slope pushes at 0.02 m/s.
         probe, push = (-1.0, 0.0, 0.0), (0.02, 0.0, 0.0)

@@ -1,6 +1,14 @@
-"""`mrta team status`: the team's processes from their liveliness tokens, each with its newest heartbeat."""
+"""`mrta team status`: the team's processes from their liveliness tokens, each with its newest heartbeat.
+
+The listing is taken only once the viewer's session has the tokens and r1's heartbeats routed to it (a
+handshake): a token or a beat put just before the router knows it or the subscription is not there yet, and
+on a loaded host that window is long. The waits are hang guards.
+"""
 
 from __future__ import annotations
+
+import threading
+import time
 
 import zenoh
 
@@ -18,11 +26,12 @@ def test_status_lists_each_token_with_its_heartbeat(router):
     ep, _ = router
     keys = Keys("blue")
     with _client(ep) as procs, _client(ep) as viewer:
-        tokens = [
-            procs.liveliness().declare_token(keys.alive("agent", "r1", "00aa")),
-            procs.liveliness().declare_token(keys.alive("allocator", "allocator", "00bb")),
-            procs.liveliness().declare_token(Keys("red").alive("agent", "r9", "00cc")),  # another team's
+        alive = [
+            keys.alive("agent", "r1", "00aa"),
+            keys.alive("allocator", "allocator", "00bb"),
+            Keys("red").alive("agent", "r9", "00cc"),  # another team's
         ]
+        tokens = [procs.liveliness().declare_token(k) for k in alive]
         beats = Heartbeater(procs, keys, "r1", "agent", period=0.05)
         forged = procs.declare_publisher(keys.heartbeat("allocator"))  # its key's name, another process's payload
 
@@ -30,9 +39,12 @@ def test_status_lists_each_token_with_its_heartbeat(router):
             beats.beat()
             forged.put(encode(Heartbeat("r1", "agent", 10**6, 0.0)))
 
-        for _ in range(3):
-            keep_beating()
+        heard = threading.Event()
+        routed = viewer.declare_subscriber(keys.heartbeat("r1"), lambda _: heard.set())  # kept during the listing
+        _until(lambda: keep_beating() or heard.wait(0.02))
+        _until(lambda: {str(r.ok.key_expr) for r in viewer.liveliness().get("mrta/*/alive/**") if r.ok} == set(alive))
         got = _status_while(viewer, keep_beating)
+        routed.undeclare()
         for t in tokens:
             t.undeclare()
     assert [(m.role, m.name, m.instance) for m in got] == [("agent", "r1", "00aa"), ("allocator", "allocator", "00bb")]
@@ -44,10 +56,14 @@ def test_status_lists_each_token_with_its_heartbeat(router):
     assert "r1" in text and "00bb" in text and text.splitlines()[2].endswith("-")
 
 
+def _until(ready, guard: float = 60.0) -> None:
+    end = time.monotonic() + guard  # a hang guard
+    while not ready():
+        assert time.monotonic() < end, "the routes never came up"
+
+
 def _status_while(viewer, beat):
     """team_status with heartbeats put meanwhile (a thread: the status waits on its own)."""
-    import threading
-
     done = threading.Event()
 
     def pump():
@@ -58,7 +74,9 @@ def _status_while(viewer, beat):
     t = threading.Thread(target=pump, daemon=True)
     t.start()
     try:
-        return team_status(viewer, "blue", wait=5.0)  # long: a loaded host; it ends at 5 s (the allocator is silent)
+        return team_status(
+            viewer, "blue", wait=5.0
+        )  # it ends at 5 s (the allocator is silent); r1's route is up already
     finally:
         done.set()
         t.join()
