@@ -28,6 +28,10 @@ RETURN_SHARE = 0.5  # of the slowest axis' limit: the speed the energy budget of
 # of a station's radius: the barrier's home, inside the disk where the battery charges, so that a robot
 # skimming the edge of that disk (charging inside, draining outside) is inside the barrier's rows
 HOME_SHARE = 0.5
+# m from a station: within it a robot queued behind another drops its row (it waits, pulled only gently by
+# its charge task) instead of driving home at v_r, which pushed the charging robot out of the station's disk
+# or held two robots off it together (persistent.toml); twice the safety radius
+QUEUE_DISTANCE = 0.35
 REACH_SHARE = 1.0 - 1e-3  # a violated barrier (h_E < 0) asks at most this share of the most the box allows
 
 
@@ -60,12 +64,73 @@ def needed(battery: Battery, p: Sequence[float], station: Station, u_max: Sequen
     return battery.reserve + per_metre(battery, u_max) * max(d - HOME_SHARE * station.radius, 0.0)
 
 
-def nearest_free(p: Sequence[float], stations: Sequence[Station], taken: set[int]) -> int:
-    """The station nearest p (by distance to its radius) among those no other robot charges at; the
-    nearest of all when every one is taken (the robot queues); -1 without stations."""
-    order = sorted(range(len(stations)), key=lambda k: math.hypot(p[0] - stations[k].x, p[1] - stations[k].y))
-    free = [k for k in order if k not in taken]
-    return free[0] if free else (order[0] if order else -1)
+def station_time(
+    battery: Battery, charge: float, p: Sequence[float], station: Station, u_max: Sequence[float]
+) -> float:
+    """T (s): how long a robot committed to `station` keeps it busy from now on: its way home at v_r and its
+    charge up to `leave`, the way's drain included. Driving home at v_r or faster and charging, dT/dt <= -1."""
+    if battery.charge_rate <= 0.0:
+        return 0.0  # a battery that does not drain never charges
+    way = max(math.hypot(p[0] - station.x, p[1] - station.y) - HOME_SHARE * station.radius, 0.0)
+    way /= RETURN_SHARE * min(u_max)
+    return way + max(battery.leave - charge + drain_bound(battery, u_max) * way, 0.0) / battery.charge_rate
+
+
+def best_station(
+    battery: Battery, charge: float, p: Sequence[float], stations: Sequence[Station], u_max: Sequence[float],
+    waits: Sequence[float],
+) -> int:  # fmt: skip
+    """The station whose way there and wait (waits[k], s: the robots queued there) cost the least charge,
+    the nearest among equals; -1 without stations."""
+    if not stations:
+        return -1
+
+    def cost(k: int) -> tuple[float, float]:
+        d = math.hypot(p[0] - stations[k].x, p[1] - stations[k].y)
+        return needed(battery, p, stations[k], u_max) + battery.drain_idle * waits[k], d
+
+    return min(range(len(stations)), key=cost)
+
+
+def _queues(
+    batteries: Sequence[Battery | None],
+    charges: Sequence[float | None],
+    points: np.ndarray,
+    u_max: Sequence[Sequence[float]],
+    stations: Sequence[Station],
+    charging: Sequence[int],
+    order: Sequence[int],
+) -> list[list[tuple[int, float]]]:
+    """Per station, its committed robots in turn, [(robot, T (s): station_time)]: the one within the station's
+    radius first (it charges), then the others in the order they committed."""
+    queues: list[list[tuple[bool, int, float, int]]] = [[] for _ in stations]
+    for i, k in enumerate(charging):
+        b, e = batteries[i], charges[i]
+        if k >= 0 and b is not None and e is not None:
+            t = station_time(b, e, points[i], stations[k], u_max[i])
+            queues[k].append((not _inside(points[i], stations[k]), order[i], t, i))
+    return [[(i, t) for _, _, t, i in sorted(q)] for q in queues]
+
+
+def _distance(p: Sequence[float], s: Station) -> float:
+    return math.hypot(p[0] - s.x, p[1] - s.y)
+
+
+def _inside(p: Sequence[float], s: Station) -> bool:
+    return _distance(p, s) <= s.radius
+
+
+def ahead(queue: Sequence[tuple[int, float]], i: int, p: Sequence[float], station: Station) -> float:
+    """The wait (s) of robot i at output point p for a station with `queue`: the time of the robots queued
+    before it (all, when it is not in the queue); none within the station's radius (it charges now)."""
+    if _inside(p, station):
+        return 0.0
+    total = 0.0
+    for j, t in queue:
+        if j == i:
+            break
+        total += t
+    return total
 
 
 def barrier_row(
@@ -132,12 +197,14 @@ def check_reachable(
 @dataclass
 class TeamBatteries:
     """One step's battery terms for the team: Problem.barrier (N, 3), Problem.allowed (N, M) and each
-    robot's station while it charges (-1: not charging), with the barriers' values h (J; inf: none)."""
+    robot's station while it charges (-1: not charging), with the barriers' values h (J; inf: none) and the
+    waits they budget (s)."""
 
     barrier: np.ndarray
     allowed: np.ndarray
     charging: list[int]
     h: list[float]
+    wait: list[float]
 
 
 def team_batteries(
@@ -150,16 +217,19 @@ def team_batteries(
     n_tasks: int,
     held: Sequence[int],
     charging: Sequence[int],
+    order: Sequence[int] | None = None,
 ) -> TeamBatteries:
     """The battery terms of a step: robot i has `batteries[i]` (None: no battery) at charge `charges[i]` (J;
-    None: no reading), output point points[i], box u_max[i], last top task held[i] (a column, -1: none) and last charging station charging[i]
-    (-1: none); station k is task column station_cols[k]. A robot without a battery or a
-    reading may not take a charge task; a charging robot may take only its station's."""
+    None: no reading), output point points[i], box u_max[i], last top task held[i] (a column, -1: none) and last
+    charging station charging[i] (-1: none), committed as order[i] (smaller: earlier; default i); station k is
+    task column station_cols[k]. A robot without a battery or a reading may not take a charge task; a charging
+    robot may take only its station's. The barrier budgets the wait at the robot's station (`wait`, s): the
+    time of the robots committed there before it, drained at drain_idle (docs/method.md sec. 13)."""
     n = len(batteries)
     allowed = np.ones((n, n_tasks), dtype=bool)
     allowed[:, list(station_cols)] = False
-    taken = {c for c in charging if c >= 0}
-    rows, hs, now = [NO_ROW] * n, [math.inf] * n, [-1] * n
+    queues = _queues(batteries, charges, points, u_max, stations, charging, order or range(n))
+    rows, hs, now, waits = [NO_ROW] * n, [math.inf] * n, [-1] * n, [0.0] * n
     for i, (b, e) in enumerate(zip(batteries, charges)):
         if b is None or e is None:
             continue
@@ -168,18 +238,24 @@ def team_batteries(
         elif charging[i] >= 0:
             k = charging[i]
         else:
-            k = nearest_free(points[i], stations, taken - {charging[i]})
-        row = barrier_row(b, e, points[i], stations, u_max[i], k)
+            waits_k = [ahead(q, i, points[i], st) for q, st in zip(queues, stations)]
+            k = best_station(b, e, points[i], stations, u_max[i], waits_k)
+        waits[i] = ahead(queues[k], i, points[i], stations[k]) if k >= 0 else 0.0
+        net = e - b.drain_idle * waits[i]  # the charge left for the way once the wait is paid
+        row = barrier_row(b, net, points[i], stations, u_max[i], k)
         if next_charging(b, e, row.h, u_max[i], charging[i] >= 0, held[i] in station_cols):
             now[i] = k
             allowed[i] = False
             allowed[i, station_cols[k]] = True
-            row = barrier_row(b, e, points[i], stations, u_max[i], k, going=True)
+            row = barrier_row(b, net, points[i], stations, u_max[i], k, going=True)
+            front = not queues[k] or queues[k][0][0] == i
+            if not front and _distance(points[i], stations[k]) < QUEUE_DISTANCE:
+                row = BarrierRow((0.0, 0.0), -math.inf, row.h, k)  # it waits: no push into the robot ahead
         else:
             allowed[i, list(station_cols)] = True
         rows[i] = row if binds(row, u_max[i]) else NO_ROW
         hs[i] = row.h
-    return TeamBatteries(rows_array(rows), allowed, now, hs)
+    return TeamBatteries(rows_array(rows), allowed, now, hs, waits)
 
 
 class Persistence:
@@ -188,6 +264,8 @@ class Persistence:
     def __init__(self, batteries: Mapping[str, Battery]):
         self.batteries = dict(batteries)
         self.charging: dict[str, int] = {}  # robot -> the station (among the charge tasks) it charges at
+        self.order: dict[str, int] = {}  # robot -> when it committed to its station (its place in the queue)
+        self.commits = 0
 
     def step(
         self,
@@ -213,6 +291,12 @@ class Persistence:
             len(tasks),
             held,
             [self.charging.get(rid, -1) for rid in ids],
+            [self.order.get(rid, self.commits + i) for i, rid in enumerate(ids)],
         )
-        self.charging = {rid: k for rid, k in zip(ids, power.charging) if k >= 0}
+        charging = {rid: k for rid, k in zip(ids, power.charging) if k >= 0}
+        for rid, k in charging.items():
+            if self.charging.get(rid) != k:
+                self.order[rid], self.commits = self.commits, self.commits + 1
+        self.charging = charging
+        self.order = {rid: self.order[rid] for rid in charging}
         return power
