@@ -112,9 +112,12 @@ def team_step(
     states: Sequence[np.ndarray],
     psis: Sequence[Any] | None,
     charges: Sequence[float | None] | None = None,
+    on_inputs: Callable[[np.ndarray], None] | None = None,
 ) -> StepOutput:
     """Step k (time t, s) for the robots `ids` at `states`; psis: one (p, n) array or None per robot, or None;
-    charges: each robot's battery charge (J), None where it has no battery reading.
+    charges: each robot's battery charge (J), None where it has no battery reading; on_inputs(u_safe): called
+    as soon as the filter has answered, before the memory and the trace rows (a real-time node's commands go
+    out then: nothing after the filter changes them).
 
     `safety` is a filter from sim.safety.create_safety_filter. The allocator's
     memory is committed with the filtered inputs, as the robots will apply them.
@@ -126,6 +129,11 @@ def team_step(
     t1 = time.perf_counter()
     u_safe, info = safety(models, states, decision.u)
     t2 = time.perf_counter()
+    if on_inputs is not None:
+        on_inputs(np.asarray(u_safe))
+        t2b = time.perf_counter()
+    else:
+        t2b = t2
     allocator.commit(ids, u_safe)
     rows = trace_rows(k, t, ids, models, states, decision, u_safe, tasks, charges)
     t3 = time.perf_counter()
@@ -133,7 +141,7 @@ def team_step(
         "miqp": decision.solve_time,
         "rows_and_update": (t1 - t0) - decision.solve_time,
         "safety_filter": t2 - t1,
-        "trace": t3 - t2,
+        "trace": t3 - t2b,  # the caller times its own on_inputs
     }
     return StepOutput(decision, np.asarray(u_safe), info, rows, timing, tasks)
 

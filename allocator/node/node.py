@@ -65,10 +65,11 @@ class StepRecord:
     ids: list
     used: list  # per robot: (state seq, state t, monotonic receipt time) of the state stepped from
     seqs: list  # per robot: the seq of the command sent
-    miqp: float  # s, the MIQP's solve time
-    t_solved: float = float("nan")  # monotonic time the step's inputs were known (team_step returned)
-    t_sent: float = float("nan")  # monotonic time its last command was put
-    grid: float = float("nan")  # real time: monotonic time of its grid point (it starts at or after it)
+    miqp: float = float("nan")  # s, the MIQP's solve time
+    t_solved: float = float("nan")  # monotonic time the step's inputs were known (the filter answered)
+    t_sent: float = float("nan")  # monotonic time its last command was put (before its trace rows)
+    grid: float = float("nan")  # real time: monotonic time of its grid point
+    timing: dict = field(default_factory=dict)  # s, the step's parts (mrta.allocator.team_step.TIMING_KEYS)
 
 
 @dataclass
@@ -266,19 +267,32 @@ class AllocatorNode:
             charges = [getattr(self.inbox.states.get(r, (None,))[0], "charge", None) for r in ids]
         if all(c is None for c in charges):
             charges = None
-        out = team_step(self.allocator, self.safety, k, t, ids, [self.model[r] for r in ids], states, psis, charges)
-        t_solved = time.monotonic()
-        t1 = time.perf_counter()
         step = k if self._lockstep else -1
-        cmds = [
-            self._command(r, step, u, answers, None if ahead is None else float(ahead[i]))
-            for i, (r, u, (answers, _, _)) in enumerate(zip(ids, out.u_safe, used))
-        ]
-        self._put_commands(cmds)
-        t_sent = time.monotonic()
+        sent: dict = {}
+
+        def send(u_safe: np.ndarray) -> None:  # as soon as the filter answered: the trace rows come after
+            sent["solved"], t1 = time.monotonic(), time.perf_counter()
+            hints = [None] * len(ids) if ahead is None else [float(h) for h in ahead]
+            rows = zip(ids, u_safe.tolist(), used, hints)
+            self._put_commands([self._command(r, step, u, a, h) for r, u, (a, _, _), h in rows])
+            sent["sent"], sent["cpu"] = time.monotonic(), time.perf_counter() - t1
+
+        models = [self.model[r] for r in ids]
+        out = team_step(self.allocator, self.safety, k, t, ids, models, states, psis, charges, on_inputs=send)
         self.stats.add(out)
-        for c in cmds:
-            self.last_cmd[c.robot] = (step, tuple(c.u))
+        self._after_commands(k, step, t, ids, out, sent["cpu"])
+        if self.observers.step:
+            record = StepRecord(k, t, t_in, time.monotonic(), list(ids), list(used), list(range(seq0, seq0 + len(ids))))
+            record.miqp, record.t_solved, record.t_sent = out.decision.solve_time, sent["solved"], sent["sent"]
+            record.grid, record.timing = grid, dict(out.timing)
+            self.observers.call("step", record)
+
+    def _after_commands(self, k: int, step: int, t: float, ids: list, out, put_cpu: float) -> None:
+        """What a step does once its commands are out: the allocation and specializations put, the task list,
+        the trace rows, the live view, the monitor's previous inputs."""
+        t1 = time.perf_counter()
+        for r, u in zip(ids, out.u_safe.tolist()):
+            self.last_cmd[r] = (step, (u[0], u[1]))
         d = out.decision
         tids = list(d.task_ids)  # the step's columns: the task set may have changed since the scenario's
         top = [tids[m] if m >= 0 else "" for m in d.top]
@@ -289,29 +303,12 @@ class AllocatorNode:
         except Exception as exc:
             log.warning("step %d: allocation/specializations not published: %s", k, exc)
         self.desk.list_tasks(self.allocator, step, t)  # on change, and every second
-        self.stats.add_time("publish", time.perf_counter() - t1)
+        self.stats.add_time("publish", put_cpu + time.perf_counter() - t1)
         for row in out.rows:
             self.trace.add(row)
         if self.view is not None:
             self.view.log(k, t, out.rows, d.status, out.tasks)
         self.prev = (ids, np.asarray(out.u_safe))
-        if self.observers.step:
-            self.observers.call(
-                "step",
-                StepRecord(
-                    k,
-                    t,
-                    t_in,
-                    time.monotonic(),
-                    list(ids),
-                    list(used),
-                    list(range(seq0, seq0 + len(ids))),
-                    out.decision.solve_time,
-                    t_solved,
-                    t_sent,
-                    grid,
-                ),
-            )
 
     def result(self):
         sc = replace(mission_scenario(self.scenario, self.allocator), duration=self.k * self.dt)

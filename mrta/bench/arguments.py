@@ -84,6 +84,12 @@ def add_command(sub: Any) -> None:
         action="store_true",
         help="skip the perturbations (flood, stall): two more runs of the first team",
     )
+    q.add_argument(
+        "--schedule",
+        choices=("both", "event", "free"),
+        default="both",
+        help="the allocator schedules to run (default both: free, then event; the targets judge event's)",
+    )
     add_rt_priority_arg(q, "the bench's allocator and router")
 
     q = parsers["online"]

@@ -22,6 +22,11 @@ def test_floor_figures_pair_each_command_with_its_state():
     assert f["latency_ms_p99"] > 50.0  # the state answered a period late (102 ms) shows in the tail
     assert f["latency_ms_p50"] == pytest.approx(2.0)  # every other answer 2 ms after its state
     assert f["rate_hz_per_robot_min"] == pytest.approx(8 / 0.8)
+    # with the echo's records (k, states in, start, last put): each latency split at the echo's start
+    echo = {"sent": [(k, 2, k * dt + 0.0008, k * dt + 0.0009) for k in range(10)]}
+    f = analyse_floor(robots, dt, warmup_steps=2, steps=10, echo=echo)
+    assert f["age_ms_p50"] == pytest.approx(0.8) and f["reaction_ms_p50"] == pytest.approx(1.2)
+    assert f["echo_ms_p50"] == pytest.approx(0.1)
 
 
 def _team(n, p50, p99, rate, lost=0):

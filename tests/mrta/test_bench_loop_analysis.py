@@ -9,6 +9,7 @@ import pytest
 
 from mrta.bench.loop import (
     analyse,
+    format_parts,
     format_secure,
     format_table,
     held,
@@ -47,6 +48,9 @@ def _synthetic(dt=0.033, n_steps=40, phase=(0.010, 0.020), react=0.004, trip=0.0
                 "ids": ["r1", "r2"],
                 "used": used,
                 "miqp": 0.002,
+                "t_solved": start + react / 8,
+                "t_sent": start + react / 4,
+                "timing": {"miqp": 0.0002, "rows_and_update": 0.0001, "safety_filter": 0.0003},
             }
         )
     return {"t0": t0, "t_end": t0 + n_steps * dt, "dt": dt, "steps": steps, "events": {"overruns": 0}}, agents
@@ -75,6 +79,20 @@ def test_analyse_pairs_each_command_with_the_state_its_step_used():
     assert f["late_frac"] == 0.0
     hook["steps"][-1]["used"][0] = hook["steps"][-2]["used"][0]
     assert analyse(hook, agents, warmup=0.2)["late_frac"] == pytest.approx(1 / (2 * f["steps"]))
+
+
+def test_the_latency_is_split_into_its_parts():
+    dt, react, trip = 0.033, 0.004, 0.0002
+    hook, agents = _synthetic(dt=dt, react=react, trip=trip)
+    f = analyse(hook, agents, warmup=0.2)
+    assert f["wait_ms_p50"] == pytest.approx(f["age_ms_p50"] - trip * 1e3, abs=1e-6)  # receipt -> start
+    assert f["prepare_ms_p50"] == pytest.approx(0.0, abs=1e-9)  # t_in is the start here
+    assert f["rows_miqp_ms_p50"] == pytest.approx(0.3) and f["filter_ms_p50"] == pytest.approx(0.3)
+    assert f["send_ms_p50"] == pytest.approx(react / 8 * 1e3)
+    assert f["down_ms_p50"] == pytest.approx(react * 3 / 4 * 1e3)  # last put -> arrival
+    floor = {"latency_ms_p50": 3.0, "age_ms_p50": 1.5, "echo_ms_p50": 0.1, "reaction_ms_p50": 1.5}
+    text = format_parts([dict(f, scenario="team2")], {"team2": floor})
+    assert "team" in text and "floor" in text and "1.40" in text  # the floor's transit back: reaction - echo
 
 
 def test_targets_say_not_measured_without_a_16_robot_team():

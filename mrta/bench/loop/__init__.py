@@ -1,10 +1,11 @@
 """`mrta bench loop`: the distributed system in real time on loopback: latency and achieved rate.
 
-    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N] [--secure] [--no-perturb]
+    mrta bench loop [--quick] [--json FILE] [--scenario FILE] [--seed N] [--secure] [--no-perturb] [--schedule S]
 
 For each team (team4, team16, team32; --quick: team4 and team16; --scenario: that file alone) and each
-allocator schedule (free, then event) it starts a router, one `mrta agent --realtime` process per robot and
-the allocator on 127.0.0.1, runs WARMUP s plus 15 s (--quick 5 s), and tears everything down in every case.
+allocator schedule (free, then event; --schedule: one of them) it starts a router, one `mrta agent
+--realtime` process per robot and the allocator on 127.0.0.1, runs WARMUP s plus 15 s (--quick 5 s), and
+tears everything down in every case.
 The processes are the real commands with observers that note times (nodes.py), so the wire, the QoS and the
 algorithm are untouched. It prints latency (state put to command arrival, split into its parts), step
 compute, rates and CPU, the team's figures against a floor of bare zenoh processes (floor.py), and the
@@ -27,6 +28,7 @@ from mrta.bench.loop.analysis import (  # noqa: F401  (the benchmark's API)
     TARGET_ROBOTS,
     analyse,
     format_detail,
+    format_parts,
     format_secure,
     format_table,
     held,
@@ -161,6 +163,9 @@ def _report(results: list, figures: dict, pairs: list, floor: bool, say) -> list
     )
     say(format_detail(results))
     event = [r for r in results if r["schedule"] == "event"]
+    if event:
+        say("where the latency goes (p50 ms; event schedule; the floor's echo answers at once, no project code):")
+        say(format_parts(event, figures.get("floors", {})))
     say("targets: the event schedule's runs (the free schedule's are the reference, same team, same run)")
     figures["targets"] = targets(event) + scale_targets(event)
     for team in event if floor else ():
@@ -236,5 +241,6 @@ def main(args) -> int:
         secure=getattr(args, "secure", False),
         perturb=() if getattr(args, "no_perturb", False) else CASES,
         rt_priority=getattr(args, "rt_priority", None),
+        schedules=SCHEDULES if getattr(args, "schedule", "both") == "both" else (args.schedule,),
     )
     return 1 if figures["errors"] else 0  # a miss of a target is not an error; a team not measured is

@@ -73,6 +73,7 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
         "send_ms_p99": _pct(send, 99) * ms,
         "start_after_grid_ms_p50": _pct(behind, 50) * ms,
         "start_after_grid_ms_p99": _pct(behind, 99) * ms,
+        **{f"{name}_ms_p50": _pct(v[name], 50) * ms for name in PARTS},
         "miqp_ms_median": float(np.nanmedian(miqp)) * ms,
         "miqp_ms_p99": _pct(miqp, 99) * ms,
         "commands": int(sum(per_robot.values())),
@@ -85,10 +86,17 @@ def analyse(hook: dict, agents: dict, warmup: float) -> dict:
     }
 
 
+# where a command's latency goes, in order: the allocator's wait for the team's last state (from the used state's
+# receipt to the step start), the step's start to its solve (taking the states in, judging), rows and MIQP, the
+# team filter, then from the last command put to each arrival (transit, and the commands put before it)
+PARTS = ("wait", "prepare", "rows_miqp", "filter", "down")
+
+
 def _pair(steps: list, agents: dict, pub: dict, arrival: dict, t0: float) -> tuple:
     """Each step's commands paired with their arrival and the publication of the state used:
     ({series name: values}, {robot: commands arrived}, unmatched, lost, late)."""
-    v: dict = {k: [] for k in ("latency", "age", "reaction", "compute", "oneway", "miqp", "solve", "send", "behind")}
+    names = ("latency", "age", "reaction", "compute", "oneway", "miqp", "solve", "send", "behind")
+    v: dict = {k: [] for k in names + PARTS}
     latency, age, reaction, compute, oneway = v["latency"], v["age"], v["reaction"], v["compute"], v["oneway"]
     miqp, solve, send, behind = v["miqp"], v["solve"], v["send"], v["behind"]
     unmatched = lost = late = 0
@@ -104,6 +112,10 @@ def _pair(steps: list, agents: dict, pub: dict, arrival: dict, t0: float) -> tup
         behind.append(start - s.get("grid", float("nan")))
         send.append(s.get("t_sent", float("nan")) - s.get("t_solved", float("nan")))
         miqp.append(s["miqp"])
+        timing = s.get("timing", {})
+        v["prepare"].append(s.get("t_in", float("nan")) - start)
+        v["rows_miqp"].append(timing.get("miqp", float("nan")) + timing.get("rows_and_update", float("nan")))
+        v["filter"].append(timing.get("safety_filter", float("nan")))
         if s["seq1"] - s["seq0"] != len(s["ids"]):
             raise RuntimeError(f"step {s['k']}: {s['seq1'] - s['seq0']} commands for {len(s['ids'])} robots")
         for i, (rid, used) in enumerate(zip(s["ids"], s["used"])):
@@ -119,6 +131,7 @@ def _pair(steps: list, agents: dict, pub: dict, arrival: dict, t0: float) -> tup
                 raise RuntimeError(f"command seq {s['seq0'] + i} was for {rid}, arrived at {cmd[0]}")
             per_robot[rid] += 1
             reaction.append(cmd[1] - start)
+            v["down"].append(cmd[1] - s.get("t_sent", float("nan")))
             t_pub = pub.get((rid, used[0])) if used is not None else None
             if t_pub is None:
                 unmatched += 1
@@ -126,6 +139,7 @@ def _pair(steps: list, agents: dict, pub: dict, arrival: dict, t0: float) -> tup
             latency.append(cmd[1] - t_pub)
             age.append(start - t_pub)
             oneway.append(used[2] - t_pub)
+            v["wait"].append(start - used[2])
     return v, per_robot, unmatched, lost, late
 
 
@@ -212,6 +226,41 @@ def format_detail(results: list) -> str:
                 f"{c.get('mem_available_mb_min') or 0:.0f}",
             )
         )
+    return render(head, rows)
+
+
+def format_parts(results: list, floors: dict) -> str:
+    """Where the latency goes (p50s, ms), each team's event run next to its floor's echo: the team's age is
+    transit up + wait, its reaction prepare + rows/MIQP + filter + send + down; the floor's reaction is the echo's
+    puts and the transit back."""
+    head = ("robots", "", "latency", "transit up", "wait for team", "prepare", "rows+MIQP", "filter", "send", "down")
+    rows = []
+    nan = float("nan")
+    for f in results:
+        parts = ("wait", "prepare", "rows_miqp", "filter", "send", "down")
+        rows.append(
+            (str(f["robots"]), "team", f"{f['latency_ms_p50']:.1f}", f"{f['state_to_allocator_ms_p50']:.1f}")
+            + tuple(f"{f.get(p + '_ms_p50', nan):.2f}" for p in parts)
+        )
+        fl = floors.get(f["scenario"], {})
+        if "age_ms_p50" in fl:
+            lat, age, echo, react = (
+                fl.get(k, nan) for k in ("latency_ms_p50", "age_ms_p50", "echo_ms_p50", "reaction_ms_p50")
+            )
+            rows.append(
+                (
+                    str(f["robots"]),
+                    "floor",
+                    f"{lat:.1f}",
+                    f"{age:.1f} (with its wait)",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    f"{echo:.2f}",
+                    f"{react - echo:.2f}",
+                )
+            )
     return render(head, rows)
 
 

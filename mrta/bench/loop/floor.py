@@ -56,22 +56,34 @@ def _percentile(values, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
 
-def analyse_floor(robots: dict, dt: float, warmup_steps: int, steps: int) -> dict:
-    """Latency (state put -> each command answering it, at the robot) and command rates over the measured steps.
+def analyse_floor(robots: dict, dt: float, warmup_steps: int, steps: int, echo: dict | None = None) -> dict:
+    """Latency (state put -> each command answering it, at the robot) and command rates over the measured steps;
+    with the echo's records its parts: age (state put -> the echo's step start), echo (its start -> its last put)
+    and reaction (its start -> the command at the robot), over the states of the period each step answered.
 
-    robots: {id: {"puts": [(k, t)], "rx": [(k, t)]}} as the floor's robots wrote them.
+    robots: {id: {"puts": [(k, t)], "rx": [(k, t)]}} as the floor's robots wrote them; echo: {"sent": [(k, states
+    in, start, last put)]}.
     """
     latencies, rates, lost = [], [], 0
     span = (steps - warmup_steps) * dt
+    starts = {int(k): (t0, t1) for k, _, t0, t1 in (echo or {}).get("sent", ()) if k >= warmup_steps}
+    parts: dict = {"age": [], "reaction": []}
     for rec in robots.values():
         put = {int(k): t for k, t in rec["puts"] if k >= warmup_steps}
         got = [(int(k), t) for k, t in rec["rx"] if int(k) in put]  # a late state may be answered twice
         latencies += [t - put[k] for k, t in got]
         rates.append(len(got) / span)
         lost += len(put.keys() - {k for k, _ in got})
+        for k, t in got:
+            if k in starts and starts[k][0] >= put[k]:  # answered by the step of its own period
+                parts["age"].append(starts[k][0] - put[k])
+                parts["reaction"].append(t - starts[k][0])
     ms = 1e3
     return {
         "robots": len(robots),
+        "age_ms_p50": _percentile(parts["age"], 50) * ms,
+        "reaction_ms_p50": _percentile(parts["reaction"], 50) * ms,
+        "echo_ms_p50": _percentile([t1 - t0 for t0, t1 in starts.values()], 50) * ms,
         "latency_ms_p50": _percentile(latencies, 50) * ms,
         "latency_ms_p99": _percentile(latencies, 99) * ms,
         "rate_hz_per_robot_mean": float(np.mean(rates)) if rates else 0.0,
@@ -129,7 +141,7 @@ def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict
     finally:
         bad = shutdown([c for c in children if c.name != "router"], GRACE, kill_group=True)
         bad += shutdown([c for c in children if c.name == "router"], GRACE, kill_group=True)
-    records, imported = {}, set()
+    records, imported, echo_rec = {}, set(), None
     for name in ["router", "echo", *(f"robot-{rid}" for rid in ids)]:
         try:
             rec = json.loads((work / f"{name}.out.json").read_text())
@@ -139,7 +151,9 @@ def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict
         imported.update(rec.pop("project_modules", []))
         if name.startswith("robot-"):
             records[name[len("robot-") :]] = rec
-    figures = analyse_floor(records, dt, int(round(warmup / dt)), steps) if records else {}
+        elif name == "echo":
+            echo_rec = rec
+    figures = analyse_floor(records, dt, int(round(warmup / dt)), steps, echo_rec) if records else {}
     figures["project_modules"] = sorted(imported)
     if bad or len(records) != len(ids):
         figures["workdir"] = str(work)

@@ -7,7 +7,8 @@ is imported: what this costs is what zenoh, msgpack and a Python process cost on
 - robot: puts a state-sized payload (its id, a period counter, its put time) on floor/state/<id> at every
   grid point t0 + k dt, and notes when each command for it arrives on floor/cmd/<id>;
 - echo: the allocator's shape: at each grid point it waits for the team's states of that period (until
-  `wait` s past the grid point) and puts one command-sized payload per robot, answering its newest state.
+  `wait` s past the grid point) and puts one command-sized payload per robot, answering its newest state;
+  it notes per step (k, states of period k in, its start, its last put).
 
 Each process prints `ready` once its session is open and writes its records, as JSON, to `out` at exit.
 """
@@ -107,11 +108,12 @@ def echo(settings: dict, stop: threading.Event) -> dict:
             arrived.wait(max(0.0, t0 + k * dt + wait - time.monotonic()))
             if stop.is_set():
                 break
+            start = time.monotonic()
             with lock:  # late robots are answered from their last state, as the event schedule does
                 answered = {rid: latest[rid] for rid in ids if rid in latest}
             for rid, answers in answered.items():
                 pubs[rid].put(msgpack.packb((rid, answers, pad)))
-            sent.append((k, sum(1 for v in answered.values() if v == k)))
+            sent.append((k, sum(1 for v in answered.values() if v == k), start, time.monotonic()))
         time.sleep(2 * dt)
     return {"sent": sent}
 

@@ -62,6 +62,7 @@ def allocator_observers(path: str):
                 "ids": list(r.ids),
                 "used": [list(u) for u in r.used],
                 "miqp": float(r.miqp),
+                "timing": {k: float(v) for k, v in r.timing.items()},
             }
         )
 
