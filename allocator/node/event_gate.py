@@ -1,14 +1,14 @@
 """The event schedule's gate: when real-time step k may start, and which members it steps late. Pure (no clock).
 
 Step k has a grid point g_k = origin + k dt on the allocator's monotonic clock. It starts at the first
-moment at or after g_k when every live member has a fresh state (another seq than the one step k-1 used),
-and at the latest at g_k + deadline, stepping the members still without one from their last state
-(counted as `late`). No step starts before its grid point: agents that phase-align (agents/phase.py) aim
-their states just before it, so an earlier start would only move the grid, while starting as soon as
-the states are in would let the agents' clocks set the rate. So every step starts within
-[g_k, g_k + deadline]: the rate is 1/dt with no drift, however early or late the states come. A step
-that cannot start within a period of its grid point (the previous one overran) moves the grid to now
-(counted as an overrun), rather than running a burst of steps to catch up.
+moment at or after g_k - early when every live member has a fresh state (another seq than the one step
+k-1 used), and at the latest at g_k + deadline, stepping the members still without one from their last
+state (counted as `late`). Agents that phase-align (agents/phase.py) aim their states just before g_k, so
+a step starts as soon as the team's last state is in, not at the grid point: waiting for it would only add
+the agents' lead to every command's latency. Never before g_k - early, so the agents' clocks cannot set
+the rate: every step starts within [g_k - early, g_k + deadline], the rate is 1/dt with no drift, however
+early or late the states come. A step that cannot start within a period of its grid point (the previous
+one overran) moves the grid to now (counted as an overrun), rather than running a burst of steps to catch up.
 """
 
 from __future__ import annotations
@@ -17,10 +17,12 @@ from collections import Counter
 
 
 class EventGate:
-    def __init__(self, dt: float, origin: float, deadline: float):
+    def __init__(self, dt: float, origin: float, deadline: float, early: float = 0.0):
         if not 0.0 <= deadline < dt:
             raise ValueError(f"the deadline must be in [0, dt), got {deadline} for dt {dt}")
-        self.dt, self.origin, self.deadline = dt, origin, deadline
+        if not 0.0 <= early <= (dt - deadline) / 2:  # two starts at least as far apart as the window is long
+            raise ValueError(f"early must be in [0, (dt - deadline) / 2], got {early} for dt {dt}")
+        self.dt, self.origin, self.deadline, self.early = dt, origin, deadline, early
         self.used: dict = {}  # member -> seq of the state the previous step used
         self.late: Counter = Counter()  # member -> steps it was stepped from a state an earlier step had used
         self.overruns = 0
@@ -37,8 +39,8 @@ class EventGate:
             self.restart(k, now)
             self.overruns += 1
             g = now
-        if now < g:
-            return g
+        if now < g - self.early:
+            return g - self.early
         if now >= g + self.deadline or all(self.used.get(r) != s for r, s in newest.items()):
             return None
         return g + self.deadline

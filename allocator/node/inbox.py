@@ -105,6 +105,7 @@ class TeamInbox:
         # only the last of these members' (the event loop: the members still without a fresh state), so at
         # 64 robots 1 wake-up a step instead of 64, and none while nobody waits (the empty set)
         self.awaiting: set | None = None
+        self.awaiting_left = 0  # ...or once at most this many of them are still to come (their states taken in early)
         self.psis: dict[str, OrderedDict] = {}  # rid -> {answers: (Psi, receipt time)}, newest last
         self.joined = self.left = 0
         self._unknown_logged: set[str] = set()
@@ -227,7 +228,7 @@ class TeamInbox:
         if waited is None or rid in waited:
             with self.cond:
                 waited = self.awaiting
-                if waited is None or (rid in waited and (waited.discard(rid) or not waited)):
+                if waited is None or (rid in waited and (waited.discard(rid) or len(waited) <= self.awaiting_left)):
                     self.cond.notify_all()
 
     def take_in(self, rid: str | None = None) -> None:
@@ -254,16 +255,23 @@ class TeamInbox:
                 else:
                     self.drops.drop("state", reason, r)
 
-    def wait(self, timeout: float, awaited=None) -> None:
-        """Wait (hold self.cond) up to `timeout` s for a join or leave, or for a state of the last of `awaited`
-        to come (None: any state); at once if one has come already (queued, not taken in yet)."""
-        before = self.awaiting
-        self.awaiting = None if awaited is None else set(awaited)  # before the queues are looked at: no lost wake
+    def wait(self, timeout: float, awaited=None, left: int = 0) -> None:
+        """Wait (hold self.cond) up to `timeout` s for a join or leave, or until a state has come from all but
+        `left` of `awaited` (None: any state), counting those queued already (not taken in yet): at once if that
+        many have come. With `left` about half of them the loop takes most states in while it waits, not all at
+        once after the last (log2 N wake-ups a step instead of one)."""
+        before, before_left = self.awaiting, self.awaiting_left
+        if awaited is None:
+            self.awaiting = None
+            come = any(self.queued(r) for r in self.order)
+        else:  # on_state waits for self.cond: nothing arrives between these lines and the wait
+            self.awaiting, self.awaiting_left = {r for r in awaited if not self.queued(r)}, left
+            come = len(self.awaiting) <= left
         try:
-            if not any(self.queued(r) for r in (self.order if awaited is None else awaited)):
+            if not come:
                 self.cond.wait(timeout)
         finally:
-            self.awaiting = before
+            self.awaiting, self.awaiting_left = before, before_left
 
     def on_info(self, sample) -> None:
         """A robot's body announces its model: plan with it from the next step (the kind must be the scenario's,

@@ -2,9 +2,10 @@
 
 Two schedules (`mrta allocator --realtime --schedule event|free`):
 - event (the default): steps on a grid of period dt, each starting as soon as every live member has sent
-  a fresh state since the previous step, at the latest a deadline after its grid point (the rule:
-  allocator/node/event_gate.py); each command tells its robot how long before the grid point its state
-  came (`ahead`), so agents can align their clocks to arrive just before it (agents/phase.py);
+  a fresh state since the previous step (from a little before its grid point on), at the latest a deadline
+  after its grid point (the rule: allocator/node/event_gate.py); each command tells its robot how long
+  before the grid point its state came (`ahead`), so agents can align their clocks to arrive just before it
+  (agents/phase.py);
 - free: steps at every grid point from whatever states are in, so a state waits up to a period.
 
 Composed into AllocatorNode (allocator/node/node.py) as its loop; it calls the node's `solve_and_publish`.
@@ -76,10 +77,11 @@ class RealtimeLoop:
     def _run_event(self, beats: Heartbeater | None) -> None:
         ib = self.node.inbox
         t0 = time.monotonic()
-        gate = self.gate = EventGate(self.node.dt, t0 + self.node.dt, self.node.timing.event_deadline)
+        timing = self.node.timing
+        gate = self.gate = EventGate(self.node.dt, t0 + self.node.dt, timing.event_deadline, timing.event_early)
         while self.node.k < self.node.n_steps and not self.node.stop.is_set():
-            delay = gate.grid(self.node.k) - time.monotonic()
-            if delay > 0:  # before the grid point nothing can start: sleep, not woken by every state
+            delay = gate.grid(self.node.k) - gate.early - time.monotonic()
+            if delay > 0:  # before the window nothing can start: sleep, not woken by every state
                 self.node.stop.wait(delay)
             with ib.cond:
                 while not self.node.stop.is_set():
@@ -96,7 +98,8 @@ class RealtimeLoop:
                     until = gate.wait(self.node.k, now, seqs)
                     if until is None:
                         break
-                    ib.wait(until - now, gate.stale(seqs))  # woken by the last of their states (or a join/leave)
+                    stale = gate.stale(seqs)  # woken when half of them have come, and so on (or on a join/leave)
+                    ib.wait(until - now, stale, len(stale) // 2)
                 if self.node.stop.is_set():
                     break
                 gate.start({r: got[0].seq for r, got in newest.items()})
@@ -135,28 +138,34 @@ class RealtimeLoop:
                 fresh[r] = np.array(p[0].vertices, dtype=float)
         return ids, states, fresh, used, applied
 
-    def _judge(self, t: float, ids: list, used: list, applied: list) -> None:
+    def _judge(self, ids: list, used: list, applied: list) -> list:
         """Judge each robot's last interval with the input it applied, or leave it out of this step's
         specialization update when it did not execute the allocator's commands (docs/method.md sec. 6);
-        feed the loop's health."""
-        alloc, health = self.node.allocator, self.node.health
-        skip, judged, inputs = [], [], []
+        returns (robot, late, unjudged) for the loop's health (`_health`, once the commands are out)."""
+        alloc = self.node.allocator
+        skip, judged, inputs, marks = [], [], [], []
         for r, (seq, _, _), u in zip(ids, used, applied):
             prev = self.judged.get(r)
             mem = alloc.memory.get(r)
             if prev is not None:
-                health.add(t, "late", r, seq == prev)
                 u_judged = judged_input(prev, seq, None if mem is None else mem.u, u)
                 if u_judged is None:
                     skip.append(r)
                 else:
                     judged.append(r)
                     inputs.append(u_judged)
-                health.add(t, "unjudged", r, u_judged is None)
+                marks.append((r, seq == prev, u_judged is None))
             self.judged[r] = seq
         if judged:
             alloc.commit(judged, inputs)
         alloc.skip_update(skip)
+        return marks
+
+    def _health(self, t: float, marks: list) -> None:
+        health = self.node.health
+        for r, late, unjudged in marks:
+            health.add(t, "late", r, late)
+            health.add(t, "unjudged", r, unjudged)
         for line in health.crossings():
             log.warning("health: %s", line)
 
@@ -188,8 +197,9 @@ class RealtimeLoop:
             beats.beat()
         if not ids:
             return
-        self._judge(t, ids, used, applied)
+        marks = self._judge(ids, used, applied)
         self.node.solve_and_publish(self.node.k, t, ids, states, fresh, used, ahead, grid)
+        self._health(t, marks)
         prev = self.node.prev
         assert prev is not None  # solve_and_publish has just set it
         self.node.monitor.update([self.node.model[r] for r in ids], states, prev[1])

@@ -16,6 +16,7 @@ class Timing:
     # schedule the team's commands arrive together just after the grid point, and filtering then delays the rest
     prepare_before: float
     event_deadline: float  # allocator, event schedule: start a step at the latest this long after its grid point
+    event_early: float  # allocator, event schedule: a step whose team is in may start this long before its grid point
     psi_fresh: float  # allocator, real time: a Psi younger than this is the learner's answer for this step
     state_max_age: float  # allocator, real time: leave out a member whose newest state is older (--state-max-age)
     psi_period: float  # learner: at most one Psi per robot this often (a quarter period spared for jitter)
@@ -28,6 +29,7 @@ class Timing:
             pose_stale=3 * dt,
             prepare_before=0.5 * dt,
             event_deadline=0.25 * dt,
+            event_early=0.25 * dt,  # the team's states spread over a few ms around the agents' aim
             psi_fresh=max(3 * dt, 0.1),
             state_max_age=max(0.5, 5 * dt),
             psi_period=0.75 * dt,

@@ -1,7 +1,7 @@
 """agents/phase.py: a real-time agent's ticks aligned to the allocator's step grid, with a simulated clock.
 
 `_simulate` plays one agent against an event-scheduled allocator (one member: its state is used by
-the first step whose deadline it makes, at that step's grid point or on arrival if later) in exact
+the first step whose deadline it makes, at the opening of that step's early window or on arrival if later) in exact
 simulated time, the agent's loop as agents/node/loop.py runs it: tick, publish, hear the newest applied
 command, schedule the next tick.
 """
@@ -18,6 +18,7 @@ from mrta.wire.timing import Timing
 
 DT = 0.033
 DEADLINE = Timing.of(DT).event_deadline
+EARLY = Timing.of(DT).event_early
 WINDOW = 3 * DT  # the agent's default watchdog: its freshness window
 
 
@@ -33,7 +34,7 @@ def _simulate(offset: float, periods: int, cost=0.0012, transit=0.0004, reaction
         k = math.ceil((rx - DEADLINE) / DT)  # the first step whose deadline it makes (grid at 0)
         g = k * DT
         aheads.append(g - rx)
-        cmds.append((max(g, rx) + reaction, seq, g - rx, seq))
+        cmds.append((max(g - EARLY, rx) + reaction, seq, g - rx, seq))
         hear_at = tick + cost
         applied = [c for c in cmds if c[0] <= hear_at]
         if applied:

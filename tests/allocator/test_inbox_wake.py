@@ -1,6 +1,6 @@
 """allocator/node/inbox.py: while the event loop waits for the members still without a fresh state, a state
-wakes it only when it is the last of them (one wake-up a step, not one per robot); otherwise every state does.
-A wait for a member whose state is queued already (not taken in yet) does not wait: no wake-up is lost."""
+wakes it only when it is the last of them, or the last but `left` (a few wake-ups a step, not one per robot);
+otherwise every state does. States queued already (not taken in yet) count as come: no wake-up is lost."""
 
 from __future__ import annotations
 
@@ -67,5 +67,29 @@ def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
     with ib.cond:
         ib.wait(0.0, [ids[1]])  # another member's state is queued: it waits
         assert ib.cond.waits == 1
-        ib.wait(0.0, ids[1:3])  # this one's is: it returns at once
+        ib.wait(0.0, ids[2:3])  # this one's is: it returns at once
         assert ib.cond.waits == 1 and ib.awaiting == set()
+        ib.wait(0.0, ids[1:3])  # one of the two is still to come: it waits
+        assert ib.cond.waits == 2
+        ib.wait(0.0, ids[1:3], left=1)  # all but one have come: at once
+        assert ib.cond.waits == 2 and ib.awaiting == set() and ib.awaiting_left == 0
+
+
+def test_with_left_the_wait_wakes_once_all_but_that_many_have_come():
+    """Four members awaited, left 2: the second state wakes it; the others no longer count once it is awake."""
+    sc = load_scenario("team4")
+    ib = TeamInbox(sc, DropCounter(), realtime=True)
+    ib.cond = CountingCondition()
+    keys, ids = Keys("default"), sc.robot_ids
+
+    def state(robot, seq):
+        r = next(s for s in sc.robots if s.id == robot)
+        x = (r.x, r.y, r.theta) if r.kind == "unicycle" else (r.x, r.y)
+        msg = RobotState(robot, -1, seq, 0.0, r.kind, x, (0.0,) * len(x), (0.0, 0.0))
+        ib.on_state(FakeSample(keys.state(robot), encode(msg)))
+
+    ib.awaiting, ib.awaiting_left = set(ids), 2
+    state(ids[0], 1)
+    assert ib.cond.notified == 0 and ib.awaiting == set(ids[1:])
+    state(ids[2], 1)
+    assert ib.cond.notified == 1 and ib.awaiting == {ids[1], ids[3]}

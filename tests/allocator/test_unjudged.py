@@ -74,8 +74,10 @@ def test_the_realtime_loop_judges_with_the_applied_input_and_skips_the_rest():
     alloc.commit(["a", "b"], d.u)
     loop = RealtimeLoop(SimpleNamespace(allocator=alloc, health=LoopHealth()), "event", 1.0)
     loop.judged = {"a": 7, "b": 9}
-    loop._judge(0.0, ["a", "b"], [(8, 0.0, 0.0), (10, 0.0, 0.0)], [(0.05, 0.2), (0.0, 0.0)])
+    marks = loop._judge(["a", "b"], [(8, 0.0, 0.0), (10, 0.0, 0.0)], [(0.05, 0.2), (0.0, 0.0)])
+    assert marks == [("a", False, False), ("b", False, True)]  # for the loop's health, once the commands are out
     assert tuple(alloc.memory["a"].u) == (0.05, 0.2)  # judged with the input it applied
     assert alloc.memory["b"].u is None and alloc.events["unjudged"] == 1  # left out of the next update
     assert loop.judged == {"a": 8, "b": 10}
+    loop._health(0.0, marks)
     assert loop.node.health.totals == {"unjudged": {"b": 1}}
