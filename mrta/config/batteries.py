@@ -29,7 +29,8 @@ def stations(scenario: Any) -> list:
 
 
 def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) -> list:
-    """The RobotSpecs with their batteries (None where a robot has none); validate.Invalid naming the key."""
+    """The RobotSpecs with their batteries (None where a robot has none); validate.Invalid naming the key.
+    robot_tables: each robot's (where, table), mrta.config.grid.robot_tables."""
     team = data.get("battery", {})
     if not isinstance(team, dict):
         raise validate.Invalid(validate.BAD_FIELD, "battery: expected a table ([battery])")
@@ -41,8 +42,8 @@ def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) 
         validate.known_keys(base, set(KEYS), "battery.")
     stations = [t.task.place for t in tasks if t.kind == "charge"]
     out = []
-    for k, (table, spec) in enumerate(zip(robot_tables, robots)):
-        where = f"robots[{k}].battery."
+    for (at, table), spec in zip(robot_tables, robots):  # (where, table): mrta.config.grid.robot_tables
+        where = f"{at}battery."
         own = table.get("battery")
         if own is None and every != "all":
             out.append(spec)
@@ -51,7 +52,7 @@ def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) 
         model = ROBOT_KINDS[spec.kind]()
         start = model.point(ROBOT_KINDS[spec.kind].pose_state(spec.x, spec.y, spec.theta))
         try:
-            check_reachable(battery, start, stations, [model.output_speed_limit] * 2, f"robots[{k}].")
+            check_reachable(battery, start, stations, [model.output_speed_limit] * 2, at)
         except ValueError as exc:
             raise validate.Invalid(validate.OUT_OF_RANGE, str(exc)) from None
         out.append(replace(spec, battery=battery))

@@ -24,6 +24,7 @@ from mrta.config.batteries import Battery, attach_batteries
 from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
+from mrta.config.grid import robot_tables
 from mrta.config.guests import parse_team
 from mrta.config.needs import check_team, kind_capabilities, parse_idle, robot_capabilities, with_capabilities
 from mrta.flags import MAX_SECONDS, MAX_STEPS
@@ -205,7 +206,7 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 _TOP = set(
-    "name description duration dt beta focus_robot arena robots tasks disturbances miqp gamma safety learner faults events team capabilities battery".split()
+    "name description duration dt beta focus_robot arena robots robot_grid tasks disturbances miqp gamma safety learner faults events team capabilities battery".split()
 )  # the top-level keys
 
 
@@ -213,8 +214,9 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     _check_keys(data, _TOP, "")
     arena = _parse_arena(_table(data, "arena"))
     tasks = _parse_tasks(data, arena)
-    robots = with_capabilities(_parse_robots(data, len(tasks), arena), _table(data, "capabilities"))
-    robots = attach_batteries(data, _tables(data, "robots"), robots, tasks)
+    tables = robot_tables(data, arena)  # [[robots]], then each [[robot_grid]]'s
+    robots = with_capabilities(_parse_robots(tables, len(tasks), arena), _table(data, "capabilities"))
+    robots = attach_batteries(data, tables, robots, tasks)
     team = _table(data, "team")
     allow_idle = check_team(robots, tasks, parse_idle(team))
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
@@ -274,11 +276,11 @@ def _parse_arena(table: dict) -> Arena:
     return Arena(**bounds)
 
 
-def _parse_robots(data: dict, M: int, arena: Arena) -> list:
-    """The [[robots]] entries, each inside the arena with one specialization per task (M of them)."""
+def _parse_robots(tables: list, M: int, arena: Arena) -> list:
+    """The robots' (where, table) (mrta.config.grid.robot_tables), each inside the arena with one
+    specialization per task (M of them)."""
     robots = []
-    for k, r in enumerate(_tables(data, "robots")):
-        where = f"robots[{k}]."
+    for where, r in tables:
         _check_keys(r, {"id", "kind", "x", "y", "theta", "s", "capabilities", "battery"}, where)
         kind = _str(r, "kind", where)
         if kind not in ROBOT_KINDS:
@@ -297,7 +299,7 @@ def _parse_robots(data: dict, M: int, arena: Arena) -> list:
             raise ScenarioError(f"{where}x: robot {spec.id} at ({spec.x}, {spec.y}) is outside the arena")
         robots.append(spec)
     if not robots:
-        raise ScenarioError("robots: at least one [[robots]] entry is needed")
+        raise ScenarioError("robots: at least one [[robots]] or [[robot_grid]] entry is needed")
     return robots
 
 
@@ -308,15 +310,7 @@ def _parse_region(g: dict, where: str) -> RegionSpec:
         raise ScenarioError(f"{where}affects: expected a list of robot kinds ({', '.join(ROBOT_KINDS)})")
     rid = _id(g, where)
     x_min, x_max, y_min, y_max = (_num(g, key, where, lo=-1e3, hi=1e3) for key in ("x_min", "x_max", "y_min", "y_max"))
-    spec = RegionSpec(
-        rid,
-        x_min,
-        x_max,
-        y_min,
-        y_max,
-        _num(g, "a", where, lo=-10.0, hi=10.0),  # m/s
-        tuple(affects),
-    )
+    spec = RegionSpec(rid, x_min, x_max, y_min, y_max, _num(g, "a", where, lo=-10.0, hi=10.0), tuple(affects))  # a: m/s
     if spec.x_min >= spec.x_max or spec.y_min >= spec.y_max:
         raise ScenarioError(f"{where}x_min: the region is empty (need x_min < x_max and y_min < y_max)")
     return spec
