@@ -24,6 +24,7 @@ import numpy as np
 import piqp
 
 from mrta.sim import pair_kernel
+from mrta.sim.cluster_projection import warm_up as _clusters_warm_up
 from mrta.sim.filter_rows import (
     DISTURBANCE_MARGIN,
     MARGIN_BAND,
@@ -38,6 +39,7 @@ from mrta.sim.robotarium import BARRIER_GAIN, ROBOT_DIAMETER, SAFETY_RADIUS
 from mrta.sim.safety_qp import (  # noqa: F401  (clusters, SPARSE_FROM: re-exported)
     SPARSE_FROM,
     _project,
+    _project_clusters,
     _redundant,
     _Rows,
     _solve_filter_qp,
@@ -123,6 +125,7 @@ def create_safety_filter(
     pair_kernel.warm_up()  # the compiled kernels loaded now, not in a real-time loop's first step
     if decompose and active_set:
         _project_warm_up()
+        _clusters_warm_up()
     limits = {k: np.asarray(v, dtype=float) for k, v in (magnitude_limits or {}).items()}
     # the float rows know only the models' own limits: not with magnitude_limits
     team = _TeamFilter(rows, bool(skip_if_safe and not limits), limits, skip_if_safe, eps, decompose, active_set)
@@ -242,10 +245,14 @@ class _TeamFilter:
         if self.decompose:  # rows no input inside the box can violate leave the optimum as it is
             pairs, walls = pairs.take(~_redundant(pairs, J, u_lim)), walls.take(~_redundant(walls, J, u_lim))
             rows = _Rows.concat([pairs, walls, box])
-            exact = _project(w_nom, rows) if self.active_set and project_whole_team(n, rows, w_nom) else None
+            whole = self.active_set and project_whole_team(n, rows, w_nom)
+            exact = _project(w_nom, rows) if whole else None
+            by_cluster = _project_clusters(w_nom, rows) if self.active_set and not whole else None
             if exact is not None:  # certified: no PIQP QP
                 (w, active), statuses, largest = exact, [], 0
                 info["active_rows"] = len(active)
+            elif by_cluster is not None:  # a larger team's clusters, each certified: no PIQP QP
+                (w, info["active_rows"], _), statuses, largest = by_cluster, [], 0
             else:
                 lazy, w, largest = _solve_lazy(w_nom, rows, n, self.eps, self.skip_if_safe, self.active_set)
                 statuses = list(lazy)

@@ -157,24 +157,23 @@ def _polish(w: np.ndarray, w_nom: np.ndarray, rows: _Rows, tol: float = 1e-3, ro
         block = active.take(label[active.a] == c)
         # more rows than unknowns: dependent, so a large block has no Cholesky (_psd_solve), skip building it
         hopeless = len(block) >= CHOLESKY_FROM and len(block) > 2 * len(robots)
-        wb = (
-            None
-            if hopeless
-            else _polish_block(w_nom[robots].ravel(), block.local(robots, n).dense(len(robots)), block.h, rounds)
-        )
+        wb = None if hopeless else _polish_block(w_nom[robots].ravel(), block.local(robots, n), len(robots), rounds)
         wp[robots] = w[robots] if wb is None else wb.reshape(-1, 2)
     return wp if np.all(rows.lhs(wp) <= rows.h + 1e-10) else w
 
 
-def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int) -> np.ndarray | None:
-    """_polish on one block of active rows: the KKT point (mu >= 0) of its equality QP, or None."""
-    act = np.ones(len(ha), dtype=bool)
+def _polish_block(w_nom: np.ndarray, block: _Rows, m: int, rounds: int) -> np.ndarray | None:
+    """_polish on one block of active rows over its m robots: the KKT point (mu >= 0) of its equality QP, or None.
+    A block of CHOLESKY_FROM rows or more is kept sparse (a jam of 1000 robots: ~1500 rows, each of <= 4
+    non-zeros; a dense Gram matrix of them cost seconds)."""
+    Ga = block.csc(m).tocsr() if len(block) >= CHOLESKY_FROM else block.dense(m)
+    act = np.ones(len(block), dtype=bool)
     for _ in range(rounds):
         if not act.any():
             return w_nom.copy()
-        Gb = Ga[act]
+        Gb = Ga[np.flatnonzero(act)]
         # min ||w - w_nom||^2 s.t. Gb w = h_b  ->  w = w_nom - Gb^T mu / 2
-        mu = _psd_solve(Gb @ Gb.T, Gb @ w_nom - ha[act])
+        mu = _psd_solve(Gb @ Gb.T, Gb @ w_nom - block.h[act])
         if mu is None:
             return None
         mu *= 2.0
@@ -185,20 +184,21 @@ def _polish_block(w_nom: np.ndarray, Ga: np.ndarray, ha: np.ndarray, rounds: int
     return None
 
 
-def _psd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+def _psd_solve(M: Any, rhs: np.ndarray) -> np.ndarray | None:
     """A solution of M x = rhs (M = Gb Gb^T), or None. A small M by least squares (dependent active rows make
-    it singular); a large one by Cholesky alone, None when it is singular: there the rows are degenerate (a
-    jammed crowd: more active rows than inputs, all with positive multipliers), the least-squares multipliers
-    are then no KKT certificate anyway (they come out negative, or the point infeasible), and the
-    decompositions cost many times the QP (team100: docs/performance.md sec. 4)."""
-    if len(M) < CHOLESKY_FROM:
+    it singular); a large one (sparse) by a sparse LU alone, None when it is singular or the solution does not
+    solve it: there the rows are degenerate (a jammed crowd: more active rows than inputs, all with positive
+    multipliers), the least-squares multipliers are then no KKT certificate anyway (they come out negative, or
+    the point infeasible), and the decompositions cost many times the QP (team100: docs/performance.md sec. 4)."""
+    if isinstance(M, np.ndarray):
         x: np.ndarray = np.linalg.lstsq(M, rhs, rcond=None)[0]
         return x
+    from scipy.sparse.linalg import splu
+
     try:
-        L = np.linalg.cholesky(M)
-    except np.linalg.LinAlgError:
+        x = splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    except RuntimeError:  # exactly singular
         return None
-    x = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
     if np.all(np.isfinite(x)) and np.allclose(M @ x, rhs, rtol=0.0, atol=1e-12 * (1.0 + np.abs(rhs).max())):
         return x
     return None
@@ -300,6 +300,30 @@ def _project(w_nom: np.ndarray, rows: _Rows) -> tuple[np.ndarray, np.ndarray] | 
         4 * len(rows) + 20,
     )
     return (w, active) if status == SOLVED else None
+
+
+# A cluster of more robots goes to the lazy clusters and PIQP instead (a crowd: the projection's exchanges cost
+# O(active rows^2); team100's jam binds ~220 pair rows in one cluster).
+CLUSTER_ROBOTS_UP_TO = 64
+
+
+def _project_clusters(w_nom: np.ndarray, rows: _Rows) -> tuple[np.ndarray, int, int] | None:
+    """(w (n, 2), active rows, the most robots in one cluster) of the filter QP, projected cluster by cluster with
+    rows joining as they bind (mrta.sim.cluster_projection), exact; None where it does not certify its answer."""
+    from mrta.sim.cluster_projection import project_clusters
+    from mrta.sim.projection import SOLVED
+
+    f = np.ascontiguousarray
+    status, w, active, _, largest = project_clusters(
+        f(w_nom, dtype=float),
+        f(rows.a, dtype=np.int64),
+        f(rows.ga, dtype=float),
+        f(rows.b, dtype=np.int64),
+        f(rows.gb, dtype=float),
+        f(rows.h, dtype=float),
+        CLUSTER_ROBOTS_UP_TO,
+    )
+    return (w, active, largest) if status == SOLVED else None
 
 
 def _solve_lazy(

@@ -7,7 +7,8 @@ them (~0.5 s). So `make setup` compiles them (`python -m mrta.run.kernels`), and
 it in a child process before timing anything, in case a source was edited since: no run, test
 or real-time node then pays a compilation. The kernels: the MIQP's pair QP and assignment (from empty,
 and improved from a start: mrta.allocator.miqp), the safety filter's projection and pair rows
-(mrta.sim.projection, mrta.sim.pair_kernel), the GP's one-state Psi (mrta.learner.posterior).
+(mrta.sim.projection, mrta.sim.cluster_projection,
+mrta.sim.pair_kernel), the GP's one-state Psi (mrta.learner.posterior).
 """
 
 from __future__ import annotations
@@ -27,10 +28,12 @@ def warm_up() -> None:
     from mrta.allocator import miqp
     from mrta.learner.gp import DisturbanceGP
     from mrta.sim import pair_kernel
+    from mrta.sim.cluster_projection import warm_up as clusters_warm_up
     from mrta.sim.projection import warm_up as projection_warm_up
 
     miqp.warm_up()
     projection_warm_up()
+    clusters_warm_up()
     pair_kernel.warm_up()
     rng = np.random.default_rng(0)
     X = rng.uniform(-1.0, 1.0, (8, 3))

@@ -17,6 +17,7 @@ ENTRIES = {
     "mrta.allocator.pair_qp": "_solve_all",
     "mrta.allocator.reassign": "_cancel",
     "mrta.learner.posterior": "_psi_one",
+    "mrta.sim.cluster_projection": "project_clusters",
     "mrta.sim.pair_kernel": "pair_rows",
     "mrta.sim.projection": "project",
 }
