@@ -9,17 +9,20 @@ import numpy as np
 
 def holder_intervals(data: dict) -> dict:
     """{task id: [[robot, from s, to s], ...]}: each run of steps in which a robot held the task (to: its last
-    step's t), in order of start."""
+    step's t), in order of start. Rows sorted once by robot, then step: a run ends where either changes (one
+    pass over the trace: comparing every row with each robot in turn took seconds at 1000 robots)."""
+    if not len(data["robot"]):
+        return {}
+    names, code = np.unique(data["robot"].astype(str), return_inverse=True)
+    order = np.lexsort((data["step"], code))  # stable: rows of one step keep their order
+    code, task, t = code[order], data["task"][order], data["t"][order]
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = (code[1:] != code[:-1]) | (task[1:] != task[:-1])
+    starts = np.flatnonzero(new)
     out: dict = {}
-    robots = data["robot"]
-    for rid in dict.fromkeys(robots.tolist()):
-        rows = np.flatnonzero(robots == rid)
-        rows = rows[np.argsort(data["step"][rows], kind="stable")]
-        task, t = data["task"][rows], data["t"][rows]
-        cut = np.flatnonzero(task[1:] != task[:-1]) + 1
-        for a, b in zip(np.concatenate([[0], cut]), np.concatenate([cut, [len(rows)]]) - 1):
-            if task[a]:
-                out.setdefault(str(task[a]), []).append([rid, float(t[a]), float(t[b])])
+    for a, b in zip(starts.tolist(), (np.append(starts[1:], len(order)) - 1).tolist()):
+        if task[a]:
+            out.setdefault(str(task[a]), []).append([str(names[code[a]]), float(t[a]), float(t[b])])
     return {tid: sorted(v, key=lambda h: (h[1], h[0])) for tid, v in out.items()}
 
 
