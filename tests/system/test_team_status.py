@@ -11,7 +11,9 @@ def test_the_command_lists_a_running_agent(router, mrta_child):
     agent = mrta_child(["agent", "--id", "r1", "--scenario", "exp1", "--connect", ep, "--team", "green"], "agent")
     agent.wait_ready(120.0)
     out = subprocess.run(
-        [sys.executable, "-m", "mrta.cli", "team", "status", "--connect", ep, "--team", "green"],
+        # --wait: a hang guard (the listing ends once the one process is heard); the default 1.5 s is a person's
+        # wait, and a loaded host may take longer to route a fresh subscription and beat
+        [sys.executable, "-m", "mrta.cli", "team", "status", "--connect", ep, "--team", "green", "--wait", "60"],
         capture_output=True,
         text=True,
         timeout=120,
