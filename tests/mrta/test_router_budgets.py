@@ -21,7 +21,8 @@ from mrta.wire.keys import HEARTBEATS_PER_S, INFO_PER_S, ROUTER_RATE_FACTOR, rou
 from mrta.wire.session import loopback_endpoint, zenoh_config
 
 SC = load_scenario("exp1")
-N = 3000  # samples flooded on each key
+N = 3000  # samples flooded on each key, at least
+FASTEST = ROUTER_RATE_FACTOR / SC.dt  # samples a second: the largest budget of a flooded key
 HANG_GUARD = 60.0
 
 
@@ -63,10 +64,10 @@ def test_a_router_that_links_to_another_router_refuses_budgets():
         _add_budgets(conf, "exp1", "default")
 
 
-def _flood(flooded: list[str], robots: list[str], other: str) -> tuple[dict, float]:
-    """N samples on each key of `flooded` (states of `robots` in turn) from one client, then one state on key
-    `other` from another client: {key: samples a subscriber got}, the window in s from the first put to the
-    last sample received."""
+def _flood(flooded: list[str], robots: list[str], other: str) -> tuple[dict, float, int]:
+    """At least N samples on each key of `flooded` (states of `robots` in turn) from one client, then one state on
+    key `other` from another client: {key: samples a subscriber got}, the window in s from the first put to the
+    last sample received, and the samples put on each key."""
     ep = loopback_endpoint()
     conf = zenoh_config("router", [], [ep])
     _add_budgets(conf, "exp1", "default")
@@ -92,36 +93,39 @@ def _flood(flooded: list[str], robots: list[str], other: str) -> tuple[dict, flo
         pubs = [pub.declare_publisher(k) for k in flooded]
         other_pub = own.declare_publisher(other)
         wait_matched(*pubs, other_pub)
-        t0 = time.monotonic()
-        for seq in range(N):
+        t0, seq = time.monotonic(), 0
+        # N at least, and on until the flood outpaces the largest budget fourfold over its own duration (a loaded
+        # host puts slower: more is put, so "most of it cut" stays true whatever the speed)
+        while seq < N or (seq < 4 * (1 + FASTEST * (time.monotonic() - t0)) and time.monotonic() < t0 + HANG_GUARD):
             payload = _state(robots[seq % len(robots)], seq)
             for p in pubs:
                 p.put(payload)
+            seq += 1
         other_pub.put(_state("r2", 0))  # the router has kept or dropped the flood's samples before (one router)
         assert last.wait(HANG_GUARD)
         time.sleep(0.2)  # the flood's last kept samples (a hang guard of the delivery, not a bound)
-    return got, t_last[0] - t0
+    return got, t_last[0] - t0, seq
 
 
 @pytest.mark.parametrize("rid", ["r1", "guest7"])  # a scenario robot, and one that joins an open team
 def test_a_flood_on_a_robots_keys_is_cut_at_the_router_and_another_link_passes(rid):
     keys = Keys()
     flooded = [keys.state(rid), keys.near(rid, (0, 0)), keys.info(rid), keys.heartbeat(rid)]
-    got, span = _flood(flooded, [rid], keys.state("r2"))
-    print(f"\n{N} samples a key in {span:.3f} s: {dict(sorted(got.items()))}")
+    got, span, sent = _flood(flooded, [rid], keys.state("r2"))
+    print(f"\n{sent} samples a key in {span:.3f} s: {dict(sorted(got.items()))}")
     assert got[keys.state("r2")] == 1  # another link's: its own budget, untouched by the flood
-    rates = (ROUTER_RATE_FACTOR / SC.dt,) * 2 + (ROUTER_RATE_FACTOR * INFO_PER_S, ROUTER_RATE_FACTOR * HEARTBEATS_PER_S)
+    rates = (FASTEST,) * 2 + (ROUTER_RATE_FACTOR * INFO_PER_S, ROUTER_RATE_FACTOR * HEARTBEATS_PER_S)
     for key, rate in zip(flooded, rates):
         assert 1 <= got.get(key, 0) <= 1 + rate * span, key  # kept ones are >= 1 / rate apart, inside the window
-        assert got.get(key, 0) < N / 10, key
+        assert got.get(key, 0) < sent / 2, key  # most of it cut (it outpaced every budget fourfold)
 
 
 def test_one_link_flooding_many_robots_states_gets_one_robots_budget_in_all():
     keys = Keys()
     robots = [f"g{k}" for k in range(20)]
-    got, span = _flood([keys.state(r) for r in robots], robots, keys.state("r2"))
+    got, span, sent = _flood([keys.state(r) for r in robots], robots, keys.state("r2"))
     kept = sum(got.get(keys.state(r), 0) for r in robots)
-    print(f"\n{N} puts on each of {len(robots)} keys in {span:.3f} s: {kept} kept")
+    print(f"\n{sent} puts on each of {len(robots)} keys in {span:.3f} s: {kept} kept")
     assert got[keys.state("r2")] == 1
     assert 1 <= kept <= 1 + ROUTER_RATE_FACTOR / SC.dt * span
 
