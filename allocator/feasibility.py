@@ -8,18 +8,21 @@ feasible iff some u in the box meets the M half-planes
 combine the rows into one that no u in the box meets:
     sum_j y_j b_j  >  |sum_j y_j Lg_j| . u_max,
 which is checked here in floating point with a margin far above its rounding. A pair is called
-infeasible only when that check passes: an interior-point solver's "infeasible" is not a proof.
+infeasible only when that check passes: an interior-point solver's "infeasible" is not a proof. The
+multipliers come from `pair_farkas` (closed form, compiled); HiGHS is asked only when its best ray is
+too close to the margin to decide.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from mrta.allocator.pair_farkas import MARGIN_REL, best_certificate
 from mrta.allocator.problem import Params
 from mrta.allocator.robot_qp import top_slack_cap
 
-# The certificate must beat its rounding error by this much, relative to the rows' magnitudes.
-MARGIN_REL = 1e-9
+# `pair_farkas`'s best ratio below this: the rows are feasible (no multipliers can pass), HiGHS not asked.
+FEASIBLE_BELOW = -1e-6
 
 
 def half_planes(r: np.ndarray, top: int, params: Params) -> np.ndarray:
@@ -47,11 +50,23 @@ def infeasibility_certificate(
 
     hard: [Lb_x, Lb_y, rb], a row Lb . u >= rb without a slack (Problem.barrier): one more half-plane,
     whose multiplier is y's last (M + 1)."""
-    from scipy.optimize import linprog
-
     b = half_planes(r, top, params)
     if hard is not None:
         Lg, b = np.vstack((Lg, hard[None, :2])), np.append(b, hard[2])
+    Lg, u_max = np.ascontiguousarray(Lg, dtype=float), np.ascontiguousarray(u_max, dtype=float)
+    y = np.empty(b.size)
+    best = best_certificate(Lg, b, u_max, np.empty(b.size, dtype=np.int64), y)
+    if best > MARGIN_REL and farkas_holds(Lg, b, u_max, y):
+        return y
+    if best < FEASIBLE_BELOW:
+        return None
+    return _highs_certificate(Lg, b, u_max)
+
+
+def _highs_certificate(Lg: np.ndarray, b: np.ndarray, u_max: np.ndarray) -> np.ndarray | None:
+    """The multipliers of HiGHS' largest-margin LP, when they pass `farkas_holds` (else None)."""
+    from scipy.optimize import linprog
+
     sigma = 1.0 + np.abs(Lg) @ u_max + np.abs(b)  # each row's margin in units of its own size
     # variables (u0, u1, e): maximise e subject to Lg_j . u - sigma_j e >= b_j, u in the box, e <= 1
     A = np.hstack([-Lg, sigma[:, None]])
@@ -64,5 +79,8 @@ def infeasibility_certificate(
 
 
 def warm_up() -> None:
-    """Import scipy's LP solver now (a first import takes ~0.3-3 s): not inside an allocator's first step."""
+    """Import scipy's LP solver now (a first import takes ~0.3-3 s) and load `pair_farkas`'s kernel: not inside
+    an allocator's first step."""
     from scipy.optimize import linprog  # noqa: F401
+
+    infeasibility_certificate(np.ones((2, 2)), np.array([1.0, 9.0]), np.ones(2), 0, Params(1.0, 1.0, 2.0, 1.0))

@@ -133,6 +133,9 @@ class PairCosts:
         self.delta.reshape(-1, M)[f_ok] = batch.delta.compress(ok, axis=0)
         bounds = self.bounds.reshape(-1)
         bounds[f_no] = np.maximum(bounds[f_no], batch.lower[~ok] + self.switch.take(f_no))
+        if batch.infeasible.any():  # proven (`pair_farkas`): without the hard row, so with it too
+            self.exact.reshape(-1)[flat[batch.infeasible]] = np.inf
+            self.stats["certified_infeasible"] += int(batch.infeasible.sum())
         if self.hard:
             self._demote_violating(rows[ok], cols[ok])
 

@@ -7,8 +7,9 @@ between patterns. Exactness does not rest on the method: every iterate gives a f
 bound) and multipliers whose Lagrangian dual value (`pair_dual`) bounds the cost from below; a pair is
 solved when the two meet within CERT_ABS + CERT_REL * |U|, far below the search's 1e-6. The steps clip u
 to its box, so a pair whose optimum holds an input on its bound is solved again on that side (the input
-fixed, its column folded into r: a one-input QP) and certified on the pair's own dual. Pairs not
-certified are reported as such and the caller solves them by PIQP. The derivation: docs/method.md sec. 11.2.
+fixed, its column folded into r: a one-input QP) and certified on the pair's own dual. A pair not
+certified is tested for infeasibility in closed form (`pair_farkas`); the rest are reported as open and
+the caller solves them by PIQP. The derivation: docs/method.md sec. 11.2.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from mrta.allocator import pair_dual, pair_pattern, pair_steps
+from mrta.allocator import pair_dual, pair_farkas, pair_pattern, pair_steps
 from mrta.allocator.kernel_cache import keep_in_step
 from mrta.allocator.pair_dual import dual_value, fmin, gap_closes, nan_to_floor
+from mrta.allocator.pair_farkas import pair_infeasible
 from mrta.allocator.pair_steps import solve_pair
 from mrta.allocator.problem import Params
 from mrta.allocator.robot_qp import top_slack_cap
@@ -40,6 +42,7 @@ class PairBatch:
     delta: np.ndarray  # (P, M)
     certified: np.ndarray  # (P,) bool
     lower: np.ndarray  # (P,) a valid lower bound on c_i(m) for every pair (the best dual value seen)
+    infeasible: np.ndarray  # (P,) bool: proven infeasible by a Farkas certificate (not certified, cost inf)
     iterations: int  # active-set steps of the pair that took the most
 
 
@@ -122,6 +125,7 @@ def _solve_all(
     delta: np.ndarray,
     certified: np.ndarray,
     lower: np.ndarray,
+    infeasible: np.ndarray,
 ) -> int:
     """Every pair (rows[k], top[k]) in turn; returns the most steps any pair took (-1: an index out of range)."""
     l, kappa, dmax, tau, max_iter = params
@@ -129,6 +133,7 @@ def _solve_all(
     M = r.shape[1]
     w, scratch, flags = np.empty(M), np.empty((7, M)), np.empty((2, M), np.bool_)
     gs, rs = np.empty((M, 2)), np.empty(M)
+    fb, fy, live = np.empty(M), np.empty(M), np.empty(M, np.int64)
     most = 0
     for k in range(rows.shape[0]):
         i, m = rows[k], top[k]
@@ -145,6 +150,7 @@ def _solve_all(
             )
             lo, steps, side = max(lo, lo_side), steps + more, side + 1
         cost[k], certified[k], lower[k] = c, ok, lo
+        infeasible[k] = not ok and pair_infeasible(Lg[i], r[i], u_max[i], m, dmax, tau, fb, live, fy)
         most = max(most, steps)
     return most
 
@@ -164,7 +170,7 @@ def solve_pairs(
 
     Each pair: up to max_iter active-set steps (`pair_steps`), then, if still open, the same on each side
     of the input box in turn. Pairs still open are left uncertified, with the best dual value seen as
-    their lower bound.
+    their lower bound, and flagged infeasible where a Farkas certificate proves it (`pair_farkas`).
     """
     M = r.shape[1]
     top = np.asarray(top, dtype=np.int64)
@@ -172,7 +178,7 @@ def solve_pairs(
     P = rows.size
     cost, lower = np.empty(P), np.empty(P)
     u, delta = np.zeros((P, 2)), np.zeros((P, M))
-    certified = np.empty(P, dtype=bool)
+    certified, infeasible = np.empty(P, dtype=bool), np.empty(P, dtype=bool)
     f = np.ascontiguousarray
     consts = (float(params.l), float(params.kappa), float(params.delta_max), float(top_slack_cap(params, M)))
     most = _solve_all(
@@ -188,10 +194,11 @@ def solve_pairs(
         delta,
         certified,
         lower,
+        infeasible,
     )
     if most < 0:
         raise ValueError(f"pairs: robot rows in [0, {r.shape[0]}) and top tasks in [0, {M}) expected")
-    return PairBatch(cost, u, delta, certified, lower, int(most))
+    return PairBatch(cost, u, delta, certified, lower, infeasible, int(most))
 
 
-keep_in_step("pair_qp", (pair_dual, pair_pattern, pair_steps, sys.modules[__name__]))
+keep_in_step("pair_qp", (pair_dual, pair_farkas, pair_pattern, pair_steps, sys.modules[__name__]))

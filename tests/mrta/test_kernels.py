@@ -14,6 +14,7 @@ ENTRIES = {
     "mrta.allocator.assignment": "_flow",
     "mrta.allocator.bounded_assignment": "_bounded_flow",
     "mrta.allocator.pair_batch": "_bounds",
+    "mrta.allocator.pair_farkas": "best_certificate",
     "mrta.allocator.pair_qp": "_solve_all",
     "mrta.allocator.reassign": "_cancel",
     "mrta.learner.posterior": "_psi_one",
