@@ -59,3 +59,43 @@ def test_the_team_table_gives_every_robot_its_battery_and_a_robot_overrides_it()
     assert [b.start for b in batteries(s)] == [35.0, 100.0, 60.0, 80.0]
     assert {b.capacity for b in batteries(s)} == {100.0} and len(stations(s)) == 1
     assert s.tasks[2].pi_star == 0.0 and s.tasks[2].T == 0.0
+
+
+def _with_kinds(team: dict, kinds: dict) -> dict:
+    """persistent.toml with r3 and r4 as quadcopters ("single_integrator"), the [battery] table replaced."""
+    data = read_toml(SCENARIO_DIR / "persistent.toml")
+    for r in data["robots"][2:]:
+        r["kind"] = "single_integrator"
+        r.pop("theta", None)
+    for r in data["robots"]:
+        r.pop("battery", None)
+    data["battery"] = {**team, **kinds}
+    return data
+
+
+def test_a_kind_table_gives_that_kind_its_battery_over_the_team_table_and_under_a_robots_own():
+    base = {"capacity": 100.0, "drain_idle": 1.0, "charge_rate": 12.0}
+    data = _with_kinds(base, {"single_integrator": {"capacity": 50.0, "drain_idle": 2.0}})
+    got = batteries(parse_scenario(data))
+    assert got[:2] == [None, None]  # no robots = "all": only the kind's robots have one
+    assert [(b.capacity, b.drain_idle, b.charge_rate) for b in got[2:]] == [(50.0, 2.0, 12.0)] * 2
+    data["robots"][3]["battery"] = {"capacity": 40.0}
+    data["battery"]["robots"] = "all"
+    got = batteries(parse_scenario(data))
+    assert [b.capacity for b in got] == [100.0, 100.0, 50.0, 40.0] and got[3].drain_idle == 2.0
+
+
+@pytest.mark.parametrize(
+    "kinds, key",
+    [
+        ({"hovercraft": {"capacity": 5.0}}, "battery.hovercraft"),
+        ({"single_integrator": {"volts": 12.0}}, "battery.single_integrator.volts"),
+        ({"single_integrator": {"capacity": -5.0}}, "battery.single_integrator.capacity"),
+        ({"single_integrator": {"start": 2.0, "capacity": 100.0}}, "battery.start"),  # cannot reach the station
+    ],
+)
+def test_a_bad_kind_table_is_refused_naming_the_key(kinds, key):
+    data = _with_kinds({"capacity": 100.0, "drain_idle": 1.0, "charge_rate": 12.0}, kinds)
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(data)
+    assert key in str(err.value), str(err.value)
