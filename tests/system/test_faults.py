@@ -50,6 +50,7 @@ from mrta.wire import (
     decode,
     encode,
 )
+from mrta.wire.tasks import TaskOp, TaskReply
 
 DT = 0.033  # s, the fixture scenarios' control period
 # s: how long a test waits for an event before it fails (a hang guard: hundreds of periods, never a speed
@@ -679,9 +680,10 @@ def _reason(name: str) -> str:
 BUDGETED = ("state", "psi", "cmd", "info")  # per-key budgets (protocol sec. 4.3) drop a burst before decoding
 
 
-def _assert_drops_counted(got: dict, expected: dict) -> None:
+def _assert_drops_counted(got: dict, expected: dict, genuine: frozenset = frozenset()) -> None:
     """Every junk message counted once: by its reason, or, on a budgeted topic, as `over_budget` (the budget
-    is checked first, and may also take genuine states of that burst's period: at least the junk)."""
+    is checked first, and may also take genuine states of that burst's period: at least the junk). `genuine`:
+    other (topic, reason)s the receiver's genuine traffic may also be counted under, on a loaded host."""
     for key, n in expected.items():
         if key[0] in BUDGETED:
             assert got.get(key, 0) <= n, (key, got.get(key, 0), n)
@@ -691,7 +693,7 @@ def _assert_drops_counted(got: dict, expected: dict) -> None:
         sent = sum(n for k, n in expected.items() if k[0] == topic)
         counted = sum(n for k, n in got.items() if k[0] == topic)
         assert counted >= sent, (topic, counted, sent)
-    assert {k for k in got if k[1] != "over_budget"} <= set(expected), set(got) - set(expected)
+    assert {k for k in got if k[1] != "over_budget"} - genuine <= set(expected), set(got) - set(expected)
 
 
 def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_path):
@@ -832,12 +834,15 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
         time.sleep(0.3)
     expect_alloc[("alive", "bad_key")] = 2  # the token with a bad id: its PUT and its DELETE
     expect_alloc[("alive", "unknown_robot")] = 6  # r9x0..2: their PUTs (history) and DELETEs
+    # the junk's end, before the drop counters are read at the allocator's exit: an operation put after it on
+    # the same link (FIFO: 6 MiB of too_large payloads before it, which a loaded host takes seconds to deliver),
+    # answered from the allocator's loop; then K_STEPS more steps, which decode what it had queued by then
+    rec.sub(s, keys.task_reply("tester"), TaskReply, "reply")  # on this link, before the operation: routed
+    s.put(keys.task_op("tester"), encode(TaskOp("tester", 1, "cancel", "nope", "", (), ())), **opts)
+    assert rec.wait_for("reply", lambda r: True)[2].result == "unknown_task"
     t_junk = time.monotonic()
     t2 = rec.wait_count("alloc", K_STEPS, since=t_junk)  # it keeps allocating after the junk: counted, not a rate
     late = rec.get("alloc", since=t_junk, until=t2)
-    # before its drop counters are read at its exit: let the junk through (6 MiB of too_large payloads
-    # among it; at load 14 their delivery lags by seconds)
-    time.sleep(max(0.0, t_junk + 3.0 - time.monotonic()))
     assert alloc.running and all(len(r[2].robots) == 3 for r in late)
     print(
         f"phase 2: {len(rec.get('alloc', since=t1))} allocations over {t2 - t1:.1f} s, "
@@ -849,7 +854,10 @@ def test_malformed_payloads_on_every_topic_are_counted_and_dropped(cluster, tmp_
     ev = _summary(tmp_path)["allocator_events"]
     got_alloc = {tuple(k.split("/")): n for k, n in ev["dropped"].items()}
     print("allocator dropped", ev["dropped"])
-    _assert_drops_counted(got_alloc, expect_alloc)
+    # a genuine Psi is checked on arrival against the newest state the allocator has taken in: a loaded loop takes
+    # its queued states in late (and the junk's burst takes genuine ones over budget), so the learner's Psi of a
+    # state more than AHEAD_BASE ahead of it is dropped as implausible (seen at load 60: 4 to 29 of them)
+    _assert_drops_counted(got_alloc, expect_alloc, frozenset({("psi", "implausible")}))
     assert ev["robots_joined"] == 3  # unknown and bogus tokens are no members
 
     # the agents first: a state arriving while the learner closes its session fails its Psi put ("ZError:
