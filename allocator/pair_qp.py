@@ -20,10 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from mrta.allocator import pair_dual, pair_farkas, pair_pattern, pair_steps
+from mrta.allocator import pair_dual, pair_farkas, pair_lines, pair_pattern, pair_steps
 from mrta.allocator.kernel_cache import keep_in_step
 from mrta.allocator.pair_dual import dual_value, fmin, gap_closes, nan_to_floor
 from mrta.allocator.pair_farkas import pair_infeasible
+from mrta.allocator.pair_lines import point_cost, solve_at_crossing, solve_on_line
 from mrta.allocator.pair_steps import solve_pair
 from mrta.allocator.problem import Params
 from mrta.allocator.robot_qp import top_slack_cap
@@ -112,6 +113,98 @@ def _solve_on_side(
 
 
 @_jit
+def _solve_on_caps(
+    g: np.ndarray,
+    r: np.ndarray,
+    um: np.ndarray,
+    m: int,
+    consts: tuple[float, float, float, int],
+    u_out: np.ndarray,
+    d_out: np.ndarray,
+    w: np.ndarray,
+    work: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    live: np.ndarray,
+) -> tuple[float, bool, float, int]:
+    """The pair with task rows' slacks on their caps (`pair_lines`): on each row's cap line the box lets it
+    reach, then where two such lines cross. Returns (cost, certified, lower, steps) like `solve_pair`."""
+    scratch, flags, gs, rs = work
+    dmax = consts[1]
+    n_live, lower, steps = 0, -np.inf, 0
+    for n in range(r.shape[0]):
+        if n != m and r[n] + abs(g[n, 0]) * um[0] + abs(g[n, 1]) * um[1] > dmax:
+            live[n_live] = n
+            n_live += 1
+    for p in range(n_live):
+        c, ok, lo, more = solve_on_line(g, r, um, m, live[p], consts, u_out, d_out, w, scratch, flags, gs, rs)
+        lower, steps = max(lower, lo), steps + more
+        if ok:
+            return c, True, lower, steps
+    for p in range(n_live):
+        for p2 in range(p + 1, n_live):
+            lines = (live[p], live[p2])
+            c, ok, lo, more = solve_at_crossing(g, r, um, m, lines, consts, u_out, d_out, w, scratch, flags, gs, rs)
+            lower, steps = max(lower, lo), steps + more
+            if ok:
+                return c, True, lower, steps
+    return np.inf, False, lower, steps
+
+
+@_jit
+def _side_order(x: np.ndarray, um: np.ndarray, order: np.ndarray) -> None:
+    """The sides to try (order, 8), first those where the steps' last iterate x holds an input on the box: its
+    corner, then its sides; the rest in turn."""
+    at0, at1 = abs(x[0]) >= um[0], abs(x[1]) >= um[1]
+    s0, s1 = 0 if x[0] > 0 else 1, 2 if x[1] > 0 else 3
+    corner = 4 + (0 if x[0] > 0 else 2) + (0 if x[1] > 0 else 1)
+    n = 0
+    for side in (corner if at0 and at1 else -1, s0 if at0 else -1, s1 if at1 else -1):
+        if side >= 0:
+            order[n] = side
+            n += 1
+    for side in range(SIDES):
+        fresh = True
+        for j in range(n):
+            fresh = fresh and order[j] != side
+        if fresh and n < SIDES:
+            order[n] = side
+            n += 1
+
+
+@_jit
+def _one_pair(
+    g: np.ndarray,
+    r: np.ndarray,
+    um: np.ndarray,
+    m: int,
+    consts: tuple[float, float, float, int],
+    u_out: np.ndarray,
+    d_out: np.ndarray,
+    w: np.ndarray,
+    work: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    more_work: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> tuple[float, bool, float, int, bool]:
+    """One pair: the steps, then (unless its rows are proven infeasible) each side of the box, the guessed
+    ones first, then the task rows' caps. Returns (cost, certified, lower, steps, infeasible)."""
+    kappa, dmax, tau, max_iter = consts
+    scratch, flags, gs, rs = work
+    fb, fy, live, order = more_work
+    c, ok, lo, steps = solve_pair(g, r, um, m, kappa, dmax, tau, max_iter, u_out, d_out, w, scratch, flags)
+    if ok:
+        return c, True, lo, steps, False
+    _, feasible = point_cost(g, r, w, m, kappa, dmax, tau, u_out[0], u_out[1], d_out)  # the last iterate's
+    if not feasible and pair_infeasible(g, r, um, m, dmax, tau, fb, live, fy):
+        return np.inf, False, lo, steps, True
+    _side_order(u_out, um, order)
+    for j in range(SIDES):
+        c, ok, lo_side, more = _solve_on_side(g, r, um, m, consts, u_out, d_out, w, scratch, flags, order[j], gs, rs)
+        lo, steps = max(lo, lo_side), steps + more
+        if ok:
+            return c, True, lo, steps, False
+    c, ok, lo_caps, more = _solve_on_caps(g, r, um, m, consts, u_out, d_out, w, work, live)
+    return c, ok, max(lo, lo_caps), steps + more, False
+
+
+@_jit
 def _solve_all(
     Lg: np.ndarray,
     r: np.ndarray,
@@ -132,25 +225,16 @@ def _solve_all(
     consts = (kappa, dmax, tau, max_iter)
     M = r.shape[1]
     w, scratch, flags = np.empty(M), np.empty((7, M)), np.empty((2, M), np.bool_)
-    gs, rs = np.empty((M, 2)), np.empty(M)
-    fb, fy, live = np.empty(M), np.empty(M), np.empty(M, np.int64)
+    work = (scratch, flags, np.empty((M, 2)), np.empty(M))
+    more_work = (np.empty(M), np.empty(M), np.empty(M, np.int64), np.empty(SIDES, np.int64))
     most = 0
     for k in range(rows.shape[0]):
         i, m = rows[k], top[k]
         if not (0 <= i < r.shape[0] and 0 <= m < M):
             return -1  # no bounds checks in compiled code: the caller raises
         _weights(Lg[i], r[i], s[i], m, l, w)
-        c, ok, lo, steps = solve_pair(
-            Lg[i], r[i], u_max[i], m, kappa, dmax, tau, max_iter, u[k], delta[k], w, scratch, flags
-        )
-        side = 0
-        while not ok and side < SIDES:
-            c, ok, lo_side, more = _solve_on_side(
-                Lg[i], r[i], u_max[i], m, consts, u[k], delta[k], w, scratch, flags, side, gs, rs
-            )
-            lo, steps, side = max(lo, lo_side), steps + more, side + 1
-        cost[k], certified[k], lower[k] = c, ok, lo
-        infeasible[k] = not ok and pair_infeasible(Lg[i], r[i], u_max[i], m, dmax, tau, fb, live, fy)
+        c, ok, lo, steps, bad = _one_pair(Lg[i], r[i], u_max[i], m, consts, u[k], delta[k], w, work, more_work)
+        cost[k], certified[k], lower[k], infeasible[k] = c, ok, lo, bad
         most = max(most, steps)
     return most
 
@@ -201,4 +285,4 @@ def solve_pairs(
     return PairBatch(cost, u, delta, certified, lower, infeasible, int(most))
 
 
-keep_in_step("pair_qp", (pair_dual, pair_farkas, pair_pattern, pair_steps, sys.modules[__name__]))
+keep_in_step("pair_qp", (pair_dual, pair_farkas, pair_lines, pair_pattern, pair_steps, sys.modules[__name__]))

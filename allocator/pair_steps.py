@@ -279,7 +279,7 @@ def solve_pair(
 ) -> tuple[float, bool, float, int]:
     """One pair's active-set steps, weights w (`pair_qp`); scratch (7, M) and flags (2, M) are work rows
     (scratch[5], scratch[6] end as the last multipliers lambda, mu). Writes its point into u_out, d_out when
-    certified and returns (cost, certified, lower, steps)."""
+    certified (else u_out holds the last iterate, in the box) and returns (cost, certified, lower, steps)."""
     M = r.shape[0]
     um0, um1 = um[0], um[1]
     a0, a_s, a_n, dl, two_wd, lam, mu = (
@@ -294,6 +294,7 @@ def solve_pair(
     isR, isK = flags[0], flags[1]
     u0, u1, t, regime = _start(g, r, um0, um1, m, kappa, a0, isR, isK)
     lower, steps = -np.inf, 0
+    last0, last1 = u0, u1
     for it in range(1, max_iter + 1):
         steps = it
         s0, s1, ts, top_on, y0, y1, y2, k1, k2 = pattern_solve(g, r, w, m, isR, isK, regime, kappa)
@@ -311,6 +312,7 @@ def solve_pair(
             s0, s1, ts = u0, u1, t
         n0 = clip(u0 + alpha * (s0 - u0), -um0, um0)  # the pattern ignores the box: clip
         n1 = clip(u1 + alpha * (s1 - u1), -um1, um1)
+        last0, last1 = n0, n1
         t_new = t + alpha * (ts - t)
         at_min = ok_s and alpha >= 1.0
         by_top = ok_s and not at_min and top_ratio <= alpha_row
@@ -332,5 +334,6 @@ def solve_pair(
             break
         u0, u1, t = n0, n1, t_new
         a0[:] = a_n
+    u_out[0], u_out[1] = last0, last1
     cost, ok, q = capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu)
     return cost, ok, fmax(lower, q), steps

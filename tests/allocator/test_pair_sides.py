@@ -60,8 +60,8 @@ def _pairs_against_reference(problems):
 def test_wide_family_pairs_are_certified_at_the_reference_cost():
     rng = np.random.default_rng(2101)
     certified, feasible = _pairs_against_reference([wide_problem(rng, 6, int(rng.integers(2, 7))) for _ in range(16)])
-    # most feasible pairs certified (the rest, with a task row's slack on delta_max, go to PIQP)
-    assert certified >= 0.9 * feasible, (certified, feasible)
+    # nearly every feasible pair certified: on the box, on a task row's slack cap (the rest go to PIQP)
+    assert certified >= 0.98 * feasible, (certified, feasible)
 
 
 @pytest.mark.parametrize("corner", [False, True])
@@ -95,5 +95,44 @@ def test_a_pair_whose_input_rests_on_the_box_is_certified_at_the_reference_cost(
         _check_point(Lg, r, s, u_max, m, params, u, batch.delta[0], batch.cost[0])
         held = np.abs(u) == u_max
         on_box += bool(held.all() if corner else held.any())
-    # the rest rest on a task row's slack cap (left to PIQP); a corner is the rarer optimum
+    # a corner is the rarer optimum
     assert certified >= 0.95 * feasible and on_box >= (0.1 if corner else 0.3) * feasible, (certified, on_box, feasible)
+
+
+@pytest.mark.parametrize("kind", ["line", "vertex"])
+def test_a_pair_whose_task_row_slack_rests_on_its_cap_is_certified_at_the_reference_cost(kind):
+    """Rows asking more than delta_max at u = 0: the optimum holds a task row's slack at its cap (on that row's
+    line g_n . u = r_n - delta_max, inside the box, or where it meets the box or another such line), which
+    the steps, knowing no cap on a task row, never reach (`pair_lines`)."""
+    rng = np.random.default_rng(2104 + (kind == "vertex"))
+    on_cap = certified = feasible = 0
+    for _ in range(200):
+        M = int(rng.integers(2, 7))
+        kappa, l = rng.choice([1.6, 30.0, 1e3]), rng.choice([1e-3, 1.0, 1e3])
+        dmax = float(10.0 ** rng.uniform(-1, 0.5))
+        params = Params(kappa=float(kappa), delta_max=dmax, l=float(l))
+        u_max = np.array([0.3, 0.3]) if rng.random() < 0.5 else np.array([0.2, 3.6])
+        Lg = rng.normal(size=(M, 2)) * 10.0 ** rng.uniform(0, 1.5, size=(M, 1))
+        reach = np.abs(Lg) @ u_max
+        # some rows above their cap at u = 0, within (line) or beyond (vertex) what the box gives back
+        over = rng.uniform(0.2, 0.9 if kind == "line" else 1.2, size=M) * reach
+        r = np.where(rng.random(M) < 0.6, dmax + over, rng.uniform(-1.0, 1.0, size=M) * dmax)
+        s = np.where(rng.random(M) < 0.3, 0.0, rng.uniform(size=M))
+        m = int(rng.integers(M))
+        r[m] = rng.uniform(-1.0, 1.0) * dmax / kappa
+        margin = feasibility_margin(Lg, r, u_max, m, params.kappa, params.delta_max)
+        if abs(margin) < _reference.AMBIGUOUS_MARGIN:
+            continue
+        ref = pair_cost(Lg, r, s, u_max, m, params.l, params.kappa, params.delta_max)
+        if not np.isfinite(ref):
+            continue
+        feasible += 1
+        batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([m]), params, max_iter=20)
+        if not batch.certified[0]:
+            continue
+        certified += 1
+        assert abs(batch.cost[0] - ref) <= TOL_ABS + TOL_REL * abs(ref), (batch.cost[0], ref)
+        u, d = batch.u[0], batch.delta[0]
+        _check_point(Lg, r, s, u_max, m, params, u, d, batch.cost[0])
+        on_cap += bool(np.any(np.delete(r - Lg @ u, m) >= dmax * (1 - 1e-9)))
+    assert certified >= 0.97 * feasible and on_cap >= 0.3 * feasible, (certified, on_cap, feasible)

@@ -26,6 +26,7 @@ ENTRIES = {
 # Modules whose kernels only compiled code calls: compiled into their caller's (and cached with it).
 CALLED_FROM = {
     "mrta.allocator.pair_dual": "mrta.allocator.pair_qp",
+    "mrta.allocator.pair_lines": "mrta.allocator.pair_qp",
     "mrta.allocator.pair_pattern": "mrta.allocator.pair_qp",
     "mrta.allocator.pair_steps": "mrta.allocator.pair_qp",
 }
