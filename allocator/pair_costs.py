@@ -32,8 +32,8 @@ ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
 # Native active-set steps per pair (a pair stops once certified; a step costs well under a
 # microsecond). Paper-like 10x5: 90% certified after 2 steps, all but ~0.2% after 10; 100x10: 96%
-# after 3, all but ~0.1% after 10. The few left after 20 are stuck (active input bounds or
-# slack caps, degenerate kinks): more steps do not certify them, PIQP does.
+# after 3, all but ~0.1% after 10. Those left then are solved on the box's sides and the task
+# rows' caps (`pair_qp`); the few still open (degenerate kinks) go to PIQP.
 FIRST_STEPS = 20
 # A fallback solve's duality gap must close to this, relative: an interior point's multipliers are good to
 # ~1e-10 of the cost on the wide family (the native engine's own points, to 1e-10).
