@@ -121,17 +121,16 @@ class AdaptiveAllocator(TaskLifecycle):
         return self.memory[rid]
 
     def _update_specializations(
-        self, ids: Sequence[str], models: Sequence[RobotModel], t: float | None, h_now: np.ndarray
+        self, team: Sequence[RobotMemory], models: Sequence[RobotModel], t: float | None, h_now: np.ndarray
     ) -> None:
+        """team: the memories of this step's robots, in order."""
         cfg = self.config
         idx = [
-            i
-            for i, rid in enumerate(ids)
-            if (m := self._memory(rid)).x is not None and m.u is not None and m.terms is not None and m.top >= 0
+            i for i, m in enumerate(team) if m.x is not None and m.u is not None and m.terms is not None and m.top >= 0
         ]
         if not idx:
             return
-        mems = [self._memory(ids[i]) for i in idx]
+        mems = [team[i] for i in idx]
         psis = [m.psi for m in mems] if cfg.mode == "robust" else None
         dh = progress_gaps(
             [models[i] for i in idx],
@@ -192,28 +191,26 @@ class AdaptiveAllocator(TaskLifecycle):
         check_states(ids, models, states)
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
-        for rid, m in zip(ids, models):
-            self._memory(rid, m.kind)
+        team = [self._memory(rid, m.kind) for rid, m in zip(ids, models)]  # looked up once per step
         robots = [robot_terms(m, x) for m, x in zip(models, states)]  # once per step: rows, trace, next update
         terms = TeamTerms(robots)
         values = cfg.tasks.values(terms.points, t)  # h at this step's states: rows and the update
-        self._update_specializations(ids, models, t, values[0])
+        self._update_specializations(team, models, t, values[0])
         if cfg.mode == "baseline" or psis is None:
             psis = [None] * len(ids)
         pushes = team_pushes(models, states, psis)
         Lg, r = team_rows(models, states, cfg.tasks, cfg.gamma, psis, t, values=values, terms=terms, pushes=pushes)
-        s = self.specializations(ids)
-        seed = [self._memory(i).top for i in ids]
+        s = np.array([m.s for m in team]).reshape(len(ids), cfg.n_tasks)  # as specializations(ids)
+        seed = [m.top for m in team]
         if self.idle:  # every task done: stop the team until one is added
             solved = idle_solution(len(ids))
         else:
             power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks.tasks)
-            needs = team_needs(cfg, self.mission.active_specs(), ids, [self._memory(i).kind for i in ids])
+            needs = team_needs(cfg, self.mission.active_specs(), ids, [m.kind for m in team])
             solved = solve_team(cfg, Lg, r, s, models, seed, needs, power, self.pair_cache, self.events)
         top = solved.top
         u, w = safe_inputs(models, states, solved.w, self.events)
-        for rid, rt, psi, push, m in zip(ids, robots, psis, pushes, np.asarray(top).tolist()):
-            mem = self._memory(rid)
+        for mem, rt, psi, push, m in zip(team, robots, psis, pushes, np.asarray(top).tolist()):
             mem.x, mem.psi, mem.top, mem.u, mem.terms, mem.push = np.array(rt[0]), psi, int(m), None, rt, push
         self.last_decision = Decision(ids, np.asarray(top), w, u, s, *solved[2:], terms.points, values[0], cfg.task_ids)
         self._t = t
