@@ -265,8 +265,9 @@ class TeamInbox:
             self.awaiting = None
             come = any(self.queued(r) for r in self.order)
         else:  # on_state waits for self.cond: nothing arrives between these lines and the wait
+            awaited = list(awaited)
             self.awaiting, self.awaiting_left = {r for r in awaited if not self.queued(r)}, left
-            come = len(self.awaiting) <= left
+            come = bool(awaited) and len(self.awaiting) <= left  # nobody awaited: the timeout (or a join/leave)
         try:
             if not come:
                 self.cond.wait(timeout)

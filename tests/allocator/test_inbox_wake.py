@@ -73,6 +73,8 @@ def test_a_state_wakes_the_event_wait_only_when_it_is_the_last_awaited():
         assert ib.cond.waits == 2
         ib.wait(0.0, ids[1:3], left=1)  # all but one have come: at once
         assert ib.cond.waits == 2 and ib.awaiting == set() and ib.awaiting_left == 0
+        ib.wait(0.0, [])  # nobody awaited: it waits out its timeout, it does not spin
+        assert ib.cond.waits == 3
 
 
 def test_with_left_the_wait_wakes_once_all_but_that_many_have_come():
