@@ -8,7 +8,8 @@ next tick by part of (ahead - lead): its states then arrive `lead` seconds befor
 
 Every input is bounded: only the commands the agent applies are heard (fresh, from the instance it
 follows: agents/node/inbox.py's CommandInbox); an `ahead` outside what the event gate can produce
-([-dt, the freshness window]: a state used later than that would have made the command stale) is
+([-dt, the freshness window + the event schedule's early window]: a step may start that long before its
+grid point, and a state used later than the freshness window after it would have made the command stale) is
 ignored and counted; the error is taken modulo dt; and a tick moves by at most `max_shift` dt per
 period, so whatever the commands say, each period of the robot stays within [1 - max_shift, 1 +
 max_shift] dt. After a move, commands answering states sent before it are not heard (they describe
@@ -16,6 +17,8 @@ the old phase: hearing them would correct twice).
 """
 
 from __future__ import annotations
+
+from mrta.wire.timing import Timing
 
 # s: aim each state this long before the grid point. A step starts at its grid point or at the team's last state,
 # whichever comes later, so a lead beyond the spread of the team's arrivals is only waited out (1 ms beat 2 ms:
@@ -37,6 +40,7 @@ class PhaseAligner:
         if not (dt > 0 and window > 0 and 0 <= lead < dt and 0 < gain <= 1 and 0 <= max_shift < 1):
             raise ValueError("phase alignment: dt, window > 0; 0 <= lead < dt; 0 < gain <= 1; 0 <= max_shift < 1")
         self.dt, self.window, self.lead, self.gain, self.max_shift = dt, window, lead, gain, max_shift
+        self.most_ahead = window + Timing.of(dt).event_early  # the largest `ahead` the event gate can give
         self._error: float | None = None  # the newest phase error heard, not yet acted on
         self._from_seq = -1  # hear only commands answering states from this seq on
         self._heard_cmd: tuple[str, int] | None = None  # (instance, seq) of the last command heard
@@ -48,7 +52,7 @@ class PhaseAligner:
         if ahead is None or (instance, seq) == self._heard_cmd:
             return
         self._heard_cmd = (instance, seq)
-        if not -self.dt <= ahead <= self.window:  # NaN too
+        if not -self.dt <= ahead <= self.most_ahead:  # NaN too
             self.ignored += 1  # no event gate says this: forged, or another allocator's bug
             return
         if answers < self._from_seq:

@@ -60,14 +60,15 @@ def test_without_hints_the_agent_keeps_its_own_period():
     assert phase.next_tick(10.0, 2) == 10.0 + DT and phase.heard == 0
 
 
-@pytest.mark.parametrize("forged", [1e3, -1e3, WINDOW + 1e-3, -DT - 1e-3, float("nan")])
+@pytest.mark.parametrize("forged", [1e3, -1e3, WINDOW + EARLY + 1e-3, -DT - 1e-3, float("nan")])
 def test_an_absurd_ahead_is_ignored_and_counted(forged):
     ticks, _, phase = _simulate(0.01, 60, forge=forged)
     np.testing.assert_allclose(np.diff(ticks), DT, rtol=0, atol=1e-12)
     assert phase.ignored > 0 and phase.moves == 0
 
 
-@pytest.mark.parametrize("forged", [WINDOW, -DT, DT / 2 + PHASE_LEAD - 1e-4])
+# WINDOW + EARLY: a state the agent sent a freshness window before a step that started early (an honest hint)
+@pytest.mark.parametrize("forged", [WINDOW, WINDOW + EARLY, -DT, DT / 2 + PHASE_LEAD - 1e-4])
 def test_a_plausible_forged_ahead_moves_the_clock_by_at_most_the_bound_per_period(forged):
     ticks, _, phase = _simulate(0.01, 200, forge=forged)
     periods = np.diff(ticks)
