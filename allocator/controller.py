@@ -27,6 +27,7 @@ from mrta.allocator.lifecycle import RobotMemory, TaskInfo, TaskLifecycle
 from mrta.allocator.miqp import warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
 from mrta.allocator.pair_batch import PairCache
+from mrta.allocator.park import team_idle_w
 from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
 from mrta.allocator.specialization import progress_gaps, update_specialization
 from mrta.allocator.tasks.go_to_goal import GoToGoal
@@ -206,8 +207,10 @@ class AdaptiveAllocator(TaskLifecycle):
             solved = idle_solution(len(ids))
         else:
             power = self.power.step(ids, models, terms.points, charges, seed, cfg.tasks.tasks)
-            needs = team_needs(cfg, self.mission.active_specs(), ids, [m.kind for m in team])
-            solved = solve_team(cfg, Lg, r, s, models, seed, needs, power, self.pair_cache, self.events)
+            kinds = [m.kind for m in team]
+            needs = team_needs(cfg, self.mission.active_specs(), ids, kinds)
+            idle_w = team_idle_w(cfg, ids, kinds, terms, models, Lg, r)
+            solved = solve_team(cfg, Lg, r, s, models, seed, needs, power, self.pair_cache, self.events, idle_w)
         top = solved.top
         u, w = safe_inputs(models, states, solved.w, self.events)
         for mem, rt, psi, push, m in zip(team, robots, psis, pushes, np.asarray(top).tolist()):

@@ -5,10 +5,10 @@ team's QP written straight from docs/method.md sec. 4 (all N robots in one PIQP
 problem, every big-M prioritisation row included, nothing eliminated), plus the
 switch term switch_cost * #{i : prev_i >= 0, top_i != prev_i}. With needs (sec. 12)
 the allocations are filtered by their head counts and requirements, written out here
-again, and an idle robot (top -1, where allowed) has alpha_i = 0 and w_i = 0 in the same
-QP. The batteries' terms (sec. 13): a robot's hard row Lb_i . w_i >= rb_i is one more row of the same QP,
-and an allocation giving a robot a top task it is not allowed is skipped. Used by the tests and the
-benchmark as ground truth; exponential in N.
+again, and an idle robot (top -1, where allowed) has alpha_i = 0 and w_i = 0 (or its given park
+velocity, `idle_w`) in the same QP. The batteries' terms (sec. 13): a robot's hard row Lb_i . w_i >= rb_i
+is one more row of the same QP, and an allocation giving a robot a top task it is not allowed is skipped.
+Used by the tests and the benchmark as ground truth; exponential in N.
 """
 
 from __future__ import annotations
@@ -53,19 +53,22 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...] | np.ndarray) -> tuple
                 row[d_idx(i, n)] = -1.0 / p.kappa
                 G_rows.append(row)
                 h.append(p.delta_max * (0.0 if top[i] == m else 1.0))
+    parked = np.zeros((N, 2)) if problem.idle_w is None else problem.idle_w
     for i in range(N):
         if problem.barrier is not None and np.isfinite(problem.barrier[i, 2]):
-            if top[i] < 0 and problem.barrier[i, 2] > 0:
-                return None  # an idle robot stops: w_i = 0 breaks its hard row
+            if top[i] < 0 and problem.barrier[i, 2] > problem.barrier[i, :2] @ parked[i]:
+                return None  # an idle robot's fixed w_i (the stop, or its park drive) breaks its hard row
             row = np.zeros(nv)  # -(Lb . u) <= -rb
             row[u_idx(i) : u_idx(i) + 2] = -problem.barrier[i, :2]
             G_rows.append(row)
             h.append(-problem.barrier[i, 2])
     G = np.asfortranarray(np.array(G_rows)) if G_rows else None
-    # |w_i| <= u_max sum_m alpha_im: an idle robot (no top task) stops
-    reach = [problem.u_max[i] * (1.0 if top[i] >= 0 else 0.0) for i in range(N)]
-    x_l = np.concatenate([np.concatenate([-reach[i], np.zeros(M)]) for i in range(N)])
-    x_u = np.concatenate([np.concatenate([reach[i], np.full(M, p.delta_max)]) for i in range(N)])
+    # |w_i - (1 - sum_m alpha_im) w_idle_i| <= u_max sum_m alpha_im: an idle robot (no top task) stops, or
+    # drives to its park at the given w_idle_i
+    w_lo = np.array([-problem.u_max[i] if top[i] >= 0 else parked[i] for i in range(N)])
+    w_hi = np.array([problem.u_max[i] if top[i] >= 0 else parked[i] for i in range(N)])
+    x_l = np.concatenate([np.concatenate([w_lo[i], np.zeros(M)]) for i in range(N)])
+    x_u = np.concatenate([np.concatenate([w_hi[i], np.full(M, p.delta_max)]) for i in range(N)])
     solver = piqp.DenseSolver()
     solver.settings.verbose = False
     solver.settings.eps_abs = 1e-9
@@ -74,7 +77,7 @@ def fixed_alpha_qp(problem: Problem, top: tuple[int, ...] | np.ndarray) -> tuple
     if solver.solve() != piqp.PIQP_SOLVED:
         return None
     z = np.array(solver.result.x, copy=True).reshape(N, 2 + M)
-    u = np.clip(z[:, :2], -np.array(reach), np.array(reach))
+    u = np.clip(z[:, :2], w_lo, w_hi)
     delta = np.clip(z[:, 2:], 0.0, p.delta_max)
     value = float(np.sum(u**2) + p.l * np.sum(problem.s * delta**2))
     top = np.array(top)

@@ -31,7 +31,7 @@ class InstanceError(UserError, ValueError):
 # What a solve can finish with, and numbers the solver's arithmetic stays finite in (every term is a product
 # of at most a few of them); the paper's instances are 4-100 robots, 2-5 tasks, values of order 1.
 MAX_ROBOTS, MAX_TASKS, BIG = 1000, 64, 1e6
-ROBOT_FIELDS = ("Lg", "allowed", "barrier", "capabilities", "previous", "r", "s", "u_max")
+ROBOT_FIELDS = ("Lg", "allowed", "barrier", "capabilities", "idle_w", "previous", "r", "s", "u_max")
 
 
 def _number(value: Any, where: str, **bounds: Any) -> float:
@@ -137,8 +137,26 @@ def _parse_instance(data: Any) -> tuple[Problem, list[int] | None]:
         needs=needs,
         barrier=barrier,
         allowed=allowed,
+        idle_w=_parse_idle_w(robots, u_max, needs is not None and needs.allow_idle),
     )
     return problem, seed
+
+
+def _parse_idle_w(robots: list[Any], u_max: list[list[float]], idle: bool) -> np.ndarray | None:
+    """Per robot "idle_w" ([w_x, w_y] within u_max: its velocity when idle, towards its park, docs/method.md
+    sec. 12.3; default the stop) as Problem.idle_w; None when no robot gives one. Only with allow_idle."""
+    if not any("idle_w" in rob for rob in robots):
+        return None
+    w = np.zeros((len(robots), 2))
+    for i, rob in enumerate(robots):
+        if "idle_w" in rob:
+            where = f"robots[{i}].idle_w"
+            if not idle:
+                raise InstanceError(f"{where}: an idle velocity needs allow_idle")
+            w[i] = _vector(rob["idle_w"], where, 2, lo=-BIG, hi=BIG)
+            if np.any(np.abs(w[i]) > u_max[i]):
+                raise InstanceError(f"{where}: {w[i].tolist()} is beyond u_max {u_max[i]}")
+    return w
 
 
 def _parse_charge_rows(

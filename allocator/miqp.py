@@ -29,7 +29,15 @@ from mrta.allocator.needs import branch, capable_counts, needs_reason
 from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.pair_bounds import pair_lower_bounds, top_row_bounds  # noqa: F401 - part of the solver's interface
 from mrta.allocator.pair_costs import DEFAULT_ENGINE, PairCosts
-from mrta.allocator.problem import Needs, Problem, Solution, distribution_cost, eligible_counts, idle_costs
+from mrta.allocator.problem import (
+    Needs,
+    Problem,
+    Solution,
+    distribution_cost,
+    eligible_counts,
+    idle_costs,
+    idle_slacks,
+)
 from mrta.allocator.reassign import assign_from
 
 
@@ -353,7 +361,10 @@ class _Search:
         u, delta = np.zeros((N, 2)), np.zeros((N, M))
         u[rows], delta[rows] = self.costs.u[rows, best[rows]], self.costs.delta[rows, best[rows]]
         idle = self.active[best[self.active] < 0]
-        delta[idle] = np.maximum(self.problem.r[idle], 0.0)  # an idle robot stops: its least slacks
+        if idle.size:  # an idle robot stops or parks: its least slacks at that w
+            delta[idle] = idle_slacks(self.problem)[idle]
+            if self.problem.idle_w is not None:
+                u[idle] = self.problem.idle_w[idle]
         status = "infeasible" if infeasible else ("suboptimal" if self.unresolved else "optimal")
         self.stats["gap"] = float(self.best_value - self.bound)
         return Solution(status, self.best_value, best, u, delta, self.bound, self.stats, infeasible)

@@ -165,6 +165,9 @@ class Problem:
         persistification barrier of docs/method.md sec. 13, in every pair QP of that robot.
     allowed : ndarray of bool, shape (N, M), optional
         Which top tasks each robot may take (False: alpha_im = 0); None: all.
+    idle_w : ndarray, shape (N, 2), optional
+        Each robot's output velocity were it idle, m/s, within u_max: towards its park position
+        (`mrta.allocator.park`, sec. 12.3); None: the stop, w = 0.
     """
 
     Lg: np.ndarray
@@ -178,6 +181,7 @@ class Problem:
     needs: Needs | None = None  # head counts, requirements, idling (docs/method.md sec. 12); None: none
     barrier: np.ndarray | None = None  # (N, 3) [Lb_x, Lb_y, rb]; None: no robot has one (sec. 13)
     allowed: np.ndarray | None = None  # (N, M) bool; None: every top task allowed
+    idle_w: np.ndarray | None = None  # (N, 2) an idle robot's w (its park drive); None: the stop (sec. 12.3)
 
     @property
     def allow_idle(self) -> bool:
@@ -207,11 +211,13 @@ class Problem:
         needs: Needs | None = None,
         barrier: np.ndarray | None = None,
         allowed: np.ndarray | None = None,
+        idle_w: np.ndarray | None = None,
     ) -> Problem:
         """A Problem from array-likes, reshaped to the attributes' shapes (Lg, r, s, u_max, pi_star as
         documented on the class; T default all 1; params default Params(); prev_top default -1: none).
         With needs, s is zero where a robot lacks a capability the task requires (sec. 12.2); barrier,
-        allowed default None: no hard rows, every top task allowed (sec. 13)."""
+        allowed default None: no hard rows, every top task allowed (sec. 13); idle_w default None: an idle
+        robot stops (sec. 12.3), else finite and within u_max (ValueError)."""
         r = np.asarray(r, dtype=float)
         n, m = r.shape
         prev = np.full(n, -1, dtype=int) if prev_top is None else np.asarray(prev_top, dtype=int).reshape(n)
@@ -221,11 +227,16 @@ class Problem:
         if needs is not None:
             needs.check_shape(n, m)
             s = np.where(needs.lacking(), 0.0, s)
+        u_max = np.asarray(u_max, dtype=float).reshape(n, 2)
+        if idle_w is not None:
+            idle_w = np.asarray(idle_w, dtype=float).reshape(n, 2)
+            if not np.all(np.abs(idle_w) <= u_max * (1 + 1e-12)):  # NaN fails too
+                raise ValueError("idle_w: finite output velocities within u_max expected")
         return Problem(
             Lg=np.asarray(Lg, dtype=float).reshape(n, m, 2),
             r=r,
             s=s,
-            u_max=np.asarray(u_max, dtype=float).reshape(n, 2),
+            u_max=u_max,
             pi_star=np.asarray(pi_star, dtype=float).reshape(m),
             T=np.ones(m) if T is None else np.asarray(T, dtype=float).reshape(m),
             params=params or Params(),
@@ -233,6 +244,7 @@ class Problem:
             needs=None if needs is None or not needs.active else needs,
             barrier=None if barrier is None else np.asarray(barrier, dtype=float).reshape(n, 3),
             allowed=None if allowed is None else np.asarray(allowed, dtype=bool).reshape(n, m),
+            idle_w=idle_w,
         )
 
 
@@ -301,20 +313,31 @@ def switch_cost_of(top: np.ndarray, problem: Problem) -> float:
     return paid
 
 
+def idle_slacks(problem: Problem) -> np.ndarray:
+    """(N, M) each robot's least slacks were it idle: delta_n = max(0, r_n - Lg_n . w) at its idle w."""
+    w = np.zeros((problem.n_robots, 2)) if problem.idle_w is None else problem.idle_w
+    least: np.ndarray = np.maximum(problem.r - np.einsum("nmk,nk->nm", problem.Lg, w), 0.0)
+    return least
+
+
 def idle_costs(problem: Problem) -> np.ndarray:
-    """(N,) each robot's cost with no top task (docs/method.md sec. 12.3): it stops, w = 0, and its slacks
-    take their least values delta_n = max(0, r_n), so it pays l sum_n s_n max(0, r_n)^2 (+ switch_cost when it
-    had a task); +inf when some r_n > delta_max (the stop breaks a task row even at the slack cap) or the robot's
-    hard row asks it to move (rb > 0: the barrier of sec. 13 sends it to a station)."""
+    """(N,) each robot's cost with no top task (docs/method.md sec. 12.3): its w is fixed, the stop (w = 0)
+    or its park drive (`idle_w`), and its slacks take their least values delta_n = max(0, r_n - Lg_n . w), so
+    it pays ||w||^2 + l sum_n s_n delta_n^2 (+ switch_cost when it had a task); +inf when some delta_n >
+    delta_max (that w breaks a task row even at the slack cap) or that w breaks the robot's hard row
+    (Lb . w < rb: the barrier of sec. 13 sends it to a station)."""
     p = problem.params
-    least = np.maximum(problem.r, 0.0)
+    least = idle_slacks(problem)
     cost = p.l * np.sum(problem.s * least**2, axis=1)
+    if problem.idle_w is not None:
+        cost = cost + np.sum(problem.idle_w**2, axis=1)
     if p.switch_cost > 0 and problem.prev_top is not None:
         cost = cost + p.switch_cost * (np.asarray(problem.prev_top) >= 0)
-    stops = np.all(problem.r <= p.delta_max, axis=1)
+    holds = np.all(least <= p.delta_max, axis=1)
     if problem.barrier is not None:
-        stops &= ~(problem.barrier[:, 2] > 0.0)
-    return np.where(stops, cost, np.inf)
+        w = np.zeros((problem.n_robots, 2)) if problem.idle_w is None else problem.idle_w
+        holds &= ~(problem.barrier[:, 2] > np.sum(problem.barrier[:, :2] * w, axis=1))
+    return np.where(holds, cost, np.inf)
 
 
 def eligible_counts(top: np.ndarray, problem: Problem) -> np.ndarray:

@@ -61,7 +61,10 @@ class TeamConfig:
         Per robot id or robot kind, its capabilities ({"camera": 1.0}) for the tasks' requirements
         (`TaskSpec.requires`, docs/method.md sec. 12); an id's table comes over its kind's.
     allow_idle : bool
-        A robot may hold no task (it then stops); default False.
+        A robot may hold no task (it then stops, or drives to its park); default False.
+    parks : mapping of str to (float, float), optional
+        Per robot id or robot kind, where an idle robot goes (x, y in m; docs/method.md sec. 12.3); an id's
+        over its kind's. A robot with none stops where it is.
     """
 
     tasks: TaskSet
@@ -74,6 +77,11 @@ class TeamConfig:
     mode: str = "robust"
     capabilities: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     allow_idle: bool = False
+    parks: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+
+    def park(self, rid: str, kind: str | None) -> tuple[float, float] | None:
+        """Robot rid's park position, its own or its kind's; None: none."""
+        return self.parks.get(rid) or self.parks.get(kind or "")
 
     def capability(self, rid: str, kind: str | None) -> dict[str, float]:
         """Robot rid's capabilities: its kind's, its own over them."""

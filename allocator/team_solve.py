@@ -98,8 +98,10 @@ def solve_team(
     power: TeamBatteries | None,
     cache: PairCache,
     events: dict[str, int],
+    idle_w: np.ndarray | None = None,
 ) -> Solved:
-    """The step's MIQP; a solver error keeps the seed with w = 0 (counted in events["solver_errors"])."""
+    """The step's MIQP (idle_w: the idle robots' park drives, `mrta.allocator.park`); a solver error keeps the
+    seed with w = 0 (counted in events["solver_errors"])."""
     # The remembered tops are both the search's seed and, for params.switch_cost,
     # the previous allocation (-1 for a robot that just joined or had no task).
     problem = Problem.build(
@@ -114,6 +116,7 @@ def solve_team(
         needs=needs,
         barrier=power.barrier if power is not None else None,
         allowed=power.allowed if power is not None else None,
+        idle_w=idle_w,
     )
     t0 = time.perf_counter()
     try:

@@ -102,11 +102,13 @@ def _need_rows(problem: Problem, alpha: list, u: list) -> list:
         for k in np.flatnonzero(needs.requires[m] > 0):
             have = sum(float(needs.capability[i, k]) * alpha[i][m] for i in range(N))
             rows.append((have, ">=", float(needs.requires[m, k])))
-    if needs.allow_idle:  # an idle robot stops
+    if needs.allow_idle:  # an idle robot stops, or drives to its park at the given idle_w
+        parked = np.zeros((N, 2)) if problem.idle_w is None else problem.idle_w
         for i in range(N):
             for k in range(2):
-                reach = float(problem.u_max[i, k]) * sum(alpha[i])
-                rows += [(u[i][k] - reach, "<=", 0.0), (u[i][k] + reach, ">=", 0.0)]
+                reach, held = float(problem.u_max[i, k]) * sum(alpha[i]), sum(alpha[i])
+                w = u[i][k] - float(parked[i, k]) * (1 - held)
+                rows += [(w - reach, "<=", 0.0), (w + reach, ">=", 0.0)]
     return rows
 
 

@@ -1,14 +1,16 @@
 """A scenario's team checked, and its needs (docs/method.md sec. 12): robots' capabilities (their own,
-[capabilities] per robot kind or id), [team] allow_idle, and the check that some allocation meets the tasks'
-head counts and requirements."""
+[capabilities] per robot kind or id), [team] allow_idle, park positions (their own, [park] per robot kind or
+id), and the check that some allocation meets the tasks' head counts and requirements."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
 
+from mrta import validate
 from mrta.allocator.features import feature_map
 from mrta.config.files import ScenarioError
+from mrta.sim.dynamics import Arena
 from mrta.sim.kinds import ROBOT_KINDS
 from mrta.sim.robotarium import ROBOT_DIAMETER
 
@@ -74,9 +76,10 @@ def check_team_needs(robots: list, tasks: list, allow_idle: bool) -> None:
         raise ScenarioError(f"{where}: {reason}")
 
 
-def check_team(robots: list, tasks: list, allow_idle: bool) -> bool:
+def check_team(robots: list, tasks: list, team: dict) -> bool:
     """No two robots on one spot, no id used twice, every task doable by some robot, and the needs meetable
-    (`check_team_needs`); returns allow_idle."""
+    (`check_team_needs`); returns [team] allow_idle."""
+    allow_idle = parse_idle(team)
     for a in range(len(robots)):
         for b in range(a):
             if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
@@ -93,3 +96,33 @@ def check_team(robots: list, tasks: list, allow_idle: bool) -> bool:
             raise ScenarioError(f"tasks[{m}]: no robot can ever do task {t.id!r} (every robot's s for it is 0)")
     check_team_needs(robots, tasks, allow_idle)
     return allow_idle
+
+
+def _park(value: object, where: str, arena: Arena) -> tuple:
+    spot = validate.vector(value, where, 2)  # [x, y] m
+    if not arena.contains(spot, margin=ROBOT_DIAMETER / 2):
+        raise ScenarioError(f"{where}: {list(spot)} is outside the arena {arena.describe()}")
+    return tuple(spot)
+
+
+def with_parks(data: dict, tables: list, robots: list, arena: Arena, team: dict) -> list:
+    """Park positions (docs/method.md sec. 12.3): a robot table's `park = [x, y]` (tables: (where, table) per
+    robot, `grid.robot_tables`) over a [park] table per robot id or kind (an id's over its kind's), each
+    inside the arena; only with team.allow_idle (an idle robot drives there, one that cannot never would)."""
+    table = data.get("park", {})
+    if not isinstance(table, dict):
+        raise ScenarioError("park: a table of [x, y] per robot kind or robot id expected")
+    ids = {r.id for r in robots}
+    shared = {}
+    for k, v in table.items():
+        if k not in ROBOT_KINDS and k not in ids:
+            raise ScenarioError(f"park.{k}: not a robot kind ({', '.join(ROBOT_KINDS)}) nor a robot id")
+        shared[k] = _park(v, f"park.{k}", arena)
+    out = []
+    for r, (where, t) in zip(robots, tables):
+        own = _park(t["park"], f"{where}park", arena) if "park" in t else None
+        out.append(replace(r, park=own or shared.get(r.id) or shared.get(r.kind) or ()))
+    if any(r.park for r in out) and not parse_idle(team):
+        where = next((f"{w}park" for w, t in tables if "park" in t), "park")
+        raise ScenarioError(f"{where}: a park position needs team.allow_idle = true (only an idle robot parks)")
+    return out

@@ -26,7 +26,7 @@ from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
 from mrta.config.grid import robot_tables
 from mrta.config.guests import parse_team
-from mrta.config.needs import check_team, kind_capabilities, parse_idle, robot_capabilities, with_capabilities
+from mrta.config.needs import check_team, kind_capabilities, robot_capabilities, with_capabilities, with_parks
 from mrta.flags import MAX_SECONDS, MAX_STEPS
 from mrta.sim.dynamics import Arena, DisturbanceRegion
 from mrta.sim.kinds import ROBOT_KINDS, ground_kinds
@@ -44,6 +44,7 @@ class RobotSpec:
     s: tuple = ()  # initial specialization per task, in [0, 1]; default 1 for every task
     capabilities: tuple = ()  # ((feature, amount), ...): its own and its kind's ([capabilities]), docs/method.md sec. 12
     battery: Battery | None = None  # mrta.sim.battery.Battery; None: no battery (mrta.config.batteries)
+    park: tuple = ()  # (x, y) m where it goes when idle (docs/method.md sec. 12.3); (): it stops where it is
 
 
 @dataclass(frozen=True)
@@ -206,7 +207,7 @@ def parse_scenario(data: dict, source: str = "") -> Scenario:
 
 
 _TOP = set(
-    "name description duration dt beta focus_robot arena robots robot_grid tasks disturbances miqp gamma safety learner faults events team capabilities battery".split()
+    "name description duration dt beta focus_robot arena robots robot_grid tasks disturbances miqp gamma safety learner faults events team capabilities battery park".split()
 )  # the top-level keys
 
 
@@ -218,12 +219,12 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     robots = with_capabilities(_parse_robots(tables, len(tasks), arena), _table(data, "capabilities"))
     robots = attach_batteries(data, tables, robots, tasks)
     team = _table(data, "team")
-    allow_idle = check_team(robots, tasks, parse_idle(team))
+    allow_idle = check_team(robots, tasks, team)
+    robots = with_parks(data, tables, robots, arena, team)
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
     params = _parse_miqp(_table(data, "miqp"))
     gamma = _parse_gamma(_table(data, "gamma"))
     safety = _table(data, "safety")
-    decompose = _parse_decompose(safety)
     learner = _parse_learner(_table(data, "learner"))
     focus = _str(data, "focus_robot", "", robots[0].id)
     if focus not in [r.id for r in robots]:
@@ -243,7 +244,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         beta=_num(data, "beta", "", Scenario.beta, lo=0.0, hi=1e3),
         safety_radius=_num(safety, "radius", "safety.", Scenario.safety_radius, positive=True, hi=1.0),
         barrier_gain=_num(safety, "gain", "safety.", Scenario.barrier_gain, positive=True, hi=BIG),
-        safety_decompose=decompose,
+        safety_decompose=_parse_decompose(safety),
         learner=learner,
         focus_robot=focus,
         description=_str(data, "description", "", Scenario.description),
@@ -281,7 +282,7 @@ def _parse_robots(tables: list, M: int, arena: Arena) -> list:
     specialization per task (M of them)."""
     robots = []
     for where, r in tables:
-        _check_keys(r, {"id", "kind", "x", "y", "theta", "s", "capabilities", "battery"}, where)
+        _check_keys(r, {"id", "kind", "x", "y", "theta", "s", "capabilities", "battery", "park"}, where)
         kind = _str(r, "kind", where)
         if kind not in ROBOT_KINDS:
             raise ScenarioError(f"{where}kind: {kind!r} is not one of {', '.join(ROBOT_KINDS)}")

@@ -25,6 +25,7 @@ def team_config(scenario: Scenario, mode: str):
             **{r.id: dict(r.capabilities) for r in scenario.robots if r.capabilities},
         },
         allow_idle=scenario.allow_idle,
+        parks={r.id: r.park for r in scenario.robots if r.park},
     )
 
 

@@ -75,8 +75,9 @@ def test_the_allocator_meets_the_head_counts_and_requirements_and_idles_one_robo
     held = dict(zip(ids, top.tolist()))
     assert held["scout_a"] == held["scout_b"] == 0  # the two cameras on survey
     assert held["carrier_a"] == 1 or held["carrier_b"] == 1  # a payload on haul
-    idle = [i for i, m in enumerate(top) if m < 0]
-    assert np.all(decision.w[idle] == 0.0)
+    (idle,) = [i for i, m in enumerate(top) if m < 0]
+    towards = np.array(sc.robots[idle].park) - decision.points[idle]  # the idle carrier drives to its park
+    assert sc.robots[idle].park and decision.w[idle] @ towards > 0.0
 
 
 def test_robots_lost_at_run_time_give_a_status_with_the_task_named():
