@@ -5,7 +5,7 @@ Instances: the paper-like 10x5 family (`random_problem`). "moderate" needs: ever
 and at most three, a camera on ~60% of the robots and a payload of 0-2 kg, task 0 needing two cameras and
 task 1 2 kg; "binding": cameras on ~40%, both requirements 3 and task 2 at least two robots (the
 unconstrained optimum violates them: the cameras are a capable head count the flow meets, the payloads of
-1 and 2 kg may still need branching). Each solve is timed once after a warm-up.
+1 and 2 kg may still need branching). Each solve is timed REPEATS times after a warm-up, the least kept.
 Target: with the needs, the 10x5 median within 2x of the same instances without them. Exactness and the
 anchors also with random batteries' terms (docs/method.md sec. 13: hard rows, disallowed top tasks).
 """
@@ -39,10 +39,18 @@ def family_needs(rng: np.random.Generator, family: str, N: int = 10, M: int = 5)
     return Needs.build(N, M, n_min, np.full(M, 3), cap, req)
 
 
+# Each solve is timed this many times, the least kept: on a loaded shared host a preemption then falls
+# on one repeat, not on the figure (the same for the instances with and without the needs).
+REPEATS = 3
+
+
 def _timed(problem: Problem, engine: str = "native"):
-    t0 = time.perf_counter()
-    sol = miqp.solve(problem, engine=engine)
-    return sol, time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        sol = miqp.solve(problem, engine=engine)
+        best = min(best, time.perf_counter() - t0)
+    return sol, best
 
 
 def timing(family: str, instances: int, seed: int) -> dict:
