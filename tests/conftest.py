@@ -11,8 +11,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from mrta.launch.supervisor import KEEP, Child, shutdown
+
+# CI draws the same hypothesis examples every run (derived from each test), so a clone's CI result is
+# reproducible; `pytest` elsewhere explores new ones. A failing example is printed with its blob either way.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.load_profile(os.environ.get("MRTA_HYPOTHESIS_PROFILE", "default"))
 
 CHILD_ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 CLI = [sys.executable, "-m", "mrta.cli"]

@@ -70,21 +70,19 @@ def pair_cost(Lg, r, s, umax, top, l, kappa, dmax) -> float:
     lo = np.concatenate([-umax, np.zeros(M)])
     hi = np.concatenate([umax, _caps(Lg, r, umax, top, kappa, dmax)])
     eye = np.eye(2 + M)
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
     P = sp.csc_matrix(np.diag(np.concatenate([[2.0, 2.0], 2.0 * l * s])))
     rhs = np.concatenate([b, hi, -lo])
-    sol = clarabel.DefaultSolver(
-        P,
-        np.zeros(2 + M),
-        sp.csc_matrix(np.vstack([A, eye, -eye])),
-        rhs,
-        [clarabel.NonnegativeConeT(rhs.size)],
-        settings,
-    ).solve()
-    assert str(sol.status) == "Solved", sol.status
-    return float(sol.obj_val)
+    A_all = sp.csc_matrix(np.vstack([A, eye, -eye]))
+    # 1e-10 first; a value near 1e-7 can stall there ("AlmostSolved"), so Clarabel's own 1e-8 is the second try
+    for tol in (1e-10, 1e-8):
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
+        cones = [clarabel.NonnegativeConeT(rhs.size)]
+        sol = clarabel.DefaultSolver(P, np.zeros(2 + M), A_all, rhs, cones, settings).solve()
+        if str(sol.status) == "Solved":
+            return float(sol.obj_val)
+    raise AssertionError(f"the reference QP did not solve: {sol.status}")
 
 
 class Reference:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from mrta.allocator.miqp import solve
@@ -31,6 +31,7 @@ def _reference(problem, i, m) -> float:
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(family=st.sampled_from(sorted(FAMILIES)), seed=st.integers(0, 2**32 - 1), shuffle=st.booleans())
+@example(family="adv", seed=12527942, shuffle=False)  # a pair value near 1e-7 the reference once failed to solve
 def test_bounds_from_another_instances_multipliers_never_exceed_the_pair_costs(family, seed, shuffle):
     """Any multipliers give a lower bound: those of another instance, its robots shuffled or not."""
     rng = np.random.default_rng(seed)
