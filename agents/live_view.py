@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from mrta.run.live import ProcessLog
 
-POSE_EVERY = 3  # log every 3rd state: 10 Hz at the Robotarium's 30 Hz
+POSE_EVERY = 30  # log every 30th state: 1 Hz at the Robotarium's 30 Hz (16 robots' poses cost the viewer more
+# messages than the allocator's whole view: docs/performance.md sec. 14)
 
 
 def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
@@ -20,6 +21,7 @@ def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
     if plog is None:
         return None, {}
     count = [0]
+    plog.submit(vp.log_agent_style, robot_id, kind)
     last = {"step": -1, "t": 0.0}
 
     def on_state(msg, _t) -> None:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 
 class LearnerView:
-    """The learner in the team's live view: each robot's Psi box (PSI_EVERY-th answer) and, every
-    FIELD_PERIOD seconds, its GP's mean disturbance over an arena grid at the robot's newest heading."""
+    """The learner in the team's live view: every robot's newest Psi box in one message every PSI_PERIOD seconds
+    and, every FIELD_PERIOD seconds, each GP's mean disturbance over an arena grid at the robot's newest heading."""
 
-    PSI_EVERY = 3
+    PSI_PERIOD = 0.5  # s
     FIELD_PERIOD = 5.0  # s
     GRID = (13, 9)  # points along x, y
 
@@ -26,20 +26,25 @@ class LearnerView:
             np.linspace(a.y_min + 0.1, a.y_max - 0.1, self.GRID[1]),
         )
         self.points = np.column_stack([gx.ravel(), gy.ravel()])
-        self.count: dict = {}
         self.newest: dict = {}  # robot -> (x, t)
-        self.next_field = 0.0
+        self.boxes: dict = {}  # robot -> its newest (step, t, x, vertices)
+        self.next_field = self.next_psi = 0.0
 
     def on_psi(self, st, vertices) -> None:
         self.newest[st.robot] = (st.x, st.t)
-        n = self.count[st.robot] = self.count.get(st.robot, 0) + 1
-        if n % self.PSI_EVERY == 1:
-            self.plog.submit(self.vp.log_psi, st.robot, st.step, st.t, st.x, vertices)
+        self.boxes[st.robot] = (st.step, st.t, st.x, vertices)
 
     def tick(self, now: float) -> None:
-        """From the main loop: the mean fields, when due (a GP prediction per robot, off the callbacks)."""
+        """From the main loop: the Psi boxes and the mean fields, when due (a GP prediction per robot, off the
+        callbacks)."""
         import numpy as np
 
+        if now >= self.next_psi and self.boxes:
+            self.next_psi = now + self.PSI_PERIOD
+            boxes = dict(self.boxes)
+            rows = list(boxes.values())
+            step, t = max(r[0] for r in rows), max(r[1] for r in rows)
+            self.plog.submit(self.vp.log_psi, step, t, list(boxes), [r[2] for r in rows], [r[3] for r in rows])
         if now < self.next_field or not self.newest:
             return
         self.next_field = now + self.FIELD_PERIOD

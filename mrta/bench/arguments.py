@@ -101,6 +101,12 @@ def add_command(sub: Any) -> None:
     q.add_argument("--scenario", default="team16", help="the real-time team (default: team16)")
     q.add_argument("--steps", type=bounded(int, 100, 100_000), default=2000, help="its steps (default 2000: 66 s)")
     q.add_argument("--out", default="out/bench_view", help="the recording, screenshots and launch log go here")
+    q.add_argument(
+        "--replay",
+        default=None,
+        metavar="FILE.rrd",
+        help="the viewer alone: stream this recording at its pace instead of running the team (an A/B of what it sends)",
+    )
 
     q = parsers["agent"]
     _common(q, quick=False, seed=False)

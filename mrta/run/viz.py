@@ -61,6 +61,11 @@ ENERGY = "energy"
 ENERGY_SUM = "energy/sum"
 SPECIALIZATION = "specialization"
 CHARGE = "charge"  # each robot's battery charge, J (docs/method.md sec. 13)
+# The live view's plots: one entity per plot, one line per instance (a robot, or the focus robot's task), so a
+# team's plots are a handful of messages, not one per robot and task. No robot id has a '.' (validate.ID_PATTERN).
+LIVE_ENERGY = "energy/per.robot"
+LIVE_CHARGE = "charge/per.robot"
+LIVE_HELD = "specialization/held.task"  # each other robot's specialization for the task it holds
 STATUS = "status"
 STATUS_SOLVER = "status/solver"
 STATUS_ALLOCATION = "status/allocation"
@@ -91,6 +96,11 @@ def energy_path(robot: str) -> str:
 
 def charge_path(robot: str) -> str:
     return f"{CHARGE}/{robot}"
+
+
+def live_focus_path(robot: str) -> str:
+    """The live view's specializations of the focus robot: one line per task."""
+    return f"{SPECIALIZATION}/{robot}/per.task"
 
 
 def specialization_path(robot: str, task: str) -> str:
@@ -243,6 +253,7 @@ def log_static(rec: rr.RecordingStream, scenario) -> None:
     )
     rec.log(HEADINGS, rr.Arrows2D.from_fields(radii=[0.008], draw_order=11.0), static=True)
     rec.log(ASSIGNMENT, rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0), static=True)
+    rec.log(TRAILS, rr.LineStrips2D.from_fields(radii=[0.006], draw_order=5.0), static=True)  # the live view's
     for k, rid in enumerate(scenario.robot_ids):
         rec.log(trail_path(rid), rr.LineStrips2D.from_fields(radii=[0.006], draw_order=5.0), static=True)
         rec.log(energy_path(rid), rr.SeriesLines(colors=[_robot_color(k)], names=[f"{rid} log10 energy"]), static=True)

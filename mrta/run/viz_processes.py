@@ -32,8 +32,7 @@ def agent_events_path(robot: str) -> str:
     return f"{PROCESSES}/agent/{robot}/events"
 
 
-def psi_path(robot: str) -> str:
-    return f"{LEARNER_WORLD}/psi/{robot}"
+PSI = f"{LEARNER_WORLD}/psi"  # every robot's Psi box, one entity
 
 
 def field_path(robot: str) -> str:
@@ -49,23 +48,26 @@ def _at(rec: rr.RecordingStream, step: int, t: float) -> None:
     rec.set_time(TIMELINE_TIME, duration=float(t))
 
 
+def log_agent_style(rec: rr.RecordingStream, robot: str, kind: str) -> None:
+    """The names of the robot's input lines (static, once): its inputs are one entity, a line per input."""
+    cls = ROBOT_KINDS.get(kind)
+    names = cls.input_names if cls is not None else ("u1", "u2")
+    rec.log(agent_input_path(robot), rr.SeriesLines(names=[f"{robot} {n}" for n in names]), static=True)
+
+
 def log_agent_state(rec: rr.RecordingStream, robot: str, step: int, t: float, kind: str, x, u) -> None:
-    """The pose the robot process measured and the input it applied."""
+    """The pose the robot process measured (a point and, for a kind with a heading, an arrow: one entity) and the
+    input it applied (one entity): two messages, whatever the kind."""
     _at(rec, step, t)
     x = np.asarray(x, dtype=float)
-    rec.log(f"{agent_path(robot)}/pose", rr.Points2D([x[:2]], radii=[0.02], colors=[AGENT_COLOR]))
+    parts: list = [rr.Points2D([x[:2]], radii=[0.02], colors=[AGENT_COLOR])]
     cls = ROBOT_KINDS.get(kind)
     if cls is not None and cls.style.heading_arrow:
         th = x[cls.heading_index]
-        rec.log(
-            f"{agent_path(robot)}/heading",
-            rr.Arrows2D(
-                origins=[x[:2]], vectors=[HEADING_LENGTH * np.array([np.cos(th), np.sin(th)])], colors=[AGENT_COLOR]
-            ),
-        )
-    names = cls.input_names if cls is not None else ("u1", "u2")
-    for name, value in zip(names, u):
-        rec.log(f"{agent_input_path(robot)}/{name}", rr.Scalars(float(value)))
+        vector = HEADING_LENGTH * np.array([np.cos(th), np.sin(th)])
+        parts.append(rr.Arrows2D(origins=[x[:2]], vectors=[vector], colors=[AGENT_COLOR]))
+    rec.log(f"{agent_path(robot)}/pose", *parts)
+    rec.log(agent_input_path(robot), rr.Scalars(np.asarray(u, dtype=float)))
 
 
 def log_agent_event(rec: rr.RecordingStream, robot: str, step: int, t: float, text: str, level: str = "WARN") -> None:
@@ -73,19 +75,23 @@ def log_agent_event(rec: rr.RecordingStream, robot: str, step: int, t: float, te
     rec.log(agent_events_path(robot), rr.TextLog(f"{robot}: {text}", level=level))
 
 
-def log_psi(rec: rr.RecordingStream, robot: str, step: int, t: float, x, vertices) -> None:
-    """The learner's Psi box (its x, y extent) as a rectangle drawn at the robot's position."""
+def log_psi(rec: rr.RecordingStream, step: int, t: float, robots, xs, vertices) -> None:
+    """The learner's Psi boxes (their x, y extent), each drawn at its robot's position, every robot's in one
+    message (boxes and their names: one entity)."""
     _at(rec, step, t)
-    v = np.asarray(vertices, dtype=float)[:, :2]
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    centre = np.asarray(x, dtype=float)[:2] + PSI_SCALE * (lo + hi) / 2
-    half = np.maximum(PSI_SCALE * (hi - lo) / 2, 1e-3)
-    rec.log(psi_path(robot), rr.Boxes2D(centers=[centre], half_sizes=[half], colors=[PSI_COLOR]))
-    # the name as a point's label: a box's label is placed in the box's own frame, which the arena's y-flip
+    centres, halves = [], []
+    for x, v in zip(xs, vertices):
+        v = np.asarray(v, dtype=float)[:, :2]
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        centres.append(np.asarray(x, dtype=float)[:2] + PSI_SCALE * (lo + hi) / 2)
+        halves.append(np.maximum(PSI_SCALE * (hi - lo) / 2, 1e-3))
+    top = [c + np.array([0.0, h[1]]) for c, h in zip(centres, halves)]
+    # the names as points' labels: a box's label is placed in the box's own frame, which the arena's y-flip
     # mirrors (it showed "Psi r4" next to r1); a point's label sits at the point, as the robots' names do
     rec.log(
-        f"{psi_path(robot)}/label",
-        rr.Points2D([centre + np.array([0.0, half[1]])], radii=[0.001], colors=[PSI_COLOR], labels=[f"Psi {robot}"]),
+        PSI,
+        rr.Boxes2D(centers=centres, half_sizes=halves, colors=[PSI_COLOR]),
+        rr.Points2D(top, radii=[0.001], colors=[PSI_COLOR], labels=[f"Psi {r}" for r in robots]),
     )
 
 

@@ -76,4 +76,4 @@ def test_the_recording_and_the_live_view_carry_the_charges(tmp_path):
     rec.flush()
     del rec
     live, _, _ = read_rrd(path)
-    assert all(live[viz.charge_path(r)]["temporal"] == steps for r in sc.robot_ids)
+    assert live[viz.LIVE_CHARGE]["temporal"] == len(range(0, steps, viz_live.LIVE_SERIES_STRIDE))  # a line per robot

@@ -78,7 +78,7 @@ def test_live_logging_moves_the_goal(run, tmp_path):
             "optimal",
         )
     viz_sinks.close_recording(rec)
-    assert _entities(tmp_path / "live.rrd")[viz.MOVING_TASKS]["temporal"] == 5
+    assert _entities(tmp_path / "live.rrd")[viz.MOVING_TASKS]["temporal"] == len(range(0, 5, viz_live.LIVE_POSE_EVERY))
 
 
 def test_arena_plot_draws_the_moving_goal(run, tmp_path):

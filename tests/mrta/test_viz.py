@@ -9,6 +9,7 @@ import subprocess
 import sys
 import urllib.request
 from collections import defaultdict
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -174,11 +175,8 @@ def test_columnar_write_makes_the_same_calls_for_any_number_of_steps(tmp_path, s
     assert counts[0] == counts[1] and counts[0]["send_columns"] > 0, counts
 
 
-def test_live_logging_round_trips(tmp_path, scenario, data):
-    n = 40
-    path = tmp_path / "live.rrd"
-    rec = viz_sinks.open_recording(recording_id="live-1", save_path=path, scenario=scenario)
-    viz.log_static(rec, scenario)
+def _log_live(rec, scenario, data, n, ids=None):
+    """n steps of `data` (the tiny scenario's trace) through viz_live.log_step; ids: other names for the robots."""
     rs = {r: robot_series(data, r) for r in scenario.robot_ids}
     kinds = [r.kind for r in scenario.robots]
     for k in range(n):
@@ -188,7 +186,7 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
             rec,
             k,
             k * DT,
-            scenario.robot_ids,
+            ids or scenario.robot_ids,
             kinds,
             col("px"),
             col("py"),
@@ -200,25 +198,60 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
             solver=col("solver")[0],
             focus="a",
         )
+    return rs
+
+
+def _rows(path, entity) -> dict:
+    """{step: the row's scalars} of an entity in an .rrd."""
+    out = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if chunk.entity_path.lstrip("/") == entity and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            out.update(zip(batch.column("step").to_pylist(), batch.column("Scalars:scalars").to_pylist()))
+    return out
+
+
+def test_live_logging_round_trips(tmp_path, scenario, data):
+    n = 40
+    path = tmp_path / "live.rrd"
+    rec = viz_sinks.open_recording(recording_id="live-1", save_path=path, scenario=scenario)
+    viz.log_static(rec, scenario)
+    rs = _log_live(rec, scenario, data, n)
     viz_sinks.close_recording(rec)  # the plot values of the last, partial batch too
     ents, recordings, _ = read_rrd(path)
     assert recordings[0].recording_id == "live-1"
-    for ent in [
-        viz.ENERGY_SUM,
-        viz.ROBOTS,
-        viz.ASSIGNMENT,
-        viz.HEADINGS,
-        viz.specialization_path("a", "t1"),
-        viz.specialization_path("a", "t2"),  # the focus robot: every task's
-        viz.energy_path("q"),
-    ]:
-        assert ents[ent]["temporal"] == n, ent
-    held_q = set(rs["q"]["task"][:n].tolist())
-    for tid in scenario.task_ids:  # the others: the held task's only
-        logged = ents.get(viz.specialization_path("q", tid), {}).get("temporal", 0)  # its style is static
-        assert (logged > 0) == (tid in held_q), tid
-    assert ents[viz.trail_path("a")]["temporal"] >= n // viz_live.LIVE_TRAIL_EVERY - 1
+    scene = list(range(0, n, viz_live.LIVE_POSE_EVERY))
+    for ent in (viz.ROBOTS, viz.ASSIGNMENT, viz.HEADINGS):
+        assert sorted(ents[ent]["steps"]) == scene, ent
+    sampled = list(range(0, n, viz_live.LIVE_SERIES_STRIDE))
+    energy = _rows(path, viz.LIVE_ENERGY)
+    assert sorted(energy) == sampled
+    for k in sampled:  # one line per robot, the log10 energies; the sum's; the focus robot's every task's
+        np.testing.assert_allclose(energy[k], viz.log_energy([rs[r]["energy"][k] for r in scenario.robot_ids]))
+        total = sum(rs[r]["energy"][k] ** 2 for r in scenario.robot_ids)
+        np.testing.assert_allclose(_rows(path, viz.ENERGY_SUM)[k], viz.log_energy([total]))
+        np.testing.assert_allclose(_rows(path, viz.live_focus_path("a"))[k], [rs["a"]["s_t1"][k], rs["a"]["s_t2"][k]])
+        held = rs["q"]["task"][k]  # the others: the held task's only
+        assert _rows(path, viz.LIVE_HELD)[k] == [rs["q"][f"s_{held}"][k]]
+    assert ents[viz.TRAILS]["temporal"] == len(range(viz_live.LIVE_TRAIL_EVERY, n, viz_live.LIVE_TRAIL_EVERY))
     assert ents[viz.STATUS_SOLVER]["temporal"] == 1
+
+
+def test_the_live_view_sends_as_many_entities_for_any_team(tmp_path, scenario, data):
+    """What keeps a browser's viewer up with a big team: the messages per second of the live view do not grow with
+    the robots (one entity per plot and per scene layer, every robot in it)."""
+    counts = []
+    for copies in (1, 8):
+        path = tmp_path / f"team{copies}.rrd"
+        rec = viz_sinks.open_recording(save_path=path, scenario=scenario)
+        big = replace(scenario, robots=[replace(r, id=f"{r.id}{c}") for c in range(copies) for r in scenario.robots])
+        wide = {key: np.tile(v, copies) if key != "robot" else v for key, v in data.items()}
+        big_data = {**wide, "robot": np.concatenate([np.char.add(data["robot"], str(c)) for c in range(copies)])}
+        _log_live(rec, big, big_data, 40)
+        viz_sinks.close_recording(rec)
+        ents, _, _ = read_rrd(path)
+        counts.append(sorted(e for e, v in ents.items() if v["temporal"]))
+    assert len(counts[0]) == len(counts[1]), counts
 
 
 def _free_port() -> int:
@@ -247,7 +280,7 @@ def test_serve_web_on_loopback(scenario):
 
 
 def test_live_trails_stay_bounded_however_long_the_run(tmp_path, scenario):
-    """Each trail update carries at most LIVE_TRAIL_POINTS points: the view's volume is flat over a run."""
+    """Each trail update carries at most LIVE_TRAIL_POINTS points a robot: the view's volume is flat over a run."""
     rec = viz_sinks.open_recording(recording_id="long", save_path=tmp_path / "long.rrd", scenario=scenario)
     logged: list = []
     real = rec.log
@@ -277,8 +310,8 @@ def test_live_trails_stay_bounded_however_long_the_run(tmp_path, scenario):
             scenario.task_set(),
         )
     viz_sinks.close_recording(rec)
-    assert logged and max(logged) <= viz_live.LIVE_TRAIL_POINTS
-    assert logged[-1] == viz_live.LIVE_TRAIL_POINTS  # full, not growing
+    assert logged and max(logged) <= len(ids) * viz_live.LIVE_TRAIL_POINTS  # every robot's trail in one message
+    assert logged[-1] == len(ids) * viz_live.LIVE_TRAIL_POINTS  # full, not growing
 
 
 def test_run_connect_to_no_viewer_is_one_line_before_any_work():

@@ -15,6 +15,10 @@ from collections import Counter
 
 from rerun.chunk import RrdReader
 
+from mrta.agents.live_view import POSE_EVERY
+from mrta.run.viz_live import LIVE_POSE_EVERY, LIVE_SERIES_STRIDE
+from mrta.run.viz_processes import PSI
+
 CLI = [sys.executable, "-m", "mrta.cli"]
 
 
@@ -48,12 +52,13 @@ def test_a_launch_recording_holds_every_process_entities(tmp_path):
         rows[chunk.entity_path.lstrip("/")] += chunk.num_rows
     assert {(r.application_id) for r in reader.recordings()} == {"mrta"}
     assert len({r.recording_id for r in reader.recordings()}) == 1  # one recording, every process in it
-    # the allocator
-    assert rows["world/robots"] >= 150 and rows["energy/sum"] >= 150
+    # the allocator, at the live view's rates
+    assert rows["world/robots"] >= 150 // LIVE_POSE_EVERY and rows["energy/sum"] >= 150 // LIVE_SERIES_STRIDE
+    every = 150 // POSE_EVERY - 1  # the live view's rate: a pose a second
     for rid in ("r1", "r2", "r3", "r4"):  # every robot process: its measured pose and applied input
-        assert rows[f"world/agents/{rid}/pose"] >= 30, sorted(rows)
-        assert rows[f"processes/agent/{rid}/input/v"] >= 30
-        assert rows[f"world/learner/psi/{rid}"] >= 30  # the learner: each robot's Psi box
+        assert rows[f"world/agents/{rid}/pose"] >= every, sorted(rows)
+        assert rows[f"processes/agent/{rid}/input"] >= every
+    assert rows[PSI] >= 1  # the learner: every robot's Psi box, in one entity
     assert any(e.startswith("world/learner/field/") for e in rows)  # and the GP mean field
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["recording"] == str(rrd)

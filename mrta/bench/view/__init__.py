@@ -41,9 +41,14 @@ LOAD_TIMEOUT = 600.0  # s the viewer's page may take to load (its wasm compiles 
 
 
 def _launch(args, out: Path, url: str) -> subprocess.Popen:
+    """The team in real time streaming to the viewer at `url`, or (--replay) a recording streamed at its pace."""
     cmd = [sys.executable, "-m", "mrta.cli", "launch", args.scenario, "--realtime", "--mode", "baseline"]
     cmd += ["--rerun-url", url, "--record", str(out / "view.rrd"), "--out", str(out / "run")]
     cmd += ["--steps", str(args.steps), "--seed", str(args.seed), "--ready-timeout", str(READY_TIMEOUT)]
+    if getattr(args, "replay", None):
+        seconds = str(args.steps / 30.0)
+        cmd = [sys.executable, "-m", "mrta.bench.view.replay", args.replay, url, str(out / "view.rrd"), args.scenario]
+        cmd.append(seconds)
     log = open(out / "launch.log", "w")
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
 
