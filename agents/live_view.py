@@ -6,10 +6,15 @@ mrta.run.live.ProcessLog, off the robot's loop: a slow viewer drops frames, neve
 
 from __future__ import annotations
 
+import time
+
 from mrta.run.live import ProcessLog
 
 POSE_EVERY = 30  # log every 30th state: 1 Hz at the Robotarium's 30 Hz (16 robots' poses cost the viewer more
 # messages than the allocator's whole view: docs/performance.md sec. 14)
+EVENT_PERIOD = (
+    1.0  # s: at most one event line a second, saying how many it stands for (a watchdog under load trips often)
+)
 
 
 def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
@@ -30,10 +35,16 @@ def agent_view(robot_id: str, kind: str, every: int = POSE_EVERY):
         if count[0] % every == 1 or every == 1:
             plog.submit(vp.log_agent_state, robot_id, msg.step, msg.t, kind, msg.x, msg.u)
 
-    def on_event(text: str) -> None:
-        plog.submit(vp.log_agent_event, robot_id, last["step"], last["t"], text)
+    folded = {"n": 0, "at": -EVENT_PERIOD}
 
-    def on_allocator_gone() -> None:
-        on_event("the allocator is gone")
+    def on_event(text: str) -> None:
+        folded["n"] += 1
+        if (now := time.monotonic()) - folded["at"] >= EVENT_PERIOD:
+            more = f" (and {folded['n'] - 1} more events since the last line)" if folded["n"] > 1 else ""
+            plog.submit(vp.log_agent_event, robot_id, last["step"], last["t"], text + more)
+            folded["n"], folded["at"] = 0, now
+
+    def on_allocator_gone() -> None:  # never folded away
+        plog.submit(vp.log_agent_event, robot_id, last["step"], last["t"], "the allocator is gone")
 
     return plog, {"state": [on_state], "event": [on_event], "allocator_gone": [on_allocator_gone]}

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -77,3 +78,35 @@ def test_a_view_ahead_of_the_stamps_is_no_pass():
     fig = figures(stamps, [(100.0, 6.0)], 100.0, 120.0)
     assert fig["ahead"] == 1 and not fig["pass"]
     assert figures(stamps, [(110.5, 6.0)], 100.0, 120.0)["pass"]
+
+
+def test_a_replay_regroups_rows_per_entity_and_tick_in_time_order_and_keeps_every_row(tmp_path):
+    """mrta.bench.view.replay: a recording logged slowly (a chunk per row) is sent as a real-time run's SDK would
+    send it, one chunk per entity per tick, static first, every row kept; the recording's own stamps left out."""
+    rr = pytest.importorskip("rerun")
+    from rerun.chunk import RrdReader
+
+    from mrta.bench.view.replay import rebatch, schedule
+
+    rec = rr.RecordingStream("mrta")
+    rec.save(str(tmp_path / "slow.rrd"))
+    rec.log("a", rr.Points2D([(0, 0)]), static=True)
+    for k in range(20):  # 0.05 s apart: four rows a 0.2 s tick
+        rec.set_time("sim_time", duration=0.05 * k)
+        rec.log("a", rr.Points2D([(k, 0)]))
+        rec.log("b", rr.Scalars(float(k)))
+        rec.log("clock/wall", rr.Scalars(1e9 + k))
+        rec.flush()  # a chunk per row
+    rec.disconnect()
+    plan = schedule(RrdReader(str(tmp_path / "slow.rrd")).stream().to_chunks(), "sim_time", "clock/wall")
+    assert all(c.entity_path != "/clock/wall" for _, c in plan)
+    out = rebatch(plan, 0.2)
+    temporal = [(at, c) for at, c in out if math.isfinite(at)]
+    assert out[0][1].is_static and len(temporal) == 2 * 5  # two entities, five ticks
+    assert [at for at, _ in out] == sorted(at for at, _ in out)
+    rows = {e: sum(c.num_rows for _, c in temporal if c.entity_path == e) for e in ("/a", "/b")}
+    assert rows == {"/a": 20, "/b": 20}
+    values = [
+        v[0] for _, c in temporal if c.entity_path == "/b" for v in c.to_record_batch()["Scalars:scalars"].to_pylist()
+    ]
+    assert sorted(values) == [float(k) for k in range(20)]

@@ -74,3 +74,23 @@ def test_the_learner_sends_every_robots_psi_box_in_one_message_a_period(tmp_path
     centres = [[0.1 * i + vp.PSI_SCALE * 0.001 * (8 + i), 0.2 + vp.PSI_SCALE * 0.001 * (8 + i)] for i in range(4)]
     np.testing.assert_allclose(row["Boxes2D:centers"], centres, atol=1e-6)
     np.testing.assert_allclose(row["Boxes2D:half_sizes"], [[0.03, 0.06]] * 4, atol=1e-6)
+
+
+def test_an_agents_events_reach_the_view_at_most_once_a_period_with_the_count(monkeypatch):
+    from mrta.agents import live_view
+
+    sent: list = []
+    plog = type("P", (), {"submit": lambda self, fn, *a: sent.append((fn, a))})()
+    monkeypatch.setattr(live_view.ProcessLog, "from_env", classmethod(lambda cls: plog))
+    clock = [1000.0]
+    monkeypatch.setattr(live_view.time, "monotonic", lambda: clock[0])
+    _, moments = live_view.agent_view("r1", "unicycle")
+    on_event, gone = moments["event"][0], moments["allocator_gone"][0]
+    for k in range(5):  # five trips within one period: the first is shown, the others counted
+        clock[0] = 1000.0 + 0.1 * k
+        on_event(f"watchdog {k}")
+    clock[0] = 1000.0 + live_view.EVENT_PERIOD
+    on_event("watchdog 5")
+    gone()
+    texts = [a[-1] for fn, a in sent if fn is vp.log_agent_event]
+    assert texts == ["watchdog 0", "watchdog 5 (and 4 more events since the last line)", "the allocator is gone"]

@@ -48,7 +48,7 @@ def _launch(args, out: Path, url: str) -> subprocess.Popen:
     if getattr(args, "replay", None):
         seconds = str(args.steps / 30.0)
         cmd = [sys.executable, "-m", "mrta.bench.view.replay", args.replay, url, str(out / "view.rrd"), args.scenario]
-        cmd.append(seconds)
+        cmd += [seconds, "0.2"]  # a lock-step recording regrouped as a real-time run sends it (replay.rebatch)
     log = open(out / "launch.log", "w")
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
 
@@ -164,6 +164,7 @@ def run(args) -> dict:
     shown = shown_times(seen["events"])
     opened = shown[0][0] if shown else math.inf
     stamps = _stamps(out / "view.rrd", CLOCK)
+    sent = _stamps(out / "view.rrd", None)
     fig = figures(stamps, shown, opened + SETTLE, seen["ended"] - TARGET_S)
     fig.update(
         scenario=args.scenario,
@@ -176,16 +177,20 @@ def run(args) -> dict:
         shots_taken_s={f"{at:.0f}": w - t0 for at, (_, _, w) in seen["shots"].items()},
         page_busy=seen["busy"],
         launch_status=team.returncode,
+        sent=sent,
     )
     return fig
 
 
-def _stamps(path: Path, entity: str) -> list:
+def _stamps(path: Path, entity: str | None):
+    """The stamps of `entity` in the recording, or (None) what it holds per second (latency.volume_from_recording)."""
     import warnings
+
+    from mrta.bench.view.latency import volume_from_recording
 
     with warnings.catch_warnings():  # the recorder's .rrd has no footer: rerun says so, and reads it whole
         warnings.simplefilter("ignore")
-        return stamps_from_recording(path, entity)
+        return stamps_from_recording(path, entity) if entity else volume_from_recording(path)
 
 
 def report(fig: dict) -> None:
@@ -200,6 +205,11 @@ def report(fig: dict) -> None:
         f"  latency  p50 {fig['p50_s']:.2f} s   p95 {fig['p95_s']:.2f} s   max {fig['max_s']:.2f} s   "
         f"never shown {fig['unseen']}   viewer {fig['frames_per_s']:.1f} frames/s   "
         f"load {fig['load'][0]:.1f} -> {fig['load'][1]:.1f}"
+    )
+    v = fig["sent"]
+    print(
+        f"  the viewer was sent {v['messages_per_s']:.1f} messages/s ({v['rows_per_s']:.0f} rows/s, "
+        f"{v['kb_per_s']:.1f} kB/s of data) on {v['entities']} entities, over {v['run_s']:.1f} s of run time"
     )
     for at, path in fig["shots"].items():
         show, taken = fig["shots_show_s"][at], fig["shots_taken_s"][at]

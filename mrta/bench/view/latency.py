@@ -30,6 +30,31 @@ def stamps_from_recording(path, entity: str) -> list[tuple[float, float]]:
     return sorted(out)
 
 
+def volume_from_recording(path, timeline: str = "sim_time") -> dict:
+    """What a recording holds per second of run time: messages (chunks: what the viewer ingests one by one), rows
+    and kB, temporal only (static content is sent once), and the entities that carried them."""
+    from rerun.chunk import RrdReader
+
+    chunks = rows = size = 0
+    entities, last = set(), 0.0
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        chunks, rows, size = chunks + 1, rows + batch.num_rows, size + batch.nbytes
+        entities.add(chunk.entity_path)
+        if timeline in batch.schema.names:
+            last = max([last] + [t / 1e9 for t in batch.column(timeline).cast("int64").to_pylist() if t is not None])
+    per = 1.0 / last if last > 0 else math.nan
+    return {
+        "messages_per_s": chunks * per,
+        "rows_per_s": rows * per,
+        "kb_per_s": size * per / 1e3,
+        "entities": len(entities),
+        "run_s": last,
+    }
+
+
 def shown_times(events: list) -> list[tuple[float, float]]:
     """[(browser wall clock s, run time s shown)] of the viewer's time updates, in arrival order, from
     [[browser ms, event]] (event: the viewer's {type, time in ns})."""
