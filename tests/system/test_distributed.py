@@ -38,6 +38,7 @@ from mrta.launch.supervisor import shutdown
 from mrta.run.embedded import run_embedded
 from mrta.run.trace import energy_sum_series, load_trace
 from mrta.wire import Keys, RobotState, encode
+from mrta.wire.timing import Timing
 
 CLI = [sys.executable, "-m", "mrta.cli"]
 TOL = 1e-9
@@ -202,8 +203,10 @@ def test_realtime_exp1_completes_its_tasks(tmp_path, mrta_child, grace):
     print(f"energy sum {e[0]:.3g} -> {end:.3g} in {len(t)} steps, {t[-1]:.1f} s (interrupted: {interrupted})")
     assert end <= DONE * e[0], f"energy sum {e[0]:.3g} -> {end:.3g} in the whole horizon"
     assert summary["interrupted"] is interrupted and summary["steps"] == len(t)
-    # real time: step k starts at its grid point of the wall clock, (k + 1) dt after the start, never earlier
-    assert np.all(t >= (np.arange(len(t)) + 1) * sc.dt - 1e-6)
+    # real time: step k starts at its grid point of the wall clock, (k + 1) dt after the start, or at most the
+    # event schedule's early window before it (once every state of the step is in), never earlier
+    early = Timing.of(sc.dt).event_early
+    assert np.all(t >= (np.arange(len(t)) + 1) * sc.dt - early - 1e-6)
     assert summary["safety"]["collisions"] == 0 and not summary["nan_in_trace"]
     assert sorted(set(data["robot"])) == ["r1", "r2", "r3", "r4"]
 
