@@ -154,9 +154,9 @@ def fault_figures(
                 moving = [whole]
                 for r in expected:
                     st = agent_stats.get(r)
-                    stopped = st is not None and any(at <= s < next_at for s in st.get("stops_at", []))
-                    if stopped:
-                        moving.append(_first(sorted(st.get("resumes_at", [])), since, next_at))
+                    stop = None if st is None else _first(sorted(st.get("stops_at", [])), at, next_at)
+                    if stop is not None:  # its own resume after its own stop: no launcher's read lag in it
+                        moving.append(_first(sorted(st.get("resumes_at", [])), max(stop, end), next_at))
                 row["recover"] = None if any(m is None for m in moving) else max(moving) - end
     reported = [st for st in agent_stats.values() if st is not None]
     if reported:

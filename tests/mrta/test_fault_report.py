@@ -114,6 +114,28 @@ def test_after_a_restart_only_what_comes_once_the_new_process_is_ready_counts():
     assert row["recover"] == pytest.approx(2.0) and row["drop"] == pytest.approx(0.1, abs=0.04)
 
 
+def test_a_router_restart_recovers_even_when_its_ready_line_is_read_after_the_robots_resumed():
+    """On a loaded host the launcher reads the new router's ready line (fresh_from) late: the robots' own
+    resumes after their own stops still count, so the team's recovery is measured, not lost."""
+    obs = Observed(allocs=allocs(0.0, 3.0, ["r1", "r2"], ["t1", "t2"]) + allocs(4.0, 9.0, ["r1", "r2"], ["t1", "t2"]))
+    stats = merge_stats(
+        [
+            {"robot": "r1", "started_at": 0.0, "ended_at": 9.0, "stops_at": [3.05], "resumes_at": [4.05]},
+            {"robot": "r2", "started_at": 0.0, "ended_at": 9.0, "stops_at": [3.04], "resumes_at": [0.2, 4.1]},
+        ]
+    )
+    row = fault_figures(
+        FaultSpec(3.0, "router", "restart"), 3.0, 3.0, 9.0, obs, stats, ["r1", "r2"], True, fresh_from=4.5
+    )
+    # the first whole allocation heard once the router is ready
+    assert row["recover"] == pytest.approx(4.5 - 3.0, abs=DT)
+    stats["r2"]["resumes_at"] = [0.2]  # r2 never resumed after its stop: no recovery
+    row = fault_figures(
+        FaultSpec(3.0, "router", "restart"), 3.0, 3.0, 9.0, obs, stats, ["r1", "r2"], True, fresh_from=4.5
+    )
+    assert row["recover"] is None
+
+
 def test_a_fault_not_performed_has_no_figures_and_the_table_says_so():
     row = fault_figures(FaultSpec(50.0, "r1", "kill"), None, None, 60.0, Observed(), {}, [], True)
     assert not row["performed"] and all(row[k] is None for k in ("stop", "drop", "recover", "stall"))
