@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mrta.bench.loop.floor import analyse_floor, floor_targets, run_floor
+from mrta.bench.loop.floor import analyse_floor, cpu_per_period, floor_targets, run_floor
 
 
 def test_floor_figures_pair_each_command_with_its_state():
@@ -57,8 +57,22 @@ def test_sixty_four_robots_are_judged_by_the_slowest_robots_rate_and_losses():
     assert floor_targets(_team(64, 1, 1, 30), {})[0].startswith("MISS")  # no floor measured: never a PASS
 
 
+def test_cpu_per_period_puts_each_process_of_the_team_next_to_its_floor_counterpart():
+    # 16 agents using 0.8 cores are 1.65 ms of CPU each per 33 ms period; 16 floor robots using 0.08, 0.165 ms
+    team = dict(_team(16, 5, 20, 30), cpu={"agents_cores": 0.8, "allocator_cores": 0.3, "router_cores": 0.1})
+    floor = {"latency_ms_p50": 3.0, "latency_ms_p99": 20.0, "rate_hz_per_robot_min": 30.3}
+    floor["cpu"] = {"robots_cores": 0.08, "echo_cores": 0.01, "router_cores": 0.05}
+    line = cpu_per_period(team, floor)
+    assert "a robot's process 1.65 ms vs floor 0.17" in line
+    assert "the allocator 9.90 vs the echo 0.33" in line and "the router 3.30 vs 1.65" in line
+    assert "(all 39.60 vs 4.62 ms a period)" in line
+    assert "nan" in cpu_per_period(team, {})  # no floor figures: said, not invented
+    assert any("CPU per period" in t for t in floor_targets(team, floor))
+
+
 def test_a_floor_runs_with_bare_zenoh_processes_only():
     f = run_floor(["r1", "r2"], dt=0.05, duration=1.0, warmup=0.2, log=lambda s: None)
     assert f["robots"] == 2 and "workdir" not in f
     assert f["project_modules"] == []  # no mrta module in any floor process
+    assert {"robots_cores", "echo_cores", "router_cores"} <= f["cpu"].keys()  # each role's CPU, measured
     assert f["rate_hz_per_robot_mean"] > 0 and f["latency_ms_p50"] > 0

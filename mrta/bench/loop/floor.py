@@ -94,6 +94,7 @@ def analyse_floor(robots: dict, dt: float, warmup_steps: int, steps: int, echo: 
 
 def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict:
     """Start the floor's router, robots and echo allocator; run warmup + duration; tear down; the figures."""
+    from mrta.bench.loop.sampler import Sampler
     from mrta.launch.supervisor import Child, require_ready, shutdown
     from mrta.wire.session import LEAN_RUNTIME, RUNTIME_ENV, free_tcp_port
     from mrta.wire.timing import Timing
@@ -105,6 +106,7 @@ def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict
     common = {"dt": dt, "steps": steps, "go": str(work / "go")}
     env = {k: v for k, v in os.environ.items() if not k.startswith("MRTA_")}
     children: list = []
+    sampler = None
 
     def start(name: str, role: str, settings: dict, child_env: dict) -> Child:
         path = work / f"{name}.json"
@@ -129,16 +131,23 @@ def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict
             env,
         )
         require_ready([*robots, echo], READY_TIMEOUT)
+        sampler = Sampler(
+            {"robots": [c.proc.pid for c in robots], "echo": [echo.proc.pid], "router": [router.proc.pid]}
+        )
         time.sleep(0.5)  # routes
         t0 = time.monotonic() + 0.2
         (work / "go.tmp").write_text(repr(t0))
         os.replace(work / "go.tmp", work / "go")
         log(f"  floor ({len(ids)} bare zenoh robots, an echo allocator): running {warmup + duration:g} s")
         time.sleep(max(0.0, t0 + steps * dt + 1.0 - time.monotonic()))
+        sampler.stop()
+        cpu = sampler.window(t0 + warmup, t0 + steps * dt)  # each role's CPU over the measured steps
         deadline = time.monotonic() + 30.0
         while any(c.running for c in [*robots, echo]) and time.monotonic() < deadline:
             time.sleep(0.1)
     finally:
+        if sampler is not None:
+            sampler.stop()
         bad = shutdown([c for c in children if c.name != "router"], GRACE, kill_group=True)
         bad += shutdown([c for c in children if c.name == "router"], GRACE, kill_group=True)
     records, imported, echo_rec = {}, set(), None
@@ -155,11 +164,30 @@ def run_floor(ids, dt: float, duration: float, warmup: float, log=print) -> dict
             echo_rec = rec
     figures = analyse_floor(records, dt, int(round(warmup / dt)), steps, echo_rec) if records else {}
     figures["project_modules"] = sorted(imported)
+    figures["cpu"] = cpu
     if bad or len(records) != len(ids):
         figures["workdir"] = str(work)
     else:
         shutil.rmtree(work, ignore_errors=True)
     return figures
+
+
+def cpu_per_period(team: dict, floor: dict) -> str:
+    """Each process's CPU per period of dt, team against floor: the median robot process (an agent, a floor robot),
+    the allocator against the echo, and the router, in ms (CPU time over the measured window / its periods)."""
+    dt_ms, n = team["dt"] * 1e3, max(team["robots"], 1)
+    tc, fc = team.get("cpu", {}), floor.get("cpu", {})
+    nan = float("nan")
+
+    def ms(cores) -> str:
+        return f"{cores * dt_ms:.2f}"
+
+    return (
+        f"a robot's process {ms(tc.get('agents_cores', nan) / n)} ms vs floor {ms(fc.get('robots_cores', nan) / n)}, "
+        f"the allocator {ms(tc.get('allocator_cores', nan))} vs the echo {ms(fc.get('echo_cores', nan))}, the router "
+        f"{ms(tc.get('router_cores', nan))} vs {ms(fc.get('router_cores', nan))} (all {ms(tc.get('agents_cores', nan) + tc.get('allocator_cores', nan) + tc.get('router_cores', nan))} vs "
+        f"{ms(fc.get('robots_cores', nan) + fc.get('echo_cores', nan) + fc.get('router_cores', nan))} ms a period)"
+    )
 
 
 def floor_targets(team: dict, floor: dict) -> list:
@@ -174,7 +202,7 @@ def floor_targets(team: dict, floor: dict) -> list:
         f"{team['rate_hz_per_robot_min']:.1f} Hz vs {floor['rate_hz_per_robot_min']:.1f} "
         f"({team['rate_hz_per_robot_min'] / max(floor['rate_hz_per_robot_min'], 1e-9):.2f}x)"
     )
-    out = [f"info  {name} against its floor: {ratio}"]
+    out = [f"info  {name} against its floor: {ratio}", f"info  {name} CPU per period: {cpu_per_period(team, floor)}"]
     if n == 16:
         p50 = team["latency_ms_p50"] <= floor["latency_ms_p50"] + P50_MARGIN_MS
         p99 = team["latency_ms_p99"] <= P99_FACTOR * floor["latency_ms_p99"]
