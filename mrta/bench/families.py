@@ -3,7 +3,9 @@
 Families (`mrta.allocator.instances`): "paper" (the scenarios' go-to-goal unicycles), "adversarial"
 (arbitrary rows and scales) and "wide" (issue 21: parameters over decades, sparse specializations, a
 task no robot may do, robust terms, mixed limits). Every solver gets the same instances; each solve is
-timed once (perf_counter around the call) after one untimed warm-up.
+timed once (perf_counter around the call) after one untimed warm-up, each engine over all of a size's
+instances in its own loop: timed between Gurobi's or PIQP's solves, our solve ran on caches they had filled
+(about 1.7x its CPU time at wide 10x5).
 
 Exactness, per instance: both engines with one status ("optimal", or "infeasible" for the same robots)
 and objectives within REL_TOL (the search's own gap), our objective equal to the exact re-evaluation of
@@ -51,9 +53,10 @@ def _timed(problem, engine):
     return sol, time.perf_counter() - t0, time.thread_time() - c0
 
 
-def _instance(problem, use: dict, scip: bool) -> dict:
-    nat, t_nat, c_nat = _timed(problem, "native")
-    alt, t_alt, c_alt = _timed(problem, "piqp")
+def _instance(problem, timed: dict, use: dict, scip: bool) -> dict:
+    """One instance's record: both engines' timings (`timed`: engine -> (solution, wall s, CPU s)), the exactness
+    verdict, and the anchors' timings."""
+    (nat, t_nat, c_nat), (alt, t_alt, c_alt) = timed["native"], timed["piqp"]
     ev = ExactEvaluator(problem)
     # exact: both engines proven within the search's gap (REL_TOL) of each other, our value that of our allocation
     agree = nat.status == alt.status and nat.infeasible_robots == alt.infeasible_robots
@@ -80,7 +83,12 @@ def _ms(values, q):
 
 
 def bench_family(name: str, N: int, M: int, n: int, rng, use: dict) -> dict:
-    recs = [_instance(FAMILIES[name](rng, N, M), use, scip=k < SCIP_INSTANCES and N * M <= 50) for k in range(n)]
+    problems = [FAMILIES[name](rng, N, M) for _ in range(n)]
+    timed = {e: [_timed(p, e) for p in problems] for e in ("native", "piqp")}  # each engine in its own loop
+    recs = [
+        _instance(p, {e: timed[e][k] for e in timed}, use, scip=k < SCIP_INSTANCES and N * M <= 50)
+        for k, p in enumerate(problems)
+    ]
     out = {"family": name, "N": N, "M": M, "instances": n, "exact": sum(r["exact"] for r in recs)}
     for key in ("native_s", "piqp_s", "native_cpu_s", "piqp_cpu_s"):
         out[key[:-2] + "_ms"] = (_ms([r[key] for r in recs], 50), _ms([r[key] for r in recs], 99))
@@ -90,10 +98,14 @@ def bench_family(name: str, N: int, M: int, n: int, rng, use: dict) -> dict:
             refused = [r[a]["status"] for r in recs if a in r]
             out[a] = {"note": refused[0] if refused else "not run"}
             continue
+        total = [x["build_s"] + x["solve_s"] for x in ran]
+        own = [x["runtime_s"] if a == "gurobi" else x["solve_s"] for x in ran]
         out[a] = {
             "n": len(ran),
-            "build_solve_ms": _ms([x["build_s"] + x["solve_s"] for x in ran], 50),
-            "runtime_ms": _ms([x["runtime_s"] if a == "gurobi" else x["solve_s"] for x in ran], 50),
+            "build_solve_ms": _ms(total, 50),
+            "runtime_ms": _ms(own, 50),
+            "build_solve_p99_ms": _ms(total, 99),
+            "runtime_p99_ms": _ms(own, 99),
         }
     return out
 
@@ -146,7 +158,8 @@ def _cell(pair):
 def _anchor(a):
     if "note" in a:
         return a["note"]
-    return f"{a['build_solve_ms']:.3g} ({a['runtime_ms']:.3g} own, n={a['n']})"
+    total, own = (a["build_solve_ms"], a["build_solve_p99_ms"]), (a["runtime_ms"], a["runtime_p99_ms"])
+    return f"{_cell(total)} ({_cell(own)} own, n={a['n']})"
 
 
 def table(rows: list) -> str:
@@ -155,9 +168,9 @@ def table(rows: list) -> str:
         "size",
         "native med/p99 ms (CPU)",
         "piqp med/p99 ms (CPU)",
-        "gurobi build+solve (own m.Runtime) ms",
+        "gurobi build+solve med/p99 (own m.Runtime) ms",
     ]
-    head += ["scip ms", "exact"]
+    head += ["scip build+solve (solve) ms", "exact"]
     body = [
         [
             r["family"],
