@@ -5,6 +5,7 @@ id), and the check that some allocation meets the tasks' head counts and require
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import replace
 
 from mrta import validate
@@ -76,19 +77,39 @@ def check_team_needs(robots: list, tasks: list, allow_idle: bool) -> None:
         raise ScenarioError(f"{where}: {reason}")
 
 
+def _first_close_pair(robots: list) -> tuple[int, int] | None:
+    """(b, a), b < a, of the first robot a (then first b) closer than a diameter to an earlier one, or None.
+    Robots bucketed in cells of two diameters (wider than needed: no rounding of x / cell can hide a close pair):
+    only the 3 x 3 cells around one can hold a close robot, so a team of thousands is checked in linear time."""
+    cells: dict = {}
+    size = 2 * ROBOT_DIAMETER
+    for a, r in enumerate(robots):
+        cx, cy = math.floor(r.x / size), math.floor(r.y / size)
+        near = [
+            b
+            for dx in (-1, 0, 1)
+            for dy in (-1, 0, 1)
+            for b in cells.get((cx + dx, cy + dy), ())
+            if math.hypot(r.x - robots[b].x, r.y - robots[b].y) < ROBOT_DIAMETER
+        ]
+        if near:
+            return min(near), a
+        cells.setdefault((cx, cy), []).append(a)
+    return None
+
+
 def check_team(robots: list, tasks: list, team: dict) -> bool:
     """No two robots on one spot, no id used twice, every task doable by some robot, and the needs meetable
     (`check_team_needs`); returns [team] allow_idle."""
     allow_idle = parse_idle(team)
-    for a in range(len(robots)):
-        for b in range(a):
-            if math.hypot(robots[a].x - robots[b].x, robots[a].y - robots[b].y) < ROBOT_DIAMETER:
-                raise ScenarioError(
-                    f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot "
-                    f"(closer than {ROBOT_DIAMETER} m)"
-                )
+    pair = _first_close_pair(robots)
+    if pair is not None:
+        b, a = pair
+        raise ScenarioError(
+            f"robots[{a}].x: robots {robots[b].id} and {robots[a].id} are on one spot (closer than {ROBOT_DIAMETER} m)"
+        )
     for name, ids in (("robots", [r.id for r in robots]), ("tasks", [t.id for t in tasks])):
-        dup = sorted({i for i in ids if ids.count(i) > 1})
+        dup = sorted(i for i, n in Counter(ids).items() if n > 1)
         if dup:
             raise ScenarioError(f"{name}: id {dup[0]!r} is used twice")
     for m, t in enumerate(tasks):
