@@ -200,7 +200,10 @@ def main(argv: list[str] | None = None) -> int:
     from mrta.wire.process import interrupted_status
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except BrokenPipeError:  # `mrta --version | ...` with the reader gone (argparse's own help swallows it)
+        return _closed_stdout()
     if args.command is None:  # a bare `mrta`
         parser.print_help()
         return 0

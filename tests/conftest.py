@@ -60,7 +60,7 @@ def pytest_configure(config):
 
 
 SYSTEM = "tests/system/"  # the folder decides: a test under it launches processes (marker `system`), no other does
-SYSTEM_TIMEOUT = 900  # s, a system test's hang guard (whole launches on a loaded machine); pyproject's 180 for the rest
+SYSTEM_TIMEOUT = 900  # s, a system test's hang guard (whole launches on a loaded machine); pyproject's 600 for the rest
 
 
 @pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker

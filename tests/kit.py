@@ -106,3 +106,8 @@ def wait_matched(*publishers, guard: float = 60.0) -> None:
     while not all(p.matching_status.matching for p in publishers):
         assert time.monotonic() < end, "no subscription ever matched the publisher"
         time.sleep(0.01)
+
+
+# s, the hang guard of a short `mrta` child process (~2 s of CPU): not a speed bound. A loaded host (SCHED_IDLE,
+# load 80 on 2 cores) stretches one to minutes; only a child that hangs runs into this. Below pytest's own.
+CHILD_GUARD = 300.0

@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+from kit import CHILD_GUARD
 
 from mrta import allocator, learner, sim
 
@@ -94,5 +95,5 @@ def test_importing_the_packages_loads_no_heavy_dependency():
         "import sys; from mrta import allocator, learner, sim; from mrta.sim import Unicycle; "
         "print(sorted(m for m in ('scipy', 'piqp', 'sklearn', 'mrta.allocator.miqp') if m in sys.modules))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=CHILD_GUARD)
     assert out.stdout.strip() == "[]"

@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from kit import CHILD_GUARD
+
 from mrta.launch.supervisor import KEEP, Child
 
 HEAVY = ("sklearn", "matplotlib", "rerun", "scipy", "numpy", "piqp")
@@ -97,7 +99,9 @@ print(min(guard.corrected, guard.clipped), " ".join(sorted({".".join(m.split("."
 
 
 def test_the_agents_body_and_safety_filter_run_without_numpy(child_env):
-    out = subprocess.run([sys.executable, "-c", DRIVE], env=child_env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", DRIVE], env=child_env, capture_output=True, text=True, timeout=CHILD_GUARD
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     corrected, *names = out.stdout.split()
     assert int(corrected) == 60  # every command was clipped to the box and corrected: the filter's QP really ran

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.allocator import InstanceError, solve_instance
 from mrta.allocator.enumerate import solve_by_enumeration
@@ -87,7 +88,7 @@ def run_cli(tmp_path, text):
     path = tmp_path / "instance.json"
     path.write_text(text)
     return subprocess.run(
-        [sys.executable, "-m", "mrta.cli", "solve", str(path)], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "mrta.cli", "solve", str(path)], capture_output=True, text=True, timeout=CHILD_GUARD
     )
 
 
@@ -118,7 +119,7 @@ def test_cli_missing_file(tmp_path):
         [sys.executable, "-m", "mrta.cli", "solve", str(tmp_path / "nope.json")],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=CHILD_GUARD,
     )
     assert proc.returncode == 2 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr
 

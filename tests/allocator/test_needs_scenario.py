@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.config.scenario import ScenarioError, load_scenario, parse_scenario, read_toml, resolve_path
 from mrta.config.team import scenario_allocator
@@ -57,7 +58,7 @@ def test_mrta_run_refuses_an_unmeetable_file_with_one_line_and_status_2(tmp_path
         [sys.executable, "-m", "mrta.cli", "run", str(path), "--headless", "--out", str(tmp_path / "out")],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=CHILD_GUARD,
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "survey" in proc.stderr

@@ -25,7 +25,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from kit import FakeSample, wait_matched
+from kit import CHILD_GUARD, FakeSample, wait_matched
 
 from mrta.config import load_scenario
 from mrta.learner.apriori import waypoint_drive
@@ -328,7 +328,11 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
         ["--scenario", "exp1", "--team", "no/slash"],
     ):
         r = subprocess.run(
-            [sys.executable, "-m", "mrta.cli", "learner", *args], capture_output=True, text=True, env=env, timeout=60
+            [sys.executable, "-m", "mrta.cli", "learner", *args],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=CHILD_GUARD,
         )
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert r.stderr.startswith("mrta learner: error:"), r.stderr
@@ -339,7 +343,7 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
         capture_output=True,
         text=True,
         env=env,
-        timeout=60,
+        timeout=CHILD_GUARD,
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
 

@@ -16,6 +16,7 @@ import threading
 from importlib.metadata import version
 
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.cli import build_parser
 from mrta.config import shipped_scenarios
@@ -29,7 +30,7 @@ ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
 
 
 def mrta(*argv: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, *argv], capture_output=True, text=True, env=ENV, timeout=120, **kw)
+    return subprocess.run([*CLI, *argv], capture_output=True, text=True, env=ENV, timeout=CHILD_GUARD, **kw)
 
 
 def commands(parser: argparse.ArgumentParser, prefix: str = "mrta") -> dict[str, argparse.ArgumentParser]:
@@ -145,11 +146,12 @@ def test_every_scenario_argument_lists_every_shipped_scenario():
     assert all(n in out.stdout for n in names)
 
 
-def test_a_closed_stdout_ends_quietly():
+@pytest.mark.parametrize("argv", [["scenarios"], ["--version"]])
+def test_a_closed_stdout_ends_quietly(argv):
     r, w = os.pipe()
     os.close(r)  # the reader is gone before anything is written: every write fails (`mrta scenarios | head`)
     try:
-        out = subprocess.run([*CLI, "scenarios"], stdout=w, stderr=subprocess.PIPE, text=True, env=ENV, timeout=120)
+        out = subprocess.run([*CLI, *argv], stdout=w, stderr=subprocess.PIPE, text=True, env=ENV, timeout=CHILD_GUARD)
     finally:
         os.close(w)
     assert out.returncode == 141 and out.stderr == "", out.stderr

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.config import FaultSpec, ScenarioError, load_faults, parse_scenario
 
@@ -107,7 +108,7 @@ def test_launch_rejects_bad_faults_before_starting_anything(tmp_path):
         ],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=CHILD_GUARD,
     )
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "faults[0].process: no learner runs in baseline mode" in r.stderr
@@ -128,6 +129,6 @@ def test_launch_rejects_bad_faults_before_starting_anything(tmp_path):
         ],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=CHILD_GUARD,
     )
     assert r.returncode != 0 and "faults[0].process: no router is started here" in r.stderr

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.cli import build_parser
 from mrta.config import load_scenario
@@ -94,7 +95,10 @@ def test_the_runner_starts_exactly_the_printed_commands(monkeypatch):
 
 def test_launch_print_prints_and_starts_nothing():
     out = subprocess.run(
-        [sys.executable, "-m", "mrta.cli", "launch", "exp1", "--print"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "mrta.cli", "launch", "exp1", "--print"],
+        capture_output=True,
+        text=True,
+        timeout=CHILD_GUARD,
     )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.config import ScenarioError, load_scenario, parse_scenario
 from mrta.config.scenario import RobotSpec, Scenario, TaskSpec, default
@@ -89,7 +90,7 @@ def test_cli_rejects_a_bad_scenario_without_traceback(tmp_path):
         [sys.executable, "-m", "mrta.cli", "run", str(bad), "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=CHILD_GUARD,
     )
     assert proc.returncode == 2 and "what: unknown key" in proc.stderr and "Traceback" not in proc.stderr
 

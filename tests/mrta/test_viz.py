@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from kit import CHILD_GUARD
 
 from mrta.run import viz, viz_live, viz_sinks, viz_trace
 from mrta.run.trace import Trace, robot_series
@@ -320,7 +321,7 @@ def test_run_connect_to_no_viewer_is_one_line_before_any_work():
         [sys.executable, "-m", "mrta.cli", "run", "exp1", "--rerun-url", f"127.0.0.1:{port}"],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=CHILD_GUARD,
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert (

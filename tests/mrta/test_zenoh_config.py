@@ -15,6 +15,7 @@ import time
 
 import pytest
 import zenoh
+from kit import CHILD_GUARD
 
 from mrta.wire import (
     Command,
@@ -170,7 +171,9 @@ def test_the_command_line_refuses_plaintext_listen_beyond_loopback():
         ["router", "--listen", "tcp/0.0.0.0:7447"],
         ["launch", "exp1", "--listen", "tcp/0.0.0.0:7447", "--viewer", "none"],
     ):
-        r = subprocess.run([sys.executable, "-m", "mrta.cli", *argv], capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            [sys.executable, "-m", "mrta.cli", *argv], capture_output=True, text=True, timeout=CHILD_GUARD
+        )
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and "--insecure" in lines[0] and "Traceback" not in r.stderr, r.stderr

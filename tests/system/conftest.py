@@ -124,45 +124,87 @@ def paper_runs(tmp_path_factory):
 
 
 def netns_run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
-    r = subprocess.run(list(cmd), capture_output=True, text=True, timeout=20)
+    r = subprocess.run(list(cmd), capture_output=True, text=True, timeout=120)  # a hang guard: `ip` on a loaded host
     if check and r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)}: {r.stderr.strip()}")
     return r
 
 
+NETNS_LOCK = "/tmp/mrta-netns.lock"  # held while a test picks its names and /24 and makes them (two runs at once)
+
+
 class Hosts:
     """Three namespaces h1..h3 with one veth each on a bridge in the root namespace (which gets .254, so
-    this test can watch). Names and the /24 derive from the pid: parallel runs do not collide."""
+    this test can watch). The names carry the pid and a count, and the /24 is one no interface has: a parallel
+    run, an earlier test of this run, or the leftovers of a killed run (a namespace a stray process kept
+    alive, its veth still in the root namespace) do not collide with them."""
+
+    made_here = 0  # Hosts made by this process: part of the names
 
     def __init__(self):
-        tag = os.getpid() % 100000
+        Hosts.made_here += 1
+        self.tag = tag = f"{os.getpid() % 100000}{Hosts.made_here % 10}"
         self.ns = [f"mrtaf{tag}h{i}" for i in (1, 2, 3)]
         self.veth = [f"mf{tag}v{i}" for i in (1, 2, 3)]
         self.bridge = f"mf{tag}br"
-        self.net = f"10.{200 + tag % 50}.{tag % 250}"
-        self.ip = [f"{self.net}.{i}" for i in (1, 2, 3)]
+        self.net = ""
+        self.ip: list = []
         self.made: list = []
 
     run = staticmethod(netns_run)
 
+    def _free_net(self) -> str:
+        used = netns_run("ip", "-4", "-o", "addr", "show").stdout
+        start = int(self.tag) % 12500
+        for k in range(12500):
+            i = (start + k) % 12500
+            net = f"10.{200 + i // 250}.{i % 250}"
+            if f" {net}." not in used:
+                return net
+        raise RuntimeError("no free 10.200-249.x.0/24 for the test's bridge")
+
     def up(self) -> None:
-        netns_run("ip", "link", "add", self.bridge, "type", "bridge")
-        self.made.append(("link", self.bridge))
-        netns_run("ip", "addr", "add", f"{self.net}.254/24", "dev", self.bridge)
+        import fcntl
+
+        with open(NETNS_LOCK, "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            self.net = self._free_net()
+            self.ip = [f"{self.net}.{i}" for i in (1, 2, 3)]
+            netns_run("ip", "link", "add", self.bridge, "type", "bridge")
+            self.made.append(("link", self.bridge))
+            netns_run("ip", "addr", "add", f"{self.net}.254/24", "dev", self.bridge)
         netns_run("ip", "link", "set", self.bridge, "up")
         for ns, veth, ip in zip(self.ns, self.veth, self.ip):
             netns_run("ip", "netns", "add", ns)
             self.made.append(("netns", ns))
             netns_run("ip", "link", "add", veth, "type", "veth", "peer", "name", "eth0", "netns", ns)
+            self.made.append(("link", veth))
             netns_run("ip", "link", "set", veth, "master", self.bridge, "up")
             netns_run("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", "eth0")
             netns_run("ip", "-n", ns, "link", "set", "eth0", "up")
             netns_run("ip", "-n", ns, "link", "set", "lo", "up")
 
     def down(self) -> None:
-        for kind, name in reversed(self.made):  # deleting a namespace deletes its veth pair
+        """Every process still in a namespace killed first (a test that failed midway): a live process keeps
+        its namespace, and so the veth's root end, after `ip netns del`."""
+        for kind, name in self.made:
+            if kind == "netns":
+                for pid in netns_run("ip", "netns", "pids", name, check=False).stdout.split():
+                    try:
+                        os.kill(int(pid), 9)
+                    except (ProcessLookupError, ValueError):
+                        pass
+        for kind, name in reversed(self.made):
             netns_run("ip", kind, "del", name, check=False)
         self.made.clear()
+
+    def left(self) -> list:
+        """What of this Hosts still exists (after down(): nothing)."""
+        links = netns_run("ip", "-o", "link", "show").stdout
+        names = netns_run("ip", "netns", "list").stdout.split()
+        return [n for n in self.ns if n in names] + [
+            v for v in [*self.veth, self.bridge] if f" {v}:" in links or f" {v}@" in links
+        ]
 
     def link(self, host: int, state: str) -> None:
         netns_run("ip", "link", "set", self.veth[host], state)
@@ -196,4 +238,4 @@ def hosts():
         yield h
     finally:
         h.down()
-    assert not any(ns in netns_run("ip", "netns", "list").stdout for ns in h.ns)
+    assert h.left() == []

@@ -37,6 +37,9 @@ DT = 0.033  # exp1's period
 WATCHDOG = 3 * DT  # the agents' default
 STATE_MAX_AGE = 0.5  # s, the allocator drops a robot from its steps when its newest state is older
 LEASE = TRANSPORT["transport/link/tx/lease"] / 1000  # s, mrta's sessions' lease: a link silent for longer is closed
+# s, hang guards (not speed bounds): a team's start, a run's end, an agent's exit after Ctrl-C (a team of
+# processes starting on a loaded machine takes minutes)
+START_GUARD, GRACE = 300.0, 30.0
 K_STEPS = 15  # allocations of the robots a fault does not touch, counted during it
 
 
@@ -115,22 +118,37 @@ def _team(h, tmp_path: Path, steps: int):
         ],
         tmp_path / "launch",
     )
-    deadline = time.monotonic() + 60
-    while True:  # the router listens once the launcher logs it
-        try:
-            watch = Watch([ep], "default", ["r1", "r2", "r3", "r4"], realtime=True)
-            break
-        except Exception:
+    agents: dict = {}
+    watch = None
+    try:
+        deadline = time.monotonic() + START_GUARD
+        while True:  # the router listens once the launcher logs it
+            try:
+                watch = Watch([ep], "default", ["r1", "r2", "r3", "r4"], realtime=True)
+                break
+            except Exception:
+                assert launcher.poll() is None and time.monotonic() < deadline, _tail(tmp_path / "launch")
+                time.sleep(0.5)
+        agents = {
+            r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep], tmp_path / r)
+            for r, host in (("r3", 1), ("r4", 2))
+        }
+        while watch.t0 is None:  # the allocator's first step: the whole team is there
             assert launcher.poll() is None and time.monotonic() < deadline, _tail(tmp_path / "launch")
-            time.sleep(0.5)
-    agents = {
-        r: h.popen(host, ["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep], tmp_path / r)
-        for r, host in (("r3", 1), ("r4", 2))
-    }
-    while watch.t0 is None:  # the allocator's first step: the whole team is there
-        assert launcher.poll() is None and time.monotonic() < deadline + 60, _tail(tmp_path / "launch")
-        time.sleep(0.1)
+            time.sleep(0.1)
+    except BaseException:  # none of them outlives a failed start (one left in a namespace would keep it)
+        _kill([launcher, *agents.values()])
+        if watch is not None:
+            watch.close()
+        raise
     return launcher, agents, watch
+
+
+def _kill(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
 
 
 def _tail(log: Path) -> str:
@@ -140,20 +158,17 @@ def _tail(log: Path) -> str:
 def _finish(launcher, agents, watch, tmp_path: Path) -> dict:
     """Wait for the run's end; the agents' exit stats (robot -> stats)."""
     try:
-        launcher.wait(timeout=120)
+        launcher.wait(timeout=START_GUARD)
         stats = []
         for r, p in agents.items():
             p.send_signal(2)
-            p.wait(timeout=10)
+            p.wait(timeout=GRACE)
             out = Path(f"{tmp_path / r}.out").read_text()
             stats += [json.loads(ln[6:]) for ln in out.splitlines() if ln.startswith("stats {")]
         assert launcher.returncode == 0, _tail(tmp_path / "launch")
         return merge_stats(stats)
     finally:
-        for p in [launcher, *agents.values()]:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        _kill([launcher, *agents.values()])
         watch.close()
 
 
