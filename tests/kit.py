@@ -111,3 +111,5 @@ def wait_matched(*publishers, guard: float = 60.0) -> None:
 # s, the hang guard of a short `mrta` child process (~2 s of CPU): not a speed bound. A loaded host (SCHED_IDLE,
 # load 80 on 2 cores) stretches one to minutes; only a child that hangs runs into this. Below pytest's own.
 CHILD_GUARD = 300.0
+# s, a started mrta node's wait for its ready line (imports and compiled kernels loaded: ~3 s of CPU): a hang guard
+READY_GUARD = 300.0

@@ -20,14 +20,14 @@ NETNS_CLI = [sys.executable, "-m", "mrta.cli"]
 
 @pytest.fixture
 def launch_faults(mrta_child, tmp_path, grace):
-    """launch_faults(faults_toml, steps, *extra, scenario="exp1", timeout=240) -> summary.json as a dict.
+    """launch_faults(faults_toml, steps, *extra, scenario="exp1", timeout=600) -> summary.json as a dict.
 
     `mrta launch SCENARIO --mode baseline --realtime --viewer none --steps N --faults FILE` (extra
     arguments last: `--mode robust` overrides); asserts it exits 0 without a traceback and prints
     its fault table. The figures are in summary["faults"], one dict per fault.
     """
 
-    def run(faults: str, steps: int, *extra: str, scenario: str = "exp1", timeout: float = 240.0) -> dict:
+    def run(faults: str, steps: int, *extra: str, scenario: str = "exp1", timeout: float = 600.0) -> dict:
         plan, out = tmp_path / "faults.toml", tmp_path / "out"
         plan.write_text(faults, encoding="utf-8")
         launch = mrta_child(

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from kit import READY_GUARD
 
 from mrta.bench.bodies import ATTACK_PHASE, STYLES, hostile_command
 from mrta.sim.kinds import ROBOT_KINDS
@@ -93,7 +94,7 @@ def test_a_hostile_allocator_in_real_time_brings_no_two_bodies_together(name, tm
         r: mrta_child(["agent", "--id", r, "--scenario", str(sc), "--realtime", "--connect", ep], r) for r in team
     }
     for a in agents.values():
-        a.wait_ready(60)
+        a.wait_ready(READY_GUARD)
     ids = list(team)
     models = {r: ROBOT_KINDS[team[r][0]]() for r in ids}
     with zenoh.open(zenoh_config("client", [ep])) as s:

@@ -20,6 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from kit import READY_GUARD
 
 from mrta.config import load_scenario
 from mrta.run.trace import load_trace
@@ -116,7 +117,7 @@ def test_a_hostile_allocator_commanding_a_collision_course_collides_nobody(tmp_p
         for r in ("q1", "q2")
     }
     for a in agents.values():
-        a.wait_ready(60)
+        a.wait_ready(READY_GUARD)
     with _client(ep) as s:
         seen = Newest(s)
         instance = "b4dc0ffee0000001"
@@ -211,7 +212,7 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
     learner = mrta_child(["learner", "--scenario", "exp1", "--realtime"] + zen, "learner")
     agents = {r: mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime"] + zen, r) for r in robots}
     for c in (learner, *agents.values()):
-        c.wait_ready(120)
+        c.wait_ready(READY_GUARD)
     alloc = mrta_child(
         [
             "allocator",
@@ -227,7 +228,7 @@ def test_realtime_attacks_move_freeze_or_crash_no_robot(tmp_path, router, mrta_c
         ]
         + zen,
         "allocator",
-    ).wait_ready(120)
+    ).wait_ready(READY_GUARD)
     with _client(ep) as s:
         seen = Newest(s)
         allocs: list = []  # receipt times

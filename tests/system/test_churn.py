@@ -16,6 +16,7 @@ import sys
 import time
 
 import pytest
+from kit import READY_GUARD
 
 from mrta.secure.firewall import iptables_rules
 from mrta.wire.session import free_tcp_port
@@ -74,8 +75,12 @@ def _open_seconds(hosts, identity, timeout: float) -> float | None:
             timeout=timeout,
         )
     except subprocess.TimeoutExpired:
+        print(f"\nno session opened within {timeout} s")
         return None
-    return time.monotonic() - t if r.returncode == 0 and "opened" in r.stdout else None
+    if r.returncode != 0 or "opened" not in r.stdout:
+        print(f"\nthe session did not open (status {r.returncode}): {r.stderr[-1500:]}")
+        return None
+    return time.monotonic() - t
 
 
 def test_a_restarted_robot_rejoins_under_handshake_churn_behind_the_per_source_limit(hosts, tmp_path):
@@ -93,12 +98,15 @@ def test_a_restarted_robot_rejoins_under_handshake_churn_behind_the_per_source_l
     router = hosts.popen(0, ["router", "--secure", str(team)], tmp_path / "router")
     churn = None
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + READY_GUARD
         while "ready" not in (tmp_path / "router.out").read_text():
             assert router.poll() is None and time.monotonic() < deadline, (tmp_path / "router.err").read_text()
             time.sleep(0.2)
-        before = _open_seconds(hosts, team / "r3.json5", 60)
-        assert before is not None  # the team works before the churn
+        # the team works before the churn: a first open may fail on a loaded host (the router drops a TLS
+        # handshake not done in 3 s, mrta.wire.session.TLS_HANDSHAKE_TIMEOUT_MS), so it may try again
+        deadline = time.monotonic() + 300
+        while (before := _open_seconds(hosts, team / "r3.json5", 60)) is None:
+            assert router.poll() is None and time.monotonic() < deadline, (tmp_path / "router.err").read_text()
         hold = [sys.executable, "-c", HOLD_CODE, hosts.ip[0], str(port), str(HOLD)]
         held = subprocess.run(_netns(hosts, 1, *hold), capture_output=True, text=True, timeout=120).stdout.strip()
         after_hold = _open_seconds(hosts, team / "r3.json5", 60)

@@ -32,6 +32,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from kit import READY_GUARD
 
 from mrta.config import load_scenario
 from mrta.launch.supervisor import shutdown
@@ -238,7 +239,7 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
             }
             procs += [learner, *agents.values()]
             for p in procs:
-                p.wait_ready(120)
+                p.wait_ready(READY_GUARD)
             alloc = mrta_child(
                 [
                     "allocator",
@@ -255,7 +256,7 @@ def test_team_changes_and_learner_restart_during_a_lockstep_run(tmp_path, router
                 "allocator",
             )
             procs.append(alloc)
-            alloc.wait_ready(120)
+            alloc.wait_ready(READY_GUARD)
 
             def until(pred, timeout=60):
                 deadline = time.monotonic() + timeout
@@ -348,10 +349,10 @@ def test_lone_agent_and_router_exit_0_on_sigterm_130_on_sigint(router, mrta_chil
     ep, _ = router
     for sig in (signal.SIGTERM, signal.SIGINT):
         agent = mrta_child(["agent", "--id", "r1", "--scenario", "exp1", "--realtime", "--connect", ep], "agent")
-        agent.wait_ready(120)
+        agent.wait_ready(READY_GUARD)
         time.sleep(0.3)  # in its loop, the watchdog holding it at zero velocity
         assert _stop(agent, sig) == (130 if sig == signal.SIGINT else 0) and not agent.killed, agent.stderr[-2000:]
-    r = mrta_child(["router", "--listen", loopback_endpoint()], "router").wait_ready(120)
+    r = mrta_child(["router", "--listen", loopback_endpoint()], "router").wait_ready(READY_GUARD)
     assert _stop(r, signal.SIGINT) == 130 and not r.killed
 
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import pytest
+from kit import READY_GUARD
 
 from mrta.launch.supervisor import Child, shutdown
 from mrta.run.trace import load_trace
@@ -205,7 +206,7 @@ class Cluster:
             r: self.spawn(["agent", "--id", r, "--scenario", str(scenario), "--realtime", *extra], r) for r in ROBOTS
         }
         for a in agents.values():
-            a.wait_ready(60.0)
+            a.wait_ready(READY_GUARD)
         return agents
 
     def allocator(self, scenario: Path, *extra: str, steps: int = 3000) -> Child:
@@ -222,7 +223,7 @@ class Cluster:
                 *extra,
             ],
             "allocator",
-        ).wait_ready(60.0)
+        ).wait_ready(READY_GUARD)
 
     def learner(self, scenario: Path, name: str = "learner") -> Child:
         return self.spawn(["learner", "--scenario", str(scenario), "--realtime"], name).wait_ready(
@@ -344,7 +345,7 @@ def test_hung_robot_replaced_by_a_new_process_is_commanded_within_a_second_and_k
     agents = {r: agent(r, r) for r in ROBOTS[:-1]}
     old = agent(victim, f"{victim}-old", "--config", str(long_lease))
     for a in (*agents.values(), old):
-        a.wait_ready(60.0)
+        a.wait_ready(READY_GUARD)
     alloc = cluster.allocator(sc, "--mode", "baseline")
     first = rec.wait_for("alloc", lambda r: victim in r[2].robots)
     old_token = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "PUT")
@@ -357,7 +358,7 @@ def test_hung_robot_replaced_by_a_new_process_is_commanded_within_a_second_and_k
     old_range = (old_seqs[0], old_seqs[-1])
 
     t_spawn = time.monotonic()
-    new = agent(victim, f"{victim}-new").wait_ready(60.0)
+    new = agent(victim, f"{victim}-new").wait_ready(READY_GUARD)
     new_token = rec.wait_for("alive", lambda r: f"/agent/{victim}/" in r[1] and r[2] == "PUT", since=t_spawn)
     assert _instance_of(new_token) != _instance_of(old_token)
     t_new, _, st = rec.wait_for("state", lambda r: True, since=t_spawn)  # the old one is stopped: the new one's
@@ -415,7 +416,7 @@ def test_hung_robot_back_after_its_lease_does_not_take_over_from_its_replacement
     old_range = (old_seqs[0], old_seqs[-1])
     t_spawn = time.monotonic()
     new = cluster.spawn(["agent", "--id", victim, "--scenario", str(sc), "--realtime"], f"{victim}-new")
-    new.wait_ready(60.0)
+    new.wait_ready(READY_GUARD)
     t_new, _, st = rec.wait_for("state", lambda r: True, since=t_spawn)
     new_start = st.seq
     assert old_range[1] + 10**6 < new_start or new_start + 10**6 < old_range[0], "the lives' seqs overlap"

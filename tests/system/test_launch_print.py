@@ -8,6 +8,8 @@ import shlex
 import subprocess
 import sys
 
+from kit import READY_GUARD
+
 from mrta.launch.supervisor import KEEP, Child, shutdown
 
 
@@ -29,7 +31,7 @@ def test_the_printed_commands_run_the_team(tmp_path, child_env, grace):
             assert argv[0] == "mrta"
             c = Child(argv[1], [sys.executable, "-m", "mrta.cli", *argv[1:]], child_env, echo=False, stderr=KEEP)
             children.append(c)
-            c.wait_ready(120.0)
+            c.wait_ready(READY_GUARD)
         allocator = children[-1]
         assert allocator.proc.wait(180) == 0, allocator.stderr[-3000:]
     finally:

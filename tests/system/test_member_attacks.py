@@ -19,6 +19,7 @@ import time
 
 import msgpack
 import zenoh
+from kit import READY_GUARD
 
 from mrta.wire import VERSION, Allocation, Command, Keys, RobotState, decode, encode
 from mrta.wire.session import zenoh_config
@@ -74,7 +75,7 @@ def _agents(mrta_child, ep: str) -> dict:
         r: mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime", "--connect", ep], r) for r in ROBOTS
     }
     for a in agents.values():
-        a.wait_ready(120)
+        a.wait_ready(READY_GUARD)
     return agents
 
 
@@ -93,7 +94,7 @@ def test_a_robot_announcing_a_singular_model_leaves_the_others_moving(tmp_path, 
         ["allocator", "--scenario", "exp1", "--realtime", "--mode", "baseline", "--steps", "100000", "--out", str(out)]
         + ["--connect", ep],
         "allocator",
-    ).wait_ready(120)
+    ).wait_ready(READY_GUARD)
     with zenoh.open(zenoh_config("client", [ep])) as s:
         heard = Heard(s)
         _wait(

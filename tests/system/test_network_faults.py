@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -272,3 +273,15 @@ def test_loss_on_one_host_the_team_keeps_running(hosts, tmp_path):
     assert len(others) >= K_STEPS, len(others)
     assert row["recover"] is not None
     _assert_no_stale_applied(row)
+
+
+def test_hosts_are_removed_whole_even_with_a_process_left_in_one(hosts):
+    """A test that fails midway can leave a process in a namespace, which keeps it (and its veth's root end)
+    alive after `ip netns del`: down() kills it first, so nothing is left for a later Hosts to collide with."""
+    stray = subprocess.Popen(["ip", "netns", "exec", hosts.ns[1], "sleep", "600"])
+    deadline = time.monotonic() + 120
+    while not hosts.run("ip", "netns", "pids", hosts.ns[1]).stdout.split():  # it is in the namespace
+        assert stray.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    hosts.down()
+    assert stray.wait(timeout=GRACE) == -9 and hosts.left() == []

@@ -20,6 +20,7 @@ import threading
 import time
 
 import numpy as np
+from kit import READY_GUARD
 
 from mrta.wire import Command, Keys, decode
 
@@ -40,12 +41,12 @@ def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_c
     robots = ("r1", "r2", "r3", "r4")
     agents = [mrta_child(["agent", "--id", r, "--scenario", "exp1", "--realtime"] + zen, r) for r in robots]
     for a in agents:
-        a.wait_ready(120)
+        a.wait_ready(READY_GUARD)
     sub = Child(
         "recorder", [sys.executable, "-c", SUBSCRIBER_SCRIPT, ep, keys.everything], child_env, echo=False, stderr=KEEP
     )
     try:
-        sub.wait_ready(60)
+        sub.wait_ready(READY_GUARD)
         mrta_child(
             [
                 "allocator",
@@ -63,7 +64,7 @@ def test_a_sigstopped_wildcard_subscriber_stalls_no_one(tmp_path, router, mrta_c
             ]
             + zen,
             "allocator",
-        ).wait_ready(120)
+        ).wait_ready(READY_GUARD)
         lock, cmds = threading.Lock(), []
 
         def on_cmd(sample):

@@ -5,11 +5,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
+from kit import READY_GUARD
+
 
 def test_the_command_lists_a_running_agent(router, mrta_child):
     ep, _ = router
     agent = mrta_child(["agent", "--id", "r1", "--scenario", "exp1", "--connect", ep, "--team", "green"], "agent")
-    agent.wait_ready(120.0)
+    agent.wait_ready(READY_GUARD)
     out = subprocess.run(
         # --wait: a hang guard (the listing ends once the one process is heard); the default 1.5 s is a person's
         # wait, and a loaded host may take longer to route a fresh subscription and beat
