@@ -11,7 +11,10 @@ stepped by mrta.sim.dynamics.true_step exactly as mrta.sim.world.World steps it,
 SimBodies moves bit for bit like the embedded run; in plain floats (an agent with it never loads numpy).
 A body with a battery also has `charge() -> float | None` (J; None: no reading now): the agent puts it in
 its states (docs/protocol.md sec. 3.2), and the allocator's persistification barrier plans with it
-(docs/method.md sec. 13); a body without it has no battery as far as mrta knows. `BodyStep.xdot` is the measured derivative (x_next - x) / dt with the heading difference wrapped (what
+(docs/method.md sec. 13); a body without it has no battery as far as mrta knows. An optional `begin()` is
+called once, at the robot's first command (its team's run starts there): a simulated battery drains from
+then on only, never while the agent waits for the team to start.
+`BodyStep.xdot` is the measured derivative (x_next - x) / dt with the heading difference wrapped (what
 the learner fits disturbances to); `BodyStep.measured` is False when the body has no fresh measurement
 (it has stopped the robot, and the agent publishes no state for it).
 """
@@ -62,6 +65,7 @@ class SimBody:
         self.model = model
         self.battery, self.stations = battery, tuple(stations)
         self._charge = battery.start if battery is not None else None
+        self.running = False  # begin(): the team's run has started (the battery drains from then on)
         self.kind = model.kind
         self.regions = tuple(regions)
         self._x = tuple(float(v) for v in x0)
@@ -95,10 +99,14 @@ class SimBody:
         if len(u) != 2 or not all(math.isfinite(v) for v in u):
             raise ValueError(f"input must be 2 finite numbers, got {u!r}")
         step = true_step(self.model, self._x, u, dt, self.regions)
-        if self.battery is not None and self._charge is not None:  # as mrta.sim.world.World steps it
+        if self.running and self.battery is not None and self._charge is not None:  # as mrta.sim.world.World does
             self._charge = body_charge_step(self.model, self.battery, self._charge, self._x, step.u, dt, self.stations)
         self._x = step.x
         return BodyStep(step.x, step.xdot, step.u)
+
+    def begin(self) -> None:
+        """The team's run starts (the robot's first command): the battery drains from the next apply on."""
+        self.running = True
 
     def charge(self) -> float | None:
         """The battery's charge (J), None without a battery."""

@@ -67,6 +67,7 @@ class Agent:
         self.watchdog_trips = 0
         self.unmeasured = 0  # real-time periods the body had no fresh measurement (a silent sensor)
         self.stopped = True  # no command yet: at rest
+        self._begun = False  # a command has come (the body was told: Body.begin)
         self.left = False  # real time: a fresh command told it to leave the team (Command.leave)
         # real time, for the fault report (exit stats, mrta/launch/faults.py): monotonic times the robot
         # went to zero velocity and was commanded again, and commands first applied when older than
@@ -102,6 +103,15 @@ class Agent:
             self.observers.call("state", msg, now)
         self._put(msg)
         return msg
+
+    def _begin(self) -> None:
+        """The first command: the team's run has started for this robot (its body's optional `begin`)."""
+        if self._begun:
+            return
+        self._begun = True
+        begin = getattr(self.body, "begin", None)
+        if begin is not None:
+            begin()
 
     def _input(self, cmd: Command) -> tuple:
         return cmd.u if self.guard is None else self.guard(cmd.u, self.body.state())
@@ -145,6 +155,7 @@ class Agent:
         if cmd is None and self.guard is not None:
             self.guard.drain()
         if cmd is not None:
+            self._begin()
             self.last = self.body.apply(self._input(cmd), self.dt)
             self.step = cmd.step + 1
             self.inbox.floor(self.seq)  # commands answering the states before this move are stale now
@@ -177,6 +188,7 @@ class Agent:
             return
         if cmd is not None and now - t_answered <= self.watchdog:
             u = self._tick_input(cmd)
+            self._begin()
             if (cmd.instance, cmd.seq) != self._used:  # its first period
                 self._used = (cmd.instance, cmd.seq)
                 if time.time() - cmd.issued_at > self.watchdog + self.dt:  # older than it could be fresh
