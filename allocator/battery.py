@@ -262,7 +262,7 @@ class Persistence:
     """A team's batteries across steps: `step` gives team_batteries' terms and remembers who charges where."""
 
     def __init__(self, batteries: Mapping[str, Battery]):
-        self.batteries = dict(batteries)
+        self.batteries = dict(batteries)  # by robot id, and by kind (a robot not named: a guest's)
         self.charging: dict[str, int] = {}  # robot -> the station (among the charge tasks) it charges at
         self.order: dict[str, int] = {}  # robot -> when it committed to its station (its place in the queue)
         self.commits = 0
@@ -282,7 +282,7 @@ class Persistence:
         if not cols:
             return None
         power = team_batteries(
-            [self.batteries.get(rid) for rid in ids],
+            [self.batteries.get(rid) or self.batteries.get(m.kind) for rid, m in zip(ids, models)],
             list(charges) if charges is not None else [None] * len(ids),
             points,
             [[m.output_speed_limit] * 2 for m in models],

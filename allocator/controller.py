@@ -54,7 +54,8 @@ class AdaptiveAllocator(TaskLifecycle):
         The tasks with their completion rules and default specializations
         (a scenario's); default: `config`'s tasks and weights, no rules.
     batteries : mapping of str to mrta.sim.battery.Battery, optional
-        The robots with a battery, by id: the persistification barrier (docs/method.md sec. 13).
+        The robots with a battery, by id, and by kind for robots not named (one joining the team): the
+        persistification barrier (docs/method.md sec. 13).
 
     Attributes
     ----------

@@ -41,13 +41,8 @@ def _kind_tables(team: dict) -> dict:
     return kinds
 
 
-def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) -> list:
-    """The RobotSpecs with their batteries (None where a robot has none); validate.Invalid naming the key.
-    robot_tables: each robot's (where, table), mrta.config.grid.robot_tables.
-
-    A robot's battery: the [battery] table's keys, then its kind's [battery.<kind>] table's, then its own
-    `battery = { ... }`'s, each over the one before; a robot has one when it has its own table, its kind has
-    one, or [battery] says robots = "all"."""
+def _team_tables(data: dict) -> tuple[str, dict, dict]:
+    """[battery]'s `robots`, its own keys and its [battery.<kind>] tables; validate.Invalid naming the key."""
     team = data.get("battery", {})
     if not isinstance(team, dict):
         raise validate.Invalid(validate.BAD_FIELD, "battery: expected a table ([battery])")
@@ -58,6 +53,28 @@ def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) 
     base = {k: v for k, v in team.items() if k != "robots" and k not in kinds}
     if base:
         validate.known_keys(base, set(KEYS), "battery.")
+    return every, base, kinds
+
+
+def kind_batteries(data: dict) -> tuple:
+    """((kind, Battery), ...): the battery a robot of each kind has by the file alone (its kind's table over
+    [battery]'s, or [battery]'s with robots = "all"), kinds without one left out: a guest's (mrta/config/guests.py)."""
+    every, base, kinds = _team_tables(data)
+    return tuple(
+        (k, Battery.from_table({}, f"battery.{k}." if k in kinds else "battery.", {**base, **kinds.get(k, {})}))
+        for k in ROBOT_KINDS
+        if k in kinds or every == "all"
+    )
+
+
+def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) -> list:
+    """The RobotSpecs with their batteries (None where a robot has none); validate.Invalid naming the key.
+    robot_tables: each robot's (where, table), mrta.config.grid.robot_tables.
+
+    A robot's battery: the [battery] table's keys, then its kind's [battery.<kind>] table's, then its own
+    `battery = { ... }`'s, each over the one before; a robot has one when it has its own table, its kind has
+    one, or [battery] says robots = "all"."""
+    every, base, kinds = _team_tables(data)
     stations = [t.task.place for t in tasks if t.kind == "charge"]
     out = []
     for (at, table), spec in zip(robot_tables, robots):  # (where, table): mrta.config.grid.robot_tables
@@ -69,11 +86,16 @@ def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) 
         if own is None:
             where = f"battery.{spec.kind}." if kind is not None else "battery."
         battery = Battery.from_table({} if own is None else own, where, {**base, **(kind or {})})
-        model = ROBOT_KINDS[spec.kind]()
-        start = model.point(ROBOT_KINDS[spec.kind].pose_state(spec.x, spec.y, spec.theta))
-        try:
-            check_reachable(battery, start, stations, [model.output_speed_limit] * 2, at)
-        except ValueError as exc:
-            raise validate.Invalid(validate.OUT_OF_RANGE, str(exc)) from None
+        check_start(battery, spec, stations, at)
         out.append(replace(spec, battery=battery))
     return out
+
+
+def check_start(battery: Battery, spec: Any, stations: list, where: str) -> None:
+    """validate.Invalid "<where>battery.start: ..." when the robot of RobotSpec `spec` cannot reach a station."""
+    model = ROBOT_KINDS[spec.kind]()
+    start = model.point(ROBOT_KINDS[spec.kind].pose_state(spec.x, spec.y, spec.theta))
+    try:
+        check_reachable(battery, start, stations, [model.output_speed_limit] * 2, where)
+    except ValueError as exc:
+        raise validate.Invalid(validate.OUT_OF_RANGE, str(exc)) from None

@@ -44,7 +44,17 @@ def with_guest(scenario: Any, rid: str, kind: str, pose: list) -> Any:
     x, y, theta = (list(pose) + [0.0])[:3]
     if not scenario.arena.contains((x, y), margin=ROBOT_DIAMETER / 2):
         raise ScenarioError(f"--pose: ({x}, {y}) is outside the arena")
-    # a RobotSpec made from the first's (the scenario module imports this one: no import of it here)
-    caps = dict(scenario.kind_capabilities).get(kind, ())  # its kind's, not the first robot's own
+    # a RobotSpec made from the first's (the scenario module imports this one: no import of it here), with its
+    # kind's capabilities, battery and park, never the first robot's own
+    caps = dict(scenario.kind_capabilities).get(kind, ())
+    battery, park = dict(scenario.kind_batteries).get(kind), dict(scenario.kind_parks).get(kind, ())
     guest = replace(scenario.robots[0], id=rid, kind=kind, x=x, y=y, theta=theta, s=(), capabilities=caps)
+    guest = replace(guest, battery=battery, park=park)
+    if battery is not None:
+        from mrta.config.batteries import check_start, stations
+
+        try:
+            check_start(battery, guest, stations(scenario), "")
+        except validate.Invalid as exc:
+            raise ScenarioError(f"--pose: ({x}, {y}) with its kind's battery: {exc}") from None
     return replace(scenario, robots=scenario.robots + (guest,))

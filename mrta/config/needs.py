@@ -126,10 +126,11 @@ def _park(value: object, where: str, arena: Arena) -> tuple:
     return tuple(spot)
 
 
-def with_parks(data: dict, tables: list, robots: list, arena: Arena, team: dict) -> list:
+def with_parks(data: dict, tables: list, robots: list, arena: Arena, team: dict) -> tuple[list, tuple]:
     """Park positions (docs/method.md sec. 12.3): a robot table's `park = [x, y]` (tables: (where, table) per
     robot, `grid.robot_tables`) over a [park] table per robot id or kind (an id's over its kind's), each
-    inside the arena; only with team.allow_idle (an idle robot drives there, one that cannot never would)."""
+    inside the arena; only with team.allow_idle (an idle robot drives there, one that cannot never would).
+    Returns the robots with their parks and ((kind, (x, y)), ...), the kinds' parks (a guest's)."""
     table = data.get("park", {})
     if not isinstance(table, dict):
         raise ScenarioError("park: a table of [x, y] per robot kind or robot id expected")
@@ -146,4 +147,4 @@ def with_parks(data: dict, tables: list, robots: list, arena: Arena, team: dict)
     if any(r.park for r in out) and not parse_idle(team):
         where = next((f"{w}park" for w, t in tables if "park" in t), "park")
         raise ScenarioError(f"{where}: a park position needs team.allow_idle = true (only an idle robot parks)")
-    return out
+    return out, tuple((k, v) for k, v in shared.items() if k in ROBOT_KINDS and parse_idle(team))

@@ -20,7 +20,7 @@ from mrta.allocator.problem import Params
 from mrta.allocator.rows import Gamma
 from mrta.allocator.specialization import BETA
 from mrta.allocator.tasks import TaskSet
-from mrta.config.batteries import Battery, attach_batteries
+from mrta.config.batteries import Battery, attach_batteries, kind_batteries
 from mrta.config.events import parse_events
 from mrta.config.faults import parse_faults
 from mrta.config.files import SCENARIO_DIR, ScenarioError, read_toml, resolve_path, shipped_scenarios  # noqa: F401 (re-exported)
@@ -100,6 +100,8 @@ class Scenario:
     open: bool = False  # [team] open: robots not in the list may join while it runs (mrta/config/guests.py)
     allow_idle: bool = False  # [team] allow_idle: a robot may hold no task (docs/method.md sec. 12)
     kind_capabilities: tuple = ()  # ((kind, ((feature, amount), ...)), ...): [capabilities] of kinds, a guest's
+    kind_batteries: tuple = ()  # ((kind, Battery), ...): a guest's battery (mrta.config.batteries.kind_batteries)
+    kind_parks: tuple = ()  # ((kind, (x, y)), ...): a guest's park ([park] of kinds, with allow_idle)
 
     @property
     def steps(self) -> int:
@@ -220,7 +222,7 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     robots = attach_batteries(data, tables, robots, tasks)
     team = _table(data, "team")
     allow_idle = check_team(robots, tasks, team)
-    robots = with_parks(data, tables, robots, arena, team)
+    robots, kind_parks = with_parks(data, tables, robots, arena, team)
     regions = [_parse_region(g, f"disturbances[{k}].") for k, g in enumerate(_tables(data, "disturbances"))]
     params = _parse_miqp(_table(data, "miqp"))
     gamma = _parse_gamma(_table(data, "gamma"))
@@ -255,6 +257,8 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
         open=parse_team({k: v for k, v in team.items() if k != "allow_idle"}),
         allow_idle=allow_idle,
         kind_capabilities=kind_capabilities(_table(data, "capabilities")),
+        kind_batteries=kind_batteries(data),
+        kind_parks=kind_parks,
     )
 
 

@@ -25,7 +25,10 @@ def team_config(scenario: Scenario, mode: str):
             **{r.id: dict(r.capabilities) for r in scenario.robots if r.capabilities},
         },
         allow_idle=scenario.allow_idle,
-        parks={r.id: r.park for r in scenario.robots if r.park},
+        parks={
+            **dict(scenario.kind_parks),
+            **{r.id: r.park for r in scenario.robots if r.park},
+        },  # a guest's: its kind's
     )
 
 
@@ -38,5 +41,8 @@ def scenario_allocator(scenario: Scenario, mode: str):
         team_config(scenario, mode),
         {rid: s0[i] for i, rid in enumerate(scenario.robot_ids)},
         specs=scenario.tasks,
-        batteries={r.id: r.battery for r in scenario.robots if r.battery is not None},
+        batteries={  # a joining robot's: its kind's
+            **dict(scenario.kind_batteries),
+            **{r.id: r.battery for r in scenario.robots if r.battery is not None},
+        },
     )
