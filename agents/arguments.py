@@ -77,6 +77,7 @@ def add_command(sub) -> None:
         action="store_true",
         help="apply commands without the robot's own barrier filter (default: filter every command)",
     )
+    p.add_argument("--live-view", action="store_true", help="log to MRTA_RERUN_URL's view (launch --agent-view)")
     add_node_args(p, name_help="identity for --secure DIR (default: the --id)")
     p.set_defaults(func=_run)
 

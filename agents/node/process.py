@@ -225,7 +225,9 @@ def cmd_agent(args, observers: AgentObservers | None = None) -> int:
     body = make_body(args.body, scenario, args.id, parse_options(args.body_option))
     guard = None if args.no_safety_filter else RobotGuard(args.id, scenario, args.realtime)
     view = None
-    if os.environ.get(URL_ENV):  # the launcher's live recording (or a viewer named by hand)
+    if getattr(args, "live_view", False) and os.environ.get(
+        URL_ENV
+    ):  # the launcher's live recording (or a viewer named by hand)
         from mrta.agents.live_view import agent_view
 
         view, callbacks = agent_view(args.id, body.kind)

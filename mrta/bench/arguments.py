@@ -107,6 +107,9 @@ def add_command(sub: Any) -> None:
         metavar="FILE.rrd",
         help="the viewer alone: stream this recording at its pace instead of running the team (an A/B of what it sends)",
     )
+    q.add_argument(
+        "--agent-view", action="store_true", help="the robots log to the live view too (`mrta launch --agent-view`)"
+    )
 
     q = parsers["agent"]
     _common(q, quick=False, seed=False)

@@ -144,6 +144,13 @@ def _add_viewer(p) -> None:
         metavar="FILE",
         help="save the live recording of every process (allocator, robots, learner) to FILE (.rrd)",
     )
+    g.add_argument(
+        "--agent-view",
+        action="store_true",
+        help="the robot processes log their measured poses, inputs and events to the live view too (off by "
+        "default: the allocator's view already shows every robot, and a browser's viewer takes in a few dozen "
+        "messages a second)",
+    )
 
 
 def _add_run(p) -> None:

@@ -75,6 +75,7 @@ class Team:
     rt_priority: int | None = None
     log_level: str = "info"  # the children's --log-level
     open: bool = False  # robots not in the scenario may join (docs/missions.md sec. 4)
+    agent_view: bool = False  # the robots log their own poses to the live view too (docs/performance.md sec. 14)
 
 
 def _router(t: Team) -> Process | None:
@@ -127,6 +128,7 @@ def make_plan(t: Team, env: dict | None = None) -> LaunchPlan:
         if rid not in t.skip_agent:
             argv = [PROGRAM, "agent", "--id", rid, "--scenario", t.scenario_file] + _common(t, rid)
             argv += ["--open"] if t.open else []  # their own safety filters hear the robots that join
+            argv += ["--live-view"] if t.agent_view and t.rerun_urls else []
             first.append(Process(f"agent {rid}", tuple(argv)))
     return LaunchPlan(_router(t), (tuple(first), (_allocator(t),)), dict(env or {}))
 
@@ -166,6 +168,7 @@ def plan_from_args(args, scenario, endpoints: list, listen: list, recording_id: 
         rt_priority=args.rt_priority,
         log_level=log_level(args),
         open=getattr(args, "open", False),
+        agent_view=getattr(args, "agent_view", False),
     )
     env = {"MRTA_RERUN_URL": " ".join(urls), "MRTA_RECORDING_ID": recording_id} if urls else {}
     return make_plan(team, env)

@@ -145,7 +145,7 @@ class LiveView:
 
         self.viz, self.live, self.sinks, self.scenario = viz, viz_live, viz_sinks, scenario
         self.rec = viz_sinks.open_recording(
-            recording_id=recording_id, save_path=record, connect_url=connect_url, scenario=scenario
+            recording_id=recording_id, save_path=record, connect_url=connect_url, scenario=scenario, live=True
         )
         viz.log_static(self.rec, scenario)
         self.task_ids, self.tasks = list(scenario.task_ids), scenario.task_set()

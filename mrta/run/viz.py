@@ -80,6 +80,7 @@ HEADING_LENGTH = 0.12
 LEGEND_LINES = 3  # a specialization plot of at most this many lines shows its legend (below the curves)
 ENERGY_FLOOR = 1e-12  # energies are plotted as log10(max(E, ENERGY_FLOOR)): an energy of 0 is -12
 AXIS_TICK = 0.5  # m between the arena's axis ticks
+LIVE_WINDOW = 30.0  # s of run time a live view's plots show (each frame draws a bounded number of points)
 FLUSH_TIMEOUT = 5.0  # s a recording's last flush may take (a gRPC sink whose viewer is not there waits for ever)
 
 ROBOT_PALETTE = ["#e41a1c", "#377eb8", "#4daf4a", "#984ea3", "#ff7f00", "#a65628", "#f781bf", "#999999"]
@@ -146,14 +147,22 @@ def _goal_table(tasks, times) -> np.ndarray:
 # ---- blueprint ------------------------------------------------------------------------------
 
 
-def _series(origin: str, name: str, contents=None, axis=None, legend: bool = False) -> rrb.TimeSeriesView:
+def _series(
+    origin: str, name: str, contents=None, axis=None, legend: bool = False, window: float | None = None
+) -> rrb.TimeSeriesView:
+    """A plot; `window`: it shows (and its frames query) only the last `window` s of run time before the cursor."""
     corner = rrb.Corner2D.LeftBottom  # below the curves: the axis leaves a band there (`_s_axis`)
+    ranges = None
+    if window is not None:
+        cursor = rrb.TimeRangeBoundary.cursor_relative
+        ranges = rrb.VisibleTimeRange(TIMELINE_TIME, start=cursor(seconds=-window), end=cursor(seconds=0.0))
     return rrb.TimeSeriesView(
         origin=origin,
         contents=contents or ["+ $origin/**"],
         name=name,
         axis_y=axis,
         plot_legend=rrb.PlotLegend(corner=corner, visible=legend),
+        time_ranges=ranges,
     )
 
 
@@ -168,9 +177,9 @@ def _s_axis(lines: int) -> rrb.ScalarAxis:
     return rrb.ScalarAxis(range=s_range(lines), zoom_lock=False)
 
 
-def blueprint(scenario=None) -> rrb.Blueprint:
+def blueprint(scenario=None, window: float | None = None) -> rrb.Blueprint:
     """Arena on the left (big, with axes in m); on the right three plots of one height each (~170 px at
-    1280x720): the energies (log10: Rerun has no log axis; the sum and per robot in tabs), the focus robot's
+    1280x720; a live view's show the last `window` s, LIVE_WINDOW, a finished run's all of it): the energies (log10: Rerun has no log axis; the sum and per robot in tabs), the focus robot's
     specializations, the others' (and the solver / allocation log) in tabs. A plot keeps its legend only where it
     fits under the curves (at most LEGEND_LINES lines); the others' lines take their tasks' colours, as in the
     arena, and name themselves on hover."""
@@ -182,16 +191,24 @@ def blueprint(scenario=None) -> rrb.Blueprint:
     )
     batteries = scenario is not None and any(getattr(r, "battery", None) for r in scenario.robots)
     energy = rrb.Tabs(
-        _series(ENERGY_SUM, "log10 sum of squared task energies", legend=False),
-        _series(ENERGY, "log10 task energy per robot", ["+ $origin/**", f"- /{ENERGY_SUM}"]),
-        *([_series(CHARGE, "battery charge (J)", legend=len(robots) <= LEGEND_LINES)] if batteries else []),
+        _series(ENERGY_SUM, "log10 sum of squared task energies", legend=False, window=window),
+        _series(ENERGY, "log10 task energy per robot", ["+ $origin/**", f"- /{ENERGY_SUM}"], window=window),
+        *(
+            [_series(CHARGE, "battery charge (J)", legend=len(robots) <= LEGEND_LINES, window=window)]
+            if batteries
+            else []
+        ),
     )
     legend = 0 < tasks <= LEGEND_LINES
     rows: list = [energy]
     if focus:
         rows.append(
             _series(
-                f"{SPECIALIZATION}/{focus}", f"specialization of {focus}", axis=_s_axis(tasks * legend), legend=legend
+                f"{SPECIALIZATION}/{focus}",
+                f"specialization of {focus}",
+                axis=_s_axis(tasks * legend),
+                legend=legend,
+                window=window,
             )
         )
         others = _series(
@@ -199,9 +216,10 @@ def blueprint(scenario=None) -> rrb.Blueprint:
             "specializations of the others",
             ["+ $origin/**", f"- /{SPECIALIZATION}/{focus}/**"],
             axis=_s_axis(0),
+            window=window,
         )
     else:
-        others = _series(SPECIALIZATION, "specializations", axis=_s_axis(0))
+        others = _series(SPECIALIZATION, "specializations", axis=_s_axis(0), window=window)
     rows.append(rrb.Tabs(others, rrb.TextLogView(origin=STATUS, name="solver / allocation")))
     return rrb.Blueprint(
         rrb.Horizontal(spatial, rrb.Vertical(*rows, row_shares=[1] * len(rows)), column_shares=[3, 2]),

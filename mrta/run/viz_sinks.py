@@ -19,7 +19,7 @@ from urllib.parse import quote
 
 import rerun as rr
 
-from mrta.run.viz import APP_ID, FLUSH_TIMEOUT, blueprint
+from mrta.run.viz import APP_ID, FLUSH_TIMEOUT, LIVE_WINDOW, blueprint
 from mrta.run.viz_live import flush_live
 
 
@@ -183,6 +183,7 @@ def open_recording(
     connect_url=None,
     scenario=None,
     grpc_port=None,
+    live: bool = False,
 ) -> rr.RecordingStream:
     """A RecordingStream (not the global one) with application id "mrta", its sinks and the blueprint.
 
@@ -190,11 +191,12 @@ def open_recording(
     (gRPC on grpc_port, default 9876, or 9877 when spawning too; web on web_port, default 9090;
     the URL to open is printed to stderr); spawn: start the native viewer and stream to it;
     connect_url: stream to a running viewer or server ("host:port" or
-    "rerun+http://host:port/proxy"), or to each of a list of them. All sinks are attached before anything is logged (data
+    "rerun+http://host:port/proxy"), or to each of a list of them; live: a live view's blueprint (its plots show
+    the last LIVE_WINDOW s), else a finished run's (all of it). All sinks are attached before anything is logged (data
     logged earlier would not reach a file sink). Without any sink the data stays buffered in memory.
     """
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
-    bp = blueprint(scenario)
+    bp = blueprint(scenario, LIVE_WINDOW if live else None)
     sinks: list = []
     if save_path is not None:
         Path(save_path).parent.mkdir(parents=True, exist_ok=True)
@@ -219,7 +221,7 @@ def send_blueprint_first(url: str, scenario, recording_id: str | None) -> None:
     would otherwise lay the first entities it sees out in its own automatic grid."""
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
     rec.set_sinks(rr.GrpcSink(_grpc_url(url)))
-    rec.send_blueprint(blueprint(scenario))
+    rec.send_blueprint(blueprint(scenario, LIVE_WINDOW))
     rec.flush(timeout_sec=FLUSH_TIMEOUT)
     rec.disconnect()
 

@@ -71,6 +71,16 @@ def test_the_rerun_url_reaches_every_child():
         assert line.startswith("MRTA_RECORDING_ID=rec-1 MRTA_RERUN_URL=rerun+http://127.0.0.1:9876/proxy mrta ")
 
 
+@pytest.mark.parametrize("extra", [[], ["--agent-view"]])
+def test_the_robots_log_to_the_live_view_only_with_agent_view(extra):
+    parser, url = build_parser(), ("rerun+http://127.0.0.1:9876/proxy",)
+    for urls in ((), url):
+        _, plan = _plan(extra, urls=urls)
+        agents = [parser.parse_args(shlex.split(line)[3 if urls else 1 :]) for line in plan.commands()]
+        agents = [a for a in agents if a.command == "agent"]
+        assert agents and all(a.live_view == bool(extra and urls) for a in agents)
+
+
 class _FakeChild:
     def __init__(self, name, argv, env, stderr=None):
         self.name, self.argv, self.env, self.stderr = name, argv, env, stderr

@@ -116,6 +116,27 @@ def test_blueprint_builds(scenario):
     assert viz.blueprint(None) is not None
 
 
+def _plots(container) -> list:
+    out = []
+    for child in getattr(container, "contents", None) or []:
+        out += [child] if type(child).__name__ == "TimeSeriesView" else _plots(child)
+    return out
+
+
+@pytest.mark.parametrize("window", [None, viz.LIVE_WINDOW, 7.5])
+def test_a_live_blueprint_shows_its_plots_last_seconds_and_a_finished_run_all(scenario, window):
+    plots = _plots(viz.blueprint(scenario, window).root_container)
+    assert len(plots) >= 3
+    for view in plots:
+        ranges = view.properties.get("VisibleTimeRanges")
+        if window is None:
+            assert ranges is None  # the whole run
+            continue
+        (rng,) = ranges.ranges.as_arrow_array().to_pylist()
+        assert rng["timeline"] == viz.TIMELINE_TIME
+        assert (rng["range"]["start"], rng["range"]["end"]) == (-round(window * 1e9), 0)  # ns before the cursor
+
+
 def test_open_recording_is_not_the_global_one(tmp_path):
     rec = viz_sinks.open_recording(recording_id="solo", save_path=tmp_path / "x.rrd")
     try:

@@ -35,6 +35,7 @@ def test_a_launch_recording_holds_every_process_entities(tmp_path):
             "--steps",
             "150",
             "--headless",
+            "--agent-view",
             "--record",
             str(rrd),
             "--out",

@@ -45,6 +45,7 @@ def _launch(args, out: Path, url: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "mrta.cli", "launch", args.scenario, "--realtime", "--mode", "baseline"]
     cmd += ["--rerun-url", url, "--record", str(out / "view.rrd"), "--out", str(out / "run")]
     cmd += ["--steps", str(args.steps), "--seed", str(args.seed), "--ready-timeout", str(READY_TIMEOUT)]
+    cmd += ["--agent-view"] if getattr(args, "agent_view", False) else []
     if getattr(args, "replay", None):
         seconds = str(args.steps / 30.0)
         cmd = [sys.executable, "-m", "mrta.bench.view.replay", args.replay, url, str(out / "view.rrd"), args.scenario]
@@ -70,12 +71,14 @@ def _wait_started(browser, timeout: float) -> float:
     raise RuntimeError(f"the viewer's page did not start within {timeout:g} s")
 
 
-def _watch(browser, team: subprocess.Popen, out: Path) -> dict:
+def _watch(browser, team: subprocess.Popen, out: Path, roots: dict) -> dict:
     """Read the page's events until the team ends, then what is left (the events wait in the page while its
-    thread is busy: their stamps are the browser's); the screenshots on the way. Returns what was seen."""
+    thread is busy: their stamps are the browser's); the screenshots on the way; the CPU of the processes in
+    `roots` ({name: pid}) and the page's main-thread time while the team runs. Returns what was seen."""
+    from mrta.bench.view import cpu
     from mrta.bench.view.browser import Busy
 
-    seen: dict = {"events": [], "frames": [], "shots": {}, "busy": 0}
+    seen: dict = {"events": [], "frames": [], "shots": {}, "busy": 0, "cpu": [], "tasks": []}
     shown_max, ended = 0.0, None
     while True:
         if STOP.is_set() and team.poll() is None and not seen.get("stopped"):
@@ -90,6 +93,12 @@ def _watch(browser, team: subprocess.Popen, out: Path) -> dict:
             continue
         seen["events"] += data["events"]
         seen["frames"].append((data["now"] / 1000.0, data["frames"]))
+        if not ended:
+            seen["cpu"].append((time.time(), cpu.sample(roots)))
+            try:
+                seen["tasks"].append((data["now"] / 1000.0, browser.task_seconds(timeout=POLL_WAIT), data["frames"]))
+            except Busy:
+                seen["busy"] += 1
         shown_max = max([shown_max] + [s for _, s in shown_times(data["events"])])
         for at in SHOTS:
             if at not in seen["shots"] and (shown_max >= at or ended):
@@ -109,6 +118,24 @@ def _frame_rate(frames: list, start: float) -> float:
     if len(kept) < 2 or kept[-1][0] <= kept[0][0]:
         return math.nan
     return (kept[-1][1] - kept[0][1]) / (kept[-1][0] - kept[0][0])
+
+
+def _roots(browser, team: subprocess.Popen) -> dict:
+    """The processes whose CPU is reported: the browser, the team (the launch and its children), the viewer server."""
+    from mrta.run.viz_sinks import _SERVERS
+
+    roots = {"browser": browser.proc.pid, "team": team.pid}
+    if _SERVERS:
+        roots["viewer server"] = _SERVERS[-1].pid
+    return roots
+
+
+def _frame_cost(tasks: list, start: float) -> float:
+    """The page's main-thread seconds per frame drawn (ingestion included) from [(browser s, task s, frames)]."""
+    kept = [(t, n) for b, t, n in tasks if b >= start]
+    if len(kept) < 2 or kept[-1][1] <= kept[0][1]:
+        return math.nan
+    return (kept[-1][0] - kept[0][0]) / (kept[-1][1] - kept[0][1])
 
 
 def _open_viewer(exe: str) -> tuple:
@@ -132,6 +159,7 @@ def _open_viewer(exe: str) -> tuple:
 def run(args) -> dict:
     """Open the viewer (loaded before the team starts: its latency is the team's, not its loading), launch the
     team streaming to it, watch, and judge the stamps against what the viewer showed."""
+    from mrta.bench.view import cpu
     from mrta.bench.view.browser import chromium
     from mrta.errors import UserError
     from mrta.run.viz import CLOCK
@@ -151,7 +179,7 @@ def run(args) -> dict:
         browser, url, load_s = _open_viewer(exe)
         t0 = time.time()
         team = _launch(args, out, url)
-        seen = _watch(browser, team, out)
+        seen = _watch(browser, team, out, _roots(browser, team))
     except RuntimeError as exc:  # the browser or the launch failed: one line, not a traceback
         raise UserError(f"bench view: {exc}") from exc
     finally:
@@ -171,6 +199,8 @@ def run(args) -> dict:
         load_s=load_s,
         viewer_up_s=opened - t0,
         frames_per_s=_frame_rate(seen["frames"], opened + SETTLE),
+        frame_cost_s=_frame_cost(seen["tasks"], opened + SETTLE),
+        cores=cpu.cores(seen["cpu"], opened + SETTLE, seen["ended"]),
         load=(load_before, os.getloadavg()[0]),
         shots={f"{at:.0f}": path for at, (path, _, _) in seen["shots"].items()},
         shots_show_s={f"{at:.0f}": s for at, (_, s, _) in seen["shots"].items()},
@@ -205,6 +235,11 @@ def report(fig: dict) -> None:
         f"  latency  p50 {fig['p50_s']:.2f} s   p95 {fig['p95_s']:.2f} s   max {fig['max_s']:.2f} s   "
         f"never shown {fig['unseen']}   viewer {fig['frames_per_s']:.1f} frames/s   "
         f"load {fig['load'][0]:.1f} -> {fig['load'][1]:.1f}"
+    )
+    used = "   ".join(f"{name} {c:.2f}" for name, c in fig["cores"].items())
+    print(
+        f"  a frame cost the page {fig['frame_cost_s'] * 1e3:.0f} ms of its main thread (ingestion included); "
+        f"cores used while watched: {used}"
     )
     v = fig["sent"]
     print(

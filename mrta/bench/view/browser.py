@@ -96,6 +96,7 @@ class Browser:
         metrics = {"width": WIDTH, "height": HEIGHT, "deviceScaleFactor": 1, "mobile": False}
         self.call("Emulation.setDeviceMetricsOverride", metrics, page=True)
         self.call("Page.enable", page=True)
+        self.call("Performance.enable", page=True)
         self.call("Page.addScriptToEvaluateOnNewDocument", {"source": HOOK}, page=True)
 
     def _read(self) -> None:
@@ -146,6 +147,12 @@ class Browser:
         self._read_events += len(data["events"])
         data["events"] = [[ms, _event(e)] for ms, e in data["events"]]
         return data
+
+    def task_seconds(self, timeout: float | None = None) -> float:
+        """The page's main-thread busy time so far (s; Chromium's TaskDuration: the viewer's ingestion, its
+        frames and the page's scripts), or Busy."""
+        metrics = self.call("Performance.getMetrics", page=True, timeout=timeout)["metrics"]
+        return next((m["value"] for m in metrics if m["name"] == "TaskDuration"), float("nan"))
 
     def screenshot(self, path, timeout: float | None = None) -> Path:
         data = self.call("Page.captureScreenshot", {"format": "png"}, page=True, timeout=timeout)["data"]

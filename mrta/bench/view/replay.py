@@ -71,7 +71,7 @@ def replay(path: str, url: str, out: str, scenario_name: str, seconds: float = m
     from rerun.chunk import RrdReader
 
     from mrta.config import load_scenario
-    from mrta.run.viz import APP_ID, CLOCK, TIMELINE_TIME, blueprint
+    from mrta.run.viz import APP_ID, CLOCK, LIVE_WINDOW, TIMELINE_TIME, blueprint
     from mrta.run.viz_sinks import _grpc_url
 
     with warnings.catch_warnings():  # a recorder's .rrd has no footer: rerun says so, and reads it whole
@@ -82,7 +82,7 @@ def replay(path: str, url: str, out: str, scenario_name: str, seconds: float = m
         plan = rebatch(plan, tick)
     rec = rr.RecordingStream(APP_ID, batcher_config=rr.ChunkBatcherConfig.LOW_LATENCY())
     rec.set_sinks(rr.GrpcSink(_grpc_url(url)), rr.FileSink(out))
-    rec.send_blueprint(blueprint(load_scenario(scenario_name)))
+    rec.send_blueprint(blueprint(load_scenario(scenario_name), LIVE_WINDOW))
     t0, next_stamp, sent = time.time(), 0.0, 0
     for at, chunk in plan:
         while at > 0 and (now := time.time() - t0) < at:
