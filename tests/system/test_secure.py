@@ -311,6 +311,15 @@ class Hosts:
         return ["ip", "netns", "exec", self.ns[host]]
 
     def close(self) -> None:
+        """Every process still in a namespace killed first (a launcher killed on a failure leaves its children
+        there, running on), then the namespaces."""
+        for ns in self.made:
+            pids = subprocess.run(["ip", "netns", "pids", ns], capture_output=True, text=True, timeout=30).stdout
+            for pid in pids.split():
+                try:
+                    os.kill(int(pid), signal.SIGKILL)
+                except (ProcessLookupError, ValueError):
+                    pass
         for ns in reversed(self.made):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
 
