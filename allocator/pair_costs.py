@@ -31,10 +31,10 @@ from mrta.allocator.robot_qp import RobotQPResult, screen_infeasible, slack_caps
 ENGINES = ("native", "piqp")
 DEFAULT_ENGINE = "native"
 # Native active-set steps per pair (a pair stops once certified; a step costs well under a
-# microsecond). Paper-like 10x5: 90% certified after 2 steps, all but ~0.2% after 10; 100x10: 96%
-# after 3, all but ~0.1% after 10. Those left then are solved on the box's sides and the task
-# rows' caps (`pair_qp`); the few still open (degenerate kinks) go to PIQP.
-FIRST_STEPS = 20
+# microsecond). A step changes one row's piece, so the steps grow with M: wide 100x10 settles 99.3% of
+# its pairs within 15, wide 1000x20 only 92% within 20 but 99.98% within 40. Those left then are solved
+# on the box's sides and the task rows' caps (`pair_qp`); the few still open go to PIQP.
+FIRST_STEPS = 40
 # A fallback solve's duality gap must close to this, relative: an interior point's multipliers are good to
 # ~1e-10 of the cost on the wide family (the native engine's own points, to 1e-10).
 FALLBACK_REL = 1e-9

@@ -267,3 +267,57 @@ def solve_at_crossing(
     if not (abs(point[0]) <= um[0] and abs(point[1]) <= um[1]):
         return np.inf, False, -np.inf, 0
     return _vertex(g, r, um, m, lines, consts, point, u_out, d_out, w, scratch, flags, gs, rs)
+
+
+@_jit
+def solve_at_top_crossing(
+    g: np.ndarray,
+    r: np.ndarray,
+    w: np.ndarray,
+    um: np.ndarray,
+    m: int,
+    n: int,
+    consts: tuple[float, float, float, int],
+    u_out: np.ndarray,
+    d_out: np.ndarray,
+    lam: np.ndarray,
+    mu: np.ndarray,
+) -> tuple[float, bool, float]:
+    """The pair where the top row's cap line (t = tau) crosses row n's (delta_n = dmax), inside the box:
+    (cost, certified, lower). There kappa t = dmax holds every other slack at its cap, so F is ||u||^2 plus
+    constants and the point is a vertex of the feasible set; folding into row n's line (`solve_on_line`)
+    loses the pull of its normal part, so the multipliers are built here: 2 u = lambda_m g_m + lambda_n g_n,
+    the priority rows' mu at least what holds each delta at dmax, their sum what holds t at tau."""
+    kappa, dmax, tau = consts[0], consts[1], consts[2]
+    M = r.shape[0]
+    a0, a1, b0, b1 = g[m, 0], g[m, 1], g[n, 0], g[n, 1]
+    det = a0 * b1 - a1 * b0
+    if det == 0.0 or M < 2:
+        return np.inf, False, -np.inf
+    f1 = r[m] - tau + INSIDE_REL * (abs(r[m]) + tau + abs(a0) * um[0] + abs(a1) * um[1])
+    f2 = r[n] - dmax + INSIDE_REL * (abs(r[n]) + dmax + abs(b0) * um[0] + abs(b1) * um[1])
+    u0, u1 = (f1 * b1 - a1 * f2) / det, (a0 * f2 - b0 * f1) / det
+    if not (abs(u0) < um[0] and abs(u1) < um[1]):
+        return np.inf, False, -np.inf
+    upper, feasible = point_cost(g, r, w, m, kappa, dmax, tau, u0, u1, d_out)
+    if not feasible:
+        return np.inf, False, -np.inf
+    lam_m, lam_n = 2.0 * (u0 * b1 - u1 * b0) / det, 2.0 * (a0 * u1 - a1 * u0) / det
+    lam_m, lam_n = fmax(lam_m, 0.0), fmax(lam_n, 0.0)
+    floor = 0.0
+    for j in range(M):
+        lam[j] = 0.0
+        mu[j] = 0.0 if j == m else fmax(2.0 * w[j] * dmax - (lam_n if j == n else 0.0), 0.0)
+        floor += mu[j]
+    lam[m], lam[n] = lam_m, lam_n
+    extra = (lam_m - 2.0 * w[m] * tau) / kappa - floor  # what holds t at tau, beyond the floor
+    if not extra >= 0.0:
+        return np.inf, False, -np.inf
+    for j in range(M):
+        if j != m:
+            mu[j] += extra / (M - 1)
+    q = nan_to_floor(dual_value(g, r, w, um[0], um[1], m, lam, mu, mu.sum(), kappa, dmax))
+    if gap_closes(upper, q):
+        u_out[0], u_out[1] = u0, u1
+        return upper, True, min(q, upper)
+    return np.inf, False, q

@@ -24,7 +24,7 @@ from mrta.allocator import pair_dual, pair_farkas, pair_lines, pair_pattern, pai
 from mrta.allocator.kernel_cache import keep_in_step
 from mrta.allocator.pair_dual import dual_value, fmin, gap_closes, nan_to_floor
 from mrta.allocator.pair_farkas import pair_infeasible
-from mrta.allocator.pair_lines import point_cost, solve_at_crossing, solve_on_line
+from mrta.allocator.pair_lines import point_cost, solve_at_crossing, solve_at_top_crossing, solve_on_line
 from mrta.allocator.pair_steps import solve_pair
 from mrta.allocator.problem import Params
 from mrta.allocator.robot_qp import top_slack_cap
@@ -125,8 +125,9 @@ def _solve_on_caps(
     work: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     live: np.ndarray,
 ) -> tuple[float, bool, float, int]:
-    """The pair with task rows' slacks on their caps (`pair_lines`): on each row's cap line the box lets it
-    reach, then where two such lines cross. Returns (cost, certified, lower, steps) like `solve_pair`."""
+    """The pair with task rows' slacks on their caps (`pair_lines`): where each row's cap line the box lets it
+    reach crosses the top row's, on each such line, then where two of them cross. Returns (cost, certified,
+    lower, steps) like `solve_pair`."""
     scratch, flags, gs, rs = work
     dmax = consts[1]
     n_live, lower, steps = 0, -np.inf, 0
@@ -134,6 +135,11 @@ def _solve_on_caps(
         if n != m and r[n] + abs(g[n, 0]) * um[0] + abs(g[n, 1]) * um[1] > dmax:
             live[n_live] = n
             n_live += 1
+    for p in range(n_live):  # the top row's cap line crossing a row's: a vertex, closed form
+        c, ok, lo = solve_at_top_crossing(g, r, w, um, m, live[p], consts, u_out, d_out, scratch[5], scratch[6])
+        lower = max(lower, lo)
+        if ok:
+            return c, True, lower, steps
     for p in range(n_live):
         c, ok, lo, more = solve_on_line(g, r, um, m, live[p], consts, u_out, d_out, w, scratch, flags, gs, rs)
         lower, steps = max(lower, lo), steps + more

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mrta.allocator.pair_qp import solve_pairs
 from mrta.allocator.problem import Params
@@ -136,3 +138,66 @@ def test_a_pair_whose_task_row_slack_rests_on_its_cap_is_certified_at_the_refere
         _check_point(Lg, r, s, u_max, m, params, u, d, batch.cost[0])
         on_cap += bool(np.any(np.delete(r - Lg @ u, m) >= dmax * (1 - 1e-9)))
     assert certified >= 0.97 * feasible and on_cap >= 0.3 * feasible, (certified, on_cap, feasible)
+
+
+def _two_caps_pair(rng, concurrent=False):
+    """A pair whose top row asks more than tau and other rows more than delta_max at u = 0, within what the box
+    gives back: the optimum often sits where the top row's cap line crosses another row's. concurrent: a third
+    row's cap line through that crossing (a degenerate vertex)."""
+    M = int(rng.integers(2, 8))
+    kappa, l = _log(rng, 1.6, 1e3), _log(rng, 1e-6, 1e2)
+    dmax = _log(rng, 1e-2, 1e4)  # rows of ~1e6 beside slacks of ~1 are past what the reference solves
+    params = Params(kappa=kappa, delta_max=dmax, l=l)
+    u_max = np.array([0.3, 0.3]) if rng.random() < 0.5 else np.array([0.2, 3.6])
+    Lg = rng.normal(size=(M, 2)) * 10.0 ** rng.uniform(-1, 1.5, size=(M, 1))
+    reach = np.abs(Lg) @ u_max
+    r = np.where(rng.random(M) < 0.5, dmax + rng.uniform(0.1, 0.9, size=M) * reach, rng.uniform(-1, 1, M) * dmax)
+    m = int(rng.integers(M))
+    r[m] = dmax / kappa + rng.uniform(0.1, 0.9) * reach[m]
+    s = np.where(rng.random(M) < 0.35, 0.0, rng.uniform(size=M))
+    if concurrent and M >= 3:
+        n, k = [j for j in range(M) if j != m][:2]
+        u = np.linalg.solve(Lg[[m, n]], [r[m] - dmax / kappa, r[n] - dmax])
+        r[k] = Lg[k] @ u + dmax
+    return Lg, r, s, u_max, m, params
+
+
+def _log(rng, lo, hi):
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
+def _against_reference(Lg, r, s, u_max, m, params):
+    """(feasible, certified, at the top cap and another row's) for one pair; the engine's answer checked."""
+    margin = feasibility_margin(Lg, r, u_max, m, params.kappa, params.delta_max)
+    if abs(margin) < _reference.AMBIGUOUS_MARGIN:
+        return False, False, False
+    ref = pair_cost(Lg, r, s, u_max, m, params.l, params.kappa, params.delta_max)
+    batch = solve_pairs(Lg[None], r[None], s[None], u_max[None], np.array([m]), params, max_iter=20)
+    assert batch.lower[0] <= ref + TOL_ABS + TOL_REL * abs(ref)  # the bound stays a bound
+    if not batch.certified[0]:
+        return bool(np.isfinite(ref)), False, False
+    assert np.isfinite(ref)
+    assert abs(batch.cost[0] - ref) <= TOL_ABS + TOL_REL * abs(ref), (batch.cost[0], ref)
+    u, d = batch.u[0], batch.delta[0]
+    _check_point(Lg, r, s, u_max, m, params, u, d, batch.cost[0])
+    tau, a = params.delta_max / params.kappa, r - Lg @ u
+    on_both = a[m] >= tau * (1 - 1e-9) and np.any(np.delete(a, m) >= params.delta_max * (1 - 1e-9))
+    return True, True, bool(on_both)
+
+
+@given(st.integers(0, 2**32 - 1), st.booleans())
+@settings(max_examples=150, deadline=None)
+def test_a_pair_on_two_caps_matches_the_reference_whenever_certified(seed, concurrent):
+    _against_reference(*_two_caps_pair(np.random.default_rng(seed), concurrent))
+
+
+def test_pairs_where_the_top_cap_meets_a_row_cap_are_certified():
+    """The vertex of the top row's cap line and another row's (`pair_lines.solve_at_top_crossing`): the
+    steps and the one-line folds left these to PIQP (most of the wide family's open pairs at 100x10)."""
+    rng = np.random.default_rng(2106)
+    feasible = certified = on_both = 0
+    for k in range(300):
+        f, c, b = _against_reference(*_two_caps_pair(rng, concurrent=k % 5 == 0))
+        feasible, certified, on_both = feasible + f, certified + c, on_both + b
+    # the one-line folds alone: 90% certified, 10% on both caps
+    assert certified >= 0.95 * feasible and on_both >= 0.12 * feasible, (certified, on_both, feasible)
