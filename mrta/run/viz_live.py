@@ -1,6 +1,7 @@
 """The team's steps logged live, one control step at a time (`log_step`), with a volume a browser's viewer keeps
-up with (docs/performance.md sec. 14): a few entities whatever the team's size (all robots' trails in one, each
-plot one entity with a line per robot), poses at 10 Hz, plot values at 5 Hz sent in batches (`flush_live`). A run's
+up with (docs/performance.md sec. 14): a few entities whatever the team's size (the robots, their headings and
+assignment lines in one, logged in one call: one message per flush; all robots' trails in one; each plot one entity
+with a line per robot), poses at 10 Hz, plot values at 5 Hz sent in batches (`flush_live`). A run's
 every step is in its trace-based recording (mrta.run.viz_trace). Paths: mrta.run.viz.
 """
 
@@ -13,10 +14,8 @@ import numpy as np
 import rerun as rr
 
 from mrta.run.viz import (
-    ASSIGNMENT,
     ENERGY_SUM,
     HEADING_LENGTH,
-    HEADINGS,
     LIVE_CHARGE,
     LIVE_ENERGY,
     LIVE_HELD,
@@ -44,7 +43,7 @@ LIVE_TRAIL_EVERY = 30  # steps between trail updates (1 s), every robot's in one
 LIVE_TRAIL_STRIDE = 6  # ... keeping every 6th point ...
 LIVE_TRAIL_POINTS = 150  # ... the last 150 of them (30 s at 30 Hz): each update is bounded, never the whole path
 LIVE_SERIES_STRIDE = 6  # steps between plot values (5 Hz) ...
-LIVE_SERIES_EVERY = 18  # ... sent together every 18 steps (0.6 s), one message per plot
+LIVE_SERIES_EVERY = 30  # ... sent together every 30 steps (1 s), one message per plot
 
 _LIVE_TRAILS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -142,6 +141,8 @@ def log_step(
             rr.Points2D.from_fields(
                 labels=list(robot_ids), radii=[_kind_radius(k) for k in kinds], show_labels=True, draw_order=10.0
             ),
+            rr.Arrows2D.from_fields(radii=[0.008], draw_order=11.0),
+            rr.LineStrips2D.from_fields(radii=[0.004], draw_order=6.0),
             static=True,
         )
         _style_series(rec, robot_ids, task_ids, focus, charges)
@@ -160,7 +161,8 @@ def log_step(
 
 
 def _log_scene(rec: rr.RecordingStream, tasks, t, kinds, px, py, theta, held, colors) -> None:
-    """The robots (coloured by task), their headings, the moving goals where they are at t, the assignment lines."""
+    """The robots (coloured by task), their headings and assignment lines in one entity (ROBOTS) and one call, so one
+    message per flush, not three; the moving goals where they are at t."""
     task_ids = list(tasks.ids)
     marks = _goal_table(tasks, [t])[0, 1:]
     goal_of = {tid: tuple(map(float, g)) for tid, g in zip(task_ids, marks) if np.all(np.isfinite(g))}
@@ -168,18 +170,16 @@ def _log_scene(rec: rr.RecordingStream, tasks, t, kinds, px, py, theta, held, co
     if moving:
         rec.log(MOVING_TASKS, rr.Points2D(marks[moving]))
     pos = np.column_stack([px, py])
-    rec.log(ROBOTS, rr.Points2D.from_fields(positions=pos, colors=[colors.get(h, colors[""]) for h in held]))
+    parts: list = [rr.Points2D.from_fields(positions=pos, colors=[colors.get(h, colors[""]) for h in held])]
     uni = [i for i, k in enumerate(kinds) if _kind_arrow(k)]
     if uni:
         vec = HEADING_LENGTH * np.column_stack([np.cos(theta[uni]), np.sin(theta[uni])])
-        rec.log(
-            HEADINGS, rr.Arrows2D(origins=pos[uni], vectors=vec, colors=[colors.get(held[i], colors[""]) for i in uni])
-        )
+        parts.append(rr.Arrows2D(origins=pos[uni], vectors=vec, colors=[colors.get(held[i], colors[""]) for i in uni]))
     lines = [(pos[i], goal_of[h]) for i, h in enumerate(held) if h in goal_of]
-    rec.log(
-        ASSIGNMENT,
-        rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines], colors=[colors[h] for h in held if h in goal_of]),
+    parts.append(
+        rr.LineStrips2D([list(map(tuple, (p, g))) for p, g in lines], colors=[colors[h] for h in held if h in goal_of])
     )
+    rec.log(ROBOTS, *parts)
 
 
 def _log_status(rec: rr.RecordingStream, state: dict, robot_ids, held: list, solver) -> None:

@@ -243,8 +243,12 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
     ents, recordings, _ = read_rrd(path)
     assert recordings[0].recording_id == "live-1"
     scene = list(range(0, n, viz_live.LIVE_POSE_EVERY))
-    for ent in (viz.ROBOTS, viz.ASSIGNMENT, viz.HEADINGS):
-        assert sorted(ents[ent]["steps"]) == scene, ent
+    assert sorted(ents[viz.ROBOTS]["steps"]) == scene
+    assert ents[viz.HEADINGS]["temporal"] == ents[viz.ASSIGNMENT]["temporal"] == 0  # the robots' entity has both
+    for chunk in RrdReader(str(path)).stream().to_chunks():  # one row each: points, headings and lines together
+        if chunk.entity_path.lstrip("/") == viz.ROBOTS and not chunk.is_static:
+            names = chunk.to_record_batch().schema.names
+            assert {"Points2D:positions", "Arrows2D:vectors", "LineStrips2D:strips"} <= set(names), names
     sampled = list(range(0, n, viz_live.LIVE_SERIES_STRIDE))
     energy = _rows(path, viz.LIVE_ENERGY)
     assert sorted(energy) == sampled
