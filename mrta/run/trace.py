@@ -162,11 +162,24 @@ def energy_sum_series(data: dict, counted_only: bool = False):
     return t, total
 
 
+def robot_rows(data: dict) -> dict:
+    """{robot id: its row numbers in step order}: one stable sort of the trace, kept in data["_by_robot"] (with
+    the columns it was made from) so that a pass over every robot of a 1000-robot run reads the rows once."""
+    cached = data.get("_by_robot")
+    if cached is not None and cached[0] is data["robot"] and cached[1] is data["step"]:
+        return cached[2]
+    names, code = np.unique(np.asarray(data["robot"]).astype(str), return_inverse=True)
+    order = np.lexsort((data["step"], code))  # stable: rows of one step keep their order
+    ends = np.searchsorted(code[order], np.arange(len(names) + 1))
+    index = {str(n): order[a:b] for n, a, b in zip(names, ends[:-1].tolist(), ends[1:].tolist())}
+    data["_by_robot"] = (data["robot"], data["step"], index)
+    return index
+
+
 def robot_series(data: dict, robot: str) -> dict:
     """The rows of one robot, in step order."""
-    mask = data["robot"] == robot
-    order = np.argsort(data["step"][mask], kind="stable")
-    return {k: v[mask][order] for k, v in data.items() if not k.startswith("_")}
+    rows = robot_rows(data).get(robot, np.zeros(0, dtype=int))
+    return {k: v[rows] for k, v in data.items() if not k.startswith("_")}
 
 
 def own_task_specialization(data: dict, robot: str):
