@@ -24,9 +24,9 @@ import numpy as np
 
 from mrta.allocator.controller import AdaptiveAllocator
 from mrta.allocator.decision import Decision
-from mrta.allocator.rows import TeamTerms
 from mrta.allocator.tasks import TaskSet
-from mrta.sim.kinds import RobotModel, heading
+from mrta.allocator.trace_block import TraceBlock, trace_block
+from mrta.sim.kinds import RobotModel
 
 # The parts of a step whose time a run reports (seconds summed over the run).
 TIMING_KEYS = ("learner_setup", "gp_predict", "miqp", "rows_and_update", "safety_filter", "world", "trace")
@@ -37,69 +37,18 @@ class StepOutput:
     decision: Decision
     u_safe: np.ndarray  # (N, 2) the inputs to apply, after the safety filter
     filter_info: dict[str, Any]
-    rows: list[dict[str, Any]]  # trace rows (dicts, mrta.run.trace columns), one per robot, in `ids` order
+    block: TraceBlock  # the step's trace rows as columns (mrta.run.trace), one row per robot, in `ids` order
     timing: dict[str, float]  # this step's share of TIMING_KEYS (miqp, rows_and_update, safety_filter, trace)
     tasks: TaskSet | None = None  # the step's tasks (the active ones then), in the order of decision's columns
 
     @property
+    def rows(self) -> list[dict[str, Any]]:
+        """The trace rows as dicts (a live view's input)."""
+        return self.block.rows()
+
+    @property
     def filter_fallback(self) -> bool:
         return self.filter_info.get("status") != "ok"
-
-
-def trace_rows(
-    k: int,
-    t: float,
-    ids: Sequence[str],
-    models: Sequence[RobotModel],
-    states: Sequence[np.ndarray],
-    decision: Decision,
-    u_safe: np.ndarray,
-    tasks: TaskSet,
-    charges: Sequence[float | None] | None = None,
-) -> list[dict[str, Any]]:
-    """The trace rows of one step (docs/method.md sec. 10, mrta/run/trace.py); energy is V of the held task at t;
-    `charge` (J) in the rows of robots with a battery reading."""
-    # Python floats once per array (tolist gives the same values float() does).
-    task_ids = decision.task_ids or tasks.ids  # the step's own columns (the task set may change after it)
-    s_keys = [f"s_{tid}" for tid in task_ids]
-    u_l, w_l = np.asarray(u_safe).tolist(), np.asarray(decision.w).tolist()
-    s_l, tops = np.asarray(decision.s).tolist(), np.asarray(decision.top).tolist()
-    if decision.points is not None and decision.h is not None:  # the step's own points and task values
-        points, h = decision.points, decision.h
-    else:
-        points = TeamTerms.of(models, states).points
-        h = tasks.values(points, t)[0]
-    energy = (-h).tolist()  # TaskSet.energies, from the team's one evaluation
-    p_l = points.tolist()
-    status = decision.status
-    rows = []
-    for i, (rid, model, x) in enumerate(zip(ids, models, states)):
-        p, m, u, w = p_l[i], tops[i], u_l[i], w_l[i]
-        xl = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
-        row = {
-            "step": k,
-            "t": t,
-            "robot": rid,
-            "kind": model.kind,
-            "x": xl[0],
-            "y": xl[1],
-            "theta": heading(model, xl),
-            "px": p[0],
-            "py": p[1],
-            "task": task_ids[m] if m >= 0 else "",
-            "energy": energy[i][m] if m >= 0 else 0.0,
-            "u1": u[0],
-            "u2": u[1],
-            "wx": w[0],
-            "wy": w[1],
-            "solver": status,
-        }
-        charge = charges[i] if charges is not None else None
-        if charge is not None:
-            row["charge"] = float(charge)
-        row.update(zip(s_keys, s_l[i]))
-        rows.append(row)
-    return rows
 
 
 def team_step(
@@ -135,7 +84,7 @@ def team_step(
     else:
         t2b = t2
     allocator.commit(ids, u_safe)
-    rows = trace_rows(k, t, ids, models, states, decision, u_safe, tasks, charges)
+    block = trace_block(k, t, ids, models, states, decision, u_safe, tasks, charges)
     t3 = time.perf_counter()
     timing = {
         "miqp": decision.solve_time,
@@ -143,7 +92,7 @@ def team_step(
         "safety_filter": t2 - t1,
         "trace": t3 - t2b,  # the caller times its own on_inputs
     }
-    return StepOutput(decision, np.asarray(u_safe), info, rows, timing, tasks)
+    return StepOutput(decision, np.asarray(u_safe), info, block, timing, tasks)
 
 
 @dataclass

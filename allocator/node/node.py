@@ -304,8 +304,7 @@ class AllocatorNode:
             log.warning("step %d: allocation/specializations not published: %s", k, exc)
         self.desk.list_tasks(self.allocator, step, t)  # on change, and every second
         self.stats.add_time("publish", put_cpu + time.perf_counter() - t1)
-        for row in out.rows:
-            self.trace.add(row)
+        self.trace.add_block(out.block)
         if self.view is not None:
             self.view.log(k, t, out.rows, d.status, out.tasks)
         self.prev = (ids, np.asarray(out.u_safe))

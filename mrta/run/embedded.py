@@ -148,8 +148,7 @@ def run_embedded(
         charges = list(world.charges) if any(c is not None for c in world.charges) else None
         out = team_step(allocator, safety, k, k * scenario.dt, ids, bodies, states, psis, charges)
         stats.add(out)
-        for row in out.rows:
-            trace.add(row)
+        trace.add_block(out.block)
         t2 = time.perf_counter()
         last = world.step(out.u_safe, scenario.dt)
         monitor.update(bodies, world.states, out.u_safe)

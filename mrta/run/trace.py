@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import csv
 from dataclasses import dataclass, field
-from operator import itemgetter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from mrta.allocator.trace_block import FLOAT_COLUMNS, TraceBlock
 
 BASE_COLUMNS = [
     "step",
@@ -52,57 +54,78 @@ def columns(task_ids, charge: bool = False) -> list:
 
 @dataclass
 class Trace:
-    """An in-memory trace: a list of row dicts, written once at the end (cheap per step)."""
+    """An in-memory trace: the steps' rows as column blocks (mrta.allocator.trace_block), written once at the end."""
 
     task_ids: list
-    rows: list = field(default_factory=list)
+    blocks: list = field(default_factory=list)
     _arrays: dict | None = field(default=None, init=False, repr=False, compare=False)
-    _keys: object = field(default=None, init=False, repr=False, compare=False)  # the last row's (a new task?)
+    _n: int = field(default=0, init=False, repr=False, compare=False)  # rows so far
     charge: bool = False  # a row had a battery charge: the trace has the charge column
 
     def __post_init__(self):
         self.task_ids = list(self.task_ids)
 
-    def add(self, row: dict) -> None:
-        """A row; an s_<task> column not seen before (a task added while the team runs) is added to the trace,
-        NaN in the rows where that task was not active."""
-        self.rows.append(row)
-        self._arrays = None
-        if row.keys() != self._keys:
+    def add_block(self, block: TraceBlock) -> None:
+        """A step's rows; an s_<task> column not seen before (a task added while the team runs) is added to the
+        trace, NaN in the rows where that task was not active."""
+        self.blocks.append(block)
+        self._n += len(block)
+        if block.task_ids != self.task_ids:
             known = set(self.task_ids)
-            self.task_ids.extend(k[2:] for k in row if k.startswith("s_") and k[2:] not in known)
-            self.charge = self.charge or "charge" in row
-            self._keys = row.keys()
+            self.task_ids.extend(t for t in block.task_ids if t not in known)
+        self.charge = self.charge or block.has_charge
+
+    def add(self, row: dict) -> None:
+        """One row dict (the trace's columns)."""
+        self.add_block(TraceBlock.from_row(row))
+
+    @property
+    def rows(self) -> list:
+        """The row dicts (slow for a large team: tests and small runs)."""
+        return [row for b in self.blocks for row in b.rows()]
+
+    def _columns(self) -> dict:
+        """{column: a list (text, step, t) or a float array over every row}, in columns(task_ids, charge)."""
+        bs = self.blocks
+        out: dict[str, Any] = {}
+        for c in ("robot", "kind", "task"):
+            out[c] = [v for b in bs for v in getattr(b, c)]
+        for c in ("step", "t", "solver"):
+            out[c] = [v for b in bs for v in [getattr(b, c)] * len(b)]
+        for c in FLOAT_COLUMNS:
+            out[c] = np.concatenate([b.floats[c] for b in bs]) if bs else np.zeros(0)
+        if self.charge:
+            out["charge"] = np.concatenate([b.charge_column() for b in bs])
+        for tid in self.task_ids:
+            out[f"s_{tid}"] = np.concatenate([_s_column(b, tid) for b in bs]) if bs else np.zeros(0)
+        return {c: out[c] for c in columns(self.task_ids, self.charge)}
 
     def write(self, path: Path) -> None:
-        cols = columns(self.task_ids, self.charge)
-        pick = itemgetter(*cols)
-        nan = float("nan")
-        full = [row if len(row) == len(cols) else {c: row.get(c, nan) for c in cols} for row in self.rows]
+        cols = self._columns()
+        # csv writes a Python float as repr(float), which round-trips exactly (the lock-step equivalence test
+        # compares to 1e-9); tolist gives Python floats, numpy scalars never reach the writer
+        lists = [v.tolist() if isinstance(v, np.ndarray) else v for v in cols.values()]
         with open(path, "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
-            writer.writerow(cols)
-            # csv writes a float (np.float64 too: a float subclass) as repr(float), which round-trips
-            # exactly (the lock-step equivalence test compares to 1e-9); other numpy scalars go through _fmt
-            writer.writerows(
-                pick(row)
-                if all(isinstance(v, (float, int, str)) for v in row.values())
-                else [_fmt(row[c]) for c in cols]
-                for row in full
-            )
+            writer.writerow(list(cols))
+            writer.writerows(zip(*lists))
 
     def arrays(self) -> dict:
         """The same dict load_trace returns (built once; the plots, the recording and the summary share it)."""
-        if self._arrays is None or len(self._arrays["step"]) != len(self.rows):
-            self._arrays = _to_arrays(self.rows, columns(self.task_ids, self.charge))
+        if self._arrays is None or len(self._arrays["step"]) != self._n:
+            cols = self._columns()
+            self._arrays = {
+                c: np.array(v, dtype=object if c in TEXT_COLUMNS else int if c in INT_COLUMNS else float)
+                for c, v in cols.items()
+            }
             self._arrays["_tasks"] = list(self.task_ids)
         return self._arrays
 
 
-def _fmt(v):
-    if isinstance(v, np.floating):
-        return repr(float(v))
-    return v.item() if isinstance(v, np.generic) else v
+def _s_column(block: TraceBlock, tid: str) -> np.ndarray:
+    if tid in block.task_ids:
+        return block.s[:, block.task_ids.index(tid)]
+    return np.full(len(block), np.nan)
 
 
 def _to_arrays(rows, cols) -> dict:
@@ -162,17 +185,21 @@ def energy_sum_series(data: dict, counted_only: bool = False):
     return t, total
 
 
+_ROBOT_ROWS: list = []  # the last few (robot column, step column, index) robot_rows made
+
+
 def robot_rows(data: dict) -> dict:
-    """{robot id: its row numbers in step order}: one stable sort of the trace, kept in data["_by_robot"] (with
-    the columns it was made from) so that a pass over every robot of a 1000-robot run reads the rows once."""
-    cached = data.get("_by_robot")
-    if cached is not None and cached[0] is data["robot"] and cached[1] is data["step"]:
-        return cached[2]
-    names, code = np.unique(np.asarray(data["robot"]).astype(str), return_inverse=True)
-    order = np.lexsort((data["step"], code))  # stable: rows of one step keep their order
+    """{robot id: its row numbers in step order}: one stable sort of the trace, kept (with the columns it was
+    made from) for the next call, so that a pass over every robot of a 1000-robot run reads the rows once."""
+    robot, step = data["robot"], data["step"]
+    for r, k, index in _ROBOT_ROWS:
+        if r is robot and k is step:
+            return index
+    names, code = np.unique(np.asarray(robot).astype(str), return_inverse=True)
+    order = np.lexsort((step, code))  # stable: rows of one step keep their order
     ends = np.searchsorted(code[order], np.arange(len(names) + 1))
     index = {str(n): order[a:b] for n, a, b in zip(names, ends[:-1].tolist(), ends[1:].tolist())}
-    data["_by_robot"] = (data["robot"], data["step"], index)
+    _ROBOT_ROWS[:] = [(robot, step, index), *_ROBOT_ROWS[:3]]
     return index
 
 

@@ -37,9 +37,10 @@ def test_each_robots_rows_in_step_order(robots, steps, seed, leave):
 
 
 def test_a_changed_trace_is_sorted_again():
-    """The sort is kept with the columns it was made from: new columns in the dict are read afresh."""
+    """The sort is kept with the columns it was made from: new columns are sorted afresh, the dict is unchanged."""
     data = _data([("a", 1, 1.0), ("b", 0, 2.0), ("a", 0, 3.0)])
     assert robot_series(data, "a")["x"].tolist() == [3.0, 1.0]
+    assert set(data) == {"robot", "step", "x", "_tasks"}
     data.update(_data([("b", 0, 5.0), ("a", 0, 6.0)]))
     assert robot_series(data, "a")["x"].tolist() == [6.0]
     assert robot_series(data, "b")["x"].tolist() == [5.0]
