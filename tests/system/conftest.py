@@ -51,8 +51,11 @@ def launch_faults(mrta_child, tmp_path, grace):
             ],
             "launch",
         )
-        rc = launch.proc.wait(timeout)
-        launch.close()
+        try:
+            rc = launch.proc.wait(timeout)
+            launch.close()
+        except subprocess.TimeoutExpired:  # a hung run: what the launcher said is the failure's message
+            rc = None
         assert rc == 0 and "Traceback" not in launch.stderr, launch.stderr[-3000:]
         text = "".join(launch.out)
         print("\n" + text[text.find("faults (") :])
