@@ -21,9 +21,9 @@ _FORBIDDEN = 1e30
 
 def slot_increments(pi_star: np.ndarray, T: np.ndarray, C: float, n_robots: int) -> np.ndarray:
     """d[m, k-1] = marginal distribution cost of the k-th eligible robot on task m."""
-    k = np.arange(n_robots + 1)[None, :] / n_robots
-    level = C * T[:, None] * (pi_star[:, None] - k) ** 2
-    d: np.ndarray = np.diff(level, axis=1)
+    # (pi - k/N)^2 - (pi - (k-1)/N)^2 = ((2k - 1)/N - 2 pi)/N: one product, no differences of large levels
+    odd = np.arange(1, 2 * n_robots, 2) / n_robots
+    d: np.ndarray = (C / n_robots) * T[:, None] * (odd[None, :] - 2.0 * pi_star[:, None])
     return d
 
 

@@ -33,8 +33,6 @@ from mrta.allocator.problem import (
     Needs,
     Problem,
     Solution,
-    distribution_cost,
-    eligible_counts,
     idle_costs,
     idle_slacks,
 )
@@ -164,10 +162,14 @@ class _Search:
 
     def exact_value(self, top: np.ndarray) -> float:
         """The objective of an allocation of the active robots whose pairs are all exact (-1: idle)."""
+        p = self.problem
         rows = np.flatnonzero(top >= 0)
-        idle = self.active[top[self.active] < 0]
-        value = float(self.exact[rows, top[rows]].sum()) + float(self.idle[idle].sum())
-        return value + distribution_cost(eligible_counts(top, self.problem), self.problem)
+        cols = top[rows]
+        value = float(self.exact[rows, cols].sum())
+        if p.allow_idle:
+            value += float(self.idle[self.active[top[self.active] < 0]].sum())
+        counts = np.bincount(cols[self.eligible[rows, cols]], minlength=self.M)
+        return value + p.params.C * float(p.T @ (p.pi_star - counts / p.n_robots) ** 2)
 
     def meets_needs(self, top: np.ndarray) -> bool:
         needs = self.needs
@@ -252,7 +254,9 @@ class _Search:
         """Robots whose every choice is proven infeasible leave the search (est <= c: the MIQP is infeasible;
         the others carry on, the fallback); True when some did."""
         est = self.costs.estimate()[self.active]
-        hopeless = ~(np.isfinite(est).any(1) | np.isfinite(self.idle[self.active]))
+        hopeless = ~np.isfinite(est).any(1)
+        if self.problem.allow_idle:
+            hopeless &= ~np.isfinite(self.idle[self.active])
         if hopeless.any():
             self.active, self.start = self.active[~hopeless], None  # rows renumbered
         return bool(hopeless.any())
@@ -316,8 +320,11 @@ class _Search:
 
     def refine(self, sub_top: np.ndarray, value: float) -> bool:
         """Solve the pairs the node's allocation uses; a new incumbent if it is better. True: the node is done."""
-        top = np.full(self.problem.n_robots, -1)
-        top[self.active] = sub_top
+        if self.active.size == self.problem.n_robots:
+            top = sub_top  # a fresh array from the assignment, never changed after
+        else:
+            top = np.full(self.problem.n_robots, -1)
+            top[self.active] = sub_top
         rows = np.flatnonzero(top >= 0)
         cols = top[rows]
         self.costs.evaluate(rows, cols)
@@ -348,9 +355,7 @@ class _Search:
     def solution(self) -> Solution:
         """The answer: the incumbent's commands, or the safe command when there is none."""
         N, M = self.problem.n_robots, self.M
-        is_active = np.zeros(N, dtype=bool)
-        is_active[self.active] = True
-        infeasible = [int(i) for i in np.flatnonzero(~is_active)]
+        infeasible = [] if self.active.size == N else sorted(set(range(N)) - set(self.active.tolist()))
         if self.best_top is None:
             status = "unresolved" if self.unresolved else "infeasible"
             empty = Solution(status, float("nan"), np.full(N, -1), np.zeros((N, 2)), np.zeros((N, M)), self.bound)
@@ -360,7 +365,7 @@ class _Search:
         rows = np.flatnonzero(best >= 0)
         u, delta = np.zeros((N, 2)), np.zeros((N, M))
         u[rows], delta[rows] = self.costs.u[rows, best[rows]], self.costs.delta[rows, best[rows]]
-        idle = self.active[best[self.active] < 0]
+        idle = self.active[best[self.active] < 0] if self.problem.allow_idle else self.active[:0]
         if idle.size:  # an idle robot stops or parks: its least slacks at that w
             delta[idle] = idle_slacks(self.problem)[idle]
             if self.problem.idle_w is not None:

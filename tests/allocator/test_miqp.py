@@ -274,3 +274,15 @@ def test_assignment_falls_back_to_the_slot_matrix_when_the_flow_meets_a_cycle(mo
     top, value = assign(costs, eligible, increments)
     ref_top, ref_value = assign_lsap(costs, eligible, increments)
     assert np.array_equal(top, ref_top) and value == ref_value
+
+
+def test_slot_increments_sum_to_the_distribution_term():
+    """The first k increments of a task add up to C T_m ((pi*_m - k/N)^2 - pi*_m^2), for every k, over wide scales."""
+    rng = np.random.default_rng(21)
+    for _ in range(50):
+        N, M = int(rng.integers(1, 60)), int(rng.integers(1, 8))
+        pi, T, C = rng.dirichlet(np.ones(M)), rng.uniform(0, 3, M), float(10 ** rng.uniform(0, 6))
+        level = C * T[:, None] * ((pi[:, None] - np.arange(N + 1)[None, :] / N) ** 2 - pi[:, None] ** 2)
+        np.testing.assert_allclose(
+            np.cumsum(slot_increments(pi, T, C, N), axis=1), level[:, 1:], rtol=1e-9, atol=1e-9 * C
+        )
