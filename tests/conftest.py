@@ -17,8 +17,11 @@ from mrta.launch.supervisor import KEEP, Child, shutdown
 
 # CI draws the same hypothesis examples every run (derived from each test), so a clone's CI result is
 # reproducible; `pytest` elsewhere explores new ones. A failing example is printed with its blob either way.
-settings.register_profile("ci", derandomize=True, print_blob=True)
-settings.load_profile(os.environ.get("MRTA_HYPOTHESIS_PROFILE", "default"))
+# No per-example deadline in either: hypothesis's 200 ms is a timed assertion, and a loaded host failed a 48 ms
+# example with it (test_bench_perturb, 499 ms at load ~30: FlakyFailure).
+settings.register_profile("ci", derandomize=True, print_blob=True, deadline=None)
+settings.register_profile("dev", deadline=None)
+settings.load_profile(os.environ.get("MRTA_HYPOTHESIS_PROFILE", "dev"))
 
 CHILD_ENV = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
 CLI = [sys.executable, "-m", "mrta.cli"]
