@@ -3,7 +3,8 @@ a station, as one hard row of its QP, and the charging state that holds it at th
 
 With E the charge, q the station and d = ||p - q||, the barrier is
 
-    h_E = E - reserve - c (d - radius / 2)_+,    c = D / v_r  (J/m),   D = drain_idle + drain_per_input ||u_max||,
+    h_E = E - reserve - drain_idle stall - c (d - radius / 2)_+,    c = D / v_r  (J/m),
+    D = drain_idle + drain_per_input ||u_max||   (stall: the time it may stand stopped on the way, its watchdog),
 
 v_r = RETURN_SHARE * min(u_max) the speed the budget assumes for the way back. Away from the station
 E' >= -D for every input in the box, so dh_E/dt + gain h_E >= 0 holds whenever
@@ -58,10 +59,15 @@ def per_metre(battery: Battery, u_max: Sequence[float]) -> float:
     return drain_bound(battery, u_max) / (RETURN_SHARE * min(u_max))
 
 
+def margin(battery: Battery) -> float:
+    """reserve + drain_idle stall (J): what the barrier keeps in hand on arrival, the stops on the way included."""
+    return battery.reserve + battery.drain_idle * battery.stall
+
+
 def needed(battery: Battery, p: Sequence[float], station: Station, u_max: Sequence[float]) -> float:
-    """reserve + c (d - radius / 2)_+: the least charge (J) from which the barrier still brings the robot home."""
+    """margin + c (d - radius / 2)_+: the least charge (J) from which the barrier still brings the robot home."""
     d = math.hypot(p[0] - station.x, p[1] - station.y)
-    return battery.reserve + per_metre(battery, u_max) * max(d - HOME_SHARE * station.radius, 0.0)
+    return margin(battery) + per_metre(battery, u_max) * max(d - HOME_SHARE * station.radius, 0.0)
 
 
 def station_time(
@@ -190,7 +196,7 @@ def check_reachable(
     if battery.start < best:
         raise ValueError(
             f"{where}battery.start: {battery.start:g} J cannot reach a station "
-            f"(the nearest needs {best:g} J: reserve plus {per_metre(battery, u_max):.3g} J/m)"
+            f"(the nearest needs {best:g} J: reserve, drain_idle x stall and {per_metre(battery, u_max):.3g} J/m)"
         )
 
 

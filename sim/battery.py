@@ -21,17 +21,22 @@ from typing import Any
 from mrta import validate
 
 # keys of a battery table; reserve, leave and gain default from capacity (below)
-KEYS = ("capacity", "start", "drain_idle", "drain_per_input", "charge_rate", "reserve", "leave", "gain")
+KEYS = ("capacity", "start", "drain_idle", "drain_per_input", "charge_rate", "reserve", "leave", "gain", "stall")
 CAPACITY_MAX = 1e9  # J
 RATE_MAX = 1e6  # J/s and J/m
 RESERVE_SHARE = 0.05  # default reserve: this share of the capacity
 GAIN = 0.2  # 1/s, the barrier's default class-K gain
+# s a robot may stand stopped on its way to a station (its watchdog: commands late on a loaded host); the barrier
+# keeps drain_idle times it in hand (docs/method.md sec. 13); by default none (5 s cost persistent.toml its target)
+STALL = 0.0
+STALL_MAX = 1e4  # s
 
 
 @dataclass(frozen=True)
 class Battery:
     """One robot's battery: J, J/s and J/m; `reserve` is what the barrier keeps in hand on arrival at a
-    station, `leave` the charge at which a charging robot returns to work, `gain` the barrier's 1/s."""
+    station, `leave` the charge at which a charging robot returns to work, `gain` the barrier's 1/s, `stall` the
+    time (s) the barrier budgets for the robot standing stopped on its way (drain_idle x stall more in hand)."""
 
     capacity: float
     start: float
@@ -41,6 +46,7 @@ class Battery:
     reserve: float = 0.0
     leave: float = 0.0
     gain: float = GAIN
+    stall: float = 0.0
 
     @classmethod
     def from_table(cls, table: Any, where: str, base: dict[str, Any] | None = None) -> Battery:
@@ -66,10 +72,17 @@ class Battery:
             reserve=num("reserve", RESERVE_SHARE * capacity, nonneg=True, hi=capacity),
             leave=num("leave", capacity, positive=True, hi=capacity),
             gain=num("gain", GAIN, positive=True, hi=1e3),
+            stall=num("stall", STALL, nonneg=True, hi=STALL_MAX),
         )
         if b.leave <= b.reserve:
             raise validate.Invalid(
                 validate.OUT_OF_RANGE, f"{where}leave: {b.leave:g} J must be above reserve ({b.reserve:g} J)"
+            )
+        if b.leave <= b.reserve + b.drain_idle * b.stall:
+            raise validate.Invalid(
+                validate.OUT_OF_RANGE,
+                f"{where}stall: reserve plus drain_idle x stall ({b.reserve + b.drain_idle * b.stall:g} J) must be "
+                f"below leave ({b.leave:g} J)",
             )
         if b.charge_rate == 0.0 and (b.drain_idle > 0 or b.drain_per_input > 0):
             raise validate.Invalid(

@@ -59,9 +59,9 @@ def test_a_guest_gets_its_kinds_park_or_none_never_the_first_robots():
 
 def test_a_guest_whose_kinds_battery_cannot_reach_a_station_from_its_pose_is_refused_naming_the_flag():
     data = copy.deepcopy(BASE)
-    data["battery"]["single_integrator"] = {"start": 6.0}
+    data["battery"]["single_integrator"] = {"start": 11.0}
     sc = parse_scenario(data, "guests")
-    assert with_guest(sc, "g1", "single_integrator", [0.0, -0.6]).robots[-1].battery.start == 6.0  # at the station
+    assert with_guest(sc, "g1", "single_integrator", [0.0, -0.6]).robots[-1].battery.start == 11.0  # at the station
     with pytest.raises(ScenarioError, match="--pose") as err:
         with_guest(sc, "g1", "single_integrator", [1.4, 0.8])
     assert "battery.start" in str(err.value)

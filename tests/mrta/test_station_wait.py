@@ -23,9 +23,11 @@ from mrta.sim.battery import Battery, Station
 STATION = Station(0.0, -0.6, 0.08)
 
 
-def _two_low(duration: float = 40.0) -> dict:
-    """r1 (20 J, near the station) must charge soon; r2 (31 J, farther) too, while r1 still charges."""
+def _two_low(duration: float = 40.0, stall: float = 0.0) -> dict:
+    """r1 (20 J, near the station) must charge soon; r2 (31 J, farther) too, while r1 still charges. `stall`: the
+    barrier's margin for stops (0: the wait budget alone)."""
     battery = {"robots": "all", "capacity": 60.0, "drain_idle": 1.0, "drain_per_input": 2.0, "charge_rate": 4.0}
+    battery["stall"] = stall
     return {
         "name": "station_wait",
         "description": "two robots, one station, both low",
@@ -44,8 +46,8 @@ def _two_low(duration: float = 40.0) -> dict:
     }
 
 
-def _least_charges() -> dict:
-    sc = parse_scenario(_two_low(), "station_wait")
+def _least_charges(**kw) -> dict:
+    sc = parse_scenario(_two_low(**kw), "station_wait")
     data = run_embedded(sc, "baseline").trace.arrays()
     return {r: float(np.min(robot_series(data, r)["charge"])) for r in ("r1", "r2")}
 
@@ -56,6 +58,13 @@ def test_two_low_robots_at_one_station_neither_runs_out(monkeypatch):
     monkeypatch.setattr(barrier, "ahead", lambda *args: 0.0)  # the same run with the wait left out
     unbudgeted = _least_charges()
     assert unbudgeted["r2"] == 0.0, unbudgeted
+
+
+def test_with_a_stall_margin_both_keep_their_reserve():
+    """A margin for stops of 5 s of drain_idle also covers the wait the second robot learns of only when the first
+    commits: neither charge falls below the reserve (2 J)."""
+    least = _least_charges(stall=5.0)
+    assert least["r1"] >= 2.0 and least["r2"] >= 2.0, least
 
 
 def _battery(**kw) -> Battery:

@@ -5,9 +5,10 @@ low) charge at the station, then Ctrl-C, or the launcher's step budget, whicheve
 makes it later, never makes it fail on a clock). On the trace the allocator wrote: a charge rises only
 where its robot is at the station; r1 took the station's charge task and charged there; the other robots
 kept their tasks meanwhile. The least charges are printed, not asserted: on a loaded host late commands
-stop robots by their watchdogs, and a stopped robot drains drain_idle beyond what the barrier budgets (it
-assumes the robot drives home; docs/method.md sec. 13, limits); and a simulated body drains from its
-agent's own start, before the team's step 0.
+stop robots by their watchdogs, and the barrier budgets such stops only up to its `stall` margin (docs/method.md
+sec. 13, limits), which a host starved long enough exceeds; the stall margin itself is judged deterministically
+in tests/mrta/test_battery_stall.py, and a body's drain from its first command only in
+tests/agents/test_body_battery.py.
 """
 
 from __future__ import annotations
