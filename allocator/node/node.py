@@ -41,6 +41,7 @@ from mrta.run.trace import Trace
 from mrta.sim.safety import create_safety_filter
 from mrta.sim.world import SafetyMonitor
 from mrta.wire import Allocation, Command, DropCounter, Keys, Specializations, encode, new_instance
+from mrta.wire.codec import encode_commands
 from mrta.wire.process import Heartbeater, NodeObservers
 from mrta.wire.session import put_options
 from mrta.wire.timing import Timing
@@ -186,6 +187,21 @@ class AllocatorNode:
             for c in cmds:
                 self.observers.call("publish", c)
 
+    def _put_step(self, ids: list, step: int, us: list, answers: list, hints: list) -> None:
+        """A step's commands, encoded in one pass (encode_commands: the bytes each Command would give) and put
+        back to back; through the Commands' own checks if a value is not one that pass vouches for."""
+        issued_at, seq0 = time.time(), self.seq
+        payloads = encode_commands(ids, step, us, self.instance, seq0, answers, issued_at, hints)
+        if payloads is None:
+            self._put_commands([self._command(r, step, u, a, h) for r, u, a, h in zip(ids, us, answers, hints)])
+            return
+        self.seq += len(ids)
+        for rid, payload in zip(ids, payloads):
+            self._cmd_pub(rid).put(payload)
+        if self.observers.publish:
+            for i, (rid, u, a, h) in enumerate(zip(ids, us, answers, hints)):
+                self.observers.call("publish", Command(rid, step, u, self.instance, seq0 + i, a, issued_at, h))
+
     # --- start ---------------------------------------------------------------------------------
     def wait_for_team(self, beats: Heartbeater | None = None) -> bool:
         """Before step 0: the whole team with a state (and the learner in robust mode), or the start timeout."""
@@ -273,8 +289,7 @@ class AllocatorNode:
         def send(u_safe: np.ndarray) -> None:  # as soon as the filter answered: the trace rows come after
             sent["solved"], t1 = time.monotonic(), time.perf_counter()
             hints = [None] * len(ids) if ahead is None else [float(h) for h in ahead]
-            rows = zip(ids, u_safe.tolist(), used, hints)
-            self._put_commands([self._command(r, step, u, a, h) for r, u, (a, _, _), h in rows])
+            self._put_step(ids, step, u_safe.tolist(), [a for a, _, _ in used], hints)
             sent["sent"], sent["cpu"] = time.monotonic(), time.perf_counter() - t1
 
         models = [self.model[r] for r in ids]

@@ -16,12 +16,15 @@ from typing import Any
 import msgpack
 
 from mrta.wire.fields import (
+    _ID_MATCH,
     _UNPACK_LIMITS,
     BAD_FIELD,
     BAD_TYPE,
     BAD_VERSION,
     EMPTY,
     EXTRA_FIELD,
+    MAX_AHEAD,
+    MAX_INT,
     MAX_PAYLOAD_BYTES,
     MISSING_FIELD,
     NOT_A_MAP,
@@ -32,6 +35,7 @@ from mrta.wire.fields import (
     UNKNOWN_ROBOT,
     VERSION,
     WireError,
+    _plain,
     _too_deep,
 )
 from mrta.wire.keys import check_key
@@ -62,6 +66,49 @@ def encode(msg: Message) -> bytes:
     out: bytes = msgpack.packb(body, use_bin_type=True)
     if len(out) > MAX_PAYLOAD_BYTES:  # fail at the sender, not silently at every receiver
         raise WireError(TOO_LARGE, f"{len(out)} bytes > {MAX_PAYLOAD_BYTES}")
+    return out
+
+
+def encode_commands(
+    robots: list, step: int, u: list, instance: str, seq0: int, answers: list, issued_at: float, ahead: list
+) -> list[bytes] | None:
+    """The payloads `encode(Command(robots[i], step, u[i], instance, seq0 + i, answers[i], issued_at, ahead[i]))`
+    gives, byte for byte, in one pass that builds no message (a step's commands, every period: the dataclass's
+    checks were most of a command's cost), or None if any value is not one this fast path vouches for: then
+    build the Commands, whose checks say why. u: pairs of Python floats; ahead: floats or None."""
+    if not (
+        type(step) is int
+        and -1 <= step <= MAX_INT
+        and type(seq0) is int
+        and 0 <= seq0
+        and seq0 + len(robots) <= MAX_INT
+        and type(instance) is str
+        and _ID_MATCH(instance)
+        and type(issued_at) is float
+        and issued_at - issued_at == 0.0
+        and len(u) == len(robots) == len(answers) == len(ahead)
+    ):
+        return None
+    pack = msgpack.Packer(use_bin_type=True).pack
+    out = []
+    for i, (rid, ui, a, h) in enumerate(zip(robots, u, answers, ahead)):
+        if not (
+            type(rid) is str
+            and _ID_MATCH(rid)
+            and _plain(ui, 2)
+            and type(a) is int
+            and 0 <= a <= MAX_INT
+            and (h is None or (type(h) is float and -MAX_AHEAD <= h <= MAX_AHEAD))
+        ):
+            return None
+        body = {"v": VERSION, "type": Command.TAG, "robot": rid, "step": step, "u": ui, "instance": instance}
+        body.update(seq=seq0 + i, answers=a, issued_at=issued_at)  # encode's order: Command's fields'
+        if h is not None:
+            body["ahead"] = h
+        payload = pack(body)
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            return None
+        out.append(payload)
     return out
 
 
