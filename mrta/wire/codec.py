@@ -70,7 +70,14 @@ def encode(msg: Message) -> bytes:
 
 
 def encode_commands(
-    robots: list, step: int, u: list, instance: str, seq0: int, answers: list, issued_at: float, ahead: list
+    robots: list[str],
+    step: int,
+    u: list[list[float]],
+    instance: str,
+    seq0: int,
+    answers: list[int],
+    issued_at: float,
+    ahead: list[float | None],
 ) -> list[bytes] | None:
     """The payloads `encode(Command(robots[i], step, u[i], instance, seq0 + i, answers[i], issued_at, ahead[i]))`
     gives, byte for byte, in one pass that builds no message (a step's commands, every period: the dataclass's
@@ -90,7 +97,7 @@ def encode_commands(
     ):
         return None
     pack = msgpack.Packer(use_bin_type=True).pack
-    out = []
+    out: list[bytes] = []
     for i, (rid, ui, a, h) in enumerate(zip(robots, u, answers, ahead)):
         if not (
             type(rid) is str
