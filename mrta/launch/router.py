@@ -3,6 +3,15 @@
 from __future__ import annotations
 
 import json
+import logging
+import threading
+import time
+
+log = logging.getLogger("mrta.router")
+# s a busy port is retried: a router killed with clients leaves its port's connections in TIME_WAIT (60 s on
+# Linux) and zenoh binds without SO_REUSEADDR, so a restart on the same port is refused until they expire
+BIND_WAIT = 90.0
+BUSY = "Address already in use"
 
 
 def cmd_router(args) -> int:
@@ -28,13 +37,35 @@ def cmd_router(args) -> int:
         args.rt_priority, setup_logging("router", log_level(args))
     )  # first: every thread after it inherits it
     stop = stop_event()
-    try:
-        with zenoh.open(conf):
-            say_ready(f"router ready on {', '.join(listen)}")
-            stop.wait()
-    except zenoh.ZError as exc:
-        raise UserError(f"zenoh: {str(exc).split(' at /')[0]}") from exc
+    session = open_retrying(lambda: zenoh.open(conf), stop, BIND_WAIT)
+    if session is None:  # stopped while the port was busy
+        return 0
+    with session:
+        say_ready(f"router ready on {', '.join(listen)}")
+        stop.wait()
     return 0
+
+
+def open_retrying(open_session, stop: threading.Event, wait: float):
+    """open_session() (a zenoh session), retried with backoff for up to `wait` s while its port is busy; None if
+    `stop` is set meanwhile; UserError for any other zenoh error, or a port still busy after `wait` s."""
+    import zenoh
+
+    from mrta.errors import UserError
+
+    deadline, pause = time.monotonic() + wait, 0.1
+    while True:
+        try:
+            return open_session()
+        except zenoh.ZError as exc:
+            why = f"zenoh: {str(exc).split(' at /')[0]}"
+            if BUSY not in str(exc) or time.monotonic() + pause > deadline:
+                raise UserError(why) from exc
+            if pause == 0.1:  # once: the retries are silent
+                log.warning("%s: retrying for up to %g s (the port's old connections may still be closing)", why, wait)
+        if stop.wait(pause):
+            return None
+        pause = min(2 * pause, 2.0)
 
 
 def _add_budgets(conf, scenario_file: str, team: str) -> None:
