@@ -113,3 +113,15 @@ def wait_matched(*publishers, guard: float = 60.0) -> None:
 CHILD_GUARD = 300.0
 # s, a started mrta node's wait for its ready line (imports and compiled kernels loaded: ~3 s of CPU): a hang guard
 READY_GUARD = 300.0
+
+
+def scalars_by_step(path, entity: str) -> dict:
+    """{step: the row's scalars} of an entity's temporal rows in a recording (.rrd) file."""
+    from rerun.chunk import RrdReader
+
+    out: dict = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if chunk.entity_path.lstrip("/") == entity and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            out.update(zip(batch.column("step").to_pylist(), batch.column("Scalars:scalars").to_pylist()))
+    return out

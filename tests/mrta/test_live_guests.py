@@ -4,6 +4,7 @@ at run time are drawn from the step they appear in (the allocator's LiveView, re
 from __future__ import annotations
 
 import pytest
+from kit import scalars_by_step
 
 from mrta.allocator.tasks import GoToGoal, TaskSet
 from mrta.run import viz, viz_live
@@ -20,16 +21,6 @@ def _temporal(path) -> dict:
         if not chunk.is_static:
             key = chunk.entity_path.lstrip("/")
             out[key] = out.get(key, 0) + chunk.num_rows
-    return out
-
-
-def _scalars(path, entity) -> dict:
-    """{step: the row's scalars} of an entity's temporal rows."""
-    out = {}
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        if chunk.entity_path.lstrip("/") == entity and not chunk.is_static:
-            batch = chunk.to_record_batch()
-            out.update(zip(batch.column("step").to_pylist(), batch.column("Scalars:scalars").to_pylist()))
     return out
 
 
@@ -57,10 +48,10 @@ def test_a_robot_that_joined_and_a_task_added_are_drawn_from_their_step(tmp_path
         view.log(k, 0.033 * k, rows, "optimal", tasks)
     view.close(30.0)
     ents = _temporal(path)
-    energy = _scalars(path, viz.LIVE_ENERGY)  # one line per robot: r9's from the step it joined
+    energy = scalars_by_step(path, viz.LIVE_ENERGY)  # one line per robot: r9's from the step it joined
     assert {len(v) for k, v in energy.items() if k < 10} == {2} and {len(v) for k, v in energy.items() if k >= 10} == {
         3
     }
-    held = _scalars(path, viz.LIVE_HELD)  # the others' held tasks: q's and r9's (of the task added)
+    held = scalars_by_step(path, viz.LIVE_HELD)  # the others' held tasks: q's and r9's (of the task added)
     assert all(len(v) == 2 for k, v in held.items() if k >= 10) and any(k >= 10 for k in held)
     assert ents[viz.ROBOTS] == len(range(0, n, viz_live.LIVE_POSE_EVERY))

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from kit import CHILD_GUARD
+from kit import CHILD_GUARD, scalars_by_step
 
 from mrta.run import viz, viz_live, viz_sinks, viz_trace
 from mrta.run.trace import Trace, robot_series
@@ -223,16 +223,6 @@ def _log_live(rec, scenario, data, n, ids=None):
     return rs
 
 
-def _rows(path, entity) -> dict:
-    """{step: the row's scalars} of an entity in an .rrd."""
-    out = {}
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        if chunk.entity_path.lstrip("/") == entity and not chunk.is_static:
-            batch = chunk.to_record_batch()
-            out.update(zip(batch.column("step").to_pylist(), batch.column("Scalars:scalars").to_pylist()))
-    return out
-
-
 def test_live_logging_round_trips(tmp_path, scenario, data):
     n = 40
     path = tmp_path / "live.rrd"
@@ -250,15 +240,17 @@ def test_live_logging_round_trips(tmp_path, scenario, data):
             names = chunk.to_record_batch().schema.names
             assert {"Points2D:positions", "Arrows2D:vectors", "LineStrips2D:strips"} <= set(names), names
     sampled = list(range(0, n, viz_live.LIVE_SERIES_STRIDE))
-    energy = _rows(path, viz.LIVE_ENERGY)
+    energy = scalars_by_step(path, viz.LIVE_ENERGY)
     assert sorted(energy) == sampled
     for k in sampled:  # one line per robot, the log10 energies; the sum's; the focus robot's every task's
         np.testing.assert_allclose(energy[k], viz.log_energy([rs[r]["energy"][k] for r in scenario.robot_ids]))
         total = sum(rs[r]["energy"][k] ** 2 for r in scenario.robot_ids)
-        np.testing.assert_allclose(_rows(path, viz.ENERGY_SUM)[k], viz.log_energy([total]))
-        np.testing.assert_allclose(_rows(path, viz.live_focus_path("a"))[k], [rs["a"]["s_t1"][k], rs["a"]["s_t2"][k]])
+        np.testing.assert_allclose(scalars_by_step(path, viz.ENERGY_SUM)[k], viz.log_energy([total]))
+        np.testing.assert_allclose(
+            scalars_by_step(path, viz.live_focus_path("a"))[k], [rs["a"]["s_t1"][k], rs["a"]["s_t2"][k]]
+        )
         held = rs["q"]["task"][k]  # the others: the held task's only
-        assert _rows(path, viz.LIVE_HELD)[k] == [rs["q"][f"s_{held}"][k]]
+        assert scalars_by_step(path, viz.LIVE_HELD)[k] == [rs["q"][f"s_{held}"][k]]
     assert ents[viz.TRAILS]["temporal"] == len(range(viz_live.LIVE_TRAIL_EVERY, n, viz_live.LIVE_TRAIL_EVERY))
     assert ents[viz.STATUS_SOLVER]["temporal"] == 1
 
