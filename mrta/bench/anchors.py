@@ -297,6 +297,7 @@ def _solve_scip_here(problem: Problem, time_limit: float = 60.0) -> AnchorResult
     try:
         model = Model("mrta_miqp")
         model.hideOutput()
+        model.setParam("timing/clocktype", 1)  # the limit on SCIP's own CPU time: a loaded host cannot eat it
         model.setParam("limits/time", float(time_limit))
         model.setParam("parallel/maxnthreads", 1)
         model.setParam("lp/threads", 1)
