@@ -74,6 +74,7 @@ def attach_batteries(data: dict, robot_tables: list, robots: list, tasks: list) 
     A robot's battery: the [battery] table's keys, then its kind's [battery.<kind>] table's, then its own
     `battery = { ... }`'s, each over the one before; a robot has one when it has its own table, its kind has
     one, or [battery] says robots = "all"."""
+    kind_batteries(data)  # each [battery] and [battery.<kind>] key checked first, named where it is written
     every, base, kinds = _team_tables(data)
     stations = [t.task.place for t in tasks if t.kind == "charge"]
     out = []

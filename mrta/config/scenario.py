@@ -235,7 +235,9 @@ def _parse_scenario(data: dict, source: str) -> Scenario:
     faults = parse_faults(data.get("faults", []), [r.id for r in robots], duration)
     events = parse_events(data.get("events", []), tasks, [r.id for r in robots], duration)
     return Scenario(
-        name=_str(data, "name", "", Path(source).stem if source else "scenario"),
+        name=validate.identifier(data["name"], "name")
+        if "name" in data
+        else Path(source or "scenario").stem,  # out/NAME
         robots=tuple(robots),
         tasks=tuple(tasks),
         regions=tuple(regions),

@@ -21,6 +21,7 @@ from mrta.config import SCENARIO_DIR
 
 EXP1 = (SCENARIO_DIR / "exp1.toml").read_text(encoding="utf-8")
 TRACK = (SCENARIO_DIR / "track.toml").read_text(encoding="utf-8")
+PERSISTENT = (SCENARIO_DIR / "persistent.toml").read_text(encoding="utf-8")
 DEEP = 2000  # nesting levels: tomllib and json recursed into a RecursionError at ~300-1000
 HUGE = "9" * 5000  # int() refuses more than 4300 digits: a ValueError
 
@@ -82,6 +83,14 @@ ROWS = [
     ("safety-radius-1e10", {"s.toml": scenario("safety", radius="1e10")}, "run {s.toml}", "safety.radius"),
     ("track-phase-1e300", {"s.toml": TRACK.replace("phase = 0.0", "phase = 1e300")}, "run {s.toml}", "phase"),
     ("track-period-1e300", {"s.toml": TRACK.replace("period = 50.0", "period = 1e300")}, "run {s.toml}", "period"),
+    ("name-a-path", {"s.toml": scenario(name='"/tmp/elsewhere"')}, "run {s.toml}", "name"),  # out/NAME: no path
+    ("name-empty", {"s.toml": scenario(name='""')}, "run {s.toml}", "name"),
+    (
+        "battery-kind-nan",
+        {"s.toml": PERSISTENT + "[battery.unicycle]\ncapacity = nan\n"},
+        "run {s.toml}",
+        "battery.unicycle",
+    ),
     ("unknown-top-key", {"s.toml": scenario(steps_per_second="3")}, "run {s.toml}", "steps_per_second"),
     ("toml-cut-short", {"s.toml": EXP1[: EXP1.index('"', EXP1.index("[[robots]]")) + 2]}, "run {s.toml}", "line"),
     ("launch-deep", {"s.toml": scenario(dt="[" * DEEP + "]" * DEEP)}, "launch {s.toml}", "dt"),
