@@ -62,7 +62,7 @@ def _cmd_run(args) -> int:
     from mrta.run.persistence import persistence_line
     from mrta.run.plots import plot_comparison
     from mrta.run.progress import RunProgress
-    from mrta.wire.process import log_level, setup_logging
+    from mrta.wire.process import log_level, setup_logging, stop_event
 
     setup_logging("run", log_level(args))
     scenario = load_scenario(args.scenario)
@@ -70,8 +70,12 @@ def _cmd_run(args) -> int:
         raise UserError(f"--refit-delay must be >= 1 step, got {args.refit_delay}")
     out = output_dir(Path(args.out or Path("out") / scenario.name))  # before the run: a bad --out loses nothing
     modes = ["robust", "baseline"] if args.mode == "both" else [args.mode]
-    summaries, runs, moved = [], {}, None
+    summaries: list[dict] = []
+    runs, moved = {}, None
+    stop = stop_event()  # Ctrl-C or SIGTERM: the steps done are written, not lost (a second one exits at once)
     for mode in modes:
+        if summaries and stop.is_set():
+            break
         t0 = time.perf_counter()
         progress = RunProgress(f"{scenario.name} {mode}", scenario.steps, quiet=args.quiet)
         view = _live_view(args, scenario, mode)
@@ -86,6 +90,7 @@ def _cmd_run(args) -> int:
                 else (lambda k, t, o, view=view: view.log(k, t, o.rows, o.decision.status, o.tasks)),
                 online=args.online,
                 refit_delay=args.refit_delay,
+                stop=stop,
             )
         except ValueError as exc:  # e.g. a damaged model file named by the scenario
             raise UserError(str(exc)) from exc
@@ -99,7 +104,9 @@ def _cmd_run(args) -> int:
         summaries.append(summary)
         moved = moved or (written != run_dir and written)
         runs[mode] = result.trace.arrays()
-    if args.mode == "both":
+    if stop.is_set():
+        print(f"stopped at step {summaries[-1]['steps_done']} of {scenario.steps}: the outputs hold the steps done")
+    elif args.mode == "both":
         plot_comparison(scenario, runs, out)
     print(f"{scenario.name}: {scenario.description}")
     print(summary_table(summaries))

@@ -102,12 +102,14 @@ def run_embedded(
     on_step=None,
     online: bool = False,
     refit_delay: int | None = None,
+    stop=None,
 ) -> RunResult:
     """Run the scenario; `models` overrides the disturbance models (robust mode); progress(k, n) is called
     per step, and on_step(k, t, out) with the step's mrta.allocator.team_step.StepOutput (a live view).
 
     online: robust mode learns its GPs during the run from no data, on the step schedule
     (refit_delay: steps from a refit's start to its use; default [learner] refit_delay).
+    stop: an Event (Ctrl-C, SIGTERM) that ends the run after the step in progress, with the steps done as its result.
     """
     ids = scenario.robot_ids
     bodies = scenario.models()
@@ -157,6 +159,8 @@ def run_embedded(
             on_step(k, k * scenario.dt, out)
         if progress is not None:
             progress(k + 1, n_steps)
+        if stop is not None and stop.is_set():
+            break
     events = dict(allocator.events)
     events.update(mission_events(timeline))
     result = RunResult.from_stats(

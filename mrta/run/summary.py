@@ -143,6 +143,7 @@ def summarize(result, wall_time: float) -> dict:
         "mode": result.mode,
         "seed": result.seed,
         "steps": sc.steps,
+        "steps_done": len(result.solve_times),  # fewer than steps: stopped (Ctrl-C, SIGTERM)
         "dt": sc.dt,
         "duration_s": sc.duration,
         "robots": sc.robot_ids,
