@@ -115,14 +115,44 @@ class TaskLifecycle:
             spec = parse_task(table, default_pi=mean)
         except validate.Invalid as exc:
             raise MissionError(BAD_PARAMETERS, str(exc)) from None
+        before = self._needs_reason()
         self.mission.add(spec, self._t if t is None else t)
+        if not before and self._needs_reason():
+            reason = self._needs_reason()
+            del self.mission.entries[spec.id]
+            self.mission.version -= 1
+            raise MissionError(BAD_PARAMETERS, reason)
         return self._synced(spec.id)
 
     def update_task(self, task_id: str, **changes: Any) -> TaskInfo:
         """Change an active task's keys (its kind's parameters, pi_star, T, complete_when); its specializations
         are kept. Raises MissionError (unknown_task, not_active, bad_parameters) and then changes nothing."""
+        before, entry = self._needs_reason(), self.mission.entries.get(task_id)
+        spec = entry.spec if entry is not None else None
         self.mission.update(task_id, changes)
+        if entry is not None and spec is not None and not before and self._needs_reason():
+            reason = self._needs_reason()
+            entry.spec = spec
+            self.mission.version -= 1
+            raise MissionError(BAD_PARAMETERS, reason)
         return self._synced(task_id)
+
+    def _needs_reason(self) -> str:
+        """Why the active tasks' head counts and requirements cannot be met by the robots known now ("": they
+        can, or no robot is known yet): an operation that makes a team's needs unmeetable is refused, as a file
+        that does is (mrta.config.needs), not left to make every step infeasible."""
+        from mrta.allocator.needs import check_needs
+        from mrta.allocator.team_solve import team_needs
+
+        if not self.memory or not self.mission.active_ids():
+            return ""
+        needs = team_needs(
+            with_weights(self.config, self.mission),
+            self.mission.active_specs(),
+            list(self.memory),
+            [m.kind for m in self.memory.values()],
+        )
+        return "" if needs is None else check_needs(needs)
 
     def cancel_task(self, task_id: str, t: float | None = None) -> TaskInfo:
         """Cancel an active task: from the next step nobody holds it. MissionError (unknown_task, not_active,

@@ -102,7 +102,7 @@ def parse_task(
     if "pi_star" in table or (default_pi is None and not charge):
         pi = validate.number(validate.required(table, "pi_star", where), where + "pi_star", lo=0.0, hi=1e6)
     else:
-        pi = 0.0 if default_pi is None else default_pi
+        pi = 0.0 if default_pi is None or charge else default_pi
     T = validate.number(table.get("T", 0.0 if charge else 1.0), where + "T", lo=0.0, hi=1e6)
     return TaskSpec(
         task,
@@ -227,6 +227,7 @@ class Mission:
         table = {"id": tid, "kind": old.kind, "pi_star": old.pi_star, "T": old.T, **old.table}
         if old.s:
             table["s"] = dict(old.s)
+        table.update({"n_min": old.n_min, "n_max": old.n_max, "requires": dict(old.requires)})  # kept, as s
         if old.complete_when is not None:
             table["complete_when"] = {
                 "energy_below": old.complete_when.energy_below,

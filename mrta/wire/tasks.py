@@ -42,6 +42,7 @@ MAX_DETAIL = 200  # characters of a reply's detail (one line)
 MAX_TASK_KIND = 64
 TASK_LIST_PERIOD = 1.0  # s between two task lists when nothing changes
 COMPLETE_KEYS = ("energy_below", "hold_s")
+COUNT_KEYS = ("n_min", "n_max")  # integers (docs/method.md sec. 12)
 
 
 def _text(v: Any, name: str, limit: int) -> str:
@@ -97,6 +98,8 @@ class TaskOp:
             value = (
                 v[0] if len(v) == 1 else list(v) if len(v) == 2 else [list(v[i : i + 2]) for i in range(0, len(v), 2)]
             )
+            if name in COUNT_KEYS and isinstance(value, float) and value.is_integer():
+                value = int(value)  # a head count travels as a float: the task's check wants an integer
             (rule if name in COMPLETE_KEYS else out)[name] = value
         if rule:
             out["complete_when"] = rule
