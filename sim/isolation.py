@@ -21,6 +21,7 @@ import numpy as np
 
 from mrta.sim.filter_rows import FilterRows
 from mrta.sim.robotarium import LOOK_AHEAD, ROBOT_RADIUS
+from mrta.sim.team_maps import groups, stacked
 
 # a team filter: (models, states, u_nominal (N, 2)) -> (u (N, 2), info)
 FilterFn = Callable[[Sequence[Any], Sequence[Any], Any], tuple[np.ndarray, dict[str, Any]]]
@@ -81,6 +82,30 @@ def unsound(model: Any, x: Sequence[float]) -> tuple[str, tuple[float, ...] | No
     return None
 
 
+def unsound_team(models: Sequence[Any], states: Sequence[Any]) -> dict[int, tuple[str, tuple[float, ...] | None]]:
+    """{i: unsound(models[i], states[i])} of the robots the filter cannot use: the robots of a kind with batch
+    maps screened at once by unsound's own tests on the same numbers (mrta.sim.team_maps), and unsound itself
+    for those the screen flags and every robot of another model."""
+    check: list[int] = []
+    for g in groups(models):
+        try:
+            if not g.batch:
+                raise TypeError(g.model)
+            X = stacked(states, g.idx, g.model.n_state)
+            lim = np.array(g.model.input_limits, dtype=float)
+            if not np.isfinite(X).all() or not (np.isfinite(lim).all() and (lim > 0.0).all()):
+                raise ValueError(g.model)
+            p, J, c = g.model.batch_maps(X)[:3]
+        except (ArithmeticError, ValueError, TypeError):
+            check.extend(g.idx.tolist())
+            continue
+        ok = (np.abs(X) <= STATE_ABS).all(axis=1) & np.isfinite(p).all(axis=1) & (np.abs(p) <= STATE_ABS).all(axis=1)
+        ok &= np.isfinite(J).all(axis=1) & np.isfinite(c).all(axis=1)
+        ok &= np.abs(J[:, 0] * J[:, 3] - J[:, 1] * J[:, 2]) >= SINGULAR
+        check.extend(g.idx[~ok].tolist())
+    return {i: why for i in sorted(check) if (why := unsound(models[i], states[i])) is not None}
+
+
 def bindable_clusters(rows_of: FilterRows, models: Sequence[Any], states: Sequence[Any]) -> list[list[int]]:
     """The robots (indices) of each cluster linked by pair rows that some inputs inside the boxes can violate."""
     n = len(models)
@@ -124,7 +149,7 @@ def isolating(filter_fn: FilterFn, rows_of: FilterRows | None) -> FilterFn:
         u_nom = np.array(u_nominal, dtype=float)
         if len(states) != n or u_nom.shape != (n, 2) or any(len(x) != m.n_state for m, x in zip(models, states)):
             return filter_fn(models, states, u_nominal)  # a caller's bug: its own error
-        out = {i: why for i, (m, x) in enumerate(zip(models, states)) if (why := unsound(m, x)) is not None}
+        out = unsound_team(models, states)
         u_nom[~np.all(np.isfinite(u_nom), axis=1)] = 0.0
         if not out:  # every robot usable (the common case): the filter's answer as it is
             u_all, info = filter_fn(list(models), list(states), u_nom)

@@ -14,9 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from mrta.sim import pair_kernel
-from mrta.sim.filter_rows import BODY_BAND, BODY_SLACK, FLAT, wall_margin
+from mrta.sim.filter_rows import BODY_BAND, BODY_MARGIN, BODY_SLACK, FLAT, wall_margin
 from mrta.sim.kinds import RobotModel
 from mrta.sim.safety_qp import _Rows, _single
+from mrta.sim.team_maps import groups, team_maps
 from mrta.sim.world import Arena
 
 
@@ -26,9 +27,13 @@ def output_maps(
     """Per robot: output point p, J = dp/dx g (p' = J u + c) and drift c = dp/dx f.
 
     From the kinds' plain-float maps (point, point_map: the same values as output and
-    output_jacobian @ g, f): one call each per robot instead of four small numpy products.
+    output_jacobian @ g, f), all robots of a kind at once (mrta.sim.team_maps); robot by robot when a state
+    is not finite.
     """
     n = len(models)
+    team = team_maps(models, states)
+    if team is not None:
+        return team.p, team.J, team.c
     xs = [x.tolist() for x in states]
     maps = [m.point_map(x) for m, x in zip(models, xs)]
     p = np.array([m.point(x) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
@@ -184,14 +189,19 @@ def body_blocks(
     a pair whose pair row covers the bodies (FilterRows.body_pair); unit: each row scaled to unit norm. Returns
     (the rows, their e_ij (R, 2)), computed pair by pair (mrta.sim.pair_kernel.body_rows)."""
     n = len(models)
-    cc = np.array([m.centre(x.tolist()) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
-    maps = [m.centre_map(x.tolist()) for m, x in zip(models, xs)]
-    K = np.array([mk[0] for mk in maps], dtype=float).reshape(n, 2, 2)
-    k = np.array([mk[1] for mk in maps], dtype=float).reshape(n, 2)
-    radii = np.array([m.body_radius for m in models], dtype=float)
+    team = team_maps(models, xs)
+    if team is not None:
+        cc, K, k = team.centre, team.K, team.k
+        off = np.array(list(map(math.dist, team.p.tolist(), cc.tolist())), dtype=float)
+    else:
+        cc = np.array([m.centre(x.tolist()) for m, x in zip(models, xs)], dtype=float).reshape(n, 2)
+        maps = [m.centre_map(x.tolist()) for m, x in zip(models, xs)]
+        K = np.array([mk[0] for mk in maps], dtype=float).reshape(n, 2, 2)
+        k = np.array([mk[1] for mk in maps], dtype=float).reshape(n, 2)
+        off = np.array([math.dist(m.point(x.tolist()), c) for m, x, c in zip(models, xs, cc.tolist())], dtype=float)
+    radii = _radii(models)
     spec = RowSpec(spec.recovery_speed, spec.recovery_gain, BODY_BAND)
     rows = pair_blocks(cc, k, K, u_lim, BODY_SLACK, gain, cubic, pair_radius, margin, spec, drop, radii=radii)
-    off = np.array([math.dist(m.point(x.tolist()), c) for m, x, c in zip(models, xs, cc.tolist())], dtype=float)
     f = np.ascontiguousarray
     a, ga, b, gb, h, e = pair_kernel.body_rows(
         rows.a,
@@ -214,7 +224,18 @@ def wall_margins(
     boundary_margin: float, models: Sequence[RobotModel], xs: Sequence[np.ndarray], p: np.ndarray
 ) -> np.ndarray:
     """Per robot, how far its output point stays inside the walls (mrta.sim.filter_rows.wall_margin)."""
-    return np.array([wall_margin(boundary_margin, m, x.tolist(), q) for m, x, q in zip(models, xs, p.tolist())])
+    team = team_maps(models, xs)
+    if team is None:
+        return np.array([wall_margin(boundary_margin, m, x.tolist(), q) for m, x, q in zip(models, xs, p.tolist())])
+    v = _radii(models) + np.array(list(map(math.dist, p.tolist(), team.centre.tolist())), dtype=float) + BODY_MARGIN
+    return np.where(v > boundary_margin, v, float(boundary_margin))  # max(margin, v), as wall_margin's
+
+
+def _radii(models: Sequence[RobotModel]) -> np.ndarray:
+    radii = np.empty(len(models))
+    for g in groups(models):
+        radii[g.idx] = g.model.body_radius
+    return radii
 
 
 def boundary_dense(

@@ -28,6 +28,8 @@ from mrta.sim.dynamics import (  # noqa: F401  (re-exported: the world's arena, 
 )
 from mrta.sim.kinds import RobotModel, heading, wrap_angle
 from mrta.sim.robotarium import DT, ROBOT_DIAMETER
+from mrta.sim.team_maps import groups, team_maps
+from mrta.sim.team_physics import true_steps
 
 LIMIT_TOL = 1e-9
 
@@ -105,24 +107,16 @@ class World:
         if not np.all(np.isfinite(u_cmd)):
             # Refuse loudly rather than poison every later state with NaN.
             raise ValueError(f"non-finite command at step {self.k}: {u_cmd}")
-        # the one physics, as an agent's SimBody steps (Python floats in, the same numbers as from arrays)
-        steps = [
-            true_step(m, x.tolist(), u, dt, self.regions) for m, x, u in zip(self.models, self.states, u_cmd.tolist())
-        ]
+        # the one physics, as an agent's SimBody steps (true_step), every robot of a kind at once
+        states, xdots, u, u_d = true_steps(self.models, self.states, u_cmd, dt, self.regions)
         self.charges = [
-            body_charge_step(m, b, e, x.tolist(), s.u, dt, self.stations) if b is not None and e is not None else None
-            for m, b, e, x, s in zip(self.models, self.batteries, self.charges, self.states, steps)
+            body_charge_step(m, b, e, x.tolist(), ui, dt, self.stations) if b is not None and e is not None else None
+            for m, b, e, x, ui in zip(self.models, self.batteries, self.charges, self.states, u.tolist())
         ]
-        self.states = [np.array(s.x) for s in steps]
+        self.states = states
         self.t += dt
         self.k += 1
-        return StepResult(
-            [x.copy() for x in self.states],
-            np.array([s.u for s in steps]).reshape(self.n, 2),
-            np.array([s.u_d for s in steps]).reshape(self.n, 2),
-            [np.array(s.xdot) for s in steps],
-            list(self.charges),
-        )
+        return StepResult([x.copy() for x in states], u, u_d, xdots, list(self.charges))
 
 
 def _point(model: RobotModel, x: Sequence[float] | np.ndarray, of: str = "point") -> tuple[float, float]:
@@ -187,15 +181,23 @@ def count_violations(
     least body clearance (centre distance less the two radii: negative when they overlap).
     """
     n = len(models)
-    points = [_point(m, x) for m, x in zip(models, states)]
-    centres = [_point(m, x, "centre") for m, x in zip(models, states)]
-    radii = np.array([m.body_radius for m in models], dtype=float)
-    finite = [math.isfinite(px) and math.isfinite(py) for px, py in points]
-    out = sum(not arena.contains(c, r) for c, r in zip(centres, radii))  # NaN is "not inside"
+    maps = team_maps(models, states)
+    if maps is not None:
+        p, c = maps.p, maps.centre
+    else:  # a state not finite: robot by robot, a point math cannot give is NaN
+        p = np.array([_point(m, x) for m, x in zip(models, states)], dtype=float).reshape(n, 2)
+        c = np.array([_point(m, x, "centre") for m, x in zip(models, states)], dtype=float).reshape(n, 2)
+    radii, lims = np.empty(n), np.empty((n, 2))
+    for g in groups(models):
+        radii[g.idx], lims[g.idx] = g.model.body_radius, g.model.input_limits
+    finite = np.isfinite(p).all(axis=1)
+    r = radii
+    inside = (arena.x_min + r <= c[:, 0]) & (c[:, 0] <= arena.x_max - r)  # as Arena.contains: NaN is not inside
+    inside &= (arena.y_min + r <= c[:, 1]) & (c[:, 1] <= arena.y_max - r)
+    out = int(np.count_nonzero(~inside))
     least = {"output_points": float("inf"), "centres": float("inf"), "body_clearance": float("inf")}
     collisions = 0
     if n >= 2:
-        p, c = np.array(points, dtype=float), np.array(centres, dtype=float)
         i, j = (
             _near_pairs(p, c, radii)
             if n > ALL_PAIRS_UP_TO and np.isfinite(p).all() and np.isfinite(c).all()
@@ -211,16 +213,14 @@ def count_violations(
         }
     limits = 0
     if u_cmd is not None:
-        u_l = np.asarray(u_cmd, dtype=float).reshape(n, 2).tolist()
-        for r, (m, (u0, u1)) in enumerate(zip(models, u_l)):
-            lim0, lim1 = m.input_limits
-            limits += not (abs(u0) <= lim0 + tol and abs(u1) <= lim1 + tol)  # NaN is a violation
-            finite[r] = finite[r] and math.isfinite(u0) and math.isfinite(u1)
+        u = np.asarray(u_cmd, dtype=float).reshape(n, 2)
+        limits = int(np.count_nonzero(~(np.abs(u) <= lims + tol).all(axis=1)))  # NaN is a violation
+        finite &= np.isfinite(u).all(axis=1)
     return {
         "collisions": collisions,
         "out_of_arena": out,
         "limit_violations": limits,
-        "nonfinite": n - sum(finite),
+        "nonfinite": n - int(np.count_nonzero(finite)),
         "min_distance": least,
     }
 

@@ -113,3 +113,13 @@ class SingleIntegrator:
     def centre_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """p' = xdot."""
         return (float(xdot[0]), float(xdot[1]))
+
+    # --- every robot of this model at once (mrta.sim.team_maps): the float methods' numbers over arrays ---
+    def batch_maps(self, X: np.ndarray) -> tuple[np.ndarray, ...]:
+        """point, point_map, centre and centre_map of states X (m, 2), as arrays (m, 2), (m, 4), (m, 2) ..."""
+        eye = np.tile([1.0, 0.0, 0.0, 1.0], (len(X), 1))
+        return X[:, :2].copy(), eye, np.zeros((len(X), 2)), X[:, :2].copy(), eye.copy(), np.zeros((len(X), 2))
+
+    def batch_moved(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
+        """moved for states X (m, 2) and inputs U (m, 2)."""
+        return np.stack((X[:, 0] + U[:, 0] * dt, X[:, 1] + U[:, 1] * dt), axis=1)

@@ -151,3 +151,22 @@ class Unicycle:
     def centre_velocity(self, x: Sequence[float], xdot: Sequence[float]) -> tuple[float, float]:
         """(xdot[0], xdot[1])."""
         return (float(xdot[0]), float(xdot[1]))
+
+    # --- every robot of this model at once (mrta.sim.team_maps): the float methods' numbers over arrays ---
+    def batch_maps(self, X: np.ndarray) -> tuple[np.ndarray, ...]:
+        """point, point_map, centre and centre_map of states X (m, 3), as arrays (m, 2), (m, 4), (m, 2) ..."""
+        from mrta.sim.team_maps import cos_sin
+
+        c, s = cos_sin(X[:, 2])
+        zero = np.zeros((len(X), 2))
+        p = np.stack((X[:, 0] + self.l_p * c, X[:, 1] + self.l_p * s), axis=1)
+        J = np.stack((c, -self.l_p * s, s, self.l_p * c), axis=1)
+        K = np.stack((c, zero[:, 0], s, zero[:, 0]), axis=1)
+        return p, J, zero, X[:, :2].copy(), K, zero.copy()
+
+    def batch_moved(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
+        """moved for states X (m, 3) and inputs U (m, 2)."""
+        from mrta.sim.team_maps import cos_sin
+
+        c, s = cos_sin(X[:, 2])
+        return np.stack((X[:, 0] + c * U[:, 0] * dt, X[:, 1] + s * U[:, 0] * dt, X[:, 2] + U[:, 1] * dt), axis=1)
