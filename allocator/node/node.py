@@ -310,11 +310,13 @@ class AllocatorNode:
             self.last_cmd[r] = (step, (u[0], u[1]))
         d = out.decision
         tids = list(d.task_ids)  # the step's columns: the task set may have changed since the scenario's
-        top = [tids[m] if m >= 0 else "" for m in d.top]
-        obj = float(d.objective) if d.objective is not None and np.isfinite(d.objective) else None
         try:
-            self._alloc_pub.put(encode(Allocation(step, t, ids, tids, top, _wire_status(d.status), obj)))
-            self._spec_pub.put(encode(Specializations(step, t, ids, tids, np.clip(d.s, 0.0, 1.0))))
+            if self._watched(self._alloc_pub):
+                top = [tids[m] if m >= 0 else "" for m in d.top]
+                obj = float(d.objective) if d.objective is not None and np.isfinite(d.objective) else None
+                self._alloc_pub.put(encode(Allocation(step, t, ids, tids, top, _wire_status(d.status), obj)))
+            if self._watched(self._spec_pub):
+                self._spec_pub.put(encode(Specializations(step, t, ids, tids, np.clip(d.s, 0.0, 1.0))))
         except Exception as exc:
             log.warning("step %d: allocation/specializations not published: %s", k, exc)
         self.desk.list_tasks(self.allocator, step, t)  # on change, and every second
@@ -323,6 +325,13 @@ class AllocatorNode:
         if self.view is not None:
             self.view.log(k, t, out.rows, d.status, out.tasks)
         self.prev = (ids, np.asarray(out.u_safe))
+
+    def _watched(self, pub) -> bool:
+        """Whether a put on `pub` would reach anyone: always in lock-step; in real time only while a subscriber
+        matches (zenoh's matching status, under a microsecond): an unwatched allocation and specializations cost
+        their encoding here and a put through the router every period (docs/performance.md sec. 3)."""
+        status = getattr(pub, "matching_status", None)  # a test's stand-in publisher has none: it is watched
+        return self._lockstep or status is None or bool(status.matching)
 
     def result(self):
         sc = replace(mission_scenario(self.scenario, self.allocator), duration=self.k * self.dt)
