@@ -54,7 +54,10 @@ class LoopHealth:
         """One robot-step (or, for "overrun", one allocator step with robot "team") at time t, s."""
         if kind not in self.kinds:
             raise ValueError(f"unknown health kind {kind!r}: one of {', '.join(self.kinds)}")
-        self.series.setdefault((kind, robot), _Series()).add(t, bool(bad), self.window)
+        s = self.series.get((kind, robot))
+        if s is None:  # not setdefault: that would build a series per call (the allocator adds 2 a robot a step)
+            s = self.series[(kind, robot)] = _Series()
+        s.add(t, bool(bad), self.window)
         if bad:
             per = self.totals.setdefault(kind, {})
             per[robot] = per.get(robot, 0) + 1
@@ -62,18 +65,18 @@ class LoopHealth:
     def crossings(self) -> list[str]:
         """The lines to say now: a share crossed above its threshold, or fell back below half of it."""
         out = []
-        for (kind, robot), s in sorted(self.series.items()):
+        for (kind, robot), s in self.series.items():  # every step: sorted are only the lines said, if any
             if len(s.marks) < self.min_steps:
                 continue
             threshold, what = self.kinds[kind]
             share = s.share()
             if not s.warned and share > threshold:
                 s.warned = True
-                out.append(f"{robot}: {share:.0%} {what} in the last {self.window:g} s")
+                out.append(((kind, robot), f"{robot}: {share:.0%} {what} in the last {self.window:g} s"))
             elif s.warned and share < threshold / 2:
                 s.warned = False
-                out.append(f"{robot}: back to {share:.0%} {what} in the last {self.window:g} s")
-        return out
+                out.append(((kind, robot), f"{robot}: back to {share:.0%} {what} in the last {self.window:g} s"))
+        return [line for _, line in sorted(out)]
 
     def summary(self) -> dict:
         """For summary.json: per kind, the bad steps of each robot over the run, and who is unhealthy now."""
