@@ -84,7 +84,8 @@ LIVE_WINDOW = 30.0  # s of run time a live view's plots show (each frame draws a
 FLUSH_TIMEOUT = 5.0  # s a recording's last flush may take (a gRPC sink whose viewer is not there waits for ever)
 
 ROBOT_PALETTE = ["#e41a1c", "#377eb8", "#4daf4a", "#984ea3", "#ff7f00", "#a65628", "#f781bf", "#999999"]
-SUM_COLOR = (240, 240, 240)
+# the energy sum's line: a blue that reads on the viewer's light and dark themes alike (a near-white one vanished)
+SUM_COLOR = (0, 114, 178)
 
 
 def trail_path(robot: str) -> str:

@@ -394,6 +394,36 @@ def test_the_arena_has_axes_labelled_in_metres(tmp_path, scenario):
     assert viz.AXES in viz.FLIPPED  # drawn the right way up with the arena
 
 
+def _luminance(rgb) -> float:
+    """WCAG 2 relative luminance of an sRGB colour (0..255 channels)."""
+    lin = [c / 255 / 12.92 if c / 255 <= 0.04045 else ((c / 255 + 0.055) / 1.055) ** 2.4 for c in rgb[:3]]
+    return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+
+
+def _contrast(a, b) -> float:
+    hi, lo = sorted((_luminance(a), _luminance(b)), reverse=True)
+    return (hi + 0.05) / (lo + 0.05)
+
+
+def test_the_energy_sum_reads_on_the_viewers_light_and_dark_backgrounds(tmp_path, scenario):
+    path = tmp_path / "sum.rrd"
+    rec = viz_sinks.open_recording(save_path=path, scenario=scenario)
+    viz.log_static(rec, scenario)
+    viz_sinks.close_recording(rec)
+    packed = [
+        c
+        for chunk in RrdReader(str(path)).stream().to_chunks()
+        if chunk.entity_path.lstrip("/") == viz.ENERGY_SUM
+        for row in chunk.to_record_batch().column("SeriesLines:colors").to_pylist()
+        for c in row
+    ]
+    assert packed, "the sum's line has no colour"
+    c = packed[0]
+    rgb = [(c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255]  # 0xRRGGBBAA
+    for background in [(255, 255, 255), (13, 16, 17)]:  # the light theme's panels, the dark theme's (#0d1011)
+        assert _contrast(rgb, background) >= 3.0, (rgb, background)  # WCAG's minimum for graphics
+
+
 @pytest.mark.parametrize("lines", [0, 1, 2, 3])
 def test_a_legend_sits_in_a_band_below_the_specializations(lines):
     low, high = viz.s_range(lines)

@@ -13,6 +13,7 @@ import subprocess
 import sys
 from collections import Counter
 
+from kit import CHILD_GUARD, READY_GUARD
 from rerun.chunk import RrdReader
 
 from mrta.agents.live_view import POSE_EVERY
@@ -32,6 +33,8 @@ def test_a_launch_recording_holds_every_process_entities(tmp_path):
             "exp1",
             "--grace",
             "30",
+            "--ready-timeout",  # the processes' imports and the learner's a-priori GPs, on a loaded host
+            str(READY_GUARD),
             "--steps",
             "150",
             "--headless",
@@ -44,7 +47,7 @@ def test_a_launch_recording_holds_every_process_entities(tmp_path):
         env=env,
         capture_output=True,
         text=True,
-        timeout=400,
+        timeout=READY_GUARD + CHILD_GUARD,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     reader = RrdReader(str(rrd))
