@@ -10,32 +10,39 @@ key), or when no allocator subscribed, or answered, within --timeout.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
+from mrta import validate
 from mrta.errors import UserError
 
 TIMEOUT = 10.0  # s for the allocator's answer (it applies an operation between two steps)
 
 
-def _floats(text: str, flag: str) -> list:
+def _floats(text: str, flag: str, length: int | None = None) -> list:
     try:
-        return [float(v) for v in text.split(",")]
+        values = [float(v) for v in text.split(",")]
     except ValueError:
         raise UserError(f"{flag}: expected numbers separated by commas, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values) or (length is not None and len(values) != length):
+        raise UserError(
+            f"{flag}: expected {length or ''} finite numbers separated by commas, got {text!r}".replace("  ", " ")
+        )
+    return values
 
 
 def _table(args) -> dict:
     """The operation's keys from the flags: --goal, --pi-star, --T, --complete-below/--hold, --param K=V."""
     table: dict = {}
     if getattr(args, "goal", None) is not None:
-        table["goal"] = _floats(args.goal, "--goal")
+        table["goal"] = _floats(args.goal, "--goal", 2)
     for flag, key in (("pi_star", "pi_star"), ("T", "T"), ("complete_below", "energy_below"), ("hold", "hold_s")):
         if getattr(args, flag, None) is not None:
             table[key] = args.__dict__[flag]
     for item in args.param or []:
         key, sep, value = item.partition("=")
-        if not sep or not key:
+        if not sep or not validate.ID_RE.fullmatch(key):
             raise UserError(f"--param {item!r}: expected KEY=VALUE (numbers: 0.4, or a point: 0.3,0)")
         v = _floats(value, f"--param {key}")
         table[key] = v[0] if len(v) == 1 else v
@@ -140,7 +147,10 @@ def _list(args) -> int:
 
 def add_command(sub) -> None:
     """`mrta task`."""
-    from mrta.wire.process import add_node_args
+    from mrta.flags import MAX_SECONDS, bounded, seconds
+    from mrta.wire.process import add_node_args, id_flag
+
+    weight, positive = bounded(float, 0.0, 1e6), bounded(float, 0.0, 1e6, above=True)
 
     p = sub.add_parser("task", help="add, update, cancel or list the tasks of a running team (an operator)")
     ss = p.add_subparsers(dest="task_command", required=True)
@@ -154,14 +164,22 @@ def add_command(sub) -> None:
         if what != "list":
             q.add_argument("id", help="the task's id")
         if what == "add":
-            q.add_argument("--kind", default="go_to_goal", help="the task kind (default go_to_goal)")
+            q.add_argument("--kind", type=id_flag, default="go_to_goal", help="the task kind (default go_to_goal)")
         if what in ("add", "update"):
             q.add_argument("--goal", default=None, metavar="X,Y", help="go_to_goal: the goal, m")
-            q.add_argument("--pi-star", dest="pi_star", type=float, default=None, metavar="W", help="its weight")
-            q.add_argument("--T", dest="T", type=float, default=None, help="its weight in the distribution term")
-            q.add_argument("--complete-below", type=float, default=None, metavar="E", help="done below this V, m^2")
-            q.add_argument("--hold", type=float, default=None, metavar="S", help="... for this many seconds")
+            q.add_argument("--pi-star", dest="pi_star", type=weight, default=None, metavar="W", help="its weight")
+            q.add_argument("--T", dest="T", type=weight, default=None, help="its weight in the distribution term")
+            q.add_argument("--complete-below", type=positive, default=None, metavar="E", help="done below this V, m^2")
+            q.add_argument(
+                "--hold",
+                type=bounded(float, 0.0, MAX_SECONDS),
+                default=None,
+                metavar="S",
+                help="... for this many seconds",
+            )
             q.add_argument("--param", action="append", default=[], metavar="K=V", help="any key of the kind")
-        q.add_argument("--timeout", type=float, default=TIMEOUT, metavar="S", help="wait this long for the allocator")
+        q.add_argument(
+            "--timeout", type=seconds(), default=TIMEOUT, metavar="S", help="wait this long for the allocator"
+        )
         add_node_args(q, name_default="operator", name_help="the operator's name (and --secure identity)")
         q.set_defaults(func=_list if what == "list" else _operate)

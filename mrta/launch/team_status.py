@@ -89,8 +89,6 @@ def cmd_team_status(args) -> int:
     from mrta.wire.process import default_router
     from mrta.wire.session import config_from_args
 
-    if not args.wait >= 0:
-        raise UserError(f"--wait must be >= 0 seconds, got {args.wait}")
     try:
         Keys(args.team)
     except WireError as exc:
@@ -110,13 +108,18 @@ def cmd_team_status(args) -> int:
 
 def add_command(sub) -> None:
     """`mrta team status`."""
+    from mrta.flags import MAX_SECONDS, bounded
     from mrta.wire.process import add_node_args
 
     p = sub.add_parser("team", help="the running team: `mrta team status` lists its processes")
     tsub = p.add_subparsers(dest="team_command", required=True)
     s = tsub.add_parser("status", help="list the running team's processes (liveliness tokens and heartbeats)")
     s.add_argument(
-        "--wait", type=float, default=WAIT, metavar="S", help=f"listen this long for heartbeats (default {WAIT:g})"
+        "--wait",
+        type=bounded(float, 0.0, MAX_SECONDS),
+        default=WAIT,
+        metavar="S",
+        help=f"listen this long for heartbeats (default {WAIT:g})",
     )
     add_node_args(s, name_default="viewer", name_help="the --secure identity to read with (default: viewer)")
     s.set_defaults(func=cmd_team_status)

@@ -132,6 +132,15 @@ def default_router(args: argparse.Namespace) -> argparse.Namespace:
     return args
 
 
+def id_flag(text: str) -> str:
+    """An argparse type: an id (mrta.validate.identifier), as every key's chunk must be."""
+    from mrta import validate
+
+    if not validate.ID_RE.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"not an id of 1 to {validate.MAX_ID_LEN} ASCII letters, digits, '_' or '-'")
+    return text
+
+
 def add_node_args(
     parser: argparse.ArgumentParser,
     name_default: str | None = None,
@@ -145,8 +154,10 @@ def add_node_args(
     from mrta.wire.session import add_zenoh_args
 
     add_zenoh_args(parser)
-    parser.add_argument("--name", default=name_default, help=name_help)
-    parser.add_argument("--team", default="default", help="team id: keys live under mrta/<team>/ (default: default)")
+    parser.add_argument("--name", type=id_flag, default=name_default, help=name_help)
+    parser.add_argument(
+        "--team", type=id_flag, default="default", help="team id: keys live under mrta/<team>/ (default: default)"
+    )
     add_log_args(parser)
 
 

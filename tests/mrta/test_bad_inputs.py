@@ -157,6 +157,13 @@ ROWS = [
     ("start-timeout-1e300", {}, "allocator --scenario exp1 --start-timeout 1e300", "--start-timeout"),
     ("refit-delay-zero", {}, "run exp1 --online --refit-delay 0", "--refit-delay"),
     ("grace-inf", {}, "launch exp1 --grace inf", "--grace"),
+    ("task-team-slash", {}, "task list --team a/b", "--team"),  # a WireError traceback
+    ("task-name-slash", {}, "task cancel t1 --name a/b", "--name"),
+    ("task-timeout-nan", {}, "task list --timeout nan", "--timeout"),
+    ("task-pi-star-nan", {}, "task add t5 --goal 0,0 --pi-star nan", "--pi-star"),  # was named values[1][0]
+    ("task-goal-one-number", {}, "task add t5 --goal 1", "--goal"),
+    ("task-param-inf", {}, "task update t1 --param n_min=inf", "--param n_min"),
+    ("team-wait-inf", {}, "team status --wait inf", "--wait"),
 ]
 
 
