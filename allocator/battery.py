@@ -33,6 +33,7 @@ HOME_SHARE = 0.5
 # its charge task) instead of driving home at v_r, which pushed the charging robot out of the station's disk
 # or held two robots off it together (persistent.toml); twice the safety radius
 QUEUE_DISTANCE = 0.35
+FORECAST_PASSES = 8  # of the forecast's fixed point (_forecast): r2's lead of r1 within 3 % at r1's commit
 REACH_SHARE = 1.0 - 1e-3  # a violated barrier (h_E < 0) asks at most this share of the most the box allows
 
 
@@ -139,6 +140,47 @@ def ahead(queue: Sequence[tuple[int, float]], i: int, p: Sequence[float], statio
     return total
 
 
+def _forecast(
+    batteries: Sequence[Battery | None],
+    charges: Sequence[float | None],
+    points: np.ndarray,
+    u_max: Sequence[Sequence[float]],
+    stations: Sequence[Station],
+    charging: Sequence[int],
+    queues: Sequence[Sequence[tuple[int, float]]],
+) -> list[dict[int, float]]:
+    """Per station, the robots not yet committed that are heading to it (the station they would pick), {robot:
+    lead (s)}: lead = (T_j - tau_j)_+, T_j its station time and tau_j the soonest it can commit (its barrier,
+    the others' leads in its wait, down to D / gain at the most drain D). The lead grows to T_j as the commit
+    nears, so a robot counts in the queue's wait before it commits and its commit adds nothing at once. The
+    leads and the barriers they lower are a fixed point (tau falls as leads grow): FORECAST_PASSES passes."""
+    leads: list[dict[int, float]] = [{} for _ in stations]
+    for _ in range(FORECAST_PASSES):
+        nxt: list[dict[int, float]] = [{} for _ in stations]
+        for j, (b, e) in enumerate(zip(batteries, charges)):
+            if b is None or e is None or charging[j] >= 0 or not stations or drain_bound(b, u_max[j]) <= 0.0:
+                continue  # committed, no battery, or one that never drains (it never commits)
+            d = drain_bound(b, u_max[j])
+            waits = [_wait(q, lead, j, points[j], st) for q, lead, st in zip(queues, leads, stations)]
+            k = best_station(b, e, points[j], stations, u_max[j], waits)
+            h = e - b.drain_idle * waits[k] - needed(b, points[j], stations[k], u_max[j])
+            lead = station_time(b, e, points[j], stations[k], u_max[j]) - max(h - d / b.gain, 0.0) / d
+            if lead > 0.0 and not _inside(points[j], stations[k]):
+                nxt[k][j] = lead
+        leads = nxt
+    return leads
+
+
+def _wait(
+    queue: Sequence[tuple[int, float]], leads: Mapping[int, float], i: int, p: Sequence[float], s: Station
+) -> float:
+    """The wait (s) a robot not committed budgets at station s: the committed queue's, and the leads of the
+    other robots heading there (docs/method.md sec. 13, the forecast queue)."""
+    if _inside(p, s):
+        return 0.0
+    return ahead(queue, i, p, s) + sum(t for j, t in leads.items() if j != i)
+
+
 def barrier_row(
     battery: Battery,
     charge: float,
@@ -235,6 +277,7 @@ def team_batteries(
     allowed = np.ones((n, n_tasks), dtype=bool)
     allowed[:, list(station_cols)] = False
     queues = _queues(batteries, charges, points, u_max, stations, charging, order or range(n))
+    leads = _forecast(batteries, charges, points, u_max, stations, charging, queues)
     rows, hs, now, waits = [NO_ROW] * n, [math.inf] * n, [-1] * n, [0.0] * n
     for i, (b, e) in enumerate(zip(batteries, charges)):
         if b is None or e is None:
@@ -244,9 +287,11 @@ def team_batteries(
         elif charging[i] >= 0:
             k = charging[i]
         else:
-            waits_k = [ahead(q, i, points[i], st) for q, st in zip(queues, stations)]
+            waits_k = [_wait(q, lead, i, points[i], st) for q, lead, st in zip(queues, leads, stations)]
             k = best_station(b, e, points[i], stations, u_max[i], waits_k)
-        waits[i] = ahead(queues[k], i, points[i], stations[k]) if k >= 0 else 0.0
+        waits[i] = 0.0 if k < 0 else ahead(queues[k], i, points[i], stations[k])
+        if k >= 0 and charging[i] < 0:
+            waits[i] = _wait(queues[k], leads[k], i, points[i], stations[k])
         net = e - b.drain_idle * waits[i]  # the charge left for the way once the wait is paid
         row = barrier_row(b, net, points[i], stations, u_max[i], k)
         if next_charging(b, e, row.h, u_max[i], charging[i] >= 0, held[i] in station_cols):

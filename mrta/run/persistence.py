@@ -2,9 +2,10 @@
 
 From a trace with the charge column: per robot the least charge (J) and how many times it went to
 charge; per task the steps at which its energy (the least V among the robots holding it) is above a
-threshold, split into steps while a robot that last worked on it charges (or returns from a charge,
-until it holds a work task again) and the others. The target of `persistent.toml`: no charge reaches
-0, and no task above its threshold at any other step.
+threshold after its first approach (the first step it is below it: the robots drive there from their starts),
+split into steps while a robot that last worked on it charges (or returns from a charge, until it holds a work
+task again) and the others. The target of `persistent.toml`: no charge reaches 0, and no task above its
+threshold at any other step.
 """
 
 from __future__ import annotations
@@ -15,10 +16,12 @@ THRESHOLD = 0.0625  # m^2: a robot within 0.25 m of the goal
 
 
 def persistence(data: dict, work: list[str], stations: list[str], threshold: float = THRESHOLD) -> dict:
-    """{"robots": {id: {"min_charge", "charges"}}, "tasks": {id: {"above_excused", "above"}}, "target"}."""
+    """{"robots": {id: {"min_charge", "charges"}}, "tasks": {id: {"above_excused", "above", "approached"}},
+    "target"}: a task never approached misses the target."""
     robots = sorted(set(data["robot"].tolist()))
     steps, first = np.unique(data["step"], return_index=True)
     out: dict = {"robots": {}, "tasks": {t: {"above_excused": 0, "above": 0} for t in work}}
+    approached = {t: False for t in work}
     last_work = {r: "" for r in robots}
     away = {r: False for r in robots}  # charging, or back from it and not yet on a work task
     for rid in robots:
@@ -43,11 +46,16 @@ def persistence(data: dict, work: list[str], stations: list[str], threshold: flo
         for t in work:
             held = [data["energy"][j] for j in idx if data["task"][j] == t]
             if (min(held) if held else np.inf) <= threshold:
+                approached[t] = True
                 continue
+            if not approached[t]:
+                continue  # the first approach
             excused = any(away[r] and last_work[r] == t for r in robots)
             out["tasks"][t]["above_excused" if excused else "above"] += 1
     least = min(v["min_charge"] for v in out["robots"].values())
-    out["target"] = bool(least > 0 and all(v["above"] == 0 for v in out["tasks"].values()))
+    for t in work:
+        out["tasks"][t]["approached"] = approached[t]
+    out["target"] = bool(least > 0 and all(v["above"] == 0 and v["approached"] for v in out["tasks"].values()))
     return out
 
 

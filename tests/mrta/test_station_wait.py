@@ -52,19 +52,39 @@ def _least_charges(**kw) -> dict:
     return {r: float(np.min(robot_series(data, r)["charge"])) for r in ("r1", "r2")}
 
 
-def test_two_low_robots_at_one_station_neither_runs_out(monkeypatch):
+def test_two_low_robots_at_one_station_both_keep_their_reserve(monkeypatch):
+    """With no stall margin (stall = 0) the wait budget alone, the queue forecast before the first robot commits,
+    keeps both charges at or above the reserve (2 J); the same run with the wait left out runs the second out."""
     least = _least_charges()
-    assert least["r1"] > 0.0 and least["r2"] > 0.0, least
+    assert least["r1"] >= 2.0 and least["r2"] >= 2.0, least
     monkeypatch.setattr(barrier, "ahead", lambda *args: 0.0)  # the same run with the wait left out
+    monkeypatch.setattr(barrier, "_forecast", lambda *args: [{} for _ in args[4]])
     unbudgeted = _least_charges()
     assert unbudgeted["r2"] == 0.0, unbudgeted
 
 
-def test_with_a_stall_margin_both_keep_their_reserve():
-    """A margin for stops of 5 s of drain_idle also covers the wait the second robot learns of only when the first
-    commits: neither charge falls below the reserve (2 J)."""
-    least = _least_charges(stall=5.0)
-    assert least["r1"] >= 2.0 and least["r2"] >= 2.0, least
+def test_the_queue_is_forecast_before_the_first_robot_commits():
+    """r1 near the station is about to commit, r2 is farther and fuller: the wait r2 budgets the step before r1
+    commits is already nearly r1's station time, so r1's commit does not make r2's
+    barrier jump (it did, by the whole 20.9 s of r1's stay, when the queue held only committed robots)."""
+    b = _battery()
+    points = np.array([[-0.3, -0.2], [0.3, 0.3]])
+
+    def terms(e1: float, committed: bool = False):
+        held, charging = ([1, 0], [0, -1]) if committed else ([0, 0], [-1, -1])
+        return team_batteries([b] * 2, [e1, 45.0], points, [U] * 2, [1], [STATION], 2, held, charging)
+
+    lo, hi = 0.0, 60.0  # r1 commits at lo, not at hi: bisect to r1's commit level
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if terms(mid).charging[0] == 0 else (lo, mid)
+    before, after = terms(hi), terms(lo, committed=True)
+    assert before.charging == [-1, -1] and terms(lo).charging == [0, -1]
+    t1 = station_time(b, lo, points[0], STATION, U)
+    # the lead is a fixed point found in FORECAST_PASSES passes: within 5 % of the stay at the commit
+    assert 0.95 * t1 <= before.wait[1] <= t1 and after.wait[1] == pytest.approx(t1, abs=1e-6)
+    assert before.h[1] - after.h[1] <= 0.05 * b.drain_idle * t1
+    assert terms(59.0).wait[1] == 0.0  # far from its commit r1 has no lead: r2 budgets nothing for it
 
 
 def _battery(**kw) -> Battery:
@@ -95,8 +115,8 @@ def test_a_robot_behind_another_budgets_its_time_and_waits_without_a_push():
     terms = team_batteries(*args, order=[0, 1, 2])
     t0, t1 = (station_time(b, charges[i], points[i], STATION, U) for i in (0, 1))
     assert terms.wait == pytest.approx([0.0, t0, t0 + t1])  # r2 would queue behind both
-    plain = team_batteries([b] * 3, charges, points, [U] * 3, [1], [STATION], 2, [1, 1, 0], [-1, -1, -1])
-    assert terms.h[2] == pytest.approx(plain.h[2] - b.drain_idle * (t0 + t1))
+    plain = team_batteries([b], charges[2:], points[2:], [U], [1], [STATION], 2, [0], [-1])  # r2 alone
+    assert terms.h[2] == pytest.approx(plain.h[0] - b.drain_idle * (t0 + t1))
     assert terms.barrier[1, 2] == -math.inf and terms.charging[1] == 0
     far = team_batteries(*args[:2], points + [[0.0, 0.0], [0.0, 0.3], [0.0, 0.0]], *args[3:], order=[0, 1, 2])
     assert far.barrier[1, 2] > 0  # farther out it drives home at v_r at least
