@@ -4,11 +4,14 @@ Judged by steps and the trace, never by time: the run lasts until this test's cl
 low) charge at the station, then Ctrl-C, or the launcher's step budget, whichever first (a loaded machine
 makes it later, never makes it fail on a clock). On the trace the allocator wrote: a charge rises only
 where its robot is at the station; r1 took the station's charge task and charged there; the other robots
-kept their tasks meanwhile. The least charges are printed, not asserted: on a loaded host late commands
-stop robots by their watchdogs, and the barrier budgets such stops only up to its `stall` margin (docs/method.md
-sec. 13, limits), which a host starved long enough exceeds; the stall margin itself is judged deterministically
-in tests/mrta/test_battery_stall.py, and a body's drain from its first command only in
-tests/agents/test_body_battery.py.
+kept their tasks meanwhile; and every robot that its agent never stopped for want of a fresh command (no
+watchdog warning in the launcher's log) kept a charge above 0. That holds at any load: the barrier's
+guarantee is for a robot that applies its commands; a robot stopped by its watchdog drains where the
+barrier assumed it drives home, budgeted only up to its `stall` margin (docs/method.md sec. 13, limits),
+which a host starved long enough exceeds, so such a robot's charge is printed, not judged. The stall margin
+itself is judged deterministically in tests/mrta/test_battery_stall.py, the least charges of the whole run
+in lock-step (tests/system/test_distributed.py, equal to the embedded run), and a body's drain from its
+first command in tests/agents/test_body_battery.py.
 """
 
 from __future__ import annotations
@@ -89,5 +92,8 @@ def test_realtime_persistent_charges_only_at_the_station(tmp_path, mrta_child, g
     assert e1[at[0] :].max() >= e1[at[0] :].min() + 10.0, "r1 did not charge at the station"
     others = [robot_series(data, r)["task"] for r in ("r2", "r3", "r4")]
     assert all(np.all(t[at] != "") for t in others)  # the others kept a task while r1 charged
+    stopped = {r for r in sc.robot_ids if f"agent {r}: WARNING watchdog" in launcher.stderr}
+    least = {r: float(np.min(robot_series(data, r)["charge"])) for r in sc.robot_ids}
     print(f"{len(data['step']) // len(sc.robot_ids)} steps (interrupted: {interrupted}); least charges "
-          + ", ".join(f"{r} {float(np.min(robot_series(data, r)['charge'])):.1f} J" for r in sc.robot_ids))  # fmt: skip
+          + ", ".join(f"{r} {e:.1f} J" for r, e in least.items()) + f"; stopped by a watchdog: {sorted(stopped)}")  # fmt: skip
+    assert all(e > 0.0 for r, e in least.items() if r not in stopped), (least, stopped)
