@@ -74,7 +74,8 @@ def test_the_allocator_plans_a_guests_barrier_with_its_kinds_battery():
     models = [ROBOT_KINDS["unicycle"](), ROBOT_KINDS["single_integrator"](), ROBOT_KINDS["unicycle"]()]
     points = np.array([[-0.9, 0.3], [1.0, 0.5], [0.9, 0.5]])
     tasks = [t.task for t in sc.tasks]
-    terms = power.step(["r1", "g1", "g2"], models, points, [35.0, 9.0, 9.0], [0, 0, 1], tasks)
+    # r1 without a reading: no forecast lead of its own in g1's wait (docs/method.md sec. 13)
+    terms = power.step(["r1", "g1", "g2"], models, points, [None, 9.0, 9.0], [0, 0, 1], tasks)
     assert terms is not None
     guest = next(b for k, b in sc.kind_batteries if k == "single_integrator")
     station, u_max = sc.tasks[-1].task.place, [models[1].output_speed_limit] * 2
