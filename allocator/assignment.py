@@ -56,42 +56,85 @@ _GAIN = 1e-13
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _flow(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, top: np.ndarray) -> tuple[int, float]:
-    """The min-cost flow of the module docstring; fills top (N,), returns (status, value)."""
+def _add_moves(
+    costs: np.ndarray,
+    eligible: np.ndarray,
+    free_cost: np.ndarray,
+    at: np.ndarray,
+    j: int,
+    w: np.ndarray,
+    by: np.ndarray,
+) -> None:
+    """Robot j's moves into its node's row of w (the cheapest move a -> b, ties to the lowest robot index)."""
+    M = costs.shape[1]
+    a = at[j]
+    here = free_cost[j] if a == M else costs[j, a]
+    for b in range(M + 1):
+        there = free_cost[j] if b == M else (costs[j, b] if eligible[j, b] else np.inf)
+        if b != a and there < np.inf:
+            d = there - here
+            if d < w[a, b] or (d == w[a, b] and j < by[a, b]):
+                w[a, b], by[a, b] = d, j
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _join(members: np.ndarray, n_members: np.ndarray, place: np.ndarray, a: int, j: int) -> None:
+    members[a, n_members[a]], place[j] = j, n_members[a]
+    n_members[a] += 1
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _leave(members: np.ndarray, n_members: np.ndarray, place: np.ndarray, a: int, j: int) -> None:
+    n_members[a] -= 1
+    last = members[a, n_members[a]]
+    members[a, place[j]], place[last] = last, place[j]
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _free_costs(
+    costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, free_cost: np.ndarray, free_task: np.ndarray
+) -> float:
+    """Each robot's cheapest task outside the slots (free_cost, free_task, filled in) and the relabel gain;
+    nan when a robot has no finite option."""
     N, M = costs.shape
-    F = M  # the free node
-    inf = np.inf
     scale = 0.0
-    free_cost, free_task = np.full(N, inf), np.zeros(N, np.int64)
     for i in range(N):
         has = False
         for m in range(M):
             c = costs[i, m]
-            if c < inf:
+            if c < np.inf:
                 has = True
                 scale = max(scale, abs(c))
                 if not eligible[i, m] and c < free_cost[i]:
                     free_cost[i], free_task[i] = c, m
         if not has:
-            return _NO_PATH, inf
+            return np.nan
     for m in range(M):
         for k in range(N):
             scale = max(scale, abs(increments[m, k]))
-    gain = _GAIN * scale
+    return _GAIN * scale
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _flow(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, top: np.ndarray) -> tuple[int, float]:
+    """The min-cost flow of the module docstring; fills top (N,), returns (status, value)."""
+    N, M = costs.shape
+    F = M  # the free node
+    inf = np.inf
+    free_cost, free_task = np.full(N, inf), np.zeros(N, np.int64)
+    gain = _free_costs(costs, eligible, increments, free_cost, free_task)
+    if gain != gain:
+        return _NO_PATH, inf
     at = np.full(N, -1, np.int64)  # each placed robot's node
     count = np.zeros(M, np.int64)
-    w = np.empty((M + 1, M + 1))  # the cheapest move a -> b ...
-    by = np.empty((M + 1, M + 1), np.int64)  # ... and the robot making it
+    # the cheapest move a -> b of a placed robot and the robot making it, kept up to date as robots move
+    # (only the nodes on a path change: O(N) per node instead of rebuilding O(N M) per robot)
+    w = np.full((M + 1, M + 1), inf)
+    by = np.full((M + 1, M + 1), N, np.int64)
     dist, pred = np.empty(M + 1), np.empty(M + 1, np.int64)
+    path = np.empty(M + 2, np.int64)
+    members, n_members, place = np.empty((M + 1, N), np.int64), np.zeros(M + 1, np.int64), np.empty(N, np.int64)
     for i in range(N):
-        w[:] = inf
-        for j in range(i):
-            a = at[j]
-            here = free_cost[j] if a == F else costs[j, a]
-            for b in range(M + 1):
-                there = free_cost[j] if b == F else (costs[j, b] if eligible[j, b] else inf)
-                if b != a and there < inf and there - here < w[a, b]:
-                    w[a, b], by[a, b] = there - here, j
         for m in range(M):
             dist[m] = costs[i, m] if eligible[i, m] else inf
         dist[F] = free_cost[i]
@@ -118,15 +161,28 @@ def _flow(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, top: 
             return _NO_PATH, inf
         if end < M:
             count[end] += 1
-        node, arcs = end, 0
+        node, arcs, arrived = end, 0, i
         while pred[node] >= 0:  # the robots on the path move one node on
             a = pred[node]
-            at[by[a, node]] = node
+            j = by[a, node]
+            arrived = j if arcs == 0 else arrived  # the robot now at the end node
+            _leave(members, n_members, place, a, j)
+            _join(members, n_members, place, node, j)
+            at[j] = node
             node = a
+            path[arcs] = a
             arcs += 1
             if arcs > M + 1:
                 return _CYCLE, inf
         at[i] = node
+        _join(members, n_members, place, node, i)
+        for k in range(arcs):  # each node a robot left: its row afresh from its robots
+            a = path[k]
+            w[a, :] = inf
+            by[a, :] = N
+            for p in range(n_members[a]):
+                _add_moves(costs, eligible, free_cost, at, members[a, p], w, by)
+        _add_moves(costs, eligible, free_cost, at, arrived, w, by)  # the end node only gained a robot
     value = 0.0
     for i in range(N):
         a = at[i]

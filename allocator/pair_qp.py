@@ -62,6 +62,16 @@ def _weights(g: np.ndarray, r: np.ndarray, s: np.ndarray, m: int, l: float, w: n
 
 
 @_jit
+def _has_equal_rows(g: np.ndarray, r: np.ndarray) -> bool:
+    """Whether two of a robot's rows are equal (else `_weights` is l s for every top task: checked once a robot)."""
+    for n in range(r.shape[0]):
+        for j in range(n):
+            if g[j, 0] == g[n, 0] and g[j, 1] == g[n, 1] and r[j] == r[n]:
+                return True
+    return False
+
+
+@_jit
 def _side(um: np.ndarray, side: int) -> tuple[float, float, bool, bool]:
     """The inputs a side holds and which: (b0, b1, holds u_0, holds u_1); sides 0-3 one input, 4-7 corners."""
     hold0 = side in (0, 1) or side >= 4
@@ -233,12 +243,18 @@ def _solve_all(
     w, scratch, flags = np.empty(M), np.empty((7, M)), np.empty((2, M), np.bool_)
     work = (scratch, flags, np.empty((M, 2)), np.empty(M))
     more_work = (np.empty(M), np.empty(M), np.empty(M, np.int64), np.empty(SIDES, np.int64))
-    most = 0
+    most, last, equal = 0, -1, False
     for k in range(rows.shape[0]):
         i, m = rows[k], top[k]
         if not (0 <= i < r.shape[0] and 0 <= m < M):
             return -1  # no bounds checks in compiled code: the caller raises
-        _weights(Lg[i], r[i], s[i], m, l, w)
+        if i != last:
+            last, equal = i, _has_equal_rows(Lg[i], r[i])
+        if equal:
+            _weights(Lg[i], r[i], s[i], m, l, w)
+        else:
+            for n in range(M):
+                w[n] = l * s[i, n]
         c, ok, lo, steps, bad = _one_pair(Lg[i], r[i], u_max[i], m, consts, u[k], delta[k], w, work, more_work)
         cost[k], certified[k], lower[k], infeasible[k] = c, ok, lo, bad
         most = max(most, steps)

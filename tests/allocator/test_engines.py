@@ -173,6 +173,29 @@ def test_a_task_row_equal_to_another_joins_it_and_the_pair_is_still_certified():
     assert certified >= 0.95 * total, (certified, total)
 
 
+def test_equal_rows_are_joined_for_the_robots_that_have_them_whatever_the_pairs_order():
+    # the engine checks a robot's rows for equal ones once per robot: robots with and without, interleaved
+    rng = np.random.default_rng(48)
+    for _ in range(10):
+        N, M = int(rng.integers(2, 9)), int(rng.integers(3, 6))
+        base = random_problem(rng, N, M)
+        Lg, r = base.Lg.copy(), base.r.copy()
+        twins = rng.uniform(size=N) < 0.5
+        Lg[twins, M - 1], r[twins, M - 1] = Lg[twins, 0], r[twins, 0]
+        problem = Problem.build(Lg, r, base.s, base.u_max, np.ones(M) / M, params=base.params)
+        rows, cols = np.repeat(np.arange(N), M), np.tile(np.arange(M), N)
+        order = rng.permutation(rows.size)
+        p = problem
+        sorted_batch = solve_pairs(p.Lg, p.r, p.s, p.u_max, cols, p.params, max_iter=20, rows=rows)
+        mixed = solve_pairs(p.Lg, p.r, p.s, p.u_max, cols[order], p.params, max_iter=20, rows=rows[order])
+        assert np.array_equal(sorted_batch.certified[order], mixed.certified)
+        assert np.array_equal(sorted_batch.cost[order], mixed.cost)
+        for k in np.flatnonzero(mixed.certified):
+            i, m = int(rows[order][k]), int(cols[order][k])
+            ref = solve_robot_qp(p.Lg[i], p.r[i], p.s[i], p.u_max[i], m, p.params)
+            assert abs(mixed.cost[k] - ref.cost) <= SAME * max(1.0, ref.cost), (mixed.cost[k], ref.cost)
+
+
 def test_a_kink_row_that_should_leave_when_t_reaches_zero_leaves_and_the_pair_is_certified():
     # an exp1 baseline pair: the optimum has t ~ 2e-7 with row 2 set by the priority row; flipping
     # the top row to slack at t = 0 before releasing the kink row cycled between three patterns

@@ -264,6 +264,30 @@ def test_assignment_flow_equals_the_slot_matrix_assignment_and_its_value_is_its_
     assert solved > 200
 
 
+def test_assignment_flow_on_larger_teams_where_robots_move_along_long_paths_equals_the_slot_matrix():
+    """The flow keeps its cheapest moves up to date as robots move: long paths (many robots alike, strong
+    distribution terms) and ties, against scipy's assignment on the slot matrix."""
+    rng = np.random.default_rng(9)
+    for k in range(30):
+        N, M = int(rng.integers(40, 160)), int(rng.integers(2, 9))
+        alike = rng.uniform(0.0, 1.0, size=M)  # robots nearly alike: each new one pushes others along
+        costs = alike + rng.uniform(0.0, 0.05, size=(N, M))
+        if k % 2:
+            costs = np.round(costs, 2)
+        costs[rng.uniform(size=(N, M)) < 0.1] = np.inf
+        costs[np.arange(N), rng.integers(M, size=N)] = rng.uniform(0.0, 1.0, size=N)  # one finite option at least
+        eligible = rng.uniform(size=(N, M)) < 0.85
+        pi, T = rng.dirichlet(np.ones(M)), rng.uniform(0.5, 2.0, size=M)
+        increments = slot_increments(pi, T, float(rng.choice([1.0, 30.0, 1e3])), N)
+        top, value = assign(costs, eligible, increments)
+        ref_top, ref_value = assign_lsap(costs, eligible, increments)
+        assert top is not None and ref_top is not None
+        assert value == pytest.approx(ref_value, rel=1e-11, abs=1e-11)
+        counts = np.bincount(top[eligible[np.arange(N), top]], minlength=M)
+        own = costs[np.arange(N), top].sum() + sum(increments[m, : counts[m]].sum() for m in range(M))
+        assert own == pytest.approx(value, rel=1e-12, abs=1e-12)
+
+
 def test_assignment_falls_back_to_the_slot_matrix_when_the_flow_meets_a_cycle(monkeypatch):
     import mrta.allocator.assignment as assignment
 
