@@ -5,7 +5,9 @@ the first row changes piece (a kink row becomes an equality K; a smooth boundary
 piece); at the minimiser, release the kink or top row whose multiplier has the wrong sign (a kink row
 also when t reaches 0 on the way), or, if none has, certify the pair by the duality gap
 (`pair_dual`). Every iterate's point is feasible and its multipliers give a valid lower bound, so the
-method only decides how many pairs are certified, never what a certified cost is.
+method only decides how many pairs are certified, never what a certified cost is. After CRASH_AT steps the
+steps start afresh once, from the point a few pattern minimisers lead to (`_crash`): a step changes one
+row's piece, a minimiser all of them.
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ from mrta.allocator.pair_pattern import pattern_solve
 _jit = njit(cache=True, error_model="numpy", nogil=True)  # as in pair_dual
 
 Answer = tuple[float, bool, float]  # (cost, certified, lower bound)
+# After this many steps, one fresh start (`_crash`): on wide-range pairs a step changes one row and the
+# steps then need M or more; reading every row at once halves them (paper pairs mostly end before it).
+CRASH_AT, CRASH_ROUNDS = 3, 3
 
 
 @_jit
@@ -262,6 +267,56 @@ def _start(
 
 
 @_jit
+def _read(
+    g: np.ndarray,
+    r: np.ndarray,
+    m: int,
+    kappa: float,
+    u0: float,
+    u1: float,
+    a0: np.ndarray,
+    isR: np.ndarray,
+    isK: np.ndarray,
+) -> tuple[float, bool]:
+    """The pattern a point u has (its rows a0, isR, isK): (t, regime)."""
+    for n in range(r.shape[0]):
+        a0[n] = r[n] - g[n, 0] * u0 - g[n, 1] * u1
+    t = fmax(a0[m], 0.0)
+    for n in range(r.shape[0]):
+        isR[n] = a0[n] > kappa * t
+        isK[n] = False
+    return t, a0[m] >= 0.0
+
+
+@_jit
+def _crash(
+    g: np.ndarray,
+    r: np.ndarray,
+    w: np.ndarray,
+    um0: float,
+    um1: float,
+    m: int,
+    kappa: float,
+    u0: float,
+    u1: float,
+    a0: np.ndarray,
+    isR: np.ndarray,
+    isK: np.ndarray,
+    rounds: int,
+) -> tuple[float, float, float, bool]:
+    """A new start: from u, the minimiser of the pattern u has, clipped to the box, rounds times (every row's
+    piece at once, where a step changes one). Returns (u0, u1, t, regime) with its pattern in a0, isR, isK."""
+    t, regime = _read(g, r, m, kappa, u0, u1, a0, isR, isK)
+    for _ in range(rounds):
+        s0, s1, _ts, _on, _y0, _y1, _y2, _k1, _k2 = pattern_solve(g, r, w, m, isR, isK, regime, kappa)
+        if not math.isfinite(s0 + s1):
+            break
+        u0, u1 = clip(s0, -um0, um0), clip(s1, -um1, um1)
+        t, regime = _read(g, r, m, kappa, u0, u1, a0, isR, isK)
+    return u0, u1, t, regime
+
+
+@_jit
 def solve_pair(
     g: np.ndarray,
     r: np.ndarray,
@@ -334,6 +389,8 @@ def solve_pair(
             break
         u0, u1, t = n0, n1, t_new
         a0[:] = a_n
+        if it == CRASH_AT:
+            u0, u1, t, regime = _crash(g, r, w, um0, um1, m, kappa, u0, u1, a0, isR, isK, CRASH_ROUNDS)
     u_out[0], u_out[1] = last0, last1
     cost, ok, q = capped(g, r, w, um0, um1, m, kappa, dmax, tau, u_out, d_out, lam, mu)
     return cost, ok, fmax(lower, q), steps

@@ -66,6 +66,15 @@ def test_wide_family_pairs_are_certified_at_the_reference_cost():
     assert certified >= 0.98 * feasible, (certified, feasible)
 
 
+@given(st.integers(0, 2**32 - 1), st.integers(8, 16))
+@settings(max_examples=12, deadline=None)
+def test_wide_pairs_with_many_rows_are_certified_at_the_reference_cost(seed, M):
+    # many rows: the steps pass CRASH_AT and start afresh from a pattern minimiser (`pair_steps._crash`)
+    rng = np.random.default_rng(seed)
+    certified, feasible = _pairs_against_reference([wide_problem(rng, 3, M)])
+    assert certified >= 0.9 * feasible - 2, (certified, feasible)
+
+
 @pytest.mark.parametrize("corner", [False, True])
 def test_a_pair_whose_input_rests_on_the_box_is_certified_at_the_reference_cost(corner):
     """Rows that ask for more than the box gives: the optimum holds one input (or both: a corner) at its
