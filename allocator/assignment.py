@@ -78,6 +78,35 @@ def _add_moves(
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
+def _refresh(
+    costs: np.ndarray,
+    eligible: np.ndarray,
+    free_cost: np.ndarray,
+    members: np.ndarray,
+    n_members: np.ndarray,
+    a: int,
+    gone: int,
+    w: np.ndarray,
+    by: np.ndarray,
+) -> None:
+    """Robot `gone` left node a: the moves a -> b it made (by[a, b] == gone) afresh from a's robots (ties to
+    the lowest index, as `_add_moves`); the others' cheapest robot is still there."""
+    N, M = costs.shape
+    for b in range(M + 1):
+        if by[a, b] != gone:
+            continue
+        w[a, b], by[a, b] = np.inf, N
+        for p in range(n_members[a]):
+            j = members[a, p]
+            here = free_cost[j] if a == M else costs[j, a]
+            there = free_cost[j] if b == M else (costs[j, b] if eligible[j, b] else np.inf)
+            if there < np.inf:
+                d = there - here
+                if d < w[a, b] or (d == w[a, b] and j < by[a, b]):
+                    w[a, b], by[a, b] = d, j
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
 def _join(members: np.ndarray, n_members: np.ndarray, place: np.ndarray, a: int, j: int) -> None:
     members[a, n_members[a]], place[j] = j, n_members[a]
     n_members[a] += 1
@@ -132,7 +161,7 @@ def _flow(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, top: 
     w = np.full((M + 1, M + 1), inf)
     by = np.full((M + 1, M + 1), N, np.int64)
     dist, pred = np.empty(M + 1), np.empty(M + 1, np.int64)
-    path = np.empty(M + 2, np.int64)
+    path, gone = np.empty(M + 2, np.int64), np.empty(M + 2, np.int64)
     members, n_members, place = np.empty((M + 1, N), np.int64), np.zeros(M + 1, np.int64), np.empty(N, np.int64)
     for i in range(N):
         for m in range(M):
@@ -161,28 +190,25 @@ def _flow(costs: np.ndarray, eligible: np.ndarray, increments: np.ndarray, top: 
             return _NO_PATH, inf
         if end < M:
             count[end] += 1
-        node, arcs, arrived = end, 0, i
+        node, arcs = end, 0
         while pred[node] >= 0:  # the robots on the path move one node on
             a = pred[node]
             j = by[a, node]
-            arrived = j if arcs == 0 else arrived  # the robot now at the end node
             _leave(members, n_members, place, a, j)
             _join(members, n_members, place, node, j)
             at[j] = node
             node = a
-            path[arcs] = a
+            path[arcs], gone[arcs] = a, j
             arcs += 1
             if arcs > M + 1:
                 return _CYCLE, inf
         at[i] = node
         _join(members, n_members, place, node, i)
-        for k in range(arcs):  # each node a robot left: its row afresh from its robots
-            a = path[k]
-            w[a, :] = inf
-            by[a, :] = N
-            for p in range(n_members[a]):
-                _add_moves(costs, eligible, free_cost, at, members[a, p], w, by)
-        _add_moves(costs, eligible, free_cost, at, arrived, w, by)  # the end node only gained a robot
+        for k in range(arcs):  # each node a robot left: the moves it made, afresh from the node's robots
+            _refresh(costs, eligible, free_cost, members, n_members, path[k], gone[k], w, by)
+        for k in range(arcs):  # the robots that moved, and the new one: their moves from where they are
+            _add_moves(costs, eligible, free_cost, at, gone[k], w, by)
+        _add_moves(costs, eligible, free_cost, at, i, w, by)
     value = 0.0
     for i in range(N):
         a = at[i]

@@ -129,8 +129,13 @@ class PairCosts:
         flat = rows * M + cols
         f_ok, f_no = flat[ok], flat[~ok]
         self.exact.reshape(-1)[f_ok] = batch.cost[ok] + self.switch.take(f_ok)
-        self.u.reshape(-1, 2)[f_ok] = batch.u.compress(ok, axis=0)
-        self.delta.reshape(-1, M)[f_ok] = batch.delta.compress(ok, axis=0)
+        if flat.size == self.exact.size and np.array_equal(flat, np.arange(flat.size)):
+            # every pair in the table's order (a cold solve): the batch's points are the table's, no copy
+            # (u and delta are read only where the cost is exact, so the open pairs' last iterates do no harm)
+            self.u, self.delta = batch.u.reshape(self.u.shape), batch.delta.reshape(self.delta.shape)
+        else:
+            self.u.reshape(-1, 2)[f_ok] = batch.u.compress(ok, axis=0)
+            self.delta.reshape(-1, M)[f_ok] = batch.delta.compress(ok, axis=0)
         bounds = self.bounds.reshape(-1)
         bounds[f_no] = np.maximum(bounds[f_no], batch.lower[~ok] + self.switch.take(f_no))
         if batch.infeasible.any():  # proven (`pair_farkas`): without the hard row, so with it too
