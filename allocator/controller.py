@@ -28,7 +28,7 @@ from mrta.allocator.miqp import warm_up
 from mrta.allocator.mission import Mission, TaskSpec, with_weights
 from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.park import team_idle_w
-from mrta.allocator.rows import TeamTerms, robot_terms, team_pushes, team_rows
+from mrta.allocator.rows import TeamTerms, team_pushes, team_rows, team_terms
 from mrta.allocator.specialization import progress_gaps, update_specialization
 from mrta.allocator.tasks.go_to_goal import GoToGoal
 from mrta.allocator.team_config import MODES, TeamConfig, _float_array
@@ -194,8 +194,7 @@ class AdaptiveAllocator(TaskLifecycle):
         for gone in set(self.memory) - set(ids):
             del self.memory[gone]
         team = [self._memory(rid, m.kind) for rid, m in zip(ids, models)]  # looked up once per step
-        robots = [robot_terms(m, x) for m, x in zip(models, states)]  # once per step: rows, trace, next update
-        terms = TeamTerms(robots)
+        robots, terms = team_terms(models, states)  # once per step: rows, trace, next update
         values = cfg.tasks.values(terms.points, t)  # h at this step's states: rows and the update
         self._update_specializations(team, models, t, values[0])
         if cfg.mode == "baseline" or psis is None:

@@ -86,7 +86,24 @@ class TeamTerms:
 
     @classmethod
     def of(cls, models: Sequence[RobotModel], states: Sequence[ArrayLike]) -> TeamTerms:
-        return cls([robot_terms(m, x) for m, x in zip(models, states)])
+        return team_terms(models, states)[1]
+
+
+def team_terms(models: Sequence[RobotModel], states: Sequence[ArrayLike]) -> tuple[list[tuple[Any, ...]], TeamTerms]:
+    """(robot_terms of every robot, their TeamTerms): all robots of a kind at once (mrta.sim.team_maps, the same
+    numbers), robot by robot when a state is not finite."""
+    from mrta.sim.team_maps import team_maps  # numpy's: not on an agent's import path
+
+    maps = team_maps(models, states)
+    if maps is None:
+        robots = [robot_terms(m, x) for m, x in zip(models, states)]
+        return robots, TeamTerms(robots)
+    n = len(models)
+    xs = [np.asarray(x, dtype=float).tolist() for x in states]
+    p, J, c = (list(map(tuple, a.tolist())) for a in (maps.p, maps.J.reshape(n, 4), maps.c))
+    terms = TeamTerms.__new__(TeamTerms)
+    terms.xs, terms.points, terms.input_maps, terms.drift = xs, maps.p, maps.J, maps.c
+    return list(zip(xs, p, J, c)), terms
 
 
 _NAN_TERMS = ((math.nan, math.nan), (math.nan,) * 4, (math.nan, math.nan))

@@ -81,9 +81,11 @@ def progress_gaps(
     plain = [i for i, psi in enumerate(psis_prev) if psi is None]
     robust = [i for i, psi in enumerate(psis_prev) if psi is not None]
     if plain:  # the nominal Euler step (RobotModel.moved), in floats
-        points = [_predicted_point(models[i], terms.xs[i], us_prev[i], dt) for i in plain]
+        from mrta.sim.team_maps import moved_points  # numpy's: not on an agent's import path
+
+        points = moved_points([models[i] for i in plain], [terms.xs[i] for i in plain], [us_prev[i] for i in plain], dt)
         sel = rows_of(plain, len(models))
-        dh[sel] = h_now[sel] - tasks.values(np.array(points, dtype=float).reshape(len(plain), 2), t)[0]
+        dh[sel] = h_now[sel] - tasks.values(points, t)[0]
     if robust:
         sel = rows_of(robust, len(models))
         h, grad_p, _ = tasks.values(terms.points[sel], t)
@@ -97,15 +99,6 @@ def progress_gaps(
         pred = h + dt * (grad_p * p_dot[:, None, :]).sum(-1) + dt * worst_push_terms(grad_p, pushes)
         dh[sel] = h_now[sel] - pred
     return dh
-
-
-def _predicted_point(
-    model: RobotModel, x: list[float], u: Sequence[float] | np.ndarray, dt: float
-) -> tuple[float, float]:
-    try:
-        return model.point(model.moved(x, (float(u[0]), float(u[1])), dt))
-    except (ValueError, OverflowError):  # math.cos(+-inf): as numpy's cos, NaN (then dh teaches nothing)
-        return (float("nan"), float("nan"))
 
 
 def judged_input(

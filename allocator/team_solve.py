@@ -20,6 +20,7 @@ from mrta.allocator.pair_batch import PairCache
 from mrta.allocator.problem import Needs, Problem
 from mrta.allocator.team_config import TeamConfig
 from mrta.sim.kinds import RobotModel
+from mrta.sim.team_maps import groups
 
 
 class Solved(NamedTuple):
@@ -40,7 +41,17 @@ def check_states(ids: Sequence[str], models: Sequence[RobotModel], states: Seque
         raise ValueError(
             f"ids, models and states must have one entry per robot, got {len(ids)}, {len(models)}, {len(states)}"
         )
-    for rid, m, x in zip(ids, models, states):
+    suspects: list[int] = []
+    for g in groups(models):  # every robot of a kind at once; robot by robot only where that is not clean
+        try:
+            X = np.array([states[i] for i in g.idx.tolist()], dtype=float)
+            if X.shape == (len(g.idx), g.model.n_state) and np.isfinite(X).all():
+                continue
+        except (ValueError, TypeError):
+            pass
+        suspects.extend(g.idx.tolist())
+    for i in sorted(suspects):
+        rid, m, x = ids[i], models[i], states[i]
         v = np.asarray(x)
         if v.ndim != 1 or len(v) != m.n_state or not all(map(math.isfinite, v.tolist())):
             raise ValueError(
@@ -57,13 +68,31 @@ def safe_inputs(
     models: Sequence[RobotModel], states: Sequence[np.ndarray], w: np.ndarray, events: dict[str, int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """(native inputs u, output velocities w) for the MIQP's w; never a NaN to a robot: it is stopped instead."""
-    u = np.array([m.input_from_output_velocity(x, wi) for m, x, wi in zip(models, states, w)])
+    u = inputs_from_output_velocities(models, states, w)
     bad = ~np.all(np.isfinite(u), axis=1)
     if np.any(bad):
         events["nonfinite_commands"] += int(bad.sum())
         u[bad] = 0.0
         w = np.where(bad[:, None], 0.0, w)
     return u, w
+
+
+def inputs_from_output_velocities(
+    models: Sequence[RobotModel], states: Sequence[np.ndarray], w: np.ndarray
+) -> np.ndarray:
+    """(N, 2): input_from_output_velocity of every robot, all robots of a kind at once where the kind has
+    batch_input_from_output_velocity (the same numpy operations over arrays)."""
+    n = len(models)
+    u = np.empty((n, 2))
+    w = np.asarray(w, dtype=float).reshape(n, 2)
+    for g in groups(models):
+        if hasattr(g.model, "batch_input_from_output_velocity"):
+            X = np.array([states[i] for i in g.idx.tolist()], dtype=float).reshape(len(g.idx), g.model.n_state)
+            u[g.idx] = g.model.batch_input_from_output_velocity(X, w[g.idx])
+        else:
+            for i in g.idx.tolist():
+                u[i] = g.model.input_from_output_velocity(states[i], w[i])
+    return u
 
 
 def team_needs(

@@ -15,7 +15,8 @@ import numpy as np
 from mrta.allocator.decision import Decision
 from mrta.allocator.rows import TeamTerms
 from mrta.allocator.tasks import TaskSet
-from mrta.sim.kinds import RobotModel, heading
+from mrta.sim.kinds import RobotModel
+from mrta.sim.team_maps import groups
 
 # The float columns of a row, in the trace's order (mrta.run.trace.BASE_COLUMNS).
 FLOAT_COLUMNS = ("x", "y", "theta", "px", "py", "energy", "u1", "u2", "wx", "wy")
@@ -115,7 +116,7 @@ def trace_block(
     floats = {
         "x": np.array([x[0] for x in xl], dtype=float),
         "y": np.array([x[1] for x in xl], dtype=float),
-        "theta": np.array([heading(m, x) for m, x in zip(models, xl)], dtype=float),
+        "theta": _headings(models, xl),
         "px": points[:, 0],
         "py": points[:, 1],
         "energy": energy,
@@ -144,3 +145,13 @@ def _by_robot(a: Any, n: int, m: int) -> np.ndarray:
     """a as a float array of n rows (a team of none: (0, m))."""
     a = np.asarray(a, dtype=float)
     return a.reshape(n, a.size // n) if n else np.zeros((0, m))
+
+
+def _headings(models: Sequence[RobotModel], xl: Sequence[Sequence[float]]) -> np.ndarray:
+    """(N,) every robot's heading (mrta.sim.kinds.heading: 0 for a kind without one), a kind at a time."""
+    out = np.zeros(len(models))
+    for g in groups(models):
+        k = g.model.heading_index
+        if k is not None:
+            out[g.idx] = [float(xl[i][k]) for i in g.idx.tolist()]
+    return out

@@ -90,3 +90,27 @@ def team_maps(models: Sequence[Any], states: Sequence[Any]) -> TeamMaps | None:
             (J[i], c[i]), (K[i], k[i]) = g.model.point_map(x), g.model.centre_map(x)
             p[i], cc[i] = g.model.point(x), g.model.centre(x)
     return TeamMaps(p, J.reshape(n, 2, 2), c, cc, K.reshape(n, 2, 2), k)
+
+
+def moved_points(models: Sequence[Any], xs: Sequence[Any], us: Sequence[Any], dt: float) -> np.ndarray:
+    """(n, 2): every robot's point(moved(x, u, dt)), the nominal Euler step's output point; NaN where the float
+    methods raise (math.cos of an infinity)."""
+    n = len(models)
+    out = np.empty((n, 2))
+    for g in groups(models):
+        try:
+            if not (g.batch and hasattr(g.model, "batch_moved")):
+                raise TypeError(g.model)
+            X, U = stacked(xs, g.idx, g.model.n_state), stacked(us, g.idx, 2)
+            out[g.idx] = g.model.batch_maps(g.model.batch_moved(X, U, dt))[0]
+        except (ValueError, OverflowError, TypeError):  # robot by robot: the float methods decide
+            for i in g.idx.tolist():
+                out[i] = _moved_point(g.model, xs[i], us[i], dt)
+    return out
+
+
+def _moved_point(model: Any, x: Any, u: Any, dt: float) -> tuple[float, float]:
+    try:
+        return model.point(model.moved([float(v) for v in x], (float(u[0]), float(u[1])), dt))  # type: ignore[no-any-return]
+    except (ValueError, OverflowError):  # math.cos(+-inf): as numpy's cos, NaN
+        return (math.nan, math.nan)

@@ -123,3 +123,7 @@ class SingleIntegrator:
     def batch_moved(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
         """moved for states X (m, 2) and inputs U (m, 2)."""
         return np.stack((X[:, 0] + U[:, 0] * dt, X[:, 1] + U[:, 1] * dt), axis=1)
+
+    def batch_input_from_output_velocity(self, X: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """input_from_output_velocity for states X (m, 2) and velocities W (m, 2): W."""
+        return np.array(W[:, :2], dtype=float)

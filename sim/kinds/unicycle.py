@@ -170,3 +170,8 @@ class Unicycle:
 
         c, s = cos_sin(X[:, 2])
         return np.stack((X[:, 0] + c * U[:, 0] * dt, X[:, 1] + s * U[:, 0] * dt, X[:, 2] + U[:, 1] * dt), axis=1)
+
+    def batch_input_from_output_velocity(self, X: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """input_from_output_velocity for states X (m, 3) and velocities W (m, 2), numpy's cos/sin as there."""
+        c, s = np.cos(X[:, 2]), np.sin(X[:, 2])
+        return np.stack((c * W[:, 0] + s * W[:, 1], (-s * W[:, 0] + c * W[:, 1]) / self.l_p), axis=1)

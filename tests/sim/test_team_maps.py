@@ -38,7 +38,10 @@ inputs = st.floats(-5.0, 5.0, allow_nan=False) | st.sampled_from([0.0, -0.0, 0.2
 
 
 def bits(a) -> bytes:
-    return np.asarray(a, dtype=float).tobytes()
+    """The float bits of a, every NaN as one (a NaN's sign bit is the SIMD loop's, not a value)."""
+    a = np.array(a, dtype=float)
+    a[np.isnan(a)] = np.nan
+    return a.tobytes()
 
 
 @settings(max_examples=200)
