@@ -21,9 +21,10 @@ import time
 from typing import Any, NamedTuple
 
 from mrta.agents.cells import cell_of, cells_within
+from mrta.agents.clear import clear_test
 from mrta.config.guests import MAX_GUESTS
 from mrta.sim.dynamics import disturbance_bound
-from mrta.sim.filter_rows import BODY_SLACK, DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, allowed_speed
+from mrta.sim.filter_rows import BODY_SLACK, DISTURBANCE_MARGIN, MARGIN_BAND, PAIR_TOLERANCE, FilterRows, allowed_speed
 from mrta.sim.kinds import ROBOT_KINDS
 from mrta.sim.robot_filter import create_robot_filter
 from mrta.wire import BAD_KEY, OUT_OF_RANGE, DropCounter, RobotState, parse_key
@@ -139,6 +140,8 @@ class RobotGuard:
         self.cspeed = {k: point_speed(m, regions, "centre_map") for k, m in self.models.items()}
         options = scenario.safety_options()
         self.filter = create_robot_filter(pair_radius=PAIR_RADIUS, **options)
+        # tried first: True only where the filter would return the command itself (agents/clear.py), cheaper
+        self.clear = clear_test(FilterRows(pair_radius=PAIR_RADIUS, **options), self.model, self.models)
         self.row_radius = row_radius(
             self.model, self.models, (self.speed, self.cspeed), options["safety_radius"], options["barrier_gain"]
         )
@@ -158,6 +161,7 @@ class RobotGuard:
         self.clock = clock
         self.others: dict[str, tuple[RobotState, float, tuple]] = {}  # id -> (state, receipt time, output point)
         self.corrected = self.stopped = 0
+        self.cleared = 0  # commands the clear test passed (the filter's rows not built)
         self.clipped = 0  # commands beyond the robot's limits, clipped to them before the filter
         self.decoded = self.skipped = 0  # states decoded, and newest states not decoded (out of reach)
         self.received = self.resubscribed = 0  # samples taken from the rings; re-subscriptions to cells
@@ -166,13 +170,9 @@ class RobotGuard:
         self._keys: Any = None
         self._cells: dict[tuple[int, int], Any] = {}  # cell -> its subscriber (a ring): the cells near this robot
         self._retiring: dict[tuple[int, int], tuple[Any, float]] = {}  # cell -> (its subscriber, when it is undeclared)
-        self._rings: list[tuple[Any, int]] | None = (
-            None  # [(try_recv, ring size)] of every ring above, made again when they change (drain)
-        )
+        self._rings: list[tuple[Any, int]] | None = None  # [(try_recv, ring size)] of the rings above (drain)
         self._centre: tuple[float, ...] | None = None  # the output point the cells were chosen around
-        self._near_pub: tuple[tuple[int, int], Any] | None = (
-            None  # (cell, publisher of this robot's copy on that cell's key)
-        )
+        self._near_pub: tuple[tuple[int, int], Any] | None = None  # (cell, publisher of its copy on that cell's key)
         self._own_key, self._own_tail = None, "/" + robot_id  # own samples (a cell's ring has them too): skipped
         self._robot_of: dict[str, str | None] = {}  # state key -> robot id (None: not a robot of the scenario)
         self._pending: dict[str, tuple] = {}  # state key -> (its newest sample's kind, bytes, time taken in)
@@ -372,7 +372,11 @@ class RobotGuard:
         if not (abs(u[0]) <= lim[0] and abs(u[1]) <= lim[1]):  # checked before any arithmetic (decoded: finite)
             self.clipped += 1
             u = (min(max(u[0], -lim[0]), lim[0]), min(max(u[1], -lim[1]), lim[1]))
-        safe, info = self.filter(self.model, x, u, self.neighbours(self.clock(), self.model.point(x)))
+        others = self.neighbours(self.clock(), self.model.point(x))
+        if self.clear(x, u, others):
+            self.cleared += 1
+            return u
+        safe, info = self.filter(self.model, x, u, others)
         if info["corrected"]:
             self.corrected += 1
             self.stopped += info["status"] != "ok"
@@ -383,6 +387,7 @@ class RobotGuard:
             "corrected": self.corrected,
             "stopped": self.stopped,
             "clipped": self.clipped,
+            "cleared": self.cleared,
             "states_decoded": self.decoded,
             "states_skipped": self.skipped,
             "states_received": self.received,

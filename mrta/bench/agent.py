@@ -3,8 +3,9 @@
     mrta bench agent [--seconds S] [--scenario team16] [--json FILE]
 
 At 64 robot processes on 2 cores the agents are the binding limit, so it measures CPU time, which a loaded
-machine's wall clock would blur. It starts a router and one `mrta agent --realtime` (the scenario's r5, or
-its first robot) and plays the rest of the team from its own process: every other robot puts its state at
+machine's wall clock would blur. It starts a router and one `mrta agent --realtime` (the scenario's robot
+nearest the arena's centre: among neighbours, where its slow command passes its safety filter unchanged, as
+the allocator's do) and plays the rest of the team from its own process: every other robot puts its state at
 rest every period, on its state and cell keys; in the commanded phase a stand-in allocator answers each of
 the agent's states with a command COMMAND_AFTER later. From /proc it prints, per period, the CPU of the
 agent's main thread, zenoh's receive thread, its other threads and the whole process, next to an anchor
@@ -14,6 +15,7 @@ TARGET_MS_PER_PERIOD (why that figure: docs/performance.md sec. 2).
 
 from __future__ import annotations
 
+import math
 import os
 import queue
 import subprocess
@@ -167,7 +169,7 @@ def run(seconds: float = 5.0, scenario_name: str = "team16", robot_id: str | Non
     from mrta.wire.session import loopback_endpoint
 
     scenario = load_scenario(scenario_name)
-    robot_id = robot_id or ("r5" if "r5" in scenario.robot_ids else scenario.robot_ids[0])
+    robot_id = robot_id or min(scenario.robots, key=lambda r: math.hypot(r.x, r.y)).id
     dt = scenario.dt
     endpoint = loopback_endpoint()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
@@ -203,14 +205,14 @@ def run(seconds: float = 5.0, scenario_name: str = "team16", robot_id: str | Non
         router.stop()
     figures["stats"] = agent.stats if agent is not None else None
     figures["sleep_anchor_ms"] = sleep_anchor(dt, min(seconds, 3.0))
-    figures["loadavg"] = os.getloadavg()
+    figures["loadavg"], figures["robot"] = os.getloadavg(), robot_id
     return figures
 
 
 def report(f: dict, log=print) -> bool:
     log(
-        f"load average {f['loadavg'][0]:.2f} {f['loadavg'][1]:.2f} {f['loadavg'][2]:.2f}; a bare sleep loop's "
-        f"wake-up: {f['sleep_anchor_ms']:.3f} ms CPU"
+        f"{f.get('robot')}: load average {f['loadavg'][0]:.2f} {f['loadavg'][1]:.2f} {f['loadavg'][2]:.2f}; "
+        f"a bare sleep loop's wake-up: {f['sleep_anchor_ms']:.3f} ms CPU"
     )
     log(f"{'ms CPU per period':<20}{'main':>8}{'rx':>8}{'other':>8}{'total':>8}{'total/wake-up':>15}")
     for phase in ("idle", "commanded"):
@@ -222,7 +224,8 @@ def report(f: dict, log=print) -> bool:
     st = f.get("stats") or {}
     log(
         f"commands per period {f['commands_per_period']:.2f}; agent applied {st.get('applied')}, "
-        f"stale {st.get('stale')}, states decoded {st.get('states_decoded')}, received {st.get('states_received')}"
+        f"stale {st.get('stale')}, states decoded {st.get('states_decoded')}, received {st.get('states_received')}, "
+        f"corrected {st.get('corrected')}, cleared {st.get('cleared')}"
     )
     ok = f["commanded"]["total"] <= TARGET_MS_PER_PERIOD
     log(
