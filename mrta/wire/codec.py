@@ -201,6 +201,44 @@ def decode(
     return msg
 
 
+_STATE_NAMES = frozenset(("v", "type", *_REQUIRED[RobotState]))
+_STATE_CHARGED = _STATE_NAMES | {"charge"}
+
+
+def decode_state(payload: Any, key: str, kinds: Mapping[str, str]) -> RobotState:
+    """`decode(payload, RobotState, key, known_robots=kinds, kinds=kinds)`: the same state or the same WireError,
+    cheaper for the common payload (a guard decodes its neighbours' every period): a flat map of the state's
+    fields, of which the map's header says how many (so no key is duplicated), built and checked as decode
+    would. Anything else, and every error, goes through decode for its reason."""
+    if type(payload) is bytes and 0 < len(payload) <= MAX_PAYLOAD_BYTES and payload[0] & 0xF0 == 0x80:
+        try:
+            body = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=False, **_UNPACK_LIMITS)
+        except Exception:
+            body = None
+        v = body.get("v") if type(body) is dict else None
+        if (
+            type(v) is int
+            and v == VERSION
+            and len(body) == payload[0] & 0x0F
+            and body.get("type") == RobotState.TAG
+            and (body.keys() == _STATE_NAMES or body.keys() == _STATE_CHARGED)
+        ):
+            msg = object.__new__(RobotState)
+            fields = msg.__dict__
+            fields.update(body)
+            del fields["v"], fields["type"]
+            fields.setdefault("charge", None)
+            try:
+                msg.__post_init__()  # what the dataclass's __init__ runs after setting the fields
+                check_key(msg, key)
+                ok = kinds.get(msg.robot) == msg.kind
+            except WireError:
+                ok = False
+            if ok:
+                return msg
+    return decode(payload, RobotState, key, known_robots=kinds, kinds=kinds)  # type: ignore[return-value]
+
+
 def decode_sample(sample: Any, expected_type: type[Any] | None, **kw: Any) -> Message:
     """decode() a zenoh Sample (duck-typed: .kind, .payload, .key_expr)."""
     if is_delete(sample):
