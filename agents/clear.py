@@ -6,7 +6,7 @@ x, u, others)`: True only if that filter would return `u` itself. Each of the fi
 clearance D >= 0 (the recovery branch and the floor only raise it), and C, the drift, is zero for every kind here
 (checked; else the test always says False). So the test evaluates each row's left-hand side exactly as the filter
 does and compares it with that lower bound, without the supports, maps and candidates the filter builds:
-a few flops per neighbour instead of a pair and a body row (docs/performance.md sec. 2). It checks a body row
+a few flops per neighbour instead of a pair and a body row (docs/performance.md sec. 17). It checks a body row
 for every neighbour, also where the filter leaves it out, and says False on any clearance below zero, any
 value that is not finite and any arithmetic error: then the filter decides. tests/agents/test_clear.py holds it
 to the filter on wide seeded families.
