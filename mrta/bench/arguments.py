@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import argparse
 from importlib import import_module
+from pathlib import Path
 from typing import Any
 
+from mrta.errors import UserError
 from mrta.flags import SEED, bounded, seconds
 from mrta.wire.process import add_rt_priority_arg
 
@@ -26,6 +28,14 @@ BENCHES = {
 
 
 def _run(args: argparse.Namespace) -> int:
+    if getattr(args, "json", None):  # checked before the bench: figures are written at its end
+        from mrta.run.outputs import output_dir
+
+        if Path(args.json).is_dir():
+            raise UserError(f"--json {args.json}: is a directory, not a file")
+        output_dir(Path(args.json).absolute().parent, "--json")
+    if getattr(args, "replay", None) and not Path(args.replay).is_file():
+        raise UserError(f"--replay {args.replay}: no such recording file")
     name = "mrta.bench.families" if getattr(args, "families", False) else BENCHES[args.bench][0]
     main = import_module(name).main
     return int(main(args) or 0)

@@ -164,6 +164,9 @@ ROWS = [
     ("task-goal-one-number", {}, "task add t5 --goal 1", "--goal"),
     ("task-param-inf", {}, "task update t1 --param n_min=inf", "--param n_min"),
     ("team-wait-inf", {}, "team status --wait inf", "--wait"),
+    ("bench-json-a-dir", {}, "bench solver --quick --json {tmp}", "--json"),  # failed after the bench
+    ("bench-view-replay-missing", {}, "bench view --replay {tmp}/none.rrd", "--replay"),  # started the viewer
+    ("bench-json-under-a-file", {"f": "x"}, "bench run --quick --json {f}/b.json", "--json"),
 ]
 
 
