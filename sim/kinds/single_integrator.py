@@ -121,7 +121,7 @@ class SingleIntegrator:
         return X[:, :2].copy(), eye, np.zeros((len(X), 2)), X[:, :2].copy(), eye.copy(), np.zeros((len(X), 2))
 
     def batch_moved(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
-        """moved for states X (m, 2) and inputs U (m, 2)."""
+        """moved for states X (m, 2) and inputs U (m, 2) over dt (s)."""
         return np.stack((X[:, 0] + U[:, 0] * dt, X[:, 1] + U[:, 1] * dt), axis=1)
 
     def batch_input_from_output_velocity(self, X: np.ndarray, W: np.ndarray) -> np.ndarray:

@@ -165,7 +165,7 @@ class Unicycle:
         return p, J, zero, X[:, :2].copy(), K, zero.copy()
 
     def batch_moved(self, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
-        """moved for states X (m, 3) and inputs U (m, 2)."""
+        """moved for states X (m, 3) and inputs U (m, 2) over dt (s)."""
         from mrta.sim.team_maps import cos_sin
 
         c, s = cos_sin(X[:, 2])
