@@ -82,9 +82,9 @@ class ProcessLog:
         import rerun as rr
 
         from mrta.run.viz import APP_ID
-        from mrta.run.viz_sinks import _grpc_url
+        from mrta.run.viz_sinks import _grpc_url, live_batcher
 
-        self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+        self.rec = rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=live_batcher())
         sinks = [rr.GrpcSink(_grpc_url(u)) for u in urls]
         if save_path:
             sinks.append(rr.FileSink(str(save_path)))

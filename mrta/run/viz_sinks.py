@@ -22,6 +22,16 @@ import rerun as rr
 from mrta.run.viz import APP_ID, FLUSH_TIMEOUT, LIVE_WINDOW, blueprint
 from mrta.run.viz_live import flush_live
 
+# s between a live recording's sends. Each send is one message per entity logged since, and a software-rendered
+# viewer takes in a bounded number of messages per frame it draws (about one frame a second): at the SDK's 200 ms the
+# robots' 10 Hz scene alone is 5 messages a second (docs/performance.md sec. 16).
+LIVE_FLUSH_TICK = 1.0
+
+
+def live_batcher() -> rr.ChunkBatcherConfig:
+    """The batching of a live recording (a launch's processes, an embedded run's live view): LIVE_FLUSH_TICK."""
+    return rr.ChunkBatcherConfig(flush_tick=LIVE_FLUSH_TICK)
+
 
 def _grpc_url(url: str) -> str:
     """'host:port' or a full rerun+http URL -> the proxy URL GrpcSink wants."""
@@ -192,10 +202,10 @@ def open_recording(
     the URL to open is printed to stderr); spawn: start the native viewer and stream to it;
     connect_url: stream to a running viewer or server ("host:port" or
     "rerun+http://host:port/proxy"), or to each of a list of them; live: a live view's blueprint (its plots show
-    the last LIVE_WINDOW s), else a finished run's (all of it). All sinks are attached before anything is logged (data
-    logged earlier would not reach a file sink). Without any sink the data stays buffered in memory.
+    the last LIVE_WINDOW s) and batching (`live_batcher`), else a finished run's (all of it). All sinks are
+    attached before anything is logged (data logged earlier would not reach a file sink). Without any sink the data stays buffered in memory.
     """
-    rec = rr.RecordingStream(APP_ID, recording_id=recording_id)
+    rec = rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=live_batcher() if live else None)
     bp = blueprint(scenario, LIVE_WINDOW if live else None)
     sinks: list = []
     if save_path is not None:

@@ -451,3 +451,23 @@ def test_live_view_stamps_the_wall_clock_once_a_second(tmp_path, scenario, data)
     stamps = stamps_from_recording(path, viz.CLOCK)
     assert [w for _, w in stamps] == [100.2, 101.0, 104.3]
     np.testing.assert_allclose([t for t, _ in stamps], [0.0, 3 * odd, 5 * odd], atol=1e-9)
+
+
+def test_live_recordings_send_once_a_second_a_finished_runs_at_the_sdks_pace(monkeypatch, scenario):
+    from mrta.run.live import ProcessLog
+
+    configs = []
+    real = rerun.RecordingStream
+
+    def spy(*args, **kwargs):
+        configs.append(kwargs.get("batcher_config"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rerun, "RecordingStream", spy)
+    viz_sinks.open_recording(scenario=scenario, live=True)  # a launch's or an embedded run's live view
+    ProcessLog([], None).close()  # a robot's or the learner's own entities
+    viz_sinks.open_recording(scenario=scenario)  # a finished run's recording
+    live_view, process, finished = configs
+    for config in (live_view, process):  # one message per entity a second, not five (the viewer's budget)
+        assert config.flush_tick.total_seconds() == viz_sinks.LIVE_FLUSH_TICK >= 1.0
+    assert finished is None
