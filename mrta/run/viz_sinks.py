@@ -24,7 +24,7 @@ from mrta.run.viz_live import flush_live
 
 # s between a live recording's sends. Each send is one message per entity logged since, and a software-rendered
 # viewer takes in a bounded number of messages per frame it draws (about one frame a second): at the SDK's 200 ms the
-# robots' 10 Hz scene alone is 5 messages a second (docs/performance.md sec. 16).
+# robots' 10 Hz scene alone is 5 messages a second (docs/performance.md sec. 19).
 LIVE_FLUSH_TICK = 1.0
 
 
