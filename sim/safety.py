@@ -100,7 +100,8 @@ def create_safety_filter(
     u_nominal and u_safe (N, 2) native inputs; info {"status": "ok" | "fallback", "reason", "solver_status",
     "n_pairs" (pair rows built: 0 when a small team's nominal inputs passed the plain-float check), "qp",
     "n_qps" (PIQP QPs: 0 when the projection certified its answer, then "active_rows" its active set's
-    size), "largest_qp", "isolated" (index -> why, for robots taken out: zero for them), "stopped" (robots
+    size), "largest_qp", "exact" (a QP's answer certified as its optimum: False where PIQP's
+    answer stands, within its tolerance eps), "isolated" (index -> why, for robots taken out: zero for them), "stopped" (robots
     given zero by a failed cluster)}. On a failed or non-finite solve the robots of the failing clusters get
     zero (status "fallback"). For column arrays (rps), wrap it with `mrta.sim.columns.pose_filter`.
     """
@@ -158,6 +159,7 @@ class _TeamFilter:
             if x.shape != (m.n_state,):
                 raise ValueError(f"{m.kind} state shape {x.shape}, expected ({m.n_state},)")
         info: dict[str, Any] = {"status": "ok", "reason": "", "solver_status": None, "n_pairs": 0, "qp": False}
+        info["exact"] = True  # until a QP's answer is PIQP's, not certified
         if n == 0:
             return np.zeros((0, 2)), info
         if not (np.all(np.isfinite(u_nom)) and np.all(np.isfinite(np.concatenate(xs)))):
@@ -248,25 +250,27 @@ class _TeamFilter:
             whole = self.active_set and project_whole_team(n, rows, w_nom)
             exact = _project(w_nom, rows) if whole else None
             by_cluster = _project_clusters(w_nom, rows) if self.active_set and not whole else None
+            certified = True
             if exact is not None:  # certified: no PIQP QP
                 (w, active), statuses, largest = exact, [], 0
                 info["active_rows"] = len(active)
             elif by_cluster is not None:  # a larger team's clusters, each certified: no PIQP QP
                 (w, info["active_rows"], _), statuses, largest = by_cluster, [], 0
             else:
-                lazy, w, largest = _solve_lazy(w_nom, rows, n, self.eps, self.skip_if_safe, self.active_set)
+                lazy, w, largest, certified = _solve_lazy(w_nom, rows, n, self.eps, self.skip_if_safe, self.active_set)
                 statuses = list(lazy)
         else:
             # the reference: PIQP's dense solver on every row at once
             rows = _Rows.concat([pairs, walls, box])
-            status, w = _solve_filter_qp(w_nom, rows, self.eps, skip_if_safe=False, sparse=False)
-            statuses, largest = [status], n
+            status, w, _ = _solve_filter_qp(w_nom, rows, self.eps, skip_if_safe=False, sparse=False)
+            statuses, largest, certified = [status], n, False  # polished or not: not told
         bad = [name for name in statuses if name != piqp.PIQP_SOLVED.name]
         info.update(
             qp=True,
             solver_status=bad[0] if bad else (statuses[0] if statuses else None),
             n_qps=len(statuses),
             largest_qp=largest,
+            exact=certified and w is not None,
         )
         if w is None:  # one cluster failed: the whole team stops, as with the one QP
             return _fallback(info, n, f"QP {bad[0]}" if bad else "QP returned non-finite values")
@@ -276,5 +280,5 @@ class _TeamFilter:
 
 
 def _fallback(info: dict[str, Any], n: int, reason: str) -> tuple[np.ndarray, dict[str, Any]]:
-    info.update(status="fallback", reason=reason)
+    info.update(status="fallback", reason=reason, exact=False)
     return np.zeros((n, 2)), info

@@ -17,6 +17,9 @@ from typing import Any
 import numpy as np
 import piqp
 
+from mrta.sim.active_polish import _components, _polish_certified, polish_by_duals
+from mrta.sim.active_polish import _polish as _polish  # re-exported
+
 
 @dataclass(frozen=True)
 class _Rows:
@@ -90,7 +93,6 @@ SPARSE_FROM = 48
 # m/s: a pair row this close to binding at the nominal inputs joins the first round's QPs with the violated
 # ones (in a crowd they bind next: one larger QP costs less than a round for each; any rows keep it exact).
 NEAR_SLACK = 0.05
-CHOLESKY_FROM = 64  # active rows
 # Up to this many robots a QP (the team's, or a cluster's in _solve_lazy) goes to the active-set projection
 # first: its exchanges cost O(active rows^2) each, and a crowd of 100 (team100: ~160 active rows, more in a
 # jam) costs more that way than by the lazy clusters and PIQP (docs/performance.md sec. 4).
@@ -111,6 +113,12 @@ def project_whole_team(n: int, rows: _Rows, w_nom: np.ndarray) -> bool:
 
 def _solve(w_nom: np.ndarray, G: Any, h: np.ndarray, eps: float, sparse: bool = False) -> tuple[Any, np.ndarray]:
     """PIQP on min ||w - w_nom||^2 s.t. G w <= h: (status, w); G dense, or a scipy sparse matrix with sparse=True."""
+    status, w, _ = _solve_duals(w_nom, G, h, eps, sparse)
+    return status, w
+
+
+def _solve_duals(w_nom: np.ndarray, G: Any, h: np.ndarray, eps: float, sparse: bool) -> tuple[Any, np.ndarray, Any]:
+    """_solve, and the rows' multipliers z (R,)."""
     n = w_nom.size
     if G.shape != (h.size, n) or w_nom.shape != (n,):
         raise ValueError(f"safety QP shapes: w {w_nom.shape}, G {G.shape}, h {h.shape}")
@@ -129,79 +137,17 @@ def _solve(w_nom: np.ndarray, G: Any, h: np.ndarray, eps: float, sparse: bool = 
             np.asfortranarray(2.0 * np.eye(n)), -2.0 * w_nom, None, None, np.asfortranarray(G), None, h.astype(float)
         )
     status = solver.solve()
-    return status, np.array(solver.result.x, copy=True)  # result.x is reused by the next solve
+    return status, np.array(solver.result.x, copy=True), np.array(solver.result.z_u, copy=True)  # reused next solve
 
 
-def _polish(w: np.ndarray, w_nom: np.ndarray, rows: _Rows, tol: float = 1e-3, rounds: int = 3) -> np.ndarray:
-    """Re-solve exactly on the active set the interior-point answer w (n, 2) points to.
-
-    A saturated nominal command sits exactly on its limit with a zero
-    multiplier; interior-point methods stop ~sqrt(gap) ~ 1e-5 short of such
-    degenerate rows. Guess the active rows (generously), solve their equality QP
-    in closed form, drop rows with negative multipliers and retry. An answer
-    that is feasible with mu >= 0 satisfies the KKT conditions, so it is the
-    exact optimum; if none is found PIQP's answer stands. The equality QP
-    separates into blocks of active rows that share no robot: each block is
-    solved (and polished or not) on its own, a small system instead of one of
-    all active rows.
-    """
-    act = rows.lhs(w) >= rows.h - tol
-    if not act.any():
-        return w
-    n = len(w)
-    active = rows.take(act)
-    label = _components(active.a, active.b, n)
-    wp = w_nom.copy()  # a robot in no active row: unconstrained, w = w_nom
-    for c in np.unique(label[active.a]):
-        robots = np.flatnonzero(label == c)
-        block = active.take(label[active.a] == c)
-        # more rows than unknowns: dependent, so a large block has no Cholesky (_psd_solve), skip building it
-        hopeless = len(block) >= CHOLESKY_FROM and len(block) > 2 * len(robots)
-        wb = None if hopeless else _polish_block(w_nom[robots].ravel(), block.local(robots, n), len(robots), rounds)
-        wp[robots] = w[robots] if wb is None else wb.reshape(-1, 2)
-    return wp if np.all(rows.lhs(wp) <= rows.h + 1e-10) else w
-
-
-def _polish_block(w_nom: np.ndarray, block: _Rows, m: int, rounds: int) -> np.ndarray | None:
-    """_polish on one block of active rows over its m robots: the KKT point (mu >= 0) of its equality QP, or None.
-    A block of CHOLESKY_FROM rows or more is kept sparse (a jam of 1000 robots: ~1500 rows, each of <= 4
-    non-zeros; a dense Gram matrix of them cost seconds)."""
-    Ga = block.csc(m).tocsr() if len(block) >= CHOLESKY_FROM else block.dense(m)
-    act = np.ones(len(block), dtype=bool)
-    for _ in range(rounds):
-        if not act.any():
-            return w_nom.copy()
-        Gb = Ga[np.flatnonzero(act)]
-        # min ||w - w_nom||^2 s.t. Gb w = h_b  ->  w = w_nom - Gb^T mu / 2
-        mu = _psd_solve(Gb @ Gb.T, Gb @ w_nom - block.h[act])
-        if mu is None:
-            return None
-        mu *= 2.0
-        if np.all(mu >= -1e-9):
-            out: np.ndarray = w_nom - Gb.T @ mu / 2.0
-            return out
-        act[np.flatnonzero(act)[mu < -1e-9]] = False
-    return None
-
-
-def _psd_solve(M: Any, rhs: np.ndarray) -> np.ndarray | None:
-    """A solution of M x = rhs (M = Gb Gb^T), or None. A small M by least squares (dependent active rows make
-    it singular); a large one (sparse) by a sparse LU alone, None when it is singular or the solution does not
-    solve it: there the rows are degenerate (a jammed crowd: more active rows than inputs, all with positive
-    multipliers), the least-squares multipliers are then no KKT certificate anyway (they come out negative, or
-    the point infeasible), and the decompositions cost many times the QP (team100: docs/performance.md sec. 4)."""
-    if isinstance(M, np.ndarray):
-        x: np.ndarray = np.linalg.lstsq(M, rhs, rcond=None)[0]
-        return x
-    from scipy.sparse.linalg import splu
-
-    try:
-        x = splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(rhs)
-    except RuntimeError:  # exactly singular
-        return None
-    if np.all(np.isfinite(x)) and np.allclose(M @ x, rhs, rtol=0.0, atol=1e-12 * (1.0 + np.abs(rhs).max())):
-        return x
-    return None
+def _polish_exact(w: np.ndarray, w_nom: np.ndarray, rows: _Rows, z: Any) -> tuple[np.ndarray, bool]:
+    """(w, exact) as _polish_certified, a sparse QP's first on the active set of its multipliers z (PIQP's):
+    a jam's active rows are dependent, where _polish_certified finds no factor (mrta.sim.active_polish)."""
+    if z is not None and 2 * len(w) >= SPARSE_FROM:
+        exact = polish_by_duals(w_nom, rows, z)
+        if exact is not None:
+            return exact, True
+    return _polish_certified(w, w_nom, rows)
 
 
 def _row_robots(G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -227,26 +173,6 @@ def _redundant(rows: _Rows, J: np.ndarray, u_lim: np.ndarray) -> np.ndarray:
     return out
 
 
-def _components(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
-    """A label per robot 0..n-1 (the smallest robot of its component) for the links a[r] - b[r].
-
-    Each round every link pulls both ends to the smaller label, then labels jump to their label's label:
-    labels stay robots of their own component, only fall, and stop when every link's ends agree, so each
-    component ends on its smallest robot (a few rounds of array operations, no per-link Python loop).
-    """
-    label = np.arange(n)
-    while len(a):
-        low = np.minimum(label[a], label[b])
-        new = label.copy()
-        np.minimum.at(new, a, low)
-        np.minimum.at(new, b, low)
-        new = new[new]
-        if np.array_equal(new, label):
-            break
-        label = new
-    return label
-
-
 def clusters(G: np.ndarray, n: int) -> list[np.ndarray]:
     """The robots (index arrays, ascending) of each independent block of rows G (R, 2n) over w (2n,).
 
@@ -265,23 +191,24 @@ def _solve_filter_qp(
     polish: bool = True,
     sparse: bool | None = None,
     active_set: bool = False,
-) -> tuple[str | None, np.ndarray | None]:
-    """(status name or None, w (k, 2)) for one filter QP over w_nom (k, 2); w None on a failed or non-finite solve.
+) -> tuple[str | None, np.ndarray | None, Any]:
+    """(status name or None, w (k, 2), PIQP's multipliers or None) for one filter QP over w_nom (k, 2); w None on a
+    failed or non-finite solve.
 
     status None: no PIQP QP (w_nom safe, or active_set and the projection certified w: exact, no polish).
     sparse None: k * 2 >= SPARSE_FROM variables go to PIQP's sparse solver, built from the rows as they are."""
     if skip_if_safe and np.all(rows.lhs(w_nom) <= rows.h):
-        return None, w_nom.copy()
+        return None, w_nom.copy(), None
     k = len(w_nom)
     exact = _project(w_nom, rows) if active_set and k <= ACTIVE_SET_UP_TO else None
     if exact is not None:
-        return None, exact[0]
+        return None, exact[0], None
     sparse = 2 * k >= SPARSE_FROM if sparse is None else sparse
-    status, w = _solve(w_nom.ravel(), rows.csc(k) if sparse else rows.dense(k), rows.h, eps, sparse)
+    status, w, z = _solve_duals(w_nom.ravel(), rows.csc(k) if sparse else rows.dense(k), rows.h, eps, sparse)
     if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(w)):
-        return status.name, None
+        return status.name, None, None
     w = w.reshape(k, 2)
-    return status.name, _polish(w, w_nom, rows) if polish else w
+    return status.name, _polish_exact(w, w_nom, rows, z)[0] if polish else w, z
 
 
 def _project(w_nom: np.ndarray, rows: _Rows) -> tuple[np.ndarray, np.ndarray] | None:
@@ -328,9 +255,9 @@ def _project_clusters(w_nom: np.ndarray, rows: _Rows) -> tuple[np.ndarray, int, 
 
 def _solve_lazy(
     w_nom: np.ndarray, rows: _Rows, n: int, eps: float, skip_if_safe: bool, active_set: bool = False
-) -> tuple[list[str], np.ndarray | None, int]:
+) -> tuple[list[str], np.ndarray | None, int, bool]:
     """The filter QP, decomposed and with rows added as they bind: (status names, w (n, 2) or None,
-    the most robots in one QP).
+    the most robots in one QP, whether w is certified exact: False where a PIQP answer's polish failed).
 
     A row (pair, wall or box) joins the QPs once it is violated: first at the nominal
     inputs (or within NEAR_SLACK of it), then at each round's answer. Clusters are the
@@ -338,7 +265,7 @@ def _solve_lazy(
     When no row is violated, the answer solves a relaxation and satisfies every row, so
     it is the optimum of the whole QP. Most rows never bind (team100: of ~670 rows after
     the redundant ones, ~220 pair rows bind and no box row), so the QPs stay small. The
-    rounds' answers are polished (_polish) only once no row is violated, and checked
+    rounds' answers are polished (_polish_exact) only once no row is violated, and checked
     again after it. (skip_if_safe=False: every row from the start, each cluster solved.)
     active_set: a cluster of up to ACTIVE_SET_UP_TO robots goes to the projection first (exact: not polished).
     """
@@ -349,37 +276,42 @@ def _solve_lazy(
     if not skip_if_safe:
         dirty[:] = True
     rough = np.zeros(n, dtype=bool)  # solved by PIQP, not polished yet
+    inexact = np.zeros(n, dtype=bool)  # PIQP's answer, its polish failed
+    z = np.zeros(len(rows))  # each row's multiplier in its cluster's last PIQP QP
     statuses, largest = [], 0
 
-    def cluster_qp(label: np.ndarray, c: int) -> tuple[np.ndarray, _Rows]:
-        robots = np.flatnonzero(label == c)
-        return robots, rows.take(used & (label[rows.a] == c)).local(robots, n)
+    def cluster_qp(label: np.ndarray, c: int) -> tuple[np.ndarray, np.ndarray, _Rows]:
+        robots, sel = np.flatnonzero(label == c), np.flatnonzero(used & (label[rows.a] == c))
+        return robots, sel, rows.take(sel).local(robots, n)
 
     while True:
         label = _components(rows.a[used], rows.b[used], n)
         for c in np.unique(label[dirty]):
-            robots, qp_rows = cluster_qp(label, c)
-            status, wc = _solve_filter_qp(
+            robots, sel, qp_rows = cluster_qp(label, c)
+            status, wc, zc = _solve_filter_qp(
                 w_nom[robots], qp_rows, eps, skip_if_safe, polish=False, active_set=active_set
             )
             if status is not None:
                 statuses.append(status)
                 largest = max(largest, len(robots))
             if wc is None:
-                return statuses, None, largest
-            w[robots] = wc
+                return statuses, None, largest, False
+            w[robots], inexact[robots] = wc, False
             rough[robots] = status is not None
+            if zc is not None:
+                z[sel] = zc
         new = ~used & (rows.lhs(w) > rows.h)
         if not new.any():
             if not rough.any():
-                return statuses, w, largest
+                return statuses, w, largest, not inexact.any()
             for c in np.unique(label[rough]):
-                robots, qp_rows = cluster_qp(label, c)
-                w[robots] = _polish(w[robots], w_nom[robots], qp_rows)
+                robots, sel, qp_rows = cluster_qp(label, c)
+                w[robots], exact = _polish_exact(w[robots], w_nom[robots], qp_rows, z[sel])
+                inexact[robots] = not exact
             rough[:] = False
             new = ~used & (rows.lhs(w) > rows.h)
             if not new.any():
-                return statuses, w, largest
+                return statuses, w, largest, not inexact.any()
         used |= new
         dirty[:] = False
         dirty[rows.a[new]] = dirty[rows.b[new]] = True

@@ -115,8 +115,8 @@ def test_a_large_cluster_solved_sparse_gives_the_whole_team_inputs(seed, monkeyp
     import mrta.sim.safety_qp as safety
 
     used = []
-    real = safety._solve
-    monkeypatch.setattr(safety, "_solve", lambda *a: used.append(a[-1]) or real(*a))
+    real = safety._solve_duals
+    monkeypatch.setattr(safety, "_solve_duals", lambda *a: used.append(a[-1]) or real(*a))
     rng = np.random.default_rng(100 + seed)
     models, states, u = random_team(rng, int(rng.integers(30, 60)), spread=0.3)
     u_whole, info_whole = WHOLE(models, states, u)
@@ -143,7 +143,7 @@ def test_a_box_row_joins_the_qp_once_the_answer_violates_it():
 def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
     """96 quadcopters driven at one point until they jam (the filter closing the loop, 80 steps): more rows bind
     than there are inputs, a degenerate active set with no closed-form polish; the lazy, decomposed answer is
-    still the whole team's."""
+    still the whole team's, and certified exact (the multipliers' polish)."""
     import mrta.sim.safety_qp as qp
 
     # quadcopters: a unicycle's body rows (its centre moves only along its heading) leave a jam no input
@@ -163,10 +163,10 @@ def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
         assert info["status"] == "ok"
         world.step(u, DT)
     binding = []  # per polished QP: (rows binding at PIQP's answer, unknowns)
-    real = qp._polish
+    real = qp._polish_exact
     monkeypatch.setattr(
         qp,
-        "_polish",
+        "_polish_exact",
         lambda w, w_nom, rows, *a: (
             binding.append((int(np.sum(rows.lhs(w) >= rows.h - 1e-7)), w.size)) or real(w, w_nom, rows, *a)
         ),
@@ -176,6 +176,7 @@ def test_a_jammed_crowd_gives_the_whole_team_inputs(monkeypatch):
     assert any(rows > unknowns for rows, unknowns in binding)
     u_whole, info_whole = WHOLE(world.models, world.states, u)
     assert info_split["status"] == info_whole["status"] == "ok" and info_split["largest_qp"] >= 90
+    assert info_split["exact"]
     np.testing.assert_allclose(u_split, u_whole, rtol=0, atol=1e-8)
 
 
