@@ -145,4 +145,5 @@ def main(args) -> int:
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(figures, fh, indent=2)
-    return 0
+    # an answer off enumeration is our bug, as in `mrta bench solver`: exit status 1
+    return 0 if all(figures[k]["agree"] == figures[k]["total"] for k in ("exactness", "exactness_charges")) else 1

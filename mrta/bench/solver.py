@@ -6,7 +6,9 @@ Each instance is solved once after one untimed warm-up per solver (p99 is then a
 latency); anchor times are around optimize() only. Every answer is rounded to an allocation and
 re-evaluated exactly; an anchor worse than our optimum is the anchor's error (mrta.bench.anchors), and
 our objective above any re-evaluated answer, above enumeration or (N <= 20) off the whole-team QP of our
-allocation is our bug: printed loudly, exit status 1. Definitions: docs/performance.md sec. 8.
+allocation is our bug: printed loudly, exit status 1. Then (not --quick) the instance families
+(mrta.bench.families), and head counts, requirements, idles and charge rows (mrta.bench.needs). Definitions:
+docs/performance.md sec. 8.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import json
 import os
 import platform
 import time
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -171,7 +175,8 @@ def _config(
 
 def main(args) -> int:
     """`mrta bench solver [--quick] [--instances N] [--seed S] [--json FILE]`: the sizes and sequences here, then
-    (not --quick) issue 21's families and targets (mrta.bench.families; --families: those alone)."""
+    (not --quick) issue 21's families and targets (mrta.bench.families; --families: those alone), then issue 23's
+    needs against enumeration and the anchors (mrta.bench.needs, as `mrta bench needs`)."""
     quick = bool(getattr(args, "quick", False))
     n = getattr(args, "instances", None) or (QUICK_INSTANCES if quick else DEFAULT_INSTANCES)
     seed = int(getattr(args, "seed", 0) or 0)
@@ -200,9 +205,18 @@ def main(args) -> int:
             json.dump(_jsonable(result), fh, indent=1)
         print(f"figures written to {args.json}")
     rc = 1 if result["our_bugs"] else 0
-    if not quick:
-        from mrta.bench import families
+    from mrta.bench import families, needs
 
+    if not quick:
         print()
         rc = max(rc, families.main(args))
-    return rc
+    print()  # head counts, requirements, idles and charge rows against enumeration, Gurobi and SCIP (issue 23)
+    return max(rc, needs.main(needs_args(args)))
+
+
+def needs_args(args) -> Any:
+    """`mrta bench needs`'s arguments from the solver bench's: its own instance count, the same seed and quickness;
+    no JSON file (the solver's figures are written there)."""
+    return SimpleNamespace(
+        instances=None, seed=getattr(args, "seed", 0), quick=getattr(args, "quick", False), json=None
+    )
