@@ -214,6 +214,10 @@ class Mission:
 
     def add(self, spec: TaskSpec, t: float | None) -> None:
         self._check_new(spec.id)
+        if spec.kind == "charge":  # the world charges at the file's stations only: one added later never charges
+            raise MissionError(
+                BAD_PARAMETERS, f"{spec.id}: a station (kind charge) is a [[tasks]] entry of the file, not added later"
+            )
         self.entries[spec.id] = TaskEntry(spec, added_at=t)
         self.version += 1
 

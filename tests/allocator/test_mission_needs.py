@@ -12,7 +12,7 @@ import pytest
 from kit import FakeSample, FakeSession, ManualClock
 
 from mrta.allocator import AdaptiveAllocator, TeamConfig
-from mrta.allocator.mission import MissionError
+from mrta.allocator.mission import BAD_PARAMETERS, MissionError
 from mrta.allocator.node.operators import OperatorDesk
 from mrta.sim import SingleIntegrator, Unicycle
 from mrta.wire import DropCounter, Keys, decode, encode
@@ -86,8 +86,10 @@ def test_an_update_keeps_the_tasks_head_counts_and_requirements():
     assert (spec.n_min, spec.n_max, spec.table["goal"]) == (1, 1, [0.2, 0.1])
 
 
-def test_a_station_added_at_run_time_wants_no_share_of_the_team():
+def test_a_station_added_at_run_time_is_refused_and_changes_nothing():
     alloc = _stepped()
-    alloc.add_task("dock", "charge", station=[0.0, 0.0], radius=0.1)
-    weights = {i.id: i.weight for i in alloc.tasks()}
-    assert weights["dock"] == 0.0 and weights["ne"] == weights["sw"] == 0.5
+    before = (alloc.mission.version, [i.id for i in alloc.tasks()])
+    with pytest.raises(MissionError) as exc:
+        alloc.add_task("dock", "charge", station=[0.0, 0.0], radius=0.1)
+    assert exc.value.reason == BAD_PARAMETERS and "dock" in str(exc.value)
+    assert (alloc.mission.version, [i.id for i in alloc.tasks()]) == before

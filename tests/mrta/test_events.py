@@ -31,6 +31,10 @@ def _with_events(events):
         ([{"at": 1.0, "add_task": {"id": "t1", "goal": [0, 0], "pi_star": 0.1}}], r"duplicate_task"),
         ([{"at": 1.0, "add_task": {"id": "x", "goal": [9, 0], "pi_star": 0.1}}], r"events\[0\]\.add_task\.goal"),
         ([{"at": 1.0, "update_task": {"id": "t1", "goal": [0, 0], "speed": 1}}], r"speed"),
+        (  # the world charges at the file's stations only
+            [{"at": 1.0, "add_task": {"id": "dock", "kind": "charge", "station": [0, 0]}}],
+            r"events\[0\]\.add_task: dock: a station \(kind charge\) is a \[\[tasks\]\] entry",
+        ),
         ([{"at": 1.0, "update_task": {"goal": [0, 0]}}], r"events\[0\]\.update_task\.id: missing"),
         ([{"at": 1.0, "when": 2}], r"events\[0\]\.when"),
         (
