@@ -11,6 +11,7 @@ from mrta.allocator.enumerate import solve_by_enumeration
 from mrta.allocator.problem import Params
 from mrta.allocator.random_instances import random_problem, random_team, team_problem
 from mrta.bench import anchors
+from mrta.bench import needs as needs_bench
 from mrta.bench import solver as bench
 
 TINY = [(2, 2, 0), (2, 3, 1), (3, 2, 2), (3, 3, 3), (3, 3, 4)]  # (N, M, seed)
@@ -130,6 +131,7 @@ def test_main_quick_config_returns_zero(tmp_path, monkeypatch, capsys):
         return real(**kw)
 
     monkeypatch.setattr(bench, "run_benchmark", tiny)
+    monkeypatch.setattr(needs_bench, "main", lambda args: 0)  # its own test: tests/mrta/test_bench_needs.py
     out = tmp_path / "bench.json"
     rc = bench.main(SimpleNamespace(quick=True, instances=2, seed=0, json=str(out)))
     assert rc == 0
@@ -156,6 +158,7 @@ def test_a_wrong_answer_of_ours_is_reported_loudly(monkeypatch, tmp_path, capsys
         return real(**kw)
 
     monkeypatch.setattr(bench, "run_benchmark", tiny)
+    monkeypatch.setattr(needs_bench, "main", lambda args: 0)  # the sizes' check alone makes the exit status 1
     rc = bench.main(SimpleNamespace(quick=True, instances=1, seed=0, json=None))
     assert rc == 1
     assert "OUR BUG" in capsys.readouterr().out
