@@ -125,3 +125,20 @@ def scalars_by_step(path, entity: str) -> dict:
             batch = chunk.to_record_batch()
             out.update(zip(batch.column("step").to_pylist(), batch.column("Scalars:scalars").to_pylist()))
     return out
+
+
+def qp_reference():
+    """tests/allocator/qp_reference.py, the solver-independent reference (Clarabel and HiGHS per pair), loaded by
+    path once: the tests import by path (--import-mode=importlib), so it is not importable by name."""
+    import importlib.util
+    import sys
+
+    if "qp_reference" not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            "qp_reference", Path(__file__).parent / "allocator" / "qp_reference.py"
+        )
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["qp_reference"] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules["qp_reference"]

@@ -10,29 +10,18 @@ disagreement; this keeps them checked.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 from hypothesis import HealthCheck, assume, given, seed, settings
 from hypothesis import strategies as st
+from kit import qp_reference
 
 from mrta.allocator import miqp
 from mrta.allocator.instance_json import parse_instance, solve_instance
 
-
-def _load_reference():
-    spec = importlib.util.spec_from_file_location("qp_reference", Path(__file__).with_name("qp_reference.py"))
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["qp_reference"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-Reference = _load_reference().Reference
+Reference = qp_reference().Reference
 KINDS = ("zero rows", "one spot", "one goal", "negative rows", "no specialization", "one robot without", "plain")
 
 

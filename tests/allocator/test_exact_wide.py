@@ -8,32 +8,21 @@ pair, every alpha enumerated) shares no code with mrta's solver.
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, seed, settings
 from hypothesis import strategies as st
+from kit import qp_reference
 
 from mrta.allocator import miqp
 from mrta.allocator.instance_json import parse_instance
 from mrta.allocator.pair_costs import PairCosts
 from mrta.allocator.problem import Params, Problem
 
-
-def _load_reference():
-    """The reference module beside this file (the tests import by path: --import-mode=importlib)."""
-    spec = importlib.util.spec_from_file_location("qp_reference", Path(__file__).with_name("qp_reference.py"))
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["qp_reference"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-Reference = _load_reference().Reference
+Reference = qp_reference().Reference
 
 TOL_REL, TOL_ABS = 1e-7, 1e-9  # pair costs: certified far below this
 GAP_REL = 1e-6  # the search's own rel_gap: its objective is proven within this of the optimum

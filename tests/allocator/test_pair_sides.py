@@ -3,29 +3,17 @@ independent reference (`qp_reference`: HiGHS and Clarabel, no code shared with m
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from kit import qp_reference
 
 from mrta.allocator.pair_qp import solve_pairs
 from mrta.allocator.problem import Params
 from mrta.allocator.random_instances import wide_problem
 
-
-def _load_reference():
-    spec = importlib.util.spec_from_file_location("qp_reference", Path(__file__).with_name("qp_reference.py"))
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["qp_reference"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
-_reference = _load_reference()
+_reference = qp_reference()
 pair_cost, feasibility_margin = _reference.pair_cost, _reference.feasibility_margin
 TOL_REL, TOL_ABS = 1e-7, 1e-9  # the reference's own accuracy (Clarabel at 1e-10); certified pairs are far closer
 
