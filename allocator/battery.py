@@ -93,8 +93,7 @@ def best_station(
         return -1
 
     def cost(k: int) -> tuple[float, float]:
-        d = math.hypot(p[0] - stations[k].x, p[1] - stations[k].y)
-        return needed(battery, p, stations[k], u_max) + battery.drain_idle * waits[k], d
+        return needed(battery, p, stations[k], u_max) + battery.drain_idle * waits[k], _distance(p, stations[k])
 
     return min(range(len(stations)), key=cost)
 
