@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from kit import CHILD_GUARD
+from kit import CHILD_GUARD, READY_GUARD
 
 from mrta.launch.supervisor import KEEP, Child
 
@@ -59,7 +59,7 @@ def test_agent_process_imports_no_heavy_package(router, child_env):
     ]
     agent = Child("agent", argv, child_env, echo=False, stderr=KEEP, grace=5.0)
     try:
-        agent.wait_ready(60.0)
+        agent.wait_ready(READY_GUARD)  # a hang guard: a loaded host starts it late, never wrongly
         time.sleep(1.0)  # its loop runs: states published, body stepped
         assert agent.running, agent.stderr[-2000:]
         threads = sorted(
